@@ -1,0 +1,187 @@
+"""Command-line interface: the one place that prints and sets exit codes.
+
+    casmbs simulate PROBLEM [--design mm,...] [--set key=value ...] --out DIR
+    casmbs solve PROBLEM --formulation eq22|eq23 --method M [--solver-option k=v ...] --out DIR
+    casmbs check-gradients PROBLEM --formulation eq22 [--design mm,...]
+    casmbs report --out DIR [--reuse] [--small]
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .errors import CasmbsError, InputError
+
+
+def _parse_sets(items) -> dict:
+    out = {}
+    for it in items or []:
+        if "=" not in it:
+            raise InputError(f"--set {it!r}: expected key=value")
+        k, v = it.split("=", 1)
+        out[k.strip()] = v.strip()
+    return out
+
+
+def _parse_design(text, problem) -> np.ndarray:
+    if text is None:
+        return problem.design0.copy()
+    try:
+        vals = [float(x) for x in text.split(",")]
+    except ValueError:
+        raise InputError(f"--design {text!r}: expected comma-separated diameters in mm") from None
+    return problem.check_design(np.array(vals) * problem.design_unit)
+
+
+def load(path: str, sets: dict, small: bool = False):
+    from .problem import load_problem_module
+
+    mod = load_problem_module(path)
+    overrides = dict(getattr(mod, "SMALL", {})) if small else {}
+    overrides.update(sets)
+    return mod, mod.build(**overrides)
+
+
+def cmd_simulate(args) -> int:
+    from .simulation_job import run_simulation_job
+
+    _, problem = load(args.problem, _parse_sets(args.set), args.small)
+    design = _parse_design(args.design, problem)
+    print(f"simulating {problem.name}: design {np.round(design * 1e3, 3).tolist()} mm, h = {problem.h} s")
+    summary = run_simulation_job(problem, design, Path(args.out), magnification=args.magnification)
+    print(f"  {summary['steps']} steps in {summary['wall_time_s']:.3f} s (build {summary['build_time_s']:.2f} s)")
+    print(f"  mass {summary['mass_kg']:.4f} kg")
+    for k, v in summary["max_constraint_mm"].items():
+        print(f"  max {k}: {v:.4f} mm at t = {summary['max_constraint_time_s'][k]:.3f} s")
+    print(f"  wrote {args.out}/summary.json, trajectory.npz and plots")
+    return 0
+
+
+IPOPT_HINTS = {
+    "Maximum_Iterations_Exceeded": "raise --solver-option max_iter=..., or start from a better design",
+    "Restoration_Failed": "the problem may be locally infeasible or badly scaled; try another start design",
+    "Infeasible_Problem_Detected": "the constraints cannot be met within the bounds (try a larger d_max or limit)",
+    "Maximum_CpuTime_Exceeded": "raise --solver-option max_cpu_time=...",
+    "Error_In_Step_Computation": "numerical trouble in the linear solver; try --solver-option mumps_pivtol=1e-6",
+    "Invalid_Number_Detected": "a NaN/Inf appeared: the simulation may have diverged at some design",
+}
+
+
+def cmd_solve(args) -> int:
+    from .solve_job import run_solve_job
+
+    _, problem = load(args.problem, _parse_sets(args.set), args.small)
+    problem.formulation(args.formulation)
+    options = _parse_sets(args.solver_option)
+    design0 = _parse_design(args.design, problem)
+    result = run_solve_job(problem, args.formulation, args.method, design0, options, Path(args.out),
+                           progress=lambda msg: print(msg, flush=True))
+    print(f"{args.method} / {args.formulation}: {'success' if result.success else 'FAILED'} ({result.status})")
+    print(f"  mass {result.mass_kg:.4f} kg, design {np.round(result.design * 1e3, 2).tolist()} mm")
+    print(f"  iterations {result.iterations}, dynamic simulations {result.dynamic_simulations}, "
+          f"wall time {result.wall_time_s:.1f} s")
+    if result.max_constraint_mm is not None:
+        print(f"  re-simulated max constraint {result.max_constraint_mm:.4f} mm")
+    print(f"  wrote {args.out}/result.json")
+    if not result.success:
+        hint = IPOPT_HINTS.get(result.status)
+        print(f"error: solver status {result.status}: {result.message}" + (f"\nhint: {hint}" if hint else ""),
+              file=sys.stderr)
+        return 3
+    return 0
+
+
+def cmd_check_gradients(args) -> int:
+    from .solvers.sensitivities import check_gradients
+
+    _, problem = load(args.problem, _parse_sets(args.set), args.small)
+    design = _parse_design(args.design, problem)
+    rows = check_gradients(problem, args.formulation, design, step=args.step)
+    print(f"{'variable':>8} {'mode':>8} {'max |exact|':>12} {'max rel err':>12}")
+    worst = 0.0
+    for r in rows:
+        print(f"{r['variable']:>8} {r['mode']:>8} {r['max_abs_exact']:12.4e} {r['max_rel_error']:12.3e}")
+        worst = max(worst, r["max_rel_error"])
+    print(f"worst relative error {worst:.3e} (tolerance {args.tol:g})")
+    return 0 if worst <= args.tol else 4
+
+
+def cmd_report(args) -> int:
+    from .report.job import run_report
+
+    run_report(Path(args.out), reuse=args.reuse, small=args.small, problem_path=args.problem,
+               methods=args.methods.split(",") if args.methods else None,
+               progress=lambda msg: print(msg, flush=True))
+    print(f"wrote {args.out}/report.md and report.html")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="casmbs", description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("-v", "--verbose", action="store_true", help="log diagnostics")
+    sub = ap.add_subparsers(dest="command", required=True)
+
+    def common(p, design=True):
+        p.add_argument("problem", help="problem file, e.g. problems/robot_2dof.py")
+        p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a PARAMS entry")
+        p.add_argument("--small", action="store_true", help="apply the problem's SMALL overrides first")
+        if design:
+            p.add_argument("--design", help="design, comma-separated outer diameters in mm")
+
+    p = sub.add_parser("simulate", help="simulate one design, write histories, plots and summary.json")
+    common(p)
+    p.add_argument("--out", required=True)
+    p.add_argument("--magnification", type=float, default=100.0, help="deformation magnification of the shape plot")
+    p.set_defaults(func=cmd_simulate)
+
+    p = sub.add_parser("solve", help="optimize the design, write result.json")
+    common(p)
+    p.add_argument("--formulation", required=True)
+    p.add_argument("--method", required=True, help="simultaneous | nested | nested-fd | eqsl")
+    p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to the solver")
+    p.add_argument("--out", required=True)
+    p.set_defaults(func=cmd_solve)
+
+    p = sub.add_parser("check-gradients", help="exact design sensitivities against central differences")
+    common(p)
+    p.add_argument("--formulation", required=True)
+    p.add_argument("--step", type=float, default=1e-6, help="relative central-difference step")
+    p.add_argument("--tol", type=float, default=1e-6, help="largest acceptable relative error")
+    p.set_defaults(func=cmd_check_gradients)
+
+    p = sub.add_parser("report", help="run every method on both formulations and write the paper comparison")
+    p.add_argument("--out", required=True)
+    p.add_argument("--reuse", action="store_true", help="reuse valid result files already in --out")
+    p.add_argument("--small", action="store_true", help="the problem's SMALL variant (fast)")
+    p.add_argument("--problem", default=None, help="problem file (default: problems/robot_2dof.py)")
+    p.add_argument("--methods", default=None, help="comma-separated subset of methods")
+    p.set_defaults(func=cmd_report)
+    return ap
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
+    t0 = time.perf_counter()
+    try:
+        rc = args.func(args)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except CasmbsError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("interrupted; result files written so far are kept", file=sys.stderr)
+        return 130
+    logging.getLogger(__name__).info("done in %.1f s", time.perf_counter() - t0)
+    return rc
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,66 @@
+"""Figures of a simulation: deflection measures, paths, deformed shapes."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+
+def plot_measures(path, t, histories: dict, instants: dict, values: dict, limit_m: float) -> None:
+    """Each measure (mm) against time, its constraint instants marked, and the limit line."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, h in histories.items():
+        ax.plot(t, 1e3 * h, lw=1, label=f"{name} (history)")
+        ax.plot(instants[name], 1e3 * values[name], "o", ms=3, label=f"{name} (instants)")
+    ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("deflection measure [mm]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_paths(path, tip, tip_ideal, hinge, hinge_ideal) -> None:
+    fig, ax = plt.subplots(figsize=(5, 5))
+    ax.plot(tip_ideal[:, 0], tip_ideal[:, 1], "k--", lw=1, label="tip, ideal")
+    ax.plot(tip[:, 0], tip[:, 1], lw=1, label="tip, flexible")
+    ax.plot(hinge_ideal[:, 0], hinge_ideal[:, 1], "k:", lw=1, label="hinge A, ideal")
+    ax.plot(hinge[:, 0], hinge[:, 1], lw=1, label="hinge A, flexible")
+    ax.plot([0], [0], "ks")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_deformed(path, frames: list, magnification: float, title: str = "") -> None:
+    """``frames``: list of (label, xy_flexible (n,2), xy_rigid (n,2)) polylines per body, in m.
+
+    The deformation (flexible minus rigid) is magnified by ``magnification``.
+    """
+    fig, ax = plt.subplots(figsize=(6, 5))
+    for k, (label, bodies_flex, bodies_rigid) in enumerate(frames):
+        color = f"C{k}"
+        for j, (xf, xr) in enumerate(zip(bodies_flex, bodies_rigid)):
+            xm = xr + magnification * (xf - xr)
+            ax.plot(xr[:, 0], xr[:, 1], color="0.7", lw=1)
+            ax.plot(xm[:, 0], xm[:, 1], "-o", color=color, ms=2, lw=1.5, label=label if j == 0 else None)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.set_title(title or f"deformed shapes, deformation x{magnification:g} (grey: rigid)")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

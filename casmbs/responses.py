@@ -1,0 +1,73 @@
+"""Response measures of a formulation: histories, values at the constraint instants,
+and the same as a differentiable CasADi function of the design.
+
+The constraint instants of a formulation must lie on the simulation grid; they
+are located by :func:`instant_indices`.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .errors import InputError
+from .problem import DesignProblem
+from .simulate import Simulator, Trajectory
+
+
+def instant_indices(t_grid: np.ndarray, instants) -> np.ndarray:
+    """Indices of ``instants`` (s) in ``t_grid``; each must be a grid point."""
+    t_grid = np.asarray(t_grid)
+    idx = np.searchsorted(t_grid, np.asarray(instants) - 1e-9)
+    for i, ti in zip(idx, instants):
+        if i >= len(t_grid) or abs(t_grid[i] - ti) > 1e-9:
+            raise InputError(f"constraint instant t = {ti!r} s: not on the simulation grid (step {t_grid[1] - t_grid[0]!r} s)")
+    return idx
+
+
+def output_histories(problem: DesignProblem, traj: Trajectory) -> dict:
+    """Every named output of the problem (m) over the whole trajectory."""
+    f = problem.output_function().map(len(traj.t))
+    Y = np.asarray(f(traj.q.T, traj.t[None, :]))
+    return {name: Y[k] for k, name in enumerate(problem.outputs)}
+
+
+def measure_history(problem: DesignProblem, formulation: str, traj: Trajectory) -> np.ndarray:
+    """The formulation's measure (m) at every instant of the trajectory."""
+    f = problem.measure_function(formulation).map(len(traj.t))
+    return np.asarray(f(traj.q.T, traj.t[None, :])).ravel()
+
+
+def constraint_values(problem: DesignProblem, formulation: str, traj: Trajectory) -> tuple:
+    """(instants, measure at the instants) (s, m)."""
+    form = problem.formulation(formulation)
+    idx = instant_indices(traj.t, form.instants)
+    return np.asarray(form.instants), measure_history(problem, formulation, traj)[idx]
+
+
+def simulator_for(problem: DesignProblem, formulation: str, system=None) -> Simulator:
+    """A simulator on the formulation's horizon (builds the system if not given)."""
+    from .assembly import assemble
+
+    form = problem.formulation(formulation)
+    system = assemble(problem.model) if system is None else system
+    return Simulator(system, problem.time_grid(form.t_end), problem.rho_inf, problem.start)
+
+
+def constraint_function(problem: DesignProblem, formulation: str, sim: Simulator, squared: bool = False) -> ca.Function:
+    """``c(d)``: the measure at the constraint instants (m) as a CasADi function of the design (m).
+
+    Differentiable through the whole simulation (static equilibrium, every
+    Newton step). ``squared`` returns the squared measure (m^2), smooth at zero.
+    """
+    form = problem.formulation(formulation)
+    idx = instant_indices(sim.t, form.instants)
+    d = ca.MX.sym("d", sim.system.n_design)
+    X = sim.trajectory_function(d)
+    Q = X[sim.layout.slices()["q"], :][:, idx.tolist()]
+    T = ca.DM(np.asarray(form.instants)).T
+    fm = problem.measure_function(formulation)
+    if squared:
+        q, t = ca.SX.sym("q", sim.system.n_dof), ca.SX.sym("t")
+        fm = ca.Function("measure_sq", [q, t], [fm(q, t) ** 2])
+    c = fm.map(len(idx))(Q, T)
+    return ca.Function(f"constraints_{formulation}", [d], [c.T], ["d"], ["c"])

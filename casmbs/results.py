@@ -1,0 +1,122 @@
+"""Result records and atomic writing of result files (JSON + NPZ).
+
+Every method returns an :class:`OptimizationResult`; its ``to_json`` dict has
+the fields of ``result.json`` documented in the README. Files are written to a
+temporary name in the same folder and renamed, so an interrupted run never
+leaves a truncated file.
+"""
+from __future__ import annotations
+
+import json
+import os
+import platform
+import tempfile
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+
+def _versions() -> dict:
+    import casadi
+
+    from . import __version__
+    return {"casmbs": __version__, "casadi": casadi.__version__, "numpy": np.__version__,
+            "python": platform.python_version()}
+
+
+def atomic_write_text(path, text: str) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "w") as fh:
+            fh.write(text)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_json(path, data: dict) -> None:
+    atomic_write_text(path, json.dumps(_jsonable(data), indent=2) + "\n")
+
+
+def atomic_write_npz(path, arrays: dict) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=".npz")
+    os.close(fd)
+    try:
+        np.savez(tmp, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _jsonable(x.tolist())
+    if isinstance(x, (np.floating,)):
+        return float(x)
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, float) and not np.isfinite(x):
+        return None
+    return x
+
+
+@dataclass
+class OptimizationResult:
+    """Outcome of one optimization run (any method). Designs in m, masses in kg."""
+
+    method: str
+    formulation: str
+    success: bool
+    status: str
+    message: str
+    design: np.ndarray
+    mass_kg: float
+    iterations: int
+    inner_iterations: int | None
+    dynamic_simulations: int
+    max_constraint_mm: float | None = None       # from an independent re-simulation
+    wall_time_s: float = 0.0
+    history: list = field(default_factory=list)  # [{iteration, mass_kg, max_constraint_mm, ...}]
+    extra: dict = field(default_factory=dict)    # method-specific: nlp size, static solves, ...
+
+    def to_json(self, problem=None) -> dict:
+        out = {
+            "method": self.method, "formulation": self.formulation, "success": bool(self.success),
+            "status": self.status, "message": self.message,
+            "mass_kg": float(self.mass_kg), "design_mm": [float(v) * 1e3 for v in self.design],
+            "iterations": int(self.iterations),
+            "inner_iterations": None if self.inner_iterations is None else int(self.inner_iterations),
+            "dynamic_simulations": int(self.dynamic_simulations),
+            "max_constraint_mm": self.max_constraint_mm, "wall_time_s": float(self.wall_time_s),
+            "history": self.history, "versions": _versions(),
+        }
+        out.update(self.extra)
+        if problem is not None:
+            out["problem"] = {"name": problem.name, "params": problem.params}
+        return out
+
+    @classmethod
+    def from_json(cls, data: dict) -> "OptimizationResult":
+        known = {"method", "formulation", "success", "status", "message", "mass_kg", "design_mm", "iterations",
+                 "inner_iterations", "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history",
+                 "versions", "problem"}
+        return cls(method=data["method"], formulation=data["formulation"], success=data["success"],
+                   status=data["status"], message=data.get("message", ""),
+                   design=np.array(data["design_mm"]) * 1e-3, mass_kg=data["mass_kg"],
+                   iterations=data["iterations"], inner_iterations=data["inner_iterations"],
+                   dynamic_simulations=data["dynamic_simulations"], max_constraint_mm=data["max_constraint_mm"],
+                   wall_time_s=data["wall_time_s"], history=data.get("history", []),
+                   extra={k: v for k, v in data.items() if k not in known})

@@ -1,0 +1,311 @@
+r"""Time simulation: static equilibrium, consistent initial state, generalized-alpha stepping.
+
+Two steppers share the one step residual :func:`casmbs.genalpha.step_residual`:
+
+* the *fast* path, one CasADi function for the whole run (a Newton ``rootfinder``
+  per step, ``mapaccum`` over the steps), which is also differentiable with
+  respect to the design (exact sensitivities, nested method);
+* the *careful* path, a Python Newton loop that reports the time and the residual
+  norm of a step that does not converge. It runs when the fast path fails.
+
+Initial state (robot-benchmark item 4): static equilibrium at ``t_0``::
+
+    g_int(q_0, d) - g_ext(q_0, d) + Phi_q^T lam_0 = 0,   Phi(q_0, t_0) = 0,   v_0 = 0
+
+(or ``v_0`` given), then consistent accelerations from the DAE and the twice
+differentiated constraints::
+
+    [M      Phi_q^T] [acc_0]   [-(g_gyr + g_int - g_ext)]
+    [Phi_q  0      ] [lam_0] = [-(Phi_tt + (Phi_q v)_q v + 2 Phi_qt v)]
+
+The state of a step is packed as ``x = [q; v; acc; a; mu]`` (:class:`StateLayout`).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from . import genalpha
+from .assembly import System
+from .errors import InputError, StepConvergenceError
+
+log = logging.getLogger(__name__)
+
+NEWTON_ABSTOL = 1e-11      # inf-norm of the scaled step residual
+NEWTON_STEPTOL = 1e-13     # inf-norm of the Newton increment (m, rad)
+NEWTON_MAX_ITER = 25
+ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
+ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER}
+
+
+def validate_time_grid(t) -> np.ndarray:
+    """A strictly increasing, finite 1-D time grid [s], at least 2 points."""
+    t = np.asarray(t, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        raise InputError(f"time grid: needs at least 2 instants in a 1-D array, got shape {t.shape}")
+    if not np.all(np.isfinite(t)):
+        raise InputError("time grid: contains non-finite values")
+    dt = np.diff(t)
+    if np.any(dt <= 0):
+        k = int(np.argmax(dt <= 0))
+        raise InputError(f"time grid: must be strictly increasing, but t[{k + 1}] = {t[k + 1]!r} <= t[{k}] = {t[k]!r}")
+    return t
+
+
+def uniform_grid(h: float, t_end: float, t0: float = 0.0) -> np.ndarray:
+    """Grid of step h [s] from t0 to t_end (t_end must be a whole number of steps)."""
+    if not (isinstance(h, (int, float)) and h > 0):
+        raise InputError(f"h: time step must be > 0 s, got {h!r}")
+    if not t_end > t0:
+        raise InputError(f"t_end: must be > t0 = {t0}, got {t_end!r}")
+    n = (t_end - t0) / h
+    if abs(n - round(n)) > 1e-6:
+        raise InputError(f"h: t_end - t0 = {t_end - t0!r} s is not a whole number of steps of {h!r} s")
+    return t0 + h * np.arange(int(round(n)) + 1)
+
+
+@dataclass(frozen=True)
+class StateLayout:
+    """Named blocks of the packed step state ``x = [q; v; acc; a; mu]``."""
+
+    n_dof: int
+    n_con: int
+
+    @property
+    def size(self) -> int:
+        return 4 * self.n_dof + self.n_con
+
+    def slices(self) -> dict:
+        n = self.n_dof
+        return {"q": slice(0, n), "v": slice(n, 2 * n), "acc": slice(2 * n, 3 * n),
+                "a": slice(3 * n, 4 * n), "mu": slice(4 * n, 4 * n + self.n_con)}
+
+    def unpack(self, x):
+        s = self.slices()
+        return {k: x[sl] for k, sl in s.items()}
+
+    def pack(self, q, v, acc, a, mu):
+        if isinstance(q, np.ndarray):
+            return np.concatenate([q, v, acc, a, mu])
+        return ca.vertcat(q, v, acc, a, mu)
+
+
+@dataclass
+class Trajectory:
+    """A simulated trajectory. Arrays have one row per instant of ``t``."""
+
+    t: np.ndarray          # (N+1,) s
+    q: np.ndarray          # (N+1, n_dof)
+    v: np.ndarray
+    acc: np.ndarray
+    lam: np.ndarray        # (N+1, n_con) Lagrange multipliers (N, N m)
+    design: np.ndarray     # (n_design,) m
+    dof_names: list
+    stats: dict = field(default_factory=dict)
+
+    def dof(self, name: str) -> np.ndarray:
+        return self.q[:, self.dof_names.index(name)]
+
+    def to_npz_dict(self) -> dict:
+        return dict(t=self.t, q=self.q, v=self.v, acc=self.acc, lam=self.lam, design=self.design,
+                    dof_names=np.array(self.dof_names))
+
+
+class Simulator:
+    """Generalized-alpha simulator of a :class:`System` on a fixed time grid.
+
+    Builds its CasADi functions once; :meth:`run` simulates a design (m).
+    ``v0`` may be given (default: at rest). ``start`` is ``"static"`` (static
+    equilibrium at t_0, the robot's default) or ``"reference"`` (the model's
+    undeformed reference coordinates).
+    """
+
+    def __init__(self, system: System, t_grid, rho_inf: float = 0.5, start: str = "static"):
+        self.system = system
+        self.params = genalpha.parameters(rho_inf)
+        self.t = validate_time_grid(t_grid)
+        if start not in ("static", "reference"):
+            raise InputError(f"start: must be 'static' or 'reference', got {start!r}")
+        self.start = start
+        self.layout = StateLayout(system.n_dof, system.n_con)
+        t0 = time.perf_counter()
+        self._build()
+        self.build_time_s = time.perf_counter() - t0
+
+    # -- symbolic build ----------------------------------------------------
+    def _build(self) -> None:
+        s, p, L = self.system, self.params, self.layout
+        n, m, nd = s.n_dof, s.n_con, s.n_design
+        self.residual = genalpha.step_residual(s, p)
+
+        # careful path: residual and Jacobian w.r.t. (q1, mu1)
+        q1, mu1 = ca.SX.sym("q1", n), ca.SX.sym("mu1", m)
+        q0, v0, acc0, a0 = (ca.SX.sym(k, n) for k in ("q0", "v0", "acc0", "a0"))
+        t1, h, d = ca.SX.sym("t1"), ca.SX.sym("h"), ca.SX.sym("d", nd)
+        z = ca.vertcat(q1, mu1)
+        R = self.residual(q1, mu1, q0, v0, acc0, a0, t1, h, d)
+        self._res_jac = ca.Function("ga_step_newton", [z, q0, v0, acc0, a0, t1, h, d], [R, ca.jacobian(R, z)])
+
+        # fast path: rootfinder on the same residual
+        zs, par = ca.SX.sym("z", n + m), ca.SX.sym("par", 4 * n + 2 + nd)
+        pv = ca.vertsplit(par, [0, n, 2 * n, 3 * n, 4 * n, 4 * n + 1, 4 * n + 2, 4 * n + 2 + nd])
+        Rm = self.residual(zs[:n], zs[n:], *pv)
+        G = ca.Function("ga_step_G", [zs, par], [Rm])
+        opts = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER,
+                "error_on_fail": True}
+        solver = ca.rootfinder("ga_newton", ROOTFINDER, G, ROOT_OPTS)
+        x, tt, hh, dd = ca.MX.sym("x", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
+        X = L.unpack(x)
+        qp = genalpha.predictor(p, X["q"], X["v"], X["acc"], X["a"], hh)
+        zsol = solver(ca.vertcat(qp, X["mu"]), ca.vertcat(X["q"], X["v"], X["acc"], X["a"], tt, hh, dd))
+        qn, mun = zsol[:n], zsol[n:]
+        vn, accn, an = genalpha.newmark_update(p, qn, X["q"], X["v"], X["acc"], X["a"], hh)
+        self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun)],
+                                ["x", "t1", "h", "d"], ["x1"])
+
+        # static equilibrium and consistent acceleration
+        lam = ca.SX.sym("lam", m)
+        t0s = ca.SX.sym("t0")
+        Rs = ca.vertcat(s.static_residual(q1, d) + s.phi_q(q1, t0s).T @ lam, s.phi(q1, t0s))
+        zst = ca.vertcat(q1, lam)
+        self._static_res_jac = ca.Function("static_newton", [zst, t0s, d], [Rs, ca.jacobian(Rs, zst)])
+        Gs = ca.Function("static_G", [zst, ca.vertcat(t0s, d)], [Rs])
+        self.static_solver = ca.rootfinder("static_newton_rf", ROOTFINDER, Gs, ROOT_OPTS)
+
+        vv = ca.SX.sym("v", n)
+        Mq = s.mass_matrix(q1, d)
+        rhs_dyn = -s.residual(q1, vv, ca.SX.zeros(n), t0s, d)
+        Jq = s.phi_q(q1, t0s)
+        Jv = Jq @ vv
+        rhs_con = -(s.phi_tt(q1, t0s) + ca.jacobian(Jv, q1) @ vv + 2 * ca.jacobian(Jv, t0s))
+        KKT = ca.blockcat([[Mq, Jq.T], [Jq, ca.SX.zeros(m, m)]])
+        sol = ca.solve(KKT, ca.vertcat(rhs_dyn, rhs_con))
+        self.initial_acceleration = ca.Function("initial_acceleration", [q1, vv, t0s, d], [sol[:n], sol[n:]],
+                                                ["q", "v", "t", "d"], ["acc", "lam"])
+
+        # whole run as one function of (x0, d): mapaccum over the steps
+        N = len(self.t) - 1
+        self.run_steps = self.step.mapaccum("ga_run", N)
+
+        # initial state as a function of the design (symbolic, for sensitivities)
+        dm = ca.MX.sym("d", nd)
+        q_ref = ca.DM(s.q_ref)
+        if self.start == "static":
+            zs0 = self.static_solver(ca.vertcat(q_ref, ca.DM.zeros(m)), ca.vertcat(self.t[0], dm))
+            qs0 = zs0[:n]
+        else:
+            qs0 = q_ref
+        v00 = ca.DM.zeros(n)
+        acc00, lam00 = self.initial_acceleration(qs0, v00, self.t[0], dm)
+        h0 = self.t[1] - self.t[0]
+        x0 = L.pack(qs0, v00, acc00, acc00, p.beta * h0**2 * lam00)
+        self.initial_state = ca.Function("initial_state", [dm], [x0], ["d"], ["x0"])
+
+        T1 = ca.DM(self.t[1:]).T
+        H = ca.DM(np.diff(self.t)).T
+        Xs = self.run_steps(x0, T1, H, ca.repmat(dm, 1, N))
+        self.trajectory_function = ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+
+    # -- numerical runs ----------------------------------------------------
+    def _check_design(self, design) -> np.ndarray:
+        d = np.atleast_1d(np.asarray(design, dtype=float))
+        names = self.system.model.design_names
+        if d.shape != (len(names),):
+            raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}")
+        for name, val in zip(names, d):
+            if not (np.isfinite(val) and val > 0):
+                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {val!r}")
+        return d
+
+    def run(self, design, careful: bool = False) -> Trajectory:
+        """Simulate ``design`` (m). Raises StepConvergenceError naming the failing time."""
+        d = self._check_design(design)
+        t0 = time.perf_counter()
+        X = None
+        if not careful:
+            try:
+                X = self.trajectory_function(d).full().T
+                if not np.all(np.isfinite(X)):
+                    X = None
+            except RuntimeError as exc:
+                log.info("fast path failed (%s); re-running the careful stepper", exc)
+        path = "fast"
+        if X is None:
+            X = self._run_careful(d)
+            path = "careful"
+        wall = time.perf_counter() - t0
+        return self._trajectory(X, d, {"wall_time_s": wall, "path": path, "steps": len(self.t) - 1,
+                                       "build_time_s": self.build_time_s})
+
+    def _trajectory(self, X, d, stats) -> Trajectory:
+        L, n = self.layout, self.system.n_dof
+        sl = L.slices()
+        h = np.diff(self.t)
+        h = np.concatenate([[h[0]], h])
+        lam = X[:, sl["mu"]] / (self.params.beta * h[:, None] ** 2)
+        return Trajectory(t=self.t.copy(), q=X[:, sl["q"]], v=X[:, sl["v"]], acc=X[:, sl["acc"]], lam=lam,
+                          design=d, dof_names=self.system.model.dof_names, stats=stats)
+
+    def static_equilibrium(self, design, t0: float | None = None):
+        """(q, lam) of static equilibrium at t0 (default: the grid's start), careful Newton."""
+        d = self._check_design(design)
+        t0 = self.t[0] if t0 is None else t0
+        n = self.system.n_dof
+        z = np.concatenate([self.system.q_ref, np.zeros(self.system.n_con)])
+        res = np.inf
+        for _ in range(NEWTON_MAX_ITER):
+            R, J = (np.asarray(a) for a in self._static_res_jac(z, t0, d))
+            R = R.ravel()
+            dz = np.linalg.solve(J, -R)
+            z = z + dz
+            res = np.linalg.norm(R, np.inf)
+            if np.linalg.norm(dz[:n], np.inf) < 1e-14:
+                return z[:n], z[n:]
+        raise StepConvergenceError(f"static equilibrium at t = {t0} s: Newton did not converge "
+                                   f"in {NEWTON_MAX_ITER} iterations, residual {res:.3e} N", t0, res)
+
+    def _run_careful(self, d) -> np.ndarray:
+        L, p = self.layout, self.params
+        n = self.system.n_dof
+        if self.start == "static":
+            q0, _ = self.static_equilibrium(d)
+        else:
+            q0 = self.system.q_ref.copy()
+        v0 = np.zeros(n)
+        acc0, lam0 = (np.asarray(a).ravel() for a in self.initial_acceleration(q0, v0, self.t[0], d))
+        h0 = self.t[1] - self.t[0]
+        x = L.pack(q0, v0, acc0, acc0.copy(), p.beta * h0**2 * lam0)
+        out = [x]
+        for k in range(1, len(self.t)):
+            h, t1 = self.t[k] - self.t[k - 1], self.t[k]
+            S = L.unpack(x)
+            z = np.concatenate([np.asarray(genalpha.predictor(p, S["q"], S["v"], S["acc"], S["a"], h)), S["mu"]])
+            for it in range(NEWTON_MAX_ITER):
+                R, J = self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d)
+                R = np.asarray(R).ravel()
+                res = np.linalg.norm(R, np.inf)
+                if not np.isfinite(res):
+                    break
+                if res < NEWTON_ABSTOL:
+                    break
+                dz = np.linalg.solve(np.asarray(J), -R)
+                z = z + dz
+                if np.linalg.norm(dz, np.inf) < NEWTON_STEPTOL:
+                    break
+            else:
+                it = NEWTON_MAX_ITER
+            if it >= NEWTON_MAX_ITER - 1 or not np.isfinite(res):
+                raise StepConvergenceError(
+                    f"time step {k} (t = {t1:.6g} s, h = {h:.3g} s): Newton did not converge in "
+                    f"{NEWTON_MAX_ITER} iterations, scaled residual {res:.3e}. Likely causes: a time step "
+                    f"too large for the prescribed motion, an inconsistent initial state, or a singular "
+                    f"constraint set.", t1, res)
+            qn, mun = z[:n], z[n:]
+            vn, accn, an = genalpha.newmark_update(p, qn, S["q"], S["v"], S["acc"], S["a"], h)
+            x = L.pack(qn, np.asarray(vn), np.asarray(accn), np.asarray(an), mun)
+            out.append(x)
+        return np.array(out)

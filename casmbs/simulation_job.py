@@ -1,0 +1,80 @@
+"""The ``simulate`` job: one design simulated, its histories, plots and summary written."""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .assembly import assemble
+from .responses import instant_indices, measure_history, output_histories
+from .results import atomic_write_json, atomic_write_npz
+from .simulate import Simulator
+
+
+def body_shapes(problem, traj, k: int):
+    """Per body, (flexible node positions, rigid positions in the body's root frame), (n,2) m."""
+    model = problem.model
+    flex, rigid = [], []
+    for b in problem.bodies:
+        idx = [model.node_dofs(n) for n in b.nodes]
+        xy = np.array([[traj.q[k, i[0]], traj.q[k, i[1]]] for i in idx])
+        ref = np.array([[model.nodes[n].x, model.nodes[n].y] for n in b.nodes])
+        a0 = traj.q[k, idx[0][2]] - model.nodes[b.nodes[0]].theta
+        R = np.array([[np.cos(a0), -np.sin(a0)], [np.sin(a0), np.cos(a0)]])
+        flex.append(xy)
+        rigid.append(xy[0] + (ref - ref[0]) @ R.T)
+    return flex, rigid
+
+
+def run_simulation_job(problem, design, out: Path, magnification: float = 100.0) -> dict:
+    from .report import plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    system = assemble(problem.model)
+    t_end = max(f.t_end for f in problem.formulations.values())
+    sim = Simulator(system, problem.time_grid(t_end), problem.rho_inf, problem.start)
+    traj = sim.run(design)
+    hist = output_histories(problem, traj)
+    measures, at_instants, instants, maxima, t_max = {}, {}, {}, {}, {}
+    for name, form in problem.formulations.items():
+        m = measure_history(problem, name, traj)
+        idx = instant_indices(traj.t, form.instants)
+        measures[name] = np.where(traj.t <= form.t_end + 1e-12, m, np.nan)
+        at_instants[name], instants[name] = m[idx], np.asarray(form.instants)
+        j = int(np.argmax(m[idx]))
+        maxima[name], t_max[name] = float(1e3 * m[idx][j]), float(form.instants[j])
+    arrays = traj.to_npz_dict()
+    arrays.update({f"out_{k}": v for k, v in hist.items()})
+    arrays.update({f"measure_{k}": v for k, v in measures.items()})
+    atomic_write_npz(out / "trajectory.npz", arrays)
+
+    limit = min(f.limit for f in problem.formulations.values())
+    plots.plot_measures(out / "measures.png", traj.t, measures, instants, at_instants, limit)
+    if {"dxtip", "dytip", "dxA", "dyA"} <= set(hist):
+        tip_node, a_node = problem.bodies[-1].nodes[-1], problem.bodies[0].nodes[-1]
+        it, ia = problem.model.node_dofs(tip_node), problem.model.node_dofs(a_node)
+        tip = traj.q[:, it[:2]]
+        hinge = traj.q[:, ia[:2]]
+        tip_ideal = tip - np.c_[hist["dxtip"], hist["dytip"]]
+        hinge_ideal = hinge - np.c_[hist["dxA"], hist["dyA"]]
+        plots.plot_paths(out / "paths.png", tip, tip_ideal, hinge, hinge_ideal)
+    if problem.bodies:
+        ks = np.linspace(0, len(traj.t) - 1, 6).astype(int)
+        frames = []
+        for k in ks:
+            f, r = body_shapes(problem, traj, k)
+            frames.append((f"t = {traj.t[k]:.2f} s", f, r))
+        plots.plot_deformed(out / "deformed.png", frames, magnification)
+
+    summary = {
+        "problem": problem.name, "params": problem.params,
+        "design_mm": [float(v) * 1e3 for v in design],
+        "mass_kg": float(system.structural_mass(design)),
+        "max_constraint_mm": maxima, "max_constraint_time_s": t_max,
+        "steps": int(len(traj.t) - 1), "h": problem.h,
+        "wall_time_s": traj.stats["wall_time_s"], "build_time_s": sim.build_time_s,
+        "stepper": traj.stats["path"],
+    }
+    atomic_write_json(out / "summary.json", summary)
+    return summary

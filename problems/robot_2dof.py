@@ -1,0 +1,227 @@
+"""The 2-dof flexible robot of the paper (section 8), with the conventions of robot-benchmark.md.
+
+Two aluminium tubes of 0.6 m, each meshed as 2 design elements of 0.3 m (d1, d2
+on link 1 from the base, d3, d4 on link 2), each design element subdivided into
+``n_sub`` corotational beam elements. Point masses 2 kg at hinge A (the elbow)
+and 1 kg at the tip, gravity 9.81 m/s^2 along -y. The tip follows Eq. (21)
+through rotations prescribed at the hinges from rigid inverse kinematics.
+
+Formulations (deflection = flexible position minus ideal rigid position of the
+same point, inertial frame, m):
+
+* ``eq22``: sqrt(dyA^2 + dytip^2) <= 1 mm at t = 0, 0.01, ..., 0.66 s (67 instants);
+* ``eq23``: sqrt(dxtip^2 + dytip^2) <= 1 mm at t = 0, 0.01, ..., 0.50 s (51 instants).
+
+Reference: paper Tables 1-2 (see REFERENCE). Expected: each Table 1 design on its
+eq22 boundary (max about 1 mm), each Table 2 design on its eq23 boundary.
+
+Options (PARAMS, SI units unless the name says otherwise; robot-benchmark.md defaults):
+
+* ``theta2_reading``: "clockwise" (link 2 absolute angle = theta1 - theta2, default),
+  "counterclockwise" (theta1 + theta2), "absolute" (theta2);
+* ``hold_after_T``: hold the tip at D(T) for t > T (default True);
+* ``hinge_a_drive``: "ground" (link 2 root rotation prescribed in the inertial frame,
+  default) or "elbow_motor" (rotation of link 2's root relative to link 1's end; not the paper's);
+* ``start``: "static" (static equilibrium at t = 0, default) or "reference" (undeformed);
+* ``n_sub``: beam elements per design element; ``shear``: Timoshenko shear (Cowper factor).
+"""
+from __future__ import annotations
+
+import math
+
+import casadi as ca
+import numpy as np
+
+from casmbs.errors import InputError
+from casmbs.kinematics import forward, inverse, reach_violation, tip_displacement
+from casmbs.model import Model
+from casmbs.problem import Body, DesignProblem, Formulation, parse_overrides
+from casmbs.sections import Material, TubeSection, tube_shear_factor
+
+PARAMS = {
+    "link_length": 0.6,          # m
+    "E": 72e9,                   # Pa
+    "nu": 0.3,                   # -
+    "rho": 2700.0,               # kg/m^3
+    "wall_ratio": 0.1,           # wall thickness / outer diameter
+    "mass_A": 2.0,               # kg, hinge A (elbow)
+    "mass_tip": 1.0,             # kg, end effector
+    "gravity": 9.81,             # m/s^2 along -y
+    "theta1_0_deg": 120.0,       # deg
+    "theta2_0_deg": 150.0,       # deg
+    "theta2_reading": "clockwise",
+    "T": 0.5,                    # s, period of Eq. (21)
+    "amplitude": 0.5,            # m, D(T)
+    "hold_after_T": True,
+    "hinge_a_drive": "ground",
+    "start": "static",
+    "h": 5e-4,                   # s
+    "rho_inf": 0.5,
+    "n_sub": 2,                  # beam elements per design element
+    "shear": False,
+    "eq22_t_end": 0.66,          # s
+    "eq23_t_end": 0.5,           # s
+    "output_dt": 0.01,           # s, spacing of the constraint instants
+    "limit": 1e-3,               # m
+    "d0": 0.05,                  # m, start design
+    "d_min": 0.02,               # m
+    "d_max": 0.06,               # m
+}
+
+#: fast variant for tests: coarse step, short horizons, one element per design element
+SMALL = {"h": 2e-3, "n_sub": 1, "eq22_t_end": 0.2, "eq23_t_end": 0.2, "output_dt": 0.02}
+
+#: published results (paper Tables 1-2); masses in kg, diameters in mm
+REFERENCE = {
+    "source": "paper Tables 1 and 2 (robot-benchmark.md)",
+    "eq22": {
+        "EQSL": {"mass_kg": 1.213, "iterations": 6, "inner_iterations": 61, "design_mm": [45.40, 32.76, 37.99, 26.83]},
+        "integrated": {"mass_kg": 1.214, "iterations": 13, "inner_iterations": None, "design_mm": [45.44, 32.69, 38.08, 26.78]},
+    },
+    "eq23": {
+        "EQSL": {"mass_kg": 1.411, "iterations": 4, "inner_iterations": 38, "design_mm": [47.88, 34.51, 42.11, 30.08]},
+        "integrated": {"mass_kg": 1.408, "iterations": 15, "inner_iterations": None, "design_mm": [48.59, 34.82, 41.60, 29.02]},
+        "Oral & Ider (1997)": {"mass_kg": 1.602, "iterations": 38, "inner_iterations": None, "design_mm": [54.27, 44.15, 37.55, 26.32]},
+    },
+    "tolerance": {"mass_rel": 0.03, "design_rel": 0.05, "max_constraint_mm": [0.99, 1.001]},
+}
+
+_CHOICES = {
+    "theta2_reading": ("clockwise", "counterclockwise", "absolute"),
+    "hinge_a_drive": ("ground", "elbow_motor"),
+    "start": ("static", "reference"),
+}
+
+
+def _validate(p: dict) -> None:
+    for key, choices in _CHOICES.items():
+        if p[key] not in choices:
+            raise InputError(f"option {key!r}: must be one of {choices}, got {p[key]!r}")
+    for key in ("link_length", "E", "rho", "T", "h", "output_dt", "limit", "d0", "d_min", "d_max",
+                "eq22_t_end", "eq23_t_end"):
+        if not (isinstance(p[key], (int, float)) and p[key] > 0):
+            raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
+    if not (isinstance(p["n_sub"], int) and p["n_sub"] >= 1):
+        raise InputError(f"option 'n_sub': must be an integer >= 1, got {p['n_sub']!r}")
+    if not (isinstance(p["rho_inf"], (int, float)) and 0 <= p["rho_inf"] <= 1):
+        raise InputError(f"option 'rho_inf': must be in [0, 1], got {p['rho_inf']!r}")
+    if not p["d_min"] <= p["d0"] <= p["d_max"]:
+        raise InputError(f"option 'd0': must lie in [d_min, d_max] = [{p['d_min']}, {p['d_max']}], got {p['d0']!r}")
+    for key in ("eq22_t_end", "eq23_t_end"):
+        for name, step in (("h", p["h"]), ("output_dt", p["output_dt"])):
+            n = p[key] / step
+            if abs(n - round(n)) > 1e-6:
+                raise InputError(f"option {key!r}: {p[key]!r} s is not a whole number of {name} = {step!r} s")
+        n = p["output_dt"] / p["h"]
+        if abs(n - round(n)) > 1e-6:
+            raise InputError(f"option 'output_dt': {p['output_dt']!r} s is not a whole number of h = {p['h']!r} s")
+
+
+def rigid_angles(p: dict):
+    """Start angles and the prescribed absolute link angles phi1(t), phi2(t) (CasADi callables)."""
+    L = p["link_length"]
+    th1 = math.radians(p["theta1_0_deg"])
+    th2 = math.radians(p["theta2_0_deg"])
+    phi2_0 = {"clockwise": th1 - th2, "counterclockwise": th1 + th2, "absolute": th2}[p["theta2_reading"]]
+    e0 = (phi2_0 - th1 + math.pi) % (2 * math.pi) - math.pi
+    branch = 1.0 if e0 >= 0 else -1.0
+    tip0 = (L * math.cos(th1) + L * math.cos(phi2_0), L * math.sin(th1) + L * math.sin(phi2_0))
+
+    def tip(t):
+        D = tip_displacement(t, p["T"], p["amplitude"], p["hold_after_T"])
+        return ca.vertcat(tip0[0] + D, tip0[1] + D)
+
+    def angles(t):
+        pt = tip(t)
+        phi1, phi2 = inverse(pt[0], pt[1], L, L, branch)
+        # continuous with the start angles (atan2 branch)
+        phi1 = phi1 + 2 * math.pi * round((th1 - _num(inverse(tip0[0], tip0[1], L, L, branch)[0])) / (2 * math.pi))
+        phi2 = phi2 + 2 * math.pi * round((phi2_0 - _num(inverse(tip0[0], tip0[1], L, L, branch)[1])) / (2 * math.pi))
+        return phi1, phi2
+
+    # the path must stay reachable on the whole horizon
+    t_end = max(p["eq22_t_end"], p["eq23_t_end"])
+    f_tip = ca.Function("tip", [ts := ca.SX.sym("t")], [tip(ts)])
+    for tk in np.linspace(0.0, t_end, 661):
+        x, y = np.asarray(f_tip(tk)).ravel()
+        gap = reach_violation(x, y, L, L)
+        if gap > 0:
+            raise InputError(f"option 'theta2_reading' = {p['theta2_reading']!r}: the tip path leaves the arm's "
+                             f"reach at t = {tk:.3f} s (by {gap * 1e3:.1f} mm)")
+    return th1, phi2_0, tip, angles
+
+
+def _num(x) -> float:
+    return float(ca.DM(ca.evalf(x)))
+
+
+def build(**overrides) -> DesignProblem:
+    """The robot problem; ``overrides`` are PARAMS names. Solves nothing."""
+    p = parse_overrides(PARAMS, overrides)
+    _validate(p)
+    L, ns = p["link_length"], p["n_sub"]
+    th1, phi2_0, tip, angles = rigid_angles(p)
+
+    shear = tube_shear_factor(p["nu"], 1 - 2 * p["wall_ratio"]) if p["shear"] else None
+    section = TubeSection(Material(p["E"], p["nu"], p["rho"]), p["wall_ratio"], shear)
+    model = Model(gravity=(0.0, -p["gravity"]))
+    for k in range(4):
+        model.add_design_variable(f"d{k + 1}")
+
+    bodies = []
+    n_el = 2 * ns
+    for link, (x0, y0, ang) in enumerate([(0.0, 0.0, th1), (L * math.cos(th1), L * math.sin(th1), phi2_0)]):
+        names = [f"L{link + 1}_{i}" for i in range(n_el + 1)]
+        for i, nm in enumerate(names):
+            s = L * i / n_el
+            model.add_node(nm, x0 + s * math.cos(ang), y0 + s * math.sin(ang), ang)
+        beams = []
+        for i in range(n_el):
+            bn = f"L{link + 1}_e{i}"
+            model.add_beam(bn, names[i], names[i + 1], section, design=f"d{2 * link + i // ns + 1}")
+            beams.append(bn)
+        bodies.append(Body(f"link{link + 1}", tuple(names), tuple(beams)))
+    base, a1, a2, tipn = "L1_0", f"L1_{n_el}", "L2_0", f"L2_{n_el}"
+    model.add_point_mass("hinge_A", a1, p["mass_A"])
+    model.add_point_mass("tip", tipn, p["mass_tip"])
+    model.pin_ground(base, "base pin")
+    model.prescribe_rotation(base, lambda t: angles(t)[0], "theta1(t)")
+    model.hinge(a1, a2, "hinge A")
+    if p["hinge_a_drive"] == "ground":
+        model.prescribe_rotation(a2, lambda t: angles(t)[1], "link-2 absolute angle(t)")
+    else:
+        model.prescribe_relative_rotation(a1, a2, lambda t: angles(t)[1] - angles(t)[0], "elbow motor(t)")
+
+    ia, it = model.node_dofs(a1), model.node_dofs(tipn)
+
+    def ideal(t):
+        phi1, phi2 = angles(t)
+        return forward(phi1, phi2, L, L)
+
+    outputs = {
+        "dxA": lambda q, t: q[ia[0]] - ideal(t)[0][0],
+        "dyA": lambda q, t: q[ia[1]] - ideal(t)[0][1],
+        "dxtip": lambda q, t: q[it[0]] - tip(t)[0],
+        "dytip": lambda q, t: q[it[1]] - tip(t)[1],
+    }
+    out = outputs
+
+    def instants(t_end):
+        n = int(round(t_end / p["output_dt"]))
+        return tuple(round(k * p["output_dt"], 12) for k in range(n + 1))
+
+    formulations = {
+        "eq22": Formulation("eq22", "sqrt(dyA^2 + dytip^2) <= limit (paper Eq. 22)", p["eq22_t_end"],
+                            instants(p["eq22_t_end"]),
+                            lambda q, t: ca.sqrt(out["dyA"](q, t) ** 2 + out["dytip"](q, t) ** 2), p["limit"],
+                            ("dyA", "dytip")),
+        "eq23": Formulation("eq23", "sqrt(dxtip^2 + dytip^2) <= limit (paper Eq. 23)", p["eq23_t_end"],
+                            instants(p["eq23_t_end"]),
+                            lambda q, t: ca.sqrt(out["dxtip"](q, t) ** 2 + out["dytip"](q, t) ** 2), p["limit"],
+                            ("dxtip", "dytip")),
+    }
+    return DesignProblem(
+        name="robot_2dof", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
+        design0=np.full(4, p["d0"]), lower=np.full(4, p["d_min"]), upper=np.full(4, p["d_max"]),
+        formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p,
+    )
