@@ -57,7 +57,7 @@ PARAMS = {
     "start": "static",
     "h": 5e-4,                   # s
     "rho_inf": 0.5,
-    "n_sub": 2,                  # beam elements per design element
+    "n_sub": 1,                  # beam elements per design element (1 = the paper mesh, 2 per link)
     "shear": False,
     "eq22_t_end": 0.66,          # s
     "eq23_t_end": 0.5,           # s
