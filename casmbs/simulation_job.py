@@ -13,8 +13,20 @@ from .simulate import Simulator
 
 
 def body_shapes(problem, traj, k: int):
-    """Per body, (flexible node positions, rigid positions in the body's root frame), (n,2) m."""
+    """Per body, (flexible node positions, rigid positions), (n,2) m, at instant k.
+
+    Each body's rigid shape is its reference shape rotated by its root node's
+    rotation; a body whose root is hinged to a node of an earlier body is placed at
+    that node's rigid position, so the rigid robot stays a chain and magnified
+    deformations stay connected.
+    """
     model = problem.model
+    hinged = {}
+    for c in model.constraints:
+        if c.kind == "hinge":
+            hinged[c.nodes[1]] = c.nodes[0]
+            hinged[c.nodes[0]] = c.nodes[1]
+    rigid_at: dict = {}
     flex, rigid = [], []
     for b in problem.bodies:
         idx = [model.node_dofs(n) for n in b.nodes]
@@ -22,8 +34,11 @@ def body_shapes(problem, traj, k: int):
         ref = np.array([[model.nodes[n].x, model.nodes[n].y] for n in b.nodes])
         a0 = traj.q[k, idx[0][2]] - model.nodes[b.nodes[0]].theta
         R = np.array([[np.cos(a0), -np.sin(a0)], [np.sin(a0), np.cos(a0)]])
+        origin = rigid_at.get(hinged.get(b.nodes[0]), xy[0])
+        shape = origin + (ref - ref[0]) @ R.T
+        rigid_at.update({n: shape[i] for i, n in enumerate(b.nodes)})
         flex.append(xy)
-        rigid.append(xy[0] + (ref - ref[0]) @ R.T)
+        rigid.append(shape)
     return flex, rigid
 
 

@@ -64,3 +64,34 @@ def plot_deformed(path, frames: list, magnification: float, title: str = "") -> 
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def plot_histories(path, histories: dict, title: str) -> None:
+    """Mass [kg] against iteration for each method: {method: (iterations, masses)}."""
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for name, (it, m) in histories.items():
+        ax.plot(it, m, "-o", ms=3, label=name)
+    ax.set_xlabel("iteration (cycle for EQSL)")
+    ax.set_ylabel("mass [kg]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_constraint_curves(path, curves: dict, limit_m: float, title: str) -> None:
+    """{method: (t, measure)} in s, m; plotted in mm with the limit line."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for name, (t, c) in curves.items():
+        ax.plot(t, 1e3 * np.asarray(c), lw=1, label=name)
+    ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("deviation [mm]")
+    ax.set_title(title)
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)

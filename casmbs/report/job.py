@@ -1,0 +1,212 @@
+"""The paper comparison: every method on both formulations, Tables 1-2, Figures 3-4.
+
+``run_report`` solves each (formulation, method) case into ``out/<formulation>_<method>/``
+through :func:`casmbs.solve_job.run_solve_job`, or reuses a valid result already
+there (``reuse``); a stale or corrupt file is re-solved and the report says so.
+The report's numbers are read back from the result files, never from memory.
+"""
+from __future__ import annotations
+
+import html
+import json
+import re
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..problem import load_problem_module
+from ..results import atomic_write_text
+from . import tables
+
+FORMULATIONS = ("eq22", "eq23")
+METHODS = ("eqsl", "simultaneous", "nested", "nested-fd")
+REQUIRED = ("method", "formulation", "success", "status", "mass_kg", "design_mm", "iterations", "inner_iterations",
+            "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history", "problem")
+
+
+def default_problem_path() -> Path:
+    here = Path(__file__).resolve().parents[2] / "problems" / "robot_2dof.py"
+    return here if here.is_file() else Path("problems/robot_2dof.py")
+
+
+def valid_result(path: Path, problem, formulation: str, method: str) -> tuple:
+    """(ok, reason) for a result file to be reused."""
+    if not path.is_file():
+        return False, "missing"
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        return False, f"corrupt ({exc.__class__.__name__})"
+    missing = [k for k in REQUIRED if k not in data]
+    if missing:
+        return False, f"incomplete (no {', '.join(missing)})"
+    if data["method"] != method or data["formulation"] != formulation:
+        return False, "stale (other method or formulation)"
+    if json.loads(json.dumps(data["problem"].get("params"))) != json.loads(json.dumps(problem.params)):
+        return False, "stale (other problem parameters)"
+    if not (path.parent / "trajectory.npz").is_file():
+        return False, "incomplete (no trajectory.npz)"
+    return True, "valid"
+
+
+def run_cases(out: Path, problem, formulations, methods, reuse: bool, progress) -> dict:
+    from ..solve_job import run_solve_job
+
+    results, notes = {}, []
+    for form in formulations:
+        results[form] = {}
+        for method in methods:
+            case = out / f"{form}_{method}"
+            rpath = case / "result.json"
+            ok, why = valid_result(rpath, problem, form, method) if reuse else (False, "not reused")
+            if ok:
+                progress(f"[{form} / {method}] reusing {rpath}")
+            else:
+                if reuse:
+                    notes.append(f"{form} / {method}: result file {why}; re-solved.")
+                    progress(f"[{form} / {method}] result file {why}: re-solving")
+                t0 = time.perf_counter()
+                progress(f"[{form} / {method}] solving ...")
+                try:
+                    run_solve_job(problem, form, method, problem.design0, {}, case,
+                                  progress=lambda m, f=form, me=method, t=t0: progress(
+                                      f"[{f} / {me} {time.perf_counter() - t:6.1f} s] {m}"))
+                except Exception as exc:  # noqa: BLE001 - a failed case is reported, not fatal
+                    msg = f"{exc.__class__.__name__}: {exc}"
+                    progress(f"[{form} / {method}] failed: {msg}")
+                    results[form][method] = {"error": msg.splitlines()[0][:200]}
+                    continue
+            results[form][method] = json.loads(rpath.read_text())
+    return {"results": results, "notes": notes}
+
+
+def _measure_history(problem, form, case: Path):
+    from ..simulate import Trajectory
+    from ..responses import measure_history
+
+    z = np.load(case / "trajectory.npz")
+    traj = Trajectory(t=z["t"], q=z["q"], v=z["v"], acc=z["acc"], lam=z["lam"], design=z["design"],
+                      dof_names=[str(s) for s in z["dof_names"]])
+    return traj, measure_history(problem, form, traj)
+
+
+def make_figures(out: Path, problem, results: dict) -> dict:
+    from ..simulation_job import body_shapes
+    from . import plots
+
+    figs = {}
+    for form, per_method in results.items():
+        ok = {m: r for m, r in per_method.items() if not r.get("error")}
+        if not ok:
+            continue
+        hist = {m: ([h["iteration"] for h in r["history"]], [h["mass_kg"] for h in r["history"]]) for m, r in ok.items()}
+        figs[f"{form}_mass"] = f"{form}_mass_history.png"
+        plots.plot_histories(out / figs[f"{form}_mass"], hist, f"{form}: mass against iteration")
+        curves, shapes = {}, []
+        for m in ok:
+            traj, meas = _measure_history(problem, form, out / f"{form}_{m}")
+            curves[m] = (traj.t, meas)
+            k = int(np.argmax(meas))
+            f, rg = body_shapes(problem, traj, k)
+            shapes.append((f"{m}, t = {traj.t[k]:.3f} s", f, rg))
+        figs[f"{form}_constraint"] = f"{form}_constraint.png"
+        plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, problem.formulation(form).limit,
+                                     f"{form}: deviation at each optimum")
+        figs[f"{form}_deformed"] = f"{form}_deformed.png"
+        plots.plot_deformed(out / figs[f"{form}_deformed"], shapes, 100.0,
+                            f"{form}: robot at the instant of maximum deviation, deformation x100")
+    return figs
+
+
+def conventions_text(problem) -> str:
+    p = problem.params
+    return (f"Conventions (robot-benchmark.md defaults unless changed): theta2 read {p['theta2_reading']}, "
+            f"path held after T = {p['T']} s: {p['hold_after_T']}, hinge-A drive '{p['hinge_a_drive']}', "
+            f"start '{p['start']}', h = {p['h']} s, rho_inf = {p['rho_inf']}, {p['n_sub']} beam element(s) per "
+            f"design element, shear {'on' if p['shear'] else 'off'}; constraint instants every {p['output_dt']} s "
+            f"to {p['eq22_t_end']} s (eq22) and {p['eq23_t_end']} s (eq23).")
+
+
+def render_markdown(problem, data: dict, figs: dict, reference: dict) -> str:
+    tol = reference["tolerance"]
+    parts = ["# casmbs: the paper comparison", "",
+             f"Problem `{problem.name}`. Generated by `casmbs report`; every number below is read from the "
+             f"result files beside this report.", "", conventions_text(problem), ""]
+    if data["notes"]:
+        parts += ["Re-solved cases:", ""] + [f"- {n}" for n in data["notes"]] + [""]
+    for num, form in ((1, "eq22"), (2, "eq23")):
+        if form not in data["results"]:
+            continue
+        rows = tables.table_rows(form, data["results"][form], reference)
+        parts += [f"## Table {num}: formulation {form}", "", problem.formulation(form).description, "",
+                  tables.markdown_table(rows), "", "Percentages: difference from the paper's row of the same method "
+                  "(EQSL row for EQSL, integrated row for the integrated methods).", "",
+                  tables.summary_text(form, rows, tol), ""]
+        for key, cap in ((f"{form}_mass", "mass against iteration"), (f"{form}_constraint", "deviation against time at "
+                         "each optimum, with the limit"), (f"{form}_deformed", "deformed robot at the maximum deviation")):
+            if key in figs:
+                parts += [f"![{form}: {cap}]({figs[key]})", ""]
+    return "\n".join(parts) + "\n"
+
+
+def markdown_to_html(md: str) -> str:
+    """A small converter for the report's own markdown (headings, tables, lists, images)."""
+    out, in_table, in_list = [], False, False
+    for line in md.splitlines():
+        if line.startswith("|"):
+            cells = [html.escape(c.strip()) for c in line.strip("|").split("|")]
+            if set(line.replace("|", "").strip()) <= {"-"}:
+                continue
+            if not in_table:
+                out.append("<table>")
+                out.append("<tr>" + "".join(f"<th>{c}</th>" for c in cells) + "</tr>")
+                in_table = True
+            else:
+                out.append("<tr>" + "".join(f"<td>{c}</td>" for c in cells) + "</tr>")
+            continue
+        if in_table:
+            out.append("</table>")
+            in_table = False
+        if line.startswith("- "):
+            if not in_list:
+                out.append("<ul>")
+                in_list = True
+            out.append(f"<li>{html.escape(line[2:])}</li>")
+            continue
+        if in_list:
+            out.append("</ul>")
+            in_list = False
+        m = re.match(r"!\[(.*)\]\((.*)\)", line)
+        if m:
+            out.append(f'<p><img src="{html.escape(m.group(2))}" alt="{html.escape(m.group(1))}" width="640"></p>')
+        elif line.startswith("## "):
+            out.append(f"<h2>{html.escape(line[3:])}</h2>")
+        elif line.startswith("# "):
+            out.append(f"<h1>{html.escape(line[2:])}</h1>")
+        elif line.strip():
+            out.append(f"<p>{html.escape(line)}</p>")
+    if in_table:
+        out.append("</table>")
+    if in_list:
+        out.append("</ul>")
+    style = "body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;font-size:12px}" \
+            "td,th{border:1px solid #999;padding:2px 5px}"
+    return f"<!doctype html><html><head><meta charset='utf-8'><title>casmbs report</title><style>{style}</style>" \
+           f"</head><body>\n" + "\n".join(out) + "\n</body></html>\n"
+
+
+def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path=None, methods=None,
+               formulations=FORMULATIONS, progress=print) -> dict:
+    path = Path(problem_path) if problem_path else default_problem_path()
+    mod = load_problem_module(str(path))
+    problem = mod.build(**(dict(getattr(mod, "SMALL", {})) if small else {}))
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    data = run_cases(out, problem, formulations, methods or METHODS, reuse, progress)
+    figs = make_figures(out, problem, data["results"])
+    md = render_markdown(problem, data, figs, mod.REFERENCE)
+    atomic_write_text(out / "report.md", md)
+    atomic_write_text(out / "report.html", markdown_to_html(md))
+    progress(f"report done in {time.perf_counter() - t0:.1f} s")
+    return data
