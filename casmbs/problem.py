@@ -63,6 +63,10 @@ class DesignProblem:
     bodies: tuple = ()
     params: dict = field(default_factory=dict)
     design_unit: float = 1e-3       # CLI designs are given in mm
+    #: EQSL constraint mapping (paper Eq. 24), optional: output name -> (axis "x"|"y",
+    #: ((body, node), ...)); the output equals that axis of sum over the chain of
+    #: R(a0_body) u_node, u_node the node's displacement in its body's corotational frame
+    eqsl_mapping: dict | None = None
 
     @property
     def design_names(self) -> list:
@@ -84,7 +88,7 @@ class DesignProblem:
             raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}: {[float(x) for x in d]}")
         for name, val in zip(names, d):
             if not (math.isfinite(val) and val > 0):
-                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {val!r}")
+                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {float(val)!r}")
         return d
 
     def output_function(self, names=None) -> ca.Function:

@@ -40,6 +40,11 @@ NEWTON_STEPTOL = 1e-13     # inf-norm of the Newton increment (m, rad)
 NEWTON_MAX_ITER = 25
 ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
 ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER}
+# statics: the residual is in N (round-off floor ~ eps * EA) and the unknowns include
+# multipliers in N and N m, so the step test is on a looser absolute floor
+STATIC_ABSTOL = 1e-9       # N
+STATIC_STEPTOL = 1e-10     # m, rad, N, N m
+STATIC_OPTS = {"abstol": STATIC_ABSTOL, "abstolStep": STATIC_STEPTOL, "max_iter": 50}
 
 
 def validate_time_grid(t) -> np.ndarray:
@@ -52,7 +57,7 @@ def validate_time_grid(t) -> np.ndarray:
     dt = np.diff(t)
     if np.any(dt <= 0):
         k = int(np.argmax(dt <= 0))
-        raise InputError(f"time grid: must be strictly increasing, but t[{k + 1}] = {t[k + 1]!r} <= t[{k}] = {t[k]!r}")
+        raise InputError(f"time grid: must be strictly increasing, but t[{k + 1}] = {float(t[k + 1])!r} <= t[{k}] = {float(t[k])!r}")
     return t
 
 
@@ -174,7 +179,7 @@ class Simulator:
         zst = ca.vertcat(q1, lam)
         self._static_res_jac = ca.Function("static_newton", [zst, t0s, d], [Rs, ca.jacobian(Rs, zst)])
         Gs = ca.Function("static_G", [zst, ca.vertcat(t0s, d)], [Rs])
-        self.static_solver = ca.rootfinder("static_newton_rf", ROOTFINDER, Gs, ROOT_OPTS)
+        self.static_solver = ca.rootfinder("static_newton_rf", ROOTFINDER, Gs, STATIC_OPTS)
 
         vv = ca.SX.sym("v", n)
         Mq = s.mass_matrix(q1, d)
@@ -218,7 +223,7 @@ class Simulator:
             raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}")
         for name, val in zip(names, d):
             if not (np.isfinite(val) and val > 0):
-                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {val!r}")
+                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {float(val)!r}")
         return d
 
     def run(self, design, careful: bool = False) -> Trajectory:

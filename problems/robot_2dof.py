@@ -224,4 +224,7 @@ def build(**overrides) -> DesignProblem:
         name="robot_2dof", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
         design0=np.full(4, p["d0"]), lower=np.full(4, p["d_min"]), upper=np.full(4, p["d_max"]),
         formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p,
+        eqsl_mapping={"dxA": ("x", (("link1", a1),)), "dyA": ("y", (("link1", a1),)),
+                      "dxtip": ("x", (("link1", a1), ("link2", tipn))),
+                      "dytip": ("y", (("link1", a1), ("link2", tipn)))},
     )

@@ -1,0 +1,146 @@
+r"""First-order optimality (KKT) check of a design against the true dynamic problem.
+
+Problem (paper Eq. 17 at the constraint instants t_n, design x in m)::
+
+    minimize m(x)   s.t.   c_n(x) <= c_bar,   x_lo <= x <= x_up
+
+At a KKT point there are multipliers ``lam_n >= 0`` on the active instants and
+``nu >= 0`` on the active bounds with::
+
+    grad m + sum_n lam_n grad c_n - sum_lo nu_v e_v + sum_up nu_v e_v = 0
+
+The exact gradients ``grad c_n`` come from CasADi AD through the whole simulation
+(:func:`casmbs.responses.constraint_function`, squared measure:
+``grad c_n = grad(c_n^2) / (2 c_n)``). The multipliers are estimated by
+nonnegative least squares on the active set (Lawson & Hanson, *Solving Least
+Squares Problems*, 1974, ch. 23) and the report gives the relative stationarity
+residual::
+
+    r = min_{lam, nu >= 0} ||grad m + A [lam; nu]|| / ||grad m||
+
+(``r = 1`` means the active constraints cannot balance the mass gradient at
+all: the mass can be reduced to first order). Two active sets are reported:
+instants with ``c_n >= c_bar (1 - active_rtol)`` (the problem as posed), and
+instants with ``c_n >= max_n c_n (1 - active_rtol)`` (the problem whose limit is
+the design's own maximum: is the design at least stationary for its own
+deflection level?). A small residual is a necessary condition only; it does
+not prove a local optimum.
+"""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import numpy as np
+
+from .errors import InputError
+
+ACTIVE_RTOL = 0.01      # an instant is active within 1 % of the limit
+BOUND_TOL_M = 1e-6      # a diameter is on its bound within 1 micrometre
+
+
+def nnls(A, b, tol: float | None = None, max_iter: int | None = None) -> np.ndarray:
+    """Lawson-Hanson active-set solution of ``min ||A x - b||_2`` s.t. ``x >= 0``."""
+    A, b = np.asarray(A, dtype=float), np.asarray(b, dtype=float).ravel()
+    if A.ndim != 2 or A.shape[0] != b.size:
+        raise InputError(f"nnls: A must be (m, n) with m = len(b) = {b.size}, got shape {A.shape}")
+    m, n = A.shape
+    x = np.zeros(n)
+    if n == 0:
+        return x
+    tol = 10 * np.finfo(float).eps * max(np.linalg.norm(A, 1), 1.0) * max(m, n) if tol is None else tol
+    max_iter = 3 * n + 30 if max_iter is None else max_iter
+    P = np.zeros(n, dtype=bool)
+    w = A.T @ (b - A @ x)
+    it = 0
+    while (~P).any() and np.max(np.where(P, -np.inf, w)) > tol:
+        P[int(np.argmax(np.where(P, -np.inf, w)))] = True
+        while True:
+            it += 1
+            if it > max_iter:
+                raise RuntimeError(f"nnls: no convergence in {max_iter} iterations")
+            s = np.zeros(n)
+            s[P] = np.linalg.lstsq(A[:, P], b, rcond=None)[0]
+            if np.all(s[P] > tol):
+                break
+            neg = P & (s <= tol)
+            alpha = np.min(x[neg] / (x[neg] - s[neg]))
+            x = x + alpha * (s - x)
+            P &= x > tol
+            x[~P] = 0.0
+        x = s
+        w = A.T @ (b - A @ x)
+    return x
+
+
+def stationarity(grad_f, columns) -> tuple:
+    """(multipliers >= 0, relative residual, absolute residual) of ``grad_f + columns @ mult = 0``."""
+    g = np.asarray(grad_f, dtype=float).ravel()
+    A = np.asarray(columns, dtype=float).reshape(g.size, -1)
+    mult = nnls(A, -g)
+    res = float(np.linalg.norm(g + A @ mult))
+    return mult, res / float(np.linalg.norm(g)), res
+
+
+def _active_set_report(grad_m, C, J, lower, upper, design, level, active_rtol, bound_tol, instants):
+    act = np.flatnonzero(C >= level * (1 - active_rtol))
+    lo = np.flatnonzero(design - lower <= bound_tol)
+    up = np.flatnonzero(upper - design <= bound_tol)
+    nd = design.size
+    cols = [J[n] for n in act] + [-np.eye(nd)[v] for v in lo] + [np.eye(nd)[v] for v in up]
+    A = np.array(cols).T if cols else np.zeros((nd, 0))
+    mult, rel, ab = stationarity(grad_m, A)
+    k = len(act)
+    return {"level_mm": 1e3 * level, "active_instants_s": [float(instants[n]) for n in act],
+            "active_values_mm": [float(1e3 * C[n]) for n in act],
+            "multipliers_kg_per_m": [float(v) for v in mult[:k]],
+            "lower_bounds_active": [int(v) for v in lo], "upper_bounds_active": [int(v) for v in up],
+            "bound_multipliers_kg_per_m": [float(v) for v in mult[k:]],
+            "active_gradients_m_per_m": [[float(v) for v in J[n]] for n in act],
+            "stationarity": rel, "stationarity_abs_kg_per_m": ab}
+
+
+def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
+              bound_tol: float = BOUND_TOL_M) -> dict:
+    """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap."""
+    from .responses import constraint_function, simulator_for
+
+    d = problem.check_design(design)
+    if not 0 < active_rtol < 1:
+        raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
+    form = problem.formulation(formulation)
+    sim = simulator_for(problem, formulation) if sim is None else sim
+    t0 = time.perf_counter()
+    cf = constraint_function(problem, formulation, sim, squared=True)
+    dm = ca.MX.sym("d", d.size)
+    c2 = cf(dm)
+    jac = ca.Function("constraint_jacobian", [dm], [c2, ca.jacobian(c2, dm)])
+    mass = sim.system.structural_mass
+    grad_mass = ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])
+    C2, J2 = (np.asarray(a) for a in jac(d))
+    C = np.sqrt(np.maximum(C2.ravel(), 0.0))
+    if np.any(C <= 0):
+        raise InputError(f"kkt check: zero deflection at some instant of {formulation!r}; its gradient is undefined")
+    J = J2 / (2 * C[:, None])
+    gm = np.asarray(grad_mass(d)).ravel()
+    m = float(mass(d))
+    wall = time.perf_counter() - t0
+    instants = np.asarray(form.instants)
+    lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
+    posed = _active_set_report(gm, C, J, lower, upper, d, form.limit, active_rtol, bound_tol, instants)
+    own = _active_set_report(gm, C, J, lower, upper, d, float(C.max()), active_rtol, bound_tol, instants)
+    out = {
+        "design_mm": (d * 1e3).tolist(), "mass_kg": m, "max_constraint_mm": float(1e3 * C.max()),
+        "max_constraint_time_s": float(instants[int(np.argmax(C))]),
+        "max_violation_mm": float(1e3 * max(0.0, C.max() - form.limit)), "limit_mm": 1e3 * form.limit,
+        "active_rtol": active_rtol, "bound_tol_m": bound_tol, "mass_gradient_kg_per_m": gm.tolist(),
+        "stationarity": posed["stationarity"], "active_instants_s": posed["active_instants_s"],
+        "at_limit": posed, "at_own_max": own, "wall_time_s": wall,
+        "gradients": "exact (CasADi AD through the simulation, static start and every Newton step)",
+        "note": "first-order necessary conditions only; an EQSL fixed point is not an optimum in general "
+                "(Stolpe 2014)",
+    }
+    if other is not None:
+        om = float(other["mass_kg"] if isinstance(other, dict) else other.mass_kg)
+        out.update({"other_mass_kg": om, "mass_gap_kg": m - om, "mass_gap_rel": (m - om) / om})
+    return out

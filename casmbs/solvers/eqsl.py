@@ -1,0 +1,282 @@
+r"""The Equivalent Static Load method (paper section 7.3; Choi & Park, CMAME 191, 2002).
+
+The cycle (steps 1-6 of the paper)::
+
+    1. x_0 = design0, it = 0
+    2. simulate the multibody system at x_it                  (one dynamic simulation)
+    3. ESLs g_eq,it^b(t_n) = K_t^b(x_it, t_ref) u^b_it(t_n)    (Eq. 15, :mod:`casmbs.esl`)
+    4. if it > 0 and Eq. (19) < epsilon: stop, the result is x_it
+    5. x_it+1 = solution of the static multi-load-case problem (Eq. 20) under g_eq,it
+    6. it = it + 1, go to 2
+
+Counting: ``iterations`` = cycles = static problems solved (a cycle is steps 2 to 6;
+the last pass stops in step 4), ``dynamic_simulations`` = cycles + 1 when the
+test of Eq. (19) stops the run, ``inner_iterations`` = Ipopt iterations summed over
+the static problems.
+
+Static problem (Eq. 20), one NLP for all load cases, built once and solved each
+cycle with new parameters. Variables: the design in mm and the static responses
+``z^b_n`` in mm and mrad (every body, every constraint instant). Load cases enter
+through one ``esl_case`` function mapped over the instants (``ca.Function.map``)::
+
+    minimize    m(x)                                                            (kg)
+    s.t.        (K(x) z_n 1e-3 - g_n) / s = 0       s = 1e-3 diag K(x_it)  (row scaling to mm)
+                sum_k y_k(z_n, a0_n)^2 <= c_bar^2   y by Eq. (24), mm; squared for smoothness at 0
+                x_lo <= x <= x_up
+
+The EQSL fixed point is not claimed to be an optimum of the dynamic problem (the
+proof of Park & Kang, JOTA 118, 2003, was refuted by Stolpe, SMO 50, 2014); the
+result carries a KKT check of the true dynamic problem instead
+(:mod:`casmbs.optimality`, option ``kkt``).
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .. import esl
+from ..assembly import assemble
+from ..errors import InputError, StepConvergenceError
+from ..responses import constraint_values, instant_indices, simulator_for
+from ..results import OptimizationResult
+
+log = logging.getLogger(__name__)
+
+MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
+
+DEFAULTS = {
+    "eq19": "ratio_of_sums",      # reading of Eq. (19), see casmbs.esl
+    "epsilon": 0.01,              # Eq. (19) threshold (paper: 0.01)
+    "max_cycles": 30,             # static problems at most
+    "stiffness": "reference",     # t_ref of K_t: "reference" (undeformed) or "initial_static" (t = 0)
+    "max_iter": 500,              # Ipopt iterations per static problem
+    "tol": 1e-8,                  # Ipopt tol of the static problem
+    "kkt": "on",                  # KKT check of the final design against the dynamic problem
+}
+_CHOICES = {"eq19": esl.EQ19_READINGS, "stiffness": esl.STIFFNESS_STATES, "kkt": ("on", "off")}
+
+
+def parse_options(options: dict) -> dict:
+    """Method options from ``--solver-option`` strings; unknown names are errors."""
+    out = dict(DEFAULTS)
+    for key, val in (options or {}).items():
+        if key not in DEFAULTS:
+            raise InputError(f"eqsl option {key!r}: unknown (known: {', '.join(sorted(DEFAULTS))})")
+        default = DEFAULTS[key]
+        try:
+            out[key] = type(default)(val) if not isinstance(default, str) else str(val)
+        except ValueError:
+            raise InputError(f"eqsl option {key!r}: cannot read {val!r} as {type(default).__name__}") from None
+    for key, choices in _CHOICES.items():
+        if out[key] not in choices:
+            raise InputError(f"eqsl option {key!r}: must be one of {choices}, got {out[key]!r}")
+    if not out["epsilon"] > 0:
+        raise InputError(f"eqsl option 'epsilon': must be > 0, got {out['epsilon']!r}")
+    for key in ("max_cycles", "max_iter"):
+        if out[key] < 1:
+            raise InputError(f"eqsl option {key!r}: must be >= 1, got {out[key]!r}")
+    if not out["tol"] > 0:
+        raise InputError(f"eqsl option 'tol': must be > 0, got {out['tol']!r}")
+    return out
+
+
+@dataclass
+class StaticSolution:
+    design: np.ndarray        # m
+    z: np.ndarray             # (n_local, N) m and rad
+    iterations: int
+    status: str
+    success: bool
+    mass_kg: float
+    wall_time_s: float
+
+
+class StaticProblem:
+    """Eq. (20) for ``n_cases`` load cases of an :class:`~casmbs.esl.ESLModel`; built once."""
+
+    def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float):
+        s = model.system
+        nd, nl, nb, N = s.n_design, model.n_local, len(model.bodies), n_cases
+        self.model, self.n_cases = model, N
+        self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
+
+        K, z, g = ca.SX.sym("K", nl, nl), ca.SX.sym("z", nl), ca.SX.sym("g", nl)
+        a0, sc = ca.SX.sym("a0", nb), ca.SX.sym("s", nl)
+        y_mm = model.mapping(a0, MM * z) / MM
+        case = ca.Function("esl_case", [K, z, g, a0, sc], [(K @ (MM * z) - g) / sc, ca.sumsqr(y_mm)],
+                           ["K", "z", "g", "a0", "s"], ["r", "c_sq"])
+
+        x = ca.MX.sym("x_mm", nd)
+        Z = ca.MX.sym("z", nl, N)
+        G, A0 = ca.MX.sym("g", nl, N), ca.MX.sym("a0", nb, N)
+        u_lin, S = ca.MX.sym("u_lin", nl), ca.MX.sym("s", nl)
+        Kx = model.stiffness(u_lin, MM * x)
+        R, C = case.map(N)(Kx, Z, G, A0, S)
+        self._sizes = (nd, nl, nb, N)
+        nlp = {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
+               "f": s.structural_mass(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
+        opts = {"expand": True, "print_time": False,
+                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
+        self.solver = ca.nlpsol("eqsl_static", "ipopt", nlp, opts)
+        self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
+
+    def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:
+        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u)."""
+        nd, nl, nb, N = self._sizes
+        if cases.g.shape != (nl, N):
+            raise InputError(f"static problem: load cases of shape {cases.g.shape}, expected {(nl, N)}")
+        scale = MM * np.diag(cases.K)
+        p = np.concatenate([cases.g.ravel(order="F"), cases.a0.ravel(order="F"), cases.u_lin, scale])
+        z0 = cases.u if z0 is None else np.asarray(z0, dtype=float).reshape(nl, N)
+        w0 = np.concatenate([cases.design / MM, (z0 / MM).ravel(order="F")])
+        lbx = np.concatenate([self.lower / MM, np.full(nl * N, -np.inf)])
+        ubx = np.concatenate([self.upper / MM, np.full(nl * N, np.inf)])
+        lbg = np.concatenate([np.zeros(nl * N), np.full(N, -np.inf)])
+        ubg = np.concatenate([np.zeros(nl * N), np.full(N, (limit / MM) ** 2)])
+        t0 = time.perf_counter()
+        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        wall = time.perf_counter() - t0
+        st = self.solver.stats()
+        w = np.asarray(sol["x"]).ravel()
+        return StaticSolution(design=MM * w[:nd], z=MM * w[nd:].reshape((nl, N), order="F"),
+                              iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
+                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
+
+
+def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
+    if max_error_m <= tol_m:
+        return (f"Eq. (24) reproduces the true deflections to {max_error_m:.1e} m at every simulated design "
+                f"(tolerance {tol_m:.0e} m)")
+    drive = problem.params.get("hinge_a_drive")
+    why = (" with hinge_a_drive='elbow_motor' link 2's frame turns with link 1's end rotation, so the sum of "
+           "Eq. (24) is not the global deflection (not the paper's convention)" if drive == "elbow_motor" else "")
+    return (f"Eq. (24) differs from the true deflections by up to {max_error_m * 1e3:.4g} mm{why}; the static "
+            f"problem then constrains a different measure than the dynamic one")
+
+
+HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm")
+MAPPING_EXACT_TOL = 1e-12   # m: Eq. (24) counts as exact below this (rounding is ~1e-16 m)
+
+
+def _post_process(problem, formulation, model, traj, idx, opts, g_prev, it) -> tuple:
+    """Steps 3-4 on one simulation: ESLs, Eq. (19), the true and the mapped maxima."""
+    _, vals = constraint_values(problem, formulation, traj)
+    cases = esl.load_cases(model, traj, idx, opts["stiffness"])
+    err = esl.mapping_error(problem, model, traj, idx)
+    mapped = np.sqrt(np.sum(esl.mapped_components(model, cases.a0, cases.u) ** 2, axis=0))
+    d = traj.design
+    rec = {"iteration": it, "mass_kg": float(model.system.structural_mass(d)),
+           "max_constraint_mm": float(vals.max() / MM),
+           "eq19": None if g_prev is None else esl.eq19(cases.g, g_prev, opts["eq19"]),
+           "inner_iterations": 0, "design_mm": (d / MM).tolist(),
+           "mapped_max_constraint_mm": float(mapped.max() / MM),
+           "mapping_error_mm": {c: float(e / MM) for c, e in zip(model.components, err)},
+           "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0))}
+    return cases, rec
+
+
+def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
+    """Run the EQSL cycle on ``formulation`` from ``design0`` (m)."""
+    opts = parse_options(options)
+    t_start = time.perf_counter()
+    form = problem.formulation(formulation)
+    d = problem.check_design(design0)
+    for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
+        if not lo <= v <= hi:
+            raise InputError(f"design {name!r}: start value {v!r} m outside its bounds [{lo!r}, {hi!r}] m")
+    system = assemble(problem.model)
+    model = esl.build(problem, system, formulation)
+    sim = simulator_for(problem, formulation, system)
+    idx = instant_indices(sim.t, form.instants)
+    static = StaticProblem(model, len(idx), problem.lower, problem.upper, opts["max_iter"], opts["tol"])
+    hooks.progress(f"eqsl/{formulation}: {len(model.bodies)} bodies, {model.n_local} local dofs, {len(idx)} load "
+                   f"cases; static NLP {static.n_variables} variables, {static.n_equalities} equalities")
+
+    cycles, eq19s, g_prev = [], [], None
+    n_sims = n_static = inner = 0
+    map_err_max = 0.0
+    status, success, message = "", False, ""
+    last_failed = extra_failed = None
+    d_prev = None
+    while True:
+        it = len(cycles)
+        try:
+            traj = sim.run(d)
+        except StepConvergenceError as exc:
+            if d_prev is None:
+                raise
+            status, message = "simulation_failed", (f"simulation of the design of cycle {n_static} "
+                                                    f"({np.round(d / MM, 3).tolist()} mm) failed: {exc}; returning "
+                                                    f"the last simulated design")
+            extra_failed = (d / MM).tolist()
+            d = d_prev
+            break
+        n_sims += 1
+        cases, rec = _post_process(problem, formulation, model, traj, idx, opts, g_prev, it)
+        map_err_max = max(map_err_max, max(rec["mapping_error_mm"].values()) * MM)
+        e19 = rec["eq19"]
+        if e19 is not None:
+            eq19s.append(e19)
+        sol = None
+        if e19 is not None and e19 < opts["epsilon"]:
+            status, success = "converged", True
+            message = (f"Eq. (19) ({opts['eq19']}) = {e19:.3e} < {opts['epsilon']} after {n_static} cycles: a fixed "
+                       f"point of the ESL cycle, not a certificate of optimality for the dynamic problem")
+        elif n_static >= opts["max_cycles"]:
+            status, message = "max_cycles", f"no convergence by Eq. (19) in {opts['max_cycles']} cycles (last {e19})"
+        else:
+            sol = static.solve(cases, form.limit)
+            n_static += 1
+            log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", n_static, sol.status,
+                     sol.iterations, sol.wall_time_s, sol.mass_kg)
+            inner += sol.iterations
+            rec.update({"inner_iterations": sol.iterations, "static_status": sol.status,
+                        "static_wall_time_s": sol.wall_time_s, "static_mass_kg": sol.mass_kg})
+            if not sol.success:
+                status = f"static_{sol.status}"
+                message = (f"static problem of cycle {n_static} failed ({sol.status}); returning the last simulated "
+                           f"design")
+                last_failed = (sol.design / MM).tolist()
+        cycles.append(rec)
+        hooks.record({k: rec[k] for k in HISTORY_KEYS})
+        hooks.progress(f"eqsl/{formulation} pass {it}: mass {rec['mass_kg']:.4f} kg, max {rec['max_constraint_mm']:.4f}"
+                       f" mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, inner {rec['inner_iterations']}, "
+                       f"design {np.round(d / MM, 2).tolist()} mm")
+        if sol is None or not sol.success:
+            break
+        g_prev, d_prev = cases.g, d
+        d = sol.design
+
+    eqsl_wall = time.perf_counter() - t_start
+    extra = {
+        "static_solves": n_static, "cycles": cycles, "eq19": eq19s, "eq19_reading": opts["eq19"],
+        "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"], "eqsl_options": opts,
+        "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
+                       "inequalities": static.n_inequalities, "load_cases": len(idx)},
+        "mapping_exact": map_err_max <= MAPPING_EXACT_TOL, "mapping_max_error_mm": 1e3 * map_err_max,
+        "mapping_note": _hinge_note(problem, map_err_max, MAPPING_EXACT_TOL),
+        "eqsl_wall_time_s": eqsl_wall,
+        "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014); "
+                           "see 'kkt' for the check against the true dynamic problem",
+    }
+    if last_failed is not None:
+        extra["last_static_iterate_mm"] = last_failed
+    if extra_failed is not None:
+        extra["failed_simulation_design_mm"] = extra_failed
+    if opts["kkt"] == "on":
+        from ..optimality import kkt_check
+        hooks.progress(f"eqsl/{formulation}: KKT check of the final design against the dynamic problem ...")
+        try:
+            extra["kkt"] = kkt_check(problem, formulation, d, sim=sim)
+        except (InputError, RuntimeError) as exc:   # the cycle's result stands without its check
+            log.warning("KKT check failed: %s", exc)
+            extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
+    return OptimizationResult(
+        method="eqsl", formulation=formulation, success=success, status=status, message=message, design=d,
+        mass_kg=float(system.structural_mass(d)), iterations=n_static, inner_iterations=inner,
+        dynamic_simulations=n_sims, wall_time_s=eqsl_wall,
+        history=[{k: c[k] for k in HISTORY_KEYS} for c in cycles], extra=extra)

@@ -1,0 +1,72 @@
+"""Shared fixtures: the robot problem file and small cantilever models built with casmbs itself.
+
+Every model here is an ordinary :class:`casmbs.model.Model`, assembled by
+:func:`casmbs.assembly.assemble`; there is no second beam implementation in the tests.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+
+from casmbs.model import Model
+from casmbs.problem import load_problem_module
+from casmbs.sections import Material, TubeSection
+
+ROOT = Path(__file__).resolve().parents[1]
+ROBOT_FILE = ROOT / "problems" / "robot_2dof.py"
+
+#: the robot's tube (paper section 8): aluminium, E [Pa], nu [-], rho [kg/m^3]
+ALUMINIUM = Material(E=72e9, nu=0.3, rho=2700.0)
+#: a robot link: length [m] and start outer diameter [m]
+LINK_LENGTH = 0.6
+TUBE_D = 0.05
+
+
+def cantilever_model(n_el: int, *, length: float = LINK_LENGTH, material: Material = ALUMINIUM,
+                     shear_factor: float | None = None, tip_mass: float = 0.0,
+                     gravity: tuple = (0.0, -9.81), root_rotation=None, tip_rotation=None,
+                     angle: float = 0.0, origin: tuple = (0.0, 0.0), clamp_root: bool = True) -> Model:
+    """A straight tube of ``n_el`` equal beams from ``origin`` at ``angle`` (rad), nodes N0..Nn.
+
+    One design variable ``d`` (outer diameter, m) for every beam. The root N0 is
+    pinned to the ground; with ``clamp_root`` its rotation is prescribed as well
+    (``root_rotation(t)``, default: held at ``angle``), which makes a cantilever.
+    ``tip_rotation(t)`` (optional) prescribes the absolute rotation of the tip node.
+    """
+    section = TubeSection(material, 0.1, shear_factor)
+    model = Model(gravity=gravity)
+    model.add_design_variable("d")
+    c, s = math.cos(angle), math.sin(angle)
+    for i in range(n_el + 1):
+        r = length * i / n_el
+        model.add_node(f"N{i}", origin[0] + r * c, origin[1] + r * s, angle)
+    for i in range(n_el):
+        model.add_beam(f"e{i}", f"N{i}", f"N{i + 1}", section, design="d")
+    if tip_mass:
+        model.add_point_mass("tip", f"N{n_el}", tip_mass)
+    model.pin_ground("N0")
+    if clamp_root:
+        model.prescribe_rotation("N0", root_rotation or (lambda t: angle + 0 * t))
+    if tip_rotation is not None:
+        model.prescribe_rotation(f"N{n_el}", tip_rotation)
+    return model
+
+
+@pytest.fixture(scope="session")
+def robot():
+    """The robot problem module (problems/robot_2dof.py)."""
+    return load_problem_module(str(ROBOT_FILE))
+
+
+@pytest.fixture(scope="session")
+def cantilever():
+    """Factory of cantilever models, see :func:`cantilever_model`."""
+    return cantilever_model
+
+
+@pytest.fixture(scope="session")
+def robot_file() -> Path:
+    """Absolute path of problems/robot_2dof.py."""
+    return ROBOT_FILE
