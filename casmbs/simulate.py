@@ -8,6 +8,14 @@ Two steppers share the one step residual :func:`casmbs.genalpha.step_residual`:
 * the *careful* path, a Python Newton loop that reports the time and the residual
   norm of a step that does not converge. It runs when the fast path fails.
 
+The fast path's step kernels (the step residual and its Jacobian in the unknowns,
+SX functions) can be compiled to C (:mod:`casmbs.codegen`, option ``compile``);
+the rootfinder, the Newmark update and ``mapaccum`` stay CasADi graphs around
+them, so every first derivative stays exact and available. ``fast_newton``
+returns its last iterate when it does not converge; each step therefore
+re-evaluates the scaled residual at its result and returns NaN when its inf-norm
+exceeds ``STEP_CHECK_TOL``, so a non-converged step never passes for a result.
+
 Initial state (robot-benchmark item 4): static equilibrium at ``t_0``::
 
     g_int(q_0, d) - g_ext(q_0, d) + Phi_q^T lam_0 = 0,   Phi(q_0, t_0) = 0,   v_0 = 0
@@ -29,7 +37,7 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from . import genalpha
+from . import codegen, genalpha
 from .assembly import System
 from .errors import InputError, StepConvergenceError
 
@@ -45,6 +53,14 @@ ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": 
 STATIC_ABSTOL = 1e-9       # N
 STATIC_STEPTOL = 1e-10     # m, rad, N, N m
 STATIC_OPTS = {"abstol": STATIC_ABSTOL, "abstolStep": STATIC_STEPTOL, "max_iter": 50}
+# a fast-path step whose scaled residual at its result exceeds this is not converged
+STEP_CHECK_TOL = 100 * NEWTON_ABSTOL
+# compile=None (automatic): compile the step kernels for runs of at least this many
+# steps, if their C is not larger than this (about 15 s of gcc -Og on 2 cores; the
+# robot's default mesh gives 3.0 MB, n_sub = 2 gives 7.4 MB); other runs use a
+# library already in the cache, or none
+AUTO_COMPILE_MIN_STEPS = 500
+AUTO_COMPILE_MAX_SOURCE_BYTES = 4_000_000
 
 
 def validate_time_grid(t) -> np.ndarray:
@@ -127,19 +143,39 @@ class Simulator:
     ``v0`` may be given (default: at rest). ``start`` is ``"static"`` (static
     equilibrium at t_0, the robot's default) or ``"reference"`` (the model's
     undeformed reference coordinates).
+
+    ``compile``: compile the step kernels to C (:mod:`casmbs.codegen`): True,
+    False, or None = the environment variable ``CASMBS_COMPILE`` (1/0), and when
+    that is unset, automatic: on when a C compiler exists and the grid has at
+    least ``AUTO_COMPILE_MIN_STEPS`` steps (C of at most
+    ``AUTO_COMPILE_MAX_SOURCE_BYTES``), else only a library already in the cache
+    is used. Compiled or not, the functions give the same values and the same
+    first derivatives (any number of directions); second derivatives of
+    ``step``/``trajectory_function`` need ``compile=False``. ``build_time_s``
+    (symbolic build) and ``compile_time_s`` (key, code generation, compiler,
+    loading; ~0 on a cache hit) are kept apart; ``compile_info`` tells what happened.
     """
 
-    def __init__(self, system: System, t_grid, rho_inf: float = 0.5, start: str = "static"):
+    def __init__(self, system: System, t_grid, rho_inf: float = 0.5, start: str = "static",
+                 compile: bool | None = None):
         self.system = system
         self.params = genalpha.parameters(rho_inf)
         self.t = validate_time_grid(t_grid)
         if start not in ("static", "reference"):
             raise InputError(f"start: must be 'static' or 'reference', got {start!r}")
+        if compile not in (None, True, False):
+            raise InputError(f"compile: must be True, False or None (automatic), got {compile!r}")
         self.start = start
         self.layout = StateLayout(system.n_dof, system.n_con)
         t0 = time.perf_counter()
         self._build()
-        self.build_time_s = time.perf_counter() - t0
+        build = time.perf_counter() - t0
+        self.compile_info = self._compile_kernels(compile)
+        self.compiled = self.compile_info.compiled
+        self.compile_time_s = self.compile_info.time_s
+        t0 = time.perf_counter()
+        self._build_stepper(self.compile_info.functions)
+        self.build_time_s = build + time.perf_counter() - t0
 
     # -- symbolic build ----------------------------------------------------
     def _build(self) -> None:
@@ -155,22 +191,15 @@ class Simulator:
         R = self.residual(q1, mu1, q0, v0, acc0, a0, t1, h, d)
         self._res_jac = ca.Function("ga_step_newton", [z, q0, v0, acc0, a0, t1, h, d], [R, ca.jacobian(R, z)])
 
-        # fast path: rootfinder on the same residual
+        # fast path kernels (compiled by _compile_kernels): the residual of the
+        # rootfinder's unknowns z = (q1, mu1) given par = (q0, v0, acc0, a0, t1, h, d),
+        # and its Jacobian in z for the Newton iterations
         zs, par = ca.SX.sym("z", n + m), ca.SX.sym("par", 4 * n + 2 + nd)
         pv = ca.vertsplit(par, [0, n, 2 * n, 3 * n, 4 * n, 4 * n + 1, 4 * n + 2, 4 * n + 2 + nd])
         Rm = self.residual(zs[:n], zs[n:], *pv)
-        G = ca.Function("ga_step_G", [zs, par], [Rm])
-        opts = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER,
-                "error_on_fail": True}
-        solver = ca.rootfinder("ga_newton", ROOTFINDER, G, ROOT_OPTS)
-        x, tt, hh, dd = ca.MX.sym("x", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
-        X = L.unpack(x)
-        qp = genalpha.predictor(p, X["q"], X["v"], X["acc"], X["a"], hh)
-        zsol = solver(ca.vertcat(qp, X["mu"]), ca.vertcat(X["q"], X["v"], X["acc"], X["a"], tt, hh, dd))
-        qn, mun = zsol[:n], zsol[n:]
-        vn, accn, an = genalpha.newmark_update(p, qn, X["q"], X["v"], X["acc"], X["a"], hh)
-        self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun)],
-                                ["x", "t1", "h", "d"], ["x1"])
+        self._kernels = [ca.Function("ga_step_G", [zs, par], [Rm], ["z", "par"], ["R"]),
+                         ca.Function("ga_step_G_jac_z", [zs, par], [ca.jacobian(Rm, zs), Rm],
+                                     ["z", "par"], ["jac_R_z", "R"])]
 
         # static equilibrium and consistent acceleration
         lam = ca.SX.sym("lam", m)
@@ -192,10 +221,6 @@ class Simulator:
         self.initial_acceleration = ca.Function("initial_acceleration", [q1, vv, t0s, d], [sol[:n], sol[n:]],
                                                 ["q", "v", "t", "d"], ["acc", "lam"])
 
-        # whole run as one function of (x0, d): mapaccum over the steps
-        N = len(self.t) - 1
-        self.run_steps = self.step.mapaccum("ga_run", N)
-
         # initial state as a function of the design (symbolic, for sensitivities)
         dm = ca.MX.sym("d", nd)
         q_ref = ca.DM(s.q_ref)
@@ -210,6 +235,47 @@ class Simulator:
         x0 = L.pack(qs0, v00, acc00, acc00, p.beta * h0**2 * lam00)
         self.initial_state = ca.Function("initial_state", [dm], [x0], ["d"], ["x0"])
 
+    def _compile_kernels(self, option) -> codegen.CompileResult:
+        """The step kernels, compiled or not (see the class docstring for ``compile``)."""
+        option = codegen.env_compile_option() if option is None else option
+        kw = {"jacobian": ["ga_step_G"]}   # exact derivatives of the residual for the rootfinder's AD
+        if option is None:
+            if codegen.compiler() is None:
+                return codegen.CompileResult({f.name(): f for f in self._kernels}, False,
+                                             message="automatic: no C compiler")
+            if len(self.t) - 1 >= AUTO_COMPILE_MIN_STEPS:
+                kw["max_source_bytes"] = AUTO_COMPILE_MAX_SOURCE_BYTES
+            else:
+                kw["build"] = False
+        elif option is False:
+            return codegen.CompileResult({f.name(): f for f in self._kernels}, False, message="compile=False")
+        return codegen.compile_functions(self._kernels, **kw)
+
+    def _build_stepper(self, kernels: dict) -> None:
+        """``step``, ``run_steps`` and ``trajectory_function`` on the given kernels."""
+        L, p, nd = self.layout, self.params, self.system.n_design
+        n = self.system.n_dof
+        G, jac = kernels["ga_step_G"], kernels["ga_step_G_jac_z"]
+        # a step that does not converge gives NaN (guard below), not an exception: the same
+        # through the VM and in generated C, where fast_newton cannot report a failure
+        solver = ca.rootfinder("ga_newton", ROOTFINDER, G, {**ROOT_OPTS, "jacobian_function": jac,
+                                                            "error_on_fail": False})
+        x, tt, hh, dd = ca.MX.sym("x", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
+        X = L.unpack(x)
+        qp = genalpha.predictor(p, X["q"], X["v"], X["acc"], X["a"], hh)
+        par = ca.vertcat(X["q"], X["v"], X["acc"], X["a"], tt, hh, dd)
+        zsol = solver(ca.vertcat(qp, X["mu"]), par)
+        qn, mun = zsol[:n], zsol[n:]
+        vn, accn, an = genalpha.newmark_update(p, qn, X["q"], X["v"], X["acc"], X["a"], hh)
+        nan_if_failed = _convergence_guard()(ca.norm_inf(G(zsol, par)))
+        self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
+                                ["x", "t1", "h", "d"], ["x1"])
+
+        # whole run as one function of (x0, d): mapaccum over the steps
+        N = len(self.t) - 1
+        self.run_steps = self.step.mapaccum("ga_run", N)
+        dm = ca.MX.sym("d", nd)
+        x0 = self.initial_state(dm)
         T1 = ca.DM(self.t[1:]).T
         H = ca.DM(np.diff(self.t)).T
         Xs = self.run_steps(x0, T1, H, ca.repmat(dm, 1, N))
@@ -235,6 +301,9 @@ class Simulator:
             try:
                 X = self.trajectory_function(d).full().T
                 if not np.all(np.isfinite(X)):
+                    k = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
+                    log.info("fast path: no converged result from t = %.6g s (instant %d) on; re-running "
+                             "the careful stepper", self.t[k], k)
                     X = None
             except RuntimeError as exc:
                 log.info("fast path failed (%s); re-running the careful stepper", exc)
@@ -244,7 +313,9 @@ class Simulator:
             path = "careful"
         wall = time.perf_counter() - t0
         return self._trajectory(X, d, {"wall_time_s": wall, "path": path, "steps": len(self.t) - 1,
-                                       "build_time_s": self.build_time_s})
+                                       "build_time_s": self.build_time_s, "compiled": self.compiled,
+                                       "compile_time_s": self.compile_time_s,
+                                       "compile_cache_hit": self.compile_info.cache_hit})
 
     def _trajectory(self, X, d, stats) -> Trajectory:
         L, n = self.layout, self.system.n_dof
@@ -314,3 +385,13 @@ class Simulator:
             x = L.pack(qn, np.asarray(vn), np.asarray(accn), np.asarray(an), mun)
             out.append(x)
         return np.array(out)
+
+
+def _convergence_guard() -> ca.Function:
+    """``r -> 0`` if the residual norm ``r <= STEP_CHECK_TOL``, else NaN (also for NaN r).
+
+    Not differentiated: derivatives pass through the step as if it were absent.
+    """
+    r = ca.SX.sym("r")
+    return ca.Function("ga_step_guard", [r], [ca.if_else(r <= STEP_CHECK_TOL, 0, np.nan)], ["r"], ["nan_if_failed"],
+                       {"is_diff_in": [False], "is_diff_out": [False]})

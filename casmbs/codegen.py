@@ -1,0 +1,252 @@
+r"""Ahead-of-time compilation of CasADi functions, cached on disk.
+
+:func:`compile_functions` generates C for a set of ``ca.Function`` (CasADi
+``CodeGenerator``), compiles it with the system C compiler into one shared
+library and loads every function back with ``ca.external``. :func:`compiled`
+does the same for one function.
+
+Derivatives. An external function has exactly the derivatives its library
+provides (CasADi looks for ``jac_<name>``, ``fwd<N>_<name>`` and
+``adj<N>_<name>`` in the same library). With ``jacobian`` the library also holds
+``jac_<name>`` (``f.jacobian()``, exact AD, generated with the function); CasADi
+then forms forward and reverse derivatives with *any* number of directions as
+products with that Jacobian. Second derivatives are not available from a
+compiled function: keep the symbolic function where Hessians are needed.
+
+Cache. The library goes to ``cache_dir``, else ``$CASMBS_CACHE``, else
+``~/.cache/casmbs``, named by a SHA-256 key of everything that determines it:
+the CasADi version, the compiler (path and ``--version``), the flags, the
+jacobian request and each function's serialized form (its exact expression
+graph; CasADi generates the same C from the same graph). A second build of the
+same functions loads the library without generating or compiling anything. The
+compiler writes to a temporary file that is renamed into place (atomic on
+POSIX), so parallel processes never load a half-written library.
+
+Fallback. Without a compiler (``$CC``, else ``cc`` or ``gcc`` on ``PATH``), or
+when compilation fails, a warning is logged and the original functions are
+returned: the results are the same, only slower.
+
+Flags. ``-Og`` is the default: on the robot's step kernels (3.0 MB of C) it
+compiles in 60 % of the time of ``-O1`` (``-O2`` is slower still) and runs as
+fast; ``-O0`` compiles 4x faster but runs 4x slower (bench/bench_simulate.py).
+"""
+from __future__ import annotations
+
+import functools
+import hashlib
+import logging
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import casadi as ca
+
+from .errors import InputError
+
+log = logging.getLogger(__name__)
+
+DEFAULT_FLAGS = ("-Og",)       # $CASMBS_CFLAGS (split like a shell) replaces them when flags=None
+COMPILE_TIMEOUT_S = 1800.0     # a compiler run that takes longer is treated as failed
+_TRUE, _FALSE = ("1", "true", "yes", "on"), ("0", "false", "no", "off")
+
+
+@dataclass
+class CompileResult:
+    """Outcome of :func:`compile_functions`.
+
+    ``functions``: name -> ``ca.Function`` (external when ``compiled``, else the
+    original); ``cache_hit``: loaded from the cache without compiling;
+    ``time_s``: wall time of the whole call (key, generation, compiler, loading);
+    ``source_bytes``: size of the generated C (None on a cache hit or when not
+    generated); ``message``: why it was not compiled, if it was not.
+    """
+
+    functions: dict
+    compiled: bool
+    cache_hit: bool = False
+    library: str | None = None
+    time_s: float = 0.0
+    source_bytes: int | None = None
+    message: str = ""
+    flags: tuple = field(default_factory=tuple)
+
+
+def compiler() -> str | None:
+    """Path of the C compiler: ``$CC`` if set (None if it is not found), else ``cc`` or ``gcc``."""
+    cc = os.environ.get("CC", "").strip()
+    if cc:
+        found = shutil.which(cc)
+        if found is None:
+            log.warning("C compiler $CC = %r not found; CasADi functions stay uncompiled", cc)
+        return found
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_identity(cc: str) -> str | None:
+    """First line of ``cc --version``, None if the compiler does not run."""
+    try:
+        out = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=60)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    if out.returncode != 0:
+        return None
+    lines = (out.stdout or out.stderr).strip().splitlines()
+    return lines[0] if lines else cc
+
+
+def cache_folder(cache_dir=None) -> Path:
+    """The cache folder (created): ``cache_dir``, else ``$CASMBS_CACHE``, else ``~/.cache/casmbs``."""
+    folder = cache_dir or os.environ.get("CASMBS_CACHE") or Path.home() / ".cache" / "casmbs"
+    folder = Path(folder).expanduser()
+    folder.mkdir(parents=True, exist_ok=True)
+    return folder
+
+
+def env_compile_option(name: str = "CASMBS_COMPILE") -> bool | None:
+    """The environment's compile setting: True, False, or None (unset: automatic)."""
+    raw = os.environ.get(name, "").strip().lower()
+    if raw == "":
+        return None
+    if raw in _TRUE:
+        return True
+    if raw in _FALSE:
+        return False
+    raise InputError(f"environment variable {name}: must be one of {_TRUE + _FALSE} or empty, got {raw!r}")
+
+
+def default_flags() -> tuple:
+    """``$CASMBS_CFLAGS`` split like a shell command line, else :data:`DEFAULT_FLAGS`."""
+    raw = os.environ.get("CASMBS_CFLAGS", "").strip()
+    return tuple(shlex.split(raw)) if raw else DEFAULT_FLAGS
+
+
+def _key(functions, jacobian: tuple, flags: tuple, cc: str, cc_id: str) -> str:
+    h = hashlib.sha256()
+    for part in (ca.__version__, cc, cc_id, repr(tuple(flags)), repr(tuple(jacobian))):
+        h.update(part.encode())
+        h.update(b"\0")
+    for f in functions:
+        h.update(f.name().encode())
+        h.update(b"\0")
+        h.update(f.serialize().encode())
+        h.update(b"\0")
+    return h.hexdigest()[:24]
+
+
+def _load(functions, path: Path) -> dict:
+    return {f.name(): ca.external(f.name(), str(path)) for f in functions}
+
+
+def _fallback(functions, t0: float, message: str, level=logging.WARNING, **kw) -> CompileResult:
+    log.log(level, "%s; using the uncompiled CasADi functions", message)
+    return CompileResult({f.name(): f for f in functions}, False, time_s=time.perf_counter() - t0,
+                         message=message, **kw)
+
+
+def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
+                      max_source_bytes: int | None = None, build: bool = True) -> CompileResult:
+    """Compile ``functions`` (a list of ``ca.Function``) into one cached shared library.
+
+    ``jacobian``: names of the functions whose Jacobian (``jac_<name>``) goes
+    into the library, which gives them exact first derivatives (any number of
+    forward or reverse directions). ``max_source_bytes``: on a cache miss, do not
+    compile C larger than this (fallback instead). ``build=False``: load from the
+    cache only, never compile. ``flags``: compiler flags, default
+    :func:`default_flags`. See the module docstring for the cache and the fallback.
+    """
+    t0 = time.perf_counter()
+    functions = list(functions)
+    flags = default_flags() if flags is None else tuple(flags)
+    names = [f.name() for f in functions]
+    if len(set(names)) != len(names):
+        raise InputError(f"functions: names must be unique, got {names}")
+    unknown = set(jacobian) - set(names)
+    if unknown:
+        raise InputError(f"jacobian: {sorted(unknown)} are not among the functions {names}")
+    cc = compiler()
+    cc_id = _compiler_identity(cc) if cc else None
+    if cc is None or cc_id is None:
+        return _fallback(functions, t0, "no working C compiler ($CC, cc, gcc)", flags=flags)
+
+    try:
+        key = _key(functions, tuple(jacobian), flags, cc, cc_id)
+    except RuntimeError as exc:   # e.g. a function that holds a Python callback
+        return _fallback(functions, t0, f"cannot serialize {names} for the cache key ({exc})", flags=flags)
+    stem = re.sub(r"[^A-Za-z0-9_]", "_", names[0])[:40]
+    try:
+        folder = cache_folder(cache_dir)
+    except OSError as exc:
+        return _fallback(functions, t0, f"compile cache folder not usable ({exc})", flags=flags)
+    path = folder / f"{stem}_{key}.so"
+    if path.exists():
+        try:
+            loaded = _load(functions, path)
+            return CompileResult(loaded, True, True, str(path), time.perf_counter() - t0, flags=flags)
+        except RuntimeError as exc:  # unreadable library: compile it again below
+            log.warning("cached library %s does not load (%s); compiling it again", path, exc)
+    if not build:
+        return _fallback(functions, t0, f"{stem}: not in the compile cache", logging.INFO, flags=flags)
+
+    try:
+        cg = ca.CodeGenerator(f"casmbs_{stem}_{key}", {"with_header": False})
+        for f in functions:
+            cg.add(f)
+            if f.name() in jacobian:
+                cg.add(f.jacobian())
+        source = cg.dump()
+    except RuntimeError as exc:   # e.g. a plugin without code generation (rootfinder 'newton')
+        return _fallback(functions, t0, f"{stem}: code generation failed ({exc})", flags=flags)
+    size = len(source)
+    if max_source_bytes is not None and size > max_source_bytes:
+        return _fallback(functions, t0, f"{stem}: generated C is {size / 1e6:.1f} MB, above the "
+                         f"{max_source_bytes / 1e6:.1f} MB limit for automatic compilation", logging.INFO,
+                         source_bytes=size, flags=flags)
+
+    c_file = so_tmp = ""
+    try:
+        fd, c_file = tempfile.mkstemp(prefix=f".{stem}_", suffix=".c", dir=folder)
+        with os.fdopen(fd, "w") as fh:
+            fh.write(source)
+        so_fd, so_tmp = tempfile.mkstemp(prefix=f".{stem}_", suffix=".so.tmp", dir=folder)
+        os.close(so_fd)
+        cmd = [cc, *flags, "-fPIC", "-shared", c_file, "-o", so_tmp, "-lm"]
+        log.info("compiling %s (%.1f MB of C): %s", stem, size / 1e6, " ".join(cmd))
+        try:
+            out = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+        except (OSError, subprocess.SubprocessError) as exc:
+            return _fallback(functions, t0, f"{stem}: compiler {cc} failed to run ({exc})",
+                             source_bytes=size, flags=flags)
+        if out.returncode != 0:
+            tail = "\n".join(out.stderr.strip().splitlines()[-5:])
+            return _fallback(functions, t0, f"{stem}: compilation failed (exit {out.returncode}): {tail}",
+                             source_bytes=size, flags=flags)
+        os.replace(so_tmp, path)    # atomic: a parallel process sees the old file or the whole new one
+    except OSError as exc:
+        return _fallback(functions, t0, f"{stem}: cannot write to the compile cache {folder} ({exc})",
+                         source_bytes=size, flags=flags)
+    finally:
+        for tmp in (c_file, so_tmp):
+            if tmp and os.path.exists(tmp):
+                os.remove(tmp)
+    loaded = _load(functions, path)
+    dt = time.perf_counter() - t0
+    log.info("compiled %s in %.1f s -> %s", stem, dt, path)
+    return CompileResult(loaded, True, False, str(path), dt, size, flags=flags)
+
+
+def compiled(function: ca.Function, cache_dir=None, flags=None, jacobian: bool = True) -> ca.Function:
+    """``function`` compiled to C and loaded as an external (cached; the original on fallback).
+
+    With ``jacobian`` (default) the library also holds the exact Jacobian, so
+    the result has first derivatives in any number of directions.
+    """
+    res = compile_functions([function], jacobian=[function.name()] if jacobian else [],
+                            cache_dir=cache_dir, flags=flags)
+    return res.functions[function.name()]
