@@ -150,7 +150,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("check-gradients", help="exact design sensitivities against central differences")
     common(p)
     p.add_argument("--formulation", required=True)
-    p.add_argument("--step", type=float, default=1e-6, help="relative central-difference step")
+    p.add_argument("--step", type=float, default=1e-4, help="relative central-difference step")
     p.add_argument("--tol", type=float, default=1e-6, help="largest acceptable relative error")
     p.set_defaults(func=cmd_check_gradients)
 

@@ -43,7 +43,7 @@ from .errors import InputError, StepConvergenceError
 
 log = logging.getLogger(__name__)
 
-NEWTON_ABSTOL = 1e-11      # inf-norm of the scaled step residual
+NEWTON_ABSTOL = 1e-13      # inf-norm of the scaled step residual (~1e-6 N at h = 5e-4 s)
 NEWTON_STEPTOL = 1e-13     # inf-norm of the Newton increment (m, rad)
 NEWTON_MAX_ITER = 25
 ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
@@ -54,7 +54,7 @@ STATIC_ABSTOL = 1e-9       # N
 STATIC_STEPTOL = 1e-10     # m, rad, N, N m
 STATIC_OPTS = {"abstol": STATIC_ABSTOL, "abstolStep": STATIC_STEPTOL, "max_iter": 50}
 # a fast-path step whose scaled residual at its result exceeds this is not converged
-STEP_CHECK_TOL = 100 * NEWTON_ABSTOL
+STEP_CHECK_TOL = 1e-9         # a step whose residual stays above this is a failure
 # compile=None (automatic): compile the step kernels for runs of at least this many
 # steps, if their C is not larger than this (about 15 s of gcc -Og on 2 cores; the
 # robot's default mesh gives 3.0 MB, n_sub = 2 gives 7.4 MB); other runs use a

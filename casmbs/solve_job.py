@@ -48,7 +48,7 @@ def resimulate(problem, formulation: str, design) -> dict:
 
 
 def run_solve_job(problem, formulation: str, method: str, design0, options: dict, out: Path,
-                  progress: Callable = print) -> OptimizationResult:
+                  progress: Callable = print, kkt: bool = True) -> OptimizationResult:
     from .solvers import get_method
 
     solve = get_method(method)
@@ -63,6 +63,14 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
     result.max_constraint_mm = check["max_mm"]
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
     result.extra["resimulation"] = "careful generalized-alpha stepper (Python Newton), independent of the optimizer's graph"
+    if kkt and "kkt" not in result.extra:
+        from .optimality import kkt_check
+
+        progress("KKT check of the final design against the dynamic problem (exact sensitivities) ...")
+        try:
+            result.extra["kkt"] = kkt_check(problem, formulation, result.design)
+        except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
+            result.extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
     arrays = check["traj"].to_npz_dict()
     arrays.update({"instants": check["instants"], "constraint": check["values"]})
     atomic_write_npz(out / "trajectory.npz", arrays)

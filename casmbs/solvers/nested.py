@@ -1,0 +1,552 @@
+r"""The nested (integrated) method: simulate, differentiate, SQP over the design.
+
+The paper's integrated method (section 7.2-7.5) solves, over the design d (m)::
+
+    min  m(d)                          structural mass (kg)
+    s.t. c_i(d) <= limit,  i = 1..n    the formulation's measure at every instant (m)
+         lower <= d <= upper
+
+with one dynamic simulation per design, the constraint Jacobian by forward
+differences (one extra simulation per design variable) and SQP. Here the same
+NLP runs with exact Jacobians (``--method nested``: direct differentiation or
+adjoint, :mod:`casmbs.solvers.sensitivities`) or with the paper's forward
+differences (``--method nested-fd``).
+
+The driver sees scaled quantities, all O(1): ``x = d / upper``,
+``f = m / m(upper)``, ``g = c / limit <= 1``. Values are cached by design: a
+trial point costs one simulation; its Jacobian, asked for only when the point
+is accepted, costs one sensitivity evaluation along the kept trajectory (exact)
+or ``n_design`` more simulations (forward differences).
+
+Drivers (``--solver-option driver=...``):
+
+* ``sqp`` (default): :func:`sqp`, a filter line-search SQP (QP step as in Nocedal
+  & Wright, *Numerical Optimization*, 2006, ch. 18; filter, margins and switching
+  rule after Waechter & Biegler, Math. Program. 106, 2006; no restoration phase,
+  so a start far outside the feasible region can end in ``Line_Search_Failed``).
+  At x_k it solves::
+
+      min_p,t  1/2 p^T B_k p + grad f^T p + rho t
+      s.t.     g(x_k) + J(x_k) p - t <= 1,   lbx <= x_k + p <= ubx,   t >= 0
+
+  (the elastic slack t keeps the QP feasible), backtracks along p until the
+  trial is acceptable to the filter of (theta, f), ``theta = max(0, max(g - 1))``,
+  and updates ``B`` by Powell-damped BFGS from the exact (constant) Hessian of
+  the mass. ``theta_max`` (default 0.01) caps the violation of any iterate: the
+  path stays within 1 % of the limit, from the feasible side; with 1.0 the
+  first steps overshoot far into the infeasible region and on the full robot
+  grid land eq22 in another local optimum (1.1811 kg, d1 = 41.5 mm, d3 = 41.4 mm)
+  and fail the line search on eq23. Converged when ``theta <= tol_pr`` and
+  ``|grad f + J^T lam_g + lam_x|_inf <= tol_du`` (``Solve_Succeeded``), or, to
+  the accuracy of the gradients (forward differences), when the dual residual is
+  below ``acceptable_tol_du`` and the last step changed f by less than
+  ``acceptable_tol_f`` relative (``Solved_To_Acceptable_Level``).
+* ``ipopt``: Ipopt on the same NLP, limited-memory Hessian;
+* ``sqpmethod``: CasADi's ``sqpmethod`` (BFGS, qrqp QPs); on the full robot grid
+  from 50 mm it stopped at ``Search_Direction_Becomes_Too_Small``. Kept for comparison.
+
+Options (``--solver-option name=value``): ``driver``; ``sensitivity``
+(``forward`` default, or ``adjoint``; nested only); ``fd_step`` (relative
+forward-difference step, nested-fd only, default 1e-6); ``max_iter`` (100);
+``kkt_check`` (default true: ``extra["driver_kkt"]``, the driver's multipliers
+checked against exact Jacobians at the result; the solve job adds its own,
+driver-independent ``extra["kkt"]``). Any other name goes to the driver: for ``sqp`` one of
+``SQP_OPTIONS``; for ``ipopt`` an Ipopt option; for ``sqpmethod`` a
+``sqpmethod`` option. Unknown names are errors.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError
+from ..results import OptimizationResult
+from .sensitivities import MODES, evaluator, kkt_check
+
+log = logging.getLogger(__name__)
+
+DRIVERS = ("sqp", "ipopt", "sqpmethod")
+DEFAULTS = {"driver": "sqp", "sensitivity": "forward", "fd_step": 1e-6, "max_iter": 100, "kkt_check": True}
+#: options of :func:`sqp` (scaled units: g / limit, f / m(upper), x = d / upper)
+SQP_OPTIONS = {"tol_pr": 1e-6, "tol_du": 1e-6, "acceptable_tol_du": 1e-4, "acceptable_tol_f": 1e-9,
+               "theta_max": 0.01, "max_iter_ls": 20, "elastic_penalty": 1e3, "qpsol": "highs"}
+#: quiet options per QP solver (qpOASES prints its banner regardless)
+QP_QUIET = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
+            "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}},
+            "highs": {"highs": {"output_flag": False}}}
+IPOPT_DEFAULTS = {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes", "tol": 1e-8}
+SQPMETHOD_DEFAULTS = {"hessian_approximation": "limited-memory", "qpsol": "qrqp", "print_header": False,
+                      "print_iteration": False, "print_status": False, "tol_pr": 1e-6, "tol_du": 1e-6}
+
+
+def _coerce(text):
+    if not isinstance(text, str):
+        return text
+    low = text.strip().lower()
+    if low in ("true", "yes", "on"):
+        return True
+    if low in ("false", "no", "off"):
+        return False
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def parse_options(options: dict, fd: bool) -> tuple:
+    """(own options, driver options) from ``--solver-option`` strings."""
+    options = dict(options or {})
+    own, passthrough = dict(DEFAULTS), {}
+    for name, text in options.items():
+        (own if name in DEFAULTS else passthrough)[name] = _coerce(text)
+    if isinstance(own["fd_step"], int):
+        own["fd_step"] = float(own["fd_step"])
+    if own["driver"] not in DRIVERS:
+        raise InputError(f"solver option 'driver': must be one of {DRIVERS}, got {own['driver']!r}")
+    if own["sensitivity"] not in MODES:
+        raise InputError(f"solver option 'sensitivity': must be one of {MODES}, got {own['sensitivity']!r}")
+    if fd and "sensitivity" in options:
+        raise InputError("solver option 'sensitivity': nested-fd uses forward differences; use --method nested")
+    if not fd and "fd_step" in options:
+        raise InputError("solver option 'fd_step': only for --method nested-fd")
+    if not (isinstance(own["fd_step"], float) and 0 < own["fd_step"] < 0.1):
+        raise InputError(f"solver option 'fd_step': relative step must be in (0, 0.1), got {own['fd_step']!r}")
+    if not (isinstance(own["max_iter"], int) and own["max_iter"] >= 1):
+        raise InputError(f"solver option 'max_iter': must be an integer >= 1, got {own['max_iter']!r}")
+    if not isinstance(own["kkt_check"], bool):
+        raise InputError(f"solver option 'kkt_check': must be true or false, got {own['kkt_check']!r}")
+    if own["driver"] == "sqp":
+        for name, val in passthrough.items():
+            if name not in SQP_OPTIONS:
+                raise InputError(f"solver option {name!r}: unknown for driver 'sqp' "
+                                 f"(known: {', '.join(sorted(list(SQP_OPTIONS) + list(DEFAULTS)))})")
+            if name != "qpsol" and not (isinstance(val, (int, float)) and val > 0):
+                raise InputError(f"solver option {name!r}: must be a number > 0, got {val!r}")
+    return own, passthrough
+
+
+class ScaledModel:
+    """The NLP's functions in scaled form, with counting and a cache by design.
+
+    ``gradients`` is ``"forward"``/``"adjoint"`` (exact) or ``"fd"`` (forward
+    differences of relative step ``fd_step``). A value costs one simulation; an
+    exact Jacobian at a design already simulated costs one sensitivity
+    evaluation (forward: the recursion along the kept trajectory).
+    """
+
+    def __init__(self, problem, formulation: str, gradients: str, fd_step: float = 1e-6):
+        self.problem, self.gradients, self.fd_step = problem, gradients, fd_step
+        self.ev = evaluator(problem, formulation)
+        self.limit = self.ev.form.limit
+        self.d_ref = np.asarray(problem.upper, dtype=float)
+        x = ca.SX.sym("x", self.d_ref.size)
+        fx = self.ev.sim.system.structural_mass(x * ca.DM(self.d_ref))
+        self.m_ref = float(self.ev.sim.system.structural_mass(self.d_ref))
+        self.f_expr = ca.Function("f_scaled", [x], [fx / self.m_ref])
+        self.grad_f = ca.Function("grad_f_scaled", [x], [ca.gradient(fx, x) / self.m_ref])
+        self.hess_f = ca.Function("hess_f_scaled", [x], [ca.hessian(fx, x)[0] / self.m_ref])
+        self._cache: dict = {}
+        self.error: Exception | None = None
+        self.failed_design, self.failures = None, 0
+        self.fd_simulations = 0
+
+    def mass(self, d) -> float:
+        return float(self.ev.sim.system.structural_mass(d))
+
+    def design(self, x) -> np.ndarray:
+        return np.asarray(x, dtype=float).ravel() * self.d_ref
+
+    def _entry(self, x) -> dict:
+        key = np.asarray(x, dtype=float).ravel().tobytes()
+        if key not in self._cache:
+            if len(self._cache) > 8:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = {}
+        return self._cache[key]
+
+    def g(self, x) -> np.ndarray:
+        """c(d) / limit (NaN where the simulation failed); one simulation per new design."""
+        e = self._entry(x)
+        if "c" not in e:
+            e["c"] = self._values(self.design(x))
+        return e["c"] / self.limit
+
+    def jac_g(self, x) -> np.ndarray:
+        """dg/dx = (dc/dd) diag(d_ref) / limit."""
+        e = self._entry(x)
+        if "J" not in e:
+            d = self.design(x)
+            if self.gradients == "fd":
+                if "c" not in e:
+                    e["c"] = self._values(d)
+                e["J"] = self._forward_differences(d, e["c"])
+            else:
+                e["J"] = self._exact(d)
+        return e["J"] * self.d_ref[None, :] / self.limit
+
+    def cached_jacobian(self, x):
+        return self._cache.get(np.asarray(x, dtype=float).ravel().tobytes(), {}).get("J")
+
+    def _failed(self, d, exc):
+        self.error, self.failed_design = exc, np.array(d)
+        self.failures += 1
+        log.warning("simulation failed at design %s mm: %s", np.round(d * 1e3, 4).tolist(), exc)
+
+    def _values(self, d) -> np.ndarray:
+        try:
+            return self.ev.values(d)
+        except RuntimeError as exc:
+            self._failed(d, exc)
+            return np.full(self.ev.n_instants, np.nan)
+
+    def _exact(self, d) -> np.ndarray:
+        """J from the kept trajectory of d (forward) or by a reverse sweep (adjoint)."""
+        try:
+            return self.ev.jacobian(d, self.gradients)
+        except RuntimeError as exc:
+            self._failed(d, exc)
+            return np.full((self.ev.n_instants, d.size), np.nan)
+
+    def _forward_differences(self, d, c0) -> np.ndarray:
+        """The paper's gradients: one extra simulation per design variable."""
+        cols = []
+        for j in range(d.size):
+            dj, hj = d.copy(), self.fd_step * d[j]
+            dj[j] += hj
+            cols.append((self._values(dj) - c0) / hj)
+            self.fd_simulations += 1
+        return np.column_stack(cols)
+
+
+class Recorder:
+    """One history entry per iterate (iteration 0 is the start), sent to ``hooks``."""
+
+    def __init__(self, model: ScaledModel, hooks, method: str, t0: float):
+        self.model, self.hooks, self.method, self.t0 = model, hooks, method, t0
+        self.entries: list = []
+        self.last_x = None
+
+    def __call__(self, x, g) -> None:
+        x, g = np.asarray(x, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+        d = self.model.design(x)
+        self.last_x = x
+        counts = self.model.ev.counts
+        entry = {"iteration": len(self.entries), "mass_kg": self.model.mass(d),
+                 "max_constraint_mm": float(np.max(g) * self.model.limit * 1e3),
+                 "design_mm": (d * 1e3).tolist(), "dynamic_simulations": counts["simulations"],
+                 "sensitivity_evaluations": counts["sensitivity_evaluations"],
+                 "elapsed_s": time.perf_counter() - self.t0}
+        self.entries.append(entry)
+        self.hooks.record(entry)
+        self.hooks.progress(f"{self.method} iter {entry['iteration']:3d}: mass {entry['mass_kg']:.5f} kg, "
+                            f"max constraint {entry['max_constraint_mm']:.5f} mm, "
+                            f"simulations {entry['dynamic_simulations']}")
+
+
+# -- the SQP driver --------------------------------------------------------------------------
+
+def _qp_solver(nx: int, ng: int, name: str):
+    """QP in (p, t): dense Hessian (nx+1)^2 and constraint matrix ng x (nx+1)."""
+    H = ca.Sparsity.dense(nx + 1, nx + 1)
+    A = ca.Sparsity.dense(ng, nx + 1)
+    opts = dict(QP_QUIET.get(name, {}), error_on_fail=False)
+    try:
+        return ca.conic("sqp_qp", name, {"h": H, "a": A}, opts)
+    except RuntimeError as exc:
+        raise InputError(f"solver option 'qpsol': {name!r} unusable: {exc}") from None
+
+
+def _damped_bfgs(B, s, y):
+    """Powell's damped BFGS update; keeps B positive definite."""
+    Bs = B @ s
+    sBs = float(s @ Bs)
+    if sBs <= 1e-300:
+        return B
+    sy = float(s @ y)
+    theta = 1.0 if sy >= 0.2 * sBs else 0.8 * sBs / (sBs - sy)
+    r = theta * y + (1 - theta) * Bs
+    return B - np.outer(Bs, Bs) / sBs + np.outer(r, r) / float(s @ r)
+
+
+def _acceptable(filt, theta, f, gamma_theta, gamma_f) -> bool:
+    """Not dominated by any filter entry (theta_j, f_j) (with the usual margins)."""
+    return all(theta <= (1 - gamma_theta) * tj or f <= fj - gamma_f * tj for tj, fj in filt)
+
+
+def sqp(model: ScaledModel, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
+    """Filter line-search SQP on the scaled model (see the module docstring).
+
+    Returns {x, lam_g, lam_x, iterations, status, success}; ``x`` is the last
+    accepted iterate whatever the status; ``iterations`` counts accepted steps.
+    """
+    o = dict(SQP_OPTIONS, **options)
+    gam_t, gam_f, eta, s_f, s_t, delta = 1e-5, 1e-5, 1e-4, 2.3, 1.1, 1.0   # Waechter & Biegler 2006
+    x = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
+    nx = x.size
+    g = model.g(x)
+    ng = g.size
+    out = {"x": x, "lam_g": np.zeros(ng), "lam_x": np.zeros(nx), "iterations": 0,
+           "status": "Maximum_Iterations_Exceeded", "success": False}
+    if not np.all(np.isfinite(g)):
+        return dict(out, status="Simulation_Failed")
+    qp = _qp_solver(nx, ng, o["qpsol"])
+    on_iterate(x, g)
+    B = np.asarray(model.hess_f(x))
+    rho = o["elastic_penalty"]
+    theta_of = lambda gv: max(0.0, float(np.max(gv - 1.0)))  # noqa: E731
+    f, theta = float(model.f_expr(x)), theta_of(g)
+    filt = [(max(o["theta_max"], 2.0 * theta), -np.inf)]
+    J, gf = model.jac_g(x), np.asarray(model.grad_f(x)).ravel()
+    f_change = np.inf
+    for _ in range(max_iter + 1):
+        if not np.all(np.isfinite(J)):
+            out["status"] = "Simulation_Failed"
+            break
+        H = np.zeros((nx + 1, nx + 1))
+        H[:nx, :nx] = B
+        H[nx, nx] = 1e-8 * rho      # keeps the QP strictly convex in the slack
+        sol = qp(h=H, g=np.append(gf, rho), a=np.hstack([J, -np.ones((ng, 1))]), lba=-np.inf, uba=1.0 - g,
+                 lbx=np.append(lbx - x, 0.0), ubx=np.append(ubx - x, np.inf))
+        z = np.asarray(sol["x"]).ravel()
+        p, t = z[:nx], z[nx]
+        qs = qp.stats()
+        if not (qs.get("success", False) or qs.get("return_status") == "Optimal") or not np.all(np.isfinite(z)):
+            out["status"] = f"QP_Failed ({qs.get('return_status', 'unknown')})"
+            break
+        lam_g, lam_x = np.asarray(sol["lam_a"]).ravel(), np.asarray(sol["lam_x"]).ravel()[:nx]
+        out.update(lam_g=lam_g, lam_x=lam_x)
+        dual = float(np.max(np.abs(gf + J.T @ lam_g + lam_x)))
+        log.debug("sqp iter %d: f %.10g theta %.3g dual %.3g |p| %.3g t %.3g", out["iterations"], f, theta, dual,
+                  float(np.max(np.abs(p))), t)
+        if theta <= o["tol_pr"] and dual <= o["tol_du"]:
+            out["status"] = "Solve_Succeeded"
+            break
+        if theta <= o["tol_pr"] and dual <= o["acceptable_tol_du"] and f_change <= o["acceptable_tol_f"]:
+            out["status"] = "Solved_To_Acceptable_Level"     # stationary to the gradients' accuracy
+            break
+        if out["iterations"] >= max_iter:
+            break
+        if t > o["tol_pr"] and np.max(np.abs(p)) <= 1e-12:
+            out["status"] = "Infeasible_Linearization"
+            break
+        m = float(gf @ p)
+        alpha, accepted, f_type = 1.0, False, False
+        for _ls in range(o["max_iter_ls"]):
+            xt = np.clip(x + alpha * p, lbx, ubx)
+            gt = model.g(xt)
+            if np.all(np.isfinite(gt)):
+                ft, tht = float(model.f_expr(xt)), theta_of(gt)
+                f_type = m < 0 and alpha * (-m) ** s_f > delta * theta ** s_t
+                if _acceptable(filt, tht, ft, gam_t, gam_f):
+                    if f_type:
+                        accepted = ft <= f + eta * alpha * m
+                    else:
+                        accepted = tht <= (1 - gam_t) * theta or ft <= f - gam_f * theta
+                log.debug("sqp trial alpha %.3g: f %.10g -> %.10g, theta %.3g -> %.3g, %s, %s", alpha, f, ft,
+                          theta, tht, "f-type" if f_type else "h-type", "accepted" if accepted else "rejected")
+                if accepted:
+                    break
+            alpha *= 0.5
+        if not accepted:
+            out["status"] = "Line_Search_Failed"
+            break
+        if not f_type:
+            filt.append(((1 - gam_t) * theta, f - gam_f * theta))
+        Jt, gft = model.jac_g(xt), np.asarray(model.grad_f(xt)).ravel()
+        if np.all(np.isfinite(Jt)):
+            B = _damped_bfgs(B, xt - x, gft - gf + (Jt - J).T @ lam_g)
+        f_change = abs(ft - f) / max(abs(f), 1e-300)
+        x, g, J, gf, f, theta = xt, gt, Jt, gft, ft, tht
+        out["iterations"] += 1
+        out["x"] = x
+        on_iterate(x, g)
+    out["success"] = out["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+    return out
+
+
+# -- CasADi nlpsol drivers -------------------------------------------------------------------
+
+class _JacobianCallback(ca.Callback):
+    def __init__(self, name, model: ScaledModel, nx: int, ng: int, opts=None):
+        ca.Callback.__init__(self)
+        self.model, self.nx, self.ng = model, nx, ng
+        self.construct(name, opts or {})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nx, 1) if i == 0 else ca.Sparsity(self.ng, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.ng, self.nx)
+
+    def eval(self, arg):
+        return [ca.DM(self.model.jac_g(np.asarray(arg[0]).ravel()))]
+
+
+class ConstraintCallback(ca.Callback):
+    """``g(x)`` for an nlpsol driver, with its Jacobian."""
+
+    def __init__(self, name, model: ScaledModel, nx: int, ng: int):
+        ca.Callback.__init__(self)
+        self.model, self.nx, self.ng = model, nx, ng
+        self._jac = None
+        self.construct(name, {"enable_fd": False})
+
+    def get_n_in(self):
+        return 1
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.nx, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.ng, 1)
+
+    def eval(self, arg):
+        return [ca.DM(self.model.g(np.asarray(arg[0]).ravel()))]
+
+    def has_jacobian(self):
+        return True
+
+    def get_jacobian(self, name, inames, onames, opts):
+        self._jac = _JacobianCallback(name, self.model, self.nx, self.ng, opts)
+        return self._jac
+
+
+class _IterationCallback(ca.Callback):
+    """nlpsol ``iteration_callback`` forwarding (x, g) to a :class:`Recorder`."""
+
+    def __init__(self, recorder: Recorder, nx: int, ng: int):
+        ca.Callback.__init__(self)
+        self.recorder, self.nx, self.ng = recorder, nx, ng
+        self.construct("iteration_recorder", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        size = {"f": 1, "g": self.ng, "lam_g": self.ng, "lam_p": 0}.get(ca.nlpsol_out(i), self.nx)
+        return ca.Sparsity.dense(size, 1)
+
+    def eval(self, arg):
+        self.recorder(arg[0], arg[2])
+        return [0]
+
+
+def _nlpsol(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
+    nx, ng = x0.size, model.ev.n_instants
+    x = ca.MX.sym("x", nx)
+    g_cb = ConstraintCallback("response_constraints", model, nx, ng)
+    it_cb = _IterationCallback(recorder, nx, ng)
+    common = {"iteration_callback": it_cb, "error_on_fail": False, "print_time": False}
+    if own["driver"] == "ipopt":
+        opts = dict(common, ipopt=dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))
+    else:
+        opts = dict(SQPMETHOD_DEFAULTS, max_iter=own["max_iter"], **common)
+        opts.update(passthrough)
+        if "qpsol_options" not in passthrough:
+            opts["qpsol_options"] = dict(QP_QUIET.get(opts["qpsol"], {}), error_on_fail=False)
+    plugin = "ipopt" if own["driver"] == "ipopt" else "sqpmethod"
+    try:
+        solver = ca.nlpsol("nested_nlp", plugin, {"x": x, "f": model.f_expr(x), "g": g_cb(x)}, opts)
+    except RuntimeError as exc:
+        raise InputError(f"solver options {sorted(passthrough)} for driver {own['driver']!r}: {exc}") from None
+    try:
+        sol = solver(x0=x0, lbx=lbx, ubx=ubx, ubg=np.ones(ng), lbg=-np.inf * np.ones(ng))
+    except RuntimeError as exc:   # an exception raised inside a callback
+        xl = recorder.last_x if recorder.last_x is not None else x0
+        return {"x": xl, "lam_g": None, "lam_x": None, "iterations": max(len(recorder.entries) - 1, 0),
+                "status": "Exception", "success": False, "message": f"driver stopped by an exception: {exc}"}
+    stats = solver.stats()
+    return {"x": np.asarray(sol["x"]).ravel(), "lam_g": np.asarray(sol["lam_g"]).ravel(),
+            "lam_x": np.asarray(sol["lam_x"]).ravel(), "iterations": int(stats.get("iter_count", 0)),
+            "status": str(stats.get("return_status", "unknown")), "success": bool(stats.get("success", False))}
+
+
+# -- the method ------------------------------------------------------------------------------
+
+def _solve(problem, formulation, design0, options, hooks, fd: bool) -> OptimizationResult:
+    method = "nested-fd" if fd else "nested"
+    own, passthrough = parse_options(options, fd)
+    d0 = problem.check_design(design0)
+    t0 = time.perf_counter()
+    model = ScaledModel(problem, formulation, "fd" if fd else own["sensitivity"], own["fd_step"])
+    counts0, times0 = dict(model.ev.counts), dict(model.ev.times)
+    lbx, ubx = np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref
+    recorder = Recorder(model, hooks, method, t0)
+    hooks.progress(f"{method}: driver {own['driver']}, {d0.size} design variables, {model.ev.n_instants} "
+                   f"constraint instants, gradients {'forward differences' if fd else own['sensitivity']}")
+    if own["driver"] == "sqp":
+        out = sqp(model, d0 / model.d_ref, lbx, ubx, own["max_iter"], passthrough, recorder)
+    else:
+        out = _nlpsol(model, own, passthrough, d0 / model.d_ref, lbx, ubx, recorder)
+    counts = {k: model.ev.counts[k] - counts0[k] for k in counts0}
+    success = out["success"]
+    message = out.get("message", out["status"])
+    if model.failures:
+        message += (f"; {model.failures} simulation(s) failed (trial points rejected), the last at "
+                    f"{np.round(model.failed_design * 1e3, 4).tolist()} mm: {model.error}")
+    d = model.design(out["x"])
+    extra = {"sensitivity_evaluations": counts["sensitivity_evaluations"], "driver": own["driver"],
+             "driver_options": dict(passthrough),
+             "gradients": "forward differences" if fd else own["sensitivity"],
+             "fd_simulations": model.fd_simulations,
+             "simulation_time_s": model.ev.times["simulation_s"] - times0["simulation_s"],
+             "sensitivity_time_s": model.ev.times["sensitivity_s"] - times0["sensitivity_s"],
+             "scaling": {"x": "d / upper", "f": "mass / mass(upper)", "g": "c / limit"}}
+    if fd:
+        extra["fd_step"] = own["fd_step"]
+    if own["kkt_check"] and out["lam_g"] is not None:
+        extra["driver_kkt"] = _kkt(model, problem, out)
+    return OptimizationResult(
+        method=method, formulation=formulation, success=success, status=out["status"], message=message,
+        design=d, mass_kg=model.mass(d), iterations=out["iterations"], inner_iterations=None,
+        dynamic_simulations=counts["simulations"], history=list(recorder.entries), extra=extra)
+
+
+def _kkt(model: ScaledModel, problem, out) -> dict:
+    """First-order optimality at the result (scaled units), exact Jacobian."""
+    xs = out["x"]
+    J = model.cached_jacobian(xs) if model.gradients != "fd" else None
+    d = model.design(xs)
+    c = model.ev.values(d)
+    if J is None:
+        J = model.ev.jacobian(d, "forward")
+    res = kkt_check(np.asarray(model.grad_f(xs)).ravel(), np.ravel(c) / model.limit,
+                    J * model.d_ref[None, :] / model.limit, 1.0, xs,
+                    np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref,
+                    out["lam_g"], out["lam_x"], active_tol=1e-5)
+    res["jacobian"] = "exact (forward)" + (", re-evaluated after the run" if model.gradients == "fd" else "")
+    res["units"] = "scaled: x = d / upper, f = mass / mass(upper), g = c / limit"
+    return res
+
+
+def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
+    """Nested method with exact sensitivities (``--method nested``)."""
+    return _solve(problem, formulation, design0, options, hooks, fd=False)
+
+
+def solve_fd(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
+    """Nested method with the paper's forward differences (``--method nested-fd``)."""
+    return _solve(problem, formulation, design0, options, hooks, fd=True)

@@ -1,0 +1,325 @@
+r"""Exact design sensitivities of the response constraints, through the time stepper.
+
+``c(d)``: the formulation's measure at its constraint instants (m), a function of
+the design ``d`` (m) through the static equilibrium and every generalized-alpha
+step (:mod:`casmbs.simulate`). Its Jacobian ``J = dc/dd`` (n_instants, n_design),
+m/m, in two variants:
+
+* ``forward`` (direct differentiation; cost grows with the number of design
+  variables). Each step's unknowns ``z_{n+1} = (q_{n+1}, mu_{n+1})`` solve
+  ``R(z_{n+1}; x_n, t_{n+1}, h, d) = 0`` (:func:`casmbs.genalpha.step_residual`).
+  The implicit function theorem at the converged root gives, with the state
+  sensitivity ``S_n = dx_n/dd`` (layout.size, n_design)::
+
+      R_z S^z_{n+1} = -(R_x S_n + R_d)
+      S_{n+1} = (dx_{n+1}/dz) S^z_{n+1} + (dx_{n+1}/dx_n) S_n     (Newmark Eqs. 4-6, linear)
+
+  from ``S_0 = dx_0/dd`` (static equilibrium, same theorem). The recursion runs
+  after the simulation along its stored trajectory (``mapaccum``), so no Newton
+  iteration is repeated: per step one LU of ``R_z`` (n_dof + n_con square) and
+  ``n_design`` directional derivatives of ``R``. Then::
+
+      J_i = dm/dq (q_{k_i}, t_i) S^q_{k_i}
+
+* ``adjoint`` (reverse mode; cost grows with the number of constraint instants):
+  CasADi's reverse-mode AD of :func:`casmbs.responses.constraint_function`, one
+  sweep with one seed per instant. An independent implementation (CasADi
+  differentiates its own rootfinder), so the two variants check each other.
+
+Both are derivatives of the exactly solved discrete equations, evaluated at the
+computed roots. Against finite differences (:func:`check_gradients`) two floors
+show: round-off in absolute coordinates (about 1e-15 m) makes a relative step
+of 1e-6 useless (errors near 1e-6), so the five-point central stencil at a
+relative step of 1e-4 is used; and the simulator's Newton tolerance (1e-11 on the
+step residual, scaled by beta h^2, i.e. about 1e-4 N at h = 5e-4 s) leaves a
+smooth, design-dependent error in c(d) whose slope is about 1e-5 relative on the
+full robot grid (1e-7 at the SMALL variant's h = 2e-3 s). With that tolerance at
+1e-13 the full-grid agreement is below 1e-6.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from .. import genalpha
+from ..errors import InputError
+from ..responses import constraint_function, instant_indices, simulator_for
+
+log = logging.getLogger(__name__)
+
+MODES = ("forward", "adjoint")
+LINEAR_SOLVER = "lapacklu"     # of the sensitivity solves R_z S^z = -rhs
+COMPILE_MIN_STEPS = 500        # compile the sensitivity kernel (if the simulator is compiled) from this many steps
+
+
+def _check_mode(mode: str) -> str:
+    if mode not in MODES:
+        raise InputError(f"sensitivity mode: unknown {mode!r}, expected one of {MODES}")
+    return mode
+
+
+def _sensitivity_step(sim) -> ca.Function:
+    """``ga_sens_step(z1, x0, S0, t1, h, d) -> S1``: one step of the direct recursion.
+
+    ``z1 = (q1, mu1)`` is the converged root of the step from ``x0``; ``S0``,
+    ``S1`` are (layout.size, n_design) state sensitivities.
+    """
+    L, p, s = sim.layout, sim.params, sim.system
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    z, x0 = ca.SX.sym("z1", n + m), ca.SX.sym("x0", L.size)
+    S0, d = ca.SX.sym("S0", L.size, nd), ca.SX.sym("d", nd)
+    t1, h = ca.SX.sym("t1"), ca.SX.sym("h")
+    X0 = L.unpack(x0)
+    R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
+    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd))
+    parts = ca.Function("ga_sens_parts", [z, x0, S0, t1, h, d], [ca.jacobian(R, z), ca.jtimes(R, w, W)])
+    if getattr(sim, "compiled", False):
+        # the simulator's step kernels are compiled: compile this one alike (disk cache);
+        # like the simulator, short runs only load a library already in the cache
+        from .. import codegen
+        res = codegen.compile_functions([parts], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
+        log.info("sensitivity kernel: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
+        parts = res.functions["ga_sens_parts"]
+
+    zm, xm = ca.MX.sym("z1", n + m), ca.MX.sym("x0", L.size)
+    Sm, dm = ca.MX.sym("S0", L.size, nd), ca.MX.sym("d", nd)
+    tm, hm = ca.MX.sym("t1"), ca.MX.sym("h")
+    Rz, dR = parts(zm, xm, Sm, tm, hm, dm)
+    Sz = -ca.solve(Rz, dR, LINEAR_SOLVER)
+    Xm = L.unpack(xm)
+    v1, acc1, a1 = genalpha.newmark_update(p, zm[:n], Xm["q"], Xm["v"], Xm["acc"], Xm["a"], hm)
+    x1 = L.pack(zm[:n], v1, acc1, a1, zm[n:])
+    S1 = ca.jtimes(x1, zm, Sz) + ca.jtimes(x1, ca.vertcat(xm, dm), ca.vertcat(Sm, ca.DM.eye(nd)))
+    return ca.Function("ga_sens_step", [zm, xm, Sm, tm, hm, dm], [S1], ["z1", "x0", "S0", "t1", "h", "d"], ["S1"])
+
+
+def _instant_rows(problem, formulation: str, sim):
+    """(indices of the instants in the grid, ``measure_sens(q, t, Sq) -> (m, dm/dq Sq)``)."""
+    n, nd = sim.system.n_dof, sim.system.n_design
+    idx = instant_indices(sim.t, problem.formulation(formulation).instants)
+    q, t, Sq = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("Sq", n, nd)
+    mq = problem.measure_function(formulation)(q, t)
+    return idx, ca.Function("measure_sens", [q, t, Sq], [mq, ca.jacobian(mq, q) @ Sq])
+
+
+def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
+    """``X -> c``: the measure at the instants (m) from a packed trajectory X = sim.trajectory_function(d)."""
+    form = problem.formulation(formulation)
+    idx = instant_indices(sim.t, form.instants)
+    X = ca.MX.sym("X", sim.layout.size, len(sim.t))
+    Q = X[sim.layout.slices()["q"], idx.tolist()]
+    T = ca.DM(np.asarray(form.instants)).T
+    c = problem.measure_function(formulation).map(len(idx))(Q, T)
+    return ca.Function(f"trajectory_constraints_{formulation}", [X], [c.T], ["X"], ["c"])
+
+
+def direct_sensitivity_function(problem, formulation: str, sim) -> ca.Function:
+    """``(X, d) -> J`` by direct differentiation along a simulated trajectory (module docstring).
+
+    X: (layout.size, N+1) from ``sim.trajectory_function(d)`` (its columns hold
+    the converged roots, so no Newton iteration is repeated); J: (n_instants,
+    n_design) m/m.
+    """
+    L, nd = sim.layout, sim.system.n_design
+    sl = L.slices()
+    N = len(sim.t) - 1
+    sens = _sensitivity_step(sim)
+    Sm, x0, x1 = ca.MX.sym("S0", L.size, nd), ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
+    tm, hm, dm = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
+    step = ca.Function("ga_sens_along", [Sm, x0, x1, tm, hm, dm],
+                       [sens(ca.vertcat(x1[sl["q"]], x1[sl["mu"]]), x0, Sm, tm, hm, dm)])
+    run = step.mapaccum("ga_sens_run", N)
+
+    X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
+    S0 = ca.jacobian(sim.initial_state(d), d)
+    S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T,
+                           ca.repmat(d, 1, N)))
+    idx, row = _instant_rows(problem, formulation, sim)
+    SQ = S[sl["q"], [int(k) * nd + j for k in idx for j in range(nd)]]
+    T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
+    _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, SQ)
+    J = ca.reshape(Jrows, nd, len(idx)).T
+    return ca.Function(f"constraint_jacobian_{formulation}", [X, d], [J], ["X", "d"], ["J"])
+
+
+def adjoint_sensitivity_function(constraints: ca.Function) -> ca.Function:
+    """``d -> (c, J)`` by CasADi reverse mode, one seed per constraint instant.
+
+    CasADi keeps no tape across the rootfinder calls: the reverse sweep re-runs
+    the nominal simulation inside.
+    """
+    d = ca.MX.sym("d", constraints.size1_in(0))
+    c = constraints(d)
+    nc = constraints.size1_out(0)
+    J = ca.jtimes(c, d, ca.DM.eye(nc), True).T
+    return ca.Function(f"{constraints.name()}_adjoint", [d], [c, J], ["d"], ["c", "J"])
+
+
+class ConstraintSensitivities:
+    """``c(d)`` and ``dc/dd`` of one (problem, formulation); symbolic parts built once.
+
+    :meth:`values` simulates (counted in ``counts["simulations"]``) and keeps the
+    last few trajectories, so a Jacobian asked for afterwards at the same design
+    (:meth:`jacobian`, counted in ``counts["sensitivity_evaluations"]``) runs the
+    sensitivity recursion only. Wall times in ``times``.
+    """
+
+    KEEP = 4    # trajectories kept
+
+    def __init__(self, problem, formulation: str, sim=None):
+        self.problem, self.formulation = problem, formulation
+        self.form = problem.formulation(formulation)
+        t0 = time.perf_counter()
+        self.sim = simulator_for(problem, formulation) if sim is None else sim
+        self.from_trajectory = trajectory_constraints(problem, formulation, self.sim)
+        self._functions: dict = {}
+        self._trajectories: dict = {}
+        self.counts = {"simulations": 0, "sensitivity_evaluations": 0}
+        self.times = {"simulation_s": 0.0, "sensitivity_s": 0.0, "build_s": time.perf_counter() - t0}
+
+    @property
+    def n_instants(self) -> int:
+        return len(self.form.instants)
+
+    def function(self, mode: str) -> ca.Function:
+        """``forward``: (X, d) -> J; ``adjoint``: d -> (c, J). Built on first use."""
+        _check_mode(mode)
+        if mode not in self._functions:
+            t0 = time.perf_counter()
+            if mode == "forward":
+                f = direct_sensitivity_function(self.problem, self.formulation, self.sim)
+            else:
+                f = adjoint_sensitivity_function(constraint_function(self.problem, self.formulation, self.sim))
+            self._functions[mode] = f
+            self.times["build_s"] += time.perf_counter() - t0
+        return self._functions[mode]
+
+    def trajectory(self, design) -> np.ndarray:
+        """Packed trajectory X (layout.size, N+1) of ``design`` (m); simulates unless kept."""
+        d = self.problem.check_design(design)
+        key = d.tobytes()
+        if key not in self._trajectories:
+            t0 = time.perf_counter()
+            X = np.asarray(self.sim.trajectory_function(d))
+            self.times["simulation_s"] += time.perf_counter() - t0
+            self.counts["simulations"] += 1
+            if len(self._trajectories) >= self.KEEP:
+                self._trajectories.pop(next(iter(self._trajectories)))
+            self._trajectories[key] = X
+        return self._trajectories[key]
+
+    def values(self, design) -> np.ndarray:
+        """c(d) (m): the measure at the formulation's instants; one simulation."""
+        return np.asarray(self.from_trajectory(self.trajectory(design))).ravel()
+
+    def jacobian(self, design, mode: str = "forward") -> np.ndarray:
+        """J = dc/dd (n_instants, n_design) m/m at ``design`` (m)."""
+        f = self.function(mode)
+        d = self.problem.check_design(design)
+        X = self.trajectory(d) if mode == "forward" else None
+        t0 = time.perf_counter()
+        J = f(X, d) if mode == "forward" else f(d)[1]
+        self.times["sensitivity_s"] += time.perf_counter() - t0
+        self.counts["sensitivity_evaluations"] += 1
+        return np.asarray(J)
+
+    def values_and_jacobian(self, design, mode: str = "forward") -> tuple:
+        """(c (m), J (m/m)) at ``design`` (m)."""
+        return self.values(design), self.jacobian(design, mode)
+
+
+_CACHE: dict = {}
+_CACHE_SIZE = 4
+
+
+def evaluator(problem, formulation: str) -> ConstraintSensitivities:
+    """The cached :class:`ConstraintSensitivities` of (problem, formulation), the last few kept."""
+    key = (id(problem), formulation)
+    hit = _CACHE.get(key)
+    if hit is None or hit[0] is not problem:
+        while len(_CACHE) >= _CACHE_SIZE:
+            _CACHE.pop(next(iter(_CACHE)))
+        hit = (problem, ConstraintSensitivities(problem, formulation))
+        _CACHE[key] = hit
+    return hit[1]
+
+
+def sensitivities(problem, formulation: str, design, mode: str = "forward") -> tuple:
+    """(c, J) at ``design`` (m): c (n_instants,) m, J = dc/dd (n_instants, n_design) m/m."""
+    return evaluator(problem, formulation).values_and_jacobian(design, _check_mode(mode))
+
+
+def central_differences(values, design, step: float) -> np.ndarray:
+    """dc/dd by the five-point central stencil, step ``step * d_j`` per variable.
+
+    Truncation error O(step^4); ``values(d)`` must return c as a 1-D array.
+    """
+    d = np.asarray(design, dtype=float)
+    cols = []
+    for j in range(d.size):
+        hj = step * d[j]
+        f = {}
+        for k in (-2, -1, 1, 2):
+            dk = d.copy()
+            dk[j] += k * hj
+            f[k] = values(dk)
+        cols.append((f[-2] - 8 * f[-1] + 8 * f[1] - f[2]) / (12 * hj))
+    return np.column_stack(cols)
+
+
+def check_gradients(problem, formulation: str, design, step: float = 1e-4) -> list:
+    """Exact Jacobians (every mode) against central differences, per design variable.
+
+    ``step`` is relative to each design variable. Rows: ``{variable, mode,
+    max_abs_exact, max_abs_error, max_rel_error}``, where ``max_rel_error`` is the
+    largest entry error of the variable's column over the largest exact entry of
+    that column (m/m). Costs 4 simulations per variable plus one sensitivity
+    evaluation per mode.
+    """
+    if not (isinstance(step, (int, float)) and 0 < step < 0.1):
+        raise InputError(f"step: relative finite-difference step must be in (0, 0.1), got {step!r}")
+    ev = evaluator(problem, formulation)
+    d = problem.check_design(design)
+    fd = central_differences(ev.values, d, step)
+    rows = []
+    for mode in MODES:
+        _, J = ev.values_and_jacobian(d, mode)
+        for j, name in enumerate(problem.design_names):
+            scale = float(np.max(np.abs(J[:, j])))
+            err = float(np.max(np.abs(J[:, j] - fd[:, j])))
+            rows.append({"variable": name, "mode": mode, "max_abs_exact": scale, "max_abs_error": err,
+                         "max_rel_error": err / scale if scale > 0 else err})
+    return rows
+
+
+def kkt_check(grad_f, c, J, limit: float, design, lower, upper, lam_g, lam_x, active_tol: float = 1e-6) -> dict:
+    """First-order optimality of ``min f(d) s.t. c(d) <= limit, lower <= d <= upper``.
+
+    Multipliers ``lam_g`` (per instant) and ``lam_x`` (per bound) follow CasADi's
+    sign convention: stationarity ``grad_f + J^T lam_g + lam_x = 0``, ``lam_g >= 0``
+    on upper constraints. Units follow the arguments. ``active_tol`` is relative to
+    ``limit`` (constraints) and to the bound (design variables).
+    Returns the stationarity residual relative to ``|grad_f|_inf``, the most
+    negative multiplier of an upper constraint (sign error), the largest
+    complementarity product, and the active instants' indices.
+    """
+    grad_f, c, J = np.asarray(grad_f, float).ravel(), np.asarray(c, float).ravel(), np.asarray(J, float)
+    lam_g, lam_x = np.asarray(lam_g, float).ravel(), np.asarray(lam_x, float).ravel()
+    d = np.asarray(design, float).ravel()
+    stat = grad_f + J.T @ lam_g + lam_x
+    gap = limit - c                                           # >= 0 when feasible
+    active = np.flatnonzero(gap <= active_tol * abs(limit))
+    at_lower = np.abs(d - lower) <= active_tol * np.abs(lower)
+    at_upper = np.abs(d - upper) <= active_tol * np.abs(upper)
+    return {
+        "stationarity_rel": float(np.max(np.abs(stat)) / max(np.max(np.abs(grad_f)), 1e-300)),
+        "min_constraint_multiplier": float(np.min(lam_g)) if lam_g.size else 0.0,
+        "complementarity_max": float(np.max(np.abs(lam_g * gap))) if lam_g.size else 0.0,
+        "max_violation": float(max(0.0, -np.min(gap))),
+        "active_instants": active.tolist(),
+        "bounds_at_lower": np.flatnonzero(at_lower).tolist(),
+        "bounds_at_upper": np.flatnonzero(at_upper).tolist(),
+    }
