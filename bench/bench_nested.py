@@ -1,7 +1,7 @@
 """Nested method with exact sensitivities against the paper's finite differences, one process.
 
     python bench/bench_nested.py [--formulation eq22] [--small] [--repeat 5] [--rounds 3]
-                                 [--methods nested,nested-fd[,simultaneous]]
+                                 [--methods nested,nested-fd[,simultaneous,eqsl]]
 
 Prints (1) the cost of one exact sensitivity evaluation (forward, along a kept
 trajectory; adjoint, CasADi reverse mode) relative to one simulation, medians of
@@ -83,19 +83,21 @@ def main(argv=None) -> int:
     for _ in range(args.rounds):              # methods alternate, so that a change of load hits all
         for method in args.methods.split(","):
             solve = get_method(method)
-            options = {"kkt_check": "false"} if method.startswith("nested") else {}
+            options = {"kkt_check": "false"} if method.startswith("nested") else (
+                {"kkt": "off"} if method == "eqsl" else {})
             t0, c0 = time.perf_counter(), time.process_time()
             r = solve(pb, args.formulation, pb.design0, options, Hooks())
             wall, cpu = time.perf_counter() - t0, time.process_time() - c0
             if method not in rows or wall < rows[method][1]:
                 rows[method] = (r, wall, cpu)
-    print(f"\n{'method':>13} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} {'sens':>5} {'mass kg':>9} "
+    print(f"\n{'method':>13} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} {'sens*':>5} {'mass kg':>9} "
           f"{'max c mm':>9}  status")
     for method, (r, wall, cpu) in rows.items():
         maxc = r.history[-1]["max_constraint_mm"] if r.history else float("nan")
-        sens = r.extra.get("sensitivity_evaluations", 0)
+        sens = r.extra.get("sensitivity_evaluations", r.extra.get("static_solves", 0))
         print(f"{method:>13} {wall:8.2f} {cpu:7.2f} {r.iterations:5d} {r.dynamic_simulations:5d} {sens:5d} "
               f"{r.mass_kg:9.5f} {maxc:9.5f}  {r.status}")
+    print("(* sensitivity evaluations; static solves for eqsl)")
     if "nested" in rows:
         ref, wall_ref, cpu_ref = rows["nested"]
         print()

@@ -66,11 +66,14 @@ def plot_deformed(path, frames: list, magnification: float, title: str = "") -> 
     plt.close(fig)
 
 
+_STYLES = ["-o", "--s", ":^", "-.v"]
+
+
 def plot_histories(path, histories: dict, title: str) -> None:
     """Mass [kg] against iteration for each method: {method: (iterations, masses)}."""
     fig, ax = plt.subplots(figsize=(6, 4))
-    for name, (it, m) in histories.items():
-        ax.plot(it, m, "-o", ms=3, label=name)
+    for k, (name, (it, m)) in enumerate(histories.items()):
+        ax.plot(it, m, _STYLES[k % len(_STYLES)], ms=4, label=name, alpha=0.85)
     ax.set_xlabel("iteration (cycle for EQSL)")
     ax.set_ylabel("mass [kg]")
     ax.set_title(title)
@@ -84,8 +87,9 @@ def plot_histories(path, histories: dict, title: str) -> None:
 def plot_constraint_curves(path, curves: dict, limit_m: float, title: str) -> None:
     """{method: (t, measure)} in s, m; plotted in mm with the limit line."""
     fig, ax = plt.subplots(figsize=(7, 4))
-    for name, (t, c) in curves.items():
-        ax.plot(t, 1e3 * np.asarray(c), lw=1, label=name)
+    for k, (name, (t, c)) in enumerate(curves.items()):
+        ax.plot(t, 1e3 * np.asarray(c), ["-", "--", ":", "-."][k % 4],
+                lw=1.2, label=name)
     ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("deviation [mm]")

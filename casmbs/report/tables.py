@@ -20,8 +20,8 @@ def _fmt(x, nd=3):
     return "-" if x is None else f"{x:.{nd}f}"
 
 
-def _fmt_pct(p):
-    return "" if p is None else f" ({p:+.1f} %)"
+def _fmt_pct(p, nd=1):
+    return "" if p is None else f" ({p:+.{nd}f} %)"
 
 
 def table_rows(formulation: str, results: dict, reference: dict) -> list:
@@ -67,7 +67,7 @@ def markdown_table(rows: list) -> str:
         kkt = r.get("kkt") or {}
         cells = [
             r["source"], r["method"] + ("" if r.get("success", True) else " (FAILED: " + str(r.get("status")) + ")"),
-            _fmt(r["mass_kg"]) + _fmt_pct(p.get("mass_kg")),
+            _fmt(r["mass_kg"], 4) + _fmt_pct(p.get("mass_kg"), 2),
             str(r["iterations"]) + _fmt_pct(p.get("iterations")),
             ("-" if r["inner_iterations"] is None else str(r["inner_iterations"])) + _fmt_pct(p.get("inner_iterations")),
             *[_fmt(d, 2) + _fmt_pct(q) for d, q in zip(r["design_mm"], dp)],
@@ -98,7 +98,7 @@ def summary_text(formulation: str, rows: list, tol: dict) -> str:
             ok_m = abs(p["mass_kg"]) <= 100 * tol["mass_rel"]
             worst = max(abs(x) for x in p["design_mm"])
             ok_d = worst <= 100 * tol["design_rel"]
-            parts.append(f"{p['mass_kg']:+.1f} % from the paper's {ref['mass_kg']:.3f} kg "
+            parts.append(f"{p['mass_kg']:+.2f} % from the paper's {ref['mass_kg']:.3f} kg "
                          f"({'within' if ok_m else 'OUTSIDE'} {100 * tol['mass_rel']:.0f} %)")
             parts.append(f"largest diameter difference {worst:.1f} % ({'within' if ok_d else 'OUTSIDE'} "
                          f"{100 * tol['design_rel']:.0f} %)")
@@ -108,5 +108,22 @@ def summary_text(formulation: str, rows: list, tol: dict) -> str:
             parts.append(f"re-simulated max constraint {r['max_constraint_mm']:.4f} mm "
                          f"({'inside' if inside else 'outside'} [{lo}, {hi}] mm)")
         parts.append(f"{r['dynamic_simulations']} dynamic simulations, {r['wall_time_s']:.1f} s")
+        kkt = r.get("kkt") or {}
+        if kkt.get("stationarity") is not None:
+            act = ", ".join(f"{t:.2f}" for t in kkt.get("active_instants_s", []))
+            parts.append(f"KKT stationarity residual on the dynamic problem {kkt['stationarity']:.1e} "
+                         f"(active instants t = {act} s; {'a KKT point' if kkt['stationarity'] < 1e-4 else 'NOT a KKT point'}"
+                         f" at a 1e-4 threshold)")
+        if r["result"].get("mapping_exact") is False:
+            parts.append("note: " + str(r["result"].get("mapping_note", "the EQSL constraint mapping is not exact")))
         out.append(", ".join(parts) + ".")
+    best = [r for r in rows if r["source"] == "casmbs" and not r.get("error") and r.get("success")
+            and r["key"] != "eqsl"]
+    eqsl = [r for r in rows if r["source"] == "casmbs" and r.get("key") == "eqsl" and not r.get("error")]
+    if best and eqsl:
+        b = min(best, key=lambda r: r["mass_kg"])
+        gap = 100 * (eqsl[0]["mass_kg"] - b["mass_kg"]) / b["mass_kg"]
+        out.append(f"- EQSL against the lightest integrated result ({b['method']}): mass gap {gap:+.2f} %. "
+                   "An EQSL fixed point need not be an optimum of the dynamic problem (Stolpe 2014); the KKT "
+                   "column says whether it is one here.")
     return "\n".join(out)
