@@ -32,6 +32,20 @@ from .sections import TubeSection
 COMPONENTS = ("x", "y", "theta")
 
 
+def validate_design(names, design):
+    """A design vector (m) with one positive finite outer diameter per name."""
+    import numpy as np
+
+    d = np.atleast_1d(np.asarray(design, dtype=float))
+    if d.shape != (len(names),):
+        raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}: "
+                         f"{[float(x) for x in d.ravel()]}")
+    for name, val in zip(names, d):
+        if not (math.isfinite(val) and val > 0):
+            raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {float(val)!r}")
+    return d
+
+
 @dataclass(frozen=True)
 class Node:
     name: str

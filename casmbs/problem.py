@@ -8,7 +8,6 @@ nothing. Methods (simulate, simultaneous, nested, EQSL) consume a DesignProblem.
 from __future__ import annotations
 
 import importlib.util
-import math
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -18,7 +17,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import InputError
-from .model import Model
+from .model import Model, validate_design
 from .simulate import uniform_grid
 
 
@@ -81,15 +80,8 @@ class DesignProblem:
         return uniform_grid(self.h, t_end)
 
     def check_design(self, design) -> np.ndarray:
-        """Validate a design vector (m) against the names and bounds."""
-        d = np.atleast_1d(np.asarray(design, dtype=float))
-        names = self.design_names
-        if d.shape != (len(names),):
-            raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}: {[float(x) for x in d]}")
-        for name, val in zip(names, d):
-            if not (math.isfinite(val) and val > 0):
-                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {float(val)!r}")
-        return d
+        """Validate a design vector (m): one positive diameter per design variable."""
+        return validate_design(self.design_names, design)
 
     def output_function(self, names=None) -> ca.Function:
         """``outputs(q, t) -> [y_1; ...]`` for the named outputs (all by default)."""

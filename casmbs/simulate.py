@@ -40,6 +40,7 @@ import numpy as np
 from . import codegen, genalpha
 from .assembly import System
 from .errors import InputError, StepConvergenceError
+from .model import validate_design
 
 log = logging.getLogger(__name__)
 
@@ -283,14 +284,7 @@ class Simulator:
 
     # -- numerical runs ----------------------------------------------------
     def _check_design(self, design) -> np.ndarray:
-        d = np.atleast_1d(np.asarray(design, dtype=float))
-        names = self.system.model.design_names
-        if d.shape != (len(names),):
-            raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}")
-        for name, val in zip(names, d):
-            if not (np.isfinite(val) and val > 0):
-                raise InputError(f"design {name!r}: outer diameter must be > 0 m, got {float(val)!r}")
-        return d
+        return validate_design(self.system.model.design_names, design)
 
     def run(self, design, careful: bool = False) -> Trajectory:
         """Simulate ``design`` (m). Raises StepConvergenceError naming the failing time."""
@@ -318,7 +312,7 @@ class Simulator:
                                        "compile_cache_hit": self.compile_info.cache_hit})
 
     def _trajectory(self, X, d, stats) -> Trajectory:
-        L, n = self.layout, self.system.n_dof
+        L = self.layout
         sl = L.slices()
         h = np.diff(self.t)
         h = np.concatenate([[h[0]], h])

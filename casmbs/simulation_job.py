@@ -1,7 +1,6 @@
 """The ``simulate`` job: one design simulated, its histories, plots and summary written."""
 from __future__ import annotations
 
-import time
 from pathlib import Path
 
 import numpy as np

@@ -1,7 +1,6 @@
 """Figures of a simulation: deflection measures, paths, deformed shapes."""
 from __future__ import annotations
 
-from pathlib import Path
 
 import matplotlib
 
