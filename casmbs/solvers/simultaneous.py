@@ -1,0 +1,217 @@
+"""Integrated method, simultaneous approach: the whole trajectory and the design in one Ipopt NLP.
+
+The NLP is built by :func:`casmbs.transcription.transcribe` around a simulation
+at the start design (its warm start, and the reference of its deformation-sized
+variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
+and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
+robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
+own scaling, zero initial constraint multipliers (the warm start is feasible and
+its response constraints are inactive).
+
+Options (``--solver-option name=value``): names ``transcription.<field>`` set
+:class:`~casmbs.transcription.TranscriptionOptions` (``position_scale``,
+``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
+``jit_flags``); ``solver=fatrop`` solves the stage-wise form of the same NLP with
+fatrop (structure-exploiting interior point; its CasADi interface spends minutes
+analysing the structure of the full grid); every other name goes to the solver,
+numbers parsed. ``hessian_approximation=limited-memory`` skips the Hessian
+(Ipopt's L-BFGS).
+"""
+from __future__ import annotations
+
+import dataclasses
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..assembly import assemble
+from ..errors import InputError
+from ..responses import simulator_for
+from ..results import OptimizationResult
+from ..transcription import TranscriptionOptions, stagewise_hessian, transcribe
+
+log = logging.getLogger(__name__)
+
+#: Ipopt options of this method; each can be overridden by a --solver-option
+IPOPT_DEFAULTS = {
+    "hessian_approximation": "exact",
+    "linear_solver": "mumps",
+    "mumps_pivot_order": 5,          # METIS
+    "mumps_permuting_scaling": 0,    # rows are scaled by the transcription
+    "mumps_scaling": 0,
+    "constr_mult_init_max": 0.0,     # start the multipliers at zero instead of a least-squares estimate
+    "tol": 1e-8,
+    "constr_viol_tol": 1e-8,         # scaled rows: mm-equivalent by default
+    "max_iter": 200,
+    "print_level": 0,
+    "sb": "yes",
+}
+#: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
+FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
+SOLVERS = ("ipopt", "fatrop")
+TRANSCRIPTION_PREFIX = "transcription."
+_BOOL = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
+
+
+def _parse_number(text):
+    if not isinstance(text, str):
+        return text
+    for kind in (int, float):
+        try:
+            return kind(text)
+        except ValueError:
+            pass
+    return text
+
+
+def split_options(options: dict) -> tuple:
+    """(TranscriptionOptions, solver name, solver options) from the user's name -> text options.
+
+    ``solver`` is "ipopt" (default) or "fatrop" (stage-wise layout, its options in place of Ipopt's)."""
+    options = dict(options)
+    solver = str(options.pop("solver", "ipopt"))
+    if solver not in SOLVERS:
+        raise InputError(f"solver option 'solver': must be one of {SOLVERS}, got {solver!r}")
+    fields = {f.name: f for f in dataclasses.fields(TranscriptionOptions) if f.name not in ("hessian", "stagewise")}
+    defaults = TranscriptionOptions()
+    tr, solver_opts = {}, dict(IPOPT_DEFAULTS if solver == "ipopt" else FATROP_DEFAULTS)
+    for key, text in options.items():
+        if not key.startswith(TRANSCRIPTION_PREFIX):
+            solver_opts[key] = _parse_number(text)
+            continue
+        name = key[len(TRANSCRIPTION_PREFIX):]
+        if name not in fields:
+            raise InputError(f"solver option {key!r}: unknown (known: "
+                             f"{', '.join(TRANSCRIPTION_PREFIX + k for k in fields)})")
+        default = getattr(defaults, name)
+        if isinstance(default, bool):
+            if str(text).lower() not in _BOOL:
+                raise InputError(f"solver option {key!r}: expected true or false, got {text!r}")
+            tr[name] = _BOOL[str(text).lower()]
+        elif isinstance(default, str):
+            tr[name] = str(text)
+        else:
+            val = _parse_number(text)
+            if not isinstance(val, (int, float)):
+                raise InputError(f"solver option {key!r}: expected a number, got {text!r}")
+            tr[name] = float(val)
+    hess = solver_opts.get("hessian_approximation", "exact")
+    if hess not in ("exact", "limited-memory"):
+        raise InputError(f"solver option 'hessian_approximation': must be 'exact' or 'limited-memory', got {hess!r}")
+    tr["hessian"] = hess == "exact"
+    tr["stagewise"] = solver == "fatrop"
+    return TranscriptionOptions(**tr), solver, solver_opts
+
+
+class IterationRecorder(ca.Callback):
+    """Ipopt iteration callback: one history entry per iteration, from the NLP iterate."""
+
+    def __init__(self, transcription, hooks):
+        ca.Callback.__init__(self)
+        self.tr, self.hooks, self.count = transcription, hooks, 0
+        self.nx, self.ng = transcription.x0.size, transcription.lbg.size
+        self.t0 = time.perf_counter()
+        self.construct("simultaneous_iterations", {})
+
+    def get_n_in(self):
+        return ca.nlpsol_n_out()
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return ca.nlpsol_out(i)
+
+    def get_name_out(self, i):
+        return "ret"
+
+    def get_sparsity_in(self, i):
+        n = {"x": self.nx, "lam_x": self.nx, "g": self.ng, "lam_g": self.ng, "f": 1}.get(ca.nlpsol_out(i), 0)
+        return ca.Sparsity.dense(n, 1) if n else ca.Sparsity(0, 0)
+
+    def eval(self, arg):
+        x, f, g = (np.asarray(arg[ca.nlpsol_out().index(k)]).ravel() for k in ("x", "f", "g"))
+        entry = {"iteration": self.count, "mass_kg": float(f[0]),
+                 "max_constraint_mm": float(self.tr.measure_mm(g).max()),
+                 "equality_violation": self.tr.equality_violation(g),
+                 "design_mm": (1e3 * self.tr.layout.design(x)).tolist(),
+                 "time_s": time.perf_counter() - self.t0}
+        self.hooks.record(entry)
+        self.hooks.progress(f"  iter {self.count:3d}  mass {entry['mass_kg']:.5f} kg  max constraint "
+                            f"{entry['max_constraint_mm']:.5f} mm  equality violation "
+                            f"{entry['equality_violation']:.1e}  ({entry['time_s']:.1f} s)")
+        self.count += 1
+        return [0]
+
+
+def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.Function:
+    """Ipopt (or fatrop) on a transcription, with its hand-assembled derivatives.
+
+    fatrop's CasADi interface takes no derivative options; they enter its function
+    cache under the names it asks for, with its manual stage structure."""
+    common = {"print_time": False, "error_on_fail": False}
+    if callback is not None:
+        common["iteration_callback"] = callback
+    if solver == "fatrop":
+        x, p = tr.nlp["x"], ca.MX.sym("p", 0, 1)
+        grad_f = ca.Function("nlp_grad_f", [x, p], [ca.gradient(tr.nlp["f"], x)], ["x", "p"], ["grad_f_x"])
+        cache = {"nlp_jac_g": tr.jac_g, "nlp_grad_f": grad_f}
+        if tr.hess_lag is not None:
+            cache["nlp_hess_l"] = stagewise_hessian(tr.hess_lag, tr.jac_g, grad_f)
+        opts = {**common, "cache": cache, "structure_detection": "manual", **tr.info["stages"], "fatrop": dict(options)}
+        return ca.nlpsol("simultaneous", "fatrop", tr.nlp, opts)
+    opts = {**common, "ipopt": dict(options), "jac_g": tr.jac_g}
+    if tr.hess_lag is not None:
+        opts["hess_lag"] = tr.hess_lag
+    return ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
+
+
+def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
+    """Minimize the structural mass subject to the formulation's response limits, as one NLP."""
+    t_all = time.perf_counter()
+    topts, solver_name, solver_options = split_options(options or {})
+    problem.formulation(formulation)
+    design0 = problem.check_design(design0)
+    system = assemble(problem.model)
+    sim = simulator_for(problem, formulation, system)
+    t0 = time.perf_counter()
+    reference = sim.run(design0)
+    t_sim = time.perf_counter() - t0
+    hooks.progress(f"simultaneous: warm start simulated ({len(sim.t) - 1} steps, {t_sim:.2f} s)")
+    tr = transcribe(problem, formulation, reference, system, topts)
+    size = tr.size()
+    hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
+                   f"{size['jacobian_nonzeros']} Jacobian nonzeros (built in {tr.build_time_s:.1f} s"
+                   f"{', derivatives compiled' if tr.info['compiled'] else ''})")
+    t0 = time.perf_counter()
+    recorder = IterationRecorder(tr, hooks)     # must outlive the solve
+    solver = build_solver(tr, solver_options, recorder, solver_name)
+    t_build = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+    t_solve = time.perf_counter() - t0
+    stats = solver.stats()
+    w, g = (np.asarray(sol[k]).ravel() for k in ("x", "g"))
+    success = bool(stats.get("success", False))
+    status = stats.get("return_status", "unknown")
+    if not isinstance(status, str):        # fatrop reports an integer flag
+        status = "Solve_Succeeded" if success else f"fatrop_return_flag_{status}"
+    if recorder.count == 0:                # fatrop calls no iteration callback: record the final iterate
+        recorder.count = int(stats.get("iter_count", 0))
+        recorder.eval([sol.get(k, ca.DM()) for k in ca.nlpsol_out()])
+    timings = {"warm_start_simulation_s": t_sim, "transcription_s": tr.build_time_s, "solver_build_s": t_build,
+               "ipopt_s": t_solve, "total_s": time.perf_counter() - t_all}
+    timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
+                    for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
+    extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
+             "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],
+             "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
+             "nlp_equality_violation": tr.equality_violation(g), "timings": timings}
+    return OptimizationResult(
+        method="simultaneous", formulation=formulation, success=success, status=status,
+        message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
+        design=tr.layout.design(w), mass_kg=float(np.asarray(sol["f"]).ravel()[0]),
+        iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1,
+        history=list(getattr(hooks, "history", [])), extra=extra)

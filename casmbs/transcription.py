@@ -1,0 +1,698 @@
+r"""Simultaneous transcription: the whole generalized-alpha trajectory and the design as one NLP.
+
+The NLP is the time-discrete form of the paper's Eq. (17) (section 7.2): the
+equations of every time step of :mod:`casmbs.genalpha` are equality constraints,
+the response limits are inequalities, the design is free within its bounds.
+
+Reduced coordinates
+-------------------
+The kinematic constraints must be linear with a constant Jacobian ``A``::
+
+    Phi(q, t) = A q - b(t),        b(t) = -Phi(0, t)
+
+Pivoting on ``A`` splits the coordinates into dependent ones ``D`` (``A_D``
+invertible) and independent ones ``I``; with ``y = q_I``::
+
+    q = q_p(t) + N y,   N_I = 1, N_D = -A_D^{-1} A_I,   q_p = P b(t), P_I = 0, P_D = A_D^{-1}
+
+so ``A N = 0`` and ``Phi(q_p + N y, t) = 0`` for every ``y``. Since ``N`` is
+constant, the Newmark/alpha recursions (genalpha Eqs. 4-6), linear in
+``(q, v, acc, a)``, hold for the full coordinates iff they hold separately for
+
+* the prescribed part ``(q_p, v_p, acc_p, a_p)_k``: computed once from
+  ``q_p(t_k)`` by the recursion, from rest (``v_p,0 = 0``, as the simulator
+  starts) with ``acc_p,0 = P b''(t_0)``: design-independent data;
+* the reduced part ``(y, w, y_acc, y_a)_k``: the NLP's variables,
+
+and ``v_k = v_p,k + N w_k`` etc. Projection with ``N^T`` eliminates the
+multipliers exactly, ``N^T Phi_q^T = (A N)^T = 0``: the first ``n`` rows of the
+simulator's step residual (:func:`casmbs.genalpha.step_residual`) become::
+
+    N^T R_q(q_{n+1}, mu, q_n, v_n, acc_n, a_n, t_{n+1}, h_n, d)
+        = beta h_n^2 N^T r(q_{n+1}, v_{n+1}, acc_{n+1}, t_{n+1}, d) = 0     (any mu)
+
+written here with the state of instant n+1 (``System.residual``, mapped over the
+instants), so the equilibrium rows of an instant involve only that instant's
+variables and the design. The multipliers are recovered afterwards by least
+squares from the full residual::
+
+    lam_k = -(A A^T)^{-1} A r(q_k, v_k, acc_k, t_k, d)
+
+The NLP
+-------
+Variables, instant by instant, in deformation-sized units: deviations from a
+reference trajectory ``(y, w, y_acc, y_a)^ref`` (a simulation at the start design),
+and the design relative to a design scale::
+
+    y = y^ref + s_q z_q,   w = w^ref + (s_q / tau) z_v,
+    y_acc = y_acc^ref + (s_q / tau^2) z_acc,   y_a = y_a^ref + (s_q / tau^2) z_a,   d = s_d z_d
+
+(defaults ``s_q`` = 1 mm or 1 mrad, ``tau = h``, ``s_d`` = the start design). Problem::
+
+    min  m(d)                                               (System.structural_mass, kg)
+    s.t. S beta h_0^2 N^T r_s(q_0, d) = 0,  w_0 = 0,  y_a,0 = y_acc,0   (static equilibrium, rest)
+         S beta h_k^2 N^T r(q_k, v_k, acc_k, t_k, d) = 0,   k = 0..N    (k = 0: consistent acc.)
+         (w, y_acc, y_a)_{n+1} = newmark_update(y_{n+1}, (y, w, y_acc, y_a)_n, h_n),  n = 0..N-1
+         (c(q_k, t_k) / c_lim)^2 <= 1   at the formulation's instants   (squared=True)
+         c(q_k, t_k) / c_lim <= 1                                        (squared=False)
+         d_lower <= d <= d_upper
+
+``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
+row at the reference; the Newmark rows are divided by their new variable's scale,
+so every row has a unit coefficient. At a fixed design the NLP's feasible point is
+the simulator's trajectory (same equations, same grid).
+
+Stage-wise form (``stagewise=True``, for fatrop)
+------------------------------------------------
+The same rows in optimal-control form: states ``x_k = [z_k; z_d,k]`` (a copy of the
+design per instant), controls ``u_k = z_q,k+1`` (r,), and per step the gap-closing
+rows ``x_{k+1} - F(x_k, u_k) = 0`` in the order of ``x_{k+1}``::
+
+    z_q,k+1 - u_k = 0,   Newmark rows (z_v, z_acc, z_a at k+1, written with u_k),   z_d,k+1 - z_d,k = 0
+
+followed by the path rows of instant k (start rows at k = 0, equilibrium,
+response). The Hessian is then block diagonal per stage ``(x_k, u_k)``.
+
+Derivatives
+-----------
+Rows come in groups (:class:`RowGroup`): one small SX function per instance
+(instant or step), mapped over the instances. The constraint Jacobian and the
+Lagrangian Hessian are assembled from per-instance SX derivatives (mapped,
+optionally compiled to C) scattered into the global sparsity; CasADi's own
+colouring of the whole graph would evaluate the mapped graph once per colour.
+
+Units: SI in every physical quantity (m, rad, s, kg).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from . import codegen, genalpha
+from .assembly import System, assemble
+from .errors import InputError
+from .problem import DesignProblem
+from .responses import instant_indices
+from .simulate import Trajectory, validate_time_grid
+
+log = logging.getLogger(__name__)
+
+LINEARITY_TOL = 1e-12    # largest |Phi(q,t) - Phi(0,t) - A q| (m, rad) accepted as linear
+PIVOT_TOL = 1e-12        # smallest pivot of the constraint Jacobian (rank test)
+BLOCKS = ("q", "v", "acc", "a")
+
+
+# -- reduced coordinates -------------------------------------------------------
+@dataclass(frozen=True)
+class ReducedCoordinates:
+    """``q = P b(t) + N y`` for linear constraints ``A q = b(t)``; ``y = q[independent]``."""
+
+    A: np.ndarray           # (m, n)
+    N: np.ndarray           # (n, r)
+    P: np.ndarray           # (n, m)
+    independent: tuple      # dof indices of y
+    dependent: tuple
+    b: ca.Function          # t -> b(t), (m,)
+    b_tt: ca.Function       # t -> b''(t)
+
+    @property
+    def n_red(self) -> int:
+        return self.N.shape[1]
+
+    def split(self, x: np.ndarray) -> tuple:
+        """(prescribed part, reduced part) of full vectors x (..., n): x = x_p + N y."""
+        y = x[..., list(self.independent)]
+        return x - y @ self.N.T, y
+
+
+def reduced_coordinates(system: System) -> ReducedCoordinates:
+    """Eliminate the kinematic constraints; InputError names one that is not linear in q."""
+    n, m = system.n_dof, system.n_con
+    rng = np.random.default_rng(0)
+    A = np.asarray(system.phi_q(np.zeros(n), 0.0))
+    names = [c.name for c in system.model.constraints for _ in range(c.n_rows)]
+    for _ in range(3):
+        q, t = rng.normal(size=n), float(rng.uniform(0.0, 1.0))
+        gap = np.asarray(system.phi(q, t)).ravel() - np.asarray(system.phi(np.zeros(n), t)).ravel() - A @ q
+        bad = (np.abs(gap) > LINEARITY_TOL * (1 + np.abs(q).max())) | \
+              (np.abs(np.asarray(system.phi_q(q, t)) - A).max(axis=1) > LINEARITY_TOL)
+        if np.any(bad):
+            raise InputError(f"constraint {names[int(np.argmax(bad))]!r}: the simultaneous transcription needs "
+                             f"constraints linear in q with a constant Jacobian")
+    dep = _pivot_columns(A, names)
+    ind = [j for j in range(n) if j not in dep]
+    AD_inv = np.linalg.inv(A[:, dep])
+    N = np.zeros((n, len(ind)))
+    N[ind, np.arange(len(ind))] = 1.0
+    N[dep, :] = -AD_inv @ A[:, ind]
+    P = np.zeros((n, m))
+    P[dep, :] = AD_inv
+    ts = ca.SX.sym("t")
+    b = -system.phi(ca.SX.zeros(n), ts)
+    return ReducedCoordinates(A=A, N=N, P=P, independent=tuple(ind), dependent=tuple(dep),
+                              b=ca.Function("b", [ts], [b]),
+                              b_tt=ca.Function("b_tt", [ts], [ca.jacobian(ca.jacobian(b, ts), ts)]))
+
+
+def _pivot_columns(A: np.ndarray, names: list) -> list:
+    """Dependent columns by Gaussian elimination; ties go to the later coordinate."""
+    A = A.astype(float).copy()
+    cols = []
+    for i in range(A.shape[0]):
+        row = np.abs(A[i])
+        row[cols] = 0.0
+        if row.max() < PIVOT_TOL:
+            raise InputError(f"constraint {names[i]!r}: linearly dependent on the constraints before it")
+        j = int(np.nonzero(row >= row.max() * (1 - 1e-12))[0][-1])
+        cols.append(j)
+        A[i + 1:] -= np.outer(A[i + 1:, j] / A[i, j], A[i])
+    return cols
+
+
+def recursion(p: genalpha.GAParams, Q: np.ndarray, t: np.ndarray, v0: np.ndarray, acc0: np.ndarray) -> dict:
+    """(q, v, acc, a), (N+1, k) each, implied by positions Q through genalpha.newmark_update, a_0 = acc_0."""
+    V, ACC, AA = (np.zeros_like(Q) for _ in range(3))
+    V[0], ACC[0], AA[0] = v0, acc0, acc0
+    for k in range(len(t) - 1):
+        V[k + 1], ACC[k + 1], AA[k + 1] = genalpha.newmark_update(p, Q[k + 1], Q[k], V[k], ACC[k], AA[k],
+                                                                 t[k + 1] - t[k])
+    return {"q": Q, "v": V, "acc": ACC, "a": AA}
+
+
+def prescribed_sequences(rc: ReducedCoordinates, p: genalpha.GAParams, t: np.ndarray) -> dict:
+    """Design-independent (q_p, v_p, acc_p, a_p) on the grid, (N+1, n) each, from rest at t_0."""
+    Qp = np.asarray(rc.b.map(len(t))(t[None, :])).T @ rc.P.T
+    acc0 = rc.P @ np.asarray(rc.b_tt(t[0])).ravel()
+    return recursion(p, Qp, t, np.zeros(rc.N.shape[0]), acc0)
+
+
+# -- layout -------------------------------------------------------------------
+@dataclass
+class TrajectoryLayout:
+    """Named blocks of the NLP vector ``w``; ``z_k = [z_q; z_v; z_acc; z_a]`` (4 r,) at instant k.
+
+    Two orderings: ``stagewise=False`` (Ipopt), ``w = [z_0; ...; z_N; z_d]``;
+    ``stagewise=True`` (optimal-control form, fatrop), ``w = [x_0; u_0; ...;
+    x_{N-1}; u_{N-1}; x_N]`` with states ``x_k = [z_k; z_d,k]`` (a copy of the
+    design per stage) and controls ``u_k`` (r,), copies of ``z_q`` at k+1.
+
+    ``index(block, k)``: positions of a block ("q", "v", "acc", "a" at instant k,
+    "u" of step k, or "d", the design; for ``stagewise`` the copy of stage k, default 0)
+    in ``w``. ``q(w, k)``, ``v``, ``acc``, ``a``: full physical coordinates (m, rad
+    and their rates) at instant k, (n,), or at every instant, (N+1, n), for
+    ``k=None``; ``design(w)`` (m); ``lam(w, system)`` the multipliers (N, N m) by
+    least squares from the full residual.
+    """
+
+    t: np.ndarray
+    rc: ReducedCoordinates
+    prescribed: dict           # block -> (N+1, n), design-independent
+    reference: dict            # block -> (N+1, r), reduced reference trajectory
+    scale: dict                # block -> (r,); "d" -> (nd,)
+    n_design: int
+    stagewise: bool = False
+
+    @property
+    def n_steps(self) -> int:
+        return len(self.t) - 1
+
+    @property
+    def n_red(self) -> int:
+        return self.rc.n_red
+
+    @property
+    def stage_size(self) -> int:
+        """Variables of one instant (and of its step's control, stagewise)."""
+        r = self.n_red
+        return len(BLOCKS) * r + (self.n_design + r if self.stagewise else 0)
+
+    @property
+    def size(self) -> int:
+        if self.stagewise:
+            return self.stage_size * (self.n_steps + 1) - self.n_red
+        return self.stage_size * (self.n_steps + 1) + self.n_design
+
+    def index(self, block: str, k=None) -> np.ndarray:
+        """Indices in w of ``block`` at instant(s) k: (r,), or (len(k), r); every instant for None."""
+        r, nb = self.n_red, len(BLOCKS) * self.n_red
+        if block == "d":
+            if not self.stagewise:
+                return np.arange(self.size - self.n_design, self.size)
+            return np.asarray(0 if k is None else k)[..., None] * self.stage_size + nb + np.arange(self.n_design)
+        if block == "u" and self.stagewise:
+            ks = np.arange(self.n_steps) if k is None else np.asarray(k)
+            return ks[..., None] * self.stage_size + nb + self.n_design + np.arange(r)
+        if block not in BLOCKS:
+            raise InputError(f"layout block: unknown {block!r}, expected one of "
+                             f"{BLOCKS + (('u', 'd') if self.stagewise else ('d',))}")
+        ks = np.arange(self.n_steps + 1) if k is None else np.asarray(k)
+        return ks[..., None] * self.stage_size + BLOCKS.index(block) * r + np.arange(r)
+
+    def reduced(self, w, block: str) -> np.ndarray:
+        """Physical reduced coordinates (N+1, r) of ``block``: reference + scale z."""
+        w = np.asarray(w, dtype=float).ravel()
+        return self.reference[block] + self.scale[block] * w[self.index(block)]
+
+    def full(self, w, block: str) -> np.ndarray:
+        """Full coordinates (N+1, n): prescribed + N reduced."""
+        return self.prescribed[block] + self.reduced(w, block) @ self.rc.N.T
+
+    def design(self, w) -> np.ndarray:
+        return self.scale["d"] * np.asarray(w, dtype=float).ravel()[self.index("d")]
+
+    def q(self, w, k=None):
+        return self._at(w, "q", k)
+
+    def v(self, w, k=None):
+        return self._at(w, "v", k)
+
+    def acc(self, w, k=None):
+        return self._at(w, "acc", k)
+
+    def a(self, w, k=None):
+        return self._at(w, "a", k)
+
+    def _at(self, w, block, k):
+        X = self.full(w, block)
+        return X if k is None else X[k]
+
+    def lam(self, w, system: System, k=None) -> np.ndarray:
+        """Multipliers (N+1, m), or (m,) at instant k: ``-(A A^T)^{-1} A r(q, v, acc, t, d)``."""
+        Q, V, ACC = (self.full(w, b).T for b in ("q", "v", "acc"))
+        d, n1 = self.design(w), self.n_steps + 1
+        R = np.asarray(system.residual.map(n1)(Q, V, ACC, self.t[None, :], np.repeat(d[:, None], n1, axis=1)))
+        A = self.rc.A
+        L = -np.linalg.solve(A @ A.T, A @ R).T
+        return L if k is None else L[k]
+
+    def pack(self, Z: dict, zd) -> np.ndarray:
+        """w from scaled blocks ``Z[block]`` (N+1, r) and ``zd`` (nd,)."""
+        w = np.zeros(self.size)
+        for b in BLOCKS:
+            w[self.index(b)] = Z[b]
+        if self.stagewise:
+            w[self.index("u")] = Z["q"][1:]
+            w[self.index("d", np.arange(self.n_steps + 1))] = zd
+        else:
+            w[self.index("d")] = zd
+        return w
+
+    def from_trajectory(self, traj: Trajectory, p: genalpha.GAParams) -> np.ndarray:
+        """w of a trajectory on this grid: its reduced part, rates by the recursion, its design."""
+        X = recursion(p, self.rc.split(traj.q)[1], self.t, self.rc.split(traj.v[0])[1],
+                      self.rc.split(traj.acc[0])[1])
+        Z = {b: (X[b] - self.reference[b]) / self.scale[b] for b in BLOCKS}
+        return self.pack(Z, np.asarray(traj.design) / self.scale["d"])
+
+
+# -- row groups: one SX function per instance, mapped; derivatives per instance --
+@dataclass
+class RowGroup:
+    """Rows ``function(z_loc, z_d, par) -> (m,)`` repeated over instances.
+
+    ``columns`` (n_inst, n_loc): positions in w of ``z_loc`` for each instance;
+    ``design_columns`` (n_inst, nd): of ``z_d`` (default: the one design block);
+    ``params`` (n_par, n_inst). The rows of one instance are consecutive.
+    """
+
+    name: str
+    function: ca.Function
+    columns: np.ndarray
+    params: np.ndarray
+    design_columns: np.ndarray | None = None
+
+    @property
+    def n_inst(self) -> int:
+        return self.columns.shape[0]
+
+    @property
+    def n_rows(self) -> int:
+        return self.function.size1_out(0) * self.n_inst
+
+
+def _group_function(name, n_loc, nd, n_par, expr) -> ca.Function:
+    z, zd, par = ca.SX.sym("z", n_loc), ca.SX.sym("zd", nd), ca.SX.sym("par", n_par)
+    return ca.Function(name, [z, zd, par], [expr(z, zd, par)], ["z", "zd", "par"], ["rows"])
+
+
+def _derivatives(group: RowGroup, hessian: bool) -> dict:
+    """{"jac": (f(z, zd, par) -> nonzeros, sparsity), "hess": (f(z, zd, par, lam) -> nonzeros, sparsity)}."""
+    f = group.function
+    z, zd, par = f.sx_in()
+    x, rows = ca.vertcat(z, zd), f(z, zd, par)
+    nz = lambda M: ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)  # noqa: E731
+    J = ca.jacobian(rows, x)
+    out = {"jac": (ca.Function(f"{f.name()}_jac", [z, zd, par], [nz(J)]), J.sparsity())}
+    if hessian:
+        lam = ca.SX.sym("lam", rows.numel())
+        H = ca.hessian(ca.dot(lam, rows), x)[0]
+        out["hess"] = (ca.Function(f"{f.name()}_hess", [z, zd, par, lam], [nz(H)]), H.sparsity())
+    return out
+
+
+def compile_functions(functions: list, flags: tuple) -> list:
+    """C-compiled copies of SX functions (:mod:`casmbs.codegen`: cached, the original on fallback),
+    one library per function, compiled in parallel."""
+    with ThreadPoolExecutor(max_workers=max(1, min(len(functions), os.cpu_count() or 1))) as pool:
+        results = list(pool.map(lambda f: codegen.compile_functions([f], flags=flags), functions))
+    for f, res in zip(functions, results):
+        log.info("%s: %s", f.name(), "cache hit" if res.cache_hit else
+                 f"compiled in {res.time_s:.1f} s" if res.compiled else f"not compiled ({res.message})")
+    return [res.functions[f.name()] for f, res in zip(functions, results)]
+
+
+def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Function, hessian: bool = False,
+                 compile_fn=None, row_position: np.ndarray | None = None) -> dict:
+    """``g(w)``, its Jacobian and (optionally) the Lagrangian Hessian from per-instance derivatives.
+
+    ``objective(z_d)`` depends on the design block ``d_index`` only. ``compile_fn(list
+    of functions) -> list`` replaces the derivative functions of groups with several
+    instances. ``row_position[i]``: position in g of the i-th row in group order
+    (default: group order).
+    Returns ``{"nlp": {x, f, g}, "jac_g": Function(x, p) -> (g, jac_g_x),
+    "hess_lag": Function(x, p, lam_f, lam_g) -> upper triangle, or None, "rows": {group: slice},
+    "jacobian_nonzeros": int}``.
+    """
+    w = ca.MX.sym("w", n_w)
+    zd = w[d_index.tolist()]
+    ders = [_derivatives(gr, hessian) for gr in groups]
+    funs = [{"rows": gr.function, **{k: fn for k, (fn, _) in der.items()}} for gr, der in zip(groups, ders)]
+    if compile_fn is not None:
+        # the row functions stay SX: nlpsol differentiates g itself (Lagrangian gradient)
+        todo = [(i, k) for i, gr in enumerate(groups) if gr.n_inst > 1 for k in funs[i]
+                if k != "rows" and funs[i][k].nnz_out(0)]
+        for (i, k), fn in zip(todo, compile_fn([funs[i][k] for i, k in todo])):
+            funs[i][k] = fn
+    n_g = sum(gr.n_rows for gr in groups)
+    pos = np.arange(n_g) if row_position is None else np.asarray(row_position)
+    if not np.array_equal(np.sort(pos), np.arange(n_g)):
+        raise ValueError("assemble_nlp: row_position must be a permutation of the rows")
+    lam_g = ca.MX.sym("lam_g", n_g)
+    lam_grouped = lam_g[pos.tolist()]
+    g_parts, rows, r0 = [], {}, 0
+    J = {"vals": [], "r": [], "c": []}
+    H = {"vals": [], "r": [], "c": []}
+    for gr, der, fn in zip(groups, ders, funs):
+        cols = gr.columns.T
+        dcols = np.repeat(d_index[None, :], gr.n_inst, axis=0) if gr.design_columns is None else gr.design_columns
+        gather = lambda c: ca.reshape(w[c.ravel(order="F").tolist()], c.shape[0], c.shape[1])  # noqa: E731
+        args = (gather(cols), ca.repmat(zd, 1, gr.n_inst) if gr.design_columns is None else gather(dcols.T),
+                ca.DM(gr.params))
+        m = gr.function.size1_out(0)
+        glob = np.hstack([gr.columns, dcols])
+        rows[gr.name] = slice(r0, r0 + gr.n_rows)
+        g_parts.append(ca.vec(fn["rows"].map(gr.n_inst)(*args)))
+        lr, lc = (np.array(v, dtype=int) for v in der["jac"][1].get_triplet())
+        if lr.size:
+            J["vals"].append(ca.vec(fn["jac"].map(gr.n_inst)(*args)))
+            J["r"].append(pos[(r0 + m * np.arange(gr.n_inst)[:, None] + lr[None, :]).ravel()])
+            J["c"].append(glob[:, lc].ravel())
+        if hessian:
+            lr, lc = (np.array(v, dtype=int) for v in der["hess"][1].get_triplet())
+            if lr.size:
+                lam = ca.reshape(lam_grouped[r0:r0 + gr.n_rows], m, gr.n_inst)
+                H["vals"].append(ca.vec(fn["hess"].map(gr.n_inst)(*args, lam)))
+                H["r"].append(glob[:, lr].ravel())
+                H["c"].append(glob[:, lc].ravel())
+        r0 += gr.n_rows
+    g = ca.vertcat(*g_parts)
+    if row_position is not None:
+        g = g[np.argsort(pos).tolist()]
+    f = objective(zd)
+    rr, cc = np.concatenate(J["r"]), np.concatenate(J["c"])
+    Jsp = ca.Sparsity.triplet(n_g, n_w, rr.tolist(), cc.tolist())
+    if Jsp.nnz() != rr.size:
+        raise ValueError("assemble_nlp: two rows share a Jacobian entry (rows of groups must be distinct)")
+    Jm = ca.MX(Jsp, ca.vertcat(*J["vals"])[np.lexsort((rr, cc)).tolist()])  # CasADi stores column-major
+    p = ca.MX.sym("p", 0, 1)
+    out = {"nlp": {"x": w, "f": f, "g": g}, "rows": rows, "jacobian_nonzeros": int(Jsp.nnz()),
+           "jac_g": ca.Function("nlp_jac_g", [w, p], [g, Jm], ["x", "p"], ["g", "jac_g_x"]), "hess_lag": None}
+    if hessian:
+        lam_f, zs = ca.MX.sym("lam_f"), ca.SX.sym("zd", d_index.size)
+        Hf = ca.hessian(objective(zs), zs)[0]
+        lr, lc = (np.array(v, dtype=int) for v in Hf.sparsity().get_triplet())
+        H["vals"].append(lam_f * ca.Function("objective_hess", [zs], [ca.vertcat(*Hf.nonzeros())])(zd))
+        H["r"].append(d_index[lr])
+        H["c"].append(d_index[lc])
+        hr, hc = np.concatenate(H["r"]), np.concatenate(H["c"])
+        keep = np.nonzero(hr <= hc)[0]                       # upper triangle in the global numbering
+        hr, hc = hr[keep], hc[keep]
+        uniq, where = np.unique(hc.astype(np.int64) * n_w + hr, return_inverse=True)   # column-major order
+        Ssum = ca.DM(ca.Sparsity.triplet(uniq.size, hr.size, where.tolist(), list(range(hr.size))), 1.0)
+        Hm = ca.MX(ca.Sparsity.triplet(n_w, n_w, hr.tolist(), hc.tolist()),
+                   ca.mtimes(Ssum, ca.vertcat(*H["vals"])[keep.tolist()]))
+        out["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [Hm],
+                                      ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+    return out
+
+
+def stagewise_hessian(hess_lag: ca.Function, jac_g: ca.Function, grad_f: ca.Function) -> ca.Function:
+    """The Lagrangian's (gradient, full Hessian), as fatrop's interface asks, from the upper triangle;
+    ``grad_f(x, p) -> grad f``."""
+    x, p, lam_f, lam_g = (ca.MX.sym(n, *hess_lag.size_in(i)) for i, n in enumerate(("x", "p", "lam_f", "lam_g")))
+    H = hess_lag(x, p, lam_f, lam_g)
+    _, J = jac_g(x, p)
+    grad = lam_f * grad_f(x, p) + ca.mtimes(J.T, lam_g)
+    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [grad, ca.triu2symm(H)],
+                       ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])
+
+
+# -- options and the assembled NLP ---------------------------------------------
+@dataclass(frozen=True)
+class TranscriptionOptions:
+    """Scaling and form of the NLP (see the module docstring)."""
+
+    position_scale: float = 1e-3      # s_q: m (translations) and rad (rotations) per unit of z_q
+    time_scale: float | None = None   # tau (s); None: the time step h
+    design_scale: float | None = None  # s_d (m); None: the start design (z_d = d / d_0)
+    squared: bool = True              # constrain (c / c_lim)^2 <= 1 (smooth) instead of c / c_lim <= 1
+    row_scale: bool = True            # equilibrium rows scaled by their largest z_q coefficient
+    hessian: bool = True              # assemble the exact Lagrangian Hessian
+    stagewise: bool = False           # optimal-control ordering (TrajectoryLayout), for fatrop
+    jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
+                                      # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
+    jit_flags: str = "-O0"            # full eq22, 2 cores: -O0 compiles in 7 s, solve 19 s; -O1 30 s, 17 s
+
+    def validate(self) -> None:
+        for key in ("position_scale", "time_scale", "design_scale"):
+            val = getattr(self, key)
+            if val is not None and not (isinstance(val, (int, float)) and val > 0):
+                raise InputError(f"transcription option {key!r}: must be > 0, got {val!r}")
+        if self.jit not in ("yes", "no", "auto"):
+            raise InputError(f"transcription option 'jit': must be 'yes', 'no' or 'auto', got {self.jit!r}")
+
+    def use_jit(self) -> bool:
+        if self.jit == "auto":
+            env = codegen.env_compile_option()
+            return env is not False
+        return self.jit == "yes"
+
+
+@dataclass
+class Transcription:
+    """The assembled NLP: ``nlp = {x, f, g}`` (MX), derivative functions, bounds, start, row groups."""
+
+    nlp: dict
+    jac_g: ca.Function
+    hess_lag: ca.Function | None
+    layout: TrajectoryLayout
+    system: System
+    params: genalpha.GAParams
+    x0: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    lbg: np.ndarray
+    ubg: np.ndarray
+    rows: dict                   # group name -> slice of g
+    instants: np.ndarray         # indices of the response instants in the grid
+    squared: bool
+    limit: float                 # m
+    jacobian_nonzeros: int
+    build_time_s: float = 0.0
+    info: dict = field(default_factory=dict)
+
+    def size(self) -> dict:
+        return {"variables": int(self.nlp["x"].numel()), "constraints": int(self.nlp["g"].numel()),
+                "jacobian_nonzeros": self.jacobian_nonzeros}
+
+    def measure_mm(self, g) -> np.ndarray:
+        """The response measure (mm) at the instants, from a constraint vector g."""
+        c = np.asarray(g, dtype=float).ravel()[self.rows["response"]]
+        return 1e3 * self.limit * (np.sqrt(np.maximum(c, 0.0)) if self.squared else c)
+
+    def equality_violation(self, g) -> float:
+        """Largest |row| of the equality groups (scaled units: mm-equivalent by default)."""
+        g = np.asarray(g, dtype=float).ravel()
+        return max(float(np.abs(g[sl]).max(initial=0.0)) for k, sl in self.rows.items() if k != "response")
+
+
+def _stagewise_groups(L: TrajectoryLayout, g_start, g_eq, g_newmark, g_resp, idx, params) -> tuple:
+    """Row groups in optimal-control form and the rows' positions: per step k the gap-closing rows
+    ``x_{k+1} - F(x_k, u_k)`` in the order of ``x_{k+1}`` (control copy, Newmark, design copy),
+    then the path rows of instant k (start, equilibrium, response)."""
+    r, nd, N = L.n_red, L.n_design, L.n_steps
+    par_start, par_eq, par_newmark, par_resp = params
+    ks, kn = np.arange(N + 1), np.arange(N)
+    dk = L.index("d", ks)
+    cols_nm = np.hstack([np.hstack([L.index(b, kn) for b in BLOCKS]), L.index("u", kn),
+                         np.hstack([L.index(b, kn + 1) for b in BLOCKS[1:]])])
+    z, u, zd = ca.SX.sym("z", r), ca.SX.sym("u", r), ca.SX.sym("zd", nd)
+    copy_u = ca.Function("control_copy", [ca.vertcat(z, u), zd, ca.SX.sym("par", 0)], [z - u])
+    copy_d = ca.Function("design_copy", [zd_next := ca.SX.sym("zd_next", nd), zd, ca.SX.sym("par", 0)],
+                         [zd_next - zd])
+    groups = [RowGroup("start", g_start, np.hstack([L.index(b, [0]) for b in BLOCKS]), par_start, dk[:1]),
+              RowGroup("equilibrium", g_eq, np.hstack([L.index(b, ks) for b in BLOCKS[:3]]), par_eq, dk),
+              RowGroup("control_copy", copy_u, np.hstack([L.index("q", kn + 1), L.index("u", kn)]),
+                       np.zeros((0, N)), dk[:-1]),
+              RowGroup("newmark", g_newmark, cols_nm, par_newmark, dk[:-1]),
+              RowGroup("design_copy", copy_d, dk[1:], np.zeros((0, N)), dk[:-1]),
+              RowGroup("response", g_resp, L.index("q", idx), par_resp, dk[idx])]
+    # sort key of every row: (stage, slot, row within the slot); gap rows of step k belong to stage k
+    slot = {"control_copy": 0, "newmark": 1, "design_copy": 2, "start": 3, "equilibrium": 4, "response": 5}
+    inst_stage = {"start": np.zeros(1, int), "equilibrium": ks, "control_copy": kn, "newmark": kn,
+                  "design_copy": kn, "response": np.asarray(idx)}
+    keys = []
+    for gr in groups:
+        m = gr.function.size1_out(0)
+        stage = np.repeat(inst_stage[gr.name], m)
+        keys.append(np.stack([stage, np.full(stage.size, slot[gr.name]), np.tile(np.arange(m), gr.n_inst)], 1))
+    keys = np.vstack(keys)
+    order = np.lexsort((keys[:, 2], keys[:, 1], keys[:, 0]))
+    position = np.empty(order.size, dtype=int)
+    position[order] = np.arange(order.size)
+    path = keys[:, 1] >= slot["start"]
+    dims = {"N": N, "nx": [4 * r + nd] * (N + 1), "nu": [r] * N + [0],
+            "ng": np.bincount(keys[path, 0], minlength=N + 1).tolist()}
+    return groups, position, dims
+
+
+def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, system: System | None = None,
+               options: TranscriptionOptions = TranscriptionOptions()) -> Transcription:
+    """Build the NLP of ``formulation`` on its grid.
+
+    ``reference`` is a trajectory on the formulation's grid, normally a simulation
+    at the start design (:meth:`casmbs.simulate.Simulator.run`); the NLP variables
+    are deviations from its reduced part, and the NLP starts from it and its design.
+    """
+    options.validate()
+    t_start = time.perf_counter()
+    form = problem.formulation(formulation)
+    system = assemble(problem.model) if system is None else system
+    p = genalpha.parameters(problem.rho_inf)
+    t = validate_time_grid(problem.time_grid(form.t_end))
+    N = len(t) - 1
+    if reference.q.shape != (N + 1, system.n_dof) or not np.allclose(reference.t, t, rtol=0, atol=1e-12):
+        raise InputError(f"reference trajectory: expected {N + 1} instants of {system.n_dof} coordinates on the "
+                         f"grid of {formulation!r} (h = {problem.h} s, t_end = {form.t_end} s), got shape "
+                         f"{reference.q.shape}")
+    design_ref = problem.check_design(reference.design)
+    rc = reduced_coordinates(system)
+    r, n, nd = rc.n_red, system.n_dof, system.n_design
+    h = np.diff(t)
+    tau = float(h[0]) if options.time_scale is None else float(options.time_scale)
+    s_q = np.full(r, float(options.position_scale))
+    s_d = design_ref.copy() if options.design_scale is None else np.full(nd, float(options.design_scale))
+    scale = {"q": s_q, "v": s_q / tau, "acc": s_q / tau**2, "a": s_q / tau**2, "d": s_d}
+    pres = prescribed_sequences(rc, p, t)
+    # the reference's own recursion sequences, so that it satisfies the Newmark rows to rounding
+    ref = recursion(p, rc.split(reference.q)[1], t, rc.split(reference.v[0])[1], rc.split(reference.acc[0])[1])
+    L = TrajectoryLayout(t=t, rc=rc, prescribed=pres, reference=ref, scale=scale, n_design=nd,
+                         stagewise=options.stagewise)
+    Nm, sd = ca.DM(rc.N), ca.DM(s_d)
+    S = {b: ca.DM(scale[b]) for b in BLOCKS}
+
+    # equilibrium at every instant (k = 0: consistent acceleration), beta h^2 scaled like the step residual
+    bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
+    n_par = 3 * n + 3 * r + 2
+
+    def equilibrium(z, zd, par, row):
+        x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + S[b] * z[j * r:(j + 1) * r])
+             for j, b in enumerate(BLOCKS[:3])]
+        return row * par[-1] * (Nm.T @ system.residual(*x, par[-2], sd * zd))
+
+    par_eq = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
+                        t[None, :], bh2[None, :]])
+    row = np.ones(r)
+    if options.row_scale:
+        f0 = _group_function("equilibrium0", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, 1.0))
+        zs, zds, ps = f0.sx_in()
+        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(f0(zs, zds, ps), zs[:r])])
+        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d, par_eq[:, min(1, N)]))).max(axis=1)
+    Srow = ca.DM(row)
+    g_eq = _group_function("equilibrium", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, Srow))
+
+    # static equilibrium and rest at t_0, a_0 = acc_0
+    def start(z, zd, par):
+        y = [par[n + j * r:n + (j + 1) * r] + S[b] * z[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)]
+        static = Srow * bh2[0] * (Nm.T @ system.static_residual(par[:n] + Nm @ y[0], sd * zd))
+        return ca.vertcat(static, y[1] / S["v"], (y[3] - y[2]) / S["a"])
+
+    g_start = _group_function("start", 4 * r, nd, n + 4 * r, start)
+    par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS])[:, None]
+
+    # Newmark rows between instants n and n+1, each divided by its new variable's scale
+    def newmark(z, zd, par):
+        x0, x1 = ([par[(i + j) * r:(i + j + 1) * r] + S[b] * z[(i + j) * r:(i + j + 1) * r]
+                   for j, b in enumerate(BLOCKS)] for i in (0, 4))
+        v1, acc1, a1 = genalpha.newmark_update(p, x1[0], *x0, par[-1])
+        # z_{n+1} - F(z_n, ...): a coefficient of exactly 1 on the new variables (fatrop checks it)
+        new = [(par[(4 + j) * r:(5 + j) * r] - x) / S[b] for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
+        return ca.vertcat(*(z[(4 + j) * r:(5 + j) * r] + e for j, e in enumerate(new, 1)))
+
+    g_newmark = _group_function("newmark", 8 * r, nd, 8 * r + 1, newmark)
+    stage_cols = np.hstack([L.index(b) for b in BLOCKS])
+    ref_stage = np.hstack([ref[b] for b in BLOCKS])
+    par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :]])
+
+    # response constraints at the formulation's instants
+    idx = instant_indices(t, form.instants)
+    fm = problem.measure_function(formulation)
+
+    def response(z, zd, par):
+        c = fm(par[:n] + Nm @ (par[n:n + r] + S["q"] * z), par[-1]) / form.limit
+        return c**2 if options.squared else c
+
+    g_resp = _group_function("response", r, nd, n + r + 1, response)
+    par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :]])
+
+    if not options.stagewise:
+        groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
+                  RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]]), par_eq),
+                  RowGroup("newmark", g_newmark, np.hstack([stage_cols[:-1], stage_cols[1:]]), par_newmark),
+                  RowGroup("response", g_resp, L.index("q", idx), par_resp)]
+        position, dims = None, None
+    else:
+        groups, position, dims = _stagewise_groups(L, g_start, g_eq, g_newmark, g_resp, idx,
+                                             (par_start, par_eq, par_newmark, par_resp))
+    zds = ca.SX.sym("zd", nd)
+    objective = ca.Function("mass", [zds], [system.structural_mass(sd * zds)])
+    compile_fn, compiled = None, []
+    if options.use_jit():
+        def compile_fn(fns):
+            out = compile_functions(fns, tuple(options.jit_flags.split()))
+            compiled.extend(f.name() for f in out if f.is_a("External"))
+            return out
+    nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
+
+    lbg = np.concatenate([np.full(gr.n_rows, -np.inf if gr.name == "response" else 0.0) for gr in groups])
+    ubg = np.concatenate([np.full(gr.n_rows, 1.0 if gr.name == "response" else 0.0) for gr in groups])
+    rows = nlp["rows"]
+    if position is not None:
+        lbg[position], ubg[position] = lbg.copy(), ubg.copy()
+        rows = {gr.name: position[sl] for gr, sl in zip(groups, nlp["rows"].values())}
+    lbx, ubx = np.full(L.size, -np.inf), np.full(L.size, np.inf)
+    lbx[L.index("d")], ubx[L.index("d")] = problem.lower / s_d, problem.upper / s_d
+    Z0 = {b: np.zeros((N + 1, r)) for b in BLOCKS}
+    x0 = L.pack(Z0, design_ref / s_d)
+    return Transcription(nlp=nlp["nlp"], jac_g=nlp["jac_g"], hess_lag=nlp["hess_lag"], layout=L, system=system,
+                         params=p, x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, rows=rows, instants=idx,
+                         squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
+                         build_time_s=time.perf_counter() - t_start,
+                         info={"row_scale": row.tolist(), "time_scale_s": tau, "compiled": compiled,
+                               "stages": dims})

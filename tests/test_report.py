@@ -1,0 +1,81 @@
+"""The paper comparison on the SMALL variant: every number in its tables equals its result file."""
+from __future__ import annotations
+
+import json
+import re
+
+import pytest
+
+from casmbs.report.job import run_report, valid_result
+
+FORMS = ("eq22", "eq23")
+
+
+@pytest.fixture(scope="module")
+def report_dir(tmp_path_factory):
+    out = tmp_path_factory.mktemp("report")
+    run_report(out, small=True, progress=lambda m: None)
+    return out
+
+
+def _table_rows(md: str, form: str) -> dict:
+    """{method label: cells} of the casmbs rows of one table in report.md."""
+    block = md.split(f"formulation {form}")[1].split("## ")[0]
+    rows = {}
+    for line in block.splitlines():
+        if line.startswith("| casmbs |"):
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            rows[cells[1]] = cells
+    return rows
+
+
+def _num(cell: str) -> float:
+    return float(re.match(r"[-+0-9.eE]+", cell).group(0))
+
+
+def test_report_files_exist(report_dir):
+    for name in ("report.md", "report.html", "eq22_mass_history.png", "eq23_constraint.png", "eq22_deformed.png"):
+        assert (report_dir / name).is_file(), name
+
+
+def test_every_table_number_equals_its_result_file(report_dir):
+    from casmbs.report.tables import METHOD_LABELS
+
+    md = (report_dir / "report.md").read_text()
+    checked = 0
+    for form in FORMS:
+        rows = _table_rows(md, form)
+        for method, label in METHOD_LABELS.items():
+            res = json.loads((report_dir / f"{form}_{method}" / "result.json").read_text())
+            cells = next(v for k, v in rows.items() if k.startswith(label))
+            assert _num(cells[2]) == pytest.approx(res["mass_kg"], abs=5e-4)
+            assert int(_num(cells[3])) == res["iterations"]
+            if res["inner_iterations"] is None:
+                assert cells[4].startswith("-")
+            else:
+                assert int(_num(cells[4])) == res["inner_iterations"]
+            for k in range(4):
+                assert _num(cells[5 + k]) == pytest.approx(res["design_mm"][k], abs=5e-3)
+            assert int(cells[9]) == res["dynamic_simulations"]
+            assert _num(cells[12]) == pytest.approx(res["max_constraint_mm"], abs=5e-5)
+            checked += 1
+    assert checked == 2 * len(METHOD_LABELS)
+
+
+def test_reuse_resolves_a_corrupt_file(report_dir):
+    from casmbs.problem import load_problem_module
+    from casmbs.report.job import default_problem_path
+
+    mod = load_problem_module(str(default_problem_path()))
+    pb = mod.build(**mod.SMALL)
+    path = report_dir / "eq22_eqsl" / "result.json"
+    assert valid_result(path, pb, "eq22", "eqsl") == (True, "valid")
+    path.write_text("{ not json")
+    assert valid_result(path, pb, "eq22", "eqsl")[0] is False
+    msgs = []
+    run_report(report_dir, reuse=True, small=True, formulations=("eq22",), methods=("eqsl", "nested"),
+               progress=msgs.append)
+    assert any("corrupt" in m and "eqsl" in m for m in msgs)
+    assert any("reusing" in m and "nested" in m for m in msgs)
+    assert "re-solved" in (report_dir / "report.md").read_text()
+    assert valid_result(path, pb, "eq22", "eqsl") == (True, "valid")

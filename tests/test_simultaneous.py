@@ -1,0 +1,259 @@
+"""The simultaneous method (casmbs.transcription, casmbs.solvers.simultaneous) on the robot's SMALL variant.
+
+At a fixed design the NLP's solution is the time stepper's trajectory; its
+hand-assembled Jacobian and Hessian equal CasADi's AD of the same NLP; both
+formulations solve in seconds to optima that an independent re-simulation puts
+on the limit, and that the nested method reaches too.
+"""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs import genalpha
+from casmbs.assembly import assemble
+from casmbs.errors import InputError
+from casmbs.responses import constraint_values, simulator_for
+from casmbs.solve_job import Hooks, resimulate
+from casmbs.solvers.simultaneous import build_solver, solve, split_options
+from casmbs.transcription import TranscriptionOptions, reduced_coordinates, transcribe
+
+#: no C compilation in the tests (seconds of gcc per new function); the VM gives the same values
+VM = {"transcription.jit": "no"}
+#: a fixed design (m) whose SMALL eq22 response stays below the limit
+FIXED_DESIGN = np.array([0.040, 0.035, 0.045, 0.030])
+#: NLP trajectory against the time stepper at a fixed design, relative to the largest |value|
+SAME_TRAJECTORY_RTOL = 1e-8
+#: re-simulated maximum of an optimum (mm): on the limit within Ipopt's tolerances
+ACTIVE_BAND_MM = (1.0 - 1e-6, 1.0 + 1e-6)
+#: NLP's own maximum against the independent re-simulation (mm)
+NLP_VS_RESIM_MM = 1e-7
+#: simultaneous and nested optimum, relative difference per diameter (both solved to ~1e-8)
+SAME_DESIGN_RTOL = 1e-5
+
+
+@pytest.fixture(scope="module")
+def small(robot):
+    return robot.build(**robot.SMALL)
+
+
+@pytest.fixture(scope="module")
+def system(small):
+    return assemble(small.model)
+
+
+@pytest.fixture(scope="module")
+def solved(small):
+    cache = {}
+
+    def get(formulation):
+        if formulation not in cache:
+            hooks = Hooks()
+            cache[formulation] = (solve(small, formulation, small.design0, dict(VM), hooks), hooks)
+        return cache[formulation]
+    return get
+
+
+def _rel(a, b):
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / np.abs(np.asarray(b)).max())
+
+
+# -- reduced coordinates -----------------------------------------------------------------------
+
+def test_reduced_coordinates_satisfy_the_constraints(system):
+    rc = reduced_coordinates(system)
+    assert rc.n_red == system.n_dof - system.n_con
+    assert np.abs(rc.A @ rc.N).max() < 1e-14
+    rng = np.random.default_rng(3)
+    for t in (0.0, 0.13, 0.4):
+        q = np.asarray(rc.b(t)).ravel() @ rc.P.T + rc.N @ rng.normal(size=rc.n_red)
+        assert np.abs(np.asarray(system.phi(q, t))).max() < 1e-13
+
+
+def test_dependent_constraints_are_named(cantilever):
+    model = cantilever(2)
+    model.pin_ground("N0", "second pin")
+    with pytest.raises(InputError, match="second pin"):
+        reduced_coordinates(assemble(model))
+
+
+# -- the NLP at a fixed design is the time stepper --------------------------------------------
+
+@pytest.fixture(scope="module")
+def fixed(small, system):
+    sim = simulator_for(small, "eq22", system)
+    reference = sim.run(small.design0)
+    tr = transcribe(small, "eq22", reference, system, TranscriptionOptions(jit="no"))
+    lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
+    i = tr.layout.index("d")
+    lbx[i] = ubx[i] = FIXED_DESIGN / tr.layout.scale["d"]
+    x0 = tr.x0.copy()
+    x0[i] = lbx[i]
+    _, _, ipopt = split_options(VM)
+    ipopt.update({"tol": 1e-10, "constr_viol_tol": 1e-11})
+    S = build_solver(tr, ipopt)
+    sol = S(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
+    return tr, np.asarray(sol["x"]).ravel(), S.stats(), sim.run(FIXED_DESIGN, careful=True)
+
+
+def test_fixed_design_nlp_equals_the_time_stepper(fixed):
+    tr, w, stats, traj = fixed
+    assert stats["success"], stats["return_status"]
+    L = tr.layout
+    assert np.array_equal(L.design(w), FIXED_DESIGN)
+    for block, ref in (("q", traj.q), ("v", traj.v), ("acc", traj.acc)):
+        assert _rel(getattr(L, block)(w), ref) < SAME_TRAJECTORY_RTOL, block
+    assert _rel(L.lam(w, tr.system), traj.lam) < SAME_TRAJECTORY_RTOL
+
+
+def test_fixed_design_nlp_zeroes_the_simulators_step_residual(fixed, small):
+    """The NLP's trajectory, with the recovered multipliers, solves genalpha.step_residual of every step."""
+    tr, w, _, _ = fixed
+    L, p = tr.layout, tr.params
+    Q, V, ACC, AA = (getattr(L, b)(w).T for b in ("q", "v", "acc", "a"))
+    h = np.diff(L.t)
+    mu = (p.beta * h**2)[None, :] * L.lam(w, tr.system)[1:].T
+    N = L.n_steps
+    R = genalpha.step_residual(tr.system, p).map(N)(Q[:, 1:], mu, Q[:, :-1], V[:, :-1], ACC[:, :-1], AA[:, :-1],
+                                                    L.t[None, 1:], h[None, :], np.repeat(FIXED_DESIGN[:, None], N, 1))
+    assert np.abs(np.asarray(R)).max() < 1e-11      # the simulator's Newton tolerance is 1e-13
+
+
+def test_layout_gives_named_blocks(fixed):
+    tr, w, _, traj = fixed
+    L = tr.layout
+    assert L.size == w.size == 4 * L.n_red * (L.n_steps + 1) + 4
+    k = 37
+    assert np.array_equal(L.q(w, k), L.q(w)[k])
+    idx = L.index("v", k)
+    assert idx.shape == (L.n_red,) and np.all(idx // L.stage_size == k)
+    assert np.array_equal(L.index("d"), np.arange(L.size - 4, L.size))
+    assert np.abs(L.from_trajectory(traj, tr.params) - w).max() < 1e-6   # scaled units: mm-equivalent
+    with pytest.raises(InputError, match="'lam'"):
+        L.index("lam")
+
+
+# -- the hand-assembled derivatives are the derivatives ----------------------------------------
+
+def test_assembled_jacobian_and_hessian_equal_casadi_ad(robot):
+    pb = robot.build(**{**robot.SMALL, "eq22_t_end": 0.04})
+    system = assemble(pb.model)
+    tr = transcribe(pb, "eq22", simulator_for(pb, "eq22", system).run(pb.design0), system,
+                    TranscriptionOptions(jit="no"))
+    x = tr.nlp["x"]
+    rng = np.random.default_rng(7)
+    w = tr.x0 + 0.3 * rng.normal(size=tr.x0.size)
+    lam = rng.normal(size=tr.lbg.size)
+    g, J = tr.jac_g(w, [])
+    J_ad = ca.Function("J_ad", [x], [ca.jacobian(tr.nlp["g"], x)])(w)
+    assert float(ca.mmax(ca.fabs(J - J_ad))) < 1e-12 * float(ca.mmax(ca.fabs(J_ad)))
+    lagrangian = 0.7 * tr.nlp["f"] + ca.dot(ca.DM(lam), tr.nlp["g"])
+    H_ad = ca.Function("H_ad", [x], [ca.triu(ca.hessian(lagrangian, x)[0])])(w)
+    H = tr.hess_lag(w, [], 0.7, lam)
+    assert float(ca.mmax(ca.fabs(H - H_ad))) < 1e-12 * float(ca.mmax(ca.fabs(H_ad)))
+    assert J.nnz() == tr.jacobian_nonzeros
+
+
+# -- optimization ------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("formulation", ["eq22", "eq23"])
+def test_small_optimum_is_on_the_limit_when_resimulated(solved, small, formulation):
+    res, hooks = solved(formulation)
+    assert res.success, res.status
+    assert res.method == "simultaneous" and res.inner_iterations is None and res.dynamic_simulations == 1
+    assert np.all(res.design >= small.lower) and np.all(res.design <= small.upper)
+    assert res.mass_kg < float(assemble(small.model).structural_mass(small.design0))
+    check = resimulate(small, formulation, res.design)
+    assert ACTIVE_BAND_MM[0] <= check["max_mm"] <= ACTIVE_BAND_MM[1]
+    assert abs(res.extra["nlp_max_constraint_mm"] - check["max_mm"]) < NLP_VS_RESIM_MM
+    nlp = res.extra["nlp"]
+    assert nlp["variables"] == 4 * 12 * 101 + 4 and nlp["jacobian_nonzeros"] > nlp["constraints"]
+
+
+@pytest.mark.parametrize("formulation", ["eq22", "eq23"])
+def test_history_has_one_entry_per_iteration(solved, formulation):
+    res, hooks = solved(formulation)
+    hist = res.history
+    assert [h["iteration"] for h in hist] == list(range(res.iterations + 1))
+    assert {"iteration", "mass_kg", "max_constraint_mm"} <= set(hist[0])
+    assert hist[0]["mass_kg"] == pytest.approx(2.2902, abs=1e-4)     # 229.0 * 4 * (0.05 m)^2
+    assert hist[-1]["mass_kg"] == pytest.approx(res.mass_kg, rel=1e-12)
+
+
+def test_simultaneous_and_nested_reach_the_same_design(solved, small):
+    from casmbs.solvers.nested import solve as nested
+
+    res, _ = solved("eq22")
+    other = nested(small, "eq22", small.design0, {}, Hooks())
+    assert other.success
+    assert np.abs(res.design / other.design - 1).max() < SAME_DESIGN_RTOL
+
+
+def test_stagewise_layout_with_fatrop_reaches_the_same_design(solved, small):
+    """The optimal-control ordering (design copied per stage, controls = next positions), solved by fatrop."""
+    res, _ = solved("eq22")
+    other = solve(small, "eq22", small.design0, {**VM, "solver": "fatrop"}, Hooks())
+    assert other.success and other.extra["solver"] == "fatrop"
+    assert other.extra["nlp"]["variables"] == (4 * 12 + 4) * 101 + 12 * 100
+    assert np.abs(other.design / res.design - 1).max() < SAME_DESIGN_RTOL
+    check = resimulate(small, "eq22", other.design)
+    assert ACTIVE_BAND_MM[0] <= check["max_mm"] <= ACTIVE_BAND_MM[1]
+
+
+def test_stagewise_layout_blocks(small, system):
+    reference = simulator_for(small, "eq22", system).run(small.design0)
+    tr = transcribe(small, "eq22", reference, system, TranscriptionOptions(jit="no", stagewise=True))
+    L, r = tr.layout, tr.layout.n_red
+    assert L.index("q", 0).tolist() == list(range(r))
+    assert L.index("d", 0).tolist() == list(range(4 * r, 4 * r + 4))
+    assert L.index("u", 0).tolist() == list(range(4 * r + 4, 5 * r + 4))
+    assert L.index("q", 1)[0] == 5 * r + 4 and L.size == L.index("d", L.n_steps)[-1] + 1
+    st = tr.info["stages"]
+    assert sum(st["nx"][1:]) + sum(st["ng"]) == tr.lbg.size     # every row is a gap or a path row
+    g0 = np.asarray(ca.Function("g", [tr.nlp["x"]], [tr.nlp["g"]])(tr.x0)).ravel()
+    assert tr.equality_violation(g0) < 1e-11                    # the warm start is feasible
+
+
+def test_failed_solve_keeps_the_last_iterate(small):
+    res = solve(small, "eq22", small.design0, {**VM, "max_iter": "3"}, Hooks())
+    assert not res.success and res.status == "Maximum_Iterations_Exceeded"
+    assert res.iterations == 3 and len(res.history) == 4
+    assert np.abs(res.design - small.design0).max() > 1e-3            # the iterate moved, and is kept
+    assert res.design.tolist() == pytest.approx([v * 1e-3 for v in res.history[-1]["design_mm"]], rel=1e-12)
+
+
+def test_options_are_checked(small):
+    with pytest.raises(InputError, match="transcription.nonsense"):
+        split_options({"transcription.nonsense": "1"})
+    with pytest.raises(InputError, match="transcription.squared"):
+        split_options({"transcription.squared": "maybe"})
+    with pytest.raises(InputError, match="hessian_approximation"):
+        split_options({"hessian_approximation": "bfgs"})
+    with pytest.raises(InputError, match="'solver'"):
+        split_options({"solver": "snopt"})
+    topts, solver, ipopt = split_options({"transcription.position_scale": "0.01", "mu_init": "1e-3", "max_iter": "5",
+                                          "hessian_approximation": "limited-memory"})
+    assert solver == "ipopt"
+    assert topts.position_scale == 0.01 and not topts.hessian
+    assert ipopt["mu_init"] == 1e-3 and ipopt["max_iter"] == 5
+
+
+def test_cli_solves_small_and_writes_the_result(robot_file, tmp_path):
+    out = tmp_path / "s23"
+    env = {**os.environ, "CASMBS_COMPILE": "0"}
+    proc = subprocess.run([sys.executable, "-m", "casmbs.cli", "solve", str(robot_file), "--small",
+                           "--formulation", "eq23", "--method", "simultaneous", "--out", str(out)],
+                          capture_output=True, text=True, env=env, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "iter" in proc.stdout
+    r = json.loads((out / "result.json").read_text())
+    assert r["method"] == "simultaneous" and r["success"] and r["inner_iterations"] is None
+    assert set(r["nlp"]) == {"variables", "constraints", "jacobian_nonzeros"}
+    assert ACTIVE_BAND_MM[0] <= r["max_constraint_mm"] <= ACTIVE_BAND_MM[1]
+    assert len(r["history"]) == r["iterations"] + 1
