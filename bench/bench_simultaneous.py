@@ -70,11 +70,13 @@ def main(argv=None) -> int:
         t, nlp = r.extra["timings"], r.extra["nlp"]
         evals = sum(t.get(k, 0.0) for k in ("nlp_f_s", "nlp_g_s", "nlp_grad_f_s", "nlp_jac_g_s", "nlp_hess_l_s"))
         print(f"\nsimultaneous NLP: {nlp['variables']} variables, {nlp['constraints']} constraints, "
-              f"{nlp['jacobian_nonzeros']} Jacobian nonzeros; compiled: {', '.join(r.extra['compiled_functions']) or 'none'}")
-        print(f"  warm start {t['warm_start_simulation_s']:.2f} s, transcription {t['transcription_s']:.2f} s, "
-              f"Ipopt {t['ipopt_s']:.2f} s = evaluations {evals:.2f} s (Jacobian {t.get('nlp_jac_g_s', 0):.2f}, "
-              f"Hessian {t.get('nlp_hess_l_s', 0):.2f}) + linear algebra and the rest {t['ipopt_s'] - evals:.2f} s; "
-              f"{t['ipopt_s'] / max(r.iterations, 1):.2f} s per iteration")
+              f"{nlp['jacobian_nonzeros']} Jacobian nonzeros; solver {r.extra['solver']}; compiled: "
+              f"{', '.join(r.extra['compiled_functions']) or 'none'}")
+        print(f"  simulator build {t.get('simulator_build_s', 0):.2f} s, warm start "
+              f"{t['warm_start_simulation_s']:.2f} s, transcription {t['transcription_s']:.2f} s, "
+              f"solver {t['solver_s']:.2f} s = evaluations {evals:.2f} s (Jacobian {t.get('nlp_jac_g_s', 0):.2f}, "
+              f"Hessian {t.get('nlp_hess_l_s', 0):.2f}) + linear algebra and the rest {t['solver_s'] - evals:.2f} s; "
+              f"{t['solver_s'] / max(r.iterations, 1):.2f} s per iteration")
     if "nested" in rows:
         ref, wall_ref, cpu_ref = rows["nested"]
         print()

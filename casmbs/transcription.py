@@ -367,6 +367,15 @@ def compile_functions(functions: list, flags: tuple) -> list:
     return [res.functions[f.name()] for f, res in zip(functions, results)]
 
 
+def _compiler(flags: str, compiled: list):
+    """compile_fn for :func:`assemble_nlp`; the names of the functions actually compiled go to ``compiled``."""
+    def compile_fn(fns):
+        out = compile_functions(fns, tuple(flags.split()))
+        compiled.extend(f.name() for f in out if f.is_a("External"))
+        return out
+    return compile_fn
+
+
 def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Function, hessian: bool = False,
                  compile_fn=None, row_position: np.ndarray | None = None) -> dict:
     """``g(w)``, its Jacobian and (optionally) the Lagrangian Hessian from per-instance derivatives.
@@ -672,12 +681,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                                              (par_start, par_eq, par_newmark, par_resp))
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("mass", [zds], [system.structural_mass(sd * zds)])
-    compile_fn, compiled = None, []
-    if options.use_jit():
-        def compile_fn(fns):
-            out = compile_functions(fns, tuple(options.jit_flags.split()))
-            compiled.extend(f.name() for f in out if f.is_a("External"))
-            return out
+    compiled: list = []
+    compile_fn = _compiler(options.jit_flags, compiled) if options.use_jit() else None
     nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
 
     lbg = np.concatenate([np.full(gr.n_rows, -np.inf if gr.name == "response" else 0.0) for gr in groups])

@@ -19,7 +19,7 @@ import pytest
 from casmbs import genalpha
 from casmbs.assembly import assemble
 from casmbs.errors import InputError
-from casmbs.responses import constraint_values, simulator_for
+from casmbs.responses import simulator_for
 from casmbs.solve_job import Hooks, resimulate
 from casmbs.solvers.simultaneous import build_solver, solve, split_options
 from casmbs.transcription import TranscriptionOptions, reduced_coordinates, transcribe
@@ -242,6 +242,8 @@ def test_options_are_checked(small):
     assert solver == "ipopt"
     assert topts.position_scale == 0.01 and not topts.hessian
     assert ipopt["mu_init"] == 1e-3 and ipopt["max_iter"] == 5
+    with pytest.raises(InputError, match="No such IPOPT option: no_such_option"):
+        solve(small, "eq22", small.design0, {**VM, "no_such_option": "1"}, Hooks())
 
 
 def test_cli_solves_small_and_writes_the_result(robot_file, tmp_path):

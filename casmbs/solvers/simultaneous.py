@@ -174,8 +174,10 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     topts, solver_name, solver_options = split_options(options or {})
     problem.formulation(formulation)
     design0 = problem.check_design(design0)
+    t0 = time.perf_counter()
     system = assemble(problem.model)
     sim = simulator_for(problem, formulation, system)
+    t_sim_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     reference = sim.run(design0)
     t_sim = time.perf_counter() - t0
@@ -187,7 +189,11 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                    f"{', derivatives compiled' if tr.info['compiled'] else ''})")
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
-    solver = build_solver(tr, solver_options, recorder, solver_name)
+    try:
+        solver = build_solver(tr, solver_options, recorder, solver_name)
+    except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
+        reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+        raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
     t_build = time.perf_counter() - t0
     t0 = time.perf_counter()
     sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
@@ -201,8 +207,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     if recorder.count == 0:                # fatrop calls no iteration callback: record the final iterate
         recorder.count = int(stats.get("iter_count", 0))
         recorder.eval([sol.get(k, ca.DM()) for k in ca.nlpsol_out()])
-    timings = {"warm_start_simulation_s": t_sim, "transcription_s": tr.build_time_s, "solver_build_s": t_build,
-               "ipopt_s": t_solve, "total_s": time.perf_counter() - t_all}
+    timings = {"simulator_build_s": t_sim_build, "warm_start_simulation_s": t_sim,
+               "transcription_s": tr.build_time_s, "solver_build_s": t_build, "solver_s": t_solve,
+               "total_s": time.perf_counter() - t_all}
     timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
                     for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
