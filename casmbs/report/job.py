@@ -115,7 +115,7 @@ def make_figures(out: Path, problem, results: dict) -> dict:
                                      f"{form}: deviation at each optimum")
         figs[f"{form}_deformed"] = f"{form}_deformed.png"
         plots.plot_deformed(out / figs[f"{form}_deformed"], shapes, 100.0,
-                            f"{form}: robot at the instant of maximum deviation, deformation x100")
+                            f"{form}: robot at its maximum deviation, deformation x100 (grey: rigid)")
     return figs
 
 

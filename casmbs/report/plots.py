@@ -57,7 +57,7 @@ def plot_deformed(path, frames: list, magnification: float, title: str = "") -> 
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title or f"deformed shapes, deformation x{magnification:g} (grey: rigid)")
+    ax.set_title(title or f"deformed shapes, deformation x{magnification:g} (grey: rigid)", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
