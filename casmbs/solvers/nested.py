@@ -64,6 +64,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..results import OptimizationResult
+from .callbacks import IterationCallback
 from .sensitivities import MODES, evaluator, kkt_check
 
 log = logging.getLogger(__name__)
@@ -425,40 +426,11 @@ class ConstraintCallback(ca.Callback):
         return self._jac
 
 
-class _IterationCallback(ca.Callback):
-    """nlpsol ``iteration_callback`` forwarding (x, g) to a :class:`Recorder`."""
-
-    def __init__(self, recorder: Recorder, nx: int, ng: int):
-        ca.Callback.__init__(self)
-        self.recorder, self.nx, self.ng = recorder, nx, ng
-        self.construct("iteration_recorder", {})
-
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        size = {"f": 1, "g": self.ng, "lam_g": self.ng, "lam_p": 0}.get(ca.nlpsol_out(i), self.nx)
-        return ca.Sparsity.dense(size, 1)
-
-    def eval(self, arg):
-        self.recorder(arg[0], arg[2])
-        return [0]
-
-
 def _nlpsol(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
     nx, ng = x0.size, model.ev.n_instants
     x = ca.MX.sym("x", nx)
     g_cb = ConstraintCallback("response_constraints", model, nx, ng)
-    it_cb = _IterationCallback(recorder, nx, ng)
+    it_cb = IterationCallback("iteration_recorder", nx, ng, lambda x, f, g: recorder(x, g))
     common = {"iteration_callback": it_cb, "error_on_fail": False, "print_time": False}
     if own["driver"] == "ipopt":
         opts = dict(common, ipopt=dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))

@@ -31,6 +31,7 @@ from ..errors import InputError
 from ..responses import simulator_for
 from ..results import OptimizationResult
 from ..transcription import TranscriptionOptions, stagewise_hessian, transcribe
+from .callbacks import IterationCallback
 
 log = logging.getLogger(__name__)
 
@@ -105,34 +106,16 @@ def split_options(options: dict) -> tuple:
     return TranscriptionOptions(**tr), solver, solver_opts
 
 
-class IterationRecorder(ca.Callback):
+class IterationRecorder:
     """Ipopt iteration callback: one history entry per iteration, from the NLP iterate."""
 
     def __init__(self, transcription, hooks):
-        ca.Callback.__init__(self)
         self.tr, self.hooks, self.count = transcription, hooks, 0
-        self.nx, self.ng = transcription.x0.size, transcription.lbg.size
         self.t0 = time.perf_counter()
-        self.construct("simultaneous_iterations", {})
+        self.callback = IterationCallback("simultaneous_iterations", transcription.x0.size,
+                                          transcription.lbg.size, self)
 
-    def get_n_in(self):
-        return ca.nlpsol_n_out()
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return ca.nlpsol_out(i)
-
-    def get_name_out(self, i):
-        return "ret"
-
-    def get_sparsity_in(self, i):
-        n = {"x": self.nx, "lam_x": self.nx, "g": self.ng, "lam_g": self.ng, "f": 1}.get(ca.nlpsol_out(i), 0)
-        return ca.Sparsity.dense(n, 1) if n else ca.Sparsity(0, 0)
-
-    def eval(self, arg):
-        x, f, g = (np.asarray(arg[ca.nlpsol_out().index(k)]).ravel() for k in ("x", "f", "g"))
+    def __call__(self, x, f, g) -> None:
         entry = {"iteration": self.count, "mass_kg": float(f[0]),
                  "max_constraint_mm": float(self.tr.measure_mm(g).max()),
                  "equality_violation": self.tr.equality_violation(g),
@@ -143,7 +126,6 @@ class IterationRecorder(ca.Callback):
                             f"{entry['max_constraint_mm']:.5f} mm  equality violation "
                             f"{entry['equality_violation']:.1e}  ({entry['time_s']:.1f} s)")
         self.count += 1
-        return [0]
 
 
 def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.Function:
@@ -190,7 +172,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     try:
-        solver = build_solver(tr, solver_options, recorder, solver_name)
+        solver = build_solver(tr, solver_options, recorder.callback, solver_name)
     except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
         reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
         raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
@@ -206,7 +188,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         status = "Solve_Succeeded" if success else f"fatrop_return_flag_{status}"
     if recorder.count == 0:                # fatrop calls no iteration callback: record the final iterate
         recorder.count = int(stats.get("iter_count", 0))
-        recorder.eval([sol.get(k, ca.DM()) for k in ca.nlpsol_out()])
+        recorder(*(np.asarray(sol[k], dtype=float).ravel() for k in ("x", "f", "g")))
     timings = {"simulator_build_s": t_sim_build, "warm_start_simulation_s": t_sim,
                "transcription_s": tr.build_time_s, "solver_build_s": t_build, "solver_s": t_solve,
                "total_s": time.perf_counter() - t_all}
