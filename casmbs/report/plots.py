@@ -9,6 +9,14 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 
+def _save(fig, ax, path) -> None:
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_measures(path, t, histories: dict, instants: dict, values: dict, limit_m: float) -> None:
     """Each measure (mm) against time, its constraint instants marked, and the limit line."""
     fig, ax = plt.subplots(figsize=(7, 4))
@@ -18,11 +26,7 @@ def plot_measures(path, t, histories: dict, instants: dict, values: dict, limit_
     ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
     ax.set_xlabel("t [s]")
     ax.set_ylabel("deflection measure [mm]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def plot_paths(path, tip, tip_ideal, hinge, hinge_ideal) -> None:
@@ -35,11 +39,7 @@ def plot_paths(path, tip, tip_ideal, hinge, hinge_ideal) -> None:
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def plot_deformed(path, frames: list, magnification: float, title: str = "") -> None:
@@ -58,11 +58,7 @@ def plot_deformed(path, frames: list, magnification: float, title: str = "") -> 
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title or f"deformed shapes, deformation x{magnification:g} (grey: rigid)", fontsize=9)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 _STYLES = ["-o", "--s", ":^", "-.v"]
@@ -76,11 +72,7 @@ def plot_histories(path, histories: dict, title: str) -> None:
     ax.set_xlabel("iteration (cycle for EQSL)")
     ax.set_ylabel("mass [kg]")
     ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path)
 
 
 def plot_constraint_curves(path, curves: dict, limit_m: float, title: str) -> None:
@@ -93,8 +85,4 @@ def plot_constraint_curves(path, curves: dict, limit_m: float, title: str) -> No
     ax.set_xlabel("t [s]")
     ax.set_ylabel("deviation [mm]")
     ax.set_title(title)
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, ax, path)
