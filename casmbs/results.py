@@ -91,6 +91,7 @@ class OptimizationResult:
     wall_time_s: float = 0.0
     history: list = field(default_factory=list)  # [{iteration, mass_kg, max_constraint_mm, ...}]
     extra: dict = field(default_factory=dict)    # method-specific: nlp size, static solves, ...
+    arrays: dict = field(default_factory=dict)   # method's own arrays (e.g. the NLP trajectory) -> solution.npz
 
     def to_json(self, problem=None) -> dict:
         out = {

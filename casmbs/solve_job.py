@@ -74,5 +74,8 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
     arrays = check["traj"].to_npz_dict()
     arrays.update({"instants": check["instants"], "constraint": check["values"]})
     atomic_write_npz(out / "trajectory.npz", arrays)
+    if result.arrays:
+        atomic_write_npz(out / "solution.npz", result.arrays)
+        result.extra["solution_file"] = "solution.npz"
     atomic_write_json(out / "result.json", result.to_json(problem))
     return result

@@ -203,4 +203,6 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
         design=tr.layout.design(w), mass_kg=float(np.asarray(sol["f"]).ravel()[0]),
         iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1,
-        history=list(getattr(hooks, "history", [])), extra=extra)
+        history=list(getattr(hooks, "history", [])), extra=extra,
+        arrays={"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
+                "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)})
