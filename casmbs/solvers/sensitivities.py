@@ -51,7 +51,6 @@ from ..responses import constraint_function, instant_indices, simulator_for
 log = logging.getLogger(__name__)
 
 MODES = ("forward", "adjoint")
-LINEAR_SOLVER = "lapacklu"     # of the sensitivity solves R_z S^z = -rhs
 COMPILE_MIN_STEPS = 500        # compile the sensitivity kernel (if the simulator is compiled) from this many steps
 
 
@@ -75,24 +74,25 @@ def _sensitivity_step(sim) -> ca.Function:
     X0 = L.unpack(x0)
     R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
     w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd))
-    parts = ca.Function("ga_sens_parts", [z, x0, S0, t1, h, d], [ca.jacobian(R, z), ca.jtimes(R, w, W)])
+    # the whole step in one SX kernel: Jacobian, a symbolic dense solve of the small
+    # (n + m) system, and the linear Newmark update, so one compiled call per step
+    Sz = -ca.solve(ca.jacobian(R, z), ca.jtimes(R, w, W))
+    v1, acc1, a1 = genalpha.newmark_update(p, z[:n], X0["q"], X0["v"], X0["acc"], X0["a"], h)
+    x1 = L.pack(z[:n], v1, acc1, a1, z[n:])
+    S1s = ca.jtimes(x1, z, Sz) + ca.jtimes(x1, w, W)
+    parts = ca.Function("ga_sens_kernel", [z, x0, S0, t1, h, d], [S1s])
     if getattr(sim, "compiled", False):
         # the simulator's step kernels are compiled: compile this one alike (disk cache);
         # like the simulator, short runs only load a library already in the cache
         from .. import codegen
         res = codegen.compile_functions([parts], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
         log.info("sensitivity kernel: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
-        parts = res.functions["ga_sens_parts"]
+        parts = res.functions["ga_sens_kernel"]
 
     zm, xm = ca.MX.sym("z1", n + m), ca.MX.sym("x0", L.size)
     Sm, dm = ca.MX.sym("S0", L.size, nd), ca.MX.sym("d", nd)
     tm, hm = ca.MX.sym("t1"), ca.MX.sym("h")
-    Rz, dR = parts(zm, xm, Sm, tm, hm, dm)
-    Sz = -ca.solve(Rz, dR, LINEAR_SOLVER)
-    Xm = L.unpack(xm)
-    v1, acc1, a1 = genalpha.newmark_update(p, zm[:n], Xm["q"], Xm["v"], Xm["acc"], Xm["a"], hm)
-    x1 = L.pack(zm[:n], v1, acc1, a1, zm[n:])
-    S1 = ca.jtimes(x1, zm, Sz) + ca.jtimes(x1, ca.vertcat(xm, dm), ca.vertcat(Sm, ca.DM.eye(nd)))
+    S1 = parts(zm, xm, Sm, tm, hm, dm)
     return ca.Function("ga_sens_step", [zm, xm, Sm, tm, hm, dm], [S1], ["z1", "x0", "S0", "t1", "h", "d"], ["S1"])
 
 
