@@ -65,6 +65,7 @@ import numpy as np
 from ..errors import InputError
 from ..results import OptimizationResult
 from .callbacks import IterationCallback
+from .options import parse_bool, parse_number
 from .sensitivities import MODES, evaluator, kkt_check
 
 log = logging.getLogger(__name__)
@@ -83,28 +84,15 @@ SQPMETHOD_DEFAULTS = {"hessian_approximation": "limited-memory", "qpsol": "qrqp"
                       "print_iteration": False, "print_status": False, "tol_pr": 1e-6, "tol_du": 1e-6}
 
 
-def _coerce(text):
-    if not isinstance(text, str):
-        return text
-    low = text.strip().lower()
-    if low in ("true", "yes", "on"):
-        return True
-    if low in ("false", "no", "off"):
-        return False
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
-
-
 def parse_options(options: dict, fd: bool) -> tuple:
     """(own options, driver options) from ``--solver-option`` strings."""
     options = dict(options or {})
     own, passthrough = dict(DEFAULTS), {}
     for name, text in options.items():
-        (own if name in DEFAULTS else passthrough)[name] = _coerce(text)
+        if name == "kkt_check":
+            own[name] = parse_bool(name, text)
+        else:
+            (own if name in DEFAULTS else passthrough)[name] = parse_number(text)
     if isinstance(own["fd_step"], int):
         own["fd_step"] = float(own["fd_step"])
     if own["driver"] not in DRIVERS:

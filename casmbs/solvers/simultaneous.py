@@ -32,6 +32,7 @@ from ..responses import simulator_for
 from ..results import OptimizationResult
 from ..transcription import TranscriptionOptions, stagewise_hessian, transcribe
 from .callbacks import IterationCallback
+from .options import parse_bool, parse_number
 
 log = logging.getLogger(__name__)
 
@@ -53,18 +54,6 @@ IPOPT_DEFAULTS = {
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
 SOLVERS = ("ipopt", "fatrop")
 TRANSCRIPTION_PREFIX = "transcription."
-_BOOL = {"1": True, "true": True, "yes": True, "0": False, "false": False, "no": False}
-
-
-def _parse_number(text):
-    if not isinstance(text, str):
-        return text
-    for kind in (int, float):
-        try:
-            return kind(text)
-        except ValueError:
-            pass
-    return text
 
 
 def split_options(options: dict) -> tuple:
@@ -80,7 +69,7 @@ def split_options(options: dict) -> tuple:
     tr, solver_opts = {}, dict(IPOPT_DEFAULTS if solver == "ipopt" else FATROP_DEFAULTS)
     for key, text in options.items():
         if not key.startswith(TRANSCRIPTION_PREFIX):
-            solver_opts[key] = _parse_number(text)
+            solver_opts[key] = parse_number(text)
             continue
         name = key[len(TRANSCRIPTION_PREFIX):]
         if name not in fields:
@@ -88,13 +77,11 @@ def split_options(options: dict) -> tuple:
                              f"{', '.join(TRANSCRIPTION_PREFIX + k for k in fields)})")
         default = getattr(defaults, name)
         if isinstance(default, bool):
-            if str(text).lower() not in _BOOL:
-                raise InputError(f"solver option {key!r}: expected true or false, got {text!r}")
-            tr[name] = _BOOL[str(text).lower()]
+            tr[name] = parse_bool(key, text)
         elif isinstance(default, str):
             tr[name] = str(text)
         else:
-            val = _parse_number(text)
+            val = parse_number(text)
             if not isinstance(val, (int, float)):
                 raise InputError(f"solver option {key!r}: expected a number, got {text!r}")
             tr[name] = float(val)
