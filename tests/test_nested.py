@@ -16,7 +16,7 @@ import pytest
 
 from casmbs.errors import InputError
 from casmbs.solve_job import Hooks, resimulate
-from casmbs.solvers.nested import solve, solve_fd
+from casmbs.solvers.nested import _backtrack, solve, solve_fd
 from casmbs.solvers.sensitivities import evaluator
 
 LIMIT_MM = 1.0
@@ -99,13 +99,26 @@ def test_finite_differences_reach_the_same_design(solved):
     assert fd.extra["driver_kkt"]["stationarity_rel"] <= 1e-4    # forward differences: ~1e-5 accurate gradients
 
 
-@pytest.mark.parametrize("options", [{"driver": "ipopt"}, {"sensitivity": "adjoint"}])
+@pytest.mark.parametrize("options", [{"driver": "ipopt"}, {"sensitivity": "adjoint"}, {"backtrack": "halve"}])
 def test_drivers_and_sensitivity_modes_agree(solved, options):
     ref, _ = solved("nested", "eq22")
     r, _ = solved("nested", "eq22", **options)
     assert r.success, r.message
     assert r.extra["driver"] == options.get("driver", "sqp")
     assert np.max(np.abs(r.design - ref.design) / ref.design) <= SAME_DESIGN_RTOL
+
+
+def test_interpolated_backtracking_hits_the_target_of_a_quadratic():
+    g, Jp = np.array([0.5, 0.2]), np.array([0.5, 0.1])
+    e = np.array([2.0, 0.0])                       # the first instant curves up: g(1) = 3
+    true = lambda a: g + a * Jp + a * a * e        # noqa: E731
+    o = {"theta_max": 0.01}
+    a = _backtrack(1.0, g, Jp, true(1.0), o)
+    assert 0.1 <= a <= 0.5
+    assert abs(np.max(true(a)) - (1 + 0.5 * o["theta_max"])) <= 1e-9     # the model is exact here
+    assert _backtrack(1.0, g, Jp, np.array([np.nan, 0.3]), o) == 0.5       # no model: halve
+    assert _backtrack(1.0, g, Jp, true(1.0) * 0 + 1.001, o) == 0.5          # mild overshoot: the safeguard
+    assert _backtrack(1.0, g, Jp, np.array([1e6, 0.3]), o) == pytest.approx(0.1)
 
 
 def test_failed_solve_returns_its_last_iterate(small, solved):
@@ -124,6 +137,7 @@ def test_failed_solve_returns_its_last_iterate(small, solved):
     ("nested-fd", {"sensitivity": "adjoint"}, "sensitivity"),
     ("nested", {"max_iter": "0"}, "max_iter"),
     ("nested", {"tol_pr": "-1"}, "tol_pr"),
+    ("nested", {"backtrack": "cubic"}, "backtrack"),
 ])
 def test_bad_options_are_named(small, method, options, match):
     fn = solve_fd if method == "nested-fd" else solve

@@ -13,7 +13,8 @@ import pytest
 from casmbs.errors import InputError
 from casmbs.responses import constraint_function, constraint_values
 from casmbs.solvers.sensitivities import (MODES, ConstraintSensitivities, central_differences, check_gradients,
-                                          evaluator, kkt_check, sensitivities)
+                                          direct_sensitivity_function, evaluator, kkt_check,
+                                          sensitivities)
 
 #: an uneven design: the paper's Table 1 EQSL result for Eq. (22), m
 TABLE1_M = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3
@@ -45,8 +46,14 @@ def test_forward_equals_adjoint(small):
     c_a, J_a = sensitivities(small, "eq22", TABLE1_M, mode="adjoint")
     assert J_f.shape == (len(small.formulation("eq22").instants), 4)
     assert np.max(np.abs(c_f - c_a)) <= 1e-15
-    # two implementations of the same derivative: agreement to round-off
-    assert np.max(np.abs(J_f - J_a)) <= 1e-10 * np.max(np.abs(J_f))
+    # the full-coordinate recursion and CasADi's reverse mode differentiate the same
+    # equations (multipliers included): agreement to round-off
+    ev = evaluator(small, "eq22")
+    J_full = np.asarray(direct_sensitivity_function(small, "eq22", ev.sim, "full")(ev.trajectory(TABLE1_M), TABLE1_M))
+    assert np.max(np.abs(J_full - J_a)) <= 1e-10 * np.max(np.abs(J_a))
+    # the default (reduced) recursion assumes the roots satisfy the constraints exactly:
+    # agreement to the roots' accuracy (measured 1.2e-10 relative)
+    assert np.max(np.abs(J_f - J_a)) <= 1e-9 * np.max(np.abs(J_a))
 
 
 def test_values_equal_constraint_function_and_careful_resimulation(small):
@@ -56,6 +63,18 @@ def test_values_equal_constraint_function_and_careful_resimulation(small):
     assert np.max(np.abs(c - c_fun)) <= 1e-15                   # m, same arithmetic
     _, c_careful = constraint_values(small, "eq22", ev.sim.run(TABLE1_M, careful=True))
     assert np.max(np.abs(c - c_careful)) <= 1e-9 * np.max(c)    # Newton tolerance of the steppers
+
+
+@pytest.mark.parametrize("formulation", ["eq22", "eq23"])
+def test_reduced_and_full_coordinate_recursions_agree(small, formulation):
+    ev = evaluator(small, formulation)
+    X = ev.trajectory(TABLE1_M)
+    J = {c: np.asarray(direct_sensitivity_function(small, formulation, ev.sim, c)(X, TABLE1_M))
+         for c in ("reduced", "full")}
+    # same derivative, multipliers eliminated or kept: agreement to the roots' accuracy
+    assert np.max(np.abs(J["reduced"] - J["full"])) <= 1e-9 * np.max(np.abs(J["full"]))
+    with pytest.raises(InputError, match="'diagonal'"):
+        direct_sensitivity_function(small, formulation, ev.sim, "diagonal")
 
 
 def test_jacobian_reuses_the_simulated_trajectory(small):

@@ -30,8 +30,14 @@ Drivers (``--solver-option driver=...``):
       s.t.     g(x_k) + J(x_k) p - t <= 1,   lbx <= x_k + p <= ubx,   t >= 0
 
   (the elastic slack t keeps the QP feasible), backtracks along p until the
-  trial is acceptable to the filter of (theta, f), ``theta = max(0, max(g - 1))``,
-  and updates ``B`` by Powell-damped BFGS from the exact (constant) Hessian of
+  trial is acceptable to the filter of (theta, f), ``theta = max(0, max(g - 1))``.
+  Backtracking (``backtrack``): ``interpolate`` (default) fits
+  ``g_i(a) = g_i + a (J p)_i + a^2 e_i`` per instant to the rejected trial and takes
+  the largest ``a`` in [0.1, 0.5] alpha whose model keeps ``theta <= theta_max / 2``
+  (safeguarded interpolation, Nocedal & Wright section 3.5); ``halve`` halves alpha.
+  On the full robot grid from 50 mm it saves one rejected trial (simulation) per
+  solve: eq22 17 instead of 18, eq23 16 instead of 17 (bench/bench_nested.py).
+  ``B`` is updated by Powell-damped BFGS from the exact (constant) Hessian of
   the mass. ``theta_max`` (default 0.01) caps the violation of any iterate: the
   path stays within 1 % of the limit, from the feasible side; with 1.0 the
   first steps overshoot far into the infeasible region and on the full robot
@@ -74,7 +80,8 @@ DRIVERS = ("sqp", "ipopt", "sqpmethod")
 DEFAULTS = {"driver": "sqp", "sensitivity": "forward", "fd_step": 1e-6, "max_iter": 100, "kkt_check": True}
 #: options of :func:`sqp` (scaled units: g / limit, f / m(upper), x = d / upper)
 SQP_OPTIONS = {"tol_pr": 1e-6, "tol_du": 1e-6, "acceptable_tol_du": 1e-4, "acceptable_tol_f": 1e-9,
-               "theta_max": 0.01, "max_iter_ls": 20, "elastic_penalty": 1e3, "qpsol": "highs"}
+               "theta_max": 0.01, "backtrack": "interpolate", "max_iter_ls": 20, "elastic_penalty": 1e3, "qpsol": "highs"}
+BACKTRACKS = ("interpolate", "halve")
 #: quiet options per QP solver (qpOASES prints its banner regardless)
 QP_QUIET = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
             "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}},
@@ -114,7 +121,9 @@ def parse_options(options: dict, fd: bool) -> tuple:
             if name not in SQP_OPTIONS:
                 raise InputError(f"solver option {name!r}: unknown for driver 'sqp' "
                                  f"(known: {', '.join(sorted(list(SQP_OPTIONS) + list(DEFAULTS)))})")
-            if name != "qpsol" and not (isinstance(val, (int, float)) and val > 0):
+            if name == "backtrack" and val not in BACKTRACKS:
+                raise InputError(f"solver option 'backtrack': must be one of {BACKTRACKS}, got {val!r}")
+            if name not in ("qpsol", "backtrack") and not (isinstance(val, (int, float)) and val > 0):
                 raise InputError(f"solver option {name!r}: must be a number > 0, got {val!r}")
     return own, passthrough
 
@@ -267,6 +276,28 @@ def _acceptable(filt, theta, f, gamma_theta, gamma_f) -> bool:
     return all(theta <= (1 - gamma_theta) * tj or f <= fj - gamma_f * tj for tj, fj in filt)
 
 
+def _backtrack(alpha, g, Jp, gt, o) -> float:
+    """Next trial step: the largest in [0.1, 0.5] alpha whose quadratic model of g keeps theta <= theta_max / 2.
+
+    Per instant, ``g_i(a) ~ g_i + a (J p)_i + a^2 e_i`` with ``e_i`` fitted to the rejected trial
+    ``g_i(alpha)``; halving when the trial has no finite values.
+    """
+    if not np.all(np.isfinite(gt)):
+        return 0.5 * alpha
+    e = (gt - g - alpha * Jp) / alpha**2
+    target = 1.0 + 0.5 * o["theta_max"]
+    a_lo, a_hi = 0.1 * alpha, 0.5 * alpha
+    model = lambda a: float(np.max(g + a * Jp + a * a * e))  # noqa: E731
+    if model(a_hi) <= target:
+        return a_hi
+    if model(a_lo) > target:
+        return a_lo
+    for _ in range(40):                    # bisection on [a_lo, a_hi]
+        mid = 0.5 * (a_lo + a_hi)
+        a_lo, a_hi = (mid, a_hi) if model(mid) <= target else (a_lo, mid)
+    return a_lo
+
+
 def sqp(model: ScaledModel, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
     """Filter line-search SQP on the scaled model (see the module docstring).
 
@@ -340,7 +371,7 @@ def sqp(model: ScaledModel, x0, lbx, ubx, max_iter: int, options: dict, on_itera
                           theta, tht, "f-type" if f_type else "h-type", "accepted" if accepted else "rejected")
                 if accepted:
                     break
-            alpha *= 0.5
+            alpha = _backtrack(alpha, g, J @ p, gt, o) if o["backtrack"] == "interpolate" else 0.5 * alpha
         if not accepted:
             out["status"] = "Line_Search_Failed"
             break

@@ -116,32 +116,96 @@ def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
     return ca.Function(f"trajectory_constraints_{formulation}", [X], [c.T], ["X"], ["c"])
 
 
-def direct_sensitivity_function(problem, formulation: str, sim) -> ca.Function:
+def _reduced_sensitivity_step(sim, rc) -> ca.Function:
+    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the direct recursion in reduced coordinates.
+
+    ``S0``, ``S1``: (4 r, n_design) sensitivities of ``(y, w, y_acc, y_a)``, the
+    independent coordinates of ``(q, v, acc, a)`` (:mod:`casmbs.reduced`); ``x1`` the
+    converged packed state of the step's end. Linearized about it, with deviations
+    ``dy1`` and ``dx0 = (dy0, dw0, dy_acc0, dy_a0)`` (the Newmark update is linear and
+    homogeneous, so the deviations obey it alone)::
+
+        rho = beta h^2 N^T r(q1 + N dy1, v1 + N dw1, acc1 + N dy_acc1, t1, d),
+        (dw1, dy_acc1, dy_a1) = newmark_update(dy1, dx0, h)
+        rho_y S^y_1 = -(rho_x0 S_0 + rho_d)      (r x r, no multipliers)
+    """
+    L, p, s = sim.layout, sim.params, sim.system
+    r, nd = rc.n_red, s.n_design
+    N = ca.DM(rc.N)
+    x1, d = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd)
+    S0, t1, h = ca.SX.sym("S0", 4 * r, nd), ca.SX.sym("t1"), ca.SX.sym("h")
+    dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
+    y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
+    w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
+    X1 = L.unpack(x1)
+    rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
+    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)))
+    Sy = -ca.solve(ca.jacobian(rho, dy1), rhs)
+    dev = ca.vertcat(dy1, dx0)
+    S1 = ca.vertcat(Sy, *[ca.jtimes(e, dev, ca.vertcat(Sy, S0)) for e in (w1, ya1, a1)])
+    S1 = ca.substitute(S1, dev, ca.SX.zeros(dev.numel()))
+    kernel = ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
+    if getattr(sim, "compiled", False):
+        from .. import codegen
+        res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
+        log.info("reduced sensitivity kernel: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
+        kernel = res.functions["ga_sens_reduced"]
+    return kernel
+
+
+def _measure_jacobian(problem, formulation, sim, X, SQ) -> ca.MX:
+    """J (n_instants, n_design) from the state sensitivities ``SQ`` of q at the instants, (n, n_inst nd)."""
+    nd = sim.system.n_design
+    idx, row = _instant_rows(problem, formulation, sim)
+    T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
+    _, Jrows = row.map(len(idx))(X[sim.layout.slices()["q"], idx.tolist()], T, SQ)
+    return ca.reshape(Jrows, nd, len(idx)).T
+
+
+def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str = "auto") -> ca.Function:
     """``(X, d) -> J`` by direct differentiation along a simulated trajectory (module docstring).
 
     X: (layout.size, N+1) from ``sim.trajectory_function(d)`` (its columns hold
     the converged roots, so no Newton iteration is repeated); J: (n_instants,
-    n_design) m/m.
+    n_design) m/m. ``coordinates``: ``"reduced"`` (the linear kinematic constraints
+    eliminated, :func:`_reduced_sensitivity_step`: an r x r system per step instead of
+    (n + m) x (n + m), and no multipliers), ``"full"`` (:func:`_sensitivity_step`), or
+    ``"auto"``: reduced when every constraint is linear in q, else full.
     """
+    if coordinates not in ("auto", "reduced", "full"):
+        raise InputError(f"sensitivity coordinates: unknown {coordinates!r}, expected auto, reduced or full")
+    rc = None
+    if coordinates != "full":
+        from ..reduced import reduced_coordinates
+        try:
+            rc = reduced_coordinates(sim.system)
+        except InputError:
+            if coordinates == "reduced":
+                raise
     L, nd = sim.layout, sim.system.n_design
     sl = L.slices()
     N = len(sim.t) - 1
-    sens = _sensitivity_step(sim)
-    Sm, x0, x1 = ca.MX.sym("S0", L.size, nd), ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
-    tm, hm, dm = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
-    step = ca.Function("ga_sens_along", [Sm, x0, x1, tm, hm, dm],
-                       [sens(ca.vertcat(x1[sl["q"]], x1[sl["mu"]]), x0, Sm, tm, hm, dm)])
-    run = step.mapaccum("ga_sens_run", N)
-
     X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
     S0 = ca.jacobian(sim.initial_state(d), d)
-    S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T,
-                           ca.repmat(d, 1, N)))
-    idx, row = _instant_rows(problem, formulation, sim)
-    SQ = S[sl["q"], [int(k) * nd + j for k in idx for j in range(nd)]]
-    T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
-    _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, SQ)
-    J = ca.reshape(Jrows, nd, len(idx)).T
+    times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, N)
+    idx = instant_indices(sim.t, problem.formulation(formulation).instants)
+    cols = [int(k) * nd + j for k in idx for j in range(nd)]
+    if rc is not None:
+        rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
+        S0r = S0[rows.tolist(), :]
+        run = _reduced_sensitivity_step(sim, rc).mapaccum("ga_sens_reduced_run", N)
+        S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
+        SQ = ca.DM(rc.N) @ S[:rc.n_red, cols]
+    else:
+        sens = _sensitivity_step(sim)
+        Sm, x0, x1 = ca.MX.sym("S0", L.size, nd), ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
+        tm, hm, dm = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
+        step = ca.Function("ga_sens_along", [Sm, x0, x1, tm, hm, dm],
+                           [sens(ca.vertcat(x1[sl["q"]], x1[sl["mu"]]), x0, Sm, tm, hm, dm)])
+        run = step.mapaccum("ga_sens_run", N)
+        S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], times, steps, designs))
+        SQ = S[sl["q"], cols]
+    J = _measure_jacobian(problem, formulation, sim, X, SQ)
     return ca.Function(f"constraint_jacobian_{formulation}", [X, d], [J], ["X", "d"], ["J"])
 
 

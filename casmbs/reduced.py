@@ -1,0 +1,95 @@
+r"""Reduced coordinates for linear kinematic constraints.
+
+The kinematic constraints must be linear with a constant Jacobian ``A``::
+
+    Phi(q, t) = A q - b(t),        b(t) = -Phi(0, t)
+
+Pivoting on ``A`` splits the coordinates into dependent ones ``D`` (``A_D``
+invertible) and independent ones ``I``; with ``y = q_I``::
+
+    q = q_p(t) + N y,   N_I = 1, N_D = -A_D^{-1} A_I,   q_p = P b(t), P_I = 0, P_D = A_D^{-1}
+
+so ``A N = 0`` and ``Phi(q_p + N y, t) = 0`` for every ``y``; projection with
+``N^T`` removes the constraint forces exactly, ``N^T Phi_q^T = (A N)^T = 0``.
+Used by the simultaneous transcription (:mod:`casmbs.transcription`) and the
+direct design sensitivities (:mod:`casmbs.solvers.sensitivities`).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import casadi as ca
+import numpy as np
+
+from .assembly import System
+from .errors import InputError
+
+LINEARITY_TOL = 1e-12    # largest |Phi(q,t) - Phi(0,t) - A q| (m, rad) accepted as linear
+PIVOT_TOL = 1e-12        # smallest pivot of the constraint Jacobian (rank test)
+
+
+# -- reduced coordinates -------------------------------------------------------
+@dataclass(frozen=True)
+class ReducedCoordinates:
+    """``q = P b(t) + N y`` for linear constraints ``A q = b(t)``; ``y = q[independent]``."""
+
+    A: np.ndarray           # (m, n)
+    N: np.ndarray           # (n, r)
+    P: np.ndarray           # (n, m)
+    independent: tuple      # dof indices of y
+    dependent: tuple
+    b: ca.Function          # t -> b(t), (m,)
+    b_tt: ca.Function       # t -> b''(t)
+
+    @property
+    def n_red(self) -> int:
+        return self.N.shape[1]
+
+    def split(self, x: np.ndarray) -> tuple:
+        """(prescribed part, reduced part) of full vectors x (..., n): x = x_p + N y."""
+        y = x[..., list(self.independent)]
+        return x - y @ self.N.T, y
+
+
+def reduced_coordinates(system: System) -> ReducedCoordinates:
+    """Eliminate the kinematic constraints; InputError names one that is not linear in q."""
+    n, m = system.n_dof, system.n_con
+    rng = np.random.default_rng(0)
+    A = np.asarray(system.phi_q(np.zeros(n), 0.0))
+    names = [c.name for c in system.model.constraints for _ in range(c.n_rows)]
+    for _ in range(3):
+        q, t = rng.normal(size=n), float(rng.uniform(0.0, 1.0))
+        gap = np.asarray(system.phi(q, t)).ravel() - np.asarray(system.phi(np.zeros(n), t)).ravel() - A @ q
+        bad = (np.abs(gap) > LINEARITY_TOL * (1 + np.abs(q).max())) | \
+              (np.abs(np.asarray(system.phi_q(q, t)) - A).max(axis=1) > LINEARITY_TOL)
+        if np.any(bad):
+            raise InputError(f"constraint {names[int(np.argmax(bad))]!r}: reduced coordinates need "
+                             f"constraints linear in q with a constant Jacobian")
+    dep = _pivot_columns(A, names)
+    ind = [j for j in range(n) if j not in dep]
+    AD_inv = np.linalg.inv(A[:, dep])
+    N = np.zeros((n, len(ind)))
+    N[ind, np.arange(len(ind))] = 1.0
+    N[dep, :] = -AD_inv @ A[:, ind]
+    P = np.zeros((n, m))
+    P[dep, :] = AD_inv
+    ts = ca.SX.sym("t")
+    b = -system.phi(ca.SX.zeros(n), ts)
+    return ReducedCoordinates(A=A, N=N, P=P, independent=tuple(ind), dependent=tuple(dep),
+                              b=ca.Function("b", [ts], [b]),
+                              b_tt=ca.Function("b_tt", [ts], [ca.jacobian(ca.jacobian(b, ts), ts)]))
+
+
+def _pivot_columns(A: np.ndarray, names: list) -> list:
+    """Dependent columns by Gaussian elimination; ties go to the later coordinate."""
+    A = A.astype(float).copy()
+    cols = []
+    for i in range(A.shape[0]):
+        row = np.abs(A[i])
+        row[cols] = 0.0
+        if row.max() < PIVOT_TOL:
+            raise InputError(f"constraint {names[i]!r}: linearly dependent on the constraints before it")
+        j = int(np.nonzero(row >= row.max() * (1 - 1e-12))[0][-1])
+        cols.append(j)
+        A[i + 1:] -= np.outer(A[i + 1:, j] / A[i, j], A[i])
+    return cols
