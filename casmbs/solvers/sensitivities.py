@@ -21,6 +21,18 @@ m/m, in two variants:
 
       J_i = dm/dq (q_{k_i}, t_i) S^q_{k_i}
 
+  By default (linear kinematic constraints, :mod:`casmbs.reduced`) the same
+  recursion runs in reduced coordinates ``q = q_p(t) + N y``: the prescribed part
+  does not depend on the design, so ``S^q = N S^y``, and projecting with ``N^T``
+  removes the multipliers::
+
+      rho(y1) = beta h^2 N^T r(q1, v1, acc1, t1, d),   rho_y S^y_{n+1} = -(rho_x S^y_n + rho_d)
+
+  an r x r system (r = n_dof - n_con) per step. On the full robot grid this costs
+  0.46 simulations against 0.65 for the full form (bench/bench_nested.py); the two
+  agree to 1e-9 relative (tests/test_sensitivities.py), the reduced form assuming
+  the roots satisfy the constraints exactly.
+
 * ``adjoint`` (reverse mode; cost grows with the number of constraint instants):
   CasADi's reverse-mode AD of :func:`casmbs.responses.constraint_function`, one
   sweep with one seed per instant. An independent implementation (CasADi
