@@ -3,7 +3,7 @@
     casmbs simulate PROBLEM [--design mm,...] [--set key=value ...] --out DIR
     casmbs solve PROBLEM --formulation eq22|eq23 --method M [--solver-option k=v ...] --out DIR
     casmbs check-gradients PROBLEM --formulation eq22 [--design mm,...]
-    casmbs report --out DIR [--reuse] [--small]
+    casmbs report --out DIR [--reuse] [--small] [--no-checks]
 """
 from __future__ import annotations
 
@@ -116,7 +116,7 @@ def cmd_report(args) -> int:
 
     run_report(Path(args.out), reuse=args.reuse, small=args.small, problem_path=args.problem,
                methods=args.methods.split(",") if args.methods else None,
-               progress=lambda msg: print(msg, flush=True))
+               progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
     print(f"wrote {args.out}/report.md and report.html")
     return 0
 
@@ -160,6 +160,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--small", action="store_true", help="the problem's SMALL variant (fast)")
     p.add_argument("--problem", default=None, help="problem file (default: problems/robot_2dof.py)")
     p.add_argument("--methods", default=None, help="comma-separated subset of methods")
+    p.add_argument("--no-checks", action="store_true",
+                   help="skip the problem's CONVENTION_CHECKS (other readings of the paper, solved beside the defaults)")
     p.set_defaults(func=cmd_report)
     return ap
 

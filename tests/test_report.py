@@ -79,3 +79,25 @@ def test_reuse_resolves_a_corrupt_file(report_dir):
     assert any("reusing" in m and "nested" in m for m in msgs)
     assert "re-solved" in (report_dir / "report.md").read_text()
     assert valid_result(path, pb, "eq22", "eqsl") == (True, "valid")
+
+
+def test_convention_checks_are_solved_and_tabulated(report_dir):
+    from casmbs.problem import load_problem_module
+    from casmbs.report.job import default_problem_path
+    from casmbs.report.tables import METHOD_LABELS
+
+    mod = load_problem_module(str(default_problem_path()))
+    md = (report_dir / "report.md").read_text()
+    assert "## Convention checks" in md
+    for chk in mod.CONVENTION_CHECKS:
+        section = md.split(f"### {chk['name']}:")[1].split("\n### ")[0]
+        for form in chk["formulations"]:
+            for method in chk["methods"]:
+                res = json.loads((report_dir / f"check_{chk['name']}" / f"{form}_{method}" / "result.json").read_text())
+                for key, val in chk["overrides"].items():
+                    assert res["problem"]["params"][key] == val          # solved under the check's reading
+                line = next(ln for ln in section.splitlines() if ln.startswith(f"| casmbs | {METHOD_LABELS[method]}"))
+                cells = [c.strip() for c in line.strip("|").split("|")]
+                assert _num(cells[2]) == pytest.approx(res["mass_kg"], abs=5e-4)
+                for k in range(4):
+                    assert _num(cells[5 + k]) == pytest.approx(res["design_mm"][k], abs=5e-3)
