@@ -121,6 +121,14 @@ def test_interpolated_backtracking_hits_the_target_of_a_quadratic():
     assert _backtrack(1.0, g, Jp, np.array([1e6, 0.3]), o) == pytest.approx(0.1)
 
 
+def test_history_counts_only_its_own_solve(solved):
+    # the evaluator (and its counters) is shared by every solve of the process
+    for key in (("nested", "eq22"), ("nested-fd", "eq22"), ("nested", "eq22", {"backtrack": "halve"})):
+        r, hooks = solved(*key[:2], **(key[2] if len(key) > 2 else {}))
+        assert r.history[-1]["dynamic_simulations"] == r.dynamic_simulations
+        assert hooks.history[-1]["sensitivity_evaluations"] == r.extra["sensitivity_evaluations"]
+
+
 def test_failed_solve_returns_its_last_iterate(small, solved):
     r, _ = solved("nested", "eq22", max_iter=2)
     assert not r.success

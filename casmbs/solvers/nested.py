@@ -226,6 +226,7 @@ class Recorder:
 
     def __init__(self, model: ScaledModel, hooks, method: str, t0: float):
         self.model, self.hooks, self.method, self.t0 = model, hooks, method, t0
+        self.counts0 = dict(model.ev.counts)      # the evaluator is shared between solves of a process
         self.entries: list = []
         self.last_x = None
 
@@ -233,7 +234,7 @@ class Recorder:
         x, g = np.asarray(x, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
         d = self.model.design(x)
         self.last_x = x
-        counts = self.model.ev.counts
+        counts = {k: v - self.counts0[k] for k, v in self.model.ev.counts.items()}
         entry = {"iteration": len(self.entries), "mass_kg": self.model.mass(d),
                  "max_constraint_mm": float(np.max(g) * self.model.limit * 1e3),
                  "design_mm": (d * 1e3).tolist(), "dynamic_simulations": counts["simulations"],
