@@ -28,14 +28,24 @@ def _parse_sets(items) -> dict:
     return out
 
 
-def _parse_design(text, problem) -> np.ndarray:
+def _parse_design(text, problem, start: bool = False) -> np.ndarray:
+    """--design in the problem's unit (mm for the robot); ``start``: an optimizer's start, inside the bounds."""
     if text is None:
         return problem.design0.copy()
+    unit = problem.design_unit_name
     try:
         vals = [float(x) for x in text.split(",")]
     except ValueError:
-        raise InputError(f"--design {text!r}: expected comma-separated diameters in mm") from None
-    return problem.check_design(np.array(vals) * problem.design_unit)
+        raise InputError(f"--design {text!r}: expected comma-separated diameters in {unit}") from None
+    names = problem.design_names
+    if len(vals) != len(names):
+        raise InputError(f"--design {text!r}: expected {len(names)} values ({', '.join(names)}) in {unit}, "
+                         f"got {len(vals)}")
+    for name, val in zip(names, vals):
+        if not (np.isfinite(val) and val > 0):
+            raise InputError(f"--design {name!r}: outer diameter must be > 0 {unit}, got {val:g} {unit}")
+    d = np.array(vals) * problem.design_unit
+    return problem.check_start_design(d) if start else problem.check_design(d)
 
 
 def load(path: str, sets: dict, small: bool = False):
@@ -78,7 +88,7 @@ def cmd_solve(args) -> int:
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
     problem.formulation(args.formulation)
     options = _parse_sets(args.solver_option)
-    design0 = _parse_design(args.design, problem)
+    design0 = _parse_design(args.design, problem, start=True)
     result = run_solve_job(problem, args.formulation, args.method, design0, options, Path(args.out),
                            progress=lambda msg: print(msg, flush=True))
     print(f"{args.method} / {args.formulation}: {'success' if result.success else 'FAILED'} ({result.status})")

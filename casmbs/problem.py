@@ -83,6 +83,21 @@ class DesignProblem:
         """Validate a design vector (m): one positive diameter per design variable."""
         return validate_design(self.design_names, design)
 
+    def check_start_design(self, design) -> np.ndarray:
+        """A start design (m) for an optimizer: :meth:`check_design`, and inside the bounds."""
+        d = self.check_design(design)
+        lo, up = np.asarray(self.lower, dtype=float), np.asarray(self.upper, dtype=float)
+        u, unit = self.design_unit, self.design_unit_name
+        for name, val, a, b in zip(self.design_names, d, lo, up):
+            if not a <= val <= b:
+                raise InputError(f"start design {name!r}: {val / u:g} {unit} is outside its bounds "
+                                 f"[{a / u:g}, {b / u:g}] {unit}")
+        return d
+
+    @property
+    def design_unit_name(self) -> str:
+        return {1e-3: "mm", 1.0: "m"}.get(self.design_unit, f"x {self.design_unit:g} m")
+
     def output_function(self, names=None) -> ca.Function:
         """``outputs(q, t) -> [y_1; ...]`` for the named outputs (all by default)."""
         names = list(self.outputs) if names is None else list(names)

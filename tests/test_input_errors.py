@@ -85,9 +85,9 @@ def test_unknown_option_name(robot, small_system):
 # -- command line -------------------------------------------------------------------------
 
 CLI_CASES = {
-    "negative diameter": (["--design=-4,50,50,50"], ["design 'd1'", "got -0.004"]),
-    "zero diameter": (["--design=50,0,50,50"], ["design 'd2'", "got 0.0"]),
-    "design length": (["--design=40,30,20"], ["expected 4 values", "[0.04, 0.03, 0.02]"]),
+    "negative diameter": (["--design=-4,50,50,50"], ["--design 'd1'", "got -4 mm"]),
+    "zero diameter": (["--design=50,0,50,50"], ["--design 'd2'", "got 0 mm"]),
+    "design length": (["--design=40,30,20"], ["expected 4 values", "in mm, got 3"]),
     "rho_inf": (["--set", "rho_inf=1.5"], ["option 'rho_inf'", "got 1.5"]),
     "negative step": (["--set", "h=-5e-4"], ["option 'h'", "got -0.0005"]),
     "unknown option": (["--set", "foo=1"], ["option 'foo': unknown"]),
@@ -105,6 +105,29 @@ def test_cli_bad_input_exits_2(robot_file, tmp_path, capsys, case):
     for text in expected:
         assert text in err, f"{text!r} not in {err!r}"
     assert not out.exists(), "bad input must fail before anything is written"
+
+
+@pytest.mark.parametrize("command", [["solve", "--formulation", "eq22", "--method", "nested"],
+                                     ["solve", "--formulation", "eq22", "--method", "eqsl"]])
+def test_cli_start_design_outside_the_bounds_exits_2(robot_file, tmp_path, capsys, command):
+    out = tmp_path / "out"
+    rc = main([command[0], str(robot_file), *command[1:], "--design=10,50,50,70", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert "start design 'd1': 10 mm is outside its bounds [20, 60] mm" in err
+    assert not out.exists()
+
+
+def test_start_design_outside_the_bounds_is_named_by_every_method(robot):
+    from casmbs.solve_job import Hooks
+    from casmbs.solvers import get_method
+
+    pb = robot.build(**robot.SMALL)
+    bad = pb.design0.copy()
+    bad[3] = 0.07
+    for method in ("nested", "nested-fd", "eqsl", "simultaneous"):
+        with pytest.raises(InputError, match="start design 'd4': 70 mm is outside its bounds"):
+            get_method(method)(pb, "eq22", bad, {}, Hooks())
 
 
 def test_cli_exit_status_of_the_process(robot_file, tmp_path):

@@ -184,7 +184,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     opts = parse_options(options)
     t_start = time.perf_counter()
     form = problem.formulation(formulation)
-    d = problem.check_design(design0)
+    d = problem.check_start_design(design0)
     for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
         if not lo <= v <= hi:
             raise InputError(f"design {name!r}: start value {v!r} m outside its bounds [{lo!r}, {hi!r}] m")

@@ -481,7 +481,7 @@ def _nlpsol(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
 def _solve(problem, formulation, design0, options, hooks, fd: bool) -> OptimizationResult:
     method = "nested-fd" if fd else "nested"
     own, passthrough = parse_options(options, fd)
-    d0 = problem.check_design(design0)
+    d0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
     model = ScaledModel(problem, formulation, "fd" if fd else own["sensitivity"], own["fd_step"])
     counts0, times0 = dict(model.ev.counts), dict(model.ev.times)

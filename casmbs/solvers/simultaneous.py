@@ -142,7 +142,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t_all = time.perf_counter()
     topts, solver_name, solver_options = split_options(options or {})
     problem.formulation(formulation)
-    design0 = problem.check_design(design0)
+    design0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
     system = assemble(problem.model)
     sim = simulator_for(problem, formulation, system)
