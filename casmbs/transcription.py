@@ -75,7 +75,7 @@ response). The Hessian is then block diagonal per stage ``(x_k, u_k)``.
 
 Derivatives
 -----------
-Rows come in groups (:class:`RowGroup`): one small SX function per instance
+Rows come in groups (:class:`casmbs.nlp_assembly.RowGroup`): one small SX function per instance
 (instant or step), mapped over the instances. The constraint Jacobian and the
 Lagrangian Hessian are assembled from per-instance SX derivatives (mapped,
 optionally compiled to C) scattered into the global sparsity; CasADi's own
@@ -86,9 +86,7 @@ Units: SI in every physical quantity (m, rad, s, kg).
 from __future__ import annotations
 
 import logging
-import os
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -97,6 +95,7 @@ import numpy as np
 from . import codegen, genalpha
 from .assembly import System, assemble
 from .errors import InputError
+from .nlp_assembly import RowGroup, assemble_nlp, compiler, group_function
 from .problem import DesignProblem
 from .reduced import ReducedCoordinates, reduced_coordinates  # noqa: F401 (re-exported)
 from .responses import instant_indices
@@ -241,167 +240,6 @@ class TrajectoryLayout:
                       self.rc.split(traj.acc[0])[1])
         Z = {b: (X[b] - self.reference[b]) / self.scale[b] for b in BLOCKS}
         return self.pack(Z, np.asarray(traj.design) / self.scale["d"])
-
-
-# -- row groups: one SX function per instance, mapped; derivatives per instance --
-@dataclass
-class RowGroup:
-    """Rows ``function(z_loc, z_d, par) -> (m,)`` repeated over instances.
-
-    ``columns`` (n_inst, n_loc): positions in w of ``z_loc`` for each instance;
-    ``design_columns`` (n_inst, nd): of ``z_d`` (default: the one design block);
-    ``params`` (n_par, n_inst). The rows of one instance are consecutive.
-    """
-
-    name: str
-    function: ca.Function
-    columns: np.ndarray
-    params: np.ndarray
-    design_columns: np.ndarray | None = None
-
-    @property
-    def n_inst(self) -> int:
-        return self.columns.shape[0]
-
-    @property
-    def n_rows(self) -> int:
-        return self.function.size1_out(0) * self.n_inst
-
-
-def _group_function(name, n_loc, nd, n_par, expr) -> ca.Function:
-    z, zd, par = ca.SX.sym("z", n_loc), ca.SX.sym("zd", nd), ca.SX.sym("par", n_par)
-    return ca.Function(name, [z, zd, par], [expr(z, zd, par)], ["z", "zd", "par"], ["rows"])
-
-
-def _derivatives(group: RowGroup, hessian: bool) -> dict:
-    """{"jac": (f(z, zd, par) -> nonzeros, sparsity), "hess": (f(z, zd, par, lam) -> nonzeros, sparsity)}."""
-    f = group.function
-    z, zd, par = f.sx_in()
-    x, rows = ca.vertcat(z, zd), f(z, zd, par)
-    nz = lambda M: ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)  # noqa: E731
-    J = ca.jacobian(rows, x)
-    out = {"jac": (ca.Function(f"{f.name()}_jac", [z, zd, par], [nz(J)]), J.sparsity())}
-    if hessian:
-        lam = ca.SX.sym("lam", rows.numel())
-        H = ca.hessian(ca.dot(lam, rows), x)[0]
-        out["hess"] = (ca.Function(f"{f.name()}_hess", [z, zd, par, lam], [nz(H)]), H.sparsity())
-    return out
-
-
-def compile_functions(functions: list, flags: tuple) -> list:
-    """C-compiled copies of SX functions (:mod:`casmbs.codegen`: cached, the original on fallback),
-    one library per function, compiled in parallel."""
-    with ThreadPoolExecutor(max_workers=max(1, min(len(functions), os.cpu_count() or 1))) as pool:
-        results = list(pool.map(lambda f: codegen.compile_functions([f], flags=flags), functions))
-    for f, res in zip(functions, results):
-        log.info("%s: %s", f.name(), "cache hit" if res.cache_hit else
-                 f"compiled in {res.time_s:.1f} s" if res.compiled else f"not compiled ({res.message})")
-    return [res.functions[f.name()] for f, res in zip(functions, results)]
-
-
-def _compiler(flags: str, compiled: list):
-    """compile_fn for :func:`assemble_nlp`; the names of the functions actually compiled go to ``compiled``."""
-    def compile_fn(fns):
-        out = compile_functions(fns, tuple(flags.split()))
-        compiled.extend(f.name() for f in out if f.is_a("External"))
-        return out
-    return compile_fn
-
-
-def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Function, hessian: bool = False,
-                 compile_fn=None, row_position: np.ndarray | None = None) -> dict:
-    """``g(w)``, its Jacobian and (optionally) the Lagrangian Hessian from per-instance derivatives.
-
-    ``objective(z_d)`` depends on the design block ``d_index`` only. ``compile_fn(list
-    of functions) -> list`` replaces the derivative functions of groups with several
-    instances. ``row_position[i]``: position in g of the i-th row in group order
-    (default: group order).
-    Returns ``{"nlp": {x, f, g}, "jac_g": Function(x, p) -> (g, jac_g_x),
-    "hess_lag": Function(x, p, lam_f, lam_g) -> upper triangle, or None, "rows": {group: slice},
-    "jacobian_nonzeros": int}``.
-    """
-    w = ca.MX.sym("w", n_w)
-    zd = w[d_index.tolist()]
-    ders = [_derivatives(gr, hessian) for gr in groups]
-    funs = [{"rows": gr.function, **{k: fn for k, (fn, _) in der.items()}} for gr, der in zip(groups, ders)]
-    if compile_fn is not None:
-        # the row functions stay SX: nlpsol differentiates g itself (Lagrangian gradient)
-        todo = [(i, k) for i, gr in enumerate(groups) if gr.n_inst > 1 for k in funs[i]
-                if k != "rows" and funs[i][k].nnz_out(0)]
-        for (i, k), fn in zip(todo, compile_fn([funs[i][k] for i, k in todo])):
-            funs[i][k] = fn
-    n_g = sum(gr.n_rows for gr in groups)
-    pos = np.arange(n_g) if row_position is None else np.asarray(row_position)
-    if not np.array_equal(np.sort(pos), np.arange(n_g)):
-        raise ValueError("assemble_nlp: row_position must be a permutation of the rows")
-    lam_g = ca.MX.sym("lam_g", n_g)
-    lam_grouped = lam_g[pos.tolist()]
-    g_parts, rows, r0 = [], {}, 0
-    J = {"vals": [], "r": [], "c": []}
-    H = {"vals": [], "r": [], "c": []}
-    for gr, der, fn in zip(groups, ders, funs):
-        cols = gr.columns.T
-        dcols = np.repeat(d_index[None, :], gr.n_inst, axis=0) if gr.design_columns is None else gr.design_columns
-        gather = lambda c: ca.reshape(w[c.ravel(order="F").tolist()], c.shape[0], c.shape[1])  # noqa: E731
-        args = (gather(cols), ca.repmat(zd, 1, gr.n_inst) if gr.design_columns is None else gather(dcols.T),
-                ca.DM(gr.params))
-        m = gr.function.size1_out(0)
-        glob = np.hstack([gr.columns, dcols])
-        rows[gr.name] = slice(r0, r0 + gr.n_rows)
-        g_parts.append(ca.vec(fn["rows"].map(gr.n_inst)(*args)))
-        lr, lc = (np.array(v, dtype=int) for v in der["jac"][1].get_triplet())
-        if lr.size:
-            J["vals"].append(ca.vec(fn["jac"].map(gr.n_inst)(*args)))
-            J["r"].append(pos[(r0 + m * np.arange(gr.n_inst)[:, None] + lr[None, :]).ravel()])
-            J["c"].append(glob[:, lc].ravel())
-        if hessian:
-            lr, lc = (np.array(v, dtype=int) for v in der["hess"][1].get_triplet())
-            if lr.size:
-                lam = ca.reshape(lam_grouped[r0:r0 + gr.n_rows], m, gr.n_inst)
-                H["vals"].append(ca.vec(fn["hess"].map(gr.n_inst)(*args, lam)))
-                H["r"].append(glob[:, lr].ravel())
-                H["c"].append(glob[:, lc].ravel())
-        r0 += gr.n_rows
-    g = ca.vertcat(*g_parts)
-    if row_position is not None:
-        g = g[np.argsort(pos).tolist()]
-    f = objective(zd)
-    rr, cc = np.concatenate(J["r"]), np.concatenate(J["c"])
-    Jsp = ca.Sparsity.triplet(n_g, n_w, rr.tolist(), cc.tolist())
-    if Jsp.nnz() != rr.size:
-        raise ValueError("assemble_nlp: two rows share a Jacobian entry (rows of groups must be distinct)")
-    Jm = ca.MX(Jsp, ca.vertcat(*J["vals"])[np.lexsort((rr, cc)).tolist()])  # CasADi stores column-major
-    p = ca.MX.sym("p", 0, 1)
-    out = {"nlp": {"x": w, "f": f, "g": g}, "rows": rows, "jacobian_nonzeros": int(Jsp.nnz()),
-           "jac_g": ca.Function("nlp_jac_g", [w, p], [g, Jm], ["x", "p"], ["g", "jac_g_x"]), "hess_lag": None}
-    if hessian:
-        lam_f, zs = ca.MX.sym("lam_f"), ca.SX.sym("zd", d_index.size)
-        Hf = ca.hessian(objective(zs), zs)[0]
-        lr, lc = (np.array(v, dtype=int) for v in Hf.sparsity().get_triplet())
-        H["vals"].append(lam_f * ca.Function("objective_hess", [zs], [ca.vertcat(*Hf.nonzeros())])(zd))
-        H["r"].append(d_index[lr])
-        H["c"].append(d_index[lc])
-        hr, hc = np.concatenate(H["r"]), np.concatenate(H["c"])
-        keep = np.nonzero(hr <= hc)[0]                       # upper triangle in the global numbering
-        hr, hc = hr[keep], hc[keep]
-        uniq, where = np.unique(hc.astype(np.int64) * n_w + hr, return_inverse=True)   # column-major order
-        Ssum = ca.DM(ca.Sparsity.triplet(uniq.size, hr.size, where.tolist(), list(range(hr.size))), 1.0)
-        Hm = ca.MX(ca.Sparsity.triplet(n_w, n_w, hr.tolist(), hc.tolist()),
-                   ca.mtimes(Ssum, ca.vertcat(*H["vals"])[keep.tolist()]))
-        out["hess_lag"] = ca.Function("nlp_hess_l", [w, p, lam_f, lam_g], [Hm],
-                                      ["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
-    return out
-
-
-def stagewise_hessian(hess_lag: ca.Function, jac_g: ca.Function, grad_f: ca.Function) -> ca.Function:
-    """The Lagrangian's (gradient, full Hessian), as fatrop's interface asks, from the upper triangle;
-    ``grad_f(x, p) -> grad f``."""
-    x, p, lam_f, lam_g = (ca.MX.sym(n, *hess_lag.size_in(i)) for i, n in enumerate(("x", "p", "lam_f", "lam_g")))
-    H = hess_lag(x, p, lam_f, lam_g)
-    _, J = jac_g(x, p)
-    grad = lam_f * grad_f(x, p) + ca.mtimes(J.T, lam_g)
-    return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [grad, ca.triu2symm(H)],
-                       ["x", "p", "lam_f", "lam_g"], ["grad_gamma_x", "hess_gamma_x_x"])
 
 
 # -- options and the assembled NLP ---------------------------------------------
@@ -561,12 +399,12 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                         t[None, :], bh2[None, :]])
     row = np.ones(r)
     if options.row_scale:
-        f0 = _group_function("equilibrium0", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, 1.0))
+        f0 = group_function("equilibrium0", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, 1.0))
         zs, zds, ps = f0.sx_in()
         Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(f0(zs, zds, ps), zs[:r])])
         row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d, par_eq[:, min(1, N)]))).max(axis=1)
     Srow = ca.DM(row)
-    g_eq = _group_function("equilibrium", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, Srow))
+    g_eq = group_function("equilibrium", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, Srow))
 
     # static equilibrium and rest at t_0, a_0 = acc_0
     def start(z, zd, par):
@@ -574,7 +412,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         static = Srow * bh2[0] * (Nm.T @ system.static_residual(par[:n] + Nm @ y[0], sd * zd))
         return ca.vertcat(static, y[1] / S["v"], (y[3] - y[2]) / S["a"])
 
-    g_start = _group_function("start", 4 * r, nd, n + 4 * r, start)
+    g_start = group_function("start", 4 * r, nd, n + 4 * r, start)
     par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS])[:, None]
 
     # Newmark rows between instants n and n+1, each divided by its new variable's scale
@@ -586,7 +424,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         new = [(par[(4 + j) * r:(5 + j) * r] - x) / S[b] for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
         return ca.vertcat(*(z[(4 + j) * r:(5 + j) * r] + e for j, e in enumerate(new, 1)))
 
-    g_newmark = _group_function("newmark", 8 * r, nd, 8 * r + 1, newmark)
+    g_newmark = group_function("newmark", 8 * r, nd, 8 * r + 1, newmark)
     stage_cols = np.hstack([L.index(b) for b in BLOCKS])
     ref_stage = np.hstack([ref[b] for b in BLOCKS])
     par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :]])
@@ -599,7 +437,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         c = fm(par[:n] + Nm @ (par[n:n + r] + S["q"] * z), par[-1]) / form.limit
         return c**2 if options.squared else c
 
-    g_resp = _group_function("response", r, nd, n + r + 1, response)
+    g_resp = group_function("response", r, nd, n + r + 1, response)
     par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :]])
 
     if not options.stagewise:
@@ -614,7 +452,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("mass", [zds], [system.structural_mass(sd * zds)])
     compiled: list = []
-    compile_fn = _compiler(options.jit_flags, compiled) if options.use_jit() else None
+    compile_fn = compiler(options.jit_flags, compiled) if options.use_jit() else None
     nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
 
     lbg = np.concatenate([np.full(gr.n_rows, -np.inf if gr.name == "response" else 0.0) for gr in groups])

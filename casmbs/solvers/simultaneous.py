@@ -30,7 +30,8 @@ from ..assembly import assemble
 from ..errors import InputError
 from ..responses import simulator_for
 from ..results import OptimizationResult
-from ..transcription import TranscriptionOptions, stagewise_hessian, transcribe
+from ..nlp_assembly import stagewise_hessian
+from ..transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
 from .options import parse_bool, parse_number
 
