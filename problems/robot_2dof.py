@@ -89,7 +89,7 @@ REFERENCE = {
 #: readings other than the defaults, solved beside them by ``casmbs report`` (casmbs.report.job)
 CONVENTION_CHECKS = [
     {"name": "eq21_past_T", "overrides": {"hold_after_T": False}, "formulations": ["eq22"],
-     "methods": ["eqsl", "nested"],
+     "methods": ["eqsl", "simultaneous", "nested"],
      "text": "Eq. (21) applied over the whole of t in [0, 0.66] s, as the paper's sentence under Eq. (21) reads, "
              "instead of the tip held at D(T) after T = 0.5 s (robot-benchmark.md, settled 2). The arm starts a "
              "second sweep at T and the deviation rises again towards 0.66 s. Eq. (23) ends at T and is unchanged."},
