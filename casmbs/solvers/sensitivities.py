@@ -273,13 +273,17 @@ class ConstraintSensitivities:
             self.times["build_s"] += time.perf_counter() - t0
         return self._functions[mode]
 
-    def trajectory(self, design) -> np.ndarray:
-        """Packed trajectory X (layout.size, N+1) of ``design`` (m); simulates unless kept."""
+    def trajectory(self, design) -> ca.DM:
+        """Packed trajectory X (layout.size, N+1) of ``design`` (m); simulates unless kept.
+
+        Kept as the simulator's ``DM``: converting 1e5 entries to numpy and back costs
+        about 5 ms each way (a tenth of a simulation), and every consumer is a CasADi function.
+        """
         d = self.problem.check_design(design)
         key = d.tobytes()
         if key not in self._trajectories:
             t0 = time.perf_counter()
-            X = np.asarray(self.sim.trajectory_function(d))
+            X = self.sim.trajectory_function(d)
             self.times["simulation_s"] += time.perf_counter() - t0
             self.counts["simulations"] += 1
             if len(self._trajectories) >= self.KEEP:
