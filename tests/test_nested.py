@@ -119,6 +119,15 @@ def test_interpolated_backtracking_hits_the_target_of_a_quadratic():
     assert _backtrack(1.0, g, Jp, np.array([np.nan, 0.3]), o) == 0.5       # no model: halve
     assert _backtrack(1.0, g, Jp, true(1.0) * 0 + 1.001, o) == 0.5          # mild overshoot: the safeguard
     assert _backtrack(1.0, g, Jp, np.array([1e6, 0.3]), o) == pytest.approx(0.1)
+    # an infeasible iterate (theta = 0.2 > theta_max): the target is half its violation, not theta_max / 2,
+    # and the model first falls, then rises: the largest step that meets the target is interior
+    g2, Jp2, e2 = np.array([1.2, 0.2]), np.array([-1.0, 0.0]), np.array([2.0, 0.0])
+    true2 = lambda a: g2 + a * Jp2 + a * a * e2    # noqa: E731
+    a2 = _backtrack(1.0, g2, Jp2, true2(1.0), o, theta=0.2)
+    assert a2 == pytest.approx((1 + np.sqrt(0.2)) / 4, abs=1e-9)     # root of 2a^2 - a + 0.1
+    # no step meets it: the smallest modelled violation
+    a3 = _backtrack(1.0, g2, np.array([-0.5, 0.0]), g2 + np.array([2.5, 0.0]), o, theta=0.2)
+    assert a3 == pytest.approx(0.1, abs=0.01)      # 1.2 - 0.5 a + 3 a^2 is smallest near a = 0.083
 
 
 def test_history_counts_only_its_own_solve(solved):

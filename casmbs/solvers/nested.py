@@ -33,7 +33,7 @@ Drivers (``--solver-option driver=...``):
   trial is acceptable to the filter of (theta, f), ``theta = max(0, max(g - 1))``.
   Backtracking (``backtrack``): ``interpolate`` (default) fits
   ``g_i(a) = g_i + a (J p)_i + a^2 e_i`` per instant to the rejected trial and takes
-  the largest ``a`` in [0.1, 0.5] alpha whose model keeps ``theta <= theta_max / 2``
+  the largest ``a`` in [0.1, 0.5] alpha whose model keeps ``theta <= max(theta_max, theta_k) / 2``
   (safeguarded interpolation, Nocedal & Wright section 3.5); ``halve`` halves alpha.
   On the full robot grid from 50 mm it saves one rejected trial (simulation) per
   solve: eq22 17 instead of 18, eq23 16 instead of 17 (bench/bench_nested.py).
@@ -277,26 +277,32 @@ def _acceptable(filt, theta, f, gamma_theta, gamma_f) -> bool:
     return all(theta <= (1 - gamma_theta) * tj or f <= fj - gamma_f * tj for tj, fj in filt)
 
 
-def _backtrack(alpha, g, Jp, gt, o) -> float:
-    """Next trial step: the largest in [0.1, 0.5] alpha whose quadratic model of g keeps theta <= theta_max / 2.
+def _backtrack(alpha, g, Jp, gt, o, theta: float = 0.0) -> float:
+    """Next trial step: the largest in [0.1, 0.5] alpha whose quadratic model of g keeps the violation
+    at most ``max(theta_max, theta) / 2`` (``theta``: the current iterate's violation).
 
     Per instant, ``g_i(a) ~ g_i + a (J p)_i + a^2 e_i`` with ``e_i`` fitted to the rejected trial
-    ``g_i(alpha)``; halving when the trial has no finite values.
+    ``g_i(alpha)``; halving when the trial has no finite values; where no step in the interval
+    meets the target, the one with the smallest modelled violation.
     """
     if not np.all(np.isfinite(gt)):
         return 0.5 * alpha
     e = (gt - g - alpha * Jp) / alpha**2
-    target = 1.0 + 0.5 * o["theta_max"]
-    a_lo, a_hi = 0.1 * alpha, 0.5 * alpha
+    target = 1.0 + 0.5 * max(o["theta_max"], theta)
     model = lambda a: float(np.max(g + a * Jp + a * a * e))  # noqa: E731
-    if model(a_hi) <= target:
-        return a_hi
-    if model(a_lo) > target:
-        return a_lo
-    for _ in range(40):                    # bisection on [a_lo, a_hi]
-        mid = 0.5 * (a_lo + a_hi)
-        a_lo, a_hi = (mid, a_hi) if model(mid) <= target else (a_lo, mid)
-    return a_lo
+    grid = np.linspace(0.5 * alpha, 0.1 * alpha, 41)          # largest first
+    vals = np.array([model(a) for a in grid])
+    ok = np.flatnonzero(vals <= target)
+    if ok.size == 0:
+        return float(grid[int(np.argmin(vals))])
+    k = int(ok[0])
+    if k == 0:
+        return float(grid[0])
+    lo, hi = grid[k], grid[k - 1]                              # model(lo) <= target < model(hi)
+    for _ in range(40):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if model(mid) <= target else (lo, mid)
+    return float(lo)
 
 
 def sqp(model: ScaledModel, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
@@ -372,7 +378,7 @@ def sqp(model: ScaledModel, x0, lbx, ubx, max_iter: int, options: dict, on_itera
                           theta, tht, "f-type" if f_type else "h-type", "accepted" if accepted else "rejected")
                 if accepted:
                     break
-            alpha = _backtrack(alpha, g, J @ p, gt, o) if o["backtrack"] == "interpolate" else 0.5 * alpha
+            alpha = _backtrack(alpha, g, J @ p, gt, o, theta) if o["backtrack"] == "interpolate" else 0.5 * alpha
         if not accepted:
             out["status"] = "Line_Search_Failed"
             break
