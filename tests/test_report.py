@@ -101,3 +101,5 @@ def test_convention_checks_are_solved_and_tabulated(report_dir):
                 assert _num(cells[2]) == pytest.approx(res["mass_kg"], abs=5e-4)
                 for k in range(4):
                     assert _num(cells[5 + k]) == pytest.approx(res["design_mm"][k], abs=5e-3)
+            fig = f"check_{chk['name']}/{form}_constraint.png"
+            assert f"]({fig})" in section and (report_dir / fig).is_file()

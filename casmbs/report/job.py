@@ -95,7 +95,8 @@ def run_checks(out: Path, mod, base_overrides: dict, reuse: bool, progress) -> l
         sub = out / f"check_{chk['name']}"
         progress(f"[check {chk['name']}] {chk['text']}")
         data = run_cases(sub, problem, chk["formulations"], chk["methods"], reuse, progress)
-        checks.append({"check": chk, "dir": sub.name, **data})
+        figs = {k: f"{sub.name}/{v}" for k, v in make_figures(sub, problem, data["results"]).items()}
+        checks.append({"check": chk, "dir": sub.name, "figures": figs, **data})
     return checks
 
 
@@ -115,6 +116,10 @@ def render_checks(checks: list, reference: dict) -> list:
             rows = tables.table_rows(form, per_method, reference)
             parts += [f"Formulation {form}:", "", tables.markdown_table(rows), "",
                       tables.summary_text(form, rows, tol), ""]
+            for key, cap in ((f"{form}_constraint", "deviation against time at each optimum"),
+                             (f"{form}_mass", "mass against iteration")):
+                if key in c.get("figures", {}):
+                    parts += [f"![{chk['name']}, {form}: {cap}]({c['figures'][key]})", ""]
     return parts
 
 
