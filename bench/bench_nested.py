@@ -22,6 +22,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from _rounds import fastest_solves, print_ratios
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -46,8 +47,6 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from casmbs.problem import load_problem_module
-    from casmbs.solve_job import Hooks
-    from casmbs.solvers import get_method
     from casmbs.solvers.sensitivities import evaluator
 
     mod = load_problem_module(args.problem)
@@ -79,17 +78,7 @@ def main(argv=None) -> int:
     print(f"adjoint sensitivities    {t_adj * 1e3:9.1f} ms   = {t_adj / t_sim:5.2f} simulations "
           f"({ev.n_instants} seeds, CasADi reverse mode, re-runs the nominal)")
 
-    rows = {}
-    for _ in range(args.rounds):              # methods alternate, so that a change of load hits all
-        for method in args.methods.split(","):
-            solve = get_method(method)
-            options = {"kkt_check": "false"} if method.startswith("nested") else (
-                {"kkt": "off"} if method == "eqsl" else {})
-            t0, c0 = time.perf_counter(), time.process_time()
-            r = solve(pb, args.formulation, pb.design0, options, Hooks())
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            if method not in rows or wall < rows[method][1]:
-                rows[method] = (r, wall, cpu)
+    rows = fastest_solves(pb, args.formulation, args.methods.split(","), args.rounds)
     print(f"\n{'method':>13} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} {'sens*':>5} {'mass kg':>9} "
           f"{'max c mm':>9}  status")
     for method, (r, wall, cpu) in rows.items():
@@ -98,15 +87,9 @@ def main(argv=None) -> int:
         print(f"{method:>13} {wall:8.2f} {cpu:7.2f} {r.iterations:5d} {r.dynamic_simulations:5d} {sens:5d} "
               f"{r.mass_kg:9.5f} {maxc:9.5f}  {r.status}")
     print("(* sensitivity evaluations; static solves for eqsl)")
+    print_ratios(rows, "nested")
     if "nested" in rows:
-        ref, wall_ref, cpu_ref = rows["nested"]
-        print()
-        for method, (r, wall, cpu) in rows.items():
-            if method != "nested":
-                print(f"{method} / nested: wall time {wall / wall_ref:5.2f}x (cpu {cpu / cpu_ref:5.2f}x), simulations "
-                      f"{r.dynamic_simulations / max(ref.dynamic_simulations, 1):5.2f}x, iterations "
-                      f"{r.iterations / max(ref.iterations, 1):5.2f}x, design difference "
-                      f"{np.max(np.abs(r.design - ref.design) / ref.design):.1e} relative")
+        ref = rows["nested"][0]
         work = ref.dynamic_simulations * t_sim + ref.extra["sensitivity_evaluations"] * t_fwd
         per_it = work / max(ref.iterations, 1)
         print(f"nested: {per_it / t_sim:.2f} simulation-equivalents per iteration "

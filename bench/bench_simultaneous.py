@@ -18,10 +18,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
+from _rounds import fastest_solves, print_ratios
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -38,8 +38,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from casmbs.problem import load_problem_module
-    from casmbs.solve_job import Hooks, resimulate
-    from casmbs.solvers import get_method
+    from casmbs.solve_job import resimulate
 
     mod = load_problem_module(args.problem)
     pb = mod.build(**(mod.SMALL if args.small else {}))
@@ -49,16 +48,7 @@ def main(argv=None) -> int:
           f"{np.round(pb.design0 * 1e3, 2).tolist()} mm")
     sim_options = dict(o.split("=", 1) for o in args.option)
     methods = args.methods.split(",")
-    rows = {}
-    for _ in range(args.rounds):              # methods alternate, so that a change of load hits all
-        for method in methods:
-            options = sim_options if method == "simultaneous" else (
-                {"kkt_check": "false"} if method.startswith("nested") else {})
-            t0, c0 = time.perf_counter(), time.process_time()
-            r = get_method(method)(pb, args.formulation, pb.design0, dict(options), Hooks())
-            wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-            if method not in rows or wall < rows[method][1]:
-                rows[method] = (r, wall, cpu)
+    rows = fastest_solves(pb, args.formulation, methods, args.rounds, {"simultaneous": sim_options})
     print(f"\n{'method':>13} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} {'mass kg':>9} "
           f"{'resim max mm':>12}  design mm / status")
     for method, (r, wall, cpu) in rows.items():
@@ -77,14 +67,7 @@ def main(argv=None) -> int:
               f"solver {t['solver_s']:.2f} s = evaluations {evals:.2f} s (Jacobian {t.get('nlp_jac_g_s', 0):.2f}, "
               f"Hessian {t.get('nlp_hess_l_s', 0):.2f}) + linear algebra and the rest {t['solver_s'] - evals:.2f} s; "
               f"{t['solver_s'] / max(r.iterations, 1):.2f} s per iteration")
-    if "nested" in rows:
-        ref, wall_ref, cpu_ref = rows["nested"]
-        print()
-        for method, (r, wall, cpu) in rows.items():
-            if method != "nested":
-                print(f"{method} / nested: wall time {wall / wall_ref:5.2f}x (cpu {cpu / cpu_ref:5.2f}x), iterations "
-                      f"{r.iterations / max(ref.iterations, 1):5.2f}x, mass {r.mass_kg / ref.mass_kg - 1:+.1e}, "
-                      f"design difference {np.max(np.abs(r.design - ref.design) / ref.design):.1e} relative")
+    print_ratios(rows, "nested")
     return 0
 
 
