@@ -72,40 +72,42 @@ def _check_mode(mode: str) -> str:
     return mode
 
 
-def _sensitivity_step(sim) -> ca.Function:
-    """``ga_sens_step(z1, x0, S0, t1, h, d) -> S1``: one step of the direct recursion.
+def _compiled(sim, kernel: ca.Function) -> ca.Function:
+    """``kernel`` compiled like the simulator's step kernels (disk cache), or as it is.
 
-    ``z1 = (q1, mu1)`` is the converged root of the step from ``x0``; ``S0``,
-    ``S1`` are (layout.size, n_design) state sensitivities.
+    Like the simulator, short runs only load a library already in the cache.
+    """
+    if not getattr(sim, "compiled", False):
+        return kernel
+    from .. import codegen
+    res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
+    log.info("%s: %s (%.1f s)", kernel.name(), "compiled" if res.compiled else res.message, res.time_s)
+    return res.functions[kernel.name()]
+
+
+def _sensitivity_step(sim) -> ca.Function:
+    """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1``: one step of the direct recursion, full coordinates.
+
+    ``x1`` is the converged packed state of the step from ``x0`` (its ``(q, mu)`` the
+    root ``z1``); ``S0``, ``S1`` are (layout.size, n_design) state sensitivities. The whole
+    step is one SX kernel: the Jacobian, a symbolic dense solve of the small (n + m)
+    system and the linear Newmark update, so one compiled call per step.
     """
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
-    z, x0 = ca.SX.sym("z1", n + m), ca.SX.sym("x0", L.size)
+    x0, x1 = ca.SX.sym("x0", L.size), ca.SX.sym("x1", L.size)
     S0, d = ca.SX.sym("S0", L.size, nd), ca.SX.sym("d", nd)
     t1, h = ca.SX.sym("t1"), ca.SX.sym("h")
-    X0 = L.unpack(x0)
+    z = ca.SX.sym("z1", n + m)
+    X0, sl = L.unpack(x0), L.slices()
     R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
     w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd))
-    # the whole step in one SX kernel: Jacobian, a symbolic dense solve of the small
-    # (n + m) system, and the linear Newmark update, so one compiled call per step
     Sz = -ca.solve(ca.jacobian(R, z), ca.jtimes(R, w, W))
     v1, acc1, a1 = genalpha.newmark_update(p, z[:n], X0["q"], X0["v"], X0["acc"], X0["a"], h)
-    x1 = L.pack(z[:n], v1, acc1, a1, z[n:])
-    S1s = ca.jtimes(x1, z, Sz) + ca.jtimes(x1, w, W)
-    parts = ca.Function("ga_sens_kernel", [z, x0, S0, t1, h, d], [S1s])
-    if getattr(sim, "compiled", False):
-        # the simulator's step kernels are compiled: compile this one alike (disk cache);
-        # like the simulator, short runs only load a library already in the cache
-        from .. import codegen
-        res = codegen.compile_functions([parts], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
-        log.info("sensitivity kernel: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
-        parts = res.functions["ga_sens_kernel"]
-
-    zm, xm = ca.MX.sym("z1", n + m), ca.MX.sym("x0", L.size)
-    Sm, dm = ca.MX.sym("S0", L.size, nd), ca.MX.sym("d", nd)
-    tm, hm = ca.MX.sym("t1"), ca.MX.sym("h")
-    S1 = parts(zm, xm, Sm, tm, hm, dm)
-    return ca.Function("ga_sens_step", [zm, xm, Sm, tm, hm, dm], [S1], ["z1", "x0", "S0", "t1", "h", "d"], ["S1"])
+    xz = L.pack(z[:n], v1, acc1, a1, z[n:])
+    S1 = ca.substitute(ca.jtimes(xz, z, Sz) + ca.jtimes(xz, w, W), z, ca.vertcat(x1[sl["q"]], x1[sl["mu"]]))
+    kernel = ca.Function("ga_sens_kernel", [S0, x0, x1, t1, h, d], [S1], ["S0", "x0", "x1", "t1", "h", "d"], ["S1"])
+    return _compiled(sim, kernel)
 
 
 def _instant_rows(problem, formulation: str, sim):
@@ -157,21 +159,7 @@ def _reduced_sensitivity_step(sim, rc) -> ca.Function:
     S1 = ca.vertcat(Sy, *[ca.jtimes(e, dev, ca.vertcat(Sy, S0)) for e in (w1, ya1, a1)])
     S1 = ca.substitute(S1, dev, ca.SX.zeros(dev.numel()))
     kernel = ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
-    if getattr(sim, "compiled", False):
-        from .. import codegen
-        res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
-        log.info("reduced sensitivity kernel: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
-        kernel = res.functions["ga_sens_reduced"]
-    return kernel
-
-
-def _measure_jacobian(problem, formulation, sim, X, SQ) -> ca.MX:
-    """J (n_instants, n_design) from the state sensitivities ``SQ`` of q at the instants, (n, n_inst nd)."""
-    nd = sim.system.n_design
-    idx, row = _instant_rows(problem, formulation, sim)
-    T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
-    _, Jrows = row.map(len(idx))(X[sim.layout.slices()["q"], idx.tolist()], T, SQ)
-    return ca.reshape(Jrows, nd, len(idx)).T
+    return _compiled(sim, kernel)
 
 
 def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str = "auto") -> ca.Function:
@@ -200,7 +188,7 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
     S0 = ca.jacobian(sim.initial_state(d), d)
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, N)
-    idx = instant_indices(sim.t, problem.formulation(formulation).instants)
+    idx, row = _instant_rows(problem, formulation, sim)
     cols = [int(k) * nd + j for k in idx for j in range(nd)]
     if rc is not None:
         rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
@@ -209,15 +197,12 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
         S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
         SQ = ca.DM(rc.N) @ S[:rc.n_red, cols]
     else:
-        sens = _sensitivity_step(sim)
-        Sm, x0, x1 = ca.MX.sym("S0", L.size, nd), ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
-        tm, hm, dm = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
-        step = ca.Function("ga_sens_along", [Sm, x0, x1, tm, hm, dm],
-                           [sens(ca.vertcat(x1[sl["q"]], x1[sl["mu"]]), x0, Sm, tm, hm, dm)])
-        run = step.mapaccum("ga_sens_run", N)
+        run = _sensitivity_step(sim).mapaccum("ga_sens_run", N)
         S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], times, steps, designs))
         SQ = S[sl["q"], cols]
-    J = _measure_jacobian(problem, formulation, sim, X, SQ)
+    T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
+    _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, SQ)
+    J = ca.reshape(Jrows, nd, len(idx)).T
     return ca.Function(f"constraint_jacobian_{formulation}", [X, d], [J], ["X", "d"], ["J"])
 
 
