@@ -70,3 +70,9 @@ def cantilever():
 def robot_file() -> Path:
     """Absolute path of problems/robot_2dof.py."""
     return ROBOT_FILE
+
+
+@pytest.fixture(scope="module")
+def small(robot):
+    """The robot problem's SMALL variant, built once per test module."""
+    return robot.build(**robot.SMALL)

@@ -20,11 +20,6 @@ DESIGN = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3     # paper Table 1, m
 
 
 @pytest.fixture(scope="module")
-def small(robot):
-    return robot.build(**robot.SMALL)
-
-
-@pytest.fixture(scope="module")
 def runs(small):
     """EQSL on the SMALL robot from 50 mm, both formulations (about 1.5 s each)."""
     out = {}

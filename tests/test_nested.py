@@ -29,11 +29,6 @@ SAME_DESIGN_RTOL = 1e-5
 
 
 @pytest.fixture(scope="module")
-def small(robot):
-    return robot.build(**robot.SMALL)
-
-
-@pytest.fixture(scope="module")
 def solved(small):
     cache = {}
 

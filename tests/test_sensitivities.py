@@ -25,11 +25,6 @@ FD_REL_TOL = 1e-6
 FD_STEP = 1e-4
 
 
-@pytest.fixture(scope="module")
-def small(robot):
-    return robot.build(**robot.SMALL)
-
-
 @pytest.mark.parametrize("formulation", ["eq22", "eq23"])
 @pytest.mark.parametrize("design", ["start", "table1"])
 def test_exact_jacobian_equals_central_differences(small, formulation, design):

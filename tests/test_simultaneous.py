@@ -39,11 +39,6 @@ SAME_DESIGN_RTOL = 1e-5
 
 
 @pytest.fixture(scope="module")
-def small(robot):
-    return robot.build(**robot.SMALL)
-
-
-@pytest.fixture(scope="module")
 def system(small):
     return assemble(small.model)
 

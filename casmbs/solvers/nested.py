@@ -230,11 +230,15 @@ class Recorder:
         self.entries: list = []
         self.last_x = None
 
+    def counts(self) -> dict:
+        """Simulations and sensitivity evaluations of this solve so far."""
+        return {k: v - self.counts0[k] for k, v in self.model.ev.counts.items()}
+
     def __call__(self, x, g) -> None:
         x, g = np.asarray(x, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
         d = self.model.design(x)
         self.last_x = x
-        counts = {k: v - self.counts0[k] for k, v in self.model.ev.counts.items()}
+        counts = self.counts()
         entry = {"iteration": len(self.entries), "mass_kg": self.model.mass(d),
                  "max_constraint_mm": float(np.max(g) * self.model.limit * 1e3),
                  "design_mm": (d * 1e3).tolist(), "dynamic_simulations": counts["simulations"],
@@ -490,7 +494,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     d0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
     model = ScaledModel(problem, formulation, "fd" if fd else own["sensitivity"], own["fd_step"])
-    counts0, times0 = dict(model.ev.counts), dict(model.ev.times)
+    times0 = dict(model.ev.times)
     lbx, ubx = np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref
     recorder = Recorder(model, hooks, method, t0)
     hooks.progress(f"{method}: driver {own['driver']}, {d0.size} design variables, {model.ev.n_instants} "
@@ -499,7 +503,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         out = sqp(model, d0 / model.d_ref, lbx, ubx, own["max_iter"], passthrough, recorder)
     else:
         out = _nlpsol(model, own, passthrough, d0 / model.d_ref, lbx, ubx, recorder)
-    counts = {k: model.ev.counts[k] - counts0[k] for k in counts0}
+    counts = recorder.counts()
     success = out["success"]
     message = out.get("message", out["status"])
     if model.failures:
