@@ -6,16 +6,8 @@ the response limits are inequalities, the design is free within its bounds.
 
 Reduced coordinates
 -------------------
-The kinematic constraints must be linear with a constant Jacobian ``A``::
-
-    Phi(q, t) = A q - b(t),        b(t) = -Phi(0, t)
-
-Pivoting on ``A`` splits the coordinates into dependent ones ``D`` (``A_D``
-invertible) and independent ones ``I``; with ``y = q_I``::
-
-    q = q_p(t) + N y,   N_I = 1, N_D = -A_D^{-1} A_I,   q_p = P b(t), P_I = 0, P_D = A_D^{-1}
-
-so ``A N = 0`` and ``Phi(q_p + N y, t) = 0`` for every ``y``. Since ``N`` is
+The kinematic constraints must be linear, ``Phi(q, t) = A q - b(t)``, and are
+eliminated by :mod:`casmbs.reduced`: ``q = q_p(t) + N y`` with ``A N = 0``. Since ``N`` is
 constant, the Newmark/alpha recursions (genalpha Eqs. 4-6), linear in
 ``(q, v, acc, a)``, hold for the full coordinates iff they hold separately for
 
