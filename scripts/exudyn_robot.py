@@ -40,12 +40,13 @@ accelerations, modified Newton (Jacobian reused), constraints at position level
 (index 3, no velocity-level stabilisation), consistent initial accelerations.
 Fixed step: adaptive step reduction is switched off.
 
-Cross-check (not part of this file): the same model with
-``ObjectBeamGeometricallyExact2D`` (linear shear-deformable elements, shear
-stiffness 100 EA, rotation coordinate prescribed by CoordinateConstraint)
-converges to these results, max eq22 0.9567 / 0.9774 / 0.9823 / 0.9836 /
-0.98386 mm for 2 / 4 / 8 / 16 / 32 elements per design element against
-0.98390 mm here (design 1).
+Cross-check (``element="ge2d"``; ``python scripts/exudyn_robot.py`` prints both lines):
+the same model with ``ObjectBeamGeometricallyExact2D`` (Exudyn's geometrically
+exact planar beam: 2 nodes, linear interpolation, shear stiffness 10 EA, rotary
+inertia; Exudyn 1.13.6 has no quadratic planar variant) converges to these
+results at second order, max eq22 0.89157 / 0.95691 / 0.97756 / 0.98249 /
+0.98370 mm for 2 / 4 / 8 / 16 / 32 elements per link against 0.98390 mm here
+(design 1; the ANCF element is converged to 4e-6 at 2 elements per link).
 """
 
 from __future__ import annotations
@@ -132,7 +133,12 @@ def rigid_angles(t, hold=False):
 
 
 # ---------------------------------------------------------------------------
-def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=0, hold_after_T=False):
+ELEMENTS = ("ancf", "ge2d")
+SHEAR_FACTOR_GE2D = 10.0   # shear stiffness of the GE2D element = 10 EA: nearly Euler-Bernoulli, like casmbs (100 EA: Newton stalls)
+
+
+def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=0, hold_after_T=False,
+                    element="ancf"):
     """Simulate the flexible robot with Exudyn.
 
     Parameters
@@ -140,6 +146,12 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
     design_m : sequence of 4 outer diameters [m] (d1, d2 on link 1 from the
         base; d3, d4 on link 2 from the elbow).
     n_sub : beam finite elements per design element.
+    element : "ancf" (``ObjectANCFCable2D``, default) or "ge2d"
+        (``ObjectBeamGeometricallyExact2D`` on ``NodeRigidBody2D`` nodes: Exudyn's
+        geometrically exact, shear-deformable 2-node planar beam, shear stiffness
+        ``SHEAR_FACTOR_GE2D * EA``, rotary inertia rho I; the absolute rotation of a
+        link root is its node's rotation coordinate, prescribed by a
+        ``CoordinateConstraint`` whose offset follows phi(t)).
     h, t_end, rho_inf : generalized-alpha step size, end time, spectral radius.
     verbose : Exudyn solver verbosity (0 = quiet; for debugging only).
     hold_after_T : hold the tip at D(T) for t > T (default False: Eq. (21) on the whole
@@ -149,7 +161,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
     -------
     dict with numpy arrays ``t`` (N), ``tip`` (N x 2), ``hinge_a`` (N x 2),
     ``eq22`` (values at t = 0, 0.01, ..., 0.66), ``eq23`` (t = 0, ..., 0.50),
-    plus ``wall_time_s`` (dynamic solve only), ``build_time_s`` (model build,
+    plus ``wall_time_s`` and ``cpu_time_s`` (dynamic solve only, wall and process time), ``build_time_s`` (model build,
     assembly and static equilibrium), ``static_time_s`` (static solve part of
     build), ``tip_static`` / ``hinge_a_static`` (static equilibrium positions)
     ``n_coordinates`` and ``rotation_error_max`` (largest deviation [rad] of
@@ -159,6 +171,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
         import exudyn as exu
         from exudyn.itemInterface import (
             NodePoint2DSlope1, NodePointGround, ObjectANCFCable2D, ObjectMassPoint2D,
+            NodeRigidBody2D, ObjectBeamGeometricallyExact2D,
             MarkerNodeCoordinate, MarkerNodeCoordinates, MarkerBodyMass, MarkerNodePosition,
             ObjectConnectorCoordinate, ObjectConnectorCoordinateVector,
             LoadMassProportional, LoadForceVector, SensorNode,
@@ -168,6 +181,9 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
             "simulate_exudyn needs the optional benchmark dependency 'exudyn' "
             "(install it with: pip install exudyn)") from exc
 
+    if element not in ELEMENTS:
+        raise ValueError(f"element: must be one of {ELEMENTS}, got {element!r}")
+    ge2d = element == "ge2d"
     design_m = [float(d) for d in design_m]
     if len(design_m) != 2 * N_DESIGN_PER_LINK:
         raise ValueError("design_m must hold 4 outer diameters in metres")
@@ -178,6 +194,8 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
     # tolerance is loosened with the mesh (1e-8 up to n_sub = 2). Without this,
     # n_sub >= 8 hits the floor and Exudyn silently halves the step.
     tol_scale = max(1.0, (n_sub / 2.0) ** 2)
+    if ge2d:   # its shear stiffness (10 EA) lifts the floor further: 1e-8 stalls from n_sub = 2 on
+        tol_scale = 10.0 * max(1.0, n_sub ** 2 / 4.0) if n_sub > 1 else 1.0
 
     t_build0 = time.perf_counter()
     workdir = tempfile.TemporaryDirectory(prefix="exudyn_robot_")
@@ -206,15 +224,24 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
             for k in range(n_el_link + 1):
                 x = origin[0] + k * le * c
                 y = origin[1] + k * le * s
-                nodes.append(mbs.AddNode(NodePoint2DSlope1(referenceCoordinates=[x, y, c, s])))
+                if ge2d:
+                    nodes.append(mbs.AddNode(NodeRigidBody2D(referenceCoordinates=[x, y, angle])))
+                else:
+                    nodes.append(mbs.AddNode(NodePoint2DSlope1(referenceCoordinates=[x, y, c, s])))
             bodies = []
             for k in range(n_el_link):
                 d = diameters[k // n_sub]
                 area, inertia = section(d)
-                b = mbs.AddObject(ObjectANCFCable2D(
-                    nodeNumbers=[nodes[k], nodes[k + 1]], length=le,
-                    massPerLength=RHO * area, bendingStiffness=E_MOD * inertia,
-                    axialStiffness=E_MOD * area, useReducedOrderIntegration=0))
+                if ge2d:
+                    b = mbs.AddObject(ObjectBeamGeometricallyExact2D(
+                        nodeNumbers=[nodes[k], nodes[k + 1]], length=le, massPerLength=RHO * area,
+                        crossSectionInertia=RHO * inertia, bendingStiffness=E_MOD * inertia,
+                        axialStiffness=E_MOD * area, shearStiffness=SHEAR_FACTOR_GE2D * E_MOD * area))
+                else:
+                    b = mbs.AddObject(ObjectANCFCable2D(
+                        nodeNumbers=[nodes[k], nodes[k + 1]], length=le,
+                        massPerLength=RHO * area, bendingStiffness=E_MOD * inertia,
+                        axialStiffness=E_MOD * area, useReducedOrderIntegration=0))
                 bodies.append(b)
             return nodes, bodies
 
@@ -249,8 +276,19 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
                 markerNumbers=[mGroundAll, mNode], scalingMarker0=np.zeros((1, 4)),
                 constraintUserFunction=uf_constraint, jacobianUserFunction=uf_jacobian))
 
-        make_rotation_constraint(nodes1[0], 0)
-        make_rotation_constraint(nodes2[0], 1)
+        def make_rotation_coordinate_constraint(node, which):
+            # rotation coordinate (displacement from the reference angle) = phi(t) - phi(0)
+            ref = (phi1_0, phi2_0)[which]
+
+            def uf_offset(mbs_, t, itemNumber, lOffset):
+                return angles_at(t)[which] - ref
+
+            return mbs.AddObject(ObjectConnectorCoordinate(
+                markerNumbers=[mGroundCoord, coord_marker(node, 2)], offsetUserFunction=uf_offset))
+
+        make_rot = make_rotation_coordinate_constraint if ge2d else make_rotation_constraint
+        make_rot(nodes1[0], 0)
+        make_rot(nodes2[0], 1)
 
         # point masses (hinge mass on link-1 end node) and gravity
         gvec = [0.0, -GRAVITY, 0.0]
@@ -358,10 +396,11 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
         state["static"] = False
         build_time = time.perf_counter() - t_build0
 
-        t_dyn0 = time.perf_counter()
+        t_dyn0, c_dyn0 = time.perf_counter(), time.process_time()
         quiet_solve(lambda: mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha),
                     "generalized-alpha run")
         wall_time = time.perf_counter() - t_dyn0
+        cpu_time = time.process_time() - c_dyn0
 
         dA = np.array(mbs.GetSensorStoredData(sA))
         dT = np.array(mbs.GetSensorStoredData(sTip))
@@ -382,8 +421,11 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
     tip_rigid = ideal_tip(t, hold_after_T)
     dA_ = hinge_a - hinge_rigid
     # achieved absolute root rotations (slope direction) vs prescribed phi1, phi2
-    rot1 = np.arctan2(dR1[:, 4], dR1[:, 3])
-    rot2 = np.arctan2(dR2[:, 4], dR2[:, 3])
+    if ge2d:   # NodeRigidBody2D: (x, y, phi)
+        rot1, rot2 = dR1[:, 3], dR2[:, 3]
+    else:      # NodePoint2DSlope1: the slope (x', y') gives the section angle
+        rot1 = np.arctan2(dR1[:, 4], dR1[:, 3])
+        rot2 = np.arctan2(dR2[:, 4], dR2[:, 3])
     wrap = lambda a: (a + np.pi) % (2.0 * np.pi) - np.pi
     rotation_error = max(np.abs(wrap(rot1 - phi[:, 0])).max(), np.abs(wrap(rot2 - phi[:, 1])).max())
     dT_ = tip - tip_rigid
@@ -410,6 +452,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
         "t_eq22": t22,
         "t_eq23": t23,
         "wall_time_s": wall_time,
+        "cpu_time_s": cpu_time,
         "build_time_s": build_time,
         "static_time_s": static_time,
         "tip_static": tip_static,
@@ -434,8 +477,12 @@ if __name__ == "__main__":
               f"max |rotation constraint error| = {r['rotation_error_max']:.1e} rad")
         print(f"  build {r['build_time_s']:.4f} s (incl. static {r['static_time_s']:.4f} s), "
               f"dynamic solve {r['wall_time_s']:.3f} s")
-    print("mesh convergence, design 1 (h = 5e-4, rho_inf = 0.5):")
-    for ns in (1, 2, 4):
-        r = simulate_exudyn(designs["design 1"], n_sub=ns)
-        print(f"  n_sub = {ns}: max eq22 = {r['eq22'].max() * 1e3:.6f} mm   "
-              f"max eq23 = {r['eq23'].max() * 1e3:.6f} mm   dynamic solve {r['wall_time_s']:.3f} s")
+    print("mesh convergence, design 1 (h = 5e-4, rho_inf = 0.5; change = to the next finer mesh):")
+    for element in ELEMENTS:
+        rows = [(ns, simulate_exudyn(designs["design 1"], n_sub=ns, element=element)) for ns in (1, 2, 4, 8)]
+        for (ns, r), nxt in zip(rows, rows[1:] + [None]):
+            m = r["eq22"].max()
+            change = "" if nxt is None else f"   change {abs(nxt[1]['eq22'].max() - m) / m * 100:.3f} %"
+            print(f"  {element:4s} {2 * ns:2d} elements per link: max eq22 = {m * 1e3:.6f} mm   "
+                  f"max eq23 = {r['eq23'].max() * 1e3:.6f} mm   dynamic solve {r['wall_time_s']:.3f} s "
+                  f"(CPU {r['cpu_time_s']:.3f} s){change}")
