@@ -128,9 +128,10 @@ def default_flags() -> tuple:
     return tuple(shlex.split(raw)) if raw else DEFAULT_FLAGS
 
 
-def _key(functions, jacobian: tuple, flags: tuple, cc: str, cc_id: str) -> str:
+def _key(functions, jacobian: tuple, flags: tuple, cc: str, cc_id: str, extra_source: str = "") -> str:
     h = hashlib.sha256()
-    for part in (ca.__version__, cc, cc_id, repr(tuple(flags)), repr(tuple(jacobian))):
+    parts = (ca.__version__, cc, cc_id, repr(tuple(flags)), repr(tuple(jacobian)))
+    for part in parts + ((extra_source,) if extra_source else ()):   # keys without it unchanged
         h.update(part.encode())
         h.update(b"\0")
     for f in functions:   # custom Jacobians are among the functions here
@@ -152,7 +153,8 @@ def _fallback(functions, t0: float, message: str, level=logging.WARNING, **kw) -
 
 
 def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
-                      max_source_bytes: int | None = None, build: bool = True) -> CompileResult:
+                      max_source_bytes: int | None = None, build: bool = True,
+                      extra_source: str = "") -> CompileResult:
     """Compile ``functions`` (a list of ``ca.Function``) into one cached shared library.
 
     ``jacobian``: names of the functions whose Jacobian (``jac_<name>``) goes
@@ -163,7 +165,10 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
     assembled more cheaply than CasADi's AD of ``f``. ``max_source_bytes``: on a cache miss, do not
     compile C larger than this (fallback instead). ``build=False``: load from the
     cache only, never compile. ``flags``: compiler flags, default
-    :func:`default_flags`. See the module docstring for the cache and the fallback.
+    :func:`default_flags`. ``extra_source``: C appended to the generated code (it
+    may call the functions by name; part of the cache key), e.g. the compiled time
+    loop of :mod:`casmbs.dynamics.chord_stepper`, reached through ``ctypes`` at
+    ``CompileResult.library``. See the module docstring for the cache and the fallback.
     """
     t0 = time.perf_counter()
     functions = list(functions)
@@ -185,7 +190,7 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
         return _fallback(functions, t0, "no working C compiler ($CC, cc, gcc)", flags=flags)
 
     try:
-        key = _key(functions + list(custom.values()), jacobian, flags, cc, cc_id)
+        key = _key(functions + list(custom.values()), jacobian, flags, cc, cc_id, extra_source)
     except RuntimeError as exc:   # e.g. a function that holds a Python callback
         return _fallback(functions, t0, f"cannot serialize {names} for the cache key ({exc})", flags=flags)
     stem = re.sub(r"[^A-Za-z0-9_]", "_", names[0])[:40]
@@ -209,7 +214,7 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
             cg.add(f)
             if f.name() in jacobian:
                 cg.add(custom[f.name()] if f.name() in custom else f.jacobian())
-        source = cg.dump()
+        source = cg.dump() + extra_source
     except RuntimeError as exc:   # e.g. a plugin without code generation (rootfinder 'newton')
         return _fallback(functions, t0, f"{stem}: code generation failed ({exc})", flags=flags)
     size = len(source)

@@ -1,10 +1,15 @@
 r"""Time simulation: static equilibrium, consistent initial state, generalized-alpha stepping.
 
-Two steppers share the one step residual :func:`casmbs.dynamics.genalpha.step_residual`:
+Three steppers share the one step residual :func:`casmbs.dynamics.genalpha.step_residual`:
 
-* the *fast* path, one CasADi function for the whole run (a Newton ``rootfinder``
+* the *fast* path ``stepper="chord"`` (default, when the kernels are compiled): the
+  whole run in one C function, a modified Newton that keeps the step Jacobian
+  across steps (:mod:`casmbs.dynamics.chord_stepper`), no derivatives;
+* the *fast* path ``stepper="newton"`` (and the chord stepper's fallback): one CasADi
+  function for the whole run (a Newton ``rootfinder``
   per step, ``mapaccum`` over the steps), which is also differentiable with
-  respect to the design (exact sensitivities, nested method);
+  respect to the design (exact sensitivities, nested method; ``trajectory_function``
+  is this one whatever the stepper);
 * the *careful* path, a Python Newton loop that reports the time and the residual
   norm of a step that does not converge. It runs when the fast path fails.
 
@@ -42,7 +47,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from . import genalpha, step_kernels
+from . import chord_stepper, genalpha, step_kernels
 from ..fem.assembly import System
 from ..errors import InputError, StepConvergenceError
 from ..fem.model import validate_design
@@ -69,6 +74,7 @@ STEP_CHECK_TOL = 1e-9         # a step whose residual stays above this is a fail
 AUTO_COMPILE_MIN_STEPS = 500
 AUTO_COMPILE_MAX_SOURCE_BYTES = 4_000_000
 START_OPTIONS = ("static", "reference", "rigid")
+STEPPERS = ("chord", "newton")
 
 
 def validate_time_grid(t) -> np.ndarray:
@@ -168,7 +174,10 @@ class Simulator:
     """
 
     def __init__(self, system: System, t_grid, rho_inf: float = 0.5, start: str = "static",
-                 compile: bool | None = None):
+                 compile: bool | None = None, stepper: str = "chord"):
+        if stepper not in STEPPERS:
+            raise InputError(f"stepper: must be one of {STEPPERS}, got {stepper!r}")
+        self.stepper = stepper
         self.system = system
         self.params = genalpha.parameters(rho_inf)
         self.t = validate_time_grid(t_grid)
@@ -188,6 +197,11 @@ class Simulator:
         self.compile_time_s = self.compile_info.time_s
         t0 = time.perf_counter()
         self._build_stepper(self.compile_info.functions)
+        self._chord = None
+        if self.compiled and stepper == "chord":
+            self._chord = chord_stepper.ChordStepper(self.compile_info.library, self.params, system.n_dof,
+                                                     system.n_con, system.n_design, NEWTON_ABSTOL, NEWTON_STEPTOL,
+                                                     STEP_CHECK_TOL, NEWTON_MAX_ITER)
         self.build_time_s = build + time.perf_counter() - t0
 
     # -- symbolic build ----------------------------------------------------
@@ -244,6 +258,8 @@ class Simulator:
         option = codegen.env_compile_option() if option is None else option
         # exact derivatives of the residual for the rootfinder's AD, from the assembled Jacobian
         kw = {"jacobian": {"ga_step_G": self.step_jacobian}}
+        if self.stepper == "chord":     # the compiled time loop, in the kernels' library
+            kw["extra_source"] = chord_stepper.driver_source("ga_step_G", "ga_step_G_jac_z")
         if option is None:
             if codegen.compiler() is None:
                 return codegen.CompileResult({f.name(): f for f in self._kernels}, False,
@@ -299,8 +315,10 @@ class Simulator:
         """Simulate ``design`` (m). Raises StepConvergenceError naming the failing time."""
         d = self._check_design(design)
         t0 = time.perf_counter()
-        X = None
-        if not careful:
+        X, extra = None, {"stepper": "newton"}
+        if not careful and self._chord is not None:
+            X, extra = self._run_chord(d)
+        if not careful and X is None:
             try:
                 X = self.trajectory_function(d).full().T
                 if not np.all(np.isfinite(X)):
@@ -315,10 +333,22 @@ class Simulator:
             X = self._run_careful(d)
             path = "careful"
         wall = time.perf_counter() - t0
+        if path == "careful":
+            extra["stepper"] = "careful"
         return self._trajectory(X, d, {"wall_time_s": wall, "path": path, "steps": len(self.t) - 1,
                                        "build_time_s": self.build_time_s, "compiled": self.compiled,
                                        "compile_time_s": self.compile_time_s,
-                                       "compile_cache_hit": self.compile_info.cache_hit})
+                                       "compile_cache_hit": self.compile_info.cache_hit, **extra})
+
+    def _run_chord(self, d):
+        """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""
+        x0 = np.asarray(self.initial_state(d)).ravel()
+        X, status, stats = self._chord.run(x0, self.t[1:], np.diff(self.t), d)
+        if status != 0 or not np.all(np.isfinite(X)):
+            where = f"step {status} (t = {self.t[status]:.6g} s)" if status > 0 else f"status {status}"
+            log.info("chord stepper: no converged result at %s; re-running the Newton stepper", where)
+            return None, {"stepper": "newton", "chord_failed_at": status}
+        return X, {"stepper": "chord", **stats}
 
     def _trajectory(self, X, d, stats) -> Trajectory:
         L = self.layout

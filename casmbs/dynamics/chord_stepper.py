@@ -1,0 +1,250 @@
+r"""The whole generalized-alpha run in one compiled C function: Newton with the step Jacobian kept across steps.
+
+Each step solves the equations of the ``newton`` stepper of
+:mod:`casmbs.dynamics.simulate` (the residual ``R = ga_step_G(z, par)`` of
+:mod:`casmbs.dynamics.step_kernels`, ``z = (q1, mu1)``, the same Newmark update,
+Eqs. 4-6) by a *modified* (chord) Newton iteration::
+
+    z_{i+1} = z_i - J^{-1} R(z_i),     J = R_z(z_j, par_j) at some earlier iterate j
+
+``J`` (``ga_step_G_jac_z``: 8x the cost of ``R`` on the robot) is LU-factorized
+(dense, partial pivoting) and kept across iterations *and steps*. It is evaluated
+again, at the current iterate, when an iteration contracts by less than
+``REFRESH_RATIO`` (``|dz_{i+1}| > REFRESH_RATIO |dz_i|``), when the residual grows
+(the iterate is then not updated), and at the first step.
+
+Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
+extrapolated quadratically from the last three steps (``genalpha.predictor``,
+the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
+iterations here).
+
+A step is accepted by the tests of the Newton stepper (``NEWTON_ABSTOL``,
+``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of :mod:`casmbs.dynamics.simulate`), never looser,
+with the residual evaluated at the accepted iterate in every case:
+
+* ``|R(z_i)|_inf < abstol``, or
+* ``|dz_{i-1}|_inf < steptol`` and ``|R(z_i)|_inf <= check_tol``;
+
+and then ``z_i - J^{-1} R(z_i)`` is stored (the residual is in hand: one solve, no
+evaluation), which takes the error down by the contraction ratio
+``rho <= REFRESH_RATIO``. The increment test leaves an error of at most
+``rho / (1 - rho) steptol``; measured on the robot (scripts/bench_simulate.py, eq22
+horizon): 4e-13 relative in q against a run to 1e-15, where the Newton stepper, which
+stops at its test too, leaves 2e-11.
+
+The loop (start, iterations, update, all steps) is C, compiled into the same
+library as the kernels (:func:`casmbs.codegen.compile_functions`,
+``extra_source``) and called once per run through ``ctypes``. It returns the step
+that failed (0 if none); :class:`casmbs.dynamics.simulate.Simulator` then falls
+back to the Newton stepper. It has no derivatives: sensitivities use
+``Simulator.trajectory_function`` (the Newton stepper's graph) on the stored trajectory.
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+
+REFRESH_RATIO = 0.1
+
+DRIVER_NAME = "casmbs_chord_run"
+
+# The driver is appended to the generated C of the kernels; {G} and {J} are their names.
+_SOURCE = r"""
+#include <stdlib.h>
+#include <string.h>
+#ifdef CASMBS_PROFILE   /* -DCASMBS_PROFILE: CPU ns per part in stats[4:8] (J, R, LU, solves) */
+#include <time.h>
+static long long casmbs_ns(void) { struct timespec t; clock_gettime(CLOCK_THREAD_CPUTIME_ID, &t);
+  return (long long) t.tv_sec * 1000000000LL + t.tv_nsec; }
+#define CASMBS_TIC(i) long long casmbs_t0_##i = casmbs_ns()
+#define CASMBS_TOC(i) prof[i] += casmbs_ns() - casmbs_t0_##i
+#else
+#define CASMBS_TIC(i)
+#define CASMBS_TOC(i)
+#endif
+
+static casadi_real casmbs_norm_inf(const casadi_real* x, casadi_int n) {
+  casadi_real r = 0; casadi_int i;
+  for (i = 0; i < n; ++i) { casadi_real a = fabs(x[i]); if (!(a <= r)) r = a; }  /* NaN propagates */
+  return r;
+}
+
+/* LU with partial pivoting of the dense column-major n x n matrix A (in place); 1 if singular */
+static int casmbs_lu(casadi_real* A, casadi_int n, casadi_int* piv) {
+  casadi_int i, j, k;
+  for (k = 0; k < n; ++k) {
+    casadi_int p = k; casadi_real amax = fabs(A[k + k * n]);
+    for (i = k + 1; i < n; ++i) if (fabs(A[i + k * n]) > amax) { amax = fabs(A[i + k * n]); p = i; }
+    piv[k] = p;
+    if (amax == 0 || !(amax == amax)) return 1;
+    if (p != k) for (j = 0; j < n; ++j) { casadi_real t = A[k + j * n]; A[k + j * n] = A[p + j * n]; A[p + j * n] = t; }
+    for (i = k + 1; i < n; ++i) A[i + k * n] /= A[k + k * n];
+    for (j = k + 1; j < n; ++j) {
+      casadi_real akj = A[k + j * n];
+      if (akj != 0) for (i = k + 1; i < n; ++i) A[i + j * n] -= A[i + k * n] * akj;
+    }
+  }
+  return 0;
+}
+
+static void casmbs_lu_solve(const casadi_real* A, casadi_int n, const casadi_int* piv, casadi_real* b) {
+  casadi_int i, j;
+  for (i = 0; i < n; ++i) { casadi_int p = piv[i]; if (p != i) { casadi_real t = b[i]; b[i] = b[p]; b[p] = t; } }
+  for (j = 0; j < n; ++j) for (i = j + 1; i < n; ++i) b[i] -= A[i + j * n] * b[j];
+  for (j = n - 1; j >= 0; --j) { b[j] /= A[j + j * n]; for (i = 0; i < j; ++i) b[i] -= A[i + j * n] * b[j]; }
+}
+
+/* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
+   ga = (alpha_m, alpha_f, beta, gamma); tol = (abstol, steptol, check_tol, refresh_ratio);
+   stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
+   CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
+   Returns 0, or the (1-based) step that did not converge, or -1 on a failed allocation / kernel. */
+CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int nd, casadi_int N,
+    casadi_real* x, const casadi_real* t1, const casadi_real* hh, const casadi_real* d,
+    const casadi_real* ga, const casadi_real* tol, casadi_int max_iter, casadi_int* stats) {
+  const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
+  const casadi_real abstol = tol[0], steptol = tol[1], check_tol = tol[2], ratio = tol[3];
+  const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
+  const casadi_int* sp = {J}_sparsity_out(0);
+  const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, k, i, j, status = 0;
+  casadi_int nJ = 0, nR = 0, nit = 0, itmax = 0;
+  long long prof[4] = {0, 0, 0, 0};
+  const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
+  casadi_real *z, *par, *R, *Jnz, *LU, *dz; casadi_int* piv;
+  int have_J = 0;
+  {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  {G}_work(&a2, &r2, &i2, &w2);
+  if (a2 > sz_arg) sz_arg = a2; if (r2 > sz_res) sz_res = r2; if (i2 > sz_iw) sz_iw = i2; if (w2 > sz_w) sz_w = w2;
+  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * sz_arg);
+  res = (casadi_real**) malloc(sizeof(casadi_real*) * sz_res);
+  iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
+  w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
+  z = (casadi_real*) malloc(sizeof(casadi_real) * (3 * nz + np_ + colind[nz] + nz * nz));
+  piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
+  if (!arg || !res || !iw || !w || !z || !piv) { status = -1; goto done; }
+  par = z + nz; R = par + np_; dz = R + nz; Jnz = dz + nz; LU = Jnz + colind[nz];
+  for (k = 0; k < N; ++k) {
+    const casadi_real* x0 = x + k * nx; casadi_real* x1 = x + (k + 1) * nx;
+    const casadi_real *q0 = x0, *v0 = x0 + n, *acc0 = x0 + 2 * n, *a0 = x0 + 3 * n;
+    const casadi_real h = hh[k];
+    casadi_real dzn = 0, dzprev = 0, rprev = 0;
+    int converged = 0, refresh = !have_J;
+    casadi_int it;
+    memcpy(par, x0, sizeof(casadi_real) * 4 * n);
+    par[4 * n] = t1[k]; par[4 * n + 1] = h; memcpy(par + 4 * n + 2, d, sizeof(casadi_real) * nd);
+    for (i = 0; i < n; ++i) {   /* predictor: Eq. (5) with acc_{n+1} extrapolated from the last 3 steps */
+      const casadi_real* a = x0 + 2 * n + i;    /* acc of step k at a[0], of step k - 1 at a[-nx] */
+      casadi_real accp = k == 0 ? a[0] : (k == 1 ? 2 * a[0] - a[-nx] : 3 * a[0] - 3 * a[-nx] + a[-2 * nx]);
+      casadi_real a1 = ((1 - af) * accp + af * acc0[i] - am * a0[i]) / (1 - am);
+      z[i] = q0[i] + h * v0[i] + h * h * (0.5 - be) * a0[i] + h * h * be * a1;
+    }
+    for (i = 0; i < m; ++i) {   /* and mu likewise */
+      const casadi_real* u = x0 + 4 * n + i;
+      z[n + i] = k == 0 ? u[0] : (k == 1 ? 2 * u[0] - u[-nx] : 3 * u[0] - 3 * u[-nx] + u[-2 * nx]);
+    }
+    for (it = 0; it < max_iter; ++it) {
+      casadi_real r;
+      int fresh = refresh;
+      arg[0] = z; arg[1] = par;
+      if (refresh) {
+        res[0] = Jnz; res[1] = R;
+        { CASMBS_TIC(0);
+        if ({J}(arg, res, iw, w, 0)) { status = -1; goto done; }
+        CASMBS_TOC(0); }
+        { CASMBS_TIC(2);
+        memset(LU, 0, sizeof(casadi_real) * nz * nz);
+        for (j = 0; j < nz; ++j) for (i = colind[j]; i < colind[j + 1]; ++i) LU[row[i] + j * nz] = Jnz[i];
+        nJ++;
+        if (casmbs_lu(LU, nz, piv)) { have_J = 0; break; }
+        CASMBS_TOC(2); }
+        have_J = 1; refresh = 0;
+      } else {
+        res[0] = R;
+        { CASMBS_TIC(1);
+        if ({G}(arg, res, iw, w, 0)) { status = -1; goto done; }
+        CASMBS_TOC(1); }
+        nR++;
+      }
+      r = casmbs_norm_inf(R, nz);
+      if (!(r == r) || r > 1e300) break;
+      if (r < abstol || (it > 0 && dzn < steptol && r <= check_tol)) {
+        /* accepted; one more update with the residual in hand (no evaluation) takes the error
+           from |J^-1 R| down by the contraction ratio */
+        memcpy(dz, R, sizeof(casadi_real) * nz);
+        casmbs_lu_solve(LU, nz, piv, dz);
+        for (i = 0; i < nz; ++i) z[i] -= dz[i];
+        converged = 1; break;
+      }
+      if (it > 0 && r > rprev && !fresh) {  /* growing residual: a fresh Jacobian here, no update */
+        refresh = 1; rprev = r; continue;
+      }
+      rprev = r;
+      { CASMBS_TIC(3);
+      memcpy(dz, R, sizeof(casadi_real) * nz);
+      casmbs_lu_solve(LU, nz, piv, dz);
+      for (i = 0; i < nz; ++i) z[i] -= dz[i];
+      CASMBS_TOC(3); }
+      dzprev = dzn; dzn = casmbs_norm_inf(dz, nz);
+      nit++;
+      if (it > 0 && dzn > ratio * dzprev) refresh = 1;   /* slow contraction: evaluate J at the new iterate */
+    }
+    if (it + 1 > itmax) itmax = it + 1;
+    if (!converged) { status = k + 1; break; }
+    {   /* Newmark update (genalpha.newmark_update) */
+      casadi_real* q1 = x1; casadi_real* v1 = x1 + n; casadi_real* acc1 = x1 + 2 * n; casadi_real* an = x1 + 3 * n;
+      for (i = 0; i < n; ++i) {
+        casadi_real a1 = (z[i] - q0[i] - h * v0[i] - h * h * (0.5 - be) * a0[i]) / (be * h * h);
+        q1[i] = z[i];
+        v1[i] = v0[i] + h * (1 - gm) * a0[i] + h * gm * a1;
+        acc1[i] = ((1 - am) * a1 + am * a0[i] - af * acc0[i]) / (1 - af);
+        an[i] = a1;
+      }
+      memcpy(x1 + 4 * n, z + n, sizeof(casadi_real) * m);
+    }
+  }
+done:
+  stats[0] = nJ; stats[1] = nR; stats[2] = nit; stats[3] = itmax;
+  for (i = 0; i < 4; ++i) stats[4 + i] = prof[i];
+  free(arg); free(res); free(iw); free(w); free(z); free(piv);
+  return (int) status;
+}
+"""
+
+
+def driver_source(residual_name: str, jacobian_name: str) -> str:
+    """C of :data:`DRIVER_NAME`, calling the generated kernels of these names."""
+    return _SOURCE.replace("{G}", residual_name).replace("{J}", jacobian_name)
+
+
+class ChordStepper:
+    """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`."""
+
+    def __init__(self, library: str, params, n: int, m: int, nd: int, abstol: float, steptol: float,
+                 check_tol: float, max_iter: int):
+        lib = ctypes.CDLL(library)
+        self._fn = getattr(lib, DRIVER_NAME)
+        i64, dp = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
+        self._fn.argtypes = [i64, i64, i64, i64, dp, dp, dp, dp, dp, dp, i64, ctypes.POINTER(ctypes.c_longlong)]
+        self._fn.restype = ctypes.c_int
+        self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
+        self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
+        self._tol = np.array([abstol, steptol, check_tol, REFRESH_RATIO])
+
+    def run(self, x0, t1, h, d):
+        """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict."""
+        t1, h = np.ascontiguousarray(t1, float), np.ascontiguousarray(h, float)
+        d = np.ascontiguousarray(d, float)
+        N = t1.size
+        X = np.zeros((N + 1, 4 * self.n + self.m))
+        X[0] = x0
+        st = np.zeros(8, dtype=np.int64)
+        ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+        status = self._fn(self.n, self.m, self.nd, N, ptr(X), ptr(t1), ptr(h), ptr(d), ptr(self._ga), ptr(self._tol),
+                          self.max_iter, st.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
+        stats = {"jacobian_evaluations": int(st[0]), "residual_evaluations": int(st[1]),
+                 "newton_iterations": int(st[2]), "max_iterations_in_a_step": int(st[3])}
+        if st[4:].any():   # a library compiled with -DCASMBS_PROFILE
+            stats["profile_cpu_s"] = dict(zip(("jacobian", "residual", "lu", "solves"), (st[4:] * 1e-9).tolist()))
+        return X, int(status), stats
