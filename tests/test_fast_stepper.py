@@ -1,0 +1,129 @@
+"""The compiled chord stepper (casmbs.dynamics.chord_stepper) against the Newton stepper.
+
+Both solve the same step equations to the same tests; the chord stepper keeps the step
+Jacobian across steps, so it stops at a different iterate of the same solution. The
+reference is a run of the chord stepper with its tolerances tightened to the round-off
+floor. Everything compiles with -O0 into this module's own cache (a few seconds each).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casmbs.errors import InputError
+from casmbs.fem.assembly import assemble
+from casmbs.dynamics import chord_stepper
+from casmbs.dynamics.simulate import NEWTON_STEPTOL, Simulator
+
+DESIGN = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3    # m, paper Table 1 (EQSL)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("casmbs_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CASMBS_CACHE", str(folder))
+        mp.setenv("CASMBS_CFLAGS", "-O0")
+        mp.delenv("CASMBS_COMPILE", raising=False)
+        mp.delenv("CC", raising=False)
+        yield folder
+
+
+def _sims(pb, **kw):
+    system = assemble(pb.model)
+    grid = pb.time_grid(pb.formulation("eq22").t_end)
+    return {s: Simulator(system, grid, pb.rho_inf, pb.start, compile=True, stepper=s, **kw) for s in ("chord", "newton")}
+
+
+@pytest.fixture(scope="module")
+def small(robot, cache):
+    pb = robot.build(**robot.SMALL)
+    sims = _sims(pb)
+    assert sims["chord"].compiled, sims["chord"].compile_info.message
+    return pb, sims
+
+
+def _rel(a, b, name):
+    return np.max(np.abs(getattr(a, name) - getattr(b, name))) / np.max(np.abs(getattr(b, name)))
+
+
+def _tight_run(sim):
+    """The chord stepper with abstol 1e-16 and steptol 1e-15 (its tolerances restored after)."""
+    saved = sim._chord._tol.copy()
+    sim._chord._tol[:2] = (1e-16, 1e-15)
+    try:
+        traj = sim.run(DESIGN)
+    finally:
+        sim._chord._tol[:] = saved
+    assert traj.stats["stepper"] == "chord"
+    return traj
+
+
+def test_chord_stepper_equals_the_newton_stepper(small):
+    pb, sims = small
+    chord, newton = sims["chord"].run(DESIGN), sims["newton"].run(DESIGN)
+    assert (chord.stats["path"], chord.stats["stepper"]) == ("fast", "chord")
+    assert (newton.stats["path"], newton.stats["stepper"]) == ("fast", "newton")
+    # the bounds of tests/test_robot_simulation.py for the two Newton paths (fast and careful)
+    assert _rel(chord, newton, "q") < 1e-9 and _rel(chord, newton, "v") < 1e-9
+    assert _rel(chord, newton, "acc") < 1e-6 and _rel(chord, newton, "lam") < 1e-6
+
+
+def test_chord_stepper_is_as_close_to_the_converged_solution_as_the_newton_stepper(small):
+    pb, sims = small
+    tight = _tight_run(sims["chord"])
+    chord, newton = sims["chord"].run(DESIGN), sims["newton"].run(DESIGN)
+    for name in ("q", "v", "acc", "lam"):
+        # measured on SMALL: chord below newton in every block; 2x leaves room for round-off
+        assert _rel(chord, tight, name) <= 2 * _rel(newton, tight, name) + 1e-14, name
+    # the increment test's bound rho / (1 - rho) steptol per step, summed over the steps, in m
+    assert np.max(np.abs(chord.q - tight.q)) < len(chord.t) * NEWTON_STEPTOL
+
+
+def test_chord_stepper_reuses_the_jacobian(small):
+    pb, sims = small
+    st = sims["chord"].run(DESIGN).stats
+    steps = st["steps"]
+    assert st["jacobian_evaluations"] < steps / 2      # the Newton stepper: 2-3 per step
+    assert st["residual_evaluations"] < 6 * steps
+    assert st["max_iterations_in_a_step"] < 25
+
+
+def test_a_failed_chord_run_falls_back_to_the_newton_stepper(small, caplog):
+    pb, sims = small
+    sim = sims["chord"]
+    saved = sim._chord.max_iter
+    sim._chord.max_iter = 1                   # one iteration never passes the increment test
+    try:
+        with caplog.at_level("INFO", logger="casmbs.dynamics.simulate"):
+            traj = sim.run(DESIGN)
+    finally:
+        sim._chord.max_iter = saved
+    assert (traj.stats["path"], traj.stats["stepper"], traj.stats["chord_failed_at"]) == ("fast", "newton", 1)
+    assert "chord stepper: no converged result at step 1" in caplog.text
+    np.testing.assert_array_equal(traj.q, sims["newton"].run(DESIGN).q)
+
+
+def test_uncompiled_simulator_uses_the_newton_stepper(robot):
+    pb = robot.build(**robot.SMALL)
+    sim = Simulator(assemble(pb.model), pb.time_grid(0.02), pb.rho_inf, pb.start, compile=False)
+    assert sim.run(DESIGN).stats["stepper"] == "newton"
+
+
+def test_unknown_stepper_is_an_input_error(robot):
+    pb = robot.build(**robot.SMALL)
+    with pytest.raises(InputError, match="stepper: must be one of .*got 'rk4'"):
+        Simulator(assemble(pb.model), pb.time_grid(0.02), pb.rho_inf, pb.start, stepper="rk4")
+
+
+def test_refined_mesh_runs_the_chord_stepper(robot, cache):
+    pb = robot.build(**{**robot.SMALL, "n_sub": 2, "eq22_t_end": 0.1})
+    sims = _sims(pb)
+    chord, newton = (sims[s].run(DESIGN) for s in ("chord", "newton"))
+    assert chord.stats["stepper"] == "chord"
+    assert _rel(chord, newton, "q") < 1e-9 and _rel(chord, newton, "lam") < 1e-6
+
+
+def test_driver_source_names_the_kernels():
+    src = chord_stepper.driver_source("my_G", "my_J")
+    assert "my_G(arg, res, iw, w, 0)" in src and "my_J_sparsity_out(0)" in src and "{G}" not in src
