@@ -169,6 +169,12 @@ class Simulator:
     ``step``/``trajectory_function`` need ``compile=False``. ``build_time_s``
     (symbolic build) and ``compile_time_s`` (key, code generation, compiler,
     loading; ~0 on a cache hit) are kept apart; ``compile_info`` tells what happened.
+    ``stepper``: ``"chord"`` (default) runs :meth:`run` by the compiled chord stepper
+    (:mod:`casmbs.dynamics.chord_stepper`, 4.5x faster than the Newton stepper on the
+    robot) when the kernels are compiled, and falls back to ``"newton"`` (the
+    rootfinder graph ``trajectory_function``) when they are not or a step fails;
+    ``"newton"`` always runs that graph. ``traj.stats["stepper"]`` tells which ran
+    (``"chord"``, ``"newton"``, ``"careful"``); ``stats["path"]`` stays ``"fast"`` or ``"careful"``.
     ``step_jacobian``: ``jac_ga_step_G(z, par, out_R) -> (R_z, R_par)``, the step residual's
     Jacobian assembled from the element kernels (MX; used by :mod:`casmbs.design.sensitivities`).
     """
