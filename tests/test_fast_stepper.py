@@ -48,9 +48,9 @@ def _rel(a, b, name):
 
 
 def _tight_run(sim):
-    """The chord stepper with abstol 1e-16 and steptol 1e-15 (its tolerances restored after)."""
+    """The chord stepper with steptol 1e-15 (its tolerances restored after)."""
     saved = sim._chord._tol.copy()
-    sim._chord._tol[:2] = (1e-16, 1e-15)
+    sim._chord._tol[0] = 1e-15
     try:
         traj = sim.run(DESIGN)
     finally:
@@ -127,3 +127,23 @@ def test_refined_mesh_runs_the_chord_stepper(robot, cache):
 def test_driver_source_names_the_kernels():
     src = chord_stepper.driver_source("my_G", "my_J")
     assert "my_G(arg, res, iw, w, 0)" in src and "my_J_sparsity_out(0)" in src and "{G}" not in src
+
+
+@pytest.mark.parametrize("name", ["four_bar", "slider_crank"])
+def test_closed_loops_run_the_chord_stepper_as_close_to_converged_as_newton(name, cache):
+    from casmbs.design.problem import load_problem_module
+    from conftest import ROOT
+    mod = load_problem_module(str(ROOT / "problems" / f"{name}.py"))
+    pb = mod.build(**mod.SMALL)
+    system = assemble(pb.model)
+    grid = pb.time_grid(pb.params["t_end"])
+    sims = {s: Simulator(system, grid, pb.rho_inf, pb.start, compile=True, stepper=s) for s in ("chord", "newton")}
+    d = np.asarray(pb.design0)
+    chord, newton = sims["chord"].run(d), sims["newton"].run(d)
+    assert chord.stats["stepper"] == "chord"
+    sim = sims["chord"]
+    sim._chord._tol[0] = 1e-15
+    tight = sim.run(d)
+    assert tight.stats["stepper"] == "chord"
+    for k in ("q", "v", "acc", "lam"):
+        assert _rel(chord, tight, k) <= 2 * _rel(newton, tight, k) + 1e-14, k

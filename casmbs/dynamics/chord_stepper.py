@@ -18,19 +18,22 @@ extrapolated quadratically from the last three steps (``genalpha.predictor``,
 the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
 iterations here).
 
-A step is accepted by the tests of the Newton stepper (``NEWTON_ABSTOL``,
-``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of :mod:`casmbs.dynamics.simulate`), never looser,
-with the residual evaluated at the accepted iterate in every case:
+A step is accepted by the increment test of the Newton stepper, with the residual
+evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
+:mod:`casmbs.dynamics.simulate`)::
 
-* ``|R(z_i)|_inf < abstol``, or
-* ``|dz_{i-1}|_inf < steptol`` and ``|R(z_i)|_inf <= check_tol``;
+    |dz_{i-1}|_inf < steptol   and   |R(z_i)|_inf <= check_tol
 
 and then ``z_i - J^{-1} R(z_i)`` is stored (the residual is in hand: one solve, no
 evaluation), which takes the error down by the contraction ratio
-``rho <= REFRESH_RATIO``. The increment test leaves an error of at most
-``rho / (1 - rho) steptol``; measured on the robot (scripts/bench_simulate.py, eq22
-horizon): 4e-13 relative in q against a run to 1e-15, where the Newton stepper, which
-stops at its test too, leaves 2e-11.
+``rho <= REFRESH_RATIO``: the increment test leaves at most ``rho^2 / (1 - rho) steptol``.
+The Newton stepper also accepts a step on its residual test alone
+(``|R|_inf < NEWTON_ABSTOL``); that test is not used here, because near the tolerance a
+small residual is not a small error: on the slider-crank (problems/slider_crank.py,
+3000 steps) it left 8e-9 relative in q against a run to ``steptol = 1e-15``, the
+increment test alone 3e-12 (the Newton stepper: 1.7e-8), for 1.9x the residual
+evaluations; on the robot 1.3x (tests/test_fast_stepper.py compares both steppers
+with such a run).
 
 The loop (start, iterations, update, all steps) is C, compiled into the same
 library as the kernels (:func:`casmbs.codegen.compile_functions`,
@@ -96,7 +99,7 @@ static void casmbs_lu_solve(const casadi_real* A, casadi_int n, const casadi_int
 }
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
-   ga = (alpha_m, alpha_f, beta, gamma); tol = (abstol, steptol, check_tol, refresh_ratio);
+   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
    Returns 0, or the (1-based) step that did not converge, or -1 on a failed allocation / kernel. */
@@ -104,7 +107,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
     casadi_real* x, const casadi_real* t1, const casadi_real* hh, const casadi_real* d,
     const casadi_real* ga, const casadi_real* tol, casadi_int max_iter, casadi_int* stats) {
   const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
-  const casadi_real abstol = tol[0], steptol = tol[1], check_tol = tol[2], ratio = tol[3];
+  const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
   const casadi_int* sp = {J}_sparsity_out(0);
   const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
@@ -169,7 +172,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       }
       r = casmbs_norm_inf(R, nz);
       if (!(r == r) || r > 1e300) break;
-      if (r < abstol || (it > 0 && dzn < steptol && r <= check_tol)) {
+      if (it > 0 && dzn < steptol && r <= check_tol) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
            from |J^-1 R| down by the contraction ratio */
         memcpy(dz, R, sizeof(casadi_real) * nz);
@@ -221,8 +224,8 @@ def driver_source(residual_name: str, jacobian_name: str) -> str:
 class ChordStepper:
     """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`."""
 
-    def __init__(self, library: str, params, n: int, m: int, nd: int, abstol: float, steptol: float,
-                 check_tol: float, max_iter: int):
+    def __init__(self, library: str, params, n: int, m: int, nd: int, steptol: float, check_tol: float,
+                 max_iter: int):
         lib = ctypes.CDLL(library)
         self._fn = getattr(lib, DRIVER_NAME)
         i64, dp = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
@@ -230,7 +233,7 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
-        self._tol = np.array([abstol, steptol, check_tol, REFRESH_RATIO])
+        self._tol = np.array([steptol, check_tol, REFRESH_RATIO])
 
     def run(self, x0, t1, h, d):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict."""

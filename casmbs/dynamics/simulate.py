@@ -206,8 +206,8 @@ class Simulator:
         self._chord = None
         if self.compiled and stepper == "chord":
             self._chord = chord_stepper.ChordStepper(self.compile_info.library, self.params, system.n_dof,
-                                                     system.n_con, system.n_design, NEWTON_ABSTOL, NEWTON_STEPTOL,
-                                                     STEP_CHECK_TOL, NEWTON_MAX_ITER)
+                                                     system.n_con, system.n_design, NEWTON_STEPTOL, STEP_CHECK_TOL,
+                                                     NEWTON_MAX_ITER)
         self.build_time_s = build + time.perf_counter() - t0
 
     # -- symbolic build ----------------------------------------------------
