@@ -1,8 +1,9 @@
 """The 2-dof flexible robot of the paper (section 8), with the conventions of docs/conventions.md.
 
-Two aluminium tubes of 0.6 m, each meshed as 2 design elements of 0.3 m (d1, d2
-on link 1 from the base, d3, d4 on link 2), each design element subdivided into
-``n_sub`` corotational beam elements. Point masses 2 kg at hinge A (the elbow)
+Two aluminium tubes of 0.6 m, each meshed as ``design_elements`` (default 2, the
+paper's) design elements of equal length (by default 0.3 m: d1, d2 on link 1 from the
+base, d3, d4 on link 2), each design element subdivided into ``n_sub`` corotational
+beam elements. Point masses 2 kg at hinge A (the elbow)
 and 1 kg at the tip, gravity 9.81 m/s^2 along -y. The tip follows Eq. (21)
 through rotations prescribed at the hinges from rigid inverse kinematics, by
 default over the whole of t in [0, 0.66] s as the paper writes under Eq. (21)
@@ -30,6 +31,17 @@ Options (PARAMS, SI units unless the name says otherwise; the readings of docs/c
   default) or "elbow_motor" (rotation of link 2's root relative to link 1's end; not the paper's);
 * ``start``: "static" (static equilibrium at t = 0, default) or "reference" (undeformed);
 * ``n_sub``: beam elements per design element; ``shear``: Timoshenko shear (Cowper factor).
+* ``design_elements``: design elements per link (default 2, the paper's), each of length
+  ``link_length / design_elements``; outer diameters ``d1..dN`` (N = 2 design_elements, link 1
+  from the base, then link 2 from hinge A), in mm, bounds [d_min, d_max], start d0.
+* ``wall_design``: False (default, the paper's): wall thickness ``wall_ratio * d``
+  (:class:`~casmbs.fem.sections.TubeSection`); True: the wall thickness of each design element is
+  a second design variable ``t1..tN`` (declared after ``d1..dN``; :class:`~casmbs.fem.sections.HollowTube`,
+  ``A = pi/4 (d^2 - (d - 2t)^2)``, ``I = pi/64 (d^4 - (d - 2t)^4)``), in mm, bounds
+  [t_min, t_max] = [1, 9] mm, start t0 = 5 mm. A tube needs ``t < d/2``; the bounds make it
+  impossible to violate (``t_max < d_min / 2`` is required, so every point of the box is a valid
+  tube; the thickest wall, 9 mm at d = 20 mm, leaves a 2 mm bore). ``wall_ratio`` is then unused.
+  ``--set design_elements=10 --set wall_design=true``: 40 design variables.
 """
 from __future__ import annotations
 
@@ -42,7 +54,7 @@ from casmbs.errors import InputError
 from casmbs.dynamics.kinematics import forward, inverse, reach_violation, tip_displacement
 from casmbs.fem.model import Model
 from casmbs.design.problem import Body, DesignProblem, Formulation, check_time_grid, parse_overrides
-from casmbs.fem.sections import Material, TubeSection, tube_shear_factor
+from casmbs.fem.sections import HollowTube, Material, TubeSection, tube_shear_factor
 
 PARAMS = {
     "link_length": 0.6,          # m
@@ -72,6 +84,11 @@ PARAMS = {
     "d0": 0.05,                  # m, start design
     "d_min": 0.02,               # m
     "d_max": 0.06,               # m
+    "design_elements": 2,        # design elements per link (the paper's 2)
+    "wall_design": False,        # True: wall thickness t_k a design variable per design element
+    "t0": 0.005,                 # m, start wall (wall_design)
+    "t_min": 0.001,              # m
+    "t_max": 0.009,              # m, must be < d_min / 2 (every point of the box a valid tube)
 }
 
 #: fast variant for tests: coarse step, short horizons, one element per design element
@@ -117,8 +134,21 @@ def _validate(p: dict) -> None:
                 "eq22_t_end", "eq23_t_end"):
         if not (isinstance(p[key], (int, float)) and p[key] > 0):
             raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
-    if not (isinstance(p["n_sub"], int) and p["n_sub"] >= 1):
-        raise InputError(f"option 'n_sub': must be an integer >= 1, got {p['n_sub']!r}")
+    for key in ("n_sub", "design_elements"):
+        if not (isinstance(p[key], int) and not isinstance(p[key], bool) and p[key] >= 1):
+            raise InputError(f"option {key!r}: must be an integer >= 1, got {p[key]!r}")
+    if not isinstance(p["wall_design"], bool):
+        raise InputError(f"option 'wall_design': must be true or false, got {p['wall_design']!r}")
+    if p["wall_design"]:
+        for key in ("t0", "t_min", "t_max"):
+            if not (isinstance(p[key], (int, float)) and not isinstance(p[key], bool) and p[key] > 0):
+                raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
+        if not p["t_min"] <= p["t0"] <= p["t_max"]:
+            raise InputError(f"option 't0': must lie in [t_min, t_max] = [{p['t_min']}, {p['t_max']}], "
+                             f"got {p['t0']!r}")
+        if not p["t_max"] < p["d_min"] / 2:
+            raise InputError(f"option 't_max': must be < d_min / 2 = {p['d_min'] / 2:g} m (a tube's wall is "
+                             f"thinner than its radius at every design of the box), got {p['t_max']!r}")
     if not (isinstance(p["rho_inf"], (int, float)) and 0 <= p["rho_inf"] <= 1):
         raise InputError(f"option 'rho_inf': must be in [0, 1], got {p['rho_inf']!r}")
     if not p["d_min"] <= p["d0"] <= p["d_max"]:
@@ -168,17 +198,25 @@ def build(**overrides) -> DesignProblem:
     """The robot problem; ``overrides`` are PARAMS names. Solves nothing."""
     p = parse_overrides(PARAMS, overrides)
     _validate(p)
-    L, ns = p["link_length"], p["n_sub"]
+    L, ns, ne = p["link_length"], p["n_sub"], p["design_elements"]
     th1, phi2_0, tip, angles = rigid_angles(p)
 
-    shear = tube_shear_factor(p["nu"], 1 - 2 * p["wall_ratio"]) if p["shear"] else None
-    section = TubeSection(Material(p["E"], p["nu"], p["rho"]), p["wall_ratio"], shear)
+    material = Material(p["E"], p["nu"], p["rho"])
     model = Model(gravity=(0.0, -p["gravity"]))
-    for k in range(4):
-        model.add_design_variable(f"d{k + 1}")
+    names_d = [f"d{k + 1}" for k in range(2 * ne)]
+    names_t = [f"t{k + 1}" for k in range(2 * ne)] if p["wall_design"] else []
+    for nm in names_d + names_t:
+        model.add_design_variable(nm)
+    if p["wall_design"]:
+        section = HollowTube(material, shear_factor="cowper" if p["shear"] else None)
+        design_of = lambda k: {"d": names_d[k], "t": names_t[k]}  # noqa: E731
+    else:
+        shear = tube_shear_factor(p["nu"], 1 - 2 * p["wall_ratio"]) if p["shear"] else None
+        section = TubeSection(material, p["wall_ratio"], shear)
+        design_of = lambda k: names_d[k]  # noqa: E731
 
     bodies = []
-    n_el = 2 * ns
+    n_el = ne * ns
     for link, (x0, y0, ang) in enumerate([(0.0, 0.0, th1), (L * math.cos(th1), L * math.sin(th1), phi2_0)]):
         names = [f"L{link + 1}_{i}" for i in range(n_el + 1)]
         for i, nm in enumerate(names):
@@ -187,7 +225,7 @@ def build(**overrides) -> DesignProblem:
         beams = []
         for i in range(n_el):
             bn = f"L{link + 1}_e{i}"
-            model.add_beam(bn, names[i], names[i + 1], section, design=f"d{2 * link + i // ns + 1}")
+            model.add_beam(bn, names[i], names[i + 1], section, design=design_of(ne * link + i // ns))
             beams.append(bn)
         bodies.append(Body(f"link{link + 1}", tuple(names), tuple(beams)))
     base, a1, a2, tipn = "L1_0", f"L1_{n_el}", "L2_0", f"L2_{n_el}"
@@ -231,7 +269,9 @@ def build(**overrides) -> DesignProblem:
     }
     return DesignProblem(
         name="robot_2dof", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
-        design0=np.full(4, p["d0"]), lower=np.full(4, p["d_min"]), upper=np.full(4, p["d_max"]),
+        design0=np.array([p["d0"]] * len(names_d) + [p["t0"]] * len(names_t)),
+        lower=np.array([p["d_min"]] * len(names_d) + [p["t_min"]] * len(names_t)),
+        upper=np.array([p["d_max"]] * len(names_d) + [p["t_max"]] * len(names_t)),
         formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p,
         eqsl_mapping={"dxA": ("x", (("link1", a1),)), "dyA": ("y", (("link1", a1),)),
                       "dxtip": ("x", (("link1", a1), ("link2", tipn))),
