@@ -13,7 +13,17 @@ Formulations (deflection = flexible position minus ideal rigid position of the
 same point, inertial frame, m):
 
 * ``eq22``: sqrt(dyA^2 + dytip^2) <= 1 mm at t = 0, 0.01, ..., 0.66 s (67 instants);
-* ``eq23``: sqrt(dxtip^2 + dytip^2) <= 1 mm at t = 0, 0.01, ..., 0.50 s (51 instants).
+* ``eq23``: sqrt(dxtip^2 + dytip^2) <= 1 mm at t = 0, 0.01, ..., 0.50 s (51 instants);
+
+and, only when the option ``allowable`` (Pa) is given (so that the paper's report, which solves
+every formulation, is unchanged by default), at the eq22 instants:
+
+* ``stress``: sigma / allowable <= 1 at both end sections of every beam element
+  (:mod:`casmbs.design.stress`: sigma = |N|/A + |M| c/I, the extreme fibre, from the element's
+  own corotational deformations), 2 n_beams values per instant;
+* ``eq22_stress``: Eq. (22) and the stress together, sqrt(dyA^2 + dytip^2) / limit <= 1 and every
+  sigma / allowable <= 1 (1 + 2 n_beams values per instant, limit 1; reports print the ratio
+  x 1000 as "mm").
 
 Reference: paper Tables 1-2 (see REFERENCE). Expected: each Table 1 design on its
 eq22 boundary (max about 1 mm: 0.984 mm at t = 0.12 s and 0.966 mm at t = 0.66 s
@@ -34,6 +44,8 @@ Options (PARAMS, SI units unless the name says otherwise; the readings of docs/c
 * ``design_elements``: design elements per link (default 2, the paper's), each of length
   ``link_length / design_elements``; outer diameters ``d1..dN`` (N = 2 design_elements, link 1
   from the base, then link 2 from hinge A), in mm, bounds [d_min, d_max], start d0.
+* ``allowable``: allowable bending plus axial stress (Pa) of the formulations ``stress`` and
+  ``eq22_stress``; None (default): these formulations are not defined.
 * ``wall_design``: False (default, the paper's): wall thickness ``wall_ratio * d``
   (:class:`~casmbs.fem.sections.TubeSection`); True: the wall thickness of each design element is
   a second design variable ``t1..tN`` (declared after ``d1..dN``; :class:`~casmbs.fem.sections.HollowTube`,
@@ -89,6 +101,7 @@ PARAMS = {
     "t0": 0.005,                 # m, start wall (wall_design)
     "t_min": 0.001,              # m
     "t_max": 0.009,              # m, must be < d_min / 2 (every point of the box a valid tube)
+    "allowable": None,           # Pa; given: formulations stress and eq22_stress (see the docstring)
 }
 
 #: fast variant for tests: coarse step, short horizons, one element per design element
@@ -153,6 +166,9 @@ def _validate(p: dict) -> None:
         raise InputError(f"option 'rho_inf': must be in [0, 1], got {p['rho_inf']!r}")
     if not p["d_min"] <= p["d0"] <= p["d_max"]:
         raise InputError(f"option 'd0': must lie in [d_min, d_max] = [{p['d_min']}, {p['d_max']}], got {p['d0']!r}")
+    a = p["allowable"]
+    if a is not None and not (isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) and a > 0):
+        raise InputError(f"option 'allowable': must be a stress > 0 Pa or None, got {a!r}")
     check_time_grid(p, ("eq22_t_end", "eq23_t_end"))
 
 
@@ -267,6 +283,8 @@ def build(**overrides) -> DesignProblem:
                             lambda q, t: ca.sqrt(out["dxtip"](q, t) ** 2 + out["dytip"](q, t) ** 2), p["limit"],
                             ("dxtip", "dytip")),
     }
+    if p["allowable"] is not None:
+        formulations.update(_stress_formulations(model, p, formulations["eq22"]))
     return DesignProblem(
         name="robot_2dof", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
         design0=np.array([p["d0"]] * len(names_d) + [p["t0"]] * len(names_t)),
@@ -280,3 +298,34 @@ def build(**overrides) -> DesignProblem:
                            "the sum of Eq. (24) is not the global deflection (not the paper's convention)"
                            if p["hinge_a_drive"] == "elbow_motor" else ""),
     )
+
+
+def _stress_formulations(model, p: dict, eq22: Formulation) -> dict:
+    """``stress`` and ``eq22_stress`` at the instants of ``eq22`` (see the module docstring)."""
+    ratio = _LazyStress(model, p["allowable"])
+    return {
+        "stress": Formulation(
+            "stress", "(|N|/A + |M| c/I) / allowable <= 1 at both end sections of every beam element",
+            eq22.t_end, eq22.instants, ratio, 1.0, uses_design=True),
+        "eq22_stress": Formulation(
+            "eq22_stress", "sqrt(dyA^2 + dytip^2) / limit <= 1 (Eq. 22) and every end section's stress / "
+            "allowable <= 1", eq22.t_end, eq22.instants,
+            lambda q, t, d: ca.vertcat(eq22.measure(q, t) / eq22.limit, ratio(q, t, d)), 1.0,
+            eq22.components, uses_design=True),
+    }
+
+
+class _LazyStress:
+    """``(q, t, d) -> sigma / allowable`` at both end sections of every beam (2 n_beams values,
+    :func:`casmbs.design.stress.stress_ratios`); the system is assembled on first use, so that
+    build() stays cheap."""
+
+    def __init__(self, model, allowable):
+        self.model, self.allowable, self._f = model, allowable, None
+
+    def __call__(self, q, t, d):
+        if self._f is None:
+            from casmbs.design.stress import stress_ratios
+            from casmbs.fem.assembly import assemble
+            self._f = stress_ratios(assemble(self.model), self.allowable)
+        return self._f(q, t, d)
