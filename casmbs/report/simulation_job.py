@@ -1,7 +1,11 @@
 """The ``simulate`` job: one design simulated, its histories, plots and summary written.
 
 Problem-agnostic: every formulation's measure, every output's history, and the paths
-and deformed shapes of the problem's bodies (rigid shapes from :func:`body_shapes`).
+and deformed shapes of the problem's bodies (rigid shapes from :func:`body_shapes`);
+where every section gives its area and second moment, the extreme-fibre stresses of every
+beam's end sections (``stress_sigma1``, ``stress_sigma2`` in trajectory.npz, Pa) and, per body,
+their histories and envelope (stress_histories.png, stress_envelope.png;
+:mod:`casmbs.report.design_plots`).
 """
 from __future__ import annotations
 
@@ -65,7 +69,7 @@ def ground_points(model) -> list:
 
 
 def run_simulation_job(problem, design, out: Path, magnification: float = 100.0) -> dict:
-    from . import plots
+    from . import design_plots, plots
 
     out.mkdir(parents=True, exist_ok=True)
     system = assemble(problem.model)
@@ -84,6 +88,9 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     arrays = traj.to_npz_dict()
     arrays.update({f"out_{k}": v for k, v in hist.items()})
     arrays.update({f"measure_{k}": v for k, v in measures.items()})
+    stress = design_plots.stress_histories(problem, system, traj)
+    if stress is not None:
+        arrays.update(stress_sigma1=stress["sigma1"], stress_sigma2=stress["sigma2"])
     atomic_write_npz(out / "trajectory.npz", arrays)
 
     limit = min(f.limit for f in problem.formulations.values())
@@ -96,6 +103,12 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
             f, r = body_shapes(problem, traj, k)
             frames.append((f"t = {traj.t[k]:.2f} s", f, r))
         plots.plot_deformed(out / "deformed.png", frames, magnification)
+    max_stress = None
+    if stress is not None and problem.bodies:
+        members = design_plots.member_stresses(problem, stress)
+        design_plots.plot_stress(out / "stress_histories.png", out / "stress_envelope.png", traj.t, members,
+                                 problem.params.get("allowable"))
+        max_stress = {name: float(1e-6 * m["history"].max()) for name, m in members.items()}
 
     summary = {
         "problem": problem.name, "params": problem.params,
@@ -106,5 +119,7 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
         "wall_time_s": traj.stats["wall_time_s"], "build_time_s": sim.build_time_s,
         "stepper": traj.stats["path"],
     }
+    if max_stress is not None:
+        summary["max_stress_MPa"] = max_stress
     atomic_write_json(out / "summary.json", summary)
     return summary
