@@ -102,3 +102,69 @@ def test_stress_gradient_matches_central_differences(robot, formulation):
     for r in rows:
         assert r["max_abs_exact"] > 0
         assert r["max_rel_error"] <= 1e-5, r
+
+
+def test_section_profiles_follow_the_design(robot):
+    from casmbs.report.design_plots import section_profiles
+
+    pb = robot.build(design_elements=2, n_sub=2)
+    d = np.array([0.045, 0.033, 0.038, 0.027])
+    prof = section_profiles(pb, d)
+    assert list(prof) == ["link1", "link2"]
+    np.testing.assert_allclose(prof["link1"]["s"], [0.0, 0.15, 0.3, 0.45, 0.6], atol=1e-12)
+    np.testing.assert_allclose(prof["link2"]["d"], [0.038, 0.038, 0.027, 0.027])
+    np.testing.assert_allclose(prof["link2"]["t"], 0.1 * prof["link2"]["d"])      # the paper's fixed wall
+
+
+def test_simulate_writes_stress_histories_and_envelopes(robot, tmp_path):
+    from casmbs.design.stress import stress_function
+    from casmbs.dynamics.simulate import Simulator
+    from casmbs.report.simulation_job import run_simulation_job
+
+    pb = robot.build(**robot.SMALL, design_elements=2, wall_design=True, allowable=2e7)
+    design = np.array([0.045, 0.033, 0.038, 0.027, 0.003, 0.002, 0.002, 0.0015])
+    summary = run_simulation_job(pb, design, tmp_path)
+    assert (tmp_path / "stress_histories.png").is_file() and (tmp_path / "stress_envelope.png").is_file()
+    data = np.load(tmp_path / "trajectory.npz")
+    assert data["stress_sigma1"].shape == (len(data["t"]), 4)
+    # an independent evaluation of the stress at one instant, from the stored coordinates
+    system = assemble(pb.model)
+    k = 37
+    _, _, _, s1, s2 = stress_function(system)(data["q"][k], design)
+    np.testing.assert_allclose(data["stress_sigma1"][k], np.ravel(s1), rtol=1e-12)
+    np.testing.assert_allclose(data["stress_sigma2"][k], np.ravel(s2), rtol=1e-12)
+    link1 = max(data["stress_sigma1"][:, :2].max(), data["stress_sigma2"][:, :2].max())
+    assert summary["max_stress_MPa"]["link1"] == pytest.approx(1e-6 * link1, rel=1e-12)
+    # the stress formulation's maximum is the largest of every beam's ratio
+    s_all = max(data["stress_sigma1"].max(), data["stress_sigma2"].max())
+    assert summary["max_constraint_mm"]["stress"] <= 1e3 * s_all / 2e7 * (1 + 1e-12)
+
+
+def test_static_root_stress_is_the_hand_statics(robot, tmp_path):
+    """At t = 0 (static equilibrium) the root section of link 1 carries the weight of everything
+    outboard through hinge A (link 2's drive torque goes to the ground, not through link 1):
+    M = g (m_1 L/2 + (m_A + m_2 + m_tip) L) |cos theta1|, N = -g (m_1 + m_A + m_2 + m_tip) sin theta1,
+    sigma = |N|/A + |M| c/I of the root tube (deflections neglected: < 1e-3 of the lever arms).
+    The element's own end forces (stiffness times displacements) miss the consistent nodal load of
+    its own weight at the root node (q_perp Le^2/12 and q_par Le/2, which go straight to the pin):
+    measured 1.0 % on the 0.3 m element without that correction."""
+    from casmbs.report.simulation_job import run_simulation_job
+
+    P = robot.PARAMS
+    pb = robot.build(**robot.SMALL, design_elements=2, wall_design=True)
+    d, t = np.array([0.06, 0.05, 0.045, 0.04]), np.array([0.006, 0.005, 0.004, 0.004])
+    run_simulation_job(pb, np.concatenate([d, t]), tmp_path)
+    sigma_root = np.load(tmp_path / "trajectory.npz")["stress_sigma1"][0, 0]
+    A = np.pi / 4 * (d**2 - (d - 2 * t) ** 2)
+    I = np.pi / 64 * (d**4 - (d - 2 * t) ** 4)
+    seg = P["rho"] * A * P["link_length"] / 2
+    m1, m2, L, g = seg[:2].sum(), seg[2:].sum(), P["link_length"], P["gravity"]
+    th1 = np.radians(P["theta1_0_deg"])
+    # link 1's weight acts at the centroid of its two segments
+    lever1 = (seg[0] * L / 4 + seg[1] * 3 * L / 4) / m1
+    M = g * (m1 * lever1 + (P["mass_A"] + m2 + P["mass_tip"]) * L) * abs(np.cos(th1))
+    N = g * (m1 + P["mass_A"] + m2 + P["mass_tip"]) * np.sin(th1)
+    q, Le = P["rho"] * A[0] * g, L / 2                 # weight per length of the root element, N/m
+    M_el = M - q * abs(np.cos(th1)) * Le**2 / 12
+    N_el = abs(N) - q * np.sin(th1) * Le / 2
+    assert sigma_root == pytest.approx(N_el / A[0] + M_el * d[0] / 2 / I[0], rel=5e-4)

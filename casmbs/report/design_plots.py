@@ -72,12 +72,13 @@ def plot_section_profiles(path, cases: list, title: str = "") -> None:
             for i, p in enumerate(params):
                 if p in prof[body]:
                     s, v = prof[body]["s"], 1e3 * prof[body][p]
-                    axes[i, j].stairs(v, s, label=label, **style)
+                    axes[i, j].stairs(v, s, baseline=None, label=label, **style)
     for j, body in enumerate(bodies):
         axes[0, j].set_title(body)
         axes[-1, j].set_xlabel("arc length from the body's root [m]")
         for i, p in enumerate(params):
             axes[i, j].set_ylabel(f"{NAMES.get(p, p)} [mm]")
+            axes[i, j].set_ylim(bottom=0)
             axes[i, j].grid(alpha=0.3)
     axes[0, 0].legend(fontsize=8)
     if title:
