@@ -168,3 +168,14 @@ def test_static_root_stress_is_the_hand_statics(robot, tmp_path):
     M_el = M - q * abs(np.cos(th1)) * Le**2 / 12
     N_el = abs(N) - q * np.sin(th1) * Le / 2
     assert sigma_root == pytest.approx(N_el / A[0] + M_el * d[0] / 2 / I[0], rel=5e-4)
+
+
+@pytest.mark.parametrize("shear", [False, True])
+def test_wall_design_at_a_tenth_is_the_paper_section(robot, shear):
+    """Every beam property (EA, EI, shear compliance, rhoA, rhoI, L0) of the wall design at
+    t = 0.1 d equals the paper's fixed-ratio tube, with and without Timoshenko shear."""
+    d = np.array([0.045, 0.033, 0.038, 0.027])
+    a = np.asarray(assemble(robot.build(shear=shear).model).element_props(d))
+    b = np.asarray(assemble(robot.build(shear=shear, wall_design=True).model).element_props(np.concatenate([d, 0.1 * d])))
+    np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
+    assert (a[2] > 0).all() == shear
