@@ -54,6 +54,15 @@ Options (PARAMS, SI units unless the name says otherwise; the readings of docs/c
   impossible to violate (``t_max < d_min / 2`` is required, so every point of the box is a valid
   tube; the thickest wall, 9 mm at d = 20 mm, leaves a 2 mm bore). ``wall_ratio`` is then unused.
   ``--set design_elements=10 --set wall_design=true``: 40 design variables.
+
+Element-wise designs, measured (``casmbs solve problems/robot_2dof.py --formulation F --method
+nested --set design_elements=10 --set wall_design=true [--set allowable=25e6] --out DIR``, from
+d = 50 mm, t = 5 mm; README "Element-wise designs"): eq22 0.4639 kg (51 iterations, 71
+simulations), eq22_stress at 25 MPa 0.4675 kg (47, 65), both re-simulated at 1.0000 of their
+limits; every wall but the first two or three at t_min = 1 mm and the roots at d_max = 60 mm, so
+these optima are set by the bounds as much as by Eq. (22). The allowable 25 MPa is below the
+28.9 MPa that the eq22 optimum reaches (at link 1's root, t = 0.66 s), so that the stress limit
+is active; the 4-variable optimum (1.2009 kg) reaches 25.6 MPa.
 """
 from __future__ import annotations
 
