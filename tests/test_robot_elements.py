@@ -118,7 +118,6 @@ def test_section_profiles_follow_the_design(robot):
 
 def test_simulate_writes_stress_histories_and_envelopes(robot, tmp_path):
     from casmbs.design.stress import stress_function
-    from casmbs.dynamics.simulate import Simulator
     from casmbs.report.simulation_job import run_simulation_job
 
     pb = robot.build(**robot.SMALL, design_elements=2, wall_design=True, allowable=2e7)
@@ -176,6 +175,7 @@ def test_wall_design_at_a_tenth_is_the_paper_section(robot, shear):
     t = 0.1 d equals the paper's fixed-ratio tube, with and without Timoshenko shear."""
     d = np.array([0.045, 0.033, 0.038, 0.027])
     a = np.asarray(assemble(robot.build(shear=shear).model).element_props(d))
-    b = np.asarray(assemble(robot.build(shear=shear, wall_design=True).model).element_props(np.concatenate([d, 0.1 * d])))
+    wall = assemble(robot.build(shear=shear, wall_design=True).model)
+    b = np.asarray(wall.element_props(np.concatenate([d, 0.1 * d])))
     np.testing.assert_allclose(b, a, rtol=1e-12, atol=0)
     assert (a[2] > 0).all() == shear
