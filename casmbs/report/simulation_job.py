@@ -117,7 +117,7 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
         "max_constraint_mm": maxima, "max_constraint_time_s": t_max,
         "steps": int(len(traj.t) - 1), "h": problem.h,
         "wall_time_s": traj.stats["wall_time_s"], "build_time_s": sim.build_time_s,
-        "stepper": traj.stats["path"],
+        "stepper": traj.stats.get("stepper", traj.stats["path"]), "path": traj.stats["path"],
     }
     if max_stress is not None:
         summary["max_stress_MPa"] = max_stress
