@@ -11,7 +11,9 @@ its response constraints are inactive).
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
-``jit_flags``); ``solver=fatrop`` solves the stage-wise form of the same NLP with
+``jit_flags``); ``feasible_start`` (default true: a start design that violates the
+response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`);
+``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; its CasADi interface spends minutes
 analysing the structure of the full grid); every other name goes to the solver,
 numbers parsed. ``hessian_approximation=limited-memory`` skips the Hessian
@@ -33,6 +35,7 @@ from ..results import OptimizationResult
 from .nlp_assembly import stagewise_hessian
 from .transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
+from .feasible_start import feasible_start
 from .options import parse_bool, parse_number
 
 log = logging.getLogger(__name__)
@@ -141,7 +144,9 @@ def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.
 def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
     """Minimize the structural mass subject to the formulation's response limits, as one NLP."""
     t_all = time.perf_counter()
-    topts, solver_name, solver_options = split_options(options or {})
+    options = dict(options or {})
+    scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
+    topts, solver_name, solver_options = split_options(options)
     problem.formulation(formulation)
     design0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
@@ -152,6 +157,12 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     reference = sim.run(design0)
     t_sim = time.perf_counter() - t0
     hooks.progress(f"simultaneous: warm start simulated ({len(sim.t) - 1} steps, {t_sim:.2f} s)")
+    extra_sims = 0
+    if scale_up:
+        design0, reference, extra_sims, tried = feasible_start(problem, formulation, design0, reference, sim)
+        if extra_sims:
+            hooks.progress("simultaneous: start scaled up to meet the limit: " + ", ".join(
+                f"{np.round(1e3 * d, 3).tolist()} mm -> {r:.4f} x limit" for d, r in tried))
     tr = transcribe(problem, formulation, reference, system, topts)
     size = tr.size()
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
@@ -185,12 +196,13 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
              "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
-             "nlp_equality_violation": tr.equality_violation(g), "timings": timings}
+             "nlp_equality_violation": tr.equality_violation(g), "timings": timings,
+             "start_design": design0.tolist()}
     return OptimizationResult(
         method="simultaneous", formulation=formulation, success=success, status=status,
         message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
         design=tr.layout.design(w), mass_kg=float(system.structural_mass(tr.layout.design(w))),
-        iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1,
+        iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1 + extra_sims,
         history=list(getattr(hooks, "history", [])), extra=extra,
         arrays={"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
                 "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)})
