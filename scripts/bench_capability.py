@@ -12,7 +12,8 @@ limit costs in mass. The figure shows the measure over the horizon at both optim
 marked. The simultaneous NLP has every step's state among its variables, so the every-step limit adds
 rows only (no simulation, no sensitivity); the nested method's forward sensitivities also give the
 state's design derivative at every step, so its constraint Jacobian at every step costs no more either
-(its QP grows from 67 to 1321 rows): compare the measured times.
+(its QP grows from 67 to 1321 rows); with adjoint sensitivities (one reverse seed per instant) it
+grows with the instants: compare the measured times.
 """
 from __future__ import annotations
 
@@ -27,11 +28,14 @@ QUIET = {"nested": {"kkt_check": "false"}}
 
 
 def solve(pb, formulation, method):
+    """``method`` a --method name, or ``nested:<sensitivity>`` (forward, adjoint)."""
     from casmbs.methods import get_method
     from casmbs.report.solve_job import Hooks
 
+    name, _, sensitivity = method.partition(":")
+    options = dict(QUIET.get(name, {}), **({"sensitivity": sensitivity} if sensitivity else {}))
     t0, c0 = time.perf_counter(), time.process_time()
-    r = get_method(method)(pb, formulation, pb.design0, dict(QUIET.get(method, {})), Hooks())
+    r = get_method(name)(pb, formulation, pb.design0, options, Hooks())
     return r, time.perf_counter() - t0, time.process_time() - c0
 
 
@@ -48,7 +52,8 @@ def main(argv=None) -> int:
     ap.add_argument("--problem", default=str(ROOT / "problems" / "robot_2dof.py"))
     ap.add_argument("--formulation", default="eq22")
     ap.add_argument("--small", action="store_true")
-    ap.add_argument("--methods", default="simultaneous,nested")
+    ap.add_argument("--methods", default="simultaneous,nested,nested:adjoint",
+                    help="--method names; nested:adjoint is nested with adjoint sensitivities (default forward)")
     ap.add_argument("--figure", default=None, help="write the figure here (png)")
     args = ap.parse_args(argv)
 
@@ -63,7 +68,7 @@ def main(argv=None) -> int:
     limit = pb.formulation(args.formulation).limit
     print(f"{pb.name} {args.formulation}: h = {pb.h} s, {n_inst['instants']} instants or {n_inst['every step']} "
           f"steps, limit {limit * 1e3:g} mm, start {np.round(pb.design0 * 1e3, 2).tolist()} mm")
-    print(f"{'method':>13} {'limit at':>11} {'rows':>5} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} "
+    print(f"{'method':>15} {'limit at':>11} {'rows':>5} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} "
           f"{'mass kg':>9} {'max every step mm':>17} {'at t s':>7}  design mm / status")
     curves = {}
     for method in args.methods.split(","):
@@ -72,7 +77,7 @@ def main(argv=None) -> int:
             t, m = every_step_history(pb_every, args.formulation, r.design)
             j = int(np.argmax(m))
             curves[(method, label)] = (t, m, r)
-            print(f"{method:>13} {label:>11} {n_inst[label]:5d} {wall:8.1f} {cpu:7.1f} {r.iterations:5d} "
+            print(f"{method:>15} {label:>11} {n_inst[label]:5d} {wall:8.1f} {cpu:7.1f} {r.iterations:5d} "
                   f"{r.dynamic_simulations:5d} {r.mass_kg:9.6f} {1e3 * m[j]:17.5f} {t[j]:7.4f}  "
                   f"{np.round(r.design * 1e3, 3).tolist()} {r.status}", flush=True)
     if args.figure:

@@ -56,14 +56,16 @@ def test_the_infeasible_start_is_scaled_until_it_meets_the_limit(crank):
 
 def test_simultaneous_from_the_infeasible_start_agrees_with_nested(crank):
     """Measured at TINY: nested 10 iterations / 15 simulations, 0.184101 kg; simultaneous from the scaled
-    start (10 mm) 7 Ipopt iterations, the same mass to 1e-7; without the scaled start it creeps to the
-    lower bounds (SMALL: 0.057 kg after 200 iterations, 12.3 mm on re-simulation)."""
+    start (10 mm) 5 Ipopt iterations (mu_init 1e-4; 7 with Ipopt's 0.1), the same mass to 1e-7; without
+    the scaled start it creeps to the lower bounds (SMALL: 0.057 kg after 200 iterations, 12.3 mm on
+    re-simulation)."""
     pb, _ = crank
     nested = get_method("nested")(pb, "mid_deflection", pb.design0, {"kkt_check": "false"}, Hooks())
     simul = get_method("simultaneous")(pb, "mid_deflection", pb.design0, {"transcription.jit": "no"}, Hooks())
     assert simul.success, simul.message
     assert simul.dynamic_simulations == 2 and simul.iterations <= 15
     assert simul.extra["start_design"] == pytest.approx([0.01, 0.01], rel=1e-12)
+    assert simul.extra["solver_options"]["mu_init"] == 1e-4
     assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=5e-3)
     check = resimulate(pb, "mid_deflection", simul.design)
     assert 0.99e-3 <= check["max_mm"] * 1e-3 <= 1.001e-3

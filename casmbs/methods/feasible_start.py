@@ -10,9 +10,12 @@ first-order model of the response is poor (nested's first step from 8 mm lowers 
 7.71 mm, and its SQP's relative step bound tames it), Ipopt has no step bound, its steps
 of 85-100 mm-units leave the dynamics by 0.6-0.9 mm-units, and it creeps with steps of
 1e-3..1e-5 and repeated restoration phases to the lower bounds (3 mm, 0.057 kg, 12.3 mm
-on re-simulation after 200 iterations). Neither ``constr_mult_init_max=1000``,
-``mu_strategy=adaptive``, ``mu_init=1e-4``, ``start_with_resto=yes`` nor the unsquared
-constraint changed that (scripts in the report of issue 13).
+on re-simulation after 200 iterations). ``constr_mult_init_max=1000`` gave the same
+iterates; ``mu_strategy=adaptive``, ``mu_init=1e-4`` and ``start_with_resto=yes`` crept the
+same way (violation 1.4, 1.4 and 0.3 x the start's after 40, 26 and 23 iterations); the
+unsquared constraint (``transcription.squared=false``) jumped to 2.4 mm-units off the
+dynamics at its second step. The size of the design change is not the cause: from a
+feasible 13 mm (a 23 % change to the optimum, as large as the 25 % from 8 mm) it takes 11 iterations.
 
 :func:`feasible_start` therefore simulates ``d_0 g^k`` (k = 1, 2, ...; g = ``growth``,
 default 1.25), each variable clipped to its upper bound, until the maximum of the

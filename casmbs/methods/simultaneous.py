@@ -12,7 +12,8 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
 ``jit_flags``); ``feasible_start`` (default true: a start design that violates the
-response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`);
+response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
+then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; its CasADi interface spends minutes
 analysing the structure of the full grid); every other name goes to the solver,
@@ -54,6 +55,11 @@ IPOPT_DEFAULTS = {
     "print_level": 0,
     "sb": "yes",
 }
+#: Ipopt's initial barrier parameter after a scaled-up start (casmbs.methods.feasible_start), which sits
+#: at 0.94-1.0 x the limit: with Ipopt's 0.1 the barrier of the 150-1200 response rows of the full
+#: slider-crank pushes the iterate away from the limit (mid_deflection from 10 mm: 0.297 kg after 10
+#: iterations, against 0.188 kg at the optimum); with 1e-4 it converges (10 iterations; stress 12)
+SCALED_START_MU_INIT = 1e-4
 #: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
 SOLVERS = ("ipopt", "fatrop")
@@ -163,6 +169,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         if extra_sims:
             hooks.progress("simultaneous: start scaled up to meet the limit: " + ", ".join(
                 f"{np.round(1e3 * d, 3).tolist()} mm -> {r:.4f} x limit" for d, r in tried))
+            if solver_name == "ipopt" and "mu_init" not in options:   # the scaled start sits at the limit
+                solver_options["mu_init"] = SCALED_START_MU_INIT
     tr = transcribe(problem, formulation, reference, system, topts)
     size = tr.size()
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
