@@ -54,12 +54,13 @@ problems/slider_crank.py --formulation F --method M``): mid_deflection 0.1885 kg
 stress 0.2196 kg, h = (11.68, 11.57) mm, nested 5 / 6 / 12 s, nested-fd 5 / 18 / 17 s;
 combined = stress (the deflection is then 0.738 mm, inactive); re-simulated max 1.0000 of
 the limit in each. The stress is the active requirement at this allowable (the 8 mm rod:
-1.44 x allowable, 1.55 mm). At SMALL the simultaneous method reaches the nested design
-to 1e-5 (stress, 0.2205 kg, 71 Ipopt iterations, 257 s). On the full grid (144050
-variables, 145248 constraints) it did NOT converge: stopped by hand after 109 Ipopt
-iterations (29 min on the shared 2-core machine) at 0.170 kg, NLP max 0.9999 but equality
-violation 1.2e-4 (the trajectory not yet the simulated one; 0.170 kg is infeasible on
-re-simulation: the sweep gives 1.29 x allowable near 9 mm). Open.
+1.44 x allowable, 1.55 mm). The simultaneous method starts from the start design scaled up
+until it meets the limit (:mod:`casmbs.methods.feasible_start`; from 8 mm it crept with tiny steps
+to the lower bounds: 0.057 kg, 12.3 mm on re-simulation, after 200 iterations at SMALL): full
+grid (144050 variables), mid_deflection from 10 mm (0.996 x limit) 10 Ipopt iterations, 0.18846 kg,
+(9.916, 10.039) mm, the nested mass to 1.5e-7 and design to 7e-7; stress from 12.5 mm (0.941) 12 iterations, 0.21964
+kg, (11.68, 11.57) mm (nested to 1e-7); 77 s and 69 s CPU (nested 11 s and 7 s; 0.95 GB peak), re-simulated max
+1.0000 of the limit.
 
 Reference: IVP test set, problem "crank" (B. Simeon, crank.f, revision 1.2 2006;
 the R package deTestSet, src/Ex_crank.f, subroutine cranksoln): the rod angle
