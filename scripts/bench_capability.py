@@ -14,6 +14,15 @@ rows only (no simulation, no sensitivity); the nested method's forward sensitivi
 state's design derivative at every step, so its constraint Jacobian at every step costs no more either
 (its QP grows from 67 to 1321 rows); with adjoint sensitivities (one reverse seed per instant) it
 grows with the instants: compare the measured times.
+
+Measured (``--small --figure docs/figures/every_step_small.png``, robot SMALL, 11 instants or 101
+steps, CPU times on the shared 2-core machine): the 11-instant optimum, 1.148962 kg, reaches 1.0494 mm
+between its instants (t = 0.130 s, +4.9 %); the every-step optimum is 1.179081 kg (+2.6 %), 1.0000 mm.
+Simultaneous 11 -> 22 iterations, 2.8 -> 5.5 s; nested (forward) 8 -> 17 iterations, 13 -> 26
+simulations, 0.9 -> 1.1 s; nested (adjoint) 0.7 -> 1.2 s; both methods reach the same design to
+the printed digits. So the every-step limit is NOT a capability of the simultaneous method alone:
+the nested method's sensitivities give the constraint Jacobian at every step for (nearly) the same
+cost, and here nested stays 5x cheaper.
 """
 from __future__ import annotations
 
