@@ -40,6 +40,11 @@ m/m, in two variants:
   sweep with one seed per instant. An independent implementation (CasADi
   differentiates its own rootfinder), so the two variants check each other.
 
+* ``discrete_adjoint``: the transpose of the forward recursion, one backward sweep
+  along the stored trajectory with one seed per constraint value
+  (:mod:`casmbs.design.adjoint`); cost grows with the number of values, not of design
+  variables, so it pays for aggregated constraints (:mod:`casmbs.design.aggregation`).
+
 Both are derivatives of the exactly solved discrete equations, evaluated at the
 computed roots. Against finite differences (:func:`check_gradients`) two floors
 show: round-off in absolute coordinates (about 1e-15 m) makes a relative step
@@ -65,7 +70,7 @@ from .responses import constraint_function, instant_indices, simulator_for
 
 log = logging.getLogger(__name__)
 
-MODES = ("forward", "adjoint")
+MODES = ("forward", "adjoint", "discrete_adjoint")
 COMPILE_MIN_STEPS = 500        # compile the sensitivity kernel (if the simulator is compiled) from this many steps
 # an expanded SX sensitivity kernel above this many instructions (the robot: 63k at n_sub = 1, 1.5 MB
 # of C; 139k at n_sub = 2, 3.2 MB; 307k at n_sub = 4, 7.1 MB) gives way to the element-mapped MX kernel,
@@ -336,12 +341,20 @@ class ConstraintSensitivities:
 
     KEEP = 4    # trajectories kept
 
-    def __init__(self, problem, formulation: str, sim=None):
+    def __init__(self, problem, formulation: str, sim=None, aggregation=None):
         self.problem, self.formulation = problem, formulation
         self.form = problem.formulation(formulation)
         t0 = time.perf_counter()
         self.sim = simulator_for(problem, formulation) if sim is None else sim
-        self.from_trajectory = trajectory_constraints(problem, formulation, self.sim)
+        # aggregation (casmbs.design.aggregation.Aggregation): the constraint is its aggregate, every mode
+        # differentiates that trajectory functional
+        self.constraint = None
+        if aggregation is not None:
+            from .aggregation import aggregated
+            self.constraint = aggregated(problem, formulation, aggregation)
+            self.from_trajectory = self.constraint.functional(self.sim)
+        else:
+            self.from_trajectory = trajectory_constraints(problem, formulation, self.sim)
         self._functions: dict = {}
         self._trajectories: dict = {}
         self.counts = {"simulations": 0, "sensitivity_evaluations": 0}
@@ -349,16 +362,28 @@ class ConstraintSensitivities:
 
     @property
     def n_instants(self) -> int:
-        """Constraint values: instants times the measure's values per instant."""
+        """Constraint values: instants times the measure's values per instant (the aggregate's values)."""
+        if self.constraint is not None:
+            return self.constraint.size
         return len(self.form.instants) * self.problem.measure_size(self.formulation)
 
     def function(self, mode: str) -> ca.Function:
-        """``forward``: (X, d) -> J; ``adjoint``: d -> (c, J). Built on first use."""
+        """``forward``: (X, d) -> J (with an aggregation (X, d) -> (c, J)); ``discrete_adjoint``:
+        (X, d) -> (c, J); ``adjoint``: d -> (c, J). Built on first use."""
         _check_mode(mode)
         if mode not in self._functions:
             t0 = time.perf_counter()
-            if mode == "forward":
+            from . import adjoint
+            if mode == "discrete_adjoint":
+                f = adjoint.adjoint_function(self.sim, self.from_trajectory)
+            elif mode == "forward" and self.constraint is not None:
+                f = adjoint.forward_function(self.sim, self.from_trajectory)
+            elif mode == "forward":
                 f = direct_sensitivity_function(self.problem, self.formulation, self.sim)
+            elif self.constraint is not None:
+                d = ca.MX.sym("d", self.sim.system.n_design)
+                c = ca.Function(self.from_trajectory.name(), [d], [self.from_trajectory(self.sim.trajectory_function(d), d)])
+                f = adjoint_sensitivity_function(c)
             else:
                 f = adjoint_sensitivity_function(constraint_function(self.problem, self.formulation, self.sim))
             self._functions[mode] = f
@@ -392,9 +417,10 @@ class ConstraintSensitivities:
         """J = dc/dd (n_instants, n_design) m/m at ``design`` (m)."""
         f = self.function(mode)
         d = self.problem.check_design(design)
-        X = self.trajectory(d) if mode == "forward" else None
+        X = self.trajectory(d) if mode != "adjoint" else None
         t0 = time.perf_counter()
-        J = f(X, d) if mode == "forward" else f(d)[1]
+        J = f(d)[1] if mode == "adjoint" else f(X, d)
+        J = J[1] if isinstance(J, (list, tuple)) else J
         self.times["sensitivity_s"] += time.perf_counter() - t0
         self.counts["sensitivity_evaluations"] += 1
         return np.asarray(J)
@@ -408,14 +434,17 @@ _CACHE: dict = {}
 _CACHE_SIZE = 4
 
 
-def evaluator(problem, formulation: str) -> ConstraintSensitivities:
-    """The cached :class:`ConstraintSensitivities` of (problem, formulation), the last few kept."""
-    key = (id(problem), formulation)
+def evaluator(problem, formulation: str, aggregation=None) -> ConstraintSensitivities:
+    """The cached :class:`ConstraintSensitivities` of (problem, formulation[, aggregation]), the last few
+    kept; those of one (problem, formulation) share the simulator."""
+    key = (id(problem), formulation, aggregation)
     hit = _CACHE.get(key)
     if hit is None or hit[0] is not problem:
+        base = _CACHE.get((id(problem), formulation, None))
+        sim = base[1].sim if base is not None and base[0] is problem else None
         while len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
-        hit = (problem, ConstraintSensitivities(problem, formulation))
+        hit = (problem, ConstraintSensitivities(problem, formulation, sim, aggregation))
         _CACHE[key] = hit
     return hit[1]
 

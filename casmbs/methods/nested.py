@@ -57,8 +57,26 @@ Drivers (``--solver-option driver=...``):
 * ``sqpmethod``: CasADi's ``sqpmethod`` (BFGS, qrqp QPs); on the full robot grid
   from 50 mm it stopped at ``Search_Direction_Becomes_Too_Small``. Kept for comparison.
 
-Options (``--solver-option name=value``): ``driver``; ``sensitivity``
-(``forward`` default, or ``adjoint``; nested only); ``fd_step`` (relative
+Gradients and aggregation (``--solver-option name=value``, nested only unless said):
+
+* ``gradients``: ``forward`` (direct differentiation, cost with the number of design
+  variables), ``adjoint`` (the discrete adjoint, :mod:`casmbs.design.adjoint`, cost with the
+  number of constraint values) or ``auto`` (default): the adjoint when the constraint has
+  fewer values than there are design variables, else forward. ``extra["gradients"]`` says
+  which ran and ``extra["gradients_choice"]`` why. ``sensitivity`` (``forward``, ``adjoint``:
+  CasADi's reverse mode through the rootfinder, or ``discrete_adjoint``) forces a mode of
+  :mod:`casmbs.design.sensitivities` instead (not together with ``gradients``).
+* ``aggregate``: ``none`` (default: every value a constraint), ``ks`` or ``pnorm``
+  (:mod:`casmbs.design.aggregation`; nested and nested-fd); ``ks_rho`` (KS parameter, default
+  100: the aggregate exceeds the true maximum by at most ``limit ln(m) / ks_rho``),
+  ``pnorm_p`` (default 20: at most the factor ``m^(1/p)``); ``aggregate_over``: ``global``
+  (default, one constraint), ``component`` (one per value of a multi-value measure, e.g. per
+  element end section of a stress measure) or ``instant`` (one per instant); ``every_step``
+  (default false): the measure at every step of the grid instead of the formulation's instants
+  (also without aggregation). Example: ``--solver-option aggregate=ks --solver-option ks_rho=50
+  --solver-option every_step=true``.
+
+Other options: ``driver``; ``fd_step`` (relative
 forward-difference step, nested-fd only, default 1e-6); ``max_iter`` (100);
 ``kkt_check`` (default true: ``extra["driver_kkt"]``, the driver's multipliers
 checked against exact Jacobians at the result; the solve job adds its own,
@@ -85,7 +103,10 @@ from ..design.sensitivities import MODES, evaluator, kkt_check
 log = logging.getLogger(__name__)
 
 DRIVERS = ("sqp", "ipopt", "sqpmethod")
-DEFAULTS = {"driver": "sqp", "sensitivity": "forward", "fd_step": 1e-6, "max_iter": 100, "kkt_check": True}
+DEFAULTS = {"driver": "sqp", "sensitivity": None, "gradients": "auto", "fd_step": 1e-6, "max_iter": 100,
+            "kkt_check": True, "aggregate": "none", "ks_rho": None, "pnorm_p": None, "aggregate_over": "global",
+            "every_step": False}
+GRADIENTS = ("forward", "adjoint", "auto")
 IPOPT_DEFAULTS = {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes", "tol": 1e-8}
 SQPMETHOD_DEFAULTS = {"hessian_approximation": "limited-memory", "qpsol": "qrqp", "print_header": False,
                       "print_iteration": False, "print_status": False, "tol_pr": 1e-6, "tol_du": 1e-6}
@@ -96,7 +117,7 @@ def parse_options(options: dict, fd: bool) -> tuple:
     options = dict(options or {})
     own, passthrough = dict(DEFAULTS), {}
     for name, text in options.items():
-        if name == "kkt_check":
+        if name in ("kkt_check", "every_step"):
             own[name] = parse_bool(name, text)
         else:
             (own if name in DEFAULTS else passthrough)[name] = parse_number(text)
@@ -104,10 +125,16 @@ def parse_options(options: dict, fd: bool) -> tuple:
         own["fd_step"] = float(own["fd_step"])
     if own["driver"] not in DRIVERS:
         raise InputError(f"solver option 'driver': must be one of {DRIVERS}, got {own['driver']!r}")
-    if own["sensitivity"] not in MODES:
+    if own["sensitivity"] is not None and own["sensitivity"] not in MODES:
         raise InputError(f"solver option 'sensitivity': must be one of {MODES}, got {own['sensitivity']!r}")
-    if fd and "sensitivity" in options:
-        raise InputError("solver option 'sensitivity': nested-fd uses forward differences; use --method nested")
+    if own["gradients"] not in GRADIENTS:
+        raise InputError(f"solver option 'gradients': must be one of {GRADIENTS}, got {own['gradients']!r}")
+    for name in ("sensitivity", "gradients"):
+        if fd and name in options:
+            raise InputError(f"solver option {name!r}: nested-fd uses forward differences; use --method nested")
+    if "sensitivity" in options and "gradients" in options:
+        raise InputError("solver options 'sensitivity' and 'gradients': give one of them, not both")
+    own["aggregation"] = _aggregation(own, options)
     if not fd and "fd_step" in options:
         raise InputError("solver option 'fd_step': only for --method nested-fd")
     if not (isinstance(own["fd_step"], float) and 0 < own["fd_step"] < 0.1):
@@ -129,6 +156,38 @@ def parse_options(options: dict, fd: bool) -> tuple:
     return own, passthrough
 
 
+def _aggregation(own: dict, options: dict):
+    """The :class:`~casmbs.design.aggregation.Aggregation` of the options, or None (the instants as now)."""
+    from ..design.aggregation import GROUPS, METHODS, Aggregation
+    method = own["aggregate"]
+    if method not in METHODS:
+        raise InputError(f"solver option 'aggregate': must be one of {METHODS}, got {method!r}")
+    for name, needs in (("ks_rho", "ks"), ("pnorm_p", "pnorm")):
+        if name in options and method != needs:
+            raise InputError(f"solver option {name!r}: only with aggregate={needs}, got aggregate={method!r}")
+    if "aggregate_over" in options and method == "none":
+        raise InputError("solver option 'aggregate_over': only with aggregate=ks or aggregate=pnorm")
+    if own["aggregate_over"] not in GROUPS:
+        raise InputError(f"solver option 'aggregate_over': must be one of {GROUPS}, got {own['aggregate_over']!r}")
+    if method == "none" and not own["every_step"]:
+        return None
+    par = own["ks_rho"] if method == "ks" else own["pnorm_p"] if method == "pnorm" else None
+    par = float(par) if isinstance(par, int) and not isinstance(par, bool) else par
+    return Aggregation(method, par, own["every_step"], own["aggregate_over"]).validate()
+
+
+def choose_gradients(gradients: str, n_values: int, n_design: int) -> tuple:
+    """(sensitivity mode, reason) for ``gradients`` forward|adjoint|auto: auto takes the discrete adjoint
+    when there are fewer constraint values than design variables (one backward sweep per value against
+    one forward direction per variable), else forward."""
+    if gradients == "forward":
+        return "forward", "forced (gradients=forward)"
+    if gradients == "adjoint":
+        return "discrete_adjoint", "forced (gradients=adjoint)"
+    mode = "discrete_adjoint" if n_values < n_design else "forward"
+    return mode, f"auto: {n_values} constraint value(s), {n_design} design variable(s)"
+
+
 class ScaledModel:
     """The NLP's functions in scaled form, with counting and a cache by design.
 
@@ -138,9 +197,9 @@ class ScaledModel:
     evaluation (forward: the recursion along the kept trajectory).
     """
 
-    def __init__(self, problem, formulation: str, gradients: str, fd_step: float = 1e-6):
+    def __init__(self, problem, formulation: str, gradients: str, fd_step: float = 1e-6, aggregation=None):
         self.problem, self.gradients, self.fd_step = problem, gradients, fd_step
-        self.ev = evaluator(problem, formulation)
+        self.ev = evaluator(problem, formulation, aggregation)
         self.limit = self.ev.form.limit
         self.d_ref = np.asarray(problem.upper, dtype=float)
         x = ca.SX.sym("x", self.d_ref.size)
@@ -347,12 +406,21 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     own, passthrough = parse_options(options, fd)
     d0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
-    model = ScaledModel(problem, formulation, "fd" if fd else own["sensitivity"], own["fd_step"])
+    if fd:
+        mode, why = "fd", "nested-fd"
+    elif own["sensitivity"] is not None:
+        mode, why = own["sensitivity"], "forced (sensitivity)"
+    else:
+        n_values = evaluator(problem, formulation, own["aggregation"]).n_instants
+        mode, why = choose_gradients(own["gradients"], n_values, d0.size)
+    model = ScaledModel(problem, formulation, mode, own["fd_step"], own["aggregation"])
     times0 = dict(model.ev.times)
     lbx, ubx = np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref
     recorder = Recorder(model, hooks, method, t0)
+    agg = own["aggregation"]
     hooks.progress(f"{method}: driver {own['driver']}, {d0.size} design variables, {model.ev.n_instants} "
-                   f"constraint instants, gradients {'forward differences' if fd else own['sensitivity']}")
+                   f"constraint values{' (' + agg.label() + ')' if agg else ''}, gradients "
+                   f"{'forward differences' if fd else mode} ({why})")
     if own["driver"] == "sqp":
         out = sqp(model, d0 / model.d_ref, lbx, ubx, own["max_iter"], passthrough, recorder)
     else:
@@ -366,7 +434,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     d = model.design(out["x"])
     extra = {"sensitivity_evaluations": counts["sensitivity_evaluations"], "driver": own["driver"],
              "driver_options": dict(passthrough),
-             "gradients": "forward differences" if fd else own["sensitivity"],
+             "gradients": "forward differences" if fd else mode, "gradients_choice": why,
+             "constraint": agg.label() if agg else "instants", "constraint_values": model.ev.n_instants,
              "fd_simulations": model.fd_simulations, "restorations": out.get("restorations", 0),
              "rays_to_upper_bounds": out.get("rays", 0),
              "simulation_time_s": model.ev.times["simulation_s"] - times0["simulation_s"],

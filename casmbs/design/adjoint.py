@@ -1,0 +1,242 @@
+r"""The discrete adjoint of the generalized-alpha recursion: gradients of trajectory functionals.
+
+A trajectory functional ``f(X, d)`` (n_f,) of the packed trajectory ``X = (x_0, ..., x_N)``
+(:meth:`casmbs.dynamics.simulate.Simulator.trajectory_function`) and the design ``d`` (SI):
+the formulation's measure at its instants (:func:`casmbs.design.sensitivities.trajectory_constraints`),
+or an aggregate of it over the instants or over every step (:mod:`casmbs.design.aggregation`).
+Its total derivative ``df/dd`` (n_f, n_design) is exact for the discretized problem, by one
+backward sweep along the stored trajectory with the ``n_f`` seeds as columns; its cost grows with
+``n_f``, not with the number of design variables (the forward recursion of
+:mod:`casmbs.design.sensitivities` is the transpose: cost with ``n_design``).
+
+Reduced coordinates (linear kinematic constraints, :mod:`casmbs.dynamics.reduced`): the state of
+step n is ``s_n = (y_n, w_n, y_acc_n, y_a_n)`` (4 r), ``q = q_p(t) + N y`` and the same for ``v, acc,
+a``. Each step solves ``rho(y_{n+1}; s_n, d) = 0``::
+
+    rho = beta h^2 N^T r(q_{n+1}, v_{n+1}, acc_{n+1}, t_{n+1}, d)
+    s_{n+1} = E y_{n+1} + F s_n,   E = [1; c_00; c_10; c_20],  F = [0; c_0k; c_1k; c_2k]  (Newmark, Eqs. 4-6)
+
+(``c`` (3, 5) the coefficients of ``(w, y_acc, y_a)_{n+1}`` in ``(y_{n+1}, s_n)``, per r-block). The
+forward recursion ``rho_y S^y_{n+1} = -(rho_s S_n + rho_d)``, ``S_{n+1} = E S^y_{n+1} + F S_n`` from
+``S_0 = ds_0/dd`` (static equilibrium) gives ``df/dd = sum_n G_n^T S_n + f_d`` with the seeds
+``G_n = (N^T f_q, N^T f_v, N^T f_acc, N^T f_a)`` of step n (reverse mode of ``f``). Its transpose
+runs backward from ``lam_N = G_N``::
+
+    rho_y^T mu_n = E^T lam_{n+1}                        (r x r, the step Jacobian at the stored root)
+    lam_n = G_n + F^T lam_{n+1} - rho_s^T mu_n
+    g    += -rho_d^T mu_n
+    df/dd^T = f_d^T + g + (ds_0/dd)^T lam_0             (the static start: reverse mode through its solve)
+
+with ``rho_y = beta h^2 N^T (r_q + c_00 r_v + c_10 r_acc) N``, ``rho_s^T mu`` per block k
+``c_0,k+1 N^T r_v^T nu + c_1,k+1 N^T r_acc^T nu`` and ``rho_d^T mu = r_d^T nu``, ``nu = beta h^2 N mu``.
+Both sweeps use the same partials at the same roots, so the two agree to round-off
+(tests/test_adjoint.py). Per step: one Jacobian assembly, one r x r solve with ``n_f`` right-hand sides
+and one vector-Jacobian product of the residual; no Newton iteration is repeated.
+
+Full coordinates (nonlinear constraints): the same with the step's unknowns ``z = (q, mu)``,
+``R(z_{n+1}; x_n, d) = 0`` (:mod:`casmbs.dynamics.genalpha`) and ``x_{n+1} = X_z z_{n+1} + X_x x_n``::
+
+    R_z^T mu_n = X_z^T lam_{n+1},   lam_n = G_n + X_x^T lam_{n+1} - R_x^T mu_n,   g += -R_d^T mu_n
+
+The step kernels are compiled like the forward ones (:func:`casmbs.design.sensitivities._choose`:
+the expanded SX kernel while small, else the element-mapped MX kernel, whose C does not grow with the
+mesh; the disk cache of :mod:`casmbs.codegen`).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..dynamics import genalpha
+from ..dynamics.step_kernels import residual_partials
+from ..errors import InputError
+
+
+def _coordinates(sim, coordinates: str):
+    """The reduced coordinates of ``sim`` (``coordinates`` auto/reduced), or None (full)."""
+    if coordinates not in ("auto", "reduced", "full"):
+        raise InputError(f"adjoint coordinates: unknown {coordinates!r}, expected auto, reduced or full")
+    if coordinates == "full":
+        return None
+    from ..dynamics.reduced import reduced_coordinates
+    try:
+        return reduced_coordinates(sim.system)
+    except InputError:
+        if coordinates == "reduced":
+            raise
+        return None
+
+
+def _reduced_rows(sim, rc) -> list:
+    """Rows of the packed state holding ``s = (y, w, y_acc, y_a)``, the independent coordinates."""
+    L, sl = sim.layout, sim.layout.slices()
+    return np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")]).tolist()
+
+
+def _projection(sim, rc) -> ca.DM:
+    """(4 r, layout.size) sparse: a seed on the packed state to the reduced state, block-wise ``N^T``."""
+    L, sl = sim.layout, sim.layout.slices()
+    r = rc.n_red
+    P = np.zeros((4 * r, L.size))
+    for k, b in enumerate(("q", "v", "acc", "a")):
+        P[k * r:(k + 1) * r, sl[b]] = rc.N.T
+    return ca.sparsify(ca.DM(P))
+
+
+def _adjoint_step_reduced_sx(sim, rc, nf: int) -> ca.Function:
+    """``ga_adjoint_reduced(lam1, g1, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step, one SX graph.
+
+    ``lam1`` (4 r, n_f) the adjoint of ``s_{n+1}``, ``g1`` (n_design, n_f) the gradient so far, ``x1``
+    the stored state of the step's end, ``G0`` (4 r, n_f) the seeds of ``s_n`` (module docstring).
+    """
+    L, p, s = sim.layout, sim.params, sim.system
+    r, nd = rc.n_red, s.n_design
+    N = ca.DM(rc.N)
+    x1, d, t1, h = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd), ca.SX.sym("t1"), ca.SX.sym("h")
+    lam1, g1, G0 = ca.SX.sym("lam1", 4 * r, nf), ca.SX.sym("g1", nd, nf), ca.SX.sym("G0", 4 * r, nf)
+    dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
+    y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
+    w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
+    X1 = L.unpack(x1)
+    rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
+    dev = ca.vertcat(dy1, dx0)
+    EF = ca.jtimes(ca.vertcat(dy1, w1, ya1, a1), dev, lam1, True)       # [E^T lam1; F^T lam1]
+    mu = ca.solve(ca.jacobian(rho, dy1).T, EF[:r, :])
+    back = ca.jtimes(rho, ca.vertcat(dx0, d), mu, True)                 # [rho_s^T mu; rho_d^T mu]
+    lam0 = ca.substitute(EF[r:, :] - back[:4 * r, :], dev, ca.SX.zeros(dev.numel())) + G0
+    g0 = g1 - ca.substitute(back[4 * r:, :], dev, ca.SX.zeros(dev.numel()))
+    return ca.Function("ga_adjoint_reduced", [lam1, g1, x1, t1, h, d, G0], [lam0, g0],
+                       ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
+    """``ga_adjoint_reduced(lam1, g1, x1, t1, h, d, G0) -> (lam0, g0)`` from the residual's sparse partials
+    ``r_w`` assembled from the element kernels (:func:`casmbs.dynamics.step_kernels.residual_partials`):
+    MX, code independent of the mesh. Arguments as :func:`_adjoint_step_reduced_sx`."""
+    from .sensitivities import _newmark_coefficients
+    L, p, s = sim.layout, sim.params, sim.system
+    n, r, nd = s.n_dof, rc.n_red, s.n_design
+    N = ca.sparsify(ca.DM(rc.N))
+    x1, d, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
+    lam1, g1, G0 = ca.MX.sym("lam1", 4 * r, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", 4 * r, nf)
+    X1 = L.unpack(x1)
+    c = _newmark_coefficients(p)(h)
+    ly, lw, lya, la = ca.vertsplit(lam1, [0, r, 2 * r, 3 * r, 4 * r])
+    ET = ly + c[0, 0] * lw + c[1, 0] * lya + c[2, 0] * la
+    r_w = residual_partials(s)(X1["q"], X1["v"], X1["acc"], t1, d)[1]
+    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
+    bh2 = p.beta * h**2
+    rho_y = bh2 * (N.T @ ((r_w[:, :n] + c[0, 0] * r_v + c[1, 0] * r_acc) @ N))
+    nu = bh2 * (N @ ca.solve(rho_y.T, ET))
+    Pv, Pa, Pd = N.T @ (r_v.T @ nu), N.T @ (r_acc.T @ nu), r_w[:, 3 * n + 1:].T @ nu
+    blocks = [c[0, k + 1] * (lw - Pv) + c[1, k + 1] * (lya - Pa) + c[2, k + 1] * la for k in range(4)]
+    return ca.Function("ga_adjoint_reduced", [lam1, g1, x1, t1, h, d, G0], [ca.vertcat(*blocks) + G0, g1 - Pd],
+                       ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
+    """``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
+    coordinates (module docstring), from the assembled step Jacobian ``sim.step_jacobian``; ``lam``, ``G0``
+    (layout.size, n_f)."""
+    L, p, s = sim.layout, sim.params, sim.system
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
+    d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
+    lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
+    X0, X1 = L.unpack(x0), L.unpack(x1)
+    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d), 0)
+    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    X_z, X_x = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])(0, 0, h)
+    mu = ca.solve(R_z.T, X_z.T @ lam1)
+    back = R_par.T @ mu                            # par = (q0, v0, acc0, a0, t1, h, d)
+    lam0 = X_x.T @ lam1 + G0
+    lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
+    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [lam0, g1 - back[4 * n + 2:, :]],
+                       ["lam1", "g1", "x0", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def adjoint_step(sim, rc, nf: int) -> ca.Function:
+    """The backward step kernel for ``n_f`` seeds, compiled like the forward sensitivity kernels."""
+    from .sensitivities import _choose, _compiled
+    if rc is None:
+        return _compiled(sim, _adjoint_step_full_mx(sim, nf))
+    return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
+
+
+def _seeds(sim, functional: ca.Function, X, d):
+    """(f, adjoint of X (layout.size, n_f (N+1)) step-major: step k's seeds in columns k n_f .. , f_d^T)."""
+    nf = functional.size1_out(0)
+    n1 = X.size2()
+    f = functional(X, d)
+    rev = functional.reverse(nf)
+    adj_X, adj_d = rev(X, d, f, ca.DM.eye(nf))      # seed-major: seed j, step k at column j (N+1) + k
+    perm = [j * n1 + k for k in range(n1) for j in range(nf)]
+    return f, adj_X[:, perm], adj_d
+
+
+def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+    """``(X, d) -> (f, df/dd)`` by the discrete adjoint (module docstring), for a trajectory functional
+    ``functional(X, d) -> f`` (n_f,) of the packed trajectory X (layout.size, N+1) and the design d (SI).
+
+    One backward sweep with the ``n_f`` seeds as columns; ``df/dd`` (n_f, n_design). ``coordinates``
+    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`.
+    """
+    if functional.n_in() != 2 or functional.size2_out(0) != 1:
+        raise InputError(f"adjoint functional {functional.name()!r}: must map (X, d) to a column")
+    rc = _coordinates(sim, coordinates)
+    L, nd = sim.layout, sim.system.n_design
+    nf = functional.size1_out(0)
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    rev_cols = lambda M, w: ca.horzcat(*[M[:, k * w:(k + 1) * w] for k in range(M.size2() // w - 1, -1, -1)])  # noqa: E731
+    times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
+    designs = ca.repmat(d, 1, Nst)
+    kernel = adjoint_step(sim, rc, nf)
+    if rc is not None:
+        P = _projection(sim, rc)
+        G = P @ adj_X                                     # (4 r, n_f (N+1)), step-major
+        x_end = X[:, list(range(Nst, 0, -1))]
+        run = kernel.mapaccum("ga_adjoint_reduced_run", Nst, 2)
+        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), x_end, times, steps, designs, rev_cols(G[:, :Nst * nf], nf))
+        lam0_full = ca.MX.zeros(L.size, nf)
+        lam0_full[_reduced_rows(sim, rc), :] = lam[:, -nf:]
+    else:
+        G = adj_X
+        run = kernel.mapaccum("ga_adjoint_full_run", Nst, 2)
+        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), X[:, list(range(Nst - 1, -1, -1))],
+                     X[:, list(range(Nst, 0, -1))], times, steps, designs, rev_cols(G[:, :Nst * nf], nf))
+        lam0_full = lam[:, -nf:]
+    x0 = sim.initial_state(d)
+    grad = adj_d + g[:, -nf:] + ca.jtimes(x0, d, lam0_full, True)
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
+
+
+def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+    """``(X, d) -> (f, df/dd)`` by the forward recursion of :mod:`casmbs.design.sensitivities` contracted
+    with the functional's seeds at every step: ``df/dd = sum_n G_n^T S_n + f_d`` (module docstring). For
+    functionals of many steps (aggregates over every step); cost grows with the number of design variables."""
+    from .sensitivities import _reduced_sensitivity_step, _sensitivity_step
+    rc = _coordinates(sim, coordinates)
+    L, nd = sim.layout, sim.system.n_design
+    nf = functional.size1_out(0)
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    S0 = ca.jacobian(sim.initial_state(d), d)
+    times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, Nst)
+    if rc is not None:
+        S0r = S0[_reduced_rows(sim, rc), :]
+        run = _reduced_sensitivity_step(sim, rc).mapaccum("ga_sens_reduced_run", Nst)
+        S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
+        G = _projection(sim, rc) @ adj_X
+    else:
+        run = _sensitivity_step(sim).mapaccum("ga_sens_run", Nst)
+        S = ca.horzcat(S0, run(S0, X[:, :Nst], X[:, 1:], times, steps, designs))
+        G = adj_X
+    Gs, Ss = ca.MX.sym("G", G.size1(), nf), ca.MX.sym("S", S.size1(), nd)
+    contract = ca.Function("seed_contract", [Gs, Ss], [Gs.T @ Ss]).map("seed_contract_sum", "serial", Nst + 1, [], [0])
+    return ca.Function(f"{functional.name()}_forward", [X, d], [f, contract(G, S) + adj_d.T], ["X", "d"], ["f", "J"])
