@@ -51,6 +51,9 @@ from ..dynamics import genalpha
 from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
 
+SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
+SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
+
 
 def _coordinates(sim, coordinates: str):
     """The reduced coordinates of ``sim`` (``coordinates`` auto/reduced), or None (full)."""
@@ -159,11 +162,62 @@ def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
 
 
 def adjoint_step(sim, rc, nf: int) -> ca.Function:
-    """The backward step kernel for ``n_f`` seeds, compiled like the forward sensitivity kernels."""
+    """The backward step kernel for ``n_f`` seeds, compiled like the forward sensitivity kernels: the
+    expanded SX kernel for at most :data:`SX_MAX_SEEDS` seeds and at most :data:`SX_MAX_REDUCED`
+    reduced coordinates while its size allows (its symbolic build grows with ``r^3 + r^2 n_f``), else
+    the element-mapped MX kernel."""
     from .sensitivities import _choose, _compiled
     if rc is None:
         return _compiled(sim, _adjoint_step_full_mx(sim, nf))
+    if nf > SX_MAX_SEEDS or rc.n_red > SX_MAX_REDUCED:
+        return _compiled(sim, _adjoint_step_reduced_mx(sim, rc, nf))
     return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
+
+
+def initial_sensitivity(sim) -> ca.Function:
+    """``ga_initial_sensitivity(d) -> S0 = dx_0/dd`` (layout.size, n_design), by the implicit function
+    theorem with numerical solves: the static equilibrium ``R_s(q_0, lam_s; d) = 0`` (start "static")
+    gives ``[dq_0; dlam_s] = -R_s,z^{-1} R_s,d``; the consistent acceleration ``F = K(q_0, d) (acc_0, lam_0)
+    - b(q_0, d) = 0`` (:class:`~casmbs.dynamics.simulate.Simulator`, K the KKT matrix) gives
+    ``d(acc_0, lam_0)/dd = -K^{-1} (F_q dq_0/dd + F_d)``. Equal to the derivative of
+    ``sim.initial_state`` (whose symbolic differentiation through its dense SX solve takes tens of
+    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically."""
+    s, L, p = sim.system, sim.layout, sim.params
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
+    q, lam, acc, dd = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("d", nd)
+    d = ca.MX.sym("d", nd)
+    v0 = ca.DM(sim._rigid_start[1]) if sim.start == "rigid" else ca.DM.zeros(n)
+    if sim.start == "static":
+        zst = ca.vertcat(q, lam)
+        Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
+        static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), ca.jacobian(Rs, dd)])
+        zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
+        Rz, Rd = static_jac(zs, d)
+        # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
+        # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
+        # of stiffness-sized terms (F_q dq_0 + F_d), needs it
+        q0, Sq = zs[:n], -ca.solve(Rz, Rd)[:n, :]
+    else:
+        q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
+        Sq = ca.MX(n, nd)
+    ts = ca.SX.sym("t")
+    Jq = s.phi_q(q, ts)
+    Jv = Jq @ v0
+    K = ca.blockcat([[s.mass_matrix(q, dd), Jq.T], [Jq, ca.SX.zeros(m, m)]])
+    b = ca.vertcat(-s.residual(q, v0, ca.SX.zeros(n), ts, dd),
+                   -(s.phi_tt(q, ts) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, ts)))
+    w = ca.vertcat(acc, lam)
+    F = K @ w - b
+    acc_jac = ca.Function("initial_acc_sens_jac", [w, q, ts, dd], [K, ca.jacobian(F, q), ca.jacobian(F, dd)])
+    acc0, lam0 = sim.initial_acceleration(q0, v0, t0, d)
+    Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam0), q0, t0, d)
+    Sw = -ca.solve(Kn, Fq @ Sq + Fd)
+    S_acc, S_lam = Sw[:n, :], Sw[n:, :]
+    S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, p.beta * h0**2 * S_lam)
+    sl = L.slices()
+    assert [sl[k].start for k in ("q", "v", "acc", "a", "mu")] == [0, n, 2 * n, 3 * n, 4 * n]
+    return ca.Function("ga_initial_sensitivity", [d], [S0], ["d"], ["S0"])
 
 
 def _seeds(sim, functional: ca.Function, X, d):
@@ -210,8 +264,7 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
         lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), X[:, list(range(Nst - 1, -1, -1))],
                      X[:, list(range(Nst, 0, -1))], times, steps, designs, rev_cols(G[:, :Nst * nf], nf))
         lam0_full = lam[:, -nf:]
-    x0 = sim.initial_state(d)
-    grad = adj_d + g[:, -nf:] + ca.jtimes(x0, d, lam0_full, True)
+    grad = adj_d + g[:, -nf:] + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
 
 
@@ -226,7 +279,7 @@ def forward_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
     f, adj_X, adj_d = _seeds(sim, functional, X, d)
-    S0 = ca.jacobian(sim.initial_state(d), d)
+    S0 = initial_sensitivity(sim)(d)
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, Nst)
     if rc is not None:
         S0r = S0[_reduced_rows(sim, rc), :]

@@ -1,0 +1,111 @@
+"""Cost of gradients against the number of design variables: robot Eq. (22), in simulations.
+
+For the robot (problems/robot_2dof.py) at 4, 12, 20 and 40 design variables
+(``design_elements`` = 2, 3, 5, 10; ``wall_design`` off at 4, on above: 4, 6, 10 and 20 beam
+elements) it times, at the start design, one simulation and then
+
+* the gradient of one aggregated constraint (KS over every step of Eq. (22), rho = 50,
+  :mod:`casmbs.design.aggregation`): one value;
+* the full constraint Jacobian of Eq. (22) at its instants (67 values on the full grid);
+
+each by forward differences (one simulation per design variable: the same simulations give both,
+so one time is shown for both), forward sensitivities (:mod:`casmbs.design.sensitivities`, one
+direction per variable) and the discrete adjoint (:mod:`casmbs.design.adjoint`, one backward sweep
+with one seed per value). Times are CPU seconds of this process (the C compiler runs in a child
+process and is excluded), the median of ``--repeat`` runs after a first call that builds and
+compiles; each is printed as a ratio to one simulation of the same problem in the same run. The
+first call's wall time (build and compile) is printed apart. The exact gradients are compared
+with each other (largest difference relative to the largest entry).
+
+    PYTHONPATH=$PWD python scripts/bench_gradients.py [--sizes 4,12,20,40] [--small] [--repeat 3]
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import time
+
+import numpy as np
+
+from casmbs.design.aggregation import Aggregation
+from casmbs.design.problem import load_problem_module
+from casmbs.design.sensitivities import ConstraintSensitivities
+
+SIZES = {4: (2, False), 12: (3, True), 20: (5, True), 40: (10, True)}
+AGGREGATION = Aggregation("ks", 50.0, every_step=True)
+
+
+def cpu(fn, repeat: int) -> float:
+    """Median CPU time (s) of ``fn()`` over ``repeat`` calls."""
+    out = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        fn()
+        out.append(time.process_time() - t0)
+    return statistics.median(out)
+
+
+def first_call(fn) -> tuple:
+    t0 = time.perf_counter()
+    res = fn()
+    return res, time.perf_counter() - t0
+
+
+def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
+    mod = load_problem_module("problems/robot_2dof.py")
+    elements, wall = SIZES[n_design]
+    kw = dict(mod.SMALL) if small else {}
+    pb = mod.build(**kw, design_elements=elements, wall_design=wall)
+    assert len(pb.design0) == n_design
+    full = ConstraintSensitivities(pb, "eq22")
+    agg = ConstraintSensitivities(pb, "eq22", full.sim, AGGREGATION)
+    d = pb.design0
+    sim = full.sim
+    sim.trajectory_function(d)
+    t_sim = cpu(lambda: sim.trajectory_function(d), repeat)
+    full.trajectory(d), agg.trajectory(d)       # kept: every exact mode runs along it
+    row = {"n_design": n_design, "elements": len(pb.model.beams), "steps": len(sim.t) - 1,
+           "values": full.n_instants, "sim_s": t_sim, "compiled": sim.compiled}
+    J = {}
+    for name, ev in (("agg", agg), ("full", full)):
+        for mode in ("forward", "discrete_adjoint"):
+            J[name, mode], row[f"{name}_{mode}_first_s"] = first_call(lambda: ev.jacobian(d, mode))
+            row[f"{name}_{mode}"] = cpu(lambda: ev.jacobian(d, mode), repeat) / t_sim
+        a, b = J[name, "forward"], J[name, "discrete_adjoint"]
+        row[f"{name}_agree"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
+    if fd:
+        def differences():
+            for j in range(n_design):
+                dj = d.copy()
+                dj[j] += 1e-6 * d[j]
+                Xj = sim.trajectory_function(dj)
+                full.from_trajectory(Xj, dj), agg.from_trajectory(Xj, dj)
+        row["fd"] = cpu(differences, 1) / t_sim
+    return row
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--sizes", default="4,12,20,40", help="design variable counts among 4, 12, 20, 40")
+    ap.add_argument("--small", action="store_true", help="the SMALL variant (h = 2 ms, 0.2 s)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--no-fd", action="store_true", help="skip the forward differences")
+    args = ap.parse_args()
+    sizes = [int(s) for s in args.sizes.split(",")]
+    rows = [bench(n, args.small, args.repeat, not args.no_fd) for n in sizes]
+    print(f"robot Eq. (22){' SMALL' if args.small else ''}: cost in simulations (CPU time ratios, same run); "
+          f"aggregate: KS over every step, rho = 50")
+    print(f"{'n_d':>4} {'elem':>4} {'steps':>5} {'sim [s]':>8} | {'FD':>6} | {'KS grad: fwd':>12} {'adj':>6} | "
+          f"{'Jacobian (' + str(rows[0]['values']) + '): fwd':>18} {'adj':>6} | {'agree KS, J':>18}")
+    for r in rows:
+        fd = f"{r['fd']:6.2f}" if "fd" in r else f"{'-':>6}"
+        print(f"{r['n_design']:4d} {r['elements']:4d} {r['steps']:5d} {r['sim_s']:8.3f} | {fd} | "
+              f"{r['agg_forward']:12.2f} {r['agg_discrete_adjoint']:6.2f} | {r['full_forward']:18.2f} "
+              f"{r['full_discrete_adjoint']:6.2f} | {r['agg_agree']:8.1e} {r['full_agree']:8.1e}")
+    print("first call (build + compile, wall s):")
+    for r in rows:
+        print(f"{r['n_design']:4d}: " + ", ".join(f"{k[:-8]} {r[k]:.1f}" for k in r if k.endswith("_first_s")))
+
+
+if __name__ == "__main__":
+    main()
