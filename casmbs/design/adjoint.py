@@ -272,7 +272,7 @@ def forward_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     """``(X, d) -> (f, df/dd)`` by the forward recursion of :mod:`casmbs.design.sensitivities` contracted
     with the functional's seeds at every step: ``df/dd = sum_n G_n^T S_n + f_d`` (module docstring). For
     functionals of many steps (aggregates over every step); cost grows with the number of design variables."""
-    from .sensitivities import _reduced_sensitivity_step, _sensitivity_step
+    from .sensitivities import _compiled, _reduced_sensitivity_step, _reduced_sensitivity_step_mx, _sensitivity_step
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
@@ -283,7 +283,10 @@ def forward_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, Nst)
     if rc is not None:
         S0r = S0[_reduced_rows(sim, rc), :]
-        run = _reduced_sensitivity_step(sim, rc).mapaccum("ga_sens_reduced_run", Nst)
+        # many reduced coordinates: the MX kernel without building the SX one first (a symbolic r x r solve)
+        step = (_compiled(sim, _reduced_sensitivity_step_mx(sim, rc)) if rc.n_red > SX_MAX_REDUCED
+                else _reduced_sensitivity_step(sim, rc))
+        run = step.mapaccum("ga_sens_reduced_run", Nst)
         S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
         G = _projection(sim, rc) @ adj_X
     else:

@@ -1,0 +1,154 @@
+"""The discrete adjoint (casmbs.design.adjoint) against the forward recursion and central differences.
+
+SMALL problems: the robot's Eq. (22) (a displacement measure) and a stress measure
+(casmbs.design.stress.stress_ratios on the robot; the slider-crank's ``stress`` formulation),
+at 4 and at 40 design variables (``design_elements=10, wall_design=true``). The adjoint and the
+forward recursion differentiate the same discrete equations at the same roots: they agree to
+round-off (measured 1e-12 to 3e-11 relative). Against five-point central differences the
+tolerance is the issue's 1e-6 relative; at 40 variables the differences run for every fifth
+variable (8 columns, 32 simulations), the whole gradient against the forward recursion.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design import adjoint
+from casmbs.design.aggregation import Aggregation
+from casmbs.design.problem import Formulation, load_problem_module
+from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
+from casmbs.design.stress import stress_ratios
+
+from conftest import ROOT
+
+#: adjoint against forward: the same equations at the same roots (measured <= 3e-11 relative)
+ROUND_OFF_REL = 1e-9
+#: exact against central differences (the issue's requirement)
+FD_REL_TOL = 1e-6
+#: relative five-point step (tests/test_sensitivities.py: the noise floor of 1e-6 is near 1e-6)
+FD_STEP = 1e-4
+#: allowable stress of the robot's stress measure (Pa): only a scale here
+ALLOWABLE = 100e6
+KS = Aggregation("ks", 50.0, every_step=True)
+
+
+def rel(a, b) -> float:
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))) / np.max(np.abs(np.asarray(b))))
+
+
+def robot_problem(robot, **overrides):
+    """The SMALL robot with a stress formulation ``stress`` (sigma / allowable per end section) added."""
+    pb = robot.build(**robot.SMALL, **overrides)
+    from casmbs.fem.assembly import assemble
+    f = pb.formulation("eq22")
+    pb.formulations["stress"] = Formulation("stress", "extreme-fibre stress / allowable", f.t_end, f.instants,
+                                            stress_ratios(assemble(pb.model), ALLOWABLE), 1.0, uses_design=True)
+    return pb
+
+
+@pytest.fixture(scope="module")
+def robot4(robot):
+    return robot_problem(robot)
+
+
+@pytest.fixture(scope="module")
+def robot40(robot):
+    return robot_problem(robot, design_elements=10, wall_design=True)
+
+
+def _check(ev, design, fd_columns=None, forward=True):
+    """Adjoint J at ``design``; asserts its agreement with the forward recursion (``forward``) and with
+    central differences (in ``fd_columns``, default all)."""
+    J_adj = ev.jacobian(design, "discrete_adjoint")
+    assert J_adj.shape == (ev.n_instants, design.size)
+    if forward:
+        assert rel(J_adj, ev.jacobian(design, "forward")) <= ROUND_OFF_REL
+    cols = list(range(design.size)) if fd_columns is None else list(fd_columns)
+    sub = design[cols]
+
+    def values(x):
+        d = design.copy()
+        d[cols] = x
+        return ev.values(d)
+
+    fd = central_differences(values, sub, FD_STEP)
+    for k, j in enumerate(cols):
+        assert np.max(np.abs(J_adj[:, j])) > 0, j           # every variable moves the response
+    assert rel(J_adj[:, cols], fd) <= FD_REL_TOL
+    return J_adj
+
+
+@pytest.mark.parametrize("aggregation", [None, KS], ids=["instants", "ks_every_step"])
+def test_robot_eq22_4_variables(robot4, aggregation):
+    ev = ConstraintSensitivities(robot4, "eq22", aggregation=aggregation)
+    _check(ev, np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3)
+
+
+def test_robot_stress_4_variables(robot4):
+    """A measure that depends on the design (Formulation.uses_design), per end section and instant."""
+    ev = ConstraintSensitivities(robot4, "stress")
+    assert ev.n_instants == 8 * len(robot4.formulation("stress").instants)
+    _check(ev, robot4.design0)
+
+
+@pytest.mark.parametrize("formulation", ["eq22", "stress"])
+def test_robot_40_variables(robot40, formulation):
+    """40 variables (diameter and wall of 20 elements), KS over every step of the whole measure (one value):
+    against central differences in 8 of the columns, and (eq22) the whole gradient against the forward
+    recursion (its kernel build for 40 directions is the slow part of this file; the stress measure's
+    agreement with the forward recursion is checked at 4 variables)."""
+    ev = ConstraintSensitivities(robot40, formulation, aggregation=KS)
+    assert robot40.design0.size == 40
+    _check(ev, robot40.design0, fd_columns=range(0, 40, 5), forward=formulation == "eq22")
+
+
+def test_component_aggregates(robot4):
+    """KS per end section of the stress measure (8 values, 8 seeds of one backward sweep)."""
+    ev = ConstraintSensitivities(robot4, "stress", aggregation=Aggregation("ks", 50.0, True, "component"))
+    assert ev.n_instants == 8
+    _check(ev, robot4.design0, fd_columns=[0, 3])
+
+
+def test_slider_crank_stress_weighted_sum():
+    """The slider-crank's own stress formulation (512 values): the adjoint of one weighted sum of all of
+    them (one seed) equals the weights times the forward Jacobian."""
+    mod = load_problem_module(str(ROOT / "problems" / "slider_crank.py"))
+    pb = mod.build(**mod.SMALL)
+    ev = ConstraintSensitivities(pb, "stress")
+    d = pb.design0
+    X = ev.trajectory(d)
+    w = np.random.default_rng(0).uniform(0.5, 1.5, ev.n_instants)
+    Xs, ds = ca.MX.sym("X", *X.shape), ca.MX.sym("d", d.size)
+    wsum = ca.Function("wsum", [Xs, ds], [ca.dot(ca.DM(w), ev.from_trajectory(Xs, ds))])
+    f, g = adjoint.adjoint_function(ev.sim, wsum)(X, d)
+    J = ev.jacobian(d, "forward")
+    assert float(f) == pytest.approx(float(w @ ev.values(d)), rel=1e-14)
+    assert rel(np.asarray(g).ravel(), w @ J) <= ROUND_OFF_REL
+
+
+def test_full_coordinates_agree_with_reduced(robot4):
+    """The full-coordinate adjoint (multipliers kept) against the reduced one: to the roots' accuracy, as
+    the two forward recursions (tests/test_sensitivities.py: 1e-9)."""
+    ev = ConstraintSensitivities(robot4, "eq22")
+    d = robot4.design0
+    X = ev.trajectory(d)
+    J = {c: np.asarray(adjoint.adjoint_function(ev.sim, ev.from_trajectory, c)(X, d)[1]) for c in ("reduced", "full")}
+    assert rel(J["full"], J["reduced"]) <= 1e-9
+
+
+def test_initial_sensitivity_equals_casadi_derivative(robot4):
+    """dx_0/dd of the static start by the implicit function theorem equals CasADi's derivative of
+    ``initial_state`` in the positions and multipliers (to the rootfinder's derivative, 1e-8 relative);
+    in the accelerations, which vanish at static equilibrium up to the solver's tolerance, both are
+    below 1e-4 m/s^2 per m."""
+    ev = ConstraintSensitivities(robot4, "eq22")
+    d = robot4.design0
+    dm = ca.MX.sym("d", d.size)
+    A = np.asarray(ca.Function("S0", [dm], [ca.jacobian(ev.sim.initial_state(dm), dm)])(d))
+    B = np.asarray(adjoint.initial_sensitivity(ev.sim)(d))
+    sl = ev.sim.layout.slices()
+    assert rel(B[sl["q"]], A[sl["q"]]) <= 1e-7
+    assert rel(B[sl["mu"]], A[sl["mu"]]) <= 1e-6
+    assert np.max(np.abs(B[sl["acc"]])) <= 1e-4 and np.max(np.abs(A[sl["acc"]])) <= 1e-4
+    assert np.all(B[sl["v"]] == 0)
