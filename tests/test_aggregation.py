@@ -54,7 +54,8 @@ def test_bounds_on_the_robot_trajectories(robot4, agg):
     assert A.shape == (con.size,)
     traj = ev.sim.run(d)
     C = np.asarray(robot4.measure_function(formulation).map(len(traj.t))(traj.q.T, traj.t[None, :], d.reshape(-1, 1)))
-    idx = np.arange(len(traj.t)) if agg.every_step else np.searchsorted(traj.t, np.asarray(robot4.formulation(formulation).instants) - 1e-9)
+    instants = np.asarray(robot4.formulation(formulation).instants)
+    idx = np.arange(len(traj.t)) if agg.every_step else np.searchsorted(traj.t, instants - 1e-9)
     C = C[:, idx]                                               # (k, n_t), the measure's units
     if agg.group == "global":
         np.testing.assert_allclose(C.max(), measure_history(robot4, formulation, traj)[idx].max(), rtol=1e-15)

@@ -147,7 +147,8 @@ def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
     d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
     X0, X1 = L.unpack(x0), L.unpack(x1)
-    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d), 0)
+    par = ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
+    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), par, 0)
     zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
     W0 = L.unpack(ws)
     v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
@@ -246,7 +247,8 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
     f, adj_X, adj_d = _seeds(sim, functional, X, d)
-    rev_cols = lambda M, w: ca.horzcat(*[M[:, k * w:(k + 1) * w] for k in range(M.size2() // w - 1, -1, -1)])  # noqa: E731
+    # the seeds of steps N-1, ..., 0 (blocks of n_f columns), in the order the backward sweep meets them
+    backward = [k * nf + j for k in range(Nst - 1, -1, -1) for j in range(nf)]
     times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
     designs = ca.repmat(d, 1, Nst)
     kernel = adjoint_step(sim, rc, nf)
@@ -255,14 +257,14 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
         G = P @ adj_X                                     # (4 r, n_f (N+1)), step-major
         x_end = X[:, list(range(Nst, 0, -1))]
         run = kernel.mapaccum("ga_adjoint_reduced_run", Nst, 2)
-        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), x_end, times, steps, designs, rev_cols(G[:, :Nst * nf], nf))
+        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), x_end, times, steps, designs, G[:, backward])
         lam0_full = ca.MX.zeros(L.size, nf)
         lam0_full[_reduced_rows(sim, rc), :] = lam[:, -nf:]
     else:
         G = adj_X
         run = kernel.mapaccum("ga_adjoint_full_run", Nst, 2)
         lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), X[:, list(range(Nst - 1, -1, -1))],
-                     X[:, list(range(Nst, 0, -1))], times, steps, designs, rev_cols(G[:, :Nst * nf], nf))
+                     X[:, list(range(Nst, 0, -1))], times, steps, designs, G[:, backward])
         lam0_full = lam[:, -nf:]
     grad = adj_d + g[:, -nf:] + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])

@@ -382,7 +382,8 @@ class ConstraintSensitivities:
                 f = direct_sensitivity_function(self.problem, self.formulation, self.sim)
             elif self.constraint is not None:
                 d = ca.MX.sym("d", self.sim.system.n_design)
-                c = ca.Function(self.from_trajectory.name(), [d], [self.from_trajectory(self.sim.trajectory_function(d), d)])
+                X = self.sim.trajectory_function(d)
+                c = ca.Function(self.from_trajectory.name(), [d], [self.from_trajectory(X, d)])
                 f = adjoint_sensitivity_function(c)
             else:
                 f = adjoint_sensitivity_function(constraint_function(self.problem, self.formulation, self.sim))
