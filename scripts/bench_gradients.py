@@ -18,11 +18,24 @@ first call's wall time (build and compile) is printed apart. The exact gradients
 with each other (largest difference relative to the largest entry).
 
     PYTHONPATH=$PWD python scripts/bench_gradients.py [--sizes 4,12,20,40] [--small] [--repeat 3]
+
+Measured (2 loaded cores, 2026-12-15; simulations of the same run, CPU time):
+
+    n_d  elem  sim [s] |   FD | KS grad: fwd  adj | Jacobian (67): fwd  adj | agree KS, J
+      4     4    0.072 | 4.26 |         0.49 0.64 |               0.40 5.86 | 4.5e-12 1.6e-12
+     12     6    0.122 | 11.0 |         1.15 0.57 |               0.88 5.17 | 7.4e-13 5.3e-12
+     20    10    0.178 | 18.7 |         2.19 0.64 |               2.15 5.67 | 4.6e-12 8.7e-12
+     40    20    0.306 | 43.3 |         4.20 0.99 |               3.84 8.18 | 2.7e-11 4.9e-11
+
+(first calls, build and compile, wall: the KS adjoint 1.0-3.2 s, the forward 1.2-62 s, the 67-seed
+adjoint 27-170 s and, at 40 variables, about 9 GB: CasADi's ``mapaccum`` keeps the adjoint of every
+step, 4 r x n_f values per step; many values want the forward recursion, which ``gradients=auto`` picks).
 """
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 
 import numpy as np
@@ -71,6 +84,8 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
         for mode in ("forward", "discrete_adjoint"):
             J[name, mode], row[f"{name}_{mode}_first_s"] = first_call(lambda: ev.jacobian(d, mode))
             row[f"{name}_{mode}"] = cpu(lambda: ev.jacobian(d, mode), repeat) / t_sim
+            print(f"  {n_design} variables, {name} {mode}: first call {row[f'{name}_{mode}_first_s']:.1f} s, "
+                  f"{row[f'{name}_{mode}']:.2f} simulations", file=sys.stderr, flush=True)
         a, b = J[name, "forward"], J[name, "discrete_adjoint"]
         row[f"{name}_agree"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
     if fd:
@@ -92,7 +107,10 @@ def main() -> None:
     ap.add_argument("--no-fd", action="store_true", help="skip the forward differences")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
-    rows = [bench(n, args.small, args.repeat, not args.no_fd) for n in sizes]
+    rows = []
+    for n in sizes:
+        rows.append(bench(n, args.small, args.repeat, not args.no_fd))
+        print(f"done: {rows[-1]}", flush=True)
     print(f"robot Eq. (22){' SMALL' if args.small else ''}: cost in simulations (CPU time ratios, same run); "
           f"aggregate: KS over every step, rho = 50")
     print(f"{'n_d':>4} {'elem':>4} {'steps':>5} {'sim [s]':>8} | {'FD':>6} | {'KS grad: fwd':>12} {'adj':>6} | "
