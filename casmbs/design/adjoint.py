@@ -52,6 +52,7 @@ from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
+SEED_BLOCK = 8         # seeds per backward sweep (more values: several sweeps of one sweep function)
 SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
 
 
@@ -221,14 +222,17 @@ def initial_sensitivity(sim) -> ca.Function:
     return ca.Function("ga_initial_sensitivity", [d], [S0], ["d"], ["S0"])
 
 
-def _seeds(sim, functional: ca.Function, X, d):
-    """(f, adjoint of X (layout.size, n_f (N+1)) step-major: step k's seeds in columns k n_f .. , f_d^T)."""
+def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
+    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .. , f_d^T);
+    ``n_seeds`` >= n_f pads with zero seeds."""
     nf = functional.size1_out(0)
+    ns = nf if n_seeds is None else n_seeds
     n1 = X.size2()
     f = functional(X, d)
-    rev = functional.reverse(nf)
-    adj_X, adj_d = rev(X, d, f, ca.DM.eye(nf))      # seed-major: seed j, step k at column j (N+1) + k
-    perm = [j * n1 + k for k in range(n1) for j in range(nf)]
+    rev = functional.reverse(ns)
+    seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
+    adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    perm = [j * n1 + k for k in range(n1) for j in range(ns)]
     return f, adj_X[:, perm], adj_d
 
 
@@ -236,7 +240,8 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     """``(X, d) -> (f, df/dd)`` by the discrete adjoint (module docstring), for a trajectory functional
     ``functional(X, d) -> f`` (n_f,) of the packed trajectory X (layout.size, N+1) and the design d (SI).
 
-    One backward sweep with the ``n_f`` seeds as columns; ``df/dd`` (n_f, n_design). ``coordinates``
+    One backward sweep with the ``n_f`` seeds as columns (blocks of :data:`SEED_BLOCK`); ``df/dd``
+    (n_f, n_design). ``coordinates``
     as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`.
     """
     if functional.n_in() != 2 or functional.size2_out(0) != 1:
@@ -244,30 +249,41 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
+    # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
+    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
+    B = nf if nf <= SEED_BLOCK else SEED_BLOCK
+    n_blocks = -(-nf // B)
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
-    f, adj_X, adj_d = _seeds(sim, functional, X, d)
-    # the seeds of steps N-1, ..., 0 (blocks of n_f columns), in the order the backward sweep meets them
-    backward = [k * nf + j for k in range(Nst - 1, -1, -1) for j in range(nf)]
+    f, adj_X, adj_d = _seeds(sim, functional, X, d, B * n_blocks)
+    ns = B * n_blocks
     times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
     designs = ca.repmat(d, 1, Nst)
-    kernel = adjoint_step(sim, rc, nf)
+    kernel = adjoint_step(sim, rc, B)
+    G = _projection(sim, rc) @ adj_X if rc is not None else adj_X     # (rows, n_s (N+1)), step-major
     if rc is not None:
-        P = _projection(sim, rc)
-        G = P @ adj_X                                     # (4 r, n_f (N+1)), step-major
-        x_end = X[:, list(range(Nst, 0, -1))]
         run = kernel.mapaccum("ga_adjoint_reduced_run", Nst, 2)
-        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), x_end, times, steps, designs, G[:, backward])
-        lam0_full = ca.MX.zeros(L.size, nf)
-        lam0_full[_reduced_rows(sim, rc), :] = lam[:, -nf:]
+        states = [X[:, list(range(Nst, 0, -1))]]
     else:
-        G = adj_X
         run = kernel.mapaccum("ga_adjoint_full_run", Nst, 2)
-        lam, g = run(G[:, Nst * nf:], ca.MX.zeros(nd, nf), X[:, list(range(Nst - 1, -1, -1))],
-                     X[:, list(range(Nst, 0, -1))], times, steps, designs, G[:, backward])
-        lam0_full = lam[:, -nf:]
-    grad = adj_d + g[:, -nf:] + initial_sensitivity(sim)(d).T @ lam0_full
-    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
+        states = [X[:, list(range(Nst - 1, -1, -1))], X[:, list(range(Nst, 0, -1))]]
+    lam_last, g_last = [], []
+    for b in range(n_blocks):
+        cols = list(range(b * B, (b + 1) * B))
+        # the block's seeds of steps N-1, ..., 0, in the order the backward sweep meets them
+        backward = [k * ns + j for k in range(Nst - 1, -1, -1) for j in cols]
+        lam, g = run(G[:, [Nst * ns + j for j in cols]], ca.MX.zeros(nd, B), *states, times, steps, designs,
+                     G[:, backward])
+        lam_last.append(lam[:, -B:])
+        g_last.append(g[:, -B:])
+    lam0 = ca.horzcat(*lam_last)
+    if rc is not None:
+        lam0_full = ca.MX.zeros(L.size, ns)
+        lam0_full[_reduced_rows(sim, rc), :] = lam0
+    else:
+        lam0_full = lam0
+    grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
 
 
 def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
