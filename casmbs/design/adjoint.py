@@ -52,8 +52,9 @@ from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
-SEED_BLOCK = 24        # seeds per backward sweep (more values: several sweeps of one sweep function; 8 took
-                       # 12 simulations for the robot's 67 values, 24 took 7.0, one sweep of 67 5.9 and 9 GB at 40 variables)
+# seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
+# of 8 took 12 simulations, of 24 7.0, one sweep of 67 5.9 and, at 40 variables, 9 GB)
+SEED_BLOCK = 24
 SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
 
 
