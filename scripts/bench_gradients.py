@@ -19,17 +19,17 @@ with each other (largest difference relative to the largest entry).
 
     PYTHONPATH=$PWD python scripts/bench_gradients.py [--sizes 4,12,20,40] [--small] [--repeat 3]
 
-Measured (2 loaded cores, 2026-12-15; simulations of the same run, CPU time):
+Measured (2 cores shared with other jobs, load about 20, 2026-12-15; simulations of the same run, CPU time):
 
     n_d  elem  sim [s] |   FD | KS grad: fwd  adj | Jacobian (67): fwd  adj | agree KS, J
-      4     4    0.072 | 4.26 |         0.49 0.64 |               0.40 5.86 | 4.5e-12 1.6e-12
-     12     6    0.122 | 11.0 |         1.15 0.57 |               0.88 5.17 | 7.4e-13 5.3e-12
-     20    10    0.178 | 18.7 |         2.19 0.64 |               2.15 5.67 | 4.6e-12 8.7e-12
-     40    20    0.306 | 43.3 |         4.20 0.99 |               3.84 8.18 | 2.7e-11 4.9e-11
+      4     4    0.072 | 3.85 |         0.42 0.56 |               0.53 6.08 | 4.5e-12 1.6e-12
+     12     6    0.100 | 12.6 |         1.49 1.08 |               1.54 7.19 | 7.4e-13 5.3e-12
+     20    10    0.168 | 18.4 |         1.90 0.73 |               1.76 6.34 | 4.6e-12 8.7e-12
+     40    20    0.303 | 41.6 |         4.17 0.75 |               4.02 8.76 | 2.7e-11 4.9e-11
 
-(first calls, build and compile, wall: the KS adjoint 1.0-3.2 s, the forward 1.2-62 s, the 67-seed
-adjoint 27-170 s and, at 40 variables, about 9 GB: CasADi's ``mapaccum`` keeps the adjoint of every
-step, 4 r x n_f values per step; many values want the forward recursion, which ``gradients=auto`` picks).
+(an earlier run, the KS adjoint: 0.64, 0.57, 0.64, 0.99). First calls, build and compile, wall: the KS
+adjoint 0.9-2.3 s, the forward 1.0-43 s (its expanded SX kernel is built before the element-mapped one
+is chosen), the 67-value adjoint 25-63 s (three sweeps of 24 seeds, casmbs.design.adjoint.SEED_BLOCK).
 """
 from __future__ import annotations
 
