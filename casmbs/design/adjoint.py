@@ -1,0 +1,318 @@
+r"""The discrete adjoint of the generalized-alpha recursion: gradients of trajectory functionals.
+
+A trajectory functional ``f(X, d)`` (n_f,) of the packed trajectory ``X = (x_0, ..., x_N)``
+(:meth:`casmbs.dynamics.simulate.Simulator.trajectory_function`) and the design ``d`` (SI):
+the formulation's measure at its instants (:func:`casmbs.design.sensitivities.trajectory_constraints`),
+or an aggregate of it over the instants or over every step (:mod:`casmbs.design.aggregation`).
+Its total derivative ``df/dd`` (n_f, n_design) is exact for the discretized problem, by one
+backward sweep along the stored trajectory with the ``n_f`` seeds as columns; its cost grows with
+``n_f``, not with the number of design variables (the forward recursion of
+:mod:`casmbs.design.sensitivities` is the transpose: cost with ``n_design``).
+
+Reduced coordinates (linear kinematic constraints, :mod:`casmbs.dynamics.reduced`): the state of
+step n is ``s_n = (y_n, w_n, y_acc_n, y_a_n)`` (4 r), ``q = q_p(t) + N y`` and the same for ``v, acc,
+a``. Each step solves ``rho(y_{n+1}; s_n, d) = 0``::
+
+    rho = beta h^2 N^T r(q_{n+1}, v_{n+1}, acc_{n+1}, t_{n+1}, d)
+    s_{n+1} = E y_{n+1} + F s_n,   E = [1; c_00; c_10; c_20],  F = [0; c_0k; c_1k; c_2k]  (Newmark, Eqs. 4-6)
+
+(``c`` (3, 5) the coefficients of ``(w, y_acc, y_a)_{n+1}`` in ``(y_{n+1}, s_n)``, per r-block). The
+forward recursion ``rho_y S^y_{n+1} = -(rho_s S_n + rho_d)``, ``S_{n+1} = E S^y_{n+1} + F S_n`` from
+``S_0 = ds_0/dd`` (static equilibrium) gives ``df/dd = sum_n G_n^T S_n + f_d`` with the seeds
+``G_n = (N^T f_q, N^T f_v, N^T f_acc, N^T f_a)`` of step n (reverse mode of ``f``). Its transpose
+runs backward from ``lam_N = G_N``::
+
+    rho_y^T mu_n = E^T lam_{n+1}                        (r x r, the step Jacobian at the stored root)
+    lam_n = G_n + F^T lam_{n+1} - rho_s^T mu_n
+    g    += -rho_d^T mu_n
+    df/dd^T = f_d^T + g + (ds_0/dd)^T lam_0             (the static start: reverse mode through its solve)
+
+with ``rho_y = beta h^2 N^T (r_q + c_00 r_v + c_10 r_acc) N``, ``rho_s^T mu`` per block k
+``c_0,k+1 N^T r_v^T nu + c_1,k+1 N^T r_acc^T nu`` and ``rho_d^T mu = r_d^T nu``, ``nu = beta h^2 N mu``.
+Both sweeps use the same partials at the same roots, so the two agree to round-off
+(tests/test_adjoint.py). Per step: one Jacobian assembly, one r x r solve with ``n_f`` right-hand sides
+and one vector-Jacobian product of the residual; no Newton iteration is repeated.
+
+Full coordinates (nonlinear constraints): the same with the step's unknowns ``z = (q, mu)``,
+``R(z_{n+1}; x_n, d) = 0`` (:mod:`casmbs.dynamics.genalpha`) and ``x_{n+1} = X_z z_{n+1} + X_x x_n``::
+
+    R_z^T mu_n = X_z^T lam_{n+1},   lam_n = G_n + X_x^T lam_{n+1} - R_x^T mu_n,   g += -R_d^T mu_n
+
+The step kernels are compiled like the forward ones (:func:`casmbs.design.sensitivities._choose`:
+the expanded SX kernel while small, else the element-mapped MX kernel, whose C does not grow with the
+mesh; the disk cache of :mod:`casmbs.codegen`).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..dynamics import genalpha
+from ..dynamics.step_kernels import residual_partials
+from ..errors import InputError
+
+SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
+# seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
+# of 8 took 12 simulations, of 24 7.0, one sweep of 67 5.9 and, at 40 variables, 9 GB)
+SEED_BLOCK = 24
+SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
+
+
+def _coordinates(sim, coordinates: str):
+    """The reduced coordinates of ``sim`` (``coordinates`` auto/reduced), or None (full)."""
+    if coordinates not in ("auto", "reduced", "full"):
+        raise InputError(f"adjoint coordinates: unknown {coordinates!r}, expected auto, reduced or full")
+    if coordinates == "full":
+        return None
+    from ..dynamics.reduced import reduced_coordinates
+    try:
+        return reduced_coordinates(sim.system)
+    except InputError:
+        if coordinates == "reduced":
+            raise
+        return None
+
+
+def _reduced_rows(sim, rc) -> list:
+    """Rows of the packed state holding ``s = (y, w, y_acc, y_a)``, the independent coordinates."""
+    L, sl = sim.layout, sim.layout.slices()
+    return np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")]).tolist()
+
+
+def _projection(sim, rc) -> ca.DM:
+    """(4 r, layout.size) sparse: a seed on the packed state to the reduced state, block-wise ``N^T``."""
+    L, sl = sim.layout, sim.layout.slices()
+    r = rc.n_red
+    P = np.zeros((4 * r, L.size))
+    for k, b in enumerate(("q", "v", "acc", "a")):
+        P[k * r:(k + 1) * r, sl[b]] = rc.N.T
+    return ca.sparsify(ca.DM(P))
+
+
+def _adjoint_step_reduced_sx(sim, rc, nf: int) -> ca.Function:
+    """``ga_adjoint_reduced(lam1, g1, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step, one SX graph.
+
+    ``lam1`` (4 r, n_f) the adjoint of ``s_{n+1}``, ``g1`` (n_design, n_f) the gradient so far, ``x1``
+    the stored state of the step's end, ``G0`` (4 r, n_f) the seeds of ``s_n`` (module docstring).
+    """
+    L, p, s = sim.layout, sim.params, sim.system
+    r, nd = rc.n_red, s.n_design
+    N = ca.DM(rc.N)
+    x1, d, t1, h = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd), ca.SX.sym("t1"), ca.SX.sym("h")
+    lam1, g1, G0 = ca.SX.sym("lam1", 4 * r, nf), ca.SX.sym("g1", nd, nf), ca.SX.sym("G0", 4 * r, nf)
+    dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
+    y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
+    w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
+    X1 = L.unpack(x1)
+    rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
+    dev = ca.vertcat(dy1, dx0)
+    EF = ca.jtimes(ca.vertcat(dy1, w1, ya1, a1), dev, lam1, True)       # [E^T lam1; F^T lam1]
+    mu = ca.solve(ca.jacobian(rho, dy1).T, EF[:r, :])
+    back = ca.jtimes(rho, ca.vertcat(dx0, d), mu, True)                 # [rho_s^T mu; rho_d^T mu]
+    lam0 = ca.substitute(EF[r:, :] - back[:4 * r, :], dev, ca.SX.zeros(dev.numel())) + G0
+    g0 = g1 - ca.substitute(back[4 * r:, :], dev, ca.SX.zeros(dev.numel()))
+    return ca.Function("ga_adjoint_reduced", [lam1, g1, x1, t1, h, d, G0], [lam0, g0],
+                       ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
+    """``ga_adjoint_reduced(lam1, g1, x1, t1, h, d, G0) -> (lam0, g0)`` from the residual's sparse partials
+    ``r_w`` assembled from the element kernels (:func:`casmbs.dynamics.step_kernels.residual_partials`):
+    MX, code independent of the mesh. Arguments as :func:`_adjoint_step_reduced_sx`."""
+    from .sensitivities import _newmark_coefficients
+    L, p, s = sim.layout, sim.params, sim.system
+    n, r, nd = s.n_dof, rc.n_red, s.n_design
+    N = ca.sparsify(ca.DM(rc.N))
+    x1, d, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
+    lam1, g1, G0 = ca.MX.sym("lam1", 4 * r, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", 4 * r, nf)
+    X1 = L.unpack(x1)
+    c = _newmark_coefficients(p)(h)
+    ly, lw, lya, la = ca.vertsplit(lam1, [0, r, 2 * r, 3 * r, 4 * r])
+    ET = ly + c[0, 0] * lw + c[1, 0] * lya + c[2, 0] * la
+    r_w = residual_partials(s)(X1["q"], X1["v"], X1["acc"], t1, d)[1]
+    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
+    bh2 = p.beta * h**2
+    rho_y = bh2 * (N.T @ ((r_w[:, :n] + c[0, 0] * r_v + c[1, 0] * r_acc) @ N))
+    nu = bh2 * (N @ ca.solve(rho_y.T, ET))
+    Pv, Pa, Pd = N.T @ (r_v.T @ nu), N.T @ (r_acc.T @ nu), r_w[:, 3 * n + 1:].T @ nu
+    blocks = [c[0, k + 1] * (lw - Pv) + c[1, k + 1] * (lya - Pa) + c[2, k + 1] * la for k in range(4)]
+    return ca.Function("ga_adjoint_reduced", [lam1, g1, x1, t1, h, d, G0], [ca.vertcat(*blocks) + G0, g1 - Pd],
+                       ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
+    """``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
+    coordinates (module docstring), from the assembled step Jacobian ``sim.step_jacobian``; ``lam``, ``G0``
+    (layout.size, n_f)."""
+    L, p, s = sim.layout, sim.params, sim.system
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
+    d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
+    lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
+    X0, X1 = L.unpack(x0), L.unpack(x1)
+    par = ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
+    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), par, 0)
+    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    X_z, X_x = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])(0, 0, h)
+    mu = ca.solve(R_z.T, X_z.T @ lam1)
+    back = R_par.T @ mu                            # par = (q0, v0, acc0, a0, t1, h, d)
+    lam0 = X_x.T @ lam1 + G0
+    lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
+    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [lam0, g1 - back[4 * n + 2:, :]],
+                       ["lam1", "g1", "x0", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
+
+
+def adjoint_step(sim, rc, nf: int) -> ca.Function:
+    """The backward step kernel for ``n_f`` seeds, compiled like the forward sensitivity kernels: the
+    expanded SX kernel for at most :data:`SX_MAX_SEEDS` seeds and at most :data:`SX_MAX_REDUCED`
+    reduced coordinates while its size allows (its symbolic build grows with ``r^3 + r^2 n_f``), else
+    the element-mapped MX kernel."""
+    from .sensitivities import _choose, _compiled
+    if rc is None:
+        return _compiled(sim, _adjoint_step_full_mx(sim, nf))
+    if nf > SX_MAX_SEEDS or rc.n_red > SX_MAX_REDUCED:
+        return _compiled(sim, _adjoint_step_reduced_mx(sim, rc, nf))
+    return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
+
+
+def initial_sensitivity(sim) -> ca.Function:
+    """``ga_initial_sensitivity(d) -> S0 = dx_0/dd`` (layout.size, n_design), by the implicit function
+    theorem with numerical solves: the static equilibrium ``R_s(q_0, lam_s; d) = 0`` (start "static")
+    gives ``[dq_0; dlam_s] = -R_s,z^{-1} R_s,d``; the consistent acceleration ``F = K(q_0, d) (acc_0, lam_0)
+    - b(q_0, d) = 0`` (:class:`~casmbs.dynamics.simulate.Simulator`, K the KKT matrix) gives
+    ``d(acc_0, lam_0)/dd = -K^{-1} (F_q dq_0/dd + F_d)``. Equal to the derivative of
+    ``sim.initial_state`` (whose symbolic differentiation through its dense SX solve takes tens of
+    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically."""
+    s, L, p = sim.system, sim.layout, sim.params
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
+    q, lam, acc, dd = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("d", nd)
+    d = ca.MX.sym("d", nd)
+    v0 = ca.DM(sim._rigid_start[1]) if sim.start == "rigid" else ca.DM.zeros(n)
+    if sim.start == "static":
+        zst = ca.vertcat(q, lam)
+        Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
+        static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), ca.jacobian(Rs, dd)])
+        zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
+        Rz, Rd = static_jac(zs, d)
+        # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
+        # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
+        # of stiffness-sized terms (F_q dq_0 + F_d), needs it
+        q0, Sq = zs[:n], -ca.solve(Rz, Rd)[:n, :]
+    else:
+        q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
+        Sq = ca.MX(n, nd)
+    ts = ca.SX.sym("t")
+    Jq = s.phi_q(q, ts)
+    Jv = Jq @ v0
+    K = ca.blockcat([[s.mass_matrix(q, dd), Jq.T], [Jq, ca.SX.zeros(m, m)]])
+    b = ca.vertcat(-s.residual(q, v0, ca.SX.zeros(n), ts, dd),
+                   -(s.phi_tt(q, ts) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, ts)))
+    w = ca.vertcat(acc, lam)
+    F = K @ w - b
+    acc_jac = ca.Function("initial_acc_sens_jac", [w, q, ts, dd], [K, ca.jacobian(F, q), ca.jacobian(F, dd)])
+    acc0, lam0 = sim.initial_acceleration(q0, v0, t0, d)
+    Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam0), q0, t0, d)
+    Sw = -ca.solve(Kn, Fq @ Sq + Fd)
+    S_acc, S_lam = Sw[:n, :], Sw[n:, :]
+    S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, p.beta * h0**2 * S_lam)
+    sl = L.slices()
+    assert [sl[k].start for k in ("q", "v", "acc", "a", "mu")] == [0, n, 2 * n, 3 * n, 4 * n]
+    return ca.Function("ga_initial_sensitivity", [d], [S0], ["d"], ["S0"])
+
+
+def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
+    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .. , f_d^T);
+    ``n_seeds`` >= n_f pads with zero seeds."""
+    nf = functional.size1_out(0)
+    ns = nf if n_seeds is None else n_seeds
+    n1 = X.size2()
+    f = functional(X, d)
+    rev = functional.reverse(ns)
+    seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
+    adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    perm = [j * n1 + k for k in range(n1) for j in range(ns)]
+    return f, adj_X[:, perm], adj_d
+
+
+def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+    """``(X, d) -> (f, df/dd)`` by the discrete adjoint (module docstring), for a trajectory functional
+    ``functional(X, d) -> f`` (n_f,) of the packed trajectory X (layout.size, N+1) and the design d (SI).
+
+    One backward sweep with the ``n_f`` seeds as columns (blocks of :data:`SEED_BLOCK`); ``df/dd``
+    (n_f, n_design). ``coordinates``
+    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`.
+    """
+    if functional.n_in() != 2 or functional.size2_out(0) != 1:
+        raise InputError(f"adjoint functional {functional.name()!r}: must map (X, d) to a column")
+    rc = _coordinates(sim, coordinates)
+    L, nd = sim.layout, sim.system.n_design
+    nf = functional.size1_out(0)
+    # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
+    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
+    B = nf if nf <= SEED_BLOCK else SEED_BLOCK
+    n_blocks = -(-nf // B)
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d, B * n_blocks)
+    ns = B * n_blocks
+    times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
+    designs = ca.repmat(d, 1, Nst)
+    kernel = adjoint_step(sim, rc, B)
+    G = _projection(sim, rc) @ adj_X if rc is not None else adj_X     # (rows, n_s (N+1)), step-major
+    if rc is not None:
+        run = kernel.mapaccum("ga_adjoint_reduced_run", Nst, 2)
+        states = [X[:, list(range(Nst, 0, -1))]]
+    else:
+        run = kernel.mapaccum("ga_adjoint_full_run", Nst, 2)
+        states = [X[:, list(range(Nst - 1, -1, -1))], X[:, list(range(Nst, 0, -1))]]
+    lam_last, g_last = [], []
+    for b in range(n_blocks):
+        cols = list(range(b * B, (b + 1) * B))
+        # the block's seeds of steps N-1, ..., 0, in the order the backward sweep meets them
+        backward = [k * ns + j for k in range(Nst - 1, -1, -1) for j in cols]
+        lam, g = run(G[:, [Nst * ns + j for j in cols]], ca.MX.zeros(nd, B), *states, times, steps, designs,
+                     G[:, backward])
+        lam_last.append(lam[:, -B:])
+        g_last.append(g[:, -B:])
+    lam0 = ca.horzcat(*lam_last)
+    if rc is not None:
+        lam0_full = ca.MX.zeros(L.size, ns)
+        lam0_full[_reduced_rows(sim, rc), :] = lam0
+    else:
+        lam0_full = lam0
+    grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
+
+
+def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+    """``(X, d) -> (f, df/dd)`` by the forward recursion of :mod:`casmbs.design.sensitivities` contracted
+    with the functional's seeds at every step: ``df/dd = sum_n G_n^T S_n + f_d`` (module docstring). For
+    functionals of many steps (aggregates over every step); cost grows with the number of design variables."""
+    from .sensitivities import _compiled, _reduced_sensitivity_step, _reduced_sensitivity_step_mx, _sensitivity_step
+    rc = _coordinates(sim, coordinates)
+    L, nd = sim.layout, sim.system.n_design
+    nf = functional.size1_out(0)
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    S0 = initial_sensitivity(sim)(d)
+    times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, Nst)
+    if rc is not None:
+        S0r = S0[_reduced_rows(sim, rc), :]
+        # many reduced coordinates: the MX kernel without building the SX one first (a symbolic r x r solve)
+        step = (_compiled(sim, _reduced_sensitivity_step_mx(sim, rc)) if rc.n_red > SX_MAX_REDUCED
+                else _reduced_sensitivity_step(sim, rc))
+        run = step.mapaccum("ga_sens_reduced_run", Nst)
+        S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
+        G = _projection(sim, rc) @ adj_X
+    else:
+        run = _sensitivity_step(sim).mapaccum("ga_sens_run", Nst)
+        S = ca.horzcat(S0, run(S0, X[:, :Nst], X[:, 1:], times, steps, designs))
+        G = adj_X
+    Gs, Ss = ca.MX.sym("G", G.size1(), nf), ca.MX.sym("S", S.size1(), nd)
+    contract = ca.Function("seed_contract", [Gs, Ss], [Gs.T @ Ss]).map("seed_contract_sum", "serial", Nst + 1, [], [0])
+    return ca.Function(f"{functional.name()}_forward", [X, d], [f, contract(G, S) + adj_d.T], ["X", "d"], ["f", "J"])
