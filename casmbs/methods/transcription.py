@@ -382,25 +382,40 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     Nm, sd = ca.DM(rc.N), ca.DM(s_d)
     S = {b: ca.DM(scale[b]) for b in BLOCKS}
 
-    # equilibrium at every instant (k = 0: consistent acceleration), beta h^2 scaled like the step residual
+    # equilibrium at every instant (k = 0: consistent acceleration), beta h^2 scaled like the step residual.
+    # The scales, the design scale and the row scale are per-instance parameters (the trailing ``n_sc``
+    # entries of par), not constants of the graph: the compiled derivatives depend on the model only,
+    # so one compile serves every step size, start design and formulation (casmbs.codegen cache).
     bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
-    n_par = 3 * n + 3 * r + 2
+    n_sc = len(BLOCKS) * r + nd
+    scale_par = np.concatenate([scale[b] for b in BLOCKS] + [s_d])
+    n_par = 3 * n + 3 * r + 2 + r + n_sc
 
-    def equilibrium(z, zd, par, row):
-        x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + S[b] * z[j * r:(j + 1) * r])
+    def unpack_scales(sc):
+        return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:]
+
+    def equilibrium(z, zd, par):
+        Sp, sdp = unpack_scales(par[-n_sc:])
+        row = par[-n_sc - r:-n_sc]
+        x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + Sp[b] * z[j * r:(j + 1) * r])
              for j, b in enumerate(BLOCKS[:3])]
-        return row * par[-1] * (Nm.T @ system.residual(*x, par[-2], sd * zd))
+        return row * par[3 * n + 3 * r + 1] * (Nm.T @ system.residual(*x, par[3 * n + 3 * r], sdp * zd))
 
-    par_eq = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
-                        t[None, :], bh2[None, :]])
+    par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
+                         t[None, :], bh2[None, :]])
+
+    def with_scales(par, row_values):
+        return np.vstack([par, np.repeat(np.concatenate([row_values, scale_par])[:, None], par.shape[1], 1)])
+
+    g_eq = group_function("equilibrium", 3 * r, nd, n_par, equilibrium)
     row = np.ones(r)
     if options.row_scale:
-        f0 = group_function("equilibrium0", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, 1.0))
-        zs, zds, ps = f0.sx_in()
-        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(f0(zs, zds, ps), zs[:r])])
-        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d, par_eq[:, min(1, N)]))).max(axis=1)
+        zs, zds, ps = g_eq.sx_in()
+        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps), zs[:r])])
+        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d,
+                                         with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=1)
+    par_eq = with_scales(par_eq0, row)
     Srow = ca.DM(row)
-    g_eq = group_function("equilibrium", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, Srow))
 
     # static equilibrium and rest at t_0, a_0 = acc_0
     def start(z, zd, par):
@@ -411,30 +426,35 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     g_start = group_function("start", 4 * r, nd, n + 4 * r, start)
     par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS])[:, None]
 
-    # Newmark rows between instants n and n+1, each divided by its new variable's scale
+    # Newmark rows between instants n and n+1, each divided by its new variable's scale (scales in par)
     def newmark(z, zd, par):
-        x0, x1 = ([par[(i + j) * r:(i + j + 1) * r] + S[b] * z[(i + j) * r:(i + j + 1) * r]
+        Sp, _ = unpack_scales(par[8 * r + 1:])
+        x0, x1 = ([par[(i + j) * r:(i + j + 1) * r] + Sp[b] * z[(i + j) * r:(i + j + 1) * r]
                    for j, b in enumerate(BLOCKS)] for i in (0, 4))
-        v1, acc1, a1 = genalpha.newmark_update(p, x1[0], *x0, par[-1])
+        v1, acc1, a1 = genalpha.newmark_update(p, x1[0], *x0, par[8 * r])
         # z_{n+1} - F(z_n, ...): a coefficient of exactly 1 on the new variables (fatrop checks it)
-        new = [(par[(4 + j) * r:(5 + j) * r] - x) / S[b] for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
+        new = [(par[(4 + j) * r:(5 + j) * r] - x) / Sp[b]
+               for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
         return ca.vertcat(*(z[(4 + j) * r:(5 + j) * r] + e for j, e in enumerate(new, 1)))
 
-    g_newmark = group_function("newmark", 8 * r, nd, 8 * r + 1, newmark)
+    g_newmark = group_function("newmark", 8 * r, nd, 8 * r + 1 + n_sc, newmark)
     stage_cols = np.hstack([L.index(b) for b in BLOCKS])
     ref_stage = np.hstack([ref[b] for b in BLOCKS])
-    par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :]])
+    par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :],
+                             np.repeat(scale_par[:, None], N, 1)])
 
     # response constraints at the formulation's instants
     idx = instant_indices(t, form.instants)
     fm = problem.measure_function(formulation)
 
     def response(z, zd, par):
-        c = fm(par[:n] + Nm @ (par[n:n + r] + S["q"] * z), par[-1], sd * zd) / form.limit
+        Sp, sdp = unpack_scales(par[n + r + 1:])
+        c = fm(par[:n] + Nm @ (par[n:n + r] + Sp["q"] * z), par[n + r], sdp * zd) / form.limit
         return c**2 if options.squared else c
 
-    g_resp = group_function("response", r, nd, n + r + 1, response)
-    par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :]])
+    g_resp = group_function("response", r, nd, n + r + 1 + n_sc, response)
+    par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :],
+                          np.repeat(scale_par[:, None], len(idx), 1)])
 
     if not options.stagewise:
         groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
