@@ -1,73 +1,201 @@
-"""The simultaneous method's solve timed, beside the nested method, one process.
+"""The simultaneous method timed beside the nested method: iterations, wall and CPU time, peak memory.
 
-    python scripts/bench_simultaneous.py [--formulation eq22] [--small] [--rounds 2]
-                                       [--methods simultaneous,nested] [--option name=value ...]
+    python scripts/bench_simultaneous.py [--problem FILE] [--formulation eq22,eq23] [--small]
+                                       [--methods simultaneous,nested] [--rounds 1] [--option name=value ...]
+                                       [--set key=value ...]
+    python scripts/bench_simultaneous.py --growth 165,330,660,1320,2640 [--formulation eq22]
+                                       [--figure docs/figures/simultaneous_growth.png]
 
-For each method: wall and CPU time of the whole solve (warm-start simulation,
-transcription, Ipopt; nested: its own build), iterations, mass, design and the
-re-simulated maximum constraint (careful stepper), then the ratios against
-``nested``. The simultaneous method's NLP size and its time split (transcription,
-Ipopt's linear algebra, Jacobian and Hessian evaluations) are printed too.
-Compiled derivative functions come from the casmbs.codegen cache: a first run
-compiles them (seconds, reported as part of the transcription) and later runs load
-them. Each method runs ``--rounds`` times, alternating; the fastest is reported
-(the machine's load changes). ``--option`` goes to the simultaneous method
-(e.g. ``--option hessian_approximation=limited-memory``).
+Every solve runs in its own subprocess (``--child``), so that its peak memory is its
+own: ``resource.getrusage(RUSAGE_SELF).ru_maxrss`` at the end of the child (the
+Python interpreter, CasADi and the problem included, about 0.2 GB). For each
+formulation and method the table gives iterations, wall and CPU time of the whole
+solve (warm-start simulation, transcription with the compiled derivatives loaded
+from the casmbs.codegen cache, Ipopt; nested: its own build), peak memory, mass and
+the re-simulated maximum constraint (careful stepper), then the ratios against
+``nested``. For the simultaneous method the time split: transcription, Ipopt's
+Jacobian and Hessian evaluations, and the rest of Ipopt (linear algebra: MUMPS).
+A first run compiles what is not yet in the cache (reported in the transcription
+time): run twice, or ``--rounds 2`` (the fastest round is kept). ``--option`` goes to
+the simultaneous method (e.g. ``--option transcription.eliminate_rates=false``),
+``--set`` to the problem (its PARAMS).
+
+``--growth N1,N2,...``: the first formulation solved with N steps over its unchanged
+horizon (h = t_end / N; the constraint instants spaced by ``--growth-dt``, default
+0.02 s, a whole number of every h of 165..2640 steps on the robot's 0.66 s), time
+and memory against N, with the log-log slope between the two largest N; the
+figure shows both methods.
 """
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import resource
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
-from _rounds import fastest_solves, print_ratios
 
 ROOT = Path(__file__).resolve().parents[1]
+QUIET = {"nested": {"kkt_check": "false"}}
+
+
+def child(args) -> int:
+    """One solve; prints one JSON line."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.methods import get_method
+    from casmbs.report.solve_job import Hooks, resimulate
+
+    mod = load_problem_module(args.problem)
+    overrides = dict(mod.SMALL) if args.small else {}
+    overrides.update(json.loads(args.set_json))
+    pb = mod.build(**overrides)
+    opts = dict(QUIET.get(args.methods, {}))
+    if args.methods == "simultaneous":
+        opts.update(json.loads(args.option_json))
+    t0, c0 = time.perf_counter(), time.process_time()
+    r = get_method(args.methods)(pb, args.formulation, pb.design0, opts, Hooks())
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
+    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 ** 2      # kB -> GB
+    check = resimulate(pb, args.formulation, r.design)
+    form = pb.formulation(args.formulation)
+    out = {"method": args.methods, "formulation": args.formulation, "steps": int(round(form.t_end / pb.h)),
+           "wall_s": wall, "cpu_s": cpu, "peak_gb": rss, "iterations": r.iterations, "status": r.status,
+           "success": r.success, "mass_kg": r.mass_kg, "design_mm": (r.design * 1e3).tolist(),
+           "resim_max_mm": check["max_mm"], "timings": r.extra.get("timings", {}), "nlp": r.extra.get("nlp")}
+    print("RESULT " + json.dumps(out))
+    return 0
+
+
+def run_child(args, method: str, formulation: str, overrides: dict) -> dict:
+    cmd = [sys.executable, __file__, "--child", "--problem", args.problem, "--formulation", formulation,
+           "--methods", method, "--set-json", json.dumps(overrides),
+           "--option-json", json.dumps(dict(o.split("=", 1) for o in args.option))]
+    if args.small:
+        cmd.append("--small")
+    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
+    if proc.returncode != 0 or not lines:
+        raise RuntimeError(f"{method} {formulation} {overrides}: child failed\n{proc.stderr[-3000:]}")
+    return json.loads(lines[-1][len("RESULT "):])
+
+
+def fastest(args, method, formulation, overrides) -> dict:
+    rows = [run_child(args, method, formulation, overrides) for _ in range(args.rounds)]
+    return min(rows, key=lambda r: r["wall_s"])
+
+
+def print_row(r: dict) -> None:
+    print(f"{r['formulation']:>6} {r['method']:>13} {r['steps']:6d} {r['iterations']:5d} {r['wall_s']:8.2f} "
+          f"{r['cpu_s']:8.2f} {r['peak_gb']:7.3f} {r['mass_kg']:9.5f} {r['resim_max_mm']:10.6f}  "
+          f"{np.round(r['design_mm'], 2).tolist()} {r['status']}", flush=True)
+
+
+HEADER = (f"{'form':>6} {'method':>13} {'steps':>6} {'iter':>5} {'wall s':>8} {'cpu s':>8} {'peak GB':>7} "
+          f"{'mass kg':>9} {'resim mm':>10}  design mm / status")
+
+
+def split_line(r: dict) -> str:
+    t = r["timings"]
+    evals = sum(t.get(k, 0.0) for k in ("nlp_f_s", "nlp_g_s", "nlp_grad_f_s", "nlp_jac_g_s", "nlp_hess_l_s"))
+    return (f"  simultaneous {r['formulation']}: {r['nlp']['variables']} variables; warm start "
+            f"{t.get('warm_start_simulation_s', 0):.2f} s, transcription {t.get('transcription_s', 0):.2f} s, "
+            f"Ipopt {t.get('solver_s', 0):.2f} s = Jacobian {t.get('nlp_jac_g_s', 0):.2f} + Hessian "
+            f"{t.get('nlp_hess_l_s', 0):.2f} + other evaluations {evals - t.get('nlp_jac_g_s', 0) - t.get('nlp_hess_l_s', 0):.2f}"
+            f" + linear algebra and the rest {t.get('solver_s', 0) - evals:.2f} s (wall)")
+
+
+def compare(args) -> None:
+    overrides = dict(o.split("=", 1) for o in args.set)
+    print(HEADER)
+    for form in args.formulation.split(","):
+        rows = {m: fastest(args, m, form, overrides) for m in args.methods.split(",")}
+        for r in rows.values():
+            print_row(r)
+        if "simultaneous" in rows:
+            print(split_line(rows["simultaneous"]))
+        if "nested" in rows and "simultaneous" in rows:
+            a, b = rows["simultaneous"], rows["nested"]
+            print(f"  simultaneous / nested: wall {a['wall_s'] / b['wall_s']:.2f}x, cpu {a['cpu_s'] / b['cpu_s']:.2f}x, "
+                  f"peak memory {a['peak_gb'] / b['peak_gb']:.2f}x, iterations {a['iterations']}/{b['iterations']}, "
+                  f"mass {a['mass_kg'] / b['mass_kg'] - 1:+.2e}")
+
+
+def growth(args) -> None:
+    form = args.formulation.split(",")[0]
+    from casmbs.design.problem import load_problem_module
+
+    mod = load_problem_module(args.problem)
+    t_end = mod.build(**(mod.SMALL if args.small else {})).formulation(form).t_end
+    results = {m: [] for m in args.methods.split(",")}
+    print(HEADER)
+    for steps in (int(s) for s in args.growth.split(",")):
+        overrides = {"h": t_end / steps, "output_dt": args.growth_dt}
+        overrides.update(dict(o.split("=", 1) for o in args.set))
+        for m in results:
+            r = fastest(args, m, form, overrides)
+            results[m].append(r)
+            print_row(r)
+    for m, rows in results.items():
+        n = np.array([r["steps"] for r in rows], float)
+        for key in ("cpu_s", "peak_gb"):
+            y = np.array([r[key] for r in rows])
+            slope = np.polyfit(np.log(n[-2:]), np.log(y[-2:]), 1)[0] if len(n) > 1 else float("nan")
+            print(f"  {m} {key}: log-log slope between {int(n[-2])} and {int(n[-1])} steps {slope:.2f}"
+                  if len(n) > 1 else f"  {m} {key}: one point")
+    if args.figure:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+        for m, rows in results.items():
+            n = [r["steps"] for r in rows]
+            axes[0].loglog(n, [r["cpu_s"] for r in rows], "o-", label=f"{m} (CPU)")
+            axes[1].loglog(n, [r["peak_gb"] for r in rows], "o-", label=m)
+        n = np.array([r["steps"] for r in next(iter(results.values()))], float)
+        for ax, key in zip(axes, ("cpu_s", "peak_gb")):
+            ref = next(iter(results.values()))[0][key]
+            ax.loglog(n, ref * n / n[0], "k--", lw=0.8, label="linear")
+            ax.set_xlabel("time steps")
+            ax.grid(True, which="both", alpha=0.3)
+            ax.legend()
+        axes[0].set_ylabel("solve CPU time (s)")
+        axes[1].set_ylabel("peak memory of the solve process (GB)")
+        fig.suptitle(f"{Path(args.problem).stem} {form}: growth with the number of steps (h = t_end / steps)")
+        fig.tight_layout()
+        Path(args.figure).parent.mkdir(parents=True, exist_ok=True)
+        fig.savefig(args.figure, dpi=120)
+        print(f"figure: {args.figure}")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--problem", default=str(ROOT / "problems" / "robot_2dof.py"))
-    ap.add_argument("--formulation", default="eq22")
+    ap.add_argument("--formulation", default="eq22,eq23")
     ap.add_argument("--small", action="store_true", help="the problem's SMALL variant")
     ap.add_argument("--methods", default="simultaneous,nested")
-    ap.add_argument("--rounds", type=int, default=2, help="solves per method; the fastest is reported")
+    ap.add_argument("--rounds", type=int, default=1, help="solves per method; the fastest is reported")
     ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                     help="solver option of the simultaneous method")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="problem PARAMS override")
+    ap.add_argument("--growth", default=None, metavar="N1,N2,...", help="steps of the growth table")
+    ap.add_argument("--growth-dt", type=float, default=0.02, help="spacing of the constraint instants (s)")
+    ap.add_argument("--figure", default=None, help="log-log figure of the growth table")
+    ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--set-json", default="{}", help=argparse.SUPPRESS)
+    ap.add_argument("--option-json", default="{}", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-
-    from casmbs.design.problem import load_problem_module
-    from casmbs.report.solve_job import resimulate
-
-    mod = load_problem_module(args.problem)
-    pb = mod.build(**(mod.SMALL if args.small else {}))
-    form = pb.formulation(args.formulation)
-    print(f"{pb.name} {args.formulation}: h = {pb.h} s to {form.t_end} s "
-          f"({int(round(form.t_end / pb.h))} steps), {len(form.instants)} instants, start design "
-          f"{np.round(pb.design0 * 1e3, 2).tolist()} mm")
-    sim_options = dict(o.split("=", 1) for o in args.option)
-    methods = args.methods.split(",")
-    rows = fastest_solves(pb, args.formulation, methods, args.rounds, {"simultaneous": sim_options})
-    print(f"\n{'method':>13} {'wall s':>8} {'cpu s':>7} {'iter':>5} {'sims':>5} {'mass kg':>9} "
-          f"{'resim max mm':>12}  design mm / status")
-    for method, (r, wall, cpu) in rows.items():
-        check = resimulate(pb, args.formulation, r.design)
-        print(f"{method:>13} {wall:8.2f} {cpu:7.2f} {r.iterations:5d} {r.dynamic_simulations:5d} {r.mass_kg:9.5f} "
-              f"{check['max_mm']:12.6f}  {np.round(r.design * 1e3, 3).tolist()} {r.status}")
-    if "simultaneous" in rows:
-        r = rows["simultaneous"][0]
-        t, nlp = r.extra["timings"], r.extra["nlp"]
-        evals = sum(t.get(k, 0.0) for k in ("nlp_f_s", "nlp_g_s", "nlp_grad_f_s", "nlp_jac_g_s", "nlp_hess_l_s"))
-        print(f"\nsimultaneous NLP: {nlp['variables']} variables, {nlp['constraints']} constraints, "
-              f"{nlp['jacobian_nonzeros']} Jacobian nonzeros; solver {r.extra['solver']}; compiled: "
-              f"{', '.join(r.extra['compiled_functions']) or 'none'}")
-        print(f"  simulator build {t.get('simulator_build_s', 0):.2f} s, warm start "
-              f"{t['warm_start_simulation_s']:.2f} s, transcription {t['transcription_s']:.2f} s, "
-              f"solver {t['solver_s']:.2f} s = evaluations {evals:.2f} s (Jacobian {t.get('nlp_jac_g_s', 0):.2f}, "
-              f"Hessian {t.get('nlp_hess_l_s', 0):.2f}) + linear algebra and the rest {t['solver_s'] - evals:.2f} s; "
-              f"{t['solver_s'] / max(r.iterations, 1):.2f} s per iteration")
-    print_ratios(rows, "nested")
+    if args.child:
+        return child(args)
+    if args.growth:
+        growth(args)
+    else:
+        compare(args)
     return 0
 
 

@@ -155,6 +155,21 @@ def test_assembled_jacobian_and_hessian_equal_casadi_ad(robot):
     assert J.nnz() == tr.jacobian_nonzeros
 
 
+def test_derivative_functions_depend_on_the_model_only(robot):
+    """Scales, design scale and row scale are parameters: one compiled library serves every h and start."""
+    funcs = []
+    for h, design in ((2e-3, None), (4e-3, FIXED_DESIGN)):
+        pb = robot.build(**{**robot.SMALL, "h": h, "eq22_t_end": 0.04})
+        system = assemble(pb.model)
+        reference = simulator_for(pb, "eq22", system).run(pb.design0 if design is None else design)
+        tr = transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no"))
+        funcs.append(tr.info["group_functions"])
+        assert tr.info["time_scale_s"] == h
+    for name in ("equilibrium", "newmark", "response"):
+        assert funcs[0][name].serialize() == funcs[1][name].serialize(), name
+    assert funcs[0]["equilibrium"].size1_in(2) > 0
+
+
 # -- optimization ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("formulation", ["eq22", "eq23"])

@@ -486,4 +486,4 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
                          build_time_s=time.perf_counter() - t_start,
                          info={"row_scale": row.tolist(), "time_scale_s": tau, "compiled": compiled,
-                               "stages": dims})
+                               "stages": dims, "group_functions": {gr.name: gr.function for gr in groups}})
