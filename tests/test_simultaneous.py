@@ -196,12 +196,15 @@ def test_history_has_one_entry_per_iteration(solved, formulation):
     assert hist[-1]["mass_kg"] == pytest.approx(res.mass_kg, rel=1e-12)
 
 
-def test_simultaneous_and_nested_reach_the_same_design(solved, small):
+@pytest.mark.parametrize("formulation", ["eq22", "eq23"])
+def test_simultaneous_and_nested_reach_the_same_design(solved, small, formulation):
+    """From the same start (the problem's 50 mm) both methods reach the same optimum on SMALL."""
     from casmbs.methods.nested import solve as nested
 
-    res, _ = solved("eq22")
-    other = nested(small, "eq22", small.design0, {}, Hooks())
+    res, _ = solved(formulation)
+    other = nested(small, formulation, small.design0, {}, Hooks())
     assert other.success
+    assert abs(res.mass_kg / other.mass_kg - 1) < SAME_DESIGN_RTOL
     assert np.abs(res.design / other.design - 1).max() < SAME_DESIGN_RTOL
 
 

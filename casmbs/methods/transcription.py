@@ -249,7 +249,9 @@ class TranscriptionOptions:
     stagewise: bool = False           # optimal-control ordering (TrajectoryLayout), for fatrop
     jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
                                       # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
-    jit_flags: str = "-O0"            # measured with scripts/bench_simultaneous.py: -O0 compiles 4x faster than -O1 for a similar solve time
+    jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
+                                      # faster than at -O0 (0.10 against 0.48 s per evaluation at 1001
+                                      # instants); compiled once per model (scales are parameters), cached
 
     def validate(self) -> None:
         for key in ("position_scale", "time_scale", "design_scale"):
