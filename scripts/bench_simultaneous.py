@@ -190,6 +190,8 @@ def main(argv=None) -> int:
     ap.add_argument("--set-json", default="{}", help=argparse.SUPPRESS)
     ap.add_argument("--option-json", default="{}", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
+    if str(ROOT) not in sys.path:
+        sys.path.insert(0, str(ROOT))
     if args.child:
         return child(args)
     if args.growth:

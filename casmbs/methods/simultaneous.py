@@ -8,14 +8,37 @@ robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
 its response constraints are inactive).
 
+Where the time goes (robot, Eq. 22, 1320 steps, 63 k variables, measured with
+``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
+back-solves, inertia corrections at 36 of 62 iterations) take 47 of Ipopt's 64 s,
+0.76 s per iteration (back-solves 8.5 s of them); the Lagrangian Hessian 0.13 s per evaluation
+with the derivatives compiled at ``-Og`` (0.48 s at the former ``-O0``: the
+equilibrium Hessian has 166 k SX instructions per instant); constraint and
+Jacobian evaluations 0.04-0.06 s; the warm-start simulation and the transcription
+about 1 s each once the compiled derivatives are in the casmbs.codegen cache.
+The derivative functions depend on the model only (the scales are parameters),
+so one compile (about 1.5 min at ``-Og``) serves every step size, start design
+and formulation. ``transcription.jit_flags=-O0`` is the former default.
+
+Measured against these defaults on the robot (``scripts/bench_simultaneous.py``
+and the report of issue 13) and not adopted, each worse in iterations: a warm
+barrier (``mu_init=1e-3``: 92 instead of 39 iterations at 330 steps; with
+``warm_start_init_point=yes`` and ``bound_push=bound_frac=1e-6``: 138),
+``mu_strategy=adaptive`` (60), the unsquared response constraint
+(``transcription.squared=false``: 60), a 10 mm position scale (43). fatrop
+(``solver=fatrop``) converges in fewer iterations, but CasADi's fatrop interface
+builds its block sparsities by assigning one block at a time into a sparse
+matrix (``FatropInterface::blocksparsity``), quadratic in the number of stages,
+with or without the manual stage structure given here (0.36, 1.45, 7.7, 17.6 s
+CPU to build at 50, 100, 200, 300 steps).
+
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
 ``jit_flags``); ``solver=fatrop`` solves the stage-wise form of the same NLP with
-fatrop (structure-exploiting interior point; its CasADi interface spends minutes
-analysing the structure of the full grid); every other name goes to the solver,
-numbers parsed. ``hessian_approximation=limited-memory`` skips the Hessian
-(Ipopt's L-BFGS).
+fatrop (structure-exploiting interior point; see above for its build time);
+every other name goes to the solver, numbers parsed.
+``hessian_approximation=limited-memory`` skips the Hessian (Ipopt's L-BFGS).
 """
 from __future__ import annotations
 

@@ -72,6 +72,10 @@ Rows come in groups (:class:`casmbs.methods.nlp_assembly.RowGroup`): one small S
 Lagrangian Hessian are assembled from per-instance SX derivatives (mapped,
 optionally compiled to C) scattered into the global sparsity; CasADi's own
 colouring of the whole graph would evaluate the mapped graph once per colour.
+The scales ``s_q, s_q / tau, s_q / tau^2``, the design scale ``s_d`` and the row scale
+``S`` enter the mapped functions as per-instance parameters, not as constants, so
+the compiled derivatives depend on the model (and the formulation's measure) only:
+one compile serves every step size and start design.
 
 Units: SI in every physical quantity (m, rad, s, kg).
 """
