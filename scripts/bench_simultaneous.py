@@ -134,7 +134,9 @@ def growth(args) -> None:
     results = {m: [] for m in args.methods.split(",")}
     print(HEADER)
     for steps in (int(s) for s in args.growth.split(",")):
-        overrides = {"h": t_end / steps, "output_dt": args.growth_dt}
+        overrides = {"h": t_end / steps}
+        if "output_dt" in getattr(mod, "PARAMS", {}):       # the robot's spacing of the constraint instants
+            overrides["output_dt"] = args.growth_dt
         overrides.update(dict(o.split("=", 1) for o in args.set))
         for m in results:
             r = fastest(args, m, form, overrides)

@@ -208,6 +208,22 @@ def test_simultaneous_and_nested_reach_the_same_design(solved, small, formulatio
     assert np.abs(res.design / other.design - 1).max() < SAME_DESIGN_RTOL
 
 
+def test_objective_is_scaled_from_its_gradient_at_the_start(solved, small, system):
+    """Default: Ipopt's obj_scaling_factor = 10 / max |d mass / d z_d| at the start (z_d = d / d_0);
+    objective_gradient=0 leaves the objective unscaled (the former default) and reaches the same optimum."""
+    res, _ = solved("eq23")
+    d0 = small.design0
+    dm = ca.SX.sym("d", d0.size)
+    grad = np.asarray(ca.Function("g", [dm], [ca.gradient(system.objective(dm), dm)])(d0)).ravel() * d0
+    assert res.extra["solver_options"]["obj_scaling_factor"] == pytest.approx(10.0 / np.abs(grad).max(), rel=1e-12)
+    assert res.extra["transcription"]["objective_gradient"] == 10.0
+    old = solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "0"}, Hooks())
+    assert old.success and old.extra["solver_options"]["obj_scaling_factor"] == 1.0
+    assert np.abs(old.design / res.design - 1).max() < SAME_DESIGN_RTOL
+    with pytest.raises(InputError, match="objective_gradient"):
+        solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "-1"}, Hooks())
+
+
 def test_stagewise_layout_with_fatrop_reaches_the_same_design(solved, small):
     """The optimal-control ordering (design copied per stage, controls = next positions), solved by fatrop."""
     res, _ = solved("eq22")

@@ -6,7 +6,12 @@ variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
 and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
-its response constraints are inactive).
+its response constraints are inactive), and the objective scaled from its gradient
+at the start (``transcription.objective_gradient``, default 10: Ipopt's
+``obj_scaling_factor`` = 10 / max |d f / d z_d| with z_d = d / d_0, 8.7 on the robot;
+``transcription.objective_gradient=0`` is the former unscaled objective, and an
+explicit ``obj_scaling_factor`` wins). Measured on the robot's full grids, same
+process: Eq. (23) 16 instead of 28 iterations, Eq. (22) see the report of issue 13.
 
 Where the time goes (robot, Eq. 22, 1320 steps, 63 k variables, measured with
 ``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
@@ -114,7 +119,9 @@ def split_options(options: dict) -> tuple:
         raise InputError(f"solver option 'hessian_approximation': must be 'exact' or 'limited-memory', got {hess!r}")
     tr["hessian"] = hess == "exact"
     tr["stagewise"] = solver == "fatrop"
-    return TranscriptionOptions(**tr), solver, solver_opts
+    topts = TranscriptionOptions(**tr)
+    topts.validate()                       # before any simulation or build
+    return topts, solver, solver_opts
 
 
 class IterationRecorder:
@@ -180,6 +187,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
                    f"{size['jacobian_nonzeros']} Jacobian nonzeros (built in {tr.build_time_s:.1f} s"
                    f"{', derivatives compiled' if tr.info['compiled'] else ''})")
+    if solver_name == "ipopt":   # objective scaled from its gradient at the start, unless given
+        solver_options.setdefault("obj_scaling_factor", tr.info["objective_scaling"])
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     try:

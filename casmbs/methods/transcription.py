@@ -49,7 +49,8 @@ and the design relative to a design scale::
          c(q_k, t_k, d) / c_lim <= 1                                        (squared=False)
          d_lower <= d <= d_upper
 
-``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
+The solver sees the objective times ``10 / max |d m / d z_d|`` at the start
+(``objective_gradient``, given to Ipopt as ``obj_scaling_factor``). ``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
 row at the reference; the Newmark rows are divided by their new variable's scale,
 so every row has a unit coefficient. At a fixed design the NLP's feasible point is
 the simulator's trajectory (same equations, same grid).
@@ -251,6 +252,8 @@ class TranscriptionOptions:
     row_scale: bool = True            # equilibrium rows scaled by their largest z_q coefficient
     hessian: bool = True              # assemble the exact Lagrangian Hessian
     stagewise: bool = False           # optimal-control ordering (TrajectoryLayout), for fatrop
+    objective_gradient: float = 10.0  # objective scaled (Ipopt's obj_scaling_factor) so that its largest
+                                      # |d f / d z_d| at the start is this; 0: unscaled (the former default)
     jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
                                       # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
     jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
@@ -262,6 +265,8 @@ class TranscriptionOptions:
             val = getattr(self, key)
             if val is not None and not (isinstance(val, (int, float)) and val > 0):
                 raise InputError(f"transcription option {key!r}: must be > 0, got {val!r}")
+        if not (isinstance(self.objective_gradient, (int, float)) and self.objective_gradient >= 0):
+            raise InputError(f"transcription option 'objective_gradient': must be >= 0, got {self.objective_gradient!r}")
         if self.jit not in ("yes", "no", "auto"):
             raise InputError(f"transcription option 'jit': must be 'yes', 'no' or 'auto', got {self.jit!r}")
 
@@ -473,6 +478,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                                              (par_start, par_eq, par_newmark, par_resp))
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("objective", [zds], [system.objective(sd * zds)])
+    grad0 = np.abs(np.asarray(ca.Function("g", [zds], [ca.gradient(objective(zds), zds)])(design_ref / s_d))).max()
+    obj_scaling = options.objective_gradient / grad0 if options.objective_gradient > 0 and grad0 > 0 else 1.0
     compiled: list = []
     compile_fn = compiler(options.jit_flags, compiled) if options.use_jit() else None
     nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
@@ -491,5 +498,5 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          params=p, x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, rows=rows, instants=idx,
                          squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
                          build_time_s=time.perf_counter() - t_start,
-                         info={"row_scale": row.tolist(), "time_scale_s": tau, "compiled": compiled,
+                         info={"row_scale": row.tolist(), "time_scale_s": tau, "objective_scaling": float(obj_scaling), "compiled": compiled,
                                "stages": dims, "group_functions": {gr.name: gr.function for gr in groups}})
