@@ -208,18 +208,17 @@ def test_simultaneous_and_nested_reach_the_same_design(solved, small, formulatio
     assert np.abs(res.design / other.design - 1).max() < SAME_DESIGN_RTOL
 
 
-def test_objective_is_scaled_from_its_gradient_at_the_start(solved, small, system):
-    """Default: Ipopt's obj_scaling_factor = 10 / max |d mass / d z_d| at the start (z_d = d / d_0);
-    objective_gradient=0 leaves the objective unscaled (the former default) and reaches the same optimum."""
+def test_objective_scaled_from_its_gradient_at_the_start(solved, small, system):
+    """objective_gradient=G: Ipopt's obj_scaling_factor = G / max |d mass / d z_d| at the start (z_d = d / d_0),
+    the same optimum as the unscaled default."""
     res, _ = solved("eq23")
+    assert "obj_scaling_factor" not in res.extra["solver_options"] and res.extra["transcription"]["objective_gradient"] == 0
     d0 = small.design0
     dm = ca.SX.sym("d", d0.size)
     grad = np.asarray(ca.Function("g", [dm], [ca.gradient(system.objective(dm), dm)])(d0)).ravel() * d0
-    assert res.extra["solver_options"]["obj_scaling_factor"] == pytest.approx(10.0 / np.abs(grad).max(), rel=1e-12)
-    assert res.extra["transcription"]["objective_gradient"] == 10.0
-    old = solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "0"}, Hooks())
-    assert old.success and old.extra["solver_options"]["obj_scaling_factor"] == 1.0
-    assert np.abs(old.design / res.design - 1).max() < SAME_DESIGN_RTOL
+    scaled = solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "10"}, Hooks())
+    assert scaled.extra["solver_options"]["obj_scaling_factor"] == pytest.approx(10.0 / np.abs(grad).max(), rel=1e-12)
+    assert scaled.success and np.abs(scaled.design / res.design - 1).max() < SAME_DESIGN_RTOL
     with pytest.raises(InputError, match="objective_gradient"):
         solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "-1"}, Hooks())
 

@@ -6,12 +6,16 @@ variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
 and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
-its response constraints are inactive), and the objective scaled from its gradient
-at the start (``transcription.objective_gradient``, default 10: Ipopt's
-``obj_scaling_factor`` = 10 / max |d f / d z_d| with z_d = d / d_0, 8.7 on the robot;
-``transcription.objective_gradient=0`` is the former unscaled objective, and an
-explicit ``obj_scaling_factor`` wins). Measured on the robot's full grids, same
-process: Eq. (23) 16 instead of 28 iterations, Eq. (22) see the report of issue 13.
+its response constraints are inactive), the objective unscaled.
+
+``transcription.objective_gradient=G`` scales the objective from its gradient at the
+start (Ipopt's ``obj_scaling_factor`` = G / max |d f / d z_d|, z_d = d / d_0; an
+explicit ``obj_scaling_factor`` wins). Measured on the robot (``obj_scaling_factor=10``,
+against the default in the same process): Eq. (23) at 1000 steps 16 instead
+of 28 iterations (14.5 s CPU in Ipopt instead of about 25 s), Eq. (22) at 330 steps
+20 instead of 39; but with G = 10 (factor 8.7), Eq. (22) on the growth grid (instants every 0.02 s) 23
+instead of 19 iterations at 165 steps and no convergence in 200 iterations at 330
+steps (28 unscaled). Not robust, so not the default.
 
 Where the time goes (robot, Eq. 22, 1320 steps, 63 k variables, measured with
 ``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
@@ -187,7 +191,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
                    f"{size['jacobian_nonzeros']} Jacobian nonzeros (built in {tr.build_time_s:.1f} s"
                    f"{', derivatives compiled' if tr.info['compiled'] else ''})")
-    if solver_name == "ipopt":   # objective scaled from its gradient at the start, unless given
+    if solver_name == "ipopt" and topts.objective_gradient > 0:   # scaled from its gradient, unless given
         solver_options.setdefault("obj_scaling_factor", tr.info["objective_scaling"])
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve

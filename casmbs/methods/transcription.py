@@ -49,8 +49,8 @@ and the design relative to a design scale::
          c(q_k, t_k, d) / c_lim <= 1                                        (squared=False)
          d_lower <= d <= d_upper
 
-The solver sees the objective times ``10 / max |d m / d z_d|`` at the start
-(``objective_gradient``, given to Ipopt as ``obj_scaling_factor``). ``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
+With ``objective_gradient = G > 0`` the solver sees the objective times ``G / max |d m / d z_d|``
+at the start (given to Ipopt as ``obj_scaling_factor``). ``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
 row at the reference; the Newmark rows are divided by their new variable's scale,
 so every row has a unit coefficient. At a fixed design the NLP's feasible point is
 the simulator's trajectory (same equations, same grid).
@@ -252,8 +252,9 @@ class TranscriptionOptions:
     row_scale: bool = True            # equilibrium rows scaled by their largest z_q coefficient
     hessian: bool = True              # assemble the exact Lagrangian Hessian
     stagewise: bool = False           # optimal-control ordering (TrajectoryLayout), for fatrop
-    objective_gradient: float = 10.0  # objective scaled (Ipopt's obj_scaling_factor) so that its largest
-                                      # |d f / d z_d| at the start is this; 0: unscaled (the former default)
+    objective_gradient: float = 0.0   # > 0: objective scaled (Ipopt's obj_scaling_factor) so that its largest
+                                      # |d f / d z_d| at the start is this; 0: unscaled (default; 10 measured
+                                      # faster on some robot grids and failing on another, module simultaneous)
     jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
                                       # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
     jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
