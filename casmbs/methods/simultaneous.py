@@ -41,6 +41,12 @@ matrix (``FatropInterface::blocksparsity``), quadratic in the number of stages,
 with or without the manual stage structure given here (0.36, 1.45, 7.7, 17.6 s
 CPU to build at 50, 100, 200, 300 steps).
 
+Eliminating the rates (v, acc, a) by substitution would leave y and the design, but
+not a banded NLP: at a fixed y the (v, acc, a) recursion of genalpha.newmark_update
+has the triple eigenvalue -rho_inf (-0.5 on the robot), so the rates of instant k
+depend on every earlier y_j with weights of order (k - j)^2 0.5^(k - j): above 1e-12
+for about 55 steps, a Jacobian about ten times wider than the present 3-instant band.
+
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
