@@ -45,7 +45,7 @@ Eliminating the rates (v, acc, a) by substitution would leave y and the design, 
 not a banded NLP: at a fixed y the (v, acc, a) recursion of genalpha.newmark_update
 has the triple eigenvalue -rho_inf (-0.5 on the robot), so the rates of instant k
 depend on every earlier y_j with weights of order (k - j)^2 0.5^(k - j): above 1e-12
-for about 55 steps, a Jacobian about ten times wider than the present 3-instant band.
+for about 50 steps: about 600 columns per equilibrium row instead of the present 40.
 
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
