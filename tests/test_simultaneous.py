@@ -155,6 +155,21 @@ def test_assembled_jacobian_and_hessian_equal_casadi_ad(robot):
     assert J.nnz() == tr.jacobian_nonzeros
 
 
+def test_derivative_functions_depend_on_the_model_only(robot):
+    """Scales, design scale and row scale are parameters: one compiled library serves every h and start."""
+    funcs = []
+    for h, design in ((2e-3, None), (4e-3, FIXED_DESIGN)):
+        pb = robot.build(**{**robot.SMALL, "h": h, "eq22_t_end": 0.04})
+        system = assemble(pb.model)
+        reference = simulator_for(pb, "eq22", system).run(pb.design0 if design is None else design)
+        tr = transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no"))
+        funcs.append(tr.info["group_functions"])
+        assert tr.info["time_scale_s"] == h
+    for name in ("equilibrium", "newmark", "response"):
+        assert funcs[0][name].serialize() == funcs[1][name].serialize(), name
+    assert funcs[0]["equilibrium"].size1_in(2) > 0
+
+
 # -- optimization ------------------------------------------------------------------------------
 
 @pytest.mark.parametrize("formulation", ["eq22", "eq23"])
@@ -181,13 +196,31 @@ def test_history_has_one_entry_per_iteration(solved, formulation):
     assert hist[-1]["mass_kg"] == pytest.approx(res.mass_kg, rel=1e-12)
 
 
-def test_simultaneous_and_nested_reach_the_same_design(solved, small):
+@pytest.mark.parametrize("formulation", ["eq22", "eq23"])
+def test_simultaneous_and_nested_reach_the_same_design(solved, small, formulation):
+    """From the same start (the problem's 50 mm) both methods reach the same optimum on SMALL."""
     from casmbs.methods.nested import solve as nested
 
-    res, _ = solved("eq22")
-    other = nested(small, "eq22", small.design0, {}, Hooks())
+    res, _ = solved(formulation)
+    other = nested(small, formulation, small.design0, {}, Hooks())
     assert other.success
+    assert abs(res.mass_kg / other.mass_kg - 1) < SAME_DESIGN_RTOL
     assert np.abs(res.design / other.design - 1).max() < SAME_DESIGN_RTOL
+
+
+def test_objective_scaled_from_its_gradient_at_the_start(solved, small, system):
+    """objective_gradient=G: Ipopt's obj_scaling_factor = G / max |d mass / d z_d| at the start (z_d = d / d_0),
+    the same optimum as the unscaled default."""
+    res, _ = solved("eq23")
+    assert "obj_scaling_factor" not in res.extra["solver_options"] and res.extra["transcription"]["objective_gradient"] == 0
+    d0 = small.design0
+    dm = ca.SX.sym("d", d0.size)
+    grad = np.asarray(ca.Function("g", [dm], [ca.gradient(system.objective(dm), dm)])(d0)).ravel() * d0
+    scaled = solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "10"}, Hooks())
+    assert scaled.extra["solver_options"]["obj_scaling_factor"] == pytest.approx(10.0 / np.abs(grad).max(), rel=1e-12)
+    assert scaled.success and np.abs(scaled.design / res.design - 1).max() < SAME_DESIGN_RTOL
+    with pytest.raises(InputError, match="objective_gradient"):
+        solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "-1"}, Hooks())
 
 
 def test_stagewise_layout_with_fatrop_reaches_the_same_design(solved, small):

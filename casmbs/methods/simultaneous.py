@@ -6,7 +6,46 @@ variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
 and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
-its response constraints are inactive).
+its response constraints are inactive), the objective unscaled.
+
+``transcription.objective_gradient=G`` scales the objective from its gradient at the
+start (Ipopt's ``obj_scaling_factor`` = G / max |d f / d z_d|, z_d = d / d_0; an
+explicit ``obj_scaling_factor`` wins). Measured on the robot (``obj_scaling_factor=10``,
+against the default in the same process): Eq. (23) at 1000 steps 16 instead
+of 28 iterations (14.5 s CPU in Ipopt instead of about 25 s), Eq. (22) at 330 steps
+20 instead of 39; but with G = 10 (factor 8.7), Eq. (22) on the growth grid (instants every 0.02 s) 23
+instead of 19 iterations at 165 steps and no convergence in 200 iterations at 330
+steps (28 unscaled). Not robust, so not the default.
+
+Where the time goes (robot, Eq. 22, 1320 steps, 63 k variables, measured with
+``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
+back-solves, inertia corrections at 36 of 62 iterations) take 47 of Ipopt's 64 s,
+0.76 s per iteration (back-solves 8.5 s of them); the Lagrangian Hessian 0.13 s per evaluation
+with the derivatives compiled at ``-Og`` (0.48 s at the former ``-O0``: the
+equilibrium Hessian has 166 k SX instructions per instant); constraint and
+Jacobian evaluations 0.04-0.06 s; the warm-start simulation and the transcription
+about 1 s each once the compiled derivatives are in the casmbs.codegen cache.
+The derivative functions depend on the model only (the scales are parameters),
+so one compile (about 1.5 min at ``-Og``) serves every step size, start design
+and formulation. ``transcription.jit_flags=-O0`` is the former default.
+
+Measured against these defaults on the robot (``scripts/bench_simultaneous.py``
+and the report of issue 13) and not adopted, each worse in iterations: a warm
+barrier (``mu_init=1e-3``: 92 instead of 39 iterations at 330 steps; with
+``warm_start_init_point=yes`` and ``bound_push=bound_frac=1e-6``: 138),
+``mu_strategy=adaptive`` (60), the unsquared response constraint
+(``transcription.squared=false``: 60), a 10 mm position scale (43). fatrop
+(``solver=fatrop``) converges in fewer iterations, but CasADi's fatrop interface
+builds its block sparsities by assigning one block at a time into a sparse
+matrix (``FatropInterface::blocksparsity``), quadratic in the number of stages,
+with or without the manual stage structure given here (0.36, 1.45, 7.7, 17.6 s
+CPU to build at 50, 100, 200, 300 steps).
+
+Eliminating the rates (v, acc, a) by substitution would leave y and the design, but
+not a banded NLP: at a fixed y the (v, acc, a) recursion of genalpha.newmark_update
+has the triple eigenvalue -rho_inf (-0.5 on the robot), so the rates of instant k
+depend on every earlier y_j with weights of order (k - j)^2 0.5^(k - j): above 1e-12
+for about 50 steps: about 600 columns per equilibrium row instead of the present 40.
 
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
@@ -15,10 +54,9 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
 then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
-fatrop (structure-exploiting interior point; its CasADi interface spends minutes
-analysing the structure of the full grid); every other name goes to the solver,
-numbers parsed. ``hessian_approximation=limited-memory`` skips the Hessian
-(Ipopt's L-BFGS).
+fatrop (structure-exploiting interior point; see above for its build time);
+every other name goes to the solver, numbers parsed.
+``hessian_approximation=limited-memory`` skips the Hessian (Ipopt's L-BFGS).
 """
 from __future__ import annotations
 
@@ -100,7 +138,9 @@ def split_options(options: dict) -> tuple:
         raise InputError(f"solver option 'hessian_approximation': must be 'exact' or 'limited-memory', got {hess!r}")
     tr["hessian"] = hess == "exact"
     tr["stagewise"] = solver == "fatrop"
-    return TranscriptionOptions(**tr), solver, solver_opts
+    topts = TranscriptionOptions(**tr)
+    topts.validate()                       # before any simulation or build
+    return topts, solver, solver_opts
 
 
 class IterationRecorder:
@@ -176,6 +216,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
                    f"{size['jacobian_nonzeros']} Jacobian nonzeros (built in {tr.build_time_s:.1f} s"
                    f"{', derivatives compiled' if tr.info['compiled'] else ''})")
+    if solver_name == "ipopt" and topts.objective_gradient > 0:   # scaled from its gradient, unless given
+        solver_options.setdefault("obj_scaling_factor", tr.info["objective_scaling"])
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     try:

@@ -49,7 +49,8 @@ and the design relative to a design scale::
          c(q_k, t_k, d) / c_lim <= 1                                        (squared=False)
          d_lower <= d <= d_upper
 
-``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
+With ``objective_gradient = G > 0`` the solver sees the objective times ``G / max |d m / d z_d|``
+at the start (given to Ipopt as ``obj_scaling_factor``). ``S`` is a diagonal row scale, the inverse of the largest ``z_q`` coefficient of each
 row at the reference; the Newmark rows are divided by their new variable's scale,
 so every row has a unit coefficient. At a fixed design the NLP's feasible point is
 the simulator's trajectory (same equations, same grid).
@@ -72,6 +73,10 @@ Rows come in groups (:class:`casmbs.methods.nlp_assembly.RowGroup`): one small S
 Lagrangian Hessian are assembled from per-instance SX derivatives (mapped,
 optionally compiled to C) scattered into the global sparsity; CasADi's own
 colouring of the whole graph would evaluate the mapped graph once per colour.
+The scales ``s_q, s_q / tau, s_q / tau^2``, the design scale ``s_d`` and the row scale
+``S`` enter the mapped functions as per-instance parameters, not as constants, so
+the compiled derivatives depend on the model (and the formulation's measure) only:
+one compile serves every step size and start design.
 
 Units: SI in every physical quantity (m, rad, s, kg).
 """
@@ -247,15 +252,22 @@ class TranscriptionOptions:
     row_scale: bool = True            # equilibrium rows scaled by their largest z_q coefficient
     hessian: bool = True              # assemble the exact Lagrangian Hessian
     stagewise: bool = False           # optimal-control ordering (TrajectoryLayout), for fatrop
+    objective_gradient: float = 0.0   # > 0: objective scaled (Ipopt's obj_scaling_factor) so that its largest
+                                      # |d f / d z_d| at the start is this; 0: unscaled (default; 10 measured
+                                      # faster on some robot grids and failing on another, module simultaneous)
     jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
                                       # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
-    jit_flags: str = "-O0"            # measured with scripts/bench_simultaneous.py: -O0 compiles 4x faster than -O1 for a similar solve time
+    jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
+                                      # faster than at -O0 (0.10 against 0.48 s per evaluation at 1001
+                                      # instants); compiled once per model (scales are parameters), cached
 
     def validate(self) -> None:
         for key in ("position_scale", "time_scale", "design_scale"):
             val = getattr(self, key)
             if val is not None and not (isinstance(val, (int, float)) and val > 0):
                 raise InputError(f"transcription option {key!r}: must be > 0, got {val!r}")
+        if not (isinstance(self.objective_gradient, (int, float)) and self.objective_gradient >= 0):
+            raise InputError(f"transcription option 'objective_gradient': must be >= 0, got {self.objective_gradient!r}")
         if self.jit not in ("yes", "no", "auto"):
             raise InputError(f"transcription option 'jit': must be 'yes', 'no' or 'auto', got {self.jit!r}")
 
@@ -382,25 +394,40 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     Nm, sd = ca.DM(rc.N), ca.DM(s_d)
     S = {b: ca.DM(scale[b]) for b in BLOCKS}
 
-    # equilibrium at every instant (k = 0: consistent acceleration), beta h^2 scaled like the step residual
+    # equilibrium at every instant (k = 0: consistent acceleration), beta h^2 scaled like the step residual.
+    # The scales, the design scale and the row scale are per-instance parameters (the trailing ``n_sc``
+    # entries of par), not constants of the graph: the compiled derivatives depend on the model only,
+    # so one compile serves every step size, start design and formulation (casmbs.codegen cache).
     bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
-    n_par = 3 * n + 3 * r + 2
+    n_sc = len(BLOCKS) * r + nd
+    scale_par = np.concatenate([scale[b] for b in BLOCKS] + [s_d])
+    n_par = 3 * n + 3 * r + 2 + r + n_sc
 
-    def equilibrium(z, zd, par, row):
-        x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + S[b] * z[j * r:(j + 1) * r])
+    def unpack_scales(sc):
+        return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:]
+
+    def equilibrium(z, zd, par):
+        Sp, sdp = unpack_scales(par[-n_sc:])
+        row = par[-n_sc - r:-n_sc]
+        x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + Sp[b] * z[j * r:(j + 1) * r])
              for j, b in enumerate(BLOCKS[:3])]
-        return row * par[-1] * (Nm.T @ system.residual(*x, par[-2], sd * zd))
+        return row * par[3 * n + 3 * r + 1] * (Nm.T @ system.residual(*x, par[3 * n + 3 * r], sdp * zd))
 
-    par_eq = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
-                        t[None, :], bh2[None, :]])
+    par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
+                         t[None, :], bh2[None, :]])
+
+    def with_scales(par, row_values):
+        return np.vstack([par, np.repeat(np.concatenate([row_values, scale_par])[:, None], par.shape[1], 1)])
+
+    g_eq = group_function("equilibrium", 3 * r, nd, n_par, equilibrium)
     row = np.ones(r)
     if options.row_scale:
-        f0 = group_function("equilibrium0", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, 1.0))
-        zs, zds, ps = f0.sx_in()
-        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(f0(zs, zds, ps), zs[:r])])
-        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d, par_eq[:, min(1, N)]))).max(axis=1)
+        zs, zds, ps = g_eq.sx_in()
+        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps), zs[:r])])
+        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d,
+                                         with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=1)
+    par_eq = with_scales(par_eq0, row)
     Srow = ca.DM(row)
-    g_eq = group_function("equilibrium", 3 * r, nd, n_par, lambda z, zd, par: equilibrium(z, zd, par, Srow))
 
     # static equilibrium and rest at t_0, a_0 = acc_0
     def start(z, zd, par):
@@ -411,30 +438,35 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     g_start = group_function("start", 4 * r, nd, n + 4 * r, start)
     par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS])[:, None]
 
-    # Newmark rows between instants n and n+1, each divided by its new variable's scale
+    # Newmark rows between instants n and n+1, each divided by its new variable's scale (scales in par)
     def newmark(z, zd, par):
-        x0, x1 = ([par[(i + j) * r:(i + j + 1) * r] + S[b] * z[(i + j) * r:(i + j + 1) * r]
+        Sp, _ = unpack_scales(par[8 * r + 1:])
+        x0, x1 = ([par[(i + j) * r:(i + j + 1) * r] + Sp[b] * z[(i + j) * r:(i + j + 1) * r]
                    for j, b in enumerate(BLOCKS)] for i in (0, 4))
-        v1, acc1, a1 = genalpha.newmark_update(p, x1[0], *x0, par[-1])
+        v1, acc1, a1 = genalpha.newmark_update(p, x1[0], *x0, par[8 * r])
         # z_{n+1} - F(z_n, ...): a coefficient of exactly 1 on the new variables (fatrop checks it)
-        new = [(par[(4 + j) * r:(5 + j) * r] - x) / S[b] for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
+        new = [(par[(4 + j) * r:(5 + j) * r] - x) / Sp[b]
+               for j, (b, x) in enumerate(zip(BLOCKS[1:], (v1, acc1, a1)), 1)]
         return ca.vertcat(*(z[(4 + j) * r:(5 + j) * r] + e for j, e in enumerate(new, 1)))
 
-    g_newmark = group_function("newmark", 8 * r, nd, 8 * r + 1, newmark)
+    g_newmark = group_function("newmark", 8 * r, nd, 8 * r + 1 + n_sc, newmark)
     stage_cols = np.hstack([L.index(b) for b in BLOCKS])
     ref_stage = np.hstack([ref[b] for b in BLOCKS])
-    par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :]])
+    par_newmark = np.vstack([ref_stage[:-1].T, ref_stage[1:].T, h[None, :],
+                             np.repeat(scale_par[:, None], N, 1)])
 
     # response constraints at the formulation's instants
     idx = instant_indices(t, form.instants)
     fm = problem.measure_function(formulation)
 
     def response(z, zd, par):
-        c = fm(par[:n] + Nm @ (par[n:n + r] + S["q"] * z), par[-1], sd * zd) / form.limit
+        Sp, sdp = unpack_scales(par[n + r + 1:])
+        c = fm(par[:n] + Nm @ (par[n:n + r] + Sp["q"] * z), par[n + r], sdp * zd) / form.limit
         return c**2 if options.squared else c
 
-    g_resp = group_function("response", r, nd, n + r + 1, response)
-    par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :]])
+    g_resp = group_function("response", r, nd, n + r + 1 + n_sc, response)
+    par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :],
+                          np.repeat(scale_par[:, None], len(idx), 1)])
 
     if not options.stagewise:
         groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
@@ -447,6 +479,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                                              (par_start, par_eq, par_newmark, par_resp))
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("objective", [zds], [system.objective(sd * zds)])
+    grad0 = np.abs(np.asarray(ca.Function("g", [zds], [ca.gradient(objective(zds), zds)])(design_ref / s_d))).max()
+    obj_scaling = options.objective_gradient / grad0 if options.objective_gradient > 0 and grad0 > 0 else 1.0
     compiled: list = []
     compile_fn = compiler(options.jit_flags, compiled) if options.use_jit() else None
     nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
@@ -465,5 +499,5 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          params=p, x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, rows=rows, instants=idx,
                          squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
                          build_time_s=time.perf_counter() - t_start,
-                         info={"row_scale": row.tolist(), "time_scale_s": tau, "compiled": compiled,
-                               "stages": dims})
+                         info={"row_scale": row.tolist(), "time_scale_s": tau, "objective_scaling": float(obj_scaling), "compiled": compiled,
+                               "stages": dims, "group_functions": {gr.name: gr.function for gr in groups}})
