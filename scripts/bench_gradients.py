@@ -74,8 +74,8 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
     agg = ConstraintSensitivities(pb, "eq22", full.sim, AGGREGATION)
     d = pb.design0
     sim = full.sim
-    sim.trajectory_function(d)
-    t_sim = cpu(lambda: sim.trajectory_function(d), repeat)
+    sim.packed(d)
+    t_sim = cpu(lambda: sim.packed(d), repeat)
     full.trajectory(d), agg.trajectory(d)       # kept: every exact mode runs along it
     row = {"n_design": n_design, "elements": len(pb.model.beams), "steps": len(sim.t) - 1,
            "values": full.n_instants, "sim_s": t_sim, "compiled": sim.compiled}
@@ -93,7 +93,7 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
             for j in range(n_design):
                 dj = d.copy()
                 dj[j] += 1e-6 * d[j]
-                Xj = sim.trajectory_function(dj)
+                Xj = sim.packed(dj)
                 full.from_trajectory(Xj, dj), agg.from_trajectory(Xj, dj)
         row["fd"] = cpu(differences, 1) / t_sim
     return row

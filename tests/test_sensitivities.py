@@ -55,7 +55,9 @@ def test_values_equal_constraint_function_and_careful_resimulation(small):
     ev = evaluator(small, "eq22")
     c = ev.values(TABLE1_M)
     c_fun = np.asarray(constraint_function(small, "eq22", ev.sim)(TABLE1_M)).ravel()
-    assert np.max(np.abs(c - c_fun)) <= 1e-15                   # m, same arithmetic
+    # values come from the chord stepper, constraint_function from the Newton graph: two steppers,
+    # one increment tolerance (measured 1.0e-15 m here, 1.4e-12 relative)
+    assert np.max(np.abs(c - c_fun)) <= 1e-9 * np.max(c)
     _, c_careful = constraint_values(small, "eq22", ev.sim.run(TABLE1_M, careful=True))
     assert np.max(np.abs(c - c_careful)) <= 1e-9 * np.max(c)    # Newton tolerance of the steppers
 

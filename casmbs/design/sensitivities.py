@@ -185,7 +185,7 @@ def _instant_rows(problem, formulation: str, sim):
 
 
 def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
-    """``(X, d) -> c``: the measure at the instants (m) from a packed trajectory X = sim.trajectory_function(d)."""
+    """``(X, d) -> c``: the measure at the instants (m) from a packed trajectory X = sim.packed(d)."""
     form = problem.formulation(formulation)
     idx = instant_indices(sim.t, form.instants)
     X = ca.MX.sym("X", sim.layout.size, len(sim.t))
@@ -401,7 +401,7 @@ class ConstraintSensitivities:
         key = d.tobytes()
         if key not in self._trajectories:
             t0 = time.perf_counter()
-            X = self.sim.trajectory_function(d)
+            X = self.sim.packed(d)
             self.times["simulation_s"] += time.perf_counter() - t0
             self.counts["simulations"] += 1
             if len(self._trajectories) >= self.KEEP:

@@ -346,6 +346,18 @@ class Simulator:
                                        "compile_time_s": self.compile_time_s,
                                        "compile_cache_hit": self.compile_info.cache_hit, **extra})
 
+    def packed(self, design) -> ca.DM:
+        """The packed trajectory X (layout.size, N+1) of ``design`` (m), as ``trajectory_function``
+        returns it (NaN columns from a step that failed): by the chord stepper when it is compiled
+        (same increment tolerance, about 4x faster on the robot), else by the Newton graph.
+        The exact sensitivities run along it (:mod:`casmbs.design.sensitivities`, :mod:`casmbs.design.adjoint`)."""
+        d = self._check_design(design)
+        if self._chord is not None:
+            X, _ = self._run_chord(d)
+            if X is not None:
+                return ca.DM(X.T)
+        return self.trajectory_function(d)
+
     def _run_chord(self, d):
         """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""
         x0 = np.asarray(self.initial_state(d)).ravel()
