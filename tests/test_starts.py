@@ -1,4 +1,4 @@
-"""The nested method from starts far from the optimum, and on a problem it cannot solve (robot SMALL).
+"""Nested and EQSL from starts far from the optimum, and on a problem they cannot solve (robot SMALL).
 
 Measured with the driver of commit d142de4 (before the feasibility restoration, the QP
 check with its fallback and the relative step bound): from d = (22, 22, 40, 40) mm on
@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from casmbs.design.optimality import kkt_check
+from casmbs.methods import eqsl
 from casmbs.methods.nested import solve
 from casmbs.optim.filter_sqp import _QP
 from casmbs.report.solve_job import Hooks, resimulate
@@ -56,6 +57,40 @@ def test_cli_exits_3_on_an_unsolvable_problem(robot_file, tmp_path):
     res = json.loads((tmp_path / "out" / "result.json").read_text())
     assert res["success"] is False and res["status"] == "infeasible_on_dynamic_problem"
     assert res["method_status"] == "Infeasible_Problem_Detected"
+
+
+def test_eqsl_from_an_infeasible_start_stops_by_eq19_at_a_feasible_fixed_point(small):
+    # measured: 8.43 mm at the start, Eq. (19) 0.98, 0.19, 0.035, 0.016, 0.0048 over 5 cycles, 0.998 mm at the end
+    d0 = np.array([22.0, 22.0, 40.0, 40.0]) * 1e-3
+    r = eqsl.solve(small, "eq22", d0, {"kkt": "off"}, Hooks())
+    assert r.history[0]["max_constraint_mm"] > 5 * LIMIT_MM
+    assert r.success and r.status == "converged", r.message
+    assert r.extra["eq19"][0] > 10 * r.extra["epsilon"] > 10 * r.extra["eq19"][-1]   # stopped by Eq. (19), not at once
+    assert r.extra["eq19"][-1] < r.extra["epsilon"]
+    assert np.allclose(r.design * 1e3, r.history[-1]["design_mm"], rtol=0, atol=1e-12)
+    assert resimulate(small, "eq22", r.design)["max_mm"] <= FEAS_REL * LIMIT_MM
+    assert "within the limit" in r.message and "active bounds: none" in r.message
+
+
+def test_eqsl_on_an_unsolvable_problem_fails_naming_the_static_problem(robot):
+    pb = robot.build(**dict(robot.SMALL, limit=1e-5))
+    r = eqsl.solve(pb, "eq22", pb.design0, {"kkt": "off"}, Hooks())
+    assert not r.success
+    assert r.status == "static_Infeasible_Problem_Detected", r.message
+    assert "static problem of cycle 1 failed" in r.message and "violation" in r.message
+    assert "at its upper bound" in r.message               # the static problem's last iterate
+    assert np.allclose(r.design, pb.design0)                 # the last simulated design is kept
+
+
+def test_cli_exits_3_when_eqsl_cannot_solve(robot_file, tmp_path):
+    proc = subprocess.run([sys.executable, "-m", "casmbs.cli", "solve", str(robot_file), "--small", "--set",
+                           "limit=1e-5", "--formulation", "eq22", "--method", "eqsl", "--solver-option", "kkt=off",
+                           "--out", "out"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 3, proc.stdout + proc.stderr
+    assert "FAILED" in proc.stdout and "static problem of cycle 1 failed" in proc.stderr
+    res = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert res["success"] is False and res["status"] == "infeasible_on_dynamic_problem"
+    assert res["method_status"] == "static_Infeasible_Problem_Detected"
 
 
 class _FakeQP:

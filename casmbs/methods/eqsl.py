@@ -161,6 +161,24 @@ class StaticProblem:
                               success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
 
 
+def _active_bounds(problem, d) -> str:
+    """The design variables of ``d`` (m) on their bounds, in words (``none`` if none)."""
+    out = []
+    for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
+        if v - lo <= 1e-9 * max(1.0, abs(v)):
+            out.append(f"{name} = {v / MM:.4g} mm at its lower bound")
+        elif hi - v <= 1e-9 * max(1.0, abs(v)):
+            out.append(f"{name} = {v / MM:.4g} mm at its upper bound")
+    return ", ".join(out) or "none"
+
+
+def _where(problem, d, max_mm: float, limit_mm: float, cycle: int) -> str:
+    """Where the cycle stopped: the returned design, its simulated maximum against the limit, the bounds it sits on."""
+    viol = (f"violation {max_mm - limit_mm:.4g} mm" if max_mm > limit_mm else "within the limit")
+    return (f"design {np.round(d / MM, 4).tolist()} mm (simulated in pass {cycle}), max constraint {max_mm:.6g} mm "
+            f"against the limit {limit_mm:g} mm ({viol}); active bounds: {_active_bounds(problem, d)}")
+
+
 def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
     if max_error_m <= tol_m:
         return (f"Eq. (24) reproduces the true deflections to {max_error_m:.1e} m at every simulated design "
@@ -368,8 +386,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                 rec["static_max_constraint_mm"] = sol.static_max_constraint_mm
             if not sol.success:
                 status = f"static_{sol.status}"
-                message = (f"static problem of cycle {n_static} failed ({sol.status}); returning the last simulated "
-                           f"design")
+                message = (f"static problem of cycle {n_static} failed ({sol.status}), under the ESLs of pass {it}; "
+                           f"its last iterate {np.round(sol.design / MM, 4).tolist()} mm, active bounds there: "
+                           f"{_active_bounds(problem, sol.design)}; returning the last simulated design")
                 last_failed = (sol.design / MM).tolist()
         cycles.append(rec)
         hooks.record({k: rec[k] for k in HISTORY_KEYS})
@@ -381,6 +400,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         g_prev, d_prev = cases.g, d
         d = sol.design
 
+    if cycles:      # the last record is the returned design's simulation
+        message += "; " + _where(problem, d, cycles[-1]["max_constraint_mm"], form.limit / MM, cycles[-1]["iteration"])
     eqsl_wall = time.perf_counter() - t_start
     extra = {
         "eqsl_frame": frame, "eqsl_frame_requested": opts["eqsl_frame"], "eqsl_frame_reason": reason,
