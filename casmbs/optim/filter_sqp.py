@@ -64,10 +64,12 @@ log = logging.getLogger(__name__)
 #: options of :func:`sqp` (scaled units: g / limit, f / m(upper), x = d / upper)
 SQP_OPTIONS = {"tol_pr": 1e-6, "tol_du": 1e-6, "acceptable_tol_du": 1e-4, "acceptable_tol_f": 1e-9,
                "theta_max": 0.01, "backtrack": "interpolate", "max_iter_ls": 20, "elastic_penalty": 1e3, "qpsol": "highs",
-               "qpsol_fallback": "qrqp,qpoases", "step_bound": 0.5, "step_adapt": "on", "restoration": "on"}
+               "qpsol_fallback": "qrqp,qpoases", "step_bound": 0.5, "step_adapt": "on", "restoration": "on",
+               "hessian_reset": "on", "valley_exit": "on"}
 #: options of :data:`SQP_OPTIONS` that are words, not numbers
 WORD_OPTIONS = {"backtrack": ("interpolate", "halve"), "restoration": ("on", "off"), "step_adapt": ("on", "off"),
-                "qpsol": None,
+                "hessian_reset": ("on", "off"),
+                "valley_exit": ("on", "off"), "qpsol": None,
                 "qpsol_fallback": None}
 BACKTRACKS = WORD_OPTIONS["backtrack"]
 #: quiet options per QP solver (qpOASES prints its banner regardless)
@@ -243,6 +245,9 @@ def _restore(model, it, qp, filt, lbx, ubx, o, out, max_iter, on_iterate):
                 return "Restoration_Failed", f"no decrease of the violation down to a radius of {radius:.2g}", it
             radius, retried = cap, True     # a small radius alone can starve the prediction: retry at the cap
             continue
+        if o["valley_exit"] == "on" and radius >= cap and pred < (1 - _VALLEY_FALL) * it.theta:
+            return ("Restoration_Failed", f"the linearized violation falls by only {pred / it.theta:.1%} of it "
+                    "at the full step bound: a valley of the violation", it)
         if pred <= 1e-6 * max(1.0, it.theta):
             return ("Infeasible_Problem_Detected",
                     "no step within the bounds reduces the linearized violation: a stationary point of the "
@@ -271,6 +276,8 @@ def _restore(model, it, qp, filt, lbx, ubx, o, out, max_iter, on_iterate):
             return "Restoration_Failed", "the violation stalled (three steps each reducing it by less than 1 %)", it
 
 
+#: an infeasible valley (``valley_exit``): theta above VALLEY_FALL x theta of VALLEY_ITER iterations before
+_VALLEY_ITER, _VALLEY_FALL = 3, 0.9
 #: restoration stops after which the ray to the upper bounds is tried
 _RAY_AFTER = ("Infeasible_Problem_Detected", "Restoration_Failed")
 
@@ -291,6 +298,11 @@ def _ray_to_upper(model, it, lbx, ubx, o, out, max_iter, on_iterate):
     th_up = _theta(g_up) if np.all(np.isfinite(g_up)) else np.inf
     log.debug("restoration: ray to the upper bounds, theta there %.4g", th_up)
     if not th_up <= o["theta_max"]:
+        if th_up < it.theta:            # the least violating design seen is the last iterate
+            it = _Iterate(model, point(1.0), g_up)
+            out["iterations"] += 1
+            out["x"] = it.x
+            on_iterate(it.x, it.g)
         return ("Infeasible_Problem_Detected", f"the upper bounds themselves violate the limit ({th_up:.4g} of it), "
                 "so the problem has no feasible design within the bounds", it)
     lo, hi, g_hi = 0.0, 1.0, g_up
@@ -338,6 +350,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
     it = _Iterate(model, x, g)
     filt = [(max(o["theta_max"], 2.0 * it.theta), -np.inf)]
     f_change, radius = np.inf, o["step_bound"]
+    valley, thetas = o["valley_exit"] == "on", [it.theta]     # thetas: the violations since the last restoration
     while True:
         trouble = None                  # (status, reason) of a main-phase step that failed
         if not it.finite():
@@ -356,8 +369,9 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
             p, t, lam_x = z[:nx], z[nx], lam_x[:nx]
             out.update(lam_g=lam_g, lam_x=lam_x)
             dual = float(np.max(np.abs(it.gf + it.J.T @ lam_g + lam_x)))
-            log.debug("sqp iter %d: f %.10g theta %.3g dual %.3g |p| %.3g t %.3g", out["iterations"], it.f,
-                      it.theta, dual, float(np.max(np.abs(p))), t)
+            log.debug("sqp iter %d: f %.10g theta %.3g dual %.3g |p| %.3g t %.3g radius %.3g |B| %.3g",
+                      out["iterations"], it.f, it.theta, dual, float(np.max(np.abs(p))), t, radius,
+                      float(np.linalg.norm(B, 2)))
             if it.theta <= o["tol_pr"] and dual <= o["tol_du"]:
                 out["status"] = "Solve_Succeeded"
                 break
@@ -371,6 +385,10 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
                 trouble = ("Infeasible_Linearization", "the QP's step is zero with a positive elastic slack")
             elif it.theta > o["tol_pr"] and t >= (1 - 1e-3) * it.theta:
                 trouble = ("Infeasible_Linearization", "the QP's step does not reduce the linearized violation")
+            elif (valley and it.theta > o["theta_max"] and t > o["tol_pr"] and len(thetas) > _VALLEY_ITER
+                  and it.theta > _VALLEY_FALL * thetas[-1 - _VALLEY_ITER]):
+                trouble = ("Infeasible_Valley", f"the violation fell by less than {1 - _VALLEY_FALL:.0%} in "
+                           f"{_VALLEY_ITER} iterations whose QPs needed the elastic slack")
         if trouble is None:
             m = float(it.gf @ p)
             alpha, accepted, f_type = 1.0, False, False
@@ -414,7 +432,9 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
             if res[0] is not None:
                 out.update(status=res[0], reason=f"{res[1]} (entered after {trouble[0]}: {trouble[1]})")
                 break
-            out["phase"], f_change, radius = "main", np.inf, o["step_bound"]
+            out["phase"], f_change, radius, thetas = "main", np.inf, o["step_bound"], [it.theta]
+            if o["hessian_reset"] == "on":     # B learnt the elastic multipliers (up to rho) of the infeasible path
+                B = _positive_definite(np.asarray(model.hess_f(it.x)))
             filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)
             continue
         if not f_type:
@@ -428,6 +448,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
             B = _damped_bfgs(B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ lam_g)
         f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
         it = new
+        thetas.append(it.theta)
         filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)   # the cap only falls
         out["iterations"] += 1
         out["x"] = it.x
