@@ -3,6 +3,7 @@
     python scripts/bench_starts.py [--problems robot-eq22,robot-eq23,four_bar-midpoints] [--starts 16]
                                    [--seed 15] [--methods nested[,simultaneous,eqsl]] [--small]
                                    [--solver-option NAME=VALUE ...] [--json out.json]
+    python scripts/bench_starts.py --summary out.json [more.json ...]     (the summary of saved rows)
 
 Starts: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``, seed ``--seed``, default 15)
 of max(16, first + starts) points, of which ``--starts`` from ``--first`` are solved, in the bounds shrunk by 5 % of
@@ -10,8 +11,9 @@ their range on each side (robot: [22, 58] mm). Every start is solved by
 :func:`casmbs.report.solve_job.run_solve_job` (re-simulation by the careful stepper and the
 driver-independent KKT check, ``result.extra["kkt"]``). A start *succeeds* when the re-simulated
 maximum is at most 1.001 x the limit and the KKT residual (relative stationarity at the limit)
-is at most 1e-4. Prints one line per start, then per problem and method: the success count,
-the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
+is at most 1e-4. Prints one line per start, then per problem and method: the KKT points, the
+feasible reported successes (EQSL's success is a fixed point, not an optimum), the reported
+successes, the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
 1e-3 relative design are one), the median iterations and dynamic simulations.
 ``--solver-option`` goes to every solve (e.g. ``restoration=off`` for the driver without its
 feasibility restoration phase).
@@ -78,7 +80,11 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true", help="the problems' SMALL variants")
     ap.add_argument("--solver-option", action="append", default=[], metavar="NAME=VALUE")
     ap.add_argument("--json", help="write every row here")
+    ap.add_argument("--summary", nargs="+", metavar="JSON", help="print the summary of rows saved by --json, no solve")
     args = ap.parse_args(argv)
+    if args.summary:
+        summary([r for f in args.summary for r in json.loads(Path(f).read_text())])
+        return 0
 
     sys.path.insert(0, str(ROOT))
     from casmbs.design.problem import build_problem, load_problem_module
@@ -115,22 +121,37 @@ def main(argv=None) -> int:
                     print(f"    reported success without a feasible KKT point: {r.message}", flush=True)
                 if not r.success:
                     print(f"    {r.message[:300]}", flush=True)
-    print("\nproblem             method        KKT points  reported ok  median it  median sims  distinct optima")
-    for name in args.problems.split(","):
-        for method in args.methods.split(","):
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    summary(rows)
+    return 0
+
+
+def summary(rows) -> None:
+    """Per problem and method: KKT points, feasible reported successes, reported successes, medians, optima.
+
+    Where no start reaches a KKT point (EQSL: fixed points, not optima), the feasible successes'
+    mass range and KKT residuals instead of the distinct optima.
+    """
+    print("\nproblem             method        KKT points  feasible ok  reported ok  median it  median sims  "
+          "distinct optima")
+    for name in dict.fromkeys(r["problem"] for r in rows):
+        for method in dict.fromkeys(r["method"] for r in rows):
             rs = [r for r in rows if r["problem"] == name and r["method"] == method]
             if not rs:
                 continue
-            opt = distinct(rs)
             text = "; ".join(f"{o['mass_kg']:.5f} kg x{o['count']} {np.round(o['design_mm'], 2).tolist()} "
-                             f"kkt<={o['kkt']:.1e}" for o in opt)
+                             f"kkt<={o['kkt']:.1e}" for o in distinct(rs))
+            ok = [r for r in rs if r["success"] and r["feasible"]]
+            if not text and ok:
+                kkts = [r["kkt"] for r in ok if r["kkt"] is not None]
+                text = (f"no KKT point; feasible successes {min(r['mass_kg'] for r in ok):.5f} to "
+                        f"{max(r['mass_kg'] for r in ok):.5f} kg" +
+                        (f", KKT residual {min(kkts):.1e} to {max(kkts):.1e}" if kkts else ""))
             print(f"{name:19s} {method:12s} {sum(r['kkt_point'] for r in rs):4d}/{len(rs):<4d}  "
-                  f"{sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
+                  f"{len(ok):4d}/{len(rs):<4d}  {sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{statistics.median(r['iterations'] for r in rs):9.1f}  "
                   f"{statistics.median(r['simulations'] for r in rs):11.1f}  {text}")
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
-    return 0
 
 
 if __name__ == "__main__":

@@ -17,7 +17,7 @@ import pytest
 from casmbs.design.optimality import kkt_check
 from casmbs.methods import eqsl
 from casmbs.methods.nested import solve
-from casmbs.optim.filter_sqp import _QP
+from casmbs.optim.filter_sqp import _QP, sqp
 from casmbs.report.solve_job import Hooks, resimulate
 
 LIMIT_MM = 1.0
@@ -91,6 +91,56 @@ def test_cli_exits_3_when_eqsl_cannot_solve(robot_file, tmp_path):
     res = json.loads((tmp_path / "out" / "result.json").read_text())
     assert res["success"] is False and res["status"] == "infeasible_on_dynamic_problem"
     assert res["method_status"] == "static_Infeasible_Problem_Detected"
+
+
+class _Valley:
+    """min |x|^2 s.t. g = 2 + r^2 - 8 r^4 <= 1 (r = |x - c|, c = (0.3, 0.3)), x in [0.1, 1]^2.
+
+    g has a strict local minimum 2 at c (an infeasible valley) and is feasible for r^2 >= r*^2 =
+    (1 + sqrt 33) / 16; the local optima are (0.3 + sqrt(r*^2 - 0.04), 0.1) and its mirror image.
+    """
+
+    c = np.array([0.3, 0.3])
+
+    def __init__(self):
+        self.calls = 0
+
+    def f_expr(self, x):
+        return float(x @ x)
+
+    def grad_f(self, x):
+        return 2.0 * np.asarray(x)
+
+    def hess_f(self, x):
+        return 2.0 * np.eye(2)
+
+    def g(self, x):
+        self.calls += 1
+        r2 = float((x - self.c) @ (x - self.c))
+        return np.array([2.0 + r2 - 8.0 * r2 ** 2])
+
+    def jac_g(self, x):
+        r2 = float((x - self.c) @ (x - self.c))
+        return ((2.0 - 32.0 * r2) * (x - self.c))[None, :]
+
+
+def _valley_solve(options):
+    model = _Valley()
+    out = sqp(model, np.array([0.33, 0.31]), np.full(2, 0.1), np.ones(2), 100, options, lambda x, g: None)
+    return out, model
+
+
+def test_an_infeasible_valley_is_left_early_and_b_restarts_after_restoration():
+    out, model = _valley_solve({})
+    x_opt = 0.3 + np.sqrt((1 + np.sqrt(33)) / 16 - 0.04)
+    assert out["success"], out["reason"]
+    assert np.sort(out["x"]) == pytest.approx([0.1, x_opt], abs=1e-6)       # the local minimum, on a bound
+    assert out["restorations"] == 1 and out["rays"] == 1
+    # measured: without either, 12 restoration trials before the ray, and B (|B| 2e3 from the elastic
+    # multipliers) stops the path at the diagonal point of the boundary, a KKT point where the mass is largest
+    old, old_model = _valley_solve({"hessian_reset": "off", "valley_exit": "off"})
+    assert old["x"][0] == pytest.approx(old["x"][1], rel=1e-3) and model.f_expr(old["x"]) > 1.1
+    assert model.calls < old_model.calls
 
 
 class _FakeQP:

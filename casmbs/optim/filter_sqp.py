@@ -33,7 +33,17 @@ zero with a positive slack (``Infeasible_Linearization``) or the line search fai
 infeasible point, the current point enters the filter and trust-region steps on theta
 alone (:func:`_restore`) follow until the violation has fallen to 0.9 of its entry value
 at a point the filter accepts (or to ``tol_pr``); a stationary point of the violation
-ends the solve as ``Infeasible_Problem_Detected``. Every QP solution is checked against
+ends the solve as ``Infeasible_Problem_Detected``. Infeasible valleys (``valley_exit``,
+default ``on``): the main phase also enters restoration when, at points whose QP needs the
+elastic slack, theta has not fallen below 0.9 of its value three iterations before
+(``Infeasible_Valley``), and the restoration gives up at once when its QP at the full
+step bound predicts a fall of less than 10 % (the linearized violation of a thin tube,
+convex in d, over-predicts the fall); both then take the ray to the upper bounds
+(:func:`_ray_to_upper`). After a restoration phase ``B`` restarts from the objective's
+Hessian (``hessian_reset``, default ``on``): on the infeasible path its BFGS pairs carry the
+elastic multipliers (up to ``rho``), and ``|B|`` grew to 1e7 from the robot's Eq. (22)
+start (29.4, 53.9, 32.5, 53.4) mm, so the steps along the boundary were tiny. Both halved
+the median iterations from the 16 starts of scripts/bench_starts.py (README). Every QP solution is checked against
 its own constraints; a failed or wrong one is solved again by the solvers of
 ``qpsol_fallback`` in turn (default ``qrqp,qpoases``, ``none`` to switch off): on the
 robot's dense QPs (67 nearly parallel rows, one per instant) HiGHS hit its iteration
@@ -350,7 +360,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
     it = _Iterate(model, x, g)
     filt = [(max(o["theta_max"], 2.0 * it.theta), -np.inf)]
     f_change, radius = np.inf, o["step_bound"]
-    valley, thetas = o["valley_exit"] == "on", [it.theta]     # thetas: the violations since the last restoration
+    valley, thetas = restore and o["valley_exit"] == "on", [it.theta]     # thetas: the violations since the last restoration
     while True:
         trouble = None                  # (status, reason) of a main-phase step that failed
         if not it.finite():
