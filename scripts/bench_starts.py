@@ -110,7 +110,8 @@ def main(argv=None) -> int:
                 row = dict(problem=name, method=method, start=k, start_mm=(1e3 * d0).tolist(), status=r.status,
                            message=r.message, mass_kg=r.mass_kg, design_mm=(1e3 * r.design).tolist(),
                            max_mm=r.max_constraint_mm, iterations=r.iterations,
-                           simulations=r.dynamic_simulations, wall_s=wall, **v)
+                           simulations=r.dynamic_simulations, wall_s=wall,
+                           restorations=r.extra.get("restorations"), **v)
                 rows.append(row)
                 kkt_text = "n/a" if v["kkt"] is None else f"{v['kkt']:.1e}"
                 print(f"  {method:12s} start {k:2d} {np.round(row['start_mm'], 1).tolist()} -> "

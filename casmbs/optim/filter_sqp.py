@@ -360,6 +360,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
     it = _Iterate(model, x, g)
     filt = [(max(o["theta_max"], 2.0 * it.theta), -np.inf)]
     f_change, radius = np.inf, o["step_bound"]
+    elastic = False                     # a QP since the last reset of B needed the elastic slack
     valley, thetas = restore and o["valley_exit"] == "on", [it.theta]     # thetas: the violations since the last restoration
     while True:
         trouble = None                  # (status, reason) of a main-phase step that failed
@@ -444,7 +445,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
                 break
             out["phase"], f_change, radius, thetas = "main", np.inf, o["step_bound"], [it.theta]
             if o["hessian_reset"] == "on":     # B learnt the elastic multipliers (up to rho) of the infeasible path
-                B = _positive_definite(np.asarray(model.hess_f(it.x)))
+                B, elastic = _positive_definite(np.asarray(model.hess_f(it.x))), False
             filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)
             continue
         if not f_type:
@@ -454,7 +455,10 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
             radius = (min(2.0 * radius, o["step_bound"]) if alpha == 1.0 and step >= 0.99 * radius
                       else max(2.0 * step, 1e-3 * o["step_bound"]) if alpha < 1.0 else radius)
         new = _Iterate(model, xt, gt)
-        if new.finite():
+        elastic = elastic or t > o["tol_pr"]
+        if elastic and new.theta <= o["theta_max"] and o["hessian_reset"] == "on":
+            B, elastic = _positive_definite(np.asarray(model.hess_f(new.x))), False   # left the elastic mode
+        elif new.finite():
             B = _damped_bfgs(B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ lam_g)
         f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
         it = new
