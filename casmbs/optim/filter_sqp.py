@@ -39,11 +39,14 @@ elastic slack, theta has not fallen below 0.9 of its value three iterations befo
 (``Infeasible_Valley``), and the restoration gives up at once when its QP at the full
 step bound predicts a fall of less than 10 % (the linearized violation of a thin tube,
 convex in d, over-predicts the fall); both then take the ray to the upper bounds
-(:func:`_ray_to_upper`). After a restoration phase ``B`` restarts from the objective's
-Hessian (``hessian_reset``, default ``on``): on the infeasible path its BFGS pairs carry the
-elastic multipliers (up to ``rho``), and ``|B|`` grew to 1e7 from the robot's Eq. (22)
-start (29.4, 53.9, 32.5, 53.4) mm, so the steps along the boundary were tiny. Both halved
-the median iterations from the 16 starts of scripts/bench_starts.py (README). Every QP solution is checked against
+(:func:`_ray_to_upper`). ``B`` restarts from the objective's Hessian (``hessian_reset``,
+default ``on``) after a restoration phase and when the path leaves the elastic mode (the
+first iterate within ``theta_max`` after QPs with a positive slack): on the infeasible path
+its BFGS pairs carry the elastic multipliers (up to ``rho``), and ``|B|`` grew to 1e7 from the
+robot's Eq. (22) start (29.4, 53.9, 32.5, 53.4) mm and stayed near 5e4 for 15 iterations
+along the boundary from (37.2, 29.2, 25.9, 34.0) mm, so the steps there were tiny
+(``hessian_reset=off valley_exit=off`` is the driver of before; scripts/bench_starts.py
+compares them from 16 starts, README). Every QP solution is checked against
 its own constraints; a failed or wrong one is solved again by the solvers of
 ``qpsol_fallback`` in turn (default ``qrqp,qpoases``, ``none`` to switch off): on the
 robot's dense QPs (67 nearly parallel rows, one per instant) HiGHS hit its iteration
