@@ -24,13 +24,36 @@ The extreme-fibre normal stress at an end section (either fibre; the larger)::
     sigma_i = |N| / A + |M_i| c / I                               (Pa)
 
 with the area ``A``, second moment ``I`` and extreme-fibre distance ``c`` of the
-element's section at the design (``System.element_stress(d)``). The transverse shear
-stress of a Timoshenko section is not included.
+element's section at the design (``System.element_stress(d)``).
+
+Transverse shear force: the element carries no distributed load in its energy, so its
+equilibrium makes the moment linear along it and the shear force constant. With the chord
+direction ``e = (c, s)``, its normal ``n = (-s, c)`` and ``d beta / d x_2 = n / l``
+(``l`` the current chord length), ``f_int = J^T (N, -M_1, M_2)`` is, node by node::
+
+    f_int = [-N e + V n,  -M_1,  N e - V n,  M_2],    V = (M_2 - M_1) / l     (N)
+
+so ``V`` is the transverse force the element transmits (in the chord frame), ``V = dM/dx``
+in the beam convention: a cantilever under a tip load ``-P`` (downwards) has ``V = P``
+(``P cos beta`` in the rotated chord frame). It holds for both section kinds, since
+equilibrium does not depend on the constitutive law: Euler-Bernoulli (``Phi = 0``) and
+Timoshenko (``Phi > 0``), whose energy-conjugate moments already include the shear
+flexibility; in either ``V = 6 EI (th_1l + th_2l) / (L0 l (1 + Phi))`` and the Timoshenko
+shear strain is ``gamma = c_shear V``. The maximum transverse shear stress, at the
+neutral axis (Jourawski, constant along the element)::
+
+    tau = k_tau |V| / A                                            (Pa)
+
+with the section's factor ``k_tau`` (:meth:`shear_stress_factor` of the sections in
+:mod:`casmbs.fem.sections`: 4/3 solid circle, 3/2 solid rectangle, 4/3 to 2 for tubes).
+It is reported for every section, Euler-Bernoulli ones included (their shear force is
+the same; only their shear strain is neglected).
 
 :func:`stress_function` builds ``(q, d) -> (N, M_1, M_2, sigma_1, sigma_2)`` (each
-(n_beams,), the model's beam order), SX, so that a formulation's measure can use it
-(``Formulation.uses_design``) with exact derivatives in q and d; :func:`stress_ratios` is
-that measure, one value per end section.
+(n_beams,), the model's beam order; ``shear=True`` appends ``V`` and ``tau``), SX, so that a
+formulation's measure can use it (``Formulation.uses_design``) with exact derivatives in q
+and d; :func:`stress_ratios` is that measure, one value per end section, and
+:func:`shear_ratios` the shear one, one value per element.
 """
 from __future__ import annotations
 
@@ -40,6 +63,7 @@ import numpy as np
 from ..errors import InputError
 from ..fem import beam2d
 from ..fem.assembly import System, _beam_geometry
+from ..fem.sections import UserSection
 
 
 def section_forces(q_e, props, offsets):
@@ -51,29 +75,47 @@ def section_forces(q_e, props, offsets):
     return EA * u_l / L0, -k * ((4 + Phi) * th1 + (2 - Phi) * th2), k * ((2 - Phi) * th1 + (4 + Phi) * th2)
 
 
-def stress_function(system: System, beams=None) -> ca.Function:
-    """``element_stresses(q, d) -> (N, M1, M2, sigma1, sigma2)``, each (n,) for the named ``beams``
-    (all by default, the model's order); SI units (N, N m, Pa)."""
-    model = system.model
-    names = [b.name for b in model.beams]
+def shear_force(q_e, props, offsets):
+    """Transverse shear force ``V = (M_2 - M_1) / l`` [N] of one element (see the module docstring), CasADi."""
+    _, M1, M2 = section_forces(q_e, props, offsets)
+    l = beam2d.local_deformations(q_e, props, offsets)[3]
+    return (M2 - M1) / l
+
+
+def _beams(system: System, beams) -> list:
+    names = [b.name for b in system.model.beams]
     beams = names if beams is None else list(beams)
     for b in beams:
         if b not in names:
             raise InputError(f"stress: unknown beam {b!r}, expected one of {names}")
     if system.element_stress is None:
         raise InputError("stress: the system has no element_stress function (A, I, c per beam)")
-    cols = [names.index(b) for b in beams]
+    return [names.index(b) for b in beams]
+
+
+def stress_function(system: System, beams=None, shear: bool = False) -> ca.Function:
+    """``element_stresses(q, d) -> (N, M1, M2, sigma1, sigma2)``, each (n,) for the named ``beams``
+    (all by default, the model's order); with ``shear``, then ``(V, tau)`` as well (transverse
+    shear force and maximum shear stress per element); SI units (N, N m, Pa)."""
+    model = system.model
+    cols = _beams(system, beams)
     table = system.beam_dofs()
     _, offsets = _beam_geometry(model)
     q, d = ca.SX.sym("q", system.n_dof), ca.SX.sym("d", system.n_design)
     props, aic = system.element_props(d), system.element_stress(d)
-    out = {k: [] for k in ("N", "M1", "M2", "sigma1", "sigma2")}
+    out = {k: [] for k in ("N", "M1", "M2", "sigma1", "sigma2") + (("V", "tau") if shear else ())}
     for j in cols:
-        N, M1, M2 = section_forces(q[table[j].tolist()], props[:, j], ca.DM(offsets[:, j]))
+        q_e, off = q[table[j].tolist()], ca.DM(offsets[:, j])
+        N, M1, M2 = section_forces(q_e, props[:, j], off)
         A, I, c = aic[0, j], aic[1, j], aic[2, j]
-        for key, val in (("N", N), ("M1", M1), ("M2", M2), ("sigma1", ca.fabs(N) / A + ca.fabs(M1) * c / I),
-                         ("sigma2", ca.fabs(N) / A + ca.fabs(M2) * c / I)):
-            out[key].append(val)
+        vals = {"N": N, "M1": M1, "M2": M2, "sigma1": ca.fabs(N) / A + ca.fabs(M1) * c / I,
+                "sigma2": ca.fabs(N) / A + ca.fabs(M2) * c / I}
+        if shear:
+            beam = model.beams[j]
+            vals["V"] = shear_force(q_e, props[:, j], off)
+            vals["tau"] = beam.section.shear_stress_factor(model.beam_values(beam, d)) * ca.fabs(vals["V"]) / A
+        for key in out:
+            out[key].append(vals[key])
     res = [ca.vertcat(*out[k]) for k in out]
     return ca.Function("element_stresses", [q, d], res, ["q", "d"], list(out))
 
@@ -90,6 +132,28 @@ def stress_ratios(system: System, allowable: float, beams=None):
     def measure(q, t, d):
         _, _, _, s1, s2 = f(q, d)
         return ca.vertcat(s1, s2) / allowable
+
+    return measure
+
+
+def shear_ratios(system: System, allowable_shear: float, beams=None):
+    """``(q, t, d) -> tau / allowable_shear`` (n,): the maximum transverse shear stress of every element
+    of the beams over the allowable shear stress (Pa); a measure for a
+    :class:`~casmbs.design.problem.Formulation` with ``uses_design=True``. Every section must give
+    ``A`` and ``k_tau`` (a user section needs ``E`` and ``tau_factor``)."""
+    if not (isinstance(allowable_shear, (int, float)) and np.isfinite(allowable_shear) and allowable_shear > 0):
+        raise InputError(f"shear stress: allowable_shear must be a positive number (Pa), got {allowable_shear!r}")
+    model = system.model
+    for j in _beams(system, beams):
+        beam = model.beams[j]
+        sec = beam.section
+        if isinstance(sec, UserSection) and (sec.E is None or sec.tau_factor is None):
+            raise InputError(f"shear stress: beam {beam.name!r} ({sec.name}) gives no shear stress: a user "
+                             f"section needs E and tau_factor, got E = {sec.E!r}, tau_factor = {sec.tau_factor!r}")
+    f = stress_function(system, beams, shear=True)
+
+    def measure(q, t, d):
+        return f(q, d)[6] / allowable_shear
 
     return measure
 

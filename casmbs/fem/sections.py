@@ -13,9 +13,27 @@ Every section gives, per unit length of the beam (SI units)::
     rhoI   rotary inertia per length             [kg m]
     c      extreme fibre distance from the neutral axis, in the plane       [m]
 
-and, for stress recovery (bending plus axial, the extreme fibre)::
+and, for stress recovery (bending plus axial, the extreme fibre; transverse shear at
+the neutral axis)::
 
     sigma_max = |N| / A + |M| c / I              [Pa]
+    tau_max   = k_tau |V| / A                    [Pa]
+
+with the shear stress factor ``k_tau = Q(0) A / (I b(0))`` of the section
+(:meth:`shear_stress_factor`, Jourawski's ``tau(y) = V Q(y) / (I b(y))`` with ``Q(y)`` the
+first moment about the neutral axis of the part beyond ``y`` and ``b(y)`` the width cut
+at ``y``; its maximum is at the neutral axis for every section here). Closed forms, with
+``m = d_i / d``::
+
+    hollow circle  k_tau = 4/3 (1 + m + m^2) / (1 + m^2)    (m = 0: 4/3 solid; m -> 1: 2 thin wall)
+    solid circle   k_tau = 4/3
+    solid rectangle k_tau = 3/2
+    hollow rectangle k_tau = Q A / (I 2 t),  Q = (b h^2 - b_i h_i^2) / 8  (two webs of thickness t)
+    user section   the given ``tau_factor`` (NaN without: not available)
+
+(For circles this is the engineering value, uniform across the cut: the elasticity
+solution of the solid circle peaks at (3 + 2 nu) / (2 + 2 nu) = 1.38 for nu = 0.3,
+Timoshenko & Goodier, Theory of Elasticity, sec. 122.)
 
 Sections (``d`` outer diameter, ``t`` wall thickness, ``b`` width normal to the
 plane of motion, ``h`` height in the plane of motion, all in m):
@@ -146,11 +164,24 @@ class TubeSection:
         d = v["d"]
         return dict(self.properties(d), A=self.area(d), I=self.inertia(d), c=d / 2.0)
 
+    def shear_stress_factor(self, v: dict):
+        """``k_tau = tau_max A / V`` at the neutral axis (:func:`tube_shear_stress_factor`, m fixed)."""
+        return tube_shear_stress_factor(self.inner_ratio)
+
     def check_values(self, v: dict, where: str) -> None:
         _positive(self, v, where)
 
     def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
         _positive(self, lo, where, "lower bound of ")
+
+
+def tube_shear_stress_factor(inner_ratio):
+    """Jourawski's factor ``k_tau = tau_max A / V`` of a hollow circle, ``m = d_i / d`` in [0, 1)::
+
+        Q(0) = (d^3 - d_i^3) / 12,  b(0) = d - d_i,  k_tau = 4/3 (1 + m + m^2) / (1 + m^2)
+    """
+    m = inner_ratio
+    return 4.0 / 3.0 * (1 + m + m**2) / (1 + m**2)
 
 
 def tube_shear_factor(nu: float, inner_ratio: float) -> float:
@@ -279,6 +310,10 @@ class HollowTube(_Section):
     def fibre(self, v):
         return v["d"] / 2.0
 
+    def shear_stress_factor(self, v):
+        """``k_tau`` at the neutral axis, ``m = (d - 2 t) / d`` (:func:`tube_shear_stress_factor`)."""
+        return tube_shear_stress_factor((v["d"] - 2 * v["t"]) / v["d"])
+
     def _cowper(self, v):
         return tube_shear_factor(self.material.nu, (v["d"] - 2 * v["t"]) / v["d"])
 
@@ -301,6 +336,10 @@ class SolidCircle(_Section):
 
     def fibre(self, v):
         return v["d"] / 2.0
+
+    def shear_stress_factor(self, v):
+        """``k_tau = 4/3``: ``Q(0) = d^3 / 12``, ``b(0) = d``."""
+        return 4.0 / 3.0
 
     def _cowper(self, v):
         nu = self.material.nu
@@ -329,6 +368,10 @@ class SolidRectangle(_Section):
 
     def fibre(self, v):
         return v["h"] / 2.0
+
+    def shear_stress_factor(self, v):
+        """``k_tau = 3/2``: ``Q(0) = b h^2 / 8``, ``b(0) = b``."""
+        return 1.5
 
     def _cowper(self, v):
         nu = self.material.nu
@@ -371,6 +414,13 @@ class HollowRectangle(_Section):
     def fibre(self, v):
         return v["h"] / 2.0
 
+    def shear_stress_factor(self, v):
+        """``k_tau = Q(0) A / (I 2 t)``, ``Q(0) = (b h^2 - b_i h_i^2) / 8``: the cut at the neutral axis
+        crosses the two webs."""
+        b, h, t = v["b"], v["h"], v["t"]
+        Q = (b * h**2 - (b - 2 * t) * (h - 2 * t) ** 2) / 8.0
+        return Q * self.area(v) / (self.inertia(v) * 2 * t)
+
 
 USER_OUTPUTS = ("EA", "EI", "GA_s", "rhoA", "rhoI", "c")
 
@@ -383,13 +433,16 @@ class UserSection:
     keys), where ``p`` is a dict {parameter: value} of floats or CasADi symbols;
     ``GA_s = kappa G A`` [N], None for Euler-Bernoulli. ``params``: {parameter:
     number or design-variable name}; every parameter must be > 0. ``E`` [Pa]
-    (optional) gives ``A = EA/E`` and ``I = EI/E`` for stress recovery (NaN without).
+    (optional) gives ``A = EA/E`` and ``I = EI/E`` for stress recovery (NaN without);
+    ``tau_factor`` (optional, > 0) the shear stress factor ``k_tau = tau_max A / V``
+    (:meth:`shear_stress_factor`; NaN without).
     """
 
     function: Callable
     params: dict = field(default_factory=dict)
     E: float | None = None
     name: str = "UserSection"
+    tau_factor: float | None = None
 
     @property
     def kind(self) -> str:
@@ -425,6 +478,9 @@ class UserSection:
                                  f"design variable, got {val!r}")
         if self.E is not None and not self.E > 0:
             raise InputError(f"{name} ({self.name}): E must be > 0 Pa or None, got {self.E!r}")
+        t = self.tau_factor
+        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0):
+            raise InputError(f"{name} ({self.name}): tau_factor must be > 0 or None, got {t!r}")
         sym = {p: ca.SX.sym(p) for p in self.params}
         try:
             out = self._call(sym)
@@ -443,6 +499,10 @@ class UserSection:
         return dict(EA=out["EA"], EI=out["EI"], c_shear=0.0 if GA is None else 1.0 / GA, rhoA=out["rhoA"],
                     rhoI=out["rhoI"], c=out["c"], A=nan if self.E is None else out["EA"] / self.E,
                     I=nan if self.E is None else out["EI"] / self.E)
+
+    def shear_stress_factor(self, v: dict):
+        """The given ``tau_factor`` (NaN if none: the shear stress is not available)."""
+        return float("nan") if self.tau_factor is None else float(self.tau_factor)
 
     def _numeric(self, v: dict) -> dict:
         sym = {p: ca.SX.sym(p) for p in self.params}
