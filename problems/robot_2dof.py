@@ -74,6 +74,7 @@ import numpy as np
 from casmbs.errors import InputError
 from casmbs.dynamics.kinematics import forward, inverse, reach_violation, tip_displacement
 from casmbs.fem.model import Model
+from casmbs.design.stress import LazyStressRatios
 from casmbs.design.problem import Body, DesignProblem, Formulation, check_time_grid, parse_overrides
 from casmbs.fem.sections import HollowTube, Material, TubeSection, tube_shear_factor
 
@@ -311,7 +312,7 @@ def build(**overrides) -> DesignProblem:
 
 def _stress_formulations(model, p: dict, eq22: Formulation) -> dict:
     """``stress`` and ``eq22_stress`` at the instants of ``eq22`` (see the module docstring)."""
-    ratio = _LazyStress(model, p["allowable"])
+    ratio = LazyStressRatios(model, p["allowable"])
     return {
         "stress": Formulation(
             "stress", "(|N|/A + |M| c/I) / allowable <= 1 at both end sections of every beam element",
@@ -322,19 +323,3 @@ def _stress_formulations(model, p: dict, eq22: Formulation) -> dict:
             lambda q, t, d: ca.vertcat(eq22.measure(q, t) / eq22.limit, ratio(q, t, d)), 1.0,
             eq22.components, uses_design=True),
     }
-
-
-class _LazyStress:
-    """``(q, t, d) -> sigma / allowable`` at both end sections of every beam (2 n_beams values,
-    :func:`casmbs.design.stress.stress_ratios`); the system is assembled on first use, so that
-    build() stays cheap."""
-
-    def __init__(self, model, allowable):
-        self.model, self.allowable, self._f = model, allowable, None
-
-    def __call__(self, q, t, d):
-        if self._f is None:
-            from casmbs.design.stress import stress_ratios
-            from casmbs.fem.assembly import assemble
-            self._f = stress_ratios(assemble(self.model), self.allowable)
-        return self._f(q, t, d)

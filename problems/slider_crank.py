@@ -94,6 +94,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
+from casmbs.design.stress import LazyStressRatios
 from casmbs.design.problem import Body, DesignProblem, Formulation, check_time_grid, parse_overrides
 from casmbs.dynamics.rigid import Outputs, solve_rigid
 from casmbs.dynamics.simulate import uniform_grid
@@ -224,7 +225,7 @@ def build(**overrides) -> DesignProblem:
     # |.| has no gradient at zero)
     instants = tuple(round(k * p["output_dt"], 12) for k in range(1, n_inst + 1))
     dmid = outputs["dmid"]
-    stress_ratio = _LazyStress(model, p["allowable"])
+    stress_ratio = LazyStressRatios(model, p["allowable"])
     formulations = {
         "mid_deflection": Formulation(
             "mid_deflection", "|transverse deflection of the rod midpoint from the rigid chord| <= limit",
@@ -243,22 +244,6 @@ def build(**overrides) -> DesignProblem:
         formulations=formulations, outputs=outputs, bodies=(Body("rod", tuple(names), tuple(beams)),),
         params=p,
     )
-
-
-class _LazyStress:
-    """``(q, t, d) -> sigma / allowable`` at both end sections of every beam (2 n_beams values,
-    :func:`casmbs.design.stress.stress_ratios`); the system is assembled on first use, so that
-    build() stays cheap."""
-
-    def __init__(self, model, allowable):
-        self.model, self.allowable, self._f = model, allowable, None
-
-    def __call__(self, q, t, d):
-        if self._f is None:
-            from casmbs.design.stress import stress_ratios
-            from casmbs.fem.assembly import assemble
-            self._f = stress_ratios(assemble(self.model), self.allowable)
-        return self._f(q, t, d)
 
 
 def crank_angle(p: dict):

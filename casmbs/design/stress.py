@@ -163,3 +163,19 @@ def max_stress_ratio(system: System, allowable: float, beams=None):
     not differentiable where the maximum switches between sections)."""
     ratios = stress_ratios(system, allowable, beams)
     return lambda q, t, d: ca.mmax(ratios(q, t, d))
+
+
+class LazyStressRatios:
+    """``(q, t, d) -> sigma / allowable`` at both end sections of every beam of ``model`` (2 n_beams
+    values, :func:`stress_ratios`), for a problem file's :class:`~casmbs.design.problem.Formulation`
+    with ``uses_design=True``; the system is assembled on first use, so that a problem's build()
+    stays cheap."""
+
+    def __init__(self, model, allowable: float):
+        self.model, self.allowable, self._f = model, allowable, None
+
+    def __call__(self, q, t, d):
+        if self._f is None:
+            from ..fem.assembly import assemble
+            self._f = stress_ratios(assemble(self.model), self.allowable)
+        return self._f(q, t, d)
