@@ -97,13 +97,37 @@ def _compiled(sim, kernel: ca.Function) -> ca.Function:
     return res.functions[kernel.name()]
 
 
+def estimated_sx_instructions(sim, sx_builder, *args) -> int:
+    """The SX kernel's instruction count at ``n_design`` directions, from two probes at 1 and 2.
+
+    The kernel is one factorization of the step Jacobian plus, per direction (design variable),
+    a directional derivative of the residual, a back substitution and the Newmark update: affine
+    in the number of directions. The probes build the same kernel with only the first one or two
+    directions (a fraction of the full build's time: the robot's 40-variable kernel, 1.39 M
+    instructions, took 23 s to build before it was discarded for the MX kernel).
+    """
+    nd = sim.system.n_design
+    if nd <= 2:
+        return sx_builder(sim, *args).n_instructions()
+    i1, i2 = (sx_builder(sim, *args, n_dir=k).n_instructions() for k in (1, 2))
+    return i1 + (nd - 1) * (i2 - i1)
+
+
 def _choose(sim, sx_builder, mx_builder, *args) -> ca.Function:
     """The expanded SX kernel while it is small (fastest per step), else the element-mapped MX kernel
-    (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh)."""
-    kernel = sx_builder(sim, *args)
-    if kernel.n_instructions() > SX_KERNEL_MAX_INSTRUCTIONS:
-        log.info("%s: %d SX instructions, above %d: element-mapped kernel instead", kernel.name(),
-                 kernel.n_instructions(), SX_KERNEL_MAX_INSTRUCTIONS)
+    (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh).
+
+    The size is first estimated (:func:`estimated_sx_instructions`), so a large SX kernel is never
+    built; near the threshold (within 20 %) the kernel is built and counted exactly.
+    """
+    est = estimated_sx_instructions(sim, sx_builder, *args)
+    kernel = None
+    if est <= 1.2 * SX_KERNEL_MAX_INSTRUCTIONS:
+        kernel = sx_builder(sim, *args)
+        est = kernel.n_instructions()
+    if est > SX_KERNEL_MAX_INSTRUCTIONS:
+        log.info("%s: about %d SX instructions, above %d: element-mapped kernel instead",
+                 sx_builder.__name__, est, SX_KERNEL_MAX_INSTRUCTIONS)
         kernel = mx_builder(sim, *args)
     return _compiled(sim, kernel)
 
@@ -118,7 +142,7 @@ def _reduced_sensitivity_step(sim, rc) -> ca.Function:
     return _choose(sim, _reduced_sensitivity_step_sx, _reduced_sensitivity_step_mx, rc)
 
 
-def _sensitivity_step_sx(sim) -> ca.Function:
+def _sensitivity_step_sx(sim, n_dir: int | None = None) -> ca.Function:
     """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1``: one step of the direct recursion, full coordinates.
 
     ``x1`` is the converged packed state of the step from ``x0`` (its ``(q, mu)`` the
@@ -130,12 +154,13 @@ def _sensitivity_step_sx(sim) -> ca.Function:
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x0, x1 = ca.SX.sym("x0", L.size), ca.SX.sym("x1", L.size)
-    S0, d = ca.SX.sym("S0", L.size, nd), ca.SX.sym("d", nd)
+    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
+    S0, d = ca.SX.sym("S0", L.size, k), ca.SX.sym("d", nd)
     t1, h = ca.SX.sym("t1"), ca.SX.sym("h")
     z = ca.SX.sym("z1", n + m)
     X0, sl = L.unpack(x0), L.slices()
     R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
-    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd))
+    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k])
     Sz = -ca.solve(ca.jacobian(R, z), ca.jtimes(R, w, W))
     v1, acc1, a1 = genalpha.newmark_update(p, z[:n], X0["q"], X0["v"], X0["acc"], X0["a"], h)
     xz = L.pack(z[:n], v1, acc1, a1, z[n:])
@@ -196,7 +221,7 @@ def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
     return ca.Function(f"trajectory_constraints_{formulation}", [X, d], [ca.vec(c)], ["X", "d"], ["c"])
 
 
-def _reduced_sensitivity_step_sx(sim, rc) -> ca.Function:
+def _reduced_sensitivity_step_sx(sim, rc, n_dir: int | None = None) -> ca.Function:
     """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the direct recursion in reduced coordinates, one
     expanded SX graph (the fastest per step; its code grows with the mesh).
 
@@ -213,14 +238,15 @@ def _reduced_sensitivity_step_sx(sim, rc) -> ca.Function:
     L, p, s = sim.layout, sim.params, sim.system
     r, nd = rc.n_red, s.n_design
     N = ca.DM(rc.N)
+    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
     x1, d = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd)
-    S0, t1, h = ca.SX.sym("S0", 4 * r, nd), ca.SX.sym("t1"), ca.SX.sym("h")
+    S0, t1, h = ca.SX.sym("S0", 4 * r, k), ca.SX.sym("t1"), ca.SX.sym("h")
     dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
     y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
     w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
     X1 = L.unpack(x1)
     rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
-    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)))
+    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k]))
     Sy = -ca.solve(ca.jacobian(rho, dy1), rhs)
     dev = ca.vertcat(dy1, dx0)
     S1 = ca.vertcat(Sy, *[ca.jtimes(e, dev, ca.vertcat(Sy, S0)) for e in (w1, ya1, a1)])
