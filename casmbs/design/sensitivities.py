@@ -57,6 +57,7 @@ full robot grid (1e-7 at the SMALL variant's h = 2e-3 s). With that tolerance at
 """
 from __future__ import annotations
 
+import inspect
 import logging
 import time
 
@@ -107,7 +108,7 @@ def estimated_sx_instructions(sim, sx_builder, *args) -> int:
     instructions, took 23 s to build before it was discarded for the MX kernel).
     """
     nd = sim.system.n_design
-    if nd <= 2:
+    if nd <= 2 or "n_dir" not in inspect.signature(sx_builder).parameters:   # no probe: build it
         return sx_builder(sim, *args).n_instructions()
     i1, i2 = (sx_builder(sim, *args, n_dir=k).n_instructions() for k in (1, 2))
     return i1 + (nd - 1) * (i2 - i1)
@@ -118,7 +119,8 @@ def _choose(sim, sx_builder, mx_builder, *args) -> ca.Function:
     (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh).
 
     The size is first estimated (:func:`estimated_sx_instructions`), so a large SX kernel is never
-    built; near the threshold (within 20 %) the kernel is built and counted exactly.
+    built; near the threshold (within 20 %) the kernel is built and counted exactly. A builder without
+    the probe argument ``n_dir`` (the adjoint's) is built and counted, as before.
     """
     est = estimated_sx_instructions(sim, sx_builder, *args)
     kernel = None
@@ -298,6 +300,30 @@ def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
     return ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
 
 
+MAPACCUM_CHUNK = 100   # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps)
+
+
+def chained_run(kernel: ca.Function, S0, columns: list, chunk: int = MAPACCUM_CHUNK):
+    """``horzcat`` of the accumulator after every step: ``kernel(S, *column_k) -> S`` from ``S0`` over the
+    steps ``k`` (``columns``: its per-step inputs, one column per step).
+
+    The same numbers as ``kernel.mapaccum(N)(S0, *columns)``, but as a chain of mapaccums of
+    ``chunk`` steps (and one of the remainder): one mapaccum over the robot's 1320 steps at 40
+    directions (a 240 x 40 accumulator) took 17.9 s to build, 100-step ones 0.8 s.
+    """
+    N = columns[0].size2()
+    runs: dict = {}
+    pieces, S = [], S0
+    for k0 in range(0, N, chunk):
+        k1 = min(k0 + chunk, N)
+        if k1 - k0 not in runs:
+            runs[k1 - k0] = kernel.mapaccum(f"{kernel.name()}_run{k1 - k0}", k1 - k0)
+        out = runs[k1 - k0](S, *[c[:, k0:k1] for c in columns])
+        pieces.append(out)
+        S = out[:, out.size2() - S0.size2():]
+    return ca.horzcat(*pieces)
+
+
 def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str = "auto") -> ca.Function:
     """``(X, d) -> J`` by direct differentiation along a simulated trajectory (module docstring).
 
@@ -322,19 +348,20 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     sl = L.slices()
     N = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
-    S0 = ca.jacobian(sim.initial_state(d), d)
+    from .adjoint import initial_sensitivity        # (adjoint imports this module)
+    # dx_0/dd by the implicit function theorem with numerical solves: the symbolic jacobian of
+    # sim.initial_state (through its dense SX solve) took 9.5 s to build at 40 variables
+    S0 = initial_sensitivity(sim)(d)
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, N)
     idx, row = _instant_rows(problem, formulation, sim)
     cols = [int(k) * nd + j for k in idx for j in range(nd)]
     if rc is not None:
         rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
         S0r = S0[rows.tolist(), :]
-        run = _reduced_sensitivity_step(sim, rc).mapaccum("ga_sens_reduced_run", N)
-        S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
+        S = ca.horzcat(S0r, chained_run(_reduced_sensitivity_step(sim, rc), S0r, [X[:, 1:], times, steps, designs]))
         SQ = ca.DM(rc.N) @ S[:rc.n_red, cols]
     else:
-        run = _sensitivity_step(sim).mapaccum("ga_sens_run", N)
-        S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], times, steps, designs))
+        S = ca.horzcat(S0, chained_run(_sensitivity_step(sim), S0, [X[:, :N], X[:, 1:], times, steps, designs]))
         SQ = S[sl["q"], cols]
     T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
     _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, d, SQ)

@@ -57,7 +57,7 @@ def element_derivative_kernel(nd: int) -> ca.Function:
 def element_sensitivity_kernel(nd: int) -> ca.Function:
     """``beam2d_sens_<nd>(q, v, acc, props, offsets, g, c_v, c_a, dV, dA, P_d) -> (K_e, dF_e)``: the Newton
     matrix ``K_e`` of :func:`element_kernels` and ``dF_e = f_v dV + f_acc dA + f_props P_d`` (6, nd),
-    in 6 + nd forward directions (SX, built once per nd)."""
+    (SX, built once per nd)."""
     key = ("sens", nd)
     if key not in _ELEMENT:
         q, v, acc = ca.SX.sym("q", 6), ca.SX.sym("v", 6), ca.SX.sym("acc", 6)
@@ -69,7 +69,9 @@ def element_sensitivity_kernel(nd: int) -> ca.Function:
         fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(6))
         fi, fa, fe = forces(q, v, acc, props, off, g)
-        dF = ca.jtimes(fa + fi - fe, ca.vertcat(v, acc, props), ca.vertcat(dV, dA, Pd))
+        # the (6, 18) Jacobian times the nd directions: 27k instructions at nd = 40 against 72k for nd
+        # forward directions (jtimes)
+        dF = ca.jacobian(fa + fi - fe, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
         _ELEMENT[key] = ca.Function(f"beam2d_sens_{nd}", [q, v, acc, props, off, g, cv, cacc, dV, dA, Pd],
                                     [ca.densify(K), ca.densify(dF)],
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a", "dV", "dA", "P_d"],
