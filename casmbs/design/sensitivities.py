@@ -303,25 +303,30 @@ def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
 MAPACCUM_CHUNK = 100   # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps)
 
 
-def chained_run(kernel: ca.Function, S0, columns: list, chunk: int = MAPACCUM_CHUNK):
-    """``horzcat`` of the accumulator after every step: ``kernel(S, *column_k) -> S`` from ``S0`` over the
-    steps ``k`` (``columns``: its per-step inputs, one column per step).
+def chained_run(kernel: ca.Function, S0, columns: list, keep=None, chunk: int = MAPACCUM_CHUNK):
+    """The accumulator of ``kernel(S, *column_k) -> S`` from ``S0`` over the steps k = 1..N
+    (``columns``: its per-step inputs, one column per step) after each step of ``keep``
+    (0 = ``S0``; default all, 0 excluded), side by side.
 
     The same numbers as ``kernel.mapaccum(N)(S0, *columns)``, but as a chain of mapaccums of
-    ``chunk`` steps (and one of the remainder): one mapaccum over the robot's 1320 steps at 40
-    directions (a 240 x 40 accumulator) took 17.9 s to build, 100-step ones 0.8 s.
+    ``chunk`` steps (and one of the remainder), each kept step's block cut out of its chunk: one
+    mapaccum over the robot's 1320 steps at 40 directions (a 240 x 40 accumulator) took 17.9 s to
+    build, 100-step ones 0.8 s, and the history of every step (100 MB) is never assembled.
     """
-    N = columns[0].size2()
+    N, nc = columns[0].size2(), S0.size2()
+    keep = list(range(1, N + 1)) if keep is None else [int(k) for k in keep]
     runs: dict = {}
-    pieces, S = [], S0
+    blocks, S = {0: S0}, S0
     for k0 in range(0, N, chunk):
         k1 = min(k0 + chunk, N)
         if k1 - k0 not in runs:
             runs[k1 - k0] = kernel.mapaccum(f"{kernel.name()}_run{k1 - k0}", k1 - k0)
         out = runs[k1 - k0](S, *[c[:, k0:k1] for c in columns])
-        pieces.append(out)
-        S = out[:, out.size2() - S0.size2():]
-    return ca.horzcat(*pieces)
+        for k in keep:
+            if k0 < k <= k1:
+                blocks[k] = out[:, (k - k0 - 1) * nc:(k - k0) * nc]
+        S = out[:, (k1 - k0 - 1) * nc:]
+    return ca.horzcat(*[blocks[k] for k in keep])
 
 
 def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str = "auto") -> ca.Function:
@@ -354,15 +359,14 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     S0 = initial_sensitivity(sim)(d)
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, N)
     idx, row = _instant_rows(problem, formulation, sim)
-    cols = [int(k) * nd + j for k in idx for j in range(nd)]
     if rc is not None:
         rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
         S0r = S0[rows.tolist(), :]
-        S = ca.horzcat(S0r, chained_run(_reduced_sensitivity_step(sim, rc), S0r, [X[:, 1:], times, steps, designs]))
-        SQ = ca.DM(rc.N) @ S[:rc.n_red, cols]
+        S = chained_run(_reduced_sensitivity_step(sim, rc), S0r, [X[:, 1:], times, steps, designs], idx)
+        SQ = ca.DM(rc.N) @ S[:rc.n_red, :]
     else:
-        S = ca.horzcat(S0, chained_run(_sensitivity_step(sim), S0, [X[:, :N], X[:, 1:], times, steps, designs]))
-        SQ = S[sl["q"], cols]
+        S = chained_run(_sensitivity_step(sim), S0, [X[:, :N], X[:, 1:], times, steps, designs], idx)
+        SQ = S[sl["q"], :]
     T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
     _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, d, SQ)
     # (k, n_instants nd) -> (n_instants k, nd): instant-major rows, as the constraint vector
