@@ -35,6 +35,14 @@ m/m, in two variants:
   agree to 1e-9 relative (tests/test_sensitivities.py), the reduced form assuming
   the roots satisfy the constraints exactly.
 
+  At many design variables (the robot with ``design_elements=10 wall_design=true``: 40 variables,
+  20 beams) the expanded SX kernel would be large (1.39 M instructions): its size is estimated from
+  two cheap probes before it is built (:func:`estimated_sx_instructions`) and the element-mapped MX
+  kernel runs instead; the recursion is a chain of 100-step mapaccums (:func:`chained_run`) that
+  keeps only the instants' blocks; ``S_0`` comes from :func:`casmbs.design.adjoint.initial_sensitivity`
+  (implicit function theorem with numerical solves). There the build takes 2.3 s CPU and one
+  Jacobian (67 x 40) 0.53 s, 1.7 simulations (scripts/bench_forward40.py; before: 52 s and 3.6).
+
 * ``adjoint`` (reverse mode; cost grows with the number of constraint instants):
   CasADi's reverse-mode AD of :func:`casmbs.design.responses.constraint_function`, one
   sweep with one seed per instant. An independent implementation (CasADi
