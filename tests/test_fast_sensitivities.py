@@ -36,3 +36,17 @@ def test_size_estimate_matches_the_built_kernel(robot, coordinates):
     est = estimated_sx_instructions(sim, builder, *args)
     actual = builder(sim, *args).n_instructions()
     assert abs(est - actual) <= 0.01 * actual, (est, actual)
+
+
+def test_kkt_check_forward_gradients_equal_the_ad_ones(robot):
+    from casmbs.design import optimality
+    pb = robot.build(**dict(robot.SMALL, design_elements=3, wall_design=True))      # 12 > AD_MAX_DESIGN
+    assert pb.lower.size > optimality.AD_MAX_DESIGN
+    d = pb.design0
+    C_ad, J_ad = optimality._ad_values_and_gradients(pb, "eq22", evaluator(pb, "eq22").sim, d)
+    out = optimality.kkt_check(pb, "eq22", d)
+    assert out["gradients"].startswith("exact (forward")
+    c, J = evaluator(pb, "eq22").values_and_jacobian(d, "forward")
+    np.testing.assert_allclose(np.abs(c), C_ad, rtol=1e-12)
+    np.testing.assert_allclose(J * np.sign(c)[:, None], J_ad, rtol=0, atol=1e-8 * np.max(np.abs(J_ad)))
+    assert out["max_constraint_mm"] == pytest.approx(1e3 * C_ad.max(), rel=1e-12)

@@ -11,7 +11,8 @@ At a KKT point there are multipliers ``lam_n >= 0`` on the active instants and
 
 The exact gradients ``grad c_n`` come from CasADi AD through the whole simulation
 (:func:`casmbs.design.responses.constraint_function`, squared measure:
-``grad c_n = grad(c_n^2) / (2 c_n)``). The multipliers are estimated by
+``grad c_n = grad(c_n^2) / (2 c_n)``), above :data:`AD_MAX_DESIGN` design variables from the
+forward sensitivities (:mod:`casmbs.design.sensitivities`, equal to the AD to 1e-9 in its tests). The multipliers are estimated by
 nonnegative least squares on the active set (Lawson & Hanson, *Solving Least
 Squares Problems*, 1974, ch. 23) and the report gives the relative stationarity
 residual::
@@ -37,6 +38,9 @@ from ..errors import InputError
 
 ACTIVE_RTOL = 0.01      # an instant is active within 1 % of the limit
 BOUND_TOL_M = 1e-6      # a diameter is on its bound within 1 micrometre
+# above this many design variables the gradients come from the forward sensitivities: CasADi AD through
+# every rootfinder took 17 s to build and evaluate for the robot's 40 variables, the forward 0.5 s
+AD_MAX_DESIGN = 8
 NNLS_OPTIMALITY = 1e-6  # relative violation of the NNLS optimality conditions accepted as solved
 
 
@@ -177,10 +181,22 @@ def _active_set_report(grad_m, C, J, lower, upper, design, level, active_rtol, b
             "stationarity": rel, "stationarity_abs_kg_per_m": ab, "nnls": details}
 
 
+def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
+    """(|c|, d|c|/dd) at the instants by CasADi AD of the squared measure through the simulation."""
+    from .responses import constraint_function
+
+    dm = ca.MX.sym("d", d.size)
+    c2 = constraint_function(problem, formulation, sim, squared=True)(dm)
+    C2, J2 = (np.asarray(a) for a in ca.Function("constraint_jacobian", [dm], [c2, ca.jacobian(c2, dm)])(d))
+    C = np.sqrt(np.maximum(C2.ravel(), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return C, J2 / (2 * C[:, None])
+
+
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
               bound_tol: float = BOUND_TOL_M) -> dict:
     """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap."""
-    from .responses import constraint_function, simulator_for
+    from .responses import simulator_for
 
     d = problem.check_design(design)
     if not 0 < active_rtol < 1:
@@ -188,17 +204,19 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     form = problem.formulation(formulation)
     sim = simulator_for(problem, formulation) if sim is None else sim
     t0 = time.perf_counter()
-    cf = constraint_function(problem, formulation, sim, squared=True)
     dm = ca.MX.sym("d", d.size)
-    c2 = cf(dm)
-    jac = ca.Function("constraint_jacobian", [dm], [c2, ca.jacobian(c2, dm)])
     mass = sim.system.objective          # the declared objective (default: the designable mass)
     grad_mass = ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])
-    C2, J2 = (np.asarray(a) for a in jac(d))
-    C = np.sqrt(np.maximum(C2.ravel(), 0.0))
+    if d.size > AD_MAX_DESIGN:
+        from .sensitivities import evaluator
+        c, Jc = evaluator(problem, formulation).values_and_jacobian(d, "forward")
+        C, J = np.abs(c), Jc * np.sign(c)[:, None]          # |c| and its gradient, as sqrt(c^2) by AD
+        gradients = "exact (forward sensitivities along the simulation, casmbs.design.sensitivities)"
+    else:
+        C, J = _ad_values_and_gradients(problem, formulation, sim, d)
+        gradients = "exact (CasADi AD through the simulation, static start and every Newton step)"
     if np.any(C <= 0):
         raise InputError(f"kkt check: zero deflection at some instant of {formulation!r}; its gradient is undefined")
-    J = J2 / (2 * C[:, None])
     gm = np.asarray(grad_mass(d)).ravel()
     m = float(mass(d))
     wall = time.perf_counter() - t0
@@ -213,7 +231,7 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         "active_rtol": active_rtol, "bound_tol_m": bound_tol, "mass_gradient_kg_per_m": gm.tolist(),
         "stationarity": posed["stationarity"], "active_instants_s": posed["active_instants_s"],
         "at_limit": posed, "at_own_max": own, "wall_time_s": wall,
-        "gradients": "exact (CasADi AD through the simulation, static start and every Newton step)",
+        "gradients": gradients,
         "note": "first-order necessary conditions only; an EQSL fixed point is not an optimum in general "
                 "(Stolpe 2014)",
     }
