@@ -12,11 +12,15 @@ runs in a child process and is excluded; a compile happens only when the cache m
 
     PYTHONPATH=$PWD python scripts/bench_forward40.py [--design-elements 10] [--walls on] [--repeat 3]
 
-Measured (2 cores shared with other jobs, load about 3, 2026-12-15, CPU s):
+Measured (2 cores shared with other jobs, load about 3, 2026-12-15, CPU s; "before" is main at cd08e42
+run with the same script):
 
-    before (main at cd08e42): sensitivity build 52 s (under cProfile: SX kernel built and discarded
-    3.9 s, mapaccum over 1320 steps 26 s, symbolic dx_0/dd 17 s), Jacobian 1.12 s (3.6 simulations)
-    after: sensitivity build 2.9 s, Jacobian 0.54 s (1.7 simulations), simulation 0.31 s
+    variables | simulation | sensitivity build before / after | Jacobian before / after (simulations)
+           40 |      0.303 |                    27.4 / 2.29   | 1.429 (4.33) / 0.527 (1.74)
+     4 (n_sub 1)|    0.066 |                    0.58 / 0.38   | 0.030 (0.40) / 0.023 (0.35)
+
+Before, the 40-variable build spent (cProfile of the whole solve, loaded machine) 3.9 s on an SX kernel
+it then discarded, 26 s on one mapaccum over 1320 steps and 17 s on the symbolic dx_0/dd.
 """
 from __future__ import annotations
 
