@@ -17,7 +17,7 @@ run with the same script):
 
     variables | simulation | sensitivity build before / after | Jacobian before / after (simulations)
            40 |      0.303 |                    27.4 / 2.29   | 1.429 (4.33) / 0.527 (1.74)
-     4 (n_sub 1)|    0.066 |                    0.58 / 0.38   | 0.030 (0.40) / 0.023 (0.35)
+  4 (n_sub 1) |      0.066 |                    0.58 / 0.38   | 0.030 (0.40) / 0.023 (0.35)
 
 Before, the 40-variable build spent (cProfile of the whole solve, loaded machine) 3.9 s on an SX kernel
 it then discarded, 26 s on one mapaccum over 1320 steps and 17 s on the symbolic dx_0/dd.

@@ -41,7 +41,7 @@ m/m, in two variants:
   kernel runs instead; the recursion is a chain of 100-step mapaccums (:func:`chained_run`) that
   keeps only the instants' blocks; ``S_0`` comes from :func:`casmbs.design.adjoint.initial_sensitivity`
   (implicit function theorem with numerical solves). There the build takes 2.3 s CPU and one
-  Jacobian (67 x 40) 0.53 s, 1.7 simulations (scripts/bench_forward40.py; before: 52 s and 3.6).
+  Jacobian (67 x 40) 0.53 s, 1.7 simulations (scripts/bench_forward40.py; before: 27 s and 4.3).
 
 * ``adjoint`` (reverse mode; cost grows with the number of constraint instants):
   CasADi's reverse-mode AD of :func:`casmbs.design.responses.constraint_function`, one
