@@ -308,7 +308,8 @@ def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
     return ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
 
 
-MAPACCUM_CHUNK = 100   # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps)
+MAPACCUM_CHUNK = 50    # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps;
+#                        the 40-variable robot: build 1.5 s at 25-50, 2.2 s at 100, Jacobian the same)
 
 
 def chained_run(kernel: ca.Function, S0, columns: list, keep=None, chunk: int = MAPACCUM_CHUNK):
