@@ -35,6 +35,14 @@ m/m, in two variants:
   agree to 1e-9 relative (tests/test_sensitivities.py), the reduced form assuming
   the roots satisfy the constraints exactly.
 
+  At many design variables (the robot with ``design_elements=10 wall_design=true``: 40 variables,
+  20 beams) the expanded SX kernel would be large (1.39 M instructions): its size is estimated from
+  two cheap probes before it is built (:func:`estimated_sx_instructions`) and the element-mapped MX
+  kernel runs instead; the recursion is a chain of 100-step mapaccums (:func:`chained_run`) that
+  keeps only the instants' blocks; ``S_0`` comes from :func:`casmbs.design.adjoint.initial_sensitivity`
+  (implicit function theorem with numerical solves). There the build takes 2.3 s CPU and one
+  Jacobian (67 x 40) 0.53 s, 1.7 simulations (scripts/bench_forward40.py; before: 27 s and 4.3).
+
 * ``adjoint`` (reverse mode; cost grows with the number of constraint instants):
   CasADi's reverse-mode AD of :func:`casmbs.design.responses.constraint_function`, one
   sweep with one seed per instant. An independent implementation (CasADi
@@ -57,6 +65,7 @@ full robot grid (1e-7 at the SMALL variant's h = 2e-3 s). With that tolerance at
 """
 from __future__ import annotations
 
+import inspect
 import logging
 import time
 
@@ -97,13 +106,38 @@ def _compiled(sim, kernel: ca.Function) -> ca.Function:
     return res.functions[kernel.name()]
 
 
+def estimated_sx_instructions(sim, sx_builder, *args) -> int:
+    """The SX kernel's instruction count at ``n_design`` directions, from two probes at 1 and 2.
+
+    The kernel is one factorization of the step Jacobian plus, per direction (design variable),
+    a directional derivative of the residual, a back substitution and the Newmark update: affine
+    in the number of directions. The probes build the same kernel with only the first one or two
+    directions (a fraction of the full build's time: the robot's 40-variable kernel, 1.39 M
+    instructions, took 23 s to build before it was discarded for the MX kernel).
+    """
+    nd = sim.system.n_design
+    if nd <= 2 or "n_dir" not in inspect.signature(sx_builder).parameters:   # no probe: build it
+        return sx_builder(sim, *args).n_instructions()
+    i1, i2 = (sx_builder(sim, *args, n_dir=k).n_instructions() for k in (1, 2))
+    return i1 + (nd - 1) * (i2 - i1)
+
+
 def _choose(sim, sx_builder, mx_builder, *args) -> ca.Function:
     """The expanded SX kernel while it is small (fastest per step), else the element-mapped MX kernel
-    (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh)."""
-    kernel = sx_builder(sim, *args)
-    if kernel.n_instructions() > SX_KERNEL_MAX_INSTRUCTIONS:
-        log.info("%s: %d SX instructions, above %d: element-mapped kernel instead", kernel.name(),
-                 kernel.n_instructions(), SX_KERNEL_MAX_INSTRUCTIONS)
+    (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh).
+
+    The size is first estimated (:func:`estimated_sx_instructions`), so a large SX kernel is never
+    built; near the threshold (within 20 %) the kernel is built and counted exactly. A builder without
+    the probe argument ``n_dir`` (the adjoint's) is built and counted, as before.
+    """
+    est = estimated_sx_instructions(sim, sx_builder, *args)
+    kernel = None
+    if est <= 1.2 * SX_KERNEL_MAX_INSTRUCTIONS:
+        kernel = sx_builder(sim, *args)
+        est = kernel.n_instructions()
+    if est > SX_KERNEL_MAX_INSTRUCTIONS:
+        log.info("%s: about %d SX instructions, above %d: element-mapped kernel instead",
+                 sx_builder.__name__, est, SX_KERNEL_MAX_INSTRUCTIONS)
         kernel = mx_builder(sim, *args)
     return _compiled(sim, kernel)
 
@@ -118,7 +152,7 @@ def _reduced_sensitivity_step(sim, rc) -> ca.Function:
     return _choose(sim, _reduced_sensitivity_step_sx, _reduced_sensitivity_step_mx, rc)
 
 
-def _sensitivity_step_sx(sim) -> ca.Function:
+def _sensitivity_step_sx(sim, n_dir: int | None = None) -> ca.Function:
     """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1``: one step of the direct recursion, full coordinates.
 
     ``x1`` is the converged packed state of the step from ``x0`` (its ``(q, mu)`` the
@@ -130,12 +164,13 @@ def _sensitivity_step_sx(sim) -> ca.Function:
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x0, x1 = ca.SX.sym("x0", L.size), ca.SX.sym("x1", L.size)
-    S0, d = ca.SX.sym("S0", L.size, nd), ca.SX.sym("d", nd)
+    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
+    S0, d = ca.SX.sym("S0", L.size, k), ca.SX.sym("d", nd)
     t1, h = ca.SX.sym("t1"), ca.SX.sym("h")
     z = ca.SX.sym("z1", n + m)
     X0, sl = L.unpack(x0), L.slices()
     R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
-    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd))
+    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k])
     Sz = -ca.solve(ca.jacobian(R, z), ca.jtimes(R, w, W))
     v1, acc1, a1 = genalpha.newmark_update(p, z[:n], X0["q"], X0["v"], X0["acc"], X0["a"], h)
     xz = L.pack(z[:n], v1, acc1, a1, z[n:])
@@ -196,7 +231,7 @@ def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
     return ca.Function(f"trajectory_constraints_{formulation}", [X, d], [ca.vec(c)], ["X", "d"], ["c"])
 
 
-def _reduced_sensitivity_step_sx(sim, rc) -> ca.Function:
+def _reduced_sensitivity_step_sx(sim, rc, n_dir: int | None = None) -> ca.Function:
     """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the direct recursion in reduced coordinates, one
     expanded SX graph (the fastest per step; its code grows with the mesh).
 
@@ -213,14 +248,15 @@ def _reduced_sensitivity_step_sx(sim, rc) -> ca.Function:
     L, p, s = sim.layout, sim.params, sim.system
     r, nd = rc.n_red, s.n_design
     N = ca.DM(rc.N)
+    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
     x1, d = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd)
-    S0, t1, h = ca.SX.sym("S0", 4 * r, nd), ca.SX.sym("t1"), ca.SX.sym("h")
+    S0, t1, h = ca.SX.sym("S0", 4 * r, k), ca.SX.sym("t1"), ca.SX.sym("h")
     dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
     y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
     w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
     X1 = L.unpack(x1)
     rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
-    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)))
+    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k]))
     Sy = -ca.solve(ca.jacobian(rho, dy1), rhs)
     dev = ca.vertcat(dy1, dx0)
     S1 = ca.vertcat(Sy, *[ca.jtimes(e, dev, ca.vertcat(Sy, S0)) for e in (w1, ya1, a1)])
@@ -272,6 +308,36 @@ def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
     return ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
 
 
+MAPACCUM_CHUNK = 50    # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps;
+#                        the 40-variable robot: build 1.5 s at 25-50, 2.2 s at 100, Jacobian the same)
+
+
+def chained_run(kernel: ca.Function, S0, columns: list, keep=None, chunk: int = MAPACCUM_CHUNK):
+    """The accumulator of ``kernel(S, *column_k) -> S`` from ``S0`` over the steps k = 1..N
+    (``columns``: its per-step inputs, one column per step) after each step of ``keep``
+    (0 = ``S0``; default all, 0 excluded), side by side.
+
+    The same numbers as ``kernel.mapaccum(N)(S0, *columns)``, but as a chain of mapaccums of
+    ``chunk`` steps (and one of the remainder), each kept step's block cut out of its chunk: one
+    mapaccum over the robot's 1320 steps at 40 directions (a 240 x 40 accumulator) took 17.9 s to
+    build, 100-step ones 0.8 s, and the history of every step (100 MB) is never assembled.
+    """
+    N, nc = columns[0].size2(), S0.size2()
+    keep = list(range(1, N + 1)) if keep is None else [int(k) for k in keep]
+    runs: dict = {}
+    blocks, S = {0: S0}, S0
+    for k0 in range(0, N, chunk):
+        k1 = min(k0 + chunk, N)
+        if k1 - k0 not in runs:
+            runs[k1 - k0] = kernel.mapaccum(f"{kernel.name()}_run{k1 - k0}", k1 - k0)
+        out = runs[k1 - k0](S, *[c[:, k0:k1] for c in columns])
+        for k in keep:
+            if k0 < k <= k1:
+                blocks[k] = out[:, (k - k0 - 1) * nc:(k - k0) * nc]
+        S = out[:, (k1 - k0 - 1) * nc:]
+    return ca.horzcat(*[blocks[k] for k in keep])
+
+
 def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str = "auto") -> ca.Function:
     """``(X, d) -> J`` by direct differentiation along a simulated trajectory (module docstring).
 
@@ -296,20 +362,20 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     sl = L.slices()
     N = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
-    S0 = ca.jacobian(sim.initial_state(d), d)
+    from .adjoint import initial_sensitivity        # (adjoint imports this module)
+    # dx_0/dd by the implicit function theorem with numerical solves: the symbolic jacobian of
+    # sim.initial_state (through its dense SX solve) took 9.5 s to build at 40 variables
+    S0 = initial_sensitivity(sim)(d)
     times, steps, designs = ca.DM(sim.t[1:]).T, ca.DM(np.diff(sim.t)).T, ca.repmat(d, 1, N)
     idx, row = _instant_rows(problem, formulation, sim)
-    cols = [int(k) * nd + j for k in idx for j in range(nd)]
     if rc is not None:
         rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
         S0r = S0[rows.tolist(), :]
-        run = _reduced_sensitivity_step(sim, rc).mapaccum("ga_sens_reduced_run", N)
-        S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
-        SQ = ca.DM(rc.N) @ S[:rc.n_red, cols]
+        S = chained_run(_reduced_sensitivity_step(sim, rc), S0r, [X[:, 1:], times, steps, designs], idx)
+        SQ = ca.DM(rc.N) @ S[:rc.n_red, :]
     else:
-        run = _sensitivity_step(sim).mapaccum("ga_sens_run", N)
-        S = ca.horzcat(S0, run(S0, X[:, :N], X[:, 1:], times, steps, designs))
-        SQ = S[sl["q"], cols]
+        S = chained_run(_sensitivity_step(sim), S0, [X[:, :N], X[:, 1:], times, steps, designs], idx)
+        SQ = S[sl["q"], :]
     T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
     _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, d, SQ)
     # (k, n_instants nd) -> (n_instants k, nd): instant-major rows, as the constraint vector
