@@ -8,7 +8,7 @@ output to ``OUT/logs/<step>.log`` and, for the solves, its folder under ``OUT/``
 commands and the README section each one produces, and runs nothing. ``--list`` prints the step names.
 At the end the script prints, for each README table, the file to read its numbers from.
 
-The whole list takes about 15-30 minutes on a loaded 2-core machine (the report alone 5-10 minutes).
+The whole list takes about 1-2 hours on a loaded 2-core machine (the report alone 5-10 minutes; the simultaneous growth table, the 32 simultaneous starts and the every-step comparison most of the rest).
 """
 from __future__ import annotations
 
@@ -68,6 +68,31 @@ def steps(out: Path) -> list:
         ("bench-simultaneous", "The optimizers: NLP size and simultaneous wall time",
          [py, "scripts/bench_simultaneous.py", "--rounds", "1"], None),
     ]
+    s += [
+        ("bench-simultaneous-growth", "The optimizers: the simultaneous method's growth with the steps, figure",
+         [py, "scripts/bench_simultaneous.py", "--growth", "165,330,660,1320,2640", "--formulation", "eq22",
+          "--figure", "docs/figures/simultaneous_growth.png"], None),
+        ("bench-capability", "The optimizers: the limit at every step",
+         [py, "scripts/bench_capability.py", "--figure", "docs/figures/every_step.png"], None),
+        ("bench-gradients", "The optimizers: gradients for many design variables",
+         [py, "scripts/bench_gradients.py"], None),
+        ("bench-forward40", "Element-wise designs: the 40-variable sensitivity build and Jacobian",
+         [py, "scripts/bench_forward40.py"], None),
+        ("bench-starts", "Starts across the bounds: nested and EQSL on three problems",
+         [py, "scripts/bench_starts.py", "--problems", "robot-eq22,robot-eq23,four_bar-midpoints", "--starts", "16",
+          "--methods", "nested,eqsl"], None),
+        ("bench-starts-simultaneous", "Starts across the bounds: the simultaneous method on the robot",
+         [py, "scripts/bench_starts.py", "--problems", "robot-eq23,robot-eq22", "--starts", "16",
+          "--methods", "simultaneous"], None),
+    ]
+    for name, extra in (("elements-40-eq22", ["--formulation", "eq22"]),
+                        ("elements-40-eq22_stress", ["--formulation", "eq22_stress", "--set", "allowable=25e6"])):
+        s.append((name, "Element-wise designs: 40 variables",
+                  cli + ["solve", PROBLEM, "--method", "nested", "--set", "design_elements=10", "--set",
+                         "wall_design=true", *extra, "--out", str(out / name)], out / name))
+    s.append(("slider-crank-simultaneous", "The mechanism library: the slider-crank by the simultaneous method",
+              cli + ["solve", "problems/slider_crank.py", "--formulation", "mid_deflection", "--method",
+                     "simultaneous", "--out", str(out / "slider-crank-simultaneous")], out / "slider-crank-simultaneous"))
     for form in ("eq22", "eq23"):
         s.append((f"check-gradients-{form}", "The optimizers: gradient check",
                   cli + ["check-gradients", PROBLEM, "--formulation", form], None))
