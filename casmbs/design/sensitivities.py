@@ -272,17 +272,10 @@ def _newmark_coefficients(p) -> ca.Function:
 
 
 def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
-    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the direct recursion in reduced coordinates.
+    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the recursion of :func:`_reduced_sensitivity_step_sx`
+    (same arguments and equations), with the Newmark update written componentwise,
+    ``(dw1, dy_acc1, dy_a1) = c (dy1, dx0)`` (c (3, 5)), and the partials spelled out::
 
-    ``S0``, ``S1``: (4 r, n_design) sensitivities of ``(y, w, y_acc, y_a)``, the
-    independent coordinates of ``(q, v, acc, a)`` (:mod:`casmbs.dynamics.reduced`); ``x1`` the
-    converged packed state of the step's end. Linearized about it, with deviations
-    ``dy1`` and ``dx0 = (dy0, dw0, dy_acc0, dy_a0)`` (the Newmark update is linear and
-    homogeneous, so the deviations obey it alone)::
-
-        rho = beta h^2 N^T r(q1 + N dy1, v1 + N dw1, acc1 + N dy_acc1, t1, d),
-        (dw1, dy_acc1, dy_a1) = newmark_update(dy1, dx0, h) = c (dy1, dx0)   (componentwise, c (3, 5))
-        rho_y S^y_1 = -(rho_x0 S_0 + rho_d)      (r x r, no multipliers)
         rho_y = beta h^2 N^T (r_q + c_10 r_v + c_20 r_acc) N
         rho_x0 S_0 + rho_d = beta h^2 N^T (r_v N W_0 + r_acc N A_0 + r_d),  W_0 = sum_k c_1k S0_k, ...
 
