@@ -47,6 +47,8 @@ def test_kkt_check_forward_gradients_equal_the_ad_ones(robot):
     out = optimality.kkt_check(pb, "eq22", d)
     assert out["gradients"].startswith("exact (forward")
     c, J = evaluator(pb, "eq22").values_and_jacobian(d, "forward")
-    np.testing.assert_allclose(np.abs(c), C_ad, rtol=1e-12)
+    # c comes from the chord stepper when its library is compiled (cache), C_ad from the Newton graph:
+    # two steppers, one increment tolerance (measured 4e-12 relative)
+    np.testing.assert_allclose(np.abs(c), C_ad, rtol=1e-9)
     np.testing.assert_allclose(J * np.sign(c)[:, None], J_ad, rtol=0, atol=1e-8 * np.max(np.abs(J_ad)))
     assert out["max_constraint_mm"] == pytest.approx(1e3 * C_ad.max(), rel=1e-12)
