@@ -286,7 +286,7 @@ def test_interrupted_solve_keeps_its_last_iterate(robot_file, tmp_path, method):
     assert hist and res["history"] == hist
     last = hist[-1]
     assert res["design_mm"] == last["design_mm"] and res["iterations"] == last["iteration"]
-    d = np.array(res["design_mm"]) * 1e-3
+    d = np.array(res["design_si"])      # SI, exactly the design the trajectory was simulated for
     assert res["mass_kg"] == pytest.approx(ROBOT_TUBE_KG_PER_M2 * np.sum(d ** 2), rel=1e-12)
     # the re-simulated constraint of that design, by the careful stepper of this process
     from casmbs.design.problem import build_problem, load_problem_module

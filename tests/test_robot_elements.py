@@ -130,8 +130,8 @@ def test_simulate_writes_stress_histories_and_envelopes(robot, tmp_path):
     system = assemble(pb.model)
     k = 37
     _, _, _, s1, s2 = stress_function(system)(data["q"][k], design)
-    np.testing.assert_allclose(data["stress_sigma1"][k], np.ravel(s1), rtol=1e-12)
-    np.testing.assert_allclose(data["stress_sigma2"][k], np.ravel(s2), rtol=1e-12)
+    np.testing.assert_allclose(data["stress_sigma1"][k], s1.full().ravel(), rtol=1e-12)
+    np.testing.assert_allclose(data["stress_sigma2"][k], s2.full().ravel(), rtol=1e-12)
     link1 = max(data["stress_sigma1"][:, :2].max(), data["stress_sigma2"][:, :2].max())
     assert summary["max_stress_MPa"]["link1"] == pytest.approx(1e-6 * link1, rel=1e-12)
     # the stress formulation's maximum is the largest of every beam's ratio

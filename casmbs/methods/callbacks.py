@@ -46,5 +46,4 @@ class IterationCallback(ca.Callback):
     def eval(self, arg):
         names = ca.nlpsol_out()
         x, f, g = (np.asarray(arg[names.index(k)], dtype=float).ravel() for k in ("x", "f", "g"))
-        self.on_iterate(x, f, g)
-        return [0]
+        return [1 if self.on_iterate(x, f, g) else 0]    # nonzero: the solver stops (Ipopt: User_Requested_Stop)

@@ -361,7 +361,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         rec = {"iteration": it, "mass_kg": float(system.structural_mass(d)),
                "max_constraint_mm": float(vals.max() / MM),
                "eq19": None if g_prev is None else esl.eq19(cases.g, g_prev, opts["eq19"]),
-               "inner_iterations": 0, "design_mm": (d / MM).tolist(), "dynamic_simulations": n_sims,
+               "inner_iterations": 0, "design_mm": (d * 1e3).tolist(), "design_si": np.asarray(d, float).tolist(),
+               "dynamic_simulations": n_sims,
                "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0))}
         rec.update(cyc.record(traj, idx, cases))
         e19 = rec["eq19"]

@@ -303,7 +303,7 @@ class Recorder:
         counts = self.counts()
         entry = {"iteration": len(self.entries), "mass_kg": self.model.mass(d),
                  "max_constraint_mm": float(np.max(g) * self.model.limit * 1e3),
-                 "design_mm": (d * 1e3).tolist(), "dynamic_simulations": counts["simulations"],
+                 "design_mm": (d * 1e3).tolist(), "design_si": d.tolist(), "dynamic_simulations": counts["simulations"],
                  "sensitivity_evaluations": counts["sensitivity_evaluations"],
                  "elapsed_s": time.perf_counter() - self.t0}
         self.entries.append(entry)

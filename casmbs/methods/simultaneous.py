@@ -69,6 +69,7 @@ import numpy as np
 
 from ..fem.assembly import assemble
 from ..errors import InputError
+from ..interrupts import requested
 from ..design.responses import simulator_for
 from ..results import OptimizationResult
 from .nlp_assembly import stagewise_hessian
@@ -148,21 +149,25 @@ class IterationRecorder:
 
     def __init__(self, transcription, hooks):
         self.tr, self.hooks, self.count = transcription, hooks, 0
+        self.last = None                   # (x, g) of the last recorded iterate
         self.t0 = time.perf_counter()
         self.callback = IterationCallback("simultaneous_iterations", transcription.x0.size,
                                           transcription.lbg.size, self)
 
     def __call__(self, x, f, g) -> None:
+        x = np.clip(np.asarray(x, dtype=float).ravel(), self.tr.lbx, self.tr.ubx)   # Ipopt relaxes bounds by ~1e-8
+        self.last = (x, np.array(g, dtype=float).ravel())
         entry = {"iteration": self.count, "mass_kg": float(f[0]), "dynamic_simulations": 1,
                  "max_constraint_mm": float(self.tr.measure_mm(g).max()),
                  "equality_violation": self.tr.equality_violation(g),
-                 "design_mm": (1e3 * self.tr.layout.design(x)).tolist(),
+                 "design_mm": (1e3 * self.tr.layout.design(x)).tolist(), "design_si": self.tr.layout.design(x).tolist(),
                  "time_s": time.perf_counter() - self.t0}
         self.hooks.record(entry)
         self.hooks.progress(f"  iter {self.count:3d}  mass {entry['mass_kg']:.5f} kg  max constraint "
                             f"{entry['max_constraint_mm']:.5f} mm  equality violation "
                             f"{entry['equality_violation']:.1e}  ({entry['time_s']:.1f} s)")
         self.count += 1
+        return requested()                 # Ctrl-C: a nonzero return stops Ipopt (User_Requested_Stop)
 
 
 def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.Function:
@@ -233,6 +238,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     w, g = (np.asarray(sol[k]).ravel() for k in ("x", "g"))
     success = bool(stats.get("success", False))
     status = stats.get("return_status", "unknown")
+    if recorder.last is not None and recorder.count - 1 == int(stats.get("iter_count", -1)):
+        w, g = recorder.last               # the iterate the history ends on, bit for bit (Ipopt's copy may differ by an ulp)
     if not isinstance(status, str):        # fatrop reports an integer flag
         status = "Solve_Succeeded" if success else f"fatrop_return_flag_{status}"
     if recorder.count == 0:                # fatrop calls no iteration callback: record the final iterate

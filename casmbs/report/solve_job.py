@@ -21,7 +21,7 @@ method's own status and message are kept as ``method_status`` and ``method_messa
 
 Interrupts (SIGINT, Ctrl-C). The job remembers SIGINT (:mod:`casmbs.interrupts`; CasADi's
 solvers swallow it) and then writes ``result.json`` for the last recorded iterate, not
-for whatever the interrupted solver returned: its design (``design_mm`` of the last
+for whatever the interrupted solver returned: its design (``design_si`` of the last
 history entry, the start design if none), the mass of that design, its careful
 re-simulation (``max_constraint_mm``; ``null`` with ``resimulation_error`` if that fails
 or is interrupted again), ``status: interrupted``, ``success: false``, ``iterations`` the
@@ -173,7 +173,7 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
         where = f"after the method returned ({finished.status}), during the re-check of its design"
     elif history:
         last = history[-1]
-        design = np.asarray(last["design_mm"], dtype=float) * 1e-3
+        design = np.asarray(last["design_si"] if "design_si" in last else np.asarray(last["design_mm"]) * 1e-3, float)
         it, sims = int(last["iteration"]), last.get("dynamic_simulations")
         where = f"during the solve; the design is the last recorded iterate (iteration {it})"
     else:
