@@ -162,3 +162,24 @@ def test_killed_worker_case_is_retried_once(client, tmp_path, wrapper):
     _assert_same(retried, _serial(cases[0], tmp_path / "serial"), cases[0].design_names)
     assert lost["status"] == "error" and "KilledWorker" in lost["error"]
     assert len(pd.read_parquet(tmp_path / "study" / "study.parquet")) == 2
+
+
+def test_a_finished_case_lost_with_its_worker_is_read_from_its_row_file(tmp_path, robot_file):
+    """The row a case wrote before its worker died is used (this run's only); an older or foreign one is not."""
+    import json
+    import time
+
+    from casmbs.study.run import ROW_FILE, _recovered_row, run_case
+
+    case, other = build_cases(str(robot_file), "eq22", "nested", starts=2, small=True)
+    folder = tmp_path / "cases" / case.key
+    before = time.time()
+    row = run_case(case, str(folder))
+    saved = json.loads((folder / ROW_FILE).read_text())
+    assert saved["key"] == case.key and saved["mass_kg"] == row["mass_kg"]
+    got = _recovered_row(case, folder, since=before)
+    assert got["success"] == row["success"] and got["mass_kg"] == row["mass_kg"]
+    assert got["recovered_from"] == str(folder / ROW_FILE)
+    assert _recovered_row(case, folder, since=time.time() + 1.0) is None       # written before this run
+    assert _recovered_row(other, folder, since=before) is None                 # another case's row
+    assert _recovered_row(case, tmp_path / "nowhere", since=before) is None

@@ -14,7 +14,14 @@ memory) has its case run once more elsewhere: the embedded scheduler allows
 ``ALLOWED_FAILURES = 1`` worker death per task (``distributed.scheduler.allowed-failures``;
 set it on an external scheduler yourself), and ``submit(..., retries=1)``
 re-runs a task that raised outside the case's own handler. A case lost twice
-is recorded with the error. The table (``study.parquet`` and ``study.csv``) is
+is recorded with the error, unless it had finished: every case also writes its row to
+``cases/<key>/row.json``, which the study reads when the row was lost with a worker killed
+after the case ended but before the client gathered the row. One case per worker at a time: the workers of
+:func:`start_cluster` hold one unit of the resource ``CASE_RESOURCE`` and every case asks for
+it whenever all the client's workers have it (start external workers with
+``--resources casmbs_case=1`` for the same), so that a case that kills its worker takes
+no other case down with it (without it the scheduler hands every ready case to the workers
+at once, and all those queued on a dying worker count a death). The table (``study.parquet`` and ``study.csv``) is
 rewritten atomically after every finished case, so an interrupt (Ctrl-C, a
 lost scheduler) keeps every finished case; a re-run skips the cases whose
 ``key`` (inputs and code version, :func:`casmbs.study.cases.case_key`) is in
@@ -42,11 +49,15 @@ from pathlib import Path
 from typing import Callable
 
 from ..errors import CasmbsError, InputError
+from ..results import atomic_write_json
 from .cases import Case, load_problem
 
 log = logging.getLogger(__name__)
 
 ALLOWED_FAILURES = 1          # worker deaths a case survives (embedded scheduler)
+ROW_FILE = "row.json"          # each case's row, also in its folder
+NUMERIC_COLUMNS = ("mass_kg", "wall_time_s", "max_constraint_mm", "kkt_stationarity")
+CASE_RESOURCE = "casmbs_case"   # one unit per worker of start_cluster; every case asks for one
 CASE_ENV = "CASMBS_STUDY_CASE"  # set to the case key while a case runs in a worker
 CONNECT_TIMEOUT_S = 30.0      # connecting to an external scheduler
 
@@ -127,7 +138,22 @@ def run_case(case: Case, folder: str) -> dict:
     row["started_unix_s"] = started
     row["pid"] = os.getpid()
     row["folder"] = str(folder)
+    atomic_write_json(Path(folder) / ROW_FILE, row)   # survives a worker that dies before the row is gathered
     return row
+
+
+def _recovered_row(case: Case, folder: Path, since: float) -> dict | None:
+    """The row a case wrote in ``folder`` during this run (its result lost with its worker), else None."""
+    import json
+
+    try:
+        row = json.loads((folder / ROW_FILE).read_text())
+    except (OSError, ValueError):
+        return None
+    if row.get("key") != case.key or float(row.get("started_unix_s") or 0.0) < since:
+        return None
+    row["recovered_from"] = str(folder / ROW_FILE)
+    return {k: (float("nan") if v is None and k in NUMERIC_COLUMNS else v) for k, v in row.items()}
 
 
 def warm(case: Case, modes=()) -> dict:
@@ -158,7 +184,15 @@ def start_cluster(workers: int | None = None):
         raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
         return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
+                            resources={CASE_RESOURCE: 1},
                             scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR)
+
+
+def _case_resources(client) -> dict | None:
+    """``{CASE_RESOURCE: 1}`` if every worker of ``client`` holds that resource (else None: plain tasks)."""
+    workers = client.scheduler_info().get("workers", {})
+    has = [CASE_RESOURCE in (w.get("resources") or {}) for w in workers.values()]
+    return {CASE_RESOURCE: 1} if has and all(has) else None
 
 
 def _warm_key(case: Case) -> tuple:
@@ -210,6 +244,7 @@ def run_study(cases: list, out, *, client=None, workers: int | None = None, sche
             own_cluster = start_cluster(workers)
             own_client = client = Client(own_cluster)
     warmed, futures, pending = {}, [], set()
+    run_started = time.time()        # a case's row.json older than this is from an earlier run
     token = uuid.uuid4().hex[:8]     # task keys unique per run: a cancelled task of a previous run never answers
     failed = sum(1 for r in kept.values() if not r["success"])
     try:
@@ -217,12 +252,14 @@ def run_study(cases: list, out, *, client=None, workers: int | None = None, sche
         modes: dict = {}
         for case in todo:
             modes.setdefault(_warm_key(case), set()).add(_sensitivity_mode(case))
+        resources = _case_resources(client) if todo else None
         for case in todo:
             wk = _warm_key(case)
             if warm_kernels and wk not in warmed:
                 warmed[wk] = warm(case, modes[wk] - {None})
             futures.append(client.submit(run_case, case, str(out / "cases" / case.key),
-                                         key=f"case-{case.key}-{token}", pure=False, retries=1))
+                                         key=f"case-{case.key}-{token}", pure=False, retries=1,
+                                         resources=resources))
         by_key = {f.key: c for f, c in zip(futures, todo)}
         pending = set(futures)
         for fut in as_completed(futures) if futures else ():
@@ -231,9 +268,11 @@ def run_study(cases: list, out, *, client=None, workers: int | None = None, sche
             try:
                 row = fut.result()
             except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died twice on this case
-                row = _inputs_row(case)
-                row.update({"status": "error", "success": False, "error": f"{exc.__class__.__name__}: {exc}",
-                            "folder": str(out / "cases" / case.key)})
+                row = _recovered_row(case, out / "cases" / case.key, run_started)
+                if row is None:
+                    row = _inputs_row(case)
+                    row.update({"status": "error", "success": False, "error": f"{exc.__class__.__name__}: {exc}",
+                                "folder": str(out / "cases" / case.key)})
             rows[case.key] = row
             failed += not row["success"]
             write_table(out, [rows[c.key] for c in cases if c.key in rows])
