@@ -50,6 +50,7 @@ import numpy as np
 from ..dynamics import genalpha
 from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
+from . import adjoint_sweep
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
 # seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
@@ -238,19 +239,36 @@ def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
     return f, adj_X[:, perm], adj_d
 
 
-def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+SWEEPS = ("auto", "compiled", "mapaccum")
+
+
+def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sweep: str = "auto",
+                     options=None) -> ca.Function:
     """``(X, d) -> (f, df/dd)`` by the discrete adjoint (module docstring), for a trajectory functional
     ``functional(X, d) -> f`` (n_f,) of the packed trajectory X (layout.size, N+1) and the design d (SI).
 
-    One backward sweep with the ``n_f`` seeds as columns (blocks of :data:`SEED_BLOCK`); ``df/dd``
-    (n_f, n_design). ``coordinates``
-    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`.
+    One backward sweep with the ``n_f`` seeds as columns; ``df/dd`` (n_f, n_design). ``coordinates``
+    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
+    whole sweep one C function with a transposed chord iteration, :mod:`casmbs.design.adjoint_sweep`;
+    reduced coordinates, at most :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` seeds), ``mapaccum``
+    (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
+    applies and a C compiler is found). ``options``: the compiled sweep's (tol, ratio, max_it, exact),
+    default :func:`casmbs.design.adjoint_sweep.default_options`.
     """
     if functional.n_in() != 2 or functional.size2_out(0) != 1:
         raise InputError(f"adjoint functional {functional.name()!r}: must map (X, d) to a column")
+    if sweep not in SWEEPS:
+        raise InputError(f"adjoint sweep: unknown {sweep!r}, expected one of {SWEEPS}")
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
+    if sweep != "mapaccum":
+        f = _compiled_sweep(sim, rc, functional, options)
+        if f is not None:
+            return f
+        if sweep == "compiled":
+            raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates, "
+                             f"at most {adjoint_sweep.MAX_SEEDS} seeds (got {nf}) and a C compiler")
     # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
     # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
     B = nf if nf <= SEED_BLOCK else SEED_BLOCK
@@ -286,6 +304,28 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
         lam0_full = lam0
     grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
+
+
+def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | None:
+    """``(X, d) -> (f, df/dd)`` with the compiled sweep of :mod:`casmbs.design.adjoint_sweep`, or None
+    where it does not apply (full coordinates, too many seeds, no C compiler)."""
+    nf = functional.size1_out(0)
+    if rc is None or nf > adjoint_sweep.MAX_SEEDS:
+        return None
+    sweep = adjoint_sweep.sweep_function(sim, rc, nf)
+    if sweep is None:
+        return None
+    L, nd = sim.layout, sim.system.n_design
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    G = _projection(sim, rc) @ adj_X                   # (4 r, n_f (N+1)), step-major
+    opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
+    lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
+    lam0_full = ca.MX.zeros(L.size, nf)
+    lam0_full[_reduced_rows(sim, rc), :] = lam0
+    grad = adj_d + g + initial_sensitivity(sim)(d).T @ lam0_full
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
 
 
 def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
