@@ -179,25 +179,33 @@ def adjoint_step(sim, rc, nf: int) -> ca.Function:
     return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
 
 
-def initial_sensitivity(sim) -> ca.Function:
+def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
     """``ga_initial_sensitivity(d) -> S0 = dx_0/dd`` (layout.size, n_design), by the implicit function
     theorem with numerical solves: the static equilibrium ``R_s(q_0, lam_s; d) = 0`` (start "static")
     gives ``[dq_0; dlam_s] = -R_s,z^{-1} R_s,d``; the consistent acceleration ``F = K(q_0, d) (acc_0, lam_0)
     - b(q_0, d) = 0`` (:class:`~casmbs.dynamics.simulate.Simulator`, K the KKT matrix) gives
     ``d(acc_0, lam_0)/dd = -K^{-1} (F_q dq_0/dd + F_d)``. Equal to the derivative of
     ``sim.initial_state`` (whose symbolic differentiation through its dense SX solve takes tens of
-    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically."""
+    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically.
+
+    ``from_state``: ``ga_initial_sensitivity(d, x0) -> S0`` with ``q_0`` taken from the stored start
+    ``x0 = sim.initial_state(d)`` instead of solving the static equilibrium again (0.05 simulations on
+    the robot); for linear constraints only (reduced coordinates), where the static multipliers do not
+    enter ``R_s,z`` or ``R_s,d`` (``Phi_q`` constant), so they are set to zero: the same numbers."""
     s, L, p = sim.system, sim.layout, sim.params
     n, m, nd = s.n_dof, s.n_con, s.n_design
     t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
     q, lam, acc, dd = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("d", nd)
-    d = ca.MX.sym("d", nd)
+    d, x0s = ca.MX.sym("d", nd), ca.MX.sym("x0", L.size)
     v0 = ca.DM(sim._rigid_start[1]) if sim.start == "rigid" else ca.DM.zeros(n)
     if sim.start == "static":
         zst = ca.vertcat(q, lam)
         Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
         static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), ca.jacobian(Rs, dd)])
-        zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
+        if from_state:
+            zs = ca.vertcat(x0s[:n], ca.MX.zeros(m))
+        else:
+            zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
         Rz, Rd = static_jac(zs, d)
         # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
         # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
@@ -222,6 +230,8 @@ def initial_sensitivity(sim) -> ca.Function:
     S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, p.beta * h0**2 * S_lam)
     sl = L.slices()
     assert [sl[k].start for k in ("q", "v", "acc", "a", "mu")] == [0, n, 2 * n, 3 * n, 4 * n]
+    if from_state:
+        return ca.Function("ga_initial_sensitivity", [d, x0s], [S0], ["d", "x0"], ["S0"])
     return ca.Function("ga_initial_sensitivity", [d], [S0], ["d"], ["S0"])
 
 
@@ -319,12 +329,14 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | 
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
     f, adj_X, adj_d = _seeds(sim, functional, X, d)
-    G = _projection(sim, rc) @ adj_X                   # (4 r, n_f (N+1)), step-major
+    # the functional, its reverse mode and the projection: compiled too (in the VM 0.12-0.17 simulations)
+    seeds = ca.Function(f"{functional.name()}_adjoint_seeds", [X, d], [f, _projection(sim, rc) @ adj_X, adj_d])
+    f, G, adj_d = adjoint_sweep.compiled(seeds)(X, d)   # G (4 r, n_f (N+1)), step-major
     opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
     lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
     lam0_full = ca.MX.zeros(L.size, nf)
     lam0_full[_reduced_rows(sim, rc), :] = lam0
-    grad = adj_d + g + initial_sensitivity(sim)(d).T @ lam0_full
+    grad = adj_d + g + initial_sensitivity(sim, from_state=True)(d, X[:, 0]).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
 
 

@@ -373,6 +373,14 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False):
     return ca.external(SWEEP_NAME, res.library)
 
 
+def compiled(function: ca.Function) -> ca.Function:
+    """``function`` compiled (disk cache), or as it is without a compiler or where code generation fails."""
+    from .. import codegen
+    if codegen.env_compile_option() is False:
+        return function
+    return codegen.compile_functions([function]).functions[function.name()]
+
+
 def default_options() -> ca.DM:
     """(tol, ratio, max_it, exact) of the sweep: :data:`CHORD_TOL`, :data:`CHORD_RATIO`, :data:`CHORD_MAX_IT`, 0."""
     return ca.DM([CHORD_TOL, CHORD_RATIO, CHORD_MAX_IT, 1])
