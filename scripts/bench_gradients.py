@@ -46,6 +46,11 @@ from casmbs.design.sensitivities import ConstraintSensitivities
 
 SIZES = {4: (2, False), 12: (3, True), 20: (5, True), 40: (10, True)}
 AGGREGATION = Aggregation("ks", 50.0, every_step=True)
+# the KS adjoint's backward sweeps (casmbs.design.adjoint.adjoint_function): compiled with direct solves
+# (the default), compiled with the transposed chord iteration, and one compiled kernel per step (mapaccum)
+VARIANTS = {"direct": {"sweep": "compiled"}, "chord": {"sweep": "compiled", "options": [1e-13, 0.5, 8, 0]},
+            "mapaccum": {"sweep": "mapaccum"}}
+PARTS = ("jacobian", "lu", "products", "solves", "rest")
 
 
 def cpu(fn, repeat: int) -> float:
@@ -64,7 +69,31 @@ def first_call(fn) -> tuple:
     return res, time.perf_counter() - t0
 
 
-def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
+def sweep_variants(ev, d, t_sim: float, repeat: int) -> dict:
+    """The KS adjoint by each backward sweep (simulations) and the compiled sweep's profile (CPU ms per
+    part, from a build with timers: their own cost inflates the total a little)."""
+    from casmbs.design import adjoint, adjoint_sweep
+    from casmbs.dynamics.reduced import reduced_coordinates
+    sim, X = ev.sim, ev.trajectory(d)
+    out = {}
+    for name, kw in VARIANTS.items():
+        fn, first = first_call(lambda: adjoint.adjoint_function(sim, ev.from_trajectory, **kw))
+        fn(X, d)
+        out[name] = cpu(lambda: fn(X, d), repeat) / t_sim
+        print(f"    KS adjoint, {name} sweep: build {first:.1f} s, {out[name]:.2f} simulations", file=sys.stderr, flush=True)
+    rc = reduced_coordinates(sim.system)
+    sweep = adjoint_sweep.sweep_function(sim, rc, 1, profile=True)
+    if sweep is not None:
+        _, G, _ = adjoint.reduced_seeds(sim, rc, ev.from_trajectory)(X, d)
+        args = (X, G, sim.t[1:], np.diff(sim.t), d)
+        for name, opts in (("direct", adjoint_sweep.default_options()), ("chord", VARIANTS["chord"]["options"])):
+            st = np.asarray(sweep(*args, opts)[2]).ravel()
+            out[f"profile_{name}"] = {"n_jacobians": int(st[0]), "n_products": int(st[1]),
+                                      **dict(zip(PARTS, (st[4:9] * 1e-6).tolist()))}
+    return out
+
+
+def bench(n_design: int, small: bool, repeat: int, fd: bool, variants: bool = True) -> dict:
     mod = load_problem_module("problems/robot_2dof.py")
     elements, wall = SIZES[n_design]
     kw = dict(mod.SMALL) if small else {}
@@ -88,6 +117,8 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool) -> dict:
                   f"{row[f'{name}_{mode}']:.2f} simulations", file=sys.stderr, flush=True)
         a, b = J[name, "forward"], J[name, "discrete_adjoint"]
         row[f"{name}_agree"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
+    if variants:
+        row["variants"] = sweep_variants(agg, d, t_sim, repeat)
     if fd:
         def differences():
             for j in range(n_design):
@@ -105,11 +136,12 @@ def main() -> None:
     ap.add_argument("--small", action="store_true", help="the SMALL variant (h = 2 ms, 0.2 s)")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--no-fd", action="store_true", help="skip the forward differences")
+    ap.add_argument("--no-variants", action="store_true", help="skip the KS adjoint's sweep variants and profile")
     args = ap.parse_args()
     sizes = [int(s) for s in args.sizes.split(",")]
     rows = []
     for n in sizes:
-        rows.append(bench(n, args.small, args.repeat, not args.no_fd))
+        rows.append(bench(n, args.small, args.repeat, not args.no_fd, not args.no_variants))
         print(f"done: {rows[-1]}", flush=True)
     print(f"robot Eq. (22){' SMALL' if args.small else ''}: cost in simulations (CPU time ratios, same run); "
           f"aggregate: KS over every step, rho = 50")
@@ -120,6 +152,18 @@ def main() -> None:
         print(f"{r['n_design']:4d} {r['elements']:4d} {r['steps']:5d} {r['sim_s']:8.3f} | {fd} | "
               f"{r['agg_forward']:12.2f} {r['agg_discrete_adjoint']:6.2f} | {r['full_forward']:18.2f} "
               f"{r['full_discrete_adjoint']:6.2f} | {r['agg_agree']:8.1e} {r['full_agree']:8.1e}")
+    if "variants" in rows[0]:
+        print("KS adjoint by backward sweep (simulations) | compiled sweep's profile (CPU ms; products = reverse "
+              "products of the residual)")
+        print(f"{'n_d':>4} {'direct':>7} {'chord':>6} {'mapaccum':>8} | " + " | ".join(
+            f"{k}: J {'LU':>5} {'prod':>5} {'solve':>5} {'rest':>5} (J, prod count)" for k in ("direct", "chord")))
+        for r in rows:
+            v = r["variants"]
+            prof = " | ".join(
+                f"{k}: " + " ".join(f"{v[f'profile_{k}'][p]:5.1f}" for p in PARTS)
+                + f" ({v[f'profile_{k}']['n_jacobians']}, {v[f'profile_{k}']['n_products']})"
+                for k in ("direct", "chord") if f"profile_{k}" in v)
+            print(f"{r['n_design']:4d} {v['direct']:7.2f} {v['chord']:6.2f} {v['mapaccum']:8.2f} | {prof}")
     print("first call (build + compile, wall s):")
     for r in rows:
         print(f"{r['n_design']:4d}: " + ", ".join(f"{k[:-8]} {r[k]:.1f}" for k in r if k.endswith("_first_s")))

@@ -19,6 +19,7 @@ from casmbs.design.aggregation import Aggregation
 from casmbs.design.problem import Formulation, load_problem_module
 from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.design.stress import stress_ratios
+from casmbs.errors import InputError
 
 from conftest import ROOT
 
@@ -152,3 +153,55 @@ def test_initial_sensitivity_equals_casadi_derivative(robot4):
     assert rel(B[sl["mu"]], A[sl["mu"]]) <= 1e-6
     assert np.max(np.abs(B[sl["acc"]])) <= 1e-4 and np.max(np.abs(A[sl["acc"]])) <= 1e-4
     assert np.all(B[sl["v"]] == 0)
+
+
+def test_compiled_sweep_equals_mapaccum(robot4):
+    """The compiled backward sweep (casmbs.design.adjoint_sweep: direct solves, and the transposed chord
+    iteration) against the mapaccum sweep of one kernel per step: the same equations, to round-off."""
+    from casmbs import codegen
+    if codegen.compiler() is None or codegen.env_compile_option() is False:
+        pytest.skip("no C compiler")
+    ev = ConstraintSensitivities(robot4, "stress", aggregation=Aggregation("ks", 50.0, True, "component"))
+    d = robot4.design0
+    X = ev.trajectory(d)
+    assert 1 < ev.n_instants <= adjoint.adjoint_sweep.MAX_SEEDS      # several seeds in one sweep
+    J = {s: np.asarray(adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep=s)(X, d)[1])
+         for s in ("compiled", "mapaccum")}
+    chord = adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep="compiled", options=[1e-13, 0.5, 8, 0])
+    assert rel(J["compiled"], J["mapaccum"]) <= ROUND_OFF_REL
+    assert rel(np.asarray(chord(X, d)[1]), J["mapaccum"]) <= ROUND_OFF_REL
+
+
+def test_compiled_sweep_statistics(robot4):
+    """Direct solves: one Jacobian and one reverse product per step; the chord iteration: fewer
+    Jacobians, at least one product per step."""
+    from casmbs import codegen
+    from casmbs.dynamics.reduced import reduced_coordinates
+    if codegen.compiler() is None or codegen.env_compile_option() is False:
+        pytest.skip("no C compiler")
+    ev = ConstraintSensitivities(robot4, "eq22")
+    sim, d = ev.sim, robot4.design0
+    X = ev.trajectory(d)
+    rc = reduced_coordinates(sim.system)
+    sweep = adjoint.adjoint_sweep.sweep_function(sim, rc, 1)
+    N = len(sim.t) - 1
+    G = ca.DM(np.random.default_rng(1).standard_normal((4 * rc.n_red, N + 1)))
+    args = (X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d)
+    direct = np.asarray(sweep(*args, adjoint.adjoint_sweep.default_options())[2]).ravel()
+    chord = np.asarray(sweep(*args, ca.DM([1e-13, 0.9, 20, 0]))[2]).ravel()
+    assert direct[:4].tolist() == [N, N, 1, 0]
+    assert chord[3] == 0 and chord[0] < N and chord[1] >= N
+
+
+def test_sweep_input_errors(robot4):
+    ev = ConstraintSensitivities(robot4, "eq22", aggregation=KS)
+    with pytest.raises(InputError, match="sweep"):
+        adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep="fast")
+    with pytest.raises(InputError, match="compiled"):
+        adjoint.adjoint_function(ev.sim, ev.from_trajectory, coordinates="full", sweep="compiled")
+
+
+def test_bandwidths():
+    sp = ca.Sparsity.triplet(4, 4, [0, 1, 3, 0, 2], [0, 0, 1, 2, 2])
+    assert adjoint.adjoint_sweep.bandwidths(sp) == (2, 2)
+    assert adjoint.adjoint_sweep.bandwidths(ca.Sparsity.diag(3)) == (0, 0)

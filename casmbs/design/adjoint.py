@@ -316,6 +316,16 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
 
 
+def reduced_seeds(sim, rc, functional: ca.Function) -> ca.Function:
+    """``(X, d) -> (f, G, f_d^T)``: the functional, its seeds ``G_n`` of every step projected on the
+    reduced state (4 r, n_f (N+1), step-major: step n's in columns n n_f ..) and ``f_d^T`` (n_design, n_f)."""
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", sim.layout.size, Nst + 1), ca.MX.sym("d", sim.system.n_design)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    return ca.Function(f"{functional.name()}_adjoint_seeds", [X, d], [f, _projection(sim, rc) @ adj_X, adj_d],
+                       ["X", "d"], ["f", "G", "f_d"])
+
+
 def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | None:
     """``(X, d) -> (f, df/dd)`` with the compiled sweep of :mod:`casmbs.design.adjoint_sweep`, or None
     where it does not apply (full coordinates, too many seeds, no C compiler)."""
@@ -328,10 +338,8 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | 
     L, nd = sim.layout, sim.system.n_design
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
-    f, adj_X, adj_d = _seeds(sim, functional, X, d)
     # the functional, its reverse mode and the projection: compiled too (in the VM 0.12-0.17 simulations)
-    seeds = ca.Function(f"{functional.name()}_adjoint_seeds", [X, d], [f, _projection(sim, rc) @ adj_X, adj_d])
-    f, G, adj_d = adjoint_sweep.compiled(seeds)(X, d)   # G (4 r, n_f (N+1)), step-major
+    f, G, adj_d = adjoint_sweep.compiled(reduced_seeds(sim, rc, functional))(X, d)
     opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
     lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
     lam0_full = ca.MX.zeros(L.size, nf)
