@@ -12,8 +12,9 @@ each by forward differences (one simulation per design variable: the same simula
 so one time is shown for both), forward sensitivities (:mod:`casmbs.design.sensitivities`, one
 direction per variable) and the discrete adjoint (:mod:`casmbs.design.adjoint`, one backward sweep
 with one seed per value). Times are CPU seconds of this process (the C compiler runs in a child
-process and is excluded), the median of ``--repeat`` runs after a first call that builds and
-compiles; each is printed as a ratio to one simulation of the same problem in the same run. The
+process and is excluded), after a first call that builds and compiles; each is printed as the median over
+``--repeat`` rounds of its ratio to a simulation of the same problem timed just before it (the load of a
+shared machine drifts between the parts of a run). The
 first call's wall time (build and compile) is printed apart. The exact gradients are compared
 with each other (largest difference relative to the largest entry).
 
@@ -63,13 +64,28 @@ def cpu(fn, repeat: int) -> float:
     return statistics.median(out)
 
 
+def in_simulations(fn, simulate, repeat: int, sims: list) -> float:
+    """Median over ``repeat`` rounds of the CPU time of ``fn()`` over that of a simulation timed just
+    before it (the load of a shared machine drifts; ``sims`` collects the simulations' times)."""
+    out = []
+    for _ in range(repeat):
+        t0 = time.process_time()
+        simulate()
+        t1 = time.process_time()
+        fn()
+        t2 = time.process_time()
+        sims.append(t1 - t0)
+        out.append((t2 - t1) / (t1 - t0))
+    return statistics.median(out)
+
+
 def first_call(fn) -> tuple:
     t0 = time.perf_counter()
     res = fn()
     return res, time.perf_counter() - t0
 
 
-def sweep_variants(ev, d, t_sim: float, repeat: int) -> dict:
+def sweep_variants(ev, d, simulate, repeat: int, sims: list) -> dict:
     """The KS adjoint by each backward sweep (simulations) and the compiled sweep's profile (CPU ms per
     part, from a build with timers: their own cost inflates the total a little)."""
     from casmbs.design import adjoint, adjoint_sweep
@@ -79,7 +95,7 @@ def sweep_variants(ev, d, t_sim: float, repeat: int) -> dict:
     for name, kw in VARIANTS.items():
         fn, first = first_call(lambda: adjoint.adjoint_function(sim, ev.from_trajectory, **kw))
         fn(X, d)
-        out[name] = cpu(lambda: fn(X, d), repeat) / t_sim
+        out[name] = in_simulations(lambda: fn(X, d), simulate, repeat, sims)
         print(f"    KS adjoint, {name} sweep: build {first:.1f} s, {out[name]:.2f} simulations", file=sys.stderr, flush=True)
     rc = reduced_coordinates(sim.system)
     sweep = adjoint_sweep.sweep_function(sim, rc, 1, profile=True)
@@ -104,7 +120,9 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool, variants: bool = Tr
     d = pb.design0
     sim = full.sim
     sim.packed(d)
-    t_sim = cpu(lambda: sim.packed(d), repeat)
+    simulate = lambda: sim.packed(d)  # noqa: E731
+    sims: list = []
+    t_sim = cpu(simulate, repeat)
     full.trajectory(d), agg.trajectory(d)       # kept: every exact mode runs along it
     row = {"n_design": n_design, "elements": len(pb.model.beams), "steps": len(sim.t) - 1,
            "values": full.n_instants, "sim_s": t_sim, "compiled": sim.compiled}
@@ -112,13 +130,13 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool, variants: bool = Tr
     for name, ev in (("agg", agg), ("full", full)):
         for mode in ("forward", "discrete_adjoint"):
             J[name, mode], row[f"{name}_{mode}_first_s"] = first_call(lambda: ev.jacobian(d, mode))
-            row[f"{name}_{mode}"] = cpu(lambda: ev.jacobian(d, mode), repeat) / t_sim
+            row[f"{name}_{mode}"] = in_simulations(lambda: ev.jacobian(d, mode), simulate, repeat, sims)
             print(f"  {n_design} variables, {name} {mode}: first call {row[f'{name}_{mode}_first_s']:.1f} s, "
                   f"{row[f'{name}_{mode}']:.2f} simulations", file=sys.stderr, flush=True)
         a, b = J[name, "forward"], J[name, "discrete_adjoint"]
         row[f"{name}_agree"] = float(np.max(np.abs(a - b)) / np.max(np.abs(a)))
     if variants:
-        row["variants"] = sweep_variants(agg, d, t_sim, repeat)
+        row["variants"] = sweep_variants(agg, d, simulate, repeat, sims)
     if fd:
         def differences():
             for j in range(n_design):
@@ -126,7 +144,8 @@ def bench(n_design: int, small: bool, repeat: int, fd: bool, variants: bool = Tr
                 dj[j] += 1e-6 * d[j]
                 Xj = sim.packed(dj)
                 full.from_trajectory(Xj, dj), agg.from_trajectory(Xj, dj)
-        row["fd"] = cpu(differences, 1) / t_sim
+        row["fd"] = in_simulations(differences, simulate, 1, sims)
+    row["sim_s"] = statistics.median(sims) if sims else t_sim
     return row
 
 

@@ -38,9 +38,17 @@ Full coordinates (nonlinear constraints): the same with the step's unknowns ``z 
 
     R_z^T mu_n = X_z^T lam_{n+1},   lam_n = G_n + X_x^T lam_{n+1} - R_x^T mu_n,   g += -R_d^T mu_n
 
-The step kernels are compiled like the forward ones (:func:`casmbs.design.sensitivities._choose`:
-the expanded SX kernel while small, else the element-mapped MX kernel, whose C does not grow with the
-mesh; the disk cache of :mod:`casmbs.codegen`).
+Reduced coordinates and at most :data:`casmbs.design.adjoint_sweep.MAX_SEEDS` seeds (aggregated
+constraints): the whole backward sweep is one compiled C function (:mod:`casmbs.design.adjoint_sweep`:
+per step the reduced Jacobian from the element kernel, a banded LU of ``rho_y^T``, and one reverse
+product of the residual that gives ``rho_s^T mu`` and ``rho_d^T mu`` together); the seeds are evaluated
+in the VM and ``ds_0/dd`` takes ``q_0`` from the stored start. On the robot's Eq. (22), KS over every step,
+that gradient costs 1.24-1.30 simulations at 4-40 design variables against 1.8-2.6 for the mapaccum
+sweep below (same process, CPU time; scripts/bench_gradients.py).
+
+Otherwise (more seeds, full coordinates) the step kernels run in a ``mapaccum``, compiled like the
+forward ones (:func:`casmbs.design.sensitivities._choose`: the expanded SX kernel while small, else the
+element-mapped MX kernel, whose C does not grow with the mesh; the disk cache of :mod:`casmbs.codegen`).
 """
 from __future__ import annotations
 
@@ -245,6 +253,8 @@ def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
     rev = functional.reverse(ns)
     seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
     adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    if ns == 1:
+        return f, adj_X, adj_d
     perm = [j * n1 + k for k in range(n1) for j in range(ns)]
     return f, adj_X[:, perm], adj_d
 
@@ -338,8 +348,9 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | 
     L, nd = sim.layout, sim.system.n_design
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
-    # the functional, its reverse mode and the projection: compiled too (in the VM 0.12-0.17 simulations)
-    f, G, adj_d = adjoint_sweep.compiled(reduced_seeds(sim, rc, functional))(X, d)
+    # the functional, its reverse mode and the projection in the VM (0.12-0.17 simulations on the robot;
+    # compiled 0.09-0.10, but its C holds the trajectory's index lists: 4 MB, 13-55 s of compilation)
+    f, G, adj_d = reduced_seeds(sim, rc, functional)(X, d)
     opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
     lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
     lam0_full = ca.MX.zeros(L.size, nf)

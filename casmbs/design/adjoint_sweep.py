@@ -17,7 +17,12 @@ assembled from one element kernel mapped over the beams (code independent of the
   residual ``r(q, v, acc, t, d)`` with ``nu = beta h^2 N mu``; it gives the product ``rho_y^T mu``
   and the step's partials of the sweep in one evaluation.
 
-The transposed system is solved by a *transposed chord iteration*: ``M`` is the LU factorization
+By default (``exact`` = 1) ``rho_y^T`` is factorized at every step: LU with partial pivoting in its
+band (the robot's ``rho_y`` has bandwidth 5 on each side at 40 design variables, r = 60: 7 ms per run of
+1320 steps against 22 ms for the dense LU). Per step the Jacobian is 0.65-0.75 simulations' time, the
+reverse product 0.2, the rest (LU, solves, the recursion) under 0.1 (the robot, 4 and 40 variables).
+
+The alternative (``exact`` = 0) is a *transposed chord iteration*: ``M`` is the LU factorization
 of ``rho_y^T`` at an earlier step (kept across steps, like the forward chord stepper of
 :mod:`casmbs.dynamics.chord_stepper`), and::
 
@@ -26,8 +31,11 @@ of ``rho_y^T`` at an earlier step (kept across steps, like the forward chord ste
 until ``|M^{-1}(b - rho_y^T mu_i)|_inf <= tol |mu_i|_inf`` (every column); then ``mu_i`` and the
 products of the same ``ga_adj_vjp`` call are taken. When an iteration contracts by less than
 ``ratio`` or ``max_it`` products do not reach ``tol``, ``rho_y`` is evaluated at the step, factorized
-and solved directly (``exact`` = 1: at every step, the direct adjoint). Both are the adjoint of the
-exactly solved discrete equations: the iteration's error is below ``tol`` relative per step.
+and solved directly. Both are the adjoint of the exactly solved discrete equations: the iteration's
+error is below ``tol`` relative per step. It does not pay on the robot: the step Jacobian changes fast
+(the spectral radius of ``I - rho_y(n+1)^{-1} rho_y(n)`` is 4e-3 to 6e-3 from one step to the next at
+mid-run), so a round-off ``tol`` takes about 7 reverse products per step, and one Jacobian costs 3.5
+(measured: 1.4-1.9 simulations against 0.9-1.2 for the direct solves, scripts/bench_gradients.py).
 """
 from __future__ import annotations
 
@@ -42,8 +50,8 @@ SWEEP_NAME = "casmbs_adjoint_sweep"
 #: chord acceptance: correction over iterate, inf-norms, per column (far below round-off's effect on
 #: the test tolerance of 1e-9 relative against the forward recursion)
 CHORD_TOL = 1e-13
-CHORD_RATIO = 0.2       # a slower contraction: the Jacobian at this step instead
-CHORD_MAX_IT = 4        # reverse products per step before the Jacobian is evaluated
+CHORD_RATIO = 0.5       # a slower contraction: the Jacobian at this step instead
+CHORD_MAX_IT = 8        # reverse products per step before the Jacobian is evaluated
 MAX_SEEDS = 8           # more seeds: the mapaccum sweep of casmbs.design.adjoint (matrix partials pay)
 
 
@@ -215,8 +223,8 @@ static casadi_real as_norm_inf(const casadi_real* x, casadi_int n) {
 CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casadi_int* iw_, casadi_real* w_, int mem) {
   const casadi_int R = AS_R, B = AS_B, ND = AS_ND, NX = AS_NX, N = AS_N, RB = AS_R * AS_B;
   const casadi_real *X = arg[0], *G = arg[1], *T1 = arg[2], *H = arg[3], *d = arg[4], *opt = arg[5];
-  const casadi_real tol = opt ? opt[0] : 1e-13, ratio = opt ? opt[1] : 0.2;
-  const casadi_int max_it = opt ? (casadi_int) opt[2] : 4; const int exact = opt ? opt[3] != 0 : 0;
+  const casadi_real tol = opt ? opt[0] : 1e-13, ratio = opt ? opt[1] : 0.5;
+  const casadi_int max_it = opt ? (casadi_int) opt[2] : 8; const int exact = opt ? opt[3] != 0 : 1;
   casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0, a2, r2, i2, w2, k, i, b, blk;
   casadi_int nJ = 0, nV = 0, itmax = 0; int status = 0, have_M = 0;
   long long prof[5] = {0, 0, 0, 0, 0};
@@ -373,14 +381,7 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False):
     return ca.external(SWEEP_NAME, res.library)
 
 
-def compiled(function: ca.Function) -> ca.Function:
-    """``function`` compiled (disk cache), or as it is without a compiler or where code generation fails."""
-    from .. import codegen
-    if codegen.env_compile_option() is False:
-        return function
-    return codegen.compile_functions([function]).functions[function.name()]
-
-
-def default_options() -> ca.DM:
-    """(tol, ratio, max_it, exact) of the sweep: :data:`CHORD_TOL`, :data:`CHORD_RATIO`, :data:`CHORD_MAX_IT`, 0."""
-    return ca.DM([CHORD_TOL, CHORD_RATIO, CHORD_MAX_IT, 1])
+def default_options(exact: bool = True) -> ca.DM:
+    """(tol, ratio, max_it, exact) of the sweep: :data:`CHORD_TOL`, :data:`CHORD_RATIO`, :data:`CHORD_MAX_IT`,
+    and direct solves at every step (``exact``) or the transposed chord iteration."""
+    return ca.DM([CHORD_TOL, CHORD_RATIO, CHORD_MAX_IT, int(exact)])
