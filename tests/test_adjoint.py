@@ -205,3 +205,39 @@ def test_bandwidths():
     sp = ca.Sparsity.triplet(4, 4, [0, 1, 3, 0, 2], [0, 0, 1, 2, 2])
     assert adjoint.adjoint_sweep.bandwidths(sp) == (2, 2)
     assert adjoint.adjoint_sweep.bandwidths(ca.Sparsity.diag(3)) == (0, 0)
+
+
+def test_banded_lu_against_numpy(tmp_path):
+    """The sweep's banded LU with partial pivoting (casmbs.design.adjoint_sweep) on banded matrices whose
+    small diagonal forces row interchanges, against numpy's dense solve."""
+    import ctypes
+    import subprocess
+    from casmbs import codegen
+    cc = codegen.compiler()
+    if cc is None:
+        pytest.skip("no C compiler")
+    src = adjoint.adjoint_sweep._SOURCE
+    lu = src[src.index("/* LU with partial pivoting"):src.index("static casadi_real as_norm_inf")]
+    n, bl, bu = 12, 2, 3
+    c = (f"#include <math.h>\ntypedef double casadi_real;\ntypedef long long casadi_int;\n"
+         f"#define AS_BL {bl}\n#define AS_BU {bu}\n{lu}\n"
+         "int solve(double* A, casadi_int n, casadi_int* piv, double* b) {\n"
+         "  if (as_lu(A, n, piv)) return 1; as_lu_solve(A, n, piv, b); return 0; }\n")
+    (tmp_path / "lu.c").write_text(c)
+    subprocess.run([cc, "-O1", "-fPIC", "-shared", str(tmp_path / "lu.c"), "-o", str(tmp_path / "lu.so"), "-lm"],
+                   check=True)
+    lib = ctypes.CDLL(str(tmp_path / "lu.so"))
+    rng = np.random.default_rng(3)
+    for trial in range(5):
+        A = rng.standard_normal((n, n))
+        A[np.subtract.outer(np.arange(n), np.arange(n)) > bl] = 0        # below the lower band
+        A[np.subtract.outer(np.arange(n), np.arange(n)) < -bu] = 0       # above the upper band
+        A[np.diag_indices(n)] *= 1e-3                                     # pivoting inside the band
+        b = rng.standard_normal(n)
+        Af, x = np.asfortranarray(A.copy()), b.copy()
+        piv = np.zeros(n, dtype=np.int64)
+        dp = ctypes.POINTER(ctypes.c_double)
+        assert lib.solve(Af.ctypes.data_as(dp), ctypes.c_longlong(n), piv.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+                         x.ctypes.data_as(dp)) == 0
+        assert np.any(piv != np.arange(n))                                # rows were interchanged
+        assert rel(x, np.linalg.solve(A, b)) <= 1e-12
