@@ -96,7 +96,8 @@ def sweep_variants(ev, d, simulate, repeat: int, sims: list) -> dict:
         fn, first = first_call(lambda: adjoint.adjoint_function(sim, ev.from_trajectory, **kw))
         fn(X, d)
         out[name] = in_simulations(lambda: fn(X, d), simulate, repeat, sims)
-        print(f"    KS adjoint, {name} sweep: build {first:.1f} s, {out[name]:.2f} simulations", file=sys.stderr, flush=True)
+        print(f"    KS adjoint, {name} sweep: build {first:.1f} s, {out[name]:.2f} simulations", file=sys.stderr,
+              flush=True)
     rc = reduced_coordinates(sim.system)
     sweep = adjoint_sweep.sweep_function(sim, rc, 1, profile=True)
     if sweep is not None:

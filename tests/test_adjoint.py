@@ -236,8 +236,22 @@ def test_banded_lu_against_numpy(tmp_path):
         b = rng.standard_normal(n)
         Af, x = np.asfortranarray(A.copy()), b.copy()
         piv = np.zeros(n, dtype=np.int64)
-        dp = ctypes.POINTER(ctypes.c_double)
-        assert lib.solve(Af.ctypes.data_as(dp), ctypes.c_longlong(n), piv.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
-                         x.ctypes.data_as(dp)) == 0
+        dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_longlong)
+        assert lib.solve(Af.ctypes.data_as(dp), ctypes.c_longlong(n), piv.ctypes.data_as(ip), x.ctypes.data_as(dp)) == 0
         assert np.any(piv != np.arange(n))                                # rows were interchanged
         assert rel(x, np.linalg.solve(A, b)) <= 1e-12
+
+
+def test_robot_40_variables_compiled_sweep(robot40):
+    """The compiled sweep at 40 variables (rho_y banded, r = 60) against the mapaccum sweep (round-off)
+    and central differences in three columns; forced, because a short run uses it only from the cache."""
+    from casmbs import codegen
+    if codegen.compiler() is None or codegen.env_compile_option() is False:
+        pytest.skip("no C compiler")
+    ev = ConstraintSensitivities(robot40, "eq22", aggregation=KS)
+    d = robot40.design0
+    X = ev.trajectory(d)
+    mapaccum = np.asarray(adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep="mapaccum")(X, d)[1])
+    ev._functions["discrete_adjoint"] = adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep="compiled")
+    J = _check(ev, d, fd_columns=[0, 17, 39], forward=False)
+    assert rel(J, mapaccum) <= ROUND_OFF_REL

@@ -269,11 +269,13 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
 
     One backward sweep with the ``n_f`` seeds as columns; ``df/dd`` (n_f, n_design). ``coordinates``
     as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
-    whole sweep one C function with a transposed chord iteration, :mod:`casmbs.design.adjoint_sweep`;
-    reduced coordinates, at most :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` seeds), ``mapaccum``
+    whole sweep one C function, direct solves or a transposed chord iteration by ``options``,
+    :mod:`casmbs.design.adjoint_sweep`; compiled on a cache miss whatever the run's length; reduced
+    coordinates, at most :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` seeds), ``mapaccum``
     (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
-    applies and a C compiler is found). ``options``: the compiled sweep's (tol, ratio, max_it, exact),
-    default :func:`casmbs.design.adjoint_sweep.default_options`.
+    applies and a C compiler is found; runs shorter than ``COMPILE_MIN_STEPS`` steps only load it from
+    the compile cache, :func:`casmbs.design.adjoint_sweep.sweep_function`). ``options``: the compiled
+    sweep's (tol, ratio, max_it, exact), default :func:`casmbs.design.adjoint_sweep.default_options`.
     """
     if functional.n_in() != 2 or functional.size2_out(0) != 1:
         raise InputError(f"adjoint functional {functional.name()!r}: must map (X, d) to a column")
@@ -283,7 +285,7 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
     if sweep != "mapaccum":
-        f = _compiled_sweep(sim, rc, functional, options)
+        f = _compiled_sweep(sim, rc, functional, options, True if sweep == "compiled" else None)
         if f is not None:
             return f
         if sweep == "compiled":
@@ -336,13 +338,14 @@ def reduced_seeds(sim, rc, functional: ca.Function) -> ca.Function:
                        ["X", "d"], ["f", "G", "f_d"])
 
 
-def _compiled_sweep(sim, rc, functional: ca.Function, options) -> ca.Function | None:
+def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | None) -> ca.Function | None:
     """``(X, d) -> (f, df/dd)`` with the compiled sweep of :mod:`casmbs.design.adjoint_sweep`, or None
-    where it does not apply (full coordinates, too many seeds, no C compiler)."""
+    where it does not apply (full coordinates, too many seeds, no C compiler, a short run whose library
+    is not in the cache: ``build`` as in :func:`casmbs.design.adjoint_sweep.sweep_function`)."""
     nf = functional.size1_out(0)
     if rc is None or nf > adjoint_sweep.MAX_SEEDS:
         return None
-    sweep = adjoint_sweep.sweep_function(sim, rc, nf)
+    sweep = adjoint_sweep.sweep_function(sim, rc, nf, build=build)
     if sweep is None:
         return None
     L, nd = sim.layout, sim.system.n_design

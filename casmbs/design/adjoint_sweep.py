@@ -365,16 +365,22 @@ def sweep_source(nx: int, r: int, nd: int, n_seeds: int, n_steps: int, band: tup
     return src
 
 
-def sweep_function(sim, rc, n_seeds: int, profile: bool = False):
+def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | None = None):
     """``casmbs_adjoint_sweep(X, G, t1, h, d, options) -> (lam0, g, stats)`` compiled (module docstring),
-    or None without a C compiler (``CASMBS_COMPILE`` false or none found)."""
+    or None without a C compiler (``CASMBS_COMPILE`` false or none found). ``build``: compile on a cache
+    miss; default (None) only for runs of at least ``COMPILE_MIN_STEPS`` steps
+    (:mod:`casmbs.design.sensitivities`), shorter ones only load a library from the cache, as the
+    simulator and the sensitivity kernels do."""
     from .. import codegen
+    from .sensitivities import COMPILE_MIN_STEPS
     if codegen.env_compile_option() is False or codegen.compiler() is None:
         return None
+    if build is None:
+        build = len(sim.t) - 1 >= COMPILE_MIN_STEPS
     rho, band = rho_kernel(sim, rc)
     kernels = [rho, vjp_kernel(sim, rc, n_seeds), coefficient_kernel(sim.params)]
     src = sweep_source(sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, len(sim.t) - 1, band, profile)
-    res = codegen.compile_functions(kernels, extra_source=src)
+    res = codegen.compile_functions(kernels, extra_source=src, build=build)
     log.info("adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
     if not res.compiled:
         return None
