@@ -20,17 +20,26 @@ with each other (largest difference relative to the largest entry).
 
     PYTHONPATH=$PWD python scripts/bench_gradients.py [--sizes 4,12,20,40] [--small] [--repeat 3]
 
-Measured (2 cores shared with other jobs, load about 20, 2026-12-15; simulations of the same run, CPU time):
+Measured (2 cores shared with other jobs, load 5-7, 2026-12-15, chord-stepper simulations of the same run,
+CPU time, ``--repeat 5``):
 
-    n_d  elem  sim [s] |   FD | KS grad: fwd  adj | Jacobian (67): fwd  adj | agree KS, J
-      4     4    0.072 | 3.85 |         0.42 0.56 |               0.53 6.08 | 4.5e-12 1.6e-12
-     12     6    0.100 | 12.6 |         1.49 1.08 |               1.54 7.19 | 7.4e-13 5.3e-12
-     20    10    0.168 | 18.4 |         1.90 0.73 |               1.76 6.34 | 4.6e-12 8.7e-12
-     40    20    0.303 | 41.6 |         4.17 0.75 |               4.02 8.76 | 2.7e-11 4.9e-11
+    n_d elem steps  sim [s] |     FD | KS grad: fwd    adj | Jacobian (67): fwd    adj |        agree KS, J
+      4    4  1320    0.024 |   4.00 |         1.21   1.26 |               1.15  19.00 |  1.6e-12  2.4e-12
+     12    6  1320    0.034 |  12.64 |         3.55   1.30 |               2.33  19.78 |  3.0e-13  2.4e-12
+     20   10  1320    0.058 |  21.31 |         4.74   1.35 |               3.12  17.89 |  2.8e-12  1.2e-11
+     40   20  1320    0.108 |  48.31 |         7.72   1.29 |               4.10  21.20 |  2.5e-11  4.1e-11
 
-(an earlier run, the KS adjoint: 0.64, 0.57, 0.64, 0.99). First calls, build and compile, wall: the KS
-adjoint 0.9-2.3 s, the forward 1.0-43 s (its expanded SX kernel is built before the element-mapped one
-is chosen), the 67-value adjoint 25-63 s (three sweeps of 24 seeds, casmbs.design.adjoint.SEED_BLOCK).
+    KS adjoint by backward sweep (simulations) | compiled sweep's profile (CPU ms)
+     n_d  direct  chord mapaccum | direct: J    LU  prod solve  rest (J, prod count) | chord: ...
+       4    1.26   1.81     1.77 | direct:  17.2   0.8   5.3   0.5   0.7 (1320, 1320) | chord: (186, 9414)
+      12    1.27   2.44     2.83 | direct:  28.2   1.5   8.1   0.7   1.0 (1320, 1320) | chord: (196, 9445)
+      20    1.29   1.87     1.79 | direct:  45.6   2.8  12.0   0.9   1.2 (1320, 1320) | chord: (207, 9446)
+      40    1.30   1.86     2.14 | direct:  88.9   7.3  22.3   1.6   1.7 (1320, 1320) | chord: (211, 9454)
+
+The KS adjoint (``direct``: the compiled sweep of casmbs.design.adjoint_sweep, the default) is the
+same function in both tables, timed in two places of the run. First calls, build and compile, wall: the
+KS adjoint 4.3-6.2 s (its library in the cache; a cache miss compiles 0.2-0.4 MB of C), the forward
+0.7-44 s, the 67-value adjoint (the mapaccum sweep, more seeds than adjoint_sweep.MAX_SEEDS) 16-74 s.
 """
 from __future__ import annotations
 

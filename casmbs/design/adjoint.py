@@ -43,7 +43,7 @@ constraints): the whole backward sweep is one compiled C function (:mod:`casmbs.
 per step the reduced Jacobian from the element kernel, a banded LU of ``rho_y^T``, and one reverse
 product of the residual that gives ``rho_s^T mu`` and ``rho_d^T mu`` together); the seeds are evaluated
 in the VM and ``ds_0/dd`` takes ``q_0`` from the stored start. On the robot's Eq. (22), KS over every step,
-that gradient costs 1.24-1.30 simulations at 4-40 design variables against 1.8-2.6 for the mapaccum
+that gradient costs 1.26-1.35 simulations at 4-40 design variables against 1.8-2.8 for the mapaccum
 sweep below (same process, CPU time; scripts/bench_gradients.py).
 
 Otherwise (more seeds, full coordinates) the step kernels run in a ``mapaccum``, compiled like the

@@ -19,8 +19,9 @@ assembled from one element kernel mapped over the beams (code independent of the
 
 By default (``exact`` = 1) ``rho_y^T`` is factorized at every step: LU with partial pivoting in its
 band (the robot's ``rho_y`` has bandwidth 5 on each side at 40 design variables, r = 60: 7 ms per run of
-1320 steps against 22 ms for the dense LU). Per step the Jacobian is 0.65-0.75 simulations' time, the
-reverse product 0.2, the rest (LU, solves, the recursion) under 0.1 (the robot, 4 and 40 variables).
+1320 steps against 22 ms for the dense LU). Over the run the Jacobians take 0.7-0.8 simulations' time,
+the reverse products 0.2, the rest (LU, solves, the recursion) under 0.1 (the robot, 4 to 40 variables,
+scripts/bench_gradients.py).
 
 The alternative (``exact`` = 0) is a *transposed chord iteration*: ``M`` is the LU factorization
 of ``rho_y^T`` at an earlier step (kept across steps, like the forward chord stepper of
@@ -35,7 +36,7 @@ and solved directly. Both are the adjoint of the exactly solved discrete equatio
 error is below ``tol`` relative per step. It does not pay on the robot: the step Jacobian changes fast
 (the spectral radius of ``I - rho_y(n+1)^{-1} rho_y(n)`` is 4e-3 to 6e-3 from one step to the next at
 mid-run), so a round-off ``tol`` takes about 7 reverse products per step, and one Jacobian costs 3.5
-(measured: 1.4-1.9 simulations against 0.9-1.2 for the direct solves, scripts/bench_gradients.py).
+(the whole KS gradient measured: 1.8-2.4 simulations against 1.26-1.30 with the direct solves).
 """
 from __future__ import annotations
 
