@@ -35,7 +35,7 @@ products of the same ``ga_adj_vjp`` call are taken. When an iteration contracts 
 and solved directly. Both are the adjoint of the exactly solved discrete equations: the iteration's
 error is below ``tol`` relative per step. It does not pay on the robot: the step Jacobian changes fast
 (the spectral radius of ``I - rho_y(n+1)^{-1} rho_y(n)`` is 4e-3 to 6e-3 from one step to the next at
-mid-run), so a round-off ``tol`` takes about 7 reverse products per step, and one Jacobian costs 3.5
+mid-run), so a round-off ``tol`` takes about 7 reverse products per step, and one Jacobian costs 3-4
 (the whole KS gradient measured: 1.8-2.4 simulations against 1.26-1.30 with the direct solves).
 """
 from __future__ import annotations
