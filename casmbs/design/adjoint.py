@@ -38,9 +38,17 @@ Full coordinates (nonlinear constraints): the same with the step's unknowns ``z 
 
     R_z^T mu_n = X_z^T lam_{n+1},   lam_n = G_n + X_x^T lam_{n+1} - R_x^T mu_n,   g += -R_d^T mu_n
 
-The step kernels are compiled like the forward ones (:func:`casmbs.design.sensitivities._choose`:
-the expanded SX kernel while small, else the element-mapped MX kernel, whose C does not grow with the
-mesh; the disk cache of :mod:`casmbs.codegen`).
+Reduced coordinates and at most :data:`casmbs.design.adjoint_sweep.MAX_SEEDS` seeds (aggregated
+constraints): the whole backward sweep is one compiled C function (:mod:`casmbs.design.adjoint_sweep`:
+per step the reduced Jacobian from the element kernel, a banded LU of ``rho_y^T``, and one reverse
+product of the residual that gives ``rho_s^T mu`` and ``rho_d^T mu`` together); the seeds are evaluated
+in the VM and ``ds_0/dd`` takes ``q_0`` from the stored start. On the robot's Eq. (22), KS over every step,
+that gradient costs 1.26-1.35 simulations at 4-40 design variables against 1.8-2.8 for the mapaccum
+sweep below (same process, CPU time; scripts/bench_gradients.py).
+
+Otherwise (more seeds, full coordinates) the step kernels run in a ``mapaccum``, compiled like the
+forward ones (:func:`casmbs.design.sensitivities._choose`: the expanded SX kernel while small, else the
+element-mapped MX kernel, whose C does not grow with the mesh; the disk cache of :mod:`casmbs.codegen`).
 """
 from __future__ import annotations
 
@@ -50,6 +58,7 @@ import numpy as np
 from ..dynamics import genalpha
 from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
+from . import adjoint_sweep
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
 # seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
@@ -178,25 +187,33 @@ def adjoint_step(sim, rc, nf: int) -> ca.Function:
     return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
 
 
-def initial_sensitivity(sim) -> ca.Function:
+def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
     """``ga_initial_sensitivity(d) -> S0 = dx_0/dd`` (layout.size, n_design), by the implicit function
     theorem with numerical solves: the static equilibrium ``R_s(q_0, lam_s; d) = 0`` (start "static")
     gives ``[dq_0; dlam_s] = -R_s,z^{-1} R_s,d``; the consistent acceleration ``F = K(q_0, d) (acc_0, lam_0)
     - b(q_0, d) = 0`` (:class:`~casmbs.dynamics.simulate.Simulator`, K the KKT matrix) gives
     ``d(acc_0, lam_0)/dd = -K^{-1} (F_q dq_0/dd + F_d)``. Equal to the derivative of
     ``sim.initial_state`` (whose symbolic differentiation through its dense SX solve takes tens of
-    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically."""
+    seconds to build on a 20-element mesh); here only the residuals are differentiated symbolically.
+
+    ``from_state``: ``ga_initial_sensitivity(d, x0) -> S0`` with ``q_0`` taken from the stored start
+    ``x0 = sim.initial_state(d)`` instead of solving the static equilibrium again (0.05 simulations on
+    the robot); for linear constraints only (reduced coordinates), where the static multipliers do not
+    enter ``R_s,z`` or ``R_s,d`` (``Phi_q`` constant), so they are set to zero: the same numbers."""
     s, L, p = sim.system, sim.layout, sim.params
     n, m, nd = s.n_dof, s.n_con, s.n_design
     t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
     q, lam, acc, dd = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("d", nd)
-    d = ca.MX.sym("d", nd)
+    d, x0s = ca.MX.sym("d", nd), ca.MX.sym("x0", L.size)
     v0 = ca.DM(sim._rigid_start[1]) if sim.start == "rigid" else ca.DM.zeros(n)
     if sim.start == "static":
         zst = ca.vertcat(q, lam)
         Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
         static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), ca.jacobian(Rs, dd)])
-        zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
+        if from_state:
+            zs = ca.vertcat(x0s[:n], ca.MX.zeros(m))
+        else:
+            zs = sim.static_solver(ca.vertcat(ca.DM(s.q_ref), ca.DM.zeros(m)), ca.vertcat(t0, d))
         Rz, Rd = static_jac(zs, d)
         # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
         # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
@@ -221,6 +238,8 @@ def initial_sensitivity(sim) -> ca.Function:
     S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, p.beta * h0**2 * S_lam)
     sl = L.slices()
     assert [sl[k].start for k in ("q", "v", "acc", "a", "mu")] == [0, n, 2 * n, 3 * n, 4 * n]
+    if from_state:
+        return ca.Function("ga_initial_sensitivity", [d, x0s], [S0], ["d", "x0"], ["S0"])
     return ca.Function("ga_initial_sensitivity", [d], [S0], ["d"], ["S0"])
 
 
@@ -234,23 +253,44 @@ def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
     rev = functional.reverse(ns)
     seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
     adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    if ns == 1:
+        return f, adj_X, adj_d
     perm = [j * n1 + k for k in range(n1) for j in range(ns)]
     return f, adj_X[:, perm], adj_d
 
 
-def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
+SWEEPS = ("auto", "compiled", "mapaccum")
+
+
+def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sweep: str = "auto",
+                     options=None) -> ca.Function:
     """``(X, d) -> (f, df/dd)`` by the discrete adjoint (module docstring), for a trajectory functional
     ``functional(X, d) -> f`` (n_f,) of the packed trajectory X (layout.size, N+1) and the design d (SI).
 
-    One backward sweep with the ``n_f`` seeds as columns (blocks of :data:`SEED_BLOCK`); ``df/dd``
-    (n_f, n_design). ``coordinates``
-    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`.
+    One backward sweep with the ``n_f`` seeds as columns; ``df/dd`` (n_f, n_design). ``coordinates``
+    as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
+    whole sweep one C function, direct solves or a transposed chord iteration by ``options``,
+    :mod:`casmbs.design.adjoint_sweep`; compiled on a cache miss whatever the run's length; reduced
+    coordinates, at most :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` seeds), ``mapaccum``
+    (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
+    applies and a C compiler is found; runs shorter than ``COMPILE_MIN_STEPS`` steps only load it from
+    the compile cache, :func:`casmbs.design.adjoint_sweep.sweep_function`). ``options``: the compiled
+    sweep's (tol, ratio, max_it, exact), default :func:`casmbs.design.adjoint_sweep.default_options`.
     """
     if functional.n_in() != 2 or functional.size2_out(0) != 1:
         raise InputError(f"adjoint functional {functional.name()!r}: must map (X, d) to a column")
+    if sweep not in SWEEPS:
+        raise InputError(f"adjoint sweep: unknown {sweep!r}, expected one of {SWEEPS}")
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
+    if sweep != "mapaccum":
+        f = _compiled_sweep(sim, rc, functional, options, True if sweep == "compiled" else None)
+        if f is not None:
+            return f
+        if sweep == "compiled":
+            raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates, "
+                             f"at most {adjoint_sweep.MAX_SEEDS} seeds (got {nf}) and a C compiler")
     # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
     # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
     B = nf if nf <= SEED_BLOCK else SEED_BLOCK
@@ -286,6 +326,40 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto") ->
         lam0_full = lam0
     grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
+
+
+def reduced_seeds(sim, rc, functional: ca.Function) -> ca.Function:
+    """``(X, d) -> (f, G, f_d^T)``: the functional, its seeds ``G_n`` of every step projected on the
+    reduced state (4 r, n_f (N+1), step-major: step n's in columns n n_f ..) and ``f_d^T`` (n_design, n_f)."""
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", sim.layout.size, Nst + 1), ca.MX.sym("d", sim.system.n_design)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    return ca.Function(f"{functional.name()}_adjoint_seeds", [X, d], [f, _projection(sim, rc) @ adj_X, adj_d],
+                       ["X", "d"], ["f", "G", "f_d"])
+
+
+def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | None) -> ca.Function | None:
+    """``(X, d) -> (f, df/dd)`` with the compiled sweep of :mod:`casmbs.design.adjoint_sweep`, or None
+    where it does not apply (full coordinates, too many seeds, no C compiler, a short run whose library
+    is not in the cache: ``build`` as in :func:`casmbs.design.adjoint_sweep.sweep_function`)."""
+    nf = functional.size1_out(0)
+    if rc is None or nf > adjoint_sweep.MAX_SEEDS:
+        return None
+    sweep = adjoint_sweep.sweep_function(sim, rc, nf, build=build)
+    if sweep is None:
+        return None
+    L, nd = sim.layout, sim.system.n_design
+    Nst = len(sim.t) - 1
+    X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+    # the functional, its reverse mode and the projection in the VM (0.12-0.17 simulations on the robot;
+    # compiled 0.09-0.10, but its C holds the trajectory's index lists: 4 MB, 13-55 s of compilation)
+    f, G, adj_d = reduced_seeds(sim, rc, functional)(X, d)
+    opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
+    lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
+    lam0_full = ca.MX.zeros(L.size, nf)
+    lam0_full[_reduced_rows(sim, rc), :] = lam0
+    grad = adj_d + g + initial_sensitivity(sim, from_state=True)(d, X[:, 0]).T @ lam0_full
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
 
 
 def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:
