@@ -54,6 +54,14 @@ Options (PARAMS, SI units unless the name says otherwise; the readings of docs/c
   impossible to violate (``t_max < d_min / 2`` is required, so every point of the box is a valid
   tube; the thickest wall, 9 mm at d = 20 mm, leaves a 2 mm bore). ``wall_ratio`` is then unused.
   ``--set design_elements=10 --set wall_design=true``: 40 design variables.
+* ``rigid_reference``: the ideal rigid positions that the deflections (dxA, dyA, dxtip, dytip and
+  every formulation) subtract. "prescribed" (default): from the prescribed motion, the functions of t
+  (Eq. 21 and its inverse kinematics). "nodal": from the drive nodes' own angle coordinates in q,
+  ``A_rigid = p_base + L1 e(theta_base)``, ``tip_rigid = A_rigid + L2 e(theta_A2)`` with
+  ``e(a) = (cos a, sin a)``, ``p_base`` the base node's position and theta_base, theta_A2 the rotations
+  of the base node and of link 2's root node (both absolute, inertial frame). Under the prescribed
+  motion the two agree to round-off (the constraints fix those angles); "nodal" measures no function
+  of t, as a free drive (``transcription.free_drives``, :mod:`casmbs.methods.free_drives`) requires.
 
 Element-wise designs, measured (``casmbs solve problems/robot_2dof.py --formulation F --method
 nested --set design_elements=10 --set wall_design=true [--set allowable=25e6] --out DIR``, from
@@ -112,6 +120,7 @@ PARAMS = {
     "t_min": 0.001,              # m
     "t_max": 0.009,              # m, must be < d_min / 2 (every point of the box a valid tube)
     "allowable": None,           # Pa; given: formulations stress and eq22_stress (see the docstring)
+    "rigid_reference": "prescribed",  # "nodal": rigid positions from the drive nodes' angles q (see the docstring)
 }
 
 #: fast variant for tests: coarse step, short horizons, one element per design element
@@ -146,6 +155,7 @@ _CHOICES = {
     "theta2_reading": ("clockwise", "counterclockwise", "absolute"),
     "hinge_a_drive": ("ground", "elbow_motor"),
     "start": ("static", "reference"),
+    "rigid_reference": ("prescribed", "nodal"),
 }
 
 
@@ -277,6 +287,8 @@ def build(**overrides) -> DesignProblem:
         "dxtip": lambda q, t: q[it[0]] - tip(t)[0],
         "dytip": lambda q, t: q[it[1]] - tip(t)[1],
     }
+    if p["rigid_reference"] == "nodal":
+        outputs = _nodal_outputs(model.node_dofs(base), model.node_dofs(a2), ia, it, L)
     out = outputs
 
     def instants(t_end):
@@ -308,6 +320,16 @@ def build(**overrides) -> DesignProblem:
                            "the sum of Eq. (24) is not the global deflection (not the paper's convention)"
                            if p["hinge_a_drive"] == "elbow_motor" else ""),
     )
+
+
+def _nodal_outputs(ib, ia2, ia, it, L: float) -> dict:
+    """Deflections from the rigid positions of the drive nodes' angles in q (option rigid_reference="nodal")."""
+    def rigid(q):
+        elbow = ca.vertcat(q[ib[0]], q[ib[1]]) + L * ca.vertcat(ca.cos(q[ib[2]]), ca.sin(q[ib[2]]))
+        return elbow, elbow + L * ca.vertcat(ca.cos(q[ia2[2]]), ca.sin(q[ia2[2]]))
+
+    return {"dxA": lambda q, t: q[ia[0]] - rigid(q)[0][0], "dyA": lambda q, t: q[ia[1]] - rigid(q)[0][1],
+            "dxtip": lambda q, t: q[it[0]] - rigid(q)[1][0], "dytip": lambda q, t: q[it[1]] - rigid(q)[1][1]}
 
 
 def _stress_formulations(model, p: dict, eq22: Formulation) -> dict:

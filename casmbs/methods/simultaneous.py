@@ -127,6 +127,9 @@ def split_options(options: dict) -> tuple:
         default = getattr(defaults, name)
         if isinstance(default, bool):
             tr[name] = parse_bool(key, text)
+        elif isinstance(default, tuple):       # free_drives: joint names separated by commas
+            from .free_drives import parse_names
+            tr[name] = parse_names(text)
         elif isinstance(default, str):
             tr[name] = str(text)
         else:
@@ -255,11 +258,14 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
              "nlp_equality_violation": tr.equality_violation(g), "timings": timings,
              "start_design": design0.tolist()}
+    arrays = {"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
+              "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)}
+    if tr.layout.free is not None:     # the optimized motion: its re-check needs it (casmbs.methods.free_drives)
+        from .free_drives import result_extra
+        result_extra(tr, w, arrays, extra)
     return OptimizationResult(
         method="simultaneous", formulation=formulation, success=success, status=status,
         message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
         design=tr.layout.design(w), mass_kg=float(system.structural_mass(tr.layout.design(w))),
         iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1 + extra_sims,
-        history=list(getattr(hooks, "history", [])), extra=extra,
-        arrays={"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
-                "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)})
+        history=list(getattr(hooks, "history", [])), extra=extra, arrays=arrays)

@@ -146,6 +146,7 @@ class TrajectoryLayout:
     scale: dict                # block -> (r,); "d" -> (nd,)
     n_design: int
     stagewise: bool = False
+    free: object = None        # casmbs.methods.free_drives.FreeDrives: drive blocks after the design
 
     @property
     def n_steps(self) -> int:
@@ -165,14 +166,34 @@ class TrajectoryLayout:
     def size(self) -> int:
         if self.stagewise:
             return self.stage_size * (self.n_steps + 1) - self.n_red
-        return self.stage_size * (self.n_steps + 1) + self.n_design
+        return self.stage_size * (self.n_steps + 1) + self.n_design + self.n_free_vars
+
+    @property
+    def n_free_vars(self) -> int:
+        return 0 if self.free is None else len(BLOCKS) * self.free.n * (self.n_steps + 1)
+
+    def free_index(self, block: str, k=None) -> np.ndarray:
+        """Indices in w of the free drives' ``block`` (delta, its rates) at instant(s) k: (nf,), (len(k), nf)."""
+        nf = self.free.n
+        ks = np.arange(self.n_steps + 1) if k is None else np.asarray(k)
+        base = self.stage_size * (self.n_steps + 1) + self.n_design
+        return base + ks[..., None] * len(BLOCKS) * nf + BLOCKS.index(block) * nf + np.arange(nf)
+
+    def free_scale(self, block: str) -> float:
+        tau = self.scale["q"][0] / self.scale["v"][0]
+        return self.free.scale / {"q": 1.0, "v": tau, "acc": tau**2, "a": tau**2}[block]
+
+    def drive_deltas(self, w, block: str = "q") -> np.ndarray:
+        """The free drives' deviations from the prescribed motion (N+1, nf): rad (and rad/s, rad/s^2)."""
+        return self.free_scale(block) * np.asarray(w, dtype=float).ravel()[self.free_index(block)]
 
     def index(self, block: str, k=None) -> np.ndarray:
         """Indices in w of ``block`` at instant(s) k: (r,), or (len(k), r); every instant for None."""
         r, nb = self.n_red, len(BLOCKS) * self.n_red
         if block == "d":
             if not self.stagewise:
-                return np.arange(self.size - self.n_design, self.size)
+                base = self.stage_size * (self.n_steps + 1)
+                return np.arange(base, base + self.n_design)
             return np.asarray(0 if k is None else k)[..., None] * self.stage_size + nb + np.arange(self.n_design)
         if block == "u" and self.stagewise:
             ks = np.arange(self.n_steps) if k is None else np.asarray(k)
@@ -189,8 +210,9 @@ class TrajectoryLayout:
         return self.reference[block] + self.scale[block] * w[self.index(block)]
 
     def full(self, w, block: str) -> np.ndarray:
-        """Full coordinates (N+1, n): prescribed + N reduced."""
-        return self.prescribed[block] + self.reduced(w, block) @ self.rc.N.T
+        """Full coordinates (N+1, n): prescribed + N reduced (+ P_f delta, free drives)."""
+        X = self.prescribed[block] + self.reduced(w, block) @ self.rc.N.T
+        return X if self.free is None else X + self.drive_deltas(w, block) @ self.free.P.T
 
     def design(self, w) -> np.ndarray:
         return self.scale["d"] * np.asarray(w, dtype=float).ravel()[self.index("d")]
@@ -260,6 +282,10 @@ class TranscriptionOptions:
     jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
                                       # faster than at -O0 (0.10 against 0.48 s per evaluation at 1001
                                       # instants); compiled once per model (scales are parameters), cached
+    # free drives (casmbs.methods.free_drives): prescribed rotations whose values become NLP variables
+    free_drives: tuple = ()           # joint names; () = the fixed-motion NLP, bit for bit
+    free_until: float | None = None   # s: the drives are the prescribed motion again from here (None: t_end)
+    free_drive_scale: float = 1e-2    # s_f: rad per unit of the drive variables
 
     def validate(self) -> None:
         for key in ("position_scale", "time_scale", "design_scale"):
@@ -270,6 +296,16 @@ class TranscriptionOptions:
             raise InputError(f"transcription option 'objective_gradient': must be >= 0, got {self.objective_gradient!r}")
         if self.jit not in ("yes", "no", "auto"):
             raise InputError(f"transcription option 'jit': must be 'yes', 'no' or 'auto', got {self.jit!r}")
+        if self.free_drives:
+            from .free_drives import OPTION, parse_names
+            parse_names(self.free_drives)
+            if self.stagewise:
+                raise InputError(f"solver option {OPTION!r}: not with solver=fatrop (the stage-wise layout has "
+                                 f"no drive blocks); use Ipopt")
+            if not (isinstance(self.free_drive_scale, (int, float)) and self.free_drive_scale > 0):
+                raise InputError(f"transcription option 'free_drive_scale': must be > 0, got {self.free_drive_scale!r}")
+            if self.free_until is not None and not isinstance(self.free_until, (int, float)):
+                raise InputError(f"transcription option 'free_until': must be a time (s), got {self.free_until!r}")
 
     def use_jit(self) -> bool:
         if self.jit == "auto":
@@ -389,8 +425,16 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     pres = prescribed_sequences(rc, p, t)
     # the reference's own recursion sequences, so that it satisfies the Newmark rows to rounding
     ref = recursion(p, rc.split(reference.q)[1], t, rc.split(reference.v[0])[1], rc.split(reference.acc[0])[1])
+    fd = None
+    if options.free_drives:
+        from . import free_drives as fdm
+        fdm.check_measure(problem, formulation)
+        fd = fdm.free_drives(system, rc, t, tuple(options.free_drives), options.free_drive_scale, options.free_until)
+    nf = 0 if fd is None else fd.n
     L = TrajectoryLayout(t=t, rc=rc, prescribed=pres, reference=ref, scale=scale, n_design=nd,
-                         stagewise=options.stagewise)
+                         stagewise=options.stagewise, free=fd)
+    if fd is not None:
+        Pf, sf = ca.DM(fd.P), [L.free_scale(b) for b in BLOCKS]
     Nm, sd = ca.DM(rc.N), ca.DM(s_d)
     S = {b: ca.DM(scale[b]) for b in BLOCKS}
 
@@ -411,6 +455,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         row = par[-n_sc - r:-n_sc]
         x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + Sp[b] * z[j * r:(j + 1) * r])
              for j, b in enumerate(BLOCKS[:3])]
+        if nf:      # free drives: + P_f (delta, delta_v, delta_acc), after the 3 r reduced entries
+            x = [xj + Pf @ (sf[j] * z[3 * r + j * nf:3 * r + (j + 1) * nf]) for j, xj in enumerate(x)]
         return row * par[3 * n + 3 * r + 1] * (Nm.T @ system.residual(*x, par[3 * n + 3 * r], sdp * zd))
 
     par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
@@ -419,12 +465,12 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     def with_scales(par, row_values):
         return np.vstack([par, np.repeat(np.concatenate([row_values, scale_par])[:, None], par.shape[1], 1)])
 
-    g_eq = group_function("equilibrium", 3 * r, nd, n_par, equilibrium)
+    g_eq = group_function("equilibrium", 3 * r + 3 * nf, nd, n_par, equilibrium)
     row = np.ones(r)
     if options.row_scale:
         zs, zds, ps = g_eq.sx_in()
         Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps), zs[:r])])
-        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r), design_ref / s_d,
+        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r + 3 * nf), design_ref / s_d,
                                          with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=1)
     par_eq = with_scales(par_eq0, row)
     Srow = ca.DM(row)
@@ -461,18 +507,27 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
 
     def response(z, zd, par):
         Sp, sdp = unpack_scales(par[n + r + 1:])
-        c = fm(par[:n] + Nm @ (par[n:n + r] + Sp["q"] * z), par[n + r], sdp * zd) / form.limit
+        q = par[:n] + Nm @ (par[n:n + r] + Sp["q"] * z[:r])
+        c = fm(q if not nf else q + Pf @ (sf[0] * z[r:]), par[n + r], sdp * zd) / form.limit
         return c**2 if options.squared else c
 
-    g_resp = group_function("response", r, nd, n + r + 1 + n_sc, response)
+    g_resp = group_function("response", r + nf, nd, n + r + 1 + n_sc, response)
     par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :],
                           np.repeat(scale_par[:, None], len(idx), 1)])
 
     if not options.stagewise:
+        free_cols = (lambda blocks, k=None: np.hstack([L.free_index(b, k) for b in blocks])) if nf else \
+            (lambda blocks, k=None: np.zeros((N + 1 if k is None else len(k), 0), dtype=int))
         groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
-                  RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]]), par_eq),
+                  RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]] + [free_cols(BLOCKS[:3])]),
+                           par_eq),
                   RowGroup("newmark", g_newmark, np.hstack([stage_cols[:-1], stage_cols[1:]]), par_newmark),
-                  RowGroup("response", g_resp, L.index("q", idx), par_resp)]
+                  RowGroup("response", g_resp, np.hstack([L.index("q", idx), free_cols(("q",), idx)]), par_resp)]
+        if nf:
+            fcols = free_cols(BLOCKS)
+            groups.append(RowGroup("drive_newmark", fdm.newmark_function(p, nf, fd.scale, tau),
+                                   np.hstack([fcols[:-1], fcols[1:]]), h[None, :],
+                                   np.zeros((N, 0), dtype=int)))
         position, dims = None, None
     else:
         groups, position, dims = _stagewise_groups(L, g_start, g_eq, g_newmark, g_resp, idx,
@@ -493,6 +548,9 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         rows = {gr.name: position[sl] for gr, sl in zip(groups, nlp["rows"].values())}
     lbx, ubx = np.full(L.size, -np.inf), np.full(L.size, np.inf)
     lbx[L.index("d")], ubx[L.index("d")] = problem.lower / s_d, problem.upper / s_d
+    if nf:     # rest to rest: every drive block zero at t_0 and from free_until on (free_drives module)
+        fixed = np.hstack([L.free_index(b, np.nonzero(~fd.free)[0]) for b in BLOCKS]).ravel()
+        lbx[fixed] = ubx[fixed] = 0.0
     Z0 = {b: np.zeros((N + 1, r)) for b in BLOCKS}
     x0 = L.pack(Z0, design_ref / s_d)
     return Transcription(nlp=nlp["nlp"], jac_g=nlp["jac_g"], hess_lag=nlp["hess_lag"], layout=L, system=system,

@@ -107,8 +107,11 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
                   progress: Callable = print, kkt: bool = True) -> OptimizationResult:
     from ..methods import get_method
 
+    from ..methods.free_drives import refuse_for
+
     solve = get_method(method)
     options = dict(options)
+    refuse_for(method, options)
     tol = parse_feasibility_tol(options)
     problem.formulation(formulation)
     out.mkdir(parents=True, exist_ok=True)
@@ -136,7 +139,9 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     result.wall_time_s = time.perf_counter() - t0
     if not result.history:
         result.history = hooks.history
-    check = resimulate(problem, formulation, result.design)
+    from ..methods.free_drives import resimulation_problem
+
+    check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # its optimized drives
     raise_if_requested()
     result.max_constraint_mm = check["max_mm"]
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
