@@ -26,7 +26,7 @@ and at every instant ``t_k >= free_until`` (default: the horizon's end): from th
 drive is the prescribed motion itself, position and discrete rates; with a prescribed
 motion held after ``free_until`` (robot ``hold_after_T=true``, ``free_until = T``) the drive
 is at rest there, and the Newmark rows of the last free step make the free motion arrive
-with the prescribed rates.
+with the prescribed rates. Steps between two fixed instants have no drive rows (both sides zero).
 
 The response must not measure a function of t (the prescribed motion) when a drive is
 free: :func:`check_measure` refuses a measure that depends on t explicitly (robot: use
@@ -121,10 +121,11 @@ def check_measure(problem, formulation: str) -> None:
                          f"coordinates q only{hint}")
 
 
-def newmark_function(p: genalpha.GAParams, nf: int, scale: float, tau: float) -> ca.Function:
-    """Rows of one step ``(z_n, z_{n+1}) (8 nf,) -> (3 nf,)``, par = (h,): new rate minus recursion, in scale units."""
-    z, zd, par = ca.SX.sym("z", 8 * nf), ca.SX.sym("zd", 0), ca.SX.sym("par", 1)
-    sc = [scale, scale / tau, scale / tau**2, scale / tau**2]
+def newmark_function(p: genalpha.GAParams, nf: int) -> ca.Function:
+    """Rows of one step ``(z_n, z_{n+1}) (8 nf,) -> (3 nf,)``: new rate minus recursion, in scale units;
+    par = (h, the scales of delta, delta_v, delta_acc, delta_a), parameters so that one compile serves every grid."""
+    z, zd, par = ca.SX.sym("z", 8 * nf), ca.SX.sym("zd", 0), ca.SX.sym("par", 5)
+    sc = [par[1 + j] for j in range(4)]
     x0, x1 = ([sc[j] * z[(i + j) * nf:(i + j + 1) * nf] for j in range(4)] for i in (0, 4))
     new = genalpha.newmark_update(p, x1[0], *x0, par[0])
     rows = ca.vertcat(*((x1[j] - e) / sc[j] for j, e in enumerate(new, 1)))

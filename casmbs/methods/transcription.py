@@ -286,6 +286,7 @@ class TranscriptionOptions:
     free_drives: tuple = ()           # joint names; () = the fixed-motion NLP, bit for bit
     free_until: float | None = None   # s: the drives are the prescribed motion again from here (None: t_end)
     free_drive_scale: float = 1e-2    # s_f: rad per unit of the drive variables
+    free_acc_factor: float | None = None  # |drive acceleration| <= this x the prescribed motion's peak (None: free)
 
     def validate(self) -> None:
         for key in ("position_scale", "time_scale", "design_scale"):
@@ -304,6 +305,9 @@ class TranscriptionOptions:
                                  f"no drive blocks); use Ipopt")
             if not (isinstance(self.free_drive_scale, (int, float)) and self.free_drive_scale > 0):
                 raise InputError(f"transcription option 'free_drive_scale': must be > 0, got {self.free_drive_scale!r}")
+            f = self.free_acc_factor
+            if f is not None and not (isinstance(f, (int, float)) and f > 0):
+                raise InputError(f"transcription option 'free_acc_factor': must be > 0, got {f!r}")
             if self.free_until is not None and not isinstance(self.free_until, (int, float)):
                 raise InputError(f"transcription option 'free_until': must be a time (s), got {self.free_until!r}")
 
@@ -434,7 +438,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     L = TrajectoryLayout(t=t, rc=rc, prescribed=pres, reference=ref, scale=scale, n_design=nd,
                          stagewise=options.stagewise, free=fd)
     if fd is not None:
-        Pf, sf = ca.DM(fd.P), [L.free_scale(b) for b in BLOCKS]
+        Pf, fsc = ca.DM(fd.P), np.array([L.free_scale(b) for b in BLOCKS])   # scales: parameters, as below
     Nm, sd = ca.DM(rc.N), ca.DM(s_d)
     S = {b: ca.DM(scale[b]) for b in BLOCKS}
 
@@ -445,7 +449,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
     n_sc = len(BLOCKS) * r + nd
     scale_par = np.concatenate([scale[b] for b in BLOCKS] + [s_d])
-    n_par = 3 * n + 3 * r + 2 + r + n_sc
+    n_par = 3 * n + 3 * r + 2 + r + n_sc + (3 if nf else 0)    # free drives: their 3 scales after bh2
 
     def unpack_scales(sc):
         return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:]
@@ -456,11 +460,12 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + Sp[b] * z[j * r:(j + 1) * r])
              for j, b in enumerate(BLOCKS[:3])]
         if nf:      # free drives: + P_f (delta, delta_v, delta_acc), after the 3 r reduced entries
+            sf = par[3 * n + 3 * r + 2:3 * n + 3 * r + 5]
             x = [xj + Pf @ (sf[j] * z[3 * r + j * nf:3 * r + (j + 1) * nf]) for j, xj in enumerate(x)]
         return row * par[3 * n + 3 * r + 1] * (Nm.T @ system.residual(*x, par[3 * n + 3 * r], sdp * zd))
 
     par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
-                         t[None, :], bh2[None, :]])
+                         t[None, :], bh2[None, :]] + ([np.repeat(fsc[:3, None], N + 1, 1)] if nf else []))
 
     def with_scales(par, row_values):
         return np.vstack([par, np.repeat(np.concatenate([row_values, scale_par])[:, None], par.shape[1], 1)])
@@ -506,14 +511,14 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     fm = problem.measure_function(formulation)
 
     def response(z, zd, par):
-        Sp, sdp = unpack_scales(par[n + r + 1:])
+        Sp, sdp = unpack_scales(par[n + r + 1:n + r + 1 + n_sc])
         q = par[:n] + Nm @ (par[n:n + r] + Sp["q"] * z[:r])
-        c = fm(q if not nf else q + Pf @ (sf[0] * z[r:]), par[n + r], sdp * zd) / form.limit
+        c = fm(q if not nf else q + Pf @ (par[-1] * z[r:]), par[n + r], sdp * zd) / form.limit
         return c**2 if options.squared else c
 
-    g_resp = group_function("response", r + nf, nd, n + r + 1 + n_sc, response)
+    g_resp = group_function("response", r + nf, nd, n + r + 1 + n_sc + (1 if nf else 0), response)
     par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :],
-                          np.repeat(scale_par[:, None], len(idx), 1)])
+                          np.repeat(scale_par[:, None], len(idx), 1)] + ([np.full((1, len(idx)), fsc[0])] if nf else []))
 
     if not options.stagewise:
         free_cols = (lambda blocks, k=None: np.hstack([L.free_index(b, k) for b in blocks])) if nf else \
@@ -523,11 +528,12 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                            par_eq),
                   RowGroup("newmark", g_newmark, np.hstack([stage_cols[:-1], stage_cols[1:]]), par_newmark),
                   RowGroup("response", g_resp, np.hstack([L.index("q", idx), free_cols(("q",), idx)]), par_resp)]
-        if nf:
-            fcols = free_cols(BLOCKS)
-            groups.append(RowGroup("drive_newmark", fdm.newmark_function(p, nf, fd.scale, tau),
-                                   np.hstack([fcols[:-1], fcols[1:]]), h[None, :],
-                                   np.zeros((N, 0), dtype=int)))
+        if nf:     # the steps that touch a free instant (the others join two fixed zero blocks)
+            fcols, st = free_cols(BLOCKS), np.nonzero(fd.free[:-1] | fd.free[1:])[0]
+            groups.append(RowGroup("drive_newmark", fdm.newmark_function(p, nf),
+                                   np.hstack([fcols[st], fcols[st + 1]]),
+                                   np.vstack([h[None, st], np.repeat(fsc[:, None], st.size, 1)]),
+                                   np.zeros((st.size, 0), dtype=int)))
         position, dims = None, None
     else:
         groups, position, dims = _stagewise_groups(L, g_start, g_eq, g_newmark, g_resp, idx,
@@ -551,6 +557,11 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     if nf:     # rest to rest: every drive block zero at t_0 and from free_until on (free_drives module)
         fixed = np.hstack([L.free_index(b, np.nonzero(~fd.free)[0]) for b in BLOCKS]).ravel()
         lbx[fixed] = ubx[fixed] = 0.0
+        if options.free_acc_factor is not None:    # |b''| <= factor max_k |b''_fixed| at the free instants
+            acc = pres["acc"] @ rc.A[list(fd.rows)].T                       # (N+1, nf) rad/s^2
+            amax = options.free_acc_factor * np.abs(acc).max(axis=0)
+            ia, s_acc = L.free_index("acc", np.nonzero(fd.free)[0]), L.free_scale("acc")
+            lbx[ia], ubx[ia] = ((-amax - acc[fd.free]) / s_acc), ((amax - acc[fd.free]) / s_acc)
     Z0 = {b: np.zeros((N + 1, r)) for b in BLOCKS}
     x0 = L.pack(Z0, design_ref / s_d)
     return Transcription(nlp=nlp["nlp"], jac_g=nlp["jac_g"], hess_lag=nlp["hess_lag"], layout=L, system=system,

@@ -1,0 +1,122 @@
+"""Free drives (casmbs.methods.free_drives): the robot's structure and motion optimized together, on a short
+rest-to-rest sweep (T = 0.2 s, amplitude 0.08 m: the peak accelerations of Eq. 21 at T = 0.5 s, held to 0.26 s)."""
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design.problem import load_problem_module
+from casmbs.design.responses import measure_history, simulator_for
+from casmbs.dynamics.simulate import Simulator
+from casmbs.errors import InputError
+from casmbs.fem.assembly import assemble
+from casmbs.methods import free_drives as fdm
+from casmbs.methods.simultaneous import IPOPT_DEFAULTS, build_solver, split_options
+from casmbs.methods.transcription import BLOCKS, TranscriptionOptions, transcribe
+from casmbs.report.solve_job import run_solve_job
+
+robot = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "robot_2dof.py"))
+
+TINY = dict(robot.SMALL, h=4e-3, hold_after_T=True, T=0.2, amplitude=0.08, eq22_t_end=0.26, rigid_reference="nodal")
+DRIVES = ("theta1(t)", "link-2 absolute angle(t)")
+IPOPT = {**IPOPT_DEFAULTS, "max_iter": 100, "tol": 1e-10}
+
+
+@pytest.fixture(scope="module")
+def tiny():
+    pb = robot.build(**TINY)
+    system = assemble(pb.model)
+    reference = simulator_for(pb, "eq22", system).run(np.full(4, 0.04))
+    return pb, system, reference
+
+
+def _solve(tr, fix_drives=False):
+    lbx, ubx = tr.lbx.copy(), tr.ubx.copy()
+    if fix_drives:
+        cols = np.hstack([tr.layout.free_index(b) for b in BLOCKS]).ravel()
+        lbx[cols] = ubx[cols] = 0.0
+    sol = build_solver(tr, IPOPT)(x0=tr.x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
+    return np.asarray(sol["x"]).ravel(), np.asarray(sol["g"]).ravel()
+
+
+def test_nodal_rigid_reference_equals_prescribed(tiny):
+    """rigid_reference=nodal (drive nodes' angles in q) equals the prescribed functions of t to round-off."""
+    pb, system, reference = tiny
+    pa = robot.build(**{**TINY, "rigid_reference": "prescribed"})
+    for f in ("eq22", "eq23"):
+        a, b = measure_history(pa, f, reference), measure_history(pb, f, reference)
+        assert a.max() > 1e-4 and np.abs(a - b).max() < 1e-14
+    ya = np.asarray(pa.output_function().map(len(reference.t))(reference.q.T, reference.t[None, :]))
+    yb = np.asarray(pb.output_function().map(len(reference.t))(reference.q.T, reference.t[None, :]))
+    assert np.abs(ya - yb).max() < 1e-14
+
+
+def test_free_rows_at_fixed_drives_equal_the_fixed_nlp(tiny):
+    """The free-drive NLP at delta = 0 has the fixed NLP's rows and Jacobian, and with the drives fixed by
+    bounds it reaches the fixed-motion optimum. The two Ipopt runs take different paths (10 and 24
+    iterations: the fixed drive variables leave empty drive_newmark rows, which Ipopt regularizes) and
+    stop 1.3e-7 apart in relative mass (3e-6 mm in the diameters), both on the limit to 5e-9 mm."""
+    pb, system, reference = tiny
+    opts = TranscriptionOptions(jit="no")
+    t0 = transcribe(pb, "eq22", reference, system, opts)
+    t1 = transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=DRIVES, free_until=0.2))
+    n0 = t0.x0.size
+    assert t1.x0.size > n0 and np.array_equal(t1.x0[:n0], t0.x0)
+    rng = np.random.default_rng(1)
+    w0 = t0.x0 + 0.1 * rng.normal(size=n0)
+    w1 = np.concatenate([w0, np.zeros(t1.x0.size - n0)])
+    g0, J0 = (np.asarray(ca.densify(x)) for x in t0.jac_g(w0, []))
+    g1, J1 = (np.asarray(ca.densify(x)) for x in t1.jac_g(w1, []))
+    m0 = g0.size
+    assert np.abs(g1[:m0] - g0).max() < 1e-12 and np.abs(g1[m0:]).max() == 0.0
+    assert np.abs(J1[:m0, :n0] - J0).max() < 1e-9 * max(1.0, np.abs(J0).max())
+    x0, _g0 = _solve(t0)
+    x1, _g1 = _solve(t1, fix_drives=True)
+    m_fixed, m_free = (float(system.objective(t.layout.design(x))) for t, x in ((t0, x0), (t1, x1)))
+    assert abs(m_free - m_fixed) < 1e-6 * m_fixed
+    assert np.abs(t1.layout.design(x1) - t0.layout.design(x0)).max() < 1e-7      # m
+    assert abs(t1.measure_mm(_g1).max() - t0.measure_mm(_g0).max()) < 1e-8
+
+
+def test_codesign_resimulated(tiny):
+    """The co-designed optimum re-simulated by the ordinary (careful) simulator with the optimized drives:
+    the drive data of the steps, the trajectory and the deflection maximum agree with the NLP's."""
+    pb, system, reference = tiny
+    tr = transcribe(pb, "eq22", reference, system,
+                    TranscriptionOptions(jit="no", free_drives=DRIVES, free_until=0.2, free_acc_factor=1.0))
+    x, g = _solve(tr)
+    L = tr.layout
+    delta = L.drive_deltas(x)
+    assert np.abs(delta).max() > 1e-3                       # the motion did change
+    assert np.all(delta[~L.free.free] == 0.0)               # rest to rest: fixed at t_0 and from T on
+    check = fdm.with_drive_tables(pb, L.t, dict(zip(DRIVES, delta.T)))
+    s2 = assemble(check.model)
+    traj = Simulator(s2, L.t, pb.rho_inf, pb.start, compile=False).run(L.design(x), careful=True)
+    theta = [s2.model.node_dofs(n)[2] for n in ("L1_0", "L2_0")]
+    tables = fdm.drive_tables(L.free, delta)
+    assert np.abs(traj.q[:, theta] - np.column_stack([tables[n] for n in DRIVES])).max() < 1e-14
+    for b, X in (("q", traj.q), ("v", traj.v), ("acc", traj.acc)):   # the same discrete recursion
+        assert np.abs(X[:, theta] - L.full(x, b)[:, theta]).max() < 1e-9 * max(1.0, np.abs(X[:, theta]).max())
+    assert np.abs(traj.q - L.q(x)).max() < 1e-9
+    sim_mm = 1e3 * measure_history(check, "eq22", traj)[tr.instants]
+    assert abs(sim_mm.max() - tr.measure_mm(g).max()) < 1e-6
+    assert abs(sim_mm.max() - 1.0) < 1e-6                   # on its limit
+
+
+def test_free_drives_refused_where_they_cannot_go(tiny, tmp_path):
+    pb, system, reference = tiny
+    opt = {"transcription.free_drives": ",".join(DRIVES)}
+    with pytest.raises(InputError, match="transcription.free_drives.*only --method simultaneous"):
+        run_solve_job(pb, "eq22", "nested", pb.design0, opt, tmp_path)
+    with pytest.raises(InputError, match="transcription.free_drives.*fatrop"):
+        split_options({**opt, "solver": "fatrop"})
+    topts, _, _ = split_options(opt)
+    assert topts.free_drives == DRIVES
+    with pytest.raises(InputError, match="'hinge A' is a Revolute, not a prescribed rotation"):
+        transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=("hinge A",)))
+    with pytest.raises(InputError, match="depends on t.*rigid_reference=nodal"):
+        pa = robot.build(**{**TINY, "rigid_reference": "prescribed"})
+        transcribe(pa, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=DRIVES))
+    with pytest.raises(InputError, match="free_until"):
+        transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=DRIVES, free_until=1.0))
