@@ -72,8 +72,9 @@ def nested_estimate(problem, design, n_free: int) -> dict:
 
     ev = ConstraintSensitivities(problem, "eq22")
     out = {"n_values": ev.n_instants, "n_design": len(design), "n_free": n_free}
-    ev.values(design)
-    _, out["sim_s"], _ = timed(lambda: ev.values(design))
+    d = problem.check_design(design)
+    ev.values(d)
+    _, out["sim_s"], _ = timed(lambda: ev.sim.packed(d))      # ev.values keeps the trajectory: time the simulator
     for mode in ("forward", "discrete_adjoint"):
         ev.jacobian(design, mode)
         _, out[f"{mode}_s"], _ = timed(lambda: ev.jacobian(design, mode))
@@ -87,36 +88,42 @@ def plot(path: Path, problem, runs: dict, L: float) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig, ax = plt.subplots(1, 4, figsize=(17, 4.2))
     style = {"fixed": ("C0", "Eq. (21), fixed"), "codesign": ("C3", "co-designed")}
+    names = ("theta1", "link-2 angle")
     for key, run in runs.items():
         col, lab = style[key]
         t, dr = run["res"].arrays["t"], run["sim"]["drives"]
-        ax[0].plot(t, np.degrees(dr[:, 0]), color=col, label=f"theta1, {lab}")
-        ax[0].plot(t, np.degrees(dr[:, 1]), color=col, ls="--", label=f"link-2 angle, {lab}")
-        ax[1].plot(t, run["sim"]["measure"], color=col,
-                   label=f"{lab}: {run['res'].mass_kg:.4f} kg")
+        for j, ls in ((0, "-"), (1, "--")):
+            ax[0].plot(t, np.degrees(dr[:, j] - dr[0, j]), color=col, ls=ls, label=f"{names[j]}, {lab}")
+        ax[2].plot(t, run["sim"]["measure"], color=col, label=f"{lab}: {run['res'].mass_kg:.4f} kg")
         tip = L * np.column_stack([np.cos(dr[:, 0]) + np.cos(dr[:, 1]), np.sin(dr[:, 0]) + np.sin(dr[:, 1])])
-        ax[2].plot(tip[:, 0], tip[:, 1], color=col, label=lab)
+        ax[3].plot(tip[:, 0], tip[:, 1], color=col, label=lab)
+    t = runs["fixed"]["res"].arrays["t"]
+    diff = np.degrees(runs["codesign"]["sim"]["drives"] - runs["fixed"]["sim"]["drives"])
+    for j, ls in ((0, "-"), (1, "--")):
+        ax[1].plot(t, diff[:, j], color="C3", ls=ls, label=names[j])
     T = problem.params["T"]
-    for a in ax[:2]:
+    for a in ax[:3]:
         a.axvline(T, color="0.6", lw=0.8)
         a.set_xlabel("t [s]")
-    ax[1].axhline(1e3 * problem.formulation("eq22").limit, color="k", lw=0.8, ls=":")
-    ax[0].set_ylabel("drive angle [deg]")
-    ax[1].set_ylabel("sqrt(dyA^2 + dytip^2) [mm], re-simulated")
-    ax[2].set_xlabel("rigid tip x [m]")
-    ax[2].set_ylabel("rigid tip y [m]")
-    ax[2].set_aspect("equal", "datalim")
+    ax[2].axhline(1e3 * problem.formulation("eq22").limit, color="k", lw=0.8, ls=":")
+    ax[0].set_ylabel("drive angle - angle at t = 0 [deg]")
+    ax[1].set_ylabel("co-designed - Eq. (21) [deg]")
+    ax[2].set_ylabel("sqrt(dyA^2 + dytip^2) [mm]")
+    ax[3].set_xlabel("rigid tip x [m]")
+    ax[3].set_ylabel("rigid tip y [m]")
+    ax[3].set_aspect("equal", "datalim")
     for a in ax:
         a.legend(fontsize=7)
         a.grid(alpha=0.3)
-    ax[0].set_title("drive angles (absolute)")
-    ax[1].set_title("Eq. (22) measure at every step")
-    ax[2].set_title("rigid tip path")
+    ax[0].set_title("drive angles (absolute, inertial frame)")
+    ax[1].set_title("change of the motion")
+    ax[2].set_title("Eq. (22) measure, re-simulated, every step")
+    ax[3].set_title("rigid tip path (from the drive angles)")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=110)
 
 
 def main() -> None:
@@ -125,10 +132,13 @@ def main() -> None:
     ap.add_argument("--acc-factor", type=float, default=1.0)
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "codesign_robot.png"))
     ap.add_argument("--no-nested", action="store_true", help="skip the nested cost estimate")
+    ap.add_argument("--instants", choices=("steps", "paper"), default="steps",
+                    help="Eq. (22) at every step (output_dt = h, default) or at the paper's 0.01 s instants")
     args = ap.parse_args()
     robot = load_problem_module(str(ROOT / "problems" / "robot_2dof.py"))
     sets = {**(SMALL if args.small else {}), "hold_after_T": True, "rigid_reference": "nodal"}
-    problem = robot.build(**sets)
+    paper = robot.build(**sets)
+    problem = paper if args.instants == "paper" else robot.build(**{**sets, "output_dt": paper.h})
     T = problem.params["T"]
     opts = {"fixed": {}, "codesign": {"transcription.free_drives": ",".join(DRIVES), "transcription.free_until": str(T),
                                       "transcription.free_acc_factor": str(args.acc_factor)}}
@@ -156,53 +166,66 @@ def main() -> None:
     print(f"wrote {args.figure}")
     est = None
     if not args.no_nested:
-        est, _, _ = timed(lambda: nested_estimate(problem, fixed["res"].design, n_free))
-        print(f"nested gradients at the fixed optimum (CPU): simulation {est['sim_s']:.3f} s, {est['n_values']}-value "
-              f"Jacobian by forward sensitivities {est['forward_s']:.3f} s ({est['n_design']} directions), by the "
-              f"discrete adjoint {est['discrete_adjoint_s']:.3f} s; forward over {est['n_design'] + n_free} variables "
-              f"{est['forward_per_iteration_s']:.0f} s per iteration")
+        # gradient times on the paper's instants (the adjoint's cost grows with the values: one seed each)
+        est, _, _ = timed(lambda: nested_estimate(paper, fixed["res"].design, n_free))
+        est["n_values_codesign"] = len(problem.formulation("eq22").instants)
+        est["adjoint_per_iteration_s"] = est["discrete_adjoint_s"] / est["n_values"] * est["n_values_codesign"]
+        print(f"nested gradients at the fixed optimum (CPU): simulation {est['sim_s']:.4f} s, {est['n_values']}-value "
+              f"Jacobian by forward sensitivities {est['forward_s']:.4f} s ({est['n_design']} directions), by the "
+              f"discrete adjoint {est['discrete_adjoint_s']:.4f} s; the co-design's {est['n_values_codesign']} x "
+              f"{est['n_design'] + n_free} Jacobian: forward {est['forward_per_iteration_s']:.1f} s, adjoint "
+              f"{est['adjoint_per_iteration_s']:.1f} s per iteration")
     readme(problem, fixed, co, n_free, dq, est, args)
 
 
 def readme(problem, fixed, co, n_free, dq, est, args) -> None:
     f, c = fixed["res"], co["res"]
+    n_inst = len(problem.formulation("eq22").instants)
+    where = "at every step" if args.instants == "steps" else "at the paper's instants"
     grid = f"{len(f.arrays['t']) - 1} steps" + (" (--small)" if args.small else "")
     lines = [
         "### Structure and motion optimized together (simultaneous only)",
         "",
         f"With `transcription.free_drives` the prescribed drive angles become NLP variables at every step "
-        f"(`casmbs.methods.free_drives`): here both hinge drives of the robot over (0, T), {n_free} drive values, "
-        f"rest to rest to the angles of Eq. (21) at T and held after T (`hold_after_T=true`), the drive "
-        f"accelerations bounded by the peaks of Eq. (21) (`free_acc_factor={args.acc_factor:g}`), Eq. (22) at its "
-        f"instants with the rigid positions from the drive angles (`rigid_reference=nodal`), {grid}:",
+        f"(`casmbs.methods.free_drives`). Here both hinge drives of the robot are free over (0, T): {n_free} drive "
+        f"values, rest to rest to the angles of Eq. (21) at T and held after T (`hold_after_T=true`), the drive "
+        f"accelerations bounded by the peaks of Eq. (21) (`transcription.free_acc_factor={args.acc_factor:g}`), "
+        f"Eq. (22) {where} ({n_inst} instants) with the rigid positions from the drive angles "
+        f"(`rigid_reference=nodal`), {grid}, both from the start design (CPU seconds of the whole solve, "
+        f"shared 2-core machine):",
         "",
-        "| motion | mass [kg] | design [mm] | iterations | NLP variables | CPU [s] | max Eq. (22), re-simulated: instants / every step [mm] |",
+        "| motion | mass [kg] | design [mm] | Ipopt iterations | NLP variables | CPU [s] | max Eq. (22): NLP / re-simulated [mm] |",
         "|---|---|---|---|---|---|---|",
     ]
     for lab, run in (("Eq. (21), fixed", fixed), ("co-designed", co)):
         r, s = run["res"], run["sim"]
         lines.append(f"| {lab} | {r.mass_kg:.4f} | {', '.join(f'{x:.2f}' for x in 1e3 * r.design)} | {r.iterations} | "
-                     f"{r.extra['nlp']['variables']} | {run['cpu']:.0f} | {s['max_instants']:.4f} / {s['max_steps']:.4f} |")
+                     f"{r.extra['nlp']['variables']} | {run['cpu']:.0f} | {r.extra['nlp_max_constraint_mm']:.6f} / "
+                     f"{s['max_instants']:.6f} |")
+    gap = abs(co["sim"]["max_instants"] - c.extra["nlp_max_constraint_mm"])
     lines += [
         "",
         f"The co-designed structure is {100 * (1 - c.mass_kg / f.mass_kg):.1f} % lighter; its motion departs from "
-        f"Eq. (21) by up to {dq[0]:.1f} deg (theta1) and {dq[1]:.1f} deg (link 2). The careful simulator, driven "
-        f"through the optimized angles (a piecewise-linear interpolant on the steps, so it sees the NLP's drive data "
-        f"exactly), reproduces the NLP's maximum to "
-        f"{abs(co['sim']['max_instants'] - c.extra['nlp_max_constraint_mm']):.0e} mm. Figure: docs/figures/codesign_robot.png.",
+        f"Eq. (21) by up to {dq[0]:.2f} deg (theta1) and {dq[1]:.2f} deg (link 2). The careful simulator, driven "
+        f"through the optimized angles (`free_drives.resimulation_problem`: the prescribed function plus a "
+        f"piecewise-linear interpolant of the changes on the steps, so that its constraint rows see the NLP's drive "
+        f"data exactly), reproduces the NLP's maximum to {gap:.0e} mm and its trajectory to "
+        f"{co['sim']['q_gap']:.0e} (m, rad). `casmbs solve` re-simulates the same way. Figure "
+        f"docs/figures/codesign_robot.png: the drive angles, the Eq. (22) measure at every step, the rigid tip path.",
     ]
     if est is not None:
         nv = est["n_design"] + n_free
         lines += [
             "",
-            f"Nested cannot match it at this cost: each of its iterations needs the {est['n_values']} x {nv} constraint "
-            f"Jacobian. Measured at the fixed optimum (CPU): a simulation {est['sim_s']:.2f} s, the forward "
-            f"sensitivities {est['forward_s'] / est['n_design']:.3f} s per variable, so "
-            f"{est['forward_per_iteration_s']:.0f} s per iteration for {nv} variables; the discrete adjoint "
-            f"{est['discrete_adjoint_s']:.1f} s for the {est['n_values']} values (independent of the number of "
-            f"variables, but casmbs' nested method has no drive parameters, and its quasi-Newton SQP would then "
-            f"search {nv} variables). The simultaneous co-design took {co['cpu']:.0f} s CPU against {fixed['cpu']:.0f} s "
-            f"for the fixed motion.",
+            f"The nested method cannot follow at this cost: each iteration needs the {est['n_values_codesign']} x {nv} "
+            f"constraint Jacobian. Measured at the fixed optimum (CPU, {est['n_values']} instants): a simulation "
+            f"{est['sim_s']:.3f} s, forward sensitivities {est['forward_s'] / est['n_design']:.3f} s per variable, the "
+            f"discrete adjoint {est['discrete_adjoint_s'] / est['n_values']:.3f} s per constraint value; so "
+            f"{est['forward_per_iteration_s']:.0f} s (forward, {nv} variables) or {est['adjoint_per_iteration_s']:.0f} s "
+            f"(adjoint, {est['n_values_codesign']} values) per iteration, against {co['cpu']:.0f} s CPU for the whole "
+            f"simultaneous co-design ({fixed['cpu']:.0f} s for the fixed motion). casmbs' nested method has no drive "
+            f"parameters (`transcription.free_drives` with another method is an InputError), and its quasi-Newton "
+            f"SQP would search {nv} variables.",
         ]
     lines += ["", "    PYTHONPATH=$PWD python scripts/codesign_robot.py" + (" --small" if args.small else "")]
     print("\n---- README text ----\n" + "\n".join(lines))

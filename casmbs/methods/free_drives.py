@@ -28,6 +28,11 @@ motion held after ``free_until`` (robot ``hold_after_T=true``, ``free_until = T`
 is at rest there, and the Newmark rows of the last free step make the free motion arrive
 with the prescribed rates. Steps between two fixed instants have no drive rows (both sides zero).
 
+Optional bound (``free_acc_factor`` F, a physical answer needs it: without it the drives
+learn to shake the arm between the response instants): at the free instants
+``|b''_j,k| = |acc_p,j,k^fixed + delta_acc_j,k| <= F max_k |acc_p,j,k^fixed|``, i.e. no drive
+accelerates harder than the prescribed motion's peak (F = 1), as variable bounds on ``delta_acc``.
+
 The response must not measure a function of t (the prescribed motion) when a drive is
 free: :func:`check_measure` refuses a measure that depends on t explicitly (robot: use
 ``--set rigid_reference=nodal``). Only the simultaneous method can free a drive:

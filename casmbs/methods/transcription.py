@@ -55,6 +55,13 @@ row at the reference; the Newmark rows are divided by their new variable's scale
 so every row has a unit coefficient. At a fixed design the NLP's feasible point is
 the simulator's trajectory (same equations, same grid).
 
+Free drives (``free_drives``, :mod:`casmbs.methods.free_drives`)
+-----------------------------------------------------------------
+Named prescribed rotations become variables: ``q_p,k = q_p,k^fixed + P_f delta_k`` (and the
+rates), with blocks ``(delta, delta_v, delta_acc, delta_a)_k`` after the design in ``w``,
+their Newmark rows (group ``drive_newmark``), zero at t_0 and from ``free_until`` on. Empty
+(the default): the NLP above, bit for bit.
+
 Stage-wise form (``stagewise=True``, for fatrop)
 ------------------------------------------------
 The same rows in optimal-control form: states ``x_k = [z_k; z_d,k]`` (a copy of the
