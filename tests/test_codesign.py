@@ -12,6 +12,7 @@ from casmbs.dynamics.simulate import Simulator
 from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble
 from casmbs.methods import free_drives as fdm
+from casmbs.methods import simultaneous
 from casmbs.methods.simultaneous import IPOPT_DEFAULTS, build_solver, split_options
 from casmbs.methods.transcription import BLOCKS, TranscriptionOptions, transcribe
 from casmbs.report.solve_job import run_solve_job
@@ -118,5 +119,7 @@ def test_free_drives_refused_where_they_cannot_go(tiny, tmp_path):
     with pytest.raises(InputError, match="depends on t.*rigid_reference=nodal"):
         pa = robot.build(**{**TINY, "rigid_reference": "prescribed"})
         transcribe(pa, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=DRIVES))
+    with pytest.raises(InputError, match="'foo' is no joint of that name"):     # before any simulation
+        simultaneous.solve(pb, "eq22", pb.design0, {**opt, "transcription.free_drives": "theta1(t),foo"}, None)
     with pytest.raises(InputError, match="free_until"):
         transcribe(pb, "eq22", reference, system, TranscriptionOptions(jit="no", free_drives=DRIVES, free_until=1.0))

@@ -96,23 +96,32 @@ def parse_names(text) -> tuple:
 def free_drives(system, rc, t: np.ndarray, names: tuple, scale: float, until: float | None) -> FreeDrives:
     """The free rows of ``names`` (InputError naming the option for an unknown or unfit joint)."""
     joints = system.model.constraints
-    by_name = {j.name: j for j in joints}
-    fit = [j.name for j in joints if isinstance(j, FREE_TYPES)]
+    _check_names(joints, names)
     starts = np.cumsum([0] + [j.rows for j in joints])
-    rows = []
-    for nm in names:
-        j = by_name.get(nm)
-        if j is None or not isinstance(j, FREE_TYPES):
-            what = "no joint of that name" if j is None else f"a {type(j).__name__}, not a prescribed rotation"
-            raise InputError(f"solver option {OPTION!r}: {nm!r} is {what} (prescribed rotations of the "
-                             f"model: {', '.join(map(repr, fit)) or 'none'})")
-        rows.append(int(starts[joints.index(j)]))
+    rows = [int(starts[[j.name for j in joints].index(nm)]) for nm in names]
     end = float(t[-1]) if until is None else float(until)
     if not t[0] < end <= t[-1] + 1e-12:
         raise InputError(f"transcription option 'free_until': must lie in ({t[0]:g}, {t[-1]:g}] s, got {until!r}")
     free = (t > t[0]) & (t < end - 1e-9 * max(1.0, abs(end)))
     b = np.asarray(rc.b.map(len(t))(t[None, :])).T[:, rows]
     return FreeDrives(names=tuple(names), rows=tuple(rows), P=rc.P[:, rows], b=b, scale=float(scale), free=free)
+
+
+def _check_names(joints, names: tuple) -> None:
+    by_name = {j.name: j for j in joints}
+    fit = [nm for nm, j in by_name.items() if isinstance(j, FREE_TYPES)]
+    for nm in names:
+        if not isinstance(by_name.get(nm), FREE_TYPES):
+            what = "no joint of that name" if nm not in by_name else \
+                f"a {type(by_name[nm]).__name__}, not a prescribed rotation"
+            raise InputError(f"solver option {OPTION!r}: {nm!r} is {what} (prescribed rotations of the "
+                             f"model: {', '.join(map(repr, fit)) or 'none'})")
+
+
+def check_request(problem, formulation: str, names: tuple) -> None:
+    """Before any build: the joints exist and fit, the measure is of q only."""
+    _check_names(problem.model.constraints, names)
+    check_measure(problem, formulation)
 
 
 def check_measure(problem, formulation: str) -> None:

@@ -203,6 +203,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
     topts, solver_name, solver_options = split_options(options)
     problem.formulation(formulation)
+    if topts.free_drives:
+        from .free_drives import check_request
+        check_request(problem, formulation, topts.free_drives)
     design0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
     system = assemble(problem.model)
