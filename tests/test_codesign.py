@@ -15,7 +15,7 @@ from casmbs.methods import free_drives as fdm
 from casmbs.methods import simultaneous
 from casmbs.methods.simultaneous import IPOPT_DEFAULTS, build_solver, split_options
 from casmbs.methods.transcription import BLOCKS, TranscriptionOptions, transcribe
-from casmbs.report.solve_job import run_solve_job
+from casmbs.report.solve_job import Hooks, run_solve_job
 
 robot = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "robot_2dof.py"))
 
@@ -81,27 +81,37 @@ def test_free_rows_at_fixed_drives_equal_the_fixed_nlp(tiny):
 
 
 def test_codesign_resimulated(tiny):
-    """The co-designed optimum re-simulated by the ordinary (careful) simulator with the optimized drives:
-    the drive data of the steps, the trajectory and the deflection maximum agree with the NLP's."""
+    """The co-designed optimum (the method's result) re-simulated by the ordinary careful simulator with the
+    optimized drives (free_drives.resimulation_problem, as casmbs solve does): the drive data of the steps,
+    their discrete rates, the trajectory and the deflection maximum agree with the NLP's."""
     pb, system, reference = tiny
-    tr = transcribe(pb, "eq22", reference, system,
-                    TranscriptionOptions(jit="no", free_drives=DRIVES, free_until=0.2, free_acc_factor=1.0))
-    x, g = _solve(tr)
-    L = tr.layout
-    delta = L.drive_deltas(x)
-    assert np.abs(delta).max() > 1e-3                       # the motion did change
-    assert np.all(delta[~L.free.free] == 0.0)               # rest to rest: fixed at t_0 and from T on
-    check = fdm.with_drive_tables(pb, L.t, dict(zip(DRIVES, delta.T)))
+    opt = {"transcription.free_drives": ",".join(DRIVES), "transcription.free_until": "0.2",
+           "transcription.free_acc_factor": "1", "transcription.jit": "no"}
+    res = simultaneous.solve(pb, "eq22", pb.design0, opt, Hooks())
+    assert res.success
+    t = res.arrays["t"]
+    drives = np.column_stack([res.arrays[k] for k in res.extra["free_drives"]["arrays"]])
+    fixed = np.column_stack([np.asarray(ca.Function("b", [s := ca.SX.sym("s")], [j.function(s)]).map(len(t))(t)).ravel()
+                             for j in pb.model.constraints if j.name in DRIVES])
+    delta = drives - fixed
+    free = (t > 0) & (t < 0.2 - 1e-9)
+    assert np.abs(delta).max() > 1e-3 and np.all(delta[~free] == 0.0)     # rest to rest: t_0 and from T on
+    check = fdm.resimulation_problem(pb, res)
     s2 = assemble(check.model)
-    traj = Simulator(s2, L.t, pb.rho_inf, pb.start, compile=False).run(L.design(x), careful=True)
+    traj = Simulator(s2, t, pb.rho_inf, pb.start, compile=False).run(res.design, careful=True)
     theta = [s2.model.node_dofs(n)[2] for n in ("L1_0", "L2_0")]
-    tables = fdm.drive_tables(L.free, delta)
-    assert np.abs(traj.q[:, theta] - np.column_stack([tables[n] for n in DRIVES])).max() < 1e-14
-    for b, X in (("q", traj.q), ("v", traj.v), ("acc", traj.acc)):   # the same discrete recursion
-        assert np.abs(X[:, theta] - L.full(x, b)[:, theta]).max() < 1e-9 * max(1.0, np.abs(X[:, theta]).max())
-    assert np.abs(traj.q - L.q(x)).max() < 1e-9
-    sim_mm = 1e3 * measure_history(check, "eq22", traj)[tr.instants]
-    assert abs(sim_mm.max() - tr.measure_mm(g).max()) < 1e-6
+    assert np.abs(traj.q[:, theta] - drives).max() < 1e-14
+    # the same discrete recursion of the drive data: the NLP's rates satisfy their Newmark rows to its
+    # equality violation plus Ipopt's bound relaxation (1e-8, clipped by the method where the acceleration
+    # bound is active: measured 2.5e-6 rad/s^2), in units of the drive scales s_f / h^j (s_f = 1e-2 rad)
+    viol = res.extra["nlp_equality_violation"] + 1e-8
+    for j, b in enumerate(("v", "acc")):
+        X = getattr(traj, b)
+        assert np.abs(X[:, theta] - res.arrays[b][:, theta]).max() < 10 * viol * 1e-2 / pb.h ** (j + 1)
+    assert np.abs(traj.q - res.arrays["q"]).max() < 1e-9
+    idx = np.rint(np.asarray(pb.formulation("eq22").instants) / pb.h).astype(int)
+    sim_mm = 1e3 * measure_history(check, "eq22", traj)[idx]
+    assert abs(sim_mm.max() - res.extra["nlp_max_constraint_mm"]) < 1e-6
     assert abs(sim_mm.max() - 1.0) < 1e-6                   # on its limit
 
 
