@@ -132,6 +132,10 @@ def main() -> None:
     ap.add_argument("--acc-factor", type=float, default=1.0)
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "codesign_robot.png"))
     ap.add_argument("--no-nested", action="store_true", help="skip the nested cost estimate")
+    ap.add_argument("--start", choices=("problem", "fixed"), default="fixed",
+                    help="co-design from the problem's start design or from the fixed-motion optimum (default; "
+                         "Ipopt mu_init = 1e-4 there, as after a scaled start)")
+    ap.add_argument("--max-iter", type=int, default=500, help="Ipopt iterations of the co-design")
     ap.add_argument("--instants", choices=("steps", "paper"), default="steps",
                     help="Eq. (22) at every step (output_dt = h, default) or at the paper's 0.01 s instants")
     args = ap.parse_args()
@@ -142,11 +146,17 @@ def main() -> None:
     T = problem.params["T"]
     opts = {"fixed": {}, "codesign": {"transcription.free_drives": ",".join(DRIVES), "transcription.free_until": str(T),
                                       "transcription.free_acc_factor": str(args.acc_factor)}}
+    opts["codesign"]["max_iter"] = str(args.max_iter)
     runs = {}
     for key, o in opts.items():
-        print(f"== {key}: simultaneous, options {o}", flush=True)
-        res, cpu, wall = timed(lambda: simultaneous.solve(problem, "eq22", problem.design0, o,
-                                                          Hooks(progress=lambda m: None)))
+        start = problem.design0
+        if key == "codesign" and args.start == "fixed":
+            start = runs["fixed"]["res"].design
+            o.update(mu_init="1e-4", feasible_start="false")     # it sits on the limit (to 1e-8)
+        print(f"== {key}: simultaneous from {np.round(1e3 * start, 4).tolist()} mm, options {o}", flush=True)
+        progress = (lambda m: print(m, flush=True) if m.strip().startswith("iter") and
+                    int(m.split()[1]) % 10 == 0 else None)
+        res, cpu, wall = timed(lambda: simultaneous.solve(problem, "eq22", start, o, Hooks(progress=progress)))
         sim = resimulate(problem, res)
         runs[key] = {"res": res, "cpu": cpu, "wall": wall, "sim": sim}
         tm = res.extra["timings"]
@@ -191,8 +201,9 @@ def readme(problem, fixed, co, n_free, dq, est, args) -> None:
         f"values, rest to rest to the angles of Eq. (21) at T and held after T (`hold_after_T=true`), the drive "
         f"accelerations bounded by the peaks of Eq. (21) (`transcription.free_acc_factor={args.acc_factor:g}`), "
         f"Eq. (22) {where} ({n_inst} instants) with the rigid positions from the drive angles "
-        f"(`rigid_reference=nodal`), {grid}, both from the start design (CPU seconds of the whole solve, "
-        f"shared 2-core machine):",
+        f"(`rigid_reference=nodal`), {grid}; the fixed motion from the start design (50 mm), the co-design "
+        f"{'from the fixed-motion optimum' if args.start == 'fixed' else 'from the start design'} (CPU seconds of "
+        f"the whole solve, shared 2-core machine):",
         "",
         "| motion | mass [kg] | design [mm] | Ipopt iterations | NLP variables | CPU [s] | max Eq. (22): NLP / re-simulated [mm] |",
         "|---|---|---|---|---|---|---|",
