@@ -51,8 +51,9 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
 ``jit_flags``; the free drives ``free_drives`` (joint names separated by commas), ``free_until``,
-``free_drive_scale``, ``free_acc_factor``: :mod:`casmbs.methods.free_drives`); ``feasible_start`` (default true: a start design that violates the
-response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
+``free_drive_scale``, ``free_acc_factor``: :mod:`casmbs.methods.free_drives`);
+``feasible_start`` (default true: a start design that violates the response limit is scaled
+up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
 then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; see above for its build time);

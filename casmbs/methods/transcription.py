@@ -525,7 +525,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
 
     g_resp = group_function("response", r + nf, nd, n + r + 1 + n_sc + (1 if nf else 0), response)
     par_resp = np.vstack([pres["q"][idx].T, ref["q"][idx].T, t[idx][None, :],
-                          np.repeat(scale_par[:, None], len(idx), 1)] + ([np.full((1, len(idx)), fsc[0])] if nf else []))
+                          np.repeat(scale_par[:, None], len(idx), 1)]
+                         + ([np.full((1, len(idx)), fsc[0])] if nf else []))
 
     if not options.stagewise:
         free_cols = (lambda blocks, k=None: np.hstack([L.free_index(b, k) for b in blocks])) if nf else \

@@ -106,7 +106,6 @@ def apply_feasibility(result: OptimizationResult, check: dict) -> None:
 def run_solve_job(problem, formulation: str, method: str, design0, options: dict, out: Path,
                   progress: Callable = print, kkt: bool = True) -> OptimizationResult:
     from ..methods import get_method
-
     from ..methods.free_drives import refuse_for
 
     solve = get_method(method)
@@ -141,7 +140,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         result.history = hooks.history
     from ..methods.free_drives import resimulation_problem
 
-    check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # its optimized drives
+    check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # with its drives, if free
     raise_if_requested()
     result.max_constraint_mm = check["max_mm"]
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
