@@ -234,7 +234,9 @@ def readme(problem, fixed, co, n_free, dq, est, args) -> None:
             f"discrete adjoint {est['discrete_adjoint_s'] / est['n_values']:.3f} s per constraint value; so "
             f"{est['forward_per_iteration_s']:.0f} s (forward, {nv} variables) or {est['adjoint_per_iteration_s']:.0f} s "
             f"(adjoint, {est['n_values_codesign']} values) per iteration, against {co['cpu']:.0f} s CPU for the whole "
-            f"simultaneous co-design ({fixed['cpu']:.0f} s for the fixed motion). casmbs' nested method has no drive "
+            f"simultaneous co-design ({fixed['cpu']:.0f} s for the fixed motion): the gradients alone of "
+            f"{co['cpu'] / min(est['forward_per_iteration_s'], est['adjoint_per_iteration_s']):.0f} nested iterations "
+            f"cost as much. casmbs' nested method has no drive "
             f"parameters (`transcription.free_drives` with another method is an InputError), and its quasi-Newton "
             f"SQP would search {nv} variables.",
         ]
