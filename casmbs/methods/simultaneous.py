@@ -50,8 +50,10 @@ for about 50 steps: about 600 columns per equilibrium row instead of the present
 Options (``--solver-option name=value``): names ``transcription.<field>`` set
 :class:`~casmbs.methods.transcription.TranscriptionOptions` (``position_scale``,
 ``time_scale``, ``design_scale``, ``squared``, ``row_scale``, ``jit``,
-``jit_flags``); ``feasible_start`` (default true: a start design that violates the
-response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
+``jit_flags``; the free drives ``free_drives`` (joint names separated by commas), ``free_until``,
+``free_drive_scale``, ``free_acc_factor``: :mod:`casmbs.methods.free_drives`);
+``feasible_start`` (default true: a start design that violates the response limit is scaled
+up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
 then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; see above for its build time);
@@ -127,6 +129,9 @@ def split_options(options: dict) -> tuple:
         default = getattr(defaults, name)
         if isinstance(default, bool):
             tr[name] = parse_bool(key, text)
+        elif isinstance(default, tuple):       # free_drives: joint names separated by commas
+            from .free_drives import parse_names
+            tr[name] = parse_names(text)
         elif isinstance(default, str):
             tr[name] = str(text)
         else:
@@ -199,6 +204,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
     topts, solver_name, solver_options = split_options(options)
     problem.formulation(formulation)
+    if topts.free_drives:
+        from .free_drives import check_request
+        check_request(problem, formulation, topts.free_drives)
     design0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
     system = assemble(problem.model)
@@ -255,11 +263,14 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
              "nlp_equality_violation": tr.equality_violation(g), "timings": timings,
              "start_design": design0.tolist()}
+    arrays = {"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
+              "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)}
+    if tr.layout.free is not None:     # the optimized motion: its re-check needs it (casmbs.methods.free_drives)
+        from .free_drives import result_extra
+        result_extra(tr, w, arrays, extra)
     return OptimizationResult(
         method="simultaneous", formulation=formulation, success=success, status=status,
         message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
         design=tr.layout.design(w), mass_kg=float(system.structural_mass(tr.layout.design(w))),
         iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1 + extra_sims,
-        history=list(getattr(hooks, "history", [])), extra=extra,
-        arrays={"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
-                "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)})
+        history=list(getattr(hooks, "history", [])), extra=extra, arrays=arrays)
