@@ -72,6 +72,7 @@ from ..errors import InputError
 from ..interrupts import requested
 from ..design.responses import simulator_for
 from ..results import OptimizationResult
+from .adjoint_hessian import adjoint_hessian
 from .nlp_assembly import stagewise_hessian
 from .transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
@@ -102,6 +103,9 @@ SCALED_START_MU_INIT = 1e-4
 #: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
 SOLVERS = ("ipopt", "fatrop")
+#: multipliers of the equality rows in the exact Hessian (Ipopt): "adjoint" (casmbs.methods.adjoint_hessian,
+#: default) or "ipopt" (Ipopt's own, the former default)
+HESSIAN_MULTIPLIERS = ("adjoint", "ipopt")
 TRANSCRIPTION_PREFIX = "transcription."
 
 
@@ -170,11 +174,13 @@ class IterationRecorder:
         return requested()                 # Ctrl-C: a nonzero return stops Ipopt (User_Requested_Stop)
 
 
-def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.Function:
+def build_solver(tr, options: dict, callback=None, solver: str = "ipopt", multipliers: str = "ipopt") -> ca.Function:
     """Ipopt (or fatrop) on a transcription, with its hand-assembled derivatives.
 
-    fatrop's CasADi interface takes no derivative options; they enter its function
-    cache under the names it asks for, with its manual stage structure."""
+    ``multipliers="adjoint"``: Ipopt's Hessian at adjoint-consistent equality multipliers
+    (:mod:`casmbs.methods.adjoint_hessian`). fatrop's CasADi interface takes no derivative
+    options; they enter its function cache under the names it asks for, with its manual
+    stage structure."""
     common = {"print_time": False, "error_on_fail": False}
     if callback is not None:
         common["iteration_callback"] = callback
@@ -188,8 +194,10 @@ def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.
         return ca.nlpsol("simultaneous", "fatrop", tr.nlp, opts)
     opts = {**common, "ipopt": dict(options), "jac_g": tr.jac_g}
     if tr.hess_lag is not None:
-        opts["hess_lag"] = tr.hess_lag
-    return ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
+        opts["hess_lag"] = tr.hess_lag if multipliers == "ipopt" else adjoint_hessian(tr)
+    solver = ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
+    tr.info["hessian_function"] = opts.get("hess_lag")   # keeps the adjoint Hessian's callback alive
+    return solver
 
 
 def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
@@ -197,7 +205,13 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t_all = time.perf_counter()
     options = dict(options or {})
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
+    multipliers = str(options.pop("hessian_multipliers", "adjoint"))
+    if multipliers not in HESSIAN_MULTIPLIERS:
+        raise InputError(f"solver option 'hessian_multipliers': must be one of {HESSIAN_MULTIPLIERS}, "
+                         f"got {multipliers!r}")
     topts, solver_name, solver_options = split_options(options)
+    if solver_name != "ipopt" or not topts.hessian:
+        multipliers = "ipopt"          # fatrop and L-BFGS: no Hessian of casmbs.methods.adjoint_hessian
     problem.formulation(formulation)
     design0 = problem.check_start_design(design0)
     t0 = time.perf_counter()
@@ -226,7 +240,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     try:
-        solver = build_solver(tr, solver_options, recorder.callback, solver_name)
+        solver = build_solver(tr, solver_options, recorder.callback, solver_name, multipliers)
     except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
         reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
         raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
@@ -251,6 +265,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
                     for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
+             "hessian_multipliers": multipliers,
              "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
              "nlp_equality_violation": tr.equality_violation(g), "timings": timings,

@@ -1,0 +1,137 @@
+r"""The Lagrangian Hessian at adjoint-consistent equality multipliers, for the simultaneous NLP.
+
+Ipopt's equality multipliers ``lam_eq`` (equilibrium, start and Newmark rows) solve
+the linearized stationarity of its last step, not the adjoint equation of the
+current iterate; far from the optimum they carry curvature of the dynamics that
+no design change causes (robot, Eq. 23, iteration 1: the reduced Hessian
+``Z^T H Z`` in the design has the eigenvalue -54, against +1.1 without the
+equality terms and a positive definite one at the optimum). Ipopt then corrects
+the inertia by ``delta I`` on all 48 k variables, that is ``delta Z^T Z`` in the
+design, and creeps (28 iterations, 48 factorizations on Eq. 23; 49 and 87 on Eq. 22).
+
+:class:`AdjointHessian` evaluates the exact Lagrangian Hessian with the equality
+multipliers replaced by the solution of the adjoint equation at the iterate,
+``d L / d z = 0`` in the trajectory variables ``z`` (the objective does not depend on them)::
+
+    J_eq,z^T lam_eq = - J_c,z^T lam_c          (lam_c: Ipopt's response multipliers)
+
+so the reduced Hessian is the design-space second derivative of
+``m + lam_c^T c`` through the dynamics, the one a reduced (nested) Newton method would
+use. At a KKT point both multiplier sets coincide: the Hessian, and so Ipopt's local
+convergence, is the exact one; the stopping test uses Ipopt's own multipliers.
+
+``J_eq,z`` is block lower bidiagonal in time: the 4 r rows of instant k (start rows
+and equilibrium at k = 0; equilibrium at k and the Newmark rows of step k-1 -> k)
+involve the 4 r variables of instants k and k-1 only. The transposed system is solved
+backward in time, one dense 4 r x 4 r block per instant (numpy, batched
+inverses), about 0.03 s at 1321 instants.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError
+
+
+class AdjointMultipliers:
+    """``lam_eq`` from ``J_eq,z^T lam_eq = -J_c,z^T lam_c``, with the block structure of the transcription."""
+
+    def __init__(self, tr):
+        L = tr.layout
+        if L.stagewise:
+            raise InputError("hessian_multipliers 'adjoint': needs the Ipopt layout (solver=ipopt), "
+                             "not the stage-wise one")
+        r, N = L.n_red, L.n_steps
+        nb = 4 * r
+        n_g, n_w = tr.lbg.size, L.size
+        # instant and position within the instant's block of every equality row and trajectory column
+        row_inst, row_pos = np.full(n_g, -1), np.full(n_g, -1)
+        st, eq, nm = (np.arange(n_g)[tr.rows[k]] for k in ("start", "equilibrium", "newmark"))
+        if st.size != 3 * r or eq.size != r * (N + 1) or nm.size != 3 * r * N:
+            raise ValueError("AdjointMultipliers: unexpected row groups of the transcription")
+        row_inst[st], row_pos[st] = 0, np.arange(3 * r)
+        row_inst[eq], row_pos[eq] = np.repeat(np.arange(N + 1), r), np.tile(3 * r + np.arange(r), N + 1)
+        row_inst[nm], row_pos[nm] = np.repeat(np.arange(1, N + 1), 3 * r), np.tile(np.arange(3 * r), N)
+        col_inst, col_pos = np.full(n_w, -1), np.full(n_w, -1)
+        for j, b in enumerate(("q", "v", "acc", "a")):
+            idx = L.index(b)                                   # (N+1, r)
+            col_inst[idx] = np.arange(N + 1)[:, None]
+            col_pos[idx] = j * r + np.arange(r)[None, :]
+        self.eq_rows = np.sort(np.concatenate([st, eq, nm]))
+        self.resp_rows = np.arange(n_g)[tr.rows["response"]]
+        sp = tr.jac_g.sparsity_out(1)
+        rr, cc = (np.asarray(v, dtype=int) for v in sp.get_triplet())   # in CasADi's nonzero order
+        z_col = col_inst[cc] >= 0
+        eqnz = (row_inst[rr] >= 0) & z_col
+        ri, ci = row_inst[rr[eqnz]], col_inst[cc[eqnz]]
+        diag, sub = ri == ci, ri == ci + 1
+        if not np.all(diag | sub):
+            raise ValueError("AdjointMultipliers: the equality Jacobian is not block lower bidiagonal in time")
+        self.N, self.nb = N, nb
+        nzi = np.nonzero(eqnz)[0]
+        self.d_nz, self.d_at = nzi[diag], (ri[diag], row_pos[rr[nzi[diag]]], col_pos[cc[nzi[diag]]])
+        self.s_nz, self.s_at = nzi[sub], (ri[sub], row_pos[rr[nzi[sub]]], col_pos[cc[nzi[sub]]])
+        # response rows against the trajectory columns: rhs = J_c,z^T lam_c, by instant block
+        rnz = np.isin(rr, self.resp_rows) & z_col
+        self.c_nz, self.c_row = np.nonzero(rnz)[0], np.searchsorted(self.resp_rows, rr[rnz])
+        self.c_at = (col_inst[cc[rnz]], col_pos[cc[rnz]])
+        self.row_inst, self.row_pos = row_inst, row_pos
+
+    def __call__(self, jac_nz: np.ndarray, lam_c: np.ndarray) -> np.ndarray:
+        """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c."""
+        N, nb = self.N, self.nb
+        D = np.zeros((N + 1, nb, nb))
+        S = np.zeros((N + 1, nb, nb))                 # S[k]: rows of instant k against the columns of k-1
+        D[self.d_at] = jac_nz[self.d_nz]
+        S[self.s_at] = jac_nz[self.s_nz]
+        rhs = np.zeros((N + 1, nb))
+        np.add.at(rhs, self.c_at, -jac_nz[self.c_nz] * lam_c[self.c_row])
+        DinvT = np.linalg.inv(D).transpose(0, 2, 1)
+        lam = np.empty((N + 1, nb))
+        lam[N] = DinvT[N] @ rhs[N]
+        for k in range(N - 1, -1, -1):                 # D_k^T lam_k + S_{k+1}^T lam_{k+1} = rhs_k
+            lam[k] = DinvT[k] @ (rhs[k] - S[k + 1].T @ lam[k + 1])
+        return lam[self.row_inst[self.eq_rows], self.row_pos[self.eq_rows]]
+
+
+class _Multipliers(ca.Callback):
+    """CasADi node: (Jacobian nonzeros, lam_g) -> lam_g with the adjoint-consistent equality part."""
+
+    def __init__(self, mult: AdjointMultipliers, n_nz: int, n_g: int):
+        ca.Callback.__init__(self)
+        self.mult, self.n_nz, self.n_g = mult, n_nz, n_g
+        self.construct("adjoint_multipliers", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 1
+
+    def get_sparsity_in(self, i):
+        return ca.Sparsity.dense(self.n_nz if i == 0 else self.n_g, 1)
+
+    def get_sparsity_out(self, i):
+        return ca.Sparsity.dense(self.n_g, 1)
+
+    def eval(self, arg):
+        jnz, lam = np.asarray(arg[0]).ravel(), np.asarray(arg[1]).ravel().copy()
+        lam[self.mult.eq_rows] = self.mult(jnz, lam[self.mult.resp_rows])
+        return [ca.DM(lam)]
+
+
+def adjoint_hessian(tr) -> ca.Function:
+    """``hess_lag(x, p, lam_f, lam_g)`` of the transcription at the adjoint-consistent equality multipliers.
+
+    The returned function keeps its callback alive (attribute ``_keep``)."""
+    mult = AdjointMultipliers(tr)
+    h = tr.hess_lag
+    x, p, lf, lg = (ca.MX.sym(n, *h.size_in(i)) for i, n in enumerate(("x", "p", "lam_f", "lam_g")))
+    _, J = tr.jac_g(x, p)
+    cb = _Multipliers(mult, J.nnz(), tr.lbg.size)
+    lam = cb(J.nz[:], lg)
+    fn = ca.Function("nlp_hess_l", [x, p, lf, lg], [h(x, p, lf, lam)], ["x", "p", "lam_f", "lam_g"],
+                     ["hess_gamma_x_x"])
+    fn._keep = (cb, mult)       # noqa: SLF001  (the Callback must outlive the Function)
+    return fn
