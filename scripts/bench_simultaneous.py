@@ -3,6 +3,7 @@
     python scripts/bench_simultaneous.py [--problem FILE] [--formulation eq22,eq23] [--small]
                                        [--methods simultaneous,nested] [--rounds 1] [--option name=value ...]
                                        [--set key=value ...]
+    python scripts/bench_simultaneous.py --cases shipped [--rounds 1]
     python scripts/bench_simultaneous.py --growth 165,330,660,1320,2640 [--formulation eq22]
                                        [--figure docs/figures/simultaneous_growth.png]
 
@@ -19,6 +20,11 @@ A first run compiles what is not yet in the cache (reported in the transcription
 time): run twice, or ``--rounds 2`` (the fastest round is kept). ``--option`` goes to
 the simultaneous method (e.g. ``--option transcription.eliminate_rates=false``),
 ``--set`` to the problem (its PARAMS).
+
+``--cases shipped``: every shipped problem on its full grid (robot Eq. 22 and Eq. 23, the
+four-bar's ``midpoints``, the slider-crank's ``mid_deflection``), both methods, one table
+with the ratios; ``--cases FILE:FORMULATION,...`` names them (problem files under
+``problems/`` by their stem).
 
 ``--growth N1,N2,...``: the first formulation solved with N steps over its unchanged
 horizon (h = t_end / N; the constraint instants spaced by ``--growth-dt``, default
@@ -41,6 +47,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIET = {"nested": {"kkt_check": "false"}}
+SHIPPED = "robot_2dof:eq22,robot_2dof:eq23,four_bar:midpoints,slider_crank:mid_deflection"
 
 
 def child(args) -> int:
@@ -86,16 +93,18 @@ def run_child(args, method: str, formulation: str, overrides: dict) -> dict:
 
 def fastest(args, method, formulation, overrides) -> dict:
     rows = [run_child(args, method, formulation, overrides) for _ in range(args.rounds)]
-    return min(rows, key=lambda r: r["wall_s"])
+    best = min(rows, key=lambda r: r["wall_s"])
+    best["problem"] = Path(args.problem).stem
+    return best
 
 
 def print_row(r: dict) -> None:
-    print(f"{r['formulation']:>6} {r['method']:>13} {r['steps']:6d} {r['iterations']:5d} {r['wall_s']:8.2f} "
+    print(f"{r.get('problem', '')[:12]:>12} {r['formulation']:>14} {r['method']:>13} {r['steps']:6d} {r['iterations']:5d} {r['wall_s']:8.2f} "
           f"{r['cpu_s']:8.2f} {r['peak_gb']:7.3f} {r['mass_kg']:9.5f} {r['resim_max_mm']:10.6f}  "
           f"{np.round(r['design_mm'], 2).tolist()} {r['status']}", flush=True)
 
 
-HEADER = (f"{'form':>6} {'method':>13} {'steps':>6} {'iter':>5} {'wall s':>8} {'cpu s':>8} {'peak GB':>7} "
+HEADER = (f"{'problem':>12} {'form':>14} {'method':>13} {'steps':>6} {'iter':>5} {'wall s':>8} {'cpu s':>8} {'peak GB':>7} "
           f"{'mass kg':>9} {'resim mm':>10}  design mm / status")
 
 
@@ -109,10 +118,26 @@ def split_line(r: dict) -> str:
             f" + linear algebra and the rest {t.get('solver_s', 0) - evals:.2f} s (wall)")
 
 
+def cases(args) -> list:
+    """[(problem file, formulation)] of ``--cases`` (or ``--problem`` with ``--formulation``)."""
+    if not args.cases:
+        return [(args.problem, f) for f in args.formulation.split(",")]
+    out = []
+    for item in (SHIPPED if args.cases == "shipped" else args.cases).split(","):
+        stem, _, form = item.partition(":")
+        path = Path(stem) if stem.endswith(".py") else ROOT / "problems" / f"{stem}.py"
+        if not path.is_file() or not form:
+            raise SystemExit(f"--cases: {item!r} is not FILE:FORMULATION with an existing problem file")
+        out.append((str(path), form))
+    return out
+
+
 def compare(args) -> None:
     overrides = dict(o.split("=", 1) for o in args.set)
     print(HEADER)
-    for form in args.formulation.split(","):
+    summary = []
+    for problem, form in cases(args):
+        args.problem = problem
         rows = {m: fastest(args, m, form, overrides) for m in args.methods.split(",")}
         for r in rows.values():
             print_row(r)
@@ -122,7 +147,16 @@ def compare(args) -> None:
             a, b = rows["simultaneous"], rows["nested"]
             print(f"  simultaneous / nested: wall {a['wall_s'] / b['wall_s']:.2f}x, cpu {a['cpu_s'] / b['cpu_s']:.2f}x, "
                   f"peak memory {a['peak_gb'] / b['peak_gb']:.2f}x, iterations {a['iterations']}/{b['iterations']}, "
-                  f"mass {a['mass_kg'] / b['mass_kg'] - 1:+.2e}")
+                  f"mass {a['mass_kg'] / b['mass_kg'] - 1:+.2e}", flush=True)
+            summary.append((a, b))
+    if len(summary) > 1:
+        print("\n| case | simultaneous: iterations / CPU s / wall s / peak GB | nested: iterations / CPU s / wall s / "
+              "peak GB | CPU ratio | wall ratio | mass difference |\n| --- | --- | --- | --- | --- | --- |")
+        for a, b in summary:
+            print(f"| {a['problem']} {a['formulation']}, {a['steps']} steps | {a['iterations']} / {a['cpu_s']:.1f} / "
+                  f"{a['wall_s']:.1f} / {a['peak_gb']:.3f} | {b['iterations']} / {b['cpu_s']:.1f} / {b['wall_s']:.1f} / "
+                  f"{b['peak_gb']:.3f} | {a['cpu_s'] / b['cpu_s']:.1f}x | {a['wall_s'] / b['wall_s']:.1f}x | "
+                  f"{a['mass_kg'] / b['mass_kg'] - 1:+.1e} |")
 
 
 def growth(args) -> None:
@@ -185,6 +219,8 @@ def main(argv=None) -> int:
     ap.add_argument("--option", action="append", default=[], metavar="NAME=VALUE",
                     help="solver option of the simultaneous method")
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="problem PARAMS override")
+    ap.add_argument("--cases", default=None, metavar="shipped|FILE:FORM,...",
+                    help="several problems in one table (shipped: every shipped problem, full grids)")
     ap.add_argument("--growth", default=None, metavar="N1,N2,...", help="steps of the growth table")
     ap.add_argument("--growth-dt", type=float, default=0.02, help="spacing of the constraint instants (s)")
     ap.add_argument("--figure", default=None, help="log-log figure of the growth table")

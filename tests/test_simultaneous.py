@@ -287,3 +287,58 @@ def test_cli_solves_small_and_writes_the_result(robot_file, tmp_path):
     assert set(r["nlp"]) == {"variables", "constraints", "jacobian_nonzeros"}
     assert ACTIVE_BAND_MM[0] <= r["max_constraint_mm"] <= ACTIVE_BAND_MM[1]
     assert len(r["history"]) == r["iterations"] + 1
+
+
+# -- the Hessian at adjoint-consistent multipliers (casmbs.methods.adjoint_hessian) -------------
+
+def test_adjoint_multipliers_solve_the_adjoint_equation(small, system):
+    """The block back-substitution equals a general sparse solve of J_eq,z^T lam = -J_c,z^T lam_c."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spl
+
+    from casmbs.methods.adjoint_hessian import AdjointMultipliers, adjoint_hessian
+
+    reference = simulator_for(small, "eq22", system).run(small.design0)
+    tr = transcribe(small, "eq22", reference, system, TranscriptionOptions(jit="no"))
+    rng = np.random.default_rng(3)
+    w = tr.x0 + 0.05 * rng.normal(size=tr.x0.size)
+    _, J = tr.jac_g(w, [])
+    mult = AdjointMultipliers(tr)
+    lam_c = rng.random(mult.resp_rows.size)
+    lam_eq = mult(np.asarray(J.nonzeros()), lam_c)
+    Js = sp.csc_matrix(J.sparse())
+    z = np.setdiff1d(np.arange(w.size), tr.layout.index("d"))
+    ref = spl.spsolve(Js[mult.eq_rows][:, z].T.tocsc(), -(Js[mult.resp_rows][:, z].T @ lam_c))
+    assert np.abs(lam_eq - ref).max() < 1e-9 * np.abs(ref).max()
+    lam = rng.normal(size=tr.lbg.size)            # Ipopt's equality multipliers are ignored
+    lam_ref = lam.copy()
+    lam_ref[mult.eq_rows] = mult(np.asarray(J.nonzeros()), lam[mult.resp_rows])
+    H = adjoint_hessian(tr)(w, [], 0.7, lam)
+    H_ref = tr.hess_lag(w, [], 0.7, lam_ref)
+    assert float(ca.mmax(ca.fabs(H - H_ref))) < 1e-12 * float(ca.mmax(ca.fabs(H_ref)))
+
+
+def test_hessian_multipliers_option(solved, small):
+    """Default 'adjoint'; 'ipopt' (Ipopt's own multipliers, the former default) reaches the same optimum;
+    at the optimum Ipopt's equality multipliers solve the adjoint equation."""
+    res, _ = solved("eq23")
+    assert res.extra["hessian_multipliers"] == "adjoint"
+    other = solve(small, "eq23", small.design0, {**VM, "hessian_multipliers": "ipopt"}, Hooks())
+    assert other.success and other.extra["hessian_multipliers"] == "ipopt"
+    assert np.abs(other.design / res.design - 1).max() < SAME_DESIGN_RTOL
+    with pytest.raises(InputError, match="hessian_multipliers"):
+        solve(small, "eq23", small.design0, {**VM, "hessian_multipliers": "exact"}, Hooks())
+
+
+def test_ipopt_multipliers_are_adjoint_consistent_at_the_optimum(small, system):
+    from casmbs.methods.adjoint_hessian import AdjointMultipliers
+
+    reference = simulator_for(small, "eq23", system).run(small.design0)
+    tr = transcribe(small, "eq23", reference, system, TranscriptionOptions(jit="no"))
+    topts, _, opts = split_options({})
+    sol = build_solver(tr, opts, multipliers="adjoint")(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+    w, lam = (np.asarray(sol[k]).ravel() for k in ("x", "lam_g"))
+    _, J = tr.jac_g(w, [])
+    mult = AdjointMultipliers(tr)
+    lam_eq = mult(np.asarray(J.nonzeros()), lam[mult.resp_rows])
+    assert np.abs(lam_eq - lam[mult.eq_rows]).max() < 1e-6 * np.abs(lam_eq).max()

@@ -23,8 +23,8 @@ convergence, is the exact one; the stopping test uses Ipopt's own multipliers.
 ``J_eq,z`` is block lower bidiagonal in time: the 4 r rows of instant k (start rows
 and equilibrium at k = 0; equilibrium at k and the Newmark rows of step k-1 -> k)
 involve the 4 r variables of instants k and k-1 only. The transposed system is solved
-backward in time, one dense 4 r x 4 r block per instant (numpy, batched
-inverses), about 0.03 s at 1321 instants.
+backward in time, one r x r Schur complement per instant (numpy, batched
+inverses; :meth:`AdjointMultipliers.__call__`).
 """
 from __future__ import annotations
 
@@ -68,6 +68,8 @@ class AdjointMultipliers:
         diag, sub = ri == ci, ri == ci + 1
         if not np.all(diag | sub):
             raise ValueError("AdjointMultipliers: the equality Jacobian is not block lower bidiagonal in time")
+        if np.any(row_pos[rr[eqnz][sub]] >= 3 * r):
+            raise ValueError("AdjointMultipliers: equilibrium rows couple two instants")
         self.N, self.nb = N, nb
         nzi = np.nonzero(eqnz)[0]
         self.d_nz, self.d_at = nzi[diag], (ri[diag], row_pos[rr[nzi[diag]]], col_pos[cc[nzi[diag]]])
@@ -79,19 +81,33 @@ class AdjointMultipliers:
         self.row_inst, self.row_pos = row_inst, row_pos
 
     def __call__(self, jac_nz: np.ndarray, lam_c: np.ndarray) -> np.ndarray:
-        """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c."""
+        """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c.
+
+        Block k >= 1 (rows: Newmark 3 r, equilibrium r; columns: q r, then v, acc, a 3 r) is
+        ``[[C, I], [A, B]]`` (the Newmark rows have a unit coefficient on their new variable), so
+        ``D_k^T lam = b`` reduces to the r x r system ``(A - B C)^T lam_e = b_q - C^T b_rest``,
+        ``lam_n = b_rest - B^T lam_e``; block 0 (start rows) is solved densely."""
         N, nb = self.N, self.nb
+        r = nb // 4
         D = np.zeros((N + 1, nb, nb))
         S = np.zeros((N + 1, nb, nb))                 # S[k]: rows of instant k against the columns of k-1
         D[self.d_at] = jac_nz[self.d_nz]
         S[self.s_at] = jac_nz[self.s_nz]
         rhs = np.zeros((N + 1, nb))
         np.add.at(rhs, self.c_at, -jac_nz[self.c_nz] * lam_c[self.c_row])
-        DinvT = np.linalg.inv(D).transpose(0, 2, 1)
-        lam = np.empty((N + 1, nb))
-        lam[N] = DinvT[N] @ rhs[N]
-        for k in range(N - 1, -1, -1):                 # D_k^T lam_k + S_{k+1}^T lam_{k+1} = rhs_k
-            lam[k] = DinvT[k] @ (rhs[k] - S[k + 1].T @ lam[k + 1])
+        C, E, A, B = D[1:, :3 * r, :r], D[1:, :3 * r, r:], D[1:, 3 * r:, :r], D[1:, 3 * r:, r:]
+        if N and np.abs(E - np.eye(3 * r)).max() > 1e-12:
+            raise ValueError("AdjointMultipliers: the Newmark rows lost their unit coefficient")
+        KinvT = np.linalg.inv(A - B @ C).transpose(0, 2, 1)     # (N, r, r)
+        CT, BT, ST = C.transpose(0, 2, 1), B.transpose(0, 2, 1), S[:, :3 * r, :].transpose(0, 2, 1)
+        lam = np.zeros((N + 1, nb))
+        b = rhs[N]
+        for k in range(N, 0, -1):                      # D_k^T lam_k = rhs_k - S_{k+1}^T lam_{k+1}
+            i = k - 1
+            le = KinvT[i] @ (b[:r] - CT[i] @ b[r:])
+            lam[k, 3 * r:], lam[k, :3 * r] = le, b[r:] - BT[i] @ le
+            b = rhs[k - 1] - ST[k] @ lam[k, :3 * r]
+        lam[0] = np.linalg.solve(D[0].T, b)
         return lam[self.row_inst[self.eq_rows], self.row_pos[self.eq_rows]]
 
 

@@ -3,10 +3,30 @@
 The NLP is built by :func:`casmbs.methods.transcription.transcribe` around a simulation
 at the start design (its warm start, and the reference of its deformation-sized
 variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
-and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
+and exact Lagrangian Hessian, evaluated at adjoint-consistent equality multipliers
+(``hessian_multipliers=adjoint``, :mod:`casmbs.methods.adjoint_hessian`; ``ipopt``:
+Ipopt's own multipliers, the former default). Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
 its response constraints are inactive), the objective unscaled.
+
+Measured (robot, full grids, ``casmbs solve problems/robot_2dof.py --formulation F --method
+simultaneous --solver-option print_timing_statistics=yes``, CPU, loaded machine): with Ipopt's
+multipliers the reduced Hessian ``Z^T H Z`` has the eigenvalue -54 at iteration 1 of Eq. (23)
+(+1.1 without the equality terms), Ipopt regularizes ``delta I`` over all variables and creeps:
+Eq. (23) 28 iterations, 48 factorizations, 24.3 s user (Ipopt: search direction 15.0 s,
+Hessian 2.8 s); Eq. (22) 49 iterations, 87 factorizations, optimum B. At the adjoint multipliers:
+Eq. (23) 16 iterations, 19 factorizations, 15.1 s user for the whole command (Ipopt 11.9 s:
+search direction 6.8 s, Hessian with the adjoint solve 3.6 s); Eq. (22) 31 iterations, the same
+optimum B (1.200871 kg, KKT stationarity 6e-9). Measured and not adopted: Ipopt's
+``recalc_y=yes`` (least-squares multipliers every iteration, one more factorization each):
+Eq. (23) 11 iterations, 14.4 s; Eq. (22) 27 iterations but to optimum A (1.18591 kg);
+``mu_init=0.01`` with the adjoint Hessian: Eq. (22) 26 iterations, optimum A;
+MUMPS's scaling (``mumps_permuting_scaling=7``, ``mumps_scaling=77``: 35 iterations, 84
+factorizations on Eq. 23), ``mumps_pivtol=1e-3`` (39), AMD ordering (5x the factor's size of
+METIS), ``linear_solver=spral`` (2.7x MUMPS's CPU on SMALL, one thread),
+``mu_strategy=adaptive`` (114 iterations on Eq. 23, 62 on Eq. 22),
+``constr_mult_init_max=1000`` (69 on Eq. 22), a Hessian without the equality terms (creeps).
 
 ``transcription.objective_gradient=G`` scales the objective from its gradient at the
 start (Ipopt's ``obj_scaling_factor`` = G / max |d f / d z_d|, z_d = d / d_0; an
@@ -53,6 +73,7 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 ``jit_flags``); ``feasible_start`` (default true: a start design that violates the
 response limit is scaled up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
 then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
+``hessian_multipliers`` (``adjoint``, default, or ``ipopt``; Ipopt with the exact Hessian only);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; see above for its build time);
 every other name goes to the solver, numbers parsed.
