@@ -16,7 +16,9 @@ from the casmbs.codegen cache, Ipopt; nested: its own build), peak memory, mass 
 the re-simulated maximum constraint (careful stepper), then the ratios against
 ``nested``. For the simultaneous method the time split: transcription, Ipopt's
 Jacobian and Hessian evaluations, and the rest of Ipopt (linear algebra: MUMPS).
-A first run compiles what is not yet in the cache (reported in the transcription
+The children run with ``OPENBLAS_NUM_THREADS=1`` unless the environment sets it (MUMPS's BLAS: on
+the 2-core machine a second thread gave the same wall time on robot Eq. 23, 20.3 s, for 32.1
+instead of 20.4 CPU seconds, user + system). A first run compiles what is not yet in the cache (reported in the transcription
 time): run twice, or ``--rounds 2`` (the fastest round is kept). ``--option`` goes to
 the simultaneous method (e.g. ``--option transcription.eliminate_rates=false``),
 ``--set`` to the problem (its PARAMS).
@@ -83,7 +85,8 @@ def run_child(args, method: str, formulation: str, overrides: dict) -> dict:
            "--option-json", json.dumps(dict(o.split("=", 1) for o in args.option))]
     if args.small:
         cmd.append("--small")
-    env = {**os.environ, "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    env = {"OPENBLAS_NUM_THREADS": "1", **os.environ,
+           "PYTHONPATH": str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     lines = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")]
     if proc.returncode != 0 or not lines:

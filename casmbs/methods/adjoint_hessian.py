@@ -79,6 +79,8 @@ class AdjointMultipliers:
         self.c_nz, self.c_row = np.nonzero(rnz)[0], np.searchsorted(self.resp_rows, rr[rnz])
         self.c_at = (col_inst[cc[rnz]], col_pos[cc[rnz]])
         self.row_inst, self.row_pos = row_inst, row_pos
+        # work arrays, allocated once: the scattered positions are the same at every call, the rest stays 0
+        self._D, self._S, self._rhs = np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb))
 
     def __call__(self, jac_nz: np.ndarray, lam_c: np.ndarray) -> np.ndarray:
         """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c.
@@ -89,11 +91,10 @@ class AdjointMultipliers:
         ``lam_n = b_rest - B^T lam_e``; block 0 (start rows) is solved densely."""
         N, nb = self.N, self.nb
         r = nb // 4
-        D = np.zeros((N + 1, nb, nb))
-        S = np.zeros((N + 1, nb, nb))                 # S[k]: rows of instant k against the columns of k-1
+        D, S, rhs = self._D, self._S, self._rhs       # S[k]: rows of instant k against the columns of k-1
         D[self.d_at] = jac_nz[self.d_nz]
         S[self.s_at] = jac_nz[self.s_nz]
-        rhs = np.zeros((N + 1, nb))
+        rhs.fill(0.0)
         np.add.at(rhs, self.c_at, -jac_nz[self.c_nz] * lam_c[self.c_row])
         C, E, A, B = D[1:, :3 * r, :r], D[1:, :3 * r, r:], D[1:, 3 * r:, :r], D[1:, 3 * r:, r:]
         if N and np.abs(E - np.eye(3 * r)).max() > 1e-12:
