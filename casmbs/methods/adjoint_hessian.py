@@ -9,7 +9,7 @@ equality terms and a positive definite one at the optimum). Ipopt then corrects
 the inertia by ``delta I`` on all 48 k variables, that is ``delta Z^T Z`` in the
 design, and creeps (28 iterations, 48 factorizations on Eq. 23; 49 and 87 on Eq. 22).
 
-:class:`AdjointHessian` evaluates the exact Lagrangian Hessian with the equality
+:func:`adjoint_hessian` evaluates the exact Lagrangian Hessian with the equality
 multipliers replaced by the solution of the adjoint equation at the iterate,
 ``d L / d z = 0`` in the trajectory variables ``z`` (the objective does not depend on them)::
 
@@ -19,6 +19,11 @@ so the reduced Hessian is the design-space second derivative of
 ``m + lam_c^T c`` through the dynamics, the one a reduced (nested) Newton method would
 use. At a KKT point both multiplier sets coincide: the Hessian, and so Ipopt's local
 convergence, is the exact one; the stopping test uses Ipopt's own multipliers.
+Measured (robot, full grids, ``OPENBLAS_NUM_THREADS=1``, user CPU of the whole ``casmbs solve``):
+Eq. (23) 16 iterations, 19 factorizations, 17.4 s (Ipopt's multipliers: 28, 48, 26.2 s);
+Eq. (22) 25-31 iterations over runs, 32.4 s for 25 (Ipopt's: 49-69, 70.3 s for 69), both to the
+optima of the nested method. In Eq. (22) the reduced Hessian stays indefinite on part of the
+path (two local optima), so some inertia corrections remain.
 
 ``J_eq,z`` is block lower bidiagonal in time: the 4 r rows of instant k (start rows
 and equilibrium at k = 0; equilibrium at k and the Newmark rows of step k-1 -> k)
