@@ -3,10 +3,30 @@
 The NLP is built by :func:`casmbs.methods.transcription.transcribe` around a simulation
 at the start design (its warm start, and the reference of its deformation-sized
 variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
-and exact Lagrangian Hessian. Defaults (:data:`IPOPT_DEFAULTS`, measured on the
+and exact Lagrangian Hessian, evaluated at adjoint-consistent equality multipliers
+(``hessian_multipliers=adjoint``, :mod:`casmbs.methods.adjoint_hessian`; ``ipopt``:
+Ipopt's own multipliers, the former default). Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
 its response constraints are inactive), the objective unscaled.
+
+Measured (robot, full grids, ``casmbs solve problems/robot_2dof.py --formulation F --method
+simultaneous --solver-option print_timing_statistics=yes``, CPU, loaded machine): with Ipopt's
+multipliers the reduced Hessian ``Z^T H Z`` has the eigenvalue -54 at iteration 1 of Eq. (23)
+(+1.1 without the equality terms), Ipopt regularizes ``delta I`` over all variables and creeps:
+Eq. (23) 28 iterations, 48 factorizations, 24.3 s user (Ipopt: search direction 15.0 s,
+Hessian 2.8 s); Eq. (22) 49 iterations, 87 factorizations, optimum B. At the adjoint multipliers:
+Eq. (23) 16 iterations, 19 factorizations, 15.1 s user for the whole command (Ipopt 11.9 s:
+search direction 6.8 s, Hessian with the adjoint solve 3.6 s); Eq. (22) 31 iterations, the same
+optimum B (1.200871 kg, KKT stationarity 6e-9). Measured and not adopted: Ipopt's
+``recalc_y=yes`` (least-squares multipliers every iteration, one more factorization each):
+Eq. (23) 11 iterations, 14.4 s; Eq. (22) 27 iterations but to optimum A (1.18591 kg);
+``mu_init=0.01`` with the adjoint Hessian: Eq. (22) 26 iterations, optimum A;
+MUMPS's scaling (``mumps_permuting_scaling=7``, ``mumps_scaling=77``: 35 iterations, 84
+factorizations on Eq. 23), ``mumps_pivtol=1e-3`` (39), AMD ordering (5x the factor's size of
+METIS), ``linear_solver=spral`` (2.7x MUMPS's CPU on SMALL, one thread),
+``mu_strategy=adaptive`` (114 iterations on Eq. 23, 62 on Eq. 22),
+``constr_mult_init_max=1000`` (69 on Eq. 22), a Hessian without the equality terms (creeps).
 
 ``transcription.objective_gradient=G`` scales the objective from its gradient at the
 start (Ipopt's ``obj_scaling_factor`` = G / max |d f / d z_d|, z_d = d / d_0; an
@@ -55,6 +75,7 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 ``feasible_start`` (default true: a start design that violates the response limit is scaled
 up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
 then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
+``hessian_multipliers`` (``adjoint``, default, or ``ipopt``; Ipopt with the exact Hessian only);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; see above for its build time);
 every other name goes to the solver, numbers parsed.
@@ -74,6 +95,7 @@ from ..errors import InputError
 from ..interrupts import requested
 from ..design.responses import simulator_for
 from ..results import OptimizationResult
+from .adjoint_hessian import adjoint_hessian
 from .nlp_assembly import stagewise_hessian
 from .transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
@@ -104,6 +126,9 @@ SCALED_START_MU_INIT = 1e-4
 #: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
 SOLVERS = ("ipopt", "fatrop")
+#: multipliers of the equality rows in the exact Hessian (Ipopt): "adjoint" (casmbs.methods.adjoint_hessian,
+#: default) or "ipopt" (Ipopt's own, the former default)
+HESSIAN_MULTIPLIERS = ("adjoint", "ipopt")
 TRANSCRIPTION_PREFIX = "transcription."
 
 
@@ -175,11 +200,13 @@ class IterationRecorder:
         return requested()                 # Ctrl-C: a nonzero return stops Ipopt (User_Requested_Stop)
 
 
-def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.Function:
+def build_solver(tr, options: dict, callback=None, solver: str = "ipopt", multipliers: str = "ipopt") -> ca.Function:
     """Ipopt (or fatrop) on a transcription, with its hand-assembled derivatives.
 
-    fatrop's CasADi interface takes no derivative options; they enter its function
-    cache under the names it asks for, with its manual stage structure."""
+    ``multipliers="adjoint"``: Ipopt's Hessian at adjoint-consistent equality multipliers
+    (:mod:`casmbs.methods.adjoint_hessian`). fatrop's CasADi interface takes no derivative
+    options; they enter its function cache under the names it asks for, with its manual
+    stage structure."""
     common = {"print_time": False, "error_on_fail": False}
     if callback is not None:
         common["iteration_callback"] = callback
@@ -193,8 +220,10 @@ def build_solver(tr, options: dict, callback=None, solver: str = "ipopt") -> ca.
         return ca.nlpsol("simultaneous", "fatrop", tr.nlp, opts)
     opts = {**common, "ipopt": dict(options), "jac_g": tr.jac_g}
     if tr.hess_lag is not None:
-        opts["hess_lag"] = tr.hess_lag
-    return ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
+        opts["hess_lag"] = tr.hess_lag if multipliers == "ipopt" else adjoint_hessian(tr)
+    solver = ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
+    tr.info["hessian_function"] = opts.get("hess_lag")   # keeps the adjoint Hessian's callback alive
+    return solver
 
 
 def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
@@ -202,7 +231,13 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t_all = time.perf_counter()
     options = dict(options or {})
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
+    multipliers = str(options.pop("hessian_multipliers", "adjoint"))
+    if multipliers not in HESSIAN_MULTIPLIERS:
+        raise InputError(f"solver option 'hessian_multipliers': must be one of {HESSIAN_MULTIPLIERS}, "
+                         f"got {multipliers!r}")
     topts, solver_name, solver_options = split_options(options)
+    if solver_name != "ipopt" or not topts.hessian:
+        multipliers = "ipopt"          # fatrop and L-BFGS: no Hessian of casmbs.methods.adjoint_hessian
     problem.formulation(formulation)
     if topts.free_drives:
         from .free_drives import check_request
@@ -234,7 +269,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     try:
-        solver = build_solver(tr, solver_options, recorder.callback, solver_name)
+        solver = build_solver(tr, solver_options, recorder.callback, solver_name, multipliers)
     except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
         reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
         raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
@@ -259,6 +294,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
                     for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
+             "hessian_multipliers": multipliers,
              "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
              "nlp_equality_violation": tr.equality_violation(g), "timings": timings,
