@@ -183,7 +183,7 @@ def test_compiled_sweep_statistics(robot4):
     sim, d = ev.sim, robot4.design0
     X = ev.trajectory(d)
     rc = reduced_coordinates(sim.system)
-    sweep = adjoint.adjoint_sweep.sweep_function(sim, rc, 1)
+    sweep = adjoint.adjoint_sweep.sweep_function(sim, rc, 1, build=True)      # SMALL: below COMPILE_MIN_STEPS
     N = len(sim.t) - 1
     G = ca.DM(np.random.default_rng(1).standard_normal((4 * rc.n_red, N + 1)))
     args = (X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d)
