@@ -132,9 +132,10 @@ def main() -> None:
     ap.add_argument("--acc-factor", type=float, default=1.0)
     ap.add_argument("--figure", default=str(ROOT / "docs" / "figures" / "codesign_robot.png"))
     ap.add_argument("--no-nested", action="store_true", help="skip the nested cost estimate")
-    ap.add_argument("--start", choices=("problem", "fixed"), default="fixed",
-                    help="co-design from the problem's start design or from the fixed-motion optimum (default; "
-                         "Ipopt mu_init = 1e-4 there, as after a scaled start)")
+    ap.add_argument("--start", choices=("problem", "fixed"), default="problem",
+                    help="co-design from the problem's start design (default) or from the fixed-motion optimum "
+                         "(Ipopt mu_init = 1e-4 there, as after a scaled start; measured: it creeps, more than 320 "
+                         "iterations with the adjoint-consistent Hessian against 131 from the start design)")
     ap.add_argument("--max-iter", type=int, default=500, help="Ipopt iterations of the co-design")
     ap.add_argument("--instants", choices=("steps", "paper"), default="steps",
                     help="Eq. (22) at every step (output_dt = h, default) or at the paper's 0.01 s instants")
