@@ -65,8 +65,10 @@ def steps(out: Path) -> list:
         ("bench-nested-eq23", "The optimizers: Eq. (23) bullet",
          [py, "scripts/bench_nested.py", "--formulation", "eq23", "--methods", "nested,nested-fd", "--rounds", "1"],
          None),
-        ("bench-simultaneous", "The optimizers: NLP size and simultaneous wall time",
-         [py, "scripts/bench_simultaneous.py", "--rounds", "1"], None),
+        ("bench-simultaneous", "The optimizers: the simultaneous method against nested on every shipped problem",
+         [py, "scripts/bench_simultaneous.py", "--cases", "shipped"], None),
+        ("codesign", "The optimizers: structure and motion optimized together, figure",
+         [py, "scripts/codesign_robot.py", "--no-nested"], None),
     ]
     s += [
         ("bench-simultaneous-growth", "The optimizers: the simultaneous method's growth with the steps, figure",
@@ -75,7 +77,7 @@ def steps(out: Path) -> list:
         ("bench-capability", "The optimizers: the limit at every step",
          [py, "scripts/bench_capability.py", "--figure", "docs/figures/every_step.png"], None),
         ("bench-gradients", "The optimizers: gradients for many design variables",
-         [py, "scripts/bench_gradients.py"], None),
+         [py, "scripts/bench_gradients.py", "--repeat", "5"], None),
         ("bench-forward40", "Element-wise designs: the 40-variable sensitivity build and Jacobian",
          [py, "scripts/bench_forward40.py"], None),
         ("bench-starts", "Starts across the bounds: nested and EQSL on three problems",
