@@ -319,6 +319,8 @@ def build(**overrides) -> DesignProblem:
         eqsl_mapping_note=("with hinge_a_drive='elbow_motor' link 2's frame turns with link 1's end rotation, so "
                            "the sum of Eq. (24) is not the global deflection (not the paper's convention)"
                            if p["hinge_a_drive"] == "elbow_motor" else ""),
+        free_drive_hint="" if p["rigid_reference"] == "nodal" else "--set rigid_reference=nodal: the rigid "
+                        "positions from the drive nodes' angles",
     )
 
 

@@ -160,7 +160,7 @@ def test_compiled_sweep_equals_mapaccum(robot4):
     iteration) against the mapaccum sweep of one kernel per step: the same equations, to round-off."""
     from casmbs import codegen
     if codegen.compiler() is None or codegen.env_compile_option() is False:
-        pytest.skip("no C compiler")
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
     ev = ConstraintSensitivities(robot4, "stress", aggregation=Aggregation("ks", 50.0, True, "component"))
     d = robot4.design0
     X = ev.trajectory(d)
@@ -178,7 +178,7 @@ def test_compiled_sweep_statistics(robot4):
     from casmbs import codegen
     from casmbs.dynamics.reduced import reduced_coordinates
     if codegen.compiler() is None or codegen.env_compile_option() is False:
-        pytest.skip("no C compiler")
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
     ev = ConstraintSensitivities(robot4, "eq22")
     sim, d = ev.sim, robot4.design0
     X = ev.trajectory(d)
@@ -215,7 +215,7 @@ def test_banded_lu_against_numpy(tmp_path):
     from casmbs import codegen
     cc = codegen.compiler()
     if cc is None:
-        pytest.skip("no C compiler")
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
     src = adjoint.adjoint_sweep._SOURCE
     lu = src[src.index("/* LU with partial pivoting"):src.index("static casadi_real as_norm_inf")]
     n, bl, bu = 12, 2, 3
@@ -247,7 +247,7 @@ def test_robot_40_variables_compiled_sweep(robot40):
     and central differences in three columns; forced, because a short run uses it only from the cache."""
     from casmbs import codegen
     if codegen.compiler() is None or codegen.env_compile_option() is False:
-        pytest.skip("no C compiler")
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
     ev = ConstraintSensitivities(robot40, "eq22", aggregation=KS)
     d = robot40.design0
     X = ev.trajectory(d)

@@ -86,6 +86,9 @@ class DesignProblem:
     #: why ``eqsl_mapping`` may differ from the true deflections of this problem (shown by EQSL
     #: when the measured difference is not zero); empty: the mapping is meant to be exact
     eqsl_mapping_note: str = ""
+    #: how to get a measure of q only for this problem (shown when a free drive meets a measure that
+    #: depends on t, :func:`casmbs.methods.free_drives.check_measure`); empty: no hint
+    free_drive_hint: str = ""
 
     def __post_init__(self) -> None:
         variables = list(self.model.design_variables.values())

@@ -34,8 +34,8 @@ learn to shake the arm between the response instants): at the free instants
 accelerates harder than the prescribed motion's peak (F = 1), as variable bounds on ``delta_acc``.
 
 The response must not measure a function of t (the prescribed motion) when a drive is
-free: :func:`check_measure` refuses a measure that depends on t explicitly (robot: use
-``--set rigid_reference=nodal``). Only the simultaneous method can free a drive:
+free: :func:`check_measure` refuses a measure that depends on t explicitly (naming the
+problem's ``free_drive_hint``, if it has one). Only the simultaneous method can free a drive:
 :func:`refuse_for` names the option for every other method.
 
 Independent check: :func:`drive_tables` gives the optimized drive angles ``f(t_k) + delta_k``
@@ -129,7 +129,7 @@ def check_measure(problem, formulation: str) -> None:
     fm = problem.measure_function(formulation)
     q, t, d = (ca.SX.sym(n, *fm.size_in(i)) for i, n in enumerate(("q", "t", "d")))
     if ca.depends_on(fm(q, t, d), t):
-        hint = " (robot: --set rigid_reference=nodal)" if "rigid_reference" in problem.params else ""
+        hint = f" ({problem.free_drive_hint})" if problem.free_drive_hint else ""
         raise InputError(f"solver option {OPTION!r}: the measure of formulation {formulation!r} depends on t "
                          f"explicitly (a prescribed motion), which a free drive replaces; use a measure of the "
                          f"coordinates q only{hint}")
