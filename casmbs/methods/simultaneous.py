@@ -37,8 +37,8 @@ of 28 iterations (14.5 s CPU in Ipopt instead of about 25 s), Eq. (22) at 330 st
 instead of 19 iterations at 165 steps and no convergence in 200 iterations at 330
 steps (28 unscaled). Not robust, so not the default.
 
-Where the time goes (robot, Eq. 22, 1320 steps, 63 k variables, measured with
-``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
+Where the time went with Ipopt's own multipliers in the Hessian (robot, Eq. 22, 1320 steps, 63 k
+variables, measured with ``print_timing_statistics=yes``, CPU): the KKT solves (MUMPS factorizations and
 back-solves, inertia corrections at 36 of 62 iterations) take 47 of Ipopt's 64 s,
 0.76 s per iteration (back-solves 8.5 s of them); the Lagrangian Hessian 0.13 s per evaluation
 with the derivatives compiled at ``-Og`` (0.48 s at the former ``-O0``: the

@@ -548,8 +548,10 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                                              (par_start, par_eq, par_newmark, par_resp))
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("objective", [zds], [system.objective(sd * zds)])
-    grad0 = np.abs(np.asarray(ca.Function("g", [zds], [ca.gradient(objective(zds), zds)])(design_ref / s_d))).max()
-    obj_scaling = options.objective_gradient / grad0 if options.objective_gradient > 0 and grad0 > 0 else 1.0
+    obj_scaling = 1.0
+    if options.objective_gradient > 0:      # the objective's largest |d f / d z_d| at the start
+        grad0 = np.abs(np.asarray(ca.Function("g", [zds], [ca.gradient(objective(zds), zds)])(design_ref / s_d))).max()
+        obj_scaling = options.objective_gradient / grad0 if grad0 > 0 else 1.0
     compiled: list = []
     compile_fn = compiler(options.jit_flags, compiled) if options.use_jit() else None
     nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
