@@ -117,43 +117,122 @@ class AdjointMultipliers:
         return lam[self.row_inst[self.eq_rows], self.row_pos[self.eq_rows]]
 
 
-class _Multipliers(ca.Callback):
-    """CasADi node: (Jacobian nonzeros, lam_g) -> lam_g with the adjoint-consistent equality part."""
+class CachedJacobian(ca.Callback):
+    """``jac_g(x, p) -> (g, J)`` of the transcription, evaluated through its buffer (no copies), keeping
+    the last ``x`` and ``J``'s nonzeros: Ipopt asks for the Jacobian at an iterate before its Hessian, so
+    the adjoint Hessian at the same ``x`` reuses it instead of evaluating it again."""
 
-    def __init__(self, mult: AdjointMultipliers, n_nz: int, n_g: int):
+    def __init__(self, jac_g: ca.Function):
         ca.Callback.__init__(self)
-        self.mult, self.n_nz, self.n_g = mult, n_nz, n_g
-        self.construct("adjoint_multipliers", {"enable_fd": False})
+        self.fn = jac_g
+        self.buf, self.run = jac_g.buffer()
+        self.x = np.full(jac_g.size1_in(0), np.nan)
+        self.p = np.zeros(jac_g.nnz_in(1))
+        self.g = np.zeros(jac_g.nnz_out(0))
+        self.nz = np.zeros(jac_g.nnz_out(1))
+        self.buf.set_arg(0, memoryview(self.x))
+        self.buf.set_arg(1, memoryview(self.p))
+        self.buf.set_res(0, memoryview(self.g))
+        self.buf.set_res(1, memoryview(self.nz))
+        self.evaluations = 0
+        self.construct("nlp_jac_g", {"enable_fd": False})
 
     def get_n_in(self):
         return 2
 
     def get_n_out(self):
-        return 1
+        return 2
+
+    def get_name_in(self, i):
+        return self.fn.name_in(i)
+
+    def get_name_out(self, i):
+        return self.fn.name_out(i)
 
     def get_sparsity_in(self, i):
-        return ca.Sparsity.dense(self.n_nz if i == 0 else self.n_g, 1)
+        return self.fn.sparsity_in(i)
 
     def get_sparsity_out(self, i):
-        return ca.Sparsity.dense(self.n_g, 1)
+        return self.fn.sparsity_out(i)
 
-    def eval(self, arg):
-        jnz, lam = np.asarray(arg[0]).ravel(), np.asarray(arg[1]).ravel().copy()
-        lam[self.mult.eq_rows] = self.mult(jnz, lam[self.mult.resp_rows])
-        return [ca.DM(lam)]
+    def has_eval_buffer(self):
+        return True
+
+    def at(self, x: np.ndarray) -> np.ndarray:
+        """``J``'s nonzeros at ``x`` (evaluated unless ``x`` is the last point)."""
+        if not np.array_equal(x, self.x):
+            self.x[:] = x
+            self.run()
+            self.evaluations += 1
+        return self.nz
+
+    def eval_buffer(self, arg, res):
+        self.at(np.frombuffer(arg[0], dtype=float))
+        for out, val in zip(res, (self.g, self.nz)):
+            if out is not None:            # an output the caller did not ask for comes as None
+                np.frombuffer(out, dtype=float)[:] = val
+        return 0
+
+
+class AdjointHessian(ca.Callback):
+    """``hess_lag(x, p, lam_f, lam_g)`` with the equality part of ``lam_g`` replaced by the adjoint
+    multipliers, everything through buffers: the Jacobian from :class:`CachedJacobian`, the Hessian's
+    nonzeros written straight into Ipopt's output."""
+
+    def __init__(self, mult: AdjointMultipliers, hess_lag: ca.Function, jac: CachedJacobian):
+        ca.Callback.__init__(self)
+        self.mult, self.fn, self.jac = mult, hess_lag, jac
+        self.buf, self.run = hess_lag.buffer()
+        self.x = np.zeros(hess_lag.nnz_in(0))
+        self.p = np.zeros(hess_lag.nnz_in(1))
+        self.lam_f = np.zeros(1)
+        self.lam = np.zeros(hess_lag.nnz_in(3))
+        for i, a in enumerate((self.x, self.p, self.lam_f, self.lam)):
+            self.buf.set_arg(i, memoryview(a))
+        self.construct("nlp_hess_l", {"enable_fd": False})
+
+    def get_n_in(self):
+        return 4
+
+    def get_n_out(self):
+        return 1
+
+    def get_name_in(self, i):
+        return self.fn.name_in(i)
+
+    def get_name_out(self, i):
+        return self.fn.name_out(i)
+
+    def get_sparsity_in(self, i):
+        return self.fn.sparsity_in(i)
+
+    def get_sparsity_out(self, i):
+        return self.fn.sparsity_out(i)
+
+    def has_eval_buffer(self):
+        return True
+
+    def eval_buffer(self, arg, res):
+        if res[0] is None:
+            return 0
+        for i, a in ((0, self.x), (2, self.lam_f), (3, self.lam)):   # an input given as None is zero
+            a[:] = 0.0 if arg[i] is None else np.frombuffer(arg[i], dtype=float)
+        jnz = self.jac.at(self.x)
+        self.lam[self.mult.eq_rows] = self.mult(jnz, self.lam[self.mult.resp_rows])
+        self.buf.set_res(0, res[0])
+        self.run()
+        return 0
+
+
+def adjoint_derivatives(tr) -> tuple:
+    """``(jac_g, hess_lag)`` for Ipopt: the transcription's Jacobian (cached, :class:`CachedJacobian`) and
+    its Lagrangian Hessian at the adjoint-consistent equality multipliers. Keep both alive while the
+    solver exists (they are Python callbacks)."""
+    jac = CachedJacobian(tr.jac_g)
+    return jac, AdjointHessian(AdjointMultipliers(tr), tr.hess_lag, jac)
 
 
 def adjoint_hessian(tr) -> ca.Function:
-    """``hess_lag(x, p, lam_f, lam_g)`` of the transcription at the adjoint-consistent equality multipliers.
-
-    The returned function keeps its callback alive (attribute ``_keep``)."""
-    mult = AdjointMultipliers(tr)
-    h = tr.hess_lag
-    x, p, lf, lg = (ca.MX.sym(n, *h.size_in(i)) for i, n in enumerate(("x", "p", "lam_f", "lam_g")))
-    _, J = tr.jac_g(x, p)
-    cb = _Multipliers(mult, J.nnz(), tr.lbg.size)
-    lam = cb(J.nz[:], lg)
-    fn = ca.Function("nlp_hess_l", [x, p, lf, lg], [h(x, p, lf, lam)], ["x", "p", "lam_f", "lam_g"],
-                     ["hess_gamma_x_x"])
-    fn._keep = (cb, mult)       # noqa: SLF001  (the Callback must outlive the Function)
-    return fn
+    """``hess_lag(x, p, lam_f, lam_g)`` of the transcription at the adjoint-consistent equality
+    multipliers, on its own (the Jacobian evaluated at each call unless ``x`` repeats)."""
+    return adjoint_derivatives(tr)[1]

@@ -95,7 +95,7 @@ from ..errors import InputError
 from ..interrupts import requested
 from ..design.responses import simulator_for
 from ..results import OptimizationResult
-from .adjoint_hessian import adjoint_hessian
+from .adjoint_hessian import adjoint_derivatives
 from .nlp_assembly import stagewise_hessian
 from .transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
@@ -220,9 +220,12 @@ def build_solver(tr, options: dict, callback=None, solver: str = "ipopt", multip
         return ca.nlpsol("simultaneous", "fatrop", tr.nlp, opts)
     opts = {**common, "ipopt": dict(options), "jac_g": tr.jac_g}
     if tr.hess_lag is not None:
-        opts["hess_lag"] = tr.hess_lag if multipliers == "ipopt" else adjoint_hessian(tr)
+        if multipliers == "ipopt":
+            opts["hess_lag"] = tr.hess_lag
+        else:
+            opts["jac_g"], opts["hess_lag"] = adjoint_derivatives(tr)
     solver = ca.nlpsol("simultaneous", "ipopt", tr.nlp, opts)
-    tr.info["hessian_function"] = opts.get("hess_lag")   # keeps the adjoint Hessian's callback alive
+    tr.info["derivative_functions"] = (opts["jac_g"], opts.get("hess_lag"))   # keeps the callbacks alive
     return solver
 
 
