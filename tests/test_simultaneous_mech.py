@@ -66,6 +66,7 @@ def test_simultaneous_from_the_infeasible_start_agrees_with_nested(crank):
     assert simul.dynamic_simulations == 2 and simul.iterations <= 15
     assert simul.extra["start_design"] == pytest.approx([0.01, 0.01], rel=1e-12)
     assert simul.extra["solver_options"]["mu_init"] == 1e-4
+    assert simul.extra["solver_options"]["soft_resto_pderror_reduction_factor"] == 0.0
     assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=5e-3)
     check = resimulate(pb, "mid_deflection", simul.design)
     assert 0.99e-3 <= check["max_mm"] * 1e-3 <= 1.001e-3

@@ -74,7 +74,7 @@ Options (``--solver-option name=value``): names ``transcription.<field>`` set
 ``free_drive_scale``, ``free_acc_factor``: :mod:`casmbs.methods.free_drives`);
 ``feasible_start`` (default true: a start design that violates the response limit is scaled
 up until it meets it, :mod:`casmbs.methods.feasible_start`, and Ipopt
-then starts with ``mu_init`` = :data:`SCALED_START_MU_INIT` unless given);
+then starts with :data:`SCALED_START_OPTIONS`, each unless given);
 ``hessian_multipliers`` (``adjoint``, default, or ``ipopt``; Ipopt with the exact Hessian only);
 ``solver=fatrop`` solves the stage-wise form of the same NLP with
 fatrop (structure-exploiting interior point; see above for its build time);
@@ -123,6 +123,10 @@ IPOPT_DEFAULTS = {
 #: slider-crank pushes the iterate away from the limit (mid_deflection from 10 mm: 0.297 kg after 10
 #: iterations, against 0.188 kg at the optimum); with 1e-4 it converges (10 iterations; stress 12)
 SCALED_START_MU_INIT = 1e-4
+#: Ipopt's options after a scaled-up start, unless given: the barrier above, and no soft restoration (full
+#: slider-crank, mid_deflection: with it iterations 1-2 cut their steps 22 times each, 9 iterations, 33.1 s
+#: in Ipopt; without, 8 iterations, 26.4 s, the same optimum; robot and four-bar starts are not scaled)
+SCALED_START_OPTIONS = {"mu_init": SCALED_START_MU_INIT, "soft_resto_pderror_reduction_factor": 0.0}
 #: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
 SOLVERS = ("ipopt", "fatrop")
@@ -260,8 +264,10 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         if extra_sims:
             hooks.progress("simultaneous: start scaled up to meet the limit: " + ", ".join(
                 f"{np.round(1e3 * d, 3).tolist()} mm -> {r:.4f} x limit" for d, r in tried))
-            if solver_name == "ipopt" and "mu_init" not in options:   # the scaled start sits at the limit
-                solver_options["mu_init"] = SCALED_START_MU_INIT
+            if solver_name == "ipopt":      # the scaled start sits at the limit
+                for key, val in SCALED_START_OPTIONS.items():
+                    if key not in options:
+                        solver_options[key] = val
     tr = transcribe(problem, formulation, reference, system, topts)
     size = tr.size()
     hooks.progress(f"simultaneous: NLP of {size['variables']} variables, {size['constraints']} constraints, "
