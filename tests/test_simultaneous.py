@@ -318,6 +318,32 @@ def test_adjoint_multipliers_solve_the_adjoint_equation(small, system):
     assert float(ca.mmax(ca.fabs(H - H_ref))) < 1e-12 * float(ca.mmax(ca.fabs(H_ref)))
 
 
+def test_adjoint_hessian_reuses_the_jacobian_of_the_same_iterate_only(small, system):
+    """Ipopt's order (Jacobian, then Hessian at the same x) costs one Jacobian evaluation; at another x the
+    Hessian evaluates the Jacobian again and equals the Hessian at fresh adjoint multipliers there."""
+    from casmbs.methods.adjoint_hessian import AdjointMultipliers, adjoint_derivatives
+
+    reference = simulator_for(small, "eq23", system).run(small.design0)
+    tr = transcribe(small, "eq23", reference, system, TranscriptionOptions(jit="no"))
+    rng = np.random.default_rng(5)
+    w1, w2 = (tr.x0 + 0.05 * rng.normal(size=tr.x0.size) for _ in range(2))
+    lam = rng.normal(size=tr.lbg.size)
+    jac, hess = adjoint_derivatives(tr)
+    g, J = jac(w1, [])
+    g_ref, J_ref = tr.jac_g(w1, [])
+    assert float(ca.mmax(ca.fabs(J - J_ref))) == 0.0 and float(ca.mmax(ca.fabs(g - g_ref))) == 0.0
+    H1 = hess(w1, [], 0.7, lam)
+    assert jac.evaluations == 1
+    H2 = hess(w2, [], 0.7, lam)
+    assert jac.evaluations == 2
+    mult = AdjointMultipliers(tr)
+    for w, H in ((w1, H1), (w2, H2)):
+        lam_ref = lam.copy()
+        lam_ref[mult.eq_rows] = mult(np.asarray(tr.jac_g(w, [])[1].nonzeros()), lam[mult.resp_rows])
+        H_ref = tr.hess_lag(w, [], 0.7, lam_ref)
+        assert float(ca.mmax(ca.fabs(H - H_ref))) <= 1e-12 * float(ca.mmax(ca.fabs(H_ref)))
+
+
 def test_hessian_multipliers_option(solved, small):
     """Default 'adjoint'; 'ipopt' (Ipopt's own multipliers, the former default) reaches the same optimum;
     at the optimum Ipopt's equality multipliers solve the adjoint equation."""
