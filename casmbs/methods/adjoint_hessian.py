@@ -95,6 +95,7 @@ class AdjointMultipliers:
         self.row_inst, self.row_pos = row_inst, row_pos
         # work arrays, allocated once: the scattered positions are the same at every call, the rest stays 0
         self._D, self._S, self._rhs = np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb))
+        self._checked = False
 
     def __call__(self, jac_nz: np.ndarray, lam_c: np.ndarray) -> np.ndarray:
         """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c.
@@ -111,8 +112,10 @@ class AdjointMultipliers:
         rhs.fill(0.0)
         np.add.at(rhs, self.c_at, -jac_nz[self.c_nz] * lam_c[self.c_row])
         C, E, A, B = D[1:, :3 * r, :r], D[1:, :3 * r, r:], D[1:, 3 * r:, :r], D[1:, 3 * r:, r:]
-        if N and np.abs(E - np.eye(3 * r)).max() > 1e-12:
-            raise ValueError("AdjointMultipliers: the Newmark rows lost their unit coefficient")
+        if N and not self._checked:      # the Newmark rows are linear: their coefficients never change
+            if np.abs(E - np.eye(3 * r)).max() > 1e-12:
+                raise ValueError("AdjointMultipliers: the Newmark rows lost their unit coefficient")
+            self._checked = True
         KinvT = np.linalg.inv(A - B @ C).transpose(0, 2, 1)     # (N, r, r)
         CT, BT, ST = C.transpose(0, 2, 1), B.transpose(0, 2, 1), S[:, :3 * r, :].transpose(0, 2, 1)
         lam = np.zeros((N + 1, nb))
