@@ -29,6 +29,8 @@ class RowGroup:
     ``columns`` (n_inst, n_loc): positions in w of ``z_loc`` for each instance;
     ``design_columns`` (n_inst, nd): of ``z_d`` (default: the one design block);
     ``params`` (n_par, n_inst). The rows of one instance are consecutive.
+    ``hessian``: optional ``(f(z_loc, z_d, par, lam) -> nonzeros, sparsity)`` of the Hessian of
+    ``lam^T rows`` in ``(z_loc, z_d)`` (both triangles), built by hand; default: CasADi's AD.
     """
 
     name: str
@@ -36,6 +38,7 @@ class RowGroup:
     columns: np.ndarray
     params: np.ndarray
     design_columns: np.ndarray | None = None
+    hessian: tuple | None = None
 
     @property
     def n_inst(self) -> int:
@@ -59,7 +62,9 @@ def _derivatives(group: RowGroup, hessian: bool) -> dict:
     nz = lambda M: ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)  # noqa: E731
     J = ca.jacobian(rows, x)
     out = {"jac": (ca.Function(f"{f.name()}_jac", [z, zd, par], [nz(J)]), J.sparsity())}
-    if hessian:
+    if hessian and group.hessian is not None:
+        out["hess"] = group.hessian
+    elif hessian:
         lam = ca.SX.sym("lam", rows.numel())
         H = ca.hessian(ca.dot(lam, rows), x)[0]
         out["hess"] = (ca.Function(f"{f.name()}_hess", [z, zd, par, lam], [nz(H)]), H.sparsity())

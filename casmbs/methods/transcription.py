@@ -99,6 +99,7 @@ import numpy as np
 from .. import codegen
 from ..dynamics import genalpha
 from ..fem.assembly import System, assemble
+from ..fem.residual_hessian import lagrangian_hessian
 from ..errors import InputError
 from .nlp_assembly import RowGroup, assemble_nlp, compiler, group_function
 from ..design.problem import DesignProblem
@@ -289,6 +290,8 @@ class TranscriptionOptions:
     jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
                                       # faster than at -O0 (0.10 against 0.48 s per evaluation at 1001
                                       # instants); compiled once per model (scales are parameters), cached
+    element_hessian: bool = True      # the equilibrium rows' Hessian element by element (casmbs.fem.residual_hessian);
+                                      # False: CasADi's AD of the whole instant (same values, slower)
     # free drives (casmbs.methods.free_drives): prescribed rotations whose values become NLP variables
     free_drives: tuple = ()           # joint names; () = the fixed-motion NLP, bit for bit
     free_until: float | None = None   # s: the drives are the prescribed motion again from here (None: t_end)
@@ -363,7 +366,7 @@ class Transcription:
         return max(float(np.abs(g[sl]).max(initial=0.0)) for k, sl in self.rows.items() if k != "response")
 
 
-def _stagewise_groups(L: TrajectoryLayout, g_start, g_eq, g_newmark, g_resp, idx, params) -> tuple:
+def _stagewise_groups(L: TrajectoryLayout, g_start, g_eq, g_newmark, g_resp, idx, params, h_eq=None) -> tuple:
     """Row groups in optimal-control form and the rows' positions: per step k the gap-closing rows
     ``x_{k+1} - F(x_k, u_k)`` in the order of ``x_{k+1}`` (control copy, Newmark, design copy),
     then the path rows of instant k (start, equilibrium, response)."""
@@ -378,7 +381,7 @@ def _stagewise_groups(L: TrajectoryLayout, g_start, g_eq, g_newmark, g_resp, idx
     copy_d = ca.Function("design_copy", [zd_next := ca.SX.sym("zd_next", nd), zd, ca.SX.sym("par", 0)],
                          [zd_next - zd])
     groups = [RowGroup("start", g_start, np.hstack([L.index(b, [0]) for b in BLOCKS]), par_start, dk[:1]),
-              RowGroup("equilibrium", g_eq, np.hstack([L.index(b, ks) for b in BLOCKS[:3]]), par_eq, dk),
+              RowGroup("equilibrium", g_eq, np.hstack([L.index(b, ks) for b in BLOCKS[:3]]), par_eq, dk, h_eq),
               RowGroup("control_copy", copy_u, np.hstack([L.index("q", kn + 1), L.index("u", kn)]),
                        np.zeros((0, N)), dk[:-1]),
               RowGroup("newmark", g_newmark, cols_nm, par_newmark, dk[:-1]),
@@ -461,7 +464,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     def unpack_scales(sc):
         return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:]
 
-    def equilibrium(z, zd, par):
+    def equilibrium_state(z, zd, par):
+        """(q, v, acc, t, d, row scale times beta h^2) of one instant."""
         Sp, sdp = unpack_scales(par[-n_sc:])
         row = par[-n_sc - r:-n_sc]
         x = [par[j * n:(j + 1) * n] + Nm @ (par[3 * n + j * r:3 * n + (j + 1) * r] + Sp[b] * z[j * r:(j + 1) * r])
@@ -469,7 +473,20 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         if nf:      # free drives: + P_f (delta, delta_v, delta_acc), after the 3 r reduced entries
             sf = par[3 * n + 3 * r + 2:3 * n + 3 * r + 5]
             x = [xj + Pf @ (sf[j] * z[3 * r + j * nf:3 * r + (j + 1) * nf]) for j, xj in enumerate(x)]
-        return row * par[3 * n + 3 * r + 1] * (Nm.T @ system.residual(*x, par[3 * n + 3 * r], sdp * zd))
+        return (*x, par[3 * n + 3 * r], sdp * zd, row * par[3 * n + 3 * r + 1])
+
+    def equilibrium(z, zd, par):
+        q, v, acc, t_k, d, row_bh2 = equilibrium_state(z, zd, par)
+        return row_bh2 * (Nm.T @ system.residual(q, v, acc, t_k, d))
+
+    def equilibrium_hessian(g_eq):
+        """(f(z, zd, par, lam) -> nonzeros, sparsity) of the Hessian of lam^T equilibrium in (z, zd), element
+        by element (casmbs.fem.residual_hessian): lam^T row bh2 N^T r = mu^T r, mu = N (row bh2 lam)."""
+        z, zd, par = g_eq.sx_in()
+        lam = ca.SX.sym("lam", r)
+        q, v, acc, t_k, d, row_bh2 = equilibrium_state(z, zd, par)
+        H = lagrangian_hessian(system, ca.vertcat(z, zd), q, v, acc, t_k, d, Nm @ (row_bh2 * lam))
+        return ca.Function("equilibrium_hess", [z, zd, par, lam], [ca.vertcat(*H.nonzeros())]), H.sparsity()
 
     par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
                          t[None, :], bh2[None, :]] + ([np.repeat(fsc[:3, None], N + 1, 1)] if nf else []))
@@ -486,6 +503,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                                          with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=1)
     par_eq = with_scales(par_eq0, row)
     Srow = ca.DM(row)
+    h_eq = equilibrium_hessian(g_eq) if options.hessian and options.element_hessian else None
 
     # static equilibrium and rest at t_0, a_0 = acc_0
     def start(z, zd, par):
@@ -533,7 +551,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
             (lambda blocks, k=None: np.zeros((N + 1 if k is None else len(k), 0), dtype=int))
         groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
                   RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]] + [free_cols(BLOCKS[:3])]),
-                           par_eq),
+                           par_eq, hessian=h_eq),
                   RowGroup("newmark", g_newmark, np.hstack([stage_cols[:-1], stage_cols[1:]]), par_newmark),
                   RowGroup("response", g_resp, np.hstack([L.index("q", idx), free_cols(("q",), idx)]), par_resp)]
         if nf:     # the steps that touch a free instant (the others join two fixed zero blocks)
@@ -545,7 +563,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         position, dims = None, None
     else:
         groups, position, dims = _stagewise_groups(L, g_start, g_eq, g_newmark, g_resp, idx,
-                                             (par_start, par_eq, par_newmark, par_resp))
+                                             (par_start, par_eq, par_newmark, par_resp), h_eq)
     zds = ca.SX.sym("zd", nd)
     objective = ca.Function("objective", [zds], [system.objective(sd * zds)])
     obj_scaling = 1.0
@@ -579,4 +597,6 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
                          build_time_s=time.perf_counter() - t_start,
                          info={"row_scale": row.tolist(), "time_scale_s": tau, "objective_scaling": float(obj_scaling), "compiled": compiled,
-                               "stages": dims, "group_functions": {gr.name: gr.function for gr in groups}})
+                               "stages": dims, "group_functions": {gr.name: gr.function for gr in groups},
+                               "group_params": {gr.name: gr.params for gr in groups},
+                               "group_hessians": {gr.name: gr.hessian for gr in groups if gr.hessian is not None}})
