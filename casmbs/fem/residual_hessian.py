@@ -37,6 +37,19 @@ from .assembly import System
 _CACHE: dict = {}
 
 
+def _moments() -> dict:
+    """Gauss sums (beam2d's 4 points, weights summing to 1) of the local field's shape matrices:
+    ``rho(xi) = B(xi) e`` with ``e = (l, L0 th_1l, L0 th_2l)`` (:func:`beam2d.field` in the beam's
+    frame) and the section angle's ``dw/dx = D(xi) (th_1l, th_2l)``."""
+    J = np.array([[0.0, -1.0], [1.0, 0.0]])
+    B = [np.array([[xi, 0.0, 0.0], [0.0, xi - 2 * xi**2 + xi**3, xi**3 - xi**2]]) for xi in beam2d._GAUSS_XI]
+    D = [np.array([1 - 4 * xi + 3 * xi**2, 3 * xi**2 - 2 * xi]) for xi in beam2d._GAUSS_XI]
+    W = beam2d._GAUSS_W
+    return {"m0": float(W.sum()), "B": sum(w * b for w, b in zip(W, B)),
+            "BB": sum(w * b.T @ b for w, b in zip(W, B)), "BJB": sum(w * b.T @ J @ b for w, b in zip(W, B)),
+            "D": sum(w * d for w, d in zip(W, D)), "DD": sum(w * np.outer(d, d) for w, d in zip(W, D)), "J": J}
+
+
 def element_hessian() -> ca.Function:
     """``beam2d_lagrangian_hessian(w, v, acc, props, offsets, g, mu, wrap) -> (H, grad_p)``.
 
@@ -47,30 +60,53 @@ def element_hessian() -> ca.Function:
     """
     if "H" in _CACHE:
         return _CACHE["H"]
+    M = {k: ca.DM(v) for k, v in _moments().items()}
+    m0 = float(M["m0"])
+    quad = lambda a, K, b: ca.dot(a, ca.mtimes(K, b))     # noqa: E731
     w, v, acc, mu = ca.SX.sym("w", 4), ca.SX.sym("v", 6), ca.SX.sym("acc", 6), ca.SX.sym("mu", 6)
     props, offsets, g, wrap = ca.SX.sym("props", 6), ca.SX.sym("offsets", 2), ca.SX.sym("g", 2), ca.SX.sym("wrap", 2)
+    EA, EI, c_shear, rhoA, rhoI, L0 = (props[i] for i in range(6))
     dx, dy, th1, th2 = (w[i] for i in range(4))
-    l = ca.sqrt(dx**2 + dy**2)
+    l2 = dx**2 + dy**2
+    l = ca.sqrt(l2)
     c, s, beta = dx / l, dy / l, ca.atan2(dy, dx)
+    # rates of the corotational scalars (module docstring) and the virtual displacement m = J_ell mu
     dvx, dvy, dax, day = v[3] - v[0], v[4] - v[1], acc[3] - acc[0], acc[4] - acc[1]
     l_d = c * dvx + s * dvy
     b_d = (c * dvy - s * dvx) / l
     l_dd = c * dax + s * day + (dvx**2 + dvy**2 - l_d**2) / l
     b_dd = (c * day - s * dax) / l - 2 * l_d * b_d / l
-    # x1, y1 do not enter the forces in ell (beam2d.field: r = x1 + ...); zeros keep the graph small
-    ell = ca.vertcat(0, 0, l, beta, th1 - offsets[0] - beta + wrap[0], th2 - offsets[1] - beta + wrap[1])
-    ell_d = ca.vertcat(v[0], v[1], l_d, b_d, v[2] - b_d, v[5] - b_d)
-    ell_dd = ca.vertcat(acc[0], acc[1], l_dd, b_dd, acc[2] - b_dd, acc[5] - b_dd)
+    t1, t2 = th1 - offsets[0] - beta + wrap[0], th2 - offsets[1] - beta + wrap[1]
     dmx, dmy = mu[3] - mu[0], mu[4] - mu[1]
-    m_b = (c * dmy - s * dmx) / l
-    m = ca.vertcat(mu[0], mu[1], c * dmx + s * dmy, m_b, mu[2] - m_b, mu[5] - m_b)
-    Q_ine, Q_ext = beam2d._inertia_in_ell(props, g)(ell, ell_d, ell_dd, props, g)
-    q = ca.SX.sym("q", 6)
-    f_int = ca.gradient(beam2d.strain_energy(q, props, offsets), q)
-    phi_int = ca.substitute(ca.dot(mu, f_int), q, ca.vertcat(0, 0, th1, dx, dy, th2))
-    phi = phi_int + ca.dot(m, Q_ine - Q_ext)
+    db, dl = (c * dmy - s * dmx) / l, c * dmx + s * dmy
+    dth, th_dd = ca.vertcat(mu[2] - db, mu[5] - db), ca.vertcat(acc[2] - b_dd, acc[5] - b_dd)
+    e = ca.vertcat(l, L0 * t1, L0 * t2)
+    e_d = ca.vertcat(l_d, L0 * (v[2] - b_d), L0 * (v[5] - b_d))
+    e_dd = ca.vertcat(l_dd, L0 * th_dd)
+    de = ca.vertcat(dl, L0 * dth)
+    # r = x1 + R(beta) B e: r_dd and delta r in the beam's frame (R^T), integrated with the moments
+    local = lambda a, b: ca.vertcat(c * a + s * b, -s * a + c * b)    # noqa: E731
+    a1_g = local(acc[0], acc[1]) - local(g[0], g[1])                  # R^T (x1_dd - g)
+    dX = local(mu[0], mu[1])
+    Be = M["B"] @ e
+    A = M["B"] @ e_dd + 2 * b_d * (M["J"] @ (M["B"] @ e_d)) + b_dd * (M["J"] @ Be) - b_d**2 * Be
+    dr = M["B"] @ de + db * (M["J"] @ Be)
+    S_r = (m0 * ca.dot(dX, a1_g) + ca.dot(dX, A) + ca.dot(dr, a1_g)
+           + quad(de, M["BB"], e_dd) + 2 * b_d * quad(de, M["BJB"], e_d) + b_dd * quad(de, M["BJB"], e)
+           - b_d**2 * quad(de, M["BB"], e)
+           + db * (-quad(e, M["BJB"], e_dd) + 2 * b_d * quad(e, M["BB"], e_d) + b_dd * quad(e, M["BB"], e)))
+    S_phi = m0 * db * b_dd + db * ca.dot(M["D"], th_dd) + b_dd * ca.dot(M["D"], dth) + quad(dth, M["DD"], th_dd)
+    phi_ine = L0 * (rhoA * S_r + rhoI * S_phi)
+    # internal: beam2d.strain_energy in w, differentiated along delta w = (dmx, dmy, mu_th1, mu_th2)
+    u_l = (l2 - L0**2) / (l + L0)
+    Phi = 12.0 * EI * c_shear / L0**2
+    U = EA / (2 * L0) * u_l**2 + EI / (2 * L0 * (1 + Phi)) * ((4 + Phi) * t1**2 + 2 * (2 - Phi) * t1 * t2
+                                                           + (4 + Phi) * t2**2)
+    ws = ca.SX.sym("ws", 4)
+    phi_int = ca.substitute(ca.dot(ca.gradient(ca.substitute(U, w, ws), ws), ca.vertcat(dmx, dmy, mu[2], mu[5])),
+                            ws, w)
     x = ca.vertcat(w, v, acc, props[:5])
-    H, grad = ca.hessian(phi, x)
+    H, grad = ca.hessian(phi_int + phi_ine, x)
     _CACHE["H"] = ca.Function("beam2d_lagrangian_hessian", [w, v, acc, props, offsets, g, mu, wrap],
                               [H, grad[16:]], ["w", "v", "acc", "props", "offsets", "g", "mu", "wrap"],
                               ["H", "grad_p"])
