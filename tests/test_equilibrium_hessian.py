@@ -1,10 +1,10 @@
 """The equilibrium rows' Hessian element by element (casmbs.fem.residual_hessian) equals CasADi's AD of the
 whole instant (the generic path of casmbs.methods.nlp_assembly) and the finite differences of the rows'
-Jacobian, on the robot's and the four-bar's SMALL variants.
+Jacobian, on the SMALL variants of the robot, the four-bar and the slider-crank (short horizons).
 
 Scaled error of a Hessian: ``|H_new - H_ad|_ij / sqrt(s_i s_j)`` with ``s_i`` the largest |entry| of row i
 of the AD Hessian (the Hessian's own units per variable pair). Entries that are zero analytically come out
-of the AD as round-off (1e-25 of their row); the element form leaves some of them structurally zero.
+of the AD as round-off (1e-25 of their row); the element form has them as zeros on the AD's pattern.
 """
 from __future__ import annotations
 
@@ -27,7 +27,8 @@ PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 SAME_RTOL = 1e-12
 #: central differences of the Jacobian, step 1e-5 in the scaled variables (truncation ~1e-10, round-off ~1e-11)
 FD_RTOL = 1e-6
-CASES = {"robot_2dof": ("eq22", {"eq22_t_end": 0.04}), "four_bar": ("midpoints", {"t_end": 0.04})}
+CASES = {"robot_2dof": ("eq22", {"eq22_t_end": 0.04}), "four_bar": ("midpoints", {"t_end": 0.04}),
+         "slider_crank": ("mid_deflection", {"t_end": 0.03})}
 
 
 def _scaled_error(H, H_ad):
@@ -99,8 +100,7 @@ def test_equilibrium_hessian_equals_ad_at_random_points(case):
     name, *_, tr = case
     (fn, sn), (fo, so), _, f, params = _instance_functions(tr)
     assert fn.n_instructions() < fo.n_instructions() / 4, (fn.n_instructions(), fo.n_instructions())
-    new_pattern, ad_pattern = np.asarray(ca.DM(sn, 1)) != 0, np.asarray(ca.DM(so, 1)) != 0
-    assert not np.any(new_pattern & ~ad_pattern)       # structural nonzeros: a subset of the AD's
+    assert sn == so                                  # the AD's pattern and nonzero order
     rng = np.random.default_rng(11)
     for k in rng.integers(0, params.shape[1], 4):
         z, zd, lam = _random_point(f, rng)
@@ -139,7 +139,7 @@ def test_assembled_hessian_equals_the_generic_path(case):
     lam = rng.normal(size=tr.lbg.size)
     H, H_old = tr.hess_lag(w, [], 0.7, lam), old.hess_lag(w, [], 0.7, lam)
     assert float(ca.mmax(ca.fabs(H - H_old))) < SAME_RTOL * float(ca.mmax(ca.fabs(H_old))), name
-    assert H.nnz() <= H_old.nnz()
+    assert H.sparsity() == H_old.sparsity()
 
 
 def test_free_drives_use_the_element_hessian():

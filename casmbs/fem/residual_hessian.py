@@ -11,20 +11,33 @@ so that, with ``u_e = (w_e, v_e, acc_e, p_e)`` and ``J_e = d u_e / d x``::
 
     H = sum_e [ J_e^T H_e J_e + sum_k (d phi_e / d p_e,k) d^2 p_e,k / dx^2 ] + d^2 (mu^T r_rest) / dx^2
 
-Element Hessian ``H_e``. A beam's forces depend on its coordinates only through
-``w = (dx, dy, th1, th2)`` (``dx = x2 - x1``, ``dy = y2 - y1``: translation invariance), a
-constant linear map of ``q_e``. The inertia and gravity forces are written as virtual work
-in the corotational scalars of :mod:`casmbs.fem.beam2d`, ``phi_ine - phi_ext = m^T (Q_ine -
-Q_ext)(ell, ell_d, ell_dd)`` with ``m = J_ell mu_e``, and the rates of ``ell`` in closed
-form (``l = |d|``, ``beta = atan2(dy, dx)``)::
+Element Hessian ``H_e`` (:func:`element_hessian`). A beam's forces depend on its coordinates
+only through ``w = (dx, dy, th1, th2)`` (``dx = x2 - x1``, ``dy = y2 - y1``: translation
+invariance), a constant linear map of ``q_e``. The nested AD of :func:`casmbs.fem.beam2d.build_functions`
+(``J_ell``, ``jtimes``, four Gauss points) is replaced by the same quantities in closed form:
 
-    l_d = c dv_x + s dv_y,     beta_d = (c dv_y - s dv_x) / l,     th_il,d = th_i,d - beta_d
-    l_dd = c da_x + s da_y + (|dv|^2 - l_d^2) / l,    beta_dd = (c da_y - s da_x) / l - 2 l_d beta_d / l
+* rates of the corotational scalars, ``l = |d|``, ``(c, s) = d / l``, ``beta = atan2(dy, dx)``::
 
-instead of the nested AD (``J_ell``, ``jtimes``) of :func:`casmbs.fem.beam2d.build_functions`:
-the same function, whose AD Hessian is about 3x smaller. The wrapped local rotations
-``th_il`` enter as ``th_i - o_i - beta + c_i`` with ``c_i`` (a multiple of 2 pi) computed
-outside, so that their derivatives are the exact ones of the unwrapped angle.
+      l_d = c dv_x + s dv_y,     beta_d = (c dv_y - s dv_x) / l,     th_il,d = th_i,d - beta_d
+      l_dd = c da_x + s da_y + (|dv|^2 - l_d^2) / l,    beta_dd = (c da_y - s da_x) / l - 2 l_d beta_d / l
+
+  and the virtual displacement ``m = J_ell mu_e`` (``mu^T f = m^T Q`` for ``f = J_ell^T Q``);
+* inertia and gravity as virtual work, ``phi_ine - phi_ext = L0 int (rhoA dr . (r_dd - g) +
+  rhoI dphi phi_dd) dxi``, with ``r = x1 + R(beta) B(xi) e``, ``e = (l, L0 th_1l, L0 th_2l)``,
+  ``phi = beta + D(xi) (th_1l, th_2l)``, written in the beam's frame::
+
+      R^T r_dd = R^T x1_dd + B e_dd + 2 beta_d J B e_d + beta_dd J B e - beta_d^2 B e
+      R^T dr   = R^T dx1 + B de + dbeta J B e                   (J: rotation by +90 deg)
+
+  so that the integrals are the constant Gauss sums of ``B, B^T B, B^T J B, D, D^T D``
+  (:func:`_moments`, the element's own 4 points);
+* the internal part ``mu_e^T f_int = dU/dw . (C mu_e)``, ``U`` the formula of :func:`beam2d.strain_energy`
+  written in ``w`` with these ``th_il``.
+
+The wrapped local rotations ``th_il`` enter as ``th_i - o_i - beta + c_i`` with ``c_i`` (a
+multiple of 2 pi) computed outside, so that their derivatives are those of the unwrapped angle.
+The element's AD Hessian has 5.1 k SX instructions (17.7 k for the nested form, 50 k for the
+AD Hessian of beam2d's forces).
 """
 from __future__ import annotations
 
@@ -140,7 +153,7 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
     props = system.element_props(d)
     offsets, table = system.beam_offsets(), system.beam_dofs()
     g = ca.DM(list(model.gravity))
-    w_list, gp_list = [], []
+    p_list, gp_list = [], []
     for e in range(nb):
         i = table[e].tolist()
         qe, ve, ae, me = q[i], v[i], acc[i], mu[i]
@@ -152,11 +165,11 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
         He, gp = fh(w, ve, ae, props[:, e], ca.DM(offsets[:, e]), g, me, wrap)
         Je = ca.vertcat(ca.jacobian(ca.vertcat(w, ve, ae), x), ca.jacobian(props[:5, e], x))
         H += ca.mtimes([Je.T, He, Je])
-        w_list.append(props[:5, e])
+        p_list.append(props[:5, e])
         gp_list.append(gp)
     # chain rule through the section properties: sum_e,k (d phi_e / d p_e,k) d^2 p_e,k / dx^2
     gsym = ca.SX.sym("gp", 5 * nb)
-    Hp = ca.hessian(ca.dot(gsym, ca.vertcat(*w_list)), x)[0]
+    Hp = ca.hessian(ca.dot(gsym, ca.vertcat(*p_list)), x)[0]
     if Hp.nnz():
         H += ca.substitute(Hp, gsym, ca.vertcat(*gp_list))
     assert H.shape == (nx, nx)

@@ -30,7 +30,8 @@ class RowGroup:
     ``design_columns`` (n_inst, nd): of ``z_d`` (default: the one design block);
     ``params`` (n_par, n_inst). The rows of one instance are consecutive.
     ``hessian``: optional ``(f(z_loc, z_d, par, lam) -> nonzeros, sparsity)`` of the Hessian of
-    ``lam^T rows`` in ``(z_loc, z_d)`` (both triangles), built by hand; default: CasADi's AD.
+    ``lam^T rows`` in ``(z_loc, z_d)`` (both triangles), built by hand; default: CasADi's AD
+    (:func:`hessian_sparsity` gives the AD's pattern, for a hand-built Hessian on the same nonzeros).
     """
 
     name: str
@@ -69,6 +70,14 @@ def _derivatives(group: RowGroup, hessian: bool) -> dict:
         H = ca.hessian(ca.dot(lam, rows), x)[0]
         out["hess"] = (ca.Function(f"{f.name()}_hess", [z, zd, par, lam], [nz(H)]), H.sparsity())
     return out
+
+
+def hessian_sparsity(f: ca.Function) -> ca.Sparsity:
+    """Structural pattern of the Hessian of ``lam^T f(z, zd, par)`` in ``(z, zd)`` that :func:`_derivatives`
+    gives by AD (sparsity propagation through the gradient, without forming the Hessian)."""
+    z, zd, par = f.sx_in()
+    x, lam = ca.vertcat(z, zd), ca.SX.sym("lam", f.size1_out(0))
+    return ca.jacobian_sparsity(ca.gradient(ca.dot(lam, f(z, zd, par)), x), x)
 
 
 def compile_functions(functions: list, flags: tuple) -> list:

@@ -85,6 +85,13 @@ The scales ``s_q, s_q / tau, s_q / tau^2``, the design scale ``s_d`` and the row
 the compiled derivatives depend on the model (and the formulation's measure) only:
 one compile serves every step size and start design.
 
+The equilibrium rows' Hessian is built element by element (``element_hessian``, default):
+``lam^T S beta h^2 N^T r = mu^T r`` with ``mu = N (S beta h^2 lam)``, and ``mu^T r`` is a sum of beam
+terms in 6 nodal coordinates each plus the rest (:func:`casmbs.fem.residual_hessian.lagrangian_hessian`,
+exact, the same values as CasADi's AD of the whole instant to round-off): 19 k instead of 166 k SX
+instructions per instant on the robot, 22.5 k instead of 201 k on the four-bar. The other groups
+(and ``element_hessian=False``) keep CasADi's AD per instance.
+
 Units: SI in every physical quantity (m, rad, s, kg).
 """
 from __future__ import annotations
@@ -101,7 +108,7 @@ from ..dynamics import genalpha
 from ..fem.assembly import System, assemble
 from ..fem.residual_hessian import lagrangian_hessian
 from ..errors import InputError
-from .nlp_assembly import RowGroup, assemble_nlp, compiler, group_function
+from .nlp_assembly import RowGroup, assemble_nlp, compiler, group_function, hessian_sparsity
 from ..design.problem import DesignProblem
 from ..dynamics.reduced import ReducedCoordinates, reduced_coordinates  # noqa: F401 (re-exported)
 from ..design.responses import instant_indices
@@ -486,6 +493,9 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         lam = ca.SX.sym("lam", r)
         q, v, acc, t_k, d, row_bh2 = equilibrium_state(z, zd, par)
         H = lagrangian_hessian(system, ca.vertcat(z, zd), q, v, acc, t_k, d, Nm @ (row_bh2 * lam))
+        # on the AD's pattern (a superset: entries that are zero analytically are round-off there), so that
+        # Ipopt and its linear solver see the same structure either way
+        H = ca.project(H, hessian_sparsity(g_eq).unite(H.sparsity()))
         return ca.Function("equilibrium_hess", [z, zd, par, lam], [ca.vertcat(*H.nonzeros())]), H.sparsity()
 
     par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
