@@ -294,9 +294,9 @@ class TranscriptionOptions:
                                       # faster on some robot grids and failing on another, module simultaneous)
     jit: str = "auto"                 # compile the per-instance derivatives to C (casmbs.codegen, cached):
                                       # "yes", "no", "auto" (= $CASMBS_COMPILE if set, else yes)
-    jit_flags: str = "-Og"            # the equilibrium Hessian (166k SX instructions per instant) runs 4.8x
-                                      # faster than at -O0 (0.10 against 0.48 s per evaluation at 1001
-                                      # instants); compiled once per model (scales are parameters), cached
+    jit_flags: str = "-Og"            # the robot's equilibrium Hessian (19 k SX instructions per instant)
+                                      # runs in 0.017 s at 1001 instants, 0.023 s at -O0, and compiles in
+                                      # 2.7 s; once per model (scales are parameters), cached
     element_hessian: bool = True      # the equilibrium rows' Hessian element by element (casmbs.fem.residual_hessian);
                                       # False: CasADi's AD of the whole instant (same values, slower)
     # free drives (casmbs.methods.free_drives): prescribed rotations whose values become NLP variables
