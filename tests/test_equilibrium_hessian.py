@@ -27,8 +27,11 @@ PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 SAME_RTOL = 1e-12
 #: central differences of the Jacobian, step 1e-5 in the scaled variables (truncation ~1e-10, round-off ~1e-11)
 FD_RTOL = 1e-6
+#: problem file -> (formulation, overrides of SMALL); "robot_2dof:wall": two design variables per beam
+#: (diameter and wall, A and I nonlinear in both), Timoshenko shear
 CASES = {"robot_2dof": ("eq22", {"eq22_t_end": 0.04}), "four_bar": ("midpoints", {"t_end": 0.04}),
-         "slider_crank": ("mid_deflection", {"t_end": 0.03})}
+         "slider_crank": ("mid_deflection", {"t_end": 0.03}),
+         "robot_2dof:wall": ("eq22", {"eq22_t_end": 0.04, "wall_design": True, "shear": True})}
 
 
 def _scaled_error(H, H_ad):
@@ -39,7 +42,7 @@ def _scaled_error(H, H_ad):
 
 @pytest.fixture(scope="module", params=sorted(CASES))
 def case(request):
-    mod = load_problem_module(str(PROBLEMS / f"{request.param}.py"))
+    mod = load_problem_module(str(PROBLEMS / f"{request.param.split(':')[0]}.py"))
     formulation, short = CASES[request.param]
     pb = mod.build(**{**mod.SMALL, **short})
     system = assemble(pb.model)
