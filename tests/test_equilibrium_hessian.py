@@ -25,8 +25,9 @@ from casmbs.methods.transcription import TranscriptionOptions, transcribe
 PROBLEMS = Path(__file__).resolve().parents[1] / "problems"
 #: the same derivative computed two ways (round-off of a sum of a few hundred terms)
 SAME_RTOL = 1e-12
-#: central differences of the Jacobian, step 1e-5 in the scaled variables (truncation ~1e-10, round-off ~1e-11)
-FD_RTOL = 1e-6
+#: central differences of the Jacobian, step 1e-5 in the scaled variables: measured 6e-11..4e-10 of the
+#: largest entry, 4e-8..3e-7 in the scaled error (round-off in the rows of the small entries)
+FD_RTOL, FD_SCALED = 1e-8, 1e-5
 #: problem file -> (formulation, overrides of SMALL); "robot_2dof:wall": two design variables per beam
 #: (diameter and wall, A and I nonlinear in both), Timoshenko shear
 CASES = {"robot_2dof": ("eq22", {"eq22_t_end": 0.04}), "four_bar": ("midpoints", {"t_end": 0.04}),
@@ -129,6 +130,7 @@ def test_equilibrium_hessian_equals_finite_differences_of_the_jacobian(case):
     step = 1e-5
     H_fd = np.column_stack([(grad(x0 + step * e) - grad(x0 - step * e)) / (2 * step) for e in np.eye(x0.size)])
     assert np.abs(H - H_fd).max() < FD_RTOL * np.abs(H).max(), name
+    assert _scaled_error(H_fd, H) < FD_SCALED, name
     assert np.abs(H).max(axis=0).min() > 0           # every variable has curvature (no trivial zeros)
 
 
