@@ -89,7 +89,7 @@ The equilibrium rows' Hessian is built element by element (``element_hessian``, 
 ``lam^T S beta h^2 N^T r = mu^T r`` with ``mu = N (S beta h^2 lam)``, and ``mu^T r`` is a sum of beam
 terms in 6 nodal coordinates each plus the rest (:func:`casmbs.fem.residual_hessian.lagrangian_hessian`,
 exact, the same values as CasADi's AD of the whole instant to round-off): 19 k instead of 166 k SX
-instructions per instant on the robot, 22.5 k instead of 201 k on the four-bar. The other groups
+instructions per instant on the robot, 48 k instead of 459 k on the four-bar. The other groups
 (and ``element_hessian=False``) keep CasADi's AD per instance.
 
 Units: SI in every physical quantity (m, rad, s, kg).
