@@ -29,6 +29,9 @@ class RowGroup:
     ``columns`` (n_inst, n_loc): positions in w of ``z_loc`` for each instance;
     ``design_columns`` (n_inst, nd): of ``z_d`` (default: the one design block);
     ``params`` (n_par, n_inst). The rows of one instance are consecutive.
+    ``hessian``: optional ``(f(z_loc, z_d, par, lam) -> nonzeros, sparsity)`` of the Hessian of
+    ``lam^T rows`` in ``(z_loc, z_d)`` (both triangles), built by hand; default: CasADi's AD
+    (:func:`hessian_sparsity` gives the AD's pattern, for a hand-built Hessian on the same nonzeros).
     """
 
     name: str
@@ -36,6 +39,7 @@ class RowGroup:
     columns: np.ndarray
     params: np.ndarray
     design_columns: np.ndarray | None = None
+    hessian: tuple | None = None
 
     @property
     def n_inst(self) -> int:
@@ -59,11 +63,21 @@ def _derivatives(group: RowGroup, hessian: bool) -> dict:
     nz = lambda M: ca.vertcat(*M.nonzeros()) if M.nnz() else ca.SX(0, 1)  # noqa: E731
     J = ca.jacobian(rows, x)
     out = {"jac": (ca.Function(f"{f.name()}_jac", [z, zd, par], [nz(J)]), J.sparsity())}
-    if hessian:
+    if hessian and group.hessian is not None:
+        out["hess"] = group.hessian
+    elif hessian:
         lam = ca.SX.sym("lam", rows.numel())
         H = ca.hessian(ca.dot(lam, rows), x)[0]
         out["hess"] = (ca.Function(f"{f.name()}_hess", [z, zd, par, lam], [nz(H)]), H.sparsity())
     return out
+
+
+def hessian_sparsity(f: ca.Function) -> ca.Sparsity:
+    """Structural pattern of the Hessian of ``lam^T f(z, zd, par)`` in ``(z, zd)`` that :func:`_derivatives`
+    gives by AD (sparsity propagation through the gradient, without forming the Hessian)."""
+    z, zd, par = f.sx_in()
+    x, lam = ca.vertcat(z, zd), ca.SX.sym("lam", f.size1_out(0))
+    return ca.jacobian_sparsity(ca.gradient(ca.dot(lam, f(z, zd, par)), x), x)
 
 
 def compile_functions(functions: list, flags: tuple) -> list:
