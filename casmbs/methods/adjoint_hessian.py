@@ -29,10 +29,12 @@ Evaluation: :func:`adjoint_derivatives` gives Ipopt two Python callbacks that pa
 through without copies, :class:`CachedJacobian` (the transcription's ``jac_g``, keeping its last ``x``
 and nonzeros) and :class:`AdjointHessian`, which reuses that Jacobian when Ipopt asks for the Hessian at
 the iterate it has just differentiated (it always does). Robot, Eq. (23), 1001 instants, CPU, best of 5
-(one call timed alone): 0.105 s per Hessian (the compiled ``hess_lag`` 0.079 s, the
-multipliers 0.026 s) against 0.28 s for the former MX composition that evaluated the Jacobian again;
-``scripts/bench_simultaneous.py``: Eq. (23) 18.9 -> 11.8 s, Eq. (22) 29.6 -> 21.8 s, four-bar 81.1 ->
-68.7 s, slider-crank 58.5 -> 38.5 s (same iterations and optima).
+(one call timed alone), with the former AD equilibrium Hessian: 0.105 s per Hessian (the compiled
+``hess_lag`` 0.079 s, the multipliers 0.026 s) against 0.28 s for the former MX composition that
+evaluated the Jacobian again (``scripts/bench_simultaneous.py``: Eq. (23) 18.9 -> 11.8 s, Eq. (22) 29.6 ->
+21.8 s, four-bar 81.1 -> 68.7 s, slider-crank 58.5 -> 38.5 s, same iterations and optima). With the
+element-wise equilibrium Hessian (:mod:`casmbs.fem.residual_hessian`): 0.038 s per Hessian, of which
+``hess_lag`` 0.016 s and the multipliers 0.019 s.
 
 ``J_eq,z`` is block lower bidiagonal in time: the 4 r rows of instant k (start rows
 and equilibrium at k = 0; equilibrium at k and the Newmark rows of step k-1 -> k)

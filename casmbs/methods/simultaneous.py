@@ -64,14 +64,15 @@ CPU to build at 50, 100, 200, 300 steps).
 Where an iteration's time goes with the buffered adjoint Hessian (robot, Eq. 23, 1000 steps, 96 k KKT
 unknowns, ``print_timing_statistics=yes``, CPU): 16 iterations, 10.5 s in Ipopt, of which the KKT solves
 7.2 s (MUMPS's analysis once 1.0 s, back-solves 1.8 s, about 0.28 s per numeric factorization), the
-Hessian 1.6-2.2 s, the Jacobian 0.7 s. A banded LDL^T of this KKT matrix (96 unknowns per instant,
+Hessian 1.6-2.2 s (with the former AD equilibrium Hessian; element by element, about 0.6 s), the
+Jacobian 0.7 s. A banded LDL^T of this KKT matrix (96 unknowns per instant,
 coupled to the next) needs about 2.6e9 flops: MUMPS runs near the speed of one core, so the
 factorizations alone put a floor of about 4.5 s (16 of them) under Eq. (23), against 1.1 s for the nested
 method. Measured and not faster: MUMPS orderings PORD, SCOTCH (within 0.6 s of METIS; QAMD ran for
 minutes), ``mumps_pivtol=1e-8`` (22 iterations), ``max_refinement_steps=1``, ``min_refinement_steps=0``,
 ``residual_ratio_max=1e-6`` (all within the run-to-run spread of 0.5 s); CasADi's ``thread`` map of the
-compiled Hessian (two threads: the same 0.082 s); ``-O1``/``-O2`` for the derivatives (Hessian 0.092 /
-0.084 s against 0.083 s at ``-Og``); fatrop at 400 steps (25 iterations, 0.27 s each, against Ipopt's 12 at
+compiled AD Hessian (two threads: the same 0.082 s); ``-O1``/``-O2`` for the derivatives (AD Hessian
+0.092 / 0.084 s against 0.083 s at ``-Og``); fatrop at 400 steps (25 iterations, 0.27 s each, against Ipopt's 12 at
 0.30 s, and 21.6 s to build).
 
 Eliminating the rates (v, acc, a) by substitution would leave y and the design, but
