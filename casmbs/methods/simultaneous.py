@@ -42,7 +42,7 @@ variables, measured with ``print_timing_statistics=yes``, CPU): the KKT solves (
 back-solves, inertia corrections at 36 of 62 iterations) take 47 of Ipopt's 64 s,
 0.76 s per iteration (back-solves 8.5 s of them); the Lagrangian Hessian 0.13 s per evaluation
 with the derivatives compiled at ``-Og`` (0.48 s at the former ``-O0``: the
-equilibrium Hessian has 166 k SX instructions per instant); constraint and
+equilibrium Hessian had 166 k SX instructions per instant, 19 k element by element today); constraint and
 Jacobian evaluations 0.04-0.06 s; the warm-start simulation and the transcription
 about 1 s each once the compiled derivatives are in the casmbs.codegen cache.
 The derivative functions depend on the model only (the scales are parameters),
