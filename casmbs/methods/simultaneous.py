@@ -75,6 +75,15 @@ compiled AD Hessian (two threads: the same 0.082 s); ``-O1``/``-O2`` for the der
 0.092 / 0.084 s against 0.083 s at ``-Og``); fatrop at 400 steps (25 iterations, 0.27 s each, against Ipopt's 12 at
 0.30 s, and 21.6 s to build).
 
+The barrier's decrease: ``mu_linear_decrease_factor`` is 0.05 (Ipopt's default 0.2), measured over the
+robot's Eq. (22) and (23), Eq. (22) on the growth grids of 165, 330, 660 and 1320 steps (instants every
+0.02 s), the full four-bar and slider-crank (8 cases, the problems' starts, one BLAS thread). With 0.2 the
+path is decided by round-off: the 8 cases took 25, 16, 25, 18, 35, 16, 8, 16 iterations with the AD
+equilibrium Hessian and 26, 16, 25, 200 (no convergence, 330 steps), 36, 16, 10, 16 with the element-wise
+one (the same values to 1e-15). With 0.05: 15, 15, 17, 22, 20, 20, 8, 16 and 19, 15, 17, 22, 20, 20, 10, 16,
+every case converged, to the same optima. Not adopted: ``barrier_tol_factor=100`` (Eq. 23 in 11, Eq. 22 in
+13 iterations, but no convergence in 200 at 330 steps).
+
 Eliminating the rates (v, acc, a) by substitution would leave y and the design, but
 not a banded NLP: at a fixed y the (v, acc, a) recursion of genalpha.newmark_update
 has the triple eigenvalue -rho_inf (-0.5 on the robot), so the rates of instant k
@@ -126,6 +135,7 @@ IPOPT_DEFAULTS = {
     "mumps_permuting_scaling": 0,    # rows are scaled by the transcription
     "mumps_scaling": 0,
     "constr_mult_init_max": 0.0,     # start the multipliers at zero instead of a least-squares estimate
+    "mu_linear_decrease_factor": 0.05,   # Ipopt's 0.2 (module docstring: the barrier's decrease)
     "tol": 1e-8,
     "constr_viol_tol": 1e-8,         # scaled rows: mm-equivalent by default
     "max_iter": 200,
