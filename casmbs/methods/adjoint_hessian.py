@@ -131,7 +131,33 @@ class AdjointMultipliers:
         return lam[self.row_inst[self.eq_rows], self.row_pos[self.eq_rows]]
 
 
-class CachedJacobian(ca.Callback):
+class _BufferedLike(ca.Callback):
+    """A Python callback with the signature of the CasADi function ``self.fn`` (inputs, outputs, names,
+    sparsities), evaluated through buffers (``eval_buffer``, no copies)."""
+
+    def get_n_in(self):
+        return self.fn.n_in()
+
+    def get_n_out(self):
+        return self.fn.n_out()
+
+    def get_name_in(self, i):
+        return self.fn.name_in(i)
+
+    def get_name_out(self, i):
+        return self.fn.name_out(i)
+
+    def get_sparsity_in(self, i):
+        return self.fn.sparsity_in(i)
+
+    def get_sparsity_out(self, i):
+        return self.fn.sparsity_out(i)
+
+    def has_eval_buffer(self):
+        return True
+
+
+class CachedJacobian(_BufferedLike):
     """``jac_g(x, p) -> (g, J)`` of the transcription, evaluated through its buffer (no copies), keeping
     the last ``x`` and ``J``'s nonzeros: Ipopt asks for the Jacobian at an iterate before its Hessian, so
     the adjoint Hessian at the same ``x`` reuses it instead of evaluating it again."""
@@ -151,27 +177,6 @@ class CachedJacobian(ca.Callback):
         self.evaluations = 0
         self.construct("nlp_jac_g", {"enable_fd": False})
 
-    def get_n_in(self):
-        return 2
-
-    def get_n_out(self):
-        return 2
-
-    def get_name_in(self, i):
-        return self.fn.name_in(i)
-
-    def get_name_out(self, i):
-        return self.fn.name_out(i)
-
-    def get_sparsity_in(self, i):
-        return self.fn.sparsity_in(i)
-
-    def get_sparsity_out(self, i):
-        return self.fn.sparsity_out(i)
-
-    def has_eval_buffer(self):
-        return True
-
     def at(self, x: np.ndarray) -> np.ndarray:
         """``J``'s nonzeros at ``x`` (evaluated unless ``x`` is the last point)."""
         if not np.array_equal(x, self.x):
@@ -188,7 +193,7 @@ class CachedJacobian(ca.Callback):
         return 0
 
 
-class AdjointHessian(ca.Callback):
+class AdjointHessian(_BufferedLike):
     """``hess_lag(x, p, lam_f, lam_g)`` with the equality part of ``lam_g`` replaced by the adjoint
     multipliers, everything through buffers: the Jacobian from :class:`CachedJacobian`, the Hessian's
     nonzeros written straight into Ipopt's output."""
@@ -204,27 +209,6 @@ class AdjointHessian(ca.Callback):
         for i, a in enumerate((self.x, self.p, self.lam_f, self.lam)):
             self.buf.set_arg(i, memoryview(a))
         self.construct("nlp_hess_l", {"enable_fd": False})
-
-    def get_n_in(self):
-        return 4
-
-    def get_n_out(self):
-        return 1
-
-    def get_name_in(self, i):
-        return self.fn.name_in(i)
-
-    def get_name_out(self, i):
-        return self.fn.name_out(i)
-
-    def get_sparsity_in(self, i):
-        return self.fn.sparsity_in(i)
-
-    def get_sparsity_out(self, i):
-        return self.fn.sparsity_out(i)
-
-    def has_eval_buffer(self):
-        return True
 
     def eval_buffer(self, arg, res):
         if res[0] is None:
