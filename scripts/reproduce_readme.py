@@ -67,6 +67,8 @@ def steps(out: Path) -> list:
          None),
         ("bench-simultaneous", "The optimizers: the simultaneous method against nested on every shipped problem",
          [py, "scripts/bench_simultaneous.py", "--cases", "shipped"], None),
+        ("bench-barrier", "The optimizers: the simultaneous method's barrier decrease over 8 cases",
+         [py, "scripts/bench_barrier.py", "--specs", "mu_linear_decrease_factor=0.2;default"], None),
         ("codesign", "The optimizers: structure and motion optimized together, figure",
          [py, "scripts/codesign_robot.py", "--no-nested"], None),
     ]
