@@ -78,9 +78,9 @@ compiled AD Hessian (two threads: the same 0.082 s); ``-O1``/``-O2`` for the der
 The barrier's decrease: ``mu_linear_decrease_factor`` is 0.05 (Ipopt's default 0.2), measured over the
 robot's Eq. (22) and (23), Eq. (22) on the growth grids of 165, 330, 660 and 1320 steps (instants every
 0.02 s), the full four-bar and slider-crank (8 cases, the problems' starts, one BLAS thread). With 0.2 the
-path is decided by round-off: the 8 cases took 25, 16, 25, 18, 35, 16, 8, 16 iterations with the AD
-equilibrium Hessian and 26, 16, 25, 200 (no convergence, 330 steps), 36, 16, 10, 16 with the element-wise
-one (the same values to 1e-15). With 0.05: 15, 15, 17, 22, 20, 20, 8, 16 and 19, 15, 17, 22, 20, 20, 10, 16,
+path is decided by round-off: the 8 cases took 25, 16, 25, 18, 35, 16, 16, 8 iterations with the AD
+equilibrium Hessian and 26, 16, 25, 200 (no convergence, 330 steps), 36, 16, 16, 10 with the element-wise
+one (the same values to 1e-15). With 0.05: 15, 15, 17, 22, 20, 20, 16, 8 and 19, 15, 17, 22, 20, 20, 16, 10,
 every case converged, to the same optima. Not adopted: ``barrier_tol_factor=100`` (Eq. 23 in 11, Eq. 22 in
 13 iterations, but no convergence in 200 at 330 steps).
 
