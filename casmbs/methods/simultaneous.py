@@ -8,7 +8,7 @@ and exact Lagrangian Hessian, evaluated at adjoint-consistent equality multiplie
 Ipopt's own multipliers, the former default). Defaults (:data:`IPOPT_DEFAULTS`, measured on the
 robot, see the report of issue 3): MUMPS with METIS ordering and without MUMPS's
 own scaling, zero initial constraint multipliers (the warm start is feasible and
-its response constraints are inactive), the objective unscaled.
+its response constraints are inactive), the objective unscaled, the barrier decreased by 0.05 (see below).
 
 Measured (robot, full grids, ``casmbs solve problems/robot_2dof.py --formulation F --method
 simultaneous --solver-option print_timing_statistics=yes``, CPU, loaded machine): with Ipopt's
