@@ -126,7 +126,7 @@ def test_simultaneous_agrees_with_nested(small, nested_small):
 
 
 def test_exudyn_agrees_on_small(fb, small):
-    pytest.importorskip("exudyn")
+    pytest.importorskip("exudyn", reason="the independent Exudyn model needs the test or bench extra (exudyn)")
     sys.path.insert(0, str(ROOT / "scripts"))
     import exudyn_four_bar as ex
 

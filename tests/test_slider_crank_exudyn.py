@@ -12,7 +12,7 @@ import pytest
 
 from conftest import ROOT
 
-pytest.importorskip("exudyn")
+pytest.importorskip("exudyn", reason="the independent Exudyn model needs the test or bench extra (exudyn)")
 sys.path.insert(0, str(ROOT / "scripts"))
 import exudyn_slider_crank as ex  # noqa: E402
 

@@ -79,7 +79,7 @@ def test_steady_centrifugal_stretch(sb):
 
 
 def test_exudyn_agrees_on_small(sb):
-    pytest.importorskip("exudyn")
+    pytest.importorskip("exudyn", reason="the independent Exudyn model needs the test or bench extra (exudyn)")
     sys.path.insert(0, str(ROOT / "scripts"))
     import exudyn_spin_up as ex
 

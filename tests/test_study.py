@@ -13,9 +13,9 @@ import os
 import numpy as np
 import pytest
 
-pd = pytest.importorskip("pandas")
-pytest.importorskip("distributed")
-pytest.importorskip("pyarrow")
+pd = pytest.importorskip("pandas", reason="design studies need the study extra (dask[distributed], pandas, pyarrow)")
+pytest.importorskip("distributed", reason="design studies need the study extra (dask[distributed], pandas, pyarrow)")
+pytest.importorskip("pyarrow", reason="design studies need the study extra (dask[distributed], pandas, pyarrow)")
 
 from casmbs.cli import main
 from casmbs.report.solve_job import run_solve_job

@@ -41,14 +41,13 @@ AD Hessian of beam2d's forces).
 """
 from __future__ import annotations
 
+import functools
+
 import casadi as ca
 import numpy as np
 
 from . import beam2d
 from .assembly import System
-
-_CACHE: dict = {}
-
 
 def _moments() -> dict:
     """Gauss sums (beam2d's 4 points, weights summing to 1) of the local field's shape matrices:
@@ -63,6 +62,7 @@ def _moments() -> dict:
             "D": sum(w * d for w, d in zip(W, D)), "DD": sum(w * np.outer(d, d) for w, d in zip(W, D)), "J": J}
 
 
+@functools.cache
 def element_hessian() -> ca.Function:
     """``beam2d_lagrangian_hessian(w, v, acc, props, offsets, g, mu, wrap) -> (H, grad_p)``.
 
@@ -71,8 +71,6 @@ def element_hessian() -> ca.Function:
     (:data:`beam2d.PROP_NAMES`), ``wrap`` (2,) the 2 pi multiples of the local rotations.
     ``H`` (21, 21): Hessian in ``(w, v, acc, props[:5])``; ``grad_p`` (5,): ``d phi / d props[:5]``.
     """
-    if "H" in _CACHE:
-        return _CACHE["H"]
     M = {k: ca.DM(v) for k, v in _moments().items()}
     m0 = float(M["m0"])
     quad = lambda a, K, b: ca.dot(a, ca.mtimes(K, b))     # noqa: E731
@@ -120,10 +118,9 @@ def element_hessian() -> ca.Function:
                             ws, w)
     x = ca.vertcat(w, v, acc, props[:5])
     H, grad = ca.hessian(phi_int + phi_ine, x)
-    _CACHE["H"] = ca.Function("beam2d_lagrangian_hessian", [w, v, acc, props, offsets, g, mu, wrap],
-                              [H, grad[16:]], ["w", "v", "acc", "props", "offsets", "g", "mu", "wrap"],
-                              ["H", "grad_p"])
-    return _CACHE["H"]
+    return ca.Function("beam2d_lagrangian_hessian", [w, v, acc, props, offsets, g, mu, wrap],
+                       [H, grad[16:]], ["w", "v", "acc", "props", "offsets", "g", "mu", "wrap"],
+                       ["H", "grad_p"])
 
 
 def _affine_jacobian(expr: ca.SX, x: ca.SX, what: str) -> ca.SX:
@@ -159,7 +156,8 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
         qe, ve, ae, me = q[i], v[i], acc[i], mu[i]
         w = ca.vertcat(qe[3] - qe[0], qe[4] - qe[1], qe[2], qe[5])
         beta = ca.atan2(w[1], w[0])
-        lc, ls = w[0] / ca.sqrt(w[0]**2 + w[1]**2), w[1] / ca.sqrt(w[0]**2 + w[1]**2)
+        length = ca.sqrt(w[0]**2 + w[1]**2)
+        lc, ls = w[0] / length, w[1] / length
         wrap = ca.vertcat(*[beam2d._wrap_rel(qe[j], offsets[k, e], lc, ls) - (qe[j] - offsets[k, e] - beta)
                             for k, j in enumerate((2, 5))])
         He, gp = fh(w, ve, ae, props[:, e], ca.DM(offsets[:, e]), g, me, wrap)

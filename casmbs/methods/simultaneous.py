@@ -64,7 +64,7 @@ CPU to build at 50, 100, 200, 300 steps).
 Where an iteration's time goes with the buffered adjoint Hessian (robot, Eq. 23, 1000 steps, 96 k KKT
 unknowns, ``print_timing_statistics=yes``, CPU): 16 iterations, 10.5 s in Ipopt, of which the KKT solves
 7.2 s (MUMPS's analysis once 1.0 s, back-solves 1.8 s, about 0.28 s per numeric factorization), the
-Hessian 1.6-2.2 s (with the former AD equilibrium Hessian; element by element, about 0.6 s), the
+Hessian 1.6-2.2 s (with the former AD equilibrium Hessian; element by element 0.72 s), the
 Jacobian 0.7 s. A banded LDL^T of this KKT matrix (96 unknowns per instant,
 coupled to the next) needs about 2.6e9 flops: MUMPS runs near the speed of one core, so the
 factorizations alone put a floor of about 4.5 s (16 of them) under Eq. (23), against 1.1 s for the nested
