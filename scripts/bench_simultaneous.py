@@ -23,6 +23,10 @@ time): run twice, or ``--rounds 2`` (the fastest round is kept). ``--option`` go
 the simultaneous method (e.g. ``--option transcription.eliminate_rates=false``),
 ``--set`` to the problem (its PARAMS).
 
+``--methods``: ``simultaneous`` (its default solver, ``solver=auto``: the condensed SQP on the shipped
+problems), ``simultaneous-ipopt`` (``solver=ipopt``; ``simultaneous-condensed`` likewise), ``nested``;
+every simultaneous variant gets its ratio against ``nested``.
+
 ``--cases shipped``: every shipped problem on its full grid (robot Eq. 22 and Eq. 23, the
 four-bar's ``midpoints``, the slider-crank's ``mid_deflection``), both methods, one table
 with the ratios; ``--cases FILE:FORMULATION,...`` names them (problem files under
@@ -62,11 +66,14 @@ def child(args) -> int:
     overrides = dict(mod.SMALL) if args.small else {}
     overrides.update(json.loads(args.set_json))
     pb = mod.build(**overrides)
-    opts = dict(QUIET.get(args.methods, {}))
-    if args.methods == "simultaneous":
+    method, _, solver = args.methods.partition("-")       # simultaneous-ipopt: solver=ipopt
+    opts = dict(QUIET.get(method, {}))
+    if method == "simultaneous":
         opts.update(json.loads(args.option_json))
+        if solver:
+            opts["solver"] = solver
     t0, c0 = time.perf_counter(), time.process_time()
-    r = get_method(args.methods)(pb, args.formulation, pb.design0, opts, Hooks())
+    r = get_method(method)(pb, args.formulation, pb.design0, opts, Hooks())
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0 ** 2      # kB -> GB
     check = resimulate(pb, args.formulation, r.design)
@@ -74,7 +81,8 @@ def child(args) -> int:
     out = {"method": args.methods, "formulation": args.formulation, "steps": int(round(form.t_end / pb.h)),
            "wall_s": wall, "cpu_s": cpu, "peak_gb": rss, "iterations": r.iterations, "status": r.status,
            "success": r.success, "mass_kg": r.mass_kg, "design_mm": (r.design * 1e3).tolist(),
-           "resim_max_mm": check["max_mm"], "timings": r.extra.get("timings", {}), "nlp": r.extra.get("nlp")}
+           "resim_max_mm": check["max_mm"], "timings": r.extra.get("timings", {}), "nlp": r.extra.get("nlp"),
+           "solver": r.extra.get("solver")}
     print("RESULT " + json.dumps(out))
     return 0
 
@@ -113,12 +121,16 @@ HEADER = (f"{'problem':>12} {'form':>14} {'method':>13} {'steps':>6} {'iter':>5}
 
 def split_line(r: dict) -> str:
     t = r["timings"]
+    head = (f"  {r['method']} {r['formulation']} ({r.get('solver')}): {r['nlp']['variables']} variables; warm start "
+            f"{t.get('warm_start_simulation_s', 0):.2f} s, transcription {t.get('transcription_s', 0):.2f} s, ")
+    if r.get("solver") == "condensed":
+        return head + (f"condensed SQP {t.get('solver_s', 0):.2f} s ({t.get('restoration_steps', 0)} restoration "
+                       f"sweeps, {t.get('restoration_refactors', 0)} of them refactored) (wall)")
     evals = sum(t.get(k, 0.0) for k in ("nlp_f_s", "nlp_g_s", "nlp_grad_f_s", "nlp_jac_g_s", "nlp_hess_l_s"))
-    return (f"  simultaneous {r['formulation']}: {r['nlp']['variables']} variables; warm start "
-            f"{t.get('warm_start_simulation_s', 0):.2f} s, transcription {t.get('transcription_s', 0):.2f} s, "
-            f"Ipopt {t.get('solver_s', 0):.2f} s = Jacobian {t.get('nlp_jac_g_s', 0):.2f} + Hessian "
-            f"{t.get('nlp_hess_l_s', 0):.2f} + other evaluations {evals - t.get('nlp_jac_g_s', 0) - t.get('nlp_hess_l_s', 0):.2f}"
-            f" + linear algebra and the rest {t.get('solver_s', 0) - evals:.2f} s (wall)")
+    return head + (f"Ipopt {t.get('solver_s', 0):.2f} s = Jacobian {t.get('nlp_jac_g_s', 0):.2f} + Hessian "
+                   f"{t.get('nlp_hess_l_s', 0):.2f} + other evaluations "
+                   f"{evals - t.get('nlp_jac_g_s', 0) - t.get('nlp_hess_l_s', 0):.2f}"
+                   f" + linear algebra and the rest {t.get('solver_s', 0) - evals:.2f} s (wall)")
 
 
 def cases(args) -> list:
@@ -144,19 +156,21 @@ def compare(args) -> None:
         rows = {m: fastest(args, m, form, overrides) for m in args.methods.split(",")}
         for r in rows.values():
             print_row(r)
-        if "simultaneous" in rows:
-            print(split_line(rows["simultaneous"]))
-        if "nested" in rows and "simultaneous" in rows:
-            a, b = rows["simultaneous"], rows["nested"]
-            print(f"  simultaneous / nested: wall {a['wall_s'] / b['wall_s']:.2f}x, cpu {a['cpu_s'] / b['cpu_s']:.2f}x, "
+        sims = [m for m in rows if m.startswith("simultaneous")]
+        for m in sims:
+            print(split_line(rows[m]))
+        for m in sims if "nested" in rows else ():
+            a, b = rows[m], rows["nested"]
+            print(f"  {m} / nested: wall {a['wall_s'] / b['wall_s']:.2f}x, cpu {a['cpu_s'] / b['cpu_s']:.2f}x, "
                   f"peak memory {a['peak_gb'] / b['peak_gb']:.2f}x, iterations {a['iterations']}/{b['iterations']}, "
                   f"mass {a['mass_kg'] / b['mass_kg'] - 1:+.2e}", flush=True)
             summary.append((a, b))
     if len(summary) > 1:
-        print("\n| case | simultaneous: iterations / CPU s / wall s / peak GB | nested: iterations / CPU s / wall s / "
-              "peak GB | CPU ratio | wall ratio | mass difference |\n| --- | --- | --- | --- | --- | --- |")
+        print("\n| case | solver | simultaneous: iterations / CPU s / wall s / peak GB | nested: iterations / CPU s / "
+              "wall s / peak GB | CPU ratio | wall ratio | mass difference |\n| --- | --- | --- | --- | --- | --- | --- |")
         for a, b in summary:
-            print(f"| {a['problem']} {a['formulation']}, {a['steps']} steps | {a['iterations']} / {a['cpu_s']:.1f} / "
+            print(f"| {a['problem']} {a['formulation']}, {a['steps']} steps | {a.get('solver')} | {a['iterations']} / "
+                  f"{a['cpu_s']:.1f} / "
                   f"{a['wall_s']:.1f} / {a['peak_gb']:.3f} | {b['iterations']} / {b['cpu_s']:.1f} / {b['wall_s']:.1f} / "
                   f"{b['peak_gb']:.3f} | {a['cpu_s'] / b['cpu_s']:.1f}x | {a['wall_s'] / b['wall_s']:.1f}x | "
                   f"{a['mass_kg'] / b['mass_kg'] - 1:+.1e} |")

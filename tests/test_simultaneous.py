@@ -26,6 +26,8 @@ from casmbs.methods.transcription import TranscriptionOptions, reduced_coordinat
 
 #: no C compilation in the tests (seconds of gcc per new function); the VM gives the same values
 VM = {"transcription.jit": "no"}
+#: Ipopt on the same NLP (the default solver=auto picks the condensed SQP on these problems)
+IP = {**VM, "solver": "ipopt"}
 #: a fixed design (m) whose SMALL eq22 response stays below the limit
 FIXED_DESIGN = np.array([0.040, 0.035, 0.045, 0.030])
 #: NLP trajectory against the time stepper at a fixed design, relative to the largest |value|
@@ -90,7 +92,7 @@ def fixed(small, system):
     lbx[i] = ubx[i] = FIXED_DESIGN / tr.layout.scale["d"]
     x0 = tr.x0.copy()
     x0[i] = lbx[i]
-    _, _, ipopt = split_options(VM)
+    _, _, ipopt = split_options(IP)
     ipopt.update({"tol": 1e-10, "constr_viol_tol": 1e-11})
     S = build_solver(tr, ipopt)
     sol = S(x0=x0, lbx=lbx, ubx=ubx, lbg=tr.lbg, ubg=tr.ubg)
@@ -211,12 +213,12 @@ def test_simultaneous_and_nested_reach_the_same_design(solved, small, formulatio
 def test_objective_scaled_from_its_gradient_at_the_start(solved, small, system):
     """objective_gradient=G: Ipopt's obj_scaling_factor = G / max |d mass / d z_d| at the start (z_d = d / d_0),
     the same optimum as the unscaled default."""
-    res, _ = solved("eq23")
+    res = solve(small, "eq23", small.design0, dict(IP), Hooks())
     assert "obj_scaling_factor" not in res.extra["solver_options"] and res.extra["transcription"]["objective_gradient"] == 0
     d0 = small.design0
     dm = ca.SX.sym("d", d0.size)
     grad = np.asarray(ca.Function("g", [dm], [ca.gradient(system.objective(dm), dm)])(d0)).ravel() * d0
-    scaled = solve(small, "eq23", d0, {**VM, "transcription.objective_gradient": "10"}, Hooks())
+    scaled = solve(small, "eq23", d0, {**IP, "transcription.objective_gradient": "10"}, Hooks())
     assert scaled.extra["solver_options"]["obj_scaling_factor"] == pytest.approx(10.0 / np.abs(grad).max(), rel=1e-12)
     assert scaled.success and np.abs(scaled.design / res.design - 1).max() < SAME_DESIGN_RTOL
     with pytest.raises(InputError, match="objective_gradient"):
@@ -248,8 +250,9 @@ def test_stagewise_layout_blocks(small, system):
     assert tr.equality_violation(g0) < 1e-11                    # the warm start is feasible
 
 
-def test_failed_solve_keeps_the_last_iterate(small):
-    res = solve(small, "eq22", small.design0, {**VM, "max_iter": "3"}, Hooks())
+@pytest.mark.parametrize("solver", ["condensed", "ipopt"])
+def test_failed_solve_keeps_the_last_iterate(small, solver):
+    res = solve(small, "eq22", small.design0, {**VM, "solver": solver, "max_iter": "3"}, Hooks())
     assert not res.success and res.status == "Maximum_Iterations_Exceeded"
     assert res.iterations == 3 and len(res.history) == 4
     assert np.abs(res.design - small.design0).max() > 1e-3            # the iterate moved, and is kept
@@ -272,6 +275,12 @@ def test_options_are_checked(small):
     assert ipopt["mu_init"] == 1e-3 and ipopt["max_iter"] == 5
     with pytest.raises(InputError, match="No such IPOPT option: no_such_option"):
         solve(small, "eq22", small.design0, {**VM, "no_such_option": "1"}, Hooks())
+    # solver=auto: the condensed SQP unless an option only Ipopt knows is given, or free drives
+    assert split_options({"max_iter": "5", "tol": "1e-9"}, 4)[1] == "condensed"
+    assert split_options({"max_iter": "5"}, 1000)[1] == "ipopt"          # more than max_design_variables
+    assert split_options({"transcription.free_drives": "shoulder"}, 4)[1] == "ipopt"
+    with pytest.raises(InputError, match="unknown to solver 'condensed'.*solver=ipopt"):
+        split_options({"solver": "condensed", "mu_init": "1e-3"})
 
 
 def test_cli_solves_small_and_writes_the_result(robot_file, tmp_path):
@@ -347,9 +356,9 @@ def test_adjoint_hessian_reuses_the_jacobian_of_the_same_iterate_only(small, sys
 def test_hessian_multipliers_option(solved, small):
     """Default 'adjoint'; 'ipopt' (Ipopt's own multipliers, the former default) reaches the same optimum;
     at the optimum Ipopt's equality multipliers solve the adjoint equation."""
-    res, _ = solved("eq23")
+    res = solve(small, "eq23", small.design0, dict(IP), Hooks())
     assert res.extra["hessian_multipliers"] == "adjoint"
-    other = solve(small, "eq23", small.design0, {**VM, "hessian_multipliers": "ipopt"}, Hooks())
+    other = solve(small, "eq23", small.design0, {**IP, "hessian_multipliers": "ipopt"}, Hooks())
     assert other.success and other.extra["hessian_multipliers"] == "ipopt"
     assert np.abs(other.design / res.design - 1).max() < SAME_DESIGN_RTOL
     with pytest.raises(InputError, match="hessian_multipliers"):
@@ -361,7 +370,7 @@ def test_ipopt_multipliers_are_adjoint_consistent_at_the_optimum(small, system):
 
     reference = simulator_for(small, "eq23", system).run(small.design0)
     tr = transcribe(small, "eq23", reference, system, TranscriptionOptions(jit="no"))
-    topts, _, opts = split_options({})
+    topts, _, opts = split_options({"solver": "ipopt"})
     sol = build_solver(tr, opts, multipliers="adjoint")(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
     w, lam = (np.asarray(sol[k]).ravel() for k in ("x", "lam_g"))
     _, J = tr.jac_g(w, [])

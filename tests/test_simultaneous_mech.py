@@ -61,15 +61,19 @@ def test_simultaneous_from_the_infeasible_start_agrees_with_nested(crank):
     re-simulation)."""
     pb, _ = crank
     nested = get_method("nested")(pb, "mid_deflection", pb.design0, {"kkt_check": "false"}, Hooks())
-    simul = get_method("simultaneous")(pb, "mid_deflection", pb.design0, {"transcription.jit": "no"}, Hooks())
-    assert simul.success, simul.message
-    assert simul.dynamic_simulations == 2 and simul.iterations <= 15
-    assert simul.extra["start_design"] == pytest.approx([0.01, 0.01], rel=1e-12)
-    assert simul.extra["solver_options"]["mu_init"] == 1e-4
-    assert simul.extra["solver_options"]["soft_resto_pderror_reduction_factor"] == 0.0
-    assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=5e-3)
-    check = resimulate(pb, "mid_deflection", simul.design)
-    assert 0.99e-3 <= check["max_mm"] * 1e-3 <= 1.001e-3
+    for solver in ("condensed", "ipopt"):
+        simul = get_method("simultaneous")(pb, "mid_deflection", pb.design0,
+                                           {"transcription.jit": "no", "solver": solver}, Hooks())
+        assert simul.success, simul.message
+        assert simul.extra["solver"] == solver
+        assert simul.dynamic_simulations == 2 and simul.iterations <= 15
+        assert simul.extra["start_design"] == pytest.approx([0.01, 0.01], rel=1e-12)
+        if solver == "ipopt":
+            assert simul.extra["solver_options"]["mu_init"] == 1e-4
+            assert simul.extra["solver_options"]["soft_resto_pderror_reduction_factor"] == 0.0
+        assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=5e-3)
+        check = resimulate(pb, "mid_deflection", simul.design)
+        assert 0.99e-3 <= check["max_mm"] * 1e-3 <= 1.001e-3
 
 
 def test_feasible_start_option_is_checked(crank):

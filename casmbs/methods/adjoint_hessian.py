@@ -36,99 +36,38 @@ evaluated the Jacobian again (``scripts/bench_simultaneous.py``: Eq. (23) 18.9 -
 element-wise equilibrium Hessian (:mod:`casmbs.fem.residual_hessian`): 0.038 s per Hessian, of which
 ``hess_lag`` 0.016 s and the multipliers 0.019 s.
 
-``J_eq,z`` is block lower bidiagonal in time: the 4 r rows of instant k (start rows
-and equilibrium at k = 0; equilibrium at k and the Newmark rows of step k-1 -> k)
-involve the 4 r variables of instants k and k-1 only. The transposed system is solved
-backward in time, one r x r Schur complement per instant (numpy, batched
-inverses; :meth:`AdjointMultipliers.__call__`).
+``J_eq,z`` is block lower bidiagonal in time (:mod:`casmbs.methods.trajectory_blocks`): the transposed
+system is solved backward in time, one r x r Schur complement per instant.
 """
 from __future__ import annotations
 
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from .trajectory_blocks import TrajectoryBlocks
 
 
 class AdjointMultipliers:
-    """``lam_eq`` from ``J_eq,z^T lam_eq = -J_c,z^T lam_c``, with the block structure of the transcription."""
+    """``lam_eq`` from ``J_eq,z^T lam_eq = -J_c,z^T lam_c``, block by block
+    (:class:`casmbs.methods.trajectory_blocks.TrajectoryBlocks`, one backward sweep)."""
 
     def __init__(self, tr):
-        L = tr.layout
-        if L.stagewise:
-            raise InputError("hessian_multipliers 'adjoint': needs the Ipopt layout (solver=ipopt), "
-                             "not the stage-wise one")
-        r, N = L.n_red, L.n_steps
-        nb = 4 * r
-        n_g, n_w = tr.lbg.size, L.size
-        # instant and position within the instant's block of every equality row and trajectory column
-        row_inst, row_pos = np.full(n_g, -1), np.full(n_g, -1)
-        st, eq, nm = (np.arange(n_g)[tr.rows[k]] for k in ("start", "equilibrium", "newmark"))
-        if st.size != 3 * r or eq.size != r * (N + 1) or nm.size != 3 * r * N:
-            raise ValueError("AdjointMultipliers: unexpected row groups of the transcription")
-        row_inst[st], row_pos[st] = 0, np.arange(3 * r)
-        row_inst[eq], row_pos[eq] = np.repeat(np.arange(N + 1), r), np.tile(3 * r + np.arange(r), N + 1)
-        row_inst[nm], row_pos[nm] = np.repeat(np.arange(1, N + 1), 3 * r), np.tile(np.arange(3 * r), N)
-        col_inst, col_pos = np.full(n_w, -1), np.full(n_w, -1)
-        for j, b in enumerate(("q", "v", "acc", "a")):
-            idx = L.index(b)                                   # (N+1, r)
-            col_inst[idx] = np.arange(N + 1)[:, None]
-            col_pos[idx] = j * r + np.arange(r)[None, :]
-        self.eq_rows = np.sort(np.concatenate([st, eq, nm]))
-        self.resp_rows = np.arange(n_g)[tr.rows["response"]]
-        sp = tr.jac_g.sparsity_out(1)
-        rr, cc = (np.asarray(v, dtype=int) for v in sp.get_triplet())   # in CasADi's nonzero order
-        z_col = col_inst[cc] >= 0
-        eqnz = (row_inst[rr] >= 0) & z_col
-        ri, ci = row_inst[rr[eqnz]], col_inst[cc[eqnz]]
-        diag, sub = ri == ci, ri == ci + 1
-        if not np.all(diag | sub):
-            raise ValueError("AdjointMultipliers: the equality Jacobian is not block lower bidiagonal in time")
-        if np.any(row_pos[rr[eqnz][sub]] >= 3 * r):
-            raise ValueError("AdjointMultipliers: equilibrium rows couple two instants")
-        self.N, self.nb = N, nb
-        nzi = np.nonzero(eqnz)[0]
-        self.d_nz, self.d_at = nzi[diag], (ri[diag], row_pos[rr[nzi[diag]]], col_pos[cc[nzi[diag]]])
-        self.s_nz, self.s_at = nzi[sub], (ri[sub], row_pos[rr[nzi[sub]]], col_pos[cc[nzi[sub]]])
-        # response rows against the trajectory columns: rhs = J_c,z^T lam_c, by instant block
-        rnz = np.isin(rr, self.resp_rows) & z_col
-        self.c_nz, self.c_row = np.nonzero(rnz)[0], np.searchsorted(self.resp_rows, rr[rnz])
-        self.c_at = (col_inst[cc[rnz]], col_pos[cc[rnz]])
-        self.row_inst, self.row_pos = row_inst, row_pos
-        # work arrays, allocated once: the scattered positions are the same at every call, the rest stays 0
-        self._D, self._S, self._rhs = np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb, nb)), np.zeros((N + 1, nb))
-        self._checked = False
+        self.blocks = TrajectoryBlocks(tr)
+        self.eq_rows, self.resp_rows = self.blocks.eq_rows, self.blocks.resp_rows
+        rr, cc = (np.asarray(v, dtype=int) for v in tr.jac_g.sparsity_out(1).get_triplet())
+        rpos = np.full(tr.lbg.size, -1)
+        rpos[self.resp_rows] = np.arange(self.resp_rows.size)
+        zpos = np.full(tr.layout.size, -1)
+        zpos[self.blocks.z_cols] = np.arange(self.blocks.z_cols.size)
+        m = (rpos[rr] >= 0) & (zpos[cc] >= 0)          # response rows against the trajectory columns
+        self.c_nz, self.c_row, self.c_col = np.nonzero(m)[0], rpos[rr[m]], zpos[cc[m]]
 
     def __call__(self, jac_nz: np.ndarray, lam_c: np.ndarray) -> np.ndarray:
-        """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c.
-
-        Block k >= 1 (rows: Newmark 3 r, equilibrium r; columns: q r, then v, acc, a 3 r) is
-        ``[[C, I], [A, B]]`` (the Newmark rows have a unit coefficient on their new variable), so
-        ``D_k^T lam = b`` reduces to the r x r system ``(A - B C)^T lam_e = b_q - C^T b_rest``,
-        ``lam_n = b_rest - B^T lam_e``; block 0 (start rows) is solved densely."""
-        N, nb = self.N, self.nb
-        r = nb // 4
-        D, S, rhs = self._D, self._S, self._rhs       # S[k]: rows of instant k against the columns of k-1
-        D[self.d_at] = jac_nz[self.d_nz]
-        S[self.s_at] = jac_nz[self.s_nz]
-        rhs.fill(0.0)
-        np.add.at(rhs, self.c_at, -jac_nz[self.c_nz] * lam_c[self.c_row])
-        C, E, A, B = D[1:, :3 * r, :r], D[1:, :3 * r, r:], D[1:, 3 * r:, :r], D[1:, 3 * r:, r:]
-        if N and not self._checked:      # the Newmark rows are linear: their coefficients never change
-            if np.abs(E - np.eye(3 * r)).max() > 1e-12:
-                raise ValueError("AdjointMultipliers: the Newmark rows lost their unit coefficient")
-            self._checked = True
-        KinvT = np.linalg.inv(A - B @ C).transpose(0, 2, 1)     # (N, r, r)
-        CT, BT, ST = C.transpose(0, 2, 1), B.transpose(0, 2, 1), S[:, :3 * r, :].transpose(0, 2, 1)
-        lam = np.zeros((N + 1, nb))
-        b = rhs[N]
-        for k in range(N, 0, -1):                      # D_k^T lam_k = rhs_k - S_{k+1}^T lam_{k+1}
-            i = k - 1
-            le = KinvT[i] @ (b[:r] - CT[i] @ b[r:])
-            lam[k, 3 * r:], lam[k, :3 * r] = le, b[r:] - BT[i] @ le
-            b = rhs[k - 1] - ST[k] @ lam[k, :3 * r]
-        lam[0] = np.linalg.solve(D[0].T, b)
-        return lam[self.row_inst[self.eq_rows], self.row_pos[self.eq_rows]]
+        """Equality multipliers (in the order of ``eq_rows``) from the Jacobian's nonzeros and lam_c."""
+        self.blocks.factor(jac_nz)
+        rhs = np.zeros(self.blocks.z_cols.size)
+        np.add.at(rhs, self.c_col, -jac_nz[self.c_nz] * lam_c[self.c_row])
+        return self.blocks.solve_transposed(rhs)
 
 
 class _BufferedLike(ca.Callback):

@@ -101,13 +101,13 @@ def compiler(flags: str, compiled: list):
 
 
 def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Function, hessian: bool = False,
-                 compile_fn=None, row_position: np.ndarray | None = None) -> dict:
+                 compile_fn=None, row_position: np.ndarray | None = None, compile_rows: bool = False) -> dict:
     """``g(w)``, its Jacobian and (optionally) the Lagrangian Hessian from per-instance derivatives.
 
     ``objective(z_d)`` depends on the design block ``d_index`` only. ``compile_fn(list
     of functions) -> list`` replaces the derivative functions of groups with several
     instances. ``row_position[i]``: position in g of the i-th row in group order
-    (default: group order).
+    (default: group order). ``compile_rows``: the row functions too (then g has no AD: not for nlpsol).
     Returns ``{"nlp": {x, f, g}, "jac_g": Function(x, p) -> (g, jac_g_x),
     "hess_lag": Function(x, p, lam_f, lam_g) -> upper triangle, or None, "rows": {group: slice},
     "jacobian_nonzeros": int}``.
@@ -119,7 +119,7 @@ def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Func
     if compile_fn is not None:
         # the row functions stay SX: nlpsol differentiates g itself (Lagrangian gradient)
         todo = [(i, k) for i, gr in enumerate(groups) if gr.n_inst > 1 for k in funs[i]
-                if k != "rows" and funs[i][k].nnz_out(0)]
+                if (compile_rows or k != "rows") and funs[i][k].nnz_out(0)]
         for (i, k), fn in zip(todo, compile_fn([funs[i][k] for i, k in todo])):
             funs[i][k] = fn
     n_g = sum(gr.n_rows for gr in groups)

@@ -1,8 +1,20 @@
-"""Integrated method, simultaneous approach: the whole trajectory and the design in one Ipopt NLP.
+"""Integrated method, simultaneous approach: the whole trajectory and the design in one NLP.
 
 The NLP is built by :func:`casmbs.methods.transcription.transcribe` around a simulation
 at the start design (its warm start, and the reference of its deformation-sized
-variables), and solved by Ipopt with the transcription's hand-assembled Jacobian
+variables). Its solvers (``--solver-option solver=...``):
+
+* ``auto`` (default): ``condensed`` unless the NLP has free drives, more design variables than the
+  condensed SQP's ``max_design_variables`` (200), or an option only Ipopt knows is given; then ``ipopt``;
+* ``condensed``: the SQP of :mod:`casmbs.methods.condensed`, Newton steps on the whole trajectory
+  with the linear algebra condensed onto the design (block sweeps in time instead of a factorization
+  of the KKT matrix). Measured (``scripts/bench_simultaneous.py --cases shipped --methods
+  simultaneous,simultaneous-ipopt,nested``, one BLAS thread): robot Eq. (22) 9 iterations, 3.75 s
+  wall (Ipopt 19 / 14.9 s, nested 12 / 1.29 s), the same optimum B; the other shipped cases in the README;
+* ``ipopt``: Ipopt on the same NLP, described below;
+* ``fatrop``: the stage-wise form, see below.
+
+Ipopt solves it with the transcription's hand-assembled Jacobian
 and exact Lagrangian Hessian, evaluated at adjoint-consistent equality multipliers
 (``hessian_multipliers=adjoint``, :mod:`casmbs.methods.adjoint_hessian`; ``ipopt``:
 Ipopt's own multipliers, the former default). Defaults (:data:`IPOPT_DEFAULTS`, measured on the
@@ -119,6 +131,8 @@ from ..interrupts import requested
 from ..design.responses import simulator_for
 from ..results import OptimizationResult
 from .adjoint_hessian import adjoint_derivatives
+from .condensed import CONDENSED_DEFAULTS, condensed_sqp
+from .condensed import options_for as condensed_options
 from .nlp_assembly import stagewise_hessian
 from .transcription import TranscriptionOptions, transcribe
 from .callbacks import IterationCallback
@@ -153,24 +167,43 @@ SCALED_START_MU_INIT = 1e-4
 SCALED_START_OPTIONS = {"mu_init": SCALED_START_MU_INIT, "soft_resto_pderror_reduction_factor": 0.0}
 #: fatrop options of this method (solver=fatrop); its interface needs the stage-wise layout
 FATROP_DEFAULTS = {"max_iter": 200, "print_level": 0, "tol": 1e-8}
-SOLVERS = ("ipopt", "fatrop")
+SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 #: multipliers of the equality rows in the exact Hessian (Ipopt): "adjoint" (casmbs.methods.adjoint_hessian,
 #: default) or "ipopt" (Ipopt's own, the former default)
 HESSIAN_MULTIPLIERS = ("adjoint", "ipopt")
 TRANSCRIPTION_PREFIX = "transcription."
 
 
-def split_options(options: dict) -> tuple:
+def resolve_solver(options: dict, n_design: int | None = None) -> str:
+    """The solver ``solver=auto`` (the default) means: "condensed" (:mod:`casmbs.methods.condensed`) unless
+    the NLP has free drives, more than its ``max_design_variables`` design variables, or an option only
+    Ipopt knows is given; then "ipopt"."""
+    solver = str(options.get("solver", "auto"))
+    if solver != "auto":
+        return solver
+    names = [k for k in options if k != "solver" and not k.startswith(TRANSCRIPTION_PREFIX)]
+    if options.get(TRANSCRIPTION_PREFIX + "free_drives") or any(k not in CONDENSED_DEFAULTS for k in names):
+        return "ipopt"
+    limit = parse_number(options.get("max_design_variables", CONDENSED_DEFAULTS["max_design_variables"]))
+    return "ipopt" if n_design is not None and n_design > limit else "condensed"
+
+
+def split_options(options: dict, n_design: int | None = None) -> tuple:
     """(TranscriptionOptions, solver name, solver options) from the user's name -> text options.
 
-    ``solver`` is "ipopt" (default) or "fatrop" (stage-wise layout, its options in place of Ipopt's)."""
+    ``solver`` is "auto" (default, :func:`resolve_solver`), "condensed", "ipopt" or "fatrop" (stage-wise
+    layout, its options in place of Ipopt's)."""
     options = dict(options)
-    solver = str(options.pop("solver", "ipopt"))
+    solver = str(options.get("solver", "auto"))
     if solver not in SOLVERS:
         raise InputError(f"solver option 'solver': must be one of {SOLVERS}, got {solver!r}")
-    fields = {f.name: f for f in dataclasses.fields(TranscriptionOptions) if f.name not in ("hessian", "stagewise")}
+    solver = resolve_solver(options, n_design)
+    options.pop("solver", None)
+    fields = {f.name: f for f in dataclasses.fields(TranscriptionOptions)
+              if f.name not in ("hessian", "stagewise", "compiled_rows")}
     defaults = TranscriptionOptions()
-    tr, solver_opts = {}, dict(IPOPT_DEFAULTS if solver == "ipopt" else FATROP_DEFAULTS)
+    tr = {}
+    solver_opts = dict({"ipopt": IPOPT_DEFAULTS, "fatrop": FATROP_DEFAULTS}.get(solver, {}))
     for key, text in options.items():
         if not key.startswith(TRANSCRIPTION_PREFIX):
             solver_opts[key] = parse_number(text)
@@ -192,11 +225,14 @@ def split_options(options: dict) -> tuple:
             if not isinstance(val, (int, float)):
                 raise InputError(f"solver option {key!r}: expected a number, got {text!r}")
             tr[name] = float(val)
-    hess = solver_opts.get("hessian_approximation", "exact")
+    hess = solver_opts.get("hessian_approximation", "exact") if solver != "condensed" else "exact"
     if hess not in ("exact", "limited-memory"):
         raise InputError(f"solver option 'hessian_approximation': must be 'exact' or 'limited-memory', got {hess!r}")
     tr["hessian"] = hess == "exact"
     tr["stagewise"] = solver == "fatrop"
+    tr["compiled_rows"] = solver == "condensed"     # its g is evaluated alone, many times
+    if solver == "condensed":          # names and values, before any simulation or build
+        condensed_options(solver_opts, n_design, tr.get("free_drives", ()))
     topts = TranscriptionOptions(**tr)
     topts.validate()                       # before any simulation or build
     return topts, solver, solver_opts
@@ -262,12 +298,18 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     t_all = time.perf_counter()
     options = dict(options or {})
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
+    if str(options.get("hessian_multipliers", "adjoint")) == "ipopt" and options.get("solver", "auto") == "auto":
+        options["solver"] = "ipopt"        # Ipopt's own multipliers: only Ipopt has them
     multipliers = str(options.pop("hessian_multipliers", "adjoint"))
     if multipliers not in HESSIAN_MULTIPLIERS:
         raise InputError(f"solver option 'hessian_multipliers': must be one of {HESSIAN_MULTIPLIERS}, "
                          f"got {multipliers!r}")
-    topts, solver_name, solver_options = split_options(options)
-    if solver_name != "ipopt" or not topts.hessian:
+    topts, solver_name, solver_options = split_options(options, len(problem.lower))
+    if solver_name == "condensed":
+        if multipliers != "adjoint":
+            raise InputError(f"solver option 'hessian_multipliers': {multipliers!r} needs solver=ipopt "
+                             f"(the condensed SQP's Hessian is always at the adjoint multipliers)")
+    elif solver_name != "ipopt" or not topts.hessian:
         multipliers = "ipopt"          # fatrop and L-BFGS: no Hessian of casmbs.methods.adjoint_hessian
     problem.formulation(formulation)
     if topts.free_drives:
@@ -301,16 +343,22 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         solver_options.setdefault("obj_scaling_factor", tr.info["objective_scaling"])
     t0 = time.perf_counter()
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
-    try:
-        solver = build_solver(tr, solver_options, recorder.callback, solver_name, multipliers)
-    except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
-        reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
-        raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
-    t_build = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
-    t_solve = time.perf_counter() - t0
-    stats = solver.stats()
+    if solver_name == "condensed":
+        t_build = 0.0
+        out = condensed_sqp(tr, solver_options, lambda w, f, g: recorder(w, [f], g))
+        sol, stats = {"x": out["x"], "g": out["g"], "f": out["f"]}, out["stats"]
+        t_solve = time.perf_counter() - t0
+    else:
+        try:
+            solver = build_solver(tr, solver_options, recorder.callback, solver_name, multipliers)
+        except RuntimeError as exc:    # an option the solver does not know, or of the wrong type
+            reason = str(exc).strip().splitlines()[-1].split(": ", 1)[-1]
+            raise InputError(f"--solver-option: {solver_name} refused an option: {reason}") from None
+        t_build = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        sol = solver(x0=tr.x0, lbx=tr.lbx, ubx=tr.ubx, lbg=tr.lbg, ubg=tr.ubg)
+        t_solve = time.perf_counter() - t0
+        stats = solver.stats()
     w, g = (np.asarray(sol[k]).ravel() for k in ("x", "g"))
     success = bool(stats.get("success", False))
     status = stats.get("return_status", "unknown")
@@ -326,6 +374,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                "total_s": time.perf_counter() - t_all}
     timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
                     for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
+    if solver_name == "condensed":
+        timings.update({"restoration_steps": stats["restoration_steps"],
+                        "restoration_refactors": stats["restoration_refactors"]})
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
              "hessian_multipliers": multipliers,
              "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],

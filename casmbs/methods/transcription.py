@@ -297,6 +297,8 @@ class TranscriptionOptions:
     jit_flags: str = "-Og"            # the robot's equilibrium Hessian (19 k SX instructions per instant)
                                       # runs in 0.017 s at 1001 instants, 0.023 s at -O0, and compiles in
                                       # 2.7 s; once per model (scales are parameters), cached
+    compiled_rows: bool = False       # compile the row functions too (g itself; solver=condensed sets it): the
+                                      # NLP's g is then opaque to CasADi's AD, which Ipopt's nlpsol needs
     element_hessian: bool = True      # the equilibrium rows' Hessian element by element (casmbs.fem.residual_hessian);
                                       # False: CasADi's AD of the whole instant (same values, slower)
     # free drives (casmbs.methods.free_drives): prescribed rotations whose values become NLP variables
@@ -582,7 +584,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         obj_scaling = options.objective_gradient / grad0 if grad0 > 0 else 1.0
     compiled: list = []
     compile_fn = compiler(options.jit_flags, compiled) if options.use_jit() else None
-    nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position)
+    nlp = assemble_nlp(groups, L.size, L.index("d"), objective, options.hessian, compile_fn, position,
+                       compile_rows=options.compiled_rows)
 
     lbg = np.concatenate([np.full(gr.n_rows, -np.inf if gr.name == "response" else 0.0) for gr in groups])
     ubg = np.concatenate([np.full(gr.n_rows, 1.0 if gr.name == "response" else 0.0) for gr in groups])
@@ -607,6 +610,6 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          squared=options.squared, limit=form.limit, jacobian_nonzeros=nlp["jacobian_nonzeros"],
                          build_time_s=time.perf_counter() - t_start,
                          info={"row_scale": row.tolist(), "time_scale_s": tau, "objective_scaling": float(obj_scaling), "compiled": compiled,
-                               "stages": dims, "group_functions": {gr.name: gr.function for gr in groups},
+                               "stages": dims, "objective": objective, "group_functions": {gr.name: gr.function for gr in groups},
                                "group_params": {gr.name: gr.params for gr in groups},
                                "group_hessians": {gr.name: gr.hessian for gr in groups if gr.hessian is not None}})

@@ -1,0 +1,400 @@
+r"""A condensed SQP for the simultaneous NLP: Newton steps on the whole trajectory, QPs in the design only.
+
+The NLP is the transcription's (:mod:`casmbs.methods.transcription`), in its scaled variables
+``w = (z, z_d)``: trajectory ``z``, design ``z_d``; equality rows ``c(z, z_d) = 0`` (start,
+equilibrium, Newmark), response rows ``g(z, z_d) <= 1``, design bounds. Ipopt factors the KKT matrix
+of all of ``w`` (96 k unknowns on the robot's Eq. 23, about 0.28 s per factorization with MUMPS).
+Here the linear algebra is condensed onto the design, as in direct multiple shooting with condensing
+(Bock & Plitt 1984), one shooting node per time step. ``c_z = J_eq,z`` is square and block lower
+bidiagonal in time (:mod:`casmbs.methods.trajectory_blocks`: one r x r inverse per instant, two sweeps).
+At the iterate ``w_k``::
+
+    S = -c_z^{-1} c_d                      (n_z x n_d: the trajectory's sensitivity to the design)
+    Z = [S; I],   H_r = Z^T W Z,   g_r = Z^T grad f,   A_r = g_z S + g_d      (the reduced problem)
+
+with ``W`` the Lagrangian Hessian at the adjoint-consistent multipliers
+(:mod:`casmbs.methods.adjoint_hessian`: ``c_z^T lam = -g_z^T mu``), so ``H_r`` is the exact second
+derivative of ``m + mu^T g`` through the dynamics, the one a reduced (nested) Newton method uses.
+The QP, in the design step ``p`` and an elastic slack ``t`` (the QP of :mod:`casmbs.optim.filter_sqp`)::
+
+    min  1/2 p^T H_r+ p + g_r^T p + rho t
+    s.t. g(w_k) + A_r p - t <= 1,   lbd <= z_d + p <= ubd,   |p_i| <= r max(|z_d,i|, 0.01),   t >= 0
+
+(``H_r+``: ``H_r`` with its eigenvalues raised to ``hessian_floor`` times the largest in modulus). The
+step ``w_k + alpha (Y + Z p)`` (``Y = -c_z^{-1} c``, zero on a feasible path) is then corrected on the
+trajectory alone until the dynamics hold again, ``max |c| <= restoration_tol``: chord steps
+``z <- z - c_z^{-1} c(z, z_d)`` with the factors of ``w_k``, refreshed (a Newton step at the trial) when
+a step contracts ``|c|`` by less than ``restoration_contraction``. The iterates therefore stay on the
+dynamics to 1e-10 (scaled rows, mm-equivalent), like a simulation, but the trajectory is corrected as a
+whole (a few sweeps, not a Newton solve per time step). Trials are accepted by the exact penalty
+``phi = m + nu max(0, max(g - 1))`` (``nu`` 1.1 times the sum of the QP's response multipliers,
+raised where needed so that the QP predicts a decrease of ``phi``; not kept from earlier iterations:
+on the slider-crank a ``nu`` of the start's multipliers, never decreased, rejected every full step near
+the optimum and the step bound collapsed, 8 iterations at a linear rate), Armijo with the QP's predicted decrease; backtracking halves ``alpha``; the
+relative step bound ``r`` starts at ``step_bound`` and follows the accepted step as in
+:mod:`casmbs.optim.filter_sqp`.
+
+Converged (``Solve_Succeeded``) when the dynamics and the response rows hold to ``constr_viol_tol`` and
+the reduced stationarity ``|g_r + A_r^T mu + mu_d|_inf`` (``mu_d``: the multipliers of the design
+bounds that are active, not of the step bound) is at most ``tol``, with complementarity
+``max mu_i |g_i - 1| <= tol``. Any other end is a failure with its status and the last iterate.
+
+Cost per iteration on the robot's Eq. (23) (1000 steps, 48 k variables, measured by
+``scripts/bench_simultaneous.py``): the Jacobian, the Hessian, the factors (0.03 s), the sensitivity
+sweep (n_d + 1 columns, 0.01 s) and a few restoration sweeps; no factorization of the KKT matrix.
+It needs few design variables (``S`` is dense, n_z x n_d) and the Ipopt layout without free drives
+(their rotations are controls: ``c_z`` is not square); :func:`check_applicable` says so by name.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+import scipy.sparse as sp
+
+from ..errors import InputError
+from ..optim.filter_sqp import _QP, _positive_definite
+from .trajectory_blocks import TrajectoryBlocks
+
+log = logging.getLogger(__name__)
+
+#: options of the condensed SQP (``--solver-option name=value`` with ``solver=condensed``)
+CONDENSED_DEFAULTS = {"max_iter": 100, "tol": 1e-8, "constr_viol_tol": 1e-8, "step_bound": 0.5,
+                      "acceptable_tol": 1e-6, "restoration_tol": 1e-10, "restoration_max_steps": 30, "restoration_contraction": 0.25,
+                      "max_iter_ls": 12, "elastic_penalty": 1e3, "hessian_floor": 1e-6, "hessian": "exact",
+                      "qpsol": "qpoases", "qpsol_fallback": "highs,qrqp", "max_design_variables": 200}
+ARMIJO = 1e-4
+#: trials along the step of the exact (possibly nonconvex) QP before the convexified QP's step is taken
+#: (robot Eq. 23, iteration 3: 12 halvings of the exact step failed, the convexified step was accepted)
+EXACT_TRIALS = 3
+
+
+POSITIVE = ("max_iter", "tol", "constr_viol_tol", "acceptable_tol", "step_bound", "restoration_tol",
+            "restoration_max_steps", "max_iter_ls", "elastic_penalty", "hessian_floor", "max_design_variables")
+HESSIANS = ("exact", "convexified")
+
+
+def options_for(given: dict, n_design: int | None = None, free_drives=()) -> dict:
+    """The solver's options (defaults updated by ``given``), checked by name and value before any build."""
+    o = dict(CONDENSED_DEFAULTS)
+    for key, val in given.items():
+        if key not in o:
+            raise InputError(f"solver option {key!r}: unknown to solver 'condensed' (known: "
+                             f"{', '.join(sorted(o))}); Ipopt's options need solver=ipopt")
+        o[key] = val
+    for key in POSITIVE:
+        if not (isinstance(o[key], (int, float)) and not isinstance(o[key], bool) and o[key] > 0):
+            raise InputError(f"solver option {key!r}: must be a number > 0, got {o[key]!r}")
+    if not (isinstance(o["restoration_contraction"], (int, float)) and 0 <= o["restoration_contraction"] < 1):
+        raise InputError(f"solver option 'restoration_contraction': must be in [0, 1), got {o['restoration_contraction']!r}")
+    if o["hessian"] not in HESSIANS:
+        raise InputError(f"solver option 'hessian': must be one of {HESSIANS}, got {o['hessian']!r}")
+    if free_drives:
+        raise InputError("solver 'condensed': needs the NLP without free drives (transcription.free_drives "
+                         "makes the drive rotations controls, so the dynamics do not fix the trajectory); "
+                         "use solver=ipopt")
+    if n_design is not None and n_design > o["max_design_variables"]:
+        raise InputError(f"solver 'condensed': {n_design} design variables, more than max_design_variables="
+                         f"{o['max_design_variables']} (the sensitivities are dense); use solver=ipopt")
+    return o
+
+
+def check_applicable(tr, options: dict) -> None:
+    """InputError unless the transcription has the layout the condensing needs."""
+    L = tr.layout
+    if L.stagewise or tr.hess_lag is None:
+        raise InputError("solver 'condensed': needs the Ipopt layout with the exact Hessian")
+    options_for({k: v for k, v in options.items() if k in CONDENSED_DEFAULTS}, L.n_design,
+                () if L.free is None else ("free",))
+
+
+def _csr_from(rows, cols, shape):
+    """A CSR pattern of the triplets and the positions of its data among the triplets (no duplicates)."""
+    m = sp.csr_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
+    return m, m.data.astype(np.int64) - 1
+
+
+class _NLP:
+    """The transcription's functions through CasADi buffers; the Jacobian and Hessian as scipy matrices.
+
+    ``values(w)``: (f, g, grad f); ``jacobian(w)``: J's nonzeros (CasADi's order), from which ``parts``
+    gives ``c_d`` (n_eq, nd, dense), the response rows ``g_w`` (CSR) and ``c``'s rows in block order;
+    ``hessian(w, lam)``: ``W`` (CSR, both triangles) from ``hess_lag``'s upper triangle."""
+
+    def __init__(self, tr, blocks):
+        x = tr.nlp["x"]
+        self.n_g, self.n_w = tr.lbg.size, tr.x0.size
+        self.w = np.zeros(self.n_w)
+        self.g, self.jnz = np.zeros(self.n_g), np.zeros(tr.jac_g.nnz_out(1))
+        self.f = np.zeros(1)
+        self.hnz = np.zeros(tr.hess_lag.nnz_out(0))
+        self.lam, self.lam_f, self.empty = np.zeros(self.n_g), np.ones(1), np.zeros(0)
+        fg = ca.Function("condensed_fg", [x], [tr.nlp["f"], tr.nlp["g"]])
+        zd = ca.MX.sym("zd", blocks.design_cols.size)   # the objective depends on the design only
+        self._fg = self._buffered(fg, [self.w], [self.f, self.g])
+        self._jac = self._buffered(tr.jac_g, [self.w, self.empty], [self.g, self.jnz])
+        self._hess = self._buffered(tr.hess_lag, [self.w, self.empty, self.lam_f, self.lam], [self.hnz])
+        self.design_cols = blocks.design_cols
+        self.grad_fd = ca.Function("condensed_grad_f", [zd], [ca.gradient(tr.info["objective"](zd), zd)])
+        jr, jc = (np.asarray(v, dtype=int) for v in tr.jac_g.sparsity_out(1).get_triplet())
+        pos = np.full(self.n_g, -1)
+        pos[blocks.resp_rows] = np.arange(blocks.resp_rows.size)
+        m = pos[jr] >= 0
+        self.resp_J, perm = _csr_from(pos[jr[m]], jc[m], (blocks.resp_rows.size, self.n_w))
+        self.resp_nz = np.nonzero(m)[0][perm]
+        epos = np.full(self.n_g, -1)
+        epos[blocks.eq_rows] = np.arange(blocks.eq_rows.size)
+        dpos = np.full(self.n_w, -1)
+        dpos[blocks.design_cols] = np.arange(blocks.design_cols.size)
+        m = (epos[jr] >= 0) & (dpos[jc] >= 0)
+        self.cd_nz, self.cd_at = np.nonzero(m)[0], (epos[jr[m]], dpos[jc[m]])
+        self.cd_shape = (blocks.eq_rows.size, blocks.design_cols.size)
+        hr, hc = (np.asarray(v, dtype=int) for v in tr.hess_lag.sparsity_out(0).get_triplet())
+        off = np.nonzero(hr != hc)[0]
+        self.W, perm = _csr_from(np.concatenate([hr, hc[off]]), np.concatenate([hc, hr[off]]), (self.n_w,) * 2)
+        self.w_nz = np.concatenate([np.arange(hr.size), off])[perm]
+        self.evaluations = {"g": 0, "jac_g": 0, "hess_lag": 0}
+
+    @staticmethod
+    def _buffered(fn, args, results):
+        buf, run = fn.buffer()
+        for i, a in enumerate(args):
+            buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(results):
+            buf.set_res(i, memoryview(r))
+        return buf, run
+
+    def values(self, w):
+        self.w[:] = w
+        self._fg[1]()
+        self.evaluations["g"] += 1
+        gf = np.zeros(self.n_w)
+        gf[self.design_cols] = np.asarray(self.grad_fd(w[self.design_cols]), dtype=float).ravel()
+        return float(self.f[0]), self.g.copy(), gf
+
+    def jacobian(self, w) -> np.ndarray:
+        self.w[:] = w
+        self._jac[1]()
+        self.evaluations["jac_g"] += 1
+        return self.jnz.copy()
+
+    def parts(self, jnz):
+        """``(c_d dense (n_eq, nd), g_w of the response rows, CSR)`` from J's nonzeros."""
+        cd = np.zeros(self.cd_shape)
+        cd[self.cd_at] = jnz[self.cd_nz]
+        self.resp_J.data[:] = jnz[self.resp_nz]
+        return cd, self.resp_J
+
+    def hessian(self, w, lam):
+        self.w[:] = w
+        self.lam[:] = lam
+        self._hess[1]()
+        self.evaluations["hess_lag"] += 1
+        self.W.data[:] = self.hnz[self.w_nz]
+        return self.W
+
+
+def _convexified(H, Aa, floor: float):
+    """``H`` if positive definite; else ``H + rho Aa^T Aa`` (``Aa``: the rows of the last active response
+    constraints) with the smallest ``rho = 10^k rho_0`` that makes it so, which leaves the QP's solution
+    unchanged while those rows stay active (``1/2 rho |Aa p|^2`` is then a constant); else its eigenvalues
+    raised in modulus to ``floor`` max|eig| (:func:`casmbs.optim.filter_sqp._positive_definite`).
+
+    At the robot's Eq. (22) optimum the reduced Hessian has the eigenvalue -309 (two active instants, four
+    design variables): flipping it stalled the SQP at a linear rate (du 2.4e-5 after 10 iterations)."""
+    w = np.linalg.eigvalsh(H)
+    big = max(float(np.abs(w).max(initial=0.0)), 1e-300)
+    if w.min() >= floor * big:
+        return H
+    if Aa.shape[0]:
+        G = Aa.T @ Aa
+        rho0 = big / max(float(np.abs(np.linalg.eigvalsh(G)).max()), 1e-300)
+        for k in range(9):
+            Hm = H + rho0 * 10.0 ** k * G
+            wm = np.linalg.eigvalsh(Hm)
+            if wm.min() >= floor * float(np.abs(wm).max()):
+                return Hm
+    return _positive_definite(H, floor)
+
+
+def _restore(nlp, blocks, w, f, g, gf, o, stats):
+    """Trajectory corrections until ``max |c| <= restoration_tol``; (w, f, g, gf) or None (diverged)."""
+    eq, z = blocks.eq_rows, blocks.z_cols
+    res = float(np.abs(g[eq]).max(initial=0.0))
+    first, newton = res, False
+    for _ in range(int(o["restoration_max_steps"])):
+        if res <= o["restoration_tol"]:
+            return w, f, g, gf
+        if not np.isfinite(res) or res > 1e3 * max(first, 1.0):
+            return None
+        w = w.copy()
+        w[z] -= blocks.solve(g[eq])
+        stats["restoration_steps"] += 1
+        f, g, gf = nlp.values(w)
+        new = float(np.abs(g[eq]).max(initial=0.0))
+        log.debug("    restoration: %.3g -> %.3g%s", res, new, " (Newton)" if newton else "")
+        if np.isfinite(new) and new > o["restoration_contraction"] * res:   # slow: Newton at this point
+            jnz = nlp.jacobian(w)       # (a first Newton step may raise max |c|: robot Eq. 23, 2.6e-4 -> 3.4e-4 -> 1e-10)
+            if not np.all(np.isfinite(jnz)):
+                return None
+            try:
+                blocks.factor(jnz)
+            except np.linalg.LinAlgError:
+                return None
+            stats["restoration_refactors"] += 1
+            newton = True
+        res = new
+    return (w, f, g, gf) if res <= o["restoration_tol"] else None
+
+
+def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
+    """Solve the transcription's NLP from ``tr.x0``; a dict like CasADi's solver output plus stats."""
+    o = options_for(options)
+    check_applicable(tr, o)
+    t0 = time.perf_counter()
+    blocks = TrajectoryBlocks(tr)
+    nlp = _NLP(tr, blocks)
+    eq, z, resp, dcol = blocks.eq_rows, blocks.z_cols, blocks.resp_rows, blocks.design_cols
+    nd, n_w = dcol.size, tr.x0.size
+    lbd, ubd, ub_resp = tr.lbx[dcol], tr.ubx[dcol], tr.ubg[resp]
+    names = [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none" else str(o["qpsol_fallback"]).split(","))
+    qp = _QP(nd, resp.size, names)
+    qp_exact = _QP(nd, resp.size, ["qpoases"])     # a local solution of the nonconvex QP in the step bound
+    stats = {"restoration_steps": 0, "restoration_refactors": 0, "line_search_trials": 0, "qp_failures": 0, "qp_convexified": 0}
+    w = np.clip(tr.x0.astype(float), tr.lbx, tr.ubx)
+    f, g, gf = nlp.values(w)
+    jnz = nlp.jacobian(w)
+    blocks.factor(jnz)
+    restored = _restore(nlp, blocks, w, f, g, gf, o, stats)
+    status, success, it = "Restoration_Failed", False, 0
+    mu = np.zeros(resp.size)
+    lam = np.zeros(tr.lbg.size)
+    radius, nu = float(o["step_bound"]), 0.0
+    history = []
+    if restored is not None:
+        w, f, g, gf = restored
+        status = "Maximum_Iterations_Exceeded"
+        for it in range(int(o["max_iter"]) + 1):
+            jnz = nlp.jacobian(w)
+            blocks.factor(jnz)
+            factors = blocks.factors
+            cd, GJ = nlp.parts(jnz)
+            # adjoint multipliers of the equality rows at this iterate, for the Hessian
+            lam[:] = 0.0
+            lam[resp] = mu
+            lam[eq] = blocks.solve_transposed(-(GJ.T @ mu)[z])
+            Y_z = -blocks.solve(np.column_stack([g[eq], cd]))
+            Zm = np.zeros((n_w, nd + 1))
+            Zm[z] = Y_z
+            Zm[dcol, 1:] = np.eye(nd)
+            WZ = nlp.hessian(w, lam) @ Zm
+            Zd = Zm[:, 1:]
+            Hr = Zd.T @ WZ[:, 1:]
+            gr = Zd.T @ gf + Zd.T @ WZ[:, 0]               # + Z^T W Y (zero on the feasible path)
+            Ar = GJ @ Zm                                   # (n_resp, nd + 1)
+            bI = g[resp] + Ar[:, 0]
+            Ar = Ar[:, 1:]
+            Hs = 0.5 * (Hr + Hr.T)
+            zd = w[dcol]
+            qp_args = (np.append(gr, o["elastic_penalty"]), np.column_stack([Ar, -np.ones(resp.size)]),
+                       ub_resp - bI)
+
+            def step(radius, hessian):
+                """The QP's step within the step bound ``radius``: (p, t, mu, mu_d, model) or None."""
+                rr = radius * np.maximum(np.abs(zd), 1e-2)
+                box = (np.append(np.maximum(lbd - zd, -rr), 0.0), np.append(np.minimum(ubd - zd, rr), np.inf))
+                Hq = np.zeros((nd + 1, nd + 1))
+                Hq[:nd, :nd] = Hs if hessian == "exact" else _convexified(Hs, Ar[mu > 0.0], o["hessian_floor"])
+                sol = (qp_exact if hessian == "exact" else qp)(Hq, *qp_args, *box)
+                if sol is None:
+                    return None
+                zq, mu_qp, mux = sol
+                p = zq[:nd]
+                at_bound = (zd + p <= lbd + 1e-10) | (zd + p >= ubd - 1e-10)
+                return (p, max(0.0, float(zq[nd])), np.maximum(mu_qp, 0.0), np.where(at_bound, mux[:nd], 0.0),
+                        float(gr @ p + 0.5 * p @ Hq[:nd, :nd] @ p))
+
+            def line_search(sol, nu, trials):
+                """Backtracking along the QP's step; (accepted point, alpha, nu) or (None, 0, nu)."""
+                p, t_el, _, _, model = sol
+                if theta > 0.0 and -model + nu * (theta - t_el) < 0.1 * nu * theta and 0.9 * theta > t_el:
+                    nu = max(nu, model / (0.9 * theta - t_el))    # the QP must predict a decrease of phi
+                pred, phi = -model + nu * (theta - t_el), f + nu * theta
+                if pred <= 0.0:
+                    return None, 0.0, nu
+                dw, alpha = Zm @ np.append(1.0, p), 1.0
+                for _ in range(trials):
+                    stats["line_search_trials"] += 1
+                    wt = w + alpha * dw
+                    ft, gt, gft = nlp.values(wt)
+                    trial = _restore(nlp, blocks, wt, ft, gt, gft, o, stats) if np.all(np.isfinite(gt)) else None
+                    blocks.factors = factors                    # those of w_k for the next trial
+                    if trial is not None:
+                        th_t = max(0.0, float(np.max(trial[2][resp] - ub_resp, initial=0.0)))
+                        slack = 10.0 * np.finfo(float).eps * max(1.0, abs(phi))    # round-off near the optimum
+                        log.debug("  trial alpha %.3g: phi %.15g -> %.15g (pred %.3g, nu %.3g)", alpha, phi,
+                                  trial[1] + nu * th_t, pred, nu)
+                        if trial[1] + nu * th_t <= phi - ARMIJO * alpha * pred + slack:
+                            return trial, alpha, nu
+                    alpha *= 0.5
+                return None, 0.0, nu
+
+            sol = step(radius, o["hessian"])
+            if sol is None and o["hessian"] == "exact":
+                stats["qp_convexified"] += 1
+                sol = step(radius, "convexified")
+            if sol is None:
+                status = "QP_Failed: " + qp.failure
+                stats["qp_failures"] += 1
+                break
+            p, t_el, mu_new, mu_d, model = sol
+            du = float(np.abs(Zd.T @ gf + Ar.T @ mu_new + mu_d).max(initial=0.0))
+            theta = max(0.0, float(np.max(g[resp] - ub_resp, initial=0.0)))
+            c_eq = float(np.abs(g[eq]).max(initial=0.0))
+            comp = float(np.max(mu_new * np.abs(g[resp] - ub_resp), initial=0.0))
+            entry = {"iteration": it, "mass": f, "theta": theta, "equality": c_eq, "dual": du,
+                     "step": float(np.abs(p).max()), "radius": radius,
+                     "eig_min": float(np.linalg.eigvalsh(Hs).min()), "active": int(np.sum(mu_new > 0.0)),
+                     "time_s": time.perf_counter() - t0}
+            history.append(entry)
+            if on_iterate is not None and on_iterate(w, f, g):
+                status = "User_Requested_Stop"
+                break
+            converged = theta <= o["constr_viol_tol"] and c_eq <= o["constr_viol_tol"]
+            if converged and du <= o["tol"] and comp <= o["tol"]:
+                status, success = "Solve_Succeeded", True
+                mu = mu_new
+                break
+            if it == int(o["max_iter"]):
+                break
+            nu = max(1.1 * float(mu_new.sum()), 0.5 * nu)   # the current multipliers, or half the last nu
+            exact = o["hessian"] == "exact"
+            accepted, alpha, nu = line_search(sol, nu, EXACT_TRIALS if exact else int(o["max_iter_ls"]))
+            if accepted is None and exact:    # the nonconvex model misled: convexified
+                stats["qp_convexified"] += 1
+                sol = step(radius, "convexified")
+                if sol is not None:
+                    p, t_el, mu_new, mu_d, model = sol
+                    nu = 1.1 * float(mu_new.sum())
+                    accepted, alpha, nu = line_search(sol, nu, int(o["max_iter_ls"]))
+            if accepted is None:
+                if converged and du <= o["acceptable_tol"]:
+                    status, success = "Solved_To_Acceptable_Level", True   # the merit is at round-off
+                    mu = mu_new
+                else:
+                    status = "Line_Search_Failed"
+                break
+            rel = float(np.max(np.abs(alpha * p) / np.maximum(np.abs(zd), 1e-2), initial=0.0))
+            if alpha < 1.0:
+                radius = max(2.0 * rel, 1e-4)
+            elif rel >= 0.99 * radius:
+                radius = min(2.0 * radius, float(o["step_bound"]))
+            w, f, g, gf = accepted
+            mu = mu_new
+    lam[:] = 0.0
+    lam[resp] = mu
+    stats.update({"iter_count": it, "return_status": status, "success": success, "history": history,
+                  "evaluations": dict(nlp.evaluations), "t_wall_total": time.perf_counter() - t0})
+    return {"x": w, "f": f, "g": g, "lam_g": lam, "stats": stats}

@@ -1,0 +1,148 @@
+r"""The equality Jacobian of the simultaneous NLP in the trajectory variables, factored block by block.
+
+``J_eq,z`` (start, equilibrium and Newmark rows against the trajectory variables ``z``, without
+the design) is square and block lower bidiagonal in time: the ``4 r`` rows of instant k (start rows
+and equilibrium at k = 0; the Newmark rows of step k-1 -> k and equilibrium at k) involve the
+``4 r`` variables of instants k and k-1 only, and only the Newmark rows reach back to k-1::
+
+    J_eq,z = [ D_0                ]        D_k = [ C_k  I   ]   rows: Newmark (3 r), equilibrium (r)
+             [ S_1  D_1           ]              [ A_k  B_k ]   columns: z_q (r), z_v, z_acc, z_a (3 r)
+             [      S_2  D_2      ]
+             [           ...  ... ]
+
+(the Newmark rows have a unit coefficient on their new variable). With the r x r Schur complement
+``K_k = A_k - B_k C_k`` (the generalized-alpha iteration matrix of step k, in the transcription's
+scaled units) a solve costs one r x r inverse per instant and two sweeps:
+
+* forward, ``J_eq,z x = b``: ``x_q,k = K_k^-1 (b_e - B_k b_n)``, ``x_rest,k = b_n - C_k x_q,k`` with
+  ``(b_n, b_e) = b_k - S_k x_{k-1}``;
+* backward, ``J_eq,z^T y = c``: ``y_e,k = K_k^-T (c_q - C_k^T c_rest)``, ``y_n,k = c_rest - B_k^T y_e,k``
+  with ``c = c_k - S_{k+1}^T y_{k+1}``;
+
+block 0 is solved densely. Used by the adjoint multipliers of Ipopt's Hessian
+(:mod:`casmbs.methods.adjoint_hessian`) and by the condensed SQP (:mod:`casmbs.methods.condensed`).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+
+class TrajectoryBlocks:
+    """Block structure of ``J_eq,z`` of a transcription (Ipopt layout, no free drives), and its factors.
+
+    ``eq_rows`` (n_eq,) and ``z_cols`` (n_z,): the equality rows and trajectory columns in the order of the
+    vectors :meth:`solve` takes and returns; ``resp_rows``: the response rows; ``design_cols``: the design."""
+
+    def __init__(self, tr):
+        L = tr.layout
+        if L.stagewise:
+            raise InputError("trajectory blocks: need the Ipopt layout (solver=ipopt), not the stage-wise one")
+        r, N = L.n_red, L.n_steps
+        nb = 4 * r
+        n_g, n_w = tr.lbg.size, L.size
+        row_inst, row_pos = np.full(n_g, -1), np.full(n_g, -1)
+        st, eq, nm = (np.arange(n_g)[tr.rows[k]] for k in ("start", "equilibrium", "newmark"))
+        if st.size != 3 * r or eq.size != r * (N + 1) or nm.size != 3 * r * N:
+            raise ValueError("TrajectoryBlocks: unexpected row groups of the transcription")
+        row_inst[st], row_pos[st] = 0, np.arange(3 * r)
+        row_inst[eq], row_pos[eq] = np.repeat(np.arange(N + 1), r), np.tile(3 * r + np.arange(r), N + 1)
+        row_inst[nm], row_pos[nm] = np.repeat(np.arange(1, N + 1), 3 * r), np.tile(np.arange(3 * r), N)
+        col_inst, col_pos = np.full(n_w, -1), np.full(n_w, -1)
+        z_at = np.zeros((N + 1, nb), dtype=int)            # w index of (instant, position)
+        for j, b in enumerate(("q", "v", "acc", "a")):
+            idx = L.index(b)                                   # (N+1, r)
+            col_inst[idx] = np.arange(N + 1)[:, None]
+            col_pos[idx] = j * r + np.arange(r)[None, :]
+            z_at[:, j * r:(j + 1) * r] = idx
+        eq_at = np.zeros((N + 1, nb), dtype=int)           # g index of (instant, position)
+        eq_all = np.concatenate([st, eq, nm])
+        eq_at[row_inst[eq_all], row_pos[eq_all]] = eq_all
+        self.eq_rows, self.z_cols = eq_at.ravel(), z_at.ravel()
+        self.resp_rows = np.arange(n_g)[tr.rows["response"]]
+        self.design_cols = L.index("d")
+        sp = tr.jac_g.sparsity_out(1)
+        rr, cc = (np.asarray(v, dtype=int) for v in sp.get_triplet())   # in CasADi's nonzero order
+        z_col = col_inst[cc] >= 0
+        eqnz = (row_inst[rr] >= 0) & z_col
+        ri, ci = row_inst[rr[eqnz]], col_inst[cc[eqnz]]
+        diag, sub = ri == ci, ri == ci + 1
+        if not np.all(diag | sub):
+            raise ValueError("TrajectoryBlocks: the equality Jacobian is not block lower bidiagonal in time")
+        if np.any(row_pos[rr[eqnz][sub]] >= 3 * r):
+            raise ValueError("TrajectoryBlocks: equilibrium rows couple two instants")
+        self.N, self.nb, self.r = N, nb, r
+        nzi = np.nonzero(eqnz)[0]
+        self.d_nz, self.d_at = nzi[diag], (ri[diag], row_pos[rr[nzi[diag]]], col_pos[cc[nzi[diag]]])
+        self.s_nz, self.s_at = nzi[sub], (ri[sub], row_pos[rr[nzi[sub]]], col_pos[cc[nzi[sub]]])
+        # the nonzeros by destination: D_0 (dense), A_k, B_k (equilibrium rows, change with the iterate);
+        # C_k, the unit block and S_k (Newmark rows: linear, their values are checked to stay the same)
+        k, rp, cp = self.d_at
+        n3 = 3 * r
+        at0, new = k == 0, k >= 1
+        self.d0 = (self.d_nz[at0], np.ravel_multi_index((rp[at0], cp[at0]), (nb, nb)))
+        part = lambda m, shape, dr, dc: (self.d_nz[m], np.ravel_multi_index((k[m] - 1, rp[m] - dr, cp[m] - dc),
+                                                                              shape))  # noqa: E731
+        self.a_part = part(new & (rp >= n3) & (cp < r), (N, r, r), n3, 0)
+        self.b_part = part(new & (rp >= n3) & (cp >= r), (N, r, n3), n3, r)
+        self.c_part = part(new & (rp < n3) & (cp < r), (N, n3, r), 0, 0)
+        self.e_part = part(new & (rp < n3) & (cp >= r), (N, n3, n3), 0, r)
+        ks, rs, cs = self.s_at
+        self.s_part = (self.s_nz, np.ravel_multi_index((ks, rs, cs), (N + 1, n3, nb)))
+        self._linear = None        # (values of the Newmark rows' nonzeros, C, Sn) once checked
+
+    @staticmethod
+    def _scatter(part, jac_nz, shape):
+        out = np.zeros(shape)
+        out.flat[part[1]] = jac_nz[part[0]]
+        return out
+
+    def factor(self, jac_nz: np.ndarray) -> None:
+        """The blocks and Schur complements at the Jacobian's nonzeros ``jac_nz`` (CasADi's order)."""
+        N, nb, r = self.N, self.nb, self.r
+        n3 = 3 * r
+        lin_nz = np.concatenate([self.c_part[0], self.e_part[0], self.s_part[0]])
+        if self._linear is None or not np.array_equal(jac_nz[lin_nz], self._linear[0]):
+            E = self._scatter(self.e_part, jac_nz, (N, n3, n3))
+            if N and np.abs(E - np.eye(n3)).max() > 1e-12:
+                raise ValueError("TrajectoryBlocks: the Newmark rows lost their unit coefficient")
+            self._linear = (jac_nz[lin_nz].copy(), self._scatter(self.c_part, jac_nz, (N, n3, r)),
+                            self._scatter(self.s_part, jac_nz, (N + 1, n3, nb)))
+        _, C, Sn = self._linear
+        A, B = self._scatter(self.a_part, jac_nz, (N, r, r)), self._scatter(self.b_part, jac_nz, (N, r, n3))
+        D0 = self._scatter(self.d0, jac_nz, (nb, nb))
+        self.factors = (C, B, np.linalg.inv(A - B @ C), Sn, np.linalg.inv(D0))   # Kinv (N, r, r)
+
+    def solve(self, b: np.ndarray) -> np.ndarray:
+        """``x`` of ``J_eq,z x = b``; ``b`` (n_eq,) or (n_eq, m) in the order of ``eq_rows``, ``x`` in ``z_cols``'s."""
+        N, nb, r = self.N, self.nb, self.r
+        vec = b.ndim == 1
+        bb = b.reshape(N + 1, nb, -1)
+        C, B, Kinv, Sn, D0inv = self.factors
+        n3 = 3 * r
+        x = np.empty_like(bb)
+        x[0] = D0inv @ bb[0]
+        for k in range(1, N + 1):
+            bn = bb[k, :n3] - Sn[k] @ x[k - 1]
+            xq = Kinv[k - 1] @ (bb[k, n3:] - B[k - 1] @ bn)
+            x[k, :r] = xq
+            x[k, r:] = bn - C[k - 1] @ xq
+        return x.reshape(b.shape) if vec else x.reshape(b.shape[0], -1)
+
+    def solve_transposed(self, c: np.ndarray) -> np.ndarray:
+        """``y`` of ``J_eq,z^T y = c``; ``c`` (n_z,) in the order of ``z_cols``, ``y`` in ``eq_rows``'s."""
+        N, nb, r = self.N, self.nb, self.r
+        cc = c.reshape(N + 1, nb)
+        y = np.zeros((N + 1, nb))
+        C, B, Kinv, Sn, D0inv = self.factors
+        KinvT, CT, BT, SnT = (a.transpose(0, 2, 1) for a in (Kinv, C, B, Sn))
+        b = cc[N]
+        for k in range(N, 0, -1):                      # D_k^T y_k = c_k - S_{k+1}^T y_{k+1}
+            i = k - 1
+            ye = KinvT[i] @ (b[:r] - CT[i] @ b[r:])
+            y[k, 3 * r:], y[k, :3 * r] = ye, b[r:] - BT[i] @ ye
+            b = cc[k - 1] - SnT[k] @ y[k, :3 * r]
+        y[0] = D0inv.T @ b
+        return y.ravel()
+
