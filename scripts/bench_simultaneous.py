@@ -53,6 +53,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 QUIET = {"nested": {"kkt_check": "false"}}
+LABELS = {"simultaneous": "simultaneous (solver=auto: condensed)", "simultaneous-ipopt": "simultaneous, Ipopt"}
 SHIPPED = "robot_2dof:eq22,robot_2dof:eq23,four_bar:midpoints,slider_crank:mid_deflection"
 
 
@@ -208,8 +209,9 @@ def growth(args) -> None:
         fig, axes = plt.subplots(1, 2, figsize=(10, 4))
         for m, rows in results.items():
             n = [r["steps"] for r in rows]
-            axes[0].loglog(n, [r["cpu_s"] for r in rows], "o-", label=f"{m} (CPU)")
-            axes[1].loglog(n, [r["peak_gb"] for r in rows], "o-", label=m)
+            label = LABELS.get(m, m)
+            axes[0].loglog(n, [r["cpu_s"] for r in rows], "o-", label=f"{label} (CPU)")
+            axes[1].loglog(n, [r["peak_gb"] for r in rows], "o-", label=label)
         n = np.array([r["steps"] for r in next(iter(results.values()))], float)
         for ax, key in zip(axes, ("cpu_s", "peak_gb")):
             ref = next(iter(results.values()))[0][key]

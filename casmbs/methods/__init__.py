@@ -11,6 +11,7 @@ from ..errors import InputError
 
 METHODS = {
     "simultaneous": "casmbs.methods.simultaneous:solve",
+    "simultaneous-ipopt": "casmbs.methods.simultaneous:solve_ipopt",
     "nested": "casmbs.methods.nested:solve",
     "nested-fd": "casmbs.methods.nested:solve_fd",
     "eqsl": "casmbs.methods.eqsl:solve",

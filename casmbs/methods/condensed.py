@@ -69,6 +69,9 @@ ARMIJO = 1e-4
 #: trials along the step of the exact (possibly nonconvex) QP before the convexified QP's step is taken
 #: (robot Eq. 23, iteration 3: 12 halvings of the exact step failed, the convexified step was accepted)
 EXACT_TRIALS = 3
+#: a trial whose merit, with the dynamics restored to this residual (scaled rows), already exceeds the
+#: Armijo bound by more than 10 nu times the residual is rejected without restoring it further
+EARLY_REJECTION_RESIDUAL = 1e-6
 
 
 POSITIVE = ("max_iter", "tol", "constr_viol_tol", "acceptable_tol", "step_bound", "restoration_tol",
@@ -219,14 +222,18 @@ def _convexified(H, Aa, floor: float):
     return _positive_definite(H, floor)
 
 
-def _restore(nlp, blocks, w, f, g, gf, o, stats):
-    """Trajectory corrections until ``max |c| <= restoration_tol``; (w, f, g, gf) or None (diverged)."""
+def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
+    """Trajectory corrections until ``max |c| <= restoration_tol``; (w, f, g, gf) or None (diverged, or
+    ``rejected(f, g, max |c|)`` true on the way: a trial the line search would refuse anyway)."""
     eq, z = blocks.eq_rows, blocks.z_cols
     res = float(np.abs(g[eq]).max(initial=0.0))
     first, newton = res, False
     for _ in range(int(o["restoration_max_steps"])):
         if res <= o["restoration_tol"]:
             return w, f, g, gf
+        if rejected is not None and res <= EARLY_REJECTION_RESIDUAL and rejected(f, g, res):
+            stats["early_rejections"] += 1
+            return None
         if not np.isfinite(res) or res > 1e3 * max(first, 1.0):
             return None
         w = w.copy()
@@ -262,7 +269,8 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
     names = [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none" else str(o["qpsol_fallback"]).split(","))
     qp = _QP(nd, resp.size, names)
     qp_exact = _QP(nd, resp.size, ["qpoases"])     # a local solution of the nonconvex QP in the step bound
-    stats = {"restoration_steps": 0, "restoration_refactors": 0, "line_search_trials": 0, "qp_failures": 0, "qp_convexified": 0}
+    stats = {"restoration_steps": 0, "restoration_refactors": 0, "line_search_trials": 0, "qp_failures": 0, "qp_convexified": 0,
+             "early_rejections": 0}
     w = np.clip(tr.x0.astype(float), tr.lbx, tr.ubx)
     f, g, gf = nlp.values(w)
     jnz = nlp.jacobian(w)
@@ -329,7 +337,11 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
                     stats["line_search_trials"] += 1
                     wt = w + alpha * dw
                     ft, gt, gft = nlp.values(wt)
-                    trial = _restore(nlp, blocks, wt, ft, gt, gft, o, stats) if np.all(np.isfinite(gt)) else None
+                    bound = phi - ARMIJO * alpha * pred
+                    refuse = lambda f_, g_, res_: f_ + nu * max(0.0, float(np.max(g_[resp] - ub_resp))) \
+                        > bound + 10.0 * max(nu, 1.0) * res_  # noqa: E731
+                    trial = _restore(nlp, blocks, wt, ft, gt, gft, o, stats, refuse) \
+                        if np.all(np.isfinite(gt)) else None
                     blocks.factors = factors                    # those of w_k for the next trial
                     if trial is not None:
                         th_t = max(0.0, float(np.max(trial[2][resp] - ub_resp, initial=0.0)))
@@ -388,7 +400,7 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
                 break
             rel = float(np.max(np.abs(alpha * p) / np.maximum(np.abs(zd), 1e-2), initial=0.0))
             if alpha < 1.0:
-                radius = max(2.0 * rel, 1e-4)
+                radius = max(rel, 1e-4)             # the accepted length: the next full step should pass
             elif rel >= 0.99 * radius:
                 radius = min(2.0 * radius, float(o["step_bound"]))
             w, f, g, gf = accepted

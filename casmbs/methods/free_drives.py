@@ -170,7 +170,7 @@ def with_drive_tables(problem, t: np.ndarray, deltas: dict):
 
 def refuse_for(method: str, options: dict) -> None:
     """Only the simultaneous method frees a drive: an InputError naming the option otherwise."""
-    if method != "simultaneous" and any(k.startswith("transcription.free_") for k in options):
+    if method not in ("simultaneous", "simultaneous-ipopt") and any(k.startswith("transcription.free_") for k in options):
         key = next(k for k in options if k.startswith("transcription.free_"))
         raise InputError(f"solver option {key!r}: only --method simultaneous optimizes a drive's motion "
                          f"with the design (every drive value becomes an NLP variable); --method {method} would "

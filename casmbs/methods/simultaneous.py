@@ -394,3 +394,14 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         design=tr.layout.design(w), mass_kg=float(system.structural_mass(tr.layout.design(w))),
         iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1 + extra_sims,
         history=list(getattr(hooks, "history", [])), extra=extra, arrays=arrays)
+
+
+def solve_ipopt(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
+    """The simultaneous method with ``solver=ipopt`` (the method ``simultaneous-ipopt``): the design card's
+    solver on the same NLP, beside the default (``solver=auto``) in the paper comparison."""
+    options = dict(options or {})
+    if str(options.get("solver", "ipopt")) != "ipopt":
+        raise InputError(f"method 'simultaneous-ipopt': solver is ipopt, got solver={options['solver']!r} "
+                         f"(use --method simultaneous)")
+    options["solver"] = "ipopt"
+    return dataclasses.replace(solve(problem, formulation, design0, options, hooks), method="simultaneous-ipopt")

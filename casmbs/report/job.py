@@ -32,7 +32,7 @@ from ..design.problem import build_problem, load_problem_module
 from ..results import atomic_write_text
 from . import tables
 
-METHODS = ("eqsl", "simultaneous", "nested", "nested-fd")
+METHODS = ("eqsl", "simultaneous", "simultaneous-ipopt", "nested", "nested-fd")
 REQUIRED = ("method", "formulation", "success", "status", "mass_kg", "iterations", "inner_iterations",
             "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history", "problem")
 

@@ -12,9 +12,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
-METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous", "nested": "integrated, nested (exact AD)",
+METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous",
+                 "simultaneous-ipopt": "integrated, simultaneous, Ipopt", "nested": "integrated, nested (exact AD)",
                  "nested-fd": "integrated, nested-fd (paper's FD)"}
-PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "nested": "integrated", "nested-fd": "integrated"}
+PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "simultaneous-ipopt": "integrated", "nested": "integrated",
+                 "nested-fd": "integrated"}
+#: the solver a simultaneous row names after its label (``solver=auto`` picks one per problem)
+SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatrop"}
 #: the repository's page on the modelling conventions, linked from the report
 CONVENTIONS_DOC = Path(__file__).resolve().parents[2] / "docs" / "conventions.md"
 
@@ -94,7 +98,10 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
                      "inner_iterations": ref.get("inner_iterations"), "design": reference_design(ref, columns)})
     for method, res in results.items():
         ref = refs.get(PAPER_ROW_FOR.get(method, ""), None)
-        row = {"source": "casmbs", "method": METHOD_LABELS.get(method, method), "key": method, "result": res}
+        label = METHOD_LABELS.get(method, method)
+        if method == "simultaneous" and res.get("solver") in SOLVER_LABELS:
+            label += f" ({SOLVER_LABELS[res['solver']]})"
+        row = {"source": "casmbs", "method": label, "key": method, "result": res}
         if res.get("error"):
             row["error"] = res["error"]
             rows.append(row)

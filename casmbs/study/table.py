@@ -21,7 +21,7 @@ from pathlib import Path
 from ..results import atomic_write_text
 from .cluster import DESIGN_TOL, MASS_RTOL, cluster_optima, group_key
 
-INTEGRATED = ("nested", "simultaneous", "nested-fd")
+INTEGRATED = ("nested", "simultaneous", "simultaneous-ipopt", "nested-fd")
 
 
 def read_table(out) -> list:
