@@ -141,3 +141,17 @@ def test_condensed_refuses_free_drives_by_name(small, setup):
     with pytest.raises(InputError, match="solver 'condensed'.*free drives"):
         solve(small, "eq23", small.design0, {**VM, "solver": "condensed", "transcription.free_drives": "shoulder"},
               Hooks())
+
+
+def test_newton_restoration_reaches_the_same_optimum(small):
+    """restoration=newton (the trials corrected by Newton sweeps on the whole trajectory, no simulator)
+    and the default (the simulator's forward substitution in time) end at the same KKT point."""
+    ref = solve(small, "eq22", small.design0, {**VM, "solver": "condensed"}, Hooks())
+    res = solve(small, "eq22", small.design0, {**VM, "solver": "condensed", "restoration": "newton"}, Hooks())
+    assert ref.success and res.success, (ref.status, res.status)
+    assert ref.extra["timings"]["restoration_steps"] == 0           # the simulator met the rows already
+    assert res.extra["timings"]["restoration_steps"] > 0
+    assert np.abs(res.design / ref.design - 1).max() < SAME_DESIGN_RTOL
+    for key, bad in (("restoration", "bisection"), ("second_order_correction", "maybe"), ("theta_max", "0")):
+        with pytest.raises(InputError, match=f"'{key}'"):
+            solve(small, "eq22", small.design0, {**VM, "solver": "condensed", key: bad}, Hooks())

@@ -1,49 +1,65 @@
-r"""A condensed SQP for the simultaneous NLP: Newton steps on the whole trajectory, QPs in the design only.
+r"""A condensed SQP for the simultaneous NLP: the linear algebra in time sweeps, the QPs in the design only.
 
 The NLP is the transcription's (:mod:`casmbs.methods.transcription`), in its scaled variables
 ``w = (z, z_d)``: trajectory ``z``, design ``z_d``; equality rows ``c(z, z_d) = 0`` (start,
 equilibrium, Newmark), response rows ``g(z, z_d) <= 1``, design bounds. Ipopt factors the KKT matrix
 of all of ``w`` (96 k unknowns on the robot's Eq. 23, about 0.28 s per factorization with MUMPS).
 Here the linear algebra is condensed onto the design, as in direct multiple shooting with condensing
-(Bock & Plitt 1984), one shooting node per time step. ``c_z = J_eq,z`` is square and block lower
+(Bock & Plitt 1984) with one shooting node per time step, or a reduced-space SQP / generalized reduced
+gradient method with the trajectory as the basic variables. ``c_z = J_eq,z`` is square and block lower
 bidiagonal in time (:mod:`casmbs.methods.trajectory_blocks`: one r x r inverse per instant, two sweeps).
 At the iterate ``w_k``::
 
     S = -c_z^{-1} c_d                      (n_z x n_d: the trajectory's sensitivity to the design)
-    Z = [S; I],   H_r = Z^T W Z,   g_r = Z^T grad f,   A_r = g_z S + g_d      (the reduced problem)
+    Z = [S; I],   H_r = Z^T W Z,   g_r = Z^T (grad f + W Y),   A_r = g_z S + g_d      (the reduced problem)
 
-with ``W`` the Lagrangian Hessian at the adjoint-consistent multipliers
-(:mod:`casmbs.methods.adjoint_hessian`: ``c_z^T lam = -g_z^T mu``), so ``H_r`` is the exact second
-derivative of ``m + mu^T g`` through the dynamics, the one a reduced (nested) Newton method uses.
-The QP, in the design step ``p`` and an elastic slack ``t`` (the QP of :mod:`casmbs.optim.filter_sqp`)::
+(``Y = -c_z^{-1} c``, zero on the dynamics) with ``W`` the Lagrangian Hessian at the adjoint-consistent
+multipliers (:mod:`casmbs.methods.adjoint_hessian`: ``c_z^T lam = -g_z^T mu``), so ``H_r`` is the exact
+second derivative of ``m + mu^T g`` through the dynamics (tested against central differences of the
+reduced gradient along the dynamics). The QP, in the design step ``p`` and an elastic slack ``t`` (the QP
+of :mod:`casmbs.optim.filter_sqp`)::
 
-    min  1/2 p^T H_r+ p + g_r^T p + rho t
+    min  1/2 p^T H p + g_r^T p + rho t
     s.t. g(w_k) + A_r p - t <= 1,   lbd <= z_d + p <= ubd,   |p_i| <= r max(|z_d,i|, 0.01),   t >= 0
 
-(``H_r+``: ``H_r`` with its eigenvalues raised to ``hessian_floor`` times the largest in modulus). The
-step ``w_k + alpha (Y + Z p)`` (``Y = -c_z^{-1} c``, zero on a feasible path) is then corrected on the
-trajectory alone until the dynamics hold again, ``max |c| <= restoration_tol``: chord steps
-``z <- z - c_z^{-1} c(z, z_d)`` with the factors of ``w_k``, refreshed (a Newton step at the trial) when
-a step contracts ``|c|`` by less than ``restoration_contraction``. The iterates therefore stay on the
-dynamics to 1e-10 (scaled rows, mm-equivalent), like a simulation, but the trajectory is corrected as a
-whole (a few sweeps, not a Newton solve per time step). Trials are accepted by the exact penalty
-``phi = m + nu max(0, max(g - 1))`` (``nu`` 1.1 times the sum of the QP's response multipliers,
-raised where needed so that the QP predicts a decrease of ``phi``; not kept from earlier iterations:
-on the slider-crank a ``nu`` of the start's multipliers, never decreased, rejected every full step near
-the optimum and the step bound collapsed, 8 iterations at a linear rate), Armijo with the QP's predicted decrease; backtracking halves ``alpha``; the
-relative step bound ``r`` starts at ``step_bound`` and follows the accepted step as in
-:mod:`casmbs.optim.filter_sqp`.
+with ``H = H_r`` (``hessian=exact``, default; qpOASES returns a local solution within the step bound when
+``H_r`` is indefinite: at the robot's Eq. 22 optimum it has the eigenvalue -309 on a direction the two
+active instants fix) or ``H_r`` convexified (``hessian=convexified``, and the fallback when the exact QP
+fails or its step is refused three times): ``H_r + rho Aa^T Aa`` over the last active rows, else its
+eigenvalues raised in modulus. Flipping the negative eigenvalue instead stalled Eq. (22) at a linear rate.
+
+The iterates stay on the dynamics (a feasible path). A trial design ``z_d + alpha p`` gets its trajectory
+from ``project`` (``restoration=simulation``, default): the simulator on the transcription's grid, which is
+nonlinear forward substitution in time on the same equations as the NLP's rows (they then hold to 1e-13;
+11 ms for the robot's 1000 steps). ``restoration=newton`` (and the fallback without a simulator) corrects
+``w_k + alpha (Y + Z p)`` instead by chord and Newton sweeps ``z <- z - c_z^{-1} c`` on the whole trajectory
+until ``max |c| <= restoration_tol``: from a large step they converge only linearly (robot Eq. 23:
+0.82 -> 0.23 -> 0.058 -> 0.016 -> 7.4e-4 ...), 100 sweeps and 36 Jacobians over 10 iterations.
+
+Trials are accepted by the exact penalty ``phi = m + nu max(0, max(g - 1))`` with Armijo on the QP's
+predicted decrease (``nu``: 1.1 times the sum of the QP's response multipliers or half the last ``nu``,
+raised where needed so that the QP predicts a decrease; a ``nu`` never decreased rejected every full step
+near the slider-crank's optimum), and only while their violation stays below ``max(theta_max, 2 theta_k)``
+(``theta_max`` 0.01, the cap of :mod:`casmbs.optim.filter_sqp`). Without the cap, robot Eq. (22) on the
+growth grids (165, 330, 660 steps, instants every 0.02 s) left the feasible side in one step with
+``nu = 0`` and ended at infeasible stationary points; with caps of 0.1 and 0.3 the 165-step grid ended at
+another KKT point, 1.4276 kg (nested: 1.18266). A refused full step is first corrected to second order
+(the QP again with the response rows' values at the trial, ``second_order_correction``), then halved.
+The step bound ``r`` starts at ``step_bound`` and becomes the accepted step's length after a backtrack,
+twice the bound after a full step at it.
 
 Converged (``Solve_Succeeded``) when the dynamics and the response rows hold to ``constr_viol_tol`` and
 the reduced stationarity ``|g_r + A_r^T mu + mu_d|_inf`` (``mu_d``: the multipliers of the design
 bounds that are active, not of the step bound) is at most ``tol``, with complementarity
-``max mu_i |g_i - 1| <= tol``. Any other end is a failure with its status and the last iterate.
+``max mu_i |g_i - 1| <= tol``; ``Solved_To_Acceptable_Level`` when only round-off refuses the last step
+and the stationarity is below ``acceptable_tol``. Any other end is a failure with its status and the last
+iterate.
 
-Cost per iteration on the robot's Eq. (23) (1000 steps, 48 k variables, measured by
-``scripts/bench_simultaneous.py``): the Jacobian, the Hessian, the factors (0.03 s), the sensitivity
-sweep (n_d + 1 columns, 0.01 s) and a few restoration sweeps; no factorization of the KKT matrix.
-It needs few design variables (``S`` is dense, n_z x n_d) and the Ipopt layout without free drives
-(their rotations are controls: ``c_z`` is not square); :func:`check_applicable` says so by name.
+Per iteration: one Jacobian, its block factors, one sweep for ``S`` (n_d + 1 columns), one Hessian and
+``W Z``, one backward sweep for the multipliers, small QPs and a simulation per trial; no factorization of
+the KKT matrix. Measured on the shipped problems in the README (``scripts/bench_simultaneous.py``). It
+needs few design variables (``S`` is dense, n_z x n_d) and the Ipopt layout without free drives (their
+rotations are controls: ``c_z`` is not square); :func:`options_for` says so by name.
 """
 from __future__ import annotations
 
@@ -63,18 +79,21 @@ log = logging.getLogger(__name__)
 #: options of the condensed SQP (``--solver-option name=value`` with ``solver=condensed``)
 CONDENSED_DEFAULTS = {"max_iter": 100, "tol": 1e-8, "constr_viol_tol": 1e-8, "step_bound": 0.5,
                       "acceptable_tol": 1e-6, "restoration_tol": 1e-10, "restoration_max_steps": 30, "restoration_contraction": 0.25,
-                      "max_iter_ls": 12, "elastic_penalty": 1e3, "hessian_floor": 1e-6, "hessian": "exact",
+                      "max_iter_ls": 12, "theta_max": 0.01, "second_order_correction": "on", "restoration": "simulation", "elastic_penalty": 1e3, "hessian_floor": 1e-6, "hessian": "exact",
                       "qpsol": "qpoases", "qpsol_fallback": "highs,qrqp", "max_design_variables": 200}
 ARMIJO = 1e-4
 #: trials along the step of the exact (possibly nonconvex) QP before the convexified QP's step is taken
 #: (robot Eq. 23, iteration 3: 12 halvings of the exact step failed, the convexified step was accepted)
 EXACT_TRIALS = 3
-#: a trial whose merit, with the dynamics restored to this residual (scaled rows), already exceeds the
+#: a trial whose merit, with the dynamics restored to this residual (scaled rows, mm-equivalent), already exceeds the
 #: Armijo bound by more than 10 nu times the residual is rejected without restoring it further
-EARLY_REJECTION_RESIDUAL = 1e-6
+EARLY_REJECTION_RESIDUAL = 1e-4
+#: a trial this far from the dynamics (max |c|, scaled rows) starts its restoration with Newton: a chord step
+#: with the iterate's factors raised max |c| at every large trial on the robot (0.026 -> 0.13)
+NEWTON_FIRST = 1e-3
 
 
-POSITIVE = ("max_iter", "tol", "constr_viol_tol", "acceptable_tol", "step_bound", "restoration_tol",
+POSITIVE = ("max_iter", "tol", "constr_viol_tol", "acceptable_tol", "step_bound", "restoration_tol", "theta_max",
             "restoration_max_steps", "max_iter_ls", "elastic_penalty", "hessian_floor", "max_design_variables")
 HESSIANS = ("exact", "convexified")
 
@@ -92,6 +111,11 @@ def options_for(given: dict, n_design: int | None = None, free_drives=()) -> dic
             raise InputError(f"solver option {key!r}: must be a number > 0, got {o[key]!r}")
     if not (isinstance(o["restoration_contraction"], (int, float)) and 0 <= o["restoration_contraction"] < 1):
         raise InputError(f"solver option 'restoration_contraction': must be in [0, 1), got {o['restoration_contraction']!r}")
+    if o["restoration"] not in ("simulation", "newton"):
+        raise InputError(f"solver option 'restoration': must be 'simulation' or 'newton', got {o['restoration']!r}")
+    if o["second_order_correction"] not in ("on", "off"):
+        raise InputError(f"solver option 'second_order_correction': must be 'on' or 'off', "
+                         f"got {o['second_order_correction']!r}")
     if o["hessian"] not in HESSIANS:
         raise InputError(f"solver option 'hessian': must be one of {HESSIANS}, got {o['hessian']!r}")
     if free_drives:
@@ -228,6 +252,13 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
     eq, z = blocks.eq_rows, blocks.z_cols
     res = float(np.abs(g[eq]).max(initial=0.0))
     first, newton = res, False
+    if res > NEWTON_FIRST and np.isfinite(res):     # far from the dynamics: Newton from the start
+        try:
+            blocks.factor(nlp.jacobian(w))
+        except np.linalg.LinAlgError:
+            return None
+        stats["restoration_refactors"] += 1
+        newton = True
     for _ in range(int(o["restoration_max_steps"])):
         if res <= o["restoration_tol"]:
             return w, f, g, gf
@@ -256,8 +287,26 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
     return (w, f, g, gf) if res <= o["restoration_tol"] else None
 
 
-def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
-    """Solve the transcription's NLP from ``tr.x0``; a dict like CasADi's solver output plus stats."""
+def _project(nlp, blocks, project, wt, o, stats):
+    """The trial's design with its trajectory on the dynamics by nonlinear forward substitution in time
+    (``project``: the simulator on the transcription's grid, the same equations as its rows), corrected by
+    :func:`_restore` if the rows are not met to ``restoration_tol``; (w, f, g, gf) or None."""
+    stats["projections"] += 1
+    w = project(wt[blocks.design_cols])
+    if w is None or not np.all(np.isfinite(w)):
+        return None
+    f, g, gf = nlp.values(w)
+    if not np.all(np.isfinite(g)):
+        return None
+    return _restore(nlp, blocks, w, f, g, gf, o, stats)
+
+
+def condensed_sqp(tr, options: dict, on_iterate=None, project=None) -> dict:
+    """Solve the transcription's NLP from ``tr.x0``; a dict like CasADi's solver output plus stats.
+
+    ``project(z_d) -> w``: the NLP point at the scaled design ``z_d`` whose trajectory meets the dynamics
+    (or None if it cannot be computed), used for the trials with ``restoration=simulation`` (default);
+    without it (or ``restoration=newton``) the trials are corrected by Newton sweeps on the whole trajectory."""
     o = options_for(options)
     check_applicable(tr, o)
     t0 = time.perf_counter()
@@ -270,7 +319,7 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
     qp = _QP(nd, resp.size, names)
     qp_exact = _QP(nd, resp.size, ["qpoases"])     # a local solution of the nonconvex QP in the step bound
     stats = {"restoration_steps": 0, "restoration_refactors": 0, "line_search_trials": 0, "qp_failures": 0, "qp_convexified": 0,
-             "early_rejections": 0}
+             "early_rejections": 0, "second_order_corrections": 0, "projections": 0}
     w = np.clip(tr.x0.astype(float), tr.lbx, tr.ubx)
     f, g, gf = nlp.values(w)
     jnz = nlp.jacobian(w)
@@ -309,13 +358,16 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
             qp_args = (np.append(gr, o["elastic_penalty"]), np.column_stack([Ar, -np.ones(resp.size)]),
                        ub_resp - bI)
 
-            def step(radius, hessian):
-                """The QP's step within the step bound ``radius``: (p, t, mu, mu_d, model) or None."""
+            def step(radius, hessian, offset=None):
+                """The QP's step within the step bound ``radius``: (p, t, mu, mu_d, model) or None;
+                ``offset``: the response rows' values at p = 0 in place of the linearization's (a second-order
+                correction)."""
                 rr = radius * np.maximum(np.abs(zd), 1e-2)
                 box = (np.append(np.maximum(lbd - zd, -rr), 0.0), np.append(np.minimum(ubd - zd, rr), np.inf))
                 Hq = np.zeros((nd + 1, nd + 1))
                 Hq[:nd, :nd] = Hs if hessian == "exact" else _convexified(Hs, Ar[mu > 0.0], o["hessian_floor"])
-                sol = (qp_exact if hessian == "exact" else qp)(Hq, *qp_args, *box)
+                args = qp_args if offset is None else (qp_args[0], qp_args[1], ub_resp - offset)
+                sol = (qp_exact if hessian == "exact" else qp)(Hq, *args, *box)
                 if sol is None:
                     return None
                 zq, mu_qp, mux = sol
@@ -324,34 +376,60 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
                 return (p, max(0.0, float(zq[nd])), np.maximum(mu_qp, 0.0), np.where(at_bound, mux[:nd], 0.0),
                         float(gr @ p + 0.5 * p @ Hq[:nd, :nd] @ p))
 
-            def line_search(sol, nu, trials):
-                """Backtracking along the QP's step; (accepted point, alpha, nu) or (None, 0, nu)."""
+            def line_search(sol, nu, trials, hessian):
+                """Backtracking along the QP's step, after a second-order correction of the full step;
+                (accepted point, alpha, nu, the QP solution taken) or (None, 0, nu, sol)."""
                 p, t_el, _, _, model = sol
                 if theta > 0.0 and -model + nu * (theta - t_el) < 0.1 * nu * theta and 0.9 * theta > t_el:
                     nu = max(nu, model / (0.9 * theta - t_el))    # the QP must predict a decrease of phi
                 pred, phi = -model + nu * (theta - t_el), f + nu * theta
                 if pred <= 0.0:
-                    return None, 0.0, nu
+                    return None, 0.0, nu, sol
                 dw, alpha = Zm @ np.append(1.0, p), 1.0
+                cap = max(float(o["theta_max"]), 2.0 * theta)     # the violation a trial may reach
+                taken, soc = sol, None
                 for _ in range(trials):
                     stats["line_search_trials"] += 1
-                    wt = w + alpha * dw
-                    ft, gt, gft = nlp.values(wt)
+                    wt = w + (alpha * dw if soc is None else Zm @ np.append(1.0, soc[0]))
+                    ft, gt, gft = nlp.values(wt) if project is None or o["restoration"] != "simulation" \
+                        else (None, None, None)
                     bound = phi - ARMIJO * alpha * pred
-                    refuse = lambda f_, g_, res_: f_ + nu * max(0.0, float(np.max(g_[resp] - ub_resp))) \
-                        > bound + 10.0 * max(nu, 1.0) * res_  # noqa: E731
-                    trial = _restore(nlp, blocks, wt, ft, gt, gft, o, stats, refuse) \
-                        if np.all(np.isfinite(gt)) else None
+
+                    seen = {}
+
+                    def refuse(f_, g_, res_, bound=bound):
+                        seen["g"] = g_
+                        th_ = max(0.0, float(np.max(g_[resp] - ub_resp)))
+                        margin = 10.0 * max(nu, 1.0) * res_
+                        return th_ > cap + margin or f_ + nu * th_ > bound + margin
+                    if project is not None and o["restoration"] == "simulation":
+                        trial = _project(nlp, blocks, project, wt, o, stats)
+                    else:
+                        trial = _restore(nlp, blocks, wt, ft, gt, gft, o, stats, refuse) \
+                            if np.all(np.isfinite(gt)) else None
                     blocks.factors = factors                    # those of w_k for the next trial
+                    if trial is None and "g" in seen:       # rejected on the way: its responses are known
+                        g_seen = seen["g"]
+                    elif trial is not None:
+                        g_seen = trial[2]
+                    else:
+                        g_seen = None
                     if trial is not None:
                         th_t = max(0.0, float(np.max(trial[2][resp] - ub_resp, initial=0.0)))
                         slack = 10.0 * np.finfo(float).eps * max(1.0, abs(phi))    # round-off near the optimum
                         log.debug("  trial alpha %.3g: phi %.15g -> %.15g (pred %.3g, nu %.3g)", alpha, phi,
                                   trial[1] + nu * th_t, pred, nu)
-                        if trial[1] + nu * th_t <= phi - ARMIJO * alpha * pred + slack:
-                            return trial, alpha, nu
+                        if th_t <= cap and trial[1] + nu * th_t <= phi - ARMIJO * alpha * pred + slack:
+                            return trial, alpha, nu, (taken if soc is None else soc)
+                    if alpha == 1.0 and soc is None and g_seen is not None and o["second_order_correction"] == "on":
+                        # the response rows' curvature: the QP again with their values at the full step
+                        soc = step(radius, hessian, g_seen[resp] - Ar @ p)
+                        if soc is not None:
+                            stats["second_order_corrections"] += 1
+                            continue
+                    soc = None
                     alpha *= 0.5
-                return None, 0.0, nu
+                return None, 0.0, nu, sol
 
             sol = step(radius, o["hessian"])
             if sol is None and o["hessian"] == "exact":
@@ -383,14 +461,15 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
                 break
             nu = max(1.1 * float(mu_new.sum()), 0.5 * nu)   # the current multipliers, or half the last nu
             exact = o["hessian"] == "exact"
-            accepted, alpha, nu = line_search(sol, nu, EXACT_TRIALS if exact else int(o["max_iter_ls"]))
+            accepted, alpha, nu, sol = line_search(sol, nu, EXACT_TRIALS if exact else int(o["max_iter_ls"]),
+                                                   o["hessian"])
             if accepted is None and exact:    # the nonconvex model misled: convexified
                 stats["qp_convexified"] += 1
                 sol = step(radius, "convexified")
                 if sol is not None:
                     p, t_el, mu_new, mu_d, model = sol
                     nu = 1.1 * float(mu_new.sum())
-                    accepted, alpha, nu = line_search(sol, nu, int(o["max_iter_ls"]))
+                    accepted, alpha, nu, sol = line_search(sol, nu, int(o["max_iter_ls"]), "convexified")
             if accepted is None:
                 if converged and du <= o["acceptable_tol"]:
                     status, success = "Solved_To_Acceptable_Level", True   # the merit is at round-off
@@ -398,6 +477,7 @@ def condensed_sqp(tr, options: dict, on_iterate=None) -> dict:
                 else:
                     status = "Line_Search_Failed"
                 break
+            p, t_el, mu_new, mu_d, model = sol               # the step taken (a correction's, if it was)
             rel = float(np.max(np.abs(alpha * p) / np.maximum(np.abs(zd), 1e-2), initial=0.0))
             if alpha < 1.0:
                 radius = max(rel, 1e-4)             # the accepted length: the next full step should pass

@@ -345,7 +345,14 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     recorder = IterationRecorder(tr, hooks)     # must outlive the solve
     if solver_name == "condensed":
         t_build = 0.0
-        out = condensed_sqp(tr, solver_options, lambda w, f, g: recorder(w, [f], g))
+        def project(zd):       # the trial design's trajectory: the simulator on the NLP's grid
+            try:
+                return tr.layout.from_trajectory(sim.run(tr.layout.scale["d"] * zd), tr.params)
+            except Exception as exc:  # noqa: BLE001 - a design the simulator cannot follow is a rejected trial
+                log.debug("condensed: projection failed at %s: %s", tr.layout.scale["d"] * zd, exc)
+                return None
+
+        out = condensed_sqp(tr, solver_options, lambda w, f, g: recorder(w, [f], g), project)
         sol, stats = {"x": out["x"], "g": out["g"], "f": out["f"]}, out["stats"]
         t_solve = time.perf_counter() - t0
     else:
