@@ -178,7 +178,9 @@ def test_derivative_functions_depend_on_the_model_only(robot):
 def test_small_optimum_is_on_the_limit_when_resimulated(solved, small, formulation):
     res, hooks = solved(formulation)
     assert res.success, res.status
-    assert res.method == "simultaneous" and res.inner_iterations is None and res.dynamic_simulations == 1
+    assert res.method == "simultaneous" and res.inner_iterations is None
+    # the warm start, plus one simulation per trial of the condensed SQP (its projection onto the dynamics)
+    assert res.dynamic_simulations == 1 + res.extra["timings"]["projections"] > res.iterations
     assert np.all(res.design >= small.lower) and np.all(res.design <= small.upper)
     assert res.mass_kg < float(assemble(small.model).structural_mass(small.design0))
     check = resimulate(small, formulation, res.design)

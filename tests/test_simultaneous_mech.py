@@ -66,7 +66,9 @@ def test_simultaneous_from_the_infeasible_start_agrees_with_nested(crank):
                                            {"transcription.jit": "no", "solver": solver}, Hooks())
         assert simul.success, simul.message
         assert simul.extra["solver"] == solver
-        assert simul.dynamic_simulations == 2 and simul.iterations <= 15
+        # the warm start and the scaled-up start, plus the condensed SQP's trial simulations
+        trials = simul.extra["timings"].get("projections", 0) if solver == "condensed" else 0
+        assert simul.dynamic_simulations == 2 + trials and simul.iterations <= 15
         assert simul.extra["start_design"] == pytest.approx([0.01, 0.01], rel=1e-12)
         if solver == "ipopt":
             assert simul.extra["solver_options"]["mu_init"] == 1e-4

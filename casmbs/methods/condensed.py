@@ -304,6 +304,7 @@ def _project(nlp, blocks, project, wt, o, stats):
 def condensed_sqp(tr, options: dict, on_iterate=None, project=None) -> dict:
     """Solve the transcription's NLP from ``tr.x0``; a dict like CasADi's solver output plus stats.
 
+    ``on_iterate(w, f, g, projections so far)``: called at every iterate, a true return stops the solve.
     ``project(z_d) -> w``: the NLP point at the scaled design ``z_d`` whose trajectory meets the dynamics
     (or None if it cannot be computed), used for the trials with ``restoration=simulation`` (default);
     without it (or ``restoration=newton``) the trials are corrected by Newton sweeps on the whole trajectory."""
@@ -449,7 +450,7 @@ def condensed_sqp(tr, options: dict, on_iterate=None, project=None) -> dict:
                      "eig_min": float(np.linalg.eigvalsh(Hs).min()), "active": int(np.sum(mu_new > 0.0)),
                      "time_s": time.perf_counter() - t0}
             history.append(entry)
-            if on_iterate is not None and on_iterate(w, f, g):
+            if on_iterate is not None and on_iterate(w, f, g, stats["projections"]):
                 status = "User_Requested_Stop"
                 break
             converged = theta <= o["constr_viol_tol"] and c_eq <= o["constr_viol_tol"]

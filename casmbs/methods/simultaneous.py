@@ -248,10 +248,10 @@ class IterationRecorder:
         self.callback = IterationCallback("simultaneous_iterations", transcription.x0.size,
                                           transcription.lbg.size, self)
 
-    def __call__(self, x, f, g) -> None:
+    def __call__(self, x, f, g, simulations: int = 1) -> None:
         x = np.clip(np.asarray(x, dtype=float).ravel(), self.tr.lbx, self.tr.ubx)   # Ipopt relaxes bounds by ~1e-8
         self.last = (x, np.array(g, dtype=float).ravel())
-        entry = {"iteration": self.count, "mass_kg": float(f[0]), "dynamic_simulations": 1,
+        entry = {"iteration": self.count, "mass_kg": float(f[0]), "dynamic_simulations": simulations,
                  "max_constraint_mm": float(self.tr.measure_mm(g).max()),
                  "equality_violation": self.tr.equality_violation(g),
                  "design_mm": (1e3 * self.tr.layout.design(x)).tolist(), "design_si": self.tr.layout.design(x).tolist(),
@@ -352,7 +352,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                 log.debug("condensed: projection failed at %s: %s", tr.layout.scale["d"] * zd, exc)
                 return None
 
-        out = condensed_sqp(tr, solver_options, lambda w, f, g: recorder(w, [f], g), project)
+        out = condensed_sqp(tr, solver_options, lambda w, f, g, n: recorder(w, [f], g, 1 + extra_sims + n), project)
         sol, stats = {"x": out["x"], "g": out["g"], "f": out["f"]}, out["stats"]
         t_solve = time.perf_counter() - t0
     else:
@@ -382,8 +382,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     timings.update({f"{k}_s": float(stats[f"t_wall_{k}"])
                     for k in ("nlp_f", "nlp_g", "nlp_grad_f", "nlp_jac_g", "nlp_hess_l") if f"t_wall_{k}" in stats})
     if solver_name == "condensed":
-        timings.update({"restoration_steps": stats["restoration_steps"],
-                        "restoration_refactors": stats["restoration_refactors"]})
+        timings.update({k: stats[k] for k in ("restoration_steps", "restoration_refactors", "projections",
+                                               "second_order_corrections", "line_search_trials")})
     extra = {"nlp": size, "solver": solver_name, "solver_options": dict(solver_options),
              "hessian_multipliers": multipliers,
              "transcription": dataclasses.asdict(topts), "compiled_functions": tr.info["compiled"],
@@ -399,7 +399,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         method="simultaneous", formulation=formulation, success=success, status=status,
         message=f"{solver_name} converged" if success else f"{solver_name} stopped: {status} (last iterate kept)",
         design=tr.layout.design(w), mass_kg=float(system.structural_mass(tr.layout.design(w))),
-        iterations=int(stats.get("iter_count", 0)), inner_iterations=None, dynamic_simulations=1 + extra_sims,
+        iterations=int(stats.get("iter_count", 0)), inner_iterations=None,
+        dynamic_simulations=1 + extra_sims + int(stats.get("projections", 0)),   # the condensed SQP's trials
         history=list(getattr(hooks, "history", [])), extra=extra, arrays=arrays)
 
 
