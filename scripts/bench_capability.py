@@ -15,28 +15,31 @@ state's design derivative at every step, so its constraint Jacobian at every ste
 (its QP grows from 67 to 1321 rows); with adjoint sensitivities (one reverse seed per instant) it
 grows with the instants: compare the measured times.
 
-Measured (defaults, ``--figure docs/figures/every_step.png``: robot full grid, Eq. (22), 67 instants or
-1321 steps; CPU s on the shared 2-core machine, load 10-20):
+Measured (``--methods simultaneous,simultaneous-ipopt,nested,nested:adjoint --figure
+docs/figures/every_step.png``: robot full grid, Eq. (22), 67 instants or 1321 steps; CPU s, one process,
+nothing else running):
 
-=================  ==========  =====  ====  =====  ========  ==================
-method             limit at    cpu s  iter  sims   mass kg   max every step mm
-=================  ==========  =====  ====  =====  ========  ==================
-simultaneous       67 inst.    138.9    62      1  1.185906  1.00811 (t 0.1235)
-simultaneous       every step  150.4    66      1  1.201447  1.00000
-nested (forward)   67 inst.      2.5    12     17  1.200871  1.00096
-nested (forward)   every step    3.0    16     21  1.201447  1.00000
-nested (adjoint)   67 inst.      7.9    12     17  1.200871  1.00096
-nested (adjoint)   every step   10.5    16     21  1.201447  1.00000
-=================  ==========  =====  ====  =====  ========  ==================
+==================  ==========  =====  ====  =====  ========  ==================
+method              limit at    cpu s  iter  sims   mass kg   max every step mm
+==================  ==========  =====  ====  =====  ========  ==================
+simultaneous        67 inst.      4.1     9     21  1.200871  1.00096 (t 0.1210)
+simultaneous        every step    2.7     8     18  1.201447  1.00000
+simultaneous-ipopt  67 inst.     15.0    19      1  1.200871  1.00096
+simultaneous-ipopt  every step   49.8    64      1  1.190393  1.00000
+nested (forward)    67 inst.      1.2    12     17  1.200871  1.00096
+nested (forward)    every step    1.4    16     21  1.201447  1.00000
+nested (adjoint)    67 inst.      6.5    12     17  1.200871  1.00096
+nested (adjoint)    every step    9.2    16     21  1.201447  1.00000
+==================  ==========  =====  ====  =====  ========  ==================
 
-With the limit at every step both methods reach the same optimum (design to 1e-3 mm); at the 67
-instants the simultaneous method's lighter local optimum (1.185906 kg) exceeds the limit between
-its instants by 0.81 % (nested's by 0.096 %).
+(``simultaneous``: its default solver, the condensed SQP, whose simulations are its trial designs'.) With the
+limit at every step the condensed SQP and nested reach the same optimum (design to 1e-3 mm), Ipopt another
+KKT point; at the 67 instants every method's optimum B exceeds the limit between its instants by 0.096 %.
 
 Measured (``--small --figure docs/figures/every_step_small.png``, robot SMALL, 11 instants or 101
 steps, CPU times on the shared 2-core machine): the 11-instant optimum, 1.148962 kg, reaches 1.0494 mm
 between its instants (t = 0.130 s, +4.9 %); the every-step optimum is 1.179081 kg (+2.6 %), 1.0000 mm.
-Simultaneous 11 -> 22 iterations, 2.8 -> 5.5 s; nested (forward) 8 -> 17 iterations, 13 -> 26
+Simultaneous with Ipopt (then its default solver) 11 -> 22 iterations, 2.8 -> 5.5 s; nested (forward) 8 -> 17 iterations, 13 -> 26
 simulations, 0.9 -> 1.1 s; nested (adjoint) 0.7 -> 1.2 s; both methods reach the same design to
 the printed digits. So the every-step limit is NOT a capability of the simultaneous method alone:
 the nested method's sensitivities give the constraint Jacobian at every step for (nearly) the same

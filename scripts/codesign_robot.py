@@ -145,7 +145,8 @@ def main() -> None:
     paper = robot.build(**sets)
     problem = paper if args.instants == "paper" else robot.build(**{**sets, "output_dt": paper.h})
     T = problem.params["T"]
-    opts = {"fixed": {}, "codesign": {"transcription.free_drives": ",".join(DRIVES), "transcription.free_until": str(T),
+    # both with Ipopt (free drives need it; the fixed motion too, so that the two are solved alike)
+    opts = {"fixed": {"solver": "ipopt"}, "codesign": {"transcription.free_drives": ",".join(DRIVES), "transcription.free_until": str(T),
                                       "transcription.free_acc_factor": str(args.acc_factor)}}
     opts["codesign"]["max_iter"] = str(args.max_iter)
     runs = {}
