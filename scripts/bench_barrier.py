@@ -56,6 +56,7 @@ def main(argv=None) -> int:
     table = {}
     for spec in args.specs.split(";"):
         opts = {} if spec == "default" else dict(kv.split("=", 1) for kv in spec.split(","))
+        opts.setdefault("solver", "ipopt")      # Ipopt's barrier (solver=auto would pick the condensed SQP)
         for path, form, sets in cases:
             _, pb = load(str(ROOT / path), sets, small=False)
             t0 = time.process_time()

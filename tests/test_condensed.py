@@ -155,3 +155,21 @@ def test_newton_restoration_reaches_the_same_optimum(small):
     for key, bad in (("restoration", "bisection"), ("second_order_correction", "maybe"), ("theta_max", "0")):
         with pytest.raises(InputError, match=f"'{key}'"):
             solve(small, "eq22", small.design0, {**VM, "solver": "condensed", key: bad}, Hooks())
+
+
+def test_element_wise_design_reaches_nested_optimum():
+    """40 design variables (10 elements per link, diameter and wall): the condensed SQP and nested reach the
+    same optimum (measured at SMALL: 11 iterations against nested's 50, 0.448886 kg)."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.methods import get_method
+    from casmbs.report.job import default_problem_path
+
+    mod = load_problem_module(str(default_problem_path()))
+    pb = mod.build(**{**mod.SMALL, "design_elements": 10, "wall_design": True})
+    res = solve(pb, "eq22", pb.design0, dict(VM), Hooks())
+    ref = get_method("nested")(pb, "eq22", pb.design0, {"kkt_check": "false"}, Hooks())
+    assert res.success and res.extra["solver"] == "condensed" and res.design.size == 40
+    assert res.iterations <= 30
+    assert res.mass_kg == pytest.approx(ref.mass_kg, rel=1e-5)
+    check = resimulate(pb, "eq22", res.design)
+    assert 1.0 - 1e-6 <= check["max_mm"] <= 1.0 + 1e-6
