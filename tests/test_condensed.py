@@ -3,6 +3,8 @@
 differences along the dynamics, the optimum against Ipopt on the same NLP."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -173,3 +175,19 @@ def test_element_wise_design_reaches_nested_optimum():
     assert res.mass_kg == pytest.approx(ref.mass_kg, rel=1e-5)
     check = resimulate(pb, "eq22", res.design)
     assert 1.0 - 1e-6 <= check["max_mm"] <= 1.0 + 1e-6
+
+
+def test_rows_at_round_off_are_accepted_on_the_spin_up_beam():
+    """The spin-up beam's rows hold only to 4-7e-10 at a simulated trajectory (its large rigid rotation), above
+    restoration_tol: Newton sweeps that stop gaining end the restoration there instead of failing it (they
+    did: Restoration_Failed at iteration 0). Same optimum as nested (SMALL: 9.773592 kg, 4 iterations)."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.methods import get_method
+
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spin_up_beam.py"))
+    pb = mod.build(**mod.SMALL)
+    res = solve(pb, "tip", pb.design0, dict(VM), Hooks())
+    ref = get_method("nested")(pb, "tip", pb.design0, {"kkt_check": "false"}, Hooks())
+    assert res.success, res.status
+    assert res.extra["solver"] == "condensed" and res.iterations <= 30
+    assert res.mass_kg == pytest.approx(ref.mass_kg, rel=1e-6)

@@ -252,6 +252,8 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
     eq, z = blocks.eq_rows, blocks.z_cols
     res = float(np.abs(g[eq]).max(initial=0.0))
     first, newton = res, False
+    best = (res, (w, f, g, gf))
+    floor = float(o["constr_viol_tol"])     # below it, a residual that stops falling is round-off: accepted
     if res > NEWTON_FIRST and np.isfinite(res):     # far from the dynamics: Newton from the start
         try:
             blocks.factor(nlp.jacobian(w))
@@ -273,6 +275,11 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
         f, g, gf = nlp.values(w)
         new = float(np.abs(g[eq]).max(initial=0.0))
         log.debug("    restoration: %.3g -> %.3g%s", res, new, " (Newton)" if newton else "")
+        if newton and best[0] <= floor and not new < 0.5 * best[0]:
+            stats["restoration_floor"] = max(stats.get("restoration_floor", 0.0), best[0])
+            return best[1]          # Newton no longer gains: the rows' round-off (spin-up beam: 4-7e-10)
+        if new < best[0]:
+            best = (new, (w, f, g, gf))
         if np.isfinite(new) and new > o["restoration_contraction"] * res:   # slow: Newton at this point
             jnz = nlp.jacobian(w)       # (a first Newton step may raise max |c|: robot Eq. 23, 2.6e-4 -> 3.4e-4 -> 1e-10)
             if not np.all(np.isfinite(jnz)):
@@ -284,7 +291,7 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
             stats["restoration_refactors"] += 1
             newton = True
         res = new
-    return (w, f, g, gf) if res <= o["restoration_tol"] else None
+    return best[1] if best[0] <= o["restoration_tol"] or (newton and best[0] <= floor) else None
 
 
 def _project(nlp, blocks, project, wt, o, stats):
