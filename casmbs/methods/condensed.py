@@ -297,7 +297,7 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
 def _project(nlp, blocks, project, wt, o, stats):
     """The trial's design with its trajectory on the dynamics by nonlinear forward substitution in time
     (``project``: the simulator on the transcription's grid, the same equations as its rows), corrected by
-    :func:`_restore` if the rows are not met to ``restoration_tol``; (w, f, g, gf) or None."""
+    :func:`_restore` only if the rows are not met to ``constr_viol_tol``; (w, f, g, gf) or None."""
     stats["projections"] += 1
     w = project(wt[blocks.design_cols])
     if w is None or not np.all(np.isfinite(w)):
@@ -305,6 +305,8 @@ def _project(nlp, blocks, project, wt, o, stats):
     f, g, gf = nlp.values(w)
     if not np.all(np.isfinite(g)):
         return None
+    if float(np.abs(g[blocks.eq_rows]).max(initial=0.0)) <= o["constr_viol_tol"]:
+        return w, f, g, gf      # the simulator's trajectory: its rows hold to their round-off (robot 1e-13)
     return _restore(nlp, blocks, w, f, g, gf, o, stats)
 
 

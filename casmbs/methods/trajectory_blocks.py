@@ -98,36 +98,70 @@ class TrajectoryBlocks:
         out.flat[part[1]] = jac_nz[part[0]]
         return out
 
+    def _linear_part(self, jac_nz: np.ndarray):
+        """The Newmark rows' blocks, checked: ``("kron", gamma (N, 3), sigma (N+1, 3, 4))`` when ``C_k = gamma_k
+        (x) I_r`` and ``S_k = sigma_k (x) I_r`` (the generalized-alpha recursion acts coordinate by coordinate,
+        so dense blocks are not built: on the full spin-up beam, r = 24, they took 3.7 s and 0.3 GB), else
+        ``("dense", C, Sn)``."""
+        N, nb, r = self.N, self.nb, self.r
+        n3 = 3 * r
+        (e_nz, e_flat), (c_nz, c_flat), (s_nz, s_flat) = self.e_part, self.c_part, self.s_part
+        ek, er, ec = np.unravel_index(e_flat, (N, n3, n3))
+        if N and (e_nz.size != N * n3 or np.any(er != ec) or np.any(jac_nz[e_nz] != 1.0)):
+            raise ValueError("TrajectoryBlocks: the Newmark rows lost their unit coefficient")
+        ck, cr, cc = np.unravel_index(c_flat, (N, n3, r))
+        sk, sr, sc = np.unravel_index(s_flat, (N + 1, n3, nb))
+        if np.all(cr % r == cc) and np.all(sr % r == sc % r):
+            gamma, sigma = np.zeros((N, 3)), np.zeros((N + 1, 3, 4))
+            gamma[ck, cr // r] = jac_nz[c_nz]
+            sigma[sk, sr // r, sc // r] = jac_nz[s_nz]
+            full_c = np.count_nonzero(gamma) * r == c_nz.size and np.all(gamma[ck, cr // r] == jac_nz[c_nz])
+            full_s = np.count_nonzero(sigma) * r == s_nz.size and np.all(sigma[sk, sr // r, sc // r] == jac_nz[s_nz])
+            if full_c and full_s:
+                return ("kron", gamma, sigma)
+        return ("dense", self._scatter(self.c_part, jac_nz, (N, n3, r)),
+                self._scatter(self.s_part, jac_nz, (N + 1, n3, nb)))
+
     def factor(self, jac_nz: np.ndarray) -> None:
         """The blocks and Schur complements at the Jacobian's nonzeros ``jac_nz`` (CasADi's order)."""
         N, nb, r = self.N, self.nb, self.r
         n3 = 3 * r
         lin_nz = np.concatenate([self.c_part[0], self.e_part[0], self.s_part[0]])
         if self._linear is None or not np.array_equal(jac_nz[lin_nz], self._linear[0]):
-            E = self._scatter(self.e_part, jac_nz, (N, n3, n3))
-            if N and np.abs(E - np.eye(n3)).max() > 1e-12:
-                raise ValueError("TrajectoryBlocks: the Newmark rows lost their unit coefficient")
-            self._linear = (jac_nz[lin_nz].copy(), self._scatter(self.c_part, jac_nz, (N, n3, r)),
-                            self._scatter(self.s_part, jac_nz, (N + 1, n3, nb)))
-        _, C, Sn = self._linear
+            self._linear = (jac_nz[lin_nz].copy(), self._linear_part(jac_nz))
+        kind, C, Sn = self._linear[1]
         A, B = self._scatter(self.a_part, jac_nz, (N, r, r)), self._scatter(self.b_part, jac_nz, (N, r, n3))
         D0 = self._scatter(self.d0, jac_nz, (nb, nb))
-        self.factors = (C, B, np.linalg.inv(A - B @ C), Sn, np.linalg.inv(D0))   # Kinv (N, r, r)
+        if kind == "dense":
+            K = A - B @ C
+        else:                              # B_k C_k = sum_i gamma_k,i B_k[:, block i]: O(r^2), not O(r^3)
+            K = A
+            for i in range(3):
+                K -= C[:, i, None, None] * B[:, :, i * r:(i + 1) * r]
+        self.factors = (kind, C, B, np.linalg.inv(K), Sn, np.linalg.inv(D0))   # Kinv (N, r, r)
 
     def solve(self, b: np.ndarray) -> np.ndarray:
         """``x`` of ``J_eq,z x = b``; ``b`` (n_eq,) or (n_eq, m) in the order of ``eq_rows``, ``x`` in ``z_cols``'s."""
         N, nb, r = self.N, self.nb, self.r
         vec = b.ndim == 1
         bb = b.reshape(N + 1, nb, -1)
-        C, B, Kinv, Sn, D0inv = self.factors
+        m = bb.shape[2]
+        kind, C, B, Kinv, Sn, D0inv = self.factors
         n3 = 3 * r
         x = np.empty_like(bb)
         x[0] = D0inv @ bb[0]
+        kron = kind == "kron"
         for k in range(1, N + 1):
-            bn = bb[k, :n3] - Sn[k] @ x[k - 1]
-            xq = Kinv[k - 1] @ (bb[k, n3:] - B[k - 1] @ bn)
-            x[k, :r] = xq
-            x[k, r:] = bn - C[k - 1] @ xq
+            if kron:                       # S_k x = (sigma_k (x) I) x,  C_k xq = (gamma_k (x) I) xq
+                bn = bb[k, :n3] - (Sn[k] @ x[k - 1].reshape(4, r * m)).reshape(n3, m)
+                xq = Kinv[k - 1] @ (bb[k, n3:] - B[k - 1] @ bn)
+                x[k, :r] = xq
+                x[k, r:] = bn - (C[k - 1][:, None] * xq.reshape(1, r * m)).reshape(n3, m)
+            else:
+                bn = bb[k, :n3] - Sn[k] @ x[k - 1]
+                xq = Kinv[k - 1] @ (bb[k, n3:] - B[k - 1] @ bn)
+                x[k, :r] = xq
+                x[k, r:] = bn - C[k - 1] @ xq
         return x.reshape(b.shape) if vec else x.reshape(b.shape[0], -1)
 
     def solve_transposed(self, c: np.ndarray) -> np.ndarray:
@@ -135,14 +169,18 @@ class TrajectoryBlocks:
         N, nb, r = self.N, self.nb, self.r
         cc = c.reshape(N + 1, nb)
         y = np.zeros((N + 1, nb))
-        C, B, Kinv, Sn, D0inv = self.factors
-        KinvT, CT, BT, SnT = (a.transpose(0, 2, 1) for a in (Kinv, C, B, Sn))
+        kind, C, B, Kinv, Sn, D0inv = self.factors
+        kron = kind == "kron"
+        KinvT, BT = Kinv.transpose(0, 2, 1), B.transpose(0, 2, 1)
+        CT, SnT = (C, Sn) if kron else (C.transpose(0, 2, 1), Sn.transpose(0, 2, 1))
         b = cc[N]
         for k in range(N, 0, -1):                      # D_k^T y_k = c_k - S_{k+1}^T y_{k+1}
             i = k - 1
-            ye = KinvT[i] @ (b[:r] - CT[i] @ b[r:])
+            ct_rest = CT[i] @ b[r:].reshape(3, r) if kron else CT[i] @ b[r:]
+            ye = KinvT[i] @ (b[:r] - ct_rest)
             y[k, 3 * r:], y[k, :3 * r] = ye, b[r:] - BT[i] @ ye
-            b = cc[k - 1] - SnT[k] @ y[k, :3 * r]
+            st = (SnT[k].T @ y[k, :3 * r].reshape(3, r)).ravel() if kron else SnT[k] @ y[k, :3 * r]
+            b = cc[k - 1] - st
         y[0] = D0inv.T @ b
         return y.ravel()
 
