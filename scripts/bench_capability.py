@@ -22,14 +22,14 @@ nothing else running):
 ==================  ==========  =====  ====  =====  ========  ==================
 method              limit at    cpu s  iter  sims   mass kg   max every step mm
 ==================  ==========  =====  ====  =====  ========  ==================
-simultaneous        67 inst.      4.1     9     21  1.200871  1.00096 (t 0.1210)
-simultaneous        every step    2.7     8     18  1.201447  1.00000
-simultaneous-ipopt  67 inst.     15.0    19      1  1.200871  1.00096
-simultaneous-ipopt  every step   49.8    64      1  1.190393  1.00000
-nested (forward)    67 inst.      1.2    12     17  1.200871  1.00096
-nested (forward)    every step    1.4    16     21  1.201447  1.00000
-nested (adjoint)    67 inst.      6.5    12     17  1.200871  1.00096
-nested (adjoint)    every step    9.2    16     21  1.201447  1.00000
+simultaneous        67 inst.      3.0     9     21  1.200871  1.00096 (t 0.1210)
+simultaneous        every step    2.5     8     18  1.201447  1.00000
+simultaneous-ipopt  67 inst.     14.0    19      1  1.200871  1.00096
+simultaneous-ipopt  every step   34.0    48      1  1.190393  1.00000
+nested (forward)    67 inst.      1.1    12     17  1.200871  1.00096
+nested (forward)    every step    1.5    16     21  1.201447  1.00000
+nested (adjoint)    67 inst.      6.2    12     17  1.200871  1.00096
+nested (adjoint)    every step    8.2    16     21  1.201447  1.00000
 ==================  ==========  =====  ====  =====  ========  ==================
 
 (``simultaneous``: its default solver, the condensed SQP, whose simulations are its trial designs'.) With the

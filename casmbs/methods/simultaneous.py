@@ -10,8 +10,8 @@ variables). Its solvers (``--solver-option solver=...``):
   with the linear algebra condensed onto the design (block sweeps in time instead of a factorization
   of the KKT matrix). Measured (``scripts/bench_simultaneous.py --cases shipped --methods
   simultaneous,simultaneous-ipopt,nested --rounds 2``, one BLAS thread): robot Eq. (22) 9 iterations,
-  3.1 s wall (Ipopt 19 / 14.3 s, nested 12 / 1.26 s), the same optimum B; the other shipped cases in the
-  README (2.2-2.8x nested, Ipopt 8.3-11.4x);
+  3.1 s wall (Ipopt 19 / 14.9 s, nested 12 / 1.4 s), the same optimum B; the other shipped cases in the
+  README (2.2-2.5x nested, Ipopt 8.9-11.2x);
 * ``ipopt``: Ipopt on the same NLP, described below;
 * ``fatrop``: the stage-wise form, see below.
 
