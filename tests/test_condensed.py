@@ -124,6 +124,8 @@ def test_condensed_and_ipopt_reach_the_same_optimum(small, formulation):
     check = resimulate(small, formulation, res.design)          # an independent (careful) time stepper
     assert 1.0 - 1e-6 <= check["max_mm"] <= 1.0 + 1e-6
     assert [h["iteration"] for h in res.history] == list(range(res.iterations + 1))
+    hist = res.extra["solver_history"]          # the condensed SQP's own per-iteration record
+    assert len(hist) == res.iterations + 1 and hist[-1]["dual"] <= 1e-8 and hist[-1]["theta"] <= 1e-8
 
 
 def test_default_solver_is_condensed_and_its_options_are_checked(small):

@@ -34,7 +34,8 @@ nonlinear forward substitution in time on the same equations as the NLP's rows (
 11 ms for the robot's 1000 steps). ``restoration=newton`` (and the fallback without a simulator) corrects
 ``w_k + alpha (Y + Z p)`` instead by chord and Newton sweeps ``z <- z - c_z^{-1} c`` on the whole trajectory
 until ``max |c| <= restoration_tol``: from a large step they converge only linearly (robot Eq. 23:
-0.82 -> 0.23 -> 0.058 -> 0.016 -> 7.4e-4 ...), 100 sweeps and 36 Jacobians over 10 iterations.
+0.82 -> 0.23 -> 0.058 -> 0.016 -> 7.4e-4 ...), 100 sweeps and 36 Jacobians over 10 iterations (measured
+before the simulator became the default).
 
 Trials are accepted by the exact penalty ``phi = m + nu max(0, max(g - 1))`` with Armijo on the QP's
 predicted decrease (``nu``: 1.1 times the sum of the QP's response multipliers or half the last ``nu``,
@@ -72,6 +73,7 @@ import scipy.sparse as sp
 
 from ..errors import InputError
 from ..optim.filter_sqp import _QP, _positive_definite
+from .adjoint_hessian import CachedJacobian
 from .trajectory_blocks import TrajectoryBlocks
 
 log = logging.getLogger(__name__)
@@ -128,13 +130,13 @@ def options_for(given: dict, n_design: int | None = None, free_drives=()) -> dic
     return o
 
 
-def check_applicable(tr, options: dict) -> None:
-    """InputError unless the transcription has the layout the condensing needs."""
+def check_applicable(tr, given: dict) -> dict:
+    """The solver's options for this transcription (:func:`options_for`); InputError unless it has the
+    layout the condensing needs."""
     L = tr.layout
     if L.stagewise or tr.hess_lag is None:
         raise InputError("solver 'condensed': needs the Ipopt layout with the exact Hessian")
-    options_for({k: v for k, v in options.items() if k in CONDENSED_DEFAULTS}, L.n_design,
-                () if L.free is None else ("free",))
+    return options_for(given, L.n_design, () if L.free is None else ("free",))
 
 
 def _csr_from(rows, cols, shape):
@@ -154,14 +156,14 @@ class _NLP:
         x = tr.nlp["x"]
         self.n_g, self.n_w = tr.lbg.size, tr.x0.size
         self.w = np.zeros(self.n_w)
-        self.g, self.jnz = np.zeros(self.n_g), np.zeros(tr.jac_g.nnz_out(1))
+        self.g = np.zeros(self.n_g)
         self.f = np.zeros(1)
         self.hnz = np.zeros(tr.hess_lag.nnz_out(0))
         self.lam, self.lam_f, self.empty = np.zeros(self.n_g), np.ones(1), np.zeros(0)
         fg = ca.Function("condensed_fg", [x], [tr.nlp["f"], tr.nlp["g"]])
         zd = ca.MX.sym("zd", blocks.design_cols.size)   # the objective depends on the design only
         self._fg = self._buffered(fg, [self.w], [self.f, self.g])
-        self._jac = self._buffered(tr.jac_g, [self.w, self.empty], [self.g, self.jnz])
+        self._jac = CachedJacobian(tr.jac_g)
         self._hess = self._buffered(tr.hess_lag, [self.w, self.empty, self.lam_f, self.lam], [self.hnz])
         self.design_cols = blocks.design_cols
         self.grad_fd = ca.Function("condensed_grad_f", [zd], [ca.gradient(tr.info["objective"](zd), zd)])
@@ -202,10 +204,9 @@ class _NLP:
         return float(self.f[0]), self.g.copy(), gf
 
     def jacobian(self, w) -> np.ndarray:
-        self.w[:] = w
-        self._jac[1]()
-        self.evaluations["jac_g"] += 1
-        return self.jnz.copy()
+        nz = self._jac.at(w).copy()        # evaluated unless w is the last point
+        self.evaluations["jac_g"] = self._jac.evaluations
+        return nz
 
     def parts(self, jnz):
         """``(c_d dense (n_eq, nd), g_w of the response rows, CSR)`` from J's nonzeros."""
@@ -276,7 +277,6 @@ def _restore(nlp, blocks, w, f, g, gf, o, stats, rejected=None):
         new = float(np.abs(g[eq]).max(initial=0.0))
         log.debug("    restoration: %.3g -> %.3g%s", res, new, " (Newton)" if newton else "")
         if newton and best[0] <= floor and not new < 0.5 * best[0]:
-            stats["restoration_floor"] = max(stats.get("restoration_floor", 0.0), best[0])
             return best[1]          # Newton no longer gains: the rows' round-off (spin-up beam: 4-7e-10)
         if new < best[0]:
             best = (new, (w, f, g, gf))
@@ -317,8 +317,7 @@ def condensed_sqp(tr, options: dict, on_iterate=None, project=None) -> dict:
     ``project(z_d) -> w``: the NLP point at the scaled design ``z_d`` whose trajectory meets the dynamics
     (or None if it cannot be computed), used for the trials with ``restoration=simulation`` (default);
     without it (or ``restoration=newton``) the trials are corrected by Newton sweeps on the whole trajectory."""
-    o = options_for(options)
-    check_applicable(tr, o)
+    o = check_applicable(tr, options)
     t0 = time.perf_counter()
     blocks = TrajectoryBlocks(tr)
     nlp = _NLP(tr, blocks)

@@ -117,7 +117,7 @@ def assemble_nlp(groups: list, n_w: int, d_index: np.ndarray, objective: ca.Func
     ders = [_derivatives(gr, hessian) for gr in groups]
     funs = [{"rows": gr.function, **{k: fn for k, (fn, _) in der.items()}} for gr, der in zip(groups, ders)]
     if compile_fn is not None:
-        # the row functions stay SX: nlpsol differentiates g itself (Lagrangian gradient)
+        # the row functions stay SX unless compile_rows: nlpsol differentiates g itself (Lagrangian gradient)
         todo = [(i, k) for i, gr in enumerate(groups) if gr.n_inst > 1 for k in funs[i]
                 if (compile_rows or k != "rows") and funs[i][k].nnz_out(0)]
         for (i, k), fn in zip(todo, compile_fn([funs[i][k] for i, k in todo])):

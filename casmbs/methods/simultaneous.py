@@ -173,17 +173,20 @@ SOLVERS = ("auto", "condensed", "ipopt", "fatrop")
 #: default) or "ipopt" (Ipopt's own, the former default)
 HESSIAN_MULTIPLIERS = ("adjoint", "ipopt")
 TRANSCRIPTION_PREFIX = "transcription."
+#: options of the method itself (not of a solver, not of the transcription)
+METHOD_OPTIONS = ("solver", "feasible_start", "hessian_multipliers")
 
 
 def resolve_solver(options: dict, n_design: int | None = None) -> str:
     """The solver ``solver=auto`` (the default) means: "condensed" (:mod:`casmbs.methods.condensed`) unless
     the NLP has free drives, more than its ``max_design_variables`` design variables, or an option only
-    Ipopt knows is given; then "ipopt"."""
+    Ipopt knows is given (``hessian_multipliers=ipopt`` among them); then "ipopt"."""
     solver = str(options.get("solver", "auto"))
     if solver != "auto":
         return solver
-    names = [k for k in options if k != "solver" and not k.startswith(TRANSCRIPTION_PREFIX)]
-    if options.get(TRANSCRIPTION_PREFIX + "free_drives") or any(k not in CONDENSED_DEFAULTS for k in names):
+    names = [k for k in options if k not in METHOD_OPTIONS and not k.startswith(TRANSCRIPTION_PREFIX)]
+    if options.get(TRANSCRIPTION_PREFIX + "free_drives") or any(k not in CONDENSED_DEFAULTS for k in names) \
+            or str(options.get("hessian_multipliers", "adjoint")) == "ipopt":     # Ipopt's own multipliers
         return "ipopt"
     limit = parse_number(options.get("max_design_variables", CONDENSED_DEFAULTS["max_design_variables"]))
     return "ipopt" if n_design is not None and n_design > limit else "condensed"
@@ -298,9 +301,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     """Minimize the structural mass subject to the formulation's response limits, as one NLP."""
     t_all = time.perf_counter()
     options = dict(options or {})
+    options["solver"] = resolve_solver(options, len(problem.lower))
     scale_up = parse_bool("feasible_start", options.pop("feasible_start", True))
-    if str(options.get("hessian_multipliers", "adjoint")) == "ipopt" and options.get("solver", "auto") == "auto":
-        options["solver"] = "ipopt"        # Ipopt's own multipliers: only Ipopt has them
     multipliers = str(options.pop("hessian_multipliers", "adjoint"))
     if multipliers not in HESSIAN_MULTIPLIERS:
         raise InputError(f"solver option 'hessian_multipliers': must be one of {HESSIAN_MULTIPLIERS}, "
@@ -391,6 +393,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
              "nlp_max_constraint_mm": float(tr.measure_mm(g).max()),
              "nlp_equality_violation": tr.equality_violation(g), "timings": timings,
              "start_design": design0.tolist()}
+    if solver_name == "condensed":      # per iteration: violation, reduced stationarity, step, step bound
+        extra["solver_history"] = stats["history"]
     arrays = {"t": tr.layout.t, "q": tr.layout.q(w), "v": tr.layout.v(w), "acc": tr.layout.acc(w),
               "lam": tr.layout.lam(w, system), "design": tr.layout.design(w)}
     if tr.layout.free is not None:     # the optimized motion: its re-check needs it (casmbs.methods.free_drives)

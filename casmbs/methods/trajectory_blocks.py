@@ -74,23 +74,21 @@ class TrajectoryBlocks:
             raise ValueError("TrajectoryBlocks: equilibrium rows couple two instants")
         self.N, self.nb, self.r = N, nb, r
         nzi = np.nonzero(eqnz)[0]
-        self.d_nz, self.d_at = nzi[diag], (ri[diag], row_pos[rr[nzi[diag]]], col_pos[cc[nzi[diag]]])
-        self.s_nz, self.s_at = nzi[sub], (ri[sub], row_pos[rr[nzi[sub]]], col_pos[cc[nzi[sub]]])
+        d_nz, s_nz = nzi[diag], nzi[sub]
         # the nonzeros by destination: D_0 (dense), A_k, B_k (equilibrium rows, change with the iterate);
         # C_k, the unit block and S_k (Newmark rows: linear, their values are checked to stay the same)
-        k, rp, cp = self.d_at
+        k, rp, cp = ri[diag], row_pos[rr[d_nz]], col_pos[cc[d_nz]]
         n3 = 3 * r
         at0, new = k == 0, k >= 1
-        self.d0 = (self.d_nz[at0], np.ravel_multi_index((rp[at0], cp[at0]), (nb, nb)))
-        part = lambda m, shape, dr, dc: (self.d_nz[m], np.ravel_multi_index((k[m] - 1, rp[m] - dr, cp[m] - dc),
-                                                                              shape))  # noqa: E731
+        self.d0 = (d_nz[at0], np.ravel_multi_index((rp[at0], cp[at0]), (nb, nb)))
+        part = lambda m, shape, dr, dc: (d_nz[m], np.ravel_multi_index((k[m] - 1, rp[m] - dr, cp[m] - dc),
+                                                                         shape))  # noqa: E731
         self.a_part = part(new & (rp >= n3) & (cp < r), (N, r, r), n3, 0)
         self.b_part = part(new & (rp >= n3) & (cp >= r), (N, r, n3), n3, r)
         self.c_part = part(new & (rp < n3) & (cp < r), (N, n3, r), 0, 0)
         self.e_part = part(new & (rp < n3) & (cp >= r), (N, n3, n3), 0, r)
-        ks, rs, cs = self.s_at
-        self.s_part = (self.s_nz, np.ravel_multi_index((ks, rs, cs), (N + 1, n3, nb)))
-        self._linear = None        # (values of the Newmark rows' nonzeros, C, Sn) once checked
+        self.s_part = (s_nz, np.ravel_multi_index((ri[sub], row_pos[rr[s_nz]], col_pos[cc[s_nz]]), (N + 1, n3, nb)))
+        self._linear = None        # (values of the Newmark rows' nonzeros, _linear_part's result) once checked
 
     @staticmethod
     def _scatter(part, jac_nz, shape):
@@ -101,7 +99,7 @@ class TrajectoryBlocks:
     def _linear_part(self, jac_nz: np.ndarray):
         """The Newmark rows' blocks, checked: ``("kron", gamma (N, 3), sigma (N+1, 3, 4))`` when ``C_k = gamma_k
         (x) I_r`` and ``S_k = sigma_k (x) I_r`` (the generalized-alpha recursion acts coordinate by coordinate,
-        so dense blocks are not built: on the full spin-up beam, r = 24, they took 3.7 s and 0.3 GB), else
+        so dense blocks are not built: on the full spin-up beam, r = 24, they took 3.7 s and 0.26 GB), else
         ``("dense", C, Sn)``."""
         N, nb, r = self.N, self.nb, self.r
         n3 = 3 * r
