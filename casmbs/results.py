@@ -3,18 +3,25 @@
 Every method returns an :class:`OptimizationResult`; its ``to_json`` dict has
 the fields of ``result.json`` documented in the README. Files are written to a
 temporary name in the same folder and renamed, so an interrupted run never
-leaves a truncated file.
+leaves a truncated file. :func:`folder_lock` keeps two runs out of one folder.
 """
 from __future__ import annotations
 
+import fcntl
 import json
 import os
 import platform
 import tempfile
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+from .errors import InputError
+
+#: the lock file of a folder in use (:func:`folder_lock`); it holds the holder's pid and command
+LOCK_FILE = ".casmbs.lock"
 
 
 def _versions() -> dict:
@@ -55,6 +62,51 @@ def atomic_write_npz(path, arrays: dict) -> None:
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+
+
+@contextmanager
+def folder_lock(folder, holder: str, label: str | None = None):
+    """Hold ``folder`` (created if missing) for this process during the block, or raise InputError naming
+    the run that holds it.
+
+    An exclusive ``fcntl.flock`` on ``folder/.casmbs.lock``, which holds ``pid <pid>: <holder>``;
+    the lock ends with the process however it ends, and the file is removed at the end of the
+    block (a run that finds the file it locked removed meanwhile locks the new one).
+    ``label``: how the message names the folder (default ``folder '<path>'``).
+    """
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / LOCK_FILE
+    fd = _acquire(path, label or f"folder {str(folder)!r}")
+    try:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"pid {os.getpid()}: {holder}\n".encode())
+        yield path
+    finally:
+        path.unlink(missing_ok=True)
+        os.close(fd)
+
+
+def _acquire(path: Path, label: str) -> int:
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            try:
+                who = path.read_text(errors="replace").strip() or "a run still starting"
+            except OSError:
+                who = "a run that just ended"
+            raise InputError(f"{label}: in use by another casmbs run ({who}); wait for it to end or "
+                             f"choose another folder") from None
+        try:
+            same = os.stat(path).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)                  # the holder removed the file after we opened it: lock the new one
 
 
 def _jsonable(x):

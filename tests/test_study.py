@@ -20,6 +20,7 @@ pytest.importorskip("pyarrow", reason="design studies need the study extra (dask
 from casmbs.cli import main
 from casmbs.report.solve_job import run_solve_job
 from casmbs.study.cases import build_cases, latin_hypercube, load_problem, parse_sweep
+from casmbs.study.units import declared_units
 from casmbs.study.run import run_study, start_cluster
 from casmbs.errors import InputError
 
@@ -88,11 +89,12 @@ def test_latin_hypercube_one_point_per_stratum():
 
 
 def test_bad_sweeps_name_themselves(robot):
-    assert parse_sweep("limit=0.5mm:3mm:11", robot.PARAMS)[1][-1] == pytest.approx(3e-3)
+    units = declared_units(robot.__file__)
+    assert parse_sweep("limit=0.5mm:3mm:11", robot.PARAMS, units)[1][-1] == pytest.approx(3e-3)
     for item, word in [("lmit=1:2:3", "'lmit'"), ("limit=1:2", "three fields"), ("limit=1:2:x", "'x'"),
                        ("theta2_reading=1:2:3", "not numeric"), ("limit=1furlong:2:3", "'1furlong'")]:
         with pytest.raises(InputError, match=word):
-            parse_sweep(item, robot.PARAMS)
+            parse_sweep(item, robot.PARAMS, units)
 
 
 @pytest.mark.parametrize("extra, word", [(["--formulation", "eq99"], "eq99"), (["--starts", "0"], "--starts"),

@@ -215,7 +215,7 @@ def check_time_grid(p: dict, end_keys=("t_end",)) -> None:
 
 
 def parse_overrides(params: dict, overrides: dict) -> dict:
-    """Merge overrides into defaults; unknown names and wrong types are errors."""
+    """Merge overrides into defaults; unknown names, wrong types and non-finite numbers are errors."""
     out = dict(params)
     for key, val in overrides.items():
         if key not in params:
@@ -223,6 +223,8 @@ def parse_overrides(params: dict, overrides: dict) -> dict:
         default = params[key]
         if isinstance(val, str) and not isinstance(default, str):
             val = _coerce(key, val, default)
+        if isinstance(val, float) and not np.isfinite(val):
+            raise InputError(f"option {key!r}: must be a finite number, got {overrides[key]!r}")
         out[key] = val
     return out
 
@@ -256,6 +258,8 @@ def load_problem_module(path: str):
     p = Path(path)
     if not p.is_file():
         raise InputError(f"problem file {path!r}: not found")
+    if p.suffix != ".py":
+        raise InputError(f"problem file {path!r}: expected a Python file whose name ends in .py")
     spec = importlib.util.spec_from_file_location(f"casmbs_problem_{p.stem}", p)
     mod = importlib.util.module_from_spec(spec)
     sys.modules[spec.name] = mod
@@ -275,13 +279,24 @@ def load_problem_module(path: str):
 
 
 def build_problem(mod, **overrides) -> "DesignProblem":
-    """``mod.build(**overrides)``; an exception other than InputError becomes ``problem file 'F': line N: ...``."""
+    """``mod.build(**overrides)``; an exception other than InputError becomes ``problem file 'F': line N: ...``,
+    and so does a result that is not a :class:`DesignProblem`."""
+    path = getattr(mod, "__casmbs_path__", mod.__file__)
     try:
-        return mod.build(**overrides)
+        problem = mod.build(**overrides)
     except InputError:
         raise
     except Exception as exc:  # noqa: BLE001
-        raise problem_file_error(getattr(mod, "__casmbs_path__", mod.__file__), exc) from exc
+        raise problem_file_error(path, exc) from exc
+    if not isinstance(problem, DesignProblem):
+        raise InputError(f"problem file {path!r}: build() returned {type(problem).__name__} {_short_repr(problem)}, "
+                         f"expected a casmbs DesignProblem")
+    return problem
+
+
+def _short_repr(value, width: int = 60) -> str:
+    text = repr(value)
+    return text if len(text) <= width else text[:width - 3] + "..."
 
 
 def problem_file_error(path: str, exc: BaseException) -> InputError:

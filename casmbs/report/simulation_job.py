@@ -68,10 +68,17 @@ def ground_points(model) -> list:
             if getattr(c, "kind", None) == "pin_ground"]
 
 
+#: the files a simulation job may write (removed first: none of an earlier run stays beside a new one)
+OUTPUT_FILES = ("summary.json", "trajectory.npz", "measures.png", "paths.png", "deformed.png", "stress_histories.png",
+                "stress_envelope.png")
+
+
 def run_simulation_job(problem, design, out: Path, magnification: float = 100.0) -> dict:
     from . import design_plots, plots
 
     out.mkdir(parents=True, exist_ok=True)
+    for name in OUTPUT_FILES:
+        (out / name).unlink(missing_ok=True)
     system = assemble(problem.model)
     t_end = max(f.t_end for f in problem.formulations.values())
     sim = Simulator(system, problem.time_grid(t_end), problem.rho_inf, problem.start)

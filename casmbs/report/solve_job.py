@@ -19,14 +19,19 @@ the target [0.99, 1.001] mm of a 1 mm limit) the result is ``success: false``, s
 ``infeasible_on_dynamic_problem``, with the excess in mm and % in its message; the
 method's own status and message are kept as ``method_status`` and ``method_message``.
 
-Interrupts (SIGINT, Ctrl-C). The job remembers SIGINT (:mod:`casmbs.interrupts`; CasADi's
-solvers swallow it) and then writes ``result.json`` for the last recorded iterate, not
+Interrupts (SIGINT, Ctrl-C; SIGTERM, a batch scheduler's stop). The job remembers either
+signal (:mod:`casmbs.interrupts`; CasADi's solvers swallow them) and then writes ``result.json`` for the last recorded iterate, not
 for whatever the interrupted solver returned: its design (``design_si`` of the last
 history entry, the start design if none), the mass of that design, its careful
 re-simulation (``max_constraint_mm``; ``null`` with ``resimulation_error`` if that fails
 or is interrupted again), ``status: interrupted``, ``success: false``, ``iterations`` the
 index of that iterate and ``dynamic_simulations`` the simulations that led to it; then it
-re-raises KeyboardInterrupt (the CLI exits 130).
+re-raises KeyboardInterrupt (the CLI exits 130 for SIGINT, 143 for SIGTERM). A further signal
+while that file is written only cuts the re-simulation short, never the file.
+
+Files. The job first removes the files of :data:`OUTPUT_FILES` an earlier run left in ``out``,
+so every file there is of this run; ``history.json`` says ``"partial": false`` once the run
+has finished, ``true`` while it runs and after an interrupt.
 """
 from __future__ import annotations
 
@@ -39,11 +44,14 @@ import numpy as np
 
 from ..design.responses import constraint_values, simulator_for
 from ..errors import CasmbsError, InputError
-from ..interrupts import catch_interrupts, raise_if_requested, requested
+from ..interrupts import (catch_interrupts, hard_stop, raise_if_requested, requested, requested_again, shielded,
+                          signal_name)
 from ..results import OptimizationResult, atomic_write_json, atomic_write_npz
 
 #: relative excess of the re-simulated maximum over the limit still counted feasible
 FEASIBILITY_TOL = 1e-3
+#: the files a solve job writes into its folder (removed first: none of an earlier run stays beside a new one)
+OUTPUT_FILES = ("result.json", "history.json", "trajectory.npz", "solution.npz")
 
 
 @dataclass
@@ -54,9 +62,12 @@ class Hooks:
 
     def record(self, entry: dict) -> None:
         self.history.append(dict(entry))
-        if self.history_path is not None:
-            atomic_write_json(self.history_path, {"partial": True, "history": self.history})
+        self.write_history(partial=True)
         raise_if_requested()    # SIGINT swallowed by a solver surfaces here, at the latest
+
+    def write_history(self, partial: bool) -> None:
+        if self.history_path is not None:
+            atomic_write_json(self.history_path, {"partial": partial, "history": self.history})
 
 
 def resimulate(problem, formulation: str, design, system=None) -> dict:
@@ -103,8 +114,9 @@ def apply_feasibility(result: OptimizationResult, check: dict) -> None:
                       f"{result.extra['method_status']}: {result.extra['method_message']}")
 
 
-def run_solve_job(problem, formulation: str, method: str, design0, options: dict, out: Path,
-                  progress: Callable = print, kkt: bool = True) -> OptimizationResult:
+def check_options(problem, formulation: str, method: str, options: dict) -> tuple:
+    """(solve function, the method's options, feasibility tolerance): the method, the formulation and every
+    ``--solver-option`` checked by name and value, those meant for Ipopt by Ipopt itself, before any build."""
     from ..methods import get_method
     from ..methods.free_drives import refuse_for
 
@@ -113,7 +125,45 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
     refuse_for(method, options)
     tol = parse_feasibility_tol(options)
     problem.formulation(formulation)
-    out.mkdir(parents=True, exist_ok=True)
+    _check_method_options(method, options, len(problem.design_names))
+    return solve, options, tol
+
+
+def _check_method_options(method: str, options: dict, n_design: int) -> None:
+    """The option parsing each method does first, here before anything is built (Ipopt's options on a tiny NLP)."""
+    from ..methods.options import check_ipopt_options, parse_bool
+
+    if method == "eqsl":
+        from ..methods.eqsl import parse_options
+        parse_options(options)
+        return
+    if method in ("nested", "nested-fd"):
+        from ..methods.nested import IPOPT_DEFAULTS, parse_options
+        own, passthrough = parse_options(options, method == "nested-fd")
+        if own["driver"] == "ipopt":
+            check_ipopt_options(dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))
+        return
+    from ..methods import simultaneous as sim
+    options = dict(options)
+    if method == "simultaneous-ipopt":
+        if str(options.get("solver", "ipopt")) != "ipopt":
+            raise InputError(f"method 'simultaneous-ipopt': solver is ipopt, got solver={options['solver']!r}")
+        options["solver"] = "ipopt"
+    options["solver"] = sim.resolve_solver(options, n_design)        # as simultaneous.solve reads them
+    parse_bool("feasible_start", options.pop("feasible_start", True))
+    multipliers = str(options.pop("hessian_multipliers", "adjoint"))
+    if multipliers not in sim.HESSIAN_MULTIPLIERS:
+        raise InputError(f"solver option 'hessian_multipliers': must be one of {sim.HESSIAN_MULTIPLIERS}, "
+                         f"got {multipliers!r}")
+    _, solver, solver_options = sim.split_options(options, n_design)
+    if solver == "ipopt":
+        check_ipopt_options(solver_options)
+
+
+def run_solve_job(problem, formulation: str, method: str, design0, options: dict, out: Path,
+                  progress: Callable = print, kkt: bool = True) -> OptimizationResult:
+    solve, options, tol = check_options(problem, formulation, method, options)
+    clear_outputs(out)
     hooks = Hooks(progress=progress, history_path=out / "history.json")
     t0 = time.perf_counter()
     result = None
@@ -127,11 +177,19 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
             # SIGINT inside a CasADi function outside a solver arrives as a RuntimeError
             if not (isinstance(exc, KeyboardInterrupt) or requested()):
                 raise
-            progress("interrupted: writing the result of the last recorded iterate ...")
-            write_interrupted(problem, formulation, method, hooks, np.asarray(design0, dtype=float), out,
-                              time.perf_counter() - t0, result)
-            raise KeyboardInterrupt from (None if isinstance(exc, KeyboardInterrupt) else exc)
+            with shielded():
+                progress("interrupted: writing the result of the last recorded iterate ...")
+                write_interrupted(problem, formulation, method, hooks, np.asarray(design0, dtype=float), out,
+                                  time.perf_counter() - t0, result)
+                raise KeyboardInterrupt from (None if isinstance(exc, KeyboardInterrupt) else exc)
     return result
+
+
+def clear_outputs(out: Path) -> None:
+    """Create ``out`` and remove the :data:`OUTPUT_FILES` an earlier run left there."""
+    out.mkdir(parents=True, exist_ok=True)
+    for name in OUTPUT_FILES:
+        (out / name).unlink(missing_ok=True)
 
 
 def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) -> None:
@@ -161,7 +219,13 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     if result.arrays:
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
+    hooks.write_history(partial=False)
     atomic_write_json(out / "result.json", result.to_json(problem))
+
+
+def _stopped_by() -> str:
+    name = signal_name()
+    return "interrupted by the user (SIGINT)" if name == "SIGINT" else f"interrupted by {name}"
 
 
 def write_interrupted(problem, formulation: str, method: str, hooks, design0, out: Path, wall: float,
@@ -185,13 +249,15 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
         where = "before the first iterate was recorded; the design is the start design"
     system = assemble(problem.model)
     mass = float(system.structural_mass(design))
-    check, reason = None, None
-    try:
-        check = resimulate(problem, formulation, design, system)
-    except KeyboardInterrupt:
-        reason = "the re-simulation was interrupted too"
-    except (CasmbsError, RuntimeError) as exc:
-        reason = f"{exc.__class__.__name__}: {exc}"
+    check, reason = None, "the run was interrupted again before the re-simulation"
+    if not requested_again():
+        try:
+            with hard_stop():
+                check = resimulate(problem, formulation, design, system)
+        except KeyboardInterrupt:
+            reason = "the re-simulation was interrupted too"
+        except (CasmbsError, RuntimeError) as exc:
+            reason = f"{exc.__class__.__name__}: {exc}"
     for name in ("trajectory.npz", "solution.npz"):    # never leave files of an earlier run beside this one
         (out / name).unlink(missing_ok=True)
     if check is not None:
@@ -204,7 +270,7 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
         extra["resimulation_error"] = reason
     result = OptimizationResult(
         method=method, formulation=formulation, success=False, status="interrupted",
-        message=f"interrupted by the user (SIGINT) {where}", design=design, mass_kg=mass, iterations=it,
+        message=f"{_stopped_by()} {where}", design=design, mass_kg=mass, iterations=it,
         inner_iterations=None, dynamic_simulations=sims,
         max_constraint_mm=None if check is None else check["max_mm"], wall_time_s=wall, history=history,
         extra=extra)

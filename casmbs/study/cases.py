@@ -29,14 +29,14 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
+from .units import UNITS, declared_units, in_declared_unit
 
 LHS_SEED = 20261215          # fixed: the same N gives the same start designs on every run
-UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "ms": 1e-3, "s": 1.0, "deg": 1.0, "kg": 1.0}
 #: the table's columns (casmbs.study.table); a swept PARAMS entry may not take one of these names
 RESERVED = {"key", "case", "formulation", "method", "start", "sets", "options", "status", "success", "mass_kg",
             "iterations", "dynamic_simulations", "wall_time_s", "max_constraint_mm", "kkt_stationarity", "kkt_error",
             "error", "compiled_libraries", "case_time_s", "case_cpu_s", "started_unix_s", "pid", "folder"}
-_NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([a-z]*)\s*$")
+_NUMBER = re.compile(r"^\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*([A-Za-z/^0-9-]*)\s*$")
 
 
 @functools.lru_cache(maxsize=1)
@@ -66,19 +66,21 @@ def latin_hypercube(n: int, lower, upper, seed: int = LHS_SEED) -> np.ndarray:
     return lo + u * (up - lo)
 
 
-def _number(item: str, text: str) -> float:
+def _number(item: str, text: str) -> tuple:
+    """(number, unit text, "" for none) of a sweep end."""
     m = _NUMBER.match(text)
-    if m is None or m.group(2) not in ("", *UNITS):
+    if m is None or (m.group(2) and m.group(2) not in UNITS):
         raise InputError(f"--sweep {item!r}: cannot read {text!r} as a number with an optional unit "
                          f"({', '.join(UNITS)})")
-    return float(m.group(1)) * UNITS.get(m.group(2), 1.0)
+    return float(m.group(1)), m.group(2)
 
 
-def parse_sweep(item: str, params: dict) -> tuple:
-    """``name=a:b:n`` -> (name, n values from a to b): a PARAMS entry, values in its SI unit.
+def parse_sweep(item: str, params: dict, units: dict | None = None) -> tuple:
+    """``name=a:b:n`` -> (name, n values from a to b): a PARAMS entry, values in its declared unit.
 
-    ``a`` and ``b`` may carry a unit (``limit=0.5mm:3mm:11``); without one they are
-    read in the PARAMS entry's own (SI) unit, like ``--set``.
+    ``a`` and ``b`` may carry one unit (``limit=0.5mm:3mm:11``) of the entry's quantity, its
+    declared unit from ``units`` ({name: unit}, :func:`casmbs.study.units.declared_units`);
+    without one they are read in the PARAMS entry's own unit, like ``--set``.
     """
     if "=" not in item:
         raise InputError(f"--sweep {item!r}: expected name=a:b:n")
@@ -91,7 +93,12 @@ def parse_sweep(item: str, params: dict) -> tuple:
     parts = spec.split(":")
     if len(parts) != 3:
         raise InputError(f"--sweep {item!r}: expected a:b:n (three fields), got {spec!r}")
-    a, b = _number(item, parts[0]), _number(item, parts[1])
+    (a, unit_a), (b, unit_b) = _number(item, parts[0]), _number(item, parts[1])
+    if unit_a != unit_b:
+        raise InputError(f"--sweep {item!r}: mixed units ({unit_a or 'none'} and {unit_b or 'none'}); give both "
+                         f"ends in one unit")
+    declared = (units or {}).get(name)
+    a, b = (in_declared_unit(item, name, v, unit_a, declared) for v in (a, b))
     try:
         n = int(parts[2])
     except ValueError:
@@ -156,12 +163,12 @@ def case_key(case: Case, problem_digest: str) -> str:
 
 def load_problem(path: str, small: bool, overrides: dict):
     """(module, DesignProblem): the problem file built with its SMALL set (if ``small``), then ``overrides``."""
-    from ..design.problem import load_problem_module
+    from ..design.problem import build_problem, load_problem_module
 
     mod = load_problem_module(path)
     kw = dict(getattr(mod, "SMALL", {})) if small else {}
     kw.update(overrides)
-    return mod, mod.build(**kw)
+    return mod, build_problem(mod, **kw)
 
 
 def _split_list(flag: str, text: str) -> list:
@@ -197,7 +204,7 @@ def build_cases(problem_path: str, formulations: str, methods: str, *, starts: i
         base.formulation(f)
     axes = []
     for item in sweeps or ():
-        name, values = parse_sweep(item, mod.PARAMS)
+        name, values = parse_sweep(item, mod.PARAMS, declared_units(path))
         if name in RESERVED or name.endswith("_mm"):
             raise InputError(f"--sweep {item!r}: {name!r} would clash with a column of the study table")
         if name in sets or name in [a[0] for a in axes]:
