@@ -8,13 +8,19 @@
                  [--workers K | --scheduler tcp://host:8786] [--small] [--set k=v ...] --out DIR
 
 Global flags (before the command): -v/--verbose logs diagnostics; --debug prints the
-traceback of an error besides its message.
+traceback of an error besides its message (and a CasADi message in full, not its first line).
+
+Exit status: 0 success; 2 bad input, before any work (also: the --out folder is in use by
+another run); 3 a solver or case without success; 4 check-gradients above --tol; 130 SIGINT
+(Ctrl-C), 143 SIGTERM, each after writing the interrupted result.
 """
 from __future__ import annotations
 
 import argparse
 import logging
+import math
 import os
+import re
 import signal
 import sys
 import tempfile
@@ -25,16 +31,103 @@ from pathlib import Path
 import numpy as np
 
 from .errors import CasmbsError, InputError
+from . import interrupts
+
+#: most cases of one study, and most sweep grid points (each builds its problem before the study starts)
+MAX_STUDY_CASES = 100_000
+MAX_SWEEP_POINTS = 1_000
+#: Dask address schemes a --scheduler may use
+SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 
 
-def _parse_sets(items) -> dict:
+def _parse_sets(items, flag: str = "--set") -> dict:
     out = {}
     for it in items or []:
         if "=" not in it:
-            raise InputError(f"--set {it!r}: expected key=value")
+            raise InputError(f"{flag} {it!r}: expected name=value")
         k, v = it.split("=", 1)
+        if not k.strip():
+            raise InputError(f"{flag} {it!r}: expected name=value (no name)")
         out[k.strip()] = v.strip()
     return out
+
+
+def _positive(flag: str, value: float) -> float:
+    """A finite number > 0 given to ``flag``."""
+    if not (math.isfinite(value) and value > 0):
+        raise InputError(f"{flag}: must be a finite number > 0, got {value!r}")
+    return value
+
+
+def _check_scheduler(text: str | None) -> None:
+    """``--scheduler``: ``[scheme://]host:port``, scheme one of :data:`SCHEMES`, port 1..65535."""
+    if text is None:
+        return
+    m = re.fullmatch(r"(?:([a-z]+)://)?([A-Za-z0-9._-]+|\[[0-9A-Fa-f:]+\]):(\d{1,5})", text.strip())
+    if m is None or (m.group(1) and m.group(1) not in SCHEMES) or not 1 <= int(m.group(3)) <= 65535:
+        raise InputError(f"--scheduler {text!r}: expected a Dask scheduler address scheme://host:port "
+                         f"(scheme {', '.join(SCHEMES)}; port 1-65535), e.g. tcp://10.0.0.5:8786")
+
+
+def _check_seed(seed: int | None) -> None:
+    if seed is not None and seed < 0:
+        raise InputError(f"--seed: must be an integer >= 0, got {seed}")
+
+
+def _sweep_points(item: str) -> int | None:
+    """The n of ``name=a:b:n`` if it reads as an integer (the full check is the study's)."""
+    try:
+        return int(item.split("=", 1)[1].split(":")[2])
+    except (IndexError, ValueError):
+        return None
+
+
+def _check_study_size(args) -> None:
+    """At most :data:`MAX_SWEEP_POINTS` grid points and :data:`MAX_STUDY_CASES` cases, counted before any build."""
+    points = 1
+    for item in args.sweep or ():
+        n = _sweep_points(item)
+        points *= n if n and n > 0 else 1
+    if points > MAX_SWEEP_POINTS:
+        raise InputError(f"--sweep: {points} grid points, more than the limit of {MAX_SWEEP_POINTS} (each builds "
+                         f"its problem before the study starts); split the study")
+    forms, methods = len(args.formulation.split(",")), len(args.method.split(","))
+    count = points * (args.starts or 1) * forms * methods
+    if count > MAX_STUDY_CASES:
+        raise InputError(f"--starts {args.starts}: {count} cases ({points} sweep points x {args.starts or 1} starts "
+                         f"x {forms} formulations x {methods} methods), more than the limit of {MAX_STUDY_CASES}; "
+                         f"split the study (e.g. fewer starts per run, another --seed for the next)")
+
+
+def _check_study_options(args, options: dict) -> None:
+    """Every --solver-option checked once, for every method and formulation, before any case is built."""
+    from .report.solve_job import check_options
+
+    _, problem = load(args.problem, _parse_sets(args.set), args.small)
+    for method in {m.strip() for m in args.method.split(",") if m.strip()}:
+        for form in {f.strip() for f in args.formulation.split(",") if f.strip()}:
+            check_options(problem, form, method, options)
+
+
+def _check_methods(text: str | None) -> list | None:
+    """``report --methods``: a comma-separated subset of the report's methods."""
+    from .report.job import METHODS
+
+    if text is None:
+        return None
+    items = [m.strip() for m in text.split(",")]
+    bad = [m for m in items if m not in METHODS]
+    if bad or not items:
+        raise InputError(f"--methods {text!r}: unknown {', '.join(repr(m) for m in bad) or 'empty list'} "
+                         f"(known: {', '.join(METHODS)})")
+    return items
+
+
+def _holding(args, out: Path):
+    """The lock of the ``--out`` folder for this run (:func:`casmbs.results.folder_lock`)."""
+    from .results import folder_lock
+
+    return folder_lock(out, " ".join(["casmbs", *args.argv]), label=f"--out {args.out!r}")
 
 
 def _parse_design(text, problem, start: bool = False) -> np.ndarray:
@@ -110,6 +203,8 @@ def check_out(text: str) -> Path:
     The check writes and removes a probe file in an existing folder, or creates the missing
     folders and removes them again, so it leaves nothing behind (and holds for root as well).
     """
+    if not text.strip():
+        raise InputError(f"--out {text!r}: expected a folder name")
     out = Path(text)
     if out.exists() and not out.is_dir():
         raise InputError(f"--out {text!r}: exists and is not a folder")
@@ -132,11 +227,13 @@ def check_out(text: str) -> Path:
 def cmd_simulate(args) -> int:
     from .report.simulation_job import run_simulation_job
 
+    magnification = _positive("--magnification", args.magnification)
+    out = check_out(args.out)
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
     design = _parse_design(args.design, problem)
-    check_out(args.out)
-    print(f"simulating {problem.name}: design {_design_text(problem, design)}, h = {problem.h} s")
-    summary = run_simulation_job(problem, design, Path(args.out), magnification=args.magnification)
+    with _holding(args, out):
+        print(f"simulating {problem.name}: design {_design_text(problem, design)}, h = {problem.h} s")
+        summary = run_simulation_job(problem, design, out, magnification=magnification)
     print(f"  {summary['steps']} steps in {summary['wall_time_s']:.3f} s (build {summary['build_time_s']:.2f} s)")
     print(f"  mass {summary['mass_kg']:.4f} kg")
     for k, v in summary["max_constraint_mm"].items():
@@ -158,15 +255,17 @@ IPOPT_HINTS = {
 
 
 def cmd_solve(args) -> int:
-    from .report.solve_job import run_solve_job
+    from .report.solve_job import check_options, run_solve_job
 
+    options = _parse_sets(args.solver_option, "--solver-option")
+    out = check_out(args.out)
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
     problem.formulation(args.formulation)
-    options = _parse_sets(args.solver_option)
+    check_options(problem, args.formulation, args.method, options)
     design0 = _parse_design(args.design, problem, start=True)
-    check_out(args.out)
-    result = run_solve_job(problem, args.formulation, args.method, design0, options, Path(args.out),
-                           progress=lambda msg: print(msg, flush=True))
+    with _holding(args, out):
+        result = run_solve_job(problem, args.formulation, args.method, design0, options, out,
+                               progress=lambda msg: print(msg, flush=True))
     print(f"{args.method} / {args.formulation}: {'success' if result.success else 'FAILED'} ({result.status})")
     print(f"  mass {result.mass_kg:.4f} kg, design {_design_text(problem, result.design)}")
     print(f"  iterations {result.iterations}, dynamic simulations {result.dynamic_simulations}, "
@@ -185,6 +284,8 @@ def cmd_solve(args) -> int:
 def cmd_check_gradients(args) -> int:
     from .design.sensitivities import check_gradients
 
+    _positive("--step", args.step)
+    _positive("--tol", args.tol)
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
     design = _parse_design(args.design, problem)
     rows = check_gradients(problem, args.formulation, design, step=args.step)
@@ -198,27 +299,43 @@ def cmd_check_gradients(args) -> int:
 
 
 def cmd_report(args) -> int:
+    from .design.problem import load_problem_module
     from .report.job import run_report
 
-    check_out(args.out)
-    run_report(Path(args.out), reuse=args.reuse, small=args.small, problem_path=args.problem,
-               methods=args.methods.split(",") if args.methods else None,
-               progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
+    out = check_out(args.out)
+    methods = _check_methods(args.methods)
+    if args.problem is not None:
+        load_problem_module(args.problem)
+    with _holding(args, out):
+        run_report(out, reuse=args.reuse, small=args.small, problem_path=args.problem, methods=methods,
+                   progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
     print(f"wrote {args.out}/report.md and report.html")
     return 0
 
 
 def cmd_study(args) -> int:
     from .study.cases import build_cases
-    from .study.run import run_study
-    from .study.table import write_summary
 
     if args.workers is not None and args.scheduler is not None:
         raise InputError("--workers and --scheduler: give one (workers start a local cluster)")
+    if args.workers is not None and args.workers < 1:
+        raise InputError(f"--workers: must be an integer >= 1, got {args.workers}")
+    _check_scheduler(args.scheduler)
+    _check_seed(args.seed)
+    out = check_out(args.out)
+    options = _parse_sets(args.solver_option, "--solver-option")
+    sets = _parse_sets(args.set)
+    _check_study_size(args)
+    _check_study_options(args, options)
     cases = build_cases(args.problem, args.formulation, args.method, starts=args.starts, sweeps=args.sweep or (),
-                        small=args.small, sets=_parse_sets(args.set), options=_parse_sets(args.solver_option),
-                        seed=args.seed)
-    import os
+                        small=args.small, sets=sets, options=options, seed=args.seed)
+    with _holding(args, out):
+        return _run_study(args, cases)
+
+
+def _run_study(args, cases) -> int:
+    from .study.run import run_study
+    from .study.table import write_summary
 
     where = args.scheduler or (f"a local cluster of {args.workers} worker processes" if args.workers else
                                f"a local cluster of {os.cpu_count()} worker processes (the cores)")
@@ -307,22 +424,39 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def error_text(exc: BaseException, debug: bool = False) -> str:
+    """The message of ``exc`` for the terminal: without ``debug`` its first line, without the CasADi
+    source locations (``.../casadi/core/x.cpp:123:``) of a CasADi message; a CasADi message goes
+    on to print whole functions."""
+    text = str(exc)
+    if debug:
+        return text
+    lines = [ln for ln in text.splitlines() if ln.strip()]
+    first = re.sub(r"\.{3}/casadi/\S+?:\d+: ", "", lines[0]) if lines else text
+    return first + (" (--debug: the whole message)" if len(lines) > 1 else "")
+
+
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     args = build_parser().parse_args(argv)
+    args.argv = argv
     logging.basicConfig(level=logging.INFO if args.verbose else logging.WARNING, format="%(name)s: %(message)s")
     t0 = time.perf_counter()
     try:
-        rc = args.func(args)
+        with interrupts.terminate_like_interrupt():
+            rc = args.func(args)
     except CasmbsError as exc:
         if args.debug:
             traceback.print_exception(exc)
-        print(f"error: {exc}", file=sys.stderr)
+        print(f"error: {error_text(exc, args.debug)}", file=sys.stderr)
         return 2 if isinstance(exc, InputError) else 3
     except KeyboardInterrupt:
-        signal.signal(signal.SIGINT, signal.SIG_IGN)     # a pending second SIGINT must not kill the exit
-        print("interrupted; result files written so far are kept (an interrupted solve's result.json holds its "
-              "last iterate, status 'interrupted')", file=sys.stderr)
-        return 130
+        for s in interrupts.SIGNALS:     # a pending second signal must not kill the exit
+            signal.signal(s, signal.SIG_IGN)
+        print(f"{'interrupted' if interrupts.signal_name() == 'SIGINT' else 'stopped by SIGTERM'}; result files "
+              "written so far are kept (an interrupted solve's result.json holds its last iterate, status "
+              "'interrupted')", file=sys.stderr)
+        return interrupts.exit_status()
     logging.getLogger(__name__).info("done in %.1f s", time.perf_counter() - t0)
     return rc
 

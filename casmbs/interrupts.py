@@ -85,10 +85,17 @@ def _main_thread() -> bool:
     return threading.current_thread() is threading.main_thread()
 
 
-def terminate_like_interrupt() -> None:
-    """SIGTERM raises KeyboardInterrupt from now on (main thread only), as SIGINT does by default."""
-    if _main_thread():
-        signal.signal(signal.SIGTERM, _raise)
+@contextmanager
+def terminate_like_interrupt():
+    """In the block SIGTERM raises KeyboardInterrupt (main thread only), as SIGINT does by default;
+    :func:`last_signal` starts at None."""
+    _state["last"] = None
+    previous = signal.signal(signal.SIGTERM, _raise) if _main_thread() else None
+    try:
+        yield
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 @contextmanager

@@ -42,17 +42,70 @@ def default_problem_path() -> Path:
     return here if here.is_file() else Path("problems/robot_2dof.py")
 
 
+#: JSON types of the result fields the report reads (``None``: null allowed)
+FIELD_TYPES = {"method": (str,), "formulation": (str,), "success": (bool,), "status": (str,),
+               "mass_kg": (int, float), "iterations": (int,), "inner_iterations": (int, None),
+               "dynamic_simulations": (int, None), "max_constraint_mm": (int, float, None),
+               "wall_time_s": (int, float), "history": (list,), "problem": (dict,), "design": (dict,),
+               "design_mm": (list,), "design_si": (list,)}
+#: relative difference of a file's mass_kg from the mass of its design still taken as the same number
+MASS_RTOL = 1e-9
+
+
+def _of_types(value, kinds) -> bool:
+    if value is None:
+        return None in kinds
+    if isinstance(value, bool) and bool not in kinds:
+        return False
+    return isinstance(value, tuple(k for k in kinds if k is not None))
+
+
+def _design_si(data: dict, problem):
+    """The design (SI) of a result file, or None where it cannot be read as one value per design variable."""
+    try:
+        if "design_si" in data:
+            d = np.asarray(data["design_si"], dtype=float)
+        elif isinstance(data.get("design"), dict):
+            d = problem.from_user([float(data["design"][n]) for n in problem.design_names])
+        else:
+            d = np.asarray(data["design_mm"], dtype=float) * 1e-3
+    except (KeyError, TypeError, ValueError):
+        return None
+    return d if d.shape == (len(problem.design_names),) and np.all(np.isfinite(d)) else None
+
+
+def _mass_mismatch(data: dict, problem) -> str | None:
+    """Why the file's mass_kg is not the mass of its design (recomputed from the model), None if it is."""
+    from ..fem.assembly import assemble
+
+    design = _design_si(data, problem)
+    if design is None:
+        return "corrupt (a design that is not one finite value per design variable)"
+    mass = float(assemble(problem.model).structural_mass(design))
+    if not abs(data["mass_kg"] - mass) <= MASS_RTOL * abs(mass):
+        return f"inconsistent (mass_kg {data['mass_kg']!r} kg, but its design weighs {mass:.6g} kg)"
+    return None
+
+
 def valid_result(path: Path, problem, formulation: str, method: str) -> tuple:
     """(ok, reason) for a result file to be reused."""
     if not path.is_file():
         return False, "missing"
     try:
-        data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as exc:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         return False, f"corrupt ({exc.__class__.__name__})"
+    if not isinstance(data, dict):
+        return False, f"corrupt (a JSON {type(data).__name__}, not an object)"
     missing = [k for k in REQUIRED if k not in data] + ([] if "design" in data or "design_mm" in data else ["design"])
     if missing:
         return False, f"incomplete (no {', '.join(missing)})"
+    wrong = [k for k, kinds in FIELD_TYPES.items() if k in data and not _of_types(data[k], kinds)]
+    if wrong:
+        return False, f"corrupt (wrong type of {', '.join(wrong)})"
+    mismatch = _mass_mismatch(data, problem)
+    if mismatch:
+        return False, mismatch
     if data["method"] != method or data["formulation"] != formulation:
         return False, "stale (other method or formulation)"
     if data["status"] == "interrupted":
