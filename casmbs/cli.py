@@ -424,16 +424,26 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+#: a CasADi source location inside its messages: ``at .../casadi/core/function.cpp:514:``
+_CASADI_AT = re.compile(r"(?:\s*\bat\s+)?\.{3}/casadi/\S+?:\d+:\s*")
+#: longest line of an error shown without --debug (a CasADi message may hold a whole function)
+ERROR_WIDTH = 300
+
+
 def error_text(exc: BaseException, debug: bool = False) -> str:
-    """The message of ``exc`` for the terminal: without ``debug`` its first line, without the CasADi
-    source locations (``.../casadi/core/x.cpp:123:``) of a CasADi message; a CasADi message goes
-    on to print whole functions."""
+    """The message of ``exc`` for the terminal. With ``debug`` all of it; else its first line, and for a
+    message from CasADi (which goes on to list allowed shapes or print whole functions) also the first
+    line of CasADi's own text, without CasADi's source locations, each at most :data:`ERROR_WIDTH` characters."""
     text = str(exc)
     if debug:
         return text
-    lines = [ln for ln in text.splitlines() if ln.strip()]
-    first = re.sub(r"\.{3}/casadi/\S+?:\d+: ", "", lines[0]) if lines else text
-    return first + (" (--debug: the whole message)" if len(lines) > 1 else "")
+    lines = text.splitlines()
+    keep = 2 if _CASADI_AT.search(text) else 1
+    shown = [ln for ln in (_CASADI_AT.sub(" ", ln).strip() for ln in lines) if ln][:keep]
+    if keep == 2:
+        shown = [ln if len(ln) <= ERROR_WIDTH else ln[:ERROR_WIDTH - 3] + "..." for ln in shown]
+    cut = len([ln for ln in lines if ln.strip()]) > len(shown) or any(ln.endswith("...") for ln in shown)
+    return ": ".join(ln.rstrip(":") for ln in shown) + (" (--debug: the whole message)" if cut else "")
 
 
 def main(argv=None) -> int:

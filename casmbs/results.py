@@ -72,9 +72,11 @@ def folder_lock(folder, holder: str, label: str | None = None):
     An exclusive ``fcntl.flock`` on ``folder/.casmbs.lock``, which holds ``pid <pid>: <holder>``;
     the lock ends with the process however it ends, and the file is removed at the end of the
     block (a run that finds the file it locked removed meanwhile locks the new one).
-    ``label``: how the message names the folder (default ``folder '<path>'``).
+    ``label``: how the message names the folder (default ``folder '<path>'``). Folders the call
+    created and the block left empty (a run stopped by bad input) are removed again.
     """
     folder = Path(folder)
+    created = [p for p in (folder, *folder.parents) if not p.exists()]
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / LOCK_FILE
     fd = _acquire(path, label or f"folder {str(folder)!r}")
@@ -85,6 +87,11 @@ def folder_lock(folder, holder: str, label: str | None = None):
     finally:
         path.unlink(missing_ok=True)
         os.close(fd)
+        for p in created:             # innermost first: folders this call made and the run left empty
+            try:
+                p.rmdir()
+            except OSError:
+                break
 
 
 def _acquire(path: Path, label: str) -> int:

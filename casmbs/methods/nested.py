@@ -94,6 +94,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..interrupts import raise_if_requested
+from ..quiet import c_stdout_captured
 from ..results import OptimizationResult
 from ..optim.filter_sqp import QP_QUIET, SQP_OPTIONS, WORD_OPTIONS, sqp
 from .callbacks import IterationCallback
@@ -384,7 +385,8 @@ def _nlpsol(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
             opts["qpsol_options"] = dict(QP_QUIET.get(opts["qpsol"], {}), error_on_fail=False)
     plugin = "ipopt" if own["driver"] == "ipopt" else "sqpmethod"
     try:
-        solver = ca.nlpsol("nested_nlp", plugin, {"x": x, "f": model.f_expr(x), "g": g_cb(x)}, opts)
+        with c_stdout_captured():          # qpOASES (qpsol=qpoases) prints its banner at construction
+            solver = ca.nlpsol("nested_nlp", plugin, {"x": x, "f": model.f_expr(x), "g": g_cb(x)}, opts)
     except RuntimeError as exc:
         raise InputError(f"solver options {sorted(passthrough)} for driver {own['driver']!r}: {exc}") from None
     try:

@@ -71,6 +71,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
+from ..quiet import c_stdout_captured
 
 log = logging.getLogger(__name__)
 
@@ -85,7 +86,7 @@ WORD_OPTIONS = {"backtrack": ("interpolate", "halve"), "restoration": ("on", "of
                 "valley_exit": ("on", "off"), "qpsol": None,
                 "qpsol_fallback": None}
 BACKTRACKS = WORD_OPTIONS["backtrack"]
-#: quiet options per QP solver (qpOASES prints its banner regardless)
+#: quiet options per QP solver (qpOASES prints its banner regardless: captured, casmbs.quiet)
 QP_QUIET = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
             "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}},
             "highs": {"highs": {"output_flag": False, "qp_iteration_limit": 1000, "time_limit": 10.0}}}
@@ -98,7 +99,8 @@ def _qp_solver(nx: int, ng: int, name: str):
     A = ca.Sparsity.dense(ng, nx + 1)
     opts = dict(QP_QUIET.get(name, {}), error_on_fail=False)
     try:
-        return ca.conic("sqp_qp", name, {"h": H, "a": A}, opts)
+        with c_stdout_captured():          # qpOASES prints its banner at construction, whatever printLevel
+            return ca.conic("sqp_qp", name, {"h": H, "a": A}, opts)
     except RuntimeError as exc:
         raise InputError(f"solver option 'qpsol': {name!r} unusable: {exc}") from None
 
