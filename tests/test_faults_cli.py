@@ -125,6 +125,25 @@ def test_sigterm_during_a_simulation_exits_143(tmp_path):
     assert "Traceback" not in stderr
 
 
+def test_sigterm_during_a_report_exits_143_keeping_the_interrupted_case(tmp_path):
+    out = tmp_path / "report"
+    rc, stdout, stderr = _signal_run(["report", "--small", "--methods", "nested", "--no-checks", "--out", str(out)],
+                                     out / "eq22_nested" / "history.json", [signal.SIGTERM], tmp_path)
+    assert rc == 143, (stdout, stderr)
+    res = json.loads((out / "eq22_nested" / "result.json").read_text())
+    assert res["status"] == "interrupted" and res["message"].startswith("interrupted by SIGTERM")
+
+
+def test_sigterm_during_a_study_exits_143_keeping_its_table(tmp_path):
+    out = tmp_path / "study"
+    rc, stdout, stderr = _signal_run(["study", str(TINY), "--formulation", "radial", "--method", "nested", "--starts",
+                                      "2", "--workers", "1", "--out", str(out)], out / "study.parquet",
+                                     [signal.SIGTERM], tmp_path)
+    assert rc == 143, (stdout, stderr)
+    assert "stopped by SIGTERM" in stderr and "Traceback" not in stderr
+    assert (out / "study.parquet").is_file()
+
+
 def test_two_sigints_20_ms_apart_still_write_the_result(tmp_path):
     out = tmp_path / "out"
     rc, stdout, stderr = _signal_run([*ROBOT_SOLVE, "--out", str(out)], out / "history.json",
