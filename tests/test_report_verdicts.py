@@ -34,8 +34,9 @@ def results(robot, tmp_path):
         # within: mass -1.07 %, largest diameter difference 2.0 % (d2), on the limit, a KKT point
         "eqsl": _result("eqsl", 1.2, [45.40, 32.76 * 1.02, 37.99, 26.83], max_mm=1.0,
                         kkt={"stationarity": 1.2e-9, "active_instants_s": [0.12, 0.66]}, static_solves=3),
-        # outside: mass +3.79 %, d4 -6.0 %, re-simulated 1.0024 mm: infeasible, so NOT a KKT point
-        "nested": _result("nested", 1.26, [45.44, 32.69, 38.08, 26.78 * 0.94], success=False,
+        # outside: mass -3.62 % (lighter than every other case), d4 -6.0 %, re-simulated 1.0024 mm:
+        # infeasible, so NOT a KKT point
+        "nested": _result("nested", 1.17, [45.44, 32.69, 38.08, 26.78 * 0.94], success=False,
                           status="infeasible_on_dynamic_problem", max_mm=1.0024,
                           kkt={"stationarity": 3.0e-9, "active_instants_s": [0.12]}),
         # converged and feasible, but its stationarity residual is above the 1e-4 threshold
@@ -71,10 +72,10 @@ def test_a_case_within_the_paper(lines):
 
 
 def test_a_case_outside_the_paper(lines):
-    # (1.26 - 1.214) / 1.214 = +3.789 %; d4: -6.0 %
+    # (1.17 - 1.214) / 1.214 = -3.624 %; d4: -6.0 %
     assert lines["integrated, nested (exact AD)"] == (
-        "- integrated, nested (exact AD): FAILED (infeasible_on_dynamic_problem), mass 1.260 kg, "
-        "+3.79 % from the paper's 1.214 kg (OUTSIDE 3 %), largest design difference 6.0 % (OUTSIDE 5 %), "
+        "- integrated, nested (exact AD): FAILED (infeasible_on_dynamic_problem), mass 1.170 kg, "
+        "-3.62 % from the paper's 1.214 kg (OUTSIDE 3 %), largest design difference 6.0 % (OUTSIDE 5 %), "
         "re-simulated max constraint 1.0024 mm (outside [0.99, 1.001] mm), 12 dynamic simulations, 2.5 s, "
         "KKT stationarity residual on the dynamic problem 3.0e-09 (active instants t = 0.12 s; "
         "NOT a KKT point: infeasible on the dynamic problem at a 1e-4 threshold).")
@@ -93,11 +94,11 @@ def test_a_failed_case(robot, results, lines):
         "- integrated, nested-fd (paper's FD): did not run (RuntimeError: injected failure)."
     md = tables.markdown_table(tables.table_rows("eq22", results, robot.REFERENCE))
     assert "| casmbs | integrated, nested-fd (paper's FD) | failed: RuntimeError: injected failure |" in md
-    assert "| casmbs | integrated, nested (exact AD) (FAILED: infeasible_on_dynamic_problem) | 1.2600 (+3.79 %) |" in md
+    assert "| casmbs | integrated, nested (exact AD) (FAILED: infeasible_on_dynamic_problem) | 1.1700 (-3.62 %) |" in md
 
 
 def test_the_eqsl_gap_is_against_the_lightest_successful_integrated_result(lines):
-    # nested (1.26 kg) failed and nested-fd did not run: the lightest successful one is simultaneous,
+    # nested (1.17 kg, the lightest) failed and nested-fd did not run: the lightest successful one is simultaneous,
     # 1.214 kg; gap (1.2 - 1.214) / 1.214 = -1.15 %
     gap = next(v for k, v in lines.items() if k.startswith("EQSL against"))
     assert gap.startswith("- EQSL against the lightest integrated result (integrated, simultaneous): "
