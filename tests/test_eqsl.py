@@ -186,13 +186,16 @@ def test_kkt_gradient_matches_central_differences(small, runs):
 
 def test_cli_solve_eqsl(tmp_path, monkeypatch, robot_file):
     monkeypatch.chdir(tmp_path)
-    # the SMALL grid's EQSL fixed point ends 0.24 % above the limit (1.0024 mm), outside the default
-    # feasibility_tol of 0.1 %; this test accepts the 3 % it checks below
+    # the SMALL grid's EQSL fixed point converges by Eq. (19) on a design that the careful re-simulation puts
+    # 0.24 % above the limit (measured 1.00243 mm, 5 cycles), outside the default feasibility_tol of 0.1 %:
+    # the job reports that as a failure (exit 3) and keeps EQSL's own verdict (issue 28)
     rc = cli_main(["solve", str(robot_file), "--small", "--formulation", "eq23", "--method", "eqsl", "--out", "e23",
-                   "--solver-option", "kkt=off", "--solver-option", "feasibility_tol=0.03"])
-    assert rc == 0
+                   "--solver-option", "kkt=off"])
+    assert rc == 3
     data = json.loads((tmp_path / "e23" / "result.json").read_text())
-    assert data["method"] == "eqsl" and data["success"]
+    assert data["method"] == "eqsl" and data["success"] is False
+    assert data["status"] == "infeasible_on_dynamic_problem" and data["method_status"] == "converged"
     assert data["static_solves"] == data["iterations"] and data["dynamic_simulations"] == data["iterations"] + 1
-    assert 0.97 < data["max_constraint_mm"] < 1.03        # independent careful re-simulation
+    assert 1.001 < data["max_constraint_mm"] < 1.01      # independent careful re-simulation; 4x the excess
+    assert data["feasibility"]["excess_mm"] == pytest.approx(data["max_constraint_mm"] - 1.0, abs=1e-12)
     assert (tmp_path / "e23" / "trajectory.npz").is_file()

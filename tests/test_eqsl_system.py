@@ -169,11 +169,11 @@ def test_small_four_bar_system_run_is_resimulated(tmp_path):
         np.array(res["design_mm"]) * 1e-3))
     max_mm = 1e3 * vals.max()
     assert res["max_constraint_mm"] == pytest.approx(max_mm, rel=1e-6)
-    feasible = max_mm <= 1.001
-    assert res["success"] == (feasible and res["method_status"] == "converged")
-    assert rc == (0 if res["success"] else 3)
-    if not feasible:
-        assert res["status"] == "infeasible_on_dynamic_problem"
+    # the system-level EQSL approaches the four-bar's limit from below: measured 0.98984 mm after 4 cycles,
+    # converged by Eq. (19) and feasible on the dynamic problem, so a success and exit 0
+    assert 0.98 < max_mm < 1.0
+    assert res["method_status"] == "converged" and res["status"] == "converged" and res["success"] is True
+    assert rc == 0
     # the cycle reduced the mass from the 40 mm start and each static solve met its own constraint
     cycles = res["cycles"]
     assert res["mass_kg"] < 0.6 * cycles[0]["mass_kg"]

@@ -85,9 +85,12 @@ def test_objective_is_the_aluminium_mass_only(small, fb):
 def test_simulates_from_static_equilibrium(small):
     m, inst, vals = _max_measure(small)
     assert len(inst) == 31 and inst[0] == 0.0
-    # t = 0: static sag of the midpoints under gravity, 20.25 um at the full mesh (Exudyn: 20.2527 um)
-    assert 0.015e-3 < vals[0] < 0.025e-3
-    assert 0.1e-3 < m < 1.0e-3
+    # Exudyn (scripts/exudyn_four_bar.py, ANCF cable elements) at SMALL's mesh (n_sub = 1), the start design:
+    # static sag 20.252667 um, max over 0.3 s 0.5081266 mm; casmbs measured 20.252653 um (-6.9e-7 relative)
+    # and 0.5087937 mm (+1.3e-3, the two element formulations at one element per tube). Tolerances: about 4x
+    # and 3x those differences.
+    assert vals[0] == pytest.approx(20.252667e-6, rel=3e-6)
+    assert m == pytest.approx(0.5081266e-3, rel=4e-3)
 
 
 def test_mesh_convergence(fb):
@@ -117,11 +120,12 @@ def test_nested_solves_and_the_design_is_feasible(small, nested_small):
 
 
 def test_simultaneous_agrees_with_nested(small, nested_small):
-    """Same optimum within 0.5 % in mass (measured 1e-8) and re-simulated feasible."""
+    """The same optimum: measured 2.3e-11 relative in mass and 1.7e-7 in the design (nested's stopping
+    tolerance); bounds about 4x and 6x those. Re-simulated on the limit (measured 1.0000000000 mm)."""
     r = simultaneous_solve(small, FORM, small.design0, {"transcription.jit": "no"}, Hooks())
     assert r.success, r.message
-    assert r.mass_kg == pytest.approx(nested_small.mass_kg, rel=5e-3)
-    np.testing.assert_allclose(r.design, nested_small.design, rtol=1e-3)
+    assert r.mass_kg == pytest.approx(nested_small.mass_kg, rel=1e-10)
+    np.testing.assert_allclose(r.design, nested_small.design, rtol=1e-6)
     assert 0.99 <= resimulate(small, FORM, r.design)["max_mm"] <= 1.001
 
 

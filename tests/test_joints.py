@@ -127,7 +127,15 @@ def test_redundant_loop_constraints_are_named():
 
 
 def test_robot_is_not_redundant(small):
-    small.model.validate()       # raises if Phi_q at the reference were rank deficient
+    """validate() accepts the robot; independently, Phi_q at the reference has full row rank: the 6 rows
+    (ground pin 2, base rotation 1, hinge A 2, link 2's root rotation 1) are independent."""
+    assert small.model.validate() is None
+    s = assemble(small.model)
+    q, t = ca.SX.sym("q", s.n_dof), ca.SX.sym("t")
+    jac = ca.Function("phi_q", [q, t], [ca.jacobian(s.phi(q, t), q)])
+    sv = np.linalg.svd(np.asarray(jac(s.q_ref, 0.0)), compute_uv=False)
+    assert s.n_con == len(sv) == 6
+    assert sv.min() > 1e-3 * sv.max()
 
 
 def test_reduced_coordinates_use_the_linear_flag():

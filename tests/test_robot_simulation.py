@@ -285,4 +285,6 @@ def test_cli_simulate_writes_summary(robot, robot_file, tmp_path):
     sim = simulator_for(pb, "eq22")
     expected = 1e3 * float(np.max(constraint_values(pb, "eq22", sim.run(pb.design0))[1]))
     assert summary["max_constraint_mm"]["eq22"] == pytest.approx(expected, rel=1e-9)
-    assert 0 < summary["max_constraint_mm"]["eq23"] < 1.0    # 50 mm tubes are feasible (0.61 mm)
+    # 50 mm tubes are feasible: measured 0.609319 mm; Exudyn (scripts/exudyn_robot.py, ANCF cable, same
+    # mesh and step) 0.609264 mm (9.0e-5 relative); bound 3e-4, about 3x
+    assert summary["max_constraint_mm"]["eq23"] == pytest.approx(0.609264, rel=3e-4)

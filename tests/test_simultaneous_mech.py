@@ -73,7 +73,9 @@ def test_simultaneous_from_the_infeasible_start_agrees_with_nested(crank):
         if solver == "ipopt":
             assert simul.extra["solver_options"]["mu_init"] == 1e-4
             assert simul.extra["solver_options"]["soft_resto_pderror_reduction_factor"] == 0.0
-        assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=5e-3)
+        # measured: mass 8.3e-8 (condensed) and 8.7e-8 (Ipopt) relative, design 1.5e-7 (both); about 3.5x
+        assert simul.mass_kg == pytest.approx(nested.mass_kg, rel=3e-7)
+        np.testing.assert_allclose(simul.design, nested.design, rtol=5e-7)
         check = resimulate(pb, "mid_deflection", simul.design)
         assert 0.99e-3 <= check["max_mm"] * 1e-3 <= 1.001e-3
 

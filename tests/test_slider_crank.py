@@ -43,7 +43,9 @@ def test_builds_and_simulates_small(crank):
     assert float(s.structural_mass(pb.design0)) == pytest.approx(0.151104, rel=1e-12)
     _, c = constraint_values(pb, "mid_deflection", traj)
     assert c.shape == (len(pb.formulations["mid_deflection"].instants),)
-    assert 1e-4 < c.max() < 5e-3                            # measured 1.65 mm at SMALL, n_sub = 2
+    # measured 1.6478 mm at SMALL, n_sub = 2; Exudyn 1.6385 mm on the same grid and mesh (0.57 %,
+    # tests/test_slider_crank_exudyn.py); bound 1.5 %, about 2.6x that difference
+    assert c.max() == pytest.approx(1.6385e-3, rel=0.015)
 
 
 def test_mesh_convergence_of_the_midpoint_deflection(crank):
@@ -115,7 +117,9 @@ def test_ramp_drive_law_and_static_start(crank):
     s, traj = _simulate(pb)
     assert np.abs(traj.v[0]).max() == 0.0 and np.abs(traj.q[0] - s.q_ref).max() < 1e-12   # at rest, undeformed
     phi2, x3 = crank.rigid_reference(pb.params, traj.t[-1])
-    assert output_histories(pb, traj)["x_slider"][-1] == pytest.approx(x3, abs=1e-4)
+    # flexible minus rigid slider position at t_end: the rod's elastic part, measured -1.21e-5 m (at most
+    # 1.69e-5 m over the run); bound 3e-5 m, 2.5x it
+    assert output_histories(pb, traj)["x_slider"][-1] == pytest.approx(x3, abs=3e-5)
 
 
 def test_stress_measure_values_per_section_and_its_gradients(crank):

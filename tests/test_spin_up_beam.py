@@ -53,9 +53,12 @@ def test_hub_law_is_c2_at_T(sb):
 def test_small_simulates_and_the_tip_lags(sb):
     t, h = _tip(sb.build(**sb.SMALL))
     assert h["v_tip"][0] == 0.0
-    # spin-up accelerates the hub counterclockwise: the tip lags (v < 0), a few decimetres
-    assert -0.5 < h["v_tip"].min() < -0.2
-    assert h["v_tip"].max() < 1e-3
+    # spin-up accelerates the hub counterclockwise: the tip lags (v < 0) at every instant after the start.
+    # Largest lag at SMALL (n_sub = 1, 4 elements): casmbs 0.407402 m, Exudyn 0.404616 m with 4 ANCF cable
+    # elements on the same step (scripts/exudyn_spin_up.py; 0.69 %, the two element formulations at a
+    # coarse mesh); bound 2 %, about 3x
+    assert h["v_tip"][1:].max() < 0.0
+    assert h["v_tip"].min() == pytest.approx(-0.404616, rel=0.02)
 
 
 def test_mesh_convergence(sb):
