@@ -139,8 +139,8 @@ def test_mass_gaps_eqsl_minus_each_integrated_method_at_common_points():
     assert [g[5] for g in gaps] == pytest.approx([e[5] for e in expected], abs=1e-12)
 
 
-def test_pareto_front_points(tmp_path, monkeypatch):
-    """The front's curves are the best masses against the limit in mm; the gap panel is 100 gap / m_integrated."""
+def _capture(monkeypatch):
+    """Record every figure's labelled lines, per axes, as {label: (x, y)}, when study_plots saves it."""
     from casmbs.report import study_plots
 
     drawn = []
@@ -152,6 +152,12 @@ def test_pareto_front_points(tmp_path, monkeypatch):
         return save(fig, path)
 
     monkeypatch.setattr(study_plots, "_save", record)
+    return study_plots, drawn
+
+
+def test_pareto_front_points(tmp_path, monkeypatch):
+    """The front's curves are the best masses against the limit in mm; the gap panel is 100 gap / m_integrated."""
+    study_plots, drawn = _capture(monkeypatch)
     rows = _sweep_rows()
     paths = study_plots.pareto(tmp_path, best_per_point(rows, ["limit"]), mass_gaps(rows, ["limit"]), ["limit"])
     assert [p.name for p in paths] == ["study_pareto.png"] and paths[0].is_file()
@@ -196,3 +202,44 @@ def test_study_md_sweep_numbers_and_figures(tmp_path):
     assert sum(ln.startswith("| eq22 | ") for ln in lines) == 6
     assert "## Multi-start" not in text
     assert "![study_pareto](study_pareto.png)" in lines and (tmp_path / "study_pareto.png").is_file()
+
+
+# -- two sweep axes, and the multi-start landscape ----------------------------------------------------
+
+def _grid_rows():
+    """A 2 x 2 grid limit x mass_tip for nested; mass = 1 / limit_mm + 0.1 mass_tip (hand-made)."""
+    return [_row(f"n{i}", method="nested", mass=1.0 / (1e3 * lim) + 0.1 * mt, limit=lim, mass_tip=mt)
+            for i, (lim, mt) in enumerate([(1e-3, 1.0), (1e-3, 2.0), (2e-3, 1.0), (2e-3, 2.0)])]
+
+
+def test_two_axis_sweep_curves_per_value_of_the_other_axis(tmp_path, monkeypatch):
+    study_plots, drawn = _capture(monkeypatch)
+    sweep = ["limit", "mass_tip"]
+    best = best_per_point(_grid_rows(), sweep)
+    study_plots.pareto(tmp_path, best, [], sweep)
+    study_plots.sweeps(tmp_path, best, sweep)
+    (front,), (along,) = drawn
+    assert front == {"nested / eq22, mass_tip=1": (pytest.approx([1.0, 2.0]), pytest.approx([1.1, 0.6])),
+                     "nested / eq22, mass_tip=2": (pytest.approx([1.0, 2.0]), pytest.approx([1.2, 0.7]))}
+    assert along == {"nested / eq22, limit=0.001": ([1.0, 2.0], pytest.approx([1.1, 1.2])),
+                     "nested / eq22, limit=0.002": ([1.0, 2.0], pytest.approx([0.6, 0.7]))}
+    assert (tmp_path / "study_sweep_mass_tip.png").is_file()
+
+
+def test_landscape_puts_each_optimum_at_its_design(tmp_path, monkeypatch):
+    study_plots, drawn = _capture(monkeypatch)
+    rows = _multistart()
+    study_plots.landscape(tmp_path, [(("eq22", "nested"), rows, cluster_optima(rows, NAMES))], NAMES)
+    starts, masses = drawn[0]
+    assert starts == {"optimum 1: 1.1859 kg": ([44.40], [31.71]), "optimum 2: 1.2009 kg": ([45.31], [32.26])}
+    assert (tmp_path / "study_landscape_nested_eq22.png").is_file()
+
+
+def test_study_md_two_axis_sweep(tmp_path):
+    sweep = (("limit", 1e-3), ("mass_tip", 1.0))
+    text = write_summary(tmp_path, _grid_rows(), [_case(start=None, sweep=sweep)], figures=False).read_text()
+    lines = text.splitlines()
+    assert "| limit [mm] | mass_tip | nested / eq22 |" in lines
+    assert ["| 1 | 1 | 1.10000 |", "| 1 | 2 | 1.20000 |", "| 2 | 1 | 0.60000 |", "| 2 | 2 | 0.70000 |"] == \
+        [ln for ln in lines if ln[:4] in ("| 1 ", "| 2 ")]
+    assert "Mass gap" not in text                # no EQSL in the study
