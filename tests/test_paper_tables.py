@@ -9,9 +9,10 @@ paper's row of the same method (EQSL row for EQSL, integrated row for the integr
 the careful re-simulation's maximum in ``tolerance["max_constraint_mm"]`` ([0.99, 1.001] mm).
 
 KKT: the integrated methods end at a KKT point of the dynamic problem (stationarity residual below
-the report's 1e-4 threshold; measured 1e-9 to 1.1e-5, README "Measured results"); the EQSL fixed
-points are not KKT points (measured 0.37 and 0.15), as Stolpe (2014) shows they need not be, and
-the test holds that finding too.
+the report's 1e-4 threshold); the EQSL fixed points are not KKT points, as Stolpe (2014) shows they
+need not be, and the test holds that finding too. Measured on this test's run: simultaneous 8.6e-10 /
+5.5e-10 (eq22 / eq23), simultaneous-ipopt 2.2e-8 / 2.5e-8, nested 1.2e-7 / 3.5e-8, nested-fd 1.3e-5 /
+9.1e-5 (its forward-difference gradients; eq23 sits at 0.9 of the threshold), EQSL 0.37 / 0.15.
 
 Marked ``slow``: ``python -m pytest -m slow tests/test_paper_tables.py`` (time in CONTRIBUTING.md).
 """
