@@ -137,7 +137,8 @@ def test_exudyn_agrees_on_small(fb, small):
     p = small.params
     r = ex.simulate_exudyn(small.design0, n_sub=2, h=p["h"], t_end=p["t_end"], output_dt=p["output_dt"])
     m = _max_measure(fb.build(**{k: p[k] for k in ("h", "t_end", "output_dt")}, n_sub=2))[0]
-    assert m == pytest.approx(float(r["measure"].max()), rel=0.01)
+    # measured 0.5083313 mm against Exudyn's 0.5081300 mm (4.0e-4 relative); bound about 4x
+    assert m == pytest.approx(float(r["measure"].max()), rel=1.5e-3)
 
 
 def test_bad_options_are_named(fb):

@@ -89,8 +89,9 @@ def test_exudyn_agrees_on_small(sb):
     p = dict(sb.PARAMS, **sb.SMALL)
     t, h = _tip(sb.build(**dict(sb.SMALL, n_sub=2)))
     e = ex.simulate_exudyn(n_el=8, h=p["h"], t_end=p["t_end"])
-    assert np.abs(h["v_tip"]).max() == pytest.approx(np.abs(e["v_tip"]).max(), rel=0.01)
-    assert np.abs(h["v_tip"] - e["v_tip"]).max() < 5e-3
+    # largest lag measured 0.405553 m against Exudyn's 0.404909 m (1.6e-3 relative); bound about 3x
+    assert np.abs(h["v_tip"]).max() == pytest.approx(np.abs(e["v_tip"]).max(), rel=5e-3)
+    assert np.abs(h["v_tip"] - e["v_tip"]).max() < 3e-3         # measured 0.99 mm over the histories; 3x
 
 
 def test_bad_options_are_named(sb):
