@@ -97,7 +97,7 @@ def run_page(page: str, folder: Path) -> PageRun:
                     f.write(b.code)
             elif b.lang == "python" and "no-run" not in b.info:
                 with contextlib.redirect_stdout(printed):
-                    exec(compile(b.code, f"{page}:{b.line}", "exec"), run.namespace)
+                    exec(compile(b.code, f"{page}:{b.line}", "exec", dont_inherit=True), run.namespace)
             elif b.lang == "bash" and "no-run" not in b.info:
                 _run_shell(b, run, page)
     finally:
@@ -163,8 +163,8 @@ def tutorial_run(tmp_path_factory):
 
 def test_tutorial_runs_and_writes_what_it_says(tutorial_run):
     folder = tutorial_run.folder
-    for name in ("boom.py", "sim/summary.json", "sim/trajectory.npz", "sim/measures.png", "nested/result.json",
-                 "simultaneous/result.json"):
+    for name in ("boom.py", "out/sim/summary.json", "out/sim/trajectory.npz", "out/sim/measures.png",
+                 "out/sim/deformed.png", "out/nested/result.json", "out/simultaneous/result.json"):
         assert (folder / name).is_file(), name
     commands = [argv[1] for argv, _ in tutorial_run.commands]
     assert commands == ["simulate", "check-gradients", "solve", "solve"]
@@ -181,14 +181,14 @@ def test_tutorial_numbers_are_the_ones_it_quotes(tutorial_run):
     start = re.search(r"start design: max \|v_tip\| = [0-9.]+ mm over \d+ steps", printed).group(0)
     assert f"`{start}`" in text, start
     assert "option 'limt': unknown (known: T, angle, h, length, limit, n_el, output_dt, payload, t_end)" in printed
-    summary = json.loads((tutorial_run.folder / "sim" / "summary.json").read_text())
+    summary = json.loads((tutorial_run.folder / "out" / "sim" / "summary.json").read_text())
     assert summary["mass_kg"] == pytest.approx(_box_mass(80, 150), rel=1e-12)
     assert f"{summary['mass_kg']:.4f} kg" in text
     assert f"{summary['max_constraint_mm']['tip']:.4f} mm at t = {summary['max_constraint_time_s']['tip']:.3f} s" in text
-    nested = json.loads((tutorial_run.folder / "nested" / "result.json").read_text())
+    nested = json.loads((tutorial_run.folder / "out" / "nested" / "result.json").read_text())
     assert f"mass {nested['mass_kg']:.4f} kg, design width = 40 mm, height = {nested['design']['height']:.1f} mm" in text
     assert f"({nested['iterations']} iterations, {nested['dynamic_simulations']} dynamic simulations)" in text
-    simultaneous = json.loads((tutorial_run.folder / "simultaneous" / "result.json").read_text())
+    simultaneous = json.loads((tutorial_run.folder / "out" / "simultaneous" / "result.json").read_text())
     assert f"condensed SQP, {simultaneous['iterations']} iterations)" in text
     worst = float(re.search(r"worst relative error ([0-9.e+-]+)", tutorial_run.commands[1][1].stdout).group(1))
     assert f"the worst relative error was {_quoted(worst)}" in text
@@ -206,3 +206,37 @@ def test_tutorial_methods_agree_on_a_kkt_point(tutorial_run):
     assert nested["design"]["width"] == pytest.approx(40.0, abs=1e-6)       # on its lower bound
     assert ns["gap"] < 1e-10
     assert simultaneous["design"]["height"] == pytest.approx(nested["design"]["height"], rel=1e-6)
+
+
+@pytest.fixture(scope="module")
+def reference_run(tmp_path_factory):
+    return run_page("docs/problem-files.md", tmp_path_factory.mktemp("problem_files"))
+
+
+def test_reference_page_user_joint_follows_its_law(reference_run):
+    ns = reference_run.namespace
+    assert ns["gear_error"] < 1e-12 and ns["rigid_error"] < 1e-12
+    assert "joint 'gear A-B': ratio must be a number > 0, got -1.0" in reference_run.printed
+    text = " ".join((ROOT / "docs" / "problem-files.md").read_text().split())
+    assert "`joint 'gear A-B': ratio must be a number > 0, got -1.0`" in text
+
+
+def test_reference_page_examples_build_and_simulate(reference_run):
+    ns = reference_run.namespace
+    assert set(ns["gear_problem"].formulations) == {"tip", "stress"}
+    assert 0 < ns["tip_max"] and 0 < ns["stress_max"] < 1
+    assert len(ns["traj"].t) == 41
+
+
+def test_a_user_joint_works_in_nested_and_simultaneous(reference_run, tmp_path):
+    """The page's claim: the user-written GearPair in two methods that must agree."""
+    from casmbs.report.solve_job import run_solve_job
+
+    problem = reference_run.namespace["gear_problem"]
+    found = {}
+    for method in ("nested", "simultaneous"):
+        run_solve_job(problem, "tip", method, problem.design0, {}, tmp_path / method, progress=lambda m: None)
+        found[method] = json.loads((tmp_path / method / "result.json").read_text())
+        assert found[method]["success"], found[method]["message"]
+        assert 0.0099 <= found[method]["max_constraint_mm"] <= 0.01001
+    assert found["simultaneous"]["mass_kg"] == pytest.approx(found["nested"]["mass_kg"], rel=1e-8)

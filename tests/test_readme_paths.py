@@ -5,6 +5,10 @@ repository (``casmbs/...``, ``tests/...``, ``.ci/run``), names a file (its last 
 extension: ``bench/bench_nested.py``) or names a folder (ends with a slash: ``bench/``). Output
 folders are written with the placeholders ``DIR/`` or ``out/`` and are not checked; neither are
 URLs nor home-relative paths (``~/.cache/casmbs``).
+
+Markdown link and image targets (``[text](target)``) are paths relative to the page that holds them
+(``figures/pareto.png`` in ``docs/results.md`` is ``docs/figures/pareto.png``); every other path is named
+from the repository's root, as a command run there would read it.
 """
 from __future__ import annotations
 
@@ -18,6 +22,34 @@ ROOT = Path(__file__).resolve().parents[1]
 OUTPUT_ROOTS = {"DIR", "out"}
 _TOKEN = re.compile(r"(?<![\w/.~$:-])(\.?[A-Za-z_][\w.-]*(?:/[\w.*-]+)+/?|\.?[A-Za-z_][\w.-]*/)(?![\w/(])")
 _EXT = re.compile(r"\.[A-Za-z][A-Za-z0-9]{0,4}$")
+_LINK = re.compile(r"\]\(([^)\s]+)\)")
+#: the pages checked, besides the README; each must name at least these repository paths
+DOCS = {"docs/conventions.md": ["problems/robot_2dof.py"],
+        "docs/results.md": ["scripts/reproduce_readme.py", "figures/pareto.png"],
+        "docs/tutorial.md": ["problem-files.md"],
+        "docs/problem-files.md": ["casmbs/fem/joints.py", "casmbs/dynamics/simulate.py"],
+        "docs/architecture.md": ["casmbs/methods/condensed.py"]}
+
+
+def link_targets(text: str) -> list:
+    """Targets of the markdown links and images of ``text`` that are not URLs or anchors, in order."""
+    found = []
+    for m in _LINK.finditer(text):
+        target = m.group(1).split("#")[0]
+        if target and not re.match(r"[a-z][a-z0-9+.-]*:", target) and target not in found:
+            found.append(target)
+    return found
+
+
+def missing_paths(page: Path, root: Path) -> tuple:
+    """(named, missing) of a page: its link targets (relative to the page) and its other repository
+    paths (relative to ``root``)."""
+    text = page.read_text()
+    links = link_targets(text)
+    named = repo_paths(_LINK.sub("]()", text), {p.name for p in root.iterdir() if not p.name.startswith(".git")})
+    missing = [p for p in links if not (page.parent / p).exists()]
+    missing += [p for p in named if not (root / p).exists() and p not in missing]
+    return links + [p for p in named if p not in links], missing
 
 
 def repo_paths(text: str, top_level: set) -> list:
@@ -59,17 +91,33 @@ def test_a_wrong_path_is_reported(tmp_path):
 
 
 def test_every_path_named_in_the_readme_exists():
-    named = repo_paths((ROOT / "README.md").read_text(), _top_level())
+    named, missing = missing_paths(ROOT / "README.md", ROOT)
     # the README names at least these; an extraction that finds nothing would pass vacuously
-    for must in ("problems/robot_2dof.py", "docs/conventions.md", "scripts/reproduce_readme.py"):
+    for must in ("problems/robot_2dof.py", "docs/conventions.md", "scripts/reproduce_readme.py", "docs/tutorial.md"):
         assert must in named, must
-    missing = [p for p in named if not (ROOT / p).exists()]
     assert not missing, f"paths named in README.md that do not exist: {missing}"
 
 
-@pytest.mark.parametrize("doc", ["docs/conventions.md"])
+def test_links_are_relative_to_their_page(tmp_path):
+    (tmp_path / "docs" / "figures").mkdir(parents=True)
+    (tmp_path / "docs" / "figures" / "a.png").write_text("")
+    (tmp_path / "scripts").mkdir()
+    (tmp_path / "scripts" / "run.py").write_text("")
+    page = tmp_path / "docs" / "page.md"
+    page.write_text("![a](figures/a.png) ![b](docs/figures/a.png) [web](https://x.org/a.md) [here](#top) "
+                    "`python scripts/run.py` and `scripts/gone.py`")
+    named, missing = missing_paths(page, tmp_path)
+    assert named == ["figures/a.png", "docs/figures/a.png", "scripts/run.py", "scripts/gone.py"]
+    assert missing == ["docs/figures/a.png", "scripts/gone.py"]
+
+
+def test_every_page_in_docs_is_checked():
+    assert sorted(DOCS) == sorted(f"docs/{p.name}" for p in (ROOT / "docs").glob("*.md"))
+
+
+@pytest.mark.parametrize("doc", sorted(DOCS))
 def test_every_path_named_in_the_docs_exists(doc):
-    named = repo_paths((ROOT / doc).read_text(), _top_level())
-    assert "problems/robot_2dof.py" in named
-    missing = [p for p in named if not (ROOT / p).exists()]
+    named, missing = missing_paths(ROOT / doc, ROOT)
+    for must in DOCS[doc]:
+        assert must in named, must
     assert not missing, f"paths named in {doc} that do not exist: {missing}"
