@@ -240,3 +240,61 @@ def test_a_user_joint_works_in_nested_and_simultaneous(reference_run, tmp_path):
         assert found[method]["success"], found[method]["message"]
         assert 0.0099 <= found[method]["max_constraint_mm"] <= 0.01001
     assert found["simultaneous"]["mass_kg"] == pytest.approx(found["nested"]["mass_kg"], rel=1e-8)
+
+
+# -- the report's links and messages ------------------------------------------------------------------
+
+def test_report_links_the_conventions_page_relative_to_the_report(tmp_path):
+    from casmbs.report.job import conventions_text, markdown_to_html
+    from casmbs.report.tables import CONVENTIONS_DOC
+
+    problem = reference_problem()
+    for folder in (tmp_path / "report", ROOT / "out" / "report"):
+        text = conventions_text(problem, None, folder)
+        target = re.search(r"\[docs/conventions\.md\]\(([^)]+)\)", text).group(1)
+        assert not target.startswith(("/", "file:")), target
+        assert (folder / target).resolve() == CONVENTIONS_DOC.resolve()
+        assert f'<a href="{target}">docs/conventions.md</a>' in markdown_to_html(text)
+    assert "](../../docs/conventions.md)" in conventions_text(problem, None, ROOT / "out" / "report")
+
+
+def reference_problem():
+    """A small problem to render report text for: the robot's SMALL variant."""
+    from casmbs.design.problem import build_problem, load_problem_module
+
+    mod = load_problem_module(str(ROOT / "problems" / "robot_2dof.py"))
+    return build_problem(mod, **mod.SMALL)
+
+
+def test_clip_cuts_after_a_whole_word():
+    from casmbs.report.tables import clip
+
+    short = "RuntimeError: short message"
+    assert clip(short) == short
+    words = [f"word{i}" for i in range(100)]
+    text = "ModuleNotFoundError: " + " ".join(words)
+    out = clip(text, 60)
+    assert len(out) <= 60 and out.endswith(" ...")
+    kept = out[:-4].split(" ")
+    assert text.startswith(out[:-4]) and text[len(out) - 4] == " " and kept[-1] in words
+
+
+def test_a_failed_report_case_keeps_whole_words(tmp_path, monkeypatch):
+    """A case that raises is reported with its message cut after a whole word, not mid-word."""
+    import casmbs.report.solve_job as solve_job
+    from casmbs.report.job import run_cases
+
+    message = "could not build: " + " ".join(f"component{i:03d}" for i in range(40))
+
+    def failing(*args, **kwargs):
+        raise RuntimeError(message)
+
+    monkeypatch.setattr(solve_job, "run_solve_job", failing)
+    from types import SimpleNamespace
+
+    data = run_cases(tmp_path, SimpleNamespace(design0=None), ["f"], ["nested"], False, lambda m: None)
+    err = data["results"]["f"]["nested"]["error"]
+    assert err.startswith("RuntimeError: could not build: component000") and err.endswith(" ...")
+    body = err[:-4]
+    assert ("RuntimeError: " + message).startswith(body) and ("RuntimeError: " + message)[len(body)] == " "
+    assert len(err) <= 200

@@ -39,13 +39,17 @@ def test_report_files_exist(report_dir):
 
 
 def test_report_links_the_conventions_page(report_dir):
-    """The report cites the repository's docs/conventions.md (a page a user has), as a link in both files."""
+    """The report cites the repository's docs/conventions.md (a page a user has), as a link in both files,
+    relative to the report's folder."""
+    import os
+
     from casmbs.report.tables import CONVENTIONS_DOC
 
     md = (report_dir / "report.md").read_text()
     assert CONVENTIONS_DOC.is_file()
-    assert f"[docs/conventions.md]({CONVENTIONS_DOC.as_uri()})" in md
-    assert f'<a href="{CONVENTIONS_DOC.as_uri()}">docs/conventions.md</a>' in (report_dir / "report.html").read_text()
+    target = os.path.relpath(CONVENTIONS_DOC, report_dir.resolve()).replace(os.sep, "/")
+    assert f"[docs/conventions.md]({target})" in md and "file://" not in md
+    assert f'<a href="{target}">docs/conventions.md</a>' in (report_dir / "report.html").read_text()
     assert "robot-benchmark" not in md
 
 

@@ -10,6 +10,7 @@ order, in the variables' units) or ``design_mm``; the rows labelled "EQSL" and
 """
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous",
@@ -23,10 +24,26 @@ SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatr
 CONVENTIONS_DOC = Path(__file__).resolve().parents[2] / "docs" / "conventions.md"
 
 
-def conventions_link() -> str:
-    """Markdown link to docs/conventions.md (the file's URI when this checkout has it)."""
-    target = CONVENTIONS_DOC.as_uri() if CONVENTIONS_DOC.is_file() else "docs/conventions.md"
+def conventions_link(report_dir=None) -> str:
+    """Markdown link to docs/conventions.md: relative to ``report_dir`` (the folder of the report that
+    holds the link) when this checkout has the page, else the bare repository path."""
+    target = "docs/conventions.md"
+    if report_dir is not None and CONVENTIONS_DOC.is_file():
+        try:
+            target = Path(os.path.relpath(CONVENTIONS_DOC, Path(report_dir).resolve())).as_posix()
+        except ValueError:          # another drive (Windows): no relative path exists
+            pass
     return f"[docs/conventions.md]({target})"
+
+
+def clip(text: str, width: int = 200) -> str:
+    """``text`` in at most ``width`` characters: whole, or cut after its last whole word with " ..."."""
+    if len(text) <= width:
+        return text
+    head = text[:width - 4]
+    if " " in head and not text[width - 4].isspace():
+        head = head.rsplit(" ", 1)[0]
+    return head.rstrip(" ,;:") + " ..."
 
 
 def pct(ours, ref):

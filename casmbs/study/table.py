@@ -18,6 +18,7 @@ import os
 import tempfile
 from pathlib import Path
 
+from ..report.tables import clip
 from ..results import atomic_write_text
 from .cluster import DESIGN_TOL, MASS_RTOL, cluster_optima, group_key
 
@@ -174,7 +175,7 @@ def write_summary(out, rows: list, cases: list, *, title: str = "", figures: boo
         lines += ["## Cases without success", "", "| case | key | method / formulation | status | error |",
                   "|---|---|---|---|---|"]
         for r in bad:
-            err = str(r.get("error") or r.get("kkt_error") or "").replace("|", "/").replace("\n", " ")[:200]
+            err = clip(str(r.get("error") or r.get("kkt_error") or "").replace("|", "/").replace("\n", " "))
             lines.append(f"| {r['case']} | {r['key']} | {r['method']} / {r['formulation']} | {r['status']} | {err} |")
         lines.append("")
     if figures:
