@@ -20,12 +20,28 @@ residual::
     r = min_{lam, nu >= 0} ||grad m + A [lam; nu]|| / ||grad m||
 
 (``r = 1`` means the active constraints cannot balance the mass gradient at
-all: the mass can be reduced to first order). Two active sets are reported:
-instants with ``c_n >= c_bar (1 - active_rtol)`` (the problem as posed), and
-instants with ``c_n >= max_n c_n (1 - active_rtol)`` (the problem whose limit is
-the design's own maximum: is the design at least stationary for its own
-deflection level?). A small residual is a necessary condition only; it does
-not prove a local optimum.
+all: the mass can be reduced to first order). A small residual is a necessary
+condition only; it does not prove a local optimum.
+
+Active set. The problem as posed (``at_limit``) takes its active instants, in this order:
+
+1. from the driver's multipliers ``mu_n`` (``multipliers``, one per constraint value, any
+   positive scale): ``mu_n > MULTIPLIER_RTOL max_n mu_n`` (complementarity: an instant
+   with a positive multiplier is active, one without is not);
+2. else from the driver's own active set (``driver_active``, indices);
+3. else from the values: ``c_n >= c_bar (1 - active_rtol)``, ``active_rtol`` the
+   feasibility tolerance :data:`ACTIVE_RTOL` (0.1 %).
+
+When the multipliers and the driver's active set are both given and differ, both are
+checked (``at_limit`` from the multipliers, ``at_driver_active`` from the driver's set).
+A wide value window lets the least squares put a multiplier on an instant inside the
+limit (0.7 % inside, say) and none on the true maximum, and report a residual of
+round-off at a design that is not stationary; ``complementarity_rel``
+(``max_n lam_n (c_bar - c_n) |grad c_n| / |grad m|``) measures such a multiplier and
+``multiplier_off_max`` flags an active set whose every multiplier sits off the
+largest active value. ``at_own_max`` uses instants with
+``c_n >= max_n c_n (1 - active_rtol)`` (the problem whose limit is the design's own
+maximum: is the design at least stationary for its own deflection level?).
 """
 from __future__ import annotations
 
@@ -36,7 +52,8 @@ import numpy as np
 
 from ..errors import InputError
 
-ACTIVE_RTOL = 0.01      # an instant is active within 1 % of the limit
+ACTIVE_RTOL = 1e-3      # without the driver's multipliers, an instant is active within 0.1 % of the limit
+MULTIPLIER_RTOL = 1e-6  # a driver multiplier above this fraction of the largest marks an active instant
 BOUND_TOL_M = 1e-6      # a diameter is on its bound within 1 micrometre
 # above this many design variables the gradients come from the forward sensitivities: CasADi AD through
 # every rootfinder took 17 s to build and evaluate for the robot's 40 variables, the forward 0.5 s
@@ -163,8 +180,9 @@ def stationarity(grad_f, columns, info: bool = False) -> tuple:
     return out + (details,) if info else out
 
 
-def _active_set_report(grad_m, C, J, lower, upper, design, level, active_rtol, bound_tol, instants):
-    act = np.flatnonzero(C >= level * (1 - active_rtol))
+def _active_set_report(grad_m, C, J, lower, upper, design, act, level, bound_tol, instants):
+    """The NNLS stationarity of ``grad_m`` on the instants ``act`` (indices) and the active bounds."""
+    act = np.asarray(act, dtype=int)
     lo = np.flatnonzero(design - lower <= bound_tol)
     up = np.flatnonzero(upper - design <= bound_tol)
     nd = design.size
@@ -172,13 +190,72 @@ def _active_set_report(grad_m, C, J, lower, upper, design, level, active_rtol, b
     A = np.array(cols).T if cols else np.zeros((nd, 0))
     mult, rel, ab, details = stationarity(grad_m, A, info=True)
     k = len(act)
+    lam = mult[:k]
+    gnorm = float(np.linalg.norm(grad_m))
+    slack = np.array([level - C[n] for n in act])
+    comp = float(np.max(lam * np.maximum(slack, 0.0) * np.linalg.norm(J[act], axis=1), initial=0.0)
+                 / (level * gnorm)) if k and gnorm > 0 else 0.0
+    top = int(np.argmax(C[act])) if k else None
+    off_max = bool(k and np.any(lam > 0) and lam[top] == 0 and C[act][top] > C[act][lam > 0].max())
     return {"level_mm": 1e3 * level, "active_instants_s": [float(instants[n]) for n in act],
+            "active_indices": [int(n) for n in act],
             "active_values_mm": [float(1e3 * C[n]) for n in act],
-            "multipliers_kg_per_m": [float(v) for v in mult[:k]],
+            "multipliers_kg_per_m": [float(v) for v in lam],
             "lower_bounds_active": [int(v) for v in lo], "upper_bounds_active": [int(v) for v in up],
             "bound_multipliers_kg_per_m": [float(v) for v in mult[k:]],
             "active_gradients_m_per_m": [[float(v) for v in J[n]] for n in act],
-            "stationarity": rel, "stationarity_abs_kg_per_m": ab, "nnls": details}
+            "stationarity": rel, "stationarity_abs_kg_per_m": ab, "complementarity_rel": comp,
+            "multiplier_off_max": off_max, "nnls": details}
+
+
+def active_sets(C, limit: float, multipliers=None, driver_active=None, active_rtol: float = ACTIVE_RTOL) -> dict:
+    """The candidate active sets (indices into ``C``): {"multipliers", "driver", "values"}, None where not given.
+
+    ``multipliers``: the driver's constraint multipliers (>= 0, any scale; one per value of ``C``);
+    ``driver_active``: the driver's own active indices; ``values``: ``C >= limit (1 - active_rtol)``."""
+    n = C.size
+    out = {"multipliers": None, "driver": None,
+           "values": np.flatnonzero(C >= limit * (1 - active_rtol)).tolist()}
+    if multipliers is not None:
+        mu = np.asarray(multipliers, dtype=float).ravel()
+        if mu.size != n or not np.all(np.isfinite(mu)):
+            raise InputError(f"kkt check: multipliers must be {n} finite numbers (one per constraint value), "
+                             f"got {mu.size} values{'' if np.all(np.isfinite(mu)) else ' with non-finite entries'}")
+        top = float(np.max(np.abs(mu), initial=0.0))
+        out["multipliers"] = np.flatnonzero(mu > MULTIPLIER_RTOL * top).tolist() if top > 0 else []
+    if driver_active is not None:
+        idx = [int(i) for i in driver_active]
+        bad = [i for i in idx if not 0 <= i < n]
+        if bad:
+            raise InputError(f"kkt check: driver active index {bad[0]} out of range 0..{n - 1}")
+        out["driver"] = sorted(set(idx))
+    return out
+
+
+def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instants, multipliers=None,
+                        driver_active=None, active_rtol: float = ACTIVE_RTOL, bound_tol: float = BOUND_TOL_M) -> dict:
+    """The KKT reports of a design from its values ``C`` (m), gradients ``J`` (m/m) and mass gradient (kg/m).
+
+    The active set of ``at_limit`` as in the module docstring; ``active_set``: its source and
+    every candidate set given (instants, s)."""
+    if not 0 < active_rtol < 1:
+        raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
+    C, J = np.asarray(C, dtype=float).ravel(), np.asarray(J, dtype=float).reshape(np.size(C), -1)
+    d, gm = np.asarray(design, dtype=float).ravel(), np.asarray(grad_m, dtype=float).ravel()
+    lower, upper = np.asarray(lower, float), np.asarray(upper, float)
+    sets = active_sets(C, limit, multipliers, driver_active, active_rtol)
+    source = next(k for k in ("multipliers", "driver", "values") if sets[k] is not None)
+    out = {"at_limit": _active_set_report(gm, C, J, lower, upper, d, sets[source], limit, bound_tol, instants)}
+    if source == "multipliers" and sets["driver"] is not None and sets["driver"] != sets["multipliers"]:
+        out["at_driver_active"] = _active_set_report(gm, C, J, lower, upper, d, sets["driver"], limit, bound_tol,
+                                                     instants)
+    own_level = float(C.max())
+    own = np.flatnonzero(C >= own_level * (1 - active_rtol))
+    out["at_own_max"] = _active_set_report(gm, C, J, lower, upper, d, own, own_level, bound_tol, instants)
+    out["active_set"] = {"source": source, **{f"{k}_instants_s": None if v is None else [float(instants[n]) for n in v]
+                                              for k, v in sets.items()},
+                         "sets_differ": len({tuple(v) for v in sets.values() if v is not None}) > 1}
+    return out
 
 
 def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
@@ -194,8 +271,13 @@ def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
 
 
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
-              bound_tol: float = BOUND_TOL_M) -> dict:
-    """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap."""
+              bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None) -> dict:
+    """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap.
+
+    ``multipliers`` (the driver's, one per constraint value) and ``driver_active`` (its active
+    indices) choose the active set (module docstring); ``driver_values``: how many constraint
+    values the driver had: when it is not this check's number (an aggregate, every step), the
+    driver's sets are not comparable and are left out, with a note."""
     from .responses import simulator_for
 
     d = problem.check_design(design)
@@ -221,16 +303,24 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     m = float(mass(d))
     wall = time.perf_counter() - t0
     instants = np.repeat(np.asarray(form.instants), C.size // len(form.instants))   # k values per instant
-    lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
-    posed = _active_set_report(gm, C, J, lower, upper, d, form.limit, active_rtol, bound_tol, instants)
-    own = _active_set_report(gm, C, J, lower, upper, d, float(C.max()), active_rtol, bound_tol, instants)
+    note = None
+    if driver_values is not None and int(driver_values) != C.size and (multipliers is not None
+                                                                       or driver_active is not None):
+        note = (f"the driver's multipliers and active set are not used: the driver had {int(driver_values)} "
+                f"constraint values, this check {C.size}")
+        multipliers = driver_active = None
+    rep = stationarity_report(gm, C, J, form.limit, d, problem.lower, problem.upper, instants, multipliers,
+                              driver_active, active_rtol, bound_tol)
+    if note:
+        rep["active_set"]["note"] = note
+    posed = rep["at_limit"]
     out = {
         "design_mm": (d * 1e3).tolist(), "mass_kg": m, "max_constraint_mm": float(1e3 * C.max()),
         "max_constraint_time_s": float(instants[int(np.argmax(C))]),
         "max_violation_mm": float(1e3 * max(0.0, C.max() - form.limit)), "limit_mm": 1e3 * form.limit,
         "active_rtol": active_rtol, "bound_tol_m": bound_tol, "mass_gradient_kg_per_m": gm.tolist(),
         "stationarity": posed["stationarity"], "active_instants_s": posed["active_instants_s"],
-        "at_limit": posed, "at_own_max": own, "wall_time_s": wall,
+        **rep, "wall_time_s": wall,
         "gradients": gradients,
         "note": "first-order necessary conditions only; an EQSL fixed point is not an optimum in general "
                 "(Stolpe 2014)",

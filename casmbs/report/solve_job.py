@@ -151,7 +151,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
 
         progress("KKT check of the final design against the dynamic problem (exact sensitivities) ...")
         try:
-            result.extra["kkt"] = kkt_check(problem, formulation, result.design)
+            result.extra["kkt"] = kkt_check(problem, formulation, result.design, **driver_active_sets(result))
         except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
             result.extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
         raise_if_requested()
@@ -162,6 +162,19 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
     atomic_write_json(out / "result.json", result.to_json(problem))
+
+
+def driver_active_sets(result: OptimizationResult) -> dict:
+    """The driver's constraint multipliers and active set, where the method gives them, for the KKT check:
+    ``extra["constraint_multipliers"]`` (one per constraint value) and ``extra["driver_kkt"]["active_instants"]``,
+    with the driver's number of values (``extra["constraint_values"]``) to match them against."""
+    extra = result.extra
+    out = {"multipliers": extra.get("constraint_multipliers"),
+           "driver_active": (extra.get("driver_kkt") or {}).get("active_instants"),
+           "driver_values": extra.get("constraint_values")}
+    if extra.get("constraint", "instants") != "instants":      # an aggregate: one value for many instants
+        out["driver_values"] = -1
+    return {k: v for k, v in out.items() if v is not None}
 
 
 def write_interrupted(problem, formulation: str, method: str, hooks, design0, out: Path, wall: float,
