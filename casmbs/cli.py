@@ -187,14 +187,20 @@ def cmd_check_gradients(args) -> int:
 
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
     design = _parse_design(args.design, problem)
-    rows = check_gradients(problem, args.formulation, design, step=args.step)
-    print(f"{'variable':>8} {'mode':>8} {'max |exact|':>12} {'max rel err':>12}")
-    worst = 0.0
+    rows = check_gradients(problem, args.formulation, design, step=args.step, tol=args.tol)
+    print(f"{'variable':>8} {'mode':>8} {'max |exact|':>12} {'max rel err':>12}  at (instant, component)")
+    worst, kink_worst = max(rows, key=lambda r: r["max_rel_error"]), max(r["kink_rel_error"] for r in rows)
     for r in rows:
-        print(f"{r['variable']:>8} {r['mode']:>8} {r['max_abs_exact']:12.4e} {r['max_rel_error']:12.3e}")
-        worst = max(worst, r["max_rel_error"])
-    print(f"worst relative error {worst:.3e} (tolerance {args.tol:g})")
-    return 0 if worst <= args.tol else 4
+        print(f"{r['variable']:>8} {r['mode']:>8} {r['max_abs_exact']:12.4e} {r['max_rel_error']:12.3e}  "
+              f"t = {r['worst_instant_s']} s, component {r['worst_component']}")
+    kinks = sorted({(k["instant_s"], k["component"]) for r in rows for k in r["kinks"]})
+    if kinks:
+        print(f"non-differentiable at the step scale (one-sided differences disagree; held to their hull): "
+              f"{', '.join(f't = {t} s component {c}' for t, c in kinks)}; largest exact entry outside its "
+              f"hull {kink_worst:.3e}")
+    print(f"worst relative error {worst['max_rel_error']:.3e} ({worst['variable']}, {worst['mode']}, "
+          f"t = {worst['worst_instant_s']} s, component {worst['worst_component']}; tolerance {args.tol:g})")
+    return 0 if worst["max_rel_error"] <= args.tol and kink_worst <= args.tol else 4
 
 
 def cmd_report(args) -> int:
