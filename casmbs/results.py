@@ -84,6 +84,28 @@ def design_fields(problem, design) -> dict:
     return out
 
 
+#: the unit of a formulation's measure in result files, tables and plots, and its factor from SI:
+#: a deflection (m) is reported in mm; a design-dependent measure (``uses_design``: a stress or
+#: any ratio to an allowable) is a dimensionless ratio, unit "1"
+CONSTRAINT_UNITS = {"mm": 1e3, "1": 1.0}
+
+
+def constraint_unit(formulation) -> str:
+    """"1" (a ratio) for a design-dependent measure (``uses_design``), else "mm"."""
+    return "1" if getattr(formulation, "uses_design", False) else "mm"
+
+
+def constraint_maximum(data: dict, unit: str | None = None) -> tuple:
+    """(value, unit) of a result file's re-simulated maximum: ``max_constraint`` in ``constraint_unit``;
+    a file written before those fields holds ``max_constraint_mm``, 1e3 times the measure whatever its
+    unit, so for a ratio (``unit="1"``, from the formulation) the value is divided by 1e3 again."""
+    if "max_constraint" in data and "constraint_unit" in data:
+        return data["max_constraint"], data["constraint_unit"]
+    v = data.get("max_constraint_mm")
+    unit = unit or "mm"
+    return (None if v is None else float(v) * CONSTRAINT_UNITS[unit] * 1e-3), unit
+
+
 @dataclass
 class OptimizationResult:
     """Outcome of one optimization run (any method). Designs in m, masses in kg."""
@@ -98,11 +120,18 @@ class OptimizationResult:
     iterations: int
     inner_iterations: int | None
     dynamic_simulations: int | None              # None: not known (an interrupted run)
-    max_constraint_mm: float | None = None       # from an independent re-simulation
+    max_constraint_mm: float | None = None       # 1e3 x the re-simulated maximum (mm for a deflection)
     wall_time_s: float = 0.0
     history: list = field(default_factory=list)  # [{iteration, mass_kg, max_constraint_mm, ...}]
     extra: dict = field(default_factory=dict)    # method-specific: nlp size, static solves, ...
     arrays: dict = field(default_factory=dict)   # method's own arrays (e.g. the NLP trajectory) -> solution.npz
+    constraint_unit: str = "mm"                  # of the measure in the file: "mm", or "1" for a ratio
+
+    @property
+    def max_constraint(self) -> float | None:
+        """The re-simulated maximum in :attr:`constraint_unit`."""
+        m = self.max_constraint_mm
+        return None if m is None else float(m) * 1e-3 * CONSTRAINT_UNITS[self.constraint_unit]
 
     def to_json(self, problem=None) -> dict:
         out = {
@@ -112,7 +141,9 @@ class OptimizationResult:
             "iterations": int(self.iterations),
             "inner_iterations": None if self.inner_iterations is None else int(self.inner_iterations),
             "dynamic_simulations": None if self.dynamic_simulations is None else int(self.dynamic_simulations),
-            "max_constraint_mm": self.max_constraint_mm, "wall_time_s": float(self.wall_time_s),
+            "max_constraint": self.max_constraint, "constraint_unit": self.constraint_unit,
+            "max_constraint_mm": self.max_constraint_mm if self.constraint_unit == "mm" else None,
+            "wall_time_s": float(self.wall_time_s),
             "history": self.history, "versions": _versions(),
         }
         out.update(self.extra)
@@ -128,12 +159,16 @@ class OptimizationResult:
     def from_json(cls, data: dict) -> "OptimizationResult":
         known = {"method", "formulation", "success", "status", "message", "mass_kg", "design_mm", "iterations",
                  "inner_iterations", "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history",
-                 "versions", "problem", "design", "design_units", "design_si"}
+                 "versions", "problem", "design", "design_units", "design_si", "max_constraint",
+                 "constraint_unit"}
         design = np.array(data["design_si"]) if "design_si" in data else np.array(data["design_mm"]) * 1e-3
+        unit = data.get("constraint_unit", "mm")
+        value = data["max_constraint"] if "max_constraint" in data else data["max_constraint_mm"]
+        max_mm = None if value is None else float(value) * 1e3 / CONSTRAINT_UNITS[unit]
         return cls(method=data["method"], formulation=data["formulation"], success=data["success"],
                    status=data["status"], message=data.get("message", ""),
                    design=design, mass_kg=data["mass_kg"],
                    iterations=data["iterations"], inner_iterations=data["inner_iterations"],
-                   dynamic_simulations=data["dynamic_simulations"], max_constraint_mm=data["max_constraint_mm"],
+                   dynamic_simulations=data["dynamic_simulations"], max_constraint_mm=max_mm,
                    wall_time_s=data["wall_time_s"], history=data.get("history", []),
-                   extra={k: v for k, v in data.items() if k not in known})
+                   extra={k: v for k, v in data.items() if k not in known}, constraint_unit=unit)

@@ -17,16 +17,37 @@ def _save(fig, ax, path) -> None:
     plt.close(fig)
 
 
-def plot_measures(path, t, histories: dict, instants: dict, values: dict, limit_m: float) -> None:
-    """Each measure (mm) against time, its constraint instants marked, and the limit line."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for name, h in histories.items():
-        ax.plot(t, 1e3 * h, lw=1, label=f"{name} (history)")
-        ax.plot(instants[name], 1e3 * values[name], "o", ms=3, label=f"{name} (instants)")
-    ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
-    ax.set_xlabel("t [s]")
-    ax.set_ylabel("deflection measure [mm]")
-    _save(fig, ax, path)
+#: axis label and factor from SI of each constraint unit (:func:`casmbs.results.constraint_unit`)
+UNIT_AXES = {"mm": ("deflection measure [mm]", 1e3), "1": ("design-dependent measure (ratio) [-]", 1.0)}
+
+
+def plot_measures(path, t, histories: dict, instants: dict, values: dict, limits, units: dict | None = None) -> None:
+    """Each measure against time, its constraint instants marked, and its limit; one axis per unit.
+
+    ``histories``, ``instants``, ``values``: per formulation, SI; ``limits``: {formulation: limit}
+    (SI; a number: one limit for all); ``units``: {formulation: "mm" | "1"} (default "mm"): a
+    deflection in mm and a ratio (a stress over its allowable) never share an axis."""
+    units = units or {}
+    if not isinstance(limits, dict):
+        limits = {name: limits for name in histories}
+    groups = {}
+    for name in histories:
+        groups.setdefault(units.get(name, "mm"), []).append(name)
+    fig, axes = plt.subplots(len(groups), 1, figsize=(7, 3.4 * len(groups) + 0.6), squeeze=False, sharex=True)
+    for ax, (unit, names) in zip(axes[:, 0], groups.items()):
+        label, f = UNIT_AXES[unit]
+        for k, name in enumerate(names):
+            ax.plot(t, f * histories[name], lw=1, color=f"C{k}", label=f"{name} (history)")
+            ax.plot(instants[name], f * values[name], "o", ms=3, color=f"C{k}", label=f"{name} (instants)")
+        for lim in sorted({limits[n] for n in names}):
+            ax.axhline(f * lim, color="k", ls="--", lw=1, label="limit")
+        ax.set_ylabel(label)
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+    axes[-1, 0].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
 
 
 def plot_paths(path, paths: dict, fixed=()) -> None:
@@ -43,23 +64,53 @@ def plot_paths(path, paths: dict, fixed=()) -> None:
     _save(fig, ax, path)
 
 
-def plot_deformed(path, frames: list, magnification: float, title: str = "") -> None:
-    """``frames``: list of (label, xy_flexible (n,2), xy_rigid (n,2)) polylines per body, in m.
+#: how the glyphs of :func:`casmbs.report.simulation_job.glyphs` are drawn: points (marker, label) and
+#: segments (line style, label)
+POINT_STYLE = {"ground": ("k^", "ground pin"), "hinge": ("ko", "hinge"), "mass": ("s", "point mass"),
+               "rigid_body": ("D", "rigid body")}
+SEGMENT_STYLE = {"guide": ("k-", "prismatic guide"), "link": ("m--", "joint link / drive"),
+                 "spring": ("g:", "spring-damper")}
 
-    The deformation (flexible minus rigid) is magnified by ``magnification``.
-    """
+
+def plot_deformed(path, frames: list, magnification: float, title: str = "", rigid_reference_drawn: bool = True) -> dict:
+    """``frames``: list of (label, [flexible (n,2)], [rigid (n,2)][, glyphs]) per instant, in m.
+
+    Drawn: ``rigid + magnification (flexible - rigid)`` per member, the rigid shape in grey, and
+    the glyphs (joints, guides, links, spring-dampers, masses; already at drawn positions).
+    Returns the drawn geometry {(frame index, member index): {"rigid": (n,2), "drawn": (n,2)}} (m)."""
     fig, ax = plt.subplots(figsize=(6, 5))
-    for k, (label, bodies_flex, bodies_rigid) in enumerate(frames):
+    drawn, labelled = {}, set()
+    for k, fr in enumerate(frames):
+        label, bodies_flex, bodies_rigid = fr[:3]
         color = f"C{k}"
         for j, (xf, xr) in enumerate(zip(bodies_flex, bodies_rigid)):
             xm = xr + magnification * (xf - xr)
-            ax.plot(xr[:, 0], xr[:, 1], color="0.7", lw=1)
+            if rigid_reference_drawn:
+                ax.plot(xr[:, 0], xr[:, 1], color="0.7", lw=1)
             ax.plot(xm[:, 0], xm[:, 1], "-o", color=color, ms=2, lw=1.5, label=label if j == 0 else None)
+            drawn[(k, j)] = {"rigid": np.array(xr), "drawn": xm}
+        for kind, pts in (fr[3] if len(fr) > 3 else {}).items():
+            if not pts:
+                continue
+            if kind in POINT_STYLE:
+                style, name = POINT_STYLE[kind]
+                xy = np.array(pts, dtype=float)
+                extra = {"mfc": "none"} if kind == "hinge" else {} if kind == "ground" else {"color": color}
+                ax.plot(xy[:, 0], xy[:, 1], style, ms=5, label=None if kind in labelled else name, **extra)
+            else:
+                style, name = SEGMENT_STYLE[kind]
+                for i, (a, b) in enumerate(pts):
+                    ax.plot([a[0], b[0]], [a[1], b[1]], style, lw=1.2,
+                            label=None if (kind in labelled or i) else name)
+            labelled.add(kind)
     ax.set_aspect("equal")
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
-    ax.set_title(title or f"deformed shapes, deformation x{magnification:g} (grey: rigid)", fontsize=9)
+    default = (f"deformed shapes, deformation x{magnification:g} (grey: rigid reference)" if rigid_reference_drawn
+               else "deformed shapes (no rigid reference: flexible positions, not magnified)")
+    ax.set_title(title or default, fontsize=9)
     _save(fig, ax, path)
+    return drawn
 
 
 _STYLES = ["-o", "--s", ":^", "-.v"]
@@ -76,14 +127,15 @@ def plot_histories(path, histories: dict, title: str) -> None:
     _save(fig, ax, path)
 
 
-def plot_constraint_curves(path, curves: dict, limit_m: float, title: str) -> None:
-    """{method: (t, measure)} in s, m; plotted in mm with the limit line."""
+def plot_constraint_curves(path, curves: dict, limit: float, title: str, unit: str = "mm") -> None:
+    """{method: (t, measure)} in s and SI; plotted in ``unit`` ("mm", or "1" for a ratio) with the limit line."""
+    label, f = UNIT_AXES[unit]
     fig, ax = plt.subplots(figsize=(7, 4))
     for k, (name, (t, c)) in enumerate(curves.items()):
-        ax.plot(t, 1e3 * np.asarray(c), ["-", "--", ":", "-."][k % 4],
+        ax.plot(t, f * np.asarray(c), ["-", "--", ":", "-."][k % 4],
                 lw=1.2, label=name)
-    ax.axhline(1e3 * limit_m, color="k", ls="--", lw=1, label="limit")
+    ax.axhline(f * limit, color="k", ls="--", lw=1, label="limit")
     ax.set_xlabel("t [s]")
-    ax.set_ylabel("deviation [mm]")
+    ax.set_ylabel(label)
     ax.set_title(title)
     _save(fig, ax, path)

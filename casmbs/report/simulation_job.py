@@ -1,71 +1,122 @@
 """The ``simulate`` job: one design simulated, its histories, plots and summary written.
 
 Problem-agnostic: every formulation's measure, every output's history, and the paths
-and deformed shapes of the problem's bodies (rigid shapes from :func:`body_shapes`);
-where every section gives its area and second moment, the extreme-fibre stresses of every
-beam's end sections (``stress_sigma1``, ``stress_sigma2`` in trajectory.npz, Pa) and, per body,
-their histories and envelope (stress_histories.png, stress_envelope.png;
-:mod:`casmbs.report.design_plots`).
+and deformed shapes of the mechanism (:func:`scene`); where every section gives its area and
+second moment, the extreme-fibre stresses of every beam's end sections (``stress_sigma1``,
+``stress_sigma2`` in trajectory.npz, Pa) and, per body, their histories and envelope
+(stress_histories.png, stress_envelope.png; :mod:`casmbs.report.design_plots`).
+
+Deformed shapes. The rigid reference of every node is the rigid motion of the model's own
+joints and drives (:func:`casmbs.dynamics.rigid.solve_rigid`, the reference of
+:class:`casmbs.dynamics.rigid.Outputs`), so a deviation drawn is a deviation measured::
+
+    p_drawn = p_rigid + magnification (p_flexible - p_rigid)
+
+The members drawn are the problem's ``bodies`` (node chains), or without them every beam of
+the model; joints (ground pins, hinges, prismatic guides, any other joint between two
+nodes), spring-dampers and masses (point masses, rigid bodies) are drawn at their nodes'
+drawn positions. Where the rigid motion cannot be solved (a mechanism not kinematically
+determined by its drives), the shapes are drawn undeformed-magnified (flexible only), a
+warning is logged and ``summary.json`` says so under ``plots``.
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
-from ..fem.assembly import assemble
-from ..fem.joints import Revolute
 from ..design.responses import instant_indices, measure_history, output_histories
-from ..results import atomic_write_json, atomic_write_npz, design_fields
+from ..dynamics.rigid import rigid_bodies, solve_rigid
 from ..dynamics.simulate import Simulator
+from ..errors import CasmbsError
+from ..fem.assembly import assemble
+from ..fem.joints import GroundPin, Prismatic, Revolute, Weld
+from ..results import atomic_write_json, atomic_write_npz, constraint_unit, design_fields
+
+log = logging.getLogger(__name__)
 
 
-def body_shapes(problem, traj, k: int):
-    """Per body, (flexible node positions, rigid positions), (n,2) m, at instant k.
-
-    Each body's rigid shape is its reference shape rotated by its root node's
-    rotation; a body whose root is hinged to a node of an earlier body is placed at
-    that node's rigid position, so the rigid robot stays a chain and magnified
-    deformations stay connected.
-    """
+def members(problem) -> list:
+    """[(label, node-name chain)] to draw: the problem's bodies, else every beam, labelled by its rigid body."""
+    if problem.bodies:
+        return [(b.name, tuple(b.nodes)) for b in problem.bodies]
     model = problem.model
-    hinged = {}
+    body_of = {n: k for k, nodes in enumerate(rigid_bodies(model)) for n in nodes}
+    return [(f"body {body_of[b.node1] + 1}", (b.node1, b.node2)) for b in model.beams]
+
+
+def rigid_reference(problem, t):
+    """(:class:`~casmbs.dynamics.rigid.RigidMotion` on ``t``, None) or (None, why it cannot be solved)."""
+    try:
+        return solve_rigid(problem.model, t), None
+    except (CasmbsError, RuntimeError, ValueError) as exc:
+        return None, f"{exc.__class__.__name__}: {exc}"
+
+
+def node_positions(problem, traj, rigid, k: int) -> tuple:
+    """({node: flexible (x, y)}, {node: rigid (x, y)}) in m at instant ``k``; rigid = flexible without a reference."""
+    model = problem.model
+    flex = {n: traj.q[k, model.node_dofs(n)[:2]].astype(float) for n in model.nodes}
+    if rigid is None:
+        return flex, dict(flex)
+    return flex, {n: np.asarray(rigid.position(n)[k], dtype=float) for n in model.nodes}
+
+
+def glyphs(problem, drawn: dict, rigid, k: int, size: float) -> dict:
+    """What the mechanism holds besides its members, at the drawn positions ``drawn`` {node: (x, y)} (m):
+    {"ground": [(x, y)], "hinge": [(x, y)], "guide": [((x1, y1), (x2, y2))], "link": [...], "spring": [...],
+    "mass": [(x, y)], "rigid_body": [(x, y)]}; a guide is a segment of length ``size`` (m) along its axis."""
+    model = problem.model
+    out = {k_: [] for k_ in ("ground", "hinge", "guide", "link", "spring", "mass", "rigid_body")}
     for c in model.constraints:
-        if isinstance(c, Revolute):
-            hinged[c.nodes[1]] = c.nodes[0]
-            hinged[c.nodes[0]] = c.nodes[1]
-    rigid_at: dict = {}
-    flex, rigid = [], []
-    for b in problem.bodies:
-        idx = [model.node_dofs(n) for n in b.nodes]
-        xy = np.array([[traj.q[k, i[0]], traj.q[k, i[1]]] for i in idx])
-        ref = np.array([[model.nodes[n].x, model.nodes[n].y] for n in b.nodes])
-        a0 = traj.q[k, idx[0][2]] - model.nodes[b.nodes[0]].theta
-        R = np.array([[np.cos(a0), -np.sin(a0)], [np.sin(a0), np.cos(a0)]])
-        origin = rigid_at.get(hinged.get(b.nodes[0]), xy[0])
-        shape = origin + (ref - ref[0]) @ R.T
-        rigid_at.update({n: shape[i] for i, n in enumerate(b.nodes)})
-        flex.append(xy)
-        rigid.append(shape)
-    return flex, rigid
+        if isinstance(c, GroundPin):
+            out["ground"].append(tuple(drawn[c.node]))
+        elif isinstance(c, Revolute):
+            out["hinge"].append(tuple(drawn[c.a]))
+        elif isinstance(c, Prismatic):
+            ax = np.asarray(c.axis, dtype=float) / np.linalg.norm(c.axis)
+            if c.frame is not None and rigid is not None:
+                a = rigid.rotation(c.frame)[k] - model.nodes[c.frame].theta
+                ax = np.array([[np.cos(a), -np.sin(a)], [np.sin(a), np.cos(a)]]) @ ax
+            p = np.asarray(drawn[c.node])
+            out["guide"].append((tuple(p - 0.5 * size * ax), tuple(p + 0.5 * size * ax)))
+        elif not isinstance(c, Weld) and len(c.nodes) == 2:          # a distance link, a relative drive
+            out["link"].append((tuple(drawn[c.nodes[0]]), tuple(drawn[c.nodes[1]])))
+    for ld in model.loads:
+        if type(ld).__name__ == "SpringDamper":
+            out["spring"].append((tuple(drawn[ld.a]), tuple(drawn[ld.b])))
+    out["mass"] = [tuple(drawn[m.node]) for m in model.masses]
+    out["rigid_body"] = [tuple(drawn[rb.node]) for rb in model.rigid_bodies]
+    return out
 
 
-def body_end_paths(problem, traj) -> dict:
-    """{"<body> end (<node>)": (flexible (n,2), rigid (n,2))} of each body's last node over the run, m;
-    the rigid position as in :func:`body_shapes`."""
-    model = problem.model
+def frame(problem, traj, rigid, k: int, magnification: float) -> tuple:
+    """(label, [flexible (n,2)], [rigid (n,2)], glyphs) of instant ``k`` for :func:`casmbs.report.plots.plot_deformed`."""
+    flex, rig = node_positions(problem, traj, rigid, k)
+    drawn = {n: rig[n] + magnification * (flex[n] - rig[n]) for n in flex}
+    chains = members(problem)
+    xy = np.array(list(rig.values()))
+    size = 0.1 * float(np.max(np.ptp(xy, axis=0))) if len(xy) > 1 else 0.1
+    return (f"t = {traj.t[k]:.2f} s", [np.array([flex[n] for n in c]) for _, c in chains],
+            [np.array([rig[n] for n in c]) for _, c in chains], glyphs(problem, drawn, rigid, k, size or 0.1))
+
+
+def end_paths(problem, traj, rigid) -> dict:
+    """{"<member> end (<node>)": (flexible (n,2), rigid (n,2))} of each member's last node over the run, m."""
     out = {}
-    rigid = [body_shapes(problem, traj, k)[1] for k in range(len(traj.t))]
-    for j, b in enumerate(problem.bodies):
-        i = model.node_dofs(b.nodes[-1])
-        out[f"{b.name} end ({b.nodes[-1]})"] = (traj.q[:, i[:2]], np.array([r[j][-1] for r in rigid]))
+    for label, chain in members(problem)[:8]:
+        n = chain[-1]
+        i = problem.model.node_dofs(n)
+        flex = traj.q[:, i[:2]]
+        out[f"{label} end ({n})"] = (flex, flex if rigid is None else rigid.position(n))
     return out
 
 
 def ground_points(model) -> list:
     """(x, y) of the nodes pinned to the ground, m."""
-    return [(model.nodes[c.nodes[0]].x, model.nodes[c.nodes[0]].y) for c in model.constraints
-            if getattr(c, "kind", None) == "pin_ground"]
+    return [tuple(c.point) if c.point is not None else (model.nodes[c.node].x, model.nodes[c.node].y)
+            for c in model.constraints if isinstance(c, GroundPin)]
 
 
 def run_simulation_job(problem, design, out: Path, magnification: float = 100.0) -> dict:
@@ -77,14 +128,15 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     sim = Simulator(system, problem.time_grid(t_end), problem.rho_inf, problem.start)
     traj = sim.run(design)
     hist = output_histories(problem, traj)
-    measures, at_instants, instants, maxima, t_max = {}, {}, {}, {}, {}
+    measures, at_instants, instants, maxima, t_max, units = {}, {}, {}, {}, {}, {}
     for name, form in problem.formulations.items():
         m = measure_history(problem, name, traj)
         idx = instant_indices(traj.t, form.instants)
         measures[name] = np.where(traj.t <= form.t_end + 1e-12, m, np.nan)
         at_instants[name], instants[name] = m[idx], np.asarray(form.instants)
         j = int(np.argmax(m[idx]))
-        maxima[name], t_max[name] = float(1e3 * m[idx][j]), float(form.instants[j])
+        units[name] = constraint_unit(form)
+        maxima[name], t_max[name] = float(m[idx][j]) * (1e3 if units[name] == "mm" else 1.0), float(form.instants[j])
     arrays = traj.to_npz_dict()
     arrays.update({f"out_{k}": v for k, v in hist.items()})
     arrays.update({f"measure_{k}": v for k, v in measures.items()})
@@ -93,33 +145,64 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
         arrays.update(stress_sigma1=stress["sigma1"], stress_sigma2=stress["sigma2"])
     atomic_write_npz(out / "trajectory.npz", arrays)
 
-    limit = min(f.limit for f in problem.formulations.values())
-    plots.plot_measures(out / "measures.png", traj.t, measures, instants, at_instants, limit)
-    if problem.bodies:
-        plots.plot_paths(out / "paths.png", body_end_paths(problem, traj), ground_points(problem.model))
-        ks = np.linspace(0, len(traj.t) - 1, 6).astype(int)
-        frames = []
-        for k in ks:
-            f, r = body_shapes(problem, traj, k)
-            frames.append((f"t = {traj.t[k]:.2f} s", f, r))
-        plots.plot_deformed(out / "deformed.png", frames, magnification)
+    limits = {n: f.limit for n, f in problem.formulations.items()}
+    plots.plot_measures(out / "measures.png", traj.t, measures, instants, at_instants, limits, units)
+    notes = shape_plots(problem, traj, out, magnification)
     max_stress = None
     if stress is not None and problem.bodies:
-        members = design_plots.member_stresses(problem, stress)
-        design_plots.plot_stress(out / "stress_histories.png", out / "stress_envelope.png", traj.t, members,
+        members_ = design_plots.member_stresses(problem, stress)
+        design_plots.plot_stress(out / "stress_histories.png", out / "stress_envelope.png", traj.t, members_,
                                  problem.params.get("allowable"))
-        max_stress = {name: float(1e-6 * m["history"].max()) for name, m in members.items()}
+        max_stress = {name: float(1e-6 * m["history"].max()) for name, m in members_.items()}
+    elif stress is not None:
+        notes["stress_histories.png"] = "not drawn: the problem declares no bodies (members) to group the beams"
 
     summary = {
         "problem": problem.name, "params": problem.params,
         **design_fields(problem, design),
         "mass_kg": float(system.structural_mass(design)),
-        "max_constraint_mm": maxima, "max_constraint_time_s": t_max,
+        "max_constraint": maxima, "constraint_unit": units,
+        "max_constraint_mm": {n: v for n, v in maxima.items() if units[n] == "mm"},
+        "max_constraint_time_s": t_max,
         "steps": int(len(traj.t) - 1), "h": problem.h,
         "wall_time_s": traj.stats["wall_time_s"], "build_time_s": sim.build_time_s,
         "stepper": traj.stats.get("stepper", traj.stats["path"]), "path": traj.stats["path"],
+        "plots": notes,
     }
     if max_stress is not None:
         summary["max_stress_MPa"] = max_stress
     atomic_write_json(out / "summary.json", summary)
     return summary
+
+
+def shape_plots(problem, traj, out: Path, magnification: float) -> dict:
+    """paths.png and deformed.png; {file: note} where something could not be drawn (also logged)."""
+    from . import plots
+
+    notes = {}
+    if not problem.model.beams:
+        for name in ("paths.png", "deformed.png"):
+            notes[name] = "not drawn: the model has no beams"
+        log.warning("simulate: the model has no beams; paths.png and deformed.png not drawn")
+        return notes
+    rigid, why = rigid_reference(problem, traj.t)
+    if rigid is None:
+        msg = f"drawn without a rigid reference (flexible shapes only, not magnified): {why}"
+        log.warning("simulate: %s", msg)
+        notes.update({"paths.png": msg, "deformed.png": msg})
+        magnification = 1.0
+    plots.plot_paths(out / "paths.png", end_paths(problem, traj, rigid), ground_points(problem.model))
+    ks = np.linspace(0, len(traj.t) - 1, 6).astype(int)
+    frames = [frame(problem, traj, rigid, k, magnification) for k in ks]
+    plots.plot_deformed(out / "deformed.png", frames, magnification, rigid_reference_drawn=rigid is not None)
+    return notes
+
+
+def body_shapes(problem, traj, k: int, rigid=None) -> tuple:
+    """([flexible (n,2)], [rigid (n,2)]) of every member at instant ``k``, m; the rigid shapes from the
+    rigid motion on ``traj.t[:k + 1]`` (:func:`rigid_reference`) unless ``rigid`` is given; flexible
+    where it cannot be solved."""
+    if rigid is None:
+        rigid = rigid_reference(problem, traj.t[:k + 1])[0]
+    _, flex, rig, _ = frame(problem, traj, rigid, k, 1.0)
+    return flex, rig

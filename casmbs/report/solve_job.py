@@ -10,7 +10,11 @@ is a :class:`Hooks` whose ``progress(msg)`` shows progress and whose
 max_constraint_mm, design_mm, dynamic_simulations, ...}); the job writes the partial
 history atomically at every call, so an interrupted run keeps it. A method leaves
 ``max_constraint_mm`` to the job, which re-simulates the final design with the careful
-(Python Newton) stepper, independent of the optimizer's own graph.
+(Python Newton) stepper, independent of the optimizer's own graph. ``result.json`` holds the
+maximum as ``max_constraint`` in ``constraint_unit``: "mm" for a deflection, "1" for a
+design-dependent measure (``Formulation(uses_design=True)``: a stress ratio), whose
+``max_constraint_mm`` is null (files written before hold 1e3 times the ratio there;
+:func:`casmbs.results.constraint_maximum` reads both).
 
 Feasibility on the dynamic problem. The job compares the re-simulated maximum with the
 formulation's limit: above ``limit (1 + feasibility_tol)`` (solver option
@@ -40,7 +44,7 @@ import numpy as np
 from ..design.responses import constraint_values, simulator_for
 from ..errors import CasmbsError, InputError
 from ..interrupts import catch_interrupts, raise_if_requested, requested
-from ..results import OptimizationResult, atomic_write_json, atomic_write_npz
+from ..results import CONSTRAINT_UNITS, OptimizationResult, atomic_write_json, atomic_write_npz, constraint_unit
 
 #: relative excess of the re-simulated maximum over the limit still counted feasible
 FEASIBILITY_TOL = 1e-3
@@ -66,7 +70,7 @@ def resimulate(problem, formulation: str, design, system=None) -> dict:
     inst, vals = constraint_values(problem, formulation, traj)
     j = int(np.argmax(vals))
     return {"traj": traj, "instants": inst, "values": vals, "max_mm": float(1e3 * vals[j]),
-            "t_max": float(inst[j])}
+            "t_max": float(inst[j])}     # max_mm: 1e3 x the measure (mm for a deflection)
 
 
 def parse_feasibility_tol(options: dict) -> float:
@@ -83,11 +87,19 @@ def parse_feasibility_tol(options: dict) -> float:
 
 
 def feasibility(problem, formulation: str, max_mm: float, tol: float) -> dict:
-    """The re-simulated maximum against the limit: excess in mm and relative, and the verdict."""
-    limit_mm = 1e3 * problem.formulation(formulation).limit
-    excess = max_mm - limit_mm
-    return {"limit_mm": limit_mm, "max_constraint_mm": max_mm, "excess_mm": excess, "excess_rel": excess / limit_mm,
-            "tol_rel": tol, "feasible": bool(excess <= tol * limit_mm)}
+    """The re-simulated maximum (``max_mm``: 1e3 x the measure) against the limit: excess in the measure's
+    unit (``unit``: "mm", or "1" for a design-dependent ratio) and relative, and the verdict; the ``*_mm``
+    fields only for a deflection."""
+    form = problem.formulation(formulation)
+    unit = constraint_unit(form)
+    scale = CONSTRAINT_UNITS[unit]
+    limit, value = scale * form.limit, 1e-3 * scale * max_mm
+    excess = value - limit
+    out = {"unit": unit, "limit": limit, "max_constraint": value, "excess": excess, "excess_rel": excess / limit,
+           "tol_rel": tol, "feasible": bool(excess <= tol * limit)}
+    if unit == "mm":
+        out.update(limit_mm=limit, max_constraint_mm=value, excess_mm=excess)
+    return out
 
 
 def apply_feasibility(result: OptimizationResult, check: dict) -> None:
@@ -96,9 +108,10 @@ def apply_feasibility(result: OptimizationResult, check: dict) -> None:
     result.extra["feasibility"] = check
     if check["feasible"]:
         return
+    u = " mm" if check.get("unit", "mm") == "mm" else " (ratio)"
     result.success, result.status = False, "infeasible_on_dynamic_problem"
-    result.message = (f"the re-simulated maximum {check['max_constraint_mm']:.4f} mm exceeds the limit "
-                      f"{check['limit_mm']:g} mm by {check['excess_mm']:.4g} mm ({100 * check['excess_rel']:.2f} %), "
+    result.message = (f"the re-simulated maximum {check['max_constraint']:.4f}{u} exceeds the limit "
+                      f"{check['limit']:g}{u} by {check['excess']:.4g}{u} ({100 * check['excess_rel']:.2f} %), "
                       f"more than the feasibility tolerance ({100 * check['tol_rel']:g} %); the method reported "
                       f"{result.extra['method_status']}: {result.extra['method_message']}")
 
@@ -143,6 +156,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # with its drives, if free
     raise_if_requested()
     result.max_constraint_mm = check["max_mm"]
+    result.constraint_unit = constraint_unit(problem.formulation(formulation))
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
     result.extra["resimulation"] = "careful generalized-alpha stepper (Python Newton), independent of the optimizer's graph"
     apply_feasibility(result, feasibility(problem, formulation, check["max_mm"], tol))
@@ -220,6 +234,6 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
         message=f"interrupted by the user (SIGINT) {where}", design=design, mass_kg=mass, iterations=it,
         inner_iterations=None, dynamic_simulations=sims,
         max_constraint_mm=None if check is None else check["max_mm"], wall_time_s=wall, history=history,
-        extra=extra)
+        extra=extra, constraint_unit=constraint_unit(problem.formulation(formulation)))
     atomic_write_json(out / "result.json", result.to_json(problem))
     return result

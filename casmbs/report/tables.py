@@ -12,6 +12,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..results import constraint_maximum
+
 METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous",
                  "simultaneous-ipopt": "integrated, simultaneous, Ipopt", "nested": "integrated, nested (exact AD)",
                  "nested-fd": "integrated, nested-fd (paper's FD)"}
@@ -21,6 +23,10 @@ PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "simultaneous-ipo
 SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatrop"}
 #: the repository's page on the modelling conventions, linked from the report
 CONVENTIONS_DOC = Path(__file__).resolve().parents[2] / "docs" / "conventions.md"
+
+
+#: the table head of each constraint unit
+UNIT_HEADS = {"mm": "mm", "1": "ratio"}
 
 
 def conventions_link() -> str:
@@ -79,11 +85,15 @@ def _mm_values(vals, columns: list) -> list:
     return out + [None] * (len(columns) - len(out))
 
 
-def table_rows(formulation: str, results: dict, reference: dict, columns: list | None = None) -> list:
+def table_rows(formulation: str, results: dict, reference: dict, columns: list | None = None,
+               unit: str | None = None) -> list:
     """Rows (dicts) of the comparison table: reference rows first, then ours.
 
     ``columns``: the design variables [(name, unit, factor to SI)] (:func:`design_columns`);
     by default d1..dn in mm, n from the results. Each row's ``design`` is in the columns' units.
+    ``unit``: the formulation's constraint unit (:func:`casmbs.results.constraint_unit`), needed to
+    read a ratio from a result file written before ``constraint_unit``; each row's
+    ``max_constraint`` is in ``constraint_unit`` ("mm", or "1" for a ratio).
     """
     refs = reference.get(formulation, {}) if reference else {}
     if columns is None:
@@ -110,9 +120,10 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
             "mass_kg": res["mass_kg"], "iterations": res["iterations"], "inner_iterations": res["inner_iterations"],
             "design": result_design(res, columns), "success": res["success"], "status": res["status"],
             "dynamic_simulations": res["dynamic_simulations"], "static_solves": res.get("static_solves"),
-            "wall_time_s": res["wall_time_s"], "max_constraint_mm": res["max_constraint_mm"],
-            "kkt": res.get("kkt"),
+            "wall_time_s": res["wall_time_s"], "kkt": res.get("kkt"),
         })
+        row["max_constraint"], row["constraint_unit"] = constraint_maximum(res, unit)
+        row["max_constraint_mm"] = row["max_constraint"] if row["constraint_unit"] == "mm" else None
         if ref is not None:
             row["pct"] = {"mass_kg": pct(res["mass_kg"], ref.get("mass_kg")),
                           "iterations": pct(res["iterations"], ref.get("iterations")),
@@ -133,8 +144,9 @@ def markdown_table(rows: list, columns: list | None = None) -> str:
     if columns is None:
         columns = rows[0]["columns"] if rows else []
     design_head = "".join(f"| {n} [{u}] " for n, u, _ in columns)
+    unit = next((r["constraint_unit"] for r in rows if "constraint_unit" in r), "mm")
     head = ("| source | method | mass [kg] | iterations | inner it. " + design_head +
-            "| dyn. sims | static solves | wall [s] | re-sim. max [mm] | KKT residual |")
+            f"| dyn. sims | static solves | wall [s] | re-sim. max [{UNIT_HEADS[unit]}] | KKT residual |")
     n_cells = head.count("|") - 1
     lines = [head, "|" + "---|" * n_cells]
     for r in rows:
@@ -152,7 +164,7 @@ def markdown_table(rows: list, columns: list | None = None) -> str:
             *[_fmt(d, 2) + _fmt_pct(q) for d, q in zip(r["design"], dp)],
             str(r.get("dynamic_simulations", "-")), "-" if r.get("static_solves") is None else str(r["static_solves"]),
             _fmt(r.get("wall_time_s"), 1) if "wall_time_s" in r else "-",
-            _fmt(r.get("max_constraint_mm"), 4) if "max_constraint_mm" in r else "-",
+            _fmt(r.get("max_constraint"), 4) if "max_constraint" in r else "-",
             (f"{kkt['stationarity']:.1e}" if kkt.get("stationarity") is not None else "-") if "kkt" in r else "-",
         ]
         lines.append("| " + " | ".join(cells) + " |")
@@ -181,7 +193,9 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
             diffs = [abs(x) for x in p["design"] if x is not None]
             if diffs:
                 parts.append(f"largest design difference {max(diffs):.1f} %" + within(max(diffs), "design_rel"))
-        if r.get("max_constraint_mm") is not None and "max_constraint_mm" in tol:
+        if r.get("max_constraint") is not None and r.get("constraint_unit") == "1":
+            parts.append(f"re-simulated max constraint {r['max_constraint']:.4f} (ratio)")
+        elif r.get("max_constraint_mm") is not None and "max_constraint_mm" in tol:
             lo, hi = tol["max_constraint_mm"]
             inside = lo <= r["max_constraint_mm"] <= hi
             parts.append(f"re-simulated max constraint {r['max_constraint_mm']:.4f} mm "
