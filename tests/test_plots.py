@@ -87,7 +87,7 @@ def test_drawn_deviation_equals_the_measure(four_bar, tmp_path):
 def test_joints_and_masses_are_drawn(four_bar):
     pb, traj = four_bar
     g = simulation_job.frame(pb, traj, solve_rigid(pb.model, traj.t), 10, MAG)[3]
-    assert len(g["ground"]) == 2 and len(g["hinge"]) == 2 and len(g["mass"]) == 1
+    assert len(g["ground"]) == 2 and len(g["hinge"]) == 2 and len(g["mass"]) == 1 and len(g["drive"]) == 1
     # the ground pins are drawn where they are, the point mass at the coupler midpoint's drawn position
     assert g["ground"][0] == pytest.approx((0.0, 0.0), abs=1e-9)
     _, pb_sc = build("slider_crank")

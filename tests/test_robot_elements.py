@@ -136,7 +136,8 @@ def test_simulate_writes_stress_histories_and_envelopes(robot, tmp_path):
     assert summary["max_stress_MPa"]["link1"] == pytest.approx(1e-6 * link1, rel=1e-12)
     # the stress formulation's maximum is the largest of every beam's ratio
     s_all = max(data["stress_sigma1"].max(), data["stress_sigma2"].max())
-    assert summary["max_constraint_mm"]["stress"] <= 1e3 * s_all / 2e7 * (1 + 1e-12)
+    assert summary["constraint_unit"]["stress"] == "1" and "stress" not in summary["max_constraint_mm"]
+    assert summary["max_constraint"]["stress"] <= s_all / 2e7 * (1 + 1e-12)
 
 
 def test_static_root_stress_is_the_hand_statics(robot, tmp_path):

@@ -66,7 +66,8 @@ def plot_paths(path, paths: dict, fixed=()) -> None:
 
 #: how the glyphs of :func:`casmbs.report.simulation_job.glyphs` are drawn: points (marker, label) and
 #: segments (line style, label)
-POINT_STYLE = {"ground": ("k^", "ground pin"), "hinge": ("ko", "hinge"), "mass": ("s", "point mass"),
+POINT_STYLE = {"ground": ("k^", "ground pin"), "hinge": ("ko", "hinge"), "drive": ("kx", "drive (prescribed)"),
+               "mass": ("s", "point mass"),
                "rigid_body": ("D", "rigid body")}
 SEGMENT_STYLE = {"guide": ("k-", "prismatic guide"), "link": ("m--", "joint link / drive"),
                  "spring": ("g:", "spring-damper")}
@@ -95,7 +96,7 @@ def plot_deformed(path, frames: list, magnification: float, title: str = "", rig
             if kind in POINT_STYLE:
                 style, name = POINT_STYLE[kind]
                 xy = np.array(pts, dtype=float)
-                extra = {"mfc": "none"} if kind == "hinge" else {} if kind == "ground" else {"color": color}
+                extra = {"mfc": "none"} if kind == "hinge" else {} if kind in ("ground", "drive") else {"color": color}
                 ax.plot(xy[:, 0], xy[:, 1], style, ms=5, label=None if kind in labelled else name, **extra)
             else:
                 style, name = SEGMENT_STYLE[kind]

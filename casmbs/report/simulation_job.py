@@ -14,7 +14,7 @@ joints and drives (:func:`casmbs.dynamics.rigid.solve_rigid`, the reference of
 
 The members drawn are the problem's ``bodies`` (node chains), or without them every beam of
 the model; joints (ground pins, hinges, prismatic guides, any other joint between two
-nodes), spring-dampers and masses (point masses, rigid bodies) are drawn at their nodes'
+nodes, drives of one node), spring-dampers and masses (point masses, rigid bodies) are drawn at their nodes'
 drawn positions. Where the rigid motion cannot be solved (a mechanism not kinematically
 determined by its drives), the shapes are drawn undeformed-magnified (flexible only), a
 warning is logged and ``summary.json`` says so under ``plots``.
@@ -65,10 +65,10 @@ def node_positions(problem, traj, rigid, k: int) -> tuple:
 
 def glyphs(problem, drawn: dict, rigid, k: int, size: float) -> dict:
     """What the mechanism holds besides its members, at the drawn positions ``drawn`` {node: (x, y)} (m):
-    {"ground": [(x, y)], "hinge": [(x, y)], "guide": [((x1, y1), (x2, y2))], "link": [...], "spring": [...],
+    {"ground": [(x, y)], "hinge": [(x, y)], "drive": [(x, y)], "guide": [((x1, y1), (x2, y2))], "link": [...], "spring": [...],
     "mass": [(x, y)], "rigid_body": [(x, y)]}; a guide is a segment of length ``size`` (m) along its axis."""
     model = problem.model
-    out = {k_: [] for k_ in ("ground", "hinge", "guide", "link", "spring", "mass", "rigid_body")}
+    out = {k_: [] for k_ in ("ground", "hinge", "drive", "guide", "link", "spring", "mass", "rigid_body")}
     for c in model.constraints:
         if isinstance(c, GroundPin):
             out["ground"].append(tuple(drawn[c.node]))
@@ -83,6 +83,8 @@ def glyphs(problem, drawn: dict, rigid, k: int, size: float) -> dict:
             out["guide"].append((tuple(p - 0.5 * size * ax), tuple(p + 0.5 * size * ax)))
         elif not isinstance(c, Weld) and len(c.nodes) == 2:          # a distance link, a relative drive
             out["link"].append((tuple(drawn[c.nodes[0]]), tuple(drawn[c.nodes[1]])))
+        elif len(c.nodes) == 1:                                       # a prescribed rotation or position
+            out["drive"].append(tuple(drawn[c.nodes[0]]))
     for ld in model.loads:
         if type(ld).__name__ == "SpringDamper":
             out["spring"].append((tuple(drawn[ld.a]), tuple(drawn[ld.b])))
