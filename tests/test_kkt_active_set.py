@@ -83,3 +83,16 @@ def test_bad_driver_sets_are_named():
         report(multipliers=[1.0])
     with pytest.raises(InputError, match="driver active index 5 out of range"):
         report(driver_active=[5])
+
+
+def test_the_report_says_when_the_sets_differ():
+    from casmbs.report.tables import summary_text
+
+    rep = report(multipliers=[3.0, 0.0], driver_active=[0, 1])
+    kkt = {"stationarity": rep["at_limit"]["stationarity"], "active_instants_s": rep["at_limit"]["active_instants_s"],
+           **rep}
+    row = {"source": "casmbs", "method": "nested", "key": "nested", "success": True, "status": "ok", "mass_kg": 1.0,
+           "dynamic_simulations": 3, "wall_time_s": 1.0, "kkt": kkt, "result": {}}
+    text = summary_text("f", [row], None)
+    assert "the candidate active sets differ (multipliers t = 0.3 s; driver t = 0.3, 0.4 s" in text
+    assert "the check used the set from the multipliers" in text

@@ -209,6 +209,13 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
                        "a KKT point" if kkt["stationarity"] < 1e-4 else "NOT a KKT point")
             parts.append(f"KKT stationarity residual on the dynamic problem {kkt['stationarity']:.1e} "
                          f"(active instants t = {act} s; {verdict} at a 1e-4 threshold)")
+            sets = kkt.get("active_set") or {}
+            if sets.get("sets_differ"):
+                given = "; ".join(f"{k} t = {', '.join(f'{t:.3g}' for t in sets[k + '_instants_s'])} s"
+                                  for k in ("multipliers", "driver", "values") if sets.get(k + "_instants_s") is not None)
+                parts.append(f"the candidate active sets differ ({given}); the check used the set from the {sets['source']}")
+            if (kkt.get("at_limit") or {}).get("multiplier_off_max"):
+                parts.append("note: the KKT multipliers sit on instants below the largest active value, none on it")
         if r["result"].get("eqsl_frame"):
             parts.append(f"ESL frame {r['result']['eqsl_frame']} ({r['result'].get('eqsl_frame_reason', '')})")
         if r["result"].get("mapping_exact") is False:
