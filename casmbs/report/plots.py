@@ -73,7 +73,8 @@ SEGMENT_STYLE = {"guide": ("k-", "prismatic guide"), "link": ("m--", "joint link
                  "spring": ("g:", "spring-damper")}
 
 
-def plot_deformed(path, frames: list, magnification: float, title: str = "", rigid_reference_drawn: bool = True) -> dict:
+def plot_deformed(path, frames: list, magnification: float, title: str = "",
+                  rigid_reference_drawn: bool = True) -> dict:
     """``frames``: list of (label, [flexible (n,2)], [rigid (n,2)][, glyphs]) per instant, in m.
 
     Drawn: ``rigid + magnification (flexible - rigid)`` per member, the rigid shape in grey, and

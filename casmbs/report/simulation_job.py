@@ -65,8 +65,8 @@ def node_positions(problem, traj, rigid, k: int) -> tuple:
 
 def glyphs(problem, drawn: dict, rigid, k: int, size: float) -> dict:
     """What the mechanism holds besides its members, at the drawn positions ``drawn`` {node: (x, y)} (m):
-    {"ground": [(x, y)], "hinge": [(x, y)], "drive": [(x, y)], "guide": [((x1, y1), (x2, y2))], "link": [...], "spring": [...],
-    "mass": [(x, y)], "rigid_body": [(x, y)]}; a guide is a segment of length ``size`` (m) along its axis."""
+    {"ground": [(x, y)], "hinge": [(x, y)], "drive": [(x, y)], "guide": [((x1, y1), (x2, y2))], "link": [...],
+    "spring": [...], "mass": [(x, y)], "rigid_body": [(x, y)]}; a guide is a segment of length ``size`` (m) along its axis."""
     model = problem.model
     out = {k_: [] for k_ in ("ground", "hinge", "drive", "guide", "link", "spring", "mass", "rigid_body")}
     for c in model.constraints:
@@ -94,7 +94,8 @@ def glyphs(problem, drawn: dict, rigid, k: int, size: float) -> dict:
 
 
 def frame(problem, traj, rigid, k: int, magnification: float) -> tuple:
-    """(label, [flexible (n,2)], [rigid (n,2)], glyphs) of instant ``k`` for :func:`casmbs.report.plots.plot_deformed`."""
+    """(label, [flexible (n,2)], [rigid (n,2)], glyphs) of instant ``k``
+    (:func:`casmbs.report.plots.plot_deformed`)."""
     flex, rig = node_positions(problem, traj, rigid, k)
     drawn = {n: rig[n] + magnification * (flex[n] - rig[n]) for n in flex}
     chains = members(problem)

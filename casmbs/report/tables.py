@@ -212,8 +212,10 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
             sets = kkt.get("active_set") or {}
             if sets.get("sets_differ"):
                 given = "; ".join(f"{k} t = {', '.join(f'{t:.3g}' for t in sets[k + '_instants_s'])} s"
-                                  for k in ("multipliers", "driver", "values") if sets.get(k + "_instants_s") is not None)
-                parts.append(f"the candidate active sets differ ({given}); the check used the set from the {sets['source']}")
+                                  for k in ("multipliers", "driver", "values")
+                                  if sets.get(k + "_instants_s") is not None)
+                parts.append(f"the candidate active sets differ ({given}); the check used the set from the "
+                             f"{sets['source']}")
             if (kkt.get("at_limit") or {}).get("multiplier_off_max"):
                 parts.append("note: the KKT multipliers sit on instants below the largest active value, none on it")
         if r["result"].get("eqsl_frame"):
