@@ -110,8 +110,9 @@ def tiny(bodies=True, drive=True):
 def test_without_bodies_the_shapes_are_drawn(tmp_path):
     s = simulation_job.run_simulation_job(tiny(bodies=False), tiny().design0, tmp_path)
     assert (tmp_path / "deformed.png").is_file() and (tmp_path / "paths.png").is_file()
-    assert "deformed.png" not in s["plots"]
-    assert "not drawn" in s["plots"]["stress_histories.png"]
+    assert not s["plots"]                                  # nothing left out
+    assert (tmp_path / "stress_histories.png").is_file()
+    assert set(s["max_stress_MPa"]) == {"body 1"}           # the tube: one rigid body of three beams
 
 
 def test_without_a_rigid_reference_it_says_so(tmp_path, caplog):

@@ -10,7 +10,8 @@ designs (possibly of different problems, e.g. 4 and 40 design variables) on the 
 
 :func:`stress_histories` recovers the extreme-fibre stress ``|N|/A + |M| c/I`` (Pa) of both end
 sections of every beam over a run (:mod:`casmbs.design.stress`); :func:`member_stresses` reduces
-it per body (member) to the largest stress at each instant and the envelope (the largest over
+it per body (member; without ``bodies``, per rigid body of beams, :func:`members_of`) to the
+largest stress at each instant and the envelope (the largest over
 the run) along the member; :func:`plot_stress` draws both.
 """
 from __future__ import annotations
@@ -28,6 +29,23 @@ from ..errors import InputError  # noqa: E402
 NAMES = {"d": "outer diameter d", "t": "wall thickness t", "b": "width b", "h": "height h"}
 
 
+def members_of(problem) -> tuple:
+    """The members drawn: the problem's bodies, else one per rigid body of the model's beams
+    (:func:`casmbs.dynamics.rigid.rigid_bodies`), named "body 1", "body 2", ..., beams in model order."""
+    if problem.bodies:
+        return tuple(problem.bodies)
+    from ..design.problem import Body
+    from ..dynamics.rigid import rigid_bodies
+
+    model = problem.model
+    out = []
+    for nodes in rigid_bodies(model):
+        beams = tuple(b.name for b in model.beams if b.node1 in nodes)
+        if beams:
+            out.append(Body(f"body {len(out) + 1}", tuple(nodes), beams))
+    return tuple(out)
+
+
 def section_profiles(problem, design) -> dict:
     """{body: {"s": (n + 1,) arc-length breakpoints (m), parameter: (n,) values (m)}} of the beams
     of each body of ``problem`` at ``design`` (SI, the declared order)."""
@@ -36,7 +54,7 @@ def section_profiles(problem, design) -> dict:
     value = dict(zip(problem.design_names, d))
     beams = {b.name: b for b in model.beams}
     out = {}
-    for body in problem.bodies:
+    for body in members_of(problem):
         s, prof = [0.0], {}
         for name in body.beams:
             beam = beams[name]
@@ -108,7 +126,7 @@ def member_stresses(problem, stress: dict) -> dict:
     col = {b: j for j, b in enumerate(stress["beams"])}
     prof = section_profiles(problem, stress["design"]) if "design" in stress else None
     out = {}
-    for body in problem.bodies:
+    for body in members_of(problem):
         js = [col[b] for b in body.beams]
         s1, s2 = stress["sigma1"][:, js], stress["sigma2"][:, js]
         sb = prof[body.name]["s"] if prof else np.arange(len(js) + 1, dtype=float)

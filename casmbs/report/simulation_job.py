@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design.responses import instant_indices, measure_history, output_histories
-from ..dynamics.rigid import rigid_bodies, solve_rigid
+from ..dynamics.rigid import solve_rigid
 from ..dynamics.simulate import Simulator
 from ..errors import CasmbsError
 from ..fem.assembly import assemble
@@ -38,12 +38,14 @@ log = logging.getLogger(__name__)
 
 
 def members(problem) -> list:
-    """[(label, node-name chain)] to draw: the problem's bodies, else every beam, labelled by its rigid body."""
+    """[(label, node-name chain)] to draw: the problem's bodies, else every beam, labelled by its rigid body
+    (:func:`casmbs.report.design_plots.members_of`)."""
+    from .design_plots import members_of
+
     if problem.bodies:
         return [(b.name, tuple(b.nodes)) for b in problem.bodies]
-    model = problem.model
-    body_of = {n: k for k, nodes in enumerate(rigid_bodies(model)) for n in nodes}
-    return [(f"body {body_of[b.node1] + 1}", (b.node1, b.node2)) for b in model.beams]
+    beams = {b.name: b for b in problem.model.beams}
+    return [(m.name, (beams[e].node1, beams[e].node2)) for m in members_of(problem) for e in m.beams]
 
 
 def rigid_reference(problem, t):
@@ -152,13 +154,11 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     plots.plot_measures(out / "measures.png", traj.t, measures, instants, at_instants, limits, units)
     notes = shape_plots(problem, traj, out, magnification)
     max_stress = None
-    if stress is not None and problem.bodies:
+    if stress is not None:
         members_ = design_plots.member_stresses(problem, stress)
         design_plots.plot_stress(out / "stress_histories.png", out / "stress_envelope.png", traj.t, members_,
                                  problem.params.get("allowable"))
         max_stress = {name: float(1e-6 * m["history"].max()) for name, m in members_.items()}
-    elif stress is not None:
-        notes["stress_histories.png"] = "not drawn: the problem declares no bodies (members) to group the beams"
 
     summary = {
         "problem": problem.name, "params": problem.params,
