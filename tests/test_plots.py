@@ -176,3 +176,17 @@ def test_new_result_files_round_trip():
     back = OptimizationResult.from_json(data)
     assert back.max_constraint == pytest.approx(0.85) and back.constraint_unit == "1"
     assert table_rows("stress", {"nested": data}, {})[0]["max_constraint"] == pytest.approx(0.85)
+
+
+def test_report_reuse_accepts_old_and_new_result_files(tmp_path):
+    """``report --reuse`` keeps a result file written before ``constraint_unit``, and one written after."""
+    from casmbs.report.job import valid_result
+
+    pb = tiny()
+    for name, data in (("old", dict(OLD)), ("new", OptimizationResult.from_json(OLD).to_json())):
+        case = tmp_path / name
+        case.mkdir()
+        data.update(formulation="radial", problem={"name": pb.name, "params": pb.params})
+        (case / "result.json").write_text(json.dumps(data))
+        np.savez(case / "trajectory.npz", t=np.zeros(1))
+        assert valid_result(case / "result.json", pb, "radial", "nested") == (True, "valid"), name
