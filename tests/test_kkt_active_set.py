@@ -96,3 +96,19 @@ def test_the_report_says_when_the_sets_differ():
     text = summary_text("f", [row], None)
     assert "the candidate active sets differ (multipliers t = 0.3 s; driver t = 0.3, 0.4 s" in text
     assert "the check used the set from the multipliers" in text
+
+
+def test_a_ratio_is_not_reported_in_mm():
+    from types import SimpleNamespace
+
+    from casmbs.design.optimality import in_constraint_unit
+
+    rep = {"max_constraint_mm": 850.0, "limit_mm": 1000.0, "design_mm": [10.0],
+           "at_limit": {"level_mm": 1000.0, "active_values_mm": [850.0], "stationarity": 0.1}}
+    out = in_constraint_unit(dict(rep), SimpleNamespace(uses_design=True))
+    assert out["constraint_unit"] == "1" and out["max_constraint"] == pytest.approx(0.85)
+    assert out["limit"] == pytest.approx(1.0) and out["design_mm"] == [10.0]
+    assert out["at_limit"]["active_values"] == [pytest.approx(0.85)] and "level_mm" not in out["at_limit"]
+    assert not any(k.endswith("_mm") and k != "design_mm" for k in out)
+    same = in_constraint_unit(dict(rep), SimpleNamespace(uses_design=False))
+    assert same["constraint_unit"] == "mm" and same["max_constraint_mm"] == 850.0

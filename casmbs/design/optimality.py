@@ -328,4 +328,35 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     if other is not None:
         om = float(other["mass_kg"] if isinstance(other, dict) else other.mass_kg)
         out.update({"other_mass_kg": om, "mass_gap_kg": m - om, "mass_gap_rel": (m - om) / om})
+    return in_constraint_unit(out, form)
+
+
+#: the fields of a KKT report that hold 1e3 times the measure (mm for a deflection)
+MEASURE_FIELDS = ("max_constraint_mm", "max_violation_mm", "limit_mm", "level_mm", "active_values_mm")
+
+
+def in_constraint_unit(report: dict, form) -> dict:
+    """``report`` with its measure fields in the formulation's unit (``constraint_unit``): mm for a
+    deflection (as computed); for a design-dependent measure (``uses_design``: a ratio, unit "1")
+    each ``<name>_mm`` becomes ``<name>`` in the ratio, and the multipliers are kg per unit ratio
+    (the same rule as :func:`casmbs.results.constraint_unit`, which this layer may not import)."""
+    ratio = bool(getattr(form, "uses_design", False))
+    report["constraint_unit"] = "1" if ratio else "mm"
+    if not ratio:
+        return report
+
+    def convert(d: dict) -> dict:
+        out = {}
+        for k, v in d.items():
+            if k in MEASURE_FIELDS:
+                out[k[:-3]] = [1e-3 * x for x in v] if isinstance(v, list) else 1e-3 * v
+            elif isinstance(v, dict) and k.startswith("at_"):
+                out[k] = convert(v)
+            else:
+                out[k] = v
+        return out
+
+    out = convert(report)
+    out["units"] = {"multipliers_kg_per_m": "kg per unit of the ratio (the key's name is kept)",
+                    "active_gradients_m_per_m": "1/m (the key's name is kept)"}
     return out
