@@ -303,6 +303,7 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     m = float(mass(d))
     wall = time.perf_counter() - t0
     instants = np.repeat(np.asarray(form.instants), C.size // len(form.instants))   # k values per instant
+    # (active_indices: into those values, instant-major; active_components: the index within the instant)
     note = None
     if driver_values is not None and int(driver_values) != C.size and (multipliers is not None
                                                                        or driver_active is not None):
@@ -311,6 +312,10 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         multipliers = driver_active = None
     rep = stationarity_report(gm, C, J, form.limit, d, problem.lower, problem.upper, instants, multipliers,
                               driver_active, active_rtol, bound_tol)
+    per = C.size // len(form.instants)                  # values per instant (e.g. one per end section)
+    for r in rep.values():
+        if "active_indices" in r:
+            r["active_components"] = [i % per for i in r["active_indices"]]
     if note:
         rep["active_set"]["note"] = note
     posed = rep["at_limit"]
