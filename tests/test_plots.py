@@ -190,3 +190,39 @@ def test_report_reuse_accepts_old_and_new_result_files(tmp_path):
         (case / "result.json").write_text(json.dumps(data))
         np.savez(case / "trajectory.npz", t=np.zeros(1))
         assert valid_result(case / "result.json", pb, "radial", "nested") == (True, "valid"), name
+
+
+def test_history_entries_carry_the_ratio():
+    from casmbs.report.solve_job import history_in_unit
+
+    h = [{"iteration": 0, "max_constraint_mm": 850.0, "mass_kg": 1.0}]
+    assert history_in_unit(h, "1") == [{"iteration": 0, "max_constraint": pytest.approx(0.85), "mass_kg": 1.0}]
+    assert history_in_unit(h, "mm") is h and h[0]["max_constraint_mm"] == 850.0
+
+
+def _mm_fields(data, path=""):
+    """Every key ending in _mm (except design_mm) with a value, anywhere in a result file."""
+    found = []
+    if isinstance(data, dict):
+        for k, v in data.items():
+            if k.endswith("_mm") and k != "design_mm" and v is not None:
+                found.append(f"{path}{k}")
+            found += _mm_fields(v, f"{path}{k}.")
+    elif isinstance(data, list):
+        for i, v in enumerate(data):
+            found += _mm_fields(v, f"{path}{i}.")
+    return found
+
+
+@pytest.mark.slow
+def test_a_stress_solve_writes_no_ratio_in_mm(tmp_path):
+    """nested on the slider-crank's stress ratio (SMALL, about 20 s): result.json holds the ratio
+    as max_constraint, constraint_unit "1", and no *_mm field but the design."""
+    from casmbs.cli import main
+
+    assert main(["solve", str(ROOT / "problems" / "slider_crank.py"), "--small", "--formulation", "stress",
+                 "--method", "nested", "--out", str(tmp_path)]) == 0
+    data = json.loads((tmp_path / "result.json").read_text())
+    assert data["constraint_unit"] == "1" and data["max_constraint"] == pytest.approx(1.0, abs=1e-3)
+    assert data["kkt"]["constraint_unit"] == "1" and data["feasibility"]["unit"] == "1"
+    assert _mm_fields(data) == []

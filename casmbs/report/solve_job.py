@@ -157,6 +157,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     raise_if_requested()
     result.max_constraint_mm = check["max_mm"]
     result.constraint_unit = constraint_unit(problem.formulation(formulation))
+    result.history = history_in_unit(result.history, result.constraint_unit)
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
     result.extra["resimulation"] = "careful generalized-alpha stepper (Python Newton), independent of the optimizer's graph"
     apply_feasibility(result, feasibility(problem, formulation, check["max_mm"], tol))
@@ -176,6 +177,21 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
     atomic_write_json(out / "result.json", result.to_json(problem))
+
+
+def history_in_unit(history: list, unit: str) -> list:
+    """The history entries with their maximum in ``unit``: for a ratio ("1"), a method's
+    ``max_constraint_mm`` (1e3 times the ratio) becomes ``max_constraint``; unchanged for mm."""
+    if unit == "mm":
+        return history
+    out = []
+    for e in history:
+        e = dict(e)
+        if "max_constraint_mm" in e:
+            v = e.pop("max_constraint_mm")
+            e["max_constraint"] = None if v is None else 1e-3 * CONSTRAINT_UNITS[unit] * float(v)
+        out.append(e)
+    return out
 
 
 def driver_active_sets(result: OptimizationResult) -> dict:
@@ -229,11 +245,13 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
         extra["resimulation"] = "careful generalized-alpha stepper (Python Newton), independent of the optimizer's graph"
     else:
         extra["resimulation_error"] = reason
+    unit = constraint_unit(problem.formulation(formulation))
     result = OptimizationResult(
         method=method, formulation=formulation, success=False, status="interrupted",
         message=f"interrupted by the user (SIGINT) {where}", design=design, mass_kg=mass, iterations=it,
         inner_iterations=None, dynamic_simulations=sims,
-        max_constraint_mm=None if check is None else check["max_mm"], wall_time_s=wall, history=history,
-        extra=extra, constraint_unit=constraint_unit(problem.formulation(formulation)))
+        max_constraint_mm=None if check is None else check["max_mm"], wall_time_s=wall,
+        history=history_in_unit(history, unit),
+        extra=extra, constraint_unit=unit)
     atomic_write_json(out / "result.json", result.to_json(problem))
     return result
