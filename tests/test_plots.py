@@ -226,3 +226,18 @@ def test_a_stress_solve_writes_no_ratio_in_mm(tmp_path):
     assert data["constraint_unit"] == "1" and data["max_constraint"] == pytest.approx(1.0, abs=1e-3)
     assert data["kkt"]["constraint_unit"] == "1" and data["feasibility"]["unit"] == "1"
     assert _mm_fields(data) == []
+
+
+def test_large_deflections_are_drawn_at_a_fitted_magnification(tmp_path):
+    """The spin-up beam deflects 0.4 m on 10 m: x100 would draw 40 m; the plot fits it (x12) and says so."""
+    _, pb = build("spin_up_beam")
+    traj = simulate(pb)
+    rigid = solve_rigid(pb.model, traj.t)
+    ks = np.linspace(0, len(traj.t) - 1, 6).astype(int)
+    m = simulation_job.fitted_magnification(pb, traj, rigid, ks, 100.0)
+    dev = max(np.linalg.norm(traj.q[k, pb.model.node_dofs(n)[:2]] - rigid.position(n)[k])
+              for k in ks for n in pb.model.nodes)
+    assert m < 100 and m * dev <= simulation_job.MAX_DRAWN_FRACTION * 10.0 < 1.1 * m * dev
+    assert simulation_job.fitted_magnification(pb, traj, rigid, ks, 1.0) == 1.0      # small enough: kept
+    s = simulation_job.run_simulation_job(pb, pb.design0, tmp_path)
+    assert f"magnified x{m:g}, not x100" in s["plots"]["deformed.png"]

@@ -196,9 +196,38 @@ def shape_plots(problem, traj, out: Path, magnification: float) -> dict:
         magnification = 1.0
     plots.plot_paths(out / "paths.png", end_paths(problem, traj, rigid), ground_points(problem.model))
     ks = np.linspace(0, len(traj.t) - 1, 6).astype(int)
+    fitted = fitted_magnification(problem, traj, rigid, ks, magnification)
+    if fitted < magnification:
+        msg = (f"deformation magnified x{fitted:g}, not x{magnification:g}: the largest deviation drawn stays "
+               f"within {MAX_DRAWN_FRACTION:g} of the mechanism's size")
+        log.warning("simulate: %s", msg)
+        notes["deformed.png"] = msg
+        magnification = fitted
     frames = [frame(problem, traj, rigid, k, magnification) for k in ks]
     plots.plot_deformed(out / "deformed.png", frames, magnification, rigid_reference_drawn=rigid is not None)
     return notes
+
+
+#: the largest magnified deviation drawn, as a fraction of the mechanism's size (its rigid extent)
+MAX_DRAWN_FRACTION = 0.5
+
+
+def fitted_magnification(problem, traj, rigid, ks, magnification: float) -> float:
+    """``magnification``, or less (two significant digits, rounded down) where the largest deviation
+    at the instants ``ks`` times it would exceed :data:`MAX_DRAWN_FRACTION` of the rigid extent."""
+    if rigid is None:
+        return magnification
+    dev, size = 0.0, 0.0
+    for k in ks:
+        flex, rig = node_positions(problem, traj, rigid, int(k))
+        dev = max(dev, max(float(np.linalg.norm(flex[n] - rig[n])) for n in flex))
+        xy = np.array(list(rig.values()))
+        size = max(size, float(np.max(np.ptp(xy, axis=0))))
+    if dev <= 0 or magnification * dev <= MAX_DRAWN_FRACTION * size:
+        return magnification
+    m = MAX_DRAWN_FRACTION * size / dev
+    e = 10.0 ** (np.floor(np.log10(m)) - 1)
+    return max(float(np.floor(m / e) * e), 1.0) if m >= 1 else float(np.floor(m / e) * e)
 
 
 def body_shapes(problem, traj, k: int, rigid=None) -> tuple:
