@@ -241,3 +241,26 @@ def test_large_deflections_are_drawn_at_a_fitted_magnification(tmp_path):
     assert simulation_job.fitted_magnification(pb, traj, rigid, ks, 1.0) == 1.0      # small enough: kept
     s = simulation_job.run_simulation_job(pb, pb.design0, tmp_path)
     assert f"magnified x{m:g}, not x100" in s["plots"]["deformed.png"]
+
+
+def test_spring_dampers_rigid_bodies_and_two_node_joints_are_drawn():
+    from types import SimpleNamespace
+
+    from casmbs.fem.joints import Prismatic, PrescribedRelativeRotation
+
+    pb = tiny()
+    m = pb.model
+    m.add_rigid_body("hub", "N3", 0.1, 1e-4)
+    m.add_spring_damper("N1", "N3", 1e3)
+    m.add_joint(PrescribedRelativeRotation("N1", "N2", lambda t: 0 * t, "relative drive"))
+    m.add_joint(Prismatic("N2", axis=(1.0, 0.0), frame="N0", name="guide in N0's frame"))
+    drawn = {n: np.array([nd.x, nd.y]) for n, nd in m.nodes.items()}
+    rigid = SimpleNamespace(rotation=lambda n: np.array([m.nodes[n].theta + np.pi / 2]))   # N0 turned 90 deg
+    g = simulation_job.glyphs(pb, drawn, rigid, 0, 0.1)
+    close = np.testing.assert_allclose
+    close(np.array(g["spring"]), [[[0.2, 0.0], [0.6, 0.0]]], atol=1e-12)
+    close(np.array(g["rigid_body"]), [[0.6, 0.0]], atol=1e-12)
+    close(np.array(g["link"]), [[[0.2, 0.0], [0.4, 0.0]]], atol=1e-12)
+    close(np.array(g["guide"]), [[[0.4, -0.05], [0.4, 0.05]]], atol=1e-12)   # turned with its frame: along y
+    close(np.array(g["ground"]), [[0.0, 0.0]], atol=1e-12)
+    close(np.array(g["drive"]), [[0.0, 0.0]], atol=1e-12)
