@@ -236,8 +236,9 @@ def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instan
                         driver_active=None, active_rtol: float = ACTIVE_RTOL, bound_tol: float = BOUND_TOL_M) -> dict:
     """The KKT reports of a design from its values ``C`` (m), gradients ``J`` (m/m) and mass gradient (kg/m).
 
-    The active set of ``at_limit`` as in the module docstring; ``active_set``: its source and
-    every candidate set given (instants, s)."""
+    The active set of ``at_limit`` as in the module docstring; ``active_set``: its source,
+    every candidate set given (instants, s), and ``sets_differ``: the driver's multipliers and its
+    active set disagree (then ``at_driver_active`` is the check on the driver's set)."""
     if not 0 < active_rtol < 1:
         raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
     C, J = np.asarray(C, dtype=float).ravel(), np.asarray(J, dtype=float).reshape(np.size(C), -1)
@@ -254,7 +255,8 @@ def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instan
     out["at_own_max"] = _active_set_report(gm, C, J, lower, upper, d, own, own_level, bound_tol, instants)
     out["active_set"] = {"source": source, **{f"{k}_instants_s": None if v is None else [float(instants[n]) for n in v]
                                               for k, v in sets.items()},
-                         "sets_differ": len({tuple(v) for v in sets.values() if v is not None}) > 1}
+                         "sets_differ": sets["multipliers"] is not None and sets["driver"] is not None
+                         and sets["multipliers"] != sets["driver"]}
     return out
 
 
