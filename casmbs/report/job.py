@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design.problem import build_problem, load_problem_module
-from ..results import atomic_write_text
+from ..results import atomic_write_text, constraint_unit
 from . import tables
 
 METHODS = ("eqsl", "simultaneous", "simultaneous-ipopt", "nested", "nested-fd")
@@ -112,7 +112,7 @@ def run_checks(out: Path, mod, base_overrides: dict, reuse: bool, progress) -> l
     return checks
 
 
-def render_checks(checks: list, reference: dict, columns=None) -> list:
+def render_checks(checks: list, reference: dict, columns=None, units: dict | None = None) -> list:
     """Markdown lines of the convention checks."""
     if not checks:
         return []
@@ -125,7 +125,7 @@ def render_checks(checks: list, reference: dict, columns=None) -> list:
         over = ", ".join(f"{k} = {v}" for k, v in chk["overrides"].items())
         parts += [f"### {chk['name']}: {over}", "", chk["text"], ""]
         for form, per_method in c["results"].items():
-            rows = tables.table_rows(form, per_method, reference, columns)
+            rows = tables.table_rows(form, per_method, reference, columns, unit=(units or {}).get(form))
             parts += [f"Formulation {form}:", "", tables.markdown_table(rows), "",
                       tables.summary_text(form, rows, tol), ""]
             parts += figure_lines(c["figures"], form, f"{chk['name']}, {form}")
@@ -177,8 +177,9 @@ def make_figures(out: Path, problem, results: dict) -> dict:
             f, rg = body_shapes(problem, traj, k)
             shapes.append((f"{m}, t = {traj.t[k]:.3f} s", f, rg))
         figs[f"{form}_constraint"] = f"{form}_constraint.png"
-        plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, problem.formulation(form).limit,
-                                     f"{form}: deviation at each optimum")
+        formulation = problem.formulation(form)
+        plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, formulation.limit,
+                                     f"{form}: constraint at each optimum", unit=constraint_unit(formulation))
         figs[f"{form}_deformed"] = f"{form}_deformed.png"
         plots.plot_deformed(out / figs[f"{form}_deformed"], shapes, 100.0,
                             f"{form}: {problem.name} at its maximum deviation, deformation x100 (grey: rigid)")
@@ -215,7 +216,8 @@ def render_markdown(problem, data: dict, figs: dict, reference: dict, defaults: 
     for num, form in enumerate(problem.formulations, start=1):
         if form not in data["results"]:
             continue
-        rows = tables.table_rows(form, data["results"][form], reference, columns)
+        rows = tables.table_rows(form, data["results"][form], reference, columns,
+                                 unit=constraint_unit(problem.formulation(form)))
         note = (["Percentages: difference from the paper's row of the same method "
                  "(EQSL row for EQSL, integrated row for the integrated methods).", ""]
                 if reference.get(form) else [])
@@ -223,7 +225,8 @@ def render_markdown(problem, data: dict, figs: dict, reference: dict, defaults: 
                   tables.markdown_table(rows, columns), "", *note,
                   tables.summary_text(form, rows, tol), ""]
         parts += figure_lines(figs, form, form)
-    parts += render_checks(data.get("checks", []), reference, columns)
+    parts += render_checks(data.get("checks", []), reference, columns,
+                           {f.name: constraint_unit(f) for f in problem.formulations.values()})
     return "\n".join(parts) + "\n"
 
 
