@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design.problem import build_problem, load_problem_module
-from ..results import atomic_write_text
+from ..results import atomic_write_text, constraint_unit
 from . import tables
 
 METHODS = ("eqsl", "simultaneous", "simultaneous-ipopt", "nested", "nested-fd")
@@ -103,9 +103,6 @@ def valid_result(path: Path, problem, formulation: str, method: str) -> tuple:
     wrong = [k for k, kinds in FIELD_TYPES.items() if k in data and not _of_types(data[k], kinds)]
     if wrong:
         return False, f"corrupt (wrong type of {', '.join(wrong)})"
-    mismatch = _mass_mismatch(data, problem)
-    if mismatch:
-        return False, mismatch
     if data["method"] != method or data["formulation"] != formulation:
         return False, "stale (other method or formulation)"
     if data["status"] == "interrupted":
@@ -114,6 +111,9 @@ def valid_result(path: Path, problem, formulation: str, method: str) -> tuple:
         return False, "stale (other problem parameters)"
     if not (path.parent / "trajectory.npz").is_file():
         return False, "incomplete (no trajectory.npz)"
+    mismatch = _mass_mismatch(data, problem)
+    if mismatch:
+        return False, mismatch
     return True, "valid"
 
 
@@ -146,7 +146,7 @@ def run_cases(out: Path, problem, formulations, methods, reuse: bool, progress) 
                 except Exception as exc:  # noqa: BLE001 - a failed case is reported, not fatal
                     msg = f"{exc.__class__.__name__}: {exc}"
                     progress(f"[{form} / {method}] failed: {msg}")
-                    results[form][method] = {"error": msg.splitlines()[0][:200]}
+                    results[form][method] = {"error": tables.clip(msg.splitlines()[0])}
                     continue
             results[form][method] = json.loads(rpath.read_text())
     return {"results": results, "notes": notes}
@@ -165,7 +165,7 @@ def run_checks(out: Path, mod, base_overrides: dict, reuse: bool, progress) -> l
     return checks
 
 
-def render_checks(checks: list, reference: dict, columns=None) -> list:
+def render_checks(checks: list, reference: dict, columns=None, units: dict | None = None) -> list:
     """Markdown lines of the convention checks."""
     if not checks:
         return []
@@ -178,7 +178,7 @@ def render_checks(checks: list, reference: dict, columns=None) -> list:
         over = ", ".join(f"{k} = {v}" for k, v in chk["overrides"].items())
         parts += [f"### {chk['name']}: {over}", "", chk["text"], ""]
         for form, per_method in c["results"].items():
-            rows = tables.table_rows(form, per_method, reference, columns)
+            rows = tables.table_rows(form, per_method, reference, columns, unit=(units or {}).get(form))
             parts += [f"Formulation {form}:", "", tables.markdown_table(rows), "",
                       tables.summary_text(form, rows, tol), ""]
             parts += figure_lines(c["figures"], form, f"{chk['name']}, {form}")
@@ -230,17 +230,19 @@ def make_figures(out: Path, problem, results: dict) -> dict:
             f, rg = body_shapes(problem, traj, k)
             shapes.append((f"{m}, t = {traj.t[k]:.3f} s", f, rg))
         figs[f"{form}_constraint"] = f"{form}_constraint.png"
-        plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, problem.formulation(form).limit,
-                                     f"{form}: deviation at each optimum")
+        formulation = problem.formulation(form)
+        plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, formulation.limit,
+                                     f"{form}: constraint at each optimum", unit=constraint_unit(formulation))
         figs[f"{form}_deformed"] = f"{form}_deformed.png"
         plots.plot_deformed(out / figs[f"{form}_deformed"], shapes, 100.0,
                             f"{form}: {problem.name} at its maximum deviation, deformation x100 (grey: rigid)")
     return figs
 
 
-def conventions_text(problem, defaults: dict | None = None) -> str:
+def conventions_text(problem, defaults: dict | None = None, report_dir=None) -> str:
     """The settings of the run: step, rho_inf, start, each formulation's instants, every parameter
-    (``*``: changed from the problem file's ``PARAMS`` default ``defaults``)."""
+    (``*``: changed from the problem file's ``PARAMS`` default ``defaults``); the conventions page is
+    linked relative to ``report_dir``."""
     forms = "; ".join(f"{f.name}: {len(f.instants)} instants from {f.instants[0]:g} to {f.instants[-1]:g} s, "
                       f"simulated to {f.t_end:g} s" for f in problem.formulations.values() if f.instants)
     design = ", ".join(f"{n} [{u}]" for n, u in zip(problem.design_names, problem.units))
@@ -251,22 +253,24 @@ def conventions_text(problem, defaults: dict | None = None) -> str:
             f"{design}; constraint instants: {forms}.")
     if params:
         text += f" Problem parameters ({'* = changed from the default' if defaults else 'PARAMS'}): {params}."
-    return text + f" Conventions, each reading and its evidence: {tables.conventions_link()}."
+    return text + f" Conventions, each reading and its evidence: {tables.conventions_link(report_dir)}."
 
 
-def render_markdown(problem, data: dict, figs: dict, reference: dict, defaults: dict | None = None) -> str:
+def render_markdown(problem, data: dict, figs: dict, reference: dict, defaults: dict | None = None,
+                    report_dir=None) -> str:
     reference = reference or {}
     tol = reference.get("tolerance")
     columns = tables.design_columns(problem)
     parts = [f"# casmbs: {problem.name}" + (": the paper comparison" if reference.get("source", "").startswith("paper") else ""), "",
              f"Problem `{problem.name}`. Generated by `casmbs report`; every number below is read from the "
-             f"result files beside this report.", "", conventions_text(problem, defaults), ""]
+             f"result files beside this report.", "", conventions_text(problem, defaults, report_dir), ""]
     if data["notes"]:
         parts += ["Re-solved cases:", ""] + [f"- {n}" for n in data["notes"]] + [""]
     for num, form in enumerate(problem.formulations, start=1):
         if form not in data["results"]:
             continue
-        rows = tables.table_rows(form, data["results"][form], reference, columns)
+        rows = tables.table_rows(form, data["results"][form], reference, columns,
+                                 unit=constraint_unit(problem.formulation(form)))
         note = (["Percentages: difference from the paper's row of the same method "
                  "(EQSL row for EQSL, integrated row for the integrated methods).", ""]
                 if reference.get(form) else [])
@@ -274,7 +278,8 @@ def render_markdown(problem, data: dict, figs: dict, reference: dict, defaults: 
                   tables.markdown_table(rows, columns), "", *note,
                   tables.summary_text(form, rows, tol), ""]
         parts += figure_lines(figs, form, form)
-    parts += render_checks(data.get("checks", []), reference, columns)
+    parts += render_checks(data.get("checks", []), reference, columns,
+                           {f.name: constraint_unit(f) for f in problem.formulations.values()})
     return "\n".join(parts) + "\n"
 
 
@@ -340,7 +345,7 @@ def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path
     data = run_cases(out, problem, list(formulations or problem.formulations), methods or METHODS, reuse, progress)
     figs = make_figures(out, problem, data["results"])
     data["checks"] = run_checks(out, mod, base, reuse, progress) if checks else []
-    md = render_markdown(problem, data, figs, getattr(mod, "REFERENCE", {}), getattr(mod, "PARAMS", None))
+    md = render_markdown(problem, data, figs, getattr(mod, "REFERENCE", {}), getattr(mod, "PARAMS", None), out)
     atomic_write_text(out / "report.md", md)
     atomic_write_text(out / "report.html", markdown_to_html(md))
     progress(f"report done in {time.perf_counter() - t0:.1f} s")
