@@ -158,6 +158,7 @@ def test_a_second_signal_while_the_interrupted_result_is_written_cannot_cut_it_s
     used to escape before the re-simulation's ``try`` (no result.json)."""
     import casmbs.fem.assembly as assembly
     import casmbs.methods as methods
+    import casmbs.methods.eqsl  # noqa: F401 - imported now, so that it binds the real assemble
     from casmbs.report.solve_job import run_solve_job
 
     _, problem = tiny
@@ -171,11 +172,13 @@ def test_a_second_signal_while_the_interrupted_result_is_written_cannot_cut_it_s
         hooks.record(dict(entry, iteration=1))              # acted on here
         raise AssertionError("not interrupted")
 
-    real = assembly.assemble
+    real, sent = assembly.assemble, []
 
     def assemble_and_interrupt_again(model):
-        os.kill(os.getpid(), signal.SIGINT)                 # the second, 20 ms later
-        time.sleep(0.02)
+        if not sent:                                        # once: a module imported meanwhile may keep this one
+            sent.append(True)
+            os.kill(os.getpid(), signal.SIGINT)             # the second, 20 ms later
+            time.sleep(0.02)
         return real(model)
 
     monkeypatch.setattr(methods, "get_method", lambda name: fake_solve)
@@ -185,6 +188,7 @@ def test_a_second_signal_while_the_interrupted_result_is_written_cannot_cut_it_s
     res = json.loads((tmp_path / "result.json").read_text())
     assert res["status"] == "interrupted" and res["iterations"] == 1
     assert res["resimulation_error"] == "the run was interrupted again before the re-simulation"
+    assert sent == [True]
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 
