@@ -69,9 +69,11 @@ class Hooks:
         self.write_history(partial=True)
         raise_if_requested()    # SIGINT swallowed by a solver surfaces here, at the latest
 
-    def write_history(self, partial: bool) -> None:
+    def write_history(self, partial: bool, history: list | None = None) -> None:
+        """``history.json``: ``history`` (default: the recorded entries) and whether the run goes on."""
         if self.history_path is not None:
-            atomic_write_json(self.history_path, {"partial": partial, "history": self.history})
+            atomic_write_json(self.history_path, {"partial": partial,
+                                                  "history": self.history if history is None else history})
 
 
 def resimulate(problem, formulation: str, design, system=None) -> dict:
@@ -175,13 +177,13 @@ def _check_method_options(method: str, options: dict, n_design: int) -> None:
 
 def run_solve_job(problem, formulation: str, method: str, design0, options: dict, out: Path,
                   progress: Callable = print, kkt: bool = True) -> OptimizationResult:
-    solve, options, tol = check_options(problem, formulation, method, options)
-    clear_outputs(out)
     hooks = Hooks(progress=progress, history_path=out / "history.json")
     t0 = time.perf_counter()
     result = None
-    with catch_interrupts():
+    with catch_interrupts():      # from the start: a signal while the method's modules load is acted on too
         try:
+            solve, options, tol = check_options(problem, formulation, method, options)
+            clear_outputs(out)
             res = solve(problem, formulation, np.asarray(design0, dtype=float), options, hooks)
             raise_if_requested()            # the solver may have swallowed SIGINT and returned
             result = res
@@ -234,7 +236,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     if result.arrays:
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
-    hooks.write_history(partial=False)
+    hooks.write_history(partial=False, history=result.history)     # the same entries as result.json
     atomic_write_json(out / "result.json", result.to_json(problem))
 
 
@@ -301,8 +303,10 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
             reason = "the re-simulation was interrupted too"
         except (CasmbsError, RuntimeError) as exc:
             reason = f"{exc.__class__.__name__}: {exc}"
+    out.mkdir(parents=True, exist_ok=True)
     for name in ("trajectory.npz", "solution.npz"):    # never leave files of an earlier run beside this one
         (out / name).unlink(missing_ok=True)
+    hooks.write_history(partial=True)
     if check is not None:
         arrays = check["traj"].to_npz_dict()
         arrays.update({"instants": check["instants"], "constraint": check["values"]})
