@@ -312,7 +312,8 @@ def _tiny_copy(tmp_path, name):
 BAD_INPUTS = {
     "problem file without .py": (lambda t: ["simulate", str(_tiny_copy(t, "tiny.txt"))],
                                  "problem file '{tmp}/tiny.txt': expected a Python file whose name ends in .py"),
-    "set h=inf": (lambda t: ["simulate", str(TINY), "--set", "h=inf"], "option 'h': must be a finite number, got 'inf'"),
+    "set h=inf": (lambda t: ["simulate", str(TINY), "--set", "h=inf"],
+                  "option 'h': must be a finite number, got 'inf'"),
     "set limit=nan": (lambda t: ["solve", str(TINY), "--formulation", "radial", "--method", "eqsl", "--set",
                                  "limit=nan"], "option 'limit': must be a finite number, got 'nan'"),
     "magnification nan": (lambda t: ["simulate", str(TINY), "--magnification", "nan"],

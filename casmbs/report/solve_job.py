@@ -24,8 +24,8 @@ the target [0.99, 1.001] mm of a 1 mm limit) the result is ``success: false``, s
 method's own status and message are kept as ``method_status`` and ``method_message``.
 
 Interrupts (SIGINT, Ctrl-C; SIGTERM, a batch scheduler's stop). The job remembers either
-signal (:mod:`casmbs.interrupts`; CasADi's solvers swallow them) and then writes ``result.json`` for the last recorded iterate, not
-for whatever the interrupted solver returned: its design (``design_si`` of the last
+signal (:mod:`casmbs.interrupts`; CasADi's solvers swallow them) and then writes
+``result.json`` for the last recorded iterate, not for whatever the interrupted solver returned: its design (``design_si`` of the last
 history entry, the start design if none), the mass of that design, its careful
 re-simulation (``max_constraint_mm``; ``null`` with ``resimulation_error`` if that fails
 or is interrupted again), ``status: interrupted``, ``success: false``, ``iterations`` the

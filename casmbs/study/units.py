@@ -48,7 +48,8 @@ def declared_units(path) -> dict:
             comments[tok.start[0]] = tok.string
     out = {}
     for node in ast.parse(text).body:
-        targets = node.targets if isinstance(node, ast.Assign) else [node.target] if isinstance(node, ast.AnnAssign) else []
+        targets = (node.targets if isinstance(node, ast.Assign)
+                   else [node.target] if isinstance(node, ast.AnnAssign) else [])
         if not any(isinstance(t, ast.Name) and t.id == "PARAMS" for t in targets):
             continue
         if not isinstance(node.value, ast.Dict):
