@@ -27,9 +27,9 @@ Interrupts (SIGINT, Ctrl-C; SIGTERM, a batch scheduler's stop). The job remember
 signal (:mod:`casmbs.interrupts`; CasADi's solvers swallow them) and then writes
 ``result.json`` for the last recorded iterate, not for whatever the interrupted solver
 returned: its design (``design_si`` of the last history entry, the start design if none),
-the mass of that design, its careful re-simulation (``max_constraint_mm``; ``null`` with ``resimulation_error`` if that fails
-or is interrupted again), ``status: interrupted``, ``success: false``, ``iterations`` the
-index of that iterate and ``dynamic_simulations`` the simulations that led to it; then it
+the mass of that design, its careful re-simulation (``max_constraint_mm``; ``null`` with
+``resimulation_error`` if that fails or is interrupted again), ``status: interrupted``,
+``success: false``, ``iterations`` the index of that iterate and ``dynamic_simulations`` the simulations that led to it; then it
 re-raises KeyboardInterrupt (the CLI exits 130 for SIGINT, 143 for SIGTERM). A further signal
 while that file is written only cuts the re-simulation short, never the file.
 
