@@ -268,7 +268,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="optimize the design, write result.json")
     common(p)
     p.add_argument("--formulation", required=True)
-    p.add_argument("--method", required=True, help="simultaneous | simultaneous-ipopt | nested | nested-fd | eqsl")
+    p.add_argument("--method", required=True, help="simultaneous | simultaneous-ipopt | nested | nested-fd | eqsl | eqsl+nested")
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to the solver")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_solve)

@@ -67,16 +67,30 @@ DEFAULTS = {
     "max_iter": 500,              # Ipopt iterations per static problem
     "tol": 1e-8,                  # Ipopt tol of the static problem
     "kkt": "on",                  # KKT check of the final design against the dynamic problem
+    "feasible_end": "on",         # go on past an infeasible Eq. (19) fixed point with a tightened static limit
+    "feasibility_tol": 1e-3,      # relative excess over the limit still feasible (the solve job's default)
+    "feasible_cycles": 5,         # static problems of the feasible end at most
+    "polish": "off",              # certificate: a nested polish from the EQSL design (casmbs.methods.eqsl_certificate)
 }
 FRAMES = ("auto", "body", "system")
+ON_OFF = ("on", "off")
 _CHOICES = {"eq19": esl.EQ19_READINGS, "stiffness": ("reference", "initial_static", "dynamic"),
-            "kkt": ("on", "off"), "eqsl_frame": FRAMES}
+            "kkt": ON_OFF, "eqsl_frame": FRAMES, "feasible_end": ON_OFF, "polish": ON_OFF}
+#: option prefix of the nested method's options for the polish, e.g. ``polish.max_iter=30``
+POLISH_PREFIX = "polish."
+FEASIBLE_RULE = ("tightened static limit: c_bar_k+1 = c_bar_k * limit / max_n c(t_n) of the re-simulated design, "
+                 "one static problem and one dynamic simulation per cycle, until max_n c(t_n) <= limit (1 + "
+                 "feasibility_tol)")
 
 
 def parse_options(options: dict) -> dict:
     """Method options from ``--solver-option`` strings; unknown names are errors."""
     out = dict(DEFAULTS)
+    out["polish_options"] = {}
     for key, val in (options or {}).items():
+        if key.startswith(POLISH_PREFIX) and len(key) > len(POLISH_PREFIX):
+            out["polish_options"][key[len(POLISH_PREFIX):]] = val
+            continue
         if key not in DEFAULTS:
             raise InputError(f"eqsl option {key!r}: unknown (known: {', '.join(sorted(DEFAULTS))})")
         default = DEFAULTS[key]
@@ -89,9 +103,15 @@ def parse_options(options: dict) -> dict:
             raise InputError(f"eqsl option {key!r}: must be one of {choices}, got {out[key]!r}")
     if not out["epsilon"] > 0:
         raise InputError(f"eqsl option 'epsilon': must be > 0, got {out['epsilon']!r}")
-    for key in ("max_cycles", "max_iter"):
+    for key in ("max_cycles", "max_iter", "feasible_cycles"):
         if out[key] < 1:
             raise InputError(f"eqsl option {key!r}: must be >= 1, got {out[key]!r}")
+    if not (np.isfinite(out["feasibility_tol"]) and out["feasibility_tol"] >= 0):
+        raise InputError(f"eqsl option 'feasibility_tol': must be a relative tolerance >= 0, got "
+                         f"{out['feasibility_tol']!r}")
+    if out["polish_options"] and out["polish"] == "off":
+        raise InputError(f"eqsl options {sorted(POLISH_PREFIX + k for k in out['polish_options'])}: only with "
+                         f"polish=on")
     if not out["tol"] > 0:
         raise InputError(f"eqsl option 'tol': must be > 0, got {out['tol']!r}")
     return out
@@ -189,8 +209,81 @@ def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
 
 
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
-                "dynamic_simulations")
+                "design_si", "dynamic_simulations", "phase", "static_limit_mm")
 MAPPING_EXACT_TOL = 1e-12   # m: Eq. (24) counts as exact below this (rounding is ~1e-16 m)
+
+
+class FeasibleEnd:
+    """The feasible end: past an Eq. (19) fixed point that violates the dynamic limit, a tightened static limit.
+
+    With ``c_max,k`` the re-simulated maximum of pass k and ``c_bar_k`` the static problem's
+    limit that produced its design (``c_bar = limit`` in the paper's cycle)::
+
+        c_bar_k+1 = c_bar_k * limit / c_max,k                    while c_max,k > limit (1 + feasibility_tol)
+
+    i.e. the static-to-dynamic ratio of the last pass is taken as that of the next. Each
+    cycle is one static problem (under the ESLs of pass k) and one dynamic simulation; it
+    stops at the first pass within ``limit (1 + feasibility_tol)``, or after
+    ``feasible_cycles`` static problems (status ``feasible_end_not_met``).
+    """
+
+    def __init__(self, limit: float, opts: dict):
+        self.limit, self.tol = limit, opts["feasibility_tol"]
+        self.enabled, self.max_cycles = opts["feasible_end"] == "on", opts["feasible_cycles"]
+        self.phase, self.static_limit = "cycle", limit
+        self.cycles, self.maxima, self.limits = 0, [], []
+        self.fixed_point_max = None
+        self.outcome = "not needed"
+
+    def feasible(self, c_max: float) -> bool:
+        return c_max <= self.limit * (1.0 + self.tol)
+
+    def starts(self, c_max: float) -> bool:
+        """At an Eq. (19) fixed point of maximum ``c_max`` (m): True if the feasible end takes over."""
+        self.fixed_point_max = c_max
+        if self.feasible(c_max):
+            return False
+        if not self.enabled:
+            self.outcome = "off (the fixed point violates the limit)"
+            return False
+        self.phase = "feasible_end"
+        self._tighten(c_max)
+        return True
+
+    def after_pass(self, c_max: float) -> str:
+        """``met``, ``not_met`` or ``continue`` (with :attr:`static_limit` tightened) after a simulated pass."""
+        self.maxima.append(c_max)
+        if self.feasible(c_max):
+            self.outcome = "met"
+            return "met"
+        if self.cycles >= self.max_cycles:
+            self.outcome = "not met"
+            return "not_met"
+        self._tighten(c_max)
+        return "continue"
+
+    def _tighten(self, c_max: float) -> None:
+        self.static_limit *= self.limit / c_max
+        self.limits.append(self.static_limit)
+        self.cycles += 1
+
+    def start_note(self) -> str:
+        excess = 100 * (self.fixed_point_max / self.limit - 1)
+        return (f"the Eq. (19) fixed point's re-simulated maximum {self.fixed_point_max / MM:.5f} mm exceeds the "
+                f"limit by {excess:.3f} % (> feasibility_tol {100 * self.tol:g} %): feasible end, static limit "
+                f"{self.static_limit / MM:.5f} mm")
+
+    def summary(self) -> str:
+        limits = ", ".join(f"{c / MM:.5f}" for c in self.limits)
+        return (f"feasible end {self.outcome}: the fixed point at {self.fixed_point_max / MM:.5f} mm, then "
+                f"{self.cycles} cycle(s) with static limits [{limits}] mm gave [{', '.join(f'{c / MM:.5f}' for c in self.maxima)}] mm "
+                f"(limit {self.limit / MM:g} mm, feasibility_tol {self.tol:g})")
+
+    def record(self) -> dict:
+        return {"enabled": self.enabled, "rule": FEASIBLE_RULE, "outcome": self.outcome, "cycles": self.cycles,
+                "simulations": len(self.maxima), "feasibility_tol": self.tol,
+                "fixed_point_max_constraint_mm": None if self.fixed_point_max is None else self.fixed_point_max / MM,
+                "static_limits_mm": [c / MM for c in self.limits], "max_constraint_mm": [c / MM for c in self.maxima]}
 
 
 class _BodyCycle:
@@ -317,6 +410,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
         if not lo <= v <= hi:
             raise InputError(f"design {name!r}: start value {v!r} m outside its bounds [{lo!r}, {hi!r}] m")
+    if opts["polish"] == "on":          # a polish the nested method cannot run fails before any simulation
+        from .eqsl_certificate import check_polish
+        check_polish(problem, formulation, opts["polish_options"])
     system = assemble(problem.model)
     sim = simulator_for(problem, formulation, system)
     idx = instant_indices(sim.t, form.instants)
@@ -339,6 +435,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                    f"static NLP {static.n_variables} variables, {static.n_equalities} equalities")
 
     cycles, eq19s, g_prev = [], [], None
+    feas = FeasibleEnd(form.limit, opts)
+    fixed_point_msg = ""
     n_sims = n_static = inner = 0
     status, success, message = "", False, ""
     last_failed = extra_failed = None
@@ -368,15 +466,32 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         e19 = rec["eq19"]
         if e19 is not None:
             eq19s.append(e19)
-        sol = None
-        if e19 is not None and e19 < opts["epsilon"]:
-            status, success = "converged", True
-            message = (f"Eq. (19) ({opts['eq19']}) = {e19:.3e} < {opts['epsilon']} after {n_static} cycles: a fixed "
-                       f"point of the ESL cycle, not a certificate of optimality for the dynamic problem")
+        rec["phase"] = feas.phase
+        rec["static_limit_mm"] = None
+        sol, limit_k = None, form.limit
+        if feas.phase == "feasible_end":
+            verdict = feas.after_pass(rec["max_constraint_mm"] * MM)
+            if verdict == "met":
+                status, success = "converged", True
+                message = fixed_point_msg + "; " + feas.summary()
+            elif verdict == "not_met":
+                status, message = "feasible_end_not_met", fixed_point_msg + "; " + feas.summary()
+            else:
+                limit_k = feas.static_limit
+        elif e19 is not None and e19 < opts["epsilon"]:
+            fixed_point_msg = (f"Eq. (19) ({opts['eq19']}) = {e19:.3e} < {opts['epsilon']} after {n_static} cycles: "
+                               f"a fixed point of the ESL cycle, not a certificate of optimality for the dynamic "
+                               f"problem")
+            if feas.starts(rec["max_constraint_mm"] * MM):
+                limit_k = feas.static_limit
+                hooks.progress(f"eqsl/{formulation}: {feas.start_note()}")
+            else:
+                status, success, message = "converged", True, fixed_point_msg
         elif n_static >= opts["max_cycles"]:
             status, message = "max_cycles", f"no convergence by Eq. (19) in {opts['max_cycles']} cycles (last {e19})"
-        else:
-            sol = static.solve(cases, form.limit)
+        if not status:
+            sol = static.solve(cases, limit_k)
+            rec["static_limit_mm"] = limit_k / MM
             n_static += 1
             log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", n_static, sol.status,
                      sol.iterations, sol.wall_time_s, sol.mass_kg)
@@ -393,9 +508,11 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                 last_failed = (sol.design / MM).tolist()
         cycles.append(rec)
         hooks.record({k: rec[k] for k in HISTORY_KEYS})
-        hooks.progress(f"eqsl/{formulation} pass {it}: mass {rec['mass_kg']:.4f} kg, max {rec['max_constraint_mm']:.4f}"
-                       f" mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, inner {rec['inner_iterations']}, "
-                       f"design {np.round(d / MM, 2).tolist()} mm")
+        tag = "" if rec["phase"] == "cycle" else " (feasible end)"
+        tight = "" if rec["static_limit_mm"] in (None, form.limit / MM) else f", static limit {rec['static_limit_mm']:.5f} mm"
+        hooks.progress(f"eqsl/{formulation} pass {it}{tag}: mass {rec['mass_kg']:.4f} kg, max "
+                       f"{rec['max_constraint_mm']:.4f} mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, inner "
+                       f"{rec['inner_iterations']}{tight}, design {np.round(d / MM, 2).tolist()} mm")
         if sol is None or not sol.success:
             break
         g_prev, d_prev = cases.g, d
@@ -411,6 +528,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
                        "inequalities": static.n_inequalities, "load_cases": len(idx)},
         **cyc.extra(),
+        "feasibility_phase": feas.record(),
         "eqsl_wall_time_s": eqsl_wall,
         "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014); "
                            "see 'kkt' for the check against the true dynamic problem",
@@ -427,9 +545,16 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         except (InputError, RuntimeError) as exc:   # the cycle's result stands without its check
             log.warning("KKT check failed: %s", exc)
             extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
-    return OptimizationResult(
+    result = OptimizationResult(
         method="eqsl", formulation=formulation, success=success, status=status, message=message, design=d,
         mass_kg=float(system.structural_mass(d)), iterations=n_static, inner_iterations=inner,
         dynamic_simulations=n_sims, wall_time_s=eqsl_wall,
         history=[{k: c[k] for k in HISTORY_KEYS} for c in cycles], extra=extra)
+    if opts["polish"] == "on":
+        from .eqsl_certificate import certificate_text, polish
+        hooks.progress(f"eqsl/{formulation}: certificate, a nested polish from the EQSL design ...")
+        cert, _, _ = polish(problem, formulation, result, opts["polish_options"], hooks)
+        extra["certificate"] = cert
+        hooks.progress(f"eqsl/{formulation}: {certificate_text(cert)}")
+    return result
 

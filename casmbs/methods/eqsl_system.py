@@ -90,21 +90,24 @@ class SystemStaticProblem:
     def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None):
         """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
 
-        ``limit`` (m) must be the model's (the NLP is built for it); returns a
+        ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
+        so the feasible end's tightened limit needs no rebuild); returns a
         :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad.
         """
         from .eqsl import StaticSolution
 
         nd, n, m, N = self._sizes
-        if limit is not None and limit != self.model.limit:
-            raise InputError(f"static problem: built for the limit {self.model.limit!r} m, asked for {limit!r} m")
+        limit = self.model.limit if limit is None else float(limit)
+        if not limit > 0:
+            raise InputError(f"static problem: the limit must be > 0 m, got {limit!r} m")
+        limit_scaled = (limit / MM) ** 2 if self.model.squared else limit / MM
         p, _, _ = self.parameters(cases)
         z0 = cases.u if z0 is None else np.asarray(z0, dtype=float).reshape(n, N)
         w0 = np.concatenate([cases.design / MM, (z0 / MM).ravel(order="F"), np.zeros(m * N)])
         lbx = np.concatenate([self.lower / MM, np.full((n + m) * N, -np.inf)])
         ubx = np.concatenate([self.upper / MM, np.full((n + m) * N, np.inf)])
         lbg = np.concatenate([np.zeros((n + m) * N), np.full(N, -np.inf)])
-        ubg = np.concatenate([np.zeros((n + m) * N), np.full(N, self.limit_scaled)])
+        ubg = np.concatenate([np.zeros((n + m) * N), np.full(N, limit_scaled)])
         t0 = time.perf_counter()
         sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         wall = time.perf_counter() - t0
