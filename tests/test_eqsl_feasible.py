@@ -182,3 +182,38 @@ def test_polish_on_a_problem_without_an_integrated_method(small, monkeypatch):
     monkeypatch.setattr(simulate.Simulator, "run", refuse)
     with pytest.raises(InputError, match="integrated \\(nested\\) method is not available.*no sensitivities"):
         eqsl.solve(small, "eq22", small.design0, {"polish": "on"}, Hooks())
+
+
+def test_report_rows_show_the_certified_gap(polished):
+    """The table's EQSL row shows the certificate's gap and the polished mass; rows without one show '-'."""
+    from casmbs.report import tables
+
+    res, _ = polished
+    cert = json.loads(json.dumps(res.extra["certificate"]))
+    base = {"mass_kg": res.mass_kg, "iterations": res.iterations, "inner_iterations": res.inner_iterations,
+            "design_mm": (res.design * 1e3).tolist(), "success": True, "status": "converged",
+            "dynamic_simulations": res.dynamic_simulations, "wall_time_s": 1.0, "max_constraint_mm": 0.99}
+    rows = tables.table_rows("eq23", {"eqsl": dict(base, certificate=cert), "nested": dict(base)}, {})
+    lines = tables.markdown_table(rows).splitlines()
+    head = [c.strip() for c in lines[0].strip("|").split("|")]
+    cells = {ln.split("|")[2].strip(): [c.strip() for c in ln.strip("|").split("|")] for ln in lines[2:]}
+    col = head.index("certified gap")
+    assert cells["EQSL"][col] == f"{100 * cert['mass_gap_rel']:+.2f} % (to {cert['polished_mass_kg']:.4f} kg)"
+    assert cells["integrated, nested (exact AD)"][col] == "-"
+    text = tables.summary_text("eq23", rows, None)
+    assert f"certified gap {100 * cert['mass_gap_rel']:+.2f} %" in text and f"{cert['simulations']} simulations" in text
+
+
+def test_report_resolves_an_eqsl_result_without_certificate(tmp_path, small):
+    from casmbs.report.job import CASE_OPTIONS, valid_result
+
+    assert CASE_OPTIONS["eqsl"] == {"polish": "on"}
+    data = {k: 0 for k in ("success", "status", "mass_kg", "iterations", "inner_iterations", "dynamic_simulations",
+                           "max_constraint_mm", "wall_time_s", "history")}
+    data.update(method="eqsl", formulation="eq22", status="converged", design_mm=[1, 2, 3, 4],
+                problem={"params": small.params})
+    (tmp_path / "result.json").write_text(json.dumps(data))
+    (tmp_path / "trajectory.npz").write_bytes(b"")
+    assert valid_result(tmp_path / "result.json", small, "eq22", "eqsl") == (False, "stale (no certificate)")
+    (tmp_path / "result.json").write_text(json.dumps(dict(data, certificate={"mass_gap_rel": 0.01})))
+    assert valid_result(tmp_path / "result.json", small, "eq22", "eqsl") == (True, "valid")

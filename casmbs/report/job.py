@@ -33,6 +33,8 @@ from ..results import atomic_write_text
 from . import tables
 
 METHODS = ("eqsl", "simultaneous", "simultaneous-ipopt", "nested", "nested-fd")
+#: solver options of a report case: the EQSL rows carry their certificate (a nested polish)
+CASE_OPTIONS = {"eqsl": {"polish": "on"}}
 REQUIRED = ("method", "formulation", "success", "status", "mass_kg", "iterations", "inner_iterations",
             "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history", "problem")
 
@@ -57,6 +59,8 @@ def valid_result(path: Path, problem, formulation: str, method: str) -> tuple:
         return False, "stale (other method or formulation)"
     if data["status"] == "interrupted":
         return False, "interrupted"
+    if "polish" in CASE_OPTIONS.get(method, {}) and "certificate" not in data:
+        return False, "stale (no certificate)"
     if json.loads(json.dumps(data["problem"].get("params"))) != json.loads(json.dumps(problem.params)):
         return False, "stale (other problem parameters)"
     if not (path.parent / "trajectory.npz").is_file():
@@ -83,7 +87,7 @@ def run_cases(out: Path, problem, formulations, methods, reuse: bool, progress) 
                 t0 = time.perf_counter()
                 progress(f"[{form} / {method}] solving ...")
                 try:
-                    run_solve_job(problem, form, method, problem.design0, {}, case,
+                    run_solve_job(problem, form, method, problem.design0, CASE_OPTIONS.get(method, {}), case,
                                   progress=lambda m, f=form, me=method, t=t0: progress(
                                       f"[{f} / {me} {time.perf_counter() - t:6.1f} s] {m}"))
                 except KeyboardInterrupt:

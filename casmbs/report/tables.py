@@ -16,7 +16,7 @@ METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous",
                  "simultaneous-ipopt": "integrated, simultaneous, Ipopt", "nested": "integrated, nested (exact AD)",
                  "nested-fd": "integrated, nested-fd (paper's FD)"}
 PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "simultaneous-ipopt": "integrated", "nested": "integrated",
-                 "nested-fd": "integrated"}
+                 "nested-fd": "integrated", "eqsl+nested": "integrated"}
 #: the solver a simultaneous row names after its label (``solver=auto`` picks one per problem)
 SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatrop"}
 #: the repository's page on the modelling conventions, linked from the report
@@ -111,7 +111,7 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
             "design": result_design(res, columns), "success": res["success"], "status": res["status"],
             "dynamic_simulations": res["dynamic_simulations"], "static_solves": res.get("static_solves"),
             "wall_time_s": res["wall_time_s"], "max_constraint_mm": res["max_constraint_mm"],
-            "kkt": res.get("kkt"),
+            "kkt": res.get("kkt"), "certificate": res.get("certificate"),
         })
         if ref is not None:
             row["pct"] = {"mass_kg": pct(res["mass_kg"], ref.get("mass_kg")),
@@ -134,7 +134,7 @@ def markdown_table(rows: list, columns: list | None = None) -> str:
         columns = rows[0]["columns"] if rows else []
     design_head = "".join(f"| {n} [{u}] " for n, u, _ in columns)
     head = ("| source | method | mass [kg] | iterations | inner it. " + design_head +
-            "| dyn. sims | static solves | wall [s] | re-sim. max [mm] | KKT residual |")
+            "| dyn. sims | static solves | wall [s] | re-sim. max [mm] | KKT residual | certified gap |")
     n_cells = head.count("|") - 1
     lines = [head, "|" + "---|" * n_cells]
     for r in rows:
@@ -154,9 +154,28 @@ def markdown_table(rows: list, columns: list | None = None) -> str:
             _fmt(r.get("wall_time_s"), 1) if "wall_time_s" in r else "-",
             _fmt(r.get("max_constraint_mm"), 4) if "max_constraint_mm" in r else "-",
             (f"{kkt['stationarity']:.1e}" if kkt.get("stationarity") is not None else "-") if "kkt" in r else "-",
+            certified_gap(r.get("certificate")),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def certified_gap(cert: dict | None) -> str:
+    """The certificate's cell: the EQSL's mass gap to the nested KKT point reached from its design."""
+    if not cert:
+        return "-"
+    if not cert.get("success"):
+        return f"polish {cert.get('status')}"
+    return f"{100 * cert['mass_gap_rel']:+.2f} % (to {cert['polished_mass_kg']:.4f} kg)"
+
+
+def certificate_sentence(cert: dict) -> str:
+    """The certificate of an EQSL row, in words (:mod:`casmbs.methods.eqsl_certificate`)."""
+    design = ", ".join(f"{v:.2f}" for v in cert["polished_design_mm"])
+    return (f"certified gap {100 * cert['mass_gap_rel']:+.2f} %: the nested polish from the EQSL design "
+            f"({cert['status']}) reaches {cert['polished_mass_kg']:.4f} kg at ({design}) mm, KKT residual "
+            f"{cert['kkt_residual']:.1e}, in {cert['iterations']} iterations, {cert['simulations']} simulations, "
+            f"{cert['wall_time_s']:.1f} s")
 
 
 def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
@@ -195,6 +214,8 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
                        "a KKT point" if kkt["stationarity"] < 1e-4 else "NOT a KKT point")
             parts.append(f"KKT stationarity residual on the dynamic problem {kkt['stationarity']:.1e} "
                          f"(active instants t = {act} s; {verdict} at a 1e-4 threshold)")
+        if r.get("certificate") and r["certificate"].get("polished_mass_kg") is not None:
+            parts.append(certificate_sentence(r["certificate"]))
         if r["result"].get("eqsl_frame"):
             parts.append(f"ESL frame {r['result']['eqsl_frame']} ({r['result'].get('eqsl_frame_reason', '')})")
         if r["result"].get("mapping_exact") is False:
