@@ -222,9 +222,12 @@ class FeasibleEnd:
         c_bar_k+1 = c_bar_k * limit / c_max,k                    while c_max,k > limit (1 + feasibility_tol)
 
     i.e. the static-to-dynamic ratio of the last pass is taken as that of the next. Each
-    cycle is one static problem (under the ESLs of pass k) and one dynamic simulation; it
-    stops at the first pass within ``limit (1 + feasibility_tol)``, or after
-    ``feasible_cycles`` static problems (status ``feasible_end_not_met``).
+    cycle is one static problem (under the fresh ESLs of pass k, as in the plain cycle) and
+    one dynamic simulation; it stops at the first pass within ``limit (1 + feasibility_tol)``,
+    or after ``feasible_cycles`` static problems (status ``feasible_end_not_met``). The ESLs
+    are not frozen at the fixed point's: under fixed loads the static problem stiffens members
+    whose added mass raises the inertial loads, and the re-simulated maximum can grow as
+    ``c_bar`` falls.
     """
 
     def __init__(self, limit: float, opts: dict):
