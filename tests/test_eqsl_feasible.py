@@ -151,8 +151,8 @@ class _NoSimulation(Exception):
     ("eqsl", {"polish": "on", "polish.driver": "bogus"}, "polish of problem 'robot_2dof', formulation 'eq22'.*driver"),
     ("eqsl", {"polish": "on", "polish.fd_step": "1e-6"}, "fd_step"),
     ("eqsl", {"polish.max_iter": "3"}, "only with polish=on"),
-    ("eqsl", {"feasibility_tol": "-1"}, "feasibility_tol"),
-    ("eqsl", {"feasible_end": "maybe"}, "feasible_end"),
+    ("eqsl", {"feasibility_tol": "-1"}, "'feasibility_tol': must be a relative tolerance >= 0, got -1"),
+    ("eqsl", {"feasible_end": "maybe"}, "'feasible_end': must be one of"),
     ("eqsl+nested", {"polish": "off"}, "eqsl\\+nested option 'polish'"),
     ("eqsl+nested", {"polish.gradients": "sideways"}, "gradients"),
 ])
