@@ -9,10 +9,23 @@ The cycle (steps 1-6 of the paper)::
     5. x_it+1 = solution of the static multi-load-case problem (Eq. 20) under g_eq,it
     6. it = it + 1, go to 2
 
+Feasible end (option ``feasible_end``, default ``on``; ``off`` is the paper's plain
+cycle): when the design that passes step 4 re-simulates above ``limit (1 +
+feasibility_tol)`` (default 1e-3, the solve job's tolerance), the cycle goes on with a
+tightened static limit, one static problem and one simulation per cycle, until a
+simulated design meets the limit (:class:`FeasibleEnd`). Its passes carry ``phase:
+feasible_end`` in the history, the result ``extra["feasibility_phase"]`` (rule, cycles,
+simulations, static limits, maxima, outcome). It follows the Eq. (19) stop only, not
+``max_cycles``.
+
+Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
+the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
+eqsl+nested`` returns that point (:mod:`casmbs.methods.eqsl_certificate`).
+
 Counting: ``iterations`` = cycles = static problems solved (a cycle is steps 2 to 6;
 the last pass stops in step 4), ``dynamic_simulations`` = cycles + 1 when the
-test of Eq. (19) stops the run, ``inner_iterations`` = Ipopt iterations summed over
-the static problems.
+test of Eq. (19) (or the feasible end) stops the run, ``inner_iterations`` = Ipopt
+iterations summed over the static problems; the polish's simulations are the certificate's.
 
 Static problem (Eq. 20), one NLP for all load cases, built once and solved each
 cycle with new parameters. Variables: the design in mm and the static responses
@@ -277,9 +290,9 @@ class FeasibleEnd:
                 f"{self.static_limit / MM:.5f} mm")
 
     def summary(self) -> str:
-        limits = ", ".join(f"{c / MM:.5f}" for c in self.limits)
+        limits, maxima = (", ".join(f"{c / MM:.5f}" for c in xs) for xs in (self.limits, self.maxima))
         return (f"feasible end {self.outcome}: the fixed point at {self.fixed_point_max / MM:.5f} mm, then "
-                f"{self.cycles} cycle(s) with static limits [{limits}] mm gave [{', '.join(f'{c / MM:.5f}' for c in self.maxima)}] mm "
+                f"{self.cycles} cycle(s) with static limits [{limits}] mm gave [{maxima}] mm "
                 f"(limit {self.limit / MM:g} mm, feasibility_tol {self.tol:g})")
 
     def record(self) -> dict:
