@@ -262,7 +262,7 @@ class FeasibleEnd:
         if not self.enabled:
             self.outcome = "off (the fixed point violates the limit)"
             return False
-        self.phase = "feasible_end"
+        self.phase, self.outcome = "feasible_end", "started"
         self._tighten(c_max)
         return True
 
@@ -518,9 +518,13 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
                 rec["static_max_constraint_mm"] = sol.static_max_constraint_mm
             if not sol.success:
                 status = f"static_{sol.status}"
+                if feas.phase == "feasible_end":
+                    feas.outcome = f"stopped: the static problem under the static limit {limit_k / MM:.5f} mm failed"
                 message = (f"static problem of cycle {n_static} failed ({sol.status}), under the ESLs of pass {it}; "
                            f"its last iterate {np.round(sol.design / MM, 4).tolist()} mm, active bounds there: "
                            f"{_active_bounds(problem, sol.design)}; returning the last simulated design")
+                if feas.phase == "feasible_end":
+                    message = fixed_point_msg + "; " + feas.summary() + "; " + message
                 last_failed = (sol.design / MM).tolist()
         cycles.append(rec)
         hooks.record({k: rec[k] for k in HISTORY_KEYS})
