@@ -16,8 +16,9 @@ by violating the limit. The certificate records the polish's cost (simulations, 
 evaluations, seconds), its status and the driver's KKT residual at ``x_P``
 (``stationarity_rel``: ``|grad f + J^T lam_g + lam_x|_inf / |grad f|_inf``, scaled units).
 
-Options: EQSL ``polish=on`` (default off for ``--method eqsl``: the polish costs about as
-many simulations as the EQSL itself, plus one sensitivity evaluation per iteration); any
+Options: EQSL ``polish=on`` (default off for ``--method eqsl``, whose counts stay the EQSL's own:
+the polish typically takes more simulations than the EQSL, plus one sensitivity evaluation
+per iteration; ``casmbs report`` turns it on); any
 ``polish.<name>=<value>`` is the nested option ``<name>`` (e.g. ``polish.max_iter=30``),
 checked before the first simulation.
 
