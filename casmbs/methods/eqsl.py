@@ -529,7 +529,8 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         cycles.append(rec)
         hooks.record({k: rec[k] for k in HISTORY_KEYS})
         tag = "" if rec["phase"] == "cycle" else " (feasible end)"
-        tight = "" if rec["static_limit_mm"] in (None, form.limit / MM) else f", static limit {rec['static_limit_mm']:.5f} mm"
+        c_bar = rec["static_limit_mm"]
+        tight = "" if c_bar in (None, form.limit / MM) else f", static limit {c_bar:.5f} mm"
         hooks.progress(f"eqsl/{formulation} pass {it}{tag}: mass {rec['mass_kg']:.4f} kg, max "
                        f"{rec['max_constraint_mm']:.4f} mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, inner "
                        f"{rec['inner_iterations']}{tight}, design {np.round(d / MM, 2).tolist()} mm")

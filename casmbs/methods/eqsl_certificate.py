@@ -116,8 +116,6 @@ def polish(problem, formulation: str, eqsl_result: OptimizationResult, nested_op
 
 def certificate_text(cert: dict) -> str:
     """One line for progress and messages."""
-    if "error" in cert:
-        return f"certificate: the polish failed ({cert['error']})"
     return (f"certificate: polish {cert['status']} at {cert['polished_mass_kg']:.5f} kg "
             f"({np.round(cert['polished_design_mm'], 3).tolist()} mm), mass gap {100 * cert['mass_gap_rel']:+.3f} % "
             f"in {cert['iterations']} iterations, {cert['simulations']} simulations, {cert['wall_time_s']:.1f} s")
