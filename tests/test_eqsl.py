@@ -21,11 +21,12 @@ DESIGN = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3     # paper Table 1, m
 
 @pytest.fixture(scope="module")
 def runs(small):
-    """EQSL on the SMALL robot from 50 mm, both formulations (about 1.5 s each)."""
+    """The paper's plain EQSL cycle (``feasible_end=off``; the feasible end is tested in
+    test_eqsl_feasible.py) on the SMALL robot from 50 mm, both formulations (about 1.5 s each)."""
     out = {}
     for form in ("eq22", "eq23"):
         hooks = Hooks()
-        out[form] = (eqsl.solve(small, form, small.design0, {}, hooks), hooks)
+        out[form] = (eqsl.solve(small, form, small.design0, {"feasible_end": "off"}, hooks), hooks)
     return out
 
 
@@ -186,16 +187,24 @@ def test_kkt_gradient_matches_central_differences(small, runs):
 
 def test_cli_solve_eqsl(tmp_path, monkeypatch, robot_file):
     monkeypatch.chdir(tmp_path)
-    # the SMALL grid's EQSL fixed point converges by Eq. (19) on a design that the careful re-simulation puts
-    # 0.24 % above the limit (measured 1.00243 mm, 5 cycles), outside the default feasibility_tol of 0.1 %:
-    # the job reports that as a failure (exit 3) and keeps EQSL's own verdict (issue 28)
-    rc = cli_main(["solve", str(robot_file), "--small", "--formulation", "eq23", "--method", "eqsl", "--out", "e23",
-                   "--solver-option", "kkt=off"])
+    # the SMALL grid's plain EQSL fixed point converges by Eq. (19) on a design that the careful re-simulation
+    # puts 0.24 % above the limit (measured 1.00243 mm, 5 cycles), outside the default feasibility_tol of 0.1 %
+    # (issue 28): with feasible_end=off the job reports that as a failure (exit 3) and keeps EQSL's own verdict
+    rc = cli_main(["solve", str(robot_file), "--small", "--formulation", "eq23", "--method", "eqsl", "--out", "plain",
+                   "--solver-option", "kkt=off", "--solver-option", "feasible_end=off"])
     assert rc == 3
-    data = json.loads((tmp_path / "e23" / "result.json").read_text())
+    data = json.loads((tmp_path / "plain" / "result.json").read_text())
     assert data["method"] == "eqsl" and data["success"] is False
     assert data["status"] == "infeasible_on_dynamic_problem" and data["method_status"] == "converged"
     assert data["static_solves"] == data["iterations"] and data["dynamic_simulations"] == data["iterations"] + 1
     assert 1.001 < data["max_constraint_mm"] < 1.01      # independent careful re-simulation; 4x the excess
     assert data["feasibility"]["excess_mm"] == pytest.approx(data["max_constraint_mm"] - 1.0, abs=1e-12)
+    # by default the feasible end goes on from that fixed point with a tightened static limit until the
+    # re-simulation meets the limit: exit 0
+    rc = cli_main(["solve", str(robot_file), "--small", "--formulation", "eq23", "--method", "eqsl", "--out", "e23",
+                   "--solver-option", "kkt=off"])
+    assert rc == 0
+    data = json.loads((tmp_path / "e23" / "result.json").read_text())
+    assert data["success"] is True and data["feasibility_phase"]["outcome"] == "met"
+    assert data["max_constraint_mm"] <= 1.001
     assert (tmp_path / "e23" / "trajectory.npz").is_file()

@@ -99,11 +99,12 @@ def test_tangent_stiffness_is_the_linearization_of_the_nonlinear_statics(four_ba
 def test_system_and_body_agree_on_the_robot(small, formulation):
     """Where Eq. (24) is exact (ground-referenced drives) both variants produce the same cycle designs.
 
-    Eq. (19) differs (the system ESLs live on all nodal dofs, the body ESLs on each body's
+    The paper's plain cycle (``feasible_end=off``) is compared. Eq. (19) differs (the system ESLs live on all nodal dofs, the body ESLs on each body's
     non-root dofs), so one variant may stop a cycle earlier; the designs of the cycles
     both made agree to rounding (measured ~1e-11 relative).
     """
-    runs = {f: eqsl.solve(small, formulation, small.design0, {"eqsl_frame": f, "kkt": "off"}, Hooks())
+    runs = {f: eqsl.solve(small, formulation, small.design0, {"eqsl_frame": f, "kkt": "off", "feasible_end": "off"},
+                          Hooks())
             for f in ("body", "system")}
     for f, r in runs.items():
         assert r.success and r.extra["eqsl_frame"] == f

@@ -386,7 +386,7 @@ def test_eqsl_design_infeasible_on_the_dynamic_problem_exits_3(tmp_path, capsys)
     path.write_text(FOUR_BAR)
     out = tmp_path / "eqsl"
     rc = main(["solve", str(path), "--formulation", "mid", "--method", "eqsl", "--solver-option", "eqsl_frame=body",
-               "--out", str(out)])
+               "--solver-option", "feasible_end=off", "--out", str(out)])
     err = capsys.readouterr().err
     assert rc == 3
     res = json.loads((out / "result.json").read_text())

@@ -33,12 +33,6 @@ CASES = [(f, m) for f in FORMS for m in METHODS]
 #: the report's verdict threshold on the relative KKT stationarity residual (casmbs.report.tables)
 KKT_THRESHOLD = 1e-4
 
-#: measured 1.0024 mm (README "Measured results": EQSL stops by Eq. (19) at epsilon = 0.01 after 3
-#: cycles on a design that overshoots); owned by issue 28, not loosened here
-EQSL_EQ22_OVERSHOOT = pytest.mark.xfail(
-    strict=True, reason="issue 28: default EQSL on Eq. (22) re-simulates at 1.0024 mm > 1.001 mm "
-                        "(infeasible_on_dynamic_problem)")
-
 
 @pytest.fixture(scope="module")
 def problem(robot):
@@ -75,8 +69,7 @@ def test_mass_and_design_match_the_paper_row(robot, solved, form, method):
         assert ours == pytest.approx(theirs, rel=tol["design_rel"]), f"d{k + 1}"
 
 
-@pytest.mark.parametrize("form,method", [pytest.param(f, m, marks=EQSL_EQ22_OVERSHOOT) if (f, m) == ("eq22", "eqsl")
-                                         else (f, m) for f, m in CASES])
+@pytest.mark.parametrize("form,method", CASES)
 def test_resimulated_maximum_in_the_target_band(robot, solved, form, method):
     res = solved(form, method)
     lo, hi = robot.REFERENCE["tolerance"]["max_constraint_mm"]

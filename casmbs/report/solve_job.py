@@ -125,6 +125,8 @@ def run_solve_job(problem, formulation: str, method: str, design0, options: dict
     options = dict(options)
     refuse_for(method, options)
     tol = parse_feasibility_tol(options)
+    if method in ("eqsl", "eqsl+nested"):
+        options["feasibility_tol"] = tol        # the EQSL's feasible end aims at the job's own tolerance
     problem.formulation(formulation)
     out.mkdir(parents=True, exist_ok=True)
     hooks = Hooks(progress=progress, history_path=out / "history.json")
