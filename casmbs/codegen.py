@@ -20,7 +20,22 @@ jacobian request and each function's serialized form (its exact expression
 graph; CasADi generates the same C from the same graph). A second build of the
 same functions loads the library without generating or compiling anything. The
 compiler writes to a temporary file that is renamed into place (atomic on
-POSIX), so parallel processes never load a half-written library.
+POSIX), so parallel processes never load a half-written library; beside it a
+record ``<library>.sha256`` holds its SHA-256 and size, checked before every load:
+a library that does not match (truncated, or from before the record) is compiled
+again instead of being loaded (a truncated library mapped into the process ends it
+with SIGBUS). Temporary files of a compile are removed on any exception; those of
+a process that was killed (their names carry host and process id) are removed by
+the next compile in the same folder.
+
+Trust. Loading a library runs its code as the calling user, so the cache is only
+used when nobody else can write to it (:func:`untrusted`): the folder and every
+library must be owned by the user or by root and not writable by group or others
+(mode & 0o022 == 0). A new folder is created with mode 0700. A folder that fails
+the check is not used: a warning names it and the reason, and the libraries go to
+the private per-user cache ``~/.cache/casmbs`` instead (or, if that fails the check
+too, a temporary folder of the process). A library that fails the check in a
+trusted folder is compiled again over it.
 
 Fallback. Without a compiler (``$CC``, else ``cc`` or ``gcc`` on ``PATH``), or
 when compilation fails, a warning is logged and the original functions are
@@ -40,6 +55,8 @@ import os
 import re
 import shlex
 import shutil
+import socket
+import stat
 import subprocess
 import tempfile
 import time
@@ -102,12 +119,68 @@ def _compiler_identity(cc: str) -> str | None:
     return lines[0] if lines else cc
 
 
+def untrusted(path) -> str:
+    """Why the cache may not load from ``path`` (a folder or a library), ``""`` if it may.
+
+    Trusted: owned by the calling user or by root, and not writable by group or others.
+    """
+    st = os.stat(path)
+    uid = os.getuid()
+    if st.st_uid not in (uid, 0):
+        return f"owned by uid {st.st_uid}, not by you (uid {uid}) or root"
+    if st.st_mode & (stat.S_IWGRP | stat.S_IWOTH):
+        who = " and ".join(w for w, bit in (("group", stat.S_IWGRP), ("others", stat.S_IWOTH)) if st.st_mode & bit)
+        return f"writable by {who} (mode {stat.S_IMODE(st.st_mode):o})"
+    return ""
+
+
+def _make_folder(folder: Path) -> str:
+    """Create ``folder`` (mode 0700) if missing; why it is not trusted, ``""`` if it is."""
+    if not folder.is_dir():
+        folder.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            folder.mkdir(mode=0o700)
+        except FileExistsError:       # made by a parallel process meanwhile
+            pass
+    return untrusted(folder)
+
+
+_process_folder: list = []      # the temporary folder of this process, once made
+_warned: set = set()
+
+
+def _private_folder(rejected: Path) -> Path:
+    """``~/.cache/casmbs`` if trusted and not ``rejected``, else a temporary folder (0700) of this process."""
+    home = Path.home() / ".cache" / "casmbs"
+    try:
+        if home.resolve() != rejected.resolve() and not _make_folder(home):
+            return home
+    except OSError:
+        pass
+    if not _process_folder:
+        _process_folder.append(Path(tempfile.mkdtemp(prefix="casmbs-cache-")))
+    return _process_folder[0]
+
+
 def cache_folder(cache_dir=None) -> Path:
-    """The cache folder (created): ``cache_dir``, else ``$CASMBS_CACHE``, else ``~/.cache/casmbs``."""
+    """The cache folder (created, mode 0700): ``cache_dir``, else ``$CASMBS_CACHE``, else ``~/.cache/casmbs``.
+
+    A folder that others could write to, or that another user owns, is replaced by a
+    private one with a warning (module docstring, "Trust").
+    """
     folder = cache_dir or os.environ.get("CASMBS_CACHE") or Path.home() / ".cache" / "casmbs"
     folder = Path(folder).expanduser()
-    folder.mkdir(parents=True, exist_ok=True)
-    return folder
+    why = _make_folder(folder)
+    if not why:
+        return folder
+    private = _private_folder(folder)
+    if str(folder) not in _warned:
+        _warned.add(str(folder))
+        log.warning("compile cache %s is not used: %s; a library there could have been planted by someone else "
+                    "and would run as you. Compiling into the private cache %s instead (make the folder yours "
+                    "and not group- or world-writable, e.g. chmod go-w, or use a per-user CASMBS_CACHE)",
+                    folder, why, private)
+    return private
 
 
 def env_compile_option(name: str = "CASMBS_COMPILE") -> bool | None:
@@ -144,6 +217,69 @@ def _key(functions, jacobian: tuple, flags: tuple, cc: str, cc_id: str, extra_so
 
 def _load(functions, path: Path) -> dict:
     return {f.name(): ca.external(f.name(), str(path)) for f in functions}
+
+
+RECORD_SUFFIX = ".sha256"     # beside each library: "<sha256 hex> <size in bytes>"
+STALE_TEMP_S = 2 * COMPILE_TIMEOUT_S   # a temporary file older than this belongs to no running compile
+
+
+def _record_text(path: Path) -> str:
+    data = Path(path).read_bytes()
+    return f"{hashlib.sha256(data).hexdigest()} {len(data)}\n"
+
+
+def _record_path(path: Path) -> Path:
+    return path.with_name(path.name + RECORD_SUFFIX)
+
+
+def _mismatch(path: Path) -> str:
+    """Why the library at ``path`` may not be loaded (untrusted, no record, size or checksum), ``""`` if it may."""
+    why = untrusted(path)
+    if why:
+        return why
+    try:
+        digest, size = _record_path(path).read_text().split()
+    except (OSError, ValueError):
+        return "no valid checksum record beside it"
+    if os.path.getsize(path) != int(size):
+        return f"size {os.path.getsize(path)} bytes, the record says {size}"
+    if _record_text(path).split()[0] != digest:
+        return "its SHA-256 differs from the record"
+    return ""
+
+
+def _host() -> str:
+    return re.sub(r"[^A-Za-z0-9_-]", "-", socket.gethostname())
+
+
+def _temp_prefix(stem: str) -> str:
+    return f".{stem}.{_host()}.{os.getpid()}."
+
+
+def _remove_stale_temps(folder: Path, stem: str) -> None:
+    """Remove the temporary files of compiles that died: this host's dead processes, or older than STALE_TEMP_S."""
+    host, now = _host(), time.time()
+    for tmp in folder.glob(f".{stem}.*"):
+        parts = tmp.name[len(stem) + 2:].split(".")
+        if len(parts) < 3 or not (tmp.name.endswith(".c") or tmp.name.endswith(".so.tmp")):
+            continue
+        try:
+            dead = parts[0] == host and parts[1].isdigit() and not _alive(int(parts[1]))
+            if dead or now - tmp.stat().st_mtime > STALE_TEMP_S:
+                tmp.unlink()
+                log.info("removed %s, left by a compile that did not finish", tmp)
+        except OSError:
+            pass
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 def _fallback(functions, t0: float, message: str, level=logging.WARNING, **kw) -> CompileResult:
@@ -200,11 +336,15 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
         return _fallback(functions, t0, f"compile cache folder not usable ({exc})", flags=flags)
     path = folder / f"{stem}_{key}.so"
     if path.exists():
-        try:
-            loaded = _load(functions, path)
-            return CompileResult(loaded, True, True, str(path), time.perf_counter() - t0, flags=flags)
-        except RuntimeError as exc:  # unreadable library: compile it again below
-            log.warning("cached library %s does not load (%s); compiling it again", path, exc)
+        why = _mismatch(path)
+        if why:
+            log.warning("cached library %s is not loaded: %s; compiling it again", path, why)
+        else:
+            try:
+                loaded = _load(functions, path)
+                return CompileResult(loaded, True, True, str(path), time.perf_counter() - t0, flags=flags)
+            except RuntimeError as exc:  # unreadable library: compile it again below
+                log.warning("cached library %s does not load (%s); compiling it again", path, exc)
     if not build:
         return _fallback(functions, t0, f"{stem}: not in the compile cache", logging.INFO, flags=flags)
 
@@ -223,12 +363,14 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
                          f"{max_source_bytes / 1e6:.1f} MB limit for automatic compilation", logging.INFO,
                          source_bytes=size, flags=flags)
 
-    c_file = so_tmp = ""
+    c_file = so_tmp = record_tmp = ""
     try:
-        fd, c_file = tempfile.mkstemp(prefix=f".{stem}_", suffix=".c", dir=folder)
+        _remove_stale_temps(folder, stem)
+        prefix = _temp_prefix(stem)
+        fd, c_file = tempfile.mkstemp(prefix=prefix, suffix=".c", dir=folder)
         with os.fdopen(fd, "w") as fh:
             fh.write(source)
-        so_fd, so_tmp = tempfile.mkstemp(prefix=f".{stem}_", suffix=".so.tmp", dir=folder)
+        so_fd, so_tmp = tempfile.mkstemp(prefix=prefix, suffix=".so.tmp", dir=folder)
         os.close(so_fd)
         cmd = [cc, *flags, "-fPIC", "-shared", c_file, "-o", so_tmp, "-lm"]
         log.info("compiling %s (%.1f MB of C): %s", stem, size / 1e6, " ".join(cmd))
@@ -241,12 +383,22 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
             tail = "\n".join(out.stderr.strip().splitlines()[-5:])
             return _fallback(functions, t0, f"{stem}: compilation failed (exit {out.returncode}): {tail}",
                              source_bytes=size, flags=flags)
+        os.chmod(so_tmp, 0o755)     # never group- or world-writable, whatever the umask
+        with open(so_tmp, "rb") as fh:
+            os.fsync(fh.fileno())
+        record_fd, record_tmp = tempfile.mkstemp(prefix=prefix, suffix=".so.tmp", dir=folder)
+        with os.fdopen(record_fd, "w") as fh:
+            fh.write(_record_text(Path(so_tmp)))
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.chmod(record_tmp, 0o644)
         os.replace(so_tmp, path)    # atomic: a parallel process sees the old file or the whole new one
+        os.replace(record_tmp, _record_path(path))
     except OSError as exc:
         return _fallback(functions, t0, f"{stem}: cannot write to the compile cache {folder} ({exc})",
                          source_bytes=size, flags=flags)
     finally:
-        for tmp in (c_file, so_tmp):
+        for tmp in (c_file, so_tmp, record_tmp):
             if tmp and os.path.exists(tmp):
                 os.remove(tmp)
     loaded = _load(functions, path)

@@ -67,7 +67,8 @@ def test_compiled_function_equals_casadi_and_second_build_hits_the_cache(tmp_pat
     assert second.compiled and second.cache_hit and second.library == first.library
     np.testing.assert_allclose(np.asarray(second.functions["cg_probe"](x, p)), np.asarray(f(x, p)),
                                rtol=VALUE_TOL, atol=0)
-    assert sorted(q.name for q in tmp_path.iterdir()) == [first.library.split("/")[-1]]   # no temporary files left
+    name = first.library.split("/")[-1]
+    assert sorted(q.name for q in tmp_path.iterdir()) == [name, name + ".sha256"]   # no temporary files left
 
 
 def test_without_compiler_the_original_function_is_returned(tmp_path, monkeypatch, caplog):
