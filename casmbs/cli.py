@@ -231,7 +231,12 @@ def cmd_study(args) -> int:
         print(f"[{ev['done']}/{ev['total']}] {ev['case'].label()}: {what} "
               f"(done {ev['done']}, failed {ev['failed']}, remaining {ev['remaining']})", flush=True)
 
-    out = run_study(cases, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=progress)
+    def started(info):
+        if info["dashboard"]:
+            print(f"study: Dask dashboard at {info['dashboard']} (this machine only, no authentication)", flush=True)
+
+    out = run_study(cases, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=progress,
+                    dashboard=args.dashboard, worker_timeout=args.worker_timeout, on_start=started)
     if out["skipped"]:
         print(f"skipped {out['skipped']} cases already in {args.out}/study.parquet (same inputs and code version)")
     for w in out["warm"]:
@@ -302,6 +307,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local cluster of K worker processes (default: the cores)")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to every solve")
+    p.add_argument("--dashboard", action="store_true",
+                   help="run the local cluster's Dask dashboard (on 127.0.0.1 only; off by default)")
+    p.add_argument("--worker-timeout", type=float, default=60.0, metavar="SECONDS",
+                   help="stop when the scheduler has had no worker for this long (default 60 s)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_study)
     return ap

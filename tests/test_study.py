@@ -142,9 +142,9 @@ def test_interrupted_study_keeps_finished_cases_and_resumes(client, tmp_path, ro
     with pytest.raises(KeyboardInterrupt):
         run_study(cases, tmp_path, client=client, progress=stop)
     first = pd.read_parquet(tmp_path / "study.parquet").to_dict("records")
-    assert len(first) == 1
+    assert len(first) in (1, 2)     # the other case too if it had finished by the interrupt (its row.json)
     res = run_study(cases, tmp_path, client=client)
-    assert (res["skipped"], res["ran"]) == (1, 1)
+    assert (res["skipped"], res["ran"]) == (len(first), 2 - len(first))
     kept = next(r for r in res["rows"] if r["key"] == first[0]["key"])
     assert kept["case_time_s"] == first[0]["case_time_s"] and kept["pid"] == first[0]["pid"]
     again = run_study(cases, tmp_path)        # nothing left: no cluster is started

@@ -31,6 +31,9 @@ import numpy as np
 from ..errors import InputError
 
 LHS_SEED = 20261215          # fixed: the same N gives the same start designs on every run
+#: the most cases one study may hold (each sweep point is built once in the client before any case runs);
+#: split a larger study into several --out folders, or raise it in Python (build_cases(max_cases=...))
+MAX_CASES = 10_000
 UNITS = {"mm": 1e-3, "cm": 1e-2, "m": 1.0, "ms": 1e-3, "s": 1.0, "deg": 1.0, "kg": 1.0}
 #: the table's columns (casmbs.study.table); a swept PARAMS entry may not take one of these names
 RESERVED = {"key", "case", "formulation", "method", "start", "sets", "options", "status", "success", "mass_kg",
@@ -74,11 +77,12 @@ def _number(item: str, text: str) -> float:
     return float(m.group(1)) * UNITS.get(m.group(2), 1.0)
 
 
-def parse_sweep(item: str, params: dict) -> tuple:
+def parse_sweep(item: str, params: dict, max_values: int = MAX_CASES) -> tuple:
     """``name=a:b:n`` -> (name, n values from a to b): a PARAMS entry, values in its SI unit.
 
     ``a`` and ``b`` may carry a unit (``limit=0.5mm:3mm:11``); without one they are
-    read in the PARAMS entry's own (SI) unit, like ``--set``.
+    read in the PARAMS entry's own (SI) unit, like ``--set``. More than ``max_values``
+    values are an error (before any array is made).
     """
     if "=" not in item:
         raise InputError(f"--sweep {item!r}: expected name=a:b:n")
@@ -98,6 +102,8 @@ def parse_sweep(item: str, params: dict) -> tuple:
         raise InputError(f"--sweep {item!r}: the number of values must be an integer, got {parts[2]!r}") from None
     if n < 1 or (n == 1 and a != b):
         raise InputError(f"--sweep {item!r}: needs n >= 1 values (n = 1 only with a = b), got {n}")
+    if n > max_values:
+        raise InputError(f"--sweep {item!r}: {n} values, above the limit of {max_values} cases of one study")
     values = np.linspace(a, b, n)
     if isinstance(default, int):
         if not np.allclose(values, np.round(values)):
@@ -164,6 +170,20 @@ def load_problem(path: str, small: bool, overrides: dict):
     return mod, mod.build(**kw)
 
 
+def check_case_count(sweep_sizes, starts: int | None, n_formulations: int, n_methods: int,
+                     limit: int = MAX_CASES) -> int:
+    """The number of cases (sweep points x starts x formulations x methods); InputError above ``limit``."""
+    n_points = 1
+    for size in sweep_sizes:
+        n_points *= int(size)
+    n = n_points * (starts or 1) * n_formulations * n_methods
+    if n > limit:
+        raise InputError(f"study: {n} cases ({n_points} sweep points x {starts or 1} starts x {n_formulations} "
+                         f"formulations x {n_methods} methods), above the limit of {limit} cases of one study "
+                         "(casmbs.study.cases.MAX_CASES); split it into several studies")
+    return n
+
+
 def _split_list(flag: str, text: str) -> list:
     items = [s.strip() for s in text.split(",") if s.strip()]
     if not items:
@@ -175,13 +195,17 @@ def _split_list(flag: str, text: str) -> list:
 
 def build_cases(problem_path: str, formulations: str, methods: str, *, starts: int | None = None,
                 sweeps=(), small: bool = False, sets: dict | None = None, options: dict | None = None,
-                seed: int | None = None) -> list:
+                seed: int | None = None, max_cases: int = MAX_CASES) -> list:
     """The case list (module docstring); every input is checked and every problem built before it returns.
+
+    More than ``max_cases`` cases are an error, raised before any problem is built
+    (:func:`check_case_count`).
 
     ``formulations``, ``methods``: comma-separated; ``sweeps``: ``name=a:b:n`` strings;
     ``sets``: --set overrides (text); ``options``: --solver-option (name -> text);
     ``seed``: of the start designs (default :data:`LHS_SEED`).
     """
+    from ..design.problem import load_problem_module
     from ..methods import get_method
 
     path = Path(problem_path).resolve()
@@ -190,21 +214,23 @@ def build_cases(problem_path: str, formulations: str, methods: str, *, starts: i
     forms, meths = _split_list("--formulation", formulations), _split_list("--method", methods)
     for m in meths:
         get_method(m)
+    if starts is not None and not (isinstance(starts, int) and starts >= 1):
+        raise InputError(f"--starts: must be an integer >= 1, got {starts!r}")
     sets = dict(sets or {})
     options = tuple(sorted((options or {}).items()))
-    mod, base = load_problem(str(path), small, sets)
-    for f in forms:
-        base.formulation(f)
+    mod = load_problem_module(str(path))
     axes = []
     for item in sweeps or ():
-        name, values = parse_sweep(item, mod.PARAMS)
+        name, values = parse_sweep(item, mod.PARAMS, max_cases)
         if name in RESERVED or name.endswith("_mm"):
             raise InputError(f"--sweep {item!r}: {name!r} would clash with a column of the study table")
         if name in sets or name in [a[0] for a in axes]:
             raise InputError(f"--sweep {item!r}: {name!r} is already given (--set or another --sweep)")
         axes.append((name, values))
-    if starts is not None and not (isinstance(starts, int) and starts >= 1):
-        raise InputError(f"--starts: must be an integer >= 1, got {starts!r}")
+    check_case_count([len(v) for _, v in axes], starts, len(forms), len(meths), max_cases)
+    _, base = load_problem(str(path), small, sets)
+    for f in forms:
+        base.formulation(f)
     digest = _digest(path)
     cases = []
     for point in itertools.product(*[[(name, v) for v in values] for name, values in axes]):

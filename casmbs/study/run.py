@@ -2,10 +2,21 @@ r"""Running a study's cases on a ``dask.distributed`` client; the table kept aft
 
 Cluster. By default :func:`start_cluster` starts a ``LocalCluster`` of ``workers``
 processes (one thread each; default: the cores) that the study closes at the
-end; ``scheduler="tcp://host:8786"`` runs the same cases on an existing
+end. Its scheduler, nannies and workers listen on 127.0.0.1 only, and the Dask
+dashboard (which has no authentication) runs only when asked for, on 127.0.0.1 too;
+its workers ignore SIGINT (a terminal's Ctrl-C reaches them too), the client stops
+them. ``scheduler="tcp://host:8786"`` runs the same cases on an existing
 cluster. Each case is one task (:func:`run_case`): a plain solve job
 (:func:`casmbs.report.solve_job.run_solve_job`) in ``DIR/cases/<key>/``, which
 returns one table row.
+
+Submission. At most ``IN_FLIGHT_PER_WORKER`` cases per worker are submitted ahead
+of the results; the rest are submitted as cases finish, so that the first rows come
+in at once and an interrupt has only those few to cancel. The client waits
+``worker_timeout`` (default ``WORKER_TIMEOUT_S``) for a worker at the start, and stops
+when the scheduler has had none that long during the study. A scheduler that is lost
+mid-study (its connection closed, or the cases cancelled by nobody here) ends the study
+with one message; the finished cases are kept.
 
 Fault tolerance. :func:`run_case` catches every exception of its case and
 returns a row with ``status = "error"`` and the error text, so the study goes
@@ -22,8 +33,9 @@ it whenever all the client's workers have it (start external workers with
 ``--resources casmbs_case=1`` for the same), so that a case that kills its worker takes
 no other case down with it (without it the scheduler hands every ready case to the workers
 at once, and all those queued on a dying worker count a death). The table (``study.parquet`` and ``study.csv``) is
-rewritten atomically after every finished case, so an interrupt (Ctrl-C, a
-lost scheduler) keeps every finished case; a re-run skips the cases whose
+rewritten atomically after every finished case, and on any exit (Ctrl-C, a
+lost scheduler) once more with the rows that submitted cases wrote to their
+``row.json`` but that were not gathered, so it keeps every finished case; a re-run skips the cases whose
 ``key`` (inputs and code version, :func:`casmbs.study.cases.case_key`) is in
 the table with a solver outcome (any status but ``"error"``: solves that ended
 without success are kept too, they are deterministic), and runs the rest.
@@ -60,10 +72,20 @@ NUMERIC_COLUMNS = ("mass_kg", "wall_time_s", "max_constraint_mm", "kkt_stationar
 CASE_RESOURCE = "casmbs_case"   # one unit per worker of start_cluster; every case asks for one
 CASE_ENV = "CASMBS_STUDY_CASE"  # set to the case key while a case runs in a worker
 CONNECT_TIMEOUT_S = 30.0      # connecting to an external scheduler
+WORKER_TIMEOUT_S = 60.0       # a study with no worker for this long stops (an external cluster without workers)
+IN_FLIGHT_PER_WORKER = 4      # cases submitted ahead of the results: workers x this, at most
+POLL_S = 0.1                  # how often the client looks for finished cases
+CHECK_S = 1.0                 # how often it asks the scheduler for its workers while waiting
+CLOSE_TIMEOUT_S = 10.0        # closing the client and the local cluster
+LOCAL_HOST = "127.0.0.1"      # the only interface a local cluster listens on
 
 
 class _CompileCounter(logging.Handler):
-    """Counts the libraries :mod:`casmbs.codegen` compiles (its "compiled ... in" records)."""
+    """Counts the libraries :mod:`casmbs.codegen` compiles (its "compiled ... in" records).
+
+    The records below the logger's own level are seen by the counter only; the others
+    go on to the parent loggers' handlers as usual.
+    """
 
     def __init__(self):
         super().__init__(logging.INFO)
@@ -72,18 +94,22 @@ class _CompileCounter(logging.Handler):
     def emit(self, record):
         if record.getMessage().startswith("compiled "):
             self.count += 1
+        if record.levelno >= self._threshold and self._log.parent is not None:
+            self._log.parent.handle(record)
 
     def __enter__(self):
         self._log = logging.getLogger("casmbs.codegen")
-        self._level = self._log.level
+        self._level, self._propagate = self._log.level, self._log.propagate
+        self._threshold = self._log.getEffectiveLevel()
         self._log.addHandler(self)
-        if self._log.getEffectiveLevel() > logging.INFO:
-            self._log.setLevel(logging.INFO)
+        self._log.propagate = False
+        self._log.setLevel(min(self._threshold, logging.INFO))
         return self
 
     def __exit__(self, *exc):
         self._log.removeHandler(self)
         self._log.setLevel(self._level)
+        self._log.propagate = self._propagate
 
 
 def _inputs_row(case: Case) -> dict:
@@ -174,18 +200,25 @@ def warm(case: Case, modes=()) -> dict:
             "simulator_compiled": bool(ev.sim.compiled)}
 
 
-def start_cluster(workers: int | None = None):
-    """A ``LocalCluster`` of ``workers`` single-threaded processes (default: the cores)."""
+def start_cluster(workers: int | None = None, dashboard: bool = False):
+    """A ``LocalCluster`` of ``workers`` single-threaded processes (default: the cores) on 127.0.0.1.
+
+    Scheduler, nannies and workers listen on the loopback interface only (:data:`LOCAL_HOST`);
+    the scheduler's dashboard (no authentication) runs only with ``dashboard``, on the same interface.
+    """
     import dask
     from dask.distributed import LocalCluster
+
+    from .worker_plugins import IgnoreSigint
 
     n = (os.cpu_count() or 1) if workers is None else workers
     if not (isinstance(n, int) and n >= 1):
         raise InputError(f"--workers: must be an integer >= 1, got {workers!r}")
     with dask.config.set({"distributed.scheduler.allowed-failures": ALLOWED_FAILURES}):
-        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0",
-                            resources={CASE_RESOURCE: 1},
-                            scheduler_kwargs={"dashboard": False}, silence_logs=logging.ERROR)
+        return LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host=LOCAL_HOST,
+                            dashboard_address=f"{LOCAL_HOST}:0" if dashboard else None,
+                            worker_dashboard_address=None, resources={CASE_RESOURCE: 1},
+                            plugins={IgnoreSigint()}, silence_logs=logging.ERROR)
 
 
 def _case_resources(client) -> dict | None:
@@ -204,94 +237,230 @@ def _sensitivity_mode(case: Case):
     return dict(case.options).get("sensitivity", "forward") if case.method == "nested" else None
 
 
+class _LostScheduler(Exception):
+    """The client lost its scheduler (futures cancelled by nobody, or the client no longer running)."""
+
+
+def _quiet_dask() -> dict:
+    """Silence dask's loggers (records on start, close and a lost scheduler); {logger: previous level}."""
+    names = ["distributed"] + [n for n in logging.root.manager.loggerDict if n.startswith("distributed.")]
+    previous = {}
+    for name in names:
+        logger = logging.getLogger(name)
+        if name == "distributed" or logger.level != logging.NOTSET:   # the others follow their parent
+            previous[logger] = logger.level
+            logger.setLevel(logging.CRITICAL)
+    return previous
+
+
+def _connect(scheduler: str | None, workers: int | None, dashboard: bool):
+    """(cluster or None, client): a client of the external ``scheduler``, else of a new local cluster."""
+    from dask.distributed import Client
+
+    if scheduler is None:
+        cluster = start_cluster(workers, dashboard)
+        return cluster, Client(cluster)
+    try:
+        return None, Client(scheduler, timeout=CONNECT_TIMEOUT_S)
+    except (OSError, TimeoutError) as exc:
+        raise CasmbsError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
+
+
+def _n_workers(client) -> int:
+    try:
+        return len(client.scheduler_info().get("workers", {}))
+    except (OSError, TimeoutError) as exc:
+        raise _LostScheduler(exc) from exc
+
+
+def _wait_for_workers(client, timeout: float) -> None:
+    t0 = time.monotonic()
+    while _n_workers(client) == 0:
+        if time.monotonic() - t0 > timeout:
+            raise CasmbsError(f"study: the Dask scheduler {client.scheduler.address} has had no workers for "
+                              f"{timeout:g} s; start some (dask worker {client.scheduler.address} --nthreads 1 "
+                              "--resources casmbs_case=1) and run the same command again")
+        time.sleep(POLL_S)
+
+
+def _finished(in_flight: dict, client, timeout: float, no_workers_since: list) -> list:
+    """The futures of ``in_flight`` that are done, waiting for one; a lost scheduler or no workers raise.
+
+    Futures are polled every :data:`POLL_S`, the scheduler every :data:`CHECK_S`.
+    """
+    checked = time.monotonic()
+    while True:
+        done = [f for f, _ in in_flight.values() if f.done()]
+        if done:
+            return done
+        time.sleep(POLL_S)
+        if time.monotonic() - checked < CHECK_S:
+            continue
+        checked = time.monotonic()
+        if client.status not in ("running", "connecting"):
+            raise _LostScheduler(f"client status {client.status!r}")
+        if _n_workers(client) == 0:
+            no_workers_since[0] = no_workers_since[0] or checked
+            if checked - no_workers_since[0] > timeout:
+                raise CasmbsError(f"study: no Dask workers for {timeout:g} s (all left or died); the finished "
+                                  "cases are kept, run the same command again when workers are back")
+        else:
+            no_workers_since[0] = 0.0
+
+
+def _gathered_row(fut, case: Case, folder: Path, since: float) -> dict:
+    """The row of a finished future: its result, else the row the case wrote, else an error row."""
+    from concurrent.futures import CancelledError
+
+    try:
+        return fut.result()
+    except CancelledError as exc:       # nobody here cancels a running case: the scheduler is gone
+        raise _LostScheduler(getattr(exc, "reason", None) or "case cancelled") from exc
+    except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died twice on this case
+        row = _recovered_row(case, folder, since)
+        if row is None:
+            row = _inputs_row(case)
+            row.update({"status": "error", "success": False, "error": f"{exc.__class__.__name__}: {exc}",
+                        "folder": str(folder)})
+        return row
+
+
+def _close(client, cluster, futures) -> None:
+    """Cancel ``futures`` and close what this study opened, each bounded in time; failures are logged only."""
+    steps = [(lambda: client.cancel(futures), "cancel the running cases")] if futures else []
+    if client is not None:
+        steps.append((lambda: client.close(timeout=CLOSE_TIMEOUT_S), "close the Dask client"))
+    if cluster is not None:
+        steps.append((lambda: cluster.close(timeout=CLOSE_TIMEOUT_S), "close the local cluster"))
+    for step, what in steps:
+        try:
+            step()
+        except (Exception, KeyboardInterrupt) as exc:  # noqa: BLE001 - the scheduler may be gone; a second Ctrl-C
+            log.info("study: could not %s (%s: %s)", what, exc.__class__.__name__, exc)
+
+
 def run_study(cases: list, out, *, client=None, workers: int | None = None, scheduler: str | None = None,
-              progress: Callable = lambda event: None, warm_kernels: bool = True) -> dict:
+              progress: Callable = lambda event: None, warm_kernels: bool = True, dashboard: bool = False,
+              worker_timeout: float = WORKER_TIMEOUT_S, on_start: Callable = lambda info: None) -> dict:
     """Run ``cases`` (skipping those already in ``out``'s table); the table is kept after every case.
 
     ``client``: an existing ``dask.distributed.Client`` (kept open), else one on
     ``scheduler`` (an address), else on an embedded :func:`start_cluster` of
-    ``workers``. ``progress(event)`` gets a dict per finished case: ``row``,
-    ``done``, ``failed``, ``remaining``, ``total``, ``skipped``. Returns
-    ``{"rows", "skipped", "ran", "warm", "wall_time_s"}``.
+    ``workers`` (with its dashboard if ``dashboard``). At most
+    :data:`IN_FLIGHT_PER_WORKER` cases per worker are submitted ahead; the rest
+    are submitted as cases finish. ``worker_timeout`` (s): how long the study
+    waits while the scheduler has no worker. ``on_start(info)`` gets
+    ``{"scheduler": address, "dashboard": link or None}`` once the workers are
+    there; ``progress(event)`` a dict per finished case: ``row``, ``case``,
+    ``done``, ``failed``, ``remaining``, ``total``, ``skipped``. On any exit
+    (an exception, Ctrl-C) the table holds every finished case, also those whose
+    row was not gathered yet (read from their ``row.json``). Returns ``{"rows",
+    "skipped", "ran", "warm", "wall_time_s"}``.
     """
-    from dask.distributed import Client, as_completed
     from distributed.comm.core import CommClosedError
 
-    from .table import read_table, write_table
+    from .table import read_table
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     keys = {c.key for c in cases}
     if len(keys) != len(cases):
         raise InputError("cases: two cases have the same inputs (key); remove the duplicates")
+    if not (worker_timeout > 0):
+        raise InputError(f"--worker-timeout: must be > 0 s, got {worker_timeout!r}")
     kept = {r["key"]: r for r in read_table(out) if r["key"] in keys and r["status"] != "error"}
     todo = [c for c in cases if c.key not in kept]
     rows = dict(kept)
     t0 = time.perf_counter()
     own_cluster = own_client = None
-    chatter = logging.getLogger("distributed")
-    chatter_level = chatter.level
-    if not log.isEnabledFor(logging.INFO):     # dask's INFO records on start and close, unless asked for
-        chatter.setLevel(logging.ERROR)
-    if todo and client is None:
-        if scheduler is not None:
-            try:
-                own_client = client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
-            except (OSError, TimeoutError) as exc:
-                chatter.setLevel(chatter_level)
-                raise CasmbsError(f"--scheduler {scheduler!r}: cannot connect ({exc})") from None
-        else:
-            own_cluster = start_cluster(workers)
-            own_client = client = Client(own_cluster)
-    warmed, futures, pending = {}, [], set()
+    chatter = _quiet_dask() if not log.isEnabledFor(logging.INFO) else {}
+    warmed, in_flight, submitted = {}, {}, []
     run_started = time.time()        # a case's row.json older than this is from an earlier run
     token = uuid.uuid4().hex[:8]     # task keys unique per run: a cancelled task of a previous run never answers
-    failed = sum(1 for r in kept.values() if not r["success"])
+    state = {"failed": sum(1 for r in kept.values() if not r["success"])}
+
+    def record(case, row):
+        rows[case.key] = row
+        state["failed"] += not row["success"]
+        _write(out, cases, rows)
+        progress({"row": row, "case": case, "done": len(rows), "failed": state["failed"],
+                  "remaining": len(cases) - len(rows), "total": len(cases), "skipped": len(kept)})
+
     try:
-        write_table(out, [rows[c.key] for c in cases if c.key in rows])
-        modes: dict = {}
-        for case in todo:
-            modes.setdefault(_warm_key(case), set()).add(_sensitivity_mode(case))
-        resources = _case_resources(client) if todo else None
-        for case in todo:
+        _write(out, cases, rows)
+        if todo:
+            if client is None:
+                own_cluster, client = _connect(scheduler, workers, dashboard)
+                own_client = client
+            _wait_for_workers(client, worker_timeout)
+            on_start({"scheduler": client.scheduler.address,
+                      "dashboard": client.dashboard_link if own_cluster is not None and dashboard else None})
+            _run_cases(client, todo, out, warm_kernels, worker_timeout, token, run_started,
+                       warmed, in_flight, submitted, record)
+    except (CommClosedError, _LostScheduler) as exc:   # the scheduler is gone
+        why = exc if isinstance(exc, _LostScheduler) else f"{exc.__class__.__name__}: {exc}"
+        raise CasmbsError(f"study: lost the Dask scheduler ({why}); the finished cases are kept in "
+                          f"{out / 'study.parquet'}; run the same command again to run the rest") from None
+    finally:   # close first: a worker that finishes a case meanwhile has written its row.json by then
+        _close(client if own_client is not None else None, own_cluster,
+               [f for f, _ in in_flight.values()] if client is not None and own_client is None else [])
+        _keep_finished(out, cases, rows, submitted, run_started)
+        for logger, level in chatter.items():
+            logger.setLevel(level)
+    return {"rows": [rows[c.key] for c in cases], "skipped": len(kept), "ran": len(todo),
+            "warm": list(warmed.values()), "wall_time_s": time.perf_counter() - t0}
+
+
+def _run_cases(client, todo, out, warm_kernels, worker_timeout, token, run_started, warmed, in_flight,
+               submitted, record) -> None:
+    """Submit ``todo`` in bounded batches and ``record`` each case as it finishes (see :func:`run_study`)."""
+    modes: dict = {}
+    for case in todo:
+        modes.setdefault(_warm_key(case), set()).add(_sensitivity_mode(case))
+    resources = _case_resources(client)
+    queue = iter(todo)
+    no_workers_since = [0.0]
+
+    def submit_more():
+        limit = IN_FLIGHT_PER_WORKER * max(1, _n_workers(client))
+        while len(in_flight) < limit:
+            case = next(queue, None)
+            if case is None:
+                return
             wk = _warm_key(case)
             if warm_kernels and wk not in warmed:
                 warmed[wk] = warm(case, modes[wk] - {None})
-            futures.append(client.submit(run_case, case, str(out / "cases" / case.key),
-                                         key=f"case-{case.key}-{token}", pure=False, retries=1,
-                                         resources=resources))
-        by_key = {f.key: c for f, c in zip(futures, todo)}
-        pending = set(futures)
-        for fut in as_completed(futures) if futures else ():
-            pending.discard(fut)
-            case = by_key[fut.key]
-            try:
-                row = fut.result()
-            except Exception as exc:  # noqa: BLE001 - e.g. KilledWorker: the worker died twice on this case
-                row = _recovered_row(case, out / "cases" / case.key, run_started)
-                if row is None:
-                    row = _inputs_row(case)
-                    row.update({"status": "error", "success": False, "error": f"{exc.__class__.__name__}: {exc}",
-                                "folder": str(out / "cases" / case.key)})
-            rows[case.key] = row
-            failed += not row["success"]
-            write_table(out, [rows[c.key] for c in cases if c.key in rows])
-            progress({"row": row, "case": case, "done": len(rows), "failed": failed,
-                      "remaining": len(cases) - len(rows), "total": len(cases), "skipped": len(kept)})
-    except CommClosedError as exc:   # the scheduler is gone
-        raise CasmbsError(f"study: lost the Dask scheduler ({exc.__class__.__name__}: {exc}); the {len(rows)} "
-                          f"finished cases are kept in {out / 'study.parquet'}; run the same command again to "
-                          "run the rest") from exc
-    finally:
-        if pending:
-            try:
-                client.cancel(list(pending))
-            except Exception:  # noqa: BLE001 - the scheduler may be gone already
-                pass
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-        chatter.setLevel(chatter_level)
-    return {"rows": [rows[c.key] for c in cases], "skipped": len(kept), "ran": len(todo),
-            "warm": list(warmed.values()), "wall_time_s": time.perf_counter() - t0}
+            fut = client.submit(run_case, case, str(out / "cases" / case.key), key=f"case-{case.key}-{token}",
+                                pure=False, retries=1, resources=resources)
+            in_flight[fut.key] = (fut, case)
+            submitted.append(case)
+
+    submit_more()
+    while in_flight:
+        for fut in _finished(in_flight, client, worker_timeout, no_workers_since):
+            _, case = in_flight.pop(fut.key)
+            record(case, _gathered_row(fut, case, out / "cases" / case.key, run_started))
+        submit_more()
+
+
+def _write(out: Path, cases: list, rows: dict) -> None:
+    from .table import write_table
+
+    write_table(out, [rows[c.key] for c in cases if c.key in rows])
+
+
+def _keep_finished(out: Path, cases: list, rows: dict, submitted: list, since: float) -> None:
+    """Add the rows that submitted cases wrote this run but were not gathered, and write the table."""
+    found = 0
+    for case in submitted:
+        if case.key not in rows:
+            row = _recovered_row(case, out / "cases" / case.key, since)
+            if row is not None:
+                rows[case.key] = row
+                found += 1
+    try:
+        _write(out, cases, rows)
+    except KeyboardInterrupt:      # a second Ctrl-C while writing: the last table written (atomically) stays
+        log.warning("study: the table was not rewritten on exit (a second interrupt)")
+    if found:
+        log.info("study: %d finished cases read from their %s on exit", found, ROW_FILE)
