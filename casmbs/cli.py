@@ -215,6 +215,8 @@ def cmd_study(args) -> int:
 
     if args.workers is not None and args.scheduler is not None:
         raise InputError("--workers and --scheduler: give one (workers start a local cluster)")
+    if not args.worker_timeout > 0:
+        raise InputError(f"--worker-timeout: must be > 0 s, got {args.worker_timeout}")
     cases = build_cases(args.problem, args.formulation, args.method, starts=args.starts, sweeps=args.sweep or (),
                         small=args.small, sets=_parse_sets(args.set), options=_parse_sets(args.solver_option),
                         seed=args.seed)

@@ -337,8 +337,9 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
     path = folder / f"{stem}_{key}.so"
     if path.exists():
         why = _mismatch(path)
-        if why:
-            log.warning("cached library %s is not loaded: %s; compiling it again", path, why)
+        if why:   # no record: a library of an earlier casmbs, or a parallel compile renaming it just now
+            log.log(logging.INFO if why.startswith("no valid checksum") else logging.WARNING,
+                    "cached library %s is not loaded: %s; compiling it again", path, why)
         else:
             try:
                 loaded = _load(functions, path)

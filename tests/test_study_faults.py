@@ -241,3 +241,32 @@ def test_too_many_starts_or_sweep_values_fail_before_any_build(robot_file, robot
     with pytest.raises(InputError, match=r"100000000 values, above the limit"):
         parse_sweep("limit=1mm:2mm:100000000", robot.PARAMS)
     assert time.monotonic() - t0 < 5.0
+
+
+def test_the_compile_counter_passes_on_only_what_the_logger_would_show():
+    """Counting compiles in a case or the warm-up must not print codegen's INFO records (a WARNING run)."""
+    import logging
+
+    from casmbs.study.run import _CompileCounter
+
+    got = []
+
+    class Keep(logging.Handler):
+        def emit(self, record):
+            got.append(record.getMessage())
+
+    parent, codegen_log = logging.getLogger("casmbs"), logging.getLogger("casmbs.codegen")
+    keep, level = Keep(logging.DEBUG), parent.level
+    parent.addHandler(keep)
+    parent.setLevel(logging.WARNING)
+    try:
+        with _CompileCounter() as counter:
+            codegen_log.info("compiled ga_step in 1.0 s -> x.so")
+            codegen_log.info("ga_step: not in the compile cache; using the uncompiled CasADi functions")
+            codegen_log.warning("compile cache /x is not used")
+    finally:
+        parent.removeHandler(keep)
+        parent.setLevel(level)
+    assert counter.count == 1
+    assert got == ["compile cache /x is not used"]
+    assert codegen_log.propagate and codegen_log.level == logging.NOTSET
