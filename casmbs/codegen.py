@@ -140,8 +140,9 @@ def _make_folder(folder: Path) -> str:
         folder.parent.mkdir(parents=True, exist_ok=True)
         try:
             folder.mkdir(mode=0o700)
-        except FileExistsError:       # made by a parallel process meanwhile
-            pass
+        except FileExistsError:       # made by a parallel process meanwhile, or not a folder
+            if not folder.is_dir():
+                raise NotADirectoryError(f"{folder} exists and is not a folder") from None
     return untrusted(folder)
 
 

@@ -9,6 +9,7 @@ recorded as an error.
 from __future__ import annotations
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -97,11 +98,13 @@ def test_bad_sweeps_name_themselves(robot):
 
 @pytest.mark.parametrize("extra, word", [(["--formulation", "eq99"], "eq99"), (["--starts", "0"], "--starts"),
                                          (["--sweep", "limit=1:2"], "three fields"),
+                                         (["--starts", "100000"], "100000 cases .* above the limit"),
+                                         (["--worker-timeout", "0"], "--worker-timeout"),
                                          (["--workers", "2", "--scheduler", "tcp://x:1"], "--scheduler")])
 def test_cli_bad_input_exits_2_before_any_cluster(tmp_path, robot_file, capsys, extra, word):
     args = ["study", str(robot_file), "--small", "--formulation", "eq22", "--method", "nested", "--out", str(tmp_path)]
     assert main(args + extra) == 2
-    assert word in capsys.readouterr().err
+    assert re.search(word, capsys.readouterr().err)
     assert not (tmp_path / "study.parquet").exists()
 
 
