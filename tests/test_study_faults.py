@@ -270,3 +270,26 @@ def test_the_compile_counter_passes_on_only_what_the_logger_would_show():
     assert counter.count == 1
     assert got == ["compile cache /x is not used"]
     assert codegen_log.propagate and codegen_log.level == logging.NOTSET
+
+
+def test_an_interrupt_cancels_the_cases_in_flight_on_a_given_client(tmp_path, robot_file):
+    """With the caller's client (kept open), the cases submitted but not finished are cancelled at once."""
+    from dask.distributed import Client
+
+    from casmbs.study.run import start_cluster
+
+    cases = _cases(robot_file, starts=6)
+    cluster = start_cluster(1)
+    client = Client(cluster)
+    try:
+        def stop(event):
+            raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt) as info:      # its traceback holds the study's futures
+            run_study(cases, tmp_path, client=client, progress=stop)
+        _wait_for(lambda: not any(client.processing().values()), 2.0, "no case left on the worker")
+        assert len(list(tmp_path.glob("cases/*"))) < len(cases)
+        del info
+    finally:
+        client.close()
+        cluster.close()

@@ -325,13 +325,14 @@ def _gathered_row(fut, case: Case, folder: Path, since: float) -> dict:
         return row
 
 
-def _close(client, cluster, futures) -> None:
-    """Cancel ``futures`` and close what this study opened, each bounded in time; failures are logged only."""
+def _close(client, futures, own_client, own_cluster) -> None:
+    """Cancel ``futures`` on ``client`` and close what this study opened, each bounded in time; failures
+    are logged only."""
     steps = [(lambda: client.cancel(futures), "cancel the running cases")] if futures else []
-    if client is not None:
-        steps.append((lambda: client.close(timeout=CLOSE_TIMEOUT_S), "close the Dask client"))
-    if cluster is not None:
-        steps.append((lambda: cluster.close(timeout=CLOSE_TIMEOUT_S), "close the local cluster"))
+    if own_client is not None:
+        steps.append((lambda: own_client.close(timeout=CLOSE_TIMEOUT_S), "close the Dask client"))
+    if own_cluster is not None:
+        steps.append((lambda: own_cluster.close(timeout=CLOSE_TIMEOUT_S), "close the local cluster"))
     for step, what in steps:
         try:
             step()
@@ -402,8 +403,7 @@ def run_study(cases: list, out, *, client=None, workers: int | None = None, sche
         raise CasmbsError(f"study: lost the Dask scheduler ({why}); the finished cases are kept in "
                           f"{out / 'study.parquet'}; run the same command again to run the rest") from None
     finally:   # close first: a worker that finishes a case meanwhile has written its row.json by then
-        _close(client if own_client is not None else None, own_cluster,
-               [f for f, _ in in_flight.values()] if client is not None and own_client is None else [])
+        _close(client, [f for f, _ in in_flight.values()] if own_client is None else [], own_client, own_cluster)
         _keep_finished(out, cases, rows, submitted, run_started)
         for logger, level in chatter.items():
             logger.setLevel(level)
