@@ -9,6 +9,7 @@ recorded as an error.
 from __future__ import annotations
 
 import os
+import re
 
 import numpy as np
 import pytest
@@ -97,11 +98,13 @@ def test_bad_sweeps_name_themselves(robot):
 
 @pytest.mark.parametrize("extra, word", [(["--formulation", "eq99"], "eq99"), (["--starts", "0"], "--starts"),
                                          (["--sweep", "limit=1:2"], "three fields"),
+                                         (["--starts", "100000"], "100000 cases .* above the limit"),
+                                         (["--worker-timeout", "0"], "--worker-timeout"),
                                          (["--workers", "2", "--scheduler", "tcp://x:1"], "--scheduler")])
 def test_cli_bad_input_exits_2_before_any_cluster(tmp_path, robot_file, capsys, extra, word):
     args = ["study", str(robot_file), "--small", "--formulation", "eq22", "--method", "nested", "--out", str(tmp_path)]
     assert main(args + extra) == 2
-    assert word in capsys.readouterr().err
+    assert re.search(word, capsys.readouterr().err)
     assert not (tmp_path / "study.parquet").exists()
 
 
@@ -142,9 +145,9 @@ def test_interrupted_study_keeps_finished_cases_and_resumes(client, tmp_path, ro
     with pytest.raises(KeyboardInterrupt):
         run_study(cases, tmp_path, client=client, progress=stop)
     first = pd.read_parquet(tmp_path / "study.parquet").to_dict("records")
-    assert len(first) == 1
+    assert len(first) in (1, 2)     # the other case too if it had finished by the interrupt (its row.json)
     res = run_study(cases, tmp_path, client=client)
-    assert (res["skipped"], res["ran"]) == (1, 1)
+    assert (res["skipped"], res["ran"]) == (len(first), 2 - len(first))
     kept = next(r for r in res["rows"] if r["key"] == first[0]["key"])
     assert kept["case_time_s"] == first[0]["case_time_s"] and kept["pid"] == first[0]["pid"]
     again = run_study(cases, tmp_path)        # nothing left: no cluster is started
