@@ -33,9 +33,6 @@ import numpy as np
 from .errors import CasmbsError, InputError
 from . import interrupts
 
-#: most cases of one study, and most sweep grid points (each builds its problem before the study starts)
-MAX_STUDY_CASES = 100_000
-MAX_SWEEP_POINTS = 1_000
 #: Dask address schemes a --scheduler may use
 SCHEMES = ("tcp", "tls", "ws", "wss", "ucx")
 
@@ -74,29 +71,20 @@ def _check_seed(seed: int | None) -> None:
         raise InputError(f"--seed: must be an integer >= 0, got {seed}")
 
 
-def _sweep_points(item: str) -> int | None:
-    """The n of ``name=a:b:n`` if it reads as an integer (the full check is the study's)."""
+def _sweep_points(item: str) -> int:
+    """The n of ``name=a:b:n`` if it reads as an integer >= 1, else 1 (the full check is the study's)."""
     try:
-        return int(item.split("=", 1)[1].split(":")[2])
+        return max(1, int(item.split("=", 1)[1].split(":")[2]))
     except (IndexError, ValueError):
-        return None
+        return 1
 
 
 def _check_study_size(args) -> None:
-    """At most :data:`MAX_SWEEP_POINTS` grid points and :data:`MAX_STUDY_CASES` cases, counted before any build."""
-    points = 1
-    for item in args.sweep or ():
-        n = _sweep_points(item)
-        points *= n if n and n > 0 else 1
-    if points > MAX_SWEEP_POINTS:
-        raise InputError(f"--sweep: {points} grid points, more than the limit of {MAX_SWEEP_POINTS} (each builds "
-                         f"its problem before the study starts); split the study")
-    forms, methods = len(args.formulation.split(",")), len(args.method.split(","))
-    count = points * (args.starts or 1) * forms * methods
-    if count > MAX_STUDY_CASES:
-        raise InputError(f"--starts {args.starts}: {count} cases ({points} sweep points x {args.starts or 1} starts "
-                         f"x {forms} formulations x {methods} methods), more than the limit of {MAX_STUDY_CASES}; "
-                         f"split the study (e.g. fewer starts per run, another --seed for the next)")
+    """The case count against :data:`casmbs.study.cases.MAX_CASES`, from the arguments alone (before any build)."""
+    from .study.cases import check_case_count
+
+    check_case_count([_sweep_points(item) for item in args.sweep or ()], args.starts,
+                     len(args.formulation.split(",")), len(args.method.split(",")))
 
 
 def _check_study_options(args, options: dict) -> None:
@@ -326,6 +314,8 @@ def cmd_study(args) -> int:
         raise InputError("--workers and --scheduler: give one (workers start a local cluster)")
     if args.workers is not None and args.workers < 1:
         raise InputError(f"--workers: must be an integer >= 1, got {args.workers}")
+    if not args.worker_timeout > 0:
+        raise InputError(f"--worker-timeout: must be > 0 s, got {args.worker_timeout}")
     _check_scheduler(args.scheduler)
     _check_seed(args.seed)
     out = check_out(args.out)
@@ -354,7 +344,12 @@ def _run_study(args, cases) -> int:
         print(f"[{ev['done']}/{ev['total']}] {ev['case'].label()}: {what} "
               f"(done {ev['done']}, failed {ev['failed']}, remaining {ev['remaining']})", flush=True)
 
-    out = run_study(cases, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=progress)
+    def started(info):
+        if info["dashboard"]:
+            print(f"study: Dask dashboard at {info['dashboard']} (this machine only, no authentication)", flush=True)
+
+    out = run_study(cases, Path(args.out), workers=args.workers, scheduler=args.scheduler, progress=progress,
+                    dashboard=args.dashboard, worker_timeout=args.worker_timeout, on_start=started)
     if out["skipped"]:
         print(f"skipped {out['skipped']} cases already in {args.out}/study.parquet (same inputs and code version)")
     for w in out["warm"]:
@@ -391,7 +386,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="optimize the design, write result.json")
     common(p)
     p.add_argument("--formulation", required=True)
-    p.add_argument("--method", required=True, help="simultaneous | simultaneous-ipopt | nested | nested-fd | eqsl")
+    p.add_argument("--method", required=True, help="simultaneous | simultaneous-ipopt | nested | nested-fd | eqsl | eqsl+nested")
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to the solver")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_solve)
@@ -425,6 +420,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--workers", type=int, default=None, help="local cluster of K worker processes (default: the cores)")
     p.add_argument("--scheduler", default=None, help="address of an existing Dask scheduler, e.g. tcp://host:8786")
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to every solve")
+    p.add_argument("--dashboard", action="store_true",
+                   help="run the local cluster's Dask dashboard (on 127.0.0.1 only; off by default)")
+    p.add_argument("--worker-timeout", type=float, default=60.0, metavar="SECONDS",
+                   help="stop when the scheduler has had no worker for this long (default 60 s)")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_study)
     return ap

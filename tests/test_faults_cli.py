@@ -370,11 +370,10 @@ def test_bad_input_exits_2_before_any_work(tmp_path, capsys, case):
 
 
 @pytest.mark.parametrize("extra, expected", [
-    (["--formulation", "radial,sag", "--starts", "60000"],
-     "--starts 60000: 120000 cases (1 sweep points x 60000 starts x 2 formulations x 1 methods), more than the "
-     "limit of 100000"),
+    (["--formulation", "radial,sag", "--starts", "6000"],
+     "study: 12000 cases (1 sweep points x 6000 starts x 2 formulations x 1 methods), above the limit of 10000"),
     (["--formulation", "radial", "--sweep", "limit=1mm:2mm:100000000"],
-     "--sweep: 100000000 grid points, more than the limit of 1000"),
+     "study: 100000000 cases (100000000 sweep points x 1 starts x 1 formulations x 1 methods), above the limit"),
 ])
 def test_study_beyond_the_size_limits_exits_2_at_once(tmp_path, extra, expected):
     """In a process of its own with a timeout: without the limits this built every case first (a hang)."""

@@ -139,6 +139,8 @@ def check_options(problem, formulation: str, method: str, options: dict) -> tupl
     options = dict(options)
     refuse_for(method, options)
     tol = parse_feasibility_tol(options)
+    if method in ("eqsl", "eqsl+nested"):
+        options["feasibility_tol"] = tol        # the EQSL's feasible end aims at the job's own tolerance
     problem.formulation(formulation)
     _check_method_options(method, options, len(problem.design_names))
     return solve, options, tol
