@@ -208,9 +208,13 @@ def test_report_resolves_an_eqsl_result_without_certificate(tmp_path, small):
     from casmbs.report.job import CASE_OPTIONS, valid_result
 
     assert CASE_OPTIONS["eqsl"] == {"polish": "on"}
-    data = {k: 0 for k in ("success", "status", "mass_kg", "iterations", "inner_iterations", "dynamic_simulations",
-                           "max_constraint_mm", "wall_time_s", "history")}
-    data.update(method="eqsl", formulation="eq22", status="converged", design_mm=[1, 2, 3, 4],
+    from casmbs.fem.assembly import assemble
+
+    data = {k: 0 for k in ("iterations", "inner_iterations", "dynamic_simulations", "max_constraint_mm",
+                           "wall_time_s")}
+    design_mm = [21.0, 22.0, 23.0, 24.0]     # a result file's mass is that of its design (report --reuse checks it)
+    data.update(method="eqsl", formulation="eq22", success=True, status="converged", design_mm=design_mm,
+                mass_kg=float(assemble(small.model).structural_mass(np.array(design_mm) * 1e-3)), history=[],
                 problem={"params": small.params})
     (tmp_path / "result.json").write_text(json.dumps(data))
     (tmp_path / "trajectory.npz").write_bytes(b"")

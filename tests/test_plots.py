@@ -182,8 +182,12 @@ def test_report_reuse_accepts_old_and_new_result_files(tmp_path):
     """``report --reuse`` keeps a result file written before ``constraint_unit``, and one written after."""
     from casmbs.report.job import valid_result
 
+    from casmbs.fem.assembly import assemble
+
     pb = tiny()
-    for name, data in (("old", dict(OLD)), ("new", OptimizationResult.from_json(OLD).to_json())):
+    d = pb.design0        # a result file's mass is that of its design (report --reuse checks it)
+    old = dict(OLD, design_mm=(1e3 * d).tolist(), mass_kg=float(assemble(pb.model).structural_mass(d)))
+    for name, data in (("old", old), ("new", OptimizationResult.from_json(old).to_json())):
         case = tmp_path / name
         case.mkdir()
         data.update(formulation="radial", problem={"name": pb.name, "params": pb.params})

@@ -154,12 +154,24 @@ def _check_method_options(method: str, options: dict, n_design: int) -> None:
         from ..methods.eqsl import parse_options
         parse_options(options)
         return
+    if method == "eqsl+nested":      # the polish's nested options by name and value; its build is the method's
+        from ..methods import eqsl, nested
+        from ..methods.eqsl_certificate import _split
+        eqsl_options, polish_options = _split(options)
+        eqsl.parse_options(eqsl_options)
+        try:
+            nested.parse_options(polish_options, fd=False)
+        except InputError as exc:
+            raise InputError(f"eqsl+nested polish: {exc} (nested options given as polish.<name>=<value>)") from None
+        return
     if method in ("nested", "nested-fd"):
         from ..methods.nested import IPOPT_DEFAULTS, parse_options
         own, passthrough = parse_options(options, method == "nested-fd")
         if own["driver"] == "ipopt":
             check_ipopt_options(dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))
         return
+    if method not in ("simultaneous", "simultaneous-ipopt"):
+        return                       # a method this check does not know checks its options itself
     from ..methods import simultaneous as sim
     options = dict(options)
     if method == "simultaneous-ipopt":
