@@ -224,8 +224,9 @@ def cmd_simulate(args) -> int:
         summary = run_simulation_job(problem, design, out, magnification=magnification)
     print(f"  {summary['steps']} steps in {summary['wall_time_s']:.3f} s (build {summary['build_time_s']:.2f} s)")
     print(f"  mass {summary['mass_kg']:.4f} kg")
-    for k, v in summary["max_constraint_mm"].items():
-        print(f"  max {k}: {v:.4f} mm at t = {summary['max_constraint_time_s'][k]:.3f} s")
+    for k, v in summary["max_constraint"].items():
+        unit = " mm" if summary["constraint_unit"][k] == "mm" else " (ratio)"
+        print(f"  max {k}: {v:.4f}{unit} at t = {summary['max_constraint_time_s'][k]:.3f} s")
     print(f"  wrote {args.out}/summary.json, trajectory.npz and plots")
     return 0
 
@@ -258,8 +259,9 @@ def cmd_solve(args) -> int:
     print(f"  mass {result.mass_kg:.4f} kg, design {_design_text(problem, result.design)}")
     print(f"  iterations {result.iterations}, dynamic simulations {result.dynamic_simulations}, "
           f"wall time {result.wall_time_s:.1f} s")
-    if result.max_constraint_mm is not None:
-        print(f"  re-simulated max constraint {result.max_constraint_mm:.4f} mm")
+    if result.max_constraint is not None:
+        unit = " mm" if result.constraint_unit == "mm" else " (ratio)"
+        print(f"  re-simulated max constraint {result.max_constraint:.4f}{unit}")
     print(f"  wrote {args.out}/result.json")
     if not result.success:
         hint = IPOPT_HINTS.get(result.status)
