@@ -201,10 +201,13 @@ def cmd_report(args) -> int:
     from .report.job import run_report
 
     check_out(args.out)
-    run_report(Path(args.out), reuse=args.reuse, small=args.small, problem_path=args.problem,
-               methods=args.methods.split(",") if args.methods else None,
-               progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
+    data = run_report(Path(args.out), reuse=args.reuse, small=args.small, problem_path=args.problem,
+                      methods=args.methods.split(",") if args.methods else None,
+                      progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
     print(f"wrote {args.out}/report.md and report.html")
+    if data["not_run"]:
+        print(f"{len(data['not_run'])} of {data['cases']} cases did not run: " + "; ".join(data["not_run"]))
+        return 3
     return 0
 
 

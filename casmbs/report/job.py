@@ -291,4 +291,20 @@ def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path
     atomic_write_text(out / "report.md", md)
     atomic_write_text(out / "report.html", markdown_to_html(md))
     progress(f"report done in {time.perf_counter() - t0:.1f} s")
+    data["not_run"], data["cases"] = cases_not_run(data)
     return data
+
+
+def cases_not_run(data: dict) -> tuple:
+    """(labels of the cases that raised instead of giving a result, number of cases), over the main
+    cases and the convention checks. A method's own failure (infeasible, not converged) is a result
+    and is not counted."""
+    groups = [("", data["results"])] + [(f"check {c['check']['name']}: ", c["results"]) for c in data.get("checks", ())]
+    labels, total = [], 0
+    for prefix, results in groups:
+        for form, per_method in results.items():
+            for method, r in per_method.items():
+                total += 1
+                if r.get("error"):
+                    labels.append(f"{prefix}{form} / {method} ({r['error']})")
+    return labels, total
