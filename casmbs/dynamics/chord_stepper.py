@@ -22,7 +22,12 @@ A step is accepted by the increment test of the Newton stepper, with the residua
 evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
 :mod:`casmbs.dynamics.simulate`)::
 
-    |dz_{i-1}|_inf < steptol   and   |R(z_i)|_inf <= check_tol
+    |(dq, dmu / S)_{i-1}|_inf < steptol   and   |(R_force / S, R_constraint)(z_i)|_inf <= check_tol
+
+with ``S`` the run's force scale (:meth:`casmbs.dynamics.simulate.Simulator.force_scale`, N, at
+least 1): the multipliers and the force rows are tested relative to the loads, so that the
+tests mean the same whatever the force level (kN-level constraint forces leave round-off far above
+an absolute 1e-13 in ``mu``)
 
 and then ``z_i - J^{-1} R(z_i)`` is stored (the residual is in hand: one solve, no
 evaluation), which takes the error down by the contraction ratio
@@ -67,9 +72,12 @@ static long long casmbs_ns(void) { struct timespec t; clock_gettime(CLOCK_THREAD
 #define CASMBS_TOC(i)
 #endif
 
-static casadi_real casmbs_norm_inf(const casadi_real* x, casadi_int n) {
+/* max(max_{i<n} |x_i| w_head, max_{n<=i<nz} |x_i| w_tail): the inf-norm with the force rows (or the
+   multipliers) in units of the force scale */
+static casadi_real casmbs_norm_inf2(const casadi_real* x, casadi_int n, casadi_int nz, casadi_real w_head,
+                                    casadi_real w_tail) {
   casadi_real r = 0; casadi_int i;
-  for (i = 0; i < n; ++i) { casadi_real a = fabs(x[i]); if (!(a <= r)) r = a; }  /* NaN propagates */
+  for (i = 0; i < nz; ++i) { casadi_real a = fabs(x[i]) * (i < n ? w_head : w_tail); if (!(a <= r)) r = a; }
   return r;
 }
 
@@ -99,7 +107,8 @@ static void casmbs_lu_solve(const casadi_real* A, casadi_int n, const casadi_int
 }
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
-   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio);
+   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S):
+   the increment test on (q, mu / S), the residual check on (force rows / S, constraint rows);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
    Returns 0, or the (1-based) step that did not converge, or -1 on a failed allocation / kernel. */
@@ -107,7 +116,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
     casadi_real* x, const casadi_real* t1, const casadi_real* hh, const casadi_real* d,
     const casadi_real* ga, const casadi_real* tol, casadi_int max_iter, casadi_int* stats) {
   const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
-  const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2];
+  const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2], S = tol[3];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
   const casadi_int* sp = {J}_sparsity_out(0);
   const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
@@ -170,7 +179,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
         CASMBS_TOC(1); }
         nR++;
       }
-      r = casmbs_norm_inf(R, nz);
+      r = casmbs_norm_inf2(R, n, nz, 1 / S, 1);
       if (!(r == r) || r > 1e300) break;
       if (it > 0 && dzn < steptol && r <= check_tol) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
@@ -189,7 +198,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       casmbs_lu_solve(LU, nz, piv, dz);
       for (i = 0; i < nz; ++i) z[i] -= dz[i];
       CASMBS_TOC(3); }
-      dzprev = dzn; dzn = casmbs_norm_inf(dz, nz);
+      dzprev = dzn; dzn = casmbs_norm_inf2(dz, n, nz, 1, 1 / S);
       nit++;
       if (it > 0 && dzn > ratio * dzprev) refresh = 1;   /* slow contraction: evaluate J at the new iterate */
     }
@@ -233,10 +242,12 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
-        self._tol = np.array([steptol, check_tol, REFRESH_RATIO])
+        self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0])
 
-    def run(self, x0, t1, h, d):
-        """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict."""
+    def run(self, x0, t1, h, d, force_scale: float = 1.0):
+        """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.
+        ``force_scale`` S [N, >= 1]: the tests take the multipliers mu and the force rows in units of S."""
+        self._tol[3] = force_scale
         t1, h = np.ascontiguousarray(t1, float), np.ascontiguousarray(h, float)
         d = np.ascontiguousarray(d, float)
         N = t1.size

@@ -60,11 +60,17 @@ NEWTON_STEPTOL = 1e-13     # inf-norm of the Newton increment (m, rad)
 NEWTON_MAX_ITER = 25
 ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
 ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER}
-# statics: the residual is in N (round-off floor ~ eps * EA) and the unknowns include
-# multipliers in N and N m, so the step test is on a looser absolute floor
-STATIC_ABSTOL = 1e-9       # N
-STATIC_STEPTOL = 1e-10     # m, rad, N, N m
-STATIC_OPTS = {"abstol": STATIC_ABSTOL, "abstolStep": STATIC_STEPTOL, "max_iter": 50}
+# statics: the force rows and the multipliers in units of the force scale F(d) =
+# max(STATIC_FORCE_FLOOR, |g_int - g_ext|_inf at the reference), so that both tests are relative
+# to the loads (the round-off of kN-level constraint forces is far above any absolute 1e-9 N)
+STATIC_FORCE_FLOOR = 1.0    # N
+STATIC_RTOL = 1e-12         # inf-norm of the scaled residual: force rows / F, constraint rows in m, rad
+STATIC_STEPTOL = 1e-10      # inf-norm of the scaled increment: m, rad and multipliers / F
+STATIC_MAX_ITER = 50
+STATIC_OPTS = {"abstol": STATIC_RTOL, "abstolStep": STATIC_STEPTOL, "max_iter": STATIC_MAX_ITER,
+               "error_on_fail": False}
+# a static solution whose next (scaled) Newton increment exceeds this is not converged
+STATIC_CHECK_TOL = 1e-8
 # a fast-path step whose scaled residual at its result exceeds this is not converged
 STEP_CHECK_TOL = 1e-9         # a step whose residual stays above this is a failure
 # compile=None (automatic): compile the step kernels for runs of at least this many
@@ -224,13 +230,8 @@ class Simulator:
         q1, d = ca.SX.sym("q1", n), ca.SX.sym("d", nd)
 
         # static equilibrium and consistent acceleration
-        lam = ca.SX.sym("lam", m)
         t0s = ca.SX.sym("t0")
-        Rs = ca.vertcat(s.static_residual_at(q1, t0s, d) + s.phi_q(q1, t0s).T @ lam, s.phi(q1, t0s))
-        zst = ca.vertcat(q1, lam)
-        self._static_res_jac = ca.Function("static_newton", [zst, t0s, d], [Rs, ca.jacobian(Rs, zst)])
-        Gs = ca.Function("static_G", [zst, ca.vertcat(t0s, d)], [Rs])
-        self.static_solver = ca.rootfinder("static_newton_rf", ROOTFINDER, Gs, STATIC_OPTS)
+        self._build_static(q1, t0s, d)
 
         vv = ca.SX.sym("v", n)
         Mq = s.mass_matrix(q1, d)
@@ -259,6 +260,48 @@ class Simulator:
         x0 = L.pack(qs0, v00, acc00, acc00, p.beta * h0**2 * lam00)
         self.initial_state = ca.Function("initial_state", [dm], [x0], ["d"], ["x0"])
 
+    def _build_static(self, q, t0, d) -> None:
+        r"""The static equilibrium's Newton functions, in scaled unknowns ``z' = (q, lam / F)``::
+
+            R'(z'; t0, d, F) = [(g_int(q, d) - g_ext(q, t0, d)) / F + Phi_q(q, t0)^T lam';  Phi(q, t0)]
+
+        ``F(t0, d) = max(STATIC_FORCE_FLOOR, |g_int - g_ext|_inf at q_ref)`` [N] (``static_force_scale``):
+        the residual and increment tests are relative to the loads. ``static_solver(z0, [t0; d]) -> z``
+        takes and returns unscaled ``z = (q, lam)``, NaN when its next Newton increment exceeds
+        ``STATIC_CHECK_TOL`` (a failure is data, not an exception)."""
+        s = self.system
+        n, m, nd = s.n_dof, s.n_con, s.n_design
+        lam_s, F = ca.SX.sym("lam_s", m), ca.SX.sym("F")
+        zs = ca.vertcat(q, lam_s)
+        Rs = ca.vertcat(s.static_residual_at(q, t0, d) / F + s.phi_q(q, t0).T @ lam_s, s.phi(q, t0))
+        self._static_res_jac = ca.Function("static_newton", [zs, t0, d, F], [Rs, ca.jacobian(Rs, zs)])
+        scale = ca.fmax(STATIC_FORCE_FLOOR, ca.norm_inf(s.static_residual_at(ca.DM(s.q_ref), t0, d)))
+        self.static_force_scale = ca.Function("static_force_scale", [t0, d], [scale], ["t0", "d"], ["F"])
+        self._dsym = ca.MX.sym("d", nd)
+        G = ca.Function("static_G", [zs, ca.vertcat(t0, d, F)], [Rs])
+        rf = ca.rootfinder("static_newton_rf", ROOTFINDER, G, STATIC_OPTS)
+        z0, par = ca.MX.sym("z0", n + m), ca.MX.sym("p", 1 + nd)
+        Fm = self.static_force_scale(par[0], par[1:])
+        unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
+        z1 = rf(z0 / unit, ca.vertcat(par, Fm))
+        nan_if_failed = _static_guard(self._static_res_jac)(z1, par[0], par[1:], Fm)
+        self.static_solver = ca.Function("static_solver", [z0, par], [z1 * unit + nan_if_failed], ["z0", "p"], ["z"])
+
+    @property
+    def _par_size(self) -> int:
+        return 4 * self.system.n_dof + 2 + self.system.n_design
+
+    def _force_scale_expr(self, d):
+        """The steppers' force scale ``S(d) = static_force_scale(t_0, d)`` [N] (loads at the reference, at
+        least ``STATIC_FORCE_FLOOR``), not differentiated (a unit, not a quantity)."""
+        return ca.Function("ga_force_scale", [self._dsym], [self.static_force_scale(self.t[0], self._dsym)],
+                           {"is_diff_in": [False], "is_diff_out": [False]})(d)
+
+    def force_scale(self, design) -> float:
+        """The force scale ``S`` [N] of the steppers' tests at ``design`` (m): the multipliers and
+        force rows are tested in units of S, the positions and constraint rows in m, rad."""
+        return float(self.static_force_scale(self.t[0], self._check_design(design)))
+
     def _compile_kernels(self, option) -> codegen.CompileResult:
         """The step kernels, compiled or not (see the class docstring for ``compile``)."""
         option = codegen.env_compile_option() if option is None else option
@@ -279,27 +322,34 @@ class Simulator:
         return codegen.compile_functions(self._kernels, **kw)
 
     def _build_stepper(self, kernels: dict) -> None:
-        """``step``, ``run_steps`` and ``trajectory_function`` on the given kernels."""
+        """``step``, ``run_steps`` and ``trajectory_function`` on the given kernels.
+
+        The rootfinder solves the step in scaled unknowns ``z' = (q1, mu1 / S)`` with the force rows
+        divided by the force scale ``S = force_scale(d)`` (N, :meth:`force_scale`), so that its
+        residual and increment tests are relative to the loads; the careful and chord steppers test
+        the same scaled quantities."""
         L, p, nd = self.layout, self.params, self.system.n_design
-        n = self.system.n_dof
+        n, m = self.system.n_dof, self.system.n_con
         G, jac = kernels["ga_step_G"], kernels["ga_step_G_jac_z"]
         # careful path: residual and Jacobian w.r.t. (q1, mu1), from the same kernels
-        zc, q0, v0, acc0, a0 = ca.MX.sym("z", n + self.system.n_con), *(ca.MX.sym(k, n) for k in ("q0", "v0", "acc0", "a0"))
+        zc, q0, v0, acc0, a0 = ca.MX.sym("z", n + m), *(ca.MX.sym(k, n) for k in ("q0", "v0", "acc0", "a0"))
         t1, h1, d1 = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
         Jc, Rc = jac(zc, ca.vertcat(q0, v0, acc0, a0, t1, h1, d1))
         self._res_jac = ca.Function("ga_step_newton", [zc, q0, v0, acc0, a0, t1, h1, d1], [Rc, Jc])
+        Gs, jacs = _scaled_step_kernels(G, jac, n, m, self._par_size)
         # a step that does not converge gives NaN (guard below), not an exception: the same
         # through the VM and in generated C, where fast_newton cannot report a failure
-        solver = ca.rootfinder("ga_newton", ROOTFINDER, G, {**ROOT_OPTS, "jacobian_function": jac,
-                                                            "error_on_fail": False})
+        solver = ca.rootfinder("ga_newton", ROOTFINDER, Gs, {**ROOT_OPTS, "jacobian_function": jacs,
+                                                             "error_on_fail": False})
         x, tt, hh, dd = ca.MX.sym("x", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
         X = L.unpack(x)
         qp = genalpha.predictor(p, X["q"], X["v"], X["acc"], X["a"], hh)
-        par = ca.vertcat(X["q"], X["v"], X["acc"], X["a"], tt, hh, dd)
-        zsol = solver(ca.vertcat(qp, X["mu"]), par)
-        qn, mun = zsol[:n], zsol[n:]
+        S = self._force_scale_expr(dd)
+        par = ca.vertcat(X["q"], X["v"], X["acc"], X["a"], tt, hh, dd, S)
+        zsol = solver(ca.vertcat(qp, X["mu"] / S), par)
+        qn, mun = zsol[:n], S * zsol[n:]
         vn, accn, an = genalpha.newmark_update(p, qn, X["q"], X["v"], X["acc"], X["a"], hh)
-        nan_if_failed = _convergence_guard()(ca.norm_inf(G(zsol, par)))
+        nan_if_failed = _convergence_guard()(ca.norm_inf(Gs(zsol, par)))
         self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
                                 ["x", "t1", "h", "d"], ["x1"])
 
@@ -324,7 +374,7 @@ class Simulator:
         X, extra = None, {"stepper": "newton"}
         if not careful and self._chord is not None:
             X, extra = self._run_chord(d)
-        if not careful and X is None:
+        if not careful and X is None and not extra.get("start_failed"):
             try:
                 X = self.trajectory_function(d).full().T
                 if not np.all(np.isfinite(X)):
@@ -361,7 +411,11 @@ class Simulator:
     def _run_chord(self, d):
         """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""
         x0 = np.asarray(self.initial_state(d)).ravel()
-        X, status, stats = self._chord.run(x0, self.t[1:], np.diff(self.t), d)
+        if not np.all(np.isfinite(x0)):
+            log.info("chord stepper: no initial state (the static equilibrium did not converge); re-running "
+                     "the careful stepper")
+            return None, {"stepper": "newton", "start_failed": True}
+        X, status, stats = self._chord.run(x0, self.t[1:], np.diff(self.t), d, self.force_scale(d))
         if status != 0 or not np.all(np.isfinite(X)):
             where = f"step {status} (t = {self.t[status]:.6g} s)" if status > 0 else f"status {status}"
             log.info("chord stepper: no converged result at %s; re-running the Newton stepper", where)
@@ -378,22 +432,36 @@ class Simulator:
                           design=d, dof_names=self.system.model.dof_names, stats=stats)
 
     def static_equilibrium(self, design, t0: float | None = None):
-        """(q, lam) of static equilibrium at t0 (default: the grid's start), careful Newton."""
+        """(q, lam) of static equilibrium at t0 (default: the grid's start), careful Newton in the
+        scaled unknowns of ``static_solver`` (increment test ``STATIC_STEPTOL``, m, rad and lam / F).
+        Raises StepConvergenceError with the scale, the last increment and residual."""
         d = self._check_design(design)
         t0 = self.t[0] if t0 is None else t0
         n = self.system.n_dof
+        F = float(self.static_force_scale(t0, d))
         z = np.concatenate([self.system.q_ref, np.zeros(self.system.n_con)])
-        res = np.inf
-        for _ in range(NEWTON_MAX_ITER):
-            R, J = (np.asarray(a) for a in self._static_res_jac(z, t0, d))
+        res = step = np.inf
+        for _ in range(STATIC_MAX_ITER):
+            R, J = (np.asarray(a) for a in self._static_res_jac(z, t0, d, F))
             R = R.ravel()
-            dz = np.linalg.solve(J, -R)
-            z = z + dz
             res = np.linalg.norm(R, np.inf)
-            if np.linalg.norm(dz[:n], np.inf) < 1e-14:
-                return z[:n], z[n:]
-        raise StepConvergenceError(f"static equilibrium at t = {t0} s: Newton did not converge "
-                                   f"in {NEWTON_MAX_ITER} iterations, residual {res:.3e} N", t0, res)
+            if not np.isfinite(res):
+                break
+            try:
+                dz = np.linalg.solve(J, -R)
+            except np.linalg.LinAlgError:
+                break
+            z = z + dz
+            step = np.linalg.norm(dz, np.inf)
+            if step < STATIC_STEPTOL:
+                return z[:n], F * z[n:]
+        raise StepConvergenceError(
+            f"static equilibrium at t = {t0:g} s: Newton from the reference configuration did not converge "
+            f"in {STATIC_MAX_ITER} iterations (last increment {step:.3e}, residual {res:.3e}, both scaled by "
+            f"the load scale {F:.4g} N). Likely causes: loads beyond the structure's stiffness at this design "
+            f"(buckling, or a deflection Newton cannot reach from the reference), a singular or redundant "
+            f"constraint set, or a drive inconsistent with the reference at t = {t0:g} s; "
+            f"start='reference' or 'rigid' avoids the static solve.", t0, res)
 
     def _run_careful(self, d) -> np.ndarray:
         L, p = self.layout, self.params
@@ -408,6 +476,7 @@ class Simulator:
         acc0, lam0 = (np.asarray(a).ravel() for a in self.initial_acceleration(q0, v0, self.t[0], d))
         h0 = self.t[1] - self.t[0]
         x = L.pack(q0, v0, acc0, acc0.copy(), p.beta * h0**2 * lam0)
+        F = self.force_scale(d)
         out = [x]
         for k in range(1, len(self.t)):
             h, t1 = self.t[k] - self.t[k - 1], self.t[k]
@@ -417,7 +486,7 @@ class Simulator:
             for _ in range(NEWTON_MAX_ITER):
                 R, J = self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d)
                 R = np.asarray(R).ravel()
-                res = np.linalg.norm(R, np.inf)
+                res = max(np.linalg.norm(R[:n], np.inf) / F, np.linalg.norm(R[n:], np.inf))
                 if not np.isfinite(res):
                     break
                 if res < NEWTON_ABSTOL:
@@ -425,13 +494,14 @@ class Simulator:
                     break
                 dz = np.linalg.solve(np.asarray(J), -R)
                 z = z + dz
-                if np.linalg.norm(dz, np.inf) < NEWTON_STEPTOL:
+                if max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL:
                     converged = True        # a converged step is accepted, on the last iteration too
                     break
             if not converged:
                 raise StepConvergenceError(
                     f"time step {k} (t = {t1:.6g} s, h = {h:.3g} s): Newton did not converge in "
-                    f"{NEWTON_MAX_ITER} iterations, scaled residual {res:.3e}. Likely causes: a time step "
+                    f"{NEWTON_MAX_ITER} iterations, scaled residual {res:.3e} (force rows in units of the "
+                    f"force scale {F:.4g} N). Likely causes: a time step "
                     f"too large for the prescribed motion, an inconsistent initial state, or a singular "
                     f"constraint set.", t1, res)
             qn, mun = z[:n], z[n:]
@@ -439,6 +509,36 @@ class Simulator:
             x = L.pack(qn, np.asarray(vn), np.asarray(accn), np.asarray(an), mun)
             out.append(x)
         return np.array(out)
+
+
+def _scaled_step_kernels(G: ca.Function, jac: ca.Function, n: int, m: int, n_par: int) -> tuple:
+    """The step kernels in scaled unknowns ``z' = (q1, mu1 / S)``, force rows divided by ``S``::
+
+        G'(z', [par; S]) = D_r G(D_z z', par),   J' = D_r J D_z,   D_z = diag(1, S),  D_r = diag(1 / S, 1)
+
+    (MX around the given, possibly compiled, kernels: their exact derivatives carry over)."""
+    z, par, S = ca.MX.sym("z", n + m), ca.MX.sym("par", n_par), ca.MX.sym("S")
+    zu = ca.vertcat(z[:n], S * z[n:])
+    R = G(zu, par)
+    J, R2 = jac(zu, par)
+    Rs = ca.vertcat(R[:n] / S, R[n:])
+    Dr = ca.diag(ca.vertcat(ca.DM.ones(n) / S, ca.DM.ones(m)))
+    Dz = ca.diag(ca.vertcat(ca.DM.ones(n), S * ca.DM.ones(m)))
+    Gs = ca.Function("ga_step_G_scaled", [z, ca.vertcat(par, S)], [Rs])
+    jacs = ca.Function("ga_step_G_scaled_jac_z", [z, ca.vertcat(par, S)],
+                       [ca.mtimes([Dr, J, Dz]), ca.vertcat(R2[:n] / S, R2[n:])])
+    return Gs, jacs
+
+
+def _static_guard(res_jac: ca.Function) -> ca.Function:
+    """``(z', t0, d, F) -> 0`` if the next Newton increment of the scaled static residual at ``z'``
+    is at most ``STATIC_CHECK_TOL`` (inf-norm), else NaN (also for NaN). Not differentiated."""
+    z, t0, d, F = (ca.MX.sym(k, *res_jac.size_in(i)) for i, k in enumerate(("z", "t0", "d", "F")))
+    R, J = res_jac(z, t0, d, F)
+    step = ca.norm_inf(ca.solve(J, R))
+    return ca.Function("static_guard", [z, t0, d, F], [ca.if_else(step <= STATIC_CHECK_TOL, 0, np.nan)],
+                       ["z", "t0", "d", "F"], ["nan_if_failed"],
+                       {"is_diff_in": [False] * 4, "is_diff_out": [False]})
 
 
 def _convergence_guard() -> ca.Function:
