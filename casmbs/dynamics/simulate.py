@@ -494,8 +494,9 @@ class Simulator:
                     break
                 dz = np.linalg.solve(np.asarray(J), -R)
                 z = z + dz
-                if max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL:
-                    converged = True        # a converged step is accepted, on the last iteration too
+                if (max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL
+                        and res <= STEP_CHECK_TOL):
+                    converged = True        # as the fast path's guard: a small increment and residual
                     break
             if not converged:
                 raise StepConvergenceError(
