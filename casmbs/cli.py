@@ -153,7 +153,11 @@ IPOPT_HINTS = {
     "Error_In_Step_Computation": "numerical trouble in the linear solver; try --solver-option mumps_pivtol=1e-6",
     "Invalid_Number_Detected": "a NaN/Inf appeared: the simulation may have diverged at some design",
     "infeasible_on_dynamic_problem": "the method's design violates the dynamic constraint (see 'method_status'); "
-                                     "try an integrated method (nested, simultaneous) from this design",
+                                     "for EQSL, try an integrated method (nested, simultaneous) from this design; "
+                                     "for an integrated method, raise max_iter or tighten its tolerances",
+    "simulation_failed": "a simulation did not converge at the design in the message (where: see the message); "
+                         "'casmbs simulate --design ...' shows it alone; a smaller time step h, tighter bounds or "
+                         "start = 'reference' may avoid it",
 }
 
 

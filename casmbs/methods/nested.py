@@ -92,7 +92,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, StepConvergenceError
 from ..interrupts import raise_if_requested
 from ..results import OptimizationResult
 from ..optim.filter_sqp import QP_QUIET, SQP_OPTIONS, WORD_OPTIONS, sqp
@@ -259,10 +259,17 @@ class ScaledModel:
     def _values(self, d) -> np.ndarray:
         raise_if_requested()        # Ctrl-C: at the latest before the next simulation
         try:
-            return self.ev.values(d)
+            c = self.ev.values(d)
         except RuntimeError as exc:
             self._failed(d, exc)
             return np.full(self.ev.n_instants, np.nan)
+        if not np.all(np.isfinite(c)):      # a step (or the static start) that did not converge: NaN
+            self._failed(d, no_converged_simulation(self.ev, d))
+        return c
+
+    def failed_at(self, x) -> bool:
+        """Whether the simulation of the (scaled) design ``x`` failed (its values hold NaN)."""
+        return not np.all(np.isfinite(self.g(x)))
 
     def _exact(self, d) -> np.ndarray:
         """J from the kept trajectory of d (forward) or by a reverse sweep (adjoint)."""
@@ -281,6 +288,18 @@ class ScaledModel:
             cols.append((self._values(dj) - c0) / hj)
             self.fd_simulations += 1
         return np.column_stack(cols)
+
+
+def no_converged_simulation(ev, d) -> StepConvergenceError:
+    """The error of a simulation of ``d`` (m) whose trajectory holds NaN: where it stopped."""
+    X = np.asarray(ev.trajectory(d))
+    bad = ~np.all(np.isfinite(X), axis=0)
+    k = int(np.argmax(bad)) if bad.any() else -1
+    t = ev.sim.t
+    where = ("the static equilibrium at the start did not converge" if k == 0 else
+             f"time step {k} (t = {t[k]:.6g} s) did not converge" if k > 0 else "a measure is not finite")
+    return StepConvergenceError(f"simulation of the design {np.round(d * 1e3, 4).tolist()} mm: {where}",
+                                float(t[max(k, 0)]))
 
 
 class Recorder:
@@ -432,6 +451,11 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         message += (f"; {model.failures} simulation(s) failed (trial points rejected), the last at "
                     f"{np.round(model.failed_design * 1e3, 4).tolist()} mm: {model.error}")
     d = model.design(out["x"])
+    status = out["status"]
+    if model.failed_at(out["x"]):       # never a success on a design that does not simulate
+        success, status = False, "simulation_failed"
+        message = (f"the simulation of the final design failed ({model.error}); the driver reported "
+                   f"{out['status']}: {message}")
     extra = {"sensitivity_evaluations": counts["sensitivity_evaluations"], "driver": own["driver"],
              "driver_options": dict(passthrough),
              "gradients": "forward differences" if fd else mode, "gradients_choice": why,
@@ -446,7 +470,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     if own["kkt_check"] and out["lam_g"] is not None:
         extra["driver_kkt"] = _kkt(model, problem, out)
     return OptimizationResult(
-        method=method, formulation=formulation, success=success, status=out["status"], message=message,
+        method=method, formulation=formulation, success=success, status=status, message=message,
         design=d, mass_kg=model.mass(d), iterations=out["iterations"], inner_iterations=None,
         dynamic_simulations=counts["simulations"], history=list(recorder.entries), extra=extra)
 

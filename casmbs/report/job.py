@@ -163,7 +163,8 @@ def make_figures(out: Path, problem, results: dict) -> dict:
 
     figs = {}
     for form, per_method in results.items():
-        ok = {m: r for m, r in per_method.items() if not r.get("error")}
+        ok = {m: r for m, r in per_method.items()
+              if not r.get("error") and (out / f"{form}_{m}" / "trajectory.npz").is_file()}   # not a failed simulation
         if not ok:
             continue
         hist = {m: ([h["iteration"] for h in r["history"]], [h["mass_kg"] for h in r["history"]]) for m, r in ok.items()}

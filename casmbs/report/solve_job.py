@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 
 from ..design.responses import constraint_values, simulator_for
-from ..errors import CasmbsError, InputError
+from ..errors import CasmbsError, InputError, StepConvergenceError
 from ..interrupts import catch_interrupts, raise_if_requested, requested
 from ..results import OptimizationResult, atomic_write_json, atomic_write_npz
 
@@ -94,7 +94,7 @@ def apply_feasibility(result: OptimizationResult, check: dict) -> None:
     """Keep the method's verdict; overrule it when the design violates the dynamic constraint."""
     result.extra["method_status"], result.extra["method_message"] = result.status, result.message
     result.extra["feasibility"] = check
-    if check["feasible"]:
+    if check["feasible"] or result.status == "simulation_failed":   # the cause stays the label
         return
     result.success, result.status = False, "infeasible_on_dynamic_problem"
     result.message = (f"the re-simulated maximum {check['max_constraint_mm']:.4f} mm exceeds the limit "
@@ -140,7 +140,12 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         result.history = hooks.history
     from ..methods.free_drives import resimulation_problem
 
-    check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # with its drives, if free
+    try:
+        check = resimulate(resimulation_problem(problem, result), formulation, result.design)   # with its drives, if free
+    except StepConvergenceError as exc:     # a failed simulation is a result, not a crash
+        raise_if_requested()
+        _simulation_failed(problem, result, out, exc)
+        return
     raise_if_requested()
     result.max_constraint_mm = check["max_mm"]
     result.extra.setdefault("max_constraint_time_s", check["t_max"])
@@ -161,6 +166,19 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
     if result.arrays:
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
+    atomic_write_json(out / "result.json", result.to_json(problem))
+
+
+def _simulation_failed(problem, result, out, exc) -> None:
+    """``result.json`` of a design whose careful re-simulation failed: ``success: false``, status
+    ``simulation_failed``, no trajectory (none is left from an earlier run)."""
+    result.extra["method_status"], result.extra["method_message"] = result.status, result.message
+    result.extra["resimulation_error"] = str(exc)
+    result.success, result.status, result.max_constraint_mm = False, "simulation_failed", None
+    result.message = (f"the careful re-simulation of the final design failed: {exc}; the method reported "
+                      f"{result.extra['method_status']}: {result.extra['method_message']}")
+    for name in ("trajectory.npz", "solution.npz"):
+        (out / name).unlink(missing_ok=True)
     atomic_write_json(out / "result.json", result.to_json(problem))
 
 
