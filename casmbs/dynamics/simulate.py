@@ -36,6 +36,16 @@ differentiated constraints::
     [Phi_q  0      ] [lam_0] = [-(Phi_tt + (Phi_q v)_q v + 2 Phi_qt v)]
 
 The state of a step is packed as ``x = [q; v; acc; a; mu]`` (:class:`StateLayout`).
+
+Newton tests relative to the loads. Every Newton here (the static start, the three steppers) tests
+the multipliers and the force rows of its residual in units of the force scale::
+
+    S(d) = max(1 N, |g_int(q_ref, d) - g_ext(q_ref, t_0, d)|_inf)
+
+(the loads at the reference; ``Simulator.force_scale``), the positions and constraint rows in m,
+rad. Scaling every force of a mechanism by k (stiffnesses and masses) then leaves its tests, its
+iterations and its motion unchanged: absolute tolerances (1e-9 N, 1e-13 in mu) are below the
+round-off of kN-level constraint forces (tests/test_static_start_random.py).
 """
 from __future__ import annotations
 
@@ -55,8 +65,10 @@ from .rigid import solve_rigid
 
 log = logging.getLogger(__name__)
 
-NEWTON_ABSTOL = 1e-13      # inf-norm of the scaled step residual (~1e-6 N at h = 5e-4 s)
-NEWTON_STEPTOL = 1e-13     # inf-norm of the Newton increment (m, rad)
+# the steps' tests: force rows (beta h^2 r) and multipliers (mu = beta h^2 lam) in units of the force
+# scale S (:meth:`Simulator.force_scale`, N), positions and constraint rows in m, rad
+NEWTON_ABSTOL = 1e-13      # inf-norm of the scaled step residual (~1e-6 S at h = 5e-4 s)
+NEWTON_STEPTOL = 1e-13     # inf-norm of the scaled Newton increment (m, rad, mu / S)
 NEWTON_MAX_ITER = 25
 ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
 ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER}
@@ -71,8 +83,8 @@ STATIC_OPTS = {"abstol": STATIC_RTOL, "abstolStep": STATIC_STEPTOL, "max_iter": 
                "error_on_fail": False}
 # a static solution whose next (scaled) Newton increment exceeds this is not converged
 STATIC_CHECK_TOL = 1e-8
-# a fast-path step whose scaled residual at its result exceeds this is not converged
-STEP_CHECK_TOL = 1e-9         # a step whose residual stays above this is a failure
+# a step whose scaled residual (force rows / S) at its result exceeds this is not converged
+STEP_CHECK_TOL = 1e-9
 # compile=None (automatic): compile the step kernels for runs of at least this many
 # steps, if their C is not larger than this (a safety limit: the element-mapped kernels
 # of :mod:`casmbs.dynamics.step_kernels` give about 0.2 MB of C for any mesh); other
