@@ -92,3 +92,17 @@ def test_200_random_designs_simulate_the_whole_horizon(four_bar, k):
         except Exception as exc:  # noqa: BLE001
             failed.append((i, str(exc)))
     assert not failed, f"{len(failed)} of 200 failed, first {failed[:3]}"
+
+
+def test_a_static_start_that_does_not_converge_is_one_clear_line(tmp_path, capsys):
+    # a 10.7 mm coupler under a 200 kg point mass (1.96 kN): a deflection Newton does not reach from
+    # the reference (a true failure, not round-off; 2 of 50 random designs of this variant)
+    from casmbs import cli
+
+    rc = cli.main(["simulate", str(FOUR_BAR), "--small", "--set", "mass_coupler=200",
+                   "--design", "10.74,53.18,59.06,57.86", "--out", str(tmp_path / "s")])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert err.startswith("error: static equilibrium at t = 0 s: Newton from the reference configuration did not "
+                          "converge") and "load scale 1966 N" in err and "Likely causes" in err
+    assert "Traceback" not in err and "static_newton_rf" not in err and len(err.splitlines()) == 1
