@@ -4,7 +4,9 @@ equilibrium with no failure, at its own force level and with every force scaled 
 Scaling E, the densities and the point mass by k leaves the motion and the deflections unchanged
 and multiplies every force by k (the multipliers reach 2.4 MN at k = 1e5): the Newton tests must
 mean the same. Before the tests were relative to the load scale (casmbs.dynamics.simulate), the
-static start of 118 of these 200 designs failed at k = 1e5, and every step failed its residual check.
+fast path's static start of 98 of these 200 designs failed at k = 1e5 (raising a RuntimeError with a
+CasADi dump), and the whole SMALL horizon failed for 20 of the first 20 (a step's residual check);
+at k = 1 none failed.
 """
 from __future__ import annotations
 
