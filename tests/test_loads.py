@@ -268,11 +268,8 @@ def test_offset_rigid_pendulum_period_and_pin_reaction():
     tr = free_run(model, 5 * T, 2000)
     assert period(tr.t, tr.q[:, 2] + math.pi / 2) == pytest.approx(T, rel=PERIOD_REL)   # measured 2.1e-5
     # Newton for the centre of mass: the pin force -lam equals m (a_c - g), a_c written out here,
-    # to the step's Newton tolerance NEWTON_ABSTOL on beta h^2 r / S, S the force scale (the weight,
-    # 19.62 N): 1.6e-6 N here; measured 1.9e-7 N (4.1e-8 N when the test was absolute, S = 1 N)
-    S = Simulator(assemble(model), tr.t[:2]).force_scale([])
-    assert S == pytest.approx(m * g, rel=1e-12)
-    tol = 2 * NEWTON_ABSTOL * S / (0.25 * (tr.t[1] - tr.t[0]) ** 2)
+    # to the step's Newton tolerance NEWTON_ABSTOL on beta h^2 r (4e-8 N here; measured 4.1e-8 N)
+    tol = 2 * NEWTON_ABSTOL / (0.25 * (tr.t[1] - tr.t[0]) ** 2)
     th, w, al = tr.q[:, 2], tr.v[:, 2], tr.acc[:, 2]
     off = l * np.column_stack([np.cos(th), np.sin(th)])
     a_c = tr.acc[:, :2] + al[:, None] * np.column_stack([-off[:, 1], off[:, 0]]) - (w**2)[:, None] * off

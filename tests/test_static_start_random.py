@@ -106,5 +106,5 @@ def test_a_static_start_that_does_not_converge_is_one_clear_line(tmp_path, capsy
     err = capsys.readouterr().err
     assert rc == 3
     assert err.startswith("error: static equilibrium at t = 0 s: Newton from the reference configuration did not "
-                          "converge") and "load scale 1966 N" in err and "Likely causes" in err
+                          "converge") and "in units of the force scale, 19.66 N" in err and "Likely causes" in err
     assert "Traceback" not in err and "static_newton_rf" not in err and len(err.splitlines()) == 1

@@ -24,10 +24,9 @@ evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
 
     |(dq, dmu / S)_{i-1}|_inf < steptol   and   |(R_force / S, R_constraint)(z_i)|_inf <= check_tol
 
-with ``S`` the run's force scale (:meth:`casmbs.dynamics.simulate.Simulator.force_scale`, N, at
-least 1): the multipliers and the force rows are tested relative to the loads, so that the
-tests mean the same whatever the force level (kN-level constraint forces leave round-off far above
-an absolute 1e-13 in ``mu``)
+with ``S`` the run's force scale (:meth:`casmbs.dynamics.simulate.Simulator.force_scale`: 1 for loads
+up to 100 N, proportional to the loads above), so that the tests mean the same whatever the force
+level (kN-level constraint forces leave round-off far above an absolute 1e-13 in ``mu``)
 
 and then ``z_i - J^{-1} R(z_i)`` is stored (the residual is in hand: one solve, no
 evaluation), which takes the error down by the contraction ratio

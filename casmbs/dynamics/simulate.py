@@ -40,12 +40,13 @@ The state of a step is packed as ``x = [q; v; acc; a; mu]`` (:class:`StateLayout
 Newton tests relative to the loads. Every Newton here (the static start, the three steppers) tests
 the multipliers and the force rows of its residual in units of the force scale::
 
-    S(d) = max(1 N, |g_int(q_ref, d) - g_ext(q_ref, t_0, d)|_inf)
+    S(d) = max(1, |g_int(q_ref, d) - g_ext(q_ref, t_0, d)|_inf / ABSOLUTE_LOADS)    [N]
 
-(the loads at the reference; ``Simulator.force_scale``), the positions and constraint rows in m,
-rad. Scaling every force of a mechanism by k (stiffnesses and masses) then leaves its tests, its
-iterations and its motion unchanged: absolute tolerances (1e-9 N, 1e-13 in mu) are below the
-round-off of kN-level constraint forces (tests/test_static_start_random.py).
+(``Simulator.force_scale``), the positions and constraint rows in m, rad: absolute tests for loads up
+to ``ABSOLUTE_LOADS`` (100 N; every shipped problem), relative to the loads above. Scaling every
+force of a mechanism by k (stiffnesses and masses) then leaves its motion unchanged: absolute
+tolerances (1e-9 N, 1e-13 in mu) are below the round-off of kN-level constraint forces
+(tests/test_static_start_random.py).
 """
 from __future__ import annotations
 
@@ -67,19 +68,20 @@ log = logging.getLogger(__name__)
 
 # the steps' tests: force rows (beta h^2 r) and multipliers (mu = beta h^2 lam) in units of the force
 # scale S (:meth:`Simulator.force_scale`, N), positions and constraint rows in m, rad
-NEWTON_ABSTOL = 1e-13      # inf-norm of the scaled step residual (~1e-6 S at h = 5e-4 s)
+NEWTON_ABSTOL = 1e-13      # inf-norm of the scaled step residual (~1e-6 S N at h = 5e-4 s)
 NEWTON_STEPTOL = 1e-13     # inf-norm of the scaled Newton increment (m, rad, mu / S)
 NEWTON_MAX_ITER = 25
 ROOTFINDER = "fast_newton"  # code-generatable; 'newton' is the alternative
 ROOT_OPTS = {"abstol": NEWTON_ABSTOL, "abstolStep": NEWTON_STEPTOL, "max_iter": NEWTON_MAX_ITER}
-# statics: the force rows and the multipliers in units of the force scale F(d) =
-# max(STATIC_FORCE_FLOOR, |g_int - g_ext|_inf at the reference), so that both tests are relative
-# to the loads (the round-off of kN-level constraint forces is far above any absolute 1e-9 N)
-STATIC_FORCE_FLOOR = 1.0    # N
-STATIC_RTOL = 1e-12         # inf-norm of the scaled residual: force rows / F, constraint rows in m, rad
+# every Newton's force rows and multipliers are tested in units of the force scale (N)
+# S(d) = max(1, L(d) / ABSOLUTE_LOADS), L the loads at the reference (|g_int - g_ext|_inf): absolute
+# tests (as tight as ever) for loads up to ABSOLUTE_LOADS, relative to the loads above, where the
+# round-off of kN-level constraint forces is far above an absolute 1e-9 N or 1e-13 in mu
+ABSOLUTE_LOADS = 100.0      # N
+STATIC_ABSTOL = 1e-9        # inf-norm of the scaled residual: force rows / F (N), constraint rows (m, rad)
 STATIC_STEPTOL = 1e-10      # inf-norm of the scaled increment: m, rad and multipliers / F
 STATIC_MAX_ITER = 50
-STATIC_OPTS = {"abstol": STATIC_RTOL, "abstolStep": STATIC_STEPTOL, "max_iter": STATIC_MAX_ITER,
+STATIC_OPTS = {"abstol": STATIC_ABSTOL, "abstolStep": STATIC_STEPTOL, "max_iter": STATIC_MAX_ITER,
                "error_on_fail": False}
 # a static solution whose next (scaled) Newton increment exceeds this is not converged
 STATIC_CHECK_TOL = 1e-8
@@ -277,8 +279,8 @@ class Simulator:
 
             R'(z'; t0, d, F) = [(g_int(q, d) - g_ext(q, t0, d)) / F + Phi_q(q, t0)^T lam';  Phi(q, t0)]
 
-        ``F(t0, d) = max(STATIC_FORCE_FLOOR, |g_int - g_ext|_inf at q_ref)`` [N] (``static_force_scale``):
-        the residual and increment tests are relative to the loads. ``static_solver(z0, [t0; d]) -> z``
+        ``F(t0, d) = max(1, |g_int - g_ext|_inf at q_ref / ABSOLUTE_LOADS)`` (``static_force_scale``):
+        the residual and increment tests are absolute up to loads of ``ABSOLUTE_LOADS``, relative above. ``static_solver(z0, [t0; d]) -> z``
         takes and returns unscaled ``z = (q, lam)``, NaN when its next Newton increment exceeds
         ``STATIC_CHECK_TOL`` (a failure is data, not an exception)."""
         s = self.system
@@ -287,13 +289,16 @@ class Simulator:
         zs = ca.vertcat(q, lam_s)
         Rs = ca.vertcat(s.static_residual_at(q, t0, d) / F + s.phi_q(q, t0).T @ lam_s, s.phi(q, t0))
         self._static_res_jac = ca.Function("static_newton", [zs, t0, d, F], [Rs, ca.jacobian(Rs, zs)])
-        scale = ca.fmax(STATIC_FORCE_FLOOR, ca.norm_inf(s.static_residual_at(ca.DM(s.q_ref), t0, d)))
+        scale = ca.fmax(1.0, ca.norm_inf(s.static_residual_at(ca.DM(s.q_ref), t0, d)) / ABSOLUTE_LOADS)
         self.static_force_scale = ca.Function("static_force_scale", [t0, d], [scale], ["t0", "d"], ["F"])
-        self._dsym = ca.MX.sym("d", nd)
+        # in the graphs the scale is a unit, not a quantity: not differentiated (the solution does not
+        # depend on it; its derivative would add and cancel terms of the size of the loads)
+        self._force_scale_nd = ca.Function("force_scale_nd", [t0, d], [scale], ["t0", "d"], ["F"],
+                                           {"is_diff_in": [False, False], "is_diff_out": [False]})
         G = ca.Function("static_G", [zs, ca.vertcat(t0, d, F)], [Rs])
         rf = ca.rootfinder("static_newton_rf", ROOTFINDER, G, STATIC_OPTS)
         z0, par = ca.MX.sym("z0", n + m), ca.MX.sym("p", 1 + nd)
-        Fm = self.static_force_scale(par[0], par[1:])
+        Fm = self._force_scale_nd(par[0], par[1:])
         unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
         z1 = rf(z0 / unit, ca.vertcat(par, Fm))
         nan_if_failed = _static_guard(self._static_res_jac)(z1, par[0], par[1:], Fm)
@@ -304,14 +309,13 @@ class Simulator:
         return 4 * self.system.n_dof + 2 + self.system.n_design
 
     def _force_scale_expr(self, d):
-        """The steppers' force scale ``S(d) = static_force_scale(t_0, d)`` [N] (loads at the reference, at
-        least ``STATIC_FORCE_FLOOR``), not differentiated (a unit, not a quantity)."""
-        return ca.Function("ga_force_scale", [self._dsym], [self.static_force_scale(self.t[0], self._dsym)],
-                           {"is_diff_in": [False], "is_diff_out": [False]})(d)
+        """The steppers' force scale ``S(d) = static_force_scale(t_0, d)``, not differentiated."""
+        return self._force_scale_nd(self.t[0], d)
 
     def force_scale(self, design) -> float:
-        """The force scale ``S`` [N] of the steppers' tests at ``design`` (m): the multipliers and
-        force rows are tested in units of S, the positions and constraint rows in m, rad."""
+        """The force scale ``S = max(1, loads at the reference / ABSOLUTE_LOADS)`` of the Newton tests at
+        ``design`` (m): the multipliers and force rows are tested in units of S N, the positions and
+        constraint rows in m, rad."""
         return float(self.static_force_scale(self.t[0], self._check_design(design)))
 
     def _compile_kernels(self, option) -> codegen.CompileResult:
@@ -337,9 +341,9 @@ class Simulator:
         """``step``, ``run_steps`` and ``trajectory_function`` on the given kernels.
 
         The rootfinder solves the step in scaled unknowns ``z' = (q1, mu1 / S)`` with the force rows
-        divided by the force scale ``S = force_scale(d)`` (N, :meth:`force_scale`), so that its
-        residual and increment tests are relative to the loads; the careful and chord steppers test
-        the same scaled quantities."""
+        divided by the force scale ``S = force_scale(d)`` (:meth:`force_scale`), so that its residual
+        and increment tests are relative to the loads above ``ABSOLUTE_LOADS``; the careful and chord
+        steppers test the same scaled quantities."""
         L, p, nd = self.layout, self.params, self.system.n_design
         n, m = self.system.n_dof, self.system.n_con
         G, jac = kernels["ga_step_G"], kernels["ga_step_G_jac_z"]
@@ -469,8 +473,8 @@ class Simulator:
                 return z[:n], F * z[n:]
         raise StepConvergenceError(
             f"static equilibrium at t = {t0:g} s: Newton from the reference configuration did not converge "
-            f"in {STATIC_MAX_ITER} iterations (last increment {step:.3e}, residual {res:.3e}, both scaled by "
-            f"the load scale {F:.4g} N). Likely causes: loads beyond the structure's stiffness at this design "
+            f"in {STATIC_MAX_ITER} iterations (last increment {step:.3e}, residual {res:.3e}, forces and "
+            f"multipliers in units of the force scale, {F:.4g} N). Likely causes: loads beyond the structure's stiffness at this design "
             f"(buckling, or a deflection Newton cannot reach from the reference), a singular or redundant "
             f"constraint set, or a drive inconsistent with the reference at t = {t0:g} s; "
             f"start='reference' or 'rigid' avoids the static solve.", t0, res)
@@ -514,7 +518,7 @@ class Simulator:
                 raise StepConvergenceError(
                     f"time step {k} (t = {t1:.6g} s, h = {h:.3g} s): Newton did not converge in "
                     f"{NEWTON_MAX_ITER} iterations, scaled residual {res:.3e} (force rows in units of the "
-                    f"force scale {F:.4g} N). Likely causes: a time step "
+                    f"force scale, {F:.4g} N). Likely causes: a time step "
                     f"too large for the prescribed motion, an inconsistent initial state, or a singular "
                     f"constraint set.", t1, res)
             qn, mun = z[:n], z[n:]
