@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import ast
+import json
 import sys
 from pathlib import Path
 
@@ -97,6 +98,5 @@ def test_report_a_method_failure_is_a_result_not_a_case_that_did_not_run(tmp_pat
     out = capsys.readouterr().out
     assert rc == 0, out
     assert "did not run" not in out
-    import json
     res = json.loads((tmp_path / "r" / "radial_nested" / "result.json").read_text())
     assert res["success"] is False and res["iterations"] == 1

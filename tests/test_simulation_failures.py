@@ -11,8 +11,6 @@ import json
 from pathlib import Path
 
 import casadi as ca
-import numpy as np
-import pytest
 
 from casmbs import cli
 from casmbs.dynamics.simulate import Simulator
