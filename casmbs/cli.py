@@ -239,7 +239,11 @@ IPOPT_HINTS = {
     "Error_In_Step_Computation": "numerical trouble in the linear solver; try --solver-option mumps_pivtol=1e-6",
     "Invalid_Number_Detected": "a NaN/Inf appeared: the simulation may have diverged at some design",
     "infeasible_on_dynamic_problem": "the method's design violates the dynamic constraint (see 'method_status'); "
-                                     "try an integrated method (nested, simultaneous) from this design",
+                                     "for EQSL, try an integrated method (nested, simultaneous) from this design; "
+                                     "for an integrated method, raise max_iter or tighten its tolerances",
+    "simulation_failed": "a simulation did not converge at the design in the message (where: see the message); "
+                         "'casmbs simulate --design ...' shows it alone; a smaller time step h, tighter bounds or "
+                         "start = 'reference' may avoid it",
 }
 
 
@@ -303,9 +307,12 @@ def cmd_report(args) -> int:
     if args.problem is not None:
         load_problem_module(args.problem)
     with _holding(args, out):
-        run_report(out, reuse=args.reuse, small=args.small, problem_path=args.problem, methods=methods,
-                   progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
+        data = run_report(out, reuse=args.reuse, small=args.small, problem_path=args.problem, methods=methods,
+                          progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
     print(f"wrote {args.out}/report.md and report.html")
+    if data["not_run"]:
+        print(f"{len(data['not_run'])} of {data['cases']} cases did not run: " + "; ".join(data["not_run"]))
+        return 3
     return 0
 
 
