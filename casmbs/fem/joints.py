@@ -24,7 +24,10 @@ a CasADi scalar (m or rad), so that their time derivatives are exact.
 * :class:`PrescribedRelativeRotation` ``(a, b, f)``: ``theta_b - theta_a - f(t) = 0``;
 * :class:`PrescribedTranslation` ``(node, f, axis)``: ``e . (p - origin) - f(t) = 0``,
   ``origin`` by default the node's reference position (so ``f`` is the displacement
-  along the line); ``axis = (1, 0)``, ``origin = (0, 0)`` prescribes ``x = f(t)``.
+  along the line); ``axis = (1, 0)``, ``origin = (0, 0)`` prescribes ``x = f(t)``;
+* :class:`Distance` ``(a, b, length)``: points ``a`` and ``b`` (nodes, or fixed ground points
+  ``(x, y)``) at the distance ``L`` (a number, or ``f(t)``: a cylinder, cable or linear
+  actuator as a drive), ``(|p_b - p_a|^2 - L^2) / (2 L) = 0`` (not linear).
 
 :func:`redundant_rows` finds rows of a constraint Jacobian that depend on others
 (closed loops modelled twice), by the singular values of ``Phi_q`` at the reference.
@@ -367,8 +370,101 @@ class PrescribedTranslation(Joint):
         return [ex * (x - self.origin[0]) + ey * (y - self.origin[1]) - self.function(t)]
 
 
+def _length_at(name: str, length, t: float) -> float:
+    """The value (m) of a constant length or of a prescribed ``f(t)`` at time ``t`` (s)."""
+    if not callable(length):
+        return float(length)
+    ts = ca.SX.sym("t")
+    return float(ca.Function("length", [ts], [ca.SX(length(ts))])(t))
+
+
+@dataclass(frozen=True)
+class Distance(Joint):
+    r"""Points ``a`` and ``b`` at the distance ``L``: a rod, a cable held taut, a hydraulic cylinder.
+
+    ``a``, ``b``: a node name, or a ground point ``(x, y)`` (m) fixed in the inertial frame;
+    at least one is a node. ``length``: ``L`` > 0 (m), a number, or a callable ``f(t)``
+    returning a CasADi scalar (m): a prescribed length, a drive (a cylinder, a linear
+    actuator). With ``d = p_b - p_a``::
+
+        Phi = (d . d - L(t)^2) / (2 L(t)) = 0              1 row, not linear
+
+    Why this form rather than ``|d| - L``: it is a polynomial in the coordinates, so its
+    first and second derivatives exist everywhere (no ``1/|d|`` in the Hessian that the
+    simultaneous NLP and the sensitivities use), and dividing by ``2 L`` keeps the row in
+    metres with a unit gradient on the constraint, ``Phi_q = d^T / L = e^T`` where
+    ``|d| = L`` (``e`` the unit vector from a to b), like the other joints' rows; its
+    multiplier is then the force along the line (N), to the sign convention of the
+    constraint forces ``Phi_q^T lam``. It is singular only at ``d = 0``, so coincident
+    points at the reference and ``L <= 0`` are refused by :meth:`validate`.
+    """
+
+    a: str | tuple
+    b: str | tuple
+    length: float | Callable = field(compare=False, default=None)
+    name: str | None = None
+    rows: ClassVar[int] = 1
+    linear: ClassVar[bool] = False
+
+    def __post_init__(self):
+        for key in ("a", "b"):
+            val = getattr(self, key)
+            if isinstance(val, list):
+                object.__setattr__(self, key, tuple(val))
+        label = lambda p: p if isinstance(p, str) else "ground"  # noqa: E731
+        _auto_name(self, f"distance({label(self.a)},{label(self.b)})")
+
+    @property
+    def nodes(self) -> tuple:
+        return tuple(p for p in (self.a, self.b) if isinstance(p, str))
+
+    def _ground(self, key: str) -> tuple:
+        return _point(self.name, f"ground point {key}", getattr(self, key))
+
+    def validate(self, nodes):
+        for key in ("a", "b"):
+            val = getattr(self, key)
+            if not isinstance(val, str):
+                self._ground(key)
+        if not self.nodes:
+            raise InputError(f"joint {self.name!r}: couples two ground points {self.a!r} and {self.b!r}; "
+                             f"at least one end must be a node")
+        super().validate(nodes)
+        ref = [(nodes[p].x, nodes[p].y) if isinstance(p, str) else self._ground(k)
+               for k, p in (("a", self.a), ("b", self.b))]
+        gap = math.hypot(ref[1][0] - ref[0][0], ref[1][1] - ref[0][1])
+        if not gap > 0:
+            raise InputError(f"joint {self.name!r}: its points coincide at the reference configuration "
+                             f"({ref[0][0]}, {ref[0][1]}) m; the distance joint is singular at zero length")
+        if callable(self.length):
+            check_function(self.name, self.length)
+        elif isinstance(self.length, bool) or not isinstance(self.length, (int, float)):
+            raise InputError(f"joint {self.name!r}: length must be a number (m) or a callable f(t), "
+                             f"got {self.length!r}")
+        try:
+            L0 = _length_at(self.name, self.length, 0.0)
+        except RuntimeError as exc:
+            raise InputError(f"joint {self.name!r}: prescribed length fails at t = 0 s: {exc}") from exc
+        if not (math.isfinite(L0) and L0 > 0):
+            raise InputError(f"joint {self.name!r}: length must be > 0 m, got {L0!r} m"
+                             + (" at t = 0 s" if callable(self.length) else ""))
+
+    def residual(self, X, t):
+        it = iter(X)
+        pts = []
+        for p in (self.a, self.b):
+            if isinstance(p, str):
+                x, y, _ = next(it)
+                pts.append((x, y))
+            else:
+                pts.append(p)
+        dx, dy = pts[1][0] - pts[0][0], pts[1][1] - pts[0][1]
+        L = self.length(t) if callable(self.length) else float(self.length)
+        return [(dx * dx + dy * dy - L * L) / (2 * L)]
+
+
 JOINT_TYPES = (GroundPin, Revolute, Weld, Prismatic, PrescribedRotation, PrescribedRelativeRotation,
-               PrescribedTranslation)
+               PrescribedTranslation, Distance)
 
 
 def row_names(joints) -> list:

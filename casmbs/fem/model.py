@@ -17,7 +17,9 @@ there), added with :meth:`Model.add_joint` or the conveniences:
 * ``prismatic(node, axis, ...)`` (:class:`Prismatic`): sliding along a line;
 * ``prescribe_rotation(node, f)``: ``theta - f(t) = 0`` (absolute rotation);
 * ``prescribe_relative_rotation(a, b, f)``: ``theta_b - theta_a - f(t) = 0``;
-* ``prescribe_translation(node, f, axis)``, ``prescribe_position(node, fx, fy)``.
+* ``prescribe_translation(node, f, axis)``, ``prescribe_position(node, fx, fy)``;
+* ``distance(a, b, length)`` (:class:`Distance`): points (nodes or ground ``(x, y)``) at a
+  constant or prescribed length ``L(t)`` (a cylinder or linear actuator).
 
 Prescribed functions ``f`` take a CasADi scalar ``t`` (s) and return a CasADi
 expression (rad or m), so that their time derivatives are exact. :meth:`Model.validate`
@@ -45,7 +47,7 @@ import casadi as ca
 from ..errors import InputError
 from . import loads as _loads
 from .rigid_body import RigidBody
-from .joints import (JOINT_TYPES, GroundPin, Joint, PrescribedRelativeRotation, PrescribedRotation,
+from .joints import (JOINT_TYPES, Distance, GroundPin, Joint, PrescribedRelativeRotation, PrescribedRotation,
                      PrescribedTranslation, Prismatic, Revolute, Weld, constraint_rows, redundant_rows)
 from .sections import TubeSection
 
@@ -324,6 +326,10 @@ class Model:
             self.prescribe_translation(node, fx, (1.0, 0.0), (0.0, 0.0), f"{base}.x")
         if fy is not None:
             self.prescribe_translation(node, fy, (0.0, 1.0), (0.0, 0.0), f"{base}.y")
+
+    def distance(self, a, b, length, name: str | None = None) -> None:
+        """Points ``a``, ``b`` (node names or ground points ``(x, y)``, m) at ``length`` (m, or ``f(t)``)."""
+        self.add_joint(Distance(a, b, length, name))
 
     def bound_constraints(self) -> list:
         """The joints with their reference quantities taken from the nodes (:meth:`Joint.bind`)."""
