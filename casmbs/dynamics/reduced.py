@@ -53,35 +53,39 @@ class ReducedCoordinates:
         return x - y @ self.N.T, y
 
 
-def reduced_coordinates(system: System) -> ReducedCoordinates:
-    """Eliminate the kinematic constraints; InputError names one that is not linear in q."""
-    n, m = system.n_dof, system.n_con
+def reduced_coordinates(system: System, rows=None) -> ReducedCoordinates:
+    """Eliminate the kinematic constraints' ``rows`` (indices into Phi; default all); InputError names
+    one that is not linear in q. With ``rows`` the other rows stay constraints with multipliers
+    (the simultaneous transcription's nonlinear joints, :mod:`casmbs.methods.transcription`)."""
+    n = system.n_dof
+    sel = list(range(system.n_con)) if rows is None else [int(i) for i in rows]
+    m = len(sel)
     rng = np.random.default_rng(0)
-    A = np.asarray(system.phi_q(np.zeros(n), 0.0))
+    A = np.asarray(system.phi_q(np.zeros(n), 0.0))[sel].reshape(m, n)
     joints = system.model.constraints
+    names = [row_names(joints)[i] for i in sel]
     for j in joints:
-        if not j.linear:
+        if not j.linear and j.name in names:
             raise InputError(f"constraint {j.name!r}: reduced coordinates need constraints linear in q "
                              f"with a constant Jacobian ({type(j).__name__} is not)")
-    names = row_names(joints)
     for _ in range(3):      # a safeguard for joint classes whose ``linear`` flag is wrong
         q, t = rng.normal(size=n), float(rng.uniform(0.0, 1.0))
-        gap = np.asarray(system.phi(q, t)).ravel() - np.asarray(system.phi(np.zeros(n), t)).ravel() - A @ q
+        gap = np.asarray(system.phi(q, t)).ravel()[sel] - np.asarray(system.phi(np.zeros(n), t)).ravel()[sel] - A @ q
         bad = (np.abs(gap) > LINEARITY_TOL * (1 + np.abs(q).max())) | \
-              (np.abs(np.asarray(system.phi_q(q, t)) - A).max(axis=1) > LINEARITY_TOL)
+              (np.abs(np.asarray(system.phi_q(q, t))[sel].reshape(m, n) - A).max(axis=1, initial=0.0) > LINEARITY_TOL)
         if np.any(bad):
             raise InputError(f"constraint {names[int(np.argmax(bad))]!r}: reduced coordinates need "
                              f"constraints linear in q with a constant Jacobian")
     dep = _pivot_columns(A, names)
     ind = [j for j in range(n) if j not in dep]
-    AD_inv = np.linalg.inv(A[:, dep])
+    AD_inv = np.linalg.inv(A[:, dep]) if dep else np.zeros((0, 0))
     N = np.zeros((n, len(ind)))
     N[ind, np.arange(len(ind))] = 1.0
     N[dep, :] = -AD_inv @ A[:, ind]
     P = np.zeros((n, m))
     P[dep, :] = AD_inv
     ts = ca.SX.sym("t")
-    b = -system.phi(ca.SX.zeros(n), ts)
+    b = -system.phi(ca.SX.zeros(n), ts)[sel] if m else ca.SX(0, 1)
     return ReducedCoordinates(A=A, N=N, P=P, independent=tuple(ind), dependent=tuple(dep),
                               b=ca.Function("b", [ts], [b]),
                               b_tt=ca.Function("b_tt", [ts], [ca.jacobian(ca.jacobian(b, ts), ts)]))

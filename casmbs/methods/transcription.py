@@ -106,6 +106,7 @@ import numpy as np
 from .. import codegen
 from ..dynamics import genalpha
 from ..fem.assembly import System, assemble
+from ..fem.joints import row_names
 from ..fem.residual_hessian import lagrangian_hessian
 from ..errors import InputError
 from .nlp_assembly import RowGroup, assemble_nlp, compiler, group_function, hessian_sparsity
@@ -162,6 +163,7 @@ class TrajectoryLayout:
     n_design: int
     stagewise: bool = False
     free: object = None        # casmbs.methods.free_drives.FreeDrives: drive blocks after the design
+    joints: object = None      # NonlinearRows: the multiplier blocks "mu" per instant and "mu_s" after the design
 
     @property
     def n_steps(self) -> int:
@@ -172,16 +174,21 @@ class TrajectoryLayout:
         return self.rc.n_red
 
     @property
+    def n_mu(self) -> int:
+        """Rows of the nonlinear joints, kept as constraints with multipliers (0: every joint eliminated)."""
+        return 0 if self.joints is None else self.joints.m
+
+    @property
     def stage_size(self) -> int:
         """Variables of one instant (and of its step's control, stagewise)."""
         r = self.n_red
-        return len(BLOCKS) * r + (self.n_design + r if self.stagewise else 0)
+        return len(BLOCKS) * r + self.n_mu + (self.n_design + r if self.stagewise else 0)
 
     @property
     def size(self) -> int:
         if self.stagewise:
             return self.stage_size * (self.n_steps + 1) - self.n_red
-        return self.stage_size * (self.n_steps + 1) + self.n_design + self.n_free_vars
+        return self.stage_size * (self.n_steps + 1) + self.n_design + self.n_mu + self.n_free_vars
 
     @property
     def n_free_vars(self) -> int:
@@ -191,7 +198,7 @@ class TrajectoryLayout:
         """Indices in w of the free drives' ``block`` (delta, its rates) at instant(s) k: (nf,), (len(k), nf)."""
         nf = self.free.n
         ks = np.arange(self.n_steps + 1) if k is None else np.asarray(k)
-        base = self.stage_size * (self.n_steps + 1) + self.n_design
+        base = self.stage_size * (self.n_steps + 1) + self.n_design + self.n_mu
         return base + ks[..., None] * len(BLOCKS) * nf + BLOCKS.index(block) * nf + np.arange(nf)
 
     def free_scale(self, block: str) -> float:
@@ -213,6 +220,12 @@ class TrajectoryLayout:
         if block == "u" and self.stagewise:
             ks = np.arange(self.n_steps) if k is None else np.asarray(k)
             return ks[..., None] * self.stage_size + nb + self.n_design + np.arange(r)
+        if block == "mu":           # scaled multipliers of the nonlinear joints at instant(s) k
+            ks = np.arange(self.n_steps + 1) if k is None else np.asarray(k)
+            return ks[..., None] * self.stage_size + nb + np.arange(self.n_mu)
+        if block == "mu_s":         # those of the static equilibrium at t_0
+            base = self.stage_size * (self.n_steps + 1) + self.n_design
+            return np.arange(base, base + self.n_mu)
         if block not in BLOCKS:
             raise InputError(f"layout block: unknown {block!r}, expected one of "
                              f"{BLOCKS + (('u', 'd') if self.stagewise else ('d',))}")
@@ -249,19 +262,30 @@ class TrajectoryLayout:
         return X if k is None else X[k]
 
     def lam(self, w, system: System, k=None) -> np.ndarray:
-        """Multipliers (N+1, m), or (m,) at instant k: ``-(A A^T)^{-1} A r(q, v, acc, t, d)``."""
+        """Multipliers (N+1, m), or (m,) at instant k, in the model's row order: the nonlinear joints'
+        ``mu / (beta h^2)`` from w, the linear rows' ``-(A A^T)^{-1} A (r + Phi_n,q^T lam_n)``."""
         Q, V, ACC = (self.full(w, b).T for b in ("q", "v", "acc"))
         d, n1 = self.design(w), self.n_steps + 1
         R = np.asarray(system.residual.map(n1)(Q, V, ACC, self.t[None, :], np.repeat(d[:, None], n1, axis=1)))
         A = self.rc.A
-        L = -np.linalg.solve(A @ A.T, A @ R).T
-        return L if k is None else L[k]
+        out = np.zeros((n1, system.n_con))
+        if self.n_mu:
+            jt = self.joints
+            lam_n = self.reduced(w, "mu") / jt.bh2[:, None]
+            R = R + np.einsum("kmn,km->nk", jt.jacobians(Q, self.t), lam_n)
+            out[:, jt.rows] = lam_n
+        if A.shape[0]:
+            out[:, self.joints.linear if self.n_mu else slice(None)] = -np.linalg.solve(A @ A.T, A @ R).T
+        return out if k is None else out[k]
 
     def pack(self, Z: dict, zd) -> np.ndarray:
-        """w from scaled blocks ``Z[block]`` (N+1, r) and ``zd`` (nd,)."""
+        """w from scaled blocks ``Z[block]`` (N+1, r) and ``zd`` (nd,); with nonlinear joints also
+        ``Z["mu"]`` (N+1, m) and ``Z["mu_s"]`` (m,)."""
         w = np.zeros(self.size)
         for b in BLOCKS:
             w[self.index(b)] = Z[b]
+        if self.n_mu:
+            w[self.index("mu")], w[self.index("mu_s")] = Z["mu"], Z["mu_s"]
         if self.stagewise:
             w[self.index("u")] = Z["q"][1:]
             w[self.index("d", np.arange(self.n_steps + 1))] = zd
@@ -274,7 +298,88 @@ class TrajectoryLayout:
         X = recursion(p, self.rc.split(traj.q)[1], self.t, self.rc.split(traj.v[0])[1],
                       self.rc.split(traj.acc[0])[1])
         Z = {b: (X[b] - self.reference[b]) / self.scale[b] for b in BLOCKS}
+        if self.n_mu:
+            full = {b: self.prescribed[b] + X[b] @ self.rc.N.T for b in BLOCKS}
+            X["mu"], X["mu_s"] = self.joints.multipliers(self.rc, full, self.t, np.asarray(traj.design))
+            Z.update({b: (X[b] - self.reference[b]) / self.scale["mu"] for b in ("mu", "mu_s")})
         return self.pack(Z, np.asarray(traj.design) / self.scale["d"])
+
+
+# -- nonlinear joints: rows and multipliers in the NLP --------------------------
+@dataclass
+class NonlinearRows:
+    """The rows of Phi of the joints that are not linear (``Joint.linear`` False), kept in the NLP.
+
+    ``rows`` / ``linear``: their indices in Phi and the other rows'; ``phi(q, t)`` (m,), ``jac(q, t)``
+    (m, n), ``acc_level(q, v, acc, t)`` (m,) = ``d^2 Phi_n / dt^2`` (m/s^2); ``bh2`` (N+1,) the
+    ``beta h^2`` of each instant (the multipliers in w are ``mu = beta h^2 lam``, as in the simulator)."""
+
+    rows: list
+    linear: list
+    phi: ca.Function
+    jac: ca.Function
+    acc_level: ca.Function
+    static_residual: ca.Function
+    residual: ca.Function
+    bh2: np.ndarray
+
+    @property
+    def m(self) -> int:
+        return len(self.rows)
+
+    def jacobians(self, Q, t) -> np.ndarray:
+        """Phi_n,q (N+1, m, n) at the columns of Q (n, N+1) and the instants t."""
+        J = np.asarray(self.jac.map(len(t))(Q, np.asarray(t)[None, :]))          # (m, n (N+1))
+        return J.reshape(self.m, len(t), -1).transpose(1, 0, 2)
+
+    def multipliers(self, rc: ReducedCoordinates, X: dict, t, design) -> tuple:
+        """``(mu (N+1, m), mu_s (m,))`` that make the projected rows hold at the full states ``X``
+        (block -> (N+1, n)): least squares ``N^T (r + Phi_n,q^T lam) = 0`` per instant, ``mu = beta h^2 lam``,
+        and the static ``N^T (r_s(q_0, t_0) + Phi_n,q^T lam_s) = 0`` (exact where the states solve them)."""
+        n1 = len(t)
+        Q, V, ACC = (X[b].T for b in ("q", "v", "acc"))
+        R = np.asarray(self.residual.map(n1)(Q, V, ACC, np.asarray(t)[None, :], np.repeat(design[:, None], n1, 1)))
+        J = self.jacobians(Q, t)
+        Nt = rc.N.T
+        mu = np.array([self.bh2[k] * np.linalg.lstsq(Nt @ J[k].T, -Nt @ R[:, k], rcond=None)[0] for k in range(n1)])
+        rs = np.asarray(self.static_residual(Q[:, 0], t[0], design)).ravel()
+        mu_s = self.bh2[0] * np.linalg.lstsq(Nt @ J[0].T, -Nt @ rs, rcond=None)[0]
+        return mu, mu_s
+
+
+def nonlinear_rows(system: System, bh2: np.ndarray) -> NonlinearRows | None:
+    """The model's nonlinear joint rows (None if every joint is linear)."""
+    joints = system.model.constraints
+    starts = np.cumsum([0] + [j.rows for j in joints])
+    rows = [int(i) for j, s0 in zip(joints, starts) if not j.linear for i in range(s0, s0 + j.rows)]
+    if not rows:
+        return None
+    n = system.n_dof
+    q, v, acc, t = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("acc", n), ca.SX.sym("t")
+    phi = system.phi(q, t)[rows]
+    J = ca.jacobian(phi, q)
+    phidot = J @ v + ca.jacobian(phi, t)
+    acc_level = ca.jacobian(phidot, q) @ v + J @ acc + ca.jacobian(phidot, t)
+    return NonlinearRows(rows=rows, linear=[i for i in range(system.n_con) if i not in rows],
+                         phi=ca.Function("phi_n", [q, t], [phi]), jac=ca.Function("phi_n_q", [q, t], [J]),
+                         acc_level=ca.Function("phi_n_tt", [q, v, acc, t], [acc_level]),
+                         static_residual=system.static_residual_at, residual=system.residual, bh2=np.asarray(bh2))
+
+
+def check_joints(model, options: "TranscriptionOptions") -> None:
+    """Before any simulation: the transcription's joints fit its options (InputError naming both).
+
+    Nonlinear joints (``Joint.linear`` False: a prismatic joint in a moving frame, a distance joint) are
+    kept as rows with multipliers; the stage-wise layout (fatrop) and free drives do not have them."""
+    names = [j.name for j in model.constraints if not j.linear]
+    if not names:
+        return
+    if options.stagewise:
+        raise InputError(f"solver 'fatrop': the stage-wise layout eliminates every joint, but joints {names} are "
+                         f"not linear in q; use solver=condensed or solver=ipopt")
+    if options.free_drives:
+        raise InputError(f"solver option 'transcription.free_drives': not with the nonlinear joints {names} "
+                         f"(the free drives need every joint eliminated); use the fixed motion")
 
 
 # -- options and the assembled NLP ---------------------------------------------
@@ -424,6 +529,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     are deviations from its reduced part, and the NLP starts from it and its design.
     """
     options.validate()
+    check_joints(problem.model, options)
     if problem.start != "static":   # the start rows below are static equilibrium at rest
         raise InputError(f"start {problem.start!r}: the simultaneous transcription starts from static "
                          f"equilibrium at rest (start 'static'); use the nested method for this start")
@@ -438,9 +544,12 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
                          f"grid of {formulation!r} (h = {problem.h} s, t_end = {form.t_end} s), got shape "
                          f"{reference.q.shape}")
     design_ref = problem.check_design(reference.design)
-    rc = reduced_coordinates(system)
-    r, n, nd = rc.n_red, system.n_dof, system.n_design
     h = np.diff(t)
+    bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
+    jt = nonlinear_rows(system, bh2)
+    m = 0 if jt is None else jt.m
+    rc = reduced_coordinates(system, None if jt is None else jt.linear)
+    r, n, nd = rc.n_red, system.n_dof, system.n_design
     tau = float(h[0]) if options.time_scale is None else float(options.time_scale)
     s_q = np.full(r, float(options.position_scale))
     s_d = design_ref.copy() if options.design_scale is None else np.full(nd, float(options.design_scale))
@@ -448,6 +557,9 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     pres = prescribed_sequences(rc, p, t)
     # the reference's own recursion sequences, so that it satisfies the Newmark rows to rounding
     ref = recursion(p, rc.split(reference.q)[1], t, rc.split(reference.v[0])[1], rc.split(reference.acc[0])[1])
+    if m:      # its multipliers by least squares on the projected rows (exact on the simulator's trajectory)
+        ref["mu"], ref["mu_s"] = jt.multipliers(rc, {b: pres[b] + ref[b] @ rc.N.T for b in BLOCKS}, t, design_ref)
+        scale["mu"] = np.ones(m)      # set below from the equilibrium rows' coefficients
     fd = None
     if options.free_drives:
         from . import free_drives as fdm
@@ -455,7 +567,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
         fd = fdm.free_drives(system, rc, t, tuple(options.free_drives), options.free_drive_scale, options.free_until)
     nf = 0 if fd is None else fd.n
     L = TrajectoryLayout(t=t, rc=rc, prescribed=pres, reference=ref, scale=scale, n_design=nd,
-                         stagewise=options.stagewise, free=fd)
+                         stagewise=options.stagewise, free=fd, joints=jt)
     if fd is not None:
         Pf, fsc = ca.DM(fd.P), np.array([L.free_scale(b) for b in BLOCKS])   # scales: parameters, as below
     Nm, sd = ca.DM(rc.N), ca.DM(s_d)
@@ -465,13 +577,18 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     # The scales, the design scale and the row scale are per-instance parameters (the trailing ``n_sc``
     # entries of par), not constants of the graph: the compiled derivatives depend on the model only,
     # so one compile serves every step size, start design and formulation (casmbs.codegen cache).
-    bh2 = p.beta * np.concatenate([[h[0]], h]) ** 2
-    n_sc = len(BLOCKS) * r + nd
-    scale_par = np.concatenate([scale[b] for b in BLOCKS] + [s_d])
-    n_par = 3 * n + 3 * r + 2 + r + n_sc + (3 if nf else 0)    # free drives: their 3 scales after bh2
+    n_sc = len(BLOCKS) * r + nd + m
+    scale_par = np.concatenate([scale[b] for b in BLOCKS] + [s_d] + ([scale["mu"]] if m else []))
+    # free drives: their 3 scales after bh2; nonlinear joints: the reference multipliers (m) after bh2
+    n_par = 3 * n + 3 * r + 2 + r + n_sc + (3 if nf else 0) + m
 
     def unpack_scales(sc):
-        return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:]
+        return {b: sc[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)}, sc[len(BLOCKS) * r:len(BLOCKS) * r + nd]
+
+    def joint_terms(q, t_k, mu, row, s_pos):
+        """Nonlinear joints: the constraint forces ``row N^T Phi_n,q^T mu`` in the equilibrium rows and the
+        rows ``Phi_n(q, t) / s_q`` (m per unit of z_q)."""
+        return row * (Nm.T @ (jt.jac(q, t_k).T @ mu)), jt.phi(q, t_k) / s_pos
 
     def equilibrium_state(z, zd, par):
         """(q, v, acc, t, d, row scale times beta h^2) of one instant."""
@@ -486,45 +603,79 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
 
     def equilibrium(z, zd, par):
         q, v, acc, t_k, d, row_bh2 = equilibrium_state(z, zd, par)
-        return row_bh2 * (Nm.T @ system.residual(q, v, acc, t_k, d))
+        rows = row_bh2 * (Nm.T @ system.residual(q, v, acc, t_k, d))
+        if not m:
+            return rows
+        force, phi = joint_terms(q, t_k, equilibrium_mu(z, par), par[-n_sc - r:-n_sc], par[-n_sc])
+        return ca.vertcat(rows + force, phi)
+
+    def equilibrium_mu(z, par):
+        """mu = beta h^2 lam of one instant: reference + scale z_mu (after the 3 r reduced entries)."""
+        return par[3 * n + 3 * r + 2:3 * n + 3 * r + 2 + m] + par[-m:] * z[3 * r:3 * r + m]
 
     def equilibrium_hessian(g_eq):
         """(f(z, zd, par, lam) -> nonzeros, sparsity) of the Hessian of lam^T equilibrium in (z, zd), element
         by element (casmbs.fem.residual_hessian): lam^T row bh2 N^T r = mu^T r, mu = N (row bh2 lam)."""
         z, zd, par = g_eq.sx_in()
-        lam = ca.SX.sym("lam", r)
+        lam = ca.SX.sym("lam", r + m)
         q, v, acc, t_k, d, row_bh2 = equilibrium_state(z, zd, par)
-        H = lagrangian_hessian(system, ca.vertcat(z, zd), q, v, acc, t_k, d, Nm @ (row_bh2 * lam))
+        x = ca.vertcat(z, zd)
+        H = lagrangian_hessian(system, x, q, v, acc, t_k, d, Nm @ (row_bh2 * lam[:r]))
+        if m:      # the joints' terms by AD (few: one row and one force per nonlinear joint row)
+            force, phi = joint_terms(q, t_k, equilibrium_mu(z, par), par[-n_sc - r:-n_sc], par[-n_sc])
+            H = H + ca.hessian(ca.dot(lam[:r], force) + ca.dot(lam[r:], phi), x)[0]
         # on the AD's pattern (a superset: entries that are zero analytically are round-off there), so that
         # Ipopt and its linear solver see the same structure either way
         H = ca.project(H, hessian_sparsity(g_eq).unite(H.sparsity()))
         return ca.Function("equilibrium_hess", [z, zd, par, lam], [ca.vertcat(*H.nonzeros())]), H.sparsity()
 
     par_eq0 = np.vstack([pres["q"].T, pres["v"].T, pres["acc"].T, ref["q"].T, ref["v"].T, ref["acc"].T,
-                         t[None, :], bh2[None, :]] + ([np.repeat(fsc[:3, None], N + 1, 1)] if nf else []))
+                         t[None, :], bh2[None, :]] + ([np.repeat(fsc[:3, None], N + 1, 1)] if nf else [])
+                        + ([ref["mu"].T] if m else []))
 
     def with_scales(par, row_values):
         return np.vstack([par, np.repeat(np.concatenate([row_values, scale_par])[:, None], par.shape[1], 1)])
 
-    g_eq = group_function("equilibrium", 3 * r + 3 * nf, nd, n_par, equilibrium)
+    g_eq = group_function("equilibrium", 3 * r + 3 * nf + m, nd, n_par, equilibrium)
     row = np.ones(r)
+    zs, zds, ps = g_eq.sx_in()
     if options.row_scale:
-        zs, zds, ps = g_eq.sx_in()
-        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps), zs[:r])])
-        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r + 3 * nf), design_ref / s_d,
+        Jq = ca.Function("Jq", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps)[:r], zs[:r])])
+        row = 1.0 / np.abs(np.asarray(Jq(np.zeros(3 * r + 3 * nf + m), design_ref / s_d,
                                          with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=1)
+    if m:      # s_mu: a unit largest coefficient of each multiplier in the scaled equilibrium rows
+        Jmu = ca.Function("Jmu", [zs, zds, ps], [ca.jacobian(g_eq(zs, zds, ps)[:r], zs[3 * r:])])
+        coef = np.abs(np.asarray(Jmu(np.zeros(3 * r + m), design_ref / s_d,
+                                     with_scales(par_eq0[:, [min(1, N)]], row)))).max(axis=0)
+        if not np.all(coef > 0):
+            names = row_names(system.model.constraints)
+            raise InputError(f"joints {sorted({names[jt.rows[i]] for i in np.nonzero(~(coef > 0))[0]})}: their "
+                             f"constraint forces vanish in the reduced coordinates (a nonlinear joint on coordinates "
+                             f"the linear joints already fix is redundant)")
+        scale["mu"] = 1.0 / coef
+        scale_par[-m:] = scale["mu"]
     par_eq = with_scales(par_eq0, row)
     Srow = ca.DM(row)
     h_eq = equilibrium_hessian(g_eq) if options.hessian and options.element_hessian else None
 
-    # static equilibrium and rest at t_0, a_0 = acc_0
+    # static equilibrium and rest at t_0, a_0 = acc_0; nonlinear joints: their static multipliers mu_s (after
+    # the instant's 4 r + m entries) and the acceleration-level rows d^2 Phi_n / dt^2 = 0 (consistent acc_0)
     def start(z, zd, par):
         y = [par[n + j * r:n + (j + 1) * r] + S[b] * z[j * r:(j + 1) * r] for j, b in enumerate(BLOCKS)]
-        static = Srow * bh2[0] * (Nm.T @ system.static_residual_at(par[:n] + Nm @ y[0], t[0], sd * zd))
-        return ca.vertcat(static, y[1] / S["v"], (y[3] - y[2]) / S["a"])
+        q0 = par[:n] + Nm @ y[0]
+        static = Srow * bh2[0] * (Nm.T @ system.static_residual_at(q0, t[0], sd * zd))
+        rows = [static, y[1] / S["v"], (y[3] - y[2]) / S["a"]]
+        if m:
+            o = n + 4 * r
+            mu_s = par[o + 2 * n:o + 2 * n + m] + ca.DM(scale["mu"]) * z[4 * r + m:4 * r + 2 * m]
+            rows[0] = static + joint_terms(q0, t[0], mu_s, Srow, 1.0)[0]
+            v0, acc0 = par[o:o + n] + Nm @ y[1], par[o + n:o + 2 * n] + Nm @ y[2]
+            rows.append(jt.acc_level(q0, v0, acc0, t[0]) / S["acc"][0])
+        return ca.vertcat(*rows)
 
-    g_start = group_function("start", 4 * r, nd, n + 4 * r, start)
-    par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS])[:, None]
+    g_start = group_function("start", 4 * r + 2 * m, nd, n + 4 * r + (2 * n + m if m else 0), start)
+    par_start = np.concatenate([pres["q"][0]] + [ref[b][0] for b in BLOCKS]
+                               + ([pres["v"][0], pres["acc"][0], ref["mu_s"]] if m else []))[:, None]
 
     # Newmark rows between instants n and n+1, each divided by its new variable's scale (scales in par)
     def newmark(z, zd, par):
@@ -561,8 +712,11 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     if not options.stagewise:
         free_cols = (lambda blocks, k=None: np.hstack([L.free_index(b, k) for b in blocks])) if nf else \
             (lambda blocks, k=None: np.zeros((N + 1 if k is None else len(k), 0), dtype=int))
-        groups = [RowGroup("start", g_start, stage_cols[:1], par_start),
-                  RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]] + [free_cols(BLOCKS[:3])]),
+        mu_cols = [L.index("mu")] if m else []
+        start_cols = np.hstack([stage_cols[:1]] + ([L.index("mu", [0]), L.index("mu_s")[None, :]] if m else []))
+        groups = [RowGroup("start", g_start, start_cols, par_start),
+                  RowGroup("equilibrium", g_eq, np.hstack([L.index(b) for b in BLOCKS[:3]] + mu_cols
+                                                          + [free_cols(BLOCKS[:3])]),
                            par_eq, hessian=h_eq),
                   RowGroup("newmark", g_newmark, np.hstack([stage_cols[:-1], stage_cols[1:]]), par_newmark),
                   RowGroup("response", g_resp, np.hstack([L.index("q", idx), free_cols(("q",), idx)]), par_resp)]
@@ -604,6 +758,8 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
             ia, s_acc = L.free_index("acc", np.nonzero(fd.free)[0]), L.free_scale("acc")
             lbx[ia], ubx[ia] = ((-amax - acc[fd.free]) / s_acc), ((amax - acc[fd.free]) / s_acc)
     Z0 = {b: np.zeros((N + 1, r)) for b in BLOCKS}
+    if m:
+        Z0.update({"mu": np.zeros((N + 1, m)), "mu_s": np.zeros(m)})
     x0 = L.pack(Z0, design_ref / s_d)
     return Transcription(nlp=nlp["nlp"], jac_g=nlp["jac_g"], hess_lag=nlp["hess_lag"], layout=L, system=system,
                          params=p, x0=x0, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, rows=rows, instants=idx,
