@@ -159,3 +159,6 @@ def test_unsupported_combinations_are_refused_before_any_simulation(monkeypatch)
     with pytest.raises(InputError, match=r"free_drives.*not with the nonlinear joints \['cylinder'\]"):
         simultaneous_module.solve(problem, "tip", problem.design0,
                                   {**VM, "solver": "ipopt", "transcription.free_drives": "pivot O"}, Hooks())
+    moving = BOOM.build(**{**BOOM.SMALL, "start": "reference"})
+    with pytest.raises(InputError, match=r"start 'reference': the simultaneous transcription starts from static"):
+        simultaneous_module.solve(moving, "tip", moving.design0, VM, Hooks())

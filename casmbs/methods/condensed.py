@@ -60,7 +60,8 @@ Per iteration: one Jacobian, its block factors, one sweep for ``S`` (n_d + 1 col
 ``W Z``, one backward sweep for the multipliers, small QPs and a simulation per trial; no factorization of
 the KKT matrix. Measured on the shipped problems in the README (``scripts/bench_simultaneous.py``). It
 needs few design variables (``S`` is dense, n_z x n_d) and the Ipopt layout without free drives (their
-rotations are controls: ``c_z`` is not square); :func:`options_for` says so by name.
+rotations are controls: ``c_z`` is not square); :func:`options_for` says so by name. Nonlinear joints keep
+``c_z`` square (their multipliers are trajectory variables of each instant, :mod:`casmbs.methods.transcription`).
 """
 from __future__ import annotations
 

@@ -135,7 +135,7 @@ from .adjoint_hessian import adjoint_derivatives
 from .condensed import CONDENSED_DEFAULTS, condensed_sqp
 from .condensed import options_for as condensed_options
 from .nlp_assembly import stagewise_hessian
-from .transcription import TranscriptionOptions, check_joints, transcribe
+from .transcription import TranscriptionOptions, check_problem, transcribe
 from .callbacks import IterationCallback
 from .feasible_start import feasible_start
 from .options import parse_bool, parse_number
@@ -315,7 +315,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
     elif solver_name != "ipopt" or not topts.hessian:
         multipliers = "ipopt"          # fatrop and L-BFGS: no Hessian of casmbs.methods.adjoint_hessian
     problem.formulation(formulation)
-    check_joints(problem.model, topts)          # nonlinear joints and this solver: before any simulation
+    check_problem(problem, topts)               # its start, its joints and this solver: before any simulation
     if topts.free_drives:
         from .free_drives import check_request
         check_request(problem, formulation, topts.free_drives)

@@ -6,7 +6,7 @@ the response limits are inequalities, the design is free within its bounds.
 
 Reduced coordinates
 -------------------
-The kinematic constraints must be linear, ``Phi(q, t) = A q - b(t)``, and are
+The linear kinematic constraints, ``Phi_l(q, t) = A q - b(t)``, are
 eliminated by :mod:`casmbs.dynamics.reduced`: ``q = q_p(t) + N y`` with ``A N = 0``. Since ``N`` is
 constant, the Newmark/alpha recursions (genalpha Eqs. 4-6), linear in
 ``(q, v, acc, a)``, hold for the full coordinates iff they hold separately for
@@ -29,6 +29,26 @@ variables and the design. The multipliers are recovered afterwards by least
 squares from the full residual::
 
     lam_k = -(A A^T)^{-1} A r(q_k, v_k, acc_k, t_k, d)
+
+Nonlinear joints: rows and multipliers
+--------------------------------------
+The rows of the joints that are not linear (``Joint.linear`` False: a prismatic joint in a moving
+frame, a distance joint), ``Phi_n(q, t)`` (m rows), stay constraints; only the linear rows are
+eliminated (``q = q_p(t) + N y`` with ``A_l N = 0``). Their scaled multipliers ``mu_k = beta h_k^2 lam_k``
+(as in the simulator's step) become NLP variables at every instant, and the rows of instant k are,
+index 3 like the simulator::
+
+    S (beta h_k^2 N^T r(q_k, v_k, acc_k, t_k, d) + N^T Phi_n,q(q_k, t_k)^T mu_k) = 0     (r rows)
+    Phi_n(q_k, t_k) / s_q = 0                                                         (m rows)
+
+At t_0 the static equilibrium has multipliers of its own, ``mu_s`` (after the design in ``w``),
+``S (beta h_0^2 N^T r_s(q_0, d) + N^T Phi_n,q^T mu_s) = 0``, and the consistent acceleration takes the
+acceleration-level rows ``d^2 Phi_n / dt^2 = Phi_n,q acc_0 + (Phi_n,q v)_q v + 2 Phi_n,qt v + Phi_n,tt = 0``
+(divided by ``s_q / tau^2``). So each instant has ``4 r + m`` variables and rows (instant 0: ``4 r + 2 m``),
+``c_z`` stays square and block bidiagonal (:mod:`casmbs.methods.trajectory_blocks`). The multipliers'
+scale ``s_mu`` gives each a unit largest coefficient in the scaled equilibrium rows; the reference
+multipliers are the least-squares solution of the projected rows on the warm start (exact there).
+Not with the stage-wise layout or free drives (refused before any simulation, :func:`check_problem`).
 
 The NLP
 -------
@@ -382,6 +402,14 @@ def check_joints(model, options: "TranscriptionOptions") -> None:
                          f"(the free drives need every joint eliminated); use the fixed motion")
 
 
+def check_problem(problem: DesignProblem, options: "TranscriptionOptions") -> None:
+    """Before any simulation: the problem fits the transcription (its start, its joints; InputError)."""
+    if problem.start != "static":   # the start rows are static equilibrium at rest
+        raise InputError(f"start {problem.start!r}: the simultaneous transcription starts from static "
+                         f"equilibrium at rest (start 'static'); use the nested method for this start")
+    check_joints(problem.model, options)
+
+
 # -- options and the assembled NLP ---------------------------------------------
 @dataclass(frozen=True)
 class TranscriptionOptions:
@@ -529,10 +557,7 @@ def transcribe(problem: DesignProblem, formulation: str, reference: Trajectory, 
     are deviations from its reduced part, and the NLP starts from it and its design.
     """
     options.validate()
-    check_joints(problem.model, options)
-    if problem.start != "static":   # the start rows below are static equilibrium at rest
-        raise InputError(f"start {problem.start!r}: the simultaneous transcription starts from static "
-                         f"equilibrium at rest (start 'static'); use the nested method for this start")
+    check_problem(problem, options)
     t_start = time.perf_counter()
     form = problem.formulation(formulation)
     system = assemble(problem.model) if system is None else system
