@@ -23,9 +23,15 @@ the rigid reference solved by :func:`casmbs.dynamics.rigid.solve_rigid` on the s
   equilibrium at t = 0 (the static sag counts).
 
 Objective: the boom's mass (kg). Reference: no published optimum; REFERENCE holds the
-independent Exudyn check (scripts/exudyn_boom.py: ANCF cable elements, ObjectConnectorDistance
-with its distance set in a pre-step user function).
+independent Exudyn check (scripts/exudyn_boom.py: ANCF cable elements, the cylinder as a
+user-function constraint of the same form).
 Expected: the optimum lies on the 5 mm limit.
+
+Measured (``casmbs solve problems/luffing_boom.py --formulation tip --method M --out DIR``, from 80 mm):
+nested 7.164112 kg at (78.609, 77.547) mm, 5 iterations, 6 simulations; the simultaneous method (condensed
+SQP) 4 iterations and Ipopt 10, the same mass to 7e-11 and 4e-10; re-simulated 5.0000 mm each. The mesh:
+the maximum at 60/40 mm converges at about second order in the element size (tests/test_luffing_boom.py);
+``n_sub = 2`` is within 0.03 % of Exudyn at three designs.
 """
 from __future__ import annotations
 
@@ -70,8 +76,18 @@ PARAMS = {
 #: fast variant for tests: coarse step, short horizon (most of the extension)
 SMALL = {"h": 5e-3, "n_sub": 1, "t_end": 0.5, "output_dt": 0.025}
 
+#: independent check, not a published result: the maximum of the measure (mm) over the 101 instants in
+#: the Exudyn model (scripts/exudyn_boom.py, ANCF cable elements, n_sub = 4) at three designs (mm);
+#: casmbs at n_sub = 2 agrees within 0.032 % (python scripts/exudyn_boom.py --optimum 78.609,77.547)
 REFERENCE = {
-    "source": "no published optimum; the Exudyn model of scripts/exudyn_boom.py is the independent check",
+    "source": "Exudyn 1.13.6 ObjectANCFCable2D model of the same specification, n_sub = 4 "
+              "(scripts/exudyn_boom.py; measured on the branch that built it)",
+    "independent_check": {
+        "start 80 mm": {"design_mm": [80.0, 80.0], "max_constraint_mm": 4.67029},
+        "60/40 mm": {"design_mm": [60.0, 40.0], "max_constraint_mm": 18.01664},
+        "nested optimum": {"design_mm": [78.6092, 77.5472], "max_constraint_mm": 4.99885, "mass_kg": 7.16411},
+    },
+    "tolerance": {"max_constraint_rel": 0.01, "mass_rel": 0.005, "max_constraint_mm": [4.95, 5.005]},
 }
 
 CONVENTION_CHECKS = []
