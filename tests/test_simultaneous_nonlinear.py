@@ -162,3 +162,36 @@ def test_unsupported_combinations_are_refused_before_any_simulation(monkeypatch)
     moving = BOOM.build(**{**BOOM.SMALL, "start": "reference"})
     with pytest.raises(InputError, match=r"start 'reference': the simultaneous transcription starts from static"):
         simultaneous_module.solve(moving, "tip", moving.design0, VM, Hooks())
+
+
+def test_lagrangian_hessian_with_the_joint_terms_equals_central_differences(case):
+    """The equilibrium rows' Hessian (element by element plus the joints' terms by AD) along a random
+    direction against central differences of the Lagrangian gradient (step 1e-6): measured 1.8e-6 of 190
+    (boom) and 2.4e-6 of 571 (slider-crank), the same with ``element_hessian=False``."""
+    *_, tr, blocks, nlp = case
+    rng = np.random.default_rng(3)
+    w = tr.x0 + 0.01 * rng.normal(size=tr.x0.size)
+    lam = rng.normal(size=tr.lbg.size)
+    H = nlp.hessian(w, lam)                                    # both triangles (scipy CSR)
+    grad_f = ca.Function("grad_f", [tr.nlp["x"]], [ca.gradient(tr.nlp["f"], tr.nlp["x"])])
+
+    def grad(x):
+        J = tr.jac_g(x, [])[1].sparse()
+        return np.asarray(grad_f(x)).ravel() + J.T @ lam
+
+    d, e = rng.normal(size=w.size), 1e-6
+    fd = (grad(w + e * d) - grad(w - e * d)) / (2 * e)
+    assert np.abs(H @ d - fd).max() < 1e-7 * np.abs(fd).max()
+
+
+def test_cli_refuses_fatrop_with_a_cylinder_before_any_work(tmp_path, capsys):
+    from casmbs.cli import main
+
+    out = tmp_path / "out"
+    rc = main(["solve", str(ROOT / "problems" / "luffing_boom.py"), "--formulation", "tip", "--method",
+               "simultaneous", "--small", "--solver-option", "solver=fatrop", "--out", str(out)])
+    text = capsys.readouterr()
+    assert rc == 2
+    assert "['cylinder'] are not linear" in text.err + text.out
+    assert "warm start simulated" not in text.err + text.out
+    assert not (out / "result.json").exists()
