@@ -126,7 +126,7 @@ def test_block_solves_equal_a_sparse_lu(case):
     assert np.abs(blocks.solve_transposed(c) - refT).max() < 1e-9 * np.abs(refT).max()
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", ["boom", pytest.param("rocking_slider_crank", marks=pytest.mark.slow)])   # 20 s
 def test_both_solvers_reach_the_nested_optimum(name):
     """Measured, boom SMALL: nested 7.166661 kg at (78.665, 77.573) mm; condensed 4 iterations, Ipopt 7, both
     within 3e-10 of it in mass. Rocking slider-crank: nested 0.1745783 kg at (9.2018, 9.2839) mm in 6
