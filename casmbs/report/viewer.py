@@ -1,0 +1,204 @@
+"""Interactive figures of motions and curves on Plotly (the ``view`` extra), drawn from :mod:`.viewer_data`.
+
+:func:`motion_figure` is one formulation's animation: left, the mechanism (the rigid
+reference grey dashed, every design's members magnified about it, joints, point masses,
+rigid bodies, spring-dampers and the constrained deviations, magnified the same); right,
+the formulation's measure against time for every design, the limit and a time cursor.
+Play, pause and a time slider; one frame per step of :func:`.viewer_data.frame_indices`,
+played at :data:`.viewer_data.FPS` frames per second. The figure's ``layout.meta`` holds
+what a reader of the page needs to check it: the magnification, the traces of each design's
+deviation and the frame (and value, mm) of each design's maximum.
+
+Plotly is optional: :func:`available` says whether it imports; the pages
+(:mod:`.viewer_pages`) are skipped without it.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from . import viewer_data as vd
+
+COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
+RIGID_STYLE = dict(color="#888888", width=1.5, dash="dash")
+
+
+def available() -> bool:
+    try:
+        import plotly  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def _sc(**kw) -> dict:
+    """A scatter trace as a plain dict (no validation: thousands of frame traces build in milliseconds)."""
+    for key in ("x", "y"):
+        if isinstance(kw.get(key), np.ndarray):
+            kw[key] = kw[key].tolist()
+    return dict(type="scatter", **kw)
+
+
+def _xy(pts, digits=None):
+    pts = np.asarray(pts, dtype=float)
+    if digits is not None:
+        pts = np.round(pts, digits)
+    return pts[:, 0], pts[:, 1]
+
+
+def _points(motion, nodes, k, m):
+    return np.array([motion.node_at(n, k, m) for n in nodes]).reshape(-1, 2)
+
+
+def _springs(motion, pairs, k, m):
+    rows = []
+    for a, b in pairs:
+        rows += [motion.node_at(a, k, m), motion.node_at(b, k, m), (np.nan, np.nan)]
+    return np.array(rows, dtype=float).reshape(-1, 2)
+
+
+def _bodies(motion, bodies, k, m):
+    """Rigid bodies at their centre of mass: the magnified node + R(theta_rigid) offset."""
+    out = []
+    for node, off in bodies:
+        a = motion.body_angles[node][k]
+        c, s = np.cos(a), np.sin(a)
+        out.append(motion.node_at(node, k, m) + np.array([c * off[0] - s * off[1], s * off[0] + c * off[1]]))
+    return np.array(out, dtype=float).reshape(-1, 2)
+
+
+def _frame_traces(motions, form, deco, k_of, m):
+    """The animated traces of one frame, in the order of :func:`_animated_templates`."""
+    first = motions[0]
+    k0 = k_of[0]
+    data = [_sc(x=_xy(first.rigid[k0], 5)[0], y=_xy(first.rigid[k0], 5)[1])]
+    for mo, k in zip(motions, k_of):
+        mem = mo.magnified(k, m)
+        data.append(_sc(x=_xy(mem, 5)[0], y=_xy(mem, 5)[1]))
+        joints = _points(mo, deco["hinges"] + deco["masses"], k, m)
+        data.append(_sc(x=_xy(joints, 5)[0], y=_xy(joints, 5)[1]))
+        sp = _springs(mo, deco["springs"], k, m)
+        data.append(_sc(x=_xy(sp, 5)[0], y=_xy(sp, 5)[1]))
+        rb = _bodies(mo, deco["bodies"], k, m)
+        data.append(_sc(x=_xy(rb, 5)[0], y=_xy(rb, 5)[1]))
+        seg = vd.deviation_segments(mo, form, k, m)
+        data.append(_sc(x=seg[:, 0], y=seg[:, 1]))
+        data.append(_sc(x=[mo.t[k]], y=[1e3 * mo.measures[form][k]]))
+    return data
+
+
+def _animated_templates(motions, m):
+    """Style, names and axes of the animated traces (their data come from the frames)."""
+    tr = [_sc(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip", xaxis="x", yaxis="y")]
+    for j, mo in enumerate(motions):
+        c, g = COLORS[j % len(COLORS)], f"design{j}"
+        tr += [
+            _sc(name=f"{mo.label}: members x{m:g}", mode="lines", line=dict(color=c, width=3),
+                       legendgroup=g, hoverinfo="skip", xaxis="x", yaxis="y"),
+            _sc(name=f"{mo.label}: joints, masses", mode="markers", legendgroup=g, showlegend=False,
+                       marker=dict(color="white", size=8, line=dict(color=c, width=2)), hoverinfo="skip",
+                       xaxis="x", yaxis="y"),
+            _sc(name=f"{mo.label}: spring-dampers", mode="lines", line=dict(color=c, width=1, dash="dot"),
+                       legendgroup=g, showlegend=False, hoverinfo="skip", xaxis="x", yaxis="y"),
+            _sc(name=f"{mo.label}: rigid bodies", mode="markers", legendgroup=g, showlegend=False,
+                       marker=dict(color=c, size=12, symbol="square"), hoverinfo="skip", xaxis="x", yaxis="y"),
+            _sc(name=f"{mo.label}: constrained deviation x{m:g}", mode="lines+markers", legendgroup=g,
+                       showlegend=False, line=dict(color=c, width=4), marker=dict(size=5, symbol="circle"),
+                       hoverinfo="skip", xaxis="x", yaxis="y"),
+            _sc(name=f"{mo.label}: now", mode="markers", legendgroup=g, showlegend=False,
+                       marker=dict(color=c, size=10, symbol="diamond"), xaxis="x2", yaxis="y2",
+                       hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"),
+        ]
+    return tr
+
+
+def _static_traces(motions, form, deco):
+    first = motions[0]
+    pins = np.array([first.rigid_nodes[n][0] for n in deco["pins"]]).reshape(-1, 2)
+    tr = [_sc(name="ground pins", x=pins[:, 0], y=pins[:, 1], mode="markers",
+                     marker=dict(symbol="triangle-up", size=12, color="black"), xaxis="x", yaxis="y")]
+    for j, mo in enumerate(motions):
+        tr.append(_sc(name=f"{mo.label}: {form} [mm]", x=mo.t, y=1e3 * mo.measures[form], mode="lines",
+                             line=dict(color=COLORS[j % len(COLORS)], width=1.5), legendgroup=f"design{j}",
+                             xaxis="x2", yaxis="y2",
+                             hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"))
+    lim = 1e3 * first.limits[form]
+    tr.append(_sc(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
+                         line=dict(color="black", dash="dash", width=1), xaxis="x2", yaxis="y2"))
+    return tr
+
+
+def _ranges(motions, frames, m, deco):
+    pts = []
+    for mo, ks in zip(motions, frames):
+        for k in ks:
+            pts += [mo.magnified(k, m), mo.rigid[k]]
+    pts = np.concatenate(pts)
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+    pad = 0.08 * float(np.max(hi - lo)) + 1e-3
+    return [lo[0] - pad, hi[0] + pad], [lo[1] - pad, hi[1] + pad]
+
+
+def motion_figure(motions: list, form: str, magnification: float, title: str = ""):
+    """One formulation's animation of every motion in ``motions`` (same time grid); see the module docstring."""
+    model_deco = motions[0].decorations
+    first = motions[0]
+    steps = vd.frame_indices(first)
+    for mo in motions[1:]:
+        steps = np.union1d(steps, [mo.maximum(form)[0]] if mo.instants.get(form) else [])
+    steps = steps.astype(int)
+    k_of = [[int(np.argmin(np.abs(mo.t - first.t[k]))) for k in steps] for mo in motions]
+    static = _static_traces(motions, form, model_deco)
+    animated = _animated_templates(motions, magnification)
+    n_static = len(static)
+    anim_idx = list(range(n_static, n_static + len(animated)))
+    names = [f"{first.t[k]:.4f}" for k in steps]
+    frames = [dict(name=nm, traces=anim_idx,
+                   data=_frame_traces(motions, form, model_deco, [ks[i] for ks in k_of], magnification))
+              for i, nm in enumerate(names)]
+    for tpl, d in zip(animated, frames[0]["data"]):
+        tpl["x"], tpl["y"] = d["x"], d["y"]
+    xr, yr = _ranges(motions, k_of, magnification, model_deco)
+    per = 6
+    meta = {"formulation": form, "magnification": magnification, "fps": vd.FPS, "frame_names": names,
+            "designs": [{"label": mo.label, "design": mo.design,
+                         "deviation_trace": n_static + 1 + per * j + 4,
+                         "max_frame": f"{mo.t[mo.maximum(form)[0]]:.4f}",
+                         "max_mm": 1e3 * mo.maximum(form)[1]} for j, mo in enumerate(motions)]}
+    layout = dict(
+        meta=meta, height=560, margin=dict(l=60, r=20, t=70, b=40), hovermode="closest",
+        title=dict(text=title or f"{form}: deformation x{magnification:g} about the rigid reference (grey dashed)",
+                   font=dict(size=14)),
+        xaxis=dict(domain=[0, 0.5], range=xr, title="x [m]", scaleanchor="y", scaleratio=1),
+        yaxis=dict(domain=[0, 1], range=yr, title="y [m]"),
+        xaxis2=dict(domain=[0.6, 1], title="t [s]", anchor="y2"),
+        yaxis2=dict(domain=[0, 1], title=f"{form} measure [mm]", anchor="x2"),
+        legend=dict(orientation="h", y=-0.12, font=dict(size=10)),
+        annotations=[dict(text=f"deformation and deviations x{magnification:g}", xref="paper", yref="paper",
+                          x=0.0, y=1.02, showarrow=False, xanchor="left", font=dict(size=12))],
+        updatemenus=[dict(type="buttons", direction="left", x=0.0, y=-0.22, xanchor="left", showactive=False,
+                          buttons=[dict(label="Play", method="animate",
+                                        args=[None, {"frame": {"duration": 1000 / vd.FPS, "redraw": False},
+                                                     "fromcurrent": True, "transition": {"duration": 0}}]),
+                                   dict(label="Pause", method="animate",
+                                        args=[[None], {"frame": {"duration": 0, "redraw": False},
+                                                       "mode": "immediate", "transition": {"duration": 0}}])])],
+        sliders=[dict(active=0, x=0.12, y=-0.2, len=0.88, currentvalue=dict(prefix="t [s] = "),
+                      steps=[dict(method="animate", label=f"{first.t[k]:.3f}",
+                                  args=[[nm], {"frame": {"duration": 0, "redraw": False}, "mode": "immediate",
+                                               "transition": {"duration": 0}}]) for k, nm in zip(steps, names)])],
+    )
+    return dict(data=static + animated, layout=layout, frames=frames)
+
+
+def curves_figure(curves: dict, title: str, xlabel: str, ylabel: str, limit=None, mode="lines"):
+    """Interactive curves: ``curves`` {label: (x, y)}; hover, zoom, legend toggles (Plotly's own)."""
+    data = []
+    for j, (label, (x, y)) in enumerate(curves.items()):
+        data.append(_sc(x=np.asarray(x, float), y=np.asarray(y, float), mode=mode, name=label,
+                                 line=dict(color=COLORS[j % len(COLORS)])))
+    if limit is not None:
+        xs = np.concatenate([np.asarray(x, float) for x, _ in curves.values()]) if curves else np.zeros(1)
+        data.append(_sc(x=[xs.min(), xs.max()], y=[limit, limit], mode="lines", name="limit",
+                                 line=dict(color="black", dash="dash", width=1)))
+    return dict(data=data, layout=dict(title=title, xaxis=dict(title=xlabel), yaxis=dict(title=ylabel), height=420,
+                                       hovermode="x unified", margin=dict(l=60, r=20, t=50, b=40)))

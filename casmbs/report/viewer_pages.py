@@ -1,0 +1,269 @@
+"""Self-contained HTML pages of motions, reports and studies (Plotly, the ``view`` extra).
+
+Every page loads one ``plotly.min.js`` written beside it (or in a parent folder, by a
+relative path), so that pages work from the file system with no server and no network
+and a report of many pages carries the library once. Without Plotly installed the
+functions write nothing and return None; the caller says so (:func:`missing_message`).
+
+* :func:`write_motion_page`: ``motion.html`` of a ``simulate`` folder (one animation per formulation);
+* :func:`write_report_page`: the report's ``report.html``, its Markdown rendering with, per
+  formulation, the interactive mass histories, deviation curves and the animation of the start
+  design and every method's optimum;
+* :func:`write_study_page`: ``study.html``, the multi-start landscape and the Pareto front;
+  hover shows a case's design, status and KKT residual, a click opens its folder's page.
+"""
+from __future__ import annotations
+
+import html
+import json
+import logging
+import os
+from pathlib import Path
+
+import numpy as np
+
+from ..results import atomic_write_text
+from . import viewer, viewer_data as vd
+
+log = logging.getLogger(__name__)
+
+PLOTLY_JS = "plotly.min.js"
+STYLE = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;font-size:12px}"
+         "td,th{border:1px solid #999;padding:2px 5px}")
+
+
+def missing_message(what: str) -> str:
+    return f"{what} not written: Plotly is not installed (pip install 'casmbs[view]')"
+
+
+def write_plotly_js(folder: Path) -> Path:
+    """``folder/plotly.min.js``, the bundle of the installed Plotly (rewritten only if it differs)."""
+    from plotly.offline import get_plotlyjs
+
+    path = Path(folder) / PLOTLY_JS
+    text = get_plotlyjs()
+    if not path.is_file() or path.stat().st_size != len(text.encode()):
+        atomic_write_text(path, text)
+    return path
+
+
+def page(title: str, parts: list, js: str) -> str:
+    """A page of HTML ``parts`` that loads Plotly from the relative path ``js``."""
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
+            f"<style>{STYLE}</style><script src=\"{html.escape(js)}\"></script></head><body>\n"
+            + "\n".join(parts) + "\n</body></html>\n")
+
+
+def figure_div(fig, div_id: str) -> str:
+    """A figure (a ``go.Figure`` or a plain dict of data, layout, frames) as a div, Plotly loaded by the page."""
+    import plotly.io as pio
+
+    return pio.to_html(fig, full_html=False, include_plotlyjs=False, div_id=div_id, auto_play=False,
+                       validate=False, config={"displaylogo": False, "responsive": True})
+
+
+def _js_path(page_path: Path, js_folder: Path) -> str:
+    return Path(os.path.relpath(Path(js_folder) / PLOTLY_JS, Path(page_path).parent)).as_posix()
+
+
+def write_motion_page(path: Path, problem, traj, label: str = "design", magnification: float = 100.0,
+                      js_folder: Path | None = None) -> Path | None:
+    """``path`` (motion.html): the animation of one simulated design, one figure per formulation."""
+    if not viewer.available():
+        log.warning(missing_message(str(path)))
+        return None
+    path = Path(path)
+    js_folder = Path(js_folder or path.parent)
+    motion = vd.build_motion(problem, traj, label)
+    parts = [f"<h1>{html.escape(problem.name)}: {html.escape(label)}</h1>",
+             f"<p>{html.escape(design_text(motion.design, problem))}</p>"]
+    for j, form in enumerate(motion.measures):
+        parts += [f"<h2>{html.escape(form)}</h2>",
+                  figure_div(viewer.motion_figure([motion], form, magnification), f"motion-{j}")]
+    write_plotly_js(js_folder)
+    atomic_write_text(path, page(f"{problem.name}: motion", parts, _js_path(path, js_folder)))
+    return path
+
+
+def design_text(design: dict, problem) -> str:
+    return "design: " + ", ".join(f"{n} = {v:.4g} {u}" for (n, v), u in zip(design.items(), problem.units))
+
+
+def _load_traj(case: Path):
+    from ..dynamics.simulate import Trajectory
+
+    z = np.load(case / "trajectory.npz")
+    return Trajectory(t=z["t"], q=z["q"], v=z["v"], acc=z["acc"], lam=z["lam"], design=z["design"],
+                      dof_names=[str(s) for s in z["dof_names"]])
+
+
+def report_motions(out: Path, problem, form: str, per_method: dict, start_traj=None) -> list:
+    """The start design's motion (if ``start_traj``) and each method's optimum on ``form``."""
+    t_end = problem.formulation(form).t_end
+    motions, rigid = [], None
+    if start_traj is not None:
+        keep = start_traj.t <= t_end + 1e-9
+        from ..dynamics.simulate import Trajectory
+
+        tr = Trajectory(t=start_traj.t[keep], q=start_traj.q[keep], v=start_traj.v[keep], acc=start_traj.acc[keep],
+                        lam=start_traj.lam[keep], design=start_traj.design, dof_names=start_traj.dof_names)
+        motions.append(vd.build_motion(problem, tr, "start", forms=[form]))
+        rigid = None
+    for method, res in per_method.items():
+        case = Path(out) / f"{form}_{method}"
+        if res.get("error") or not (case / "trajectory.npz").is_file():
+            continue
+        motions.append(vd.build_motion(problem, _load_traj(case), method, rigid=rigid, forms=[form]))
+    return motions
+
+
+def simulate_start(problem):
+    """The start design simulated on the longest horizon (the report's 'start' motion)."""
+    from ..dynamics.simulate import Simulator
+    from ..fem.assembly import assemble
+
+    t_end = max(f.t_end for f in problem.formulations.values())
+    return Simulator(assemble(problem.model), problem.time_grid(t_end), problem.rho_inf, problem.start).run(
+        problem.design0)
+
+
+def _report_sections(out: Path, problem, results: dict, magnification: float, start_traj) -> dict:
+    """{formulation: HTML of its interactive figures}."""
+    sections = {}
+    for j, (form, per_method) in enumerate(results.items()):
+        ok = {m: r for m, r in per_method.items() if not r.get("error")}
+        if not ok:
+            continue
+        hist = {m: ([h["iteration"] for h in r["history"]], [h["mass_kg"] for h in r["history"]])
+                for m, r in ok.items()}
+        motions = report_motions(out, problem, form, ok, start_traj)
+        curves = {mo.label: (mo.t, 1e3 * mo.measures[form]) for mo in motions}
+        parts = [figure_div(viewer.curves_figure(hist, f"{form}: mass against iteration", "iteration (cycle for EQSL)",
+                                                 "mass [kg]", mode="lines+markers"), f"mass-{j}"),
+                 figure_div(viewer.curves_figure(curves, f"{form}: deviation against time", "t [s]", "deviation [mm]",
+                                                 limit=1e3 * problem.formulation(form).limit), f"curves-{j}")]
+        if motions:
+            parts.append(figure_div(viewer.motion_figure(motions, form, magnification), f"motion-{j}"))
+        sections[form] = "\n".join(parts)
+    return sections
+
+
+def write_report_page(out: Path, problem, data: dict, markdown_html: str, magnification: float = 100.0,
+                      start: bool = True) -> Path | None:
+    """``out/report.html``: ``markdown_html`` (the report's rendering) with the interactive figures of each
+    formulation after its table; ``start``: simulate the start design for the animations."""
+    if not viewer.available():
+        log.warning(missing_message(str(Path(out) / "report.html")))
+        return None
+    out = Path(out)
+    start_traj = simulate_start(problem) if start else None
+    sections = _report_sections(out, problem, data["results"], magnification, start_traj)
+    body = markdown_html
+    for form, sec in sections.items():
+        body = _insert_after_table(body, form, f"<h3>Interactive: {html.escape(form)}</h3>\n{sec}")
+    write_plotly_js(out)
+    head = f"<script src=\"{PLOTLY_JS}\"></script></head>"
+    body = body.replace("</head>", head, 1)
+    atomic_write_text(out / "report.html", body)
+    return out / "report.html"
+
+
+def _insert_after_table(doc: str, form: str, block: str) -> str:
+    """``block`` after the first table following the heading of formulation ``form`` (else at the end)."""
+    key = f"formulation {html.escape(form)}</h2>"
+    i = doc.find(key)
+    j = doc.find("</table>", i) if i >= 0 else -1
+    if j < 0:
+        return doc.replace("</body>", block + "\n</body>", 1)
+    j += len("</table>")
+    return doc[:j] + "\n" + block + doc[j:]
+
+
+def _case_link(page_path: Path, row: dict) -> str:
+    folder = row.get("folder")
+    if not folder:
+        return ""
+    target = Path(folder) / "motion.html"
+    if not target.is_file():
+        target = Path(folder) / "result.json"
+    return Path(os.path.relpath(target, page_path.parent)).as_posix()
+
+
+def _hover(row: dict, names: list) -> str:
+    design = ", ".join(f"{n} = {row.get(f'design_{n}', row.get(n, float('nan'))):.4g}" for n in names)
+    kkt = row.get("kkt_stationarity")
+    kkt_text = "n/a" if kkt is None or (isinstance(kkt, float) and not np.isfinite(kkt)) else f"{kkt:.3g}"
+    return (f"{html.escape(str(row.get('label', row.get('key', ''))))}<br>{design}<br>status {row.get('status')}"
+            f"<br>mass {row.get('mass_kg', float('nan')):.5g} kg<br>KKT residual {kkt_text}")
+
+
+def study_figures(page_path: Path, rows: list, names: list, sweep: list) -> list:
+    """The study's interactive figures: the landscape (mass of every case against its start index, by
+    formulation and method) and, with a sweep, the Pareto front (best mass against the swept value)."""
+    import plotly.graph_objects as go
+
+    figs = []
+    groups: dict = {}
+    for r in rows:
+        groups.setdefault((r.get("formulation"), r.get("method")), []).append(r)
+    land = go.Figure()
+    for j, ((form, method), rs) in enumerate(groups.items()):
+        ok = [r for r in rs if r.get("mass_kg") is not None]
+        land.add_trace(go.Scatter(
+            x=[r.get("start", i) for i, r in enumerate(ok)], y=[r["mass_kg"] for r in ok], mode="markers",
+            name=f"{form} / {method}",
+            marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)],
+                        symbol=["circle" if r.get("success") else "x" for r in ok]),
+            text=[_hover(r, names) for r in ok], customdata=[_case_link(page_path, r) for r in ok],
+            hovertemplate="%{text}<extra></extra>"))
+    land.update_layout(title="multi-start landscape: mass of each case (x: failed)", xaxis_title="start",
+                       yaxis_title="mass [kg]", height=440)
+    figs.append(land)
+    for axis in sweep:
+        front = go.Figure()
+        for j, ((form, method), rs) in enumerate(groups.items()):
+            best: dict = {}
+            for r in rs:
+                v = r.get(axis)
+                if v is None or not r.get("success") or r.get("mass_kg") is None:
+                    continue
+                if v not in best or r["mass_kg"] < best[v]["mass_kg"]:
+                    best[v] = r
+            xs = sorted(best)
+            front.add_trace(go.Scatter(
+                x=xs, y=[best[v]["mass_kg"] for v in xs], mode="lines+markers", name=f"{form} / {method}",
+                marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)]),
+                text=[_hover(best[v], names) for v in xs], customdata=[_case_link(page_path, best[v]) for v in xs],
+                hovertemplate="%{text}<extra></extra>"))
+        front.update_layout(title=f"Pareto front: best mass against {axis}", xaxis_title=axis,
+                            yaxis_title="mass [kg]", height=440)
+        figs.append(front)
+    return figs
+
+
+CLICK_JS = """<script>
+document.querySelectorAll('.js-plotly-plot').forEach(function (gd) {
+  gd.on('plotly_click', function (ev) {
+    var link = ev.points[0].customdata;
+    if (link) { window.location.href = link; }
+  });
+});
+</script>"""
+
+
+def write_study_page(out: Path, rows: list, names: list, sweep: list, title: str = "") -> Path | None:
+    """``out/study.html`` (see the module docstring); ``names``: the design variables; ``sweep``: swept PARAMS."""
+    if not viewer.available():
+        log.warning(missing_message(str(Path(out) / "study.html")))
+        return None
+    out = Path(out)
+    path = out / "study.html"
+    figs = study_figures(path, rows, names, sweep)
+    parts = [f"<h1>study {html.escape(title)}</h1>",
+             "<p>Hover a point for its design, status and KKT residual; click it to open its case.</p>"]
+    parts += [figure_div(f, f"study-{j}") for j, f in enumerate(figs)]
+    parts.append(CLICK_JS)
+    parts.append(f"<script type='application/json' id='study-rows'>{json.dumps(len(rows))}</script>")
+    write_plotly_js(out)
+    atomic_write_text(path, page(f"study {title}", parts, PLOTLY_JS))
+    return path
