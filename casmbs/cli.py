@@ -142,6 +142,11 @@ def cmd_simulate(args) -> int:
     for k, v in summary["max_constraint_mm"].items():
         print(f"  max {k}: {v:.4f} mm at t = {summary['max_constraint_time_s'][k]:.3f} s")
     print(f"  wrote {args.out}/summary.json, trajectory.npz and plots")
+    if summary.get("motion_html") is None:     # the animation needs Plotly (the view extra)
+        from .report.viewer_pages import missing_message
+        print(f"  {missing_message('motion.html')}")
+    else:
+        print(f"  wrote {args.out}/motion.html (the animation)")
     return 0
 
 
@@ -239,10 +244,35 @@ def cmd_study(args) -> int:
             print(f"compiled {w['compiled_libraries']} kernel libraries once in {w['time_s']:.1f} s before "
                   f"submitting ({w['formulation']})")
     md = write_summary(Path(args.out), out["rows"], cases, title=Path(args.problem).stem)
+    from .report.viewer_pages import write_study_page   # study.html (Plotly, the view extra)
+    page = write_study_page(Path(args.out), out["rows"], cases, title=Path(args.problem).stem)
+    print(f"wrote {page}" if page else f"study.html not written: Plotly is not installed (pip install 'casmbs[view]')")
     failed = sum(1 for r in out["rows"] if not r["success"])
     print(f"wrote {args.out}/study.parquet, study.csv and {md.name} "
           f"({len(cases) - failed} succeeded, {failed} not)")
     return 0 if failed == 0 else 3
+
+
+# -- casmbs animate (casmbs.report.animate) -------------------------------------------------------
+def cmd_animate(args) -> int:
+    from .report.animate import FORMATS, animate_folder
+
+    if Path(args.out).suffix not in FORMATS:
+        raise InputError(f"--out {args.out!r}: expected a {' or '.join(FORMATS)} file")
+    info = animate_folder(Path(args.folder), Path(args.out), args.magnification, args.formulation, args.problem)
+    print(f"wrote {info['out']}: {info['label']}, {info['formulation']}, {info['frames']} frames at 30 per second")
+    return 0
+
+
+def add_animate_parser(sub) -> None:
+    p = sub.add_parser("animate", help="a video (.mp4 or .gif) of a simulate or solve folder's motion")
+    p.add_argument("folder", help="a 'casmbs simulate' or 'casmbs solve' folder (or one case of a report)")
+    p.add_argument("--out", required=True, help="motion.mp4 (imageio-ffmpeg) or motion.gif")
+    p.add_argument("--magnification", type=float, default=100.0, help="deformation magnification")
+    p.add_argument("--formulation", default=None, help="the constraint history shown (default: the result's)")
+    p.add_argument("--problem", default=None, help="problem file (default: problems/<name>.py of the result)")
+    p.set_defaults(func=cmd_animate)
+# -- end of casmbs animate --------------------------------------------------------------------------
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -304,6 +334,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to every solve")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_study)
+    add_animate_parser(sub)
     return ap
 
 

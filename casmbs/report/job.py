@@ -290,5 +290,9 @@ def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path
     md = render_markdown(problem, data, figs, getattr(mod, "REFERENCE", {}), getattr(mod, "PARAMS", None))
     atomic_write_text(out / "report.md", md)
     atomic_write_text(out / "report.html", markdown_to_html(md))
+    # interactive report.html: animations and curves (casmbs.report.viewer_pages; kept static without Plotly)
+    from .viewer_pages import missing_message, write_report_page
+    if write_report_page(out, problem, data, markdown_to_html(md)) is None:
+        progress(missing_message("interactive report.html (animations)"))
     progress(f"report done in {time.perf_counter() - t0:.1f} s")
     return data

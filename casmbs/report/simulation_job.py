@@ -121,5 +121,9 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     }
     if max_stress is not None:
         summary["max_stress_MPa"] = max_stress
+    # the animation (casmbs.report.viewer_pages; None without Plotly, the view extra)
+    from .viewer_pages import write_motion_page
+    page = write_motion_page(out / "motion.html", problem, traj, "design", magnification)
+    summary["motion_html"] = None if page is None else page.name
     atomic_write_json(out / "summary.json", summary)
     return summary

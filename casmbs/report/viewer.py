@@ -168,10 +168,10 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
         meta=meta, height=560, margin=dict(l=60, r=20, t=70, b=40), hovermode="closest",
         title=dict(text=title or f"{form}: deformation x{magnification:g} about the rigid reference (grey dashed)",
                    font=dict(size=14)),
-        xaxis=dict(domain=[0, 0.5], range=xr, title="x [m]", scaleanchor="y", scaleratio=1),
-        yaxis=dict(domain=[0, 1], range=yr, title="y [m]"),
-        xaxis2=dict(domain=[0.6, 1], title="t [s]", anchor="y2"),
-        yaxis2=dict(domain=[0, 1], title=f"{form} measure [mm]", anchor="x2"),
+        xaxis=dict(domain=[0, 0.5], range=xr, title=dict(text="x [m]"), scaleanchor="y", scaleratio=1),
+        yaxis=dict(domain=[0, 1], range=yr, title=dict(text="y [m]")),
+        xaxis2=dict(domain=[0.6, 1], title=dict(text="t [s]"), anchor="y2"),
+        yaxis2=dict(domain=[0, 1], title=dict(text=f"{form} measure [mm]"), anchor="x2"),
         legend=dict(orientation="h", y=-0.12, font=dict(size=10)),
         annotations=[dict(text=f"deformation and deviations x{magnification:g}", xref="paper", yref="paper",
                           x=0.0, y=1.02, showarrow=False, xanchor="left", font=dict(size=12))],
@@ -200,5 +200,6 @@ def curves_figure(curves: dict, title: str, xlabel: str, ylabel: str, limit=None
         xs = np.concatenate([np.asarray(x, float) for x, _ in curves.values()]) if curves else np.zeros(1)
         data.append(_sc(x=[xs.min(), xs.max()], y=[limit, limit], mode="lines", name="limit",
                                  line=dict(color="black", dash="dash", width=1)))
-    return dict(data=data, layout=dict(title=title, xaxis=dict(title=xlabel), yaxis=dict(title=ylabel), height=420,
-                                       hovermode="x unified", margin=dict(l=60, r=20, t=50, b=40)))
+    layout = dict(title=dict(text=title), xaxis=dict(title=dict(text=xlabel)), yaxis=dict(title=dict(text=ylabel)),
+                  height=420, hovermode="x unified", margin=dict(l=60, r=20, t=50, b=40))
+    return dict(data=data, layout=layout)

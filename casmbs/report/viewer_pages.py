@@ -15,7 +15,6 @@ functions write nothing and return None; the caller says so (:func:`missing_mess
 from __future__ import annotations
 
 import html
-import json
 import logging
 import os
 from pathlib import Path
@@ -67,14 +66,15 @@ def _js_path(page_path: Path, js_folder: Path) -> str:
 
 
 def write_motion_page(path: Path, problem, traj, label: str = "design", magnification: float = 100.0,
-                      js_folder: Path | None = None) -> Path | None:
-    """``path`` (motion.html): the animation of one simulated design, one figure per formulation."""
+                      js_folder: Path | None = None, forms=None) -> Path | None:
+    """``path`` (motion.html): the animation of one simulated design, one figure per formulation
+    (``forms``: these only); Plotly's script in ``js_folder`` (default: the page's folder)."""
     if not viewer.available():
         log.warning(missing_message(str(path)))
         return None
     path = Path(path)
     js_folder = Path(js_folder or path.parent)
-    motion = vd.build_motion(problem, traj, label)
+    motion = vd.build_motion(problem, traj, label, forms=forms)
     parts = [f"<h1>{html.escape(problem.name)}: {html.escape(label)}</h1>",
              f"<p>{html.escape(design_text(motion.design, problem))}</p>"]
     for j, form in enumerate(motion.measures):
@@ -180,6 +180,7 @@ def _insert_after_table(doc: str, form: str, block: str) -> str:
 
 
 def _case_link(page_path: Path, row: dict) -> str:
+    """Relative link from the study page to the case's page (its motion.html, else its result.json)."""
     folder = row.get("folder")
     if not folder:
         return ""
@@ -189,56 +190,76 @@ def _case_link(page_path: Path, row: dict) -> str:
     return Path(os.path.relpath(target, page_path.parent)).as_posix()
 
 
+def _finite(v) -> bool:
+    return v is not None and isinstance(v, (int, float)) and bool(np.isfinite(v))
+
+
 def _hover(row: dict, names: list) -> str:
-    design = ", ".join(f"{n} = {row.get(f'design_{n}', row.get(n, float('nan'))):.4g}" for n in names)
+    design = ", ".join(f"{n} = {row[f'{n}_mm']:.4g} mm" for n in names if _finite(row.get(f"{n}_mm")))
     kkt = row.get("kkt_stationarity")
-    kkt_text = "n/a" if kkt is None or (isinstance(kkt, float) and not np.isfinite(kkt)) else f"{kkt:.3g}"
-    return (f"{html.escape(str(row.get('label', row.get('key', ''))))}<br>{design}<br>status {row.get('status')}"
-            f"<br>mass {row.get('mass_kg', float('nan')):.5g} kg<br>KKT residual {kkt_text}")
+    return (f"case {row.get('case')}: {html.escape(str(row.get('method')))} / {html.escape(str(row.get('formulation')))}"
+            f", start {row.get('start')}<br>{design or 'no design'}<br>status {html.escape(str(row.get('status')))}"
+            f"<br>mass {row.get('mass_kg', float('nan')):.5g} kg<br>KKT residual "
+            f"{f'{kkt:.3g}' if _finite(kkt) else 'n/a'}")
+
+
+def _scatter(rows, page_path, names, x, j, label, mode="markers"):
+    return viewer._sc(x=list(x), y=[r["mass_kg"] for r in rows], mode=mode, name=label,
+                      marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)],
+                                  symbol=["circle" if r.get("success") else "x" for r in rows]),
+                      text=[_hover(r, names) for r in rows], customdata=[_case_link(page_path, r) for r in rows],
+                      hovertemplate="%{text}<extra></extra>")
+
+
+def _layout(title: str, xlabel: str) -> dict:
+    return dict(title=dict(text=title), xaxis=dict(title=dict(text=xlabel)), yaxis=dict(title=dict(text="mass [kg]")),
+                height=440, hovermode="closest")
 
 
 def study_figures(page_path: Path, rows: list, names: list, sweep: list) -> list:
-    """The study's interactive figures: the landscape (mass of every case against its start index, by
-    formulation and method) and, with a sweep, the Pareto front (best mass against the swept value)."""
-    import plotly.graph_objects as go
-
-    figs = []
+    """The landscape (the mass of every case against its start, by formulation and method; x: not
+    successful) and, per swept PARAMS entry, the Pareto front (lightest successful mass against it)."""
     groups: dict = {}
     for r in rows:
-        groups.setdefault((r.get("formulation"), r.get("method")), []).append(r)
-    land = go.Figure()
-    for j, ((form, method), rs) in enumerate(groups.items()):
-        ok = [r for r in rs if r.get("mass_kg") is not None]
-        land.add_trace(go.Scatter(
-            x=[r.get("start", i) for i, r in enumerate(ok)], y=[r["mass_kg"] for r in ok], mode="markers",
-            name=f"{form} / {method}",
-            marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)],
-                        symbol=["circle" if r.get("success") else "x" for r in ok]),
-            text=[_hover(r, names) for r in ok], customdata=[_case_link(page_path, r) for r in ok],
-            hovertemplate="%{text}<extra></extra>"))
-    land.update_layout(title="multi-start landscape: mass of each case (x: failed)", xaxis_title="start",
-                       yaxis_title="mass [kg]", height=440)
-    figs.append(land)
+        if _finite(r.get("mass_kg")):
+            groups.setdefault((r.get("formulation"), r.get("method")), []).append(r)
+    land = [_scatter(rs, page_path, names, [r.get("start") for r in rs], j, f"{f} / {m}")
+            for j, ((f, m), rs) in enumerate(groups.items())]
+    figs = [dict(data=land, layout=_layout("multi-start landscape: mass of every case (x: not successful)",
+                                           "start (-1: the problem's design0)"))]
     for axis in sweep:
-        front = go.Figure()
-        for j, ((form, method), rs) in enumerate(groups.items()):
+        front = []
+        for j, ((f, m), rs) in enumerate(groups.items()):
             best: dict = {}
             for r in rs:
                 v = r.get(axis)
-                if v is None or not r.get("success") or r.get("mass_kg") is None:
-                    continue
-                if v not in best or r["mass_kg"] < best[v]["mass_kg"]:
+                if r.get("success") and (v not in best or r["mass_kg"] < best[v]["mass_kg"]):
                     best[v] = r
             xs = sorted(best)
-            front.add_trace(go.Scatter(
-                x=xs, y=[best[v]["mass_kg"] for v in xs], mode="lines+markers", name=f"{form} / {method}",
-                marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)]),
-                text=[_hover(best[v], names) for v in xs], customdata=[_case_link(page_path, best[v]) for v in xs],
-                hovertemplate="%{text}<extra></extra>"))
-        front.update_layout(title=f"Pareto front: best mass against {axis}", xaxis_title=axis,
-                            yaxis_title="mass [kg]", height=440)
-        figs.append(front)
+            front.append(_scatter([best[v] for v in xs], page_path, names, xs, j, f"{f} / {m}", "lines+markers"))
+        figs.append(dict(data=front, layout=_layout(f"Pareto front: lightest successful mass against {axis}", axis)))
     return figs
+
+
+def write_case_pages(out: Path, rows: list, cases: list, magnification: float = 100.0) -> int:
+    """``motion.html`` in every case folder with a trajectory (Plotly from ``out``); the number written."""
+    from ..study.cases import load_problem
+
+    by_key = {c.key: c for c in cases}
+    problems: dict = {}
+    written = 0
+    for r in rows:
+        folder, case = Path(r.get("folder") or ""), by_key.get(r.get("key"))
+        if case is None or not (folder / "trajectory.npz").is_file():
+            continue
+        key = (case.problem, case.small, tuple(sorted(case.overrides().items())))
+        if key not in problems:
+            problems[key] = load_problem(case.problem, case.small, case.overrides())[1]
+        label = f"case {r.get('case')}: {case.method} / {case.formulation}, {r.get('status')}"
+        write_motion_page(folder / "motion.html", problems[key], _load_traj(folder), label, magnification, out,
+                          forms=[case.formulation])
+        written += 1
+    return written
 
 
 CLICK_JS = """<script>
@@ -251,19 +272,19 @@ document.querySelectorAll('.js-plotly-plot').forEach(function (gd) {
 </script>"""
 
 
-def write_study_page(out: Path, rows: list, names: list, sweep: list, title: str = "") -> Path | None:
-    """``out/study.html`` (see the module docstring); ``names``: the design variables; ``sweep``: swept PARAMS."""
+def write_study_page(out: Path, rows: list, cases: list, title: str = "") -> Path | None:
+    """``out/study.html`` (see the module docstring) and every case's motion.html, which a click opens."""
     if not viewer.available():
         log.warning(missing_message(str(Path(out) / "study.html")))
         return None
     out = Path(out)
     path = out / "study.html"
-    figs = study_figures(path, rows, names, sweep)
-    parts = [f"<h1>study {html.escape(title)}</h1>",
-             "<p>Hover a point for its design, status and KKT residual; click it to open its case.</p>"]
-    parts += [figure_div(f, f"study-{j}") for j, f in enumerate(figs)]
+    write_case_pages(out, rows, cases)
+    names, sweep = list(cases[0].design_names), [k for k, _ in cases[0].sweep]
+    parts = [f"<h1>Study{': ' + html.escape(title) if title else ''}</h1>",
+             "<p>Hover a point for its design, status and KKT residual; click it to open its case's page.</p>"]
+    parts += [figure_div(f, f"study-{j}") for j, f in enumerate(study_figures(path, rows, names, sweep))]
     parts.append(CLICK_JS)
-    parts.append(f"<script type='application/json' id='study-rows'>{json.dumps(len(rows))}</script>")
     write_plotly_js(out)
     atomic_write_text(path, page(f"study {title}", parts, PLOTLY_JS))
     return path

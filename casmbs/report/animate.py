@@ -1,0 +1,182 @@
+"""``casmbs animate DIR --out motion.mp4|.gif``: a video of any result folder's motion.
+
+The folder is a ``simulate`` folder (``summary.json``) or a ``solve`` folder (``result.json``),
+each with its ``trajectory.npz``; a ``report`` folder holds one case per sub-folder and
+is refused with the list of its cases. The problem is rebuilt from the file's
+``problem`` name and parameters (``problems/<name>.py`` of this repository, or
+``problem_path``). Frames are those of :mod:`.viewer_data` (the same magnification about
+the rigid reference, the constrained deviations), drawn by matplotlib (Agg) and encoded at
+:data:`.viewer_data.FPS` frames per second: ``.mp4`` through imageio-ffmpeg's own ffmpeg
+(the ``view`` extra), ``.gif`` through Pillow (matplotlib's PillowWriter).
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import CasmbsError, InputError
+from . import viewer_data as vd
+
+FORMATS = (".mp4", ".gif")
+#: video resolution: 10 x 5 inch at 80 dpi = 800 x 400 pixels (libx264 needs even sizes)
+DPI = 80
+
+
+def result_file(folder: Path) -> Path:
+    """The folder's summary.json or result.json; InputError naming the cases of a report folder."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise InputError(f"animate {str(folder)!r}: not a folder")
+    for name in ("result.json", "summary.json"):
+        if (folder / name).is_file() and (folder / "trajectory.npz").is_file():
+            return folder / name
+    cases = sorted(p.parent.name for p in folder.glob("*/trajectory.npz"))
+    if cases:
+        raise InputError(f"animate {str(folder)!r}: a folder of several cases; give one of them, e.g. "
+                         f"{str(folder / cases[0])!r} (cases: {', '.join(cases)})")
+    raise InputError(f"animate {str(folder)!r}: no trajectory.npz with a result.json or summary.json "
+                     f"(a 'casmbs simulate' or 'casmbs solve' folder)")
+
+
+def load_result(folder: Path, problem_path=None):
+    """(problem, trajectory, label, formulations) of a result folder (see the module docstring)."""
+    from ..design.problem import build_problem, load_problem_module
+    from .viewer_pages import _load_traj
+
+    path = result_file(folder)
+    data = json.loads(path.read_text())
+    info = data.get("problem")
+    name, params = (info.get("name"), info.get("params")) if isinstance(info, dict) else (info, data.get("params"))
+    if problem_path is None:
+        problem_path = Path(__file__).resolve().parents[2] / "problems" / f"{name}.py"
+        if not problem_path.is_file():
+            raise InputError(f"animate: the problem file of {name!r} is not {str(problem_path)!r}; give --problem FILE")
+    problem = build_problem(load_problem_module(str(problem_path)), **(params or {}))
+    traj = _load_traj(path.parent)
+    if "method" in data:
+        return problem, traj, f"{data['method']} / {data['formulation']}", [data["formulation"]]
+    return problem, traj, "design", None
+
+
+def _draw(ax, motion, form, k, m, limits):
+    ax.clear()
+    rig, mem = motion.rigid[k], motion.magnified(k, m)
+    ax.plot(rig[:, 0], rig[:, 1], "--", color="0.55", lw=1.2, label="rigid reference")
+    ax.plot(mem[:, 0], mem[:, 1], "-", color="C0", lw=2.5, label=f"members, deformation x{m:g}")
+    deco = motion.decorations
+    pins = np.array([motion.rigid_nodes[n][k] for n in deco["pins"]]).reshape(-1, 2)
+    ax.plot(pins[:, 0], pins[:, 1], "k^", ms=9)
+    joints = np.array([motion.node_at(n, k, m) for n in deco["hinges"] + deco["masses"]]).reshape(-1, 2)
+    ax.plot(joints[:, 0], joints[:, 1], "o", mfc="white", mec="C0", ms=6)
+    for a, b in deco["springs"]:
+        pa, pb = motion.node_at(a, k, m), motion.node_at(b, k, m)
+        ax.plot([pa[0], pb[0]], [pa[1], pb[1]], ":", color="C0")
+    seg = vd.deviation_segments(motion, form, k, m)
+    ax.plot(seg[:, 0], seg[:, 1], "-", color="C3", lw=3, label=f"constrained deviation x{m:g}")
+    ax.set_xlim(limits[0])
+    ax.set_ylim(limits[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="upper right", fontsize=7)
+    ax.set_title(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm",
+                 fontsize=9)
+
+
+def _figure(motion, form: str, steps, magnification: float):
+    """(figure, update(i)) drawing frame ``i`` of ``steps``: the mechanism and the history with its cursor."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    pts = np.concatenate([np.concatenate([motion.magnified(k, magnification), motion.rigid[k]]) for k in steps])
+    lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
+    pad = 0.08 * float(np.max(hi - lo)) + 1e-3
+    limits = ([lo[0] - pad, hi[0] + pad], [lo[1] - pad, hi[1] + pad])
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 5), gridspec_kw={"width_ratios": [1.2, 1]})
+    ax2.plot(motion.t, 1e3 * motion.measures[form], color="C0", lw=1.2)
+    ax2.axhline(1e3 * motion.limits[form], color="k", ls="--", lw=1, label="limit")
+    ax2.set_xlabel("t [s]")
+    ax2.set_ylabel(f"{form} [mm]")
+    ax2.grid(alpha=0.3)
+    cursor = ax2.axvline(motion.t[steps[0]], color="C3", lw=1)
+    marker, = ax2.plot([], [], "D", color="C3")
+
+    def update(i):
+        k = steps[i]
+        _draw(ax, motion, form, k, magnification, limits)
+        cursor.set_xdata([motion.t[k], motion.t[k]])
+        marker.set_data([motion.t[k]], [1e3 * motion.measures[form][k]])
+        return []
+
+    update(0)
+    fig.tight_layout()
+    return fig, update
+
+
+def render(motion, form: str, out: Path, magnification: float = 100.0) -> Path:
+    """Write the video ``out`` (.mp4 or .gif) of ``motion`` with the constraint history of ``form``."""
+    import matplotlib.pyplot as plt
+    from matplotlib import animation
+
+    out = Path(out)
+    if out.suffix not in FORMATS:
+        raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
+    steps = vd.frame_indices(motion)
+    fig, update = _figure(motion, form, steps, magnification)
+    anim = animation.FuncAnimation(fig, update, frames=len(steps), blit=False)
+    if out.suffix == ".mp4":
+        import imageio_ffmpeg
+        import matplotlib
+
+        matplotlib.rcParams["animation.ffmpeg_path"] = imageio_ffmpeg.get_ffmpeg_exe()
+        writer = animation.FFMpegWriter(fps=vd.FPS, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
+    else:
+        writer = animation.PillowWriter(fps=vd.FPS)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        anim.save(str(out), writer=writer, dpi=DPI)
+    except (subprocess.CalledProcessError, OSError) as exc:
+        out.unlink(missing_ok=True)
+        raise CasmbsError(f"animate: the encoder failed writing {str(out)!r}: {exc}") from None
+    finally:
+        plt.close(fig)
+    return out
+
+
+def frame_png(motion, form: str, k: int, out: Path, magnification: float = 100.0) -> Path:
+    """One frame (step ``k``) as a PNG, the video's drawing."""
+    import matplotlib.pyplot as plt
+
+    fig, _ = _figure(motion, form, [k], magnification)
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return Path(out)
+
+
+def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formulation=None,
+                   problem_path=None) -> dict:
+    """The video of a result folder; {"out", "frames", "formulation", "label"}."""
+    out = Path(out)
+    if out.suffix not in FORMATS:
+        raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
+    if out.suffix == ".mp4":
+        try:
+            import imageio_ffmpeg  # noqa: F401
+        except ImportError:
+            raise InputError("--out .mp4: needs imageio-ffmpeg (pip install 'casmbs[view]'); "
+                             "or write a .gif") from None
+    problem, traj, label, forms = load_result(folder, problem_path)
+    if formulation is not None:
+        problem.formulation(formulation)
+        forms = [formulation]
+    motion = vd.build_motion(problem, traj, label, forms=forms)
+    if not motion.measures:
+        raise InputError(f"animate {str(folder)!r}: no formulation with constraint instants to show")
+    form = formulation or next(iter(motion.measures))
+    render(motion, form, out, magnification)
+    return {"out": out, "frames": len(vd.frame_indices(motion)), "formulation": form, "label": label}
