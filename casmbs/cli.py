@@ -259,7 +259,8 @@ def cmd_animate(args) -> int:
 
     if Path(args.out).suffix not in FORMATS:
         raise InputError(f"--out {args.out!r}: expected a {' or '.join(FORMATS)} file")
-    info = animate_folder(Path(args.folder), Path(args.out), args.magnification, args.formulation, args.problem)
+    info = animate_folder(Path(args.folder), Path(args.out), args.magnification, args.formulation, args.problem,
+                          args.max_frames)
     print(f"wrote {info['out']}: {info['label']}, {info['formulation']}, {info['frames']} frames at 30 per second")
     return 0
 
@@ -271,6 +272,7 @@ def add_animate_parser(sub) -> None:
     p.add_argument("--magnification", type=float, default=100.0, help="deformation magnification")
     p.add_argument("--formulation", default=None, help="the constraint history shown (default: the result's)")
     p.add_argument("--problem", default=None, help="problem file (default: problems/<name>.py of the result)")
+    p.add_argument("--max-frames", type=int, default=200, help="most frames (every k-th step, the maximum kept)")
     p.set_defaults(func=cmd_animate)
 # -- end of casmbs animate --------------------------------------------------------------------------
 

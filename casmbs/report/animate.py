@@ -61,45 +61,42 @@ def load_result(folder: Path, problem_path=None):
     return problem, traj, "design", None
 
 
-def _draw(ax, motion, form, k, m, limits):
-    ax.clear()
-    rig, mem = motion.rigid[k], motion.magnified(k, m)
-    ax.plot(rig[:, 0], rig[:, 1], "--", color="0.55", lw=1.2, label="rigid reference")
-    ax.plot(mem[:, 0], mem[:, 1], "-", color="C0", lw=2.5, label=f"members, deformation x{m:g}")
-    deco = motion.decorations
-    pins = np.array([motion.rigid_nodes[n][k] for n in deco["pins"]]).reshape(-1, 2)
-    ax.plot(pins[:, 0], pins[:, 1], "k^", ms=9)
-    joints = np.array([motion.node_at(n, k, m) for n in deco["hinges"] + deco["masses"]]).reshape(-1, 2)
-    ax.plot(joints[:, 0], joints[:, 1], "o", mfc="white", mec="C0", ms=6)
-    for a, b in deco["springs"]:
-        pa, pb = motion.node_at(a, k, m), motion.node_at(b, k, m)
-        ax.plot([pa[0], pb[0]], [pa[1], pb[1]], ":", color="C0")
-    seg = vd.deviation_segments(motion, form, k, m)
-    ax.plot(seg[:, 0], seg[:, 1], "-", color="C3", lw=3, label=f"constrained deviation x{m:g}")
-    ax.set_xlim(limits[0])
-    ax.set_ylim(limits[1])
-    ax.set_aspect("equal")
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.legend(loc="upper right", fontsize=7)
-    ax.set_title(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm",
-                 fontsize=9)
+def _springs(motion, k, m) -> np.ndarray:
+    rows = []
+    for a, b in motion.decorations["springs"]:
+        rows += [motion.node_at(a, k, m), motion.node_at(b, k, m), (np.nan, np.nan)]
+    return np.array(rows, dtype=float).reshape(-1, 2)
 
 
 def _figure(motion, form: str, steps, magnification: float):
-    """(figure, update(i)) drawing frame ``i`` of ``steps``: the mechanism and the history with its cursor."""
+    """(figure, update(i)) drawing frame ``i`` of ``steps``: the mechanism and the history with its cursor;
+    the artists are made once and their data set per frame."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    pts = np.concatenate([np.concatenate([motion.magnified(k, magnification), motion.rigid[k]]) for k in steps])
+    m, deco = magnification, motion.decorations
+    pts = np.concatenate([np.concatenate([motion.magnified(k, m), motion.rigid[k]]) for k in steps])
     lo, hi = np.nanmin(pts, axis=0), np.nanmax(pts, axis=0)
     pad = 0.08 * float(np.max(hi - lo)) + 1e-3
-    limits = ([lo[0] - pad, hi[0] + pad], [lo[1] - pad, hi[1] + pad])
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(10, 5), gridspec_kw={"width_ratios": [1.2, 1]})
+    ax.set_xlim(lo[0] - pad, hi[0] + pad)
+    ax.set_ylim(lo[1] - pad, hi[1] + pad)
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    pins = np.array([motion.rigid_nodes[n][0] for n in deco["pins"]]).reshape(-1, 2)
+    ax.plot(pins[:, 0], pins[:, 1], "k^", ms=9)
+    rigid, = ax.plot([], [], "--", color="0.55", lw=1.2, label="rigid reference")
+    members, = ax.plot([], [], "-", color="C0", lw=2.5, label=f"members, deformation x{m:g}")
+    joints, = ax.plot([], [], "o", mfc="white", mec="C0", ms=6)
+    springs, = ax.plot([], [], ":", color="C0")
+    deviation, = ax.plot([], [], "-", color="C3", lw=3, label=f"constrained deviation x{m:g}")
+    ax.legend(loc="upper right", fontsize=7)
+    title = ax.set_title("", fontsize=9)
     ax2.plot(motion.t, 1e3 * motion.measures[form], color="C0", lw=1.2)
-    ax2.axhline(1e3 * motion.limits[form], color="k", ls="--", lw=1, label="limit")
+    ax2.axhline(1e3 * motion.limits[form], color="k", ls="--", lw=1)
     ax2.set_xlabel("t [s]")
     ax2.set_ylabel(f"{form} [mm]")
     ax2.grid(alpha=0.3)
@@ -108,7 +105,12 @@ def _figure(motion, form: str, steps, magnification: float):
 
     def update(i):
         k = steps[i]
-        _draw(ax, motion, form, k, magnification, limits)
+        joint_xy = np.array([motion.node_at(n, k, m) for n in deco["hinges"] + deco["masses"]])
+        for line, xy in ((rigid, motion.rigid[k]), (members, motion.magnified(k, m)), (joints, joint_xy),
+                         (springs, _springs(motion, k, m)), (deviation, vd.deviation_segments(motion, form, k, m))):
+            xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+            line.set_data(xy[:, 0], xy[:, 1])
+        title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm")
         cursor.set_xdata([motion.t[k], motion.t[k]])
         marker.set_data([motion.t[k]], [1e3 * motion.measures[form][k]])
         return []
@@ -118,7 +120,7 @@ def _figure(motion, form: str, steps, magnification: float):
     return fig, update
 
 
-def render(motion, form: str, out: Path, magnification: float = 100.0) -> Path:
+def render(motion, form: str, out: Path, magnification: float = 100.0, max_frames: int = vd.MAX_FRAMES) -> Path:
     """Write the video ``out`` (.mp4 or .gif) of ``motion`` with the constraint history of ``form``."""
     import matplotlib.pyplot as plt
     from matplotlib import animation
@@ -126,7 +128,7 @@ def render(motion, form: str, out: Path, magnification: float = 100.0) -> Path:
     out = Path(out)
     if out.suffix not in FORMATS:
         raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
-    steps = vd.frame_indices(motion)
+    steps = vd.frame_indices(motion, max_frames)
     fig, update = _figure(motion, form, steps, magnification)
     anim = animation.FuncAnimation(fig, update, frames=len(steps), blit=False)
     if out.suffix == ".mp4":
@@ -159,11 +161,13 @@ def frame_png(motion, form: str, k: int, out: Path, magnification: float = 100.0
 
 
 def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formulation=None,
-                   problem_path=None) -> dict:
+                   problem_path=None, max_frames: int = vd.MAX_FRAMES) -> dict:
     """The video of a result folder; {"out", "frames", "formulation", "label"}."""
     out = Path(out)
     if out.suffix not in FORMATS:
         raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
+    if not (isinstance(max_frames, int) and max_frames >= 2):
+        raise InputError(f"--max-frames: expected an integer >= 2, got {max_frames!r}")
     if out.suffix == ".mp4":
         try:
             import imageio_ffmpeg  # noqa: F401
@@ -178,5 +182,5 @@ def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formul
     if not motion.measures:
         raise InputError(f"animate {str(folder)!r}: no formulation with constraint instants to show")
     form = formulation or next(iter(motion.measures))
-    render(motion, form, out, magnification)
-    return {"out": out, "frames": len(vd.frame_indices(motion)), "formulation": form, "label": label}
+    render(motion, form, out, magnification, max_frames)
+    return {"out": out, "frames": len(vd.frame_indices(motion, max_frames)), "formulation": form, "label": label}
