@@ -115,13 +115,20 @@ def test_motion_page(browser, sim_dir, tmp_path):
         a = pg.trace(0, members)
         pg.goto_frame(0, names[-1])
         b = pg.trace(0, members)
-        assert a.shape == b.shape and np.nanmax(np.abs(a - b)) > 0.05         # the arm moved (m)
-        # the slider itself: a click on its rail at 3/4 of its length
+        assert a.shape == b.shape and np.nanmax(np.abs(a - b)) > 5e-3        # the arm moved 9 mm in 0.1 s
+        # the slider itself: a click on its rail at 3/4 of its length draws that step's frame
         rail = pg.page.locator(".slider-rail-rect").first.bounding_box()
         pg.page.mouse.click(rail["x"] + 0.75 * rail["width"], rail["y"] + rail["height"] / 2)
-        pg.page.wait_for_timeout(300)
+        pg.page.wait_for_timeout(500)
+        active = pg.js(f"({JS_MOTION})[0]._fullLayout.sliders[0].active")
+        assert 0 < active < len(names) - 1
         c = pg.trace(0, members)
-        assert np.nanmax(np.abs(c - a)) > 0.01 and np.nanmax(np.abs(c - b)) > 1e-4
+        frame = pg.js("([i, name, k]) => { const d = (%s)[i]._transitionData._frameHash[name].data;"
+                      " const t = d[k - (%s)[i]._transitionData._frameHash[name].traces[0]];"
+                      " return [t.x, t.y]; }" % (JS_MOTION, JS_MOTION), [0, names[active], members])
+        expected = np.array([[np.nan if v is None else v for v in col] for col in frame], dtype=float).T
+        assert np.allclose(c, expected, equal_nan=True)
+        assert np.nanmax(np.abs(c - a)) > 1e-3 and np.nanmax(np.abs(c - b)) > 1e-4
         summary = json.loads((sim_dir / "summary.json").read_text())
         for i, form in enumerate(("eq22", "eq23")):
             m = pg.js(f"({JS_MOTION})[{i}].layout.meta")
