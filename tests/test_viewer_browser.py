@@ -109,7 +109,7 @@ def test_motion_page(browser, sim_dir, tmp_path):
     try:
         assert pg.errors == [] and pg.requests == []
         meta = pg.js(f"({JS_MOTION})[0].layout.meta")
-        members = meta["designs"][0]["deviation_trace"] - 4
+        members = meta["designs"][0]["members_trace"]
         names = meta["frame_names"]
         pg.goto_frame(0, names[0])
         a = pg.trace(0, members)
@@ -134,7 +134,8 @@ def test_motion_page(browser, sim_dir, tmp_path):
             m = pg.js(f"({JS_MOTION})[{i}].layout.meta")
             assert m["formulation"] == form
             pg.goto_frame(i, m["designs"][0]["max_frame"])
-            seg = pg.trace(i, m["designs"][0]["deviation_trace"]).reshape(-1, 3, 2)
+            lo, hi = m["designs"][0]["deviation_rows"]
+            seg = pg.trace(i, m["designs"][0]["deviation_trace"])[lo:hi].reshape(-1, 3, 2)
             drawn = np.sqrt(np.sum((seg[:, 1] - seg[:, 0]) ** 2)) / m["magnification"]
             assert 1e3 * drawn == pytest.approx(summary["max_constraint_mm"][form], rel=1e-9)
         _check_screenshot(pg, tmp_path / "motion.png")

@@ -66,49 +66,75 @@ def _bodies(motion, bodies, k, m):
     return np.array(out, dtype=float).reshape(-1, 2)
 
 
-def _frame_traces(motions, form, deco, k_of, m):
-    """The animated traces of one frame, in the order of :func:`_animated_templates`."""
-    first = motions[0]
-    k0 = k_of[0]
-    data = [_sc(x=_xy(first.rigid[k0], 5)[0], y=_xy(first.rigid[k0], 5)[1])]
-    for mo, k in zip(motions, k_of):
-        mem = mo.magnified(k, m)
-        data.append(_sc(x=_xy(mem, 5)[0], y=_xy(mem, 5)[1]))
-        joints = _points(mo, deco["hinges"] + deco["masses"], k, m)
-        data.append(_sc(x=_xy(joints, 5)[0], y=_xy(joints, 5)[1]))
-        sp = _springs(mo, deco["springs"], k, m)
-        data.append(_sc(x=_xy(sp, 5)[0], y=_xy(sp, 5)[1]))
-        rb = _bodies(mo, deco["bodies"], k, m)
-        data.append(_sc(x=_xy(rb, 5)[0], y=_xy(rb, 5)[1]))
-        seg = vd.deviation_segments(mo, form, k, m)
-        data.append(_sc(x=seg[:, 0], y=seg[:, 1]))
-        data.append(_sc(x=[mo.t[k]], y=[1e3 * mo.measures[form][k]]))
-    return data
+def _isolated(pts) -> np.ndarray:
+    """Points each followed by a NaN row: markers that no line joins."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
+    out = np.full((2 * len(pts), 2), np.nan)
+    out[0::2] = pts
+    return out
 
 
-def _animated_templates(motions, m):
-    """Style, names and axes of the animated traces (their data come from the frames)."""
-    tr = [_sc(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip", xaxis="x", yaxis="y")]
+def _design_points(motion, deco, k, m) -> np.ndarray:
+    """One design's drawing at step ``k`` as one polyline: members, then isolated joints, masses and rigid
+    bodies (one trace per design: Plotly's cost per frame grows with the traces, not with the points)."""
+    joints = _points(motion, deco["hinges"] + deco["masses"], k, m)
+    parts = [motion.magnified(k, m), _isolated(joints), _isolated(_bodies(motion, deco["bodies"], k, m))]
+    if deco["springs"]:
+        parts.append(_springs(motion, deco["springs"], k, m))
+    return np.concatenate(parts)
+
+
+def _marker_sizes(motion, deco) -> tuple:
+    """Marker sizes and symbols of :func:`_design_points`' points (0: no marker)."""
+    n_mem = motion.flex.shape[1]
+    n_j, n_b = len(deco["hinges"]) + len(deco["masses"]), len(deco["bodies"])
+    n_s = 3 * len(deco["springs"])
+    size = [0] * n_mem + [8, 0] * n_j + [12, 0] * n_b + [0] * n_s
+    symbol = ["circle"] * n_mem + ["circle-open", "circle"] * n_j + ["square", "circle"] * n_b + ["circle"] * n_s
+    return size, symbol
+
+
+def _animated(motions, form, m):
+    """(templates, frame(ks) -> traces, meta per design) of the animated traces: the rigid reference, one
+    trace per design (:func:`_design_points`), one trace of every design's constrained deviation and one
+    cursor of every design's present value; ``ks``: the step of each design. Coordinates are rounded to
+    1e-5 m, the deviations kept exact. The meta gives each design's trace and its rows in the deviation trace."""
+    deco = motions[0].decorations
+    n_design = len(motions)
+    templates = [_sc(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip", xaxis="x", yaxis="y")]
+    info, row = [], 0
     for j, mo in enumerate(motions):
-        c, g = COLORS[j % len(COLORS)], f"design{j}"
-        tr += [
-            _sc(name=f"{mo.label}: members x{m:g}", mode="lines", line=dict(color=c, width=3),
-                       legendgroup=g, hoverinfo="skip", xaxis="x", yaxis="y"),
-            _sc(name=f"{mo.label}: joints, masses", mode="markers", legendgroup=g, showlegend=False,
-                       marker=dict(color="white", size=8, line=dict(color=c, width=2)), hoverinfo="skip",
-                       xaxis="x", yaxis="y"),
-            _sc(name=f"{mo.label}: spring-dampers", mode="lines", line=dict(color=c, width=1, dash="dot"),
-                       legendgroup=g, showlegend=False, hoverinfo="skip", xaxis="x", yaxis="y"),
-            _sc(name=f"{mo.label}: rigid bodies", mode="markers", legendgroup=g, showlegend=False,
-                       marker=dict(color=c, size=12, symbol="square"), hoverinfo="skip", xaxis="x", yaxis="y"),
-            _sc(name=f"{mo.label}: constrained deviation x{m:g}", mode="lines+markers", legendgroup=g,
-                       showlegend=False, line=dict(color=c, width=4), marker=dict(size=5, symbol="circle"),
-                       hoverinfo="skip", xaxis="x", yaxis="y"),
-            _sc(name=f"{mo.label}: now", mode="markers", legendgroup=g, showlegend=False,
-                       marker=dict(color=c, size=10, symbol="diamond"), xaxis="x2", yaxis="y2",
-                       hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"),
-        ]
-    return tr
+        size, symbol = _marker_sizes(mo, deco)
+        color = COLORS[j % len(COLORS)]
+        templates.append(_sc(name=f"{mo.label}: members x{m:g}", mode="lines+markers", legendgroup=f"design{j}",
+                             line=dict(color=color, width=3), marker=dict(color=color, size=size, symbol=symbol,
+                                                                          line=dict(color=color, width=2)),
+                             hoverinfo="skip", xaxis="x", yaxis="y"))
+        n_dev = 3 * len(mo.components.get(form, {}))
+        info.append({"members_trace": 1 + j, "deviation_rows": [row, row + n_dev]})
+        row += n_dev
+    templates.append(_sc(name=f"constrained deviations x{m:g}", mode="lines+markers", line=dict(color="black", width=3),
+                         marker=dict(size=5, color="black"), hoverinfo="skip", xaxis="x", yaxis="y"))
+    templates.append(_sc(name="now", mode="markers", showlegend=False, xaxis="x2", yaxis="y2",
+                         marker=dict(color=[COLORS[j % len(COLORS)] for j in range(n_design)], size=10,
+                                     symbol="diamond"),
+                         text=[mo.label for mo in motions],
+                         hovertemplate="%{text}: t = %{x:.4f} s, %{y:.4f} mm<extra></extra>"))
+    for d in info:
+        d["deviation_trace"] = n_design + 1
+
+    def frame(ks):
+        data = [_sc(x=_xy(motions[0].rigid[ks[0]], 5)[0], y=_xy(motions[0].rigid[ks[0]], 5)[1])]
+        for mo, k in zip(motions, ks):
+            x, y = _xy(_design_points(mo, deco, k, m), 5)
+            data.append(_sc(x=x, y=y))
+        dev = np.concatenate([vd.deviation_segments(mo, form, k, m) for mo, k in zip(motions, ks)] + [np.zeros((0, 2))])
+        data.append(_sc(x=dev[:, 0], y=dev[:, 1]))
+        data.append(_sc(x=[mo.t[k] for mo, k in zip(motions, ks)],
+                        y=[1e3 * mo.measures[form][k] for mo, k in zip(motions, ks)]))
+        return data
+
+    return templates, frame, info
 
 
 def _static_traces(motions, form, deco):
@@ -148,20 +174,19 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
     steps = steps.astype(int)
     k_of = [[int(np.argmin(np.abs(mo.t - first.t[k]))) for k in steps] for mo in motions]
     static = _static_traces(motions, form, model_deco)
-    animated = _animated_templates(motions, magnification)
+    animated, frame, info = _animated(motions, form, magnification)
     n_static = len(static)
     anim_idx = list(range(n_static, n_static + len(animated)))
     names = [f"{first.t[k]:.4f}" for k in steps]
-    frames = [dict(name=nm, traces=anim_idx,
-                   data=_frame_traces(motions, form, model_deco, [ks[i] for ks in k_of], magnification))
-              for i, nm in enumerate(names)]
+    frames = [dict(name=nm, traces=anim_idx, data=frame([ks[i] for ks in k_of])) for i, nm in enumerate(names)]
     for tpl, d in zip(animated, frames[0]["data"]):
         tpl["x"], tpl["y"] = d["x"], d["y"]
     xr, yr = _ranges(motions, k_of, magnification, model_deco)
-    per = 6
     meta = {"formulation": form, "magnification": magnification, "fps": vd.FPS, "frame_names": names,
             "designs": [{"label": mo.label, "design": mo.design,
-                         "deviation_trace": n_static + 1 + per * j + 4,
+                         "members_trace": n_static + info[j]["members_trace"],
+                         "deviation_trace": n_static + info[j]["deviation_trace"],
+                         "deviation_rows": info[j]["deviation_rows"],
                          "max_frame": f"{mo.t[mo.maximum(form)[0]]:.4f}",
                          "max_mm": 1e3 * mo.maximum(form)[1]} for j, mo in enumerate(motions)]}
     layout = dict(

@@ -197,7 +197,8 @@ def _finite(v) -> bool:
 def _hover(row: dict, names: list) -> str:
     design = ", ".join(f"{n} = {row[f'{n}_mm']:.4g} mm" for n in names if _finite(row.get(f"{n}_mm")))
     kkt = row.get("kkt_stationarity")
-    return (f"case {row.get('case')}: {html.escape(str(row.get('method')))} / {html.escape(str(row.get('formulation')))}"
+    head = f"case {row.get('case')}: {html.escape(str(row.get('method')))} / {html.escape(str(row.get('formulation')))}"
+    return (f"{head}"
             f", start {row.get('start')}<br>{design or 'no design'}<br>status {html.escape(str(row.get('status')))}"
             f"<br>mass {row.get('mass_kg', float('nan')):.5g} kg<br>KKT residual "
             f"{f'{kkt:.3g}' if _finite(kkt) else 'n/a'}")
