@@ -129,6 +129,16 @@ def test_motion_page(browser, sim_dir, tmp_path):
         expected = np.array([[np.nan if v is None else v for v in col] for col in frame], dtype=float).T
         assert np.allclose(c, expected, equal_nan=True)
         assert np.nanmax(np.abs(c - a)) > 1e-3 and np.nanmax(np.abs(c - b)) > 1e-4
+        # Play moves the slider on; Pause stops it
+        pg.goto_frame(0, names[0])
+        pg.js(f"({JS_MOTION})[0].layout.sliders[0].active = 0")
+        pg.page.locator(".updatemenu-button").nth(0).click()
+        pg.page.wait_for_function(f"({JS_MOTION})[0]._fullLayout.sliders[0].active > 5", timeout=LOAD_TIMEOUT_MS)
+        pg.page.locator(".updatemenu-button").nth(1).click()
+        pg.page.wait_for_timeout(200)
+        stopped = pg.js(f"({JS_MOTION})[0]._fullLayout.sliders[0].active")
+        pg.page.wait_for_timeout(400)
+        assert pg.js(f"({JS_MOTION})[0]._fullLayout.sliders[0].active") == stopped
         summary = json.loads((sim_dir / "summary.json").read_text())
         for i, form in enumerate(("eq22", "eq23")):
             m = pg.js(f"({JS_MOTION})[{i}].layout.meta")

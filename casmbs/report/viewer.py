@@ -5,7 +5,7 @@ reference grey dashed, every design's members magnified about it, joints, point 
 rigid bodies, spring-dampers and the constrained deviations, magnified the same); right,
 the formulation's measure against time for every design, the limit and a time cursor.
 Play, pause and a time slider; one frame per step of :func:`.viewer_data.frame_indices`,
-played at :data:`.viewer_data.FPS` frames per second. The figure's ``layout.meta`` holds
+played at :data:`.viewer_data.FPS` frames per second (:data:`FRAME_MS`). The figure's ``layout.meta`` holds
 what a reader of the page needs to check it: the magnification, the traces of each design's
 deviation and the frame (and value, mm) of each design's maximum.
 
@@ -20,6 +20,10 @@ from . import viewer_data as vd
 
 COLORS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#17becf")
 RIGID_STYLE = dict(color="#888888", width=1.5, dash="dash")
+#: frame duration given to Plotly's player, ms: Plotly starts a frame at the first display refresh
+#: (60 Hz, 16.7 ms) after the duration has passed, so 1000/30 ms would wait three refreshes (20 frames
+#: per second); half a refresh less than 1000/30 waits two, 30 frames per second (measured 30.0)
+FRAME_MS = 1000 / vd.FPS - 1000 / 120
 
 
 def available() -> bool:
@@ -200,7 +204,7 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
         legend=dict(orientation="h", x=0.0, y=1.02, yanchor="bottom", font=dict(size=10)),
         updatemenus=[dict(type="buttons", direction="left", x=0.0, y=-0.12, xanchor="left", showactive=False,
                           buttons=[dict(label="Play", method="animate",
-                                        args=[None, {"frame": {"duration": 1000 / vd.FPS, "redraw": False},
+                                        args=[None, {"frame": {"duration": FRAME_MS, "redraw": False},
                                                      "fromcurrent": True, "transition": {"duration": 0}}]),
                                    dict(label="Pause", method="animate",
                                         args=[[None], {"frame": {"duration": 0, "redraw": False},

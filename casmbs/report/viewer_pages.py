@@ -46,10 +46,16 @@ def write_plotly_js(folder: Path) -> Path:
     return path
 
 
+#: Plotly.animate rejects its promise, with no reason, when Pause (or the slider) interrupts a playing
+#: animation, and its buttons leave that rejection unhandled; only such reason-less rejections are dropped
+QUIET_INTERRUPTS = ("<script>window.addEventListener('unhandledrejection', function (e) "
+                    "{ if (e.reason === undefined) { e.preventDefault(); } });</script>")
+
+
 def page(title: str, parts: list, js: str) -> str:
     """A page of HTML ``parts`` that loads Plotly from the relative path ``js``."""
     return (f"<!doctype html><html><head><meta charset='utf-8'><title>{html.escape(title)}</title>"
-            f"<style>{STYLE}</style><script src=\"{html.escape(js)}\"></script></head><body>\n"
+            f"<style>{STYLE}</style><script src=\"{html.escape(js)}\"></script>{QUIET_INTERRUPTS}</head><body>\n"
             + "\n".join(parts) + "\n</body></html>\n")
 
 
@@ -162,7 +168,7 @@ def write_report_page(out: Path, problem, data: dict, markdown_html: str, magnif
     for form, sec in sections.items():
         body = _insert_after_table(body, form, f"<h3>Interactive: {html.escape(form)}</h3>\n{sec}")
     write_plotly_js(out)
-    head = f"<script src=\"{PLOTLY_JS}\"></script></head>"
+    head = f"<script src=\"{PLOTLY_JS}\"></script>{QUIET_INTERRUPTS}</head>"
     body = body.replace("</head>", head, 1)
     atomic_write_text(out / "report.html", body)
     return out / "report.html"
