@@ -1,13 +1,16 @@
 """Interactive figures of motions and curves on Plotly (the ``view`` extra), drawn from :mod:`.viewer_data`.
 
 :func:`motion_figure` is one formulation's animation: left, the mechanism (the rigid
-reference grey dashed, every design's members magnified about it, joints, point masses,
-rigid bodies, spring-dampers and the constrained deviations, magnified the same); right,
-the formulation's measure against time for every design, the limit and a time cursor.
-Play, pause and a time slider; one frame per step of :func:`.viewer_data.frame_indices`,
-played at :data:`.viewer_data.FPS` frames per second (:data:`FRAME_MS`). The figure's ``layout.meta`` holds
-what a reader of the page needs to check it: the magnification, the traces of each design's
-deviation and the frame (and value, mm) of each design's maximum.
+reference grey dashed, every design's members magnified about it with its joints, point
+masses, rigid bodies and spring-dampers, the constrained deviations black, magnified the
+same, the ground pins); right, the formulation's measure against time for every design,
+the limit and a cursor at the present instant. Play, pause and a time slider; one frame per
+step of :func:`.viewer_data.frame_indices`, played at :data:`.viewer_data.FPS` frames per
+second (:data:`FRAME_MS`). Figures are plain dicts (no validation) and every frame updates
+one trace per design plus three (rigid reference, deviations, cursor): Plotly's cost per
+frame grows with the traces, not with the points. ``layout.meta`` holds what a reader of the
+page needs to check it: the magnification, the frame names, each design's members trace,
+its rows in the deviation trace, and the frame and value (mm) of its maximum.
 
 Plotly is optional: :func:`available` says whether it imports; the pages
 (:mod:`.viewer_pages`) are skipped without it.
@@ -157,7 +160,7 @@ def _static_traces(motions, form, deco):
     return tr
 
 
-def _ranges(motions, frames, m, deco):
+def _ranges(motions, frames, m):
     pts = []
     for mo, ks in zip(motions, frames):
         for k in ks:
@@ -185,7 +188,7 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
     frames = [dict(name=nm, traces=anim_idx, data=frame([ks[i] for ks in k_of])) for i, nm in enumerate(names)]
     for tpl, d in zip(animated, frames[0]["data"]):
         tpl["x"], tpl["y"] = d["x"], d["y"]
-    xr, yr = _ranges(motions, k_of, magnification, model_deco)
+    xr, yr = _ranges(motions, k_of, magnification)
     meta = {"formulation": form, "magnification": magnification, "fps": vd.FPS, "frame_names": names,
             "designs": [{"label": mo.label, "design": mo.design,
                          "members_trace": n_static + info[j]["members_trace"],

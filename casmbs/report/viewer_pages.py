@@ -104,22 +104,20 @@ def _load_traj(case: Path):
 
 
 def report_motions(out: Path, problem, form: str, per_method: dict, start_traj=None) -> list:
-    """The start design's motion (if ``start_traj``) and each method's optimum on ``form``."""
-    t_end = problem.formulation(form).t_end
-    motions, rigid = [], None
-    if start_traj is not None:
-        keep = start_traj.t <= t_end + 1e-9
-        from ..dynamics.simulate import Trajectory
+    """The start design's motion (``start_traj`` cut to the formulation's horizon) and each method's optimum
+    on ``form`` (``out/<form>_<method>/trajectory.npz``)."""
+    from ..dynamics.simulate import Trajectory
 
+    motions = []
+    if start_traj is not None:
+        keep = start_traj.t <= problem.formulation(form).t_end + 1e-9
         tr = Trajectory(t=start_traj.t[keep], q=start_traj.q[keep], v=start_traj.v[keep], acc=start_traj.acc[keep],
                         lam=start_traj.lam[keep], design=start_traj.design, dof_names=start_traj.dof_names)
         motions.append(vd.build_motion(problem, tr, "start", forms=[form]))
-        rigid = None
     for method, res in per_method.items():
         case = Path(out) / f"{form}_{method}"
-        if res.get("error") or not (case / "trajectory.npz").is_file():
-            continue
-        motions.append(vd.build_motion(problem, _load_traj(case), method, rigid=rigid, forms=[form]))
+        if not res.get("error") and (case / "trajectory.npz").is_file():
+            motions.append(vd.build_motion(problem, _load_traj(case), method, forms=[form]))
     return motions
 
 
