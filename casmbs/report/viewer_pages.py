@@ -222,14 +222,19 @@ def _layout(title: str, xlabel: str) -> dict:
 
 
 def study_figures(page_path: Path, rows: list, names: list, sweep: list) -> list:
-    """The landscape (the mass of every case against its start, by formulation and method; x: not
-    successful) and, per swept PARAMS entry, the Pareto front (lightest successful mass against it)."""
+    """The landscape (the mass of every case against its start, by formulation, method and sweep point;
+    x: not successful) and, per swept PARAMS entry, the Pareto front (lightest successful mass against it)."""
     groups: dict = {}
     for r in rows:
         if _finite(r.get("mass_kg")):
             groups.setdefault((r.get("formulation"), r.get("method")), []).append(r)
-    land = [_scatter(rs, page_path, names, [r.get("start") for r in rs], j, f"{f} / {m}")
-            for j, ((f, m), rs) in enumerate(groups.items())]
+    points: dict = {}
+    for r in (r for rs in groups.values() for r in rs):
+        point = tuple(r.get(a) for a in sweep)
+        points.setdefault((r.get("formulation"), r.get("method")) + point, []).append(r)
+    land = [_scatter(rs, page_path, names, [r.get("start") for r in rs], j,
+                     f"{key[0]} / {key[1]}" + "".join(f", {a} = {v:g}" for a, v in zip(sweep, key[2:])))
+            for j, (key, rs) in enumerate(points.items())]
     figs = [dict(data=land, layout=_layout("multi-start landscape: mass of every case (x: not successful)",
                                            "start (-1: the problem's design0)"))]
     for axis in sweep:
