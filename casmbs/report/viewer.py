@@ -103,13 +103,14 @@ def _marker_sizes(motion, deco) -> tuple:
 
 def _animated(motions, form, m):
     """(templates, frame(ks) -> traces, meta per design) of the animated traces: the rigid reference, one
-    trace per design (:func:`_design_points`), one trace of every design's constrained deviation and one
+    trace per design (:func:`_design_points`), one trace of every design's constrained deviation (black, its
+    end points in the design's colour) and one
     cursor of every design's present value; ``ks``: the step of each design. Coordinates are rounded to
     1e-5 m, the deviations kept exact. The meta gives each design's trace and its rows in the deviation trace."""
     deco = motions[0].decorations
     n_design = len(motions)
     templates = [_sc(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip", xaxis="x", yaxis="y")]
-    info, row = [], 0
+    info, row, dev_colors = [], 0, []
     for j, mo in enumerate(motions):
         size, symbol = _marker_sizes(mo, deco)
         color = COLORS[j % len(COLORS)]
@@ -119,9 +120,10 @@ def _animated(motions, form, m):
                              hoverinfo="skip", xaxis="x", yaxis="y"))
         n_dev = 3 * len(mo.components.get(form, {}))
         info.append({"members_trace": 1 + j, "deviation_rows": [row, row + n_dev]})
+        dev_colors += [color] * n_dev
         row += n_dev
     templates.append(_sc(name=f"constrained deviations x{m:g}", mode="lines+markers", line=dict(color="black", width=3),
-                         marker=dict(size=5, color="black"), hoverinfo="skip", xaxis="x", yaxis="y"))
+                         marker=dict(size=7, color=dev_colors), hoverinfo="skip", xaxis="x", yaxis="y"))
     templates.append(_sc(name="now", mode="markers", showlegend=False, xaxis="x2", yaxis="y2",
                          marker=dict(color=[COLORS[j % len(COLORS)] for j in range(n_design)], size=10,
                                      symbol="diamond"),
