@@ -228,9 +228,9 @@ def cmd_simulate(args) -> int:
         unit = " mm" if summary["constraint_unit"][k] == "mm" else " (ratio)"
         print(f"  max {k}: {v:.4f}{unit} at t = {summary['max_constraint_time_s'][k]:.3f} s")
     print(f"  wrote {args.out}/summary.json, trajectory.npz and plots")
-    if summary.get("motion_html") is None:     # the animation needs Plotly (the view extra)
+    if summary.get("motion_html") is None:     # no Plotly, or nothing to draw the motion about
         from .report.viewer_pages import missing_message
-        print(f"  {missing_message('motion.html')}")
+        print(f"  {summary['plots'].get('motion.html') or missing_message('motion.html')}")
     else:
         print(f"  wrote {args.out}/motion.html (the animation)")
     return 0

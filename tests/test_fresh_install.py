@@ -17,7 +17,9 @@ TINY = Path(__file__).resolve().parent / "tiny_tube.py"
 #: packages of the library that need an extra (pyproject.toml [project.optional-dependencies])
 EXTRA_PACKAGES = {"study": ("dask", "pandas", "pyarrow", "distributed")}
 #: import name -> distribution name, where they differ
-DISTRIBUTION = {}
+DISTRIBUTION = {"imageio_ffmpeg": "imageio-ffmpeg"}
+#: imports of one feature outside the main job, allowed in that one file only: {import: (extra, file)}
+OPTIONAL = {"imageio_ffmpeg": ("view", "casmbs/report/animate.py")}      # casmbs animate --out x.mp4
 
 
 def _third_party_imports(folder: Path, skip: str | None = None) -> dict:
@@ -50,8 +52,19 @@ def _base_dependencies() -> set:
 def test_every_import_outside_the_study_package_is_a_base_dependency():
     base = _base_dependencies()
     imports = _third_party_imports(ROOT / "casmbs", skip="study")
-    missing = {m: f for m, f in imports.items() if DISTRIBUTION.get(m, m).lower() not in base}
+    missing = {m: f for m, f in imports.items() if DISTRIBUTION.get(m, m).lower() not in base
+               and OPTIONAL.get(m, (None, None))[1] != f}
     assert not missing, f"imported but not a base dependency in pyproject.toml: {missing}"
+
+
+def test_an_optional_import_is_in_its_extra_and_in_its_one_file():
+    tomllib = pytest.importorskip("tomllib")
+    extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+    for module, (extra, only_file) in OPTIONAL.items():
+        assert any(d.startswith(DISTRIBUTION.get(module, module)) for d in extras[extra]), (module, extra)
+        users = {str(p.relative_to(ROOT)) for p in (ROOT / "casmbs").rglob("*.py")
+                 if module in _third_party_imports(p.parent) and module in p.read_text()}
+        assert users == {only_file}, users
 
 
 def test_the_study_package_needs_only_base_and_study_dependencies():

@@ -29,7 +29,7 @@ import numpy as np
 from ..design.responses import instant_indices, measure_history, output_histories
 from ..dynamics.rigid import solve_rigid
 from ..dynamics.simulate import Simulator
-from ..errors import CasmbsError
+from ..errors import CasmbsError, InputError
 from ..fem.assembly import assemble
 from ..fem.joints import GroundPin, Prismatic, Revolute, Weld
 from ..results import atomic_write_json, atomic_write_npz, constraint_unit, design_fields
@@ -183,7 +183,12 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
         summary["max_stress_MPa"] = max_stress
     # the animation (casmbs.report.viewer_pages; None without Plotly, the view extra)
     from .viewer_pages import write_motion_page
-    page = write_motion_page(out / "motion.html", problem, traj, "design", magnification)
+    try:
+        page = write_motion_page(out / "motion.html", problem, traj, "design", magnification)
+    except InputError as exc:           # e.g. no rigid reference to draw the motion about
+        page = None
+        notes["motion.html"] = f"not written: {exc}"
+        log.warning("simulate: motion.html not written: %s", exc)
     summary["motion_html"] = None if page is None else page.name
     atomic_write_json(out / "summary.json", summary)
     return summary
