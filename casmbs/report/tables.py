@@ -244,7 +244,8 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
             verdict = ("NOT a KKT point: infeasible on the dynamic problem" if infeasible else
                        "a KKT point" if kkt["stationarity"] < 1e-4 else "NOT a KKT point")
             parts.append(f"KKT stationarity residual on the dynamic problem {kkt['stationarity']:.1e} "
-                         f"(active instants t = {act} s; {verdict} at a 1e-4 threshold)")
+                         f"({f'active instants t = {act} s' if act else 'no active instant'}; {verdict} "
+                         f"at a 1e-4 threshold)")
             sets = kkt.get("active_set") or {}
             if sets.get("sets_differ"):
                 given = "; ".join(f"{k} t = {', '.join(f'{t:.3g}' for t in sets[k + '_instants_s'])} s"
