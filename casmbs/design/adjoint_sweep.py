@@ -58,13 +58,13 @@ MAX_SEEDS = 8           # more seeds: the mapaccum sweep of casmbs.design.adjoin
 
 def _residual_mx(system):
     """``(q, v, acc, t, d) -> r`` (n,): the dynamic residual assembled from the element kernel."""
-    from ..dynamics.step_kernels import _BeamAssembly, _rest_kernel, element_kernels
+    from ..dynamics.step_kernels import BeamAssembly, rest_kernel, element_kernels
     s = system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
-    r = _rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0]
+    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0]
     if s.model.beams:
-        beams = _BeamAssembly(s, q, v, acc, d)
+        beams = BeamAssembly(s, q, v, acc, d)
         r = beams.scatter(element_kernels()["r"].map(beams.n_b)(*beams.inputs)) + r
     return ca.Function("ga_adj_residual", [q, v, acc, t, d], [r])
 
@@ -72,7 +72,7 @@ def _residual_mx(system):
 def rho_kernel(sim, rc) -> tuple:
     """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) dense (module docstring), the (lower, upper)
     bandwidths of its structural nonzeros)."""
-    from ..dynamics.step_kernels import _BeamAssembly, _rest_kernel, element_kernels
+    from ..dynamics.step_kernels import BeamAssembly, rest_kernel, element_kernels
     from .sensitivities import _newmark_coefficients
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
@@ -80,10 +80,10 @@ def rho_kernel(sim, rc) -> tuple:
     X1 = L.unpack(x1)
     q, v, acc = X1["q"], X1["v"], X1["acc"]
     c = _newmark_coefficients(p)(h)
-    rw = _rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
+    rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
     if s.model.beams:
-        beams = _BeamAssembly(s, q, v, acc, d)
+        beams = BeamAssembly(s, q, v, acc, d)
         _, K = element_kernels()["rj"].map(beams.n_b)(*beams.inputs, c[0, 0], c[1, 0])
         A = beams.cast(K) + A
     N = ca.sparsify(ca.DM(rc.N))

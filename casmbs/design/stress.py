@@ -62,7 +62,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fem import beam2d
-from ..fem.assembly import System, _beam_geometry
+from ..fem.assembly import System, beam_geometry
 from ..fem.sections import UserSection
 
 
@@ -100,7 +100,7 @@ def stress_function(system: System, beams=None, shear: bool = False) -> ca.Funct
     model = system.model
     cols = _beams(system, beams)
     table = system.beam_dofs()
-    _, offsets = _beam_geometry(model)
+    _, offsets = beam_geometry(model)
     q, d = ca.SX.sym("q", system.n_dof), ca.SX.sym("d", system.n_design)
     props, aic = system.element_props(d), system.element_stress(d)
     out = {k: [] for k in ("N", "M1", "M2", "sigma1", "sigma2") + (("V", "tau") if shear else ())}

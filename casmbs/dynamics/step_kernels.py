@@ -101,7 +101,7 @@ def element_kernels() -> dict:
     return _ELEMENT
 
 
-def _rest_kernel(system) -> tuple:
+def rest_kernel(system) -> tuple:
     """Everything but the beams, SX, in ``w = (q1, v1, acc1, t1, d)`` and ``mu1``, two functions:
     ``-> (r_rest, Phi_q^T mu1, Phi)`` and ``-> (dr_rest/dw, d(Phi_q^T mu1)/d(q1, mu1, t1), dPhi/d(q1, t1))``."""
     n, m, nd = system.n_dof, system.n_con, system.n_design
@@ -151,7 +151,7 @@ def _props_jacobian(system) -> ca.Function:
     return ca.Function("element_props_jac", [d], [ca.horzcat(*blocks)])
 
 
-class _BeamAssembly:
+class BeamAssembly:
     """The beams' element inputs gathered from global ``(q, v, acc, d)``, and the scatters back."""
 
     def __init__(self, s, q, v, acc, d):
@@ -181,11 +181,11 @@ def residual_partials(system) -> ca.Function:
     s = system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
-    rest_r, rest_jac = _rest_kernel(s)
+    rest_r, rest_jac = rest_kernel(s)
     mu = ca.MX.zeros(m)
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
     if s.model.beams:
-        beams = _BeamAssembly(s, q, v, acc, d)
+        beams = BeamAssembly(s, q, v, acc, d)
         r = beams.scatter(element_kernels()["r"].map(beams.n_b)(*beams.inputs)) + r
         Kq, C, M, Fd = element_derivative_kernel(nd).map(beams.n_b)(*beams.inputs, _props_jacobian(s)(d))
         r_d = ca.reshape(_design_scatter(s) @ ca.vec(Fd), n, nd)
@@ -203,11 +203,11 @@ def sensitivity_partials(system) -> ca.Function:
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
     cv, cacc, dV, dA = ca.MX.sym("c_v"), ca.MX.sym("c_a"), ca.MX.sym("dV", n, nd), ca.MX.sym("dA", n, nd)
-    rw = _rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t, d)[0]
+    rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t, d)[0]
     A = rw[:, :n] + cv * rw[:, n:2 * n] + cacc * rw[:, 2 * n:3 * n]
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
     if s.model.beams:
-        beams = _BeamAssembly(s, q, v, acc, d)
+        beams = BeamAssembly(s, q, v, acc, d)
         n_b = beams.n_b
         idx = s.beam_dofs().ravel().tolist()
         # element blocks (6, nd) side by side, block e's column j at nd e + j
@@ -237,14 +237,14 @@ def step_kernels(system, p) -> list:
     bh2 = p.beta * h**2
     cv = p.gamma / (p.beta * h)                                  # dv1/dq1
     cacc = (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h**2)   # dacc1/dq1
-    rest_r, rest_jac = _rest_kernel(s)
+    rest_r, rest_jac = rest_kernel(s)
     r_rest, c, phi = rest_r(q1, v1, acc1, mu1, t1, d)
     rw_rest, c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)
     n_b = len(s.model.beams)
     w = ca.vertcat(q1, v1, acc1, t1, d)
     if n_b:
         ek = element_kernels()
-        beams = _BeamAssembly(s, q1, v1, acc1, d)
+        beams = BeamAssembly(s, q1, v1, acc1, d)
         r_only = beams.scatter(ek["r"].map(n_b)(*beams.inputs)) + r_rest
         F, K = ek["rj"].map(n_b)(*beams.inputs, cv, cacc)
         r = beams.scatter(F) + r_rest

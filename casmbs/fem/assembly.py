@@ -83,14 +83,14 @@ class System:
 
     def beam_offsets(self) -> np.ndarray:
         """(2, n_beams) reference offsets ``o1, o2`` of each beam (:data:`beam2d.OFFSET_NAMES`), rad."""
-        return _beam_geometry(self.model)[1].reshape(2, len(self.model.beams))
+        return beam_geometry(self.model)[1].reshape(2, len(self.model.beams))
 
 
 def _beam_dof_table(model: Model) -> np.ndarray:
     return np.array([model.node_dofs(b.node1) + model.node_dofs(b.node2) for b in model.beams], dtype=int)
 
 
-def _beam_geometry(model: Model):
+def beam_geometry(model: Model):
     L0, off = [], []
     for b in model.beams:
         n1, n2 = model.nodes[b.node1], model.nodes[b.node2]
@@ -111,7 +111,7 @@ def _section_values(model: Model, d: ca.SX) -> list:
 
 def _props_expr(model: Model, d: ca.SX, sections=None) -> ca.SX:
     """(6, n_beams) element properties (:data:`beam2d.PROP_NAMES`) from the design vector d (SI)."""
-    L0, _ = _beam_geometry(model)
+    L0, _ = beam_geometry(model)
     cols = []
     for k, p in enumerate(_section_values(model, d) if sections is None else sections):
         cols.append(ca.vertcat(p["EA"], p["EI"], p["c_shear"], p["rhoA"], p["rhoI"], L0[k]))
@@ -171,7 +171,7 @@ def assemble(model: Model) -> System:
     ef = beam2d.functions()
     n_b = len(model.beams)
     table = _beam_dof_table(model)
-    _, offsets = _beam_geometry(model)
+    _, offsets = beam_geometry(model)
     sections = _section_values(model, d)
     props = _props_expr(model, d, sections)
     f_int = ca.SX.zeros(n)
@@ -197,7 +197,7 @@ def assemble(model: Model) -> System:
     phi_tt = ca.jacobian(phi_t, t)
 
     mass = 0
-    L0, _ = _beam_geometry(model)
+    L0, _ = beam_geometry(model)
     for k, (b, p) in enumerate(zip(model.beams, sections)):
         if any(isinstance(v, str) for v in model.beam_parameters(b).values()):
             mass += p["rhoA"] * L0[k]

@@ -49,12 +49,12 @@ PROP_NAMES = ("EA", "EI", "c_shear", "rhoA", "rhoI", "L0")
 #: element geometry offsets of the ``offsets`` input (2,)
 OFFSET_NAMES = ("o1", "o2")
 
-_GAUSS_XI, _GAUSS_W = np.polynomial.legendre.leggauss(4)
-_GAUSS_XI = 0.5 * (_GAUSS_XI + 1.0)
-_GAUSS_W = 0.5 * _GAUSS_W
+GAUSS_XI, GAUSS_W = np.polynomial.legendre.leggauss(4)
+GAUSS_XI = 0.5 * (GAUSS_XI + 1.0)
+GAUSS_W = 0.5 * GAUSS_W
 
 
-def _wrap_rel(th, o, c, s):
+def wrap_rel(th, o, c, s):
     """atan2 form of ``th - o - beta`` given (c, s) = (cos beta, sin beta)."""
     a = th - o
     return ca.atan2(ca.sin(a) * c - ca.cos(a) * s, ca.cos(a) * c + ca.sin(a) * s)
@@ -68,8 +68,8 @@ def local_deformations(q, props, offsets):
     c, s = dx / l, dy / l
     # (l^2 - L0^2)/(l + L0) equals l - L0 without cancellation
     u_l = (dx**2 + dy**2 - L0**2) / (l + L0)
-    th1 = _wrap_rel(q[2], offsets[0], c, s)
-    th2 = _wrap_rel(q[5], offsets[1], c, s)
+    th1 = wrap_rel(q[2], offsets[0], c, s)
+    th2 = wrap_rel(q[5], offsets[1], c, s)
     return u_l, th1, th2, l, c, s
 
 
@@ -109,7 +109,7 @@ def _inertia_in_ell(props, g):
     ell, ell_d, ell_dd = ca.SX.sym("ell", 6), ca.SX.sym("ell_d", 6), ca.SX.sym("ell_dd", 6)
     rhoA, rhoI, L0 = props[3], props[4], props[5]
     Q_ine, Q_ext = ca.SX.zeros(6), ca.SX.zeros(6)
-    for xi, wgt in zip(_GAUSS_XI, _GAUSS_W):
+    for xi, wgt in zip(GAUSS_XI, GAUSS_W):
         r, phi = field(ell, L0, float(xi))
         J_r, J_phi = ca.jacobian(r, ell), ca.jacobian(phi, ell)
         r_dd = J_r @ ell_dd + ca.jtimes(J_r @ ell_d, ell, ell_d)

@@ -54,9 +54,9 @@ def _moments() -> dict:
     ``rho(xi) = B(xi) e`` with ``e = (l, L0 th_1l, L0 th_2l)`` (:func:`beam2d.field` in the beam's
     frame) and the section angle's ``dw/dx = D(xi) (th_1l, th_2l)``."""
     J = np.array([[0.0, -1.0], [1.0, 0.0]])
-    B = [np.array([[xi, 0.0, 0.0], [0.0, xi - 2 * xi**2 + xi**3, xi**3 - xi**2]]) for xi in beam2d._GAUSS_XI]
-    D = [np.array([1 - 4 * xi + 3 * xi**2, 3 * xi**2 - 2 * xi]) for xi in beam2d._GAUSS_XI]
-    W = beam2d._GAUSS_W
+    B = [np.array([[xi, 0.0, 0.0], [0.0, xi - 2 * xi**2 + xi**3, xi**3 - xi**2]]) for xi in beam2d.GAUSS_XI]
+    D = [np.array([1 - 4 * xi + 3 * xi**2, 3 * xi**2 - 2 * xi]) for xi in beam2d.GAUSS_XI]
+    W = beam2d.GAUSS_W
     return {"m0": float(W.sum()), "B": sum(w * b for w, b in zip(W, B)),
             "BB": sum(w * b.T @ b for w, b in zip(W, B)), "BJB": sum(w * b.T @ J @ b for w, b in zip(W, B)),
             "D": sum(w * d for w, d in zip(W, D)), "DD": sum(w * np.outer(d, d) for w, d in zip(W, D)), "J": J}
@@ -158,7 +158,7 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
         beta = ca.atan2(w[1], w[0])
         length = ca.sqrt(w[0]**2 + w[1]**2)
         lc, ls = w[0] / length, w[1] / length
-        wrap = ca.vertcat(*[beam2d._wrap_rel(qe[j], offsets[k, e], lc, ls) - (qe[j] - offsets[k, e] - beta)
+        wrap = ca.vertcat(*[beam2d.wrap_rel(qe[j], offsets[k, e], lc, ls) - (qe[j] - offsets[k, e] - beta)
                             for k, j in enumerate((2, 5))])
         He, gp = fh(w, ve, ae, props[:, e], ca.DM(offsets[:, e]), g, me, wrap)
         Je = ca.vertcat(ca.jacobian(ca.vertcat(w, ve, ae), x), ca.jacobian(props[:5, e], x))

@@ -44,7 +44,7 @@ def result_file(folder: Path) -> Path:
 def load_result(folder: Path, problem_path=None):
     """(problem, trajectory, label, formulations) of a result folder (see the module docstring)."""
     from ..design.problem import build_problem, load_problem_module
-    from .viewer_pages import _load_traj
+    from .viewer_pages import load_trajectory
 
     path = result_file(folder)
     data = json.loads(path.read_text())
@@ -55,7 +55,7 @@ def load_result(folder: Path, problem_path=None):
         if not problem_path.is_file():
             raise InputError(f"animate: the problem file of {name!r} is not {str(problem_path)!r}; give --problem FILE")
     problem = build_problem(load_problem_module(str(problem_path)), **(params or {}))
-    traj = _load_traj(path.parent)
+    traj = load_trajectory(path.parent)
     if "method" in data:
         return problem, traj, f"{data['method']} / {data['formulation']}", [data["formulation"]]
     return problem, traj, "design", None

@@ -37,7 +37,7 @@ def available() -> bool:
     return True
 
 
-def _sc(**kw) -> dict:
+def scatter(**kw) -> dict:
     """A scatter trace as a plain dict (no validation: thousands of frame traces build in milliseconds)."""
     for key in ("x", "y"):
         if isinstance(kw.get(key), np.ndarray):
@@ -109,12 +109,13 @@ def _animated(motions, form, m):
     1e-5 m, the deviations kept exact. The meta gives each design's trace and its rows in the deviation trace."""
     deco = motions[0].decorations
     n_design = len(motions)
-    templates = [_sc(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip", xaxis="x", yaxis="y")]
+    templates = [scatter(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip",
+                         xaxis="x", yaxis="y")]
     info, row, dev_colors = [], 0, []
     for j, mo in enumerate(motions):
         size, symbol = _marker_sizes(mo, deco)
         color = COLORS[j % len(COLORS)]
-        templates.append(_sc(name=f"{mo.label}: members x{m:g}", mode="lines+markers", legendgroup=f"design{j}",
+        templates.append(scatter(name=f"{mo.label}: members x{m:g}", mode="lines+markers", legendgroup=f"design{j}",
                              line=dict(color=color, width=3), marker=dict(color=color, size=size, symbol=symbol,
                                                                           line=dict(color=color, width=2)),
                              hoverinfo="skip", xaxis="x", yaxis="y"))
@@ -122,9 +123,10 @@ def _animated(motions, form, m):
         info.append({"members_trace": 1 + j, "deviation_rows": [row, row + n_dev]})
         dev_colors += [color] * n_dev
         row += n_dev
-    templates.append(_sc(name=f"constrained deviations x{m:g}", mode="lines+markers", line=dict(color="black", width=3),
-                         marker=dict(size=7, color=dev_colors), hoverinfo="skip", xaxis="x", yaxis="y"))
-    templates.append(_sc(name="now", mode="markers", showlegend=False, xaxis="x2", yaxis="y2",
+    templates.append(scatter(name=f"constrained deviations x{m:g}", mode="lines+markers",
+                             line=dict(color="black", width=3), marker=dict(size=7, color=dev_colors),
+                             hoverinfo="skip", xaxis="x", yaxis="y"))
+    templates.append(scatter(name="now", mode="markers", showlegend=False, xaxis="x2", yaxis="y2",
                          marker=dict(color=[COLORS[j % len(COLORS)] for j in range(n_design)], size=10,
                                      symbol="diamond"),
                          text=[mo.label for mo in motions],
@@ -133,13 +135,13 @@ def _animated(motions, form, m):
         d["deviation_trace"] = n_design + 1
 
     def frame(ks):
-        data = [_sc(x=_xy(motions[0].rigid[ks[0]], 5)[0], y=_xy(motions[0].rigid[ks[0]], 5)[1])]
+        data = [scatter(x=_xy(motions[0].rigid[ks[0]], 5)[0], y=_xy(motions[0].rigid[ks[0]], 5)[1])]
         for mo, k in zip(motions, ks):
             x, y = _xy(_design_points(mo, deco, k, m), 5)
-            data.append(_sc(x=x, y=y))
+            data.append(scatter(x=x, y=y))
         dev = np.concatenate([vd.deviation_segments(mo, form, k, m) for mo, k in zip(motions, ks)] + [np.zeros((0, 2))])
-        data.append(_sc(x=dev[:, 0], y=dev[:, 1]))
-        data.append(_sc(x=[mo.t[k] for mo, k in zip(motions, ks)],
+        data.append(scatter(x=dev[:, 0], y=dev[:, 1]))
+        data.append(scatter(x=[mo.t[k] for mo, k in zip(motions, ks)],
                         y=[1e3 * mo.measures[form][k] for mo, k in zip(motions, ks)]))
         return data
 
@@ -149,15 +151,15 @@ def _animated(motions, form, m):
 def _static_traces(motions, form, deco):
     first = motions[0]
     pins = np.array([first.rigid_nodes[n][0] for n in deco["pins"]]).reshape(-1, 2)
-    tr = [_sc(name="ground pins", x=pins[:, 0], y=pins[:, 1], mode="markers",
+    tr = [scatter(name="ground pins", x=pins[:, 0], y=pins[:, 1], mode="markers",
                      marker=dict(symbol="triangle-up", size=12, color="black"), xaxis="x", yaxis="y")]
     for j, mo in enumerate(motions):
-        tr.append(_sc(name=f"{mo.label}: {form} [mm]", x=mo.t, y=1e3 * mo.measures[form], mode="lines",
+        tr.append(scatter(name=f"{mo.label}: {form} [mm]", x=mo.t, y=1e3 * mo.measures[form], mode="lines",
                              line=dict(color=COLORS[j % len(COLORS)], width=1.5), legendgroup=f"design{j}",
                              xaxis="x2", yaxis="y2",
                              hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"))
     lim = 1e3 * first.limits[form]
-    tr.append(_sc(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
+    tr.append(scatter(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
                          line=dict(color="black", dash="dash", width=1), xaxis="x2", yaxis="y2"))
     return tr
 
@@ -226,11 +228,11 @@ def curves_figure(curves: dict, title: str, xlabel: str, ylabel: str, limit=None
     """Interactive curves: ``curves`` {label: (x, y)}; hover, zoom, legend toggles (Plotly's own)."""
     data = []
     for j, (label, (x, y)) in enumerate(curves.items()):
-        data.append(_sc(x=np.asarray(x, float), y=np.asarray(y, float), mode=mode, name=label,
+        data.append(scatter(x=np.asarray(x, float), y=np.asarray(y, float), mode=mode, name=label,
                                  line=dict(color=COLORS[j % len(COLORS)])))
     if limit is not None:
         xs = np.concatenate([np.asarray(x, float) for x, _ in curves.values()]) if curves else np.zeros(1)
-        data.append(_sc(x=[xs.min(), xs.max()], y=[limit, limit], mode="lines", name="limit",
+        data.append(scatter(x=[xs.min(), xs.max()], y=[limit, limit], mode="lines", name="limit",
                                  line=dict(color="black", dash="dash", width=1)))
     layout = dict(title=dict(text=title), xaxis=dict(title=dict(text=xlabel)), yaxis=dict(title=dict(text=ylabel)),
                   height=420, hovermode="x unified", margin=dict(l=60, r=20, t=50, b=40))

@@ -95,12 +95,16 @@ def design_text(design: dict, problem) -> str:
     return "design: " + ", ".join(f"{n} = {v:.4g} {u}" for (n, v), u in zip(design.items(), problem.units))
 
 
-def _load_traj(case: Path):
+def load_trajectory(case: Path):
+    """The simulated trajectory stored in ``case/trajectory.npz``."""
     from ..dynamics.simulate import Trajectory
 
     z = np.load(case / "trajectory.npz")
     return Trajectory(t=z["t"], q=z["q"], v=z["v"], acc=z["acc"], lam=z["lam"], design=z["design"],
                       dof_names=[str(s) for s in z["dof_names"]])
+
+
+_load_traj = load_trajectory    # the former private name (tests/test_viewer.py)
 
 
 def report_motions(out: Path, problem, form: str, per_method: dict, start_traj=None) -> list:
@@ -117,7 +121,7 @@ def report_motions(out: Path, problem, form: str, per_method: dict, start_traj=N
     for method, res in per_method.items():
         case = Path(out) / f"{form}_{method}"
         if not res.get("error") and (case / "trajectory.npz").is_file():
-            motions.append(vd.build_motion(problem, _load_traj(case), method, forms=[form]))
+            motions.append(vd.build_motion(problem, load_trajectory(case), method, forms=[form]))
     return motions
 
 
@@ -209,7 +213,7 @@ def _hover(row: dict, names: list) -> str:
 
 
 def _scatter(rows, page_path, names, x, j, label, mode="markers"):
-    return viewer._sc(x=list(x), y=[r["mass_kg"] for r in rows], mode=mode, name=label,
+    return viewer.scatter(x=list(x), y=[r["mass_kg"] for r in rows], mode=mode, name=label,
                       marker=dict(size=10, color=viewer.COLORS[j % len(viewer.COLORS)],
                                   symbol=["circle" if r.get("success") else "x" for r in rows]),
                       text=[_hover(r, names) for r in rows], customdata=[_case_link(page_path, r) for r in rows],
@@ -266,7 +270,7 @@ def write_case_pages(out: Path, rows: list, cases: list, magnification: float = 
         if key not in problems:
             problems[key] = load_problem(case.problem, case.small, case.overrides())[1]
         label = f"case {r.get('case')}: {case.method} / {case.formulation}, {r.get('status')}"
-        write_motion_page(folder / "motion.html", problems[key], _load_traj(folder), label, magnification, out,
+        write_motion_page(folder / "motion.html", problems[key], load_trajectory(folder), label, magnification, out,
                           forms=[case.formulation])
         written += 1
     return written
