@@ -47,7 +47,7 @@ that gradient costs 1.26-1.35 simulations at 4-40 design variables against 1.8-2
 sweep below (same process, CPU time; scripts/bench_gradients.py).
 
 Otherwise (more seeds, full coordinates) the step kernels run in a ``mapaccum``, compiled like the
-forward ones (:func:`casmbs.design.sensitivities._choose`: the expanded SX kernel while small, else the
+forward ones (:func:`casmbs.design.sensitivity_steps.choose`: the expanded SX kernel while small, else the
 element-mapped MX kernel, whose C does not grow with the mesh; the disk cache of :mod:`casmbs.codegen`).
 """
 from __future__ import annotations
@@ -56,9 +56,12 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics import genalpha
+from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
 from . import adjoint_sweep
+from .sensitivity_steps import (choose, compiled, newmark_coefficients, reduced_sensitivity_step,
+                                reduced_sensitivity_step_mx, sensitivity_step)
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
 # seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
@@ -73,7 +76,6 @@ def _coordinates(sim, coordinates: str):
         raise InputError(f"adjoint coordinates: unknown {coordinates!r}, expected auto, reduced or full")
     if coordinates == "full":
         return None
-    from ..dynamics.reduced import reduced_coordinates
     try:
         return reduced_coordinates(sim.system)
     except InputError:
@@ -128,14 +130,13 @@ def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
     """``ga_adjoint_reduced(lam1, g1, x1, t1, h, d, G0) -> (lam0, g0)`` from the residual's sparse partials
     ``r_w`` assembled from the element kernels (:func:`casmbs.dynamics.step_kernels.residual_partials`):
     MX, code independent of the mesh. Arguments as :func:`_adjoint_step_reduced_sx`."""
-    from .sensitivities import _newmark_coefficients
     L, p, s = sim.layout, sim.params, sim.system
     n, r, nd = s.n_dof, rc.n_red, s.n_design
     N = ca.sparsify(ca.DM(rc.N))
     x1, d, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", 4 * r, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", 4 * r, nf)
     X1 = L.unpack(x1)
-    c = _newmark_coefficients(p)(h)
+    c = newmark_coefficients(p)(h)
     ly, lw, lya, la = ca.vertsplit(lam1, [0, r, 2 * r, 3 * r, 4 * r])
     ET = ly + c[0, 0] * lw + c[1, 0] * lya + c[2, 0] * la
     r_w = residual_partials(s)(X1["q"], X1["v"], X1["acc"], t1, d)[1]
@@ -179,12 +180,11 @@ def adjoint_step(sim, rc, nf: int) -> ca.Function:
     expanded SX kernel for at most :data:`SX_MAX_SEEDS` seeds and at most :data:`SX_MAX_REDUCED`
     reduced coordinates while its size allows (its symbolic build grows with ``r^3 + r^2 n_f``), else
     the element-mapped MX kernel."""
-    from .sensitivities import _choose, _compiled
     if rc is None:
-        return _compiled(sim, _adjoint_step_full_mx(sim, nf))
+        return compiled(sim, _adjoint_step_full_mx(sim, nf))
     if nf > SX_MAX_SEEDS or rc.n_red > SX_MAX_REDUCED:
-        return _compiled(sim, _adjoint_step_reduced_mx(sim, rc, nf))
-    return _choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
+        return compiled(sim, _adjoint_step_reduced_mx(sim, rc, nf))
+    return choose(sim, _adjoint_step_reduced_sx, _adjoint_step_reduced_mx, rc, nf)
 
 
 def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
@@ -366,7 +366,6 @@ def forward_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     """``(X, d) -> (f, df/dd)`` by the forward recursion of :mod:`casmbs.design.sensitivities` contracted
     with the functional's seeds at every step: ``df/dd = sum_n G_n^T S_n + f_d`` (module docstring). For
     functionals of many steps (aggregates over every step); cost grows with the number of design variables."""
-    from .sensitivities import _compiled, _reduced_sensitivity_step, _reduced_sensitivity_step_mx, _sensitivity_step
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
@@ -378,13 +377,13 @@ def forward_function(sim, functional: ca.Function, coordinates: str = "auto") ->
     if rc is not None:
         S0r = S0[_reduced_rows(sim, rc), :]
         # many reduced coordinates: the MX kernel without building the SX one first (a symbolic r x r solve)
-        step = (_compiled(sim, _reduced_sensitivity_step_mx(sim, rc)) if rc.n_red > SX_MAX_REDUCED
-                else _reduced_sensitivity_step(sim, rc))
+        step = (compiled(sim, reduced_sensitivity_step_mx(sim, rc)) if rc.n_red > SX_MAX_REDUCED
+                else reduced_sensitivity_step(sim, rc))
         run = step.mapaccum("ga_sens_reduced_run", Nst)
         S = ca.horzcat(S0r, run(S0r, X[:, 1:], times, steps, designs))
         G = _projection(sim, rc) @ adj_X
     else:
-        run = _sensitivity_step(sim).mapaccum("ga_sens_run", Nst)
+        run = sensitivity_step(sim).mapaccum("ga_sens_run", Nst)
         S = ca.horzcat(S0, run(S0, X[:, :Nst], X[:, 1:], times, steps, designs))
         G = adj_X
     Gs, Ss = ca.MX.sym("G", G.size1(), nf), ca.MX.sym("S", S.size1(), nd)

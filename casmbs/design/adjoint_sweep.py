@@ -45,6 +45,10 @@ import logging
 import casadi as ca
 import numpy as np
 
+from .. import codegen
+from ..dynamics.step_kernels import BeamAssembly, element_kernels, rest_kernel
+from .sensitivity_steps import COMPILE_MIN_STEPS, newmark_coefficients
+
 log = logging.getLogger(__name__)
 
 SWEEP_NAME = "casmbs_adjoint_sweep"
@@ -58,7 +62,6 @@ MAX_SEEDS = 8           # more seeds: the mapaccum sweep of casmbs.design.adjoin
 
 def _residual_mx(system):
     """``(q, v, acc, t, d) -> r`` (n,): the dynamic residual assembled from the element kernel."""
-    from ..dynamics.step_kernels import BeamAssembly, rest_kernel, element_kernels
     s = system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
@@ -72,14 +75,12 @@ def _residual_mx(system):
 def rho_kernel(sim, rc) -> tuple:
     """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) dense (module docstring), the (lower, upper)
     bandwidths of its structural nonzeros)."""
-    from ..dynamics.step_kernels import BeamAssembly, rest_kernel, element_kernels
-    from .sensitivities import _newmark_coefficients
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x1, t1, h, d = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
     X1 = L.unpack(x1)
     q, v, acc = X1["q"], X1["v"], X1["acc"]
-    c = _newmark_coefficients(p)(h)
+    c = newmark_coefficients(p)(h)
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
     if s.model.beams:
@@ -94,7 +95,6 @@ def rho_kernel(sim, rc) -> tuple:
 
 def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
     """``ga_adj_vjp(x1, t1, h, d, mu) -> (rho_y^T mu, P_v, P_acc, P_d)``, ``mu`` (r, n_seeds), dense."""
-    from .sensitivities import _newmark_coefficients
     L, p, s = sim.layout, sim.params, sim.system
     n, nd, r = s.n_dof, s.n_design, rc.n_red
     res = _residual_mx(s)
@@ -106,7 +106,7 @@ def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
     mu = ca.MX.sym("mu", r, n_seeds)
     X1 = L.unpack(x1)
     N = ca.sparsify(ca.DM(rc.N))
-    c = _newmark_coefficients(p)(h)
+    c = newmark_coefficients(p)(h)
     a = rev(X1["q"], X1["v"], X1["acc"], t1, dd, p.beta * h**2 * (N @ mu))
     aq, av, aa, ad = a[:n, :], a[n:2 * n, :], a[2 * n:3 * n, :], a[3 * n:, :]
     Pv, Pa = N.T @ av, N.T @ aa
@@ -116,10 +116,9 @@ def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
 
 
 def coefficient_kernel(p) -> ca.Function:
-    """``ga_adj_coefficients(h) -> c`` (3, 5) dense, :func:`casmbs.design.sensitivities._newmark_coefficients`."""
-    from .sensitivities import _newmark_coefficients
+    """``ga_adj_coefficients(h) -> c`` (3, 5) dense, :func:`casmbs.design.sensitivity_steps.newmark_coefficients`."""
     h = ca.SX.sym("h")
-    return ca.Function("ga_adj_coefficients", [h], [ca.densify(_newmark_coefficients(p)(h))])
+    return ca.Function("ga_adj_coefficients", [h], [ca.densify(newmark_coefficients(p)(h))])
 
 
 # {NX} layout size, {R} reduced coordinates, {ND} design variables, {B} seeds, {N} steps; the kernels
@@ -370,10 +369,8 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | N
     """``casmbs_adjoint_sweep(X, G, t1, h, d, options) -> (lam0, g, stats)`` compiled (module docstring),
     or None without a C compiler (``CASMBS_COMPILE`` false or none found). ``build``: compile on a cache
     miss; default (None) only for runs of at least ``COMPILE_MIN_STEPS`` steps
-    (:mod:`casmbs.design.sensitivities`), shorter ones only load a library from the cache, as the
+    (:mod:`casmbs.design.sensitivity_steps`), shorter ones only load a library from the cache, as the
     simulator and the sensitivity kernels do."""
-    from .. import codegen
-    from .sensitivities import COMPILE_MIN_STEPS
     if codegen.env_compile_option() is False or codegen.compiler() is None:
         return None
     if build is None:

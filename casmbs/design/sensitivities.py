@@ -37,9 +37,9 @@ m/m, in two variants:
 
   At many design variables (the robot with ``design_elements=10 wall_design=true``: 40 variables,
   20 beams) the expanded SX kernel would be large (1.39 M instructions): its size is estimated from
-  two cheap probes before it is built (:func:`estimated_sx_instructions`) and the element-mapped MX
-  kernel runs instead; the recursion is a chain of 100-step mapaccums (:func:`chained_run`) that
-  keeps only the instants' blocks; ``S_0`` comes from :func:`casmbs.design.adjoint.initial_sensitivity`
+  two cheap probes before it is built (:func:`casmbs.design.sensitivity_steps.estimated_sx_instructions`)
+  and the element-mapped MX kernel runs instead; the recursion is a chain of 100-step mapaccums
+  (:func:`chained_run`) that keeps only the instants' blocks; ``S_0`` comes from :func:`casmbs.design.adjoint.initial_sensitivity`
   (implicit function theorem with numerical solves). There the build takes 2.3 s CPU and one
   Jacobian (67 x 40) 0.53 s, 1.7 simulations (scripts/bench_forward40.py; before: 27 s and 4.3).
 
@@ -65,149 +65,33 @@ full robot grid (1e-7 at the SMALL variant's h = 2e-3 s). With that tolerance at
 """
 from __future__ import annotations
 
-import inspect
 import logging
 import time
 
 import casadi as ca
 import numpy as np
 
-from ..dynamics import genalpha
-from ..dynamics.step_kernels import sensitivity_partials
+from ..dynamics.reduced import reduced_coordinates
 from ..errors import InputError
+from . import adjoint
+from .adjoint import initial_sensitivity
 from .responses import constraint_function, instant_indices, simulator_for
+from .sensitivity_steps import (COMPILE_MIN_STEPS, SX_KERNEL_MAX_INSTRUCTIONS,  # noqa: F401 (re-exported)
+                                estimated_sx_instructions, reduced_sensitivity_step, reduced_sensitivity_step_sx,
+                                sensitivity_step, sensitivity_step_sx)
+
+_sensitivity_step_sx = sensitivity_step_sx      # the former private names (tests/test_fast_sensitivities.py)
+_reduced_sensitivity_step_sx = reduced_sensitivity_step_sx
 
 log = logging.getLogger(__name__)
 
 MODES = ("forward", "adjoint", "discrete_adjoint")
-COMPILE_MIN_STEPS = 500        # compile the sensitivity kernel (if the simulator is compiled) from this many steps
-# an expanded SX sensitivity kernel above this many instructions (the robot: 63k at n_sub = 1, 1.5 MB
-# of C; 139k at n_sub = 2, 3.2 MB; 307k at n_sub = 4, 7.1 MB) gives way to the element-mapped MX kernel,
-# whose C does not grow with the mesh (0.4 MB)
-SX_KERNEL_MAX_INSTRUCTIONS = 150_000
 
 
 def _check_mode(mode: str) -> str:
     if mode not in MODES:
         raise InputError(f"sensitivity mode: unknown {mode!r}, expected one of {MODES}")
     return mode
-
-
-def _compiled(sim, kernel: ca.Function) -> ca.Function:
-    """``kernel`` compiled like the simulator's step kernels (disk cache), or as it is.
-
-    Like the simulator, short runs only load a library already in the cache.
-    """
-    if not getattr(sim, "compiled", False):
-        return kernel
-    from .. import codegen
-    res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
-    log.info("%s: %s (%.1f s)", kernel.name(), "compiled" if res.compiled else res.message, res.time_s)
-    return res.functions[kernel.name()]
-
-
-def estimated_sx_instructions(sim, sx_builder, *args) -> int:
-    """The SX kernel's instruction count at ``n_design`` directions, from two probes at 1 and 2.
-
-    The kernel is one factorization of the step Jacobian plus, per direction (design variable),
-    a directional derivative of the residual, a back substitution and the Newmark update: affine
-    in the number of directions. The probes build the same kernel with only the first one or two
-    directions (a fraction of the full build's time: the robot's 40-variable kernel, 1.39 M
-    instructions, took 23 s to build before it was discarded for the MX kernel).
-    """
-    nd = sim.system.n_design
-    if nd <= 2 or "n_dir" not in inspect.signature(sx_builder).parameters:   # no probe: build it
-        return sx_builder(sim, *args).n_instructions()
-    i1, i2 = (sx_builder(sim, *args, n_dir=k).n_instructions() for k in (1, 2))
-    return i1 + (nd - 1) * (i2 - i1)
-
-
-def _choose(sim, sx_builder, mx_builder, *args) -> ca.Function:
-    """The expanded SX kernel while it is small (fastest per step), else the element-mapped MX kernel
-    (code independent of the mesh; 1.6x the SX kernel's time per step on the robot's default mesh).
-
-    The size is first estimated (:func:`estimated_sx_instructions`), so a large SX kernel is never
-    built; near the threshold (within 20 %) the kernel is built and counted exactly. A builder without
-    the probe argument ``n_dir`` (the adjoint's) is built and counted, as before.
-    """
-    est = estimated_sx_instructions(sim, sx_builder, *args)
-    kernel = None
-    if est <= 1.2 * SX_KERNEL_MAX_INSTRUCTIONS:
-        kernel = sx_builder(sim, *args)
-        est = kernel.n_instructions()
-    if est > SX_KERNEL_MAX_INSTRUCTIONS:
-        log.info("%s: about %d SX instructions, above %d: element-mapped kernel instead",
-                 sx_builder.__name__, est, SX_KERNEL_MAX_INSTRUCTIONS)
-        kernel = mx_builder(sim, *args)
-    return _compiled(sim, kernel)
-
-
-def _sensitivity_step(sim) -> ca.Function:
-    """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1`` (:func:`_sensitivity_step_sx` or :func:`_sensitivity_step_mx`)."""
-    return _choose(sim, _sensitivity_step_sx, _sensitivity_step_mx)
-
-
-def _reduced_sensitivity_step(sim, rc) -> ca.Function:
-    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1`` (:func:`_reduced_sensitivity_step_sx` or ``_mx``)."""
-    return _choose(sim, _reduced_sensitivity_step_sx, _reduced_sensitivity_step_mx, rc)
-
-
-def _sensitivity_step_sx(sim, n_dir: int | None = None) -> ca.Function:
-    """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1``: one step of the direct recursion, full coordinates.
-
-    ``x1`` is the converged packed state of the step from ``x0`` (its ``(q, mu)`` the
-    root ``z1``); ``S0``, ``S1`` are (layout.size, n_design) state sensitivities. The whole
-    step is one SX kernel: the Jacobian, a symbolic dense solve of the small (n + m)
-    system and the linear Newmark update, so one compiled call per step. Its code
-    grows with the mesh (:data:`SX_KERNEL_MAX_INSTRUCTIONS`).
-    """
-    L, p, s = sim.layout, sim.params, sim.system
-    n, m, nd = s.n_dof, s.n_con, s.n_design
-    x0, x1 = ca.SX.sym("x0", L.size), ca.SX.sym("x1", L.size)
-    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
-    S0, d = ca.SX.sym("S0", L.size, k), ca.SX.sym("d", nd)
-    t1, h = ca.SX.sym("t1"), ca.SX.sym("h")
-    z = ca.SX.sym("z1", n + m)
-    X0, sl = L.unpack(x0), L.slices()
-    R = sim.residual(z[:n], z[n:], X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d)
-    w, W = ca.vertcat(x0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k])
-    Sz = -ca.solve(ca.jacobian(R, z), ca.jtimes(R, w, W))
-    v1, acc1, a1 = genalpha.newmark_update(p, z[:n], X0["q"], X0["v"], X0["acc"], X0["a"], h)
-    xz = L.pack(z[:n], v1, acc1, a1, z[n:])
-    S1 = ca.substitute(ca.jtimes(xz, z, Sz) + ca.jtimes(xz, w, W), z, ca.vertcat(x1[sl["q"]], x1[sl["mu"]]))
-    kernel = ca.Function("ga_sens_kernel", [S0, x0, x1, t1, h, d], [S1], ["S0", "x0", "x1", "t1", "h", "d"], ["S1"])
-    return kernel
-
-
-def _sensitivity_step_mx(sim) -> ca.Function:
-    """``ga_sens_kernel(S0, x0, x1, t1, h, d) -> S1``: one step of the direct recursion, full coordinates.
-
-    ``x1`` is the converged packed state of the step from ``x0`` (its ``(q, mu)`` the
-    root ``z1``); ``S0``, ``S1`` are (layout.size, n_design) state sensitivities. One MX
-    kernel: the step residual's Jacobians ``R_z``, ``R_par`` assembled from the element
-    kernels (``sim.step_jacobian``, :mod:`casmbs.dynamics.step_kernels`, so its code does
-    not grow with the mesh), a sparse solve of the (n + m) system and the linear
-    Newmark update; one compiled call per step.
-    """
-    L, p, s = sim.layout, sim.params, sim.system
-    n, m, nd = s.n_dof, s.n_con, s.n_design
-    x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
-    S0, d = ca.MX.sym("S0", L.size, nd), ca.MX.sym("d", nd)
-    t1, h = ca.MX.sym("t1"), ca.MX.sym("h")
-    X0, X1 = L.unpack(x0), L.unpack(x1)
-    z1 = ca.vertcat(X1["q"], X1["mu"])
-    R_z, R_par = sim.step_jacobian(z1, ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, d), 0)
-    # par = (x0[:4n], t1, h, d): dR/d(x0, d) (S0; I) = R_par[:, :4n] S0[:4n] + R_par[:, 4n+2:]
-    Sz = -ca.solve(R_z, R_par[:, :4 * n] @ S0[:4 * n, :] + R_par[:, 4 * n + 2:])
-    # the Newmark update is linear: x1 = X_z z1 + X_w w, w = (x0, d), with X_z, X_w depending on h only
-    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size + nd), ca.MX.sym("h")
-    W0 = L.unpack(ws[:L.size])
-    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
-    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
-    lin = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])
-    X_z, X_w = lin(z1, ca.vertcat(x0, d), h)
-    S1 = X_z @ Sz + X_w @ ca.vertcat(S0, ca.DM.eye(nd))
-    return ca.Function("ga_sens_kernel", [S0, x0, x1, t1, h, d], [S1], ["S0", "x0", "x1", "t1", "h", "d"], ["S1"])
 
 
 def _instant_rows(problem, formulation: str, sim):
@@ -230,75 +114,6 @@ def trajectory_constraints(problem, formulation: str, sim) -> ca.Function:
     c = problem.measure_function(formulation).map(len(idx))(Q, T, d)
     return ca.Function(f"trajectory_constraints_{formulation}", [X, d], [ca.vec(c)], ["X", "d"], ["c"])
 
-
-def _reduced_sensitivity_step_sx(sim, rc, n_dir: int | None = None) -> ca.Function:
-    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the direct recursion in reduced coordinates, one
-    expanded SX graph (the fastest per step; its code grows with the mesh).
-
-    ``S0``, ``S1``: (4 r, n_design) sensitivities of ``(y, w, y_acc, y_a)``, the
-    independent coordinates of ``(q, v, acc, a)`` (:mod:`casmbs.dynamics.reduced`); ``x1`` the
-    converged packed state of the step's end. Linearized about it, with deviations
-    ``dy1`` and ``dx0 = (dy0, dw0, dy_acc0, dy_a0)`` (the Newmark update is linear and
-    homogeneous, so the deviations obey it alone)::
-
-        rho = beta h^2 N^T r(q1 + N dy1, v1 + N dw1, acc1 + N dy_acc1, t1, d),
-        (dw1, dy_acc1, dy_a1) = newmark_update(dy1, dx0, h)
-        rho_y S^y_1 = -(rho_x0 S_0 + rho_d)      (r x r, no multipliers)
-    """
-    L, p, s = sim.layout, sim.params, sim.system
-    r, nd = rc.n_red, s.n_design
-    N = ca.DM(rc.N)
-    k = nd if n_dir is None else n_dir     # directions: the first k design variables (a size probe)
-    x1, d = ca.SX.sym("x1", L.size), ca.SX.sym("d", nd)
-    S0, t1, h = ca.SX.sym("S0", 4 * r, k), ca.SX.sym("t1"), ca.SX.sym("h")
-    dy1, dx0 = ca.SX.sym("dy1", r), ca.SX.sym("dx0", 4 * r)
-    y0, w0, ya0, a0 = ca.vertsplit(dx0, [0, r, 2 * r, 3 * r, 4 * r])
-    w1, ya1, a1 = genalpha.newmark_update(p, dy1, y0, w0, ya0, a0, h)
-    X1 = L.unpack(x1)
-    rho = p.beta * h**2 * (N.T @ s.residual(X1["q"] + N @ dy1, X1["v"] + N @ w1, X1["acc"] + N @ ya1, t1, d))
-    rhs = ca.jtimes(rho, ca.vertcat(dx0, d), ca.vertcat(S0, ca.DM.eye(nd)[:, :k]))
-    Sy = -ca.solve(ca.jacobian(rho, dy1), rhs)
-    dev = ca.vertcat(dy1, dx0)
-    S1 = ca.vertcat(Sy, *[ca.jtimes(e, dev, ca.vertcat(Sy, S0)) for e in (w1, ya1, a1)])
-    S1 = ca.substitute(S1, dev, ca.SX.zeros(dev.numel()))
-    kernel = ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
-    return kernel
-
-
-def _newmark_coefficients(p) -> ca.Function:
-    """``h -> c`` (3, 5): ``(v1, acc1, a1)`` of Eqs. (4)-(6) as ``c (q1, q0, v0, acc0, a0)``, componentwise."""
-    x, h = ca.SX.sym("x", 5), ca.SX.sym("h")
-    return ca.Function("ga_newmark_coefficients", [h], [ca.jacobian(ca.vertcat(*genalpha.newmark_update(p, *ca.vertsplit(x), h)), x)])
-
-
-def _reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
-    """``ga_sens_reduced(S0, x1, t1, h, d) -> S1``: the recursion of :func:`_reduced_sensitivity_step_sx`
-    (same arguments and equations), with the Newmark update written componentwise,
-    ``(dw1, dy_acc1, dy_a1) = c (dy1, dx0)`` (c (3, 5)), and the partials spelled out::
-
-        rho_y = beta h^2 N^T (r_q + c_10 r_v + c_20 r_acc) N
-        rho_x0 S_0 + rho_d = beta h^2 N^T (r_v N W_0 + r_acc N A_0 + r_d),  W_0 = sum_k c_1k S0_k, ...
-
-    with ``r_q, r_v, r_acc, r_d`` the residual's sparse partials, assembled from the element kernels
-    (:func:`casmbs.dynamics.step_kernels.sensitivity_partials`): MX, code independent of the mesh.
-    """
-    L, p, s = sim.layout, sim.params, sim.system
-    r, nd = rc.n_red, s.n_design
-    N = ca.sparsify(ca.DM(rc.N))      # sparse (a dense DM would make every product below dense)
-    x1, d = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd)
-    S0, t1, h = ca.MX.sym("S0", 4 * r, nd), ca.MX.sym("t1"), ca.MX.sym("h")
-    X1 = L.unpack(x1)
-    # the Newmark update acts componentwise: (w1, ya1, a1) = c (dy1, dy0, dw0, dy_acc0, dy_a0), c (3, 5) of h
-    c = _newmark_coefficients(p)(h)
-    blocks = ca.vertsplit(S0, [0, r, 2 * r, 3 * r, 4 * r])           # S0 of y, w, y_acc, y_a
-    dev0 = [sum(c[i, k + 1] * blocks[k] for k in range(4)) for i in range(3)]   # x0 part of (w1, ya1, a1)
-    A, b = sensitivity_partials(s)(X1["q"], X1["v"], X1["acc"], t1, d, c[0, 0], c[1, 0], N @ dev0[0], N @ dev0[1])
-    bh2 = p.beta * h**2
-    rho_y = bh2 * (N.T @ (A @ N))
-    rhs = bh2 * (N.T @ b)
-    Sy = -ca.solve(rho_y, rhs)
-    S1 = ca.vertcat(Sy, *[c[i, 0] * Sy + dev0[i] for i in range(3)])
-    return ca.Function("ga_sens_reduced", [S0, x1, t1, h, d], [S1], ["S0", "x1", "t1", "h", "d"], ["S1"])
 
 
 MAPACCUM_CHUNK = 50    # steps per mapaccum in :func:`chained_run` (its build time grows faster than the steps;
@@ -337,15 +152,15 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     X: (layout.size, N+1) from ``sim.trajectory_function(d)`` (its columns hold
     the converged roots, so no Newton iteration is repeated); J: (n_instants,
     n_design) m/m. ``coordinates``: ``"reduced"`` (the linear kinematic constraints
-    eliminated, :func:`_reduced_sensitivity_step`: an r x r system per step instead of
-    (n + m) x (n + m), and no multipliers), ``"full"`` (:func:`_sensitivity_step`), or
+    eliminated, :func:`casmbs.design.sensitivity_steps.reduced_sensitivity_step`: an r x r system per step
+    instead of (n + m) x (n + m), and no multipliers), ``"full"``
+    (:func:`casmbs.design.sensitivity_steps.sensitivity_step`), or
     ``"auto"``: reduced when every constraint is linear in q, else full.
     """
     if coordinates not in ("auto", "reduced", "full"):
         raise InputError(f"sensitivity coordinates: unknown {coordinates!r}, expected auto, reduced or full")
     rc = None
     if coordinates != "full":
-        from ..dynamics.reduced import reduced_coordinates
         try:
             rc = reduced_coordinates(sim.system)
         except InputError:
@@ -355,7 +170,6 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     sl = L.slices()
     N = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, N + 1), ca.MX.sym("d", nd)
-    from .adjoint import initial_sensitivity        # (adjoint imports this module)
     # dx_0/dd by the implicit function theorem with numerical solves: the symbolic jacobian of
     # sim.initial_state (through its dense SX solve) took 9.5 s to build at 40 variables
     S0 = initial_sensitivity(sim)(d)
@@ -364,10 +178,12 @@ def direct_sensitivity_function(problem, formulation: str, sim, coordinates: str
     if rc is not None:
         rows = np.concatenate([np.arange(L.size)[sl[b]][list(rc.independent)] for b in ("q", "v", "acc", "a")])
         S0r = S0[rows.tolist(), :]
-        S = chained_run(_reduced_sensitivity_step(sim, rc), S0r, [X[:, 1:], times, steps, designs], idx)
+        step = reduced_sensitivity_step(sim, rc, max_instructions=SX_KERNEL_MAX_INSTRUCTIONS)
+        S = chained_run(step, S0r, [X[:, 1:], times, steps, designs], idx)
         SQ = ca.DM(rc.N) @ S[:rc.n_red, :]
     else:
-        S = chained_run(_sensitivity_step(sim), S0, [X[:, :N], X[:, 1:], times, steps, designs], idx)
+        step = sensitivity_step(sim, max_instructions=SX_KERNEL_MAX_INSTRUCTIONS)
+        S = chained_run(step, S0, [X[:, :N], X[:, 1:], times, steps, designs], idx)
         SQ = S[sl["q"], :]
     T = ca.DM(np.asarray(problem.formulation(formulation).instants)).T
     _, Jrows = row.map(len(idx))(X[sl["q"], idx.tolist()], T, d, SQ)
@@ -432,7 +248,6 @@ class ConstraintSensitivities:
         _check_mode(mode)
         if mode not in self._functions:
             t0 = time.perf_counter()
-            from . import adjoint
             if mode == "discrete_adjoint":
                 f = adjoint.adjoint_function(self.sim, self.from_trajectory)
             elif mode == "forward" and self.constraint is not None:
