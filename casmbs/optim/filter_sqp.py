@@ -67,13 +67,14 @@ from __future__ import annotations
 
 import logging
 
-import casadi as ca
 import numpy as np
 
-from ..errors import InputError
-from ..quiet import c_stdout_captured
+from .qp import QP, QP_QUIET, positive_definite, qp_solver
 
 log = logging.getLogger(__name__)
+
+#: the old names (the QP layer is :mod:`casmbs.optim.qp`; ``QP_QUIET`` is imported from here by the nested method)
+_QP, _positive_definite, _qp_solver = QP, positive_definite, qp_solver
 
 #: options of :func:`sqp` (scaled units: g / limit, f / m(upper), x = d / upper)
 SQP_OPTIONS = {"tol_pr": 1e-6, "tol_du": 1e-6, "acceptable_tol_du": 1e-4, "acceptable_tol_f": 1e-9,
@@ -86,36 +87,6 @@ WORD_OPTIONS = {"backtrack": ("interpolate", "halve"), "restoration": ("on", "of
                 "valley_exit": ("on", "off"), "qpsol": None,
                 "qpsol_fallback": None}
 BACKTRACKS = WORD_OPTIONS["backtrack"]
-#: quiet options per QP solver (qpOASES prints its banner regardless: captured, casmbs.quiet)
-QP_QUIET = {"qrqp": {"print_iter": False, "print_header": False, "print_info": False},
-            "qpoases": {"printLevel": "none"}, "osqp": {"osqp": {"verbose": False}},
-            "highs": {"highs": {"output_flag": False, "qp_iteration_limit": 1000, "time_limit": 10.0}}}
-# HiGHS's QP solver (Quass) has been seen cycling without end on a restoration QP of the robot's
-# Eq. (23) from a Latin-hypercube start; the limits turn that into a failure the fallback solves.
-
-def _qp_solver(nx: int, ng: int, name: str):
-    """QP in (p, t): dense Hessian (nx+1)^2 and constraint matrix ng x (nx+1)."""
-    H = ca.Sparsity.dense(nx + 1, nx + 1)
-    A = ca.Sparsity.dense(ng, nx + 1)
-    opts = dict(QP_QUIET.get(name, {}), error_on_fail=False)
-    try:
-        with c_stdout_captured():          # qpOASES prints its banner at construction, whatever printLevel
-            return ca.conic("sqp_qp", name, {"h": H, "a": A}, opts)
-    except RuntimeError as exc:
-        raise InputError(f"solver option 'qpsol': {name!r} unusable: {exc}") from None
-
-
-def _positive_definite(B, floor: float = 1e-4):
-    """B itself if positive definite, else with |eigenvalues| raised to ``floor`` max|eig|: the damped
-    BFGS needs a positive definite start, and a mass that is not convex in the design (a tube's
-    ``d t - t^2``) has an indefinite Hessian. A mass linear in the design (a solid rectangle's
-    height) has a zero Hessian: then the identity (scaled units), else the QP is an LP whose
-    multipliers at the bounds of a full step fake a zero dual residual at the start."""
-    w, V = np.linalg.eigh(0.5 * (B + B.T))
-    if float(np.abs(w).max(initial=0.0)) <= 1e-12:
-        return np.eye(B.shape[0])
-    lo = floor * max(float(np.abs(w).max()), 1e-300)
-    return B if w.min() >= lo else (V * np.maximum(np.abs(w), lo)) @ V.T
 
 
 def _damped_bfgs(B, s, y):
@@ -161,43 +132,6 @@ def _backtrack(alpha, g, Jp, gt, o, theta: float = 0.0) -> float:
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if model(mid) <= target else (lo, mid)
     return float(lo)
-
-
-class _QP:
-    """The QP in (p, t), solved by the first of ``names`` whose solution checks out.
-
-    A solution counts only when the solver reports success and it is finite and meets its own
-    constraints to 1e-6 (relative): HiGHS has been seen to report ``Optimal`` with success false
-    and p = 0, for a QP that p = 0 violates (the robot's SMALL Eq. 22 from a Latin-hypercube
-    start) and for one where p = 0 is feasible but not optimal (SMALL Eq. 22 from 50 mm near the
-    optimum); the old driver, which took ``Optimal`` as success, ended both in ``Line_Search_Failed``.
-    """
-
-    def __init__(self, nx: int, ng: int, names):
-        self.nx, self.ng = nx, ng
-        self.solvers = [(n, None) for n in dict.fromkeys(names)]     # built when first needed
-        self.failure = ""
-
-    def __call__(self, H, c, A, uba, lbz, ubz):
-        fails = []
-        for k, (name, qp) in enumerate(self.solvers):
-            if qp is None:
-                qp = _qp_solver(self.nx, self.ng, name)
-                self.solvers[k] = (name, qp)
-            sol = qp(h=H, g=c, a=A, lba=-np.inf, uba=uba, lbx=lbz, ubx=ubz)
-            z, qs = np.asarray(sol["x"]).ravel(), qp.stats()
-            status = str(qs.get("return_status", "unknown"))
-            ok = bool(qs.get("success", False)) and bool(np.all(np.isfinite(z)))
-            if ok:
-                viol = max(0.0, float(np.max(A @ z - uba)), float(np.max(lbz - z)), float(np.max(z - ubz)))
-                ok = viol <= 1e-6 * (1.0 + float(np.max(np.abs(uba))))
-                if not ok:
-                    status += f" but its solution violates the QP's constraints by {viol:.2g}"
-            if ok:
-                return z, np.asarray(sol["lam_a"]).ravel(), np.asarray(sol["lam_x"]).ravel()
-            fails.append(f"{name}: {status}")
-        self.failure = "; ".join(fails)
-        return None
 
 
 def _box(x, lbx, ubx, radius: float):
@@ -358,9 +292,9 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
         return _finish(dict(out, status="Simulation_Failed", reason="the start design's simulation failed"),
                        np.inf, x, lbx, ubx)
     restore = o["restoration"] == "on"
-    qp = _QP(nx, ng, [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none" else str(o["qpsol_fallback"]).split(",")))
+    qp = QP(nx, ng, [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none" else str(o["qpsol_fallback"]).split(",")))
     on_iterate(x, g)
-    B = _positive_definite(np.asarray(model.hess_f(x)))
+    B = positive_definite(np.asarray(model.hess_f(x)))
     rho = o["elastic_penalty"]
     it = _Iterate(model, x, g)
     filt = [(max(o["theta_max"], 2.0 * it.theta), -np.inf)]
@@ -450,7 +384,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
                 break
             out["phase"], f_change, radius, thetas = "main", np.inf, o["step_bound"], [it.theta]
             if o["hessian_reset"] == "on":     # B learnt the elastic multipliers (up to rho) of the infeasible path
-                B, elastic = _positive_definite(np.asarray(model.hess_f(it.x))), False
+                B, elastic = positive_definite(np.asarray(model.hess_f(it.x))), False
             filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)
             continue
         if not f_type:
@@ -462,7 +396,7 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
         new = _Iterate(model, xt, gt)
         elastic = elastic or t > o["tol_pr"]
         if elastic and new.theta <= o["theta_max"] and o["hessian_reset"] == "on":
-            B, elastic = _positive_definite(np.asarray(model.hess_f(new.x))), False   # left the elastic mode
+            B, elastic = positive_definite(np.asarray(model.hess_f(new.x))), False   # left the elastic mode
         elif new.finite():
             B = _damped_bfgs(B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ lam_g)
         f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
