@@ -51,9 +51,6 @@ LAZY_THIRD_PARTY = frozenset({"matplotlib", "plotly", "imageio_ffmpeg", "dask", 
 
 #: (importer, imported module, private name): left to the engineers who own these files this session.
 PRIVATE_ALLOWED = frozenset({
-    # issue 24 item 2: the condensed SQP moves into casmbs/optim/ and the QP layer becomes public there
-    ("casmbs.methods.condensed", "casmbs.optim.filter_sqp", "_QP"),
-    ("casmbs.methods.condensed", "casmbs.optim.filter_sqp", "_positive_definite"),
     # issue 24 item 5: methods/eqsl_certificate.py (the EQSL modules' owner this session) to make the split of
     # the eqsl+nested options public; report/solve_job.py checks those options before any build with it
     ("casmbs.report.solve_job", "casmbs.methods.eqsl_certificate", "_split"),
