@@ -430,6 +430,9 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         from .eqsl_certificate import check_polish
         check_polish(problem, formulation, opts["polish_options"])
     system = assemble(problem.model)
+    if form.uses_design:                # a stress the sections cannot recover fails before any simulation
+        from .esl_system import check_design_measure
+        check_design_measure(problem, system, formulation, d)
     sim = simulator_for(problem, formulation, system)
     idx = instant_indices(sim.t, form.instants)
 

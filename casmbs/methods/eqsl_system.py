@@ -9,7 +9,7 @@ through one ``esl_system_case`` function mapped over the instants::
     minimize    m(x)                                                                 (kg)
     s.t.        (K_t(q_l,n, x) z_n 1e-3 + C_n^T s_l,n l_n - g_n) / s_n = 0     s_n = 1e-3 |diag K_t(q_l,n, x_it)|
                 C_n z_n - e_n / 1e-3 = 0                                         (mm)
-                c(q_r,n + 1e-3 z_n, t_n) <= c_bar                                (the formulation's own measure)
+                c(q_r,n + 1e-3 z_n, t_n, 1e-3 x) <= c_bar                        (the formulation's own measure)
                 x_lo <= x <= x_up
 
 ``K_t z`` is the directional derivative of the simulation's internal force at the
@@ -19,7 +19,10 @@ time of the assembled Jacobian times ``z``) (so the static response is exactly l
 constraint Jacobian of the rigid configuration ``q_r,n``, ``s_l,n`` the median of
 ``s_n`` (multipliers in the units of the scaled rows). The constraint is the sum of
 the squared components (mm^2, smooth at zero) against ``c_bar^2`` when the
-formulation names its components, else the measure (mm) against ``c_bar``.
+formulation names its components, else the measure (mm, or a ratio x 1000 for a stress)
+against ``c_bar``, every one of its ``n_values`` per instant (``N n_values`` inequalities).
+A design-dependent measure (a stress) is recovered from the static response with the
+NLP's design ``x``, so its design derivative (the section's A, I, c) enters exactly.
 The start point of each solve is the cycle's design with ``z_n = u_n``, ``l_n = 0``:
 the exact static solution there (the reproduction property).
 """
@@ -57,7 +60,7 @@ class SystemStaticProblem:
         r_eq = (Kz + C.T @ (sl * lam) - g) / sc
         r_con = C @ z - e / MM
         unit = MM ** 2 if model.squared else MM
-        c = model.constraint(qr + MM * z, t) / unit
+        c = model.constraint(qr + MM * z, t, MM * x) / unit
         self.limit_scaled = (model.limit / MM) ** 2 if model.squared else model.limit / MM
         case = ca.Function("esl_system_case", [x, ql, qr, t, z, lam, g, e, sc, sl], [r_eq, r_con, c],
                            ["x", "q_l", "q_r", "t", "z", "l", "g", "e", "s", "s_l"], ["r_eq", "r_con", "c"])
@@ -69,12 +72,12 @@ class SystemStaticProblem:
         Req, Rcon, Cc = case.map(N)(X, QL, QR, T, Z, L, G, E, S, SL)
         p = ca.vertcat(ca.vec(QL), ca.vec(QR), ca.vec(T), ca.vec(G), ca.vec(E), ca.vec(S), ca.vec(SL))
         nlp = {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": s.objective(MM * X),
-               "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), Cc.T)}
+               "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
         opts = {"expand": True, "print_time": False,
                 "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
         self.solver = ca.nlpsol("eqsl_system_static", "ipopt", nlp, opts)
         self.n_variables = nd + (n + m) * N
-        self.n_equalities, self.n_inequalities = (n + m) * N, N
+        self.n_equalities, self.n_inequalities = (n + m) * N, N * model.n_values
 
     def parameters(self, cases: esl_system.SystemLoadCases) -> tuple:
         """(p, row scales (n_dof, N), multiplier scales (N,)) of a cycle's load cases."""
@@ -106,8 +109,9 @@ class SystemStaticProblem:
         w0 = np.concatenate([cases.design / MM, (z0 / MM).ravel(order="F"), np.zeros(m * N)])
         lbx = np.concatenate([self.lower / MM, np.full((n + m) * N, -np.inf)])
         ubx = np.concatenate([self.upper / MM, np.full((n + m) * N, np.inf)])
-        lbg = np.concatenate([np.zeros((n + m) * N), np.full(N, -np.inf)])
-        ubg = np.concatenate([np.zeros((n + m) * N), np.full(N, limit_scaled)])
+        n_ineq = self.n_inequalities
+        lbg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, -np.inf)])
+        ubg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, limit_scaled)])
         t0 = time.perf_counter()
         sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
         wall = time.perf_counter() - t0

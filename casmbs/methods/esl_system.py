@@ -64,6 +64,20 @@ evaluated on it equals the dynamic value (:func:`static_response`,
 :func:`reproduction_error`). The response constraint of the static problem is the
 formulation's measure itself, evaluated on ``q_r(t_n) + z_n``: no Eq. (24), no
 hand-written mapping, any output the problem defines.
+
+Design-dependent measures (``Formulation.uses_design``: stresses). The measure is
+``c(q, t, d)``, one or several values per instant (every value against the limit). The
+static problem evaluates it on its own response with its own design::
+
+    c_static,n(x) = c(q_r(t_n) + z_n(x), t_n, x)
+
+i.e. the static problem's stress recovery (:mod:`casmbs.design.stress`: section forces
+from each element's corotational deformations of ``q_r + z_n``, ``A, I, c`` of the
+section at ``x``). At ``x = d_it`` the reproduction gives ``q_r + z_n = q_dyn(t_n)``, so
+``c_static,n(d_it)`` equals the dynamic stress of the simulation to round-off
+(:func:`reproduction_error`, ``measure_m``; a ratio for a stress, unit 1). A measure that
+is not finite at the start design (a section that gives no stress: a user section
+without ``E``) is refused by :func:`check_design_measure` before any dynamic simulation.
 """
 from __future__ import annotations
 
@@ -86,8 +100,9 @@ class SystemESLModel:
     """The system-level ESL machinery of one problem and formulation.
 
     * ``stiffness(q, d) -> K`` (n_dof, n_dof), the internal force Jacobian (sparse SX);
-    * ``constraint_sq(q, t) -> c`` the squared measure (m^2) as the sum of the squared
-      components (smooth at zero) when the formulation names them, else ``measure(q, t)`` (m);
+    * ``constraint(q, t, d) -> c`` the squared measure (m^2) as the sum of the squared
+      components (smooth at zero) when the formulation names them (``squared``), else the
+      measure ``c(q, t, d)`` itself, ``n_values`` per instant (``d`` unused unless ``uses_design``);
     * ``rigid_q`` (n_grid, n_dof) the rigid configuration on the simulation grid ``t``.
     """
 
@@ -100,6 +115,8 @@ class SystemESLModel:
     measure: ca.Function
     t: np.ndarray
     rigid_q: np.ndarray
+    uses_design: bool = False
+    n_values: int = 1
 
     @property
     def n_dof(self) -> int:
@@ -118,21 +135,46 @@ def stiffness_function(system: System) -> ca.Function:
 
 
 def constraint_function(problem: DesignProblem, formulation: str) -> tuple:
-    """(``c(q, t)``, squared): the formulation's constraint on a configuration, see :class:`SystemESLModel`."""
+    """(``c(q, t, d)``, squared): the formulation's constraint on a configuration, see :class:`SystemESLModel`."""
     form = problem.formulation(formulation)
-    if getattr(form, "uses_design", False):
-        raise InputError(f"formulation {formulation!r}: its measure depends on the design (e.g. a stress); the "
-                         f"system ESL constraint needs a measure of the configuration only (use eqsl_frame=body "
-                         f"or an integrated method)")
     q, t = ca.SX.sym("q", problem.model.n_dof), ca.SX.sym("t")
-    if form.components:
+    d = ca.SX.sym("d", len(problem.model.design_names))
+    if form.components and not form.uses_design:
         for c in form.components:
             if c not in problem.outputs:
                 raise InputError(f"formulation {formulation!r}: component {c!r} is not an output of problem "
                                  f"{problem.name!r} (outputs {sorted(problem.outputs)})")
         y = problem.output_function(form.components)(q, t)
-        return ca.Function("esl_constraint_sq", [q, t], [ca.sumsqr(y)], ["q", "t"], ["c"]), True
-    return ca.Function("esl_constraint", [q, t], [form.measure(q, t)], ["q", "t"], ["c"]), False
+        return ca.Function("esl_constraint_sq", [q, t, d], [ca.sumsqr(y)], ["q", "t", "d"], ["c"]), True
+    c = problem.measure_function(formulation)(q, t, d)
+    return ca.Function("esl_constraint", [q, t, d], [c], ["q", "t", "d"], ["c"]), False
+
+
+def check_design_measure(problem: DesignProblem, system: System, formulation: str, design) -> None:
+    """InputError, before any dynamic simulation, when a design-dependent measure is not finite at
+    ``design`` (m) in the model's reference configuration, naming the beams whose section gives no
+    stress (A, I or c not finite: a user section without ``E``)."""
+    form = problem.formulation(formulation)
+    if not form.uses_design:
+        return
+    d = np.asarray(design, dtype=float)
+    q0 = np.asarray(problem.model.reference_coordinates(), dtype=float)
+    t0 = float(form.instants[0])
+    c = np.asarray(ca.DM(problem.measure_function(formulation)(q0, t0, d)).full()).ravel()
+    if np.all(np.isfinite(c)):
+        return
+    bad = []
+    if system.element_stress is not None:
+        aic = np.asarray(ca.DM(system.element_stress(d)).full())
+        for j, beam in enumerate(problem.model.beams):
+            missing = [k for k, v in zip(("A", "I", "c"), aic[:, j]) if not np.isfinite(v)]
+            if missing:
+                bad.append(f"beam {beam.name!r} ({getattr(beam.section, 'name', type(beam.section).__name__)}: "
+                           f"{', '.join(missing)} not available)")
+    where = ("; ".join(bad) + " (a user section needs E for the stress recovery)") if bad else \
+        f"{int(np.sum(~np.isfinite(c)))} of {c.size} values not finite"
+    raise InputError(f"formulation {formulation!r}: the system ESL's static stress recovery gives no stress at "
+                     f"the start design: {where}")
 
 
 def build(problem: DesignProblem, system: System, formulation: str, t_grid) -> SystemESLModel:
@@ -143,7 +185,8 @@ def build(problem: DesignProblem, system: System, formulation: str, t_grid) -> S
     cons, squared = constraint_function(problem, formulation)
     return SystemESLModel(system=system, formulation=formulation, limit=form.limit, squared=squared,
                           stiffness=stiffness_function(system), constraint=cons,
-                          measure=problem.measure_function(formulation), t=rig.t, rigid_q=qr)
+                          measure=problem.measure_function(formulation), t=rig.t, rigid_q=qr,
+                          uses_design=bool(form.uses_design), n_values=int(cons.size1_out(0)))
 
 
 def rigid_configurations(rig) -> np.ndarray:
@@ -225,24 +268,38 @@ def static_response(model: SystemESLModel, cases: SystemLoadCases, design) -> tu
     return Z, L
 
 
-def measures(model: SystemESLModel, q: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """(N,) the formulation's measure (m) at configurations ``q`` (n_dof, N) and instants ``t`` (N,)."""
+def measure_values(model: SystemESLModel, q: np.ndarray, t: np.ndarray, design=None) -> np.ndarray:
+    """(n_values, N) every value of the formulation's measure at configurations ``q`` (n_dof, N),
+    instants ``t`` (N,) and ``design`` (m; needed when the measure ``uses_design``, unused otherwise)."""
     n = q.shape[1]
-    d = np.zeros((model.measure.size1_in(2), n))      # the measure of a configuration: the design is unused
-    return np.asarray(model.measure.map(n)(q, np.asarray(t)[None, :], d)).ravel()
+    nd = model.measure.size1_in(2)
+    if design is None:
+        if model.uses_design:
+            raise InputError(f"formulation {model.formulation!r}: its measure depends on the design; pass the design")
+        design = np.zeros(nd)
+    d = np.repeat(np.asarray(design, dtype=float).reshape(nd, 1), n, axis=1)
+    return np.asarray(model.measure.map(n)(q, np.asarray(t)[None, :], d)).reshape(-1, n)
+
+
+def measures(model: SystemESLModel, q: np.ndarray, t: np.ndarray, design=None) -> np.ndarray:
+    """(N,) the formulation's measure (m) at each instant, of several values their maximum
+    (as :func:`casmbs.design.responses.measure_history`); arguments as :func:`measure_values`."""
+    return measure_values(model, q, t, design).max(axis=0)
 
 
 def reproduction_error(model: SystemESLModel, cases: SystemLoadCases) -> dict:
     """How exactly the static response at the cycle's design reproduces the simulation.
 
-    ``u_rel``: max_n ||z_n - u_n|| / ||u_n||; ``measure_m``: max_n |c(q_r + z_n) - c(q_dyn)| (m);
+    ``u_rel``: max_n ||z_n - u_n|| / ||u_n||; ``measure_m``: max over the instants and values of
+    |c(q_r + z_n, t_n, d_it) - c(q_dyn(t_n), t_n, d_it)| (m; a ratio, unit 1, for a stress): for a
+    design-dependent measure the static problem's own stress recovery against the dynamic stress;
     ``e_max``: max |e_n| (m, rad), the joints' linearization remainder.
     """
     Z, _ = static_response(model, cases, cases.design)
     nu = np.linalg.norm(cases.u, axis=0)
     rel = np.linalg.norm(Z - cases.u, axis=0) / np.where(nu > 0, nu, 1.0)
-    c_static = measures(model, cases.q_ref + Z, cases.t)
-    c_dyn = measures(model, cases.q_ref + cases.u, cases.t)
+    c_static = measure_values(model, cases.q_ref + Z, cases.t, cases.design)
+    c_dyn = measure_values(model, cases.q_ref + cases.u, cases.t, cases.design)
     return {"u_rel": float(rel.max()), "measure_m": float(np.abs(c_static - c_dyn).max()),
             "e_max": float(np.abs(cases.e).max()) if cases.e.size else 0.0}
 
@@ -252,7 +309,9 @@ def check_measure(model: SystemESLModel, cases: SystemLoadCases) -> None:
     if not model.squared:
         return
     q = cases.q_ref + cases.u
-    c = np.asarray(model.constraint.map(q.shape[1])(q, cases.t[None, :])).ravel()
+    n = q.shape[1]
+    d = np.zeros((model.constraint.size1_in(2), n))
+    c = np.asarray(model.constraint.map(n)(q, cases.t[None, :], d)).ravel()
     m = measures(model, q, cases.t)
     err = np.abs(np.sqrt(np.maximum(c, 0)) - m)
     if err.max() > MEASURE_CHECK_RTOL * max(m.max(), 1e-12):

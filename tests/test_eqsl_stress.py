@@ -1,0 +1,131 @@
+"""Design-dependent (stress) measures in the system-level ESL, on the SMALL slider-crank.
+
+The static problem recovers the formulation's own stress ratio from its static response
+with its own design (casmbs.methods.esl_system, "Design-dependent measures"). Measured on
+SMALL (h = 0.2 ms, 64 ms, 64 instants, 8 end sections per instant) from the 8 mm start:
+the static stress at the cycle's design reproduces the simulation's to 1.3e-12 (ratio);
+EQSL stress 0.220523 kg, (11.735, 11.616) mm in 7 cycles and 8 simulations, re-simulated
+0.99973 of the allowable; nested from the same start 0.220494 kg (gap 0.013 %).
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design.problem import DesignProblem, Formulation, load_problem_module
+from casmbs.design.responses import constraint_values, instant_indices, simulator_for
+from casmbs.design.stress import LazyStressRatios
+from casmbs.errors import InputError
+from casmbs.fem.assembly import assemble
+from casmbs.fem.model import Model
+from casmbs.fem.sections import UserSection
+from casmbs.methods import eqsl, eqsl_system, esl_system, nested
+from casmbs.report.solve_job import Hooks
+
+from conftest import ROOT
+
+FORM = "stress"
+
+
+@pytest.fixture(scope="module")
+def crank():
+    mod = load_problem_module(str(ROOT / "problems" / "slider_crank.py"))
+    return mod.build(**mod.SMALL)
+
+
+@pytest.fixture(scope="module")
+def stress_cases(crank):
+    system = assemble(crank.model)
+    sim = simulator_for(crank, FORM, system)
+    model = esl_system.build(crank, system, FORM, sim.t)
+    traj = sim.run(crank.design0)
+    idx = instant_indices(sim.t, crank.formulation(FORM).instants)
+    return model, traj, idx, esl_system.load_cases(model, traj, idx, "reference")
+
+
+def test_static_stress_reproduces_the_dynamic_stress(crank, stress_cases):
+    """At the cycle's design the static stress recovery equals the simulation's stress ratios."""
+    model, traj, idx, cases = stress_cases
+    assert model.uses_design and not model.squared
+    assert model.n_values == 2 * len(crank.model.beams)              # both end sections of every beam
+    z, _ = esl_system.static_response(model, cases, cases.design)
+    c_static = esl_system.measure_values(model, cases.q_ref + z, cases.t, cases.design)
+    f = crank.measure_function(FORM).map(len(idx))                  # every section's ratio on the simulation
+    c_dyn = np.asarray(f(np.asarray(traj.q)[idx].T, np.asarray(traj.t)[idx][None, :],
+                         np.repeat(cases.design[:, None], len(idx), axis=1)))
+    assert c_dyn.max() > 1.0                                         # the 8 mm rod: 1.49 x allowable
+    np.testing.assert_allclose(c_static, c_dyn, rtol=0, atol=1e-11)  # ratio; measured 1.2e-12
+    _, c_max = constraint_values(crank, FORM, traj)                 # the instants' maxima, as the methods see them
+    np.testing.assert_allclose(c_static.max(axis=0), c_max, rtol=0, atol=1e-11)
+    assert esl_system.reproduction_error(model, cases)["measure_m"] < 1e-11
+
+
+def test_static_problem_recovers_stress_at_its_design(crank, stress_cases):
+    """The static NLP's optimum x*: its responses are the linear static responses under the ESLs with
+    x*'s stiffness (a numpy solve) and its active stress is the measure on them with x*'s sections."""
+    model, _, idx, cases = stress_cases
+    static = eqsl_system.SystemStaticProblem(model, len(idx), crank.lower, crank.upper, max_iter=200, tol=1e-10)
+    assert static.n_inequalities == len(idx) * model.n_values
+    sol = static.solve(cases)
+    assert sol.success and np.all(sol.design > cases.design)            # the 8 mm rod is over-stressed
+    z, _ = esl_system.static_response(model, cases, sol.design)
+    np.testing.assert_allclose(sol.z, z, rtol=0, atol=1e-8 * np.abs(z).max())
+    ref = esl_system.measures(model, cases.q_ref + z, cases.t, sol.design)
+    assert sol.static_max_constraint_mm == pytest.approx(1e3 * ref.max(), rel=1e-8)
+    assert ref.max() == pytest.approx(1.0, rel=1e-6)                      # active at the allowable
+    # x enters the recovery: the same responses with the 8 mm sections give 0.836 (bending sigma = E kappa h/2
+    # at a fixed curvature, 8 / 9.7 of x*'s)
+    assert esl_system.measures(model, cases.q_ref + z, cases.t, cases.design).max() < 0.9
+
+
+def test_eqsl_stress_near_the_nested_optimum(crank):
+    """EQSL on the stress formulation (system frame): feasible, within 2 % of nested's mass."""
+    res = eqsl.solve(crank, FORM, crank.design0, {"kkt": "off"}, Hooks())
+    assert res.success and res.extra["eqsl_frame"] == "system"
+    assert res.dynamic_simulations <= 10                              # measured 8
+    assert res.history[-1]["max_constraint_mm"] <= 1e3 * (1 + 1e-3)  # the re-simulated ratio x 1000
+    assert res.extra["reproduction"]["measure_max_error_mm"] < 1e-8   # ratio x 1000; measured 1.3e-9
+    ref = nested.solve(crank, FORM, crank.design0, {}, Hooks())
+    assert ref.success
+    assert abs(res.mass_kg / ref.mass_kg - 1) < 0.02                 # measured 1.3e-4
+
+
+def _user_section_problem() -> DesignProblem:
+    """A cantilever of two beams whose user section gives no E (no stress), with a stress formulation."""
+    def props(p):
+        h, b, E, rho = p["h"], 0.01, 2e11, 7850.0
+        return {"EA": E * b * h, "EI": E * b * h**3 / 12, "GA_s": None, "rhoA": rho * b * h,
+                "rhoI": rho * b * h**3 / 12, "c": h / 2}
+
+    model = Model(gravity=(0.0, -9.81))
+    model.add_design_variable("h", lower=2, upper=20, start=10, unit="mm")
+    for i in range(3):
+        model.add_node(f"N{i}", 0.2 * i, 0.0, 0.0)
+    sec = UserSection(props, params={"h": "h"}, name="NoE")
+    for i in range(2):
+        model.add_beam(f"e{i}", f"N{i}", f"N{i + 1}", sec)
+    model.pin_ground("N0")
+    model.prescribe_rotation("N0", lambda t: 0 * t)
+    inst = (0.01, 0.02)
+    form = Formulation("stress", "sigma / allowable", 0.02, inst, LazyStressRatios(model, 1e8), 1.0, uses_design=True)
+    return DesignProblem(name="no_stress", model=model, h=1e-3, rho_inf=0.5, start="static",
+                         formulations={"stress": form})
+
+
+@pytest.mark.parametrize("frame", ["auto", "system"])
+def test_stress_esl_on_a_section_without_stress_is_refused_early(monkeypatch, frame):
+    pb = _user_section_problem()
+
+    def no_simulation(*args, **kwargs):
+        raise AssertionError("a dynamic simulation was set up before the input check")
+
+    monkeypatch.setattr(eqsl, "simulator_for", no_simulation)
+    with pytest.raises(InputError, match=r"beam 'e0' \(NoE: A, I not available\)"):
+        eqsl.solve(pb, "stress", pb.design0, {"eqsl_frame": frame, "kkt": "off"}, Hooks())
+
+
+def test_design_measure_check_passes_a_stress_section(crank):
+    esl_system.check_design_measure(crank, assemble(crank.model), FORM, crank.design0)   # no error
+    assert np.isfinite(np.asarray(ca.DM(crank.measure_function(FORM)(
+        crank.model.reference_coordinates(), 0.01, crank.design0)).full())).all()
