@@ -9,9 +9,13 @@ Starts: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``, seed ``--seed``, 
 of max(16, first + starts) points, of which ``--starts`` from ``--first`` are solved, in the bounds shrunk by 5 % of
 their range on each side (robot: [22, 58] mm). Every start is solved by
 :func:`casmbs.report.solve_job.run_solve_job` (re-simulation by the careful stepper and the
-driver-independent KKT check, ``result.extra["kkt"]``). A start *succeeds* when the re-simulated
-maximum is at most 1.001 x the limit and the KKT residual (relative stationarity at the limit)
-is at most 1e-4. Prints one line per start, then per problem and method: the KKT points, the
+driver-independent KKT check, ``result.extra["kkt"]``). A start of an optimizer *succeeds* when
+the re-simulated maximum is at most 1.001 x the limit and the KKT residual (relative
+stationarity at the limit) is at most 1e-4; a start of ``eqsl`` when the method reports success
+and the re-simulated maximum is at most 1.001 x the limit (an EQSL fixed point is not a KKT
+point, Stolpe 2014: its KKT residual is printed, not required; ``eqsl+nested`` ends at the
+polish's KKT point and is judged as an optimizer). Prints one line per start (the verdict by
+that rule, and whether the design is a KKT point), then per problem and method: the KKT points, the
 feasible reported successes (EQSL's success is a fixed point, not an optimum), the reported
 successes, the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
 1e-3 relative design are one), the median iterations and dynamic simulations.
@@ -32,8 +36,11 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = {"robot-eq22": ("robot_2dof.py", "eq22"), "robot-eq23": ("robot_2dof.py", "eq23"),
-            "four_bar-midpoints": ("four_bar.py", "midpoints")}
+            "four_bar-midpoints": ("four_bar.py", "midpoints"),
+            "slider_crank-stress": ("slider_crank.py", "stress")}
 KKT_TOL, FEAS_REL = 1e-4, 1.001
+#: methods whose success is a feasible fixed point, not an optimum: judged without the KKT residual
+FIXED_POINT_METHODS = ("eqsl",)
 
 
 def starts(problem, n: int, seed: int) -> np.ndarray:
@@ -45,12 +52,16 @@ def starts(problem, n: int, seed: int) -> np.ndarray:
     return a + qmc.LatinHypercube(d=lo.size, seed=seed).random(n) * (b - a)
 
 
-def verdict(result, limit_mm: float) -> dict:
+def verdict(result, limit_mm: float, method: str = "nested") -> dict:
+    """success, feasible, kkt (residual or None), kkt_point, and ``ok``: the start's verdict, for an
+    EQSL run (:data:`FIXED_POINT_METHODS`) a reported success feasible on the dynamic problem, for
+    an optimizer a feasible KKT point."""
     kkt = result.extra.get("kkt", {})
     res = kkt.get("stationarity")
     feas = result.max_constraint_mm is not None and result.max_constraint_mm <= FEAS_REL * limit_mm
-    return {"success": bool(result.success), "feasible": bool(feas), "kkt": res,
-            "kkt_point": bool(feas and res is not None and res <= KKT_TOL)}
+    kkt_point = bool(feas and res is not None and res <= KKT_TOL)
+    ok = bool(result.success and feas) if method in FIXED_POINT_METHODS else kkt_point
+    return {"success": bool(result.success), "feasible": bool(feas), "kkt": res, "kkt_point": kkt_point, "ok": ok}
 
 
 def distinct(rows) -> list:
@@ -106,20 +117,25 @@ def main(argv=None) -> int:
                     t0 = time.perf_counter()
                     r = run_solve_job(pb, formulation, method, d0, dict(options), Path(tmp), progress=lambda m: None)
                     wall = time.perf_counter() - t0
-                v = verdict(r, limit_mm)
+                v = verdict(r, limit_mm, method)
                 row = dict(problem=name, method=method, start=k, start_mm=(1e3 * d0).tolist(), status=r.status,
                            message=r.message, mass_kg=r.mass_kg, design_mm=(1e3 * r.design).tolist(),
                            max_mm=r.max_constraint_mm, iterations=r.iterations,
                            simulations=r.dynamic_simulations, wall_s=wall,
-                           restorations=r.extra.get("restorations"), **v)
+                           restorations=r.extra.get("restorations"),
+                           gap_rel=(r.extra.get("certificate") or {}).get("mass_gap_rel"), **v)
                 rows.append(row)
                 kkt_text = "n/a" if v["kkt"] is None else f"{v['kkt']:.1e}"
+                gap = row["gap_rel"]
                 print(f"  {method:12s} start {k:2d} {np.round(row['start_mm'], 1).tolist()} -> "
-                      f"{'OK  ' if v['kkt_point'] else 'FAIL'} {r.status:28s} {r.mass_kg:.5f} kg "
+                      f"{'OK  ' if v['ok'] else 'FAIL'} {r.status:28s} {r.mass_kg:.5f} kg "
                       f"max {r.max_constraint_mm or float('nan'):.4f} mm kkt {kkt_text} "
-                      f"it {r.iterations} sims {r.dynamic_simulations} {wall:.1f} s", flush=True)
-                if not v["kkt_point"] and r.success:
-                    print(f"    reported success without a feasible KKT point: {r.message}", flush=True)
+                      f"({'a' if v['kkt_point'] else 'not a'} KKT point) "
+                      + ("" if gap is None else f"gap {100 * gap:.3f} % ")
+                      + f"it {r.iterations} sims {r.dynamic_simulations} {wall:.1f} s", flush=True)
+                if not v["ok"] and r.success:
+                    why = "infeasible on the dynamic problem" if not v["feasible"] else "not a feasible KKT point"
+                    print(f"    reported success, {why}: {r.message}", flush=True)
                 if not r.success:
                     print(f"    {r.message[:300]}", flush=True)
     if args.json:
@@ -134,8 +150,8 @@ def summary(rows) -> None:
     Where no start reaches a KKT point (EQSL: fixed points, not optima), the feasible successes'
     mass range and KKT residuals instead of the distinct optima.
     """
-    print("\nproblem             method        KKT points  feasible ok  reported ok  median it  median sims  "
-          "distinct optima")
+    print("\nproblem             method        ok (rule)   KKT points  feasible ok  reported ok  median it  "
+          "median sims  distinct optima")
     for name in dict.fromkeys(r["problem"] for r in rows):
         for method in dict.fromkeys(r["method"] for r in rows):
             rs = [r for r in rows if r["problem"] == name and r["method"] == method]
@@ -149,7 +165,8 @@ def summary(rows) -> None:
                 text = (f"no KKT point; feasible successes {min(r['mass_kg'] for r in ok):.5f} to "
                         f"{max(r['mass_kg'] for r in ok):.5f} kg" +
                         (f", KKT residual {min(kkts):.1e} to {max(kkts):.1e}" if kkts else ""))
-            print(f"{name:19s} {method:12s} {sum(r['kkt_point'] for r in rs):4d}/{len(rs):<4d}  "
+            n_ok = sum(r.get("ok", r["kkt_point"]) for r in rs)      # rows saved before 'ok': the KKT rule
+            print(f"{name:19s} {method:12s} {n_ok:4d}/{len(rs):<4d}  {sum(r['kkt_point'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{len(ok):4d}/{len(rs):<4d}  {sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{statistics.median(r['iterations'] for r in rs):9.1f}  "
                   f"{statistics.median(r['simulations'] for r in rs):11.1f}  {text}")

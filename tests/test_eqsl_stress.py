@@ -129,3 +129,66 @@ def test_design_measure_check_passes_a_stress_section(crank):
     esl_system.check_design_measure(crank, assemble(crank.model), FORM, crank.design0)   # no error
     assert np.isfinite(np.asarray(ca.DM(crank.measure_function(FORM)(
         crank.model.reference_coordinates(), 0.01, crank.design0)).full())).all()
+
+
+# -- left-overs: the study's certificate column, bench_starts' EQSL verdict -------------------------------------
+
+def _study_row(key, method, mass, folder=None, limit=1e-3):
+    row = {"key": key, "case": int(key[1:]), "formulation": "eq22", "method": method, "start": -1, "success": True,
+           "status": "converged", "mass_kg": mass, "kkt_stationarity": 0.3, "max_constraint_mm": 1.0, "error": "",
+           "kkt_error": "", "limit": limit, "d1_mm": 45.0, "start_d1_mm": 50.0, "lower_d1_mm": 20.0,
+           "upper_d1_mm": 60.0}
+    if folder is not None:
+        row["folder"] = str(folder)
+    return row
+
+
+def test_study_summary_shows_the_certified_gap(tmp_path):
+    import json
+
+    from casmbs.study.cases import Case
+    from casmbs.study.table import certificate_of, write_summary
+
+    folder = tmp_path / "c0"
+    folder.mkdir()
+    cert = {"eqsl_mass_kg": 1.2100, "polished_mass_kg": 1.2000, "mass_gap_rel": 0.01 / 1.2, "status": "Solve_Succeeded",
+            "success": True, "simulations": 7, "wall_time_s": 3.25}
+    (folder / "result.json").write_text(json.dumps({"method": "eqsl", "certificate": cert}))
+    rows = [_study_row("c0", "eqsl", 1.21, folder), _study_row("c1", "nested", 1.2)]
+    assert certificate_of(rows[0]) == cert and certificate_of(rows[1]) is None
+    case = Case(index=0, problem="/abs/robot_2dof.py", small=True, sets=(), sweep=(("limit", 1e-3),),
+                formulation="eq22", method="eqsl", options=(("polish", "on"),), start=None, design0=(0.05,),
+                design_names=("d1",), lower=(0.02,), upper=(0.06,))
+    lines = write_summary(tmp_path, rows, [case], figures=False).read_text().splitlines()
+    # 0.01 / 1.2 = +0.83 %, the EQSL-minus-nested gap 0.01 / 1.2 as well
+    assert "| eq22 | nested | 1 | 1.21000 | 1.20000 | +0.01000 | +0.83 | +0.83 |" in lines
+    assert "| 0 | eqsl / eq22 | 1 | 1.21000 | 1.20000 | +0.83 | Solve_Succeeded | 7 | 3.2 |" in lines
+    # no certificate: the table as before, without the column
+    rows[0].pop("folder")
+    text = write_summary(tmp_path, rows, [case], figures=False).read_text()
+    assert "certified gap" not in text and "| eq22 | nested | 1 | 1.21000 | 1.20000 | +0.01000 | +0.83 |" in text
+
+
+def test_bench_starts_judges_eqsl_by_feasibility_not_kkt():
+    import importlib.util
+
+    from casmbs.results import OptimizationResult
+
+    spec = importlib.util.spec_from_file_location("bench_starts", ROOT / "scripts" / "bench_starts.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+
+    def result(method, max_mm, kkt, success=True):
+        r = OptimizationResult(method=method, formulation="eq22", success=success, status="converged", message="",
+                               design=np.array([0.045]), mass_kg=1.2, iterations=3, inner_iterations=0,
+                               dynamic_simulations=4, wall_time_s=1.0, extra={"kkt": {"stationarity": kkt}})
+        r.max_constraint_mm = max_mm
+        return r
+
+    fixed_point = result("eqsl", 1.0004, 0.3)                  # feasible, not a KKT point
+    assert bench.verdict(fixed_point, 1.0, "eqsl")["ok"] and not bench.verdict(fixed_point, 1.0, "eqsl")["kkt_point"]
+    assert not bench.verdict(fixed_point, 1.0, "nested")["ok"]  # an optimizer needs the KKT point
+    assert not bench.verdict(result("eqsl", 1.0024, 0.3), 1.0, "eqsl")["ok"]          # 0.24 % over: infeasible
+    assert not bench.verdict(result("eqsl", 0.99, 0.3, success=False), 1.0, "eqsl")["ok"]
+    assert not bench.verdict(result("eqsl+nested", 1.0, 0.3), 1.0, "eqsl+nested")["ok"]
+    assert bench.verdict(result("eqsl+nested", 1.0, 1e-6), 1.0, "eqsl+nested")["ok"]

@@ -11,9 +11,15 @@ did), ``error`` (the exception of a case with ``status = "error"``, else empty),
 ``compiled_libraries`` (C libraries the case compiled), ``case_time_s`` and
 ``case_cpu_s`` (wall and CPU time of the whole case in its worker),
 ``started_unix_s`` (when it started, seconds since the epoch), ``pid`` and ``folder`` (the case's own result folder).
+
+EQSL rows solved with ``polish=on`` (or ``eqsl+nested``) carry a certificate in their folder's
+``result.json`` (:mod:`casmbs.methods.eqsl_certificate`); ``study.md`` then adds its mass gap
+to the nested KKT point reached from the EQSL design (``certified gap``) to the mass-gap table,
+and a table of the certificates (:func:`certificate_of`).
 """
 from __future__ import annotations
 
+import json
 import os
 import tempfile
 from pathlib import Path
@@ -108,6 +114,44 @@ def mass_gaps(rows, sweep: list) -> list:
     return gaps
 
 
+def certificate_of(row: dict) -> dict | None:
+    """The certificate of an EQSL row (``result.json`` of its ``folder``, key ``certificate``); None if none."""
+    if not str(row.get("method", "")).startswith("eqsl") or not row.get("folder"):
+        return None
+    try:
+        data = json.loads((Path(row["folder"]) / "result.json").read_text())
+    except (OSError, ValueError):
+        return None
+    cert = data.get("certificate") if isinstance(data, dict) else None
+    return cert if isinstance(cert, dict) and cert.get("mass_gap_rel") is not None else None
+
+
+def _gap_cell(cert: dict | None) -> str:
+    if cert is None:
+        return "-"
+    return f"{100 * cert['mass_gap_rel']:+.2f}" + ("" if cert.get("success") else f" ({cert.get('status')})")
+
+
+def certificate_lines(rows: list, sweep: list) -> list:
+    """The markdown table of the EQSL rows' certificates (empty if none has one)."""
+    certs = [(r, certificate_of(r)) for r in rows]
+    certs = [(r, c) for r, c in certs if c is not None]
+    if not certs:
+        return []
+    lines = ["## EQSL certificates", "",
+             "The nested polish from each EQSL design (casmbs.methods.eqsl_certificate): certified gap = "
+             "(m_EQSL - m_polished) / m_polished.", "",
+             "| case | method / formulation | " + "".join(f"{_head(n)} | " for n in sweep) +
+             "EQSL [kg] | polished [kg] | certified gap [%] | polish status | polish sims | polish [s] |",
+             "|" + "---|" * (len(sweep) + 8)]
+    for r, c in certs:
+        lines.append(f"| {r['case']} | {r['method']} / {r['formulation']} | " +
+                     "".join(f"{_val(n, r[n])} | " for n in sweep) +
+                     f"{c['eqsl_mass_kg']:.5f} | {c['polished_mass_kg']:.5f} | {_gap_cell(c)} | {c.get('status')} | "
+                     f"{c.get('simulations')} | {c.get('wall_time_s', float('nan')):.1f} |")
+    return lines + [""]
+
+
 def write_summary(out, rows: list, cases: list, *, title: str = "", figures: bool = True) -> Path:
     """``study.md`` (and the figures, :mod:`casmbs.report.study_plots`) from the table's rows."""
     out = Path(out)
@@ -162,14 +206,18 @@ def write_summary(out, rows: list, cases: list, *, title: str = "", figures: boo
             lines.append("| " + " | ".join(_val(n, v) for n, v in zip(sweep, p)) + " | " + " | ".join(cells) + " |")
         gaps = mass_gaps(rows, sweep)
         if gaps:
+            certs = {(f, p): certificate_of(r) for (f, m), pts in best.items() if m == "eqsl" for p, r in pts.items()}
+            with_cert = any(c is not None for c in certs.values())
             lines += ["", "### Mass gap, EQSL minus integrated", "",
                       "| formulation | integrated | " + " | ".join(map(_head, sweep)) +
-                      " | EQSL [kg] | integrated [kg] | gap [kg] | gap [%] |",
-                      "|" + "---|" * (len(sweep) + 6)]
+                      " | EQSL [kg] | integrated [kg] | gap [kg] | gap [%] |" + (" certified gap [%] |" if with_cert else ""),
+                      "|" + "---|" * (len(sweep) + 6 + with_cert)]
             for f, m, p, me, mi, gap in gaps:
                 lines.append(f"| {f} | {m} | " + " | ".join(_val(n, v) for n, v in zip(sweep, p)) +
-                             f" | {me:.5f} | {mi:.5f} | {gap:+.5f} | {100 * gap / mi:+.2f} |")
+                             f" | {me:.5f} | {mi:.5f} | {gap:+.5f} | {100 * gap / mi:+.2f} |" +
+                             (f" {_gap_cell(certs.get((f, p)))} |" if with_cert else ""))
         lines.append("")
+    lines += certificate_lines(rows, sweep)
     bad = [r for r in rows if not r.get("success")]
     if bad:
         lines += ["## Cases without success", "", "| case | key | method / formulation | status | error |",
