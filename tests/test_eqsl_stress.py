@@ -91,6 +91,19 @@ def test_eqsl_stress_near_the_nested_optimum(crank):
     assert abs(res.mass_kg / ref.mass_kg - 1) < 0.02                 # measured 1.3e-4
 
 
+
+def test_feasible_end_after_max_cycles(crank):
+    """Stopped by max_cycles at an infeasible pass, the feasible end goes on to a feasible design; the
+    result stays max_cycles (no fixed point). Measured: pass 2 at 1.0958, then 1.0097 and 0.9552."""
+    res = eqsl.solve(crank, FORM, crank.design0, {"kkt": "off", "max_cycles": 2}, Hooks())
+    fp = res.extra["feasibility_phase"]
+    assert res.status == "max_cycles" and not res.success
+    assert fp["trigger"] == "max_cycles" and fp["outcome"] == "met" and fp["cycles"] >= 1
+    assert fp["fixed_point_max_constraint_mm"] > 1e3 * (1 + 1e-3)            # the last pass of the cycle
+    assert [h["phase"] for h in res.history] == ["cycle"] * 3 + ["feasible_end"] * fp["cycles"]
+    assert res.history[-1]["max_constraint_mm"] <= 1e3 * (1 + 1e-3)
+    assert "feasible end met" in res.message
+
 def _user_section_problem() -> DesignProblem:
     """A cantilever of two beams whose user section gives no E (no stress), with a stress formulation."""
     def props(p):

@@ -15,8 +15,9 @@ feasibility_tol)`` (default 1e-3, the solve job's tolerance), the cycle goes on 
 tightened static limit, one static problem and one simulation per cycle, until a
 simulated design meets the limit (:class:`FeasibleEnd`). Its passes carry ``phase:
 feasible_end`` in the history, the result ``extra["feasibility_phase"]`` (rule, cycles,
-simulations, static limits, maxima, outcome). It follows the Eq. (19) stop only, not
-``max_cycles``.
+simulations, static limits, maxima, outcome, trigger). It follows the Eq. (19) stop and
+``max_cycles`` alike (``trigger``); after ``max_cycles`` the result stays ``max_cycles``
+(success false: no fixed point), with the feasible design the feasible end reached.
 
 Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
 the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
@@ -250,17 +251,19 @@ class FeasibleEnd:
         self.cycles, self.maxima, self.limits = 0, [], []
         self.fixed_point_max = None
         self.outcome = "not needed"
+        self.trigger = None       # "eq19" (a fixed point) or "max_cycles" (the last pass of the cycle)
 
     def feasible(self, c_max: float) -> bool:
         return c_max <= self.limit * (1.0 + self.tol)
 
-    def starts(self, c_max: float) -> bool:
-        """At an Eq. (19) fixed point of maximum ``c_max`` (m): True if the feasible end takes over."""
-        self.fixed_point_max = c_max
+    def starts(self, c_max: float, trigger: str = "eq19") -> bool:
+        """At an Eq. (19) fixed point (``trigger="eq19"``) or the last pass of ``max_cycles``
+        (``"max_cycles"``) of maximum ``c_max`` (m): True if the feasible end takes over."""
+        self.fixed_point_max, self.trigger = c_max, trigger
         if self.feasible(c_max):
             return False
         if not self.enabled:
-            self.outcome = "off (the fixed point violates the limit)"
+            self.outcome = f"off (the {self._what()} violates the limit)"
             return False
         self.phase, self.outcome = "feasible_end", "started"
         self._tighten(c_max)
@@ -285,18 +288,24 @@ class FeasibleEnd:
 
     def start_note(self) -> str:
         excess = 100 * (self.fixed_point_max / self.limit - 1)
-        return (f"the Eq. (19) fixed point's re-simulated maximum {self.fixed_point_max / MM:.5f} mm exceeds the "
+        return (f"the {self._what(long=True)}'s re-simulated maximum {self.fixed_point_max / MM:.5f} mm exceeds the "
                 f"limit by {excess:.3f} % (> feasibility_tol {100 * self.tol:g} %): feasible end, static limit "
                 f"{self.static_limit / MM:.5f} mm")
 
     def summary(self) -> str:
         limits, maxima = (", ".join(f"{c / MM:.5f}" for c in xs) for xs in (self.limits, self.maxima))
-        return (f"feasible end {self.outcome}: the fixed point at {self.fixed_point_max / MM:.5f} mm, then "
+        return (f"feasible end {self.outcome}: the {self._what()} at {self.fixed_point_max / MM:.5f} mm, then "
                 f"{self.cycles} cycle(s) with static limits [{limits}] mm gave [{maxima}] mm "
                 f"(limit {self.limit / MM:g} mm, feasibility_tol {self.tol:g})")
 
+    def _what(self, long: bool = False) -> str:
+        if self.trigger == "max_cycles":
+            return "last pass of max_cycles"
+        return "Eq. (19) fixed point" if long else "fixed point"
+
     def record(self) -> dict:
-        return {"enabled": self.enabled, "rule": FEASIBLE_RULE, "outcome": self.outcome, "cycles": self.cycles,
+        return {"enabled": self.enabled, "rule": FEASIBLE_RULE, "trigger": self.trigger, "outcome": self.outcome,
+                "cycles": self.cycles,
                 "simulations": len(self.maxima), "feasibility_tol": self.tol,
                 "fixed_point_max_constraint_mm": None if self.fixed_point_max is None else self.fixed_point_max / MM,
                 "static_limits_mm": [c / MM for c in self.limits], "max_constraint_mm": [c / MM for c in self.maxima]}
@@ -491,7 +500,7 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
         if feas.phase == "feasible_end":
             verdict = feas.after_pass(rec["max_constraint_mm"] * MM)
             if verdict == "met":
-                status, success = "converged", True
+                status, success = ("max_cycles", False) if feas.trigger == "max_cycles" else ("converged", True)
                 message = fixed_point_msg + "; " + feas.summary()
             elif verdict == "not_met":
                 status, message = "feasible_end_not_met", fixed_point_msg + "; " + feas.summary()
@@ -507,7 +516,12 @@ def solve(problem, formulation: str, design0, options: dict, hooks) -> Optimizat
             else:
                 status, success, message = "converged", True, fixed_point_msg
         elif n_static >= opts["max_cycles"]:
-            status, message = "max_cycles", f"no convergence by Eq. (19) in {opts['max_cycles']} cycles (last {e19})"
+            fixed_point_msg = f"no convergence by Eq. (19) in {opts['max_cycles']} cycles (last {e19})"
+            if feas.starts(rec["max_constraint_mm"] * MM, trigger="max_cycles"):
+                limit_k = feas.static_limit
+                hooks.progress(f"eqsl/{formulation}: {feas.start_note()}")
+            else:
+                status, message = "max_cycles", fixed_point_msg
         if not status:
             sol = static.solve(cases, limit_k)
             rec["static_limit_mm"] = limit_k / MM
