@@ -92,7 +92,8 @@ def test_static_nlp_meets_its_mapped_constraint(small):
 
 def test_elbow_motor_is_flagged(robot):
     pb = robot.build(**robot.SMALL, hinge_a_drive="elbow_motor")
-    res = eqsl.solve(pb, "eq23", pb.design0, {"max_cycles": "1", "kkt": "off", "eqsl_frame": "body"}, Hooks())
+    res = eqsl.solve(pb, "eq23", pb.design0, {"max_cycles": "1", "kkt": "off", "eqsl_frame": "body",
+                                              "feasible_end": "off"}, Hooks())
     assert res.status == "max_cycles" and not res.success
     assert res.iterations == 1 and res.dynamic_simulations == 2
     assert res.extra["mapping_exact"] is False

@@ -205,3 +205,50 @@ def test_bench_starts_judges_eqsl_by_feasibility_not_kkt():
     assert not bench.verdict(result("eqsl", 0.99, 0.3, success=False), 1.0, "eqsl")["ok"]
     assert not bench.verdict(result("eqsl+nested", 1.0, 0.3), 1.0, "eqsl+nested")["ok"]
     assert bench.verdict(result("eqsl+nested", 1.0, 1e-6), 1.0, "eqsl+nested")["ok"]
+
+
+# -- the per-body mapping derived from the model's bodies and joints (Eq. 24 without eqsl_mapping) ---------------
+
+def _declared(pb):
+    return {c: (axis, tuple(tuple(x) for x in chain)) for c, (axis, chain) in pb.eqsl_mapping.items()}
+
+
+@pytest.mark.parametrize("file, formulations", [("robot_2dof.py", ("eq22", "eq23")), ("four_bar.py", ("midpoints",))])
+def test_derived_mapping_equals_the_declared_one(file, formulations):
+    from casmbs.methods import esl
+
+    mod = load_problem_module(str(ROOT / "problems" / file))
+    pb = mod.build(**mod.SMALL)
+    for f in formulations:
+        chains, why = esl.derive_mapping(pb, f)
+        assert why == "derived from the bodies and joints"
+        assert chains == {c: _declared(pb)[c] for c in pb.formulation(f).components}
+
+
+def test_auto_frame_takes_the_derived_chain(small):
+    """The robot without its eqsl_mapping: auto still picks the body frame, on the derived chain, exact."""
+    import dataclasses
+
+    from casmbs.methods import esl
+
+    pb = dataclasses.replace(small, eqsl_mapping=None)
+    system = assemble(pb.model)
+    sim = simulator_for(pb, "eq22", system)
+    idx = instant_indices(sim.t, pb.formulation("eq22").instants)
+    frame, reason, model = eqsl.select_frame(pb, "eq22", "auto", system, sim.run(pb.design0), idx)
+    assert frame == "body" and "derived from the bodies and joints" in reason
+    assert model.components == ("dyA", "dytip")
+    declared = esl.build(small, system, "eq22")
+    u = np.linspace(-1e-3, 1e-3, model.n_local)
+    a0 = np.array([0.3, -0.2])
+    np.testing.assert_array_equal(np.asarray(model.mapping(a0, u)), np.asarray(declared.mapping(a0, u)))
+
+
+def test_no_mapping_is_derived_for_a_normal_deflection(crank):
+    """The slider-crank's midpoint deflection is normal to the rigid chord (its gradient turns with q):
+    no Eq. (24) chain, the auto frame is the system's."""
+    from casmbs.methods import esl
+
+    chains, why = esl.derive_mapping(crank, "mid_deflection")
+    assert chains is None and "'dmid' is not a coordinate minus a motion of time" in why
+    assert eqsl.select_frame(crank, "mid_deflection", "auto", None, None, None)[0] == "system"

@@ -129,9 +129,11 @@ def test_frame_option_is_parsed_and_checked(small):
         eqsl.solve(small, "eq22", small.design0, {"eqsl_frame": "body", "stiffness": "dynamic"}, Hooks())
     with pytest.raises(InputError, match="'dynamic' is not available with eqsl_frame=auto"):
         eqsl.solve(small, "eq22", small.design0, {"stiffness": "dynamic"}, Hooks())
-    with pytest.raises(InputError, match="defines no eqsl_mapping"):     # before any simulation
-        eqsl.solve(dataclasses.replace(small, eqsl_mapping=None), "eq22", small.design0, {"eqsl_frame": "body"},
-                   Hooks())
+    # outputs that are no node coordinate minus a motion (here doubled): no mapping is derived either
+    doubled = {k: (lambda f: lambda q, t: 2 * f(q, t))(f) for k, f in small.outputs.items()}
+    with pytest.raises(InputError, match="defines no eqsl_mapping.*none is derived"):     # before any simulation
+        eqsl.solve(dataclasses.replace(small, eqsl_mapping=None, outputs=doubled), "eq22", small.design0,
+                   {"eqsl_frame": "body"}, Hooks())
     with pytest.raises(InputError, match="stiffness: must be one of"):
         esl_system.load_cases(None, None, [0], "initial_static")
 
@@ -148,8 +150,8 @@ def test_default_frame_selection(robot, small, four_bar):
     assert frame == "body" and model is not None and "reproduces" in reason
     frame, reason, _ = _select(four_bar, "midpoints")          # declared chain, measured off
     assert frame == "system" and "is off by" in reason
-    frame, reason, _ = _select(dataclasses.replace(four_bar, eqsl_mapping=None), "midpoints")
-    assert frame == "system" and "no eqsl_mapping" in reason
+    frame, reason, _ = _select(dataclasses.replace(four_bar, eqsl_mapping=None), "midpoints")   # the same, derived
+    assert frame == "system" and "(derived from the bodies and joints) is off by" in reason
     elbow = robot.build(**robot.SMALL, hinge_a_drive="elbow_motor")
     frame, reason, _ = _select(elbow, "eq23")
     assert frame == "system" and "elbow_motor" in reason

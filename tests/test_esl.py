@@ -170,8 +170,9 @@ def test_eq19_readings():
 
 def test_bad_mapping_and_bodies_are_named(small):
     pb, system = small
-    with pytest.raises(InputError, match="eqsl_mapping"):
-        esl.build(dataclasses.replace(pb, eqsl_mapping=None), system, "eq22")
+    doubled = {k: (lambda f: lambda q, t: 2 * f(q, t))(f) for k, f in pb.outputs.items()}   # no chain derived
+    with pytest.raises(InputError, match="eqsl_mapping.*none is derived.*'dyA' is not one node's x or y"):
+        esl.build(dataclasses.replace(pb, eqsl_mapping=None, outputs=doubled), system, "eq22")
     bad = dict(pb.eqsl_mapping, dytip=("z", (("link1", "L1_2"),)))
     with pytest.raises(InputError, match="axis"):
         esl.build(dataclasses.replace(pb, eqsl_mapping=bad), system, "eq22")

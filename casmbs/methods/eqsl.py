@@ -385,18 +385,23 @@ def select_frame(problem, formulation: str, requested: str, system, traj, idx) -
     """(frame, reason, body ESL model or None): ``requested`` or, for ``auto``, body where Eq. (24) is exact.
 
     ``auto`` picks ``body`` when the problem declares an ``eqsl_mapping`` for the formulation's
-    components, gives no ``eqsl_mapping_note`` (the note says why the chain is not exact), and
-    Eq. (24) reproduces the true outputs of the start design's simulation ``traj`` to
-    ``MAPPING_EXACT_TOL``; ``system`` otherwise (``traj`` is used by ``auto`` only).
+    components (or, declaring none, one is derived from its bodies and joints,
+    :func:`casmbs.methods.esl.derive_mapping`), gives no ``eqsl_mapping_note`` (the note says why
+    the chain is not exact), and Eq. (24) reproduces the true outputs of the start design's
+    simulation ``traj`` to ``MAPPING_EXACT_TOL``; ``system`` otherwise (``traj`` is used by ``auto`` only).
     """
     if requested == "system":
         return "system", "requested (eqsl_frame=system)", None
     if requested == "body":
         return "body", "requested (eqsl_frame=body)", esl.build(problem, system, formulation)
     form = problem.formulation(formulation)
-    if not problem.eqsl_mapping:
-        return "system", "the problem declares no eqsl_mapping (Eq. 24)", None
-    missing = [c for c in form.components if c not in problem.eqsl_mapping]
+    mapping, origin = problem.eqsl_mapping, "declared"
+    if not mapping:
+        mapping, why = esl.derive_mapping(problem, formulation)
+        if not mapping:
+            return "system", f"the problem declares no eqsl_mapping (Eq. 24) and none is derived: {why}", None
+        origin = "derived from the bodies and joints"
+    missing = [c for c in form.components if c not in mapping]
     if not form.components or missing:
         return "system", f"eqsl_mapping does not cover the formulation's components (missing {missing})", None
     if problem.eqsl_mapping_note:
@@ -407,9 +412,9 @@ def select_frame(problem, formulation: str, requested: str, system, traj, idx) -
         return "system", f"the per-body ESL model cannot be built: {exc}", None
     err = float(esl.mapping_error(problem, model, traj, idx).max())
     if err <= MAPPING_EXACT_TOL:
-        return "body", (f"the declared Eq. (24) chain reproduces the outputs of the start design to {err:.1e} m "
+        return "body", (f"the Eq. (24) chain ({origin}) reproduces the outputs of the start design to {err:.1e} m "
                         f"(<= {MAPPING_EXACT_TOL:.0e} m)"), model
-    return "system", (f"the declared Eq. (24) chain is off by {err * 1e3:.4g} mm at the start design "
+    return "system", (f"the Eq. (24) chain ({origin}) is off by {err * 1e3:.4g} mm at the start design "
                       f"(> {MAPPING_EXACT_TOL:.0e} m)"), None
 
 

@@ -68,6 +68,18 @@ measures the difference on every simulated trajectory. In a closed loop (a pinne
 coupler or rocker) the root tangents turn with the deformation, not with the rigid
 chord, and no chain of body rotations gives the inertial deviation: there the
 system-level ESLs of :mod:`casmbs.methods.esl_system` apply (no mapping at all).
+
+Derived mapping (:func:`derive_mapping`, used when the problem declares no
+``eqsl_mapping``): a component ``y(q, t) = q_i - r(t)``, the deviation of one node's x
+or y coordinate from a motion of time only (``dy/dq`` the unit vector of dof ``i``,
+constant in q and t), belongs to the body of which that node is a non-root node; the
+chain goes on from the body's root through the revolute joint that ties it to a
+non-root node of another body, until a root pinned to the ground::
+
+    y = q_i - r(t),  node n of body b_k:   chain = ((b_1, e_1), ..., (b_k, n)),
+    root(b_j+1) hinged to e_j of b_j,   root(b_1) pinned to the ground
+
+Whether the chain is exact is tested as for a declared one (:func:`mapping_error`).
 """
 from __future__ import annotations
 
@@ -228,13 +240,76 @@ def stiffness_function(system: System, frames: tuple) -> ca.Function:
     return ca.Function("esl_stiffness", [u_lin, d], [K_of_q(q, d)], ["u_lin", "d"], ["K"])
 
 
+def _component_dof(problem: DesignProblem, comp: str, t0: float):
+    """(node, axis) when output ``comp`` is ``q_i - r(t)`` for a node's x or y dof ``i``; else a reason (str)."""
+    model = problem.model
+    q, t = ca.SX.sym("q", model.n_dof), ca.SX.sym("t")
+    J = ca.jacobian(problem.outputs[comp](q, t), q)
+    if ca.depends_on(J, q) or ca.depends_on(J, t):
+        return f"output {comp!r} is not a coordinate minus a motion of time (its gradient in q varies)"
+    g = np.asarray(ca.Function("dy_dq", [q, t], [J])(np.zeros(model.n_dof), t0)).ravel()
+    nz = np.flatnonzero(g)
+    if len(nz) != 1 or g[nz[0]] != 1.0 or nz[0] % 3 == 2:
+        return f"output {comp!r} is not one node's x or y coordinate minus a motion of time"
+    return model.node_names[nz[0] // 3], AXES[nz[0] % 3]
+
+
+def derive_mapping(problem: DesignProblem, formulation: str) -> tuple:
+    """(Eq. (24) chains {component: (axis, ((body, node), ...))} or None, reason): the mapping from
+    the problem's bodies and joints, see the module docstring."""
+    from ..fem.joints import GroundPin, Revolute
+
+    form = problem.formulation(formulation)
+    if not problem.bodies or not form.components or form.uses_design:
+        return None, "no bodies, no named components or a design-dependent measure"
+    owner = {n: b for b in problem.bodies for n in b.nodes[1:]}
+    joints = problem.model.constraints
+    grounded = {j.node for j in joints if isinstance(j, GroundPin)}
+    hinged = {}
+    for j in joints:
+        if isinstance(j, Revolute):
+            hinged.setdefault(j.a, []).append(j.b)
+            hinged.setdefault(j.b, []).append(j.a)
+    out = {}
+    for comp in form.components:
+        if comp not in problem.outputs:
+            return None, f"component {comp!r} is not an output"
+        found = _component_dof(problem, comp, float(form.instants[0]))
+        if isinstance(found, str):
+            return None, found
+        node, axis = found
+        chain = []
+        while True:
+            if node not in owner:
+                return None, f"node {node!r} of output {comp!r} is no non-root node of a body"
+            body = owner[node]
+            if any(b == body.name for b, _ in chain):
+                return None, f"the chain of output {comp!r} closes a loop at body {body.name!r}"
+            chain.insert(0, (body.name, node))
+            root = body.nodes[0]
+            if root in grounded:
+                break
+            ends = [m for m in hinged.get(root, []) if m in owner]
+            if len(ends) != 1:
+                return None, (f"the root {root!r} of body {body.name!r} is neither pinned to the ground nor hinged "
+                              f"to one node of another body")
+            node = ends[0]
+        out[comp] = (axis, tuple(chain))
+    return out, "derived from the bodies and joints"
+
+
 def check_mapping(problem: DesignProblem, formulation: str, frames: tuple) -> dict:
-    """The formulation's components with their Eq. (24) chains; InputError naming a bad entry."""
+    """The formulation's components with their Eq. (24) chains (declared, else derived by
+    :func:`derive_mapping`); InputError naming a bad entry."""
     form = problem.formulation(formulation)
     mapping = problem.eqsl_mapping
+    why = ""
     if not mapping:
-        raise InputError(f"problem {problem.name!r}: defines no eqsl_mapping (output -> (axis, ((body, node), ...))); "
-                         f"the ESL constraint mapping (paper Eq. 24) needs it")
+        mapping, why = derive_mapping(problem, formulation)
+    if not mapping:
+        raise InputError(f"problem {problem.name!r}: defines no eqsl_mapping (output -> (axis, ((body, node), ...))) "
+                         f"and none is derived from its bodies ({why}); the ESL constraint mapping (paper Eq. 24) "
+                         f"needs one (or eqsl_frame=system)")
     if not form.components:
         raise InputError(f"formulation {formulation!r}: lists no components; the ESL mapping needs the measure as "
                          f"the Euclidean norm of named outputs")
