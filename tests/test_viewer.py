@@ -144,7 +144,7 @@ def _robot_and_traj(sim_dir):
 
 
 def test_animate_mp4(sim_dir, tmp_path):
-    pytest.importorskip("imageio_ffmpeg")
+    pytest.importorskip("imageio_ffmpeg", reason="mp4 needs the view or test extra (imageio-ffmpeg)")
     out = tmp_path / "motion.mp4"
     assert main(["animate", str(sim_dir), "--out", str(out), "--max-frames", "8"]) == 0
     assert out.read_bytes()[4:8] == b"ftyp" and out.stat().st_size > 5_000
@@ -162,7 +162,7 @@ def test_pages_skipped_without_plotly(robot, sim_dir, tmp_path, monkeypatch, cap
 
 def test_motion_page_data(sim_dir):
     """motion.html carries the frames and the meta a reader checks (plotly's script beside it)."""
-    pytest.importorskip("plotly")
+    pytest.importorskip("plotly", reason="Plotly is not installed (a base dependency: pip install -e .)")
     html = (sim_dir / "motion.html").read_text()
     assert (sim_dir / "plotly.min.js").is_file() and 'src="plotly.min.js"' in html
     assert html.count("Plotly.addFrames") == 2 and "deformation and deviations x100" in html

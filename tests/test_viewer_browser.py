@@ -21,7 +21,7 @@ from casmbs.cli import main
 from conftest import ROBOT_FILE
 
 playwright = pytest.importorskip("playwright.sync_api", reason="Playwright is not installed (pip install playwright)")
-pytest.importorskip("plotly", reason="Plotly is not installed (pip install 'casmbs[view]')")
+pytest.importorskip("plotly", reason="Plotly is not installed (a base dependency: pip install -e .)")
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 if not Path(CHROMIUM).is_file():
     pytest.skip("no Chromium (apt-get install -y chromium)", allow_module_level=True)
