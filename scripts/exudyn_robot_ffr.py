@@ -1,0 +1,312 @@
+r"""The FFR robot (problems/robot_ffr.py) against Exudyn's FFRF bodies (``ObjectFFRFreducedOrder``).
+
+    python scripts/exudyn_robot_ffr.py [--modes 2,4,10] [--design "T1 EQSL"] [--t-end 0.66] [--plot FILE]
+
+Optional benchmark dependency: ``pip install exudyn`` (tested with exudyn 1.13.6); only
+:func:`simulate_exudyn_ffr` needs it.
+
+What is exported, what Exudyn does itself
+-----------------------------------------
+Route (b) of issue 30: each link's *own* casmbs linear FE model (the body-frame mass and stiffness
+matrices ``M``, ``K`` of :func:`casmbs.fem.modal_reduction.full_matrices`, point masses included, and
+its Craig-Bampton basis ``Phi`` of :func:`casmbs.fem.ffr.reduce`, computed at the simulated design) is
+handed to Exudyn's ``FEMinterface``; Exudyn computes its own invariants
+(``ObjectFFRFreducedOrderInterface``: Zwoelfer and Gerstmayr's nodal-based FFRF), its own quadratic-velocity
+terms, gravity (``LoadMassProportional``), joints (``MarkerSuperElementPosition`` at the interface node),
+static equilibrium and generalized-alpha. So the check covers casmbs's FFR equations of motion, its
+joints on virtual nodes and its integrator, not the reduction (the basis is the same numbers).
+
+Exudyn's FFRF wants position-only mesh nodes (3 translations each), while a beam node has
+``(u_x, u_y, phi)``. Each beam node ``i`` is therefore two mesh points ``X_i +- a e_y`` (body frame) moving
+with the linearized section: the map ``T`` (6 x 3 per node) and its orthogonal left inverse ``L``::
+
+    p_+ = (u_x - a phi, u_y, 0),  p_- = (u_x + a phi, u_y, 0);   u_x = (x_+ + x_-)/2, u_y = (y_+ + y_-)/2,
+                                                                   phi = (x_- - x_+)/(2 a)
+    Psi = T Phi,   M_p = L^T M L + M_z,   K_p = L^T K L
+
+``T`` reproduces the planar rigid motions (a translation, and a small rotation about z maps to
+``(omega x X_i, omega)``), so the rigid invariants (mass, centre of mass, ``I_zz``) and the couplings with
+rigid motion (``St``, ``c2``, ``s_r``) are casmbs's exactly, and ``Psi^T M_p Psi = M_ff``,
+``Psi^T K_p Psi = K_ff``. ``M_z``: half of each node's lumped (row-sum) mass on each point's z
+coordinate, so that Exudyn's translational mass is ``m I_3``; z and the out-of-plane rotations are held by
+the joints. The one difference of formulation: Exudyn's terms quadratic in the deformation (the
+centrifugal ``theta'^2 q^T M_t q``, the Coriolis ``G``, and ``c_1``) rotate the *nodal* displacements and
+apply ``M`` to them, casmbs integrates the rotated displacement *field* (:mod:`casmbs.fem.modal_reduction`);
+both are the same continuum, and these terms are of order ``theta'^2 / omega_1^2 ~ 1e-4`` of the elastic
+forces here. The offset ``a`` drops out (``--offset``).
+
+Joints, as problems/robot_ffr.py and scripts/exudyn_robot.py: the frame of each link is its root node
+(a ``NodeRigidBodyRxyz``; the Craig-Bampton modes vanish there); link 1's frame pinned at the origin, its
+z angle prescribed ``phi1(t)``; link 2's frame tied to link 1's end node (the mean of its two points) by a
+spherical joint, its absolute z angle prescribed ``phi2(t)`` (hinge A driven relative to the ground);
+the out-of-plane angles held at 0. Static equilibrium at t = 0 with the angles frozen, then
+generalized-alpha (index 3, h, rho_inf = 0.5). Deflections against the ideal rigid robot, Eq. (22)
+``sqrt(dyA^2 + dytip^2)`` and Eq. (23) ``sqrt(dxtip^2 + dytip^2)`` at every step.
+
+Prints a Markdown table: per mode count the maxima (mm) of the casmbs FFR robot, the Exudyn FFRF robot and
+the nonlinear-FE robot (problems/robot_2dof.py, n_sub 1, as scripts/bench_ffr.py), and the largest
+differences relative to the nonlinear-FE maximum.
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+for _p in (ROOT, ROOT / "scripts"):
+    if str(_p) not in sys.path:
+        sys.path.insert(0, str(_p))
+
+from exudyn_robot import NEWTON_TOL, ideal_tip, rigid_angles, start_angles  # noqa: E402
+
+DESIGNS = {   # paper Tables 1 and 2, mm (problems/robot_2dof.py REFERENCE)
+    "T1 EQSL": [45.40, 32.76, 37.99, 26.83],
+    "T2 EQSL": [47.88, 34.51, 42.11, 30.08],
+}
+OFFSET = 0.01   # m, a: the two mesh points of a beam node at +-a across the link (drops out)
+
+
+# ---------------------------------------------------------------------------------------------- export
+def point_map(n_nodes: int, a: float) -> tuple:
+    """``(T, L)``: beam dofs (3 per node) -> point coordinates (6 per node: x, y, z of p_+, then p_-) and
+    the orthogonal left inverse (module docstring); ``L T = I``."""
+    Tn = np.array([[1, 0, -a], [0, 1, 0], [0, 0, 0], [1, 0, a], [0, 1, 0], [0, 0, 0]], float)
+    Tf = np.kron(np.eye(n_nodes), Tn)
+    return Tf, np.linalg.solve(Tf.T @ Tf, Tf.T)
+
+
+def link_export(model, body, design, a: float = OFFSET) -> dict:
+    """One FFR body of ``model`` as Exudyn FEM data at ``design`` (m), with the basis computed there.
+
+    Returns ``points`` (2n, 3) body frame [m], ``M``, ``K`` (6n, 6n) [kg, N/m], ``Psi`` (6n, n_q),
+    ``frame`` (x, y, theta) of the frame node [m, m, rad], ``names`` the beam nodes (point 2i, 2i+1 = node i)."""
+    from casmbs.fem import ffr, modal_reduction
+
+    props = [{k: float(v) for k, v in p.items()} for p in model.ffr_props(body, design)]
+    mesh = ffr.body_mesh(body)
+    K, M = modal_reduction.full_matrices(mesh, props)
+    Phi = ffr.reduce(body, props).Phi
+    n = len(mesh.node_names)
+    Tf, Lf = point_map(n, a)
+    Mz = np.zeros(6 * n)
+    lumped = M[0::3, 0::3].sum(axis=1)          # axial row sums: each node's share of the mass, > 0
+    Mz[2::6] = Mz[5::6] = 0.5 * lumped
+    points = np.zeros((2 * n, 3))
+    points[0::2, :2] = mesh.u0 + [0.0, a]
+    points[1::2, :2] = mesh.u0 - [0.0, a]
+    geo = {nd[0]: nd for nd in body.nodes}[body.frame_node]
+    return {"points": points, "M": Lf.T @ M @ Lf + np.diag(Mz), "K": Lf.T @ K @ Lf, "Psi": Tf @ Phi,
+            "frame": tuple(float(v) for v in geo[1:]), "names": mesh.node_names, "mass": float(lumped.sum())}
+
+
+# ---------------------------------------------------------------------------------------------- Exudyn
+def _rot_z(theta: float) -> np.ndarray:
+    c, s = math.cos(theta), math.sin(theta)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def simulate_exudyn_ffr(links: list, h: float = 5e-4, t_end: float = 0.66, rho_inf: float = 0.5) -> dict:
+    """The robot of :func:`link_export` data ``links`` (link 1, link 2) in Exudyn (module docstring).
+
+    Returns ``t`` (N,), ``hinge_a``, ``tip`` (N, 2) [m], ``eq22``, ``eq23`` (N,) [m] at every step,
+    ``hinge_a_static`` / ``tip_static`` [m], ``rotation_error_max`` [rad] (achieved minus prescribed frame
+    angles). Raises RuntimeError naming the solver that failed, with Exudyn's last messages."""
+    try:
+        import exudyn as exu
+        import exudyn.itemInterface as eii
+        from exudyn.FEM import FEMinterface, ObjectFFRFreducedOrderInterface
+        from scipy.sparse import csr_matrix
+    except ImportError as exc:  # pragma: no cover - depends on environment
+        raise ImportError("simulate_exudyn_ffr needs the optional benchmark dependency 'exudyn' "
+                          "(install it with: pip install exudyn)") from exc
+
+    SC = exu.SystemContainer()
+    mbs = SC.AddSystem()
+    state = {"static": True}
+    phi0 = start_angles()
+
+    def angle(t, which):
+        return phi0[which] if state["static"] else rigid_angles(t)[which]
+
+    bodies = []
+    for data in links:
+        fem = FEMinterface()
+        fem.nodes = {"Position": data["points"]}
+        fem.massMatrix = csr_matrix(data["M"])
+        fem.stiffnessMatrix = csr_matrix(data["K"])
+        fem.modeBasis = {"matrix": data["Psi"], "type": "HCBmodes"}
+        cms = ObjectFFRFreducedOrderInterface(fem, rigidBodyNodeType="NodeType.RotationRxyz",
+                                              roundMassMatrix=0.0, roundStiffnessMatrix=0.0)
+        x, y, th = data["frame"]
+        obj = cms.AddObjectFFRFreducedOrder(mbs, positionRef=[x, y, 0.0], rotationMatrixRef=_rot_z(th),
+                                            gravity=[0.0, -9.81, 0.0])
+        bodies.append((cms, obj, data))
+
+    ground = mbs.AddNode(eii.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
+    m_ground = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=ground, coordinate=0))
+
+    def hold(node, coordinate, which=None, ref=0.0):
+        """Coordinate ``coordinate`` of ``node`` held at 0, or (``which``) following angle ``which`` - ref."""
+        marker = mbs.AddMarker(eii.MarkerNodeCoordinate(nodeNumber=node, coordinate=coordinate))
+        kw = {}
+        if which is not None:
+            kw["offsetUserFunction"] = lambda mbs_, t, itemNumber, lOffset: angle(t, which) - ref
+        mbs.AddObject(eii.ObjectConnectorCoordinate(markerNumbers=[m_ground, marker], **kw))
+
+    def node_marker(body, i):
+        """The beam node ``i`` of a link: the mean of its two mesh points."""
+        return mbs.AddMarker(eii.MarkerSuperElementPosition(bodyNumber=body[1]["oFFRFreducedOrder"],
+                                                            meshNodeNumbers=[2 * i, 2 * i + 1],
+                                                            weightingFactors=[0.5, 0.5]))
+
+    n1 = bodies[0][1]["nRigidBody"]
+    n2 = bodies[1][1]["nRigidBody"]
+    for c in range(5):                        # base pin: x, y, z, and the out-of-plane angles
+        hold(n1, c)
+    hold(n1, 5, 0, phi0[0])                   # theta1(t)
+    end1 = len(bodies[0][2]["names"]) - 1
+    m_root2 = mbs.AddMarker(eii.MarkerNodePosition(nodeNumber=n2))
+    mbs.AddObject(eii.ObjectJointSpherical(markerNumbers=[node_marker(bodies[0], end1), m_root2]))
+    hold(n2, 3)
+    hold(n2, 4)
+    hold(n2, 5, 1, phi0[1])                   # link 2's absolute angle (hinge A driven from the ground)
+
+    def sensor(body, i):
+        return [mbs.AddSensor(eii.SensorSuperElement(bodyNumber=body[1]["oFFRFreducedOrder"], meshNodeNumber=k,
+                                                     storeInternal=True, writeToFile=False,
+                                                     outputVariableType=exu.OutputVariableType.Position))
+                for k in (2 * i, 2 * i + 1)]
+
+    s_hinge = sensor(bodies[0], end1)
+    s_tip = sensor(bodies[1], len(bodies[1][2]["names"]) - 1)
+    s_rot = [mbs.AddSensor(eii.SensorNode(nodeNumber=n, storeInternal=True, writeToFile=False,
+                                          outputVariableType=exu.OutputVariableType.Coordinates)) for n in (n1, n2)]
+    mbs.Assemble()
+
+    with tempfile.TemporaryDirectory(prefix="exudyn_robot_ffr_") as tmp:
+        ss = _settings(exu, tmp, h)
+        ss.staticSolver.numberOfLoadSteps = 1
+        ss.staticSolver.newton.relativeTolerance = NEWTON_TOL["static_rel"]
+        ss.staticSolver.newton.absoluteTolerance = NEWTON_TOL["static_abs"]
+        ss.solution.sensors.active = False
+        _quiet(exu, tmp, lambda: mbs.SolveStatic(ss, updateInitialValues=True), "static equilibrium")
+        mbs.systemData.SetODE2Coordinates_t(coordinates=np.zeros(mbs.systemData.ODE2Size()),
+                                            configuration=exu.ConfigurationType.Initial)
+        statics = {}
+        for key, (s_a, s_b) in (("hinge_a_static", s_hinge), ("tip_static", s_tip)):
+            statics[key] = 0.5 * (np.asarray(mbs.GetSensorValues(s_a)) + np.asarray(mbs.GetSensorValues(s_b)))[:2]
+
+        ss = _settings(exu, tmp, h)
+        ti = ss.timeIntegration
+        n_steps = int(round(t_end / h))
+        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
+        ti.adaptiveStep = False
+        ti.generalizedAlpha.spectralRadius = rho_inf
+        ti.generalizedAlpha.useIndex2Constraints = False
+        ti.generalizedAlpha.useNewmark = False
+        ti.generalizedAlpha.computeInitialAccelerations = True
+        ti.newton.relativeTolerance = NEWTON_TOL["dyn_rel"]
+        ti.newton.absoluteTolerance = NEWTON_TOL["dyn_abs"]
+        state["static"] = False
+        _quiet(exu, tmp, lambda: mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha),
+               "generalized-alpha run")
+
+    def mean(pair):
+        a, b = (np.asarray(mbs.GetSensorStoredData(s)) for s in pair)
+        return a[:, 0], 0.5 * (a[:, 1:3] + b[:, 1:3])
+
+    t, hinge_a = mean(s_hinge)
+    _, tip = mean(s_tip)
+    if len(t) != n_steps + 1:
+        raise RuntimeError(f"Exudyn stored {len(t)} samples, expected {n_steps + 1} (a step was cut?)")
+    phi = np.array([rigid_angles(tk) for tk in t])
+    rot = [np.asarray(mbs.GetSensorStoredData(s))[:, 6] + p0 for s, p0 in zip(s_rot, phi0)]
+    dA = hinge_a - 0.6 * np.column_stack([np.cos(phi[:, 0]), np.sin(phi[:, 0])])
+    dT = tip - ideal_tip(t)
+    return {"t": t, "hinge_a": hinge_a, "tip": tip, **statics,
+            "eq22": np.hypot(dA[:, 1], dT[:, 1]), "eq23": np.hypot(dT[:, 0], dT[:, 1]),
+            "rotation_error_max": float(max(np.abs(r - phi[:, k]).max() for k, r in enumerate(rot)))}
+
+
+def _settings(exu, tmp: str, h: float):
+    ss = exu.SimulationSettings()
+    sol = ss.solution
+    sol.file.write = False
+    sol.file.writeFooter = False
+    sol.file.name = os.path.join(tmp, "coordinatesSolution.txt")
+    sol.solverInformationFileName = os.path.join(tmp, "solverInformation.txt")
+    sol.restart.write = False
+    sol.restart.name = os.path.join(tmp, "restart.txt")
+    sol.sensors.writePeriod = h
+    ss.show.computationTime = False
+    ss.show.statistics = False
+    ss.timeIntegration.verboseMode = 1     # into the temporary log (_quiet): a failure reports Newton's messages
+    ss.timeIntegration.verboseModeFile = 0
+    ss.staticSolver.verboseMode = 1
+    ss.staticSolver.verboseModeFile = 0
+    return ss
+
+
+def _quiet(exu, tmp: str, run, what: str) -> None:
+    """Run an Exudyn solver with its console output in a temporary log; a failure raises with its tail."""
+    log = os.path.join(tmp, "exudyn_console.txt")
+    cfg = exu.config
+    saved, saved_dir = cfg.printToConsole, cfg.outputDirectory
+    cfg.printToConsole, cfg.outputDirectory = False, ""
+    exu.SetWriteToFile(filename=log, flagWriteToFile=True, flagAppend=True, flagFlushAlways=True)
+    err = None
+    try:
+        ok = run()
+    except Exception as exc:  # exudyn.SolverError and friends
+        ok, err = False, exc
+    finally:
+        exu.SetWriteToFile("", False)
+        cfg.printToConsole, cfg.outputDirectory = saved, saved_dir
+    if not ok:
+        tail = open(log, errors="replace").read()[-3000:] if os.path.exists(log) else ""
+        raise RuntimeError(f"Exudyn {what} failed: {err}\n{tail}") from err
+
+
+# ---------------------------------------------------------------------------------------------- casmbs
+def _load(name: str):
+    from casmbs.design.problem import load_problem_module
+
+    return load_problem_module(str(ROOT / "problems" / f"{name}.py"))
+
+
+def ffr_problem(design_mm, modes: int, n_sub: int = 4, h: float = 5e-4, t_end: float = 0.66):
+    """problems/robot_ffr.py with the basis at ``design_mm`` and both formulations on [0, t_end]."""
+    return _load("robot_ffr").build(n_sub=n_sub, modes=modes, basis_mm=tuple(design_mm), h=h,
+                                    eq22_t_end=t_end, eq23_t_end=t_end)
+
+
+def casmbs_histories(problem, design_mm) -> dict:
+    """``t`` and the Eq. (22) / (23) measures [m] at every step of ``problem`` (robot_ffr or robot_2dof)."""
+    from casmbs.design.responses import measure_history
+    from casmbs.dynamics.simulate import Simulator
+    from casmbs.fem.assembly import assemble
+
+    form = problem.formulation("eq22")
+    sim = Simulator(assemble(problem.model), problem.time_grid(form.t_end), problem.rho_inf, problem.start)
+    traj = sim.run(np.asarray(design_mm, float) * 1e-3)
+    if not traj.stats.get("success", True):
+        raise RuntimeError(f"casmbs simulation of {problem.name} failed: {traj.stats}")
+    return {"t": np.asarray(traj.t), **{f: measure_history(problem, f, traj) for f in ("eq22", "eq23")}}
+
+
+def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET) -> dict:
+    """The Exudyn FFRF robot of ``problem``'s FFR links (their casmbs FE data at ``design_mm``)."""
+    d = np.asarray(design_mm, float) * 1e-3
+    links = [link_export(problem.model, b, d, a) for b in problem.model.ffr_bodies]
+    return simulate_exudyn_ffr(links, problem.h, t_end, problem.rho_inf)
+
+
+def rel_diff(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
+    """max_n |a_n - b_n| / max_n ref_n."""
+    return float(np.abs(np.asarray(a) - np.asarray(b)).max() / np.asarray(ref).max())
