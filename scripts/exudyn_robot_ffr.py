@@ -310,3 +310,95 @@ def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET) -> dict:
 def rel_diff(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
     """max_n |a_n - b_n| / max_n ref_n."""
     return float(np.abs(np.asarray(a) - np.asarray(b)).max() / np.asarray(ref).max())
+
+
+def fe_problem(h: float = 5e-4, t_end: float = 0.66, n_sub: int = 1):
+    """The nonlinear-FE robot (problems/robot_2dof.py; n_sub 1 as scripts/bench_ffr.py) on [0, t_end]."""
+    return _load("robot_2dof").build(n_sub=n_sub, h=h, eq22_t_end=t_end, eq23_t_end=t_end)
+
+
+#: the horizons of the paper's measures [s] (robot-benchmark.md)
+HORIZONS = {"eq22": 0.66, "eq23": 0.5}
+
+
+def compare(design_mm, modes: list, n_sub: int = 4, h: float = 5e-4, t_end: float = 0.66,
+            a: float = OFFSET) -> list:
+    """Per mode count and formulation: the three maxima [m] and the three relative differences
+    (module docstring), each measure on its paper horizon cut to ``t_end``; also the histories."""
+    fe = casmbs_histories(fe_problem(h, t_end), design_mm)
+    rows = []
+    for k in modes:
+        p = ffr_problem(design_mm, k, n_sub, h, t_end)
+        c = casmbs_histories(p, design_mm)
+        e = exudyn_for(p, design_mm, t_end, a)
+        if len(c["t"]) != len(e["t"]) or np.abs(c["t"] - e["t"]).max() > 1e-9:
+            raise RuntimeError("the casmbs and Exudyn time grids differ")
+        for form, horizon in HORIZONS.items():
+            on = c["t"] <= min(horizon, t_end) + 1e-9
+            cf, ce, cn = c[form][on], e[form][on], fe[form][on]
+            rows.append({"modes": k, "formulation": form, "t": c["t"][on], "ffr": cf, "exudyn": ce, "fe": cn,
+                         "ffr_vs_exudyn": rel_diff(cf, ce, cn), "ffr_vs_fe": rel_diff(cf, cn, cn),
+                         "exudyn_vs_fe": rel_diff(ce, cn, cn), "n_dof": p.model.n_dof})
+    return rows
+
+
+def table(rows: list) -> str:
+    lines = ["| formulation | modes per link | casmbs FFR max [mm] | Exudyn FFRF max [mm] | nonlinear FE max [mm] "
+             "| FFR - Exudyn | FFR - FE | Exudyn - FE |",
+             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for r in rows:
+        lines.append(f"| {r['formulation']} | {r['modes']} | {r['ffr'].max() * 1e3:.5f} | "
+                     f"{r['exudyn'].max() * 1e3:.5f} | {r['fe'].max() * 1e3:.5f} | {r['ffr_vs_exudyn']:.2e} | "
+                     f"{r['ffr_vs_fe']:.3%} | {r['exudyn_vs_fe']:.3%} |")
+    return "\n".join(lines)
+
+
+def plot(rows: list, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    forms = list(dict.fromkeys(r["formulation"] for r in rows))
+    fig, axes = plt.subplots(len(forms), 1, figsize=(7, 3.2 * len(forms)), squeeze=False)
+    for ax, form in zip(axes[:, 0], forms):
+        sel = [r for r in rows if r["formulation"] == form]
+        ax.plot(sel[0]["t"], sel[0]["fe"] * 1e3, "k-", lw=2, label="nonlinear FE")
+        for r in sel:
+            line, = ax.plot(r["t"], r["ffr"] * 1e3, "-", lw=1, label=f"casmbs FFR, {r['modes']} modes")
+            ax.plot(r["t"], r["exudyn"] * 1e3, "--", color=line.get_color(), lw=1,
+                    label=f"Exudyn FFRF, {r['modes']} modes")
+        ax.set(xlabel="t [s]", ylabel=f"{form} [mm]")
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--modes", default="2,4,10", help="fixed-interface modes per link, comma separated")
+    ap.add_argument("--design", default="T1 EQSL", help=f"one of {list(DESIGNS)} or four diameters in mm")
+    ap.add_argument("--n-sub", type=int, default=4, help="frame elements per design element of each link")
+    ap.add_argument("--h", type=float, default=5e-4, help="time step [s]")
+    ap.add_argument("--t-end", type=float, default=0.66, help="end time [s]")
+    ap.add_argument("--offset", type=float, default=OFFSET, help="a [m]: the two mesh points of a beam node")
+    ap.add_argument("--plot", default="", help="save the histories to this image file")
+    args = ap.parse_args(argv)
+    design = DESIGNS.get(args.design) or [float(x) for x in args.design.split(",")]
+    try:
+        modes = [int(k) for k in args.modes.split(",")]
+        rows = compare(design, modes, args.n_sub, args.h, args.t_end, args.offset)
+    except (RuntimeError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+    print(f"design {design} mm, n_sub {args.n_sub}, h {args.h} s, to {args.t_end} s; differences: "
+          f"max_n |a_n - b_n| / max_n FE_n")
+    print(table(rows))
+    if args.plot:
+        plot(rows, args.plot)
+        print(f"plot: {args.plot}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
