@@ -324,7 +324,14 @@ HORIZONS = {"eq22": 0.66, "eq23": 0.5}
 def compare(design_mm, modes: list, n_sub: int = 4, h: float = 5e-4, t_end: float = 0.66,
             a: float = OFFSET) -> list:
     """Per mode count and formulation: the three maxima [m] and the three relative differences
-    (module docstring), each measure on its paper horizon cut to ``t_end``; also the histories."""
+    (module docstring), each measure on its paper horizon cut to ``t_end``; also the histories.
+    ValueError naming the input before anything is built: 4 diameters > 0 mm, mode counts >= 0."""
+    design_mm = [float(x) for x in design_mm]
+    if len(design_mm) != 4 or not all(math.isfinite(x) and x > 0 for x in design_mm):
+        raise ValueError(f"design: 4 outer diameters > 0 mm expected, got {design_mm}")
+    for k in modes:
+        if not (isinstance(k, int) and k >= 0):
+            raise ValueError(f"modes: integers >= 0 expected, got {k!r}")
     fe = casmbs_histories(fe_problem(h, t_end), design_mm)
     rows = []
     for k in modes:
@@ -384,11 +391,13 @@ def main(argv=None) -> int:
     ap.add_argument("--offset", type=float, default=OFFSET, help="a [m]: the two mesh points of a beam node")
     ap.add_argument("--plot", default="", help="save the histories to this image file")
     args = ap.parse_args(argv)
-    design = DESIGNS.get(args.design) or [float(x) for x in args.design.split(",")]
+    from casmbs.errors import InputError
+
     try:
+        design = DESIGNS.get(args.design) or [float(x) for x in args.design.split(",")]
         modes = [int(k) for k in args.modes.split(",")]
         rows = compare(design, modes, args.n_sub, args.h, args.t_end, args.offset)
-    except (RuntimeError, ValueError) as exc:
+    except (RuntimeError, ValueError, InputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
     print(f"design {design} mm, n_sub {args.n_sub}, h {args.h} s, to {args.t_end} s; differences: "
