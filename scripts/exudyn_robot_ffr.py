@@ -101,8 +101,41 @@ def link_export(model, body, design, a: float = OFFSET) -> dict:
     points[0::2, :2] = mesh.u0 + [0.0, a]
     points[1::2, :2] = mesh.u0 - [0.0, a]
     geo = {nd[0]: nd for nd in body.nodes}[body.frame_node]
+    interface = [mesh.node_names.index(nd) for nd in body.interface]
     return {"points": points, "M": Lf.T @ M @ Lf + np.diag(Mz), "K": Lf.T @ K @ Lf, "Psi": Tf @ Phi,
-            "frame": tuple(float(v) for v in geo[1:]), "names": mesh.node_names, "mass": float(lumped.sum())}
+            "frame": tuple(float(v) for v in geo[1:]), "names": mesh.node_names, "mass": float(lumped.sum()),
+            "lumped": lumped, "interface": interface, "omega": np.asarray(ffr.reduce(body, props).omega), "a": a}
+
+
+def exudyn_basis(data: dict, modes: int) -> dict:
+    """``data`` of :func:`link_export` with Exudyn's own Craig-Bampton basis (route (a) on the exported mesh):
+    ``FEMinterface.ComputeHurtyCraigBamptonModes`` with a static mode per coordinate of the interface points
+    (``allBoundaryNodes``) and ``modes`` fixed-interface eigenmodes; the frame node's static modes dropped
+    (the frame holds it, as casmbs's basis does). Exudyn needs ``K_ii`` regular, so the directions that the
+    beam does not define get a stiffness ``K_c`` (z, and the stretch ``y_+ - y_-`` of each point pair,
+    1e3 x the largest stiffness; no mass on the stretch, so the quadratic-velocity terms are unchanged):
+    ``K -> K + K_c``. The end node's 6 static modes span casmbs's 3 and 3 stiff coordinates of those
+    directions (z_+, z_-, the stretch), which stay ~ 0. Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
+    from exudyn.FEM import FEMinterface, HCBstaticModeSelection
+    from scipy.sparse import csr_matrix
+
+    n = len(data["names"])
+    k_c = 1e3 * np.abs(np.diag(data["K"])).max()
+    stretch = np.zeros((6 * n, n))
+    for i in range(n):
+        stretch[6 * i + 1, i], stretch[6 * i + 4, i] = 1.0, -1.0
+    z = np.zeros(6 * n)
+    z[2::6] = z[5::6] = 1.0
+    K = data["K"] + k_c * (0.5 * stretch @ stretch.T + np.diag(z))
+    M = data["M"] + 0.25 * stretch @ np.diag(data["lumped"]) @ stretch.T
+    fem = FEMinterface()
+    fem.nodes = {"Position": data["points"]}
+    fem.massMatrix, fem.stiffnessMatrix = csr_matrix(M), csr_matrix(K)
+    fem.ComputeHurtyCraigBamptonModes(boundaryNodesList=[[2 * i, 2 * i + 1] for i in data["interface"]],
+                                      nEigenModes=modes, useSparseSolver=True,
+                                      computationMode=HCBstaticModeSelection.allBoundaryNodes)
+    return {**data, "M": M, "K": K, "Psi": np.asarray(fem.modeBasis["matrix"])[:, 6:],
+            "eigenvalues": np.asarray(fem.eigenValues, float)}
 
 
 # ---------------------------------------------------------------------------------------------- Exudyn
@@ -300,11 +333,32 @@ def casmbs_histories(problem, design_mm) -> dict:
     return {"t": np.asarray(traj.t), **{f: measure_history(problem, f, traj) for f in ("eq22", "eq23")}}
 
 
-def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET) -> dict:
-    """The Exudyn FFRF robot of ``problem``'s FFR links (their casmbs FE data at ``design_mm``)."""
+def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET, basis: str = "casmbs") -> dict:
+    """The Exudyn FFRF robot of ``problem``'s FFR links (their casmbs FE data at ``design_mm``), with
+    casmbs's Craig-Bampton basis (``basis="casmbs"``) or Exudyn's of the same mesh (``"exudyn"``,
+    :func:`exudyn_basis`); adds ``reduction``: per link the largest relative difference of the fixed-interface
+    eigenvalues and the part of casmbs's basis outside the span of Exudyn's (``"exudyn"`` only)."""
     d = np.asarray(design_mm, float) * 1e-3
     links = [link_export(problem.model, b, d, a) for b in problem.model.ffr_bodies]
-    return simulate_exudyn_ffr(links, problem.h, t_end, problem.rho_inf)
+    checks = []
+    if basis == "exudyn":
+        own = [exudyn_basis(data, int(problem.params["modes"])) for data in links]
+        checks = [reduction_check(data, mine) for data, mine in zip(links, own)]
+        links = own
+    elif basis != "casmbs":
+        raise ValueError(f"basis: 'casmbs' or 'exudyn', got {basis!r}")
+    return {**simulate_exudyn_ffr(links, problem.h, t_end, problem.rho_inf), "reduction": checks}
+
+
+def reduction_check(data: dict, exu_data: dict) -> dict:
+    """casmbs's reduction against Exudyn's (:func:`exudyn_basis`) of one link: ``eigenvalues`` the largest
+    |omega_E^2 - omega_c^2| / max omega_c^2, ``span`` ||(I - Q Q^T) T Phi|| / ||T Phi|| (Q an orthonormal
+    basis of Exudyn's modes)."""
+    lam = np.asarray(data["omega"]) ** 2
+    eig = float(np.abs(np.sort(exu_data["eigenvalues"]) - lam).max() / lam.max()) if lam.size else 0.0
+    Q, _ = np.linalg.qr(exu_data["Psi"])
+    P = data["Psi"]
+    return {"eigenvalues": eig, "span": float(np.linalg.norm(P - Q @ (Q.T @ P)) / np.linalg.norm(P))}
 
 
 def rel_diff(a: np.ndarray, b: np.ndarray, ref: np.ndarray) -> float:
@@ -322,9 +376,11 @@ HORIZONS = {"eq22": 0.66, "eq23": 0.5}
 
 
 def compare(design_mm, modes: list, n_sub: int = 4, h: float = 5e-4, t_end: float = 0.66,
-            a: float = OFFSET) -> list:
-    """Per mode count and formulation: the three maxima [m] and the three relative differences
-    (module docstring), each measure on its paper horizon cut to ``t_end``; also the histories.
+            a: float = OFFSET, exudyn_reduction: bool = True) -> list:
+    """Per mode count and formulation: the maxima [m] of casmbs's FFR robot (``ffr``), Exudyn's FFRF robot
+    with casmbs's basis (``exudyn``) and with Exudyn's own Craig-Bampton basis (``exudyn_cb``, when
+    ``exudyn_reduction``), and the nonlinear-FE robot (``fe``), their histories and the relative differences
+    ``max_n |a_n - b_n| / max_n fe_n``, each measure on its paper horizon cut to ``t_end``.
     ValueError naming the input before anything is built: 4 diameters > 0 mm, mode counts >= 0."""
     design_mm = [float(x) for x in design_mm]
     if len(design_mm) != 4 or not all(math.isfinite(x) and x > 0 for x in design_mm):
@@ -336,27 +392,40 @@ def compare(design_mm, modes: list, n_sub: int = 4, h: float = 5e-4, t_end: floa
     rows = []
     for k in modes:
         p = ffr_problem(design_mm, k, n_sub, h, t_end)
-        c = casmbs_histories(p, design_mm)
-        e = exudyn_for(p, design_mm, t_end, a)
-        if len(c["t"]) != len(e["t"]) or np.abs(c["t"] - e["t"]).max() > 1e-9:
-            raise RuntimeError("the casmbs and Exudyn time grids differ")
+        runs = {"ffr": casmbs_histories(p, design_mm), "exudyn": exudyn_for(p, design_mm, t_end, a)}
+        if exudyn_reduction:
+            runs["exudyn_cb"] = exudyn_for(p, design_mm, t_end, a, basis="exudyn")
+        for name, run in runs.items():
+            if len(run["t"]) != len(fe["t"]) or np.abs(run["t"] - fe["t"]).max() > 1e-9:
+                raise RuntimeError(f"the time grid of {name} differs from the nonlinear FE robot's")
         for form, horizon in HORIZONS.items():
-            on = c["t"] <= min(horizon, t_end) + 1e-9
-            cf, ce, cn = c[form][on], e[form][on], fe[form][on]
-            rows.append({"modes": k, "formulation": form, "t": c["t"][on], "ffr": cf, "exudyn": ce, "fe": cn,
-                         "ffr_vs_exudyn": rel_diff(cf, ce, cn), "ffr_vs_fe": rel_diff(cf, cn, cn),
-                         "exudyn_vs_fe": rel_diff(ce, cn, cn), "n_dof": p.model.n_dof})
+            on = fe["t"] <= min(horizon, t_end) + 1e-9
+            row = {"modes": k, "formulation": form, "t": fe["t"][on], "fe": fe[form][on], "n_dof": p.model.n_dof,
+                   "reduction": runs.get("exudyn_cb", {}).get("reduction", [])}
+            for name, run in runs.items():
+                row[name] = run[form][on]
+                row[f"{name}_vs_fe"] = rel_diff(row[name], row["fe"], row["fe"])
+                if name != "ffr":
+                    row[f"ffr_vs_{name}"] = rel_diff(row["ffr"], row[name], row["fe"])
+            rows.append(row)
     return rows
 
 
 def table(rows: list) -> str:
-    lines = ["| formulation | modes per link | casmbs FFR max [mm] | Exudyn FFRF max [mm] | nonlinear FE max [mm] "
-             "| FFR - Exudyn | FFR - FE | Exudyn - FE |",
-             "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    own = "exudyn_cb" in rows[0]
+    head = ["formulation", "modes per link", "casmbs FFR max [mm]", "Exudyn FFRF max [mm]", "nonlinear FE max [mm]",
+            "FFR - Exudyn", "FFR - FE", "Exudyn - FE"]
+    if own:
+        head += ["FFR - Exudyn (its own CB)", "CB eigenvalues, span (link 1; link 2)"]
+    lines = ["| " + " | ".join(head) + " |", "|" + " --- |" * len(head)]
     for r in rows:
-        lines.append(f"| {r['formulation']} | {r['modes']} | {r['ffr'].max() * 1e3:.5f} | "
-                     f"{r['exudyn'].max() * 1e3:.5f} | {r['fe'].max() * 1e3:.5f} | {r['ffr_vs_exudyn']:.2e} | "
-                     f"{r['ffr_vs_fe']:.3%} | {r['exudyn_vs_fe']:.3%} |")
+        cells = [r["formulation"], str(r["modes"]), f"{r['ffr'].max() * 1e3:.5f}", f"{r['exudyn'].max() * 1e3:.5f}",
+                 f"{r['fe'].max() * 1e3:.5f}", f"{r['ffr_vs_exudyn']:.2e}", f"{r['ffr_vs_fe']:.3%}",
+                 f"{r['exudyn_vs_fe']:.3%}"]
+        if own:
+            cells += [f"{r['ffr_vs_exudyn_cb']:.2e}",
+                      "; ".join(f"{c['eigenvalues']:.1e}, {c['span']:.1e}" for c in r["reduction"])]
+        lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
 
@@ -390,13 +459,16 @@ def main(argv=None) -> int:
     ap.add_argument("--t-end", type=float, default=0.66, help="end time [s]")
     ap.add_argument("--offset", type=float, default=OFFSET, help="a [m]: the two mesh points of a beam node")
     ap.add_argument("--plot", default="", help="save the histories to this image file")
+    ap.add_argument("--no-exudyn-reduction", action="store_true",
+                    help="skip the runs with Exudyn's own Craig-Bampton basis of the exported mesh")
     args = ap.parse_args(argv)
     from casmbs.errors import InputError
 
     try:
         design = DESIGNS.get(args.design) or [float(x) for x in args.design.split(",")]
         modes = [int(k) for k in args.modes.split(",")]
-        rows = compare(design, modes, args.n_sub, args.h, args.t_end, args.offset)
+        rows = compare(design, modes, args.n_sub, args.h, args.t_end, args.offset,
+                       not args.no_exudyn_reduction)
     except (RuntimeError, ValueError, InputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 1
