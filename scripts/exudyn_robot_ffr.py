@@ -338,6 +338,8 @@ def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET, basis: str =
     casmbs's Craig-Bampton basis (``basis="casmbs"``) or Exudyn's of the same mesh (``"exudyn"``,
     :func:`exudyn_basis`); adds ``reduction``: per link the largest relative difference of the fixed-interface
     eigenvalues and the part of casmbs's basis outside the span of Exudyn's (``"exudyn"`` only)."""
+    if basis not in ("casmbs", "exudyn"):
+        raise ValueError(f"basis: 'casmbs' or 'exudyn', got {basis!r}")
     d = np.asarray(design_mm, float) * 1e-3
     links = [link_export(problem.model, b, d, a) for b in problem.model.ffr_bodies]
     checks = []
@@ -345,8 +347,6 @@ def exudyn_for(problem, design_mm, t_end: float, a: float = OFFSET, basis: str =
         own = [exudyn_basis(data, int(problem.params["modes"])) for data in links]
         checks = [reduction_check(data, mine) for data, mine in zip(links, own)]
         links = own
-    elif basis != "casmbs":
-        raise ValueError(f"basis: 'casmbs' or 'exudyn', got {basis!r}")
     return {**simulate_exudyn_ffr(links, problem.h, t_end, problem.rho_inf), "reduction": checks}
 
 

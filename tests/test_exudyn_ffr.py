@@ -85,6 +85,19 @@ def test_ffrf_matches_the_casmbs_ffr_robot(small):
     assert abs(e["eq22"][0] - c["eq22"][0]) < 1e-6 * c["eq22"][0]   # the static sag: 3.03e-4 m both
 
 
+def test_difference_is_second_order_in_the_element_length(small):
+    """What is left (3.6e-6 at n_sub 2) is the formulation's O(le^2) difference in the terms quadratic in the
+    deformation, not an error of either code: halving the elements divides it by 3.96 (measured; 8.98e-7)."""
+    _exudyn()
+    problem, c = small
+    fine = ex.ffr_problem(DESIGN, 2, n_sub=4, **SHORT)
+    c4 = ex.casmbs_histories(fine, DESIGN)
+    e2 = ex.exudyn_for(problem, DESIGN, SHORT["t_end"])
+    e4 = ex.exudyn_for(fine, DESIGN, SHORT["t_end"])
+    ratio = ex.rel_diff(e2["eq22"], c["eq22"], c["eq22"]) / ex.rel_diff(e4["eq22"], c4["eq22"], c4["eq22"])
+    assert 3.0 < ratio < 5.0
+
+
 def test_check_resolves_a_stiffness_error(small):
     """The tolerance is meaningful: a 1 % stiffer Exudyn body is far outside it."""
     _exudyn()
@@ -97,6 +110,28 @@ def test_check_resolves_a_stiffness_error(small):
     assert ex.rel_diff(e["eq22"], c["eq22"], c["eq22"]) > 100 * TOL
 
 
+def test_exudyn_craig_bampton_matches_casmbs_reduction(small):
+    """Exudyn's own Craig-Bampton modes of the exported mesh (route (a)): the fixed-interface eigenvalues
+    (measured 1.2e-10 relative, link 2's first mode the worst: ARPACK's tolerance) and the span (casmbs's
+    basis outside Exudyn's: 5.5e-12); the robot run with Exudyn's modes 3.48e-6 off (the 3.56e-6 of the
+    formulation, module docstring, less the stretch's mass of exudyn_basis)."""
+    _exudyn()
+    problem, c = small
+    e = ex.exudyn_for(problem, DESIGN, SHORT["t_end"], basis="exudyn")
+    assert len(e["reduction"]) == 2
+    for check in e["reduction"]:
+        assert check["eigenvalues"] < 1e-8 and check["span"] < 1e-9, check
+    for form in ("eq22", "eq23"):
+        assert ex.rel_diff(e[form], c[form], c[form]) < TOL, form
+
+
 def test_bad_design_is_named():
     with pytest.raises(ValueError, match="design"):
         ex.compare([45.0, 32.0, 38.0], [2])
+    with pytest.raises(ValueError, match="modes"):
+        ex.compare(DESIGN, [-1])
+
+
+def test_bad_basis_is_named(small):
+    with pytest.raises(ValueError, match="basis"):
+        ex.exudyn_for(small[0], DESIGN, SHORT["t_end"], basis="ansys")
