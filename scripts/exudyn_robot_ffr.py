@@ -16,6 +16,13 @@ terms, gravity (``LoadMassProportional``), joints (``MarkerSuperElementPosition`
 static equilibrium and generalized-alpha. So the check covers casmbs's FFR equations of motion, its
 joints on virtual nodes and its integrator, not the reduction (the basis is the same numbers).
 
+The reduction is checked as well, on the same exported mesh (route (a) without a mesher: Exudyn's
+FEMinterface has no beam element and no NETGEN here): Exudyn's own ``ComputeHurtyCraigBamptonModes``
+(:func:`exudyn_basis`) gives the fixed-interface eigenvalues and a basis whose span holds casmbs's
+(:func:`reduction_check`), and the robot is run again with Exudyn's modes. What is not checked here: the
+beam element matrices themselves (tests/test_beam_element.py, and the FFR robot against the nonlinear-FE
+robot, the last columns of the table).
+
 Exudyn's FFRF wants position-only mesh nodes (3 translations each), while a beam node has
 ``(u_x, u_y, phi)``. Each beam node ``i`` is therefore two mesh points ``X_i +- a e_y`` (body frame) moving
 with the linearized section: the map ``T`` (6 x 3 per node) and its orthogonal left inverse ``L``::
@@ -46,6 +53,15 @@ generalized-alpha (index 3, h, rho_inf = 0.5). Deflections against the ideal rig
 Prints a Markdown table: per mode count the maxima (mm) of the casmbs FFR robot, the Exudyn FFRF robot and
 the nonlinear-FE robot (problems/robot_2dof.py, n_sub 1, as scripts/bench_ffr.py), and the largest
 differences relative to the nonlinear-FE maximum.
+
+Measured (full horizons, h = 5e-4 s, n_sub 4, the basis at the design; ``--design "T1 EQSL"`` and
+``"T2 EQSL"``): casmbs FFR against Exudyn FFRF 3.2e-6 (Eq. 22) and 2.8e-6 (Eq. 23) at the Table 1 EQSL
+design, 1.2e-6 and 2.1e-6 at the Table 2 EQSL design, for 2, 4 and 10 modes per link; 3.1e-6 with
+Exudyn's own Craig-Bampton modes, whose eigenvalues agree with casmbs's to 3e-10 and whose span holds
+casmbs's basis to 1e-11. The residual is second order in the element length (3.56e-6, 8.98e-7, 2.32e-7 at
+n_sub 2, 4, 8; 0.2 s, h = 2 ms), independent of h (the two integrators agree) and of ``a``: the difference of
+formulation above. Both FFR models are 0.29-0.30 % (Eq. 22) and 0.14-0.17 % (Eq. 23) from the nonlinear FE
+at the Table 1 design (docs/ffr.md: the FFR's linear elastic kinematics).
 """
 from __future__ import annotations
 
@@ -388,10 +404,10 @@ def compare(design_mm, modes: list, n_sub: int = 4, h: float = 5e-4, t_end: floa
     for k in modes:
         if not (isinstance(k, int) and k >= 0):
             raise ValueError(f"modes: integers >= 0 expected, got {k!r}")
+    problems = {k: ffr_problem(design_mm, k, n_sub, h, t_end) for k in modes}   # validates the bodies: cheap
     fe = casmbs_histories(fe_problem(h, t_end), design_mm)
     rows = []
-    for k in modes:
-        p = ffr_problem(design_mm, k, n_sub, h, t_end)
+    for k, p in problems.items():
         runs = {"ffr": casmbs_histories(p, design_mm), "exudyn": exudyn_for(p, design_mm, t_end, a)}
         if exudyn_reduction:
             runs["exudyn_cb"] = exudyn_for(p, design_mm, t_end, a, basis="exudyn")
@@ -430,22 +446,29 @@ def table(rows: list) -> str:
 
 
 def plot(rows: list, path: str) -> None:
+    """Per formulation the histories (left) and the differences from casmbs's FFR robot (right, log scale)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     forms = list(dict.fromkeys(r["formulation"] for r in rows))
-    fig, axes = plt.subplots(len(forms), 1, figsize=(7, 3.2 * len(forms)), squeeze=False)
-    for ax, form in zip(axes[:, 0], forms):
+    fig, axes = plt.subplots(len(forms), 2, figsize=(12, 3.4 * len(forms)), squeeze=False)
+    for (ax, dax), form in zip(axes, forms):
         sel = [r for r in rows if r["formulation"] == form]
         ax.plot(sel[0]["t"], sel[0]["fe"] * 1e3, "k-", lw=2, label="nonlinear FE")
         for r in sel:
             line, = ax.plot(r["t"], r["ffr"] * 1e3, "-", lw=1, label=f"casmbs FFR, {r['modes']} modes")
             ax.plot(r["t"], r["exudyn"] * 1e3, "--", color=line.get_color(), lw=1,
                     label=f"Exudyn FFRF, {r['modes']} modes")
+            dax.semilogy(r["t"], np.abs(r["exudyn"] - r["ffr"]) * 1e3 + 1e-12, "-", color=line.get_color(), lw=1,
+                         label=f"|Exudyn - casmbs|, {r['modes']} modes")
+            dax.semilogy(r["t"], np.abs(r["fe"] - r["ffr"]) * 1e3 + 1e-12, ":", color=line.get_color(), lw=1,
+                         label=f"|nonlinear FE - casmbs FFR|, {r['modes']} modes")
         ax.set(xlabel="t [s]", ylabel=f"{form} [mm]")
+        dax.set(xlabel="t [s]", ylabel=f"{form} difference [mm]")
         ax.legend(fontsize=7)
+        dax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
 
