@@ -127,16 +127,20 @@ def exudyn_basis(data: dict, modes: int) -> dict:
     """``data`` of :func:`link_export` with Exudyn's own Craig-Bampton basis (route (a) on the exported mesh):
     ``FEMinterface.ComputeHurtyCraigBamptonModes`` with a static mode per coordinate of the interface points
     (``allBoundaryNodes``) and ``modes`` fixed-interface eigenmodes; the frame node's static modes dropped
-    (the frame holds it, as casmbs's basis does). Exudyn needs ``K_ii`` regular, so the directions that the
-    beam does not define get a stiffness ``K_c`` (z, and the stretch ``y_+ - y_-`` of each point pair,
-    1e3 x the largest stiffness; no mass on the stretch, so the quadratic-velocity terms are unchanged):
-    ``K -> K + K_c``. The end node's 6 static modes span casmbs's 3 and 3 stiff coordinates of those
-    directions (z_+, z_-, the stretch), which stay ~ 0. Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
+    (the frame holds it, as casmbs's basis does).
+
+    Exudyn needs ``K_ii`` regular, so the directions that the beam does not define (z, and the stretch
+    ``y_+ - y_-`` of each point pair) get a stiffness ``K_c`` (100 x the largest translational stiffness: far
+    above the modes kept, which :func:`reduction_check` confirms) and the stretch a mass (half the node's
+    lumped mass per point: massless, that stiff coordinate made Newton stall in some runs). The end node's
+    6 static modes span casmbs's 3 and 3 stiff coordinates of those directions, which stay ~ 0; the stretch's
+    mass adds terms of order ``m a^2 phi^2 theta'^2`` (the SMALL robot: 3.48e-6 from casmbs at a = 1 cm,
+    3.56e-6 at 1 mm, against 3.56e-6 with casmbs's basis). Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
     from exudyn.FEM import FEMinterface, HCBstaticModeSelection
     from scipy.sparse import csr_matrix
 
     n = len(data["names"])
-    k_c = 1e3 * np.abs(np.diag(data["K"])).max()
+    k_c = 1e2 * np.abs(np.diag(data["K"])[1::3]).max()     # the y coordinates: translation only, a-free
     stretch = np.zeros((6 * n, n))
     for i in range(n):
         stretch[6 * i + 1, i], stretch[6 * i + 4, i] = 1.0, -1.0
