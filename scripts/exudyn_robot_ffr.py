@@ -130,9 +130,9 @@ def exudyn_basis(data: dict, modes: int) -> dict:
     (the frame holds it, as casmbs's basis does).
 
     Exudyn needs ``K_ii`` regular, so the directions that the beam does not define (z, and the stretch
-    ``y_+ - y_-`` of each point pair) get a stiffness ``K_c`` (100 x the largest translational stiffness: far
-    above the modes kept, which :func:`reduction_check` confirms) and the stretch a mass (half the node's
-    lumped mass per point: massless, that stiff coordinate made Newton stall in some runs). The end node's
+    ``y_+ - y_-`` of each point pair) get a stiffness ``K_c`` (their eigenvalues 100 x the largest kept: far
+    above the modes kept, which :func:`reduction_check` confirms) and the stretch a mass (``m_i / 2`` on the unit
+    stretch, ``m_i`` the node's lumped mass: massless, that stiff coordinate made Newton stall in some runs). The end node's
     6 static modes span casmbs's 3 and 3 stiff coordinates of those directions, which stay ~ 0; the stretch's
     mass adds terms of order ``m a^2 phi^2 theta'^2`` (the SMALL robot: 3.48e-6 from casmbs at a = 1 cm,
     3.56e-6 at 1 mm, against 3.56e-6 with casmbs's basis). Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
@@ -140,14 +140,19 @@ def exudyn_basis(data: dict, modes: int) -> dict:
     from scipy.sparse import csr_matrix
 
     n = len(data["names"])
-    k_c = 1e2 * np.abs(np.diag(data["K"])[1::3]).max()     # the y coordinates: translation only, a-free
+    m = np.asarray(data["lumped"])
+    # the complement's eigenvalue lam_c on every node: 100 x the largest kept (so none of its modes is among
+    # the lowest), and at least 100 x the stiffest translational K_ii / m_i
+    lam_c = 1e2 * max(float(np.max(np.asarray(data["omega"]) ** 2, initial=0.0)),
+                      float(np.abs(np.diag(data["K"])[1::3]).max() / m.min()))
     stretch = np.zeros((6 * n, n))
     for i in range(n):
         stretch[6 * i + 1, i], stretch[6 * i + 4, i] = 1.0, -1.0
     z = np.zeros(6 * n)
-    z[2::6] = z[5::6] = 1.0
-    K = data["K"] + k_c * (0.5 * stretch @ stretch.T + np.diag(z))
-    M = data["M"] + 0.25 * stretch @ np.diag(data["lumped"]) @ stretch.T
+    z[2::6] = z[5::6] = 0.5 * m                                    # the z masses of link_export
+    # the stretch s_i = e_y+ - e_y- with M_s = m_i s s^T / 4 and K_c = lam_c M_s: s^T K_c s / s^T M_s s = lam_c
+    K = data["K"] + lam_c * (0.25 * stretch @ np.diag(m) @ stretch.T + np.diag(z))
+    M = data["M"] + 0.25 * stretch @ np.diag(m) @ stretch.T
     fem = FEMinterface()
     fem.nodes = {"Position": data["points"]}
     fem.massMatrix, fem.stiffnessMatrix = csr_matrix(M), csr_matrix(K)
