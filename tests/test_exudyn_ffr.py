@@ -112,15 +112,16 @@ def test_check_resolves_a_stiffness_error(small):
 
 def test_exudyn_craig_bampton_matches_casmbs_reduction(small):
     """Exudyn's own Craig-Bampton modes of the exported mesh (route (a)): the fixed-interface eigenvalues
-    (measured 1.2e-10 relative, link 2's first mode the worst: ARPACK's tolerance) and the span (casmbs's
-    basis outside Exudyn's: 5.5e-12); the robot run with Exudyn's modes 3.48e-6 off (the 3.56e-6 of the
+    (measured 2.3e-13 of the largest, link 2) and the span (casmbs's basis outside Exudyn's: 1.7e-14), both
+    asserted at 1e-10 (ARPACK at machine precision; a complement mode among the kept ones, as with too soft a
+    complement stiffness, gave 0.59); the robot run with Exudyn's modes 3.48e-6 off (the 3.56e-6 of the
     formulation, module docstring, less the stretch's mass of exudyn_basis)."""
     _exudyn()
     problem, c = small
     e = ex.exudyn_for(problem, DESIGN, SHORT["t_end"], basis="exudyn")
     assert len(e["reduction"]) == 2
     for check in e["reduction"]:
-        assert check["eigenvalues"] < 1e-8 and check["span"] < 1e-9, check
+        assert check["eigenvalues"] < 1e-10 and check["span"] < 1e-10, check
     for form in ("eq22", "eq23"):
         assert ex.rel_diff(e[form], c[form], c[form]) < TOL, form
 
