@@ -56,9 +56,9 @@ differences relative to the nonlinear-FE maximum.
 
 Measured (full horizons, h = 5e-4 s, n_sub 4, the basis at the design; ``--design "T1 EQSL"`` and
 ``"T2 EQSL"``): casmbs FFR against Exudyn FFRF 3.2e-6 (Eq. 22) and 2.8e-6 (Eq. 23) at the Table 1 EQSL
-design, 1.2e-6 and 2.1e-6 at the Table 2 EQSL design, for 2, 4 and 10 modes per link; 3.1e-6 with
-Exudyn's own Craig-Bampton modes, whose eigenvalues agree with casmbs's to 3e-10 and whose span holds
-casmbs's basis to 1e-11. The residual is second order in the element length (3.56e-6, 8.98e-7, 2.32e-7 at
+design, 1.2e-6 and 2.1e-6 at the Table 2 EQSL design, for 2, 4 and 10 modes per link; 3.1e-6 (Table 1)
+and 1.4e-6 / 2.1e-6 (Table 2) with Exudyn's own Craig-Bampton modes, whose eigenvalues agree with casmbs's
+to 3e-12 and whose span holds casmbs's basis to 1.2e-13. The residual is second order in the element length (3.56e-6, 8.98e-7, 2.32e-7 at
 n_sub 2, 4, 8; 0.2 s, h = 2 ms), independent of h (the two integrators agree) and of ``a``: the difference of
 formulation above. Both FFR models are 0.29-0.30 % (Eq. 22) and 0.14-0.17 % (Eq. 23) from the nonlinear FE
 at the Table 1 design (docs/ffr.md: the FFR's linear elastic kinematics).
