@@ -58,10 +58,11 @@ Measured (full horizons, h = 5e-4 s, n_sub 4, the basis at the design; ``--desig
 ``"T2 EQSL"``): casmbs FFR against Exudyn FFRF 3.2e-6 (Eq. 22) and 2.8e-6 (Eq. 23) at the Table 1 EQSL
 design, 1.2e-6 and 2.1e-6 at the Table 2 EQSL design, for 2, 4 and 10 modes per link; 3.1e-6 (Table 1)
 and 1.4e-6 / 2.1e-6 (Table 2) with Exudyn's own Craig-Bampton modes, whose eigenvalues agree with casmbs's
-to 3e-12 and whose span holds casmbs's basis to 1.2e-13. The residual is second order in the element length (3.56e-6, 8.98e-7, 2.32e-7 at
-n_sub 2, 4, 8; 0.2 s, h = 2 ms), independent of h (the two integrators agree) and of ``a``: the difference of
-formulation above. Both FFR models are 0.29-0.30 % (Eq. 22) and 0.14-0.17 % (Eq. 23) from the nonlinear FE
-at the Table 1 design (docs/ffr.md: the FFR's linear elastic kinematics).
+to 3e-12 and whose span holds casmbs's basis to 1.2e-13. The residual is second order in the element
+length (3.56e-6, 8.98e-7, 2.32e-7 at n_sub 2, 4, 8; 0.2 s, h = 2 ms), independent of h (the two integrators
+agree) and of ``a``: the difference of formulation above. Both FFR models are 0.29-0.30 % (Eq. 22) and
+0.14-0.17 % (Eq. 23) from the nonlinear FE at the Table 1 design (docs/ffr.md: the FFR's linear elastic
+kinematics).
 """
 from __future__ import annotations
 
@@ -130,12 +131,13 @@ def exudyn_basis(data: dict, modes: int) -> dict:
     (the frame holds it, as casmbs's basis does).
 
     Exudyn needs ``K_ii`` regular, so the directions that the beam does not define (z, and the stretch
-    ``y_+ - y_-`` of each point pair) get a stiffness ``K_c`` (their eigenvalues 100 x the largest kept: far
-    above the modes kept, which :func:`reduction_check` confirms) and the stretch a mass (``m_i / 2`` on the unit
-    stretch, ``m_i`` the node's lumped mass: massless, that stiff coordinate made Newton stall in some runs). The end node's
-    6 static modes span casmbs's 3 and 3 stiff coordinates of those directions, which stay ~ 0; the stretch's
-    mass adds terms of order ``m a^2 phi^2 theta'^2`` (the SMALL robot: 3.48e-6 from casmbs at a = 1 cm,
-    3.56e-6 at 1 mm, against 3.56e-6 with casmbs's basis). Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
+    ``y_+ - y_-`` of each point pair) get a stiffness ``K_c`` (their eigenvalues 100 x the largest kept, so
+    none is among the modes kept, which :func:`reduction_check` confirms) and the stretch a mass (``m_i / 2``
+    on the unit stretch, ``m_i`` the node's lumped mass: massless, that stiff coordinate made Newton stall in
+    some runs). The end node's 6 static modes span casmbs's 3 and 3 stiff coordinates of those directions,
+    which stay ~ 0; the stretch's mass adds terms of order ``m a^2 phi^2 theta'^2`` (the SMALL robot: 3.48e-6
+    from casmbs at a = 1 cm, 3.56e-6 at 1 mm, against 3.56e-6 with casmbs's basis).
+    Adds ``eigenvalues`` [rad^2/s^2] (Exudyn's)."""
     from exudyn.FEM import FEMinterface, HCBstaticModeSelection
     from scipy.sparse import csr_matrix
 
