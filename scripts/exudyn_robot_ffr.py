@@ -80,7 +80,7 @@ for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
         sys.path.insert(0, str(_p))
 
-from exudyn_robot import NEWTON_TOL, ideal_tip, rigid_angles, start_angles  # noqa: E402
+from exudyn_robot import GRAVITY, L_LINK, NEWTON_TOL, ideal_tip, rigid_angles, start_angles  # noqa: E402
 
 DESIGNS = {   # paper Tables 1 and 2, mm (problems/robot_2dof.py REFERENCE)
     "T1 EQSL": [45.40, 32.76, 37.99, 26.83],
@@ -102,26 +102,28 @@ def link_export(model, body, design, a: float = OFFSET) -> dict:
     """One FFR body of ``model`` as Exudyn FEM data at ``design`` (m), with the basis computed there.
 
     Returns ``points`` (2n, 3) body frame [m], ``M``, ``K`` (6n, 6n) [kg, N/m], ``Psi`` (6n, n_q),
-    ``frame`` (x, y, theta) of the frame node [m, m, rad], ``names`` the beam nodes (point 2i, 2i+1 = node i)."""
+    ``frame`` (x, y, theta) of the frame node [m, m, rad], ``names`` the beam nodes (point 2i, 2i+1 = node i),
+    ``interface`` their indices, ``lumped`` (n,) and ``mass`` [kg], ``omega`` the basis's fixed-interface
+    circular frequencies [rad/s], ``a`` [m]."""
     from casmbs.fem import ffr, modal_reduction
 
     props = [{k: float(v) for k, v in p.items()} for p in model.ffr_props(body, design)]
     mesh = ffr.body_mesh(body)
     K, M = modal_reduction.full_matrices(mesh, props)
-    Phi = ffr.reduce(body, props).Phi
+    basis = ffr.reduce(body, props)
     n = len(mesh.node_names)
     Tf, Lf = point_map(n, a)
     Mz = np.zeros(6 * n)
-    lumped = M[0::3, 0::3].sum(axis=1)          # axial row sums: each node's share of the mass, > 0
+    lumped = M[0::3, 0::3].sum(axis=1)          # x row sums (axial for these straight links): > 0
     Mz[2::6] = Mz[5::6] = 0.5 * lumped
     points = np.zeros((2 * n, 3))
     points[0::2, :2] = mesh.u0 + [0.0, a]
     points[1::2, :2] = mesh.u0 - [0.0, a]
     geo = {nd[0]: nd for nd in body.nodes}[body.frame_node]
     interface = [mesh.node_names.index(nd) for nd in body.interface]
-    return {"points": points, "M": Lf.T @ M @ Lf + np.diag(Mz), "K": Lf.T @ K @ Lf, "Psi": Tf @ Phi,
+    return {"points": points, "M": Lf.T @ M @ Lf + np.diag(Mz), "K": Lf.T @ K @ Lf, "Psi": Tf @ basis.Phi,
             "frame": tuple(float(v) for v in geo[1:]), "names": mesh.node_names, "mass": float(lumped.sum()),
-            "lumped": lumped, "interface": interface, "omega": np.asarray(ffr.reduce(body, props).omega), "a": a}
+            "lumped": lumped, "interface": interface, "omega": np.asarray(basis.omega), "a": a}
 
 
 def exudyn_basis(data: dict, modes: int) -> dict:
@@ -205,7 +207,7 @@ def simulate_exudyn_ffr(links: list, h: float = 5e-4, t_end: float = 0.66, rho_i
                                               roundMassMatrix=0.0, roundStiffnessMatrix=0.0)
         x, y, th = data["frame"]
         obj = cms.AddObjectFFRFreducedOrder(mbs, positionRef=[x, y, 0.0], rotationMatrixRef=_rot_z(th),
-                                            gravity=[0.0, -9.81, 0.0])
+                                            gravity=[0.0, -GRAVITY, 0.0])
         bodies.append((cms, obj, data))
 
     ground = mbs.AddNode(eii.NodePointGround(referenceCoordinates=[0.0, 0.0, 0.0]))
@@ -287,7 +289,7 @@ def simulate_exudyn_ffr(links: list, h: float = 5e-4, t_end: float = 0.66, rho_i
         raise RuntimeError(f"Exudyn stored {len(t)} samples, expected {n_steps + 1} (a step was cut?)")
     phi = np.array([rigid_angles(tk) for tk in t])
     rot = [np.asarray(mbs.GetSensorStoredData(s))[:, 6] + p0 for s, p0 in zip(s_rot, phi0)]
-    dA = hinge_a - 0.6 * np.column_stack([np.cos(phi[:, 0]), np.sin(phi[:, 0])])
+    dA = hinge_a - L_LINK * np.column_stack([np.cos(phi[:, 0]), np.sin(phi[:, 0])])
     dT = tip - ideal_tip(t)
     return {"t": t, "hinge_a": hinge_a, "tip": tip, **statics,
             "eq22": np.hypot(dA[:, 1], dT[:, 1]), "eq23": np.hypot(dT[:, 0], dT[:, 1]),
