@@ -31,6 +31,12 @@ Loads and spring-dampers (:mod:`casmbs.fem.loads`: ``add_force``, ``add_torque``
 rigid bodies (:mod:`casmbs.fem.rigid_body`: ``add_rigid_body``) state their
 generalized forces in their modules.
 
+The class is a facade over three mixins, each a module of its own: :mod:`casmbs.fem.model_design`
+(design variables, objective, section parameters: shared with the spatial model),
+:mod:`casmbs.fem.model_bodies` (FFR and continuum bodies) and :mod:`casmbs.fem.model_checks`
+(:meth:`Model.validate`); this module keeps the items, the building calls and the addressing of
+coordinates by node and name.
+
 Floating-frame bodies (:mod:`casmbs.fem.ffr`: ``add_ffr_body``) add their frame node as a
 plain node and their elastic coordinates ``"<body>.q_<node>.<ux|uy|phi>"``, ``"<body>.eta<k>"``
 after all nodal coordinates; their other nodes are *virtual*: joints and loads reach them
@@ -47,110 +53,24 @@ fixed numbers (m) or design-variable names, and one variable may size several be
 """
 from __future__ import annotations
 
-import math
-import numbers
-from contextlib import contextmanager
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Callable
-
-import casadi as ca
 
 from ..errors import InputError
 from . import loads as _loads
-from . import ffr as _ffr
-from .ffr import FFRBody
-from .plane_stress import ContinuumBody
+from .ffr import FFRBody  # noqa: F401 - re-exported
+from .plane_stress import ContinuumBody  # noqa: F401 - re-exported
 from .rigid_body import RigidBody
 from .joints import (JOINT_TYPES, Distance, GroundPin, Joint, PrescribedRelativeRotation, PrescribedRotation,
-                     PrescribedTranslation, Prismatic, Revolute, Weld, constraint_rows, redundant_rows)
+                     PrescribedTranslation, Prismatic, Revolute, Weld, constraint_rows, redundant_rows)  # noqa: F401
+from .model_bodies import ModelBodies
+from .model_checks import ModelChecks
+from .model_design import UNITS, DesignVariable, ModelDesign, validate_design  # noqa: F401 - re-exported
 from .sections import TubeSection
 
 COMPONENTS = ("x", "y", "theta")
 #: compatibility name (``casmbs.model`` re-exports it): every constraint is a joint
 Constraint = Joint
-
-
-def validate_design(names, design):
-    """A design vector (SI) with one positive finite value per design variable.
-
-    ``names``: the design-variable names, or a :class:`Model` (then the messages
-    name each variable's quantity, e.g. "wall thickness"; see :meth:`Model.check_design`).
-    """
-    if hasattr(names, "check_design"):     # a Model, or a SpatialModel (casmbs.fem.model3d)
-        return names.check_design(design)
-    return _positive_vector(names, design, lambda name: "outer diameter")
-
-
-def _positive_vector(names, design, quantity):
-    """``design`` as a float vector of one finite value > 0 per name; ``quantity(name)`` words the error."""
-    import numpy as np
-
-    d = np.atleast_1d(np.asarray(design, dtype=float))
-    if d.shape != (len(names),):
-        raise InputError(f"design: expected {len(names)} values ({', '.join(names)}), got {d.size}: "
-                         f"{[float(x) for x in d.ravel()]}")
-    for name, val in zip(names, d):
-        if not (math.isfinite(val) and val > 0):
-            raise InputError(f"design {name!r}: {quantity(name)} must be > 0 m, got {float(val)!r}")
-    return d
-
-
-#: units of design variables and their factor to SI (value_SI = factor * value)
-UNITS = {"m": 1.0, "mm": 1e-3, "cm": 1e-2, "um": 1e-6, "-": 1.0, "": 1.0}
-
-
-@dataclass(frozen=True)
-class DesignVariable:
-    """A named design variable: bounds, start and scale in its ``unit`` (``factor`` to SI).
-
-    ``unit`` None: the unit of the design problem (``DesignProblem.design_unit``, mm by
-    default); ``factor`` None: from :data:`UNITS`. ``scale`` is a typical magnitude
-    for optimizers (default: the upper bound). Any of lower, upper, start may be
-    None when the design problem gives them.
-    """
-
-    name: str
-    lower: float | None = None
-    upper: float | None = None
-    start: float | None = None
-    unit: str | None = None
-    scale: float | None = None
-    factor: float | None = None
-
-    def to_si(self, default_factor: float | None = None) -> float | None:
-        """The factor value_SI / value (None if the unit is left to the problem and no default)."""
-        if self.factor is not None:
-            return float(self.factor)
-        if self.unit is None:
-            return default_factor
-        return UNITS[self.unit]
-
-    def validate(self) -> None:
-        where = f"design variable {self.name!r}"
-        if not isinstance(self.name, str) or not self.name or any(c in self.name for c in ",= "):
-            raise InputError(f"{where}: name must be a non-empty string without ',', '=' or spaces")
-        if self.factor is not None and not (isinstance(self.factor, (int, float)) and self.factor > 0):
-            raise InputError(f"{where}: factor to SI must be > 0, got {self.factor!r}")
-        if self.factor is None and self.unit is not None and self.unit not in UNITS:
-            raise InputError(f"{where}: unknown unit {self.unit!r} (known: {', '.join(repr(u) for u in UNITS)}; "
-                             f"or give factor= to SI)")
-        unit = "" if self.unit is None else f" {self.unit}"
-        for key in ("lower", "upper", "start", "scale"):
-            val = getattr(self, key)
-            if val is not None and not (isinstance(val, (int, float)) and math.isfinite(val)):
-                raise InputError(f"{where}: {key} must be a finite number, got {val!r}")
-        if self.lower is not None and not self.lower > 0:
-            raise InputError(f"{where}: lower bound must be > 0{unit}, got {self.lower:g}{unit}")
-        if self.lower is not None and self.upper is not None and not self.lower < self.upper:
-            raise InputError(f"{where}: lower bound {self.lower:g}{unit} must be < upper bound {self.upper:g}{unit}")
-        if self.start is not None:
-            lo = -math.inf if self.lower is None else self.lower
-            up = math.inf if self.upper is None else self.upper
-            if not lo <= self.start <= up:
-                raise InputError(f"{where}: start {self.start:g}{unit} is outside its bounds "
-                                 f"[{self.lower}, {self.upper}]{unit}")
-        if self.scale is not None and not self.scale > 0:
-            raise InputError(f"{where}: scale must be > 0{unit}, got {self.scale:g}{unit}")
 
 
 @dataclass(frozen=True)
@@ -192,7 +112,7 @@ class PointMass:
 
 
 @dataclass
-class Model:
+class Model(ModelDesign, ModelBodies, ModelChecks):
     """A planar flexible multibody model. Units SI."""
 
     gravity: tuple = (0.0, -9.81)
@@ -228,54 +148,6 @@ class Model:
         node = Node(name, float(x), float(y), 0.0, True)
         self.nodes[name] = node
         return node
-
-    def add_continuum_body(self, name: str, mesh, E: float, nu: float, rho: float, thickness: float) -> ContinuumBody:
-        """A plane-stress body on ``mesh`` (:mod:`casmbs.fem.mesh2d`): ``E`` [Pa], ``nu``, ``rho`` [kg/m^3],
-        ``thickness`` [m]. Its point nodes are ``"<name>.n<i>"`` (mesh node i), its elements
-        ``"<name>.e<k>"``; attach it with :mod:`casmbs.fem.interface` spiders."""
-        if any(c.name == name for c in self.continua):
-            raise InputError(f"continuum body {name!r}: defined twice")
-        nodes = tuple(f"{name}.n{i}" for i in range(mesh.n_nodes))
-        for nd, (x, y) in zip(nodes, mesh.X):
-            self.add_point_node(nd, x, y)
-        body = ContinuumBody(name, tuple(tuple(nodes[i] for i in el) for el in mesh.elements), float(E),
-                             float(nu), float(rho), float(thickness))
-        self.continua.append(body)
-        return body
-
-    def continuum_body(self, name: str) -> ContinuumBody:
-        for c in self.continua:
-            if c.name == name:
-                return c
-        raise InputError(f"continuum body {name!r}: unknown (bodies: {[c.name for c in self.continua]})")
-
-    def set_continuum_design(self, name: str, design) -> None:
-        """Let the densities ``design`` (:class:`casmbs.design.topology.DensityDesign`) scale body ``name``."""
-        k = self.continua.index(self.continuum_body(name))
-        self.continua[k] = replace(self.continua[k], design=design)
-
-    def add_design_variable(self, name: str, lower=None, upper=None, start=None, unit=None, scale=None,
-                            factor=None) -> DesignVariable:
-        """Declare a design variable; bounds, start and scale in ``unit`` (see :class:`DesignVariable`)."""
-        if name in self.design_variables:
-            raise InputError(f"design variable {name!r}: defined twice")
-        var = DesignVariable(name, lower, upper, start, unit, scale, factor)
-        var.validate()
-        self.design_variables[name] = var
-        return var
-
-    @property
-    def design_names(self) -> list:
-        """Design-variable names in declared order (the order of the design vector)."""
-        return list(self.design_variables)
-
-    def set_objective(self, function: Callable, description: str = "user objective") -> None:
-        """Declare the objective to minimize: ``function(v, mass) -> CasADi scalar``, ``v`` the design
-        variables by name (CasADi symbols, SI), ``mass`` the mass of the designable beams (kg). Default
-        (never set): that mass."""
-        if not callable(function):
-            raise InputError(f"objective: expected a callable (v, mass) -> CasADi scalar, got {function!r}")
-        self.objective = (function, str(description))
 
     def add_beam(self, name, node1, node2, section, design=None, diameter=None) -> Beam:
         """A beam from node1 to node2; ``design`` / ``diameter``: see :class:`Beam`."""
@@ -343,22 +215,6 @@ class Model:
         self.rigid_bodies.append(rb)
         return rb
 
-    def add_ffr_body(self, body: FFRBody) -> FFRBody:
-        """A floating-frame body (:class:`~casmbs.fem.ffr.FFRBody`); its frame node becomes a model node."""
-        if not isinstance(body, FFRBody):
-            raise InputError(f"FFR body: expected an FFRBody, got {body!r}")
-        body.validate()
-        if any(b.name == body.name for b in self.ffr_bodies):
-            raise InputError(f"FFR body {body.name!r}: defined twice")
-        taken = set(self.nodes) | set(self.virtual_nodes())
-        for n in body.node_names:
-            if n in taken:
-                raise InputError(f"FFR body {body.name!r}: node {n!r} is already defined")
-        frame = next(n for n in body.nodes if n[0] == body.frame_node)
-        self.add_node(*frame)
-        self.ffr_bodies.append(body)
-        return body
-
     def virtual_nodes(self) -> dict:
         """{name: Node} of the FFR bodies' nodes other than their frame nodes (reference coordinates)."""
         return {n[0]: Node(n[0], float(n[1]), float(n[2]), float(n[3]))
@@ -367,102 +223,6 @@ class Model:
     def joint_nodes(self) -> dict:
         """{name: Node} of every node a joint or load may use: the model's nodes and the virtual ones."""
         return {**self.nodes, **self.virtual_nodes()}
-
-    def ffr_dofs(self, body: FFRBody) -> list:
-        """Indices in q of ``body``'s coordinates ``p = (x, y, theta, q_f)`` (frame node, then elastic)."""
-        start = self._dof_table()[2]
-        for b in self.ffr_bodies:
-            if b.name == body.name:
-                return self.node_dofs(b.frame_node) + list(range(start, start + b.n_elastic))
-            start += b.n_elastic
-        raise InputError(f"FFR body {body.name!r}: not in this model")
-
-    def ffr_props(self, body: FFRBody, design) -> list:
-        """Per element of ``body`` its section properties (EA, EI, c_shear, rhoA, rhoI, A, I, c) at ``design``."""
-        return [e.section.evaluate(self.beam_values(e, design)) for e in body.elements]
-
-    def set_ffr_basis(self, design) -> None:
-        """Recompute every FFR body's basis at ``design`` (SI, declared order): the bodies' ``basis`` become
-        its values (a new fixed basis; functions assembled before keep the old one)."""
-        d = self.check_design(design)
-        values = dict(zip(self.design_names, (float(x) for x in d)))
-        for k, b in enumerate(self.ffr_bodies):
-            used = {v for e in b.elements for v in self.beam_parameters(e).values() if isinstance(v, str)}
-            self.ffr_bodies[k] = replace(b, basis={v: values[v] for v in sorted(used)})
-        self._ffr_bases.clear()
-
-    @contextmanager
-    def ffr_full_bases(self):
-        """Within the block every FFR body is its full linear FE model: every node an interface node of a
-        Craig-Bampton basis without normal modes, so ``Phi`` is the identity on the dofs besides the frame
-        node's and the elastic coordinates are the nodal deformations ``u`` (body frame). The bodies, their
-        bases and the coordinate layout are restored on exit."""
-        bodies, bases = list(self.ffr_bodies), dict(self._ffr_bases)
-        self.ffr_bodies[:] = [replace(b, reduction="craig-bampton", modes=0,
-                                      interface=(b.frame_node,) + tuple(n for n in b.node_names if n != b.frame_node))
-                              for b in bodies]
-        self._ffr_bases.clear()
-        try:
-            yield self
-        finally:
-            self.ffr_bodies[:] = bodies
-            self._ffr_bases.clear()
-            self._ffr_bases.update(bases)
-
-    def ffr_basis(self, body: FFRBody):
-        """The fixed basis of ``body`` (:func:`casmbs.fem.ffr.reduce` at ``body.basis``), computed once."""
-        if body.name not in self._ffr_bases:
-            self._check_ffr_basis(body)
-            basis = dict(body.basis or {})
-            # a variable the body does not use gets a placeholder: its value is never read
-            d = [float(basis.get(n, 1.0)) for n in self.design_names]
-            self._ffr_bases[body.name] = _ffr.reduce(body, [{k: float(v) for k, v in p.items()}
-                                                            for p in self.ffr_props(body, d)])
-        return self._ffr_bases[body.name]
-
-    def _check_ffr_interface(self, joint) -> None:
-        """A joint on an FFR body attaches at one of its interface nodes (their dofs are kept by the reduction)."""
-        for b in self.ffr_bodies:
-            for n in joint.nodes:
-                if n in b.node_names and n not in b.interface:
-                    raise InputError(f"FFR body {b.name!r}: joint {joint.name!r} attaches at node {n!r}, which is not "
-                                     f"one of its interface nodes {list(b.interface)} (the reduction keeps only "
-                                     f"theirs); add it to the body's interface")
-
-    def _check_ffr_basis(self, b: FFRBody) -> None:
-        for e in b.elements:
-            e.section.validate(f"FFR body {b.name!r} element {e.name!r} section")
-            self._check_beam_parameters(e)
-        used = sorted({v for e in b.elements for v in self.beam_parameters(e).values() if isinstance(v, str)})
-        basis = b.basis or {}
-        for v in used:
-            val = basis.get(v)
-            if not (isinstance(val, numbers.Real) and math.isfinite(val) and val > 0):
-                raise InputError(f"FFR body {b.name!r}: basis must give design variable {v!r} a value > 0 "
-                                 f"(SI; the design at which its modes are computed), got {val!r}")
-
-    @contextmanager
-    def ffr_symbolic_bases(self, phis: dict):
-        """Within the block :meth:`coordinates` takes ``Phi`` of the named FFR bodies from ``phis`` ({body:
-        SX (n_dof_b, n_q)}): expressions built there depend on the bases (design derivatives of outputs
-        through a basis that follows the design)."""
-        self._ffr_phi = dict(phis)
-        try:
-            yield self
-        finally:
-            self._ffr_phi = {}
-
-    def coordinates(self, q) -> Callable:
-        """``node -> (x, y, theta)`` for q (CasADi, n_dof): the slice of a node's coordinates, or the
-        expression of a virtual node of an FFR body (:func:`casmbs.fem.ffr.node_coordinates`)."""
-        virtual = {}
-        for b in self.ffr_bodies:
-            p = ca.vertcat(*[q[i] for i in self.ffr_dofs(b)])
-            basis = self._ffr_phi[b.name] if b.name in self._ffr_phi else self.ffr_basis(b)
-            for name, X in _ffr.node_coordinates(b, basis, p).items():
-                if name != b.frame_node:
-                    virtual[name] = X
-        return lambda n: virtual[n] if n in virtual else tuple(q[i] for i in self.node_dofs(n))
 
     def add_joint(self, joint: Joint) -> Joint:
         """Add a joint or drive (:mod:`casmbs.fem.joints`); checked by :meth:`validate`."""
@@ -570,254 +330,3 @@ class Model:
         """Reference (undeformed) q, in dof order."""
         return [v for n in self.nodes.values() for v in ((n.x, n.y) if n.point else (n.x, n.y, n.theta))] + \
             [0.0] * sum(b.n_elastic for b in self.ffr_bodies)
-
-    # -- validation -------------------------------------------------------
-    def validate(self) -> None:
-        """Check every item; raise InputError naming the first bad one."""
-        for n in self.nodes.values():
-            for comp in ("x", "y", "theta"):
-                val = getattr(n, comp)
-                if not math.isfinite(val):
-                    raise InputError(f"node {n.name!r}: {comp} must be finite, got {val!r}")
-        if len(self.gravity) != 2 or not all(math.isfinite(g) for g in self.gravity):
-            raise InputError(f"gravity: must be 2 finite numbers (m/s^2), got {self.gravity!r}")
-        self._validate_ffr_bodies()
-        names = set()
-        for b in self.beams:
-            if b.name in names:
-                raise InputError(f"beam {b.name!r}: name used twice")
-            names.add(b.name)
-            for nd in (b.node1, b.node2):
-                if nd not in self.nodes:
-                    raise InputError(f"beam {b.name!r}: unknown node {nd!r}")
-            n1, n2 = self.nodes[b.node1], self.nodes[b.node2]
-            if math.hypot(n2.x - n1.x, n2.y - n1.y) <= 0:
-                raise InputError(f"beam {b.name!r}: zero length between {b.node1!r} and {b.node2!r}")
-            b.section.validate(f"beam {b.name!r} section")
-            self._check_beam_parameters(b)
-        for pm in self.masses:
-            if pm.node not in self.nodes:
-                raise InputError(f"point mass {pm.name!r}: unknown node {pm.node!r}")
-            if not pm.mass >= 0 or not pm.inertia >= 0:
-                raise InputError(f"point mass {pm.name!r}: mass and inertia must be >= 0, got {pm.mass!r}, {pm.inertia!r}")
-        names = set()
-        joint_nodes = self.joint_nodes()
-        for c in self.constraints:
-            if c.name in names:
-                raise InputError(f"joint {c.name!r}: name used twice")
-            names.add(c.name)
-            c.validate(joint_nodes)
-            self._check_ffr_interface(c)
-        self._check_point_nodes()
-        self._check_redundancy()
-        self._validate_loads_and_bodies()
-        self._check_objective()
-        if not (self.beams or self.masses or self.rigid_bodies or self.ffr_bodies or self.continua):
-            raise InputError("model: has no beams, no point masses, no rigid bodies, no FFR bodies and no "
-                             "continuum bodies")
-
-    def _validate_ffr_bodies(self) -> None:
-        """Each FFR body valid, its elements' sections and design variables known, its basis complete;
-        beams, point masses and rigid bodies only on plain nodes (an FFR body's masses are its own)."""
-        virtual = self.virtual_nodes()
-        for b in self.ffr_bodies:
-            b.validate()
-            self._check_ffr_basis(b)
-        for kind, items, attr in (("beam", self.beams, ("node1", "node2")), ("point mass", self.masses, ("node",)),
-                                  ("rigid body", self.rigid_bodies, ("node",))):
-            for it in items:
-                for a in attr:
-                    if getattr(it, a) in virtual:
-                        raise InputError(f"{kind} {it.name!r}: node {getattr(it, a)!r} is a virtual node of an FFR "
-                                         f"body; join it with a joint, or give its mass in the body's masses")
-
-    def _check_point_nodes(self) -> None:
-        """Continuum bodies valid and attached; point nodes only in continua and in joints that accept them."""
-        point = {n for n, node in self.nodes.items() if node.point}
-        names = set()
-        for c in self.continua:
-            if c.name in names:
-                raise InputError(f"continuum body {c.name!r}: name used twice")
-            names.add(c.name)
-            c.validate(self.nodes, self.design_variables)
-        if not point:
-            return
-        users = [(f"beam {b.name!r}", (b.node1, b.node2)) for b in self.beams]
-        users += [(f"point mass {m.name!r}", (m.node,)) for m in self.masses]
-        users += [(f"rigid body {r.name!r}", (r.node,)) for r in self.rigid_bodies]
-        users += [(f"load {ld.name!r}", tuple(ld.nodes)) for ld in self.loads]
-        users += [(f"joint {j.name!r}", j.nodes) for j in self.constraints
-                  if not getattr(j, "accepts_point_nodes", False)]
-        for what, nodes in users:
-            for nd in nodes:
-                if nd in point:
-                    raise InputError(f"{what}: node {nd!r} is a continuum (point) node with x, y only; attach "
-                                     f"the body through a spider (casmbs.fem.interface)")
-        attached = {nd for j in self.constraints for nd in j.nodes}
-        for c in self.continua:
-            if not attached.intersection(c.nodes):
-                raise InputError(f"continuum body {c.name!r}: attached to nothing (no joint or spider uses any "
-                                 f"of its nodes); add a spider (casmbs.fem.interface) to a node of the mechanism")
-
-    def _check_objective(self) -> None:
-        if self.objective is None:
-            return
-        fn, desc = self.objective
-        v = {n: ca.SX.sym(n) for n in self.design_names}
-        try:
-            val = fn(v, ca.SX.sym("mass"))
-        except Exception as exc:  # noqa: BLE001 - re-raised with the item's name
-            raise InputError(f"objective {desc!r}: fails on CasADi symbols: {exc.__class__.__name__}: {exc}") from exc
-        if not (isinstance(val, (ca.SX, int, float)) and ca.SX(val).numel() == 1):
-            raise InputError(f"objective {desc!r}: must return a CasADi scalar, got {val!r}")
-        free = set(ca.symvar(ca.SX(val))) if isinstance(val, ca.SX) else set()
-        known = {e.name() for e in v.values()} | {"mass"}
-        if any(e.name() not in known for e in free):
-            raise InputError(f"objective {desc!r}: uses symbols other than the design variables and the mass")
-
-    def _validate_loads_and_bodies(self) -> None:
-        names = set()
-        for ld in self.loads:
-            if not isinstance(ld, _loads.LOAD_KINDS):
-                raise InputError(f"load {ld!r}: not one of {[k.__name__ for k in _loads.LOAD_KINDS]}")
-            if ld.name in names:
-                raise InputError(f"load {ld.name!r}: name used twice")
-            names.add(ld.name)
-            ld.validate(self.joint_nodes())
-        names = set()
-        for rb in self.rigid_bodies:
-            if rb.name in names:
-                raise InputError(f"rigid body {rb.name!r}: name used twice")
-            names.add(rb.name)
-            rb.validate(self.nodes)
-
-    def _check_redundancy(self) -> None:
-        """InputError naming the joints whose rows of Phi_q at (q_ref, t = 0) are dependent."""
-        import numpy as np
-
-        if not self.constraints:
-            return
-        q, t = ca.SX.sym("q", self.n_dof), ca.SX.sym("t")
-        rows = constraint_rows(self.bound_constraints(), self.coordinates(q), t)
-        jac = ca.Function("phi_q_ref", [q, t], [ca.jacobian(ca.vertcat(*rows), q)])
-        names = redundant_rows(np.asarray(jac(self.reference_coordinates(), 0.0)), self.constraints)
-        if names:
-            raise InputError(f"joints {names}: redundant constraints (their rows of Phi_q at the reference "
-                             f"configuration are linearly dependent); remove or replace one of them")
-
-    # -- section parameters and design variables --------------------------
-    def beam_parameters(self, beam: Beam) -> dict:
-        """{section parameter: number (m) or design-variable name} of ``beam``, in the section's order."""
-        sec = beam.section
-        where = f"beam {beam.name!r}"
-        params = [p for p, _ in sec.PARAMETERS]
-        given = dict(sec.bindings())
-        free = [p for p in params if p not in given]
-        extra = {}
-        if isinstance(beam.design, str):
-            if len(free) != 1:
-                raise InputError(f"{where}: design={beam.design!r} names one variable, but the section "
-                                 f"{_kind(sec)} leaves {len(free)} parameters free ({', '.join(free) or 'none'}); "
-                                 f"give design={{parameter: name, ...}}")
-            extra[free[0]] = beam.design
-        elif isinstance(beam.design, dict):
-            extra.update(beam.design)
-        elif beam.design is not None:
-            raise InputError(f"{where}: design must be a design-variable name or a dict, got {beam.design!r}")
-        if beam.diameter is not None:
-            if "d" in extra:
-                raise InputError(f"{where}: give exactly one of design= or diameter=")
-            extra["d"] = beam.diameter
-        for p, val in extra.items():
-            if p not in params:
-                raise InputError(f"{where}: section {_kind(sec)} has no parameter {p!r} "
-                                 f"(parameters: {', '.join(params)})")
-            if p in given:
-                raise InputError(f"{where}: parameter {p!r} given twice (section: {given[p]!r}, beam: {val!r})")
-            given[p] = val
-        missing = [p for p in params if p not in given]
-        if missing:
-            if isinstance(sec, TubeSection):
-                raise InputError(f"{where}: give exactly one of design= or diameter=")
-            raise InputError(f"{where}: section {_kind(sec)} parameter {missing[0]!r} not given (set it in the "
-                             f"section or with design={{{missing[0]!r}: ...}})")
-        return {p: given[p] for p in params}
-
-    def _check_beam_parameters(self, beam: Beam) -> None:
-        bound = self.beam_parameters(beam)
-        where = f"beam {beam.name!r}"
-        desc = dict(beam.section.PARAMETERS)
-        for p, val in bound.items():
-            if isinstance(val, str):
-                if val not in self.design_variables:
-                    raise InputError(f"{where}: unknown design variable {val!r} for {desc[p]} {p} "
-                                     f"(known: {', '.join(self.design_names) or 'none'})")
-            elif not (isinstance(val, (int, float)) and not isinstance(val, bool)):
-                raise InputError(f"{where}: {desc[p]} must be a number (m) or a design-variable name, got {val!r}")
-        if not any(isinstance(v, str) for v in bound.values()):
-            beam.section.check_values(bound, where)
-            return
-        for p, val in bound.items():
-            if not isinstance(val, str) and not (math.isfinite(val) and val > 0):
-                raise InputError(f"{where} ({_kind(beam.section)}): {desc[p]} must be > 0 m, got {val!r}")
-
-    def design_quantity(self, name: str) -> str:
-        """What a design variable sizes, e.g. "outer diameter" (its first linked parameter)."""
-        for b in self.beams:
-            try:
-                bound = self.beam_parameters(b)
-            except InputError:
-                continue
-            for p, val in bound.items():
-                if val == name:
-                    return dict(b.section.PARAMETERS)[p]
-        return "value"
-
-    def beam_values(self, beam: Beam, design) -> dict:
-        """{parameter: value} of ``beam`` at ``design`` (SI vector in declared order, numbers or CasADi),
-        through :attr:`design_map` where one is set: ``value = sum_j W_ij d_j`` for the variable ``i``."""
-        index = self._design_index()
-        return {p: (self._mapped(design, index[v]) if isinstance(v, str) else v)
-                for p, v in self.beam_parameters(beam).items()}
-
-    def _design_index(self) -> dict:
-        cached = getattr(self, "_index_cache", None)
-        if cached is None or len(cached) != len(self.design_variables):
-            cached = {name: i for i, name in enumerate(self.design_variables)}
-            self._index_cache = cached
-        return cached
-
-    def _mapped(self, design, i: int):
-        W = self.design_map
-        if W is None:
-            return design[i]
-        cols = W.indices[W.indptr[i]:W.indptr[i + 1]]
-        vals = W.data[W.indptr[i]:W.indptr[i + 1]]
-        if len(cols) == 1 and cols[0] == i and vals[0] == 1.0:
-            return design[i]
-        if isinstance(design, (ca.SX, ca.MX, ca.DM)):
-            return ca.dot(ca.DM(vals), design[[int(c) for c in cols]])
-        import numpy as np
-        return float(vals @ np.asarray(design, dtype=float)[cols])
-
-    def check_design(self, design, sections: bool = False):
-        """A design vector (SI, declared order): its length, every value finite and > 0; with
-        ``sections``, also every beam's section at it (e.g. a wall below half the diameter)."""
-        d = _positive_vector(self.design_names, design, self.design_quantity)
-        if sections:
-            for b in self.beams:
-                v = {p: float(x) for p, x in self.beam_values(b, d).items()}
-                b.section.check_values(v, f"beam {b.name!r} at this design")
-        return d
-
-    def check_bounds(self, lower, upper) -> None:
-        """Design bounds (SI, declared order) admit a valid section on every beam."""
-        for b in self.beams:
-            self._check_beam_parameters(b)
-            lo = {p: float(x) for p, x in self.beam_values(b, lower).items()}
-            hi = {p: float(x) for p, x in self.beam_values(b, upper).items()}
-            b.section.check_bounds(lo, hi, f"beam {b.name!r}")
-
-
-def _kind(section) -> str:
-    return getattr(section, "kind", type(section).__name__)

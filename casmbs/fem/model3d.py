@@ -37,7 +37,7 @@ from . import joints3d as J
 from . import loads3d as L
 from . import quaternion as quat
 from .joints import constraint_rows, redundant_rows
-from .model import Model
+from .model_design import ModelDesign
 from .rigid_body3d import RigidBody3D
 
 POSITION = ("x", "y", "z")
@@ -137,8 +137,13 @@ def node_rotation(name: str, rotation) -> np.ndarray:
 
 
 @dataclass
-class SpatialModel:
-    """A spatial flexible multibody model. Units SI; gravity (3,) [m/s^2]."""
+class SpatialModel(ModelDesign):
+    """A spatial flexible multibody model. Units SI; gravity (3,) [m/s^2].
+
+    Design variables, objective and section parameters: the planar model's mixin
+    (:class:`~casmbs.fem.model_design.ModelDesign`), which does not depend on the dimension (it reads
+    ``beams``, ``design_variables``, ``objective`` and ``design_map``).
+    """
 
     gravity: tuple = (0.0, 0.0, -9.81)
     nodes: dict = field(default_factory=dict)
@@ -151,21 +156,6 @@ class SpatialModel:
     objective: tuple | None = None
     #: the design filter's map ``d -> W d`` (see :attr:`casmbs.fem.model.Model.design_map`); None: the identity
     design_map: object | None = field(default=None, compare=False, repr=False)
-
-    # design variables, objective and section parameters: the planar model's, which do not depend on the
-    # dimension (they read ``beams``, ``design_variables`` and ``objective``)
-    add_design_variable = Model.add_design_variable
-    design_names = Model.design_names
-    set_objective = Model.set_objective
-    beam_parameters = Model.beam_parameters
-    _check_beam_parameters = Model._check_beam_parameters
-    _check_objective = Model._check_objective
-    design_quantity = Model.design_quantity
-    beam_values = Model.beam_values
-    _design_index = Model._design_index
-    _mapped = Model._mapped
-    check_design = Model.check_design
-    check_bounds = Model.check_bounds
 
     # -- building ---------------------------------------------------------
     def add_node(self, name: str, x: float, y: float, z: float, rotation=None, oriented: bool = True) -> Node3D:
