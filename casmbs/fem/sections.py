@@ -59,8 +59,9 @@ plane of motion, ``h`` height in the plane of motion, all in m):
 
       b_i = b - 2 t,  h_i = h - 2 t,  A = b h - b_i h_i,  I = (b h^3 - b_i h_i^3) / 12,  c = h/2
 
-* :class:`UserSection`: ``function(params) -> (EA, EI, GA_s, rhoA, rhoI, c)`` of
-  CasADi symbols, ``GA_s = kappa G A`` (None: Euler-Bernoulli).
+* :class:`UserSection` (:mod:`casmbs.fem.sections_user`, re-exported here):
+  ``function(params) -> (EA, EI, GA_s, rhoA, rhoI, c)`` of CasADi symbols, ``GA_s = kappa G A``
+  (None: Euler-Bernoulli).
 
 For the material sections ``EA = E A``, ``EI = E I``, ``rhoA = rho A``, ``rhoI = rho I``.
 Shear factor ``kappa`` (``shear_factor``): None (Euler-Bernoulli), a number, or
@@ -72,20 +73,17 @@ Each parameter of a section (``d``, ``t``, ``b``, ``h``, or a user section's nam
 is either a fixed number (m) or the name of a design variable of the model
 (a string); :meth:`check_values` checks a set of numeric values and names the
 offending one, :meth:`check_bounds` checks that design-variable bounds admit a
-valid section.
+valid section (the checks shared with the spatial sections: :mod:`casmbs.fem.section_checks`).
 """
 from __future__ import annotations
 
-import logging
 import math
-from dataclasses import dataclass, field
-from typing import Callable
-
-import casadi as ca
+from dataclasses import dataclass
 
 from ..errors import InputError
-
-log = logging.getLogger(__name__)
+from .section_checks import ParametricSection, check_parameter_types, positive
+from .section_checks import num as _num
+from .sections_user import USER_OUTPUTS, UserSection  # noqa: F401 - re-exported
 
 
 @dataclass(frozen=True)
@@ -152,7 +150,7 @@ class TubeSection:
         c_shear = 0.0 if self.shear_factor is None else 1.0 / (self.shear_factor * m.G * A)
         return dict(EA=m.E * A, EI=m.E * I, c_shear=c_shear, rhoA=m.rho * A, rhoI=m.rho * I)
 
-    # -- the common section interface (see _Section) ------------------------
+    # -- the common section interface (see ParametricSection) ---------------
     #: (parameter, description); the beam gives d (``design=`` or ``diameter=``)
     PARAMETERS = (("d", "outer diameter"),)
 
@@ -169,10 +167,10 @@ class TubeSection:
         return tube_shear_stress_factor(self.inner_ratio)
 
     def check_values(self, v: dict, where: str) -> None:
-        _positive(self, v, where)
+        positive(self, v, where)
 
     def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
-        _positive(self, lo, where, "lower bound of ")
+        positive(self, lo, where, "lower bound of ")
 
 
 def tube_shear_stress_factor(inner_ratio):
@@ -190,37 +188,12 @@ def tube_shear_factor(nu: float, inner_ratio: float) -> float:
     return 6 * (1 + nu) * (1 + m2) ** 2 / ((7 + 6 * nu) * (1 + m2) ** 2 + (20 + 12 * nu) * m2)
 
 
-def _positive(section, v: dict, where: str, what: str = "") -> None:
-    for p, desc in section.PARAMETERS:
-        val = v[p]
-        if not (math.isfinite(val) and val > 0):
-            raise InputError(f"{where}: {what}{desc} must be > 0 m, got {_num(val)!r}")
+class _Section(ParametricSection):
+    """Shared behaviour of the planar material sections below: their parameters, bindings and checks
+    (:class:`~casmbs.fem.section_checks.ParametricSection`) and the shear factor (``COWPER``: whether
+    ``shear_factor="cowper"`` is available)."""
 
-
-def _num(x):
-    return float(x) if isinstance(x, (int, float)) or hasattr(x, "__float__") else x
-
-
-def _is_param(x) -> bool:
-    return isinstance(x, str) or (isinstance(x, (int, float)) and not isinstance(x, bool))
-
-
-class _Section:
-    """Shared behaviour of the material sections below (dataclasses with a ``material``,
-    ``shear_factor`` and one field per entry of ``PARAMETERS``)."""
-
-    PARAMETERS: tuple = ()
-    #: parameters whose *small* values make a valid section (a wall); the others' large values do
-    THIN: tuple = ()
     COWPER = True
-
-    @property
-    def kind(self) -> str:
-        return type(self).__name__
-
-    def bindings(self) -> dict:
-        """{parameter: number (m) or design-variable name} for the parameters this section fixes."""
-        return {p: getattr(self, p) for p, _ in self.PARAMETERS if getattr(self, p) is not None}
 
     def validate(self, name: str = "section") -> None:
         self.material.validate(name + ".material")
@@ -229,35 +202,10 @@ class _Section:
                 isinstance(k, (int, float)) and not isinstance(k, bool) and k > 0):
             allowed = "> 0, 'cowper' or None" if self.COWPER else "> 0 or None (no Cowper factor for this section)"
             raise InputError(f"{name} ({self.kind}): shear_factor must be {allowed}, got {k!r}")
-        for p, desc in self.PARAMETERS:
-            val = getattr(self, p)
-            if val is not None and not _is_param(val):
-                raise InputError(f"{name} ({self.kind}): {desc} {p} must be a number (m) or the name of a "
-                                 f"design variable, got {val!r}")
+        check_parameter_types(self, name)
 
-    def check_values(self, v: dict, where: str) -> None:
-        """Numeric values (m) of every parameter: each > 0 and the section's own conditions."""
-        _positive(self, v, f"{where} ({self.kind})")
-        for text in self._violations(v):
-            raise InputError(f"{where} ({self.kind}): {text}")
-
-    def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
-        """Bounds (m) of every parameter (fixed ones have lo = hi): every lower bound > 0 and
-        at least one valid section in the box; a box that also holds invalid sections is logged."""
-        _positive(self, lo, f"{where} ({self.kind})", "lower bound of ")
-        best = {p: (lo[p] if p in self.THIN else hi[p]) for p, _ in self.PARAMETERS}
-        worst = {p: (hi[p] if p in self.THIN else lo[p]) for p, _ in self.PARAMETERS}
-        bad = self._violations(best)
-        if bad:
-            raise InputError(f"{where} ({self.kind}): the bounds admit no valid section: at the most favourable "
-                             f"corner {_fmt(best)}, {bad[0]}")
-        bad = self._violations(worst)
-        if bad:
-            log.warning("%s (%s): the design bounds also hold invalid sections (at %s: %s); the optimizer "
-                        "does not enforce this condition", where, self.kind, _fmt(worst), bad[0])
-
-    def _violations(self, v: dict) -> list:
-        return []
+    def _positive(self, v: dict, where: str, what: str = "") -> None:
+        positive(self, v, f"{where} ({self.kind})", what)
 
     def _shear(self, A, kappa_cowper):
         k = self.shear_factor
@@ -275,10 +223,6 @@ class _Section:
 
     def _cowper(self, v):
         return None
-
-
-def _fmt(v: dict) -> str:
-    return ", ".join(f"{k} = {_num(x):g} m" for k, x in v.items())
 
 
 @dataclass(frozen=True)
@@ -420,118 +364,3 @@ class HollowRectangle(_Section):
         b, h, t = v["b"], v["h"], v["t"]
         Q = (b * h**2 - (b - 2 * t) * (h - 2 * t) ** 2) / 8.0
         return Q * self.area(v) / (self.inertia(v) * 2 * t)
-
-
-USER_OUTPUTS = ("EA", "EI", "GA_s", "rhoA", "rhoI", "c")
-
-
-@dataclass(frozen=True)
-class UserSection:
-    """A section given by a function of its parameters.
-
-    ``function(p) -> (EA, EI, GA_s, rhoA, rhoI, c)`` (a tuple, or a dict with these
-    keys), where ``p`` is a dict {parameter: value} of floats or CasADi symbols;
-    ``GA_s = kappa G A`` [N], None for Euler-Bernoulli. ``params``: {parameter:
-    number or design-variable name}; every parameter must be > 0. ``E`` [Pa]
-    (optional) gives ``A = EA/E`` and ``I = EI/E`` for stress recovery (NaN without);
-    ``tau_factor`` (optional, > 0) the shear stress factor ``k_tau = tau_max A / V``
-    (:meth:`shear_stress_factor`; NaN without).
-    """
-
-    function: Callable
-    params: dict = field(default_factory=dict)
-    E: float | None = None
-    name: str = "UserSection"
-    tau_factor: float | None = None
-
-    @property
-    def kind(self) -> str:
-        return self.name
-
-    @property
-    def PARAMETERS(self) -> tuple:  # noqa: N802 - the same attribute as the classes above
-        return tuple((p, f"parameter {p!r}") for p in self.params)
-
-    def bindings(self) -> dict:
-        return dict(self.params)
-
-    def _call(self, v: dict) -> dict:
-        out = self.function(dict(v))
-        if isinstance(out, dict):
-            missing = [k for k in USER_OUTPUTS if k not in out]
-            if missing:
-                raise InputError(f"{self.name}: function returns no {', '.join(missing)} "
-                                 f"(expected {', '.join(USER_OUTPUTS)})")
-            return {k: out[k] for k in USER_OUTPUTS}
-        if not isinstance(out, (tuple, list)) or len(out) != len(USER_OUTPUTS):
-            raise InputError(f"{self.name}: function must return ({', '.join(USER_OUTPUTS)}), got {out!r}")
-        return dict(zip(USER_OUTPUTS, out))
-
-    def validate(self, name: str = "section") -> None:
-        if not callable(self.function):
-            raise InputError(f"{name} ({self.name}): function must be callable, got {self.function!r}")
-        if not self.params:
-            raise InputError(f"{name} ({self.name}): no parameters given")
-        for p, val in self.params.items():
-            if not _is_param(val):
-                raise InputError(f"{name} ({self.name}): parameter {p!r} must be a number (m) or the name of a "
-                                 f"design variable, got {val!r}")
-        if self.E is not None and not self.E > 0:
-            raise InputError(f"{name} ({self.name}): E must be > 0 Pa or None, got {self.E!r}")
-        t = self.tau_factor
-        if t is not None and not (isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0):
-            raise InputError(f"{name} ({self.name}): tau_factor must be > 0 or None, got {t!r}")
-        sym = {p: ca.SX.sym(p) for p in self.params}
-        try:
-            out = self._call(sym)
-            for k, x in out.items():
-                if x is not None and ca.SX(x).numel() != 1:
-                    raise ValueError(f"{k} is not a scalar")
-        except InputError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - re-raised with the item's name
-            raise InputError(f"{name} ({self.name}): function fails on CasADi symbols: {exc}") from exc
-
-    def evaluate(self, v: dict) -> dict:
-        out = self._call(v)
-        GA = out["GA_s"]
-        nan = float("nan")
-        return dict(EA=out["EA"], EI=out["EI"], c_shear=0.0 if GA is None else 1.0 / GA, rhoA=out["rhoA"],
-                    rhoI=out["rhoI"], c=out["c"], A=nan if self.E is None else out["EA"] / self.E,
-                    I=nan if self.E is None else out["EI"] / self.E)
-
-    def shear_stress_factor(self, v: dict):
-        """The given ``tau_factor`` (NaN if none: the shear stress is not available)."""
-        return float("nan") if self.tau_factor is None else float(self.tau_factor)
-
-    def _numeric(self, v: dict) -> dict:
-        sym = {p: ca.SX.sym(p) for p in self.params}
-        out = self._call(sym)
-        keys = [k for k in USER_OUTPUTS if out[k] is not None]
-        f = ca.Function("user_section", [sym[p] for p in self.params], [out[k] for k in keys])
-        vals = f(*[float(v[p]) for p in self.params])
-        vals = vals if isinstance(vals, (tuple, list)) else [vals]
-        return {k: float(x) for k, x in zip(keys, vals)}
-
-    def check_values(self, v: dict, where: str) -> None:
-        where = f"{where} ({self.name})"
-        _positive(self, v, where)
-        out = self._numeric(v)
-        for k, val in out.items():
-            ok = val >= 0 if k == "rhoI" else val > 0
-            if not (math.isfinite(val) and ok):
-                raise InputError(f"{where}: {k} must be {'>=' if k == 'rhoI' else '>'} 0, got {val:g} "
-                                 f"at {_fmt(v)}")
-
-    def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
-        _positive(self, lo, f"{where} ({self.name})", "lower bound of ")
-        errors = []
-        for corner in (lo, hi):
-            try:
-                self.check_values(corner, where)
-            except InputError as exc:
-                errors.append(str(exc))
-        if len(errors) == 2:
-            raise InputError(f"{errors[0]} (and at the upper bounds: {errors[1]})")
-        if errors:
-            log.warning("%s; the optimizer does not enforce it", errors[0])

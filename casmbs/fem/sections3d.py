@@ -59,43 +59,34 @@ Sections (``y`` dimension ``h``, ``z`` dimension ``b``):
               + 10 n^2 ((3 + nu) m + 3 m^2)]      (square: 20 (1 + nu) / (48 + 39 nu))
 
   Stress points: the 4 outer corners and the 4 outer mid-sides, each with the Bredt ``k_T``.
-* :class:`UserSection3D`: ``function(params) -> {EA, GJ, EIy, EIz, GAy, GAz, rhoA, rhoJx, rhoJy,
+* :class:`UserSection3D` (:mod:`casmbs.fem.sections3d_user`, re-exported here): ``function(params) -> {EA, GJ, EIy, EIz, GAy, GAz, rhoA, rhoJx, rhoJy,
   rhoJz}`` (GAy/GAz = kappa G A along y/z, None: Euler-Bernoulli), optional ``E`` (for A, Iy, Iz in
   the stresses) and ``stress_point_list`` [(y, z, k_T)].
 
 ``shear_factor``: None (Euler-Bernoulli), a number kappa (both directions), or ``"cowper"``.
+
+The parameter checks (numbers or design-variable names, each > 0, the bounds' corners) are the planar
+sections' (:mod:`casmbs.fem.section_checks`).
 """
 from __future__ import annotations
 
-import logging
 import math
-from dataclasses import dataclass, field
-from typing import Callable
+from dataclasses import dataclass
 
 import casadi as ca
 
 from ..errors import InputError
 from .beam3d import PROP_NAMES
+from .section_checks import ParametricSection, check_parameter_types
+from .section_checks import num as _num
 from .sections import ALUMINIUM, Material, tube_shear_factor
+from .sections3d_user import USER_OUTPUTS, UserSection3D  # noqa: F401 - re-exported
 
-log = logging.getLogger(__name__)
 
 #: terms (odd n = 1, 3, ..., 2 N_SERIES - 1) of the rectangle's torsion series
 N_SERIES = 40
 #: the section properties that make an element's ``props`` (all of :data:`beam3d.PROP_NAMES` but L0)
 SECTION_PROPS = PROP_NAMES[:-1]
-
-
-def _num(x):
-    return float(x) if isinstance(x, (int, float)) or hasattr(x, "__float__") else x
-
-
-def _is_param(x) -> bool:
-    return isinstance(x, str) or (isinstance(x, (int, float)) and not isinstance(x, bool))
-
-
-def _fmt(v: dict) -> str:
-    return ", ".join(f"{k} = {_num(x):g} m" for k, x in v.items())
 
 
 def _fmax(a, b):
@@ -135,31 +126,16 @@ def cowper_box(nu, depth, width):
     return num / den
 
 
-class _Section3D:
-    """Shared behaviour of the material sections (dataclasses with a ``material``, ``shear_factor`` and
-    one field per entry of ``PARAMETERS``)."""
-
-    PARAMETERS: tuple = ()
-    THIN: tuple = ()
-
-    @property
-    def kind(self) -> str:
-        return type(self).__name__
-
-    def bindings(self) -> dict:
-        """{parameter: number (m) or design-variable name} for the parameters this section fixes."""
-        return {p: getattr(self, p) for p, _ in self.PARAMETERS if getattr(self, p) is not None}
+class _Section3D(ParametricSection):
+    """Shared behaviour of the spatial material sections: their parameters, bindings and checks
+    (:class:`~casmbs.fem.section_checks.ParametricSection`), the shear factor and the properties."""
 
     def validate(self, name: str = "section") -> None:
         self.material.validate(name + ".material")
         k = self.shear_factor
         if k is not None and k != "cowper" and not (isinstance(k, (int, float)) and not isinstance(k, bool) and k > 0):
             raise InputError(f"{name} ({self.kind}): shear_factor must be > 0, 'cowper' or None, got {k!r}")
-        for p, desc in self.PARAMETERS:
-            val = getattr(self, p)
-            if val is not None and not _is_param(val):
-                raise InputError(f"{name} ({self.kind}): {desc} {p} must be a number (m) or the name of a "
-                                 f"design variable, got {val!r}")
+        check_parameter_types(self, name)
         values = self.bindings()
         if len(values) == len(self.PARAMETERS) and all(not isinstance(x, str) for x in values.values()):
             self.check_values(values, name)
@@ -169,29 +145,6 @@ class _Section3D:
             val = v[p]
             if not (math.isfinite(val) and val > 0):
                 raise InputError(f"{where} ({self.kind}): {what}{desc} {p} must be > 0 m, got {_num(val)!r}")
-
-    def check_values(self, v: dict, where: str) -> None:
-        """Numeric values (m) of every parameter: each > 0 and the section's own conditions."""
-        self._positive(v, where)
-        for text in self._violations(v):
-            raise InputError(f"{where} ({self.kind}): {text}")
-
-    def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
-        """Every lower bound > 0 and at least one valid section in the box (as in casmbs.fem.sections)."""
-        self._positive(lo, where, "lower bound of ")
-        best = {p: (lo[p] if p in self.THIN else hi[p]) for p, _ in self.PARAMETERS}
-        worst = {p: (hi[p] if p in self.THIN else lo[p]) for p, _ in self.PARAMETERS}
-        bad = self._violations(best)
-        if bad:
-            raise InputError(f"{where} ({self.kind}): the bounds admit no valid section: at the most favourable "
-                             f"corner {_fmt(best)}, {bad[0]}")
-        bad = self._violations(worst)
-        if bad:
-            log.warning("%s (%s): the design bounds also hold invalid sections (at %s: %s); the optimizer "
-                        "does not enforce this condition", where, self.kind, _fmt(worst), bad[0])
-
-    def _violations(self, v: dict) -> list:
-        return []
 
     def _compliance(self, A, kappa_cowper):
         k = self.shear_factor
@@ -387,124 +340,6 @@ class Box(_Section3D):
         pts = [(sy * h / 2, sz * b / 2) for sy in (1, -1) for sz in (1, -1)]
         pts += [(h / 2, 0.0), (-h / 2, 0.0), (0.0, b / 2), (0.0, -b / 2)]
         return [(y, z, kT) for y, z in pts]
-
-
-USER_OUTPUTS = ("EA", "GJ", "EIy", "EIz", "GAy", "GAz", "rhoA", "rhoJx", "rhoJy", "rhoJz")
-
-
-@dataclass(frozen=True)
-class UserSection3D:
-    """A section given by a function of its parameters.
-
-    ``function(p) -> dict`` with the keys :data:`USER_OUTPUTS` (``GAy``, ``GAz`` = kappa G A along y, z
-    in N, None for Euler-Bernoulli), ``p`` a dict {parameter: float or CasADi symbol}. ``params``:
-    {parameter: number or design-variable name}, each > 0. ``E`` [Pa] (optional) gives ``A = EA/E``,
-    ``Iy = EIy/E``, ``Iz = EIz/E`` for the stresses (NaN without); ``stress_point_list``: [(y, z, k_T)] in m,
-    m, 1/m^3 (``tau = k_T T``).
-    """
-
-    function: Callable
-    params: dict = field(default_factory=dict)
-    E: float | None = None
-    stress_point_list: tuple = ()
-    name: str = "UserSection3D"
-
-    @property
-    def kind(self) -> str:
-        return self.name
-
-    @property
-    def PARAMETERS(self) -> tuple:  # noqa: N802 - the same attribute as the classes above
-        return tuple((p, f"parameter {p!r}") for p in self.params)
-
-    def bindings(self) -> dict:
-        return dict(self.params)
-
-    def _call(self, v: dict) -> dict:
-        out = self.function(dict(v))
-        if not isinstance(out, dict):
-            raise InputError(f"{self.name}: function must return a dict with {', '.join(USER_OUTPUTS)}, got {out!r}")
-        missing = [k for k in USER_OUTPUTS if k not in out]
-        if missing:
-            raise InputError(f"{self.name}: function returns no {', '.join(missing)} "
-                             f"(expected {', '.join(USER_OUTPUTS)})")
-        return {k: out[k] for k in USER_OUTPUTS}
-
-    def validate(self, name: str = "section") -> None:
-        where = f"{name} ({self.name})"
-        if not callable(self.function):
-            raise InputError(f"{where}: function must be callable, got {self.function!r}")
-        if not self.params:
-            raise InputError(f"{where}: no parameters given")
-        for p, val in self.params.items():
-            if not _is_param(val):
-                raise InputError(f"{where}: parameter {p!r} must be a number (m) or the name of a design "
-                                 f"variable, got {val!r}")
-        if self.E is not None and not self.E > 0:
-            raise InputError(f"{where}: E must be > 0 Pa or None, got {self.E!r}")
-        for i, pt in enumerate(self.stress_point_list):
-            if len(pt) != 3 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in pt):
-                raise InputError(f"{where}: stress point {i} must be (y, z, k_T), three numbers, got {pt!r}")
-        sym = {p: ca.SX.sym(p) for p in self.params}
-        try:
-            out = self._call(sym)
-            for k, x in out.items():
-                if x is not None and ca.SX(x).numel() != 1:
-                    raise ValueError(f"{k} is not a scalar")
-        except InputError:
-            raise
-        except Exception as exc:  # noqa: BLE001 - re-raised with the item's name
-            raise InputError(f"{where}: function fails on CasADi symbols: {exc}") from exc
-        values = self.bindings()
-        if all(not isinstance(x, str) for x in values.values()):
-            self.check_values(values, name)
-
-    def evaluate(self, v: dict) -> dict:
-        out = self._call(v)
-        nan = float("nan")
-        E = self.E
-        return dict(EA=out["EA"], GJ=out["GJ"], EIy=out["EIy"], EIz=out["EIz"],
-                    c_shear_y=0.0 if out["GAy"] is None else 1.0 / out["GAy"],
-                    c_shear_z=0.0 if out["GAz"] is None else 1.0 / out["GAz"],
-                    rhoA=out["rhoA"], rhoJx=out["rhoJx"], rhoJy=out["rhoJy"], rhoJz=out["rhoJz"],
-                    A=nan if E is None else out["EA"] / E, Iy=nan if E is None else out["EIy"] / E,
-                    Iz=nan if E is None else out["EIz"] / E, J=nan, I=nan if E is None else out["EIz"] / E,
-                    c=max((abs(y) for y, _, _ in self.stress_point_list), default=nan))
-
-    def stress_points(self, v) -> list:
-        return [tuple(float(x) for x in pt) for pt in self.stress_point_list]
-
-    def _numeric(self, v: dict) -> dict:
-        sym = {p: ca.SX.sym(p) for p in self.params}
-        out = self._call(sym)
-        keys = [k for k in USER_OUTPUTS if out[k] is not None]
-        f = ca.Function("user_section3d", [sym[p] for p in self.params], [out[k] for k in keys])
-        vals = f(*[float(v[p]) for p in self.params])
-        vals = vals if isinstance(vals, (tuple, list)) else [vals]
-        return {k: float(x) for k, x in zip(keys, vals)}
-
-    def check_values(self, v: dict, where: str) -> None:
-        where = f"{where} ({self.name})"
-        for p, val in v.items():
-            if not (math.isfinite(val) and val > 0):
-                raise InputError(f"{where}: parameter {p!r} must be > 0 m, got {_num(val)!r}")
-        for k, val in self._numeric(v).items():
-            ok = val >= 0 if k.startswith("rhoJ") else val > 0
-            if not (math.isfinite(val) and ok):
-                raise InputError(f"{where}: {k} must be {'>=' if k.startswith('rhoJ') else '>'} 0, got {val:g} "
-                                 f"at {_fmt(v)}")
-
-    def check_bounds(self, lo: dict, hi: dict, where: str) -> None:
-        errors = []
-        for corner in (lo, hi):
-            try:
-                self.check_values(corner, where)
-            except InputError as exc:
-                errors.append(str(exc))
-        if len(errors) == 2:
-            raise InputError(f"{errors[0]} (and at the upper bounds: {errors[1]})")
-        if errors:
-            log.warning("%s; the optimizer does not enforce it", errors[0])
 
 
 def element_props(section_values: dict, L0) -> list:
