@@ -19,7 +19,6 @@ MODULES_ALLOWED: dict[str, tuple[int, str]] = {
     "dynamics/simulate.py": (653, OTHERS + " (v0, the basis parameters and the static round-off stop merged "
                                            "after this allowlist was written)"),
     "methods/nested.py": (649, OTHERS + " (the MMA drivers and the checkpoint options merged after it)"),
-    "fem/joints.py": (507, "issue 24: not split yet; the eight joint and drive classes in one module"),
 }
 
 #: "path::qualified function name" -> (lines at most, why it may exceed FUNCTION_LINES)

@@ -29,6 +29,10 @@ a CasADi scalar (m or rad), so that their time derivatives are exact.
   ``(x, y)``) at the distance ``L`` (a number, or ``f(t)``: a cylinder, cable or linear
   actuator as a drive), ``(|p_b - p_a|^2 - L^2) / (2 L) = 0`` (not linear).
 
+The protocol, the shared checks and the rows of a list of joints are :mod:`casmbs.fem.joints_base`,
+the drives (the three ``Prescribed*`` classes) :mod:`casmbs.fem.joints_drives`; this module holds the
+constraint joints and re-exports the others, so that every joint kind is importable from here.
+
 :func:`redundant_rows` finds rows of a constraint Jacobian that depend on others
 (closed loops modelled twice), by the singular values of ``Phi_q`` at the reference.
 """
@@ -39,92 +43,17 @@ from dataclasses import dataclass, field, replace
 from typing import Callable, ClassVar
 
 import casadi as ca
-import numpy as np
 
 from ..errors import InputError
-
-#: a singular value of Phi_q below this times the largest (and times max(1, |largest|))
-#: marks a dependent row; Phi_q has unit entries and lengths (m) of the mechanism's size
-RANK_TOL = 1e-9
+from .joints_base import (RANK_TOL, Joint, check_function, constraint_rows, redundant_rows,  # noqa: F401
+                          row_names)
+from .joints_base import auto_name as _auto_name, ground_point as _point, unit_axis as _unit
+from .joints_drives import PrescribedRelativeRotation, PrescribedRotation, PrescribedTranslation
 
 
 def _rot(a):
     c, s = ca.cos(a), ca.sin(a)
     return c, s
-
-
-def _unit(name: str, axis) -> tuple:
-    try:
-        ax = tuple(float(v) for v in axis)
-    except (TypeError, ValueError):
-        raise InputError(f"joint {name!r}: axis must be 2 numbers, got {axis!r}") from None
-    if len(ax) != 2 or not all(math.isfinite(v) for v in ax):
-        raise InputError(f"joint {name!r}: axis must be 2 finite numbers, got {axis!r}")
-    r = math.hypot(*ax)
-    if not r > 0:
-        raise InputError(f"joint {name!r}: axis of zero length, got {axis!r}")
-    return ax[0] / r, ax[1] / r
-
-
-def _point(name: str, what: str, p) -> tuple:
-    try:
-        pt = tuple(float(v) for v in p)
-    except (TypeError, ValueError):
-        raise InputError(f"joint {name!r}: {what} must be 2 numbers (m), got {p!r}") from None
-    if len(pt) != 2 or not all(math.isfinite(v) for v in pt):
-        raise InputError(f"joint {name!r}: {what} must be 2 finite numbers (m), got {p!r}")
-    return pt
-
-
-def check_function(name: str, f) -> None:
-    """InputError unless ``f(t)`` of a CasADi symbol is a CasADi (or numeric) scalar."""
-    if not callable(f):
-        raise InputError(f"joint {name!r}: prescribed function must be callable, got {f!r}")
-    t = ca.SX.sym("t")
-    try:
-        val = f(t)
-    except Exception as exc:  # noqa: BLE001 - re-raised with the item's name
-        raise InputError(f"joint {name!r}: prescribed function fails on a CasADi symbol: {exc}") from exc
-    if isinstance(val, ca.MX):
-        ok = val.numel() == 1
-    elif isinstance(val, (ca.SX, ca.DM, float, int)) and not isinstance(val, bool):
-        ok = ca.SX(val).numel() == 1
-    else:
-        ok = False
-    if not ok:
-        raise InputError(f"joint {name!r}: prescribed function must return a CasADi scalar, got {val!r}")
-
-
-@dataclass(frozen=True)
-class Joint:
-    """Base class; subclasses set ``rows`` and ``linear`` and define ``nodes`` and ``residual``."""
-
-    rows: ClassVar[int] = 0
-    linear: ClassVar[bool] = True
-
-    @property
-    def nodes(self) -> tuple:
-        raise NotImplementedError
-
-    def residual(self, X, t) -> list:
-        raise NotImplementedError
-
-    def bind(self, nodes: dict) -> "Joint":
-        """This joint with its reference quantities filled in from ``nodes`` (name -> Node)."""
-        return self
-
-    def validate(self, nodes: dict) -> None:
-        """InputError naming this joint for an unknown node or a bad parameter."""
-        for nd in self.nodes:
-            if nd not in nodes:
-                raise InputError(f"joint {self.name!r}: unknown node {nd!r}")
-        if len(set(self.nodes)) != len(self.nodes):
-            raise InputError(f"joint {self.name!r}: couples node {self.nodes[0]!r} with itself")
-
-
-def _auto_name(obj, text: str) -> None:
-    if obj.name is None:
-        object.__setattr__(obj, "name", text)
 
 
 @dataclass(frozen=True)
@@ -280,96 +209,6 @@ class Prismatic(Joint):
         return rows
 
 
-@dataclass(frozen=True)
-class PrescribedRotation(Joint):
-    """Absolute rotation prescribed: ``theta - f(t) = 0``. 1 row, linear."""
-
-    node: str
-    function: Callable = field(compare=False, default=None)
-    name: str | None = None
-    rows: ClassVar[int] = 1
-
-    def __post_init__(self):
-        _auto_name(self, f"rotation({self.node})")
-
-    @property
-    def nodes(self) -> tuple:
-        return (self.node,)
-
-    def validate(self, nodes):
-        super().validate(nodes)
-        check_function(self.name, self.function)
-
-    def residual(self, X, t):
-        (_, _, th), = X
-        return [th - self.function(t)]
-
-
-@dataclass(frozen=True)
-class PrescribedRelativeRotation(Joint):
-    """Rotation of ``b`` relative to ``a`` prescribed: ``theta_b - theta_a - f(t) = 0``. 1 row, linear."""
-
-    a: str
-    b: str
-    function: Callable = field(compare=False, default=None)
-    name: str | None = None
-    rows: ClassVar[int] = 1
-
-    def __post_init__(self):
-        _auto_name(self, f"relative_rotation({self.a},{self.b})")
-
-    @property
-    def nodes(self) -> tuple:
-        return (self.a, self.b)
-
-    def validate(self, nodes):
-        super().validate(nodes)
-        check_function(self.name, self.function)
-
-    def residual(self, X, t):
-        (_, _, ta), (_, _, tb) = X
-        return [tb - ta - self.function(t)]
-
-
-@dataclass(frozen=True)
-class PrescribedTranslation(Joint):
-    """Position along a fixed line prescribed: ``e . (p - origin) - f(t) = 0``, ``e = axis/|axis|``,
-    ``origin`` by default the node's reference position. 1 row, linear."""
-
-    node: str
-    function: Callable = field(compare=False, default=None)
-    axis: tuple = (1.0, 0.0)
-    name: str | None = None
-    origin: tuple | None = None
-
-    rows: ClassVar[int] = 1
-
-    def __post_init__(self):
-        _auto_name(self, f"translation({self.node})")
-
-    @property
-    def nodes(self) -> tuple:
-        return (self.node,)
-
-    def bind(self, nodes):
-        if self.origin is None and self.node in nodes:
-            n = nodes[self.node]
-            return replace(self, origin=(n.x, n.y))
-        return self
-
-    def validate(self, nodes):
-        super().validate(nodes)
-        _unit(self.name, self.axis)
-        if self.origin is not None:
-            _point(self.name, "origin", self.origin)
-        check_function(self.name, self.function)
-
-    def residual(self, X, t):
-        (x, y, _), = X
-        ex, ey = _unit(self.name, self.axis)
-        return [ex * (x - self.origin[0]) + ey * (y - self.origin[1]) - self.function(t)]
-
-
 def _length_at(name: str, length, t: float) -> float:
     """The value (m) of a constant length or of a prescribed ``f(t)`` at time ``t`` (s)."""
     if not callable(length):
@@ -465,43 +304,3 @@ class Distance(Joint):
 
 JOINT_TYPES = (GroundPin, Revolute, Weld, Prismatic, PrescribedRotation, PrescribedRelativeRotation,
                PrescribedTranslation, Distance)
-
-
-def row_names(joints) -> list:
-    """One joint name per constraint row, in row order."""
-    return [j.name for j in joints for _ in range(j.rows)]
-
-
-def redundant_rows(phi_q: np.ndarray, joints) -> list:
-    """Names of the joints whose rows of ``phi_q`` (m, n) are linearly dependent (empty if none).
-
-    The left null space of ``Phi_q`` (singular vectors of the singular values below
-    ``RANK_TOL`` times the largest) gives the dependencies; a row takes part in one
-    if its entry in a null vector is not negligible.
-    """
-    A = np.asarray(phi_q, dtype=float)
-    m = A.shape[0]
-    if m == 0:
-        return []
-    U, s, _ = np.linalg.svd(A, full_matrices=True)
-    s_full = np.zeros(m)
-    s_full[:s.size] = s
-    smax = max(1.0, float(s.max()) if s.size else 0.0)
-    null = U[:, s_full < RANK_TOL * smax]
-    if null.shape[1] == 0:
-        return []
-    involved = np.abs(null).max(axis=1) > 1e-8
-    names = row_names(joints)
-    out = []
-    for i in np.nonzero(involved)[0]:
-        if names[i] not in out:
-            out.append(names[i])
-    return out
-
-
-def constraint_rows(joints, coordinates: Callable, t) -> list:
-    """All joints' residual rows, in order; ``coordinates(node) -> (x, y, theta)`` (CasADi)."""
-    rows = []
-    for j in joints:
-        rows += j.residual([coordinates(n) for n in j.nodes], t)
-    return rows
