@@ -97,6 +97,7 @@ from casmbs.dynamics.kinematics import forward, inverse, reach_violation, tip_di
 from casmbs.fem.model import Model
 from casmbs.design.stress import LazyStressRatios, member_rows
 from casmbs.design.filters import uniform_arc_filter
+from casmbs.design.params import ParamChecks
 from casmbs.design.problem import Body, DesignProblem, Formulation, MemberFilter, check_time_grid, parse_overrides
 from casmbs.fem.sections import HollowTube, Material, TubeSection, tube_shear_factor
 
@@ -167,50 +168,42 @@ CONVENTION_CHECKS = [
              "See docs/conventions.md."},
 ]
 
-_CHOICES = {
-    "theta2_reading": ("clockwise", "counterclockwise", "absolute"),
-    "hinge_a_drive": ("ground", "elbow_motor"),
-    "start": ("static", "reference"),
-    "rigid_reference": ("prescribed", "nodal"),
-}
+CHECKS = ParamChecks(
+    choices={"theta2_reading": ("clockwise", "counterclockwise", "absolute"),
+             "hinge_a_drive": ("ground", "elbow_motor"),
+             "start": ("static", "reference"),
+             "rigid_reference": ("prescribed", "nodal")},
+    positive=("link_length", "E", "rho", "T", "h", "output_dt", "limit", "d0", "d_min", "d_max", "eq22_t_end",
+              "eq23_t_end"),
+    nonnegative=("mass_A", "mass_tip"),
+    counts={"n_sub": 1, "design_elements": 1},
+    intervals={"rho_inf": (0.0, 1.0)},
+    between={"d0": ("d_min", "d_max")},
+)
+#: the checks of the wall options, with ``wall_design`` only
+WALL_CHECKS = ParamChecks(positive=("t0", "t_min", "t_max"), between={"t0": ("t_min", "t_max")})
+#: stresses (Pa) that are None (the stress formulations not defined) or > 0
+OPTIONAL_STRESSES = ("allowable", "allowable_shear")
 
 
 def _validate(p: dict) -> None:
-    for key, choices in _CHOICES.items():
-        if p[key] not in choices:
-            raise InputError(f"option {key!r}: must be one of {choices}, got {p[key]!r}")
-    for key in ("link_length", "E", "rho", "T", "h", "output_dt", "limit", "d0", "d_min", "d_max",
-                "eq22_t_end", "eq23_t_end"):
-        if not (isinstance(p[key], (int, float)) and p[key] > 0):
-            raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
-    for key in ("n_sub", "design_elements"):
-        if not (isinstance(p[key], int) and not isinstance(p[key], bool) and p[key] >= 1):
-            raise InputError(f"option {key!r}: must be an integer >= 1, got {p[key]!r}")
+    CHECKS.check(p)
     if not isinstance(p["wall_design"], bool):
         raise InputError(f"option 'wall_design': must be true or false, got {p['wall_design']!r}")
     if p["wall_design"]:
-        for key in ("t0", "t_min", "t_max"):
-            if not (isinstance(p[key], (int, float)) and not isinstance(p[key], bool) and p[key] > 0):
-                raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
-        if not p["t_min"] <= p["t0"] <= p["t_max"]:
-            raise InputError(f"option 't0': must lie in [t_min, t_max] = [{p['t_min']}, {p['t_max']}], "
-                             f"got {p['t0']!r}")
+        WALL_CHECKS.check(p)
         if not p["t_max"] < p["d_min"] / 2:
             raise InputError(f"option 't_max': must be < d_min / 2 = {p['d_min'] / 2:g} m (a tube's wall is "
                              f"thinner than its radius at every design of the box), got {p['t_max']!r}")
-    if not (isinstance(p["rho_inf"], (int, float)) and 0 <= p["rho_inf"] <= 1):
-        raise InputError(f"option 'rho_inf': must be in [0, 1], got {p['rho_inf']!r}")
-    if not p["d_min"] <= p["d0"] <= p["d_max"]:
-        raise InputError(f"option 'd0': must lie in [d_min, d_max] = [{p['d_min']}, {p['d_max']}], got {p['d0']!r}")
-    a = p["allowable"]
-    if a is not None and not (isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) and a > 0):
-        raise InputError(f"option 'allowable': must be a stress > 0 Pa or None, got {a!r}")
+    for key in OPTIONAL_STRESSES:
+        a = p[key]
+        if a is not None and not (isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a)
+                                  and a > 0):
+            raise InputError(f"option {key!r}: must be a stress > 0 Pa or None, got {a!r}")
     r, L = p["filter_radius"], p["link_length"]
     if isinstance(r, bool) or not (isinstance(r, (int, float)) and math.isfinite(r) and 0 <= r <= L):
         raise InputError(f"option 'filter_radius': must lie in [0, {L:g}] m (the link length), got {r!r}")
     a = p["allowable_shear"]
-    if a is not None and not (isinstance(a, (int, float)) and not isinstance(a, bool) and math.isfinite(a) and a > 0):
-        raise InputError(f"option 'allowable_shear': must be a stress > 0 Pa or None, got {a!r}")
     if a is not None and p["allowable"] is None:
         raise InputError(f"option 'allowable_shear': {a!r} Pa needs the option 'allowable' (the stress formulations)")
     check_time_grid(p, ("eq22_t_end", "eq23_t_end"))
