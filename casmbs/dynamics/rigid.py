@@ -55,8 +55,10 @@ SPIDERS = (RigidSpider, DistributingSpider)
 
 def rigid_bodies(model: Model) -> list:
     """Node-name tuples of the rigid bodies, in node order: connected components over beams, welds,
-    continuum elements (their nodes) and spiders (master and slaves)."""
-    parent = {n: n for n in model.nodes}
+    continuum elements (their nodes), spiders (master and slaves) and FFR bodies (the frame node and the
+    body's virtual nodes, which joints may use)."""
+    nodes = model.joint_nodes()
+    parent = {n: n for n in nodes}
 
     def find(n):
         while parent[n] != n:
@@ -68,12 +70,13 @@ def rigid_bodies(model: Model) -> list:
     links += [(c.a, c.b) for c in model.constraints if isinstance(c, Weld)]
     links += [(el[0], n) for body in model.continua for el in body.elements for n in el[1:]]
     links += [(c.master, n) for c in model.constraints if isinstance(c, SPIDERS) for n in c.slaves]
+    links += [(b.frame_node, n[0]) for b in model.ffr_bodies for n in b.nodes if n[0] != b.frame_node]
     for a, b in links:
         ra, rb = find(a), find(b)
         if ra != rb:
             parent[rb] = ra
     groups: dict = {}
-    for n in model.nodes:
+    for n in nodes:                     # the model's nodes first: a body's first node is a real one
         groups.setdefault(find(n), []).append(n)
     return [tuple(g) for g in groups.values()]
 
@@ -91,13 +94,14 @@ class RigidMotion:
 
     # -- numeric values at the grid's instants ---------------------------------
     def _body(self, node: str) -> int:
-        if node not in self.model.nodes:
+        if node not in self.model.joint_nodes():
             raise InputError(f"node {node!r}: unknown (nodes: {self.model.node_names})")
         return next(k for k, b in enumerate(self.bodies) if node in b)
 
     def _offset(self, node: str) -> np.ndarray:
         b = self.bodies[self._body(node)]
-        n, o = self.model.nodes[node], self.model.nodes[b[0]]
+        nodes = self.model.joint_nodes()
+        n, o = nodes[node], nodes[b[0]]
         return np.array([n.x - o.x, n.y - o.y])
 
     def _index(self, t) -> np.ndarray | slice:
@@ -121,7 +125,7 @@ class RigidMotion:
     def rotation(self, node: str, t=None) -> np.ndarray:
         """Rigid rotation theta (rad) of ``node`` over the grid or at grid instant(s) ``t``."""
         b = self._body(node)
-        return self.model.nodes[node].theta + self.pose[self._index(t), b, 2]
+        return self.model.joint_nodes()[node].theta + self.pose[self._index(t), b, 2]
 
     def velocity(self, node: str, t=None) -> np.ndarray:
         """Rigid (xdot, ydot, thetadot) (m/s, rad/s) of ``node``, (..., 3)."""
@@ -227,12 +231,13 @@ def _rigid_joints(model: Model, bodies: list) -> list:
     """The model's joints that constrain the poses (welds and revolutes inside one body, and spiders
     whose nodes all lie in one body, hold identically)."""
     body_of = {n: k for k, b in enumerate(bodies) for n in b}
+    nodes = model.joint_nodes()
     out = []
     for j in model.bound_constraints():
         if isinstance(j, SPIDERS) and len({body_of[n] for n in j.nodes}) == 1:
             continue
         if isinstance(j, (Weld, Revolute)) and body_of[j.a] == body_of[j.b]:
-            na, nb = model.nodes[j.a], model.nodes[j.b]
+            na, nb = nodes[j.a], nodes[j.b]
             if abs(na.x - nb.x) > 1e-12 or abs(na.y - nb.y) > 1e-12:
                 raise InputError(f"joint {j.name!r}: joins nodes {j.a!r} and {j.b!r} of one rigid body that are "
                                  f"not at the same place ({na.x}, {na.y}) != ({nb.x}, {nb.y})")
@@ -246,10 +251,11 @@ def rigid_functions(model: Model, bodies: list):
     nb = len(bodies)
     P, V, t = ca.SX.sym("P", 3 * nb), ca.SX.sym("Pdot", 3 * nb), ca.SX.sym("t")
     body_of = {n: k for k, b in enumerate(bodies) for n in b}
-    origin = {k: model.nodes[b[0]] for k, b in enumerate(bodies)}
+    nodes = model.joint_nodes()
+    origin = {k: nodes[b[0]] for k, b in enumerate(bodies)}
 
     def coords(n):
-        k, nd = body_of[n], model.nodes[n]
+        k, nd = body_of[n], nodes[n]
         o = origin[k]
         rx, ry = nd.x - o.x, nd.y - o.y
         c, s = ca.cos(P[3 * k + 2]), ca.sin(P[3 * k + 2])

@@ -87,14 +87,38 @@ class Motion:
 
 
 def beam_geometry(model) -> list:
-    """Per beam: (dof indices of node 1 and 2, offsets o1, o2, reference length L0)."""
+    """Per beam, and per element of the FFR bodies: (coordinate indices of node 1 and 2, offsets o1, o2,
+    reference length L0). An FFR body's virtual nodes index the columns :func:`drawn_coordinates` appends
+    after the model's coordinates."""
+    nodes, index = model.joint_nodes(), _drawn_index(model)
     out = []
-    for b in model.beams:
-        n1, n2 = model.nodes[b.node1], model.nodes[b.node2]
+    for b in list(model.beams) + [e for body in model.ffr_bodies for e in body.elements]:
+        n1, n2 = nodes[b.node1], nodes[b.node2]
         beta0 = math.atan2(n2.y - n1.y, n2.x - n1.x)
-        out.append((model.node_dofs(b.node1), model.node_dofs(b.node2), n1.theta - beta0, n2.theta - beta0,
+        out.append((index[b.node1], index[b.node2], n1.theta - beta0, n2.theta - beta0,
                     math.hypot(n2.x - n1.x, n2.y - n1.y)))
     return out
+
+
+def _drawn_index(model) -> dict:
+    """{node: its (x, y, theta) columns of :func:`drawn_coordinates`}: the model's nodes, then the virtual ones."""
+    index = {n: list(model.node_dofs(n)) for n in model.nodes}
+    for k, n in enumerate(model.virtual_nodes()):
+        index[n] = [model.n_dof + 3 * k + c for c in range(3)]
+    return index
+
+
+def drawn_coordinates(model, q: np.ndarray) -> np.ndarray:
+    """(steps, n_dof + 3 n_virtual): ``q`` with the FFR bodies' virtual nodes' (x, y, theta) appended
+    (``Model.coordinates``: the frame's motion plus the modal deformation)."""
+    virtual = list(model.virtual_nodes())
+    if not virtual:
+        return q
+    qs = ca.SX.sym("q", model.n_dof)
+    at = model.coordinates(qs)
+    f = ca.Function("drawn", [qs], [ca.vertcat(*[c for n in virtual for c in at(n)])])
+    extra = np.asarray(f.map(len(q))(np.asarray(q).T)).T
+    return np.concatenate([q, extra.reshape(len(q), -1)], axis=1)
 
 
 def _wrap(a):
@@ -175,9 +199,11 @@ def build_motion(problem, traj, label: str, rigid=None, forms=None) -> Motion:
             dev = per_node.setdefault(node, np.zeros((len(traj.t), 2)))
             dev[:, axis] = sign * hist[name]
         comps[f] = per_node
-    nodes = {n: traj.q[:, model.node_dofs(n)[:2]] for n in model.nodes}
-    rnodes = {n: qr[:, model.node_dofs(n)[:2]] for n in model.nodes}
-    return Motion(label=label, t=np.asarray(traj.t), flex=beam_samples(geom, traj.q), rigid=beam_samples(geom, qr),
+    qf, qd, index = drawn_coordinates(model, traj.q), drawn_coordinates(model, qr), _drawn_index(model)
+    nodes = {n: qf[:, i[:2]] for n, i in index.items()}
+    rnodes = {n: qd[:, i[:2]] for n, i in index.items()}
+    flex, rig = beam_samples(geom, qf), beam_samples(geom, qd)
+    return Motion(label=label, t=np.asarray(traj.t), flex=flex, rigid=rig,
                   nodes=nodes, rigid_nodes=rnodes, measures=measures, limits=limits, instants=instants,
                   components=comps, design=problem.to_user(traj.design), decorations=decorations(model),
                   body_angles={rb.node: rigid.rotation(rb.node) for rb in model.rigid_bodies})
