@@ -14,7 +14,7 @@ import pytest
 
 from casmbs.design.optimality import bound_eliminated_stationarity, stationarity, stationarity_report
 from casmbs.errors import InputError
-from casmbs.methods import nested
+from casmbs.methods import nested_options
 from casmbs.methods.nested import choose_driver, parse_options, solve
 from casmbs.report.solve_job import Hooks, resimulate
 
@@ -33,12 +33,12 @@ def solved(small):
             lines = []
             hooks = Hooks(progress=lines.append)
             hooks.lines = lines
-            saved = nested.AUTO_SQP_MAX_DESIGN
-            nested.AUTO_SQP_MAX_DESIGN = saved if auto_max is None else auto_max
+            saved = nested_options.AUTO_SQP_MAX_DESIGN
+            nested_options.AUTO_SQP_MAX_DESIGN = saved if auto_max is None else auto_max
             try:
                 r = solve(small, formulation, small.design0, {k: str(v) for k, v in options.items()}, hooks)
             finally:
-                nested.AUTO_SQP_MAX_DESIGN = saved
+                nested_options.AUTO_SQP_MAX_DESIGN = saved
             cache[key] = (r, hooks)
         return cache[key]
     return get

@@ -16,9 +16,6 @@ OTHERS = "issue 24: other engineers' files this session"
 
 #: module (path under casmbs/) -> (lines at most, why it may exceed MODULE_LINES)
 MODULES_ALLOWED: dict[str, tuple[int, str]] = {
-    "dynamics/simulate.py": (653, OTHERS + " (v0, the basis parameters and the static round-off stop merged "
-                                           "after this allowlist was written)"),
-    "methods/nested.py": (649, OTHERS + " (the MMA drivers and the checkpoint options merged after it)"),
     "fem/model.py": (823, "issue 24: not split yet; the planar model with its FFR bodies, continuum bodies and "
                           "the design filter's map, all merged in one session: to split into nodes/dofs, "
                           "bodies and validation"),

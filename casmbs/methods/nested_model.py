@@ -1,0 +1,182 @@
+r"""The nested method's problem evaluation: the scaled NLP functions, cached by design, and the history.
+
+:class:`ScaledModel` is what every driver of :mod:`casmbs.methods.nested` sees: ``x = d / upper``,
+``f = m / m(upper)``, ``g = c / limit`` (all O(1)), a value by one simulation, a Jacobian by one
+sensitivity evaluation along the kept trajectory (exact) or ``n_design`` more simulations (forward
+differences), cached by design so a trial point costs one simulation; a simulation that fails is NaN
+data (:func:`no_converged_simulation` says where it stopped), never an exception to the driver.
+:class:`Recorder` writes one history entry per iterate. The seam: the drivers
+(:mod:`casmbs.methods.nested_drivers`) know only this interface, not the mechanics behind it.
+Re-exported by :mod:`casmbs.methods.nested`.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..errors import StepConvergenceError
+from ..interrupts import raise_if_requested
+from ..design.checkpointed_adjoint import CheckpointedConstraint
+from ..design.checkpointing import CheckpointOptions
+from ..design.sensitivities import evaluator
+
+log = logging.getLogger(__name__)
+
+
+class ScaledModel:
+    """The NLP's functions in scaled form, with counting and a cache by design.
+
+    ``gradients`` is ``"forward"``/``"adjoint"`` (exact) or ``"fd"`` (forward
+    differences of relative step ``fd_step``). A value costs one simulation; an
+    exact Jacobian at a design already simulated costs one sensitivity
+    evaluation (forward: the recursion along the kept trajectory).
+    """
+
+    def __init__(self, problem, formulation: str, gradients: str, fd_step: float = 1e-6, aggregation=None,
+                 checkpointing: CheckpointOptions | None = None):
+        self.problem, self.gradients, self.fd_step = problem, gradients, fd_step
+        self.ev = evaluator(problem, formulation, aggregation)
+        if checkpointing is not None and checkpointing.enabled:
+            self.ev = CheckpointedConstraint(self.ev, checkpointing)
+        self.limit = self.ev.form.limit
+        self.d_ref = np.asarray(problem.upper, dtype=float)
+        x = ca.SX.sym("x", self.d_ref.size)
+        fx = self.ev.sim.system.objective(x * ca.DM(self.d_ref))
+        self.m_ref = abs(float(self.ev.sim.system.objective(self.d_ref))) or 1.0
+        self.f_expr = ca.Function("f_scaled", [x], [fx / self.m_ref])
+        self.grad_f = ca.Function("grad_f_scaled", [x], [ca.gradient(fx, x) / self.m_ref])
+        self.hess_f = ca.Function("hess_f_scaled", [x], [ca.hessian(fx, x)[0] / self.m_ref])
+        self._cache: dict = {}
+        self.error: Exception | None = None
+        self.failed_design, self.failures = None, 0
+        self.fd_simulations = 0
+
+    def mass(self, d) -> float:
+        return float(self.ev.sim.system.structural_mass(d))
+
+    def design(self, x) -> np.ndarray:
+        return np.asarray(x, dtype=float).ravel() * self.d_ref
+
+    def _entry(self, x) -> dict:
+        key = np.asarray(x, dtype=float).ravel().tobytes()
+        if key not in self._cache:
+            if len(self._cache) > 8:
+                self._cache.pop(next(iter(self._cache)))
+            self._cache[key] = {}
+        return self._cache[key]
+
+    def g(self, x) -> np.ndarray:
+        """c(d) / limit (NaN where the simulation failed); one simulation per new design."""
+        e = self._entry(x)
+        if "c" not in e:
+            e["c"] = self._values(self.design(x))
+        return e["c"] / self.limit
+
+    def jac_g(self, x) -> np.ndarray:
+        """dg/dx = (dc/dd) diag(d_ref) / limit."""
+        e = self._entry(x)
+        if "J" not in e:
+            d = self.design(x)
+            if self.gradients == "fd":
+                if "c" not in e:
+                    e["c"] = self._values(d)
+                e["J"] = self._forward_differences(d, e["c"])
+            else:
+                e["J"] = self._exact(d)
+        return e["J"] * self.d_ref[None, :] / self.limit
+
+    def cached_jacobian(self, x):
+        return self._cache.get(np.asarray(x, dtype=float).ravel().tobytes(), {}).get("J")
+
+    def _failed(self, d, exc):
+        raise_if_requested()        # SIGINT inside a CasADi function arrives as a RuntimeError
+        self.error, self.failed_design = exc, np.array(d)
+        self.failures += 1
+        log.warning("simulation failed at design %s: %s", design_in_units(self.problem, d), exc)
+
+    def _values(self, d) -> np.ndarray:
+        raise_if_requested()        # Ctrl-C: at the latest before the next simulation
+        try:
+            c = self.ev.values(d)
+        except RuntimeError as exc:
+            self._failed(d, exc)
+            return np.full(self.ev.n_instants, np.nan)
+        if not np.all(np.isfinite(c)):      # a step (or the static start) that did not converge: NaN
+            self._failed(d, no_converged_simulation(self.ev, d))
+        return c
+
+    def failed_at(self, x) -> bool:
+        """Whether the simulation of the (scaled) design ``x`` failed (its values hold NaN)."""
+        return not np.all(np.isfinite(self.g(x)))
+
+    def _exact(self, d) -> np.ndarray:
+        """J from the kept trajectory of d (forward) or by a reverse sweep (adjoint)."""
+        try:
+            return self.ev.jacobian(d, self.gradients)
+        except RuntimeError as exc:
+            self._failed(d, exc)
+            return np.full((self.ev.n_instants, d.size), np.nan)
+
+    def _forward_differences(self, d, c0) -> np.ndarray:
+        """The paper's gradients: one extra simulation per design variable."""
+        cols = []
+        for j in range(d.size):
+            dj, hj = d.copy(), self.fd_step * d[j]
+            dj[j] += hj
+            cols.append((self._values(dj) - c0) / hj)
+            self.fd_simulations += 1
+        return np.column_stack(cols)
+
+
+def design_in_units(problem, d) -> str:
+    """``[45.44, 32.69] mm`` of a design ``d`` (SI) in its variables' declared units (``problem.units``:
+    mm for the tubes, ``-`` for densities); one unit per value when they differ."""
+    vals, units = np.round(np.asarray(d, float) / problem.unit_factors, 4).tolist(), problem.units
+    if len(set(units)) == 1:
+        return f"{vals} {units[0]}"
+    return "[" + ", ".join(f"{v} {u}" for v, u in zip(vals, units)) + "]"
+
+
+def no_converged_simulation(ev, d) -> StepConvergenceError:
+    """The error of a simulation of ``d`` (m) whose trajectory holds NaN: where it stopped."""
+    X = np.asarray(ev.trajectory(d))
+    bad = ~np.all(np.isfinite(X), axis=0)
+    k = int(np.argmax(bad)) if bad.any() else -1
+    t = ev.sim.t
+    where = ("the static equilibrium at the start did not converge" if k == 0 else
+             f"time step {k} (t = {t[k]:.6g} s) did not converge" if k > 0 else "a measure is not finite")
+    return StepConvergenceError(f"simulation of the design {design_in_units(ev.problem, d)}: {where}",
+                                float(t[max(k, 0)]))
+
+
+class Recorder:
+    """One history entry per iterate (iteration 0 is the start), sent to ``hooks``."""
+
+    def __init__(self, model: ScaledModel, hooks, method: str, t0: float):
+        self.model, self.hooks, self.method, self.t0 = model, hooks, method, t0
+        self.counts0 = dict(model.ev.counts)      # the evaluator is shared between solves of a process
+        self.entries: list = []
+        self.last_x = None
+
+    def counts(self) -> dict:
+        """Simulations and sensitivity evaluations of this solve so far."""
+        return {k: v - self.counts0[k] for k, v in self.model.ev.counts.items()}
+
+    def __call__(self, x, g) -> None:
+        x, g = np.asarray(x, dtype=float).ravel(), np.asarray(g, dtype=float).ravel()
+        d = self.model.design(x)
+        self.last_x = x
+        counts = self.counts()
+        entry = {"iteration": len(self.entries), "mass_kg": self.model.mass(d),
+                 "max_constraint_mm": float(np.max(g) * self.model.limit * 1e3),
+                 "design_mm": (d * 1e3).tolist(), "design_si": d.tolist(), "dynamic_simulations": counts["simulations"],
+                 "sensitivity_evaluations": counts["sensitivity_evaluations"],
+                 "elapsed_s": time.perf_counter() - self.t0}
+        self.entries.append(entry)
+        self.hooks.record(entry)
+        self.hooks.progress(f"{self.method} iter {entry['iteration']:3d}: mass {entry['mass_kg']:.5f} kg, "
+                            f"max constraint {entry['max_constraint_mm']:.5f} mm, "
+                            f"simulations {entry['dynamic_simulations']}")
