@@ -66,6 +66,7 @@ bounds, with the last accepted iterate.
 from __future__ import annotations
 
 import logging
+from typing import NamedTuple
 
 import numpy as np
 
@@ -280,133 +281,200 @@ def sqp(model, x0, lbx, ubx, max_iter: int, options: dict, on_iterate) -> dict:
     and ``reason`` says why, in words.
     """
     o = dict(SQP_OPTIONS, **options)
-    gam_t, gam_f, eta, s_f, s_t, delta = 1e-5, 1e-5, 1e-4, 2.3, 1.1, 1.0   # Waechter & Biegler 2006
     x = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
-    nx = x.size
     g = model.g(x)
-    ng = g.size
-    out = {"x": x, "lam_g": np.zeros(ng), "lam_x": np.zeros(nx), "iterations": 0,
+    out = {"x": x, "lam_g": np.zeros(g.size), "lam_x": np.zeros(x.size), "iterations": 0,
            "status": "Maximum_Iterations_Exceeded", "success": False, "phase": "main", "reason": "",
            "restorations": 0}
     if not np.all(np.isfinite(g)):
         return _finish(dict(out, status="Simulation_Failed", reason="the start design's simulation failed"),
                        np.inf, x, lbx, ubx)
-    restore = o["restoration"] == "on"
-    qp = QP(nx, ng, [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none" else str(o["qpsol_fallback"]).split(",")))
-    on_iterate(x, g)
-    B = positive_definite(np.asarray(model.hess_f(x)))
-    rho = o["elastic_penalty"]
-    it = _Iterate(model, x, g)
-    filt = [(max(o["theta_max"], 2.0 * it.theta), -np.inf)]
-    f_change, radius = np.inf, o["step_bound"]
-    elastic = False                     # a QP since the last reset of B needed the elastic slack
-    valley, thetas = restore and o["valley_exit"] == "on", [it.theta]     # thetas: the violations since the last restoration
-    while True:
-        trouble = None                  # (status, reason) of a main-phase step that failed
-        if not it.finite():
-            out.update(status="Simulation_Failed", reason="the constraint Jacobian is not finite")
-            break
+    return _FilterSQP(model, x, g, lbx, ubx, max_iter, o, on_iterate, out).run()
+
+
+class _Step(NamedTuple):
+    """The QP's step ``p``, its elastic slack ``t`` and the multipliers of its linearized constraints."""
+    p: np.ndarray
+    t: float
+    lam_g: np.ndarray
+
+
+class _Trial(NamedTuple):
+    """The line search's last trial: step length, accepted, f-type (switching rule), its point and values."""
+    alpha: float
+    accepted: bool
+    f_type: bool
+    x: np.ndarray
+    g: np.ndarray
+
+
+class _FilterSQP:
+    """The state of one :func:`sqp` run (B, the filter, the step bound, the iterate) and its steps: the QP
+    (:meth:`qp_step`), the line search (:meth:`line_search`), a failed step's restoration
+    (:meth:`recover`) and an accepted step's updates (:meth:`accept`)."""
+
+    #: Waechter & Biegler 2006: filter margins gamma_theta, gamma_f; Armijo factor eta; switching rule s_f, s_theta, delta
+    gam_t, gam_f, eta, s_f, s_t, delta = 1e-5, 1e-5, 1e-4, 2.3, 1.1, 1.0
+
+    def __init__(self, model, x, g, lbx, ubx, max_iter: int, o: dict, on_iterate, out: dict):
+        self.model, self.lbx, self.ubx, self.max_iter, self.o, self.on_iterate = model, lbx, ubx, max_iter, o, on_iterate
+        self.out = out
+        self.nx, self.ng = x.size, g.size
+        self.restore = o["restoration"] == "on"
+        self.qp = QP(self.nx, self.ng, [o["qpsol"]] + ([] if o["qpsol_fallback"] == "none"
+                                                       else str(o["qpsol_fallback"]).split(",")))
+        on_iterate(x, g)
+        self.B = positive_definite(np.asarray(model.hess_f(x)))
+        self.rho = o["elastic_penalty"]
+        self.it = _Iterate(model, x, g)
+        self.filt = [(max(o["theta_max"], 2.0 * self.it.theta), -np.inf)]
+        self.f_change, self.radius = np.inf, o["step_bound"]
+        self.elastic = False                # a QP since the last reset of B needed the elastic slack
+        # thetas: the violations since the last restoration
+        self.valley, self.thetas = self.restore and o["valley_exit"] == "on", [self.it.theta]
+
+    def run(self) -> dict:
+        out = self.out
+        while True:
+            if not self.it.finite():
+                out.update(status="Simulation_Failed", reason="the constraint Jacobian is not finite")
+                break
+            stop, trouble, step = self.qp_step()       # trouble: (status, reason) of a main-phase step that failed
+            if stop:
+                break
+            if trouble is None:
+                trial = self.line_search(step.p)
+                if not trial.accepted:
+                    trouble = ("Line_Search_Failed",
+                               f"no acceptable step in {self.o['max_iter_ls']} trials along the QP step")
+            if trouble is not None:
+                if self.recover(trouble):
+                    break
+                continue
+            self.accept(step, trial)
+        return _finish(out, self.it.theta, self.it.x, self.lbx, self.ubx)
+
+    def qp_step(self) -> tuple:
+        """(stop, trouble, step): the QP at the iterate; ``stop`` when converged or at the iteration limit
+        (the status in ``out``), ``trouble`` (status, reason) when the QP failed or its step cannot help."""
+        o, it, out, nx, ng, rho = self.o, self.it, self.out, self.nx, self.ng, self.rho
         H = np.zeros((nx + 1, nx + 1))
-        H[:nx, :nx] = B
+        H[:nx, :nx] = self.B
         H[nx, nx] = 1e-8 * rho      # keeps the QP strictly convex in the slack
-        lo, hi = _box(it.x, lbx, ubx, radius)
-        sol = qp(H, np.append(it.gf, rho), np.hstack([it.J, -np.ones((ng, 1))]), 1.0 - it.g,
-                 np.append(lo, 0.0), np.append(hi, np.inf))
+        lo, hi = _box(it.x, self.lbx, self.ubx, self.radius)
+        sol = self.qp(H, np.append(it.gf, rho), np.hstack([it.J, -np.ones((ng, 1))]), 1.0 - it.g,
+                      np.append(lo, 0.0), np.append(hi, np.inf))
         if sol is None:
-            trouble = ("QP_Failed", f"QP failed ({qp.failure})")
-        else:
-            z, lam_g, lam_x = sol
-            p, t, lam_x = z[:nx], z[nx], lam_x[:nx]
-            out.update(lam_g=lam_g, lam_x=lam_x)
-            dual = float(np.max(np.abs(it.gf + it.J.T @ lam_g + lam_x)))
-            log.debug("sqp iter %d: f %.10g theta %.3g dual %.3g |p| %.3g t %.3g radius %.3g |B| %.3g",
-                      out["iterations"], it.f, it.theta, dual, float(np.max(np.abs(p))), t, radius,
-                      float(np.linalg.norm(B, 2)))
-            if it.theta <= o["tol_pr"] and dual <= o["tol_du"]:
-                out["status"] = "Solve_Succeeded"
-                break
-            if it.theta <= o["tol_pr"] and dual <= o["acceptable_tol_du"] and f_change <= o["acceptable_tol_f"]:
-                out["status"] = "Solved_To_Acceptable_Level"     # stationary to the gradients' accuracy
-                break
-            if out["iterations"] >= max_iter:
-                out["reason"] = "iteration limit reached in the main phase"
-                break
-            if t > o["tol_pr"] and np.max(np.abs(p)) <= 1e-12:
-                trouble = ("Infeasible_Linearization", "the QP's step is zero with a positive elastic slack")
-            elif it.theta > o["tol_pr"] and t >= (1 - 1e-3) * it.theta:
-                trouble = ("Infeasible_Linearization", "the QP's step does not reduce the linearized violation")
-            elif (valley and it.theta > o["theta_max"] and t > o["tol_pr"] and len(thetas) > _VALLEY_ITER
-                  and it.theta > _VALLEY_FALL * thetas[-1 - _VALLEY_ITER]):
-                trouble = ("Infeasible_Valley", f"the violation fell by less than {1 - _VALLEY_FALL:.0%} in "
-                           f"{_VALLEY_ITER} iterations whose QPs needed the elastic slack")
-        if trouble is None:
-            m = float(it.gf @ p)
-            alpha, accepted, f_type = 1.0, False, False
-            for _ls in range(o["max_iter_ls"]):
-                xt = np.clip(it.x + alpha * p, lbx, ubx)
-                gt = model.g(xt)
-                if np.all(np.isfinite(gt)):
-                    ft, tht = float(model.f_expr(xt)), _theta(gt)
-                    f_type = m < 0 and alpha * (-m) ** s_f > delta * it.theta ** s_t
-                    if _acceptable(filt, tht, ft, gam_t, gam_f):
-                        if f_type:
-                            accepted = ft <= it.f + eta * alpha * m
-                        else:
-                            accepted = tht <= (1 - gam_t) * it.theta or ft <= it.f - gam_f * it.theta
-                    log.debug("sqp trial alpha %.3g: f %.10g -> %.10g, theta %.3g -> %.3g, %s, %s", alpha, it.f, ft,
-                              it.theta, tht, "f-type" if f_type else "h-type", "accepted" if accepted else "rejected")
-                    if accepted:
-                        break
-                alpha = (_backtrack(alpha, it.g, it.J @ p, gt, o, it.theta) if o["backtrack"] == "interpolate"
-                         else 0.5 * alpha)
-            if not accepted:
-                trouble = ("Line_Search_Failed", f"no acceptable step in {o['max_iter_ls']} trials along the QP step")
-        if trouble is not None:
-            if not (restore and it.theta > o["tol_pr"]):
-                out.update(status=trouble[0], reason=trouble[1] + " at a feasible point" * (it.theta <= o["tol_pr"]))
-                break
-            log.debug("sqp: %s at theta %.4g; feasibility restoration", trouble[0], it.theta)
-            out["restorations"] += 1
-            filt.append(((1 - gam_t) * it.theta, it.f - gam_f * it.theta))
-            out["phase"] = "restoration"
-            res = _restore(model, it, qp, filt, lbx, ubx, o, out, max_iter, on_iterate)
+            return False, ("QP_Failed", f"QP failed ({self.qp.failure})"), None
+        z, lam_g, lam_x = sol
+        p, t, lam_x = z[:nx], z[nx], lam_x[:nx]
+        out.update(lam_g=lam_g, lam_x=lam_x)
+        dual = float(np.max(np.abs(it.gf + it.J.T @ lam_g + lam_x)))
+        log.debug("sqp iter %d: f %.10g theta %.3g dual %.3g |p| %.3g t %.3g radius %.3g |B| %.3g",
+                  out["iterations"], it.f, it.theta, dual, float(np.max(np.abs(p))), t, self.radius,
+                  float(np.linalg.norm(self.B, 2)))
+        if it.theta <= o["tol_pr"] and dual <= o["tol_du"]:
+            out["status"] = "Solve_Succeeded"
+            return True, None, None
+        if it.theta <= o["tol_pr"] and dual <= o["acceptable_tol_du"] and self.f_change <= o["acceptable_tol_f"]:
+            out["status"] = "Solved_To_Acceptable_Level"     # stationary to the gradients' accuracy
+            return True, None, None
+        if out["iterations"] >= self.max_iter:
+            out["reason"] = "iteration limit reached in the main phase"
+            return True, None, None
+        return False, self._hopeless(p, t), _Step(p, t, lam_g)
+
+    def _hopeless(self, p, t):
+        """(status, reason) when the QP's step cannot reduce the violation (or the path is in a valley), else None."""
+        o, it, thetas = self.o, self.it, self.thetas
+        if t > o["tol_pr"] and np.max(np.abs(p)) <= 1e-12:
+            return ("Infeasible_Linearization", "the QP's step is zero with a positive elastic slack")
+        if it.theta > o["tol_pr"] and t >= (1 - 1e-3) * it.theta:
+            return ("Infeasible_Linearization", "the QP's step does not reduce the linearized violation")
+        if (self.valley and it.theta > o["theta_max"] and t > o["tol_pr"] and len(thetas) > _VALLEY_ITER
+                and it.theta > _VALLEY_FALL * thetas[-1 - _VALLEY_ITER]):
+            return ("Infeasible_Valley", f"the violation fell by less than {1 - _VALLEY_FALL:.0%} in "
+                    f"{_VALLEY_ITER} iterations whose QPs needed the elastic slack")
+        return None
+
+    def line_search(self, p) -> _Trial:
+        """Backtracking along ``p`` until the filter and the switching rule accept a trial."""
+        o, it, model, lbx, ubx = self.o, self.it, self.model, self.lbx, self.ubx
+        m = float(it.gf @ p)
+        alpha, accepted, f_type, xt, gt = 1.0, False, False, None, None
+        for _ls in range(o["max_iter_ls"]):
+            xt = np.clip(it.x + alpha * p, lbx, ubx)
+            gt = model.g(xt)
+            if np.all(np.isfinite(gt)):
+                ft, tht = float(model.f_expr(xt)), _theta(gt)
+                f_type = m < 0 and alpha * (-m) ** self.s_f > self.delta * it.theta ** self.s_t
+                if _acceptable(self.filt, tht, ft, self.gam_t, self.gam_f):
+                    if f_type:
+                        accepted = ft <= it.f + self.eta * alpha * m
+                    else:
+                        accepted = tht <= (1 - self.gam_t) * it.theta or ft <= it.f - self.gam_f * it.theta
+                log.debug("sqp trial alpha %.3g: f %.10g -> %.10g, theta %.3g -> %.3g, %s, %s", alpha, it.f, ft,
+                          it.theta, tht, "f-type" if f_type else "h-type", "accepted" if accepted else "rejected")
+                if accepted:
+                    break
+            alpha = (_backtrack(alpha, it.g, it.J @ p, gt, o, it.theta) if o["backtrack"] == "interpolate"
+                     else 0.5 * alpha)
+        return _Trial(alpha, accepted, f_type, xt, gt)
+
+    def recover(self, trouble) -> bool:
+        """A failed main-phase step: the restoration phase (and the ray to the upper bounds after it) when
+        enabled at an infeasible point; True when the solve stops (the status in ``out``)."""
+        o, out, it, model = self.o, self.out, self.it, self.model
+        if not (self.restore and it.theta > o["tol_pr"]):
+            out.update(status=trouble[0], reason=trouble[1] + " at a feasible point" * (it.theta <= o["tol_pr"]))
+            return True
+        log.debug("sqp: %s at theta %.4g; feasibility restoration", trouble[0], it.theta)
+        out["restorations"] += 1
+        self.filt.append(((1 - self.gam_t) * it.theta, it.f - self.gam_f * it.theta))
+        out["phase"] = "restoration"
+        res = _restore(model, it, self.qp, self.filt, self.lbx, self.ubx, o, out, self.max_iter, self.on_iterate)
+        it = res[-1]
+        if res[0] in _RAY_AFTER:
+            ray = _ray_to_upper(model, it, self.lbx, self.ubx, o, out, self.max_iter, self.on_iterate)
+            if ray[0] is None:
+                res = ray
+            else:
+                res = (ray[0] if ray[0] == "Infeasible_Problem_Detected" else res[0], f"{res[1]}; then {ray[1]}",
+                       ray[-1])
             it = res[-1]
-            if res[0] in _RAY_AFTER:
-                ray = _ray_to_upper(model, it, lbx, ubx, o, out, max_iter, on_iterate)
-                if ray[0] is None:
-                    res = ray
-                else:
-                    res = (ray[0] if ray[0] == "Infeasible_Problem_Detected" else res[0], f"{res[1]}; then {ray[1]}",
-                           ray[-1])
-                it = res[-1]
-            if res[0] is not None:
-                out.update(status=res[0], reason=f"{res[1]} (entered after {trouble[0]}: {trouble[1]})")
-                break
-            out["phase"], f_change, radius, thetas = "main", np.inf, o["step_bound"], [it.theta]
-            if o["hessian_reset"] == "on":     # B learnt the elastic multipliers (up to rho) of the infeasible path
-                B, elastic = positive_definite(np.asarray(model.hess_f(it.x))), False
-            filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)
-            continue
-        if not f_type:
-            filt.append(((1 - gam_t) * it.theta, it.f - gam_f * it.theta))
+        self.it = it
+        if res[0] is not None:
+            out.update(status=res[0], reason=f"{res[1]} (entered after {trouble[0]}: {trouble[1]})")
+            return True
+        out["phase"], self.f_change, self.radius, self.thetas = "main", np.inf, o["step_bound"], [it.theta]
+        if o["hessian_reset"] == "on":     # B learnt the elastic multipliers (up to rho) of the infeasible path
+            self.B, self.elastic = positive_definite(np.asarray(model.hess_f(it.x))), False
+        self.filt[0] = (max(o["theta_max"], min(self.filt[0][0], 2.0 * it.theta)), -np.inf)
+        return False
+
+    def accept(self, step: _Step, trial: _Trial) -> None:
+        """The accepted trial becomes the iterate: the filter, the step bound, B and the history updated."""
+        o, it, out, p, alpha = self.o, self.it, self.out, step.p, trial.alpha
+        if not trial.f_type:
+            self.filt.append(((1 - self.gam_t) * it.theta, it.f - self.gam_f * it.theta))
         if o["step_adapt"] == "on":
-            step = alpha * float(np.max(np.abs(p) / np.maximum(np.abs(it.x), 1e-2)))
-            radius = (min(2.0 * radius, o["step_bound"]) if alpha == 1.0 and step >= 0.99 * radius
-                      else max(2.0 * step, 1e-3 * o["step_bound"]) if alpha < 1.0 else radius)
-        new = _Iterate(model, xt, gt)
-        elastic = elastic or t > o["tol_pr"]
-        if elastic and new.theta <= o["theta_max"] and o["hessian_reset"] == "on":
-            B, elastic = positive_definite(np.asarray(model.hess_f(new.x))), False   # left the elastic mode
+            length = alpha * float(np.max(np.abs(p) / np.maximum(np.abs(it.x), 1e-2)))
+            radius = self.radius
+            self.radius = (min(2.0 * radius, o["step_bound"]) if alpha == 1.0 and length >= 0.99 * radius
+                           else max(2.0 * length, 1e-3 * o["step_bound"]) if alpha < 1.0 else radius)
+        new = _Iterate(self.model, trial.x, trial.g)
+        self.elastic = self.elastic or step.t > o["tol_pr"]
+        if self.elastic and new.theta <= o["theta_max"] and o["hessian_reset"] == "on":
+            self.B, self.elastic = positive_definite(np.asarray(self.model.hess_f(new.x))), False   # left the elastic mode
         elif new.finite():
-            B = _damped_bfgs(B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ lam_g)
-        f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
-        it = new
-        thetas.append(it.theta)
-        filt[0] = (max(o["theta_max"], min(filt[0][0], 2.0 * it.theta)), -np.inf)   # the cap only falls
+            self.B = _damped_bfgs(self.B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ step.lam_g)
+        self.f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
+        self.it = it = new
+        self.thetas.append(it.theta)
+        self.filt[0] = (max(o["theta_max"], min(self.filt[0][0], 2.0 * it.theta)), -np.inf)   # the cap only falls
         out["iterations"] += 1
         out["x"] = it.x
-        on_iterate(it.x, it.g)
-    return _finish(out, it.theta, it.x, lbx, ubx)
+        self.on_iterate(it.x, it.g)
 
 
 def _finish(out, theta, x, lbx, ubx) -> dict:
