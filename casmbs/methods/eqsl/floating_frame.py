@@ -252,107 +252,155 @@ def _stage(problem, formulation: str, opts: dict) -> tuple:
 
 def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
     """The KPA ESL cycle on ``formulation`` from ``design0`` (m) (module docstring)."""
-    opts = parse_options(options)
-    t_start = time.perf_counter()
-    form = problem.formulation(formulation)
-    d = problem.check_start_design(design0)
-    if opts["basis"] == "cycle":
-        problem.model.set_ffr_basis(d)
-    model = build(problem, formulation)         # bad models fail before any simulation
-    system, sim, idx = _stage(problem, formulation, opts)
-    static = StaticProblem(model, len(idx), problem.lower, problem.upper, opts["max_iter"], opts["tol"])
-    staged = d.copy()
-    hooks.progress(f"eqsl-ffr/{formulation}: {len(problem.model.ffr_bodies)} FFR bodies, {len(model.elastic)} "
-                   f"elastic coordinates, {len(idx)} load cases; static NLP {static.n_variables} variables")
-    feas = FeasibleEnd(form.limit, opts)
-    cycles, eq19s, g_prev, d_prev = [], [], None, None
-    n_sims = n_static = inner = 0
-    status, success, message, fixed_point_msg = "", False, "", ""
-    while True:
-        raise_if_requested()
-        if opts["basis"] == "cycle" and cycles:
+    run = _FFRCycle(problem, formulation, parse_options(options), hooks)
+    d = run.prepare(design0)
+    return run.result(run.iterate(d))
+
+
+class _FFRCycle:
+    """One :func:`solve`: the static problem built (:meth:`prepare`), the cycle of simulation, ESLs and
+    static problem (:meth:`iterate`: :meth:`_record`, :meth:`_verdict`, :meth:`_static_step`) and the result
+    (:meth:`result`); the counts and the outcome (status, success, message) are kept here."""
+
+    def __init__(self, problem, formulation: str, opts: dict, hooks):
+        self.problem, self.formulation, self.opts, self.hooks = problem, formulation, opts, hooks
+        self.t_start = time.perf_counter()
+        self.form = problem.formulation(formulation)
+        self.cycles, self.eq19s = [], []
+        self.n_sims = self.n_static = self.inner = 0
+        self.status, self.success, self.message, self.fixed_point_msg = "", False, "", ""
+
+    def prepare(self, design0) -> np.ndarray:
+        """The start design checked, its basis, the static NLP built (bad models fail before any simulation)."""
+        problem, formulation, opts = self.problem, self.formulation, self.opts
+        d = problem.check_start_design(design0)
+        if opts["basis"] == "cycle":
             problem.model.set_ffr_basis(d)
-            system, sim, idx = _stage(problem, formulation, opts)
-            staged = d.copy()
-        try:
-            traj = sim.run(d)
-        except StepConvergenceError as exc:
-            status, message = "simulation_failed", f"simulation at {np.round(d / MM, 3).tolist()} mm failed: {exc}"
-            d = d_prev if d_prev is not None else d
-            break
-        n_sims += 1
+        self.model = build(problem, formulation)         # bad models fail before any simulation
+        self.system, self.sim, self.idx = _stage(problem, formulation, opts)
+        self.static = StaticProblem(self.model, len(self.idx), problem.lower, problem.upper, opts["max_iter"],
+                                    opts["tol"])
+        self.staged = d.copy()
+        self.hooks.progress(f"eqsl-ffr/{formulation}: {len(problem.model.ffr_bodies)} FFR bodies, "
+                            f"{len(self.model.elastic)} elastic coordinates, {len(self.idx)} load cases; static NLP "
+                            f"{self.static.n_variables} variables")
+        self.feas = FeasibleEnd(self.form.limit, opts)
+        return d
+
+    def iterate(self, d) -> np.ndarray:
+        """The cycle from ``d`` until the outcome is set; the design to return (the last simulated one after a
+        failed simulation)."""
+        problem, formulation, opts = self.problem, self.formulation, self.opts
+        g_prev, d_prev = None, None
+        while True:
+            raise_if_requested()
+            if opts["basis"] == "cycle" and self.cycles:
+                problem.model.set_ffr_basis(d)
+                self.system, self.sim, self.idx = _stage(problem, formulation, opts)
+                self.staged = d.copy()
+            try:
+                traj = self.sim.run(d)
+            except StepConvergenceError as exc:
+                self.status = "simulation_failed"
+                self.message = f"simulation at {np.round(d / MM, 3).tolist()} mm failed: {exc}"
+                return d_prev if d_prev is not None else d
+            self.n_sims += 1
+            rec, cases, vals, e19 = self._record(traj, d, g_prev)
+            limit_k = self._verdict(e19, vals)
+            sol = None if self.status else self._static_step(rec, cases, limit_k)
+            self.cycles.append(rec)
+            self.hooks.record({k: rec[k] for k in HISTORY_KEYS})
+            self.hooks.progress(f"eqsl-ffr/{formulation} pass {rec['iteration']}: mass {rec['mass_kg']:.4f} kg, max "
+                                f"{rec['max_constraint_mm']:.4f} mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, "
+                                f"inner {rec['inner_iterations']}, design {np.round(d / MM, 2).tolist()} mm")
+            if sol is None or not sol.success:
+                return d
+            g_prev, d_prev, d = cases.g, d, sol.design
+
+    def _record(self, traj, d, g_prev) -> tuple:
+        """(record, load cases, constraint values, Eq. 19 or None) of the simulated design ``d``."""
+        problem, formulation = self.problem, self.formulation
         _, vals = constraint_values(problem, formulation, traj)
-        cases = load_cases(model, problem.model, traj, idx, d)
-        e19 = None if g_prev is None else esl.eq19(cases.g, g_prev, opts["eq19"])
-        rec = {"iteration": len(cycles), "mass_kg": float(system.structural_mass(d)),
+        cases = load_cases(self.model, problem.model, traj, self.idx, d)
+        e19 = None if g_prev is None else esl.eq19(cases.g, g_prev, self.opts["eq19"])
+        rec = {"iteration": len(self.cycles), "mass_kg": float(self.system.structural_mass(d)),
                "max_constraint_mm": float(vals.max() / MM), "eq19": e19, "inner_iterations": 0,
-               "design_mm": (d / MM).tolist(), "dynamic_simulations": n_sims, "phase": feas.phase,
+               "design_mm": (d / MM).tolist(), "dynamic_simulations": self.n_sims, "phase": self.feas.phase,
                "static_limit_mm": None}
-        rec.update({f"reproduction_{k}": v for k, v in static.reproduction(cases, vals).items()})
+        rec.update({f"reproduction_{k}": v for k, v in self.static.reproduction(cases, vals).items()})
         if e19 is not None:
-            eq19s.append(e19)
-        limit_k = form.limit
+            self.eq19s.append(e19)
+        return rec, cases, vals, e19
+
+    def _verdict(self, e19, vals) -> float:
+        """The static limit of this pass (tightened in the feasible end); the outcome set when the cycle ends
+        here (Eq. 19 met on a feasible design, the cycle limit, the feasible end met or not)."""
+        feas, opts = self.feas, self.opts
+        limit_k = self.form.limit
         if feas.phase == "feasible_end":
             verdict = feas.after_pass(vals.max())
             if verdict == "met":
-                status, success = ("max_cycles", False) if feas.trigger == "max_cycles" else ("converged", True)
-                message = fixed_point_msg + "; " + feas.summary()
+                self.status, self.success = (("max_cycles", False) if feas.trigger == "max_cycles"
+                                             else ("converged", True))
+                self.message = self.fixed_point_msg + "; " + feas.summary()
             elif verdict == "not_met":
-                status, message = "feasible_end_not_met", fixed_point_msg + "; " + feas.summary()
+                self.status, self.message = "feasible_end_not_met", self.fixed_point_msg + "; " + feas.summary()
             else:
                 limit_k = feas.static_limit
         elif e19 is not None and e19 < opts["epsilon"]:
-            fixed_point_msg = (f"Eq. (19) = {e19:.3e} < {opts['epsilon']} after {n_static} cycles: a fixed point of "
-                               f"the ESL cycle, not a certificate of optimality")
+            self.fixed_point_msg = (f"Eq. (19) = {e19:.3e} < {opts['epsilon']} after {self.n_static} cycles: a fixed "
+                                    f"point of the ESL cycle, not a certificate of optimality")
             if feas.starts(vals.max()):
                 limit_k = feas.static_limit
             else:
-                status, success, message = "converged", True, fixed_point_msg
-        elif n_static >= opts["max_cycles"]:
-            fixed_point_msg = f"no convergence by Eq. (19) in {opts['max_cycles']} cycles"
+                self.status, self.success, self.message = "converged", True, self.fixed_point_msg
+        elif self.n_static >= opts["max_cycles"]:
+            self.fixed_point_msg = f"no convergence by Eq. (19) in {opts['max_cycles']} cycles"
             if feas.starts(vals.max(), trigger="max_cycles"):
                 limit_k = feas.static_limit
             else:
-                status, message = "max_cycles", fixed_point_msg
-        sol = None
-        if not status:
-            sol = static.solve(cases, limit_k)
-            n_static += 1
-            inner += sol.iterations
-            rec.update({"inner_iterations": sol.iterations, "static_status": sol.status, "static_limit_mm": limit_k / MM,
-                        "static_mass_kg": sol.mass_kg, "static_max_constraint_mm": sol.static_max_constraint_mm})
-            if not sol.success:
-                status = f"static_{sol.status}"
-                message = f"static problem of cycle {n_static} failed ({sol.status}); returning the last simulated design"
-        cycles.append(rec)
-        hooks.record({k: rec[k] for k in HISTORY_KEYS})
-        hooks.progress(f"eqsl-ffr/{formulation} pass {rec['iteration']}: mass {rec['mass_kg']:.4f} kg, max "
-                       f"{rec['max_constraint_mm']:.4f} mm, Eq.19 {'-' if e19 is None else f'{e19:.3e}'}, inner "
-                       f"{rec['inner_iterations']}, design {np.round(d / MM, 2).tolist()} mm")
-        if sol is None or not sol.success:
-            break
-        g_prev, d_prev, d = cases.g, d, sol.design
-    if opts["basis"] == "cycle" and not np.array_equal(d, staged):
-        problem.model.set_ffr_basis(d)           # the returned design's own basis (after a failed simulation)
-        system, sim, idx = _stage(problem, formulation, opts)
-    extra = {"esl": "Kang-Park-Arora: f_eq = K_ff(x_it) q_f(t_n) per FFR body",
-             "basis": ("recomputed at each cycle's design (the problem's model keeps the returned design's basis)"
-                       if opts["basis"] == "cycle" else "fixed (the problem's)"),
-             "static_solves": n_static, "cycles": cycles, "eq19": eq19s, "eq19_reading": opts["eq19"],
-             "epsilon": opts["epsilon"], "eqsl_options": opts, "feasibility_phase": feas.record(),
-             "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
-                            "inequalities": static.n_inequalities, "load_cases": len(idx)},
-             "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014)"}
-    if opts["kkt"] == "on":
-        from ...design.optimality import kkt_check
-        try:
-            extra["kkt"] = kkt_check(problem, formulation, d, sim=sim)
-        except (InputError, RuntimeError) as exc:
-            log.warning("KKT check failed: %s", exc)
-            extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
-    wall = time.perf_counter() - t_start
-    return OptimizationResult(
-        method="eqsl-ffr", formulation=formulation, success=success, status=status, message=message, design=d,
-        mass_kg=float(system.structural_mass(d)), iterations=n_static, inner_iterations=inner,
-        dynamic_simulations=n_sims, wall_time_s=wall, history=[{k: c[k] for k in HISTORY_KEYS} for c in cycles],
-        extra=extra)
+                self.status, self.message = "max_cycles", self.fixed_point_msg
+        return limit_k
+
+    def _static_step(self, rec: dict, cases: LoadCases, limit_k: float):
+        """The static problem of this pass at ``limit_k`` (m), its figures added to ``rec``."""
+        sol = self.static.solve(cases, limit_k)
+        self.n_static += 1
+        self.inner += sol.iterations
+        rec.update({"inner_iterations": sol.iterations, "static_status": sol.status, "static_limit_mm": limit_k / MM,
+                    "static_mass_kg": sol.mass_kg, "static_max_constraint_mm": sol.static_max_constraint_mm})
+        if not sol.success:
+            self.status = f"static_{sol.status}"
+            self.message = (f"static problem of cycle {self.n_static} failed ({sol.status}); returning the last "
+                            f"simulated design")
+        return sol
+
+    def result(self, d) -> OptimizationResult:
+        """The result at ``d`` (its own basis restored), with the cycle records and the KKT check."""
+        problem, formulation, opts = self.problem, self.formulation, self.opts
+        if opts["basis"] == "cycle" and not np.array_equal(d, self.staged):
+            problem.model.set_ffr_basis(d)           # the returned design's own basis (after a failed simulation)
+            self.system, self.sim, self.idx = _stage(problem, formulation, opts)
+        static = self.static
+        extra = {"esl": "Kang-Park-Arora: f_eq = K_ff(x_it) q_f(t_n) per FFR body",
+                 "basis": ("recomputed at each cycle's design (the problem's model keeps the returned design's basis)"
+                           if opts["basis"] == "cycle" else "fixed (the problem's)"),
+                 "static_solves": self.n_static, "cycles": self.cycles, "eq19": self.eq19s,
+                 "eq19_reading": opts["eq19"], "epsilon": opts["epsilon"], "eqsl_options": opts,
+                 "feasibility_phase": self.feas.record(),
+                 "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
+                                "inequalities": static.n_inequalities, "load_cases": len(self.idx)},
+                 "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014)"}
+        if opts["kkt"] == "on":
+            from ...design.optimality import kkt_check
+            try:
+                extra["kkt"] = kkt_check(problem, formulation, d, sim=self.sim)
+            except (InputError, RuntimeError) as exc:
+                log.warning("KKT check failed: %s", exc)
+                extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
+        wall = time.perf_counter() - self.t_start
+        return OptimizationResult(
+            method="eqsl-ffr", formulation=formulation, success=self.success, status=self.status,
+            message=self.message, design=d, mass_kg=float(self.system.structural_mass(d)), iterations=self.n_static,
+            inner_iterations=self.inner, dynamic_simulations=self.n_sims, wall_time_s=wall,
+            history=[{k: c[k] for k in HISTORY_KEYS} for c in self.cycles], extra=extra)
