@@ -28,7 +28,7 @@ import traceback
 from .errors import CasmbsError, InputError
 from . import interrupts
 from .cli_commands import (add_animate_parser, add_options_parser, cmd_check_gradients, cmd_report,
-                           cmd_simulate, cmd_solve, cmd_study, load)
+                           cmd_simulate, cmd_solve, cmd_study, load, method_help)
 
 __all__ = ["main", "build_parser", "error_text", "load"]
 
@@ -56,7 +56,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("solve", help="optimize the design, write result.json")
     common(p)
     p.add_argument("--formulation", required=True)
-    p.add_argument("--method", required=True, help="simultaneous | simultaneous-ipopt | nested | nested-fd | eqsl | eqsl+nested")
+    p.add_argument("--method", required=True, metavar="METHOD", help=method_help())
     p.add_argument("--solver-option", action="append", metavar="NAME=VALUE", help="passed to the solver")
     p.add_argument("--out", required=True)
     p.set_defaults(func=cmd_solve)
@@ -81,7 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("study", help="many solves on Dask: multi-start, sweeps, methods compared; study.parquet")
     common(p, design=False)
     p.add_argument("--formulation", required=True, help="comma-separated formulation names of the problem")
-    p.add_argument("--method", required=True, help="comma-separated, e.g. eqsl,nested")
+    p.add_argument("--method", required=True, metavar="METHOD[,METHOD]", help=method_help(several=True))
     p.add_argument("--starts", type=int, default=None, help="N Latin-hypercube start designs in the bounds")
     p.add_argument("--seed", type=int, default=None, help="seed of the start designs (default: fixed)")
     p.add_argument("--sweep", action="append", metavar="NAME=A:B:N",

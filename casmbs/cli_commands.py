@@ -95,6 +95,28 @@ def _check_methods(text: str | None) -> list | None:
     return items
 
 
+def method_help(several: bool = False) -> str:
+    """The ``--method`` help: the names of the methods registry (:data:`casmbs.methods.METHODS`)."""
+    from .methods import METHODS
+
+    names = " | ".join(METHODS)
+    return (f"comma-separated, each one of: {names}" if several else f"one of: {names}") + \
+        " (casmbs options METHOD: its --solver-option names)"
+
+
+def check_method_names(text: str, several: bool = False) -> list:
+    """``--method``: one name, or with ``several`` a comma-separated list (``casmbs study``), each registered
+    in :data:`casmbs.methods.METHODS`; checked before anything is loaded or built."""
+    from .methods import METHODS
+
+    items = [m.strip() for m in text.split(",")] if several else [text]
+    bad = [m for m in items if m not in METHODS]
+    if bad or not any(items):
+        raise InputError(f"--method {text!r}: unknown {', '.join(repr(m) for m in bad) or 'empty list'} "
+                         f"(known: {', '.join(METHODS)})")
+    return items
+
+
 def _holding(args, out: Path):
     """The lock of the ``--out`` folder for this run (:func:`casmbs.results.folder_lock`)."""
     from .results import folder_lock
@@ -239,6 +261,7 @@ IPOPT_HINTS = {
 def cmd_solve(args) -> int:
     from .report.solve_job import check_options, run_solve_job
 
+    check_method_names(args.method)
     options = _parse_sets(args.solver_option, "--solver-option")
     out = check_out(args.out)
     _, problem = load(args.problem, _parse_sets(args.set), args.small)
@@ -310,6 +333,7 @@ def cmd_study(args) -> int:
     from .study.cases import build_cases
 
     require_study_extra()
+    check_method_names(args.method, several=True)
     if args.workers is not None and args.scheduler is not None:
         raise InputError("--workers and --scheduler: give one (workers start a local cluster)")
     if args.workers is not None and args.workers < 1:
@@ -371,6 +395,8 @@ def cmd_options(args) -> int:
     from .methods import METHODS
     from .methods.option_table import text
 
+    if args.method is not None:
+        check_method_names(args.method)
     print("\n".join(text(m) for m in ([args.method] if args.method else METHODS)), end="")
     return 0
 
