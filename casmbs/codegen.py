@@ -310,17 +310,7 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
     t0 = time.perf_counter()
     functions = list(functions)
     flags = default_flags() if flags is None else tuple(flags)
-    names = [f.name() for f in functions]
-    if len(set(names)) != len(names):
-        raise InputError(f"functions: names must be unique, got {names}")
-    unknown = set(jacobian) - set(names)
-    if unknown:
-        raise InputError(f"jacobian: {sorted(unknown)} are not among the functions {names}")
-    custom = dict(jacobian) if isinstance(jacobian, dict) else {}
-    for name, jf in custom.items():
-        if not isinstance(jf, ca.Function) or jf.name() != f"jac_{name}":
-            raise InputError(f"jacobian[{name!r}]: must be a ca.Function named 'jac_{name}', got {jf!r}")
-    jacobian = tuple(jacobian)
+    names, custom, jacobian = _checked_jacobians(functions, jacobian)
     cc = compiler()
     cc_id = _compiler_identity(cc) if cc else None
     if cc is None or cc_id is None:
@@ -336,27 +326,14 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
     except OSError as exc:
         return _fallback(functions, t0, f"compile cache folder not usable ({exc})", flags=flags)
     path = folder / f"{stem}_{key}.so"
-    if path.exists():
-        why = _mismatch(path)
-        if why:   # no record: a library of an earlier casmbs, or a parallel compile renaming it just now
-            log.log(logging.INFO if why.startswith("no valid checksum") else logging.WARNING,
-                    "cached library %s is not loaded: %s; compiling it again", path, why)
-        else:
-            try:
-                loaded = _load(functions, path)
-                return CompileResult(loaded, True, True, str(path), time.perf_counter() - t0, flags=flags)
-            except RuntimeError as exc:  # unreadable library: compile it again below
-                log.warning("cached library %s does not load (%s); compiling it again", path, exc)
+    hit = _cached(functions, path, t0, flags)
+    if hit is not None:
+        return hit
     if not build:
         return _fallback(functions, t0, f"{stem}: not in the compile cache", logging.INFO, flags=flags)
 
     try:
-        cg = ca.CodeGenerator(f"casmbs_{stem}_{key}", {"with_header": False})
-        for f in functions:
-            cg.add(f)
-            if f.name() in jacobian:
-                cg.add(custom[f.name()] if f.name() in custom else f.jacobian())
-        source = cg.dump() + extra_source
+        source = _generate(functions, jacobian, custom, f"casmbs_{stem}_{key}") + extra_source
     except RuntimeError as exc:   # e.g. a plugin without code generation (rootfinder 'newton')
         return _fallback(functions, t0, f"{stem}: code generation failed ({exc})", flags=flags)
     size = len(source)
@@ -364,7 +341,63 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
         return _fallback(functions, t0, f"{stem}: generated C is {size / 1e6:.1f} MB, above the "
                          f"{max_source_bytes / 1e6:.1f} MB limit for automatic compilation", logging.INFO,
                          source_bytes=size, flags=flags)
+    failure = _build_library(cc, flags, source, folder, stem, path)
+    if failure:
+        return _fallback(functions, t0, failure, source_bytes=size, flags=flags)
+    loaded = _load(functions, path)
+    dt = time.perf_counter() - t0
+    log.info("compiled %s in %.1f s -> %s", stem, dt, path)
+    return CompileResult(loaded, True, False, str(path), dt, size, flags=flags)
 
+
+def _checked_jacobians(functions, jacobian) -> tuple:
+    """(names, custom Jacobians {name: function}, names with a Jacobian) of :func:`compile_functions`'
+    arguments, checked: unique names, Jacobians of known functions, custom ones named ``jac_<name>``."""
+    names = [f.name() for f in functions]
+    if len(set(names)) != len(names):
+        raise InputError(f"functions: names must be unique, got {names}")
+    unknown = set(jacobian) - set(names)
+    if unknown:
+        raise InputError(f"jacobian: {sorted(unknown)} are not among the functions {names}")
+    custom = dict(jacobian) if isinstance(jacobian, dict) else {}
+    for name, jf in custom.items():
+        if not isinstance(jf, ca.Function) or jf.name() != f"jac_{name}":
+            raise InputError(f"jacobian[{name!r}]: must be a ca.Function named 'jac_{name}', got {jf!r}")
+    return names, custom, tuple(jacobian)
+
+
+def _cached(functions, path: Path, t0: float, flags: tuple) -> CompileResult | None:
+    """The library at ``path`` loaded, if it is there, matches its checksum record and loads; else None
+    (and the reason logged: it is compiled again)."""
+    if not path.exists():
+        return None
+    why = _mismatch(path)
+    if why:   # no record: a library of an earlier casmbs, or a parallel compile renaming it just now
+        log.log(logging.INFO if why.startswith("no valid checksum") else logging.WARNING,
+                "cached library %s is not loaded: %s; compiling it again", path, why)
+        return None
+    try:
+        loaded = _load(functions, path)
+        return CompileResult(loaded, True, True, str(path), time.perf_counter() - t0, flags=flags)
+    except RuntimeError as exc:  # unreadable library: compile it again below
+        log.warning("cached library %s does not load (%s); compiling it again", path, exc)
+        return None
+
+
+def _generate(functions, jacobian: tuple, custom: dict, name: str) -> str:
+    """The C of ``functions`` and of the Jacobians asked for (custom ones as given); RuntimeError when
+    CasADi cannot generate code for one."""
+    cg = ca.CodeGenerator(name, {"with_header": False})
+    for f in functions:
+        cg.add(f)
+        if f.name() in jacobian:
+            cg.add(custom[f.name()] if f.name() in custom else f.jacobian())
+    return cg.dump()
+
+
+def _build_library(cc: str, flags: tuple, source: str, folder: Path, stem: str, path: Path) -> str:
+    """Compile ``source`` and move the library and its checksum record to ``path`` atomically (temporary
+    files in ``folder``, removed whatever happens); '' on success, else why it failed."""
     c_file = so_tmp = record_tmp = ""
     try:
         _remove_stale_temps(folder, stem)
@@ -375,16 +408,14 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
         so_fd, so_tmp = tempfile.mkstemp(prefix=prefix, suffix=".so.tmp", dir=folder)
         os.close(so_fd)
         cmd = [cc, *flags, "-fPIC", "-shared", c_file, "-o", so_tmp, "-lm"]
-        log.info("compiling %s (%.1f MB of C): %s", stem, size / 1e6, " ".join(cmd))
+        log.info("compiling %s (%.1f MB of C): %s", stem, len(source) / 1e6, " ".join(cmd))
         try:
             out = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
         except (OSError, subprocess.SubprocessError) as exc:
-            return _fallback(functions, t0, f"{stem}: compiler {cc} failed to run ({exc})",
-                             source_bytes=size, flags=flags)
+            return f"{stem}: compiler {cc} failed to run ({exc})"
         if out.returncode != 0:
             tail = "\n".join(out.stderr.strip().splitlines()[-5:])
-            return _fallback(functions, t0, f"{stem}: compilation failed (exit {out.returncode}): {tail}",
-                             source_bytes=size, flags=flags)
+            return f"{stem}: compilation failed (exit {out.returncode}): {tail}"
         os.chmod(so_tmp, 0o755)     # never group- or world-writable, whatever the umask
         with open(so_tmp, "rb") as fh:
             os.fsync(fh.fileno())
@@ -397,16 +428,12 @@ def compile_functions(functions, *, jacobian=(), cache_dir=None, flags=None,
         os.replace(so_tmp, path)    # atomic: a parallel process sees the old file or the whole new one
         os.replace(record_tmp, _record_path(path))
     except OSError as exc:
-        return _fallback(functions, t0, f"{stem}: cannot write to the compile cache {folder} ({exc})",
-                         source_bytes=size, flags=flags)
+        return f"{stem}: cannot write to the compile cache {folder} ({exc})"
     finally:
         for tmp in (c_file, so_tmp, record_tmp):
             if tmp and os.path.exists(tmp):
                 os.remove(tmp)
-    loaded = _load(functions, path)
-    dt = time.perf_counter() - t0
-    log.info("compiled %s in %.1f s -> %s", stem, dt, path)
-    return CompileResult(loaded, True, False, str(path), dt, size, flags=flags)
+    return ""
 
 
 def compiled(function: ca.Function, cache_dir=None, flags=None, jacobian: bool = True) -> ca.Function:

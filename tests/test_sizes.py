@@ -26,8 +26,6 @@ MODULES_ALLOWED: dict[str, tuple[int, str]] = {
 
 #: "path::qualified function name" -> (lines at most, why it may exceed FUNCTION_LINES)
 FUNCTIONS_ALLOWED: dict[str, tuple[int, str]] = {
-    "codegen.py::compile_functions": (118, "issue 24: not split yet; the kernel cache's key, lookup, "
-                                           "compile and fallback in one function"),
 }
 
 
