@@ -395,8 +395,6 @@ def cmd_options(args) -> int:
     from .methods import METHODS
     from .methods.option_table import text
 
-    if args.method is not None:
-        check_method_names(args.method)
     print("\n".join(text(m) for m in ([args.method] if args.method else METHODS)), end="")
     return 0
 

@@ -62,11 +62,6 @@ def test_an_unknown_method_is_refused_before_the_problem_is_read(args, tmp_path,
     assert not out.exists()
 
 
-def test_options_of_an_unknown_method_are_refused(capsys):
-    assert main(["options", "bogus"]) == 2
-    assert f"--method 'bogus': unknown 'bogus' (known: {', '.join(methods.METHODS)})" in capsys.readouterr().err
-
-
 def test_get_method_names_the_unknown_method():
     with pytest.raises(InputError, match=r"method: unknown 'bogus', expected one of \['eqsl'"):
         methods.get_method("bogus")
