@@ -52,6 +52,8 @@ ROOT = Path(__file__).resolve().parents[1]
 #: the last commit on main before the redesign's first commit (module docstring)
 BASELINE = "f8b689f61d353166be78c5105d17ef7c181ff480"
 NUMBER = r"([-+]?\d+(?:\.\d+)?(?:[eE][-+]?\d+)?)"
+#: a row of bench_simultaneous's table: problem, formulation, method (the key), steps, iterations, wall s, CPU s
+SIMULTANEOUS_ROW = rf"^\s*(?P<key>\S+\s+\S+\s+(?:simultaneous\S*|nested\S*))\s+\d+\s+\d+\s+{NUMBER}\s+{NUMBER}"
 
 
 @dataclass(frozen=True)
@@ -84,8 +86,8 @@ BENCHES = {
     )),
     "simultaneous": Bench("simultaneous", ("{python}", "scripts/bench_simultaneous.py", "--cases", "shipped",
                                            "--rounds", "1"), (
-        ("{key} wall s", rf"^\s*(?P<key>\S+\s+\S+\s+(?:simultaneous\S*|nested\S*))\s+\d+\s+\d+\s+{NUMBER}\s+{NUMBER}", 1),
-        ("{key} CPU s", rf"^\s*(?P<key>\S+\s+\S+\s+(?:simultaneous\S*|nested\S*))\s+\d+\s+\d+\s+{NUMBER}\s+{NUMBER}", 2),
+        ("{key} wall s", SIMULTANEOUS_ROW, 1),
+        ("{key} CPU s", SIMULTANEOUS_ROW, 2),
     )),
     "report": Bench("report", ("{python}", "-m", "casmbs.cli", "report", "--small", "--no-checks", "--out", "{out}")),
 }
@@ -232,6 +234,10 @@ def main(argv=None) -> int:
         ap.error(f"--only {args.only!r}: unknown {unknown or 'empty list'} (known: {', '.join(BENCHES)})")
     if args.pairs < 1:
         ap.error(f"--pairs: must be >= 1, got {args.pairs}")
+    known = subprocess.run(["git", "rev-parse", "--verify", "--quiet", f"{args.baseline}^{{commit}}"], cwd=ROOT,
+                           capture_output=True, text=True)
+    if known.returncode != 0:
+        ap.error(f"--baseline {args.baseline!r}: not a commit of this repository")
     cache_root = Path(args.cache_root or tempfile.mkdtemp(prefix="bench_redesign_cache_"))
     hide = None if args.with_exudyn else hidden_exudyn()
     base_path = add_worktree(args.baseline)

@@ -313,11 +313,13 @@ class _FilterSQP:
     (:meth:`qp_step`), the line search (:meth:`line_search`), a failed step's restoration
     (:meth:`recover`) and an accepted step's updates (:meth:`accept`)."""
 
-    #: Waechter & Biegler 2006: filter margins gamma_theta, gamma_f; Armijo factor eta; switching rule s_f, s_theta, delta
+    #: Waechter & Biegler 2006: the filter's margins gamma_theta, gamma_f; the Armijo factor eta; the
+    #: switching rule's s_f, s_theta, delta
     gam_t, gam_f, eta, s_f, s_t, delta = 1e-5, 1e-5, 1e-4, 2.3, 1.1, 1.0
 
     def __init__(self, model, x, g, lbx, ubx, max_iter: int, o: dict, on_iterate, out: dict):
-        self.model, self.lbx, self.ubx, self.max_iter, self.o, self.on_iterate = model, lbx, ubx, max_iter, o, on_iterate
+        self.model, self.lbx, self.ubx, self.max_iter = model, lbx, ubx, max_iter
+        self.o, self.on_iterate = o, on_iterate
         self.out = out
         self.nx, self.ng = x.size, g.size
         self.restore = o["restoration"] == "on"
@@ -465,7 +467,8 @@ class _FilterSQP:
         new = _Iterate(self.model, trial.x, trial.g)
         self.elastic = self.elastic or step.t > o["tol_pr"]
         if self.elastic and new.theta <= o["theta_max"] and o["hessian_reset"] == "on":
-            self.B, self.elastic = positive_definite(np.asarray(self.model.hess_f(new.x))), False   # left the elastic mode
+            # left the elastic mode
+            self.B, self.elastic = positive_definite(np.asarray(self.model.hess_f(new.x))), False
         elif new.finite():
             self.B = _damped_bfgs(self.B, new.x - it.x, new.gf - it.gf + (new.J - it.J).T @ step.lam_g)
         self.f_change = abs(new.f - it.f) / max(abs(it.f), 1e-300)
