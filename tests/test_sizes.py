@@ -16,18 +16,10 @@ OTHERS = "issue 24: other engineers' files this session"
 
 #: module (path under casmbs/) -> (lines at most, why it may exceed MODULE_LINES)
 MODULES_ALLOWED: dict[str, tuple[int, str]] = {
-    "dynamics/simulate.py": (653, OTHERS + " (v0, the basis parameters and the static round-off stop merged "
-                                           "after this allowlist was written)"),
-    "methods/nested.py": (649, OTHERS + " (the MMA drivers and the checkpoint options merged after it)"),
 }
 
 #: "path::qualified function name" -> (lines at most, why it may exceed FUNCTION_LINES)
 FUNCTIONS_ALLOWED: dict[str, tuple[int, str]] = {
-    "optim/filter_sqp.py::sqp": (137, OTHERS),
-    "methods/eqsl/floating_frame.py::solve": (106, "issue 24: not split yet; the KPA ESL cycle merged with the "
-                                                   "FFR bodies this session (the cycle's solve is split already)"),
-    "codegen.py::compile_functions": (118, "issue 24: not split yet; the kernel cache's key, lookup, "
-                                           "compile and fallback in one function"),
 }
 
 
