@@ -65,3 +65,11 @@ def test_an_unknown_method_is_refused_before_the_problem_is_read(args, tmp_path,
 def test_get_method_names_the_unknown_method():
     with pytest.raises(InputError, match=r"method: unknown 'bogus', expected one of \['eqsl'"):
         methods.get_method("bogus")
+
+
+def test_casmbs_options_names_a_registered_method_without_declarations(registered, capsys):
+    """``casmbs options`` on a method registered only in ``METHODS`` says its options are not declared,
+    instead of a KeyError traceback (and the full list still prints)."""
+    assert main(["options", registered]) == 0
+    assert "not declared yet" in capsys.readouterr().out
+    assert main(["options"]) == 0

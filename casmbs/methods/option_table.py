@@ -31,9 +31,12 @@ END_SUMMARY = "<!-- end of the method table -->"
 
 
 def declared(method: str) -> MethodOptions | None:
-    """The method's declared options; None while its module declares none. InputError for an unknown method."""
+    """The method's declared options; None while its module declares none (or a method registered in
+    ``METHODS`` has no entry in :data:`DECLARATIONS`). InputError for an unknown method."""
     if method not in METHODS:
         raise InputError(f"method: unknown {method!r}, expected one of {sorted(METHODS)}")
+    if method not in DECLARATIONS:
+        return None
     mod, attr = DECLARATIONS[method].split(":")
     return getattr(importlib.import_module(mod), attr, None)
 
