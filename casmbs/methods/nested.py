@@ -92,6 +92,9 @@ discrete adjoint only, reduced coordinates and at most 8 (aggregated) constraint
 ``extra["checkpoint"]``: snapshots, recomputed steps, the recomputation ratio and the peak bytes stored,
 of the last gradient.
 
+FFR bodies: ``ffr_basis`` ``follow`` (default: the bases recomputed at every design, the gradient through the
+reduction, :mod:`casmbs.methods.nested_ffr`) or ``fixed`` (the problem's basis throughout).
+
 Other options: ``driver``; ``fd_step`` (relative
 forward-difference step, nested-fd only, default 1e-6); ``max_iter`` (100);
 ``kkt_check`` (default true: ``extra["driver_kkt"]``, the driver's multipliers
@@ -115,6 +118,7 @@ from ..quiet import c_stdout_captured
 from ..results import OptimizationResult
 from ..optim.filter_sqp import QP_QUIET, sqp
 from ..optim.mma import MMA_OPTIONS, check_options as check_mma_options, mma
+from . import nested_ffr
 from .callbacks import IterationCallback
 from .options import MethodOptions, Option, OptionSet, check_ipopt_options, parse_number
 from .sqp_options import SQP_DECLARED
@@ -165,6 +169,7 @@ OPTIONS = OptionSet("nested", (
     Option("adjoint_memory_mb", "number", DEFAULTS["adjoint_memory_mb"], "memory budget of the stored trajectory "
            "(MB), which sets the number of snapshots (with checkpoint=uniform|binomial)", unit="MB"),
     Option("checkpoints", "number", DEFAULTS["checkpoints"], "number of snapshots (instead of a budget)"),
+    nested_ffr.OPTION,
 ))
 DECLARED = MethodOptions("nested", "simulate, exact forward (or adjoint) sensitivities through every converged Newton "
                          "step, a filter line-search SQP", (OPTIONS, SQP_DECLARED),
@@ -538,6 +543,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     if own["driver"] == "ipopt-lbfgs":
         check_ipopt_options(dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))
     d0 = problem.check_start_design(design0)
+    follow = nested_ffr.follows(problem, own, options)
     t0 = time.perf_counter()
     if fd:
         mode, why = "fd", "nested-fd"
@@ -549,6 +555,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         n_values = evaluator(problem, formulation, own["aggregation"]).n_instants
         mode, why = choose_gradients(own["gradients"], n_values, d0.size)
     model = ScaledModel(problem, formulation, mode, own["fd_step"], own["aggregation"], own["checkpointing"])
+    if follow:
+        model.ev = nested_ffr.following(model.ev, problem, formulation, own["aggregation"])
     times0 = dict(model.ev.times)
     lbx, ubx = np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref
     recorder = Recorder(model, hooks, method, t0)
@@ -586,6 +594,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
              "scaling": {"x": "d / upper", "f": "mass / mass(upper)", "g": "c / limit"}}
     if fd:
         extra["fd_step"] = own["fd_step"]
+    if follow:
+        extra["ffr_basis"] = model.ev.summary()
     if own["driver"] == "mma":
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
                         "inner_iterations": out["inner_iterations"], "evaluations": out["evaluations"],
