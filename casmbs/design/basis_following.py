@@ -13,7 +13,7 @@ of :class:`casmbs.design.sensitivities.ConstraintSensitivities` (``values``, ``j
 
 * ``forward``, without aggregation: the direct recursion with ``Simulator.basis_jacobian`` set (the step
   kernels, the static start and the measure add the basis's own derivative); its kernels hold that design's
-  basis, so they are built (and, on long runs, compiled) per design;
+  basis, so they are built per design, and run in the VM;
 * ``discrete_adjoint``, with or without aggregation: :mod:`casmbs.design.adjoint_ffr`, one backward sweep in
   ``(d, beta)`` built once for every design, then ``[1; B]^T``.
 
@@ -141,7 +141,13 @@ class FollowingBasis:
         if mode == "forward":
             self._hold(d)                     # the recursion's measure rows are built with the model's bases
             st.ev.sim.basis_jacobian = B
-            J = st.ev.jacobian(d, "forward")
+            # its kernels hold this design's basis: compiled per design they cost more than they save (the
+            # robot, 1320 steps: 14 s with the compile against 2 s in the VM), so they stay in the VM
+            compiled, st.ev.sim.compiled = st.ev.sim.compiled, False
+            try:
+                J = st.ev.jacobian(d, "forward")
+            finally:
+                st.ev.sim.compiled = compiled
         else:
             J = following_gradient(self._adjoint_function(st), st.ev.sim, X, d, B)[1]
         self.times["sensitivity_s"] += time.perf_counter() - t0
