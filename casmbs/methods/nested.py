@@ -135,7 +135,8 @@ DRIVERS = ("auto", "sqp", "mma", "ipopt", "ipopt-lbfgs", "sqpmethod")
 AUTO_SQP_MAX_DESIGN = 100
 DEFAULTS = {"driver": "auto", "sensitivity": None, "gradients": "auto", "fd_step": 1e-6, "max_iter": 100,
             "kkt_check": True, "aggregate": "none", "ks_rho": None, "pnorm_p": None, "aggregate_over": "global",
-            "every_step": False, "checkpoint": "off", "adjoint_memory_mb": None, "checkpoints": None}
+            "every_step": False, "checkpoint": "off", "adjoint_memory_mb": None, "checkpoints": None,
+            "ffr_basis": nested_ffr.DEFAULT}
 GRADIENTS = ("forward", "adjoint", "auto")
 IPOPT_DEFAULTS = {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes", "tol": 1e-8}
 SQPMETHOD_DEFAULTS = {"hessian_approximation": "limited-memory", "qpsol": "qrqp", "print_header": False,
