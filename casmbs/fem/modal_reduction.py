@@ -40,6 +40,7 @@ the basis, so every invariant is an exact expression of the design for a fixed `
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import casadi as ca
@@ -288,8 +289,19 @@ def _euler_bernoulli(p: dict) -> bool:
 
 def _reduced_stiffness(mesh: BodyMesh, Phi: np.ndarray, k: int, EA: float, EI: float, c_shear: float) -> np.ndarray:
     P = Phi[mesh.element_dofs(k)]
-    Ke = np.asarray(ca.evalf(element_stiffness(mesh, k, {"EA": EA, "EI": EI, "c_shear": c_shear})))
-    return P.T @ Ke @ P
+    _, _, L, alpha = mesh.elements[k]
+    return P.T @ _unit_stiffness(float(L), float(alpha), EA, EI, c_shear) @ P
+
+
+@functools.lru_cache(maxsize=4096)
+def _unit_stiffness(L: float, alpha: float, EA: float, EI: float, c_shear: float) -> np.ndarray:
+    """The body-frame stiffness (6, 6) of an element of length ``L`` (m) at angle ``alpha`` (rad) for the unit
+    values ``EA, EI, c_shear``, numeric and read-only: the basis parameters need it for every basis (the SX
+    build and evaluation of :func:`element_stiffness` was a third of a basis recomputation on the robot)."""
+    T = ca.DM(frame2d.transformation(alpha))
+    Ke = np.asarray(ca.evalf(T.T @ frame2d.local_stiffness(EA, EI, c_shear, L) @ T), float)
+    Ke.flags.writeable = False
+    return Ke
 
 
 def _groups(props: list) -> list:
