@@ -7,8 +7,9 @@
    design) against the nonlinear-FE robot at the same mesh (n_sub = 1, the paper's 2 elements per link):
    the maxima and max_n |c_FFR(t_n) - c_FE(t_n)| / max_n c_FE, per k.
 2. The fixed basis's error: the same designs with the basis of the start design (50 mm).
-3. Timing: the simulation wall time of each (kernels compiled, the chord stepper), run ``--repeat`` times,
-   the best of ``--repeat`` runs, and the ratio FFR / FE; the FFR with the fewest modes within 1 %.
+3. Timing: the simulation wall time of each (kernels compiled, the chord stepper, after a warm-up run), the
+   median of ``--repeat`` runs, and the ratio FFR / FE; then per design one line: the ratio at the fewest modes
+   within 1 % of the nonlinear FE (the speed target: at most 0.5) and at 2, 4 and 10 modes.
 
 4. ``--optimize FORM``: the nested method (exact forward sensitivities of the fixed basis) on the FFR robot
    in a basis-update loop: solve, recompute the basis at the optimum, solve again from it, until the design
@@ -39,6 +40,13 @@
    | this branch (basis an input: one compile, then cache hits) | 88.0 | 72.4 | 1.2093825973222494 | 6 |
 
    (the designs agree to 4e-11 mm; the colleague's 1118 s was measured under a heavier load).
+
+8. ``--gradient-cost``: the gradient through the reduction, the bases following the design (the nested method's
+   default on FFR problems, ``ffr_basis=follow``), at ``--repeat`` new designs near the Table 1 EQSL design, in one
+   process: per design the simulation, the basis recomputation (bases, system, simulator: compiled kernels from
+   the cache), ``dbeta/dd`` (Nelson) and the gradient (the discrete adjoint of the KS aggregate,
+   casmbs/design/adjoint_ffr.py, and the forward recursion of the instant-wise values), medians, and the ratios
+   to the simulation; beside them the fixed basis's adjoint gradient.
 
 Prints a Markdown table per part. ``--small``: h = 2 ms, horizons 0.2 s (a quick look, not the figures).
 """
@@ -71,17 +79,15 @@ def _history(problem, formulation, design_mm, repeat):
     sim = Simulator(assemble(problem.model), problem.time_grid(form.t_end), problem.rho_inf, problem.start,
                     compile=True)
     d = np.asarray(design_mm) * 1e-3
-    traj = sim.run(d)                                  # the warm-up (and compile) run
-    walls = [traj.stats["wall_time_s"]]
-    for _ in range(repeat - 1):
-        walls.append(sim.run(d).stats["wall_time_s"])
-    return measure_history(problem, formulation, traj), min(walls), traj.stats.get("stepper")
+    traj = sim.run(d)                                  # the warm-up run (the compile is in the constructor)
+    walls = [sim.run(d).stats["wall_time_s"] for _ in range(repeat)]
+    return measure_history(problem, formulation, traj), float(np.median(walls)), traj.stats.get("stepper")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--small", action="store_true")
-    ap.add_argument("--modes", default="1,2,4,6,10")
+    ap.add_argument("--modes", default="1,2,4,10")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--designs", default=",".join(DESIGNS))
     ap.add_argument("--optimize", default="", help="formulation for part 4 (e.g. eq22); empty: skip")
@@ -90,6 +96,7 @@ def main(argv=None) -> int:
     ap.add_argument("--spin-up", action="store_true")
     ap.add_argument("--gradients", action="store_true")
     ap.add_argument("--eqsl-ffr", default="", help="formulation for part 7 (e.g. eq22); empty: skip")
+    ap.add_argument("--gradient-cost", action="store_true", help="part 8: the gradient through the reduction")
     args = ap.parse_args(argv)
     from casmbs.design.problem import load_problem_module
 
@@ -105,22 +112,39 @@ def main(argv=None) -> int:
         _gradients(ffr)
     if args.eqsl_ffr:
         _eqsl_ffr(ffr, common, args.eqsl_ffr)
+    if args.gradient_cost:
+        _gradient_cost(ffr, common, args.repeat)
     if args.skip_table:
         return 0
-    print("| design | formulation | model | max (mm) | max abs diff / FE max | sim wall (s) | stepper | FFR / FE time |")
+    summary = []
+    print(f"| design | formulation | model | max (mm) | max abs diff / FE max | sim wall (s, median of {args.repeat}) | "
+          f"stepper | FFR / FE time |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.designs.split(","):
         form, dmm = DESIGNS[name]
         c_fe, t_fe, st = _history(fe.build(**common, n_sub=1), form, dmm, args.repeat)
         print(f"| {name} | {form} | nonlinear FE, n_sub 1 ({3 * 2 * 3} dofs) | {c_fe.max() * 1e3:.5f} | - | "
               f"{t_fe:.4f} | {st} | 1 |")
+        ratios = {}
         for k, basis in [(k, tuple(dmm)) for k in modes] + [(modes[-1], ())]:
             p = ffr.build(**common, n_sub=4, modes=k, basis_mm=basis)
             c, t, st = _history(p, form, dmm, args.repeat)
             label = f"FFR {k} modes/link{' (basis at 50 mm)' if not basis else ''}, n_sub {p.params['n_sub']} " \
                     f"({p.model.n_dof} dofs)"
+            dev = np.abs(c - c_fe).max() / c_fe.max()
+            if basis:
+                ratios[k] = (t / t_fe, dev)
             print(f"| {name} | {form} | {label} | {c.max() * 1e3:.5f} | "
-                  f"{np.abs(c - c_fe).max() / c_fe.max():.3%} | {t:.4f} | {st} | {t / t_fe:.2f} |", flush=True)
+                  f"{dev:.3%} | {t:.4f} | {st} | {t / t_fe:.2f} |", flush=True)
+        summary.append((name, ratios))
+    print()
+    print("| design | fewest modes within 1 % | FFR / FE time there | at 2 / 4 / 10 modes |")
+    print("| --- | --- | --- | --- |")
+    for name, ratios in summary:
+        within = [k for k in sorted(ratios) if ratios[k][1] <= 0.01]
+        first = f"{within[0]} | {ratios[within[0]][0]:.2f}" if within else "none | -"
+        rest = " / ".join(f"{ratios[k][0]:.2f}" if k in ratios else "-" for k in (2, 4, 10))
+        print(f"| {name} | {first} | {rest} |", flush=True)
     return 0
 
 
@@ -271,6 +295,53 @@ def _eqsl_ffr(ffr, common, formulation):
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     print(f"| {formulation} | {res.mass_kg:.6f} | {np.round(res.design * 1e3, 3).tolist()} | {res.dynamic_simulations} | "
           f"{wall:.1f} | {len(infos)} | {hits} | {sum(i.time_s for i in infos):.1f} |", flush=True)
+
+
+def _gradient_cost(ffr, common, repeat):
+    """Part 8 (module docstring): medians over ``repeat`` designs, each met for the first time."""
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.basis_following import FollowingBasis
+    from casmbs.design.sensitivities import ConstraintSensitivities
+
+    d0 = np.array(DESIGNS["T1 EQSL"][1]) * 1e-3
+    print("| constraint, gradient | values | simulation (s) | basis recomputation (s) | dbeta/dd (s) | gradient (s) | "
+          "gradient / simulation | (dbeta/dd + gradient) / simulation | fixed basis's gradient / simulation | "
+          "first build (s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for label, agg, mode in (("Eq. (22) KS, discrete adjoint", Aggregation("ks", None), "discrete_adjoint"),
+                             ("Eq. (22) instants, forward", None, "forward")):
+        p = ffr.build(**common)
+        ev = FollowingBasis(p, "eq22", agg)
+        t0 = time.perf_counter()
+        ev.values_and_jacobian(d0, mode)                 # builds (and compiles) what is built once
+        first = time.perf_counter() - t0
+        rows = {k: [] for k in ("sim", "basis", "B", "grad")}
+        for k in range(repeat):
+            d = d0 * (1 + 2e-3 * (k + 1) * np.array([1.0, -1.0, 0.5, -0.5]))
+            t0 = time.perf_counter()
+            ev.values(d)
+            stage = time.perf_counter() - t0
+            before = dict(ev.times)
+            B0 = time.perf_counter()
+            ev.basis_jacobian(d)
+            rows["B"].append(time.perf_counter() - B0)
+            ev.jacobian(d, mode)
+            rows["grad"].append(ev.times["sensitivity_s"] - before["sensitivity_s"])
+            sim = ev._stages[d.tobytes()].ev.sim
+            walls = [sim.run(d).stats["wall_time_s"] for _ in range(3)]
+            rows["sim"].append(float(np.median(walls)))
+            rows["basis"].append(stage - rows["sim"][-1])
+        med = {k: float(np.median(v)) for k, v in rows.items()}
+        p.model.set_ffr_basis(d0)
+        fixed = ConstraintSensitivities(p, "eq22", None, agg)
+        fixed.values_and_jacobian(d0, "discrete_adjoint" if agg is not None else "forward")
+        t0 = time.perf_counter()
+        for _ in range(repeat):
+            fixed.jacobian(d0, "discrete_adjoint" if agg is not None else "forward")
+        t_fixed = (time.perf_counter() - t0) / repeat
+        print(f"| {label} | {ev.n_instants} | {med['sim']:.4f} | {med['basis']:.3f} | {med['B']:.3f} | "
+              f"{med['grad']:.3f} | {med['grad'] / med['sim']:.1f} | {(med['B'] + med['grad']) / med['sim']:.1f} | "
+              f"{t_fixed / med['sim']:.1f} | {first:.1f} |", flush=True)
 
 
 if __name__ == "__main__":
