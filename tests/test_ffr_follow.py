@@ -118,6 +118,19 @@ def test_fixed_basis_option_keeps_the_problem_s_basis():
     assert problem.model.ffr_bodies[0].basis == {"d1": 0.05, "d2": 0.05}
 
 
+def test_nested_follows_the_basis_and_leaves_the_result_s():
+    """The nested method (default ``ffr_basis=follow``, two iterations, 0.06 s): every design met gets its basis,
+    and the model is left with the bases of the result's design (what the re-simulation and the report see)."""
+    ffr = _ffr()
+    problem = ffr.build(**{**ffr.SMALL, **SHORT})
+    res = get_method("nested")(problem, "eq22", problem.design0, {"max_iter": 2}, _Hooks())
+    assert res.extra["ffr_basis"]["bases_computed"] == res.dynamic_simulations
+    d = dict(zip(problem.design_names, res.design))
+    for body in problem.model.ffr_bodies:
+        assert body.basis == {k: pytest.approx(d[k], rel=1e-15) for k in body.basis}
+    assert abs(res.design[0] - 0.05) > 1e-4                 # it moved from the 50 mm basis of the problem
+
+
 @pytest.mark.slow
 def test_nested_with_the_following_basis_small():
     """SMALL FFR robot, Eq. (22): the nested method with the following basis (the default) converges; its optimum

@@ -50,7 +50,7 @@ class FollowingBasis:
 
     ``base``: a :class:`~casmbs.design.sensitivities.ConstraintSensitivities` of the same (problem, formulation,
     aggregation); its simulator serves the basis-independent parts (the mass, the grid). The problem's model
-    holds the basis of the design evaluated last.
+    holds the bases of the design evaluated last (after :meth:`finish`, of the design given there).
     """
 
     KEEP = 4     # designs whose simulator and trajectory are kept
@@ -168,7 +168,10 @@ class FollowingBasis:
         """(c (m), J (m/m)) at ``design`` (m)."""
         return self.values(design), self.jacobian(design, mode)
 
-    def summary(self) -> dict:
-        """The bases computed and the time spent on them (s), for a result's ``extra``."""
+    def finish(self, design) -> dict:
+        """The model left with the bases of ``design`` (m), the result's: what is simulated after the solve (the
+        re-simulation, the report) is that design's own model. Returns the bases computed and the time spent on
+        them (s), for the result's ``extra``."""
+        self._hold(self.problem.check_design(design))
         return {"ffr_basis": "follow", "bases_computed": self.bases, "basis_time_s": self.times["basis_s"]}
 

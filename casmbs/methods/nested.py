@@ -596,7 +596,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     if fd:
         extra["fd_step"] = own["fd_step"]
     if follow:
-        extra["ffr_basis"] = model.ev.summary()
+        extra["ffr_basis"] = model.ev.finish(d)
     if own["driver"] == "mma":
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
                         "inner_iterations": out["inner_iterations"], "evaluations": out["evaluations"],
