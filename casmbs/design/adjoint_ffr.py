@@ -29,9 +29,12 @@ from types import SimpleNamespace
 import casadi as ca
 import numpy as np
 
+from ..dynamics import genalpha
+from ..dynamics.step_kernels import step_kernels
 from ..errors import InputError
-from .adjoint import SEED_BLOCK, adjoint_step, initial_sensitivity
+from .adjoint import SEED_BLOCK, initial_sensitivity
 from .aggregation import Aggregation, AggregatedConstraint
+from .sensitivity_steps import compiled
 
 
 class PairDesign:
@@ -94,6 +97,38 @@ def pair_functional(problem, formulation: str, sim, aggregation: Aggregation | N
     return AggregatedConstraint(proxy, formulation, agg).functional(PairDesign(sim))
 
 
+def pair_adjoint_step(sim, nf: int) -> ca.Function:
+    r"""``ga_adjoint_pair(lam1, g1, x0, x1, t1, h, p, G0) -> (lam0, g0)``: one backward step in full coordinates
+    with ``p = (d, beta)`` (module docstring), ``g`` (n_design + n_param, n_f).
+
+    ``R_p^T mu`` is a reverse product of the step residual (:func:`casmbs.dynamics.step_kernels.step_kernels`'
+    ``ga_step_G``), not the Jacobian ``R_par`` of :mod:`casmbs.design.adjoint`'s full step, whose columns in the
+    basis numbers (1331 on the robot) would be formed at every step."""
+    L, pa, s = sim.layout, sim.params, sim.system
+    n, m, npd = s.n_dof, s.n_con, s.n_design + s.n_param
+    G, G_jac_z, _ = step_kernels(s, pa)
+    x0, x1, pp = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size), ca.MX.sym("p", npd)
+    t1, h = ca.MX.sym("t1"), ca.MX.sym("h")
+    lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", npd, nf), ca.MX.sym("G0", L.size, nf)
+    X0, X1 = L.unpack(x0), L.unpack(x1)
+    par = ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, pp)
+    z1 = ca.vertcat(X1["q"], X1["mu"])
+    R_z = G_jac_z(z1, par)[0]
+    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(pa, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    X_z, X_x = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])(0, 0, h)
+    mu = ca.solve(R_z.T, X_z.T @ lam1)
+    zs_, ps_, ms_ = ca.MX.sym("z", n + m), ca.MX.sym("par", par.numel()), ca.MX.sym("mu", n + m, nf)
+    vjp = ca.Function("ga_step_G_vjp", [zs_, ps_, ms_], [ca.jtimes(G(zs_, ps_), ps_, ms_, True)])
+    back = vjp(z1, par, mu)                                  # par = (q0, v0, acc0, a0, t1, h, d, beta)
+    lam0 = X_x.T @ lam1 + G0
+    lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
+    return ca.Function("ga_adjoint_pair", [lam1, g1, x0, x1, t1, h, pp, G0], [lam0, g1 - back[4 * n + 2:, :]],
+                       ["lam1", "g1", "x0", "x1", "t1", "h", "p", "G0"], ["lam0", "g0"])
+
+
 def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
     """``(X, p) -> (f, g_p, lam_0)``: the backward sweep (module docstring) in full coordinates, the pair
     ``p = (d, beta)`` as the design: ``g_p = (f_p^T + g)`` (n_design + n_param, n_f), ``lam_0`` (layout.size, n_f)
@@ -109,7 +144,7 @@ def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
     adj_X, adj_p = functional.reverse(ns)(X, p, f, ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf)))
     if ns > 1:                                   # seed-major -> step-major: step k's seeds in columns k ns ..
         adj_X = adj_X[:, [j * (Nst + 1) + k for k in range(Nst + 1) for j in range(ns)]]
-    run = adjoint_step(pair, None, B).mapaccum("ga_adjoint_pair_run", Nst, 2)
+    run = compiled(sim, pair_adjoint_step(sim, B)).mapaccum("ga_adjoint_pair_run", Nst, 2)
     times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
     states = [X[:, list(range(Nst - 1, -1, -1))], X[:, list(range(Nst, 0, -1))]]
     lams, gs = [], []
