@@ -11,8 +11,8 @@
    median of ``--repeat`` runs, and the ratio FFR / FE; then per design one line: the ratio at the fewest modes
    within 1 % of the nonlinear FE (the speed target: at most 0.5) and at 2, 4 and 10 modes.
 
-4. ``--optimize FORM``: the nested method (exact forward sensitivities of the fixed basis) on the FFR robot
-   in a basis-update loop: solve, recompute the basis at the optimum, solve again from it, until the design
+4. ``--optimize FORM``: the nested method with the fixed basis (``ffr_basis=fixed``: exact forward sensitivities
+   of that basis; the method's default follows the basis, part 8) on the FFR robot in a basis-update loop: solve, recompute the basis at the optimum, solve again from it, until the design
    moves less than 1e-4 relative (at that point the basis is the design's own; there the fixed-basis gradient
    differs from the basis-following one by 0.16 %, tests/test_ffr.py and the report); printed per round.
 
@@ -166,7 +166,7 @@ def _optimize(ffr, common, formulation, rounds):
     for k in range(rounds):
         p = ffr.build(**common, **({"basis_mm": tuple(np.round(d * 1e3, 6))} if d is not None else {}))
         start = p.design0 if d is None else d
-        res = nested(p, formulation, start, {}, _Hooks())
+        res = nested(p, formulation, start, {"ffr_basis": "fixed"}, _Hooks())
         basis = "d0 = 50" if d is None else np.round(d * 1e3, 3).tolist()
         print(f"| {k} | {basis} | {res.mass_kg:.5f} | {np.round(res.design * 1e3, 3).tolist()} | {res.iterations} | "
               f"{res.dynamic_simulations} | {res.status} |", flush=True)
