@@ -12,10 +12,12 @@ Link 1's interfaces: its root (the frame) and its end (hinge A: 3 static modes);
 its root only (the tip is no joint). So each link has ``modes`` fixed-interface modes,
 link 1 three static modes more.
 
-The basis is fixed (the *fixed basis*: ``K_ff(d) = Phi^T K(d) Phi``, ``M_ff(d)`` and every
-invariant likewise, exact for that basis): computed at ``basis_mm`` (the four diameters, mm)
-or, when empty, at the start design ``d0``. To compare with the nonlinear-FE robot at a
-design, compute the basis there (``--set basis_mm=45.40,32.76,37.99,26.83``).
+The model's basis is computed at ``basis_mm`` (the four diameters, mm) or, when empty, at the
+start design ``d0``; a simulation at another design uses it as a *fixed basis* (``K_ff(d) =
+Phi^T K(d) Phi``, ``M_ff(d)`` and every invariant likewise, exact for that basis). To compare
+with the nonlinear-FE robot at a design, compute the basis there (``--set
+basis_mm=45.40,32.76,37.99,26.83``). The nested method recomputes the basis at every design
+(``--solver-option ffr_basis=follow``, its default; ``fixed`` keeps this one).
 
 Formulations ``eq22`` and ``eq23`` as in robot_2dof (1 mm, the paper's instants).
 
@@ -28,9 +30,11 @@ instead, 6.5 % and 4.8 % off (10 modes; the fixed basis's error). Optima (the ba
 design): ``--method eqsl-ffr`` (Kang-Park-Arora, the basis recomputed each cycle) Eq. (22) 1.2094 kg
 at [45.34, 32.65, 37.85, 26.97] mm in 5 static problems and 6 simulations, Eq. (23) 1.3948 kg at
 [47.64, 34.32, 41.86, 29.85] mm in 3 and 4 (the nonlinear robot's EQSL: 1.2087 and 1.3952 kg; the
-paper's EQSL rows 1.213 and 1.411 kg); the nested method in a basis-update loop (4 rounds) Eq. (22)
-1.1861 kg at [44.44, 31.73, 38.24, 27.11] mm (the nonlinear robot's optimum A: 1.1859 kg at
-[44.40, 31.71, 38.37, 27.00] mm).
+paper's EQSL rows 1.213 and 1.411 kg); ``--method nested`` (the basis following the design) from
+50 mm: Eq. (22) 1.2016 kg at [45.33, 32.35, 37.88, 26.65] mm (the nonlinear robot's nested optimum
+from 50 mm, B: 1.2009 kg at [45.31, 32.26, 37.90, 26.73] mm), Eq. (23) 1.3896 kg at [48.65, 34.81,
+40.93, 28.52] mm (nonlinear: 1.3900 kg at [48.66, 34.82, 40.93, 28.52] mm); from optimum A's design,
+Eq. (22) 1.1862 kg at [44.45, 31.72, 38.32, 27.00] mm (A: 1.1859 kg at [44.40, 31.71, 38.37, 27.00] mm).
 """
 from __future__ import annotations
 
