@@ -145,5 +145,5 @@ def test_nested_with_the_following_basis_small():
     assert res.extra["driver_kkt"]["stationarity_rel"] < 1e-5
     fixed = get_method("nested")(ffr.build(**ffr.SMALL), "eq22", problem.design0, {"ffr_basis": "fixed"}, _Hooks())
     assert fixed.success
-    # measured: 1.1482 kg following, fixed lighter
+    # measured: 1.1482 kg following, 1.0099 kg with the fixed 50 mm basis (d4 at its 20 mm bound)
     assert fixed.mass_kg < res.mass_kg * (1 - 5e-3)
