@@ -37,7 +37,22 @@ Formulations (instants t = 0, output_dt, ..., t_end):
 * ``ks_stress``: per link, the KS aggregate (parameter ``ks_rho``) of ``sigma_vM / allowable`` at the 8 stress
   points of both end sections of each of its elements (:mod:`casmbs.design.stress3d`) <= 1: 3 values per
   instant; ``KS - max <= ln(m) / ks_rho`` (m points per link, :mod:`casmbs.design.aggregation`);
+* ``midpoint_ks_stress``: both, as ``[|x_mid - x_mid,rigid| / limit; KS(crank); KS(coupler); KS(follower)]
+  <= 1`` (4 values per instant, limit 1, ``groups`` named midpoint, crank, coupler, follower);
 * ``stress``: every point's ratio (no aggregate), for comparison.
+
+The stresses are those of an imposed deformation (the misfit of the tilted axis, which grows with the crank
+angle): at fixed side ratios they grow in proportion to the sides (sigma = E kappa w / 2 at the misfit's
+curvature kappa), so ``ks_stress`` alone drives every side down to ``w_min`` (measured in docs/spatial.md);
+the midpoint deviation depends on the links' stiffness ratios (a stiff crank and coupler on a soft follower
+keep the coupler on its path), so ``midpoint_ks_stress`` is the sizing problem with a trade-off.
+
+Horizon. TACS runs 12 s (1200 steps of 0.01 s). The parallelogram's change point (all four points on the
+x axis, crank angle -pi/2, t = 3.12 s) is a bifurcation: there the flexible linkage (casmbs and Exudyn
+alike) leaves the parallelogram for the antiparallelogram branch, its coupler midpoint 0.1 m away from the
+rigid parallelogram's, and comes back near t = 8.5 s. A design constraint across that switch measures
+which branch the linkage took, not its flexibility, so the design horizon ``t_end`` is 2.5 s (crank angle
+-1.2 rad); ``--set t_end=12`` runs TACS's horizon.
 
 Objective: the mass of the three links. Reference: no published optimum; the response is checked against an
 Exudyn model of the same specification (scripts/exudyn_spatial_four_bar.py).
@@ -78,7 +93,7 @@ PARAMS = {
     "h": 0.01,                   # s (TACS: 1200 steps over 12 s)
     "rho_inf": 0.5,
     "n_el": 2,                   # elements on the crank and the follower (2 n_el on the coupler)
-    "t_end": 12.0,               # s
+    "t_end": 2.5,                # s, the design horizon: before the change point (TACS: 12 s, docstring)
     "output_dt": 0.1,            # s, spacing of the constraint instants
     "limit": 1e-3,               # m, midpoint deviation
     "allowable": 100e6,          # Pa, von Mises stress
@@ -230,13 +245,21 @@ def build(**overrides) -> DesignProblem:
     outputs = {f"d{c}_mid": out3.deflection(mid, c) for c in "xyz"}
     instants = tuple(round(k * p["output_dt"], 12) for k in range(int(round(p["t_end"] / p["output_dt"])) + 1))
     names = tuple(outputs)
+
+    def mid_dev(q, t):
+        return ca.sqrt(sum(outputs[k](q, t) ** 2 for k in names))
+
+    link_ks = LinkKS(model, bodies, p["allowable"], p["ks_rho"])
     formulations = {
         "midpoint": Formulation("midpoint", "|x_mid - x_mid,rigid| <= limit (the coupler midpoint's deviation)",
-                                p["t_end"], instants, lambda q, t: ca.sqrt(sum(outputs[k](q, t) ** 2 for k in names)),
-                                p["limit"], names),
+                                p["t_end"], instants, mid_dev, p["limit"], names),
         "ks_stress": Formulation("ks_stress", "per link, KS(sigma_vM / allowable) <= 1 over its elements' end "
-                                 "sections (casmbs.design.stress3d)", p["t_end"], instants,
-                                 LinkKS(model, bodies, p["allowable"], p["ks_rho"]), 1.0, uses_design=True),
+                                 "sections (casmbs.design.stress3d)", p["t_end"], instants, link_ks, 1.0,
+                                 uses_design=True, groups=tuple((k, (i,)) for i, k in enumerate(LINKS))),
+        "midpoint_ks_stress": Formulation(
+            "midpoint_ks_stress", "[|x_mid - x_mid,rigid| / limit; KS(sigma_vM / allowable) per link] <= 1",
+            p["t_end"], instants, lambda q, t, d: ca.vertcat(mid_dev(q, t) / p["limit"], link_ks(q, t, d)), 1.0,
+            names, uses_design=True, groups=(("midpoint", (0,)),) + tuple((k, (i + 1,)) for i, k in enumerate(LINKS))),
         "stress": Formulation("stress", "sigma_vM / allowable <= 1 at 8 points of both end sections of every "
                               "beam element", p["t_end"], instants, LazyStressRatios3D(model, p["allowable"]), 1.0,
                               uses_design=True),
