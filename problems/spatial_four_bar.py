@@ -108,6 +108,18 @@ PARAMS = {
 #: fast variant for tests: one element per 0.12 m, a coarse step and the first second (the run-up)
 SMALL = {"n_el": 1, "h": 0.02, "t_end": 1.0, "output_dt": 0.1}
 
+#: independent check, not a published result: the coupler midpoint's out-of-plane deviation dz (m) at the SMALL
+#: settings (h = 0.02 s, from static equilibrium) in Exudyn (scripts/exudyn_spatial_four_bar.py:
+#: ObjectBeamGeometricallyExact, linear elements) at n_el = 8 and 16, Richardson-extrapolated at order 2
+#: (n_el = 16 itself: -5.4822e-6 and -4.6772e-4 m); casmbs SMALL (n_el = 1): -5.4897e-6 and -4.6746e-4 m
+REFERENCE = {
+    "source": "Exudyn 1.13.6 ObjectBeamGeometricallyExact model of the same specification "
+              "(scripts/exudyn_spatial_four_bar.py), n_el = 8, 16 extrapolated; measured on this branch",
+    "small_dz_mid_m": {0.0: -5.4897e-6, 1.0: -4.6744e-4},
+    # Exudyn's own mesh error at n_el = 16 is 1.4e-3 (t = 0) and 6e-4 (t = 1 s) of these values
+    "tolerance_rel": 3e-3,
+}
+
 LINKS = ("crank", "coupler", "follower")
 DESIGN = ("w1", "w2", "w3")
 #: stress points of a rectangle's end section (sections3d.Rectangle.stress_points: 4 corners, 4 mid-sides)
