@@ -79,9 +79,10 @@ def frame(e) -> np.ndarray:
 
 
 def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf: float = 0.5,
-                    widths=WIDTHS, tilt_deg: float = TILT_DEG) -> dict:
+                    widths=WIDTHS, tilt_deg: float = TILT_DEG, adaptive: bool = False) -> dict:
     """Simulate; returns ``t`` (N+1,), ``dev`` (N+1, 3): the coupler midpoint minus its rigid position (m),
-    ``wall_time_s``, ``n_coordinates``."""
+    ``wall_time_s``, ``n_coordinates``. ``adaptive``: Exudyn's step reduction where Newton fails (at the
+    change point, t = 3.12 s, for n_el >= 4 at h = 0.01 s), the output interpolated on the grid of h."""
     try:
         import exudyn as exu
         from exudyn.itemInterface import (
@@ -203,7 +204,8 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
         ga.useIndex2Constraints = False
         ga.useNewmark = False
         ga.computeInitialAccelerations = True
-        ti.adaptiveStep = False
+        ti.adaptiveStep = adaptive
+        ti.minimumStepSize = h / 1024
         ti.newton.relativeTolerance = NEWTON_TOL["rel"]
         ti.newton.absoluteTolerance = NEWTON_TOL["abs"]
         ti.newton.maxIterations = 50
@@ -216,6 +218,10 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
         exu.config.printToConsole = True
         workdir.cleanup()
     t = data[:, 0]
+    if adaptive:
+        grid = np.linspace(0.0, n_steps * h, n_steps + 1)
+        data = np.column_stack([grid] + [np.interp(grid, t, data[:, k]) for k in (1, 2, 3)])
+        t = grid
     if len(t) != n_steps + 1:
         raise RuntimeError(f"unexpected sensor time grid ({len(t)} samples, expected {n_steps + 1})")
     dev = data[:, 1:4] - np.array([rigid_midpoint(tt) for tt in t])

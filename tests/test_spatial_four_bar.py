@@ -106,3 +106,27 @@ def test_mesh_convergence_of_the_midpoint_deviation(fb):
         values.append(output_histories(pb, traj)["dz_mid"])
     diffs = [np.abs(b - a).max() for a, b in zip(values, values[1:])]
     assert diffs[1] < diffs[0] / 2 and diffs[2] < diffs[1] / 2, diffs
+
+
+@pytest.mark.slow
+def test_small_history_matches_a_live_exudyn_model(fb):
+    """The whole SMALL history of the midpoint's dz against scripts/exudyn_spatial_four_bar.py at n_el = 16:
+    within 0.3 % of its maximum (measured 1.2e-3 at casmbs n_el = 1; Exudyn's own n_el = 8 to 16 change
+    3.1e-3 over 2.5 s)."""
+    pytest.importorskip("exudyn")
+    import sys
+    sys.path.insert(0, str(ROOT / "scripts"))
+    from exudyn_spatial_four_bar import simulate_exudyn
+
+    pb = fb.build(**fb.SMALL)
+    traj = simulator_for(pb, "midpoint").run(pb.design0)
+    dz = output_histories(pb, traj)["dz_mid"]
+    ref = simulate_exudyn(n_el=16, h=pb.params["h"], t_end=pb.params["t_end"])["dev"][:, 2]
+    assert np.abs(dz - ref).max() <= 3e-3 * np.abs(ref).max()
+
+
+def test_a_spatial_model_has_no_continuum_bodies():
+    """The solve job's report asks every model for its plane-stress bodies (casmbs solve on a spatial problem
+    failed there, after the optimization, with AttributeError)."""
+    from casmbs.fem.model3d import SpatialModel
+    assert not any(c.design is not None for c in SpatialModel().continua)
