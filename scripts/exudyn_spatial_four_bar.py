@@ -27,7 +27,7 @@ vector, one integration point, on ``NodeRigidBodyEP``: Euler parameters) against
 cubic-Hermite beam: two different discretisations of the same continuum, compared at matched and at finer
 meshes.
 
-Run: ``PYTHONPATH=$PWD python scripts/exudyn_spatial_four_bar.py [--t-end 12] [--n-el 2] [--exudyn-n-el 8,16]``
+Run: ``PYTHONPATH=$PWD python scripts/exudyn_spatial_four_bar.py [--t-end 12 --adaptive] [--n-el 2] [--exudyn-n-el 4,8]``
 prints the deviation histories' maxima and their difference relative to the maximum.
 """
 from __future__ import annotations
@@ -250,23 +250,25 @@ def relative_difference(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--t-end", type=float, default=12.0)
+    ap.add_argument("--t-end", type=float, default=2.5, help="s (the design horizon; TACS: 12)")
     ap.add_argument("--h", type=float, default=0.01)
     ap.add_argument("--n-el", type=int, default=2, help="casmbs's mesh (elements on the crank)")
-    ap.add_argument("--exudyn-n-el", default="2,8", help="Exudyn's meshes")
+    ap.add_argument("--exudyn-n-el", default="4,8", help="Exudyn's meshes")
+    ap.add_argument("--adaptive", action="store_true", help="Exudyn's step reduction (needed through the change "
+                                                              "point, t = 3.12 s, at n_el >= 4)")
     ap.add_argument("--save", default="", help="an .npz file for the histories")
     args = ap.parse_args(argv)
     c = casmbs_histories(args.n_el, args.h, args.t_end)
     print(f"casmbs n_el = {args.n_el}: max |dev| x, y, z = {np.abs(c['dev']).max(0) * 1e3} mm "
           f"({c['wall_time_s']:.1f} s)", flush=True)
     saved = {"t": c["t"], "casmbs": c["dev"]}
-    worst = 0.0
     for n in [int(x) for x in args.exudyn_n_el.split(",")]:
-        r = simulate_exudyn(n, args.h, args.t_end)
+        r = simulate_exudyn(n, args.h, args.t_end, adaptive=args.adaptive)
         rel = relative_difference(c["dev"], r["dev"])
-        worst = rel[2] if n == max(int(x) for x in args.exudyn_n_el.split(",")) else worst
+        norm = np.abs(np.linalg.norm(c["dev"], axis=1) - np.linalg.norm(r["dev"], axis=1)).max()
         print(f"Exudyn n_el = {n}: max |dev| x, y, z = {np.abs(r['dev']).max(0) * 1e3} mm ({r['wall_time_s']:.1f} s); "
-              f"max |casmbs - Exudyn| / max |Exudyn| = {rel}", flush=True)
+              f"max |casmbs - Exudyn| / max |Exudyn| per component {rel}, of |dev| "
+              f"{norm / np.linalg.norm(r['dev'], axis=1).max():.3g}", flush=True)
         saved[f"exudyn_{n}"] = r["dev"]
     if args.save:
         np.savez(args.save, **saved)
