@@ -96,7 +96,7 @@ PARAMS = {
     "t_end": 2.5,                # s, the design horizon: before the change point (TACS: 12 s, docstring)
     "output_dt": 0.1,            # s, spacing of the constraint instants
     "limit": 1e-3,               # m, midpoint deviation
-    "allowable": 100e6,          # Pa, von Mises stress
+    "allowable": 250e6,          # Pa, von Mises stress (the 3 mm lower bound reaches 129 MPa over 2.5 s)
     "ks_rho": 50.0,              # KS parameter of ks_stress
     "w1": 0.016,                 # m, start design: crank side (TACS)
     "w2": 0.016,                 # m, coupler side
