@@ -55,7 +55,9 @@ which branch the linkage took, not its flexibility, so the design horizon ``t_en
 -1.2 rad); ``--set t_end=12`` runs TACS's horizon.
 
 Objective: the mass of the three links. Reference: no published optimum; the response is checked against an
-Exudyn model of the same specification (scripts/exudyn_spatial_four_bar.py).
+Exudyn model of the same specification (scripts/exudyn_spatial_four_bar.py, ``REFERENCE``).
+Expected (nested, ``--set n_el=1 --set h=0.02``, ``midpoint``): 0.2274 kg at w = (11.55, 7.09, 3) mm, the
+follower at ``w_min``, active at t = 2.5 s; ``ks_stress``: every side at ``w_min`` (docs/spatial.md).
 """
 from __future__ import annotations
 
