@@ -86,7 +86,7 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
     try:
         import exudyn as exu
         from exudyn.itemInterface import (
-            NodeRigidBodyEP, NodePointGround, ObjectBeamGeometricallyExact, ObjectJointGeneric, MarkerNodeRigid,
+            NodeRigidBodyEP, ObjectBeamGeometricallyExact, ObjectJointGeneric, MarkerNodeRigid,
             MarkerBodyMass, LoadMassProportional, SensorNode, ObjectGround, MarkerBodyRigid)
         from exudyn.rigidBodyUtilities import RotationMatrix2EulerParameters
     except ImportError as exc:  # pragma: no cover - depends on environment
@@ -121,27 +121,31 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
             L_el = float(np.linalg.norm(P[e] - P[s])) / n
             for i in range(n):
                 beams.append(mbs.AddObject(ObjectBeamGeometricallyExact(nodeNumbers=[nodes[i], nodes[i + 1]],
-                                                                        physicsLength=L_el, sectionData=sec)))
+                                                                        length=L_el, sectionData=sec)))
             links.append((nodes, R))
         (crank, Rab), (coupler, Rbc), (follower, Rcd) = links
         oGround = mbs.AddObject(ObjectGround())
         mGround = {}
 
-        def ground_marker(pos):
-            return mbs.AddMarker(MarkerBodyRigid(bodyNumber=oGround, localPosition=list(pos)))
-
-        def revolute(m0, R0, m1, R1, axis, free=True, offset=None):
-            """Joint frame with z along ``axis`` (global), expressed in each marker's node frame."""
+        def frame_of(axis) -> np.ndarray:
+            """Joint frame (global) with z along ``axis``."""
             z = np.asarray(axis, float) / np.linalg.norm(axis)
             x = np.cross([0.0, 1.0, 0.0], z)
             x /= np.linalg.norm(x)
-            Jf = np.column_stack([x, np.cross(z, x), z])
-            kw = {}
-            if offset is not None:
-                kw = {"offsetUserFunction": offset[0], "offsetUserFunction_t": offset[1]}
+            return np.column_stack([x, np.cross(z, x), z])
+
+        def ground_marker(pos, Jf):
+            return mbs.AddMarker(MarkerBodyRigid(bodyNumber=oGround, localHT=exu.HT(rotation=Jf, translation=list(pos))))
+
+        def node_marker(node, R, Jf):
+            """The joint frame expressed in the node's reference frame R."""
+            return mbs.AddMarker(MarkerNodeRigid(nodeNumber=node, localHT=exu.HT(rotation=R.T @ Jf)))
+
+        def revolute(m0, m1, free=True, offset=None):
+            """Rotation about the joint frame's z free (``free``), or prescribed by ``offset`` (value, rate)."""
+            kw = {} if offset is None else {"offsetUserFunction": offset[0], "offsetUserFunction_t": offset[1]}
             return mbs.AddObject(ObjectJointGeneric(markerNumbers=[m0, m1], constrainedAxes=[1, 1, 1, 1, 1, 0 if free else 1],
-                                                    rotationMarker0=(R0.T @ Jf).tolist(),
-                                                    rotationMarker1=(R1.T @ Jf).tolist(), **kw))
+                                                    **kw))
 
         def phi_of(t):
             return 0.0 if state["static"] else crank_angle(t)
@@ -155,15 +159,12 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
         def uf_offset_t(mbs_, t, itemNumber, par):
             return [0.0, 0.0, 0.0, 0.0, 0.0, rate_of(t)]
 
-        def node_marker(node):
-            return mbs.AddMarker(MarkerNodeRigid(nodeNumber=node))
-
-        revolute(ground_marker(P["A"]), np.eye(3), node_marker(crank[0]), Rab, (0, 0, 1), free=False,
-                 offset=(uf_offset, uf_offset_t))
-        revolute(node_marker(crank[-1]), Rab, node_marker(coupler[0]), Rbc, (0, 0, 1))
-        th = math.radians(tilt_deg)
-        revolute(node_marker(coupler[-1]), Rbc, node_marker(follower[0]), Rcd, (math.sin(th), 0.0, math.cos(th)))
-        revolute(ground_marker(P["D"]), np.eye(3), node_marker(follower[-1]), Rcd, (0, 0, 1))
+        z, th = (0.0, 0.0, 1.0), math.radians(tilt_deg)
+        Jz, Jc = frame_of(z), frame_of((math.sin(th), 0.0, math.cos(th)))
+        revolute(ground_marker(P["A"], Jz), node_marker(crank[0], Rab, Jz), free=False, offset=(uf_offset, uf_offset_t))
+        revolute(node_marker(crank[-1], Rab, Jz), node_marker(coupler[0], Rbc, Jz))
+        revolute(node_marker(coupler[-1], Rbc, Jc), node_marker(follower[0], Rcd, Jc))
+        revolute(ground_marker(P["D"], Jz), node_marker(follower[-1], Rcd, Jz))
         for b in beams:
             mbs.AddLoad(LoadMassProportional(markerNumber=mbs.AddMarker(MarkerBodyMass(bodyNumber=b)),
                                              loadVector=[0.0, 0.0, -GRAVITY]))
@@ -173,22 +174,23 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
 
         def settings():
             ss = exu.SimulationSettings()
-            sol = ss.solutionSettings
-            sol.writeSolutionToFile = False
-            sol.coordinatesSolutionFileName = os.path.join(workdir.name, "coordinatesSolution.txt")
+            sol = ss.solution
+            sol.file.write = False
+            sol.file.writeFooter = False
+            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
+            sol.restart.write = False
+            sol.restart.name = os.path.join(workdir.name, "restart.txt")
             sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.writeRestartFile = False
-            sol.restartFileName = os.path.join(workdir.name, "restart.txt")
-            sol.sensorsWritePeriod = h
-            ss.displayComputationTime = False
-            ss.displayStatistics = False
+            sol.sensors.writePeriod = h
+            ss.show.computationTime = False
+            ss.show.statistics = False
             ss.timeIntegration.verboseMode = 0
             ss.staticSolver.verboseMode = 0
             return ss
 
         exu.config.printToConsole = False
         ss = settings()
-        ss.solutionSettings.sensorsWritePeriod = 1.0
+        ss.solution.sensors.writePeriod = 1.0
         ss.staticSolver.newton.relativeTolerance = NEWTON_TOL["rel"]
         ss.staticSolver.newton.absoluteTolerance = NEWTON_TOL["abs"]
         if not mbs.SolveStatic(ss, updateInitialValues=True):
