@@ -111,8 +111,8 @@ def test_mesh_convergence_of_the_midpoint_deviation(fb):
 @pytest.mark.slow
 def test_small_history_matches_a_live_exudyn_model(fb):
     """The whole SMALL history of the midpoint's dz against scripts/exudyn_spatial_four_bar.py at n_el = 16:
-    within 0.3 % of its maximum (measured 1.2e-3 at casmbs n_el = 1; Exudyn's own n_el = 8 to 16 change
-    3.1e-3 over 2.5 s)."""
+    within 0.3 % of its maximum (over 2.5 s at h = 0.02 s, casmbs n_el = 1 against Exudyn n_el = 16 measured
+    1.25e-3; Exudyn's own n_el = 8 to 16 change 3.1e-3)."""
     pytest.importorskip("exudyn")
     import sys
     sys.path.insert(0, str(ROOT / "scripts"))
