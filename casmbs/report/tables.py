@@ -17,9 +17,11 @@ from ..results import constraint_maximum
 
 METHOD_LABELS = {"eqsl": "EQSL", "simultaneous": "integrated, simultaneous",
                  "simultaneous-ipopt": "integrated, simultaneous, Ipopt", "nested": "integrated, nested (exact AD)",
-                 "nested-fd": "integrated, nested-fd (paper's FD)"}
+                 "nested-fd": "integrated, nested-fd (paper's FD)", "eqsl-ffr": "EQSL, Kang-Park-Arora (eqsl-ffr)"}
 PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "simultaneous-ipopt": "integrated", "nested": "integrated",
-                 "nested-fd": "integrated", "eqsl+nested": "integrated"}
+                 "nested-fd": "integrated", "eqsl+nested": "integrated", "eqsl-ffr": "EQSL"}
+#: the formalism cell of the rows given none (the paper's and the problem's own)
+DEFAULT_FORMALISM = "nonlinear FE"
 #: the solver a simultaneous row names after its label (``solver=auto`` picks one per problem)
 SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatrop"}
 #: the repository's page on the modelling conventions, linked from the report
@@ -103,32 +105,41 @@ def _mm_values(vals, columns: list) -> list:
 
 
 def table_rows(formulation: str, results: dict, reference: dict, columns: list | None = None,
-               unit: str | None = None) -> list:
-    """Rows (dicts) of the comparison table: reference rows first, then ours.
+               unit: str | None = None, formalism: str = DEFAULT_FORMALISM, reference_rows: bool = True) -> list:
+    """Rows (dicts) of the comparison table: reference rows first (``reference_rows``), then ours.
 
     ``columns``: the design variables [(name, unit, factor to SI)] (:func:`design_columns`);
     by default d1..dn in mm, n from the results. Each row's ``design`` is in the columns' units.
     ``unit``: the formulation's constraint unit (:func:`casmbs.results.constraint_unit`), needed to
     read a ratio from a result file written before ``constraint_unit``; each row's
     ``max_constraint`` is in ``constraint_unit`` ("mm", or "1" for a ratio).
+    ``formalism``: the formalism cell of our rows (the reference rows': :data:`DEFAULT_FORMALISM`); an FFR
+    row (any other formalism) names its basis after its method (:func:`casmbs.report.ffr_rows.basis_label`)
+    and carries its design's re-simulation on the nonlinear FE (``cross_check``, the result's field).
     """
+    from .ffr_rows import basis_label
+
     refs = reference.get(formulation, {}) if reference else {}
     if columns is None:
         n = max([len(r.get("design_mm") or r.get("design") or []) for r in [*results.values(), *refs.values()]] or [0])
         columns = _default_columns(n)
     rows = []
-    for label, ref in refs.items():
+    for label, ref in (refs.items() if reference_rows else ()):
         if ref.get("mass_kg") is None:      # a check value of another kind (e.g. a maximum at a design), not a row
             continue
         rows.append({"source": ref.get("source", "paper" if label in PAPER_ROW_FOR.values() else "literature"),
                      "method": label, "mass_kg": ref.get("mass_kg"), "iterations": ref.get("iterations"),
-                     "inner_iterations": ref.get("inner_iterations"), "design": reference_design(ref, columns)})
+                     "inner_iterations": ref.get("inner_iterations"), "design": reference_design(ref, columns),
+                     "formalism": DEFAULT_FORMALISM})
     for method, res in results.items():
         ref = refs.get(PAPER_ROW_FOR.get(method, ""), None)
         label = METHOD_LABELS.get(method, method)
         if method == "simultaneous" and res.get("solver") in SOLVER_LABELS:
             label += f" ({SOLVER_LABELS[res['solver']]})"
-        row = {"source": "casmbs", "method": label, "key": method, "result": res}
+        ffr = formalism != DEFAULT_FORMALISM
+        if ffr and not res.get("error"):
+            label += f", {basis_label(res)}"
+        row = {"source": "casmbs", "method": label, "key": method, "result": res, "formalism": formalism}
         if res.get("error"):
             row["error"] = res["error"]
             rows.append(row)
@@ -141,6 +152,9 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
         })
         row["max_constraint"], row["constraint_unit"] = constraint_maximum(res, unit)
         row["max_constraint_mm"] = row["max_constraint"] if row["constraint_unit"] == "mm" else None
+        row["nonlinear_max"] = (res.get("cross_check") or {}).get("max_constraint") if ffr else row["max_constraint"]
+        if ffr and res.get("cross_check"):
+            row["cross_check"] = res["cross_check"]
         if ref is not None:
             row["pct"] = {"mass_kg": pct(res["mass_kg"], ref.get("mass_kg")),
                           "iterations": pct(res["iterations"], ref.get("iterations")),
@@ -157,36 +171,50 @@ def _int(x) -> str:
 
 
 def markdown_table(rows: list, columns: list | None = None) -> str:
-    """The comparison table; one design column per variable, ``name [unit]``."""
+    """The comparison table; one design column per variable, ``name [unit]``; with FFR rows (any with a
+    ``cross_check``) a column of each design's maximum re-simulated on the nonlinear FE."""
     if columns is None:
         columns = rows[0]["columns"] if rows else []
     design_head = "".join(f"| {n} [{u}] " for n, u, _ in columns)
     unit = next((r["constraint_unit"] for r in rows if "constraint_unit" in r), "mm")
-    head = ("| source | method | mass [kg] | iterations | inner it. " + design_head +
-            f"| dyn. sims | static solves | wall [s] | re-sim. max [{UNIT_HEADS[unit]}] | KKT residual | certified gap |")
+    crossed = any("cross_check" in r for r in rows)
+    head = ("| source | method | formalism | mass [kg] | iterations | inner it. " + design_head +
+            f"| dyn. sims | static solves | wall [s] | re-sim. max [{UNIT_HEADS[unit]}] "
+            + (f"| on nonlinear FE [{UNIT_HEADS[unit]}] " if crossed else "") + "| KKT residual | certified gap |")
     n_cells = head.count("|") - 1
     lines = [head, "|" + "---|" * n_cells]
     for r in rows:
+        formalism = r.get("formalism", DEFAULT_FORMALISM)
         if r.get("error"):
-            lines.append(f"| {r['source']} | {r['method']} | failed: {r['error']} |" + " |" * (n_cells - 3))
+            lines.append(f"| {r['source']} | {r['method']} | {formalism} | failed: {r['error']} |" + " |" * (n_cells - 4))
             continue
         p = r.get("pct", {})
         dp = p.get("design", [None] * len(columns))
         kkt = r.get("kkt") or {}
         cells = [
             r["source"], r["method"] + ("" if r.get("success", True) else " (FAILED: " + str(r.get("status")) + ")"),
-            _fmt(r["mass_kg"], 4) + _fmt_pct(p.get("mass_kg"), 2),
+            formalism, _fmt(r["mass_kg"], 4) + _fmt_pct(p.get("mass_kg"), 2),
             _int(r["iterations"]) + _fmt_pct(p.get("iterations")),
             _int(r["inner_iterations"]) + _fmt_pct(p.get("inner_iterations")),
             *[_fmt(d, 2) + _fmt_pct(q) for d, q in zip(r["design"], dp)],
             str(r.get("dynamic_simulations", "-")), "-" if r.get("static_solves") is None else str(r["static_solves"]),
             _fmt(r.get("wall_time_s"), 1) if "wall_time_s" in r else "-",
             _fmt(r.get("max_constraint"), 4) if "max_constraint" in r else "-",
+            *([nonlinear_cell(r)] if crossed else []),
             (f"{kkt['stationarity']:.1e}" if kkt.get("stationarity") is not None else "-") if "kkt" in r else "-",
             certified_gap(r.get("certificate")),
         ]
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
+
+
+def nonlinear_cell(row: dict) -> str:
+    """The ``on nonlinear FE`` cell: the design's maximum on the nonlinear FE (an FFR row's cross-check, a
+    nonlinear row's own re-simulation), or why the cross-check did not run."""
+    cross = row.get("cross_check") or {}
+    if cross.get("error"):
+        return "failed: " + clip(cross["error"], 80)
+    return _fmt(row.get("nonlinear_max"), 4)
 
 
 def certified_gap(cert: dict | None) -> str:
@@ -261,14 +289,50 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
             parts.append(f"ESL frame {r['result']['eqsl_frame']} ({r['result'].get('eqsl_frame_reason', '')})")
         if r["result"].get("mapping_exact") is False:
             parts.append("note: " + str(r["result"].get("mapping_note", "the EQSL constraint mapping is not exact")))
+        if r.get("cross_check"):
+            parts.append(cross_check_sentence(r))
         out.append(", ".join(parts) + ".")
-    best = [r for r in rows if r["source"] == "casmbs" and not r.get("error") and r.get("success")
-            and r["key"] != "eqsl"]
-    eqsl = [r for r in rows if r["source"] == "casmbs" and r.get("key") == "eqsl" and not r.get("error")]
+    ours = [r for r in rows if r["source"] == "casmbs" and r.get("formalism", DEFAULT_FORMALISM) == DEFAULT_FORMALISM]
+    best = [r for r in ours if not r.get("error") and r.get("success") and r["key"] != "eqsl"]
+    eqsl = [r for r in ours if r.get("key") == "eqsl" and not r.get("error")]
     if best and eqsl:
         b = min(best, key=lambda r: r["mass_kg"])
         gap = 100 * (eqsl[0]["mass_kg"] - b["mass_kg"]) / b["mass_kg"]
         out.append(f"- EQSL against the lightest integrated result ({b['method']}): mass gap {gap:+.2f} %. "
                    "An EQSL fixed point need not be an optimum of the dynamic problem (Stolpe 2014); the KKT "
                    "column says whether it is one here.")
+    out += formalism_sentences(rows)
     return "\n".join(out)
+
+
+def cross_check_sentence(row: dict) -> str:
+    """An FFR row's design measured on the nonlinear FE, in words."""
+    cross = row["cross_check"]
+    if cross.get("error"):
+        return f"its design re-simulated on the nonlinear FE: failed ({cross['error']})"
+    u = " mm" if cross.get("constraint_unit", "mm") == "mm" else " (ratio)"
+    diff = pct(cross["max_constraint"], row.get("max_constraint"))
+    return (f"its design re-simulated on the nonlinear FE ({cross.get('problem')}): max {cross['max_constraint']:.4f}{u} "
+            f"at t = {cross['t_max_s']:.3g} s" + ("" if diff is None else f", {diff:+.2f} % from the FFR's own"))
+
+
+#: FFR method -> the nonlinear-FE method its row is compared with
+FFR_PARTNER = {"eqsl-ffr": "eqsl", "nested": "nested"}
+
+
+def formalism_sentences(rows: list) -> list:
+    """Each FFR row against the nonlinear-FE row of its partner method: mass and largest design difference."""
+    nonlinear = {r["key"]: r for r in rows if r["source"] == "casmbs" and not r.get("error")
+                 and r.get("formalism", DEFAULT_FORMALISM) == DEFAULT_FORMALISM}
+    out = []
+    for r in rows:
+        if r["source"] != "casmbs" or r.get("error") or r.get("formalism", DEFAULT_FORMALISM) == DEFAULT_FORMALISM:
+            continue
+        partner = nonlinear.get(FFR_PARTNER.get(r["key"], ""))
+        if partner is None:
+            continue
+        diffs = [abs(x) for x in (pct(a, b) for a, b in zip(r["design"], partner["design"])) if x is not None]
+        out.append(f"- {r['formalism']}, {r['method']} against the nonlinear FE's {partner['method']}: mass "
+                   f"{pct(r['mass_kg'], partner['mass_kg']):+.2f} %" +
+                   (f", largest design difference {max(diffs):.1f} %" if diffs else "") + ".")
+    return out
