@@ -3,7 +3,7 @@
     casmbs simulate PROBLEM [--design d1=45.4,t1=3.2,...|45.4,3.2,...] [--set key=value ...] --out DIR
     casmbs solve PROBLEM --formulation F --method M [--solver-option k=v ...] --out DIR
     casmbs check-gradients PROBLEM --formulation F [--design ...]
-    casmbs report --out DIR [--reuse] [--small] [--no-checks]
+    casmbs report --out DIR [--reuse] [--small] [--no-checks] [--formalism nonlinear|ffr|both]
     casmbs study PROBLEM --formulation F[,F2] --method M[,M2] [--starts N] [--sweep name=a:b:n ...]
                  [--workers K | --scheduler tcp://host:8786] [--small] [--set k=v ...] --out DIR
     casmbs options [METHOD]      (the --solver-option names of a method: values, default, meaning)
@@ -76,6 +76,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--methods", default=None, help="comma-separated subset of methods")
     p.add_argument("--no-checks", action="store_true",
                    help="skip the problem's CONVENTION_CHECKS (other readings of the paper, solved beside the defaults)")
+    p.add_argument("--formalism", default="both", metavar="nonlinear|ffr|both",
+                   help="the rows solved: the problem's nonlinear-FE rows, the rows of its floating-frame (FFR) "
+                        "counterpart (problems/robot_ffr.py for the robot), or both (default)")
     p.set_defaults(func=cmd_report)
 
     p = sub.add_parser("study", help="many solves on Dask: multi-start, sweeps, methods compared; study.parquet")

@@ -289,15 +289,17 @@ def cmd_check_gradients(args) -> int:
 
 def cmd_report(args) -> int:
     from .design.problem import load_problem_module
-    from .report.job import run_report
+    from .report.job import check_formalism, run_report
 
     out = check_out(args.out)
     methods = _check_methods(args.methods)
+    check_formalism(args.formalism)
     if args.problem is not None:
         load_problem_module(args.problem)
     with _holding(args, out):
         data = run_report(out, reuse=args.reuse, small=args.small, problem_path=args.problem, methods=methods,
-                          progress=lambda msg: print(msg, flush=True), checks=not args.no_checks)
+                          progress=lambda msg: print(msg, flush=True), checks=not args.no_checks,
+                          formalism=args.formalism)
     print(f"wrote {args.out}/report.md and report.html")
     if data["not_run"]:
         print(f"{len(data['not_run'])} of {data['cases']} cases did not run: " + "; ".join(data["not_run"]))

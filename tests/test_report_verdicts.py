@@ -93,8 +93,9 @@ def test_a_failed_case(robot, results, lines):
     assert lines["integrated, nested-fd (paper's FD)"] == \
         "- integrated, nested-fd (paper's FD): did not run (RuntimeError: injected failure)."
     md = tables.markdown_table(tables.table_rows("eq22", results, robot.REFERENCE))
-    assert "| casmbs | integrated, nested-fd (paper's FD) | failed: RuntimeError: injected failure |" in md
-    assert "| casmbs | integrated, nested (exact AD) (FAILED: infeasible_on_dynamic_problem) | 1.1700 (-3.62 %) |" in md
+    assert "| casmbs | integrated, nested-fd (paper's FD) | nonlinear FE | failed: RuntimeError: injected failure |" in md
+    assert ("| casmbs | integrated, nested (exact AD) (FAILED: infeasible_on_dynamic_problem) | nonlinear FE | "
+            "1.1700 (-3.62 %) |") in md
 
 
 def test_the_eqsl_gap_is_against_the_lightest_successful_integrated_result(lines):

@@ -402,6 +402,9 @@ def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path
     problem = build_problem(mod, **base)
     for form in formulations or ():
         problem.formulation(form)
+    if formalism == "ffr" and ffr_rows.counterpart_path(problem, path) is None:
+        raise InputError(f"formalism 'ffr': problem {problem.name!r} has no floating-frame counterpart (known: "
+                         + ", ".join(f"{k} -> {v}" for k, v in ffr_rows.FFR_COUNTERPARTS.items()) + ")")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     forms = list(formulations or problem.formulations)
