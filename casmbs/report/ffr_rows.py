@@ -33,10 +33,10 @@ FFR_COUNTERPARTS = {"robot_2dof": "robot_ffr.py"}
 FFR_METHODS = {"nested": "nested", "eqsl-ffr": "eqsl"}
 #: fixed-interface modes per link of the report's FFR rows. docs/ffr.md (scripts/bench_ffr.py, full
 #: horizons, basis at the design): 1, 2, 4 and 10 modes per link are all within 0.30 % (Eq. 22) and 0.16 %
-#: (Eq. 23) of the nonlinear-FE robot, the rest being the FFR's linear kinematics, not truncation; 2 modes
-#: keep a second bending mode per link (a margin where the optimum's design moves the frequencies) for
-#: 2 elastic coordinates more than 1, and are the problem's SMALL count, so --small and the full report
-#: tabulate the same basis size
+#: (Eq. 23) of the nonlinear-FE robot, the rest being the FFR's linear kinematics, not truncation. 2 rather
+#: than 1: the second bending mode per link is a margin where the optimum's design moves the frequencies
+#: (the Eq. 22 eqsl-ffr optimum: 1.2022 kg with 1 mode, 1.2103 kg with 2, the nonlinear FE's EQSL 1.2087 kg),
+#: for 2 elastic coordinates more; and it is the problem's SMALL count, so --small tabulates the same basis
 FFR_MODES = 2
 #: the result file of the cross-formalism check, beside the case's result.json
 CROSS_CHECK_FILE = "nonlinear_resimulation.json"
