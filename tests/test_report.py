@@ -184,7 +184,7 @@ def _ffr_case(report_dir, form, method):
 def test_ffr_rows_stand_beside_the_nonlinear_rows(report_dir):
     """Tables 1 and 2 hold the FFR rows (nested, eqsl-ffr) with the nonlinear-FE rows, a formalism column, and
     every FFR number equal to its result file; 'on nonlinear FE' is the cross-check file's maximum."""
-    from casmbs.report.ffr_rows import basis_label
+    from casmbs.report.tables import basis_label
     from casmbs.report.tables import METHOD_LABELS
 
     md = (report_dir / "report_first.md").read_text()
@@ -239,7 +239,7 @@ def test_the_cross_check_is_the_nonlinear_robot_at_the_ffr_design(report_dir, ro
 
 def test_ffr_basis_labels():
     """The nested FFR row names the basis mode its result reports (``ffr_basis``), 'fixed basis' without it."""
-    from casmbs.report.ffr_rows import basis_label
+    from casmbs.report.tables import basis_label
 
     assert basis_label({"method": "nested"}) == "fixed basis"
     assert basis_label({"method": "nested", "ffr_basis": "follow"}) == "basis following the design"

@@ -22,15 +22,14 @@ import numpy as np
 from ..design.problem import build_problem, load_problem_module
 from ..errors import CasmbsError
 from ..results import atomic_write_json
+from .tables import FFR_PARTNER
 
 #: ``--formalism``: the rows a report solves
 FORMALISMS = ("nonlinear", "ffr", "both")
-#: the formalism column of the nonlinear-FE rows
-NONLINEAR_LABEL = "nonlinear FE"
 #: problem name -> the problem file (beside it) of the same system with FFR bodies
 FFR_COUNTERPARTS = {"robot_2dof": "robot_ffr.py"}
 #: FFR method -> the nonlinear-FE method it stands beside (``--methods`` selects the pair)
-FFR_METHODS = {"nested": "nested", "eqsl-ffr": "eqsl"}
+FFR_METHODS = FFR_PARTNER
 #: fixed-interface modes per link of the report's FFR rows. docs/ffr.md (scripts/bench_ffr.py, full
 #: horizons, basis at the design): 1, 2, 4 and 10 modes per link are all within 0.30 % (Eq. 22) and 0.16 %
 #: (Eq. 23) of the nonlinear-FE robot, the rest being the FFR's linear kinematics, not truncation. 2 rather
@@ -64,21 +63,6 @@ def formalism_label(ffr_problem) -> str:
     p = ffr_problem.params
     reduction = {"craig-bampton": "Craig-Bampton", "modal": "modal"}.get(p.get("reduction"), str(p.get("reduction")))
     return f"FFR ({reduction}, {p.get('modes')} modes)"
-
-
-def basis_label(result: dict) -> str:
-    """The basis mode of an FFR result, as its row says it.
-
-    ``eqsl-ffr``: its option ``basis`` (``eqsl_options.basis``: cycle or fixed). ``nested``: the result key
-    ``ffr_basis`` (a mode name such as ``follow`` or ``fixed``, or a dict with a ``mode``) where the method
-    reports it; a result without that key ran the problem's fixed basis."""
-    mode = result.get("ffr_basis")
-    if isinstance(mode, dict):
-        mode = mode.get("mode")
-    if mode is None and result.get("method") == "eqsl-ffr":
-        mode = (result.get("eqsl_options") or {}).get("basis")
-    return {None: "fixed basis", "fixed": "fixed basis", "follow": "basis following the design",
-            "cycle": "basis recomputed each cycle"}.get(mode, f"basis {mode}")
 
 
 def cross_check(case: Path, nl_problem, formulation: str, result: dict, progress) -> dict:

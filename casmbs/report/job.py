@@ -166,7 +166,7 @@ def run_ffr_cases(out: Path, problem, problem_path: Path, small: bool, formulati
     if path is None:
         return None
     ffr_methods = ffr_rows.selected_methods(methods)
-    data = {"results": {}, "notes": [], "label": None, "problem": None, "file": path.name}
+    data = {"results": {}, "notes": [], "label": None, "file": path.name}
     for form in formulations:
         data["results"][form] = {}
         for method in ffr_methods:
@@ -175,7 +175,7 @@ def run_ffr_cases(out: Path, problem, problem_path: Path, small: bool, formulati
             except Exception as exc:  # noqa: BLE001 - a problem that does not build is a failed row
                 data["results"][form][method] = {"error": tables.clip(f"{exc.__class__.__name__}: {exc}".splitlines()[0])}
                 continue
-            data["label"], data["problem"] = ffr_rows.formalism_label(ffr_problem), ffr_problem
+            data["label"] = ffr_rows.formalism_label(ffr_problem)
             tag = lambda m, f=form, me=method: progress(m.replace(f"[{f} / {me}", f"[ffr {f} / {me}", 1))
             case = run_cases(out / "ffr", ffr_problem, [form], [method], reuse, tag)
             res = case["results"][form][method]

@@ -22,6 +22,8 @@ PAPER_ROW_FOR = {"eqsl": "EQSL", "simultaneous": "integrated", "simultaneous-ipo
                  "nested-fd": "integrated", "eqsl+nested": "integrated", "eqsl-ffr": "EQSL"}
 #: the formalism cell of the rows given none (the paper's and the problem's own)
 DEFAULT_FORMALISM = "nonlinear FE"
+#: FFR method -> the nonlinear-FE method its row is compared with (and run beside: ``--methods``)
+FFR_PARTNER = {"nested": "nested", "eqsl-ffr": "eqsl"}
 #: the solver a simultaneous row names after its label (``solver=auto`` picks one per problem)
 SOLVER_LABELS = {"condensed": "condensed SQP", "ipopt": "Ipopt", "fatrop": "fatrop"}
 #: the repository's page on the modelling conventions, linked from the report
@@ -114,10 +116,9 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
     read a ratio from a result file written before ``constraint_unit``; each row's
     ``max_constraint`` is in ``constraint_unit`` ("mm", or "1" for a ratio).
     ``formalism``: the formalism cell of our rows (the reference rows': :data:`DEFAULT_FORMALISM`); an FFR
-    row (any other formalism) names its basis after its method (:func:`casmbs.report.ffr_rows.basis_label`)
+    row (any other formalism) names its basis after its method (:func:`basis_label`)
     and carries its design's re-simulation on the nonlinear FE (``cross_check``, the result's field).
     """
-    from .ffr_rows import basis_label
 
     refs = reference.get(formulation, {}) if reference else {}
     if columns is None:
@@ -164,6 +165,21 @@ def table_rows(formulation: str, results: dict, reference: dict, columns: list |
     for row in rows:
         row["columns"] = columns
     return rows
+
+
+def basis_label(result: dict) -> str:
+    """The basis mode of an FFR result, as its row says it.
+
+    ``eqsl-ffr``: its option ``basis`` (``eqsl_options.basis``: cycle or fixed). ``nested``: the result key
+    ``ffr_basis`` (a mode name such as ``follow`` or ``fixed``, or a dict with a ``mode``) where the method
+    reports it; a result without that key ran the problem's fixed basis."""
+    mode = result.get("ffr_basis")
+    if isinstance(mode, dict):
+        mode = mode.get("mode")
+    if mode is None and result.get("method") == "eqsl-ffr":
+        mode = (result.get("eqsl_options") or {}).get("basis")
+    return {None: "fixed basis", "fixed": "fixed basis", "follow": "basis following the design",
+            "cycle": "basis recomputed each cycle"}.get(mode, f"basis {mode}")
 
 
 def _int(x) -> str:
@@ -314,10 +330,6 @@ def cross_check_sentence(row: dict) -> str:
     diff = pct(cross["max_constraint"], row.get("max_constraint"))
     return (f"its design re-simulated on the nonlinear FE ({cross.get('problem')}): max {cross['max_constraint']:.4f}{u} "
             f"at t = {cross['t_max_s']:.3g} s" + ("" if diff is None else f", {diff:+.2f} % from the FFR's own"))
-
-
-#: FFR method -> the nonlinear-FE method its row is compared with
-FFR_PARTNER = {"eqsl-ffr": "eqsl", "nested": "nested"}
 
 
 def formalism_sentences(rows: list) -> list:
