@@ -287,3 +287,11 @@ def test_bad_formalism_is_refused_before_any_build(tmp_path):
     with pytest.raises(InputError, match="formalism 'ffr': problem 'tiny_tube' has no floating-frame counterpart"):
         run_report(tmp_path, problem_path=str(TINY), formalism="ffr", progress=lambda m: None)
     assert not (tmp_path / "report.md").exists()
+
+
+def test_the_cli_refuses_a_bad_formalism_with_exit_2(tmp_path, capsys):
+    from casmbs import cli
+
+    assert cli.main(["report", "--out", str(tmp_path / "r"), "--formalism", "fem"]) == 2
+    assert "formalism: must be one of nonlinear, ffr, both, got 'fem'" in capsys.readouterr().err
+    assert not (tmp_path / "r").exists()
