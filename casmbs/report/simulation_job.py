@@ -32,6 +32,7 @@ from ..dynamics.simulate import Simulator
 from ..errors import CasmbsError, InputError
 from ..fem.assembly import assemble
 from ..fem.joints import GroundPin, Prismatic, Revolute, Weld
+from ..fem.model3d import SpatialModel
 from ..results import atomic_write_json, atomic_write_npz, constraint_unit, design_fields
 
 log = logging.getLogger(__name__)
@@ -182,9 +183,9 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     if max_stress is not None:
         summary["max_stress_MPa"] = max_stress
     # the animation (casmbs.report.viewer_pages; None without Plotly, the view extra)
-    from .viewer_pages import write_motion_page
+    from .viewer3d import motion_page_writer      # the 3-D page for a SpatialModel (casmbs.report.viewer3d)
     try:
-        page = write_motion_page(out / "motion.html", problem, traj, "design", magnification)
+        page = motion_page_writer(problem.model)(out / "motion.html", problem, traj, "design", magnification)
     except InputError as exc:           # e.g. no rigid reference to draw the motion about
         page = None
         notes["motion.html"] = f"not written: {exc}"
@@ -199,6 +200,10 @@ def shape_plots(problem, traj, out: Path, magnification: float) -> dict:
     from . import plots
 
     notes = {}
+    if isinstance(problem.model, SpatialModel):     # the planar drawings; a spatial motion is drawn in motion.html
+        for name in ("paths.png", "deformed.png"):
+            notes[name] = "not drawn: a spatial model (its motion is drawn in 3-D in motion.html)"
+        return notes
     if not problem.model.beams:
         for name in ("paths.png", "deformed.png"):
             notes[name] = "not drawn: the model has no beams"
