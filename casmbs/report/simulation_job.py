@@ -183,9 +183,9 @@ def run_simulation_job(problem, design, out: Path, magnification: float = 100.0)
     if max_stress is not None:
         summary["max_stress_MPa"] = max_stress
     # the animation (casmbs.report.viewer_pages; None without Plotly, the view extra)
-    from .viewer3d import motion_page_writer      # the 3-D page for a SpatialModel (casmbs.report.viewer3d)
+    from .viewer_pages import write_motion_page
     try:
-        page = motion_page_writer(problem.model)(out / "motion.html", problem, traj, "design", magnification)
+        page = write_motion_page(out / "motion.html", problem, traj, "design", magnification)
     except InputError as exc:           # e.g. no rigid reference to draw the motion about
         page = None
         notes["motion.html"] = f"not written: {exc}"

@@ -265,7 +265,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         atomic_write_npz(out / "solution.npz", result.arrays)
         result.extra["solution_file"] = "solution.npz"
     hooks.write_history(partial=False, history=result.history)     # the same entries as result.json
-    if any(c.design is not None for c in getattr(problem.model, "continua", ())):      # a SpatialModel has none
+    if any(c.design is not None for c in problem.model.continua):
         _density_figure(problem, formulation, result, out / "density.png")
     atomic_write_json(out / "result.json", result.to_json(problem))
 

@@ -14,22 +14,17 @@ A 3-D scene is redrawn at every frame (Plotly does not animate ``scatter3d`` wit
 of the page needs to check it: the magnification, the frame names, each design's members
 trace, its rows in the deviation trace, and the frame and value (mm) of its maximum.
 
-:func:`write_motion_page3d` writes ``motion.html`` of a spatial ``simulate`` folder with the
-page structure of :func:`casmbs.report.viewer_pages.write_motion_page`.
+The pages (:mod:`.viewer_pages`: motion.html of ``simulate`` and of a study's cases, report.html) take
+their motion and figure from :func:`motion_builder` and :func:`motion_figure_maker`: these for a
+:class:`~casmbs.fem.model3d.SpatialModel`, the planar ones otherwise.
 """
 from __future__ import annotations
 
 import html
-import logging
-from pathlib import Path
 
 import numpy as np
 
-from ..results import atomic_write_text
 from . import viewer, viewer_data as vd, viewer_data3d as vd3
-from .viewer_pages import _js_path, design_text, figure_div, missing_message, page, write_plotly_js
-
-log = logging.getLogger(__name__)
 
 COLORS = viewer.COLORS
 #: frame duration given to Plotly's player, ms (a 3-D scene is redrawn at every frame)
@@ -220,35 +215,27 @@ def motion_figure3d(motions: list, form: str, magnification: float, title: str =
     return dict(data=static + animated, layout=layout, frames=frames)
 
 
-def write_motion_page3d(path: Path, problem, traj, label: str = "design", magnification: float = 100.0,
-                        js_folder: Path | None = None, forms=None) -> Path | None:
-    """``path`` (motion.html): the 3-D animation of one simulated spatial design, one figure per formulation
-    (``forms``: these only); Plotly's script in ``js_folder`` (default: the page's folder). None without
-    Plotly."""
-    if not viewer.available():
-        log.warning(missing_message(str(path)))
-        return None
-    path = Path(path)
-    js_folder = Path(js_folder or path.parent)
-    motion = vd3.build_motion3d(problem, traj, label, forms=forms)
-    parts = [f"<h1>{html.escape(problem.name)}: {html.escape(label)}</h1>",
-             f"<p>{html.escape(design_text(motion.design, problem))}</p>",
-             f"<p>A spatial mechanism: drag to turn the scene, scroll to zoom; {html.escape(INTERPOLATION)}. "
-             f"The star on the right marks the formulation's maximum over its constraint instants; its "
-             f"frame is on the slider.</p>"]
-    for j, form in enumerate(motion.measures):
-        parts += [f"<h2>{html.escape(form)}</h2>",
-                  figure_div(motion_figure3d([motion], form, magnification), f"motion-{j}")]
-    write_plotly_js(js_folder)
-    atomic_write_text(path, page(f"{problem.name}: motion", parts, _js_path(path, js_folder)))
-    return path
+def page_notes(model) -> list:
+    """HTML paragraphs a motion page adds for ``model``: how a spatial one is drawn (none for a planar one)."""
+    if not _spatial(model):
+        return []
+    return [f"<p>A spatial mechanism: drag to turn the scene, scroll to zoom; {html.escape(INTERPOLATION)}. "
+            "The star on the right marks the formulation's maximum over its constraint instants; its frame is "
+            "on the slider.</p>"]
 
 
-def motion_page_writer(model):
-    """The motion.html writer of ``model``: :func:`write_motion_page3d` for a
-    :class:`~casmbs.fem.model3d.SpatialModel`, else the planar
-    :func:`casmbs.report.viewer_pages.write_motion_page` (the same arguments)."""
+def _spatial(model) -> bool:
     from ..fem.model3d import SpatialModel
-    from .viewer_pages import write_motion_page
 
-    return write_motion_page3d if isinstance(model, SpatialModel) else write_motion_page
+    return isinstance(model, SpatialModel)
+
+
+def motion_builder(model):
+    """:func:`casmbs.report.viewer_data3d.build_motion3d` for a spatial model, else the planar
+    :func:`casmbs.report.viewer_data.build_motion` (the same arguments)."""
+    return vd3.build_motion3d if _spatial(model) else vd.build_motion
+
+
+def motion_figure_maker(model):
+    """:func:`motion_figure3d` for a spatial model, else the planar :func:`casmbs.report.viewer.motion_figure`."""
+    return motion_figure3d if _spatial(model) else viewer.motion_figure

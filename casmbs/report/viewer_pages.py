@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ..results import atomic_write_text
-from . import viewer, viewer_data as vd
+from . import viewer
+from .viewer3d import motion_builder, motion_figure_maker, page_notes     # 3-D for a SpatialModel
 
 log = logging.getLogger(__name__)
 
@@ -80,12 +81,13 @@ def write_motion_page(path: Path, problem, traj, label: str = "design", magnific
         return None
     path = Path(path)
     js_folder = Path(js_folder or path.parent)
-    motion = vd.build_motion(problem, traj, label, forms=forms)
+    motion = motion_builder(problem.model)(problem, traj, label, forms=forms)
+    motion_figure = motion_figure_maker(problem.model)
     parts = [f"<h1>{html.escape(problem.name)}: {html.escape(label)}</h1>",
-             f"<p>{html.escape(design_text(motion.design, problem))}</p>"]
+             f"<p>{html.escape(design_text(motion.design, problem))}</p>", *page_notes(problem.model)]
     for j, form in enumerate(motion.measures):
         parts += [f"<h2>{html.escape(form)}</h2>",
-                  figure_div(viewer.motion_figure([motion], form, magnification), f"motion-{j}")]
+                  figure_div(motion_figure([motion], form, magnification), f"motion-{j}")]
     write_plotly_js(js_folder)
     atomic_write_text(path, page(f"{problem.name}: motion", parts, _js_path(path, js_folder)))
     return path
@@ -112,16 +114,17 @@ def report_motions(out: Path, problem, form: str, per_method: dict, start_traj=N
     on ``form`` (``out/<form>_<method>/trajectory.npz``)."""
     from ..dynamics.simulate import Trajectory
 
+    build_motion = motion_builder(problem.model)
     motions = []
     if start_traj is not None:
         keep = start_traj.t <= problem.formulation(form).t_end + 1e-9
         tr = Trajectory(t=start_traj.t[keep], q=start_traj.q[keep], v=start_traj.v[keep], acc=start_traj.acc[keep],
                         lam=start_traj.lam[keep], design=start_traj.design, dof_names=start_traj.dof_names)
-        motions.append(vd.build_motion(problem, tr, "start", forms=[form]))
+        motions.append(build_motion(problem, tr, "start", forms=[form]))
     for method, res in per_method.items():
         case = Path(out) / f"{form}_{method}"
         if not res.get("error") and (case / "trajectory.npz").is_file():
-            motions.append(vd.build_motion(problem, load_trajectory(case), method, forms=[form]))
+            motions.append(build_motion(problem, load_trajectory(case), method, forms=[form]))
     return motions
 
 
@@ -137,7 +140,7 @@ def simulate_start(problem):
 
 def _report_sections(out: Path, problem, results: dict, magnification: float, start_traj) -> dict:
     """{formulation: HTML of its interactive figures}."""
-    sections = {}
+    motion_figure, sections = motion_figure_maker(problem.model), {}
     for j, (form, per_method) in enumerate(results.items()):
         ok = {m: r for m, r in per_method.items() if not r.get("error")}
         if not ok:
@@ -151,7 +154,7 @@ def _report_sections(out: Path, problem, results: dict, magnification: float, st
                  figure_div(viewer.curves_figure(curves, f"{form}: deviation against time", "t [s]", "deviation [mm]",
                                                  limit=1e3 * problem.formulation(form).limit), f"curves-{j}")]
         if motions:
-            parts.append(figure_div(viewer.motion_figure(motions, form, magnification), f"motion-{j}"))
+            parts.append(figure_div(motion_figure(motions, form, magnification), f"motion-{j}"))
         sections[form] = "\n".join(parts)
     return sections
 
