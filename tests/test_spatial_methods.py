@@ -259,3 +259,32 @@ def test_spatial_robot_stress_gradients_match_central_differences(spatial_robot)
     pb = spatial_robot.build(**spatial_robot.SMALL)
     for row in check_gradients(pb, "stress", pb.design0, step=1e-5):
         assert row["max_rel_error"] < 1e-5 and row["max_abs_exact"] > 1.0, row
+
+
+def test_lagrangian_hessian_of_a_spatial_system():
+    """The simultaneous method's element Hessian (casmbs/fem/residual_hessian.py) on a spatial system: it read
+    ``model.continua``, which a SpatialModel did not have (AttributeError in ``casmbs solve --method simultaneous``
+    and after every solve job's KKT check); now none, and the Hessian equals CasADi's of the whole residual."""
+    from casmbs.fem.model3d import SpatialModel
+    from casmbs.fem.residual_hessian import lagrangian_hessian
+    from casmbs.fem.sections import ALUMINIUM
+    from casmbs.fem.sections3d import Tube
+
+    m = SpatialModel(gravity=(0.0, 0.0, -9.81))
+    m.add_design_variable("d", lower=20, upper=60, start=50, unit="mm")
+    m.add_node("base", 0.0, 0.0, 0.0)
+    m.add_node("tip", 0.6, 0.0, 0.1)
+    m.add_beam("arm", "base", "tip", Tube(ALUMINIUM, t=0.005), design="d")
+    m.revolute(None, "base", axis=(0.0, 0.0, 1.0), name="yaw")
+    assert m.continua == ()
+    system = assemble(m)
+    n = system.n_dof
+    rng = np.random.default_rng(5)
+    q0 = np.asarray(ca.DM(m.reference_coordinates())).ravel() + 1e-2 * rng.standard_normal(n)
+    v, acc, mu = (ca.DM(rng.standard_normal(n)) for _ in range(3))
+    d = ca.DM([0.05])
+    x = ca.SX.sym("x", n)
+    H = lagrangian_hessian(system, x, x, v, acc, 0.01, d, mu)
+    ref = ca.hessian(ca.dot(mu, system.residual(x, v, acc, 0.01, d)), x)[0]
+    Hn, Rn = (np.asarray(ca.Function("h", [x], [e])(q0)) for e in (H, ref))
+    assert np.abs(Hn).max() > 0 and np.abs(Hn - Rn).max() <= 1e-10 * np.abs(Rn).max()
