@@ -123,7 +123,8 @@ def test_a_planar_problem_is_refused(small):
 
 def test_study_case_and_report_pages_draw_a_spatial_motion(spatial_motion, tmp_path):
     """A study's case page (write_case_pages, which the study page links) and report.html take the 3-D
-    motion for a spatial problem (before: the planar rigid coordinates' (N, 2) slots took (N, 3), ValueError)."""
+    motion for a spatial problem, and the report's figures leave out the planar deformed shapes (before: the
+    planar rigid coordinates' (N, 2) slots took (N, 3), ValueError, in both)."""
     pytest.importorskip("plotly", reason="Plotly is not installed (a base dependency: pip install -e .)")
     from casmbs.report.viewer_pages import write_case_pages, write_report_page
     from casmbs.results import atomic_write_npz
@@ -147,3 +148,6 @@ def test_study_case_and_report_pages_draw_a_spatial_motion(spatial_motion, tmp_p
     page = write_report_page(out, pb, data, "<html><head></head><body><h2>formulation eq22</h2><table></table>"
                                             "</body></html>", start=False)
     assert '"type":"scatter3d"' in page.read_text()
+    from casmbs.report.job import make_figures      # the report's PNGs: no planar deformed shapes of a spatial model
+    figs = make_figures(out, pb, data["results"])
+    assert set(figs) == {"eq22_mass", "eq22_constraint"} and (out / "eq22_constraint.png").is_file()

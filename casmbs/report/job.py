@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from ..design.problem import build_problem, load_problem_module
+from ..fem.model3d import SpatialModel
 from ..results import atomic_write_text, constraint_unit
 from . import tables
 
@@ -232,12 +233,15 @@ def make_figures(out: Path, problem, results: dict) -> dict:
             traj, meas = _measure_history(problem, form, out / f"{form}_{m}")
             curves[m] = (traj.t, meas)
             k = int(np.argmax(meas))
-            f, rg = body_shapes(problem, traj, k)
-            shapes.append((f"{m}, t = {traj.t[k]:.3f} s", f, rg))
+            if not isinstance(problem.model, SpatialModel):
+                f, rg = body_shapes(problem, traj, k)
+                shapes.append((f"{m}, t = {traj.t[k]:.3f} s", f, rg))
         figs[f"{form}_constraint"] = f"{form}_constraint.png"
         formulation = problem.formulation(form)
         plots.plot_constraint_curves(out / figs[f"{form}_constraint"], curves, formulation.limit,
                                      f"{form}: constraint at each optimum", unit=constraint_unit(formulation))
+        if isinstance(problem.model, SpatialModel):     # a planar drawing; report.html animates the 3-D shapes
+            continue
         figs[f"{form}_deformed"] = f"{form}_deformed.png"
         plots.plot_deformed(out / figs[f"{form}_deformed"], shapes, 100.0,
                             f"{form}: {problem.name} at its maximum deviation, deformation x100 (grey: rigid)")
