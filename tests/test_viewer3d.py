@@ -151,3 +151,18 @@ def test_study_case_and_report_pages_draw_a_spatial_motion(spatial_motion, tmp_p
     from casmbs.report.job import make_figures      # the report's PNGs: no planar deformed shapes of a spatial model
     figs = make_figures(out, pb, data["results"])
     assert set(figs) == {"eq22_mass", "eq22_constraint"} and (out / "eq22_constraint.png").is_file()
+
+
+def test_simulate_job_writes_the_3d_page(spatial_motion, tmp_path):
+    """The simulate job's pieces on a spatial problem: the planar PNG shapes are left out with a note (before:
+    ValueError, the planar (x, y) positions against (x, y, z)) and motion.html is the 3-D page."""
+    pytest.importorskip("plotly", reason="Plotly is not installed (a base dependency: pip install -e .)")
+    from casmbs.report.simulation_job import shape_plots
+    from casmbs.report.viewer_pages import write_motion_page
+
+    pb, traj, _ = spatial_motion
+    notes = shape_plots(pb, traj, tmp_path, 100.0)
+    assert set(notes) == {"paths.png", "deformed.png"} and "spatial model" in notes["deformed.png"]
+    assert not (tmp_path / "deformed.png").exists()
+    text = write_motion_page(tmp_path / "motion.html", pb, traj, "design", 100.0, forms=["eq22"]).read_text()
+    assert '"type":"scatter3d"' in text and '"dimension":3' in text and "<h2>eq22</h2>" in text

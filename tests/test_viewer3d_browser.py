@@ -26,6 +26,10 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 if not Path(CHROMIUM).is_file():
     pytest.skip("no Chromium (apt-get install -y chromium)", allow_module_level=True)
 
+#: a spatial simulation (its kernels built uncompiled) and a WebGL page on SwiftShader: about 9 s of CPU on a
+#: quiet machine, beyond the fast suite's budget; tests/test_viewer3d.py checks the page's data without a browser
+pytestmark = pytest.mark.slow
+
 SPATIAL_FILE = ROOT / "problems" / "spatial_robot.py"
 #: WebGL (the 3-D scene) on SwiftShader, Chromium's software renderer (without --disable-gpu the headless page never loads)
 ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader", "--enable-unsafe-swiftshader", "--disable-quic",
