@@ -159,11 +159,6 @@ class SpatialModel(ModelDesign):
     #: the design filter's map ``d -> W d`` (see :attr:`casmbs.fem.model.Model.design_map`); None: the identity
     design_map: object | None = field(default=None, compare=False, repr=False)
 
-    @property
-    def continua(self) -> tuple:
-        """The continuum bodies (:attr:`casmbs.fem.model.Model.continua`, plane stress): none in 3-D."""
-        return ()
-
     # -- building ---------------------------------------------------------
     def add_node(self, name: str, x: float, y: float, z: float, rotation=None, oriented: bool = True) -> Node3D:
         """Node at ``(x, y, z)`` [m]; ``rotation`` (3, 3): its axes as columns (default identity);
