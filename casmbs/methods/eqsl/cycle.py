@@ -64,6 +64,7 @@ from . import system_level as esl_system
 from . import system_static as eqsl_system
 from .certificate import POLISH_PREFIX, certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
+from .static_adjoint import DRIVERS, choose_driver
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
 from ...fem.assembly import assemble
 from ...errors import InputError, StepConvergenceError
@@ -88,7 +89,10 @@ OPTIONS = OptionSet("eqsl", (
     Option("stiffness", "choice", "reference", "state of K_t: reference (undeformed), initial_static (body: t = 0) "
            "or dynamic (system: each instant's simulated configuration)",
            choices=("reference", "initial_static", "dynamic")),
-    Option("max_iter", "int", 500, "Ipopt iterations per static problem", minimum=1),
+    Option("static_driver", "choice", "auto", "the static multi-load-case problem's solver: ipopt (the full NLP, "
+           "exact Hessian), mma (the reduced problem, adjoint gradients of the static responses) or auto (ipopt "
+           "up to the nested method's 100 design variables, mma above)", choices=DRIVERS),
+    Option("max_iter", "int", 500, "Ipopt (or MMA) iterations per static problem", minimum=1),
     Option("tol", "float", 1e-8, "Ipopt tol of the static problem", minimum=0, exclusive=True),
     Option("kkt", "switch", "on", "KKT check of the final design against the dynamic problem"),
     Option("feasible_end", "switch", "on", "past an infeasible Eq. (19) fixed point: a tightened static limit "
@@ -165,9 +169,10 @@ class _BodyCycle:
 
     name = "body"
 
-    def __init__(self, problem, formulation, model, n_cases, opts):
+    def __init__(self, problem, formulation, model, n_cases, opts, driver: str = "ipopt"):
         self.problem, self.formulation, self.model, self.opts = problem, formulation, model, opts
-        self.static = StaticProblem(model, n_cases, problem.lower, problem.upper, opts["max_iter"], opts["tol"])
+        self.static = StaticProblem(model, n_cases, problem.lower, problem.upper, opts["max_iter"], opts["tol"],
+                                    driver)
         self.map_err_max = 0.0
 
     def describe(self) -> str:
@@ -193,11 +198,11 @@ class _SystemCycle:
 
     name = "system"
 
-    def __init__(self, problem, formulation, system, t_grid, n_cases, opts):
+    def __init__(self, problem, formulation, system, t_grid, n_cases, opts, driver: str = "ipopt"):
         self._esl = esl_system
         self.model = esl_system.build(problem, system, formulation, t_grid)
         self.static = eqsl_system.SystemStaticProblem(self.model, n_cases, problem.lower, problem.upper,
-                                                      opts["max_iter"], opts["tol"])
+                                                      opts["max_iter"], opts["tol"], driver)
         self.opts = opts
         self.repro = {"u_rel": 0.0, "measure_m": 0.0, "e_max": 0.0}
         self._checked = False
@@ -324,6 +329,7 @@ class _CycleRun:
         self.system = assemble(problem.model)
         if self.form.uses_design:           # a stress the sections cannot recover fails before any simulation
             esl_system.check_design_measure(problem, self.system, formulation, d)
+        self.static_driver, self.static_driver_choice = choose_driver(opts["static_driver"], len(d))
         self.sim = simulator_for(problem, formulation, self.system)
         self.idx = self.form.indices_on(self.sim.t)
         self.cyc = None
@@ -336,15 +342,18 @@ class _CycleRun:
         self.static = self.cyc.static
         self.hooks.progress(f"eqsl/{formulation}: frame {self.frame} ({self.reason}); {self.cyc.describe()}, "
                             f"{len(self.idx)} load cases; static NLP {self.static.n_variables} variables, "
-                            f"{self.static.n_equalities} equalities")
+                            f"{self.static.n_equalities} equalities, by {self.static_driver} "
+                            f"({self.static_driver_choice})")
         return d
 
     def _choose_frame(self, requested: str, traj) -> None:
         problem, formulation = self.problem, self.formulation
         self.frame, self.reason, body_model = select_frame(problem, formulation, requested, self.system, traj,
                                                            self.idx)
-        self.cyc = (_BodyCycle(problem, formulation, body_model, len(self.idx), self.opts) if self.frame == "body"
-                    else _SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts))
+        driver = self.static_driver
+        self.cyc = (_BodyCycle(problem, formulation, body_model, len(self.idx), self.opts, driver)
+                    if self.frame == "body" else
+                    _SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts, driver))
 
     def iterate(self, d) -> np.ndarray:
         """Passes until a stop (step 4, the feasible end, ``max_cycles``) or a failure: the returned design."""
@@ -471,7 +480,8 @@ class _CycleRun:
             "static_solves": self.n_static, "cycles": cycles, "eq19": self.eq19s, "eq19_reading": opts["eq19"],
             "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"], "eqsl_options": opts,
             "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
-                           "inequalities": static.n_inequalities, "load_cases": len(self.idx)},
+                           "inequalities": static.n_inequalities, "load_cases": len(self.idx),
+                           "driver": self.static_driver, "driver_choice": self.static_driver_choice},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "eqsl_wall_time_s": eqsl_wall,

@@ -19,6 +19,7 @@ import numpy as np
 
 from ...errors import InputError
 from . import per_body as esl
+from .static_adjoint import AdjointStatic
 
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
@@ -35,10 +36,23 @@ class StaticSolution:
     static_max_constraint_mm: float | None = None   # the static problem's own constraint at its solution
 
 
+def static_solver(name: str, nlp: dict, n_design: int, n_eq: int, driver: str, max_iter: int, tol: float):
+    """The static NLP's solver: Ipopt (exact Hessian) or, ``driver="mma"``, MMA on the reduced problem with
+    adjoint gradients (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`); both called alike."""
+    if driver == "mma":
+        return AdjointStatic(nlp, n_design, n_eq, max_iter)
+    if driver != "ipopt":
+        raise InputError(f"static problem: driver must be ipopt or mma, got {driver!r}")
+    opts = {"expand": True, "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
+    return ca.nlpsol(name, "ipopt", nlp, opts)
+
+
 class StaticProblem:
     """Eq. (20) for ``n_cases`` load cases of an :class:`~casmbs.methods.eqsl.per_body.ESLModel`; built once."""
 
-    def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float):
+    def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
+                 driver: str = "ipopt"):
         s = model.system
         nd, nl, nb, N = s.n_design, model.n_local, len(model.bodies), n_cases
         self.model, self.n_cases = model, N
@@ -59,9 +73,8 @@ class StaticProblem:
         self._sizes = (nd, nl, nb, N)
         nlp = {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
                "f": s.objective(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
-        opts = {"expand": True, "print_time": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
-        self.solver = ca.nlpsol("eqsl_static", "ipopt", nlp, opts)
+        self.driver = driver
+        self.solver = static_solver("eqsl_static", nlp, nd, nl * N, driver, max_iter, tol)
         self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
 
     def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:

@@ -34,7 +34,7 @@ import casadi as ca
 import numpy as np
 
 from . import system_level as esl_system
-from .static_problems import StaticSolution
+from .static_problems import StaticSolution, static_solver
 from ...errors import InputError
 
 MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad)
@@ -43,7 +43,8 @@ MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad
 class SystemStaticProblem:
     """Eq. (20) for ``n_cases`` system load cases of a :class:`~casmbs.methods.eqsl.system_level.SystemESLModel`."""
 
-    def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float):
+    def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
+                 driver: str = "ipopt"):
         s = model.system
         nd, n, m, N = s.n_design, s.n_dof, s.n_con, n_cases
         self.model, self.n_cases = model, N
@@ -74,9 +75,8 @@ class SystemStaticProblem:
         p = ca.vertcat(ca.vec(QL), ca.vec(QR), ca.vec(T), ca.vec(G), ca.vec(E), ca.vec(S), ca.vec(SL))
         nlp = {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": s.objective(MM * X),
                "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
-        opts = {"expand": True, "print_time": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
-        self.solver = ca.nlpsol("eqsl_system_static", "ipopt", nlp, opts)
+        self.driver = driver
+        self.solver = static_solver("eqsl_system_static", nlp, nd, (n + m) * N, driver, max_iter, tol)
         self.n_variables = nd + (n + m) * N
         self.n_equalities, self.n_inequalities = (n + m) * N, N * model.n_values
 
