@@ -6,6 +6,8 @@ One package, a module per part (each imports only those listed before it):
   the Eq. (24) chain (``eqsl_frame=body``);
 * :mod:`~casmbs.methods.eqsl.system_level`: system-level ESLs, the whole mechanism with its drives frozen
   as one structure (``eqsl_frame=system``);
+* :mod:`~casmbs.methods.eqsl.static_adjoint`: MMA on either static problem below, with adjoint gradients of
+  the static responses (``static_driver=mma``; ``auto`` above 100 design variables);
 * :mod:`~casmbs.methods.eqsl.static_problems` and :mod:`~casmbs.methods.eqsl.system_static`: the static
   multi-load-case problem (Eq. 20) of each;
 * :mod:`~casmbs.methods.eqsl.feasible_end`: the tightened static limit after a fixed point that violates

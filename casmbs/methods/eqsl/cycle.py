@@ -38,6 +38,12 @@ through one ``esl_case`` function mapped over the instants (``ca.Function.map``)
                 sum_k y_k(z_n, a0_n)^2 <= c_bar^2   y by Eq. (24), mm; squared for smoothness at 0
                 x_lo <= x <= x_up
 
+Driver (option ``static_driver``): ``ipopt`` solves the NLP above with its exact Hessian;
+``mma`` eliminates the responses (one sparse LU of the equilibrium per evaluation) and takes
+the constraints' gradients by the adjoint, ``K^T lambda = dc/dz``, ``dc/dx - lambda^T dR/dx``
+(:mod:`casmbs.methods.eqsl.static_adjoint`); ``auto`` (default) is Ipopt up to the nested
+method's 100 design variables, MMA above. ``extra["static_nlp"]`` says which and why.
+
 Frames (option ``eqsl_frame``): ``body`` is the paper's per-body variant above;
 ``system`` derives the ESLs of the whole mechanism with its drives frozen at each
 instant and constrains the formulation's own measure on the static response, with
@@ -91,8 +97,9 @@ OPTIONS = OptionSet("eqsl", (
            choices=("reference", "initial_static", "dynamic")),
     Option("static_driver", "choice", "auto", "the static multi-load-case problem's solver: ipopt (the full NLP, "
            "exact Hessian), mma (the reduced problem, adjoint gradients of the static responses) or auto (ipopt "
-           "up to the nested method's 100 design variables, mma above)", choices=DRIVERS),
-    Option("max_iter", "int", 500, "Ipopt (or MMA) iterations per static problem", minimum=1),
+           "up to the nested method's 100 design variables, mma above); max_iter and the result's inner "
+           "iterations are MMA's with mma", choices=DRIVERS),
+    Option("max_iter", "int", 500, "Ipopt iterations per static problem", minimum=1),
     Option("tol", "float", 1e-8, "Ipopt tol of the static problem", minimum=0, exclusive=True),
     Option("kkt", "switch", "on", "KKT check of the final design against the dynamic problem"),
     Option("feasible_end", "switch", "on", "past an infeasible Eq. (19) fixed point: a tightened static limit "

@@ -5,9 +5,11 @@ of the bodies' corotational frames, ESLs ``g_n = K(d_n) u_n`` at the reference s
 
     min_x  m(x)    s.t.   K(x) z_n = g_n,    |y(z_n)|^2 <= c_bar^2,    n = 1..N,   x_L <= x <= x_U
 
-one Ipopt NLP in the design (mm) and every case's displacements (mm, mrad), built once per cycle
-and re-solved with new loads; :class:`StaticSolution` is what both this problem and the
-system-level one (:mod:`casmbs.methods.eqsl.system_static`) return.
+one NLP in the design (mm) and every case's displacements (mm, mrad), built once per cycle
+and re-solved with new loads, by Ipopt or (``driver="mma"``, the EQSL option ``static_driver``) by MMA on
+the reduced problem with adjoint gradients (:mod:`casmbs.methods.eqsl.static_adjoint`);
+:class:`StaticSolution` is what both this problem and the system-level one
+(:mod:`casmbs.methods.eqsl.system_static`) return.
 """
 from __future__ import annotations
 
@@ -77,8 +79,8 @@ class StaticProblem:
         self.solver = static_solver("eqsl_static", nlp, nd, nl * N, driver, max_iter, tol)
         self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
 
-    def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:
-        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u)."""
+    def arguments(self, cases: esl.LoadCases, limit: float, z0=None) -> dict:
+        """The solver's arguments (x0, p, lbx, ubx, lbg, ubg) under ``cases`` and the static limit (m)."""
         nd, nl, nb, N = self._sizes
         if cases.g.shape != (nl, N):
             raise InputError(f"static problem: load cases of shape {cases.g.shape}, expected {(nl, N)}")
@@ -90,8 +92,14 @@ class StaticProblem:
         ubx = np.concatenate([self.upper / MM, np.full(nl * N, np.inf)])
         lbg = np.concatenate([np.zeros(nl * N), np.full(N, -np.inf)])
         ubg = np.concatenate([np.zeros(nl * N), np.full(N, (limit / MM) ** 2)])
+        return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+    def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:
+        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u)."""
+        nd, nl, nb, N = self._sizes
+        args = self.arguments(cases, limit, z0)
         t0 = time.perf_counter()
-        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = self.solver(**args)
         wall = time.perf_counter() - t0
         st = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()

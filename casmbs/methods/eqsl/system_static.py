@@ -25,6 +25,8 @@ A design-dependent measure (a stress) is recovered from the static response with
 NLP's design ``x``, so its design derivative (the section's A, I, c) enters exactly.
 The start point of each solve is the cycle's design with ``z_n = u_n``, ``l_n = 0``:
 the exact static solution there (the reproduction property).
+Solved by Ipopt or (``driver="mma"``) by MMA with ``z_n, l_n`` eliminated and adjoint gradients
+(:mod:`casmbs.methods.eqsl.static_adjoint`).
 """
 from __future__ import annotations
 
@@ -91,13 +93,8 @@ class SystemStaticProblem:
                             cases.g.ravel(order="F"), cases.e.ravel(order="F"), sc.ravel(order="F"), sl])
         return p, sc, sl
 
-    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None):
-        """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
-
-        ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
-        so the feasible end's tightened limit needs no rebuild); returns a
-        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad.
-        """
+    def arguments(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None) -> dict:
+        """The solver's arguments (x0, p, lbx, ubx, lbg, ubg) under ``cases`` and the static limit (m)."""
         nd, n, m, N = self._sizes
         limit = self.model.limit if limit is None else float(limit)
         if not limit > 0:
@@ -111,8 +108,19 @@ class SystemStaticProblem:
         n_ineq = self.n_inequalities
         lbg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, -np.inf)])
         ubg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, limit_scaled)])
+        return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None):
+        """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
+
+        ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
+        so the feasible end's tightened limit needs no rebuild); returns a
+        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad.
+        """
+        nd, n, m, N = self._sizes
+        args = self.arguments(cases, limit, z0)
         t0 = time.perf_counter()
-        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = self.solver(**args)
         wall = time.perf_counter() - t0
         st = self.solver.stats()
         w = np.asarray(sol["x"]).ravel()

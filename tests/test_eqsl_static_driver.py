@@ -1,0 +1,91 @@
+"""The EQSL static problem by MMA (``static_driver=mma``): adjoint gradients of the static responses, and the
+same static design as Ipopt, on the SMALL robot (11 load cases).
+
+The adjoint (casmbs/methods/eqsl/static_adjoint.py) is checked against central differences of the
+reduced constraints (each difference: two static equilibria solved anew), on the per-body ESL (Eq. 22, the
+stiffness term ``-lambda^T dR/dx`` only) and on the system-level ESL of a stress (the design enters the
+measure too: the explicit term ``dc/dx``).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from casmbs.errors import InputError
+from casmbs.methods.eqsl import cycle
+from casmbs.methods.eqsl.static_adjoint import AdjointStatic, choose_driver
+from casmbs.methods.eqsl.static_problems import StaticProblem
+from casmbs.report.solve_job import Hooks
+
+FD_STEP_MM = 1e-4     # central-difference step of the design (mm; the designs are 20-60 mm)
+FD_RTOL = 1e-6        # the differences' truncation error is O(step^2) ~ 1e-8 relative here
+
+
+def _prepared(problem, formulation, frame="auto"):
+    """The cycle's pass 0 at the start design with the MMA static driver: (run, load cases, solver arguments)."""
+    opts = cycle.parse_options({"static_driver": "mma", "kkt": "off", "eqsl_frame": frame})
+    run = cycle._CycleRun(problem, formulation, opts, Hooks())
+    run.prepare(problem.design0)
+    cases = run.cyc.cases(run.traj0, run.idx)
+    return run, cases, run.static.arguments(cases, run.form.limit)
+
+
+@pytest.fixture(scope="module")
+def body_eq22(small):
+    return _prepared(small, "eq22")
+
+
+def _fd_check(solver: AdjointStatic, p, x):
+    c, jac = solver.constraint_jacobian(x, p)
+    fd = np.empty_like(jac)
+    for j in range(x.size):
+        e = np.zeros_like(x)
+        e[j] = FD_STEP_MM
+        fd[:, j] = (solver.constraints(x + e, p) - solver.constraints(x - e, p)) / (2 * FD_STEP_MM)
+    scale = np.abs(fd).max()
+    assert scale > 0
+    np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale)
+    return c, jac
+
+
+def test_adjoint_gradient_per_body_matches_central_differences(body_eq22):
+    run, cases, args = body_eq22
+    assert run.frame == "body" and run.static_driver == "mma"
+    solver = run.static.solver
+    x = np.array([41.0, 31.0, 38.0, 27.0])     # mm, away from the start (where z = u by construction)
+    c, jac = _fd_check(solver, args["p"], x)
+    assert c.shape == (len(run.idx),) and jac.shape == (len(run.idx), 4)
+    # the reproduction property: at the cycle's design the static response is the simulated one
+    w, _ = solver.responses(args["x0"][:4], args["p"])
+    np.testing.assert_allclose(w, args["x0"][4:], rtol=0, atol=1e-9 * np.abs(w).max())
+
+
+def test_adjoint_gradient_of_a_stress_matches_central_differences(robot):
+    problem = robot.build(**robot.SMALL, allowable=1.0e8)
+    run, cases, args = _prepared(problem, "stress", frame="system")
+    assert run.form.uses_design and run.static.n_inequalities > len(run.idx)   # several sections per instant
+    x = problem.design0 / 1e-3 * np.array([0.9, 1.05, 0.95, 1.1])
+    _fd_check(run.static.solver, args["p"], x)
+
+
+def test_mma_static_solve_reaches_the_ipopt_design(body_eq22, small):
+    """The same static problem (pass 0's ESLs, Eq. 22's limit) by Ipopt on the full NLP and by MMA on the
+    reduced one: the same design and mass."""
+    run, cases, _ = body_eq22
+    ipopt = StaticProblem(run.cyc.model, len(run.idx), small.lower, small.upper, 500, 1e-8, driver="ipopt")
+    by_ipopt = ipopt.solve(cases, run.form.limit)
+    by_mma = run.static.solve(cases, run.form.limit)
+    assert by_ipopt.success and by_mma.success, (by_ipopt.status, by_mma.status)
+    np.testing.assert_allclose(by_mma.design, by_ipopt.design, rtol=1e-4)
+    assert by_mma.mass_kg == pytest.approx(by_ipopt.mass_kg, rel=1e-6)
+    np.testing.assert_allclose(by_mma.z, by_ipopt.z, rtol=0, atol=1e-4 * np.abs(by_ipopt.z).max())
+
+
+def test_auto_is_ipopt_up_to_the_nested_threshold_then_mma():
+    from casmbs.methods.nested import AUTO_SQP_MAX_DESIGN
+    assert choose_driver("auto", AUTO_SQP_MAX_DESIGN)[0] == "ipopt"
+    assert choose_driver("auto", AUTO_SQP_MAX_DESIGN + 1)[0] == "mma"
+    assert choose_driver("ipopt", 10_000) == ("ipopt", "forced (static_driver=ipopt)")
+    assert cycle.parse_options({})["static_driver"] == "auto"
+    with pytest.raises(InputError, match="static_driver.*'lbfgs'"):
+        cycle.parse_options({"static_driver": "lbfgs"})
