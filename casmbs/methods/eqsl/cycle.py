@@ -99,6 +99,9 @@ OPTIONS = OptionSet("eqsl", (
            "exact Hessian), mma (the reduced problem, adjoint gradients of the static responses) or auto (ipopt "
            "up to the nested method's 100 design variables, mma above); max_iter and the result's inner "
            "iterations are MMA's with mma", choices=DRIVERS),
+    Option("static_fallback", "switch", "on", "a failed static problem re-solved by MMA on the reduced problem "
+           "(elastic: an unattainable static limit gives the least-excess design, which the next pass simulates); "
+           "off: the cycle stops there"),
     Option("max_iter", "int", 500, "Ipopt iterations per static problem", minimum=1),
     Option("tol", "float", 1e-8, "Ipopt tol of the static problem", minimum=0, exclusive=True),
     Option("kkt", "switch", "on", "KKT check of the final design against the dynamic problem"),
@@ -168,6 +171,7 @@ def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
 
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
                 "design_si", "dynamic_simulations", "phase", "static_limit_mm")
+FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (each: one LU, one adjoint solve)
 MAPPING_EXACT_TOL = 1e-12   # m: Eq. (24) counts as exact below this (rounding is ~1e-16 m)
 
 
@@ -323,6 +327,7 @@ class _CycleRun:
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
         self.last_failed = self.extra_failed = None
+        self.fallbacks = []
 
     def prepare(self, design0) -> np.ndarray:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
@@ -443,8 +448,11 @@ class _CycleRun:
         return limit_k
 
     def _static_step(self, rec: dict, cases, limit_k: float, it: int):
-        """Step 5: the static problem under the load cases and the limit ``limit_k`` (m); a failure sets the status."""
+        """Step 5: the static problem under the load cases and the limit ``limit_k`` (m), with its fallback
+        (option ``static_fallback``); a failure sets the status."""
         sol = self.static.solve(cases, limit_k)
+        if not sol.success and self.opts["static_fallback"] == "on":
+            sol = self._fallback(rec, cases, limit_k, sol)
         rec["static_limit_mm"] = limit_k / MM
         self.n_static += 1
         log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", self.n_static, sol.status,
@@ -465,6 +473,38 @@ class _CycleRun:
             if feasible_end:
                 self.message = self.fixed_point_msg + "; " + self.feas.summary() + "; " + self.message
             self.last_failed = (sol.design / MM).tolist()
+        return sol
+
+    def _fallback(self, rec: dict, cases, limit_k: float, failed):
+        """The static problem that failed (``failed``) re-solved by MMA on the reduced problem (``static_driver=mma``:
+        its own iterate); a finite iterate that misses the static limit is taken as the least-excess design.
+
+        Why: under the ESLs of a start far from the optimum the static problem can have no feasible
+        design within the bounds (the slider-crank's stress from a 4 mm rod: 2.2 x the allowable at
+        the upper bounds under those loads), and Ipopt on the full NLP then stops at its iteration
+        limit anywhere. MMA's elastic subproblem ends near the least excess over the static limit,
+        and the next pass's simulation, under fresh ESLs, judges that design as any other.
+        """
+        if self.static.driver == "mma":
+            sol, tried = failed, "the MMA static solve"
+        else:
+            sol = self.static.solve(cases, limit_k, solver=self.static.reduced(min(self.opts["max_iter"],
+                                                                                    FALLBACK_MMA_ITER)))
+            sol.iterations += failed.iterations
+            sol.wall_time_s += failed.wall_time_s
+            tried = f"Ipopt ({failed.status}), then MMA on the reduced problem"
+        finite = np.all(np.isfinite(sol.design)) and np.isfinite(sol.mass_kg)
+        note = f"{tried}: {sol.status}"
+        if not sol.success and finite:
+            note += (f"; its last iterate taken (static maximum {sol.static_max_constraint_mm:.6g} mm against the "
+                     f"static limit {limit_k / MM:.6g} mm: the least excess MMA found)")
+            sol.success, sol.status = True, "fallback_least_excess"
+        elif sol.success:
+            sol.status = f"fallback_{sol.status}"
+        rec["static_fallback"] = note
+        self.fallbacks.append({"cycle": self.n_static + 1, "note": note})
+        log.info("static problem %d: fallback: %s", self.n_static + 1, note)
+        self.hooks.progress(f"eqsl/{self.formulation}: static problem {self.n_static + 1} fell back: {note}")
         return sol
 
     def _progress(self, rec: dict, d) -> None:
@@ -491,6 +531,7 @@ class _CycleRun:
                            "driver": self.static_driver, "driver_choice": self.static_driver_choice},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
+            "static_fallbacks": self.fallbacks,
             "eqsl_wall_time_s": eqsl_wall,
             "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014); "
                                "see 'kkt' for the check against the true dynamic problem",

@@ -50,7 +50,22 @@ def static_solver(name: str, nlp: dict, n_design: int, n_eq: int, driver: str, m
     return ca.nlpsol(name, "ipopt", nlp, opts)
 
 
-class StaticProblem:
+class ReducedFallback:
+    """The static problem's MMA form on demand (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`), for
+    the cycle's fallback after a failed Ipopt solve; the subclass keeps its NLP in ``_nlp``."""
+
+    _nlp: tuple = None      # (nlp, n_design, n_eq)
+    _reduced = None
+
+    def reduced(self, max_iter: int) -> AdjointStatic:
+        """The reduced problem by MMA (built once, then with ``max_iter`` iterations)."""
+        if self._reduced is None:
+            self._reduced = AdjointStatic(*self._nlp, max_iter)
+        self._reduced.max_iter = int(max_iter)
+        return self._reduced
+
+
+class StaticProblem(ReducedFallback):
     """Eq. (20) for ``n_cases`` load cases of an :class:`~casmbs.methods.eqsl.per_body.ESLModel`; built once."""
 
     def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
@@ -75,8 +90,10 @@ class StaticProblem:
         self._sizes = (nd, nl, nb, N)
         nlp = {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
                "f": s.objective(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
-        self.driver = driver
+        self.driver, self._nlp = driver, (nlp, nd, nl * N)
         self.solver = static_solver("eqsl_static", nlp, nd, nl * N, driver, max_iter, tol)
+        if driver == "mma":
+            self._reduced = self.solver
         self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
 
     def arguments(self, cases: esl.LoadCases, limit: float, z0=None) -> dict:
@@ -94,15 +111,19 @@ class StaticProblem:
         ubg = np.concatenate([np.zeros(nl * N), np.full(N, (limit / MM) ** 2)])
         return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
 
-    def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:
-        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u)."""
+    def solve(self, cases: esl.LoadCases, limit: float, z0=None, solver=None) -> StaticSolution:
+        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u); ``solver``
+        (default the driver's) e.g. :meth:`reduced`."""
         nd, nl, nb, N = self._sizes
         args = self.arguments(cases, limit, z0)
+        solver = self.solver if solver is None else solver
         t0 = time.perf_counter()
-        sol = self.solver(**args)
+        sol = solver(**args)
         wall = time.perf_counter() - t0
-        st = self.solver.stats()
+        st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
+        c = np.asarray(sol["g"]).ravel()[nl * N:]
         return StaticSolution(design=MM * w[:nd], z=MM * w[nd:].reshape((nl, N), order="F"),
                               iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
-                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
+                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall,
+                              static_max_constraint_mm=float(np.sqrt(max(c.max(), 0.0))))

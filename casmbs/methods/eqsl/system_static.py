@@ -36,13 +36,13 @@ import casadi as ca
 import numpy as np
 
 from . import system_level as esl_system
-from .static_problems import StaticSolution, static_solver
+from .static_problems import ReducedFallback, StaticSolution, static_solver
 from ...errors import InputError
 
 MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad)
 
 
-class SystemStaticProblem:
+class SystemStaticProblem(ReducedFallback):
     """Eq. (20) for ``n_cases`` system load cases of a :class:`~casmbs.methods.eqsl.system_level.SystemESLModel`."""
 
     def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
@@ -77,8 +77,10 @@ class SystemStaticProblem:
         p = ca.vertcat(ca.vec(QL), ca.vec(QR), ca.vec(T), ca.vec(G), ca.vec(E), ca.vec(S), ca.vec(SL))
         nlp = {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": s.objective(MM * X),
                "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
-        self.driver = driver
+        self.driver, self._nlp = driver, (nlp, nd, (n + m) * N)
         self.solver = static_solver("eqsl_system_static", nlp, nd, (n + m) * N, driver, max_iter, tol)
+        if driver == "mma":
+            self._reduced = self.solver
         self.n_variables = nd + (n + m) * N
         self.n_equalities, self.n_inequalities = (n + m) * N, N * model.n_values
 
@@ -110,19 +112,21 @@ class SystemStaticProblem:
         ubg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, limit_scaled)])
         return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
 
-    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None):
+    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None, solver=None):
         """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
 
         ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
         so the feasible end's tightened limit needs no rebuild); returns a
-        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad.
+        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad. ``solver``: default
+        the driver's, e.g. :meth:`reduced`.
         """
         nd, n, m, N = self._sizes
         args = self.arguments(cases, limit, z0)
+        solver = self.solver if solver is None else solver
         t0 = time.perf_counter()
-        sol = self.solver(**args)
+        sol = solver(**args)
         wall = time.perf_counter() - t0
-        st = self.solver.stats()
+        st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         c = g[(n + m) * N:]
