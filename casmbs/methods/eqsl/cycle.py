@@ -19,6 +19,14 @@ simulations, static limits, maxima, outcome, trigger). It follows the Eq. (19) s
 ``max_cycles`` alike (``trigger``); after ``max_cycles`` the result stays ``max_cycles``
 (success false: no fixed point), with the feasible design the feasible end reached.
 
+Static fallback (option ``static_fallback``, default ``on``): a static problem that fails
+(Ipopt at its iteration limit, typically because under the ESLs of a start far from the
+optimum no design within the bounds meets the static limit) is solved again by MMA on the
+reduced problem (:mod:`casmbs.methods.eqsl.static_adjoint`); when that too misses the limit,
+its last iterate, the least excess MMA's elastic subproblem found, is the next design, and
+the next pass simulates it under fresh ESLs. History entries carry ``static_fallback``, the
+result ``extra["static_fallbacks"]``; ``off`` stops the cycle there (the former behaviour).
+
 Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
 the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
 eqsl+nested`` returns that point (:mod:`casmbs.methods.eqsl.certificate`).
