@@ -194,7 +194,7 @@ def build(problem: DesignProblem, system: System, formulation: str, t_grid) -> S
 def rigid_configurations(rig) -> np.ndarray:
     """(n_grid, n_dof) nodal coordinates of the rigid motion at every instant of its grid (beams undeformed);
     a spatial one (:class:`casmbs.dynamics.rigid3d.RigidMotion3D`) carries them already (positions and Euler
-    parameters)."""
+    parameters). Nodes without a rotation (the plane-stress elements' two translations) take their position."""
     if isinstance(rig, RigidMotion3D):
         return np.array(rig.q)
     model = rig.model
@@ -202,7 +202,8 @@ def rigid_configurations(rig) -> np.ndarray:
     for n in model.nodes:
         i = model.node_dofs(n)
         q[:, i[:2]] = rig.position(n)
-        q[:, i[2]] = rig.rotation(n)
+        if len(i) > 2:
+            q[:, i[2]] = rig.rotation(n)
     return q
 
 
