@@ -89,3 +89,25 @@ def test_auto_is_ipopt_up_to_the_nested_threshold_then_mma():
     assert cycle.parse_options({})["static_driver"] == "auto"
     with pytest.raises(InputError, match="static_driver.*'lbfgs'"):
         cycle.parse_options({"static_driver": "lbfgs"})
+
+
+
+def test_a_static_design_is_returned_inside_its_bounds(body_eq22, small):
+    """Ipopt relaxes its bounds (bound_relax_factor 1e-8), so a design on a bound can come back a hair outside;
+    the certificate's polish then refused it as a start (measured: the spatial robot's stress, SMALL, 'd1': 20 mm
+    is outside its bounds [20, 60] mm). Here the solver's answer is moved 2e-7 mm below the bounds by hand."""
+    run, cases, _ = body_eq22
+    static = StaticProblem(run.cyc.model, len(run.idx), small.lower, small.upper, 500, 1e-8, driver="ipopt")
+    ipopt = static.solver
+
+    def relaxed(**args):
+        sol = dict(ipopt(**args))
+        x = np.asarray(sol["x"]).ravel().copy()
+        x[:4] = small.lower / 1e-3 - 2e-7
+        return dict(sol, x=x)
+
+    relaxed.stats = ipopt.stats
+    static.solver = relaxed
+    sol = static.solve(cases, 1.0)           # 1 m: never active, every variable on its lower bound
+    assert sol.success and np.all(sol.design >= small.lower) and np.all(sol.design <= small.upper)
+    small.check_start_design(sol.design)

@@ -50,12 +50,18 @@ def static_solver(name: str, nlp: dict, n_design: int, n_eq: int, driver: str, m
     return ca.nlpsol(name, "ipopt", nlp, opts)
 
 
-class ReducedFallback:
-    """The static problem's MMA form on demand (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`), for
-    the cycle's fallback after a failed Ipopt solve; the subclass keeps its NLP in ``_nlp``."""
+class StaticBase:
+    """What both static problems share: the design kept inside its bounds, and the MMA form on demand
+    (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`) for the cycle's fallback after a failed Ipopt
+    solve; the subclass keeps its bounds and its NLP in ``_nlp``."""
 
     _nlp: tuple = None      # (nlp, n_design, n_eq)
     _reduced = None
+
+    def inside(self, design) -> np.ndarray:
+        """``design`` (m) clipped to the bounds: Ipopt relaxes them (``bound_relax_factor`` 1e-8), and a design a
+        hair outside is refused as the start of the next method (the certificate's polish)."""
+        return np.clip(design, self.lower, self.upper)
 
     def reduced(self, max_iter: int) -> AdjointStatic:
         """The reduced problem by MMA (built once, then with ``max_iter`` iterations)."""
@@ -65,7 +71,7 @@ class ReducedFallback:
         return self._reduced
 
 
-class StaticProblem(ReducedFallback):
+class StaticProblem(StaticBase):
     """Eq. (20) for ``n_cases`` load cases of an :class:`~casmbs.methods.eqsl.per_body.ESLModel`; built once."""
 
     def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
@@ -123,7 +129,7 @@ class StaticProblem(ReducedFallback):
         st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         c = np.asarray(sol["g"]).ravel()[nl * N:]
-        return StaticSolution(design=MM * w[:nd], z=MM * w[nd:].reshape((nl, N), order="F"),
+        return StaticSolution(design=self.inside(MM * w[:nd]), z=MM * w[nd:].reshape((nl, N), order="F"),
                               iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
                               success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall,
                               static_max_constraint_mm=float(np.sqrt(max(c.max(), 0.0))))

@@ -36,13 +36,13 @@ import casadi as ca
 import numpy as np
 
 from . import system_level as esl_system
-from .static_problems import ReducedFallback, StaticSolution, static_solver
+from .static_problems import StaticBase, StaticSolution, static_solver
 from ...errors import InputError
 
 MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad)
 
 
-class SystemStaticProblem(ReducedFallback):
+class SystemStaticProblem(StaticBase):
     """Eq. (20) for ``n_cases`` system load cases of a :class:`~casmbs.methods.eqsl.system_level.SystemESLModel`."""
 
     def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
@@ -131,7 +131,7 @@ class SystemStaticProblem(ReducedFallback):
         g = np.asarray(sol["g"]).ravel()
         c = g[(n + m) * N:]
         c_max_mm = float(np.sqrt(max(c.max(), 0.0)) if self.model.squared else c.max())
-        out = StaticSolution(design=MM * w[:nd], z=MM * w[nd:nd + n * N].reshape((n, N), order="F"),
+        out = StaticSolution(design=self.inside(MM * w[:nd]), z=MM * w[nd:nd + n * N].reshape((n, N), order="F"),
                              iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
         out.static_max_constraint_mm = c_max_mm
