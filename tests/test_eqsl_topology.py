@@ -26,3 +26,19 @@ def test_rigid_configurations_of_translation_only_nodes():
     for n in two[:5] + [n for n in model.nodes if len(model.node_dofs(n)) > 2][:2]:
         i = model.node_dofs(n)
         np.testing.assert_allclose(q[:, i[:2]], rig.position(n), rtol=0, atol=1e-15)
+
+
+def test_eqsl_on_floating_frame_bodies_names_eqsl_ffr_before_any_simulation():
+    """Before: a KeyError in the rigid reference after the start's simulation (problems/robot_ffr.py, SMALL)."""
+    import pytest
+
+    from casmbs.errors import InputError
+    from casmbs.methods import eqsl
+    from casmbs.report.solve_job import Hooks
+
+    mod = load_problem_module(str(ROOT / "problems" / "robot_ffr.py"))
+    problem = mod.build(**mod.SMALL)
+    calls = []
+    with pytest.raises(InputError, match="floating-frame bodies .*use --method eqsl-ffr"):
+        eqsl.solve(problem, "eq22", problem.design0, {"kkt": "off"}, Hooks(progress=calls.append))
+    assert not calls                       # nothing built, nothing simulated

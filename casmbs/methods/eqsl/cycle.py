@@ -341,6 +341,10 @@ class _CycleRun:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
         problem, formulation, opts = self.problem, self.formulation, self.opts
         d = problem.check_start_design(design0)
+        ffr = getattr(problem.model, "ffr_bodies", ())
+        if ffr:     # the rigid reference and the stiffness of the ESLs here are the beams' (an FFR body has neither)
+            raise InputError(f"eqsl: problem {problem.name!r} has floating-frame bodies ({ffr[0].name!r}, ...), which "
+                             f"the system and per-body ESLs do not model; use --method eqsl-ffr")
         for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
             if not lo <= v <= hi:
                 raise InputError(f"design {name!r}: start value {v!r} m outside its bounds [{lo!r}, {hi!r}] m")
