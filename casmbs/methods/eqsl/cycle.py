@@ -123,8 +123,8 @@ OPTIONS = OptionSet("eqsl", (
 DEFAULTS = OPTIONS.defaults()
 #: option prefix of the nested method's options for the polish, e.g. ``polish.max_iter=30``
 DECLARED = MethodOptions("eqsl", "the paper's EQSL cycle: ESLs from the reference stiffness, a static multi-load-case "
-                         "Ipopt NLP per cycle, the Eq. (19) stop; per body (Eq. 24, the chain derived from the bodies "
-                         "when none is declared) or system-level (any measure, stresses too); a feasible end past an "
+                         "NLP per cycle (Ipopt, or MMA with adjoint gradients above 100 design variables), the Eq. "
+                         "(19) stop; per body (Eq. 24, the chain derived from the bodies when none is declared) or system-level (any measure, stresses too); a feasible end past an "
                          "infeasible fixed point (feasible_end=off: the paper's plain cycle), and with polish=on a "
                          "certificate",
                          (OPTIONS,), passthrough="`polish.<name>=<value>`: the nested method's options for the "
