@@ -19,6 +19,14 @@ simulations, static limits, maxima, outcome, trigger). It follows the Eq. (19) s
 ``max_cycles`` alike (``trigger``); after ``max_cycles`` the result stays ``max_cycles``
 (success false: no fixed point), with the feasible design the feasible end reached.
 
+Static fallback (option ``static_fallback``, default ``on``): a static problem that fails
+(Ipopt at its iteration limit, typically because under the ESLs of a start far from the
+optimum no design within the bounds meets the static limit) is solved again by MMA on the
+reduced problem (:mod:`casmbs.methods.eqsl.static_adjoint`); when that too misses the limit,
+its last iterate, the least excess MMA's elastic subproblem found, is the next design, and
+the next pass simulates it under fresh ESLs. History entries carry ``static_fallback``, the
+result ``extra["static_fallbacks"]``; ``off`` stops the cycle there (the former behaviour).
+
 Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
 the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
 eqsl+nested`` returns that point (:mod:`casmbs.methods.eqsl.certificate`).
@@ -37,6 +45,12 @@ through one ``esl_case`` function mapped over the instants (``ca.Function.map``)
     s.t.        (K(x) z_n 1e-3 - g_n) / s = 0       s = 1e-3 diag K(x_it)  (row scaling to mm)
                 sum_k y_k(z_n, a0_n)^2 <= c_bar^2   y by Eq. (24), mm; squared for smoothness at 0
                 x_lo <= x <= x_up
+
+Driver (option ``static_driver``): ``ipopt`` solves the NLP above with its exact Hessian;
+``mma`` eliminates the responses (one sparse LU of the equilibrium per evaluation) and takes
+the constraints' gradients by the adjoint, ``K^T lambda = dc/dz``, ``dc/dx - lambda^T dR/dx``
+(:mod:`casmbs.methods.eqsl.static_adjoint`); ``auto`` (default) is Ipopt up to the nested
+method's 100 design variables, MMA above. ``extra["static_nlp"]`` says which and why.
 
 Frames (option ``eqsl_frame``): ``body`` is the paper's per-body variant above;
 ``system`` derives the ESLs of the whole mechanism with its drives frozen at each
@@ -64,6 +78,7 @@ from . import system_level as esl_system
 from . import system_static as eqsl_system
 from .certificate import POLISH_PREFIX, certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
+from .static_adjoint import DRIVERS, choose_driver
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
 from ...fem.assembly import assemble
 from ...errors import InputError, StepConvergenceError
@@ -88,6 +103,13 @@ OPTIONS = OptionSet("eqsl", (
     Option("stiffness", "choice", "reference", "state of K_t: reference (undeformed), initial_static (body: t = 0) "
            "or dynamic (system: each instant's simulated configuration)",
            choices=("reference", "initial_static", "dynamic")),
+    Option("static_driver", "choice", "auto", "the static multi-load-case problem's solver: ipopt (the full NLP, "
+           "exact Hessian), mma (the reduced problem, adjoint gradients of the static responses) or auto (ipopt "
+           "up to the nested method's 100 design variables, mma above); max_iter and the result's inner "
+           "iterations are MMA's with mma", choices=DRIVERS),
+    Option("static_fallback", "switch", "on", "a failed static problem re-solved by MMA on the reduced problem "
+           "(elastic: an unattainable static limit gives the least-excess design, which the next pass simulates); "
+           "off: the cycle stops there"),
     Option("max_iter", "int", 500, "Ipopt iterations per static problem", minimum=1),
     Option("tol", "float", 1e-8, "Ipopt tol of the static problem", minimum=0, exclusive=True),
     Option("kkt", "switch", "on", "KKT check of the final design against the dynamic problem"),
@@ -101,8 +123,8 @@ OPTIONS = OptionSet("eqsl", (
 DEFAULTS = OPTIONS.defaults()
 #: option prefix of the nested method's options for the polish, e.g. ``polish.max_iter=30``
 DECLARED = MethodOptions("eqsl", "the paper's EQSL cycle: ESLs from the reference stiffness, a static multi-load-case "
-                         "Ipopt NLP per cycle, the Eq. (19) stop; per body (Eq. 24, the chain derived from the bodies "
-                         "when none is declared) or system-level (any measure, stresses too); a feasible end past an "
+                         "NLP per cycle (Ipopt, or MMA with adjoint gradients above 100 design variables), the Eq. "
+                         "(19) stop; per body (Eq. 24, the chain derived from the bodies when none is declared) or system-level (any measure, stresses too); a feasible end past an "
                          "infeasible fixed point (feasible_end=off: the paper's plain cycle), and with polish=on a "
                          "certificate",
                          (OPTIONS,), passthrough="`polish.<name>=<value>`: the nested method's options for the "
@@ -157,6 +179,7 @@ def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
 
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
                 "design_si", "dynamic_simulations", "phase", "static_limit_mm")
+FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (each: one LU, one adjoint solve)
 MAPPING_EXACT_TOL = 1e-12   # m: Eq. (24) counts as exact below this (rounding is ~1e-16 m)
 
 
@@ -165,9 +188,10 @@ class _BodyCycle:
 
     name = "body"
 
-    def __init__(self, problem, formulation, model, n_cases, opts):
+    def __init__(self, problem, formulation, model, n_cases, opts, driver: str = "ipopt"):
         self.problem, self.formulation, self.model, self.opts = problem, formulation, model, opts
-        self.static = StaticProblem(model, n_cases, problem.lower, problem.upper, opts["max_iter"], opts["tol"])
+        self.static = StaticProblem(model, n_cases, problem.lower, problem.upper, opts["max_iter"], opts["tol"],
+                                    driver)
         self.map_err_max = 0.0
 
     def describe(self) -> str:
@@ -193,11 +217,11 @@ class _SystemCycle:
 
     name = "system"
 
-    def __init__(self, problem, formulation, system, t_grid, n_cases, opts):
+    def __init__(self, problem, formulation, system, t_grid, n_cases, opts, driver: str = "ipopt"):
         self._esl = esl_system
         self.model = esl_system.build(problem, system, formulation, t_grid)
         self.static = eqsl_system.SystemStaticProblem(self.model, n_cases, problem.lower, problem.upper,
-                                                      opts["max_iter"], opts["tol"])
+                                                      opts["max_iter"], opts["tol"], driver)
         self.opts = opts
         self.repro = {"u_rel": 0.0, "measure_m": 0.0, "e_max": 0.0}
         self._checked = False
@@ -311,11 +335,16 @@ class _CycleRun:
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
         self.last_failed = self.extra_failed = None
+        self.fallbacks = []
 
     def prepare(self, design0) -> np.ndarray:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
         problem, formulation, opts = self.problem, self.formulation, self.opts
         d = problem.check_start_design(design0)
+        ffr = getattr(problem.model, "ffr_bodies", ())
+        if ffr:     # the rigid reference and the stiffness of the ESLs here are the beams' (an FFR body has neither)
+            raise InputError(f"eqsl: problem {problem.name!r} has floating-frame bodies ({ffr[0].name!r}, ...), which "
+                             f"the system and per-body ESLs do not model; use --method eqsl-ffr")
         for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
             if not lo <= v <= hi:
                 raise InputError(f"design {name!r}: start value {v!r} m outside its bounds [{lo!r}, {hi!r}] m")
@@ -324,6 +353,7 @@ class _CycleRun:
         self.system = assemble(problem.model)
         if self.form.uses_design:           # a stress the sections cannot recover fails before any simulation
             esl_system.check_design_measure(problem, self.system, formulation, d)
+        self.static_driver, self.static_driver_choice = choose_driver(opts["static_driver"], len(d))
         self.sim = simulator_for(problem, formulation, self.system)
         self.idx = self.form.indices_on(self.sim.t)
         self.cyc = None
@@ -336,15 +366,18 @@ class _CycleRun:
         self.static = self.cyc.static
         self.hooks.progress(f"eqsl/{formulation}: frame {self.frame} ({self.reason}); {self.cyc.describe()}, "
                             f"{len(self.idx)} load cases; static NLP {self.static.n_variables} variables, "
-                            f"{self.static.n_equalities} equalities")
+                            f"{self.static.n_equalities} equalities, by {self.static_driver} "
+                            f"({self.static_driver_choice})")
         return d
 
     def _choose_frame(self, requested: str, traj) -> None:
         problem, formulation = self.problem, self.formulation
         self.frame, self.reason, body_model = select_frame(problem, formulation, requested, self.system, traj,
                                                            self.idx)
-        self.cyc = (_BodyCycle(problem, formulation, body_model, len(self.idx), self.opts) if self.frame == "body"
-                    else _SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts))
+        driver = self.static_driver
+        self.cyc = (_BodyCycle(problem, formulation, body_model, len(self.idx), self.opts, driver)
+                    if self.frame == "body" else
+                    _SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts, driver))
 
     def iterate(self, d) -> np.ndarray:
         """Passes until a stop (step 4, the feasible end, ``max_cycles``) or a failure: the returned design."""
@@ -427,8 +460,11 @@ class _CycleRun:
         return limit_k
 
     def _static_step(self, rec: dict, cases, limit_k: float, it: int):
-        """Step 5: the static problem under the load cases and the limit ``limit_k`` (m); a failure sets the status."""
+        """Step 5: the static problem under the load cases and the limit ``limit_k`` (m), with its fallback
+        (option ``static_fallback``); a failure sets the status."""
         sol = self.static.solve(cases, limit_k)
+        if not sol.success and self.opts["static_fallback"] == "on":
+            sol = self._fallback(rec, cases, limit_k, sol)
         rec["static_limit_mm"] = limit_k / MM
         self.n_static += 1
         log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", self.n_static, sol.status,
@@ -451,6 +487,38 @@ class _CycleRun:
             self.last_failed = (sol.design / MM).tolist()
         return sol
 
+    def _fallback(self, rec: dict, cases, limit_k: float, failed):
+        """The static problem that failed (``failed``) re-solved by MMA on the reduced problem (``static_driver=mma``:
+        its own iterate); a finite iterate that misses the static limit is taken as the least-excess design.
+
+        Why: under the ESLs of a start far from the optimum the static problem can have no feasible
+        design within the bounds (the slider-crank's stress from a 4 mm rod: 2.2 x the allowable at
+        the upper bounds under those loads), and Ipopt on the full NLP then stops at its iteration
+        limit anywhere. MMA's elastic subproblem ends near the least excess over the static limit,
+        and the next pass's simulation, under fresh ESLs, judges that design as any other.
+        """
+        if self.static.driver == "mma":
+            sol, tried = failed, "the MMA static solve"
+        else:
+            sol = self.static.solve(cases, limit_k, solver=self.static.reduced(min(self.opts["max_iter"],
+                                                                                    FALLBACK_MMA_ITER)))
+            sol.iterations += failed.iterations
+            sol.wall_time_s += failed.wall_time_s
+            tried = f"Ipopt ({failed.status}), then MMA on the reduced problem"
+        finite = np.all(np.isfinite(sol.design)) and np.isfinite(sol.mass_kg)
+        note = f"{tried}: {sol.status}"
+        if not sol.success and finite:
+            note += (f"; its last iterate taken (static maximum {sol.static_max_constraint_mm:.6g} mm against the "
+                     f"static limit {limit_k / MM:.6g} mm: the least excess MMA found)")
+            sol.success, sol.status = True, "fallback_least_excess"
+        elif sol.success:
+            sol.status = f"fallback_{sol.status}"
+        rec["static_fallback"] = note
+        self.fallbacks.append({"cycle": self.n_static + 1, "note": note})
+        log.info("static problem %d: fallback: %s", self.n_static + 1, note)
+        self.hooks.progress(f"eqsl/{self.formulation}: static problem {self.n_static + 1} fell back: {note}")
+        return sol
+
     def _progress(self, rec: dict, d) -> None:
         e19, c_bar = rec["eq19"], rec["static_limit_mm"]
         tag = "" if rec["phase"] == "cycle" else " (feasible end)"
@@ -471,9 +539,11 @@ class _CycleRun:
             "static_solves": self.n_static, "cycles": cycles, "eq19": self.eq19s, "eq19_reading": opts["eq19"],
             "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"], "eqsl_options": opts,
             "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
-                           "inequalities": static.n_inequalities, "load_cases": len(self.idx)},
+                           "inequalities": static.n_inequalities, "load_cases": len(self.idx),
+                           "driver": self.static_driver, "driver_choice": self.static_driver_choice},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
+            "static_fallbacks": self.fallbacks,
             "eqsl_wall_time_s": eqsl_wall,
             "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014); "
                                "see 'kkt' for the check against the true dynamic problem",

@@ -5,9 +5,11 @@ of the bodies' corotational frames, ESLs ``g_n = K(d_n) u_n`` at the reference s
 
     min_x  m(x)    s.t.   K(x) z_n = g_n,    |y(z_n)|^2 <= c_bar^2,    n = 1..N,   x_L <= x <= x_U
 
-one Ipopt NLP in the design (mm) and every case's displacements (mm, mrad), built once per cycle
-and re-solved with new loads; :class:`StaticSolution` is what both this problem and the
-system-level one (:mod:`casmbs.methods.eqsl.system_static`) return.
+one NLP in the design (mm) and every case's displacements (mm, mrad), built once per cycle
+and re-solved with new loads, by Ipopt or (``driver="mma"``, the EQSL option ``static_driver``) by MMA on
+the reduced problem with adjoint gradients (:mod:`casmbs.methods.eqsl.static_adjoint`);
+:class:`StaticSolution` is what both this problem and the system-level one
+(:mod:`casmbs.methods.eqsl.system_static`) return.
 """
 from __future__ import annotations
 
@@ -19,6 +21,7 @@ import numpy as np
 
 from ...errors import InputError
 from . import per_body as esl
+from .static_adjoint import AdjointStatic
 
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
@@ -35,10 +38,44 @@ class StaticSolution:
     static_max_constraint_mm: float | None = None   # the static problem's own constraint at its solution
 
 
-class StaticProblem:
+def static_solver(name: str, nlp: dict, n_design: int, n_eq: int, driver: str, max_iter: int, tol: float):
+    """The static NLP's solver: Ipopt (exact Hessian) or, ``driver="mma"``, MMA on the reduced problem with
+    adjoint gradients (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`); both called alike."""
+    if driver == "mma":
+        return AdjointStatic(nlp, n_design, n_eq, max_iter)
+    if driver != "ipopt":
+        raise InputError(f"static problem: driver must be ipopt or mma, got {driver!r}")
+    opts = {"expand": True, "print_time": False,
+            "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
+    return ca.nlpsol(name, "ipopt", nlp, opts)
+
+
+class StaticBase:
+    """What both static problems share: the design kept inside its bounds, and the MMA form on demand
+    (:class:`~casmbs.methods.eqsl.static_adjoint.AdjointStatic`) for the cycle's fallback after a failed Ipopt
+    solve; the subclass keeps its bounds and its NLP in ``_nlp``."""
+
+    _nlp: tuple = None      # (nlp, n_design, n_eq)
+    _reduced = None
+
+    def inside(self, design) -> np.ndarray:
+        """``design`` (m) clipped to the bounds: Ipopt relaxes them (``bound_relax_factor`` 1e-8), and a design a
+        hair outside is refused as the start of the next method (the certificate's polish)."""
+        return np.clip(design, self.lower, self.upper)
+
+    def reduced(self, max_iter: int) -> AdjointStatic:
+        """The reduced problem by MMA (built once, then with ``max_iter`` iterations)."""
+        if self._reduced is None:
+            self._reduced = AdjointStatic(*self._nlp, max_iter)
+        self._reduced.max_iter = int(max_iter)
+        return self._reduced
+
+
+class StaticProblem(StaticBase):
     """Eq. (20) for ``n_cases`` load cases of an :class:`~casmbs.methods.eqsl.per_body.ESLModel`; built once."""
 
-    def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float):
+    def __init__(self, model: esl.ESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
+                 driver: str = "ipopt"):
         s = model.system
         nd, nl, nb, N = s.n_design, model.n_local, len(model.bodies), n_cases
         self.model, self.n_cases = model, N
@@ -59,13 +96,14 @@ class StaticProblem:
         self._sizes = (nd, nl, nb, N)
         nlp = {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
                "f": s.objective(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
-        opts = {"expand": True, "print_time": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
-        self.solver = ca.nlpsol("eqsl_static", "ipopt", nlp, opts)
+        self.driver, self._nlp = driver, (nlp, nd, nl * N)
+        self.solver = static_solver("eqsl_static", nlp, nd, nl * N, driver, max_iter, tol)
+        if driver == "mma":
+            self._reduced = self.solver
         self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
 
-    def solve(self, cases: esl.LoadCases, limit: float, z0=None) -> StaticSolution:
-        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u)."""
+    def arguments(self, cases: esl.LoadCases, limit: float, z0=None) -> dict:
+        """The solver's arguments (x0, p, lbx, ubx, lbg, ubg) under ``cases`` and the static limit (m)."""
         nd, nl, nb, N = self._sizes
         if cases.g.shape != (nl, N):
             raise InputError(f"static problem: load cases of shape {cases.g.shape}, expected {(nl, N)}")
@@ -77,11 +115,21 @@ class StaticProblem:
         ubx = np.concatenate([self.upper / MM, np.full(nl * N, np.inf)])
         lbg = np.concatenate([np.zeros(nl * N), np.full(N, -np.inf)])
         ubg = np.concatenate([np.zeros(nl * N), np.full(N, (limit / MM) ** 2)])
+        return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+    def solve(self, cases: esl.LoadCases, limit: float, z0=None, solver=None) -> StaticSolution:
+        """Solve under ``cases``; starts from the cases' design and ``z0`` (default: their u); ``solver``
+        (default the driver's) e.g. :meth:`reduced`."""
+        nd, nl, nb, N = self._sizes
+        args = self.arguments(cases, limit, z0)
+        solver = self.solver if solver is None else solver
         t0 = time.perf_counter()
-        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = solver(**args)
         wall = time.perf_counter() - t0
-        st = self.solver.stats()
+        st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
-        return StaticSolution(design=MM * w[:nd], z=MM * w[nd:].reshape((nl, N), order="F"),
+        c = np.asarray(sol["g"]).ravel()[nl * N:]
+        return StaticSolution(design=self.inside(MM * w[:nd]), z=MM * w[nd:].reshape((nl, N), order="F"),
                               iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
-                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
+                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall,
+                              static_max_constraint_mm=float(np.sqrt(max(c.max(), 0.0))))

@@ -25,6 +25,8 @@ A design-dependent measure (a stress) is recovered from the static response with
 NLP's design ``x``, so its design derivative (the section's A, I, c) enters exactly.
 The start point of each solve is the cycle's design with ``z_n = u_n``, ``l_n = 0``:
 the exact static solution there (the reproduction property).
+Solved by Ipopt or (``driver="mma"``) by MMA with ``z_n, l_n`` eliminated and adjoint gradients
+(:mod:`casmbs.methods.eqsl.static_adjoint`).
 """
 from __future__ import annotations
 
@@ -34,16 +36,17 @@ import casadi as ca
 import numpy as np
 
 from . import system_level as esl_system
-from .static_problems import StaticSolution
+from .static_problems import StaticBase, StaticSolution, static_solver
 from ...errors import InputError
 
 MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad)
 
 
-class SystemStaticProblem:
+class SystemStaticProblem(StaticBase):
     """Eq. (20) for ``n_cases`` system load cases of a :class:`~casmbs.methods.eqsl.system_level.SystemESLModel`."""
 
-    def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float):
+    def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
+                 driver: str = "ipopt"):
         s = model.system
         nd, n, m, N = s.n_design, s.n_dof, s.n_con, n_cases
         self.model, self.n_cases = model, N
@@ -74,9 +77,10 @@ class SystemStaticProblem:
         p = ca.vertcat(ca.vec(QL), ca.vec(QR), ca.vec(T), ca.vec(G), ca.vec(E), ca.vec(S), ca.vec(SL))
         nlp = {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": s.objective(MM * X),
                "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
-        opts = {"expand": True, "print_time": False,
-                "ipopt": {"print_level": 0, "sb": "yes", "max_iter": int(max_iter), "tol": float(tol)}}
-        self.solver = ca.nlpsol("eqsl_system_static", "ipopt", nlp, opts)
+        self.driver, self._nlp = driver, (nlp, nd, (n + m) * N)
+        self.solver = static_solver("eqsl_system_static", nlp, nd, (n + m) * N, driver, max_iter, tol)
+        if driver == "mma":
+            self._reduced = self.solver
         self.n_variables = nd + (n + m) * N
         self.n_equalities, self.n_inequalities = (n + m) * N, N * model.n_values
 
@@ -91,13 +95,8 @@ class SystemStaticProblem:
                             cases.g.ravel(order="F"), cases.e.ravel(order="F"), sc.ravel(order="F"), sl])
         return p, sc, sl
 
-    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None):
-        """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
-
-        ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
-        so the feasible end's tightened limit needs no rebuild); returns a
-        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad.
-        """
+    def arguments(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None) -> dict:
+        """The solver's arguments (x0, p, lbx, ubx, lbg, ubg) under ``cases`` and the static limit (m)."""
         nd, n, m, N = self._sizes
         limit = self.model.limit if limit is None else float(limit)
         if not limit > 0:
@@ -111,15 +110,28 @@ class SystemStaticProblem:
         n_ineq = self.n_inequalities
         lbg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, -np.inf)])
         ubg = np.concatenate([np.zeros((n + m) * N), np.full(n_ineq, limit_scaled)])
+        return {"x0": w0, "p": p, "lbx": lbx, "ubx": ubx, "lbg": lbg, "ubg": ubg}
+
+    def solve(self, cases: esl_system.SystemLoadCases, limit: float | None = None, z0=None, solver=None):
+        """Solve under ``cases`` from the cases' design, ``z0`` (default their u) and zero multipliers.
+
+        ``limit`` (m, default the formulation's) is the static limit ``c_bar`` (a bound of the NLP,
+        so the feasible end's tightened limit needs no rebuild); returns a
+        :class:`~casmbs.methods.eqsl.StaticSolution` with ``z`` (n_dof, N) in m and rad. ``solver``: default
+        the driver's, e.g. :meth:`reduced`.
+        """
+        nd, n, m, N = self._sizes
+        args = self.arguments(cases, limit, z0)
+        solver = self.solver if solver is None else solver
         t0 = time.perf_counter()
-        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        sol = solver(**args)
         wall = time.perf_counter() - t0
-        st = self.solver.stats()
+        st = solver.stats()
         w = np.asarray(sol["x"]).ravel()
         g = np.asarray(sol["g"]).ravel()
         c = g[(n + m) * N:]
         c_max_mm = float(np.sqrt(max(c.max(), 0.0)) if self.model.squared else c.max())
-        out = StaticSolution(design=MM * w[:nd], z=MM * w[nd:nd + n * N].reshape((n, N), order="F"),
+        out = StaticSolution(design=self.inside(MM * w[:nd]), z=MM * w[nd:nd + n * N].reshape((n, N), order="F"),
                              iterations=int(st.get("iter_count", 0)), status=str(st.get("return_status")),
                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
         out.static_max_constraint_mm = c_max_mm
