@@ -62,44 +62,41 @@ def _element_symbols(element: str) -> tuple:
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
 
 
-def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
-    """``<element>_step_jac_<nd>(q, v, acc, props, offsets, g, P_d) -> (df_e/dq, df_e/dv, df_e/dacc, df_e/dprops P_d)``
-
-    with ``P_d = dprops/dd`` (n_props, nd) of the beam (SX, built once per nd and element)."""
-    key = ("jac", nd, element)
+def element_partials_kernel(element: str = "beam2d") -> ca.Function:
+    """``<element>_step_jac(q, v, acc, props, offsets, g) -> (f_q, f_v, f_acc, f_props)``: the element
+    residual's partial derivatives in its coordinates and in its own section properties (n_e, n_props),
+    independent of the design vector (SX, built once per element). The design enters outside, through the
+    sparse ``dprops/dd`` (:func:`props_partial`)."""
+    key = ("jac", element)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
-        Pd = ca.SX.sym("P_d", props.numel(), nd)
         f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
         f = f_ine + f_int - f_ext
-        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc)] + [ca.densify(ca.jacobian(f, props) @ Pd)]
-        _ELEMENT[key] = ca.Function(f"{element}_step_jac_{nd}", [q, v, acc, props, off, g, Pd], outs,
-                                    ["q", "v", "acc", "props", "offsets", "g", "P_d"], ["f_q", "f_v", "f_acc", "f_d"],
+        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)]
+        _ELEMENT[key] = ca.Function(f"{element}_step_jac", [q, v, acc, props, off, g], outs,
+                                    ["q", "v", "acc", "props", "offsets", "g"], ["f_q", "f_v", "f_acc", "f_props"],
                                     _options(element))
     return _ELEMENT[key]
 
 
-def element_sensitivity_kernel(nd: int, element: str = "beam2d") -> ca.Function:
-    """``<element>_sens_<nd>(q, v, acc, props, offsets, g, c_v, c_a, dV, dA, P_d) -> (K_e, dF_e)``: the Newton
-    matrix ``K_e`` of :func:`element_kernels` and ``dF_e = f_v dV + f_acc dA + f_props P_d`` (n_e, nd),
-    (SX, built once per nd and element)."""
-    key = ("sens", nd, element)
+def element_sensitivity_kernel(element: str = "beam2d") -> ca.Function:
+    """``<element>_sens(q, v, acc, props, offsets, g, c_v, c_a) -> (K_e, f_v, f_acc, f_props)``: the Newton
+    matrix ``K_e`` of :func:`element_kernels` (one sweep of n_e directions) and the partials of
+    :func:`element_partials_kernel` that the direct recursion's right-hand side needs (SX, built once per
+    element)."""
+    key = ("sens", element)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
-        cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        dV, dA, Pd = ca.SX.sym("dV", ne, nd), ca.SX.sym("dA", ne, nd), ca.SX.sym("P_d", props.numel(), nd)
-        dq = ca.SX.sym("dq", ne)
+        cv, cacc, dq = ca.SX.sym("c_v"), ca.SX.sym("c_a"), ca.SX.sym("dq", ne)
         fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
         fi, fa, fe = forces(q, v, acc, props, off, g)
-        # the (6, 18) Jacobian times the nd directions: 27k instructions at nd = 40 against 72k for nd
-        # forward directions (jtimes)
-        dF = ca.jacobian(fa + fi - fe, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
-        _ELEMENT[key] = ca.Function(f"{element}_sens_{nd}", [q, v, acc, props, off, g, cv, cacc, dV, dA, Pd],
-                                    [ca.densify(K), ca.densify(dF)],
-                                    ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a", "dV", "dA", "P_d"],
-                                    ["K", "dF"], _options(element))
+        f = fa + fi - fe
+        outs = [ca.densify(K)] + [ca.densify(ca.jacobian(f, x)) for x in (v, acc, props)]
+        _ELEMENT[key] = ca.Function(f"{element}_sens", [q, v, acc, props, off, g, cv, cacc], outs,
+                                    ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a"],
+                                    ["K", "f_v", "f_acc", "f_props"], _options(element))
     return _ELEMENT[key]
 
 
@@ -167,26 +164,23 @@ def _element_scatter(system):
     return table.ravel(), sp, P
 
 
-def _design_scatter(system) -> ca.DM:
-    """0/1 matrix from vec(F_d), F_d = [F_d1, ..., F_dnb] (n_e, nd n_b), to vec of the global (n, nd) matrix."""
-    n, nd = system.n_dof, system.n_design
-    table = system.beam_dofs()
-    ne = table.shape[1]
-    rows, cols = [], []
-    for e, dofs in enumerate(table):
-        for j in range(nd):
-            for i in range(ne):
-                rows.append(j * n + int(dofs[i]))
-                cols.append((nd * e + j) * ne + i)
-    return ca.DM(ca.Sparsity.triplet(n * nd, ne * nd * len(table), rows, cols), 1.0)
+def props_partial(system) -> ca.Function:
+    r"""``element_props_d(d) -> d vec(props)/dd`` (n_props n_b, n_design), sparse, SX (cached on the system).
 
+    ``props`` is ``System.element_props(d)`` (n_props, n_b), so row ``n_props e + i`` holds property ``i`` of
+    beam ``e``; a beam's properties depend on the few design variables of its section (through the design
+    filter ``W`` of :mod:`casmbs.design.filters` where one is set), so its nonzeros grow with the mesh and not
+    with ``n_b n_design``. The residual's design partial is then, by the chain rule::
 
-def _props_jacobian(system) -> ca.Function:
-    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nb/dd]`` (n_props, nd n_b), SX."""
-    d = ca.SX.sym("d", system.n_design)
-    props = system.element_props(d)
-    blocks = [ca.densify(ca.jacobian(props[:, e], d)) for e in range(props.size2())]
-    return ca.Function("element_props_jac", [d], [ca.horzcat(*blocks)])
+        dr/dd = sum_e S_e (df_e/dprops_e) (dprops_e/dd)
+    """
+    cached = getattr(system, "_props_partial", None)
+    if cached is None:
+        d = ca.SX.sym("d", system.n_design)
+        cached = ca.Function("element_props_d", [d], [ca.jacobian(ca.vec(system.element_props(d)), d)], ["d"],
+                             ["props_d"])
+        setattr(system, "_props_partial", cached)
+    return cached
 
 
 class BeamAssembly:
@@ -200,6 +194,17 @@ class BeamAssembly:
         self.inputs = [gather(q), gather(v), gather(acc), s.element_props(d), ca.DM(s.beam_offsets()),
                        ca.DM(list(s.model.gravity))]
         self.S = ca.DM(ca.Sparsity.triplet(n, ne * self.n_b, idx.tolist(), list(range(ne * self.n_b))), 1.0)
+        self._system, self._d, self._props_scatter = s, d, None
+
+    def design_partial(self, F_props):
+        """``dr/dd`` (n, n_design) from the element blocks ``df_e/dprops_e`` (n_e, n_props n_b): the blocks
+        scattered into the sparse (n, n_props n_b) matrix, times the sparse ``dprops/dd``
+        (:func:`props_partial`)."""
+        s = self._system
+        if self._props_scatter is None:      # built on first use: the residual-only graphs do not need it
+            self._props_scatter = _block_scatter(s.beam_dofs(), s.n_dof, F_props.size2() // self.n_b)
+        sp, P = self._props_scatter
+        return ca.mtimes(ca.sparsity_cast(P @ ca.vec(F_props), sp), props_partial(s)(self._d))
 
     def scatter(self, F):
         """Global vector (n,) from element vectors F (n_e, n_b)."""
@@ -244,16 +249,16 @@ def _continuum_props(system) -> ca.Function:
     return ca.Function("continuum_props", [d], [props, ca.jacobian(ca.vec(props), d)])
 
 
-def _block_scatter(table: np.ndarray, n: int, width: int):
+def _block_scatter(table: np.ndarray, n: int, width: int, square: bool = False):
     """(sparsity, 0/1 matrix from vec([B_1, ..., B_ne]) to its nonzeros) of the global matrix assembled from
-    element blocks ``B_e`` (k, width), k = dofs per element, rows ``table[e]``; ``width == k``: the square
+    element blocks ``B_e`` (k, width), k = dofs per element, rows ``table[e]``; ``square`` (width == k): the
     ``sum_e S_e B_e S_e^T`` (n, n), columns ``table[e]`` too, else side by side (n, width n_e)."""
     n_e, k = table.shape
     e_, i_, j_ = np.meshgrid(np.arange(n_e), np.arange(k), np.arange(width), indexing="ij")
     rows = table[e_, i_].ravel()
-    cols = (table[e_, j_] if width == k else width * e_ + j_).ravel()
+    cols = (table[e_, j_] if square else width * e_ + j_).ravel()
     src = (k * width * e_ + k * j_ + i_).ravel()        # entry (i, j) of block e in the column-major vec
-    sp = ca.Sparsity.triplet(n, n if width == k else width * n_e, rows.tolist(), cols.tolist())
+    sp = ca.Sparsity.triplet(n, n if square else width * n_e, rows.tolist(), cols.tolist())
     nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
     return sp, ca.DM(ca.Sparsity.triplet(sp.nnz(), k * width * n_e, nz, src.tolist()), 1.0)
 
@@ -273,7 +278,7 @@ class ContinuumAssembly:
         self.inputs = [gather(q), gather(v), gather(acc), ca.DM(X), self.props,
                        ca.repmat(ca.DM(list(model.gravity)), 1, self.n_e)]
         self.S = ca.DM(ca.Sparsity.triplet(n, 8 * self.n_e, idx, list(range(8 * self.n_e))), 1.0)
-        self.sp, self.P = _block_scatter(table, n, 8)
+        self.sp, self.P = _block_scatter(table, n, 8, square=True)
         self.sp_p, self.P_p = _block_scatter(table, n, 4)
 
     def scatter(self, F):
@@ -306,9 +311,8 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     if s.model.beams:
         beams = BeamAssembly(s, q, v, acc, d[:nd0])
         r = beams.scatter(element_kernels(s.element)["r"].map(beams.n_b)(*beams.inputs)) + r
-        Kq, C, M, Fd = element_derivative_kernel(nd0, s.element).map(beams.n_b)(*beams.inputs,
-                                                                                _props_jacobian(s)(d[:nd0]))
-        r_d = ca.horzcat(ca.reshape(_design_scatter(s) @ ca.vec(Fd), n, nd0), ca.MX(n, nd - nd0))
+        Kq, C, M, Fp = element_partials_kernel(s.element).map(beams.n_b)(*beams.inputs)
+        r_d = ca.horzcat(beams.design_partial(Fp), ca.MX(n, nd - nd0))
         r_w = ca.horzcat(beams.cast(Kq), beams.cast(C), beams.cast(M), ca.MX(n, 1), r_d) + r_w
     if getattr(s.model, "continua", None):
         cont, ck = ContinuumAssembly(s, q, v, acc, d[:nd0]), continuum_kernels()
@@ -334,15 +338,9 @@ def sensitivity_partials(system) -> ca.Function:
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
     if s.model.beams:
         beams = BeamAssembly(s, q, v, acc, d)
-        n_b = beams.n_b
-        idx = s.beam_dofs().ravel().tolist()
-        # element blocks (6, nd) side by side, block e's column j at nd e + j
-        perm = [j * n_b + e for e in range(n_b) for j in range(nd)]
-        per_element = lambda X: ca.reshape(X[idx, :], beams.ne, n_b * nd)[:, perm]  # noqa: E731
-        K, dF = element_sensitivity_kernel(nd, s.element).map(n_b)(*beams.inputs, cv, cacc, per_element(dV),
-                                                        per_element(dA), _props_jacobian(s)(d))
+        K, C, M, Fp = element_sensitivity_kernel(s.element).map(beams.n_b)(*beams.inputs, cv, cacc)
         A = beams.cast(K) + A
-        b = ca.reshape(_design_scatter(s) @ ca.vec(dF), n, nd) + b
+        b = ca.mtimes(beams.cast(C), dV) + ca.mtimes(beams.cast(M), dA) + beams.design_partial(Fp) + b
     if getattr(s.model, "continua", None):
         cont = ContinuumAssembly(s, q, v, acc, d)
         Kq, C, M, Fp = continuum_kernels()["ps_jac"].map(cont.n_e)(*cont.inputs)

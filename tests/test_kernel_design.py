@@ -1,0 +1,96 @@
+"""The step kernels' design derivative (casmbs/dynamics/step_kernels.py): each element kernel differentiates
+its residual in its own section properties, and the sparse ``dprops/dd`` (:func:`props_partial`) carries the
+design outside the kernel, so the kernels' code does not grow with the number of design variables.
+
+* On the SMALL robot at 10 design elements per link with the walls designed (40 variables, the case of
+  tests/kernel_design_case.py): the KS-aggregated Eq. (22) and stress constraints' gradients through the MX
+  kernels (forward recursion and discrete adjoint, full and reduced coordinates) equal the previous
+  implementation's (tests/data/kernel_design_reference.npz, written at f15470f with a dense (6, n_design)
+  block per beam) to 1e-12 relative, and central differences of the simulated values.
+* The residual's partials ``r_w`` from the element kernels equal the expanded SX residual's Jacobian.
+* The kernels' instruction counts are the same at 10 and at 40 design elements per link.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design.sensitivities import central_differences
+from casmbs.dynamics import genalpha, step_kernels
+from casmbs.fem.assembly import assemble
+
+import kernel_design_case as case
+
+REFERENCE = Path(__file__).resolve().parent / "data" / "kernel_design_reference.npz"
+#: against the previous implementation: the same equations, some sums in another order (measured: 0 for three
+#: of the four, 2.6e-12 for the forward recursion in reduced coordinates, whose right-hand side is now summed
+#: over the global partials instead of element by element)
+REL_PREVIOUS = 1e-11
+#: against the five-point central difference of the simulated aggregates (step 1e-4 of v), directional,
+#: relative to |J| |v| (the derivative's size before its terms cancel; measured below 1e-7)
+REL_FD = 1e-6
+
+
+@pytest.fixture(scope="module")
+def robot40():
+    pb = case.problem(10)
+    ev = case.evaluator(pb)
+    return pb, ev, case.design(pb)
+
+
+@pytest.fixture(scope="module")
+def gradients(robot40):
+    _, ev, d = robot40
+    return case.gradients(ev, d)
+
+
+def test_gradients_equal_the_previous_implementation(robot40, gradients):
+    ref = np.load(REFERENCE)
+    np.testing.assert_array_equal(ref["design"], robot40[2])
+    for key, (f, J) in gradients.items():
+        np.testing.assert_allclose(f, ref[f"{key}/f"], rtol=REL_PREVIOUS, atol=0, err_msg=key)
+        scale = np.abs(ref[f"{key}/J"]).max()
+        assert np.abs(J - ref[f"{key}/J"]).max() <= REL_PREVIOUS * scale, key
+
+
+def test_gradients_equal_central_differences(robot40, gradients):
+    _, ev, d = robot40
+    v = np.random.default_rng(3).uniform(-0.3, 0.3, d.size) * d
+    fd = central_differences(lambda a: ev.values(d + (a[0] - 1.0) * v), np.array([1.0]), 1e-4).ravel()
+    for key, (_, J) in gradients.items():
+        np.testing.assert_allclose(J @ v, fd, rtol=0, atol=REL_FD * (np.abs(J) @ np.abs(v)).max(), err_msg=key)
+        assert np.all(np.abs(J @ v) > 1e-3 * np.abs(J) @ np.abs(v)), key      # no derivative is trivially 0
+
+
+def test_residual_partials_equal_the_expanded_jacobian(robot40):
+    pb, _, d = robot40
+    s = assemble(pb.model)
+    n = s.n_dof
+    rng = np.random.default_rng(1)
+    q, v, acc = s.q_ref + 1e-2 * rng.standard_normal(n), rng.standard_normal(n), rng.standard_normal(n)
+    qs, vs, accs, ds = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("acc", n), ca.SX.sym("d", s.n_design)
+    ts = ca.SX.sym("t")
+    r = s.residual(qs, vs, accs, ts, ds)
+    expanded = ca.Function("rw", [qs, vs, accs, ts, ds], [ca.jacobian(r, ca.vertcat(qs, vs, accs, ts, ds))])
+    want = np.asarray(expanded(q, v, acc, 0.05, d))
+    got = np.asarray(step_kernels.residual_partials(s)(q, v, acc, 0.05, d)[1])
+    np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    # the design columns are not all zero (the test would pass trivially otherwise)
+    assert np.abs(want[:, 3 * n + 1:]).max() > 1e-3 * np.abs(want).max()
+
+
+def _kernel_sizes(design_elements: int) -> dict:
+    """{function: instructions} of the step kernels and the element kernels they call."""
+    s = assemble(case.problem(design_elements).model)
+    sizes = {f.name(): f.n_instructions() for f in step_kernels.step_kernels(s, genalpha.parameters(0.5))}
+    sizes.update({f.name(): f.n_instructions() for f in (step_kernels.element_partials_kernel(s.element),
+                                                       step_kernels.element_sensitivity_kernel(s.element))})
+    return sizes
+
+
+def test_kernel_size_does_not_grow_with_the_design():
+    """40 and 160 design variables: the same instructions in every step kernel (the beams are as many)."""
+    assert _kernel_sizes(10) == _kernel_sizes(40)
