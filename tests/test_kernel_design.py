@@ -82,15 +82,39 @@ def test_residual_partials_equal_the_expanded_jacobian(robot40):
     assert np.abs(want[:, 3 * n + 1:]).max() > 1e-3 * np.abs(want).max()
 
 
-def _kernel_sizes(design_elements: int) -> dict:
-    """{function: instructions} of the step kernels and the element kernels they call."""
+def _element_kernel_sizes(design_elements: int) -> dict:
+    """{name: SX instructions} of the element kernels that the step kernels and the sensitivity and adjoint
+    partials call (the functions whose code would grow with the design if any did)."""
     s = assemble(case.problem(design_elements).model)
-    sizes = {f.name(): f.n_instructions() for f in step_kernels.step_kernels(s, genalpha.parameters(0.5))}
-    sizes.update({f.name(): f.n_instructions() for f in (step_kernels.element_partials_kernel(s.element),
-                                                       step_kernels.element_sensitivity_kernel(s.element))})
-    return sizes
+    outer = step_kernels.step_kernels(s, genalpha.parameters(0.5)) + [step_kernels.residual_partials(s),
+                                                                      step_kernels.sensitivity_partials(s)]
+    return {f.name(): f.n_instructions() for g in outer for f in g.find_functions()
+            if f.class_name() == "SXFunction" and f.name().startswith(s.element + "_")}
 
 
 def test_kernel_size_does_not_grow_with_the_design():
-    """40 and 160 design variables: the same instructions in every step kernel (the beams are as many)."""
-    assert _kernel_sizes(10) == _kernel_sizes(40)
+    """40 and 160 design variables (20 and 80 beams): the same element kernels, instruction for instruction
+    (before, the design-derivative kernel took a dense (6, n_design) input: 16.9 k and 24.6 k instructions,
+    and the step kernels' C was 1.1 and 7.2 MB; now 0.77 and 1.31 MB, the growth the mesh's sparsity)."""
+    small, large = _element_kernel_sizes(10), _element_kernel_sizes(40)
+    assert len(small) >= 4 and small == large
+
+
+def test_sparse_consistent_acceleration_equals_the_symbolic_solve(robot40, monkeypatch):
+    """casmbs/dynamics/consistent_start.py: the MX sparse LU of a large system equals the SX solve."""
+    from casmbs.dynamics import consistent_start
+    from casmbs.dynamics.simulate import Simulator
+
+    pb, _, d = robot40
+    s = assemble(pb.model)
+    grid = pb.time_grid(0.01)
+    sx = Simulator(s, grid, pb.rho_inf, "reference", compile=False)
+    monkeypatch.setattr(consistent_start, "SX_SOLVE_MAX", 0)
+    lu = Simulator(s, grid, pb.rho_inf, "reference", compile=False)
+    assert lu.initial_acceleration.class_name() == "MXFunction" != sx.initial_acceleration.class_name()
+    q = s.q_ref + 1e-3 * np.cos(np.arange(s.n_dof))
+    v = np.zeros(s.n_dof)
+    for a, b in zip(sx.initial_acceleration(q, v, 0.0, d), lu.initial_acceleration(q, v, 0.0, d)):
+        a, b = np.asarray(a), np.asarray(b)
+        np.testing.assert_allclose(b, a, rtol=0, atol=1e-10 * np.abs(a).max())
+        assert np.abs(a).max() > 0

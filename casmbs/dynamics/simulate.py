@@ -61,7 +61,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from . import chord_stepper, genalpha, step_kernels
+from . import chord_stepper, consistent_start, genalpha, step_kernels
 from ..fem.assembly import System
 from ..errors import InputError, StepConvergenceError
 from ..fem.model import validate_design
@@ -290,9 +290,9 @@ class Simulator:
         Jv = Jq @ vv
         rhs_con = -(s.phi_tt(q1, t0s) + ca.jacobian(Jv, q1) @ vv + 2 * ca.jacobian(Jv, t0s))
         KKT = ca.blockcat([[Mq, Jq.T], [Jq, ca.SX.zeros(m, m)]])
-        sol = ca.solve(KKT, ca.vertcat(rhs_dyn, rhs_con))
-        self.initial_acceleration = ca.Function("initial_acceleration", [q1, vv, t0s, d], [sol[:n], sol[n:]],
-                                                ["q", "v", "t", "d"], ["acc", "lam"])
+        # a dense symbolic solve while small, else a sparse LU (casmbs/dynamics/consistent_start.py)
+        self.initial_acceleration = consistent_start.initial_acceleration_function(
+            [q1, vv, t0s, d], KKT, ca.vertcat(rhs_dyn, rhs_con), n)
 
         # initial state as a function of the design (symbolic, for sensitivities)
         dm = ca.MX.sym("d", nd)

@@ -1,0 +1,34 @@
+r"""The consistent initial accelerations of a large system by a sparse LU, instead of a dense symbolic solve.
+
+At ``t_0`` with ``(q_0, v_0)`` given, ``(acc_0, lam_0)`` solve the index-1 system (paper Eq. 1 and the
+constraints differentiated twice)::
+
+    [[M(q, d), Phi_q^T], [Phi_q, 0]] [acc; lam] = [-r(q, v, 0, t, d); -(Phi_tt + (Phi_q v)_q v + 2 (Phi_q v)_t)]
+
+The simulator's SX ``solve`` of this matrix expands into code that grows as ``(n + m)^3`` (20 s of a 47 s
+simulator build at 306 dofs; hours at 3,000): above :data:`SX_SOLVE_MAX` unknowns the matrix and the
+right-hand side stay SX and the solve is an MX sparse LU (CasADi's ``csparse``), whose cost grows with the
+matrix's nonzeros. The same equations; the solutions agree to round-off.
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+#: unknowns ``n + m`` up to which the dense symbolic solve is kept (every shipped problem is below it)
+SX_SOLVE_MAX = 200
+LINEAR_SOLVER = "csparse"
+
+
+def initial_acceleration_function(args: list, KKT: ca.SX, rhs: ca.SX, n: int) -> ca.Function:
+    """``initial_acceleration(q, v, t, d) -> (acc, lam)`` from the SX ``KKT`` matrix and ``rhs`` in the SX
+    symbols ``args = [q, v, t, d]``: a symbolic solve while ``KKT`` has at most :data:`SX_SOLVE_MAX` rows,
+    else a sparse LU in an MX graph."""
+    names = ["q", "v", "t", "d"]
+    if KKT.size1() <= SX_SOLVE_MAX:
+        sol = ca.solve(KKT, rhs)
+        return ca.Function("initial_acceleration", args, [sol[:n], sol[n:]], names, ["acc", "lam"])
+    parts = ca.Function("initial_kkt", args, [KKT, rhs])
+    mx = [ca.MX.sym(name, a.sparsity()) for name, a in zip(names, args)]
+    K, b = parts(*mx)
+    sol = ca.solve(K, b, LINEAR_SOLVER)
+    return ca.Function("initial_acceleration", mx, [sol[:n], sol[n:]], names, ["acc", "lam"])
