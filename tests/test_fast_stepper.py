@@ -147,3 +147,38 @@ def test_closed_loops_run_the_chord_stepper_as_close_to_converged_as_newton(name
     assert tight.stats["stepper"] == "chord"
     for k in ("q", "v", "acc", "lam"):
         assert _rel(chord, tight, k) <= 2 * _rel(newton, tight, k) + 1e-14, k
+
+
+def test_band_ordering_narrows_a_joint_bordered_chain():
+    """A chain of 300 unknowns (tridiagonal) bordered by 3 joint rows coupling its first, middle and last
+    unknowns: bandwidth n - 1 in its own order, a few after reverse Cuthill-McKee; below REORDER_MIN the
+    order is kept."""
+    import scipy.sparse as sps
+    n = 300
+    A = sps.lil_matrix((n + 3, n + 3))
+    for i in range(n):
+        A[i, i] = 1.0
+        if i:
+            A[i, i - 1] = A[i - 1, i] = 1.0
+    for k, j in enumerate((0, n // 2, n - 1)):
+        A[n + k, j] = A[j, n + k] = 1.0
+    A = sps.csc_matrix(A)
+    pos, bl, bu = chord_stepper.band_ordering(A.indptr, A.indices, n + 3)
+    assert sorted(pos) == list(range(n + 3)) and bl == bu and bl <= n // 2 + 3 < n + 2
+    B = sps.csc_matrix(A[:60, :60])
+    pos, bl, bu = chord_stepper.band_ordering(B.indptr, B.indices, 60)
+    assert list(pos) == list(range(60)) and (bl, bu) == (1, 1)
+
+
+def test_reordered_band_lu_equals_the_newton_stepper(robot, cache, monkeypatch):
+    """The SMALL robot's chord run with the Jacobian reordered to its band (as from REORDER_MIN unknowns)
+    equals the Newton stepper's run to the bounds of the unreordered one."""
+    monkeypatch.setattr(chord_stepper, "REORDER_MIN", 0)
+    pb = robot.build(**robot.SMALL)
+    sims = _sims(pb)
+    n_z = sims["chord"].system.n_dof + sims["chord"].system.n_con
+    assert max(sims["chord"]._chord.bandwidths) < n_z // 2
+    chord, newton = sims["chord"].run(DESIGN), sims["newton"].run(DESIGN)
+    assert chord.stats["stepper"] == "chord"
+    assert _rel(chord, newton, "q") < 1e-9 and _rel(chord, newton, "v") < 1e-9
+    assert _rel(chord, newton, "acc") < 1e-6 and _rel(chord, newton, "lam") < 1e-6

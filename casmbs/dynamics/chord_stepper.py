@@ -8,7 +8,7 @@ Eqs. 4-6) by a *modified* (chord) Newton iteration::
     z_{i+1} = z_i - J^{-1} R(z_i),     J = R_z(z_j, par_j) at some earlier iterate j
 
 ``J`` (``ga_step_G_jac_z``: 8x the cost of ``R`` on the robot) is LU-factorized
-(dense, partial pivoting) and kept across iterations *and steps*. It is evaluated
+(partial pivoting, in band storage: :func:`band_ordering`) and kept across iterations *and steps*. It is evaluated
 again, at the current iterate, when an iteration contracts by less than
 ``REFRESH_RATIO`` (``|dz_{i+1}| > REFRESH_RATIO |dz_i|``), when the residual grows
 (the iterate is then not updated), and at the first step.
@@ -51,8 +51,13 @@ from __future__ import annotations
 import ctypes
 
 import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 REFRESH_RATIO = 0.1
+#: unknowns ``n + m`` from which the Jacobian is reordered (reverse Cuthill-McKee) to a narrow band before
+#: its LU; below, the unknowns keep their order (the band is then nearly the whole matrix, as before)
+REORDER_MIN = 200
 
 DRIVER_NAME = "casmbs_chord_run"
 
@@ -80,29 +85,55 @@ static casadi_real casmbs_norm_inf2(const casadi_real* x, casadi_int n, casadi_i
   return r;
 }
 
-/* LU with partial pivoting of the dense column-major n x n matrix A (in place); 1 if singular */
-static int casmbs_lu(casadi_real* A, casadi_int n, casadi_int* piv) {
+/* The Jacobian in band storage: entry (i, j) of the (symmetrically permuted) n x n matrix at
+   CB(i, j) = (i - j + bl + bu) + j (2 bl + bu + 1), for j - bl - bu <= i <= j + bl (U's bandwidth grows by bl
+   with the row interchanges) */
+#define CB(i, j) ((i) - (j) + bl + bu + (j) * (2 * bl + bu + 1))
+
+/* LU with partial pivoting of the band matrix A (in place; LAPACK dgbtrf's order: the interchanges are
+   applied to the trailing columns only, so L keeps bandwidth bl and is applied in the solve with them);
+   1 if singular. With bl = bu = n - 1 it is the dense LU with partial pivoting. */
+static int casmbs_lu(casadi_real* A, casadi_int n, casadi_int bl, casadi_int bu, casadi_int* piv) {
   casadi_int i, j, k;
   for (k = 0; k < n; ++k) {
-    casadi_int p = k; casadi_real amax = fabs(A[k + k * n]);
-    for (i = k + 1; i < n; ++i) if (fabs(A[i + k * n]) > amax) { amax = fabs(A[i + k * n]); p = i; }
+    const casadi_int imax = k + bl < n ? k + bl : n - 1, jmax = k + bl + bu < n ? k + bl + bu : n - 1;
+    casadi_int p = k; casadi_real amax = fabs(A[CB(k, k)]);
+    for (i = k + 1; i <= imax; ++i) if (fabs(A[CB(i, k)]) > amax) { amax = fabs(A[CB(i, k)]); p = i; }
     piv[k] = p;
     if (amax == 0 || !(amax == amax)) return 1;
-    if (p != k) for (j = 0; j < n; ++j) { casadi_real t = A[k + j * n]; A[k + j * n] = A[p + j * n]; A[p + j * n] = t; }
-    for (i = k + 1; i < n; ++i) A[i + k * n] /= A[k + k * n];
-    for (j = k + 1; j < n; ++j) {
-      casadi_real akj = A[k + j * n];
-      if (akj != 0) for (i = k + 1; i < n; ++i) A[i + j * n] -= A[i + k * n] * akj;
+    if (p != k) for (j = k; j <= jmax; ++j) { casadi_real t = A[CB(k, j)]; A[CB(k, j)] = A[CB(p, j)]; A[CB(p, j)] = t; }
+    for (i = k + 1; i <= imax; ++i) A[CB(i, k)] /= A[CB(k, k)];
+    for (j = k + 1; j <= jmax; ++j) {
+      casadi_real akj = A[CB(k, j)];
+      if (akj != 0) for (i = k + 1; i <= imax; ++i) A[CB(i, j)] -= A[CB(i, k)] * akj;
     }
   }
   return 0;
 }
 
-static void casmbs_lu_solve(const casadi_real* A, casadi_int n, const casadi_int* piv, casadi_real* b) {
+static void casmbs_lu_solve(const casadi_real* A, casadi_int n, casadi_int bl, casadi_int bu, const casadi_int* piv,
+                            casadi_real* b) {
   casadi_int i, j;
-  for (i = 0; i < n; ++i) { casadi_int p = piv[i]; if (p != i) { casadi_real t = b[i]; b[i] = b[p]; b[p] = t; } }
-  for (j = 0; j < n; ++j) for (i = j + 1; i < n; ++i) b[i] -= A[i + j * n] * b[j];
-  for (j = n - 1; j >= 0; --j) { b[j] /= A[j + j * n]; for (i = 0; i < j; ++i) b[i] -= A[i + j * n] * b[j]; }
+  for (j = 0; j < n; ++j) {
+    const casadi_int imax = j + bl < n ? j + bl : n - 1;
+    casadi_int p = piv[j];
+    if (p != j) { casadi_real t = b[j]; b[j] = b[p]; b[p] = t; }
+    for (i = j + 1; i <= imax; ++i) b[i] -= A[CB(i, j)] * b[j];
+  }
+  for (j = n - 1; j >= 0; --j) {
+    const casadi_int imin = j - bl - bu > 0 ? j - bl - bu : 0;
+    b[j] /= A[CB(j, j)];
+    for (i = imin; i < j; ++i) b[i] -= A[CB(i, j)] * b[j];
+  }
+}
+
+/* dz = J^{-1} R with J = P^T LU P: y = P R (y_{pos[i]} = R_i), LU y' = y, dz_i = y'_{pos[i]} */
+static void casmbs_solve(const casadi_real* A, casadi_int n, casadi_int bl, casadi_int bu, const casadi_int* piv,
+                         const casadi_int* pos, const casadi_real* R, casadi_real* y, casadi_real* dz) {
+  casadi_int i;
+  for (i = 0; i < n; ++i) y[pos[i]] = R[i];
+  casmbs_lu_solve(A, n, bl, bu, piv, y);
+  for (i = 0; i < n; ++i) dz[i] = y[pos[i]];
 }
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
@@ -110,10 +141,13 @@ static void casmbs_lu_solve(const casadi_real* A, casadi_int n, const casadi_int
    the increment test on (q, mu / S), the residual check on (force rows / S, constraint rows);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
+   band = (bl, bu) and pos (n + m,): the Jacobian's unknown i at position pos[i] of its band ordering.
    Returns 0, or the (1-based) step that did not converge, or -1 on a failed allocation / kernel. */
 CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int nd, casadi_int N,
     casadi_real* x, const casadi_real* t1, const casadi_real* hh, const casadi_real* d,
-    const casadi_real* ga, const casadi_real* tol, casadi_int max_iter, casadi_int* stats) {
+    const casadi_real* ga, const casadi_real* tol, casadi_int max_iter, casadi_int* stats,
+    const casadi_int* band, const casadi_int* pos) {
+  const casadi_int bl = band[0], bu = band[1], nb = (2 * band[0] + band[1] + 1) * (n + m);
   const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
   const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2], S = tol[3];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
@@ -123,7 +157,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
   casadi_int nJ = 0, nR = 0, nit = 0, itmax = 0;
   long long prof[4] = {0, 0, 0, 0};
   const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
-  casadi_real *z, *par, *R, *Jnz, *LU, *dz; casadi_int* piv;
+  casadi_real *z, *par, *R, *Jnz, *LU, *dz, *y; casadi_int* piv;
   int have_J = 0;
   {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   {G}_work(&a2, &r2, &i2, &w2);
@@ -132,10 +166,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
   res = (casadi_real**) malloc(sizeof(casadi_real*) * sz_res);
   iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
   w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
-  z = (casadi_real*) malloc(sizeof(casadi_real) * (3 * nz + np_ + colind[nz] + nz * nz));
+  z = (casadi_real*) malloc(sizeof(casadi_real) * (4 * nz + np_ + colind[nz] + nb));
   piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
   if (!arg || !res || !iw || !w || !z || !piv) { status = -1; goto done; }
-  par = z + nz; R = par + np_; dz = R + nz; Jnz = dz + nz; LU = Jnz + colind[nz];
+  par = z + nz; R = par + np_; dz = R + nz; y = dz + nz; Jnz = y + nz; LU = Jnz + colind[nz];
   for (k = 0; k < N; ++k) {
     const casadi_real* x0 = x + k * nx; casadi_real* x1 = x + (k + 1) * nx;
     const casadi_real *q0 = x0, *v0 = x0 + n, *acc0 = x0 + 2 * n, *a0 = x0 + 3 * n;
@@ -165,10 +199,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
         if ({J}(arg, res, iw, w, 0)) { status = -1; goto done; }
         CASMBS_TOC(0); }
         { CASMBS_TIC(2);
-        memset(LU, 0, sizeof(casadi_real) * nz * nz);
-        for (j = 0; j < nz; ++j) for (i = colind[j]; i < colind[j + 1]; ++i) LU[row[i] + j * nz] = Jnz[i];
+        memset(LU, 0, sizeof(casadi_real) * nb);
+        for (j = 0; j < nz; ++j) for (i = colind[j]; i < colind[j + 1]; ++i) LU[CB(pos[row[i]], pos[j])] = Jnz[i];
         nJ++;
-        if (casmbs_lu(LU, nz, piv)) { have_J = 0; break; }
+        if (casmbs_lu(LU, nz, bl, bu, piv)) { have_J = 0; break; }
         CASMBS_TOC(2); }
         have_J = 1; refresh = 0;
       } else {
@@ -183,8 +217,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       if (it > 0 && dzn < steptol && r <= check_tol) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
            from |J^-1 R| down by the contraction ratio */
-        memcpy(dz, R, sizeof(casadi_real) * nz);
-        casmbs_lu_solve(LU, nz, piv, dz);
+        casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
         for (i = 0; i < nz; ++i) z[i] -= dz[i];
         converged = 1; break;
       }
@@ -193,8 +226,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       }
       rprev = r;
       { CASMBS_TIC(3);
-      memcpy(dz, R, sizeof(casadi_real) * nz);
-      casmbs_lu_solve(LU, nz, piv, dz);
+      casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
       for (i = 0; i < nz; ++i) z[i] -= dz[i];
       CASMBS_TOC(3); }
       dzprev = dzn; dzn = casmbs_norm_inf2(dz, n, nz, 1, 1 / S);
@@ -224,6 +256,40 @@ done:
 """
 
 
+def band_ordering(colind, row, n: int) -> tuple:
+    r"""``(pos, bl, bu)``: the position ``pos[i]`` of unknown ``i`` in the factorized order and the lower and
+    upper bandwidths of the Jacobian's pattern (CSC ``colind``, ``row``, n x n) in that order.
+
+    From :data:`REORDER_MIN` unknowns the order is reverse Cuthill-McKee on the symmetrized pattern: the
+    robot's ``(q1, mu1)`` at 500 design elements per link (3,012 unknowns, the joint rows last) has bandwidth
+    3,011 in its own order and 11 after. The LU with partial pivoting in the band (``bl`` below, ``bl + bu``
+    above for U, LAPACK's dgbtrf) then costs O(n bl (bl + bu)) and n (2 bl + bu + 1) numbers instead of
+    O(n^3) and n^2; the pivots are those of the dense LU of the reordered matrix (no entry outside the band
+    is nonzero)."""
+    colind, row = np.asarray(colind, dtype=np.int64), np.asarray(row, dtype=np.int64)
+    col = np.repeat(np.arange(n), np.diff(colind))
+    if n >= REORDER_MIN:
+        A = sp.csr_matrix((np.ones(row.size), (row, col)), shape=(n, n))
+        order = reverse_cuthill_mckee(sp.csr_matrix(A + A.T), symmetric_mode=True)
+        pos = np.empty(n, dtype=np.int64)
+        pos[order] = np.arange(n)
+    else:
+        pos = np.arange(n, dtype=np.int64)
+    gap = pos[row] - pos[col]
+    return pos, int(max(gap.max(initial=0), 0)), int(max(-gap.min(initial=0), 0))
+
+
+def _jacobian_pattern(lib, name: str) -> tuple:
+    """(colind, row, n) of the compiled function ``name``'s first output (its CasADi sparsity array)."""
+    fn = getattr(lib, f"{name}_sparsity_out")
+    fn.restype = ctypes.POINTER(ctypes.c_longlong)
+    fn.argtypes = [ctypes.c_longlong]
+    spa = fn(0)
+    n = int(spa[1])
+    colind = np.array(spa[2:3 + n], dtype=np.int64)
+    return colind, np.array(spa[3 + n:3 + n + int(colind[-1])], dtype=np.int64), n
+
+
 def driver_source(residual_name: str, jacobian_name: str) -> str:
     """C of :data:`DRIVER_NAME`, calling the generated kernels of these names."""
     return _SOURCE.replace("{G}", residual_name).replace("{J}", jacobian_name)
@@ -233,11 +299,14 @@ class ChordStepper:
     """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`."""
 
     def __init__(self, library: str, params, n: int, m: int, nd: int, steptol: float, check_tol: float,
-                 max_iter: int):
+                 max_iter: int, jacobian_name: str = "ga_step_G_jac_z"):
         lib = ctypes.CDLL(library)
         self._fn = getattr(lib, DRIVER_NAME)
-        i64, dp = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
-        self._fn.argtypes = [i64, i64, i64, i64, dp, dp, dp, dp, dp, dp, i64, ctypes.POINTER(ctypes.c_longlong)]
+        i64, dp, ip = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_longlong)
+        self._fn.argtypes = [i64, i64, i64, i64, dp, dp, dp, dp, dp, dp, i64, ip, ip, ip]
+        pos, bl, bu = band_ordering(*_jacobian_pattern(lib, jacobian_name)[:2], n + m)
+        self._pos, self._band = np.ascontiguousarray(pos, dtype=np.int64), np.array([bl, bu], dtype=np.int64)
+        self.bandwidths = (bl, bu)
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
@@ -255,7 +324,9 @@ class ChordStepper:
         st = np.zeros(8, dtype=np.int64)
         ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         status = self._fn(self.n, self.m, self.nd, N, ptr(X), ptr(t1), ptr(h), ptr(d), ptr(self._ga), ptr(self._tol),
-                          self.max_iter, st.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
+                          self.max_iter, st.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+                          self._band.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+                          self._pos.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)))
         stats = {"jacobian_evaluations": int(st[0]), "residual_evaluations": int(st[1]),
                  "newton_iterations": int(st[2]), "max_iterations_in_a_step": int(st[3])}
         if st[4:].any():   # a library compiled with -DCASMBS_PROFILE
