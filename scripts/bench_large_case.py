@@ -103,6 +103,8 @@ def measure(n: int, args) -> dict:
     t_sim = time.process_time() - t0
     emit("sim", s=t_sim, first_s=first)
     ev = ConstraintSensitivities(pb, args.formulation, sim, Aggregation("ks", 50.0, group=args.aggregate_over))
+    if args.checkpoint != "off":
+        return measure_checkpointed(ev, d, t_sim, args, emit)
     X = ev.trajectory(d)
     t0 = time.process_time()
     f = ev.function("discrete_adjoint")
@@ -112,8 +114,34 @@ def measure(n: int, args) -> dict:
     c, J = f(X, d)
     t_grad = time.process_time() - t0
     J = np.asarray(J)
-    emit("gradient", s=t_grad, simulations=t_grad / t_sim, values=int(J.shape[0]),
-         aggregates=np.asarray(c).ravel().tolist(), grad_norm=float(np.abs(J).max()))
+    # the simulation included: one gradient from a design = one simulation + the sweep
+    emit("gradient", s=t_grad, simulations=t_grad / t_sim, with_simulation=1.0 + t_grad / t_sim,
+         values=int(J.shape[0]), aggregates=np.asarray(c).ravel().tolist(), grad_norm=float(np.abs(J).max()))
+    return {}
+
+
+def measure_checkpointed(ev, d, t_sim: float, args, emit) -> dict:
+    """The gradient along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`): its forward
+    run (snapshots only) and backward sweep (units recomputed), the simulation included by construction."""
+    from casmbs.design import checkpointed_adjoint as cka, checkpointing as ck
+
+    opts = ck.CheckpointOptions(args.checkpoint, memory_mb=args.memory_mb, snapshots=args.snapshots)
+    t0 = time.process_time()
+    A = cka.CheckpointedAdjoint(ev.sim, cka.stepwise_functional(ev), opts)
+    fwd = A.forward(d)
+    A.gradient(fwd)
+    emit("gradient_build", s=time.process_time() - t0)
+    t0 = time.process_time()
+    fwd = A.forward(d)
+    t_fwd = time.process_time() - t0
+    c, J = A.gradient(fwd)
+    t_grad = time.process_time() - t0
+    summ = A.summary(fwd)
+    emit("gradient", s=t_grad, simulations=t_grad / t_sim, with_simulation=t_grad / t_sim, forward_s=t_fwd,
+         values=int(np.asarray(J).shape[0]), aggregates=np.asarray(c).ravel().tolist(),
+         grad_norm=float(np.abs(np.asarray(J)).max()),
+         **{k: summ[k] for k in ("schedule", "snapshots", "unit_steps", "recomputation_ratio", "stored_bytes_peak",
+                                 "stored_path_bytes")})
     return {}
 
 
@@ -121,7 +149,9 @@ def run_size(n: int, args) -> dict:
     """The stages of one size from a child process (``--one N``), those it reached before the timeout."""
     cmd = [sys.executable, __file__, "--one", str(n), "--compile", args.compile, "--allowable", str(args.allowable),
            "--filter-radius", str(args.filter_radius), "--formulation", args.formulation,
-           "--aggregate-over", args.aggregate_over] + (["--small"] if args.small else [])
+           "--aggregate-over", args.aggregate_over, "--checkpoint", args.checkpoint] + (["--small"] if args.small else [])
+    cmd += (["--memory-mb", str(args.memory_mb)] if args.memory_mb is not None else []) + \
+        (["--snapshots", str(args.snapshots)] if args.snapshots is not None else [])
     out: dict = {}
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True, env=dict(os.environ))
     t0 = time.perf_counter()
@@ -153,6 +183,10 @@ def main() -> int:
     ap.add_argument("--formulation", default="eq22_stress")
     ap.add_argument("--aggregate-over", default="member")
     ap.add_argument("--small", action="store_true")
+    ap.add_argument("--checkpoint", default="off", choices=("off", "uniform", "binomial"),
+                    help="the gradient along a checkpointed trajectory (off: the stored one)")
+    ap.add_argument("--memory-mb", type=float, default=None, help="checkpointing budget (MB)")
+    ap.add_argument("--snapshots", type=int, default=None, help="checkpointing snapshots")
     ap.add_argument("--stage-timeout", type=float, default=3000.0, help="s, per size")
     args = ap.parse_args()
     if args.one is not None:
@@ -163,7 +197,7 @@ def main() -> int:
           f"{args.aggregate_over}, filter radius {args.filter_radius:g} m, compile {args.compile}: CPU s "
           f"(peak RSS MB)")
     print(f"{'N/link':>6} {'n_d':>5} {'beams':>5} {'dofs':>5} | {'assemble':>12} {'simulator':>14} {'C MB':>6} "
-          f"{'compiled':>8} | {'sim':>12} | {'grad build':>12} {'grad [sims]':>11}")
+          f"{'compiled':>8} | {'sim':>12} | {'grad build':>12} {'sweep/sim':>9} {'grad+sim':>8}")
     for n, r in rows.items():
         def cell(stage, width=12):
             if stage not in r:
@@ -171,7 +205,8 @@ def main() -> int:
             return f"{r[stage]['s']:7.1f} ({r[stage]['rss_mb']:4.0f})".rjust(width)
         b = r.get("build", {})
         sim = r.get("simulator", {})
-        grad = f"{r['gradient']['simulations']:11.2f}" if "gradient" in r else f"{'-':>11}"
+        g = r.get("gradient")
+        grad = f"{g['simulations']:9.2f} {g['with_simulation']:8.2f}" if g else f"{'-':>9} {'-':>8}"
         print(f"{n:6d} {b.get('n_design', 0):5d} {b.get('beams', 0):5d} {b.get('n_dof', 0):5d} | "
               f"{cell('assemble')} {cell('simulator', 14)} {sim.get('source_mb', 0):6.1f} "
               f"{str(sim.get('compiled', '-')):>8} | {cell('sim')} | {cell('gradient_build')} {grad}"

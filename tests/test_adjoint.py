@@ -208,8 +208,8 @@ def test_bandwidths():
 
 
 def test_banded_lu_against_numpy(tmp_path):
-    """The sweep's banded LU with partial pivoting (casmbs.design.adjoint_sweep) on banded matrices whose
-    small diagonal forces row interchanges, against numpy's dense solve."""
+    """The sweep's banded LU with partial pivoting (casmbs.design.adjoint_sweep; band storage, as LAPACK's
+    dgbtrf) on banded matrices whose small diagonal forces row interchanges, against numpy's dense solve."""
     import ctypes
     import subprocess
     from casmbs import codegen
@@ -234,7 +234,10 @@ def test_banded_lu_against_numpy(tmp_path):
         A[np.subtract.outer(np.arange(n), np.arange(n)) < -bu] = 0       # above the upper band
         A[np.diag_indices(n)] *= 1e-3                                     # pivoting inside the band
         b = rng.standard_normal(n)
-        Af, x = np.asfortranarray(A.copy()), b.copy()
+        Af, x = np.zeros((2 * bl + bu + 1, n), order="F"), b.copy()      # LAPACK's band storage
+        i, j = np.nonzero(np.ones((n, n)))
+        inside = (i - j <= bl) & (j - i <= bu)
+        Af[(i - j + bl + bu)[inside], j[inside]] = A[i[inside], j[inside]]
         piv = np.zeros(n, dtype=np.int64)
         dp, ip = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_longlong)
         assert lib.solve(Af.ctypes.data_as(dp), ctypes.c_longlong(n), piv.ctypes.data_as(ip), x.ctypes.data_as(dp)) == 0

@@ -234,3 +234,18 @@ def test_chord_stepper_units_reproduce_their_states(small):
     X = sim.packed(d)
     assert 0 < rel(X_units, X) <= 1e-6
     assert rel(J, stored(X, d)[1]) <= 1e-6
+
+
+def test_stepwise_functional_of_member_aggregates(robot):
+    """``aggregate_over=member`` (one KS value per group of the formulation: Eq. 22, link 1, link 2), state
+    by state, gives the numbers of ``from_trajectory``: the checkpointed adjoint takes it too."""
+    pb = robot.build(**robot.SMALL, allowable=25e6)
+    ev = ConstraintSensitivities(pb, "eq22_stress", aggregation=Aggregation("ks", 50.0, group="member"))
+    d = pb.design0
+    X = np.asarray(ev.trajectory(d))
+    fn = cka.stepwise_functional(ev)
+    n = ev.sim.system.n_dof
+    C = fn.measure.map(len(fn.indices))(X[:n, list(fn.indices)], np.array(fn.times)[None, :], d)
+    got = np.asarray(fn.outer(C, d)).ravel()
+    assert got.shape == (3,)
+    assert np.array_equal(got, np.asarray(ev.from_trajectory(X, d)).ravel())

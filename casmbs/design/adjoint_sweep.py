@@ -12,7 +12,9 @@ step from ``lam_{n+1}`` (4 r, B) with the stored state ``x_{n+1}``::
 assembled from one element kernel mapped over the beams (code independent of the mesh):
 
 * ``ga_adj_rho_y(x1, t1, h, d) -> rho_y``: the reduced step Jacobian (the Newton matrix ``K_e`` of
-  each element, :func:`casmbs.dynamics.step_kernels.element_kernels`);
+  each element, :func:`casmbs.dynamics.step_kernels.element_kernels`), its structural nonzeros, scattered
+  transposed into band storage (``2 b_l + b_u + 1`` numbers per column, LAPACK's layout: 7 per column of
+  the robot's 3,000 at 500 design elements per link, against 3,000 dense);
 * ``ga_adj_vjp(x1, t1, h, d, mu) -> (rho_y^T mu, P_v, P_acc, P_d)``: one reverse-mode product of the
   residual ``r(q, v, acc, t, d)`` with ``nu = beta h^2 N mu``; it gives the product ``rho_y^T mu``
   and the step's partials of the sweep in one evaluation.
@@ -73,7 +75,7 @@ def _residual_mx(system):
 
 
 def rho_kernel(sim, rc) -> tuple:
-    """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) dense (module docstring), the (lower, upper)
+    """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) sparse (module docstring), the (lower, upper)
     bandwidths of its structural nonzeros)."""
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
@@ -89,7 +91,7 @@ def rho_kernel(sim, rc) -> tuple:
         A = beams.cast(K) + A
     N = ca.sparsify(ca.DM(rc.N))
     rho = p.beta * h**2 * (N.T @ (A @ N))
-    f = ca.Function("ga_adj_rho_y", [x1, t1, h, d], [ca.densify(rho)], ["x1", "t1", "h", "d"], ["rho_y"])
+    f = ca.Function("ga_adj_rho_y", [x1, t1, h, d], [rho], ["x1", "t1", "h", "d"], ["rho_y"])
     return f, bandwidths(rho.sparsity())
 
 
@@ -168,23 +170,25 @@ CASADI_SYMBOL_EXPORT const casadi_int* {NAME}_sparsity_out(casadi_int i) {
 CASADI_SYMBOL_EXPORT int {NAME}_work(casadi_int* sz_arg, casadi_int* sz_res, casadi_int* sz_iw, casadi_int* sz_w) {
   *sz_arg = 6; *sz_res = 3; *sz_iw = 0; *sz_w = 0; return 0; }
 
-/* LU with partial pivoting of the dense column-major n x n matrix A (in place) of lower and upper
+/* LU with partial pivoting of the n x n band matrix A (in place, band storage AS_CB) of lower and upper
    bandwidths AS_BL, AS_BU (LAPACK dgbtrf's order: the interchanges are applied to the trailing columns
    only, so L keeps bandwidth AS_BL and is applied in the solve with them; U has bandwidth AS_BL + AS_BU).
-   1 if singular */
+   1 if singular; entry (i, j), j - AS_BL - AS_BU <= i <= j + AS_BL, at AS_CB(i, j) (AS_LD numbers per column) */
+#define AS_LD (2 * AS_BL + AS_BU + 1)
+#define AS_CB(i, j) ((i) - (j) + AS_BL + AS_BU + (j) * AS_LD)
 static int as_lu(casadi_real* A, casadi_int n, casadi_int* piv) {
   casadi_int i, j, k;
   for (k = 0; k < n; ++k) {
     const casadi_int imax = k + AS_BL < n ? k + AS_BL : n - 1, jmax = k + AS_BL + AS_BU < n ? k + AS_BL + AS_BU : n - 1;
-    casadi_int p = k; casadi_real amax = fabs(A[k + k * n]);
-    for (i = k + 1; i <= imax; ++i) if (fabs(A[i + k * n]) > amax) { amax = fabs(A[i + k * n]); p = i; }
+    casadi_int p = k; casadi_real amax = fabs(A[AS_CB(k, k)]);
+    for (i = k + 1; i <= imax; ++i) if (fabs(A[AS_CB(i, k)]) > amax) { amax = fabs(A[AS_CB(i, k)]); p = i; }
     piv[k] = p;
     if (amax == 0 || !(amax == amax)) return 1;
-    if (p != k) for (j = k; j <= jmax; ++j) { casadi_real t = A[k + j * n]; A[k + j * n] = A[p + j * n]; A[p + j * n] = t; }
-    for (i = k + 1; i <= imax; ++i) A[i + k * n] /= A[k + k * n];
+    if (p != k) for (j = k; j <= jmax; ++j) { casadi_real t = A[AS_CB(k, j)]; A[AS_CB(k, j)] = A[AS_CB(p, j)]; A[AS_CB(p, j)] = t; }
+    for (i = k + 1; i <= imax; ++i) A[AS_CB(i, k)] /= A[AS_CB(k, k)];
     for (j = k + 1; j <= jmax; ++j) {
-      casadi_real akj = A[k + j * n];
-      if (akj != 0) for (i = k + 1; i <= imax; ++i) A[i + j * n] -= A[i + k * n] * akj;
+      casadi_real akj = A[AS_CB(k, j)];
+      if (akj != 0) for (i = k + 1; i <= imax; ++i) A[AS_CB(i, j)] -= A[AS_CB(i, k)] * akj;
     }
   }
   return 0;
@@ -196,12 +200,12 @@ static void as_lu_solve(const casadi_real* A, casadi_int n, const casadi_int* pi
     const casadi_int imax = j + AS_BL < n ? j + AS_BL : n - 1;
     casadi_int p = piv[j];
     if (p != j) { casadi_real t = b[j]; b[j] = b[p]; b[p] = t; }
-    for (i = j + 1; i <= imax; ++i) b[i] -= A[i + j * n] * b[j];
+    for (i = j + 1; i <= imax; ++i) b[i] -= A[AS_CB(i, j)] * b[j];
   }
   for (j = n - 1; j >= 0; --j) {
     const casadi_int imin = j - AS_BL - AS_BU > 0 ? j - AS_BL - AS_BU : 0;
-    b[j] /= A[j + j * n];
-    for (i = imin; i < j; ++i) b[i] -= A[i + j * n] * b[j];
+    b[j] /= A[AS_CB(j, j)];
+    for (i = imin; i < j; ++i) b[i] -= A[AS_CB(i, j)] * b[j];
   }
 }
 
@@ -229,7 +233,9 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
   casadi_int nJ = 0, nV = 0, itmax = 0; int status = 0, have_M = 0;
   long long prof[5] = {0, 0, 0, 0, 0};
   const casadi_real** arg2; casadi_real** res2; casadi_int* iw; casadi_real* w;
-  casadi_real *buf, *lam, *lam_new, *ET, *mu, *dmu, *Jt, *Pv, *Pa, *Pd, *M, *g, c[15], hc = -1;
+  casadi_real *buf, *lam, *lam_new, *ET, *mu, *dmu, *Jt, *Pv, *Pa, *Pd, *M, *Mnz, *g, c[15], hc = -1;
+  const casadi_int* rsp = ga_adj_rho_y_sparsity_out(0);   /* rho_y's pattern (CSC), scattered transposed into M */
+  const casadi_int *rcol = rsp + 2, *rrow = rsp + 3 + AS_R;
   casadi_int* piv;
   (void) iw_; (void) w_; (void) mem;
   ga_adj_rho_y_work(&a2, &r2, &i2, &w2);
@@ -242,11 +248,11 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
   res2 = (casadi_real**) malloc(sizeof(casadi_real*) * (sz_res + 4));
   iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
   w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
-  buf = (casadi_real*) malloc(sizeof(casadi_real) * (8 * R * B + 6 * RB + ND * B + ND * B + R * R));
+  buf = (casadi_real*) malloc(sizeof(casadi_real) * (8 * R * B + 6 * RB + ND * B + ND * B + AS_LD * R + rcol[R] + 1));
   piv = (casadi_int*) malloc(sizeof(casadi_int) * R);
   if (!arg2 || !res2 || !iw || !w || !buf || !piv) { status = -1; goto done; }
   lam = buf; lam_new = lam + 4 * RB; ET = lam_new + 4 * RB; mu = ET + RB; dmu = mu + RB; Jt = dmu + RB;
-  Pv = Jt + RB; Pa = Pv + RB; Pd = Pa + RB; g = Pd + ND * B; M = g + ND * B;
+  Pv = Jt + RB; Pa = Pv + RB; Pd = Pa + RB; g = Pd + ND * B; M = g + ND * B; Mnz = M + AS_LD * R;
   for (i = 0; i < 4 * RB; ++i) lam[i] = G ? G[N * 4 * RB + i] : 0;
   for (i = 0; i < ND * B; ++i) g[i] = 0;
   for (k = N - 1; k >= 0; --k) {     /* the step from x_k to x_{k+1} */
@@ -298,12 +304,13 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
     if (!accepted) {                 /* the Jacobian at this step, factorized: a direct solve */
       casadi_int j;
       { AS_TIC;
-      arg2[0] = x1; arg2[1] = &t1; arg2[2] = &h; arg2[3] = d; res2[0] = M;   /* rho_y, transposed below */
+      arg2[0] = x1; arg2[1] = &t1; arg2[2] = &h; arg2[3] = d; res2[0] = Mnz;   /* rho_y's nonzeros */
       if (ga_adj_rho_y(arg2, res2, iw, w, 0)) { status = -1; goto done; }
       AS_TOC(0); }
       nJ++;
       { AS_TIC;
-      for (j = 0; j < R; ++j) for (i = j + 1; i < R; ++i) { casadi_real t = M[i + j * R]; M[i + j * R] = M[j + i * R]; M[j + i * R] = t; }
+      memset(M, 0, sizeof(casadi_real) * AS_LD * R);
+      for (j = 0; j < R; ++j) for (i = rcol[j]; i < rcol[j + 1]; ++i) M[AS_CB(j, rrow[i])] = Mnz[i];   /* rho_y^T */
       if (as_lu(M, R, piv)) { status = -3; goto done; }
       AS_TOC(1); }
       have_M = 1;

@@ -68,7 +68,9 @@ def stepwise_functional(ev) -> StepwiseFunctional:
         G = C / con.limit
         agg = aggregate_function(a.method, a.value, con.group_size)
         out = {"global": lambda: agg(ca.vec(G)), "component": lambda: agg.map(k)(G.T).T,
-               "instant": lambda: agg.map(len(times))(G).T}[a.group]()
+               "instant": lambda: agg.map(len(times))(G).T,
+               "member": lambda: ca.vertcat(*[aggregate_function(a.method, a.value, len(rows) * len(times))(
+                   ca.vec(G[list(rows), :])) for _, rows in con.groups])}[a.group]()
         out = con.limit * out
     outer = ca.Function("stepwise_outer", [C, d], [out], ["C", "d"], ["f"])
     return StepwiseFunctional(measure, tuple(int(i) for i in idx), times, outer)
