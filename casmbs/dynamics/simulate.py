@@ -430,15 +430,21 @@ class Simulator:
         self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
                                 ["x", "t1", "h", "d"], ["x1"])
 
-        # whole run as one function of (x0, d): mapaccum over the steps
-        N = len(self.t) - 1
-        self.run_steps = self.step.mapaccum("ga_run", N)
-        dm = ca.MX.sym("d", nd)
-        x0 = self.initial_state(dm)
-        T1 = ca.DM(self.t[1:]).T
-        H = ca.DM(np.diff(self.t)).T
-        Xs = self.run_steps(x0, T1, H, ca.repmat(dm, 1, N))
-        self.trajectory_function = ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+        self._run_graph = None      # run_steps, trajectory_function: built on first use
+
+    def _run_functions(self) -> tuple:
+        """(``run_steps``, ``trajectory_function``): the whole run as one function of (x0, d), a mapaccum over
+        the steps, built on first use (its graph takes memory growing as steps x state: 1 GB at 606 dofs and
+        1320 steps; the chord stepper's runs do not need it)."""
+        if self._run_graph is None:
+            N, dm = len(self.t) - 1, ca.MX.sym("d", self.system.n_design)
+            run_steps, x0 = self.step.mapaccum("ga_run", N), self.initial_state(dm)
+            Xs = run_steps(x0, ca.DM(self.t[1:]).T, ca.DM(np.diff(self.t)).T, ca.repmat(dm, 1, N))
+            self._run_graph = run_steps, ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+        return self._run_graph
+
+    run_steps = property(lambda self: self._run_functions()[0])
+    trajectory_function = property(lambda self: self._run_functions()[1])
 
     # -- numerical runs ----------------------------------------------------
     def _check_design(self, design) -> np.ndarray:
