@@ -101,16 +101,21 @@ def test_kernel_size_does_not_grow_with_the_design():
 
 
 def test_sparse_consistent_acceleration_equals_the_symbolic_solve(robot40, monkeypatch):
-    """casmbs/dynamics/consistent_start.py: the MX sparse LU of a large system equals the SX solve."""
+    """casmbs/dynamics/consistent_start.py: the MX sparse LU of a large system equals the SX solve, and the
+    static equilibrium by ``newton`` with the LU equals ``fast_newton``'s."""
     from casmbs.dynamics import consistent_start
     from casmbs.dynamics.simulate import Simulator
 
     pb, _, d = robot40
     s = assemble(pb.model)
     grid = pb.time_grid(0.01)
-    sx = Simulator(s, grid, pb.rho_inf, "reference", compile=False)
+    sx = Simulator(s, grid, pb.rho_inf, "static", compile=False)
     monkeypatch.setattr(consistent_start, "SX_SOLVE_MAX", 0)
-    lu = Simulator(s, grid, pb.rho_inf, "reference", compile=False)
+    lu = Simulator(s, grid, pb.rho_inf, "static", compile=False)
+    x_sx, x_lu = np.asarray(sx.initial_state(d)).ravel(), np.asarray(lu.initial_state(d)).ravel()
+    assert np.all(np.isfinite(x_lu))
+    q = slice(0, s.n_dof)
+    np.testing.assert_allclose(x_lu[q], x_sx[q], rtol=0, atol=1e-10 * np.abs(x_sx[q]).max())
     assert lu.initial_acceleration.class_name() == "MXFunction" != sx.initial_acceleration.class_name()
     q = s.q_ref + 1e-3 * np.cos(np.arange(s.n_dof))
     v = np.zeros(s.n_dof)

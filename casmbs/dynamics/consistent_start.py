@@ -1,4 +1,5 @@
-r"""The consistent initial accelerations of a large system by a sparse LU, instead of a dense symbolic solve.
+r"""The start of a large system: its static equilibrium's Newton and its consistent initial accelerations by
+a sparse LU, instead of a dense symbolic solve and ``fast_newton``'s QR.
 
 At ``t_0`` with ``(q_0, v_0)`` given, ``(acc_0, lam_0)`` solve the index-1 system (paper Eq. 1 and the
 constraints differentiated twice)::
@@ -9,6 +10,12 @@ The simulator's SX ``solve`` of this matrix expands into code that grows as ``(n
 simulator build at 306 dofs; hours at 3,000): above :data:`SX_SOLVE_MAX` unknowns the matrix and the
 right-hand side stay SX and the solve is an MX sparse LU (CasADi's ``csparse``), whose cost grows with the
 matrix's nonzeros. The same equations; the solutions agree to round-off.
+
+Static equilibrium: above :data:`SX_SOLVE_MAX` unknowns the Newton iteration is CasADi's ``newton`` with the
+``csparse`` LU (:func:`static_rootfinder`) instead of the code-generatable ``fast_newton``: on the robot at 500
+design elements per link (3,012 unknowns, beams 0.6 mm long, so stiffnesses of 1e11 N/m and a round-off floor
+of the residual of about 1e-2 N) ``fast_newton`` stops at its 50 iterations at a point the simulator's
+convergence check rejects, where ``newton`` with the LU converges in 5 (the same equations and tests).
 """
 from __future__ import annotations
 
@@ -32,3 +39,11 @@ def initial_acceleration_function(args: list, KKT: ca.SX, rhs: ca.SX, n: int) ->
     K, b = parts(*mx)
     sol = ca.solve(K, b, LINEAR_SOLVER)
     return ca.Function("initial_acceleration", mx, [sol[:n], sol[n:]], names, ["acc", "lam"])
+
+
+def static_rootfinder(n_unknowns: int, plugin: str, options: dict) -> tuple:
+    """``(plugin, options)`` of the static equilibrium's ``ca.rootfinder``: as given up to :data:`SX_SOLVE_MAX`
+    unknowns, else ``("newton", options with the csparse linear solver)``."""
+    if n_unknowns <= SX_SOLVE_MAX:
+        return plugin, options
+    return "newton", {**options, "linear_solver": LINEAR_SOLVER}

@@ -335,7 +335,8 @@ class Simulator:
             self.static_solver = None
             return
         G = ca.Function("static_G", [zs, ca.vertcat(t0, d, F)], [Rs])
-        rf = ca.rootfinder("static_newton_rf", ROOTFINDER, G, STATIC_OPTS)
+        plugin, opts = consistent_start.static_rootfinder(n + m, ROOTFINDER, STATIC_OPTS)    # large: a sparse LU
+        rf = ca.rootfinder("static_newton_rf", plugin, G, opts)
         z0, par = ca.MX.sym("z0", n + m), ca.MX.sym("p", 1 + nd)
         Fm = self._force_scale_nd(par[0], par[1:])
         unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
