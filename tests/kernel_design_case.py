@@ -37,7 +37,15 @@ def design(pb) -> np.ndarray:
 
 
 def evaluator(pb) -> ConstraintSensitivities:
-    return ConstraintSensitivities(pb, "eq22_stress", aggregation=Aggregation("ks", 50.0, group="member"))
+    """Uncompiled (the Newton stepper's trajectory whatever the compile cache holds: the chord stepper's, from
+    a cached library, is another iterate of the same solution, 1e-10 away; the reference was written so)."""
+    from casmbs.design.formulation import resolve
+    from casmbs.dynamics.simulate import Simulator
+    from casmbs.fem.assembly import assemble
+
+    rf = resolve(pb, "eq22_stress")
+    sim = Simulator(assemble(pb.model), rf.t_grid, pb.rho_inf, pb.start, compile=False)
+    return ConstraintSensitivities(pb, "eq22_stress", sim, aggregation=Aggregation("ks", 50.0, group="member"))
 
 
 def gradients(ev, d) -> dict:
