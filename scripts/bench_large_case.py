@@ -33,18 +33,22 @@ and ``--sizes 50 --compile on``)::
         50   200   100   306 |     0.7 (  92)     4.5 ( 778)   10.7    False |    26.6 ( 778) |     5.8 ( 797)        0.05
         50   200   100   306 |     0.7 (  92)     4.5 ( 781)   10.7     True |     1.1 ( 781) |     5.4 ( 818)        1.41
 
-(C MB 0.0: a cache hit.) The simulator column was measured with the consistent initial accelerations solved by a
-sparse LU (an MX ``solve``, csparse) instead of the SX ``solve`` of casmbs/dynamics/simulate.py, whose expansion
-grows as (n_dof + n_con)^3 (20 s wall of a 47 s simulator build at 50 per link, load 8); that change is not on
-this branch (it moves a quoted round-off figure of docs/tutorial.md, 3.0e-9 to 2.9e-9). The kernels' C grows as about N^2 (3.3 MB at 25, 10.7 MB at 50 per link), so above
-about 30 elements per link it passes the automatic-compilation limit (4 MB) and the simulation falls back to the
-uncompiled Newton stepper, 25x slower (26.6 s against 1.1 s compiled, whose compilation took 522 s wall); the
-gradient (compiled sweep) stays 1.4-2.4 simulations of the compiled stepper. The C that grows is the step
-residual's Jacobian in ``par`` (``jac_ga_step_G``, compiled beside the Newton kernels for the rootfinder's
-AD: 1.11 MB at 10, 3.25 MB at 25 per link, against 0.06-0.35 MB for ``ga_step_G`` and ``ga_step_G_jac_z``).
-What grows as N^2 is in casmbs/dynamics/step_kernels.py: a dense (6, n_design) design Jacobian per beam (``_props_jacobian``), the
-element kernels' (6, n_design) ``P_d`` input, and ``_design_scatter``'s Python loop over beams x design
-variables x 6 (12 M entries at N = 500).
+(C MB 0.0: a cache hit.) That table is from before the kernels' design derivative went through the section properties
+(casmbs/dynamics/step_kernels.py, ``props_partial``); the kernels' C then grew as about N^2 (3.3 MB at 25, 10.7 MB at 50
+per link). Now the element kernels do not depend on n_design and the C grows with the mesh only (its sparsity
+patterns): 10.8 MB at 500 per link, 2-3 minutes to compile (``--compile on``: it is above the 4 MB automatic limit).
+
+Measured after (2026-12-24, load 20 on 2 cores, ``--sizes 500 --compile on``, library from the cache)::
+
+    N/link   n_d beams  dofs |     assemble      simulator   C MB compiled |          sim
+       500  2000  1000  3006 |     7.0 ( 343)    11.3 (1223)    0.0     True |     8.2 (6202)
+
+The simulation there is the Newton stepper's graph: the chord stepper stops at step 1 (its increment test,
+1e-13 m, is at the round-off floor of 0.6 mm beams), and the fallback builds the whole-run graph (5 GB).
+
+``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
+trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
+``grad+sim`` is the gradient's cost with its simulation, in simulations.
 """
 from __future__ import annotations
 

@@ -56,6 +56,7 @@ def test_gradients_equal_the_previous_implementation(robot40, gradients):
         assert np.abs(J - ref[f"{key}/J"]).max() <= REL_PREVIOUS * scale, key
 
 
+@pytest.mark.slow       # 5 more simulations; the equality with the previous implementation runs in CI
 def test_gradients_equal_central_differences(robot40, gradients):
     _, ev, d = robot40
     v = np.random.default_rng(3).uniform(-0.3, 0.3, d.size) * d
