@@ -25,6 +25,16 @@ holds the element kernel once and a loop over the beams: 0.2 MB for any mesh
 instead of 3 MB (4 beams) to 7.4 MB (8 beams) for the expanded SX graph.
 The two kernels equal the expanded ones to round-off (tests/test_codegen.py).
 
+The design enters the element kernels only through the element's own section properties
+``props_e`` (EA, EI, c_shear, rhoA, rhoI, L0 for beam2d): the kernels return ``df_e/dprops_e``
+(n_e, n_props) and the residual's design partial is assembled outside them by the chain rule::
+
+    dr/dd = sum_e S_e (df_e/dprops_e) (dprops_e/dd)
+
+with ``dprops/dd`` the sparse Jacobian of ``System.element_props`` (:func:`props_partial`: the design
+filter ``W`` and ``wall_design`` in it). So the kernels' code does not grow with ``n_design`` (before, a
+dense (6, n_design) block per beam: 10.7 MB of C at 200 variables; tests/test_kernel_design.py).
+
 The element is ``System.element`` (:data:`ELEMENTS`): ``beam2d`` (6 coordinates per beam) or, for a
 spatial system (:mod:`casmbs.fem.assembly3d`), ``beam3d`` (14); every kernel and scatter is sized from
 the element's ``forces`` function, so the planar and spatial systems share this code.
