@@ -22,7 +22,10 @@ A step is accepted by the increment test of the Newton stepper, with the residua
 evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
 :mod:`casmbs.dynamics.simulate`)::
 
-    |(dq, dmu / S)_{i-1}|_inf < steptol   and   |(R_force / S, R_constraint)(z_i)|_inf <= check_tol
+    |(dq, dmu / S)_{i-1}|_inf < steptol   and   |(R_force / S, R_constraint)(z_i)|_k <= max(check_tol, tol_k)
+
+row by row, ``tol_k = ROUNDOFF_FACTOR eps sum_j |J_kj| |z_j|`` (in the same units) the round-off of evaluating
+row k, as the static start's test: far below ``check_tol`` on the shipped meshes, above it for 0.6 mm beams
 
 with ``S`` the run's force scale (:meth:`casmbs.dynamics.simulate.Simulator.force_scale`: 1 for loads
 up to 100 N, proportional to the loads above), so that the tests mean the same whatever the force
@@ -55,6 +58,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 REFRESH_RATIO = 0.1
+#: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
+#: STATIC_ROUNDOFF_FACTOR of casmbs.dynamics.simulate): far below the check on the shipped meshes, above it
+#: for beams of 0.6 mm (the robot at 500 design elements per link)
+ROUNDOFF_FACTOR = 4.0
 #: unknowns ``n + m`` from which the Jacobian is reordered (reverse Cuthill-McKee) to a narrow band before
 #: its LU; below, the unknowns keep their order (the band is then nearly the whole matrix, as before)
 REORDER_MIN = 200
@@ -83,6 +90,22 @@ static casadi_real casmbs_norm_inf2(const casadi_real* x, casadi_int n, casadi_i
   casadi_real r = 0; casadi_int i;
   for (i = 0; i < nz; ++i) { casadi_real a = fabs(x[i]) * (i < n ? w_head : w_tail); if (!(a <= r)) r = a; }
   return r;
+}
+
+/* 1 if every row of the residual passes the check: |R_i| w_i <= max(check_tol, c eps sum_j |J_ij| |z_j| w_i),
+   w_i = 1 / S for the force rows (i < n), 1 for the constraint rows; c eps sum_j |J_ij| |z_j| estimates the
+   round-off of evaluating row i (the static start's rule, STATIC_ROUNDOFF_FACTOR), J the last Jacobian */
+static int casmbs_check(const casadi_real* R, const casadi_real* Jnz, const casadi_int* colind, const casadi_int* row,
+                        const casadi_real* z, casadi_int n, casadi_int nz, casadi_real S, casadi_real check_tol,
+                        casadi_real c_eps, casadi_real* fl) {
+  casadi_int i, j, k;
+  for (i = 0; i < nz; ++i) fl[i] = 0;
+  for (j = 0; j < nz; ++j) for (k = colind[j]; k < colind[j + 1]; ++k) fl[row[k]] += fabs(Jnz[k]) * fabs(z[j]);
+  for (i = 0; i < nz; ++i) {
+    const casadi_real w = i < n ? 1 / S : 1, tol = c_eps * fl[i] * w > check_tol ? c_eps * fl[i] * w : check_tol;
+    if (!(fabs(R[i]) * w <= tol)) return 0;
+  }
+  return 1;
 }
 
 /* The Jacobian in band storage: entry (i, j) of the (symmetrically permuted) n x n matrix at
@@ -137,7 +160,7 @@ static void casmbs_solve(const casadi_real* A, casadi_int n, casadi_int bl, casa
 }
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
-   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S):
+   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S, c eps):
    the increment test on (q, mu / S), the residual check on (force rows / S, constraint rows);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
@@ -157,7 +180,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
   casadi_int nJ = 0, nR = 0, nit = 0, itmax = 0;
   long long prof[4] = {0, 0, 0, 0};
   const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
-  casadi_real *z, *par, *R, *Jnz, *LU, *dz, *y; casadi_int* piv;
+  casadi_real *z, *par, *R, *Jnz, *LU, *dz, *y, *fl; casadi_int* piv;
   int have_J = 0;
   {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   {G}_work(&a2, &r2, &i2, &w2);
@@ -166,10 +189,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
   res = (casadi_real**) malloc(sizeof(casadi_real*) * sz_res);
   iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
   w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
-  z = (casadi_real*) malloc(sizeof(casadi_real) * (4 * nz + np_ + colind[nz] + nb));
+  z = (casadi_real*) malloc(sizeof(casadi_real) * (5 * nz + np_ + colind[nz] + nb));
   piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
   if (!arg || !res || !iw || !w || !z || !piv) { status = -1; goto done; }
-  par = z + nz; R = par + np_; dz = R + nz; y = dz + nz; Jnz = y + nz; LU = Jnz + colind[nz];
+  par = z + nz; R = par + np_; dz = R + nz; y = dz + nz; fl = y + nz; Jnz = fl + nz; LU = Jnz + colind[nz];
   for (k = 0; k < N; ++k) {
     const casadi_real* x0 = x + k * nx; casadi_real* x1 = x + (k + 1) * nx;
     const casadi_real *q0 = x0, *v0 = x0 + n, *acc0 = x0 + 2 * n, *a0 = x0 + 3 * n;
@@ -214,7 +237,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       }
       r = casmbs_norm_inf2(R, n, nz, 1 / S, 1);
       if (!(r == r) || r > 1e300) break;
-      if (it > 0 && dzn < steptol && r <= check_tol) {
+      if (it > 0 && dzn < steptol && casmbs_check(R, Jnz, colind, row, z, n, nz, S, check_tol, tol[4], fl)) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
            from |J^-1 R| down by the contraction ratio */
         casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
@@ -310,7 +333,7 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
-        self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0])
+        self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps])
 
     def run(self, x0, t1, h, d, force_scale: float = 1.0):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.
