@@ -43,9 +43,10 @@ Measured after (2026-12-24, load 20 on 2 cores, ``--sizes 500 --compile on``, li
     N/link   n_d beams  dofs |     assemble      simulator   C MB compiled |          sim
        500  2000  1000  3006 |     7.0 ( 343)    11.3 (1223)    0.0     True |     8.2 (6202)
 
-The simulation there is the Newton stepper's graph: the chord stepper stops at step 1 (its residual check,
-1e-9 scaled, is below the round-off floor of 0.6 mm beams; at 1e-8 it runs the 1320 steps in 3.6 s CPU, 1.32 GB),
-and the fallback builds the whole-run graph (5 GB).
+The simulation there was the Newton stepper's graph: the chord stepper stopped at step 1 (its residual check,
+1e-9 scaled, was below the round-off floor of 0.6 mm beams), and the fallback built the whole-run graph (5 GB).
+With the check round-off aware (casmbs/dynamics/chord_stepper.py, ROUNDOFF_FACTOR) the chord stepper runs the
+1320 steps in 6.6 s CPU at 1.32 GB (measured on the simulator directly; this script not re-run since).
 
 ``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
 trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
