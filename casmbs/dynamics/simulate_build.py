@@ -23,7 +23,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from . import chord_stepper, genalpha, step_kernels
+from . import chord_stepper, consistent_start, genalpha, step_kernels
 from ..fem.assembly import System
 from ..errors import InputError
 from ..fem.model import validate_design
@@ -129,9 +129,9 @@ class SimulatorBuild:
         Jv = Jq @ vv
         rhs_con = -(s.phi_tt(q1, t0s) + ca.jacobian(Jv, q1) @ vv + 2 * ca.jacobian(Jv, t0s))
         KKT = ca.blockcat([[Mq, Jq.T], [Jq, ca.SX.zeros(m, m)]])
-        sol = ca.solve(KKT, ca.vertcat(rhs_dyn, rhs_con))
-        self.initial_acceleration = ca.Function("initial_acceleration", [q1, vv, t0s, d], [sol[:n], sol[n:]],
-                                                ["q", "v", "t", "d"], ["acc", "lam"])
+        # a dense symbolic solve while small, else a sparse LU (casmbs/dynamics/consistent_start.py)
+        self.initial_acceleration = consistent_start.initial_acceleration_function(
+            [q1, vv, t0s, d], KKT, ca.vertcat(rhs_dyn, rhs_con), n)
 
         # initial state as a function of the design (symbolic, for sensitivities)
         dm = ca.MX.sym("d", nd)
@@ -174,7 +174,8 @@ class SimulatorBuild:
             self.static_solver = None
             return
         G = ca.Function("static_G", [zs, ca.vertcat(t0, d, F)], [Rs])
-        rf = ca.rootfinder("static_newton_rf", ROOTFINDER, G, STATIC_OPTS)
+        plugin, opts = consistent_start.static_rootfinder(n + m, ROOTFINDER, STATIC_OPTS)    # large: a sparse LU
+        rf = ca.rootfinder("static_newton_rf", plugin, G, opts)
         z0, par = ca.MX.sym("z0", n + m), ca.MX.sym("p", 1 + nd)
         Fm = self._force_scale_nd(par[0], par[1:])
         unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
@@ -269,15 +270,21 @@ class SimulatorBuild:
         self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
                                 ["x", "t1", "h", "d"], ["x1"])
 
-        # whole run as one function of (x0, d): mapaccum over the steps
-        N = len(self.t) - 1
-        self.run_steps = self.step.mapaccum("ga_run", N)
-        dm = ca.MX.sym("d", nd)
-        x0 = self.initial_state(dm)
-        T1 = ca.DM(self.t[1:]).T
-        H = ca.DM(np.diff(self.t)).T
-        Xs = self.run_steps(x0, T1, H, ca.repmat(dm, 1, N))
-        self.trajectory_function = ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+        self._run_graph = None      # run_steps, trajectory_function: built on first use
+
+    def _run_functions(self) -> tuple:
+        """(``run_steps``, ``trajectory_function``): the whole run as one function of (x0, d), a mapaccum over
+        the steps, built on first use (its graph takes memory growing as steps x state: 1 GB at 606 dofs and
+        1320 steps; the chord stepper's runs do not need it)."""
+        if self._run_graph is None:
+            N, dm = len(self.t) - 1, ca.MX.sym("d", self.system.n_design)
+            run_steps, x0 = self.step.mapaccum("ga_run", N), self.initial_state(dm)
+            Xs = run_steps(x0, ca.DM(self.t[1:]).T, ca.DM(np.diff(self.t)).T, ca.repmat(dm, 1, N))
+            self._run_graph = run_steps, ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+        return self._run_graph
+
+    run_steps = property(lambda self: self._run_functions()[0])
+    trajectory_function = property(lambda self: self._run_functions()[1])
 
     def _check_design(self, design) -> np.ndarray:
         return validate_design(self.system.model, design)
