@@ -75,79 +75,23 @@ import numpy as np
 from ...design.formulation import resolve
 from . import per_body as esl
 from . import system_level as esl_system
-from . import system_static as eqsl_system
-from .certificate import POLISH_PREFIX, certificate_text, check_polish, polish
+from .certificate import certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
-from .static_adjoint import DRIVERS, choose_driver
+from .static_adjoint import choose_driver
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
 from ...fem.assembly import assemble
 from ...errors import InputError, StepConvergenceError
 from ...interrupts import raise_if_requested
 from ...design.responses import constraint_values, simulator_for
 from ...results import OptimizationResult
-from ..options import MethodOptions, Option, OptionSet
 
 log = logging.getLogger(__name__)
 
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
-FRAMES = ("auto", "body", "system")
-ON_OFF = ("on", "off")
-#: the EQSL's options, declared once (casmbs.methods.options)
-OPTIONS = OptionSet("eqsl", (
-    Option("eqsl_frame", "choice", "auto", "body (the paper's frames, Eq. 24), system (the whole mechanism, drives "
-           "frozen) or auto (body where its Eq. 24 chain reproduces the start's simulation)", choices=FRAMES),
-    Option("eq19", "choice", "ratio_of_sums", "reading of Eq. (19)", choices=esl.EQ19_READINGS),
-    Option("epsilon", "float", 0.01, "Eq. (19) threshold (paper: 0.01)", minimum=0, exclusive=True),
-    Option("max_cycles", "int", 30, "static problems at most", minimum=1),
-    Option("stiffness", "choice", "reference", "state of K_t: reference (undeformed), initial_static (body: t = 0) "
-           "or dynamic (system: each instant's simulated configuration)",
-           choices=("reference", "initial_static", "dynamic")),
-    Option("static_driver", "choice", "auto", "the static multi-load-case problem's solver: ipopt (the full NLP, "
-           "exact Hessian), mma (the reduced problem, adjoint gradients of the static responses) or auto (ipopt "
-           "up to the nested method's 100 design variables, mma above); max_iter and the result's inner "
-           "iterations are MMA's with mma", choices=DRIVERS),
-    Option("static_fallback", "switch", "on", "a failed static problem re-solved by MMA on the reduced problem "
-           "(elastic: an unattainable static limit gives the least-excess design, which the next pass simulates); "
-           "off: the cycle stops there"),
-    Option("max_iter", "int", 500, "Ipopt iterations per static problem", minimum=1),
-    Option("tol", "float", 1e-8, "Ipopt tol of the static problem", minimum=0, exclusive=True),
-    Option("kkt", "switch", "on", "KKT check of the final design against the dynamic problem"),
-    Option("feasible_end", "switch", "on", "past an infeasible Eq. (19) fixed point: a tightened static limit "
-           "until a simulated design meets the limit"),
-    Option("feasibility_tol", "float", 1e-3, "relative excess over the limit still feasible (the solve job's)"),
-    Option("feasible_cycles", "int", 5, "static problems of the feasible end at most", minimum=1),
-    Option("polish", "switch", "off", "certificate: the nested method from the EQSL design "
-           "(its options: `polish.<name>=<value>`)"),
-), label="eqsl option")
-DEFAULTS = OPTIONS.defaults()
-#: option prefix of the nested method's options for the polish, e.g. ``polish.max_iter=30``
-DECLARED = MethodOptions("eqsl", "the paper's EQSL cycle: ESLs from the reference stiffness, a static multi-load-case "
-                         "NLP per cycle (Ipopt, or MMA with adjoint gradients above 100 design variables), the Eq. "
-                         "(19) stop; per body (Eq. 24, the chain derived from the bodies when none is declared) or system-level (any measure, stresses too); a feasible end past an "
-                         "infeasible fixed point (feasible_end=off: the paper's plain cycle), and with polish=on a "
-                         "certificate",
-                         (OPTIONS,), passthrough="`polish.<name>=<value>`: the nested method's options for the "
-                                                 "polish (with polish=on)")
-DECLARED_POLISHED = MethodOptions("eqsl+nested", "the EQSL (with its feasible end), then the nested method from "
-                                  "its design, one method with one history; returns the polished design "
-                                  "(result.json field certificate: the mass gap)",
-                                  (OPTIONS,), passthrough=DECLARED.passthrough)
-
-def parse_options(options: dict) -> dict:
-    """Method options from ``--solver-option`` strings (:data:`OPTIONS`; ``polish.<name>`` kept for the
-    nested polish in ``polish_options``); unknown names are errors."""
-    given = dict(options or {})
-    polish = {k[len(POLISH_PREFIX):]: given.pop(k) for k in list(given)
-              if k.startswith(POLISH_PREFIX) and len(k) > len(POLISH_PREFIX)}
-    out = OPTIONS.parse(given)
-    out["polish_options"] = polish
-    if not (np.isfinite(out["feasibility_tol"]) and out["feasibility_tol"] >= 0):
-        raise InputError(f"eqsl option 'feasibility_tol': must be a relative tolerance >= 0, got "
-                         f"{out['feasibility_tol']!r}")
-    if polish and out["polish"] == "off":
-        raise InputError(f"eqsl options {sorted(POLISH_PREFIX + k for k in polish)}: only with polish=on")
-    return out
+from .cycle_frames import MAPPING_EXACT_TOL, BodyCycle, SystemCycle, select_frame  # noqa: F401
+from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, ON_OFF, OPTIONS,  # noqa: F401
+                            parse_options)
 
 
 def _active_bounds(problem, d) -> str:
@@ -168,125 +112,11 @@ def _where(problem, d, max_mm: float, limit_mm: float, cycle: int) -> str:
             f"against the limit {limit_mm:g} mm ({viol}); active bounds: {_active_bounds(problem, d)}")
 
 
-def _hinge_note(problem, max_error_m: float, tol_m: float) -> str:
-    if max_error_m <= tol_m:
-        return (f"Eq. (24) reproduces the true deflections to {max_error_m:.1e} m at every simulated design "
-                f"(tolerance {tol_m:.0e} m)")
-    why = f" ({problem.eqsl_mapping_note})" if problem.eqsl_mapping_note else ""
-    return (f"Eq. (24) differs from the true deflections by up to {max_error_m * 1e3:.4g} mm{why}; the static "
-            f"problem then constrains a different measure than the dynamic one")
-
-
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
                 "design_si", "dynamic_simulations", "phase", "static_limit_mm")
 FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (each: one LU, one adjoint solve)
-MAPPING_EXACT_TOL = 1e-12   # m: Eq. (24) counts as exact below this (rounding is ~1e-16 m)
 
 
-class _BodyCycle:
-    """Steps 3 and 5 with the paper's per-body ESLs and Eq. (24) (:mod:`casmbs.methods.eqsl.per_body`)."""
-
-    name = "body"
-
-    def __init__(self, problem, formulation, model, n_cases, opts, driver: str = "ipopt"):
-        self.problem, self.formulation, self.model, self.opts = problem, formulation, model, opts
-        self.static = StaticProblem(model, n_cases, problem.lower, problem.upper, opts["max_iter"], opts["tol"],
-                                    driver)
-        self.map_err_max = 0.0
-
-    def describe(self) -> str:
-        return f"{len(self.model.bodies)} bodies, {self.model.n_local} local dofs"
-
-    def cases(self, traj, idx):
-        return esl.load_cases(self.model, traj, idx, self.opts["stiffness"])
-
-    def record(self, traj, idx, cases) -> dict:
-        err = esl.mapping_error(self.problem, self.model, traj, idx)
-        mapped = np.sqrt(np.sum(esl.mapped_components(self.model, cases.a0, cases.u) ** 2, axis=0))
-        self.map_err_max = max(self.map_err_max, float(err.max()))
-        return {"mapped_max_constraint_mm": float(mapped.max() / MM),
-                "mapping_error_mm": {c: float(e / MM) for c, e in zip(self.model.components, err)}}
-
-    def extra(self) -> dict:
-        return {"mapping_exact": self.map_err_max <= MAPPING_EXACT_TOL, "mapping_max_error_mm": 1e3 * self.map_err_max,
-                "mapping_note": _hinge_note(self.problem, self.map_err_max, MAPPING_EXACT_TOL)}
-
-
-class _SystemCycle:
-    """Steps 3 and 5 with system-level ESLs (:mod:`casmbs.methods.eqsl.system_level`), no mapping."""
-
-    name = "system"
-
-    def __init__(self, problem, formulation, system, t_grid, n_cases, opts, driver: str = "ipopt"):
-        self._esl = esl_system
-        self.model = esl_system.build(problem, system, formulation, t_grid)
-        self.static = eqsl_system.SystemStaticProblem(self.model, n_cases, problem.lower, problem.upper,
-                                                      opts["max_iter"], opts["tol"], driver)
-        self.opts = opts
-        self.repro = {"u_rel": 0.0, "measure_m": 0.0, "e_max": 0.0}
-        self._checked = False
-
-    def describe(self) -> str:
-        return f"whole mechanism, {self.model.n_dof} dofs and {self.model.n_con} joint rows per load case"
-
-    def cases(self, traj, idx):
-        cases = self._esl.load_cases(self.model, traj, idx, self.opts["stiffness"])
-        if not self._checked:
-            self._esl.check_measure(self.model, cases)
-            self._checked = True
-        return cases
-
-    def record(self, traj, idx, cases) -> dict:
-        rep = self._esl.reproduction_error(self.model, cases)
-        self.repro = {k: max(self.repro[k], v) for k, v in rep.items()}
-        return {"reproduction_u_rel": rep["u_rel"], "reproduction_measure_mm": rep["measure_m"] / MM,
-                "joint_linearization_max": rep["e_max"]}
-
-    def extra(self) -> dict:
-        return {"reproduction": {"u_rel_max": self.repro["u_rel"], "measure_max_error_mm": self.repro["measure_m"] / MM,
-                                 "joint_linearization_max": self.repro["e_max"]},
-                "rigid_motion_removal": "u_n = q_dyn(t_n) - q_rigid(t_n); the frozen mechanism (all joints, drives "
-                                        "at t_n) has no rigid-body mode, its joint rows fix every rigid dof",
-                "stiffness_reference": ("rigid configuration of each instant (undeformed, linear stiffness)"
-                                        if self.opts["stiffness"] == "reference" else
-                                        "simulated configuration of each instant (with geometric stiffness)")}
-
-
-def select_frame(problem, formulation: str, requested: str, system, traj, idx) -> tuple:
-    """(frame, reason, body ESL model or None): ``requested`` or, for ``auto``, body where Eq. (24) is exact.
-
-    ``auto`` picks ``body`` when the problem declares an ``eqsl_mapping`` for the formulation's
-    components (or, declaring none, one is derived from its bodies and joints,
-    :func:`casmbs.methods.eqsl.per_body.derive_mapping`), gives no ``eqsl_mapping_note`` (the note says why
-    the chain is not exact), and Eq. (24) reproduces the true outputs of the start design's
-    simulation ``traj`` to ``MAPPING_EXACT_TOL``; ``system`` otherwise (``traj`` is used by ``auto`` only).
-    """
-    if requested == "system":
-        return "system", "requested (eqsl_frame=system)", None
-    if requested == "body":
-        return "body", "requested (eqsl_frame=body)", esl.build(problem, system, formulation)
-    form = resolve(problem, formulation)
-    mapping, origin = problem.eqsl_mapping, "declared"
-    if not mapping:
-        mapping, why = esl.derive_mapping(problem, formulation)
-        if not mapping:
-            return "system", f"the problem declares no eqsl_mapping (Eq. 24) and none is derived: {why}", None
-        origin = "derived from the bodies and joints"
-    missing = [c for c in form.components if c not in mapping]
-    if not form.components or missing:
-        return "system", f"eqsl_mapping does not cover the formulation's components (missing {missing})", None
-    if problem.eqsl_mapping_note:
-        return "system", f"the problem notes that its Eq. (24) chain is not exact: {problem.eqsl_mapping_note}", None
-    try:
-        model = esl.build(problem, system, formulation)
-    except InputError as exc:
-        return "system", f"the per-body ESL model cannot be built: {exc}", None
-    err = float(esl.mapping_error(problem, model, traj, idx).max())
-    if err <= MAPPING_EXACT_TOL:
-        return "body", (f"the Eq. (24) chain ({origin}) reproduces the outputs of the start design to {err:.1e} m "
-                        f"(<= {MAPPING_EXACT_TOL:.0e} m)"), model
-    return "system", (f"the Eq. (24) chain ({origin}) is off by {err * 1e3:.4g} mm at the start design "
-                      f"(> {MAPPING_EXACT_TOL:.0e} m)"), None
 
 
 def _check_frame_options(opts: dict) -> None:
@@ -375,9 +205,9 @@ class _CycleRun:
         self.frame, self.reason, body_model = select_frame(problem, formulation, requested, self.system, traj,
                                                            self.idx)
         driver = self.static_driver
-        self.cyc = (_BodyCycle(problem, formulation, body_model, len(self.idx), self.opts, driver)
+        self.cyc = (BodyCycle(problem, formulation, body_model, len(self.idx), self.opts, driver)
                     if self.frame == "body" else
-                    _SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts, driver))
+                    SystemCycle(problem, formulation, self.system, self.sim.t, len(self.idx), self.opts, driver))
 
     def iterate(self, d) -> np.ndarray:
         """Passes until a stop (step 4, the feasible end, ``max_cycles``) or a failure: the returned design."""
