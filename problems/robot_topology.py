@@ -68,6 +68,8 @@ PARAMS = {
     "x_start": 0.5,              # start density
     "x_min": 1e-3,               # density lower bound
     "tip_spider": "distributing",  # "rigid": the end effector a rigid flange over the tip edge
+    "density_map": "model",      # "outside": the Model's variables are the physical densities, the filter and
+                                 # projection applied by casmbs/design/topology_continuation.py (no recompiling)
 }
 SMALL = {"h": 2e-3, "eq22_t_end": 0.2, "eq23_t_end": 0.2, "output_dt": 0.02, "nx": 8, "ny": 2}
 REFERENCE = {"source": "none published (issue 27); the tube of paper Table 1 for comparison",
@@ -86,6 +88,12 @@ def build(**overrides) -> DesignProblem:
     for key in ("height", "thickness", "h", "limit", "r_min"):
         if not (isinstance(p[key], (int, float)) and p[key] > 0):
             raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
+    size = max(p["link_length"] / p["nx"], p["height"] / p["ny"])
+    if p["r_min"] < 1.0:
+        raise InputError(f"option 'r_min': the filter radius is in element sizes and must be >= 1, got "
+                         f"{p['r_min']!r} ({p['r_min'] * size:g} m, below the element size {size:g} m)")
+    if p["density_map"] not in ("model", "outside"):
+        raise InputError(f"option 'density_map': must be 'model' or 'outside', got {p['density_map']!r}")
     L = p["link_length"]
     th1, phi2_0, tip, angles = _robot(p)
     mat = Material(p["E"], p["nu"], p["rho"])
@@ -112,9 +120,8 @@ def build(**overrides) -> DesignProblem:
     model.add_joint(interface.RigidSpider("L2_0", root, "link2 root spider"))
     model.add_joint(interface.RigidSpider("L2_tip", end, "link2 tip spider") if p["tip_spider"] == "rigid" else
                     interface.DistributingSpider("L2_tip", end, name="link2 tip spider"))
-    size = max(L / p["nx"], p["height"] / p["ny"])
     add_density_design(model, "link2", p["r_min"] * size, start=p["x_start"], x_min=p["x_min"],
-                       p=p["penal"], E_min=p["E_min"])
+                       p=p["penal"], E_min=p["E_min"], outside=p["density_map"] == "outside")
     model.add_point_mass("hinge_A", "L1_2", p["mass_A"])
     model.add_point_mass("tip", "L2_tip", p["mass_tip"])
     model.pin_ground("L1_0", "base pin")

@@ -117,6 +117,9 @@ class DensityDesign:
     q: float = 6.0
     x0: float = 0.1
     projection: tuple | None = None
+    #: with ``add_density_design(..., outside=True)``: the map (filter, projection) from an optimizer's
+    #: design to these densities, which the Model then takes as its own (``H`` the identity here)
+    outer: "DensityDesign | None" = None
 
     def physical(self, x: np.ndarray) -> np.ndarray:
         """Physical densities ``x_p`` (n_e,) of the design ``x`` (n_e,)."""
@@ -269,10 +272,16 @@ def optimize_compliance(problem: ComplianceProblem, volfrac: float, *, max_iter:
 
 
 def add_density_design(model, body: str, r_min: float, *, start: float = 0.5, x_min: float = 1e-3,
-                       x_max: float = 1.0, **maps) -> DensityDesign:
+                       x_max: float = 1.0, outside: bool = False, **maps) -> DensityDesign:
     """Declare one density design variable per element of continuum ``body`` of ``model`` and let them
     scale its stiffness and mass (:class:`DensityDesign`; ``maps``: ``p``, ``E_min``, ``q``, ``x0``,
-    ``projection``). Variables ``"<body>.rho<k>"``, unit "-", bounds ``[x_min, x_max]`` in (0, 1]."""
+    ``projection``). Variables ``"<body>.rho<k>"``, unit "-", bounds ``[x_min, x_max]`` in (0, 1].
+
+    ``outside``: the Model's variables are the physical densities themselves (its design has the
+    identity for a filter and no projection, so the compiled kernels do not depend on ``r_min`` or
+    ``beta``); the filter and projection are kept as that design's ``outer`` map, for a driver that
+    optimizes the design ``x`` and passes ``x_p`` to the Model
+    (:mod:`casmbs.design.topology_continuation`: Heaviside continuation without recompiling)."""
     cb = model.continuum_body(body)
     where = f"continuum body {body!r}"
     check_density_bounds(where, x_min, x_max)
@@ -284,5 +293,10 @@ def add_density_design(model, body: str, r_min: float, *, start: float = 0.5, x_
     design = density_design(names, mesh, r_min, where=where, **maps)
     for nm in names:
         model.add_design_variable(nm, lower=x_min, upper=x_max, start=start, unit="-", scale=1.0)
-    model.set_continuum_design(body, design)
+    if outside:
+        identity = sp.identity(len(names), format="csr")
+        model.set_continuum_design(body, DensityDesign(list(names), identity, design.p, design.E_min, design.q,
+                                                       design.x0, None, outer=design))
+    else:
+        model.set_continuum_design(body, design)
     return design

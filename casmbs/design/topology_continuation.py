@@ -1,0 +1,270 @@
+r"""Density topology under a dynamic response constraint, with Heaviside continuation.
+
+The problem (one continuum body's densities, :mod:`casmbs.design.topology`)::
+
+    min_x  m(x_p(x)) / m_solid                         the body's interpolated mass, scaled
+    s.t.   ln KS_rho( c(x_p, t_i) / limit ) <= 0       the formulation's measure at its instants
+           x_min <= x <= 1
+
+    x_p = x_min + (1 - x_min) P_beta(H x)              filter H, projection P_beta (Wang et al. 2011)
+
+``c`` is simulated on the Model whose variables are the physical densities
+(``add_density_design(..., outside=True)``), so changing ``beta`` needs no new kernels; the
+gradients are the discrete adjoint of the aggregate (one backward sweep), chained::
+
+    dF/dx = H^T ( (1 - x_min) P_beta'(H x) * dF/dx_p ).
+
+Why the logarithm (``constraint="log"``, default; ``"ratio"``: ``KS - 1 <= 0``): a deflection
+grows like ``E(x_p)^-1 ~ x_p^-p`` where material is removed, far steeper than MMA's reciprocal
+approximation about the iterate with asymptotes half a range away; a step that thins the load
+path (or the first step after beta doubles, which moves ``x_p`` at once) overshoots to 10-150
+times the limit (measured on SMALL at beta 8 with the ratio: KS 148 times the limit, four
+iterations to come back). ``ln c`` is close to linear in ``ln x_p``, and MMA's approximation
+of it stays on the safe side.
+
+The affine map keeps ``x_p >= x_min`` (the Model's bounds) whatever ``beta``. KS (shifted, one
+value; :mod:`casmbs.design.aggregation`) is smooth and conservative: ``max_i c_i / limit <= KS <=
+max_i c_i / limit + ln(n_t) / rho``.
+
+Continuation (:class:`Continuation`): ``beta = beta0, factor beta0, ...`` up to ``beta_max``;
+each stage runs the optimizer (MMA, passed in: the design layer knows no optimizer) from the last
+design for at most ``every`` iterations, or less when it converges; the optimizer is restarted at
+every stage (MMA's asymptotes start again from ``asyinit``, the approximations of the previous
+``beta`` are not reused). The last stage runs at ``beta_max`` for ``final_iter`` iterations.
+
+The grey share is the fraction of elements with ``0.1 < x_p < 0.9`` (:data:`GREY`).
+"""
+from __future__ import annotations
+
+import logging
+import math
+import time
+from dataclasses import dataclass, field
+
+import casadi as ca
+import numpy as np
+
+from ..errors import InputError
+from .aggregation import Aggregation
+from .sensitivities import evaluator
+from .topology import heaviside, heaviside_derivative
+
+log = logging.getLogger(__name__)
+
+#: physical densities strictly inside this band count as intermediate ("grey") in the reports
+GREY = (0.1, 0.9)
+
+
+def grey_share(x_phys) -> float:
+    """The fraction of elements with ``GREY[0] < x_p < GREY[1]``."""
+    x = np.asarray(x_phys, dtype=float)
+    return float(np.mean((x > GREY[0]) & (x < GREY[1])))
+
+
+@dataclass(frozen=True)
+class Continuation:
+    """Heaviside continuation: ``beta`` from ``beta0`` times ``factor`` per stage up to ``beta_max``;
+    a stage ends after ``every`` optimizer iterations or at its convergence; ``final_iter`` at beta_max."""
+
+    beta0: float = 1.0
+    beta_max: float = 32.0
+    factor: float = 2.0
+    every: int = 20
+    final_iter: int = 40
+    eta: float = 0.5
+
+    def validate(self) -> "Continuation":
+        for name in ("beta0", "beta_max", "factor"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, (int, float)) or not math.isfinite(val) or val <= 0:
+                raise InputError(f"continuation {name}: must be a number > 0, got {val!r}")
+        if self.beta_max < self.beta0:
+            raise InputError(f"continuation beta_max: must be >= beta0 = {self.beta0:g}, got {self.beta_max!r}")
+        if not self.factor > 1:
+            raise InputError(f"continuation factor: must be > 1, got {self.factor!r}")
+        for name in ("every", "final_iter"):
+            val = getattr(self, name)
+            if isinstance(val, bool) or not isinstance(val, int) or val < 1:
+                raise InputError(f"continuation {name}: must be an integer >= 1, got {val!r}")
+        if not 0 < self.eta < 1:
+            raise InputError(f"continuation eta: must be in (0, 1), got {self.eta!r}")
+        return self
+
+    def betas(self) -> list:
+        """The stages' beta: ``beta0 factor^k`` below ``beta_max``, then ``beta_max``."""
+        out, b = [], float(self.beta0)
+        while b < self.beta_max * (1 - 1e-12):
+            out.append(b)
+            b *= self.factor
+        return out + [float(self.beta_max)]
+
+    def iterations(self, stage: int) -> int:
+        """The iteration limit of ``stage`` (0-based): ``every``, ``final_iter`` at the last."""
+        return self.final_iter if stage == len(self.betas()) - 1 else self.every
+
+
+@dataclass
+class ProjectedDensities:
+    """``x -> x_p`` of the module docstring for one body's ``DensityDesign`` (``design.H``), ``beta``."""
+
+    H: object
+    x_min: float
+    beta: float | None = None
+    eta: float = 0.5
+
+    def physical(self, x) -> np.ndarray:
+        xf = self.H @ np.asarray(x, dtype=float)
+        pr = xf if self.beta is None else heaviside(xf, self.beta, self.eta)
+        return self.x_min + (1.0 - self.x_min) * pr
+
+    def chain(self, x, g_phys) -> np.ndarray:
+        """``d/dx`` of a function whose gradient in ``x_p`` is ``g_phys``."""
+        g = (1.0 - self.x_min) * np.asarray(g_phys, dtype=float)
+        if self.beta is not None:
+            g = g * heaviside_derivative(self.H @ np.asarray(x, dtype=float), self.beta, self.eta)
+        return self.H.T @ g
+
+
+def outer_design(problem):
+    """The one continuum body with an ``outer`` density map (``density_map=outside``): (body, its outer design)."""
+    found = [b for b in problem.model.continua if b.design is not None and b.design.outer is not None]
+    if len(found) != 1:
+        raise InputError(f"topology continuation: needs exactly one continuum body whose densities are the "
+                         f"Model's physical ones (problem option density_map=outside), found {len(found)}")
+    if len(problem.design_names) != len(found[0].design.names):
+        raise InputError(f"topology continuation: the design must be the densities of {found[0].name!r} only, "
+                         f"got {len(problem.design_names)} variables for {len(found[0].design.names)} densities")
+    return found[0], found[0].design.outer
+
+
+@dataclass
+class TopologyNLP:
+    """The scaled NLP of the module docstring at the current ``beta`` (``self.map.beta``)."""
+
+    problem: object
+    formulation: str
+    ks_rho: float = 100.0
+    constraint: str = "log"
+    map: ProjectedDensities = field(init=False)
+
+    def __post_init__(self):
+        body, outer = outer_design(self.problem)
+        self.x_min = float(np.min(self.problem.lower))
+        self.map = ProjectedDensities(outer.H, self.x_min)
+        self.plain = evaluator(self.problem, self.formulation)     # the instants' values; first: the KS one shares its simulator
+        self.ev = evaluator(self.problem, self.formulation, Aggregation("ks", float(self.ks_rho)).validate())
+        self.limit = self.ev.form.limit
+        system = self.ev.sim.system
+        d = ca.SX.sym("d", len(self.problem.design_names))
+        self.m_solid = float(system.structural_mass(np.ones(d.shape[0])))
+        mass = system.structural_mass(d)
+        self._mass = ca.Function("topology_mass", [d], [mass, ca.gradient(mass, d)])
+
+    def mass(self, x) -> float:
+        """The body's mass (kg) at the design ``x``."""
+        return float(self._mass(self.map.physical(x))[0])
+
+    def f(self, x) -> float:
+        return self.mass(x) / self.m_solid
+
+    def grad_f(self, x) -> np.ndarray:
+        return self.map.chain(x, np.asarray(self._mass(self.map.physical(x))[1]).ravel()) / self.m_solid
+
+    def ratio(self, x) -> np.ndarray:
+        """``KS / limit`` (1,); NaN where the simulation failed."""
+        try:
+            return self.ev.values(self.map.physical(x)) / self.limit
+        except RuntimeError as exc:
+            log.warning("topology: simulation failed: %s", exc)
+            return np.full(1, np.nan)
+
+    def g(self, x) -> np.ndarray:
+        """``ln(KS / limit)`` or ``KS / limit - 1`` (1,) (``constraint``)."""
+        r = self.ratio(x)
+        if self.constraint == "ratio":
+            return r - 1.0
+        with np.errstate(invalid="ignore", divide="ignore"):
+            return np.where(r > 0, np.log(np.abs(r)), np.nan)
+
+    def jac_g(self, x) -> np.ndarray:
+        J = self.ev.jacobian(self.map.physical(x), "discrete_adjoint") / self.limit       # (1, n)
+        if self.constraint == "log":
+            J = J / self.ratio(x)[:, None]
+        return np.vstack([self.map.chain(x, row) for row in J])
+
+    def counts(self) -> dict:
+        """Dynamic simulations and adjoint gradients so far (the KS evaluator's)."""
+        return dict(self.ev.counts)
+
+    def max_measure(self, x) -> float:
+        """The largest measure over the formulation's instants (m), no aggregation (one more simulation unless kept)."""
+        return float(np.max(self.plain.values(self.map.physical(x))))
+
+
+def optimize_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
+                      ks_rho: float = 100.0, constraint: str = "log", options: dict | None = None, x0=None, on_iterate=None) -> dict:
+    """Minimum mass of ``problem``'s continuum body under ``formulation`` with Heaviside continuation.
+
+    ``optimizer``: :func:`casmbs.optim.mma.mma` or a function of its signature (f, grad_f, g, jac_g,
+    x0, lbx, ubx, max_iter, options, on_iterate) returning its dict. ``on_iterate(record)`` gets
+    ``{"stage", "beta", "iteration", "mass", "g", "grey_share", "simulations"}`` at every accepted
+    iterate (a CLI or script prints it). Returns the design ``x``, ``x_phys``, ``mass`` (kg),
+    ``max_measure`` (m, the largest measure over the instants), ``grey_share`` (definition
+    :data:`GREY`), ``iterations``, ``simulations``, ``stages`` (per stage: beta, iterations, status,
+    mass, g), ``history`` and ``status`` (the last stage's) and ``time_s``.
+    """
+    cont = (continuation or Continuation()).validate()
+    if isinstance(ks_rho, bool) or not isinstance(ks_rho, (int, float)) or not ks_rho > 0:
+        raise InputError(f"topology continuation: ks_rho must be a number > 0, got {ks_rho!r}")
+    if constraint not in ("log", "ratio"):
+        raise InputError(f"topology continuation: constraint must be 'log' or 'ratio', got {constraint!r}")
+    t0 = time.perf_counter()
+    nlp = TopologyNLP(problem, formulation, float(ks_rho), constraint)
+    x = problem.design0 if x0 is None else x0
+    res = continuation_loop(nlp, optimizer, cont, x, problem.lower, problem.upper, options, on_iterate)
+    res.update(max_measure=nlp.max_measure(res["x"]), limit=nlp.limit, ks_rho=float(ks_rho),
+               time_s=time.perf_counter() - t0)
+    return res
+
+
+def continuation_loop(nlp, optimizer, cont: Continuation, x0, lower, upper, options=None, on_iterate=None) -> dict:
+    """The stages of :class:`Continuation` on ``nlp`` (``f, grad_f, g, jac_g, mass, ratio`` of the design
+    and ``map``, a :class:`ProjectedDensities` whose ``beta`` is set per stage; ``counts()`` the
+    simulations and gradients so far): see :func:`optimize_topology`."""
+    lbx, ubx = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
+    x = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
+    counts0 = dict(nlp.counts())
+    history, stages, total = [], [], 0
+    out = {"status": "not run"}
+    for k, beta in enumerate(cont.betas()):
+        nlp.map.beta, nlp.map.eta = beta, cont.eta
+        history_stage: list = []
+
+        def record(xk, gk, k=k, beta=beta, history_stage=history_stage):
+            rec = {"stage": k, "beta": beta, "iteration": total + len(history_stage), "mass": nlp.mass(xk),
+                   "g": float(np.max(gk)), "ratio": float(nlp.ratio(xk)[0]),
+                   "grey_share": grey_share(nlp.map.physical(xk)),
+                   "simulations": nlp.counts()["simulations"] - counts0["simulations"]}
+            history_stage.append(rec)
+            if on_iterate is not None:
+                on_iterate(rec)
+
+        out = optimizer(nlp.f, nlp.grad_f, nlp.g, nlp.jac_g, x, lbx, ubx, max_iter=cont.iterations(k),
+                        options=dict(options or {}), on_iterate=record)
+        x = np.asarray(out["x"], dtype=float)
+        total += out["iterations"]
+        history += history_stage
+        stages.append({"beta": beta, "iterations": out["iterations"], "status": out["status"],
+                       "mass": nlp.mass(x), "ratio": float(nlp.ratio(x)[0]),
+                       "grey_share": grey_share(nlp.map.physical(x))})
+        log.info("topology stage %d: beta %g, %d iterations, %s, mass %.6g kg", k, beta, out["iterations"],
+                 out["status"], stages[-1]["mass"])
+        if out["status"] == "Simulation_Failed":
+            break
+    x_phys = nlp.map.physical(x)
+    counts = nlp.counts()
+    return {"x": x, "x_phys": x_phys, "mass": nlp.mass(x), "grey_share": grey_share(x_phys), "grey_band": list(GREY),
+            "iterations": total, "simulations": counts["simulations"] - counts0["simulations"],
+            "gradients": counts["sensitivity_evaluations"] - counts0["sensitivity_evaluations"],
+            "stages": stages, "history": history, "status": out["status"], "success": bool(out.get("success")),
+            "kkt": out.get("kkt"), "betas": cont.betas()}

@@ -1,0 +1,119 @@
+"""The robot's link 2 as a density domain: minimum mass under Eq. (22) with Heaviside continuation (MMA).
+
+    python scripts/bench_topology.py --nx 20 --ny 4 [--small] [--beta-max 32] [--every 15] [--final-iter 40]
+                                     [--move 0.1] [--ks-rho 100] [--mma-option name=value ...] --out runs/topo20x4
+
+problems/robot_topology.py with ``density_map=outside`` (the Model's variables are the physical
+densities; the filter and the projection are applied by casmbs/design/topology_continuation.py, so a
+new beta compiles nothing), MMA (casmbs/optim/mma.py) restarted at every beta. Prints one line per
+iterate (stage, beta, mass, KS constraint, grey share, simulations) and the summary: mass (kg) beside
+the tube's 0.4963 kg, the largest Eq. (22) deviation over the instants (mm), iterations, dynamic
+simulations, adjoint gradients, the grey share (0.1 < x_p < 0.9) and the time; writes
+``result.json`` (with a ``topology`` field), ``density.npz`` and ``density.png`` to ``--out``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+TUBE_LINK2_KG = 0.4963            # paper Table 1, link 2 (problems/robot_topology.py REFERENCE)
+
+
+def _number(text):
+    try:
+        return int(text)
+    except ValueError:
+        try:
+            return float(text)
+        except ValueError:
+            return text
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--nx", type=int, default=20)
+    ap.add_argument("--ny", type=int, default=4)
+    ap.add_argument("--small", action="store_true", help="the SMALL time grid (h 2 ms, up to 0.2 s)")
+    ap.add_argument("--r-min", type=float, default=1.5, help="filter radius in element sizes (>= 1)")
+    ap.add_argument("--beta0", type=float, default=1.0)
+    ap.add_argument("--beta-max", type=float, default=32.0)
+    ap.add_argument("--every", type=int, default=15, help="MMA iterations per beta at most")
+    ap.add_argument("--final-iter", type=int, default=40, help="MMA iterations at beta_max")
+    ap.add_argument("--move", type=float, default=0.1)
+    ap.add_argument("--ks-rho", type=float, default=100.0)
+    ap.add_argument("--constraint", choices=("log", "ratio"), default="log")
+    ap.add_argument("--x-start", type=float, default=0.5)
+    ap.add_argument("--mma-option", action="append", default=[], help="name=value of casmbs/optim/mma.py")
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    from casmbs.design.problem import load_problem_module
+    from casmbs.design.topology_continuation import Continuation, optimize_topology
+    from casmbs.errors import InputError
+    from casmbs.optim.mma import mma
+
+    mod = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
+    over = dict(mod.SMALL) if args.small else {}
+    over.update(nx=args.nx, ny=args.ny, r_min=args.r_min, density_map="outside", x_start=args.x_start)
+    options = {"move": args.move}
+    for item in args.mma_option:
+        name, _, val = item.partition("=")
+        options[name] = _number(val)
+    try:
+        cont = Continuation(args.beta0, args.beta_max, 2.0, args.every, args.final_iter).validate()
+        t0 = time.perf_counter()
+        problem = mod.build(**over)
+        t_build = time.perf_counter() - t0
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+
+    def progress(rec):
+        print(f"stage {rec['stage']} beta {rec['beta']:5g} it {rec['iteration']:4d}  mass {rec['mass']:.5f} kg  "
+              f"KS/limit {rec['ratio']:.4f}  grey {100 * rec['grey_share']:5.1f} %  sims {rec['simulations']}",
+              flush=True)
+
+    try:
+        res = optimize_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, constraint=args.constraint, options=options,
+                                on_iterate=progress)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    n = problem.design0.size
+    print(f"\n{args.nx} x {args.ny} = {n} densities, betas {res['betas']}, MMA {options}, KS rho {args.ks_rho:g}")
+    print(f"mass {res['mass']:.5f} kg (tube link 2: {TUBE_LINK2_KG} kg, {100 * (res['mass'] / TUBE_LINK2_KG - 1):+.1f} %)"
+          f", max Eq. (22) deviation {1e3 * res['max_measure']:.4f} mm (limit {1e3 * res['limit']:g} mm)")
+    print(f"iterations {res['iterations']}, simulations {res['simulations']}, adjoint gradients {res['gradients']}, "
+          f"grey share (0.1 < x_p < 0.9) {100 * res['grey_share']:.2f} %, status {res['status']}, "
+          f"build {t_build:.0f} s, optimization {res['time_s']:.0f} s")
+    if args.out is not None:
+        _write(args.out, problem, res, over, options, args, t_build)
+    feasible = res["max_measure"] <= res["limit"] * (1 + 1e-6)
+    return 0 if feasible and res["status"] != "Simulation_Failed" else 1
+
+
+def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_build: float) -> None:
+    from casmbs.report.density_plots import density_fields, plot_density_fields
+
+    out.mkdir(parents=True, exist_ok=True)
+    topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
+                                "gradients", "status", "time_s")}
+    doc = {"problem": "robot_topology", "method": "topology continuation (MMA)", "overrides": over,
+           "mma_options": options, "constraint": args.constraint, "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
+           "limit_m": res["limit"], "tube_link2_kg": TUBE_LINK2_KG, "build_s": t_build, "topology": topo,
+           "history": res["history"]}
+    (out / "result.json").write_text(json.dumps(doc, indent=1, default=float))
+    np.savez(out / "density.npz", x=res["x"], x_phys=res["x_phys"])
+    fields = density_fields(problem, res["x_phys"])
+    plot_density_fields(out / "density.png", fields, f"robot link 2, {problem.design0.size} densities: "
+                        f"{res['mass']:.4f} kg, grey {100 * res['grey_share']:.1f} % (0.1 < x_p < 0.9)")
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
