@@ -50,6 +50,10 @@ def main(argv=None) -> int:
     ap.add_argument("--constraint", choices=("log", "ratio"), default="log")
     ap.add_argument("--x-start", type=float, default=0.5)
     ap.add_argument("--mma-option", action="append", default=[], help="name=value of casmbs/optim/mma.py")
+    ap.add_argument("--route", choices=("nested", "eqsl"), default="nested",
+                    help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem per cycle")
+    ap.add_argument("--max-cycles", type=int, default=10, help="EQSL cycles at most")
+    ap.add_argument("--static-iter", type=int, default=30, help="EQSL: MMA iterations of a later cycle's static problem")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
@@ -79,9 +83,23 @@ def main(argv=None) -> int:
               f"KS/limit {rec['ratio']:.4f}  grey {100 * rec['grey_share']:5.1f} %  sims {rec['simulations']}",
               flush=True)
 
+    def cycle(rec):
+        print(f"cycle {rec['cycle']} beta {rec['beta']:5g}  mass {rec['mass']:.5f} kg  dynamic max "
+              f"{rec['dynamic_max_mm']:.4f} mm  Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
+              f"  static: {rec.get('static_iterations', '-')} iterations -> {rec.get('static_mass', float('nan')):.5f} kg"
+              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}", flush=True)
+
     try:
-        res = optimize_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, constraint=args.constraint, options=options,
-                                on_iterate=progress)
+        if args.route == "eqsl":
+            from casmbs.design.topology_eqsl import eqsl_topology
+            res = eqsl_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, options=options,
+                                max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle)
+            res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
+                       betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
+            print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}")
+        else:
+            res = optimize_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho,
+                                    constraint=args.constraint, options=options, on_iterate=progress)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -104,8 +122,9 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     out.mkdir(parents=True, exist_ok=True)
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
-    doc = {"problem": "robot_topology", "method": "topology continuation (MMA)", "overrides": over,
-           "mma_options": options, "constraint": args.constraint, "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
+    topo.update(route=args.route, kkt=res.get("kkt"))
+    doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)", "overrides": over,
+           "mma_options": options, "constraint": args.constraint, "route": args.route, "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
            "limit_m": res["limit"], "tube_link2_kg": TUBE_LINK2_KG, "build_s": t_build, "topology": topo,
            "history": res["history"]}
     (out / "result.json").write_text(json.dumps(doc, indent=1, default=float))

@@ -1,0 +1,255 @@
+r"""The EQSL route on a continuum: system-level ESLs, a static multi-load-case density problem per cycle.
+
+The system-level ESLs of :mod:`casmbs.methods.eqsl.system_level` (the whole mechanism, drives
+frozen at each instant, all joints kept), on the Model whose variables are the physical densities
+(``density_map=outside``), with the filter and projection of
+:mod:`casmbs.design.topology_continuation`. Cycle ``it`` at the design ``x_it``
+(``d_it = x_p(x_it)``)::
+
+    q_dyn(t_n)  one dynamic simulation of d_it at the formulation's instants t_n
+    q_r(t_n)    the rigid configuration (casmbs.dynamics.rigid.solve_rigid)
+    u_n = q_dyn(t_n) - q_r(t_n),   K_n(d) = d g_int/dq (q_r(t_n), d),   C_n = Phi_q(q_r(t_n), t_n)
+    g_eq(t_n) = K_n(d_it) u_n,     e_n = C_n u_n                                    (ESLs, N)
+
+    static problem:  min_x m(x_p(x)) / m_solid
+                     s.t. ln KS_rho( c(q_r(t_n) + z_n(x), t_n) / limit ) <= 0,   x_min <= x <= 1
+                     [K_n(x_p) C_n^T; C_n 0] [z_n; lam_n] = [g_eq(t_n); e_n]      every instant n
+
+``c`` the formulation's measure (Eq. 22: ``sqrt(dyA^2 + dytip^2)``). At ``x = x_it`` the static
+response reproduces the simulated one (``z_n = u_n``). Gradients by one adjoint solve per load case
+(``K_n`` symmetric, the saddle matrix too)::
+
+    [K_n C_n^T; C_n 0] [psi_n; mu_n] = [w_n dc/dq (q_r + z_n); 0],   w_n = dKS/dc_n
+    dKS/dd = - sum_n d/dd ( psi_n^T K_n(d) z_n )        (CasADi: the gradient of psi^T jtimes(g_int, q, z))
+
+then chained to ``x`` (:class:`~casmbs.design.topology_continuation.ProjectedDensities`).
+
+The static problem is solved by the optimizer passed in (MMA) with Heaviside continuation in the
+first cycle (:class:`~casmbs.design.topology_continuation.Continuation`) and at ``beta_max`` in the
+later ones (warm started). Stop (Eq. 19, the reading ``ratio_of_sums`` of the EQSL method)::
+
+    sum_n ||g_eq,it(t_n) - g_eq,it-1(t_n)|| / sum_n ||g_eq,it-1(t_n)|| < epsilon
+
+or ``max_cycles``. The result is the last static design, re-simulated (one more dynamic
+simulation), with the KKT residual of the dynamic problem at it (the adjoint gradient of the
+dynamic constraint, the multiplier by least squares on the free variables,
+:func:`dynamic_kkt`). Dynamic simulations: one per cycle plus the re-simulation.
+"""
+from __future__ import annotations
+
+import logging
+import time
+
+import casadi as ca
+import numpy as np
+
+from ..dynamics.rigid import solve_rigid
+from ..errors import InputError
+from .formulation import resolve
+from .topology_continuation import Continuation, TopologyNLP, continuation_loop, grey_share
+
+log = logging.getLogger(__name__)
+
+
+def rigid_configurations(model, rig) -> np.ndarray:
+    """(n_grid, n_dof) the rigid motion's coordinates; a point node (a continuum's, x and y only) has no
+    rotation dof (the one thing :func:`casmbs.methods.eqsl.system_level.rigid_configurations` lacks)."""
+    q = np.zeros((len(rig.t), model.n_dof))
+    for n in model.nodes:
+        i = model.node_dofs(n)
+        q[:, i[:2]] = rig.position(n)
+        if len(i) > 2:
+            q[:, i[2]] = rig.rotation(n)
+    return q
+
+
+class StaticKernels:
+    """CasADi functions of one (problem, formulation): ``K(q, d)``, ``G(q, d, psi, z) = d/dd psi^T K z``,
+    ``c(q, t)`` and ``dc/dq``, built once."""
+
+    def __init__(self, problem, formulation):
+        self.form = resolve(problem, formulation)
+        if self.form.uses_design:
+            raise InputError(f"topology EQSL: formulation {self.form.name!r} depends on the design (stresses); only "
+                             f"displacement measures here")
+
+    def build(self, system, problem):
+        n, nd = system.n_dof, system.n_design
+        q, d = ca.SX.sym("q", n), ca.SX.sym("d", nd)
+        psi, z, t = ca.SX.sym("psi", n), ca.SX.sym("z", n), ca.SX.sym("t")
+        f_int = system.internal_force(q, d)
+        self.K = ca.Function("topo_esl_K", [q, d], [ca.jacobian(f_int, q)])
+        self.G = ca.Function("topo_esl_G", [q, d, psi, z], [ca.gradient(ca.dot(psi, ca.jtimes(f_int, q, z)), d)])
+        c = problem.measure_function(self.form.name)(q, t, ca.SX.zeros(nd))
+        self.c = ca.Function("topo_esl_c", [q, t], [c, ca.gradient(c, q)])
+        self.phi_q = system.phi_q
+        return self
+
+
+class StaticTopology:
+    """The static problem of one cycle (module docstring); the protocol of ``continuation_loop``."""
+
+    def __init__(self, dyn: TopologyNLP, kernels: StaticKernels, t, q_ref, g, e):
+        self.dyn, self.k, self.map = dyn, kernels, dyn.map
+        self.t, self.q_ref, self.g_eq, self.e = t, q_ref, g, e
+        self.C = [np.asarray(ca.DM(kernels.phi_q(q_ref[:, n], t[n])).full()) for n in range(len(t))]
+        self.ks_rho, self.limit = dyn.ks_rho, dyn.limit
+        self.calls = {"simulations": 0, "sensitivity_evaluations": 0}     # static solves of all cases
+        self._last = None
+
+    def counts(self):
+        return dict(self.calls)
+
+    def mass(self, x):
+        return self.dyn.mass(x)
+
+    def f(self, x):
+        return self.dyn.f(x)
+
+    def grad_f(self, x):
+        return self.dyn.grad_f(x)
+
+    def _solve(self, x):
+        key = np.asarray(x, dtype=float).tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        d = self.map.physical(x)
+        n, m = self.q_ref.shape[0], self.C[0].shape[0]
+        out = {"d": d, "A": [], "z": [], "c": np.zeros(len(self.t)), "dc": []}
+        for k, tk in enumerate(self.t):
+            K = np.asarray(ca.DM(self.k.K(self.q_ref[:, k], d)).full())
+            A = np.block([[K, self.C[k].T], [self.C[k], np.zeros((m, m))]])
+            z = np.linalg.solve(A, np.concatenate([self.g_eq[:, k], self.e[:, k]]))[:n]
+            c, dc = self.k.c(self.q_ref[:, k] + z, tk)
+            out["A"].append(A)
+            out["z"].append(z)
+            out["c"][k] = float(c)
+            out["dc"].append(np.asarray(dc).ravel())
+        self.calls["simulations"] += 1
+        self._last = (key, out)
+        return out
+
+    def measures(self, x) -> np.ndarray:
+        """The static measure (m) of every load case at ``x``."""
+        return self._solve(x)["c"]
+
+    def _ks(self, c):
+        r = c / self.limit
+        s = r.max()
+        w = np.exp(self.ks_rho * (r - s))
+        return s + np.log(w.sum()) / self.ks_rho, w / w.sum()
+
+    def ratio(self, x):
+        return np.array([self._ks(self._solve(x)["c"])[0]])
+
+    def g(self, x):
+        return np.log(self.ratio(x))
+
+    def jac_g(self, x):
+        sol = self._solve(x)
+        ks, w = self._ks(sol["c"])
+        n = self.q_ref.shape[0]
+        grad_d = np.zeros(sol["d"].size)
+        for k in range(len(self.t)):
+            rhs = np.concatenate([w[k] / self.limit * sol["dc"][k], np.zeros(sol["A"][k].shape[0] - n)])
+            psi = np.linalg.solve(sol["A"][k].T, rhs)[:n]
+            grad_d -= np.asarray(self.k.G(self.q_ref[:, k], sol["d"], psi, sol["z"][k])).ravel()
+        self.calls["sensitivity_evaluations"] += 1
+        return self.map.chain(x, grad_d / ks)[None, :]
+
+
+def eq19(g, g_prev) -> float:
+    """``sum_n ||g_it - g_it-1|| / sum_n ||g_it-1||`` over the load cases (columns)."""
+    return float(np.linalg.norm(g - g_prev, axis=0).sum() / np.linalg.norm(g_prev, axis=0).sum())
+
+
+def dynamic_kkt(nlp: TopologyNLP, x, lower, upper, tol: float = 1e-6) -> dict:
+    """The KKT residual of the dynamic problem at ``x``: ``r = grad f + lam grad g`` on the free variables
+    (a variable within ``tol`` of the range from a bound, pushed towards it by r, counts as on it), ``lam >= 0``
+    by least squares; stationarity ``max_free |r| / |grad f|_inf``, complementarity ``lam |g|``. One adjoint."""
+    gf, gv = nlp.grad_f(x), float(nlp.g(x)[0])
+    J = nlp.jac_g(x)[0]
+    lo, up = np.asarray(lower, float), np.asarray(upper, float)
+    span = up - lo
+    free = np.ones(x.size, bool)
+    lam = 0.0
+    for _ in range(3):                           # the active set of the bounds from r's sign
+        lam = max(0.0, -float(J[free] @ gf[free]) / max(float(J[free] @ J[free]), 1e-300))
+        r = gf + lam * J
+        on = ((x - lo <= tol * span) & (r > 0)) | ((up - x <= tol * span) & (r < 0))
+        if np.array_equal(free, ~on):
+            break
+        free = ~on
+    r = gf + lam * J
+    scale = max(float(np.abs(gf).max()), 1e-300)
+    return {"stationarity": float(np.abs(r[free]).max(initial=0.0)) / scale, "complementarity": abs(lam * gv),
+            "lam": lam, "g": gv, "free": int(free.sum())}
+
+
+def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
+                  ks_rho: float = 100.0, options: dict | None = None, max_cycles: int = 10, epsilon: float = 0.01,
+                  static_iter: int = 30, x0=None, on_cycle=None) -> dict:
+    """The EQSL cycle of the module docstring. ``on_cycle(record)`` gets, per cycle, ``{"cycle", "beta",
+    "mass", "dynamic_ratio" (KS/limit of the simulation), "static_ratio", "eq19", "static_iterations",
+    "grey_share", "simulations"}``. Returns the design ``x``, ``x_phys``, ``mass``, ``max_measure`` (m, the
+    re-simulation's), ``grey_share``, ``cycles``, ``simulations`` (dynamic), ``static_iterations``,
+    ``kkt`` (:func:`dynamic_kkt`), ``status`` (``eq19`` or ``max_cycles``) and ``time_s``."""
+    cont = (continuation or Continuation()).validate()
+    if not (isinstance(max_cycles, int) and max_cycles >= 1):
+        raise InputError(f"topology EQSL: max_cycles must be an integer >= 1, got {max_cycles!r}")
+    if not (isinstance(epsilon, (int, float)) and epsilon > 0):
+        raise InputError(f"topology EQSL: epsilon must be a number > 0, got {epsilon!r}")
+    t0 = time.perf_counter()
+    nlp = TopologyNLP(problem, formulation, float(ks_rho))
+    sim, model = nlp.ev.sim, problem.model
+    kernels = StaticKernels(problem, formulation).build(sim.system, problem)
+    instants = np.asarray(kernels.form.instants, dtype=float)
+    idx = np.clip(np.searchsorted(sim.t, instants - 1e-9), 0, len(sim.t) - 1)
+    if np.any(np.abs(sim.t[idx] - instants) > 1e-9):
+        raise InputError(f"topology EQSL: instants {instants[np.abs(sim.t[idx] - instants) > 1e-9][:3]} s are not "
+                         f"on the simulation grid")
+    q_ref = rigid_configurations(model, solve_rigid(model, sim.t))[idx].T
+    lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
+    x = np.clip(np.asarray(problem.design0 if x0 is None else x0, dtype=float), lower, upper)
+    nlp.map.beta, nlp.map.eta = cont.betas()[0], cont.eta
+    g_prev, cycles, status, sims, static_total = None, [], "max_cycles", 0, 0
+    for it in range(max_cycles):
+        d = nlp.map.physical(x)
+        traj = sim.run(d)
+        sims += 1
+        q_dyn = np.asarray(traj.q)[idx].T
+        u = q_dyn - q_ref
+        g = np.column_stack([np.asarray(ca.DM(kernels.K(q_ref[:, k], d)).full()) @ u[:, k] for k in range(len(idx))])
+        e = np.column_stack([np.asarray(ca.DM(kernels.phi_q(q_ref[:, k], instants[k])).full()) @ u[:, k]
+                             for k in range(len(idx))])
+        c_dyn = np.array([float(kernels.c(q_dyn[:, k], instants[k])[0]) for k in range(len(idx))])
+        change = None if g_prev is None else eq19(g, g_prev)
+        rec = {"cycle": it, "beta": nlp.map.beta, "mass": nlp.mass(x), "dynamic_max_mm": 1e3 * float(c_dyn.max()),
+               "eq19": change, "grey_share": grey_share(d), "simulations": sims}
+        if change is not None and change < epsilon:
+            status = "eq19"
+            cycles.append(rec)
+            if on_cycle is not None:
+                on_cycle(rec)
+            break
+        static = StaticTopology(nlp, kernels, instants, q_ref, g, e)
+        stage = cont if it == 0 else Continuation(cont.beta_max, cont.beta_max, cont.factor, static_iter,
+                                                  static_iter, cont.eta)
+        res = continuation_loop(static, optimizer, stage, x, lower, upper, options)
+        rec.update(static_iterations=res["iterations"], static_ratio=float(static.ratio(res["x"])[0]),
+                   static_mass=res["mass"], static_status=res["status"])
+        static_total += res["iterations"]
+        cycles.append(rec)
+        if on_cycle is not None:
+            on_cycle(rec)
+        x, g_prev = res["x"], g
+    # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
+    x_phys = nlp.map.physical(x)
+    before = nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"]
+    max_measure = nlp.max_measure(x)
+    kkt = dynamic_kkt(nlp, x, lower, upper)
+    sims += nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] - before
+    return {"x": x, "x_phys": x_phys, "mass": nlp.mass(x), "max_measure": max_measure, "limit": nlp.limit,
+            "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
+            "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
+            "time_s": time.perf_counter() - t0}

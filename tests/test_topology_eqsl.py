@@ -1,0 +1,83 @@
+"""The EQSL route on the continuum robot link (casmbs/design/topology_eqsl.py), SMALL.
+
+Checks: the static response of the ESLs at the cycle's design reproduces the simulated Eq. (22)
+deviations; the static problem's adjoint gradient equals central differences; the rigid
+configurations with the continuum's point nodes equal the motion page's; the whole route runs,
+stops by Eq. (19) or its cycle limit and ends with the re-simulation and the dynamic KKT residual.
+"""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design.problem import load_problem_module
+from casmbs.design.topology_continuation import Continuation, TopologyNLP
+from casmbs.design.topology_eqsl import StaticKernels, StaticTopology, eqsl_topology, rigid_configurations
+from casmbs.dynamics.rigid import solve_rigid
+from casmbs.optim.mma import mma
+from casmbs.report.viewer_data import rigid_coordinates
+
+from conftest import ROOT
+
+MOD = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
+
+
+@pytest.fixture(scope="module")
+def small():
+    return MOD.build(**{**MOD.SMALL, "density_map": "outside"})
+
+
+@pytest.fixture(scope="module")
+def cycle(small):
+    """One cycle's load cases at a random design (beta 4)."""
+    nlp = TopologyNLP(small, "eq22")
+    nlp.map.beta = 4.0
+    sim = nlp.ev.sim
+    k = StaticKernels(small, "eq22").build(sim.system, small)
+    t = np.asarray(k.form.instants)
+    idx = np.searchsorted(sim.t, t - 1e-9)
+    q_ref = rigid_configurations(small.model, solve_rigid(small.model, sim.t))[idx].T
+    x = np.random.default_rng(4).uniform(0.3, 0.9, small.design0.size)
+    d = nlp.map.physical(x)
+    q_dyn = np.asarray(sim.run(d).q)[idx].T
+    u = q_dyn - q_ref
+    g = np.column_stack([np.asarray(ca.DM(k.K(q_ref[:, n], d)).full()) @ u[:, n] for n in range(t.size)])
+    e = np.column_stack([np.asarray(ca.DM(k.phi_q(q_ref[:, n], t[n])).full()) @ u[:, n] for n in range(t.size)])
+    c_dyn = np.array([float(k.c(q_dyn[:, n], t[n])[0]) for n in range(t.size)])
+    return nlp, StaticTopology(nlp, k, t, q_ref, g, e), x, c_dyn
+
+
+def test_rigid_configurations_with_point_nodes_equal_the_motion_pages(small):
+    t = np.linspace(0.0, 0.2, 6)
+    rig = solve_rigid(small.model, t)
+    assert np.array_equal(rigid_configurations(small.model, rig), np.asarray(rigid_coordinates(small.model, rig)))
+
+
+def test_static_response_at_the_cycle_design_reproduces_the_simulation(cycle):
+    nlp, static, x, c_dyn = cycle
+    c_static = static.measures(x)
+    assert np.abs(c_static - c_dyn).max() < 1e-9 * c_dyn.max()       # measured ~1e-13 relative
+    assert c_dyn.max() > 0.3e-3                                        # a real deflection, not zero
+
+
+def test_static_gradient_equals_central_differences(cycle):
+    _nlp, static, x, _c = cycle
+    J = static.jac_g(x)[0]
+    h = 1e-4        # the saddle matrices' condition (5e18: Lagrange rows, void elements) makes smaller steps noisy
+    for k in (0, 7, 13):
+        e = np.eye(x.size)[k]
+        fd = (static.g(x + h * e)[0] - static.g(x - h * e)[0]) / (2 * h)
+        assert abs(fd - J[k]) < 1e-6 * np.abs(J).max()               # measured 0.4-2e-7 relative
+
+
+@pytest.mark.slow
+def test_eqsl_route_runs_and_ends_with_the_resimulation(small):
+    """Measured (SMALL, beta 1 -> 8): 0.4334 kg, Eq. (19) 0.0072 at cycle 2, 5 dynamic simulations."""
+    res = eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 4.0, 2.0, 6, 10), options={"move": 0.1},
+                        max_cycles=4, static_iter=10)
+    assert res["status"] in ("eq19", "max_cycles") and len(res["cycles"]) <= 4
+    # the re-simulation of the result: its largest Eq. (22) deviation, at most a little above the limit
+    assert 0.5e-3 < res["max_measure"] < 1.02e-3
+    assert res["mass"] < 0.4864            # lighter than the uniform start (x = 0.5)
+    assert res["simulations"] <= len(res["cycles"]) + 2 and res["kkt"]["free"] > 0
