@@ -51,12 +51,18 @@ def main(argv=None) -> int:
     ap.add_argument("--x-start", type=float, default=0.5)
     ap.add_argument("--mma-option", action="append", default=[], help="name=value of casmbs/optim/mma.py")
     ap.add_argument("--route", choices=("nested", "eqsl"), default="nested",
-                    help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem per cycle")
+                    help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem "
+                         "per cycle")
     ap.add_argument("--max-cycles", type=int, default=10, help="EQSL cycles at most")
-    ap.add_argument("--static-iter", type=int, default=30, help="EQSL: MMA iterations of a later cycle's static problem")
+    ap.add_argument("--static-iter", type=int, default=30,
+                    help="EQSL: MMA iterations of a later cycle's static problem")
+    ap.add_argument("--compare", type=Path, nargs=2, metavar=("NESTED", "EQSL"), default=None,
+                    help="draw the two runs' densities (their --out folders) one above the other to --out/compare.png")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
+    if args.compare is not None:
+        return _compare(args.compare, args.out or Path("."))
     from casmbs.design.problem import load_problem_module
     from casmbs.design.topology_continuation import Continuation, optimize_topology
     from casmbs.errors import InputError
@@ -85,8 +91,10 @@ def main(argv=None) -> int:
 
     def cycle(rec):
         print(f"cycle {rec['cycle']} beta {rec['beta']:5g}  mass {rec['mass']:.5f} kg  dynamic max "
-              f"{rec['dynamic_max_mm']:.4f} mm  Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
-              f"  static: {rec.get('static_iterations', '-')} iterations -> {rec.get('static_mass', float('nan')):.5f} kg"
+              f"{rec['dynamic_max_mm']:.4f} mm  "
+              f"Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
+              f"  static: {rec.get('static_iterations', '-')} iterations -> "
+              f"{rec.get('static_mass', float('nan')):.5f} kg"
               f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}", flush=True)
 
     try:
@@ -105,7 +113,8 @@ def main(argv=None) -> int:
         return 2
     n = problem.design0.size
     print(f"\n{args.nx} x {args.ny} = {n} densities, betas {res['betas']}, MMA {options}, KS rho {args.ks_rho:g}")
-    print(f"mass {res['mass']:.5f} kg (tube link 2: {TUBE_LINK2_KG} kg, {100 * (res['mass'] / TUBE_LINK2_KG - 1):+.1f} %)"
+    lighter = 100 * (res["mass"] / TUBE_LINK2_KG - 1)
+    print(f"mass {res['mass']:.5f} kg (tube link 2: {TUBE_LINK2_KG} kg, {lighter:+.1f} %)"
           f", max Eq. (22) deviation {1e3 * res['max_measure']:.4f} mm (limit {1e3 * res['limit']:g} mm)")
     print(f"iterations {res['iterations']}, simulations {res['simulations']}, adjoint gradients {res['gradients']}, "
           f"grey share (0.1 < x_p < 0.9) {100 * res['grey_share']:.2f} %, status {res['status']}, "
@@ -123,8 +132,9 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
     topo.update(route=args.route, kkt=res.get("kkt"))
-    doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)", "overrides": over,
-           "mma_options": options, "constraint": args.constraint, "route": args.route, "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
+    doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)",
+           "overrides": over, "mma_options": options, "constraint": args.constraint, "route": args.route,
+           "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
            "limit_m": res["limit"], "tube_link2_kg": TUBE_LINK2_KG, "build_s": t_build, "topology": topo,
            "history": res["history"]}
     (out / "result.json").write_text(json.dumps(doc, indent=1, default=float))
@@ -132,6 +142,29 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     fields = density_fields(problem, res["x_phys"])
     plot_density_fields(out / "density.png", fields, f"robot link 2, {problem.design0.size} densities: "
                         f"{res['mass']:.4f} kg, grey {100 * res['grey_share']:.1f} % (0.1 < x_p < 0.9)")
+
+
+def _compare(runs, out: Path) -> int:
+    """Both routes' layouts, read from their result files (nothing solved)."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.report.density_plots import density_fields, plot_density_fields
+
+    mod = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
+    fields = []
+    for run in runs:
+        doc = json.loads((run / "result.json").read_text())
+        problem = mod.build(**doc["overrides"])
+        field, = density_fields(problem, np.load(run / "density.npz")["x_phys"])
+        topo = doc["topology"]
+        field["body"] = (f"{topo.get('route', 'nested')}: {doc['objective_kg']:.4f} kg, max dev. "
+                         f"{1e3 * doc['max_measure_m']:.4f} mm, "
+                         f"{topo['simulations']} dynamic simulations, grey (0.1, 0.9) {100 * topo['grey_share']:.1f} %")
+        fields.append(field)
+        print(f"{run}: {field['body']}")
+    out.mkdir(parents=True, exist_ok=True)
+    plot_density_fields(out / "compare.png", fields, f"robot link 2 (tube of Table 1: {TUBE_LINK2_KG} kg)")
+    print(f"wrote {out / 'compare.png'}")
+    return 0
 
 
 if __name__ == "__main__":

@@ -151,7 +151,8 @@ class TopologyNLP:
         body, outer = outer_design(self.problem)
         self.x_min = float(np.min(self.problem.lower))
         self.map = ProjectedDensities(outer.H, self.x_min)
-        self.plain = evaluator(self.problem, self.formulation)     # the instants' values; first: the KS one shares its simulator
+        # the instants' values; built first, so that the KS one shares its simulator
+        self.plain = evaluator(self.problem, self.formulation)
         self.ev = evaluator(self.problem, self.formulation, Aggregation("ks", float(self.ks_rho)).validate())
         self.limit = self.ev.form.limit
         system = self.ev.sim.system
@@ -202,7 +203,8 @@ class TopologyNLP:
 
 
 def optimize_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
-                      ks_rho: float = 100.0, constraint: str = "log", options: dict | None = None, x0=None, on_iterate=None) -> dict:
+                      ks_rho: float = 100.0, constraint: str = "log", options: dict | None = None, x0=None,
+                      on_iterate=None) -> dict:
     """Minimum mass of ``problem``'s continuum body under ``formulation`` with Heaviside continuation.
 
     ``optimizer``: :func:`casmbs.optim.mma.mma` or a function of its signature (f, grad_f, g, jac_g,
