@@ -81,3 +81,17 @@ def test_eqsl_route_runs_and_ends_with_the_resimulation(small):
     assert 0.5e-3 < res["max_measure"] < 1.02e-3
     assert res["mass"] < 0.4864            # lighter than the uniform start (x = 0.5)
     assert res["simulations"] <= len(res["cycles"]) + 2 and res["kkt"]["free"] > 0
+
+
+@pytest.mark.slow
+def test_outside_densities_simulate_as_the_models_own_filter(small):
+    """density_map=outside at x_p = H x simulates what the in-model filter gives at x (same kernels, same E, rho)."""
+    from casmbs.design.responses import measure_history, simulator_for
+
+    inside = MOD.build(**MOD.SMALL)
+    H = inside.model.continuum_body("link2").design.H
+    assert np.abs((small.model.continuum_body("link2").design.outer.H - H).toarray()).max() == 0
+    x = np.random.default_rng(5).uniform(0.3, 1.0, small.design0.size)
+    a = measure_history(inside, "eq22", simulator_for(inside, "eq22").run(x))
+    b = measure_history(small, "eq22", simulator_for(small, "eq22").run(H @ x))
+    assert np.nanmax(np.abs(a - b)) < 1e-9 * np.nanmax(a)         # measured 3.6e-12 relative (H x in numpy)
