@@ -17,10 +17,12 @@ gradients are the discrete adjoint of the aggregate (one backward sweep), chaine
 Why the logarithm (``constraint="log"``, default; ``"ratio"``: ``KS - 1 <= 0``): a deflection
 grows like ``E(x_p)^-1 ~ x_p^-p`` where material is removed, far steeper than MMA's reciprocal
 approximation about the iterate with asymptotes half a range away; a step that thins the load
-path (or the first step after beta doubles, which moves ``x_p`` at once) overshoots to 10-150
-times the limit (measured on SMALL at beta 8 with the ratio: KS 148 times the limit, four
-iterations to come back). ``ln c`` is close to linear in ``ln x_p``, and MMA's approximation
-of it stays on the safe side.
+path (or the first step after beta doubles, which moves ``x_p`` at once) overshoots far into the
+infeasible region. ``ln c`` is closer to linear in ``ln x_p``. Measured on SMALL (8 x 2, beta 1 -> 8,
+move 0.1), the stage at beta 8: the ratio form peaks at 148 times the limit and is back in 13
+iterations, ends at 0.43581 kg still oscillating about the limit; the logarithm peaks at 30.8 times,
+is back in 9 and ends at 0.43315 kg on the limit. The overshoot after a beta step remains (a
+smaller move for the first iterations of a stage, or GCMMA there, would be the next thing to try).
 
 The affine map keeps ``x_p >= x_min`` (the Model's bounds) whatever ``beta``. KS (shifted, one
 value; :mod:`casmbs.design.aggregation`) is smooth and conservative: ``max_i c_i / limit <= KS <=
