@@ -45,7 +45,8 @@ def main(argv=None) -> int:
     ap.add_argument("--beta-max", type=float, default=32.0)
     ap.add_argument("--every", type=int, default=15, help="MMA iterations per beta at most")
     ap.add_argument("--final-iter", type=int, default=40, help="MMA iterations at beta_max")
-    ap.add_argument("--move", type=float, default=0.1)
+    ap.add_argument("--move", type=float, default=0.1, help="MMA move limit in the physical densities")
+    ap.add_argument("--no-scale-move", action="store_true", help="the move in x, not scaled by the projection's slope")
     ap.add_argument("--ks-rho", type=float, default=100.0)
     ap.add_argument("--constraint", choices=("log", "ratio"), default="log")
     ap.add_argument("--x-start", type=float, default=0.5)
@@ -107,7 +108,8 @@ def main(argv=None) -> int:
             print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}")
         else:
             res = optimize_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho,
-                                    constraint=args.constraint, options=options, on_iterate=progress)
+                                    constraint=args.constraint, options=options, on_iterate=progress,
+                                    scale_move=not args.no_scale_move)
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
@@ -133,7 +135,8 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
                                 "gradients", "status", "time_s")}
     topo.update(route=args.route, kkt=res.get("kkt"))
     doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)",
-           "overrides": over, "mma_options": options, "constraint": args.constraint, "route": args.route,
+           "overrides": over, "mma_options": options, "scale_move": not args.no_scale_move,
+           "constraint": args.constraint, "route": args.route,
            "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
            "limit_m": res["limit"], "tube_link2_kg": TUBE_LINK2_KG, "build_s": t_build, "topology": topo,
            "history": res["history"]}

@@ -13,7 +13,8 @@ import pytest
 
 from casmbs.design import topology
 from casmbs.design.problem import load_problem_module
-from casmbs.design.topology_continuation import (Continuation, ProjectedDensities, continuation_loop, grey_share)
+from casmbs.design.topology_continuation import (Continuation, ProjectedDensities, continuation_loop, grey_share,
+                                                 stage_move)
 from casmbs.errors import InputError
 from casmbs.fem import mesh2d
 from casmbs.optim.mma import mma
@@ -113,3 +114,17 @@ def test_robot_link_refuses_a_filter_radius_below_the_element_size():
         mod.build(**{**mod.SMALL, "r_min": 0.5})
     with pytest.raises(InputError, match=r"option 'density_map': must be 'model' or 'outside', got 'inside'"):
         mod.build(**{**mod.SMALL, "density_map": "inside"})
+
+
+@pytest.mark.parametrize("beta", [1.0, 8.0, 32.0])
+def test_stage_move_bounds_the_physical_change(beta):
+    """A step of stage_move(0.1, beta) in x moves no x_p by more than 0.1 (of the range 1 - x_min); the
+    unscaled 0.1 moves some by ~0.1 beta / (2 tanh(beta / 2)) (0.4 at beta 8)."""
+    mesh = mesh2d.rectangle(20.0, 4.0, 20, 4)
+    pd = ProjectedDensities(topology.density_filter(mesh.centroids(), 1.5, mesh.element_size()), 1e-3, beta)
+    move = stage_move(0.1, beta)
+    x = np.full(mesh.n_elements, 0.5)                      # every filtered density at the threshold
+    for sign in (1.0, -1.0):
+        assert np.abs(pd.physical(x + sign * move) - pd.physical(x)).max() <= 0.1 + 1e-12
+    if beta > 1:
+        assert np.abs(pd.physical(x + 0.1) - pd.physical(x)).max() > 0.15

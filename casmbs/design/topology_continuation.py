@@ -24,6 +24,17 @@ iterations, ends at 0.43581 kg still oscillating about the limit; the logarithm 
 is back in 9 and ends at 0.43315 kg on the limit. The overshoot after a beta step remains (a
 smaller move for the first iterations of a stage, or GCMMA there, would be the next thing to try).
 
+The move limit is set per stage in the physical densities (``scale_move``, default on): MMA's
+``move`` (a fraction of the range of ``x``) is divided by the projection's largest slope::
+
+    move_x = move / max P_beta' = move (tanh(beta eta) + tanh(beta (1 - eta))) / beta
+
+so that no ``x_p`` changes by more than ``move`` per iteration. Without it a step of 0.1 in
+``x`` moves ``x_p`` by up to 0.4 at beta 8 (0.1 beta / (2 tanh(beta / 2))), and MMA's separable
+approximations in ``x`` cannot follow the S-shaped projection: on 20 x 4 (move 0.1) the first
+step at beta 8 halved the mass (0.448 -> 0.224 kg) and put the deviation at 14.5 times the limit,
+and five iterations later a trial's simulation failed at every halving (Simulation_Failed).
+
 The affine map keeps ``x_p >= x_min`` (the Model's bounds) whatever ``beta``. KS (shifted, one
 value; :mod:`casmbs.design.aggregation`) is smooth and conservative: ``max_i c_i / limit <= KS <=
 max_i c_i / limit + ln(n_t) / rho``.
@@ -206,7 +217,7 @@ class TopologyNLP:
 
 def optimize_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
                       ks_rho: float = 100.0, constraint: str = "log", options: dict | None = None, x0=None,
-                      on_iterate=None) -> dict:
+                      on_iterate=None, scale_move: bool = True) -> dict:
     """Minimum mass of ``problem``'s continuum body under ``formulation`` with Heaviside continuation.
 
     ``optimizer``: :func:`casmbs.optim.mma.mma` or a function of its signature (f, grad_f, g, jac_g,
@@ -225,16 +236,23 @@ def optimize_topology(problem, formulation: str, optimizer, *, continuation: Con
     t0 = time.perf_counter()
     nlp = TopologyNLP(problem, formulation, float(ks_rho), constraint)
     x = problem.design0 if x0 is None else x0
-    res = continuation_loop(nlp, optimizer, cont, x, problem.lower, problem.upper, options, on_iterate)
+    res = continuation_loop(nlp, optimizer, cont, x, problem.lower, problem.upper, options, on_iterate, scale_move)
     res.update(max_measure=nlp.max_measure(res["x"]), limit=nlp.limit, ks_rho=float(ks_rho),
                time_s=time.perf_counter() - t0)
     return res
 
 
-def continuation_loop(nlp, optimizer, cont: Continuation, x0, lower, upper, options=None, on_iterate=None) -> dict:
+def stage_move(move: float, beta: float, eta: float = 0.5) -> float:
+    """``move / max P_beta'`` (module docstring): the move in ``x`` that moves no ``x_p`` by more than ``move``."""
+    return float(move) * (math.tanh(beta * eta) + math.tanh(beta * (1 - eta))) / beta
+
+
+def continuation_loop(nlp, optimizer, cont: Continuation, x0, lower, upper, options=None, on_iterate=None,
+                      scale_move: bool = True) -> dict:
     """The stages of :class:`Continuation` on ``nlp`` (``f, grad_f, g, jac_g, mass, ratio`` of the design
     and ``map``, a :class:`ProjectedDensities` whose ``beta`` is set per stage; ``counts()`` the
-    simulations and gradients so far): see :func:`optimize_topology`."""
+    simulations and gradients so far): see :func:`optimize_topology`. ``options["move"]`` (default 0.1) is
+    the move in the physical densities when ``scale_move`` (:func:`stage_move`)."""
     lbx, ubx = np.asarray(lower, dtype=float), np.asarray(upper, dtype=float)
     x = np.clip(np.asarray(x0, dtype=float), lbx, ubx)
     counts0 = dict(nlp.counts())
@@ -253,12 +271,15 @@ def continuation_loop(nlp, optimizer, cont: Continuation, x0, lower, upper, opti
             if on_iterate is not None:
                 on_iterate(rec)
 
+        opts = dict(options or {})
+        move = float(opts.get("move", 0.1))
+        opts["move"] = min(1.0, stage_move(move, beta, cont.eta)) if scale_move else move
         out = optimizer(nlp.f, nlp.grad_f, nlp.g, nlp.jac_g, x, lbx, ubx, max_iter=cont.iterations(k),
-                        options=dict(options or {}), on_iterate=record)
+                        options=opts, on_iterate=record)
         x = np.asarray(out["x"], dtype=float)
         total += out["iterations"]
         history += history_stage
-        stages.append({"beta": beta, "iterations": out["iterations"], "status": out["status"],
+        stages.append({"beta": beta, "move": opts["move"], "iterations": out["iterations"], "status": out["status"],
                        "mass": nlp.mass(x), "ratio": float(nlp.ratio(x)[0]),
                        "grey_share": grey_share(nlp.map.physical(x))})
         log.info("topology stage %d: beta %g, %d iterations, %s, mass %.6g kg", k, beta, out["iterations"],
