@@ -120,7 +120,8 @@ def build(**overrides) -> DesignProblem:
     model.add_joint(interface.RigidSpider("L2_0", root, "link2 root spider"))
     model.add_joint(interface.RigidSpider("L2_tip", end, "link2 tip spider") if p["tip_spider"] == "rigid" else
                     interface.DistributingSpider("L2_tip", end, name="link2 tip spider"))
-    add_density_design(model, "link2", p["r_min"] * size, start=p["x_start"], x_min=p["x_min"],
+    # the radius from the mesh's own element size (the filter's check), not from L / nx: r_min = 1 is allowed
+    add_density_design(model, "link2", p["r_min"] * mesh.element_size(), start=p["x_start"], x_min=p["x_min"],
                        p=p["penal"], E_min=p["E_min"], outside=p["density_map"] == "outside")
     model.add_point_mass("hinge_A", "L1_2", p["mass_A"])
     model.add_point_mass("tip", "L2_tip", p["mass_tip"])
