@@ -105,7 +105,8 @@ def main(argv=None) -> int:
                                 max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle)
             res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
                        betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
-            print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}")
+            print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}; status {res['status']}; "
+                  f"lightest feasible cycle design: {res['best_feasible_cycle']}")
         else:
             res = optimize_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho,
                                     constraint=args.constraint, options=options, on_iterate=progress,
@@ -133,7 +134,7 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     out.mkdir(parents=True, exist_ok=True)
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
-    topo.update(route=args.route, kkt=res.get("kkt"))
+    topo.update(route=args.route, kkt=res.get("kkt"), best_feasible_cycle=res.get("best_feasible_cycle"))
     doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)",
            "overrides": over, "mma_options": options, "scale_move": not args.no_scale_move,
            "constraint": args.constraint, "route": args.route,

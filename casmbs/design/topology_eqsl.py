@@ -193,7 +193,9 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     "mass", "dynamic_ratio" (KS/limit of the simulation), "static_ratio", "eq19", "static_iterations",
     "grey_share", "simulations"}``. Returns the design ``x``, ``x_phys``, ``mass``, ``max_measure`` (m, the
     re-simulation's), ``grey_share``, ``cycles``, ``simulations`` (dynamic), ``static_iterations``,
-    ``kkt`` (:func:`dynamic_kkt`), ``status`` (``eq19`` or ``max_cycles``) and ``time_s``."""
+    ``kkt`` (:func:`dynamic_kkt`; None when the re-simulation fails), ``status`` (``eq19``, ``max_cycles`` or
+    ``resimulation_failed``), ``best_feasible_cycle`` (the lightest simulated cycle design within the limit: cycle,
+    mass, deviation; None if none) and ``time_s``."""
     cont = (continuation or Continuation()).validate()
     if not (isinstance(max_cycles, int) and max_cycles >= 1):
         raise InputError(f"topology EQSL: max_cycles must be an integer >= 1, got {max_cycles!r}")
@@ -246,10 +248,17 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
     x_phys = nlp.map.physical(x)
     before = nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"]
-    max_measure = nlp.max_measure(x)
-    kkt = dynamic_kkt(nlp, x, lower, upper)
+    try:
+        max_measure = nlp.max_measure(x)
+        kkt = dynamic_kkt(nlp, x, lower, upper)
+    except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
+        log.warning("topology EQSL: the re-simulation of the result failed: %s", exc)
+        max_measure, kkt, status = float("nan"), None, "resimulation_failed"
     sims += nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] - before
+    feasible = [c for c in cycles if c["dynamic_max_mm"] <= 1e3 * nlp.limit * (1 + 1e-6)]
+    best = min(feasible, key=lambda c: c["mass"]) if feasible else None
     return {"x": x, "x_phys": x_phys, "mass": nlp.mass(x), "max_measure": max_measure, "limit": nlp.limit,
             "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
             "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
+            "best_feasible_cycle": None if best is None else {k: best[k] for k in ("cycle", "mass", "dynamic_max_mm")},
             "time_s": time.perf_counter() - t0}
