@@ -128,3 +128,21 @@ def test_stage_move_bounds_the_physical_change(beta):
         assert np.abs(pd.physical(x + sign * move) - pd.physical(x)).max() <= 0.1 + 1e-12
     if beta > 1:
         assert np.abs(pd.physical(x + 0.1) - pd.physical(x)).max() > 0.15
+
+
+def test_a_stage_whose_start_does_not_simulate_keeps_the_previous_beta_and_design():
+    """The 20 x 4 robot's beta 8 design, projected at beta 16, did not simulate: the loop returned that
+    unsimulated design (its mass, NaN deviation). Now it stops at the last beta that simulated."""
+    nlp = Springs()
+    n = nlp.k.size
+    plain = nlp.ratio
+
+    def ratio(x):                              # "fails to simulate" from beta 8 on
+        return np.full(1, np.nan) if nlp.map.beta >= 8 else plain(x)
+
+    nlp.ratio = ratio
+    res = continuation_loop(nlp, mma, Continuation(1.0, 16.0, 2.0, 10, 10), np.full(n, 0.5), np.full(n, 1e-3),
+                            np.ones(n), {"move": 0.1})
+    assert [s["beta"] for s in res["stages"]] == [1.0, 2.0, 4.0, 8.0]
+    assert res["status"] == "Simulation_Failed" and nlp.map.beta == 4.0
+    assert np.isfinite(nlp.ratio(res["x"])[0]) and res["mass"] == res["stages"][2]["mass"]

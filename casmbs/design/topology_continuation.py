@@ -276,6 +276,14 @@ def continuation_loop(nlp, optimizer, cont: Continuation, x0, lower, upper, opti
         opts["move"] = min(1.0, stage_move(move, beta, cont.eta)) if scale_move else move
         out = optimizer(nlp.f, nlp.grad_f, nlp.g, nlp.jac_g, x, lbx, ubx, max_iter=cont.iterations(k),
                         options=opts, on_iterate=record)
+        if out["status"] == "Simulation_Failed" and out["iterations"] == 0 and k > 0:
+            # the last design, projected with the new beta, does not simulate (a load path cut at the
+            # threshold): the continuation stops at the previous beta with that stage's design
+            log.warning("topology: the design does not simulate at beta %g; kept beta %g", beta, cont.betas()[k - 1])
+            nlp.map.beta = cont.betas()[k - 1]
+            stages.append({"beta": beta, "move": opts["move"], "iterations": 0, "status": out["status"],
+                           "mass": float("nan"), "ratio": float("nan"), "grey_share": float("nan")})
+            break
         x = np.asarray(out["x"], dtype=float)
         total += out["iterations"]
         history += history_stage
