@@ -160,9 +160,8 @@ def _compare(runs, out: Path) -> int:
         problem = mod.build(**doc["overrides"])
         field, = density_fields(problem, np.load(run / "density.npz")["x_phys"])
         topo = doc["topology"]
-        field["body"] = (f"{topo.get('route', 'nested')}: {doc['objective_kg']:.4f} kg, max dev. "
-                         f"{1e3 * doc['max_measure_m']:.4f} mm, "
-                         f"{topo['simulations']} dynamic simulations, grey (0.1, 0.9) {100 * topo['grey_share']:.1f} %")
+        field["body"] = (f"{topo.get('route', 'nested')}: {doc['objective_kg']:.4f} kg, "
+                         f"{1e3 * doc['max_measure_m']:.4f} mm, {topo['simulations']} dyn. sims")
         fields.append(field)
         print(f"{run}: {field['body']}")
     out.mkdir(parents=True, exist_ok=True)
