@@ -47,7 +47,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 #: studies on Dask) and heavy imports kept off a light module's import (casadi for results.py's versions and
 #: methods/options.py's Ipopt check, numpy in fem/model.py and study/run.py).
 LAZY_THIRD_PARTY = frozenset({"matplotlib", "plotly", "imageio_ffmpeg", "dask", "distributed", "pandas",
-                              "casadi", "numpy"})
+                              "casadi", "numpy", "scipy"})
 
 #: (importer, imported module, private name): left to the engineers who own these files this session.
 PRIVATE_ALLOWED: frozenset = frozenset()

@@ -28,7 +28,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 
@@ -66,8 +65,9 @@ class ArcFilter:
     def size(self) -> int:
         return len(self.centres)
 
-    def matrix(self) -> sp.csr_matrix:
+    def matrix(self):
         """``W`` (n, n), CSR (module docstring)."""
+        import scipy.sparse as sp          # lazy: scipy's import is a third of the CLI's start-up
         self.validate()
         s, l, r = np.asarray(self.centres, float), np.asarray(self.lengths, float), float(self.radius)
         n = s.size

@@ -58,7 +58,6 @@ import time
 
 import casadi as ca
 import numpy as np
-from scipy.optimize import minimize
 
 from .formulation import resolve
 from ..errors import InputError
@@ -236,6 +235,7 @@ def bound_eliminated_stationarity(grad_f, G, lower_active, upper_active, max_ite
     info = {"converged": bool(opt <= NNLS_OPTIMALITY), "method": "bound-eliminated active set", "iterations": it,
             "optimality": opt}
     if k and not info["converged"]:
+        from scipy.optimize import minimize   # lazy: above 200 design variables only
         res = minimize(lambda v: 0.5 * phi(v) ** 2, lam, jac=lambda v: G @ _kept(g + G.T @ v, lo, up),
                        method="L-BFGS-B", bounds=[(0.0, None)] * k, options={"ftol": 1e-15, "gtol": 1e-14})
         if phi(res.x) <= phi(lam):

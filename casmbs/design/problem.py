@@ -15,7 +15,6 @@ from typing import Callable
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 from ..fem.model import Model
@@ -167,6 +166,7 @@ class DesignProblem:
             return None
         free = np.array(sorted(set(range(n)) - {index[v] for v in seen}), dtype=int)
         rows.append(free), cols.append(free), vals.append(np.ones(free.size))
+        import scipy.sparse as sp              # lazy: scipy's import is a third of the CLI's start-up
         return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
     def physical_design(self, design) -> np.ndarray:

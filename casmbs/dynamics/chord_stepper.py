@@ -54,8 +54,6 @@ from __future__ import annotations
 import ctypes
 
 import numpy as np
-import scipy.sparse as sp
-from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 REFRESH_RATIO = 0.1
 #: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
@@ -292,6 +290,8 @@ def band_ordering(colind, row, n: int) -> tuple:
     colind, row = np.asarray(colind, dtype=np.int64), np.asarray(row, dtype=np.int64)
     col = np.repeat(np.arange(n), np.diff(colind))
     if n >= REORDER_MIN:
+        import scipy.sparse as sp              # lazy: large systems only
+        from scipy.sparse.csgraph import reverse_cuthill_mckee
         A = sp.csr_matrix((np.ones(row.size), (row, col)), shape=(n, n))
         order = reverse_cuthill_mckee(sp.csr_matrix(A + A.T), symmetric_mode=True)
         pos = np.empty(n, dtype=np.int64)

@@ -45,7 +45,6 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
-from scipy.linalg import eigh
 
 from . import frame2d
 
@@ -126,6 +125,7 @@ def _eig(K: np.ndarray, M: np.ndarray, k: int) -> tuple:
     entries of a symmetric mode, and locally constant in the design: :func:`basis_derivative`)."""
     if k == 0:
         return np.zeros(0), np.zeros((K.shape[0], 0))
+    from scipy.linalg import eigh          # lazy: scipy's import is a third of the CLI's start-up
     lam, vec = eigh(K, M, subset_by_index=[0, k - 1])
     for j in range(k):
         a = np.abs(vec[:, j])

@@ -28,7 +28,6 @@ import time
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sp
 
 from ..errors import InputError
 from ..optim.condensed_sqp import (CONDENSED_DEFAULTS, EARLY_REJECTION_RESIDUAL, EXACT_TRIALS, NEWTON_FIRST,  # noqa: F401
@@ -99,6 +98,7 @@ def check_applicable(tr, given: dict) -> dict:
 
 def _csr_from(rows, cols, shape):
     """A CSR pattern of the triplets and the positions of its data among the triplets (no duplicates)."""
+    import scipy.sparse as sp                  # lazy: scipy's import is a third of the CLI's start-up
     m = sp.csr_matrix((np.arange(1, rows.size + 1, dtype=float), (rows, cols)), shape=shape)
     return m, m.data.astype(np.int64) - 1
 

@@ -37,8 +37,6 @@ from __future__ import annotations
 
 import casadi as ca
 import numpy as np
-import scipy.sparse as sps
-from scipy.sparse.linalg import splu
 
 from ...errors import InputError
 from ...optim.mma import mma
@@ -59,8 +57,9 @@ def choose_driver(driver: str, n_design: int) -> tuple:
                   f"{AUTO_SQP_MAX_DESIGN}")
 
 
-def _csc(dm) -> sps.csc_matrix:
+def _csc(dm):
     """A CasADi sparse DM as a scipy CSC matrix (structural nonzeros kept)."""
+    import scipy.sparse as sps             # lazy: scipy's import is a third of the CLI's start-up
     sp = dm.sparsity()
     colind, row = sp.get_ccs()
     return sps.csc_matrix((np.asarray(dm.nonzeros(), dtype=float), np.asarray(row), np.asarray(colind)),
@@ -95,6 +94,7 @@ class AdjointStatic:
     def responses(self, x, p) -> tuple:
         """(w, LU of A) at the design ``x`` (mm): the static equilibrium ``A(x) w + r_0(x) = 0`` solved."""
         A, r0 = self._lin(x, np.zeros(self.n_w), p)
+        from scipy.sparse.linalg import splu
         lu = splu(_csc(A))
         return lu.solve(-np.asarray(r0, dtype=float).ravel()), lu
 
