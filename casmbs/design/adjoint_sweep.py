@@ -46,7 +46,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from ..dynamics.step_kernels import BeamAssembly, element_kernels, rest_kernel
+from ..dynamics.step_kernels import elements_residual, elements_residual_tangent, rest_kernel
 from .sensitivity_steps import COMPILE_MIN_STEPS, newmark_coefficients
 
 log = logging.getLogger(__name__)
@@ -65,10 +65,7 @@ def _residual_mx(system):
     s = system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
-    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        r = beams.scatter(element_kernels(s.element)["r"].map(beams.n_b)(*beams.inputs)) + r
+    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0] + elements_residual(s, q, v, acc, d)
     return ca.Function("ga_adj_residual", [q, v, acc, t, d], [r])
 
 
@@ -83,10 +80,7 @@ def rho_kernel(sim, rc) -> tuple:
     c = newmark_coefficients(p)(h)
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        _, K = element_kernels(s.element)["rj"].map(beams.n_b)(*beams.inputs, c[0, 0], c[1, 0])
-        A = beams.cast(K) + A
+    A = elements_residual_tangent(s, q, v, acc, d, c[0, 0], c[1, 0])[1] + A
     N = ca.sparsify(ca.DM(rc.N))
     rho = p.beta * h**2 * (N.T @ (A @ N))
     f = ca.Function("ga_adj_rho_y", [x1, t1, h, d], [ca.densify(rho)], ["x1", "t1", "h", "d"], ["rho_y"])

@@ -46,6 +46,9 @@ _CSE = {"cse": True}
 #: instructions); beam3d's kernels (36 k instructions for its forces, 0.8 M for f and K) take minutes
 #: to merge, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
+#: how the beam3d step kernels form the element tangent (``BEAM3D_TANGENT``, read when a kernel is built)
+BEAM3D_TANGENTS = ("ad",)
+BEAM3D_TANGENT = "ad"
 
 
 def _options(element: str) -> dict:
@@ -142,23 +145,19 @@ def rest_kernel(system) -> tuple:
                                                ca.jacobian(c, ca.vertcat(q, mu, t)), ca.jacobian(phi, ca.vertcat(q, t))]))
 
 
-def _element_scatter(system):
-    """(global dof indices, flat (n_e n_b), sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros)."""
-    n = system.n_dof
-    table = system.beam_dofs()
+def _element_scatter(table: np.ndarray, n: int):
+    """(sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros) of the dof table (n_el, n_e)."""
     n_b, ne = table.shape
     # entry (i, j) of block e sits at index ne^2 e + ne j + i of vec(K), K = [K_1, ..., K_nb] (ne, ne n_b)
     rows, cols = np.tile(table, (1, ne)).ravel(), np.repeat(table, ne, axis=1).ravel()
     sp = ca.Sparsity.triplet(n, n, rows.tolist(), cols.tolist())
     nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
     P = ca.DM(ca.Sparsity.triplet(sp.nnz(), ne * ne * n_b, nz, list(range(ne * ne * n_b))), 1.0)
-    return table.ravel(), sp, P
+    return sp, P
 
 
-def _design_scatter(system) -> ca.DM:
+def _design_scatter(table: np.ndarray, n: int, nd: int) -> ca.DM:
     """0/1 matrix from vec(F_d), F_d = [F_d1, ..., F_dnb] (n_e, nd n_b), to vec of the global (n, nd) matrix."""
-    n, nd = system.n_dof, system.n_design
-    table = system.beam_dofs()
     ne = table.shape[1]
     rows, cols = [], []
     for e, dofs in enumerate(table):
@@ -169,25 +168,28 @@ def _design_scatter(system) -> ca.DM:
     return ca.DM(ca.Sparsity.triplet(n * nd, ne * nd * len(table), rows, cols), 1.0)
 
 
-def _props_jacobian(system) -> ca.Function:
-    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nb/dd]`` (n_props, nd n_b), SX."""
-    d = ca.SX.sym("d", system.n_design)
-    props = system.element_props(d)
+def _props_jacobian(group, nd: int) -> ca.Function:
+    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nel/dd]`` (n_props, nd n_el), SX."""
+    d = ca.SX.sym("d", nd)
+    props = group.props(d)
     blocks = [ca.densify(ca.jacobian(props[:, e], d)) for e in range(props.size2())]
     return ca.Function("element_props_jac", [d], [ca.horzcat(*blocks)])
 
 
-class BeamAssembly:
-    """The beams' element inputs gathered from global ``(q, v, acc, d)``, and the scatters back."""
+class GroupAssembly:
+    """One element group's inputs gathered from global ``(q, v, acc, d)`` (:class:`casmbs.fem.system.ElementGroup`),
+    its mapped kernels, and the scatters back (vectors, matrices, design derivatives)."""
 
-    def __init__(self, s, q, v, acc, d):
-        n, self.n_b = s.n_dof, len(s.model.beams)
-        idx, self.sp, self.P = _element_scatter(s)
-        self.ne = ne = idx.size // max(self.n_b, 1)
-        gather = lambda x: ca.reshape(x[idx.tolist()], ne, self.n_b)  # noqa: E731
-        self.inputs = [gather(q), gather(v), gather(acc), s.element_props(d), ca.DM(s.beam_offsets()),
-                       ca.DM(list(s.model.gravity))]
-        self.S = ca.DM(ca.Sparsity.triplet(n, ne * self.n_b, idx.tolist(), list(range(ne * self.n_b))), 1.0)
+    def __init__(self, group, n: int, nd: int, q, v, acc, d):
+        self.group, self.n, self.nd = group, n, nd
+        self.n_b, self.ne = group.dofs.shape
+        self.idx = group.dofs.ravel().tolist()
+        self.sp, self.P = _element_scatter(group.dofs, n)
+        gather = lambda x: ca.reshape(x[self.idx], self.ne, self.n_b)  # noqa: E731
+        self.d = d
+        self.inputs = [gather(q), gather(v), gather(acc), group.props(d), ca.DM(group.geometry),
+                       ca.DM(list(group.gravity))]
+        self.S = ca.DM(ca.Sparsity.triplet(n, self.ne * self.n_b, self.idx, list(range(self.ne * self.n_b))), 1.0)
 
     def scatter(self, F):
         """Global vector (n,) from element vectors F (n_e, n_b)."""
@@ -196,6 +198,48 @@ class BeamAssembly:
     def cast(self, K):
         """Global sparse matrix sum_e S_e K_e S_e^T from element matrices K (n_e, n_e n_b)."""
         return ca.sparsity_cast(self.P @ ca.vec(K), self.sp)
+
+    def scatter_design(self, F_d):
+        """Global (n, nd) from element blocks F_d (n_e, nd n_b)."""
+        return ca.reshape(_design_scatter(self.group.dofs, self.n, self.nd) @ ca.vec(F_d), self.n, self.nd)
+
+    def per_element(self, X):
+        """Element blocks (n_e, nd n_b) of a global (n, nd) matrix, block e's column j at nd e + j."""
+        perm = [j * self.n_b + e for e in range(self.n_b) for j in range(self.nd)]
+        return ca.reshape(X[self.idx, :], self.ne, self.n_b * self.nd)[:, perm]
+
+    def props_jacobian(self):
+        """[dprops_1/dd, ..., dprops_nel/dd] (n_props, nd n_el) at the design."""
+        return _props_jacobian(self.group, self.nd)(self.d)
+
+    def residual(self):
+        """sum_e S_e f_e (n,)."""
+        return self.scatter(element_kernels(self.group.element)["r"].map(self.n_b)(*self.inputs))
+
+    def residual_tangent(self, cv, cacc):
+        """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n) sparse), ``K_e = f_q + c_v f_v + c_a f_acc``."""
+        F, K = element_kernels(self.group.element)["rj"].map(self.n_b)(*self.inputs, cv, cacc)
+        return self.scatter(F), self.cast(K)
+
+
+def assemblies(system, q, v, acc, d) -> list:
+    """A :class:`GroupAssembly` per element group of ``system`` at ``(q, v, acc, d)``."""
+    return [GroupAssembly(g, system.n_dof, system.n_design, q, v, acc, d) for g in system.element_groups()]
+
+
+def elements_residual(system, q, v, acc, d):
+    """sum over the element groups of sum_e S_e f_e (n,), 0 without groups."""
+    return sum((a.residual() for a in assemblies(system, q, v, acc, d)), ca.MX(system.n_dof, 1))
+
+
+def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
+    """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n)) over the element groups (zeros without groups)."""
+    n = system.n_dof
+    r, A = ca.MX(n, 1), ca.MX(n, n)
+    for a in assemblies(system, q, v, acc, d):
+        f, K = a.residual_tangent(cv, cacc)
+        r, A = r + f, A + K
+    return r, A
 
 
 def residual_partials(system) -> ca.Function:
@@ -211,12 +255,10 @@ def residual_partials(system) -> ca.Function:
     rest_r, rest_jac = rest_kernel(s)
     mu = ca.MX.zeros(m)
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        r = beams.scatter(element_kernels(s.element)["r"].map(beams.n_b)(*beams.inputs)) + r
-        Kq, C, M, Fd = element_derivative_kernel(nd, s.element).map(beams.n_b)(*beams.inputs, _props_jacobian(s)(d))
-        r_d = ca.reshape(_design_scatter(s) @ ca.vec(Fd), n, nd)
-        r_w = ca.horzcat(beams.cast(Kq), beams.cast(C), beams.cast(M), ca.MX(n, 1), r_d) + r_w
+    for a in assemblies(s, q, v, acc, d):
+        r = a.residual() + r
+        Kq, C, M, Fd = element_derivative_kernel(nd, a.group.element).map(a.n_b)(*a.inputs, a.props_jacobian())
+        r_w = ca.horzcat(a.cast(Kq), a.cast(C), a.cast(M), ca.MX(n, 1), a.scatter_design(Fd)) + r_w
     f = ca.Function("ga_residual_w", [q, v, acc, t, d], [r, r_w], ["q", "v", "acc", "t", "d"], ["r", "r_w"])
     system._residual_partials = f
     return f
@@ -233,17 +275,11 @@ def sensitivity_partials(system) -> ca.Function:
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t, d)[0]
     A = rw[:, :n] + cv * rw[:, n:2 * n] + cacc * rw[:, 2 * n:3 * n]
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        n_b = beams.n_b
-        idx = s.beam_dofs().ravel().tolist()
-        # element blocks (6, nd) side by side, block e's column j at nd e + j
-        perm = [j * n_b + e for e in range(n_b) for j in range(nd)]
-        per_element = lambda X: ca.reshape(X[idx, :], beams.ne, n_b * nd)[:, perm]  # noqa: E731
-        K, dF = element_sensitivity_kernel(nd, s.element).map(n_b)(*beams.inputs, cv, cacc, per_element(dV),
-                                                        per_element(dA), _props_jacobian(s)(d))
-        A = beams.cast(K) + A
-        b = ca.reshape(_design_scatter(s) @ ca.vec(dF), n, nd) + b
+    for a in assemblies(s, q, v, acc, d):
+        K, dF = element_sensitivity_kernel(nd, a.group.element).map(a.n_b)(
+            *a.inputs, cv, cacc, a.per_element(dV), a.per_element(dA), a.props_jacobian())
+        A = a.cast(K) + A
+        b = a.scatter_design(dF) + b
     return ca.Function("ga_sens_partials", [q, v, acc, t, d, cv, cacc, dV, dA], [A, b],
                        ["q", "v", "acc", "t", "d", "c_v", "c_a", "dV", "dA"], ["A", "b"])
 
@@ -267,18 +303,11 @@ def step_kernels(system, p) -> list:
     rest_r, rest_jac = rest_kernel(s)
     r_rest, c, phi = rest_r(q1, v1, acc1, mu1, t1, d)
     rw_rest, c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)
-    n_b = len(s.model.beams)
     w = ca.vertcat(q1, v1, acc1, t1, d)
-    if n_b:
-        ek = element_kernels(s.element)
-        beams = BeamAssembly(s, q1, v1, acc1, d)
-        r_only = beams.scatter(ek["r"].map(n_b)(*beams.inputs)) + r_rest
-        F, K = ek["rj"].map(n_b)(*beams.inputs, cv, cacc)
-        r = beams.scatter(F) + r_rest
-        A = bh2 * beams.cast(K)
-    else:
-        r_only = r = r_rest
-        A = 0
+    r_only = elements_residual(s, q1, v1, acc1, d) + r_rest
+    r_el, A_el = elements_residual_tangent(s, q1, v1, acc1, d, cv, cacc)
+    r = r_el + r_rest
+    A = bh2 * A_el
     r_w = residual_partials(s)(q1, v1, acc1, t1, d)[1]
     # Newton kernels: residual, and its Jacobian in z with the element matrices combined
     A = A + bh2 * (rw_rest[:, :n] + cv * rw_rest[:, n:2 * n] + cacc * rw_rest[:, 2 * n:3 * n]) + c_qmt[:, :n]

@@ -3,13 +3,48 @@
 :func:`casmbs.fem.assembly.assemble` builds it from a planar :class:`~casmbs.fem.model.Model`, or from
 a :class:`~casmbs.fem.model3d.SpatialModel` through :func:`casmbs.fem.assembly3d.assemble3d`; the
 functions and their meanings are the same in both (see :mod:`casmbs.fem.assembly`).
+
+The simulator assembles the finite elements element by element (:mod:`casmbs.dynamics.step_kernels`)
+from the system's element groups (:class:`ElementGroup`, :meth:`System.element_groups`): today one
+group, the beams (``beam2d`` planar, ``beam3d`` spatial); the residual splits as::
+
+    r(q, v, acc, t, d) = sum_groups sum_e S_e f_e(q_e, v_e, acc_e, props_e(d), geometry_e, g)
+                         + residual_rest(q, v, acc, t, d)
+
+:meth:`System.expanded` is the same system with no groups and ``residual_rest = residual`` (every
+element expanded in the model-level SX graph): the reference the element path must equal.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+
+
+@dataclass(frozen=True)
+class ElementGroup:
+    """Elements of one kind, assembled element by element by the simulator's step kernels.
+
+    ``element`` names the element module (a key of
+    :data:`casmbs.dynamics.step_kernels.ELEMENTS`) whose ``functions()["forces"]``
+    ``(q_e, v_e, acc_e, props, geometry, g) -> (f_int, f_ine, f_ext)`` is the kernel; ``dofs``
+    (n_el, n_e) the global coordinates of each element; ``props`` the function
+    ``d -> (n_props, n_el)`` of the design; ``geometry`` (n_geo, n_el) the constant reference input;
+    ``gravity`` the model's gravity vector."""
+
+    name: str
+    element: str
+    dofs: np.ndarray
+    props: ca.Function
+    geometry: np.ndarray
+    gravity: tuple
+
+    @property
+    def size(self) -> int:
+        """The number of elements."""
+        return int(self.dofs.shape[0])
 
 
 @dataclass
@@ -45,6 +80,22 @@ class System:
     element: str = "beam2d"
     #: the element's constant reference ``geometry`` input per beam (columns); None: the planar offsets
     element_geometry: np.ndarray | None = None
+    #: the element groups of the step kernels; None: the beams' group (:meth:`element_groups`)
+    groups: tuple | None = None
+
+    def element_groups(self) -> tuple:
+        """The :class:`ElementGroup` s assembled element by element: ``groups``, else the beams (if any)."""
+        if self.groups is not None:
+            return self.groups
+        if not self.model.beams:
+            return ()
+        return (ElementGroup("beams", self.element, self.beam_dofs(), self.element_props, self.beam_offsets(),
+                             tuple(float(x) for x in self.model.gravity)),)
+
+    def expanded(self) -> "System":
+        """This system with no element groups and ``residual_rest = residual``: every element in the
+        model-level SX graph (the reference of the element path)."""
+        return dataclasses.replace(self, residual_rest=self.residual, groups=())
 
     def beam_dofs(self) -> np.ndarray:
         """(n_beams, n_e) global dof indices of each beam's nodal coordinates (n_e = 6 planar, 14 spatial)."""
