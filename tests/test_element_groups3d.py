@@ -1,0 +1,105 @@
+"""The 3-D beams on the element path (issue 25; casmbs.dynamics.step_kernels): each beam3d element
+gathered from the global coordinates, one mapped kernel, scattered sparse, equals the reference
+path with every element expanded in the model-level SX graph (``System.expanded()``): the step
+kernels at a random state, the trajectories and the discrete-adjoint sensitivities, on the planar
+robot's 3-D twin and on the spatial robot (SMALL variants, the CasADi VM)."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from casmbs.design.problem import load_problem_module
+from casmbs.dynamics import genalpha, step_kernels
+from casmbs.dynamics.simulate import Simulator, uniform_grid
+from casmbs.fem.assembly3d import assemble3d
+from casmbs.fem.planar_twin import spatial_twin
+
+from conftest import ROOT
+
+TRAJECTORY_RTOL = 1e-10
+KERNEL_RTOL = 1e-12
+T_TWIN = 0.02    # s, 10 steps of the robot's SMALL h
+
+
+@pytest.fixture(scope="module")
+def spatial_robot():
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    return mod.build(**mod.SMALL)
+
+
+def _twin(robot):
+    pb = robot.build(**robot.SMALL, design_elements=1, hinge_a_drive="elbow_motor")
+    return pb, assemble3d(spatial_twin(pb.model))
+
+
+def _random_point(system, seed):
+    rng = np.random.default_rng(seed)
+    n, m = system.n_dof, system.n_con
+    z = np.concatenate([system.q_ref + 1e-2 * rng.normal(size=n), 1e-3 * rng.normal(size=m)])
+    par = np.concatenate([system.q_ref, 0.3 * rng.normal(size=3 * n), [0.01, 2e-3],
+                          0.04 + 0.01 * rng.random(system.n_design)])
+    return z, par, rng
+
+
+def _kernels_equal_the_expanded_ones(kernels, system, seed):
+    """R (both kernels), R_z (both) and R_par (one random direction) of the element path ``kernels[0]``
+    against the expanded ones ``kernels[1]`` at a random state."""
+    z, par, rng = _random_point(system, seed)
+    dz, dpar = rng.normal(size=z.size), rng.normal(size=par.size)
+    out = []
+    for G, Jz, Jg in kernels:
+        Jzv, R = (np.asarray(a) for a in Jz(z, par))
+        Jzz, Jpp = (np.asarray(a) for a in Jg(z, par, 0))
+        out.append([np.asarray(G(z, par)), R, Jzv, Jzz @ dz, Jpp @ dpar])
+    assert np.abs(out[1][3]).max() > 0 and np.abs(out[1][4]).max() > 0
+    for got, want in zip(*out):
+        np.testing.assert_allclose(got, want, rtol=0, atol=KERNEL_RTOL * np.abs(want).max())
+
+
+def _simulators(system, pb, grid, **kw):
+    return [Simulator(s, grid, rho_inf=pb.rho_inf, start=pb.start, compile=False, **kw)
+            for s in (system, system.expanded())]
+
+
+def _kernels(sim):
+    return [*sim._kernels, sim.step_jacobian]
+
+
+def test_twin_kernels_and_trajectory_equal_the_expanded_path(robot):
+    """The planar robot's 3-D twin (2 beams, 10 steps): kernels at a random state to 1e-12, the
+    trajectory to 1e-10 of its largest coordinate."""
+    pb, system = _twin(robot)
+    assert [g.element for g in system.element_groups()] == ["beam3d"] and system.expanded().element_groups() == ()
+    sims = _simulators(system, pb, uniform_grid(pb.h, T_TWIN), stepper="newton")
+    _kernels_equal_the_expanded_ones([_kernels(s) for s in sims], system, 5)
+    fast, ref = (s.run(pb.design0) for s in sims)
+    assert fast.stats["path"] == ref.stats["path"] == "fast"
+    scale = np.abs(ref.q).max()
+    assert np.abs(ref.q[-1] - ref.q[0]).max() > 1e-4 * scale      # the arm has moved
+    np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=TRAJECTORY_RTOL * scale)
+
+
+def test_spatial_robot_step_kernels_equal_the_expanded_residual(spatial_robot):
+    system = assemble3d(spatial_robot.model)
+    p = genalpha.parameters(0.5)
+    _kernels_equal_the_expanded_ones([step_kernels.step_kernels(s, p) for s in (system, system.expanded())],
+                                     system, 7)
+
+
+@pytest.mark.slow
+def test_spatial_robot_trajectory_and_adjoint_equal_the_expanded_path(spatial_robot):
+    """The trajectory and the discrete-adjoint eq22 Jacobian (the adjoint sweep's element tangents):
+    50 s on a loaded machine."""
+    from casmbs.design.sensitivities import ConstraintSensitivities
+
+    pb = spatial_robot
+    system = assemble3d(pb.model)
+    sims = _simulators(system, pb, pb.time_grid(pb.formulation("eq22").t_end))
+    d = np.array([0.045, 0.035])
+    fast, ref = (s.run(d) for s in sims)
+    scale = np.abs(ref.q).max()
+    np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=TRAJECTORY_RTOL * scale)
+    J = [ConstraintSensitivities(pb, "eq22", sim=s).jacobian(d, "discrete_adjoint") for s in sims]
+    assert np.abs(J[1]).min() > 1e-4
+    np.testing.assert_allclose(J[0], J[1], rtol=0, atol=TRAJECTORY_RTOL * np.abs(J[1]).max())
