@@ -28,7 +28,9 @@ def spatial_robot():
     return mod.build(**mod.SMALL)
 
 
-def _twin(robot):
+@pytest.fixture(scope="module")
+def twin(robot):
+    """(problem, System) of the SMALL robot's 3-D twin, one design element per link (2 beams)."""
     pb = robot.build(**robot.SMALL, design_elements=1, hinge_a_drive="elbow_motor")
     return pb, assemble3d(spatial_twin(pb.model))
 
@@ -66,10 +68,10 @@ def _kernels(sim):
     return [*sim._kernels, sim.step_jacobian]
 
 
-def test_twin_kernels_and_trajectory_equal_the_expanded_path(robot):
+def test_twin_kernels_and_trajectory_equal_the_expanded_path(twin):
     """The planar robot's 3-D twin (2 beams, 10 steps): kernels at a random state to 1e-12, the
     trajectory to 1e-10 of its largest coordinate."""
-    pb, system = _twin(robot)
+    pb, system = twin
     assert [g.element for g in system.element_groups()] == ["beam3d"] and system.expanded().element_groups() == ()
     sims = _simulators(system, pb, uniform_grid(pb.h, T_TWIN), stepper="newton")
     _kernels_equal_the_expanded_ones([_kernels(s) for s in sims], system, 5)
@@ -103,3 +105,23 @@ def test_spatial_robot_trajectory_and_adjoint_equal_the_expanded_path(spatial_ro
     J = [ConstraintSensitivities(pb, "eq22", sim=s).jacobian(d, "discrete_adjoint") for s in sims]
     assert np.abs(J[1]).min() > 1e-4
     np.testing.assert_allclose(J[0], J[1], rtol=0, atol=TRAJECTORY_RTOL * np.abs(J[1]).max())
+
+
+def test_several_element_groups_add_up(twin):
+    """The twin's beams split into one group per beam (two kernels' worth of gathers and scatters)
+    give the step kernels of the single beams group: the groups are summed, each with its own dof
+    table, props(d) and geometry (the place of a further element kind)."""
+    import dataclasses
+
+    from casmbs.fem.system import ElementGroup
+
+    _, system = twin
+    (beams,) = system.element_groups()
+    assert beams.size == 2
+    d = ca.SX.sym("d", system.n_design)
+    split = tuple(ElementGroup(f"beam {e}", beams.element, beams.dofs[[e]],
+                               ca.Function(f"props_{e}", [d], [beams.props(d)[:, e]]), beams.geometry[:, [e]],
+                               beams.gravity) for e in range(beams.size))
+    p = genalpha.parameters(0.5)
+    kernels = [step_kernels.step_kernels(s, p) for s in (dataclasses.replace(system, groups=split), system)]
+    _kernels_equal_the_expanded_ones(kernels, system, 11)

@@ -25,9 +25,21 @@ holds the element kernel once and a loop over the beams: 0.2 MB for any mesh
 instead of 3 MB (4 beams) to 7.4 MB (8 beams) for the expanded SX graph.
 The two kernels equal the expanded ones to round-off (tests/test_codegen.py).
 
-The element is ``System.element`` (:data:`ELEMENTS`): ``beam2d`` (6 coordinates per beam) or, for a
-spatial system (:mod:`casmbs.fem.assembly3d`), ``beam3d`` (14); every kernel and scatter is sized from
-the element's ``forces`` function, so the planar and spatial systems share this code.
+The elements come in groups (:class:`casmbs.fem.system.ElementGroup`, ``System.element_groups()``):
+each a kernel (:data:`ELEMENTS`: ``beam2d``, 6 coordinates per beam, or, for a spatial system
+(:mod:`casmbs.fem.assembly3d`), ``beam3d``, 14), its dof table, its properties ``props(d)`` and its
+reference geometry; :class:`GroupAssembly` gathers, maps and scatters one group, and every kernel
+and scatter is sized from the element's ``forces`` function, so the planar and spatial systems (and
+a further element kind, given its ``forces``) share this code::
+
+    r = sum_groups sum_e S_e f_e + r_rest,    R_z's top-left block = beta h^2 (sum_groups sum_e S_e K_e S_e^T + K_rest) + ...
+
+``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
+the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups3d.py
+spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
+mesh: beam3d's ``forces`` is 10 k instructions (beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.21 M
+and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.32 M, each once in the C whatever the
+number of beams (13 MB with the chord driver).
 """
 from __future__ import annotations
 
@@ -46,9 +58,6 @@ _CSE = {"cse": True}
 #: instructions); beam3d's kernels (36 k instructions for its forces, 0.8 M for f and K) take minutes
 #: to merge, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
-#: how the beam3d step kernels form the element tangent (``BEAM3D_TANGENT``, read when a kernel is built)
-BEAM3D_TANGENTS = ("ad",)
-BEAM3D_TANGENT = "ad"
 
 
 def _options(element: str) -> dict:
