@@ -144,7 +144,7 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
     nx = x.numel()
     H = ca.hessian(ca.dot(mu, system.residual_rest(q, v, acc, t, d)), x)[0]
     nb = len(model.beams)
-    if not nb:
+    if not nb or not system.element_groups():     # no beams, or all of them in residual_rest (System.expanded)
         return H
     if system.element != "beam2d":     # a spatial system: the AD Hessian of its beams' residual
         r_beams = system.residual(q, v, acc, t, d) - system.residual_rest(q, v, acc, t, d)

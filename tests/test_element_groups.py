@@ -1,4 +1,4 @@
-"""The 3-D beams on the element path (issue 25; casmbs.dynamics.step_kernels): each beam3d element
+"""Element groups; the 3-D beams on the element path (issue 25; casmbs.dynamics.step_kernels): each beam3d element
 gathered from the global coordinates, one mapped kernel, scattered sparse, equals the reference
 path with every element expanded in the model-level SX graph (``System.expanded()``): the step
 kernels at a random state, the trajectories and the discrete-adjoint sensitivities, on the planar
@@ -125,3 +125,24 @@ def test_several_element_groups_add_up(twin):
     p = genalpha.parameters(0.5)
     kernels = [step_kernels.step_kernels(s, p) for s in (dataclasses.replace(system, groups=split), system)]
     _kernels_equal_the_expanded_ones(kernels, system, 11)
+
+
+def test_lagrangian_hessian_of_the_expanded_system_counts_each_beam_once():
+    """``System.expanded()`` holds the beams in ``residual_rest``: the Hessian of ``mu^T r`` is the
+    system's, not twice its beams' part (a planar cantilever of 2 beams, the element Hessians)."""
+    from casmbs.fem.assembly import assemble
+    from casmbs.fem.residual_hessian import lagrangian_hessian
+
+    from conftest import cantilever_model
+
+    system = assemble(cantilever_model(2, tip_mass=1.0))
+    n, nd = system.n_dof, system.n_design
+    x = ca.SX.sym("x", 3 * n + nd)
+    q, v, acc, d = x[:n], x[n:2 * n], x[2 * n:3 * n], x[3 * n:]
+    rng = np.random.default_rng(2)
+    mu = ca.DM(rng.normal(size=n))
+    H = [ca.Function("H", [x], [lagrangian_hessian(s, x, q, v, acc, 0.1, d, mu)]) for s in (system, system.expanded())]
+    point = np.concatenate([system.q_ref + 1e-2 * rng.normal(size=n), rng.normal(size=2 * n), [0.05]])
+    want = np.asarray(H[0](point))
+    assert np.abs(want).max() > 0
+    np.testing.assert_allclose(np.asarray(H[1](point)), want, rtol=0, atol=1e-12 * np.abs(want).max())
