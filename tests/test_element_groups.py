@@ -146,3 +146,28 @@ def test_lagrangian_hessian_of_the_expanded_system_counts_each_beam_once():
     want = np.asarray(H[0](point))
     assert np.abs(want).max() > 0
     np.testing.assert_allclose(np.asarray(H[1](point)), want, rtol=0, atol=1e-12 * np.abs(want).max())
+
+
+def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smaller():
+    """``beam3d_residual`` (one reverse sweep, casmbs.fem.beam3d.step_residual) against
+    ``f_ine + f_int - f_ext`` of ``beam3d_forces`` at random states, some with local rotations on the
+    series side of the log and exp maps, to 1e-12 of the largest force; and the step kernel it gives
+    (f_e, K_e) below 0.18 M instructions (0.21 M from the forces; measured 0.16 M)."""
+    from casmbs.fem import beam3d
+
+    fns = beam3d.functions()
+    rng = np.random.default_rng(4)
+    for k in range(6):
+        scale = 1e-5 if k % 2 else 0.3          # small: both local rotations below the series switch
+        p1 = beam3d.quaternion_z(0.2) + scale * rng.normal(size=4)
+        p2 = beam3d.quaternion_z(0.2) + scale * rng.normal(size=4)
+        x2 = np.array([0.3, 0.0, 0.0]) @ beam3d.rotation_matrix(beam3d.quaternion_z(0.2)).T
+        q = np.concatenate([[0.1, 0.2, 0.0], p1, x2 + [0.1, 0.2, 0.0] + scale * rng.normal(size=3), p2])
+        geometry = beam3d.reference_geometry([0, 0, 0], [0.3, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0])
+        props = np.concatenate([[7e7, 3e3, 4e3, 4e3, 1e-7, 1e-7, 2.5, 1e-3, 5e-4, 5e-4], [0.3]])
+        v, acc, g = rng.normal(size=14), rng.normal(size=14), np.array([0.0, -9.81, 1.0])
+        fi, fa, fe = (np.asarray(a).ravel() for a in fns["forces"](q, v, acc, props, geometry, g))
+        want = fa + fi - fe
+        got = np.asarray(fns["residual"](q, v, acc, props, geometry, g)).ravel()
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
+    assert step_kernels.element_kernels("beam3d")["rj"].n_instructions() < 180_000

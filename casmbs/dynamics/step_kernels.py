@@ -37,9 +37,10 @@ a further element kind, given its ``forces``) share this code::
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups3d.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
-mesh: beam3d's ``forces`` is 10 k instructions (beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.21 M
-and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.32 M, each once in the C whatever the
-number of beams (13 MB with the chord driver).
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 7.6 k instructions against
+10 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.16 M (0.21 M from
+``forces``) and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.25 M, each once in the C
+whatever the number of beams.
 """
 from __future__ import annotations
 
@@ -49,14 +50,15 @@ import numpy as np
 from . import genalpha
 from ..fem import beam2d, beam3d
 
-#: the beam elements by ``System.element``: each module's ``functions()["forces"]`` is the element kernel
+#: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
+#: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel
 ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (36 k instructions for its forces, 0.8 M for f and K) take minutes
-#: to merge, so they are built without
+#: instructions); beam3d's kernels (7.6 k instructions for its residual, 0.16 M for f and K) take
+#: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
 
@@ -73,6 +75,16 @@ def _element_symbols(element: str) -> tuple:
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
 
 
+def _element_residual(element: str, q, v, acc, props, off, g):
+    """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
+    (beam3d: one reverse sweep, 24 % fewer instructions), else the sum of its ``forces``."""
+    fns = ELEMENTS[element].functions()
+    if "residual" in fns:
+        return fns["residual"](q, v, acc, props, off, g)
+    f_int, f_ine, f_ext = fns["forces"](q, v, acc, props, off, g)
+    return f_ine + f_int - f_ext
+
+
 def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac_<nd>(q, v, acc, props, offsets, g, P_d) -> (df_e/dq, df_e/dv, df_e/dacc, df_e/dprops P_d)``
 
@@ -81,8 +93,7 @@ def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         Pd = ca.SX.sym("P_d", props.numel(), nd)
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
+        f = _element_residual(element, q, v, acc, props, off, g)
         outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc)] + [ca.densify(ca.jacobian(f, props) @ Pd)]
         _ELEMENT[key] = ca.Function(f"{element}_step_jac_{nd}", [q, v, acc, props, off, g, Pd], outs,
                                     ["q", "v", "acc", "props", "offsets", "g", "P_d"], ["f_q", "f_v", "f_acc", "f_d"],
@@ -101,12 +112,12 @@ def element_sensitivity_kernel(nd: int, element: str = "beam2d") -> ca.Function:
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
         dV, dA, Pd = ca.SX.sym("dV", ne, nd), ca.SX.sym("dA", ne, nd), ca.SX.sym("P_d", props.numel(), nd)
         dq = ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
-        fi, fa, fe = forces(q, v, acc, props, off, g)
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
+        f = _element_residual(element, q, v, acc, props, off, g)
         # the (6, 18) Jacobian times the nd directions: 27k instructions at nd = 40 against 72k for nd
         # forward directions (jtimes)
-        dF = ca.jacobian(fa + fi - fe, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
+        dF = ca.jacobian(f, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
         _ELEMENT[key] = ca.Function(f"{element}_sens_{nd}", [q, v, acc, props, off, g, cv, cacc, dV, dA, Pd],
                                     [ca.densify(K), ca.densify(dF)],
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a", "dV", "dA", "P_d"],
@@ -123,12 +134,11 @@ def element_kernels(element: str = "beam2d") -> dict:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
+        f = _element_residual(element, q, v, acc, props, off, g)
         # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq)
         dq = ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
         names = ["q", "v", "acc", "props", "offsets", "g"]
         # common subexpressions merged: 26 % fewer instructions in beam2d_step
         _ELEMENT[key] = {
