@@ -75,11 +75,17 @@ def _element_symbols(element: str) -> tuple:
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
 
 
+#: use an element's ``functions()["residual"]`` where it has one (False: the sum of its ``forces``, the
+#: former kernels; scripts/bench_spatial.py ``--kernel both`` measures the two)
+ELEMENT_RESIDUAL = True
+
+
 def _element_residual(element: str, q, v, acc, props, off, g):
     """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
-    (beam3d: one reverse sweep, 24 % fewer instructions), else the sum of its ``forces``."""
+    (beam3d: one reverse sweep, 24 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
+    its ``forces``."""
     fns = ELEMENTS[element].functions()
-    if "residual" in fns:
+    if ELEMENT_RESIDUAL and "residual" in fns:
         return fns["residual"](q, v, acc, props, off, g)
     f_int, f_ine, f_ext = fns["forces"](q, v, acc, props, off, g)
     return f_ine + f_int - f_ext
@@ -89,7 +95,7 @@ def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac_<nd>(q, v, acc, props, offsets, g, P_d) -> (df_e/dq, df_e/dv, df_e/dacc, df_e/dprops P_d)``
 
     with ``P_d = dprops/dd`` (n_props, nd) of the beam (SX, built once per nd and element)."""
-    key = ("jac", nd, element)
+    key = ("jac", nd, element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         Pd = ca.SX.sym("P_d", props.numel(), nd)
@@ -105,7 +111,7 @@ def element_sensitivity_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     """``<element>_sens_<nd>(q, v, acc, props, offsets, g, c_v, c_a, dV, dA, P_d) -> (K_e, dF_e)``: the Newton
     matrix ``K_e`` of :func:`element_kernels` and ``dF_e = f_v dV + f_acc dA + f_props P_d`` (n_e, nd),
     (SX, built once per nd and element)."""
-    key = ("sens", nd, element)
+    key = ("sens", nd, element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
@@ -129,7 +135,7 @@ def element_kernels(element: str = "beam2d") -> dict:
     """``<element>_step_r(q, v, acc, props, offsets, g) -> f_e`` and
     ``<element>_step(q, v, acc, props, offsets, g, c_v, c_a) -> (f_e, K_e)`` (SX, built once per process
     and element)."""
-    key = ("step", element)
+    key = ("step", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()

@@ -1,0 +1,169 @@
+"""Speed targets of issue 25 in one process: the 3-D beams on the element-kernel fast path.
+
+Printed, each as a ratio of median run times in the same process (the compiled chord stepper,
+``compile=True``; build and compile times apart):
+
+* the planar robot's 3-D twin (problems/robot_2dof.py with ``hinge_a_drive=elbow_motor``,
+  :func:`casmbs.fem.planar_twin.spatial_twin`) against the planar simulation (target <= 3x);
+* the spatial robot (problems/spatial_robot.py) at n_sub = 2, 4, 8 against n_sub = 1
+  (targets <= 2.5, 5, 10x);
+* the spatial robot's nested-adjoint gradient (the eq22 Jacobian by the discrete adjoint) in
+  simulations (target <= 10).
+
+``--kernel`` picks the beam3d element kernel: ``residual`` (the default, ``beam3d_residual``: the force in
+one reverse sweep, 7.6 k instructions, its step kernel 0.16 M) or ``forces`` (the sum of
+``beam3d_forces``, 10 k and 0.21 M: the kernels before, :data:`casmbs.dynamics.step_kernels.ELEMENT_RESIDUAL`);
+``--kernel both`` measures the two in one process (before / after). ``--path`` picks how the 3-D beams reach the step kernels: ``element`` (the default: the element
+groups, one beam3d kernel mapped over the beams, :mod:`casmbs.dynamics.step_kernels`) or
+``expanded`` (``System.expanded()``: every element in the model-level SX graph, the reference);
+``--path both`` runs the twin and the gradient both ways in one process (the mesh line only on the
+element path: the expanded graphs of 16 and 32 beams take too long to build). ``--vm`` runs the
+kernels through the CasADi virtual machine (``compile=False``) instead of compiled C: the 3-D kernels'
+C (13 MB with the chord driver) takes minutes to compile on a loaded machine.
+
+    python scripts/bench_spatial.py                       # t_end 0.2 s, element path, compiled
+    python scripts/bench_spatial.py --t-end 0.5 --repeat 5 --kernel both --only twin
+    python scripts/bench_spatial.py --only twin --vm      # twin, mesh or gradient
+"""
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from casmbs.design.problem import load_problem_module  # noqa: E402
+from casmbs.dynamics import step_kernels  # noqa: E402
+from casmbs.dynamics.simulate import Simulator, uniform_grid  # noqa: E402
+from casmbs.fem.assembly import assemble  # noqa: E402
+from casmbs.fem.assembly3d import assemble3d  # noqa: E402
+from casmbs.fem.planar_twin import spatial_twin  # noqa: E402
+
+TWIN_TARGET = 3.0
+MESH_TARGETS = {2: 2.5, 4: 5.0, 8: 10.0}
+GRADIENT_TARGET = 10.0
+
+
+def median_run(sim, design, repeat: int) -> tuple:
+    """(median wall s, median CPU s, trajectory) of ``repeat`` runs after one untimed run."""
+    sim.run(design)
+    wall, cpu, traj = [], [], None
+    for _ in range(repeat):
+        t0, c0 = time.perf_counter(), time.process_time()
+        traj = sim.run(design)
+        wall.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    if traj.stats["path"] != "fast":
+        raise SystemExit(f"not on the fast path: {traj.stats}")
+    return statistics.median(wall), statistics.median(cpu), traj
+
+
+OPTIONS = {"compile": True, "path": "element"}
+
+
+def prepared(system):
+    """``system`` on the chosen path (``OPTIONS["path"]``)."""
+    return system.expanded() if OPTIONS["path"] == "expanded" else system
+
+
+def simulator(system, pb, grid):
+    comp = OPTIONS["compile"]
+    sim = Simulator(prepared(system), grid, rho_inf=pb.rho_inf, start=pb.start, compile=comp,
+                    stepper="chord" if comp else "newton")
+    if comp and not sim.compiled:
+        raise SystemExit(f"kernels not compiled: {sim.compile_info.message}")
+    return sim
+
+
+def line(label: str, sim, wall: float, cpu: float) -> str:
+    return (f"  {label:<28} run {wall:8.3f} s (CPU {cpu:8.3f})  build {sim.build_time_s:6.1f} s  "
+            f"compile {sim.compile_time_s:6.1f} s")
+
+
+def twin_ratio(t_end: float, repeat: int) -> float:
+    robot = load_problem_module(str(ROOT / "problems" / "robot_2dof.py"))
+    pb = robot.build(hinge_a_drive="elbow_motor")
+    grid = uniform_grid(pb.h, t_end)
+    planar = simulator(assemble(pb.model), pb, grid)
+    wp, cp, tp = median_run(planar, pb.design0, repeat)
+    print(line(f"planar robot ({len(grid) - 1} steps)", planar, wp, cp), flush=True)
+    twin = simulator(assemble3d(spatial_twin(pb.model)), pb, grid)
+    wt, ct, tt = median_run(twin, pb.design0, repeat)
+    print(line("its 3-D twin", twin, wt, ct), flush=True)
+    gap = max(np.abs(tp.dof(f"{n}.{c}") - tt.dof(f"{n}.{c}")).max() for n in pb.model.nodes for c in "xy")
+    print(f"  twin - planar: max |dx|, |dy| {gap:.2e} m")
+    print(f"  twin / planar: {wt / wp:.2f}x wall, {ct / cp:.2f}x CPU (target <= {TWIN_TARGET:g}x)")
+    return ct / cp
+
+
+def mesh_ratios(t_end: float, repeat: int) -> dict:
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    cpu = {}
+    for ns in (1, *MESH_TARGETS):
+        pb = mod.build(n_sub=ns, t_end=t_end)
+        grid = uniform_grid(pb.h, t_end)
+        sim = simulator(assemble3d(pb.model), pb, grid)
+        w, c, _ = median_run(sim, pb.design0, repeat)
+        cpu[ns] = c
+        print(line(f"spatial robot n_sub {ns} ({len(grid) - 1} steps)", sim, w, c), flush=True)
+    for ns, target in MESH_TARGETS.items():
+        print(f"  n_sub {ns} / n_sub 1: {cpu[ns] / cpu[1]:.2f}x CPU (target <= {target:g}x)")
+    return cpu
+
+
+def gradient_cost(t_end: float, repeat: int) -> float:
+    from casmbs.design.sensitivities import ConstraintSensitivities
+
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    pb = mod.build(t_end=t_end)
+    sim = simulator(assemble3d(pb.model), pb, uniform_grid(pb.h, t_end))
+    _, c_sim, _ = median_run(sim, pb.design0, repeat)
+    ev = ConstraintSensitivities(pb, "eq22", sim=sim)
+    d = np.asarray(pb.design0, dtype=float)
+    ev.jacobian(d, "discrete_adjoint")                  # build (and first call) not timed
+    cpu = []
+    for _ in range(repeat):
+        c0 = time.process_time()
+        ev.jacobian(d, "discrete_adjoint")
+        cpu.append(time.process_time() - c0)
+    ratio = statistics.median(cpu) / c_sim
+    print(f"  nested-adjoint eq22 Jacobian ({len(d)} variables, {ev.n_instants} values): {statistics.median(cpu):.3f} s CPU = "
+          f"{ratio:.2f} simulations (target <= {GRADIENT_TARGET:g})")
+    return ratio
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--t-end", type=float, default=0.2, help="horizon of every run, s (default 0.2)")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--path", default="element", choices=("element", "expanded", "both"))
+    ap.add_argument("--kernel", default="residual", choices=("residual", "forces", "both"))
+    ap.add_argument("--vm", action="store_true", help="the CasADi VM (compile=False), the Newton stepper")
+    ap.add_argument("--only", choices=("twin", "mesh", "gradient"))
+    a = ap.parse_args(argv)
+    OPTIONS["compile"] = not a.vm
+    paths = ("expanded", "element") if a.path == "both" else (a.path,)
+    kernels = ("forces", "residual") if a.kernel == "both" else (a.kernel,)
+    for path in paths:
+        for kernel in kernels if path == "element" else ("forces",):
+            OPTIONS["path"] = path
+            step_kernels.ELEMENT_RESIDUAL = kernel == "residual"
+            print(f"3-D beams: {path} path, {kernel if path == 'element' else 'forces'} kernel, "
+                  f"{'VM (Newton stepper)' if a.vm else 'compiled (chord stepper)'}, t_end {a.t_end:g} s", flush=True)
+            if a.only in (None, "twin"):
+                twin_ratio(a.t_end, a.repeat)
+            if a.only in (None, "mesh") and (path == "element" or a.path == "expanded"):
+                mesh_ratios(a.t_end, a.repeat)
+            if a.only in (None, "gradient"):
+                gradient_cost(a.t_end, a.repeat)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
