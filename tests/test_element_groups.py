@@ -82,7 +82,10 @@ def test_twin_kernels_and_trajectory_equal_the_expanded_path(twin):
     np.testing.assert_allclose(fast.q, ref.q, rtol=0, atol=TRAJECTORY_RTOL * scale)
 
 
+@pytest.mark.slow
 def test_spatial_robot_step_kernels_equal_the_expanded_residual(spatial_robot):
+    """The spatial robot (4 beams, a rigid turret, 2 design variables): 16 s on a loaded machine;
+    the twin's test covers the same path in the default suite."""
     system = assemble3d(spatial_robot.model)
     p = genalpha.parameters(0.5)
     _kernels_equal_the_expanded_ones([step_kernels.step_kernels(s, p) for s in (system, system.expanded())],
