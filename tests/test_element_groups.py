@@ -151,11 +151,11 @@ def test_lagrangian_hessian_of_the_expanded_system_counts_each_beam_once():
     np.testing.assert_allclose(np.asarray(H[1](point)), want, rtol=0, atol=1e-12 * np.abs(want).max())
 
 
-def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smaller():
+def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smaller(monkeypatch):
     """``beam3d_residual`` (one reverse sweep, casmbs.fem.beam3d.step_residual) against
     ``f_ine + f_int - f_ext`` of ``beam3d_forces`` at random states, some with local rotations on the
     series side of the log and exp maps, to 1e-12 of the largest force; and the step kernel it gives
-    (f_e, K_e) below 0.18 M instructions (0.21 M from the forces; measured 0.16 M)."""
+    (f_e, K_e) below 0.85 of the one from the forces (measured 0.17 M against 0.23 M)."""
     from casmbs.fem import beam3d
 
     fns = beam3d.functions()
@@ -173,4 +173,8 @@ def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smalle
         want = fa + fi - fe
         got = np.asarray(fns["residual"](q, v, acc, props, geometry, g)).ravel()
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.abs(want).max())
-    assert step_kernels.element_kernels("beam3d")["rj"].n_instructions() < 180_000
+    size = {}
+    for flag in (True, False):
+        monkeypatch.setattr(step_kernels, "ELEMENT_RESIDUAL", flag)
+        size[flag] = step_kernels.element_kernels("beam3d")["rj"].n_instructions()
+    assert size[True] < 0.85 * size[False], size

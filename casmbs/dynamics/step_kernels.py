@@ -37,10 +37,12 @@ a further element kind, given its ``forces``) share this code::
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups3d.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
-mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 7.6 k instructions against
-10 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.16 M (0.21 M from
-``forces``) and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.25 M, each once in the C
-whatever the number of beams.
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
+10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
+``forces``) and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.29 M at 4 design variables
+(0.32 M), each once in the C whatever the number of beams: 10.8 MB of C for the spatial robot's three
+step kernels (13.1 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
+compiles only with ``compile=True``.
 """
 from __future__ import annotations
 
@@ -57,7 +59,7 @@ ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (7.6 k instructions for its residual, 0.16 M for f and K) take
+#: instructions); beam3d's kernels (8 k instructions for its residual, 0.17 M for f and K) take
 #: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
@@ -82,7 +84,7 @@ ELEMENT_RESIDUAL = True
 
 def _element_residual(element: str, q, v, acc, props, off, g):
     """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
-    (beam3d: one reverse sweep, 24 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
+    (beam3d: one reverse sweep, 25 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
     its ``forces``."""
     fns = ELEMENTS[element].functions()
     if ELEMENT_RESIDUAL and "residual" in fns:

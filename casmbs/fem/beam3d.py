@@ -346,8 +346,8 @@ def step_residual(q, v, acc, props, geometry, g):
 
     (``U`` of the local deformations, ``u_l`` kept apart for its cancellation-free form), with
     ``ell_dd = d(J_ell v)/d(q, v) (v, acc)`` (one forward sweep through ``ell_d``). The same force as
-    the three of ``forces`` to round-off, in 7.6 k instructions instead of 10 k, and its Newton
-    tangent in 0.16 M instead of 0.21 M: the simulator's element kernel
+    the three of ``forces`` to round-off, in 8.0 k instructions instead of 10.6 k, and its Newton
+    tangent in 0.17 M instead of 0.23 M: the simulator's element kernel
     (:mod:`casmbs.dynamics.step_kernels`)."""
     u_l, th1, th2, l, E = local_deformations(q, props, geometry)
     ell = ca.vertcat(q[0:3], l, ca.reshape(E, 9, 1), th1, th2)
