@@ -35,7 +35,7 @@ a further element kind, given its ``forces``) share this code::
     r = sum_groups sum_e S_e f_e + r_rest,    R_z's top-left block = beta h^2 (sum_groups sum_e S_e K_e S_e^T + K_rest) + ...
 
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
-the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups3d.py
+the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
 mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
 10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
