@@ -25,9 +25,24 @@ holds the element kernel once and a loop over the beams: 0.2 MB for any mesh
 instead of 3 MB (4 beams) to 7.4 MB (8 beams) for the expanded SX graph.
 The two kernels equal the expanded ones to round-off (tests/test_codegen.py).
 
-The element is ``System.element`` (:data:`ELEMENTS`): ``beam2d`` (6 coordinates per beam) or, for a
-spatial system (:mod:`casmbs.fem.assembly3d`), ``beam3d`` (14); every kernel and scatter is sized from
-the element's ``forces`` function, so the planar and spatial systems share this code.
+The elements come in groups (:class:`casmbs.fem.system.ElementGroup`, ``System.element_groups()``):
+each a kernel (:data:`ELEMENTS`: ``beam2d``, 6 coordinates per beam, or, for a spatial system
+(:mod:`casmbs.fem.assembly3d`), ``beam3d``, 14), its dof table, its properties ``props(d)`` and its
+reference geometry; :class:`GroupAssembly` gathers, maps and scatters one group, and every kernel
+and scatter is sized from the element's ``forces`` function, so the planar and spatial systems (and
+a further element kind, given its ``forces``) share this code::
+
+    r = sum_groups sum_e S_e f_e + r_rest,    R_z's top-left block = beta h^2 (sum_groups sum_e S_e K_e S_e^T + K_rest) + ...
+
+``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
+the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
+spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
+10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
+``forces``) and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.29 M at 4 design variables
+(0.32 M), each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
+step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
+compiles only with ``compile=True``.
 """
 from __future__ import annotations
 
@@ -38,14 +53,15 @@ from . import genalpha
 from ..fem import beam2d, beam3d, plane_stress
 from ..fem.assembly import continuum_dof_table
 
-#: the beam elements by ``System.element``: each module's ``functions()["forces"]`` is the element kernel
+#: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
+#: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel
 ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (36 k instructions for its forces, 0.8 M for f and K) take minutes
-#: to merge, so they are built without
+#: instructions); beam3d's kernels (8 k instructions for its residual, 0.17 M for f and K) take
+#: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
 
@@ -62,16 +78,31 @@ def _element_symbols(element: str) -> tuple:
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
 
 
+#: use an element's ``functions()["residual"]`` where it has one (False: the sum of its ``forces``, the
+#: former kernels; scripts/bench_spatial.py ``--kernel both`` measures the two)
+ELEMENT_RESIDUAL = True
+
+
+def _element_residual(element: str, q, v, acc, props, off, g):
+    """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
+    (beam3d: one reverse sweep, 25 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
+    its ``forces``."""
+    fns = ELEMENTS[element].functions()
+    if ELEMENT_RESIDUAL and "residual" in fns:
+        return fns["residual"](q, v, acc, props, off, g)
+    f_int, f_ine, f_ext = fns["forces"](q, v, acc, props, off, g)
+    return f_ine + f_int - f_ext
+
+
 def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac_<nd>(q, v, acc, props, offsets, g, P_d) -> (df_e/dq, df_e/dv, df_e/dacc, df_e/dprops P_d)``
 
     with ``P_d = dprops/dd`` (n_props, nd) of the beam (SX, built once per nd and element)."""
-    key = ("jac", nd, element)
+    key = ("jac", nd, element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         Pd = ca.SX.sym("P_d", props.numel(), nd)
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
+        f = _element_residual(element, q, v, acc, props, off, g)
         outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc)] + [ca.densify(ca.jacobian(f, props) @ Pd)]
         _ELEMENT[key] = ca.Function(f"{element}_step_jac_{nd}", [q, v, acc, props, off, g, Pd], outs,
                                     ["q", "v", "acc", "props", "offsets", "g", "P_d"], ["f_q", "f_v", "f_acc", "f_d"],
@@ -83,19 +114,19 @@ def element_sensitivity_kernel(nd: int, element: str = "beam2d") -> ca.Function:
     """``<element>_sens_<nd>(q, v, acc, props, offsets, g, c_v, c_a, dV, dA, P_d) -> (K_e, dF_e)``: the Newton
     matrix ``K_e`` of :func:`element_kernels` and ``dF_e = f_v dV + f_acc dA + f_props P_d`` (n_e, nd),
     (SX, built once per nd and element)."""
-    key = ("sens", nd, element)
+    key = ("sens", nd, element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
         dV, dA, Pd = ca.SX.sym("dV", ne, nd), ca.SX.sym("dA", ne, nd), ca.SX.sym("P_d", props.numel(), nd)
         dq = ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
-        fi, fa, fe = forces(q, v, acc, props, off, g)
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
+        f = _element_residual(element, q, v, acc, props, off, g)
         # the (6, 18) Jacobian times the nd directions: 27k instructions at nd = 40 against 72k for nd
         # forward directions (jtimes)
-        dF = ca.jacobian(fa + fi - fe, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
+        dF = ca.jacobian(f, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
         _ELEMENT[key] = ca.Function(f"{element}_sens_{nd}", [q, v, acc, props, off, g, cv, cacc, dV, dA, Pd],
                                     [ca.densify(K), ca.densify(dF)],
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a", "dV", "dA", "P_d"],
@@ -107,17 +138,16 @@ def element_kernels(element: str = "beam2d") -> dict:
     """``<element>_step_r(q, v, acc, props, offsets, g) -> f_e`` and
     ``<element>_step(q, v, acc, props, offsets, g, c_v, c_a) -> (f_e, K_e)`` (SX, built once per process
     and element)."""
-    key = ("step", element)
+    key = ("step", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
+        f = _element_residual(element, q, v, acc, props, off, g)
         # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq)
         dq = ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
         names = ["q", "v", "acc", "props", "offsets", "g"]
         # common subexpressions merged: 26 % fewer instructions in beam2d_step
         _ELEMENT[key] = {
@@ -154,23 +184,19 @@ def rest_kernel(system, parametric: bool = False) -> tuple:
                                                ca.jacobian(c, ca.vertcat(q, mu, t)), ca.jacobian(phi, ca.vertcat(q, t))]))
 
 
-def _element_scatter(system):
-    """(global dof indices, flat (n_e n_b), sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros)."""
-    n = system.n_dof
-    table = system.beam_dofs()
+def _element_scatter(table: np.ndarray, n: int):
+    """(sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros) of the dof table (n_el, n_e)."""
     n_b, ne = table.shape
     # entry (i, j) of block e sits at index ne^2 e + ne j + i of vec(K), K = [K_1, ..., K_nb] (ne, ne n_b)
     rows, cols = np.tile(table, (1, ne)).ravel(), np.repeat(table, ne, axis=1).ravel()
     sp = ca.Sparsity.triplet(n, n, rows.tolist(), cols.tolist())
     nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
     P = ca.DM(ca.Sparsity.triplet(sp.nnz(), ne * ne * n_b, nz, list(range(ne * ne * n_b))), 1.0)
-    return table.ravel(), sp, P
+    return sp, P
 
 
-def _design_scatter(system) -> ca.DM:
+def _design_scatter(table: np.ndarray, n: int, nd: int) -> ca.DM:
     """0/1 matrix from vec(F_d), F_d = [F_d1, ..., F_dnb] (n_e, nd n_b), to vec of the global (n, nd) matrix."""
-    n, nd = system.n_dof, system.n_design
-    table = system.beam_dofs()
     ne = table.shape[1]
     rows, cols = [], []
     for e, dofs in enumerate(table):
@@ -181,25 +207,28 @@ def _design_scatter(system) -> ca.DM:
     return ca.DM(ca.Sparsity.triplet(n * nd, ne * nd * len(table), rows, cols), 1.0)
 
 
-def _props_jacobian(system) -> ca.Function:
-    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nb/dd]`` (n_props, nd n_b), SX."""
-    d = ca.SX.sym("d", system.n_design)
-    props = system.element_props(d)
+def _props_jacobian(group, nd: int) -> ca.Function:
+    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nel/dd]`` (n_props, nd n_el), SX."""
+    d = ca.SX.sym("d", nd)
+    props = group.props(d)
     blocks = [ca.densify(ca.jacobian(props[:, e], d)) for e in range(props.size2())]
     return ca.Function("element_props_jac", [d], [ca.horzcat(*blocks)])
 
 
-class BeamAssembly:
-    """The beams' element inputs gathered from global ``(q, v, acc, d)``, and the scatters back."""
+class GroupAssembly:
+    """One element group's inputs gathered from global ``(q, v, acc, d)`` (:class:`casmbs.fem.system.ElementGroup`),
+    its mapped kernels, and the scatters back (vectors, matrices, design derivatives)."""
 
-    def __init__(self, s, q, v, acc, d):
-        n, self.n_b = s.n_dof, len(s.model.beams)
-        idx, self.sp, self.P = _element_scatter(s)
-        self.ne = ne = idx.size // max(self.n_b, 1)
-        gather = lambda x: ca.reshape(x[idx.tolist()], ne, self.n_b)  # noqa: E731
-        self.inputs = [gather(q), gather(v), gather(acc), s.element_props(d), ca.DM(s.beam_offsets()),
-                       ca.DM(list(s.model.gravity))]
-        self.S = ca.DM(ca.Sparsity.triplet(n, ne * self.n_b, idx.tolist(), list(range(ne * self.n_b))), 1.0)
+    def __init__(self, group, n: int, nd: int, q, v, acc, d):
+        self.group, self.n, self.nd = group, n, nd
+        self.n_b, self.ne = group.dofs.shape
+        self.idx = group.dofs.ravel().tolist()
+        self.sp, self.P = _element_scatter(group.dofs, n)
+        gather = lambda x: ca.reshape(x[self.idx], self.ne, self.n_b)  # noqa: E731
+        self.d = d
+        self.inputs = [gather(q), gather(v), gather(acc), group.props(d), ca.DM(group.geometry),
+                       ca.DM(list(group.gravity))]
+        self.S = ca.DM(ca.Sparsity.triplet(n, self.ne * self.n_b, self.idx, list(range(self.ne * self.n_b))), 1.0)
 
     def scatter(self, F):
         """Global vector (n,) from element vectors F (n_e, n_b)."""
@@ -208,6 +237,54 @@ class BeamAssembly:
     def cast(self, K):
         """Global sparse matrix sum_e S_e K_e S_e^T from element matrices K (n_e, n_e n_b)."""
         return ca.sparsity_cast(self.P @ ca.vec(K), self.sp)
+
+    def scatter_design(self, F_d):
+        """Global (n, nd) from element blocks F_d (n_e, nd n_b)."""
+        return ca.reshape(_design_scatter(self.group.dofs, self.n, self.nd) @ ca.vec(F_d), self.n, self.nd)
+
+    def per_element(self, X):
+        """Element blocks (n_e, nd n_b) of a global (n, nd) matrix, block e's column j at nd e + j."""
+        perm = [j * self.n_b + e for e in range(self.n_b) for j in range(self.nd)]
+        return ca.reshape(X[self.idx, :], self.ne, self.n_b * self.nd)[:, perm]
+
+    def props_jacobian(self):
+        """[dprops_1/dd, ..., dprops_nel/dd] (n_props, nd n_el) at the design."""
+        return _props_jacobian(self.group, self.nd)(self.d)
+
+    def residual(self):
+        """sum_e S_e f_e (n,)."""
+        return self.scatter(element_kernels(self.group.element)["r"].map(self.n_b)(*self.inputs))
+
+    def residual_tangent(self, cv, cacc):
+        """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n) sparse), ``K_e = f_q + c_v f_v + c_a f_acc``."""
+        F, K = element_kernels(self.group.element)["rj"].map(self.n_b)(*self.inputs, cv, cacc)
+        return self.scatter(F), self.cast(K)
+
+
+def assemblies(system, q, v, acc, d) -> list:
+    """A :class:`GroupAssembly` per element group of ``system`` at ``(q, v, acc, d)``."""
+    return [GroupAssembly(g, system.n_dof, system.n_design, q, v, acc, d) for g in system.element_groups()]
+
+
+def elements_residual(system, q, v, acc, d):
+    """sum over the element groups of sum_e S_e f_e (n,), 0 without groups."""
+    return sum((a.residual() for a in assemblies(system, q, v, acc, d)), ca.MX(system.n_dof, 1))
+
+
+def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
+    """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n)) over the element groups (zeros without groups)."""
+    n = system.n_dof
+    r, A = ca.MX(n, 1), ca.MX(n, n)
+    for a in assemblies(system, q, v, acc, d):
+        f, K = a.residual_tangent(cv, cacc)
+        r, A = r + f, A + K
+    return r, A
+
+
+def _continua(system) -> bool:
+    """Whether the system's continuum bodies are assembled element by element (:class:`ContinuumAssembly`):
+    it has some and is not :meth:`~casmbs.fem.system.System.expanded`."""
+    return bool(getattr(system.model, "continua", None)) and system.continuum_elements
 
 
 def continuum_kernels() -> dict:
@@ -260,7 +337,7 @@ def _block_scatter(table: np.ndarray, n: int, width: int):
 
 class ContinuumAssembly:
     """The continuum elements' inputs (all bodies, 8 dofs each) gathered from global ``(q, v, acc, d)``,
-    and the scatters back (:class:`BeamAssembly`'s, for the Q4 group)."""
+    and the scatters back (:class:`GroupAssembly`'s, for the Q4 group)."""
 
     def __init__(self, s, q, v, acc, d):
         model, n = s.model, s.n_dof
@@ -303,14 +380,12 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     rest_r, rest_jac = rest_kernel(s, parametric)
     mu = ca.MX.zeros(m)
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d[:nd0])
-        r = beams.scatter(element_kernels(s.element)["r"].map(beams.n_b)(*beams.inputs)) + r
-        Kq, C, M, Fd = element_derivative_kernel(nd0, s.element).map(beams.n_b)(*beams.inputs,
-                                                                                _props_jacobian(s)(d[:nd0]))
-        r_d = ca.horzcat(ca.reshape(_design_scatter(s) @ ca.vec(Fd), n, nd0), ca.MX(n, nd - nd0))
-        r_w = ca.horzcat(beams.cast(Kq), beams.cast(C), beams.cast(M), ca.MX(n, 1), r_d) + r_w
-    if getattr(s.model, "continua", None):
+    for a in assemblies(s, q, v, acc, d[:nd0]):
+        r = a.residual() + r
+        Kq, C, M, Fd = element_derivative_kernel(nd0, a.group.element).map(a.n_b)(*a.inputs, a.props_jacobian())
+        r_d = ca.horzcat(a.scatter_design(Fd), ca.MX(n, nd - nd0))
+        r_w = ca.horzcat(a.cast(Kq), a.cast(C), a.cast(M), ca.MX(n, 1), r_d) + r_w
+    if _continua(s):
         cont, ck = ContinuumAssembly(s, q, v, acc, d[:nd0]), continuum_kernels()
         r = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r
         Kq, C, M, Fp = ck["ps_jac"].map(cont.n_e)(*cont.inputs)
@@ -332,18 +407,12 @@ def sensitivity_partials(system) -> ca.Function:
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t, d)[0]
     A = rw[:, :n] + cv * rw[:, n:2 * n] + cacc * rw[:, 2 * n:3 * n]
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        n_b = beams.n_b
-        idx = s.beam_dofs().ravel().tolist()
-        # element blocks (6, nd) side by side, block e's column j at nd e + j
-        perm = [j * n_b + e for e in range(n_b) for j in range(nd)]
-        per_element = lambda X: ca.reshape(X[idx, :], beams.ne, n_b * nd)[:, perm]  # noqa: E731
-        K, dF = element_sensitivity_kernel(nd, s.element).map(n_b)(*beams.inputs, cv, cacc, per_element(dV),
-                                                        per_element(dA), _props_jacobian(s)(d))
-        A = beams.cast(K) + A
-        b = ca.reshape(_design_scatter(s) @ ca.vec(dF), n, nd) + b
-    if getattr(s.model, "continua", None):
+    for a in assemblies(s, q, v, acc, d):
+        K, dF = element_sensitivity_kernel(nd, a.group.element).map(a.n_b)(
+            *a.inputs, cv, cacc, a.per_element(dV), a.per_element(dA), a.props_jacobian())
+        A = a.cast(K) + A
+        b = a.scatter_design(dF) + b
+    if _continua(s):
         cont = ContinuumAssembly(s, q, v, acc, d)
         Kq, C, M, Fp = continuum_kernels()["ps_jac"].map(cont.n_e)(*cont.inputs)
         C, M = cont.cast(C), cont.cast(M)
@@ -374,18 +443,12 @@ def step_kernels(system, p) -> list:
     rest_r, rest_jac = rest_kernel(s, True)
     r_rest, c, phi = rest_r(q1, v1, acc1, mu1, t1, d)
     rw_rest, c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)
-    n_b = len(s.model.beams)
     w = ca.vertcat(q1, v1, acc1, t1, d)
-    r_only = r = r_rest
-    A = 0
-    if n_b:
-        ek = element_kernels(s.element)
-        beams = BeamAssembly(s, q1, v1, acc1, d[:nd0])
-        r_only = beams.scatter(ek["r"].map(n_b)(*beams.inputs)) + r_only
-        F, K = ek["rj"].map(n_b)(*beams.inputs, cv, cacc)
-        r = beams.scatter(F) + r
-        A = bh2 * beams.cast(K)
-    if getattr(s.model, "continua", None):
+    r_only = elements_residual(s, q1, v1, acc1, d[:nd0]) + r_rest
+    r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc)
+    r = r_el + r_rest
+    A = bh2 * A
+    if _continua(s):
         cont, ck = ContinuumAssembly(s, q1, v1, acc1, d[:nd0]), continuum_kernels()
         r_only = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r_only
         F, K = ck["ps_rj"].map(cont.n_e)(*cont.inputs, cv, cacc)
