@@ -178,3 +178,29 @@ def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smalle
         monkeypatch.setattr(step_kernels, "ELEMENT_RESIDUAL", flag)
         size[flag] = step_kernels.element_kernels("beam3d")["rj"].n_instructions()
     assert size[True] < 0.85 * size[False], size
+
+
+def test_expanded_system_with_continua_counts_each_element_once():
+    """``System.expanded()`` of a model with continuum bodies (problems/robot_topology.py SMALL, 8 x 2
+    Q4 beside the beams) holds the continua in ``residual_rest`` too: its residual partials and the
+    Lagrangian Hessian equal the element path's, not twice the continuum's part."""
+    from casmbs.fem.assembly import assemble
+    from casmbs.fem.residual_hessian import lagrangian_hessian
+
+    mod = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
+    system = assemble(mod.build(**mod.SMALL).model)
+    n, nd = system.n_dof, system.n_design
+    rng = np.random.default_rng(5)
+    q, v, acc = system.q_ref + 1e-3 * rng.normal(size=n), rng.normal(size=n), rng.normal(size=n)
+    d = rng.uniform(0.3, 0.9, nd)
+    got, want = (step_kernels.residual_partials(s)(q, v, acc, 0.05, d) for s in (system.expanded(), system))
+    for a, b in zip(got, want):
+        a, b = np.asarray(ca.densify(a)), np.asarray(ca.densify(b))
+        assert np.abs(b).max() > 0
+        np.testing.assert_allclose(a, b, rtol=0, atol=KERNEL_RTOL * np.abs(b).max())
+    x = ca.SX.sym("x", n)
+    mu = ca.DM(rng.normal(size=n))
+    H = [ca.Function("H", [x], [lagrangian_hessian(s, x, x, ca.DM(v), ca.DM(acc), 0.05, ca.DM(d), mu)])(q)
+         for s in (system.expanded(), system)]
+    H = [np.asarray(ca.densify(h)) for h in H]
+    np.testing.assert_allclose(H[0], H[1], rtol=0, atol=KERNEL_RTOL * np.abs(H[1]).max())

@@ -143,7 +143,7 @@ def lagrangian_hessian(system: System, x: ca.SX, q, v, acc, t, d, mu) -> ca.SX:
         raise ValueError("lagrangian_hessian: mu and t must not depend on x")
     nx = x.numel()
     H = ca.hessian(ca.dot(mu, system.residual_rest(q, v, acc, t, d)), x)[0]
-    if model.continua:          # not in residual_rest (an element group of the step kernels)
+    if model.continua and system.continuum_elements:    # not in residual_rest (an element group of the step kernels)
         c_int, c_ine, c_ext = continuum_forces(model, q, v, acc, d, ca.DM(list(model.gravity)))
         H += ca.hessian(ca.dot(mu, c_ine + c_int - c_ext), x)[0]
     nb = len(model.beams)
