@@ -204,3 +204,19 @@ def test_expanded_system_with_continua_counts_each_element_once():
          for s in (system.expanded(), system)]
     H = [np.asarray(ca.densify(h)) for h in H]
     np.testing.assert_allclose(H[0], H[1], rtol=0, atol=KERNEL_RTOL * np.abs(H[1]).max())
+
+
+def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
+    """``beam3d_step -> (f_e, K_e)``: ``f_e`` is the nominal value of the sweep that gives ``K_e`` (one
+    substitution), so it costs under 10 % of ``beam3d_step_r`` on top of ``K_e`` alone (measured 0.4 k of
+    8.0 k; 7.9 k, the whole residual again, when ``f_e`` was built apart); and it equals ``beam3d_step_r``."""
+    ek = step_kernels.element_kernels("beam3d")
+    rj, r = ek["rj"], ek["r"]
+    x = rj.sx_in()
+    k_only = ca.Function("K_only", x, [rj.call(x)[1]])
+    extra = rj.n_instructions() - k_only.n_instructions()
+    assert extra < 0.1 * r.n_instructions(), (extra, r.n_instructions())
+    rng = np.random.default_rng(6)
+    args = [rng.normal(size=rj.size_in(i)) for i in range(rj.n_in())]
+    want = np.asarray(r(*args[:6]))
+    np.testing.assert_allclose(np.asarray(rj(*args)[0]), want, rtol=0, atol=1e-13 * np.abs(want).max())
