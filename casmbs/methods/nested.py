@@ -92,6 +92,9 @@ discrete adjoint only, reduced coordinates and at most 8 (aggregated) constraint
 ``extra["checkpoint"]``: snapshots, recomputed steps, the recomputation ratio and the peak bytes stored,
 of the last gradient.
 
+FFR bodies: ``ffr_basis`` ``follow`` (default: the bases recomputed at every design, the gradient through the
+reduction, :mod:`casmbs.methods.nested_ffr`) or ``fixed`` (the problem's basis throughout).
+
 Other options: ``driver``; ``fd_step`` (relative
 forward-difference step, nested-fd only, default 1e-6); ``max_iter`` (100);
 ``kkt_check`` (default true: ``extra["driver_kkt"]``, the driver's multipliers
@@ -118,6 +121,7 @@ from ..optim.mma import MMA_OPTIONS
 from .options import check_ipopt_options
 from .sqp_options import SQP_DECLARED  # noqa: F401
 from ..design.sensitivities import evaluator, kkt_check
+from . import nested_ffr
 from .nested_drivers import ConstraintCallback, run_driver  # noqa: F401
 from .nested_model import Recorder, ScaledModel, design_in_units, no_converged_simulation  # noqa: F401
 from .nested_options import (AUTO_SQP_MAX_DESIGN, DECLARED, DECLARED_FD, DEFAULTS, DRIVERS, GRADIENTS,  # noqa: F401
@@ -133,6 +137,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     if own["driver"] == "ipopt-lbfgs":
         check_ipopt_options(dict(IPOPT_DEFAULTS, max_iter=own["max_iter"], **passthrough))
     d0 = problem.check_start_design(design0)
+    follow = nested_ffr.follows(problem, own, options)
     t0 = time.perf_counter()
     if fd:
         mode, why = "fd", "nested-fd"
@@ -144,6 +149,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         n_values = evaluator(problem, formulation, own["aggregation"]).n_instants
         mode, why = choose_gradients(own["gradients"], n_values, d0.size)
     model = ScaledModel(problem, formulation, mode, own["fd_step"], own["aggregation"], own["checkpointing"])
+    if follow:
+        model.ev = nested_ffr.following(model.ev, problem, formulation, own["aggregation"])
     times0 = dict(model.ev.times)
     lbx, ubx = np.asarray(problem.lower) / model.d_ref, np.asarray(problem.upper) / model.d_ref
     recorder = Recorder(model, hooks, method, t0)
@@ -176,6 +183,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
              "scaling": {"x": "d / upper", "f": "mass / mass(upper)", "g": "c / limit"}}
     if fd:
         extra["fd_step"] = own["fd_step"]
+    if follow:
+        extra["ffr_basis"] = model.ev.finish(d)
     if own["driver"] == "mma":
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
                         "inner_iterations": out["inner_iterations"], "evaluations": out["evaluations"],

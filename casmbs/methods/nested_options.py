@@ -13,6 +13,7 @@ from __future__ import annotations
 
 from ..errors import InputError
 from ..optim.mma import MMA_OPTIONS, check_options as check_mma_options
+from . import nested_ffr
 from .options import MethodOptions, Option, OptionSet, parse_number
 from .sqp_options import SQP_DECLARED
 from ..design.aggregation import GROUPS as AGGREGATE_GROUPS
@@ -25,7 +26,8 @@ DRIVERS = ("auto", "sqp", "mma", "ipopt", "ipopt-lbfgs", "sqpmethod")
 AUTO_SQP_MAX_DESIGN = 100
 DEFAULTS = {"driver": "auto", "sensitivity": None, "gradients": "auto", "fd_step": 1e-6, "max_iter": 100,
             "kkt_check": True, "aggregate": "none", "ks_rho": None, "pnorm_p": None, "aggregate_over": "global",
-            "every_step": False, "checkpoint": "off", "adjoint_memory_mb": None, "checkpoints": None}
+            "every_step": False, "checkpoint": "off", "adjoint_memory_mb": None, "checkpoints": None,
+            "ffr_basis": nested_ffr.DEFAULT}
 GRADIENTS = ("forward", "adjoint", "auto")
 IPOPT_DEFAULTS = {"hessian_approximation": "limited-memory", "print_level": 0, "sb": "yes", "tol": 1e-8}
 SQPMETHOD_DEFAULTS = {"hessian_approximation": "limited-memory", "qpsol": "qrqp", "print_header": False,
@@ -59,6 +61,7 @@ OPTIONS = OptionSet("nested", (
     Option("adjoint_memory_mb", "number", DEFAULTS["adjoint_memory_mb"], "memory budget of the stored trajectory "
            "(MB), which sets the number of snapshots (with checkpoint=uniform|binomial)", unit="MB"),
     Option("checkpoints", "number", DEFAULTS["checkpoints"], "number of snapshots (instead of a budget)"),
+    nested_ffr.OPTION,
 ))
 DECLARED = MethodOptions("nested", "simulate, exact forward (or adjoint) sensitivities through every converged Newton "
                          "step, a filter line-search SQP", (OPTIONS, SQP_DECLARED),
