@@ -24,6 +24,7 @@ C (13 MB with the chord driver) takes minutes to compile on a loaded machine.
     python scripts/bench_spatial.py                       # t_end 0.2 s, element path, compiled
     python scripts/bench_spatial.py --t-end 0.5 --repeat 5 --kernel both --only twin
     python scripts/bench_spatial.py --only twin --vm      # twin, mesh or gradient
+    python scripts/bench_spatial.py --only mesh --n-sub 8 # n_sub 1 and 8 only
 """
 from __future__ import annotations
 
@@ -102,17 +103,19 @@ def twin_ratio(t_end: float, repeat: int) -> float:
     return ct / cp
 
 
-def mesh_ratios(t_end: float, repeat: int) -> dict:
+def mesh_ratios(t_end: float, repeat: int, n_subs=tuple(MESH_TARGETS)) -> dict:
+    """CPU times of the spatial robot at n_sub 1 and ``n_subs`` (a subset of :data:`MESH_TARGETS`), and their ratios."""
     mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
     cpu = {}
-    for ns in (1, *MESH_TARGETS):
+    for ns in (1, *n_subs):
         pb = mod.build(n_sub=ns, t_end=t_end)
         grid = uniform_grid(pb.h, t_end)
         sim = simulator(assemble3d(pb.model), pb, grid)
         w, c, _ = median_run(sim, pb.design0, repeat)
         cpu[ns] = c
         print(line(f"spatial robot n_sub {ns} ({len(grid) - 1} steps)", sim, w, c), flush=True)
-    for ns, target in MESH_TARGETS.items():
+    for ns in n_subs:
+        target = MESH_TARGETS[ns]
         print(f"  n_sub {ns} / n_sub 1: {cpu[ns] / cpu[1]:.2f}x CPU (target <= {target:g}x)")
     return cpu
 
@@ -146,7 +149,13 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="residual", choices=("residual", "forces", "both"))
     ap.add_argument("--vm", action="store_true", help="the CasADi VM (compile=False), the Newton stepper")
     ap.add_argument("--only", choices=("twin", "mesh", "gradient"))
+    ap.add_argument("--n-sub", default=",".join(str(k) for k in MESH_TARGETS),
+                    help="the mesh line's n_sub values beside 1, comma-separated (default 2,4,8; each is a compile)")
     a = ap.parse_args(argv)
+    n_subs = tuple(int(x) for x in a.n_sub.split(","))
+    unknown = [k for k in n_subs if k not in MESH_TARGETS]
+    if unknown:
+        ap.error(f"--n-sub: {unknown} not among the targets' n_sub {sorted(MESH_TARGETS)}")
     OPTIONS["compile"] = not a.vm
     paths = ("expanded", "element") if a.path == "both" else (a.path,)
     kernels = ("forces", "residual") if a.kernel == "both" else (a.kernel,)
@@ -159,7 +168,7 @@ def main(argv=None) -> int:
             if a.only in (None, "twin"):
                 twin_ratio(a.t_end, a.repeat)
             if a.only in (None, "mesh") and (path == "element" or a.path == "expanded"):
-                mesh_ratios(a.t_end, a.repeat)
+                mesh_ratios(a.t_end, a.repeat, n_subs)
             if a.only in (None, "gradient"):
                 gradient_cost(a.t_end, a.repeat)
     return 0
