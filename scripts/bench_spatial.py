@@ -121,7 +121,13 @@ def mesh_ratios(t_end: float, repeat: int, n_subs=tuple(MESH_TARGETS)) -> dict:
 
 
 def gradient_cost(t_end: float, repeat: int) -> float:
+    from casmbs.design import sensitivity_steps
     from casmbs.design.sensitivities import ConstraintSensitivities
+
+    # the adjoint kernel compiled like the simulator's, whatever the horizon (by itself only from
+    # COMPILE_MIN_STEPS steps, 500: at the default 200 steps the gradient ran in the CasADi VM)
+    if OPTIONS["compile"]:
+        sensitivity_steps.COMPILE_MIN_STEPS = 0
 
     mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
     pb = mod.build(t_end=t_end)
