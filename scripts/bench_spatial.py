@@ -25,6 +25,7 @@ C (13 MB with the chord driver) takes minutes to compile on a loaded machine.
     python scripts/bench_spatial.py --t-end 0.5 --repeat 5 --kernel both --only twin
     python scripts/bench_spatial.py --only twin --vm      # twin, mesh or gradient
     python scripts/bench_spatial.py --only mesh --n-sub 8 # n_sub 1 and 8 only
+    python scripts/bench_spatial.py --analyse             # counts, bandwidths, C sizes; nothing run
 """
 from __future__ import annotations
 
@@ -147,6 +148,53 @@ def gradient_cost(t_end: float, repeat: int) -> float:
     return ratio
 
 
+def _source_mb(functions) -> float:
+    import casadi as ca
+
+    cg = ca.CodeGenerator("size_probe", {"with_header": False})
+    for f in functions:
+        cg.add(f)
+    return len(cg.dump()) / 1e6
+
+
+def analyse(n_subs) -> None:
+    """Where the time and the C go, from the kernels alone (no timing, nothing compiled): instructions
+    per element kernel, the spatial robot's step Jacobian (size, bandwidth after reverse Cuthill-McKee,
+    dense and band LU flops) per n_sub, and the C of its three step kernels."""
+    import scipy.sparse as sps
+    from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+    from casmbs.dynamics import genalpha
+    from casmbs.fem import beam2d, beam3d
+
+    print("element kernels (instructions):")
+    for mod in (beam2d, beam3d):
+        fns = mod.functions()
+        name = mod.__name__.rsplit(".", 1)[1]
+        ek = step_kernels.element_kernels(name)
+        print(f"  {name}: forces {fns['forces'].n_instructions()}, residual "
+              f"{fns.get('residual', fns['forces']).n_instructions()}, step (f_e, K_e) {ek['rj'].n_instructions()}")
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    p = genalpha.parameters(0.5)
+    for ns in (1, *n_subs):
+        s = assemble3d(mod.build(n_sub=ns).model)
+        kernels = step_kernels.step_kernels(s, p)
+        sp = kernels[1].sparsity_out(0)
+        r, c = (np.asarray(a) for a in sp.get_triplet())
+        N = sp.size1()
+        A = sps.csr_matrix((np.ones(r.size), (r, c)), shape=(N, N))
+        perm = reverse_cuthill_mckee(sps.csr_matrix(A + A.T), symmetric_mode=True)
+        B = A[perm][:, perm].tocoo()
+        bl, bu = int((B.row - B.col).max()), int((B.col - B.row).max())
+        print(f"  spatial robot n_sub {ns}: {len(s.model.beams)} beams, step Jacobian {N} x {N}, RCM bandwidths "
+              f"({bl}, {bu}); LU {2 / 3 * N**3 / 1e6:.2f} M flops dense, ~{2 * N * bl * (bl + bu) / 1e6:.2f} M banded")
+        if ns == 1:
+            G, Jz, jac = kernels
+            print(f"  its C: ga_step_G {_source_mb([G]):.2f} MB, ga_step_G_jac_z {_source_mb([Jz]):.2f} MB, "
+                  f"both {_source_mb([G, Jz]):.2f} MB, jac_ga_step_G {_source_mb([jac]):.2f} MB, "
+                  f"all three {_source_mb(kernels):.2f} MB")
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--t-end", type=float, default=0.2, help="horizon of every run, s (default 0.2)")
@@ -155,6 +203,8 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="residual", choices=("residual", "forces", "both"))
     ap.add_argument("--vm", action="store_true", help="the CasADi VM (compile=False), the Newton stepper")
     ap.add_argument("--only", choices=("twin", "mesh", "gradient"))
+    ap.add_argument("--analyse", action="store_true",
+                    help="instructions, the step Jacobian's bandwidth and LU flops per n_sub, the kernels' C; no runs")
     ap.add_argument("--n-sub", default=",".join(str(k) for k in MESH_TARGETS),
                     help="the mesh line's n_sub values beside 1, comma-separated (default 2,4,8; each is a compile)")
     a = ap.parse_args(argv)
@@ -163,6 +213,9 @@ def main(argv=None) -> int:
     if unknown:
         ap.error(f"--n-sub: {unknown} not among the targets' n_sub {sorted(MESH_TARGETS)}")
     OPTIONS["compile"] = not a.vm
+    if a.analyse:
+        analyse(n_subs)
+        return 0
     paths = ("expanded", "element") if a.path == "both" else (a.path,)
     kernels = ("forces", "residual") if a.kernel == "both" else (a.kernel,)
     for path in paths:
