@@ -39,8 +39,7 @@ the element path equals to round-off (tests/test_codegen.py planar, tests/test_e
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
 mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
 10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
-``forces``) and its derivative kernel ``(f_q, f_v, f_acc, f_props P_d)`` 0.29 M at 4 design variables
-(0.32 M), each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
+``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)``, each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
 step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
 compiles only with ``compile=True``.
 """
@@ -94,43 +93,39 @@ def _element_residual(element: str, q, v, acc, props, off, g):
     return f_ine + f_int - f_ext
 
 
-def element_derivative_kernel(nd: int, element: str = "beam2d") -> ca.Function:
-    """``<element>_step_jac_<nd>(q, v, acc, props, offsets, g, P_d) -> (df_e/dq, df_e/dv, df_e/dacc, df_e/dprops P_d)``
-
-    with ``P_d = dprops/dd`` (n_props, nd) of the beam (SX, built once per nd and element)."""
-    key = ("jac", nd, element, ELEMENT_RESIDUAL)
+def element_partials_kernel(element: str = "beam2d") -> ca.Function:
+    """``<element>_step_jac(q, v, acc, props, offsets, g) -> (f_q, f_v, f_acc, f_props)``: the element
+    residual's partial derivatives in its coordinates and in its own section properties (n_e, n_props),
+    independent of the design vector (SX, built once per element). The design enters outside, through the
+    sparse ``dprops/dd`` (:func:`props_partial`)."""
+    key = ("jac", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
-        Pd = ca.SX.sym("P_d", props.numel(), nd)
         f = _element_residual(element, q, v, acc, props, off, g)
-        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc)] + [ca.densify(ca.jacobian(f, props) @ Pd)]
-        _ELEMENT[key] = ca.Function(f"{element}_step_jac_{nd}", [q, v, acc, props, off, g, Pd], outs,
-                                    ["q", "v", "acc", "props", "offsets", "g", "P_d"], ["f_q", "f_v", "f_acc", "f_d"],
+        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)]
+        _ELEMENT[key] = ca.Function(f"{element}_step_jac", [q, v, acc, props, off, g], outs,
+                                    ["q", "v", "acc", "props", "offsets", "g"], ["f_q", "f_v", "f_acc", "f_props"],
                                     _options(element))
     return _ELEMENT[key]
 
 
-def element_sensitivity_kernel(nd: int, element: str = "beam2d") -> ca.Function:
-    """``<element>_sens_<nd>(q, v, acc, props, offsets, g, c_v, c_a, dV, dA, P_d) -> (K_e, dF_e)``: the Newton
-    matrix ``K_e`` of :func:`element_kernels` and ``dF_e = f_v dV + f_acc dA + f_props P_d`` (n_e, nd),
-    (SX, built once per nd and element)."""
-    key = ("sens", nd, element, ELEMENT_RESIDUAL)
+def element_sensitivity_kernel(element: str = "beam2d") -> ca.Function:
+    """``<element>_sens(q, v, acc, props, offsets, g, c_v, c_a) -> (K_e, f_v, f_acc, f_props)``: the Newton
+    matrix ``K_e`` of :func:`element_kernels` (one sweep of n_e directions) and the partials of
+    :func:`element_partials_kernel` that the direct recursion's right-hand side needs (SX, built once per
+    element)."""
+    key = ("sens", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
-        cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        dV, dA, Pd = ca.SX.sym("dV", ne, nd), ca.SX.sym("dA", ne, nd), ca.SX.sym("P_d", props.numel(), nd)
-        dq = ca.SX.sym("dq", ne)
+        cv, cacc, dq = ca.SX.sym("c_v"), ca.SX.sym("c_a"), ca.SX.sym("dq", ne)
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
         f = _element_residual(element, q, v, acc, props, off, g)
-        # the (6, 18) Jacobian times the nd directions: 27k instructions at nd = 40 against 72k for nd
-        # forward directions (jtimes)
-        dF = ca.jacobian(f, ca.vertcat(v, acc, props)) @ ca.vertcat(dV, dA, Pd)
-        _ELEMENT[key] = ca.Function(f"{element}_sens_{nd}", [q, v, acc, props, off, g, cv, cacc, dV, dA, Pd],
-                                    [ca.densify(K), ca.densify(dF)],
-                                    ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a", "dV", "dA", "P_d"],
-                                    ["K", "dF"], _options(element))
+        outs = [ca.densify(K)] + [ca.densify(ca.jacobian(f, x)) for x in (v, acc, props)]
+        _ELEMENT[key] = ca.Function(f"{element}_sens", [q, v, acc, props, off, g, cv, cacc], outs,
+                                    ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a"],
+                                    ["K", "f_v", "f_acc", "f_props"], _options(element))
     return _ELEMENT[key]
 
 
@@ -197,24 +192,27 @@ def _element_scatter(table: np.ndarray, n: int):
     return sp, P
 
 
-def _design_scatter(table: np.ndarray, n: int, nd: int) -> ca.DM:
-    """0/1 matrix from vec(F_d), F_d = [F_d1, ..., F_dnb] (n_e, nd n_b), to vec of the global (n, nd) matrix."""
-    ne = table.shape[1]
-    rows, cols = [], []
-    for e, dofs in enumerate(table):
-        for j in range(nd):
-            for i in range(ne):
-                rows.append(j * n + int(dofs[i]))
-                cols.append((nd * e + j) * ne + i)
-    return ca.DM(ca.Sparsity.triplet(n * nd, ne * nd * len(table), rows, cols), 1.0)
+#: ``props_partial`` per element group's ``props`` function (id -> (function, its props_d function))
+_PROPS_PARTIAL: dict = {}
 
 
-def _props_jacobian(group, nd: int) -> ca.Function:
-    """``element_props_jac(d) -> [dprops_1/dd, ..., dprops_nel/dd]`` (n_props, nd n_el), SX."""
-    d = ca.SX.sym("d", nd)
-    props = group.props(d)
-    blocks = [ca.densify(ca.jacobian(props[:, e], d)) for e in range(props.size2())]
-    return ca.Function("element_props_jac", [d], [ca.horzcat(*blocks)])
+def props_partial(group) -> ca.Function:
+    r"""``element_props_d(d) -> d vec(props)/dd`` (n_props n_el, n_design), sparse, SX, of an element group
+    (cached per ``group.props``).
+
+    ``props`` is ``group.props(d)`` (n_props, n_el), so row ``n_props e + i`` holds property ``i`` of
+    element ``e``; an element's properties depend on the few design variables of its section (through the
+    design filter ``W`` of :mod:`casmbs.design.filters` where one is set), so its nonzeros grow with the mesh
+    and not with ``n_el n_design``. The residual's design partial is then, by the chain rule::
+
+        dr/dd = sum_e S_e (df_e/dprops_e) (dprops_e/dd)
+    """
+    key = id(group.props)
+    if key not in _PROPS_PARTIAL or _PROPS_PARTIAL[key][0] is not group.props:
+        d = ca.SX.sym("d", group.props.size1_in(0))
+        _PROPS_PARTIAL[key] = (group.props, ca.Function("element_props_d", [d],
+                                                        [ca.jacobian(ca.vec(group.props(d)), d)], ["d"], ["props_d"]))
+    return _PROPS_PARTIAL[key][1]
 
 
 class GroupAssembly:
@@ -240,18 +238,12 @@ class GroupAssembly:
         """Global sparse matrix sum_e S_e K_e S_e^T from element matrices K (n_e, n_e n_b)."""
         return ca.sparsity_cast(self.P @ ca.vec(K), self.sp)
 
-    def scatter_design(self, F_d):
-        """Global (n, nd) from element blocks F_d (n_e, nd n_b)."""
-        return ca.reshape(_design_scatter(self.group.dofs, self.n, self.nd) @ ca.vec(F_d), self.n, self.nd)
-
-    def per_element(self, X):
-        """Element blocks (n_e, nd n_b) of a global (n, nd) matrix, block e's column j at nd e + j."""
-        perm = [j * self.n_b + e for e in range(self.n_b) for j in range(self.nd)]
-        return ca.reshape(X[self.idx, :], self.ne, self.n_b * self.nd)[:, perm]
-
-    def props_jacobian(self):
-        """[dprops_1/dd, ..., dprops_nel/dd] (n_props, nd n_el) at the design."""
-        return _props_jacobian(self.group, self.nd)(self.d)
+    def design_partial(self, F_props):
+        """``dr/dd`` (n, nd) from the element blocks ``df_e/dprops_e`` (n_e, n_props n_el): the blocks
+        scattered into the sparse (n, n_props n_el) matrix, times the sparse ``dprops/dd``
+        (:func:`props_partial`)."""
+        sp, P = _block_scatter(self.group.dofs, self.n, F_props.size2() // self.n_b)
+        return ca.mtimes(ca.sparsity_cast(P @ ca.vec(F_props), sp), props_partial(self.group)(self.d))
 
     def residual(self):
         """sum_e S_e f_e (n,)."""
@@ -323,16 +315,16 @@ def _continuum_props(system) -> ca.Function:
     return ca.Function("continuum_props", [d], [props, ca.jacobian(ca.vec(props), d)])
 
 
-def _block_scatter(table: np.ndarray, n: int, width: int):
+def _block_scatter(table: np.ndarray, n: int, width: int, square: bool = False):
     """(sparsity, 0/1 matrix from vec([B_1, ..., B_ne]) to its nonzeros) of the global matrix assembled from
-    element blocks ``B_e`` (k, width), k = dofs per element, rows ``table[e]``; ``width == k``: the square
+    element blocks ``B_e`` (k, width), k = dofs per element, rows ``table[e]``; ``square`` (width == k): the
     ``sum_e S_e B_e S_e^T`` (n, n), columns ``table[e]`` too, else side by side (n, width n_e)."""
     n_e, k = table.shape
     e_, i_, j_ = np.meshgrid(np.arange(n_e), np.arange(k), np.arange(width), indexing="ij")
     rows = table[e_, i_].ravel()
-    cols = (table[e_, j_] if width == k else width * e_ + j_).ravel()
+    cols = (table[e_, j_] if square else width * e_ + j_).ravel()
     src = (k * width * e_ + k * j_ + i_).ravel()        # entry (i, j) of block e in the column-major vec
-    sp = ca.Sparsity.triplet(n, n if width == k else width * n_e, rows.tolist(), cols.tolist())
+    sp = ca.Sparsity.triplet(n, n if square else width * n_e, rows.tolist(), cols.tolist())
     nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
     return sp, ca.DM(ca.Sparsity.triplet(sp.nnz(), k * width * n_e, nz, src.tolist()), 1.0)
 
@@ -352,7 +344,7 @@ class ContinuumAssembly:
         self.inputs = [gather(q), gather(v), gather(acc), ca.DM(X), self.props,
                        ca.repmat(ca.DM(list(model.gravity)), 1, self.n_e)]
         self.S = ca.DM(ca.Sparsity.triplet(n, 8 * self.n_e, idx, list(range(8 * self.n_e))), 1.0)
-        self.sp, self.P = _block_scatter(table, n, 8)
+        self.sp, self.P = _block_scatter(table, n, 8, square=True)
         self.sp_p, self.P_p = _block_scatter(table, n, 4)
 
     def scatter(self, F):
@@ -384,8 +376,8 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
     for a in assemblies(s, q, v, acc, d[:nd0]):
         r = a.residual() + r
-        Kq, C, M, Fd = element_derivative_kernel(nd0, a.group.element).map(a.n_b)(*a.inputs, a.props_jacobian())
-        r_d = ca.horzcat(a.scatter_design(Fd), ca.MX(n, nd - nd0))
+        Kq, C, M, Fp = element_partials_kernel(a.group.element).map(a.n_b)(*a.inputs)
+        r_d = ca.horzcat(a.design_partial(Fp), ca.MX(n, nd - nd0))
         r_w = ca.horzcat(a.cast(Kq), a.cast(C), a.cast(M), ca.MX(n, 1), r_d) + r_w
     if _continua(s):
         cont, ck = ContinuumAssembly(s, q, v, acc, d[:nd0]), continuum_kernels()
@@ -410,10 +402,9 @@ def sensitivity_partials(system) -> ca.Function:
     A = rw[:, :n] + cv * rw[:, n:2 * n] + cacc * rw[:, 2 * n:3 * n]
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
     for a in assemblies(s, q, v, acc, d):
-        K, dF = element_sensitivity_kernel(nd, a.group.element).map(a.n_b)(
-            *a.inputs, cv, cacc, a.per_element(dV), a.per_element(dA), a.props_jacobian())
+        K, C, M, Fp = element_sensitivity_kernel(a.group.element).map(a.n_b)(*a.inputs, cv, cacc)
         A = a.cast(K) + A
-        b = a.scatter_design(dF) + b
+        b = ca.mtimes(a.cast(C), dV) + ca.mtimes(a.cast(M), dA) + a.design_partial(Fp) + b
     if _continua(s):
         cont = ContinuumAssembly(s, q, v, acc, d)
         Kq, C, M, Fp = continuum_kernels()["ps_jac"].map(cont.n_e)(*cont.inputs)

@@ -32,6 +32,7 @@ from ..dynamics.simulate import Simulator
 from ..errors import CasmbsError, InputError
 from ..fem.assembly import assemble
 from ..fem.joints import GroundPin, Prismatic, Revolute, Weld
+from ..fem.model3d import SpatialModel
 from ..results import atomic_write_json, atomic_write_npz, constraint_unit, design_fields
 
 log = logging.getLogger(__name__)
@@ -199,6 +200,10 @@ def shape_plots(problem, traj, out: Path, magnification: float) -> dict:
     from . import plots
 
     notes = {}
+    if isinstance(problem.model, SpatialModel):     # the planar drawings; a spatial motion is drawn in motion.html
+        for name in ("paths.png", "deformed.png"):
+            notes[name] = "not drawn: a spatial model (its motion is drawn in 3-D in motion.html)"
+        return notes
     if not problem.model.beams:
         for name in ("paths.png", "deformed.png"):
             notes[name] = "not drawn: the model has no beams"
