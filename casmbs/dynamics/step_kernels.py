@@ -25,19 +25,23 @@ holds the element kernel once and a loop over the beams: 0.2 MB for any mesh
 instead of 3 MB (4 beams) to 7.4 MB (8 beams) for the expanded SX graph.
 The two kernels equal the expanded ones to round-off (tests/test_codegen.py).
 
-The design enters the element kernels only through the element's own section properties
-``props_e`` (EA, EI, c_shear, rhoA, rhoI, L0 for beam2d): the kernels return ``df_e/dprops_e``
-(n_e, n_props) and the residual's design partial is assembled outside them by the chain rule::
+The elements come in groups (:class:`casmbs.fem.system.ElementGroup`, ``System.element_groups()``):
+each a kernel (:data:`ELEMENTS`: ``beam2d``, 6 coordinates per beam, or, for a spatial system
+(:mod:`casmbs.fem.assembly3d`), ``beam3d``, 14), its dof table, its properties ``props(d)`` and its
+reference geometry; :class:`GroupAssembly` gathers, maps and scatters one group, and every kernel
+and scatter is sized from the element's ``forces`` function, so the planar and spatial systems (and
+a further element kind, given its ``forces``) share this code::
 
-    dr/dd = sum_e S_e (df_e/dprops_e) (dprops_e/dd)
+    r = sum_groups sum_e S_e f_e + r_rest,    R_z's top-left block = beta h^2 (sum_groups sum_e S_e K_e S_e^T + K_rest) + ...
 
-with ``dprops/dd`` the sparse Jacobian of ``System.element_props`` (:func:`props_partial`: the design
-filter ``W`` and ``wall_design`` in it). So the kernels' code does not grow with ``n_design`` (before, a
-dense (6, n_design) block per beam: 10.7 MB of C at 200 variables; tests/test_kernel_design.py).
-
-The element is ``System.element`` (:data:`ELEMENTS`): ``beam2d`` (6 coordinates per beam) or, for a
-spatial system (:mod:`casmbs.fem.assembly3d`), ``beam3d`` (14); every kernel and scatter is sized from
-the element's ``forces`` function, so the planar and spatial systems share this code.
+``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
+the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
+spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
+10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
+``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)``, each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
+step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
+compiles only with ``compile=True``.
 """
 from __future__ import annotations
 
@@ -48,14 +52,15 @@ from . import genalpha
 from ..fem import beam2d, beam3d, plane_stress
 from ..fem.assembly import continuum_dof_table
 
-#: the beam elements by ``System.element``: each module's ``functions()["forces"]`` is the element kernel
+#: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
+#: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel
 ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (36 k instructions for its forces, 0.8 M for f and K) take minutes
-#: to merge, so they are built without
+#: instructions); beam3d's kernels (8 k instructions for its residual, 0.17 M for f and K) take
+#: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
 
@@ -72,16 +77,31 @@ def _element_symbols(element: str) -> tuple:
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
 
 
+#: use an element's ``functions()["residual"]`` where it has one (False: the sum of its ``forces``, the
+#: former kernels; scripts/bench_spatial.py ``--kernel both`` measures the two)
+ELEMENT_RESIDUAL = True
+
+
+def _element_residual(element: str, q, v, acc, props, off, g):
+    """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
+    (beam3d: one reverse sweep, 25 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
+    its ``forces``."""
+    fns = ELEMENTS[element].functions()
+    if ELEMENT_RESIDUAL and "residual" in fns:
+        return fns["residual"](q, v, acc, props, off, g)
+    f_int, f_ine, f_ext = fns["forces"](q, v, acc, props, off, g)
+    return f_ine + f_int - f_ext
+
+
 def element_partials_kernel(element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac(q, v, acc, props, offsets, g) -> (f_q, f_v, f_acc, f_props)``: the element
     residual's partial derivatives in its coordinates and in its own section properties (n_e, n_props),
     independent of the design vector (SX, built once per element). The design enters outside, through the
     sparse ``dprops/dd`` (:func:`props_partial`)."""
-    key = ("jac", element)
+    key = ("jac", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
+        f = _element_residual(element, q, v, acc, props, off, g)
         outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)]
         _ELEMENT[key] = ca.Function(f"{element}_step_jac", [q, v, acc, props, off, g], outs,
                                     ["q", "v", "acc", "props", "offsets", "g"], ["f_q", "f_v", "f_acc", "f_props"],
@@ -94,15 +114,14 @@ def element_sensitivity_kernel(element: str = "beam2d") -> ca.Function:
     matrix ``K_e`` of :func:`element_kernels` (one sweep of n_e directions) and the partials of
     :func:`element_partials_kernel` that the direct recursion's right-hand side needs (SX, built once per
     element)."""
-    key = ("sens", element)
+    key = ("sens", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
         cv, cacc, dq = ca.SX.sym("c_v"), ca.SX.sym("c_a"), ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
-        fi, fa, fe = forces(q, v, acc, props, off, g)
-        f = fa + fi - fe
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
+        f = _element_residual(element, q, v, acc, props, off, g)
         outs = [ca.densify(K)] + [ca.densify(ca.jacobian(f, x)) for x in (v, acc, props)]
         _ELEMENT[key] = ca.Function(f"{element}_sens", [q, v, acc, props, off, g, cv, cacc], outs,
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a"],
@@ -114,21 +133,22 @@ def element_kernels(element: str = "beam2d") -> dict:
     """``<element>_step_r(q, v, acc, props, offsets, g) -> f_e`` and
     ``<element>_step(q, v, acc, props, offsets, g, c_v, c_a) -> (f_e, K_e)`` (SX, built once per process
     and element)."""
-    key = ("step", element)
+    key = ("step", element, ELEMENT_RESIDUAL)
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        f_int, f_ine, f_ext = forces(q, v, acc, props, off, g)
-        f = f_ine + f_int - f_ext
-        # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq)
+        # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq); f and K
+        # from one substitution, so that K's nominal sweep is f's (beam3d: 166 k instructions, 174 k with f
+        # built apart)
         dq = ca.SX.sym("dq", ne)
-        fi, fa, fe = forces(q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
-        K = ca.substitute(ca.jacobian(fa + fi - fe, dq), dq, ca.SX.zeros(ne))
+        f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
+        f, K = ca.substitute([f_dq, ca.jacobian(f_dq, dq)], [dq], [ca.SX.zeros(ne)])
+        f_r = _element_residual(element, q, v, acc, props, off, g)
         names = ["q", "v", "acc", "props", "offsets", "g"]
         # common subexpressions merged: 26 % fewer instructions in beam2d_step
         _ELEMENT[key] = {
-            "r": ca.Function(f"{element}_step_r", [q, v, acc, props, off, g], [f], names, ["f"], _options(element)),
+            "r": ca.Function(f"{element}_step_r", [q, v, acc, props, off, g], [f_r], names, ["f"], _options(element)),
             "rj": ca.Function(f"{element}_step", [q, v, acc, props, off, g, cv, cacc], [f, ca.densify(K)],
                               names + ["c_v", "c_a"], ["f", "K"], _options(element))}
     return _ELEMENT[key]
@@ -161,60 +181,54 @@ def rest_kernel(system, parametric: bool = False) -> tuple:
                                                ca.jacobian(c, ca.vertcat(q, mu, t)), ca.jacobian(phi, ca.vertcat(q, t))]))
 
 
-def _element_scatter(system):
-    """(global dof indices, flat (n_e n_b), sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros)."""
-    n = system.n_dof
-    table = system.beam_dofs()
+def _element_scatter(table: np.ndarray, n: int):
+    """(sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros) of the dof table (n_el, n_e)."""
     n_b, ne = table.shape
     # entry (i, j) of block e sits at index ne^2 e + ne j + i of vec(K), K = [K_1, ..., K_nb] (ne, ne n_b)
     rows, cols = np.tile(table, (1, ne)).ravel(), np.repeat(table, ne, axis=1).ravel()
     sp = ca.Sparsity.triplet(n, n, rows.tolist(), cols.tolist())
     nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
     P = ca.DM(ca.Sparsity.triplet(sp.nnz(), ne * ne * n_b, nz, list(range(ne * ne * n_b))), 1.0)
-    return table.ravel(), sp, P
+    return sp, P
 
 
-def props_partial(system) -> ca.Function:
-    r"""``element_props_d(d) -> d vec(props)/dd`` (n_props n_b, n_design), sparse, SX (cached on the system).
+#: ``props_partial`` per element group's ``props`` function (id -> (function, its props_d function))
+_PROPS_PARTIAL: dict = {}
 
-    ``props`` is ``System.element_props(d)`` (n_props, n_b), so row ``n_props e + i`` holds property ``i`` of
-    beam ``e``; a beam's properties depend on the few design variables of its section (through the design
-    filter ``W`` of :mod:`casmbs.design.filters` where one is set), so its nonzeros grow with the mesh and not
-    with ``n_b n_design``. The residual's design partial is then, by the chain rule::
+
+def props_partial(group) -> ca.Function:
+    r"""``element_props_d(d) -> d vec(props)/dd`` (n_props n_el, n_design), sparse, SX, of an element group
+    (cached per ``group.props``).
+
+    ``props`` is ``group.props(d)`` (n_props, n_el), so row ``n_props e + i`` holds property ``i`` of
+    element ``e``; an element's properties depend on the few design variables of its section (through the
+    design filter ``W`` of :mod:`casmbs.design.filters` where one is set), so its nonzeros grow with the mesh
+    and not with ``n_el n_design``. The residual's design partial is then, by the chain rule::
 
         dr/dd = sum_e S_e (df_e/dprops_e) (dprops_e/dd)
     """
-    cached = getattr(system, "_props_partial", None)
-    if cached is None:
-        d = ca.SX.sym("d", system.n_design)
-        cached = ca.Function("element_props_d", [d], [ca.jacobian(ca.vec(system.element_props(d)), d)], ["d"],
-                             ["props_d"])
-        setattr(system, "_props_partial", cached)
-    return cached
+    key = id(group.props)
+    if key not in _PROPS_PARTIAL or _PROPS_PARTIAL[key][0] is not group.props:
+        d = ca.SX.sym("d", group.props.size1_in(0))
+        _PROPS_PARTIAL[key] = (group.props, ca.Function("element_props_d", [d],
+                                                        [ca.jacobian(ca.vec(group.props(d)), d)], ["d"], ["props_d"]))
+    return _PROPS_PARTIAL[key][1]
 
 
-class BeamAssembly:
-    """The beams' element inputs gathered from global ``(q, v, acc, d)``, and the scatters back."""
+class GroupAssembly:
+    """One element group's inputs gathered from global ``(q, v, acc, d)`` (:class:`casmbs.fem.system.ElementGroup`),
+    its mapped kernels, and the scatters back (vectors, matrices, design derivatives)."""
 
-    def __init__(self, s, q, v, acc, d):
-        n, self.n_b = s.n_dof, len(s.model.beams)
-        idx, self.sp, self.P = _element_scatter(s)
-        self.ne = ne = idx.size // max(self.n_b, 1)
-        gather = lambda x: ca.reshape(x[idx.tolist()], ne, self.n_b)  # noqa: E731
-        self.inputs = [gather(q), gather(v), gather(acc), s.element_props(d), ca.DM(s.beam_offsets()),
-                       ca.DM(list(s.model.gravity))]
-        self.S = ca.DM(ca.Sparsity.triplet(n, ne * self.n_b, idx.tolist(), list(range(ne * self.n_b))), 1.0)
-        self._system, self._d, self._props_scatter = s, d, None
-
-    def design_partial(self, F_props):
-        """``dr/dd`` (n, n_design) from the element blocks ``df_e/dprops_e`` (n_e, n_props n_b): the blocks
-        scattered into the sparse (n, n_props n_b) matrix, times the sparse ``dprops/dd``
-        (:func:`props_partial`)."""
-        s = self._system
-        if self._props_scatter is None:      # built on first use: the residual-only graphs do not need it
-            self._props_scatter = _block_scatter(s.beam_dofs(), s.n_dof, F_props.size2() // self.n_b)
-        sp, P = self._props_scatter
-        return ca.mtimes(ca.sparsity_cast(P @ ca.vec(F_props), sp), props_partial(s)(self._d))
+    def __init__(self, group, n: int, nd: int, q, v, acc, d):
+        self.group, self.n, self.nd = group, n, nd
+        self.n_b, self.ne = group.dofs.shape
+        self.idx = group.dofs.ravel().tolist()
+        self.sp, self.P = _element_scatter(group.dofs, n)
+        gather = lambda x: ca.reshape(x[self.idx], self.ne, self.n_b)  # noqa: E731
+        self.d = d
+        self.inputs = [gather(q), gather(v), gather(acc), group.props(d), ca.DM(group.geometry),
+                       ca.DM(list(group.gravity))]
+        self.S = ca.DM(ca.Sparsity.triplet(n, self.ne * self.n_b, self.idx, list(range(self.ne * self.n_b))), 1.0)
 
     def scatter(self, F):
         """Global vector (n,) from element vectors F (n_e, n_b)."""
@@ -223,6 +237,48 @@ class BeamAssembly:
     def cast(self, K):
         """Global sparse matrix sum_e S_e K_e S_e^T from element matrices K (n_e, n_e n_b)."""
         return ca.sparsity_cast(self.P @ ca.vec(K), self.sp)
+
+    def design_partial(self, F_props):
+        """``dr/dd`` (n, nd) from the element blocks ``df_e/dprops_e`` (n_e, n_props n_el): the blocks
+        scattered into the sparse (n, n_props n_el) matrix, times the sparse ``dprops/dd``
+        (:func:`props_partial`)."""
+        sp, P = _block_scatter(self.group.dofs, self.n, F_props.size2() // self.n_b)
+        return ca.mtimes(ca.sparsity_cast(P @ ca.vec(F_props), sp), props_partial(self.group)(self.d))
+
+    def residual(self):
+        """sum_e S_e f_e (n,)."""
+        return self.scatter(element_kernels(self.group.element)["r"].map(self.n_b)(*self.inputs))
+
+    def residual_tangent(self, cv, cacc):
+        """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n) sparse), ``K_e = f_q + c_v f_v + c_a f_acc``."""
+        F, K = element_kernels(self.group.element)["rj"].map(self.n_b)(*self.inputs, cv, cacc)
+        return self.scatter(F), self.cast(K)
+
+
+def assemblies(system, q, v, acc, d) -> list:
+    """A :class:`GroupAssembly` per element group of ``system`` at ``(q, v, acc, d)``."""
+    return [GroupAssembly(g, system.n_dof, system.n_design, q, v, acc, d) for g in system.element_groups()]
+
+
+def elements_residual(system, q, v, acc, d):
+    """sum over the element groups of sum_e S_e f_e (n,), 0 without groups."""
+    return sum((a.residual() for a in assemblies(system, q, v, acc, d)), ca.MX(system.n_dof, 1))
+
+
+def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
+    """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n)) over the element groups (zeros without groups)."""
+    n = system.n_dof
+    r, A = ca.MX(n, 1), ca.MX(n, n)
+    for a in assemblies(system, q, v, acc, d):
+        f, K = a.residual_tangent(cv, cacc)
+        r, A = r + f, A + K
+    return r, A
+
+
+def _continua(system) -> bool:
+    """Whether the system's continuum bodies are assembled element by element (:class:`ContinuumAssembly`):
+    it has some and is not :meth:`~casmbs.fem.system.System.expanded`."""
+    return bool(getattr(system.model, "continua", None)) and system.continuum_elements
 
 
 def continuum_kernels() -> dict:
@@ -275,7 +331,7 @@ def _block_scatter(table: np.ndarray, n: int, width: int, square: bool = False):
 
 class ContinuumAssembly:
     """The continuum elements' inputs (all bodies, 8 dofs each) gathered from global ``(q, v, acc, d)``,
-    and the scatters back (:class:`BeamAssembly`'s, for the Q4 group)."""
+    and the scatters back (:class:`GroupAssembly`'s, for the Q4 group)."""
 
     def __init__(self, s, q, v, acc, d):
         model, n = s.model, s.n_dof
@@ -318,13 +374,12 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     rest_r, rest_jac = rest_kernel(s, parametric)
     mu = ca.MX.zeros(m)
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d[:nd0])
-        r = beams.scatter(element_kernels(s.element)["r"].map(beams.n_b)(*beams.inputs)) + r
-        Kq, C, M, Fp = element_partials_kernel(s.element).map(beams.n_b)(*beams.inputs)
-        r_d = ca.horzcat(beams.design_partial(Fp), ca.MX(n, nd - nd0))
-        r_w = ca.horzcat(beams.cast(Kq), beams.cast(C), beams.cast(M), ca.MX(n, 1), r_d) + r_w
-    if getattr(s.model, "continua", None):
+    for a in assemblies(s, q, v, acc, d[:nd0]):
+        r = a.residual() + r
+        Kq, C, M, Fp = element_partials_kernel(a.group.element).map(a.n_b)(*a.inputs)
+        r_d = ca.horzcat(a.design_partial(Fp), ca.MX(n, nd - nd0))
+        r_w = ca.horzcat(a.cast(Kq), a.cast(C), a.cast(M), ca.MX(n, 1), r_d) + r_w
+    if _continua(s):
         cont, ck = ContinuumAssembly(s, q, v, acc, d[:nd0]), continuum_kernels()
         r = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r
         Kq, C, M, Fp = ck["ps_jac"].map(cont.n_e)(*cont.inputs)
@@ -346,12 +401,11 @@ def sensitivity_partials(system) -> ca.Function:
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t, d)[0]
     A = rw[:, :n] + cv * rw[:, n:2 * n] + cacc * rw[:, 2 * n:3 * n]
     b = rw[:, n:2 * n] @ dV + rw[:, 2 * n:3 * n] @ dA + rw[:, 3 * n + 1:]
-    if s.model.beams:
-        beams = BeamAssembly(s, q, v, acc, d)
-        K, C, M, Fp = element_sensitivity_kernel(s.element).map(beams.n_b)(*beams.inputs, cv, cacc)
-        A = beams.cast(K) + A
-        b = ca.mtimes(beams.cast(C), dV) + ca.mtimes(beams.cast(M), dA) + beams.design_partial(Fp) + b
-    if getattr(s.model, "continua", None):
+    for a in assemblies(s, q, v, acc, d):
+        K, C, M, Fp = element_sensitivity_kernel(a.group.element).map(a.n_b)(*a.inputs, cv, cacc)
+        A = a.cast(K) + A
+        b = ca.mtimes(a.cast(C), dV) + ca.mtimes(a.cast(M), dA) + a.design_partial(Fp) + b
+    if _continua(s):
         cont = ContinuumAssembly(s, q, v, acc, d)
         Kq, C, M, Fp = continuum_kernels()["ps_jac"].map(cont.n_e)(*cont.inputs)
         C, M = cont.cast(C), cont.cast(M)
@@ -382,18 +436,12 @@ def step_kernels(system, p) -> list:
     rest_r, rest_jac = rest_kernel(s, True)
     r_rest, c, phi = rest_r(q1, v1, acc1, mu1, t1, d)
     rw_rest, c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)
-    n_b = len(s.model.beams)
     w = ca.vertcat(q1, v1, acc1, t1, d)
-    r_only = r = r_rest
-    A = 0
-    if n_b:
-        ek = element_kernels(s.element)
-        beams = BeamAssembly(s, q1, v1, acc1, d[:nd0])
-        r_only = beams.scatter(ek["r"].map(n_b)(*beams.inputs)) + r_only
-        F, K = ek["rj"].map(n_b)(*beams.inputs, cv, cacc)
-        r = beams.scatter(F) + r
-        A = bh2 * beams.cast(K)
-    if getattr(s.model, "continua", None):
+    r_only = elements_residual(s, q1, v1, acc1, d[:nd0]) + r_rest
+    r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc)
+    r = r_el + r_rest
+    A = bh2 * A
+    if _continua(s):
         cont, ck = ContinuumAssembly(s, q1, v1, acc1, d[:nd0]), continuum_kernels()
         r_only = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r_only
         F, K = ck["ps_rj"].map(cont.n_e)(*cont.inputs, cv, cacc)
