@@ -45,3 +45,21 @@ def test_the_rigid_reference_and_the_drawn_members_of_the_ffr_robot():
     drawn = drawn_coordinates(model, q)
     k = list(model.virtual_nodes()).index(tip)
     assert np.abs(drawn[0, model.n_dof + 3 * k: model.n_dof + 3 * k + 2] - rig.position(tip)[3]).max() < 1e-12
+
+
+def test_the_solve_jobs_kkt_check_follows_the_basis(tmp_path):
+    """The solve job's KKT check of a nested FFR optimum differentiates through the reduction when the
+    nested method followed the bases (its default), so the optimum is recognized as a KKT point (the fixed
+    basis's gradient gave 1.6e-3 on the full robot); the report labels the row by the basis mode."""
+    from casmbs.report.solve_job import run_solve_job
+    from casmbs.report.tables import basis_label
+
+    ffr = load_problem_module(str(ROOT / "problems" / "robot_ffr.py"))
+    problem = ffr.build(**ffr.SMALL)
+    res = run_solve_job(problem, "eq22", "nested", problem.design0, {}, out=tmp_path / "out",
+                        progress=lambda *a: None)
+    kkt = res.extra["kkt"]
+    assert res.success and "through the reduction" in kkt["gradients"]
+    # measured: 6.5e-7 (SMALL, Eq. 22)
+    assert kkt["stationarity"] < 1e-5
+    assert basis_label({"ffr_basis": res.extra["ffr_basis"]}) == "basis following the design"

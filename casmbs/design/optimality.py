@@ -346,13 +346,16 @@ def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
 
 
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
-              bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None) -> dict:
+              bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None,
+              ffr_basis: str = "fixed") -> dict:
     """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap.
 
     ``multipliers`` (the driver's, one per constraint value) and ``driver_active`` (its active
     indices) choose the active set (module docstring); ``driver_values``: how many constraint
     values the driver had: when it is not this check's number (an aggregate, every step), the
-    driver's sets are not comparable and are left out, with a note."""
+    driver's sets are not comparable and are left out, with a note. ``ffr_basis="follow"``: the FFR bodies'
+    bases follow the design (the nested method's default on FFR problems), so the gradients are those through
+    the reduction (:class:`casmbs.design.basis_following.FollowingBasis`), not the fixed basis's."""
     from .responses import simulator_for
 
     d = problem.check_design(design)
@@ -364,7 +367,12 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     dm = ca.MX.sym("d", d.size)
     mass = sim.system.objective          # the declared objective (default: the designable mass)
     grad_mass = ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])
-    if d.size > AD_MAX_DESIGN:
+    if ffr_basis == "follow" and problem.model.ffr_bodies:
+        from .basis_following import FollowingBasis
+        C, J = FollowingBasis(problem, formulation).values_and_jacobian(d, "forward")
+        C, J = np.abs(C), J * np.sign(C)[:, None]
+        gradients = "exact, through the reduction (the bases following the design; forward sensitivities)"
+    elif d.size > AD_MAX_DESIGN:
         from .sensitivities import evaluator
         ev = evaluator(problem, formulation)
         adjoint = d.size > DENSE_MAX_DESIGN and ev.n_instants < d.size

@@ -254,7 +254,9 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
 
         progress("KKT check of the final design against the dynamic problem (exact sensitivities) ...")
         try:
-            result.extra["kkt"] = kkt_check(problem, formulation, result.design, **driver_active_sets(result))
+            follow = (result.extra.get("ffr_basis") or {}).get("ffr_basis", "fixed")
+            result.extra["kkt"] = kkt_check(problem, formulation, result.design, **driver_active_sets(result),
+                                            ffr_basis=follow)
         except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
             result.extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
         raise_if_requested()

@@ -174,8 +174,8 @@ def basis_label(result: dict) -> str:
     ``ffr_basis`` (a mode name such as ``follow`` or ``fixed``, or a dict with a ``mode``) where the method
     reports it; a result without that key ran the problem's fixed basis."""
     mode = result.get("ffr_basis")
-    if isinstance(mode, dict):
-        mode = mode.get("mode")
+    if isinstance(mode, dict):          # the nested method's record: {"ffr_basis": mode, "bases_computed": ...}
+        mode = mode.get("mode", mode.get("ffr_basis"))
     if mode is None and result.get("method") == "eqsl-ffr":
         mode = (result.get("eqsl_options") or {}).get("basis")
     return {None: "fixed basis", "fixed": "fixed basis", "follow": "basis following the design",
