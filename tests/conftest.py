@@ -6,6 +6,7 @@ Every model here is an ordinary :class:`casmbs.fem.model.Model`, assembled by
 from __future__ import annotations
 
 import math
+import signal
 from pathlib import Path
 
 import pytest
@@ -22,6 +23,22 @@ ALUMINIUM = Material(E=72e9, nu=0.3, rho=2700.0)
 #: a robot link: length [m] and start outer diameter [m]
 LINK_LENGTH = 0.6
 TUBE_D = 0.05
+
+
+@pytest.fixture(autouse=True)
+def _signal_handlers_restored():
+    """Every test starts with a fresh interpreter's SIGINT and SIGTERM handlers, and the process's are put back
+    after it: a handler left behind (``casmbs.cli.main`` ignores a second signal while it exits; a study's
+    worker plugin ignores SIGINT) must not reach a later test in the same worker process, nor a subprocess it
+    starts, which inherits an ignored signal (with pytest-xdist the files' order on a worker is not the
+    alphabetical one; two signal tests failed that way)."""
+    saved = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)      # Python's own, as in a fresh interpreter
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    yield
+    for s, handler in saved.items():
+        if signal.getsignal(s) is not handler:
+            signal.signal(s, handler)
 
 
 def cantilever_model(n_el: int, *, length: float = LINK_LENGTH, material: Material = ALUMINIUM,

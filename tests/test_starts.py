@@ -77,9 +77,15 @@ def test_eqsl_on_an_unsolvable_problem_fails_naming_the_static_problem(robot):
     r = eqsl.solve(pb, "eq22", pb.design0, {"kkt": "off"}, Hooks())
     assert not r.success
     assert r.status == "static_Infeasible_Problem_Detected", r.message
-    assert "static problem of cycle 1 failed" in r.message and "violation" in r.message
+    # the static fallback (static_fallback=on) takes the least-excess design once (the upper bounds); under its
+    # ESLs the static problem fails again and its least excess is that same design: no progress, so it stops
+    assert "static problem of cycle 2 failed" in r.message and "violation" in r.message
     assert "at its upper bound" in r.message               # the static problem's last iterate
-    assert np.allclose(r.design, pb.design0)                 # the last simulated design is kept
+    assert np.allclose(r.design, r.history[-1]["design_si"])  # the last simulated design is kept
+    assert np.allclose(r.design, pb.upper)
+    notes = [f["note"] for f in r.extra["static_fallbacks"]]
+    # the second: no least-excess design to go on (the same design, or MMA stopped by a singular static matrix)
+    assert len(notes) == 2 and "least excess" in notes[0] and ("no progress" in notes[1] or "failed (" in notes[1])
 
 
 def test_cli_exits_3_when_eqsl_cannot_solve(robot_file, tmp_path):
@@ -87,7 +93,7 @@ def test_cli_exits_3_when_eqsl_cannot_solve(robot_file, tmp_path):
                            "limit=1e-5", "--formulation", "eq22", "--method", "eqsl", "--solver-option", "kkt=off",
                            "--out", "out"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 3, proc.stdout + proc.stderr
-    assert "FAILED" in proc.stdout and "static problem of cycle 1 failed" in proc.stderr
+    assert "FAILED" in proc.stdout and "static problem of cycle 2 failed" in proc.stderr
     res = json.loads((tmp_path / "out" / "result.json").read_text())
     assert res["success"] is False and res["status"] == "infeasible_on_dynamic_problem"
     assert res["method_status"] == "static_Infeasible_Problem_Detected"

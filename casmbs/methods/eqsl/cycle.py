@@ -330,13 +330,21 @@ class _CycleRun:
         if self.static.driver == "mma":
             sol, tried = failed, "the MMA static solve"
         else:
-            sol = self.static.solve(cases, limit_k, solver=self.static.reduced(min(self.opts["max_iter"],
-                                                                                    FALLBACK_MMA_ITER)))
+            tried = f"Ipopt ({failed.status}), then MMA on the reduced problem"
+            try:
+                sol = self.static.solve(cases, limit_k, solver=self.static.reduced(min(self.opts["max_iter"],
+                                                                                        FALLBACK_MMA_ITER)))
+            except (RuntimeError, ArithmeticError) as exc:      # e.g. a singular static matrix at a trial design
+                return self._fallback_refused(rec, failed, f"{tried}: failed ({exc})")
             sol.iterations += failed.iterations
             sol.wall_time_s += failed.wall_time_s
-            tried = f"Ipopt ({failed.status}), then MMA on the reduced problem"
         finite = np.all(np.isfinite(sol.design)) and np.isfinite(sol.mass_kg)
         note = f"{tried}: {sol.status}"
+        simulated = rec.get("design_si")
+        if not sol.success and finite and simulated is not None and np.allclose(sol.design, simulated, rtol=0,
+                                                                                  atol=1e-9):
+            return self._fallback_refused(rec, failed, note + "; its least-excess design is the design just "
+                                                              "simulated (no progress)")
         if not sol.success and finite:
             note += (f"; its last iterate taken (static maximum {sol.static_max_constraint_mm:.6g} mm against the "
                      f"static limit {limit_k / MM:.6g} mm: the least excess MMA found)")
@@ -348,6 +356,13 @@ class _CycleRun:
         log.info("static problem %d: fallback: %s", self.n_static + 1, note)
         self.hooks.progress(f"eqsl/{self.formulation}: static problem {self.n_static + 1} fell back: {note}")
         return sol
+
+    def _fallback_refused(self, rec: dict, failed, note: str):
+        """The fallback gave nothing to go on: the static problem's own failure stands (the cycle stops there)."""
+        rec["static_fallback"] = note
+        self.fallbacks.append({"cycle": self.n_static + 1, "note": note})
+        self.hooks.progress(f"eqsl/{self.formulation}: static problem {self.n_static + 1}: no fallback: {note}")
+        return failed
 
     def _progress(self, rec: dict, d) -> None:
         e19, c_bar = rec["eq19"], rec["static_limit_mm"]
