@@ -141,6 +141,8 @@ PARAMS = {
 }
 
 #: fast variant for tests: coarse step, short horizons, one element per design element
+#: the same robot with floating-frame links, beside this file: the FFR rows of casmbs report's Tables 1 and 2
+FFR_COUNTERPART = "robot_ffr.py"
 SMALL = {"h": 2e-3, "n_sub": 1, "eq22_t_end": 0.2, "eq23_t_end": 0.2, "output_dt": 0.02}
 
 #: published results (paper Tables 1-2); masses in kg, diameters in mm

@@ -113,7 +113,7 @@ def test_small_history_matches_a_live_exudyn_model(fb):
     """The whole SMALL history of the midpoint's dz against scripts/exudyn_spatial_four_bar.py at n_el = 16:
     within 0.3 % of its maximum (over 2.5 s at h = 0.02 s, casmbs n_el = 1 against Exudyn n_el = 16 measured
     1.25e-3; Exudyn's own n_el = 8 to 16 change 3.1e-3)."""
-    pytest.importorskip("exudyn")
+    pytest.importorskip("exudyn", reason="the live Exudyn model needs the test or bench extra (exudyn)")
     import sys
     sys.path.insert(0, str(ROOT / "scripts"))
     from exudyn_spatial_four_bar import simulate_exudyn

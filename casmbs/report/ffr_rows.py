@@ -1,8 +1,8 @@
 """The floating-frame (FFR) rows of the paper comparison: the same tables solved on FFR links.
 
-The report's problem may have an FFR counterpart (:data:`FFR_COUNTERPARTS`: the robot of
-``problems/robot_2dof.py`` has ``problems/robot_ffr.py``, the same robot with Craig-Bampton
-links). Its rows are the integrated (nested) method and the Kang-Park-Arora ESL
+The report's problem file may name an FFR counterpart, a problem file beside it, in its module
+attribute ``FFR_COUNTERPART`` (``problems/robot_2dof.py`` names ``robot_ffr.py``, the same robot with
+Craig-Bampton links). Its rows are the integrated (nested) method and the Kang-Park-Arora ESL
 (``eqsl-ffr``), each solved by the ordinary solve job into ``out/ffr/<formulation>_<method>/``
 on a freshly built FFR problem (``eqsl-ffr`` with ``basis=cycle`` leaves the model at its
 returned design's basis, so no case may inherit another's).
@@ -27,7 +27,6 @@ from .tables import FFR_PARTNER
 #: ``--formalism``: the rows a report solves
 FORMALISMS = ("nonlinear", "ffr", "both")
 #: problem name -> the problem file (beside it) of the same system with FFR bodies
-FFR_COUNTERPARTS = {"robot_2dof": "robot_ffr.py"}
 #: FFR method -> the nonlinear-FE method it stands beside (``--methods`` selects the pair)
 FFR_METHODS = FFR_PARTNER
 #: fixed-interface modes per link of the report's FFR rows. docs/ffr.md (scripts/bench_ffr.py, full
@@ -42,8 +41,9 @@ CROSS_CHECK_FILE = "nonlinear_resimulation.json"
 
 
 def counterpart_path(problem, problem_path: Path) -> Path | None:
-    """The FFR problem file of ``problem`` (beside its own file), None when it has none."""
-    name = FFR_COUNTERPARTS.get(problem.name)
+    """The FFR problem file that ``problem``'s file names in ``FFR_COUNTERPART`` (beside it), None when it
+    names none or that file is missing."""
+    name = getattr(load_problem_module(str(problem_path)), "FFR_COUNTERPART", None)
     if name is None:
         return None
     path = Path(problem_path).resolve().parent / name

@@ -407,8 +407,8 @@ def run_report(out: Path, reuse: bool = False, small: bool = False, problem_path
     for form in formulations or ():
         problem.formulation(form)
     if formalism == "ffr" and ffr_rows.counterpart_path(problem, path) is None:
-        raise InputError(f"formalism 'ffr': problem {problem.name!r} has no floating-frame counterpart (known: "
-                         + ", ".join(f"{k} -> {v}" for k, v in ffr_rows.FFR_COUNTERPARTS.items()) + ")")
+        raise InputError(f"formalism 'ffr': problem {problem.name!r} has no floating-frame counterpart (its file "
+                         f"{path} names none in FFR_COUNTERPART, or that file is missing)")
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     forms = list(formulations or problem.formulations)

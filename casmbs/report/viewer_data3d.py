@@ -36,12 +36,13 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..design.responses import instant_indices, measure_history, output_histories
+from ..design.responses import measure_history, output_histories
 from ..dynamics.rigid3d import solve_rigid3d
 from ..errors import InputError
 from ..fem import beam3d
 from ..fem.joints3d import Fixed, Joint3D, UnitQuaternion
 from ..fem.model3d import SpatialModel
+from .viewer_data import Motion
 
 #: samples per beam element along its interpolation (ends included: SAMPLES_PER_BEAM + 1 points)
 SAMPLES_PER_BEAM = 6
@@ -49,42 +50,17 @@ AXES = ("x", "y", "z")
 
 
 @dataclass
-class Motion3D:
+class Motion3D(Motion):
     """One design's spatial motion on its trajectory's grid ``t`` (N+1,), in m, s; see the module docstring.
 
+    The planar :class:`~casmbs.report.viewer_data.Motion` in 3-D (its magnification and maximum are the same):
     ``flex``/``rigid``: (N+1, P, 3) samples of every beam (NaN rows between beams); ``nodes``:
     {node: (N+1, 3)} flexible positions; ``rigid_nodes``: the same on the rigid motion; ``measures``:
     {formulation: (N+1,) m}; ``components``: {formulation: {node: (N+1, 3) deviation, m}};
     ``body_rotations``: {node: (N+1, 3, 3) rigid rotation} of the rigid bodies' nodes.
     """
 
-    label: str
-    t: np.ndarray
-    flex: np.ndarray
-    rigid: np.ndarray
-    nodes: dict
-    rigid_nodes: dict
-    measures: dict
-    limits: dict
-    instants: dict
-    components: dict = field(default_factory=dict)
-    design: dict = field(default_factory=dict)
-    decorations: dict = field(default_factory=dict)
     body_rotations: dict = field(default_factory=dict)
-
-    def magnified(self, k: int, m: float) -> np.ndarray:
-        """The members at step ``k`` magnified ``m`` times about the rigid reference, (P, 3) m."""
-        return self.rigid[k] + m * (self.flex[k] - self.rigid[k])
-
-    def node_at(self, node: str, k: int, m: float) -> np.ndarray:
-        r = self.rigid_nodes[node][k]
-        return r + m * (self.nodes[node][k] - r)
-
-    def maximum(self, form: str) -> tuple:
-        """(step index, value m) of the formulation's maximum over its constraint instants."""
-        idx = instant_indices(self.t, [ti for ti in self.instants[form] if ti <= self.t[-1] + 1e-9])
-        j = int(np.argmax(self.measures[form][idx]))
-        return int(idx[j]), float(self.measures[form][idx[j]])
 
 
 def beam_sampler(n: int = SAMPLES_PER_BEAM) -> ca.Function:
