@@ -345,8 +345,9 @@ def test_ffr_body_beside_nonlinear_beams_and_a_rigid_body():
 
 @pytest.mark.parametrize("shear, reduction", [(None, "craig-bampton"), (0.53, "modal")])
 def test_parametric_forces_one_graph_for_every_basis(shear, reduction):
-    """The basis as an input (beta): the same graph (same serialization, so one compile) for the bases of two
-    designs, and the forces of each equal those with the basis baked in as constants."""
+    """The invariants as an input (kappa, computed from (d, beta)): the same graphs (same serialization, so one
+    compile) for the bases of two designs, and the forces of each equal those with the basis baked in as
+    constants."""
     from casmbs.fem import ffr
     section = TubeSection(ALU, 0.1, shear)
     body = _body(n_el=4, modes=3, reduction=reduction, section=section)
@@ -361,15 +362,31 @@ def test_parametric_forces_one_graph_for_every_basis(shear, reduction):
         basis = modal_reduction.reduction_basis(mesh, K, M, reduction, 3)
         baked = ffr.forces_function(body, basis, props_sym, d)
         par = ffr.forces_function(body, basis, props_sym, d, parametric=True)
-        graphs.append(par.serialize())
+        kappa_of = ffr.kernel_parameters_function(body, basis, props_sym, d)
+        graphs.append((par.serialize(), kappa_of.serialize()))
         beta = ffr.basis_parameters(body, basis, props_sym)
         nq = basis.Phi.shape[1]
-        args = [rng.normal(size=3 + nq) * 1e-2, rng.normal(size=3 + nq), rng.normal(size=3 + nq), [0.04], [0, -9.81]]
-        for a, b in zip(baked(*args), par(*args, beta)):
+        state = [rng.normal(size=3 + nq) * 1e-2, rng.normal(size=3 + nq), rng.normal(size=3 + nq)]
+        for a, b in zip(baked(*state, [0.04], [0, -9.81]), par(*state, [0, -9.81], kappa_of([0.04], beta))):
             a, b = np.asarray(a).ravel(), np.asarray(b).ravel()
             # measured: ~1e-15 of the largest force (round-off)
             assert np.allclose(a, b, rtol=1e-12, atol=1e-12 * np.abs(a).max())
     assert graphs[0] == graphs[1]
+
+
+def test_parametric_forces_do_not_recompute_the_invariants():
+    """The FFR robot's link-1 force kernel at 10 modes per link: the invariants are an input, so the kernel holds
+    only the equations of motion (5682 SX instructions; 11047 when it recomputed them from (d, beta), 6856 of
+    them the invariants, docs/ffr.md); the bound is the pre-hoisting count less the invariants' share."""
+    from casmbs.fem import ffr
+    problem = load_problem_module(str(ROOT / "problems" / "robot_ffr.py")).build(
+        modes=10, basis_mm=(45.4, 32.76, 37.99, 26.83))
+    model = problem.model
+    body = model.ffr_bodies[0]
+    d = ca.SX.sym("d", len(model.design_names))
+    F = ffr.forces_function(body, model.ffr_basis(body), model.ffr_props(body, d), d, parametric=True)
+    assert "d" not in F.name_in()
+    assert F.n_instructions() < 11047 - 4000
 
 
 def test_one_compile_serves_every_basis(tmp_path, monkeypatch):

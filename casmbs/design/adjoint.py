@@ -171,7 +171,7 @@ def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
     back = R_par.T @ mu                            # par = (q0, v0, acc0, a0, t1, h, d)
     lam0 = X_x.T @ lam1 + G0
     lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
-    g0 = g1 - sim.design_map().T @ back[4 * n + 2:, :]      # par = (q0, v0, acc0, a0, t1, h, d, beta)
+    g0 = g1 - sim.design_map(d).T @ back[4 * n + 2:, :]      # par = (q0, v0, acc0, a0, t1, h, d, kappa)
     return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [lam0, g0],
                        ["lam1", "g1", "x0", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
 

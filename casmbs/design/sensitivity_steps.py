@@ -140,8 +140,8 @@ def sensitivity_step_mx(sim) -> ca.Function:
     z1 = ca.vertcat(X1["q"], X1["mu"])
     R_z, R_par = sim.step_jacobian(z1, ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h,
                                                   sim.kernel_design(d)), 0)
-    # par = (x0[:4n], t1, h, d, beta): dR/d(x0, d) (S0; I) = R_par[:, :4n] S0[:4n] + R_par[:, 4n+2:] [1; dbeta/dd]
-    Sz = -ca.solve(R_z, R_par[:, :4 * n] @ S0[:4 * n, :] + R_par[:, 4 * n + 2:] @ sim.design_map())
+    # par = (x0[:4n], t1, h, d, kappa): dR/d(x0, d) (S0; I) = R_par[:, :4n] S0[:4n] + R_par[:, 4n+2:] dkappa_total/dd
+    Sz = -ca.solve(R_z, R_par[:, :4 * n] @ S0[:4 * n, :] + R_par[:, 4 * n + 2:] @ sim.design_map(d))
     # the Newmark update is linear: x1 = X_z z1 + X_w w, w = (x0, d), with X_z, X_w depending on h only
     zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size + nd), ca.MX.sym("h")
     W0 = L.unpack(ws[:L.size])

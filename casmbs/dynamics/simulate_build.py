@@ -185,25 +185,43 @@ class SimulatorBuild:
 
     @property
     def _nd_kernel(self) -> int:
-        """The step kernels' design input: ``(d, beta)``, beta the FFR bases' numbers (an input, so the
-        compiled kernels do not change with the basis; :func:`step_kernels.kernel_design_size`)."""
+        """The step kernels' design input: ``(d, kappa)``, kappa the FFR bodies' reduced invariants (an input,
+        so the compiled kernels do not change with the basis; :func:`step_kernels.kernel_design_size`)."""
         return step_kernels.kernel_design_size(self.system, True)
 
     def kernel_design(self, d):
-        """``(d, beta)`` for the kernels: beta the system's FFR basis numbers, a constant (the trajectory's
-        derivatives in ``d`` are those of the fixed basis; :meth:`design_map` adds the basis's own)."""
-        if not self.system.n_param:
+        """``(d, kappa(d, beta))`` for the kernels: ``kappa`` the FFR bodies' invariants at the design ``d``
+        (numbers, MX or SX) and the system's basis numbers ``beta`` (a constant), computed once per call, so
+        once per simulation (the trajectory's derivatives in ``d`` go through :meth:`design_map`)."""
+        s = self.system
+        if not s.n_param:
             return d
-        beta = self.system.basis_params
-        return np.concatenate([d, beta]) if isinstance(d, np.ndarray) else ca.vertcat(d, ca.DM(beta))
+        if isinstance(d, np.ndarray):
+            return np.concatenate([d, np.asarray(s.kernel_params(d, s.basis_params)).ravel()])
+        return ca.vertcat(d, s.kernel_params(d, ca.DM(s.basis_params)))
 
-    def design_map(self) -> ca.DM:
-        """``d(d, beta)/dd`` (n_design + n_param, n_design): ``[1; B]``, ``B = basis_jacobian`` (zero: the fixed
-        basis; :func:`casmbs.fem.ffr.basis_parameter_jacobian` for the basis following the design). The
-        sensitivity and adjoint kernels multiply the step Jacobian's design columns by it."""
-        nd = self.system.n_design
-        B = np.zeros((self.system.n_param, nd)) if self.basis_jacobian is None else self.basis_jacobian
-        return ca.DM(np.vstack([np.eye(nd), B]))
+    def design_map(self, d):
+        """``d(d, kappa)/dd`` (n_design + n_kernel_param, n_design) at ``d`` (numbers, MX or SX)::
+
+            [1; kappa_d + kappa_beta B]
+
+        ``B = basis_jacobian`` (zero: the fixed basis; :func:`casmbs.fem.ffr.basis_parameter_jacobian` for the
+        basis following the design). The sensitivity and adjoint kernels multiply the step Jacobian's design
+        columns by it."""
+        s, nd = self.system, self.system.n_design
+        if not s.n_param:
+            return ca.DM.eye(nd)
+        if getattr(self, "_design_map_fn", None) is None or self._design_map_B is not self.basis_jacobian:
+            ds, beta = ca.SX.sym("d", nd), ca.DM(s.basis_params)
+            kappa = s.kernel_params(ds, beta)
+            C = ca.jacobian(kappa, ds)
+            if self.basis_jacobian is not None:
+                bs = ca.SX.sym("beta", s.n_param)
+                C = C + ca.substitute(ca.jtimes(s.kernel_params(ds, bs), bs, ca.DM(self.basis_jacobian)), bs, beta)
+            self._design_map_fn = ca.Function("kernel_design_map", [ds], [ca.vertcat(ca.SX.eye(nd), C)])
+            self._design_map_B = self.basis_jacobian      # the object, kept: its identity is the key
+        out = self._design_map_fn(d)
+        return out if not isinstance(d, np.ndarray) else ca.DM(out)
 
     @property
     def _par_size(self) -> int:

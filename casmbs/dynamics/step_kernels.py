@@ -155,21 +155,22 @@ def element_kernels(element: str = "beam2d") -> dict:
 
 
 def kernel_design_size(system, parametric: bool) -> int:
-    """Length of the kernels' design input: ``n_design``, plus the FFR bases' ``n_param`` when ``parametric``
-    (the input is then ``(d, beta)``, :attr:`casmbs.fem.assembly.System.basis_params`)."""
-    return system.n_design + (system.n_param if parametric else 0)
+    """Length of the kernels' design input: ``n_design``, plus the FFR bodies' ``n_kernel_param`` when
+    ``parametric`` (the input is then ``(d, kappa)``, kappa their reduced invariants,
+    :attr:`casmbs.fem.system.System.kernel_params`)."""
+    return system.n_design + (system.n_kernel_param if parametric else 0)
 
 
 def rest_kernel(system, parametric: bool = False) -> tuple:
     """Everything but the beams, SX, in ``w = (q1, v1, acc1, t1, d)`` and ``mu1``, two functions:
     ``-> (r_rest, Phi_q^T mu1, Phi)`` and ``-> (dr_rest/dw, d(Phi_q^T mu1)/d(q1, mu1, t1), dPhi/d(q1, t1))``.
-    ``parametric``: ``d = (design, beta)`` with the FFR bases' numbers ``beta`` an input (one graph for
-    every basis)."""
+    ``parametric``: ``d = (design, kappa)`` with the FFR bodies' invariants ``kappa`` an input (one graph for
+    every basis, and the invariants computed once per simulation, not at each evaluation)."""
     n, m, nd = system.n_dof, system.n_con, kernel_design_size(system, parametric)
     q, v, acc = ca.SX.sym("q1", n), ca.SX.sym("v1", n), ca.SX.sym("acc1", n)
     mu, t, d = ca.SX.sym("mu1", m), ca.SX.sym("t1"), ca.SX.sym("d", nd)
-    if parametric and system.n_param:
-        r = system.residual_rest_p(q, v, acc, t, d[:system.n_design], d[system.n_design:])
+    if parametric and system.n_kernel_param:
+        r = system.residual_rest_k(q, v, acc, t, d[:system.n_design], d[system.n_design:])
     else:
         r = system.residual_rest(q, v, acc, t, d)
     Jq = system.phi_q(q, t)
@@ -363,7 +364,7 @@ class ContinuumAssembly:
 def residual_partials(system, parametric: bool = False) -> ca.Function:
     """``ga_residual_w(q, v, acc, t, d) -> (r, dr/dw)``, ``w = (q, v, acc, t, d)``: the dynamic residual
     (``System.residual``) and its partial derivatives (n, 3 n + 1 + n_design), sparse, from the element
-    kernels (MX). ``parametric``: ``d = (design, beta)`` as in :func:`rest_kernel`. Cached on the system."""
+    kernels (MX). ``parametric``: ``d = (design, kappa)`` as in :func:`rest_kernel`. Cached on the system."""
     attr = "_residual_partials_p" if parametric else "_residual_partials"
     cached = getattr(system, attr, None)
     if cached is not None:
@@ -421,8 +422,8 @@ def step_kernels(system, p) -> list:
     (MX, the element kernel mapped over the beams). The third is the Jacobian of
     the first in both inputs, assembled like ``R_z`` (``R_par`` through
     ``w = (q1, v1, acc1, t1, d)`` of ``(z, par)``), for the rootfinder's AD.
-    With FFR bodies ``d`` is ``(design, beta)`` (:func:`kernel_design_size`): the bases' numbers are
-    inputs, so one compiled library serves every basis.
+    With FFR bodies ``d`` is ``(design, kappa)`` (:func:`kernel_design_size`): the bodies' reduced invariants
+    are inputs, so one compiled library serves every basis and no residual recomputes them.
     """
     s = system
     n, m, nd, nd0 = s.n_dof, s.n_con, kernel_design_size(s, True), s.n_design

@@ -47,7 +47,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from . import beam2d, ffr, plane_stress
+from . import beam2d, ffr, modal_reduction, plane_stress
 from .assembly3d import assemble3d
 from .joints import constraint_rows
 from .model import Model
@@ -131,26 +131,58 @@ def _mapped_load(model: Model, load, q, v, t) -> ca.SX:
     return J.T @ load.generalized_force(X, J @ v, t, X_ref)
 
 
-def _ffr_forces(model: Model, q, v, acc, d, g, beta=None) -> tuple:
+def _ffr_forces(model: Model, q, v, acc, d, g, kappa=None) -> tuple:
     """(f_int, f_ine, f_ext) (n,) of the floating-frame bodies (:func:`casmbs.fem.ffr.forces_function`);
-    ``beta`` (SX, :func:`ffr_parameters`' length): the bases as that input, else as constants."""
+    ``kappa`` (SX, :func:`ffr_kernel_parameters`' output): the bodies' invariants as that input, else
+    expressions of ``d`` with the bases' numbers as constants."""
     n = model.n_dof
     f_int, f_ine, f_ext = ca.SX.zeros(n), ca.SX.zeros(n), ca.SX.zeros(n)
     start = 0
     for b in model.ffr_bodies:
         props = model.ffr_props(b, d)
-        F = ffr.forces_function(b, model.ffr_basis(b), props, d, parametric=beta is not None)
+        F = ffr.forces_function(b, model.ffr_basis(b), props, d, parametric=kappa is not None)
         i = model.ffr_dofs(b)
-        args = [q[i], v[i], acc[i], d, g]
-        if beta is not None:
-            k = F.size1_in(5)
-            args.append(beta[start:start + k])
+        if kappa is not None:
+            k = F.size1_in(4)
+            Fi, Fa, Fe = F(q[i], v[i], acc[i], g, kappa[start:start + k])
             start += k
-        Fi, Fa, Fe = F(*args)
+        else:
+            Fi, Fa, Fe = F(q[i], v[i], acc[i], d, g)
         f_int[i] += Fi
         f_ine[i] += Fa
         f_ext[i] += Fe
     return f_int, f_ine, f_ext
+
+
+def ffr_kernel_parameters(model: Model) -> ca.Function:
+    r"""``ffr_kernel_params(d, beta) -> kappa``: every FFR body's :func:`casmbs.fem.ffr.kernel_parameters_function`,
+    body after body (``beta`` as :func:`ffr_parameters`): the invariants the step kernels take as an input,
+    computed once per simulation. The design derivative of a kernel input through them::
+
+        dkappa/dd = kappa_d + kappa_beta B,      B = dbeta/dd (0 for the fixed basis)
+    """
+    d = ca.SX.sym("d", len(model.design_names))
+    betas, kappas = [], []
+    for k, b in enumerate(model.ffr_bodies):
+        f = ffr.kernel_parameters_function(b, model.ffr_basis(b), model.ffr_props(b, d), d)
+        beta = ca.SX.sym(f"beta{k}", f.size1_in(1))
+        betas.append(beta)
+        kappas.append(f(d, beta))
+    beta = ca.vertcat(*betas) if betas else ca.SX(0, 1)
+    kappa = ca.vertcat(*kappas) if kappas else ca.SX(0, 1)
+    return ca.Function("ffr_kernel_params", [d, beta], [kappa], ["d", "beta"], ["kappa"])
+
+
+def ffr_kernel_blocks(model: Model) -> list:
+    """``[(body, start, size)]``: each FFR body's block of ``kappa`` (:func:`ffr_kernel_parameters`; its last
+    ``Phi.size`` entries are ``Phi``, column-major)."""
+    out, start = [], 0
+    for b in model.ffr_bodies:
+        nq = model.ffr_basis(b).Phi.shape[1]
+        size = sum(r * c for r, c in modal_reduction.invariant_shapes(nq).values()) + model.ffr_basis(b).Phi.size
+        out.append((b, start, size))
+        start += size
+    return out
 
 
 def ffr_parameters(model: Model) -> np.ndarray:
@@ -182,17 +214,23 @@ def _ffr_mass(model: Model, d) -> ca.SX:
 
 
 def _parametric_rest(model: Model, q, v, acc, t, d, g, q_ref) -> dict:
-    """``basis_params`` and ``residual_rest_p`` of :class:`System` (the FFR forces in ``beta``; loads on
-    virtual nodes and the joints keep their bases' numbers: Craig-Bampton interface rows do not change)."""
+    """``basis_params``, ``kernel_params``, ``residual_rest_k`` and ``residual_rest_p`` of :class:`System` (the
+    FFR forces in the invariants ``kappa``, or in ``beta`` through them; loads on virtual nodes and the joints
+    keep their bases' numbers: Craig-Bampton interface rows do not change)."""
     if not model.ffr_bodies:
         return {}
     values = ffr_parameters(model)
     beta = ca.SX.sym("beta", values.size)
+    params = ffr_kernel_parameters(model)
+    kappa = ca.SX.sym("kappa", params.size1_out(0))
     f_ine, f_ext = _point_forces(model, q, v, acc, t, g, q_ref)
-    fi, fa, fe = _ffr_forces(model, q, v, acc, d, g, beta)
+    fi, fa, fe = _ffr_forces(model, q, v, acc, d, g, kappa)
     r = fi + f_ine + fa - f_ext - fe
-    return {"basis_params": values,
-            "residual_rest_p": ca.Function("dyn_residual_rest_p", [q, v, acc, t, d, beta], [r],
+    rest_k = ca.Function("dyn_residual_rest_k", [q, v, acc, t, d, kappa], [r], ["q", "v", "acc", "t", "d", "kappa"],
+                         ["r"])
+    return {"basis_params": values, "kernel_params": params, "residual_rest_k": rest_k,
+            "residual_rest_p": ca.Function("dyn_residual_rest_p", [q, v, acc, t, d, beta],
+                                           [rest_k(q, v, acc, t, d, params(d, beta))],
                                            ["q", "v", "acc", "t", "d", "beta"], ["r"])}
 
 

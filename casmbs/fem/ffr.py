@@ -213,17 +213,16 @@ def forces_function(body: FFRBody, basis: Basis, props: list, d, parametric: boo
     """``ffr_<name>(p, v, acc, d, g) -> (f_int, f_ine, f_ext)`` (3 + n_q each): the module docstring's
     forces; ``props``: per element dicts of section properties as expressions of the design ``d`` (SX).
 
-    ``parametric``: the basis enters as a last input ``beta`` (:func:`basis_parameters`) instead of
-    constants, so the graph (and its generated C) is the same for every basis of the body's mesh and
-    mode count: ``ffr_<name>_p(p, v, acc, d, g, beta)``."""
+    ``parametric``: the reduced invariants enter as the last input ``kappa`` (:func:`kernel_parameters_function`,
+    constant during a simulation) instead of expressions of the design and the basis, so the graph (and its
+    generated C) holds neither: the same for every design and every basis of the body's mode count, and it
+    does not recompute the invariants at each evaluation: ``ffr_<name>_k(p, v, acc, g, kappa)``."""
     nq = basis.Phi.shape[1]
-    mesh = body_mesh(body)
-    pieces = modal_reduction.basis_pieces(mesh, basis.Phi, props)
     if parametric:
-        beta, sym = modal_reduction.symbolic_pieces(pieces)
-        inv = modal_reduction.invariants_of(mesh, sym, props, nq)
+        kappa, inv = modal_reduction.symbolic_invariants(nq)
+        kappa = ca.vertcat(kappa, ca.SX.sym("Phi", basis.Phi.size))      # Phi: read by the measures only
     else:
-        inv = modal_reduction.invariants_of(mesh, {k: ca.DM(v) for k, v in pieces.items()}, props, nq)
+        inv = modal_reduction.invariants(body_mesh(body), basis, props)
     p, pd, pdd = ca.SX.sym("p", 3 + nq), ca.SX.sym("v", 3 + nq), ca.SX.sym("acc", 3 + nq)
     g = ca.SX.sym("g", 2)
     T = kinetic_energy(inv, p, pd)
@@ -231,11 +230,25 @@ def forces_function(body: FFRBody, basis: Basis, props: list, d, parametric: boo
     f_ine = ca.jacobian(dT_dpd, pd) @ pdd + ca.jacobian(dT_dpd, p) @ pd - ca.gradient(T, p)
     f_int = ca.vertcat(ca.SX.zeros(3), inv["Kff"] @ p[3:])
     f_ext = -ca.gradient(gravity_potential(inv, p, g), p)
-    ins, names = [p, pd, pdd, d, g], ["p", "v", "acc", "d", "g"]
+    outs, out_names = [f_int, f_ine, f_ext], ["f_int", "f_ine", "f_ext"]
     if parametric:
-        ins, names = ins + [beta], names + ["beta"]
-    return ca.Function(f"ffr_{body.name}" + ("_p" if parametric else ""), ins, [f_int, f_ine, f_ext], names,
-                       ["f_int", "f_ine", "f_ext"])
+        return ca.Function(f"ffr_{body.name}_k", [p, pd, pdd, g, kappa], outs, ["p", "v", "acc", "g", "kappa"],
+                           out_names)
+    return ca.Function(f"ffr_{body.name}", [p, pd, pdd, d, g], outs, ["p", "v", "acc", "d", "g"], out_names)
+
+
+def kernel_parameters_function(body: FFRBody, basis: Basis, props: list, d) -> ca.Function:
+    """``ffr_<name>_kappa(d, beta) -> kappa``: the reduced invariants of :data:`modal_reduction.KERNEL_TERMS`
+    (each column-major) at the design ``d`` and the basis numbers ``beta`` (:func:`basis_parameters`), then
+    ``Phi`` (column-major, ``beta``'s last piece): the parametric forces' input (:func:`forces_function`),
+    computed once per simulation. ``props``: per element section properties as SX of ``d``; the graph holds
+    no number of the basis, so its derivatives in ``(d, beta)`` serve every basis."""
+    nq = basis.Phi.shape[1]
+    mesh = body_mesh(body)
+    beta, sym = modal_reduction.symbolic_pieces(modal_reduction.basis_pieces(mesh, basis.Phi, props))
+    inv = modal_reduction.invariants_of(mesh, sym, props, nq)
+    kappa = ca.vertcat(modal_reduction.invariant_vector(inv, nq), ca.vec(sym["Phi"]))
+    return ca.Function(f"ffr_{body.name}_kappa", [d, beta], [kappa], ["d", "beta"], ["kappa"])
 
 
 def basis_parameters(body: FFRBody, basis: Basis, props: list) -> np.ndarray:

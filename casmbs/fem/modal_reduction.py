@@ -276,6 +276,45 @@ def invariants_of(mesh: BodyMesh, pieces: dict, props: list, nq: int) -> dict:
     return acc
 
 
+#: the invariants the forces read (:func:`casmbs.fem.ffr.forces_function`), in the order of the kernels'
+#: input ``kappa`` (:func:`invariant_vector`); ``Jr`` is in ``I0`` and ``Mr`` in ``Mff``
+KERNEL_TERMS = ("m", "S0", "St", "I0", "c1", "c2", "sr", "G", "Mt", "Mff", "Kff")
+
+
+def invariant_shapes(nq: int) -> dict:
+    """{term: (rows, columns)} of :data:`KERNEL_TERMS` for ``n_q`` elastic coordinates."""
+    vec, mat = (nq, 1), (nq, nq)
+    return {"m": (1, 1), "S0": (2, 1), "St": (2, nq), "I0": (1, 1), "c1": vec, "c2": vec, "sr": vec,
+            "G": mat, "Mt": mat, "Mff": mat, "Kff": mat}
+
+
+def invariant_vector(inv: dict, nq: int) -> ca.SX:
+    """The invariants of :data:`KERNEL_TERMS` flattened (column-major each) into one SX vector: the numbers
+    that are constant during a simulation (they depend on the design and the basis only)."""
+    shapes = invariant_shapes(nq)
+    out = []
+    for key in KERNEL_TERMS:
+        x = ca.SX(inv[key])
+        if x.shape != shapes[key]:
+            x = ca.reshape(x, *shapes[key])
+        out.append(ca.vec(x))
+    return ca.vertcat(*out)
+
+
+def symbolic_invariants(nq: int) -> tuple:
+    """``(kappa, {term: SX})``: one SX vector for :func:`invariant_vector`'s entries and the terms as its
+    slices (the forces built on them hold no design or basis number)."""
+    shapes = invariant_shapes(nq)
+    kappa = ca.SX.sym("kappa", sum(r * c for r, c in shapes.values()))
+    out, k = {}, 0
+    for key, (r, c) in shapes.items():
+        out[key] = ca.reshape(kappa[k:k + r * c], r, c)
+        k += r * c
+    for key in ("m", "I0"):
+        out[key] = out[key][0, 0]
+    return kappa, out
+
+
 def _shaped(piece, like):
     """``piece`` with the shape of ``like`` (vectors stored (n,) or (n, 1))."""
     if isinstance(like, (int, float)):

@@ -85,11 +85,22 @@ class System:
     #: step kernels, built on it, are the same C for every basis); None without FFR bodies
     basis_params: np.ndarray = field(default_factory=lambda: np.zeros(0))
     residual_rest_p: ca.Function | None = None
+    #: ``kernel_params(d, beta) -> kappa``: the FFR bodies' reduced invariants (and ``Phi``), constant during a
+    #: simulation (:func:`casmbs.fem.assembly.ffr_kernel_parameters`), and ``residual_rest_k(q, v, acc, t, d,
+    #: kappa)``: ``residual_rest`` with them as an input (the step kernels' FFR forces do not recompute them);
+    #: None without FFR bodies
+    kernel_params: ca.Function | None = None
+    residual_rest_k: ca.Function | None = None
 
     @property
     def n_param(self) -> int:
         """Length of :attr:`basis_params`."""
         return int(np.size(self.basis_params))
+
+    @property
+    def n_kernel_param(self) -> int:
+        """Length of ``kappa`` (:attr:`kernel_params`), 0 without FFR bodies."""
+        return 0 if self.kernel_params is None else int(self.kernel_params.size1_out(0))
 
     #: the element groups of the step kernels; None: the beams' group (:meth:`element_groups`)
     groups: tuple | None = None
