@@ -147,3 +147,26 @@ def test_nested_with_the_following_basis_small():
     assert fixed.success
     # measured: 1.1482 kg following, 1.0099 kg with the fixed 50 mm basis (d4 at its 20 mm bound)
     assert fixed.mass_kg < res.mass_kg * (1 - 5e-3)
+
+
+def test_the_adjoint_s_graphs_are_built_once_for_every_design():
+    """SMALL FFR robot, Eq. (22) KS: the backward sweep, the start's sensitivity and the design map in
+    ``(d, kappa)`` (casmbs/design/adjoint_ffr.py ``PairGradient``) built at one design serve another design: the
+    gradient there equals that of an evaluator built at that design, and central differences of the
+    basis-recomputing response."""
+    from casmbs.design.basis_following import FollowingBasis
+
+    ffr = _ffr()
+    problem = ffr.build(**{**ffr.SMALL, **SHORT})
+    ks = Aggregation("ks", 50.0)
+    D2 = D * np.array([1.03, 0.97, 1.02, 0.99])
+    ev = FollowingBasis(problem, "eq22", ks)
+    ev.jacobian(D, "discrete_adjoint")
+    pieces = ev._adjoint
+    J_reused = ev.jacobian(D2, "discrete_adjoint")
+    assert ev._adjoint is pieces and pieces.initial is not None
+    J_fresh = FollowingBasis(problem, "eq22", ks).jacobian(D2, "discrete_adjoint")
+    # measured: 0 (the same arithmetic on the same numbers); central differences 1.8e-8 relative
+    assert np.abs(J_reused - J_fresh).max() < 1e-12 * np.abs(J_fresh).max()
+    dc_fd = _central(_recomputed(problem, ks), D2)
+    assert np.abs(J_reused @ V - dc_fd).max() < 1e-6 * np.abs(dc_fd).max()

@@ -17,11 +17,11 @@ its design gives both parts at once::
     df/dd^T = [1; C]^T (f_p^T + g) + (dx_0/dd)^T lam_0
 
 ``f_p`` the functional's own partial, ``dx_0/dd`` the total sensitivity of the static start and the consistent
-acceleration (:func:`casmbs.design.adjoint.initial_sensitivity` with ``sim.basis_jacobian = B``) and ``B`` by
-Nelson's method (:func:`casmbs.fem.assembly.ffr_parameter_jacobian`). The sweep's graph holds no number of a
-basis (Craig-Bampton interface rows, where the joints attach, do not change with the design), so it is built,
-and compiled, once and serves every design; per design only ``B``, ``C`` and ``dx_0/dd`` are computed. Its cost
-grows with ``n_f``, not with the number of design variables.
+acceleration (:func:`pair_initial_sensitivity`, in ``(d, kappa)`` too) and ``B`` by Nelson's method
+(:func:`casmbs.fem.assembly.ffr_parameter_jacobian`). The graphs hold no number of a basis (Craig-Bampton
+interface rows, where the joints attach, do not change with the design), so they are built, and the sweep
+compiled, once and serve every design (:class:`PairGradient`); per design only ``B``, ``C`` and the static start
+are computed. The cost grows with ``n_f``, not with the number of design variables.
 """
 from __future__ import annotations
 
@@ -33,7 +33,7 @@ import numpy as np
 from ..dynamics import genalpha
 from ..dynamics.step_kernels import step_kernels
 from ..errors import InputError
-from .adjoint import SEED_BLOCK, initial_sensitivity
+from .adjoint import SEED_BLOCK
 from .aggregation import Aggregation, AggregatedConstraint
 from .sensitivity_steps import compiled
 
@@ -160,18 +160,93 @@ def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
                        ["X", "p"], ["f", "g_p", "lam0"])
 
 
-def following_gradient(pair_adjoint: ca.Function, sim, X, d, B) -> tuple:
+def pair_initial_sensitivity(sim) -> ca.Function:
+    r"""``ga_initial_sensitivity_pair(z_s, x0, p, D) -> S0 = dx_0/dd`` (layout.size, n_design): the start's total
+    sensitivity (:func:`casmbs.design.adjoint.initial_sensitivity`'s equations) with the pair ``p = (d, kappa)``
+    as the step kernels' design and ``D = d(d, kappa)/dd`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`)
+    an input, so the graph holds no number of a basis and is built once for every design::
+
+        R_s,z [dq_0; dlam_s] = -R_s,p D,                 R_s = [r(q, 0, 0, t_0; p) + Phi_q^T lam_s;  Phi(q, t_0)]
+        K d(acc_0, lam_0) = -(F_q dq_0 + F_p D),         F = [r(q, v_0, acc, t_0; p) + Phi_q^T lam;  Phi_q acc + gamma(q, v_0, t_0)]
+
+    ``K = [[r_acc, Phi_q^T], [Phi_q, 0]]``; ``r`` and its partials from the element kernels
+    (:func:`casmbs.dynamics.step_kernels.residual_partials`). ``z_s = (q_0, lam_s)``: the static equilibrium
+    (start "static"; ignored otherwise), ``x0`` the stored start state (its ``acc`` and ``mu = beta h_0^2 lam_0``)."""
+    from ..dynamics.step_kernels import residual_partials
+    s, L, pa = sim.system, sim.layout, sim.params
+    n, m, nd, nk = s.n_dof, s.n_con, s.n_design, s.n_kernel_param
+    t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
+    v0 = ca.DM(sim.start_velocity)
+    q, lam, acc, ts = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("t")
+    Jq = s.phi_q(q, ts)
+    Jv = Jq @ v0
+    gamma = s.phi_tt(q, ts) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, ts)
+    con = ca.Function("pair_start_constraints", [q, lam, acc, ts],
+                      [Jq, ca.jacobian(Jq.T @ lam, q), ca.jacobian(Jq @ acc + gamma, q)])
+    rw = residual_partials(s, True)
+    zs, x0, p, D = ca.MX.sym("z_s", n + m), ca.MX.sym("x0", L.size), ca.MX.sym("p", nd + nk), ca.MX.sym("D", nd + nk, nd)
+    X0 = L.unpack(x0)
+    if sim.start == "static":
+        r_w = rw(zs[:n], ca.MX.zeros(n), ca.MX.zeros(n), t0, p)[1]
+        Jq_s, H_s, _ = con(zs[:n], zs[n:], ca.MX.zeros(n), t0)
+        Rz = ca.blockcat([[r_w[:, :n] + H_s, Jq_s.T], [Jq_s, ca.MX(m, m)]])
+        Sq = -ca.solve(Rz, ca.vertcat(r_w[:, 3 * n + 1:] @ D, ca.MX(m, nd)))[:n, :]
+        q0 = zs[:n]
+    else:
+        q0, Sq = X0["q"], ca.MX(n, nd)
+    acc0, lam0 = X0["acc"], X0["mu"] / (pa.beta * h0**2)
+    r_w = rw(q0, v0, acc0, t0, p)[1]
+    Jq0, H0, G0 = con(q0, lam0, acc0, t0)
+    K = ca.blockcat([[r_w[:, 2 * n:3 * n], Jq0.T], [Jq0, ca.MX(m, m)]])
+    Fq = ca.vertcat(r_w[:, :n] + H0, G0)
+    Sw = -ca.solve(K, Fq @ Sq + ca.vertcat(r_w[:, 3 * n + 1:] @ D, ca.MX(m, nd)))
+    S_acc, S_lam = Sw[:n, :], Sw[n:, :]
+    S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, pa.beta * h0**2 * S_lam)
+    sl = L.slices()
+    assert [sl[k].start for k in ("q", "v", "acc", "a", "mu")] == [0, n, 2 * n, 3 * n, 4 * n]
+    return ca.Function("ga_initial_sensitivity_pair", [zs, x0, p, D], [S0], ["z_s", "x0", "p", "D"], ["S0"])
+
+
+class PairGradient:
+    """The pieces of :func:`following_gradient` that hold no basis number, built once for every design of a
+    (problem, formulation, aggregation): the backward sweep (:func:`pair_adjoint_function`) and the start's
+    sensitivity (:func:`pair_initial_sensitivity`)."""
+
+    def __init__(self, sim, functional: ca.Function):
+        self.adjoint = pair_adjoint_function(sim, functional)
+        self.initial = pair_initial_sensitivity(sim)
+        self.design_map = pair_design_map(sim.system)
+
+
+def pair_design_map(system) -> ca.Function:
+    """``kernel_design_map(d, beta, B) -> D = [1; kappa_d + kappa_beta B]`` (n_design + n_kernel_param,
+    n_design): :meth:`~casmbs.dynamics.simulate.Simulator.design_map` with the basis numbers and ``B`` as inputs
+    (one graph for every basis)."""
+    nd, nb = system.n_design, system.n_param
+    d, beta, B = ca.SX.sym("d", nd), ca.SX.sym("beta", nb), ca.SX.sym("B", nb, nd)
+    kappa = system.kernel_params(d, beta)
+    D = ca.vertcat(ca.SX.eye(nd), ca.jacobian(kappa, d) + ca.jtimes(kappa, beta, B))
+    return ca.Function("kernel_design_map", [d, beta, B], [D], ["d", "beta", "B"], ["D"])
+
+
+def _static_start(sim, d) -> np.ndarray:
+    """``z_s = (q_0, lam_s)`` of the static start at ``d`` (zeros for another start)."""
+    s = sim.system
+    if sim.start != "static":
+        return np.zeros(s.n_dof + s.n_con)
+    z0 = np.concatenate([s.q_ref, np.zeros(s.n_con)])
+    return np.asarray(sim.static_solver(z0, np.concatenate([[sim.t[0]], d]))).ravel()
+
+
+def following_gradient(pair: PairGradient, sim, X, d, B) -> tuple:
     """``(f, df/dd)`` (n_f,), (n_f, n_design) at ``d`` (SI) from the stored trajectory ``X`` of ``sim`` (whose
-    bases are those of ``d``) and ``B = dbeta/dd``: ``df/dd^T = [1; C]^T g_p + (dx_0/dd)^T lam_0``,
-    ``C = kappa_d + kappa_beta B`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`)."""
+    bases are those of ``d``) and ``B = dbeta/dd``: ``df/dd^T = D^T g_p + (dx_0/dd)^T lam_0``,
+    ``D = [1; kappa_d + kappa_beta B]`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`)."""
     d = np.asarray(d, float).ravel()
     B = np.asarray(B, float)
-    f, g_p, lam0 = pair_adjoint(X, sim.kernel_design(d))
-    previous, sim.basis_jacobian = sim.basis_jacobian, B
-    try:
-        S0 = np.asarray(initial_sensitivity(sim)(d))
-        M = np.asarray(sim.design_map(d))
-    finally:
-        sim.basis_jacobian = previous
-    J = M.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
+    p = sim.kernel_design(d)
+    f, g_p, lam0 = pair.adjoint(X, p)
+    D = np.asarray(pair.design_map(d, sim.system.basis_params, B))
+    S0 = np.asarray(pair.initial(_static_start(sim, d), np.asarray(X)[:, 0], p, D))
+    J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
     return np.asarray(f).ravel(), J.T

@@ -15,7 +15,8 @@ of :class:`casmbs.design.sensitivities.ConstraintSensitivities` (``values``, ``j
   kernels, the static start and the measure add the basis's own derivative); its kernels hold that design's
   basis, so they are built per design, and run in the VM;
 * ``discrete_adjoint``, with or without aggregation: :mod:`casmbs.design.adjoint_ffr`, one backward sweep in
-  ``(d, beta)`` built once for every design, then ``[1; B]^T``.
+  ``(d, kappa)`` (kappa the bodies' reduced invariants) and the start's sensitivity, built once for every
+  design, then ``[1; kappa_d + kappa_beta B]^T``.
 
 Per new design: the bases, the assembled system and a simulator (its compiled kernels load from the cache:
 the bases are their input) and the constraint function; ``times["basis_s"]`` holds that time, apart from the
@@ -29,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import InputError
-from .adjoint_ffr import following_gradient, pair_adjoint_function, pair_functional
+from .adjoint_ffr import PairGradient, following_gradient, pair_functional
 from .formulation import name_of
 from .responses import simulator_for
 from .sensitivities import ConstraintSensitivities
@@ -155,12 +156,13 @@ class FollowingBasis:
         return np.asarray(J)
 
     def _adjoint_function(self, st: _Stage):
-        """The sweep of :mod:`casmbs.design.adjoint_ffr`, built once (it holds no basis number)."""
+        """The sweep and the start's sensitivity of :mod:`casmbs.design.adjoint_ffr`, built once (they hold no
+        basis number)."""
         if self._adjoint is None:
             t0 = time.perf_counter()
             self._hold(st.design)
-            self._adjoint = pair_adjoint_function(st.ev.sim, pair_functional(self.problem, self.name, st.ev.sim,
-                                                                             self.aggregation))
+            self._adjoint = PairGradient(st.ev.sim, pair_functional(self.problem, self.name, st.ev.sim,
+                                                                    self.aggregation))
             self.times["build_s"] += time.perf_counter() - t0
         return self._adjoint
 

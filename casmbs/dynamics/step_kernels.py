@@ -182,6 +182,24 @@ def rest_kernel(system, parametric: bool = False) -> tuple:
                                                ca.jacobian(c, ca.vertcat(q, mu, t)), ca.jacobian(phi, ca.vertcat(q, t))]))
 
 
+def rest_tangent_kernel(system, parametric: bool = False) -> ca.Function:
+    """``ga_step_rest_z(q1, v1, acc1, mu1, t1, d) -> (dr_rest/d(q1, v1, acc1), d(Phi_q^T mu1)/d(q1, mu1),
+    dPhi/dq1)``: the partials of :func:`rest_kernel` that the Newton matrix ``R_z`` needs, without the
+    columns in ``(t1, d)`` (with FFR bodies ``d`` holds their invariants: a third of the full Jacobian's
+    instructions on the robot, and ``R_z`` is evaluated at every step of the adjoint sweep)."""
+    n, m, nd = system.n_dof, system.n_con, kernel_design_size(system, parametric)
+    q, v, acc = ca.SX.sym("q1", n), ca.SX.sym("v1", n), ca.SX.sym("acc1", n)
+    mu, t, d = ca.SX.sym("mu1", m), ca.SX.sym("t1"), ca.SX.sym("d", nd)
+    if parametric and system.n_kernel_param:
+        r = system.residual_rest_k(q, v, acc, t, d[:system.n_design], d[system.n_design:])
+    else:
+        r = system.residual_rest(q, v, acc, t, d)
+    Jq = system.phi_q(q, t)
+    return ca.Function("ga_step_rest_z", [q, v, acc, mu, t, d],
+                       [ca.jacobian(r, ca.vertcat(q, v, acc)), ca.jacobian(Jq.T @ mu, ca.vertcat(q, mu)),
+                        ca.jacobian(system.phi(q, t), q)])
+
+
 def _element_scatter(table: np.ndarray, n: int):
     """(sparsity of sum_e S_e K_e S_e^T, 0/1 matrix vec(K) -> its nonzeros) of the dof table (n_el, n_e)."""
     n_b, ne = table.shape
@@ -436,7 +454,8 @@ def step_kernels(system, p) -> list:
     cacc = (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h**2)   # dacc1/dq1
     rest_r, rest_jac = rest_kernel(s, True)
     r_rest, c, phi = rest_r(q1, v1, acc1, mu1, t1, d)
-    rw_rest, c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)
+    rw_rest, c_qm, phi_q = rest_tangent_kernel(s, True)(q1, v1, acc1, mu1, t1, d)
+    c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)[1:]
     w = ca.vertcat(q1, v1, acc1, t1, d)
     r_only = elements_residual(s, q1, v1, acc1, d[:nd0]) + r_rest
     r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc)
@@ -450,10 +469,10 @@ def step_kernels(system, p) -> list:
         A = bh2 * cont.cast(K) + A
     r_w = residual_partials(s, True)(q1, v1, acc1, t1, d)[1]
     # Newton kernels: residual, and its Jacobian in z with the element matrices combined
-    A = A + bh2 * (rw_rest[:, :n] + cv * rw_rest[:, n:2 * n] + cacc * rw_rest[:, 2 * n:3 * n]) + c_qmt[:, :n]
+    A = A + bh2 * (rw_rest[:, :n] + cv * rw_rest[:, n:2 * n] + cacc * rw_rest[:, 2 * n:3 * n]) + c_qm[:, :n]
     R_only = ca.vertcat(bh2 * r_only + c, phi)
     R = ca.vertcat(bh2 * r + c, phi)
-    Jz = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
+    Jz = ca.blockcat([[A, c_qm[:, n:n + m]], [phi_q, ca.MX(m, m)]])
     # full Jacobian for the rootfinder's derivatives, chain rule through w(z, par) and bh2(h)
     qmt = ca.vertcat(q1, mu1, t1)
     qt = ca.vertcat(q1, t1)

@@ -309,9 +309,7 @@ def basis_parameter_jacobian(body: FFRBody, props: list, d, design) -> tuple:
     (``Phi^T X Phi``, ``X Phi``, ``Phi``), so its directional derivative is exactly
     ``(beta(Phi + dPhi_j) - beta(Phi - dPhi_j)) / 2``."""
     mesh = body_mesh(body)
-    Ks, Ms = modal_reduction.full_matrices_expr(mesh, props)
-    f = ca.Function("KM", [d], [Ks, Ms, ca.jacobian(ca.vec(Ks), d), ca.jacobian(ca.vec(Ms), d)])
-    K, M, dK, dM = (np.asarray(ca.densify(x)) for x in f(np.asarray(design, float)))
+    K, M, dK, dM = (np.asarray(ca.densify(x)) for x in _matrices_function(mesh, props, d)(np.asarray(design, float)))
     basis = modal_reduction.reduction_basis(mesh, K, M, body.reduction, int(body.modes))
     n = mesh.n_dof
     beta = basis_parameters(body, basis, props)
@@ -322,3 +320,20 @@ def basis_parameter_jacobian(body: FFRBody, props: list, d, design) -> tuple:
         plus, minus = (basis_parameters(body, replace(basis, Phi=basis.Phi + s * dPhi), props) for s in (1.0, -1.0))
         cols.append(0.5 * (plus - minus))
     return beta, np.column_stack(cols) if cols else np.zeros((beta.size, 0))
+
+
+#: ``KM(d) -> (K, M, dvec(K)/dd, dvec(M)/dd)`` per body geometry and property expressions (a basis
+#: recomputation at each design needs it; its SX build was a third of ``dbeta/dd`` on the robot)
+_MATRICES: dict = {}
+
+
+def _matrices_function(mesh: modal_reduction.BodyMesh, props: list, d) -> ca.Function:
+    """The body's full ``K(d)``, ``M(d)`` and their design partials (SX, built once per mesh and properties)."""
+    key = (mesh.node_names, mesh.u0.tobytes(), mesh.phi0.tobytes(), mesh.elements, mesh.masses, mesh.frame,
+           mesh.interface, str(d), tuple(tuple(sorted((k, str(v)) for k, v in p.items())) for p in props))
+    if key not in _MATRICES:
+        if len(_MATRICES) > 64:
+            _MATRICES.clear()
+        Ks, Ms = modal_reduction.full_matrices_expr(mesh, props)
+        _MATRICES[key] = ca.Function("KM", [d], [Ks, Ms, ca.jacobian(ca.vec(Ks), d), ca.jacobian(ca.vec(Ms), d)])
+    return _MATRICES[key]

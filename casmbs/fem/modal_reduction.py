@@ -159,7 +159,15 @@ def reduction_basis(mesh: BodyMesh, K: np.ndarray, M: np.ndarray, reduction: str
 def _element_integrals(mesh: BodyMesh, k: int) -> dict:
     """Element ``k``'s invariants per unit rhoA ("A") and rhoI ("I"), in its 6 body-frame dofs."""
     ia, ib, L, alpha = mesh.elements[k]
-    pa = mesh.u0[ia]
+    return _integrals(float(mesh.u0[ia][0]), float(mesh.u0[ia][1]), float(L), float(alpha))
+
+
+@functools.lru_cache(maxsize=4096)
+def _integrals(xa: float, ya: float, L: float, alpha: float) -> dict:
+    """:func:`_element_integrals` of an element from ``(xa, ya)`` (m), length ``L`` (m), angle ``alpha`` (rad),
+    read-only: they depend on the geometry only, and every basis (and each of its derivatives) needs them
+    (their Gauss loop was a quarter of ``dbeta/dd`` on the robot)."""
+    pa = np.array([xa, ya])
     e = np.array([np.cos(alpha), np.sin(alpha)])
     out = {"m": 0.0, "S0": np.zeros(2), "St": np.zeros((2, 6)), "I0": 0.0, "c1": np.zeros(6), "c2": np.zeros(6),
            "G": np.zeros((6, 6)), "Mt": np.zeros((6, 6)), "Jr": 0.0, "sr": np.zeros(6), "Mr": np.zeros((6, 6))}
@@ -178,6 +186,9 @@ def _element_integrals(mesh: BodyMesh, k: int) -> dict:
         out["Jr"] += dx
         out["sr"] += dx * N_r
         out["Mr"] += dx * np.outer(N_r, N_r)
+    for v in out.values():
+        if isinstance(v, np.ndarray):
+            v.flags.writeable = False
     return out
 
 
