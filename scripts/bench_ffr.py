@@ -7,8 +7,8 @@
    design) against the nonlinear-FE robot at the same mesh (n_sub = 1, the paper's 2 elements per link):
    the maxima and max_n |c_FFR(t_n) - c_FE(t_n)| / max_n c_FE, per k.
 2. The fixed basis's error: the same designs with the basis of the start design (50 mm).
-3. Timing: the simulation wall time of each (kernels compiled, the chord stepper, after a warm-up run), the
-   median of ``--repeat`` runs, and the ratio FFR / FE; then per design one line: the ratio at the fewest modes
+3. Timing: the simulation wall time and CPU time (``time.process_time``) of each (kernels compiled, the chord
+   stepper, after a warm-up run), the medians of ``--repeat`` runs, and the ratios FFR / FE; then per design one line: the ratio at the fewest modes
    within 1 % of the nonlinear FE (the speed target: at most 0.5) and at 2, 4 and 10 modes.
 
 4. ``--optimize FORM``: the nested method with the fixed basis (``ffr_basis=fixed``: exact forward sensitivities
@@ -46,7 +46,8 @@
    process: per design the simulation, the basis recomputation (bases, system, simulator: compiled kernels from
    the cache), ``dbeta/dd`` (Nelson) and the gradient (the discrete adjoint of the KS aggregate,
    casmbs/design/adjoint_ffr.py, and the forward recursion of the instant-wise values), medians, and the ratios
-   to the simulation; beside them the fixed basis's adjoint gradient.
+   to the simulation; beside them the fixed basis's adjoint gradient; the same ratios in CPU time (the
+   process's, ``time.process_time``: on a loaded machine less noisy than the wall time).
 
 Prints a Markdown table per part. ``--small``: h = 2 ms, horizons 0.2 s (a quick look, not the figures).
 """
@@ -80,8 +81,13 @@ def _history(problem, formulation, design_mm, repeat):
                     compile=True)
     d = np.asarray(design_mm) * 1e-3
     traj = sim.run(d)                                  # the warm-up run (the compile is in the constructor)
-    walls = [sim.run(d).stats["wall_time_s"] for _ in range(repeat)]
-    return measure_history(problem, formulation, traj), float(np.median(walls)), traj.stats.get("stepper")
+    walls, cpus = [], []
+    for _ in range(repeat):
+        c0 = time.process_time()
+        walls.append(sim.run(d).stats["wall_time_s"])
+        cpus.append(time.process_time() - c0)
+    return (measure_history(problem, formulation, traj), (float(np.median(walls)), float(np.median(cpus))),
+            traj.stats.get("stepper"))
 
 
 def main(argv=None) -> int:
@@ -118,33 +124,35 @@ def main(argv=None) -> int:
         return 0
     summary = []
     print(f"| design | formulation | model | max (mm) | max abs diff / FE max | sim wall (s, median of {args.repeat}) | "
-          f"stepper | FFR / FE time |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
+          f"sim CPU (s, median) | stepper | FFR / FE time (wall) | FFR / FE time (CPU) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for name in args.designs.split(","):
         form, dmm = DESIGNS[name]
-        c_fe, t_fe, st = _history(fe.build(**common, n_sub=1), form, dmm, args.repeat)
+        c_fe, (t_fe, cpu_fe), st = _history(fe.build(**common, n_sub=1), form, dmm, args.repeat)
         print(f"| {name} | {form} | nonlinear FE, n_sub 1 ({3 * 2 * 3} dofs) | {c_fe.max() * 1e3:.5f} | - | "
-              f"{t_fe:.4f} | {st} | 1 |")
+              f"{t_fe:.4f} | {cpu_fe:.4f} | {st} | 1 | 1 |")
         ratios = {}
         for k, basis in [(k, tuple(dmm)) for k in modes] + [(modes[-1], ())]:
             p = ffr.build(**common, n_sub=4, modes=k, basis_mm=basis)
-            c, t, st = _history(p, form, dmm, args.repeat)
+            c, (t, cpu), st = _history(p, form, dmm, args.repeat)
             label = f"FFR {k} modes/link{' (basis at 50 mm)' if not basis else ''}, n_sub {p.params['n_sub']} " \
                     f"({p.model.n_dof} dofs)"
             dev = np.abs(c - c_fe).max() / c_fe.max()
             if basis:
-                ratios[k] = (t / t_fe, dev)
+                ratios[k] = (t / t_fe, dev, cpu / cpu_fe)
             print(f"| {name} | {form} | {label} | {c.max() * 1e3:.5f} | "
-                  f"{dev:.3%} | {t:.4f} | {st} | {t / t_fe:.2f} |", flush=True)
+                  f"{dev:.3%} | {t:.4f} | {cpu:.4f} | {st} | {t / t_fe:.2f} | {cpu / cpu_fe:.2f} |", flush=True)
         summary.append((name, ratios))
     print()
-    print("| design | fewest modes within 1 % | FFR / FE time there | at 2 / 4 / 10 modes |")
-    print("| --- | --- | --- | --- |")
+    print("| design | fewest modes within 1 % | FFR / FE time there (wall, CPU) | at 2 / 4 / 10 modes (wall) | "
+          "at 2 / 4 / 10 modes (CPU) |")
+    print("| --- | --- | --- | --- | --- |")
     for name, ratios in summary:
         within = [k for k in sorted(ratios) if ratios[k][1] <= 0.01]
-        first = f"{within[0]} | {ratios[within[0]][0]:.2f}" if within else "none | -"
+        first = f"{within[0]} | {ratios[within[0]][0]:.2f}, {ratios[within[0]][2]:.2f}" if within else "none | -"
         rest = " / ".join(f"{ratios[k][0]:.2f}" if k in ratios else "-" for k in (2, 4, 10))
-        print(f"| {name} | {first} | {rest} |", flush=True)
+        rest_cpu = " / ".join(f"{ratios[k][2]:.2f}" if k in ratios else "-" for k in (2, 4, 10))
+        print(f"| {name} | {first} | {rest} | {rest_cpu} |", flush=True)
     return 0
 
 
@@ -306,8 +314,8 @@ def _gradient_cost(ffr, common, repeat):
     d0 = np.array(DESIGNS["T1 EQSL"][1]) * 1e-3
     print("| constraint, gradient | values | simulation (s) | basis recomputation (s) | dbeta/dd (s) | gradient (s) | "
           "gradient / simulation | (dbeta/dd + gradient) / simulation | fixed basis's gradient / simulation | "
-          "first build (s) |")
-    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+          "first build (s) | CPU: simulation (s) | CPU: gradient / simulation | CPU: (dbeta/dd + gradient) / simulation |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
     for label, agg, mode in (("Eq. (22) KS, discrete adjoint", Aggregation("ks", None), "discrete_adjoint"),
                              ("Eq. (22) instants, forward", None, "forward")):
         p = ffr.build(**common)
@@ -315,21 +323,29 @@ def _gradient_cost(ffr, common, repeat):
         t0 = time.perf_counter()
         ev.values_and_jacobian(d0, mode)                 # builds (and compiles) what is built once
         first = time.perf_counter() - t0
-        rows = {k: [] for k in ("sim", "basis", "B", "grad")}
+        rows = {k: [] for k in ("sim", "basis", "B", "grad", "sim_cpu", "B_cpu", "grad_cpu")}
         for k in range(repeat):
             d = d0 * (1 + 2e-3 * (k + 1) * np.array([1.0, -1.0, 0.5, -0.5]))
             t0 = time.perf_counter()
             ev.values(d)
             stage = time.perf_counter() - t0
             before = dict(ev.times)
-            B0 = time.perf_counter()
+            B0, c0 = time.perf_counter(), time.process_time()
             ev.basis_jacobian(d)
             rows["B"].append(time.perf_counter() - B0)
+            rows["B_cpu"].append(time.process_time() - c0)
+            c0 = time.process_time()
             ev.jacobian(d, mode)
+            rows["grad_cpu"].append(time.process_time() - c0)
             rows["grad"].append(ev.times["sensitivity_s"] - before["sensitivity_s"])
             sim = ev._stages[d.tobytes()].ev.sim
-            walls = [sim.run(d).stats["wall_time_s"] for _ in range(3)]
+            walls, cpus = [], []
+            for _ in range(3):
+                c0 = time.process_time()
+                walls.append(sim.run(d).stats["wall_time_s"])
+                cpus.append(time.process_time() - c0)
             rows["sim"].append(float(np.median(walls)))
+            rows["sim_cpu"].append(float(np.median(cpus)))
             rows["basis"].append(stage - rows["sim"][-1])
         med = {k: float(np.median(v)) for k, v in rows.items()}
         p.model.set_ffr_basis(d0)
@@ -341,7 +357,8 @@ def _gradient_cost(ffr, common, repeat):
         t_fixed = (time.perf_counter() - t0) / repeat
         print(f"| {label} | {ev.n_instants} | {med['sim']:.4f} | {med['basis']:.3f} | {med['B']:.3f} | "
               f"{med['grad']:.3f} | {med['grad'] / med['sim']:.1f} | {(med['B'] + med['grad']) / med['sim']:.1f} | "
-              f"{t_fixed / med['sim']:.1f} | {first:.1f} |", flush=True)
+              f"{t_fixed / med['sim']:.1f} | {first:.1f} | {med['sim_cpu']:.4f} | {med['grad_cpu'] / med['sim_cpu']:.1f} | "
+              f"{(med['B_cpu'] + med['grad_cpu']) / med['sim_cpu']:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -132,7 +132,8 @@ def pair_adjoint_step(sim, nf: int) -> ca.Function:
 def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
     """``(X, p) -> (f, g_p, lam_0)``: the backward sweep (module docstring) in full coordinates, the pair
     ``p = (d, kappa)`` as the design: ``g_p = (f_p^T + g)`` (n_design + n_kernel_param, n_f), ``lam_0`` (layout.size, n_f)
-    the adjoint of the start state. Blocks of :data:`casmbs.design.adjoint.SEED_BLOCK` seeds."""
+    the adjoint of the start state. Blocks of :data:`casmbs.design.adjoint.SEED_BLOCK` seeds; compiled as one
+    library where the simulator's kernels are (:func:`casmbs.design.sensitivity_steps.compiled`)."""
     pair = PairDesign(sim)
     L, npd = sim.layout, pair.system.n_design
     nf = functional.size1_out(0)
@@ -144,7 +145,7 @@ def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
     adj_X, adj_p = functional.reverse(ns)(X, p, f, ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf)))
     if ns > 1:                                   # seed-major -> step-major: step k's seeds in columns k ns ..
         adj_X = adj_X[:, [j * (Nst + 1) + k for k in range(Nst + 1) for j in range(ns)]]
-    run = compiled(sim, pair_adjoint_step(sim, B)).mapaccum("ga_adjoint_pair_run", Nst, 2)
+    run = pair_adjoint_step(sim, B).mapaccum("ga_adjoint_pair_run", Nst, 2)
     times, steps = ca.DM(sim.t[1:][::-1]).T, ca.DM(np.diff(sim.t)[::-1]).T
     states = [X[:, list(range(Nst - 1, -1, -1))], X[:, list(range(Nst, 0, -1))]]
     lams, gs = [], []
@@ -156,8 +157,10 @@ def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
         lams.append(lam[:, -B:])
         gs.append(g[:, -B:])
     g_p = adj_p + ca.horzcat(*gs)
-    return ca.Function(f"{functional.name()}_pair_adjoint", [X, p], [f, g_p[:, :nf], ca.horzcat(*lams)[:, :nf]],
-                       ["X", "p"], ["f", "g_p", "lam0"])
+    # one library for the whole sweep (the seeds, the reversed states, the steps): in the VM the loop's own
+    # work was half the sweep's time on the FFR robot
+    return compiled(sim, ca.Function(f"{functional.name()}_pair_adjoint", [X, p],
+                                     [f, g_p[:, :nf], ca.horzcat(*lams)[:, :nf]], ["X", "p"], ["f", "g_p", "lam0"]))
 
 
 def pair_initial_sensitivity(sim) -> ca.Function:
@@ -247,6 +250,7 @@ def following_gradient(pair: PairGradient, sim, X, d, B) -> tuple:
     p = sim.kernel_design(d)
     f, g_p, lam0 = pair.adjoint(X, p)
     D = np.asarray(pair.design_map(d, sim.system.basis_params, B))
-    S0 = np.asarray(pair.initial(_static_start(sim, d), np.asarray(X)[:, 0], p, D))
+    x0 = X[:, 0] if isinstance(X, ca.DM) else np.asarray(X)[:, 0]      # not the whole X through numpy
+    S0 = np.asarray(pair.initial(_static_start(sim, d), x0, p, D))
     J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
     return np.asarray(f).ravel(), J.T
