@@ -27,7 +27,8 @@ own nodes). The rigid reference of the deflection measure is therefore the non-r
 the same links (:func:`rigid_twin`: spherical at B, a universal at C of the coupler's z and the
 follower's line, revolutes at A and D, the same drive), whose motion is the designed planar
 parallelogram: the coupler translates, B(t) = A + R_z(phi) (B - A), C(t) = B(t) + (C - B)
-(:func:`rigid_points`; tests/test_spatial_four_bar.py). The parallelogram passes its flat change point
+(:func:`rigid_points`; tests/test_spatial_four_bar.py). It is the problem's ``rigid_reference``, the one
+the system-level EQSL and the drawings of ``simulate``, ``report`` and ``animate`` take. The parallelogram passes its flat change point
 (crank along x) at |phi| = pi/2, about t = 2.6 s + run_up / 2.
 
 Formulations (instants t = 0, output_dt, ..., t_end):
@@ -255,7 +256,13 @@ def build(**overrides) -> DesignProblem:
     _validate(p)
     model, bodies = flexible_model(p)
     mid = f"BC_{p['n_el']}"
-    out3 = Outputs3D(model, solve_rigid(rigid_twin(p), uniform_grid(p["h"], p["t_end"])))
+    twin = rigid_twin(p)
+
+    def rigid_reference(t_grid):
+        """The RSUR twin's rigid motion on ``t_grid`` (s): the EQSL's and the drawings' reference."""
+        return solve_rigid(twin, t_grid)
+
+    out3 = Outputs3D(model, rigid_reference(uniform_grid(p["h"], p["t_end"])))
     outputs = {f"d{c}_mid": out3.deflection(mid, c) for c in "xyz"}
     instants = tuple(round(k * p["output_dt"], 12) for k in range(int(round(p["t_end"] / p["output_dt"])) + 1))
     names = tuple(outputs)
@@ -282,4 +289,4 @@ def build(**overrides) -> DesignProblem:
     return DesignProblem(
         name="spatial_four_bar", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
         design0=design0, lower=np.full(3, p["w_min"]), upper=np.full(3, p["w_max"]),
-        formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p)
+        formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p, rigid_reference=rigid_reference)

@@ -18,6 +18,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fem.model import Model
+from ..dynamics.rigid import solve_rigid
 from ..dynamics.simulate import uniform_grid
 from .filters import ArcFilter
 from .formulation import ResolvedFormulation, resolve
@@ -108,6 +109,10 @@ class DesignProblem:
     #: design filters (:class:`MemberFilter`): the sections see ``W d`` (:meth:`filter_matrix`), so that
     #: every method and every gradient (the chain rule through ``W``) works on the filtered design
     filters: tuple = ()
+    #: the rigid reference, optional: ``rigid_reference(t_grid) -> RigidMotion`` (a ``RigidMotion3D`` for a
+    #: spatial model) on the model's own nodes, for a mechanism whose own joints have no rigid motion (the
+    #: tilted spatial four-bar's RSUR twin); None: ``solve_rigid(model, t_grid)``. :meth:`rigid_motion` uses it
+    rigid_reference: Callable | None = None
 
     def __post_init__(self) -> None:
         variables = list(self.model.design_variables.values())
@@ -227,6 +232,26 @@ class DesignProblem:
 
     def time_grid(self, t_end: float) -> np.ndarray:
         return uniform_grid(self.h, t_end)
+
+    def rigid_motion(self, t_grid):
+        """The rigid reference on ``t_grid`` (s): :attr:`rigid_reference` where the problem gives one, else the
+        rigid motion of the model's own joints and drives (:func:`casmbs.dynamics.rigid.solve_rigid`). The
+        system-level EQSL and the drawings of ``simulate``, ``report`` and ``animate`` take it from here.
+        A given reference on other nodes, or on another grid, is an InputError naming the problem."""
+        t = np.asarray(t_grid, dtype=float)
+        if self.rigid_reference is None:
+            return solve_rigid(self.model, t)
+        rig = self.rigid_reference(t)
+        ours, theirs = list(self.model.nodes), list(getattr(getattr(rig, "model", None), "nodes", None) or ())
+        if ours != theirs:
+            missing = [n for n in ours if n not in theirs]
+            raise InputError(f"problem {self.name!r}: rigid_reference gives a motion of other nodes than the model's "
+                             f"(missing {missing[:4] or 'none'}, {len(theirs)} nodes against {len(ours)})")
+        rt = np.asarray(getattr(rig, "t", ()), dtype=float)
+        if rt.shape != t.shape or np.max(np.abs(rt - t), initial=0.0) > 1e-9:
+            raise InputError(f"problem {self.name!r}: rigid_reference gives {rt.size} instants, not the "
+                             f"{t.size} instants of the grid asked for ({t[0]:g} to {t[-1]:g} s)")
+        return rig
 
     def check_design(self, design, sections: bool = False) -> np.ndarray:
         """Validate a design vector (SI): one positive value per design variable; with

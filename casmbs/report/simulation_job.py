@@ -7,7 +7,8 @@ second moment, the extreme-fibre stresses of every beam's end sections (``stress
 (stress_histories.png, stress_envelope.png; :mod:`casmbs.report.design_plots`).
 
 Deformed shapes. The rigid reference of every node is the rigid motion of the model's own
-joints and drives (:func:`casmbs.dynamics.rigid.solve_rigid`, the reference of
+joints and drives (:func:`casmbs.dynamics.rigid.solve_rigid`, or the problem's own ``rigid_reference``:
+:meth:`casmbs.design.problem.DesignProblem.rigid_motion`, the reference of
 :class:`casmbs.dynamics.rigid.Outputs`), so a deviation drawn is a deviation measured::
 
     p_drawn = p_rigid + magnification (p_flexible - p_rigid)
@@ -27,7 +28,6 @@ from pathlib import Path
 import numpy as np
 
 from ..design.responses import instant_indices, measure_history, output_histories
-from ..dynamics.rigid import solve_rigid
 from ..dynamics.simulate import Simulator
 from ..errors import CasmbsError, InputError
 from ..fem.assembly import assemble
@@ -52,7 +52,7 @@ def members(problem) -> list:
 def rigid_reference(problem, t):
     """(:class:`~casmbs.dynamics.rigid.RigidMotion` on ``t``, None) or (None, why it cannot be solved)."""
     try:
-        return solve_rigid(problem.model, t), None
+        return problem.rigid_motion(t), None
     except (CasmbsError, RuntimeError, ValueError) as exc:
         return None, f"{exc.__class__.__name__}: {exc}"
 

@@ -35,7 +35,6 @@ import casadi as ca
 import numpy as np
 
 from ..design.responses import instant_indices, measure_history, output_histories
-from ..dynamics.rigid import solve_rigid
 from ..errors import InputError
 from ..fem.joints import GroundPin, Revolute
 
@@ -179,9 +178,9 @@ def component_points(problem, form: str) -> dict:
 
 def build_motion(problem, traj, label: str, rigid=None, forms=None) -> Motion:
     """The motion of one simulated design (see the module docstring); ``rigid``: a
-    :func:`solve_rigid` on the trajectory's grid (solved here if not given)."""
+    :func:`solve_rigid` on the trajectory's grid (``problem.rigid_motion``, solved here, if not given)."""
     model = problem.model
-    rigid = rigid if rigid is not None else solve_rigid(model, traj.t)
+    rigid = rigid if rigid is not None else problem.rigid_motion(traj.t)
     if len(rigid.t) != len(traj.t) or np.max(np.abs(rigid.t - traj.t)) > 1e-9:
         raise InputError(f"motion '{label}': the rigid reference's grid ({len(rigid.t)} instants) is not the "
                          f"trajectory's ({len(traj.t)} instants)")

@@ -37,7 +37,6 @@ import casadi as ca
 import numpy as np
 
 from ..design.responses import measure_history, output_histories
-from ..dynamics.rigid3d import solve_rigid3d
 from ..errors import InputError
 from ..fem import beam3d
 from ..fem.joints3d import Fixed, Joint3D, UnitQuaternion
@@ -139,12 +138,13 @@ def _rotations(quaternions: np.ndarray) -> np.ndarray:
 
 def build_motion3d(problem, traj, label: str, rigid=None, forms=None) -> Motion3D:
     """The motion of one simulated spatial design (see the module docstring); ``rigid``: a
-    :func:`solve_rigid3d` on the trajectory's grid (solved here if not given)."""
+    :func:`solve_rigid3d` on the trajectory's grid (``problem.rigid_motion``, solved here, if not given:
+    the problem's ``rigid_reference`` where it has one)."""
     model = problem.model
     if not isinstance(model, SpatialModel):
         raise InputError(f"motion '{label}': expected a SpatialModel, got a {type(model).__name__} "
                          "(casmbs.report.viewer_data draws planar models)")
-    rigid = rigid if rigid is not None else solve_rigid3d(model, traj.t)
+    rigid = rigid if rigid is not None else problem.rigid_motion(traj.t)
     if len(rigid.t) != len(traj.t) or np.max(np.abs(rigid.t - traj.t)) > 1e-9:
         raise InputError(f"motion '{label}': the rigid reference's grid ({len(rigid.t)} instants) is not the "
                          f"trajectory's ({len(traj.t)} instants)")

@@ -18,7 +18,10 @@ rigid dof and the saddle matrix below is regular.
 Reference state and deformation (rigid-motion removal). The reference of t_n is
 the rigid configuration of the mechanism at t_n, ``q_r(t_n)`` (from
 :func:`~casmbs.dynamics.rigid.solve_rigid` with the model's own joints and drives,
-beams undeformed). The deformation is the flexible configuration minus it::
+beams undeformed; or the problem's own ``rigid_reference``, :meth:`DesignProblem.rigid_motion`,
+where the model's joints have no rigid motion, as the tilted spatial four-bar's: that reference
+misses the frozen joints, ``Phi(q_r, t_n) != 0``, and ``e_n`` below carries the misfit).
+The deformation is the flexible configuration minus it::
 
     u_n = q_dyn(t_n) - q_r(t_n)                                       (m, rad; n_dof)
 
@@ -87,7 +90,6 @@ import casadi as ca
 import numpy as np
 
 from ...design.formulation import resolve
-from ...dynamics.rigid import solve_rigid
 from ...dynamics.rigid3d import RigidMotion3D
 from ...errors import InputError
 from ...fem.assembly import System
@@ -182,7 +184,7 @@ def check_design_measure(problem: DesignProblem, system: System, formulation: st
 def build(problem: DesignProblem, system: System, formulation: str, t_grid) -> SystemESLModel:
     """The :class:`SystemESLModel`; solves the rigid reference on ``t_grid`` (s), the simulation grid."""
     form = resolve(problem, formulation)
-    rig = solve_rigid(problem.model, np.asarray(t_grid, dtype=float))
+    rig = problem.rigid_motion(np.asarray(t_grid, dtype=float))
     qr = rigid_configurations(rig)
     cons, squared = constraint_function(problem, formulation)
     return SystemESLModel(system=system, formulation=form.name, limit=form.limit, squared=squared,
