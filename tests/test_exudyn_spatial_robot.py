@@ -32,7 +32,7 @@ def test_closed_form_drives_put_the_rigid_tip_on_the_line():
 
 def test_closed_form_rigid_points_equal_casmbs_rigid_reference():
     """The script's rigid A and tip against casmbs's rigid motion of the problem's own joints and drives
-    (measured 2.2e-16 m): the two models' drives are the same."""
+    (measured 3.9e-16 m): the two models' drives are the same."""
     mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
     pb = mod.build(**mod.SMALL)
     t = pb.time_grid(pb.params["t_end"])
