@@ -411,23 +411,27 @@ def add_options_parser(sub) -> None:
 
 # -- casmbs animate (casmbs.report.animate) -------------------------------------------------------
 def cmd_animate(args) -> int:
-    from .report.animate import FORMATS, animate_folder
+    from .report.animate import FORMATS, FORMATS_TEXT, animate_folder, parse_view
 
     if Path(args.out).suffix not in FORMATS:
-        raise InputError(f"--out {args.out!r}: expected a {' or '.join(FORMATS)} file")
+        raise InputError(f"--out {args.out!r}: expected a {FORMATS_TEXT} file")
     info = animate_folder(Path(args.folder), Path(args.out), args.magnification, args.formulation, args.problem,
-                          args.max_frames)
-    print(f"wrote {info['out']}: {info['label']}, {info['formulation']}, {info['frames']} frames at 30 per second")
+                          args.max_frames, parse_view(args.view))
+    what = "the interactive page" if Path(args.out).suffix == ".html" else f"{info['frames']} frames at 30 per second"
+    print(f"wrote {info['out']}: {info['label']}, {info['formulation']}, {what}"
+          + (" (3-D)" if info["dimension"] == 3 else ""))
     return 0
 
 
 def add_animate_parser(sub) -> None:
-    p = sub.add_parser("animate", help="a video (.mp4 or .gif) of a simulate or solve folder's motion")
+    p = sub.add_parser("animate", help="a video (.mp4 or .gif) or page (.html) of a simulate or solve folder's motion")
     p.add_argument("folder", help="a 'casmbs simulate' or 'casmbs solve' folder (or one case of a report)")
-    p.add_argument("--out", required=True, help="motion.mp4 (imageio-ffmpeg) or motion.gif")
+    p.add_argument("--out", required=True, help="motion.mp4 (imageio-ffmpeg), motion.gif or motion.html (Plotly)")
     p.add_argument("--magnification", type=float, default=100.0, help="deformation magnification")
     p.add_argument("--formulation", default=None, help="the constraint history shown (default: the result's)")
     p.add_argument("--problem", default=None, help="problem file (default: problems/<name>.py of the result)")
     p.add_argument("--max-frames", type=int, default=200, help="most frames (every k-th step, the maximum kept)")
+    p.add_argument("--view", default=None, metavar="ELEV,AZIM",
+                   help="a spatial model's direction of view, degrees (default 25,-60)")
     p.set_defaults(func=cmd_animate)
 # -- end of casmbs animate --------------------------------------------------------------------------

@@ -133,7 +133,7 @@ def test_animate_gif_and_report_folder_error(sim_dir, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "eq22_nested" in err and "eq23_eqsl" in err
     assert main(["animate", str(sim_dir), "--out", str(tmp_path / "x.avi")]) == 2
-    assert "expected a .mp4 or .gif file" in capsys.readouterr().err
+    assert "expected a .mp4, .gif or .html file" in capsys.readouterr().err
 
 
 def _robot_and_traj(sim_dir):

@@ -7,7 +7,11 @@ is refused with the list of its cases. The problem is rebuilt from the file's
 ``problem_path``). Frames are those of :mod:`.viewer_data` (the same magnification about
 the rigid reference, the constrained deviations), drawn by matplotlib (Agg) and encoded at
 :data:`.viewer_data.FPS` frames per second: ``.mp4`` through imageio-ffmpeg's own ffmpeg
-(the ``view`` extra), ``.gif`` through Pillow (matplotlib's PillowWriter).
+(the ``view`` extra), ``.gif`` through Pillow (matplotlib's PillowWriter). A spatial model
+(:class:`~casmbs.fem.model3d.SpatialModel`) is drawn in 3-D (:mod:`.animate3d`: the frames of
+:mod:`.viewer_data3d` projected along ``view``, elevation and azimuth in degrees); ``.html``
+writes the interactive page of ``simulate``'s motion.html instead (:mod:`.viewer_pages`, Plotly:
+the 3-D scene for a spatial model), the result's formulation only.
 """
 from __future__ import annotations
 
@@ -19,8 +23,13 @@ import numpy as np
 
 from ..errors import CasmbsError, InputError
 from . import viewer_data as vd
+from .viewer_data3d import Motion3D
 
-FORMATS = (".mp4", ".gif")
+FORMATS = (".mp4", ".gif", ".html")
+#: how the formats read in an error
+FORMATS_TEXT = ".mp4, .gif or .html"
+#: the video formats (.html is the interactive page)
+VIDEO = (".mp4", ".gif")
 #: video resolution: 10 x 5 inch at 80 dpi = 800 x 400 pixels (libx264 needs even sizes)
 DPI = 80
 
@@ -68,9 +77,13 @@ def _springs(motion, k, m) -> np.ndarray:
     return np.array(rows, dtype=float).reshape(-1, 2)
 
 
-def _figure(motion, form: str, steps, magnification: float):
+def _figure(motion, form: str, steps, magnification: float, view=None):
     """(figure, update(i)) drawing frame ``i`` of ``steps``: the mechanism and the history with its cursor;
-    the artists are made once and their data set per frame."""
+    the artists are made once and their data set per frame. A spatial motion: :func:`.animate3d.figure3d`
+    seen along ``view`` (elevation, azimuth, degrees; None: its default)."""
+    if isinstance(motion, Motion3D):
+        from .animate3d import VIEW, figure3d
+        return figure3d(motion, form, steps, magnification, VIEW if view is None else view)
     import matplotlib
 
     matplotlib.use("Agg")
@@ -120,16 +133,18 @@ def _figure(motion, form: str, steps, magnification: float):
     return fig, update
 
 
-def render(motion, form: str, out: Path, magnification: float = 100.0, max_frames: int = vd.MAX_FRAMES) -> Path:
-    """Write the video ``out`` (.mp4 or .gif) of ``motion`` with the constraint history of ``form``."""
+def render(motion, form: str, out: Path, magnification: float = 100.0, max_frames: int = vd.MAX_FRAMES,
+           view=None) -> Path:
+    """Write the video ``out`` (.mp4 or .gif) of ``motion`` with the constraint history of ``form``
+    (``view``: a spatial motion's (elevation, azimuth), degrees)."""
     import matplotlib.pyplot as plt
     from matplotlib import animation
 
     out = Path(out)
-    if out.suffix not in FORMATS:
-        raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
+    if out.suffix not in VIDEO:
+        raise InputError(f"--out {str(out)!r}: expected a {' or '.join(VIDEO)} file")
     steps = vd.frame_indices(motion, max_frames)
-    fig, update = _figure(motion, form, steps, magnification)
+    fig, update = _figure(motion, form, steps, magnification, view)
     anim = animation.FuncAnimation(fig, update, frames=len(steps), blit=False)
     if out.suffix == ".mp4":
         import imageio_ffmpeg
@@ -150,22 +165,36 @@ def render(motion, form: str, out: Path, magnification: float = 100.0, max_frame
     return out
 
 
-def frame_png(motion, form: str, k: int, out: Path, magnification: float = 100.0) -> Path:
+def frame_png(motion, form: str, k: int, out: Path, magnification: float = 100.0, view=None) -> Path:
     """One frame (step ``k``) as a PNG, the video's drawing."""
     import matplotlib.pyplot as plt
 
-    fig, _ = _figure(motion, form, [k], magnification)
+    fig, _ = _figure(motion, form, [k], magnification, view)
     fig.savefig(out, dpi=100)
     plt.close(fig)
     return Path(out)
 
 
+def parse_view(text) -> tuple | None:
+    """``"ELEV,AZIM"`` (degrees) -> (elev, azim); None stays None; InputError naming the value otherwise."""
+    if text is None:
+        return None
+    try:
+        elev, azim = (float(x) for x in str(text).split(","))
+    except ValueError:
+        raise InputError(f"--view: expected ELEVATION,AZIMUTH in degrees (e.g. 25,-60), got {text!r}") from None
+    if not (np.isfinite(elev) and np.isfinite(azim)):
+        raise InputError(f"--view: expected finite angles, got {text!r}")
+    return elev, azim
+
+
 def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formulation=None,
-                   problem_path=None, max_frames: int = vd.MAX_FRAMES) -> dict:
-    """The video of a result folder; {"out", "frames", "formulation", "label"}."""
+                   problem_path=None, max_frames: int = vd.MAX_FRAMES, view=None) -> dict:
+    """The video (or the .html page) of a result folder; {"out", "frames", "formulation", "label", "dimension"}.
+    ``view``: (elevation, azimuth) in degrees of a spatial model's projection."""
     out = Path(out)
     if out.suffix not in FORMATS:
-        raise InputError(f"--out {str(out)!r}: expected a {' or '.join(FORMATS)} file")
+        raise InputError(f"--out {str(out)!r}: expected a {FORMATS_TEXT} file")
     if not (isinstance(max_frames, int) and max_frames >= 2):
         raise InputError(f"--max-frames: expected an integer >= 2, got {max_frames!r}")
     if out.suffix == ".mp4":
@@ -174,13 +203,24 @@ def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formul
         except ImportError:
             raise InputError("--out .mp4: needs imageio-ffmpeg (pip install 'casmbs[view]'); "
                              "or write a .gif") from None
+    if not (isinstance(magnification, (int, float)) and np.isfinite(magnification) and magnification > 0):
+        raise InputError(f"--magnification: expected a number > 0, got {magnification!r}")
+    view = parse_view(view) if isinstance(view, str) else view
     problem, traj, label, forms = load_result(folder, problem_path)
     if formulation is not None:
         problem.formulation(formulation)
         forms = [formulation]
-    motion = vd.build_motion(problem, traj, label, forms=forms)
+    from .viewer3d import motion_builder
+    motion = motion_builder(problem.model)(problem, traj, label, forms=forms)
     if not motion.measures:
         raise InputError(f"animate {str(folder)!r}: no formulation with constraint instants to show")
     form = formulation or next(iter(motion.measures))
-    render(motion, form, out, magnification, max_frames)
-    return {"out": out, "frames": len(vd.frame_indices(motion, max_frames)), "formulation": form, "label": label}
+    info = {"out": out, "frames": len(vd.frame_indices(motion, max_frames)), "formulation": form, "label": label,
+            "dimension": 3 if isinstance(motion, Motion3D) else 2}
+    if out.suffix == ".html":
+        from .viewer_pages import write_motion_page
+        if write_motion_page(out, problem, traj, label, magnification, forms=[form]) is None:
+            raise InputError(f"--out {str(out)!r}: needs Plotly (pip install plotly); or write a .gif")
+        return info
+    render(motion, form, out, magnification, max_frames, view)
+    return info
