@@ -65,10 +65,12 @@ T_MOVE, AMPLITUDE, LINE = 0.5, 0.3, np.array([1.0, 1.0, 1.0])
 SHEAR_PENALTY = 100.0
 #: Exudyn's own messages on the console (its solvers' failures say why there)
 VERBOSE = False
-#: Newton's tolerances, N: the residual stalls near 2e-6 N at 4 elements per link, growing with the shear
-#: stiffness SHEAR_PENALTY G A / element length; the absolute one is ABS_TOL_PER_ELEMENT x n_el (8e-5 N at
-#: 32 elements per link: 4e-10 m at the tip, whose bending stiffness is about 2e5 N/m)
-NEWTON_REL_TOL, ABS_TOL_PER_ELEMENT = 1e-8, 2.5e-6
+#: Newton's tolerances: the residual's reduction within a step, and its norm over the number of coordinates (N;
+#: Exudyn's absolute test). The residual stalls near 2e-6 N at 4 elements per link (2e-7 of the step's first
+#: residual at 32 elements, h = 1 ms), growing with the shear stiffness SHEAR_PENALTY G A / element length, so
+#: the absolute one is ABS_TOL_PER_ELEMENT x n_el. On SMALL, a relative 1e-8 instead of 1e-6 changes the eq22
+#: maxima by at most 1e-6 mm (0.140141 against 0.140140 mm at 64 elements) and takes 2 to 4 times Exudyn's CPU time
+NEWTON_REL_TOL, ABS_TOL_PER_ELEMENT = 1e-6, 2.5e-6
 #: the settings of problems/spatial_robot.py (h s, t_end s, design elements per link) and its SMALL variant
 FULL = {"h": 1e-3, "t_end": 0.5, "design_elements": 2}
 SMALL = {"h": 4e-3, "t_end": 0.04, "design_elements": 1}
@@ -291,9 +293,10 @@ def simulate_exudyn(n_el: int = 8, h: float = 1e-3, t_end: float = 0.5, design=N
 
 
 # -- casmbs, and the comparison -------------------------------------------------------------------------------
-def casmbs_histories(small: bool = False, **overrides) -> dict:
-    """casmbs's run of problems/spatial_robot.py (``small``: its SMALL variant): ``t``, ``dev``, ``eq22``,
-    ``cpu_s`` / ``wall_s`` of one simulation (the build apart), ``build_s``, ``path`` (compiled or not)."""
+def casmbs_histories(small: bool = False, design=None, **overrides) -> dict:
+    """casmbs's run of problems/spatial_robot.py (``small``: its SMALL variant) at ``design`` (m; default its
+    start): ``t``, ``dev``, ``eq22``, ``cpu_s`` / ``wall_s`` of one simulation (the build apart), ``build_s``,
+    ``path`` (compiled or not), ``params``, ``design``."""
     root = Path(__file__).resolve().parents[1]
     sys.path.insert(0, str(root))
     from casmbs.design.problem import load_problem_module
@@ -305,12 +308,13 @@ def casmbs_histories(small: bool = False, **overrides) -> dict:
     sim = simulator_for(problem, "eq22")
     build = time.perf_counter() - tb
     t0, c0 = time.perf_counter(), time.process_time()
-    traj = sim.run(problem.design0)
+    design = problem.design0 if design is None else np.asarray(design, dtype=float)
+    traj = sim.run(design)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = output_histories(problem, traj)
     return {"t": traj.t, "dev": {k: out[k] for k in OUTPUTS}, "eq22": np.hypot(out["dzA"], out["dztip"]),
             "cpu_s": cpu, "wall_s": wall, "build_s": build, "path": traj.stats.get("path"),
-            "params": problem.params, "design": problem.design0}
+            "params": problem.params, "design": design}
 
 
 def relative_difference(a: np.ndarray, ref: np.ndarray) -> float:
@@ -350,14 +354,22 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true", help="problems/spatial_robot.py's SMALL variant")
     ap.add_argument("--n-el", default="2,4,8,16,32", help="Exudyn's meshes: elements per link")
     ap.add_argument("--tol", type=float, default=1e-3, help="mesh-converged: eq22 within tol x its maximum")
+    ap.add_argument("--design", default=None, help="outer diameters in mm from the base, d1,d2,... (default: the "
+                                                   "start, 50 mm), e.g. an optimum to re-simulate in Exudyn")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a PARAMS override of the casmbs problem that Exudyn's model does not read (limit)")
     ap.add_argument("--save", default="", help="an .npz file for the histories")
     args = ap.parse_args(argv)
-    c = casmbs_histories(args.small)
+    design = None if args.design is None else 1e-3 * np.array([float(x) for x in args.design.split(",")])
+    sets = dict(kv.split("=", 1) for kv in args.set)
+    if set(sets) - {"limit", "output_dt"}:
+        raise SystemExit(f"--set: only limit and output_dt (the constraint, not the model), got {sorted(sets)}")
+    c = casmbs_histories(args.small, design, **sets)
     spec = SMALL if args.small else FULL
     if not (math.isclose(c["params"]["h"], spec["h"]) and math.isclose(c["params"]["t_end"], spec["t_end"])):
         raise SystemExit(f"problems/spatial_robot.py's settings changed: {c['params']['h']}, {c['params']['t_end']}")
     print(f"casmbs ({'SMALL' if args.small else 'full'}, h = {spec['h']:g} s, {spec['t_end']:g} s, "
-          f"{spec['design_elements']} beam(s) per link, {c['path']}): max eq22 {1e3 * c['eq22'].max():.6f} mm, "
+          f"{spec['design_elements']} beam(s) per link, {c['path']}; d = {', '.join(f'{1e3 * x:.5f}' for x in c['design'])} mm): max eq22 {1e3 * c['eq22'].max():.6f} mm, "
           f"one simulation {c['cpu_s']:.3f} s CPU ({c['wall_s']:.3f} s wall, build {c['build_s']:.1f} s)", flush=True)
     runs, saved = {}, {"t": c["t"], "casmbs_eq22": c["eq22"]}
     for n in [int(x) for x in args.n_el.split(",")]:
