@@ -41,7 +41,9 @@ Timing: CPU seconds (``time.process_time``, one process, Exudyn on one thread) o
 the build and the static start apart, for casmbs and for each Exudyn mesh; the ratio is casmbs's one
 simulation over the fastest converged Exudyn simulation (issue 25's target: at most 0.15).
 
-Run: ``PYTHONPATH=$PWD python scripts/exudyn_spatial_robot.py [--small] [--n-el 2,4,8,16,32] [--tol 1e-3]``.
+Run: ``PYTHONPATH=$PWD python scripts/exudyn_spatial_robot.py [--small] [--n-el 2,4,8,16,32] [--tol 1e-3]``
+(``CASMBS_COMPILE=1``: casmbs's step kernels compiled to C, :class:`casmbs.dynamics.simulate.Simulator`; a spatial
+model's are not by default); ``--design d1,d2,... --set limit=...`` re-simulates an optimum in both.
 """
 from __future__ import annotations
 
@@ -66,11 +68,13 @@ SHEAR_PENALTY = 100.0
 #: Exudyn's own messages on the console (its solvers' failures say why there)
 VERBOSE = False
 #: Newton's tolerances: the residual's reduction within a step, and its norm over the number of coordinates (N;
-#: Exudyn's absolute test). The residual stalls near 2e-6 N at 4 elements per link (2e-7 of the step's first
-#: residual at 32 elements, h = 1 ms), growing with the shear stiffness SHEAR_PENALTY G A / element length, so
-#: the absolute one is ABS_TOL_PER_ELEMENT x n_el. On SMALL, a relative 1e-8 instead of 1e-6 changes the eq22
-#: maxima by at most 1e-6 mm (0.140141 against 0.140140 mm at 64 elements) and takes 2 to 4 times Exudyn's CPU time
-NEWTON_REL_TOL, ABS_TOL_PER_ELEMENT = 1e-6, 2.5e-6
+#: Exudyn's absolute test). The residual stalls near 2e-6 N at 4 elements per link, and near 1e-6 of a step's
+#: first residual at 32 elements over the full 0.5 s (h = 1 ms), the round-off of the shear stiffness
+#: SHEAR_PENALTY G A / element length, so the absolute one is ABS_TOL_PER_ELEMENT x n_el and a step that still
+#: stalls is halved (Exudyn's adaptive step, the output interpolated on the grid: ``reduced_steps``). On SMALL,
+#: relative 1e-8 instead of 1e-5 changes the eq22 maxima by at most 1e-6 mm (0.140141 against 0.140140 mm at 64
+#: elements) and takes 2 to 4 times Exudyn's CPU time
+NEWTON_REL_TOL, ABS_TOL_PER_ELEMENT = 1e-5, 2.5e-6
 #: the settings of problems/spatial_robot.py (h s, t_end s, design elements per link) and its SMALL variant
 FULL = {"h": 1e-3, "t_end": 0.5, "design_elements": 2}
 SMALL = {"h": 4e-3, "t_end": 0.04, "design_elements": 1}
@@ -167,7 +171,8 @@ def simulate_exudyn(n_el: int = 8, h: float = 1e-3, t_end: float = 0.5, design=N
                     rho_inf: float = 0.5) -> dict:
     """Simulate with ``n_el`` elements per link; ``design`` the outer diameters (m) of the design elements from
     the base (default 50 mm each). Returns ``t`` (N+1,), ``dev`` {output: (N+1,)} m, ``eq22`` (N+1,) m,
-    ``cpu_s`` / ``wall_s`` of the dynamic run, ``build_s`` (model, static start), ``n_coordinates``."""
+    ``cpu_s`` / ``wall_s`` of the dynamic run, ``build_s`` (model, static start), ``n_coordinates``,
+    ``reduced_steps`` (the steps Exudyn added where Newton stalled; then the output is interpolated on the grid)."""
     try:
         import exudyn as exu
         from exudyn.itemInterface import (
@@ -268,7 +273,8 @@ def simulate_exudyn(n_el: int = 8, h: float = 1e-3, t_end: float = 0.5, design=N
         ti.generalizedAlpha.useIndex2Constraints = False
         ti.generalizedAlpha.useNewmark = False
         ti.generalizedAlpha.computeInitialAccelerations = True
-        ti.adaptiveStep = False
+        ti.adaptiveStep = True                # only where Newton stalls (module docstring, NEWTON_REL_TOL)
+        ti.minimumStepSize = h / 64
         ti.newton.relativeTolerance = NEWTON_REL_TOL
         ti.newton.absoluteTolerance = ABS_TOL_PER_ELEMENT * n_el
         ti.newton.maxIterations = 50
@@ -281,15 +287,19 @@ def simulate_exudyn(n_el: int = 8, h: float = 1e-3, t_end: float = 0.5, design=N
     finally:
         exu.config.printToConsole = True
         workdir.cleanup()
-    t = data[0][:, 0]
-    if len(t) != n_steps + 1 or abs(t[0]) > 1e-12:
-        raise RuntimeError(f"unexpected sensor time grid ({len(t)} samples from {t[0]} s, expected {n_steps + 1} from 0)")
+    t, grid = data[0][:, 0], np.linspace(0.0, n_steps * h, n_steps + 1)
+    if abs(t[0]) > 1e-12 or abs(t[-1] - grid[-1]) > 1e-9 * h:
+        raise RuntimeError(f"unexpected sensor times ({len(t)} samples from {t[0]} to {t[-1]} s, expected 0 to {grid[-1]})")
+    reduced = len(t) - len(grid)
+    if reduced or np.abs(t - grid).max() > 1e-9 * h:
+        data = [np.column_stack([grid] + [np.interp(grid, t, d[:, j]) for j in (1, 2, 3)]) for d in data]
+        t = grid
     rigid = [rigid_points(tt) for tt in t]
     dA = data[0][:, 1:4] - np.array([r[0] for r in rigid])
     dT = data[1][:, 1:4] - np.array([r[1] for r in rigid])
     dev = dict(zip(OUTPUTS, list(dA.T) + list(dT.T)))
     return {"t": t, "dev": dev, "eq22": np.hypot(dev["dzA"], dev["dztip"]), "cpu_s": cpu, "wall_s": wall,
-            "build_s": build, "n_coordinates": n_ode2}
+            "build_s": build, "n_coordinates": n_ode2, "reduced_steps": reduced}
 
 
 # -- casmbs, and the comparison -------------------------------------------------------------------------------
@@ -313,7 +323,9 @@ def casmbs_histories(small: bool = False, design=None, **overrides) -> dict:
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     out = output_histories(problem, traj)
     return {"t": traj.t, "dev": {k: out[k] for k in OUTPUTS}, "eq22": np.hypot(out["dzA"], out["dztip"]),
-            "cpu_s": cpu, "wall_s": wall, "build_s": build, "path": traj.stats.get("path"),
+            "cpu_s": cpu, "wall_s": wall, "build_s": build,
+            "path": f"{traj.stats.get('stepper', traj.stats.get('path'))} stepper, "
+                    f"{'compiled' if traj.stats.get('compiled') else 'not compiled'}",
             "params": problem.params, "design": design}
 
 
@@ -378,8 +390,9 @@ def main(argv=None) -> int:
             raise SystemExit(f"Exudyn n_el = {n}: its time grid is not casmbs's")
         runs[n] = r
         saved[f"exudyn_{n}_eq22"] = r["eq22"]
+        added = f", {r['reduced_steps']} steps added" if r["reduced_steps"] else ""
         print(f"Exudyn n_el = {n:3d} per link ({r['n_coordinates']} coordinates): max eq22 "
-              f"{1e3 * r['eq22'].max():.6f} mm, {r['cpu_s']:.3f} s CPU ({r['wall_s']:.3f} s wall); "
+              f"{1e3 * r['eq22'].max():.6f} mm, {r['cpu_s']:.3f} s CPU ({r['wall_s']:.3f} s wall{added}); "
               f"casmbs - Exudyn: {relative_difference(c['eq22'], r['eq22']):.3g} of its max", flush=True)
     res = compare(c, runs, args.tol)
     print(f"reference (Exudyn n_el = {sorted(runs)[-2]}, {sorted(runs)[-1]} extrapolated): max eq22 "

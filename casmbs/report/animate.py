@@ -22,7 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import CasmbsError, InputError
-from . import viewer_data as vd
+from . import viewer, viewer_data as vd
+from .viewer3d import motion_builder
 from .viewer_data3d import Motion3D
 
 FORMATS = (".mp4", ".gif", ".html")
@@ -203,6 +204,8 @@ def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formul
         except ImportError:
             raise InputError("--out .mp4: needs imageio-ffmpeg (pip install 'casmbs[view]'); "
                              "or write a .gif") from None
+    if out.suffix == ".html" and not viewer.available():
+        raise InputError("--out .html: needs Plotly (pip install plotly); or write a .gif")
     if not (isinstance(magnification, (int, float)) and np.isfinite(magnification) and magnification > 0):
         raise InputError(f"--magnification: expected a number > 0, got {magnification!r}")
     view = parse_view(view) if isinstance(view, str) else view
@@ -210,7 +213,6 @@ def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formul
     if formulation is not None:
         problem.formulation(formulation)
         forms = [formulation]
-    from .viewer3d import motion_builder
     motion = motion_builder(problem.model)(problem, traj, label, forms=forms)
     if not motion.measures:
         raise InputError(f"animate {str(folder)!r}: no formulation with constraint instants to show")
@@ -219,8 +221,7 @@ def animate_folder(folder: Path, out: Path, magnification: float = 100.0, formul
             "dimension": 3 if isinstance(motion, Motion3D) else 2}
     if out.suffix == ".html":
         from .viewer_pages import write_motion_page
-        if write_motion_page(out, problem, traj, label, magnification, forms=[form]) is None:
-            raise InputError(f"--out {str(out)!r}: needs Plotly (pip install plotly); or write a .gif")
+        write_motion_page(out, problem, traj, label, magnification, forms=[form])
         return info
     render(motion, form, out, magnification, max_frames, view)
     return info
