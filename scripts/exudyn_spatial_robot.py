@@ -41,6 +41,14 @@ Timing: CPU seconds (``time.process_time``, one process, Exudyn on one thread) o
 the build and the static start apart, for casmbs and for each Exudyn mesh; the ratio is casmbs's one
 simulation over the fastest converged Exudyn simulation (issue 25's target: at most 0.15).
 
+Measured (exudyn 1.13.6, the start design 50 mm, on a loaded 2-core machine): full (h = 1 ms, 0.5 s, 2 cubic
+beams per link), max eq22 0.388541 mm; Exudyn 4 / 8 / 16 / 32 / 64 elements per link 2.0e-2 / 6.4e-3 / 1.6e-3 /
+4.1e-4 / 1.0e-4 from the 32/64 extrapolation (order 2), casmbs 1.6e-4 (dzA 2.9e-4, dztip 1.6e-4); the fastest
+converged Exudyn model (32 per link) 8.8 to 10.0 s CPU, casmbs's one simulation 0.086 s with its kernels compiled
+(chord stepper; ratio 0.010) and 5.0 s uncompiled (Newton stepper, a spatial model's default; ratio 0.50). SMALL:
+casmbs 1.2e-4 from the extrapolation, the ratio 0.30 to 0.34 uncompiled; at the nested optimum of
+``--set limit=1.2e-4`` (d = 52.39614, 52.28508 mm, casmbs max 0.120000 mm) Exudyn's extrapolation gives 0.120017 mm.
+
 Run: ``PYTHONPATH=$PWD python scripts/exudyn_spatial_robot.py [--small] [--n-el 2,4,8,16,32] [--tol 1e-3]``
 (``CASMBS_COMPILE=1``: casmbs's step kernels compiled to C, :class:`casmbs.dynamics.simulate.Simulator`; a spatial
 model's are not by default); ``--design d1,d2,... --set limit=...`` re-simulates an optimum in both.
