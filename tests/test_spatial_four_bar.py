@@ -130,3 +130,14 @@ def test_a_spatial_model_has_no_continuum_bodies():
     failed there, after the optimization, with AttributeError)."""
     from casmbs.fem.model3d import SpatialModel
     assert not any(c.design is not None for c in SpatialModel().continua)
+
+
+def test_nested_on_a_spatial_model_asks_for_no_ffr_basis(fb):
+    """The nested method asks the model for its FFR bodies before anything is built (casmbs solve --method nested
+    on a spatial problem had stopped there with AttributeError, a traceback and exit 1)."""
+    from casmbs.methods import nested_ffr
+
+    pb = fb.build(**fb.SMALL)
+    assert nested_ffr.follows(pb, {"ffr_basis": nested_ffr.DEFAULT}, {}) is False
+    with pytest.raises(InputError, match="has no FFR bodies"):
+        nested_ffr.follows(pb, {"ffr_basis": "follow"}, {"ffr_basis": "follow"})

@@ -155,6 +155,8 @@ class SpatialModel(ModelDesign):
     rigid_bodies: list = field(default_factory=list)
     #: plane-stress continuum bodies: none in 3-D (the planar Model's field, read by the solve job's report)
     continua: tuple = ()
+    #: floating-frame (FFR) bodies: none in 3-D (the planar Model's field, read by the nested method's basis option)
+    ffr_bodies: tuple = ()
     objective: tuple | None = None
     #: the design filter's map ``d -> W d`` (see :attr:`casmbs.fem.model.Model.design_map`); None: the identity
     design_map: object | None = field(default=None, compare=False, repr=False)
