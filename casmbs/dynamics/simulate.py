@@ -91,16 +91,20 @@ class Simulator(SimulatorBuild):
     False, or None = the environment variable ``CASMBS_COMPILE`` (1/0), and when
     that is unset, automatic: on when a C compiler exists and the grid has at
     least ``AUTO_COMPILE_MIN_STEPS`` steps (C of at most
-    ``AUTO_COMPILE_MAX_SOURCE_BYTES``), else only a library already in the cache
-    is used. Compiled or not, the functions give the same values and the same
+    ``AUTO_COMPILE_MAX_SOURCE_BYTES`` per library), else only a library already in the cache
+    is used. The kernels a simulation needs and those of the derivatives of ``step`` go into one
+    library or two (:mod:`casmbs.dynamics.simulate_build`, "Libraries by use"): the second is built
+    on the first use of ``step``/``trajectory_function``. Compiled or not, the functions give the same values and the same
     first derivatives (any number of directions); second derivatives of
     ``step``/``trajectory_function`` need ``compile=False``. ``build_time_s``
     (symbolic build) and ``compile_time_s`` (key, code generation, compiler,
-    loading; ~0 on a cache hit) are kept apart; ``compile_info`` tells what happened.
+    loading; ~0 on a cache hit) are kept apart; ``compile_info`` tells what happened
+    (``derivative_compile_info``: to the derivative library, once ``step`` is built).
     ``stepper``: ``"chord"`` (default) runs :meth:`run` by the compiled chord stepper
     (:mod:`casmbs.dynamics.chord_stepper`, 4.5x faster than the Newton stepper on the
     robot) when the kernels are compiled, and falls back to ``"newton"`` (the
-    rootfinder graph ``trajectory_function``) when they are not or a step fails;
+    rootfinder graph of ``trajectory_function``, on the simulation's kernels) when they are not or a
+    step fails;
     ``"newton"`` always runs that graph. ``traj.stats["stepper"]`` tells which ran
     (``"chord"``, ``"newton"``, ``"careful"``); ``stats["path"]`` stays ``"fast"`` or ``"careful"``.
     ``step_jacobian``: ``jac_ga_step_G(z, par, out_R) -> (R_z, R_par)``, the step residual's
@@ -117,7 +121,7 @@ class Simulator(SimulatorBuild):
             X, extra = self._run_chord(d)
         if not careful and X is None and not extra.get("start_failed"):
             try:
-                X = self.trajectory_function(d).full().T
+                X = self._trajectory_values(d).full().T
                 if not np.all(np.isfinite(X)):
                     k = int(np.argmax(~np.all(np.isfinite(X), axis=1)))
                     log.info("fast path: no converged result from t = %.6g s (instant %d) on; re-running "
@@ -147,7 +151,7 @@ class Simulator(SimulatorBuild):
             X, _ = self._run_chord(d)
             if X is not None:
                 return ca.DM(X.T)
-        return self.trajectory_function(d)
+        return self._trajectory_values(d)
 
     def _run_chord(self, d):
         """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""

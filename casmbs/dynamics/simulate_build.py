@@ -7,8 +7,24 @@ simulated, in the symbolic build's order:
 * the start's checks (``v0``, the rigid start's state);
 * the step kernels (:mod:`casmbs.dynamics.step_kernels`), the static equilibrium's scaled Newton and its
   guard, the consistent initial accelerations and the initial state as a function of the design;
-* the kernels compiled or not (:mod:`casmbs.codegen`, the automatic choice);
+* the kernels compiled or not (:mod:`casmbs.codegen`, the automatic choice), in one library or two
+  (below);
 * the rootfinder step in scaled unknowns with its convergence guard, and the whole run (``mapaccum``).
+
+Libraries by use. A simulation needs the residual ``ga_step_G``, its Jacobian in the unknowns
+``ga_step_G_jac_z`` and the chord driver; the exact derivatives of a step (``step``,
+``trajectory_function``: the rootfinder's AD) also need ``jac_ga_step_G``, the residual's Jacobian in
+``(z, par)`` with the design-derivative kernel, which is most of the C of a spatial system (11.4 MB of
+the spatial robot's 11.6 MB). The kernels go into one library with all of them when it is in the cache
+or its C is within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped problem: its cache key is the
+one of before); otherwise into two, each held to that limit under the automatic choice:
+
+* the *simulation library* (``ga_step_G``, ``ga_step_G_jac_z``, the driver), compiled with the simulator;
+* the *derivative library* (``ga_step_G`` with ``jac_ga_step_G`` as its Jacobian), built on the first use
+  of ``step``, ``run_steps`` or ``trajectory_function`` (:meth:`SimulatorBuild.derivative_kernels`);
+  the runs' own Newton graph takes the simulation library's ``ga_step_G`` (the same C: the same values).
+
+With ``compile=True`` both are built whatever their size, the second when a derivative asks for it.
 
 The numerical runs on these functions (the chord, Newton-graph and careful steppers, the careful static
 equilibrium) are the other half, :mod:`casmbs.dynamics.simulate`; the Newton tolerances both read are in
@@ -17,6 +33,7 @@ design: a change to the formulation's graphs touches this module, a change to a 
 """
 from __future__ import annotations
 
+import logging
 import time
 
 import casadi as ca
@@ -31,6 +48,8 @@ from .newton_checks import (ABSOLUTE_LOADS, NEWTON_MAX_ITER, NEWTON_STEPTOL, ROO
                             STATIC_CHECK_TOL, STATIC_OPTS, STEP_CHECK_TOL, static_roundoff_floor)
 from .rigid import solve_rigid
 from .trajectory import StateLayout, validate_time_grid
+
+log = logging.getLogger(__name__)
 
 # compile=None (automatic): compile the step kernels for runs of at least this many
 # steps, if their C is not larger than this (a safety limit: the element-mapped kernels
@@ -70,9 +89,12 @@ class SimulatorBuild:
         t0 = time.perf_counter()
         self._build()
         build = time.perf_counter() - t0
-        self.compile_info = self._compile_kernels(compile)
+        self._compile_policy = self._compile_keywords(compile)
+        self.compile_info = self._compile_kernels()
         self.compiled = self.compile_info.compiled
         self.compile_time_s = self.compile_info.time_s
+        #: the derivative library's CompileResult, once ``step`` is built (the simulation's when it is one library)
+        self.derivative_compile_info = None
         t0 = time.perf_counter()
         self._build_stepper(self.compile_info.functions)
         self._chord = None
@@ -219,41 +241,84 @@ class SimulatorBuild:
         constraint rows in m, rad."""
         return float(self.static_force_scale(self.t[0], self._check_design(design)))
 
-    def _compile_kernels(self, option) -> codegen.CompileResult:
-        """The step kernels, compiled or not (see the class docstring for ``compile``)."""
+    def _compile_keywords(self, option) -> dict:
+        """:func:`codegen.compile_functions`' keywords of the ``compile`` option (see the class docstring),
+        ``{"skip": reason}`` when nothing is compiled."""
         option = codegen.env_compile_option() if option is None else option
-        # exact derivatives of the residual for the rootfinder's AD, from the assembled Jacobian
-        kw = {"jacobian": {"ga_step_G": self.step_jacobian}}
+        if option is False:
+            return {"skip": "compile=False"}
+        if option is True:
+            return {}
+        if codegen.compiler() is None:
+            return {"skip": "automatic: no C compiler"}
+        if len(self.t) - 1 >= AUTO_COMPILE_MIN_STEPS:
+            return {"max_source_bytes": AUTO_COMPILE_MAX_SOURCE_BYTES}
+        return {"build": False}
+
+    def _uncompiled(self, message: str) -> codegen.CompileResult:
+        return codegen.CompileResult({f.name(): f for f in self._kernels}, False, message=message)
+
+    def _compile_kernels(self) -> codegen.CompileResult:
+        """The simulation's kernels: the one library with the derivative kernel when it is in the cache or
+        within the size limit, else the simulation library alone (module docstring, "Libraries by use")."""
+        kw = dict(self._compile_policy)
+        self._one_library = False
+        if "skip" in kw:
+            return self._uncompiled(kw["skip"])
+        driver = {}
         if self.stepper == "chord":     # the compiled time loop, in the kernels' library
-            kw["extra_source"] = chord_stepper.driver_source("ga_step_G", "ga_step_G_jac_z")
-        if option is None:
-            if codegen.compiler() is None:
-                return codegen.CompileResult({f.name(): f for f in self._kernels}, False,
-                                             message="automatic: no C compiler")
-            if len(self.t) - 1 >= AUTO_COMPILE_MIN_STEPS:
-                kw["max_source_bytes"] = AUTO_COMPILE_MAX_SOURCE_BYTES
+            driver["extra_source"] = chord_stepper.driver_source("ga_step_G", "ga_step_G_jac_z")
+        # exact derivatives of the residual for the rootfinder's AD, from the assembled Jacobian
+        whole = codegen.compile_functions(self._kernels, jacobian={"ga_step_G": self.step_jacobian}, **driver,
+                                          **{**kw, "max_source_bytes": AUTO_COMPILE_MAX_SOURCE_BYTES})
+        self._one_library = whole.compiled
+        if whole.compiled or not _split_worth_trying(whole, kw):
+            return whole
+        return codegen.compile_functions(self._kernels, **driver, **kw)
+
+    def derivative_kernels(self) -> dict:
+        """``{"ga_step_G": ...}`` with exact first derivatives: the simulation's own when they have them (one
+        library, or uncompiled), else from the derivative library, compiled now under the simulator's
+        ``compile`` option (:attr:`derivative_compile_info`), or the uncompiled kernel when it is not."""
+        if self.derivative_compile_info is None:
+            if self._one_library or not self.compiled:
+                self.derivative_compile_info = self.compile_info
             else:
-                kw["build"] = False
-        elif option is False:
-            return codegen.CompileResult({f.name(): f for f in self._kernels}, False, message="compile=False")
-        return codegen.compile_functions(self._kernels, **kw)
+                kw = dict(self._compile_policy)
+                G = self._kernels[0]
+                res = codegen.compile_functions([G], jacobian={G.name(): self.step_jacobian}, **kw)
+                if not res.compiled:
+                    log.info("derivative kernels not compiled (%s); their derivatives run in the CasADi VM",
+                             res.message)
+                self.derivative_compile_info = res
+        return self.derivative_compile_info.functions
 
     def _build_stepper(self, kernels: dict) -> None:
-        """``step``, ``run_steps`` and ``trajectory_function`` on the given kernels.
+        """The careful stepper's Newton function and the runs' step on the given (simulation) kernels;
+        ``step``, ``run_steps`` and ``trajectory_function`` follow on first use.
 
         The rootfinder solves the step in scaled unknowns ``z' = (q1, mu1 / S)`` with the force rows
         divided by the force scale ``S = force_scale(d)`` (:meth:`force_scale`), so that its residual
         and increment tests are relative to the loads above ``ABSOLUTE_LOADS``; the careful and chord
         steppers test the same scaled quantities."""
-        L, p, nd = self.layout, self.params, self.system.n_design
-        n, m = self.system.n_dof, self.system.n_con
+        n, m, nd = self.system.n_dof, self.system.n_con, self.system.n_design
         G, jac = kernels["ga_step_G"], kernels["ga_step_G_jac_z"]
         # careful path: residual and Jacobian w.r.t. (q1, mu1), from the same kernels
         zc, q0, v0, acc0, a0 = ca.MX.sym("z", n + m), *(ca.MX.sym(k, n) for k in ("q0", "v0", "acc0", "a0"))
         t1, h1, d1 = ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
         Jc, Rc = jac(zc, ca.vertcat(q0, v0, acc0, a0, t1, h1, self.kernel_design(d1)))
         self._res_jac = ca.Function("ga_step_newton", [zc, q0, v0, acc0, a0, t1, h1, d1], [Rc, Jc])
-        Gs, jacs = _scaled_step_kernels(G, jac, n, m, self._par_size)
+        self._jac_kernel = jac
+        self._value_step = self._step_function(G)
+        self._step = None           # step with exact derivatives: built on first use (derivative_kernels)
+        self._run_graphs = []       # (step, (run_steps, trajectory_function)), built on first use
+
+    def _step_function(self, G: ca.Function) -> ca.Function:
+        """``ga_step(x, t1, h, d) -> x1``: one step by the rootfinder on the residual kernel ``G`` and the
+        Jacobian kernel of :meth:`_build_stepper` (NaN when it does not converge)."""
+        L, p, nd = self.layout, self.params, self.system.n_design
+        n, m = self.system.n_dof, self.system.n_con
+        Gs, jacs = _scaled_step_kernels(G, self._jac_kernel, n, m, self._par_size)
         # a step that does not converge gives NaN (guard below), not an exception: the same
         # through the VM and in generated C, where fast_newton cannot report a failure
         solver = ca.rootfinder("ga_newton", ROOTFINDER, Gs, {**ROOT_OPTS, "jacobian_function": jacs,
@@ -267,27 +332,50 @@ class SimulatorBuild:
         qn, mun = zsol[:n], S * zsol[n:]
         vn, accn, an = genalpha.newmark_update(p, qn, X["q"], X["v"], X["acc"], X["a"], hh)
         nan_if_failed = _convergence_guard()(ca.norm_inf(Gs(zsol, par)))
-        self.step = ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
-                                ["x", "t1", "h", "d"], ["x1"])
+        return ca.Function("ga_step", [x, tt, hh, dd], [L.pack(qn, vn, accn, an, mun) + nan_if_failed],
+                           ["x", "t1", "h", "d"], ["x1"])
 
-        self._run_graph = None      # run_steps, trajectory_function: built on first use
+    @property
+    def step(self) -> ca.Function:
+        """``ga_step(x, t1, h, d) -> x1`` with exact first derivatives (:meth:`derivative_kernels`: the first
+        use may compile the derivative library)."""
+        if self._step is None:
+            G = self.derivative_kernels()["ga_step_G"]
+            self._step = self._value_step if G is self.compile_info.functions["ga_step_G"] else self._step_function(G)
+        return self._step
 
-    def _run_functions(self) -> tuple:
-        """(``run_steps``, ``trajectory_function``): the whole run as one function of (x0, d), a mapaccum over
-        the steps, built on first use (its graph takes memory growing as steps x state: 1 GB at 606 dofs and
-        1320 steps; the chord stepper's runs do not need it)."""
-        if self._run_graph is None:
-            N, dm = len(self.t) - 1, ca.MX.sym("d", self.system.n_design)
-            run_steps, x0 = self.step.mapaccum("ga_run", N), self.initial_state(dm)
-            Xs = run_steps(x0, ca.DM(self.t[1:]).T, ca.DM(np.diff(self.t)).T, ca.repmat(dm, 1, N))
-            self._run_graph = run_steps, ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
-        return self._run_graph
+    def _run_functions(self, step: ca.Function | None = None) -> tuple:
+        """(``run_steps``, ``trajectory_function``) of ``step`` (default :attr:`step`): the whole run as one
+        function of (x0, d), a mapaccum over the steps, built on first use (its graph takes memory growing as
+        steps x state: 1 GB at 606 dofs and 1320 steps; the chord stepper's runs do not need it)."""
+        step = self.step if step is None else step
+        for known, graph in self._run_graphs:
+            if known is step:
+                return graph
+        N, dm = len(self.t) - 1, ca.MX.sym("d", self.system.n_design)
+        run_steps, x0 = step.mapaccum("ga_run", N), self.initial_state(dm)
+        Xs = run_steps(x0, ca.DM(self.t[1:]).T, ca.DM(np.diff(self.t)).T, ca.repmat(dm, 1, N))
+        graph = run_steps, ca.Function("simulate", [dm], [ca.horzcat(x0, Xs)], ["d"], ["X"])
+        self._run_graphs.append((step, graph))
+        return graph
+
+    def _trajectory_values(self, d) -> ca.DM:
+        """The packed trajectory of the Newton stepper's graph on the simulation's kernels (values only: no
+        derivative library needed)."""
+        return self._run_functions(self._value_step)[1](d)
 
     run_steps = property(lambda self: self._run_functions()[0])
     trajectory_function = property(lambda self: self._run_functions()[1])
 
     def _check_design(self, design) -> np.ndarray:
         return validate_design(self.system.model, design)
+
+
+def _split_worth_trying(whole: codegen.CompileResult, kw: dict) -> bool:
+    """Whether the simulation library alone may compile or load where the one library did not: it was above
+    the size limit, or only the cache was to be used (it may hold the simulation library)."""
+    too_large = whole.source_bytes is not None and whole.source_bytes > AUTO_COMPILE_MAX_SOURCE_BYTES
+    return too_large or kw.get("build") is False
 
 
 def _scaled_step_kernels(G: ca.Function, jac: ca.Function, n: int, m: int, n_par: int) -> tuple:
