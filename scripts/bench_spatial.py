@@ -25,6 +25,7 @@ C (13 MB with the chord driver) takes minutes to compile on a loaded machine.
     python scripts/bench_spatial.py --t-end 0.5 --repeat 5 --kernel both --only twin
     python scripts/bench_spatial.py --only twin --vm      # twin, mesh or gradient
     python scripts/bench_spatial.py --only mesh --n-sub 8 # n_sub 1 and 8 only
+    python scripts/bench_spatial.py --only mesh --policy both   # the chord stepper's rules before / after
     python scripts/bench_spatial.py --analyse             # counts, bandwidths, C sizes; nothing run
 """
 from __future__ import annotations
@@ -41,7 +42,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from casmbs.design.problem import load_problem_module  # noqa: E402
-from casmbs.dynamics import step_kernels  # noqa: E402
+from casmbs.dynamics import chord_stepper, step_kernels  # noqa: E402
 from casmbs.dynamics.simulate import Simulator, uniform_grid  # noqa: E402
 from casmbs.fem.assembly import assemble  # noqa: E402
 from casmbs.fem.assembly3d import assemble3d  # noqa: E402
@@ -104,21 +105,60 @@ def twin_ratio(t_end: float, repeat: int) -> float:
     return ct / cp
 
 
-def mesh_ratios(t_end: float, repeat: int, n_subs=tuple(MESH_TARGETS)) -> dict:
-    """CPU times of the spatial robot at n_sub 1 and ``n_subs`` (a subset of :data:`MESH_TARGETS`), and their ratios."""
+#: the chord stepper's policies ``--policy`` compares: its module constants (runtime parameters of the same
+#: compiled driver, so both run on the same libraries); "before": a refresh on every slow contraction and
+#: the unknowns' own order below 200 unknowns, "after": the constants as they are
+POLICIES = {"before": {"REFRESH_LOOKAHEAD": -1.0, "REORDER_MIN": 200}, "after": {}}
+
+
+def policy_simulator(policy: str, system, pb, grid):
+    """:func:`simulator` with the chord stepper built under ``policy`` (:data:`POLICIES`)."""
+    saved = {k: getattr(chord_stepper, k) for k in POLICIES[policy]}
+    try:
+        for k, v in POLICIES[policy].items():
+            setattr(chord_stepper, k, v)
+        return simulator(system, pb, grid)
+    finally:
+        for k, v in saved.items():
+            setattr(chord_stepper, k, v)
+
+
+def mesh_ratios(t_end: float, repeat: int, n_subs=tuple(MESH_TARGETS), policies=("after",)) -> dict:
+    """CPU times of the spatial robot at n_sub 1 and ``n_subs`` (a subset of :data:`MESH_TARGETS`) under each
+    of ``policies`` (:data:`POLICIES`), the runs interleaved (round by round, every mesh and policy), and their
+    ratios."""
     mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
-    cpu = {}
+    sims = {}
     for ns in (1, *n_subs):
         pb = mod.build(n_sub=ns, t_end=t_end)
         grid = uniform_grid(pb.h, t_end)
-        sim = simulator(assemble3d(pb.model), pb, grid)
-        w, c, _ = median_run(sim, pb.design0, repeat)
-        cpu[ns] = c
-        print(line(f"spatial robot n_sub {ns} ({len(grid) - 1} steps)", sim, w, c), flush=True)
-    for ns in n_subs:
-        target = MESH_TARGETS[ns]
-        print(f"  n_sub {ns} / n_sub 1: {cpu[ns] / cpu[1]:.2f}x CPU (target <= {target:g}x)")
-    return cpu
+        system = assemble3d(pb.model)
+        for pol in policies:
+            sims[ns, pol] = policy_simulator(pol, system, pb, grid), pb
+    wall, cpu, stats = {k: [] for k in sims}, {k: [] for k in sims}, {}
+    for k, (sim, pb) in sims.items():
+        sim.run(pb.design0)             # untimed
+    for _ in range(repeat):
+        for k, (sim, pb) in sims.items():
+            t0, c0 = time.perf_counter(), time.process_time()
+            traj = sim.run(pb.design0)
+            wall[k].append(time.perf_counter() - t0)
+            cpu[k].append(time.process_time() - c0)
+            if traj.stats["path"] != "fast":
+                raise SystemExit(f"not on the fast path: {traj.stats}")
+            stats[k] = traj.stats
+    med = {k: statistics.median(v) for k, v in cpu.items()}
+    for (ns, pol), (sim, pb) in sims.items():
+        st = stats[ns, pol]
+        label = f"spatial robot n_sub {ns}" + (f" {pol}" if len(policies) > 1 else "")
+        print(line(f"{label} ({len(sim.t) - 1} steps)", sim, statistics.median(wall[ns, pol]), med[ns, pol])
+              + f"  J {st['jacobian_evaluations']} R {st['residual_evaluations']} band {sim._chord.bandwidths}",
+              flush=True)
+    for pol in policies:
+        for ns in n_subs:
+            print(f"  {pol + ': ' if len(policies) > 1 else ''}n_sub {ns} / n_sub 1: {med[ns, pol] / med[1, pol]:.2f}x "
+                  f"CPU (target <= {MESH_TARGETS[ns]:g}x)")
+    return med
 
 
 def gradient_cost(t_end: float, repeat: int) -> float:
@@ -203,6 +243,9 @@ def main(argv=None) -> int:
     ap.add_argument("--kernel", default="residual", choices=("residual", "forces", "both"))
     ap.add_argument("--vm", action="store_true", help="the CasADi VM (compile=False), the Newton stepper")
     ap.add_argument("--only", choices=("twin", "mesh", "gradient"))
+    ap.add_argument("--policy", default="after", choices=("before", "after", "both"),
+                    help="the chord stepper's refresh rule and reordering threshold on the mesh line (POLICIES): "
+                         "both = before and after, interleaved")
     ap.add_argument("--analyse", action="store_true",
                     help="instructions, the step Jacobian's bandwidth and LU flops per n_sub, the kernels' C; no runs")
     ap.add_argument("--n-sub", default=",".join(str(k) for k in MESH_TARGETS),
@@ -227,7 +270,7 @@ def main(argv=None) -> int:
             if a.only in (None, "twin"):
                 twin_ratio(a.t_end, a.repeat)
             if a.only in (None, "mesh") and (path == "element" or a.path == "expanded"):
-                mesh_ratios(a.t_end, a.repeat, n_subs)
+                mesh_ratios(a.t_end, a.repeat, n_subs, ("before", "after") if a.policy == "both" else (a.policy,))
             if a.only in (None, "gradient"):
                 gradient_cost(a.t_end, a.repeat)
     return 0

@@ -165,9 +165,10 @@ def test_band_ordering_narrows_a_joint_bordered_chain():
     A = sps.csc_matrix(A)
     pos, bl, bu = chord_stepper.band_ordering(A.indptr, A.indices, n + 3)
     assert sorted(pos) == list(range(n + 3)) and bl == bu and bl <= n // 2 + 3 < n + 2
-    B = sps.csc_matrix(A[:60, :60])
-    pos, bl, bu = chord_stepper.band_ordering(B.indptr, B.indices, 60)
-    assert list(pos) == list(range(60)) and (bl, bu) == (1, 1)
+    k = chord_stepper.REORDER_MIN - 1
+    B = sps.csc_matrix(A[:k, :k])
+    pos, bl, bu = chord_stepper.band_ordering(B.indptr, B.indices, k)
+    assert list(pos) == list(range(k)) and (bl, bu) == (1, 1)
 
 
 def test_reordered_band_lu_equals_the_newton_stepper(robot, cache, monkeypatch):
@@ -182,3 +183,40 @@ def test_reordered_band_lu_equals_the_newton_stepper(robot, cache, monkeypatch):
     assert chord.stats["stepper"] == "chord"
     assert _rel(chord, newton, "q") < 1e-9 and _rel(chord, newton, "v") < 1e-9
     assert _rel(chord, newton, "acc") < 1e-6 and _rel(chord, newton, "lam") < 1e-6
+
+
+def test_slow_contraction_near_the_tolerance_keeps_the_jacobian(small):
+    """The refresh rule's lookahead (REFRESH_LOOKAHEAD): a contraction that reaches the tolerance within
+    a few more residuals keeps the Jacobian; fewer Jacobians, the same trajectory to the steps' tolerance."""
+    pb, sims = small
+    sim = sims["chord"]
+    saved = sim._chord._tol.copy()
+    assert saved[5] == chord_stepper.REFRESH_LOOKAHEAD >= 0
+    try:
+        sim._chord._tol[5] = -1.0                      # a refresh on every slow contraction (the rule before)
+        every = sim.run(DESIGN)
+    finally:
+        sim._chord._tol[:] = saved
+    ahead = sim.run(DESIGN)
+    assert every.stats["stepper"] == ahead.stats["stepper"] == "chord"
+    # observed 42 -> 17 Jacobians, 511 -> 598 residuals (SMALL, -O0)
+    assert ahead.stats["jacobian_evaluations"] < 0.5 * every.stats["jacobian_evaluations"], (ahead.stats, every.stats)
+    tight = _tight_run(sim)
+    for k in ("q", "v", "acc", "lam"):
+        assert _rel(ahead, tight, k) <= 2 * _rel(every, tight, k) + 1e-14, k
+
+
+def test_the_robot_jacobian_is_reordered_at_its_size(small):
+    """REORDER_MIN (chosen by scripts/bench_band_lu.py: the reordered LU faster at every shipped size, from
+    18 unknowns): the SMALL robot's 24 unknowns are factorized in reverse Cuthill-McKee order, bandwidth 7
+    against 18 in their own order."""
+    pb, sims = small
+    s = sims["chord"].system
+    n_z = s.n_dof + s.n_con
+    assert n_z >= chord_stepper.REORDER_MIN
+    sp = sims["chord"]._kernels[1].sparsity_out(0)
+    col = np.repeat(np.arange(n_z), np.diff(sp.colind()))
+    own = np.asarray(sp.row()) - col
+    own_band = (int(own.max()), int(-own.min()))
+    assert sims["chord"]._chord.bandwidths == chord_stepper.band_ordering(sp.colind(), sp.row(), n_z)[1:]
+    assert max(sims["chord"]._chord.bandwidths) <= 7 < 18 <= min(own_band), (sims["chord"]._chord.bandwidths, own_band)

@@ -7,11 +7,20 @@ Eqs. 4-6) by a *modified* (chord) Newton iteration::
 
     z_{i+1} = z_i - J^{-1} R(z_i),     J = R_z(z_j, par_j) at some earlier iterate j
 
-``J`` (``ga_step_G_jac_z``: 8x the cost of ``R`` on the robot) is LU-factorized
+``J`` (``ga_step_G_jac_z``: 8x the cost of ``R`` on the robot, 20x in a beam3d element) is LU-factorized
 (partial pivoting, in band storage: :func:`band_ordering`) and kept across iterations *and steps*. It is evaluated
-again, at the current iterate, when an iteration contracts by less than
-``REFRESH_RATIO`` (``|dz_{i+1}| > REFRESH_RATIO |dz_i|``), when the residual grows
-(the iterate is then not updated), and at the first step.
+again, at the current iterate, when the residual grows (the iterate is then not updated), at the first step, and
+when an iteration contracts by less than ``REFRESH_RATIO`` (``rho_i = |dz_i| / |dz_{i-1}| > REFRESH_RATIO``)
+unless that contraction still reaches the tolerance soon::
+
+    rho_i <= LOOKAHEAD_MAX_RATIO   and   |dz_i| rho_i^k < steptol,   k = REFRESH_LOOKAHEAD
+
+(the k more residuals cost about what a refresh costs). Why: the kept Jacobian's error grows with the
+steps since it was evaluated, the faster the stiffer the mesh (``beta h^2 K`` against ``M`` grows as the
+elements shorten), so a fixed contraction demand refreshed it ever more often: on the spatial robot at
+``n_sub`` 8, 123 refreshes in 200 steps against 25 at ``n_sub`` 1 (``REFRESH_RATIO`` alone), 47 against 11
+with the lookahead (CPU 0.65 -> 0.36 s; the planar robot's runs took the same time: fewer refreshes, as
+many more residuals; scripts/bench_spatial.py ``--policy both``).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
 extrapolated quadratically from the last three steps (``genalpha.predictor``,
@@ -33,7 +42,7 @@ level (kN-level constraint forces leave round-off far above an absolute 1e-13 in
 
 and then ``z_i - J^{-1} R(z_i)`` is stored (the residual is in hand: one solve, no
 evaluation), which takes the error down by the contraction ratio
-``rho <= REFRESH_RATIO``: the increment test leaves at most ``rho^2 / (1 - rho) steptol``.
+``rho <= LOOKAHEAD_MAX_RATIO``: the increment test leaves at most ``rho^2 / (1 - rho) steptol = 0.5 steptol``.
 The Newton stepper also accepts a step on its residual test alone
 (``|R|_inf < NEWTON_ABSTOL``); that test is not used here, because near the tolerance a
 small residual is not a small error: on the slider-crank (problems/slider_crank.py,
@@ -56,13 +65,22 @@ import ctypes
 import numpy as np
 
 REFRESH_RATIO = 0.1
+#: a slow contraction leaves the Jacobian as it is when the contraction so far takes the increment below the
+#: tolerance within this many more updates (``|dz_i| rho_i^k < steptol``, ``rho_i = |dz_i| / |dz_{i-1}|``);
+#: negative: refreshed on every slow contraction (the rule before)
+REFRESH_LOOKAHEAD = 8.0
+#: ... if that contraction ratio is at most this: the accepted step's error then stays below
+#: ``rho^2 / (1 - rho) steptol = 0.5 steptol``
+LOOKAHEAD_MAX_RATIO = 0.5
 #: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
 #: STATIC_ROUNDOFF_FACTOR of casmbs.dynamics.simulate): far below the check on the shipped meshes, above it
 #: for beams of 0.6 mm (the robot at 500 design elements per link)
 ROUNDOFF_FACTOR = 4.0
 #: unknowns ``n + m`` from which the Jacobian is reordered (reverse Cuthill-McKee) to a narrow band before
-#: its LU; below, the unknowns keep their order (the band is then nearly the whole matrix, as before)
-REORDER_MIN = 200
+#: its LU; below, the unknowns keep their order. Measured (scripts/bench_band_lu.py, the driver's LU at -Og):
+#: the reordered LU is faster at every size of the shipped problems, from the slider-crank's 18 unknowns (1.6x)
+#: and the planar robot's 24 (1.4x) to the spatial robot's 170 (3.6x) and 298 (7x); below 16, not measured
+REORDER_MIN = 16
 
 DRIVER_NAME = "casmbs_chord_run"
 
@@ -158,7 +176,8 @@ static void casmbs_solve(const casadi_real* A, casadi_int n, casadi_int bl, casa
 }
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
-   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S, c eps):
+   ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S, c eps,
+   lookahead, its largest contraction ratio):
    the increment test on (q, mu / S), the residual check on (force rows / S, constraint rows);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
@@ -170,7 +189,8 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
     const casadi_int* band, const casadi_int* pos) {
   const casadi_int bl = band[0], bu = band[1], nb = (2 * band[0] + band[1] + 1) * (n + m);
   const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
-  const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2], S = tol[3];
+  const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2], S = tol[3], ahead = tol[5];
+  const casadi_real rho_max = tol[6];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
   const casadi_int* sp = {J}_sparsity_out(0);
   const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
@@ -252,7 +272,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       CASMBS_TOC(3); }
       dzprev = dzn; dzn = casmbs_norm_inf2(dz, n, nz, 1, 1 / S);
       nit++;
-      if (it > 0 && dzn > ratio * dzprev) refresh = 1;   /* slow contraction: evaluate J at the new iterate */
+      /* slow contraction: evaluate J at the new iterate, unless the contraction, no slower than
+         rho_max, reaches the tolerance within `ahead` more updates (ahead < 0: never skipped) */
+      if (it > 0 && dzn > ratio * dzprev
+          && !(ahead >= 0 && dzn <= rho_max * dzprev && dzn * pow(dzn / dzprev, ahead) < steptol)) refresh = 1;
     }
     if (it + 1 > itmax) itmax = it + 1;
     if (!converged) { status = k + 1; break; }
@@ -333,7 +356,8 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
-        self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps])
+        self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
+                              REFRESH_LOOKAHEAD, LOOKAHEAD_MAX_RATIO])
 
     def run(self, x0, t1, h, d, force_scale: float = 1.0):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.

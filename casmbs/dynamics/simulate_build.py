@@ -12,12 +12,12 @@ simulated, in the symbolic build's order:
 * the rootfinder step in scaled unknowns with its convergence guard, and the whole run (``mapaccum``).
 
 Libraries by use. A simulation needs the residual ``ga_step_G``, its Jacobian in the unknowns
-``ga_step_G_jac_z`` and the chord driver; the exact derivatives of a step (``step``,
-``trajectory_function``: the rootfinder's AD) also need ``jac_ga_step_G``, the residual's Jacobian in
-``(z, par)`` with the design-derivative kernel, which is most of the C of a spatial system (11.4 MB of
-the spatial robot's 11.6 MB). The kernels go into one library with all of them when it is in the cache
-or its C is within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped problem: its cache key is the
-one of before); otherwise into two, each held to that limit under the automatic choice:
+``ga_step_G_jac_z`` and the chord driver (the spatial robot: 4.3 MB of C); the exact derivatives of a
+step (``step``, ``trajectory_function``: the rootfinder's AD) also need ``jac_ga_step_G``, the residual's
+Jacobian in ``(z, par)`` with the design-derivative kernel (with what it calls, 11.4 MB, as much as all
+three together). The kernels go into one library with all of them when it is in the cache or its C is
+within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped problem: its cache key is the one of
+before); otherwise into two, each held to that limit under the automatic choice:
 
 * the *simulation library* (``ga_step_G``, ``ga_step_G_jac_z``, the driver), compiled with the simulator;
 * the *derivative library* (``ga_step_G`` with ``jac_ga_step_G`` as its Jacobian), built on the first use
@@ -52,11 +52,13 @@ from .trajectory import StateLayout, validate_time_grid
 log = logging.getLogger(__name__)
 
 # compile=None (automatic): compile the step kernels for runs of at least this many
-# steps, if their C is not larger than this (a safety limit: the element-mapped kernels
-# of :mod:`casmbs.dynamics.step_kernels` give about 0.2 MB of C for any mesh); other
-# runs use a library already in the cache, or none
+# steps, each library if its C is not larger than this (a bound on the compile time: gcc -Og
+# took 4.3 s of CPU for the planar robot's 0.64 MB library, 26 s for the spatial robot's 4.3 MB
+# simulation library; its 4.3-4.7 MB simulation libraries (n_sub 1-8) and the 500-element
+# planar robot's 3.0 MB compile by default, the spatial robot's derivative library and one
+# library, 11.4 MB each, do not); other runs use a library already in the cache, or none
 AUTO_COMPILE_MIN_STEPS = 500
-AUTO_COMPILE_MAX_SOURCE_BYTES = 4_000_000
+AUTO_COMPILE_MAX_SOURCE_BYTES = 6_000_000
 START_OPTIONS = ("static", "reference", "rigid")
 #: largest velocity-constraint violation |Phi_q v0 + Phi_t| accepted for a given v0, relative to max(1, |v0|)
 V0_TOL = 1e-10

@@ -40,8 +40,9 @@ spatial). On the 3-D beams the element path is what keeps the C of the kernels i
 mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
 10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
 ``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)``, each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
-step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
-compiles only with ``compile=True``.
+step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 4.3 MB that a simulation
+needs (``ga_step_G``, ``ga_step_G_jac_z``) compile by default as a library of their own
+(:mod:`casmbs.dynamics.simulate_build`, "Libraries by use").
 """
 from __future__ import annotations
 
