@@ -114,3 +114,32 @@ def test_one_library_when_it_fits_with_the_key_of_before(tmp_path, monkeypatch, 
     sim.step
     assert sim.derivative_compile_info is sim.compile_info        # no second library
     assert len(list(tmp_path.glob("*.so"))) == 1
+
+
+@pytest.mark.slow
+def test_spatial_robot_simulation_library_compiles_alone(tmp_path, monkeypatch):
+    """The spatial robot (SMALL): its one library (11.4 MB of C) is above the automatic limit, its simulation
+    library (4.3 MB) within it and compiled alone; the chord run equals the CasADi VM's to round-off.
+    -O0: about 10 s of compiler CPU (-Og: 26 s)."""
+    from pathlib import Path
+
+    from casmbs.design.problem import load_problem_module
+    from casmbs.fem.assembly3d import assemble3d
+
+    monkeypatch.setenv("CASMBS_CACHE", str(tmp_path))
+    monkeypatch.setenv("CASMBS_CFLAGS", "-O0")
+    monkeypatch.delenv("CASMBS_COMPILE", raising=False)
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_robot.py"))
+    pb = mod.build(**mod.SMALL)
+    system = assemble3d(pb.model)
+    grid = pb.time_grid(pb.formulation("eq22").t_end)
+    sim = Simulator(system, grid, pb.rho_inf, pb.start, compile=True)
+    info = sim.compile_info
+    assert sim.compiled and info.source_bytes <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES, info.message
+    assert not _has_symbol(info.library, "jac_ga_step_G") and sim.derivative_compile_info is None
+    fast = sim.run(pb.design0)
+    assert fast.stats["stepper"] == "chord"
+    vm = Simulator(system, grid, pb.rho_inf, pb.start, compile=False).run(pb.design0)
+    np.testing.assert_allclose(fast.q, vm.q, rtol=0, atol=1e-10)     # chord vs Newton: the steps' tolerance
+    newton = Simulator(system, grid, pb.rho_inf, pb.start, compile=True, stepper="newton").run(pb.design0)
+    np.testing.assert_allclose(newton.q, vm.q, rtol=VALUE_TOL, atol=VALUE_TOL)

@@ -33,11 +33,14 @@ SX_KERNEL_MAX_INSTRUCTIONS = 150_000
 def compiled(sim, kernel: ca.Function) -> ca.Function:
     """``kernel`` compiled like the simulator's step kernels (disk cache), or as it is.
 
-    Like the simulator, short runs only load a library already in the cache.
+    Like the simulator, short runs only load a library already in the cache, and under the automatic
+    choice a library above the simulator's size limit is not compiled (``Simulator.derivative_source_limit``:
+    a spatial simulation compiles by default, its derivative kernels only with ``compile=True``).
     """
     if not getattr(sim, "compiled", False):
         return kernel
-    res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS)
+    res = codegen.compile_functions([kernel], build=len(sim.t) - 1 >= COMPILE_MIN_STEPS,
+                                    max_source_bytes=getattr(sim, "derivative_source_limit", None))
     log.info("%s: %s (%.1f s)", kernel.name(), "compiled" if res.compiled else res.message, res.time_s)
     return res.functions[kernel.name()]
 

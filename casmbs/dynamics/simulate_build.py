@@ -257,6 +257,14 @@ class SimulatorBuild:
             return {"max_source_bytes": AUTO_COMPILE_MAX_SOURCE_BYTES}
         return {"build": False}
 
+    @property
+    def derivative_source_limit(self) -> int | None:
+        """Bytes of C above which a library of this simulator's derivatives is not compiled (the sensitivity
+        kernels, :func:`casmbs.design.sensitivity_steps.compiled`): the automatic limit under the automatic
+        choice, None (no limit) with ``compile=True``."""
+        return self._compile_policy.get("max_source_bytes", None if self._compile_policy == {} else
+                                        AUTO_COMPILE_MAX_SOURCE_BYTES)
+
     def _uncompiled(self, message: str) -> codegen.CompileResult:
         return codegen.CompileResult({f.name(): f for f in self._kernels}, False, message=message)
 
