@@ -19,7 +19,9 @@ groups, one beam3d kernel mapped over the beams, :mod:`casmbs.dynamics.step_kern
 ``--path both`` runs the twin and the gradient both ways in one process (the mesh line only on the
 element path: the expanded graphs of 16 and 32 beams take too long to build). ``--vm`` runs the
 kernels through the CasADi virtual machine (``compile=False``) instead of compiled C: the 3-D kernels'
-C (13 MB with the chord driver) takes minutes to compile on a loaded machine.
+simulation library (4.3-4.7 MB of C with the chord driver, one per n_sub) takes minutes to compile on a loaded
+machine. ``--policy both`` runs the mesh line under the chord stepper's rules before and after
+(:data:`POLICIES`: the refresh lookahead, the reordering threshold), interleaved on the same libraries.
 
     python scripts/bench_spatial.py                       # t_end 0.2 s, element path, compiled
     python scripts/bench_spatial.py --t-end 0.5 --repeat 5 --kernel both --only twin

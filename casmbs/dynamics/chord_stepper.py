@@ -19,8 +19,9 @@ unless that contraction still reaches the tolerance soon::
 steps since it was evaluated, the faster the stiffer the mesh (``beta h^2 K`` against ``M`` grows as the
 elements shorten), so a fixed contraction demand refreshed it ever more often: on the spatial robot at
 ``n_sub`` 8, 123 refreshes in 200 steps against 25 at ``n_sub`` 1 (``REFRESH_RATIO`` alone), 47 against 11
-with the lookahead (CPU 0.65 -> 0.36 s; the planar robot's runs took the same time: fewer refreshes, as
-many more residuals; scripts/bench_spatial.py ``--policy both``).
+with the lookahead (CPU 0.685 -> 0.385 s, with the reordering below; ``scripts/bench_spatial.py --only mesh
+--policy both``, docs/spatial.md "Speed"); the planar robot's runs took the same time (fewer refreshes, as
+many more residuals' worth).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
 extrapolated quadratically from the last three steps (``genalpha.predictor``,
