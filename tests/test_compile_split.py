@@ -10,6 +10,7 @@ compiled in seconds.
 from __future__ import annotations
 
 import ctypes
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -41,13 +42,23 @@ def _has_symbol(library: str, name: str) -> bool:
     return hasattr(ctypes.CDLL(library), name)
 
 
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    """One compile cache for the module, empty at its start, -O0."""
+    folder = tmp_path_factory.mktemp("casmbs_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CASMBS_CACHE", str(folder))
+        mp.setenv("CASMBS_CFLAGS", "-O0")
+        mp.delenv("CASMBS_COMPILE", raising=False)
+        mp.delenv("CC", raising=False)
+        yield folder
+
+
 @pytest.fixture
-def split_cache(tmp_path, monkeypatch, cantilever):
-    """An empty cache, -O0, and the size limit between the libraries' sizes and the one library's."""
-    monkeypatch.setenv("CASMBS_CACHE", str(tmp_path))
-    monkeypatch.setenv("CASMBS_CFLAGS", "-O0")
-    monkeypatch.delenv("CASMBS_COMPILE", raising=False)
-    monkeypatch.delenv("CC", raising=False)
+def split_cache(cache, monkeypatch, cantilever):
+    """The size limit between the libraries' sizes and the one library's; runs of 20 steps compile
+    automatically (AUTO_COMPILE_MIN_STEPS)."""
+    monkeypatch.setattr(simulate_build, "AUTO_COMPILE_MIN_STEPS", 20)
     system = assemble(cantilever(1))
     probe = Simulator(system, [0.0, 1e-3], start="reference", compile=False)
     G, jac_z = probe._kernels
@@ -63,11 +74,11 @@ def split_cache(tmp_path, monkeypatch, cantilever):
 
 def test_the_simulation_library_compiles_alone_by_default(split_cache):
     system, sizes = split_cache
-    grid = uniform_grid(1e-3, 0.5)         # AUTO_COMPILE_MIN_STEPS steps: the automatic choice compiles
+    grid = uniform_grid(1e-3, 0.02)        # AUTO_COMPILE_MIN_STEPS steps: the automatic choice compiles
     assert len(grid) - 1 >= simulate_build.AUTO_COMPILE_MIN_STEPS
     sim = Simulator(system, grid, start="reference")
     info = sim.compile_info
-    assert sim.compiled and not info.cache_hit, info.message
+    assert sim.compiled, info.message
     assert sizes["simulation"] <= info.source_bytes <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES   # + its name
     assert _has_symbol(info.library, chord_stepper.DRIVER_NAME)
     assert not _has_symbol(info.library, "jac_ga_step_G")      # the derivative kernel is not in it
@@ -102,9 +113,8 @@ def test_a_derivative_builds_the_derivative_library(split_cache):
     np.testing.assert_array_equal(np.asarray(sim.trajectory_function(DESIGN)), np.asarray(sim._trajectory_values(DESIGN)))
 
 
-def test_one_library_when_it_fits_with_the_key_of_before(tmp_path, monkeypatch, cantilever):
-    monkeypatch.setenv("CASMBS_CACHE", str(tmp_path))
-    monkeypatch.setenv("CASMBS_CFLAGS", "-O0")
+def test_one_library_when_it_fits_with_the_key_of_before(cache, cantilever):
+    libraries = set(cache.glob("*.so"))
     sim = Simulator(assemble(cantilever(1)), uniform_grid(1e-3, 0.02), start="reference", compile=True)
     assert sim.compiled and _has_symbol(sim.compile_info.library, "jac_ga_step_G")
     # the call of before (one library, the derivative kernel as ga_step_G's Jacobian) finds it in the cache
@@ -113,7 +123,7 @@ def test_one_library_when_it_fits_with_the_key_of_before(tmp_path, monkeypatch, 
     assert before.cache_hit and before.library == sim.compile_info.library
     sim.step
     assert sim.derivative_compile_info is sim.compile_info        # no second library
-    assert len(list(tmp_path.glob("*.so"))) == 1
+    assert set(cache.glob("*.so")) - libraries == {Path(sim.compile_info.library)}
 
 
 @pytest.mark.slow
@@ -121,8 +131,6 @@ def test_spatial_robot_simulation_library_compiles_alone(tmp_path, monkeypatch):
     """The spatial robot (SMALL): its one library (11.4 MB of C) is above the automatic limit, its simulation
     library (4.3 MB) within it and compiled alone; the chord run equals the CasADi VM's to round-off.
     -O0: about 10 s of compiler CPU (-Og: 26 s)."""
-    from pathlib import Path
-
     from casmbs.design.problem import load_problem_module
     from casmbs.fem.assembly3d import assemble3d
 
