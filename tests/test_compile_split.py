@@ -110,7 +110,8 @@ def test_a_derivative_builds_the_derivative_library(split_cache):
     assert scale > 0
     np.testing.assert_allclose(jac[True], jac[False], rtol=0, atol=DERIVATIVE_RTOL * scale)
     # the derivative graph's values are the Newton graph's on the simulation library (the same C of ga_step_G)
-    np.testing.assert_array_equal(np.asarray(sim.trajectory_function(DESIGN)), np.asarray(sim._trajectory_values(DESIGN)))
+    values = np.asarray(sim._trajectory_values(DESIGN))
+    np.testing.assert_array_equal(np.asarray(sim.trajectory_function(DESIGN)), values)
 
 
 def test_one_library_when_it_fits_with_the_key_of_before(cache, cantilever):

@@ -94,8 +94,8 @@ class Simulator(SimulatorBuild):
     ``AUTO_COMPILE_MAX_SOURCE_BYTES`` per library), else only a library already in the cache
     is used. The kernels a simulation needs and those of the derivatives of ``step`` go into one
     library or two (:mod:`casmbs.dynamics.simulate_build`, "Libraries by use"): the second is built
-    on the first use of ``step``/``trajectory_function``. Compiled or not, the functions give the same values and the same
-    first derivatives (any number of directions); second derivatives of
+    on the first use of ``step``/``trajectory_function``. Compiled or not, the functions give the
+    same values and the same first derivatives (any number of directions); second derivatives of
     ``step``/``trajectory_function`` need ``compile=False``. ``build_time_s``
     (symbolic build) and ``compile_time_s`` (key, code generation, compiler,
     loading; ~0 on a cache hit) are kept apart; ``compile_info`` tells what happened

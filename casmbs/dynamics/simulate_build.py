@@ -291,7 +291,7 @@ class SimulatorBuild:
         library, or uncompiled), else from the derivative library, compiled now under the simulator's
         ``compile`` option (:attr:`derivative_compile_info`), or the uncompiled kernel when it is not."""
         if self.derivative_compile_info is None:
-            if self._one_library or not self.compiled:
+            if self._one_library or not self.compile_info.compiled:     # (sim.compiled is toggled by callers)
                 self.derivative_compile_info = self.compile_info
             else:
                 kw = dict(self._compile_policy)
