@@ -103,6 +103,7 @@ import math
 import casadi as ca
 import numpy as np
 
+from . import quaternion
 from ..errors import InputError
 
 #: element parameters, in this order, of the ``props`` input (11,): N, N m^2, N m^2, N m^2,
@@ -197,15 +198,21 @@ def rotation_coefficients(theta):
     return skew(theta), a, b, c
 
 
-def element_frame(q, geometry):
-    """(E (3, 3), l, d) of element coordinates q (14,): the corotational frame, chord length and chord."""
-    x1, p1, x2, p2 = q[0:3], q[3:7], q[7:10], q[10:14]
-    d = x2 - x1
+def node_frames(q, geometry):
+    """``(R_1 O_1, R_2 O_2)`` (3, 3) each: the nodes' estimates of the element frame, each the rotation of
+    the quaternion product ``p_i (x) o_i`` (``R(a (x) b) = R(a) R(b)``; one rotation matrix per node, shared
+    by the frame and the local rotations)."""
+    return rotation(quaternion.product(q[3:7], geometry[0:4])), rotation(quaternion.product(q[10:14], geometry[4:8]))
+
+
+def element_frame(q, geometry, frames=None):
+    """(E (3, 3), l, d) of element coordinates q (14,): the corotational frame, chord length and chord
+    (``frames``: :func:`node_frames` of q, if already built)."""
+    A1, A2 = node_frames(q, geometry) if frames is None else frames
+    d = q[7:10] - q[0:3]
     l = ca.sqrt(ca.dot(d, d))
     e1 = d / l
-    Y1 = rotation(p1) @ rotation(geometry[0:4])[:, 1]
-    Y2 = rotation(p2) @ rotation(geometry[4:8])[:, 1]
-    qm = 0.5 * (Y1 + Y2)
+    qm = 0.5 * (A1[:, 1] + A2[:, 1])
     n3 = ca.cross(e1, qm)
     e3 = n3 / ca.sqrt(ca.dot(n3, n3))
     e2 = ca.cross(e3, e1)
@@ -215,12 +222,11 @@ def element_frame(q, geometry):
 def local_deformations(q, props, geometry):
     """Return (u_l, thbar_1 (3,), thbar_2 (3,), l, E) of element coordinates q (14,)."""
     L0 = props[10]
-    E, l, d = element_frame(q, geometry)
+    A1, A2 = node_frames(q, geometry)
+    E, l, d = element_frame(q, geometry, (A1, A2))
     # (l^2 - L0^2)/(l + L0) equals l - L0 without cancellation
     u_l = (ca.dot(d, d) - L0**2) / (l + L0)
-    th1 = log_rotation(E.T @ rotation(q[3:7]) @ rotation(geometry[0:4]))
-    th2 = log_rotation(E.T @ rotation(q[10:14]) @ rotation(geometry[4:8]))
-    return u_l, th1, th2, l, E
+    return u_l, log_rotation(E.T @ A1), log_rotation(E.T @ A2), l, E
 
 
 def _bending(EI, c_shear, L0, a, b):
@@ -264,19 +270,22 @@ def field(ell, L0, xi):
     return r, E @ exp_rotation(section_rotation(th1, th2, xi))
 
 
+def angular_velocity(w_E, theta, theta_d):
+    """``Omega = exp(theta)^T omega_E + T(theta) theta_dot`` (3,): the angular velocity of :func:`field`'s
+    triad ``E exp([theta]x)`` in its own axes (``omega_E = vee(E^T E_dot)``, ``T`` the right Jacobian of
+    exp, :func:`rotation_coefficients`), with ``(K, a, b, c)`` of theta."""
+    K, a, b, c = rotation_coefficients(theta)
+    Kw, Kt = K @ w_E, K @ theta_d
+    return w_E - a * Kw + b * (K @ Kw) + theta_d - b * Kt + c * (K @ Kt), (K, a, b, c)
+
+
 def section_angular_velocity(ell, ell_d, xi):
-    """``Omega = vee(R_s^T R_s_dot)`` (3,) of :func:`field`'s triad, in closed form::
-
-        Omega = exp(theta)^T omega_E + T(theta) theta_dot,   omega_E = vee(E^T E_dot)
-
-    (``T`` the right Jacobian of exp, :func:`rotation_coefficients`)."""
+    """``Omega = vee(R_s^T R_s_dot)`` (3,) of :func:`field`'s triad at ``xi``, in closed form
+    (:func:`angular_velocity`)."""
     E, E_d = ca.reshape(ell[4:13], 3, 3), ca.reshape(ell_d[4:13], 3, 3)
     theta = section_rotation(ell[13:16], ell[16:19], xi)
     theta_d = section_rotation(ell_d[13:16], ell_d[16:19], xi)
-    K, a, b, c = rotation_coefficients(theta)
-    w_E = vee(E.T @ E_d)
-    Kw, Kt = K @ w_E, K @ theta_d
-    return w_E - a * Kw + b * (K @ Kw) + theta_d - b * Kt + c * (K @ Kt)
+    return angular_velocity(vee(E.T @ E_d), theta, theta_d)[0]
 
 
 def kinetic_energy_ell(ell, ell_d, props):
@@ -292,33 +301,98 @@ def kinetic_energy_ell(ell, ell_d, props):
     return T
 
 
+#: ``int_0^1 phi_a phi_b dxi`` of the translational shape functions ``phi = (1, xi, N1, N2)`` (exact
+#: rationals: polynomials of degree up to 6, which the 4-point Gauss rule integrates exactly as well)
+SHAPE_MASS = np.array([[1, 1 / 2, 1 / 12, -1 / 12],
+                       [1 / 2, 1 / 3, 1 / 30, -1 / 20],
+                       [1 / 12, 1 / 30, 1 / 105, -1 / 140],
+                       [-1 / 12, -1 / 20, -1 / 140, 1 / 105]])
+#: ``int_0^1 phi_a dxi``
+SHAPE_MEAN = SHAPE_MASS[0]
+
+
+def shape_vectors(ell, L0):
+    """``u = (u_0, u_1, u_2, u_3)`` (12,) with ``r(xi) = sum_a phi_a(xi) u_a`` (:func:`field`'s position)::
+
+        u_0 = x1,   u_1 = l e1 = x2 - x1,   u_i+1 = L0 (thz_i e2 - thy_i e3)   (i = 1, 2)
+    """
+    x1, l, E = ell[0:3], ell[3], ca.reshape(ell[4:13], 3, 3)
+    th1, th2 = ell[13:16], ell[16:19]
+    e2, e3 = E[:, 1], E[:, 2]
+    return ca.vertcat(x1, l * E[:, 0], L0 * (th1[2] * e2 - th1[1] * e3), L0 * (th2[2] * e2 - th2[1] * e3))
+
+
+def _rotary_point() -> ca.Function:
+    r"""``beam3d_rotary_point(w_E, w_E_d, theta, theta_d, theta_dd, j) -> (R y, T^T y)`` at one Gauss point,
+    ``j = w L0 J_rho`` (3,)::
+
+        y = j * Omega_d + Omega x (j * Omega),   Omega = R^T w_E + T theta_d   (:func:`angular_velocity`)
+
+    (``R = exp([theta]x)``; ``Omega_d`` by one forward sweep along the rates). Omega is linear in the rates
+    ``(w_E, theta_d)`` with the matrices ``R^T`` and ``T``: the two outputs are ``W^T y``'s parts."""
+    w, w_d, th, th_d, th_dd, j = (ca.SX.sym(n, 3) for n in ("w_E", "w_E_d", "theta", "theta_d", "theta_dd", "j"))
+    Omega, (K, a, b, c) = angular_velocity(w, th, th_d)
+    Omega_d = ca.jtimes(Omega, ca.vertcat(w, th, th_d), ca.vertcat(w_d, th_d, th_dd))
+    y = j * Omega_d + ca.cross(Omega, j * Omega)
+    Ky = K @ y
+    return ca.Function("beam3d_rotary_point", [w, w_d, th, th_d, th_dd, j], [y + a * Ky + b * (K @ Ky),
+                                                                             y + b * Ky + c * (K @ Ky)])
+
+
+def _section_rotation_matrix(xi: float) -> ca.DM:
+    """``B(xi)`` (3, 6) with ``theta(xi) = B (thbar_1, thbar_2)`` (:func:`section_rotation`)."""
+    dN1, dN2 = 1 - 4 * xi + 3 * xi**2, 3 * xi**2 - 2 * xi
+    return ca.DM([[1 - xi, 0, 0, xi, 0, 0], [0, dN1, 0, 0, dN2, 0], [0, 0, dN1, 0, 0, dN2]])
+
+
 def _forces_in_ell(props, g):
-    """Inertia and gravity forces conjugate to ``ell``: ``(ell, ell_d, ell_dd, props, g) -> (Q_ine, Q_ext)``.
+    r"""Inertia and gravity forces conjugate to ``ell``: ``(ell, ell_d, ell_dd, props, g) -> (Q_ine, Q_ext)``.
 
-    The Lagrange form ``d/dt(dT/d ell_d) - dT/d ell`` of :func:`kinetic_energy_ell`, written per Gauss
-    point without second derivatives of T: with ``r_d = J_r ell_d`` and ``Omega = W ell_d`` (``W`` the
-    map of ``ell_d`` to the section's angular velocity, also that of virtual rotations)::
+    The Lagrange form ``d/dt(dT/d ell_d) - dT/d ell`` of :func:`kinetic_energy_ell` and the weight, in two
+    parts.
 
-        Q_ine = int rhoA J_r^T r_dd + W^T (J_rho Omega_d + Omega x J_rho Omega) dx
-        r_dd = J_r ell_dd + d(J_r ell_d)/d ell ell_d,   Omega_d = W ell_dd + d(W ell_d)/d ell ell_d
+    *Translation, integrated exactly.* ``r(xi) = sum_a phi_a(xi) u_a(ell)`` (:func:`shape_vectors`), so
+    ``T_r = rhoA L0 / 2 sum_ab M_ab u_a_d . u_b_d`` with the constant ``M = SHAPE_MASS``; as for any
+    kinetic energy ``1/2 u_d^T M u_d`` of coordinates ``u(ell)`` (the second derivatives of ``u`` are
+    symmetric), and for the potential ``-rhoA L0 sum_a m_a u_a . g`` (``m = SHAPE_MEAN``)::
+
+        Q_r   = J_u^T rhoA L0 (M (x) I_3) u_dd,    u_dd = J_u ell_dd + d(J_u ell_d)/d ell ell_d
+        Q_ext = J_u^T rhoA L0 (m (x) g)
+
+    The 4-point Gauss rule of the kinetic energy is exact for ``phi_a phi_b`` (degree <= 6 <= 7), so this
+    closed form is that quadrature to round-off. (``u_0`` and ``u_1`` are linear in q: of the weight only
+    the end moments ``rhoA L0^2 / 12`` of ``u_2, u_3`` depend on the state.)
+
+    *Rotation, 4-point Gauss* (``Omega`` is not polynomial in xi: ``exp`` of the section rotation). With
+    ``Omega = W ell_d`` (``W`` maps the rates to the angular velocity, and virtual changes to virtual
+    rotations), per point Euler's equations::
+
+        Q_rot = sum_g w_g L0 W_g^T y_g,    y = J_rho Omega_d + Omega x J_rho Omega
+
+    and ``W_g^T y`` in closed form: ``Omega = R_g^T omega_E + T_g B_g th_d`` (``omega_E = vee(E^T E_d)``,
+    ``theta = B_g th``, :func:`_section_rotation_matrix`), so its frame part is
+    ``(d omega_E / d E_d)^T sum_g R_g y_g`` (one product for the four points) and its local part
+    ``sum_g B_g^T T_g^T y_g`` (:func:`_rotary_point`). ``omega_E_d = vee(E^T E_dd)`` (``E_d^T E_d`` is
+    symmetric).
     """
     ell, ell_d, ell_dd = ca.SX.sym("ell", N_ELL), ca.SX.sym("ell_d", N_ELL), ca.SX.sym("ell_dd", N_ELL)
     rhoA, L0 = props[6], props[10]
+    u = shape_vectors(ell, L0)
+    u_dd = ca.jtimes(u, ell, ell_dd) + ca.jtimes(ca.jtimes(u, ell, ell_d), ell, ell_d)
+    Q_r = ca.jtimes(u, ell, rhoA * L0 * ca.vec(ca.reshape(u_dd, 3, 4) @ ca.DM(SHAPE_MASS)), True)
+    Q_ext = ca.jtimes(u, ell, rhoA * L0 * ca.vec(g @ ca.DM(SHAPE_MEAN).T), True)
+    E, E_d, E_dd = (ca.reshape(x[4:13], 3, 3) for x in (ell, ell_d, ell_dd))
+    w_E, w_E_d = vee(E.T @ E_d), vee(E.T @ E_dd)
+    th, th_d, th_dd = ell[13:19], ell_d[13:19], ell_dd[13:19]
     J_rho = ca.vertcat(props[7], props[8], props[9])
-    Q_ine, Q_ext = ca.SX.zeros(N_ELL), ca.SX.zeros(N_ELL)
+    point = _rotary_point()
+    z, Q_th = ca.SX.zeros(3), ca.SX.zeros(6)
     for xi, wgt in zip(GAUSS_XI, GAUSS_W):
-        r, _ = field(ell, L0, float(xi))
-        J_r = ca.jacobian(r, ell)
-        r_d = J_r @ ell_d
-        r_dd = J_r @ ell_dd + ca.jtimes(r_d, ell, ell_d)
-        Omega = section_angular_velocity(ell, ell_d, float(xi))
-        W = ca.jacobian(Omega, ell_d)
-        Omega_d = W @ ell_dd + ca.jtimes(Omega, ell, ell_d)
-        H = J_rho * Omega
-        dx = wgt * L0
-        Q_ine += dx * (rhoA * J_r.T @ r_dd + W.T @ (J_rho * Omega_d + ca.cross(Omega, H)))
-        Q_ext += dx * rhoA * J_r.T @ g
-    return ca.Function("beam3d_inertia_ell", [ell, ell_d, ell_dd, props, g], [Q_ine, Q_ext])
+        B = _section_rotation_matrix(float(xi))
+        Ry, Ty = point(w_E, w_E_d, B @ th, B @ th_d, B @ th_dd, (wgt * L0) * J_rho)
+        z, Q_th = z + Ry, Q_th + B.T @ Ty
+    Q_rot = ca.vertcat(ca.SX.zeros(4), ca.jtimes(w_E, ell_d[4:13], z, True), Q_th)
+    return ca.Function("beam3d_inertia_ell", [ell, ell_d, ell_dd, props, g], [Q_r + Q_rot, Q_ext])
 
 
 def local_forces(u_l, th1, th2, props):
