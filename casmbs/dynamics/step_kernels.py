@@ -93,6 +93,18 @@ def _element_residual(element: str, q, v, acc, props, off, g):
     return f_ine + f_int - f_ext
 
 
+def _partials(element: str, f, inputs) -> list:
+    """``[df/dx for x in inputs]``, dense: for an element built without common subexpressions merged
+    (:data:`CSE_ELEMENTS`) one Jacobian in all the inputs, split by columns (beam3d: 149 k instructions
+    for ``(f_q, f_v, f_acc, f_props)`` against 212 k as four Jacobians, whose sweeps each repeat the
+    nominal graph); else one Jacobian per input (beam2d with merging: 14 k against 17 k)."""
+    if element in CSE_ELEMENTS:
+        return [ca.densify(ca.jacobian(f, x)) for x in inputs]
+    J = ca.densify(ca.jacobian(f, ca.vertcat(*inputs)))
+    cols = np.cumsum([0] + [x.numel() for x in inputs]).tolist()
+    return [J[:, cols[i]:cols[i + 1]] for i in range(len(inputs))]
+
+
 def element_partials_kernel(element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac(q, v, acc, props, offsets, g) -> (f_q, f_v, f_acc, f_props)``: the element
     residual's partial derivatives in its coordinates and in its own section properties (n_e, n_props),
@@ -102,7 +114,7 @@ def element_partials_kernel(element: str = "beam2d") -> ca.Function:
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         f = _element_residual(element, q, v, acc, props, off, g)
-        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)]
+        outs = _partials(element, f, (q, v, acc, props))
         _ELEMENT[key] = ca.Function(f"{element}_step_jac", [q, v, acc, props, off, g], outs,
                                     ["q", "v", "acc", "props", "offsets", "g"], ["f_q", "f_v", "f_acc", "f_props"],
                                     _options(element))
@@ -122,7 +134,11 @@ def element_sensitivity_kernel(element: str = "beam2d") -> ca.Function:
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
         f = _element_residual(element, q, v, acc, props, off, g)
-        outs = [ca.densify(K)] + [ca.densify(ca.jacobian(f, x)) for x in (v, acc, props)]
+        if element in CSE_ELEMENTS:
+            outs = [ca.densify(K)] + _partials(element, f, (v, acc, props))
+        else:
+            f_q, f_v, f_acc, f_props = _partials(element, f, (q, v, acc, props))
+            outs = [f_q + cv * f_v + cacc * f_acc, f_v, f_acc, f_props]
         _ELEMENT[key] = ca.Function(f"{element}_sens", [q, v, acc, props, off, g, cv, cacc], outs,
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a"],
                                     ["K", "f_v", "f_acc", "f_props"], _options(element))
