@@ -57,7 +57,7 @@ import numpy as np
 
 from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
-from ..dynamics.step_kernels import residual_partials
+from ..dynamics.step_kernels import residual_partials, rest_kernel
 from ..errors import InputError
 from . import adjoint_sweep
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
@@ -150,29 +150,56 @@ def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
                        ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
 
 
+def _newmark_jacobians(sim, h) -> tuple:
+    """``(X_z, X_x, V_x, A_x)``: the packed state ``x1 = X_z z1 + X_x x0`` of the step's unknowns
+    ``z1 = (q1, mu1)`` and the packed ``x0`` (Newmark, Eqs. 4-6, linear), and ``dv1/dx0``, ``dacc1/dx0``
+    (n, layout.size), at the step ``h`` (MX)."""
+    L, p, n = sim.layout, sim.params, sim.system.n_dof
+    zs, ws, hs = ca.MX.sym("z", n + sim.system.n_con), ca.MX.sym("w", L.size), ca.MX.sym("h")
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    jac = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws),
+                                                        ca.jacobian(v1, ws), ca.jacobian(acc1, ws)])
+    return jac(0, 0, h)
+
+
 def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
-    """``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
-    coordinates (module docstring), from the assembled step Jacobian ``sim.step_jacobian``; ``lam``, ``G0``
-    (layout.size, n_f)."""
+    r"""``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
+    coordinates (module docstring); ``lam``, ``G0`` (layout.size, n_f).
+
+    From the residual's sparse partials ``r_w = (r_q, r_v, r_acc, r_t, r_d)`` at the stored ``x1``
+    (:func:`casmbs.dynamics.step_kernels.residual_partials`: one element kernel mapped over the beams) and
+    the constraints' (``rest_kernel``), with ``c_v = gamma / (beta h)``, ``c_a = (1 - alpha_m) / ((1 -
+    alpha_f) beta h^2)``::
+
+        R_z = [[beta h^2 (r_q + c_v r_v + c_a r_acc) + d(Phi_q^T mu1)/dq1, Phi_q^T], [Phi_q, 0]]
+        R_z^T mu = X_z^T lam1,   nu = mu[:n_dof]
+        R_x^T mu = V_x^T (beta h^2 r_v^T nu) + A_x^T (beta h^2 r_acc^T nu),   R_d^T mu = D^T beta h^2 r_d^T nu
+
+    (``x0`` enters the step's residual only through ``v1`` and ``acc1``, :func:`_newmark_jacobians`; the
+    constraints hold no ``x0`` and no design; ``D = sim.design_map()``). The step Jacobian in the
+    parameters, ``R_par`` ((n + m) x (4 n + 2 + n_d), ``sim.step_jacobian``), is never assembled; ``x0``
+    is not read."""
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
     d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
-    X0, X1 = L.unpack(x0), L.unpack(x1)
-    par = ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, sim.kernel_design(d))
-    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), par, 0)
-    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
-    W0 = L.unpack(ws)
-    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
-    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
-    X_z, X_x = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])(0, 0, h)
-    mu = ca.solve(R_z.T, X_z.T @ lam1)
-    back = R_par.T @ mu                            # par = (q0, v0, acc0, a0, t1, h, d)
-    lam0 = X_x.T @ lam1 + G0
-    lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
-    g0 = g1 - sim.design_map().T @ back[4 * n + 2:, :]      # par = (q0, v0, acc0, a0, t1, h, d, beta)
-    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [lam0, g0],
+    X1 = L.unpack(x1)
+    dk = sim.kernel_design(d)
+    r_w = residual_partials(s, True)(X1["q"], X1["v"], X1["acc"], t1, dk)[1]
+    _, c_qmt, phi_qt = rest_kernel(s, True)[1](X1["q"], X1["v"], X1["acc"], X1["mu"], t1, dk)
+    bh2 = p.beta * h**2
+    cv, cacc = p.gamma / (p.beta * h), (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h**2)
+    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
+    A = bh2 * (r_w[:, :n] + cv * r_v + cacc * r_acc) + c_qmt[:, :n]
+    R_z = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
+    X_z, X_x, V_x, A_x = _newmark_jacobians(sim, h)
+    nu = bh2 * ca.solve(R_z.T, X_z.T @ lam1)[:n, :]
+    back = V_x.T @ (r_v.T @ nu) + A_x.T @ (r_acc.T @ nu)
+    g0 = g1 - sim.design_map().T @ (r_w[:, 3 * n + 1:].T @ nu)
+    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [X_x.T @ lam1 + G0 - back, g0],
                        ["lam1", "g1", "x0", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
 
 
