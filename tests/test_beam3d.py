@@ -393,3 +393,39 @@ def test_rotation_maps_keep_their_digits_at_small_angles(angle):
     assert np.max(np.abs(J - np.eye(3))) <= 1e-13
     assert np.max(np.abs(H)) <= 1e-12
     assert max(np.max(np.abs(g0)), np.max(np.abs(g1)), np.max(np.abs(g2))) <= 1e-12
+
+
+def test_shape_mass_is_the_exact_integral_of_the_translational_shapes():
+    """beam3d.SHAPE_MASS = int_0^1 phi phi^T dxi, phi = (1, xi, N1, N2): the exact polynomial integral
+    (numpy's antiderivative), and the 4-point Gauss rule the kinetic energy uses gives the same to round-off
+    (degree 6 <= 7), so the closed-form translational inertia is that quadrature."""
+    P = np.polynomial.Polynomial
+    phi = [P([1.0]), P([0.0, 1.0]), P([0.0, 1.0, -2.0, 1.0]), P([0.0, 0.0, -1.0, 1.0])]
+    exact = np.array([[(a * b).integ()(1.0) for b in phi] for a in phi])
+    gauss = sum(w * np.outer([f(x) for f in phi], [f(x) for f in phi]) for x, w in zip(beam3d.GAUSS_XI, beam3d.GAUSS_W))
+    assert np.max(np.abs(beam3d.SHAPE_MASS - exact)) <= 2 * EPS
+    assert np.max(np.abs(gauss - exact)) <= 4 * EPS
+    np.testing.assert_array_equal(beam3d.SHAPE_MEAN, beam3d.SHAPE_MASS[0])
+
+
+@pytest.mark.parametrize("turn", [0.05, 0.3], ids=["series-side", "closed-form-side"])
+def test_inertia_force_is_lagrange_of_kinetic_energy_at_larger_local_rotations(turn):
+    """The inertia force (closed-form translation, rotary W^T y per Gauss point) against the symbolic
+    Lagrange form T_vv a + T_vq v - T_q of the kinetic-energy function (direct vee(R_s^T R_s_dot), 4-point
+    Gauss), with the nodes turned by ``turn`` rad against the frame: local rotations on both sides of the
+    series switch (0.1 rad) of the exp map's coefficients (measured 5.0e-16 and 4.7e-16 relative at 0.040 and 0.24 rad)."""
+    rng = np.random.default_rng(21)
+    q, geometry = curved_reference(rng)
+    for o in (0, 7):
+        q[o + 3:o + 7] = quat_mul(quat_axis_angle(rng.normal(size=3), turn), q[o + 3:o + 7])
+    d_l = np.asarray(beam3d.functions()["local_deformations"](q, PROPS, geometry)[0]).ravel()
+    assert (np.max(np.abs(d_l[1:])) > 0.1) == (turn > 0.1)
+    v, a = 3 * rng.normal(size=14), 50 * rng.normal(size=14)
+    qs, vs, a_s = ca.SX.sym("q", 14), ca.SX.sym("v", 14), ca.SX.sym("a", 14)
+    T = beam3d.functions()["kinetic_energy"](qs, vs, PROPS, geometry)
+    T_v = ca.gradient(T, vs)
+    lagrange = ca.Function("lagrange", [qs, vs, a_s],
+                           [ca.jtimes(T_v, vs, a_s) + ca.jtimes(T_v, qs, vs) - ca.gradient(T, qs)])
+    want = np.asarray(lagrange(q, v, a)).ravel()
+    got = forces(q, v, a, geometry=geometry)[1]
+    assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))

@@ -220,3 +220,51 @@ def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
     args = [rng.normal(size=rj.size_in(i)) for i in range(rj.n_in())]
     want = np.asarray(r(*args[:6]))
     np.testing.assert_allclose(np.asarray(rj(*args)[0]), want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
+def test_beam3d_kernels_are_small():
+    """Instructions of beam3d's kernels (SX, built once per process), each below a bound about 5 % over its
+    measured count: the residual 5.7 k (8.0 k with the translational inertia at 4 Gauss points, the rotary
+    W^T y by Jacobians and a rotation matrix per use), the step kernel (f_e, K_e) 118 k (166 k), the
+    partials (f_q, f_v, f_acc, f_props) 149 k (292 k as four Jacobians of the former residual) and the
+    sensitivity kernel 150 k (299 k)."""
+    ek = step_kernels.element_kernels("beam3d")
+    sizes = {"residual": ek["r"].n_instructions(), "step": ek["rj"].n_instructions(),
+             "partials": step_kernels.element_partials_kernel("beam3d").n_instructions(),
+             "sensitivity": step_kernels.element_sensitivity_kernel("beam3d").n_instructions()}
+    bounds = {"residual": 6_000, "step": 124_000, "partials": 157_000, "sensitivity": 158_000}
+    assert all(sizes[k] < bounds[k] for k in bounds), sizes
+
+
+def test_beam3d_sensitivity_kernel_equals_the_step_and_partials_kernels():
+    """``beam3d_sens -> (K, f_v, f_acc, f_props)`` (one Jacobian in all inputs, K combined from its
+    columns) against the Newton kernel's K (a sweep along (dq, c_v dq, c_a dq)) and the partials kernel,
+    at a random state, to 1e-12 of each block's largest entry."""
+    rng = np.random.default_rng(9)
+    sens, part, rj = (step_kernels.element_sensitivity_kernel("beam3d"), step_kernels.element_partials_kernel("beam3d"),
+                      step_kernels.element_kernels("beam3d")["rj"])
+    geometry = np.r_[1.0, 0, 0, 0, 1.0, 0, 0, 0]
+    q = np.r_[0, 0, 0, 1.0, 0, 0, 0, 0.3, 0, 0, 1.0, 0, 0, 0] + 0.05 * rng.normal(size=14)
+    props = np.r_[7e7, 3e3, 4e3, 4e3, 1e-7, 1e-7, 2.5, 1e-3, 5e-4, 5e-4, 0.3]
+    args = [q, rng.normal(size=14), rng.normal(size=14), props, geometry, np.r_[0.0, 0.0, -9.81]]
+    cv, cacc = 7.0, 3.0e4
+    got = [np.asarray(x) for x in sens(*args, cv, cacc)]
+    f_q, f_v, f_acc, f_props = (np.asarray(x) for x in part(*args))
+    want = [np.asarray(rj(*args, cv, cacc)[1]), f_v, f_acc, f_props]
+    np.testing.assert_allclose(want[0], f_q + cv * f_v + cacc * f_acc, rtol=0, atol=KERNEL_RTOL * np.abs(want[0]).max())
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(a, b, rtol=0, atol=KERNEL_RTOL * np.abs(b).max())
+
+
+def test_full_coordinate_adjoint_step_is_assembled_from_the_element_partials(twin):
+    """The full-coordinate adjoint step (casmbs.design.adjoint, the spatial systems' path: their
+    constraints are nonlinear) calls the element partials kernel once per step and neither the
+    rootfinder's Jacobian ``jac_ga_step_G`` (whose R_par it never needs whole) nor the Newton kernel
+    ``beam3d_step`` (whose residual and tangent that Jacobian evaluated beside the partials)."""
+    from casmbs.design import adjoint
+
+    pb, system = twin
+    sim = Simulator(system, uniform_grid(pb.h, T_TWIN), rho_inf=pb.rho_inf, start=pb.start, compile=False)
+    names = {f.name() for f in adjoint.adjoint_step(sim, None, 2).find_functions()}
+    assert "beam3d_step_jac" in names, names
+    assert not names & {"jac_ga_step_G", "beam3d_step"}, names
