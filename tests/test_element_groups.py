@@ -155,7 +155,7 @@ def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smalle
     """``beam3d_residual`` (one reverse sweep, casmbs.fem.beam3d.step_residual) against
     ``f_ine + f_int - f_ext`` of ``beam3d_forces`` at random states, some with local rotations on the
     series side of the log and exp maps, to 1e-12 of the largest force; and the step kernel it gives
-    (f_e, K_e) below 0.85 of the one from the forces (measured 0.17 M against 0.23 M)."""
+    (f_e, K_e) below 0.85 of the one from the forces (measured 0.12 M against 0.16 M)."""
     from casmbs.fem import beam3d
 
     fns = beam3d.functions()
@@ -208,8 +208,8 @@ def test_expanded_system_with_continua_counts_each_element_once():
 
 def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
     """``beam3d_step -> (f_e, K_e)``: ``f_e`` is the nominal value of the sweep that gives ``K_e`` (one
-    substitution), so it costs under 10 % of ``beam3d_step_r`` on top of ``K_e`` alone (measured 0.4 k of
-    8.0 k; 7.9 k, the whole residual again, when ``f_e`` was built apart); and it equals ``beam3d_step_r``."""
+    substitution), so it costs under 10 % of ``beam3d_step_r`` on top of ``K_e`` alone (measured 0.3 k of
+    5.7 k; the whole residual again when ``f_e`` was built apart); and it equals ``beam3d_step_r``."""
     ek = step_kernels.element_kernels("beam3d")
     rj, r = ek["rj"], ek["r"]
     x = rj.sx_in()

@@ -37,9 +37,10 @@ a further element kind, given its ``forces``) share this code::
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
-mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
-10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
-``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)``, each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.7 k instructions against
+7.7 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.12 M (0.16 M from
+``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.15 M (one Jacobian in all four inputs),
+each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
 step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``, so a spatial system
 compiles only with ``compile=True``.
 """
@@ -59,7 +60,7 @@ ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (8 k instructions for its residual, 0.17 M for f and K) take
+#: instructions); beam3d's kernels (5.7 k instructions for its residual, 0.12 M for f and K) take
 #: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
@@ -155,8 +156,8 @@ def element_kernels(element: str = "beam2d") -> dict:
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
         # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq); f and K
-        # from one substitution, so that K's nominal sweep is f's (beam3d: 166 k instructions, 174 k with f
-        # built apart)
+        # from one substitution, so that K's nominal sweep is f's (beam3d: 118 k instructions; f built
+        # apart repeats the residual's 5.7 k)
         dq = ca.SX.sym("dq", ne)
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         f, K = ca.substitute([f_dq, ca.jacobian(f_dq, dq)], [dq], [ca.SX.zeros(ne)])

@@ -82,12 +82,22 @@ As in beam2d, the forces are computed in 19 corotational scalars
 ``ell = [x1 (3), l, E (9, by columns), thbar_1 (3), thbar_2 (3)]`` and mapped once by
 ``J_ell^T``; the Lagrange form is invariant under this change of variables (``T(q, v) =
 T_ell(ell(q), J_ell v)`` for any smooth map, the symmetry of the second derivatives of ``ell`` doing
-the rest). Per Gauss point the Lagrange form is written without second derivatives of T: with
-``r_d = J_r ell_d`` and ``Omega = W ell_d`` (``W`` maps rates to angular velocities and virtual
-changes to virtual rotations), ``Q = rhoA J_r^T r_dd + W^T (J_rho Omega_d + Omega x J_rho Omega)``,
-the rotary part Euler's equations; ``Omega = exp(theta)^T omega_E + T(theta) theta_dot`` in closed
-form (``omega_E = vee(E^T E_dot)``, ``T`` the right Jacobian of exp). The kinetic-energy function
-keeps the direct definition ``vee(R_s^T R_s_dot)``, so the tests compare two independent routes.
+the rest). The Lagrange form is written without second derivatives of T (:func:`_forces_in_ell`):
+
+* translation in closed form: ``r(xi) = sum_a phi_a(xi) u_a(ell)``, ``phi = (1, xi, N1, N2)``, ``u = (x1,
+  x2 - x1, L0 (thz_1 e2 - thy_1 e3), L0 (thz_2 e2 - thy_2 e3))``, so ``T_r = rhoA L0 / 2 u_d^T (M (x) I_3)
+  u_d`` with the constant ``M = int_0^1 phi phi^T dxi`` (:data:`SHAPE_MASS`) and ``Q_r = J_u^T rhoA L0 (M
+  (x) I_3) u_dd``; the weight ``J_u^T rhoA L0 (m (x) g)``, ``m = int_0^1 phi dxi``. The integrands
+  ``phi_a phi_b`` are polynomials of degree <= 6, which the 4-point Gauss rule (exact to degree 7)
+  integrates exactly: the closed form is that quadrature, to round-off;
+* rotation at the 4 Gauss points (``exp`` of the section rotation is not polynomial in xi): with
+  ``Omega = W ell_d`` (``W`` maps rates to angular velocities and virtual changes to virtual rotations),
+  ``Q = W^T (J_rho Omega_d + Omega x J_rho Omega)``, Euler's equations, ``Omega = exp(theta)^T omega_E +
+  T(theta) theta_dot`` in closed form (``omega_E = vee(E^T E_dot)``, ``T`` the right Jacobian of exp) and
+  ``W^T`` by its closed-form transposes ``exp(theta)`` and ``T(theta)^T``.
+
+The kinetic-energy function keeps the direct definition (``r(xi)`` and ``vee(R_s^T R_s_dot)`` at the 4 Gauss
+points), so the tests compare two independent routes.
 
 Section forces (for stress recovery), in the frame ``E`` at ``xi``: ``N = EA u_l / L0``,
 ``T = GJ (thx_2 - thx_1) / L0``, bending moments interpolated linearly between the end values
@@ -420,8 +430,8 @@ def step_residual(q, v, acc, props, geometry, g):
 
     (``U`` of the local deformations, ``u_l`` kept apart for its cancellation-free form), with
     ``ell_dd = d(J_ell v)/d(q, v) (v, acc)`` (one forward sweep through ``ell_d``). The same force as
-    the three of ``forces`` to round-off, in 8.0 k instructions instead of 10.6 k, and its Newton
-    tangent in 0.17 M instead of 0.23 M: the simulator's element kernel
+    the three of ``forces`` to round-off, in 5.7 k instructions instead of 7.7 k, and its Newton
+    tangent in 0.12 M instead of 0.16 M: the simulator's element kernel
     (:mod:`casmbs.dynamics.step_kernels`)."""
     u_l, th1, th2, l, E = local_deformations(q, props, geometry)
     ell = ca.vertcat(q[0:3], l, ca.reshape(E, 9, 1), th1, th2)
