@@ -288,3 +288,17 @@ def test_lagrangian_hessian_of_a_spatial_system():
     ref = ca.hessian(ca.dot(mu, system.residual(x, v, acc, 0.01, d)), x)[0]
     Hn, Rn = (np.asarray(ca.Function("h", [x], [e])(q0)) for e in (H, ref))
     assert np.abs(Hn).max() > 0 and np.abs(Hn - Rn).max() <= 1e-10 * np.abs(Rn).max()
+
+
+def test_nested_on_a_spatial_model_does_not_follow_ffr_bases_and_refuses_the_option(spatial_robot):
+    """A SpatialModel has no FFR bodies (no ``ffr_bodies`` attribute): the nested method's basis option
+    resolves to not following, and ``ffr_basis`` given is refused by name (``casmbs solve --method nested``
+    on the spatial robot had stopped with an AttributeError before its first simulation)."""
+    from casmbs.errors import InputError
+    from casmbs.methods import nested_ffr
+
+    pb = spatial_robot.build(**spatial_robot.SMALL)
+    assert not hasattr(pb.model, "ffr_bodies")
+    assert nested_ffr.follows(pb, {"ffr_basis": "follow"}, {}) is False
+    with pytest.raises(InputError, match="no FFR bodies"):
+        nested_ffr.follows(pb, {"ffr_basis": "fixed"}, {"ffr_basis": "fixed"})
