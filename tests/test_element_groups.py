@@ -268,3 +268,19 @@ def test_full_coordinate_adjoint_step_is_assembled_from_the_element_partials(twi
     names = {f.name() for f in adjoint.adjoint_step(sim, None, 2).find_functions()}
     assert "beam3d_step_jac" in names, names
     assert not names & {"jac_ga_step_G", "beam3d_step"}, names
+
+
+def test_full_coordinate_adjoint_takes_every_seed_in_one_sweep_while_it_fits(twin):
+    """casmbs.design.adjoint.seed_block: in full coordinates all the values in one backward sweep (each sweep
+    evaluates every step's element partials again) while their stored adjoints fit in FULL_SWEEP_BYTES, else
+    blocks of SEED_BLOCK; reduced coordinates keep SEED_BLOCK."""
+    from casmbs.design import adjoint
+
+    pb, system = twin
+    sim = Simulator(system, uniform_grid(pb.h, T_TWIN), rho_inf=pb.rho_inf, start=pb.start, compile=False)
+    per_seed = 8.0 * sim.layout.size * (len(sim.t) - 1)
+    assert adjoint.seed_block(sim, None, 51) == 51
+    fits = int(adjoint.FULL_SWEEP_BYTES // per_seed)
+    assert adjoint.seed_block(sim, None, fits) == fits
+    assert adjoint.seed_block(sim, None, fits + 1) == adjoint.SEED_BLOCK
+    assert adjoint.seed_block(sim, object(), 51) == adjoint.SEED_BLOCK

@@ -68,6 +68,18 @@ SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 
 # of 8 took 12 simulations, of 24 7.0, one sweep of 67 5.9 and, at 40 variables, 9 GB)
 SEED_BLOCK = 24
 SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
+# full coordinates: all the seeds in one sweep while the sweep's stored adjoints (layout.size x n_f per step)
+# take at most this many bytes (the spatial robot, 51 values over 500 steps: 45 MB)
+FULL_SWEEP_BYTES = 256e6
+
+
+def seed_block(sim, rc, nf: int) -> int:
+    """Seeds per backward sweep of the mapaccum path: :data:`SEED_BLOCK`, or in full coordinates (``rc``
+    None) all ``nf`` while their adjoints over the run fit in :data:`FULL_SWEEP_BYTES` (each sweep evaluates
+    every step's element partials: three sweeps of 24 seeds cost three times one of 51)."""
+    if rc is None and 8.0 * nf * sim.layout.size * (len(sim.t) - 1) <= FULL_SWEEP_BYTES:
+        return max(nf, 1)
+    return SEED_BLOCK
 
 
 def _coordinates(sim, coordinates: str):
@@ -323,8 +335,10 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
             raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates, "
                              f"at most {adjoint_sweep.MAX_SEEDS} seeds (got {nf}) and a C compiler")
     # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
-    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
-    B = nf if nf <= SEED_BLOCK else SEED_BLOCK
+    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step); in
+    # full coordinates every sweep evaluates the element partials at every step again, so one sweep while its
+    # stored adjoints stay within FULL_SWEEP_BYTES
+    B = min(nf, seed_block(sim, rc, nf))
     n_blocks = -(-nf // B)
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
