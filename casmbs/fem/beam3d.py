@@ -289,15 +289,6 @@ def angular_velocity(w_E, theta, theta_d):
     return w_E - a * Kw + b * (K @ Kw) + theta_d - b * Kt + c * (K @ Kt), (K, a, b, c)
 
 
-def section_angular_velocity(ell, ell_d, xi):
-    """``Omega = vee(R_s^T R_s_dot)`` (3,) of :func:`field`'s triad at ``xi``, in closed form
-    (:func:`angular_velocity`)."""
-    E, E_d = ca.reshape(ell[4:13], 3, 3), ca.reshape(ell_d[4:13], 3, 3)
-    theta = section_rotation(ell[13:16], ell[16:19], xi)
-    theta_d = section_rotation(ell_d[13:16], ell_d[16:19], xi)
-    return angular_velocity(vee(E.T @ E_d), theta, theta_d)[0]
-
-
 def kinetic_energy_ell(ell, ell_d, props):
     """Kinetic energy T [J] in the corotational scalars and their rates (4-point Gauss)."""
     rhoA, L0 = props[6], props[10]
