@@ -287,19 +287,25 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
 
 
 def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
-    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .. , f_d^T);
-    ``n_seeds`` >= n_f pads with zero seeds."""
+    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .., f_d^T);
+    ``n_seeds`` >= n_f pads with zero seeds.
+
+    From the functional's sparse Jacobian in X (a value at an instant reads that instant's column only:
+    on the spatial robot's eq22, 102 nonzeros of 5.6 M; one reverse sweep of the colored rows) reshaped
+    to the seed-major blocks ``reverse`` would give and reordered step-major, both on the nonzeros only
+    (the dense reverse products of every seed and their reordering had cost 1.8-2.9 simulations there)."""
     nf = functional.size1_out(0)
     ns = nf if n_seeds is None else n_seeds
     n1 = X.size2()
     f = functional(X, d)
-    rev = functional.reverse(ns)
-    seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
-    adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    J_X, J_d = ca.jacobian(f, X), ca.jacobian(f, d)
+    if ns > nf:
+        J_X, J_d = ca.vertcat(J_X, ca.MX(ns - nf, J_X.size2())), ca.vertcat(J_d, ca.MX(ns - nf, J_d.size2()))
+    adj_X = ca.reshape(J_X.T, X.size1(), n1 * ns)      # seed-major: seed j, step k at column j (N+1) + k
     if ns == 1:
-        return f, adj_X, adj_d
+        return f, adj_X, J_d.T
     perm = [j * n1 + k for k in range(n1) for j in range(ns)]
-    return f, adj_X[:, perm], adj_d
+    return f, adj_X[:, perm], J_d.T
 
 
 SWEEPS = ("auto", "compiled", "mapaccum")
