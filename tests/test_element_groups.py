@@ -284,3 +284,28 @@ def test_full_coordinate_adjoint_takes_every_seed_in_one_sweep_while_it_fits(twi
     assert adjoint.seed_block(sim, None, fits) == fits
     assert adjoint.seed_block(sim, None, fits + 1) == adjoint.SEED_BLOCK
     assert adjoint.seed_block(sim, object(), 51) == adjoint.SEED_BLOCK
+
+
+def test_adjoint_seeds_are_the_functionals_sparse_jacobian(spatial_robot):
+    """casmbs.design.adjoint._seeds on the spatial robot's eq22 values (SMALL): the seeds of each step, step-
+    major, equal the dense reverse products of every value (to 1e-15 of the largest) and hold only the
+    nonzeros of the values' Jacobian (each value reads its instant's coordinates only)."""
+    from casmbs.design import adjoint
+    from casmbs.design.sensitivities import ConstraintSensitivities
+
+    ev = ConstraintSensitivities(spatial_robot, "eq22")
+    sim, F = ev.sim, ev.from_trajectory
+    nf, n1 = F.size1_out(0), len(sim.t)
+    d = np.asarray(spatial_robot.design0, float)
+    X, Xs, ds = ev.trajectory(d), ca.MX.sym("X", sim.layout.size, n1), ca.MX.sym("d", d.size)
+    f, G, G_d = adjoint._seeds(sim, F, Xs, ds, nf + 1)              # one zero seed as padding
+    got = ca.Function("seeds", [Xs, ds], [G, G_d])
+    rev = F.reverse(nf + 1)
+    aX, ad = rev(Xs, ds, f, ca.horzcat(ca.DM.eye(nf), ca.DM(nf, 1)))
+    perm = [j * n1 + k for k in range(n1) for j in range(nf + 1)]
+    want = ca.Function("dense", [Xs, ds], [aX[:, perm], ad])
+    (g, gd), (w, wd) = ([np.asarray(ca.densify(a)) for a in fn(X, d)] for fn in (got, want))
+    assert np.abs(w).max() > 0
+    np.testing.assert_allclose(g, w, rtol=0, atol=1e-15 * np.abs(w).max())
+    np.testing.assert_allclose(gd, wd, rtol=0, atol=1e-15 * max(np.abs(wd).max(), 1.0))
+    assert got.sparsity_out(0).nnz() < 0.01 * G.numel()
