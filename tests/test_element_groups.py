@@ -155,7 +155,7 @@ def test_beam3d_residual_in_one_sweep_equals_the_sum_of_its_forces_and_is_smalle
     """``beam3d_residual`` (one reverse sweep, casmbs.fem.beam3d.step_residual) against
     ``f_ine + f_int - f_ext`` of ``beam3d_forces`` at random states, some with local rotations on the
     series side of the log and exp maps, to 1e-12 of the largest force; and the step kernel it gives
-    (f_e, K_e) below 0.85 of the one from the forces (measured 0.17 M against 0.23 M)."""
+    (f_e, K_e) below 0.85 of the one from the forces (measured 0.12 M against 0.16 M)."""
     from casmbs.fem import beam3d
 
     fns = beam3d.functions()
@@ -208,8 +208,8 @@ def test_expanded_system_with_continua_counts_each_element_once():
 
 def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
     """``beam3d_step -> (f_e, K_e)``: ``f_e`` is the nominal value of the sweep that gives ``K_e`` (one
-    substitution), so it costs under 10 % of ``beam3d_step_r`` on top of ``K_e`` alone (measured 0.4 k of
-    8.0 k; 7.9 k, the whole residual again, when ``f_e`` was built apart); and it equals ``beam3d_step_r``."""
+    substitution), so it costs under 10 % of ``beam3d_step_r`` on top of ``K_e`` alone (measured 0.3 k of
+    5.7 k; the whole residual again when ``f_e`` was built apart); and it equals ``beam3d_step_r``."""
     ek = step_kernels.element_kernels("beam3d")
     rj, r = ek["rj"], ek["r"]
     x = rj.sx_in()
@@ -220,3 +220,92 @@ def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
     args = [rng.normal(size=rj.size_in(i)) for i in range(rj.n_in())]
     want = np.asarray(r(*args[:6]))
     np.testing.assert_allclose(np.asarray(rj(*args)[0]), want, rtol=0, atol=1e-13 * np.abs(want).max())
+
+
+def test_beam3d_kernels_are_small():
+    """Instructions of beam3d's kernels (SX, built once per process), each below a bound about 5 % over its
+    measured count: the residual 5.7 k (8.0 k with the translational inertia at 4 Gauss points, the rotary
+    W^T y by Jacobians and a rotation matrix per use), the step kernel (f_e, K_e) 118 k (166 k), the
+    partials (f_q, f_v, f_acc, f_props) 149 k (292 k as four Jacobians of the former residual) and the
+    sensitivity kernel 150 k (299 k)."""
+    ek = step_kernels.element_kernels("beam3d")
+    sizes = {"residual": ek["r"].n_instructions(), "step": ek["rj"].n_instructions(),
+             "partials": step_kernels.element_partials_kernel("beam3d").n_instructions(),
+             "sensitivity": step_kernels.element_sensitivity_kernel("beam3d").n_instructions()}
+    bounds = {"residual": 6_000, "step": 124_000, "partials": 157_000, "sensitivity": 158_000}
+    assert all(sizes[k] < bounds[k] for k in bounds), sizes
+
+
+def test_beam3d_sensitivity_kernel_equals_the_step_and_partials_kernels():
+    """``beam3d_sens -> (K, f_v, f_acc, f_props)`` (one Jacobian in all inputs, K combined from its
+    columns) against the Newton kernel's K (a sweep along (dq, c_v dq, c_a dq)) and the partials kernel,
+    at a random state, to 1e-12 of each block's largest entry."""
+    rng = np.random.default_rng(9)
+    sens, part, rj = (step_kernels.element_sensitivity_kernel("beam3d"), step_kernels.element_partials_kernel("beam3d"),
+                      step_kernels.element_kernels("beam3d")["rj"])
+    geometry = np.r_[1.0, 0, 0, 0, 1.0, 0, 0, 0]
+    q = np.r_[0, 0, 0, 1.0, 0, 0, 0, 0.3, 0, 0, 1.0, 0, 0, 0] + 0.05 * rng.normal(size=14)
+    props = np.r_[7e7, 3e3, 4e3, 4e3, 1e-7, 1e-7, 2.5, 1e-3, 5e-4, 5e-4, 0.3]
+    args = [q, rng.normal(size=14), rng.normal(size=14), props, geometry, np.r_[0.0, 0.0, -9.81]]
+    cv, cacc = 7.0, 3.0e4
+    got = [np.asarray(x) for x in sens(*args, cv, cacc)]
+    f_q, f_v, f_acc, f_props = (np.asarray(x) for x in part(*args))
+    want = [np.asarray(rj(*args, cv, cacc)[1]), f_v, f_acc, f_props]
+    np.testing.assert_allclose(want[0], f_q + cv * f_v + cacc * f_acc, rtol=0, atol=KERNEL_RTOL * np.abs(want[0]).max())
+    for a, b in zip(got, want):
+        np.testing.assert_allclose(a, b, rtol=0, atol=KERNEL_RTOL * np.abs(b).max())
+
+
+def test_full_coordinate_adjoint_step_is_assembled_from_the_element_partials(twin):
+    """The full-coordinate adjoint step (casmbs.design.adjoint, the spatial systems' path: their
+    constraints are nonlinear) calls the element partials kernel once per step and neither the
+    rootfinder's Jacobian ``jac_ga_step_G`` (whose R_par it never needs whole) nor the Newton kernel
+    ``beam3d_step`` (whose residual and tangent that Jacobian evaluated beside the partials)."""
+    from casmbs.design import adjoint
+
+    pb, system = twin
+    sim = Simulator(system, uniform_grid(pb.h, T_TWIN), rho_inf=pb.rho_inf, start=pb.start, compile=False)
+    names = {f.name() for f in adjoint.adjoint_step(sim, None, 2).find_functions()}
+    assert "beam3d_step_jac" in names, names
+    assert not names & {"jac_ga_step_G", "beam3d_step"}, names
+
+
+def test_full_coordinate_adjoint_takes_every_seed_in_one_sweep_while_it_fits(twin):
+    """casmbs.design.adjoint.seed_block: in full coordinates all the values in one backward sweep (each sweep
+    evaluates every step's element partials again) while their stored adjoints fit in FULL_SWEEP_BYTES, else
+    blocks of SEED_BLOCK; reduced coordinates keep SEED_BLOCK."""
+    from casmbs.design import adjoint
+
+    pb, system = twin
+    sim = Simulator(system, uniform_grid(pb.h, T_TWIN), rho_inf=pb.rho_inf, start=pb.start, compile=False)
+    per_seed = 8.0 * sim.layout.size * (len(sim.t) - 1)
+    assert adjoint.seed_block(sim, None, 51) == 51
+    fits = int(adjoint.FULL_SWEEP_BYTES // per_seed)
+    assert adjoint.seed_block(sim, None, fits) == fits
+    assert adjoint.seed_block(sim, None, fits + 1) == adjoint.SEED_BLOCK
+    assert adjoint.seed_block(sim, object(), 51) == adjoint.SEED_BLOCK
+
+
+def test_adjoint_seeds_are_the_functionals_sparse_jacobian(spatial_robot):
+    """casmbs.design.adjoint._seeds on the spatial robot's eq22 values (SMALL): the seeds of each step, step-
+    major, equal the dense reverse products of every value (to 1e-15 of the largest) and hold only the
+    nonzeros of the values' Jacobian (each value reads its instant's coordinates only)."""
+    from casmbs.design import adjoint
+    from casmbs.design.sensitivities import ConstraintSensitivities
+
+    ev = ConstraintSensitivities(spatial_robot, "eq22")
+    sim, F = ev.sim, ev.from_trajectory
+    nf, n1 = F.size1_out(0), len(sim.t)
+    d = np.asarray(spatial_robot.design0, float)
+    X, Xs, ds = ev.trajectory(d), ca.MX.sym("X", sim.layout.size, n1), ca.MX.sym("d", d.size)
+    f, G, G_d = adjoint._seeds(sim, F, Xs, ds, nf + 1)              # one zero seed as padding
+    got = ca.Function("seeds", [Xs, ds], [G, G_d])
+    rev = F.reverse(nf + 1)
+    aX, ad = rev(Xs, ds, f, ca.horzcat(ca.DM.eye(nf), ca.DM(nf, 1)))
+    perm = [j * n1 + k for k in range(n1) for j in range(nf + 1)]
+    want = ca.Function("dense", [Xs, ds], [aX[:, perm], ad])
+    (g, gd), (w, wd) = ([np.asarray(ca.densify(a)) for a in fn(X, d)] for fn in (got, want))
+    assert np.abs(w).max() > 0
+    np.testing.assert_allclose(g, w, rtol=0, atol=1e-15 * np.abs(w).max())
+    np.testing.assert_allclose(gd, wd, rtol=0, atol=1e-15 * max(np.abs(wd).max(), 1.0))
+    assert got.sparsity_out(0).nnz() < 0.01 * G.numel()

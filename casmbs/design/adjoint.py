@@ -57,7 +57,7 @@ import numpy as np
 
 from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
-from ..dynamics.step_kernels import residual_partials
+from ..dynamics.step_kernels import residual_partials, rest_kernel
 from ..errors import InputError
 from . import adjoint_sweep
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
@@ -68,6 +68,18 @@ SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 
 # of 8 took 12 simulations, of 24 7.0, one sweep of 67 5.9 and, at 40 variables, 9 GB)
 SEED_BLOCK = 24
 SX_MAX_REDUCED = 30     # more reduced coordinates: the MX kernel (SX: a symbolic dense r x r solve)
+# full coordinates: all the seeds in one sweep while the sweep's stored adjoints (layout.size x n_f per step)
+# take at most this many bytes (the spatial robot, 51 values over 500 steps: 45 MB)
+FULL_SWEEP_BYTES = 256e6
+
+
+def seed_block(sim, rc, nf: int) -> int:
+    """Seeds per backward sweep of the mapaccum path: :data:`SEED_BLOCK`, or in full coordinates (``rc``
+    None) all ``nf`` while their adjoints over the run fit in :data:`FULL_SWEEP_BYTES` (each sweep evaluates
+    every step's element partials: three sweeps of 24 seeds cost three times one of 51)."""
+    if rc is None and 8.0 * nf * sim.layout.size * (len(sim.t) - 1) <= FULL_SWEEP_BYTES:
+        return max(nf, 1)
+    return SEED_BLOCK
 
 
 def _coordinates(sim, coordinates: str):
@@ -150,29 +162,56 @@ def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
                        ["lam1", "g1", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
 
 
+def _newmark_jacobians(sim, h) -> tuple:
+    """``(X_z, X_x, V_x, A_x)``: the packed state ``x1 = X_z z1 + X_x x0`` of the step's unknowns
+    ``z1 = (q1, mu1)`` and the packed ``x0`` (Newmark, Eqs. 4-6, linear), and ``dv1/dx0``, ``dacc1/dx0``
+    (n, layout.size), at the step ``h`` (MX)."""
+    L, p, n = sim.layout, sim.params, sim.system.n_dof
+    zs, ws, hs = ca.MX.sym("z", n + sim.system.n_con), ca.MX.sym("w", L.size), ca.MX.sym("h")
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    jac = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws),
+                                                        ca.jacobian(v1, ws), ca.jacobian(acc1, ws)])
+    return jac(0, 0, h)
+
+
 def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
-    """``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
-    coordinates (module docstring), from the assembled step Jacobian ``sim.step_jacobian``; ``lam``, ``G0``
-    (layout.size, n_f)."""
+    r"""``ga_adjoint_full(lam1, g1, x0, x1, t1, h, d, G0) -> (lam0, g0)``: one backward step in full
+    coordinates (module docstring); ``lam``, ``G0`` (layout.size, n_f).
+
+    From the residual's sparse partials ``r_w = (r_q, r_v, r_acc, r_t, r_d)`` at the stored ``x1``
+    (:func:`casmbs.dynamics.step_kernels.residual_partials`: one element kernel mapped over the beams) and
+    the constraints' (``rest_kernel``), with ``c_v = gamma / (beta h)``, ``c_a = (1 - alpha_m) / ((1 -
+    alpha_f) beta h^2)``::
+
+        R_z = [[beta h^2 (r_q + c_v r_v + c_a r_acc) + d(Phi_q^T mu1)/dq1, Phi_q^T], [Phi_q, 0]]
+        R_z^T mu = X_z^T lam1,   nu = mu[:n_dof]
+        R_x^T mu = V_x^T (beta h^2 r_v^T nu) + A_x^T (beta h^2 r_acc^T nu),   R_d^T mu = D^T beta h^2 r_d^T nu
+
+    (``x0`` enters the step's residual only through ``v1`` and ``acc1``, :func:`_newmark_jacobians`; the
+    constraints hold no ``x0`` and no design; ``D = sim.design_map(d)``). The step Jacobian in the
+    parameters, ``R_par`` ((n + m) x (4 n + 2 + n_d), ``sim.step_jacobian``), is never assembled; ``x0``
+    is not read."""
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
     d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
-    X0, X1 = L.unpack(x0), L.unpack(x1)
-    par = ca.vertcat(X0["q"], X0["v"], X0["acc"], X0["a"], t1, h, sim.kernel_design(d))
-    R_z, R_par = sim.step_jacobian(ca.vertcat(X1["q"], X1["mu"]), par, 0)
-    zs, ws, hs = ca.MX.sym("z", n + m), ca.MX.sym("w", L.size), ca.MX.sym("h")
-    W0 = L.unpack(ws)
-    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], hs)
-    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
-    X_z, X_x = ca.Function("ga_newmark_jac", [zs, ws, hs], [ca.jacobian(xz, zs), ca.jacobian(xz, ws)])(0, 0, h)
-    mu = ca.solve(R_z.T, X_z.T @ lam1)
-    back = R_par.T @ mu                            # par = (q0, v0, acc0, a0, t1, h, d)
-    lam0 = X_x.T @ lam1 + G0
-    lam0 = ca.vertcat(lam0[:4 * n, :] - back[:4 * n, :], lam0[4 * n:, :])
-    g0 = g1 - sim.design_map(d).T @ back[4 * n + 2:, :]      # par = (q0, v0, acc0, a0, t1, h, d, kappa)
-    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [lam0, g0],
+    X1 = L.unpack(x1)
+    dk = sim.kernel_design(d)
+    r_w = residual_partials(s, True)(X1["q"], X1["v"], X1["acc"], t1, dk)[1]
+    _, c_qmt, phi_qt = rest_kernel(s, True)[1](X1["q"], X1["v"], X1["acc"], X1["mu"], t1, dk)
+    bh2 = p.beta * h**2
+    cv, cacc = p.gamma / (p.beta * h), (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h**2)
+    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
+    A = bh2 * (r_w[:, :n] + cv * r_v + cacc * r_acc) + c_qmt[:, :n]
+    R_z = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
+    X_z, X_x, V_x, A_x = _newmark_jacobians(sim, h)
+    nu = bh2 * ca.solve(R_z.T, X_z.T @ lam1)[:n, :]
+    back = V_x.T @ (r_v.T @ nu) + A_x.T @ (r_acc.T @ nu)
+    g0 = g1 - sim.design_map(d).T @ (r_w[:, 3 * n + 1:].T @ nu)
+    return ca.Function("ga_adjoint_full", [lam1, g1, x0, x1, t1, h, d, G0], [X_x.T @ lam1 + G0 - back, g0],
                        ["lam1", "g1", "x0", "x1", "t1", "h", "d", "G0"], ["lam0", "g0"])
 
 
@@ -248,19 +287,25 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
 
 
 def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
-    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .. , f_d^T);
-    ``n_seeds`` >= n_f pads with zero seeds."""
+    """(f, adjoint of X (layout.size, n_s (N+1)) step-major: step k's seeds in columns k n_s .., f_d^T);
+    ``n_seeds`` >= n_f pads with zero seeds.
+
+    From the functional's sparse Jacobian in X (a value at an instant reads that instant's column only:
+    on the spatial robot's eq22, 102 nonzeros of 5.6 M; one reverse sweep of the colored rows) reshaped
+    to the seed-major blocks ``reverse`` would give and reordered step-major, both on the nonzeros only
+    (the dense reverse products of every seed and their reordering had cost 1.8-2.9 simulations there)."""
     nf = functional.size1_out(0)
     ns = nf if n_seeds is None else n_seeds
     n1 = X.size2()
     f = functional(X, d)
-    rev = functional.reverse(ns)
-    seeds = ca.horzcat(ca.DM.eye(nf), ca.DM(nf, ns - nf))
-    adj_X, adj_d = rev(X, d, f, seeds)              # seed-major: seed j, step k at column j (N+1) + k
+    J_X, J_d = ca.jacobian(f, X), ca.jacobian(f, d)
+    if ns > nf:
+        J_X, J_d = ca.vertcat(J_X, ca.MX(ns - nf, J_X.size2())), ca.vertcat(J_d, ca.MX(ns - nf, J_d.size2()))
+    adj_X = ca.reshape(J_X.T, X.size1(), n1 * ns)      # seed-major: seed j, step k at column j (N+1) + k
     if ns == 1:
-        return f, adj_X, adj_d
+        return f, adj_X, J_d.T
     perm = [j * n1 + k for k in range(n1) for j in range(ns)]
-    return f, adj_X[:, perm], adj_d
+    return f, adj_X[:, perm], J_d.T
 
 
 SWEEPS = ("auto", "compiled", "mapaccum")
@@ -296,8 +341,10 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
             raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates, "
                              f"at most {adjoint_sweep.MAX_SEEDS} seeds (got {nf}) and a C compiler")
     # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
-    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
-    B = nf if nf <= SEED_BLOCK else SEED_BLOCK
+    # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step); in
+    # full coordinates every sweep evaluates the element partials at every step again, so one sweep while its
+    # stored adjoints stay within FULL_SWEEP_BYTES
+    B = min(nf, seed_block(sim, rc, nf))
     n_blocks = -(-nf // B)
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)

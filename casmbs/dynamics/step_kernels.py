@@ -37,12 +37,13 @@ a further element kind, given its ``forces``) share this code::
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
-mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 8.0 k instructions against
-10.6 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.17 M (0.23 M from
-``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)``, each once in the C whatever the number of beams: about 11 MB of C for the spatial robot's three
-step kernels (13 MB from ``forces``), above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 4.3 MB that a simulation
-needs (``ga_step_G``, ``ga_step_G_jac_z``) compile by default as a library of their own
-(:mod:`casmbs.dynamics.simulate_build`, "Libraries by use").
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.7 k instructions against
+7.7 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.12 M (0.16 M from
+``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.15 M (one Jacobian in all four inputs),
+each once in the C whatever the number of beams: about 7 MB of C for the spatial robot's three step kernels,
+above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 3.1 MB that a simulation needs (``ga_step_G``,
+``ga_step_G_jac_z``) compile by default as a library of their own (:mod:`casmbs.dynamics.simulate_build`,
+"Libraries by use").
 """
 from __future__ import annotations
 
@@ -60,7 +61,7 @@ ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (8 k instructions for its residual, 0.17 M for f and K) take
+#: instructions); beam3d's kernels (5.7 k instructions for its residual, 0.12 M for f and K) take
 #: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
@@ -94,6 +95,18 @@ def _element_residual(element: str, q, v, acc, props, off, g):
     return f_ine + f_int - f_ext
 
 
+def _partials(element: str, f, inputs) -> list:
+    """``[df/dx for x in inputs]``, dense: for an element built without common subexpressions merged
+    (:data:`CSE_ELEMENTS`) one Jacobian in all the inputs, split by columns (beam3d: 149 k instructions
+    for ``(f_q, f_v, f_acc, f_props)`` against 212 k as four Jacobians, whose sweeps each repeat the
+    nominal graph); else one Jacobian per input (beam2d with merging: 14 k against 17 k)."""
+    if element in CSE_ELEMENTS:
+        return [ca.densify(ca.jacobian(f, x)) for x in inputs]
+    J = ca.densify(ca.jacobian(f, ca.vertcat(*inputs)))
+    cols = np.cumsum([0] + [x.numel() for x in inputs]).tolist()
+    return [J[:, cols[i]:cols[i + 1]] for i in range(len(inputs))]
+
+
 def element_partials_kernel(element: str = "beam2d") -> ca.Function:
     """``<element>_step_jac(q, v, acc, props, offsets, g) -> (f_q, f_v, f_acc, f_props)``: the element
     residual's partial derivatives in its coordinates and in its own section properties (n_e, n_props),
@@ -103,7 +116,7 @@ def element_partials_kernel(element: str = "beam2d") -> ca.Function:
     if key not in _ELEMENT:
         forces, q, v, acc, props, off, g = _element_symbols(element)
         f = _element_residual(element, q, v, acc, props, off, g)
-        outs = [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)]
+        outs = _partials(element, f, (q, v, acc, props))
         _ELEMENT[key] = ca.Function(f"{element}_step_jac", [q, v, acc, props, off, g], outs,
                                     ["q", "v", "acc", "props", "offsets", "g"], ["f_q", "f_v", "f_acc", "f_props"],
                                     _options(element))
@@ -123,7 +136,11 @@ def element_sensitivity_kernel(element: str = "beam2d") -> ca.Function:
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         K = ca.substitute(ca.jacobian(f_dq, dq), dq, ca.SX.zeros(ne))
         f = _element_residual(element, q, v, acc, props, off, g)
-        outs = [ca.densify(K)] + [ca.densify(ca.jacobian(f, x)) for x in (v, acc, props)]
+        if element in CSE_ELEMENTS:
+            outs = [ca.densify(K)] + _partials(element, f, (v, acc, props))
+        else:
+            f_q, f_v, f_acc, f_props = _partials(element, f, (q, v, acc, props))
+            outs = [f_q + cv * f_v + cacc * f_acc, f_v, f_acc, f_props]
         _ELEMENT[key] = ca.Function(f"{element}_sens", [q, v, acc, props, off, g, cv, cacc], outs,
                                     ["q", "v", "acc", "props", "offsets", "g", "c_v", "c_a"],
                                     ["K", "f_v", "f_acc", "f_props"], _options(element))
@@ -140,8 +157,8 @@ def element_kernels(element: str = "beam2d") -> dict:
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
         # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq); f and K
-        # from one substitution, so that K's nominal sweep is f's (beam3d: 166 k instructions, 174 k with f
-        # built apart)
+        # from one substitution, so that K's nominal sweep is f's (beam3d: 118 k instructions; f built
+        # apart repeats the residual's 5.7 k)
         dq = ca.SX.sym("dq", ne)
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         f, K = ca.substitute([f_dq, ca.jacobian(f_dq, dq)], [dq], [ca.SX.zeros(ne)])
