@@ -291,14 +291,14 @@ def test_lagrangian_hessian_of_a_spatial_system():
 
 
 def test_nested_on_a_spatial_model_does_not_follow_ffr_bases_and_refuses_the_option(spatial_robot):
-    """A SpatialModel has no FFR bodies (no ``ffr_bodies`` attribute): the nested method's basis option
+    """A SpatialModel has no FFR bodies (``ffr_bodies`` is empty): the nested method's basis option
     resolves to not following, and ``ffr_basis`` given is refused by name (``casmbs solve --method nested``
     on the spatial robot had stopped with an AttributeError before its first simulation)."""
     from casmbs.errors import InputError
     from casmbs.methods import nested_ffr
 
     pb = spatial_robot.build(**spatial_robot.SMALL)
-    assert not hasattr(pb.model, "ffr_bodies")
+    assert not getattr(pb.model, "ffr_bodies", ())
     assert nested_ffr.follows(pb, {"ffr_basis": "follow"}, {}) is False
     with pytest.raises(InputError, match="no FFR bodies"):
         nested_ffr.follows(pb, {"ffr_basis": "fixed"}, {"ffr_basis": "fixed"})

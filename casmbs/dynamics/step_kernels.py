@@ -51,8 +51,9 @@ import casadi as ca
 import numpy as np
 
 from . import genalpha
-from ..fem import beam2d, beam3d, plane_stress
-from ..fem.assembly import continuum_dof_table
+from ..fem import beam2d, beam3d
+from .continuum_kernels import ContinuumAssembly, assembled_continua, continuum_kernels
+from .element_scatter import block_scatter
 
 #: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
 #: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel
@@ -279,7 +280,7 @@ class GroupAssembly:
         """``dr/dd`` (n, nd) from the element blocks ``df_e/dprops_e`` (n_e, n_props n_el): the blocks
         scattered into the sparse (n, n_props n_el) matrix, times the sparse ``dprops/dd``
         (:func:`props_partial`)."""
-        sp, P = _block_scatter(self.group.dofs, self.n, F_props.size2() // self.n_b)
+        sp, P = block_scatter(self.group.dofs, self.n, F_props.size2() // self.n_b)
         return ca.mtimes(ca.sparsity_cast(P @ ca.vec(F_props), sp), props_partial(self.group)(self.d))
 
     def residual(self):
@@ -312,91 +313,6 @@ def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
     return r, A
 
 
-def _continua(system) -> bool:
-    """Whether the system's continuum bodies are assembled element by element (:class:`ContinuumAssembly`):
-    it has some and is not :meth:`~casmbs.fem.system.System.expanded`."""
-    return bool(getattr(system.model, "continua", None)) and system.continuum_elements
-
-
-def continuum_kernels() -> dict:
-    """The plane-stress Q4's step kernels (SX, built once per process), as the beams' in
-    :func:`element_kernels`: ``plane_stress_step_r(q, v, acc, X, props, g) -> f_e``,
-    ``plane_stress_step(q, v, acc, X, props, g, c_v, c_a) -> (f_e, K_e)`` and
-    ``plane_stress_step_jac(q, v, acc, X, props, g) -> (f_q, f_v, f_acc, f_props)`` (8 dofs, 4 props)."""
-    if "ps_r" not in _ELEMENT:
-        q, v, acc, X = ca.SX.sym("q", 8), ca.SX.sym("v", 8), ca.SX.sym("acc", 8), ca.SX.sym("X", 8)
-        props, g = ca.SX.sym("props", 4), ca.SX.sym("g", 2)
-        cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
-        forces = plane_stress.functions()["forces"]
-        fi, fa, fe = forces(q, v, acc, X, props, g)
-        f = fa + fi - fe
-        dq = ca.SX.sym("dq", 8)
-        fi2, fa2, fe2 = forces(q + dq, v + cv * dq, acc + cacc * dq, X, props, g)
-        K = ca.substitute(ca.jacobian(fa2 + fi2 - fe2, dq), dq, ca.SX.zeros(8))
-        names = ["q", "v", "acc", "X", "props", "g"]
-        _ELEMENT["ps_r"] = ca.Function("plane_stress_step_r", [q, v, acc, X, props, g], [f], names, ["f"], _CSE)
-        _ELEMENT["ps_rj"] = ca.Function("plane_stress_step", [q, v, acc, X, props, g, cv, cacc], [f, ca.densify(K)],
-                                        names + ["c_v", "c_a"], ["f", "K"], _CSE)
-        _ELEMENT["ps_jac"] = ca.Function("plane_stress_step_jac", [q, v, acc, X, props, g],
-                                         [ca.densify(ca.jacobian(f, x)) for x in (q, v, acc, props)], names,
-                                         ["f_q", "f_v", "f_acc", "f_props"], _CSE)
-    return _ELEMENT
-
-
-def _continuum_props(system) -> ca.Function:
-    """``continuum_props(d) -> (props (4, n_e), d vec(props) / dd (4 n_e, nd))`` of all continuum elements, SX."""
-    model = system.model
-    d = ca.SX.sym("d", system.n_design)
-    index = {name: i for i, name in enumerate(model.design_names)}
-    props = ca.horzcat(*[body.properties(lambda name: d[index[name]]) for body in model.continua])
-    return ca.Function("continuum_props", [d], [props, ca.jacobian(ca.vec(props), d)])
-
-
-def _block_scatter(table: np.ndarray, n: int, width: int, square: bool = False):
-    """(sparsity, 0/1 matrix from vec([B_1, ..., B_ne]) to its nonzeros) of the global matrix assembled from
-    element blocks ``B_e`` (k, width), k = dofs per element, rows ``table[e]``; ``square`` (width == k): the
-    ``sum_e S_e B_e S_e^T`` (n, n), columns ``table[e]`` too, else side by side (n, width n_e)."""
-    n_e, k = table.shape
-    e_, i_, j_ = np.meshgrid(np.arange(n_e), np.arange(k), np.arange(width), indexing="ij")
-    rows = table[e_, i_].ravel()
-    cols = (table[e_, j_] if square else width * e_ + j_).ravel()
-    src = (k * width * e_ + k * j_ + i_).ravel()        # entry (i, j) of block e in the column-major vec
-    sp = ca.Sparsity.triplet(n, n if square else width * n_e, rows.tolist(), cols.tolist())
-    nz = [sp.get_nz(int(r), int(c)) for r, c in zip(rows, cols)]
-    return sp, ca.DM(ca.Sparsity.triplet(sp.nnz(), k * width * n_e, nz, src.tolist()), 1.0)
-
-
-class ContinuumAssembly:
-    """The continuum elements' inputs (all bodies, 8 dofs each) gathered from global ``(q, v, acc, d)``,
-    and the scatters back (:class:`GroupAssembly`'s, for the Q4 group)."""
-
-    def __init__(self, s, q, v, acc, d):
-        model, n = s.model, s.n_dof
-        table = np.vstack([continuum_dof_table(model, body) for body in model.continua])
-        self.n_e = table.shape[0]
-        idx = table.ravel().tolist()
-        gather = lambda x: ca.reshape(x[idx], 8, self.n_e)  # noqa: E731
-        X = np.hstack([body.reference_coordinates(model.nodes).T for body in model.continua])
-        self.props, self.props_d = _continuum_props(s)(d)
-        self.inputs = [gather(q), gather(v), gather(acc), ca.DM(X), self.props,
-                       ca.repmat(ca.DM(list(model.gravity)), 1, self.n_e)]
-        self.S = ca.DM(ca.Sparsity.triplet(n, 8 * self.n_e, idx, list(range(8 * self.n_e))), 1.0)
-        self.sp, self.P = _block_scatter(table, n, 8, square=True)
-        self.sp_p, self.P_p = _block_scatter(table, n, 4)
-
-    def scatter(self, F):
-        """Global vector (n,) from element vectors F (8, n_e)."""
-        return self.S @ ca.vec(F)
-
-    def cast(self, K):
-        """Global sparse matrix sum_e S_e K_e S_e^T from element matrices K (8, 8 n_e)."""
-        return ca.sparsity_cast(self.P @ ca.vec(K), self.sp)
-
-    def design_partial(self, F_props):
-        """``dr/dd`` (n, nd) from the element blocks ``df_e/dprops_e`` (8, 4 n_e): chain rule through the props."""
-        return ca.mtimes(ca.sparsity_cast(self.P_p @ ca.vec(F_props), self.sp_p), self.props_d)
-
-
 def residual_partials(system, parametric: bool = False) -> ca.Function:
     """``ga_residual_w(q, v, acc, t, d) -> (r, dr/dw)``, ``w = (q, v, acc, t, d)``: the dynamic residual
     (``System.residual``) and its partial derivatives (n, 3 n + 1 + n_design), sparse, from the element
@@ -416,7 +332,7 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
         Kq, C, M, Fp = element_partials_kernel(a.group.element).map(a.n_b)(*a.inputs)
         r_d = ca.horzcat(a.design_partial(Fp), ca.MX(n, nd - nd0))
         r_w = ca.horzcat(a.cast(Kq), a.cast(C), a.cast(M), ca.MX(n, 1), r_d) + r_w
-    if _continua(s):
+    if assembled_continua(s):
         cont, ck = ContinuumAssembly(s, q, v, acc, d[:nd0]), continuum_kernels()
         r = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r
         Kq, C, M, Fp = ck["ps_jac"].map(cont.n_e)(*cont.inputs)
@@ -442,7 +358,7 @@ def sensitivity_partials(system) -> ca.Function:
         K, C, M, Fp = element_sensitivity_kernel(a.group.element).map(a.n_b)(*a.inputs, cv, cacc)
         A = a.cast(K) + A
         b = ca.mtimes(a.cast(C), dV) + ca.mtimes(a.cast(M), dA) + a.design_partial(Fp) + b
-    if _continua(s):
+    if assembled_continua(s):
         cont = ContinuumAssembly(s, q, v, acc, d)
         Kq, C, M, Fp = continuum_kernels()["ps_jac"].map(cont.n_e)(*cont.inputs)
         C, M = cont.cast(C), cont.cast(M)
@@ -479,7 +395,7 @@ def step_kernels(system, p) -> list:
     r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc)
     r = r_el + r_rest
     A = bh2 * A
-    if _continua(s):
+    if assembled_continua(s):
         cont, ck = ContinuumAssembly(s, q1, v1, acc1, d[:nd0]), continuum_kernels()
         r_only = cont.scatter(ck["ps_r"].map(cont.n_e)(*cont.inputs)) + r_only
         F, K = ck["ps_rj"].map(cont.n_e)(*cont.inputs, cv, cacc)
