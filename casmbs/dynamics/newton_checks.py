@@ -47,6 +47,6 @@ def static_roundoff_floor(J, z):
     cancel in it: for an element in absolute coordinates about ``E t eps |x|``); below it, the residual
     and the Newton increment it drives are noise."""
     eps = np.finfo(float).eps
-    if isinstance(J, np.ndarray):
-        return np.maximum(STATIC_ABSTOL, STATIC_ROUNDOFF_FACTOR * eps * (np.abs(J) @ np.abs(z)))
+    if isinstance(J, np.ndarray) or hasattr(J, "tocsc"):       # dense, or scipy.sparse (large systems)
+        return np.maximum(STATIC_ABSTOL, STATIC_ROUNDOFF_FACTOR * eps * np.asarray(abs(J) @ np.abs(z)).ravel())
     return ca.fmax(STATIC_ABSTOL, STATIC_ROUNDOFF_FACTOR * eps * ca.mtimes(ca.fabs(J), ca.fabs(z)))

@@ -65,7 +65,7 @@ import time
 import casadi as ca
 import numpy as np
 
-from . import genalpha
+from . import genalpha, newton_linear
 from ..errors import StepConvergenceError
 from .newton_checks import (ABSOLUTE_LOADS, NEWTON_ABSTOL, NEWTON_MAX_ITER, NEWTON_STEPTOL, ROOT_OPTS,  # noqa: F401
                             ROOTFINDER, STATIC_ABSTOL, STATIC_CHECK_TOL, STATIC_MAX_ITER, STATIC_OPTS,
@@ -185,13 +185,13 @@ class Simulator(SimulatorBuild):
         z = np.concatenate([self.system.q_ref, np.zeros(self.system.n_con)])
         res = step = np.inf
         for _ in range(STATIC_MAX_ITER):
-            R, J = (np.asarray(a) for a in self._static_res_jac(z, t0, d, F))
-            R = R.ravel()
+            R, J = self._static_res_jac(z, t0, d, F)
+            R, J = np.asarray(R).ravel(), newton_linear.matrix(J)     # sparse above DENSE_MAX unknowns
             res = np.linalg.norm(R, np.inf)
             if not np.isfinite(res):
                 break
             try:
-                dz = np.linalg.solve(J, -R)
+                dz = newton_linear.solve(J, -R)
             except np.linalg.LinAlgError:
                 break
             step = np.linalg.norm(dz, np.inf)
@@ -239,7 +239,7 @@ class Simulator(SimulatorBuild):
                 if res < NEWTON_ABSTOL:
                     converged = True
                     break
-                dz = np.linalg.solve(np.asarray(J), -R)
+                dz = newton_linear.solve(newton_linear.matrix(J), -R)   # sparse above DENSE_MAX unknowns
                 z = z + dz
                 if (max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL
                         and res <= STEP_CHECK_TOL):
