@@ -59,7 +59,7 @@ from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import residual_partials
 from ..errors import InputError
-from . import adjoint_sweep
+from . import adjoint_sweep, start_partials
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
                                 reduced_sensitivity_step_mx, sensitivity_step)
 
@@ -200,19 +200,27 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
     ``from_state``: ``ga_initial_sensitivity(d, x0) -> S0`` with ``q_0`` taken from the stored start
     ``x0 = sim.initial_state(d)`` instead of solving the static equilibrium again (0.05 simulations on
     the robot); for linear constraints only (reduced coordinates), where the static multipliers do not
-    enter ``R_s,z`` or ``R_s,d`` (``Phi_q`` constant), so they are set to zero: the same numbers."""
+    enter ``R_s,z`` or ``R_s,d`` (``Phi_q`` constant), so they are set to zero: the same numbers.
+
+    Above :data:`casmbs.design.start_partials.KERNEL_MIN` unknowns the partials come from the element
+    kernels (:mod:`casmbs.design.start_partials`: the SX construction of the whole system's Jacobians did not
+    finish at 1000 beams); the same numbers."""
     s, L, p = sim.system, sim.layout, sim.params
     n, m, nd = s.n_dof, s.n_con, s.n_design
     t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
     q, lam, acc, dd = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("d", nd)
     d, x0s = ca.MX.sym("d", nd), ca.MX.sym("x0", L.size)
     v0 = ca.DM(sim.start_velocity)
+    large = start_partials.applies(sim)     # the partials from the element kernels (sparse, MX)
+    if large:
+        static_jac, acc_jac = start_partials.start_jacobians(sim)
     if sim.start == "static":
-        zst = ca.vertcat(q, lam)
-        Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
-        Rs_d = ca.jacobian(Rs, dd) + ca.vertcat(basis_term(sim, q, ca.SX.zeros(n), ca.SX.zeros(n), t0, dd, nd),
-                                                 ca.SX(m, nd))     # the FFR bases following the design, if set
-        static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), Rs_d])
+        if not large:
+            zst = ca.vertcat(q, lam)
+            Rs = ca.vertcat(s.static_residual_at(q, t0, dd) + s.phi_q(q, t0).T @ lam, s.phi(q, t0))
+            Rs_d = ca.jacobian(Rs, dd) + ca.vertcat(basis_term(sim, q, ca.SX.zeros(n), ca.SX.zeros(n), t0, dd, nd),
+                                                     ca.SX(m, nd))     # the FFR bases following the design, if set
+            static_jac = ca.Function("static_sens_jac", [zst, dd], [ca.jacobian(Rs, zst), Rs_d])
         if from_state:
             zs = ca.vertcat(x0s[:n], ca.MX.zeros(m))
         else:
@@ -225,16 +233,17 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
     else:
         q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
         Sq = ca.MX(n, nd)
-    ts = ca.SX.sym("t")
-    Jq = s.phi_q(q, ts)
-    Jv = Jq @ v0
-    K = ca.blockcat([[s.mass_matrix(q, dd), Jq.T], [Jq, ca.SX.zeros(m, m)]])
-    b = ca.vertcat(-s.residual(q, v0, ca.SX.zeros(n), ts, dd),
-                   -(s.phi_tt(q, ts) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, ts)))
-    w = ca.vertcat(acc, lam)
-    F = K @ w - b
-    F_d = ca.jacobian(F, dd) + ca.vertcat(basis_term(sim, q, v0, acc, ts, dd, nd), ca.SX(m, nd))
-    acc_jac = ca.Function("initial_acc_sens_jac", [w, q, ts, dd], [K, ca.jacobian(F, q), F_d])
+    if not large:
+        ts = ca.SX.sym("t")
+        Jq = s.phi_q(q, ts)
+        Jv = Jq @ v0
+        K = ca.blockcat([[s.mass_matrix(q, dd), Jq.T], [Jq, ca.SX.zeros(m, m)]])
+        b = ca.vertcat(-s.residual(q, v0, ca.SX.zeros(n), ts, dd),
+                       -(s.phi_tt(q, ts) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, ts)))
+        w = ca.vertcat(acc, lam)
+        F = K @ w - b
+        F_d = ca.jacobian(F, dd) + ca.vertcat(basis_term(sim, q, v0, acc, ts, dd, nd), ca.SX(m, nd))
+        acc_jac = ca.Function("initial_acc_sens_jac", [w, q, ts, dd], [K, ca.jacobian(F, q), F_d])
     acc0, lam0 = sim.initial_acceleration(q0, v0, t0, d)
     Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam0), q0, t0, d)
     Sw = -ca.solve(Kn, Fq @ Sq + Fd)

@@ -1,0 +1,77 @@
+r"""The partials of the start (static equilibrium and consistent accelerations) from the element kernels, for
+:func:`casmbs.design.adjoint.initial_sensitivity` on large systems.
+
+``ds_0/dd`` needs, at the start ``(q_0, lam_s)`` and ``(acc_0, lam_0)`` (module docstring there)::
+
+    R_s,z = [[r_q(q_0, 0, 0) + (Phi_q^T lam_s)_q, Phi_q^T], [Phi_q, 0]],   R_s,d = [r_d(q_0, 0, 0); 0]
+    K     = [[r_acc, Phi_q^T], [Phi_q, 0]]          at (q_0, v_0, acc_0)
+    F_q   = [r_q(q_0, v_0, acc_0) + (Phi_q^T lam_0)_q;  (Phi_q acc_0 + Phi_tt + (Phi_q v_0)_q v_0 + 2 (Phi_q v_0)_t)_q]
+    F_d   = [r_d(q_0, v_0, acc_0); 0]
+
+with ``r = f_ine + f_int - f_ext`` (``System.residual``; ``r(q, 0, 0, t, d)`` is the static residual, the
+inertial forces vanishing at rest, and ``r_acc`` the mass matrix, ``f_ine`` linear in ``acc``). The SX
+construction differentiates the whole system's expanded expressions (``ca.jacobian`` of ``K w - b`` in ``q``,
+of the static residual in ``(z, d)``): at the robot's 500 design elements per link (1000 beams, 2,000
+variables) it passed 4 GB in minutes without finishing. Here ``r_q, r_acc, r_d`` are the sparse
+partials assembled from the element kernels (:func:`casmbs.dynamics.step_kernels.residual_partials`,
+code independent of the mesh) and only the constraint rows (a few joints) stay SX; the solves are CasADi's
+sparse QR as before (a sparse LU, ``csparse``, lost four digits of ``dq_0/dd`` on the robot, ``cond(R_s,z)``
+about 1e10). The same matrices: the sensitivities agree with the SX construction to round-off
+(tests/test_start_partials.py).
+"""
+from __future__ import annotations
+
+import casadi as ca
+
+from ..dynamics.consistent_start import SX_SOLVE_MAX
+from ..dynamics.step_kernels import residual_partials
+
+#: unknowns ``n + m`` above which the start's partials come from the element kernels
+KERNEL_MIN = SX_SOLVE_MAX
+
+
+def applies(sim) -> bool:
+    """Whether the kernel construction is used: more than :data:`KERNEL_MIN` unknowns and no FFR basis
+    following the design (whose basis term is the SX one of :func:`casmbs.design.sensitivity_steps.basis_term`)."""
+    s = sim.system
+    follows = getattr(sim, "basis_jacobian", None) is not None and s.n_param
+    return s.n_dof + s.n_con > KERNEL_MIN and not follows
+
+
+def _constraint_parts(sim) -> ca.Function:
+    """``(q, acc, lam, t) -> (Phi_q, (Phi_q^T lam)_q, c_q)``, ``c = Phi_q acc + Phi_tt + (Phi_q v_0)_q v_0 +
+    2 (Phi_q v_0)_t`` (the constraint rows of the consistent-acceleration system): SX, the joints only."""
+    s = sim.system
+    n, m = s.n_dof, s.n_con
+    q, acc, lam, t = ca.SX.sym("q", n), ca.SX.sym("acc", n), ca.SX.sym("lam", m), ca.SX.sym("t")
+    v0 = ca.DM(sim.start_velocity)
+    Jq = s.phi_q(q, t)
+    Jv = Jq @ v0
+    c = Jq @ acc + s.phi_tt(q, t) + ca.jacobian(Jv, q) @ v0 + 2 * ca.jacobian(Jv, t)
+    return ca.Function("start_constraint_parts", [q, acc, lam, t], [Jq, ca.jacobian(Jq.T @ lam, q), ca.jacobian(c, q)])
+
+
+def start_jacobians(sim) -> tuple:
+    """``(static_jac(z_s, d) -> (R_s,z, R_s,d), acc_jac(w, q, t, d) -> (K, F_q, F_d))`` (module docstring), MX,
+    with the signatures of the SX functions of :func:`casmbs.design.adjoint.initial_sensitivity`
+    (``z_s = (q, lam_s)``, ``w = (acc, lam)``)."""
+    s = sim.system
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    rp, cons = residual_partials(s), _constraint_parts(sim)
+    t0 = float(sim.t[0])
+    zs, d = ca.MX.sym("z", n + m), ca.MX.sym("d", nd)
+    q, lam = zs[:n], zs[n:]
+    _, Rw = rp(q, ca.MX.zeros(n), ca.MX.zeros(n), t0, d)
+    Jq, C_lam, _ = cons(q, ca.MX.zeros(n), lam, t0)
+    Rz = ca.blockcat([[Rw[:, :n] + C_lam, Jq.T], [Jq, ca.MX(m, m)]])
+    Rd = ca.vertcat(Rw[:, 3 * n + 1:], ca.MX(m, nd))
+    static_jac = ca.Function("static_sens_jac", [zs, d], [Rz, Rd])
+    w, qa, t = ca.MX.sym("w", n + m), ca.MX.sym("q", n), ca.MX.sym("t")
+    acc, lam0 = w[:n], w[n:]
+    _, Rw = rp(qa, ca.DM(sim.start_velocity), acc, t, d)
+    Jq, C_lam, c_q = cons(qa, acc, lam0, t)
+    K = ca.blockcat([[Rw[:, 2 * n:3 * n], Jq.T], [Jq, ca.MX(m, m)]])
+    F_q = ca.vertcat(Rw[:, :n] + C_lam, c_q)
+    F_d = ca.vertcat(Rw[:, 3 * n + 1:], ca.MX(m, nd))
+    acc_jac = ca.Function("initial_acc_sens_jac", [w, qa, t, d], [K, F_q, F_d])
+    return static_jac, acc_jac
