@@ -61,9 +61,58 @@ def test_swung_cantilever_start_accelerations(cantilever, monkeypatch):
     assert _rel(kernels, sx, sl["mu"]) <= 1e-10
 
 
-@pytest.mark.parametrize("n_el", [70])
-def test_large_system_takes_the_kernels(cantilever, n_el):
-    """Above KERNEL_MIN unknowns the kernel construction is the default."""
-    sim = Simulator(assemble(cantilever(n_el)), uniform_grid(1e-3, 0.002), 0.8, "reference", compile=False)
-    assert sim.system.n_dof + sim.system.n_con > start_partials.KERNEL_MIN
-    assert start_partials.applies(sim)
+@pytest.mark.parametrize("start", ["static", "reference"])
+def test_transposed_product_equals_the_matrix(robot, monkeypatch, start):
+    """(ds_0/dd)^T lam by two transposed solves equals the whole matrix (from_state) times lam."""
+    pb = robot.build(**robot.SMALL, design_elements=4, wall_design=True)
+    sim = Simulator(assemble(pb.model), uniform_grid(2e-3, 0.01), pb.rho_inf, start, compile=False)
+    d = pb.design0 * np.linspace(0.9, 1.1, pb.design0.size)
+    x0 = np.asarray(sim.initial_state(d)).ravel()
+    lam = np.random.default_rng(1).standard_normal((sim.layout.size, 3))
+    monkeypatch.setattr(start_partials, "KERNEL_MIN", 0)
+    S0 = np.asarray(adjoint.initial_sensitivity(sim, from_state=True)(d, x0))
+    full = S0.T @ lam
+    product = np.asarray(start_partials.initial_sensitivity_transposed(sim, 3)(d, x0, lam))
+    assert product.shape == (16, 3)
+    assert np.max(np.abs(full)) > 0
+    # the whole matrix's accelerations are a cancellation of stiffness-sized terms (F_q S_q + F_d, 1e-3
+    # relative between two sparse QRs); the transposed product leaves those terms out: 1.6e-5 relative apart
+    assert np.max(np.abs(product - full)) <= 1e-4 * np.max(np.abs(full))
+
+
+def test_gradients_through_the_transposed_start(robot, monkeypatch):
+    """The KS gradient of Eq. (22) over every step (SMALL robot) with the kernel start and its transposed
+    product (stored trajectory, compiled sweep; checkpointed) equals the SX start's (measured 1.1e-9) and
+    central differences as closely as it does (1.6e-9)."""
+    from casmbs import codegen
+    from casmbs.design import checkpointed_adjoint as cka, checkpointing as ck
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
+    if codegen.compiler() is None or codegen.env_compile_option() is False:
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
+    pb = robot.build(**robot.SMALL)
+    sim = Simulator(assemble(pb.model), pb.time_grid(pb.formulation("eq22").t_end), pb.rho_inf, pb.start,
+                    compile=False)
+    ev = ConstraintSensitivities(pb, "eq22", sim=sim, aggregation=Aggregation("ks", 50.0, every_step=True))
+    d = pb.design0
+    X = sim.packed(d)
+    monkeypatch.setattr(start_partials, "KERNEL_MIN", 10**9)
+    J_sx = np.asarray(adjoint.adjoint_function(sim, ev.from_trajectory, sweep="compiled")(X, d)[1])
+    monkeypatch.setattr(start_partials, "KERNEL_MIN", 0)
+    J_k = np.asarray(adjoint.adjoint_function(sim, ev.from_trajectory, sweep="compiled")(X, d)[1])
+    A = cka.CheckpointedAdjoint(sim, cka.stepwise_functional(ev), ck.CheckpointOptions("binomial", snapshots=3))
+    assert A._S0T is not None
+    J_ck = np.asarray(A.gradient(A.forward(d))[1])
+    J_cd = central_differences(lambda x: np.asarray(ev.from_trajectory(sim.packed(x), x)).ravel(), d, 1e-4)
+    assert _rel(J_k, J_sx, slice(None)) <= 1e-8
+    assert _rel(J_ck, J_sx, slice(None)) <= 1e-8
+    assert _rel(J_k, J_cd, slice(None)) <= 1e-8 and _rel(J_sx, J_cd, slice(None)) <= 1e-8
+
+
+def test_large_system_takes_the_kernels(cantilever):
+    """Above KERNEL_MIN unknowns (a 70-beam cantilever: 216) the kernel construction is the default."""
+    from types import SimpleNamespace
+    for n_el, large in ((70, True), (6, False)):
+        system = assemble(cantilever(n_el))
+        assert (system.n_dof + system.n_con > start_partials.KERNEL_MIN) is large
+        assert start_partials.applies(SimpleNamespace(system=system)) is large

@@ -371,7 +371,11 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | Non
     lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
     lam0_full = ca.MX.zeros(L.size, nf)
     lam0_full[reduced_rows(sim, rc), :] = lam0
-    grad = adj_d + g + initial_sensitivity(sim, from_state=True)(d, X[:, 0]).T @ lam0_full
+    if start_partials.applies(sim):     # (ds_0/dd)^T lam_0 by transposed solves, ds_0/dd never formed
+        start = start_partials.initial_sensitivity_transposed(sim, nf)(d, X[:, 0], lam0_full)
+    else:
+        start = initial_sensitivity(sim, from_state=True)(d, X[:, 0]).T @ lam0_full
+    grad = adj_d + g + start
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
 
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from ..dynamics.reduced import reduced_coordinates
 from ..errors import InputError
-from . import adjoint_sweep
+from . import adjoint_sweep, start_partials
 from .adjoint import initial_sensitivity, reduced_rows
 from .aggregation import aggregate_function
 from .checkpointing import DOUBLE, CheckpointOptions, plan
@@ -141,7 +141,10 @@ class CheckpointedAdjoint:
         C, dm = ca.MX.sym("C", k, len(fn.times)), ca.MX.sym("d", nd)
         f = fn.outer(C, dm)
         self._outer = ca.Function("stepwise_outer_jac", [C, dm], [f, ca.jacobian(f, C), ca.jacobian(f, dm)])
-        self._S0 = initial_sensitivity(self.sim, from_state=True)
+        # large systems: (ds_0/dd)^T lam_0 by two transposed solves, ds_0/dd never formed
+        self._S0T = (start_partials.initial_sensitivity_transposed(self.sim, nf) if start_partials.applies(self.sim)
+                     else None)
+        self._S0 = initial_sensitivity(self.sim, from_state=True) if self._S0T is None else None
         self._rows = reduced_rows(self.sim, self.rc)
         self.k = k
 
@@ -299,8 +302,11 @@ class CheckpointedAdjoint:
                     return fwd.f, np.full((nf, d.size), np.nan)
         lam0 = np.zeros((self.sim.layout.size, nf))
         lam0[self._rows, :] = acc["lam"]
-        S0 = np.asarray(self._S0(d, snapshots[0]))
-        grad = acc["f_d"] + acc["g"] + S0.T @ lam0
+        if self._S0T is not None:
+            start = np.asarray(self._S0T(d, snapshots[0], lam0))
+        else:
+            start = np.asarray(self._S0(d, snapshots[0])).T @ lam0
+        grad = acc["f_d"] + acc["g"] + start
         return fwd.f, grad.T
 
     def _sweep_unit(self, X, j: int, W, d, acc: dict) -> np.ndarray:

@@ -75,3 +75,42 @@ def start_jacobians(sim) -> tuple:
     F_d = ca.vertcat(Rw[:, 3 * n + 1:], ca.MX(m, nd))
     acc_jac = ca.Function("initial_acc_sens_jac", [w, qa, t, d], [K, F_q, F_d])
     return static_jac, acc_jac
+
+
+def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
+    r"""``ga_initial_sensitivity_T(d, x0, lam0) -> (ds_0/dd)^T lam0`` (n_design, n_seeds), ``lam0``
+    (layout.size, n_seeds) the adjoint of the start, ``q_0`` from the stored start ``x0`` (linear
+    constraints, as :func:`casmbs.design.adjoint.initial_sensitivity` with ``from_state``). With
+    ``ds_0/dd = [S_q; 0; S_acc; S_acc; beta h_0^2 S_lam]``, ``(S_q; S_lam,s) = -R_s,z^{-1} R_s,d`` and
+    ``S_w = (S_acc; S_lam) = -K^{-1} (F_q S_q + F_d)`` (module docstring), by two transposed solves with
+    ``n_seeds`` right-hand sides instead of ``n_design``::
+
+        y = (l_acc + l_a; beta h_0^2 l_mu),   u = (u_1; u_2) = K^{-T} y
+        (ds_0/dd)^T lam0 = -R_s,d^T R_s,z^{-T} (l_q - E^T u_1 - c_q^T u_2;  Phi_q u_1) - E_d^T u_1
+
+    ``E = F_q,top - r_q(q_0, 0, 0)`` and ``E_d = F_d,top - r_d(q_0, 0, 0)`` (the inertial parts: mass-sized):
+    the stiffness-sized terms ``S_q^T r_q^T u_1 + r_d^T u_1`` cancel exactly by the static equations
+    ``r_q S_q + Phi_q^T S_lam,s = -r_d`` and are left out, since formed they lose every digit (``u_1``
+    scales as ``M^{-1}``, ``r_q`` as the stiffness: 1e4 x 1e8 on the robot). For a start other than
+    ``static`` (``S_q = 0``) it is ``-F_d^T u``. The whole ``ds_0/dd`` (layout.size x n_design: 144 MB at
+    2,000 variables, and its dense solves) is never formed."""
+    s, L, p = sim.system, sim.layout, sim.params
+    n, m, nd = s.n_dof, s.n_con, s.n_design
+    t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
+    static_jac, acc_jac = start_jacobians(sim)
+    d, x0, lam = ca.MX.sym("d", nd), ca.MX.sym("x0", L.size), ca.MX.sym("lam0", L.size, n_seeds)
+    sl = L.slices()
+    q0 = x0[:n]
+    acc0, lam_0 = sim.initial_acceleration(q0, ca.DM(sim.start_velocity), t0, d)
+    Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam_0), q0, t0, d)
+    y = ca.vertcat(lam[sl["acc"], :] + lam[sl["a"], :], p.beta * h0**2 * lam[sl["mu"], :])
+    u = ca.solve(Kn.T, y)
+    if sim.start != "static":
+        out = -ca.mtimes(Fd.T, u)
+    else:
+        Rz, Rd = static_jac(ca.vertcat(q0, ca.MX.zeros(m)), d)
+        u1, u2 = u[:n, :], u[n:, :]
+        E, E_d = Fq[:n, :] - Rz[:n, :n], Fd[:n, :] - Rd[:n, :]
+        rhs = ca.vertcat(lam[sl["q"], :] - ca.mtimes(E.T, u1) - ca.mtimes(Fq[n:, :].T, u2), ca.mtimes(Kn[n:, :n], u1))
+        out = -ca.mtimes(Rd.T, ca.solve(Rz.T, rhs)) - ca.mtimes(E_d.T, u1)
+    return ca.Function("ga_initial_sensitivity_T", [d, x0, lam], [out], ["d", "x0", "lam0"], ["S0T_lam0"])
