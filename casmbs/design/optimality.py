@@ -345,6 +345,46 @@ def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
         return C, J2 / (2 * C[:, None])
 
 
+#: candidate active values whose gradients the large check takes (the seeds of one compiled adjoint sweep)
+MAX_CANDIDATE_ROWS = 8
+
+
+def _rows_only(problem, formulation, d) -> bool:
+    """Whether the check takes the gradients of the candidate active values only: more constraint values
+    than design variables (a dense Jacobian of every value would be n_values x n_design: 262,000 x 2,000,
+    4 GB, for the robot's stresses at 500 design elements per link)."""
+    form = resolve(problem, formulation)
+    return len(form.instants) * problem.measure_size(formulation) > d.size
+
+
+def candidate_rows(problem, formulation, d, limit: float, active_rtol: float = ACTIVE_RTOL) -> tuple:
+    """(|c| at the candidate rows, their gradients (k, n_design), the rows (indices into every value)): the
+    values within ``active_rtol`` of the limit or of their own maximum (the windows of
+    :func:`stationarity_report`), at most :data:`MAX_CANDIDATE_ROWS` of them (the largest), by the discrete
+    adjoint along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`: memory bounded,
+    one sweep of ``k`` seeds). Every value's multiplier outside these rows is zero by construction, so the
+    active sets of the report are those of the full check (up to the cap)."""
+    import casadi as ca
+    from .checkpointed_adjoint import CheckpointedAdjoint, StepwiseFunctional, stepwise_functional
+    from .checkpointing import CheckpointOptions
+    from .sensitivities import evaluator
+
+    ev = evaluator(problem, formulation)
+    c_all = ev.values(d)
+    a = np.abs(c_all)
+    window = (a >= limit * (1 - active_rtol)) | (a >= a.max() * (1 - active_rtol))
+    rows = np.flatnonzero(window)
+    rows = np.sort(rows[np.argsort(-a[rows], kind="stable")][:MAX_CANDIDATE_ROWS])
+    fn = stepwise_functional(ev)
+    Cs, ds = ca.MX.sym("C", fn.measure.size1_out(0), len(fn.times)), ca.MX.sym("d", d.size)
+    pick = ca.Function("kkt_candidate_rows", [Cs, ds], [ca.vec(Cs)[rows.tolist()]])   # instant-major rows
+    adj = CheckpointedAdjoint(ev.sim, StepwiseFunctional(fn.measure, fn.indices, fn.times, pick),
+                              CheckpointOptions("binomial"))
+    c, J = adj.gradient(adj.forward(d))
+    c = np.asarray(c).ravel()
+    return np.abs(c), np.asarray(J) * np.sign(c)[:, None], rows
+
+
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
               bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None,
               ffr_basis: str = "fixed") -> dict:
@@ -362,9 +402,16 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     if not 0 < active_rtol < 1:
         raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
     form = resolve(problem, formulation)
-    sim = simulator_for(problem, formulation) if sim is None else sim
+    rows = None             # all values; else the candidate rows of candidate_rows
+    rows_only = d.size > DENSE_MAX_DESIGN and _rows_only(problem, formulation, d) and not (
+        ffr_basis == "follow" and problem.model.ffr_bodies)
+    if sim is None and not rows_only:       # the large check runs on the evaluator's simulator
+        sim = simulator_for(problem, formulation)
     t0 = time.perf_counter()
     dm = ca.MX.sym("d", d.size)
+    if rows_only:
+        from .sensitivities import evaluator
+        sim = evaluator(problem, formulation).sim
     mass = sim.system.objective          # the declared objective (default: the designable mass)
     grad_mass = ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])
     if ffr_basis == "follow" and problem.model.ffr_bodies:
@@ -372,6 +419,10 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         C, J = FollowingBasis(problem, formulation).values_and_jacobian(d, "forward")
         C, J = np.abs(C), J * np.sign(C)[:, None]
         gradients = "exact, through the reduction (the bases following the design; forward sensitivities)"
+    elif rows_only:
+        C, J, rows = candidate_rows(problem, formulation, d, form.limit, active_rtol)
+        gradients = (f"exact (discrete adjoint along a checkpointed trajectory) of the {len(rows)} candidate active "
+                     f"values only (casmbs.design.optimality.candidate_rows)")
     elif d.size > AD_MAX_DESIGN:
         from .sensitivities import evaluator
         ev = evaluator(problem, formulation)
@@ -388,7 +439,10 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     gm = np.asarray(grad_mass(d)).ravel()
     m = float(mass(d))
     wall = time.perf_counter() - t0
-    instants = np.repeat(np.asarray(form.instants), C.size // len(form.instants))   # k values per instant
+    per_instant = problem.measure_size(formulation) if rows is not None else C.size // len(form.instants)
+    instants = np.repeat(np.asarray(form.instants), per_instant)   # k values per instant
+    if rows is not None:
+        instants = instants[rows]
     # (active_indices: into those values, instant-major; active_components: the index within the instant)
     note = None
     if driver_values is not None and int(driver_values) != C.size and (multipliers is not None
@@ -398,9 +452,11 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         multipliers = driver_active = None
     rep = stationarity_report(gm, C, J, form.limit, d, problem.lower, problem.upper, instants, multipliers,
                               driver_active, active_rtol, bound_tol)
-    per = C.size // len(form.instants)                  # values per instant (e.g. one per end section)
+    per = per_instant                                    # values per instant (e.g. one per end section)
     for r in rep.values():
         if "active_indices" in r:
+            if rows is not None:                        # into the candidate rows: back to every value's index
+                r["active_indices"] = [int(rows[i]) for i in r["active_indices"]]
             r["active_components"] = [i % per for i in r["active_indices"]]
     if note:
         rep["active_set"]["note"] = note
@@ -416,6 +472,8 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         "note": "first-order necessary conditions only; an EQSL fixed point is not an optimum in general "
                 "(Stolpe 2014)",
     }
+    if rows is not None:
+        out["candidate_rows"] = [int(r) for r in rows]
     if other is not None:
         om = float(other["mass_kg"] if isinstance(other, dict) else other.mass_kg)
         out.update({"other_mass_kg": om, "mass_gap_kg": m - om, "mass_gap_rel": (m - om) / om})

@@ -347,8 +347,10 @@ def evaluator(problem, formulation: str, aggregation=None) -> ConstraintSensitiv
     key = (id(problem), name_of(formulation), aggregation)
     hit = _CACHE.get(key)
     if hit is None or hit[0] is not problem:
-        base = _CACHE.get((id(problem), name_of(formulation), None))
-        sim = base[1].sim if base is not None and base[0] is problem else None
+        # one simulator per (problem, formulation): shared with any cached evaluator of another aggregation
+        # (a simulator of the 2,000-variable robot holds 1.2 GB)
+        same = [v for k, v in _CACHE.items() if k[:2] == key[:2] and v[0] is problem]
+        sim = same[-1][1].sim if same else None
         while len(_CACHE) >= _CACHE_SIZE:
             _CACHE.pop(next(iter(_CACHE)))
         hit = (problem, ConstraintSensitivities(problem, formulation, sim, aggregation))
