@@ -213,6 +213,10 @@ def main() -> int:
         sim = r.get("simulator", {})
         g = r.get("gradient")
         grad = f"{g['simulations']:9.2f} {g['with_simulation']:8.2f}" if g else f"{'-':>9} {'-':>8}"
+        if g and "recomputation_ratio" in g:     # checkpointed: the schedule, and the gradient in forward runs
+            grad += (f"  ({g['schedule']}, {g['snapshots']} snapshots of units of {g['unit_steps']} steps, "
+                     f"recomputation {g['recomputation_ratio']:.2f}, kept {g['stored_bytes_peak'] / 1e6:.0f} MB; "
+                     f"forward run {g['forward_s']:.1f} s, gradient = {g['s'] / g['forward_s']:.2f} forward runs)")
         print(f"{n:6d} {b.get('n_design', 0):5d} {b.get('beams', 0):5d} {b.get('n_dof', 0):5d} | "
               f"{cell('assemble')} {cell('simulator', 14)} {sim.get('source_mb', 0):6.1f} "
               f"{str(sim.get('compiled', '-')):>8} | {cell('sim')} | {cell('gradient_build')} {grad}"

@@ -144,7 +144,7 @@ def test_budget_too_small_fails_before_any_build(ks, monkeypatch):
     """Below one snapshot and a working unit of one step: InputError naming the option, its value and the
     least budget, before the sweep is built or anything simulated."""
     ev = ConstraintSensitivities(ks[0].problem, "eq22", sim=ks[0].sim, aggregation=KS)
-    monkeypatch.setattr(adjoint_sweep, "sweep_function", lambda *a, **k: pytest.fail("built the sweep"))
+    monkeypatch.setattr(adjoint_sweep, "_sweep_library", lambda *a, **k: pytest.fail("built the sweep"))
     least = ck.memory_bytes(1, 1, ev.sim.layout.size * 8, 4 * 16 * 8) / ck.MB
     with pytest.raises(InputError, match=r"'adjoint_memory_mb': 0\.001 MB is below the least"):
         cka.CheckpointedConstraint(ev, ck.CheckpointOptions("binomial", memory_mb=0.001))

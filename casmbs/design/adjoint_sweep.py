@@ -366,6 +366,53 @@ def sweep_source(nx: int, r: int, nd: int, n_seeds: int, n_steps: int, band: tup
     return src
 
 
+class DirectSweep:
+    """The compiled sweep (:data:`SWEEP_NAME`) called through ``ctypes`` on numpy arrays, without CasADi's
+    conversion of its inputs: a ``DM`` from a numpy array of 127 MB (the seeds of a unit of 440 steps at
+    3,000 reduced coordinates) took 2.4 s and 0.8 GB. ``__call__(X, G, t1, h, d, options) -> (lam0, g,
+    stats)`` with ``X`` (N + 1, NX) C-ordered (the states as rows: the sweep's column-major (NX, N + 1)),
+    ``G`` (4 R, B (N + 1)) Fortran-ordered; outputs as :func:`sweep_function`'s, numpy (lam0 (4 R, B),
+    g (ND, B), stats (10,))."""
+
+    def __init__(self, library: str, sizes: tuple):
+        import ctypes
+        self._ctypes = ctypes
+        self._lib = ctypes.CDLL(library)
+        self._fn = getattr(self._lib, SWEEP_NAME)
+        self._fn.restype = ctypes.c_int
+        self.nx, self.r, self.nd, self.b, self.n = sizes
+
+    def __call__(self, X, G, t1, h, d, options):
+        ct = self._ctypes
+        X, G = np.asarray(X, dtype=float), np.asarray(G, dtype=float)
+        if X.shape != (self.n + 1, self.nx) or not X.flags.c_contiguous:
+            raise ValueError(f"direct sweep: X must be C-ordered ({self.n + 1}, {self.nx}), got {X.shape}")
+        if G.shape != (4 * self.r, self.b * (self.n + 1)) or not G.flags.f_contiguous:
+            raise ValueError(f"direct sweep: G must be Fortran-ordered ({4 * self.r}, {self.b * (self.n + 1)}), "
+                             f"got {G.shape}")
+        ins = [X, G] + [np.ascontiguousarray(np.ravel(a), dtype=float) for a in (t1, h, d, options)]
+        if ins[2].size != self.n or ins[3].size != self.n or ins[4].size != self.nd or ins[5].size != 4:
+            raise ValueError("direct sweep: t1 and h need one value per step, d one per design variable, options 4")
+        lam0 = np.zeros((4 * self.r, self.b), order="F")
+        g = np.zeros((self.nd, self.b), order="F")
+        stats = np.zeros(10)
+        dp = ct.POINTER(ct.c_double)
+        arg = (dp * 6)(*[a.ctypes.data_as(dp) for a in ins])
+        res = (dp * 3)(*[a.ctypes.data_as(dp) for a in (lam0, g, stats)])
+        self._fn(arg, res, None, None, 0)       # the sweep allocates its own work; its status is in stats
+        return lam0, g, stats
+
+
+def direct_sweep(sim, rc, n_seeds: int, build: bool | None = None, n_steps: int | None = None):
+    """:class:`DirectSweep` of the compiled sweep (arguments as :func:`sweep_function`), or None without a C
+    compiler."""
+    lib = _sweep_library(sim, rc, n_seeds, False, build, n_steps)
+    if lib is None:
+        return None
+    n_steps = len(sim.t) - 1 if n_steps is None else int(n_steps)
+    return DirectSweep(lib, (sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, n_steps))
+
+
 def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | None = None,
                    n_steps: int | None = None):
     """``casmbs_adjoint_sweep(X, G, t1, h, d, options) -> (lam0, g, stats)`` compiled (module docstring),
@@ -375,6 +422,12 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | N
     simulator and the sensitivity kernels do. ``n_steps``: the steps of one sweep, default the whole grid
     (a segment of it: the checkpointed adjoint of :mod:`casmbs.design.checkpointed_adjoint`, whose ``G`` holds
     the adjoint carried from the later segment in its last column block)."""
+    lib = _sweep_library(sim, rc, n_seeds, profile, build, n_steps)
+    return None if lib is None else ca.external(SWEEP_NAME, lib)
+
+
+def _sweep_library(sim, rc, n_seeds: int, profile: bool, build: bool | None, n_steps: int | None):
+    """The compiled sweep's library (path), or None (no C compiler, or not built)."""
     if codegen.env_compile_option() is False or codegen.compiler() is None:
         return None
     if build is None:
@@ -385,9 +438,7 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | N
     src = sweep_source(sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, n_steps, band, profile)
     res = codegen.compile_functions(kernels, extra_source=src, build=build)
     log.info("adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
-    if not res.compiled:
-        return None
-    return ca.external(SWEEP_NAME, res.library)
+    return res.library if res.compiled else None
 
 
 def default_options(exact: bool = True) -> ca.DM:

@@ -117,7 +117,7 @@ class CheckpointedAdjoint:
         for j in (0, self.plan.n_units - 1):
             a, b = self.plan.unit_steps(j)
             if b - a not in self._sweeps:
-                sweep = adjoint_sweep.sweep_function(sim, rc, nf, build=True, n_steps=b - a)
+                sweep = adjoint_sweep.direct_sweep(sim, rc, nf, build=True, n_steps=b - a)
                 if sweep is None:
                     raise InputError("solver option 'checkpoint': needs the compiled adjoint sweep, and no C compiler "
                                      "was found (or CASMBS_COMPILE=0)")
@@ -316,7 +316,7 @@ class CheckpointedAdjoint:
         a, b = self.plan.unit_steps(j)
         nst = b - a
         last = j == self.plan.n_units - 1
-        G = np.zeros((4 * r, nf * (nst + 1)))
+        G = np.zeros((4 * r, nf * (nst + 1)), order="F")      # the sweep's column-major layout
         cols = [(c, i) for i in range(nst + (1 if last else 0)) for c in self._columns.get(a + i, ())]
         if cols:
             Q = X[[i for _, i in cols], :n].T
@@ -328,7 +328,8 @@ class CheckpointedAdjoint:
                 acc["f_d"] += Dd[:, p * nf:(p + 1) * nf]
         if not last:
             G[:, nst * nf:] = acc["lam"]
-        lam0, g, st = self._sweeps[nst](X.T, G, self._t1[a:b], self._h[a:b], d, adjoint_sweep.default_options())
+        lam0, g, st = self._sweeps[nst](np.ascontiguousarray(X), G, self._t1[a:b], self._h[a:b], d,
+                                        np.asarray(adjoint_sweep.default_options()).ravel())
         if int(np.asarray(st).ravel()[3]) != 0:
             acc["lam"] = None
             return G
