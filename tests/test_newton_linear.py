@@ -27,6 +27,8 @@ def test_solve_sparse_equals_dense():
     M = newton_linear.matrix(ca.sparsify(ca.DM(A)))
     assert not isinstance(M, np.ndarray) and M.nnz == 3 * n - 2
     assert np.allclose(newton_linear.solve(M, b), np.linalg.solve(A, b), rtol=1e-13, atol=1e-14)
+    M2 = newton_linear.matrix(ca.sparsify(ca.DM(2 * A)))        # the same pattern (kept), new values
+    assert np.allclose(newton_linear.solve(M2, b), np.linalg.solve(2 * A, b), rtol=1e-13, atol=1e-14)
     assert isinstance(newton_linear.matrix(ca.DM(A[:10, :10])), np.ndarray)
     with pytest.raises(np.linalg.LinAlgError, match="sparse LU of the Newton matrix"):
         newton_linear.solve(newton_linear.matrix(ca.DM(ca.Sparsity.banded(n, 1), 0.0)), b)

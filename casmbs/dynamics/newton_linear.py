@@ -21,13 +21,27 @@ from .consistent_start import SX_SOLVE_MAX
 DENSE_MAX = SX_SOLVE_MAX
 
 
+_PATTERNS: dict = {}     # sparsity hash -> (shape, row indices, column pointers) of the last few patterns
+
+
 def matrix(J):
     """``J`` (a CasADi DM or an array, n x n) as the solves take it: a dense array up to
-    :data:`DENSE_MAX` rows, else ``scipy.sparse.csc_matrix`` (its structural nonzeros only)."""
+    :data:`DENSE_MAX` rows, else ``scipy.sparse.csc_matrix`` (its structural nonzeros only; the pattern's
+    index arrays kept, since ``DM.sparse()`` rebuilds them from Python lists: 24 ms against 6 ms at 3,012
+    unknowns, a Newton iteration's whole solve being 12 ms)."""
     if isinstance(J, ca.DM):
         if J.size1() <= DENSE_MAX:
             return np.asarray(J)
-        return J.sparse()
+        from scipy.sparse import csc_matrix     # lazy: scipy's import is a third of the CLI's start-up
+
+        sp = J.sparsity()
+        key = sp.hash()
+        pat = _PATTERNS.get(key)
+        if pat is None or pat[0] != sp.shape or pat[1].size != sp.nnz():
+            while len(_PATTERNS) >= 4:
+                _PATTERNS.pop(next(iter(_PATTERNS)))
+            pat = _PATTERNS[key] = (sp.shape, np.array(sp.row(), dtype=np.int64), np.array(sp.colind(), dtype=np.int64))
+        return csc_matrix((np.array(J.nonzeros()), pat[1], pat[2]), shape=pat[0])
     return np.asarray(J)
 
 
