@@ -1,7 +1,7 @@
 """The large KKT check (casmbs.design.optimality.candidate_rows): with more constraint values than design
 variables it differentiates only the candidate active values (the windows at the limit and at the own
 maximum, at most MAX_CANDIDATE_ROWS) by the checkpointed discrete adjoint, instead of a dense Jacobian of
-every value (262,000 x 2,000 numbers, 4 GB, for the robot's stresses at 500 design elements per link).
+every value (134,067 x 2,000 numbers, 2.1 GB, for the robot's stresses at 500 design elements per link).
 
 SMALL robot, diameter and wall of 2 elements per link (8 variables), Eq. (22) with every end section's
 stress at 25 MPa (9 values per instant): the report equals the one from the forward sensitivities of every

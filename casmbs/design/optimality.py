@@ -351,8 +351,8 @@ MAX_CANDIDATE_ROWS = 8
 
 def _rows_only(problem, formulation, d) -> bool:
     """Whether the check takes the gradients of the candidate active values only: more constraint values
-    than design variables (a dense Jacobian of every value would be n_values x n_design: 262,000 x 2,000,
-    4 GB, for the robot's stresses at 500 design elements per link)."""
+    than design variables (a dense Jacobian of every value would be n_values x n_design: 134,067 x 2,000,
+    2.1 GB, for the robot's stresses at 500 design elements per link)."""
     form = resolve(problem, formulation)
     return len(form.instants) * problem.measure_size(formulation) > d.size
 
