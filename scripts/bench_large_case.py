@@ -48,6 +48,15 @@ The simulation there was the Newton stepper's graph: the chord stepper stopped a
 With the check round-off aware (casmbs/dynamics/chord_stepper.py, ROUNDOFF_FACTOR) the chord stepper runs the
 1320 steps in 6.6 s CPU at 1.32 GB (measured on the simulator directly; this script not re-run since).
 
+Measured (2026-12-25, load 20 on 2 cores, ``--sizes 500 --compile on --checkpoint binomial --memory-mb 200``, after the
+start's sensitivity from the element kernels, its transposed product and the ctypes sweep)::
+
+    N/link   n_d beams  dofs |     assemble      simulator   C MB compiled |          sim |   grad build sweep/sim grad+sim
+       500  2000  1000  3006 |     7.1 ( 321)    10.0 (1200)    0.0     True |     8.2 (2285) |    33.0 (2285)      2.60     2.60
+
+(3 snapshots of units of 440 steps, recomputation 1.67, 171 MB kept; the checkpointed forward run 5.4 s, the gradient
+4.0 of them; the process's peak 2.34 GB.)
+
 ``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
 trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
 ``grad+sim`` is the gradient's cost with its simulation, in simulations.
