@@ -34,15 +34,19 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
 from casmbs.design.problem import load_problem_module
+from casmbs.results import atomic_write_json
 
 PROBLEM = "problems/robot_2dof.py"
+TABLE = "table.json"
 
 
 def overrides(n: int, radius: float, small: bool) -> dict:
@@ -50,33 +54,82 @@ def overrides(n: int, radius: float, small: bool) -> dict:
     return {**(mod.SMALL if small else {}), "design_elements": n, "filter_radius": radius}
 
 
+def command(n: int, args, folder: Path) -> list:
+    cmd = [sys.executable, "-m", "casmbs.cli", "solve", PROBLEM, "--formulation", args.formulation,
+           "--method", "nested", "--out", str(folder), "--set", f"design_elements={n}",
+           "--set", f"filter_radius={args.radius}"]
+    cmd += ["--small"] if args.small else []
+    for opt in args.solver_option:
+        cmd += ["--solver-option", opt]
+    return cmd
+
+
+def run_child(cmd: list, env: dict) -> dict:
+    """Run ``cmd`` to its end: its exit code, CPU seconds (user + system) and peak RSS (MB) by ``wait4``."""
+    child = subprocess.Popen(cmd, env=env)
+    try:
+        _, status, usage = os.wait4(child.pid, 0)
+    except KeyboardInterrupt:       # the child got the same SIGINT: let it write its result, then stop
+        child.wait()
+        raise
+    child.returncode = os.waitstatus_to_exitcode(status)
+    return {"exit_code": child.returncode, "cpu_s": usage.ru_utime + usage.ru_stime,
+            "peak_rss_mb": usage.ru_maxrss / 1024.0}
+
+
 def solve(n: int, args, out: Path) -> dict:
-    """result.json of one mesh (solved unless kept with --reuse)."""
+    """result.json of one mesh (solved unless kept with --reuse), with the child's ``run`` record
+    (exit code, CPU s, peak RSS) when it was solved here, kept in ``OUT/n<N>/run.json``."""
     folder = out / f"n{n}"
-    res = folder / "result.json"
+    res, run = folder / "result.json", folder / "run.json"
     if not (args.reuse and res.is_file()):
-        cmd = [sys.executable, "-m", "casmbs.cli", "solve", PROBLEM, "--formulation", args.formulation,
-               "--method", "nested", "--out", str(folder), "--set", f"design_elements={n}",
-               "--set", f"filter_radius={args.radius}"]
-        cmd += ["--small"] if args.small else []
-        for opt in args.solver_option:
-            cmd += ["--solver-option", opt]
-        print(f"solving {n} design elements per link: {' '.join(cmd)}", file=sys.stderr, flush=True)
-        subprocess.run(cmd, check=False)
-    return json.loads(res.read_text())
+        cmd = command(n, args, folder)
+        env = dict(os.environ)
+        if args.compile_from and n >= args.compile_from:
+            env["CASMBS_COMPILE"] = "1"
+        print(f"[mesh] solving {n} design elements per link{' (CASMBS_COMPILE=1)' if 'CASMBS_COMPILE' in env else ''}"
+              f": {' '.join(cmd)}", file=sys.stderr, flush=True)
+        folder.mkdir(parents=True, exist_ok=True)
+        atomic_write_json(run, {"command": cmd, **run_child(cmd, env)})
+    if not res.is_file():
+        raise SystemExit(f"[mesh] {n} per link: no {res} (the solve stopped before writing it)")
+    data = json.loads(res.read_text())
+    data["run"] = json.loads(run.read_text()) if run.is_file() else {}
+    return data
 
 
 def row(n: int, data: dict, args) -> dict:
+    """The table's row of one mesh (JSON-ready) and its problem and design for the figure."""
     mod = load_problem_module(PROBLEM)
     pb = mod.build(**overrides(n, args.radius, args.small))
     d = np.asarray(data["design_si"])
-    dp = pb.physical_design(d)
-    ne = n
-    return {"n": n, "variables": d.size, "mass_kg": data["mass_kg"], "success": data["success"],
+    dp = np.asarray(pb.physical_design(d))
+    kkt = data.get("kkt") or {}
+    return {"n": n, "variables": int(d.size), "mass_kg": data["mass_kg"], "success": data["success"],
             "status": data["status"], "iterations": data["iterations"], "simulations": data["dynamic_simulations"],
-            "wall_s": data["wall_time_s"], "max_constraint_mm": data["max_constraint_mm"],
-            "link1_mm": (dp[0] * 1e3, dp[ne - 1] * 1e3), "link2_mm": (dp[ne] * 1e3, dp[2 * ne - 1] * 1e3),
-            "problem": pb, "design": d}
+            "wall_s": data["wall_time_s"], "cpu_s": data["run"].get("cpu_s"),
+            "peak_rss_mb": data["run"].get("peak_rss_mb"), "max_constraint_mm": data["max_constraint_mm"],
+            "kkt": kkt.get("stationarity"), "driver": data.get("driver"),
+            "link1_mm": [dp[0] * 1e3, dp[n - 1] * 1e3], "link2_mm": [dp[n] * 1e3, dp[2 * n - 1] * 1e3],
+            "physical_design_mm": (dp * 1e3).tolist()}, (pb, d)
+
+
+def header(args) -> str:
+    return (f"robot {args.formulation}{' SMALL' if args.small else ''}, nested, filter radius {args.radius:g} m: "
+            f"optimum against the design mesh (physical diameters, mm)\n"
+            f"{'N/link':>6} {'n_d':>4} {'mass [kg]':>10} {'change':>9} {'link1 root..end':>16} "
+            f"{'link2 root..end':>16} {'max c [mm]':>10} {'it':>4} {'sims':>5} {'wall [s]':>8} {'CPU [s]':>8} "
+            f"{'RSS [MB]':>8}  status")
+
+
+def line(r: dict, prev: float | None) -> str:
+    change = "" if prev is None else f"{(r['mass_kg'] - prev) / prev * 100:+8.3f}%"
+    cpu = "" if r["cpu_s"] is None else f"{r['cpu_s']:.1f}"
+    rss = "" if r["peak_rss_mb"] is None else f"{r['peak_rss_mb']:.0f}"
+    return (f"{r['n']:6d} {r['variables']:4d} {r['mass_kg']:10.5f} {change:>9} "
+            f"{r['link1_mm'][0]:7.2f}..{r['link1_mm'][1]:6.2f} {r['link2_mm'][0]:7.2f}..{r['link2_mm'][1]:6.2f} "
+            f"{r['max_constraint_mm']:10.4f} {r['iterations']:4d} {r['simulations']:5d} {r['wall_s']:8.1f} "
+            f"{cpu:>8} {rss:>8}  {r['status']}")
 
 
 def main() -> int:
@@ -87,28 +140,31 @@ def main() -> int:
     ap.add_argument("--solver-option", action="append", default=[])
     ap.add_argument("--small", action="store_true")
     ap.add_argument("--reuse", action="store_true")
+    ap.add_argument("--compile-from", type=int, default=250, metavar="N",
+                    help="CASMBS_COMPILE=1 for meshes of at least N per link (their kernels exceed the automatic "
+                         "compilation's limit; 0: never set)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    rows = [row(n, solve(n, args, out), args) for n in (int(s) for s in args.sizes.split(","))]
-    print(f"robot {args.formulation}{' SMALL' if args.small else ''}, nested, filter radius {args.radius:g} m: "
-          f"optimum against the design mesh (physical diameters, mm)")
-    print(f"{'N/link':>6} {'n_d':>4} {'mass [kg]':>10} {'change':>9} {'link1 root..end':>16} "
-          f"{'link2 root..end':>16} {'max c [mm]':>10} {'it':>4} {'sims':>5} {'wall [s]':>8}  status")
-    prev = None
-    for r in rows:
-        change = "" if prev is None else f"{(r['mass_kg'] - prev) / prev * 100:+8.3f}%"
-        print(f"{r['n']:6d} {r['variables']:4d} {r['mass_kg']:10.5f} {change:>9} "
-              f"{r['link1_mm'][0]:7.2f}..{r['link1_mm'][1]:6.2f} {r['link2_mm'][0]:7.2f}..{r['link2_mm'][1]:6.2f} "
-              f"{r['max_constraint_mm']:10.4f} {r['iterations']:4d} {r['simulations']:5d} {r['wall_s']:8.1f}  "
-              f"{r['status']}")
-        prev = r["mass_kg"]
+    rows, cases = [], []
+    for n in (int(s) for s in args.sizes.split(",")):
+        t0 = time.perf_counter()
+        r, case = row(n, solve(n, args, out), args)
+        rows.append(r)
+        cases.append((f"{n} per link ({r['mass_kg']:.4f} kg)", *case))
+        atomic_write_json(out / TABLE, {"radius_m": args.radius, "formulation": args.formulation,
+                                         "small": args.small, "rows": rows})
+        prev = rows[-2]["mass_kg"] if len(rows) > 1 else None
+        print(f"[mesh] {n} per link done in {time.perf_counter() - t0:.0f} s: {line(r, prev).strip()}",
+              file=sys.stderr, flush=True)
+    print(header(args))
+    for k, r in enumerate(rows):
+        print(line(r, rows[k - 1]["mass_kg"] if k else None))
     from casmbs.report.design_plots import plot_section_profiles
-    plot_section_profiles(out / "diameters.png", [(f"{r['n']} per link ({r['mass_kg']:.4f} kg)", r["problem"],
-                                                   r["design"]) for r in rows],
+    plot_section_profiles(out / "diameters.png", cases,
                           title=f"robot {args.formulation}, filter radius {args.radius:g} m")
-    print(f"figure: {out / 'diameters.png'}")
+    print(f"table: {out / TABLE}; figure: {out / 'diameters.png'}")
     return 0 if all(r["success"] for r in rows) else 3
 
 

@@ -2,7 +2,7 @@
 
     python scripts/bench_starts.py [--problems robot-eq22,robot-eq23,four_bar-midpoints] [--starts 16]
                                    [--seed 15] [--methods nested[,simultaneous,eqsl]] [--small]
-                                   [--solver-option NAME=VALUE ...] [--json out.json]
+                                   [--set NAME=VALUE ...] [--solver-option NAME=VALUE ...] [--json out.json]
     python scripts/bench_starts.py --summary out.json [more.json ...]     (the summary of saved rows)
 
 Starts: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``, seed ``--seed``, default 15)
@@ -20,7 +20,8 @@ feasible reported successes (EQSL's success is a fixed point, not an optimum), t
 successes, the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
 1e-3 relative design are one), the median iterations and dynamic simulations.
 ``--solver-option`` goes to every solve (e.g. ``restoration=off`` for the driver without its
-feasibility restoration phase).
+feasibility restoration phase); ``--set`` to every problem's parameters, after its SMALL variant (the robot's
+40 element-wise variables: ``--set design_elements=10 --set wall_design=true``).
 """
 from __future__ import annotations
 
@@ -90,6 +91,7 @@ def main(argv=None) -> int:
     ap.add_argument("--methods", default="nested")
     ap.add_argument("--small", action="store_true", help="the problems' SMALL variants")
     ap.add_argument("--solver-option", action="append", default=[], metavar="NAME=VALUE")
+    ap.add_argument("--set", action="append", default=[], metavar="NAME=VALUE", help="a problem parameter")
     ap.add_argument("--json", help="write every row here")
     ap.add_argument("--summary", nargs="+", metavar="JSON", help="print the summary of rows saved by --json, no solve")
     args = ap.parse_args(argv)
@@ -102,15 +104,17 @@ def main(argv=None) -> int:
     from casmbs.report.solve_job import run_solve_job
 
     options = dict(s.split("=", 1) for s in args.solver_option)
+    params = dict(s.split("=", 1) for s in args.set)
     rows = []
     for name in args.problems.split(","):
         file, formulation = PROBLEMS[name]
         mod = load_problem_module(str(ROOT / "problems" / file))
-        pb = build_problem(mod, **(dict(mod.SMALL) if args.small else {}))
+        pb = build_problem(mod, **{**(dict(mod.SMALL) if args.small else {}), **params})
         limit_mm = 1e3 * pb.formulation(formulation).limit
         x0s = starts(pb, max(16, args.first + args.starts), args.seed)[args.first:args.first + args.starts]
-        print(f"{name}{' (SMALL)' if args.small else ''}: {len(x0s)} Latin-hypercube starts, seed {args.seed}, "
-              f"options {options or 'default'}", flush=True)
+        print(f"{name}{' (SMALL)' if args.small else ''}{' ' + str(params) if params else ''}: {pb.design0.size} "
+              f"design variables, {len(x0s)} Latin-hypercube starts, seed {args.seed}, options {options or 'default'}",
+              flush=True)
         for method in args.methods.split(","):
             for k, d0 in enumerate(x0s, start=args.first):
                 with tempfile.TemporaryDirectory() as tmp:

@@ -38,15 +38,18 @@ Full coordinates (nonlinear constraints): the same with the step's unknowns ``z 
 
     R_z^T mu_n = X_z^T lam_{n+1},   lam_n = G_n + X_x^T lam_{n+1} - R_x^T mu_n,   g += -R_d^T mu_n
 
-Reduced coordinates and at most :data:`casmbs.design.adjoint_sweep.MAX_SEEDS` seeds (aggregated
-constraints): the whole backward sweep is one compiled C function (:mod:`casmbs.design.adjoint_sweep`:
+Reduced coordinates: the whole backward sweep is one compiled C function (:mod:`casmbs.design.adjoint_sweep`:
 per step the reduced Jacobian from the element kernel, a banded LU of ``rho_y^T``, and one reverse
 product of the residual that gives ``rho_s^T mu`` and ``rho_d^T mu`` together); the seeds are evaluated
 in the VM and ``ds_0/dd`` takes ``q_0`` from the stored start. On the robot's Eq. (22), KS over every step,
 that gradient costs 1.26-1.35 simulations at 4-40 design variables against 1.8-2.8 for the mapaccum
-sweep below (same process, CPU time; scripts/bench_gradients.py).
+sweep below (same process, CPU time; scripts/bench_gradients.py). More seeds than
+:data:`casmbs.design.adjoint_sweep.MAX_SEEDS` (Eq. 22's 67 instants, not aggregated) are padded with zero
+seeds to a multiple of it: one Jacobian and LU per step for all, the reverse products in blocks; its memory
+is that of the seeds times the reduced state, where the mapaccum sweep keeps every step's (9 GB for 67
+seeds at 40 variables).
 
-Otherwise (more seeds, full coordinates) the step kernels run in a ``mapaccum``, compiled like the
+Otherwise (full coordinates, ``sweep="mapaccum"``, no C compiler) the step kernels run in a ``mapaccum``, compiled like the
 forward ones (:func:`casmbs.design.sensitivity_steps.choose`: the expanded SX kernel while small, else the
 element-mapped MX kernel, whose C does not grow with the mesh; the disk cache of :mod:`casmbs.codegen`).
 """
@@ -275,7 +278,7 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
     whole sweep one C function, direct solves or a transposed chord iteration by ``options``,
     :mod:`casmbs.design.adjoint_sweep`; compiled on a cache miss whatever the run's length; reduced
-    coordinates, at most :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` seeds), ``mapaccum``
+    coordinates), ``mapaccum``
     (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
     applies and a C compiler is found; runs shorter than ``COMPILE_MIN_STEPS`` steps only load it from
     the compile cache, :func:`casmbs.design.adjoint_sweep.sweep_function`). ``options``: the compiled
@@ -293,8 +296,8 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
         if f is not None:
             return f
         if sweep == "compiled":
-            raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates, "
-                             f"at most {adjoint_sweep.MAX_SEEDS} seeds (got {nf}) and a C compiler")
+            raise InputError(f"adjoint sweep 'compiled' for {functional.name()!r}: needs reduced coordinates "
+                             f"and a C compiler")
     # more seeds than SEED_BLOCK: sweeps of SEED_BLOCK seeds, one sweep function built once and called per
     # block (the build and the memory of mapaccum grow with the seeds per sweep: 4 r n_f values per step)
     B = nf if nf <= SEED_BLOCK else SEED_BLOCK
@@ -332,24 +335,29 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
 
 
-def reduced_seeds(sim, rc, functional: ca.Function) -> ca.Function:
+def reduced_seeds(sim, rc, functional: ca.Function, n_seeds: int | None = None) -> ca.Function:
     """``(X, d) -> (f, G, f_d^T)``: the functional, its seeds ``G_n`` of every step projected on the
-    reduced state (4 r, n_f (N+1), step-major: step n's in columns n n_f ..) and ``f_d^T`` (n_design, n_f)."""
+    reduced state (4 r, n_s (N+1), step-major: step n's in columns n n_s ..) and ``f_d^T`` (n_design, n_s);
+    ``n_s`` = ``n_seeds`` >= n_f (zero seeds after the n_f), default n_f."""
     Nst = len(sim.t) - 1
     X, d = ca.MX.sym("X", sim.layout.size, Nst + 1), ca.MX.sym("d", sim.system.n_design)
-    f, adj_X, adj_d = _seeds(sim, functional, X, d)
+    f, adj_X, adj_d = _seeds(sim, functional, X, d, n_seeds)
     return ca.Function(f"{functional.name()}_adjoint_seeds", [X, d], [f, _projection(sim, rc) @ adj_X, adj_d],
                        ["X", "d"], ["f", "G", "f_d"])
 
 
 def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | None) -> ca.Function | None:
     """``(X, d) -> (f, df/dd)`` with the compiled sweep of :mod:`casmbs.design.adjoint_sweep`, or None
-    where it does not apply (full coordinates, too many seeds, no C compiler, a short run whose library
-    is not in the cache: ``build`` as in :func:`casmbs.design.adjoint_sweep.sweep_function`)."""
+    where it does not apply (full coordinates, no C compiler, a short run whose library is not in the
+    cache: ``build`` as in :func:`casmbs.design.adjoint_sweep.sweep_function`). More than
+    :data:`~casmbs.design.adjoint_sweep.MAX_SEEDS` values: one sweep of all of them, padded with zero seeds
+    to a multiple of it (one Jacobian and LU per step, the reverse products in blocks of MAX_SEEDS), in
+    memory of the seeds times the reduced state, not of the steps."""
     nf = functional.size1_out(0)
-    if rc is None or nf > adjoint_sweep.MAX_SEEDS:
+    if rc is None:
         return None
-    sweep = adjoint_sweep.sweep_function(sim, rc, nf, build=build)
+    ns = adjoint_sweep.padded_seeds(nf)
+    sweep = adjoint_sweep.sweep_function(sim, rc, ns, build=build)
     if sweep is None:
         return None
     L, nd = sim.layout, sim.system.n_design
@@ -357,13 +365,14 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | Non
     X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
     # the functional, its reverse mode and the projection in the VM (0.12-0.17 simulations on the robot;
     # compiled 0.09-0.10, but its C holds the trajectory's index lists: 4 MB, 13-55 s of compilation)
-    f, G, adj_d = reduced_seeds(sim, rc, functional)(X, d)
+    f, G, adj_d = reduced_seeds(sim, rc, functional, ns)(X, d)
     opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
     lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
-    lam0_full = ca.MX.zeros(L.size, nf)
+    lam0_full = ca.MX.zeros(L.size, ns)
     lam0_full[reduced_rows(sim, rc), :] = lam0
     grad = adj_d + g + initial_sensitivity(sim, from_state=True)(d, X[:, 0]).T @ lam0_full
-    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad.T], ["X", "d"], ["f", "J"])
+    return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"],
+                       ["f", "J"])
 
 
 def forward_function(sim, functional: ca.Function, coordinates: str = "auto") -> ca.Function:

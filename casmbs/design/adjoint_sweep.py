@@ -59,7 +59,7 @@ SWEEP_NAME = "casmbs_adjoint_sweep"
 CHORD_TOL = 1e-13
 CHORD_RATIO = 0.5       # a slower contraction: the Jacobian at this step instead
 CHORD_MAX_IT = 8        # reverse products per step before the Jacobian is evaluated
-MAX_SEEDS = 8           # more seeds: the mapaccum sweep of casmbs.design.adjoint (matrix partials pay)
+MAX_SEEDS = 8           # seeds of one reverse product (ga_adj_vjp); more: products of blocks of MAX_SEEDS
 
 
 def _residual_mx(system):
@@ -117,7 +117,8 @@ def coefficient_kernel(p) -> ca.Function:
     return ca.Function("ga_adj_coefficients", [h], [ca.densify(newmark_coefficients(p)(h))])
 
 
-# {NX} layout size, {R} reduced coordinates, {ND} design variables, {B} seeds, {N} steps; the kernels
+# {NX} layout size, {R} reduced coordinates, {ND} design variables, {B} seeds, {VB} seeds per reverse product
+# (a divisor of {B}), {N} steps; the kernels
 # ga_adj_rho_y, ga_adj_vjp and ga_adj_coefficients are in the same generated C
 _SOURCE = r"""
 #include <stdlib.h>
@@ -126,6 +127,7 @@ _SOURCE = r"""
 #define AS_R {R}
 #define AS_ND {ND}
 #define AS_B {B}
+#define AS_VB {VB}  /* seeds per reverse product (a divisor of AS_B) */
 #define AS_N {N}
 #define AS_BL {BL}  /* bandwidths of rho_y^T */
 #define AS_BU {BU}
@@ -210,9 +212,12 @@ static casadi_real as_norm_inf(const casadi_real* x, casadi_int n) {
 }
 
 /* the kernels may use arg, res beyond their inputs and outputs as scratch: set them at every call */
-#define AS_VJP do { arg2[0] = x1; arg2[1] = &t1; arg2[2] = &h; arg2[3] = d; arg2[4] = mu; \
-    res2[0] = Jt; res2[1] = Pv; res2[2] = Pa; res2[3] = Pd; \
-    if (ga_adj_vjp(arg2, res2, iw, w, 0)) { status = -1; goto done; } } while (0)
+/* the reverse products of the B seeds in blocks of AS_VB columns (ga_adj_vjp takes AS_VB; B is a multiple) */
+#define AS_VJP do { casadi_int vb; for (vb = 0; vb < AS_B / AS_VB; ++vb) { \
+    arg2[0] = x1; arg2[1] = &t1; arg2[2] = &h; arg2[3] = d; arg2[4] = mu + AS_R * AS_VB * vb; \
+    res2[0] = Jt + AS_R * AS_VB * vb; res2[1] = Pv + AS_R * AS_VB * vb; res2[2] = Pa + AS_R * AS_VB * vb; \
+    res2[3] = Pd + AS_ND * AS_VB * vb; \
+    if (ga_adj_vjp(arg2, res2, iw, w, 0)) { status = -1; goto done; } } } while (0)
 
 /* inputs: X (NX, N+1) the stored trajectory; G (4R, B (N+1)) the seeds, step-major; t1, h (N,);
    d (ND,); options = (tol, ratio, max_it, exact). outputs: lam0 (4R, B), g (ND, B) (the sweep's
@@ -355,11 +360,27 @@ def bandwidths(sp: ca.Sparsity) -> tuple:
     return int(max(0, np.max(rows - cols))), int(max(0, np.max(cols - rows)))
 
 
+def vjp_seeds(n_seeds: int) -> int:
+    """Seeds per reverse product of a sweep of ``n_seeds`` seeds: all of them up to :data:`MAX_SEEDS`, else
+    :data:`MAX_SEEDS` (the sweep's seeds padded to a multiple, :func:`padded_seeds`)."""
+    return n_seeds if n_seeds <= MAX_SEEDS else MAX_SEEDS
+
+
+def padded_seeds(n_seeds: int) -> int:
+    """The seeds of the sweep of ``n_seeds`` values: ``n_seeds`` up to :data:`MAX_SEEDS`, else the next
+    multiple of :data:`MAX_SEEDS` (zero seeds in the padding)."""
+    vb = vjp_seeds(n_seeds)
+    return -(-n_seeds // vb) * vb
+
+
 def sweep_source(nx: int, r: int, nd: int, n_seeds: int, n_steps: int, band: tuple, profile: bool = False) -> str:
     """C of the sweep :data:`SWEEP_NAME` for these sizes (module docstring); ``band`` the (lower, upper)
-    bandwidths of ``rho_y``."""
+    bandwidths of ``rho_y``; ``n_seeds`` a multiple of :func:`vjp_seeds` of itself (:func:`padded_seeds`)."""
+    if n_seeds % vjp_seeds(n_seeds):
+        raise ValueError(f"adjoint sweep: {n_seeds} seeds is not a multiple of {vjp_seeds(n_seeds)} (padded_seeds)")
     src = _SOURCE
-    for key, val in (("{NX}", nx), ("{R}", r), ("{ND}", nd), ("{B}", n_seeds), ("{N}", n_steps),
+    for key, val in (("{NX}", nx), ("{R}", r), ("{ND}", nd), ("{B}", n_seeds), ("{VB}", vjp_seeds(n_seeds)),
+                     ("{N}", n_steps),
                      ("{BL}", band[1]), ("{BU}", band[0]),
                      ("{PROFILE}", int(profile)), ("{NAME}", SWEEP_NAME)):
         src = src.replace(key, str(val))
@@ -381,7 +402,7 @@ def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | N
         build = len(sim.t) - 1 >= COMPILE_MIN_STEPS
     n_steps = len(sim.t) - 1 if n_steps is None else int(n_steps)
     rho, band = rho_kernel(sim, rc)
-    kernels = [rho, vjp_kernel(sim, rc, n_seeds), coefficient_kernel(sim.params)]
+    kernels = [rho, vjp_kernel(sim, rc, vjp_seeds(n_seeds)), coefficient_kernel(sim.params)]
     src = sweep_source(sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, n_steps, band, profile)
     res = codegen.compile_functions(kernels, extra_source=src, build=build)
     log.info("adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
