@@ -172,6 +172,31 @@ def test_compiled_sweep_equals_mapaccum(robot4):
     assert rel(np.asarray(chord(X, d)[1]), J["mapaccum"]) <= ROUND_OFF_REL
 
 
+def test_compiled_sweep_more_seeds_than_one_product(robot4):
+    """More values than one reverse product takes (Eq. 22's 11 instants on the SMALL robot, MAX_SEEDS = 8):
+    the compiled sweep pads the seeds to 16 and runs the products in two blocks; equal to the mapaccum
+    sweep to round-off (measured 5.6e-13 relative; before the padding, sweep='compiled' refused them)."""
+    from casmbs import codegen
+    if codegen.compiler() is None or codegen.env_compile_option() is False:
+        pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
+    ev = ConstraintSensitivities(robot4, "eq22")
+    d = 0.9 * robot4.design0
+    X = ev.trajectory(d)
+    assert adjoint.adjoint_sweep.MAX_SEEDS < ev.n_instants
+    J = {s: np.asarray(adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep=s)(X, d)[1])
+         for s in ("compiled", "mapaccum")}
+    assert J["compiled"].shape == (ev.n_instants, d.size)
+    assert rel(J["compiled"], J["mapaccum"]) <= ROUND_OFF_REL
+
+
+def test_padded_seeds():
+    sweep = adjoint.adjoint_sweep
+    assert [sweep.padded_seeds(n) for n in (1, 8, 9, 16, 67)] == [1, 8, 16, 16, 72]
+    assert [sweep.vjp_seeds(n) for n in (1, 8, 9, 72)] == [1, 8, 8, 8]
+    with pytest.raises(ValueError, match="multiple"):
+        sweep.sweep_source(10, 2, 1, 12, 3, (1, 1))
+
+
 def test_compiled_sweep_statistics(robot4):
     """Direct solves: one Jacobian and one reverse product per step; the chord iteration: fewer
     Jacobians, at least one product per step."""
