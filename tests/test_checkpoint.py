@@ -154,10 +154,21 @@ def test_budget_too_small_fails_before_any_build(ks, monkeypatch):
     assert ev.counts["simulations"] == 0
 
 
-def test_too_many_values_fail_early(ks):
+def test_more_values_than_one_product(ks):
+    """Eq. (22) at its 11 instants, more values than one reverse product takes (MAX_SEEDS = 8): the seeds
+    padded to 16, the checkpointed gradient equals the stored compiled sweep's to round-off (before the
+    padding, the checkpoint option refused more than 8 values)."""
     ev = ConstraintSensitivities(ks[0].problem, "eq22", sim=ks[0].sim)       # the measure at 11 instants
-    with pytest.raises(InputError, match="at most 8 constraint values.*got 11"):
-        cka.CheckpointedConstraint(ev, ck.CheckpointOptions("binomial"))
+    d, X = ks[1], ks[2]
+    assert ev.n_instants > adjoint_sweep.MAX_SEEDS
+    f_ref, J_ref = (np.asarray(e) for e in adjoint.adjoint_function(ev.sim, ev.from_trajectory,
+                                                                    sweep="compiled")(X, d))
+    A = cka.CheckpointedAdjoint(ev.sim, cka.stepwise_functional(ev), ck.CheckpointOptions("binomial", snapshots=3))
+    assert A.plan.n_units > 1 and A.ns == 16
+    f, J = A.gradient(A.forward(d))
+    assert np.array_equal(f, f_ref.ravel())
+    assert J.shape == (ev.n_instants, d.size)
+    assert rel(J, J_ref) <= ROUND_OFF_REL
 
 
 @pytest.mark.parametrize("aggregation", [None, KS, Aggregation("pnorm", 8.0, False, "instant")],

@@ -96,28 +96,27 @@ class Forward:
 class CheckpointedAdjoint:
     """``forward(d) -> Forward`` and ``gradient(forward) -> (f, df/dd)`` of a :class:`StepwiseFunctional`
     along a checkpointed trajectory of ``sim`` (module docstring); reduced coordinates, the compiled sweep
-    (at most :data:`casmbs.design.adjoint_sweep.MAX_SEEDS` values). Every check (the options, the budget
-    against the state size, the coordinates, the number of values) runs before any build or simulation."""
+    (its seeds padded with zeros to :func:`casmbs.design.adjoint_sweep.padded_seeds` of the values). Every
+    check (the options, the budget against the state size, the coordinates) runs before any build or
+    simulation."""
 
     def __init__(self, sim, functional: StepwiseFunctional, options: CheckpointOptions):
         options.validate()
         nf = functional.n_values
-        if nf > adjoint_sweep.MAX_SEEDS:
-            raise InputError(f"solver option 'checkpoint': at most {adjoint_sweep.MAX_SEEDS} constraint values (the "
-                             f"seeds of one compiled sweep), got {nf}: aggregate them (aggregate=ks or pnorm)")
+        ns = adjoint_sweep.padded_seeds(nf)
         try:
             rc = reduced_coordinates(sim.system)
         except InputError as exc:
             raise InputError(f"solver option 'checkpoint': needs reduced coordinates (linear kinematic "
                              f"constraints): {exc}") from None
-        self.sim, self.fn, self.rc, self.nf = sim, functional, rc, nf
+        self.sim, self.fn, self.rc, self.nf, self.ns = sim, functional, rc, nf, ns
         self.N = len(sim.t) - 1
-        self.plan = plan(options, self.N, sim.layout.size * DOUBLE, 4 * rc.n_red * nf * DOUBLE)
+        self.plan = plan(options, self.N, sim.layout.size * DOUBLE, 4 * rc.n_red * ns * DOUBLE)
         self._sweeps = {}
         for j in (0, self.plan.n_units - 1):
             a, b = self.plan.unit_steps(j)
             if b - a not in self._sweeps:
-                sweep = adjoint_sweep.sweep_function(sim, rc, nf, build=True, n_steps=b - a)
+                sweep = adjoint_sweep.sweep_function(sim, rc, ns, build=True, n_steps=b - a)
                 if sweep is None:
                     raise InputError("solver option 'checkpoint': needs the compiled adjoint sweep, and no C compiler "
                                      "was found (or CASMBS_COMPILE=0)")
@@ -265,7 +264,7 @@ class CheckpointedAdjoint:
             return fwd.f, np.full((nf, d.size), np.nan)
         _, JC, Jd = self._outer(fwd.C, d)
         W = np.asarray(JC).reshape(nf, -1, self.k)         # (n_f, n_t, k): vec(C) is column-major
-        acc = {"lam": None, "g": np.zeros((d.size, nf)), "f_d": np.asarray(Jd).T.copy()}
+        acc = {"lam": None, "g": np.zeros((d.size, self.ns)), "f_d": np.asarray(Jd).T.copy()}
         acts = P.actions()
         snapshots = dict(fwd.snapshots)
         cur, end = fwd.last[0].copy(), None
@@ -298,19 +297,20 @@ class CheckpointedAdjoint:
                 if acc["lam"] is None:
                     return fwd.f, np.full((nf, d.size), np.nan)
         lam0 = np.zeros((self.sim.layout.size, nf))
-        lam0[self._rows, :] = acc["lam"]
+        lam0[self._rows, :] = acc["lam"][:, :nf]
         S0 = np.asarray(self._S0(d, snapshots[0]))
-        grad = acc["f_d"] + acc["g"] + S0.T @ lam0
+        grad = acc["f_d"] + acc["g"][:, :nf] + S0.T @ lam0
         return fwd.f, grad.T
 
     def _sweep_unit(self, X, j: int, W, d, acc: dict) -> np.ndarray:
         """The compiled sweep over unit j's states X (rows ``x_a .. x_b``), the adjoint carried in ``acc``
-        (``lam`` None after a failed sweep); returns the unit's seeds."""
-        nf, r, n = self.nf, self.rc.n_red, self.sim.system.n_dof
+        (``lam`` None after a failed sweep); returns the unit's seeds (``ns`` columns a step, the first ``nf``
+        the values', the rest zero)."""
+        nf, ns, r, n = self.nf, self.ns, self.rc.n_red, self.sim.system.n_dof
         a, b = self.plan.unit_steps(j)
         nst = b - a
         last = j == self.plan.n_units - 1
-        G = np.zeros((4 * r, nf * (nst + 1)))
+        G = np.zeros((4 * r, ns * (nst + 1)))
         cols = [(c, i) for i in range(nst + (1 if last else 0)) for c in self._columns.get(a + i, ())]
         if cols:
             Q = X[[i for _, i in cols], :n].T
@@ -318,10 +318,10 @@ class CheckpointedAdjoint:
             Wc = np.hstack([W[:, c, :].T for c, _ in cols])                     # (k, n_f per column)
             Y, Dd = (np.asarray(e) for e in self._mapped(self._seed, len(cols))(Q, T, d, Wc))
             for p, (_, i) in enumerate(cols):
-                G[:r, i * nf:(i + 1) * nf] += Y[:, p * nf:(p + 1) * nf]
+                G[:r, i * ns:i * ns + nf] += Y[:, p * nf:(p + 1) * nf]
                 acc["f_d"] += Dd[:, p * nf:(p + 1) * nf]
         if not last:
-            G[:, nst * nf:] = acc["lam"]
+            G[:, nst * ns:] = acc["lam"]
         lam0, g, st = self._sweeps[nst](X.T, G, self._t1[a:b], self._h[a:b], d, adjoint_sweep.default_options())
         if int(np.asarray(st).ravel()[3]) != 0:
             acc["lam"] = None

@@ -88,7 +88,7 @@ Gradients and aggregation (``--solver-option name=value``, nested only unless sa
 Bounded adjoint memory (:mod:`casmbs.design.checkpointing`, :mod:`casmbs.design.checkpointed_adjoint`):
 ``checkpoint`` ``off`` (default: the whole trajectory kept), ``uniform`` or ``binomial`` (revolve), with
 ``adjoint_memory_mb`` (the budget of the stored trajectory, MB) or ``checkpoints`` (snapshots); the
-discrete adjoint only, reduced coordinates and at most 8 (aggregated) constraint values.
+discrete adjoint only and reduced coordinates (more than 8 constraint values: the seeds padded to a multiple of 8).
 ``extra["checkpoint"]``: snapshots, recomputed steps, the recomputation ratio and the peak bytes stored,
 of the last gradient.
 
