@@ -3,15 +3,21 @@
 For each design mesh (``design_elements`` per link, default 2, 10, 25, 50; outer diameters only,
 wall ``wall_ratio d``) it solves Eq. (22) of problems/robot_2dof.py by the nested method with the
 hat filter of radius ``--radius`` (m, default 0.05) along each link (:mod:`casmbs.design.filters`),
-one ``casmbs solve`` per mesh in ``OUT/n<N>/`` (``--reuse`` keeps a finished ``result.json``), and
-prints the optimal mass, its change against the previous mesh, the physical (filtered) diameters
+one ``casmbs solve`` per mesh in ``OUT/n<N>/`` (``--reuse`` keeps a finished ``result.json``; the solve's
+CPU seconds and peak RSS in ``OUT/n<N>/run.json``; meshes of at least ``--compile-from`` per link run with
+``CASMBS_COMPILE=1``). After each mesh a progress line and ``OUT/table.json`` (every finished row, written
+atomically: an interrupt keeps the finished meshes). At the end it prints the optimal mass, its change against the previous mesh, the physical (filtered) diameters
 at the roots and ends of the links, iterations, simulations and wall time; the figure
 ``OUT/diameters.png`` draws the physical diameter along each link for every mesh
 (:func:`casmbs.report.design_plots.plot_section_profiles`). With the filter, meshes whose spacing
 (0.6 m / N) is at least the radius see the identity (unfiltered element-wise designs).
 
     PYTHONPATH=$PWD python scripts/bench_design_mesh.py [--sizes 2,10,25,50] [--radius 0.05] \\
-        [--formulation eq22] [--solver-option k=v ...] [--small] [--reuse] --out runs/mesh
+        [--formulation eq22] [--solver-option k=v ...] [--small] [--reuse] [--compile-from 250] --out runs/mesh
+
+Above 8 constraint values per gradient and about 50 design elements per link give ``--solver-option
+checkpoint=uniform --solver-option adjoint_memory_mb=300``: the stored trajectory's seeds (4 r x 72 x 1321
+numbers; the process took 7.6 GB at 50 per link in its first gradient without checkpointing).
 
 Measured (2026-12-24, 2 cores shared by 8 engineers, load 13-20, so the wall times are 5-10x those of a quiet
 machine; the full grid with ``CASMBS_COMPILE=1``; ``--sizes 2,10,25`` and ``--small --sizes 2,10,25,50``)::

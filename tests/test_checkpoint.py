@@ -260,3 +260,23 @@ def test_stepwise_functional_of_member_aggregates(robot):
     got = np.asarray(fn.outer(C, d)).ravel()
     assert got.shape == (3,)
     assert np.array_equal(got, np.asarray(ev.from_trajectory(X, d)).ravel())
+
+
+def test_kkt_check_takes_the_checkpointed_adjoint_above_its_seed_memory(robot, monkeypatch):
+    """Above DENSE_MAX_DESIGN variables with fewer values than variables the KKT check takes the discrete
+    adjoint; when its stored seeds exceed KKT_STORED_SEEDS_MAX_MB (9 GB at 500 design elements per link) the
+    checkpointed one, with the same gradients to round-off (here both limits lowered: 20 variables, 11
+    values, the SMALL robot)."""
+    from casmbs.design import optimality
+    pb = robot.build(**robot.SMALL, design_elements=10)
+    d = 0.8 * pb.design0
+    monkeypatch.setattr(optimality, "DENSE_MAX_DESIGN", 10)
+    reports = {}
+    for name, limit in (("stored", 1e9), ("checkpointed", 0.0)):
+        monkeypatch.setattr(optimality, "KKT_STORED_SEEDS_MAX_MB", limit, raising=False)
+        reports[name] = optimality.kkt_check(pb, "eq22", d)
+    assert "checkpointed discrete adjoint" in reports["checkpointed"]["gradients"]
+    assert "checkpointed" not in reports["stored"]["gradients"]
+    a, b = (np.array(reports[k]["at_own_max"]["active_gradients_m_per_m"]) for k in ("checkpointed", "stored"))
+    assert a.shape == b.shape and a.size > 0
+    assert rel(a, b) <= 1e-10

@@ -71,6 +71,11 @@ AD_MAX_DESIGN = 8
 NNLS_OPTIMALITY = 1e-6  # relative violation of the NNLS optimality conditions accepted as solved
 # above this many design variables the bound multipliers are eliminated (no matrix of the design's size squared)
 DENSE_MAX_DESIGN = 200
+# the discrete adjoint's seeds on the stored trajectory (layout size x padded values x steps, dense) above
+# this many MB: the checkpointed adjoint instead, at KKT_CHECKPOINT_MB (the robot at 500 design elements per
+# link, Eq. 22's 67 values: 9 GB of seeds, twice)
+KKT_STORED_SEEDS_MAX_MB = 500.0
+KKT_CHECKPOINT_MB = 300.0
 
 
 def nnls_solve(A, b, tol: float | None = None, max_iter: int | None = None) -> tuple:
@@ -345,6 +350,19 @@ def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
         return C, J2 / (2 * C[:, None])
 
 
+def stored_seed_mb(ev) -> float:
+    """MB of the stored-trajectory discrete adjoint's seeds for ``ev`` (a ConstraintSensitivities): the
+    reverse mode's adjoint of the packed trajectory, layout size x padded values x (N + 1) doubles."""
+    from .adjoint_sweep import padded_seeds
+    return ev.sim.layout.size * padded_seeds(ev.n_instants) * len(ev.sim.t) * 8 / 1e6
+
+
+def _checkpointed(ev):
+    from .checkpointed_adjoint import CheckpointedConstraint
+    from .checkpointing import CheckpointOptions
+    return CheckpointedConstraint(ev, CheckpointOptions("uniform", memory_mb=KKT_CHECKPOINT_MB))
+
+
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
               bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None,
               ffr_basis: str = "fixed") -> dict:
@@ -376,10 +394,13 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         from .sensitivities import evaluator
         ev = evaluator(problem, formulation)
         adjoint = d.size > DENSE_MAX_DESIGN and ev.n_instants < d.size
+        way = "discrete adjoint" if adjoint else "forward sensitivities"
+        if adjoint and stored_seed_mb(ev) > KKT_STORED_SEEDS_MAX_MB:
+            ev = _checkpointed(ev)
+            way = f"checkpointed discrete adjoint (uniform, {KKT_CHECKPOINT_MB:g} MB)"
         c, Jc = ev.values_and_jacobian(d, "discrete_adjoint" if adjoint else "forward")
         C, J = np.abs(c), Jc * np.sign(c)[:, None]          # |c| and its gradient, as sqrt(c^2) by AD
-        gradients = (f"exact ({'discrete adjoint' if adjoint else 'forward sensitivities'} along the simulation, "
-                     "casmbs.design.sensitivities)")
+        gradients = f"exact ({way} along the simulation, casmbs.design.sensitivities)"
     else:
         C, J = _ad_values_and_gradients(problem, formulation, sim, d)
         gradients = "exact (CasADi AD through the simulation, static start and every Newton step)"
