@@ -154,21 +154,23 @@ def test_budget_too_small_fails_before_any_build(ks, monkeypatch):
     assert ev.counts["simulations"] == 0
 
 
+@pytest.mark.slow      # 12 s CPU with a cold compile cache: two sweeps of 16 seeds compiled
 def test_more_values_than_one_product(ks):
     """Eq. (22) at its 11 instants, more values than one reverse product takes (MAX_SEEDS = 8): the seeds
-    padded to 16, the checkpointed gradient equals the stored compiled sweep's to round-off (before the
-    padding, the checkpoint option refused more than 8 values)."""
+    padded to 16, the checkpointed gradient equals the stored trajectory's (the mapaccum sweep, another
+    implementation of the same equations: measured 8.3e-13 relative) (before the padding, the checkpoint
+    option refused more than 8 values)."""
     ev = ConstraintSensitivities(ks[0].problem, "eq22", sim=ks[0].sim)       # the measure at 11 instants
     d, X = ks[1], ks[2]
     assert ev.n_instants > adjoint_sweep.MAX_SEEDS
     f_ref, J_ref = (np.asarray(e) for e in adjoint.adjoint_function(ev.sim, ev.from_trajectory,
-                                                                    sweep="compiled")(X, d))
+                                                                    sweep="mapaccum")(X, d))
     A = cka.CheckpointedAdjoint(ev.sim, cka.stepwise_functional(ev), ck.CheckpointOptions("binomial", snapshots=3))
     assert A.plan.n_units > 1 and A.ns == 16
     f, J = A.gradient(A.forward(d))
     assert np.array_equal(f, f_ref.ravel())
     assert J.shape == (ev.n_instants, d.size)
-    assert rel(J, J_ref) <= ROUND_OFF_REL
+    assert rel(J, J_ref) <= 1e-11
 
 
 @pytest.mark.parametrize("aggregation", [None, KS, Aggregation("pnorm", 8.0, False, "instant")],
@@ -262,15 +264,16 @@ def test_stepwise_functional_of_member_aggregates(robot):
     assert np.array_equal(got, np.asarray(ev.from_trajectory(X, d)).ravel())
 
 
+@pytest.mark.slow      # 11 s CPU, mostly compiling three sweeps
 def test_kkt_check_takes_the_checkpointed_adjoint_above_its_seed_memory(robot, monkeypatch):
     """Above DENSE_MAX_DESIGN variables with fewer values than variables the KKT check takes the discrete
     adjoint; when its stored seeds exceed KKT_STORED_SEEDS_MAX_MB (9 GB at 500 design elements per link) the
-    checkpointed one, with the same gradients to round-off (here both limits lowered: 20 variables, 11
+    checkpointed one, with the same gradients to round-off (here both limits lowered: 12 variables, 11
     values, the SMALL robot)."""
     from casmbs.design import optimality
-    pb = robot.build(**robot.SMALL, design_elements=10)
+    pb = robot.build(**robot.SMALL, design_elements=6)
     d = 0.8 * pb.design0
-    monkeypatch.setattr(optimality, "DENSE_MAX_DESIGN", 10)
+    monkeypatch.setattr(optimality, "DENSE_MAX_DESIGN", 10)      # the adjoint: 12 variables, 11 values
     reports = {}
     for name, limit in (("stored", 1e9), ("checkpointed", 0.0)):
         monkeypatch.setattr(optimality, "KKT_STORED_SEEDS_MAX_MB", limit, raising=False)
