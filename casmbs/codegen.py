@@ -395,6 +395,23 @@ def _generate(functions, jacobian: tuple, custom: dict, name: str) -> str:
     return cg.dump()
 
 
+def run_compiler(cmd: list, timeout: float) -> subprocess.CompletedProcess:
+    """``cmd`` in a process group of its own, its output captured; on a timeout (``TimeoutExpired``) or an
+    interrupt the whole group is killed: ``cc`` alone would leave its ``cc1`` running (an orphan that kept
+    2.4 GB and a core after a 1800 s timeout on 54 MB of C)."""
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    try:
+        out, err = proc.communicate(timeout=timeout)
+    except BaseException:
+        try:
+            os.killpg(proc.pid, 9)
+        except ProcessLookupError:
+            pass
+        proc.communicate()
+        raise
+    return subprocess.CompletedProcess(cmd, proc.returncode, out, err)
+
+
 def _build_library(cc: str, flags: tuple, source: str, folder: Path, stem: str, path: Path) -> str:
     """Compile ``source`` and move the library and its checksum record to ``path`` atomically (temporary
     files in ``folder``, removed whatever happens); '' on success, else why it failed."""
@@ -410,7 +427,7 @@ def _build_library(cc: str, flags: tuple, source: str, folder: Path, stem: str, 
         cmd = [cc, *flags, "-fPIC", "-shared", c_file, "-o", so_tmp, "-lm"]
         log.info("compiling %s (%.1f MB of C): %s", stem, len(source) / 1e6, " ".join(cmd))
         try:
-            out = subprocess.run(cmd, capture_output=True, text=True, timeout=COMPILE_TIMEOUT_S)
+            out = run_compiler(cmd, COMPILE_TIMEOUT_S)
         except (OSError, subprocess.SubprocessError) as exc:
             return f"{stem}: compiler {cc} failed to run ({exc})"
         if out.returncode != 0:

@@ -257,3 +257,30 @@ def test_element_mapped_sensitivity_kernels_equal_the_expanded_ones(small, monke
     scale = np.abs(J["sx"]).max()
     assert scale > 0
     np.testing.assert_allclose(J["mx"], J["sx"], rtol=0, atol=DERIVATIVE_RTOL * scale)
+
+
+def test_compiler_timeout_kills_the_whole_process_group(tmp_path):
+    """A compiler that outlives the timeout is killed with its children (``cc`` runs ``cc1`` as a child:
+    killing ``cc`` alone left ``cc1`` running, reparented to init)."""
+    import os
+    import subprocess
+    import time
+    from casmbs.codegen import run_compiler
+    child_pid = tmp_path / "child.pid"
+    fake = tmp_path / "fake_cc"
+    fake.write_text(f"#!/bin/sh\nsleep 60 &\necho $! > {child_pid}\nwait\n")
+    fake.chmod(0o755)
+    with pytest.raises(subprocess.TimeoutExpired):
+        run_compiler([str(fake)], timeout=1.0)
+    pid = int(child_pid.read_text())
+    for _ in range(50):                 # SIGKILL delivered; the orphan is reaped by init
+        try:
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            break
+        time.sleep(0.1)
+    else:
+        os.kill(pid, 9)
+        pytest.fail(f"the compiler's child {pid} outlived the timeout")
+    out = run_compiler(["/bin/sh", "-c", "echo ok; exit 3"], timeout=30.0)
+    assert (out.returncode, out.stdout) == (3, "ok\n")
