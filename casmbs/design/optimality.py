@@ -60,17 +60,18 @@ import casadi as ca
 import numpy as np
 
 from .formulation import resolve
+from .kkt_gradients import (AD_MAX_DESIGN, DENSE_MAX_DESIGN, KKT_CHECKPOINT_MB, KKT_STORED_SEEDS_MAX_MB,  # noqa: F401
+                            MAX_CANDIDATE_ROWS, ad_values_and_gradients, candidate_rows, constraint_gradients,
+                            rows_only_check, stored_seed_mb)
+
 from ..errors import InputError
+
+_ad_values_and_gradients = ad_values_and_gradients     # the name before casmbs.design.kkt_gradients
 
 ACTIVE_RTOL = 1e-3      # without the driver's multipliers, an instant is active within 0.1 % of the limit
 MULTIPLIER_RTOL = 1e-6  # a driver multiplier above this fraction of the largest marks an active instant
 BOUND_TOL_M = 1e-6      # a diameter is on its bound within 1 micrometre
-# above this many design variables the gradients come from the forward sensitivities: CasADi AD through
-# every rootfinder took 17 s to build and evaluate for the robot's 40 variables, the forward 0.5 s
-AD_MAX_DESIGN = 8
 NNLS_OPTIMALITY = 1e-6  # relative violation of the NNLS optimality conditions accepted as solved
-# above this many design variables the bound multipliers are eliminated (no matrix of the design's size squared)
-DENSE_MAX_DESIGN = 200
 
 
 def nnls_solve(A, b, tol: float | None = None, max_iter: int | None = None) -> tuple:
@@ -333,58 +334,6 @@ def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instan
     return out
 
 
-def _ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
-    """(|c|, d|c|/dd) at the instants by CasADi AD of the squared measure through the simulation."""
-    from .responses import constraint_function
-
-    dm = ca.MX.sym("d", d.size)
-    c2 = constraint_function(problem, formulation, sim, squared=True)(dm)
-    C2, J2 = (np.asarray(a) for a in ca.Function("constraint_jacobian", [dm], [c2, ca.jacobian(c2, dm)])(d))
-    C = np.sqrt(np.maximum(C2.ravel(), 0.0))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return C, J2 / (2 * C[:, None])
-
-
-#: candidate active values whose gradients the large check takes (the seeds of one compiled adjoint sweep)
-MAX_CANDIDATE_ROWS = 8
-
-
-def _rows_only(problem, formulation, d) -> bool:
-    """Whether the check takes the gradients of the candidate active values only: more constraint values
-    than design variables (a dense Jacobian of every value would be n_values x n_design: 134,067 x 2,000,
-    2.1 GB, for the robot's stresses at 500 design elements per link)."""
-    form = resolve(problem, formulation)
-    return len(form.instants) * problem.measure_size(formulation) > d.size
-
-
-def candidate_rows(problem, formulation, d, limit: float, active_rtol: float = ACTIVE_RTOL) -> tuple:
-    """(|c| at the candidate rows, their gradients (k, n_design), the rows (indices into every value)): the
-    values within ``active_rtol`` of the limit or of their own maximum (the windows of
-    :func:`stationarity_report`), at most :data:`MAX_CANDIDATE_ROWS` of them (the largest), by the discrete
-    adjoint along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`: memory bounded,
-    one sweep of ``k`` seeds). Every value's multiplier outside these rows is zero by construction, so the
-    active sets of the report are those of the full check (up to the cap)."""
-    import casadi as ca
-    from .checkpointed_adjoint import CheckpointedAdjoint, StepwiseFunctional, stepwise_functional
-    from .checkpointing import CheckpointOptions
-    from .sensitivities import evaluator
-
-    ev = evaluator(problem, formulation)
-    c_all = ev.values(d)
-    a = np.abs(c_all)
-    window = (a >= limit * (1 - active_rtol)) | (a >= a.max() * (1 - active_rtol))
-    rows = np.flatnonzero(window)
-    rows = np.sort(rows[np.argsort(-a[rows], kind="stable")][:MAX_CANDIDATE_ROWS])
-    fn = stepwise_functional(ev)
-    Cs, ds = ca.MX.sym("C", fn.measure.size1_out(0), len(fn.times)), ca.MX.sym("d", d.size)
-    pick = ca.Function("kkt_candidate_rows", [Cs, ds], [ca.vec(Cs)[rows.tolist()]])   # instant-major rows
-    adj = CheckpointedAdjoint(ev.sim, StepwiseFunctional(fn.measure, fn.indices, fn.times, pick),
-                              CheckpointOptions("binomial"))
-    c, J = adj.gradient(adj.forward(d))
-    c = np.asarray(c).ravel()
-    return np.abs(c), np.asarray(J) * np.sign(c)[:, None], rows
-
-
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
               bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None,
               ffr_basis: str = "fixed") -> dict:
@@ -402,8 +351,7 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     if not 0 < active_rtol < 1:
         raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
     form = resolve(problem, formulation)
-    rows = None             # all values; else the candidate rows of candidate_rows
-    rows_only = d.size > DENSE_MAX_DESIGN and _rows_only(problem, formulation, d) and not (
+    rows_only = d.size > DENSE_MAX_DESIGN and rows_only_check(problem, formulation, d) and not (
         ffr_basis == "follow" and problem.model.ffr_bodies)
     if sim is None and not rows_only:       # the large check runs on the evaluator's simulator
         sim = simulator_for(problem, formulation)
@@ -414,26 +362,8 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
         sim = evaluator(problem, formulation).sim
     mass = sim.system.objective          # the declared objective (default: the designable mass)
     grad_mass = ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])
-    if ffr_basis == "follow" and problem.model.ffr_bodies:
-        from .basis_following import FollowingBasis
-        C, J = FollowingBasis(problem, formulation).values_and_jacobian(d, "forward")
-        C, J = np.abs(C), J * np.sign(C)[:, None]
-        gradients = "exact, through the reduction (the bases following the design; forward sensitivities)"
-    elif rows_only:
-        C, J, rows = candidate_rows(problem, formulation, d, form.limit, active_rtol)
-        gradients = (f"exact (discrete adjoint along a checkpointed trajectory) of the {len(rows)} candidate active "
-                     f"values only (casmbs.design.optimality.candidate_rows)")
-    elif d.size > AD_MAX_DESIGN:
-        from .sensitivities import evaluator
-        ev = evaluator(problem, formulation)
-        adjoint = d.size > DENSE_MAX_DESIGN and ev.n_instants < d.size
-        c, Jc = ev.values_and_jacobian(d, "discrete_adjoint" if adjoint else "forward")
-        C, J = np.abs(c), Jc * np.sign(c)[:, None]          # |c| and its gradient, as sqrt(c^2) by AD
-        gradients = (f"exact ({'discrete adjoint' if adjoint else 'forward sensitivities'} along the simulation, "
-                     "casmbs.design.sensitivities)")
-    else:
-        C, J = _ad_values_and_gradients(problem, formulation, sim, d)
-        gradients = "exact (CasADi AD through the simulation, static start and every Newton step)"
+    C, J, rows, gradients = constraint_gradients(problem, formulation, d, sim, form, rows_only, ffr_basis,
+                                                 active_rtol)
     if np.any(C <= 0):
         raise InputError(f"kkt check: zero deflection at some instant of {str(formulation)!r}; its gradient is undefined")
     gm = np.asarray(grad_mass(d)).ravel()

@@ -1,0 +1,121 @@
+"""The constraint values and their gradients for the KKT check (:func:`casmbs.design.optimality.kkt_check`),
+by the design's size: CasADi AD through every rootfinder (at most :data:`AD_MAX_DESIGN` variables), the
+forward sensitivities or the discrete adjoint along the simulation (above :data:`DENSE_MAX_DESIGN` with fewer
+values than variables; checkpointed when the stored trajectory's seeds would pass
+:data:`KKT_STORED_SEEDS_MAX_MB`), the candidate active rows only when there are more values than variables
+(a dense Jacobian of every value would be n_values x n_design), and through the reduction when FFR bases
+follow the design."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+
+from .formulation import resolve
+
+# above this many design variables the gradients come from the forward sensitivities: CasADi AD through
+# every rootfinder took 17 s to build and evaluate for the robot's 40 variables, the forward 0.5 s
+AD_MAX_DESIGN = 8
+# above this many design variables the bound multipliers are eliminated (no matrix of the design's size squared)
+DENSE_MAX_DESIGN = 200
+# the discrete adjoint's seeds on the stored trajectory (layout size x padded values x steps, dense) above
+# this many MB: the checkpointed adjoint instead, at KKT_CHECKPOINT_MB (the robot at 500 design elements per
+# link, Eq. 22's 67 values: 9 GB of seeds, twice)
+KKT_STORED_SEEDS_MAX_MB = 500.0
+KKT_CHECKPOINT_MB = 300.0
+
+
+def ad_values_and_gradients(problem, formulation: str, sim, d) -> tuple:
+    """(|c|, d|c|/dd) at the instants by CasADi AD of the squared measure through the simulation."""
+    from .responses import constraint_function
+
+    dm = ca.MX.sym("d", d.size)
+    c2 = constraint_function(problem, formulation, sim, squared=True)(dm)
+    C2, J2 = (np.asarray(a) for a in ca.Function("constraint_jacobian", [dm], [c2, ca.jacobian(c2, dm)])(d))
+    C = np.sqrt(np.maximum(C2.ravel(), 0.0))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return C, J2 / (2 * C[:, None])
+
+
+#: candidate active values whose gradients the large check takes (the seeds of one compiled adjoint sweep)
+MAX_CANDIDATE_ROWS = 8
+
+
+def rows_only_check(problem, formulation, d) -> bool:
+    """Whether the check takes the gradients of the candidate active values only: more constraint values
+    than design variables (a dense Jacobian of every value would be n_values x n_design: 134,067 x 2,000,
+    2.1 GB, for the robot's stresses at 500 design elements per link)."""
+    form = resolve(problem, formulation)
+    return len(form.instants) * problem.measure_size(formulation) > d.size
+
+
+def candidate_rows(problem, formulation, d, limit: float, active_rtol: float) -> tuple:
+    """(|c| at the candidate rows, their gradients (k, n_design), the rows (indices into every value)): the
+    values within ``active_rtol`` of the limit or of their own maximum (the windows of
+    :func:`stationarity_report`), at most :data:`MAX_CANDIDATE_ROWS` of them (the largest), by the discrete
+    adjoint along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`: memory bounded,
+    one sweep of ``k`` seeds). Every value's multiplier outside these rows is zero by construction, so the
+    active sets of the report are those of the full check (up to the cap)."""
+    import casadi as ca
+    from .checkpointed_adjoint import CheckpointedAdjoint, StepwiseFunctional, stepwise_functional
+    from .checkpointing import CheckpointOptions
+    from .sensitivities import evaluator
+
+    ev = evaluator(problem, formulation)
+    c_all = ev.values(d)
+    a = np.abs(c_all)
+    window = (a >= limit * (1 - active_rtol)) | (a >= a.max() * (1 - active_rtol))
+    rows = np.flatnonzero(window)
+    rows = np.sort(rows[np.argsort(-a[rows], kind="stable")][:MAX_CANDIDATE_ROWS])
+    fn = stepwise_functional(ev)
+    Cs, ds = ca.MX.sym("C", fn.measure.size1_out(0), len(fn.times)), ca.MX.sym("d", d.size)
+    pick = ca.Function("kkt_candidate_rows", [Cs, ds], [ca.vec(Cs)[rows.tolist()]])   # instant-major rows
+    adj = CheckpointedAdjoint(ev.sim, StepwiseFunctional(fn.measure, fn.indices, fn.times, pick),
+                              CheckpointOptions("binomial"))
+    c, J = adj.gradient(adj.forward(d))
+    c = np.asarray(c).ravel()
+    return np.abs(c), np.asarray(J) * np.sign(c)[:, None], rows
+
+
+def stored_seed_mb(ev) -> float:
+    """MB of the stored-trajectory discrete adjoint's seeds for ``ev`` (a ConstraintSensitivities): the
+    reverse mode's adjoint of the packed trajectory, layout size x padded values x (N + 1) doubles."""
+    from .adjoint_sweep import padded_seeds
+    return ev.sim.layout.size * padded_seeds(ev.n_instants) * len(ev.sim.t) * 8 / 1e6
+
+
+def _checkpointed(ev):
+    from .checkpointed_adjoint import CheckpointedConstraint
+    from .checkpointing import CheckpointOptions
+    return CheckpointedConstraint(ev, CheckpointOptions("uniform", memory_mb=KKT_CHECKPOINT_MB))
+
+
+def constraint_gradients(problem, formulation, d, sim, form, rows_only: bool, ffr_basis: str,
+                         active_rtol: float) -> tuple:
+    """(|c|, d|c|/dd, rows, how) for the KKT check at ``d``: ``rows`` the candidate rows of
+    :func:`candidate_rows` (``rows_only``) or None (every value); the route by the design's size (the
+    module docstring), ``how`` its one-line description for the report."""
+    rows = None
+    if ffr_basis == "follow" and problem.model.ffr_bodies:
+        from .basis_following import FollowingBasis
+        C, J = FollowingBasis(problem, formulation).values_and_jacobian(d, "forward")
+        C, J = np.abs(C), J * np.sign(C)[:, None]
+        gradients = "exact, through the reduction (the bases following the design; forward sensitivities)"
+    elif rows_only:
+        C, J, rows = candidate_rows(problem, formulation, d, form.limit, active_rtol)
+        gradients = (f"exact (discrete adjoint along a checkpointed trajectory) of the {len(rows)} candidate active "
+                     f"values only (casmbs.design.optimality.candidate_rows)")
+    elif d.size > AD_MAX_DESIGN:
+        from .sensitivities import evaluator
+        ev = evaluator(problem, formulation)
+        adjoint = d.size > DENSE_MAX_DESIGN and ev.n_instants < d.size
+        way = "discrete adjoint" if adjoint else "forward sensitivities"
+        if adjoint and stored_seed_mb(ev) > KKT_STORED_SEEDS_MAX_MB:
+            ev = _checkpointed(ev)
+            way = f"checkpointed discrete adjoint (uniform, {KKT_CHECKPOINT_MB:g} MB)"
+        c, Jc = ev.values_and_jacobian(d, "discrete_adjoint" if adjoint else "forward")
+        C, J = np.abs(c), Jc * np.sign(c)[:, None]          # |c| and its gradient, as sqrt(c^2) by AD
+        gradients = f"exact ({way} along the simulation, casmbs.design.sensitivities)"
+    else:
+        C, J = ad_values_and_gradients(problem, formulation, sim, d)
+        gradients = "exact (CasADi AD through the simulation, static start and every Newton step)"
+    return C, J, rows, gradients
