@@ -270,13 +270,14 @@ def test_kkt_check_takes_the_checkpointed_adjoint_above_its_seed_memory(robot, m
     adjoint; when its stored seeds exceed KKT_STORED_SEEDS_MAX_MB (9 GB at 500 design elements per link) the
     checkpointed one, with the same gradients to round-off (here both limits lowered: 12 variables, 11
     values, the SMALL robot)."""
-    from casmbs.design import optimality
+    from casmbs.design import kkt_gradients, optimality
     pb = robot.build(**robot.SMALL, design_elements=6)
     d = 0.8 * pb.design0
-    monkeypatch.setattr(optimality, "DENSE_MAX_DESIGN", 10)      # the adjoint: 12 variables, 11 values
+    for module in (optimality, kkt_gradients):     # kkt_check's test and the gradients' route
+        monkeypatch.setattr(module, "DENSE_MAX_DESIGN", 10)      # the adjoint: 12 variables, 11 values
     reports = {}
     for name, limit in (("stored", 1e9), ("checkpointed", 0.0)):
-        monkeypatch.setattr(optimality, "KKT_STORED_SEEDS_MAX_MB", limit, raising=False)
+        monkeypatch.setattr(kkt_gradients, "KKT_STORED_SEEDS_MAX_MB", limit)
         reports[name] = optimality.kkt_check(pb, "eq22", d)
     assert "checkpointed discrete adjoint" in reports["checkpointed"]["gradients"]
     assert "checkpointed" not in reports["stored"]["gradients"]

@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casmbs.design import optimality
+from casmbs.design import kkt_gradients, optimality
 
 
 @pytest.fixture(scope="module")
@@ -24,12 +24,13 @@ def stress16(robot):
 def test_candidate_rows_give_the_full_report(stress16, monkeypatch):
     pb = stress16
     d = pb.design0 * np.linspace(0.8, 1.0, pb.design0.size)
-    monkeypatch.setattr(optimality, "DENSE_MAX_DESIGN", 2)
-    monkeypatch.setattr(optimality, "AD_MAX_DESIGN", 1)
+    for module in (optimality, kkt_gradients):        # kkt_check's test and the gradients' route
+        monkeypatch.setattr(module, "DENSE_MAX_DESIGN", 2)
+        monkeypatch.setattr(module, "AD_MAX_DESIGN", 1)
     rows_report = optimality.kkt_check(pb, "eq22_stress", d)
     assert "candidate_rows" in rows_report and 0 < len(rows_report["candidate_rows"]) <= optimality.MAX_CANDIDATE_ROWS
     assert "candidate active values only" in rows_report["gradients"]
-    monkeypatch.setattr(optimality, "_rows_only", lambda *a: False)
+    monkeypatch.setattr(optimality, "rows_only_check", lambda *a: False)
     full = optimality.kkt_check(pb, "eq22_stress", d)
     assert "candidate_rows" not in full and "forward sensitivities" in full["gradients"]
     for key in ("mass_kg", "max_constraint", "max_constraint_time_s", "stationarity"):
