@@ -2,7 +2,7 @@
 
     python scripts/bench_starts.py [--problems robot-eq22,robot-eq23,four_bar-midpoints] [--starts 16]
                                    [--seed 15] [--methods nested[,simultaneous,eqsl]] [--small]
-                                   [--solver-option NAME=VALUE ...] [--json out.json]
+                                   [--solver-option NAME=VALUE ...] [--json out.json]  (rows written after each start)
     python scripts/bench_starts.py --summary out.json [more.json ...]     (the summary of saved rows)
 
 Starts: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``, seed ``--seed``, default 15)
@@ -37,8 +37,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = {"robot-eq22": ("robot_2dof.py", "eq22"), "robot-eq23": ("robot_2dof.py", "eq23"),
             "four_bar-midpoints": ("four_bar.py", "midpoints"),
-            "slider_crank-stress": ("slider_crank.py", "stress")}
+            "slider_crank-stress": ("slider_crank.py", "stress"),
+            "slider_crank-mid_deflection": ("slider_crank.py", "mid_deflection"),
+            "slider_crank-combined": ("slider_crank.py", "combined"),
+            "luffing_boom-tip": ("luffing_boom.py", "tip")}
 KKT_TOL, FEAS_REL = 1e-4, 1.001
+#: per pass of an EQSL run, kept in the --json rows (why a start took the simulations it took)
+PASS_KEYS = ("iteration", "phase", "mass_kg", "max_constraint_mm", "max_constraint", "eq19", "static_limit_mm",
+             "design_mm")
 #: methods whose success is a feasible fixed point, not an optimum: judged without the KKT residual
 FIXED_POINT_METHODS = ("eqsl",)
 
@@ -123,8 +129,12 @@ def main(argv=None) -> int:
                            max_mm=r.max_constraint_mm, iterations=r.iterations,
                            simulations=r.dynamic_simulations, wall_s=wall,
                            restorations=r.extra.get("restorations"),
-                           gap_rel=(r.extra.get("certificate") or {}).get("mass_gap_rel"), **v)
+                           gap_rel=(r.extra.get("certificate") or {}).get("mass_gap_rel"),
+                           passes=[{k: h[k] for k in PASS_KEYS if k in h} for h in r.history],
+                           fallback_cycles=[f["cycle"] for f in r.extra.get("static_fallbacks") or []], **v)
                 rows.append(row)
+                if args.json:       # after every start: a long run's rows survive an interruption
+                    Path(args.json).write_text(json.dumps(rows, indent=1))
                 kkt_text = "n/a" if v["kkt"] is None else f"{v['kkt']:.1e}"
                 gap = row["gap_rel"]
                 print(f"  {method:12s} start {k:2d} {np.round(row['start_mm'], 1).tolist()} -> "
@@ -138,8 +148,6 @@ def main(argv=None) -> int:
                     print(f"    reported success, {why}: {r.message}", flush=True)
                 if not r.success:
                     print(f"    {r.message[:300]}", flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
     summary(rows)
     return 0
 

@@ -81,3 +81,52 @@ def test_eqsl_from_the_far_start_ends_feasible_near_the_nested_optimum(crank):
     assert res.success and res.extra["static_fallbacks"]
     assert res.history[-1]["max_constraint_mm"] <= 1000.0 * (1 + 1e-3)
     assert res.mass_kg == pytest.approx(0.21964, rel=0.02)       # nested, full grid (docs/results.md)
+
+
+# -- the recovery after a fallback: one Aitken extrapolation (casmbs.methods.eqsl.recovery) ------------------------
+
+def test_aitken_lands_on_the_fixed_point_of_a_linear_contraction():
+    """x_k+1 = x* + rho (x_k - x*): from three iterates the extrapolation is x* (closed form), for any rho."""
+    from casmbs.methods.eqsl.recovery import aitken
+    x_star, lo, up = np.array([11.7, 11.6]), np.full(2, 3.0), np.full(2, 20.0)
+    for rho in (0.2, 0.45, 0.7):
+        x1 = np.array([20.0, 20.0])
+        x2 = x_star + rho * (x1 - x_star)
+        x3 = x_star + rho * (x2 - x_star)
+        x_new, rho_est, cosine = aitken(x1, x2, x3, lo, up)
+        np.testing.assert_allclose(x_new, x_star, rtol=0, atol=1e-12)
+        assert rho_est == pytest.approx(rho, rel=1e-12) and cosine == pytest.approx(1.0)
+
+
+def test_aitken_refuses_oscillating_or_slow_sequences_and_keeps_the_bounds():
+    from casmbs.methods.eqsl.recovery import RHO_MAX, aitken
+    lo, up = np.full(2, 3.0), np.full(2, 20.0)
+    x1, x2 = np.array([20.0, 20.0]), np.array([15.0, 15.0])
+    assert aitken(x1, x2, np.array([16.0, 16.0]), lo, up)[0] is None          # the step turned back
+    assert aitken(x1, x2, x2 + (RHO_MAX + 0.05) * (x2 - x1), lo, up)[0] is None   # too slow to extrapolate
+    assert aitken(x1, x2, x2, lo, up)[0] is None                                 # no second step
+    x_new, _, _ = aitken(x1, x2, np.array([10.0, 10.0]), lo, up)                # rho = 1: refused as well
+    assert x_new is None
+    x_new, _, _ = aitken(np.array([20.0, 20.0]), np.array([10.0, 10.0]), np.array([5.0, 5.0]), lo, up)
+    np.testing.assert_allclose(x_new, lo)                                       # x* = 0 clipped to the bounds
+
+
+def test_the_cycle_extrapolates_the_third_design_after_a_fallback(crank, pass0):
+    """The designs the cycle passes on after a fallback: the least-excess one, the next static solution, then
+    the third replaced by its extrapolation (the SMALL start-0 sequence, mm); without a fallback, none."""
+    from types import SimpleNamespace
+    run, _ = pass0
+    seq = [np.array([20.0, 20.0]), np.array([15.385, 15.206]), np.array([13.433, 13.287]), np.array([12.5, 12.4])]
+    sols = [SimpleNamespace(design=x * 1e-3) for x in seq]
+    run.recovery.designs, run.recovery.taken = None, []
+    run.feas.phase = "cycle"
+    assert np.allclose(run._next_design({}, sols[1]), sols[1].design)           # no fallback before: plain
+    assert np.allclose(run._next_design({"static_fallback": "..."}, sols[0]), sols[0].design)
+    assert np.allclose(run._next_design({}, sols[1]), sols[1].design)
+    rec = {}
+    d3 = run._next_design(rec, sols[2])
+    # rho = 0.411 from the two steps: 13.43 -> 12.07 mm (the fixed point is 11.73 mm; plain: 12.50 next)
+    np.testing.assert_allclose(d3 / 1e-3, [12.07, 11.95], atol=0.01)
+    assert rec["recovery"]["taken"] and rec["recovery"]["rho"] == pytest.approx(0.411, abs=1e-3)
+    assert np.allclose(run._next_design({}, sols[3]), sols[3].design)           # once per fallback
+    assert [r["taken"] for r in run.recovery.record()["extrapolations"]] == [True]

@@ -26,6 +26,10 @@ reduced problem (:mod:`casmbs.methods.eqsl.static_adjoint`); when that too misse
 its last iterate, the least excess MMA's elastic subproblem found, is the next design, and
 the next pass simulates it under fresh ESLs. History entries carry ``static_fallback``, the
 result ``extra["static_fallbacks"]``; ``off`` stops the cycle there (the former behaviour).
+Its recovery (part of ``static_fallback=on``): the third design after a fallback
+is replaced by the Aitken extrapolation of the two plain steps since (the least-excess design is
+typically the upper bounds, from where the plain cycle contracts by about 1/2 per cycle;
+:mod:`casmbs.methods.eqsl.recovery`), ``extra["fallback_recovery"]``.
 
 Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
 the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
@@ -77,6 +81,7 @@ from . import per_body as esl
 from . import system_level as esl_system
 from .certificate import certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
+from .recovery import Recovery
 from .static_adjoint import choose_driver
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
 from ...fem.assembly import assemble
@@ -161,6 +166,7 @@ class _CycleRun:
         self.form = resolve(problem, formulation)
         self.cycles, self.eq19s, self.g_prev, self.d_prev = [], [], None, None
         self.feas = FeasibleEnd(self.form.limit, opts)
+        self.recovery = Recovery(opts["static_fallback"] == "on", problem.lower, problem.upper)
         self.fixed_point_msg = ""
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
@@ -220,13 +226,31 @@ class _CycleRun:
             rec, cases = self._record(it, traj, d)
             limit_k = self._verdict(rec)
             sol = None if self.status else self._static_step(rec, cases, limit_k, it)
+            d_next = None if sol is None or not sol.success else self._next_design(rec, sol)
             self.cycles.append(rec)
             self.hooks.record({k: rec[k] for k in HISTORY_KEYS})
             self._progress(rec, d)
-            if sol is None or not sol.success:
+            if d_next is None:
                 return d
             self.g_prev, self.d_prev = cases.g, d
-            d = sol.design
+            d = d_next
+
+    def _next_design(self, rec: dict, sol) -> np.ndarray:
+        """The next pass's design: the static solution, or after a fallback its recovery's extrapolation
+        (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end)."""
+        if "static_fallback" in rec:
+            self.recovery.after_fallback(sol.design)
+            return sol.design
+        if self.feas.phase != "cycle":
+            self.recovery.designs = None
+            return sol.design
+        d, note = self.recovery.next_design(sol.design, self.n_static)
+        if note is not None and note["taken"]:
+            rec["recovery"] = note
+            self.hooks.progress(f"eqsl/{self.formulation}: recovery after the fallback: static design "
+                                f"{np.round(sol.design / MM, 3).tolist()} mm extrapolated to "
+                                f"{np.round(d / MM, 3).tolist()} mm (Aitken, contraction {note['rho']:.3f})")
+        return d
 
     def _simulate(self, it: int, d):
         """Step 2: the trajectory at ``d`` (pass 0: the start's), or None when the simulation fails."""
@@ -389,6 +413,7 @@ class _CycleRun:
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "static_fallbacks": self.fallbacks,
+            "fallback_recovery": self.recovery.record(),
             "eqsl_wall_time_s": eqsl_wall,
             "optimality_note": "EQSL fixed points are not optima of the dynamic problem in general (Stolpe 2014); "
                                "see 'kkt' for the check against the true dynamic problem",
