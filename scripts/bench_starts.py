@@ -18,7 +18,7 @@ polish's KKT point and is judged as an optimizer). Prints one line per start (th
 that rule, and whether the design is a KKT point), then per problem and method: the KKT points, the
 feasible reported successes (EQSL's success is a fixed point, not an optimum), the reported
 successes, the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
-1e-3 relative design are one), the median iterations and dynamic simulations.
+1e-3 relative design are one), the median iterations and dynamic simulations, the most simulations of a start.
 ``--solver-option`` goes to every solve (e.g. ``restoration=off`` for the driver without its
 feasibility restoration phase).
 """
@@ -159,7 +159,7 @@ def summary(rows) -> None:
     mass range and KKT residuals instead of the distinct optima.
     """
     print("\nproblem             method        ok (rule)   KKT points  feasible ok  reported ok  median it  "
-          "median sims  distinct optima")
+          "median sims  max sims  distinct optima")
     for name in dict.fromkeys(r["problem"] for r in rows):
         for method in dict.fromkeys(r["method"] for r in rows):
             rs = [r for r in rows if r["problem"] == name and r["method"] == method]
@@ -177,7 +177,8 @@ def summary(rows) -> None:
             print(f"{name:19s} {method:12s} {n_ok:4d}/{len(rs):<4d}  {sum(r['kkt_point'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{len(ok):4d}/{len(rs):<4d}  {sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{statistics.median(r['iterations'] for r in rs):9.1f}  "
-                  f"{statistics.median(r['simulations'] for r in rs):11.1f}  {text}")
+                  f"{statistics.median(r['simulations'] for r in rs):11.1f}  "
+                  f"{max(r['simulations'] for r in rs):8d}  {text}")
 
 
 if __name__ == "__main__":

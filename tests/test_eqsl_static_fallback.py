@@ -9,6 +9,11 @@ The fallback re-solves by MMA on the reduced problem, whose elastic subproblem e
 and the next pass simulates that design under fresh ESLs (measured, SMALL: converged in 10 cycles, 11
 simulations, 0.22062 kg at 0.99875 of the allowable, +0.45 % from the nested 0.21964 kg of the full grid;
 full grid: 8 cycles, 9 simulations, 0.22067 kg at 0.99552).
+Why 10 cycles: the least-excess design is the upper bounds, [20, 20] mm, from where the plain cycle comes back
+by a contraction of about 0.45 per cycle (15.38, 13.43, 12.50, 12.15, 11.95, 11.86, 11.78, 11.73 mm). The
+fallback's recovery (:mod:`casmbs.methods.eqsl.recovery`) replaces the third design after the fallback by the
+Aitken extrapolation of the two steps since (13.43 -> 12.07 mm): SMALL start 0 of the spread starts converged
+in 7 cycles, 8 simulations, 0.22044 kg at 1.00058 (``scripts/bench_starts.py --small``).
 """
 from __future__ import annotations
 
@@ -73,13 +78,16 @@ def test_a_failed_static_problem_falls_back_to_the_least_excess(crank, pass0):
 
 @pytest.mark.slow
 def test_eqsl_from_the_far_start_ends_feasible_near_the_nested_optimum(crank):
-    """The whole cycle from start 0 (SMALL; 230 s on the loaded machine): converged, feasible, within 2 % of
-    the nested optimum (measured: 10 cycles, 11 simulations, 0.220621 kg at 0.99875; before: the cycle stopped
-    at its first static problem, 6.8 x the allowable). The simulations miss the target of 10 by one here (on
-    the full grid from this start: 9)."""
+    """The whole cycle from start 0 (SMALL; 100-230 s on the loaded machine): converged, feasible, within 2 % of
+    the nested optimum, at most 10 simulations (the issue's target). Measured without the recovery: 10 cycles,
+    11 simulations, 0.220621 kg at 0.99875; with it (the spread start [4.144, 14.545] mm): 7 cycles, 8
+    simulations, 0.22044 kg at 1.00058; before the fallback: the cycle stopped at its first static problem,
+    6.8 x the allowable."""
     res = eqsl.solve(crank, "stress", START_MM * 1e-3, {"kkt": "off"}, Hooks())
     assert res.success and res.extra["static_fallbacks"]
+    assert [r["taken"] for r in res.extra["fallback_recovery"]["extrapolations"]] == [True]
     assert res.history[-1]["max_constraint_mm"] <= 1000.0 * (1 + 1e-3)
+    assert res.dynamic_simulations <= 10
     assert res.mass_kg == pytest.approx(0.21964, rel=0.02)       # nested, full grid (docs/results.md)
 
 
