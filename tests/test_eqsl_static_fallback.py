@@ -126,7 +126,8 @@ def test_the_cycle_extrapolates_the_third_design_after_a_fallback(crank, pass0):
     run, _ = pass0
     seq = [np.array([20.0, 20.0]), np.array([15.385, 15.206]), np.array([13.433, 13.287]), np.array([12.5, 12.4])]
     sols = [SimpleNamespace(design=x * 1e-3) for x in seq]
-    run.recovery.designs, run.recovery.taken = None, []
+    run.recovery.cancel()
+    run.recovery.taken = []
     run.feas.phase = "cycle"
     assert np.allclose(run._next_design({}, sols[1]), sols[1].design)           # no fallback before: plain
     assert np.allclose(run._next_design({"static_fallback": "..."}, sols[0]), sols[0].design)

@@ -242,7 +242,7 @@ class _CycleRun:
             self.recovery.after_fallback(sol.design)
             return sol.design
         if self.feas.phase != "cycle":
-            self.recovery.designs = None
+            self.recovery.cancel()
             return sol.design
         d, note = self.recovery.next_design(sol.design, self.n_static)
         if note is not None and note["taken"]:

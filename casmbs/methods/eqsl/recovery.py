@@ -58,6 +58,10 @@ class Recovery:
         if self.enabled:
             self.designs = [np.asarray(design, float)]
 
+    def cancel(self) -> None:
+        """No extrapolation pending (the feasible end took over: its tightened limits are not the plain cycle)."""
+        self.designs = None
+
     def next_design(self, design, cycle: int):
         """The design of a plain static solution, or its extrapolation (the third design after a fallback)."""
         if self.designs is None:
