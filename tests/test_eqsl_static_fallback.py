@@ -113,6 +113,9 @@ def test_aitken_refuses_oscillating_or_slow_sequences_and_keeps_the_bounds():
     assert aitken(x1, x2, np.array([16.0, 16.0]), lo, up)[0] is None          # the step turned back
     assert aitken(x1, x2, x2 + (RHO_MAX + 0.05) * (x2 - x1), lo, up)[0] is None   # too slow to extrapolate
     assert aitken(x1, x2, x2, lo, up)[0] is None                                 # no second step
+    # SMALL combined start 10 after a re-solved static problem (rho = 0.80): refused (taken, it overshot to 12.2 mm)
+    x_new, rho, _ = aitken(np.array([11.41, 11.306]), np.array([11.577, 11.46]), np.array([11.706, 11.588]), lo, up)
+    assert x_new is None and rho == pytest.approx(0.80, abs=0.01)
     x_new, _, _ = aitken(x1, x2, np.array([10.0, 10.0]), lo, up)                # rho = 1: refused as well
     assert x_new is None
     x_new, _, _ = aitken(np.array([20.0, 20.0]), np.array([10.0, 10.0]), np.array([5.0, 5.0]), lo, up)
@@ -125,12 +128,18 @@ def test_the_cycle_extrapolates_the_third_design_after_a_fallback(crank, pass0):
     from types import SimpleNamespace
     run, _ = pass0
     seq = [np.array([20.0, 20.0]), np.array([15.385, 15.206]), np.array([13.433, 13.287]), np.array([12.5, 12.4])]
-    sols = [SimpleNamespace(design=x * 1e-3) for x in seq]
+    sols = [SimpleNamespace(design=x * 1e-3, status="Solve_Succeeded") for x in seq]
     run.recovery.cancel()
     run.recovery.taken = []
     run.feas.phase = "cycle"
     assert np.allclose(run._next_design({}, sols[1]), sols[1].design)           # no fallback before: plain
-    assert np.allclose(run._next_design({"static_fallback": "..."}, sols[0]), sols[0].design)
+    # a fallback whose MMA re-solve met the static limit is a plain step: no recovery after it
+    resolved = SimpleNamespace(design=sols[0].design, status="fallback_Solve_Succeeded")
+    for sol in (resolved, sols[1], sols[2]):
+        assert np.allclose(run._next_design({"static_fallback": "..."} if sol is resolved else {}, sol), sol.design)
+    assert run.recovery.taken == []
+    least_excess = SimpleNamespace(design=sols[0].design, status="fallback_least_excess")
+    assert np.allclose(run._next_design({"static_fallback": "..."}, least_excess), sols[0].design)
     assert np.allclose(run._next_design({}, sols[1]), sols[1].design)
     rec = {}
     d3 = run._next_design(rec, sols[2])

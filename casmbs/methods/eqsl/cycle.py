@@ -26,7 +26,7 @@ reduced problem (:mod:`casmbs.methods.eqsl.static_adjoint`); when that too misse
 its last iterate, the least excess MMA's elastic subproblem found, is the next design, and
 the next pass simulates it under fresh ESLs. History entries carry ``static_fallback``, the
 result ``extra["static_fallbacks"]``; ``off`` stops the cycle there (the former behaviour).
-Its recovery (part of ``static_fallback=on``): the third design after a fallback
+Its recovery (part of ``static_fallback=on``): the third design after a least-excess fallback
 is replaced by the Aitken extrapolation of the two plain steps since (the least-excess design is
 typically the upper bounds, from where the plain cycle contracts by about 1/2 per cycle;
 :mod:`casmbs.methods.eqsl.recovery`), ``extra["fallback_recovery"]``.
@@ -239,7 +239,8 @@ class _CycleRun:
         """The next pass's design: the static solution, or after a fallback its recovery's extrapolation
         (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end)."""
         if "static_fallback" in rec:
-            self.recovery.after_fallback(sol.design)
+            if sol.status == "fallback_least_excess":   # the jump to the least excess, not a re-solved step
+                self.recovery.after_fallback(sol.design)
             return sol.design
         if self.feas.phase != "cycle":
             self.recovery.cancel()

@@ -16,7 +16,12 @@ one step on the other) and the fixed point of a linear contraction (Aitken's del
     rho = (dx_2 . dx_1) / (dx_1 . dx_1),        x_3' = x_3 + rho / (1 - rho) dx_2       (clipped to the bounds)
 
 taken in place of ``x_3`` when the two steps point the same way (cosine >= :data:`MIN_COSINE`) and
-``0 < rho <= RHO_MAX`` (a step at most ``1 / (1 - RHO_MAX)`` times the plain one), once per fallback. It
+``0 < rho <= RHO_MAX`` (a step at most ``1 / (1 - RHO_MAX)`` times the plain one), once per fallback, and
+only after a fallback that took the least-excess design (a static problem with no feasible design): a
+fallback whose MMA re-solve met the static limit is a plain step of the cycle, nothing to recover from
+(measured, SMALL slider-crank ``combined`` start 10, [8.3, 5.8] mm: a re-solved static problem 4 at 11.41
+mm, then 11.58, 11.71 mm, rho = 0.80 extrapolated to 12.2 mm, past the fixed point 11.73 mm: 12
+simulations instead of 8). It
 costs nothing (no simulation, no static problem): the next pass simulates ``x_3'`` under fresh ESLs as any
 other design, so the fixed point of the cycle, its Eq. (19) stop and the feasible end are unchanged; only
 the path to it is shorter.
@@ -26,7 +31,7 @@ from __future__ import annotations
 import numpy as np
 
 MIN_COSINE = 0.9    # the two steps' directions agree at least this much (else: no extrapolation)
-RHO_MAX = 0.8       # the contraction believed at most (a step at most 5 x the plain one)
+RHO_MAX = 0.7       # the contraction believed at most (a step at most 3.3 x the plain one)
 
 RECOVERY_RULE = ("after a static fallback, the third design x_3 = F(x_2) replaced by the Aitken extrapolation "
                  "x_3 + rho / (1 - rho) (x_3 - x_2), rho = (dx_2 . dx_1) / |dx_1|^2, when cos(dx_1, dx_2) >= "
@@ -54,7 +59,7 @@ class Recovery:
         self.taken = []             # one record per extrapolation
 
     def after_fallback(self, design) -> None:
-        """A fallback gave the next design: the recovery starts from it."""
+        """A fallback gave the least-excess design as the next one: the recovery starts from it."""
         if self.enabled:
             self.designs = [np.asarray(design, float)]
 
