@@ -3,6 +3,7 @@
     python scripts/bench_starts.py [--problems robot-eq22,robot-eq23,four_bar-midpoints] [--starts 16]
                                    [--seed 15] [--methods nested[,simultaneous,eqsl]] [--small]
                                    [--set NAME=VALUE ...] [--solver-option NAME=VALUE ...] [--json out.json]
+                                   (the JSON rows are written after each start)
     python scripts/bench_starts.py --summary out.json [more.json ...]     (the summary of saved rows)
 
 Starts: a Latin hypercube (``scipy.stats.qmc.LatinHypercube``, seed ``--seed``, default 15)
@@ -18,7 +19,7 @@ polish's KKT point and is judged as an optimizer). Prints one line per start (th
 that rule, and whether the design is a KKT point), then per problem and method: the KKT points, the
 feasible reported successes (EQSL's success is a fixed point, not an optimum), the reported
 successes, the distinct optima reached (mass, design, KKT residual; optima within 1e-4 relative mass and
-1e-3 relative design are one), the median iterations and dynamic simulations.
+1e-3 relative design are one), the median iterations and dynamic simulations, the most simulations of a start.
 ``--solver-option`` goes to every solve (e.g. ``restoration=off`` for the driver without its
 feasibility restoration phase); ``--set`` to every problem's parameters, after its SMALL variant (the robot's
 40 element-wise variables: ``--set design_elements=10 --set wall_design=true``).
@@ -38,8 +39,14 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 PROBLEMS = {"robot-eq22": ("robot_2dof.py", "eq22"), "robot-eq23": ("robot_2dof.py", "eq23"),
             "four_bar-midpoints": ("four_bar.py", "midpoints"),
-            "slider_crank-stress": ("slider_crank.py", "stress")}
+            "slider_crank-stress": ("slider_crank.py", "stress"),
+            "slider_crank-mid_deflection": ("slider_crank.py", "mid_deflection"),
+            "slider_crank-combined": ("slider_crank.py", "combined"),
+            "luffing_boom-tip": ("luffing_boom.py", "tip")}
 KKT_TOL, FEAS_REL = 1e-4, 1.001
+#: per pass of an EQSL run, kept in the --json rows (why a start took the simulations it took)
+PASS_KEYS = ("iteration", "phase", "mass_kg", "max_constraint_mm", "max_constraint", "eq19", "static_limit_mm",
+             "design_mm")
 #: methods whose success is a feasible fixed point, not an optimum: judged without the KKT residual
 FIXED_POINT_METHODS = ("eqsl",)
 
@@ -127,8 +134,12 @@ def main(argv=None) -> int:
                            max_mm=r.max_constraint_mm, iterations=r.iterations,
                            simulations=r.dynamic_simulations, wall_s=wall,
                            restorations=r.extra.get("restorations"),
-                           gap_rel=(r.extra.get("certificate") or {}).get("mass_gap_rel"), **v)
+                           gap_rel=(r.extra.get("certificate") or {}).get("mass_gap_rel"),
+                           passes=[{k: h[k] for k in PASS_KEYS if k in h} for h in r.history],
+                           fallback_cycles=[f["cycle"] for f in r.extra.get("static_fallbacks") or []], **v)
                 rows.append(row)
+                if args.json:       # after every start: a long run's rows survive an interruption
+                    Path(args.json).write_text(json.dumps(rows, indent=1))
                 kkt_text = "n/a" if v["kkt"] is None else f"{v['kkt']:.1e}"
                 gap = row["gap_rel"]
                 print(f"  {method:12s} start {k:2d} {np.round(row['start_mm'], 1).tolist()} -> "
@@ -142,8 +153,6 @@ def main(argv=None) -> int:
                     print(f"    reported success, {why}: {r.message}", flush=True)
                 if not r.success:
                     print(f"    {r.message[:300]}", flush=True)
-    if args.json:
-        Path(args.json).write_text(json.dumps(rows, indent=1))
     summary(rows)
     return 0
 
@@ -155,7 +164,7 @@ def summary(rows) -> None:
     mass range and KKT residuals instead of the distinct optima.
     """
     print("\nproblem             method        ok (rule)   KKT points  feasible ok  reported ok  median it  "
-          "median sims  distinct optima")
+          "median sims  max sims  distinct optima")
     for name in dict.fromkeys(r["problem"] for r in rows):
         for method in dict.fromkeys(r["method"] for r in rows):
             rs = [r for r in rows if r["problem"] == name and r["method"] == method]
@@ -173,7 +182,8 @@ def summary(rows) -> None:
             print(f"{name:19s} {method:12s} {n_ok:4d}/{len(rs):<4d}  {sum(r['kkt_point'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{len(ok):4d}/{len(rs):<4d}  {sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{statistics.median(r['iterations'] for r in rs):9.1f}  "
-                  f"{statistics.median(r['simulations'] for r in rs):11.1f}  {text}")
+                  f"{statistics.median(r['simulations'] for r in rs):11.1f}  "
+                  f"{max(r['simulations'] for r in rs):8d}  {text}")
 
 
 if __name__ == "__main__":
