@@ -31,8 +31,8 @@ motion (``start = "rigid"`` in :mod:`casmbs.dynamics.simulate`); :class:`Outputs
 writes outputs ``(q, t) -> CasADi scalar`` for problem files: ``position``, ``rotation``
 and ``deflection`` (flexible minus rigid position, inertial frame or a direction fixed
 in the node's rigid body). The rigid values enter those outputs as
-``ca.pw_lin(t, t_grid, values)``: exact at the grid's instants (measured: equal to
-the solved values to the last bit at every instant), linear in between.
+:func:`casmbs.dynamics.tabulated.tabulated` ``(t, t_grid, values)``, a linear interpolant: exact at the
+grid's instants (measured: equal to the solved values to the last bit at every instant), linear in between.
 """
 from __future__ import annotations
 
@@ -43,6 +43,7 @@ import numpy as np
 
 from ..errors import InputError
 from .rigid_newton import NEWTON_MAX_ITER, NEWTON_TOL, lstsq, newton  # noqa: F401
+from .tabulated import tabulated
 from ..fem.interface import DistributingSpider, RigidSpider
 from ..fem.joints import Revolute, Weld, constraint_rows
 from ..fem.model import Model
@@ -150,12 +151,13 @@ class RigidMotion:
 
     # -- CasADi outputs for problem files ----------------------------------------
     def expression(self, node: str, component: str, t):
-        """Rigid ``x``, ``y`` or ``theta`` of ``node`` as ``ca.pw_lin(t, grid, values)`` (exact at the instants)."""
+        """Rigid ``x``, ``y`` or ``theta`` of ``node`` as :func:`~casmbs.dynamics.tabulated.tabulated` on the grid
+        (exact at the instants, linear in between)."""
         vals = {"x": lambda: self.position(node)[:, 0], "y": lambda: self.position(node)[:, 1],
                 "theta": lambda: self.rotation(node)}
         if component not in vals:
             raise InputError(f"component {component!r}: expected 'x', 'y' or 'theta'")
-        return ca.pw_lin(t, ca.DM(self.t), ca.DM(vals[component]()))
+        return tabulated(t, self.t, vals[component](), f"rigid_{component}_{node}")
 
 @dataclass(frozen=True)
 class Outputs:
@@ -192,7 +194,7 @@ class Outputs:
         if not r > 0:
             raise InputError(f"direction {direction!r}: zero length")
         rig = self._need_rigid(f"direction {direction!r} of node {node!r}")
-        phi = ca.pw_lin(t, ca.DM(rig.t), ca.DM(rig.pose[:, rig._body(node), 2]))
+        phi = tabulated(t, rig.t, rig.pose[:, rig._body(node), 2], f"rigid_phi_{node}")
         c, s = ca.cos(phi), ca.sin(phi)
         return (c * ex - s * ey) / r, (s * ex + c * ey) / r
 

@@ -27,7 +27,8 @@ from the reference poses at ``t_0``. The mechanism must be kinematically determi
 grid's instants; :class:`Outputs3D` writes outputs ``(q, t) -> CasADi scalar`` for problem files:
 ``position`` along a direction, ``rotation`` about an axis fixed in the node, and ``deflection`` (flexible
 minus rigid position along an inertial direction or one carried by the node's rigid body). The rigid values
-enter as ``ca.pw_lin(t, t_grid, values)``: exact at the grid's instants, linear in between.
+enter as :func:`casmbs.dynamics.tabulated.tabulated` ``(t, t_grid, values)``: exact at the grid's instants,
+linear in between.
 """
 from __future__ import annotations
 
@@ -38,6 +39,7 @@ import numpy as np
 
 from ..errors import InputError
 from .rigid_newton import NEWTON_MAX_ITER, NEWTON_TOL, lstsq, newton  # noqa: F401
+from .tabulated import tabulated
 from ..fem import joints3d as J3
 from ..fem import quaternion as quat
 from ..fem.joints import constraint_rows
@@ -190,11 +192,12 @@ class RigidMotion3D:
         return self.q[k].copy(), self.v[k].copy()
 
     def expression(self, node: str, component: str, t):
-        """Rigid ``x``, ``y``, ``z`` or ``e0``..``e3`` of ``node`` as ``ca.pw_lin(t, grid, values)``."""
+        """Rigid ``x``, ``y``, ``z`` or ``e0``..``e3`` of ``node`` as :func:`~casmbs.dynamics.tabulated.tabulated`
+        on the grid (exact at the instants, linear in between)."""
         comps = self.model.nodes[node].components if node in self.model.nodes else ()
         if component not in comps:
             raise InputError(f"component {component!r} of node {node!r}: expected one of {list(comps)}")
-        return ca.pw_lin(t, ca.DM(self.t), ca.DM(self.q[:, self._dofs(node)[comps.index(component)]]))
+        return tabulated(t, self.t, self.q[:, self._dofs(node)[comps.index(component)]], f"rigid_{component}_{node}")
 
 
 def _unit(direction, what: str) -> np.ndarray:
@@ -237,7 +240,7 @@ class Outputs3D:
         if not nd.oriented:
             raise InputError(f"direction {direction!r} of node {node!r}: the node has no orientation")
         p = ca.vertcat(*[rig.expression(node, c, t) for c in ("e0", "e1", "e2", "e3")])
-        p = p / ca.norm_2(p)                  # pw_lin between instants: back on the unit sphere
+        p = p / ca.norm_2(p)                  # linear between instants: back on the unit sphere
         return quat.rotation(p) @ ca.DM(quat.rotation_np(nd.quaternion).T @ e)
 
     def position(self, node: str, direction="x"):
