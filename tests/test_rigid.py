@@ -67,7 +67,7 @@ def test_slider_crank_closed_form_and_velocities(crank):
 
 
 def test_deflection_output_is_zero_on_the_rigid_motion(crank):
-    """pw_lin over the grid is exact at its instants: the rigid state has zero deflection there."""
+    """The tabulated rigid values are exact at the grid's instants: the rigid state has zero deflection there."""
     pb = crank.build(**crank.SMALL)
     rm = solve_rigid(pb.model, pb.time_grid(pb.params["t_end"]))
     out = Outputs(pb.model, rm)
@@ -82,6 +82,29 @@ def test_deflection_output_is_zero_on_the_rigid_motion(crank):
     with pytest.raises(InputError, match=r"t = 0.0011 s is not an instant of its grid"):
         rm.position("R_1", 0.0011)
 
+
+
+def test_rigid_outputs_cost_does_not_grow_with_the_grid(crank):
+    """A deflection output looks its rigid value up (an interpolant call), it does not sum over the grid: the
+    same SX instructions on a grid 8 times finer (with ca.pw_lin: 1469 and 11828), linear between the instants."""
+    pb = crank.build(**crank.SMALL)
+    t_end = pb.params["t_end"]
+    q, t = ca.SX.sym("q", pb.model.n_dof), ca.SX.sym("t")
+    sizes, fs = [], []
+    for n in (40, 320):
+        rm = solve_rigid(pb.model, np.linspace(0.0, t_end, n + 1))
+        out = Outputs(pb.model, rm)
+        both = ca.Function("both", [q, t], [out.deflection("R_3", "x")(q, t), out.deflection("R_2", (0, 1))(q, t)])
+        sizes.append(both.n_instructions())
+        fs.append((rm, ca.Function("f", [q, t], [out.deflection("R_3", "x")(q, t)])))
+    assert sizes[0] == sizes[1] < 100
+    rm, f = fs[0]                     # inertial x: the rigid x of R_3, linear between the instants
+    q0 = np.zeros(pb.model.n_dof)
+    mid = 0.5 * (rm.t[5] + rm.t[6])
+    assert float(f(q0, mid)) == pytest.approx(0.5 * (float(f(q0, rm.t[5])) + float(f(q0, rm.t[6]))), rel=1e-12)
+    slope = (float(f(q0, rm.t[6])) - float(f(q0, rm.t[5]))) / (rm.t[6] - rm.t[5])
+    dfdt = ca.Function("dfdt", [q, t], [ca.jacobian(f(q, t), t)])
+    assert float(dfdt(q0, mid)) == pytest.approx(slope, rel=1e-9)
 
 def _pendulum(drive=None):
     m = Model(gravity=(0.0, 0.0))
