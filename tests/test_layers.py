@@ -49,6 +49,14 @@ LAYERS: tuple[tuple[str, ...], ...] = (
 LAZY_THIRD_PARTY = frozenset({"matplotlib", "plotly", "imageio_ffmpeg", "dask", "distributed", "pandas",
                               "casadi", "numpy", "scipy"})
 
+#: Loaded when a spatial model comes (:func:`casmbs.fem.assembly.assemble`, :func:`casmbs.dynamics.rigid.solve_rigid`
+#: import them then), never by the module-level imports of :data:`PLANAR_ENTRY_POINTS`: a planar solve does not
+#: pay for them (about 45 ms of CPU per process, issue 24's benches start one per solve).
+SPATIAL_MODULES = frozenset({"casmbs.fem.model3d", "casmbs.fem.assembly3d", "casmbs.fem.joints3d", "casmbs.fem.loads3d",
+                             "casmbs.fem.rigid_body3d", "casmbs.dynamics.rigid3d"})
+PLANAR_ENTRY_POINTS = ("casmbs.cli", "casmbs.design.problem", "casmbs.design.sensitivities", "casmbs.methods.nested",
+                       "casmbs.methods.simultaneous", "casmbs.report.solve_job")
+
 #: (importer, imported module, private name): left to the engineers who own these files this session.
 PRIVATE_ALLOWED: frozenset = frozenset()
 
@@ -182,6 +190,25 @@ def import_graph() -> dict[str, set[str]]:
     return graph
 
 
+def module_level_closure(roots) -> set[str]:
+    """The casmbs modules that importing ``roots`` loads: module-level imports (function-local ones are lazy),
+    followed transitively, each module's parent packages included."""
+    known = set(modules())
+    graph: dict[str, set[str]] = {m: set() for m in known}
+    for i in scan()[0]:
+        if i.module in known and not i.local:
+            graph[i.importer].add(i.module)
+    seen: set[str] = set()
+    todo = list(roots)
+    while todo:
+        m = todo.pop()
+        if m not in seen:
+            seen.add(m)
+            todo += sorted(graph[m]) + [p for p in (".".join(m.split(".")[:k]) for k in range(1, m.count(".") + 1))
+                                        if p in known]
+    return seen
+
+
 def cycles(graph: dict[str, set[str]]) -> list[frozenset[str]]:
     """The strongly connected components of more than one module (Tarjan's algorithm)."""
     sys.setrecursionlimit(max(sys.getrecursionlimit(), 10 * len(graph)))
@@ -263,6 +290,12 @@ def test_function_local_third_party_imports_are_declared_optional_or_heavy():
     found = [i for i in scan()[0] if i.local and not i.module.startswith("casmbs")
              and i.module not in sys.stdlib_module_names and i.module not in LAZY_THIRD_PARTY]
     assert not found, "undeclared function-local imports:\n" + "\n".join(map(_where, found))
+
+
+def test_planar_entry_points_do_not_load_the_spatial_modules():
+    loaded = module_level_closure(PLANAR_ENTRY_POINTS)
+    assert set(PLANAR_ENTRY_POINTS) <= loaded and "casmbs.fem.assembly" in loaded
+    assert not loaded & SPATIAL_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & SPATIAL_MODULES)}"
 
 
 def test_allowlists_hold_only_what_still_exists():

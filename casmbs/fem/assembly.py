@@ -48,10 +48,8 @@ import casadi as ca
 import numpy as np
 
 from . import beam2d, ffr, plane_stress
-from .assembly3d import assemble3d
 from .joints import constraint_rows
 from .model import Model
-from .model3d import SpatialModel
 from .system import System, beam_dof_table, beam_geometry, system_from_forces
 
 __all__ = ["System", "assemble", "beam_dof_table", "beam_geometry"]
@@ -233,11 +231,15 @@ def continuum_mass(model: Model, d) -> ca.SX:
     return mass
 
 
-def assemble(model: Model | SpatialModel) -> System:
+def assemble(model: Model | SpatialModel) -> System:  # noqa: F821 - SpatialModel: casmbs.fem.model3d
     """Validate ``model`` and build its :class:`System` of CasADi functions (a spatial model: by
-    :func:`casmbs.fem.assembly3d.assemble3d`)."""
-    if isinstance(model, SpatialModel):
-        return assemble3d(model)
+    :func:`casmbs.fem.assembly3d.assemble3d`, imported when one comes: a planar solve does not load the
+    spatial modules)."""
+    if not isinstance(model, Model):
+        from .model3d import SpatialModel
+        if isinstance(model, SpatialModel):
+            from .assembly3d import assemble3d
+            return assemble3d(model)
     model.validate()
     n, nd = model.n_dof, len(model.design_names)
     q, v, acc = ca.SX.sym("q", n), ca.SX.sym("v", n), ca.SX.sym("acc", n)
