@@ -62,8 +62,8 @@ def main(argv=None) -> int:
         print(f"{label:>12}: measure {r['instructions']:6d} SX instructions; build {r['build']:.2f} s CPU; "
               f"c(X, d) {1e3 * statistics.median(r['c']):7.2f} ms, J(X, d) {1e3 * statistics.median(r['J']):7.1f} ms")
     a, b = runs["pw_lin"], runs["interpolant"]
-    print(f"now / before: build {b['build'] / a['build']:.2f}, c {statistics.median(b['c']) / statistics.median(a['c']):.2f}, "
-          f"J {statistics.median(b['J']) / statistics.median(a['J']):.2f}; max |dc| "
+    ratio = {k: statistics.median(b[k]) / statistics.median(a[k]) for k in ("c", "J")}
+    print(f"now / before: build {b['build'] / a['build']:.2f}, c {ratio['c']:.2f}, J {ratio['J']:.2f}; max |dc| "
           f"{np.abs(a['c_value'] - b['c_value']).max():.2g}, max |dJ| {np.abs(a['J_value'] - b['J_value']).max():.2g}")
     return 0
 
