@@ -11,6 +11,7 @@ from casmbs.design.problem import load_problem_module
 from casmbs.dynamics.kinematics import forward
 from casmbs.dynamics.rigid import Outputs, rigid_bodies, solve_rigid
 from casmbs.dynamics.simulate import Simulator
+from casmbs.dynamics.tabulated import jacobian_by_rows
 from casmbs.errors import InputError, StepConvergenceError
 from casmbs.fem.assembly import assemble
 from casmbs.fem.model import Model
@@ -105,6 +106,8 @@ def test_rigid_outputs_cost_does_not_grow_with_the_grid(crank):
     slope = (float(f(q0, rm.t[6])) - float(f(q0, rm.t[5]))) / (rm.t[6] - rm.t[5])
     dfdt = ca.Function("dfdt", [q, t], [ca.jacobian(f(q, t), t)])
     assert float(dfdt(q0, mid)) == pytest.approx(slope, rel=1e-9)
+    # a coordinate minus a motion of time: its gradient in q is a constant (the EQSL mapping, the viewer)
+    assert not ca.depends_on(jacobian_by_rows(f(q, t), q), ca.vertcat(q, t))
 
 def _pendulum(drive=None):
     m = Model(gravity=(0.0, 0.0))

@@ -27,3 +27,12 @@ def tabulated(t, grid, values, name: str = "tabulated"):
     if grid.size == 1:
         return ca.DM(values[0]) + 0 * t
     return ca.interpolant(name, "linear", [grid], values)(t)
+
+
+def jacobian_by_rows(expr, x):
+    """``d expr / d x`` row by row in reverse mode (``ca.gradient``): a tabulated value contributes no term. Forward
+    mode (``ca.jacobian`` of a scalar in few variables) differentiates its call node into a derivative call with
+    a zero seed, ``1 - fwd(t, 0)``, which evaluates to the same numbers but still depends on ``t``: the checks
+    that an output is a coordinate minus a motion of time (``ca.depends_on``) need the reverse sweep."""
+    expr = ca.vec(expr)
+    return ca.vertcat(*[ca.gradient(expr[i], x).T for i in range(expr.numel())])

@@ -38,6 +38,7 @@ from ..design.responses import instant_indices, measure_history, output_historie
 from ..dynamics.rigid import solve_rigid
 from ..errors import InputError
 from ..fem.joints import GroundPin, Revolute
+from ..dynamics.tabulated import jacobian_by_rows
 
 #: most frames of one animation (1320 steps -> stride 7 -> 189 frames)
 MAX_FRAMES = 200
@@ -165,7 +166,7 @@ def component_points(problem, form: str) -> dict:
     names = model.dof_names
     out = {}
     for name in problem.formulation(form).components:
-        jac = ca.jacobian(problem.outputs[name](q, t), q)
+        jac = jacobian_by_rows(problem.outputs[name](q, t), q)
         if ca.depends_on(jac, ca.vertcat(q, t)):
             continue
         J = np.asarray(ca.evalf(jac)).ravel()

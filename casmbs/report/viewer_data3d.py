@@ -43,6 +43,7 @@ from ..fem import beam3d
 from ..fem.joints3d import Fixed, Joint3D, UnitQuaternion
 from ..fem.model3d import SpatialModel
 from .viewer_data import Motion
+from ..dynamics.tabulated import jacobian_by_rows
 
 #: samples per beam element along its interpolation (ends included: SAMPLES_PER_BEAM + 1 points)
 SAMPLES_PER_BEAM = 6
@@ -106,7 +107,7 @@ def component_points3d(problem, form: str) -> dict:
     names = model.dof_names
     out = {}
     for name in problem.formulation(form).components:
-        jac = ca.jacobian(problem.outputs[name](q, t), q)
+        jac = jacobian_by_rows(problem.outputs[name](q, t), q)
         if ca.depends_on(jac, ca.vertcat(q, t)):
             continue
         J = np.asarray(ca.evalf(jac)).ravel()

@@ -93,6 +93,7 @@ from ...fem.assembly import System
 from ...errors import InputError
 from ...design.problem import DesignProblem
 from ..transcription_layout import VectorLayout
+from ...dynamics.tabulated import jacobian_by_rows
 
 STIFFNESS_STATES = ("reference", "initial_static")
 EQ19_READINGS = ("ratio_of_sums", "sum_of_ratios")
@@ -290,7 +291,7 @@ def _component_dof(problem: DesignProblem, comp: str, t0: float):
     """(node, axis) when output ``comp`` is ``q_i - r(t)`` for a node's x or y dof ``i``; else a reason (str)."""
     model = problem.model
     q, t = ca.SX.sym("q", model.n_dof), ca.SX.sym("t")
-    J = ca.jacobian(problem.outputs[comp](q, t), q)
+    J = jacobian_by_rows(problem.outputs[comp](q, t), q)
     if ca.depends_on(J, q) or ca.depends_on(J, t):
         return f"output {comp!r} is not a coordinate minus a motion of time (its gradient in q varies)"
     g = np.asarray(ca.Function("dy_dq", [q, t], [J])(np.zeros(model.n_dof), t0)).ravel()
