@@ -11,7 +11,10 @@ of them evaluated at every instant: the four-bar's measure of four deflections g
 (its closed-form rigid solution) to 44 394. :func:`tabulated` calls a linear interpolant
 (``ca.interpolant(..., "linear", ...)``) from the expression instead (an SX call node): the segment found by
 a binary search, the same values at the grid's instants (both exact there, to the bit) and the same line in
-between and beyond the ends; its derivative in ``t`` is the segment's slope.
+between and beyond the ends (rounded differently: the four-bar's constraint instants that lie a rounding away
+from a grid point, 13 of 121, differ by at most 4.5e-17 m, scripts/bench_rigid_outputs.py); its derivative
+in ``t`` is the segment's slope. Differentiated in ``q`` by forward mode, the call leaves a zero-seeded
+derivative call in the expression (:func:`jacobian_by_rows` where that matters).
 """
 from __future__ import annotations
 
