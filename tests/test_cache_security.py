@@ -224,7 +224,7 @@ def test_an_exception_during_the_compile_removes_its_temporary_files(tmp_path, m
         assert list(cache.glob("*.c"))           # the source is written when the compiler starts
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(codegen.subprocess, "run", interrupted)
+    monkeypatch.setattr(codegen, "run_compiler", interrupted)     # the compiler call (its own process group)
     monkeypatch.setattr(codegen, "_compiler_identity", lambda cc: "cc (test)")
     with pytest.raises(KeyboardInterrupt):
         codegen.compile_functions([probe_function()], cache_dir=cache)
