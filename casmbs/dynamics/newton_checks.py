@@ -1,4 +1,4 @@
-r"""The Newton tests of the simulator: tolerances and the round-off floor of the static Newton.
+r"""The Newton tests of the simulator: tolerances and the round-off floors of the static and the step Newton.
 
 One module for the numbers every Newton of :mod:`casmbs.dynamics.simulate` tests against (the static
 start, the rootfinder graph, the chord and the careful steppers), so that the symbolic build
@@ -36,6 +36,9 @@ STATIC_CHECK_TOL = 1e-8
 STATIC_ROUNDOFF_FACTOR = 4.0
 # a step whose scaled residual (force rows / S) at its result exceeds this is not converged
 STEP_CHECK_TOL = 1e-9
+# the careful step Newton also stops when every row is at round-off (:func:`step_roundoff_floor`): the chord
+# stepper's ROUNDOFF_FACTOR (casmbs/dynamics/chord_stepper.py) and the static start's rule
+STEP_ROUNDOFF_FACTOR = 4.0
 
 
 def static_roundoff_floor(J, z):
@@ -50,3 +53,23 @@ def static_roundoff_floor(J, z):
     if isinstance(J, np.ndarray):
         return np.maximum(STATIC_ABSTOL, STATIC_ROUNDOFF_FACTOR * eps * (np.abs(J) @ np.abs(z)))
     return ca.fmax(STATIC_ABSTOL, STATIC_ROUNDOFF_FACTOR * eps * ca.mtimes(ca.fabs(J), ca.fabs(z)))
+
+
+def step_roundoff_floor(J, z, n: int, S: float) -> np.ndarray:
+    r"""Per row, the residual test of the careful step Newton, in the units of its tests (numpy)::
+
+        tol_i = max(NEWTON_ABSTOL, c eps sum_j |J_ij| |z_j| w_i),   c = STEP_ROUNDOFF_FACTOR,
+        w_i = 1 / S for the force rows (i < n), 1 for the constraint rows
+
+    ``J`` and ``z = (q1, mu1)`` unscaled (``J_ij z_j`` is in the units of row i, so the sum is too);
+    ``S`` the force scale (N). ``eps sum_j |J_ij| |z_j|`` is the size of the terms that cancel in
+    row i (for an element in absolute coordinates ``beta h^2 E t |x|``), the round-off of evaluating
+    it: a residual below it cannot be reduced, and the increment it drives is noise amplified by
+    ``J^{-1}``, large on the dofs of nodes held only by near-void elements (SIMP ``E_min``, a mass
+    ``x^6``: a stiffness range of 1e6 and more), so the increment test never passes there. The chord
+    stepper accepts on the same rule (row by row, ``ROUNDOFF_FACTOR``). On the shipped meshes the floor
+    is below ``NEWTON_ABSTOL``: the test is then the plain residual test."""
+    eps = np.finfo(float).eps
+    w = np.ones(len(z))
+    w[:n] = 1.0 / S
+    return np.maximum(NEWTON_ABSTOL, STEP_ROUNDOFF_FACTOR * eps * (np.abs(J) @ np.abs(z)) * w)

@@ -50,6 +50,11 @@ tolerances (1e-9 N, 1e-13 in mu) are below the round-off of kN-level constraint 
 round-off in every row (``|R_i| <= 4 eps sum_j |J_ij| |z_j|``, :func:`static_roundoff_floor`):
 a stiff continuum body in absolute coordinates (``E t eps |x|`` about 1e-7 N for a 1 cm aluminium
 plate) stalls there, its increments noise of 1e-9..1e-7 (tests/test_topology_robot.py).
+The careful step Newton (and the chord stepper) accepts a step on the same rule, row by row in the
+units of its tests (:func:`step_roundoff_floor`): with near-void elements (SIMP ``E_min``, mass ``x^6``)
+the nodes they alone hold are so soft that ``J^{-1}`` amplifies the residual's round-off into increments
+far above ``NEWTON_STEPTOL``, and the residual stalls just above ``NEWTON_ABSTOL``
+(tests/test_newton_roundoff.py).
 
 The module is split at the seam between what is built once and what runs per design: the tolerances in
 :mod:`casmbs.dynamics.newton_checks`, the grids, :class:`StateLayout` and :class:`Trajectory` in
@@ -69,7 +74,8 @@ from . import genalpha
 from ..errors import StepConvergenceError
 from .newton_checks import (ABSOLUTE_LOADS, NEWTON_ABSTOL, NEWTON_MAX_ITER, NEWTON_STEPTOL, ROOT_OPTS,  # noqa: F401
                             ROOTFINDER, STATIC_ABSTOL, STATIC_CHECK_TOL, STATIC_MAX_ITER, STATIC_OPTS,
-                            STATIC_ROUNDOFF_FACTOR, STATIC_STEPTOL, STEP_CHECK_TOL, static_roundoff_floor)
+                            STATIC_ROUNDOFF_FACTOR, STATIC_STEPTOL, STEP_CHECK_TOL, STEP_ROUNDOFF_FACTOR,
+                            static_roundoff_floor, step_roundoff_floor)
 from .simulate_build import (AUTO_COMPILE_MAX_SOURCE_BYTES, AUTO_COMPILE_MIN_STEPS, START_OPTIONS,  # noqa: F401
                              STEPPERS, V0_TOL, SimulatorBuild)
 from .trajectory import StateLayout, Trajectory, uniform_grid, validate_time_grid  # noqa: F401
@@ -231,15 +237,15 @@ class Simulator(SimulatorBuild):
             z = np.concatenate([np.asarray(genalpha.predictor(p, S["q"], S["v"], S["acc"], S["a"], h)), S["mu"]])
             converged = False
             for _ in range(NEWTON_MAX_ITER):
-                R, J = self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d)
-                R = np.asarray(R).ravel()
+                R, J = (np.asarray(a) for a in self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d))
+                R = R.ravel()
                 res = max(np.linalg.norm(R[:n], np.inf) / F, np.linalg.norm(R[n:], np.inf))
                 if not np.isfinite(res):
                     break
-                if res < NEWTON_ABSTOL:
+                if res < NEWTON_ABSTOL or _at_roundoff(R, J, z, n, F):
                     converged = True
                     break
-                dz = np.linalg.solve(np.asarray(J), -R)
+                dz = np.linalg.solve(J, -R)
                 z = z + dz
                 if (max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL
                         and res <= STEP_CHECK_TOL):
@@ -257,3 +263,11 @@ class Simulator(SimulatorBuild):
             x = L.pack(qn, np.asarray(vn), np.asarray(accn), np.asarray(an), mun)
             out.append(x)
         return np.array(out)
+
+
+def _at_roundoff(R, J, z, n: int, F: float) -> bool:
+    """True if every row of the step residual ``R`` at ``z`` is at round-off (:func:`step_roundoff_floor`;
+    force rows in units of the force scale ``F``, N)."""
+    w = np.ones(R.size)
+    w[:n] = 1.0 / F
+    return bool(np.all(np.abs(R) * w <= step_roundoff_floor(J, z, n, F)))
