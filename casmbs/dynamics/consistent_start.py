@@ -43,7 +43,16 @@ def initial_acceleration_function(args: list, KKT: ca.SX, rhs: ca.SX, n: int) ->
 
 def static_rootfinder(n_unknowns: int, plugin: str, options: dict) -> tuple:
     """``(plugin, options)`` of the static equilibrium's ``ca.rootfinder``: as given up to :data:`SX_SOLVE_MAX`
-    unknowns, else ``("newton", options with the csparse linear solver)``."""
+    unknowns, else ``("newton", options with the csparse linear solver, full steps)``.
+
+    Full Newton steps, as ``fast_newton`` and the careful static Newton of
+    :meth:`casmbs.dynamics.simulate.Simulator.static_equilibrium` take: ``newton``'s default backtracking
+    line search (accept a step once it lowers the residual's norm) crawls where Newton's path goes over
+    a hump of the residual. At near-void densities (issue 27: the robot's 20 x 4 link with 22 elements at
+    ``x_min = 1e-3``) the first full step raises the residual from 21 to 7.5e5 on the way to round-off in
+    14 iterations; the line search cut it to ``alpha = 4e-3`` and stood at 20.4 after 200 iterations,
+    a NaN start that the sparse LU of the initial accelerations refused ("Nonzero 0 is not-a-number").
+    Where every full step lowers the residual (the line search never cut) the iterates are the same."""
     if n_unknowns <= SX_SOLVE_MAX:
         return plugin, options
-    return "newton", {**options, "linear_solver": LINEAR_SOLVER}
+    return "newton", {**options, "linear_solver": LINEAR_SOLVER, "line_search": False}
