@@ -8,8 +8,9 @@ casmbs/dynamics/newton_checks.py) the careful stepper stopped at t = 0.12 s with
 25 iterations, scaled residual 1.043e-13" (issue 27: the nested run's last 20 x 4 design, 1.169e-13 at
 t = 0.162 s). The static start of the graphs above ``SX_SOLVE_MAX`` unknowns (CasADi's ``newton``, sparse
 LU) gave NaN at such designs, its line search crawling where the full steps converge, and the initial
-accelerations' LU raised "Nonzero 0 is not-a-number" (casmbs/dynamics/consistent_start.py). The Newton graph (``trajectory_function``, a rootfinder accepting on its own tests) is the
-independent check of the careful result.
+accelerations' LU raised "Nonzero 0 is not-a-number" (casmbs/dynamics/consistent_start.py). The Newton
+graph (``trajectory_function``, a rootfinder accepting on its own tests) is the independent check of the
+careful result.
 """
 from __future__ import annotations
 
