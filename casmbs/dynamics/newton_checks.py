@@ -67,7 +67,7 @@ def step_roundoff_floor(J, z, n: int, S: float) -> np.ndarray:
     it: a residual below it cannot be reduced, and the increment it drives is noise amplified by
     ``J^{-1}``, large on the dofs of nodes held only by near-void elements (SIMP ``E_min``, a mass
     ``x^6``: a stiffness range of 1e6 and more), so the increment test never passes there. The chord
-    stepper accepts on the same rule (row by row, ``ROUNDOFF_FACTOR``). On the shipped meshes the floor
+    stepper's residual check has the same floor (``ROUNDOFF_FACTOR``). On the shipped meshes the floor
     is below ``NEWTON_ABSTOL``: the test is then the plain residual test."""
     eps = np.finfo(float).eps
     w = np.ones(len(z))

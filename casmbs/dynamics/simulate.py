@@ -50,11 +50,11 @@ tolerances (1e-9 N, 1e-13 in mu) are below the round-off of kN-level constraint 
 round-off in every row (``|R_i| <= 4 eps sum_j |J_ij| |z_j|``, :func:`static_roundoff_floor`):
 a stiff continuum body in absolute coordinates (``E t eps |x|`` about 1e-7 N for a 1 cm aluminium
 plate) stalls there, its increments noise of 1e-9..1e-7 (tests/test_topology_robot.py).
-The careful step Newton (and the chord stepper) accepts a step on the same rule, row by row in the
-units of its tests (:func:`step_roundoff_floor`): with near-void elements (SIMP ``E_min``, mass ``x^6``)
-the nodes they alone hold are so soft that ``J^{-1}`` amplifies the residual's round-off into increments
-far above ``NEWTON_STEPTOL``, and the residual stalls just above ``NEWTON_ABSTOL``
-(tests/test_newton_roundoff.py).
+The careful step Newton accepts a step on the same rule, row by row in the units of its tests
+(:func:`step_roundoff_floor`; the chord stepper's residual check has the same floor, beside its increment
+test): with near-void elements (SIMP ``E_min``, mass ``x^6``) the nodes they alone hold are so soft that
+``J^{-1}`` amplifies the residual's round-off into increments far above ``NEWTON_STEPTOL``, and the residual
+stalls just above ``NEWTON_ABSTOL`` (tests/test_newton_roundoff.py).
 
 The module is split at the seam between what is built once and what runs per design: the tolerances in
 :mod:`casmbs.dynamics.newton_checks`, the grids, :class:`StateLayout` and :class:`Trajectory` in
