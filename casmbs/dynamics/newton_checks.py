@@ -61,7 +61,7 @@ def step_roundoff_floor(J, z, n: int, S: float) -> np.ndarray:
         tol_i = max(NEWTON_ABSTOL, c eps sum_j |J_ij| |z_j| w_i),   c = STEP_ROUNDOFF_FACTOR,
         w_i = 1 / S for the force rows (i < n), 1 for the constraint rows
 
-    ``J`` and ``z = (q1, mu1)`` unscaled (``J_ij z_j`` is in the units of row i, so the sum is too);
+    ``J`` (dense, or scipy.sparse for large systems) and ``z = (q1, mu1)`` unscaled (``J_ij z_j`` is in the units of row i, so the sum is too);
     ``S`` the force scale (N). ``eps sum_j |J_ij| |z_j|`` is the size of the terms that cancel in
     row i (for an element in absolute coordinates ``beta h^2 E t |x|``), the round-off of evaluating
     it: a residual below it cannot be reduced, and the increment it drives is noise amplified by
@@ -72,4 +72,4 @@ def step_roundoff_floor(J, z, n: int, S: float) -> np.ndarray:
     eps = np.finfo(float).eps
     w = np.ones(len(z))
     w[:n] = 1.0 / S
-    return np.maximum(NEWTON_ABSTOL, STEP_ROUNDOFF_FACTOR * eps * (np.abs(J) @ np.abs(z)) * w)
+    return np.maximum(NEWTON_ABSTOL, STEP_ROUNDOFF_FACTOR * eps * np.asarray(abs(J) @ np.abs(z)).ravel() * w)

@@ -241,15 +241,15 @@ class Simulator(SimulatorBuild):
             z = np.concatenate([np.asarray(genalpha.predictor(p, S["q"], S["v"], S["acc"], S["a"], h)), S["mu"]])
             converged = False
             for _ in range(NEWTON_MAX_ITER):
-                R, J = (np.asarray(a) for a in self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d))
-                R = R.ravel()
+                R, J = self._res_jac(z, S["q"], S["v"], S["acc"], S["a"], t1, h, d)
+                R, J = np.asarray(R).ravel(), newton_linear.matrix(J)     # sparse above DENSE_MAX unknowns
                 res = max(np.linalg.norm(R[:n], np.inf) / F, np.linalg.norm(R[n:], np.inf))
                 if not np.isfinite(res):
                     break
                 if res < NEWTON_ABSTOL or _at_roundoff(R, J, z, n, F):
                     converged = True
                     break
-                dz = newton_linear.solve(newton_linear.matrix(J), -R)   # sparse above DENSE_MAX unknowns
+                dz = newton_linear.solve(J, -R)
                 z = z + dz
                 if (max(np.linalg.norm(dz[:n], np.inf), np.linalg.norm(dz[n:], np.inf) / F) < NEWTON_STEPTOL
                         and res <= STEP_CHECK_TOL):
