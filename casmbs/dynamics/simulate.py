@@ -246,7 +246,9 @@ class Simulator(SimulatorBuild):
                 res = max(np.linalg.norm(R[:n], np.inf) / F, np.linalg.norm(R[n:], np.inf))
                 if not np.isfinite(res):
                     break
-                if res < NEWTON_ABSTOL or _at_roundoff(R, J, z, n, F):
+                # at round-off row by row, within the step check (a residual above STEP_CHECK_TOL is never a
+                # converged step, whatever its floor: h = 5 s on a 0.6 m beam stalls at 6e-8, tests/test_codegen.py)
+                if res < NEWTON_ABSTOL or (res <= STEP_CHECK_TOL and _at_roundoff(R, J, z, n, F)):
                     converged = True
                     break
                 dz = newton_linear.solve(J, -R)
