@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import CasmbsError, InputError
 from . import viewer, viewer_data as vd
+from .animate_panel import measure_panel
 from .viewer3d import motion_builder
 from .viewer_data3d import Motion3D
 
@@ -109,13 +110,7 @@ def _figure(motion, form: str, steps, magnification: float, view=None):
     deviation, = ax.plot([], [], "-", color="C3", lw=3, label=f"constrained deviation x{m:g}")
     ax.legend(loc="upper right", fontsize=7)
     title = ax.set_title("", fontsize=9)
-    ax2.plot(motion.t, 1e3 * motion.measures[form], color="C0", lw=1.2)
-    ax2.axhline(1e3 * motion.limits[form], color="k", ls="--", lw=1)
-    ax2.set_xlabel("t [s]")
-    ax2.set_ylabel(f"{form} [mm]")
-    ax2.grid(alpha=0.3)
-    cursor = ax2.axvline(motion.t[steps[0]], color="C3", lw=1)
-    marker, = ax2.plot([], [], "D", color="C3")
+    move_cursor = measure_panel(ax2, motion, form, steps)
 
     def update(i):
         k = steps[i]
@@ -125,8 +120,7 @@ def _figure(motion, form: str, steps, magnification: float, view=None):
             xy = np.asarray(xy, dtype=float).reshape(-1, 2)
             line.set_data(xy[:, 0], xy[:, 1])
         title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm")
-        cursor.set_xdata([motion.t[k], motion.t[k]])
-        marker.set_data([motion.t[k]], [1e3 * motion.measures[form][k]])
+        move_cursor(k)
         return []
 
     update(0)

@@ -16,6 +16,7 @@ from __future__ import annotations
 import numpy as np
 
 from . import viewer_data3d as vd3
+from .animate_panel import measure_panel
 
 #: the default direction of view: (elevation, azimuth) in degrees (matplotlib's ``view_init``)
 VIEW = (25.0, -60.0)
@@ -85,13 +86,7 @@ def figure3d(motion, form: str, steps, magnification: float, view=VIEW):
     deviation, = ax.plot([], [], [], "-", color="C3", lw=3, label=f"constrained deviation x{m:g}")
     ax.legend(loc="upper right", fontsize=7)
     title = ax.set_title("", fontsize=9)
-    ax2.plot(motion.t, 1e3 * motion.measures[form], color="C0", lw=1.2)
-    ax2.axhline(1e3 * motion.limits[form], color="k", ls="--", lw=1)
-    ax2.set_xlabel("t [s]")
-    ax2.set_ylabel(f"{form} [mm]")
-    ax2.grid(alpha=0.3)
-    cursor = ax2.axvline(motion.t[steps[0]], color="C3", lw=1)
-    marker, = ax2.plot([], [], "D", color="C3")
+    move_cursor = measure_panel(ax2, motion, form, steps)
 
     def update(i):
         k = steps[i]
@@ -101,8 +96,7 @@ def figure3d(motion, form: str, steps, magnification: float, view=VIEW):
             line.set_data_3d(*_xyz(pts))
         title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm"
                        f"\nview: elevation {view[0]:g}, azimuth {view[1]:g} deg")
-        cursor.set_xdata([motion.t[k], motion.t[k]])
-        marker.set_data([motion.t[k]], [1e3 * motion.measures[form][k]])
+        cursor = move_cursor(k)
         return [members, rigid, deviation, joints, bodies, springs, cursor]
 
     update(0)
