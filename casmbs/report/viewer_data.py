@@ -157,9 +157,10 @@ def rigid_coordinates(model, rigid) -> np.ndarray:
     return q
 
 
-def component_points(problem, form: str) -> dict:
-    """{output name: (node, axis 0|1, sign)} of the formulation's components that measure one
-    nodal coordinate minus a function of t (see the module docstring); others are left out."""
+def component_points(problem, form: str, axes=("x", "y")) -> dict:
+    """{output name: (node, axis index into ``axes``, sign)} of the formulation's components that measure one
+    nodal coordinate minus a function of t (see the module docstring); others are left out. ``axes``: the
+    names of the nodes' position coordinates (``("x", "y", "z")`` in 3-D)."""
     model = problem.model
     q, t = ca.SX.sym("q", model.n_dof), ca.SX.sym("t")
     names = model.dof_names
@@ -172,8 +173,8 @@ def component_points(problem, form: str) -> dict:
         nz = np.flatnonzero(J)
         if len(nz) == 1 and abs(abs(J[nz[0]]) - 1.0) < 1e-12:
             node, comp = names[nz[0]].rsplit(".", 1)
-            if comp in ("x", "y"):
-                out[name] = (node, "xy".index(comp), float(np.sign(J[nz[0]])))
+            if comp in axes:
+                out[name] = (node, tuple(axes).index(comp), float(np.sign(J[nz[0]])))
     return out
 
 

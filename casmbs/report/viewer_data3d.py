@@ -41,8 +41,8 @@ from ..errors import InputError
 from ..fem import beam3d
 from ..fem.joints3d import Fixed, Joint3D, UnitQuaternion
 from ..fem.model3d import SpatialModel
+from . import viewer_data as vd
 from .viewer_data import Motion
-from ..dynamics.tabulated import jacobian_by_rows
 
 #: samples per beam element along its interpolation (ends included: SAMPLES_PER_BEAM + 1 points)
 SAMPLES_PER_BEAM = 6
@@ -101,21 +101,7 @@ def beam_samples3d(geometry: list, q: np.ndarray, n: int = SAMPLES_PER_BEAM) -> 
 def component_points3d(problem, form: str) -> dict:
     """{output name: (node, axis 0|1|2, sign)} of the formulation's components that measure one nodal
     position coordinate minus a function of t (see the module docstring); others are left out."""
-    model = problem.model
-    q, t = ca.SX.sym("q", model.n_dof), ca.SX.sym("t")
-    names = model.dof_names
-    out = {}
-    for name in problem.formulation(form).components:
-        jac = jacobian_by_rows(problem.outputs[name](q, t), q)
-        if ca.depends_on(jac, ca.vertcat(q, t)):
-            continue
-        J = np.asarray(ca.evalf(jac)).ravel()
-        nz = np.flatnonzero(J)
-        if len(nz) == 1 and abs(abs(J[nz[0]]) - 1.0) < 1e-12:
-            node, comp = names[nz[0]].rsplit(".", 1)
-            if comp in AXES:
-                out[name] = (node, AXES.index(comp), float(np.sign(J[nz[0]])))
-    return out
+    return vd.component_points(problem, form, AXES)
 
 
 def decorations3d(model: SpatialModel) -> dict:
