@@ -298,7 +298,7 @@ def test_nested_on_a_spatial_model_does_not_follow_ffr_bases_and_refuses_the_opt
     from casmbs.methods import nested_ffr
 
     pb = spatial_robot.build(**spatial_robot.SMALL)
-    assert not getattr(pb.model, "ffr_bodies", ())
+    assert pb.model.ffr_bodies == ()
     assert nested_ffr.follows(pb, {"ffr_basis": "follow"}, {}) is False
     with pytest.raises(InputError, match="no FFR bodies"):
         nested_ffr.follows(pb, {"ffr_basis": "fixed"}, {"ffr_basis": "fixed"})

@@ -21,7 +21,7 @@ OPTION = Option("ffr_basis", "choice", DEFAULT, "FFR bodies: the bases recompute
 def follows(problem, own: dict, options: dict) -> bool:
     """Whether the nested solve follows the bases; bad combinations named before anything is built."""
     given = "ffr_basis" in (options or {})
-    if not getattr(problem.model, "ffr_bodies", ()):       # a SpatialModel has none
+    if not problem.model.ffr_bodies:
         if given:
             raise InputError(f"solver option 'ffr_basis': problem {problem.name!r} has no FFR bodies, got "
                              f"ffr_basis={own['ffr_basis']}")
