@@ -39,7 +39,8 @@ CPU time, ``--repeat 5``):
 The KS adjoint (``direct``: the compiled sweep of casmbs.design.adjoint_sweep, the default) is the
 same function in both tables, timed in two places of the run. First calls, build and compile, wall: the
 KS adjoint 4.3-6.2 s (a cache miss: 0.2-0.4 MB of C compiled; 0.5 s at 40 variables from the cache), the forward
-0.7-44 s, the 67-value adjoint (the mapaccum sweep, more seeds than adjoint_sweep.MAX_SEEDS) 16-74 s.
+0.7-44 s, the 67-value adjoint 16-74 s (measured when more seeds than adjoint_sweep.MAX_SEEDS took the mapaccum sweep;
+the compiled sweep now pads them to a multiple of MAX_SEEDS).
 """
 from __future__ import annotations
 

@@ -178,3 +178,26 @@ def test_simulator_grid_is_the_motion_grid(robot):
 
     with pytest.raises(InputError, match="rigid reference's grid"):
         vd.build_motion(problem, traj, "x", rigid=solve_rigid(problem.model, traj.t[:-1]))
+
+
+def test_a_ratio_measure_is_shown_as_it_is_not_in_mm(motion):
+    """A deflection (unit m) is shown in mm; a measure in another unit (a stress ratio, the default unit of a
+    design-dependent formulation) as it is: the measure axis, the cursor, the limit line and the maximum."""
+    import dataclasses
+
+    from casmbs.design.problem import Formulation
+    from casmbs.report import viewer
+
+    _, mo = motion
+    assert mo.units["eq22"] == "m" and mo.shown("eq22") == (1e3, "mm")
+    ratio = dataclasses.replace(mo, units={"eq22": "ratio"})
+    for m, factor, unit in ((mo, 1e3, "mm"), (ratio, 1.0, "ratio")):
+        fig = viewer.motion_figure([m], "eq22", 100.0)
+        assert fig["layout"]["yaxis2"]["title"]["text"] == f"eq22 measure [{unit}]"
+        meta = fig["layout"]["meta"]["designs"][0]
+        assert meta["unit"] == unit and math.isclose(meta["max_value"], factor * m.maximum("eq22")[1])
+        limit = [t for t in fig["data"] if t.get("name") == "limit"][0]
+        assert math.isclose(limit["y"][0], factor * m.limits["eq22"])
+        assert f" {unit}<extra>" in [t for t in fig["data"] if t.get("name", "").endswith(f"[{unit}]")][0]["hovertemplate"]
+    stress = Formulation("s", "", 1.0, (0.5,), lambda q, t, d: q[0], 1.0, uses_design=True)
+    assert stress.measure_unit == "ratio" and dataclasses.replace(stress, unit="Pa").measure_unit == "Pa"

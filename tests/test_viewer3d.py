@@ -98,7 +98,7 @@ def test_figure_frames_draw_the_motion(spatial_motion):
     d = meta["designs"][0]
     assert meta["frame_names"] == [f"{t:.4f}" for t in traj.t]          # 5 steps: every one a frame
     assert d["max_frame"] in meta["frame_names"]
-    assert d["max_mm"] == pytest.approx(1e3 * mo.maximum("eq22")[1], rel=1e-12)
+    assert d["max_value"] == pytest.approx(1e3 * mo.maximum("eq22")[1], rel=1e-12) and d["unit"] == "mm"
     k = len(traj.t) - 1
     frame = fig["frames"][k]
     assert frame["name"] == f"{traj.t[k]:.4f}"

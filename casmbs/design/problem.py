@@ -39,7 +39,9 @@ class Formulation:
     maximum (:func:`casmbs.design.responses.measure_history`). ``groups`` names parts of such a column,
     ``((name, (row, ...)), ...)`` (for example the stress rows of each member,
     :func:`casmbs.design.stress.member_rows`), for the aggregation over each part and every instant
-    (:mod:`casmbs.design.aggregation`, group ``member``).
+    (:mod:`casmbs.design.aggregation`, group ``member``). ``unit`` names the measure's unit for plots and
+    viewers (``"m"``: shown in mm); by default ``"ratio"`` for a design-dependent measure (the shipped
+    stress and combined formulations are ratios to their allowables, limit 1), else ``"m"``.
     """
 
     name: str
@@ -51,6 +53,12 @@ class Formulation:
     components: tuple = ()
     uses_design: bool = False
     groups: tuple = ()
+    unit: str | None = None
+
+    @property
+    def measure_unit(self) -> str:
+        """The measure's unit: :attr:`unit`, else ``"ratio"`` if it uses the design, else ``"m"``."""
+        return self.unit or ("ratio" if self.uses_design else "m")
 
 
 @dataclass(frozen=True)

@@ -111,6 +111,7 @@ def _figure(motion, form: str, steps, magnification: float, view=None):
     ax.legend(loc="upper right", fontsize=7)
     title = ax.set_title("", fontsize=9)
     move_cursor = measure_panel(ax2, motion, form, steps)
+    shown, unit = motion.shown(form)
 
     def update(i):
         k = steps[i]
@@ -119,7 +120,7 @@ def _figure(motion, form: str, steps, magnification: float, view=None):
                          (springs, _springs(motion, k, m)), (deviation, vd.deviation_segments(motion, form, k, m))):
             xy = np.asarray(xy, dtype=float).reshape(-1, 2)
             line.set_data(xy[:, 0], xy[:, 1])
-        title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm")
+        title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {shown * motion.measures[form][k]:.4f} {unit}")
         move_cursor(k)
         return []
 

@@ -87,6 +87,7 @@ def figure3d(motion, form: str, steps, magnification: float, view=VIEW):
     ax.legend(loc="upper right", fontsize=7)
     title = ax.set_title("", fontsize=9)
     move_cursor = measure_panel(ax2, motion, form, steps)
+    shown, unit = motion.shown(form)
 
     def update(i):
         k = steps[i]
@@ -94,7 +95,7 @@ def figure3d(motion, form: str, steps, magnification: float, view=VIEW):
                           (bodies, bodies_at(motion, k, m)), (springs, springs_at(motion, k, m)),
                           (deviation, vd3.deviation_segments3d(motion, form, k, m))):
             line.set_data_3d(*_xyz(pts))
-        title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {1e3 * motion.measures[form][k]:.4f} mm"
+        title.set_text(f"{motion.label}, t = {motion.t[k]:.3f} s, {form} = {shown * motion.measures[form][k]:.4f} {unit}"
                        f"\nview: elevation {view[0]:g}, azimuth {view[1]:g} deg")
         cursor = move_cursor(k)
         return [members, rigid, deviation, joints, bodies, springs, cursor]

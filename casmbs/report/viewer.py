@@ -10,7 +10,8 @@ second (:data:`FRAME_MS`). Figures are plain dicts (no validation) and every fra
 one trace per design plus three (rigid reference, deviations, cursor): Plotly's cost per
 frame grows with the traces, not with the points. ``layout.meta`` holds what a reader of the
 page needs to check it: the magnification, the frame names, each design's members trace,
-its rows in the deviation trace, and the frame and value (mm) of its maximum.
+its rows in the deviation trace, and the frame and value (in the measure's shown unit: mm for a
+deflection) of its maximum.
 
 Plotly is optional: :func:`available` says whether it imports; the pages
 (:mod:`.viewer_pages`) are skipped without it.
@@ -109,6 +110,7 @@ def _animated(motions, form, m):
     1e-5 m, the deviations kept exact. The meta gives each design's trace and its rows in the deviation trace."""
     deco = motions[0].decorations
     n_design = len(motions)
+    sc, unit = motions[0].shown(form)
     templates = [scatter(name="rigid reference", mode="lines", line=RIGID_STYLE, hoverinfo="skip",
                          xaxis="x", yaxis="y")]
     info, row, dev_colors = [], 0, []
@@ -130,7 +132,7 @@ def _animated(motions, form, m):
                          marker=dict(color=[COLORS[j % len(COLORS)] for j in range(n_design)], size=10,
                                      symbol="diamond"),
                          text=[mo.label for mo in motions],
-                         hovertemplate="%{text}: t = %{x:.4f} s, %{y:.4f} mm<extra></extra>"))
+                         hovertemplate=f"%{{text}}: t = %{{x:.4f}} s, %{{y:.4f}} {unit}<extra></extra>"))
     for d in info:
         d["deviation_trace"] = n_design + 1
 
@@ -142,7 +144,7 @@ def _animated(motions, form, m):
         dev = np.concatenate([vd.deviation_segments(mo, form, k, m) for mo, k in zip(motions, ks)] + [np.zeros((0, 2))])
         data.append(scatter(x=dev[:, 0], y=dev[:, 1]))
         data.append(scatter(x=[mo.t[k] for mo, k in zip(motions, ks)],
-                        y=[1e3 * mo.measures[form][k] for mo, k in zip(motions, ks)]))
+                        y=[sc * mo.measures[form][k] for mo, k in zip(motions, ks)]))
         return data
 
     return templates, frame, info
@@ -150,15 +152,16 @@ def _animated(motions, form, m):
 
 def _static_traces(motions, form, deco):
     first = motions[0]
+    sc, unit = first.shown(form)
     pins = np.array([first.rigid_nodes[n][0] for n in deco["pins"]]).reshape(-1, 2)
     tr = [scatter(name="ground pins", x=pins[:, 0], y=pins[:, 1], mode="markers",
                      marker=dict(symbol="triangle-up", size=12, color="black"), xaxis="x", yaxis="y")]
     for j, mo in enumerate(motions):
-        tr.append(scatter(name=f"{mo.label}: {form} [mm]", x=mo.t, y=1e3 * mo.measures[form], mode="lines",
+        tr.append(scatter(name=f"{mo.label}: {form} [{unit}]", x=mo.t, y=sc * mo.measures[form], mode="lines",
                              line=dict(color=COLORS[j % len(COLORS)], width=1.5), legendgroup=f"design{j}",
                              xaxis="x2", yaxis="y2",
-                             hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"))
-    lim = 1e3 * first.limits[form]
+                             hovertemplate=f"t = %{{x:.4f}} s<br>%{{y:.4f}} {unit}<extra>" + mo.label + "</extra>"))
+    lim = sc * first.limits[form]
     tr.append(scatter(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
                          line=dict(color="black", dash="dash", width=1), xaxis="x2", yaxis="y2"))
     return tr
@@ -179,6 +182,7 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
     """One formulation's animation of every motion in ``motions`` (same time grid); see the module docstring."""
     model_deco = motions[0].decorations
     first = motions[0]
+    sc, unit = first.shown(form)
     steps = vd.frame_indices(first)
     for mo in motions[1:]:
         steps = np.union1d(steps, [mo.maximum(form)[0]] if mo.instants.get(form) else [])
@@ -199,7 +203,7 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
                          "deviation_trace": n_static + info[j]["deviation_trace"],
                          "deviation_rows": info[j]["deviation_rows"],
                          "max_frame": f"{mo.t[mo.maximum(form)[0]]:.4f}",
-                         "max_mm": 1e3 * mo.maximum(form)[1]} for j, mo in enumerate(motions)]}
+                         "max_value": sc * mo.maximum(form)[1], "unit": unit} for j, mo in enumerate(motions)]}
     layout = dict(
         meta=meta, height=600, margin=dict(l=60, r=20, t=120, b=40), hovermode="closest",
         title=dict(text=title or f"{form}: deformation and deviations x{magnification:g} about the rigid reference "
@@ -207,7 +211,7 @@ def motion_figure(motions: list, form: str, magnification: float, title: str = "
         xaxis=dict(domain=[0, 0.5], range=xr, title=dict(text="x [m]"), scaleanchor="y", scaleratio=1),
         yaxis=dict(domain=[0, 1], range=yr, title=dict(text="y [m]")),
         xaxis2=dict(domain=[0.6, 1], title=dict(text="t [s]"), anchor="y2"),
-        yaxis2=dict(domain=[0, 1], title=dict(text=f"{form} measure [mm]"), anchor="x2"),
+        yaxis2=dict(domain=[0, 1], title=dict(text=f"{form} measure [{unit}]"), anchor="x2"),
         legend=dict(orientation="h", x=0.0, y=1.02, yanchor="bottom", font=dict(size=10)),
         updatemenus=[dict(type="buttons", direction="left", x=0.0, y=-0.12, xanchor="left", showactive=False,
                           buttons=[dict(label="Play", method="animate",

@@ -12,7 +12,8 @@ present instant. Play, pause and a time slider, one frame per step of
 A 3-D scene is redrawn at every frame (Plotly does not animate ``scatter3d`` without
 ``redraw``), so frames are given :data:`FRAME_MS`. ``layout.meta`` holds what a reader
 of the page needs to check it: the magnification, the frame names, each design's members
-trace, its rows in the deviation trace, and the frame and value (mm) of its maximum.
+trace, its rows in the deviation trace, and the frame and value (in the measure's shown unit: mm for a
+deflection) of its maximum.
 
 The pages (:mod:`.viewer_pages`: motion.html of ``simulate`` and of a study's cases, report.html) take
 their motion and figure from :func:`motion_builder` and :func:`motion_figure_maker`: these for a
@@ -92,18 +93,20 @@ def _marker_sizes(motion) -> tuple:
 def _frame_data(motions, form, ks, m) -> list:
     """The animated traces' data at the steps ``ks`` (one per design): the rigid reference, each design's
     drawing, every design's constrained deviations, the cursor."""
+    sc = motions[0].shown(form)[0]
     data = [dict(type="scatter3d", **_xyz(motions[0].rigid[ks[0]]))]
     data += [dict(type="scatter3d", **_xyz(design_points(mo, k, m))) for mo, k in zip(motions, ks)]
     dev = np.concatenate([vd3.deviation_segments3d(mo, form, k, m) for mo, k in zip(motions, ks)]
                          + [np.zeros((0, 3))])
     data.append(dict(type="scatter3d", **_xyz(dev, 9)))
     data.append(viewer.scatter(x=[float(mo.t[k]) for mo, k in zip(motions, ks)],
-                               y=[1e3 * float(mo.measures[form][k]) for mo, k in zip(motions, ks)]))
+                               y=[sc * float(mo.measures[form][k]) for mo, k in zip(motions, ks)]))
     return data
 
 
 def _templates(motions, form, m) -> tuple:
     """(animated trace templates, per design {members_trace, deviation_rows}) of :func:`_frame_data`."""
+    unit = motions[0].shown(form)[1]
     tpl = [scatter3d(name="rigid reference", mode="lines", line=dict(color="#888888", width=3, dash="dash"),
                      hoverinfo="skip", scene="scene")]
     info, row, dev_colors = [], 0, []
@@ -123,26 +126,27 @@ def _templates(motions, form, m) -> tuple:
     tpl.append(viewer.scatter(name="now", mode="markers", showlegend=False, xaxis="x", yaxis="y",
                               marker=dict(color=[COLORS[j % len(COLORS)] for j in range(len(motions))], size=10,
                                           symbol="diamond"), text=[mo.label for mo in motions],
-                              hovertemplate="%{text}: t = %{x:.4f} s, %{y:.4f} mm<extra></extra>"))
+                              hovertemplate=f"%{{text}}: t = %{{x:.4f}} s, %{{y:.4f}} {unit}<extra></extra>"))
     return tpl, info
 
 
 def _static_traces(motions, form) -> list:
     first = motions[0]
+    sc, unit = first.shown(form)
     ground = np.array([first.rigid_nodes[n][0] for n in first.decorations["ground"]]).reshape(-1, 3)
     tr = [scatter3d(name="ground joints", mode="markers", marker=dict(symbol="diamond", size=6, color="black"),
                     scene="scene", **_xyz(ground))]
     for j, mo in enumerate(motions):
         color = COLORS[j % len(COLORS)]
-        tr.append(viewer.scatter(name=f"{mo.label}: {form} [mm]", x=mo.t, y=1e3 * mo.measures[form], mode="lines",
+        tr.append(viewer.scatter(name=f"{mo.label}: {form} [{unit}]", x=mo.t, y=sc * mo.measures[form], mode="lines",
                                  line=dict(color=color, width=1.5), legendgroup=f"design{j}", xaxis="x", yaxis="y",
-                                 hovertemplate="t = %{x:.4f} s<br>%{y:.4f} mm<extra>" + mo.label + "</extra>"))
+                                 hovertemplate=f"t = %{{x:.4f}} s<br>%{{y:.4f}} {unit}<extra>" + mo.label + "</extra>"))
         k, val = mo.maximum(form)
-        tr.append(viewer.scatter(name=f"{mo.label}: maximum", x=[float(mo.t[k])], y=[1e3 * val], mode="markers",
+        tr.append(viewer.scatter(name=f"{mo.label}: maximum", x=[float(mo.t[k])], y=[sc * val], mode="markers",
                                  marker=dict(color=color, size=12, symbol="star"), legendgroup=f"design{j}",
                                  xaxis="x", yaxis="y",
-                                 hovertemplate="maximum: t = %{x:.4f} s, %{y:.4f} mm<extra>" + mo.label + "</extra>"))
-    lim = 1e3 * first.limits[form]
+                                 hovertemplate=f"maximum: t = %{{x:.4f}} s, %{{y:.4f}} {unit}<extra>" + mo.label + "</extra>"))
+    lim = sc * first.limits[form]
     tr.append(viewer.scatter(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
                              line=dict(color="black", dash="dash", width=1), xaxis="x", yaxis="y"))
     return tr
@@ -173,6 +177,7 @@ def motion_figure3d(motions: list, form: str, magnification: float, title: str =
     """One formulation's 3-D animation of every motion in ``motions`` (same time grid); see the module
     docstring. A plain dict of data, layout and frames."""
     first = motions[0]
+    sc, unit = first.shown(form)
     steps = vd.frame_indices(first)
     for mo in motions[1:]:
         steps = np.union1d(steps, [mo.maximum(form)[0]] if mo.instants.get(form) else [])
@@ -197,7 +202,7 @@ def motion_figure3d(motions: list, form: str, magnification: float, title: str =
                          "deviation_trace": n_static + len(motions) + 1,
                          "deviation_rows": info[j]["deviation_rows"],
                          "max_frame": f"{mo.t[mo.maximum(form)[0]]:.4f}",
-                         "max_mm": 1e3 * mo.maximum(form)[1]} for j, mo in enumerate(motions)]}
+                         "max_value": sc * mo.maximum(form)[1], "unit": unit} for j, mo in enumerate(motions)]}
     buttons, sliders = _buttons_and_slider(first, steps, names)
     axis = lambda r, t: dict(range=r, title=dict(text=t), autorange=False)  # noqa: E731
     layout = dict(
@@ -209,7 +214,7 @@ def motion_figure3d(motions: list, form: str, magnification: float, title: str =
                    aspectratio=dict(x=float(aspect[0]), y=float(aspect[1]), z=float(aspect[2])),
                    camera=dict(eye=dict(x=1.4, y=-1.6, z=0.9))),
         xaxis=dict(domain=[0.62, 1.0], title=dict(text="t [s]"), anchor="y"),
-        yaxis=dict(domain=[0.0, 1.0], title=dict(text=f"{form} measure [mm]"), anchor="x"),
+        yaxis=dict(domain=[0.0, 1.0], title=dict(text=f"{form} measure [{unit}]"), anchor="x"),
         legend=dict(orientation="h", x=0.0, y=1.02, yanchor="bottom", font=dict(size=10)),
         updatemenus=buttons, sliders=sliders, uirevision="motion")
     return dict(data=static + animated, layout=layout, frames=frames)

@@ -54,7 +54,8 @@ class Motion:
     ``flex``/``rigid``: (N+1, P, 2) samples of every beam (NaN rows between beams);
     ``nodes``: {node: (N+1, 2)} flexible positions; ``rigid_nodes``: the same on the rigid motion;
     ``measures``: {formulation: (N+1,) m}; ``components``: {formulation: {node: (N+1, 2) deviation, m}};
-    ``body_angles``: {node: (N+1,) rigid rotation, rad} of the rigid bodies' nodes.
+    ``body_angles``: {node: (N+1,) rigid rotation, rad} of the rigid bodies' nodes; ``units``:
+    {formulation: its measure's unit} (``Formulation.measure_unit``; missing: m).
     """
 
     label: str
@@ -70,6 +71,12 @@ class Motion:
     design: dict = field(default_factory=dict)
     decorations: dict = field(default_factory=dict)
     body_angles: dict = field(default_factory=dict)
+    units: dict = field(default_factory=dict)
+
+    def shown(self, form: str) -> tuple:
+        """(factor, unit) to show ``form``'s measure: metres as mm, any other unit as it is."""
+        unit = self.units.get(form, "m")
+        return (1e3, "mm") if unit == "m" else (1.0, unit)
 
     def magnified(self, k: int, m: float) -> np.ndarray:
         """The members at step ``k`` magnified ``m`` times about the rigid reference, (P, 2) m."""
@@ -207,7 +214,8 @@ def build_motion(problem, traj, label: str, rigid=None, forms=None) -> Motion:
     return Motion(label=label, t=np.asarray(traj.t), flex=flex, rigid=rig,
                   nodes=nodes, rigid_nodes=rnodes, measures=measures, limits=limits, instants=instants,
                   components=comps, design=problem.to_user(traj.design), decorations=decorations(model),
-                  body_angles={rb.node: rigid.rotation(rb.node) for rb in model.rigid_bodies})
+                  body_angles={rb.node: rigid.rotation(rb.node) for rb in model.rigid_bodies},
+                  units={f: problem.formulation(f).measure_unit for f in forms})
 
 
 def frame_indices(motion: Motion, max_frames: int = MAX_FRAMES) -> np.ndarray:

@@ -155,6 +155,7 @@ def build_motion3d(problem, traj, label: str, rigid=None, forms=None) -> Motion3
                     rigid_nodes={n: rigid.q[:, i] for n, i in pos.items()},
                     measures=measures, limits=limits, instants=instants, components=comps,
                     design=problem.to_user(traj.design), decorations=deco,
+                    units={f: problem.formulation(f).measure_unit for f in forms},
                     body_rotations={node: _rotations(rigid.quaternion(node)) for node, _ in deco["bodies"]})
 
 
