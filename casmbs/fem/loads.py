@@ -141,7 +141,7 @@ def _known(item: str, node: str, nodes) -> None:
         raise InputError(f"{item}: unknown node {node!r} (nodes: {list(nodes)})")
 
 
-def _nonnegative(item: str, what: str, unit: str, value: float) -> None:
+def check_nonnegative(item: str, what: str, unit: str, value: float) -> None:
     if not (isinstance(value, numbers.Real) and math.isfinite(value) and value >= 0):
         raise InputError(f"{item}: {what} must be a finite number >= 0 {unit}, got {value!r}")
 
@@ -209,37 +209,59 @@ class FollowerForce:
 
 
 @dataclass(frozen=True)
-class SpringDamper:
-    """Linear spring-damper along the line between nodes ``a`` and ``b``.
-
-    ``k`` [N/m], ``c`` [N s/m], ``free_length`` [m] (None: the reference distance).
-    """
+class PairSpringDamper:
+    """The two nodes ``a``, ``b``, stiffness ``k`` and damping ``c`` of a spring-damper, and the checks every
+    spring-damper makes alike (planar and spatial, translational and torsional); ``what`` and ``units`` name
+    the kind and the units of ``k`` and ``c`` in its errors."""
 
     name: str
     a: str
     b: str
     k: float
     c: float = 0.0
-    free_length: float | None = None
+
+    what = "spring-damper"
+    units = ("N/m", "N s/m")
 
     @property
     def nodes(self) -> tuple:
         return (self.a, self.b)
 
-    def validate(self, nodes) -> None:
-        item = f"spring-damper {self.name!r}"
+    def check_pair(self, nodes, known=None) -> str:
+        """Check the nodes (``known(item, node, nodes)``, default: the node exists), ``a != b``, ``k, c >= 0``;
+        return the item's name for further errors."""
+        item = f"{self.what} {self.name!r}"
         for nd in self.nodes:
-            _known(item, nd, nodes)
+            (known or _known)(item, nd, nodes)
         if self.a == self.b:
             raise InputError(f"{item}: connects node {self.a!r} to itself")
-        _nonnegative(item, "stiffness k", "N/m", self.k)
-        _nonnegative(item, "damping c", "N s/m", self.c)
+        check_nonnegative(item, "stiffness k", self.units[0], self.k)
+        check_nonnegative(item, "damping c", self.units[1], self.c)
+        return item
+
+
+def check_line(item: str, a: str, b: str, gap: float) -> None:
+    """A spring-damper along a line needs nodes apart in the reference configuration (``gap`` [m])."""
+    if not gap > 0:
+        raise InputError(f"{item}: nodes {a!r} and {b!r} coincide in the reference configuration, "
+                         f"so the line of the force is undefined")
+
+
+@dataclass(frozen=True)
+class SpringDamper(PairSpringDamper):
+    """Linear spring-damper along the line between nodes ``a`` and ``b``.
+
+    ``k`` [N/m], ``c`` [N s/m], ``free_length`` [m] (None: the reference distance).
+    """
+
+    free_length: float | None = None
+
+    def validate(self, nodes) -> None:
+        item = self.check_pair(nodes)
         if self.free_length is not None:
-            _nonnegative(item, "free length", "m", self.free_length)
+            check_nonnegative(item, "free length", "m", self.free_length)
         na, nb = nodes[self.a], nodes[self.b]
-        if math.hypot(nb.x - na.x, nb.y - na.y) <= 0:
-            raise InputError(f"{item}: nodes {self.a!r} and {self.b!r} coincide in the reference configuration, "
-                             f"so the line of the force is undefined")
+        check_line(item, self.a, self.b, math.hypot(nb.x - na.x, nb.y - na.y))
 
     def _length0(self, q_ref):
         if self.free_length is not None:
@@ -259,32 +281,20 @@ class SpringDamper:
 
 
 @dataclass(frozen=True)
-class TorsionalSpringDamper:
+class TorsionalSpringDamper(PairSpringDamper):
     """Rotational spring-damper between the rotations of nodes ``a`` and ``b``.
 
     ``k`` [N m/rad], ``c`` [N m s/rad], ``theta0`` [rad] (None: the reference
     ``theta_b - theta_a``).
     """
 
-    name: str
-    a: str
-    b: str
-    k: float
-    c: float = 0.0
     theta0: float | None = None
 
-    @property
-    def nodes(self) -> tuple:
-        return (self.a, self.b)
+    what = "torsional spring-damper"
+    units = ("N m/rad", "N m s/rad")
 
     def validate(self, nodes) -> None:
-        item = f"torsional spring-damper {self.name!r}"
-        for nd in self.nodes:
-            _known(item, nd, nodes)
-        if self.a == self.b:
-            raise InputError(f"{item}: connects node {self.a!r} to itself")
-        _nonnegative(item, "stiffness k", "N m/rad", self.k)
-        _nonnegative(item, "damping c", "N m s/rad", self.c)
+        item = self.check_pair(nodes)
         if self.theta0 is not None and not (isinstance(self.theta0, numbers.Real) and math.isfinite(self.theta0)):
             raise InputError(f"{item}: theta0 must be a finite number (rad), got {self.theta0!r}")
 

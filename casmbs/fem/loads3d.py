@@ -18,7 +18,6 @@ their derivatives are exact in every method. :meth:`validate` names the item and
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import casadi as ca
@@ -26,7 +25,7 @@ import numpy as np
 
 from ..errors import InputError
 from . import quaternion as quat
-from .loads import check_value, evaluate
+from .loads import PairSpringDamper, check_nonnegative, check_line, check_value, evaluate
 
 
 def _known(item: str, node: str, nodes, oriented: bool = False) -> None:
@@ -102,35 +101,18 @@ class FollowerTorque(_NodalLoad):
 
 
 @dataclass(frozen=True)
-class SpringDamper:
+class SpringDamper(PairSpringDamper):
     """Linear spring-damper between the positions of nodes ``a`` and ``b``: ``k`` [N/m], ``c`` [N s/m],
     ``free_length`` [m] (None: the reference distance)."""
 
-    name: str
-    a: str
-    b: str
-    k: float
-    c: float = 0.0
     free_length: float | None = None
 
-    @property
-    def nodes(self) -> tuple:
-        return (self.a, self.b)
-
     def validate(self, nodes) -> None:
-        item = f"spring-damper {self.name!r}"
-        for nd in self.nodes:
-            _known(item, nd, nodes)
-        if self.a == self.b:
-            raise InputError(f"{item}: connects node {self.a!r} to itself")
-        for what, unit, val in (("stiffness k", "N/m", self.k), ("damping c", "N s/m", self.c),
-                                ("free length", "m", 0.0 if self.free_length is None else self.free_length)):
-            if not (isinstance(val, (int, float)) and math.isfinite(val) and val >= 0):
-                raise InputError(f"{item}: {what} must be a finite number >= 0 {unit}, got {val!r}")
-        gap = float(np.linalg.norm(np.subtract(nodes[self.b].position, nodes[self.a].position)))
-        if not gap > 0:
-            raise InputError(f"{item}: nodes {self.a!r} and {self.b!r} coincide in the reference configuration, "
-                             f"so the line of the force is undefined")
+        item = self.check_pair(nodes, _known)
+        if self.free_length is not None:
+            check_nonnegative(item, "free length", "m", self.free_length)
+        check_line(item, self.a, self.b,
+                   float(np.linalg.norm(np.subtract(nodes[self.b].position, nodes[self.a].position))))
 
     def generalized_force(self, q, v, t, q_ref, sizes):
         """On the stacked coordinates of a and b, ``sizes`` their numbers of coordinates (3 or 7)."""
