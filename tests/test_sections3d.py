@@ -159,6 +159,11 @@ def test_user_section():
                                  params=dict(s=1.0)).validate("beam u")
     with pytest.raises(InputError, match="stress point 0 must be"):
         sections3d.UserSection3D(fn, params=dict(s=1.0), stress_point_list=((0.0, 1.0),)).validate("beam u")
+    # the bounds of its design variables: a lower bound <= 0 is refused by name (as the planar user section),
+    # not only logged when the upper corner is valid
+    with pytest.raises(InputError, match=r"beam u \(UserSection3D\): lower bound of parameter 's' must be > 0 m"):
+        sec.check_bounds(dict(s=0.0), dict(s=2.0), "beam u")
+    sec.check_bounds(dict(s=0.5), dict(s=2.0), "beam u")
 
 
 @pytest.mark.parametrize("section, message", [
