@@ -30,12 +30,13 @@ Run: ``PYTHONPATH=$PWD python scripts/exudyn_boom.py`` prints the maximum measur
 from __future__ import annotations
 
 import math
-import os
 import sys
 import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import generalized_alpha, quiet_settings
 
 LENGTH, R_CYL, G = 2.0, 1.0, np.array([0.7, -0.5])
 ALPHA_END, T_EXT = math.radians(25.0), 0.6
@@ -136,20 +137,7 @@ def simulate_exudyn(design_m, n_sub=2, h=2e-3, t_end=1.0, rho_inf=0.5, output_dt
         mbs.Assemble()
 
         def settings():
-            ss = exu.SimulationSettings()
-            sol = ss.solution
-            sol.file.write = False
-            sol.file.writeFooter = False
-            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-            sol.restart.write = False
-            sol.restart.name = os.path.join(workdir.name, "restart.txt")
-            sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.sensors.writePeriod = h
-            ss.show.computationTime = False
-            ss.show.statistics = False
-            ss.timeIntegration.verboseMode = 0
-            ss.staticSolver.verboseMode = 0
-            return ss
+            return quiet_settings(exu, workdir.name, h)
 
         exu.config.printToConsole = False
         ss = settings()
@@ -161,16 +149,7 @@ def simulate_exudyn(design_m, n_sub=2, h=2e-3, t_end=1.0, rho_inf=0.5, output_dt
         n_ode2 = mbs.systemData.ODE2Size()
         mbs.systemData.SetODE2Coordinates_t(coordinates=np.zeros(n_ode2), configuration=exu.ConfigurationType.Initial)
         ss = settings()
-        ti = ss.timeIntegration
-        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
-        ga = ti.generalizedAlpha
-        ga.spectralRadius = rho_inf
-        ga.useIndex2Constraints = False
-        ga.useNewmark = False
-        ga.computeInitialAccelerations = True
-        ti.adaptiveStep = False
-        ti.newton.relativeTolerance = NEWTON_TOL["dyn_rel"] * tol_scale
-        ti.newton.absoluteTolerance = NEWTON_TOL["dyn_abs"]
+        generalized_alpha(ss, h, n_steps, rho_inf, NEWTON_TOL["dyn_rel"] * tol_scale, NEWTON_TOL["dyn_abs"])
         state["static"] = False
         if not mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha):
             raise RuntimeError("Exudyn generalized-alpha run failed")

@@ -31,13 +31,14 @@ measure at three designs (casmbs n_sub = 2 and 4, Exudyn n_sub = 2 and 4).
 from __future__ import annotations
 
 import math
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import generalized_alpha, quiet_settings
 
 L_GROUND, L_CRANK, L_COUPLER, L_ROCKER = 0.8, 0.2, 0.8, 0.5
 E_AL, RHO_AL, INNER_RATIO = 72e9, 2700.0, 0.8
@@ -160,20 +161,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.6, rho_inf=0.5, output_dt
         mbs.Assemble()
 
         def settings():
-            ss = exu.SimulationSettings()
-            sol = ss.solution
-            sol.file.write = False
-            sol.file.writeFooter = False
-            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-            sol.restart.write = False
-            sol.restart.name = os.path.join(workdir.name, "restart.txt")
-            ss.show.computationTime = False
-            ss.show.statistics = False
-            sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.sensors.writePeriod = h
-            ss.timeIntegration.verboseMode = 0
-            ss.staticSolver.verboseMode = 0
-            return ss
+            return quiet_settings(exu, workdir.name, h)
 
         exu.config.printToConsole = False
         ss = settings()
@@ -186,16 +174,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.6, rho_inf=0.5, output_dt
         mbs.systemData.SetODE2Coordinates_t(coordinates=np.zeros(n_ode2), configuration=exu.ConfigurationType.Initial)
 
         ss = settings()
-        ti = ss.timeIntegration
-        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
-        ga = ti.generalizedAlpha
-        ga.spectralRadius = rho_inf
-        ga.useIndex2Constraints = False
-        ga.useNewmark = False
-        ga.computeInitialAccelerations = True
-        ti.adaptiveStep = False
-        ti.newton.relativeTolerance = NEWTON_TOL["dyn_rel"] * tol_scale
-        ti.newton.absoluteTolerance = NEWTON_TOL["dyn_abs"]
+        generalized_alpha(ss, h, n_steps, rho_inf, NEWTON_TOL["dyn_rel"] * tol_scale, NEWTON_TOL["dyn_abs"])
         state["static"] = False
         t0 = time.perf_counter()
         if not mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha):

@@ -58,6 +58,8 @@ import time
 
 import numpy as np
 
+from exudyn_setup import generalized_alpha, quiet_settings
+
 # ---------------------------------------------------------------------------
 # problem data
 L_LINK = 0.6
@@ -312,24 +314,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
         mbs.Assemble()
 
         def settings():
-            ss = exu.SimulationSettings()
-            sol = ss.solution
-            sol.file.write = False
-            sol.file.writeFooter = False
-            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-            sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.restart.write = False
-            sol.restart.name = os.path.join(workdir.name, "restart.txt")
-            sol.sensors.writePeriod = h
-            ss.show.computationTime = False
-            ss.show.statistics = False
-            # quiet mode still logs level 1 (into the temp log, see quiet_solve) so a
-            # failure can report Exudyn's Newton messages
-            ss.timeIntegration.verboseMode = max(1, int(verbose))
-            ss.timeIntegration.verboseModeFile = 0
-            ss.staticSolver.verboseMode = max(1, int(verbose))
-            ss.staticSolver.verboseModeFile = 0
-            return ss
+            return quiet_settings(exu, workdir.name, h, verbose=max(1, int(verbose)))
 
         log_name = os.path.join(workdir.name, "exudyn_console.txt")
 
@@ -381,18 +366,8 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-4, t_end=0.66, rho_inf=0.5, verbose=
 
         # ---- dynamic run
         ss = settings()
-        ti = ss.timeIntegration
-        ti.startTime = 0.0
-        ti.endTime = n_steps * h
-        ti.numberOfSteps = n_steps
-        ga = ti.generalizedAlpha
-        ga.spectralRadius = rho_inf
-        ga.useIndex2Constraints = False
-        ga.useNewmark = False
-        ga.computeInitialAccelerations = True
-        ti.adaptiveStep = False  # fixed step h; a Newton failure raises instead of halving h
-        ti.newton.relativeTolerance = NEWTON_TOL["dyn_rel"] * tol_scale
-        ti.newton.absoluteTolerance = NEWTON_TOL["dyn_abs"]
+        # fixed step h: a Newton failure raises instead of halving h
+        generalized_alpha(ss, h, n_steps, rho_inf, NEWTON_TOL["dyn_rel"] * tol_scale, NEWTON_TOL["dyn_abs"])
         state["static"] = False
         build_time = time.perf_counter() - t_build0
 

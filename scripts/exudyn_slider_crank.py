@@ -80,13 +80,14 @@ for the run-up drive; ``--exudyn-only`` skips casmbs.
 from __future__ import annotations
 
 import math
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import generalized_alpha, quiet_settings
 
 R_CRANK, L_ROD = 0.15, 0.30
 E_ST, RHO_ST, WIDTH = 2.0e11, 7870.0, 0.008
@@ -217,20 +218,7 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-5, t_end=0.1, rho_inf=0.5, output_dt
         n_ode2 = mbs.systemData.ODE2Size()
 
         def settings():
-            ss = exu.SimulationSettings()
-            sol = ss.solution
-            sol.file.write = False
-            sol.file.writeFooter = False
-            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-            sol.restart.write = False
-            sol.restart.name = os.path.join(workdir.name, "restart.txt")
-            sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.sensors.writePeriod = h
-            ss.show.computationTime = False
-            ss.show.statistics = False
-            ss.timeIntegration.verboseMode = 0
-            ss.staticSolver.verboseMode = 0
-            return ss
+            return quiet_settings(exu, workdir.name, h)
 
         exu.config.printToConsole = False
         if drive == "constant":
@@ -268,19 +256,11 @@ def simulate_exudyn(design_m, n_sub=2, h=5e-5, t_end=0.1, rho_inf=0.5, output_dt
             mbs.systemData.SetODE2Coordinates_tt(coordinates=np.zeros(n_ode2), configuration=exu.ConfigurationType.Initial)
 
         ss = settings()
-        ti = ss.timeIntegration
-        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
-        ga = ti.generalizedAlpha
-        ga.spectralRadius = rho_inf
-        ga.useIndex2Constraints = False
-        ga.useNewmark = False
         # constant drive: the consistent accelerations set above; ramp: at rest with phi_ddot(0) = 0,
         # so zero accelerations are consistent
-        ga.computeInitialAccelerations = bool(exudyn_initial_accelerations)
-        ga.resetAccelerations = False
-        ti.adaptiveStep = False
-        ti.newton.relativeTolerance = NEWTON_TOL["dyn_rel"] * tol_scale
-        ti.newton.absoluteTolerance = NEWTON_TOL["dyn_abs"]
+        ti = generalized_alpha(ss, h, n_steps, rho_inf, NEWTON_TOL["dyn_rel"] * tol_scale, NEWTON_TOL["dyn_abs"],
+                               initial_accelerations=exudyn_initial_accelerations)
+        ti.generalizedAlpha.resetAccelerations = False
         t0 = time.perf_counter()
         if not mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha):
             raise RuntimeError("Exudyn generalized-alpha run failed")

@@ -34,13 +34,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import generalized_alpha, quiet_settings
 
 L_CRANK, L_COUPLER = 0.12, 0.24
 E, NU, RHO = 207e9, 0.3, 7800.0
@@ -173,20 +174,7 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
         mbs.Assemble()
 
         def settings():
-            ss = exu.SimulationSettings()
-            sol = ss.solution
-            sol.file.write = False
-            sol.file.writeFooter = False
-            sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-            sol.restart.write = False
-            sol.restart.name = os.path.join(workdir.name, "restart.txt")
-            sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-            sol.sensors.writePeriod = h
-            ss.show.computationTime = False
-            ss.show.statistics = False
-            ss.timeIntegration.verboseMode = 0
-            ss.staticSolver.verboseMode = 0
-            return ss
+            return quiet_settings(exu, workdir.name, h)
 
         exu.config.printToConsole = False
         ss = settings()
@@ -199,17 +187,8 @@ def simulate_exudyn(n_el: int = 2, h: float = 0.01, t_end: float = 12.0, rho_inf
         mbs.systemData.SetODE2Coordinates_t(coordinates=np.zeros(n_ode2), configuration=exu.ConfigurationType.Initial)
         state["static"] = False
         ss = settings()
-        ti = ss.timeIntegration
-        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
-        ga = ti.generalizedAlpha
-        ga.spectralRadius = rho_inf
-        ga.useIndex2Constraints = False
-        ga.useNewmark = False
-        ga.computeInitialAccelerations = True
-        ti.adaptiveStep = adaptive
+        ti = generalized_alpha(ss, h, n_steps, rho_inf, NEWTON_TOL["rel"], NEWTON_TOL["abs"], adaptive=adaptive)
         ti.minimumStepSize = h / 1024
-        ti.newton.relativeTolerance = NEWTON_TOL["rel"]
-        ti.newton.absoluteTolerance = NEWTON_TOL["abs"]
         ti.newton.maxIterations = 50
         t0 = time.perf_counter()
         if not mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha):

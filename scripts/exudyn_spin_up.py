@@ -16,13 +16,14 @@ steady centrifugal stretch against its closed form rho A omega^2 L^3 / (3 EA).
 from __future__ import annotations
 
 import math
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import generalized_alpha, quiet_settings
 
 L, EA, EI, RHOA = 10.0, 2.8e7, 1.4e4, 1.2
 OMEGA_S, T_S = 4.0, 15.0
@@ -72,30 +73,11 @@ def simulate_exudyn(n_el=8, h=0.01, t_end=30.0, rho_inf=0.5):
         sensor = mbs.AddSensor(SensorNode(nodeNumber=nodes[-1], storeInternal=True, writeToFile=False,
                                           outputVariableType=exu.OutputVariableType.Position))
         mbs.Assemble()
-        ss = exu.SimulationSettings()
-        sol = ss.solution
-        sol.file.write = False
-        sol.file.writeFooter = False
-        sol.file.name = os.path.join(workdir.name, "coordinatesSolution.txt")
-        sol.restart.write = False
-        sol.restart.name = os.path.join(workdir.name, "restart.txt")
-        sol.solverInformationFileName = os.path.join(workdir.name, "solverInformation.txt")
-        sol.sensors.writePeriod = h
-        ss.show.computationTime = False
-        ss.show.statistics = False
-        ti = ss.timeIntegration
-        ti.verboseMode = 0
-        ti.startTime, ti.endTime, ti.numberOfSteps = 0.0, n_steps * h, n_steps
-        ti.generalizedAlpha.spectralRadius = rho_inf
-        ti.generalizedAlpha.useIndex2Constraints = False
-        ti.generalizedAlpha.useNewmark = False
-        ti.generalizedAlpha.computeInitialAccelerations = True
-        ti.adaptiveStep = False
-        ti.newton.relativeTolerance = 1e-8
+        ss = quiet_settings(exu, workdir.name, h)
         # the first steps start from rest with residuals near zero, where the relative test
         # cannot converge; 1e-7 N absolute against inertial loads of ~6 N (full Newton gives
         # the same tip history to 1e-10 m)
-        ti.newton.absoluteTolerance = 1e-7
+        generalized_alpha(ss, h, n_steps, rho_inf, 1e-8, 1e-7)
         exu.config.printToConsole = False
         t0 = time.perf_counter()
         if not mbs.SolveDynamic(ss, solverType=exu.DynamicSolverType.GeneralizedAlpha):
