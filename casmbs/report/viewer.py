@@ -74,10 +74,10 @@ def _bodies(motion, bodies, k, m):
     return np.array(out, dtype=float).reshape(-1, 2)
 
 
-def _isolated(pts) -> np.ndarray:
-    """Points each followed by a NaN row: markers that no line joins."""
-    pts = np.asarray(pts, dtype=float).reshape(-1, 2)
-    out = np.full((2 * len(pts), 2), np.nan)
+def isolated(pts, dim: int = 2) -> np.ndarray:
+    """Points (``dim`` coordinates) each followed by a NaN row: markers that no line joins."""
+    pts = np.asarray(pts, dtype=float).reshape(-1, dim)
+    out = np.full((2 * len(pts), dim), np.nan)
     out[0::2] = pts
     return out
 
@@ -86,7 +86,7 @@ def _design_points(motion, deco, k, m) -> np.ndarray:
     """One design's drawing at step ``k`` as one polyline: members, then isolated joints, masses and rigid
     bodies (one trace per design: Plotly's cost per frame grows with the traces, not with the points)."""
     joints = _points(motion, deco["hinges"] + deco["masses"], k, m)
-    parts = [motion.magnified(k, m), _isolated(joints), _isolated(_bodies(motion, deco["bodies"], k, m))]
+    parts = [motion.magnified(k, m), isolated(joints), isolated(_bodies(motion, deco["bodies"], k, m))]
     if deco["springs"]:
         parts.append(_springs(motion, deco["springs"], k, m))
     return np.concatenate(parts)

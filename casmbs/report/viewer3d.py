@@ -49,14 +49,6 @@ def _xyz(pts, digits=6) -> dict:
     return {c: [None if not np.isfinite(v) else float(v) for v in pts[:, j]] for j, c in enumerate("xyz")}
 
 
-def _isolated(pts) -> np.ndarray:
-    """Points each followed by a NaN row: markers that no line joins."""
-    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
-    out = np.full((2 * len(pts), 3), np.nan)
-    out[0::2] = pts
-    return out
-
-
 def _bodies(motion, bodies, k, m) -> np.ndarray:
     """Rigid bodies at their centre of mass: the magnified node + R(p_rigid) offset."""
     return np.array([motion.node_at(n, k, m) + motion.body_rotations[n][k] @ np.asarray(off)
@@ -75,7 +67,8 @@ def design_points(motion, k: int, m: float) -> np.ndarray:
     masses, rigid bodies, and the spring-dampers."""
     deco = motion.decorations
     joints = np.array([motion.node_at(n, k, m) for n in deco["joints"] + deco["masses"]]).reshape(-1, 3)
-    parts = [motion.magnified(k, m), _isolated(joints), _isolated(_bodies(motion, deco["bodies"], k, m))]
+    parts = [motion.magnified(k, m), viewer.isolated(joints, 3),
+             viewer.isolated(_bodies(motion, deco["bodies"], k, m), 3)]
     if deco["springs"]:
         parts.append(_springs(motion, deco["springs"], k, m))
     return np.concatenate(parts)
@@ -145,7 +138,7 @@ def _static_traces(motions, form) -> list:
         tr.append(viewer.scatter(name=f"{mo.label}: maximum", x=[float(mo.t[k])], y=[sc * val], mode="markers",
                                  marker=dict(color=color, size=12, symbol="star"), legendgroup=f"design{j}",
                                  xaxis="x", yaxis="y",
-                                 hovertemplate=f"maximum: t = %{{x:.4f}} s, %{{y:.4f}} {unit}<extra>" + mo.label + "</extra>"))
+                                 hovertemplate=f"maximum: t = %{{x:.4f}} s, %{{y:.4f}} {unit}<extra>{mo.label}</extra>"))
     lim = sc * first.limits[form]
     tr.append(viewer.scatter(name="limit", x=[first.t[0], first.t[-1]], y=[lim, lim], mode="lines",
                              line=dict(color="black", dash="dash", width=1), xaxis="x", yaxis="y"))

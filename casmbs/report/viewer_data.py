@@ -93,6 +93,26 @@ class Motion:
         return int(idx[j]), float(self.measures[form][idx[j]])
 
 
+def formulations_of(problem, forms, traj, points, dim: int) -> dict:
+    """The :class:`Motion` fields of the formulations ``forms`` (default: every one with instants) on
+    ``traj``: ``measures``, ``limits``, ``instants`` (those within the trajectory), ``components`` (each
+    constrained component's history on its node, from ``points(problem, form)`` = {output: (node, axis,
+    sign)}, ``dim`` coordinates per node) and ``units``."""
+    forms = [f for f in (forms or problem.formulations) if problem.formulation(f).instants]
+    hist = output_histories(problem, traj)
+    out = {key: {} for key in ("measures", "limits", "instants", "components", "units")}
+    for f in forms:
+        form = problem.formulation(f)
+        out["measures"][f] = measure_history(problem, f, traj)
+        out["limits"][f], out["units"][f] = form.limit, form.measure_unit
+        out["instants"][f] = tuple(ti for ti in form.instants if ti <= traj.t[-1] + 1e-9)
+        per_node: dict = {}
+        for name, (node, axis, sign) in points(problem, f).items():
+            per_node.setdefault(node, np.zeros((len(traj.t), dim)))[:, axis] = sign * hist[name]
+        out["components"][f] = per_node
+    return out
+
+
 def beam_geometry(model) -> list:
     """Per beam, and per element of the FFR bodies: (coordinate indices of node 1 and 2, offsets o1, o2,
     reference length L0). An FFR body's virtual nodes index the columns :func:`drawn_coordinates` appends
@@ -195,27 +215,15 @@ def build_motion(problem, traj, label: str, rigid=None, forms=None) -> Motion:
                          f"trajectory's ({len(traj.t)} instants)")
     qr = rigid_coordinates(model, rigid)
     geom = beam_geometry(model)
-    forms = [f for f in (forms or problem.formulations) if problem.formulation(f).instants]
-    hist = output_histories(problem, traj)
-    measures, limits, instants, comps = {}, {}, {}, {}
-    for f in forms:
-        form = problem.formulation(f)
-        measures[f] = measure_history(problem, f, traj)
-        limits[f], instants[f] = form.limit, tuple(ti for ti in form.instants if ti <= traj.t[-1] + 1e-9)
-        per_node: dict = {}
-        for name, (node, axis, sign) in component_points(problem, f).items():
-            dev = per_node.setdefault(node, np.zeros((len(traj.t), 2)))
-            dev[:, axis] = sign * hist[name]
-        comps[f] = per_node
+    forms = formulations_of(problem, forms, traj, component_points, 2)
     qf, qd, index = drawn_coordinates(model, traj.q), drawn_coordinates(model, qr), _drawn_index(model)
     nodes = {n: qf[:, i[:2]] for n, i in index.items()}
     rnodes = {n: qd[:, i[:2]] for n, i in index.items()}
     flex, rig = beam_samples(geom, qf), beam_samples(geom, qd)
     return Motion(label=label, t=np.asarray(traj.t), flex=flex, rigid=rig,
-                  nodes=nodes, rigid_nodes=rnodes, measures=measures, limits=limits, instants=instants,
-                  components=comps, design=problem.to_user(traj.design), decorations=decorations(model),
-                  body_angles={rb.node: rigid.rotation(rb.node) for rb in model.rigid_bodies},
-                  units={f: problem.formulation(f).measure_unit for f in forms})
+                  nodes=nodes, rigid_nodes=rnodes, **forms, design=problem.to_user(traj.design),
+                  decorations=decorations(model),
+                  body_angles={rb.node: rigid.rotation(rb.node) for rb in model.rigid_bodies})
 
 
 def frame_indices(motion: Motion, max_frames: int = MAX_FRAMES) -> np.ndarray:

@@ -36,7 +36,6 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..design.responses import measure_history, output_histories
 from ..errors import InputError
 from ..fem import beam3d
 from ..fem.joints3d import Fixed, Joint3D, UnitQuaternion
@@ -135,17 +134,7 @@ def build_motion3d(problem, traj, label: str, rigid=None, forms=None) -> Motion3
     if len(rigid.t) != len(traj.t) or np.max(np.abs(rigid.t - traj.t)) > 1e-9:
         raise InputError(f"motion '{label}': the rigid reference's grid ({len(rigid.t)} instants) is not the "
                          f"trajectory's ({len(traj.t)} instants)")
-    forms = [f for f in (forms or problem.formulations) if problem.formulation(f).instants]
-    hist = output_histories(problem, traj)
-    measures, limits, instants, comps = {}, {}, {}, {}
-    for f in forms:
-        form = problem.formulation(f)
-        measures[f] = measure_history(problem, f, traj)
-        limits[f], instants[f] = form.limit, tuple(ti for ti in form.instants if ti <= traj.t[-1] + 1e-9)
-        per_node: dict = {}
-        for name, (node, axis, sign) in component_points3d(problem, f).items():
-            per_node.setdefault(node, np.zeros((len(traj.t), 3)))[:, axis] = sign * hist[name]
-        comps[f] = per_node
+    forms = vd.formulations_of(problem, forms, traj, component_points3d, 3)
     geom = beam_geometry3d(model)
     pos = {n: list(model.node_dofs(n))[:3] for n in model.nodes}
     deco = decorations3d(model)
@@ -153,9 +142,7 @@ def build_motion3d(problem, traj, label: str, rigid=None, forms=None) -> Motion3
                     rigid=beam_samples3d(geom, rigid.q),
                     nodes={n: np.asarray(traj.q)[:, i] for n, i in pos.items()},
                     rigid_nodes={n: rigid.q[:, i] for n, i in pos.items()},
-                    measures=measures, limits=limits, instants=instants, components=comps,
-                    design=problem.to_user(traj.design), decorations=deco,
-                    units={f: problem.formulation(f).measure_unit for f in forms},
+                    **forms, design=problem.to_user(traj.design), decorations=deco,
                     body_rotations={node: _rotations(rigid.quaternion(node)) for node, _ in deco["bodies"]})
 
 
