@@ -162,6 +162,13 @@ class _Section3D(ParametricSection):
                     rhoJy=m.rho * Iy, rhoJz=m.rho * Iz, A=A, Iy=Iy, Iz=Iz, J=J, I=Iz, c=self.fibre_y(v))
 
 
+def circle_points(r, J, n: int) -> list:
+    """``n`` stress points equally spaced on the outer circle of radius ``r`` of a round section of torsion
+    constant ``J``: (y, z, k_T) with ``k_T = r / J`` (``tau = k_T T``)."""
+    kT = r / J
+    return [(r * math.cos(2 * math.pi * k / n), r * math.sin(2 * math.pi * k / n), kT) for k in range(n)]
+
+
 @dataclass(frozen=True)
 class Tube(_Section3D):
     """Hollow circle: outer diameter ``d`` and wall ``t`` (m or design names), ``0 < t < d/2``."""
@@ -203,10 +210,7 @@ class Tube(_Section3D):
         return k, k
 
     def stress_points(self, v) -> list:
-        r = v["d"] / 2
-        kT = r / self.torsion_constant(v)
-        return [(r * math.cos(2 * math.pi * k / self.n_points), r * math.sin(2 * math.pi * k / self.n_points), kT)
-                for k in range(self.n_points)]
+        return circle_points(v["d"] / 2, self.torsion_constant(v), self.n_points)
 
 
 @dataclass(frozen=True)
@@ -240,10 +244,7 @@ class Circle(_Section3D):
         return k, k
 
     def stress_points(self, v) -> list:
-        r = v["d"] / 2
-        kT = r / self.torsion_constant(v)
-        return [(r * math.cos(2 * math.pi * k / self.n_points), r * math.sin(2 * math.pi * k / self.n_points), kT)
-                for k in range(self.n_points)]
+        return circle_points(v["d"] / 2, self.torsion_constant(v), self.n_points)
 
 
 @dataclass(frozen=True)
