@@ -34,6 +34,7 @@ from ..dynamics import genalpha
 from ..dynamics.step_kernels import step_kernels
 from ..errors import InputError
 from .adjoint import SEED_BLOCK
+from .adjoint_ffr_sweep import CompiledPairAdjoint, sweep_function
 from .aggregation import Aggregation, AggregatedConstraint
 from .sensitivity_steps import compiled
 
@@ -210,13 +211,27 @@ def pair_initial_sensitivity(sim) -> ca.Function:
     return ca.Function("ga_initial_sensitivity_pair", [zs, x0, p, D], [S0], ["z_s", "x0", "p", "D"], ["S0"])
 
 
+#: the backward sweep: "compiled" (:mod:`casmbs.design.adjoint_ffr_sweep`), "mapaccum" (:func:`pair_adjoint_function`)
+#: or "auto" (compiled when the simulator is and a C compiler exists)
+SWEEPS = ("auto", "compiled", "mapaccum")
+
+
 class PairGradient:
     """The pieces of :func:`following_gradient` that hold no basis number, built once for every design of a
-    (problem, formulation, aggregation): the backward sweep (:func:`pair_adjoint_function`) and the start's
-    sensitivity (:func:`pair_initial_sensitivity`)."""
+    (problem, formulation, aggregation): the backward sweep (``sweep``, :data:`SWEEPS`: the compiled loop of
+    :mod:`casmbs.design.adjoint_ffr_sweep` or :func:`pair_adjoint_function`) and the start's sensitivity
+    (:func:`pair_initial_sensitivity`)."""
 
-    def __init__(self, sim, functional: ca.Function):
-        self.adjoint = pair_adjoint_function(sim, functional)
+    def __init__(self, sim, functional: ca.Function, sweep: str = "auto"):
+        if sweep not in SWEEPS:
+            raise InputError(f"pair adjoint: sweep must be one of {SWEEPS}, got {sweep!r}")
+        compiled_sweep = None if sweep == "mapaccum" else sweep_function(sim, functional.size1_out(0))
+        if sweep == "compiled" and compiled_sweep is None:
+            raise InputError("pair adjoint: sweep='compiled' needs a compiled simulator and a C compiler")
+        if compiled_sweep is not None:
+            self.adjoint, self.sweep = CompiledPairAdjoint(sim, functional, compiled_sweep), "compiled"
+        else:
+            self.adjoint, self.sweep = pair_adjoint_function(sim, functional), "mapaccum"
         self.initial = pair_initial_sensitivity(sim)
         self.design_map = pair_design_map(sim.system)
 
