@@ -35,6 +35,7 @@ from ..dynamics.step_kernels import step_kernels
 from ..errors import InputError
 from .adjoint import SEED_BLOCK
 from .adjoint_ffr_sweep import CompiledPairAdjoint, sweep_function
+from .basis_adjoint import BasisAdjoint
 from .aggregation import Aggregation, AggregatedConstraint
 from .sensitivity_steps import compiled
 
@@ -164,7 +165,7 @@ def pair_adjoint_function(sim, functional: ca.Function) -> ca.Function:
                                      [f, g_p[:, :nf], ca.horzcat(*lams)[:, :nf]], ["X", "p"], ["f", "g_p", "lam0"]))
 
 
-def pair_initial_sensitivity(sim) -> ca.Function:
+def pair_initial_sensitivity(sim, n_cols: int | None = None) -> ca.Function:
     r"""``ga_initial_sensitivity_pair(z_s, x0, p, D) -> S0 = dx_0/dd`` (layout.size, n_design): the start's total
     sensitivity (:func:`casmbs.design.adjoint.initial_sensitivity`'s equations) with the pair ``p = (d, kappa)``
     as the step kernels' design and ``D = d(d, kappa)/dd`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`)
@@ -175,10 +176,12 @@ def pair_initial_sensitivity(sim) -> ca.Function:
 
     ``K = [[r_acc, Phi_q^T], [Phi_q, 0]]``; ``r`` and its partials from the element kernels
     (:func:`casmbs.dynamics.step_kernels.residual_partials`). ``z_s = (q_0, lam_s)``: the static equilibrium
-    (start "static"; ignored otherwise), ``x0`` the stored start state (its ``acc`` and ``mu = beta h_0^2 lam_0``)."""
+    (start "static"; ignored otherwise), ``x0`` the stored start state (its ``acc`` and ``mu = beta h_0^2 lam_0``).
+    ``n_cols``: the columns of ``D`` (default n_design)."""
     from ..dynamics.step_kernels import residual_partials
     s, L, pa = sim.system, sim.layout, sim.params
-    n, m, nd, nk = s.n_dof, s.n_con, s.n_design, s.n_kernel_param
+    n, m, nk = s.n_dof, s.n_con, s.n_kernel_param
+    nd = s.n_design if n_cols is None else int(n_cols)
     t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
     v0 = ca.DM(sim.start_velocity)
     q, lam, acc, ts = ca.SX.sym("q", n), ca.SX.sym("lam", m), ca.SX.sym("acc", n), ca.SX.sym("t")
@@ -188,7 +191,8 @@ def pair_initial_sensitivity(sim) -> ca.Function:
     con = ca.Function("pair_start_constraints", [q, lam, acc, ts],
                       [Jq, ca.jacobian(Jq.T @ lam, q), ca.jacobian(Jq @ acc + gamma, q)])
     rw = residual_partials(s, True)
-    zs, x0, p, D = ca.MX.sym("z_s", n + m), ca.MX.sym("x0", L.size), ca.MX.sym("p", nd + nk), ca.MX.sym("D", nd + nk, nd)
+    npd = s.n_design + nk
+    zs, x0, p, D = ca.MX.sym("z_s", n + m), ca.MX.sym("x0", L.size), ca.MX.sym("p", npd), ca.MX.sym("D", npd, nd)
     X0 = L.unpack(x0)
     if sim.start == "static":
         r_w = rw(zs[:n], ca.MX.zeros(n), ca.MX.zeros(n), t0, p)[1]
@@ -216,6 +220,30 @@ def pair_initial_sensitivity(sim) -> ca.Function:
 SWEEPS = ("auto", "compiled", "mapaccum")
 
 
+def pair_initial_adjoint(sim, nf: int) -> ca.Function:
+    """``ga_initial_adjoint_pair(z_s, x0, p, lam0) -> A^T lam0`` (n_design + n_kernel_param, n_f): the transpose of
+    the start's sensitivity in ``(d, kappa)``, ``dx_0/dd = A D`` (:func:`pair_initial_sensitivity`, linear in
+    ``D``), so that ``(dx_0/dd)^T lam_0 = D^T A^T lam_0``."""
+    s, L = sim.system, sim.layout
+    npd = s.n_design + s.n_kernel_param
+    S0 = pair_initial_sensitivity(sim, 1)
+    zs, x0, p = ca.MX.sym("z_s", s.n_dof + s.n_con), ca.MX.sym("x0", L.size), ca.MX.sym("p", npd)
+    D, lam = ca.MX.sym("D", npd, 1), ca.MX.sym("lam0", L.size, nf)
+    rev = ca.Function("ga_initial_rev", [zs, x0, p, D, lam], [ca.jtimes(S0(zs, x0, p, D), D, lam, True)])
+    At_lam = rev(zs, x0, p, ca.MX.zeros(npd, 1), lam)      # S0 is linear in D: its reverse product does not hold D
+    return ca.Function("ga_initial_adjoint_pair", [zs, x0, p, lam], [At_lam], ["z_s", "x0", "p", "lam0"], ["At_lam0"])
+
+
+def kappa_vjp(system, nf: int) -> ca.Function:
+    """``kernel_params_vjp(d, beta, w) -> (kappa_d^T w, kappa_beta^T w)`` for ``w`` (n_kernel_param, n_f): the
+    reverse product of the invariants ``kappa(d, beta)`` (:attr:`casmbs.fem.system.System.kernel_params`)."""
+    d, beta = ca.SX.sym("d", system.n_design), ca.SX.sym("beta", system.n_param)
+    w = ca.SX.sym("w", system.n_kernel_param, nf)
+    kappa = system.kernel_params(d, beta)
+    return ca.Function("kernel_params_vjp", [d, beta, w], [ca.jtimes(kappa, d, w, True), ca.jtimes(kappa, beta, w, True)],
+                       ["d", "beta", "w"], ["kappa_d_w", "kappa_beta_w"])
+
+
 class PairGradient:
     """The pieces of :func:`following_gradient` that hold no basis number, built once for every design of a
     (problem, formulation, aggregation): the backward sweep (``sweep``, :data:`SWEEPS`: the compiled loop of
@@ -234,6 +262,10 @@ class PairGradient:
             self.adjoint, self.sweep = pair_adjoint_function(sim, functional), "mapaccum"
         self.initial = pair_initial_sensitivity(sim)
         self.design_map = pair_design_map(sim.system)
+        nf = functional.size1_out(0)
+        self.initial_adjoint = pair_initial_adjoint(sim, nf)
+        self.kappa_vjp = kappa_vjp(sim.system, nf)
+        self.basis = BasisAdjoint(sim.system.model)
 
 
 def pair_design_map(system) -> ca.Function:
@@ -256,16 +288,27 @@ def _static_start(sim, d) -> np.ndarray:
     return np.asarray(sim.static_solver(z0, np.concatenate([[sim.t[0]], d]))).ravel()
 
 
-def following_gradient(pair: PairGradient, sim, X, d, B) -> tuple:
+def following_gradient(pair: PairGradient, sim, X, d, B=None) -> tuple:
     """``(f, df/dd)`` (n_f,), (n_f, n_design) at ``d`` (SI) from the stored trajectory ``X`` of ``sim`` (whose
-    bases are those of ``d``) and ``B = dbeta/dd``: ``df/dd^T = D^T g_p + (dx_0/dd)^T lam_0``,
-    ``D = [1; kappa_d + kappa_beta B]`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`)."""
+    bases are those of ``d``, as are the model's): ``df/dd^T = D^T (g_p + A^T lam_0)``, ``D = [1; kappa_d + kappa_beta B]``
+    (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`, ``dx_0/dd = A D``)::
+
+        df/dd^T = gbar_d + kappa_d^T gbar_kappa + B^T (kappa_beta^T gbar_kappa),    gbar = g_p + A^T lam_0
+
+    with ``B^T w`` in its contracted form (:mod:`casmbs.design.basis_adjoint`), or from ``B = dbeta/dd`` when given."""
     d = np.asarray(d, float).ravel()
-    B = np.asarray(B, float)
     p = sim.kernel_design(d)
     f, g_p, lam0 = pair.adjoint(X, p)
-    D = np.asarray(pair.design_map(d, sim.system.basis_params, B))
     x0 = X[:, 0] if isinstance(X, ca.DM) else np.asarray(X)[:, 0]      # not the whole X through numpy
-    S0 = np.asarray(pair.initial(_static_start(sim, d), x0, p, D))
-    J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
+    zs = _static_start(sim, d)
+    if B is not None:
+        B = np.asarray(B, float)
+        D = np.asarray(pair.design_map(d, sim.system.basis_params, B))
+        S0 = np.asarray(pair.initial(zs, x0, p, D))
+        J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
+        return np.asarray(f).ravel(), J.T
+    nd = sim.system.n_design
+    gbar = np.asarray(g_p) + np.asarray(pair.initial_adjoint(zs, x0, p, lam0))
+    kd_w, kb_w = (np.asarray(x) for x in pair.kappa_vjp(d, sim.system.basis_params, gbar[nd:]))
+    J = gbar[:nd] + kd_w + pair.basis.vjp(sim.system.model, d, kb_w)
     return np.asarray(f).ravel(), J.T

@@ -15,8 +15,9 @@ of :class:`casmbs.design.sensitivities.ConstraintSensitivities` (``values``, ``j
   kernels, the static start and the measure add the basis's own derivative); its kernels hold that design's
   basis, so they are built per design, and run in the VM;
 * ``discrete_adjoint``, with or without aggregation: :mod:`casmbs.design.adjoint_ffr`, one backward sweep in
-  ``(d, kappa)`` (kappa the bodies' reduced invariants) and the start's sensitivity, built once for every
-  design, then ``[1; kappa_d + kappa_beta B]^T``.
+  ``(d, kappa)`` (kappa the bodies' reduced invariants; compiled, :mod:`casmbs.design.adjoint_ffr_sweep`) and the
+  start's sensitivity, built once for every design, then ``[1; kappa_d + kappa_beta B]^T`` with ``B^T w`` in the
+  adjoint's contracted form (:mod:`casmbs.design.basis_adjoint`: ``dbeta/dd`` is not formed).
 
 Per new design: the bases, the assembled system and a simulator (its compiled kernels load from the cache:
 the bases are their input) and the constraint function; ``times["basis_s"]`` holds that time, apart from the
@@ -135,12 +136,12 @@ class FollowingBasis:
                              f"discrete adjoint (gradients=adjoint) and, without aggregation, by the forward "
                              f"recursion; got mode {mode!r}{agg} (use one of those, or ffr_basis=fixed)")
         d = self.problem.check_design(design)
-        B = self.basis_jacobian(d)
+        B = self.basis_jacobian(d) if mode == "forward" else None
         X = self.trajectory(d)
         st = self._stage(d)
         t0 = time.perf_counter()
+        self._hold(d)                         # the measure rows and the basis adjoint read the model's bases
         if mode == "forward":
-            self._hold(d)                     # the recursion's measure rows are built with the model's bases
             st.ev.sim.basis_jacobian = B
             # its kernels hold this design's basis: compiled per design they cost more than they save (the
             # robot, 1320 steps: 14 s with the compile against 2 s in the VM), so they stay in the VM
@@ -150,7 +151,7 @@ class FollowingBasis:
             finally:
                 st.ev.sim.compiled = compiled
         else:
-            J = following_gradient(self._adjoint_function(st), st.ev.sim, X, d, B)[1]
+            J = following_gradient(self._adjoint_function(st), st.ev.sim, X, d)[1]     # B^T w contracted
         self.times["sensitivity_s"] += time.perf_counter() - t0
         self.counts["sensitivity_evaluations"] += 1
         return np.asarray(J)

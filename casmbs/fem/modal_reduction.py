@@ -210,12 +210,14 @@ def basis_pieces(mesh: BodyMesh, Phi: np.ndarray, props: list) -> dict:
     (:func:`_groups`) the sums over its elements of each A and I term; stiffness per unit EA and EI
     (Euler-Bernoulli groups, ``K = EA K_A + EI K_B``) or per element (Timoshenko,
     ``K_e = EA K_A + EI/(1 + Phi_e) (K_B0 + Phi_e K_B1)``, ``Phi_e = 12 EI c_shear / L^2``); the point
-    masses' terms per unit value (``pm_<i>``); and ``Phi`` itself (node coordinates, stresses)."""
+    masses' terms per unit value (``pm_<i>``); and ``Phi`` itself (node coordinates, stresses). ``Phi`` numeric, or
+    SX (the pieces are then SX expressions of it: :func:`parameter_function`)."""
+    num = (lambda x: np.asarray(x, float)) if isinstance(Phi, np.ndarray) else (lambda x: x)  # noqa: E731
     out = {}
     for g, (group, p) in enumerate(_groups(props)):
-        red = [_reduce(_element_integrals(mesh, k), Phi[mesh.element_dofs(k)]) for k in group]
+        red = [_reduce(_element_integrals(mesh, k), Phi[mesh.element_dofs(k), :]) for k in group]
         for key in A_TERMS + I_TERMS:
-            out[f"g{g}.{key}"] = np.asarray(sum(r[key] for r in red), float)
+            out[f"g{g}.{key}"] = num(sum(r[key] for r in red))
         if _euler_bernoulli(p):
             for name, unit in (("KA", (1.0, 0.0, 0.0)), ("KB", (0.0, 1.0, 0.0))):
                 out[f"g{g}.{name}"] = sum(_reduced_stiffness(mesh, Phi, k, *unit) for k in group)
@@ -228,13 +230,23 @@ def basis_pieces(mesh: BodyMesh, Phi: np.ndarray, props: list) -> dict:
                 # c_shear with Phi_e = 1: K = (B0 + B1) / (2 L^3)
                 out[f"e{k}.KB1"] = 2.0 * _reduced_stiffness(mesh, Phi, k, 0.0, 1.0, L**2 / 12.0) - KB0
     for j, (i, _, _) in enumerate(mesh.masses):
-        P = Phi[3 * i:3 * i + 3]
+        P, Pr = Phi[3 * i:3 * i + 2, :], Phi[3 * i + 2:3 * i + 3, :]      # 2-D indexing: numpy or SX
         u0 = mesh.u0[i]
-        for key, val in (("St", P[:2]), ("c1", P[:2].T @ u0), ("c2", P[:2].T @ (_J @ u0)), ("G", P[:2].T @ _J.T @ P[:2]),
-                         ("Mt", P[:2].T @ P[:2]), ("sr", P[2]), ("Mr", np.outer(P[2], P[2]))):
-            out[f"pm{j}.{key}"] = np.asarray(val, float)
-    out["Phi"] = np.asarray(Phi, float)
+        for key, val in (("St", P), ("c1", P.T @ u0), ("c2", P.T @ (_J @ u0)), ("G", P.T @ _J.T @ P),
+                         ("Mt", P.T @ P), ("sr", Pr[0, :] if isinstance(Pr, np.ndarray) else Pr), ("Mr", Pr.T @ Pr)):
+            out[f"pm{j}.{key}"] = num(val)
+    out["Phi"] = num(Phi)
     return out
+
+
+def parameter_function(mesh: BodyMesh, props: list, shape: tuple) -> ca.Function:
+    """``beta_of_Phi(Phi) -> beta``: :func:`parameter_vector` of :func:`basis_pieces` as an SX function of ``Phi``
+    (``shape`` (n_dof, n_q)); every piece is of degree <= 2 in ``Phi``, so its reverse mode gives the basis
+    derivative's adjoint-weighted form (:func:`basis_derivative_adjoint`)."""
+    Phi = ca.SX.sym("Phi", *shape)
+    pieces = basis_pieces(mesh, Phi, props)
+    beta = ca.vertcat(*[ca.vec(ca.SX(v)) for v in pieces.values()])
+    return ca.Function("beta_of_Phi", [Phi], [beta], ["Phi"], ["beta"])
 
 
 def parameter_vector(pieces: dict) -> np.ndarray:
@@ -338,7 +350,7 @@ def _euler_bernoulli(p: dict) -> bool:
 
 
 def _reduced_stiffness(mesh: BodyMesh, Phi: np.ndarray, k: int, EA: float, EI: float, c_shear: float) -> np.ndarray:
-    P = Phi[mesh.element_dofs(k)]
+    P = Phi[mesh.element_dofs(k), :]
     _, _, L, alpha = mesh.elements[k]
     return P.T @ _unit_stiffness(float(L), float(alpha), EA, EI, c_shear) @ P
 
@@ -418,6 +430,54 @@ def basis_derivative(mesh: BodyMesh, K: np.ndarray, M: np.ndarray, dK: np.ndarra
     for j in range(nB, basis.Phi.shape[1]):
         dPhi[modes_dofs, j] = _nelson(Kr, Mr, dKr, dMr, basis.Phi[modes_dofs, j], basis.omega[j - nB] ** 2)
     return dPhi
+
+
+def basis_derivative_adjoint(mesh: BodyMesh, K: np.ndarray, M: np.ndarray, basis: Basis,
+                             Phi_bar: np.ndarray) -> tuple:
+    r"""``(K_bar, M_bar)`` (n_dof, n_dof): the adjoint of :func:`basis_derivative`, ``<Phi_bar, dPhi(dK, dM)> =
+    <K_bar, dK> + <M_bar, dM>`` for every ``(dK, dM)`` (``<A, B> = sum_ij A_ij B_ij``), so that a functional's
+    derivative through the basis along every design variable takes one solve per mode, not one per mode and
+    variable. Static modes, ``W = K_II^{-1} Psi_bar``::
+
+        <Psi_bar, dPsi> = -<W, dK_IB> - <W Psi^T, dK_II>
+
+    each normal mode (the equations of :func:`basis_derivative`), ``s = phi_bar^T phi``,
+    ``a = (K - lam M)_kk^{-1} (phi_bar - s M phi)_k`` (row and column k dropped, ``a_k = 0``),
+    ``Y = -a phi^T + (a^T M phi) phi phi^T``::
+
+        <phi_bar, dphi> = <Y, dK> - lam <Y, dM> - s/2 <phi phi^T, dM>
+    """
+    n, free = mesh.n_dof, mesh.free_dofs()
+    K_bar, M_bar = np.zeros((n, n)), np.zeros((n, n))
+    if basis.reduction == "modal":
+        modes_dofs, nB = free, 0
+    else:
+        B = mesh.boundary_dofs()
+        modes_dofs, nB = [j for j in free if j not in B], len(B)
+        if nB:
+            W = np.linalg.solve(K[np.ix_(modes_dofs, modes_dofs)], Phi_bar[np.ix_(modes_dofs, range(nB))])
+            Psi = basis.Phi[np.ix_(modes_dofs, range(nB))]
+            K_bar[np.ix_(modes_dofs, B)] -= W
+            K_bar[np.ix_(modes_dofs, modes_dofs)] -= W @ Psi.T
+    ix = np.ix_(modes_dofs, modes_dofs)
+    Kr, Mr = K[ix], M[ix]
+    for j in range(nB, basis.Phi.shape[1]):
+        Y, Z = _nelson_adjoint(Kr, Mr, basis.Phi[modes_dofs, j], basis.omega[j - nB] ** 2, Phi_bar[modes_dofs, j])
+        K_bar[ix] += Y
+        M_bar[ix] += Z
+    return K_bar, M_bar
+
+
+def _nelson_adjoint(K, M, phi, lam, phi_bar) -> tuple:
+    """``(Y_K, Y_M)`` with ``phi_bar^T dphi = <Y_K, dK> + <Y_M, dM>``, ``dphi`` of :func:`_nelson`."""
+    s = phi_bar @ phi
+    Mphi = M @ phi
+    k = int(np.argmax(np.abs(phi)))
+    keep = [i for i in range(len(phi)) if i != k]
+    a = np.zeros_like(phi)
+    a[keep] = np.linalg.solve((K - lam * M)[np.ix_(keep, keep)], (phi_bar - s * Mphi)[keep])
+    Y = -np.outer(a, phi) + (a @ Mphi) * np.outer(phi, phi)
+    return Y, -lam * Y - 0.5 * s * np.outer(phi, phi)
 
 
 def _nelson(K, M, dK, dM, phi, lam) -> np.ndarray:
