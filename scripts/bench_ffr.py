@@ -47,7 +47,9 @@
    the cache), ``dbeta/dd`` (Nelson) and the gradient (the discrete adjoint of the KS aggregate,
    casmbs/design/adjoint_ffr.py, and the forward recursion of the instant-wise values), medians, and the ratios
    to the simulation; beside them the fixed basis's adjoint gradient; the same ratios in CPU time (the
-   process's, ``time.process_time``: on a loaded machine less noisy than the wall time).
+   process's, ``time.process_time``: on a loaded machine less noisy than the wall time). The adjoint of the KS
+   value does not form ``dbeta/dd``: its contracted form ``B^T w`` (casmbs/design/basis_adjoint.py) is in the
+   gradient's time, and the dbeta/dd column is ~0 on that row.
 
 Prints a Markdown table per part. ``--small``: h = 2 ms, horizons 0.2 s (a quick look, not the figures).
 """
@@ -331,7 +333,8 @@ def _gradient_cost(ffr, common, repeat):
             stage = time.perf_counter() - t0
             before = dict(ev.times)
             B0, c0 = time.perf_counter(), time.process_time()
-            ev.basis_jacobian(d)
+            if mode == "forward":       # the adjoint of one value contracts the basis derivative in its gradient
+                ev.basis_jacobian(d)
             rows["B"].append(time.perf_counter() - B0)
             rows["B_cpu"].append(time.process_time() - c0)
             c0 = time.process_time()

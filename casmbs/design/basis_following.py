@@ -17,7 +17,8 @@ of :class:`casmbs.design.sensitivities.ConstraintSensitivities` (``values``, ``j
 * ``discrete_adjoint``, with or without aggregation: :mod:`casmbs.design.adjoint_ffr`, one backward sweep in
   ``(d, kappa)`` (kappa the bodies' reduced invariants; compiled, :mod:`casmbs.design.adjoint_ffr_sweep`) and the
   start's sensitivity, built once for every design, then ``[1; kappa_d + kappa_beta B]^T`` with ``B^T w`` in the
-  adjoint's contracted form (:mod:`casmbs.design.basis_adjoint`: ``dbeta/dd`` is not formed).
+  adjoint's contracted form (:mod:`casmbs.design.basis_adjoint`: ``dbeta/dd`` is not formed) while the values are
+  no more than the design variables, else with ``B``.
 
 Per new design: the bases, the assembled system and a simulator (its compiled kernels load from the cache:
 the bases are their input) and the constraint function; ``times["basis_s"]`` holds that time, apart from the
@@ -136,9 +137,10 @@ class FollowingBasis:
                              f"discrete adjoint (gradients=adjoint) and, without aggregation, by the forward "
                              f"recursion; got mode {mode!r}{agg} (use one of those, or ffr_basis=fixed)")
         d = self.problem.check_design(design)
-        B = self.basis_jacobian(d) if mode == "forward" else None
         X = self.trajectory(d)
         st = self._stage(d)
+        # the adjoint's B^T w costs a Nelson solve per mode and value, B one per mode and variable
+        B = self.basis_jacobian(d) if mode == "forward" or self.n_instants > len(d) else None
         t0 = time.perf_counter()
         self._hold(d)                         # the measure rows and the basis adjoint read the model's bases
         if mode == "forward":
@@ -151,7 +153,7 @@ class FollowingBasis:
             finally:
                 st.ev.sim.compiled = compiled
         else:
-            J = following_gradient(self._adjoint_function(st), st.ev.sim, X, d)[1]     # B^T w contracted
+            J = following_gradient(self._adjoint_function(st), st.ev.sim, X, d, B)[1]
         self.times["sensitivity_s"] += time.perf_counter() - t0
         self.counts["sensitivity_evaluations"] += 1
         return np.asarray(J)
