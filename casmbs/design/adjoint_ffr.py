@@ -17,11 +17,18 @@ its design gives both parts at once::
     df/dd^T = [1; C]^T (f_p^T + g) + (dx_0/dd)^T lam_0
 
 ``f_p`` the functional's own partial, ``dx_0/dd`` the total sensitivity of the static start and the consistent
-acceleration (:func:`pair_initial_sensitivity`, in ``(d, kappa)`` too) and ``B`` by Nelson's method
-(:func:`casmbs.fem.assembly.ffr_parameter_jacobian`). The graphs hold no number of a basis (Craig-Bampton
-interface rows, where the joints attach, do not change with the design), so they are built, and the sweep
-compiled, once and serve every design (:class:`PairGradient`); per design only ``B``, ``C`` and the static start
-are computed. The cost grows with ``n_f``, not with the number of design variables.
+acceleration (:func:`pair_initial_sensitivity`, in ``(d, kappa)`` too; ``dx_0/dd = A [1; C]``). With
+``gbar = f_p^T + g + A^T lam_0`` the gradient needs ``B`` only in a product::
+
+    df/dd^T = gbar_d + kappa_d^T gbar_kappa + B^T (kappa_beta^T gbar_kappa)
+
+which :mod:`casmbs.design.basis_adjoint` forms without ``B`` (the adjoint of Nelson's method: its cost grows with
+``n_f``, not with the design variables); ``B`` by Nelson's method column by column
+(:func:`casmbs.fem.assembly.ffr_parameter_jacobian`) is the alternative for more values than variables. The graphs
+hold no number of a basis (Craig-Bampton interface rows, where the joints attach, do not change with the design),
+so they are built, and the sweep compiled (one C loop, :mod:`casmbs.design.adjoint_ffr_sweep`, or a ``mapaccum``),
+once and serve every design (:class:`PairGradient`); per design only the static start and the basis adjoint's
+solves are computed.
 """
 from __future__ import annotations
 
@@ -253,7 +260,8 @@ class PairGradient:
     def __init__(self, sim, functional: ca.Function, sweep: str = "auto"):
         if sweep not in SWEEPS:
             raise InputError(f"pair adjoint: sweep must be one of {SWEEPS}, got {sweep!r}")
-        compiled_sweep = None if sweep == "mapaccum" else sweep_function(sim, functional.size1_out(0))
+        compiled_sweep = None if sweep == "mapaccum" else sweep_function(
+            sim, functional.size1_out(0), build=True if sweep == "compiled" else None)
         if sweep == "compiled" and compiled_sweep is None:
             raise InputError("pair adjoint: sweep='compiled' needs a compiled simulator and a C compiler")
         if compiled_sweep is not None:
