@@ -17,11 +17,10 @@ forward Newton's), ``ga_pair_vjp`` (``R_par^T mu`` for a block of seeds: the rev
 ``mapaccum`` sweep of :func:`~casmbs.design.adjoint_ffr.pair_adjoint_function`, without the MX virtual machine's
 or the generated loop's copies of the per-step inputs.
 
-Why not the transposed chord iteration of :mod:`casmbs.design.adjoint_sweep` with the forward run's frozen LU: on
-the FFR robot (Eq. 22, 4 modes per link, 23 unknowns) one reverse product of the step residual costs 0.94x the
-step Jacobian (4.7 against 5.0 us, compiled), so each iteration costs what a Jacobian costs, and a round-off solve
-takes 3-5 of them (``I - R_z(k - j)^{-1} R_z(k)`` has spectral radius 6.6e-4 one step apart, 1.4e-2 twenty steps
-apart, 6e-2 a hundred apart: median over the run).
+Why not the transposed chord iteration of :mod:`casmbs.design.adjoint_sweep` on the forward run's frozen LU: each
+iteration is one reverse product ``R_z^T mu``, and on the FFR bodies' kernels a reverse product costs about what
+the step Jacobian it would save costs, while a round-off solve takes several (docs/ffr.md, the gradient through
+the reduction).
 """
 from __future__ import annotations
 
@@ -233,7 +232,7 @@ def sweep_function(sim, n_seeds: int, build: bool | None = None):
     B = padded_seeds(n_seeds)
     kernels = [step_kernels(s, sim.params)[1], vjp_kernel(sim, vjp_seeds(B)), coefficient_kernel(sim.params)]
     res = codegen.compile_functions(kernels, extra_source=sweep_source(s.n_dof, s.n_con, n_p, B, n_steps),
-                                    build=build)
+                                    build=build, max_source_bytes=getattr(sim, "derivative_source_limit", None))
     log.info("pair adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
     return ca.external(SWEEP_NAME, res.library) if res.compiled else None
 
