@@ -247,7 +247,8 @@ def kappa_vjp(system, nf: int) -> ca.Function:
     d, beta = ca.SX.sym("d", system.n_design), ca.SX.sym("beta", system.n_param)
     w = ca.SX.sym("w", system.n_kernel_param, nf)
     kappa = system.kernel_params(d, beta)
-    return ca.Function("kernel_params_vjp", [d, beta, w], [ca.jtimes(kappa, d, w, True), ca.jtimes(kappa, beta, w, True)],
+    return ca.Function("kernel_params_vjp", [d, beta, w],
+                       [ca.jtimes(kappa, d, w, True), ca.jtimes(kappa, beta, w, True)],
                        ["d", "beta", "w"], ["kappa_d_w", "kappa_beta_w"])
 
 
@@ -298,8 +299,8 @@ def _static_start(sim, d) -> np.ndarray:
 
 def following_gradient(pair: PairGradient, sim, X, d, B=None) -> tuple:
     """``(f, df/dd)`` (n_f,), (n_f, n_design) at ``d`` (SI) from the stored trajectory ``X`` of ``sim`` (whose
-    bases are those of ``d``, as are the model's): ``df/dd^T = D^T (g_p + A^T lam_0)``, ``D = [1; kappa_d + kappa_beta B]``
-    (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`, ``dx_0/dd = A D``)::
+    bases are those of ``d``, as are the model's): ``df/dd^T = D^T (g_p + A^T lam_0)``,
+    ``D = [1; kappa_d + kappa_beta B]`` (:meth:`~casmbs.dynamics.simulate.Simulator.design_map`, ``dx_0/dd = A D``)::
 
         df/dd^T = gbar_d + kappa_d^T gbar_kappa + B^T (kappa_beta^T gbar_kappa),    gbar = g_p + A^T lam_0
 

@@ -209,7 +209,8 @@ done:
 def sweep_source(n: int, m: int, n_p: int, n_seeds: int, n_steps: int) -> str:
     """C of :data:`SWEEP_NAME` for these sizes; ``n_seeds`` a multiple of :func:`vjp_seeds` of itself."""
     if n_seeds % vjp_seeds(n_seeds):
-        raise ValueError(f"pair adjoint sweep: {n_seeds} seeds is not a multiple of {vjp_seeds(n_seeds)} (padded_seeds)")
+        raise ValueError(f"pair adjoint sweep: {n_seeds} seeds is not a multiple of {vjp_seeds(n_seeds)} "
+                         f"(padded_seeds)")
     src = _SOURCE
     for key, val in (("{N}", n), ("{M}", m), ("{NP}", n_p), ("{B}", n_seeds), ("{VB}", vjp_seeds(n_seeds)),
                      ("{S}", n_steps), ("{NAME}", SWEEP_NAME)):
@@ -239,8 +240,8 @@ def sweep_function(sim, n_seeds: int, build: bool | None = None):
 
 def seeds_function(sim, functional: ca.Function) -> ca.Function:
     """``(X, p) -> (f, G, f_p)``: the functional (n_f,), its seeds ``G = f_X^T`` step-major (layout.size,
-    B (N + 1)) with zero columns padding the ``n_f`` values to ``B`` (:func:`~casmbs.design.adjoint_sweep.padded_seeds`),
-    and its own partial ``f_p^T`` (n_p, n_f)."""
+    B (N + 1)) with zero columns padding the ``n_f`` values to ``B``
+    (:func:`~casmbs.design.adjoint_sweep.padded_seeds`), and its own partial ``f_p^T`` (n_p, n_f)."""
     L, Nst = sim.layout, len(sim.t) - 1
     nf, n_p = functional.size1_out(0), functional.size1_in(1)
     B = padded_seeds(nf)

@@ -4,9 +4,9 @@ The gradient through the reduction needs ``dbeta/dd`` only in the product ``B^T 
 sensitivities ``w = kappa_beta^T g_kappa`` (n_param, n_f) of the bases' numbers (:mod:`casmbs.design.adjoint_ffr`).
 Per body, ``beta`` is a polynomial of degree <= 2 in ``Phi`` (:func:`casmbs.fem.modal_reduction.basis_pieces`), so::
 
-    B^T w = sum_bodies (dPhi/dd)^T Phi_bar,          Phi_bar = (dbeta/dPhi)^T w        (reverse mode of beta(Phi))
-    <Phi_bar, dPhi/dd_j> = <K_bar, dK/dd_j> + <M_bar, dM/dd_j>                           (the adjoint of Nelson's method)
-    B^T w = d/dd [<K_bar, K(d)> + <M_bar, M(d)>]                                          (reverse mode of K(d), M(d))
+    B^T w = sum_bodies (dPhi/dd)^T Phi_bar,      Phi_bar = (dbeta/dPhi)^T w        (reverse mode of beta(Phi))
+    <Phi_bar, dPhi/dd_j> = <K_bar, dK/dd_j> + <M_bar, dM/dd_j>               (the adjoint of Nelson's method)
+    B^T w = d/dd [<K_bar, K(d)> + <M_bar, M(d)>]                              (reverse mode of K(d), M(d))
 
 (:func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`: one solve per static-mode block and per normal
 mode and value, none per design variable). ``ffr_parameter_jacobian`` forms ``B`` column by column instead: per
