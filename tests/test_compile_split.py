@@ -10,6 +10,7 @@ compiled in seconds.
 from __future__ import annotations
 
 import ctypes
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -152,3 +153,24 @@ def test_spatial_robot_simulation_library_compiles_alone(tmp_path, monkeypatch):
     np.testing.assert_allclose(fast.q, vm.q, rtol=0, atol=1e-10)     # chord vs Newton: the steps' tolerance
     newton = Simulator(system, grid, pb.rho_inf, pb.start, compile=True, stepper="newton").run(pb.design0)
     np.testing.assert_allclose(newton.q, vm.q, rtol=VALUE_TOL, atol=VALUE_TOL)
+
+
+def test_spatial_robot_derivative_library_is_within_the_limit_and_holds_no_step_kernel():
+    """The spatial robot's derivative library (``ga_step_G`` with ``jac_ga_step_G``, SMALL): its C within
+    AUTO_COMPILE_MAX_SOURCE_BYTES (6.9 MB before, 4.2 MB after), so the automatic choice compiles it: the h column of
+    ``jac_ga_step_G`` takes the residual from the residual kernel, and no step kernel ``(f_e, K_e)`` (2.7 MB) is
+    in it. Nothing compiled: the C's size only."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.dynamics import genalpha, step_kernels
+    from casmbs.fem.assembly3d import assemble3d
+
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_robot.py"))
+    system = assemble3d(mod.build(**mod.SMALL).model)
+    G, _, jac = step_kernels.step_kernels(system, genalpha.parameters(0.5))
+    size = _source_bytes([G], jac)
+    assert size <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES, size
+    cg = ca.CodeGenerator("size_probe", {"with_header": False})
+    cg.add(G)
+    cg.add(jac)
+    functions = set(re.findall(r"/\* (\w+):", cg.dump()))       # each generated function's comment
+    assert {"beam3d_step_r", "beam3d_step_jac"} <= functions and "beam3d_step" not in functions, functions

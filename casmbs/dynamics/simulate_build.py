@@ -14,8 +14,8 @@ simulated, in the symbolic build's order:
 Libraries by use. A simulation needs the residual ``ga_step_G``, its Jacobian in the unknowns
 ``ga_step_G_jac_z`` and the chord driver (the spatial robot: 4.3 MB of C); the exact derivatives of a
 step (``step``, ``trajectory_function``: the rootfinder's AD) also need ``jac_ga_step_G``, the residual's
-Jacobian in ``(z, par)`` with the design-derivative kernel (with what it calls, 11.4 MB, as much as all
-three together). The kernels go into one library with all of them when it is in the cache or its C is
+Jacobian in ``(z, par)`` with the design-derivative kernel (with what it calls, 4.2 MB: the residual and the
+element partials, not the step kernel; all three together 7.1 MB). The kernels go into one library with all of them when it is in the cache or its C is
 within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped problem: its cache key is the one of
 before); otherwise into two, each held to that limit under the automatic choice:
 
@@ -55,8 +55,8 @@ log = logging.getLogger(__name__)
 # steps, each library if its C is not larger than this (a bound on the compile time: gcc -Og
 # took 4.3 s of CPU for the planar robot's 0.64 MB library, 26 s for the spatial robot's 4.3 MB
 # simulation library; its 4.3-4.7 MB simulation libraries (n_sub 1-8) and the 500-element
-# planar robot's 3.0 MB compile by default, the spatial robot's derivative library and one
-# library, 11.4 MB each, do not); other runs use a library already in the cache, or none
+# planar robot's 3.0 MB compile by default, and so do its derivative libraries (4.2 MB at n_sub 1,
+# 5.3 MB at 8), its one library (7.1 MB) does not); other runs use a library already in the cache, or none
 AUTO_COMPILE_MIN_STEPS = 500
 AUTO_COMPILE_MAX_SOURCE_BYTES = 6_000_000
 START_OPTIONS = ("static", "reference", "rigid")

@@ -40,10 +40,11 @@ spatial). On the 3-D beams the element path is what keeps the C of the kernels i
 mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.7 k instructions against
 7.7 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.12 M (0.16 M from
 ``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.15 M (one Jacobian in all four inputs),
-each once in the C whatever the number of beams: about 7 MB of C for the spatial robot's three step kernels,
+each once in the C whatever the number of beams: 7.1 MB of C for the spatial robot's three step kernels,
 above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 3.1 MB that a simulation needs (``ga_step_G``,
-``ga_step_G_jac_z``) compile by default as a library of their own (:mod:`casmbs.dynamics.simulate_build`,
-"Libraries by use").
+``ga_step_G_jac_z``) and the 4.2 MB of the derivatives (``ga_step_G``, ``jac_ga_step_G``: the residual and
+partials kernels, no step kernel) compile by default as libraries of their own
+(:mod:`casmbs.dynamics.simulate_build`, "Libraries by use").
 """
 from __future__ import annotations
 
@@ -407,14 +408,16 @@ def step_kernels(system, p) -> list:
     R_only = ca.vertcat(bh2 * r_only + c, phi)
     R = ca.vertcat(bh2 * r + c, phi)
     Jz = ca.blockcat([[A, c_qm[:, n:n + m]], [phi_q, ca.MX(m, m)]])
-    # full Jacobian for the rootfinder's derivatives, chain rule through w(z, par) and bh2(h)
+    # full Jacobian for the rootfinder's derivatives, chain rule through w(z, par) and bh2(h); its h column
+    # takes the residual from the residual kernel (r_only), not from the step kernel's (f_e, K_e): the same
+    # values, and the derivative library then holds no step kernel (the spatial robot: 6.9 -> 4.2 MB of C)
     qmt = ca.vertcat(q1, mu1, t1)
     qt = ca.vertcat(q1, t1)
     jac = {}
     for name, x in (("z", z), ("par", par)):
         top = bh2 * ca.mtimes(r_w, ca.jacobian(w, x)) + c_qmt @ ca.jacobian(qmt, x)
         if name == "par":
-            top = top + ca.mtimes(r, ca.jacobian(bh2, x))
+            top = top + ca.mtimes(r_only, ca.jacobian(bh2, x))
         jac[name] = ca.vertcat(top, phi_qt @ ca.jacobian(qt, x))
     out_R = ca.MX.sym("out_R", ca.Sparsity(n + m, 1))
     return [ca.Function("ga_step_G", [z, par], [R_only], ["z", "par"], ["R"]),
