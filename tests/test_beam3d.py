@@ -429,3 +429,60 @@ def test_inertia_force_is_lagrange_of_kinetic_energy_at_larger_local_rotations(t
     want = np.asarray(lagrange(q, v, a)).ravel()
     got = forces(q, v, a, geometry=geometry)[1]
     assert np.max(np.abs(got - want)) <= 1e-12 * np.max(np.abs(want))
+
+
+def _rotary_point_by_forward_sweep() -> ca.Function:
+    """The rotary Gauss point with ``Omega_d`` by one forward sweep of :func:`beam3d.angular_velocity` along the
+    rates (the kernel before its closed-form rate): the reference of the test below."""
+    w, w_d, th, th_d, th_dd, j = (ca.SX.sym(n, 3) for n in ("w_E", "w_E_d", "theta", "theta_d", "theta_dd", "j"))
+    Omega, (K, a, b, c) = beam3d.angular_velocity(w, th, th_d)
+    Omega_d = ca.jtimes(Omega, ca.vertcat(w, th, th_d), ca.vertcat(w_d, th_d, th_dd))
+    y = j * Omega_d + ca.cross(Omega, j * Omega)
+    Ky = K @ y
+    return ca.Function("ref", [w, w_d, th, th_d, th_dd, j], [y + a * Ky + b * (K @ Ky), y + b * Ky + c * (K @ Ky)])
+
+
+@pytest.mark.parametrize("angle", [0.0, 1e-7, 0.05, 0.0999, 0.1001, 0.5, 2.5])
+def test_rotary_point_rate_in_closed_form_equals_the_forward_sweep(angle):
+    """The rotary inertia's Gauss point (beam3d._rotary_point: Omega_d = R^T w_E_d - s x u + T theta_dd +
+    T_d theta_d, with the rates of b and c of rotation_maps.rotation_coefficient_rates) equals the forward
+    sweep of the angular velocity it replaced, with their first derivatives in every input (the step kernels'
+    Jacobians), at a zero local rotation, on both sides of the series switch (0.1 rad) and up to 2.5 rad.
+    Measured at most 6.3e-16 of the largest value, 1.1e-14 of the largest derivative (just above the switch,
+    where the closed forms (a - 2 b) / 2 t^2 and (b - 3 c) / 2 t^2 cancel, as the sweep's derivative of
+    (1 - cos t) / t^2 does)."""
+    new, ref = beam3d._rotary_point(), _rotary_point_by_forward_sweep()
+    xs = [ca.SX.sym(f"x{i}", 3) for i in range(6)]
+    fns = [ca.Function("f", xs, [ca.vertcat(*f(*xs)), ca.jacobian(ca.vertcat(*f(*xs)), ca.vertcat(*xs))])
+           for f in (new, ref)]
+    rng = np.random.default_rng(5)
+    for _ in range(4):
+        args = [rng.normal(size=3) for _ in range(6)]
+        th = rng.normal(size=3)
+        args[2] = angle * th / np.linalg.norm(th)
+        args[5] = np.abs(args[5])
+        (v_new, J_new), (v_ref, J_ref) = ([np.asarray(x) for x in f(*args)] for f in fns)
+        assert np.max(np.abs(v_new - v_ref)) <= 1e-14 * np.max(np.abs(v_ref))
+        assert np.max(np.abs(J_new - J_ref)) <= 1e-12 * np.max(np.abs(J_ref))
+
+
+@pytest.mark.parametrize("angle", [1e-6, 0.05, 0.0999, 0.1001, 0.2, 0.5, 2.5])
+def test_rotation_coefficient_rates_are_the_derivatives(angle):
+    """rotation_maps.rotation_coefficient_rates = d(b, c)/d(t^2) of rotation_coefficients, against their exact
+    series (30 terms in rationals) on both sides of the switch (0.1 rad). Measured: 0 below it; just above it
+    1.6e-11 relative (the closed forms cancel; CasADi's derivative of (t - sin t) / t^3 there: 5.6e-11), below
+    2e-14 from 0.5 rad."""
+    import math
+    from fractions import Fraction
+
+    from casmbs.fem import rotation_maps
+
+    t2 = ca.SX.sym("t2")
+    _, a, b, c = rotation_maps.rotation_coefficients(ca.vertcat(ca.sqrt(t2), 0, 0))
+    rates = ca.Function("r", [t2], [ca.vertcat(*rotation_maps.rotation_coefficient_rates(t2, a, b, c))])
+    x = Fraction(angle**2)
+    exact = np.array([float(sum(Fraction((-1) ** (k + 1) * (k + 1), math.factorial(2 * k + m)) * x**k
+                                for k in range(30))) for m in (4, 5)])
+    got = np.asarray(rates(angle**2)).ravel()
+    tol = 1e-15 if angle < 0.1 else (5e-11 if angle < 0.3 else 1e-13)
+    assert np.max(np.abs(got - exact) / np.abs(exact)) <= tol

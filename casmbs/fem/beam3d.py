@@ -112,7 +112,8 @@ import casadi as ca
 import numpy as np
 
 from . import quaternion
-from .rotation_maps import exp_rotation, log_rotation, rotation, rotation_coefficients, skew, vee  # noqa: F401
+from .rotation_maps import (exp_rotation, log_rotation, rotation, rotation_coefficient_rates,  # noqa: F401
+                            rotation_coefficients, skew, vee)
 from ..errors import InputError
 
 #: element parameters, in this order, of the ``props`` input (11,): N, N m^2, N m^2, N m^2,
@@ -252,17 +253,37 @@ def _rotary_point() -> ca.Function:
     r"""``beam3d_rotary_point(w_E, w_E_d, theta, theta_d, theta_dd, j) -> (R y, T^T y)`` at one Gauss point,
     ``j = w L0 J_rho`` (3,)::
 
-        y = j * Omega_d + Omega x (j * Omega),   Omega = R^T w_E + T theta_d   (:func:`angular_velocity`)
+        y = j * Omega_d + Omega x (j * Omega),   Omega = u + s,   u = R^T w_E,   s = T theta_d
 
-    (``R = exp([theta]x)``; ``Omega_d`` by one forward sweep along the rates). Omega is linear in the rates
-    ``(w_E, theta_d)`` with the matrices ``R^T`` and ``T``: the two outputs are ``W^T y``'s parts."""
+    (:func:`angular_velocity`; ``R = exp([theta]x)``, ``T`` its right Jacobian). Omega is linear in the rates
+    ``(w_E, theta_d)`` with the matrices ``R^T`` and ``T``: the two outputs are ``W^T y``'s parts. Its rate in
+    closed form, from ``R^T R_d = [s]x`` (so ``d(R^T)/dt w = -s x u``) and ``T_d theta_d`` with
+    ``K_d theta_d = 0`` (``K_d = [theta_d]x``)::
+
+        Omega_d = R^T w_E_d - s x u + T theta_dd + T_d theta_d
+        T_d theta_d = -b_d theta x theta_d + c_d theta x (theta x theta_d) + c theta_d x (theta x theta_d)
+        b_d = 2 b' theta . theta_d,   c_d = 2 c' theta . theta_d       (:func:`rotation_coefficient_rates`)
+
+    (the forward sweep of Omega that it replaces: 473 instructions per point; tests/test_beam3d.py compares
+    the two)."""
     w, w_d, th, th_d, th_dd, j = (ca.SX.sym(n, 3) for n in ("w_E", "w_E_d", "theta", "theta_d", "theta_dd", "j"))
-    Omega, (K, a, b, c) = angular_velocity(w, th, th_d)
-    Omega_d = ca.jtimes(Omega, ca.vertcat(w, th, th_d), ca.vertcat(w_d, th_d, th_dd))
+    _, a, b, c = rotation_coefficients(th)
+    t2 = ca.dot(th, th)
+    b1, c1 = rotation_coefficient_rates(t2, a, b, c)
+    x = lambda r: ca.cross(th, r)  # noqa: E731   theta x r = K r
+    Kw, Kt, Kwd, Ktd = x(w), x(th_d), x(w_d), x(th_dd)
+    KKt = x(Kt)
+    u = w - a * Kw + b * x(Kw)
+    s = th_d - b * Kt + c * KKt
+    Omega = u + s
+    tt = 2 * ca.dot(th, th_d)
+    Omega_d = (w_d - a * Kwd + b * x(Kwd) - ca.cross(s, u) + th_dd - b * Ktd + c * x(Ktd)
+               - (b1 * tt) * Kt + (c1 * tt) * KKt + c * ca.cross(th_d, Kt))
     y = j * Omega_d + ca.cross(Omega, j * Omega)
-    Ky = K @ y
-    return ca.Function("beam3d_rotary_point", [w, w_d, th, th_d, th_dd, j], [y + a * Ky + b * (K @ Ky),
-                                                                             y + b * Ky + c * (K @ Ky)])
+    Ky = x(y)
+    KKy = x(Ky)
+    return ca.Function("beam3d_rotary_point", [w, w_d, th, th_d, th_dd, j], [y + a * Ky + b * KKy,
+                                                                             y + b * Ky + c * KKy])
 
 
 def _section_rotation_matrix(xi: float) -> ca.DM:

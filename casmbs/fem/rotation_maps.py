@@ -5,6 +5,7 @@ exponential and logarithm of SO(3), smooth through the zero rotation::
 
     exp([theta]x) = I + a K + b K^2,   K = [theta]x,   a = sin t / t,   b = (1 - cos t) / t^2,   t = |theta|
     T(theta) = I - b K + c K^2,        c = (t - sin t) / t^3            (the right Jacobian)
+    db/d(t^2) = (a - 2 b) / (2 t^2),   dc/d(t^2) = (b - 3 c) / (2 t^2)  (their rates)
     log(R) = atan2(s, c) / s * vee(R),  s = |vee(R)|,  c = (tr R - 1) / 2    (angle below pi)
 
 Near zero the closed forms cancel (``1 - cos t``, ``t - sin t``, ``atan2(s, c) / s``), so below an angle of
@@ -37,6 +38,9 @@ _SINC = tuple((-1) ** k / math.factorial(2 * k + 1) for k in range(7))
 _COSC = tuple((-1) ** k / math.factorial(2 * k + 2) for k in range(7))
 _SINC3 = tuple((-1) ** k / math.factorial(2 * k + 3) for k in range(7))
 _ATANC = tuple((-1) ** k / (2 * k + 1) for k in range(9))
+#: Taylor coefficients in t^2 of d/d(t^2) of (1 - cos t) / t^2 and of (t - sin t) / t^3
+_COSC_D = tuple((-1) ** (k + 1) * (k + 1) / math.factorial(2 * k + 4) for k in range(5))
+_SINC3_D = tuple((-1) ** (k + 1) * (k + 1) / math.factorial(2 * k + 5) for k in range(5))
 
 
 def rotation(p):
@@ -90,3 +94,13 @@ def rotation_coefficients(theta):
     b = ca.if_else(small, _series(t2, _COSC), (1 - ca.cos(t)) / t2s)
     c = ca.if_else(small, _series(t2, _SINC3), (t - ca.sin(t)) / (t2s * t))
     return skew(theta), a, b, c
+
+
+def rotation_coefficient_rates(t2, a, b, c):
+    """``(db/d(t^2), dc/d(t^2))`` of :func:`rotation_coefficients`' ``b, c`` at the squared angle ``t2``, given
+    its ``a, b, c``: ``(a - 2 b) / (2 t^2)`` and ``(b - 3 c) / (2 t^2)``, their series near 0 (the same
+    threshold; truncated below 2e-19 relative there)."""
+    small = t2 < _SMALL2
+    half = 0.5 / ca.if_else(small, 1.0, t2)
+    return (ca.if_else(small, _series(t2, _COSC_D), (a - 2 * b) * half),
+            ca.if_else(small, _series(t2, _SINC3_D), (b - 3 * c) * half))
