@@ -11,8 +11,8 @@ Printed, each as a ratio of median run times in the same process (the compiled c
   simulations (target <= 10).
 
 ``--kernel`` picks the beam3d element kernel: ``residual`` (the default, ``beam3d_residual``: the force in
-one reverse sweep, 5.7 k instructions, its step kernel 0.12 M) or ``forces`` (the sum of
-``beam3d_forces``, 7.7 k and 0.16 M: the kernels before, :data:`casmbs.dynamics.step_kernels.ELEMENT_RESIDUAL`);
+one reverse sweep, 5.4 k instructions, its step kernel 0.11 M) or ``forces`` (the sum of
+``beam3d_forces``, 7.3 k and 0.15 M: the kernels before, :data:`casmbs.dynamics.step_kernels.ELEMENT_RESIDUAL`);
 ``--kernel both`` measures the two in one process (before / after). ``--path`` picks how the 3-D beams reach the step kernels: ``element`` (the default: the element
 groups, one beam3d kernel mapped over the beams, :mod:`casmbs.dynamics.step_kernels`) or
 ``expanded`` (``System.expanded()``: every element in the model-level SX graph, the reference);

@@ -224,15 +224,15 @@ def test_beam3d_step_kernel_takes_its_residual_from_the_tangent_sweep():
 
 def test_beam3d_kernels_are_small():
     """Instructions of beam3d's kernels (SX, built once per process), each below a bound about 5 % over its
-    measured count: the residual 5.7 k (8.0 k with the translational inertia at 4 Gauss points, the rotary
-    W^T y by Jacobians and a rotation matrix per use), the step kernel (f_e, K_e) 118 k (166 k), the
-    partials (f_q, f_v, f_acc, f_props) 149 k (292 k as four Jacobians of the former residual) and the
-    sensitivity kernel 150 k (299 k)."""
+    measured count: the residual 5.37 k (5.69 k with the rotary points' Omega_d by a forward sweep; 8.0 k with
+    the translational inertia at 4 Gauss points, the rotary W^T y by Jacobians and a rotation matrix per use),
+    the step kernel (f_e, K_e) 106 k (118 k; 166 k), the partials (f_q, f_v, f_acc, f_props) 137 k (149 k; 292 k
+    as four Jacobians of the former residual) and the sensitivity kernel 137 k (150 k; 299 k)."""
     ek = step_kernels.element_kernels("beam3d")
     sizes = {"residual": ek["r"].n_instructions(), "step": ek["rj"].n_instructions(),
              "partials": step_kernels.element_partials_kernel("beam3d").n_instructions(),
              "sensitivity": step_kernels.element_sensitivity_kernel("beam3d").n_instructions()}
-    bounds = {"residual": 6_000, "step": 124_000, "partials": 157_000, "sensitivity": 158_000}
+    bounds = {"residual": 5_640, "step": 111_600, "partials": 143_400, "sensitivity": 144_200}
     assert all(sizes[k] < bounds[k] for k in bounds), sizes
 
 

@@ -37,9 +37,9 @@ a further element kind, given its ``forces``) share this code::
 ``System.expanded()`` has no groups (``r_rest = r``, every element in one SX graph): the reference
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
-mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.7 k instructions against
-7.7 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.12 M (0.16 M from
-``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.15 M (one Jacobian in all four inputs),
+mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.4 k instructions against
+7.3 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.11 M (0.15 M from
+``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.14 M (one Jacobian in all four inputs),
 each once in the C whatever the number of beams: 7.1 MB of C for the spatial robot's three step kernels,
 above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 3.1 MB that a simulation needs (``ga_step_G``,
 ``ga_step_G_jac_z``) and the 4.2 MB of the derivatives (``ga_step_G``, ``jac_ga_step_G``: the residual and
@@ -63,7 +63,7 @@ ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
 #: the elements whose kernels are built with common subexpressions merged (beam2d: 26 % fewer
-#: instructions); beam3d's kernels (5.7 k instructions for its residual, 0.12 M for f and K) take
+#: instructions); beam3d's kernels (5.4 k instructions for its residual, 0.11 M for f and K) take
 #: minutes to merge for 1.5 % fewer, so they are built without
 CSE_ELEMENTS = frozenset({"beam2d"})
 
@@ -99,8 +99,8 @@ def _element_residual(element: str, q, v, acc, props, off, g):
 
 def _partials(element: str, f, inputs) -> list:
     """``[df/dx for x in inputs]``, dense: for an element built without common subexpressions merged
-    (:data:`CSE_ELEMENTS`) one Jacobian in all the inputs, split by columns (beam3d: 149 k instructions
-    for ``(f_q, f_v, f_acc, f_props)`` against 212 k as four Jacobians, whose sweeps each repeat the
+    (:data:`CSE_ELEMENTS`) one Jacobian in all the inputs, split by columns (beam3d: 137 k instructions
+    for ``(f_q, f_v, f_acc, f_props)`` against 193 k as four Jacobians, whose sweeps each repeat the
     nominal graph); else one Jacobian per input (beam2d with merging: 14 k against 17 k)."""
     if element in CSE_ELEMENTS:
         return [ca.densify(ca.jacobian(f, x)) for x in inputs]
@@ -159,8 +159,8 @@ def element_kernels(element: str = "beam2d") -> dict:
         ne = q.numel()
         cv, cacc = ca.SX.sym("c_v"), ca.SX.sym("c_a")
         # K in one sweep of n_e directions (not 3 n_e): the derivative along (dq, c_v dq, c_a dq); f and K
-        # from one substitution, so that K's nominal sweep is f's (beam3d: 118 k instructions; f built
-        # apart repeats the residual's 5.7 k)
+        # from one substitution, so that K's nominal sweep is f's (beam3d: 106 k instructions; f built
+        # apart repeats the residual's 5.4 k)
         dq = ca.SX.sym("dq", ne)
         f_dq = _element_residual(element, q + dq, v + cv * dq, acc + cacc * dq, props, off, g)
         f, K = ca.substitute([f_dq, ca.jacobian(f_dq, dq)], [dq], [ca.SX.zeros(ne)])

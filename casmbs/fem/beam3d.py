@@ -93,8 +93,9 @@ the rest). The Lagrange form is written without second derivatives of T (:func:`
 * rotation at the 4 Gauss points (``exp`` of the section rotation is not polynomial in xi): with
   ``Omega = W ell_d`` (``W`` maps rates to angular velocities and virtual changes to virtual rotations),
   ``Q = W^T (J_rho Omega_d + Omega x J_rho Omega)``, Euler's equations, ``Omega = exp(theta)^T omega_E +
-  T(theta) theta_dot`` in closed form (``omega_E = vee(E^T E_dot)``, ``T`` the right Jacobian of exp) and
-  ``W^T`` by its closed-form transposes ``exp(theta)`` and ``T(theta)^T``.
+  T(theta) theta_dot`` in closed form (``omega_E = vee(E^T E_dot)``, ``T`` the right Jacobian of exp), its
+  rate ``Omega_d`` too (:func:`_rotary_point`), and ``W^T`` by its closed-form transposes ``exp(theta)`` and
+  ``T(theta)^T``.
 
 The kinetic-energy function keeps the direct definition (``r(xi)`` and ``vee(R_s^T R_s_dot)`` at the 4 Gauss
 points), so the tests compare two independent routes.
@@ -264,8 +265,8 @@ def _rotary_point() -> ca.Function:
         T_d theta_d = -b_d theta x theta_d + c_d theta x (theta x theta_d) + c theta_d x (theta x theta_d)
         b_d = 2 b' theta . theta_d,   c_d = 2 c' theta . theta_d       (:func:`rotation_coefficient_rates`)
 
-    (the forward sweep of Omega that it replaces: 473 instructions per point; tests/test_beam3d.py compares
-    the two)."""
+    (397 instructions per point, against 473 for the forward sweep of Omega that it replaces;
+    tests/test_beam3d.py compares the two, values and derivatives)."""
     w, w_d, th, th_d, th_dd, j = (ca.SX.sym(n, 3) for n in ("w_E", "w_E_d", "theta", "theta_d", "theta_dd", "j"))
     _, a, b, c = rotation_coefficients(th)
     t2 = ca.dot(th, th)
@@ -367,8 +368,8 @@ def step_residual(q, v, acc, props, geometry, g):
 
     (``U`` of the local deformations, ``u_l`` kept apart for its cancellation-free form), with
     ``ell_dd = d(J_ell v)/d(q, v) (v, acc)`` (one forward sweep through ``ell_d``). The same force as
-    the three of ``forces`` to round-off, in 5.7 k instructions instead of 7.7 k, and its Newton
-    tangent in 0.12 M instead of 0.16 M: the simulator's element kernel
+    the three of ``forces`` to round-off, in 5.4 k instructions instead of 7.3 k, and its Newton
+    tangent in 0.11 M instead of 0.15 M: the simulator's element kernel
     (:mod:`casmbs.dynamics.step_kernels`)."""
     u_l, th1, th2, l, E = local_deformations(q, props, geometry)
     ell = ca.vertcat(q[0:3], l, ca.reshape(E, 9, 1), th1, th2)
