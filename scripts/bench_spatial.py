@@ -29,10 +29,18 @@ machine. ``--policy both`` runs the mesh line under the chord stepper's rules be
     python scripts/bench_spatial.py --only mesh --n-sub 8 # n_sub 1 and 8 only
     python scripts/bench_spatial.py --only mesh --policy both   # the chord stepper's rules before / after
     python scripts/bench_spatial.py --analyse             # counts, bandwidths, C sizes; nothing run
+    python scripts/bench_spatial.py --only twin --profile # where a run's CPU goes: planar robot and twin
+
+``--profile`` (with ``--only twin`` or ``--only mesh``) compiles the chord stepper with ``-DCASMBS_PROFILE``
+(into ``$CASMBS_CACHE/profile``) and prints, per simulation, the CPU of the Jacobian refreshes, the residual
+evaluations, the LU factorizations, the solves and the rest of the C loop (its timers cost about 1 us per
+call: compare the parts, not the totals, with the runs above), and the initial state's CPU (the static
+equilibrium and the consistent accelerations, in the CasADi VM), medians of ``--repeat`` runs.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
@@ -190,6 +198,61 @@ def gradient_cost(t_end: float, repeat: int) -> float:
     return ratio
 
 
+def profile_run(label: str, system, pb, grid, repeat: int) -> None:
+    """One line of where a simulation's CPU goes (``--profile``, module docstring): the C loop's parts by its
+    ``-DCASMBS_PROFILE`` timers, the initial state apart; medians of ``repeat`` runs."""
+    saved = {k: os.environ.get(k) for k in ("CASMBS_CACHE", "CASMBS_CFLAGS")}
+    try:
+        os.environ["CASMBS_CACHE"] = str(Path(saved["CASMBS_CACHE"] or Path.home() / ".cache" / "casmbs") / "profile")
+        os.environ["CASMBS_CFLAGS"] = "-Og -DCASMBS_PROFILE"
+        sim = Simulator(system, grid, rho_inf=pb.rho_inf, start=pb.start, compile=True)
+    finally:
+        for k, v in saved.items():
+            os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
+    x0 = np.asarray(sim.initial_state(pb.design0)).ravel()
+    runs, init = [], []
+    for _ in range(repeat):
+        c0 = time.process_time()
+        sim.initial_state(pb.design0)
+        c1 = time.process_time()
+        _, status, st = sim._chord.run(x0, sim.t[1:], np.diff(sim.t), pb.design0)
+        runs.append((time.process_time() - c1, st))
+        init.append(c1 - c0)
+    runs.sort(key=lambda r: r[0])
+    c, st = runs[len(runs) // 2]
+    prof, nJ, nR, nit = st["profile_cpu_s"], st["jacobian_evaluations"], st["residual_evaluations"], st["newton_iterations"]
+    us = lambda t, k: t / max(k, 1) * 1e6  # noqa: E731
+    print(f"  {label}: {system.n_dof} + {system.n_con} unknowns, band {sim._chord.bandwidths}, {len(grid) - 1} steps; "
+          f"C loop {c * 1e3:.1f} ms: Jacobian {nJ} x {us(prof['jacobian'], nJ):.0f} us = {prof['jacobian'] * 1e3:.1f} ms, "
+          f"residual {nR} x {us(prof['residual'], nR):.2f} us = {prof['residual'] * 1e3:.1f} ms, "
+          f"LU {nJ} x {us(prof['lu'], nJ):.1f} us, solves {nit} x {us(prof['solves'], nit):.2f} us = "
+          f"{prof['solves'] * 1e3:.1f} ms, rest {(c - sum(prof.values())) * 1e3:.1f} ms; "
+          f"initial state {statistics.median(init) * 1e3:.1f} ms", flush=True)
+
+
+def profile(only: str, t_end: float, repeat: int, n_subs) -> None:
+    """``--profile``: the planar robot and its twin (``only="twin"``) or the spatial robot per n_sub (``"mesh"``),
+    with the element kernels' instruction counts."""
+    from casmbs.fem import beam2d, beam3d
+
+    for mod in (beam2d, beam3d):
+        name = mod.__name__.rsplit(".", 1)[1]
+        ek = step_kernels.element_kernels(name)
+        print(f"  {name} kernels: residual {ek['r'].n_instructions()}, step (f_e, K_e) {ek['rj'].n_instructions()} "
+              "instructions")
+    if only == "twin":
+        robot = load_problem_module(str(ROOT / "problems" / "robot_2dof.py"))
+        pb = robot.build(hinge_a_drive="elbow_motor")
+        grid = uniform_grid(pb.h, t_end)
+        profile_run("planar robot", prepared(assemble(pb.model)), pb, grid, repeat)
+        profile_run("its 3-D twin", prepared(assemble3d(spatial_twin(pb.model))), pb, grid, repeat)
+        return
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    for ns in (1, *n_subs):
+        pb = mod.build(n_sub=ns, t_end=t_end)
+        profile_run(f"spatial robot n_sub {ns}", prepared(assemble3d(pb.model)), pb, uniform_grid(pb.h, t_end), repeat)
+
+
 def _source_mb(functions) -> float:
     import casadi as ca
 
@@ -250,6 +313,8 @@ def main(argv=None) -> int:
                          "both = before and after, interleaved")
     ap.add_argument("--analyse", action="store_true",
                     help="instructions, the step Jacobian's bandwidth and LU flops per n_sub, the kernels' C; no runs")
+    ap.add_argument("--profile", action="store_true",
+                    help="with --only twin or mesh: the C loop's parts (-DCASMBS_PROFILE) and the initial state, per run")
     ap.add_argument("--n-sub", default=",".join(str(k) for k in MESH_TARGETS),
                     help="the mesh line's n_sub values beside 1, comma-separated (default 2,4,8; each is a compile)")
     a = ap.parse_args(argv)
@@ -260,6 +325,11 @@ def main(argv=None) -> int:
     OPTIONS["compile"] = not a.vm
     if a.analyse:
         analyse(n_subs)
+        return 0
+    if a.profile:
+        if a.only not in ("twin", "mesh") or a.vm:
+            ap.error("--profile: with --only twin or --only mesh, compiled (not --vm)")
+        profile(a.only, a.t_end, max(a.repeat, 3), n_subs)
         return 0
     paths = ("expanded", "element") if a.path == "both" else (a.path,)
     kernels = ("forces", "residual") if a.kernel == "both" else (a.kernel,)

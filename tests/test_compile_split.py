@@ -174,3 +174,32 @@ def test_spatial_robot_derivative_library_is_within_the_limit_and_holds_no_step_
     cg.add(jac)
     functions = set(re.findall(r"/\* (\w+):", cg.dump()))       # each generated function's comment
     assert {"beam3d_step_r", "beam3d_step_jac"} <= functions and "beam3d_step" not in functions, functions
+
+
+@pytest.mark.slow
+def test_spatial_robot_derivative_library_compiles_by_default(tmp_path, monkeypatch):
+    """The spatial robot (SMALL) under the automatic choice: the first derivative builds its derivative library
+    (4.2 MB of C, within the limit; 6.9 MB before, which left its derivatives in the CasADi VM), and the
+    trajectory's design derivatives equal the VM's. -O0; SMALL's runs compile (AUTO_COMPILE_MIN_STEPS 0)."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.fem.assembly3d import assemble3d
+
+    monkeypatch.setenv("CASMBS_CACHE", str(tmp_path))
+    monkeypatch.setenv("CASMBS_CFLAGS", "-O0")
+    monkeypatch.delenv("CASMBS_COMPILE", raising=False)
+    monkeypatch.setattr(simulate_build, "AUTO_COMPILE_MIN_STEPS", 0)
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_robot.py"))
+    pb = mod.build(**mod.SMALL)
+    system = assemble3d(pb.model)
+    grid = pb.time_grid(pb.formulation("eq22").t_end)
+    sims = {c: Simulator(system, grid, pb.rho_inf, pb.start, compile=c) for c in (None, False)}
+    assert sims[None].compiled and sims[None].derivative_compile_info is None, sims[None].compile_info.message
+    d = ca.MX.sym("d", system.n_design)
+    jac = {c: np.asarray(ca.Function("dX", [d], [ca.jacobian(s.trajectory_function(d), d)])(pb.design0))
+           for c, s in sims.items()}
+    info = sims[None].derivative_compile_info
+    assert info.compiled and info.source_bytes <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES, info.message
+    assert _has_symbol(info.library, "jac_ga_step_G")
+    scale = np.abs(jac[False]).max()
+    assert scale > 0
+    np.testing.assert_allclose(jac[None], jac[False], rtol=0, atol=DERIVATIVE_RTOL * scale)
