@@ -30,6 +30,7 @@ machine. ``--policy both`` runs the mesh line under the chord stepper's rules be
     python scripts/bench_spatial.py --only mesh --policy both   # the chord stepper's rules before / after
     python scripts/bench_spatial.py --analyse             # counts, bandwidths, C sizes; nothing run
     python scripts/bench_spatial.py --only twin --profile # where a run's CPU goes: planar robot and twin
+    python scripts/bench_spatial.py --only kernels        # CPU per beam of beam3d's compiled element kernels
 
 ``--profile`` (with ``--only twin`` or ``--only mesh``) compiles the chord stepper with ``-DCASMBS_PROFILE``
 (into ``$CASMBS_CACHE/profile``) and prints, per simulation, the CPU of the Jacobian refreshes, the residual
@@ -253,6 +254,51 @@ def profile(only: str, t_end: float, repeat: int, n_subs) -> None:
         profile_run(f"spatial robot n_sub {ns}", prepared(assemble3d(pb.model)), pb, uniform_grid(pb.h, t_end), repeat)
 
 
+#: beams per call of ``--only kernels`` (one compiled function maps each element kernel over them)
+KERNEL_BEAMS = 64
+
+
+def kernel_times(repeat: int) -> dict:
+    """``--only kernels``: CPU per beam [us] of beam3d's residual kernel ``beam3d_step_r`` and step kernel
+    ``beam3d_step`` (f_e, K_e), each compiled (``$CASMBS_CFLAGS``, default -Og) mapped over :data:`KERNEL_BEAMS`
+    beams at one state (a 0.3 m beam near its reference, random rates), medians of ``repeat`` x 10 calls."""
+    import casadi as ca
+
+    from casmbs import codegen
+    from casmbs.fem import beam3d
+
+    ek, N = step_kernels.element_kernels("beam3d"), KERNEL_BEAMS
+
+    def mapped(name, f):
+        ins = [ca.MX.sym(f"x{i}", f.size1_in(i), f.size2_in(i) * (N if i < 4 else 1)) for i in range(f.n_in())]
+        outs = f.map(N)(*[ca.repmat(x, 1, N) if i >= 4 else x for i, x in enumerate(ins)])
+        return ca.Function(name, ins, list(outs) if isinstance(outs, (list, tuple)) else [outs])
+
+    res = codegen.compile_functions([mapped("beam3d_step_r_x64", ek["r"]), mapped("beam3d_step_x64", ek["rj"])])
+    if not res.compiled:
+        raise SystemExit(f"kernels not compiled: {res.message}")
+    rng = np.random.default_rng(0)
+    q = np.concatenate([[0, 0, 0], [1, 0, 0, 0], [0.3, 0, 0], [1, 0, 0, 0]]) + 1e-3 * rng.normal(size=14)
+    props = np.array([7e7, 3e3, 4e3, 4e3, 1e-7, 1e-7, 2.5, 1e-3, 5e-4, 5e-4, 0.3])
+    geometry = beam3d.reference_geometry([0, 0, 0], [0.3, 0, 0], [1, 0, 0, 0], [1, 0, 0, 0], [0, 1, 0])
+    args = [np.tile(q[:, None], N), rng.normal(size=(14, N)), rng.normal(size=(14, N)), np.tile(props[:, None], N),
+            geometry, [0.0, 0.0, -9.81]]
+    out = {}
+    for label, (name, extra) in {"residual": ("beam3d_step_r_x64", []), "step": ("beam3d_step_x64", [0.5, 1e6])}.items():
+        f = res.functions[name]
+        f(*args, *extra)
+        cpu = []
+        for _ in range(repeat):
+            c0 = time.process_time()
+            for _ in range(10):
+                f(*args, *extra)
+            cpu.append((time.process_time() - c0) / 10)
+        out[label] = statistics.median(cpu) / N * 1e6
+        print(f"  beam3d {label} kernel ({ek['r' if label == 'residual' else 'rj'].n_instructions()} instructions): "
+              f"{out[label]:.2f} us CPU per beam", flush=True)
+    return out
+
+
 def _source_mb(functions) -> float:
     import casadi as ca
 
@@ -307,7 +353,7 @@ def main(argv=None) -> int:
     ap.add_argument("--path", default="element", choices=("element", "expanded", "both"))
     ap.add_argument("--kernel", default="residual", choices=("residual", "forces", "both"))
     ap.add_argument("--vm", action="store_true", help="the CasADi VM (compile=False), the Newton stepper")
-    ap.add_argument("--only", choices=("twin", "mesh", "gradient"))
+    ap.add_argument("--only", choices=("twin", "mesh", "gradient", "kernels"))
     ap.add_argument("--policy", default="after", choices=("before", "after", "both"),
                     help="the chord stepper's refresh rule and reordering threshold on the mesh line (POLICIES): "
                          "both = before and after, interleaved")
@@ -325,6 +371,9 @@ def main(argv=None) -> int:
     OPTIONS["compile"] = not a.vm
     if a.analyse:
         analyse(n_subs)
+        return 0
+    if a.only == "kernels":
+        kernel_times(max(a.repeat, 3))
         return 0
     if a.profile:
         if a.only not in ("twin", "mesh") or a.vm:
