@@ -12,12 +12,13 @@ simulated, in the symbolic build's order:
 * the rootfinder step in scaled unknowns with its convergence guard, and the whole run (``mapaccum``).
 
 Libraries by use. A simulation needs the residual ``ga_step_G``, its Jacobian in the unknowns
-``ga_step_G_jac_z`` and the chord driver (the spatial robot: 4.3 MB of C); the exact derivatives of a
+``ga_step_G_jac_z`` and the chord driver (the spatial robot: 3.1 MB of C); the exact derivatives of a
 step (``step``, ``trajectory_function``: the rootfinder's AD) also need ``jac_ga_step_G``, the residual's
 Jacobian in ``(z, par)`` with the design-derivative kernel (with what it calls, 4.2 MB: the residual and the
-element partials, not the step kernel; all three together 7.1 MB). The kernels go into one library with all of them when it is in the cache or its C is
-within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped problem: its cache key is the one of
-before); otherwise into two, each held to that limit under the automatic choice:
+element partials, not the step kernel; all three together 7.1 MB). The kernels go into one library with all
+of them when it is in the cache or its C is within ``AUTO_COMPILE_MAX_SOURCE_BYTES`` (every planar shipped
+problem: its cache key is the one of before); otherwise into two, each held to that limit under the
+automatic choice:
 
 * the *simulation library* (``ga_step_G``, ``ga_step_G_jac_z``, the driver), compiled with the simulator;
 * the *derivative library* (``ga_step_G`` with ``jac_ga_step_G`` as its Jacobian), built on the first use
@@ -54,9 +55,10 @@ log = logging.getLogger(__name__)
 # compile=None (automatic): compile the step kernels for runs of at least this many
 # steps, each library if its C is not larger than this (a bound on the compile time: gcc -Og
 # took 4.3 s of CPU for the planar robot's 0.64 MB library, 26 s for the spatial robot's 4.3 MB
-# simulation library; its 4.3-4.7 MB simulation libraries (n_sub 1-8) and the 500-element
-# planar robot's 3.0 MB compile by default, and so do its derivative libraries (4.2 MB at n_sub 1,
-# 5.3 MB at 8), its one library (7.1 MB) does not); other runs use a library already in the cache, or none
+# simulation library of before): the spatial robot's simulation libraries (3.1-3.5 MB, n_sub 1-8), its
+# derivative libraries (4.2-5.3 MB) and the 500-element planar robot's 3.0 MB simulation library
+# compile by default, the spatial robot's one library (7.1 MB) does not; other runs use a library
+# already in the cache, or none
 AUTO_COMPILE_MIN_STEPS = 500
 AUTO_COMPILE_MAX_SOURCE_BYTES = 6_000_000
 START_OPTIONS = ("static", "reference", "rigid")
