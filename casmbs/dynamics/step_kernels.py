@@ -38,7 +38,7 @@ a further element kind, given its ``forces``) share this code::
 the element path equals to round-off (tests/test_codegen.py planar, tests/test_element_groups.py
 spatial). On the 3-D beams the element path is what keeps the C of the kernels independent of the
 mesh: beam3d's residual (``functions()["residual"]``, one reverse sweep, 5.4 k instructions against
-7.3 k for the sum of its ``forces``; beam2d 1.6 k), its step kernel ``(f_e, K_e)`` 0.11 M (0.15 M from
+7.3 k for the sum of its ``forces``; beam2d 1.4 k), its step kernel ``(f_e, K_e)`` 0.11 M (0.15 M from
 ``forces``) and its partials kernel ``(f_q, f_v, f_acc, f_props)`` 0.14 M (one Jacobian in all four inputs),
 each once in the C whatever the number of beams: 7.1 MB of C for the spatial robot's three step kernels,
 above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 3.1 MB that a simulation needs (``ga_step_G``,
