@@ -10,6 +10,7 @@ compiled in seconds.
 from __future__ import annotations
 
 import ctypes
+import re
 from pathlib import Path
 
 import casadi as ca
@@ -152,3 +153,53 @@ def test_spatial_robot_simulation_library_compiles_alone(tmp_path, monkeypatch):
     np.testing.assert_allclose(fast.q, vm.q, rtol=0, atol=1e-10)     # chord vs Newton: the steps' tolerance
     newton = Simulator(system, grid, pb.rho_inf, pb.start, compile=True, stepper="newton").run(pb.design0)
     np.testing.assert_allclose(newton.q, vm.q, rtol=VALUE_TOL, atol=VALUE_TOL)
+
+
+def test_spatial_robot_derivative_library_is_within_the_limit_and_holds_no_step_kernel():
+    """The spatial robot's derivative library (``ga_step_G`` with ``jac_ga_step_G``, SMALL): its C within
+    AUTO_COMPILE_MAX_SOURCE_BYTES (6.9 MB before, 4.2 MB after), so the automatic choice compiles it: the h column of
+    ``jac_ga_step_G`` takes the residual from the residual kernel, and no step kernel ``(f_e, K_e)`` (2.7 MB) is
+    in it. Nothing compiled: the C's size only."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.dynamics import genalpha, step_kernels
+    from casmbs.fem.assembly3d import assemble3d
+
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_robot.py"))
+    system = assemble3d(mod.build(**mod.SMALL).model)
+    G, _, jac = step_kernels.step_kernels(system, genalpha.parameters(0.5))
+    size = _source_bytes([G], jac)
+    assert size <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES, size
+    cg = ca.CodeGenerator("size_probe", {"with_header": False})
+    cg.add(G)
+    cg.add(jac)
+    functions = set(re.findall(r"/\* (\w+):", cg.dump()))       # each generated function's comment
+    assert {"beam3d_step_r", "beam3d_step_jac"} <= functions and "beam3d_step" not in functions, functions
+
+
+@pytest.mark.slow
+def test_spatial_robot_derivative_library_compiles_by_default(tmp_path, monkeypatch):
+    """The spatial robot (SMALL) under the automatic choice: the first derivative builds its derivative library
+    (4.2 MB of C, within the limit; 6.9 MB before, which left its derivatives in the CasADi VM), and the
+    trajectory's design derivatives equal the VM's. -O0; SMALL's runs compile (AUTO_COMPILE_MIN_STEPS 0)."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.fem.assembly3d import assemble3d
+
+    monkeypatch.setenv("CASMBS_CACHE", str(tmp_path))
+    monkeypatch.setenv("CASMBS_CFLAGS", "-O0")
+    monkeypatch.delenv("CASMBS_COMPILE", raising=False)
+    monkeypatch.setattr(simulate_build, "AUTO_COMPILE_MIN_STEPS", 0)
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_robot.py"))
+    pb = mod.build(**mod.SMALL)
+    system = assemble3d(pb.model)
+    grid = pb.time_grid(pb.formulation("eq22").t_end)
+    sims = {c: Simulator(system, grid, pb.rho_inf, pb.start, compile=c) for c in (None, False)}
+    assert sims[None].compiled and sims[None].derivative_compile_info is None, sims[None].compile_info.message
+    d = ca.MX.sym("d", system.n_design)
+    jac = {c: np.asarray(ca.Function("dX", [d], [ca.jacobian(s.trajectory_function(d), d)])(pb.design0))
+           for c, s in sims.items()}
+    info = sims[None].derivative_compile_info
+    assert info.compiled and info.source_bytes <= simulate_build.AUTO_COMPILE_MAX_SOURCE_BYTES, info.message
+    assert _has_symbol(info.library, "jac_ga_step_G")
+    scale = np.abs(jac[False]).max()
+    assert scale > 0
+    np.testing.assert_allclose(jac[None], jac[False], rtol=0, atol=DERIVATIVE_RTOL * scale)
