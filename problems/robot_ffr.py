@@ -8,11 +8,16 @@ corotational beams: its frame is tangent at the link's root (the frame node, whe
 drive acts), its elastic coordinates are those of a Craig-Bampton basis of the link's
 linear FE model (``design_elements * n_sub`` frame elements of :mod:`casmbs.fem.frame2d`,
 the 2 kg elbow mass in link 1 at its end, the 1 kg tip mass in link 2 at its end).
+
+``design_elements``: design elements per link (default 2, the paper's), each of length
+``link_length / design_elements`` with its own outer diameter, as in robot_2dof: ``d1..dN``
+(N = 2 design_elements, link 1 from the base, then link 2 from hinge A), bounds [d_min, d_max],
+start d0; ``basis_mm`` then holds N diameters.
 Link 1's interfaces: its root (the frame) and its end (hinge A: 3 static modes); link 2's:
 its root only (the tip is no joint). So each link has ``modes`` fixed-interface modes,
 link 1 three static modes more.
 
-The model's basis is computed at ``basis_mm`` (the four diameters, mm) or, when empty, at the
+The model's basis is computed at ``basis_mm`` (the diameters, mm) or, when empty, at the
 start design ``d0``; a simulation at another design uses it as a *fixed basis* (``K_ff(d) =
 Phi^T K(d) Phi``, ``M_ff(d)`` and every invariant likewise, exact for that basis). To compare
 with the nonlinear-FE robot at a design, compute the basis there (``--set
@@ -68,6 +73,7 @@ PARAMS = {
     "h": 5e-4,                   # s
     "rho_inf": 0.5,
     "n_sub": 4,                  # frame elements per design element in each link's FE model
+    "design_elements": 2,        # design elements per link (the paper's 2), each its own diameter
     "shear": False,
     "modes": 4,                  # fixed-interface normal modes per link
     "reduction": "craig-bampton",  # or "modal" (normal modes of the link held at its root; modes >= 3 for link 1)
@@ -90,7 +96,11 @@ REFERENCE = {
     "tolerance": {"eq22_max_rel": 0.01},
 }
 
-DESIGN_NAMES = ("d1", "d2", "d3", "d4")
+
+
+def design_names(p: dict) -> tuple:
+    """``d1..dN``, N = 2 ``design_elements``: link 1 from the base, then link 2 from hinge A (robot_2dof's)."""
+    return tuple(f"d{k + 1}" for k in range(2 * p["design_elements"]))
 
 
 def _validate(p: dict) -> None:
@@ -100,12 +110,13 @@ def _validate(p: dict) -> None:
                 "eq22_t_end", "eq23_t_end"):
         if not (isinstance(p[key], (int, float)) and p[key] > 0):
             raise InputError(f"option {key!r}: must be > 0, got {p[key]!r}")
-    for key in ("n_sub", "modes"):
-        if not (isinstance(p[key], int) and not isinstance(p[key], bool) and p[key] >= (1 if key == "n_sub" else 0)):
-            raise InputError(f"option {key!r}: must be an integer >= {1 if key == 'n_sub' else 0}, got {p[key]!r}")
-    b = tuple(p["basis_mm"])
-    if b and (len(b) != 4 or not all(isinstance(x, (int, float)) and x > 0 for x in b)):
-        raise InputError(f"option 'basis_mm': must be empty or 4 diameters > 0 mm, got {p['basis_mm']!r}")
+    for key, least in (("n_sub", 1), ("design_elements", 1), ("modes", 0)):
+        if not (isinstance(p[key], int) and not isinstance(p[key], bool) and p[key] >= least):
+            raise InputError(f"option {key!r}: must be an integer >= {least}, got {p[key]!r}")
+    b, n_d = tuple(p["basis_mm"]), 2 * p["design_elements"]
+    if b and (len(b) != n_d or not all(isinstance(x, (int, float)) and x > 0 for x in b)):
+        raise InputError(f"option 'basis_mm': must be empty or {n_d} diameters > 0 mm (2 design_elements), "
+                         f"got {p['basis_mm']!r}")
     if not (0 <= p["rho_inf"] <= 1):
         raise InputError(f"option 'rho_inf': must be in [0, 1], got {p['rho_inf']!r}")
     if not p["d_min"] <= p["d0"] <= p["d_max"]:
@@ -143,12 +154,12 @@ def rigid_angles(p: dict):
 
 def link_body(p: dict, link: int, origin: tuple, angle: float, section, basis: dict) -> FFRBody:
     """Link ``link`` (1 or 2) as an FFR body: nodes L<link>_0..L<link>_n, the frame at L<link>_0."""
-    L, ns = p["link_length"], p["n_sub"]
-    n_el = 2 * ns
+    L, ns, ne = p["link_length"], p["n_sub"], p["design_elements"]
+    n_el = ne * ns
     names = [f"L{link}_{i}" for i in range(n_el + 1)]
     nodes = tuple((nm, origin[0] + L * i / n_el * math.cos(angle), origin[1] + L * i / n_el * math.sin(angle), angle)
                   for i, nm in enumerate(names))
-    dvars = DESIGN_NAMES[2 * (link - 1):2 * link]
+    dvars = design_names(p)[ne * (link - 1):ne * link]
     elements = tuple(Beam(f"L{link}_e{i}", names[i], names[i + 1], section, design=dvars[i // ns])
                      for i in range(n_el))
     interface = (names[0], names[-1]) if link == 1 else (names[0],)
@@ -166,16 +177,17 @@ def build(**overrides) -> DesignProblem:
     material = Material(p["E"], p["nu"], p["rho"])
     shear = tube_shear_factor(p["nu"], 1 - 2 * p["wall_ratio"]) if p["shear"] else None
     section = TubeSection(material, p["wall_ratio"], shear)
-    basis_si = [x * 1e-3 for x in p["basis_mm"]] or [p["d0"]] * 4
-    basis = dict(zip(DESIGN_NAMES, basis_si))
+    names = design_names(p)
+    basis_si = [x * 1e-3 for x in p["basis_mm"]] or [p["d0"]] * len(names)
+    basis = dict(zip(names, basis_si))
 
     model = Model(gravity=(0.0, -p["gravity"]))
-    for nm in DESIGN_NAMES:
+    for nm in names:
         model.add_design_variable(nm)
     elbow = (L * math.cos(th1), L * math.sin(th1))
     model.add_ffr_body(link_body(p, 1, (0.0, 0.0), th1, section, basis))
     model.add_ffr_body(link_body(p, 2, elbow, phi2_0, section, basis))
-    n_el = 2 * p["n_sub"]
+    n_el = p["design_elements"] * p["n_sub"]
     base, a1, a2, tipn = "L1_0", f"L1_{n_el}", "L2_0", f"L2_{n_el}"
     model.pin_ground(base, "base pin")
     model.prescribe_rotation(base, lambda t: angles(t)[0], "theta1(t)")
@@ -212,5 +224,6 @@ def build(**overrides) -> DesignProblem:
     }
     return DesignProblem(
         name="robot_ffr", model=model, h=p["h"], rho_inf=p["rho_inf"], start=p["start"],
-        design0=np.array([p["d0"]] * 4), lower=np.array([p["d_min"]] * 4), upper=np.array([p["d_max"]] * 4),
+        design0=np.array([p["d0"]] * len(names)), lower=np.array([p["d_min"]] * len(names)),
+        upper=np.array([p["d_max"]] * len(names)),
         formulations=formulations, outputs=outputs, params=p)
