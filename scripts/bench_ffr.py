@@ -105,6 +105,10 @@ def main(argv=None) -> int:
     ap.add_argument("--gradients", action="store_true")
     ap.add_argument("--eqsl-ffr", default="", help="formulation for part 7 (e.g. eq22); empty: skip")
     ap.add_argument("--gradient-cost", action="store_true", help="part 8: the gradient through the reduction")
+    ap.add_argument("--gradient-vars", default="", help="part 8 at these numbers of design variables (e.g. "
+                    "4,20,40: design_elements = n / 2 per link), the KS adjoint only; empty: skip")
+    ap.add_argument("--gradient-mesh", type=int, default=0, help="with --gradient-vars: frame elements per link "
+                    "at every size (n_sub = mesh / design_elements); 0: n_sub 4 per design element")
     args = ap.parse_args(argv)
     from casmbs.design.problem import load_problem_module
 
@@ -122,6 +126,8 @@ def main(argv=None) -> int:
         _eqsl_ffr(ffr, common, args.eqsl_ffr)
     if args.gradient_cost:
         _gradient_cost(ffr, common, args.repeat)
+    if args.gradient_vars:
+        _gradient_vars(ffr, common, args.repeat, [int(n) for n in args.gradient_vars.split(",")], args.gradient_mesh)
     if args.skip_table:
         return 0
     summary = []
@@ -307,6 +313,42 @@ def _eqsl_ffr(ffr, common, formulation):
           f"{wall:.1f} | {len(infos)} | {hits} | {sum(i.time_s for i in infos):.1f} |", flush=True)
 
 
+def _perturbed(d0: np.ndarray, k: int) -> np.ndarray:
+    """The ``k``-th new design near ``d0`` (m): +-0.2 (k + 1) % and +-0.1 (k + 1) % in turn."""
+    return d0 * (1 + 2e-3 * (k + 1) * np.resize([1.0, -1.0, 0.5, -0.5], d0.size))
+
+
+def _timed_gradients(ev, d0, mode, repeat) -> dict:
+    """Medians over ``repeat`` new designs of: the simulation (wall, CPU; the median of 3 runs each), the basis
+    recomputation, ``dbeta/dd`` (the forward mode only) and the gradient (wall, CPU), in s."""
+    rows = {k: [] for k in ("sim", "basis", "B", "grad", "sim_cpu", "B_cpu", "grad_cpu")}
+    for k in range(repeat):
+        d = _perturbed(d0, k)
+        t0 = time.perf_counter()
+        ev.values(d)
+        stage = time.perf_counter() - t0
+        before = dict(ev.times)
+        B0, c0 = time.perf_counter(), time.process_time()
+        if mode == "forward":       # the adjoint of one value contracts the basis derivative in its gradient
+            ev.basis_jacobian(d)
+        rows["B"].append(time.perf_counter() - B0)
+        rows["B_cpu"].append(time.process_time() - c0)
+        c0 = time.process_time()
+        ev.jacobian(d, mode)
+        rows["grad_cpu"].append(time.process_time() - c0)
+        rows["grad"].append(ev.times["sensitivity_s"] - before["sensitivity_s"])
+        sim = ev._stages[d.tobytes()].ev.sim
+        walls, cpus = [], []
+        for _ in range(3):
+            c0 = time.process_time()
+            walls.append(sim.run(d).stats["wall_time_s"])
+            cpus.append(time.process_time() - c0)
+        rows["sim"].append(float(np.median(walls)))
+        rows["sim_cpu"].append(float(np.median(cpus)))
+        rows["basis"].append(stage - rows["sim"][-1])
+    return {k: float(np.median(v)) for k, v in rows.items()}
+
+
 def _gradient_cost(ffr, common, repeat):
     """Part 8 (module docstring): medians over ``repeat`` designs, each met for the first time."""
     from casmbs.design.aggregation import Aggregation
@@ -325,32 +367,7 @@ def _gradient_cost(ffr, common, repeat):
         t0 = time.perf_counter()
         ev.values_and_jacobian(d0, mode)                 # builds (and compiles) what is built once
         first = time.perf_counter() - t0
-        rows = {k: [] for k in ("sim", "basis", "B", "grad", "sim_cpu", "B_cpu", "grad_cpu")}
-        for k in range(repeat):
-            d = d0 * (1 + 2e-3 * (k + 1) * np.array([1.0, -1.0, 0.5, -0.5]))
-            t0 = time.perf_counter()
-            ev.values(d)
-            stage = time.perf_counter() - t0
-            before = dict(ev.times)
-            B0, c0 = time.perf_counter(), time.process_time()
-            if mode == "forward":       # the adjoint of one value contracts the basis derivative in its gradient
-                ev.basis_jacobian(d)
-            rows["B"].append(time.perf_counter() - B0)
-            rows["B_cpu"].append(time.process_time() - c0)
-            c0 = time.process_time()
-            ev.jacobian(d, mode)
-            rows["grad_cpu"].append(time.process_time() - c0)
-            rows["grad"].append(ev.times["sensitivity_s"] - before["sensitivity_s"])
-            sim = ev._stages[d.tobytes()].ev.sim
-            walls, cpus = [], []
-            for _ in range(3):
-                c0 = time.process_time()
-                walls.append(sim.run(d).stats["wall_time_s"])
-                cpus.append(time.process_time() - c0)
-            rows["sim"].append(float(np.median(walls)))
-            rows["sim_cpu"].append(float(np.median(cpus)))
-            rows["basis"].append(stage - rows["sim"][-1])
-        med = {k: float(np.median(v)) for k, v in rows.items()}
+        med = _timed_gradients(ev, d0, mode, repeat)
         p.model.set_ffr_basis(d0)
         fixed = ConstraintSensitivities(p, "eq22", None, agg)
         fixed.values_and_jacobian(d0, "discrete_adjoint" if agg is not None else "forward")
@@ -362,6 +379,50 @@ def _gradient_cost(ffr, common, repeat):
               f"{med['grad']:.3f} | {med['grad'] / med['sim']:.1f} | {(med['B'] + med['grad']) / med['sim']:.1f} | "
               f"{t_fixed / med['sim']:.1f} | {first:.1f} | {med['sim_cpu']:.4f} | {med['grad_cpu'] / med['sim_cpu']:.1f} | "
               f"{(med['B_cpu'] + med['grad_cpu']) / med['sim_cpu']:.1f} |", flush=True)
+
+
+def element_wise(d4_mm, per_link: int) -> np.ndarray:
+    """The paper's 4 diameters (mm) as ``per_link`` design elements per link (m): each design element takes the
+    diameter of the paper's element that holds its centre (robot_ffr's ``design_elements``)."""
+    centre = (np.arange(per_link) + 0.5) / per_link            # along the link, 0..1
+    half = (centre >= 0.5).astype(int)
+    d4 = np.asarray(d4_mm, float) * 1e-3
+    return np.concatenate([d4[half], d4[2 + half]])
+
+
+def _gradient_vars(ffr, common, repeat, sizes, mesh):
+    """Part 8 at ``sizes`` design variables (``design_elements = n_d / 2`` per link): the KS discrete adjoint's
+    gradient through the reduction (the contracted basis derivative included) against one simulation, at the
+    paper's Table 1 EQSL design made element-wise (:func:`element_wise`), ``repeat`` new designs near it.
+    ``mesh``: frame elements per link, the same at every size (``n_sub = mesh / design_elements``); 0: the
+    problem's ``n_sub`` per design element (the mesh grows with the variables)."""
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.basis_following import FollowingBasis
+
+    print("| design variables | frame elements per link | dofs (reduced) | simulation (s) | gradient (s) | "
+          "gradient / simulation | CPU: simulation (s) | CPU: gradient (s) | CPU: gradient / simulation | "
+          "first build (s) |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    for n_d in sizes:
+        if n_d % 2 or n_d < 2:
+            raise SystemExit(f"--gradient-vars: {n_d} is not 2 design elements per link times an integer")
+        per_link = n_d // 2
+        over = dict(common, design_elements=per_link)
+        if mesh:
+            if mesh % per_link:
+                raise SystemExit(f"--gradient-mesh {mesh}: not a multiple of {per_link} design elements per link")
+            over["n_sub"] = mesh // per_link
+        p = ffr.build(**over)
+        ev = FollowingBasis(p, "eq22", Aggregation("ks", None))
+        d0 = element_wise(DESIGNS["T1 EQSL"][1], per_link)
+        t0 = time.perf_counter()
+        ev.values_and_jacobian(d0, "discrete_adjoint")       # builds (and compiles) what is built once
+        first = time.perf_counter() - t0
+        med = _timed_gradients(ev, d0, "discrete_adjoint", repeat)
+        n_el = per_link * p.params["n_sub"]
+        print(f"| {n_d} | {n_el} | {p.model.n_dof} | {med['sim']:.4f} | {med['grad']:.4f} | "
+              f"{med['grad'] / med['sim']:.2f} | {med['sim_cpu']:.4f} | {med['grad_cpu']:.4f} | "
+              f"{med['grad_cpu'] / med['sim_cpu']:.2f} | {first:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

@@ -104,3 +104,32 @@ def test_adjoint_gradient_at_20_variables_equals_central_differences():
     e[13] = 1.0
     col_fd = (recomputed(d + h * e) - recomputed(d - h * e)) / (2 * h)
     assert np.abs(J[:, 13] - col_fd).max() < 1e-6 * np.abs(J).max()
+
+
+@pytest.mark.parametrize("reduction, modes", [("craig-bampton", 2), ("modal", 3)])
+def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
+    """The low-rank ``K_bar = U_K V_K^T``, ``M_bar = U_M V_M^T`` by banded solves (casmbs/design/basis_adjoint.py)
+    equal :func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`'s dense matrices (dense solves), for a random
+    ``Phi_bar``, 5 design elements per link of 2 frame elements (33 dofs per link), both reductions."""
+    import casadi as ca
+
+    from casmbs.design.basis_adjoint import BasisAdjoint, factored_adjoint, _Matrices
+    from casmbs.fem import ffr, modal_reduction
+
+    problem = _problem(design_elements=5, n_sub=2, reduction=reduction, modes=modes)
+    model = problem.model
+    d = np.linspace(0.03, 0.05, 10)
+    model.set_ffr_basis(d)
+    adjoint = BasisAdjoint(model)
+    rng = np.random.default_rng(7)
+    for body, adj in zip(model.ffr_bodies, adjoint.bodies):
+        basis, mesh = model.ffr_basis(body), ffr.body_mesh(body)
+        props = [{k: float(v) for k, v in p.items()} for p in model.ffr_props(body, d)]
+        K, M = (np.asarray(ca.evalf(ca.densify(x))) for x in modal_reduction.full_matrices_expr(mesh, props))
+        Phi_bar = rng.standard_normal(basis.Phi.shape)
+        K_bar, M_bar = modal_reduction.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
+        v = np.asarray(adj.blocks(d)).ravel()
+        (UK, VK), (UM, VM) = factored_adjoint(_Matrices(adj, v[:v.size // 2], v[v.size // 2:]), basis, Phi_bar)
+        # measured: 3e-15 and 2e-15 of the largest entry
+        assert np.abs(UK @ VK.T - K_bar).max() < 1e-11 * np.abs(K_bar).max(), body.name
+        assert np.abs(UM @ VM.T - M_bar).max() < 1e-11 * np.abs(M_bar).max(), body.name
