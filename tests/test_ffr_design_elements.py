@@ -133,3 +133,31 @@ def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
         # measured: 3e-15 and 2e-15 of the largest entry
         assert np.abs(UK @ VK.T - K_bar).max() < 1e-11 * np.abs(K_bar).max(), body.name
         assert np.abs(UM @ VM.T - M_bar).max() < 1e-11 * np.abs(M_bar).max(), body.name
+
+
+@pytest.mark.parametrize("kw", [{}, {"reduction": "modal", "modes": 3}, {"shear": True}])
+def test_numeric_beta_reverse_equals_casadi_reverse_mode(kw):
+    """:class:`casmbs.design.basis_adjoint.BetaReverse` (term by term, numeric) equals CasADi's reverse mode of
+    ``beta(Phi)`` (:func:`casmbs.fem.modal_reduction.parameter_function`) for a random ``w``: Euler-Bernoulli and
+    Timoshenko groups, point masses, both reductions, 3 design elements per link."""
+    import casadi as ca
+
+    from casmbs.design.basis_adjoint import BetaReverse
+    from casmbs.fem import ffr, modal_reduction
+
+    problem = _problem(design_elements=3, n_sub=2, **kw)
+    model = problem.model
+    d = np.linspace(0.03, 0.05, 6)
+    model.set_ffr_basis(d)
+    rng = np.random.default_rng(11)
+    for body in model.ffr_bodies:
+        basis, mesh = model.ffr_basis(body), ffr.body_mesh(body)
+        props = model.ffr_props(body, ca.SX.sym("d", 6))
+        beta = modal_reduction.parameter_function(mesh, props, basis.Phi.shape)
+        Phi, w = ca.SX.sym("Phi", *basis.Phi.shape), ca.SX.sym("w", beta.size1_out(0))
+        rev = ca.Function("rev", [Phi, w], [ca.jtimes(beta(Phi), Phi, w, True)])
+        w0 = rng.standard_normal(beta.size1_out(0))
+        ref = np.asarray(rev(basis.Phi, w0))
+        got = BetaReverse(mesh, props, basis.Phi.shape)(basis.Phi, w0)
+        # measured: 6e-16 to 1.5e-14 of the largest entry
+        assert np.abs(got - ref).max() < 1e-12 * np.abs(ref).max(), body.name
