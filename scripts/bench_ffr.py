@@ -51,6 +51,12 @@
    value does not form ``dbeta/dd``: its contracted form ``B^T w`` (casmbs/design/basis_adjoint.py) is in the
    gradient's time, and the dbeta/dd column is ~0 on that row.
 
+   ``--gradient-vars 4,20,40``: the same KS adjoint gradient (the basis derivative included) at these numbers of
+   design variables (robot_ffr's ``design_elements = n / 2`` per link, the Table 1 EQSL design element-wise),
+   against one simulation of the same model, wall and CPU, medians of ``--repeat`` new designs, one process.
+   The mesh grows with the variables (``n_sub`` 4 per design element) unless ``--gradient-mesh N`` holds it at
+   N frame elements per link at every size (e.g. 40: n_sub 20, 4, 2 at 4, 20, 40 variables).
+
 Prints a Markdown table per part. ``--small``: h = 2 ms, horizons 0.2 s (a quick look, not the figures).
 """
 from __future__ import annotations

@@ -40,14 +40,29 @@ SWEEP_NAME = "casmbs_pair_adjoint_sweep"
 
 
 def vjp_kernel(sim, n_seeds: int) -> ca.Function:
-    """``ga_pair_vjp(z, par, mu) -> R_par^T mu`` (4 n + 2 + n_p, n_seeds) dense, ``mu`` (n + m, n_seeds): the
-    reverse product of the step residual ``ga_step_G`` in ``par = (q0, v0, acc0, a0, t1, h, d, kappa)``."""
+    """``ga_pair_vjp(z, par, mu) -> (R_x^T mu, R_p^T mu [rows])`` dense, (4 n + 2, n_seeds) and (len(rows),
+    n_seeds), ``mu`` (n + m, n_seeds): the reverse product of the step residual ``ga_step_G`` in
+    ``par = (q0, v0, acc0, a0, t1, h, d, kappa)``, of the pair ``p = (d, kappa)`` only its structurally nonzero
+    ``rows`` (:func:`pair_rows`: ``kappa`` holds every body's ``Phi``, whose rows off the interface nodes the step
+    residual does not read, so the sweep's work does not grow with the mesh)."""
     s = sim.system
     G = step_kernels(s, sim.params)[0]
     z, par = ca.MX.sym("z", G.size1_in(0)), ca.MX.sym("par", G.size1_in(1))
     mu = ca.MX.sym("mu", G.size1_in(0), n_seeds)
-    back = ca.densify(ca.jtimes(G(z, par), par, mu, True))
-    return ca.Function("ga_pair_vjp", [z, par, mu], [back], ["z", "par", "mu"], ["back"])
+    back = ca.jtimes(G(z, par), par, mu, True)
+    nx, rows = 4 * s.n_dof + 2, pair_rows(sim)
+    return ca.Function("ga_pair_vjp", [z, par, mu], [ca.densify(back[:nx, :]), ca.densify(back[[nx + r for r in rows], :])],
+                       ["z", "par", "mu"], ["back_x", "back_p"])
+
+
+def pair_rows(sim) -> list:
+    """The rows of ``p = (d, kappa)`` that the step residual depends on (its Jacobian's structural pattern)."""
+    s = sim.system
+    G = step_kernels(s, sim.params)[0]
+    z, par = ca.MX.sym("z", G.size1_in(0)), ca.MX.sym("par", G.size1_in(1))
+    pattern = ca.jacobian(G(z, par), par).sparsity()
+    nx = 4 * s.n_dof + 2
+    return sorted({c - nx for c in range(nx, pattern.size2()) if pattern.colind()[c + 1] > pattern.colind()[c]})
 
 
 def coefficient_kernel(p) -> ca.Function:
@@ -66,6 +81,8 @@ _SOURCE = r"""
 #define PS_NX (4 * {N} + {M})
 #define PS_NP {NP}
 #define PS_NPAR (4 * {N} + 2 + {NP})
+#define PS_NXP (4 * {N} + 2)
+#define PS_NR {NR}
 #define PS_B {B}
 #define PS_VB {VB}
 #define PS_S {S}
@@ -77,6 +94,7 @@ static const casadi_int ps_sp_p[3] = {PS_NP, 1, 1};
 static const casadi_int ps_sp_lam[3] = {PS_NX, PS_B, 1};
 static const casadi_int ps_sp_g[3] = {PS_NP, PS_B, 1};
 static const casadi_int ps_sp_st[3] = {2, 1, 1};
+static const casadi_int ps_rows[PS_NR + 1] = { {ROWS} };   /* the rows of p that R_p^T mu can reach */
 
 CASADI_SYMBOL_EXPORT casadi_int {NAME}_n_in(void) { return 5; }
 CASADI_SYMBOL_EXPORT casadi_int {NAME}_n_out(void) { return 3; }
@@ -132,7 +150,7 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
   casadi_int sz_arg = 0, sz_res = 0, sz_iw = 0, sz_w = 0, a2, r2, i2, w2, k, i, j, b, blk, vb, done = 0;
   int status = 0;
   const casadi_real** arg2; casadi_real** res2; casadi_int* iw; casadi_real* w;
-  casadi_real *buf, *lam, *lam_new, *mu, *back, *A, *Jnz, *Rv, *z, *par, *g, c[15], hc = -1;
+  casadi_real *buf, *lam, *lam_new, *mu, *back, *back_p, *A, *Jnz, *Rv, *z, *par, *g, c[15], hc = -1;
   const casadi_int* jsp = ga_step_G_jac_z_sparsity_out(0);   /* R_z's pattern (CSC) */
   const casadi_int *jcol = jsp + 2, *jrow = jsp + 3 + PS_Z;
   casadi_int* piv;
@@ -148,11 +166,11 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
   iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
   w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
   buf = (casadi_real*) malloc(sizeof(casadi_real) * (2 * NX * B + nz * B + NPAR * B + nz * nz + jcol[nz] + nz + nz
-                                                      + NPAR + NP * B + 1));
+                                                      + NPAR + NP * B + PS_NR * B + 1));
   piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
   if (!arg2 || !res2 || !iw || !w || !buf || !piv) { status = -1; goto done; }
   lam = buf; lam_new = lam + NX * B; mu = lam_new + NX * B; back = mu + nz * B; A = back + NPAR * B;
-  Jnz = A + nz * nz; Rv = Jnz + jcol[nz]; z = Rv + nz; par = z + nz; g = par + NPAR;
+  Jnz = A + nz * nz; Rv = Jnz + jcol[nz]; z = Rv + nz; par = z + nz; g = par + NPAR; back_p = g + NP * B;
   for (i = 0; i < NX * B; ++i) lam[i] = G[PS_S * NX * B + i];
   for (i = 0; i < NP * B; ++i) g[i] = 0;
   memcpy(par + 4 * n + 2, p, sizeof(casadi_real) * NP);
@@ -179,11 +197,12 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
       ps_lu_solve(A, nz, piv, u);
     }
     for (vb = 0; vb < B / PS_VB; ++vb) {
-      arg2[0] = z; arg2[1] = par; arg2[2] = mu + nz * PS_VB * vb; res2[0] = back + NPAR * PS_VB * vb;
+      arg2[0] = z; arg2[1] = par; arg2[2] = mu + nz * PS_VB * vb; res2[0] = back + PS_NXP * PS_VB * vb;
+      res2[1] = back_p + PS_NR * PS_VB * vb;
       if (ga_pair_vjp(arg2, res2, iw, w, 0)) { status = -1; goto done; }
     }
     for (b = 0; b < B; ++b) {
-      const casadi_real *l = lam + NX * b, *P = back + NPAR * b, *Gb = Gk + NX * b;
+      const casadi_real *l = lam + NX * b, *P = back + PS_NXP * b, *Pp = back_p + PS_NR * b, *Gb = Gk + NX * b;
       casadi_real* ln = lam_new + NX * b;
       for (blk = 0; blk < 4; ++blk) {
         const casadi_real c0 = c[3 * (blk + 1)], c1 = c[3 * (blk + 1) + 1], c2 = c[3 * (blk + 1) + 2];
@@ -191,7 +210,7 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
           ln[blk * n + i] = c0 * l[n + i] + c1 * l[2 * n + i] + c2 * l[3 * n + i] - P[blk * n + i] + Gb[blk * n + i];
       }
       for (i = 0; i < m; ++i) ln[4 * n + i] = Gb[4 * n + i];
-      for (i = 0; i < NP; ++i) g[i + NP * b] -= P[4 * n + 2 + i];
+      for (i = 0; i < PS_NR; ++i) g[ps_rows[i] + NP * b] -= Pp[i];
     }
     { casadi_real* t = lam; lam = lam_new; lam_new = t; }
     done++;
@@ -206,14 +225,16 @@ done:
 """
 
 
-def sweep_source(n: int, m: int, n_p: int, n_seeds: int, n_steps: int) -> str:
-    """C of :data:`SWEEP_NAME` for these sizes; ``n_seeds`` a multiple of :func:`vjp_seeds` of itself."""
+def sweep_source(n: int, m: int, n_p: int, n_seeds: int, n_steps: int, rows: list) -> str:
+    """C of :data:`SWEEP_NAME` for these sizes; ``n_seeds`` a multiple of :func:`vjp_seeds` of itself; ``rows``
+    of ``p`` those of :func:`pair_rows`."""
     if n_seeds % vjp_seeds(n_seeds):
         raise ValueError(f"pair adjoint sweep: {n_seeds} seeds is not a multiple of {vjp_seeds(n_seeds)} "
                          f"(padded_seeds)")
     src = _SOURCE
     for key, val in (("{N}", n), ("{M}", m), ("{NP}", n_p), ("{B}", n_seeds), ("{VB}", vjp_seeds(n_seeds)),
-                     ("{S}", n_steps), ("{NAME}", SWEEP_NAME)):
+                     ("{S}", n_steps), ("{NAME}", SWEEP_NAME), ("{NR}", len(rows)),
+                     ("{ROWS}", ", ".join(str(r) for r in rows) or "0")):
         src = src.replace(key, str(val))
     return src
 
@@ -232,7 +253,8 @@ def sweep_function(sim, n_seeds: int, build: bool | None = None):
     n_p = s.n_design + s.n_kernel_param
     B = padded_seeds(n_seeds)
     kernels = [step_kernels(s, sim.params)[1], vjp_kernel(sim, vjp_seeds(B)), coefficient_kernel(sim.params)]
-    res = codegen.compile_functions(kernels, extra_source=sweep_source(s.n_dof, s.n_con, n_p, B, n_steps),
+    rows = pair_rows(sim)
+    res = codegen.compile_functions(kernels, extra_source=sweep_source(s.n_dof, s.n_con, n_p, B, n_steps, rows),
                                     build=build, max_source_bytes=getattr(sim, "derivative_source_limit", None))
     log.info("pair adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
     return ca.external(SWEEP_NAME, res.library) if res.compiled else None
