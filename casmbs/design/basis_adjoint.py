@@ -106,8 +106,14 @@ class _Band:
         return ab
 
     def solve(self, ab: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        from scipy.linalg import solve_banded
-        return solve_banded((self.u, self.u), ab, rhs, check_finite=False)
+        """``A_RR^{-1} rhs`` by LAPACK's banded LU (dgbsv, partial pivoting; the first ``u`` rows its fill-in)."""
+        from scipy.linalg.lapack import dgbsv
+        work = np.zeros((3 * self.u + 1, ab.shape[1]))
+        work[self.u:] = ab
+        info = dgbsv(self.u, self.u, work, rhs)
+        if info[-1] != 0:
+            raise InputError(f"basis adjoint: a singular banded system (dgbsv info {info[-1]})")
+        return info[2]
 
     def pin(self, ab: np.ndarray, k: int) -> np.ndarray:
         """``ab`` with row and column ``k`` replaced by those of the identity (the unknown ``k`` held at 0)."""
