@@ -306,18 +306,21 @@ def following_gradient(pair: PairGradient, sim, X, d, B=None) -> tuple:
 
     with ``B^T w`` in its contracted form (:mod:`casmbs.design.basis_adjoint`), or from ``B = dbeta/dd`` when given."""
     d = np.asarray(d, float).ravel()
-    p = sim.kernel_design(d)
+    s = sim.system
+    # the basis numbers (10723 at 20 design elements per link) converted to a DM once, for kappa and its adjoint
+    beta = ca.DM(s.basis_params)
+    p = np.concatenate([d, np.asarray(s.kernel_params(d, beta)).ravel()]) if s.n_param else sim.kernel_design(d)
     f, g_p, lam0 = pair.adjoint(X, p)
     x0 = X[:, 0] if isinstance(X, ca.DM) else np.asarray(X)[:, 0]      # not the whole X through numpy
     zs = _static_start(sim, d)
     if B is not None:
         B = np.asarray(B, float)
-        D = np.asarray(pair.design_map(d, sim.system.basis_params, B))
+        D = np.asarray(pair.design_map(d, beta, B))
         S0 = np.asarray(pair.initial(zs, x0, p, D))
         J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
         return np.asarray(f).ravel(), J.T
     nd = sim.system.n_design
     gbar = np.asarray(g_p) + np.asarray(pair.initial_adjoint(zs, x0, p, lam0))
-    kd_w, kb_w = (np.asarray(x) for x in pair.kappa_vjp(d, sim.system.basis_params, gbar[nd:]))
+    kd_w, kb_w = (np.asarray(x) for x in pair.kappa_vjp(d, beta, gbar[nd:]))
     J = gbar[:nd] + kd_w + pair.basis.vjp(sim.system.model, d, kb_w)
     return np.asarray(f).ravel(), J.T
