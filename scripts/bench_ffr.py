@@ -133,7 +133,8 @@ def main(argv=None) -> int:
     if args.gradient_cost:
         _gradient_cost(ffr, common, args.repeat)
     if args.gradient_vars:
-        _gradient_vars(ffr, common, args.repeat, [int(n) for n in args.gradient_vars.split(",")], args.gradient_mesh)
+        sizes = [int(n) for n in args.gradient_vars.split(",")]
+        _gradient_vars(ffr, common, args.repeat, sizes, args.gradient_mesh)
     if args.skip_table:
         return 0
     summary = []

@@ -7,7 +7,7 @@ per step from ``lam_{n+1}`` (layout.size, B) with the stored states ``x_n``, ``x
     R_z^T mu_n = b                                   (dense LU with partial pivoting, n + m unknowns)
     (P_x, P_t, P_h, P_p) = R_par^T mu_n              (one reverse product of the step residual ``ga_step_G``)
     lam_n (block k of q, v, acc, a) = c_0,k+1 l_v + c_1,k+1 l_acc + c_2,k+1 l_a - P_x (block k) + G_n (block k)
-    lam_n (mu) = G_n (mu),      g -= P_p
+    lam_n (mu) = G_n (mu),      g -= P_p                 (P_p on the rows of p the residual reads, pair_rows)
 
 ``c`` (3, 5) the Newmark coefficients of ``(v, acc, a)_{n+1}`` in ``(q_{n+1}, q_n, v_n, acc_n, a_n)``
 (:func:`casmbs.design.sensitivity_steps.newmark_coefficients`), ``par = (q_n, v_n, acc_n, a_n, t_{n+1}, h, p)``.
@@ -51,8 +51,9 @@ def vjp_kernel(sim, n_seeds: int) -> ca.Function:
     mu = ca.MX.sym("mu", G.size1_in(0), n_seeds)
     back = ca.jtimes(G(z, par), par, mu, True)
     nx, rows = 4 * s.n_dof + 2, pair_rows(sim)
-    return ca.Function("ga_pair_vjp", [z, par, mu], [ca.densify(back[:nx, :]), ca.densify(back[[nx + r for r in rows], :])],
-                       ["z", "par", "mu"], ["back_x", "back_p"])
+    back_p = ca.densify(back[[nx + r for r in rows], :])
+    return ca.Function("ga_pair_vjp", [z, par, mu], [ca.densify(back[:nx, :]), back_p], ["z", "par", "mu"],
+                       ["back_x", "back_p"])
 
 
 def pair_rows(sim) -> list:
