@@ -137,12 +137,11 @@ def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
 
 @pytest.mark.parametrize("kw", [{}, {"reduction": "modal", "modes": 3}, {"shear": True}])
 def test_numeric_beta_reverse_equals_casadi_reverse_mode(kw):
-    """:class:`casmbs.design.basis_adjoint.BetaReverse` (term by term, numeric) equals CasADi's reverse mode of
+    """:class:`casmbs.fem.modal_reduction.ParameterReverse` (term by term, numeric) equals CasADi's reverse mode of
     ``beta(Phi)`` (:func:`casmbs.fem.modal_reduction.parameter_function`) for a random ``w``: Euler-Bernoulli and
     Timoshenko groups, point masses, both reductions, 3 design elements per link."""
     import casadi as ca
 
-    from casmbs.design.basis_adjoint import BetaReverse
     from casmbs.fem import ffr, modal_reduction
 
     problem = _problem(design_elements=3, n_sub=2, **kw)
@@ -158,6 +157,6 @@ def test_numeric_beta_reverse_equals_casadi_reverse_mode(kw):
         rev = ca.Function("rev", [Phi, w], [ca.jtimes(beta(Phi), Phi, w, True)])
         w0 = rng.standard_normal(beta.size1_out(0))
         ref = np.asarray(rev(basis.Phi, w0))
-        got = BetaReverse(mesh, props, basis.Phi.shape)(basis.Phi, w0)
+        got = modal_reduction.ParameterReverse(mesh, props, basis.Phi.shape)(basis.Phi, w0)
         # measured: 6e-16 to 1.5e-14 of the largest entry
         assert np.abs(got - ref).max() < 1e-12 * np.abs(ref).max(), body.name

@@ -489,3 +489,98 @@ def _nelson(K, M, dK, dM, phi, lam) -> np.ndarray:
     v = np.zeros_like(phi)
     v[keep] = np.linalg.solve((K - lam * M)[np.ix_(keep, keep)], f[keep])
     return v + (-(phi @ M @ v) - 0.5 * phi @ dM @ phi) * phi
+
+
+class ParameterReverse:
+    r"""``Phi_bar = (dbeta/dPhi)^T w`` numerically, term by term (the reverse mode of
+    :func:`casmbs.fem.parameter_function`, which an SX function evaluates in a time that grows with
+    the elements times the design groups: 680k instructions at 20 design elements per link). Per element ``e`` of
+    dofs ``i_e``, ``P = Phi[i_e]``, each piece's weights ``W`` (its rows of ``w``, column-major)::
+
+        P^T X P:  Phi_bar[i_e] += X P W^T + X^T P W      (G, Mt, Mr, the unit stiffnesses)
+        X P:      Phi_bar[i_e] += X^T W                   (St)
+        P^T x:    Phi_bar[i_e] += x w^T                   (c1, c2, sr)
+
+    the point masses' pieces alike on their node's rows, and ``Phi`` itself ``Phi_bar += W``."""
+
+    QUADRATIC, LINEAR, VECTOR = ("G", "Mt", "Mr"), ("St",), ("c1", "c2", "sr")
+
+    def __init__(self, mesh, props: list, shape: tuple):
+        self.mesh, self.shape = mesh, shape
+        groups = _groups(props)
+        pieces = basis_pieces(mesh, np.zeros(shape), props)
+        quad, lin, vec, self.masses, off = [], [], [], [], 0
+        for name, value in pieces.items():
+            size = int(np.size(value))
+            owner, key = name.split(".") if name != "Phi" else ("", "Phi")
+            if name == "Phi":
+                self.phi_offset = off
+            elif owner.startswith("g"):
+                for k in groups[int(owner[1:])][0]:
+                    self._element_term(k, key, off, quad, lin, vec)
+            elif owner.startswith("e"):
+                self._element_term(int(owner[1:]), key, off, quad, lin, vec)
+            elif owner.startswith("pm"):
+                self.masses.append((mesh.masses[int(owner[2:])][0], key, off))
+            off += size
+        self.n_beta = off
+        self.quad = (np.array([q[0] for q in quad]), np.array([q[1] for q in quad]), np.array([q[2] for q in quad]))
+        self.lin = (np.array([q[0] for q in lin]), np.array([q[1] for q in lin]), np.array([q[2] for q in lin]))
+        self.vec = (np.array([q[0] for q in vec]), np.array([q[1] for q in vec]), np.array([q[2] for q in vec]))
+
+    def _element_term(self, k, key, off, quad, lin, vec):
+        mesh = self.mesh
+        _, _, L, alpha = mesh.elements[k]
+        unit = lambda ea, ei, cs: _unit_stiffness(float(L), float(alpha), ea, ei, cs)  # noqa: E731
+        ints = _element_integrals(mesh, k)
+        X = {"KA": lambda: unit(1.0, 0.0, 0.0), "KB": lambda: unit(0.0, 1.0, 0.0), "KB0": lambda: unit(0.0, 1.0, 0.0),
+             "KB1": lambda: 2.0 * unit(0.0, 1.0, L**2 / 12.0) - unit(0.0, 1.0, 0.0)}
+        if key in X:
+            quad.append((k, X[key](), off))
+        elif key in self.QUADRATIC:
+            quad.append((k, ints[key], off))
+        elif key in self.LINEAR:
+            lin.append((k, ints[key], off))
+        elif key in self.VECTOR:
+            vec.append((k, ints[key], off))
+
+    def __call__(self, Phi: np.ndarray, w: np.ndarray) -> np.ndarray:
+        n, nq = self.shape
+        dofs = np.array([self.mesh.element_dofs(k) for k in range(len(self.mesh.elements))])
+        out = w[self.phi_offset:self.phi_offset + n * nq].reshape((n, nq), order="F").copy()
+        k, X, off = self.quad
+        if k.size:
+            W = w[off[:, None] + np.arange(nq * nq)].reshape(-1, nq, nq).transpose(0, 2, 1)   # column-major
+            P = Phi[dofs[k]]
+            C = X @ P @ W.transpose(0, 2, 1) + X.transpose(0, 2, 1) @ P @ W
+            np.add.at(out, dofs[k], C)
+        k, X, off = self.lin
+        if k.size:
+            W = w[off[:, None] + np.arange(2 * nq)].reshape(-1, nq, 2).transpose(0, 2, 1)
+            np.add.at(out, dofs[k], X.transpose(0, 2, 1) @ W)
+        k, x, off = self.vec
+        if k.size:
+            W = w[off[:, None] + np.arange(nq)]
+            np.add.at(out, dofs[k], x[:, :, None] * W[:, None, :])
+        for i, key, off in self.masses:
+            self._mass_term(out, Phi, w, i, key, off)
+        return out
+
+    def _mass_term(self, out, Phi, w, i, key, off):
+        nq = self.shape[1]
+        P, Pr = Phi[3 * i:3 * i + 2], Phi[3 * i + 2]
+        u0 = self.mesh.u0[i]
+        J = _J
+        if key == "St":
+            out[3 * i:3 * i + 2] += w[off:off + 2 * nq].reshape((2, nq), order="F")
+        elif key in ("c1", "c2"):
+            out[3 * i:3 * i + 2] += np.outer(u0 if key == "c1" else J @ u0, w[off:off + nq])
+        elif key == "sr":
+            out[3 * i + 2] += w[off:off + nq]
+        elif key in ("G", "Mt", "Mr"):
+            W = w[off:off + nq * nq].reshape((nq, nq), order="F")
+            if key == "Mr":
+                out[3 * i + 2] += Pr @ (W + W.T)
+            else:
+                X = J.T if key == "G" else np.eye(2)
+                out[3 * i:3 * i + 2] += X @ P @ W.T + X.T @ P @ W
