@@ -1,6 +1,6 @@
 """The FFR gradient through the reduction at its cost target (issue 30): the compiled backward sweep in
 ``(d, kappa)`` (casmbs/design/adjoint_ffr_sweep.py) and the basis derivative in the adjoint's contracted form
-(casmbs/design/basis_adjoint.py, casmbs.fem.modal_reduction.basis_derivative_adjoint), each against the route it
+(casmbs/design/basis_adjoint.py, casmbs.fem.modal_derivatives.basis_derivative_adjoint), each against the route it
 replaces (the mapaccum sweep, ``B = dbeta/dd``), and the whole gradient against central differences."""
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from casmbs.design.aggregation import Aggregation
 from casmbs.design.problem import load_problem_module
 from casmbs.design.responses import simulator_for
 from casmbs.design.sensitivities import ConstraintSensitivities
-from casmbs.fem import ffr, modal_reduction
+from casmbs.fem import ffr, modal_derivatives, modal_reduction
 
 from conftest import ROOT
 
@@ -47,8 +47,8 @@ def test_basis_derivative_adjoint_is_the_transpose_of_nelson(reduction, modes):
         n = mesh.n_dof
         dK, dM = (a + a.T for a in rng.standard_normal((2, n, n)))
         Phi_bar = rng.standard_normal(basis.Phi.shape)
-        dPhi = modal_reduction.basis_derivative(mesh, K, M, dK, dM, basis)
-        K_bar, M_bar = modal_reduction.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
+        dPhi = modal_derivatives.basis_derivative(mesh, K, M, dK, dM, basis)
+        K_bar, M_bar = modal_derivatives.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
         lhs, rhs = np.sum(Phi_bar * dPhi), np.sum(K_bar * dK) + np.sum(M_bar * dM)
         # measured: 3.6e-16 and 4.5e-16 relative (craig-bampton)
         assert abs(lhs - rhs) < 1e-12 * abs(lhs), body.name

@@ -109,12 +109,12 @@ def test_adjoint_gradient_at_20_variables_equals_central_differences():
 @pytest.mark.parametrize("reduction, modes", [("craig-bampton", 2), ("modal", 3)])
 def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
     """The low-rank ``K_bar = U_K V_K^T``, ``M_bar = U_M V_M^T`` by banded solves (casmbs/design/basis_adjoint.py)
-    equal :func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`'s dense matrices (dense solves), for a random
+    equal :func:`casmbs.fem.modal_derivatives.basis_derivative_adjoint`'s dense matrices (dense solves), for a random
     ``Phi_bar``, 5 design elements per link of 2 frame elements (33 dofs per link), both reductions."""
     import casadi as ca
 
     from casmbs.design.basis_adjoint import BasisAdjoint, factored_adjoint, _Matrices
-    from casmbs.fem import ffr, modal_reduction
+    from casmbs.fem import ffr, modal_derivatives, modal_reduction
 
     problem = _problem(design_elements=5, n_sub=2, reduction=reduction, modes=modes)
     model = problem.model
@@ -127,7 +127,7 @@ def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
         props = [{k: float(v) for k, v in p.items()} for p in model.ffr_props(body, d)]
         K, M = (np.asarray(ca.evalf(ca.densify(x))) for x in modal_reduction.full_matrices_expr(mesh, props))
         Phi_bar = rng.standard_normal(basis.Phi.shape)
-        K_bar, M_bar = modal_reduction.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
+        K_bar, M_bar = modal_derivatives.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
         v = np.asarray(adj.blocks(d)).ravel()
         (UK, VK), (UM, VM) = factored_adjoint(_Matrices(adj, v[:v.size // 2], v[v.size // 2:]), basis, Phi_bar)
         # measured: 3e-15 and 2e-15 of the largest entry
@@ -137,12 +137,12 @@ def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
 
 @pytest.mark.parametrize("kw", [{}, {"reduction": "modal", "modes": 3}, {"shear": True}])
 def test_numeric_beta_reverse_equals_casadi_reverse_mode(kw):
-    """:class:`casmbs.fem.modal_reduction.ParameterReverse` (term by term, numeric) equals CasADi's reverse mode of
+    """:class:`casmbs.fem.modal_derivatives.ParameterReverse` (term by term, numeric) equals CasADi's reverse mode of
     ``beta(Phi)`` (:func:`casmbs.fem.modal_reduction.parameter_function`) for a random ``w``: Euler-Bernoulli and
     Timoshenko groups, point masses, both reductions, 3 design elements per link."""
     import casadi as ca
 
-    from casmbs.fem import ffr, modal_reduction
+    from casmbs.fem import ffr, modal_derivatives, modal_reduction
 
     problem = _problem(design_elements=3, n_sub=2, **kw)
     model = problem.model
@@ -157,6 +157,6 @@ def test_numeric_beta_reverse_equals_casadi_reverse_mode(kw):
         rev = ca.Function("rev", [Phi, w], [ca.jtimes(beta(Phi), Phi, w, True)])
         w0 = rng.standard_normal(beta.size1_out(0))
         ref = np.asarray(rev(basis.Phi, w0))
-        got = modal_reduction.ParameterReverse(mesh, props, basis.Phi.shape)(basis.Phi, w0)
+        got = modal_derivatives.ParameterReverse(mesh, props, basis.Phi.shape)(basis.Phi, w0)
         # measured: 6e-16 to 1.5e-14 of the largest entry
         assert np.abs(got - ref).max() < 1e-12 * np.abs(ref).max(), body.name

@@ -8,7 +8,7 @@ Per body, ``beta`` is a polynomial of degree <= 2 in ``Phi`` (:func:`casmbs.fem.
     <Phi_bar, dPhi/dd_j> = <K_bar, dK/dd_j> + <M_bar, dM/dd_j>               (the adjoint of Nelson's method)
     B^T w = d/dd [<K_bar, K(d)> + <M_bar, M(d)>]                              (reverse mode of K(d), M(d))
 
-(:func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`'s equations: one solve per static-mode block and per
+(:func:`casmbs.fem.modal_derivatives.basis_derivative_adjoint`'s equations: one solve per static-mode block and per
 normal mode and value, none per design variable). ``K_bar`` and ``M_bar`` are of low rank (a few vectors per mode,
 :func:`factored_adjoint`), so the last line is the reverse product of the element blocks ``K_e(d), M_e(d)`` with
 6 x 6 seeds, and the solves are sparse LU of the banded body matrices: linear in the mesh (dense ``K_bar`` and
@@ -22,17 +22,17 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from ..fem import ffr, modal_reduction
+from ..fem import ffr, modal_derivatives, modal_reduction
 
 
 class _BodyAdjoint:
     """One FFR body's functions (they hold no basis number): its element blocks ``K_e(d), M_e(d)`` and their
-    reverse product, the reverse product of ``beta(Phi)`` (:class:`~casmbs.fem.modal_reduction.ParameterReverse`),
+    reverse product, the reverse product of ``beta(Phi)`` (:class:`~casmbs.fem.modal_derivatives.ParameterReverse`),
     and the assembly pattern of ``K, M``.
 
     The adjoint of the reduction's solves is kept in factored form, ``K_bar = sum_r u_r v_r^T`` (and ``M_bar``
     likewise; static modes ``(-W_r, Phi_r)``, each normal mode ``(-a, phi)`` and ``(a^T M phi) (phi, phi)``:
-    :func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`'s terms), so that ``<K_bar, dK/dd>`` is the
+    :func:`casmbs.fem.modal_derivatives.basis_derivative_adjoint`'s terms), so that ``<K_bar, dK/dd>`` is the
     element blocks' reverse product with the seeds ``sum_r u_r[e] v_r[e]^T`` of each element's 6 dofs, and the
     solves are sparse (the bodies' matrices are banded): the cost grows with the mesh linearly, not as its cube,
     and does not hold a dense ``n_dof x n_dof`` matrix."""
@@ -42,7 +42,7 @@ class _BodyAdjoint:
         self.mesh = mesh = ffr.body_mesh(body)
         props = model.ffr_props(body, d)
         shape = model.ffr_basis(body).Phi.shape
-        self.beta_rev = modal_reduction.ParameterReverse(mesh, props, shape)
+        self.beta_rev = modal_derivatives.ParameterReverse(mesh, props, shape)
         self.n_beta = self.beta_rev.n_beta
         n_el = len(mesh.elements)
         blocks = ca.vertcat(*[ca.vec(modal_reduction.element_stiffness(mesh, k, props[k])) for k in range(n_el)],
@@ -141,13 +141,13 @@ class _Matrices:
 
 def factored_adjoint(mats: _Matrices, basis, Phi_bar: np.ndarray) -> tuple:
     r"""``((U_K, V_K), (U_M, V_M))`` (n_dof, r each) with ``K_bar = U_K V_K^T``, ``M_bar = U_M V_M^T`` the adjoint of
-    the basis derivative (:func:`casmbs.fem.modal_reduction.basis_derivative_adjoint`, the same equations), by
+    the basis derivative (:func:`casmbs.fem.modal_derivatives.basis_derivative_adjoint`, the same equations), by
     banded solves on the modes' dofs ``R``. Static modes, ``W = K_II^{-1} Psi_bar`` (zero outside ``I = R``)::
 
         <K_bar, dK> = -sum_r W_r^T dK Phi_r
 
     each normal mode ``phi`` (zero outside ``R``), ``lam = omega^2``, ``s = phi_bar^T phi``, ``a`` the solve of
-    :func:`~casmbs.fem.modal_reduction.basis_derivative_adjoint` (``a_k = 0``) and ``c = a^T M phi``::
+    :func:`~casmbs.fem.modal_derivatives.basis_derivative_adjoint` (``a_k = 0``) and ``c = a^T M phi``::
 
         <K_bar, dK> += -a^T dK phi + c phi^T dK phi,   <M_bar, dM> += lam a^T dM phi - (lam c + s / 2) phi^T dM phi
     """

@@ -40,7 +40,7 @@ import casadi as ca
 import numpy as np
 
 from ..errors import InputError
-from . import frame2d, modal_reduction
+from . import frame2d, modal_derivatives, modal_reduction
 from .modal_reduction import REDUCTIONS, Basis, BodyMesh
 
 
@@ -304,7 +304,7 @@ def basis_parameter_jacobian(body: FFRBody, props: list, d, design) -> tuple:
     computed *at* ``design`` and their exact derivative with the basis following the design (n_beta, n_d).
 
     ``props``: per element section properties as SX of ``d``. ``K(d)``, ``M(d)`` and their partials by AD;
-    ``dPhi/dd_j`` by :func:`casmbs.fem.modal_reduction.basis_derivative` (static modes by linear solves,
+    ``dPhi/dd_j`` by :func:`casmbs.fem.modal_derivatives.basis_derivative` (static modes by linear solves,
     normal modes by Nelson's method); every piece of ``beta`` is a polynomial of degree <= 2 in ``Phi``
     (``Phi^T X Phi``, ``X Phi``, ``Phi``), so its directional derivative is exactly
     ``(beta(Phi + dPhi_j) - beta(Phi - dPhi_j)) / 2``."""
@@ -315,7 +315,7 @@ def basis_parameter_jacobian(body: FFRBody, props: list, d, design) -> tuple:
     beta = basis_parameters(body, basis, props)
     cols = []
     for j in range(dK.shape[1]):
-        dPhi = modal_reduction.basis_derivative(mesh, K, M, dK[:, j].reshape(n, n, order="F"),
+        dPhi = modal_derivatives.basis_derivative(mesh, K, M, dK[:, j].reshape(n, n, order="F"),
                                                 dM[:, j].reshape(n, n, order="F"), basis)
         plus, minus = (basis_parameters(body, replace(basis, Phi=basis.Phi + s * dPhi), props) for s in (1.0, -1.0))
         cols.append(0.5 * (plus - minus))
