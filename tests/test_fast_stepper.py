@@ -7,6 +7,8 @@ floor. Everything compiles with -O0 into this module's own cache (a few seconds 
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -191,13 +193,14 @@ def test_slow_contraction_near_the_tolerance_keeps_the_jacobian(small):
     pb, sims = small
     sim = sims["chord"]
     saved = sim._chord._tol.copy()
-    assert saved[5] == chord_stepper.REFRESH_LOOKAHEAD >= 0
+    assert chord_stepper.REFRESH_LOOKAHEAD >= 0
     try:
         sim._chord._tol[5] = -1.0                      # a refresh on every slow contraction (the rule before)
         every = sim.run(DESIGN)
+        sim._chord._tol[5] = chord_stepper.REFRESH_LOOKAHEAD   # the lookahead (not the planar robot's own rule)
+        ahead = sim.run(DESIGN)
     finally:
         sim._chord._tol[:] = saved
-    ahead = sim.run(DESIGN)
     assert every.stats["stepper"] == ahead.stats["stepper"] == "chord"
     # observed 42 -> 17 Jacobians, 511 -> 598 residuals (SMALL, -O0)
     assert ahead.stats["jacobian_evaluations"] < 0.5 * every.stats["jacobian_evaluations"], (ahead.stats, every.stats)
@@ -220,3 +223,37 @@ def test_the_robot_jacobian_is_reordered_at_its_size(small):
     own_band = (int(own.max()), int(-own.min()))
     assert sims["chord"]._chord.bandwidths == chord_stepper.band_ordering(sp.colind(), sp.row(), n_z)[1:]
     assert max(sims["chord"]._chord.bandwidths) <= 7 < 18 <= min(own_band), (sims["chord"]._chord.bandwidths, own_band)
+
+
+def test_kernel_cost_counts_through_calls_and_maps():
+    """kernel_cost: an MX graph that maps an SX kernel over 5 elements counts about what its expansion
+    into one SX graph has (the expansion checked independently by CasADi's own count)."""
+    import casadi as ca
+    x = ca.SX.sym("x", 3)
+    f = ca.Function("f", [x], [ca.vertcat(ca.sin(x[0]) * x[1], x[2] ** 3 + x[0])])
+    X = ca.MX.sym("X", 3, 5)
+    F = ca.Function("F", [X], [ca.sum2(f.map(5)(X))])
+    counted, expanded = chord_stepper.kernel_cost(F), F.expand().n_instructions()
+    assert counted >= 5 * f.n_instructions()
+    assert abs(counted - expanded) <= 0.25 * expanded, (counted, expanded)
+
+
+def test_the_lookahead_is_chosen_by_the_kernels_cost_ratio(small):
+    """refresh_lookahead: the planar robot's step Jacobian counts 7.3x its residual's instructions (beam2d),
+    below LOOKAHEAD_MIN_COST_RATIO: a refresh on every slow contraction (the lookahead cost it 1.06x the
+    run's CPU, scripts/bench_chord_policy.py); the spatial four-bar's 19x (beam3d): the lookahead."""
+    from casmbs.design.problem import load_problem_module
+    from casmbs.dynamics import genalpha, step_kernels
+    from casmbs.fem.assembly3d import assemble3d
+    pb, sims = small
+    G, J = sims["chord"]._kernels[:2]
+    planar = chord_stepper.kernel_cost(J) / chord_stepper.kernel_cost(G)
+    assert 5 < planar < chord_stepper.LOOKAHEAD_MIN_COST_RATIO, planar
+    assert sims["chord"]._chord.lookahead < 0
+    mod = load_problem_module(str(Path(__file__).resolve().parents[1] / "problems" / "spatial_four_bar.py"))
+    spb = mod.build(**mod.SMALL)
+    G3, J3 = step_kernels.step_kernels(assemble3d(spb.model), genalpha.parameters(spb.rho_inf))[:2]
+    spatial = chord_stepper.kernel_cost(J3) / chord_stepper.kernel_cost(G3)
+    assert spatial > chord_stepper.LOOKAHEAD_MIN_COST_RATIO, spatial
+    assert chord_stepper.refresh_lookahead(G3, J3) == chord_stepper.REFRESH_LOOKAHEAD
+    assert chord_stepper.refresh_lookahead(G, J) == -1.0

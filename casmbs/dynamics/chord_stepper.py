@@ -23,6 +23,15 @@ with the lookahead (CPU 0.685 -> 0.385 s, with the reordering below; ``scripts/b
 --policy both``, docs/spatial.md "Speed"); the planar robot's runs took the same time (fewer refreshes, as
 many more residuals' worth).
 
+The lookahead is used only where a Jacobian is dear: when ``ga_step_G_jac_z`` counts at least
+``LOOKAHEAD_MIN_COST_RATIO`` times the instructions of ``ga_step_G`` (:func:`kernel_cost`, through the
+element kernels' maps; :func:`refresh_lookahead`). Counted: 7.3x on the planar models (robot, four-bar,
+slider-crank: beam2d), 19x on the spatial ones (spatial robot, spatial four-bar: beam3d). On the planar
+robot a refresh costs few residuals (measured, -DCASMBS_PROFILE: J 15 us, R 2.4 us, LU 1.8 us) and the
+lookahead traded 115 Jacobians for 1158 more residuals, 1.04-1.12x the run's CPU at any k from 2 to 8; on
+the spatial robot (J 400 us, R 8.7 us) it ran in 0.92x (n_sub 1) and less on finer meshes. The count is
+deterministic and costs a millisecond at build; a short timing would choose by the machine's load.
+
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
 extrapolated quadratically from the last three steps (``genalpha.predictor``,
 the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
@@ -63,6 +72,7 @@ from __future__ import annotations
 
 import ctypes
 
+import casadi as ca
 import numpy as np
 
 REFRESH_RATIO = 0.1
@@ -73,6 +83,9 @@ REFRESH_LOOKAHEAD = 8.0
 #: ... if that contraction ratio is at most this: the accepted step's error then stays below
 #: ``rho^2 / (1 - rho) steptol = 0.5 steptol``
 LOOKAHEAD_MAX_RATIO = 0.5
+#: the lookahead is used when the step Jacobian counts at least this many times the residual's instructions
+#: (:func:`kernel_cost`): 7.3 on the planar (beam2d) models, where it lost, 19 on the spatial (beam3d) ones
+LOOKAHEAD_MIN_COST_RATIO = 12.0
 #: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
 #: STATIC_ROUNDOFF_FACTOR of casmbs.dynamics.simulate): far below the check on the shipped meshes, above it
 #: for beams of 0.6 mm (the robot at 500 design elements per link)
@@ -326,6 +339,28 @@ def band_ordering(colind, row, n: int) -> tuple:
     return pos, int(max(gap.max(initial=0), 0)), int(max(-gap.min(initial=0), 0))
 
 
+def kernel_cost(f: ca.Function) -> int:
+    """Instructions of ``f`` counted through the functions it calls: an SX function's own, an MX function's
+    with each call counted as its callee's, a map's ``n`` times its function's (other kinds: their functions')."""
+    if f.is_a("SXFunction"):
+        return f.n_instructions()
+    if f.is_a("MXFunction"):
+        return sum(kernel_cost(f.instruction_MX(k).which_function()) if f.instruction_id(k) == ca.OP_CALL else 1
+                   for k in range(f.n_instructions()))
+    if f.class_name() == "Map":
+        info = f.info()
+        return int(info["n"]) * kernel_cost(info["f"])
+    return max(1, sum(kernel_cost(f.get_function(name)) for name in f.get_function()))
+
+
+def refresh_lookahead(residual: ca.Function, jacobian: ca.Function) -> float:
+    """The lookahead ``k`` of the refresh rule for these step kernels: :data:`REFRESH_LOOKAHEAD` when the
+    Jacobian counts at least :data:`LOOKAHEAD_MIN_COST_RATIO` times the residual's instructions
+    (:func:`kernel_cost`), else -1 (a refresh on every slow contraction)."""
+    ratio = kernel_cost(jacobian) / max(1, kernel_cost(residual))
+    return REFRESH_LOOKAHEAD if ratio >= LOOKAHEAD_MIN_COST_RATIO else -1.0
+
+
 def _jacobian_pattern(lib, name: str) -> tuple:
     """(colind, row, n) of the compiled function ``name``'s first output (its CasADi sparsity array)."""
     fn = getattr(lib, f"{name}_sparsity_out")
@@ -343,10 +378,11 @@ def driver_source(residual_name: str, jacobian_name: str) -> str:
 
 
 class ChordStepper:
-    """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`."""
+    """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`.
+    ``lookahead``: the refresh rule's k (:func:`refresh_lookahead` of the kernels; default :data:`REFRESH_LOOKAHEAD`)."""
 
     def __init__(self, library: str, params, n: int, m: int, nd: int, steptol: float, check_tol: float,
-                 max_iter: int, jacobian_name: str = "ga_step_G_jac_z"):
+                 max_iter: int, jacobian_name: str = "ga_step_G_jac_z", lookahead: float | None = None):
         lib = ctypes.CDLL(library)
         self._fn = getattr(lib, DRIVER_NAME)
         i64, dp, ip = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_longlong)
@@ -357,8 +393,10 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
+        #: the refresh rule's lookahead k (negative: none), :data:`REFRESH_LOOKAHEAD` unless given
+        self.lookahead = REFRESH_LOOKAHEAD if lookahead is None else float(lookahead)
         self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
-                              REFRESH_LOOKAHEAD, LOOKAHEAD_MAX_RATIO])
+                              self.lookahead, LOOKAHEAD_MAX_RATIO])
 
     def run(self, x0, t1, h, d, force_scale: float = 1.0):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.

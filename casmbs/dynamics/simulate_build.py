@@ -103,7 +103,8 @@ class SimulatorBuild:
         if self.compiled and stepper == "chord":
             self._chord = chord_stepper.ChordStepper(self.compile_info.library, self.params, system.n_dof,
                                                      system.n_con, self._nd_kernel, NEWTON_STEPTOL, STEP_CHECK_TOL,
-                                                     NEWTON_MAX_ITER)
+                                                     NEWTON_MAX_ITER,
+                                                     lookahead=chord_stepper.refresh_lookahead(*self._kernels[:2]))
         self.build_time_s = build + time.perf_counter() - t0
 
     def _initial_velocity(self, v0) -> np.ndarray:
