@@ -314,6 +314,35 @@ done:
 """
 
 
+def reverse_cuthill_mckee(row, col, n: int) -> np.ndarray:
+    """The reverse Cuthill-McKee order of the pattern ``(row[k], col[k])`` of an n x n matrix, symmetrized:
+    scipy's ``reverse_cuthill_mckee(symmetric_mode=True)`` step for step (the same order: its seeds in
+    ``np.argsort`` order of the degrees, a diagonal entry counted twice; each node's unvisited neighbours by
+    index, then stably by degree; all reversed), in numpy, because importing ``scipy.sparse.csgraph`` cost a
+    planar simulator's build 0.1-0.2 s of CPU, more than its own symbolic build."""
+    i, j = np.concatenate([row, col]), np.concatenate([col, row])
+    key = np.unique(i * n + j)
+    i, j = key // n, key % n
+    start = np.searchsorted(i, np.arange(n + 1))
+    degree = np.diff(start) + np.bincount(i[i == j], minlength=n)
+    visited = np.zeros(n, dtype=bool)
+    order = []
+    for seed in np.argsort(degree):
+        if visited[seed]:
+            continue
+        visited[seed] = True
+        queue, head = [int(seed)], 0
+        while head < len(queue):
+            v = queue[head]
+            head += 1
+            nb = j[start[v]:start[v + 1]]
+            nb = nb[~visited[nb]]
+            visited[nb] = True
+            queue.extend(nb[np.argsort(degree[nb], kind="stable")].tolist())
+        order.extend(queue)
+    return np.array(order[::-1], dtype=np.int64)
+
+
 def band_ordering(colind, row, n: int) -> tuple:
     r"""``(pos, bl, bu)``: the position ``pos[i]`` of unknown ``i`` in the factorized order and the lower and
     upper bandwidths of the Jacobian's pattern (CSC ``colind``, ``row``, n x n) in that order.
@@ -327,10 +356,7 @@ def band_ordering(colind, row, n: int) -> tuple:
     colind, row = np.asarray(colind, dtype=np.int64), np.asarray(row, dtype=np.int64)
     col = np.repeat(np.arange(n), np.diff(colind))
     if n >= REORDER_MIN:
-        import scipy.sparse as sp              # lazy: large systems only
-        from scipy.sparse.csgraph import reverse_cuthill_mckee
-        A = sp.csr_matrix((np.ones(row.size), (row, col)), shape=(n, n))
-        order = reverse_cuthill_mckee(sp.csr_matrix(A + A.T), symmetric_mode=True)
+        order = reverse_cuthill_mckee(row, col, n)
         pos = np.empty(n, dtype=np.int64)
         pos[order] = np.arange(n)
     else:
