@@ -53,7 +53,11 @@ LAZY_THIRD_PARTY = frozenset({"matplotlib", "plotly", "imageio_ffmpeg", "dask", 
 #: import them then), never by the module-level imports of :data:`PLANAR_ENTRY_POINTS`: a planar solve does not
 #: pay for them (about 45 ms of CPU per process, issue 24's benches start one per solve).
 SPATIAL_MODULES = frozenset({"casmbs.fem.model3d", "casmbs.fem.assembly3d", "casmbs.fem.joints3d", "casmbs.fem.loads3d",
-                             "casmbs.fem.rigid_body3d", "casmbs.dynamics.rigid3d"})
+                             "casmbs.fem.rigid_body3d", "casmbs.dynamics.rigid3d",
+                             "casmbs.fem.beam3d", "casmbs.fem.rotation_maps"})
+#: Loaded when an option asks for them (a function-local import at the option's use), never by the module-level
+#: imports of :data:`PLANAR_ENTRY_POINTS`: the nested method's checkpointed adjoint (``checkpointing``)
+OPTIONAL_MODULES = frozenset({"casmbs.design.checkpointed_adjoint"})
 PLANAR_ENTRY_POINTS = ("casmbs.cli", "casmbs.design.problem", "casmbs.design.sensitivities", "casmbs.methods.nested",
                        "casmbs.methods.simultaneous", "casmbs.report.solve_job")
 
@@ -296,6 +300,7 @@ def test_planar_entry_points_do_not_load_the_spatial_modules():
     loaded = module_level_closure(PLANAR_ENTRY_POINTS)
     assert set(PLANAR_ENTRY_POINTS) <= loaded and "casmbs.fem.assembly" in loaded
     assert not loaded & SPATIAL_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & SPATIAL_MODULES)}"
+    assert not loaded & OPTIONAL_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & OPTIONAL_MODULES)}"
 
 
 def test_allowlists_hold_only_what_still_exists():

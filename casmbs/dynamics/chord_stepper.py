@@ -321,7 +321,8 @@ def reverse_cuthill_mckee(row, col, n: int) -> np.ndarray:
     index, then stably by degree; all reversed), in numpy, because importing ``scipy.sparse.csgraph`` cost a
     planar simulator's build 0.1-0.2 s of CPU, more than its own symbolic build."""
     i, j = np.concatenate([row, col]), np.concatenate([col, row])
-    key = np.unique(i * n + j)
+    key = np.sort(i * n + j)              # np.unique's first call imports numpy.ma (40 ms)
+    key = key[np.r_[True, key[1:] != key[:-1]]]
     i, j = key // n, key % n
     start = np.searchsorted(i, np.arange(n + 1))
     degree = np.diff(start) + np.bincount(i[i == j], minlength=n)

@@ -51,13 +51,14 @@ import casadi as ca
 import numpy as np
 
 from . import genalpha
-from ..fem import beam2d, beam3d
+from ..fem import beam2d
 from .continuum_kernels import ContinuumAssembly, assembled_continua, continuum_kernels
 from .element_scatter import block_scatter
 
 #: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
-#: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel
-ELEMENTS = {"beam2d": beam2d, "beam3d": beam3d}
+#: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel; a spatial kind's
+#: module is imported when its first group comes (:func:`element_module`: a planar run does not load beam3d)
+ELEMENTS = {"beam2d": beam2d, "beam3d": None}
 
 _ELEMENT: dict = {}
 _CSE = {"cse": True}
@@ -67,6 +68,14 @@ _CSE = {"cse": True}
 CSE_ELEMENTS = frozenset({"beam2d"})
 
 
+def element_module(element: str):
+    """The ``casmbs.fem`` module of the element kind ``element`` (:data:`ELEMENTS`), imported on first use."""
+    if ELEMENTS.get(element) is None and element == "beam3d":
+        from ..fem import beam3d                  # lazy: spatial systems only
+        ELEMENTS["beam3d"] = beam3d
+    return ELEMENTS[element]
+
+
 def _options(element: str) -> dict:
     return _CSE if element in CSE_ELEMENTS else {}
 
@@ -74,7 +83,7 @@ def _options(element: str) -> dict:
 def _element_symbols(element: str) -> tuple:
     """(forces function, symbols q, v, acc, props, offsets, g) of the element ``element`` (a module of
     ``casmbs.fem``: ``beam2d``, 6 coordinates; ``beam3d``, 14), sized from its ``forces`` function."""
-    forces = ELEMENTS[element].functions()["forces"]
+    forces = element_module(element).functions()["forces"]
     ne, npr, no, ng = (forces.size1_in(i) for i in (0, 3, 4, 5))
     return (forces, ca.SX.sym("q", ne), ca.SX.sym("v", ne), ca.SX.sym("acc", ne), ca.SX.sym("props", npr),
             ca.SX.sym("offsets", no), ca.SX.sym("g", ng))
@@ -89,7 +98,7 @@ def _element_residual(element: str, q, v, acc, props, off, g):
     """``f_e = f_ine + f_int - f_ext`` of the element: its ``functions()["residual"]`` where it has one
     (beam3d: one reverse sweep, 25 % fewer instructions) and :data:`ELEMENT_RESIDUAL`, else the sum of
     its ``forces``."""
-    fns = ELEMENTS[element].functions()
+    fns = element_module(element).functions()
     if ELEMENT_RESIDUAL and "residual" in fns:
         return fns["residual"](q, v, acc, props, off, g)
     f_int, f_ine, f_ext = fns["forces"](q, v, acc, props, off, g)

@@ -19,7 +19,6 @@ import numpy as np
 
 from ..errors import StepConvergenceError
 from ..interrupts import raise_if_requested
-from ..design.checkpointed_adjoint import CheckpointedConstraint
 from ..design.checkpointing import CheckpointOptions
 from ..design.sensitivities import evaluator
 
@@ -40,6 +39,7 @@ class ScaledModel:
         self.problem, self.gradients, self.fd_step = problem, gradients, fd_step
         self.ev = evaluator(problem, formulation, aggregation)
         if checkpointing is not None and checkpointing.enabled:
+            from ..design.checkpointed_adjoint import CheckpointedConstraint   # lazy: asked for by an option
             self.ev = CheckpointedConstraint(self.ev, checkpointing)
         self.limit = self.ev.form.limit
         self.d_ref = np.asarray(problem.upper, dtype=float)
