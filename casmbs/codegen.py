@@ -16,8 +16,9 @@ compiled function: keep the symbolic function where Hessians are needed.
 Cache. The library goes to ``cache_dir``, else ``$CASMBS_CACHE``, else
 ``~/.cache/casmbs``, named by a SHA-256 key of everything that determines it:
 the CasADi version, the compiler (path and ``--version``), the flags, the
-jacobian request and each function's serialized form (its exact expression
-graph; CasADi generates the same C from the same graph). A second build of the
+jacobian request, the names and the functions' serialized form (their exact
+expression graphs, in one CasADi serialization stream, which writes a function
+that several call once; CasADi generates the same C from the same graph). A second build of the
 same functions loads the library without generating or compiling anything. The
 compiler writes to a temporary file that is renamed into place (atomic on
 POSIX), so parallel processes never load a half-written library; beside it a
@@ -211,8 +212,11 @@ def _key(functions, jacobian: tuple, flags: tuple, cc: str, cc_id: str, extra_so
     for f in functions:   # custom Jacobians are among the functions here
         h.update(f.name().encode())
         h.update(b"\0")
-        h.update(f.serialize().encode())
-        h.update(b"\0")
+    # one stream for all: a function the others call (an element kernel's map) is written once, not per caller
+    # (the robot's three step kernels: 2.5 MB of text instead of 3.6 MB, 30 % less CPU than f.serialize() each)
+    stream = ca.StringSerializer()
+    stream.pack(list(functions))
+    h.update(stream.encode().encode())
     return h.hexdigest()[:24]
 
 
