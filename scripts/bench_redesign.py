@@ -11,8 +11,8 @@ this tree (after), interleaved (before, after, before, after, ...: a change of t
 both), each tree with its own compile cache (``CASMBS_CACHE``), warmed by one untimed run of every bench
 first, so that no timed run compiles. Printed: per bench, the median of the timed runs of each figure the
 bench prints (parsed from its output), the whole run's wall and CPU time (the subprocess and its children,
-``RUSAGE_CHILDREN``: the steadier of the two on a loaded machine), and the ratio after / before (below 1:
-faster after). Exit status 1 if a run failed (its stderr's tail is printed).
+``RUSAGE_CHILDREN``: the steadier of the two on a loaded machine), the ratio after / before (below 1:
+faster after) and, as the noise, the smallest and largest ratio of one pair (the i-th run of each tree). Exit status 1 if a run failed (its stderr's tail is printed).
 
 The runs are kept short (the issue asks for the comparison, not the absolute figures; the figures of
 record are the benches' own):
@@ -190,8 +190,8 @@ def measure(benches: list, trees: tuple, pairs: int, warmup: bool, hide: Path | 
 def table(runs: dict, trees: tuple) -> tuple[list, bool]:
     """(Markdown lines, any failure): per bench and figure, the medians before and after and their ratio."""
     before, after = (t.label for t in trees)
-    lines = [f"| bench | figure | {before} (median) | {after} (median) | after / before |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [f"| bench | figure | {before} (median) | {after} (median) | after / before | pairs' ratios (min-max) |",
+             "| --- | --- | --- | --- | --- | --- |"]
     failed = False
     for name, per_tree in runs.items():
         ok = {label: [r for r in rs if r["returncode"] == 0] for label, rs in per_tree.items()}
@@ -203,17 +203,24 @@ def table(runs: dict, trees: tuple) -> tuple[list, bool]:
                                  f"{r['stderr_tail'].splitlines()[-1] if r['stderr_tail'] else ''} | | |")
         figures = ["run wall s", "run CPU s"] + sorted({k for rs in ok.values() for r in rs for k in r["figures"]})
         for fig in figures:
-            med = {}
+            med, per = {}, {}
             for label, rs in ok.items():
                 vals = [r["wall_s"] if fig == "run wall s" else r["cpu_s"] if fig == "run CPU s"
                         else r["figures"].get(fig) for r in rs]
+                per[label] = vals
                 vals = [v for v in vals if v is not None]
                 med[label] = statistics.median(vals) if vals else None
             b, a = med.get(before), med.get(after)
             ratio = f"{a / b:.2f}" if a is not None and b else "-"
             lines.append(f"| {name} | {fig} | {'-' if b is None else f'{b:.4g}'} | {'-' if a is None else f'{a:.4g}'} "
-                         f"| {ratio} |")
+                         f"| {ratio} | {_pair_spread(per.get(before, []), per.get(after, []))} |")
     return lines, failed
+
+
+def _pair_spread(before: list, after: list) -> str:
+    """``min-max`` of the ratios after / before pair by pair (the i-th timed run of each tree): the noise."""
+    r = [a / b for b, a in zip(before, after) if a is not None and b]
+    return f"{min(r):.2f}-{max(r):.2f}" if len(before) == len(after) and r else "-"
 
 
 def main(argv=None) -> int:
