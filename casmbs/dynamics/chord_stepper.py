@@ -20,17 +20,15 @@ steps since it was evaluated, the faster the stiffer the mesh (``beta h^2 K`` ag
 elements shorten), so a fixed contraction demand refreshed it ever more often: on the spatial robot at
 ``n_sub`` 8, 123 refreshes in 200 steps against 25 at ``n_sub`` 1 (``REFRESH_RATIO`` alone), 47 against 11
 with the lookahead (CPU 0.685 -> 0.385 s, with the reordering below; ``scripts/bench_spatial.py --only mesh
---policy both``, docs/spatial.md "Speed"); the planar robot's runs took the same time (fewer refreshes, as
-many more residuals' worth).
+--policy both``, docs/spatial.md "Speed").
 
 The lookahead is used only where a Jacobian is dear: when ``ga_step_G_jac_z`` counts at least
 ``LOOKAHEAD_MIN_COST_RATIO`` times the instructions of ``ga_step_G`` (:func:`kernel_cost`, through the
-element kernels' maps; :func:`refresh_lookahead`). Counted: 7.3x on the planar models (robot, four-bar,
-slider-crank: beam2d), 19x on the spatial ones (spatial robot, spatial four-bar: beam3d). On the planar
-robot a refresh costs few residuals (measured, -DCASMBS_PROFILE: J 15 us, R 2.4 us, LU 1.8 us) and the
-lookahead traded 115 Jacobians for 1158 more residuals, 1.04-1.12x the run's CPU at any k from 2 to 8; on
-the spatial robot (J 400 us, R 8.7 us) it ran in 0.92x (n_sub 1) and less on finer meshes. The count is
-deterministic and costs a millisecond at build; a short timing would choose by the machine's load.
+element kernels' maps; :func:`refresh_lookahead`): 19x on the spatial models (beam3d), where it pays, 7.3x on
+the planar ones (beam2d), where a refresh costs a few residuals and the planar robot's runs took longer with
+it (more residuals than the refreshes saved were worth; ``scripts/bench_chord_policy.py``). A count rather
+than a timing: deterministic, a millisecond at build, blind to the machine's load. It does not see how fast
+a kept Jacobian goes stale, which is what made the lookahead pay on the four-bar (the same 7.4x).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
 extrapolated quadratically from the last three steps (``genalpha.predictor``,
@@ -84,8 +82,10 @@ REFRESH_LOOKAHEAD = 8.0
 #: ``rho^2 / (1 - rho) steptol = 0.5 steptol``
 LOOKAHEAD_MAX_RATIO = 0.5
 #: the lookahead is used when the step Jacobian counts at least this many times the residual's instructions
-#: (:func:`kernel_cost`): 7.3 on the planar (beam2d) models, where it lost, 19 on the spatial (beam3d) ones
-LOOKAHEAD_MIN_COST_RATIO = 12.0
+#: (:func:`kernel_cost`): 2.8-7.4 on the planar models (beam2d element path; FFR and topology bodies lower),
+#: where it lost, 11.4-12.1 on their expanded SX graphs (``System.expanded()``), 19 on the spatial (beam3d)
+#: ones; 15 lies between (the geometric mean of 12 and 19)
+LOOKAHEAD_MIN_COST_RATIO = 15.0
 #: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
 #: STATIC_ROUNDOFF_FACTOR of casmbs.dynamics.simulate): far below the check on the shipped meshes, above it
 #: for beams of 0.6 mm (the robot at 500 design elements per link)
