@@ -21,7 +21,11 @@ record are the benches' own):
   (its models are the same on both trees; ``--with-exudyn`` keeps them);
 - ``nested``: ``bench_nested.py --small --repeat 3 --rounds 1`` (the SMALL robot, nested and nested-fd);
 - ``simultaneous``: ``bench_simultaneous.py --cases shipped --rounds 1`` (full grids: the longest, minutes);
-- ``report``: ``casmbs report --small --no-checks --out TMP`` (its wall time).
+- ``report``: ``casmbs report --small --no-checks --out TMP`` (its wall time): after the redesign it also
+  solves the FFR rows (``--formalism both``, the default since the FFR counterpart came), cases the baseline
+  does not have;
+- ``report-same``: the same command with ``--formalism nonlinear`` on the after tree: the baseline's cases only
+  (not in the default ``--only``).
 
 The baseline (``--baseline``, default :data:`BASELINE`) is f8b689f ("README: the suite and .ci/run timed in
 a fresh clone (694 passed, ...)"), the last commit on main before the first commit of the redesign: the
@@ -65,6 +69,8 @@ class Bench:
     argv: tuple
     figures: tuple = ()
     env: dict = field(default_factory=dict)
+    #: appended to ``argv`` on the after tree only (options the baseline does not know)
+    after_argv: tuple = ()
 
 
 BENCHES = {
@@ -90,6 +96,8 @@ BENCHES = {
         ("{key} CPU s", SIMULTANEOUS_ROW, 2),
     )),
     "report": Bench("report", ("{python}", "-m", "casmbs.cli", "report", "--small", "--no-checks", "--out", "{out}")),
+    "report-same": Bench("report-same", ("{python}", "-m", "casmbs.cli", "report", "--small", "--no-checks", "--out",
+                                         "{out}"), after_argv=("--formalism", "nonlinear")),
 }
 
 
@@ -117,7 +125,8 @@ class Tree:
 def run_once(bench: Bench, tree: Tree, hide_exudyn: Path | None, timeout: float) -> dict:
     """One run of ``bench`` from ``tree``: {figures, wall_s, cpu_s, returncode, stderr_tail}."""
     out_dir = Path(tempfile.mkdtemp(prefix=f"bench_redesign_{bench.name}_"))
-    argv = [a.format(python=sys.executable, out=str(out_dir / "out")) for a in bench.argv]
+    argv = [a.format(python=sys.executable, out=str(out_dir / "out"))
+            for a in bench.argv + (bench.after_argv if tree.label == "after" else ())]
     pythonpath = [str(tree.path)] + ([str(hide_exudyn)] if hide_exudyn and bench.name == "simulate" else [])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(pythonpath), "CASMBS_CACHE": str(tree.cache),
            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
@@ -226,7 +235,8 @@ def _pair_spread(before: list, after: list) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", default=BASELINE, help="git revision of 'before' (default: see the docstring)")
-    ap.add_argument("--only", default=",".join(BENCHES), help=f"comma-separated subset of {', '.join(BENCHES)}")
+    ap.add_argument("--only", default="simulate,nested,simultaneous,report",
+                    help=f"comma-separated subset of {', '.join(BENCHES)} (default: all but report-same)")
     ap.add_argument("--pairs", type=int, default=3, help="timed before/after pairs per bench (median), default 3")
     ap.add_argument("--no-warmup", action="store_true", help="no untimed warm-up run (the caches are warm already)")
     ap.add_argument("--with-exudyn", action="store_true", help="bench_simulate runs its Exudyn models too")
