@@ -58,6 +58,11 @@ SPATIAL_MODULES = frozenset({"casmbs.fem.model3d", "casmbs.fem.assembly3d", "cas
 #: Loaded when an option asks for them (a function-local import at the option's use), never by the module-level
 #: imports of :data:`PLANAR_ENTRY_POINTS`: the nested method's checkpointed adjoint (``checkpointing``)
 OPTIONAL_MODULES = frozenset({"casmbs.design.checkpointed_adjoint"})
+#: Loaded with the first floating-frame body (:func:`casmbs.fem.assembly.assemble`, ``Model.add_ffr_body``,
+#: the nested method's following basis import them then), never by the module-level imports of
+#: :data:`PLANAR_ENTRY_POINTS`: a model of beams does not pay for the modal reduction
+FFR_MODULES = frozenset({"casmbs.fem.ffr", "casmbs.fem.modal_reduction", "casmbs.fem.frame2d",
+                         "casmbs.design.basis_following", "casmbs.design.adjoint_ffr"})
 PLANAR_ENTRY_POINTS = ("casmbs.cli", "casmbs.design.problem", "casmbs.design.sensitivities", "casmbs.methods.nested",
                        "casmbs.methods.simultaneous", "casmbs.report.solve_job")
 
@@ -301,6 +306,7 @@ def test_planar_entry_points_do_not_load_the_spatial_modules():
     assert set(PLANAR_ENTRY_POINTS) <= loaded and "casmbs.fem.assembly" in loaded
     assert not loaded & SPATIAL_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & SPATIAL_MODULES)}"
     assert not loaded & OPTIONAL_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & OPTIONAL_MODULES)}"
+    assert not loaded & FFR_MODULES, f"loaded by a planar solve's imports: {sorted(loaded & FFR_MODULES)}"
 
 
 def test_allowlists_hold_only_what_still_exists():

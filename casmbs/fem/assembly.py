@@ -47,12 +47,19 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from . import beam2d, ffr, modal_reduction, plane_stress
+from . import beam2d, plane_stress
 from .joints import constraint_rows
 from .model import Model
 from .system import System, beam_dof_table, beam_geometry, system_from_forces
 
 __all__ = ["System", "assemble", "beam_dof_table", "beam_geometry"]
+
+
+def _ffr():
+    """:mod:`casmbs.fem.ffr`, imported when the first FFR body is assembled (a model without one never loads
+    it, nor its modal reduction)."""
+    from . import ffr
+    return ffr
 
 
 def _section_values(model: Model, d: ca.SX) -> list:
@@ -138,7 +145,7 @@ def _ffr_forces(model: Model, q, v, acc, d, g, kappa=None) -> tuple:
     start = 0
     for b in model.ffr_bodies:
         props = model.ffr_props(b, d)
-        F = ffr.forces_function(b, model.ffr_basis(b), props, d, parametric=kappa is not None)
+        F = _ffr().forces_function(b, model.ffr_basis(b), props, d, parametric=kappa is not None)
         i = model.ffr_dofs(b)
         if kappa is not None:
             k = F.size1_in(4)
@@ -162,7 +169,7 @@ def ffr_kernel_parameters(model: Model) -> ca.Function:
     d = ca.SX.sym("d", len(model.design_names))
     betas, kappas = [], []
     for k, b in enumerate(model.ffr_bodies):
-        f = ffr.kernel_parameters_function(b, model.ffr_basis(b), model.ffr_props(b, d), d)
+        f = _ffr().kernel_parameters_function(b, model.ffr_basis(b), model.ffr_props(b, d), d)
         beta = ca.SX.sym(f"beta{k}", f.size1_in(1))
         betas.append(beta)
         kappas.append(f(d, beta))
@@ -177,7 +184,7 @@ def ffr_kernel_blocks(model: Model) -> list:
     out, start = [], 0
     for b in model.ffr_bodies:
         nq = model.ffr_basis(b).Phi.shape[1]
-        size = sum(r * c for r, c in modal_reduction.invariant_shapes(nq).values()) + model.ffr_basis(b).Phi.size
+        size = sum(r * c for r, c in _ffr().modal_reduction.invariant_shapes(nq).values()) + model.ffr_basis(b).Phi.size
         out.append((b, start, size))
         start += size
     return out
@@ -186,7 +193,7 @@ def ffr_kernel_blocks(model: Model) -> list:
 def ffr_parameters(model: Model) -> np.ndarray:
     """The FFR bodies' basis parameters (:func:`casmbs.fem.ffr.basis_parameters`) at their current bases."""
     d = ca.SX.sym("d", len(model.design_names))
-    parts = [ffr.basis_parameters(b, model.ffr_basis(b), model.ffr_props(b, d)) for b in model.ffr_bodies]
+    parts = [_ffr().basis_parameters(b, model.ffr_basis(b), model.ffr_props(b, d)) for b in model.ffr_bodies]
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
@@ -196,7 +203,7 @@ def ffr_parameter_jacobian(model: Model, design) -> np.ndarray:
     computed at ``design``, :meth:`Model.set_ffr_basis`). For ``Simulator.basis_jacobian``."""
     d = ca.SX.sym("d", len(model.design_names))
     x = model.check_design(design)
-    parts = [ffr.basis_parameter_jacobian(b, model.ffr_props(b, d), d, x)[1] for b in model.ffr_bodies]
+    parts = [_ffr().basis_parameter_jacobian(b, model.ffr_props(b, d), d, x)[1] for b in model.ffr_bodies]
     return np.vstack(parts) if parts else np.zeros((0, len(model.design_names)))
 
 
@@ -204,7 +211,7 @@ def _ffr_mass(model: Model, d) -> ca.SX:
     """Mass of the FFR bodies' designable elements (a section parameter bound to a design variable), kg."""
     mass = 0
     for b in model.ffr_bodies:
-        mesh = ffr.body_mesh(b)
+        mesh = _ffr().body_mesh(b)
         for e, (_, _, L, _), p in zip(b.elements, mesh.elements, model.ffr_props(b, d)):
             if any(isinstance(val, str) for val in model.beam_parameters(e).values()):
                 mass += p["rhoA"] * L

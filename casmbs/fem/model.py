@@ -58,7 +58,6 @@ from typing import Callable
 
 from ..errors import InputError
 from . import loads as _loads
-from .ffr import FFRBody  # noqa: F401 - re-exported
 from .plane_stress import ContinuumBody  # noqa: F401 - re-exported
 from .rigid_body import RigidBody
 from .joints import (JOINT_TYPES, Distance, GroundPin, Joint, PrescribedRelativeRotation, PrescribedRotation,
@@ -330,3 +329,12 @@ class Model(ModelDesign, ModelBodies, ModelChecks):
         """Reference (undeformed) q, in dof order."""
         return [v for n in self.nodes.values() for v in ((n.x, n.y) if n.point else (n.x, n.y, n.theta))] + \
             [0.0] * sum(b.n_elastic for b in self.ffr_bodies)
+
+
+def __getattr__(name: str):
+    """``FFRBody``, re-exported on first use: a model without floating-frame bodies never loads casmbs.fem.ffr
+    (nor its modal reduction)."""
+    if name == "FFRBody":
+        from .ffr import FFRBody
+        return FFRBody
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

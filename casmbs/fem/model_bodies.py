@@ -25,8 +25,6 @@ from typing import Callable
 import casadi as ca
 
 from ..errors import InputError
-from . import ffr as _ffr
-from .ffr import FFRBody
 from .plane_stress import ContinuumBody
 
 
@@ -60,6 +58,7 @@ class ModelBodies:
 
     def add_ffr_body(self, body: FFRBody) -> FFRBody:
         """A floating-frame body (:class:`~casmbs.fem.ffr.FFRBody`); its frame node becomes a model node."""
+        from .ffr import FFRBody               # lazy: loaded with the first FFR body
         if not isinstance(body, FFRBody):
             raise InputError(f"FFR body: expected an FFRBody, got {body!r}")
         body.validate()
@@ -122,8 +121,9 @@ class ModelBodies:
             basis = dict(body.basis or {})
             # a variable the body does not use gets a placeholder: its value is never read
             d = [float(basis.get(n, 1.0)) for n in self.design_names]
-            self._ffr_bases[body.name] = _ffr.reduce(body, [{k: float(v) for k, v in p.items()}
-                                                            for p in self.ffr_props(body, d)])
+            from . import ffr
+            self._ffr_bases[body.name] = ffr.reduce(body, [{k: float(v) for k, v in p.items()}
+                                                           for p in self.ffr_props(body, d)])
         return self._ffr_bases[body.name]
 
     def _check_ffr_interface(self, joint) -> None:
@@ -163,9 +163,10 @@ class ModelBodies:
         expression of a virtual node of an FFR body (:func:`casmbs.fem.ffr.node_coordinates`)."""
         virtual = {}
         for b in self.ffr_bodies:
+            from . import ffr
             p = ca.vertcat(*[q[i] for i in self.ffr_dofs(b)])
             basis = self._ffr_phi[b.name] if b.name in self._ffr_phi else self.ffr_basis(b)
-            for name, X in _ffr.node_coordinates(b, basis, p).items():
+            for name, X in ffr.node_coordinates(b, basis, p).items():
                 if name != b.frame_node:
                     virtual[name] = X
         return lambda n: virtual[n] if n in virtual else tuple(q[i] for i in self.node_dofs(n))

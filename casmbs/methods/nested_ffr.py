@@ -8,7 +8,6 @@ bodies the option is refused if it is given.
 """
 from __future__ import annotations
 
-from ..design.basis_following import FollowingBasis
 from ..errors import InputError
 from .options import Option
 
@@ -43,4 +42,5 @@ def follows(problem, own: dict, options: dict) -> bool:
 
 def following(ev, problem, formulation, aggregation) -> FollowingBasis:
     """The evaluator ``ev`` of the fixed basis replaced by one whose bases follow the design."""
+    from ..design.basis_following import FollowingBasis   # lazy: FFR problems only
     return FollowingBasis(problem, formulation, aggregation, base=ev)
