@@ -269,7 +269,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       }
       r = casmbs_norm_inf2(R, n, nz, 1 / S, 1);
       if (!(r == r) || r > 1e300) break;
-      if (it > 0 && dzn < steptol && casmbs_check(R, Jnz, colind, row, z, n, nz, S, check_tol, tol[4], fl)) {
+      /* the row-wise round-off allowance is computed only when the plain test fails: r <= check_tol passes
+         every row's max(check_tol, tol_k) (the same decision, without the O(nnz) sum at every step) */
+      if (it > 0 && dzn < steptol
+          && (r <= check_tol || casmbs_check(R, Jnz, colind, row, z, n, nz, S, check_tol, tol[4], fl))) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
            from |J^-1 R| down by the contraction ratio */
         casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
