@@ -111,11 +111,11 @@ def compare(name: str, n_sub: int, rounds: int) -> dict:
     for p in POLICIES:
         med, st = statistics.median(times[p]), trajs[p].stats
         gap = float(np.abs(trajs[p].q - ref).max())
-        spread = (max(times[p]) - min(times[p])) / med if len(times[p]) > 1 else 0.0
-        print(f"  {p:<13} k {steppers[p].lookahead:>3g}: {st['jacobian_evaluations']:5d} J {st['residual_evaluations']:6d} R"
+        counts = f"{st['jacobian_evaluations']:5d} J {st['residual_evaluations']:6d} R"
+        print(f"  {p:<13} k {steppers[p].lookahead:>3g}: {counts}"
               f"  CPU {med:8.4f} s ({med / base:.3f} of before; quartiles {_quartiles(times[p], base)})"
               f"  max |q - q_before| {gap:.1e}", flush=True)
-        out[p] = (med, st, gap, spread)
+        out[p] = (med, st, gap)
     return out
 
 

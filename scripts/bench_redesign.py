@@ -12,7 +12,8 @@ both), each tree with its own compile cache (``CASMBS_CACHE``), warmed by one un
 first, so that no timed run compiles. Printed: per bench, the median of the timed runs of each figure the
 bench prints (parsed from its output), the whole run's wall and CPU time (the subprocess and its children,
 ``RUSAGE_CHILDREN``: the steadier of the two on a loaded machine), the ratio after / before (below 1:
-faster after) and, as the noise, the smallest and largest ratio of one pair (the i-th run of each tree). Exit status 1 if a run failed (its stderr's tail is printed).
+faster after) and, as the noise, the smallest and largest ratio of one pair (the i-th run of each tree).
+Exit status 1 if a run failed (its stderr's tail is printed).
 
 The runs are kept short (the issue asks for the comparison, not the absolute figures; the figures of
 record are the benches' own):

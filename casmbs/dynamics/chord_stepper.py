@@ -409,7 +409,8 @@ def driver_source(residual_name: str, jacobian_name: str) -> str:
 
 class ChordStepper:
     """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`.
-    ``lookahead``: the refresh rule's k (:func:`refresh_lookahead` of the kernels; default :data:`REFRESH_LOOKAHEAD`)."""
+    ``lookahead``: the refresh rule's k (:func:`refresh_lookahead` of the kernels; default
+    :data:`REFRESH_LOOKAHEAD`)."""
 
     def __init__(self, library: str, params, n: int, m: int, nd: int, steptol: float, check_tol: float,
                  max_iter: int, jacobian_name: str = "ga_step_G_jac_z", lookahead: float | None = None):
