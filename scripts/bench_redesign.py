@@ -11,8 +11,9 @@ this tree (after), interleaved (before, after, before, after, ...: a change of t
 both), each tree with its own compile cache (``CASMBS_CACHE``), warmed by one untimed run of every bench
 first, so that no timed run compiles. Printed: per bench, the median of the timed runs of each figure the
 bench prints (parsed from its output), the whole run's wall and CPU time (the subprocess and its children,
-``RUSAGE_CHILDREN``: the steadier of the two on a loaded machine), and the ratio after / before (below 1:
-faster after). Exit status 1 if a run failed (its stderr's tail is printed).
+``RUSAGE_CHILDREN``: the steadier of the two on a loaded machine), the ratio after / before (below 1:
+faster after) and, as the noise, the smallest and largest ratio of one pair (the i-th run of each tree).
+Exit status 1 if a run failed (its stderr's tail is printed).
 
 The runs are kept short (the issue asks for the comparison, not the absolute figures; the figures of
 record are the benches' own):
@@ -21,7 +22,11 @@ record are the benches' own):
   (its models are the same on both trees; ``--with-exudyn`` keeps them);
 - ``nested``: ``bench_nested.py --small --repeat 3 --rounds 1`` (the SMALL robot, nested and nested-fd);
 - ``simultaneous``: ``bench_simultaneous.py --cases shipped --rounds 1`` (full grids: the longest, minutes);
-- ``report``: ``casmbs report --small --no-checks --out TMP`` (its wall time).
+- ``report``: ``casmbs report --small --no-checks --out TMP`` (its wall time): after the redesign it also
+  solves the FFR rows (``--formalism both``, the default since the FFR counterpart came), cases the baseline
+  does not have;
+- ``report-same``: the same command with ``--formalism nonlinear`` on the after tree: the baseline's cases only
+  (not in the default ``--only``).
 
 The baseline (``--baseline``, default :data:`BASELINE`) is f8b689f ("README: the suite and .ci/run timed in
 a fresh clone (694 passed, ...)"), the last commit on main before the first commit of the redesign: the
@@ -65,6 +70,8 @@ class Bench:
     argv: tuple
     figures: tuple = ()
     env: dict = field(default_factory=dict)
+    #: appended to ``argv`` on the after tree only (options the baseline does not know)
+    after_argv: tuple = ()
 
 
 BENCHES = {
@@ -90,6 +97,8 @@ BENCHES = {
         ("{key} CPU s", SIMULTANEOUS_ROW, 2),
     )),
     "report": Bench("report", ("{python}", "-m", "casmbs.cli", "report", "--small", "--no-checks", "--out", "{out}")),
+    "report-same": Bench("report-same", ("{python}", "-m", "casmbs.cli", "report", "--small", "--no-checks", "--out",
+                                         "{out}"), after_argv=("--formalism", "nonlinear")),
 }
 
 
@@ -117,7 +126,8 @@ class Tree:
 def run_once(bench: Bench, tree: Tree, hide_exudyn: Path | None, timeout: float) -> dict:
     """One run of ``bench`` from ``tree``: {figures, wall_s, cpu_s, returncode, stderr_tail}."""
     out_dir = Path(tempfile.mkdtemp(prefix=f"bench_redesign_{bench.name}_"))
-    argv = [a.format(python=sys.executable, out=str(out_dir / "out")) for a in bench.argv]
+    argv = [a.format(python=sys.executable, out=str(out_dir / "out"))
+            for a in bench.argv + (bench.after_argv if tree.label == "after" else ())]
     pythonpath = [str(tree.path)] + ([str(hide_exudyn)] if hide_exudyn and bench.name == "simulate" else [])
     env = {**os.environ, "PYTHONPATH": os.pathsep.join(pythonpath), "CASMBS_CACHE": str(tree.cache),
            "OMP_NUM_THREADS": os.environ.get("OMP_NUM_THREADS", "1"),
@@ -190,8 +200,8 @@ def measure(benches: list, trees: tuple, pairs: int, warmup: bool, hide: Path | 
 def table(runs: dict, trees: tuple) -> tuple[list, bool]:
     """(Markdown lines, any failure): per bench and figure, the medians before and after and their ratio."""
     before, after = (t.label for t in trees)
-    lines = [f"| bench | figure | {before} (median) | {after} (median) | after / before |",
-             "| --- | --- | --- | --- | --- |"]
+    lines = [f"| bench | figure | {before} (median) | {after} (median) | after / before | pairs' ratios (min-max) |",
+             "| --- | --- | --- | --- | --- | --- |"]
     failed = False
     for name, per_tree in runs.items():
         ok = {label: [r for r in rs if r["returncode"] == 0] for label, rs in per_tree.items()}
@@ -203,23 +213,31 @@ def table(runs: dict, trees: tuple) -> tuple[list, bool]:
                                  f"{r['stderr_tail'].splitlines()[-1] if r['stderr_tail'] else ''} | | |")
         figures = ["run wall s", "run CPU s"] + sorted({k for rs in ok.values() for r in rs for k in r["figures"]})
         for fig in figures:
-            med = {}
+            med, per = {}, {}
             for label, rs in ok.items():
                 vals = [r["wall_s"] if fig == "run wall s" else r["cpu_s"] if fig == "run CPU s"
                         else r["figures"].get(fig) for r in rs]
+                per[label] = vals
                 vals = [v for v in vals if v is not None]
                 med[label] = statistics.median(vals) if vals else None
             b, a = med.get(before), med.get(after)
             ratio = f"{a / b:.2f}" if a is not None and b else "-"
             lines.append(f"| {name} | {fig} | {'-' if b is None else f'{b:.4g}'} | {'-' if a is None else f'{a:.4g}'} "
-                         f"| {ratio} |")
+                         f"| {ratio} | {_pair_spread(per.get(before, []), per.get(after, []))} |")
     return lines, failed
+
+
+def _pair_spread(before: list, after: list) -> str:
+    """``min-max`` of the ratios after / before pair by pair (the i-th timed run of each tree): the noise."""
+    r = [a / b for b, a in zip(before, after) if a is not None and b]
+    return f"{min(r):.2f}-{max(r):.2f}" if len(before) == len(after) and r else "-"
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--baseline", default=BASELINE, help="git revision of 'before' (default: see the docstring)")
-    ap.add_argument("--only", default=",".join(BENCHES), help=f"comma-separated subset of {', '.join(BENCHES)}")
+    ap.add_argument("--only", default="simulate,nested,simultaneous,report",
+                    help=f"comma-separated subset of {', '.join(BENCHES)} (default: all but report-same)")
     ap.add_argument("--pairs", type=int, default=3, help="timed before/after pairs per bench (median), default 3")
     ap.add_argument("--no-warmup", action="store_true", help="no untimed warm-up run (the caches are warm already)")
     ap.add_argument("--with-exudyn", action="store_true", help="bench_simulate runs its Exudyn models too")

@@ -20,8 +20,15 @@ steps since it was evaluated, the faster the stiffer the mesh (``beta h^2 K`` ag
 elements shorten), so a fixed contraction demand refreshed it ever more often: on the spatial robot at
 ``n_sub`` 8, 123 refreshes in 200 steps against 25 at ``n_sub`` 1 (``REFRESH_RATIO`` alone), 47 against 11
 with the lookahead (CPU 0.685 -> 0.385 s, with the reordering below; ``scripts/bench_spatial.py --only mesh
---policy both``, docs/spatial.md "Speed"); the planar robot's runs took the same time (fewer refreshes, as
-many more residuals' worth).
+--policy both``, docs/spatial.md "Speed").
+
+The lookahead is used only where a Jacobian is dear: when ``ga_step_G_jac_z`` counts at least
+``LOOKAHEAD_MIN_COST_RATIO`` times the instructions of ``ga_step_G`` (:func:`kernel_cost`, through the
+element kernels' maps; :func:`refresh_lookahead`): 19x on the spatial models (beam3d), where it pays, 7.3x on
+the planar ones (beam2d), where a refresh costs a few residuals and the planar robot's runs took longer with
+it (more residuals than the refreshes saved were worth; ``scripts/bench_chord_policy.py``). A count rather
+than a timing: deterministic, a millisecond at build, blind to the machine's load. It does not see how fast
+a kept Jacobian goes stale, which is what made the lookahead pay on the four-bar (the same 7.4x).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
 extrapolated quadratically from the last three steps (``genalpha.predictor``,
@@ -63,6 +70,7 @@ from __future__ import annotations
 
 import ctypes
 
+import casadi as ca
 import numpy as np
 
 REFRESH_RATIO = 0.1
@@ -73,6 +81,11 @@ REFRESH_LOOKAHEAD = 8.0
 #: ... if that contraction ratio is at most this: the accepted step's error then stays below
 #: ``rho^2 / (1 - rho) steptol = 0.5 steptol``
 LOOKAHEAD_MAX_RATIO = 0.5
+#: the lookahead is used when the step Jacobian counts at least this many times the residual's instructions
+#: (:func:`kernel_cost`): 2.8-7.4 on the planar models (beam2d element path; FFR and topology bodies lower),
+#: where it lost, 11.4-12.1 on their expanded SX graphs (``System.expanded()``), 19 on the spatial (beam3d)
+#: ones; 15 lies between (the geometric mean of 12 and 19)
+LOOKAHEAD_MIN_COST_RATIO = 15.0
 #: the residual check's round-off allowance per row, ``c eps sum_j |J_ij| |z_j|`` (the static start's
 #: STATIC_ROUNDOFF_FACTOR of casmbs.dynamics.simulate): far below the check on the shipped meshes, above it
 #: for beams of 0.6 mm (the robot at 500 design elements per link)
@@ -256,7 +269,10 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
       }
       r = casmbs_norm_inf2(R, n, nz, 1 / S, 1);
       if (!(r == r) || r > 1e300) break;
-      if (it > 0 && dzn < steptol && casmbs_check(R, Jnz, colind, row, z, n, nz, S, check_tol, tol[4], fl)) {
+      /* the row-wise round-off allowance is computed only when the plain test fails: r <= check_tol passes
+         every row's max(check_tol, tol_k) (the same decision, without the O(nnz) sum at every step) */
+      if (it > 0 && dzn < steptol
+          && (r <= check_tol || casmbs_check(R, Jnz, colind, row, z, n, nz, S, check_tol, tol[4], fl))) {
         /* accepted; one more update with the residual in hand (no evaluation) takes the error
            from |J^-1 R| down by the contraction ratio */
         casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
@@ -301,6 +317,36 @@ done:
 """
 
 
+def reverse_cuthill_mckee(row, col, n: int) -> np.ndarray:
+    """The reverse Cuthill-McKee order of the pattern ``(row[k], col[k])`` of an n x n matrix, symmetrized:
+    scipy's ``reverse_cuthill_mckee(symmetric_mode=True)`` step for step (the same order: its seeds in
+    ``np.argsort`` order of the degrees, a diagonal entry counted twice; each node's unvisited neighbours by
+    index, then stably by degree; all reversed), in numpy, because importing ``scipy.sparse.csgraph`` cost a
+    planar simulator's build 0.1-0.2 s of CPU, more than its own symbolic build."""
+    i, j = np.concatenate([row, col]), np.concatenate([col, row])
+    key = np.sort(i * n + j)              # np.unique's first call imports numpy.ma (40 ms)
+    key = key[np.r_[True, key[1:] != key[:-1]]]
+    i, j = key // n, key % n
+    start = np.searchsorted(i, np.arange(n + 1))
+    degree = np.diff(start) + np.bincount(i[i == j], minlength=n)
+    visited = np.zeros(n, dtype=bool)
+    order = []
+    for seed in np.argsort(degree):
+        if visited[seed]:
+            continue
+        visited[seed] = True
+        queue, head = [int(seed)], 0
+        while head < len(queue):
+            v = queue[head]
+            head += 1
+            nb = j[start[v]:start[v + 1]]
+            nb = nb[~visited[nb]]
+            visited[nb] = True
+            queue.extend(nb[np.argsort(degree[nb], kind="stable")].tolist())
+        order.extend(queue)
+    return np.array(order[::-1], dtype=np.int64)
+
+
 def band_ordering(colind, row, n: int) -> tuple:
     r"""``(pos, bl, bu)``: the position ``pos[i]`` of unknown ``i`` in the factorized order and the lower and
     upper bandwidths of the Jacobian's pattern (CSC ``colind``, ``row``, n x n) in that order.
@@ -314,16 +360,35 @@ def band_ordering(colind, row, n: int) -> tuple:
     colind, row = np.asarray(colind, dtype=np.int64), np.asarray(row, dtype=np.int64)
     col = np.repeat(np.arange(n), np.diff(colind))
     if n >= REORDER_MIN:
-        import scipy.sparse as sp              # lazy: large systems only
-        from scipy.sparse.csgraph import reverse_cuthill_mckee
-        A = sp.csr_matrix((np.ones(row.size), (row, col)), shape=(n, n))
-        order = reverse_cuthill_mckee(sp.csr_matrix(A + A.T), symmetric_mode=True)
+        order = reverse_cuthill_mckee(row, col, n)
         pos = np.empty(n, dtype=np.int64)
         pos[order] = np.arange(n)
     else:
         pos = np.arange(n, dtype=np.int64)
     gap = pos[row] - pos[col]
     return pos, int(max(gap.max(initial=0), 0)), int(max(-gap.min(initial=0), 0))
+
+
+def kernel_cost(f: ca.Function) -> int:
+    """Instructions of ``f`` counted through the functions it calls: an SX function's own, an MX function's
+    with each call counted as its callee's, a map's ``n`` times its function's (other kinds: their functions')."""
+    if f.is_a("SXFunction"):
+        return f.n_instructions()
+    if f.is_a("MXFunction"):
+        return sum(kernel_cost(f.instruction_MX(k).which_function()) if f.instruction_id(k) == ca.OP_CALL else 1
+                   for k in range(f.n_instructions()))
+    if f.class_name() == "Map":
+        info = f.info()
+        return int(info["n"]) * kernel_cost(info["f"])
+    return max(1, sum(kernel_cost(f.get_function(name)) for name in f.get_function()))
+
+
+def refresh_lookahead(residual: ca.Function, jacobian: ca.Function) -> float:
+    """The lookahead ``k`` of the refresh rule for these step kernels: :data:`REFRESH_LOOKAHEAD` when the
+    Jacobian counts at least :data:`LOOKAHEAD_MIN_COST_RATIO` times the residual's instructions
+    (:func:`kernel_cost`), else -1 (a refresh on every slow contraction)."""
+    ratio = kernel_cost(jacobian) / max(1, kernel_cost(residual))
+    return REFRESH_LOOKAHEAD if ratio >= LOOKAHEAD_MIN_COST_RATIO else -1.0
 
 
 def _jacobian_pattern(lib, name: str) -> tuple:
@@ -343,10 +408,12 @@ def driver_source(residual_name: str, jacobian_name: str) -> str:
 
 
 class ChordStepper:
-    """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`."""
+    """``run(x0, t1, h, d) -> (X, status, stats)``: the compiled loop of a library built with :func:`driver_source`.
+    ``lookahead``: the refresh rule's k (:func:`refresh_lookahead` of the kernels; default
+    :data:`REFRESH_LOOKAHEAD`)."""
 
     def __init__(self, library: str, params, n: int, m: int, nd: int, steptol: float, check_tol: float,
-                 max_iter: int, jacobian_name: str = "ga_step_G_jac_z"):
+                 max_iter: int, jacobian_name: str = "ga_step_G_jac_z", lookahead: float | None = None):
         lib = ctypes.CDLL(library)
         self._fn = getattr(lib, DRIVER_NAME)
         i64, dp, ip = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_longlong)
@@ -357,8 +424,10 @@ class ChordStepper:
         self._fn.restype = ctypes.c_int
         self.n, self.m, self.nd, self.max_iter = n, m, nd, max_iter
         self._ga = np.array([params.alpha_m, params.alpha_f, params.beta, params.gamma])
+        #: the refresh rule's lookahead k (negative: none), :data:`REFRESH_LOOKAHEAD` unless given
+        self.lookahead = REFRESH_LOOKAHEAD if lookahead is None else float(lookahead)
         self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
-                              REFRESH_LOOKAHEAD, LOOKAHEAD_MAX_RATIO])
+                              self.lookahead, LOOKAHEAD_MAX_RATIO])
 
     def run(self, x0, t1, h, d, force_scale: float = 1.0):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.
