@@ -209,3 +209,21 @@ def test_cli_solve_eqsl(tmp_path, monkeypatch, robot_file):
     assert data["success"] is True and data["feasibility_phase"]["outcome"] == "met"
     assert data["max_constraint_mm"] <= 1.001
     assert (tmp_path / "e23" / "trajectory.npz").is_file()
+
+
+def test_kkt_off_skips_the_solve_jobs_check_too(small, tmp_path, monkeypatch):
+    """``kkt=off`` means no KKT check at all: before, the cycle skipped its own and the solve job, finding no
+    ``extra["kkt"]``, ran the same check after it (every ``bench_starts.py --solver-option kkt=off`` start
+    paid for it)."""
+    import casmbs.design.optimality as optimality
+    from casmbs.report.solve_job import run_solve_job
+    calls = []
+    monkeypatch.setattr(optimality, "kkt_check", lambda *a, **k: calls.append(a) or {"stationarity": 0.0})
+    res = run_solve_job(small, "eq23", "eqsl", small.design0, {"kkt": "off", "max_cycles": "1",
+                                                                "feasible_end": "off"}, tmp_path,
+                        progress=lambda m: None)
+    assert calls == [] and res.extra["kkt"] == eqsl.cycle.KKT_SKIPPED
+    assert json.loads((tmp_path / "result.json").read_text())["kkt"] == eqsl.cycle.KKT_SKIPPED
+    res = run_solve_job(small, "eq23", "eqsl", small.design0, {"max_cycles": "1", "feasible_end": "off"},
+                        tmp_path, progress=lambda m: None)
+    assert len(calls) == 1 and res.extra["kkt"] == {"stationarity": 0.0}      # on (default): one check, the cycle's

@@ -95,8 +95,8 @@ log = logging.getLogger(__name__)
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
 from .cycle_frames import MAPPING_EXACT_TOL, BodyCycle, SystemCycle, select_frame  # noqa: F401
-from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, ON_OFF, OPTIONS,  # noqa: F401
-                            parse_options)
+from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, KKT_SKIPPED, ON_OFF,  # noqa: F401
+                            OPTIONS, parse_options)
 
 
 def _active_bounds(problem, d) -> str:
@@ -423,8 +423,7 @@ class _CycleRun:
             extra["last_static_iterate_mm"] = self.last_failed
         if self.extra_failed is not None:
             extra["failed_simulation_design_mm"] = self.extra_failed
-        if opts["kkt"] == "on":
-            extra["kkt"] = self._kkt(d)
+        extra["kkt"] = self._kkt(d) if opts["kkt"] == "on" else dict(KKT_SKIPPED)
         return OptimizationResult(
             method="eqsl", formulation=self.form.name, success=self.success, status=self.status,
             message=self.message, design=d, mass_kg=float(self.system.structural_mass(d)), iterations=self.n_static,

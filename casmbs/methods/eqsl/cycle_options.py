@@ -41,6 +41,9 @@ OPTIONS = OptionSet("eqsl", (
            "(its options: `polish.<name>=<value>`)"),
 ), label="eqsl option")
 DEFAULTS = OPTIONS.defaults()
+#: ``extra["kkt"]`` with ``kkt=off``: present, so that the solve job (casmbs.report.solve_job) does not run its own
+#: check either (before, ``kkt=off`` skipped only the cycle's check, and the job ran the same check after it)
+KKT_SKIPPED = {"skipped": "eqsl option kkt=off: no KKT check of the final design"}
 #: option prefix of the nested method's options for the polish, e.g. ``polish.max_iter=30``
 DECLARED = MethodOptions("eqsl", "the paper's EQSL cycle: ESLs from the reference stiffness, a static multi-load-case "
                          "NLP per cycle (Ipopt, or MMA with adjoint gradients above 100 design variables), the Eq. "
