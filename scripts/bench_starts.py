@@ -160,11 +160,12 @@ def main(argv=None) -> int:
 def summary(rows) -> None:
     """Per problem and method: KKT points, feasible reported successes, reported successes, medians, optima.
 
+    EQSL runs: how many went through a static fallback and through the feasible end (the rows' passes).
     Where no start reaches a KKT point (EQSL: fixed points, not optima), the feasible successes'
     mass range and KKT residuals instead of the distinct optima.
     """
     print("\nproblem             method        ok (rule)   KKT points  feasible ok  reported ok  median it  "
-          "median sims  max sims  distinct optima")
+          "median sims  max sims  fallback  feas. end  distinct optima")
     for name in dict.fromkeys(r["problem"] for r in rows):
         for method in dict.fromkeys(r["method"] for r in rows):
             rs = [r for r in rows if r["problem"] == name and r["method"] == method]
@@ -183,7 +184,18 @@ def summary(rows) -> None:
                   f"{len(ok):4d}/{len(rs):<4d}  {sum(r['success'] for r in rs):4d}/{len(rs):<4d}  "
                   f"{statistics.median(r['iterations'] for r in rs):9.1f}  "
                   f"{statistics.median(r['simulations'] for r in rs):11.1f}  "
-                  f"{max(r['simulations'] for r in rs):8d}  {text}")
+                  f"{max(r['simulations'] for r in rs):8d}  {sum(map(through_fallback, rs)):4d}/{len(rs):<4d} "
+                  f"{sum(map(through_feasible_end, rs)):4d}/{len(rs):<4d}  {text}")
+
+
+def through_fallback(row) -> bool:
+    """The start's EQSL run went through a static fallback (a static problem re-solved by MMA)."""
+    return bool(row.get("fallback_cycles"))
+
+
+def through_feasible_end(row) -> bool:
+    """The start's EQSL run went through the feasible end (a pass with a tightened static limit)."""
+    return any(p.get("phase") == "feasible_end" for p in row.get("passes") or ())
 
 
 if __name__ == "__main__":

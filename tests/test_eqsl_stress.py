@@ -207,6 +207,26 @@ def test_bench_starts_judges_eqsl_by_feasibility_not_kkt():
     assert bench.verdict(result("eqsl+nested", 1.0, 1e-6), 1.0, "eqsl+nested")["ok"]
 
 
+def test_bench_starts_summary_counts_the_fallbacks_and_feasible_ends(capsys):
+    """The summary says how many EQSL starts went through a static fallback and through the feasible end (the
+    rows' ``fallback_cycles`` and passes' ``phase``; docs/results.md's spread-start tables)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_starts", ROOT / "scripts" / "bench_starts.py")
+    bench = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(bench)
+    plain = [{"phase": "cycle"}] * 3
+    rows = [dict(problem="p", method="eqsl", mass_kg=1.0, design_mm=[1.0], kkt=None, kkt_point=False, ok=True,
+                 success=True, feasible=True, iterations=3, simulations=4, fallback_cycles=fb, passes=passes)
+            for fb, passes in (([2], plain), ([], plain + [{"phase": "feasible_end"}]), ([], plain))]
+    assert [bench.through_fallback(r) for r in rows] == [True, False, False]
+    assert [bench.through_feasible_end(r) for r in rows] == [False, True, False]
+    bench.summary(rows)
+    head, line = capsys.readouterr().out.strip().splitlines()
+    assert "fallback  feas. end" in head
+    assert "  4     1/3       1/3     no KKT point; feasible successes 1.00000 to 1.00000 kg" in line
+
+
 # -- the per-body mapping derived from the model's bodies and joints (Eq. 24 without eqsl_mapping) ---------------
 
 def _declared(pb):
