@@ -148,3 +148,27 @@ def test_the_cycle_extrapolates_the_third_design_after_a_fallback(crank, pass0):
     assert rec["recovery"]["taken"] and rec["recovery"]["rho"] == pytest.approx(0.411, abs=1e-3)
     assert np.allclose(run._next_design({}, sols[3]), sols[3].design)           # once per fallback
     assert [r["taken"] for r in run.recovery.record()["extrapolations"]] == [True]
+
+
+def test_a_resolved_fallback_within_the_recovery_is_one_of_its_steps(crank, pass0):
+    """Full-grid ``stress`` start 0 [4.1, 14.5] mm (the spread starts): the least-excess fallback [20, 20] mm,
+    the plain step 15.40 mm, then a static problem that Ipopt failed and MMA re-solved (13.45 mm, a plain step
+    of the cycle by another solver). Before, that re-solve was left out of the recovery's sequence: the next
+    static solution 12.56 mm was extrapolated with rho = 0.60 to 8.30 mm (1.39 x the allowable when simulated,
+    11 cycles, 12 simulations, the issue's target 10); now the re-solve is x_3: rho = 0.41, 13.45 -> 12.08 mm."""
+    from types import SimpleNamespace
+    run, _ = pass0
+    run.recovery.cancel()
+    run.recovery.taken = []
+    run.feas.phase = "cycle"
+    mm = [np.array([20.0, 20.0]), np.array([15.396, 15.220]), np.array([13.447, 13.304])]
+    least_excess, plain, resolved = (SimpleNamespace(design=x * 1e-3, status=s) for x, s in
+                                     zip(mm, ("fallback_least_excess", "Solve_Succeeded", "fallback_Solve_Succeeded")))
+    assert np.allclose(run._next_design({"static_fallback": "..."}, least_excess), least_excess.design)
+    assert np.allclose(run._next_design({}, plain), plain.design)
+    rec = {"static_fallback": "..."}
+    d3 = run._next_design(rec, resolved)
+    np.testing.assert_allclose(d3 / 1e-3, [12.08, 11.96], atol=0.01)
+    assert rec["recovery"]["taken"] and rec["recovery"]["rho"] == pytest.approx(0.412, abs=1e-3)
+    after = SimpleNamespace(design=np.array([12.557, 12.428]) * 1e-3, status="Solve_Succeeded")
+    assert np.allclose(run._next_design({}, after), after.design)              # once per fallback

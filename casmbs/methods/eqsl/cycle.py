@@ -237,10 +237,16 @@ class _CycleRun:
 
     def _next_design(self, rec: dict, sol) -> np.ndarray:
         """The next pass's design: the static solution, or after a fallback its recovery's extrapolation
-        (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end)."""
-        if "static_fallback" in rec:
-            if sol.status == "fallback_least_excess":   # the jump to the least excess, not a re-solved step
-                self.recovery.after_fallback(sol.design)
+        (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end).
+
+        A fallback whose MMA re-solve met the static limit is a plain step of the cycle, ``x_k+1 = F(x_k)`` by
+        another solver: it counts as one of the recovery's steps (before, it was left out of the sequence,
+        so that the next step spanned two cycles and the contraction was overestimated: full-grid slider-crank
+        ``stress`` start 0, a re-solve at cycle 3 (13.45 mm), then 12.56 mm extrapolated by rho = 0.60 to 8.30
+        mm, far past the fixed point 11.69 mm: 11 cycles, 12 simulations; with the re-solve counted, rho = 0.41
+        and 13.45 -> 12.08 mm, as the SMALL start 0's 13.43 -> 12.07 mm)."""
+        if sol.status == "fallback_least_excess":       # the jump to the least excess, not a step of the cycle
+            self.recovery.after_fallback(sol.design)
             return sol.design
         if self.feas.phase != "cycle":
             self.recovery.cancel()

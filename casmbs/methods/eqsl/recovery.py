@@ -21,7 +21,9 @@ only after a fallback that took the least-excess design (a static problem with n
 fallback whose MMA re-solve met the static limit is a plain step of the cycle, nothing to recover from
 (measured, SMALL slider-crank ``combined`` start 10, [8.3, 5.8] mm: a re-solved static problem 4 at 11.41
 mm, then 11.58, 11.71 mm, rho = 0.80 extrapolated to 12.2 mm, past the fixed point 11.73 mm: 12
-simulations instead of 8). It
+simulations instead of 8); within a pending recovery such a re-solve is one of its steps, ``x_2`` or
+``x_3`` (measured, full-grid ``stress`` start 0 [4.1, 14.5] mm: left out, the steps 20 -> 15.40 and 15.40
+-> 13.45 -> 12.56 mm gave rho = 0.60 and 8.30 mm, far past the fixed point 11.69 mm, 12 simulations). It
 costs nothing (no simulation, no static problem): the next pass simulates ``x_3'`` under fresh ESLs as any
 other design, so the fixed point of the cycle, its Eq. (19) stop and the feasible end are unchanged; only
 the path to it is shorter.
