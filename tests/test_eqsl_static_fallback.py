@@ -172,3 +172,54 @@ def test_a_resolved_fallback_within_the_recovery_is_one_of_its_steps(crank, pass
     assert rec["recovery"]["taken"] and rec["recovery"]["rho"] == pytest.approx(0.412, abs=1e-3)
     after = SimpleNamespace(design=np.array([12.557, 12.428]) * 1e-3, status="Solve_Succeeded")
     assert np.allclose(run._next_design({}, after), after.design)              # once per fallback
+
+
+# -- an oscillation of the plain cycle (the feasible end's part of casmbs.methods.eqsl.recovery) -----------------
+
+#: full-grid spatial robot ``eq22`` from the default start, passes 4-8 (mm): the cycle settled into a period-2
+#: oscillation between 1.0056 and 0.9979 mm (Eq. 19 stuck at 4.4e-2, 30 cycles, 31 simulations, no fixed point)
+SPATIAL_PASSES = [[39.85, 37.08, 32.02, 22.89], [40.69, 37.07, 31.25, 22.32], [40.21, 37.16, 31.88, 22.80],
+                  [40.66, 37.10, 31.33, 22.38], [40.18, 37.12, 31.83, 22.75]]
+
+
+def test_oscillation_extrapolation_lands_on_the_fixed_point_of_an_overshooting_map():
+    """x_k+1 = x* + rho (x_k - x*), rho < 0: the fixed point from three iterates (closed form); rho = -1 (a
+    period-2 oscillation) gives the midpoint; same-direction or weakly reversed steps are left alone."""
+    from casmbs.methods.eqsl.recovery import oscillation
+    x_star, lo, up = np.array([40.4, 31.6]), np.full(2, 20.0), np.full(2, 60.0)
+    for rho in (-0.6, -0.9, -1.0, -1.5):
+        x1 = np.array([41.0, 31.0])
+        x2 = x_star + rho * (x1 - x_star)
+        x3 = x_star + rho * (x2 - x_star)
+        x_new, rho_est, cosine = oscillation(x1, x2, x3, lo, up)
+        np.testing.assert_allclose(x_new, x_star, rtol=0, atol=1e-12)
+        assert rho_est == pytest.approx(rho, rel=1e-12) and cosine == pytest.approx(-1.0)
+    x1 = np.array([41.0, 31.0])
+    for rho in (0.5, -0.3, -2.5):           # a contraction, a fast-damped overshoot, a wild one: refused
+        x2 = x_star + rho * (x1 - x_star)
+        assert oscillation(x1, x2, x_star + rho * (x2 - x_star), lo, up)[0] is None
+
+
+def test_the_cycle_breaks_a_period_two_oscillation_only_with_the_feasible_end():
+    """The designs the cycle passes on along the spatial robot's oscillation: the third of the sequence replaced
+    by the extrapolation (between the two designs visited), then a fresh sequence; feasible_end=off (the paper's
+    plain cycle) passes the static solutions on unchanged."""
+    from types import SimpleNamespace
+    mod = load_problem_module(str(ROOT / "problems" / "spatial_robot.py"))
+    pb = mod.build(**{**mod.SMALL, "design_elements": 2})
+    sols = [SimpleNamespace(design=np.array(x) * 1e-3, status="Solve_Succeeded") for x in SPATIAL_PASSES]
+    run = cycle._CycleRun(pb, "eq22", cycle.parse_options({}), Hooks())
+    run.recovery.start(sols[0].design)
+    assert np.allclose(run._next_design({}, sols[1]), sols[1].design)
+    rec = {}
+    d = run._next_design(rec, sols[2])
+    np.testing.assert_allclose(d / 1e-3, [40.410, 37.122, 31.617, 22.600], atol=1e-3)
+    assert rec["recovery"]["kind"] == "oscillation" and rec["recovery"]["rho"] == pytest.approx(-0.716, abs=1e-3)
+    assert np.allclose(run._next_design({}, sols[3]), sols[3].design)          # a fresh sequence from d
+    record = run.recovery.record()["oscillation"]
+    assert record["enabled"] and [r["cycle"] for r in record["extrapolations"]] == [run.n_static]
+    plain = cycle._CycleRun(pb, "eq22", cycle.parse_options({"feasible_end": "off"}), Hooks())
+    plain.recovery.start(sols[0].design)
+    for sol in sols[1:]:
+        assert np.allclose(plain._next_design({}, sol), sol.design)
+    assert plain.recovery.record()["oscillation"]["extrapolations"] == []
