@@ -18,11 +18,6 @@ feasible_end`` in the history, the result ``extra["feasibility_phase"]`` (rule, 
 simulations, static limits, maxima, outcome, trigger). It follows the Eq. (19) stop and
 ``max_cycles`` alike (``trigger``); after ``max_cycles`` the result stays ``max_cycles``
 (success false: no fixed point), with the feasible design the feasible end reached.
-Part of ``feasible_end=on``: a period-2 oscillation of the plain cycle (two successive steps
-reversed, which the Eq. (19) test never stops: the full-grid spatial robot's ``eq22`` went
-between 1.0056 and 0.9979 mm for 30 cycles) is broken by the Aitken extrapolation of its
-three designs, between the last two (:func:`casmbs.methods.eqsl.recovery.oscillation`;
-``extra["fallback_recovery"]["oscillation"]``), no extra simulation.
 
 Static fallback (option ``static_fallback``, default ``on``): a static problem that fails
 (Ipopt at its iteration limit, typically because under the ESLs of a start far from the
@@ -171,8 +166,7 @@ class _CycleRun:
         self.form = resolve(problem, formulation)
         self.cycles, self.eq19s, self.g_prev, self.d_prev = [], [], None, None
         self.feas = FeasibleEnd(self.form.limit, opts)
-        self.recovery = Recovery(opts["static_fallback"] == "on", problem.lower, problem.upper,
-                                 oscillation=opts["feasible_end"] == "on")
+        self.recovery = Recovery(opts["static_fallback"] == "on", problem.lower, problem.upper)
         self.fixed_point_msg = ""
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
@@ -183,7 +177,6 @@ class _CycleRun:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
         problem, formulation, opts = self.problem, self.formulation, self.opts
         d = problem.check_start_design(design0)
-        self.recovery.start(d)
         ffr = getattr(problem.model, "ffr_bodies", ())
         if ffr:     # the rigid reference and the stiffness of the ESLs here are the beams' (an FFR body has neither)
             raise InputError(f"eqsl: problem {problem.name!r} has floating-frame bodies ({ffr[0].name!r}, ...), which "
@@ -261,8 +254,7 @@ class _CycleRun:
         d, note = self.recovery.next_design(sol.design, self.n_static)
         if note is not None and note["taken"]:
             rec["recovery"] = note
-            what = "an oscillation of the cycle" if note.get("kind") == "oscillation" else "recovery after the fallback"
-            self.hooks.progress(f"eqsl/{self.formulation}: {what}: static design "
+            self.hooks.progress(f"eqsl/{self.formulation}: recovery after the fallback: static design "
                                 f"{np.round(sol.design / MM, 3).tolist()} mm extrapolated to "
                                 f"{np.round(d / MM, 3).tolist()} mm (Aitken, contraction {note['rho']:.3f})")
         return d

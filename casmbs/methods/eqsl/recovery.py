@@ -34,37 +34,10 @@ import numpy as np
 
 MIN_COSINE = 0.9    # the two steps' directions agree at least this much (else: no extrapolation)
 RHO_MAX = 0.7       # the contraction believed at most (a step at most 3.3 x the plain one)
-#: an oscillation of the plain cycle: two successive steps reversed (cosine <= -MIN_COSINE) with a contraction
-#: rho in [OSC_RHO_MIN, OSC_RHO_MAX]; the extrapolation then lies between the last two designs (rho = -1: the
-#: midpoint of a period-2 oscillation)
-OSC_RHO_MIN, OSC_RHO_MAX = -2.0, -0.5
 
 RECOVERY_RULE = ("after a static fallback, the third design x_3 = F(x_2) replaced by the Aitken extrapolation "
                  "x_3 + rho / (1 - rho) (x_3 - x_2), rho = (dx_2 . dx_1) / |dx_1|^2, when cos(dx_1, dx_2) >= "
                  f"{MIN_COSINE} and 0 < rho <= {RHO_MAX}; once per fallback, clipped to the bounds")
-
-
-OSCILLATION_RULE = ("in the plain cycle (feasible_end=on), three successive designs whose two steps reverse "
-                    f"(cos(dx_1, dx_2) <= -{MIN_COSINE}, {OSC_RHO_MIN} <= rho <= {OSC_RHO_MAX}): x_3 replaced by "
-                    "x_3 + rho / (1 - rho) (x_3 - x_2), between x_2 and x_3 (rho = -1: their midpoint); the "
-                    "sequence then starts again from it")
-
-
-def oscillation(x1, x2, x3, lower, upper) -> tuple:
-    """(the extrapolated design or None, rho, cosine) when the cycle's last two steps reverse.
-
-    For a linear map ``x_k+1 = x* + rho (x_k - x*)`` with ``rho < 0`` (a step overshooting the fixed point)
-    Aitken's formula gives ``x*`` from three iterates, the same one as :func:`aitken`; at ``rho = -1`` (a
-    period-2 oscillation, which the Eq. (19) test never stops) the midpoint of the two designs visited.
-    """
-    dx1, dx2 = np.asarray(x2, float) - x1, np.asarray(x3, float) - x2
-    n1, n2 = float(np.linalg.norm(dx1)), float(np.linalg.norm(dx2))
-    if n1 == 0.0 or n2 == 0.0:
-        return None, 0.0, 0.0
-    rho, cosine = float(dx2 @ dx1) / n1 ** 2, float(dx2 @ dx1) / (n1 * n2)
-    if cosine > -MIN_COSINE or not OSC_RHO_MIN <= rho <= OSC_RHO_MAX:
-        return None, rho, cosine
-    return np.clip(np.asarray(x3, float) + rho / (1.0 - rho) * dx2, lower, upper), rho, cosine
 
 
 def aitken(x1, x2, x3, lower, upper) -> tuple:
@@ -82,35 +55,24 @@ def aitken(x1, x2, x3, lower, upper) -> tuple:
 class Recovery:
     """The designs since the last static fallback and the extrapolations taken (with ``static_fallback=on``)."""
 
-    def __init__(self, enabled: bool, lower, upper, oscillation: bool = False):
+    def __init__(self, enabled: bool, lower, upper):
         self.enabled, self.lower, self.upper = enabled, np.asarray(lower, float), np.asarray(upper, float)
         self.designs = None         # [x_1, x_2, ...] since the last fallback, None when none is pending
         self.taken = []             # one record per extrapolation
-        self.oscillation = oscillation
-        self.plain = []             # the plain cycle's last designs (the oscillation rule), at most 3
-        self.oscillations = []      # one record per oscillation extrapolation taken
-
-    def start(self, design) -> None:
-        """The cycle's first design (the start): the oscillation rule's sequence begins with it."""
-        self.plain = [np.asarray(design, float)]
 
     def after_fallback(self, design) -> None:
         """A fallback gave the least-excess design as the next one: the recovery starts from it."""
-        self.plain = [np.asarray(design, float)]
         if self.enabled:
             self.designs = [np.asarray(design, float)]
 
     def cancel(self) -> None:
         """No extrapolation pending (the feasible end took over: its tightened limits are not the plain cycle)."""
         self.designs = None
-        self.plain = []
 
     def next_design(self, design, cycle: int):
-        """The design of a plain static solution, or its extrapolation (the third design after a fallback, or
-        an oscillation's)."""
+        """The design of a plain static solution, or its extrapolation (the third design after a fallback)."""
         if self.designs is None:
-            return self._oscillation(design, cycle)
-        self.plain = []
+            return design, None
         self.designs.append(np.asarray(design, float))
         if len(self.designs) < 3:
             return design, None
@@ -122,27 +84,7 @@ class Recovery:
         if x_new is not None:
             rec["design_mm"] = (x_new * 1e3).tolist()
         self.taken.append(rec)
-        out = design if x_new is None else x_new
-        self.plain = [np.asarray(out, float)]
-        return out, rec
-
-    def _oscillation(self, design, cycle: int):
-        """The plain cycle's next design: ``design`` or, when the last two steps reverse, the extrapolation."""
-        if not self.oscillation:
-            return design, None
-        self.plain = (self.plain + [np.asarray(design, float)])[-3:]
-        if len(self.plain) < 3:
-            return design, None
-        x_new, rho, cosine = oscillation(*self.plain, self.lower, self.upper)
-        if x_new is None:
-            return design, None
-        rec = {"cycle": cycle, "rho": rho, "cosine": cosine, "static_design_mm": (self.plain[-1] * 1e3).tolist(),
-               "design_mm": (x_new * 1e3).tolist(), "taken": True, "kind": "oscillation"}
-        self.oscillations.append(rec)
-        self.plain = [x_new]
-        return x_new, rec
+        return (design if x_new is None else x_new), rec
 
     def record(self) -> dict:
-        return {"enabled": self.enabled, "rule": RECOVERY_RULE, "extrapolations": self.taken,
-                "oscillation": {"enabled": self.oscillation, "rule": OSCILLATION_RULE,
-                                "extrapolations": self.oscillations}}
+        return {"enabled": self.enabled, "rule": RECOVERY_RULE, "extrapolations": self.taken}
