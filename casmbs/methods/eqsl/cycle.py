@@ -95,8 +95,8 @@ log = logging.getLogger(__name__)
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
 from .cycle_frames import MAPPING_EXACT_TOL, BodyCycle, SystemCycle, select_frame  # noqa: F401
-from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, ON_OFF, OPTIONS,  # noqa: F401
-                            parse_options)
+from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, KKT_SKIPPED, ON_OFF,  # noqa: F401
+                            OPTIONS, parse_options)
 
 
 def _active_bounds(problem, d) -> str:
@@ -237,10 +237,16 @@ class _CycleRun:
 
     def _next_design(self, rec: dict, sol) -> np.ndarray:
         """The next pass's design: the static solution, or after a fallback its recovery's extrapolation
-        (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end)."""
-        if "static_fallback" in rec:
-            if sol.status == "fallback_least_excess":   # the jump to the least excess, not a re-solved step
-                self.recovery.after_fallback(sol.design)
+        (:mod:`casmbs.methods.eqsl.recovery`; not in the feasible end).
+
+        A fallback whose MMA re-solve met the static limit is a plain step of the cycle, ``x_k+1 = F(x_k)`` by
+        another solver: it counts as one of the recovery's steps (before, it was left out of the sequence,
+        so that the next step spanned two cycles and the contraction was overestimated: full-grid slider-crank
+        ``stress`` start 0, a re-solve at cycle 3 (13.45 mm), then 12.56 mm extrapolated by rho = 0.60 to 8.30
+        mm, far past the fixed point 11.69 mm: 11 cycles, 12 simulations; with the re-solve counted, rho = 0.41
+        and 13.45 -> 12.08 mm, as the SMALL start 0's 13.43 -> 12.07 mm)."""
+        if sol.status == "fallback_least_excess":       # the jump to the least excess, not a step of the cycle
+            self.recovery.after_fallback(sol.design)
             return sol.design
         if self.feas.phase != "cycle":
             self.recovery.cancel()
@@ -423,8 +429,7 @@ class _CycleRun:
             extra["last_static_iterate_mm"] = self.last_failed
         if self.extra_failed is not None:
             extra["failed_simulation_design_mm"] = self.extra_failed
-        if opts["kkt"] == "on":
-            extra["kkt"] = self._kkt(d)
+        extra["kkt"] = self._kkt(d) if opts["kkt"] == "on" else dict(KKT_SKIPPED)
         return OptimizationResult(
             method="eqsl", formulation=self.form.name, success=self.success, status=self.status,
             message=self.message, design=d, mass_kg=float(self.system.structural_mass(d)), iterations=self.n_static,
