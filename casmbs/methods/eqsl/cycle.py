@@ -18,6 +18,10 @@ feasible_end`` in the history, the result ``extra["feasibility_phase"]`` (rule, 
 simulations, static limits, maxima, outcome, trigger). It follows the Eq. (19) stop and
 ``max_cycles`` alike (``trigger``); after ``max_cycles`` the result stays ``max_cycles``
 (success false: no fixed point), with the feasible design the feasible end reached.
+With the feasible end on, a period-2 oscillation of the cycle (a design back within 1e-3 of the one
+two passes before, :mod:`casmbs.methods.eqsl.oscillation`) stops it: the lightest simulated design
+within the limit is the result (status ``oscillation``, ``extra["oscillation"]``), or with none the
+feasible end takes over (trigger ``oscillation``).
 
 Static fallback (option ``static_fallback``, default ``on``): a static problem that fails
 (Ipopt at its iteration limit, typically because under the ESLs of a start far from the
@@ -81,6 +85,7 @@ from . import per_body as esl
 from . import system_level as esl_system
 from .certificate import certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
+from .oscillation import OSCILLATION_RULE, lightest_feasible, period_two
 from .recovery import Recovery
 from .static_adjoint import choose_driver
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
@@ -170,6 +175,7 @@ class _CycleRun:
         self.fixed_point_msg = ""
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
+        self.returned, self.oscillation = None, None    # the pass whose design is the result (None: the last)
         self.last_failed = self.extra_failed = None
         self.fallbacks = []
 
@@ -231,7 +237,7 @@ class _CycleRun:
             self.hooks.record({k: rec[k] for k in HISTORY_KEYS})
             self._progress(rec, d)
             if d_next is None:
-                return d
+                return d if self.returned is None else np.asarray(self.cycles[self.returned]["design_si"])
             self.g_prev, self.d_prev = cases.g, d
             d = d_next
 
@@ -295,8 +301,8 @@ class _CycleRun:
         if feas.phase == "feasible_end":
             verdict = feas.after_pass(rec["max_constraint_mm"] * MM)
             if verdict == "met":
-                self.status, self.success = (("max_cycles", False) if feas.trigger == "max_cycles" else
-                                             ("converged", True))
+                ends = {"max_cycles": ("max_cycles", False), "oscillation": ("oscillation", True)}
+                self.status, self.success = ends.get(feas.trigger, ("converged", True))
                 self.message = self.fixed_point_msg + "; " + feas.summary()
             elif verdict == "not_met":
                 self.status, self.message = "feasible_end_not_met", self.fixed_point_msg + "; " + feas.summary()
@@ -311,6 +317,8 @@ class _CycleRun:
                 self.hooks.progress(f"eqsl/{self.formulation}: {feas.start_note()}")
             else:
                 self.status, self.success, self.message = "converged", True, self.fixed_point_msg
+        elif feas.enabled and (osc := period_two([c["design_si"] for c in self.cycles] + [rec["design_si"]])):
+            limit_k = self._oscillation_end(rec, osc)
         elif self.n_static >= opts["max_cycles"]:
             self.fixed_point_msg = f"no convergence by Eq. (19) in {opts['max_cycles']} cycles (last {e19})"
             if feas.starts(rec["max_constraint_mm"] * MM, trigger="max_cycles"):
@@ -319,6 +327,27 @@ class _CycleRun:
             else:
                 self.status, self.message = "max_cycles", self.fixed_point_msg
         return limit_k
+
+    def _oscillation_end(self, rec: dict, osc: dict) -> float:
+        """A period-2 oscillation at ``rec``'s pass: the lightest feasible simulated design, else the feasible end
+        (:mod:`casmbs.methods.eqsl.oscillation`); returns the static limit of step 5 (m)."""
+        records = self.cycles + [rec]
+        best = lightest_feasible(records, self.feas.feasible)
+        self.oscillation = {**osc, "rule": OSCILLATION_RULE, "returned_pass": best}
+        self.fixed_point_msg = (f"no fixed point: a period-2 oscillation from pass {osc['pass'] - 2} to {osc['pass']} "
+                                f"(back within {osc['return_distance']:.1e}, steps of {osc['step']:.1e}; Eq. (19) "
+                                f"{rec['eq19']:.3e})")
+        if best is not None:
+            self.returned = best
+            self.status, self.success = "oscillation", True
+            self.message = (self.fixed_point_msg + f"; the lightest simulated design within the limit is returned, "
+                            f"pass {best} ({records[best]['mass_kg']:.5f} kg, {records[best]['max_constraint_mm']:.5f} "
+                            f"mm)")
+            return self.form.limit
+        if self.feas.starts(rec["max_constraint_mm"] * MM, trigger="oscillation"):
+            self.hooks.progress(f"eqsl/{self.formulation}: {self.fixed_point_msg}; {self.feas.start_note()}")
+            return self.feas.static_limit
+        return self.form.limit
 
     def _static_step(self, rec: dict, cases, limit_k: float, it: int):
         """Step 5: the static problem under the load cases and the limit ``limit_k`` (m), with its fallback
@@ -406,9 +435,10 @@ class _CycleRun:
     def result(self, d) -> OptimizationResult:
         """The result at the returned design ``d``, with the run's record and (option ``kkt``) its KKT check."""
         cycles, opts, static = self.cycles, self.opts, self.static
-        if cycles:      # the last record is the returned design's simulation
-            self.message += "; " + _where(self.problem, d, cycles[-1]["max_constraint_mm"], self.form.limit / MM,
-                                          cycles[-1]["iteration"])
+        if cycles:      # the returned design's simulation: the last record, or the oscillation's choice
+            ret = cycles[-1 if self.returned is None else self.returned]
+            self.message += "; " + _where(self.problem, d, ret["max_constraint_mm"], self.form.limit / MM,
+                                          ret["iteration"])
         eqsl_wall = time.perf_counter() - self.t_start
         extra = {
             "eqsl_frame": self.frame, "eqsl_frame_requested": opts["eqsl_frame"], "eqsl_frame_reason": self.reason,
@@ -419,6 +449,7 @@ class _CycleRun:
                            "driver": self.static_driver, "driver_choice": self.static_driver_choice},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
+            "oscillation": self.oscillation,
             "static_fallbacks": self.fallbacks,
             "fallback_recovery": self.recovery.record(),
             "eqsl_wall_time_s": eqsl_wall,

@@ -82,6 +82,8 @@ class FeasibleEnd:
     def _what(self, long: bool = False) -> str:
         if self.trigger == "max_cycles":
             return "last pass of max_cycles"
+        if self.trigger == "oscillation":
+            return "oscillating pass"
         return "Eq. (19) fixed point" if long else "fixed point"
 
     def record(self) -> dict:
