@@ -60,7 +60,7 @@ import numpy as np
 
 from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
-from ..dynamics.step_kernels import residual_partials, rest_kernel
+from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
 from ..errors import InputError
 from . import adjoint_sweep, start_partials
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
@@ -423,7 +423,9 @@ def _compiled_sweep(sim, rc, functional: ca.Function, options, build: bool | Non
     # compiled 0.09-0.10, but its C holds the trajectory's index lists: 4 MB, 13-55 s of compilation)
     f, G, adj_d = reduced_seeds(sim, rc, functional, ns)(X, d)
     opts = adjoint_sweep.default_options() if options is None else ca.DM(options)
-    lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), d, opts)
+    # the sweep's kernels take the filtered design p = W d (a design filter outside them), g comes in p
+    lam0, g, _ = sweep(X, G, ca.DM(sim.t[1:]), ca.DM(np.diff(sim.t)), filtered_design(sim.system, d), opts)
+    g = filter_transpose(sim.system, g)
     lam0_full = ca.MX.zeros(L.size, ns)
     lam0_full[reduced_rows(sim, rc), :] = lam0
     if start_partials.applies(sim):     # (ds_0/dd)^T lam_0 by transposed solves, ds_0/dd never formed

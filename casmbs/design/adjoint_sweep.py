@@ -63,17 +63,19 @@ MAX_SEEDS = 8           # seeds of one reverse product (ga_adj_vjp); more: produ
 
 
 def _residual_mx(system):
-    """``(q, v, acc, t, d) -> r`` (n,): the dynamic residual assembled from the element kernel."""
+    """``(q, v, acc, t, p) -> r`` (n,): the dynamic residual assembled from the element kernel, ``p`` the
+    kernels' design input (the filtered design ``W d`` where the filter goes outside,
+    :func:`casmbs.dynamics.step_kernels.filtered_design`)."""
     s = system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
-    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0] + elements_residual(s, q, v, acc, d)
+    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0] + elements_residual(s, q, v, acc, d, filtered=True)
     return ca.Function("ga_adj_residual", [q, v, acc, t, d], [r])
 
 
 def rho_kernel(sim, rc) -> tuple:
     """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) sparse (module docstring), the (lower, upper)
-    bandwidths of its structural nonzeros)."""
+    bandwidths of its structural nonzeros). ``d``: the kernels' design input (:func:`_residual_mx`)."""
     L, p, s = sim.layout, sim.params, sim.system
     n, m, nd = s.n_dof, s.n_con, s.n_design
     x1, t1, h, d = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
@@ -82,7 +84,7 @@ def rho_kernel(sim, rc) -> tuple:
     c = newmark_coefficients(p)(h)
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
-    A = elements_residual_tangent(s, q, v, acc, d, c[0, 0], c[1, 0])[1] + A
+    A = elements_residual_tangent(s, q, v, acc, d, c[0, 0], c[1, 0], filtered=True)[1] + A
     N = ca.sparsify(ca.DM(rc.N))
     rho = p.beta * h**2 * (N.T @ (A @ N))
     f = ca.Function("ga_adj_rho_y", [x1, t1, h, d], [rho], ["x1", "t1", "h", "d"], ["rho_y"])
@@ -90,7 +92,9 @@ def rho_kernel(sim, rc) -> tuple:
 
 
 def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
-    """``ga_adj_vjp(x1, t1, h, d, mu) -> (rho_y^T mu, P_v, P_acc, P_d)``, ``mu`` (r, n_seeds), dense."""
+    """``ga_adj_vjp(x1, t1, h, d, mu) -> (rho_y^T mu, P_v, P_acc, P_d)``, ``mu`` (r, n_seeds), dense; ``d`` the
+    kernels' design input (:func:`_residual_mx`: with the filter outside ``P_d`` is in ``p = W d``, and the
+    callers apply ``W^T``, :func:`casmbs.dynamics.step_kernels.filter_transpose`)."""
     L, p, s = sim.layout, sim.params, sim.system
     n, nd, r = s.n_dof, s.n_design, rc.n_red
     res = _residual_mx(s)

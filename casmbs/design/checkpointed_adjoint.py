@@ -27,6 +27,7 @@ import casadi as ca
 import numpy as np
 
 from ..dynamics.reduced import reduced_coordinates
+from ..dynamics.step_kernels import filter_transpose, filtered_design
 from ..errors import InputError
 from . import adjoint_sweep, start_partials
 from .adjoint import initial_sensitivity, reduced_rows
@@ -167,7 +168,8 @@ class CheckpointedAdjoint:
         # public call for a segment from a given state)
         chord = getattr(sim, "_chord", None)
         if chord is not None:
-            X, status, _ = chord.run(x, self._t1[a:a + n], self._h[a:a + n], d, self._force_scale(d))
+            X, status, _ = chord.run(x, self._t1[a:a + n], self._h[a:a + n], sim.kernel_design(d),
+                                     self._force_scale(d))
             if status == 0 and np.all(np.isfinite(X)):
                 return X
         run = self._newton_run(n)
@@ -328,13 +330,14 @@ class CheckpointedAdjoint:
                 acc["f_d"] += Dd[:, p * nf:(p + 1) * nf]
         if not last:
             G[:, nst * ns:] = acc["lam"]
-        lam0, g, st = self._sweeps[nst](np.ascontiguousarray(X), G, self._t1[a:b], self._h[a:b], d,
-                                        np.asarray(adjoint_sweep.default_options()).ravel())
+        s = self.sim.system      # the sweep's kernels take p = W d (a design filter outside them), g is in p
+        lam0, g, st = self._sweeps[nst](np.ascontiguousarray(X), G, self._t1[a:b], self._h[a:b],
+                                        filtered_design(s, d), np.asarray(adjoint_sweep.default_options()).ravel())
         if int(np.asarray(st).ravel()[3]) != 0:
             acc["lam"] = None
             return G
         acc["lam"] = np.asarray(lam0)
-        acc["g"] += np.asarray(g)
+        acc["g"] += filter_transpose(s, np.asarray(g))
         return G
 
     def trajectory(self, design) -> np.ndarray:

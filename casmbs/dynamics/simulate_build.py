@@ -216,10 +216,11 @@ class SimulatorBuild:
     def kernel_design(self, d):
         """``(d, kappa(d, beta))`` for the kernels: ``kappa`` the FFR bodies' invariants at the design ``d``
         (numbers, MX or SX) and the system's basis numbers ``beta`` (a constant), computed once per call, so
-        once per simulation (the trajectory's derivatives in ``d`` go through :meth:`design_map`)."""
+        once per simulation (the trajectory's derivatives in ``d`` go through :meth:`design_map`). With a design
+        filter applied outside the kernels (:func:`step_kernels.outside_filter`) the filtered design ``W d``."""
         s = self.system
         if not s.n_param:
-            return d
+            return step_kernels.filtered_design(s, d)
         if isinstance(d, np.ndarray):
             return np.concatenate([d, np.asarray(s.kernel_params(d, s.basis_params)).ravel()])
         return ca.vertcat(d, s.kernel_params(d, ca.DM(s.basis_params)))
@@ -231,10 +232,11 @@ class SimulatorBuild:
 
         ``B = basis_jacobian`` (zero: the fixed basis; :func:`casmbs.fem.ffr.basis_parameter_jacobian` for the
         basis following the design). The sensitivity and adjoint kernels multiply the step Jacobian's design
-        columns by it."""
+        columns by it. With a design filter applied outside the kernels ``W`` (sparse)."""
         s, nd = self.system, self.system.n_design
         if not s.n_param:
-            return ca.DM.eye(nd)
+            W = step_kernels.filter_map(s)
+            return ca.DM.eye(nd) if W is None else W
         if getattr(self, "_design_map_fn", None) is None or self._design_map_B is not self.basis_jacobian:
             ds, beta = ca.SX.sym("d", nd), ca.DM(s.basis_params)
             kappa = s.kernel_params(ds, beta)

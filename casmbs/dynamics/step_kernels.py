@@ -44,8 +44,21 @@ each once in the C whatever the number of beams: about 7 MB of C for the spatial
 above ``AUTO_COMPILE_MAX_SOURCE_BYTES``; the 3.1 MB that a simulation needs (``ga_step_G``,
 ``ga_step_G_jac_z``) compile by default as a library of their own (:mod:`casmbs.dynamics.simulate_build`,
 "Libraries by use").
+
+The design filter outside the kernels. With a design filter (``Model.design_map``, the sparse ``W`` of
+:mod:`casmbs.design.filters`) the sections see ``p = W d``. The kernels take ``p`` as their design input
+(:func:`kernel_groups`: the beams' properties of ``p``, no ``W`` inside) and ``W`` is applied in scipy
+before (:func:`filtered_design`) and its transpose to the design gradients after (the chain rule
+``dF/dd = W^T dF/dp``, :func:`filter_transpose`; the simulator's ``design_map``), so the generated C does
+not depend on the filter (at 500 design elements per link, radius 0.05 m, ``W`` has 166 k nonzeros: in
+the kernels it had made their C 54 MB instead of 10.8). It applies where nothing else in the kernels
+sees a filtered variable (:func:`outside_filter`); elsewhere (FFR bodies, continua, the spatial beams,
+``System.expanded``) ``W`` stays inside, as the system's own functions (``residual_partials`` and
+``sensitivity_partials`` of the design ``d``) keep it.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import casadi as ca
 import numpy as np
@@ -253,6 +266,79 @@ def props_partial(group) -> ca.Function:
     return _PROPS_PARTIAL[key][1]
 
 
+def outside_filter(system):
+    """``W`` (``scipy.sparse.csr_matrix``, n_design x n_design) of the model's design filter when the kernels
+    take the filtered design ``p = W d`` (module docstring), else None: without a filter, or where something
+    other than the beams' sections would see a filtered variable (FFR bodies, continua, other element groups,
+    a ``residual_rest`` that depends on one). Cached on the system."""
+    cached = getattr(system, "_outside_filter", False)
+    if cached is not False:
+        return cached
+    W = getattr(system.model, "design_map", None)
+    if W is not None and not (system.groups is None and system.element == "beam2d" and not system.n_param
+                              and not system.n_kernel_param and not assembled_continua(system)
+                              and system.residual_rest is not None and system.model.beams):
+        W = None
+    if W is not None:
+        W = W.tocsr()
+        unfiltered = np.array([W.indptr[i + 1] - W.indptr[i] == 1 and W.indices[W.indptr[i]] == i
+                               and W.data[W.indptr[i]] == 1.0 for i in range(W.shape[0])])
+        used = np.unique(np.asarray(system.residual_rest.sparsity_jac(4, 0).get_col(), dtype=int))
+        if not np.all(unfiltered[used]):
+            W = None
+    system._outside_filter = W
+    return W
+
+
+def _filter_dm(system) -> ca.DM:
+    """:func:`outside_filter` as a sparse DM (cached on the system)."""
+    cached = getattr(system, "_outside_filter_dm", None)
+    if cached is None:
+        W = outside_filter(system).tocsc()
+        cached = ca.DM(ca.Sparsity(W.shape[0], W.shape[1], W.indptr.tolist(), W.indices.tolist()), W.data)
+        system._outside_filter_dm = cached
+    return cached
+
+
+def filtered_design(system, d):
+    """The kernels' design input: ``p = W d`` (:func:`outside_filter`), else ``d`` (numbers, DM, MX or SX)."""
+    if outside_filter(system) is None:
+        return d
+    if isinstance(d, np.ndarray):
+        return np.asarray(outside_filter(system) @ d).reshape(d.shape)
+    return ca.mtimes(_filter_dm(system), d)
+
+
+def filter_transpose(system, g):
+    """``W^T g`` (the chain rule of :func:`filtered_design`) of a derivative ``g`` (n_design, k) in ``p``,
+    else ``g`` (numbers, DM or MX)."""
+    if outside_filter(system) is None:
+        return g
+    if isinstance(g, np.ndarray):
+        return np.asarray(outside_filter(system).T @ g).reshape(g.shape)
+    return ca.mtimes(_filter_dm(system).T, g)
+
+
+def filter_map(system):
+    """``dp/dd``: ``W`` as a sparse DM (:func:`outside_filter`), else None (the identity)."""
+    return None if outside_filter(system) is None else _filter_dm(system)
+
+
+def kernel_groups(system) -> tuple:
+    """The element groups whose design input is the kernels' (:func:`filtered_design`): the system's, with
+    the beams' properties of ``p = W d`` (:func:`casmbs.fem.assembly.mapped_element_props`) where the
+    filter goes outside (cached on the system)."""
+    if outside_filter(system) is None:
+        return system.element_groups()
+    cached = getattr(system, "_kernel_groups", None)
+    if cached is None:
+        from ..fem.assembly import mapped_element_props
+        (beams,) = system.element_groups()
+        cached = (dataclasses.replace(beams, props=mapped_element_props(system.model)),)
+        system._kernel_groups = cached
+    return cached
+
+
 class GroupAssembly:
     """One element group's inputs gathered from global ``(q, v, acc, d)`` (:class:`casmbs.fem.system.ElementGroup`),
     its mapped kernels, and the scatters back (vectors, matrices, design derivatives)."""
@@ -293,21 +379,24 @@ class GroupAssembly:
         return self.scatter(F), self.cast(K)
 
 
-def assemblies(system, q, v, acc, d) -> list:
-    """A :class:`GroupAssembly` per element group of ``system`` at ``(q, v, acc, d)``."""
-    return [GroupAssembly(g, system.n_dof, system.n_design, q, v, acc, d) for g in system.element_groups()]
+def assemblies(system, q, v, acc, d, filtered: bool = False) -> list:
+    """A :class:`GroupAssembly` per element group of ``system`` at ``(q, v, acc, d)``; ``filtered``: ``d`` is
+    the kernels' design input ``p = W d`` (:func:`kernel_groups`), else the design."""
+    groups = kernel_groups(system) if filtered else system.element_groups()
+    return [GroupAssembly(g, system.n_dof, system.n_design, q, v, acc, d) for g in groups]
 
 
-def elements_residual(system, q, v, acc, d):
-    """sum over the element groups of sum_e S_e f_e (n,), 0 without groups."""
-    return sum((a.residual() for a in assemblies(system, q, v, acc, d)), ca.MX(system.n_dof, 1))
+def elements_residual(system, q, v, acc, d, filtered: bool = False):
+    """sum over the element groups of sum_e S_e f_e (n,), 0 without groups (``filtered`` as in :func:`assemblies`)."""
+    return sum((a.residual() for a in assemblies(system, q, v, acc, d, filtered)), ca.MX(system.n_dof, 1))
 
 
-def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
-    """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n)) over the element groups (zeros without groups)."""
+def elements_residual_tangent(system, q, v, acc, d, cv, cacc, filtered: bool = False) -> tuple:
+    """(sum_e S_e f_e (n,), sum_e S_e K_e S_e^T (n, n)) over the element groups (zeros without groups;
+    ``filtered`` as in :func:`assemblies`)."""
     n = system.n_dof
     r, A = ca.MX(n, 1), ca.MX(n, n)
-    for a in assemblies(system, q, v, acc, d):
+    for a in assemblies(system, q, v, acc, d, filtered):
         f, K = a.residual_tangent(cv, cacc)
         r, A = r + f, A + K
     return r, A
@@ -316,7 +405,9 @@ def elements_residual_tangent(system, q, v, acc, d, cv, cacc) -> tuple:
 def residual_partials(system, parametric: bool = False) -> ca.Function:
     """``ga_residual_w(q, v, acc, t, d) -> (r, dr/dw)``, ``w = (q, v, acc, t, d)``: the dynamic residual
     (``System.residual``) and its partial derivatives (n, 3 n + 1 + n_design), sparse, from the element
-    kernels (MX). ``parametric``: ``d = (design, kappa)`` as in :func:`rest_kernel`. Cached on the system."""
+    kernels (MX). ``parametric``: ``d`` is the kernels' design input, ``(design, kappa)`` as in
+    :func:`rest_kernel`, or the filtered design ``p = W d`` (:func:`filtered_design`; ``r_d`` is then ``dr/dp``).
+    Cached on the system."""
     attr = "_residual_partials_p" if parametric else "_residual_partials"
     cached = getattr(system, attr, None)
     if cached is not None:
@@ -327,7 +418,7 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     rest_r, rest_jac = rest_kernel(s, parametric)
     mu = ca.MX.zeros(m)
     r, r_w = rest_r(q, v, acc, mu, t, d)[0], rest_jac(q, v, acc, mu, t, d)[0]
-    for a in assemblies(s, q, v, acc, d[:nd0]):
+    for a in assemblies(s, q, v, acc, d[:nd0], filtered=parametric):
         r = a.residual() + r
         Kq, C, M, Fp = element_partials_kernel(a.group.element).map(a.n_b)(*a.inputs)
         r_d = ca.horzcat(a.design_partial(Fp), ca.MX(n, nd - nd0))
@@ -375,7 +466,8 @@ def step_kernels(system, p) -> list:
     the first in both inputs, assembled like ``R_z`` (``R_par`` through
     ``w = (q1, v1, acc1, t1, d)`` of ``(z, par)``), for the rootfinder's AD.
     With FFR bodies ``d`` is ``(design, kappa)`` (:func:`kernel_design_size`): the bodies' reduced invariants
-    are inputs, so one compiled library serves every basis and no residual recomputes them.
+    are inputs, so one compiled library serves every basis and no residual recomputes them. With a design
+    filter applied outside (:func:`outside_filter`) ``d`` is the filtered design ``p = W d``.
     """
     s = system
     n, m, nd, nd0 = s.n_dof, s.n_con, kernel_design_size(s, True), s.n_design
@@ -391,8 +483,8 @@ def step_kernels(system, p) -> list:
     rw_rest, c_qm, phi_q = rest_tangent_kernel(s, True)(q1, v1, acc1, mu1, t1, d)
     c_qmt, phi_qt = rest_jac(q1, v1, acc1, mu1, t1, d)[1:]
     w = ca.vertcat(q1, v1, acc1, t1, d)
-    r_only = elements_residual(s, q1, v1, acc1, d[:nd0]) + r_rest
-    r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc)
+    r_only = elements_residual(s, q1, v1, acc1, d[:nd0], filtered=True) + r_rest
+    r_el, A = elements_residual_tangent(s, q1, v1, acc1, d[:nd0], cv, cacc, filtered=True)
     r = r_el + r_rest
     A = bh2 * A
     if assembled_continua(s):

@@ -52,16 +52,17 @@ from .joints import constraint_rows
 from .model import Model
 from .system import System, beam_dof_table, beam_geometry, system_from_forces
 
-__all__ = ["System", "assemble", "beam_dof_table", "beam_geometry"]
+__all__ = ["System", "assemble", "beam_dof_table", "beam_geometry", "mapped_element_props"]
 
 
-def _section_values(model: Model, d: ca.SX) -> list:
+def _section_values(model: Model, d: ca.SX, mapped: bool = True) -> list:
     """Per beam, its section's properties (EA, EI, c_shear, rhoA, rhoI, c, A, I) at the design d (SI).
 
     Each section parameter is a fixed number or the entry of d of its design
-    variable (:meth:`Model.beam_values`); one variable may size several beams.
+    variable (:meth:`Model.beam_values`; ``mapped=False``: d is already ``W d``, the design map's
+    image); one variable may size several beams.
     """
-    return [b.section.evaluate(model.beam_values(b, d)) for b in model.beams]
+    return [b.section.evaluate(model.beam_values(b, d, mapped)) for b in model.beams]
 
 
 def _props_expr(model: Model, d: ca.SX, sections=None) -> ca.SX:
@@ -71,6 +72,16 @@ def _props_expr(model: Model, d: ca.SX, sections=None) -> ca.SX:
     for k, p in enumerate(_section_values(model, d) if sections is None else sections):
         cols.append(ca.vertcat(p["EA"], p["EI"], p["c_shear"], p["rhoA"], p["rhoI"], L0[k]))
     return ca.horzcat(*cols) if cols else ca.SX(6, 0)
+
+
+def mapped_element_props(model: Model) -> ca.Function:
+    """``element_props_mapped(p) -> (6, n_beams)``: ``element_props`` of the values the sections see,
+    ``p = W d`` with ``W`` the model's ``design_map`` (a design filter), so that ``element_props(d) =
+    element_props_mapped(W d)``; without a design map the two are the same function. SX, built per call
+    (the step kernels take it when they apply the filter outside, :mod:`casmbs.dynamics.step_kernels`)."""
+    p = ca.SX.sym("p", len(model.design_names))
+    props = _props_expr(model, p, _section_values(model, p, mapped=False))
+    return ca.Function("element_props_mapped", [p], [props], ["p"], ["props"])
 
 
 def _stress_expr(sections) -> ca.SX:

@@ -216,11 +216,13 @@ class ModelDesign:
                     return dict(b.section.PARAMETERS)[p]
         return "value"
 
-    def beam_values(self, beam: Beam, design) -> dict:
+    def beam_values(self, beam: Beam, design, mapped: bool = True) -> dict:
         """{parameter: value} of ``beam`` at ``design`` (SI vector in declared order, numbers or CasADi),
-        through :attr:`design_map` where one is set: ``value = sum_j W_ij d_j`` for the variable ``i``."""
+        through :attr:`design_map` where one is set: ``value = sum_j W_ij d_j`` for the variable ``i``.
+        ``mapped=False``: ``design`` is already the mapped vector ``W d`` (``value = design[i]``)."""
         index = self._design_index()
-        return {p: (self._mapped(design, index[v]) if isinstance(v, str) else v)
+        at = self._mapped if mapped else (lambda x, i: x[i])
+        return {p: (at(design, index[v]) if isinstance(v, str) else v)
                 for p, v in self.beam_parameters(beam).items()}
 
     def _design_index(self) -> dict:
