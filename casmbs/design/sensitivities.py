@@ -358,6 +358,22 @@ def evaluator(problem, formulation: str, aggregation=None) -> ConstraintSensitiv
     return hit[1]
 
 
+def shared_simulator(problem, formulation):
+    """The simulator of a cached evaluator of (problem, formulation) (:func:`evaluator`: the nested method's),
+    or None. A second simulator of the same problem, formulation and design map would be the same
+    computation on the same kernels, and another copy of them (1.2 GB at 2,000 variables); without FFR bodies
+    (whose bases the nested method may move with the design)."""
+    if getattr(problem.model, "ffr_bodies", None):
+        return None
+    name = name_of(formulation)
+    for key, (pb, ev) in reversed(list(_CACHE.items())):
+        sim = ev.sim
+        if (pb is problem and key[1] == name and sim.system.model is problem.model
+                and getattr(sim, "basis_jacobian", None) is None):
+            return sim
+    return None
+
+
 def sensitivities(problem, formulation: str, design, mode: str = "forward") -> tuple:
     """(c, J) at ``design`` (m): c (n_instants,) m, J = dc/dd (n_instants, n_design) m/m."""
     return evaluator(problem, formulation).values_and_jacobian(design, _check_mode(mode))

@@ -86,8 +86,13 @@ class Hooks:
 
 
 def resimulate(problem, formulation, design, system=None) -> dict:
-    """Independent re-check of a design: careful stepper, the formulation's instants (a name or resolved)."""
-    sim = simulator_for(problem, formulation, system)
+    """Independent re-check of a design: careful stepper, the formulation's instants (a name or resolved); on
+    the optimizer's simulator of the same problem and formulation when there is one
+    (:func:`casmbs.design.sensitivities.shared_simulator`), else on a new one (on ``system`` if given)."""
+    from ..design.sensitivities import shared_simulator
+
+    sim = shared_simulator(problem, formulation) if system is None else None
+    sim = simulator_for(problem, formulation, system) if sim is None else sim
     traj = sim.run(design, careful=True)
     inst, vals = constraint_values(problem, formulation, traj)
     j = int(np.argmax(vals))
