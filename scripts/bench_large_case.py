@@ -57,6 +57,12 @@ start's sensitivity from the element kernels, its transposed product and the cty
 (3 snapshots of units of 440 steps, recomputation 1.67, 171 MB kept; the checkpointed forward run 5.4 s, the gradient
 4.0 of them; the process's peak 2.34 GB.)
 
+``--sources`` measures only the kernels' generated C (not compiled), with and without ``--filter-radius``: at 500 per
+link (2026-12-25, ``--sizes 500 --small --sources`` with and without ``--filter-radius 0.05``, the kernels of the full
+grid but its time step; ``W`` 159,112
+nonzeros, applied outside the kernels) the step kernels 10.77 MB and the sweep's ``ga_adj_rho_y`` 2.62 MB and
+``ga_adj_vjp`` 12.45 MB either way (with ``W`` inside the kernels, before, 54 and 49 MB).
+
 ``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
 trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
 ``grad+sim`` is the gradient's cost with its simulation, in simulations.
@@ -102,6 +108,8 @@ def measure(n: int, args) -> dict:
     system = assemble(pb.model)
     emit("assemble", s=time.process_time() - t0)
     form = pb.formulation(args.formulation)
+    if args.sources:
+        return measure_sources(pb, system, emit)
     compile_ = {"auto": None, "on": True, "off": False}[args.compile]
     t0 = time.process_time()
     sim = Simulator(system, pb.time_grid(form.t_end), pb.rho_inf, pb.start, compile=compile_)
@@ -135,6 +143,34 @@ def measure(n: int, args) -> dict:
     return {}
 
 
+def measure_sources(pb, system, emit) -> dict:
+    """Bytes of generated C (not compiled) of the simulator's step kernels (``ga_step_G``, ``ga_step_G_jac_z``,
+    ``jac_ga_step_G``) and of the adjoint sweep's (``ga_adj_rho_y``, ``ga_adj_vjp`` of 8 seeds): the sizes the
+    design filter must not change (casmbs/dynamics/step_kernels.py, ``outside_filter``)."""
+    import casadi as ca
+    from casmbs.design import adjoint_sweep
+    from casmbs.dynamics import step_kernels
+    from casmbs.dynamics.reduced import reduced_coordinates
+    from casmbs.dynamics.simulate import Simulator
+
+    def source_mb(functions) -> float:
+        cg = ca.CodeGenerator("probe")
+        for f in functions:
+            cg.add(f)
+        return len(cg.dump()) / 1e6
+
+    t0 = time.process_time()
+    sim = Simulator(system, pb.time_grid(0.01), pb.rho_inf, pb.start, compile=False)
+    rc = reduced_coordinates(system)
+    rho, _ = adjoint_sweep.rho_kernel(sim, rc)
+    W = pb.model.design_map
+    emit("sources", s=time.process_time() - t0, filter_nnz=0 if W is None else int(W.nnz),
+         filter_outside=step_kernels.outside_filter(system) is not None,
+         step_mb=source_mb(sim._kernels + [sim.step_jacobian]), rho_mb=source_mb([rho]),
+         vjp_mb=source_mb([adjoint_sweep.vjp_kernel(sim, rc, 8)]))
+    return {}
+
+
 def measure_checkpointed(ev, d, t_sim: float, args, emit) -> dict:
     """The gradient along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`): its forward
     run (snapshots only) and backward sweep (units recomputed), the simulation included by construction."""
@@ -165,6 +201,7 @@ def run_size(n: int, args) -> dict:
     cmd = [sys.executable, __file__, "--one", str(n), "--compile", args.compile, "--allowable", str(args.allowable),
            "--filter-radius", str(args.filter_radius), "--formulation", args.formulation,
            "--aggregate-over", args.aggregate_over, "--checkpoint", args.checkpoint] + (["--small"] if args.small else [])
+    cmd += ["--sources"] if args.sources else []
     cmd += (["--memory-mb", str(args.memory_mb)] if args.memory_mb is not None else []) + \
         (["--snapshots", str(args.snapshots)] if args.snapshots is not None else [])
     out: dict = {}
@@ -203,11 +240,23 @@ def main() -> int:
     ap.add_argument("--memory-mb", type=float, default=None, help="checkpointing budget (MB)")
     ap.add_argument("--snapshots", type=int, default=None, help="checkpointing snapshots")
     ap.add_argument("--stage-timeout", type=float, default=3000.0, help="s, per size")
+    ap.add_argument("--sources", action="store_true",
+                    help="only the kernels' generated C (MB, not compiled), with the given --filter-radius")
     args = ap.parse_args()
     if args.one is not None:
         measure(args.one, args)
         return 0
     rows = {int(n): run_size(int(n), args) for n in args.sizes.split(",")}
+    if args.sources:
+        print(f"robot, wall_design, filter radius {args.filter_radius:g} m: generated C of the kernels [MB]")
+        print(f"{'N/link':>6} {'n_d':>5} {'W nnz':>7} {'outside':>7} | {'step kernels':>12} {'ga_adj_rho_y':>12} "
+              f"{'ga_adj_vjp':>10}")
+        for n, r in rows.items():
+            b, c = r.get("build", {}), r.get("sources")
+            cells = (f"{c['filter_nnz']:7d} {str(c['filter_outside']):>7} | {c['step_mb']:12.2f} {c['rho_mb']:12.2f} "
+                     f"{c['vjp_mb']:10.2f}") if c else "not reached"
+            print(f"{n:6d} {b.get('n_design', 0):5d} {cells}")
+        return 0
     print(f"robot {args.formulation}{' SMALL' if args.small else ''}, wall_design, KS(50) per "
           f"{args.aggregate_over}, filter radius {args.filter_radius:g} m, compile {args.compile}: CPU s "
           f"(peak RSS MB)")
