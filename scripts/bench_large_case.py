@@ -58,10 +58,9 @@ start's sensitivity from the element kernels, its transposed product and the cty
 4.0 of them; the process's peak 2.34 GB.)
 
 ``--sources`` measures only the kernels' generated C (not compiled), with and without ``--filter-radius``: at 500 per
-link (2026-12-25, ``--sizes 500 --small --sources`` with and without ``--filter-radius 0.05``, the kernels of the full
-grid but its time step; ``W`` 159,112
-nonzeros, applied outside the kernels) the step kernels 10.77 MB and the sweep's ``ga_adj_rho_y`` 2.62 MB and
-``ga_adj_vjp`` 12.45 MB either way (with ``W`` inside the kernels, before, 54 and 49 MB).
+link (2026-12-25, ``--sizes 500 --small --sources`` with and without ``--filter-radius 0.05``: the full grid's kernels,
+another time step; ``W`` 159,112 nonzeros, applied outside the kernels) the step kernels 10.77 MB, the sweep's
+``ga_adj_rho_y`` 2.62 MB and ``ga_adj_vjp`` 12.45 MB either way (with ``W`` inside the kernels, before, 54 and 49 MB).
 
 ``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
 trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
