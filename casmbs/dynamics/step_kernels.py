@@ -50,11 +50,11 @@ The design filter outside the kernels. With a design filter (``Model.design_map`
 (:func:`kernel_groups`: the beams' properties of ``p``, no ``W`` inside) and ``W`` is applied in scipy
 before (:func:`filtered_design`) and its transpose to the design gradients after (the chain rule
 ``dF/dd = W^T dF/dp``, :func:`filter_transpose`; the simulator's ``design_map``), so the generated C does
-not depend on the filter (at 500 design elements per link, radius 0.05 m, ``W`` has 166 k nonzeros: in
-the kernels it had made their C 54 MB instead of 10.8). It applies where nothing else in the kernels
-sees a filtered variable (:func:`outside_filter`); elsewhere (FFR bodies, continua, the spatial beams,
-``System.expanded``) ``W`` stays inside, as the system's own functions (``residual_partials`` and
-``sensitivity_partials`` of the design ``d``) keep it.
+not depend on the filter (``W`` has about ``2 r / h`` nonzeros a row: inside the kernels, each beam's
+properties summed that many design values; docs/large-scale.md has the sizes). It applies where nothing
+else in the kernels sees a filtered variable (:func:`outside_filter`); elsewhere (FFR bodies, continua, the
+spatial beams, ``System.expanded``) ``W`` stays inside, as in the system's own functions and in
+``residual_partials(system)`` and ``sensitivity_partials`` of the design ``d``.
 """
 from __future__ import annotations
 
