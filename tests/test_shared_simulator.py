@@ -35,3 +35,16 @@ def test_no_shared_simulator_for_another_problem(robot, small):
     sensitivities.evaluator(small, "eq22")
     other = robot.build(**robot.SMALL)            # equal parameters, another problem object (its own model)
     assert sensitivities.shared_simulator(other, "eq22") is None
+
+
+def test_nested_solve_job_resimulates_on_its_simulator(small, monkeypatch, tmp_path):
+    """A nested solve job (KS, checkpointed: the evaluator of an aggregation) re-simulates on the optimizer's
+    simulator: no simulator built after the method."""
+    built = []
+    new = solve_job.simulator_for
+    monkeypatch.setattr(solve_job, "simulator_for", lambda *a, **k: built.append(a[1]) or new(*a, **k))
+    opts = {"max_iter": "1", "aggregate": "ks", "checkpoint": "binomial", "checkpoints": "3"}
+    r = solve_job.run_solve_job(small, "eq22", "nested", small.design0, opts, tmp_path, progress=lambda m: None,
+                                kkt=False)
+    assert r.max_constraint_mm > 0 and (tmp_path / "result.json").is_file()
+    assert built == []
