@@ -35,6 +35,18 @@ machine; the full grid with ``CASMBS_COMPILE=1``; ``--sizes 2,10,25`` and ``--sm
 
 The full grid at 50 per link was not finished: its forward sensitivities (100 directions) took minutes per
 iteration at this load, and its 67-value adjoint reached 4.8 GB before it was stopped.
+
+Measured (2026-12-25, load 11-14 on 2 cores; the design filter applied outside the compiled kernels,
+casmbs/dynamics/step_kernels.py ``outside_filter``; ``--sizes 2,10 --solver-option checkpoint=uniform
+--solver-option adjoint_memory_mb=300`` and ``--sizes 50`` with ``--solver-option driver=mma`` as well)::
+
+     2    4    1.20087             45.31.. 32.26   37.90.. 26.73     1.0000   12    17    114.4     21.9      217  Solve_Succeeded
+    10   20    1.08592   -9.572%   46.80.. 20.00   40.48.. 20.00     1.0000   35    55    814.0    109.1      322  Solve_Succeeded
+
+and at 50 per link MMA's iterates at 1.08231-1.08235 kg on the limit (1.000000 mm; link 1 root 47.40 mm, link 2
+41.02 mm, the ends at 20 mm) from iteration 10 to 40 (-0.333 % from 10 per link), about 13 s CPU an iteration
+and 390 MB, then iterations 41-49 off that plateau (1.068-1.117 kg) without meeting MMA's KKT test; stopped
+(docs/large-scale.md).
 """
 from __future__ import annotations
 
