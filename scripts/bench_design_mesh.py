@@ -42,11 +42,10 @@ casmbs/dynamics/step_kernels.py ``outside_filter``; ``--sizes 2,10 --solver-opti
 
      2    4    1.20087             45.31.. 32.26   37.90.. 26.73     1.0000   12    17    114.4     21.9      217  Solve_Succeeded
     10   20    1.08592   -9.572%   46.80.. 20.00   40.48.. 20.00     1.0000   35    55    814.0    109.1      322  Solve_Succeeded
-
     50  100    1.08224   -0.339%   47.37.. 20.00   41.05.. 20.00     1.0002  100   101   5366.1   1358.3     1095  Maximum_Iterations_Exceeded
 
 (50 per link by MMA: at 1.08231-1.08235 kg on the limit for most of iterations 10-100, with excursions, and its KKT
-test not met by 100 iterations; (docs/large-scale.md).
+test not met by 100 iterations; docs/large-scale.md).
 """
 from __future__ import annotations
 
