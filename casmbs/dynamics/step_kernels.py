@@ -68,6 +68,7 @@ from . import genalpha
 from ..fem import beam2d
 from .continuum_kernels import ContinuumAssembly, assembled_continua, continuum_kernels
 from .element_scatter import block_scatter
+from .kernel_filter import filter_map, filter_transpose, filtered_design, outside_filter  # noqa: F401
 
 #: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
 #: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel; a spatial kind's
@@ -274,64 +275,6 @@ def props_partial(group) -> ca.Function:
         _PROPS_PARTIAL[key] = (group.props, ca.Function("element_props_d", [d],
                                                         [ca.jacobian(ca.vec(group.props(d)), d)], ["d"], ["props_d"]))
     return _PROPS_PARTIAL[key][1]
-
-
-def outside_filter(system):
-    """``W`` (``scipy.sparse.csr_matrix``, n_design x n_design) of the model's design filter when the kernels
-    take the filtered design ``p = W d`` (module docstring), else None: without a filter, or where something
-    other than the beams' sections would see a filtered variable (FFR bodies, continua, other element groups,
-    a ``residual_rest`` that depends on one). Cached on the system."""
-    cached = getattr(system, "_outside_filter", False)
-    if cached is not False:
-        return cached
-    W = getattr(system.model, "design_map", None)
-    if W is not None and not (system.groups is None and system.element == "beam2d" and not system.n_param
-                              and not system.n_kernel_param and not assembled_continua(system)
-                              and system.residual_rest is not None and system.model.beams):
-        W = None
-    if W is not None:
-        W = W.tocsr()
-        unfiltered = np.array([W.indptr[i + 1] - W.indptr[i] == 1 and W.indices[W.indptr[i]] == i
-                               and W.data[W.indptr[i]] == 1.0 for i in range(W.shape[0])])
-        used = np.unique(np.asarray(system.residual_rest.sparsity_jac(4, 0).get_col(), dtype=int))
-        if not np.all(unfiltered[used]):
-            W = None
-    system._outside_filter = W
-    return W
-
-
-def _filter_dm(system) -> ca.DM:
-    """:func:`outside_filter` as a sparse DM (cached on the system)."""
-    cached = getattr(system, "_outside_filter_dm", None)
-    if cached is None:
-        W = outside_filter(system).tocsc()
-        cached = ca.DM(ca.Sparsity(W.shape[0], W.shape[1], W.indptr.tolist(), W.indices.tolist()), W.data)
-        system._outside_filter_dm = cached
-    return cached
-
-
-def filtered_design(system, d):
-    """The kernels' design input: ``p = W d`` (:func:`outside_filter`), else ``d`` (numbers, DM, MX or SX)."""
-    if outside_filter(system) is None:
-        return d
-    if isinstance(d, np.ndarray):
-        return np.asarray(outside_filter(system) @ d).reshape(d.shape)
-    return ca.mtimes(_filter_dm(system), d)
-
-
-def filter_transpose(system, g):
-    """``W^T g`` (the chain rule of :func:`filtered_design`) of a derivative ``g`` (n_design, k) in ``p``,
-    else ``g`` (numbers, DM or MX)."""
-    if outside_filter(system) is None:
-        return g
-    if isinstance(g, np.ndarray):
-        return np.asarray(outside_filter(system).T @ g).reshape(g.shape)
-    return ca.mtimes(_filter_dm(system).T, g)
-
-
-def filter_map(system):
-    """``dp/dd``: ``W`` as a sparse DM (:func:`outside_filter`), else None (the identity)."""
-    return None if outside_filter(system) is None else _filter_dm(system)
 
 
 def kernel_groups(system) -> tuple:
