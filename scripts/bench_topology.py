@@ -25,6 +25,13 @@ ROOT = Path(__file__).resolve().parents[1]
 TUBE_LINK2_KG = 0.4963            # paper Table 1, link 2 (problems/robot_topology.py REFERENCE)
 
 
+def cpu_s() -> float:
+    """CPU seconds of this process and its waited-for children (the C compiler)."""
+    import resource
+    own, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
+
+
 def _number(text):
     try:
         return int(text)
@@ -55,17 +62,23 @@ def main(argv=None) -> int:
                     help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem "
                          "per cycle")
     ap.add_argument("--max-cycles", type=int, default=10, help="EQSL cycles at most")
+    ap.add_argument("--cycle-move", type=float, default=None,
+                    help="EQSL: the largest change of a design variable in one cycle (a trust region; default none)")
     ap.add_argument("--static-iter", type=int, default=30,
                     help="EQSL: MMA iterations of a later cycle's static problem")
     ap.add_argument("--compare", type=Path, nargs=2, metavar=("NESTED", "EQSL"), default=None,
                     help="draw the two runs' densities (their --out folders) one above the other to --out/compare.png")
+    ap.add_argument("--final", choices=("auto", "on", "off"), default="auto",
+                    help="threshold the result to 0/1 (auto: when its grey share is above 5 %%), re-simulated")
+    ap.add_argument("--no-careful", action="store_true", help="skip the careful stepper's re-simulation of the end design")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     if args.compare is not None:
         return _compare(args.compare, args.out or Path("."))
     from casmbs.design.problem import load_problem_module
-    from casmbs.design.topology_continuation import Continuation, optimize_topology
+    from casmbs.design.topology_continuation import Continuation, TopologyNLP, optimize_topology
+    from casmbs.design.topology_final import final_design
     from casmbs.errors import InputError
     from casmbs.optim.mma import mma
 
@@ -85,24 +98,38 @@ def main(argv=None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
 
+    records, cpu0 = [], cpu_s()
+
+    def keep(rec):
+        """Every record, with the CPU time so far, to ``--out/progress.json`` as it comes (a run stopped early
+        keeps its history)."""
+        records.append({**rec, "cpu_s": cpu_s() - cpu0})
+        if args.out is not None:
+            args.out.mkdir(parents=True, exist_ok=True)
+            (args.out / "progress.json").write_text(json.dumps(records, indent=1, default=float))
+
     def progress(rec):
+        keep(rec)
         print(f"stage {rec['stage']} beta {rec['beta']:5g} it {rec['iteration']:4d}  mass {rec['mass']:.5f} kg  "
-              f"KS/limit {rec['ratio']:.4f}  grey {100 * rec['grey_share']:5.1f} %  sims {rec['simulations']}",
-              flush=True)
+              f"KS/limit {rec['ratio']:.4f}  grey {100 * rec['grey_share']:5.1f} %  sims {rec['simulations']}  "
+              f"CPU {records[-1]['cpu_s']:.0f} s", flush=True)
 
     def cycle(rec):
+        keep(rec)
         print(f"cycle {rec['cycle']} beta {rec['beta']:5g}  mass {rec['mass']:.5f} kg  dynamic max "
               f"{rec['dynamic_max_mm']:.4f} mm  "
               f"Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
               f"  static: {rec.get('static_iterations', '-')} iterations -> "
               f"{rec.get('static_mass', float('nan')):.5f} kg"
-              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}", flush=True)
+              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}  CPU {records[-1]['cpu_s']:.0f} s",
+              flush=True)
 
     try:
         if args.route == "eqsl":
             from casmbs.design.topology_eqsl import eqsl_topology
             res = eqsl_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, options=options,
-                                max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle)
+                                max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle,
+                                cycle_move=args.cycle_move)
             res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
                        betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
             print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}; status {res['status']}; "
@@ -114,6 +141,13 @@ def main(argv=None) -> int:
     except InputError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    res["cpu_s"] = cpu_s() - cpu0
+    # the end design: thresholded if grey (--final), re-simulated carefully; on the run's simulator (cached)
+    c_final = cpu_s()
+    fin = final_design(TopologyNLP(problem, "eq22", args.ks_rho), res["x_phys"], mode=args.final,
+                       careful=not args.no_careful)
+    fin["cpu_s"] = cpu_s() - c_final
+    res["final"] = fin
     n = problem.design0.size
     print(f"\n{args.nx} x {args.ny} = {n} densities, betas {res['betas']}, MMA {options}, KS rho {args.ks_rho:g}")
     lighter = 100 * (res["mass"] / TUBE_LINK2_KG - 1)
@@ -121,10 +155,23 @@ def main(argv=None) -> int:
           f", max Eq. (22) deviation {1e3 * res['max_measure']:.4f} mm (limit {1e3 * res['limit']:g} mm)")
     print(f"iterations {res['iterations']}, simulations {res['simulations']}, adjoint gradients {res['gradients']}, "
           f"grey share (0.1 < x_p < 0.9) {100 * res['grey_share']:.2f} %, status {res['status']}, "
-          f"build {t_build:.0f} s, optimization {res['time_s']:.0f} s")
+          f"build {t_build:.0f} s, optimization {res['time_s']:.0f} s wall, {res['cpu_s']:.0f} s CPU")
+    thr = fin["thresholded"]
+    if thr:
+        tried = ", ".join(f"{t['level']:g}: {1e3 * t['max_measure']:.4f} mm" for t in thr["tried"])
+        print(f"thresholded at x_p >= {thr['level']:g} (a changed design; tried {tried}): {fin['mass']:.5f} kg, "
+              f"grey {100 * fin['grey_share']:.2f} % (before {100 * fin['grey_share_before']:.2f} %), "
+              f"max deviation {1e3 * fin['max_measure']:.4f} mm")
+    car = fin["careful"]
+    if car is not None:
+        print(f"careful re-simulation of the end design: max deviation {1e3 * car['max_measure']:.4f} mm at "
+              f"t = {car['t_max']:g} s{'' if car['failed'] is None else ' FAILED: ' + car['failed']}")
+    print(f"dynamic simulations in all: {res['simulations'] + fin['simulations']} ({fin['simulations']} for the end "
+          f"design), CPU {res['cpu_s'] + fin['cpu_s']:.0f} s")
     if args.out is not None:
         _write(args.out, problem, res, over, options, args, t_build)
-    feasible = res["max_measure"] <= res["limit"] * (1 + 1e-6)
+    end = fin["max_measure"] if car is None or car["failed"] is not None else car["max_measure"]
+    feasible = end <= res["limit"] * (1 + 1e-6) and (car is None or car["failed"] is None)
     return 0 if feasible and res["status"] != "Simulation_Failed" else 1
 
 
@@ -134,18 +181,25 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     out.mkdir(parents=True, exist_ok=True)
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
-    topo.update(route=args.route, kkt=res.get("kkt"), best_feasible_cycle=res.get("best_feasible_cycle"))
+    topo.update(route=args.route, kkt=res.get("kkt"), best_feasible_cycle=res.get("best_feasible_cycle"),
+                cpu_s=res["cpu_s"], failed=None if res.get("failed") is None else
+                {k: v for k, v in res["failed"].items() if k != "x"})
+    final = {k: v for k, v in res["final"].items() if k != "x_phys"}
     doc = {"problem": "robot_topology", "method": f"topology {args.route} (MMA, Heaviside continuation)",
            "overrides": over, "mma_options": options, "scale_move": not args.no_scale_move,
            "constraint": args.constraint, "route": args.route,
            "objective_kg": res["mass"], "max_measure_m": res["max_measure"],
            "limit_m": res["limit"], "tube_link2_kg": TUBE_LINK2_KG, "build_s": t_build, "topology": topo,
+           "final": final,
            "history": res["history"]}
     (out / "result.json").write_text(json.dumps(doc, indent=1, default=float))
-    np.savez(out / "density.npz", x=res["x"], x_phys=res["x_phys"])
-    fields = density_fields(problem, res["x_phys"])
-    plot_density_fields(out / "density.png", fields, f"robot link 2, {problem.design0.size} densities: "
-                        f"{res['mass']:.4f} kg, grey {100 * res['grey_share']:.1f} % (0.1 < x_p < 0.9)")
+    extra = {} if res.get("failed") is None else {"x_failed": res["failed"]["x"]}
+    np.savez(out / "density.npz", x=res["x"], x_phys=res["x_phys"], x_final=res["final"]["x_phys"], **extra)
+    fields = density_fields(problem, res["x_phys"]) + density_fields(problem, res["final"]["x_phys"])
+    fields[0]["body"] = f"optimizer's: {res['mass']:.4f} kg, grey {100 * res['grey_share']:.1f} % (0.1 < x_p < 0.9)"
+    fields[1]["body"] = (f"end design{' (thresholded)' if final['thresholded'] else ''}: {final['mass']:.4f} kg, "
+                         f"grey {100 * final['grey_share']:.1f} %, {1e3 * final['max_measure']:.4f} mm")
+    plot_density_fields(out / "density.png", fields, f"robot link 2, {problem.design0.size} densities")
 
 
 def _compare(runs, out: Path) -> int:
@@ -158,10 +212,16 @@ def _compare(runs, out: Path) -> int:
     for run in runs:
         doc = json.loads((run / "result.json").read_text())
         problem = mod.build(**doc["overrides"])
-        field, = density_fields(problem, np.load(run / "density.npz")["x_phys"])
+        saved = np.load(run / "density.npz")
+        end = doc.get("final")
+        field, = density_fields(problem, saved["x_final"] if "x_final" in saved else saved["x_phys"])
         topo = doc["topology"]
-        field["body"] = (f"{topo.get('route', 'nested')}: {doc['objective_kg']:.4f} kg, "
-                         f"{1e3 * doc['max_measure_m']:.4f} mm, {topo['simulations']} dyn. sims")
+        mass, dev = (doc["objective_kg"], doc["max_measure_m"]) if end is None else (end["mass"], end["max_measure"])
+        sims = topo["simulations"] + (0 if end is None else end.get("simulations", 0))
+        field["body"] = (f"{topo.get('route', 'nested')}: {mass:.4f} kg, {1e3 * dev:.4f} mm, "
+                         f"{sims} dyn. sims"
+                         + ("" if end is None else f", grey {100 * end['grey_share']:.1f} %"
+                            + (" (thresholded)" if end["thresholded"] else "")))
         fields.append(field)
         print(f"{run}: {field['body']}")
     out.mkdir(parents=True, exist_ok=True)

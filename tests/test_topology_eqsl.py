@@ -15,6 +15,7 @@ from casmbs.design.problem import load_problem_module
 from casmbs.design.topology_continuation import Continuation, TopologyNLP
 from casmbs.design.topology_eqsl import StaticKernels, StaticTopology, eqsl_topology, rigid_configurations
 from casmbs.dynamics.rigid import solve_rigid
+from casmbs.errors import InputError
 from casmbs.optim.mma import mma
 from casmbs.report.viewer_data import rigid_coordinates
 
@@ -95,3 +96,40 @@ def test_outside_densities_simulate_as_the_models_own_filter(small):
     a = measure_history(inside, "eq22", simulator_for(inside, "eq22").run(x))
     b = measure_history(small, "eq22", simulator_for(small, "eq22").run(H @ x))
     assert np.nanmax(np.abs(a - b)) < 1e-9 * np.nanmax(a)         # measured 3.6e-12 relative (H x in numpy)
+
+
+def test_a_cycle_design_that_does_not_simulate_comes_back_as_data(small, monkeypatch):
+    """The second cycle's simulation raises (as the careful stepper's at near-void densities, 100 x 20): the route
+    returns status simulation_failed with the last simulated design, its re-simulation and KKT, and the failed
+    cycle's design."""
+    from casmbs.design.topology_continuation import TopologyNLP as NLP
+    from casmbs.errors import StepConvergenceError
+
+    sim = NLP(small, "eq22").ev.sim                  # the evaluators' cached simulator, shared by the route
+    runs = {"n": 0}
+    real = sim.run
+
+    def run(d, careful=False):
+        runs["n"] += 1
+        if runs["n"] == 2:
+            raise StepConvergenceError("time step 86: Newton did not converge (test)", 0.043, 1.1e-9)
+        return real(d, careful=careful)
+
+    monkeypatch.setattr(sim, "run", run)
+    res = eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 1.0, 2.0, 2, 2), options={"move": 0.1},
+                        max_cycles=3, static_iter=2)
+    assert res["status"] == "simulation_failed" and res["failed"]["cycle"] == 1
+    assert "did not converge" in res["failed"]["message"]
+    assert np.array_equal(res["x"], np.clip(small.design0, small.lower, small.upper))   # cycle 0's, simulated
+    assert not np.array_equal(res["failed"]["x"], res["x"])
+    assert res["kkt"] is not None and np.isfinite(res["max_measure"]) and res["simulations"] >= 2
+
+
+def test_cycle_move_keeps_the_static_design_near_the_simulated_one(small):
+    x0 = np.clip(small.design0, small.lower, small.upper)
+    res = eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 2.0, 2.0, 3, 3), options={"move": 0.5},
+                        max_cycles=1, static_iter=2, cycle_move=0.05)
+    assert res["static_iterations"] > 0 and np.abs(res["x"] - x0).max() <= 0.05 + 1e-12
+    assert np.abs(res["x"] - x0).max() > 0.01                                    # it did move
+    with pytest.raises(InputError, match="cycle_move"):
+        eqsl_topology(small, "eq22", mma, cycle_move=1.5)

@@ -176,7 +176,11 @@ class TopologyNLP:
 
     def mass(self, x) -> float:
         """The body's mass (kg) at the design ``x``."""
-        return float(self._mass(self.map.physical(x))[0])
+        return self.physical_mass(self.map.physical(x))
+
+    def physical_mass(self, x_phys) -> float:
+        """The body's mass (kg) at the physical densities ``x_phys``."""
+        return float(self._mass(np.asarray(x_phys, dtype=float))[0])
 
     def f(self, x) -> float:
         return self.mass(x) / self.m_solid

@@ -42,6 +42,8 @@ import time
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..dynamics.rigid import solve_rigid
 from ..errors import InputError
@@ -61,6 +63,42 @@ def rigid_configurations(model, rig) -> np.ndarray:
         if len(i) > 2:
             q[:, i[2]] = rig.rotation(n)
     return q
+
+
+def csc(dm) -> sp.csc_matrix:
+    """A CasADi (sparse) DM as a scipy CSC matrix, its structural nonzeros kept."""
+    dm = ca.DM(dm)
+    colind, row = dm.sparsity().get_ccs()
+    return sp.csc_matrix((np.asarray(dm.nonzeros(), dtype=float), np.asarray(row), np.asarray(colind)),
+                         shape=dm.shape)
+
+
+def saddle(K: sp.spmatrix, C: sp.spmatrix) -> sp.csc_matrix:
+    """``[K C^T; C 0]`` (sparse)."""
+    return sp.bmat([[K, C.T], [C, None]], format="csc")
+
+
+class SaddleSolver:
+    """``[K C^T; C 0] [z; lam] = [b; e]`` by a sparse LU (SuperLU), with the constraint rows scaled to K's size
+    (``s = max|K| / max|C|``: the saddle matrix's condition reaches 5e18 with void elements) and one step of
+    iterative refinement, so that the static response reproduces the simulated one to round-off (1e-12
+    relative; the dense LU's 1e-13). ``solve(rhs, trans)`` for the adjoint (the matrix is symmetric)."""
+
+    def __init__(self, K: sp.spmatrix, C: sp.spmatrix):
+        self.n = K.shape[0]
+        self.s = float(abs(K).max()) / max(float(abs(C).max()), 1e-300) if C.shape[0] else 1.0
+        self.A = saddle(K, self.s * C)
+        self.lu = spla.splu(self.A)
+
+    def solve(self, rhs, trans: str = "N") -> np.ndarray:
+        """``[z; lam]`` of the unscaled system (trans ``"T"``: its transpose)."""
+        b = np.array(rhs, dtype=float)
+        b[self.n:] *= self.s
+        A = self.A if trans == "N" else self.A.T
+        y = self.lu.solve(b, trans=trans)
+        y += self.lu.solve(b - A @ y, trans=trans)
+        y[self.n:] *= self.s
+        return y
 
 
 class StaticKernels:
@@ -92,7 +130,7 @@ class StaticTopology:
     def __init__(self, dyn: TopologyNLP, kernels: StaticKernels, t, q_ref, g, e):
         self.dyn, self.k, self.map = dyn, kernels, dyn.map
         self.t, self.q_ref, self.g_eq, self.e = t, q_ref, g, e
-        self.C = [np.asarray(ca.DM(kernels.phi_q(q_ref[:, n], t[n])).full()) for n in range(len(t))]
+        self.C = [csc(kernels.phi_q(q_ref[:, n], t[n])) for n in range(len(t))]
         self.ks_rho, self.limit = dyn.ks_rho, dyn.limit
         self.calls = {"simulations": 0, "sensitivity_evaluations": 0}     # static solves of all cases
         self._last = None
@@ -114,14 +152,14 @@ class StaticTopology:
         if self._last is not None and self._last[0] == key:
             return self._last[1]
         d = self.map.physical(x)
-        n, m = self.q_ref.shape[0], self.C[0].shape[0]
-        out = {"d": d, "A": [], "z": [], "c": np.zeros(len(self.t)), "dc": []}
+        n = self.q_ref.shape[0]
+        out = {"d": d, "lu": [], "z": [], "c": np.zeros(len(self.t)), "dc": []}
         for k, tk in enumerate(self.t):
-            K = np.asarray(ca.DM(self.k.K(self.q_ref[:, k], d)).full())
-            A = np.block([[K, self.C[k].T], [self.C[k], np.zeros((m, m))]])
-            z = np.linalg.solve(A, np.concatenate([self.g_eq[:, k], self.e[:, k]]))[:n]
+            # the saddle matrix's LU, kept for the adjoint
+            lu = SaddleSolver(csc(self.k.K(self.q_ref[:, k], d)), self.C[k])
+            z = lu.solve(np.concatenate([self.g_eq[:, k], self.e[:, k]]))[:n]
             c, dc = self.k.c(self.q_ref[:, k] + z, tk)
-            out["A"].append(A)
+            out["lu"].append(lu)
             out["z"].append(z)
             out["c"][k] = float(c)
             out["dc"].append(np.asarray(dc).ravel())
@@ -151,8 +189,8 @@ class StaticTopology:
         n = self.q_ref.shape[0]
         grad_d = np.zeros(sol["d"].size)
         for k in range(len(self.t)):
-            rhs = np.concatenate([w[k] / self.limit * sol["dc"][k], np.zeros(sol["A"][k].shape[0] - n)])
-            psi = np.linalg.solve(sol["A"][k].T, rhs)[:n]
+            rhs = np.concatenate([w[k] / self.limit * sol["dc"][k], np.zeros(self.C[k].shape[0])])
+            psi = sol["lu"][k].solve(rhs, trans="T")[:n]
             grad_d -= np.asarray(self.k.G(self.q_ref[:, k], sol["d"], psi, sol["z"][k])).ravel()
         self.calls["sensitivity_evaluations"] += 1
         return self.map.chain(x, grad_d / ks)[None, :]
@@ -188,19 +226,21 @@ def dynamic_kkt(nlp: TopologyNLP, x, lower, upper, tol: float = 1e-6) -> dict:
 
 def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
                   ks_rho: float = 100.0, options: dict | None = None, max_cycles: int = 10, epsilon: float = 0.01,
-                  static_iter: int = 30, x0=None, on_cycle=None) -> dict:
+                  static_iter: int = 30, x0=None, on_cycle=None, cycle_move: float | None = None) -> dict:
     """The EQSL cycle of the module docstring. ``on_cycle(record)`` gets, per cycle, ``{"cycle", "beta",
     "mass", "dynamic_ratio" (KS/limit of the simulation), "static_ratio", "eq19", "static_iterations",
     "grey_share", "simulations"}``. Returns the design ``x``, ``x_phys``, ``mass``, ``max_measure`` (m, the
     re-simulation's), ``grey_share``, ``cycles``, ``simulations`` (dynamic), ``static_iterations``,
-    ``kkt`` (:func:`dynamic_kkt`; None when the re-simulation fails), ``status`` (``eq19``, ``max_cycles`` or
-    ``resimulation_failed``), ``best_feasible_cycle`` (the lightest simulated cycle design within the limit: cycle,
-    mass, deviation; None if none) and ``time_s``."""
+    ``kkt`` (:func:`dynamic_kkt`; None when the re-simulation fails), ``status`` (``eq19``, ``max_cycles``,
+    ``simulation_failed``: a cycle's design did not simulate, the result is the last simulated cycle's design
+    and ``failed`` holds that cycle, its design ``x`` and the message; or ``resimulation_failed``),
+    ``best_feasible_cycle`` (the lightest simulated cycle design within the limit: cycle, mass, deviation; None
+    if none) and ``time_s``. ``cycle_move``: None, or the largest change of any ``x`` in one cycle's static
+    problem (bounds ``x_it -+ cycle_move``): the ESLs are those of the simulated design, a static optimum far
+    from it need not stand (100 x 20, SMALL grid: cycle 0's static optimum at 0.199 kg, from 0.486, had no
+    static equilibrium in the nonlinear model)."""
     cont = (continuation or Continuation()).validate()
-    if not (isinstance(max_cycles, int) and max_cycles >= 1):
-        raise InputError(f"topology EQSL: max_cycles must be an integer >= 1, got {max_cycles!r}")
-    if not (isinstance(epsilon, (int, float)) and epsilon > 0):
-        raise InputError(f"topology EQSL: epsilon must be a number > 0, got {epsilon!r}")
+    _check_cycle_arguments(max_cycles, cycle_move, epsilon)
     t0 = time.perf_counter()
     nlp = TopologyNLP(problem, formulation, float(ks_rho))
     sim, model = nlp.ev.sim, problem.model
@@ -215,16 +255,22 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     x = np.clip(np.asarray(problem.design0 if x0 is None else x0, dtype=float), lower, upper)
     nlp.map.beta, nlp.map.eta = cont.betas()[0], cont.eta
     g_prev, cycles, status, sims, static_total = None, [], "max_cycles", 0, 0
+    x_simulated, failed = None, None
     for it in range(max_cycles):
         d = nlp.map.physical(x)
-        traj = sim.run(d)
+        try:
+            traj = sim.run(d)
+        except RuntimeError as exc:         # the cycle's design does not simulate: data, the last simulated one kept
+            sims += 1
+            log.warning("topology EQSL: cycle %d's design does not simulate: %s", it, exc)
+            failed = {"cycle": it, "x": x, "message": str(exc)[:400]}
+            status = "simulation_failed"
+            if x_simulated is not None:
+                x = x_simulated
+            break
         sims += 1
-        q_dyn = np.asarray(traj.q)[idx].T
-        u = q_dyn - q_ref
-        g = np.column_stack([np.asarray(ca.DM(kernels.K(q_ref[:, k], d)).full()) @ u[:, k] for k in range(len(idx))])
-        e = np.column_stack([np.asarray(ca.DM(kernels.phi_q(q_ref[:, k], instants[k])).full()) @ u[:, k]
-                             for k in range(len(idx))])
-        c_dyn = np.array([float(kernels.c(q_dyn[:, k], instants[k])[0]) for k in range(len(idx))])
+        x_simulated = x
+        g, e, c_dyn = _pass_loads(kernels, np.asarray(traj.q)[idx].T, q_ref, d, instants)
         change = None if g_prev is None else eq19(g, g_prev)
         rec = {"cycle": it, "beta": nlp.map.beta, "mass": nlp.mass(x), "dynamic_max_mm": 1e3 * float(c_dyn.max()),
                "eq19": change, "grey_share": grey_share(d), "simulations": sims}
@@ -237,7 +283,10 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         static = StaticTopology(nlp, kernels, instants, q_ref, g, e)
         stage = cont if it == 0 else Continuation(cont.beta_max, cont.beta_max, cont.factor, static_iter,
                                                   static_iter, cont.eta)
-        res = continuation_loop(static, optimizer, stage, x, lower, upper, options)
+        lo, up = lower, upper
+        if cycle_move is not None:              # a trust region per cycle: the ESLs hold near the simulated design
+            lo, up = np.maximum(lower, x - cycle_move), np.minimum(upper, x + cycle_move)
+        res = continuation_loop(static, optimizer, stage, x, lo, up, options)
         rec.update(static_iterations=res["iterations"], static_ratio=float(static.ratio(res["x"])[0]),
                    static_mass=res["mass"], static_status=res["status"])
         static_total += res["iterations"]
@@ -246,6 +295,34 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
             on_cycle(rec)
         x, g_prev = res["x"], g
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
+    return _final(nlp, x, lower, upper, cycles, {"simulations": sims, "static_iterations": static_total,
+                                                  "status": status, "failed": failed, "t0": t0})
+
+
+def _check_cycle_arguments(max_cycles, cycle_move, epsilon) -> None:
+    if not (isinstance(max_cycles, int) and max_cycles >= 1):
+        raise InputError(f"topology EQSL: max_cycles must be an integer >= 1, got {max_cycles!r}")
+    if cycle_move is not None and not (isinstance(cycle_move, (int, float)) and 0 < cycle_move <= 1):
+        raise InputError(f"topology EQSL: cycle_move must be None or a number in (0, 1], got {cycle_move!r}")
+    if not (isinstance(epsilon, (int, float)) and epsilon > 0):
+        raise InputError(f"topology EQSL: epsilon must be a number > 0, got {epsilon!r}")
+
+
+def _pass_loads(kernels, q_dyn, q_ref, d, instants) -> tuple:
+    """A pass's ESLs ``g = K(q_ref) u``, the constraint rows' ``e = Phi_q(q_ref) u`` (``u = q_dyn - q_ref``, one
+    column per instant) and the simulated measure ``c_dyn`` at the instants."""
+    u, n = q_dyn - q_ref, q_dyn.shape[1]
+    g = np.column_stack([csc(kernels.K(q_ref[:, k], d)) @ u[:, k] for k in range(n)])
+    e = np.column_stack([csc(kernels.phi_q(q_ref[:, k], instants[k])) @ u[:, k] for k in range(n)])
+    c_dyn = np.array([float(kernels.c(q_dyn[:, k], instants[k])[0]) for k in range(n)])
+    return g, e, c_dyn
+
+
+def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
+    """The result of :func:`eqsl_topology` at ``x``: its re-simulation and KKT check (as data when they fail),
+    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0."""
+    sims, status, failed, t0 = run["simulations"], run["status"], run["failed"], run["t0"]
+    static_total = run["static_iterations"]
     x_phys = nlp.map.physical(x)
     before = nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"]
     try:
@@ -261,4 +338,4 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
             "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
             "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
             "best_feasible_cycle": None if best is None else {k: best[k] for k in ("cycle", "mass", "dynamic_max_mm")},
-            "time_s": time.perf_counter() - t0}
+            "failed": failed, "time_s": time.perf_counter() - t0}

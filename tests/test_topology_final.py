@@ -1,0 +1,90 @@
+"""The end of a topology run (casmbs/design/topology_final.py) and the EQSL route's sparse saddle solves.
+
+The thresholding is checked on the SMALL robot link: each level's 0/1 design is re-simulated (its
+reported largest Eq. (22) deviation is that design's, not the grey one's), the levels go downwards
+and stop at the first feasible one, and a lower level keeps more material. The careful stepper's
+re-simulation agrees with the fast one. The saddle solver against a dense solve at the condition of
+the robot's static load cases (stiffnesses 1e9 N/m, void elements at 1e-6 of that, unit constraint rows).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from casmbs.design.problem import load_problem_module
+from casmbs.design.topology_continuation import TopologyNLP, grey_share
+from casmbs.design.topology_eqsl import SaddleSolver, saddle
+from casmbs.design.topology_final import careful_check, final_design, threshold, thresholded
+from casmbs.errors import InputError
+
+from conftest import ROOT
+
+MOD = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
+
+
+@pytest.fixture(scope="module")
+def nlp():
+    return TopologyNLP(MOD.build(**{**MOD.SMALL, "density_map": "outside"}), "eq22")
+
+
+def test_threshold_is_zero_one_and_refuses_a_level_outside_the_grey_band():
+    x = np.array([0.05, 0.3, 0.5, 0.7, 0.95])
+    assert np.array_equal(threshold(x, 0.5, 1e-3), [1e-3, 1e-3, 1.0, 1.0, 1.0])
+    assert grey_share(threshold(x, 0.3, 1e-3)) == 0.0
+    with pytest.raises(InputError, match="level must be in"):
+        threshold(x, 0.95, 1e-3)
+
+
+def test_thresholded_reports_the_zero_one_designs_own_simulation(nlp):
+    # a grey design whose 0.5-threshold removes the load path's lower half: infeasible; lower levels add material
+    x_p = np.clip(np.linspace(0.25, 0.95, nlp.problem.design0.size), nlp.x_min, 1.0)
+    out = thresholded(nlp, x_p, levels=(0.9, 0.6, 0.3))
+    tried = out["tried"]
+    assert [t["level"] for t in tried] == [0.9, 0.6, 0.3][:len(tried)]
+    masses = [t["mass"] for t in tried]
+    assert all(b >= a for a, b in zip(masses, masses[1:]))
+    xb = threshold(x_p, out["level"], nlp.x_min)
+    assert out["max_measure"] == pytest.approx(float(np.max(nlp.plain.values(xb))), rel=1e-12)
+    assert out["mass"] == pytest.approx(nlp.physical_mass(xb), rel=1e-12)
+    infeasible = [t for t in tried[:-1]]
+    assert all(t["max_measure"] > nlp.limit for t in infeasible)           # it stopped at the first feasible
+    assert out["feasible"] == (out["max_measure"] <= nlp.limit * (1 + 1e-6))
+
+
+def test_careful_resimulation_agrees_with_the_fast_one(nlp):
+    x_p = np.full(nlp.problem.design0.size, 0.8)
+    fast = float(np.max(nlp.plain.values(x_p)))
+    slow = careful_check(nlp, x_p)
+    assert slow["failed"] is None and slow["stepper"] == "careful"
+    assert slow["max_measure"] == pytest.approx(fast, rel=1e-6)           # both converged steps
+
+
+def test_final_design_thresholds_only_a_grey_design_in_auto_mode(nlp):
+    n = nlp.problem.design0.size
+    crisp = np.where(np.arange(n) % 2 == 0, 1.0, nlp.x_min)
+    crisp[0] = 0.5                                                          # 1 grey of 16: 6 %, above 5 %
+    out = final_design(nlp, crisp, mode="auto", careful=False)
+    assert out["thresholded"] and out["grey_share"] == 0.0 and out["grey_share_before"] == pytest.approx(1 / n)
+    out = final_design(nlp, np.ones(n), mode="auto", careful=False)
+    assert out["thresholded"] is False and out["grey_share"] == 0.0
+    with pytest.raises(InputError, match="mode must be"):
+        final_design(nlp, crisp, mode="yes")
+
+
+def test_saddle_solver_matches_a_dense_solve_at_the_static_cases_condition():
+    rng = np.random.default_rng(3)
+    n, m = 60, 6
+    B = sp.random(n, n, density=0.1, random_state=rng) + sp.identity(n)
+    stiff = np.where(np.arange(n) < 40, 1e9, 1e3)                           # void elements: 1e-6 of the full
+    K = (B @ sp.diags(stiff) @ B.T).tocsc()
+    C = sp.csc_matrix(rng.standard_normal((m, n)))
+    rhs = rng.standard_normal(n + m) * np.r_[np.full(n, 1e3), np.full(m, 1e-6)]
+    A = saddle(K, C).toarray()
+    ref = np.linalg.solve(A, rhs)
+    y = SaddleSolver(K, C).solve(rhs)
+    backward = lambda z: np.max(np.abs(A @ z - rhs) / (np.abs(A) @ np.abs(z) + np.abs(rhs)))  # noqa: E731
+    assert backward(y) < 4 * max(backward(ref), 1e-16)                     # as small as the dense LU's
+    assert np.abs(y[:n] - ref[:n]).max() < 1e-8 * np.abs(ref[:n]).max()
+    yt = SaddleSolver(K, C).solve(rhs, trans="T")
+    assert np.abs(yt - y).max() < 1e-8 * np.abs(y).max()                   # symmetric
