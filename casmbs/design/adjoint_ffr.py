@@ -41,6 +41,7 @@ from ..dynamics import genalpha
 from ..dynamics.step_kernels import step_kernels
 from ..errors import InputError
 from .adjoint import SEED_BLOCK
+from .adjoint_ffr_buffers import NumpyFunction
 from .adjoint_ffr_sweep import CompiledPairAdjoint, sweep_function
 from .basis_adjoint import BasisAdjoint
 from .aggregation import Aggregation, AggregatedConstraint
@@ -273,7 +274,9 @@ class PairGradient:
         self.design_map = pair_design_map(sim.system)
         nf = functional.size1_out(0)
         self.initial_adjoint = pair_initial_adjoint(sim, nf)
-        self.kappa_vjp = kappa_vjp(sim.system, nf)
+        # on numpy arrays: the DM conversions of the bases' numbers and of kappa cost more than the evaluations
+        self.kappa_vjp = NumpyFunction(kappa_vjp(sim.system, nf))
+        self.kernel_params = NumpyFunction(sim.system.kernel_params) if sim.system.n_param else None
         self.basis = BasisAdjoint(sim.system.model)
 
 
@@ -307,20 +310,20 @@ def following_gradient(pair: PairGradient, sim, X, d, B=None) -> tuple:
     with ``B^T w`` in its contracted form (:mod:`casmbs.design.basis_adjoint`), or from ``B = dbeta/dd`` when given."""
     d = np.asarray(d, float).ravel()
     s = sim.system
-    # the basis numbers (10723 at 20 design elements per link) converted to a DM once, for kappa and its adjoint
-    beta = ca.DM(s.basis_params)
-    p = np.concatenate([d, np.asarray(s.kernel_params(d, beta)).ravel()]) if s.n_param else sim.kernel_design(d)
-    f, g_p, lam0 = pair.adjoint(X, p)
+    beta = np.asarray(s.basis_params, float).ravel()
+    p = np.concatenate([d, pair.kernel_params(d, beta)[0].ravel()]) if s.n_param else sim.kernel_design(d)
+    p_dm = ca.DM(p)                 # once for the seeds, the sweep and the start's adjoint
+    f, g_p, lam0 = pair.adjoint(X, p_dm)
     x0 = X[:, 0] if isinstance(X, ca.DM) else np.asarray(X)[:, 0]      # not the whole X through numpy
     zs = _static_start(sim, d)
     if B is not None:
         B = np.asarray(B, float)
         D = np.asarray(pair.design_map(d, beta, B))
-        S0 = np.asarray(pair.initial(zs, x0, p, D))
+        S0 = np.asarray(pair.initial(zs, x0, p_dm, D))
         J = D.T @ np.asarray(g_p) + S0.T @ np.asarray(lam0)
         return np.asarray(f).ravel(), J.T
     nd = sim.system.n_design
-    gbar = np.asarray(g_p) + np.asarray(pair.initial_adjoint(zs, x0, p, lam0))
-    kd_w, kb_w = (np.asarray(x) for x in pair.kappa_vjp(d, beta, gbar[nd:]))
+    gbar = np.asarray(g_p) + np.asarray(pair.initial_adjoint(zs, x0, p_dm, lam0))
+    kd_w, kb_w = pair.kappa_vjp(d, beta, gbar[nd:])
     J = gbar[:nd] + kd_w + pair.basis.vjp(sim.system.model, d, kb_w)
     return np.asarray(f).ravel(), J.T

@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..fem import ffr, modal_derivatives, modal_reduction
+from .adjoint_ffr_buffers import NumpyFunction
 
 
 class _BodyAdjoint:
@@ -48,8 +49,10 @@ class _BodyAdjoint:
         blocks = ca.vertcat(*[ca.vec(modal_reduction.element_stiffness(mesh, k, props[k])) for k in range(n_el)],
                             *[ca.vec(modal_reduction.element_mass(mesh, k, props[k])) for k in range(n_el)])
         seeds = ca.SX.sym("seeds", blocks.numel())
-        self.blocks = ca.Function("element_blocks", [d], [blocks])
-        self.blocks_rev = ca.Function("element_blocks_rev", [d, seeds], [ca.jtimes(blocks, d, seeds, True)])
+        # on numpy arrays: 11,520 entries per body at 80 elements, whose DM conversions cost 7x the evaluation
+        self.blocks = NumpyFunction(ca.Function("element_blocks", [d], [blocks]))
+        self.blocks_rev = NumpyFunction(ca.Function("element_blocks_rev", [d, seeds],
+                                                    [ca.jtimes(blocks, d, seeds, True)]))
         self.dofs = np.array([mesh.element_dofs(k) for k in range(n_el)])          # (n_el, 6)
         # entry (a, b) of an element's block is at b * 6 + a of its column-major vec
         self.rows = self.dofs[:, np.tile(np.arange(6), 6)].ravel()
@@ -62,7 +65,7 @@ class _BodyAdjoint:
 
     def vjp(self, basis, d: np.ndarray, w: np.ndarray) -> np.ndarray:
         """``(dbeta_body/dd)^T w`` (n_design, n_f) for this body's rows ``w`` (n_beta, n_f) of ``beta``."""
-        v = np.asarray(self.blocks(d)).ravel()
+        v = self.blocks(d)[0].ravel()
         half = v.size // 2
         mats = _Matrices(self, v[:half], v[half:])
         out = []
@@ -70,7 +73,7 @@ class _BodyAdjoint:
             Phi_bar = np.asarray(self.beta_rev(basis.Phi, col))
             (UK, VK), (UM, VM) = factored_adjoint(mats, basis, Phi_bar)
             seeds = np.concatenate([self._seeds(UK, VK), self._seeds(UM, VM)])
-            out.append(np.asarray(self.blocks_rev(d, seeds)).ravel())
+            out.append(self.blocks_rev(d, seeds)[0].ravel())
         return np.column_stack(out)
 
     def _seeds(self, U: np.ndarray, V: np.ndarray) -> np.ndarray:

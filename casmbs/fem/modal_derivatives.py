@@ -137,9 +137,25 @@ class ParameterReverse:
                 self.masses.append((mesh.masses[int(owner[2:])][0], key, off))
             off += size
         self.n_beta = off
-        self.quad = (np.array([q[0] for q in quad]), np.array([q[1] for q in quad]), np.array([q[2] for q in quad]))
-        self.lin = (np.array([q[0] for q in lin]), np.array([q[1] for q in lin]), np.array([q[2] for q in lin]))
-        self.vec = (np.array([q[0] for q in vec]), np.array([q[1] for q in vec]), np.array([q[2] for q in vec]))
+        dofs = np.array([mesh.element_dofs(k) for k in range(len(mesh.elements))], dtype=int).reshape(-1, 6)
+        nq = shape[1]
+        self.quad = self._terms(quad, dofs, nq * nq, shape[0])
+        self.lin = self._terms(lin, dofs, 2 * nq, shape[0])
+        self.vec = self._terms(vec, dofs, nq, shape[0])
+
+    @staticmethod
+    def _terms(terms: list, dofs: np.ndarray, width: int, n: int) -> tuple:
+        """``(rows, X, X^T, W_index, scatter)`` of one kind of term, constant per mesh: the terms' element dofs
+        (T, 6), their matrices, the indices of their weights in ``w`` (T, width), and the sparse (n, 6 T) sum of
+        each term's 6 rows into ``Phi_bar``'s."""
+        from scipy.sparse import csr_matrix
+        k = np.array([t[0] for t in terms], dtype=int)
+        X = np.array([t[1] for t in terms], dtype=float)
+        off = np.array([t[2] for t in terms], dtype=int)
+        rows = dofs[k] if k.size else np.zeros((0, 6), dtype=int)
+        scatter = csr_matrix((np.ones(rows.size), (rows.ravel(), np.arange(rows.size))), shape=(n, rows.size))
+        XT = X.transpose(0, 2, 1) if X.ndim == 3 else X
+        return rows, X, XT, off[:, None] + np.arange(width), scatter
 
     def _element_term(self, k, key, off, quad, lin, vec):
         mesh = self.mesh
@@ -159,22 +175,18 @@ class ParameterReverse:
 
     def __call__(self, Phi: np.ndarray, w: np.ndarray) -> np.ndarray:
         n, nq = self.shape
-        dofs = np.array([self.mesh.element_dofs(k) for k in range(len(self.mesh.elements))])
         out = w[self.phi_offset:self.phi_offset + n * nq].reshape((n, nq), order="F").copy()
-        k, X, off = self.quad
-        if k.size:
-            W = w[off[:, None] + np.arange(nq * nq)].reshape(-1, nq, nq).transpose(0, 2, 1)   # column-major
-            P = Phi[dofs[k]]
-            C = X @ P @ W.transpose(0, 2, 1) + X.transpose(0, 2, 1) @ P @ W
-            np.add.at(out, dofs[k], C)
-        k, X, off = self.lin
-        if k.size:
-            W = w[off[:, None] + np.arange(2 * nq)].reshape(-1, nq, 2).transpose(0, 2, 1)
-            np.add.at(out, dofs[k], X.transpose(0, 2, 1) @ W)
-        k, x, off = self.vec
-        if k.size:
-            W = w[off[:, None] + np.arange(nq)]
-            np.add.at(out, dofs[k], x[:, :, None] * W[:, None, :])
+        rows, X, XT, index, scatter = self.quad
+        if rows.size:
+            W = w[index].reshape(-1, nq, nq)                 # column-major: W[t] holds the piece's transpose
+            P = Phi[rows]
+            out += scatter @ (X @ (P @ W) + XT @ (P @ W.transpose(0, 2, 1))).reshape(-1, nq)
+        rows, X, XT, index, scatter = self.lin
+        if rows.size:
+            out += scatter @ (XT @ w[index].reshape(-1, nq, 2).transpose(0, 2, 1)).reshape(-1, nq)
+        rows, x, _, index, scatter = self.vec
+        if rows.size:
+            out += scatter @ (x[:, :, None] * w[index][:, None, :]).reshape(-1, nq)
         for i, key, off in self.masses:
             self._mass_term(out, Phi, w, i, key, off)
         return out
