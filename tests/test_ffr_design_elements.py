@@ -128,7 +128,7 @@ def test_factored_basis_adjoint_equals_the_dense_one(reduction, modes):
         K, M = (np.asarray(ca.evalf(ca.densify(x))) for x in modal_reduction.full_matrices_expr(mesh, props))
         Phi_bar = rng.standard_normal(basis.Phi.shape)
         K_bar, M_bar = modal_derivatives.basis_derivative_adjoint(mesh, K, M, basis, Phi_bar)
-        v = np.asarray(adj.blocks(d)).ravel()
+        v = adj.blocks(d)[0].ravel()
         (UK, VK), (UM, VM) = factored_adjoint(_Matrices(adj, v[:v.size // 2], v[v.size // 2:]), basis, Phi_bar)
         # measured: 3e-15 and 2e-15 of the largest entry
         assert np.abs(UK @ VK.T - K_bar).max() < 1e-11 * np.abs(K_bar).max(), body.name
