@@ -39,21 +39,47 @@ log = logging.getLogger(__name__)
 SWEEP_NAME = "casmbs_pair_adjoint_sweep"
 
 
-def vjp_kernel(sim, n_seeds: int) -> ca.Function:
-    """``ga_pair_vjp(z, par, mu) -> (R_x^T mu, R_p^T mu [rows])`` dense, (4 n + 2, n_seeds) and (len(rows),
-    n_seeds), ``mu`` (n + m, n_seeds): the reverse product of the step residual ``ga_step_G`` in
-    ``par = (q0, v0, acc0, a0, t1, h, d, kappa)``, of the pair ``p = (d, kappa)`` only its structurally nonzero
-    ``rows`` (:func:`pair_rows`: ``kappa`` holds every body's ``Phi``, whose rows off the interface nodes the step
-    residual does not read, so the sweep's work does not grow with the mesh)."""
+def reduced_step(sim) -> tuple:
+    """``(z, par_r, R)``: the step residual ``ga_step_G`` as an expression of ``z`` and of its reduced parameters
+    ``par_r = (q0, v0, acc0, a0, t1, h, p[rows])`` (:func:`pair_rows`), SX (the MX kernel expanded) where it
+    expands, MX otherwise. The kernels then take the ``NR`` rows of ``p`` the residual reads instead of all of
+    ``p``: at 40 design variables ``p`` holds 3036 numbers of which the residual reads 323, and the MX kernels'
+    copies of the whole ``p`` per step made the step Jacobian 1.5x and the reverse product 2.3x the
+    4-variable robot's (1320 steps: 6.0 and 8.7 ms against 3.9 and 3.8 ms)."""
     s = sim.system
     G = step_kernels(s, sim.params)[0]
-    z, par = ca.MX.sym("z", G.size1_in(0)), ca.MX.sym("par", G.size1_in(1))
-    mu = ca.MX.sym("mu", G.size1_in(0), n_seeds)
-    back = ca.jtimes(G(z, par), par, mu, True)
     nx, rows = 4 * s.n_dof + 2, pair_rows(sim)
-    back_p = ca.densify(back[[nx + r for r in rows], :])
-    return ca.Function("ga_pair_vjp", [z, par, mu], [ca.densify(back[:nx, :]), back_p], ["z", "par", "mu"],
-                       ["back_x", "back_p"])
+    try:
+        G, sym = G.expand(), ca.SX
+    except RuntimeError:               # a kernel that does not expand (an external, a solve): the MX graph
+        sym = ca.MX
+    z, par_r = sym.sym("z", G.size1_in(0)), sym.sym("par", nx + len(rows))
+    par = sym.zeros(G.size1_in(1))
+    par[:nx] = par_r[:nx]
+    if rows:
+        par[[nx + r for r in rows]] = par_r[nx:]
+    return z, par_r, G(z, par)
+
+
+def jacobian_kernel(sim) -> ca.Function:
+    """``ga_step_G_jac_z(z, par_r) -> (R_z, R)``: the step Jacobian on the reduced parameters
+    (:func:`reduced_step`), the pattern of the simulator's ``ga_step_G_jac_z``."""
+    z, par_r, R = reduced_step(sim)
+    return ca.Function("ga_step_G_jac_z", [z, par_r], [ca.jacobian(R, z), R], ["z", "par"], ["R_z", "R"])
+
+
+def vjp_kernel(sim, n_seeds: int) -> ca.Function:
+    """``ga_pair_vjp(z, par_r, mu) -> (R_x^T mu, R_p^T mu [rows])`` dense, (4 n + 2, n_seeds) and (len(rows),
+    n_seeds), ``mu`` (n + m, n_seeds): the reverse product of the step residual ``ga_step_G`` in its reduced
+    parameters ``par_r = (q0, v0, acc0, a0, t1, h, p[rows])`` (:func:`reduced_step`; ``kappa`` holds every
+    body's ``Phi``, whose rows off the interface nodes the step residual does not read, so the sweep's work does
+    not grow with the mesh)."""
+    z, par_r, R = reduced_step(sim)
+    mu = type(z).sym("mu", z.numel(), n_seeds)
+    back = ca.jtimes(R, par_r, mu, True)
+    nx = 4 * sim.system.n_dof + 2
+    return ca.Function("ga_pair_vjp", [z, par_r, mu], [ca.densify(back[:nx, :]), ca.densify(back[nx:, :])],
+                       ["z", "par", "mu"], ["back_x", "back_p"])
 
 
 def pair_rows(sim) -> list:
@@ -81,7 +107,7 @@ _SOURCE = r"""
 #define PS_Z ({N} + {M})
 #define PS_NX (4 * {N} + {M})
 #define PS_NP {NP}
-#define PS_NPAR (4 * {N} + 2 + {NP})
+#define PS_NPAR (4 * {N} + 2 + {NR})   /* par_r = (q0, v0, acc0, a0, t1, h, p[rows]) */
 #define PS_NXP (4 * {N} + 2)
 #define PS_NR {NR}
 #define PS_B {B}
@@ -174,7 +200,7 @@ CASADI_SYMBOL_EXPORT int {NAME}(const casadi_real** arg, casadi_real** res, casa
   Jnz = A + nz * nz; Rv = Jnz + jcol[nz]; z = Rv + nz; par = z + nz; g = par + NPAR; back_p = g + NP * B;
   for (i = 0; i < NX * B; ++i) lam[i] = G[PS_S * NX * B + i];
   for (i = 0; i < NP * B; ++i) g[i] = 0;
-  memcpy(par + 4 * n + 2, p, sizeof(casadi_real) * NP);
+  for (i = 0; i < PS_NR; ++i) par[4 * n + 2 + i] = p[ps_rows[i]];
   for (k = PS_S - 1; k >= 0; --k) {     /* the step from x_k to x_{k+1} */
     const casadi_real *x0 = X + k * NX, *x1 = X + (k + 1) * NX, *Gk = G + k * NX * B;
     const casadi_real h = H[k];
@@ -253,7 +279,7 @@ def sweep_function(sim, n_seeds: int, build: bool | None = None):
     s = sim.system
     n_p = s.n_design + s.n_kernel_param
     B = padded_seeds(n_seeds)
-    kernels = [step_kernels(s, sim.params)[1], vjp_kernel(sim, vjp_seeds(B)), coefficient_kernel(sim.params)]
+    kernels = [jacobian_kernel(sim), vjp_kernel(sim, vjp_seeds(B)), coefficient_kernel(sim.params)]
     rows = pair_rows(sim)
     res = codegen.compile_functions(kernels, extra_source=sweep_source(s.n_dof, s.n_con, n_p, B, n_steps, rows),
                                     build=build, max_source_bytes=getattr(sim, "derivative_source_limit", None))
