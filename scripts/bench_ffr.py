@@ -56,6 +56,9 @@
    against one simulation of the same model, wall and CPU, medians of ``--repeat`` new designs, one process.
    The mesh grows with the variables (``n_sub`` 4 per design element) unless ``--gradient-mesh N`` holds it at
    N frame elements per link at every size (e.g. 40: n_sub 20, 4, 2 at 4, 20, 40 variables).
+   ``--gradient-parts N``: that gradient's parts at N variables (the default mesh), CPU ms, medians of 7 calls at
+   one design, against one simulation: the invariants ``kappa(d, beta)``, the seeds, the compiled sweep, the
+   start's adjoint (its static solve included), the invariants' reverse product and the basis adjoint.
 
 Prints a Markdown table per part. ``--small``: h = 2 ms, horizons 0.2 s (a quick look, not the figures).
 """
@@ -115,6 +118,8 @@ def main(argv=None) -> int:
                     "4,20,40: design_elements = n / 2 per link), the KS adjoint only; empty: skip")
     ap.add_argument("--gradient-mesh", type=int, default=0, help="with --gradient-vars: frame elements per link "
                     "at every size (n_sub = mesh / design_elements); 0: n_sub 4 per design element")
+    ap.add_argument("--gradient-parts", type=int, default=0, help="the KS adjoint gradient's parts at this "
+                    "number of design variables (CPU ms); 0: skip")
     args = ap.parse_args(argv)
     from casmbs.design.problem import load_problem_module
 
@@ -135,6 +140,8 @@ def main(argv=None) -> int:
     if args.gradient_vars:
         sizes = [int(n) for n in args.gradient_vars.split(",")]
         _gradient_vars(ffr, common, args.repeat, sizes, args.gradient_mesh)
+    if args.gradient_parts:
+        _gradient_parts(ffr, common, args.gradient_parts)
     if args.skip_table:
         return 0
     summary = []
@@ -430,6 +437,51 @@ def _gradient_vars(ffr, common, repeat, sizes, mesh):
         print(f"| {n_d} | {n_el} | {p.model.n_dof} | {med['sim']:.4f} | {med['grad']:.4f} | "
               f"{med['grad'] / med['sim']:.2f} | {med['sim_cpu']:.4f} | {med['grad_cpu']:.4f} | "
               f"{med['grad_cpu'] / med['sim_cpu']:.2f} | {first:.1f} |", flush=True)
+
+
+
+def _gradient_parts(ffr, common, n_d, calls=7):
+    """``--gradient-parts``: the parts of :func:`casmbs.design.adjoint_ffr.following_gradient` at ``n_d``
+    variables, CPU ms, medians of ``calls`` (module docstring)."""
+    import casadi as ca
+
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.basis_following import FollowingBasis
+
+    p = ffr.build(**dict(common, design_elements=n_d // 2))
+    ev = FollowingBasis(p, "eq22", Aggregation("ks", None))
+    d = _perturbed(element_wise(DESIGNS["T1 EQSL"][1], n_d // 2), 0)
+    ev.values_and_jacobian(d, "discrete_adjoint")          # builds (and compiles) what is built once
+    st = ev._stages[d.tobytes()]
+    pair, sim, X = ev._adjoint_function(st), st.ev.sim, ev.trajectory(d)
+    s, nd, times = sim.system, len(d), {}
+
+    def timed(name, fn):
+        c0 = time.process_time()
+        out = fn()
+        times.setdefault(name, []).append(1e3 * (time.process_time() - c0))
+        return out
+
+    beta = np.asarray(s.basis_params, float).ravel()
+    for _ in range(calls):
+        kappa = timed("kappa(d, beta) and p as a DM",
+                      lambda: ca.DM(np.concatenate([d, pair.kernel_params(d, beta)[0].ravel()])))
+        f, G, f_p = timed("seeds", lambda: pair.adjoint.seeds(X, kappa))
+        lam0, g, _ = timed("sweep (compiled)",
+                           lambda: pair.adjoint.sweep(X, G, pair.adjoint.t1, pair.adjoint.h, kappa))
+        z0 = np.concatenate([s.q_ref, np.zeros(s.n_con)])
+        zs = timed("static start", lambda: np.asarray(sim.static_solver(z0, np.concatenate([[sim.t[0]], d]))).ravel())
+        gbar = timed("start's adjoint", lambda: np.asarray(f_p + g[:, :1]) + np.asarray(
+            pair.initial_adjoint(zs, X[:, 0], kappa, lam0[:, :1])))
+        kb_w = timed("kappa's reverse product", lambda: pair.kappa_vjp(d, beta, gbar[nd:])[1])
+        timed("basis adjoint B^T w", lambda: pair.basis.vjp(s.model, d, kb_w))
+        timed("whole gradient (following_gradient)", lambda: ev.jacobian(d, "discrete_adjoint"))
+        timed("one simulation", lambda: sim.run(d))
+    print(f"| part ({n_d} variables) | CPU (ms) | / simulation |")
+    print("| --- | --- | --- |")
+    sim_ms = float(np.median(times["one simulation"]))
+    for name, v in times.items():
+        print(f"| {name} | {np.median(v):.2f} | {np.median(v) / sim_ms:.2f} |", flush=True)
 
 
 if __name__ == "__main__":

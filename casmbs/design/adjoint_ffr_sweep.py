@@ -13,7 +13,10 @@ per step from ``lam_{n+1}`` (layout.size, B) with the stored states ``x_n``, ``x
 (:func:`casmbs.design.sensitivity_steps.newmark_coefficients`), ``par = (q_n, v_n, acc_n, a_n, t_{n+1}, h, p)``.
 Three compiled kernels in one library with the loop: ``ga_step_G_jac_z`` (the step Jacobian ``R_z``, the
 forward Newton's), ``ga_pair_vjp`` (``R_par^T mu`` for a block of seeds: the reverse product of
-:func:`~casmbs.design.adjoint_ffr.pair_adjoint_step`) and the coefficients. The same arithmetic as the
+:func:`~casmbs.design.adjoint_ffr.pair_adjoint_step`) and the coefficients. The first two take the reduced
+``par_r = (q_n, v_n, acc_n, a_n, t_{n+1}, h, p[rows])``, the rows of ``p`` the residual reads (:func:`pair_rows`,
+gathered once per sweep), and are the MX kernel expanded to SX: at 40 design variables ``p`` holds 3036 numbers
+of which the residual reads 323. The same arithmetic as the
 ``mapaccum`` sweep of :func:`~casmbs.design.adjoint_ffr.pair_adjoint_function`, without the MX virtual machine's
 or the generated loop's copies of the per-step inputs.
 
