@@ -16,7 +16,8 @@ class NumpyFunction:
 
     Each input is taken as its dense column-major values (a numpy array or a ``DM`` of the input's size; a
     sparse input is not supported); each output is scattered from its nonzeros into a dense array (Fortran
-    order, so ``.ravel(order="F")`` is CasADi's ``vec``)."""
+    order, so ``.ravel(order="F")`` is CasADi's ``vec``). One buffer per instance: not for concurrent calls from
+    several threads."""
 
     def __init__(self, fn: ca.Function):
         for i in range(fn.n_in()):
