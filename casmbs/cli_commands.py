@@ -288,7 +288,7 @@ def cmd_solve(args) -> int:
 
 
 def cmd_check_gradients(args) -> int:
-    from .design.gradient_check import check_gradients
+    from .design.sensitivities import check_gradients
 
     _positive("--step", args.step)
     _positive("--tol", args.tol)

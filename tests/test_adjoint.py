@@ -17,8 +17,7 @@ import pytest
 from casmbs.design import adjoint
 from casmbs.design.aggregation import Aggregation
 from casmbs.design.problem import Formulation, load_problem_module
-from casmbs.design.sensitivities import ConstraintSensitivities
-from casmbs.design.gradient_check import central_differences
+from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.design.stress import stress_ratios
 from casmbs.errors import InputError
 

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from casmbs.cli import main
-from casmbs.design import gradient_check
+from casmbs.design import sensitivities
 from casmbs.design.problem import Formulation, load_problem_module
 from casmbs.design.responses import output_histories
-from casmbs.design.gradient_check import check_gradients
+from casmbs.design.sensitivities import check_gradients
 from casmbs.dynamics.simulate import Simulator
 from casmbs.fem.assembly import assemble
 
@@ -65,7 +65,7 @@ def test_a_kink_is_flagged_not_failed(kinked):
 def test_a_wrong_entry_is_named(monkeypatch):
     """A wrong exact entry at a smooth instant fails, and the row names its instant and component."""
     pb, d = kinked_problem()
-    real = gradient_check.evaluator
+    real = sensitivities.evaluator
 
     class Wrong:
         def __init__(self, ev):
@@ -80,7 +80,7 @@ def test_a_wrong_entry_is_named(monkeypatch):
             J[5, 0] *= 1.01                              # t = 0.05 s, the only component
             return c, J
 
-    monkeypatch.setattr(gradient_check, "evaluator", lambda *a, **k: Wrong(real(*a, **k)))   # where it is read
+    monkeypatch.setattr(sensitivities, "evaluator", lambda *a, **k: Wrong(real(*a, **k)))
     rows = check_gradients(pb, "sag", d, step=STEP, tol=TOL)
     bad = [r for r in rows if r["variable"] == pb.design_names[0]]
     assert bad and all(r["max_rel_error"] > 1e-3 and r["worst_instant_s"] == 0.05 and r["worst_component"] == 0
@@ -90,9 +90,9 @@ def test_a_wrong_entry_is_named(monkeypatch):
 
 def test_a_wrong_entry_at_a_kink_fails():
     """Outside the one-sided hull: the kink is no excuse for a wrong gradient."""
-    row = gradient_check._gradient_row("x", "forward", exact=np.array([1.0, 3.0]), central=np.array([1.0, 0.0]),
-                                       forward=np.array([1.0, 1.0]), backward=np.array([1.0, -1.0]), tol=TOL,
-                                       instants=np.array([0.0, 0.1]), per=1)
+    row = sensitivities._gradient_row("x", "forward", exact=np.array([1.0, 3.0]), central=np.array([1.0, 0.0]),
+                                      forward=np.array([1.0, 1.0]), backward=np.array([1.0, -1.0]), tol=TOL,
+                                      instants=np.array([0.0, 0.1]), per=1)
     assert row["max_rel_error"] == 0.0 and [k["instant_s"] for k in row["kinks"]] == [0.1]
     assert row["kink_rel_error"] == pytest.approx(2.0 / 3.0)
 

@@ -14,8 +14,7 @@ import pytest
 from casmbs.design.aggregation import Aggregation
 from casmbs.design.filters import ArcFilter, uniform_arc_filter
 from casmbs.design.problem import MemberFilter
-from casmbs.design.sensitivities import ConstraintSensitivities
-from casmbs.design.gradient_check import central_differences
+from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble
 

@@ -20,8 +20,7 @@ import pytest
 
 from casmbs.design import adjoint
 from casmbs.design.aggregation import Aggregation
-from casmbs.design.sensitivities import ConstraintSensitivities
-from casmbs.design.gradient_check import central_differences
+from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.dynamics import step_kernels
 from casmbs.dynamics.simulate import Simulator
 from casmbs.fem.assembly import assemble

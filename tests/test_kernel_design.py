@@ -18,7 +18,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from casmbs.design.gradient_check import central_differences
+from casmbs.design.sensitivities import central_differences
 from casmbs.dynamics import genalpha, step_kernels
 from casmbs.fem.assembly import assemble
 

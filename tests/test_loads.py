@@ -27,7 +27,7 @@ import pytest
 
 from casmbs.design.problem import DesignProblem, Formulation
 from casmbs.design.responses import simulator_for
-from casmbs.design.gradient_check import check_gradients
+from casmbs.design.sensitivities import check_gradients
 from casmbs.dynamics.simulate import NEWTON_ABSTOL, Simulator
 from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble

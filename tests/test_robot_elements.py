@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casmbs.design.gradient_check import check_gradients
+from casmbs.design.sensitivities import check_gradients
 from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble
 from casmbs.fem.sections import HollowTube, TubeSection

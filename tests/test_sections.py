@@ -216,7 +216,7 @@ def test_tube_with_diameter_and_wall_simulates_and_its_mass_is_the_closed_form(t
 def test_dynamic_sensitivities_in_diameter_and_wall_match_central_differences(tiny):
     """The constraint's exact design derivatives (forward and adjoint) through HollowTube(d, t);
     measured worst relative error 6.2e-9 at this design."""
-    from casmbs.design.gradient_check import check_gradients
+    from casmbs.design.sensitivities import check_gradients
 
     pb = tiny.build()
     rows = check_gradients(pb, "radial", np.array([0.03, 0.0015, 0.02]), step=1e-4)

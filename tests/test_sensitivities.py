@@ -12,9 +12,9 @@ import pytest
 
 from casmbs.errors import InputError
 from casmbs.design.responses import constraint_function, constraint_values
-from casmbs.design.sensitivities import (MODES, ConstraintSensitivities, direct_sensitivity_function, evaluator,
-                                         kkt_check, sensitivities)
-from casmbs.design.gradient_check import central_differences, check_gradients
+from casmbs.design.sensitivities import (MODES, ConstraintSensitivities, central_differences, check_gradients,
+                                          direct_sensitivity_function, evaluator, kkt_check,
+                                          sensitivities)
 
 #: an uneven design: the paper's Table 1 EQSL result for Eq. (22), m
 TABLE1_M = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3

@@ -125,7 +125,7 @@ def test_ramp_drive_law_and_static_start(crank):
 def test_stress_measure_values_per_section_and_its_gradients(crank):
     """stress: 2 values (end sections) per element and instant; combined: 1 + that. Exact gradients
     (direct and adjoint, with the measure's own design derivative) against central differences."""
-    from casmbs.design.gradient_check import check_gradients
+    from casmbs.design.sensitivities import check_gradients
     pb = crank.build(**crank.SMALL)
     n_el = len(pb.model.beams)
     assert pb.measure_size("stress") == 2 * n_el and pb.measure_size("combined") == 2 * n_el + 1

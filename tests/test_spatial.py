@@ -241,8 +241,7 @@ def test_spatial_robot_adjoint_gradient_matches_central_differences():
     simulated constraint values to 1e-6 relative (measured 1.1e-9; the forward recursion agrees with
     the adjoint to 6e-14, not run here for time)."""
     from casmbs.design.problem import load_problem_module
-    from casmbs.design.sensitivities import ConstraintSensitivities
-    from casmbs.design.gradient_check import central_differences
+    from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 
     from conftest import ROOT
 

@@ -254,7 +254,7 @@ def test_spatial_robot_stress_gradients_match_central_differences(spatial_robot)
     """The ``stress`` formulation of the spatial robot (SMALL): forward, adjoint and discrete adjoint
     against central differences (step 1e-5 relative). Measured: 1.8e-7 (d1), 3.7e-7 (d2) relative in every
     mode, 30 s on a loaded machine."""
-    from casmbs.design.gradient_check import check_gradients
+    from casmbs.design.sensitivities import check_gradients
 
     pb = spatial_robot.build(**spatial_robot.SMALL)
     for row in check_gradients(pb, "stress", pb.design0, step=1e-5):

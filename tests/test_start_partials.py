@@ -87,8 +87,7 @@ def test_gradients_through_the_transposed_start(robot, monkeypatch):
     from casmbs import codegen
     from casmbs.design import checkpointed_adjoint as cka, checkpointing as ck
     from casmbs.design.aggregation import Aggregation
-    from casmbs.design.sensitivities import ConstraintSensitivities
-    from casmbs.design.gradient_check import central_differences
+    from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
     if codegen.compiler() is None or codegen.env_compile_option() is False:
         pytest.skip("the compiled adjoint sweep needs a C compiler (none found, or CASMBS_COMPILE=0)")
     pb = robot.build(**robot.SMALL)

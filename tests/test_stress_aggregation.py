@@ -13,8 +13,7 @@ import pytest
 
 from casmbs.design.aggregation import Aggregation, aggregated, bound_gap
 from casmbs.design.problem import Formulation
-from casmbs.design.sensitivities import ConstraintSensitivities
-from casmbs.design.gradient_check import central_differences
+from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.design.stress import shear_ratios, stress_ratios
 from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble
