@@ -1,6 +1,6 @@
 """Command-line interface: the one place that prints and sets exit codes.
 
-    casmbs simulate PROBLEM [--design d1=45.4,d2=38.2,...|45.4,38.2,...] [--set key=value ...] --out DIR
+    casmbs simulate PROBLEM [--design NAME=VALUE,...|VALUE,...] [--set key=value ...] --out DIR
     casmbs solve PROBLEM --formulation F --method M [--solver-option k=v ...] --out DIR
     casmbs check-gradients PROBLEM --formulation F [--design ...]
     casmbs report --out DIR [--reuse] [--small] [--no-checks] [--formalism nonlinear|ffr|both]
@@ -44,8 +44,8 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a PARAMS entry")
         p.add_argument("--small", action="store_true", help="apply the problem's SMALL overrides first")
         if design:
-            p.add_argument("--design", help="design in each variable's unit: name=value,... (e.g. d1=45.4,d2=38.2 on the robot) "
-                                            "or values in the declared order")
+            p.add_argument("--design", metavar="NAME=VALUE,...", help="design in each variable's unit: the problem's "
+                                            "design-variable names with values, or values in the declared order")
 
     p = sub.add_parser("simulate", help="simulate one design, write histories, plots and summary.json")
     common(p)

@@ -127,8 +127,8 @@ def _holding(args, out: Path):
 def _parse_design(text, problem, start: bool = False) -> np.ndarray:
     """--design, each value in its variable's unit, as SI design vector.
 
-    ``d1=45.4,d2=38.2`` by name (a variable not named keeps its start value) or
-    ``45.4,38.2,...`` positional in the declared order. ``start``: an optimizer's
+    ``NAME=VALUE,...`` by the problem's variable names (a variable not named keeps its start value) or
+    ``VALUE,...`` positional in the declared order. ``start``: an optimizer's
     start, inside the bounds. Every beam's section is checked at the design.
     """
     if text is None:

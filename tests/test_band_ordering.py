@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _scipy_order(row, col, n):
-    sp = pytest.importorskip("scipy.sparse")
+    import scipy.sparse as sp          # a base dependency: the reference order, never skipped
     from scipy.sparse.csgraph import reverse_cuthill_mckee
     A = sp.csr_matrix((np.ones(len(row)), (row, col)), shape=(n, n))
     return reverse_cuthill_mckee(sp.csr_matrix(A + A.T), symmetric_mode=True)

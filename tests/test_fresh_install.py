@@ -44,7 +44,7 @@ def _third_party_imports(folder: Path, skip: str | None = None) -> dict:
 
 
 def _base_dependencies() -> set:
-    tomllib = pytest.importorskip("tomllib")
+    tomllib = pytest.importorskip("tomllib", reason="tomllib is in the standard library from Python 3.11 (casmbs supports 3.10)")
     deps = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["dependencies"]
     return {d.split(">")[0].split("=")[0].split("<")[0].split("[")[0].strip().lower() for d in deps}
 
@@ -58,7 +58,7 @@ def test_every_import_outside_the_study_package_is_a_base_dependency():
 
 
 def test_an_optional_import_is_in_its_extra_and_in_its_one_file():
-    tomllib = pytest.importorskip("tomllib")
+    tomllib = pytest.importorskip("tomllib", reason="tomllib is in the standard library from Python 3.11 (casmbs supports 3.10)")
     extras = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
     for module, (extra, only_file) in OPTIONAL.items():
         assert any(d.startswith(DISTRIBUTION.get(module, module)) for d in extras[extra]), (module, extra)
