@@ -75,6 +75,8 @@ from pathlib import Path
 
 import numpy as np
 
+from exudyn_setup import quiet_settings
+
 ROOT = Path(__file__).resolve().parents[1]
 for _p in (ROOT, ROOT / "scripts"):
     if str(_p) not in sys.path:
@@ -297,22 +299,8 @@ def simulate_exudyn_ffr(links: list, h: float = 5e-4, t_end: float = 0.66, rho_i
 
 
 def _settings(exu, tmp: str, h: float):
-    ss = exu.SimulationSettings()
-    sol = ss.solution
-    sol.file.write = False
-    sol.file.writeFooter = False
-    sol.file.name = os.path.join(tmp, "coordinatesSolution.txt")
-    sol.solverInformationFileName = os.path.join(tmp, "solverInformation.txt")
-    sol.restart.write = False
-    sol.restart.name = os.path.join(tmp, "restart.txt")
-    sol.sensors.writePeriod = h
-    ss.show.computationTime = False
-    ss.show.statistics = False
-    ss.timeIntegration.verboseMode = 1     # into the temporary log (_quiet): a failure reports Newton's messages
-    ss.timeIntegration.verboseModeFile = 0
-    ss.staticSolver.verboseMode = 1
-    ss.staticSolver.verboseModeFile = 0
-    return ss
+    # verbose 1 goes into the temporary log (_quiet): a failure reports Newton's messages
+    return quiet_settings(exu, tmp, h, verbose=1)
 
 
 def _quiet(exu, tmp: str, run, what: str) -> None:

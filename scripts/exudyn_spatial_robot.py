@@ -57,13 +57,14 @@ from __future__ import annotations
 
 import argparse
 import math
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+from exudyn_setup import quiet_settings
 
 L_LINK = 0.6
 E, NU, RHO, INNER_RATIO = 72e9, 0.3, 2700.0, 0.8
@@ -158,20 +159,8 @@ def frame_of(axis) -> np.ndarray:
 
 
 def _settings(exu, workdir: str, h: float):
-    ss = exu.SimulationSettings()
-    sol = ss.solution
-    sol.file.write = False
-    sol.file.writeFooter = False
-    sol.file.name = os.path.join(workdir, "coordinatesSolution.txt")
-    sol.restart.write = False
-    sol.restart.name = os.path.join(workdir, "restart.txt")
-    sol.solverInformationFileName = os.path.join(workdir, "solverInformation.txt")
-    sol.sensors.writePeriod = h
+    ss = quiet_settings(exu, workdir, h)
     ss.parallel.numberOfThreads = 1
-    ss.show.computationTime = False
-    ss.show.statistics = False
-    ss.timeIntegration.verboseMode = 0
-    ss.staticSolver.verboseMode = 0
     return ss
 
 

@@ -93,3 +93,16 @@ def robot_file() -> Path:
 def small(robot):
     """The robot problem's SMALL variant, built once per test module."""
     return robot.build(**robot.SMALL)
+
+
+def empty_compile_cache(tmp_path_factory, cflags: str | None = None):
+    """A module fixture's body: a new, empty compile cache (``CASMBS_CACHE``), compiling as by default (no
+    ``CASMBS_COMPILE``, no ``CC``), with ``CASMBS_CFLAGS=cflags`` when given; yields the folder."""
+    folder = tmp_path_factory.mktemp("casmbs_cache")
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CASMBS_CACHE", str(folder))
+        if cflags is not None:
+            mp.setenv("CASMBS_CFLAGS", cflags)
+        mp.delenv("CASMBS_COMPILE", raising=False)
+        mp.delenv("CC", raising=False)
+        yield folder

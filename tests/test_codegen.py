@@ -13,6 +13,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from conftest import empty_compile_cache
+
 from casmbs import codegen
 from casmbs.fem.assembly import assemble
 from casmbs.errors import InputError, StepConvergenceError
@@ -38,12 +40,7 @@ def probe_function() -> ca.Function:
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     """One compile cache for the module (CASMBS_CACHE), empty at its start."""
-    folder = tmp_path_factory.mktemp("casmbs_cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("CASMBS_CACHE", str(folder))
-        mp.delenv("CASMBS_COMPILE", raising=False)
-        mp.delenv("CC", raising=False)
-        yield folder
+    yield from empty_compile_cache(tmp_path_factory)
 
 
 def test_compiled_function_equals_casadi_and_second_build_hits_the_cache(tmp_path):

@@ -17,6 +17,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from conftest import empty_compile_cache
+
 from casmbs import codegen
 from casmbs.dynamics import chord_stepper, simulate_build
 from casmbs.dynamics.simulate import Simulator, uniform_grid
@@ -46,13 +48,7 @@ def _has_symbol(library: str, name: str) -> bool:
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
     """One compile cache for the module, empty at its start, -O0."""
-    folder = tmp_path_factory.mktemp("casmbs_cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("CASMBS_CACHE", str(folder))
-        mp.setenv("CASMBS_CFLAGS", "-O0")
-        mp.delenv("CASMBS_COMPILE", raising=False)
-        mp.delenv("CC", raising=False)
-        yield folder
+    yield from empty_compile_cache(tmp_path_factory, "-O0")
 
 
 @pytest.fixture

@@ -16,19 +16,14 @@ from casmbs.errors import InputError
 from casmbs.fem.assembly import assemble
 from casmbs.dynamics import chord_stepper
 from casmbs.dynamics.simulate import NEWTON_STEPTOL, Simulator
+from conftest import empty_compile_cache
 
 DESIGN = np.array([45.40, 32.76, 37.99, 26.83]) * 1e-3    # m, paper Table 1 (EQSL)
 
 
 @pytest.fixture(scope="module")
 def cache(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("casmbs_cache")
-    with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("CASMBS_CACHE", str(folder))
-        mp.setenv("CASMBS_CFLAGS", "-O0")
-        mp.delenv("CASMBS_COMPILE", raising=False)
-        mp.delenv("CC", raising=False)
-        yield folder
+    yield from empty_compile_cache(tmp_path_factory, "-O0")
 
 
 def _sims(pb, **kw):
