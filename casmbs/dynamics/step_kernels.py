@@ -204,11 +204,9 @@ def kernel_design_size(system, parametric: bool) -> int:
     return system.n_design + (system.n_kernel_param if parametric else 0)
 
 
-def rest_kernel(system, parametric: bool = False) -> tuple:
-    """Everything but the beams, SX, in ``w = (q1, v1, acc1, t1, d)`` and ``mu1``, two functions:
-    ``-> (r_rest, Phi_q^T mu1, Phi)`` and ``-> (dr_rest/dw, d(Phi_q^T mu1)/d(q1, mu1, t1), dPhi/d(q1, t1))``.
-    ``parametric``: ``d = (design, kappa)`` with the FFR bodies' invariants ``kappa`` an input (one graph for
-    every basis, and the invariants computed once per simulation, not at each evaluation)."""
+def _rest_symbols(system, parametric: bool) -> tuple:
+    """``(q1, v1, acc1, mu1, t1, d, r_rest)``: the symbols of :func:`rest_kernel` and
+    :func:`rest_tangent_kernel` and everything-but-the-beams' residual in them."""
     n, m, nd = system.n_dof, system.n_con, kernel_design_size(system, parametric)
     q, v, acc = ca.SX.sym("q1", n), ca.SX.sym("v1", n), ca.SX.sym("acc1", n)
     mu, t, d = ca.SX.sym("mu1", m), ca.SX.sym("t1"), ca.SX.sym("d", nd)
@@ -216,6 +214,15 @@ def rest_kernel(system, parametric: bool = False) -> tuple:
         r = system.residual_rest_k(q, v, acc, t, d[:system.n_design], d[system.n_design:])
     else:
         r = system.residual_rest(q, v, acc, t, d)
+    return q, v, acc, mu, t, d, r
+
+
+def rest_kernel(system, parametric: bool = False) -> tuple:
+    """Everything but the beams, SX, in ``w = (q1, v1, acc1, t1, d)`` and ``mu1``, two functions:
+    ``-> (r_rest, Phi_q^T mu1, Phi)`` and ``-> (dr_rest/dw, d(Phi_q^T mu1)/d(q1, mu1, t1), dPhi/d(q1, t1))``.
+    ``parametric``: ``d = (design, kappa)`` with the FFR bodies' invariants ``kappa`` an input (one graph for
+    every basis, and the invariants computed once per simulation, not at each evaluation)."""
+    q, v, acc, mu, t, d, r = _rest_symbols(system, parametric)
     Jq = system.phi_q(q, t)
     c = Jq.T @ mu
     phi = system.phi(q, t)
@@ -230,13 +237,7 @@ def rest_tangent_kernel(system, parametric: bool = False) -> ca.Function:
     dPhi/dq1)``: the partials of :func:`rest_kernel` that the Newton matrix ``R_z`` needs, without the
     columns in ``(t1, d)`` (with FFR bodies ``d`` holds their invariants: a third of the full Jacobian's
     instructions on the robot, and ``R_z`` is evaluated at every step of the adjoint sweep)."""
-    n, m, nd = system.n_dof, system.n_con, kernel_design_size(system, parametric)
-    q, v, acc = ca.SX.sym("q1", n), ca.SX.sym("v1", n), ca.SX.sym("acc1", n)
-    mu, t, d = ca.SX.sym("mu1", m), ca.SX.sym("t1"), ca.SX.sym("d", nd)
-    if parametric and system.n_kernel_param:
-        r = system.residual_rest_k(q, v, acc, t, d[:system.n_design], d[system.n_design:])
-    else:
-        r = system.residual_rest(q, v, acc, t, d)
+    q, v, acc, mu, t, d, r = _rest_symbols(system, parametric)
     Jq = system.phi_q(q, t)
     return ca.Function("ga_step_rest_z", [q, v, acc, mu, t, d],
                        [ca.jacobian(r, ca.vertcat(q, v, acc)), ca.jacobian(Jq.T @ mu, ca.vertcat(q, mu)),

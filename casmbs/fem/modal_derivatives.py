@@ -13,6 +13,14 @@ from . import modal_reduction as mr
 _J = np.array([[0.0, -1.0], [1.0, 0.0]])
 
 
+def _mode_dofs(mesh, basis, free) -> tuple:
+    """(the dofs of the normal modes, the boundary dofs of the static modes: none in the ``modal`` basis)."""
+    if basis.reduction == "modal":
+        return free, []
+    B = mesh.boundary_dofs()
+    return [j for j in free if j not in B], B
+
+
 def basis_derivative(mesh: mr.BodyMesh, K: np.ndarray, M: np.ndarray, dK: np.ndarray, dM: np.ndarray,
                      basis: mr.Basis) -> np.ndarray:
     r"""``dPhi`` (n_dof, n_q): the exact derivative of :func:`reduction_basis` along ``(dK, dM)``.
@@ -28,16 +36,13 @@ def basis_derivative(mesh: mr.BodyMesh, K: np.ndarray, M: np.ndarray, dK: np.nda
     (the sign convention of :func:`casmbs.fem.modal_reduction.eig` is locally constant)."""
     free = mesh.free_dofs()
     dPhi = np.zeros_like(basis.Phi)
-    if basis.reduction == "modal":
-        modes_dofs, nB = free, 0
-    else:
-        B = mesh.boundary_dofs()
-        modes_dofs, nB = [j for j in free if j not in B], len(B)
-        if nB:
-            KII = K[np.ix_(modes_dofs, modes_dofs)]
-            Psi = basis.Phi[np.ix_(modes_dofs, range(nB))]
-            dPhi[np.ix_(modes_dofs, range(nB))] = -np.linalg.solve(
-                KII, dK[np.ix_(modes_dofs, B)] + dK[np.ix_(modes_dofs, modes_dofs)] @ Psi)
+    modes_dofs, B = _mode_dofs(mesh, basis, free)
+    nB = len(B)
+    if nB:
+        KII = K[np.ix_(modes_dofs, modes_dofs)]
+        Psi = basis.Phi[np.ix_(modes_dofs, range(nB))]
+        dPhi[np.ix_(modes_dofs, range(nB))] = -np.linalg.solve(
+            KII, dK[np.ix_(modes_dofs, B)] + dK[np.ix_(modes_dofs, modes_dofs)] @ Psi)
     ix = np.ix_(modes_dofs, modes_dofs)
     Kr, Mr, dKr, dMr = K[ix], M[ix], dK[ix], dM[ix]
     for j in range(nB, basis.Phi.shape[1]):
@@ -62,16 +67,13 @@ def basis_derivative_adjoint(mesh: mr.BodyMesh, K: np.ndarray, M: np.ndarray, ba
     """
     n, free = mesh.n_dof, mesh.free_dofs()
     K_bar, M_bar = np.zeros((n, n)), np.zeros((n, n))
-    if basis.reduction == "modal":
-        modes_dofs, nB = free, 0
-    else:
-        B = mesh.boundary_dofs()
-        modes_dofs, nB = [j for j in free if j not in B], len(B)
-        if nB:
-            W = np.linalg.solve(K[np.ix_(modes_dofs, modes_dofs)], Phi_bar[np.ix_(modes_dofs, range(nB))])
-            Psi = basis.Phi[np.ix_(modes_dofs, range(nB))]
-            K_bar[np.ix_(modes_dofs, B)] -= W
-            K_bar[np.ix_(modes_dofs, modes_dofs)] -= W @ Psi.T
+    modes_dofs, B = _mode_dofs(mesh, basis, free)
+    nB = len(B)
+    if nB:
+        W = np.linalg.solve(K[np.ix_(modes_dofs, modes_dofs)], Phi_bar[np.ix_(modes_dofs, range(nB))])
+        Psi = basis.Phi[np.ix_(modes_dofs, range(nB))]
+        K_bar[np.ix_(modes_dofs, B)] -= W
+        K_bar[np.ix_(modes_dofs, modes_dofs)] -= W @ Psi.T
     ix = np.ix_(modes_dofs, modes_dofs)
     Kr, Mr = K[ix], M[ix]
     for j in range(nB, basis.Phi.shape[1]):
