@@ -184,7 +184,7 @@ def profile(problem, system, grid, design, repeat: int) -> None:
         best = None
         for _ in range(repeat):
             c0 = time.process_time()
-            _, status, st = sim._chord.run(x0, sim.t[1:], np.diff(sim.t), design)
+            _, status, st = sim._chord.run(x0, sim.t[1:], np.diff(sim.t), sim.kernel_design(np.asarray(design, float)))
             c = time.process_time() - c0
             if best is None or c < best[0]:
                 best = (c, st)

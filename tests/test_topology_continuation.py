@@ -13,8 +13,8 @@ import pytest
 
 from casmbs.design import topology
 from casmbs.design.problem import load_problem_module
-from casmbs.design.topology_continuation import (Continuation, ProjectedDensities, continuation_loop, grey_share,
-                                                 stage_move)
+from casmbs.design.topology_continuation import (Continuation, ProjectedDensities, TopologyNLP, continuation_loop,
+                                                 grey_share, stage_move)
 from casmbs.errors import InputError
 from casmbs.fem import mesh2d
 from casmbs.optim.mma import mma
@@ -146,3 +146,22 @@ def test_a_stage_whose_start_does_not_simulate_keeps_the_previous_beta_and_desig
     assert [s["beta"] for s in res["stages"]] == [1.0, 2.0, 4.0, 8.0]
     assert res["status"] == "Simulation_Failed" and nlp.map.beta == 4.0
     assert np.isfinite(nlp.ratio(res["x"])[0]) and res["mass"] == res["stages"][2]["mass"]
+
+
+def test_an_adjoint_that_fails_ends_the_continuation_as_data(monkeypatch):
+    """The 100 x 20 run stopped at beta 2 when the KS adjoint raised "Evaluation failed": an exception
+    the continuation did not catch, which lost the run. Now the gradient is NaN, MMA stops with
+    ``Simulation_Failed`` and its last iterate, and the loop returns it."""
+    mod = load_problem_module(str(ROBOT))
+    problem = mod.build(**{**mod.SMALL, "density_map": "outside"})
+    nlp = TopologyNLP(problem, "eq22", 100.0)
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("Evaluation failed")
+
+    monkeypatch.setattr(nlp.ev, "jacobian", failing)
+    assert np.isnan(nlp.jac_g(problem.design0)).all()
+    res = continuation_loop(nlp, mma, Continuation(1.0, 2.0, 2.0, 2, 2), problem.design0, problem.lower,
+                            problem.upper, {"move": 0.1})
+    assert res["status"] == "Simulation_Failed" and res["iterations"] == 0
+    assert res["mass"] == pytest.approx(nlp.mass(problem.design0))

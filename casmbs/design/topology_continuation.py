@@ -205,7 +205,13 @@ class TopologyNLP:
             return np.where(r > 0, np.log(np.abs(r)), np.nan)
 
     def jac_g(self, x) -> np.ndarray:
-        J = self.ev.jacobian(self.map.physical(x), "discrete_adjoint") / self.limit       # (1, n)
+        """The constraint's gradient (1, n); NaN where the adjoint failed (the driver then stops with
+        ``Simulation_Failed`` and its last iterate, and the continuation returns it as data)."""
+        try:
+            J = self.ev.jacobian(self.map.physical(x), "discrete_adjoint") / self.limit   # (1, n)
+        except RuntimeError as exc:
+            log.warning("topology: adjoint gradient failed: %s", exc)
+            return np.full((1, np.size(x)), np.nan)
         if self.constraint == "log":
             J = J / self.ratio(x)[:, None]
         return np.vstack([self.map.chain(x, row) for row in J])
