@@ -36,7 +36,8 @@ machine. ``--policy both`` runs the mesh line under the chord stepper's rules be
 (into ``$CASMBS_CACHE/profile``) and prints, per simulation, the CPU of the Jacobian refreshes, the residual
 evaluations, the LU factorizations, the solves and the rest of the C loop (its timers cost about 1 us per
 call: compare the parts, not the totals, with the runs above), and the initial state's CPU (the static
-equilibrium and the consistent accelerations, in the CasADi VM), medians of ``--repeat`` runs.
+equilibrium and the consistent accelerations: as the chord stepper's runs take it, by the compiled kernels,
+``Simulator._chord_initial_state``, and in brackets the CasADi VM's ``initial_state``), medians of ``--repeat`` runs.
 """
 from __future__ import annotations
 
@@ -210,15 +211,20 @@ def profile_run(label: str, system, pb, grid, repeat: int) -> None:
     finally:
         for k, v in saved.items():
             os.environ.pop(k, None) if v is None else os.environ.__setitem__(k, v)
-    x0 = np.asarray(sim.initial_state(pb.design0)).ravel()
-    runs, init = [], []
+    d = np.asarray(pb.design0, dtype=float)
+    F, kd = sim.force_scale(d), sim.kernel_design(d)
+    x0 = sim._chord_initial_state(d, F, kd)
+    runs, init, init_vm = [], [], []
     for _ in range(repeat):
         c0 = time.process_time()
-        sim.initial_state(pb.design0)
+        sim._chord_initial_state(d, F, kd)
         c1 = time.process_time()
-        _, status, st = sim._chord.run(x0, sim.t[1:], np.diff(sim.t), pb.design0)
-        runs.append((time.process_time() - c1, st))
+        _, status, st = sim._chord.run(x0, sim.t[1:], np.diff(sim.t), kd, F)
+        c2 = time.process_time()
+        sim.initial_state(d)
+        runs.append((c2 - c1, st))
         init.append(c1 - c0)
+        init_vm.append(time.process_time() - c2)
     runs.sort(key=lambda r: r[0])
     c, st = runs[len(runs) // 2]
     prof, nJ, nR, nit = st["profile_cpu_s"], st["jacobian_evaluations"], st["residual_evaluations"], st["newton_iterations"]
@@ -228,7 +234,8 @@ def profile_run(label: str, system, pb, grid, repeat: int) -> None:
           f"residual {nR} x {us(prof['residual'], nR):.2f} us = {prof['residual'] * 1e3:.1f} ms, "
           f"LU {nJ} x {us(prof['lu'], nJ):.1f} us, solves {nit} x {us(prof['solves'], nit):.2f} us = "
           f"{prof['solves'] * 1e3:.1f} ms, rest {(c - sum(prof.values())) * 1e3:.1f} ms; "
-          f"initial state {statistics.median(init) * 1e3:.1f} ms", flush=True)
+          f"initial state {statistics.median(init) * 1e3:.2f} ms (in the CasADi VM {statistics.median(init_vm) * 1e3:.2f})",
+          flush=True)
 
 
 def profile(only: str, t_end: float, repeat: int, n_subs) -> None:

@@ -252,3 +252,110 @@ def test_the_lookahead_is_chosen_by_the_kernels_cost_ratio(small):
     assert spatial > chord_stepper.LOOKAHEAD_MIN_COST_RATIO, spatial
     assert chord_stepper.refresh_lookahead(G3, J3) == chord_stepper.REFRESH_LOOKAHEAD
     assert chord_stepper.refresh_lookahead(G, J) == -1.0
+
+
+# -- the start of a chord run on the compiled kernels (ChordStepper.static, .accelerations) -------------------
+
+def _static_args(sim, d):
+    from casmbs.dynamics import simulate
+    s = sim.system
+    return (np.concatenate([s.q_ref, np.zeros(s.n_con)]), sim.t[0], sim.kernel_design(d), sim.force_scale(d),
+            simulate.STATIC_STEPTOL, simulate.STATIC_ABSTOL, simulate.STATIC_CHECK_TOL,
+            simulate.STATIC_ROUNDOFF_FACTOR * np.finfo(float).eps, simulate.STATIC_MAX_ITER)
+
+
+def _vm_static(sim, d):
+    s = sim.system
+    z = np.asarray(sim.static_solver(np.concatenate([s.q_ref, np.zeros(s.n_con)]),
+                                     np.concatenate([[sim.t[0]], d]))).ravel()
+    return z[:s.n_dof], z[s.n_dof:]
+
+
+def test_the_compiled_static_start_equals_the_static_newton(small):
+    """ChordStepper.static (the step kernels at q0 = q1, v0 = acc0 = a0 = 0: the static residual) reaches the
+    static_solver's equilibrium (the model's SX Newton in the CasADi VM) from the same start, to round-off:
+    measured 2e-16 m in q and 7e-15 relative in lam (the robot; SMALL: two Jacobians, six residuals)."""
+    pb, sims = small
+    sim = sims["chord"]
+    q_vm, lam_vm = _vm_static(sim, DESIGN)
+    q, lam, status, st = sim._chord.static(*_static_args(sim, DESIGN))
+    assert status == 0 and st["jacobian_evaluations"] <= 2, (status, st)
+    assert np.abs(q_vm - sim.system.q_ref).max() > 1e-6             # gravity has bent the arm: a real solve
+    assert np.abs(q - q_vm).max() < 1e-14
+    assert np.abs(lam - lam_vm).max() < 1e-12 * np.abs(lam_vm).max()
+
+
+def _kkt(system, q, t0, d):
+    """The consistent accelerations' KKT matrix and right-hand side at rest (v = 0) from the model's SX
+    functions, numbers: [M, Phi_q^T; Phi_q, 0], [-r(q, 0, 0, t0, d); -Phi_tt]."""
+    import casadi as ca
+    s, n, m = system, system.n_dof, system.n_con
+    qs, ts, ds = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("d", s.n_design)
+    K = ca.blockcat([[s.mass_matrix(qs, ds), s.phi_q(qs, ts).T], [s.phi_q(qs, ts), ca.SX.zeros(m, m)]])
+    b = ca.vertcat(-s.residual(qs, ca.SX.zeros(n), ca.SX.zeros(n), ts, ds), -s.phi_tt(qs, ts))
+    K, b = ca.Function("kkt", [qs, ts, ds], [K, b])(q, t0, d)
+    return K.full(), b.full().ravel()
+
+
+@pytest.mark.parametrize("t0", [0.0, 0.3])
+def test_the_compiled_accelerations_at_rest_solve_the_kkt_system(small, t0):
+    """ChordStepper.accelerations (the residual kernel's force rows and its Jacobian at a step of 1e-30 s, whose
+    force rows are c_m M to round-off) against LAPACK's solve of the KKT system from the model's SX functions:
+    at q_ref, out of equilibrium (accelerations of the order of g), at the start and in the drive's motion
+    (Phi_tt != 0). Measured 1e-13 relative in acc, 4e-15 in lam; initial_acceleration's symbolic solve is
+    1.3e-11 and 2e-13 from LAPACK's (the KKT's condition number 3.4e4), so it is held to 1e-10 only."""
+    pb, sims = small
+    sim = sims["chord"]
+    q, n = sim.system.q_ref, sim.system.n_dof
+    b2 = np.asarray(sim._constraint_rhs_at_rest(q, t0)).ravel()
+    acc, lam, status = sim._chord.accelerations(q, t0, sim.kernel_design(DESIGN), b2)
+    K, b = _kkt(sim.system, q, t0, DESIGN)
+    x = np.linalg.solve(K, b)
+    assert status == 0
+    assert np.abs(x[:n]).max() > 1.0 and (t0 == 0.0 or np.abs(b2).max() > 1e-3), (x, b2)
+    np.testing.assert_allclose(b2, b[n:], rtol=0, atol=1e-14)
+    assert np.abs(acc - x[:n]).max() < 1e-12 * np.abs(x[:n]).max()
+    assert np.abs(lam - x[n:]).max() < 1e-12 * np.abs(x[n:]).max()
+    acc_vm, lam_vm = (np.asarray(a).ravel() for a in sim.initial_acceleration(q, np.zeros(n), t0, DESIGN))
+    assert np.abs(acc - acc_vm).max() < 1e-10 * np.abs(x[:n]).max()
+    assert np.abs(lam - lam_vm).max() < 1e-10 * np.abs(x[n:]).max()
+
+
+def test_the_chord_run_starts_from_the_initial_state(small):
+    """The chord run's x0 (Simulator._chord_initial_state: the static start and its accelerations on the
+    compiled kernels) is initial_state's (the VM's) to round-off, and so is the run from it: the static start's
+    accelerations are the round-off of its residual (a few 1e-8 m/s^2 apart between the two solves), which the
+    run carries to 1e-14 m (measured: the robot, 0.2 s, 6.1e-14 m; its 3-D twin 1.4e-14 m). The multipliers
+    are the accelerations' solve's: initial_acceleration's symbolic solve is 1e-11..1e-10 relative from
+    LAPACK's, which the compiled one follows to 1e-13 (the test above)."""
+    pb, sims = small
+    sim = sims["chord"]
+    F, kd = sim.force_scale(DESIGN), sim.kernel_design(DESIGN)
+    x_vm, x_c = np.asarray(sim.initial_state(DESIGN)).ravel(), sim._chord_initial_state(DESIGN, F, kd)
+    sl = sim.layout.slices()
+    assert np.abs(x_c[sl["q"]] - x_vm[sl["q"]]).max() < 1e-14
+    assert np.abs(x_c[sl["mu"]] - x_vm[sl["mu"]]).max() < 1e-9 * np.abs(x_vm[sl["mu"]]).max()
+    assert np.abs(x_c[sl["acc"]] - x_vm[sl["acc"]]).max() < 1e-6
+    runs = [sim._chord.run(x, sim.t[1:], np.diff(sim.t), kd, F) for x in (x_vm, x_c)]
+    assert runs[0][1] == runs[1][1] == 0
+    n = sim.system.n_dof
+    assert np.abs(runs[0][0][:, :n] - runs[1][0][:, :n]).max() < 1e-12
+
+
+def test_a_failed_compiled_static_start_falls_back_to_the_vm(small, monkeypatch):
+    """One Newton iteration never passes the increment test (status 1): the VM's initial_state decides."""
+    from casmbs.dynamics import simulate
+    pb, sims = small
+    sim = sims["chord"]
+    monkeypatch.setattr(simulate, "STATIC_MAX_ITER", 1)
+    assert sim._chord.static(*_static_args(sim, DESIGN))[2] == 1
+    x0 = sim._chord_initial_state(DESIGN, sim.force_scale(DESIGN), sim.kernel_design(DESIGN))
+    np.testing.assert_array_equal(x0, np.asarray(sim.initial_state(DESIGN)).ravel())
+    assert sim.run(DESIGN).stats["stepper"] == "chord"
+
+
+def test_a_reference_start_keeps_the_initial_state(robot, cache):
+    pb = robot.build(**{**robot.SMALL, "start": "reference"})
+    sim = Simulator(assemble(pb.model), pb.time_grid(0.02), pb.rho_inf, pb.start, compile=True)
+    x0 = sim._chord_initial_state(DESIGN, sim.force_scale(DESIGN), sim.kernel_design(DESIGN))
+    np.testing.assert_array_equal(x0, np.asarray(sim.initial_state(DESIGN)).ravel())

@@ -97,6 +97,19 @@ ROUNDOFF_FACTOR = 4.0
 REORDER_MIN = 16
 
 DRIVER_NAME = "casmbs_chord_run"
+#: the static equilibrium on the step kernels (:meth:`ChordStepper.static`), in the same library
+STATIC_NAME = "casmbs_chord_static"
+#: ``c = beta h_s^2`` [s^2] of the step at which the static equilibrium is solved (:meth:`ChordStepper.static`):
+#: its Jacobian is ``c K + gamma h_s C + (1 - alpha_m) / (1 - alpha_f) M`` (force rows), so the inertia and
+#: damping it keeps beside the stiffness are ``1 / (c omega^2)`` and ``gamma / (beta h_s omega^2)`` of it: they
+#: slow the contraction only (the residual there is the static one exactly), below 1e-6 for omega >= 1 rad/s
+STATIC_BETA_H2 = 1e6
+#: the consistent accelerations on the step kernels (:meth:`ChordStepper.accelerations`), in the same library
+ACCELERATIONS_NAME = "casmbs_chord_accelerations"
+#: ``h_t`` [s] of the step whose Jacobian is the mass matrix there: its force rows ``beta h_t^2 K + gamma h_t C +
+#: (1 - alpha_m) / (1 - alpha_f) M``, where ``beta h_t^2 K`` (1e-60 K) and ``gamma h_t C`` (1e-30 C) are below
+#: the round-off of ``M`` for any ``K / M < 1e44 s^-2`` and ``C / M < 1e14 s^-1``
+MASS_STEP = 1e-30
 
 # The driver is appended to the generated C of the kernels; {G} and {J} are their names.
 _SOURCE = r"""
@@ -314,6 +327,136 @@ done:
   free(arg); free(res); free(iw); free(w); free(z); free(piv);
   return (int) status;
 }
+
+/* The static equilibrium on the same kernels (ChordStepper.static): z = (q, mu) solves G(z, par) = 0 with
+   par = (q, 0, 0, 0, t0, hs, d), the position input q0 set to the iterate's q before every evaluation, so that
+   v1 = acc1 = 0 exactly and G = [c r(q, 0, 0, t0, d) + Phi_q^T mu; Phi(q, t0)], c = beta hs^2 (mu = c lam).
+   Newton with the Jacobian kept while the increments contract by REFRESH_RATIO (its inertia and damping terms,
+   M / c and gamma hs C / c against K, only slow the contraction: the root is the static one). z: in, the start;
+   out, the solution. tol = (steptol, abstol, refresh ratio, force scale F, c eps, check_tol); the tests are the
+   static Newton's (simulate_build._build_static): increments in (m, rad, lam / F), force rows / (c F).
+   Accepted when the last increment was below steptol and the residual passes (|R|_inf <= abstol or row by row
+   at round-off), after one more update with the residual in hand (at most check_tol).
+   stats = (jacobian evaluations, residual evaluations). Returns 0, 1 (not converged in max_iter), 2 (singular
+   Jacobian), 3 (not finite), -1 (allocation or kernel). */
+CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_int nd, casadi_real* z,
+    casadi_real t0, casadi_real hs, const casadi_real* d, const casadi_real* ga, const casadi_real* tol,
+    casadi_int max_iter, casadi_int* stats, const casadi_int* band, const casadi_int* pos) {
+  const casadi_int bl = band[0], bu = band[1], nb = (2 * band[0] + band[1] + 1) * (n + m);
+  const casadi_real c = ga[2] * hs * hs;
+  const casadi_real steptol = tol[0], abstol = tol[1], ratio = tol[2], wF = 1 / (c * tol[3]), c_eps = tol[4];
+  const casadi_real check_tol = tol[5];
+  const casadi_int nz = n + m, np_ = 4 * n + 2 + nd;
+  const casadi_int* sp = {J}_sparsity_out(0);
+  const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, i, j, it, status = 1, nJ = 0, nR = 0;
+  const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
+  casadi_real *par, *R, *Jnz, *LU, *dz, *y, *fl; casadi_int* piv;
+  casadi_real dzn = 0, dzprev = 0, rprev = 0;
+  int refresh = 1;
+  {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  {G}_work(&a2, &r2, &i2, &w2);
+  if (a2 > sz_arg) sz_arg = a2; if (r2 > sz_res) sz_res = r2; if (i2 > sz_iw) sz_iw = i2; if (w2 > sz_w) sz_w = w2;
+  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * sz_arg);
+  res = (casadi_real**) malloc(sizeof(casadi_real*) * sz_res);
+  iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
+  w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
+  par = (casadi_real*) malloc(sizeof(casadi_real) * (np_ + 4 * nz + colind[nz] + nb));
+  piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
+  if (!arg || !res || !iw || !w || !par || !piv) { status = -1; goto done; }
+  R = par + np_; dz = R + nz; y = dz + nz; fl = y + nz; Jnz = fl + nz; LU = Jnz + colind[nz];
+  memset(par, 0, sizeof(casadi_real) * np_);
+  par[4 * n] = t0; par[4 * n + 1] = hs; memcpy(par + 4 * n + 2, d, sizeof(casadi_real) * nd);
+  for (it = 0; it < max_iter; ++it) {
+    casadi_real r;
+    int fresh = refresh;
+    memcpy(par, z, sizeof(casadi_real) * n);     /* q0 = q1: no velocity, no acceleration */
+    arg[0] = z; arg[1] = par;
+    if (refresh) {
+      res[0] = Jnz; res[1] = R;
+      if ({J}(arg, res, iw, w, 0)) { status = -1; goto done; }
+      memset(LU, 0, sizeof(casadi_real) * nb);
+      for (j = 0; j < nz; ++j) for (i = colind[j]; i < colind[j + 1]; ++i) LU[CB(pos[row[i]], pos[j])] = Jnz[i];
+      nJ++;
+      if (casmbs_lu(LU, nz, bl, bu, piv)) { status = 2; goto done; }
+      refresh = 0;
+    } else {
+      res[0] = R;
+      if ({G}(arg, res, iw, w, 0)) { status = -1; goto done; }
+      nR++;
+    }
+    r = casmbs_norm_inf2(R, n, nz, wF, 1);
+    if (!(r == r) || r > 1e300) { status = 3; goto done; }
+    if (it > 0 && dzn < steptol
+        && (r <= abstol || casmbs_check(R, Jnz, colind, row, z, n, nz, c * tol[3], abstol, c_eps, fl))) {
+      casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
+      for (i = 0; i < nz; ++i) z[i] -= dz[i];
+      status = casmbs_norm_inf2(dz, n, nz, 1, wF) <= check_tol ? 0 : 1;
+      goto done;
+    }
+    if (it > 0 && r > rprev && !fresh) {  /* growing residual: a fresh Jacobian here, no update */
+      refresh = 1; rprev = r; continue;
+    }
+    rprev = r;
+    casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
+    for (i = 0; i < nz; ++i) z[i] -= dz[i];
+    dzprev = dzn; dzn = casmbs_norm_inf2(dz, n, nz, 1, wF);
+    if (it > 0 && dzn > ratio * dzprev) refresh = 1;
+  }
+done:
+  stats[0] = nJ; stats[1] = nR;
+  free(arg); free(res); free(iw); free(w); free(par); free(piv);
+  return (int) status;
+}
+
+/* The consistent accelerations at rest (ChordStepper.accelerations): (acc, lam) of
+   [M, Phi_q^T; Phi_q, 0] [acc; lam] = [-r(q, 0, 0, t0, d); b2] from the same kernels: -r = -G_force / c at
+   z = (q, 0), par = (q, 0, 0, 0, t0, hs, d) (c = beta hs^2), and the matrix as the step Jacobian at
+   z = (q, 0), par = (q, 0, 0, 0, t0, ht, d) for a step ht so short that its force rows
+   beta ht^2 K + gamma ht C + c_m M are c_m M to round-off (c_m = (1 - alpha_m) / (1 - alpha_f)):
+   [c_m M, Phi_q^T; Phi_q, 0] [acc / c_m; lam] = [-r; b2 / c_m]. out = (acc, lam). Returns 0, 2 (singular),
+   3 (not finite), -1 (allocation or kernel). */
+CASADI_SYMBOL_EXPORT int casmbs_chord_accelerations(casadi_int n, casadi_int m, casadi_int nd, const casadi_real* q,
+    casadi_real t0, casadi_real hs, casadi_real ht, const casadi_real* d, const casadi_real* ga,
+    const casadi_real* b2, casadi_real* out, const casadi_int* band, const casadi_int* pos) {
+  const casadi_int bl = band[0], bu = band[1], nb = (2 * band[0] + band[1] + 1) * (n + m);
+  const casadi_real c = ga[2] * hs * hs, cm = (1 - ga[0]) / (1 - ga[1]);
+  const casadi_int nz = n + m, np_ = 4 * n + 2 + nd;
+  const casadi_int* sp = {J}_sparsity_out(0);
+  const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
+  casadi_int sz_arg, sz_res, sz_iw, sz_w, a2, r2, i2, w2, i, j, status = 0;
+  const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
+  casadi_real *z, *par, *R, *Jnz, *LU, *b, *y; casadi_int* piv;
+  {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
+  {G}_work(&a2, &r2, &i2, &w2);
+  if (a2 > sz_arg) sz_arg = a2; if (r2 > sz_res) sz_res = r2; if (i2 > sz_iw) sz_iw = i2; if (w2 > sz_w) sz_w = w2;
+  arg = (const casadi_real**) malloc(sizeof(casadi_real*) * sz_arg);
+  res = (casadi_real**) malloc(sizeof(casadi_real*) * sz_res);
+  iw = (casadi_int*) malloc(sizeof(casadi_int) * (sz_iw + 1));
+  w = (casadi_real*) malloc(sizeof(casadi_real) * (sz_w + 1));
+  z = (casadi_real*) malloc(sizeof(casadi_real) * (np_ + 4 * nz + colind[nz] + nb));
+  piv = (casadi_int*) malloc(sizeof(casadi_int) * nz);
+  if (!arg || !res || !iw || !w || !z || !piv) { status = -1; goto done; }
+  par = z + nz; R = par + np_; b = R + nz; y = b + nz; Jnz = y + nz; LU = Jnz + colind[nz];
+  memset(z, 0, sizeof(casadi_real) * (nz + np_));
+  memcpy(z, q, sizeof(casadi_real) * n); memcpy(par, q, sizeof(casadi_real) * n);
+  par[4 * n] = t0; par[4 * n + 1] = hs; memcpy(par + 4 * n + 2, d, sizeof(casadi_real) * nd);
+  arg[0] = z; arg[1] = par; res[0] = R;
+  if ({G}(arg, res, iw, w, 0)) { status = -1; goto done; }
+  for (i = 0; i < n; ++i) b[i] = -R[i] / c;
+  for (i = 0; i < m; ++i) b[n + i] = b2[i] / cm;
+  par[4 * n + 1] = ht; res[0] = Jnz; res[1] = R;
+  if ({J}(arg, res, iw, w, 0)) { status = -1; goto done; }
+  memset(LU, 0, sizeof(casadi_real) * nb);
+  for (j = 0; j < nz; ++j) for (i = colind[j]; i < colind[j + 1]; ++i) LU[CB(pos[row[i]], pos[j])] = Jnz[i];
+  if (casmbs_lu(LU, nz, bl, bu, piv)) { status = 2; goto done; }
+  casmbs_solve(LU, nz, bl, bu, piv, pos, b, y, out);
+  for (i = 0; i < n; ++i) out[i] *= cm;
+  for (i = 0; i < nz; ++i) if (!(out[i] == out[i]) || fabs(out[i]) > 1e300) { status = 3; break; }
+done:
+  free(arg); free(res); free(iw); free(w); free(z); free(piv);
+  return (int) status;
+}
 """
 
 
@@ -428,6 +571,13 @@ class ChordStepper:
         self.lookahead = REFRESH_LOOKAHEAD if lookahead is None else float(lookahead)
         self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
                               self.lookahead, LOOKAHEAD_MAX_RATIO])
+        self._static = getattr(lib, STATIC_NAME)
+        self._static.argtypes = [i64, i64, i64, dp, ctypes.c_double, ctypes.c_double, dp, dp, dp, i64, ip, ip, ip]
+        self._static.restype = ctypes.c_int
+        self._accelerations = getattr(lib, ACCELERATIONS_NAME)
+        self._accelerations.argtypes = [i64, i64, i64, dp, ctypes.c_double, ctypes.c_double, ctypes.c_double, dp, dp,
+                                        dp, dp, ip, ip]
+        self._accelerations.restype = ctypes.c_int
 
     def run(self, x0, t1, h, d, force_scale: float = 1.0):
         """States (N + 1, 4 n + m) from ``x0``; status 0 or the first step that failed (1-based); stats dict.
@@ -449,3 +599,58 @@ class ChordStepper:
         if st[4:].any():   # a library compiled with -DCASMBS_PROFILE
             stats["profile_cpu_s"] = dict(zip(("jacobian", "residual", "lu", "solves"), (st[4:] * 1e-9).tolist()))
         return X, int(status), stats
+
+    def static(self, z0, t0: float, d, force_scale: float, steptol: float, abstol: float, check_tol: float,
+               c_eps: float, max_iter: int):
+        r"""``(q, lam, status, stats)``: the static equilibrium ``r(q, 0, 0, t0, d) + Phi_q^T lam = 0``,
+        ``Phi(q, t0) = 0`` from ``z0 = (q, lam)`` by the compiled kernels (:data:`STATIC_NAME`)::
+
+            G(z, par) = [c r(q1, v1, acc1, t0, d) + Phi_q^T mu;  Phi(q1, t0)],   c = beta h_s^2 = STATIC_BETA_H2
+
+        at ``par = (q0, v0, acc0, a0) = (q1, 0, 0, 0)``: the Newmark update (Eqs. 4-6) then gives ``a1 = v1 =
+        acc1 = 0`` exactly, so ``G`` is the static residual with ``mu = c lam``, and its Jacobian in ``z`` the
+        static one plus ``gamma h_s C + (1 - alpha_m) / (1 - alpha_f) M`` in the force rows (inertia and damping
+        of ``1 / (c omega^2)`` relative: they change the contraction, not the root). Newton with the Jacobian kept
+        while the increments contract by ``REFRESH_RATIO`` (the chord stepper's rule, no lookahead), with the
+        tests of the static Newton in the VM (``simulate_build._build_static``): increment below ``steptol``
+        (m, rad, lam / F), then the residual (force rows / F) below ``abstol`` or at round-off row by row
+        (``c_eps sum_j |J_ij| |z_j|``), and one more update with the residual in hand, at most ``check_tol``.
+        ``status`` 0, else the C driver's code (1 not converged, 2 singular, 3 not finite, -1 kernel); ``d`` the
+        kernels' design (``(d, kappa)``)."""
+        n, m = self.n, self.m
+        hs = self._static_step()
+        c = self._ga[2] * hs * hs
+        z = np.array(z0, dtype=float)
+        z[n:] *= c
+        d = np.ascontiguousarray(d, float)
+        tol = np.array([steptol, abstol, REFRESH_RATIO, force_scale, c_eps, check_tol])
+        st = np.zeros(2, dtype=np.int64)
+        ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+        ip = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
+        status = self._static(n, m, self.nd, ptr(z), float(t0), hs, ptr(d), ptr(self._ga), ptr(tol), int(max_iter),
+                              ip(st), ip(self._band), ip(self._pos))
+        return z[:n], z[n:] / c, int(status), {"jacobian_evaluations": int(st[0]), "residual_evaluations": int(st[1])}
+
+    def _static_step(self) -> float:
+        """``h_s`` [s] with ``beta h_s^2 = STATIC_BETA_H2``."""
+        return float(np.sqrt(STATIC_BETA_H2 / self._ga[2]))
+
+    def accelerations(self, q, t0: float, d, b2):
+        r"""``(acc, lam, status)`` at rest at ``q`` (``v = 0``; :data:`ACCELERATIONS_NAME`)::
+
+            [M(q, d), Phi_q^T; Phi_q, 0] [acc; lam] = [-r(q, 0, 0, t0, d); b2]
+
+        ``b2`` (m,) the constraint rows' right-hand side ``-(Phi_tt + (Phi_q v)_q v + 2 Phi_qt v)`` at ``v = 0``,
+        ``d`` the kernels' design. ``-r`` is the residual kernel's force rows at ``z = (q, 0)`` and the static
+        step (:meth:`static`), the matrix its Jacobian at the step :data:`MASS_STEP` (force rows ``c_m M`` to
+        round-off, ``c_m = (1 - alpha_m) / (1 - alpha_f)``): one residual, one Jacobian, one LU. ``status`` 0
+        or the C code (2 singular, 3 not finite, -1 kernel)."""
+        n, m = self.n, self.m
+        q = np.ascontiguousarray(q, float)
+        d, b2 = np.ascontiguousarray(d, float), np.ascontiguousarray(b2, float)
+        out = np.zeros(n + m)
+        ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
+        ip = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
+        status = self._accelerations(n, m, self.nd, ptr(q), float(t0), self._static_step(), MASS_STEP, ptr(d),
+                                     ptr(self._ga), ptr(b2), ptr(out), ip(self._band), ip(self._pos))
+        return out[:n], out[n:], int(status)

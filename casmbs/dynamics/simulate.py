@@ -161,18 +161,45 @@ class Simulator(SimulatorBuild):
 
     def _run_chord(self, d):
         """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""
-        x0 = np.asarray(self.initial_state(d)).ravel()
+        F, kd = self.force_scale(d), self.kernel_design(np.asarray(d, float))
+        x0 = self._chord_initial_state(d, F, kd)
         if not np.all(np.isfinite(x0)):
             log.info("chord stepper: no initial state (the static equilibrium did not converge); re-running "
                      "the careful stepper")
             return None, {"stepper": "newton", "start_failed": True}
-        X, status, stats = self._chord.run(x0, self.t[1:], np.diff(self.t), self.kernel_design(np.asarray(d, float)),
-                                           self.force_scale(d))
+        X, status, stats = self._chord.run(x0, self.t[1:], np.diff(self.t), kd, F)
         if status != 0 or not np.all(np.isfinite(X)):
             where = f"step {status} (t = {self.t[status]:.6g} s)" if status > 0 else f"status {status}"
             log.info("chord stepper: no converged result at %s; re-running the Newton stepper", where)
             return None, {"stepper": "newton", "chord_failed_at": status}
         return X, {"stepper": "chord", **stats}
+
+    def _chord_initial_state(self, d, F: float, kd) -> np.ndarray:
+        """The chord stepper's ``x0``: :attr:`initial_state` (``d``), with the static start's equilibrium by the
+        compiled step kernels (:meth:`casmbs.dynamics.chord_stepper.ChordStepper.static`: the same equations,
+        start and tests as ``static_solver``, equal to it to round-off; one step Jacobian and a few residuals in
+        C instead of a Newton on the model's SX graph in the CasADi VM, 4-5 ms of the twin robot's run, 0.4 ms of
+        the planar one's) and the consistent accelerations at rest by the same kernels
+        (:meth:`~casmbs.dynamics.chord_stepper.ChordStepper.accelerations`: one residual, one Jacobian, the
+        constraint rows' ``-Phi_tt`` in the VM) instead of ``initial_acceleration``'s symbolic solve (1-1.5 ms
+        of the twin's run). ``F`` the force scale, ``kd`` the kernels' design. If the Newton fails,
+        ``initial_state(d)`` decides (NaN: no start); if the accelerations do, ``initial_acceleration``."""
+        s = self.system
+        if self.start != "static":
+            return np.asarray(self.initial_state(d)).ravel()
+        q, _, status, _ = self._chord.static(np.concatenate([s.q_ref, np.zeros(s.n_con)]), self.t[0], kd, F,
+                                             STATIC_STEPTOL, STATIC_ABSTOL, STATIC_CHECK_TOL,
+                                             STATIC_ROUNDOFF_FACTOR * np.finfo(float).eps, STATIC_MAX_ITER)
+        if status != 0:
+            log.debug("chord static start: status %d; the static Newton in the VM decides", status)
+            return np.asarray(self.initial_state(d)).ravel()
+        b2 = np.asarray(self._constraint_rhs_at_rest(q, self.t[0])).ravel()
+        acc, lam, status = self._chord.accelerations(q, self.t[0], kd, b2)
+        if status != 0:
+            log.debug("chord start's accelerations: status %d; the VM's solve decides", status)
+            acc, lam = (np.asarray(a).ravel() for a in self.initial_acceleration(q, self._v0, self.t[0], d))
+        h0 = self.t[1] - self.t[0]
+        return self.layout.pack(q, self._v0, acc, acc.copy(), self.params.beta * h0**2 * lam)
 
     def _trajectory(self, X, d, stats) -> Trajectory:
         L = self.layout

@@ -156,6 +156,8 @@ class SimulatorBuild:
         Jv = Jq @ vv
         rhs_con = -(s.phi_tt(q1, t0s) + ca.jacobian(Jv, q1) @ vv + 2 * ca.jacobian(Jv, t0s))
         KKT = ca.blockcat([[Mq, Jq.T], [Jq, ca.SX.zeros(m, m)]])
+        # the constraint rows' right-hand side at rest (v = 0: -Phi_tt), for the chord stepper's start
+        self._constraint_rhs_at_rest = ca.Function("constraint_rhs_at_rest", [q1, t0s], [-s.phi_tt(q1, t0s)])
         # a dense symbolic solve while small, else a sparse LU (casmbs/dynamics/consistent_start.py)
         self.initial_acceleration = consistent_start.initial_acceleration_function(
             [q1, vv, t0s, d], KKT, ca.vertcat(rhs_dyn, rhs_con), n)
