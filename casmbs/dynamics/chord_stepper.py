@@ -59,6 +59,22 @@ increment test alone 3e-12 (the Newton stepper: 1.7e-8), for 1.9x the residual
 evaluations; on the robot 1.3x (tests/test_fast_stepper.py compares both steppers
 with such a run).
 
+The run's initial state (the static start, ``Simulator._chord_initial_state``) is solved on the same kernels,
+in two more C functions of the library: the static equilibrium (:data:`STATIC_NAME`, :meth:`ChordStepper.static`)
+is the root of the step residual at ``q0 = q1``, ``v0 = acc0 = a0 = 0``, where the Newmark update gives
+``v1 = acc1 = 0`` exactly::
+
+    G(z; q1, 0, 0, 0, t0, h_s, d) = [beta h_s^2 r(q1, 0, 0, t0, d) + Phi_q^T mu;  Phi(q1, t0)],   mu = beta h_s^2 lam
+
+(the static residual; the step's inertia ``(1 - alpha_m) / (1 - alpha_f) M`` and damping ``gamma h_s C`` stay in
+its Jacobian beside ``beta h_s^2 K``, ``beta h_s^2 = STATIC_BETA_H2``: they slow the contraction, they do not move
+the root), by Newton with the Jacobian kept and the static Newton's tests; the consistent accelerations at rest
+(:data:`ACCELERATIONS_NAME`, :meth:`ChordStepper.accelerations`) by the step Jacobian at a step ``h_t`` so short
+(:data:`MASS_STEP`) that its force rows are ``(1 - alpha_m) / (1 - alpha_f) M`` to round-off. On the planar
+robot's 3-D twin this took the initial state from 4.9-6.0 ms of CPU (the model's SX Newton and a symbolic KKT
+solve in the CasADi VM) to 0.6 ms (one Jacobian and six residuals for the equilibrium, one of each for the
+accelerations); the planar robot's from 0.65 to 0.24 ms.
+
 The loop (start, iterations, update, all steps) is C, compiled into the same
 library as the kernels (:func:`casmbs.codegen.compile_functions`,
 ``extra_source``) and called once per run through ``ctypes``. It returns the step
