@@ -97,7 +97,7 @@ def simulator(system, pb, grid):
 
 
 def line(label: str, sim, wall: float, cpu: float) -> str:
-    return (f"  {label:<28} run {wall:8.3f} s (CPU {cpu:8.3f})  build {sim.build_time_s:6.1f} s  "
+    return (f"  {label:<28} run {wall:8.4f} s (CPU {cpu:8.4f})  build {sim.build_time_s:6.1f} s  "
             f"compile {sim.compile_time_s:6.1f} s")
 
 

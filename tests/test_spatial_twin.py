@@ -12,6 +12,7 @@ from casmbs.fem.assembly import assemble
 from casmbs.fem.assembly3d import assemble3d
 from casmbs.fem.model import Model
 from casmbs.fem.planar_twin import spatial_twin
+from conftest import empty_compile_cache
 
 #: the SMALL robot with one design element per link (2 beams), its elbow driven relative to link 1
 #: (a drive about the elbow's revolute axis; the default absolute drive of link 2 has no joint axis in 3-D)
@@ -48,3 +49,30 @@ def test_twin_refuses_what_it_cannot_map():
     m.distance("A", "B", 1.0, "rod")
     with pytest.raises(InputError, match="joint 'rod'.*Distance"):
         spatial_twin(m)
+
+
+@pytest.fixture(scope="module")
+def cache(tmp_path_factory):
+    yield from empty_compile_cache(tmp_path_factory, "-O0")
+
+
+@pytest.mark.slow
+def test_twin_chord_run_starts_from_the_initial_state(robot, cache):
+    """The twin's chord run starts from the static equilibrium and accelerations solved on its compiled
+    kernels (Simulator._chord_initial_state), initial_state's (the CasADi VM's) to round-off, and runs from it
+    as from that (measured on the full robot, 0.2 s: 1.1e-16 m in the static q, 1.4e-14 m over the run)."""
+    pb = robot.build(**robot.SMALL, **TWIN)
+    sim = Simulator(assemble3d(spatial_twin(pb.model)), uniform_grid(pb.h, T_END), rho_inf=pb.rho_inf,
+                    start=pb.start, compile=True)
+    assert sim.compiled, sim.compile_info.message
+    d = np.asarray(pb.design0, dtype=float)
+    F, kd = sim.force_scale(d), sim.kernel_design(d)
+    x_vm, x_c = np.asarray(sim.initial_state(d)).ravel(), sim._chord_initial_state(d, F, kd)
+    sl, n = sim.layout.slices(), sim.system.n_dof
+    assert np.abs(x_vm[sl["q"]] - sim.system.q_ref).max() > 1e-6          # gravity has bent the arm
+    assert np.abs(x_c[sl["q"]] - x_vm[sl["q"]]).max() < 1e-14
+    assert np.abs(x_c[sl["mu"]] - x_vm[sl["mu"]]).max() < 1e-9 * np.abs(x_vm[sl["mu"]]).max()
+    runs = [sim._chord.run(x, sim.t[1:], np.diff(sim.t), kd, F) for x in (x_vm, x_c)]
+    assert runs[0][1] == runs[1][1] == 0
+    assert np.abs(runs[0][0][:, :n] - runs[1][0][:, :n]).max() < 1e-12
+    assert sim.run(d).stats["stepper"] == "chord"
