@@ -285,6 +285,21 @@ def test_the_compiled_static_start_equals_the_static_newton(small):
     assert np.abs(lam - lam_vm).max() < 1e-12 * np.abs(lam_vm).max()
 
 
+def test_the_compiled_static_start_stops_at_round_off(small):
+    """With no increment small enough (steptol 0, as for a stiff continuum whose increments are noise above
+    STATIC_STEPTOL) the static Newton stops where its residual is at round-off in every row, there in a few
+    residuals, at the static_solver's equilibrium to round-off (the careful static Newton's rule)."""
+    pb, sims = small
+    sim = sims["chord"]
+    q_vm, lam_vm = _vm_static(sim, DESIGN)
+    args = list(_static_args(sim, DESIGN))
+    args[4] = 0.0
+    q, lam, status, st = sim._chord.static(*args)
+    assert status == 0 and st["residual_evaluations"] < 20, (status, st)
+    assert np.abs(q - q_vm).max() < 1e-14
+    assert np.abs(lam - lam_vm).max() < 1e-11 * np.abs(lam_vm).max()
+
+
 def _kkt(system, q, t0, d):
     """The consistent accelerations' KKT matrix and right-hand side at rest (v = 0) from the model's SX
     functions, numbers: [M, Phi_q^T; Phi_q, 0], [-r(q, 0, 0, t0, d); -Phi_tt]."""

@@ -351,8 +351,11 @@ done:
    M / c and gamma hs C / c against K, only slow the contraction: the root is the static one). z: in, the start;
    out, the solution. tol = (steptol, abstol, refresh ratio, force scale F, c eps, check_tol); the tests are the
    static Newton's (simulate_build._build_static): increments in (m, rad, lam / F), force rows / (c F).
-   Accepted when the last increment was below steptol and the residual passes (|R|_inf <= abstol or row by row
-   at round-off), after one more update with the residual in hand (at most check_tol).
+   Accepted when the residual passes (|R|_inf <= abstol or row by row at round-off, c eps sum_j |J_ij| |z_j|)
+   and the last increment was below steptol, after one more update with the residual in hand (at most
+   check_tol); or, as it stands, when the residual passes and the increments no longer contract (by half: they
+   are noise, as on stiff continua, the careful static Newton's round-off rule). A residual that passes does not
+   refresh the Jacobian.
    stats = (jacobian evaluations, residual evaluations). Returns 0, 1 (not converged in max_iter), 2 (singular
    Jacobian), 3 (not finite), -1 (allocation or kernel). */
 CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_int nd, casadi_real* z,
@@ -369,7 +372,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_
   const casadi_real** arg; casadi_real** res; casadi_int* iw; casadi_real* w;
   casadi_real *par, *R, *Jnz, *LU, *dz, *y, *fl; casadi_int* piv;
   casadi_real dzn = 0, dzprev = 0, rprev = 0;
-  int refresh = 1;
+  int refresh = 1, passes = 0;
   {J}_work(&sz_arg, &sz_res, &sz_iw, &sz_w);
   {G}_work(&a2, &r2, &i2, &w2);
   if (a2 > sz_arg) sz_arg = a2; if (r2 > sz_res) sz_res = r2; if (i2 > sz_iw) sz_iw = i2; if (w2 > sz_w) sz_w = w2;
@@ -403,12 +406,15 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_
     }
     r = casmbs_norm_inf2(R, n, nz, wF, 1);
     if (!(r == r) || r > 1e300) { status = 3; goto done; }
-    if (it > 0 && dzn < steptol
-        && (r <= abstol || casmbs_check(R, Jnz, colind, row, z, n, nz, c * tol[3], abstol, c_eps, fl))) {
-      casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
+    passes = it > 0 && (r <= abstol || casmbs_check(R, Jnz, colind, row, z, n, nz, c * tol[3], abstol, c_eps, fl));
+    if (passes && dzn < steptol) {
+      casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);    /* converged: one more update, residual in hand */
       for (i = 0; i < nz; ++i) z[i] -= dz[i];
       status = casmbs_norm_inf2(dz, n, nz, 1, wF) <= check_tol ? 0 : 1;
       goto done;
+    }
+    if (passes && it > 1 && dzn >= 0.5 * dzprev) {
+      status = 0; goto done;      /* the residual passes and the increments no longer contract: noise */
     }
     if (it > 0 && r > rprev && !fresh) {  /* growing residual: a fresh Jacobian here, no update */
       refresh = 1; rprev = r; continue;
@@ -417,7 +423,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_
     casmbs_solve(LU, nz, bl, bu, piv, pos, R, y, dz);
     for (i = 0; i < nz; ++i) z[i] -= dz[i];
     dzprev = dzn; dzn = casmbs_norm_inf2(dz, n, nz, 1, wF);
-    if (it > 0 && dzn > ratio * dzprev) refresh = 1;
+    if (it > 0 && dzn > ratio * dzprev && !passes) refresh = 1;
   }
 done:
   stats[0] = nJ; stats[1] = nR;
@@ -628,9 +634,11 @@ class ChordStepper:
         static one plus ``gamma h_s C + (1 - alpha_m) / (1 - alpha_f) M`` in the force rows (inertia and damping
         of ``1 / (c omega^2)`` relative: they change the contraction, not the root). Newton with the Jacobian kept
         while the increments contract by ``REFRESH_RATIO`` (the chord stepper's rule, no lookahead), with the
-        tests of the static Newton in the VM (``simulate_build._build_static``): increment below ``steptol``
-        (m, rad, lam / F), then the residual (force rows / F) below ``abstol`` or at round-off row by row
-        (``c_eps sum_j |J_ij| |z_j|``), and one more update with the residual in hand, at most ``check_tol``.
+        tests of the static Newton (``simulate_build._build_static``, ``Simulator.static_equilibrium``): the
+        increment below ``steptol`` (m, rad, lam / F), then the residual (force rows / F) below ``abstol`` or at
+        round-off row by row (``c_eps sum_j |J_ij| |z_j|``), and one more update with the residual in hand, at
+        most ``check_tol``; or a residual that passes while the increments no longer contract by half (they are
+        noise there: stiff continua in absolute coordinates, whose increments stay above ``steptol``).
         ``status`` 0, else the C driver's code (1 not converged, 2 singular, 3 not finite, -1 kernel); ``d`` the
         kernels' design (``(d, kappa)``)."""
         n, m = self.n, self.m
