@@ -71,9 +71,9 @@ its Jacobian beside ``beta h_s^2 K``, ``beta h_s^2 = STATIC_BETA_H2``: they slow
 the root), by Newton with the Jacobian kept and the static Newton's tests; the consistent accelerations at rest
 (:data:`ACCELERATIONS_NAME`, :meth:`ChordStepper.accelerations`) by the step Jacobian at a step ``h_t`` so short
 (:data:`MASS_STEP`) that its force rows are ``(1 - alpha_m) / (1 - alpha_f) M`` to round-off. On the planar
-robot's 3-D twin this took the initial state from 4.9-6.0 ms of CPU (the model's SX Newton and a symbolic KKT
-solve in the CasADi VM) to 0.6 ms (one Jacobian and six residuals for the equilibrium, one of each for the
-accelerations); the planar robot's from 0.65 to 0.24 ms.
+robot's 3-D twin this took the initial state from 4.9-6.7 ms of CPU (the model's SX Newton and a symbolic KKT
+solve in the CasADi VM) to 0.6-0.9 ms (one Jacobian and five or six residuals for the equilibrium, one of each
+for the accelerations; a loaded machine); the planar robot's from 0.5-0.8 to 0.2-0.3 ms.
 
 The loop (start, iterations, update, all steps) is C, compiled into the same
 library as the kernels (:func:`casmbs.codegen.compile_functions`,
