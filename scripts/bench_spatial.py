@@ -234,8 +234,8 @@ def profile_run(label: str, system, pb, grid, repeat: int) -> None:
           f"residual {nR} x {us(prof['residual'], nR):.2f} us = {prof['residual'] * 1e3:.1f} ms, "
           f"LU {nJ} x {us(prof['lu'], nJ):.1f} us, solves {nit} x {us(prof['solves'], nit):.2f} us = "
           f"{prof['solves'] * 1e3:.1f} ms, rest {(c - sum(prof.values())) * 1e3:.1f} ms; "
-          f"initial state {statistics.median(init) * 1e3:.2f} ms (in the CasADi VM {statistics.median(init_vm) * 1e3:.2f})",
-          flush=True)
+          f"initial state {statistics.median(init) * 1e3:.2f} ms "
+          f"(in the CasADi VM {statistics.median(init_vm) * 1e3:.2f})", flush=True)
 
 
 def profile(only: str, t_end: float, repeat: int, n_subs) -> None:
