@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import resource
 import time
+import weakref
 from dataclasses import dataclass, field
 
 import casadi as ca
@@ -79,6 +80,20 @@ def stepwise_functional(ev) -> StepwiseFunctional:
 
 # -- the checkpointed adjoint ---------------------------------------------------------------------
 
+#: the compiled sweeps loaded per simulator, by (seeds, steps): a second adjoint on the same simulator (the KKT
+#: check's after the optimizer's) takes them instead of generating and compiling their C again (a library of
+#: 12-14 MB of C per seed count and unit length, gcc at -Og: minutes and 3-5 GB)
+_SWEEPS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+#: the (checkpoint options, seeds) of the last adjoint built on each simulator (:func:`configuration_on`)
+_CONFIGURATIONS: "weakref.WeakKeyDictionary" = weakref.WeakKeyDictionary()
+
+
+def configuration_on(sim):
+    """(:class:`CheckpointOptions`, seeds a pass) of the last :class:`CheckpointedAdjoint` built on ``sim``, or
+    None: an adjoint built with them on the same simulator reuses its compiled sweeps (the same unit lengths)."""
+    return _CONFIGURATIONS.get(sim)
+
+
 @dataclass
 class Forward:
     """What the forward run of one design keeps: the values ``f`` (n_f,), the measure ``C`` at the
@@ -101,27 +116,36 @@ class CheckpointedAdjoint:
     check (the options, the budget against the state size, the coordinates) runs before any build or
     simulation."""
 
-    def __init__(self, sim, functional: StepwiseFunctional, options: CheckpointOptions):
+    def __init__(self, sim, functional: StepwiseFunctional, options: CheckpointOptions, width: int | None = None):
         options.validate()
         nf = functional.n_values
-        ns = adjoint_sweep.padded_seeds(nf)
+        ns = adjoint_sweep.padded_seeds(nf) if width is None else int(width)
+        if ns < 1 or ns != adjoint_sweep.padded_seeds(ns):
+            raise ValueError(f"checkpointed adjoint: width {width!r} is not a sweep's seed count "
+                             f"(1..{adjoint_sweep.MAX_SEEDS} or a multiple of {adjoint_sweep.MAX_SEEDS})")
         try:
             rc = reduced_coordinates(sim.system)
         except InputError as exc:
             raise InputError(f"solver option 'checkpoint': needs reduced coordinates (linear kinematic "
                              f"constraints): {exc}") from None
+        # nb values per backward pass: every value (width None), else `width` (more values: one pass a block)
         self.sim, self.fn, self.rc, self.nf, self.ns = sim, functional, rc, nf, ns
+        self.nb = nf if width is None else ns
+        self.options = options
         self.N = len(sim.t) - 1
         self.plan = plan(options, self.N, sim.layout.size * DOUBLE, 4 * rc.n_red * ns * DOUBLE)
         self._sweeps = {}
+        built = _SWEEPS.setdefault(sim, {})      # a sweep (its compiled library) once per simulator and size
         for j in (0, self.plan.n_units - 1):
             a, b = self.plan.unit_steps(j)
-            if b - a not in self._sweeps:
+            if (ns, b - a) not in built:
                 sweep = adjoint_sweep.direct_sweep(sim, rc, ns, build=True, n_steps=b - a)
                 if sweep is None:
                     raise InputError("solver option 'checkpoint': needs the compiled adjoint sweep, and no C compiler "
                                      "was found (or CASMBS_COMPILE=0)")
-                self._sweeps[b - a] = sweep
+                built[(ns, b - a)] = sweep
+            self._sweeps[b - a] = built[(ns, b - a)]
+        _CONFIGURATIONS[sim] = (options, ns)
         self._build_functions()
         self._t1, self._h = sim.t[1:], np.diff(sim.t)
         self._columns: dict = {}
@@ -131,22 +155,35 @@ class CheckpointedAdjoint:
         self._scale = (None, 1.0)
 
     def _build_functions(self) -> None:
-        s, fn, nf = self.sim.system, self.fn, self.nf
+        s, fn, nb = self.sim.system, self.fn, self.nb
         n, nd = s.n_dof, s.n_design
         k = int(fn.measure.size1_out(0))
-        q, t, d, w = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("d", nd), ca.SX.sym("w", k, nf)
+        q, t, d, w = ca.SX.sym("q", n), ca.SX.sym("t"), ca.SX.sym("d", nd), ca.SX.sym("w", k, nb)
         m = fn.measure(q, t, d)
+        # N sparse: a dense DM of N (n x r, 72 MB at 3,000 dofs) times the SX seeds built n r entries (2.1 GB)
         self._seed = ca.Function("measure_reverse", [q, t, d, w],
-                                 [ca.DM(self.rc.N).T @ ca.jtimes(m, q, w, True), ca.jtimes(m, d, w, True)])
-        C, dm = ca.MX.sym("C", k, len(fn.times)), ca.MX.sym("d", nd)
-        f = fn.outer(C, dm)
-        self._outer = ca.Function("stepwise_outer_jac", [C, dm], [f, ca.jacobian(f, C), ca.jacobian(f, dm)])
+                                 [ca.sparsify(ca.DM(self.rc.N)).T @ ca.jtimes(m, q, w, True),
+                                  ca.jtimes(m, d, w, True)])
+        self._outers: dict = {}
         # large systems: (ds_0/dd)^T lam_0 by two transposed solves, ds_0/dd never formed
-        self._S0T = (start_partials.initial_sensitivity_transposed(self.sim, nf) if start_partials.applies(self.sim)
+        self._S0T = (start_partials.initial_sensitivity_transposed(self.sim, nb) if start_partials.applies(self.sim)
                      else None)
         self._S0 = initial_sensitivity(self.sim, from_state=True) if self._S0T is None else None
         self._rows = reduced_rows(self.sim, self.rc)
         self.k = k
+
+    def _outer_jacobian(self, outer) -> ca.Function:
+        """``(C, d) -> (f, df/dC, df/dd)`` of an outer function of the measure at the instants (the functional's
+        own built once)."""
+        key = "own" if outer is self.fn.outer else None
+        if key in self._outers:
+            return self._outers[key]
+        C, dm = ca.MX.sym("C", self.k, len(self.fn.times)), ca.MX.sym("d", self.sim.system.n_design)
+        f = outer(C, dm)
+        jac = ca.Function(f"{outer.name()}_jac", [C, dm], [f, ca.jacobian(f, C), ca.jacobian(f, dm)])
+        if key is not None:
+            self._outers[key] = jac
+        return jac
 
     # -- units ---------------------------------------------------------------------------------
     def _mapped(self, f, count: int):
@@ -228,7 +265,7 @@ class CheckpointedAdjoint:
         self._account(fwd, 0)
         if not np.all(np.isfinite(X)):
             return fwd
-        f = np.asarray(self._outer(C, d)[0]).ravel()
+        f = np.asarray(self.fn.outer(C, d)).ravel()
         fwd.f, fwd.finite = f, bool(np.all(np.isfinite(f)))
         return fwd
 
@@ -259,17 +296,41 @@ class CheckpointedAdjoint:
         fwd.stats["stored_bytes_peak"] = max(fwd.stats["stored_bytes_peak"], kept + working)
 
     # -- reverse -------------------------------------------------------------------------------
-    def gradient(self, fwd: Forward) -> tuple:
-        """(f (n_f,), df/dd (n_f, n_design)) by the backward sweep unit by unit (module docstring);
-        the forward run's last unit is used up (a second gradient needs a new :meth:`forward`)."""
+    def gradient(self, fwd: Forward, outer=None) -> tuple:
+        """(f (n_f,), df/dd (n_f, n_design)) by the backward sweep unit by unit (module docstring), of the
+        functional's outer function or of ``outer`` (a ``ca.Function (C, d) -> f`` of the same measure at the
+        same instants: the forward run is that of any of them); one backward pass per block of ``nb``
+        values. The forward run's last unit is used up (a second gradient needs a new :meth:`forward`)."""
         if fwd.last is None:
             raise ValueError("checkpointed gradient: this forward run was reversed already")
-        d, P, nf = fwd.design, self.plan, self.nf
+        d = fwd.design
+        outer = self.fn.outer if outer is None else outer
+        nf = int(outer.size1_out(0))
         if not fwd.finite:
-            return fwd.f, np.full((nf, d.size), np.nan)
-        _, JC, Jd = self._outer(fwd.C, d)
+            return np.full(nf, np.nan), np.full((nf, d.size), np.nan)
+        f, JC, Jd = self._outer_jacobian(outer)(fwd.C, d)
+        f = np.asarray(f).ravel()
         W = np.asarray(JC).reshape(nf, -1, self.k)         # (n_f, n_t, k): vec(C) is column-major
-        acc = {"lam": None, "g": np.zeros((d.size, self.ns)), "f_d": np.asarray(Jd).T.copy()}
+        Jd = np.asarray(Jd)
+        nb, last, grad = self.nb, fwd.last, np.empty((nf, d.size))
+        for i in range(0, nf, nb):
+            nr = min(nb, nf - i)
+            Wb, fd = np.zeros((nb,) + W.shape[1:]), np.zeros((d.size, nb))
+            Wb[:nr], fd[:, :nr] = W[i:i + nr], Jd[i:i + nr].T
+            fwd.last = last
+            g = self._reverse(fwd, Wb, fd)
+            if g is None:
+                fwd.last = None
+                return f, np.full((nf, d.size), np.nan)
+            grad[i:i + nr] = g[:, :nr].T
+        fwd.last = None
+        return f, grad
+
+    def _reverse(self, fwd: Forward, W, f_d):
+        """One backward pass of the seeds ``W`` (nb, n_t, k) and the direct part ``f_d`` (n_design, nb):
+        ``df/dd^T`` (n_design, nb), or None when a step of the sweep or a recomputation failed."""
+        d, P, nb = fwd.design, self.plan, self.nb
+        acc = {"lam": None, "g": np.zeros((d.size, self.ns)), "f_d": f_d.copy()}
         acts = P.actions()
         snapshots = dict(fwd.snapshots)
         cur, end = fwd.last[0].copy(), None
@@ -284,7 +345,7 @@ class CheckpointedAdjoint:
             elif kind == "advance":
                 cur = self._advance(cur, act[1], act[2], d, fwd)
                 if cur is None:
-                    return fwd.f, np.full((nf, d.size), np.nan)
+                    return None
             else:
                 j = act[1]
                 if j == P.n_units - 1:
@@ -300,21 +361,20 @@ class CheckpointedAdjoint:
                     sum(x.nbytes for x in snapshots.values()) + fwd.C.nbytes + X.nbytes + G.nbytes)
                 end = X[0].copy()
                 if acc["lam"] is None:
-                    return fwd.f, np.full((nf, d.size), np.nan)
-        lam0 = np.zeros((self.sim.layout.size, nf))
-        lam0[self._rows, :] = acc["lam"][:, :nf]
+                    return None
+        lam0 = np.zeros((self.sim.layout.size, nb))
+        lam0[self._rows, :] = acc["lam"][:, :nb]
         if self._S0T is not None:
             start = np.asarray(self._S0T(d, snapshots[0], lam0))
         else:
             start = np.asarray(self._S0(d, snapshots[0])).T @ lam0
-        grad = acc["f_d"] + acc["g"][:, :nf] + start
-        return fwd.f, grad.T
+        return acc["f_d"] + acc["g"][:, :nb] + start
 
     def _sweep_unit(self, X, j: int, W, d, acc: dict) -> np.ndarray:
         """The compiled sweep over unit j's states X (rows ``x_a .. x_b``), the adjoint carried in ``acc``
         (``lam`` None after a failed sweep); returns the unit's seeds (``ns`` columns a step, the first ``nf``
         the values', the rest zero)."""
-        nf, ns, r, n = self.nf, self.ns, self.rc.n_red, self.sim.system.n_dof
+        nf, ns, r, n = self.nb, self.ns, self.rc.n_red, self.sim.system.n_dof
         a, b = self.plan.unit_steps(j)
         nst = b - a
         last = j == self.plan.n_units - 1

@@ -52,26 +52,30 @@ def candidate_rows(problem, formulation, d, limit: float, active_rtol: float) ->
     """(|c| at the candidate rows, their gradients (k, n_design), the rows (indices into every value)): the
     values within ``active_rtol`` of the limit or of their own maximum (the windows of
     :func:`stationarity_report`), at most :data:`MAX_CANDIDATE_ROWS` of them (the largest), by the discrete
-    adjoint along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`: memory bounded,
-    one sweep of ``k`` seeds). Every value's multiplier outside these rows is zero by construction, so the
-    active sets of the report are those of the full check (up to the cap)."""
+    adjoint along a checkpointed trajectory (:mod:`casmbs.design.checkpointed_adjoint`: memory bounded).
+    The values come from that adjoint's own forward run (no stored trajectory); on a simulator that already
+    has a checkpointed adjoint (the optimizer's) it takes its schedule and seed count, so it reuses its
+    compiled sweeps (one backward pass per block of that many rows) instead of compiling new ones. Every
+    value's multiplier outside these rows is zero by construction, so the active sets of the report are
+    those of the full check (up to the cap)."""
     import casadi as ca
-    from .checkpointed_adjoint import CheckpointedAdjoint, StepwiseFunctional, stepwise_functional
+    from .adjoint_sweep import padded_seeds
+    from .checkpointed_adjoint import CheckpointedAdjoint, configuration_on, stepwise_functional
     from .checkpointing import CheckpointOptions
     from .sensitivities import evaluator
 
     ev = evaluator(problem, formulation)
-    c_all = ev.values(d)
-    a = np.abs(c_all)
+    fn = stepwise_functional(ev)                       # every value (instant-major), from one checkpointed run
+    options, width = configuration_on(ev.sim) or (CheckpointOptions("binomial"), padded_seeds(MAX_CANDIDATE_ROWS))
+    adj = CheckpointedAdjoint(ev.sim, fn, options, width=width)
+    fwd = adj.forward(d)
+    a = np.abs(fwd.f)
     window = (a >= limit * (1 - active_rtol)) | (a >= a.max() * (1 - active_rtol))
     rows = np.flatnonzero(window)
     rows = np.sort(rows[np.argsort(-a[rows], kind="stable")][:MAX_CANDIDATE_ROWS])
-    fn = stepwise_functional(ev)
     Cs, ds = ca.MX.sym("C", fn.measure.size1_out(0), len(fn.times)), ca.MX.sym("d", d.size)
     pick = ca.Function("kkt_candidate_rows", [Cs, ds], [ca.vec(Cs)[rows.tolist()]])   # instant-major rows
-    adj = CheckpointedAdjoint(ev.sim, StepwiseFunctional(fn.measure, fn.indices, fn.times, pick),
-                              CheckpointOptions("binomial"))
-    c, J = adj.gradient(adj.forward(d))
+    c, J = adj.gradient(fwd, outer=pick)
     c = np.asarray(c).ravel()
     return np.abs(c), np.asarray(J) * np.sign(c)[:, None], rows
 
