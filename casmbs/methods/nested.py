@@ -187,7 +187,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         extra["ffr_basis"] = model.ev.finish(d)
     if own["driver"] == "mma":
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
-                        "inner_iterations": out["inner_iterations"], "evaluations": out["evaluations"],
+                        "move": out["move"], "inner_iterations": out["inner_iterations"],
+                        "evaluations": out["evaluations"],
                         "kkt_residual": out["kkt"]}
     if own["checkpointing"].enabled:
         extra["checkpoint"] = model.ev.last_summary

@@ -23,7 +23,8 @@ narrowed by 0.7 where it oscillates, kept within [0.01, 10] ranges of x_k. The s
     min  f~(x) + z + sum_i (c y_i + 1/2 y_i^2)   s.t.  g~_i(x) - y_i <= 0,  y >= 0,  z >= 0,
          max(lbx, l + 0.1 (x_k - l), x_k - move (ubx - lbx)) <= x <= min(ubx, u - 0.1 (u - x_k), x_k + move (ubx - lbx))
 
-(the elastic ``y`` with ``c`` = ``elastic_penalty`` keeps it feasible) is solved by Svanberg's
+(``move`` 0.5 by default, :data:`LARGE_MOVE` = 0.1 above :data:`LARGE_N` = 100 variables; the elastic ``y``
+with ``c`` = ``elastic_penalty`` keeps it feasible) is solved by Svanberg's
 primal-dual interior point method (:func:`subsolv`): Newton steps on the perturbed KKT conditions,
 with ``epsi`` falling from 1 to ``epsimin`` by 0.1, each Newton system reduced to the m x m
 dual system (m < n) or the n x n primal one (n <= m), so memory is O(n m), never O(n^2) with m < n.
@@ -64,15 +65,23 @@ VARIANTS = ("mma", "gcmma")
 MMA_OPTIONS = {"mma_variant": "mma", "move": 0.5, "asyinit": 0.5, "asyincr": 1.2, "asydecr": 0.7,
                "tol_kkt": 1e-6, "acceptable_tol_kkt": 1e-4, "tol_pr": 1e-6, "tol_x": 1e-7, "tol_f": 1e-9,
                "elastic_penalty": 1e3, "epsimin": 1e-9, "max_inner": 15}
+#: above this many variables the default ``move`` is :data:`LARGE_MOVE` of the range (an explicit ``move`` wins):
+#: the robot's 2,000 variables overshot with 0.5 (mass 2.29 -> 0.92 -> 0.57 -> 0.27 kg, the KS constraint 0.77 ->
+#: 1.26 -> 1.54 -> 5.5 in three steps); on its 40 variables (SMALL) 0.5, 0.2 and 0.1 reach the same 0.448887 kg
+LARGE_N = 100
+LARGE_MOVE = 0.1
 #: options of :data:`MMA_OPTIONS` that are words, with their choices
 MMA_WORD_OPTIONS = {"mma_variant": VARIANTS}
 _ALBEFA, _RAA0_MMA, _RAA_MIN = 0.1, 1e-5, 1e-6
 _HALVINGS = 5                                # of a step whose trial does not simulate
 
 
-def check_options(options: dict) -> dict:
-    """:data:`MMA_OPTIONS` updated by ``options``; ValueError naming an unknown or out-of-range option."""
+def check_options(options: dict, n: int | None = None) -> dict:
+    """:data:`MMA_OPTIONS` updated by ``options`` (``move`` :data:`LARGE_MOVE` by default for more than
+    :data:`LARGE_N` variables ``n``); ValueError naming an unknown or out-of-range option."""
     o = dict(MMA_OPTIONS)
+    if n is not None and n > LARGE_N:
+        o["move"] = LARGE_MOVE
     for name, val in options.items():
         if name not in MMA_OPTIONS:
             raise ValueError(f"option {name!r}: unknown for MMA (known: {', '.join(sorted(MMA_OPTIONS))})")
@@ -251,8 +260,8 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     (violation), kkt, active_lower, active_upper}: ``x`` is the last accepted iterate whatever the
     status, ``evaluations`` counts the calls of g (each call of ``jac_g`` is at an evaluated point).
     """
-    o = check_options(options or {})
     lbx, ubx = np.asarray(lbx, dtype=float).ravel(), np.asarray(ubx, dtype=float).ravel()
+    o = check_options(options or {}, lbx.size)
     span = np.maximum(ubx - lbx, 1e-5)
     x = np.clip(np.asarray(x0, dtype=float).ravel(), lbx, ubx)
     on_iterate = on_iterate or (lambda x, g: None)
@@ -265,6 +274,7 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     fx, gx = values(x)
     m = gx.size
     out = {"x": x, "f": fx, "lam_g": np.zeros(m), "lam_x": np.zeros(x.size), "iterations": 0, "inner_iterations": 0,
+           "move": o["move"],
            "status": "Maximum_Iterations_Exceeded", "reason": "iteration limit reached", "kkt": None}
     if not (np.isfinite(fx) and np.all(np.isfinite(gx))):
         return _finish(dict(out, status="Simulation_Failed", reason="the start's evaluation is not finite"),
