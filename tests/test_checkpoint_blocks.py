@@ -87,3 +87,15 @@ def test_kkt_candidate_rows_reuse_the_optimizers_sweeps(robot, monkeypatch):
     c8, J8, rows8 = kkt_gradients.candidate_rows(pb, "eq22_stress", d, limit, RTOL)
     assert np.array_equal(rows8, rows)
     assert rel(c8, c) <= 1e-12 and rel(J8, J) <= 1e-9
+
+
+def test_reduced_basis_as_a_sparse_dm_without_the_dense_conversion(instants):
+    """``ReducedCoordinates.N_sparse``: the same pattern and nonzeros as ``ca.sparsify(ca.DM(N))`` (so the
+    kernels built on it, and their compile-cache keys, are unchanged), built once, from N's CSC form (the
+    dense conversion of N took 550 MB at 3,000 dofs)."""
+    from casmbs.dynamics.reduced import reduced_coordinates
+    rc = reduced_coordinates(instants[0].sim.system)
+    ref = ca.sparsify(ca.DM(rc.N))
+    assert rc.N_sparse.sparsity() == ref.sparsity()
+    assert np.array_equal(np.asarray(rc.N_sparse.nonzeros()), np.asarray(ref.nonzeros()))
+    assert rc.N_sparse is rc.N_sparse

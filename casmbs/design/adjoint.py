@@ -147,7 +147,7 @@ def _adjoint_step_reduced_mx(sim, rc, nf: int) -> ca.Function:
     MX, code independent of the mesh. Arguments as :func:`_adjoint_step_reduced_sx`."""
     L, p, s = sim.layout, sim.params, sim.system
     n, r, nd = s.n_dof, rc.n_red, s.n_design
-    N = ca.sparsify(ca.DM(rc.N))
+    N = rc.N_sparse
     x1, d, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", 4 * r, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", 4 * r, nf)
     X1 = L.unpack(x1)

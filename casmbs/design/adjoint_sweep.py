@@ -85,7 +85,7 @@ def rho_kernel(sim, rc) -> tuple:
     rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
     A = elements_residual_tangent(s, q, v, acc, d, c[0, 0], c[1, 0], filtered=True)[1] + A
-    N = ca.sparsify(ca.DM(rc.N))
+    N = rc.N_sparse
     rho = p.beta * h**2 * (N.T @ (A @ N))
     f = ca.Function("ga_adj_rho_y", [x1, t1, h, d], [rho], ["x1", "t1", "h", "d"], ["rho_y"])
     return f, bandwidths(rho.sparsity())
@@ -105,7 +105,7 @@ def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
     x1, t1, h, dd = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
     mu = ca.MX.sym("mu", r, n_seeds)
     X1 = L.unpack(x1)
-    N = ca.sparsify(ca.DM(rc.N))
+    N = rc.N_sparse
     c = newmark_coefficients(p)(h)
     a = rev(X1["q"], X1["v"], X1["acc"], t1, dd, p.beta * h**2 * (N @ mu))
     aq, av, aa, ad = a[:n, :], a[n:2 * n, :], a[2 * n:3 * n, :], a[3 * n:, :]

@@ -162,7 +162,7 @@ class CheckpointedAdjoint:
         m = fn.measure(q, t, d)
         # N sparse: a dense DM of N (n x r, 72 MB at 3,000 dofs) times the SX seeds built n r entries (2.1 GB)
         self._seed = ca.Function("measure_reverse", [q, t, d, w],
-                                 [ca.sparsify(ca.DM(self.rc.N)).T @ ca.jtimes(m, q, w, True),
+                                 [self.rc.N_sparse.T @ ca.jtimes(m, q, w, True),
                                   ca.jtimes(m, d, w, True)])
         self._outers: dict = {}
         # large systems: (ds_0/dd)^T lam_0 by two transposed solves, ds_0/dd never formed

@@ -228,7 +228,7 @@ def reduced_sensitivity_step_mx(sim, rc) -> ca.Function:
                          "is carried by the SX kernels and the full-coordinate MX kernel only")
     L, p, s = sim.layout, sim.params, sim.system
     r, nd = rc.n_red, s.n_design
-    N = ca.sparsify(ca.DM(rc.N))      # sparse (a dense DM would make every product below dense)
+    N = rc.N_sparse      # sparse (a dense DM would make every product below dense)
     x1, d = ca.MX.sym("x1", L.size), ca.MX.sym("d", nd)
     S0, t1, h = ca.MX.sym("S0", 4 * r, nd), ca.MX.sym("t1"), ca.MX.sym("h")
     X1 = L.unpack(x1)

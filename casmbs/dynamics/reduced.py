@@ -18,9 +18,11 @@ direct design sensitivities (:mod:`casmbs.design.sensitivities`).
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import casadi as ca
 import numpy as np
+import scipy.sparse
 
 from ..fem.assembly import System
 from ..fem.joints import row_names
@@ -46,6 +48,13 @@ class ReducedCoordinates:
     @property
     def n_red(self) -> int:
         return self.N.shape[1]
+
+    @cached_property
+    def N_sparse(self) -> ca.DM:
+        """``N`` as a sparse DM (its nonzeros only), built from its CSC form: ``ca.DM`` of the dense array
+        (72 MB at 3,000 dofs) took a 550 MB transient, and ``ca.sparsify`` of it the dense DM first."""
+        C = scipy.sparse.csc_matrix(self.N)
+        return ca.DM(ca.Sparsity(C.shape[0], C.shape[1], C.indptr.tolist(), C.indices.tolist()), C.data)
 
     def split(self, x: np.ndarray) -> tuple:
         """(prescribed part, reduced part) of full vectors x (..., n): x = x_p + N y."""
