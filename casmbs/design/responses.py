@@ -31,9 +31,15 @@ def measure_history(problem: DesignProblem, formulation: str, traj: Trajectory) 
 
 
 def constraint_values(problem: DesignProblem, formulation, traj: Trajectory) -> tuple:
-    """(instants, measure at the instants) (s, m); ``formulation`` a name or resolved."""
+    """(instants, measure at the instants) (s, m); ``formulation`` a name or resolved. The measure is
+    evaluated at the instants only (the values of :func:`measure_history` there): over every step, the
+    2,000-variable robot's states (3,006 x 1,321) and its 2,001 stresses a step went through CasADi's
+    conversions, hundreds of MB for 67 instants."""
     rf = resolve(problem, formulation)
-    return rf.instants, measure_history(problem, rf, traj)[rf.indices_on(traj.t)]
+    idx = rf.indices_on(traj.t)
+    f = problem.measure_function(rf).map(len(idx))
+    d = np.asarray(traj.design, dtype=float).reshape(-1, 1)
+    return rf.instants, np.asarray(f(traj.q[idx].T, traj.t[idx][None, :], d)).max(axis=0)
 
 
 def simulator_for(problem: DesignProblem, formulation, system=None) -> Simulator:

@@ -351,13 +351,16 @@ def write_interrupted(problem, formulation: str, method: str, hooks, design0, ou
     else:
         design, it, sims = design0, 0, 0
         where = "before the first iterate was recorded; the design is the start design"
-    system = assemble(problem.model)
+    from ..design.sensitivities import shared_simulator
+
+    shared = shared_simulator(problem, formulation)     # the optimizer's (a second one: 1.2 GB at 2,000 variables)
+    system = shared.system if shared is not None else assemble(problem.model)
     mass = float(system.structural_mass(design))
     check, reason = None, "the run was interrupted again before the re-simulation"
     if not requested_again():
         try:
             with hard_stop():
-                check = resimulate(problem, formulation, design, system)
+                check = resimulate(problem, formulation, design, None if shared is not None else system)
         except KeyboardInterrupt:
             reason = "the re-simulation was interrupted too"
         except (CasmbsError, RuntimeError) as exc:
