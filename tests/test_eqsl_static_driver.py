@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from casmbs.design.formulation import resolve
 from casmbs.errors import InputError
 from casmbs.methods.eqsl import cycle
 from casmbs.methods.eqsl.static_adjoint import AdjointStatic, choose_driver
@@ -89,6 +90,33 @@ def test_auto_is_ipopt_up_to_the_nested_threshold_then_mma():
     assert cycle.parse_options({})["static_driver"] == "auto"
     with pytest.raises(InputError, match="static_driver.*'lbfgs'"):
         cycle.parse_options({"static_driver": "lbfgs"})
+
+
+def test_auto_is_mma_above_the_measure_graph_threshold():
+    """A few design variables but a large measure graph over the load cases (the spatial four-bar's stresses:
+    Ipopt's exact Hessian of it took minutes and 3 GB): auto takes MMA, and says why."""
+    from casmbs.methods.eqsl.static_adjoint import AUTO_IPOPT_MAX_MEASURE_NODES as LIMIT
+    assert choose_driver("auto", 3, LIMIT)[0] == "ipopt"
+    driver, why = choose_driver("auto", 3, LIMIT + 1)
+    assert driver == "mma" and f"{LIMIT + 1} nodes" in why
+    assert choose_driver("ipopt", 3, 10 * LIMIT)[0] == "ipopt"
+
+
+def test_the_cycle_counts_the_measure_graph_of_its_load_cases(robot, monkeypatch):
+    """The cycle's default driver from the measure's nodes times its load cases (here the threshold put just
+    below the SMALL robot's stress graph, so that auto turns to MMA; at the shipped threshold it is Ipopt)."""
+    from casmbs.methods.eqsl import static_adjoint
+    problem = robot.build(**robot.SMALL, allowable=1.0e8)
+    opts = cycle.parse_options({"kkt": "off", "eqsl_frame": "system"})
+    form = resolve(problem, "stress")
+    nodes = static_adjoint.measure_nodes(problem, form, len(form.instants))
+    assert nodes == len(form.instants) * problem.measure_function(form).n_nodes() > 0
+    assert static_adjoint.choose_driver("auto", 4, nodes)[0] == "ipopt"
+    monkeypatch.setattr(static_adjoint, "AUTO_IPOPT_MAX_MEASURE_NODES", nodes - 1)
+    run = cycle._CycleRun(problem, "stress", opts, Hooks())
+    run.prepare(problem.design0)
+    assert run.static_driver == "mma" and run.static.driver == "mma", run.static_driver_choice
+    assert f"{nodes} nodes" in run.static_driver_choice
 
 
 

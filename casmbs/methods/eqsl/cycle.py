@@ -87,7 +87,7 @@ from .certificate import certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
 from .oscillation import OSCILLATION_RULE, lightest_feasible, period_two
 from .recovery import Recovery
-from .static_adjoint import choose_driver
+from .static_adjoint import choose_driver, measure_nodes
 from .static_problems import StaticProblem, StaticSolution  # noqa: F401  (StaticSolution: re-exported)
 from ...fem.assembly import assemble
 from ...errors import InputError, StepConvergenceError
@@ -195,9 +195,10 @@ class _CycleRun:
         self.system = assemble(problem.model)
         if self.form.uses_design:           # a stress the sections cannot recover fails before any simulation
             esl_system.check_design_measure(problem, self.system, formulation, d)
-        self.static_driver, self.static_driver_choice = choose_driver(opts["static_driver"], len(d))
         self.sim = simulator_for(problem, formulation, self.system)
         self.idx = self.form.indices_on(self.sim.t)
+        self.static_driver, self.static_driver_choice = choose_driver(
+            opts["static_driver"], len(d), measure_nodes(problem, self.form, len(self.idx)))
         self.cyc = None
         if opts["eqsl_frame"] != "auto":     # bad bodies, mapping or mechanism fail before any simulation
             self._choose_frame(opts["eqsl_frame"], None)

@@ -44,17 +44,36 @@ from ...optim.mma import mma
 DRIVERS = ("auto", "ipopt", "mma")
 
 
-def choose_driver(driver: str, n_design: int) -> tuple:
+#: ``auto`` takes MMA above this many expression nodes of the formulation's measure summed over the load cases:
+#: Ipopt's exact Hessian of the static problem is built from that graph. Measured (system ESL, full grids,
+#: nodes x load cases): the spatial four-bar's stresses 4.6e5-4.8e5 (Ipopt: the NLP built in 53 s CPU and 3.0 GB,
+#: its first solve not done after 80 s CPU more; MMA: built in 12.9 s, 1.05 GB), the spatial robot's
+#: ``stress`` 2.3e5 (Ipopt: 6 simulations, docs/results.md), the slider-crank's ``stress`` 4.8e4, a deflection
+#: at most 1e4
+AUTO_IPOPT_MAX_MEASURE_NODES = 300_000
+
+
+def measure_nodes(problem, formulation, n_cases: int) -> int:
+    """The static problem's measure graph: the SX nodes of the formulation's measure times ``n_cases``."""
+    return int(n_cases) * int(problem.measure_function(formulation).n_nodes())
+
+
+def choose_driver(driver: str, n_design: int, nodes: int = 0) -> tuple:
     """(driver, reason): ``auto`` is Ipopt up to the nested method's threshold of design variables
-    (:data:`casmbs.methods.nested.AUTO_SQP_MAX_DESIGN`, 100), MMA above."""
+    (:data:`casmbs.methods.nested.AUTO_SQP_MAX_DESIGN`, 100) and up to
+    :data:`AUTO_IPOPT_MAX_MEASURE_NODES` nodes of the measure over the load cases (``nodes``,
+    :func:`measure_nodes`), MMA above either."""
     if driver not in DRIVERS:
         raise InputError(f"eqsl option 'static_driver': must be one of {DRIVERS}, got {driver!r}")
     if driver != "auto":
         return driver, f"forced (static_driver={driver})"
     from ..nested import AUTO_SQP_MAX_DESIGN
-    pick = "ipopt" if n_design <= AUTO_SQP_MAX_DESIGN else "mma"
-    return pick, (f"auto: {n_design} design variable(s), {'at most' if pick == 'ipopt' else 'more than'} "
-                  f"{AUTO_SQP_MAX_DESIGN}")
+    if n_design > AUTO_SQP_MAX_DESIGN:
+        return "mma", f"auto: {n_design} design variable(s), more than {AUTO_SQP_MAX_DESIGN}"
+    if nodes > AUTO_IPOPT_MAX_MEASURE_NODES:
+        return "mma", (f"auto: the measure's graph over the load cases has {nodes} nodes, more than "
+                       f"{AUTO_IPOPT_MAX_MEASURE_NODES} (Ipopt's exact Hessian of it is the cost)")
+    return "ipopt", f"auto: {n_design} design variable(s), at most {AUTO_SQP_MAX_DESIGN}"
 
 
 def _csc(dm):
