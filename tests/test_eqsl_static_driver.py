@@ -37,16 +37,21 @@ def body_eq22(small):
 
 
 def _fd_check(solver: AdjointStatic, p, x):
-    c, jac = solver.constraint_jacobian(x, p)
-    fd = np.empty_like(jac)
+    """Both exact Jacobians (adjoint and direct) against central differences; returns (c, the adjoint's)."""
+    fd = np.empty((solver.n_ineq, x.size))
     for j in range(x.size):
         e = np.zeros_like(x)
         e[j] = FD_STEP_MM
         fd[:, j] = (solver.constraints(x + e, p) - solver.constraints(x - e, p)) / (2 * FD_STEP_MM)
     scale = np.abs(fd).max()
     assert scale > 0
-    np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale)
-    return c, jac
+    out = {}
+    for mode in ("adjoint", "direct"):
+        c, jac = out[mode] = solver.constraint_jacobian(x, p, mode)
+        np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale, err_msg=mode)
+    # the two exact forms agree to round-off, far below the differences' error
+    np.testing.assert_allclose(out["direct"][1], out["adjoint"][1], rtol=0, atol=1e-10 * scale)
+    return out["adjoint"]
 
 
 def test_adjoint_gradient_per_body_matches_central_differences(body_eq22):
@@ -67,6 +72,17 @@ def test_adjoint_gradient_of_a_stress_matches_central_differences(robot):
     assert run.form.uses_design and run.static.n_inequalities > len(run.idx)   # several sections per instant
     x = problem.design0 / 1e-3 * np.array([0.9, 1.05, 0.95, 1.1])
     _fd_check(run.static.solver, args["p"], x)
+
+
+def test_auto_jacobian_takes_the_fewer_back_substitutions(body_eq22):
+    """4 design variables, 11 constraint values: the direct sensitivities (4 solves), the same numbers."""
+    run, cases, args = body_eq22
+    solver, x = run.static.solver, np.array([41.0, 31.0, 38.0, 27.0])
+    assert solver.n_design < solver.n_ineq
+    auto, direct = solver.constraint_jacobian(x, args["p"]), solver.constraint_jacobian(x, args["p"], "direct")
+    np.testing.assert_array_equal(auto[1], direct[1])
+    with pytest.raises(ValueError, match="mode must be"):
+        solver.constraint_jacobian(x, args["p"], "forward")
 
 
 def test_mma_static_solve_reaches_the_ipopt_design(body_eq22, small):

@@ -19,7 +19,12 @@ and its gradient is the adjoint of the static equilibrium, for every constraint 
     A^T lambda_i = (dc_i/dw)^T,        dc~_i/dx = dc_i/dx|_w - lambda_i^T dR/dx|_w
 
 (one back substitution with the factors of ``A^T`` per value; ``dR/dx`` is sparse, each element's
-stiffness depending on its own design variables). MMA (:func:`casmbs.optim.mma.mma`) then solves::
+stiffness depending on its own design variables). With fewer design variables than constraint values the
+same Jacobian comes from the direct sensitivities, one back substitution per design variable::
+
+    A W_x = -dR/dx|_w,        dc~/dx = dc/dx|_w + dc/dw|_x W_x
+
+(:meth:`AdjointStatic.constraint_jacobian`, ``mode="auto"`` takes the cheaper). MMA (:func:`casmbs.optim.mma.mma`) then solves::
 
     min_x  f(x) / f(x_0)    s.t.   c~_i(x) / c_bar_i - 1 <= 0,   i = 1..N n_values,   x_L <= x <= x_U
 
@@ -122,13 +127,25 @@ class AdjointStatic:
         w, _ = self.responses(x, p)
         return np.asarray(self._cons(x, w, p)[0], dtype=float).ravel()
 
-    def constraint_jacobian(self, x, p) -> tuple:
-        """(c~(x), dc~/dx) by the adjoint: ``A^T Lambda = (dc/dw)^T``, ``dc~/dx = dc/dx - Lambda^T dR/dx``."""
+    def constraint_jacobian(self, x, p, mode: str = "auto") -> tuple:
+        """(c~(x), dc~/dx), exact either way: ``mode="adjoint"``, ``A^T Lambda = (dc/dw)^T`` and
+        ``dc~/dx = dc/dx - Lambda^T dR/dx`` (one back substitution per constraint value); ``"direct"``,
+        ``A W_x = -dR/dx`` and ``dc~/dx = dc/dx + dc/dw W_x`` (one per design variable); ``"auto"``: the one
+        with fewer back substitutions (the spatial four-bar's stress: 3 design variables, 3328 values)."""
+        if mode not in ("auto", "adjoint", "direct"):
+            raise ValueError(f"constraint_jacobian: mode must be auto, adjoint or direct, got {mode!r}")
+        if mode == "auto":
+            mode = "direct" if self.n_design < self.n_ineq else "adjoint"
         w, lu = self.responses(x, p)
         c, cx, cw = self._cons(x, w, p)
-        lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")              # (n_w, m)
-        jac = np.asarray(cx.full()) - (_csc(self._jrx(x, w, p)).T @ lam).T   # (m, n_design)
-        return np.asarray(c, dtype=float).ravel(), jac
+        rx = _csc(self._jrx(x, w, p))                                         # (n_w, n_design)
+        if mode == "direct":
+            wx = lu.solve(-np.asarray(rx.todense()))                          # (n_w, n_design)
+            jac = np.asarray(cx.full()) + _csc(cw) @ wx                       # (m, n_design)
+        else:
+            lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")       # (n_w, m)
+            jac = np.asarray(cx.full()) - (rx.T @ lam).T                      # (m, n_design)
+        return np.asarray(c, dtype=float).ravel(), np.asarray(jac)
 
     # -- Ipopt's call signature ------------------------------------------------------------------------
     def __call__(self, x0, p, lbx, ubx, lbg, ubg) -> dict:
