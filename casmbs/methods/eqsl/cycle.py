@@ -85,6 +85,7 @@ from . import per_body as esl
 from . import system_level as esl_system
 from .certificate import certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
+from .no_feasible import NoFeasible
 from .oscillation import OSCILLATION_RULE, lightest_feasible, period_two
 from .recovery import Recovery
 from .static_adjoint import choose_driver, measure_nodes
@@ -124,6 +125,7 @@ def _where(problem, d, max_mm: float, limit_mm: float, cycle: int) -> str:
 
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
                 "design_si", "dynamic_simulations", "phase", "static_limit_mm")
+NO_PROGRESS = " (no progress)"   # the end of a refused fallback's note whose least excess is the design simulated
 FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (each: one LU, one adjoint solve)
 
 
@@ -172,6 +174,7 @@ class _CycleRun:
         self.cycles, self.eq19s, self.g_prev, self.d_prev = [], [], None, None
         self.feas = FeasibleEnd(self.form.limit, opts)
         self.recovery = Recovery(opts["static_fallback"] == "on", problem.lower, problem.upper)
+        self.no_feasible = NoFeasible()
         self.fixed_point_msg = ""
         self.n_sims = self.n_static = self.inner = 0
         self.status, self.success, self.message = "", False, ""
@@ -233,6 +236,8 @@ class _CycleRun:
             rec, cases = self._record(it, traj, d)
             limit_k = self._verdict(rec)
             sol = None if self.status else self._static_step(rec, cases, limit_k, it)
+            if sol is not None and self._no_feasible_stop(rec, sol):
+                sol = None
             d_next = None if sol is None or not sol.success else self._next_design(rec, sol)
             self.cycles.append(rec)
             self.hooks.record({k: rec[k] for k in HISTORY_KEYS})
@@ -241,6 +246,24 @@ class _CycleRun:
                 return d if self.returned is None else np.asarray(self.cycles[self.returned]["design_si"])
             self.g_prev, self.d_prev = cases.g, d
             d = d_next
+
+    def _no_feasible_stop(self, rec: dict, sol) -> bool:
+        """The stop of :mod:`casmbs.methods.eqsl.no_feasible`: True (status ``no_feasible_design``, the least
+        infeasible simulated pass returned) after its passes in a row without a feasible static design, or at a
+        refused fallback whose least excess is the violating design just simulated."""
+        feasible = self.feas.feasible(rec["max_constraint_mm"] * MM)
+        stuck = not sol.success and str(rec.get("static_fallback", "")).endswith(NO_PROGRESS) and not feasible
+        if stuck:
+            self.no_feasible.after_static(rec, True, feasible)
+        elif not (sol.success and self.no_feasible.after_static(rec, sol.status == "fallback_least_excess",
+                                                                 feasible)):
+            return False
+        before = f"; {self.message}" if stuck else ""
+        self.returned = NoFeasible.least_infeasible(self.cycles + [rec])
+        self.status, self.success = "no_feasible_design", False
+        self.message = self.no_feasible.message(bool(self.form.uses_design)) + before
+        self.hooks.progress(f"eqsl/{self.formulation}: {self.message}")
+        return True
 
     def _next_design(self, rec: dict, sol) -> np.ndarray:
         """The next pass's design: the static solution, or after a fallback its recovery's extrapolation
@@ -405,7 +428,7 @@ class _CycleRun:
         if not sol.success and finite and simulated is not None and np.allclose(sol.design, simulated, rtol=0,
                                                                                   atol=1e-9):
             return self._fallback_refused(rec, failed, note + "; its least-excess design is the design just "
-                                                              "simulated (no progress)")
+                                                              "simulated" + NO_PROGRESS)
         if not sol.success and finite:
             note += (f"; its last iterate taken (static maximum {sol.static_max_constraint_mm:.6g} mm against the "
                      f"static limit {limit_k / MM:.6g} mm: the least excess MMA found)")
@@ -451,6 +474,7 @@ class _CycleRun:
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "oscillation": self.oscillation,
+            "no_feasible_design": self.no_feasible.record() if self.status == "no_feasible_design" else None,
             "static_fallbacks": self.fallbacks,
             "fallback_recovery": self.recovery.record(),
             "eqsl_wall_time_s": eqsl_wall,
