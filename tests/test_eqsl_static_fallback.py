@@ -178,17 +178,18 @@ def test_a_resolved_fallback_within_the_recovery_is_one_of_its_steps(crank, pass
 def test_no_design_within_the_bounds_stops_with_a_clear_status():
     """An allowable no design within the bounds meets (the SMALL slider-crank's stress at 5 MPa, a twentieth of
     its 100 MPa, over 0.02 s): the static problems end at their least excess (the upper
-    bounds), the simulated designs violate the limit, and the cycle stops with ``no_feasible_design`` (before: a
-    static failure, ``static_Maximum_Iterations_Exceeded``), returning the least infeasible simulated design."""
+    bounds), the simulated designs violate the limit, and the cycle stops with ``no_feasible_design_found``
+    (before: a static failure, ``static_Maximum_Iterations_Exceeded``), returning the least infeasible simulated
+    design."""
     from casmbs.methods.eqsl.no_feasible import NO_FEASIBLE_PASSES
     mod = load_problem_module(str(ROOT / "problems" / "slider_crank.py"))
     problem = mod.build(**dict(mod.SMALL, t_ramp=0.01, t_end=0.02), allowable=5e6)   # 100 steps
     res = eqsl.solve(problem, "stress", START_MM * 1e-3, {"kkt": "off", "max_iter": ITER}, Hooks())
-    assert res.status == "no_feasible_design" and not res.success, (res.status, res.message)
+    assert res.status == "no_feasible_design_found" and not res.success, (res.status, res.message)
     assert "no feasible design found" in res.message and "minimize the largest constraint" in res.message
     assert res.dynamic_simulations <= NO_FEASIBLE_PASSES + 1
     maxima = [c["max_constraint_mm"] for c in res.extra["cycles"]]
     assert min(maxima) > 1e3                   # every simulated design above the allowable (1e3 x the ratio)
     best = int(np.argmin(maxima))
     np.testing.assert_allclose(res.design, res.extra["cycles"][best]["design_si"])
-    assert res.extra["no_feasible_design"]["rule"].startswith("stop after")
+    assert res.extra["no_feasible_design_found"]["rule"].startswith("stop after")

@@ -35,6 +35,12 @@ is replaced by the Aitken extrapolation of the two plain steps since (the least-
 typically the upper bounds, from where the plain cycle contracts by about 1/2 per cycle;
 :mod:`casmbs.methods.eqsl.recovery`), ``extra["fallback_recovery"]``.
 
+No feasible design found (part of ``static_fallback=on``): when the static problems of 3 passes in a
+row end at their least excess while each pass's simulated design violates the limit, or the least
+excess is the violating design just simulated, the cycle stops with status ``no_feasible_design_found``
+(success false), the least infeasible simulated design returned, ``extra["no_feasible_design_found"]``
+(:mod:`casmbs.methods.eqsl.no_feasible`).
+
 Certificate (option ``polish=on``, default off): the nested method from the EQSL design,
 the mass gap to the KKT point it reaches, in ``extra["certificate"]``; ``--method
 eqsl+nested`` returns that point (:mod:`casmbs.methods.eqsl.certificate`).
@@ -248,7 +254,7 @@ class _CycleRun:
             d = d_next
 
     def _no_feasible_stop(self, rec: dict, sol) -> bool:
-        """The stop of :mod:`casmbs.methods.eqsl.no_feasible`: True (status ``no_feasible_design``, the least
+        """The stop of :mod:`casmbs.methods.eqsl.no_feasible`: True (status ``no_feasible_design_found``, the least
         infeasible simulated pass returned) after its passes in a row without a feasible static design, or at a
         refused fallback whose least excess is the violating design just simulated."""
         feasible = self.feas.feasible(rec["max_constraint_mm"] * MM)
@@ -260,7 +266,7 @@ class _CycleRun:
             return False
         before = f"; {self.message}" if stuck else ""
         self.returned = NoFeasible.least_infeasible(self.cycles + [rec])
-        self.status, self.success = "no_feasible_design", False
+        self.status, self.success = "no_feasible_design_found", False
         self.message = self.no_feasible.message(bool(self.form.uses_design)) + before
         self.hooks.progress(f"eqsl/{self.formulation}: {self.message}")
         return True
@@ -474,7 +480,8 @@ class _CycleRun:
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "oscillation": self.oscillation,
-            "no_feasible_design": self.no_feasible.record() if self.status == "no_feasible_design" else None,
+            "no_feasible_design_found": (self.no_feasible.record() if self.status == "no_feasible_design_found"
+                                         else None),
             "static_fallbacks": self.fallbacks,
             "fallback_recovery": self.recovery.record(),
             "eqsl_wall_time_s": eqsl_wall,

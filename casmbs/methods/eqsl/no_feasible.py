@@ -9,9 +9,10 @@ limit too::
                                                and  max_n c(t_n; x_k) > limit (1 + feasibility_tol)
 
 or at once when the least excess under the ESLs of a violating design is that design itself (no progress),
-the cycle stops with status ``no_feasible_design`` (success false) and returns the simulated design of the
+the cycle stops with status ``no_feasible_design_found`` (success false) and returns the simulated design of the
 smallest maximum (the least infeasible one seen). The EQSL cannot prove that the dynamic problem has no
-feasible design (its static problems are models of it); the message says so and names the check that can:
+feasible design (its static problems are models of it, and a misfit-driven stress is modelled badly by
+fixed loads); the message says so and names the check that can:
 a minimization of the largest constraint value (the spatial four-bar's ``midpoint_ks_stress`` at 250 MPa:
 1.376 at its minimum within the bounds, docs/spatial.md). A single least-excess pass (a start far from the
 optimum, the slider-crank's stress from a 4 mm rod) does not stop the cycle: the next static problem under
@@ -56,9 +57,10 @@ class NoFeasible:
         sta = ", ".join("-" if s is None else f"{scale * s:.6g}" for _, _, s in self.streak)
         return (f"no feasible design found: in {len(self.streak)} passes in a row ({passes}) the static problem had "
                 f"no design within the bounds under its limit (least static maxima [{sta}] {unit}) and the "
-                f"simulated designs violated the limit (maxima [{dyn}] {unit}); the dynamic problem probably has "
-                f"no feasible design within the bounds (the EQSL cannot prove it: minimize the largest constraint "
-                f"value to check, or relax the limit or the bounds)")
+                f"simulated designs violated the limit (maxima [{dyn}] {unit}): either the dynamic problem has no "
+                f"feasible design within the bounds or the ESL static problem does not model its constraint well "
+                f"enough to lead to one (the EQSL cannot tell which: minimize the largest constraint value to "
+                f"check, or relax the limit or the bounds)")
 
     def record(self) -> dict:
         return {"rule": NO_FEASIBLE_RULE, "passes": [p for p, _, _ in self.streak],

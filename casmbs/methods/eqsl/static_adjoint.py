@@ -24,7 +24,8 @@ same Jacobian comes from the direct sensitivities, one back substitution per des
 
     A W_x = -dR/dx|_w,        dc~/dx = dc/dx|_w + dc/dw|_x W_x
 
-(:meth:`AdjointStatic.constraint_jacobian`, ``mode="auto"`` takes the cheaper). MMA (:func:`casmbs.optim.mma.mma`) then solves::
+(:meth:`AdjointStatic.constraint_jacobian`, ``mode="auto"`` takes the cheaper). MMA
+(:func:`casmbs.optim.mma.mma`) then solves::
 
     min_x  f(x) / f(x_0)    s.t.   c~_i(x) / c_bar_i - 1 <= 0,   i = 1..N n_values,   x_L <= x <= x_U
 
