@@ -46,7 +46,14 @@ The stresses are those of an imposed deformation (the misfit of the tilted axis,
 angle): at fixed side ratios they grow in proportion to the sides (sigma = E kappa w / 2 at the misfit's
 curvature kappa), so ``ks_stress`` alone drives every side down to ``w_min`` (measured in docs/spatial.md);
 the midpoint deviation depends on the links' stiffness ratios (a stiff crank and coupler on a soft follower
-keep the coupler on its path), so ``midpoint_ks_stress`` is the sizing problem with a trade-off.
+keep the coupler on its path), so ``midpoint_ks_stress`` is the sizing problem with a trade-off. At the
+default ``allowable`` (250 MPa) and ``limit`` (1 mm) it has no feasible design within the bounds: the smallest
+largest value of ``[dev / limit; KS]`` is 1.376, at w = (30.0, 4.07, 3.0) mm from two starts (the follower's KS
+and the deviation equal there; at 400 MPa 1.193 at (30.0, 5.01, 3.0) mm; ``scripts/min_max_constraint.py``), and
+the EQSL ends ``no_feasible_design_found``. A design within 1 mm needs a KS stress above 477 MPa (= 1.193 x 400),
+and the ``midpoint`` optimum (11.55, 7.09, 3) mm reaches 645 MPa: an allowable between the two (e.g. ``--set
+allowable=6e8``; its optimum not measured) is the trade-off problem.
+``stress`` and ``ks_stress`` end on the lower bounds (the EQSL of ``stress``: 6 cycles, 7 simulations).
 
 Horizon. TACS runs 12 s (1200 steps of 0.01 s). The parallelogram's change point (all four points on the
 x axis, crank angle -pi/2, t = 3.12 s) is a bifurcation: there the flexible linkage (casmbs and Exudyn
