@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from casmbs.design.formulation import resolve
 from casmbs.errors import InputError
 from casmbs.methods.eqsl import cycle
 from casmbs.methods.eqsl.static_adjoint import AdjointStatic, choose_driver
@@ -36,16 +37,21 @@ def body_eq22(small):
 
 
 def _fd_check(solver: AdjointStatic, p, x):
-    c, jac = solver.constraint_jacobian(x, p)
-    fd = np.empty_like(jac)
+    """Both exact Jacobians (adjoint and direct) against central differences; returns (c, the adjoint's)."""
+    fd = np.empty((solver.n_ineq, x.size))
     for j in range(x.size):
         e = np.zeros_like(x)
         e[j] = FD_STEP_MM
         fd[:, j] = (solver.constraints(x + e, p) - solver.constraints(x - e, p)) / (2 * FD_STEP_MM)
     scale = np.abs(fd).max()
     assert scale > 0
-    np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale)
-    return c, jac
+    out = {}
+    for mode in ("adjoint", "direct"):
+        c, jac = out[mode] = solver.constraint_jacobian(x, p, mode)
+        np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale, err_msg=mode)
+    # the two exact forms agree to round-off, far below the differences' error
+    np.testing.assert_allclose(out["direct"][1], out["adjoint"][1], rtol=0, atol=1e-10 * scale)
+    return out["adjoint"]
 
 
 def test_adjoint_gradient_per_body_matches_central_differences(body_eq22):
@@ -66,6 +72,17 @@ def test_adjoint_gradient_of_a_stress_matches_central_differences(robot):
     assert run.form.uses_design and run.static.n_inequalities > len(run.idx)   # several sections per instant
     x = problem.design0 / 1e-3 * np.array([0.9, 1.05, 0.95, 1.1])
     _fd_check(run.static.solver, args["p"], x)
+
+
+def test_auto_jacobian_takes_the_fewer_back_substitutions(body_eq22):
+    """4 design variables, 11 constraint values: the direct sensitivities (4 solves), the same numbers."""
+    run, cases, args = body_eq22
+    solver, x = run.static.solver, np.array([41.0, 31.0, 38.0, 27.0])
+    assert solver.n_design < solver.n_ineq
+    auto, direct = solver.constraint_jacobian(x, args["p"]), solver.constraint_jacobian(x, args["p"], "direct")
+    np.testing.assert_array_equal(auto[1], direct[1])
+    with pytest.raises(ValueError, match="mode must be"):
+        solver.constraint_jacobian(x, args["p"], "forward")
 
 
 def test_mma_static_solve_reaches_the_ipopt_design(body_eq22, small):
@@ -89,6 +106,33 @@ def test_auto_is_ipopt_up_to_the_nested_threshold_then_mma():
     assert cycle.parse_options({})["static_driver"] == "auto"
     with pytest.raises(InputError, match="static_driver.*'lbfgs'"):
         cycle.parse_options({"static_driver": "lbfgs"})
+
+
+def test_auto_is_mma_above_the_measure_graph_threshold():
+    """A few design variables but a large measure graph over the load cases (the spatial four-bar's stresses:
+    Ipopt's exact Hessian of it took minutes and 3 GB): auto takes MMA, and says why."""
+    from casmbs.methods.eqsl.static_adjoint import AUTO_IPOPT_MAX_MEASURE_NODES as LIMIT
+    assert choose_driver("auto", 3, LIMIT)[0] == "ipopt"
+    driver, why = choose_driver("auto", 3, LIMIT + 1)
+    assert driver == "mma" and f"{LIMIT + 1} nodes" in why
+    assert choose_driver("ipopt", 3, 10 * LIMIT)[0] == "ipopt"
+
+
+def test_the_cycle_counts_the_measure_graph_of_its_load_cases(robot, monkeypatch):
+    """The cycle's default driver from the measure's nodes times its load cases (here the threshold put just
+    below the SMALL robot's stress graph, so that auto turns to MMA; at the shipped threshold it is Ipopt)."""
+    from casmbs.methods.eqsl import static_adjoint
+    problem = robot.build(**robot.SMALL, allowable=1.0e8)
+    opts = cycle.parse_options({"kkt": "off", "eqsl_frame": "system"})
+    form = resolve(problem, "stress")
+    nodes = static_adjoint.measure_nodes(problem, form, len(form.instants))
+    assert nodes == len(form.instants) * problem.measure_function(form).n_nodes() > 0
+    assert static_adjoint.choose_driver("auto", 4, nodes)[0] == "ipopt"
+    monkeypatch.setattr(static_adjoint, "AUTO_IPOPT_MAX_MEASURE_NODES", nodes - 1)
+    run = cycle._CycleRun(problem, "stress", opts, Hooks())
+    run.prepare(problem.design0)
+    assert run.static_driver == "mma" and run.static.driver == "mma", run.static_driver_choice
+    assert f"{nodes} nodes" in run.static_driver_choice
 
 
 

@@ -19,7 +19,13 @@ and its gradient is the adjoint of the static equilibrium, for every constraint 
     A^T lambda_i = (dc_i/dw)^T,        dc~_i/dx = dc_i/dx|_w - lambda_i^T dR/dx|_w
 
 (one back substitution with the factors of ``A^T`` per value; ``dR/dx`` is sparse, each element's
-stiffness depending on its own design variables). MMA (:func:`casmbs.optim.mma.mma`) then solves::
+stiffness depending on its own design variables). With fewer design variables than constraint values the
+same Jacobian comes from the direct sensitivities, one back substitution per design variable::
+
+    A W_x = -dR/dx|_w,        dc~/dx = dc/dx|_w + dc/dw|_x W_x
+
+(:meth:`AdjointStatic.constraint_jacobian`, ``mode="auto"`` takes the cheaper). MMA
+(:func:`casmbs.optim.mma.mma`) then solves::
 
     min_x  f(x) / f(x_0)    s.t.   c~_i(x) / c_bar_i - 1 <= 0,   i = 1..N n_values,   x_L <= x <= x_U
 
@@ -44,17 +50,36 @@ from ...optim.mma import mma
 DRIVERS = ("auto", "ipopt", "mma")
 
 
-def choose_driver(driver: str, n_design: int) -> tuple:
+#: ``auto`` takes MMA above this many expression nodes of the formulation's measure summed over the load cases:
+#: Ipopt's exact Hessian of the static problem is built from that graph. Measured (system ESL, full grids,
+#: nodes x load cases): the spatial four-bar's stresses 4.6e5-4.8e5 (Ipopt: the NLP built in 53 s CPU and 3.0 GB,
+#: its first solve not done after 80 s CPU more; MMA: built in 12.9 s, 1.05 GB), the spatial robot's
+#: ``stress`` 2.3e5 (Ipopt: 6 simulations, docs/results.md), the slider-crank's ``stress`` 4.8e4, a deflection
+#: at most 1e4
+AUTO_IPOPT_MAX_MEASURE_NODES = 300_000
+
+
+def measure_nodes(problem, formulation, n_cases: int) -> int:
+    """The static problem's measure graph: the SX nodes of the formulation's measure times ``n_cases``."""
+    return int(n_cases) * int(problem.measure_function(formulation).n_nodes())
+
+
+def choose_driver(driver: str, n_design: int, nodes: int = 0) -> tuple:
     """(driver, reason): ``auto`` is Ipopt up to the nested method's threshold of design variables
-    (:data:`casmbs.methods.nested.AUTO_SQP_MAX_DESIGN`, 100), MMA above."""
+    (:data:`casmbs.methods.nested.AUTO_SQP_MAX_DESIGN`, 100) and up to
+    :data:`AUTO_IPOPT_MAX_MEASURE_NODES` nodes of the measure over the load cases (``nodes``,
+    :func:`measure_nodes`), MMA above either."""
     if driver not in DRIVERS:
         raise InputError(f"eqsl option 'static_driver': must be one of {DRIVERS}, got {driver!r}")
     if driver != "auto":
         return driver, f"forced (static_driver={driver})"
     from ..nested import AUTO_SQP_MAX_DESIGN
-    pick = "ipopt" if n_design <= AUTO_SQP_MAX_DESIGN else "mma"
-    return pick, (f"auto: {n_design} design variable(s), {'at most' if pick == 'ipopt' else 'more than'} "
-                  f"{AUTO_SQP_MAX_DESIGN}")
+    if n_design > AUTO_SQP_MAX_DESIGN:
+        return "mma", f"auto: {n_design} design variable(s), more than {AUTO_SQP_MAX_DESIGN}"
+    if nodes > AUTO_IPOPT_MAX_MEASURE_NODES:
+        return "mma", (f"auto: the measure's graph over the load cases has {nodes} nodes, more than "
+                       f"{AUTO_IPOPT_MAX_MEASURE_NODES} (Ipopt's exact Hessian of it is the cost)")
+    return "ipopt", f"auto: {n_design} design variable(s), at most {AUTO_SQP_MAX_DESIGN}"
 
 
 def _csc(dm):
@@ -103,13 +128,25 @@ class AdjointStatic:
         w, _ = self.responses(x, p)
         return np.asarray(self._cons(x, w, p)[0], dtype=float).ravel()
 
-    def constraint_jacobian(self, x, p) -> tuple:
-        """(c~(x), dc~/dx) by the adjoint: ``A^T Lambda = (dc/dw)^T``, ``dc~/dx = dc/dx - Lambda^T dR/dx``."""
+    def constraint_jacobian(self, x, p, mode: str = "auto") -> tuple:
+        """(c~(x), dc~/dx), exact either way: ``mode="adjoint"``, ``A^T Lambda = (dc/dw)^T`` and
+        ``dc~/dx = dc/dx - Lambda^T dR/dx`` (one back substitution per constraint value); ``"direct"``,
+        ``A W_x = -dR/dx`` and ``dc~/dx = dc/dx + dc/dw W_x`` (one per design variable); ``"auto"``: the one
+        with fewer back substitutions (the spatial four-bar's stress: 3 design variables, 3328 values)."""
+        if mode not in ("auto", "adjoint", "direct"):
+            raise ValueError(f"constraint_jacobian: mode must be auto, adjoint or direct, got {mode!r}")
+        if mode == "auto":
+            mode = "direct" if self.n_design < self.n_ineq else "adjoint"
         w, lu = self.responses(x, p)
         c, cx, cw = self._cons(x, w, p)
-        lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")              # (n_w, m)
-        jac = np.asarray(cx.full()) - (_csc(self._jrx(x, w, p)).T @ lam).T   # (m, n_design)
-        return np.asarray(c, dtype=float).ravel(), jac
+        rx = _csc(self._jrx(x, w, p))                                         # (n_w, n_design)
+        if mode == "direct":
+            wx = lu.solve(-np.asarray(rx.todense()))                          # (n_w, n_design)
+            jac = np.asarray(cx.full()) + _csc(cw) @ wx                       # (m, n_design)
+        else:
+            lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")       # (n_w, m)
+            jac = np.asarray(cx.full()) - (rx.T @ lam).T                      # (m, n_design)
+        return np.asarray(c, dtype=float).ravel(), np.asarray(jac)
 
     # -- Ipopt's call signature ------------------------------------------------------------------------
     def __call__(self, x0, p, lbx, ubx, lbg, ubg) -> dict:
