@@ -57,7 +57,7 @@ def choose_driver(driver: str, n_design: int) -> tuple:
                   f"{AUTO_SQP_MAX_DESIGN}")
 
 
-def _csc(dm):
+def to_csc(dm):
     """A CasADi sparse DM as a scipy CSC matrix (structural nonzeros kept)."""
     import scipy.sparse as sps             # lazy: scipy's import is a third of the CLI's start-up
     sp = dm.sparsity()
@@ -95,7 +95,7 @@ class AdjointStatic:
         """(w, LU of A) at the design ``x`` (mm): the static equilibrium ``A(x) w + r_0(x) = 0`` solved."""
         A, r0 = self._lin(x, np.zeros(self.n_w), p)
         from scipy.sparse.linalg import splu
-        lu = splu(_csc(A))
+        lu = splu(to_csc(A))
         return lu.solve(-np.asarray(r0, dtype=float).ravel()), lu
 
     def constraints(self, x, p) -> np.ndarray:
@@ -107,8 +107,8 @@ class AdjointStatic:
         """(c~(x), dc~/dx) by the adjoint: ``A^T Lambda = (dc/dw)^T``, ``dc~/dx = dc/dx - Lambda^T dR/dx``."""
         w, lu = self.responses(x, p)
         c, cx, cw = self._cons(x, w, p)
-        lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")              # (n_w, m)
-        jac = np.asarray(cx.full()) - (_csc(self._jrx(x, w, p)).T @ lam).T   # (m, n_design)
+        lam = lu.solve(np.asarray(to_csc(cw).T.todense()), trans="T")              # (n_w, m)
+        jac = np.asarray(cx.full()) - (to_csc(self._jrx(x, w, p)).T @ lam).T   # (m, n_design)
         return np.asarray(c, dtype=float).ravel(), jac
 
     # -- Ipopt's call signature ------------------------------------------------------------------------

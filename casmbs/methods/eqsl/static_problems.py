@@ -22,6 +22,7 @@ import numpy as np
 from ...errors import InputError
 from . import per_body as esl
 from .static_adjoint import AdjointStatic
+from .static_shared import SharedStiffnessStatic
 
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
@@ -81,26 +82,42 @@ class StaticProblem(StaticBase):
         self.model, self.n_cases = model, N
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
 
-        K, z, g = ca.SX.sym("K", nl, nl), ca.SX.sym("z", nl), ca.SX.sym("g", nl)
+        self._sizes = (nd, nl, nb, N)
+        self.driver, self._max_iter = driver, max_iter
+        if driver == "mma":     # every load case shares K(x): no NLP of all the cases is built (static_shared)
+            self.solver = self._reduced = SharedStiffnessStatic(model, N, max_iter)
+        else:
+            self.solver = static_solver("eqsl_static", self._full_nlp(model, N), nd, nl * N, driver, max_iter, tol)
+        self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
+
+    @staticmethod
+    def _full_nlp(model: esl.ESLModel, N: int) -> dict:
+        """Ipopt's NLP in the design (mm) and every case's responses (mm, mrad), the load cases mapped."""
+        s = model.system
+        nd, nl, nb = s.n_design, model.n_local, len(model.bodies)
+        # K with the stiffness's own sparsity: a dense (n_local x n_local) symbol made the product K z, and
+        # every load case's copy of it, n_local^2 operations (9e6 at 1000 beams)
+        K = ca.SX.sym("K", model.stiffness.sparsity_out(0))
+        z, g = ca.SX.sym("z", nl), ca.SX.sym("g", nl)
         a0, sc = ca.SX.sym("a0", nb), ca.SX.sym("s", nl)
         y_mm = model.mapping(a0, MM * z) / MM
         case = ca.Function("esl_case", [K, z, g, a0, sc], [(K @ (MM * z) - g) / sc, ca.sumsqr(y_mm)],
                            ["K", "z", "g", "a0", "s"], ["r", "c_sq"])
-
         x = ca.MX.sym("x_mm", nd)
         Z = ca.MX.sym("z", nl, N)
         G, A0 = ca.MX.sym("g", nl, N), ca.MX.sym("a0", nb, N)
         u_lin, S = ca.MX.sym("u_lin", nl), ca.MX.sym("s", nl)
         Kx = model.stiffness(u_lin, MM * x)
         R, C = case.map(N)(Kx, Z, G, A0, S)
-        self._sizes = (nd, nl, nb, N)
-        nlp = {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
-               "f": s.objective(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
-        self.driver, self._nlp = driver, (nlp, nd, nl * N)
-        self.solver = static_solver("eqsl_static", nlp, nd, nl * N, driver, max_iter, tol)
-        if driver == "mma":
-            self._reduced = self.solver
-        self.n_variables, self.n_equalities, self.n_inequalities = nd + nl * N, nl * N, N
+        return {"x": ca.vertcat(x, ca.vec(Z)), "p": ca.vertcat(ca.vec(G), ca.vec(A0), u_lin, S),
+                "f": s.objective(MM * x), "g": ca.vertcat(ca.vec(R), C.T)}
+
+    def reduced(self, max_iter: int) -> SharedStiffnessStatic:
+        """The reduced problem by MMA with the shared stiffness (built once, then with ``max_iter`` iterations)."""
+        if self._reduced is None:
+            self._reduced = SharedStiffnessStatic(self.model, self.n_cases, max_iter)
+        self._reduced.max_iter = int(max_iter)
+        return self._reduced
 
     def arguments(self, cases: esl.LoadCases, limit: float, z0=None) -> dict:
         """The solver's arguments (x0, p, lbx, ubx, lbg, ubg) under ``cases`` and the static limit (m)."""
