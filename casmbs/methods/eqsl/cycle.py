@@ -129,6 +129,13 @@ FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (eac
 
 
 
+def _aggregation_label(cyc) -> str:
+    """The static problem's aggregation in words: the system frame's, or none (a per-body load case has one
+    value: Eq. 24's squared norm, which no aggregate changes)."""
+    agg = getattr(cyc, "aggregation", None)
+    return "none (every value a constraint)" if agg is None else agg.label()
+
+
 def _check_frame_options(opts: dict) -> None:
     frame, stiff = opts["eqsl_frame"], opts["stiffness"]
     allowed = {"body": esl.STIFFNESS_STATES, "system": esl_system.STIFFNESS_STATES,
@@ -443,10 +450,12 @@ class _CycleRun:
         extra = {
             "eqsl_frame": self.frame, "eqsl_frame_requested": opts["eqsl_frame"], "eqsl_frame_reason": self.reason,
             "static_solves": self.n_static, "cycles": cycles, "eq19": self.eq19s, "eq19_reading": opts["eq19"],
-            "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"], "eqsl_options": opts,
+            "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"],
+            "eqsl_options": {k: v for k, v in opts.items() if k != "aggregation"},
             "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
                            "inequalities": static.n_inequalities, "load_cases": len(self.idx),
-                           "driver": self.static_driver, "driver_choice": self.static_driver_choice},
+                           "driver": self.static_driver, "driver_choice": self.static_driver_choice,
+                           "aggregation": _aggregation_label(self.cyc)},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "oscillation": self.oscillation,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...design.formulation import resolve
+from ...design.formulation import name_of, resolve
 from ...errors import InputError
 from . import per_body as esl
 from . import system_level as esl_system
@@ -62,8 +62,11 @@ class SystemCycle:
     def __init__(self, problem, formulation, system, t_grid, n_cases, opts, driver: str = "ipopt"):
         self._esl = esl_system
         self.model = esl_system.build(problem, system, formulation, t_grid)
+        agg = opts.get("aggregation")
+        self.aggregation = None if agg is None else eqsl_system.CaseAggregation.of(
+            problem, name_of(formulation), agg, self.model.n_values)
         self.static = eqsl_system.SystemStaticProblem(self.model, n_cases, problem.lower, problem.upper,
-                                                      opts["max_iter"], opts["tol"], driver)
+                                                      opts["max_iter"], opts["tol"], driver, self.aggregation)
         self.opts = opts
         self.repro = {"u_rel": 0.0, "measure_m": 0.0, "e_max": 0.0}
         self._checked = False

@@ -12,6 +12,7 @@ from ...errors import InputError
 from ..options import MethodOptions, Option, OptionSet
 
 FRAMES = ("auto", "body", "system")
+AGGREGATE_OVER = ("instant", "member")
 ON_OFF = ("on", "off")
 #: the EQSL's options, declared once (casmbs.methods.options)
 OPTIONS = OptionSet("eqsl", (
@@ -37,6 +38,12 @@ OPTIONS = OptionSet("eqsl", (
            "until a simulated design meets the limit"),
     Option("feasibility_tol", "float", 1e-3, "relative excess over the limit still feasible (the solve job's)"),
     Option("feasible_cycles", "int", 5, "static problems of the feasible end at most", minimum=1),
+    Option("aggregate", "choice", "none", "system frame: the static problem's values of each load case aggregated "
+           "(KS or p-norm; none: every value a constraint)", choices=("none", "ks", "pnorm")),
+    Option("ks_rho", "float", None, "KS parameter of aggregate=ks (unset: 100)"),
+    Option("pnorm_p", "float", None, "p-norm exponent of aggregate=pnorm (unset: 20)"),
+    Option("aggregate_over", "choice", "instant", "what one aggregate covers, within each load case: instant (all "
+           "its values) or member (each of the formulation's groups)", choices=AGGREGATE_OVER),
     Option("polish", "switch", "off", "certificate: the nested method from the EQSL design "
            "(its options: `polish.<name>=<value>`)"),
 ), label="eqsl option")
@@ -68,6 +75,22 @@ def parse_options(options: dict) -> dict:
     if not (np.isfinite(out["feasibility_tol"]) and out["feasibility_tol"] >= 0):
         raise InputError(f"eqsl option 'feasibility_tol': must be a relative tolerance >= 0, got "
                          f"{out['feasibility_tol']!r}")
+    out["aggregation"] = _aggregation(out, given)
     if polish and out["polish"] == "off":
         raise InputError(f"eqsl options {sorted(POLISH_PREFIX + k for k in polish)}: only with polish=on")
     return out
+
+
+def _aggregation(out: dict, given: dict):
+    """The static problem's :class:`~casmbs.design.aggregation.Aggregation` (within each load case), or None."""
+    from ...design.aggregation import Aggregation
+    method = out["aggregate"]
+    for name, needs in (("ks_rho", "ks"), ("pnorm_p", "pnorm")):
+        if name in given and method != needs:
+            raise InputError(f"eqsl option {name!r}: only with aggregate={needs}, got aggregate={method!r}")
+    if "aggregate_over" in given and method == "none":
+        raise InputError("eqsl option 'aggregate_over': only with aggregate=ks or aggregate=pnorm")
+    if method == "none":
+        return None
+    par = out["ks_rho"] if method == "ks" else out["pnorm_p"]
+    return Aggregation(method, None if par is None else float(par), False, out["aggregate_over"]).validate()

@@ -254,12 +254,12 @@ def load_cases(model: SystemESLModel, traj, instant_idx, stiffness: str = "refer
     g = np.zeros_like(u)
     scale = np.zeros_like(u)
     e = np.zeros((model.n_con, N))
-    for n in range(N):
-        K = np.asarray(ca.DM(model.stiffness(q_lin[:, n], d)).full())
+    for n in range(N):      # K sparse: dense it was (n_dof)^2 per instant (72 MB at 3006 dofs)
+        K = _sparse(model.stiffness(q_lin[:, n], d))
         C = np.asarray(ca.DM(model.system.phi_q(q_ref[:, n], t[n])).full())
         g[:, n] = K @ u[:, n]
         e[:, n] = C @ u[:, n]
-        scale[:, n] = np.abs(np.diag(K))
+        scale[:, n] = np.abs(K.diagonal())
     return SystemLoadCases(t=t, q_ref=q_ref, q_lin=q_lin, u=u, g=g, e=e, scale=scale, design=d, stiffness=stiffness)
 
 
@@ -268,13 +268,24 @@ def static_response(model: SystemESLModel, cases: SystemLoadCases, design) -> tu
     d = np.asarray(design, dtype=float)
     n, m = model.n_dof, model.n_con
     Z, L = np.zeros((n, len(cases.t))), np.zeros((m, len(cases.t)))
-    for k, tk in enumerate(cases.t):
-        K = np.asarray(ca.DM(model.stiffness(cases.q_lin[:, k], d)).full())
-        C = np.asarray(ca.DM(model.system.phi_q(cases.q_ref[:, k], tk)).full())
-        A = np.block([[K, C.T], [C, np.zeros((m, m))]])
-        sol = np.linalg.solve(A, np.concatenate([cases.g[:, k], cases.e[:, k]]))
+    import scipy.sparse as sps                  # lazy: scipy's import is a third of the CLI's start-up
+    from scipy.sparse.linalg import splu
+    for k, tk in enumerate(cases.t):            # sparse LU: a dense solve was (n_dof + n_con)^3 per instant
+        K = _sparse(model.stiffness(cases.q_lin[:, k], d))
+        C = _sparse(model.system.phi_q(cases.q_ref[:, k], tk))
+        A = sps.bmat([[K, C.T], [C, None]], format="csc")
+        sol = splu(A).solve(np.concatenate([cases.g[:, k], cases.e[:, k]]))
         Z[:, k], L[:, k] = sol[:n], sol[n:]
     return Z, L
+
+
+def _sparse(dm):
+    """A CasADi matrix as a scipy CSC matrix (structural nonzeros kept)."""
+    import scipy.sparse as sps
+    dm = ca.DM(dm)
+    colind, row = dm.sparsity().get_ccs()
+    return sps.csc_matrix((np.asarray(dm.nonzeros(), dtype=float), np.asarray(row), np.asarray(colind)),
+                          shape=dm.shape)
 
 
 def measure_values(model: SystemESLModel, q: np.ndarray, t: np.ndarray, design=None) -> np.ndarray:

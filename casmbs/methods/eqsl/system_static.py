@@ -31,12 +31,15 @@ Solved by Ipopt or (``driver="mma"``) by MMA with ``z_n, l_n`` eliminated and ad
 from __future__ import annotations
 
 import time
+from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
 
 from . import system_level as esl_system
+from .static_cases import CaseWiseStatic
 from .static_problems import StaticBase, StaticSolution, static_solver
+from ...design.aggregation import aggregate_function, member_groups
 from ...errors import InputError
 
 MM = 1e-3   # m per NLP unit of the design and of the static responses (mm, mrad)
@@ -46,13 +49,31 @@ class SystemStaticProblem(StaticBase):
     """Eq. (20) for ``n_cases`` system load cases of a :class:`~casmbs.methods.eqsl.system_level.SystemESLModel`."""
 
     def __init__(self, model: esl_system.SystemESLModel, n_cases: int, lower, upper, max_iter: int, tol: float,
-                 driver: str = "ipopt"):
+                 driver: str = "ipopt", aggregation=None):
         s = model.system
         nd, n, m, N = s.n_design, s.n_dof, s.n_con, n_cases
         self.model, self.n_cases = model, N
         self.lower, self.upper = np.asarray(lower, float), np.asarray(upper, float)
         self._sizes = (nd, n, m, N)
+        self.limit_scaled = (model.limit / MM) ** 2 if model.squared else model.limit / MM
+        self.aggregation = aggregation
+        self._case, n_values = self._case_function(model, aggregation, self.limit_scaled)
+        self._objective = _objective(s)
+        self.driver, self._max_iter = driver, max_iter
+        if driver == "mma":     # case by case (static_cases): no NLP of all the cases is built
+            self.solver = self._reduced = CaseWiseStatic(self._case, self._objective, self._sizes, max_iter)
+        else:
+            nlp = self._full_nlp()
+            self.solver = static_solver("eqsl_system_static", nlp, nd, (n + m) * N, driver, max_iter, tol)
+        self.n_variables = nd + (n + m) * N
+        self.n_equalities, self.n_inequalities = (n + m) * N, N * n_values
 
+    @staticmethod
+    def _case_function(model, aggregation, limit_scaled: float) -> tuple:
+        """(``esl_system_case``, its constraint values per case): one load case's rows and values (module
+        docstring), the values aggregated within the case by ``aggregation`` (:func:`case_aggregate`)."""
+        s = model.system
+        nd, n, m = s.n_design, s.n_dof, s.n_con
         x = ca.SX.sym("x_mm", nd)
         ql, qr, t = ca.SX.sym("q_l", n), ca.SX.sym("q_r", n), ca.SX.sym("t")
         z, lam, g, e = ca.SX.sym("z", n), ca.SX.sym("l", m), ca.SX.sym("g", n), ca.SX.sym("e", m)
@@ -65,24 +86,30 @@ class SystemStaticProblem(StaticBase):
         r_con = C @ z - e / MM
         unit = MM ** 2 if model.squared else MM
         c = model.constraint(qr + MM * z, t, MM * x) / unit
-        self.limit_scaled = (model.limit / MM) ** 2 if model.squared else model.limit / MM
+        if aggregation is not None:
+            c = case_aggregate(c, aggregation, limit_scaled)
         case = ca.Function("esl_system_case", [x, ql, qr, t, z, lam, g, e, sc, sl], [r_eq, r_con, c],
                            ["x", "q_l", "q_r", "t", "z", "l", "g", "e", "s", "s_l"], ["r_eq", "r_con", "c"])
+        return case, int(c.size1())
 
+    def _full_nlp(self) -> dict:
+        """Ipopt's NLP: the design (mm), every case's responses and multipliers, the case function mapped."""
+        nd, n, m, N = self._sizes
         X = ca.MX.sym("x_mm", nd)
         Z, L = ca.MX.sym("z", n, N), ca.MX.sym("l", m, N)
         QL, QR, T = ca.MX.sym("q_l", n, N), ca.MX.sym("q_r", n, N), ca.MX.sym("t", 1, N)
         G, E, S, SL = ca.MX.sym("g", n, N), ca.MX.sym("e", m, N), ca.MX.sym("s", n, N), ca.MX.sym("s_l", 1, N)
-        Req, Rcon, Cc = case.map(N)(X, QL, QR, T, Z, L, G, E, S, SL)
+        Req, Rcon, Cc = self._case.map(N)(X, QL, QR, T, Z, L, G, E, S, SL)
         p = ca.vertcat(ca.vec(QL), ca.vec(QR), ca.vec(T), ca.vec(G), ca.vec(E), ca.vec(S), ca.vec(SL))
-        nlp = {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": s.objective(MM * X),
-               "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
-        self.driver, self._nlp = driver, (nlp, nd, (n + m) * N)
-        self.solver = static_solver("eqsl_system_static", nlp, nd, (n + m) * N, driver, max_iter, tol)
-        if driver == "mma":
-            self._reduced = self.solver
-        self.n_variables = nd + (n + m) * N
-        self.n_equalities, self.n_inequalities = (n + m) * N, N * model.n_values
+        return {"x": ca.vertcat(X, ca.vec(Z), ca.vec(L)), "p": p, "f": self._objective(X),
+                "g": ca.vertcat(ca.vec(Req), ca.vec(Rcon), ca.vec(Cc))}
+
+    def reduced(self, max_iter: int) -> CaseWiseStatic:
+        """The reduced problem by MMA, case by case (built once, then with ``max_iter`` iterations)."""
+        if self._reduced is None:
+            self._reduced = CaseWiseStatic(self._case, self._objective, self._sizes, max_iter)
+        self._reduced.max_iter = int(max_iter)
+        return self._reduced
 
     def parameters(self, cases: esl_system.SystemLoadCases) -> tuple:
         """(p, row scales (n_dof, N), multiplier scales (N,)) of a cycle's load cases."""
@@ -136,3 +163,53 @@ class SystemStaticProblem(StaticBase):
                              success=bool(st.get("success")), mass_kg=float(sol["f"]), wall_time_s=wall)
         out.static_max_constraint_mm = c_max_mm
         return out
+
+
+def _objective(system) -> ca.Function:
+    """``mass(x)`` (kg) of the design in mm."""
+    x = ca.SX.sym("x_mm", system.n_design)
+    return ca.Function("eqsl_static_objective", [x], [system.objective(MM * x)], ["x"], ["m"])
+
+
+@dataclass(frozen=True)
+class CaseAggregation:
+    """The aggregation of one load case's values: ``method`` (ks, pnorm), its ``parameter`` (rho, p) and the
+    ``groups`` of rows (each a tuple of row indices of the measure's values) each aggregated to one value."""
+
+    method: str
+    parameter: float
+    groups: tuple
+
+    @classmethod
+    def of(cls, problem, formulation, aggregation, k: int) -> "CaseAggregation":
+        """From a :class:`~casmbs.design.aggregation.Aggregation` (validated) of ``problem``'s formulation
+        with ``k`` values per instant: group ``member`` gives the formulation's groups
+        (:func:`~casmbs.design.aggregation.member_groups`), ``global`` and ``instant`` one group of all rows;
+        ``component`` (one value per row over the instants) would aggregate across load cases: refused."""
+        a = aggregation.validate()
+        if a.method == "none":
+            raise InputError("eqsl option 'aggregate': none has no aggregate")
+        if a.group == "component":
+            raise InputError("eqsl option 'aggregate_over': component aggregates each value over the instants, "
+                             "across the static problem's load cases; use member, instant or global (within "
+                             "each load case)")
+        groups = ([rows for _, rows in member_groups(problem.formulation(formulation), k)]
+                  if a.group == "member" else [tuple(range(k))])
+        return cls(a.method, float(a.value), tuple(tuple(int(r) for r in rows) for rows in groups))
+
+    def label(self) -> str:
+        return f"{self.method}({'rho' if self.method == 'ks' else 'p'}={self.parameter:g}) of {len(self.groups)} " \
+               f"group(s) within each load case"
+
+
+def case_aggregate(c, aggregation: CaseAggregation, limit_scaled: float):
+    r"""The values ``c`` (k,) of one load case aggregated within the case (SX), in the NLP's units::
+
+        c_bar A(c_rows / c_bar)     for the rows of each group, c_bar = limit_scaled
+
+    (:class:`CaseAggregation`). A KS or p-norm aggregate is at least the group's maximum
+    (:mod:`casmbs.design.aggregation`), so the static problem stays conservative; the cases are not
+    aggregated with each other (each keeps its own equilibrium and factors)."""
+    out = [limit_scaled * aggregate_function(aggregation.method, aggregation.parameter, len(rows))(
+        c[list(rows)] / limit_scaled) for rows in aggregation.groups]
+    return ca.vertcat(*out)
