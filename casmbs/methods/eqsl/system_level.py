@@ -274,7 +274,10 @@ def static_response(model: SystemESLModel, cases: SystemLoadCases, design) -> tu
         K = _sparse(model.stiffness(cases.q_lin[:, k], d))
         C = _sparse(model.system.phi_q(cases.q_ref[:, k], tk))
         A = sps.bmat([[K, C.T], [C, None]], format="csc")
-        sol = splu(A).solve(np.concatenate([cases.g[:, k], cases.e[:, k]]))
+        b = np.concatenate([cases.g[:, k], cases.e[:, k]])
+        lu = splu(A)
+        sol = lu.solve(b)
+        sol += lu.solve(b - A @ sol)        # one refinement: the saddle's rows span 1e8 (K) to 1 (C)
         Z[:, k], L[:, k] = sol[:n], sol[n:]
     return Z, L
 
