@@ -74,3 +74,18 @@ def test_ipopt_nlp_keeps_the_stiffness_sparse(pass0):
     nnz_K = int(np.count_nonzero(cases.K))
     assert nnz_K < nl * nl
     assert jac.nnz() == model.stiffness.sparsity_out(0).nnz() >= nnz_K
+
+
+def test_the_cycle_by_mma_ends_where_the_cycle_by_ipopt_ends(small):
+    """The whole EQSL on the SMALL robot, static problems by MMA (shared stiffness) and by Ipopt: the same
+    passes and design; each pass records its simulation's and static problem's CPU seconds."""
+    runs = {drv: cycle.solve(small, "eq22", small.design0, {"static_driver": drv, "kkt": "off"}, Hooks())
+            for drv in ("mma", "ipopt")}
+    mma, ipopt = runs["mma"], runs["ipopt"]
+    assert mma.success and ipopt.success, (mma.status, ipopt.status)
+    assert mma.dynamic_simulations == ipopt.dynamic_simulations
+    assert mma.extra["static_nlp"]["driver"] == "mma"
+    np.testing.assert_allclose(mma.design, ipopt.design, rtol=1e-4)
+    for rec in mma.extra["cycles"]:
+        assert rec["simulation_cpu_s"] > 0
+        assert rec.get("static_limit_mm") is None or rec["static_cpu_s"] > 0

@@ -185,6 +185,7 @@ class _CycleRun:
         self.returned, self.oscillation = None, None    # the pass whose design is the result (None: the last)
         self.last_failed = self.extra_failed = None
         self.fallbacks = []
+        self.sim_cpu = 0.0      # CPU s of the last dynamic simulation (process time: the machine may be shared)
 
     def prepare(self, design0) -> np.ndarray:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
@@ -209,7 +210,9 @@ class _CycleRun:
         if opts["eqsl_frame"] != "auto":     # bad bodies, mapping or mechanism fail before any simulation
             self._choose_frame(opts["eqsl_frame"], None)
         raise_if_requested()
+        cpu = time.process_time()
         self.traj0 = self.sim.run(d)   # the start design's simulation: pass 0 of the cycle, and the frame test
+        self.sim_cpu = time.process_time() - cpu
         if self.cyc is None:
             self._choose_frame("auto", self.traj0)
         self.static = self.cyc.static
@@ -275,7 +278,12 @@ class _CycleRun:
     def _simulate(self, it: int, d):
         """Step 2: the trajectory at ``d`` (pass 0: the start's), or None when the simulation fails."""
         try:
-            return self.traj0 if it == 0 else self.sim.run(d)
+            if it == 0:
+                return self.traj0
+            cpu = time.process_time()
+            traj = self.sim.run(d)
+            self.sim_cpu = time.process_time() - cpu
+            return traj
         except StepConvergenceError as exc:
             self.status, self.message = "simulation_failed", (
                 f"simulation of the design of cycle {self.n_static} ({np.round(d / MM, 3).tolist()} mm) failed: "
@@ -293,7 +301,8 @@ class _CycleRun:
                "eq19": None if self.g_prev is None else esl.eq19(cases.g, self.g_prev, self.opts["eq19"]),
                "inner_iterations": 0, "design_mm": (d * 1e3).tolist(), "design_si": np.asarray(d, float).tolist(),
                "dynamic_simulations": self.n_sims,
-               "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0))}
+               "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0)),
+               "simulation_cpu_s": float(self.sim_cpu)}
         rec.update(self.cyc.record(traj, self.idx, cases))
         if rec["eq19"] is not None:
             self.eq19s.append(rec["eq19"])
@@ -359,16 +368,18 @@ class _CycleRun:
     def _static_step(self, rec: dict, cases, limit_k: float, it: int):
         """Step 5: the static problem under the load cases and the limit ``limit_k`` (m), with its fallback
         (option ``static_fallback``); a failure sets the status."""
+        cpu = time.process_time()
         sol = self.static.solve(cases, limit_k)
         if not sol.success and self.opts["static_fallback"] == "on":
             sol = self._fallback(rec, cases, limit_k, sol)
+        cpu = time.process_time() - cpu
         rec["static_limit_mm"] = limit_k / MM
         self.n_static += 1
-        log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", self.n_static, sol.status,
-                 sol.iterations, sol.wall_time_s, sol.mass_kg)
+        log.info("static problem %d: %s, %d iterations, %.3f s (CPU %.3f s), mass %.5f kg", self.n_static,
+                 sol.status, sol.iterations, sol.wall_time_s, cpu, sol.mass_kg)
         self.inner += sol.iterations
         rec.update({"inner_iterations": sol.iterations, "static_status": sol.status,
-                    "static_wall_time_s": sol.wall_time_s, "static_mass_kg": sol.mass_kg})
+                    "static_wall_time_s": sol.wall_time_s, "static_cpu_s": cpu, "static_mass_kg": sol.mass_kg})
         if sol.static_max_constraint_mm is not None:
             rec["static_max_constraint_mm"] = sol.static_max_constraint_mm
         if not sol.success:
