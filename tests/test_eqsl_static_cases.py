@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from casmbs.errors import InputError
+from casmbs.fem.assembly import assemble
 from casmbs.methods.eqsl import cycle
 from casmbs.methods.eqsl.static_adjoint import AdjointStatic
 from casmbs.methods.eqsl.static_cases import CaseWiseStatic
@@ -108,3 +109,14 @@ def test_member_aggregate_gradient_matches_central_differences(by_member, stress
 def test_bad_aggregation_options_are_refused(options, match):
     with pytest.raises(InputError, match=match):
         cycle.parse_options(options)
+
+
+def test_a_stress_formulation_with_declared_components_takes_the_system_frame(stress_problem):
+    """eq22_stress names Eq. (22)'s components, for which the robot declares an Eq. (24) chain; auto took the body
+    frame, whose static problem constrained the deflection only (against the ratio limit 1, i.e. 1 m), and the
+    SMALL robot's fixed point re-simulated at 28.6 x the allowable. Auto now takes the system frame, and the body
+    frame asked for is refused, naming the formulation."""
+    frame, reason, _ = cycle.select_frame(stress_problem, FORM, "auto", None, None, None)
+    assert frame == "system" and "depends on the design" in reason
+    with pytest.raises(InputError, match="'eq22_stress'.*depends on the design.*eqsl_frame=system"):
+        cycle.select_frame(stress_problem, FORM, "body", assemble(stress_problem.model), None, None)

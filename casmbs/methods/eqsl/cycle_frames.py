@@ -111,6 +111,9 @@ def select_frame(problem, formulation: str, requested: str, system, traj, idx) -
     if requested == "body":
         return "body", "requested (eqsl_frame=body)", esl.build(problem, system, formulation)
     form = resolve(problem, formulation)
+    if form.uses_design:
+        return "system", ("the formulation's measure depends on the design (a stress), which the per-body Eq. (24) "
+                          "static problem does not constrain"), None
     mapping, origin = problem.eqsl_mapping, "declared"
     if not mapping:
         mapping, why = esl.derive_mapping(problem, formulation)
