@@ -57,8 +57,9 @@ through one ``esl_case`` function mapped over the instants (``ca.Function.map``)
 Driver (option ``static_driver``): ``ipopt`` solves the NLP above with its exact Hessian;
 ``mma`` eliminates the responses (one sparse LU of the equilibrium per evaluation) and takes
 the constraints' gradients by the adjoint, ``K^T lambda = dc/dz``, ``dc/dx - lambda^T dR/dx``
-(:mod:`casmbs.methods.eqsl.static_adjoint`); ``auto`` (default) is Ipopt up to the nested
-method's 100 design variables, MMA above. ``extra["static_nlp"]`` says which and why.
+(per body one LU of the shared stiffness for all cases, :mod:`~casmbs.methods.eqsl.static_shared`; system:
+one per case, :mod:`~casmbs.methods.eqsl.static_cases`); ``auto`` (default) is Ipopt up to the nested method's
+100 design variables, MMA above. ``extra["static_nlp"]`` says which and why, and the aggregation.
 
 Frames (option ``eqsl_frame``): ``body`` is the paper's per-body variant above;
 ``system`` derives the ESLs of the whole mechanism with its drives frozen at each

@@ -7,7 +7,8 @@ of the bodies' corotational frames, ESLs ``g_n = K(d_n) u_n`` at the reference s
 
 one NLP in the design (mm) and every case's displacements (mm, mrad), built once per cycle
 and re-solved with new loads, by Ipopt or (``driver="mma"``, the EQSL option ``static_driver``) by MMA on
-the reduced problem with adjoint gradients (:mod:`casmbs.methods.eqsl.static_adjoint`);
+the reduced problem with adjoint gradients, every load case with the one factorization of the shared
+``K(x)`` (:mod:`casmbs.methods.eqsl.static_shared`; then the NLP above is not built);
 :class:`StaticSolution` is what both this problem and the system-level one
 (:mod:`casmbs.methods.eqsl.system_static`) return.
 """

@@ -25,8 +25,18 @@ A design-dependent measure (a stress) is recovered from the static response with
 NLP's design ``x``, so its design derivative (the section's A, I, c) enters exactly.
 The start point of each solve is the cycle's design with ``z_n = u_n``, ``l_n = 0``:
 the exact static solution there (the reproduction property).
-Solved by Ipopt or (``driver="mma"``) by MMA with ``z_n, l_n`` eliminated and adjoint gradients
-(:mod:`casmbs.methods.eqsl.static_adjoint`).
+Solved by Ipopt or (``driver="mma"``) by MMA with ``z_n, l_n`` eliminated and adjoint gradients, load
+case by load case (:mod:`casmbs.methods.eqsl.static_cases`; then the NLP of all cases is not built).
+
+Aggregation (EQSL options ``aggregate=ks|pnorm``, ``ks_rho``/``pnorm_p``, ``aggregate_over=instant|member``):
+the values of each load case, in groups (all of them, or each of the formulation's ``groups``), replaced
+by one aggregate per group and case (:func:`case_aggregate`)::
+
+    c_bar A(c_n[rows] / c_bar) <= c_bar,     A = KS or p-norm (casmbs.design.aggregation),  A >= max
+
+``N n_groups`` inequalities instead of ``N n_values`` (the robot's stresses at 1000 beams: 67 x 3
+instead of 67 x 2001, whose dense Jacobian in 2000 design variables is 2.1 GB); conservative by at most
+``c_bar ln(rows) / rho`` (KS). The cases are never aggregated with each other.
 """
 from __future__ import annotations
 
