@@ -51,7 +51,9 @@ class CaseWiseStatic(AdjointStatic):
         self._lin = ca.Function("eqsl_case_linear", args, [ca.jacobian(R, w), R], names, ["A", "R"]).map(N)
         self._cons = ca.Function("eqsl_case_constraints", args, [c, ca.jacobian(c, x), ca.jacobian(c, w)],
                                  names, ["c", "c_x", "c_w"]).map(N)
+        self._vals = ca.Function("eqsl_case_values", args, [c], names, ["c"]).map(N)
         self._jrx = ca.Function("eqsl_case_dR_dx", args, [ca.jacobian(R, x)], names, ["R_x"]).map(N)
+        self._last = None       # (x, p, cases) of the last design: MMA asks for the values, then the Jacobian
         p_all = ca.SX.sym("p", (4 * n + m + 2) * N)
         f = objective(x)
         self._obj = ca.Function("eqsl_static_mass", [x, p_all], [f, ca.gradient(f, x)])
@@ -71,7 +73,17 @@ class CaseWiseStatic(AdjointStatic):
         return out
 
     def _cases(self, x, p) -> tuple:
-        """(W (n + m, N), LU factors per case, case parameters) at the design ``x`` (mm)."""
+        """(W (n + m, N), LU factors per case, case parameters) at the design ``x`` (mm); the last design's
+        kept (MMA evaluates the values at a trial design, then the Jacobian at the same accepted one)."""
+        x, p = np.asarray(x, dtype=float).ravel(), np.asarray(p, dtype=float).ravel()
+        last = self._last
+        if last is not None and np.array_equal(last[0], x) and np.array_equal(last[1], p):
+            return last[2]
+        out = self._factored(x, p)
+        self._last = (x.copy(), p.copy(), out)
+        return out
+
+    def _factored(self, x, p) -> tuple:
         from scipy.sparse.linalg import splu      # lazy: scipy's import is a third of the CLI's start-up
         nd, n, m, N = self._sizes
         pars = self._parameters(p)
@@ -95,7 +107,7 @@ class CaseWiseStatic(AdjointStatic):
     def constraints(self, x, p) -> np.ndarray:
         """c~(x) (n_values N,): every case's values at its static response, case by case."""
         W, _, pars = self._cases(x, p)
-        return np.asarray(self._cons(x, W, *pars)[0], dtype=float).ravel(order="F")
+        return np.asarray(self._vals(x, W, *pars), dtype=float).ravel(order="F")
 
     def constraint_jacobian(self, x, p) -> tuple:
         """(c~(x), dc~/dx (n_values N, n_design)) by the adjoint, case by case with each case's factors."""
