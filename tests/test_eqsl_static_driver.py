@@ -46,11 +46,11 @@ def _fd_check(solver: AdjointStatic, p, x):
     scale = np.abs(fd).max()
     assert scale > 0
     out = {}
-    for mode in ("adjoint", "direct"):
+    for mode in solver.JACOBIAN_MODES:
         c, jac = out[mode] = solver.constraint_jacobian(x, p, mode)
         np.testing.assert_allclose(jac, fd, rtol=0, atol=FD_RTOL * scale, err_msg=mode)
-    # the two exact forms agree to round-off, far below the differences' error
-    np.testing.assert_allclose(out["direct"][1], out["adjoint"][1], rtol=0, atol=1e-10 * scale)
+    if "direct" in out:     # the two exact forms agree to round-off, far below the differences' error
+        np.testing.assert_allclose(out["direct"][1], out["adjoint"][1], rtol=0, atol=1e-10 * scale)
     return out["adjoint"]
 
 
@@ -74,15 +74,21 @@ def test_adjoint_gradient_of_a_stress_matches_central_differences(robot):
     _fd_check(run.static.solver, args["p"], x)
 
 
-def test_auto_jacobian_takes_the_fewer_back_substitutions(body_eq22):
-    """4 design variables, 11 constraint values: the direct sensitivities (4 solves), the same numbers."""
-    run, cases, args = body_eq22
-    solver, x = run.static.solver, np.array([41.0, 31.0, 38.0, 27.0])
-    assert solver.n_design < solver.n_ineq
+def test_auto_jacobian_takes_the_fewer_back_substitutions(robot, body_eq22):
+    """System frame, stresses: 4 design variables against the several sections of each load case, so the
+    direct sensitivities (4 solves a case), the same numbers; the per-body solver has the adjoint only."""
+    problem = robot.build(**robot.SMALL, allowable=1.0e8)
+    run, cases, args = _prepared(problem, "stress", frame="system")
+    solver, x = run.static.solver, problem.design0 / 1e-3 * np.array([0.9, 1.05, 0.95, 1.1])
+    assert solver.JACOBIAN_MODES == ("adjoint", "direct") and solver.jacobian_mode("auto", solver.n_values) == "direct"
     auto, direct = solver.constraint_jacobian(x, args["p"]), solver.constraint_jacobian(x, args["p"], "direct")
     np.testing.assert_array_equal(auto[1], direct[1])
     with pytest.raises(ValueError, match="mode must be"):
         solver.constraint_jacobian(x, args["p"], "forward")
+    body = body_eq22[0].static.solver
+    assert body.JACOBIAN_MODES == ("adjoint",)
+    with pytest.raises(ValueError, match="mode must be auto or adjoint, got 'direct'"):
+        body.constraint_jacobian(np.array([41.0, 31.0, 38.0, 27.0]), body_eq22[2]["p"], "direct")
 
 
 def test_mma_static_solve_reaches_the_ipopt_design(body_eq22, small):

@@ -63,8 +63,9 @@ through one ``esl_case`` function mapped over the instants (``ca.Function.map``)
 Driver (option ``static_driver``): ``ipopt`` solves the NLP above with its exact Hessian;
 ``mma`` eliminates the responses (one sparse LU of the equilibrium per evaluation) and takes
 the constraints' gradients by the adjoint, ``K^T lambda = dc/dz``, ``dc/dx - lambda^T dR/dx``
-(:mod:`casmbs.methods.eqsl.static_adjoint`); ``auto`` (default) is Ipopt up to the nested
-method's 100 design variables, MMA above. ``extra["static_nlp"]`` says which and why.
+(per body one LU of the shared stiffness for all cases, :mod:`~casmbs.methods.eqsl.static_shared`; system:
+one per case, :mod:`~casmbs.methods.eqsl.static_cases`); ``auto`` (default) is Ipopt up to the nested method's
+100 design variables, MMA above. ``extra["static_nlp"]`` says which and why, and the aggregation.
 
 Frames (option ``eqsl_frame``): ``body`` is the paper's per-body variant above;
 ``system`` derives the ESLs of the whole mechanism with its drives frozen at each
@@ -106,27 +107,10 @@ log = logging.getLogger(__name__)
 
 MM = 1e-3  # m per NLP unit of the design and of the static responses (mm, mrad)
 
-from .cycle_frames import MAPPING_EXACT_TOL, BodyCycle, SystemCycle, select_frame  # noqa: F401
+from .cycle_frames import MAPPING_EXACT_TOL, BodyCycle, SystemCycle, check_frame_options, select_frame  # noqa: F401
+from .cycle_text import active_bounds, aggregation_label, where_stopped
 from .cycle_options import (DECLARED, DECLARED_POLISHED, DEFAULTS, FRAMES, KKT_SKIPPED, ON_OFF,  # noqa: F401
                             OPTIONS, parse_options)
-
-
-def _active_bounds(problem, d) -> str:
-    """The design variables of ``d`` (m) on their bounds, in words (``none`` if none)."""
-    out = []
-    for name, v, lo, hi in zip(problem.design_names, d, problem.lower, problem.upper):
-        if v - lo <= 1e-9 * max(1.0, abs(v)):
-            out.append(f"{name} = {v / MM:.4g} mm at its lower bound")
-        elif hi - v <= 1e-9 * max(1.0, abs(v)):
-            out.append(f"{name} = {v / MM:.4g} mm at its upper bound")
-    return ", ".join(out) or "none"
-
-
-def _where(problem, d, max_mm: float, limit_mm: float, cycle: int) -> str:
-    """Where the cycle stopped: the returned design, its simulated maximum against the limit, the bounds it sits on."""
-    viol = (f"violation {max_mm - limit_mm:.4g} mm" if max_mm > limit_mm else "within the limit")
-    return (f"design {np.round(d / MM, 4).tolist()} mm (simulated in pass {cycle}), max constraint {max_mm:.6g} mm "
-            f"against the limit {limit_mm:g} mm ({viol}); active bounds: {_active_bounds(problem, d)}")
 
 
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
@@ -135,23 +119,11 @@ NO_PROGRESS = " (no progress)"   # the end of a refused fallback's note whose le
 FALLBACK_MMA_ITER = 100     # MMA iterations of the static fallback at most (each: one LU, one adjoint solve)
 
 
-
-
-def _check_frame_options(opts: dict) -> None:
-    frame, stiff = opts["eqsl_frame"], opts["stiffness"]
-    allowed = {"body": esl.STIFFNESS_STATES, "system": esl_system.STIFFNESS_STATES,
-               "auto": tuple(s for s in esl.STIFFNESS_STATES if s in esl_system.STIFFNESS_STATES)}[frame]
-    if stiff not in allowed:
-        raise InputError(f"eqsl option 'stiffness': {stiff!r} is not available with eqsl_frame={frame} (there: "
-                         f"{', '.join(allowed)}; body: {', '.join(esl.STIFFNESS_STATES)}; system: "
-                         f"{', '.join(esl_system.STIFFNESS_STATES)})")
-
-
 def solve(problem, formulation, design0, options: dict, hooks) -> OptimizationResult:
     """Run the EQSL cycle on ``formulation`` from ``design0`` (m): steps 1-6 of the module docstring, then
     the KKT check and the certificate (options ``kkt`` and ``polish``)."""
     opts = parse_options(options)
-    _check_frame_options(opts)
+    check_frame_options(opts)
     formulation = resolve(problem, formulation)     # a name: resolved here once, then passed down
     run = _CycleRun(problem, formulation, opts, hooks)
     d = run.prepare(design0)
@@ -187,6 +159,7 @@ class _CycleRun:
         self.returned, self.oscillation = None, None    # the pass whose design is the result (None: the last)
         self.last_failed = self.extra_failed = None
         self.fallbacks = []
+        self.sim_cpu = 0.0      # CPU s of the last dynamic simulation (process time: the machine may be shared)
 
     def prepare(self, design0) -> np.ndarray:
         """The checked start design; the system, simulator, instants, frame and static problem built."""
@@ -212,7 +185,9 @@ class _CycleRun:
         if opts["eqsl_frame"] != "auto":     # bad bodies, mapping or mechanism fail before any simulation
             self._choose_frame(opts["eqsl_frame"], None)
         raise_if_requested()
+        cpu = time.process_time()
         self.traj0 = self.sim.run(d)   # the start design's simulation: pass 0 of the cycle, and the frame test
+        self.sim_cpu = time.process_time() - cpu
         if self.cyc is None:
             self._choose_frame("auto", self.traj0)
         self.static = self.cyc.static
@@ -298,7 +273,12 @@ class _CycleRun:
     def _simulate(self, it: int, d):
         """Step 2: the trajectory at ``d`` (pass 0: the start's), or None when the simulation fails."""
         try:
-            return self.traj0 if it == 0 else self.sim.run(d)
+            if it == 0:
+                return self.traj0
+            cpu = time.process_time()
+            traj = self.sim.run(d)
+            self.sim_cpu = time.process_time() - cpu
+            return traj
         except StepConvergenceError as exc:
             self.status, self.message = "simulation_failed", (
                 f"simulation of the design of cycle {self.n_static} ({np.round(d / MM, 3).tolist()} mm) failed: "
@@ -316,7 +296,8 @@ class _CycleRun:
                "eq19": None if self.g_prev is None else esl.eq19(cases.g, self.g_prev, self.opts["eq19"]),
                "inner_iterations": 0, "design_mm": (d * 1e3).tolist(), "design_si": np.asarray(d, float).tolist(),
                "dynamic_simulations": self.n_sims,
-               "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0))}
+               "simulation_wall_time_s": float(traj.stats.get("wall_time_s", 0.0)),
+               "simulation_cpu_s": float(self.sim_cpu)}
         rec.update(self.cyc.record(traj, self.idx, cases))
         if rec["eq19"] is not None:
             self.eq19s.append(rec["eq19"])
@@ -382,16 +363,18 @@ class _CycleRun:
     def _static_step(self, rec: dict, cases, limit_k: float, it: int):
         """Step 5: the static problem under the load cases and the limit ``limit_k`` (m), with its fallback
         (option ``static_fallback``); a failure sets the status."""
+        cpu = time.process_time()
         sol = self.static.solve(cases, limit_k)
         if not sol.success and self.opts["static_fallback"] == "on":
             sol = self._fallback(rec, cases, limit_k, sol)
+        cpu = time.process_time() - cpu
         rec["static_limit_mm"] = limit_k / MM
         self.n_static += 1
-        log.info("static problem %d: %s, %d iterations, %.3f s, mass %.5f kg", self.n_static, sol.status,
-                 sol.iterations, sol.wall_time_s, sol.mass_kg)
+        log.info("static problem %d: %s, %d iterations, %.3f s (CPU %.3f s), mass %.5f kg", self.n_static,
+                 sol.status, sol.iterations, sol.wall_time_s, cpu, sol.mass_kg)
         self.inner += sol.iterations
         rec.update({"inner_iterations": sol.iterations, "static_status": sol.status,
-                    "static_wall_time_s": sol.wall_time_s, "static_mass_kg": sol.mass_kg})
+                    "static_wall_time_s": sol.wall_time_s, "static_cpu_s": cpu, "static_mass_kg": sol.mass_kg})
         if sol.static_max_constraint_mm is not None:
             rec["static_max_constraint_mm"] = sol.static_max_constraint_mm
         if not sol.success:
@@ -401,7 +384,7 @@ class _CycleRun:
                 self.feas.outcome = f"stopped: the static problem under the static limit {limit_k / MM:.5f} mm failed"
             self.message = (f"static problem of cycle {self.n_static} failed ({sol.status}), under the ESLs of pass "
                             f"{it}; its last iterate {np.round(sol.design / MM, 4).tolist()} mm, active bounds "
-                            f"there: {_active_bounds(self.problem, sol.design)}; returning the last simulated design")
+                            f"there: {active_bounds(self.problem, sol.design)}; returning the last simulated design")
             if feasible_end:
                 self.message = self.fixed_point_msg + "; " + self.feas.summary() + "; " + self.message
             self.last_failed = (sol.design / MM).tolist()
@@ -467,16 +450,18 @@ class _CycleRun:
         cycles, opts, static = self.cycles, self.opts, self.static
         if cycles:      # the returned design's simulation: the last record, or the oscillation's choice
             ret = cycles[-1 if self.returned is None else self.returned]
-            self.message += "; " + _where(self.problem, d, ret["max_constraint_mm"], self.form.limit / MM,
+            self.message += "; " + where_stopped(self.problem, d, ret["max_constraint_mm"], self.form.limit / MM,
                                           ret["iteration"])
         eqsl_wall = time.perf_counter() - self.t_start
         extra = {
             "eqsl_frame": self.frame, "eqsl_frame_requested": opts["eqsl_frame"], "eqsl_frame_reason": self.reason,
             "static_solves": self.n_static, "cycles": cycles, "eq19": self.eq19s, "eq19_reading": opts["eq19"],
-            "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"], "eqsl_options": opts,
+            "epsilon": opts["epsilon"], "stiffness_state": opts["stiffness"],
+            "eqsl_options": {k: v for k, v in opts.items() if k != "aggregation"},
             "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
                            "inequalities": static.n_inequalities, "load_cases": len(self.idx),
-                           "driver": self.static_driver, "driver_choice": self.static_driver_choice},
+                           "driver": self.static_driver, "driver_choice": self.static_driver_choice,
+                           "aggregation": aggregation_label(self.cyc)},
             **self.cyc.extra(),
             "feasibility_phase": self.feas.record(),
             "oscillation": self.oscillation,

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...design.formulation import resolve
+from ...design.formulation import name_of, resolve
 from ...errors import InputError
 from . import per_body as esl
 from . import system_level as esl_system
@@ -62,8 +62,11 @@ class SystemCycle:
     def __init__(self, problem, formulation, system, t_grid, n_cases, opts, driver: str = "ipopt"):
         self._esl = esl_system
         self.model = esl_system.build(problem, system, formulation, t_grid)
+        agg = opts.get("aggregation")
+        self.aggregation = None if agg is None else eqsl_system.CaseAggregation.of(
+            problem, name_of(formulation), agg, self.model.n_values)
         self.static = eqsl_system.SystemStaticProblem(self.model, n_cases, problem.lower, problem.upper,
-                                                      opts["max_iter"], opts["tol"], driver)
+                                                      opts["max_iter"], opts["tol"], driver, self.aggregation)
         self.opts = opts
         self.repro = {"u_rel": 0.0, "measure_m": 0.0, "e_max": 0.0}
         self._checked = False
@@ -108,6 +111,9 @@ def select_frame(problem, formulation: str, requested: str, system, traj, idx) -
     if requested == "body":
         return "body", "requested (eqsl_frame=body)", esl.build(problem, system, formulation)
     form = resolve(problem, formulation)
+    if form.uses_design:
+        return "system", ("the formulation's measure depends on the design (a stress), which the per-body Eq. (24) "
+                          "static problem does not constrain"), None
     mapping, origin = problem.eqsl_mapping, "declared"
     if not mapping:
         mapping, why = esl.derive_mapping(problem, formulation)
@@ -129,3 +135,14 @@ def select_frame(problem, formulation: str, requested: str, system, traj, idx) -
                         f"(<= {MAPPING_EXACT_TOL:.0e} m)"), model
     return "system", (f"the Eq. (24) chain ({origin}) is off by {err * 1e3:.4g} mm at the start design "
                       f"(> {MAPPING_EXACT_TOL:.0e} m)"), None
+
+
+def check_frame_options(opts: dict) -> None:
+    """The ``stiffness`` option refused where the frame asked for has no such reference state, naming both."""
+    frame, stiff = opts["eqsl_frame"], opts["stiffness"]
+    allowed = {"body": esl.STIFFNESS_STATES, "system": esl_system.STIFFNESS_STATES,
+               "auto": tuple(s for s in esl.STIFFNESS_STATES if s in esl_system.STIFFNESS_STATES)}[frame]
+    if stiff not in allowed:
+        raise InputError(f"eqsl option 'stiffness': {stiff!r} is not available with eqsl_frame={frame} (there: "
+                         f"{', '.join(allowed)}; body: {', '.join(esl.STIFFNESS_STATES)}; system: "
+                         f"{', '.join(esl_system.STIFFNESS_STATES)})")

@@ -82,7 +82,7 @@ def choose_driver(driver: str, n_design: int, nodes: int = 0) -> tuple:
     return "ipopt", f"auto: {n_design} design variable(s), at most {AUTO_SQP_MAX_DESIGN}"
 
 
-def _csc(dm):
+def to_csc(dm):
     """A CasADi sparse DM as a scipy CSC matrix (structural nonzeros kept)."""
     import scipy.sparse as sps             # lazy: scipy's import is a third of the CLI's start-up
     sp = dm.sparsity()
@@ -120,7 +120,7 @@ class AdjointStatic:
         """(w, LU of A) at the design ``x`` (mm): the static equilibrium ``A(x) w + r_0(x) = 0`` solved."""
         A, r0 = self._lin(x, np.zeros(self.n_w), p)
         from scipy.sparse.linalg import splu
-        lu = splu(_csc(A))
+        lu = splu(to_csc(A))
         return lu.solve(-np.asarray(r0, dtype=float).ravel()), lu
 
     def constraints(self, x, p) -> np.ndarray:
@@ -128,23 +128,33 @@ class AdjointStatic:
         w, _ = self.responses(x, p)
         return np.asarray(self._cons(x, w, p)[0], dtype=float).ravel()
 
+    #: the exact forms of :meth:`constraint_jacobian` this solver has
+    JACOBIAN_MODES = ("adjoint", "direct")
+
+    def jacobian_mode(self, mode: str, n_values: int) -> str:
+        """``mode`` checked against :data:`JACOBIAN_MODES`; ``"auto"``: the direct form when it has fewer back
+        substitutions (fewer design variables than the ``n_values`` values of one factorization)."""
+        if mode != "auto" and mode not in self.JACOBIAN_MODES:
+            raise ValueError(f"constraint_jacobian: mode must be auto or {' or '.join(self.JACOBIAN_MODES)}, "
+                             f"got {mode!r}")
+        if mode == "auto":
+            return "direct" if "direct" in self.JACOBIAN_MODES and self.n_design < n_values else "adjoint"
+        return mode
+
     def constraint_jacobian(self, x, p, mode: str = "auto") -> tuple:
         """(c~(x), dc~/dx), exact either way: ``mode="adjoint"``, ``A^T Lambda = (dc/dw)^T`` and
         ``dc~/dx = dc/dx - Lambda^T dR/dx`` (one back substitution per constraint value); ``"direct"``,
         ``A W_x = -dR/dx`` and ``dc~/dx = dc/dx + dc/dw W_x`` (one per design variable); ``"auto"``: the one
         with fewer back substitutions (the spatial four-bar's stress: 3 design variables, 3328 values)."""
-        if mode not in ("auto", "adjoint", "direct"):
-            raise ValueError(f"constraint_jacobian: mode must be auto, adjoint or direct, got {mode!r}")
-        if mode == "auto":
-            mode = "direct" if self.n_design < self.n_ineq else "adjoint"
+        mode = self.jacobian_mode(mode, self.n_ineq)
         w, lu = self.responses(x, p)
         c, cx, cw = self._cons(x, w, p)
-        rx = _csc(self._jrx(x, w, p))                                         # (n_w, n_design)
+        rx = to_csc(self._jrx(x, w, p))  # (n_w, n_design)
         if mode == "direct":
             wx = lu.solve(-np.asarray(rx.todense()))                          # (n_w, n_design)
-            jac = np.asarray(cx.full()) + _csc(cw) @ wx                       # (m, n_design)
+            jac = np.asarray(cx.full()) + to_csc(cw) @ wx                       # (m, n_design)
         else:
-            lam = lu.solve(np.asarray(_csc(cw).T.todense()), trans="T")       # (n_w, m)
+            lam = lu.solve(np.asarray(to_csc(cw).T.todense()), trans="T")       # (n_w, m)
             jac = np.asarray(cx.full()) - (rx.T @ lam).T                      # (m, n_design)
         return np.asarray(c, dtype=float).ravel(), np.asarray(jac)
 
