@@ -13,7 +13,12 @@ at the roots and ends of the links, iterations, simulations and wall time; the f
 (0.6 m / N) is at least the radius see the identity (unfiltered element-wise designs).
 
     PYTHONPATH=$PWD python scripts/bench_design_mesh.py [--sizes 2,10,25,50] [--radius 0.05] \\
-        [--formulation eq22] [--solver-option k=v ...] [--small] [--reuse] [--compile-from 250] --out runs/mesh
+        [--formulation eq22] [--solver-option k=v ...] [--small] [--reuse] [--compile-from 250] \\
+        [--start-from OUT/n50/result.json] --out runs/mesh
+
+``--start-from RESULT`` starts each mesh from that result's diameters resampled linearly along each link
+(:func:`casmbs.design.filters.resample_uniform`; ``OUT/n<N>/run.json`` and the table's rows record it) instead
+of the problem's uniform start ``d0``: a coarse optimum as a fine mesh's start.
 
 Above 8 constraint values per gradient and about 50 design elements per link give ``--solver-option
 checkpoint=uniform --solver-option adjoint_memory_mb=300``: the stored trajectory's seeds (4 r x 72 x 1321
@@ -71,11 +76,33 @@ def overrides(n: int, radius: float, small: bool) -> dict:
     return {**(mod.SMALL if small else {}), "design_elements": n, "filter_radius": radius}
 
 
+def start_design(n: int, args) -> str | None:
+    """``--design`` text (mm, declared order) of the ``--start-from`` result carried to ``n`` per link, or None.
+
+    The coarse result's diameters (``design_si``: link 1 from the base, then link 2; diameters only, as
+    this script designs them) are resampled per link (:func:`casmbs.design.filters.resample_uniform`) and
+    kept inside the bounds to round-off."""
+    if args.start_from is None:
+        return None
+    from casmbs.design.filters import resample_uniform
+    d = np.asarray(json.loads(Path(args.start_from).read_text())["design_si"], dtype=float)
+    if d.size % 2:
+        raise SystemExit(f"[mesh] --start-from {args.start_from}: {d.size} design values, expected 2 links' diameters")
+    m = d.size // 2
+    mod = load_problem_module(PROBLEM)
+    p = {**mod.PARAMS, **overrides(n, args.radius, args.small)}
+    fine = np.concatenate([resample_uniform(d[:m], n), resample_uniform(d[m:], n)])
+    fine = np.clip(fine, p["d_min"], p["d_max"])
+    return ",".join(f"{v * 1e3:.12g}" for v in fine)
+
+
 def command(n: int, args, folder: Path) -> list:
     cmd = [sys.executable, "-m", "casmbs.cli", "solve", PROBLEM, "--formulation", args.formulation,
            "--method", "nested", "--out", str(folder), "--set", f"design_elements={n}",
            "--set", f"filter_radius={args.radius}"]
     cmd += ["--small"] if args.small else []
+    start = start_design(n, args)
+    cmd += [] if start is None else ["--design", start]
     for opt in args.solver_option:
         cmd += ["--solver-option", opt]
     return cmd
@@ -104,10 +131,12 @@ def solve(n: int, args, out: Path) -> dict:
         env = dict(os.environ)
         if args.compile_from and n >= args.compile_from:
             env["CASMBS_COMPILE"] = "1"
+        shown = [c if not (k and cmd[k - 1] == "--design") else f"<{args.start_from} resampled>"
+                 for k, c in enumerate(cmd)]
         print(f"[mesh] solving {n} design elements per link{' (CASMBS_COMPILE=1)' if 'CASMBS_COMPILE' in env else ''}"
-              f": {' '.join(cmd)}", file=sys.stderr, flush=True)
+              f": {' '.join(shown)}", file=sys.stderr, flush=True)
         folder.mkdir(parents=True, exist_ok=True)
-        atomic_write_json(run, {"command": cmd, **run_child(cmd, env)})
+        atomic_write_json(run, {"command": shown, "start_from": args.start_from, **run_child(cmd, env)})
     if not res.is_file():
         raise SystemExit(f"[mesh] {n} per link: no {res} (the solve stopped before writing it)")
     data = json.loads(res.read_text())
@@ -127,6 +156,7 @@ def row(n: int, data: dict, args) -> dict:
             "wall_s": data["wall_time_s"], "cpu_s": data["run"].get("cpu_s"),
             "peak_rss_mb": data["run"].get("peak_rss_mb"), "max_constraint_mm": data["max_constraint_mm"],
             "kkt": kkt.get("stationarity"), "driver": data.get("driver"),
+            "start_from": data["run"].get("start_from"),
             "link1_mm": [dp[0] * 1e3, dp[n - 1] * 1e3], "link2_mm": [dp[n] * 1e3, dp[2 * n - 1] * 1e3],
             "physical_design_mm": (dp * 1e3).tolist()}, (pb, d)
 
@@ -146,7 +176,7 @@ def line(r: dict, prev: float | None) -> str:
     return (f"{r['n']:6d} {r['variables']:4d} {r['mass_kg']:10.5f} {change:>9} "
             f"{r['link1_mm'][0]:7.2f}..{r['link1_mm'][1]:6.2f} {r['link2_mm'][0]:7.2f}..{r['link2_mm'][1]:6.2f} "
             f"{r['max_constraint_mm']:10.4f} {r['iterations']:4d} {r['simulations']:5d} {r['wall_s']:8.1f} "
-            f"{cpu:>8} {rss:>8}  {r['status']}")
+            f"{cpu:>8} {rss:>8}  {r['status']}{' (started from ' + r['start_from'] + ')' if r.get('start_from') else ''}")
 
 
 def main() -> int:
@@ -160,6 +190,9 @@ def main() -> int:
     ap.add_argument("--compile-from", type=int, default=250, metavar="N",
                     help="CASMBS_COMPILE=1 for meshes of at least N per link (their kernels exceed the automatic "
                          "compilation's limit; 0: never set)")
+    ap.add_argument("--start-from", metavar="RESULT", default=None,
+                    help="start every mesh from this result.json of a coarser (or any) mesh, its diameters "
+                         "resampled linearly along each link (default: the problem's start d0)")
     ap.add_argument("--out", required=True)
     args = ap.parse_args()
     out = Path(args.out)

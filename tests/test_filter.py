@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from casmbs.design.aggregation import Aggregation
-from casmbs.design.filters import ArcFilter, uniform_arc_filter
+from casmbs.design.filters import ArcFilter, resample_uniform, uniform_arc_filter
 from casmbs.design.problem import MemberFilter
 from casmbs.design.sensitivities import ConstraintSensitivities, central_differences
 from casmbs.errors import InputError
@@ -130,3 +130,24 @@ def test_design_plots_draw_the_filtered_sections(filtered):
     for body in want:
         for key in want[body]:
             np.testing.assert_allclose(got[body][key], want[body][key], rtol=1e-14)
+
+
+def test_resample_carries_a_coarse_design_to_a_finer_mesh():
+    """Linear in arc length between the coarse centres (a linear field is kept there, to round-off), the
+    end values held outside them, inside the coarse values' range; the same mesh is the identity."""
+    coarse = 0.02 + 0.04 * (np.arange(5) + 0.5) / 5           # d(s) = 0.02 + 0.04 s on the member [0, 1]
+    fine = resample_uniform(coarse, 50)
+    s = (np.arange(50) + 0.5) / 50
+    inside = (s >= 0.1) & (s <= 0.9)
+    np.testing.assert_allclose(fine[inside], 0.02 + 0.04 * s[inside], rtol=1e-14)
+    assert np.all(fine[s < 0.1] == coarse[0]) and np.all(fine[s > 0.9] == coarse[-1])
+    rough = np.array([0.05, 0.02, 0.06, 0.02])
+    assert np.all((resample_uniform(rough, 37) >= 0.02) & (resample_uniform(rough, 37) <= 0.06))
+    np.testing.assert_array_equal(resample_uniform(rough, 4), rough)
+
+
+@pytest.mark.parametrize("values,n,match", [([], 5, "non-empty"), ([1.0, np.nan], 5, "finite"),
+                                            ([1.0], 0, "integer >= 1"), ([1.0], 2.5, "integer >= 1")])
+def test_resample_bad_input_names_itself(values, n, match):
+    with pytest.raises(InputError, match=match):
+        resample_uniform(values, n)

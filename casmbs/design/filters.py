@@ -21,7 +21,8 @@ with the hat kernel, so that the optimum converges with the mesh instead of osci
 :class:`ArcFilter` holds one member's centres, lengths and radius and builds its ``W``
 (:meth:`ArcFilter.matrix`, ``scipy.sparse.csr_matrix``, built in O(n times the elements per
 radius)); :func:`uniform_arc_filter` is the one of ``n`` equal elements on a member of length
-``L``.
+``L``. :func:`resample_uniform` carries element-wise values from one uniform mesh of a member to
+another (a coarse mesh's optimum as a finer mesh's start).
 """
 from __future__ import annotations
 
@@ -91,3 +92,18 @@ def uniform_arc_filter(name: str, n: int, length: float, radius: float) -> ArcFi
         raise InputError(f"filter of member {name!r}: design elements must be an integer >= 1, got {n!r}")
     h = float(length) / n
     return ArcFilter(name, tuple((np.arange(n) + 0.5) * h), (h,) * n, float(length), radius).validate()
+
+
+def resample_uniform(values, n: int) -> np.ndarray:
+    """Element-wise ``values`` of a uniform mesh of ``m = len(values)`` elements on a member, carried to
+    a uniform mesh of ``n`` elements of the same member: linear interpolation in arc length between the
+    ``m`` element centres ``(j + 1/2) / m`` (member length 1), the end values held beyond the first and last
+    centre. Each result is a convex combination of two values, so a design inside its box stays inside;
+    ``n = m`` returns ``values``; a field linear in arc length is reproduced between the outer centres."""
+    v = np.asarray(values, dtype=float).ravel()
+    if v.size == 0 or not np.all(np.isfinite(v)):
+        raise InputError(f"resample: values must be a non-empty list of finite numbers, got {v.size} values")
+    if isinstance(n, bool) or not (isinstance(n, (int, np.integer)) and n >= 1):
+        raise InputError(f"resample: the new number of elements must be an integer >= 1, got {n!r}")
+    m = v.size
+    return np.interp((np.arange(n) + 0.5) / n, (np.arange(m) + 0.5) / m, v)
