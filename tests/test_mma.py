@@ -9,6 +9,9 @@
 * Rosenbrock's function in the unit disk: optimum f = 0.045675 at (0.7864, 0.6177) (SLSQP).
 * n = 10,000 variables: ``min mean(x)  s.t.  mean(a / x) <= 1,  mean(x) <= 5``, closed form
   ``x_j = sqrt(a_j) mean(sqrt(a))`` (Lagrange), in small memory (no n x n matrix).
+* A filtered member (the robot's link in miniature): ``p = W x`` by the hat filter of radius 0.05 m on
+  50 elements of a 0.6 m member (cond(W) = 100), ``min h sum p_i^2  s.t.  sum_i c_ki / p_i^4 <= 1``
+  (three load cases, the tip-side elements at their lower bound); SLSQP as the independent check.
 """
 from __future__ import annotations
 
@@ -19,7 +22,9 @@ import numpy as np
 import pytest
 from scipy.optimize import minimize
 
+from casmbs.design.filters import uniform_arc_filter
 from casmbs.optim.mma import Approximation, check_options, kkt_residual, mma, subsolv
+from casmbs.optim.mma_mapped import LinearMap, spd_solve, subsolv_mapped
 
 #: Svanberg (1987), cantilever beam: the constraint's coefficients and the published optimum (3-4 digits)
 CANTILEVER_C = np.array([61.0, 37.0, 19.0, 7.0, 1.0])
@@ -163,7 +168,8 @@ def test_iteration_limit_returns_the_last_iterate():
 
 @pytest.mark.parametrize("options,word", [({"move": 0}, "move"), ({"move": 1.5}, "move"),
                                           ({"mma_variant": "svanberg"}, "mma_variant"), ({"stepsize": 1}, "stepsize"),
-                                          ({"asyincr": 0.9}, "asyincr"), ({"max_inner": 2.5}, "max_inner")])
+                                          ({"asyincr": 0.9}, "asyincr"), ({"max_inner": 2.5}, "max_inner"),
+                                          ({"approximations": "physical"}, "approximations")])
 def test_bad_options_name_themselves(options, word):
     with pytest.raises(ValueError, match=word):
         check_options(options)
@@ -201,3 +207,90 @@ def test_kkt_residual_counts_a_bound_by_its_complementarity():
     assert stat == pytest.approx(0.01) and lam_x[0] == 0.0
     stat, _, _ = kkt_residual(np.array([1 - 2.5e-6, 0.5, 0.5]), gf, np.array([0.0]), J, lam, lbx, ubx)
     assert stat == pytest.approx(0.01)      # near the upper bound, pushed down: not on a bound
+
+
+def filtered_member(n=50, length=0.6, radius=0.05):
+    """The filtered member of the module docstring: (f, grad f, g, jac g, x0, lbx, ubx, W); x scaled by 60 mm."""
+    W = uniform_arc_filter("member", n, length, radius).matrix()
+    h = length / n
+    s = (np.arange(n) + 0.5) * h
+    c = np.vstack([(length - s) ** 2, (length - s) ** 4, np.maximum(0.0, 0.3 - np.abs(s - 0.2))])
+    c *= np.array([[0.35], [0.5], [0.3]]) / c.sum(axis=1, keepdims=True)     # each g = c.sum() - 1 < 0 at p = 1
+    return (lambda x: float(h * np.sum((W @ x) ** 2)), lambda x: W.T @ (2 * h * (W @ x)),
+            lambda x: c @ (1 / (W @ x) ** 4) - 1, lambda x: (W.T @ (-4 * c / (W @ x)[None, :] ** 5).T).T,
+            np.full(n, 0.8), np.full(n, 1 / 3), np.ones(n), W)
+
+
+def test_filtered_approximations_converge_where_the_design_space_ones_drift():
+    """MMA's approximations in ``p = W x`` reach the KKT point (13 iterations measured) and SLSQP's optimum;
+    in ``x`` the same MMA is not stationary after 100 iterations (kkt 5.8e-2 measured, its iterates
+    drifting along W's near-null modes with constraint excursions): the reason for casmbs.optim.mma_mapped."""
+    f, gf, g, jg, x0, lo, up, W = filtered_member()
+    r = mma(f, gf, g, jg, x0, lo, up, 100, None, None, linear_map=W)
+    assert r["status"] == "Solve_Succeeded" and r["approximations"] == "filtered", r["status"]
+    assert r["iterations"] <= 25 and r["kkt"] <= 1e-6 and r["theta"] <= 1e-6
+    ref = minimize(f, x0, jac=gf, bounds=list(zip(lo, up)), method="SLSQP", options={"ftol": 1e-14, "maxiter": 1000},
+                   constraints=[{"type": "ineq", "fun": lambda x: -g(x), "jac": lambda x: -jg(x)}])
+    assert ref.success and ref.nit > 100                  # 220 measured: ill-conditioned for SQP as well
+    assert r["f"] == pytest.approx(ref.fun, rel=1e-7)     # 3e-8 measured
+    plain = mma(f, gf, g, jg, x0, lo, up, 100, {"approximations": "design"}, None, linear_map=W)
+    assert plain["status"] == "Maximum_Iterations_Exceeded" and plain["kkt"] > 1e-3
+    assert plain["approximations"] == "design"
+
+
+def test_an_identity_map_is_the_design_space_method():
+    """A filter of radius up to the spacing is W = I: the iterates are those without a map, bit for bit."""
+    f, gf, g, jg, x0, lo, up, _ = filtered_member(n=10)
+    import scipy.sparse as sp
+    a, b = [], []
+    ra = mma(f, gf, g, jg, x0, lo, up, 30, None, lambda x, gv: a.append(x), linear_map=sp.identity(10, format="csr"))
+    rb = mma(f, gf, g, jg, x0, lo, up, 30, None, lambda x, gv: b.append(x))
+    assert ra["approximations"] == "design" and ra["success"]
+    assert len(a) == len(b) and all(np.array_equal(u, v) for u, v in zip(a, b))
+
+
+def test_mapped_subproblem_is_its_own_kkt_point():
+    """subsolv_mapped's (x, lam): the subproblem's KKT conditions in x, with the chain rule through W, by hand."""
+    rng = np.random.default_rng(5)
+    n, m = 30, 2
+    W = uniform_arc_filter("m", n, 0.6, 0.07).matrix()
+    x = rng.uniform(0.5, 0.9, n)
+    span = np.ones(n)
+    lmap = LinearMap(W, span)
+    p = lmap(x)
+    low, upp = p - 0.5 * lmap.span, p + 0.5 * lmap.span
+    delta = np.minimum(0.3, lmap.step_bound(p, low, upp))
+    alfa, beta = np.maximum(x - delta, 0.0), np.minimum(x + delta, 1.0)
+    grads = lmap.gradients(rng.normal(size=(1 + m, n)))
+    ap = Approximation(p, low, upp, None, None, np.array([1.0, -0.1, 0.05]), grads, np.full(1 + m, 1e-5), lmap.span)
+    xs, y, z, lam = subsolv_mapped(ap, lmap, alfa, beta, np.full(m, 1e3))
+    ps = lmap(xs)
+    assert np.all(ps > low + 0.1 * (p - low) - 1e-12) and np.all(ps < upp - 0.1 * (upp - p) + 1e-12)
+    gap = ap(ps)[1:] - y
+    assert np.all(gap <= 1e-8) and np.max(lam * np.abs(gap)) <= 1e-8 and np.all(lam >= 0)
+    dp = lambda row: ap.p[row] / (ap.upp - ps) ** 2 - ap.q[row] / (ps - ap.low) ** 2    # noqa: E731
+    r = W.T @ (dp(0) + sum(lam[i] * dp(1 + i) for i in range(m)))
+    # the interior point leaves r_j = xsi_j - eta_j = epsimin / (x_j - alfa_j) - epsimin / (beta_j - x_j)
+    dist = np.minimum(xs - alfa, beta - xs)
+    inside = dist > 1e-6
+    assert inside.any() and np.max(np.abs(r[inside]) * dist[inside]) <= 2e-9
+    assert np.all(r[~inside & (xs - alfa <= 1e-6)] >= -1e-7) and np.all(r[~inside & (beta - xs <= 1e-6)] <= 1e-7)
+
+
+def test_banded_solve_equals_the_dense_one():
+    """spd_solve's banded Cholesky (and its sparse-LU fallback for a wide band) against numpy's solve."""
+    import scipy.sparse as sp
+    W = uniform_arc_filter("m", 60, 0.6, 0.05).matrix()
+    H = W.T @ sp.diags(np.linspace(1, 3, 60)) @ W + sp.identity(60)
+    B = np.random.default_rng(2).normal(size=(60, 4))
+    np.testing.assert_allclose(spd_solve(H, B), np.linalg.solve(H.toarray(), B), rtol=1e-10, atol=1e-12)
+    full = sp.csr_matrix(np.ones((60, 60)) + 60 * np.eye(60))
+    np.testing.assert_allclose(spd_solve(full, B), np.linalg.solve(full.toarray(), B), rtol=1e-10)
+
+
+def test_a_singular_or_misshapen_map_names_itself():
+    import scipy.sparse as sp
+    with pytest.raises(ValueError, match="singular"):
+        LinearMap(sp.csr_matrix(np.ones((3, 3))), np.ones(3))
+    with pytest.raises(ValueError, match="must be 3 x 3"):
+        LinearMap(sp.identity(4, format="csr"), np.ones(3))

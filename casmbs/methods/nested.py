@@ -188,7 +188,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     if own["driver"] == "mma":
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
                         "inner_iterations": out["inner_iterations"], "evaluations": out["evaluations"],
-                        "kkt_residual": out["kkt"]}
+                        "kkt_residual": out["kkt"], "approximations": out["approximations"]}
     if own["checkpointing"].enabled:
         extra["checkpoint"] = model.ev.last_summary
     if own["kkt_check"] and out["lam_g"] is not None:

@@ -119,9 +119,21 @@ def _nlpsol(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
 
 
 def _mma(model, own, passthrough, x0, lbx, ubx, recorder) -> dict:
-    """MMA/GCMMA on ``g - 1 <= 0`` (scaled), the recorder at every iterate."""
+    """MMA/GCMMA on ``g - 1 <= 0`` (scaled), the recorder at every iterate; with a design filter its
+    ``W`` in the scaled variables (:func:`scaled_filter`) for the approximations in the filtered design."""
     out = mma(lambda x: float(model.f_expr(x)), lambda x: np.asarray(model.grad_f(x)).ravel(),
               lambda x: model.g(x) - 1.0, model.jac_g, x0, lbx, ubx, own["max_iter"], passthrough,
-              lambda x, g: recorder(x, g + 1.0))
+              lambda x, g: recorder(x, g + 1.0), linear_map=scaled_filter(model))
     out["phase"] = "main"
     return out
+
+
+def scaled_filter(model: ScaledModel):
+    """The problem's filter ``W`` (``d_phys = W d``) in the scaled design ``x = d / d_ref``:
+    ``D^-1 W D``, ``D = diag(d_ref)`` (W itself where a filter's variables share their scale); None
+    without a filter. Every function of the nested model sees ``d`` only through ``W d``."""
+    W = model.problem.filter_matrix()
+    if W is None:
+        return None
+    import scipy.sparse as sp
+    return sp.csr_matrix(sp.diags(1.0 / model.d_ref) @ W @ sp.diags(model.d_ref))

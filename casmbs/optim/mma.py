@@ -50,6 +50,11 @@ is at most ``tol_kkt``; ``Solved_To_Acceptable_Level`` when feasible, ``kkt <= a
 and the last step changed x by at most ``tol_x`` (relative to the range) and f by at most ``tol_f``
 (relative); ``Maximum_Iterations_Exceeded``; ``Simulation_Failed`` when g is not finite at the start
 or at five halvings of a step towards the iterate. Whatever the status, ``x`` is the last accepted iterate.
+
+With ``linear_map=W`` (every function depends on x only through ``p = W x``: a design filter) and
+``approximations="filtered"`` (default) the approximations, the asymptotes and their update are in ``p``,
+the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number);
+``approximations="design"`` ignores the map.
 """
 from __future__ import annotations
 
@@ -60,12 +65,13 @@ import numpy as np
 log = logging.getLogger(__name__)
 
 VARIANTS = ("mma", "gcmma")
+SPACES = ("filtered", "design")
 #: options of :func:`mma`; ``move`` and the asymptote factors act on the range ``ubx - lbx``
-MMA_OPTIONS = {"mma_variant": "mma", "move": 0.5, "asyinit": 0.5, "asyincr": 1.2, "asydecr": 0.7,
+MMA_OPTIONS = {"mma_variant": "mma", "approximations": "filtered", "move": 0.5, "asyinit": 0.5, "asyincr": 1.2, "asydecr": 0.7,
                "tol_kkt": 1e-6, "acceptable_tol_kkt": 1e-4, "tol_pr": 1e-6, "tol_x": 1e-7, "tol_f": 1e-9,
                "elastic_penalty": 1e3, "epsimin": 1e-9, "max_inner": 15}
 #: options of :data:`MMA_OPTIONS` that are words, with their choices
-MMA_WORD_OPTIONS = {"mma_variant": VARIANTS}
+MMA_WORD_OPTIONS = {"mma_variant": VARIANTS, "approximations": SPACES}
 _ALBEFA, _RAA0_MMA, _RAA_MIN = 0.1, 1e-5, 1e-6
 _HALVINGS = 5                                # of a step whose trial does not simulate
 
@@ -232,6 +238,12 @@ def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6) -> tuple:
     return stat, comp, lam_x
 
 
+def _is_identity(W) -> bool:
+    """Whether the sparse ``W`` is the identity (a filter whose radius is at most the spacing)."""
+    d = W.diagonal()
+    return W.nnz == d.size and bool(np.all(d == 1.0))
+
+
 def _gradients(grad_f, jac_g, x, m) -> tuple:
     return np.asarray(grad_f(x), dtype=float).ravel(), np.asarray(jac_g(x), dtype=float).reshape(m, x.size)
 
@@ -243,8 +255,11 @@ def _initial_rho(grads, span, variant):
 
 
 def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | None = None,
-        on_iterate=None) -> dict:
+        on_iterate=None, linear_map=None) -> dict:
     """MMA or GCMMA (``mma_variant``) on ``min f s.t. g <= 0, lbx <= x <= ubx`` (module docstring).
+
+    ``linear_map``: W (n x n, sparse, invertible) when f and g depend on x only through ``W x``; with
+    ``approximations="filtered"`` the approximations are in ``W x`` (:mod:`casmbs.optim.mma_mapped`).
 
     ``on_iterate(x, g)`` is called at the start and at every accepted iterate. Returns {x, f,
     lam_g, lam_x, iterations, inner_iterations, evaluations, status, success, reason, theta
@@ -257,6 +272,10 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     x = np.clip(np.asarray(x0, dtype=float).ravel(), lbx, ubx)
     on_iterate = on_iterate or (lambda x, g: None)
     counter = {"g": 0}
+    lmap = None
+    if linear_map is not None and o["approximations"] == "filtered" and not _is_identity(linear_map):
+        from .mma_mapped import LinearMap
+        lmap = LinearMap(linear_map, span)
 
     def values(x):
         counter["g"] += 1
@@ -265,6 +284,7 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     fx, gx = values(x)
     m = gx.size
     out = {"x": x, "f": fx, "lam_g": np.zeros(m), "lam_x": np.zeros(x.size), "iterations": 0, "inner_iterations": 0,
+           "approximations": "design" if lmap is None else "filtered",
            "status": "Maximum_Iterations_Exceeded", "reason": "iteration limit reached", "kkt": None}
     if not (np.isfinite(fx) and np.all(np.isfinite(gx))):
         return _finish(dict(out, status="Simulation_Failed", reason="the start's evaluation is not finite"),
@@ -280,11 +300,17 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
             break
         grads = np.vstack([gf[None, :], J])
         vals = np.concatenate([[fx], gx])
-        low, upp = _asymptotes(k, x, x1, x2, low, upp, span, o)
-        alfa = np.maximum.reduce([lbx, low + _ALBEFA * (x - low), x - o["move"] * span])
-        beta = np.minimum.reduce([ubx, upp - _ALBEFA * (upp - x), x + o["move"] * span])
-        rho = _initial_rho(grads, span, o["mma_variant"])
-        trial = _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out)
+        if lmap is None:
+            low, upp = _asymptotes(k, x, x1, x2, low, upp, span, o)
+            alfa = np.maximum.reduce([lbx, low + _ALBEFA * (x - low), x - o["move"] * span])
+            beta = np.minimum.reduce([ubx, upp - _ALBEFA * (upp - x), x + o["move"] * span])
+            rho = _initial_rho(grads, span, o["mma_variant"])
+            trial = _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out)
+        else:
+            low, upp, alfa, beta = _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o)
+            grads = lmap.gradients(grads)
+            rho = _initial_rho(grads, lmap.span, o["mma_variant"])
+            trial = _trial(values, x, low, upp, alfa, beta, vals, grads, rho, lmap.span, c, o, out, lmap)
         if trial is None:
             out.update(status="Simulation_Failed",
                        reason=f"the evaluation failed at {_HALVINGS} halvings of the step towards the iterate")
@@ -317,12 +343,28 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     return _finish(out, gx, counter, lbx, ubx)
 
 
-def _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out):
+def _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o) -> tuple:
+    """The asymptotes in ``p = W x`` (updated from the p of the last iterates) and the move box in x
+    (:mod:`casmbs.optim.mma_mapped`)."""
+    p = lmap(x)
+    low, upp = _asymptotes(k, p, lmap(x1), lmap(x2), low, upp, lmap.span, o)
+    delta = np.minimum(o["move"] * span, lmap.step_bound(p, low, upp))
+    return low, upp, np.maximum(lbx, x - delta), np.minimum(ubx, x + delta)
+
+
+def _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out, lmap=None):
     """The next iterate (x, f, g, lam) from the subproblem, GCMMA's inner loop included; None if no
-    step towards the iterate evaluates to finite values."""
+    step towards the iterate evaluates to finite values. With ``lmap`` the approximations are about
+    ``p = W x`` (``low``, ``upp``, ``grads``, ``span`` in p), the box ``alfa``, ``beta`` in x."""
+    if lmap is not None:
+        from .mma_mapped import subsolv_mapped
+    at = (lambda x: x) if lmap is None else lmap                    # noqa: E731
     for inner in range(o["max_inner"] + 1):
-        ap = Approximation(x, low, upp, alfa, beta, vals, grads, rho, span)
-        xn, _y, _z, lam = subsolv(ap, c, o["epsimin"])
+        ap = Approximation(at(x), low, upp, alfa, beta, vals, grads, rho, span)
+        if lmap is None:
+            xn, _y, _z, lam = subsolv(ap, c, o["epsimin"])
+        else:
+            xn, _y, _z, lam = subsolv_mapped(ap, lmap, alfa, beta, c, o["epsimin"])
         for _h in range(_HALVINGS + 1):
             fn, gn = values(xn)
             if np.isfinite(fn) and np.all(np.isfinite(gn)):
@@ -333,12 +375,12 @@ def _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out):
             return None
         if o["mma_variant"] == "mma":
             return xn, fn, gn, lam
-        true, approx = np.concatenate([[fn], gn]), ap(xn)
+        true, approx = np.concatenate([[fn], gn]), ap(at(xn))
         short = true - (approx + 0.5 * o["epsimin"])
         if not np.any(short > 0) or inner == o["max_inner"]:
             return xn, fn, gn, lam
         out["inner_iterations"] += 1
-        w = max(ap.conservatism_weight(xn, span), 1e-12)
+        w = max(ap.conservatism_weight(at(xn), span), 1e-12)
         grow = np.minimum(1.1 * (rho + (true - approx) / w), 10 * rho)
         rho = np.where(short > 0, grow, rho)
     return xn, fn, gn, lam
