@@ -172,3 +172,52 @@ def test_kkt_report_at_twenty_thousand_variables_needs_no_square_matrix():
     assert len(posed["lower_bounds_active"]) == on_lo.size and len(posed["upper_bounds_active"]) == on_up.size
     assert peak <= 100e6              # the dense NNLS: a 20,000 x 10,002 matrix, 1.6 GB
     assert wall <= 20.0
+
+
+@pytest.fixture(scope="module")
+def filtered_small(robot):
+    """The SMALL robot at 5 design elements per link, filter radius 0.15 m (above the 0.12 m spacing: W is
+    not the identity), diameters only: 10 variables."""
+    return robot.build(**dict(robot.SMALL, design_elements=5, filter_radius=0.15))
+
+
+@pytest.mark.slow
+def test_mma_with_a_filter_approximates_in_the_filtered_design(filtered_small):
+    """driver=mma passes the problem's W (casmbs.optim.mma_mapped) and reaches the filter SQP's optimum
+    (13 s CPU for both solves, measured on a loaded machine)."""
+    pb = filtered_small
+    ref = solve(pb, "eq22", pb.design0, {"driver": "sqp"}, Hooks())
+    r = solve(pb, "eq22", pb.design0, {"driver": "mma"}, Hooks())
+    assert ref.success and r.success, (ref.message, r.message)
+    assert r.extra["mma"]["approximations"] == "filtered" and r.extra["mma"]["kkt_residual"] <= 1e-6
+    assert r.mass_kg == pytest.approx(ref.mass_kg, rel=1e-6)
+    dp, dp_ref = pb.physical_design(r.design), pb.physical_design(ref.design)
+    assert np.max(np.abs(dp - dp_ref) / dp_ref) <= SAME_DESIGN_RTOL
+    assert r.extra["driver_kkt"]["stationarity_rel"] <= 1e-5
+
+
+def test_mma_driver_passes_the_filter_in_scaled_variables():
+    """The nested MMA driver hands mma() the problem's W as ``D^-1 W D`` (x = d / d_ref; W itself where the
+    scales agree): a model stand-in whose functions see x only through ``D^-1 W D x`` (the filtered member
+    of tests/test_mma.py) converges in the filtered approximations."""
+    import types
+
+    import scipy.sparse as sp
+
+    from casmbs.methods.nested_drivers import _mma, scaled_filter
+    from test_mma import filtered_member
+
+    f, gf, g, jg, x0, lo, up, W = filtered_member()
+    problem = types.SimpleNamespace(filter_matrix=lambda: W)
+    same = types.SimpleNamespace(problem=problem, d_ref=np.full(x0.size, 0.06))
+    assert abs(scaled_filter(same) - W).max() <= 1e-15
+    model = types.SimpleNamespace(problem=problem, d_ref=np.linspace(0.05, 0.07, x0.size))
+    Ws = sp.diags(1 / model.d_ref) @ W @ sp.diags(model.d_ref)
+    assert abs(scaled_filter(model) - Ws).max() <= 1e-15 and abs(Ws - W).max() > 1e-3
+    M = np.linalg.solve(W.toarray(), Ws.toarray())         # f(M x) = F(W M x) = F(Ws x)
+    model.f_expr, model.grad_f = (lambda x: f(M @ x)), (lambda x: M.T @ gf(M @ x))
+    model.g, model.jac_g = (lambda x: g(M @ x) + 1.0), (lambda x: jg(M @ x) @ M)
+    seen = []
+    out = _mma(model, {"max_iter": 100}, {}, x0, lo, up, lambda x, gv: seen.append(gv))
+    assert out["approximations"] == "filtered" and out["status"] == "Solve_Succeeded", out["status"]
+    assert len(seen) == out["iterations"] + 1 and out["iterations"] <= 30
