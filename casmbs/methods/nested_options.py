@@ -65,7 +65,9 @@ OPTIONS = OptionSet("nested", (
 ))
 DECLARED = MethodOptions("nested", "simulate, exact forward (or adjoint) sensitivities through every converged Newton "
                          "step, a filter line-search SQP", (OPTIONS, SQP_DECLARED),
-                         passthrough="with driver=mma an MMA option (mma_variant=mma|gcmma, move, tol_kkt, ...); with driver=ipopt, "
+                         passthrough="with driver=mma an MMA option (mma_variant=mma|gcmma, approximations=filtered|design "
+                                     "(with a design filter: MMA's approximations in the filtered design, default), "
+                                     "move, tol_kkt, ...); with driver=ipopt, "
                                      "ipopt-lbfgs or sqpmethod any other name is that driver's option")
 DECLARED_FD = MethodOptions("nested-fd", "the paper's baseline: the same SQP with forward-difference gradients, "
                             "one extra simulation per design variable", (OPTIONS, SQP_DECLARED),
