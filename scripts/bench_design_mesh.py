@@ -7,7 +7,8 @@ one ``casmbs solve`` per mesh in ``OUT/n<N>/`` (``--reuse`` keeps a finished ``r
 CPU seconds and peak RSS in ``OUT/n<N>/run.json``; meshes of at least ``--compile-from`` per link run with
 ``CASMBS_COMPILE=1``). After each mesh a progress line and ``OUT/table.json`` (every finished row, written
 atomically: an interrupt keeps the finished meshes). At the end it prints the optimal mass, its change against the previous mesh, the physical (filtered) diameters
-at the roots and ends of the links, iterations, simulations and wall time; the figure
+at the roots and ends of the links, iterations, simulations, wall and CPU time, peak RSS, the driver and the
+final KKT check's relative stationarity; the figure
 ``OUT/diameters.png`` draws the physical diameter along each link for every mesh
 (:func:`casmbs.report.design_plots.plot_section_profiles`). With the filter, meshes whose spacing
 (0.6 m / N) is at least the radius see the identity (unfiltered element-wise designs).
@@ -166,17 +167,18 @@ def header(args) -> str:
             f"optimum against the design mesh (physical diameters, mm)\n"
             f"{'N/link':>6} {'n_d':>4} {'mass [kg]':>10} {'change':>9} {'link1 root..end':>16} "
             f"{'link2 root..end':>16} {'max c [mm]':>10} {'it':>4} {'sims':>5} {'wall [s]':>8} {'CPU [s]':>8} "
-            f"{'RSS [MB]':>8}  status")
+            f"{'RSS [MB]':>8} {'driver':>6} {'KKT stat':>8}  status")
 
 
 def line(r: dict, prev: float | None) -> str:
     change = "" if prev is None else f"{(r['mass_kg'] - prev) / prev * 100:+8.3f}%"
     cpu = "" if r["cpu_s"] is None else f"{r['cpu_s']:.1f}"
     rss = "" if r["peak_rss_mb"] is None else f"{r['peak_rss_mb']:.0f}"
+    kkt = "" if r["kkt"] is None else f"{r['kkt']:.1e}"
     return (f"{r['n']:6d} {r['variables']:4d} {r['mass_kg']:10.5f} {change:>9} "
             f"{r['link1_mm'][0]:7.2f}..{r['link1_mm'][1]:6.2f} {r['link2_mm'][0]:7.2f}..{r['link2_mm'][1]:6.2f} "
             f"{r['max_constraint_mm']:10.4f} {r['iterations']:4d} {r['simulations']:5d} {r['wall_s']:8.1f} "
-            f"{cpu:>8} {rss:>8}  {r['status']}{' (started from ' + r['start_from'] + ')' if r.get('start_from') else ''}")
+            f"{cpu:>8} {rss:>8} {r['driver'] or '':>6} {kkt:>8}  {r['status']}{' (started from ' + r['start_from'] + ')' if r.get('start_from') else ''}")
 
 
 def main() -> int:
