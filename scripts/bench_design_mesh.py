@@ -52,6 +52,15 @@ casmbs/dynamics/step_kernels.py ``outside_filter``; ``--sizes 2,10 --solver-opti
 
 (50 per link by MMA: at 1.08231-1.08235 kg on the limit for most of iterations 10-100, with excursions, and its KKT
 test not met by 100 iterations; docs/large-scale.md).
+
+Measured (2026-12-25, load 5-14 on 2 cores; MMA's approximations in the filtered design,
+casmbs/optim/mma_mapped.py, the default with a filter; ``--sizes 50 --solver-option driver=mma
+--solver-option checkpoint=uniform --solver-option adjoint_memory_mb=300``, from the problem's start d0)::
+
+    50  100    1.08229   -0.334%   47.40.. 20.00   41.03.. 20.00     1.0000   15    16    872.4    237.6     1082    mma  7.8e-07  Solve_Succeeded
+
+(the filter SQP from the former run's plateau iterate: 1.0822868 kg too, 31 iterations, 38 simulations, 462 s CPU,
+Solved_To_Acceptable_Level, stationarity 4.3e-5.)
 """
 from __future__ import annotations
 
