@@ -298,19 +298,8 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         if not np.all(np.isfinite(J)):
             out.update(status="Simulation_Failed", reason="the constraint Jacobian is not finite at the iterate")
             break
-        grads = np.vstack([gf[None, :], J])
-        vals = np.concatenate([[fx], gx])
-        if lmap is None:
-            low, upp = _asymptotes(k, x, x1, x2, low, upp, span, o)
-            alfa = np.maximum.reduce([lbx, low + _ALBEFA * (x - low), x - o["move"] * span])
-            beta = np.minimum.reduce([ubx, upp - _ALBEFA * (upp - x), x + o["move"] * span])
-            rho = _initial_rho(grads, span, o["mma_variant"])
-            trial = _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out)
-        else:
-            low, upp, alfa, beta = _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o)
-            grads = lmap.gradients(grads)
-            rho = _initial_rho(grads, lmap.span, o["mma_variant"])
-            trial = _trial(values, x, low, upp, alfa, beta, vals, grads, rho, lmap.span, c, o, out, lmap)
+        low, upp, trial = _iterate(values, lmap, k, (x, x1, x2), (low, upp), (lbx, ubx, span),
+                                   np.concatenate([[fx], gx]), np.vstack([gf[None, :], J]), c, o, out)
         if trial is None:
             out.update(status="Simulation_Failed",
                        reason=f"the evaluation failed at {_HALVINGS} halvings of the step towards the iterate")
@@ -341,6 +330,22 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         if not np.all(np.isfinite(J)):
             out.update(status="Simulation_Failed", reason="the constraint Jacobian is not finite at the iterate")
     return _finish(out, gx, counter, lbx, ubx)
+
+
+def _iterate(values, lmap, k, xs, asymptotes, box, vals, grads, c, o, out) -> tuple:
+    """(low, upp, trial) of outer iteration ``k`` at ``x`` (``xs = (x, x_k-1, x_k-2)``): the asymptotes,
+    the move box and the subproblem's trial (:func:`_trial`), in x or, with ``lmap``, in ``p = W x``."""
+    (x, x1, x2), (low, upp), (lbx, ubx, span) = xs, asymptotes, box
+    if lmap is None:
+        low, upp = _asymptotes(k, x, x1, x2, low, upp, span, o)
+        alfa = np.maximum.reduce([lbx, low + _ALBEFA * (x - low), x - o["move"] * span])
+        beta = np.minimum.reduce([ubx, upp - _ALBEFA * (upp - x), x + o["move"] * span])
+        rho = _initial_rho(grads, span, o["mma_variant"])
+        return low, upp, _trial(values, x, low, upp, alfa, beta, vals, grads, rho, span, c, o, out)
+    low, upp, alfa, beta = _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o)
+    grads = lmap.gradients(grads)
+    rho = _initial_rho(grads, lmap.span, o["mma_variant"])
+    return low, upp, _trial(values, x, low, upp, alfa, beta, vals, grads, rho, lmap.span, c, o, out, lmap)
 
 
 def _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o) -> tuple:
