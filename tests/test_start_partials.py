@@ -116,3 +116,33 @@ def test_large_system_takes_the_kernels(cantilever):
         system = assemble(cantilever(n_el))
         assert (system.n_dof + system.n_con > start_partials.KERNEL_MIN) is large
         assert start_partials.applies(SimpleNamespace(system=system)) is large
+
+
+def test_fine_mesh_start_sensitivity_against_a_pivoted_lu(robot):
+    """Issue 26: at 50 design elements per link (306 dofs, the kernel construction by default) cond(R_s,z) is
+    about 1e13; CasADi's sparse QR left dq_0/dd 6.8e-5 relative from a pivoted LU of the same matrices (LAPACK,
+    here), the refined sparse LU 1.3e-9. Both the whole ds_0/dd and the transposed product (its static part:
+    a seed on q only, ``(ds_0/dd)^T lam = S_q^T l_q``), and dq_0/dd against central differences of the static
+    solution (h = 1e-3 of the design, which leave 5e-6: their truncation and the solution's round-off)."""
+    import casadi as ca
+    pb = robot.build(**robot.SMALL, design_elements=50, wall_design=True)
+    sim = Simulator(assemble(pb.model), uniform_grid(2e-3, 0.004), pb.rho_inf, pb.start, compile=False)
+    assert start_partials.applies(sim)
+    n, m = sim.system.n_dof, sim.system.n_con
+    d = pb.design0
+    v = np.random.default_rng(3).choice([-1.0, 1.0], d.size) * d
+    x0 = np.asarray(sim.initial_state(d)).ravel()
+    static_jac, _ = start_partials.start_jacobians(sim)
+    Rz, Rd = (np.asarray(ca.densify(a)) for a in static_jac(np.concatenate([x0[:n], np.zeros(m)]), d))
+    Sq_lu = -np.linalg.solve(Rz, Rd @ v)[:n]
+    Sq = np.asarray(adjoint.initial_sensitivity(sim, from_state=True)(d, x0))[:n] @ v
+    assert np.max(np.abs(Sq - Sq_lu)) <= 1e-8 * np.max(np.abs(Sq_lu))
+    lam = np.zeros((sim.layout.size, 1))
+    lam[:n, 0] = np.random.default_rng(4).standard_normal(n)
+    product = np.asarray(start_partials.initial_sensitivity_transposed(sim, 1)(d, x0, lam)).ravel()
+    expected = -Rd.T @ np.linalg.solve(Rz.T, np.concatenate([lam[:n, 0], np.zeros(m)]))
+    assert np.max(np.abs(product - expected)) <= 1e-8 * np.max(np.abs(expected))
+    h = 1e-3
+    q0 = lambda x: np.asarray(sim.initial_state(x)).ravel()[:n]  # noqa: E731
+    central = (q0(d + h * v) - q0(d - h * v)) / (2 * h)
+    assert np.max(np.abs(Sq - central)) <= 2e-5 * np.max(np.abs(central))

@@ -271,7 +271,7 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
         # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
         # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
         # of stiffness-sized terms (F_q dq_0 + F_d), needs it
-        q0, Sq = zs[:n], -ca.solve(Rz, Rd)[:n, :]
+        q0, Sq = zs[:n], -(start_partials.refined_solve(Rz, Rd) if large else ca.solve(Rz, Rd))[:n, :]
     else:
         q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
         Sq = ca.MX(n, nd)
@@ -288,7 +288,7 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
         acc_jac = ca.Function("initial_acc_sens_jac", [w, q, ts, dd], [K, ca.jacobian(F, q), F_d])
     acc0, lam0 = sim.initial_acceleration(q0, v0, t0, d)
     Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam0), q0, t0, d)
-    Sw = -ca.solve(Kn, Fq @ Sq + Fd)
+    Sw = -(start_partials.refined_solve(Kn, Fq @ Sq + Fd) if large else ca.solve(Kn, Fq @ Sq + Fd))
     S_acc, S_lam = Sw[:n, :], Sw[n:, :]
     S0 = ca.vertcat(Sq, ca.MX(n, nd), S_acc, S_acc, p.beta * h0**2 * S_lam)
     sl = L.slices()

@@ -14,10 +14,15 @@ construction differentiates the whole system's expanded expressions (``ca.jacobi
 of the static residual in ``(z, d)``): at the robot's 500 design elements per link (1000 beams, 2,000
 variables) it passed 4 GB in minutes without finishing. Here ``r_q, r_acc, r_d`` are the sparse
 partials assembled from the element kernels (:func:`casmbs.dynamics.step_kernels.residual_partials`,
-code independent of the mesh) and only the constraint rows (a few joints) stay SX; the solves are CasADi's
-sparse QR as before (a sparse LU, ``csparse``, lost four digits of ``dq_0/dd`` on the robot, ``cond(R_s,z)``
-about 1e10). The same matrices: the sensitivities agree with the SX construction to round-off
-(tests/test_start_partials.py).
+code independent of the mesh) and only the constraint rows (a few joints) stay SX. The same matrices: the
+sensitivities agree with the SX construction to round-off (tests/test_start_partials.py).
+
+The solves (:func:`refined_solve`): CasADi's sparse LU (``csparse``) and one step of iterative refinement,
+``x = x_1 + A^{-1} (b - A x_1)``. ``cond(R_s,z)`` grows with the mesh (the robot, SMALL, walls designed:
+3e10, 8e10, 1e13, 9e13 at 4, 10, 50, 100 design elements per link): CasADi's sparse QR (``ca.solve``'s default,
+used before) left ``dq_0/dd`` 7e-9, 7e-7, 7e-5, 8e-4 relative from a pivoted LU (SuperLU, LAPACK), the sparse LU
+alone 1.4e-4, 4e-6, 5e-8, 1e-8, the LU with one refinement 3e-14, 3e-12, 1.3e-9, 6e-9 (issue 26: at 500 per link
+the QR's start term was the 2,000-variable gradient's gap to central differences, 3.4e-3 relative).
 """
 from __future__ import annotations
 
@@ -28,6 +33,16 @@ from ..dynamics.step_kernels import residual_partials
 
 #: unknowns ``n + m`` above which the start's partials come from the element kernels
 KERNEL_MIN = SX_SOLVE_MAX
+#: the start's linear solver (CasADi plugin), refined once by :func:`refined_solve`
+LINEAR_SOLVER = "csparse"
+
+
+def refined_solve(A, b):
+    """``A^{-1} b`` (MX) by the sparse LU :data:`LINEAR_SOLVER` and one step of iterative refinement,
+    ``x_1 = A^{-1} b``, ``x = x_1 + A^{-1} (b - A x_1)`` (module docstring: the QR and the LU alone lose up to
+    four digits of ``dq_0/dd`` at ``cond(R_s,z)`` 1e13-1e14)."""
+    x = ca.solve(A, b, LINEAR_SOLVER)
+    return x + ca.solve(A, b - ca.mtimes(A, x), LINEAR_SOLVER)
 
 
 def applies(sim) -> bool:
@@ -104,7 +119,7 @@ def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
     acc0, lam_0 = sim.initial_acceleration(q0, ca.DM(sim.start_velocity), t0, d)
     Kn, Fq, Fd = acc_jac(ca.vertcat(acc0, lam_0), q0, t0, d)
     y = ca.vertcat(lam[sl["acc"], :] + lam[sl["a"], :], p.beta * h0**2 * lam[sl["mu"], :])
-    u = ca.solve(Kn.T, y)
+    u = refined_solve(Kn.T, y)
     if sim.start != "static":
         out = -ca.mtimes(Fd.T, u)
     else:
@@ -112,5 +127,5 @@ def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
         u1, u2 = u[:n, :], u[n:, :]
         E, E_d = Fq[:n, :] - Rz[:n, :n], Fd[:n, :] - Rd[:n, :]
         rhs = ca.vertcat(lam[sl["q"], :] - ca.mtimes(E.T, u1) - ca.mtimes(Fq[n:, :].T, u2), ca.mtimes(Kn[n:, :n], u1))
-        out = -ca.mtimes(Rd.T, ca.solve(Rz.T, rhs)) - ca.mtimes(E_d.T, u1)
+        out = -ca.mtimes(Rd.T, refined_solve(Rz.T, rhs)) - ca.mtimes(E_d.T, u1)
     return ca.Function("ga_initial_sensitivity_T", [d, x0, lam], [out], ["d", "x0", "lam0"], ["S0T_lam0"])
