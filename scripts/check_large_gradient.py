@@ -7,7 +7,8 @@ forward runs, and their relative difference. Prints one line per (size, directio
 
 ``--small``: the SMALL time grid; ``--steptol S``: the chord stepper's increment tolerance for the forward runs
 (default the simulator's, NEWTON_STEPTOL); ``--modes forward,discrete_adjoint``: also the nested method's stored
-gradients of the same trajectory (the direct recursion and the discrete adjoint, no checkpointing) times v.
+gradients of the same trajectory (the direct recursion and the discrete adjoint, no checkpointing) times v:
+small meshes only (``forward`` at 100 per link, SMALL, passed 16 GB and was killed).
 
     CASMBS_COMPILE=1 PYTHONPATH=$PWD python scripts/check_large_gradient.py [--sizes-per-link 10,50] [--small]
         [--memory-mb 200] [--directions random,link1] [--steps 1e-4,1e-5] [--modes forward]
