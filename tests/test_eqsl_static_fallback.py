@@ -193,3 +193,28 @@ def test_no_design_within_the_bounds_stops_with_a_clear_status():
     best = int(np.argmin(maxima))
     np.testing.assert_allclose(res.design, res.extra["cycles"][best]["design_si"])
     assert res.extra["no_feasible_design_found"]["rule"].startswith("stop after")
+
+
+def test_least_excess_passes_that_close_in_on_the_limit_do_not_stop_the_cycle():
+    """The spatial four-bar's ks_stress from its start at 4.27 x the allowable: three least-excess passes in a
+    row (least static maxima 2.353, 1.531, 1.156 of the limit 1) stopped the cycle at 1.315 simulated, although
+    the next static problems are feasible. A shrinking excess now keeps it going; a flat one (midpoint_ks_stress
+    at 250 MPa: 2.596, 2.650, 2.592) stops it."""
+    from casmbs.methods.eqsl.no_feasible import NoFeasible
+
+    def streak(static_maxima):
+        nf = NoFeasible()
+        stops = [nf.after_static({"iteration": k, "max_constraint_mm": 1e3 * (s + 0.2),
+                                  "static_max_constraint_mm": 1e3 * s}, True, False, 1e3)
+                 for k, s in enumerate(static_maxima)]
+        return stops, nf
+
+    stops, _ = streak([2.35309, 1.53123, 1.15596])
+    assert stops == [False, False, False]
+    stops, nf = streak([2.596, 2.650, 2.592])
+    assert stops == [False, False, True] and [p for p, _, _ in nf.streak] == [0, 1, 2]
+    stops, nf = streak([2.35309, 1.53123, 1.15596, 1.15, 1.148])       # the window slides on, then stalls
+    assert stops == [False, False, False, False, True] and [p for p, _, _ in nf.streak] == [2, 3, 4]
+    nf = NoFeasible()                                                  # no limit given: the passes alone
+    assert [nf.after_static({"iteration": k, "max_constraint_mm": 2e3, "static_max_constraint_mm": 1e3 * s},
+                            True, False) for k, s in enumerate([2.3, 1.5, 1.1])] == [False, False, True]

@@ -237,7 +237,7 @@ class _CycleRun:
         if stuck:
             self.no_feasible.after_static(rec, True, feasible)
         elif not (sol.success and self.no_feasible.after_static(rec, sol.status == "fallback_least_excess",
-                                                                 feasible)):
+                                                                 feasible, rec.get("static_limit_mm"))):
             return False
         before = f"; {self.message}" if stuck else ""
         self.returned = NoFeasible.least_infeasible(self.cycles + [rec])
