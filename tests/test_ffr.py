@@ -463,3 +463,32 @@ def test_sensitivities_with_the_basis_following_the_design():
     # measured: 1.8e-8 following, 8.3e-5 fixed (t_end 0.1 s, all 4 columns: 2.7e-8 and 1.65e-3)
     assert np.abs(J - J_fd).max() < 1e-6 * scale
     assert np.abs(J_fixed - J_fd).max() > 2e-5 * scale
+
+
+def test_kpa_esl_certificate_options_are_checked_before_any_simulation():
+    """eqsl-ffr takes polish=on and polish.<name> like the nonlinear-FE EQSL: the nested options of the polish
+    without it, or a nested option the polish refuses, are errors before any simulation."""
+    from casmbs.methods import get_method
+
+    ffr = load_problem_module(str(ROOT / "problems" / "robot_ffr.py"))
+    problem = ffr.build(**{**ffr.SMALL, "eq22_t_end": 0.1, "eq23_t_end": 0.1})
+    hooks = _Hooks()
+    with pytest.raises(InputError, match=r"eqsl-ffr options \['polish.max_iter'\]: only with polish=on"):
+        get_method("eqsl-ffr")(problem, "eq22", problem.design0, {"polish.max_iter": "3"}, hooks)
+    with pytest.raises(InputError, match="polish of problem 'robot_ffr', formulation 'eq22': .*no_such_option"):
+        get_method("eqsl-ffr")(problem, "eq22", problem.design0, {"polish": "on", "polish.no_such_option": "1"}, hooks)
+    assert hooks.history == []
+
+
+def test_kpa_esl_certificate_polishes_to_a_kkt_point_small():
+    """polish=on: the nested method from the eqsl-ffr design, the mass gap in extra['certificate']."""
+    from casmbs.methods import get_method
+
+    ffr = load_problem_module(str(ROOT / "problems" / "robot_ffr.py"))
+    problem = ffr.build(**{**ffr.SMALL, "eq22_t_end": 0.1, "eq23_t_end": 0.1})
+    res = get_method("eqsl-ffr")(problem, "eq22", problem.design0, {"kkt": "off", "polish": "on"}, _Hooks())
+    cert = res.extra["certificate"]
+    assert res.success and cert["success"], cert["message"]
+    assert cert["eqsl_mass_kg"] == pytest.approx(res.mass_kg)
+    assert cert["mass_gap_rel"] == pytest.approx((res.mass_kg - cert["polished_mass_kg"]) / cert["polished_mass_kg"])
+    assert abs(cert["mass_gap_rel"]) < 0.05 and cert["polished_max_constraint_mm"] <= 1.0 * (1 + 1e-3)

@@ -54,6 +54,7 @@ import numpy as np
 from . import cycle
 from . import per_body as esl
 from ..options import MethodOptions, Option, OptionSet
+from .certificate import POLISH_PREFIX, certificate_text, check_polish, polish
 from .feasible_end import FeasibleEnd
 from .static_problems import StaticSolution
 from ...design.responses import constraint_values, instant_indices, simulator_for
@@ -75,19 +76,29 @@ OPTIONS = OptionSet("eqsl-ffr", (
            "problem's basis kept", choices=BASIS_CHOICES),
     # the cycle's own options, as the nonlinear-FE EQSL declares them (casmbs.methods.eqsl.cycle)
     *(cycle.OPTIONS.find(name) for name in ("eq19", "epsilon", "max_cycles", "max_iter", "tol", "kkt", "feasible_end",
-                                            "feasibility_tol", "feasible_cycles")),
+                                            "feasibility_tol", "feasible_cycles", "polish")),
 ), label="eqsl-ffr option")
 DEFAULTS = OPTIONS.defaults()
 DECLARED = MethodOptions("eqsl-ffr", "the Kang-Park-Arora ESL on floating-frame bodies: f_eq = K u with u = Phi q_f "
                          "per body, a static multi-load-case NLP on the bodies' linear FE models (joints kept, "
-                         "drives frozen), the Eq. (19) cycle, a feasible end", (OPTIONS,))
+                         "drives frozen), the Eq. (19) cycle, a feasible end, the certificate (polish)", (OPTIONS,),
+                         passthrough="`polish.<name>=<value>`: the nested method's options for the polish (with "
+                                     "polish=on)")
 HISTORY_KEYS = ("iteration", "mass_kg", "max_constraint_mm", "eq19", "inner_iterations", "design_mm",
                 "dynamic_simulations", "phase", "static_limit_mm")
 
 
 def parse_options(options: dict) -> dict:
-    """The method's options (:data:`OPTIONS`); unknown names and bad values are errors."""
-    return OPTIONS.parse(dict(options or {}))
+    """The method's options (:data:`OPTIONS`; ``polish.<name>`` kept for the nested polish in
+    ``polish_options``); unknown names and bad values are errors."""
+    given = dict(options or {})
+    polish = {k[len(POLISH_PREFIX):]: given.pop(k) for k in list(given)
+              if k.startswith(POLISH_PREFIX) and len(k) > len(POLISH_PREFIX)}
+    out = OPTIONS.parse(given)
+    if polish and out["polish"] == "off":
+        raise InputError(f"eqsl-ffr options {sorted(POLISH_PREFIX + k for k in polish)}: only with polish=on")
+    out["polish_options"] = polish
+    return out
 
 
 @dataclass
@@ -252,9 +263,16 @@ def _stage(problem, formulation: str, opts: dict) -> tuple:
 
 def solve(problem, formulation: str, design0, options: dict, hooks) -> OptimizationResult:
     """The KPA ESL cycle on ``formulation`` from ``design0`` (m) (module docstring)."""
-    run = _FFRCycle(problem, formulation, parse_options(options), hooks)
+    opts = parse_options(options)
+    run = _FFRCycle(problem, formulation, opts, hooks)
     d = run.prepare(design0)
-    return run.result(run.iterate(d))
+    result = run.result(run.iterate(d))
+    if opts["polish"] == "on":      # the certificate: the nested method (FFR, basis following the design) from here
+        hooks.progress(f"eqsl-ffr/{formulation}: certificate, a nested polish from the EQSL design ...")
+        cert, _, _ = polish(problem, formulation, result, opts["polish_options"], hooks)
+        result.extra["certificate"] = cert
+        hooks.progress(f"eqsl-ffr/{formulation}: {certificate_text(cert)}")
+    return result
 
 
 class _FFRCycle:
@@ -274,6 +292,8 @@ class _FFRCycle:
         """The start design checked, its basis, the static NLP built (bad models fail before any simulation)."""
         problem, formulation, opts = self.problem, self.formulation, self.opts
         d = problem.check_start_design(design0)
+        if opts["polish"] == "on":          # a polish the nested method cannot run fails before any simulation
+            check_polish(problem, formulation, opts["polish_options"])
         if opts["basis"] == "cycle":
             problem.model.set_ffr_basis(d)
         self.model = build(problem, formulation)         # bad models fail before any simulation
@@ -386,7 +406,8 @@ class _FFRCycle:
                  "basis": ("recomputed at each cycle's design (the problem's model keeps the returned design's basis)"
                            if opts["basis"] == "cycle" else "fixed (the problem's)"),
                  "static_solves": self.n_static, "cycles": self.cycles, "eq19": self.eq19s,
-                 "eq19_reading": opts["eq19"], "epsilon": opts["epsilon"], "eqsl_options": opts,
+                 "eq19_reading": opts["eq19"], "epsilon": opts["epsilon"],
+                 "eqsl_options": {k: v for k, v in opts.items() if k != "polish_options"},
                  "feasibility_phase": self.feas.record(),
                  "static_nlp": {"variables": static.n_variables, "equalities": static.n_equalities,
                                 "inequalities": static.n_inequalities, "load_cases": len(self.idx)},
