@@ -162,7 +162,8 @@ class Simulator(SimulatorBuild):
     def _run_chord(self, d):
         """(X, stats) of the compiled chord stepper, X None if a step failed (logged)."""
         F, kd = self.force_scale(d), self.kernel_design(np.asarray(d, float))
-        x0 = self._chord_initial_state(d, F, kd)
+        x0 = (self._chord_initial_state(d, F, kd) if self.compiled_start
+              else np.asarray(self.initial_state(d)).ravel())
         if not np.all(np.isfinite(x0)):
             log.info("chord stepper: no initial state (the static equilibrium did not converge); re-running "
                      "the careful stepper")
@@ -173,6 +174,13 @@ class Simulator(SimulatorBuild):
             log.info("chord stepper: no converged result at %s; re-running the Newton stepper", where)
             return None, {"stepper": "newton", "chord_failed_at": status}
         return X, {"stepper": "chord", **stats}
+
+    #: the chord runs' initial state by the compiled kernels (:meth:`_chord_initial_state`) instead of
+    #: ``initial_state`` (the CasADi VM): off by default. It equals the VM's to round-off (static q to 2e-16 m),
+    #: but the discrete adjoint and the forward recursion, which differentiate ``initial_state``'s equations,
+    #: then agree only to 2e-9 / 1.3e-8 relative instead of 1e-12 (tests/test_adjoint.py with
+    #: CASMBS_COMPILE=1); on, it takes the planar twin's start from about 5 ms to 0.7 ms (docs/spatial.md)
+    compiled_start = False
 
     def _chord_initial_state(self, d, F: float, kd) -> np.ndarray:
         """The chord stepper's ``x0``: :attr:`initial_state` (``d``), with the static start's equilibrium by the
