@@ -36,7 +36,7 @@ from . import ffr_rows, tables
 
 METHODS = ("eqsl", "simultaneous", "simultaneous-ipopt", "nested", "nested-fd")
 #: solver options of a report case: the EQSL rows carry their certificate (a nested polish)
-CASE_OPTIONS = {"eqsl": {"polish": "on"}}
+CASE_OPTIONS = {"eqsl": {"polish": "on"}, "eqsl-ffr": {"polish": "on"}}
 REQUIRED = ("method", "formulation", "success", "status", "mass_kg", "iterations", "inner_iterations",
             "dynamic_simulations", "max_constraint_mm", "wall_time_s", "history", "problem")
 
