@@ -63,6 +63,8 @@ import logging
 
 import numpy as np
 
+from .mma_interior import interior_step
+
 log = logging.getLogger(__name__)
 
 VARIANTS = ("mma", "gcmma")
@@ -192,22 +194,8 @@ def subsolv(ap: Approximation, c, epsimin: float = 1e-9, max_newton: int = 200) 
                 dz = -delz / (zet / z)
                 dlam = (GG @ dx) / diaglamyi + dellamyi / diaglamyi
             dy = -dely / diagy + dlam / diagy
-            dxsi = -xsi + epsi / (x - alfa) - xsi * dx / (x - alfa)
-            deta = -eta + epsi / (beta - x) + eta * dx / (beta - x)
-            dmu = -mu + epsi / y - mu * dy / y
-            dzet = -zet + epsi / z - zet * dz / z
-            ds = -s + epsi / lam - s * dlam / lam
-            pos = np.concatenate([y, [z], lam, xsi, eta, mu, [zet], s])
-            dpos = np.concatenate([dy, [dz], dlam, dxsi, deta, dmu, [dzet], ds])
-            stm = max(np.max(-1.01 * dpos / pos), np.max(-1.01 * dx / (x - alfa)), np.max(1.01 * dx / (beta - x)), 1.0)
-            step = 1.0 / stm
-            old = (x, y, z, lam, xsi, eta, mu, zet, s)
-            for _ls in range(50):
-                new = tuple(v + step * dv for v, dv in zip(old, (dx, dy, dz, dlam, dxsi, deta, dmu, dzet, ds)))
-                res = residual(*new, epsi)
-                if np.linalg.norm(res) <= norm:
-                    break
-                step *= 0.5
+            new, res = interior_step((x, y, z, lam), (xsi, eta, mu, zet, s), (dx, dy, dz, dlam), alfa, beta, epsi,
+                                     residual, norm)
             x, y, z, lam, xsi, eta, mu, zet, s = new
             norm, worst = np.linalg.norm(res), np.max(np.abs(res))
         epsi *= 0.1

@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from .mma_interior import interior_step
+
 _ALLOWED = 0.9                      # of the way from p_k to an asymptote (Svanberg's albefa = 0.1)
 
 
@@ -137,24 +139,9 @@ def subsolv_mapped(ap, lmap: LinearMap, alfa, beta, c, epsimin: float = 1e-9, ma
             dx = -Hi[:, 0] - Hi[:, 1:] @ dlam
             dz = -delz / (zet / z)
             dy = -dely / diagy + dlam / diagy
-            dxsi = -xsi + epsi / (x - alfa) - xsi * dx / (x - alfa)
-            deta = -eta + epsi / (beta - x) + eta * dx / (beta - x)
-            dmu = -mu + epsi / y - mu * dy / y
-            dzet = -zet + epsi / z - zet * dz / z
-            ds = -s + epsi / lam - s * dlam / lam
-            dp = W @ dx
-            pos = np.concatenate([y, [z], lam, xsi, eta, mu, [zet], s])
-            dpos = np.concatenate([dy, [dz], dlam, dxsi, deta, dmu, [dzet], ds])
-            stm = max(np.max(-1.01 * dpos / pos), np.max(-1.01 * dx / (x - alfa)), np.max(1.01 * dx / (beta - x)),
-                      np.max(-1.01 * dp / xl), np.max(1.01 * dp / ux), 1.0)
-            step = 1.0 / stm
-            old = (x, y, z, lam, xsi, eta, mu, zet, s)
-            for _ls in range(50):
-                new = tuple(v + step * dv for v, dv in zip(old, (dx, dy, dz, dlam, dxsi, deta, dmu, dzet, ds)))
-                res = residual(*new, epsi)
-                if np.linalg.norm(res) <= norm:
-                    break
-                step *= 0.5
+            dp = W @ dx                                # p stays between its asymptotes too
+            new, res = interior_step((x, y, z, lam), (xsi, eta, mu, zet, s), (dx, dy, dz, dlam), alfa, beta, epsi,
+                                     residual, norm, max(np.max(-1.01 * dp / xl), np.max(1.01 * dp / ux), 1.0))
             x, y, z, lam, xsi, eta, mu, zet, s = new
             norm, worst = np.linalg.norm(res), np.max(np.abs(res))
         epsi *= 0.1

@@ -353,7 +353,7 @@ def check_mapping(problem: DesignProblem, formulation: str, frames: tuple) -> di
     """The formulation's components with their Eq. (24) chains (declared, else derived by
     :func:`derive_mapping`); InputError naming a bad entry."""
     form = resolve(problem, formulation)
-    if form.uses_design:        # eq22_stress declares Eq. (22)'s components, but its stresses are no Eq. (24) output
+    if form.uses_design:        # a design-dependent measure (a stress) is no Eq. (24) output, whatever else it declares
         raise InputError(f"formulation {str(formulation)!r}: its measure depends on the design (a stress); the "
                          f"per-body static problem constrains the Eq. (24) components only; use eqsl_frame=system")
     mapping = problem.eqsl_mapping
