@@ -4,7 +4,8 @@ forward sensitivities or the discrete adjoint along the simulation (above :data:
 values than variables; checkpointed when the stored trajectory's seeds would pass
 :data:`KKT_STORED_SEEDS_MAX_MB`), the candidate active rows only when there are more values than variables
 (a dense Jacobian of every value would be n_values x n_design), and through the reduction when FFR bases
-follow the design."""
+follow the design. An aggregated run (KS, p-norm: :mod:`casmbs.design.aggregation`) is checked on its
+aggregates (:func:`aggregate_gradients`), the constraints its optimizer had."""
 from __future__ import annotations
 
 import casadi as ca
@@ -123,3 +124,43 @@ def constraint_gradients(problem, formulation, d, sim, form, rows_only: bool, ff
         C, J = ad_values_and_gradients(problem, formulation, sim, d)
         gradients = "exact (CasADi AD through the simulation, static start and every Newton step)"
     return C, J, rows, gradients
+
+
+def aggregate_gradients(problem, formulation, d, aggregation) -> tuple:
+    """(values ``limit A`` (n_agg,), their gradients (n_agg, n_design), names, how) of the aggregated
+    constraint ``limit A(c / limit) <= limit`` that an aggregated nested run constrained
+    (:class:`casmbs.design.aggregation.AggregatedConstraint`, the same evaluator as the optimizer's).
+
+    The gradients: forward sensitivities up to :data:`DENSE_MAX_DESIGN` design variables (another
+    recursion than the optimizer's adjoint), the discrete adjoint above, along a checkpointed trajectory when
+    the stored one's seeds would pass :data:`KKT_STORED_SEEDS_MAX_MB` (with the optimizer's schedule where
+    its simulator has one: its compiled sweeps are reused, :func:`casmbs.design.checkpointed_adjoint.configuration_on`)."""
+    from .sensitivities import evaluator
+
+    ev = evaluator(problem, formulation, aggregation)
+    names = aggregate_names(ev.constraint)
+    if d.size <= DENSE_MAX_DESIGN or ev.n_instants >= d.size:
+        c, J = ev.values_and_jacobian(d, "forward")
+        return c, J, names, "exact (forward sensitivities of the aggregates along the simulation)"
+    way = "discrete adjoint of the aggregates"
+    if stored_seed_mb(ev) > KKT_STORED_SEEDS_MAX_MB:
+        from .checkpointed_adjoint import CheckpointedConstraint, configuration_on
+        from .checkpointing import CheckpointOptions
+        options = (configuration_on(ev.sim) or (CheckpointOptions("uniform", memory_mb=KKT_CHECKPOINT_MB),))[0]
+        ev = CheckpointedConstraint(ev, options)
+        way += f" along a checkpointed trajectory ({options.schedule})"
+    c, J = ev.values_and_jacobian(d, "discrete_adjoint")
+    return c, J, names, f"exact ({way}, casmbs.design.sensitivities)"
+
+
+def aggregate_names(constraint) -> list:
+    """One name per value of an :class:`~casmbs.design.aggregation.AggregatedConstraint`: its member groups'
+    names, ``all``, ``component i`` or ``t = ... s``."""
+    group = constraint.aggregation.group
+    if group == "member":
+        return [name for name, _ in constraint.groups]
+    if group == "global":
+        return ["all"]
+    if group == "component":
+        return [f"component {i}" for i in range(constraint.size)]
+    return [f"t = {t:.6g} s" for t in constraint.instants]

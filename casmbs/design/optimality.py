@@ -61,8 +61,8 @@ import numpy as np
 
 from .formulation import resolve
 from .kkt_gradients import (AD_MAX_DESIGN, DENSE_MAX_DESIGN, KKT_CHECKPOINT_MB, KKT_STORED_SEEDS_MAX_MB,  # noqa: F401
-                            MAX_CANDIDATE_ROWS, ad_values_and_gradients, candidate_rows, constraint_gradients,
-                            rows_only_check, stored_seed_mb)
+                            MAX_CANDIDATE_ROWS, ad_values_and_gradients, aggregate_gradients, candidate_rows,
+                            constraint_gradients, rows_only_check, stored_seed_mb)
 
 from ..errors import InputError
 
@@ -251,6 +251,14 @@ def bound_eliminated_stationarity(grad_f, G, lower_active, upper_active, max_ite
     return mult, ab / float(np.linalg.norm(g)), ab, info
 
 
+def _located(instants, idx, prefix: str) -> dict:
+    """``{prefix}_instants_s`` of the values ``idx``; where ``instants`` holds names (the aggregates of an
+    aggregated check) those instead, as ``{prefix}_aggregates``, with no instant."""
+    if len(instants) and isinstance(instants[0], str):
+        return {f"{prefix}_instants_s": [], f"{prefix}_aggregates": [str(instants[n]) for n in idx]}
+    return {f"{prefix}_instants_s": [float(instants[n]) for n in idx]}
+
+
 def _active_set_report(grad_m, C, J, lower, upper, design, act, level, bound_tol, instants):
     """The NNLS stationarity of ``grad_m`` on the instants ``act`` (indices) and the active bounds."""
     act = np.asarray(act, dtype=int)
@@ -271,7 +279,7 @@ def _active_set_report(grad_m, C, J, lower, upper, design, act, level, bound_tol
                  / (level * gnorm)) if k and gnorm > 0 else 0.0
     top = int(np.argmax(C[act])) if k else None
     off_max = bool(k and np.any(lam > 0) and lam[top] == 0 and C[act][top] > C[act][lam > 0].max())
-    return {"level_mm": 1e3 * level, "active_instants_s": [float(instants[n]) for n in act],
+    return {"level_mm": 1e3 * level, **_located(instants, act, "active"),
             "active_indices": [int(n) for n in act],
             "active_values_mm": [float(1e3 * C[n]) for n in act],
             "multipliers_kg_per_m": [float(v) for v in lam],
@@ -327,8 +335,10 @@ def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instan
     own_level = float(C.max())
     own = np.flatnonzero(C >= own_level * (1 - active_rtol))
     out["at_own_max"] = _active_set_report(gm, C, J, lower, upper, d, own, own_level, bound_tol, instants)
-    out["active_set"] = {"source": source, **{f"{k}_instants_s": None if v is None else [float(instants[n]) for n in v]
-                                              for k, v in sets.items()},
+    located = {}
+    for k, v in sets.items():
+        located.update({f"{k}_instants_s": None} if v is None else _located(instants, v, k))
+    out["active_set"] = {"source": source, **located,
                          "sets_differ": sets["multipliers"] is not None and sets["driver"] is not None
                          and sets["multipliers"] != sets["driver"]}
     return out
@@ -336,7 +346,7 @@ def stationarity_report(grad_m, C, J, limit: float, design, lower, upper, instan
 
 def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rtol: float = ACTIVE_RTOL,
               bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None, driver_values=None,
-              ffr_basis: str = "fixed") -> dict:
+              ffr_basis: str = "fixed", aggregation=None) -> dict:
     """KKT check of ``design`` (m) on the dynamic problem; ``other`` (a result with ``mass_kg``) gives the gap.
 
     ``multipliers`` (the driver's, one per constraint value) and ``driver_active`` (its active
@@ -344,13 +354,20 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     values the driver had: when it is not this check's number (an aggregate, every step), the
     driver's sets are not comparable and are left out, with a note. ``ffr_basis="follow"``: the FFR bodies'
     bases follow the design (the nested method's default on FFR problems), so the gradients are those through
-    the reduction (:class:`casmbs.design.basis_following.FollowingBasis`), not the fixed basis's."""
+    the reduction (:class:`casmbs.design.basis_following.FollowingBasis`), not the fixed basis's.
+
+    ``aggregation`` (a :class:`casmbs.design.aggregation.Aggregation` other than ``none``): the problem checked is
+    the aggregated one the optimizer had, ``limit A_j(c / limit) <= limit`` (:func:`aggregated_kkt_check`);
+    ``checked_problem`` in the report says which."""
     from .responses import simulator_for
 
     d = problem.check_design(design)
     if not 0 < active_rtol < 1:
         raise InputError(f"active_rtol: must be in (0, 1), got {active_rtol!r}")
     form = resolve(problem, formulation)
+    if aggregation is not None and aggregation.method != "none":
+        return aggregated_kkt_check(problem, form, d, aggregation, other, active_rtol, bound_tol, multipliers,
+                                    driver_active, driver_values)
     rows_only = d.size > DENSE_MAX_DESIGN and rows_only_check(problem, formulation, d) and not (
         ffr_basis == "follow" and problem.model.ffr_bodies)
     if sim is None and not rows_only:       # the large check runs on the evaluator's simulator
@@ -404,10 +421,71 @@ def kkt_check(problem, formulation: str, design, sim=None, other=None, active_rt
     }
     if rows is not None:
         out["candidate_rows"] = [int(r) for r in rows]
+    out["checked_problem"] = {"constraint": "instants", "values": int(C.size) if rows is None else
+                              int(len(form.instants) * per_instant),
+                              "description": "every constraint value at the formulation's instants"}
+    return in_constraint_unit(_with_gap(out, m, other), form)
+
+
+def _with_gap(out: dict, m: float, other) -> dict:
     if other is not None:
         om = float(other["mass_kg"] if isinstance(other, dict) else other.mass_kg)
         out.update({"other_mass_kg": om, "mass_gap_kg": m - om, "mass_gap_rel": (m - om) / om})
-    return in_constraint_unit(out, form)
+    return out
+
+
+def aggregated_kkt_check(problem, form, d, aggregation, other=None, active_rtol: float = ACTIVE_RTOL,
+                         bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None,
+                         driver_values=None) -> dict:
+    r"""The KKT check of the aggregated problem an aggregated nested run solved::
+
+        minimize m(d)   s.t.   a_j(d) = limit A_j(c(d) / limit) <= limit,   lower <= d <= upper
+
+    (``A_j`` the KS or p-norm aggregate of group j, :mod:`casmbs.design.aggregation`), with the aggregates'
+    exact gradients (:func:`casmbs.design.kkt_gradients.aggregate_gradients`) and the multipliers ``lam_j`` of
+    the aggregates by the same least squares as :func:`kkt_check` (the active set from the driver's
+    multipliers or active set when they have one value per aggregate, else ``a_j >= limit (1 - active_rtol)``).
+    The report is :func:`kkt_check`'s, each value named by its aggregate (``active_aggregates``) instead of an
+    instant, with ``checked_problem``: the aggregation, its values' names and the largest raw value's bound."""
+    from .sensitivities import evaluator
+
+    t0 = time.perf_counter()
+    C, J, names, gradients = aggregate_gradients(problem, form, d, aggregation)
+    C, J = np.asarray(C, dtype=float).ravel(), np.asarray(J, dtype=float).reshape(C.size, d.size)
+    sim = evaluator(problem, form, aggregation).sim
+    dm = ca.MX.sym("d", d.size)
+    mass = sim.system.objective
+    gm = np.asarray(ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])(d)).ravel()
+    m = float(mass(d))
+    note = None
+    if driver_values is not None and int(driver_values) != C.size and (multipliers is not None
+                                                                       or driver_active is not None):
+        note = (f"the driver's multipliers and active set are not used: the driver had {int(driver_values)} "
+                f"constraint values, this check {C.size} aggregates")
+        multipliers = driver_active = None
+    labels = np.asarray(names, dtype=object)
+    rep = stationarity_report(gm, C, J, form.limit, d, problem.lower, problem.upper, labels, multipliers,
+                              driver_active, active_rtol, bound_tol)
+    if note:
+        rep["active_set"]["note"] = note
+    posed = rep["at_limit"]
+    out = {
+        "design_mm": (d * 1e3).tolist(), "mass_kg": m, "max_constraint_mm": float(1e3 * C.max()),
+        "max_constraint_time_s": None, "max_constraint_aggregate": names[int(np.argmax(C))],
+        "max_violation_mm": float(1e3 * max(0.0, C.max() - form.limit)), "limit_mm": 1e3 * form.limit,
+        "active_rtol": active_rtol, "bound_tol_m": bound_tol, "mass_gradient_kg_per_m": gm.tolist(),
+        "stationarity": posed["stationarity"], "active_instants_s": [],
+        "active_aggregates": posed["active_aggregates"], **rep, "wall_time_s": time.perf_counter() - t0,
+        "gradients": gradients,
+        "checked_problem": {"constraint": "aggregated", "aggregation": aggregation.label(),
+                            "method": aggregation.method, "parameter": aggregation.value,
+                            "group": aggregation.group, "every_step": aggregation.every_step,
+                            "values": int(C.size), "names": list(names),
+                            "description": "the aggregates the optimizer constrained (limit A(c / limit) <= limit); "
+                                           "an aggregate bounds its group's largest value from above"},
+        "note": "first-order necessary conditions only, of the aggregated problem",
+    }
+    return in_constraint_unit(_with_gap(out, m, other), form)
 
 
 #: the fields of a KKT report that hold 1e3 times the measure (mm for a deflection)

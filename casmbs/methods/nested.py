@@ -181,6 +181,9 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
              "simulation_time_s": model.ev.times["simulation_s"] - times0["simulation_s"],
              "sensitivity_time_s": model.ev.times["sensitivity_s"] - times0["sensitivity_s"],
              "scaling": {"x": "d / upper", "f": "mass / mass(upper)", "g": "c / limit"}}
+    if agg is not None:       # the solve job's KKT check takes the same aggregates (casmbs.design.optimality)
+        extra["aggregation"] = {"method": agg.method, "parameter": agg.value, "group": agg.group,
+                                "every_step": agg.every_step}
     if fd:
         extra["fd_step"] = own["fd_step"]
     if follow:

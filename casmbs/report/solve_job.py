@@ -261,7 +261,7 @@ def _finish(problem, formulation, result, hooks, out, t0, tol, progress, kkt) ->
         try:
             follow = (result.extra.get("ffr_basis") or {}).get("ffr_basis", "fixed")
             result.extra["kkt"] = kkt_check(problem, formulation, result.design, **driver_active_sets(result),
-                                            ffr_basis=follow)
+                                            ffr_basis=follow, aggregation=checked_aggregation(result))
         except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
             result.extra["kkt"] = {"error": f"{exc.__class__.__name__}: {exc}"}
         raise_if_requested()
@@ -314,9 +314,19 @@ def driver_active_sets(result: OptimizationResult) -> dict:
     out = {"multipliers": extra.get("constraint_multipliers"),
            "driver_active": (extra.get("driver_kkt") or {}).get("active_instants"),
            "driver_values": extra.get("constraint_values")}
-    if extra.get("constraint", "instants") != "instants":      # an aggregate: one value for many instants
-        out["driver_values"] = -1
+    if extra.get("constraint", "instants") != "instants" and checked_aggregation(result) is None:
+        out["driver_values"] = -1                           # every step: not the instants the check takes
     return {k: v for k, v in out.items() if v is not None}
+
+
+def checked_aggregation(result: OptimizationResult):
+    """The :class:`~casmbs.design.aggregation.Aggregation` a nested run constrained (``extra["aggregation"]``),
+    which its KKT check then checks, or None (no aggregate: the check takes the instants' values)."""
+    spec = result.extra.get("aggregation")
+    if not spec or spec.get("method", "none") == "none":
+        return None
+    from ..design.aggregation import Aggregation
+    return Aggregation(spec["method"], spec["parameter"], bool(spec["every_step"]), spec["group"]).validate()
 
 
 def _simulation_failed(problem, result, out, exc) -> None:
