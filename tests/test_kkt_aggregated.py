@@ -13,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from casmbs.design import kkt_gradients, optimality
+from casmbs.design import kkt_gradients, optimality, sensitivities
 from casmbs.design.aggregation import Aggregation
 from casmbs.report.solve_job import run_solve_job
 
@@ -55,14 +55,13 @@ def test_the_raw_values_check_is_not_the_problem_solved(solved, stress20):
 
 
 def test_aggregate_gradient_routes_agree(stress20, monkeypatch):
-    """The forward sensitivities (up to DENSE_MAX_DESIGN), the stored discrete adjoint and the checkpointed
-    one (the large routes, thresholds lowered) give the same aggregates and gradients."""
+    """The stored discrete adjoint (3 aggregates, 20 variables) and the checkpointed one (the large route, its
+    threshold lowered) give the aggregates and gradients of the forward sensitivities."""
     d = stress20.design0 * np.linspace(0.7, 1.0, stress20.design0.size)
     agg = Aggregation("ks", 50.0, False, "member")
-    c0, J0, names, how = kkt_gradients.aggregate_gradients(stress20, "eq22_stress", d, agg)
-    assert "forward" in how and names == ["eq22", "link1", "link2"]
-    monkeypatch.setattr(kkt_gradients, "DENSE_MAX_DESIGN", 1)
-    c1, J1, _, how1 = kkt_gradients.aggregate_gradients(stress20, "eq22_stress", d, agg)
+    c0, J0 = sensitivities.evaluator(stress20, "eq22_stress", agg).values_and_jacobian(d, "forward")
+    c1, J1, names, how1 = kkt_gradients.aggregate_gradients(stress20, "eq22_stress", d, agg)
+    assert names == ["eq22", "link1", "link2"]
     assert "discrete adjoint" in how1 and "checkpointed" not in how1
     monkeypatch.setattr(kkt_gradients, "KKT_STORED_SEEDS_MAX_MB", 0.0)
     c2, J2, _, how2 = kkt_gradients.aggregate_gradients(stress20, "eq22_stress", d, agg)

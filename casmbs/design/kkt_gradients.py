@@ -131,15 +131,16 @@ def aggregate_gradients(problem, formulation, d, aggregation) -> tuple:
     constraint ``limit A(c / limit) <= limit`` that an aggregated nested run constrained
     (:class:`casmbs.design.aggregation.AggregatedConstraint`, the same evaluator as the optimizer's).
 
-    The gradients: forward sensitivities up to :data:`DENSE_MAX_DESIGN` design variables (another
-    recursion than the optimizer's adjoint), the discrete adjoint above, along a checkpointed trajectory when
-    the stored one's seeds would pass :data:`KKT_STORED_SEEDS_MAX_MB` (with the optimizer's schedule where
-    its simulator has one: its compiled sweeps are reused, :func:`casmbs.design.checkpointed_adjoint.configuration_on`)."""
+    The gradients: the discrete adjoint (one backward sweep for every aggregate) when there are fewer
+    aggregates than design variables, along a checkpointed trajectory when the stored one's seeds would pass
+    :data:`KKT_STORED_SEEDS_MAX_MB` (with the optimizer's schedule where its simulator has one: its compiled
+    sweeps are reused, :func:`casmbs.design.checkpointed_adjoint.configuration_on`); else the forward
+    sensitivities (one direction per variable: the check of 200 variables by them took minutes)."""
     from .sensitivities import evaluator
 
     ev = evaluator(problem, formulation, aggregation)
     names = aggregate_names(ev.constraint)
-    if d.size <= DENSE_MAX_DESIGN or ev.n_instants >= d.size:
+    if ev.n_instants >= d.size:
         c, J = ev.values_and_jacobian(d, "forward")
         return c, J, names, "exact (forward sensitivities of the aggregates along the simulation)"
     way = "discrete adjoint of the aggregates"

@@ -192,7 +192,8 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         extra["mma"] = {"variant": passthrough.get("mma_variant", MMA_OPTIONS["mma_variant"]),
                         "move": out["move"], "inner_iterations": out["inner_iterations"],
                         "evaluations": out["evaluations"], "kkt_residual": out["kkt"],
-                        "approximations": out["approximations"]}
+                        "kkt_norm": passthrough.get("kkt_norm", MMA_OPTIONS["kkt_norm"]),
+                        "kkt_history": out.get("kkt_history", []), "approximations": out["approximations"]}
     if own["checkpointing"].enabled:
         extra["checkpoint"] = model.ev.last_summary
     if own["kkt_check"] and out["lam_g"] is not None:

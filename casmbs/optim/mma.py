@@ -42,7 +42,8 @@ Stop (``status``): ``Solve_Succeeded`` when the violation ``max(0, max g) <= tol
 KKT residual of the original problem at the iterate, with the subproblem's multipliers
 ``lam`` (the bound multipliers from the sign of ``r = grad f + J^T lam`` at the bounds)::
 
-    kkt = max( max_free |r_j| / |grad f|_inf,  max_i lam_i |g_i| )
+    kkt = max( max_free |r_j| / |grad f|_inf,  max_i lam_i |g_i| )     (kkt_norm = "inf", default)
+    kkt = max( ||r_free||_2 / ||grad f||_2,    max_i lam_i |g_i| )     (kkt_norm = "l2")
 
 (a variable pushed by r towards a bound is on it within 1e-6 of the range or when
 ``|r_j| dist_j <= tol_kkt |grad f|_inf (ubx_j - lbx_j)``, :func:`kkt_residual`)
@@ -69,9 +70,10 @@ log = logging.getLogger(__name__)
 
 VARIANTS = ("mma", "gcmma")
 SPACES = ("filtered", "design")
+NORMS = ("inf", "l2")
 #: options of :func:`mma`; ``move`` and the asymptote factors act on the range ``ubx - lbx``
-MMA_OPTIONS = {"mma_variant": "mma", "approximations": "filtered", "move": 0.5, "asyinit": 0.5, "asyincr": 1.2,
-               "asydecr": 0.7,
+MMA_OPTIONS = {"mma_variant": "mma", "approximations": "filtered", "kkt_norm": "inf", "move": 0.5, "asyinit": 0.5,
+               "asyincr": 1.2, "asydecr": 0.7,
                "tol_kkt": 1e-6, "acceptable_tol_kkt": 1e-4, "tol_pr": 1e-6, "tol_x": 1e-7, "tol_f": 1e-9,
                "elastic_penalty": 1e3, "epsimin": 1e-9, "max_inner": 15}
 #: above this many variables the default ``move`` is :data:`LARGE_MOVE` of the range (an explicit ``move`` wins):
@@ -80,7 +82,7 @@ MMA_OPTIONS = {"mma_variant": "mma", "approximations": "filtered", "move": 0.5, 
 LARGE_N = 100
 LARGE_MOVE = 0.1
 #: options of :data:`MMA_OPTIONS` that are words, with their choices
-MMA_WORD_OPTIONS = {"mma_variant": VARIANTS, "approximations": SPACES}
+MMA_WORD_OPTIONS = {"mma_variant": VARIANTS, "approximations": SPACES, "kkt_norm": NORMS}
 _ALBEFA, _RAA0_MMA, _RAA_MIN = 0.1, 1e-5, 1e-6
 _HALVINGS = 5                                # of a step whose trial does not simulate
 
@@ -215,7 +217,7 @@ def _asymptotes(k, x, x1, x2, low, upp, span, o):
     return low, upp
 
 
-def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6) -> tuple:
+def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6, norm: str = "inf") -> tuple:
     """(stationarity, complementarity, lam_x) of the original problem at ``x`` with multipliers ``lam``.
 
     ``r = grad f + J^T lam``; a variable pushed by r towards a bound counts as on it when it is within
@@ -223,7 +225,10 @@ def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6) -> tuple:
     ``|r_j| dist_j <= tol |grad f|_inf (ubx_j - lbx_j)`` (the interior point subproblem leaves a variable
     with a small multiplier ``epsimin / |r_j|`` from its bound); on a bound only the wrong sign of r is
     a residual. ``lam_x`` follows CasADi's sign (``grad f + J^T lam + lam_x = 0``, negative at lower
-    bounds). Stationarity relative to ``|grad f|_inf``; complementarity ``max_i lam_i |g_i|``."""
+    bounds). Stationarity relative to ``|grad f|_inf`` (``norm="inf"``: the largest residual of one variable)
+    or ``||res||_2 / ||grad f||_2`` (``"l2"``: the measure of the final KKT check,
+    :mod:`casmbs.design.optimality`, which n variables creeping by a little each do not dominate);
+    complementarity ``max_i lam_i |g_i|``."""
     r = gf + J.T @ lam
     span = ubx - lbx
     scale = max(float(np.max(np.abs(gf), initial=0.0)), 1e-300)
@@ -231,7 +236,10 @@ def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6) -> tuple:
     at_lo, at_up = (r > 0) & near(x - lbx), (r < 0) & near(ubx - x)
     res = np.where(at_lo | at_up, 0.0, np.abs(r))
     lam_x = np.where(at_lo | at_up, -r, 0.0)
-    stat = float(np.max(res, initial=0.0)) / scale
+    if norm == "l2":
+        stat = float(np.linalg.norm(res)) / max(float(np.linalg.norm(gf)), 1e-300)
+    else:
+        stat = float(np.max(res, initial=0.0)) / scale
     comp = float(np.max(lam * np.abs(gv), initial=0.0))
     return stat, comp, lam_x
 
@@ -262,7 +270,8 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     ``on_iterate(x, g)`` is called at the start and at every accepted iterate. Returns {x, f,
     lam_g, lam_x, iterations, inner_iterations, evaluations, status, success, reason, theta
     (violation), kkt, active_lower, active_upper}: ``x`` is the last accepted iterate whatever the
-    status, ``evaluations`` counts the calls of g (each call of ``jac_g`` is at an evaluated point).
+    status, ``evaluations`` counts the calls of g (each call of ``jac_g`` is at an evaluated point),
+    ``kkt_history`` the stationarity in both norms and the complementarity at every accepted iterate.
     """
     lbx, ubx = np.asarray(lbx, dtype=float).ravel(), np.asarray(ubx, dtype=float).ravel()
     o = check_options(options or {}, lbx.size)
@@ -283,7 +292,8 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     m = gx.size
     out = {"x": x, "f": fx, "lam_g": np.zeros(m), "lam_x": np.zeros(x.size), "iterations": 0, "inner_iterations": 0,
            "move": o["move"], "approximations": "design" if lmap is None else "filtered",
-           "status": "Maximum_Iterations_Exceeded", "reason": "iteration limit reached", "kkt": None}
+           "status": "Maximum_Iterations_Exceeded", "reason": "iteration limit reached", "kkt": None,
+           "kkt_history": []}
     if not (np.isfinite(fx) and np.all(np.isfinite(gx))):
         return _finish(dict(out, status="Simulation_Failed", reason="the start's evaluation is not finite"),
                        gx, counter, lbx, ubx)
@@ -312,10 +322,13 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         gf, J = _gradients(grad_f, jac_g, x, m)
         if not np.all(np.isfinite(J)):
             continue                                   # stops at the top of the loop
-        stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"])
+        stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], o["kkt_norm"])
+        other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], "l2" if o["kkt_norm"] == "inf" else "inf")[0]
         theta = max(0.0, float(np.max(gx, initial=0.0)))
         kkt = max(stat, comp)
         out.update(lam_x=lam_x, kkt=kkt)
+        out["kkt_history"].append({"inf": stat if o["kkt_norm"] == "inf" else other,
+                                   "l2": stat if o["kkt_norm"] == "l2" else other, "complementarity": comp})
         log.debug("mma iter %d: f %.10g theta %.3g kkt %.3g (stationarity %.3g, complementarity %.3g) dx %.3g df %.3g",
                   k + 1, fx, theta, kkt, stat, comp, dx, df)
         if theta <= o["tol_pr"] and kkt <= o["tol_kkt"]:
