@@ -1,6 +1,6 @@
 """The KKT check of an aggregated nested run checks the aggregated problem the optimizer solved
-(casmbs.design.optimality.aggregated_kkt_check): the same KS/p-norm aggregates and their exact gradients,
-the multipliers on the aggregates.
+(casmbs.design.optimality.aggregated_kkt_check, run by the nested method on its last iterate's aggregates and
+gradients): the same KS/p-norm aggregates and their exact gradients, the multipliers on the aggregates.
 
 SMALL robot, diameter and wall of 5 elements per link (20 variables), Eq. (22) with every section's stress
 at 25 MPa, KS (rho 50) per member (Eq. 22, link 1, link 2: 3 values). MMA meets its KKT test there in 19
@@ -43,6 +43,8 @@ def test_aggregated_run_is_checked_on_its_aggregates(solved):
     assert kkt["active_aggregates"] == ["eq22"]
     assert kkt["max_constraint"] == pytest.approx(1.0, abs=1e-6)        # the aggregate at its limit
     assert kkt["at_limit"]["multipliers_kg_per_m"][0] > 0
+    # on the optimizer's aggregates and gradients at its last iterate: no simulation, no second adjoint
+    assert "the optimizer's at the final design" in kkt["gradients"] and kkt["wall_time_s"] < 1.0
 
 
 def test_the_raw_values_check_is_not_the_problem_solved(solved, stress20):

@@ -436,7 +436,7 @@ def _with_gap(out: dict, m: float, other) -> dict:
 
 def aggregated_kkt_check(problem, form, d, aggregation, other=None, active_rtol: float = ACTIVE_RTOL,
                          bound_tol: float = BOUND_TOL_M, multipliers=None, driver_active=None,
-                         driver_values=None) -> dict:
+                         driver_values=None, values=None, sim=None) -> dict:
     r"""The KKT check of the aggregated problem an aggregated nested run solved::
 
         minimize m(d)   s.t.   a_j(d) = limit A_j(c(d) / limit) <= limit,   lower <= d <= upper
@@ -446,13 +446,21 @@ def aggregated_kkt_check(problem, form, d, aggregation, other=None, active_rtol:
     the aggregates by the same least squares as :func:`kkt_check` (the active set from the driver's
     multipliers or active set when they have one value per aggregate, else ``a_j >= limit (1 - active_rtol)``).
     The report is :func:`kkt_check`'s, each value named by its aggregate (``active_aggregates``) instead of an
-    instant, with ``checked_problem``: the aggregation, its values' names and the largest raw value's bound."""
+    instant, with ``checked_problem``: the aggregation, its values' names and the largest raw value's bound.
+    ``values``: (aggregates, their gradients, how) already computed at ``d`` (the optimizer's last ones), used
+    instead of a new simulation and gradient; ``sim``: the simulator whose objective is the mass (default: the
+    cached evaluator's)."""
+    from .aggregation import aggregated
+    from .kkt_gradients import aggregate_names
     from .sensitivities import evaluator
 
     t0 = time.perf_counter()
-    C, J, names, gradients = aggregate_gradients(problem, form, d, aggregation)
+    if values is None:
+        C, J, names, gradients = aggregate_gradients(problem, form, d, aggregation)
+    else:
+        (C, J, gradients), names = values, aggregate_names(aggregated(problem, form, aggregation))
     C, J = np.asarray(C, dtype=float).ravel(), np.asarray(J, dtype=float).reshape(C.size, d.size)
-    sim = evaluator(problem, form, aggregation).sim
+    sim = sim if sim is not None else evaluator(problem, form, aggregation).sim
     dm = ca.MX.sym("d", d.size)
     mass = sim.system.objective
     gm = np.asarray(ca.Function("mass_gradient", [dm], [ca.gradient(mass(dm), dm)])(d)).ravel()

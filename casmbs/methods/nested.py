@@ -198,6 +198,10 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
         extra["checkpoint"] = model.ev.last_summary
     if own["kkt_check"] and out["lam_g"] is not None:
         extra["driver_kkt"] = _kkt(model, problem, out)
+    if agg is not None and agg.method != "none" and not fd:
+        kkt = _aggregated_kkt(model, problem, formulation, agg, out["x"], extra.get("driver_kkt"))
+        if kkt is not None:
+            extra["kkt"] = kkt
     return OptimizationResult(
         method=method, formulation=formulation, success=success, status=status, message=message,
         design=d, mass_kg=model.mass(d), iterations=out["iterations"], inner_iterations=None,
@@ -225,6 +229,27 @@ def _message(model: ScaledModel, problem, out) -> str:
     return (f"{out['status']} in the {out['phase']} phase after {out['iterations']} iterations"
             f"{restorations}: {out['reason'] or out['status']}; last iterate "
             f"{design_in_units(problem, d)}, {where}; active bounds: {', '.join(bounds) or 'none'}")
+
+
+def _aggregated_kkt(model: ScaledModel, problem, formulation, agg, xs, driver_kkt) -> dict | None:
+    """The KKT check of the aggregated problem (:func:`casmbs.design.optimality.aggregated_kkt_check`) at the
+    result on the optimizer's own aggregates and exact gradients there (the driver took them at its last
+    iterate: no new simulation nor gradient, nor the memory of a second adjoint), the multipliers by the
+    check's least squares; None when they are not at hand (the solve job then checks)."""
+    c, J = model.cached_values(xs), model.cached_jacobian(xs)
+    if c is None or J is None or not (np.all(np.isfinite(c)) and np.all(np.isfinite(J))):
+        return None
+    from ..design.optimality import aggregated_kkt_check
+    from ..design.formulation import resolve
+
+    active = (driver_kkt or {}).get("active_instants")
+    how = f"exact ({model.gradients} of the aggregates, the optimizer's at the final design)"
+    try:
+        return aggregated_kkt_check(problem, resolve(problem, formulation), model.design(xs), agg,
+                                    driver_active=active, driver_values=None if active is None else c.size,
+                                    values=(np.asarray(c, float), np.asarray(J, float), how), sim=model.ev.sim)
+    except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
+        return {"error": f"{exc.__class__.__name__}: {exc}"}
 
 
 def _kkt(model: ScaledModel, problem, out) -> dict:

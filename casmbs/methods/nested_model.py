@@ -91,6 +91,10 @@ class ScaledModel:
     def cached_jacobian(self, x):
         return self._cache.get(np.asarray(x, dtype=float).ravel().tobytes(), {}).get("J")
 
+    def cached_values(self, x):
+        """c(d) (unscaled) of the scaled design ``x`` if simulated, else None."""
+        return self._cache.get(np.asarray(x, dtype=float).ravel().tobytes(), {}).get("c")
+
     def _failed(self, d, exc):
         raise_if_requested()        # SIGINT inside a CasADi function arrives as a RuntimeError
         self.error, self.failed_design = exc, np.array(d)
