@@ -322,13 +322,10 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         gf, J = _gradients(grad_f, jac_g, x, m)
         if not np.all(np.isfinite(J)):
             continue                                   # stops at the top of the loop
-        stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], o["kkt_norm"])
-        other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], "l2" if o["kkt_norm"] == "inf" else "inf")[0]
+        stat, comp, lam_x = _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, out["kkt_history"])
         theta = max(0.0, float(np.max(gx, initial=0.0)))
         kkt = max(stat, comp)
         out.update(lam_x=lam_x, kkt=kkt)
-        out["kkt_history"].append({"inf": stat if o["kkt_norm"] == "inf" else other,
-                                   "l2": stat if o["kkt_norm"] == "l2" else other, "complementarity": comp})
         log.debug("mma iter %d: f %.10g theta %.3g kkt %.3g (stationarity %.3g, complementarity %.3g) dx %.3g df %.3g",
                   k + 1, fx, theta, kkt, stat, comp, dx, df)
         if theta <= o["tol_pr"] and kkt <= o["tol_kkt"]:
@@ -341,6 +338,15 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         if not np.all(np.isfinite(J)):
             out.update(status="Simulation_Failed", reason="the constraint Jacobian is not finite at the iterate")
     return _finish(out, gx, counter, lbx, ubx)
+
+
+def _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, history: list) -> tuple:
+    """(stationarity in ``kkt_norm``, complementarity, bound multipliers); both norms appended to ``history``."""
+    stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], o["kkt_norm"])
+    other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], "l2" if o["kkt_norm"] == "inf" else "inf")[0]
+    history.append({"inf": stat if o["kkt_norm"] == "inf" else other,
+                    "l2": stat if o["kkt_norm"] == "l2" else other, "complementarity": comp})
+    return stat, comp, lam_x
 
 
 def _iterate(values, lmap, k, xs, asymptotes, box, vals, grads, c, o, out) -> tuple:
