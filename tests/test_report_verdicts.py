@@ -104,3 +104,13 @@ def test_the_eqsl_gap_is_against_the_lightest_successful_integrated_result(lines
     gap = next(v for k, v in lines.items() if k.startswith("EQSL against"))
     assert gap.startswith("- EQSL against the lightest integrated result (integrated, simultaneous): "
                           "mass gap -1.15 %.")
+
+
+def test_an_aggregated_check_names_its_active_aggregates(robot, tmp_path):
+    kkt = {"stationarity": 3.4e-8, "active_instants_s": [], "active_aggregates": ["eq22", "link1"]}
+    (tmp_path / "nested").mkdir()
+    (tmp_path / "nested" / "result.json").write_text(json.dumps(
+        _result("nested", 1.214, list(INTEGRATED_ROW), max_mm=0.995, kkt=kkt)))
+    results = {"nested": json.loads((tmp_path / "nested" / "result.json").read_text())}
+    text = tables.summary_text("eq22", tables.table_rows("eq22", results, robot.REFERENCE), TOL)
+    assert "3.4e-08 (active aggregates eq22, link1; a KKT point at a 1e-4 threshold)." in text, text

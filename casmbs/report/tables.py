@@ -284,11 +284,14 @@ def summary_text(formulation: str, rows: list, tol: dict | None) -> str:
         kkt = r.get("kkt") or {}
         if kkt.get("stationarity") is not None:
             act = ", ".join(f"{t:.2f}" for t in kkt.get("active_instants_s", []))
+            active = (f"active aggregates {', '.join(map(str, kkt['active_aggregates'])) or 'none'}"
+                      if kkt.get("active_aggregates") is not None else
+                      f"active instants t = {act} s" if act else "no active instant")
             infeasible = r.get("status") == "infeasible_on_dynamic_problem"
             verdict = ("NOT a KKT point: infeasible on the dynamic problem" if infeasible else
                        "a KKT point" if kkt["stationarity"] < 1e-4 else "NOT a KKT point")
             parts.append(f"KKT stationarity residual on the dynamic problem {kkt['stationarity']:.1e} "
-                         f"({f'active instants t = {act} s' if act else 'no active instant'}; {verdict} "
+                         f"({active}; {verdict} "
                          f"at a 1e-4 threshold)")
             sets = kkt.get("active_set") or {}
             if sets.get("sets_differ"):
