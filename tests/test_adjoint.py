@@ -140,7 +140,9 @@ def test_full_coordinates_agree_with_reduced(robot4):
 
 def test_initial_sensitivity_equals_casadi_derivative(robot4):
     """dx_0/dd of the static start by the implicit function theorem equals CasADi's derivative of
-    ``initial_state`` in the positions and multipliers (to the rootfinder's derivative, 1e-8 relative);
+    ``initial_state`` in the positions (both by the refined solve of the static Jacobian, cond 1e10: measured
+    8.1e-13 relative; 1.2e-8 when the rootfinder's own derivative was taken) and the multipliers (measured
+    1.8e-9: the consistent accelerations' right-hand side is a cancellation of stiffness-sized terms);
     in the accelerations, which vanish at static equilibrium up to the solver's tolerance, both are
     below 1e-4 m/s^2 per m."""
     ev = ConstraintSensitivities(robot4, "eq22")
@@ -149,10 +151,29 @@ def test_initial_sensitivity_equals_casadi_derivative(robot4):
     A = np.asarray(ca.Function("S0", [dm], [ca.jacobian(ev.sim.initial_state(dm), dm)])(d))
     B = np.asarray(adjoint.initial_sensitivity(ev.sim)(d))
     sl = ev.sim.layout.slices()
-    assert rel(B[sl["q"]], A[sl["q"]]) <= 1e-7
+    assert rel(B[sl["q"]], A[sl["q"]]) <= 1e-11
     assert rel(B[sl["mu"]], A[sl["mu"]]) <= 1e-6
     assert np.max(np.abs(B[sl["acc"]])) <= 1e-4 and np.max(np.abs(A[sl["acc"]])) <= 1e-4
     assert np.all(B[sl["v"]] == 0)
+
+
+def test_initial_sensitivity_does_not_follow_the_roots_last_bits(robot4):
+    """dq_0/dd at a start moved by one ulp per coordinate (as the compiled start's root is from the VM's) moves
+    by round-off: the static Jacobian (cond 1e10) is solved by a sparse LU refined once (measured 2.5e-13 to
+    2.4e-12 relative over three perturbations; 5e-9 to 1e-8 by the unrefined QR, which made the discrete
+    adjoint at the compiled start's root and the forward recursion at the VM's differ by 1e-9)."""
+    ev = ConstraintSensitivities(robot4, "eq22")
+    d, sim = robot4.design0, ev.sim
+    S0 = adjoint.initial_sensitivity(sim, from_state=True)
+    x0 = np.asarray(sim.initial_state(d)).ravel()
+    q = sim.layout.slices()["q"]
+    A = np.asarray(S0(d, x0))[q]
+    rng = np.random.default_rng(0)
+    for _ in range(3):
+        x = x0.copy()
+        x[q] *= 1 + np.finfo(float).eps * rng.choice([-1.0, 1.0], size=x[q].size)
+        assert np.any(x != x0)
+        assert rel(np.asarray(S0(d, x))[q], A) <= 1e-11
 
 
 def test_compiled_sweep_equals_mapaccum(robot4):

@@ -374,3 +374,41 @@ def test_a_reference_start_keeps_the_initial_state(robot, cache):
     sim = Simulator(assemble(pb.model), pb.time_grid(0.02), pb.rho_inf, pb.start, compile=True)
     x0 = sim._chord_initial_state(DESIGN, sim.force_scale(DESIGN), sim.kernel_design(DESIGN))
     np.testing.assert_array_equal(x0, np.asarray(sim.initial_state(DESIGN)).ravel())
+
+
+def test_the_adjoint_along_the_compiled_start_equals_the_forward_recursion(small):
+    """The chord run starts from the compiled start's root (Simulator.compiled_start, the default); the compiled
+    adjoint sweep takes dq_0/dd there (from X[:, 0]), the forward recursion at the VM's static_solver root, one
+    ulp away. With both solves of the static Jacobian (cond 1e10) refined they agree to round-off: KS of eq22 over
+    every step, measured 8.6e-13 relative (1.2e-9 with the unrefined solves; 8.0e-13 from the VM's start)."""
+    from casmbs.design import adjoint
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.sensitivities import ConstraintSensitivities
+    pb, sims = small
+    sim = sims["chord"]
+    assert sim.compiled_start
+    ev = ConstraintSensitivities(pb, "eq22", sim=sim, aggregation=Aggregation("ks", 50.0, every_step=True))
+    X = sim.packed(DESIGN)
+    x_vm = np.asarray(sim.initial_state(DESIGN)).ravel()
+    assert np.any(np.asarray(X[:, 0]).ravel() != x_vm)        # the compiled start: not the VM's bits
+    J_a = np.asarray(adjoint.adjoint_function(sim, ev.from_trajectory, sweep="compiled")(X, DESIGN)[1])
+    J_f = np.asarray(adjoint.forward_function(sim, ev.from_trajectory)(X, DESIGN)[1])
+    assert np.max(np.abs(J_a - J_f)) <= 1e-11 * np.max(np.abs(J_f))
+
+
+def test_a_wandering_compiled_static_start_leaves_the_decision_to_the_vm(cache):
+    """The four-bar (SMALL) with a 200 kg coupler mass at a 10.7 mm coupler: the static Newton from the reference
+    does not converge, in the VM or the careful loop (tests/test_static_start_random.py). The compiled chord Newton
+    once "converged" there in 32 Jacobians to an equilibrium 2.3 rad from the reference; now it stops after
+    STATIC_MAX_JACOBIANS (status 1) and the VM's Newton decides: no start, as without the compiled start."""
+    from casmbs.design.problem import load_problem_module
+    from conftest import ROOT
+    mod = load_problem_module(str(ROOT / "problems" / "four_bar.py"))
+    pb = mod.build(**mod.SMALL, mass_coupler=200)
+    sim = Simulator(assemble(pb.model), pb.time_grid(2 * pb.h), pb.rho_inf, pb.start, compile=True)
+    assert sim.compiled_start and sim._chord is not None
+    d = np.array([10.74, 53.18, 59.06, 57.86]) * 1e-3
+    q, _, status, st = sim._chord.static(*_static_args(sim, d))
+    assert status == 1 and st["jacobian_evaluations"] == chord_stepper.STATIC_MAX_JACOBIANS, (status, st)
+    assert not np.all(np.isfinite(_vm_static(sim, d)[0]))
+    assert not np.all(np.isfinite(sim._chord_initial_state(d, sim.force_scale(d), sim.kernel_design(d))))

@@ -270,8 +270,10 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
         Rz, Rd = static_jac(zs, d)
         # solved here rather than by the rootfinder's derivative: on the robot (cond(R_s,z) ~ 1e10) this
         # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
-        # of stiffness-sized terms (F_q dq_0 + F_d), needs it
-        q0, Sq = zs[:n], -(start_partials.refined_solve(Rz, Rd) if large else ca.solve(Rz, Rd))[:n, :]
+        # of stiffness-sized terms (F_q dq_0 + F_d), needs it. Refined at every size: CasADi's QR alone left
+        # dq_0/dd 6e-9 relative in error on the robot (SMALL), and different at two roots one ulp apart (the
+        # compiled start's and the VM's: tests/test_adjoint.py)
+        q0, Sq = zs[:n], -start_partials.refined_solve(Rz, Rd)[:n, :]
     else:
         q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
         Sq = ca.MX(n, nd)

@@ -228,22 +228,24 @@ done:
    v1 = acc1 = 0 exactly and G = [c r(q, 0, 0, t0, d) + Phi_q^T mu; Phi(q, t0)], c = beta hs^2 (mu = c lam).
    Newton with the Jacobian kept while the increments contract by REFRESH_RATIO (its inertia and damping terms,
    M / c and gamma hs C / c against K, only slow the contraction: the root is the static one). z: in, the start;
-   out, the solution. tol = (steptol, abstol, refresh ratio, force scale F, c eps, check_tol); the tests are the
+   out, the solution. tol = (steptol, abstol, refresh ratio, force scale F, c eps, check_tol, max Jacobians); the tests are the
    static Newton's (simulate_build._build_static): increments in (m, rad, lam / F), force rows / (c F).
    Accepted when the residual passes (|R|_inf <= abstol or row by row at round-off, c eps sum_j |J_ij| |z_j|)
    and the last increment was below steptol, after one more update with the residual in hand (at most
    check_tol); or, as it stands, when the residual passes and the increments no longer contract (by half: they
    are noise, as on stiff continua, the careful static Newton's round-off rule). A residual that passes does not
    refresh the Jacobian.
-   stats = (jacobian evaluations, residual evaluations). Returns 0, 1 (not converged in max_iter), 2 (singular
-   Jacobian), 3 (not finite), -1 (allocation or kernel). */
+   A Newton that needs more than tol[6] fresh Jacobians is not contracting to a root near its start (1, not
+   converged): the static Newton in the VM decides (ChordStepper.static, STATIC_MAX_JACOBIANS).
+   stats = (jacobian evaluations, residual evaluations). Returns 0, 1 (not converged in max_iter, or more than
+   tol[6] Jacobians), 2 (singular Jacobian), 3 (not finite), -1 (allocation or kernel). */
 CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_int nd, casadi_real* z,
     casadi_real t0, casadi_real hs, const casadi_real* d, const casadi_real* ga, const casadi_real* tol,
     casadi_int max_iter, casadi_int* stats, const casadi_int* band, const casadi_int* pos) {
   const casadi_int bl = band[0], bu = band[1], nb = (2 * band[0] + band[1] + 1) * (n + m);
   const casadi_real c = ga[2] * hs * hs;
   const casadi_real steptol = tol[0], abstol = tol[1], ratio = tol[2], wF = 1 / (c * tol[3]), c_eps = tol[4];
-  const casadi_real check_tol = tol[5];
+  const casadi_real check_tol = tol[5], max_jac = tol[6];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd;
   const casadi_int* sp = {J}_sparsity_out(0);
   const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
@@ -271,6 +273,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_static(casadi_int n, casadi_int m, casadi_
     memcpy(par, z, sizeof(casadi_real) * n);     /* q0 = q1: no velocity, no acceleration */
     arg[0] = z; arg[1] = par;
     if (refresh) {
+      if (nJ >= max_jac) { status = 1; goto done; }
       res[0] = Jnz; res[1] = R;
       if ({J}(arg, res, iw, w, 0)) { status = -1; goto done; }
       memset(LU, 0, sizeof(casadi_real) * nb);

@@ -122,6 +122,13 @@ STATIC_NAME = "casmbs_chord_static"
 #: damping it keeps beside the stiffness are ``1 / (c omega^2)`` and ``gamma / (beta h_s omega^2)`` of it: they
 #: slow the contraction only (the residual there is the static one exactly), below 1e-6 for omega >= 1 rad/s
 STATIC_BETA_H2 = 1e6
+#: fresh Jacobians after which the compiled static Newton (:meth:`ChordStepper.static`) gives up (status 1) and the
+#: static Newton in the VM decides: a chord Newton that refreshes this often is not contracting to a root near its
+#: start, and may wander to another. On the four-bar (SMALL) with a 200 kg coupler mass, 50 random designs: 48
+#: reached the VM's equilibrium (to 1e-10) in 2-15 Jacobians, one failed as the VM's did (41), and one "converged"
+#: in 32 to an equilibrium 2.3 rad from the reference where the VM's Newton and the careful one fail
+#: (tests/test_static_start_random.py); the shipped problems need 1-4
+STATIC_MAX_JACOBIANS = 12
 #: the consistent accelerations on the step kernels (:meth:`ChordStepper.accelerations`), in the same library
 ACCELERATIONS_NAME = "casmbs_chord_accelerations"
 #: ``h_t`` [s] of the step whose Jacobian is the mass matrix there: its force rows ``beta h_t^2 K + gamma h_t C +
@@ -283,6 +290,7 @@ class ChordStepper:
         round-off row by row (``c_eps sum_j |J_ij| |z_j|``), and one more update with the residual in hand, at
         most ``check_tol``; or a residual that passes while the increments no longer contract by half (they are
         noise there: stiff continua in absolute coordinates, whose increments stay above ``steptol``).
+        More than :data:`STATIC_MAX_JACOBIANS` fresh Jacobians: status 1 (the VM's Newton decides).
         ``status`` 0, else the C driver's code (1 not converged, 2 singular, 3 not finite, -1 kernel); ``d`` the
         kernels' design (``(d, kappa)``)."""
         n, m = self.n, self.m
@@ -291,7 +299,7 @@ class ChordStepper:
         z = np.array(z0, dtype=float)
         z[n:] *= c
         d = np.ascontiguousarray(d, float)
-        tol = np.array([steptol, abstol, REFRESH_RATIO, force_scale, c_eps, check_tol])
+        tol = np.array([steptol, abstol, REFRESH_RATIO, force_scale, c_eps, check_tol, STATIC_MAX_JACOBIANS])
         st = np.zeros(2, dtype=np.int64)
         ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         ip = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731

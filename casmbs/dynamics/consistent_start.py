@@ -41,6 +41,22 @@ def initial_acceleration_function(args: list, KKT: ca.SX, rhs: ca.SX, n: int) ->
     return ca.Function("initial_acceleration", mx, [sol[:n], sol[n:]], names, ["acc", "lam"])
 
 
+def refined_solve(A, b):
+    """``A^{-1} b`` (MX) by CasADi's QR and one step of iterative refinement, ``x_1 = A^{-1} b``,
+    ``x = x_1 + A^{-1} (b - A x_1)``: the static Jacobian's ``cond`` is 1e10 on the robot (SMALL), where the QR
+    alone leaves ``dq_0/dd`` 6e-9 relative in error, refined 8e-13 from the sparse LU refined once of
+    :func:`casmbs.design.start_partials.refined_solve`. The QR, as the static guard's solve: a NaN matrix
+    gives NaN (a failed start stays data), where the sparse LU raises."""
+    x = ca.solve(A, b, "qr")
+    return x + ca.solve(A, b - ca.mtimes(A, x), "qr")
+
+
+def not_differentiated(x: ca.MX) -> ca.MX:
+    """``x`` with no derivative (its value, a constant to every sensitivity)."""
+    s = ca.MX.sym("x", x.sparsity())
+    return ca.Function("not_differentiated", [s], [s], {"is_diff_in": [False], "is_diff_out": [False]})(x)
+
+
 def static_rootfinder(n_unknowns: int, plugin: str, options: dict) -> tuple:
     """``(plugin, options)`` of the static equilibrium's ``ca.rootfinder``: as given up to :data:`SX_SOLVE_MAX`
     unknowns, else ``("newton", options with the csparse linear solver, full steps)``.

@@ -176,11 +176,14 @@ class Simulator(SimulatorBuild):
         return X, {"stepper": "chord", **stats}
 
     #: the chord runs' initial state by the compiled kernels (:meth:`_chord_initial_state`) instead of
-    #: ``initial_state`` (the CasADi VM): off by default. It equals the VM's to round-off (static q to 2e-16 m),
-    #: but the discrete adjoint and the forward recursion, which differentiate ``initial_state``'s equations,
-    #: then agree only to 2e-9 / 1.3e-8 relative instead of 1e-12 (tests/test_adjoint.py with
-    #: CASMBS_COMPILE=1); on, it takes the planar twin's start from about 5 ms to 0.7 ms (docs/spatial.md)
-    compiled_start = False
+    #: ``initial_state`` (the CasADi VM): on by default. It equals the VM's to round-off (static q to 2e-16 m), and
+    #: the derivatives at its root equal those at the VM's to round-off too, because both solves of the static
+    #: Jacobian (cond 1e10 on the robot) are refined (``simulate_build._refined_derivative``,
+    #: ``casmbs.design.adjoint.initial_sensitivity``): the unrefined ones left dq_0/dd 6e-9 relative in error,
+    #: different at two roots one ulp apart, so the discrete adjoint (at this root) and the forward recursion (at
+    #: the VM's) agreed only to 1e-9 (tests/test_fast_stepper.py, tests/test_adjoint.py). It takes the planar
+    #: twin's start from about 5 ms to 0.7 ms (docs/spatial.md)
+    compiled_start = True
 
     def _chord_initial_state(self, d, F: float, kd) -> np.ndarray:
         """The chord stepper's ``x0``: :attr:`initial_state` (``d``), with the static start's equilibrium by the

@@ -209,6 +209,7 @@ class SimulatorBuild:
         Fm = self._force_scale_nd(par[0], par[1:])
         unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
         z1 = rf(z0 / unit, ca.vertcat(par, Fm))
+        z1 = z1 - _refined_derivative(self._static_res_jac, z1, par, Fm)
         nan_if_failed = _static_guard(self._static_res_jac)(z1, par[0], par[1:], Fm)
         self.static_solver = ca.Function("static_solver", [z0, par], [z1 * unit + nan_if_failed], ["z0", "p"], ["z"])
 
@@ -430,6 +431,22 @@ def _scaled_step_kernels(G: ca.Function, jac: ca.Function, n: int, m: int, n_par
     jacs = ca.Function("ga_step_G_scaled_jac_z", [z, ca.vertcat(par, S)],
                        [ca.mtimes([Dr, J, Dz]), ca.vertcat(R2[:n] / S, R2[n:])])
     return Gs, jacs
+
+
+def _refined_derivative(res_jac: ca.Function, z, par, F):
+    r"""``dz - nd(dz)`` (MX, zero in value) with ``dz = R_z^{-1} R(z)``, the Newton increment at the rootfinder's
+    root ``z`` (scaled unknowns) by the refined solve (:func:`consistent_start.refined_solve`), ``nd`` its value
+    without derivative. Subtracted from the root, it leaves the value as it is and makes its derivative::
+
+        d(z - dz) = dz_rf - R_z^{-1} (R_z dz_rf + R_p dp) = -R_z^{-1} R_p dp + (I - R_z^{-1} R_z) dz_rf
+
+    the implicit function theorem's by the refined solve, whatever the rootfinder's own derivative (its
+    unrefined linear solver) left in ``dz_rf``: on the robot (``cond(R_z)`` 1e10) the rootfinder's ``dq_0/dd``
+    is 6e-9 relative from the refined one, and it moved by as much between two roots one ulp apart, so the
+    derivatives at the compiled start's root and at the VM's differed by that (tests/test_adjoint.py)."""
+    R, J = res_jac(z, par[0], par[1:], F)
+    dz = consistent_start.refined_solve(J, R)
+    return dz - consistent_start.not_differentiated(dz)
 
 
 def _static_guard(res_jac: ca.Function) -> ca.Function:
