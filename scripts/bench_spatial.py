@@ -30,6 +30,7 @@ machine. ``--policy both`` runs the mesh line under the chord stepper's rules be
     python scripts/bench_spatial.py --only mesh --policy both   # the chord stepper's rules before / after
     python scripts/bench_spatial.py --analyse             # counts, bandwidths, C sizes; nothing run
     python scripts/bench_spatial.py --only twin --profile # where a run's CPU goes: planar robot and twin
+    python scripts/bench_spatial.py --only twin --predictor 2,4   # the chord predictor's degree, interleaved
     python scripts/bench_spatial.py --only kernels        # CPU per beam of beam3d's compiled element kernels
 
 ``--profile`` (with ``--only twin`` or ``--only mesh``) compiles the chord stepper with ``-DCASMBS_PROFILE``
@@ -101,19 +102,45 @@ def line(label: str, sim, wall: float, cpu: float) -> str:
             f"compile {sim.compile_time_s:6.1f} s")
 
 
-def twin_ratio(t_end: float, repeat: int) -> float:
+def twin_ratio(t_end: float, repeat: int, degrees=None) -> float:
+    """The twin's CPU over the planar robot's (medians of ``repeat`` runs). ``degrees``: the chord stepper's
+    predictor degrees (:data:`casmbs.dynamics.chord_stepper.PREDICTOR_DEGREE`, a runtime parameter of the same
+    libraries) to compare, the runs of each interleaved round by round; None: the default only."""
     robot = load_problem_module(str(ROOT / "problems" / "robot_2dof.py"))
     pb = robot.build(hinge_a_drive="elbow_motor")
     grid = uniform_grid(pb.h, t_end)
     planar = simulator(assemble(pb.model), pb, grid)
-    wp, cp, tp = median_run(planar, pb.design0, repeat)
-    print(line(f"planar robot ({len(grid) - 1} steps)", planar, wp, cp), flush=True)
     twin = simulator(assemble3d(spatial_twin(pb.model)), pb, grid)
-    wt, ct, tt = median_run(twin, pb.design0, repeat)
-    print(line("its 3-D twin", twin, wt, ct), flush=True)
-    gap = max(np.abs(tp.dof(f"{n}.{c}") - tt.dof(f"{n}.{c}")).max() for n in pb.model.nodes for c in "xy")
-    print(f"  twin - planar: max |dx|, |dy| {gap:.2e} m")
-    print(f"  twin / planar: {wt / wp:.2f}x wall, {ct / cp:.2f}x CPU (target <= {TWIN_TARGET:g}x)")
+    if degrees is None:
+        wp, cp, tp = median_run(planar, pb.design0, repeat)
+        print(line(f"planar robot ({len(grid) - 1} steps)", planar, wp, cp), flush=True)
+        wt, ct, tt = median_run(twin, pb.design0, repeat)
+        print(line("its 3-D twin", twin, wt, ct), flush=True)
+        gap = max(np.abs(tp.dof(f"{n}.{c}") - tt.dof(f"{n}.{c}")).max() for n in pb.model.nodes for c in "xy")
+        print(f"  twin - planar: max |dx|, |dy| {gap:.2e} m")
+        print(f"  twin / planar: {wt / wp:.2f}x wall, {ct / cp:.2f}x CPU (target <= {TWIN_TARGET:g}x)")
+        return ct / cp
+    cpu = {(k, s): [] for k in degrees for s in ("planar", "twin")}
+    counts = {}
+    for sim in (planar, twin):
+        sim.run(pb.design0)
+    for _ in range(repeat):
+        for k in degrees:
+            for label, sim in (("planar", planar), ("twin", twin)):
+                sim._chord._tol[7] = k
+                c0 = time.process_time()
+                traj = sim.run(pb.design0)
+                cpu[k, label].append(time.process_time() - c0)
+                counts[k, label] = traj.stats
+    for sim in (planar, twin):
+        sim._chord._tol[7] = chord_stepper.PREDICTOR_DEGREE
+    for k in degrees:
+        st = [counts[k, s] for s in ("planar", "twin")]
+        cp, ct = (statistics.median(cpu[k, s]) for s in ("planar", "twin"))
+        print(f"  predictor degree {k}: planar {cp * 1e3:.2f} ms CPU ({st[0]['jacobian_evaluations']} Jacobians, "
+              f"{st[0]['residual_evaluations']} residuals), twin {ct * 1e3:.2f} ms ({st[1]['jacobian_evaluations']}, "
+              f"{st[1]['residual_evaluations']}): twin / planar {ct / cp:.2f}x CPU (target <= {TWIN_TARGET:g}x)",
+              flush=True)
     return ct / cp
 
 
@@ -368,6 +395,9 @@ def main(argv=None) -> int:
                     help="instructions, the step Jacobian's bandwidth and LU flops per n_sub, the kernels' C; no runs")
     ap.add_argument("--profile", action="store_true",
                     help="with --only twin or mesh: the C loop's parts (-DCASMBS_PROFILE) and the initial state, per run")
+    ap.add_argument("--predictor", default=None,
+                    help="with --only twin: the chord stepper's predictor degrees to compare, comma-separated "
+                         "(e.g. 2,4: the former quadratic and the default), interleaved on the same libraries")
     ap.add_argument("--n-sub", default=",".join(str(k) for k in MESH_TARGETS),
                     help="the mesh line's n_sub values beside 1, comma-separated (default 2,4,8; each is a compile)")
     a = ap.parse_args(argv)
@@ -396,7 +426,8 @@ def main(argv=None) -> int:
             print(f"3-D beams: {path} path, {kernel if path == 'element' else 'forces'} kernel, "
                   f"{'VM (Newton stepper)' if a.vm else 'compiled (chord stepper)'}, t_end {a.t_end:g} s", flush=True)
             if a.only in (None, "twin"):
-                twin_ratio(a.t_end, a.repeat)
+                twin_ratio(a.t_end, a.repeat, None if a.predictor is None
+                           else tuple(int(x) for x in a.predictor.split(",")))
             if a.only in (None, "mesh") and (path == "element" or a.path == "expanded"):
                 mesh_ratios(a.t_end, a.repeat, n_subs, ("before", "after") if a.policy == "both" else (a.policy,))
             if a.only in (None, "gradient"):

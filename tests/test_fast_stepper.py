@@ -412,3 +412,26 @@ def test_a_wandering_compiled_static_start_leaves_the_decision_to_the_vm(cache):
     assert status == 1 and st["jacobian_evaluations"] == chord_stepper.STATIC_MAX_JACOBIANS, (status, st)
     assert not np.all(np.isfinite(_vm_static(sim, d)[0]))
     assert not np.all(np.isfinite(sim._chord_initial_state(d, sim.force_scale(d), sim.kernel_design(d))))
+
+
+def test_the_cubic_predictor_takes_fewer_residuals_to_the_same_solution(small):
+    """The step's start extrapolates acc and mu by the polynomial through the last PREDICTOR_DEGREE + 1 steps
+    (tol[7] of the driver): the cubic (degree 3) against the former quadratic (degree 2), the same tests, the same
+    solution to their accuracy. Residuals, degree 2 -> 3: SMALL (100 steps, many of them near the start, where the
+    history is short) 511 -> 500; the robot at 0.2 s 1491 -> 1290, its 3-D twin 1810 -> 1623
+    (scripts/bench_spatial.py --only twin --predictor 2,3); the gap to a run at steptol 1e-15 within 2x either way."""
+    pb, sims = small
+    sim = sims["chord"]
+    assert chord_stepper.PREDICTOR_DEGREE == 3 and sim._chord._tol[7] == 3
+    tight = _tight_run(sim)
+    runs = {}
+    for degree in (2, 3):
+        sim._chord._tol[7] = degree
+        try:
+            runs[degree] = sim.run(DESIGN)
+        finally:
+            sim._chord._tol[7] = chord_stepper.PREDICTOR_DEGREE
+        assert runs[degree].stats["stepper"] == "chord"
+    assert runs[3].stats["residual_evaluations"] < runs[2].stats["residual_evaluations"], (runs[2].stats, runs[3].stats)
+    for name in ("q", "v", "acc", "lam"):
+        assert _rel(runs[3], tight, name) <= 2 * _rel(runs[2], tight, name) + 1e-14, name

@@ -51,6 +51,9 @@ static int casmbs_check(const casadi_real* R, const casadi_real* Jnz, const casa
    with the row interchanges) */
 #define CB(i, j) ((i) - (j) + bl + bu + (j) * (2 * bl + bu + 1))
 
+/* the predictor's largest polynomial degree (chord_stepper.PREDICTOR_DEGREE is at most this) */
+#define CASMBS_MAX_DEGREE 8
+
 /* LU with partial pivoting of the band matrix A (in place; LAPACK dgbtrf's order: the interchanges are
    applied to the trailing columns only, so L keeps bandwidth bl and is applied in the solve with them);
    1 if singular. With bl = bu = n - 1 it is the dense LU with partial pivoting. */
@@ -99,7 +102,7 @@ static void casmbs_solve(const casadi_real* A, casadi_int n, casadi_int bl, casa
 
 /* x: (N + 1) rows of [q, v, acc, a, mu] (row 0 given); t1, h: (N,); d: (nd,);
    ga = (alpha_m, alpha_f, beta, gamma); tol = (steptol, check_tol, refresh_ratio, force scale S, c eps,
-   lookahead, its largest contraction ratio):
+   lookahead, its largest contraction ratio, the predictor's degree):
    the increment test on (q, mu / S), the residual check on (force rows / S, constraint rows);
    stats = (jacobian evaluations, residual evaluations, iterations, largest iterations in a step,
    CPU ns in the Jacobian, the residual, the LU factorizations, the solves: with -DCASMBS_PROFILE only).
@@ -113,6 +116,7 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
   const casadi_real am = ga[0], af = ga[1], be = ga[2], gm = ga[3];
   const casadi_real steptol = tol[0], check_tol = tol[1], ratio = tol[2], S = tol[3], ahead = tol[5];
   const casadi_real rho_max = tol[6];
+  const casadi_int degree = (casadi_int) tol[7];
   const casadi_int nz = n + m, np_ = 4 * n + 2 + nd, nx = 4 * n + m;
   const casadi_int* sp = {J}_sparsity_out(0);
   const casadi_int* colind = sp + 2; const casadi_int* row = sp + 2 + nz + 1;
@@ -138,19 +142,27 @@ CASADI_SYMBOL_EXPORT int casmbs_chord_run(casadi_int n, casadi_int m, casadi_int
     const casadi_real *q0 = x0, *v0 = x0 + n, *acc0 = x0 + 2 * n, *a0 = x0 + 3 * n;
     const casadi_real h = hh[k];
     casadi_real dzn = 0, dzprev = 0, rprev = 0;
+    casadi_real cx[CASMBS_MAX_DEGREE + 1];
     int converged = 0, refresh = !have_J;
-    casadi_int it;
+    casadi_int it, p = degree < k ? degree : k, jj;
     memcpy(par, x0, sizeof(casadi_real) * 4 * n);
     par[4 * n] = t1[k]; par[4 * n + 1] = h; memcpy(par + 4 * n + 2, d, sizeof(casadi_real) * nd);
-    for (i = 0; i < n; ++i) {   /* predictor: Eq. (5) with acc_{n+1} extrapolated from the last 3 steps */
+    /* the polynomial of degree p through the last p + 1 steps, one step on (uniform steps):
+       x_{k+1} ~ sum_j (-1)^j C(p + 1, j + 1) x_{k-j}, j = 0..p (p = 2: 3 x_k - 3 x_{k-1} + x_{k-2}) */
+    cx[0] = p + 1;
+    for (jj = 1; jj <= p; ++jj) cx[jj] = -cx[jj - 1] * (p + 1 - jj) / (jj + 1);
+    for (i = 0; i < n; ++i) {   /* predictor: Eq. (5) with acc_{n+1} extrapolated from the last p + 1 steps */
       const casadi_real* a = x0 + 2 * n + i;    /* acc of step k at a[0], of step k - 1 at a[-nx] */
-      casadi_real accp = k == 0 ? a[0] : (k == 1 ? 2 * a[0] - a[-nx] : 3 * a[0] - 3 * a[-nx] + a[-2 * nx]);
-      casadi_real a1 = ((1 - af) * accp + af * acc0[i] - am * a0[i]) / (1 - am);
+      casadi_real accp = 0, a1;
+      for (jj = 0; jj <= p; ++jj) accp += cx[jj] * a[-jj * nx];
+      a1 = ((1 - af) * accp + af * acc0[i] - am * a0[i]) / (1 - am);
       z[i] = q0[i] + h * v0[i] + h * h * (0.5 - be) * a0[i] + h * h * be * a1;
     }
     for (i = 0; i < m; ++i) {   /* and mu likewise */
       const casadi_real* u = x0 + 4 * n + i;
-      z[n + i] = k == 0 ? u[0] : (k == 1 ? 2 * u[0] - u[-nx] : 3 * u[0] - 3 * u[-nx] + u[-2 * nx]);
+      casadi_real up = 0;
+      for (jj = 0; jj <= p; ++jj) up += cx[jj] * u[-jj * nx];
+      z[n + i] = up;
     }
     for (it = 0; it < max_iter; ++it) {
       casadi_real r;

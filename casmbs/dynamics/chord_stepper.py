@@ -31,9 +31,20 @@ than a timing: deterministic, a millisecond at build, blind to the machine's loa
 a kept Jacobian goes stale, which is what made the lookahead pay on the four-bar (the same 7.4x).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
-extrapolated quadratically from the last three steps (``genalpha.predictor``,
-the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
-iterations here).
+extrapolated by the polynomial of degree ``p = min(PREDICTOR_DEGREE, n)`` through the last ``p + 1`` steps::
+
+    x_{n+1} ~ sum_{j=0..p} (-1)^j C(p + 1, j + 1) x_{n-j}        (p = 2: 3 x_n - 3 x_{n-1} + x_{n-2})
+
+(``genalpha.predictor``, the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
+iterations of the quadratic here). The start only: the tests are the same whatever ``p``, the solution the same to
+their accuracy. Against the quadratic (``scripts/bench_spatial.py --only twin --predictor 2,3,4``, the runs
+interleaved, t_end 0.2 s; residuals, Jacobians): the planar robot 1491, 46 -> 1290, 42 (cubic) -> 1205, 22 (quartic),
+its 3-D twin 1810, 7 -> 1623, 7 -> 1398, 8, the spatial robot (n_sub 1) 1194 -> 1122 -> 1062, the robot at 0.5 s
+4101 -> 3611 -> 3240; the slider-crank and the four-bar (SMALL), whose Jacobians are refreshed every few iterations,
+within 5 % either way. Cubic, not quartic: with the quartic and the refresh lookahead the robot's (SMALL) velocities
+and accelerations were 3x further from a run at steptol 1e-15 than with a refresh on every slow contraction
+(3.5e-12 and 1.1e-9 relative against 1.1e-12 and 3.4e-10; the positions 6e-15 either way), beyond the 2x that
+tests/test_fast_stepper.py allows the lookahead; cubic 1.9e-12 / 3.8e-10 against 1.6e-12 / 3.1e-10.
 
 A step is accepted by the increment test of the Newton stepper, with the residual
 evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
@@ -113,6 +124,9 @@ ROUNDOFF_FACTOR = 4.0
 #: the reordered LU is faster at every size of the shipped problems, from the slider-crank's 18 unknowns (1.6x)
 #: and the planar robot's 24 (1.4x) to the spatial robot's 170 (3.6x) and 298 (7x); below 16, not measured
 REORDER_MIN = 16
+#: the degree of the polynomial through the last steps' ``acc`` and ``mu`` that predicts the next step's
+#: (the start of its iteration; at most ``CASMBS_MAX_DEGREE`` = 8 of the C driver)
+PREDICTOR_DEGREE = 3
 
 DRIVER_NAME = "casmbs_chord_run"
 #: the static equilibrium on the step kernels (:meth:`ChordStepper.static`), in the same library
@@ -243,7 +257,7 @@ class ChordStepper:
         #: the refresh rule's lookahead k (negative: none), :data:`REFRESH_LOOKAHEAD` unless given
         self.lookahead = REFRESH_LOOKAHEAD if lookahead is None else float(lookahead)
         self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
-                              self.lookahead, LOOKAHEAD_MAX_RATIO])
+                              self.lookahead, LOOKAHEAD_MAX_RATIO, PREDICTOR_DEGREE])
         self._static = getattr(lib, STATIC_NAME)
         self._static.argtypes = [i64, i64, i64, dp, ctypes.c_double, ctypes.c_double, dp, dp, dp, i64, ip, ip, ip]
         self._static.restype = ctypes.c_int
