@@ -141,8 +141,8 @@ def test_full_coordinates_agree_with_reduced(robot4):
 def test_initial_sensitivity_equals_casadi_derivative(robot4):
     """dx_0/dd of the static start by the implicit function theorem equals CasADi's derivative of
     ``initial_state`` in the positions (both by the refined solve of the static Jacobian, cond 1e10: measured
-    8.1e-13 relative; 1.2e-8 when the rootfinder's own derivative was taken) and the multipliers (measured
-    1.8e-9: the consistent accelerations' right-hand side is a cancellation of stiffness-sized terms);
+    2.5e-14 relative; 1.2e-8 when the rootfinder's own derivative was taken) and the multipliers (measured
+    1.1e-12; 4.8e-13 before, when both carried the same unrefined error);
     in the accelerations, which vanish at static equilibrium up to the solver's tolerance, both are
     below 1e-4 m/s^2 per m."""
     ev = ConstraintSensitivities(robot4, "eq22")
@@ -152,7 +152,7 @@ def test_initial_sensitivity_equals_casadi_derivative(robot4):
     B = np.asarray(adjoint.initial_sensitivity(ev.sim)(d))
     sl = ev.sim.layout.slices()
     assert rel(B[sl["q"]], A[sl["q"]]) <= 1e-11
-    assert rel(B[sl["mu"]], A[sl["mu"]]) <= 1e-6
+    assert rel(B[sl["mu"]], A[sl["mu"]]) <= 1e-9
     assert np.max(np.abs(B[sl["acc"]])) <= 1e-4 and np.max(np.abs(A[sl["acc"]])) <= 1e-4
     assert np.all(B[sl["v"]] == 0)
 

@@ -6,7 +6,11 @@ design outside the kernel, so the kernels' code does not grow with the number of
   tests/kernel_design_case.py): the KS-aggregated Eq. (22) and stress constraints' gradients through the MX
   kernels (forward recursion and discrete adjoint, full and reduced coordinates) equal the previous
   implementation's (tests/data/kernel_design_reference.npz, written at f15470f with a dense (6, n_design)
-  block per beam) to 1e-12 relative, and central differences of the simulated values.
+  block per beam) to 1e-12 relative, and central differences of the simulated values. The reference was
+  written again (``python tests/kernel_design_case.py tests/data/kernel_design_reference.npz``) when the static
+  start's sensitivity was refined (casmbs.design.adjoint.initial_sensitivity): the values the same to the bit,
+  the four gradients 5.0e-8 relative from f15470f's, which carried the unrefined QR's error in dq_0/dd (3.5e-7
+  relative from LAPACK's pivoted LU refined once at this design, the refined solve 4.6e-12).
 * The residual's partials ``r_w`` from the element kernels equal the expanded SX residual's Jacobian.
 * The kernels' instruction counts are the same at 10 and at 40 design elements per link.
 """

@@ -209,8 +209,13 @@ class SimulatorBuild:
         Fm = self._force_scale_nd(par[0], par[1:])
         unit = ca.vertcat(ca.DM.ones(n), Fm * ca.DM.ones(m))
         z1 = rf(z0 / unit, ca.vertcat(par, Fm))
-        z1 = z1 - _refined_derivative(self._static_res_jac, z1, par, Fm)
-        nan_if_failed = _static_guard(self._static_res_jac)(z1, par[0], par[1:], Fm)
+        R1, J1 = self._static_res_jac(z1, par[0], par[1:], Fm)
+        # the next Newton increment at the root; J1 without derivative: the increment's derivative is then
+        # J1^{-1} dR1 (its dJ1 term multiplies R1 = 0 at the root, and would differentiate the Jacobian again)
+        J1 = consistent_start.not_differentiated(J1)
+        dz = consistent_start.refined_solve(J1, R1)
+        nan_if_failed = _static_guard(self._static_res_jac.sparsity_out(1))(z1, R1, J1, dz)
+        z1 = z1 - _refined_derivative(dz)
         self.static_solver = ca.Function("static_solver", [z0, par], [z1 * unit + nan_if_failed], ["z0", "p"], ["z"])
 
     @property
@@ -433,34 +438,34 @@ def _scaled_step_kernels(G: ca.Function, jac: ca.Function, n: int, m: int, n_par
     return Gs, jacs
 
 
-def _refined_derivative(res_jac: ca.Function, z, par, F):
-    r"""``dz - nd(dz)`` (MX, zero in value) with ``dz = R_z^{-1} R(z)``, the Newton increment at the rootfinder's
-    root ``z`` (scaled unknowns) by the refined solve (:func:`consistent_start.refined_solve`), ``nd`` its value
-    without derivative. Subtracted from the root, it leaves the value as it is and makes its derivative::
+def _refined_derivative(dz):
+    r"""``dz - nd(dz)`` (MX, zero in value), ``dz = R_z^{-1} R(z)`` the Newton increment at the rootfinder's root
+    ``z`` (scaled unknowns) by the refined solve (:func:`consistent_start.refined_solve`), ``nd`` its value without
+    derivative. Subtracted from the root, it leaves the value as it is and makes its derivative::
 
         d(z - dz) = dz_rf - R_z^{-1} (R_z dz_rf + R_p dp) = -R_z^{-1} R_p dp + (I - R_z^{-1} R_z) dz_rf
+
+    (``R_z`` held constant in ``dz``: its derivative would multiply ``R(z) = 0``)
 
     the implicit function theorem's by the refined solve, whatever the rootfinder's own derivative (its
     unrefined linear solver) left in ``dz_rf``: on the robot (``cond(R_z)`` 1e10) the rootfinder's ``dq_0/dd``
     is 6e-9 relative from the refined one, and it moved by as much between two roots one ulp apart, so the
-    derivatives at the compiled start's root and at the VM's differed by that (tests/test_adjoint.py)."""
-    R, J = res_jac(z, par[0], par[1:], F)
-    dz = consistent_start.refined_solve(J, R)
+    derivatives at the compiled start's root and at the VM's differed by that; now 2.5e-14 (tests/test_adjoint.py)."""
     return dz - consistent_start.not_differentiated(dz)
 
 
-def _static_guard(res_jac: ca.Function) -> ca.Function:
-    """``(z', t0, d, F) -> 0`` if the next Newton increment of the scaled static residual at ``z'``
-    is at most ``STATIC_CHECK_TOL`` (inf-norm) or the residual is at round-off in every row
-    (:func:`static_roundoff_floor`), else NaN (also for NaN). Not differentiated."""
-    z, t0, d, F = (ca.MX.sym(k, *res_jac.size_in(i)) for i, k in enumerate(("z", "t0", "d", "F")))
-    R, J = res_jac(z, t0, d, F)
-    step = ca.norm_inf(ca.solve(J, R))
+def _static_guard(jacobian: ca.Sparsity) -> ca.Function:
+    """``(z', R, J, dz) -> 0`` if the next Newton increment ``dz = J^{-1} R`` of the scaled static residual ``R``
+    at ``z'`` (``J`` its Jacobian) is at most ``STATIC_CHECK_TOL`` (inf-norm) or the residual is at round-off in
+    every row (:func:`static_roundoff_floor`), else NaN (also for NaN). ``jacobian``: J's sparsity. Not
+    differentiated."""
+    nz = jacobian.size1()
+    z, R, dz, J = ca.MX.sym("z", nz), ca.MX.sym("R", nz), ca.MX.sym("dz", nz), ca.MX.sym("J", jacobian)
     finite = ca.norm_1(R) < np.inf            # False for NaN too (mmax might skip a NaN row)
     at_roundoff = ca.logic_and(finite, ca.mmax(ca.fabs(R) - static_roundoff_floor(J, z)) <= 0)
-    ok = ca.logic_or(step <= STATIC_CHECK_TOL, at_roundoff)
-    return ca.Function("static_guard", [z, t0, d, F], [ca.if_else(ok, 0, np.nan)],
-                       ["z", "t0", "d", "F"], ["nan_if_failed"],
+    ok = ca.logic_or(ca.norm_inf(dz) <= STATIC_CHECK_TOL, at_roundoff)
+    return ca.Function("static_guard", [z, R, J, dz], [ca.if_else(ok, 0, np.nan)],
+                       ["z", "R", "J", "dz"], ["nan_if_failed"],
                        {"is_diff_in": [False] * 4, "is_diff_out": [False]})
 
 
