@@ -31,9 +31,20 @@ than a timing: deterministic, a millisecond at build, blind to the machine's loa
 a kept Jacobian goes stale, which is what made the lookahead pay on the four-bar (the same 7.4x).
 
 Start: Eq. (5) with ``a_{n+1}`` from Eq. (4) and ``acc_{n+1}``, ``mu_{n+1}``
-extrapolated quadratically from the last three steps (``genalpha.predictor``,
-the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
-iterations here).
+extrapolated by the polynomial of degree ``p = min(PREDICTOR_DEGREE, n)`` through the last ``p + 1`` steps::
+
+    x_{n+1} ~ sum_{j=0..p} (-1)^j C(p + 1, j + 1) x_{n-j}        (p = 2: 3 x_n - 3 x_{n-1} + x_{n-2})
+
+(``genalpha.predictor``, the Newton stepper's start, takes ``acc_{n+1} = 0`` and ``mu_{n+1} = mu_n``: 1.6x the
+iterations of the quadratic here). The start only: the tests are the same whatever ``p``, the solution the same to
+their accuracy. Against the quadratic (``scripts/bench_spatial.py --only twin --predictor 2,3,4``, the runs
+interleaved, t_end 0.2 s; residuals, Jacobians): the planar robot 1491, 46 -> 1290, 42 (cubic) -> 1205, 22 (quartic),
+its 3-D twin 1810, 7 -> 1623, 7 -> 1398, 8, the spatial robot (n_sub 1) 1194 -> 1122 -> 1062, the robot at 0.5 s
+4101 -> 3611 -> 3240; the slider-crank and the four-bar (SMALL), whose Jacobians are refreshed every few iterations,
+within 5 % either way. Cubic, not quartic: with the quartic and the refresh lookahead the robot's (SMALL) velocities
+and accelerations were 3x further from a run at steptol 1e-15 than with a refresh on every slow contraction
+(3.5e-12 and 1.1e-9 relative against 1.1e-12 and 3.4e-10; the positions 6e-15 either way), beyond the 2x that
+tests/test_fast_stepper.py allows the lookahead; cubic 1.9e-12 / 3.8e-10 against 1.6e-12 / 3.1e-10.
 
 A step is accepted by the increment test of the Newton stepper, with the residual
 evaluated at the accepted iterate (``NEWTON_STEPTOL``, ``STEP_CHECK_TOL`` of
@@ -113,6 +124,9 @@ ROUNDOFF_FACTOR = 4.0
 #: the reordered LU is faster at every size of the shipped problems, from the slider-crank's 18 unknowns (1.6x)
 #: and the planar robot's 24 (1.4x) to the spatial robot's 170 (3.6x) and 298 (7x); below 16, not measured
 REORDER_MIN = 16
+#: the degree of the polynomial through the last steps' ``acc`` and ``mu`` that predicts the next step's
+#: (the start of its iteration; at most ``CASMBS_MAX_DEGREE`` = 8 of the C driver)
+PREDICTOR_DEGREE = 3
 
 DRIVER_NAME = "casmbs_chord_run"
 #: the static equilibrium on the step kernels (:meth:`ChordStepper.static`), in the same library
@@ -122,6 +136,13 @@ STATIC_NAME = "casmbs_chord_static"
 #: damping it keeps beside the stiffness are ``1 / (c omega^2)`` and ``gamma / (beta h_s omega^2)`` of it: they
 #: slow the contraction only (the residual there is the static one exactly), below 1e-6 for omega >= 1 rad/s
 STATIC_BETA_H2 = 1e6
+#: fresh Jacobians after which the compiled static Newton (:meth:`ChordStepper.static`) gives up (status 1) and the
+#: static Newton in the VM decides: a chord Newton that refreshes this often is not contracting to a root near its
+#: start, and may wander to another. On the four-bar (SMALL) with a 200 kg coupler mass, 50 random designs: 48
+#: reached the VM's equilibrium (to 1e-10) in 2-15 Jacobians, one failed as the VM's did (41), and one "converged"
+#: in 32 to an equilibrium 2.3 rad from the reference where the VM's Newton and the careful one fail
+#: (tests/test_static_start_random.py); the shipped problems need 1-4
+STATIC_MAX_JACOBIANS = 12
 #: the consistent accelerations on the step kernels (:meth:`ChordStepper.accelerations`), in the same library
 ACCELERATIONS_NAME = "casmbs_chord_accelerations"
 #: ``h_t`` [s] of the step whose Jacobian is the mass matrix there: its force rows ``beta h_t^2 K + gamma h_t C +
@@ -236,7 +257,7 @@ class ChordStepper:
         #: the refresh rule's lookahead k (negative: none), :data:`REFRESH_LOOKAHEAD` unless given
         self.lookahead = REFRESH_LOOKAHEAD if lookahead is None else float(lookahead)
         self._tol = np.array([steptol, check_tol, REFRESH_RATIO, 1.0, ROUNDOFF_FACTOR * np.finfo(float).eps,
-                              self.lookahead, LOOKAHEAD_MAX_RATIO])
+                              self.lookahead, LOOKAHEAD_MAX_RATIO, PREDICTOR_DEGREE])
         self._static = getattr(lib, STATIC_NAME)
         self._static.argtypes = [i64, i64, i64, dp, ctypes.c_double, ctypes.c_double, dp, dp, dp, i64, ip, ip, ip]
         self._static.restype = ctypes.c_int
@@ -283,6 +304,7 @@ class ChordStepper:
         round-off row by row (``c_eps sum_j |J_ij| |z_j|``), and one more update with the residual in hand, at
         most ``check_tol``; or a residual that passes while the increments no longer contract by half (they are
         noise there: stiff continua in absolute coordinates, whose increments stay above ``steptol``).
+        More than :data:`STATIC_MAX_JACOBIANS` fresh Jacobians: status 1 (the VM's Newton decides).
         ``status`` 0, else the C driver's code (1 not converged, 2 singular, 3 not finite, -1 kernel); ``d`` the
         kernels' design (``(d, kappa)``)."""
         n, m = self.n, self.m
@@ -291,7 +313,7 @@ class ChordStepper:
         z = np.array(z0, dtype=float)
         z[n:] *= c
         d = np.ascontiguousarray(d, float)
-        tol = np.array([steptol, abstol, REFRESH_RATIO, force_scale, c_eps, check_tol])
+        tol = np.array([steptol, abstol, REFRESH_RATIO, force_scale, c_eps, check_tol, STATIC_MAX_JACOBIANS])
         st = np.zeros(2, dtype=np.int64)
         ptr = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_double))  # noqa: E731
         ip = lambda a: a.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong))  # noqa: E731
