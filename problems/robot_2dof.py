@@ -98,7 +98,9 @@ from casmbs.fem.model import Model
 from casmbs.design.stress import LazyStressRatios, member_rows
 from casmbs.design.filters import uniform_arc_filter
 from casmbs.design.params import ParamChecks
-from casmbs.design.problem import Body, DesignProblem, Formulation, MemberFilter, check_time_grid, parse_overrides
+from casmbs.design.problem import (Body, DesignProblem, Formulation, MemberDesignMesh, MemberFilter, check_time_grid,
+                                   parse_overrides)
+from casmbs.design.subelements import subelement_map
 from casmbs.fem.sections import HollowTube, Material, TubeSection, tube_shear_factor
 
 PARAMS = {
@@ -138,6 +140,7 @@ PARAMS = {
     "rigid_reference": "prescribed",  # "nodal": rigid positions from the drive nodes' angles q (see the docstring)
     "filter_radius": 0.0,        # m, design filter along each link (0: none; see the docstring)
     "allowable_shear": None,     # Pa; given (with allowable): the shear stress of every element in stress, eq22_stress
+    "design_per_element": 1,     # design elements per beam element (> 1: a design mesh finer than the beams)
 }
 
 #: fast variant for tests: coarse step, short horizons, one element per design element
@@ -178,7 +181,7 @@ CHECKS = ParamChecks(
     positive=("link_length", "E", "rho", "T", "h", "output_dt", "limit", "d0", "d_min", "d_max", "eq22_t_end",
               "eq23_t_end"),
     nonnegative=("mass_A", "mass_tip"),
-    counts={"n_sub": 1, "design_elements": 1},
+    counts={"n_sub": 1, "design_elements": 1, "design_per_element": 1},
     intervals={"rho_inf": (0.0, 1.0)},
     between={"d0": ("d_min", "d_max")},
 )
@@ -208,7 +211,25 @@ def _validate(p: dict) -> None:
     a = p["allowable_shear"]
     if a is not None and p["allowable"] is None:
         raise InputError(f"option 'allowable_shear': {a!r} Pa needs the option 'allowable' (the stress formulations)")
+    _validate_design_mesh(p)
     check_time_grid(p, ("eq22_t_end", "eq23_t_end"))
+
+
+def _validate_design_mesh(p: dict) -> None:
+    """``design_per_element`` K > 1 subdivides each beam element (so ``n_sub`` must be 1) and needs a filter
+    radius above the beam element's length: below it a beam's section depends on its own K design elements
+    only, through their mean, and the finer mesh adds variables that no response tells apart."""
+    K = p["design_per_element"]
+    if K == 1:
+        return
+    if p["n_sub"] != 1:
+        raise InputError(f"option 'design_per_element': {K} design elements per beam element need n_sub = 1 "
+                         f"(one beam element per design element of the coarse mesh), got n_sub = {p['n_sub']!r}")
+    beam = p["link_length"] / p["design_elements"]
+    if not p["filter_radius"] > beam:
+        raise InputError(f"option 'filter_radius': with design_per_element = {K} it must exceed the beam element "
+                         f"length {beam:g} m (link_length / design_elements; below it a beam element sees its "
+                         f"{K} design elements only through their mean), got {p['filter_radius']!r} m")
 
 
 def rigid_angles(p: dict):
@@ -253,13 +274,13 @@ def build(**overrides) -> DesignProblem:
     """The robot problem; ``overrides`` are PARAMS names. Solves nothing."""
     p = parse_overrides(PARAMS, overrides)
     _validate(p)
-    L, ns, ne = p["link_length"], p["n_sub"], p["design_elements"]
+    L, ns, ne, K = p["link_length"], p["n_sub"], p["design_elements"], p["design_per_element"]
     th1, phi2_0, tip, angles = rigid_angles(p)
 
     material = Material(p["E"], p["nu"], p["rho"])
     model = Model(gravity=(0.0, -p["gravity"]))
-    names_d = [f"d{k + 1}" for k in range(2 * ne)]
-    names_t = [f"t{k + 1}" for k in range(2 * ne)] if p["wall_design"] else []
+    names_d = [f"d{k + 1}" for k in range(2 * ne * K)]
+    names_t = [f"t{k + 1}" for k in range(2 * ne * K)] if p["wall_design"] else []
     for nm in names_d + names_t:
         model.add_design_variable(nm)
     if p["wall_design"]:
@@ -280,7 +301,9 @@ def build(**overrides) -> DesignProblem:
         beams = []
         for i in range(n_el):
             bn = f"L{link + 1}_e{i}"
-            model.add_beam(bn, names[i], names[i + 1], section, design=design_of(ne * link + i // ns))
+            # with K design elements per beam, the beam's section is bound to its first one (the slot that
+            # the design mesh's map fills with the mean of its K filtered values, _filters)
+            model.add_beam(bn, names[i], names[i + 1], section, design=design_of(K * (ne * link + i // ns)))
             beams.append(bn)
         bodies.append(Body(f"link{link + 1}", tuple(names), tuple(beams)))
     base, a1, a2, tipn = "L1_0", f"L1_{n_el}", "L2_0", f"L2_{n_el}"
@@ -346,15 +369,20 @@ def build(**overrides) -> DesignProblem:
 
 def _filters(p: dict, names_d: list, names_t: list) -> tuple:
     """The hat filter of radius ``filter_radius`` along each link, for its diameters and (``wall_design``) its
-    walls apart (:mod:`casmbs.design.filters`); none at radius 0."""
-    if p["filter_radius"] == 0:
+    walls apart (:mod:`casmbs.design.filters`); none at radius 0. With ``design_per_element`` K > 1 the filter
+    on the design mesh and each beam's mean over its K design elements (:mod:`casmbs.design.subelements`)."""
+    ne, K, r = p["design_elements"], p["design_per_element"], p["filter_radius"]
+    if r == 0 and K == 1:
         return ()
-    ne = p["design_elements"]
     out = []
     for names, kind in ((names_d, "diameter"), (names_t, "wall")):
-        for link in range(len(names) // ne):
-            arc = uniform_arc_filter(f"link{link + 1} {kind}", ne, p["link_length"], p["filter_radius"])
-            out.append(MemberFilter(tuple(names[link * ne:(link + 1) * ne]), arc))
+        for link in range(len(names) // (ne * K)):
+            member, own = f"link{link + 1} {kind}", tuple(names[link * ne * K:(link + 1) * ne * K])
+            if K == 1:
+                out.append(MemberFilter(own, uniform_arc_filter(member, ne, p["link_length"], r)))
+            else:
+                C = subelement_map(member, ne, K, p["link_length"], r)
+                out.append(MemberDesignMesh(own, own[::K], C, member))
     return tuple(out)
 
 

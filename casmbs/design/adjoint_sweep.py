@@ -48,7 +48,7 @@ import casadi as ca
 import numpy as np
 
 from .. import codegen
-from ..dynamics.step_kernels import elements_residual, elements_residual_tangent, rest_kernel
+from ..dynamics.step_kernels import elements_residual, elements_residual_tangent, kernel_filter_size, rest_kernel
 from .sensitivity_steps import COMPILE_MIN_STEPS, newmark_coefficients
 
 log = logging.getLogger(__name__)
@@ -67,9 +67,10 @@ def _residual_mx(system):
     kernels' design input (the filtered design ``W d`` where the filter goes outside,
     :func:`casmbs.dynamics.step_kernels.filtered_design`)."""
     s = system
-    n, m, nd = s.n_dof, s.n_con, s.n_design
+    n, m, nd = s.n_dof, s.n_con, kernel_filter_size(s)
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
-    r = rest_kernel(s)[0](q, v, acc, ca.MX.zeros(m), t, d)[0] + elements_residual(s, q, v, acc, d, filtered=True)
+    r = (rest_kernel(s, filtered=True)[0](q, v, acc, ca.MX.zeros(m), t, d)[0]
+         + elements_residual(s, q, v, acc, d, filtered=True))
     return ca.Function("ga_adj_residual", [q, v, acc, t, d], [r])
 
 
@@ -77,12 +78,12 @@ def rho_kernel(sim, rc) -> tuple:
     """(``ga_adj_rho_y(x1, t1, h, d) -> rho_y`` (r, r) sparse (module docstring), the (lower, upper)
     bandwidths of its structural nonzeros). ``d``: the kernels' design input (:func:`_residual_mx`)."""
     L, p, s = sim.layout, sim.params, sim.system
-    n, m, nd = s.n_dof, s.n_con, s.n_design
+    n, m, nd = s.n_dof, s.n_con, kernel_filter_size(s)
     x1, t1, h, d = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h"), ca.MX.sym("d", nd)
     X1 = L.unpack(x1)
     q, v, acc = X1["q"], X1["v"], X1["acc"]
     c = newmark_coefficients(p)(h)
-    rw = rest_kernel(s)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
+    rw = rest_kernel(s, filtered=True)[1](q, v, acc, ca.MX.zeros(m), t1, d)[0]
     A = rw[:, :n] + c[0, 0] * rw[:, n:2 * n] + c[1, 0] * rw[:, 2 * n:3 * n]
     A = elements_residual_tangent(s, q, v, acc, d, c[0, 0], c[1, 0], filtered=True)[1] + A
     N = rc.N_sparse
@@ -96,7 +97,7 @@ def vjp_kernel(sim, rc, n_seeds: int) -> ca.Function:
     kernels' design input (:func:`_residual_mx`: with the filter outside ``P_d`` is in ``p = W d``, and the
     callers apply ``W^T``, :func:`casmbs.dynamics.step_kernels.filter_transpose`)."""
     L, p, s = sim.layout, sim.params, sim.system
-    n, nd, r = s.n_dof, s.n_design, rc.n_red
+    n, nd, r = s.n_dof, kernel_filter_size(s), rc.n_red
     res = _residual_mx(s)
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
     nu = ca.MX.sym("nu", n, n_seeds)
@@ -435,7 +436,7 @@ def direct_sweep(sim, rc, n_seeds: int, build: bool | None = None, n_steps: int 
     if lib is None:
         return None
     n_steps = len(sim.t) - 1 if n_steps is None else int(n_steps)
-    return DirectSweep(lib, (sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, n_steps))
+    return DirectSweep(lib, (sim.layout.size, rc.n_red, kernel_filter_size(sim.system), n_seeds, n_steps))
 
 
 def sweep_function(sim, rc, n_seeds: int, profile: bool = False, build: bool | None = None,
@@ -460,7 +461,7 @@ def _sweep_library(sim, rc, n_seeds: int, profile: bool, build: bool | None, n_s
     n_steps = len(sim.t) - 1 if n_steps is None else int(n_steps)
     rho, band = rho_kernel(sim, rc)
     kernels = [rho, vjp_kernel(sim, rc, vjp_seeds(n_seeds)), coefficient_kernel(sim.params)]
-    src = sweep_source(sim.layout.size, rc.n_red, sim.system.n_design, n_seeds, n_steps, band, profile)
+    src = sweep_source(sim.layout.size, rc.n_red, kernel_filter_size(sim.system), n_seeds, n_steps, band, profile)
     res = codegen.compile_functions(kernels, extra_source=src, build=build)
     log.info("adjoint sweep: %s (%.1f s)", "compiled" if res.compiled else res.message, res.time_s)
     return res.library if res.compiled else None

@@ -72,6 +72,26 @@ class MemberFilter:
 
 
 @dataclass(frozen=True)
+class MemberDesignMesh:
+    """A design mesh finer than the member's beams (:mod:`casmbs.design.subelements`): the design variables
+    ``variables`` (names, the member's design elements from its root) and, per beam element, the variable its
+    section is bound to (``slots``, one per row of ``matrix``); the sections see ``matrix @ x`` at the slots
+    (``matrix`` (len(slots), len(variables)), ``scipy.sparse``: the mean over each beam's design elements of
+    the filtered values), the other variables only through it."""
+
+    variables: tuple
+    slots: tuple
+    matrix: object
+    name: str = ""
+
+    def blocks(self, index: dict) -> tuple:
+        """(rows, cols, values) of this map in the problem's design vector (``index``: name -> position)."""
+        B = self.matrix.tocoo()
+        rows, cols = np.array([index[v] for v in self.slots]), np.array([index[v] for v in self.variables])
+        return rows[B.row], cols[B.col], B.data
+
+
+@dataclass(frozen=True)
 class Body:
     """A flexible body for the EQSL method: its ordered nodes, the first is the root."""
 
@@ -116,7 +136,7 @@ class DesignProblem:
     free_drive_hint: str = ""
     #: design filters (:class:`MemberFilter`): the sections see ``W d`` (:meth:`filter_matrix`), so that
     #: every method and every gradient (the chain rule through ``W``) works on the filtered design
-    filters: tuple = ()
+    filters: tuple = ()     # MemberFilter or MemberDesignMesh objects
     #: the rigid reference, optional: ``rigid_reference(t_grid) -> RigidMotion`` (a ``RigidMotion3D`` for a
     #: spatial model) on the model's own nodes, for a mechanism whose own joints have no rigid motion (the
     #: tilted spatial four-bar's RSUR twin); None: ``solve_rigid(model, t_grid)``. :meth:`rigid_motion` uses it
@@ -152,35 +172,56 @@ class DesignProblem:
         self.model.check_bounds(self.lower, self.upper)
 
     def filter_matrix(self):
-        """``W`` (n_design, n_design, ``scipy.sparse.csr_matrix``) of :attr:`filters`: each filter's block
-        at its variables, the identity elsewhere; None without filters (or with radius 0 only).
-        A variable named by no filter or by two, or a size mismatch, is an InputError."""
+        """``W`` (n_design, n_design, ``scipy.sparse.csr_matrix``) of :attr:`filters`: each :class:`MemberFilter`'s
+        block at its variables; a :class:`MemberDesignMesh`'s rows at its slots (the other variables of its mesh
+        keep identity rows: no beam sees them but through the slots); the identity elsewhere; None without
+        filters (or with radius-0 :class:`MemberFilter` objects only). A variable named by no filter or by two,
+        or a size mismatch, is an InputError."""
         if not self.filters:
             return None
         index = {n: i for i, n in enumerate(self.design_names)}
         n = len(index)
-        seen, rows, cols, vals = set(), [], [], []
+        seen, rows, cols, vals, identity = set(), [], [], [], True
         for f in self.filters:
-            if not isinstance(f, MemberFilter):
-                raise InputError(f"problem {self.name!r}: filters must be MemberFilter objects, got {f!r}")
-            if len(f.variables) != f.arc.size:
-                raise InputError(f"filter of member {f.arc.name!r}: {len(f.variables)} design variables for "
-                                 f"{f.arc.size} filter elements")
-            for v in f.variables:
-                if v not in index:
-                    raise InputError(f"filter of member {f.arc.name!r}: unknown design variable {v!r}")
-                if v in seen:
-                    raise InputError(f"filter of member {f.arc.name!r}: design variable {v!r} is in two filters")
-                seen.add(v)
-            idx = np.array([index[v] for v in f.variables])
-            B = f.arc.matrix().tocoo()
-            rows.append(idx[B.row]), cols.append(idx[B.col]), vals.append(B.data)
-        if all(f.arc.radius == 0 for f in self.filters):
+            if not isinstance(f, (MemberFilter, MemberDesignMesh)):
+                raise InputError(f"problem {self.name!r}: filters must be MemberFilter or MemberDesignMesh objects, "
+                                 f"got {f!r}")
+            name = f.arc.name if isinstance(f, MemberFilter) else f.name
+            self._check_filter_variables(f, name, index, seen)
+            if isinstance(f, MemberFilter):
+                idx = np.array([index[v] for v in f.variables])
+                B = f.arc.matrix().tocoo()
+                rows.append(idx[B.row]), cols.append(idx[B.col]), vals.append(B.data)
+                identity = identity and f.arc.radius == 0
+            else:
+                r, c, v = f.blocks(index)
+                rows.append(r), cols.append(c), vals.append(v)
+                identity = False
+        if identity:
             return None
-        free = np.array(sorted(set(range(n)) - {index[v] for v in seen}), dtype=int)
+        kept = set(int(i) for r in rows for i in r)
+        free = np.array(sorted(set(range(n)) - kept), dtype=int)
         rows.append(free), cols.append(free), vals.append(np.ones(free.size))
         import scipy.sparse as sp              # lazy: scipy's import is a third of the CLI's start-up
         return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+    def _check_filter_variables(self, f, name: str, index: dict, seen: set) -> None:
+        if isinstance(f, MemberFilter) and len(f.variables) != f.arc.size:
+            raise InputError(f"filter of member {name!r}: {len(f.variables)} design variables for "
+                             f"{f.arc.size} filter elements")
+        if isinstance(f, MemberDesignMesh):
+            if f.matrix.shape != (len(f.slots), len(f.variables)):
+                raise InputError(f"design mesh of member {name!r}: a map of shape {f.matrix.shape} for "
+                                 f"{len(f.slots)} slots and {len(f.variables)} design variables")
+            stray = [v for v in f.slots if v not in f.variables]
+            if stray:
+                raise InputError(f"design mesh of member {name!r}: slot {stray[0]!r} is not one of its variables")
+        for v in f.variables:
+            if v not in index:
+                raise InputError(f"filter of member {name!r}: unknown design variable {v!r}")
+            if v in seen:
+                raise InputError(f"filter of member {name!r}: design variable {v!r} is in two filters")
+            seen.add(v)
 
     def physical_design(self, design) -> np.ndarray:
         """The values the sections see (SI, declared order): ``W d`` with the :attr:`filters`, else ``d``."""

@@ -2,6 +2,12 @@
 outside the kernels"): where the kernels take the filtered design ``p = W d``, ``W`` is applied here before
 (:func:`filtered_design`) and its transpose to the design gradients after (:func:`filter_transpose`), so that
 the generated C does not depend on the filter.
+
+A design mesh finer than the beams (:mod:`casmbs.design.subelements`: several design variables per beam, the
+beam's section bound to one of them, its *slot*, whose row of ``W`` averages the others): the kernels take
+the slots' values only, ``p = W[slots] d`` (rectangular, :func:`kernel_slots`), so that they are the ones of
+the beams' own mesh whatever the number of design variables; the rest of the system must then see no design
+variable. With every variable a slot (one variable per beam or per group of beams) nothing changes.
 """
 from __future__ import annotations
 
@@ -24,6 +30,7 @@ def outside_filter(system):
                               and not system.n_kernel_param and not assembled_continua(system)
                               and system.residual_rest is not None and system.model.beams):
         W = None
+    slots = None
     if W is not None:
         W = W.tocsr()
         unfiltered = np.array([W.indptr[i + 1] - W.indptr[i] == 1 and W.indices[W.indptr[i]] == i
@@ -31,8 +38,44 @@ def outside_filter(system):
         used = np.unique(np.asarray(system.residual_rest.sparsity_jac(4, 0).get_col(), dtype=int))
         if not np.all(unfiltered[used]):
             W = None
-    system._outside_filter = W
+        else:
+            slots = _section_slots(system.model)
+            if slots.size < W.shape[0] and used.size == 0:
+                W = W[slots]
+            else:
+                slots = None
+    system._outside_filter, system._kernel_slots = W, slots
     return W
+
+
+def _section_slots(model) -> np.ndarray:
+    """The positions (sorted) of the design variables that some beam's section is bound to."""
+    index = {name: i for i, name in enumerate(model.design_names)}
+    bound = {v for b in model.beams for v in model.beam_parameters(b).values() if isinstance(v, str)}
+    return np.array(sorted(index[v] for v in bound), dtype=int)
+
+
+def kernel_slots(system):
+    """The positions of the design variables whose values the kernels take (:func:`outside_filter`'s rows),
+    where they are not all of them (a design mesh finer than the beams, module docstring); else None."""
+    outside_filter(system)
+    return system._kernel_slots
+
+
+def kernel_filter_size(system) -> int:
+    """Length of the kernels' design input where the filter goes outside: ``W``'s rows (the slots with a
+    finer design mesh), else ``n_design``."""
+    W = outside_filter(system)
+    return system.n_design if W is None else W.shape[0]
+
+
+def rest_design(system, p):
+    """The design argument of ``System.residual_rest`` from the kernels' design input ``p``: ``p`` itself,
+    or, where the kernels take the slots only (:func:`kernel_slots`; the rest then sees no design), zeros of
+    the design's length (SX or MX like ``p``)."""
+    if kernel_slots(system) is None:
+        return p
+    return type(p).zeros(system.n_design)
 
 
 def _filter_dm(system) -> ca.DM:
@@ -50,17 +93,19 @@ def filtered_design(system, d):
     if outside_filter(system) is None:
         return d
     if isinstance(d, np.ndarray):
-        return np.asarray(outside_filter(system) @ d).reshape(d.shape)
+        W = outside_filter(system)
+        return np.asarray(W @ d).reshape((W.shape[0],) + d.shape[1:])
     return ca.mtimes(_filter_dm(system), d)
 
 
 def filter_transpose(system, g):
-    """``W^T g`` (the chain rule of :func:`filtered_design`) of a derivative ``g`` (n_design, k) in ``p``,
+    """``W^T g`` (the chain rule of :func:`filtered_design`) of a derivative ``g`` (W's rows, k) in ``p``,
     else ``g`` (numbers, DM or MX)."""
     if outside_filter(system) is None:
         return g
     if isinstance(g, np.ndarray):
-        return np.asarray(outside_filter(system).T @ g).reshape(g.shape)
+        W = outside_filter(system)
+        return np.asarray(W.T @ g).reshape((W.shape[1],) + g.shape[1:])
     return ca.mtimes(_filter_dm(system).T, g)
 
 

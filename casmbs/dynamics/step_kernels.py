@@ -68,7 +68,8 @@ from . import genalpha
 from ..fem import beam2d
 from .continuum_kernels import ContinuumAssembly, assembled_continua, continuum_kernels
 from .element_scatter import block_scatter
-from .kernel_filter import filter_map, filter_transpose, filtered_design, outside_filter  # noqa: F401
+from .kernel_filter import (filter_map, filter_transpose, filtered_design, kernel_filter_size,  # noqa: F401
+                            kernel_slots, outside_filter, rest_design)
 
 #: the element kinds by ``ElementGroup.element``: each module's ``functions()["forces"]`` (or its
 #: ``"residual"``, the sum ``f_ine + f_int - f_ext`` in one graph) is the element kernel; a spatial kind's
@@ -200,29 +201,32 @@ def element_kernels(element: str = "beam2d") -> dict:
 def kernel_design_size(system, parametric: bool) -> int:
     """Length of the kernels' design input: ``n_design``, plus the FFR bodies' ``n_kernel_param`` when
     ``parametric`` (the input is then ``(d, kappa)``, kappa their reduced invariants,
-    :attr:`casmbs.fem.system.System.kernel_params`)."""
-    return system.n_design + (system.n_kernel_param if parametric else 0)
+    :attr:`casmbs.fem.system.System.kernel_params`); with a design filter outside the kernels, the length of
+    its image (:func:`kernel_filter_size`: fewer than ``n_design`` with a design mesh finer than the beams)."""
+    return kernel_filter_size(system) + system.n_kernel_param if parametric else system.n_design
 
 
-def _rest_symbols(system, parametric: bool) -> tuple:
+def _rest_symbols(system, parametric: bool, filtered: bool = False) -> tuple:
     """``(q1, v1, acc1, mu1, t1, d, r_rest)``: the symbols of :func:`rest_kernel` and
     :func:`rest_tangent_kernel` and everything-but-the-beams' residual in them."""
-    n, m, nd = system.n_dof, system.n_con, kernel_design_size(system, parametric)
+    n, m = system.n_dof, system.n_con
+    nd = kernel_filter_size(system) if filtered and not parametric else kernel_design_size(system, parametric)
     q, v, acc = ca.SX.sym("q1", n), ca.SX.sym("v1", n), ca.SX.sym("acc1", n)
     mu, t, d = ca.SX.sym("mu1", m), ca.SX.sym("t1"), ca.SX.sym("d", nd)
     if parametric and system.n_kernel_param:
         r = system.residual_rest_k(q, v, acc, t, d[:system.n_design], d[system.n_design:])
     else:
-        r = system.residual_rest(q, v, acc, t, d)
+        r = system.residual_rest(q, v, acc, t, d if nd == system.n_design else rest_design(system, d))
     return q, v, acc, mu, t, d, r
 
 
-def rest_kernel(system, parametric: bool = False) -> tuple:
+def rest_kernel(system, parametric: bool = False, filtered: bool = False) -> tuple:
     """Everything but the beams, SX, in ``w = (q1, v1, acc1, t1, d)`` and ``mu1``, two functions:
     ``-> (r_rest, Phi_q^T mu1, Phi)`` and ``-> (dr_rest/dw, d(Phi_q^T mu1)/d(q1, mu1, t1), dPhi/d(q1, t1))``.
     ``parametric``: ``d = (design, kappa)`` with the FFR bodies' invariants ``kappa`` an input (one graph for
-    every basis, and the invariants computed once per simulation, not at each evaluation)."""
-    q, v, acc, mu, t, d, r = _rest_symbols(system, parametric)
+    every basis, and the invariants computed once per simulation, not at each evaluation). ``filtered``: ``d``
+    is the kernels' design input (:func:`filtered_design`), without FFR invariants."""
+    q, v, acc, mu, t, d, r = _rest_symbols(system, parametric, filtered)
     Jq = system.phi_q(q, t)
     c = Jq.T @ mu
     phi = system.phi(q, t)
@@ -288,7 +292,9 @@ def kernel_groups(system) -> tuple:
     if cached is None:
         from ..fem.assembly import mapped_element_props
         (beams,) = system.element_groups()
-        cached = (dataclasses.replace(beams, props=mapped_element_props(system.model)),)
+        slots = kernel_slots(system)
+        names = None if slots is None else [system.model.design_names[i] for i in slots]
+        cached = (dataclasses.replace(beams, props=mapped_element_props(system.model, names)),)
         system._kernel_groups = cached
     return cached
 
@@ -367,7 +373,8 @@ def residual_partials(system, parametric: bool = False) -> ca.Function:
     if cached is not None:
         return cached
     s = system
-    n, m, nd, nd0 = s.n_dof, s.n_con, kernel_design_size(s, parametric), s.n_design
+    n, m, nd = s.n_dof, s.n_con, kernel_design_size(s, parametric)
+    nd0 = nd - (s.n_kernel_param if parametric else 0)      # the design's (or its filtered image's) part
     q, v, acc, t, d = ca.MX.sym("q", n), ca.MX.sym("v", n), ca.MX.sym("acc", n), ca.MX.sym("t"), ca.MX.sym("d", nd)
     rest_r, rest_jac = rest_kernel(s, parametric)
     mu = ca.MX.zeros(m)
@@ -424,7 +431,8 @@ def step_kernels(system, p) -> list:
     filter applied outside (:func:`outside_filter`) ``d`` is the filtered design ``p = W d``.
     """
     s = system
-    n, m, nd, nd0 = s.n_dof, s.n_con, kernel_design_size(s, True), s.n_design
+    n, m, nd = s.n_dof, s.n_con, kernel_design_size(s, True)
+    nd0 = nd - s.n_kernel_param
     z, par = ca.MX.sym("z", n + m), ca.MX.sym("par", 4 * n + 2 + nd)
     q0, v0, acc0, a0, t1, h, d = ca.vertsplit(par, [0, n, 2 * n, 3 * n, 4 * n, 4 * n + 1, 4 * n + 2, 4 * n + 2 + nd])
     q1, mu1 = z[:n], z[n:]

@@ -81,13 +81,22 @@ def _props_expr(model: Model, d: ca.SX, sections=None) -> ca.SX:
     return ca.horzcat(*cols) if cols else ca.SX(6, 0)
 
 
-def mapped_element_props(model: Model) -> ca.Function:
+def mapped_element_props(model: Model, slots=None) -> ca.Function:
     """``element_props_mapped(p) -> (6, n_beams)``: ``element_props`` of the values the sections see,
     ``p = W d`` with ``W`` the model's ``design_map`` (a design filter), so that ``element_props(d) =
     element_props_mapped(W d)``; without a design map the two are the same function. SX, built per call
-    (the step kernels take it when they apply the filter outside, :mod:`casmbs.dynamics.step_kernels`)."""
-    p = ca.SX.sym("p", len(model.design_names))
-    props = _props_expr(model, p, _section_values(model, p, mapped=False))
+    (the step kernels take it when they apply the filter outside, :mod:`casmbs.dynamics.step_kernels`).
+    ``slots`` (design-variable names, every one a beam's section is bound to): ``p`` holds their values
+    only, in this order (``W``'s rows at them; a design mesh finer than the beams)."""
+    if slots is None:
+        p = ca.SX.sym("p", len(model.design_names))
+        sections = _section_values(model, p, mapped=False)
+    else:
+        p = ca.SX.sym("p", len(slots))
+        at = {name: p[k] for k, name in enumerate(slots)}
+        sections = [b.section.evaluate({k: at[v] if isinstance(v, str) else v
+                                        for k, v in model.beam_parameters(b).items()}) for b in model.beams]
+    props = _props_expr(model, p, sections)
     return ca.Function("element_props_mapped", [p], [props], ["p"], ["props"])
 
 

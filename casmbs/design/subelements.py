@@ -1,0 +1,97 @@
+r"""A design mesh finer than the analysis mesh: ``K`` design elements on every beam element (no mechanics).
+
+A member of length ``L`` (m) carries ``n`` beam elements (the analysis mesh, length ``l = L / n``) and
+``n K`` design elements of length ``l / K`` (the design mesh), design element ``i`` with its centre at
+``s_i = (i + 1/2) l / K`` from the root; element ``e``'s design elements are ``i = K e, ..., K e + K - 1``.
+The design field ``x`` (a diameter or a wall, m) is piecewise constant on the design mesh and filtered
+there by the hat filter of radius ``r`` (:mod:`casmbs.design.filters`, ``x_phys = W x``, Bruns and
+Tortorelli 2001). Beam element ``e`` takes the section of the means of its design elements' filtered
+values (a linear map, ``C = S W``)::
+
+    p_e = (1/K) sum_{i in e} (W x)_i = sum_j C_ej x_j,      C_ej = (1/K) sum_{i in e} W_ij
+
+for each of the diameter and the wall apart, so that the beam's tube is ``(d_e, t_e) = (p_e^d, p_e^t)``
+and its properties are the tube's (``A = pi t (d - t)``, ``I = pi/64 (d^4 - (d - 2t)^4)``).
+
+Why the mean of the design values and not the mean of A and I. ``C`` is constant, so the beams see a
+linear image of the design: the kernels keep taking one diameter and one wall per beam (the analysis
+mesh's, :mod:`casmbs.dynamics.kernel_filter`), the chain rule is ``dF/dx = C^T dF/dp`` and no compiled
+kernel changes with ``K``. Averaging A and I instead (the element mass exactly the sum of the design
+elements' ``rho A_i l / K``; the bending stiffness as the harmonic mean of ``I_i``, exact for a constant
+moment, the design elements being springs in series) makes ``p`` a nonlinear function of ``x`` whose
+Jacobian changes with the design, and it would need an equivalent tube per beam (one ``(A, I)`` pair
+carries both the stiffness and the inertia). The price of the linear mean is second order in the spread
+of the filtered values within one beam element: with ``A`` quadratic in ``(d, t)``::
+
+    (1/K) sum_{i in e} A_i - A(d_e, t_e) = pi (cov_e(t, d) - var_e(t))
+
+(covariance and variance over the element's design elements), and the filter bounds that spread: ``W x``
+changes by at most ``(max x - min x) l / r`` over one beam element. :func:`subelement_mass_gap` measures
+the relative difference of the element-wise mass to the sum over the design elements at a design.
+
+``C`` is built without ``W`` (at ``K = 10``, ``r = 0.05 m`` on the robot's 0.6 m link at 500 beams, ``W``
+holds about 1,700 nonzeros a row, 8.3 M a member, ``C`` a tenth of that): :func:`subelement_map` sums,
+for each of the ``K`` positions in an element, the hat rows of those design elements, in
+O(n K x the design elements per radius) time and memory. ``K = 1`` is ``W`` itself.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from ..errors import InputError
+
+
+def _check(name: str, n: int, K: int, length: float, radius: float) -> None:
+    where = f"design mesh of member {name!r}"
+    for key, val in (("beam elements", n), ("design elements per beam element", K)):
+        if isinstance(val, bool) or not (isinstance(val, (int, np.integer)) and val >= 1):
+            raise InputError(f"{where}: {key} must be an integer >= 1, got {val!r}")
+    if not (isinstance(length, (int, float)) and np.isfinite(length) and length > 0):
+        raise InputError(f"{where}: member length must be > 0 m, got {length!r}")
+    if isinstance(radius, bool) or not (isinstance(radius, (int, float)) and np.isfinite(radius)
+                                        and 0 <= radius <= length):
+        raise InputError(f"{where}: filter radius must lie in [0, {length:g}] m (the member length), got {radius!r}")
+
+
+def _hat_rows(s_rows: np.ndarray, s: np.ndarray, h: float, r: float):
+    """The rows of the hat filter ``W`` (:mod:`casmbs.design.filters`) at the design elements whose centres
+    are ``s_rows``, over the design elements of centres ``s`` (equal lengths ``h``): (rows, cols, weights)."""
+    lo, hi = np.searchsorted(s, s_rows - r, side="right"), np.searchsorted(s, s_rows + r, side="left")
+    counts = hi - lo
+    rows = np.repeat(np.arange(s_rows.size), counts)
+    starts = np.repeat(lo - np.concatenate([[0], np.cumsum(counts)[:-1]]), counts)
+    cols = starts + np.arange(rows.size)
+    gap = r - np.abs(s_rows[rows] - s[cols])
+    # as in ArcFilter.matrix: an element at the radius (to round-off) has weight 0
+    w = np.where(gap > 1e-12 * r, gap, 0.0) * h
+    sums = np.bincount(rows, weights=w, minlength=s_rows.size)
+    return rows, cols, w / sums[rows]
+
+
+def subelement_map(name: str, n: int, K: int, length: float, radius: float):
+    """``C`` (n, n K), ``scipy.sparse.csr_matrix``: beam element ``e``'s section value from the member's ``n K``
+    design values (module docstring: ``C = S W``, ``W`` the hat filter of ``radius`` (m) on the design mesh,
+    ``S`` the mean over each beam element's ``K`` design elements). Rows sum to 1 and are >= 0, so a design
+    in its box gives sections in the same box. ``name`` (the member's) words the errors."""
+    import scipy.sparse as sp          # lazy: scipy's import is a third of the CLI's start-up
+    _check(name, n, K, length, radius)
+    h = float(length) / (n * K)
+    s = (np.arange(n * K) + 0.5) * h
+    if radius <= h:                    # the filter is the identity at or below the spacing (filters.py)
+        rows = np.repeat(np.arange(n), K)
+        return sp.csr_matrix((np.full(n * K, 1.0 / K), (rows, np.arange(n * K))), shape=(n, n * K))
+    C = sp.csr_matrix((n, n * K))
+    for k in range(K):
+        rows, cols, w = _hat_rows(s[k::K], s, h, float(radius))
+        C = C + sp.csr_matrix((w / K, (rows, cols)), shape=(n, n * K))
+    return sp.csr_matrix(C)
+
+
+def subelement_mass_gap(d, t, n: int, K: int) -> float:
+    """Relative difference ``(sum_e A(d_e, t_e) - sum_i A_i / K) / (sum_i A_i / K)`` of the element-wise tube
+    area (the mass the beams carry, equal lengths) and the design elements' own, ``A = pi t (d - t)``, at the
+    filtered design values ``d``, ``t`` (m, ``n K`` each, one member, from the root)."""
+    d, t = np.asarray(d, dtype=float).reshape(n, K), np.asarray(t, dtype=float).reshape(n, K)
+    fine = np.pi * t * (d - t)
+    de, te = d.mean(axis=1), t.mean(axis=1)
+    return float((np.sum(np.pi * te * (de - te)) - fine.mean(axis=1).sum()) / fine.mean(axis=1).sum())
