@@ -100,9 +100,10 @@ def measure(n: int, args) -> dict:
     kw = dict(mod.SMALL) if args.small else {}
     t0 = time.process_time()
     pb = mod.build(**kw, design_elements=n, wall_design=True, allowable=args.allowable,
-                   filter_radius=args.filter_radius)
+                   filter_radius=args.filter_radius, design_per_element=args.design_per_element)
+    W = pb.model.design_map
     emit("build", s=time.process_time() - t0, n_design=len(pb.design0), beams=len(pb.model.beams),
-         n_dof=pb.model.n_dof)
+         n_dof=pb.model.n_dof, filter_nnz=0 if W is None else int(W.nnz))
     t0 = time.process_time()
     system = assemble(pb.model)
     emit("assemble", s=time.process_time() - t0)
@@ -199,7 +200,8 @@ def run_size(n: int, args) -> dict:
     """The stages of one size from a child process (``--one N``), those it reached before the timeout."""
     cmd = [sys.executable, __file__, "--one", str(n), "--compile", args.compile, "--allowable", str(args.allowable),
            "--filter-radius", str(args.filter_radius), "--formulation", args.formulation,
-           "--aggregate-over", args.aggregate_over, "--checkpoint", args.checkpoint] + (["--small"] if args.small else [])
+           "--aggregate-over", args.aggregate_over, "--checkpoint", args.checkpoint,
+           "--design-per-element", str(args.design_per_element)] + (["--small"] if args.small else [])
     cmd += ["--sources"] if args.sources else []
     cmd += (["--memory-mb", str(args.memory_mb)] if args.memory_mb is not None else []) + \
         (["--snapshots", str(args.snapshots)] if args.snapshots is not None else [])
@@ -231,6 +233,8 @@ def main() -> int:
     ap.add_argument("--compile", default="auto", choices=("auto", "on", "off"))
     ap.add_argument("--allowable", type=float, default=25e6, help="Pa")
     ap.add_argument("--filter-radius", type=float, default=0.0, help="m")
+    ap.add_argument("--design-per-element", type=int, default=1,
+                    help="design elements per beam element (problems/robot_2dof.py design_per_element)")
     ap.add_argument("--formulation", default="eq22_stress")
     ap.add_argument("--aggregate-over", default="member")
     ap.add_argument("--small", action="store_true")
@@ -257,7 +261,8 @@ def main() -> int:
             print(f"{n:6d} {b.get('n_design', 0):5d} {cells}")
         return 0
     print(f"robot {args.formulation}{' SMALL' if args.small else ''}, wall_design, KS(50) per "
-          f"{args.aggregate_over}, filter radius {args.filter_radius:g} m, compile {args.compile}: CPU s "
+          f"{args.aggregate_over}, filter radius {args.filter_radius:g} m, {args.design_per_element} design elements "
+          f"per beam, compile {args.compile}: CPU s "
           f"(peak RSS MB)")
     print(f"{'N/link':>6} {'n_d':>5} {'beams':>5} {'dofs':>5} | {'assemble':>12} {'simulator':>14} {'C MB':>6} "
           f"{'compiled':>8} | {'sim':>12} | {'grad build':>12} {'sweep/sim':>9} {'grad+sim':>8}")

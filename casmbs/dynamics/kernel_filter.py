@@ -59,7 +59,7 @@ def kernel_slots(system):
     """The positions of the design variables whose values the kernels take (:func:`outside_filter`'s rows),
     where they are not all of them (a design mesh finer than the beams, module docstring); else None."""
     outside_filter(system)
-    return system._kernel_slots
+    return getattr(system, "_kernel_slots", None)     # None also where a caller set _outside_filter itself
 
 
 def kernel_filter_size(system) -> int:
