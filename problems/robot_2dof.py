@@ -59,6 +59,16 @@ Options (PARAMS, SI units unless the name says otherwise; the readings of docs/c
   (2 per link), 1.08592 kg (10, the filter is the identity there), 1.08279 kg (25: -0.288 %); SMALL
   (``--small``, ``--sizes 2,10,25,50``): 1.14896, 1.05258, 1.04958 (-0.284 %), 1.04910 kg (50 per link:
   -0.046 %), every optimum re-simulated at 1.0000 mm.
+* ``design_per_element`` (K, an integer >= 1, default 1): design elements per beam element, a design mesh
+  finer than the analysis mesh (:mod:`casmbs.design.subelements`): each link carries ``design_elements``
+  beam elements and ``K design_elements`` design elements (``d1..d(2 K design_elements)``, and the walls
+  with ``wall_design``), each piecewise constant on its own K-th of a beam; the filter of ``filter_radius``
+  acts on the design mesh, and each beam's tube is the one of the means of its K filtered diameters and
+  walls (a linear map: the beams' kernels are those of the coarse mesh, the mass the element-wise one,
+  equal to the design elements' own to second order in their spread within a beam). K > 1 needs
+  ``n_sub = 1`` and a ``filter_radius`` above the beam length ``link_length / design_elements``.
+  ``--set design_elements=500 --set wall_design=true --set design_per_element=10 --set
+  filter_radius=0.01``: 20,000 design variables on 1000 beams.
 * ``wall_design``: False (default, the paper's): wall thickness ``wall_ratio * d``
   (:class:`~casmbs.fem.sections.TubeSection`); True: the wall thickness of each design element is
   a second design variable ``t1..tN`` (declared after ``d1..dN``; :class:`~casmbs.fem.sections.HollowTube`,
