@@ -138,6 +138,12 @@ def test_a_design_constant_on_each_beam_gives_the_coarse_problem(robot, fine):
         float(assemble(plain.model).structural_mass(dc)), rel=1e-14)
 
 
+def test_physical_design_is_what_each_beam_sees(fine):
+    d = fine.design0 * np.linspace(0.8, 1.2, fine.design0.size)
+    C = fine.model.design_map[::3]                      # the slots' rows: every third variable here
+    np.testing.assert_allclose(fine.physical_design(d), np.repeat(C @ d, 3), rtol=1e-15)
+
+
 def test_gradients_of_three_design_elements_per_beam(fine):
     got, ev, d, _ = _gradients(fine, False)
     want, _, _, _ = _gradients(fine, True)

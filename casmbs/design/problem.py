@@ -224,10 +224,21 @@ class DesignProblem:
             seen.add(v)
 
     def physical_design(self, design) -> np.ndarray:
-        """The values the sections see (SI, declared order): ``W d`` with the :attr:`filters`, else ``d``."""
+        """The values the sections see (SI, declared order): ``W d`` with the :attr:`filters`, else ``d``; with a
+        :class:`MemberDesignMesh` each of its variables takes its beam's value (the variables in order, the
+        same number per slot)."""
         d = np.asarray(design, dtype=float)
         W = self.model.design_map
-        return d.copy() if W is None else np.asarray(W @ d).ravel()
+        if W is None:
+            return d.copy()
+        p = np.asarray(W @ d).ravel()
+        index = {n: i for i, n in enumerate(self.design_names)}
+        for f in self.filters:
+            if isinstance(f, MemberDesignMesh):
+                K = len(f.variables) // len(f.slots)
+                rows = np.array([index[v] for v in f.slots])
+                p[[index[v] for v in f.variables]] = np.repeat(p[rows], K)
+        return p
 
     @property
     def design_names(self) -> list:
