@@ -48,11 +48,20 @@ class ScaledModel:
         self.m_ref = abs(float(self.ev.sim.system.objective(self.d_ref))) or 1.0
         self.f_expr = ca.Function("f_scaled", [x], [fx / self.m_ref])
         self.grad_f = ca.Function("grad_f_scaled", [x], [ca.gradient(fx, x) / self.m_ref])
-        self.hess_f = ca.Function("hess_f_scaled", [x], [ca.hessian(fx, x)[0] / self.m_ref])
+        self._x, self._fx, self._hess_f = x, fx, None
         self._cache: dict = {}
         self.error: Exception | None = None
         self.failed_design, self.failures = None, 0
         self.fd_simulations = 0
+
+    @property
+    def hess_f(self) -> ca.Function:
+        """The scaled objective's Hessian (the filter SQP's start matrix), built on first use: its sparsity
+        coloring took minutes at 20,000 variables whose sections mix 175 of them (a design mesh finer than
+        the beams, :mod:`casmbs.design.subelements`), and MMA never asks for it."""
+        if self._hess_f is None:
+            self._hess_f = ca.Function("hess_f_scaled", [self._x], [ca.hessian(self._fx, self._x)[0] / self.m_ref])
+        return self._hess_f
 
     def mass(self, d) -> float:
         return float(self.ev.sim.system.structural_mass(d))
