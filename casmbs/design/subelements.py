@@ -30,7 +30,7 @@ changes by at most ``(max x - min x) l / r`` over one beam element. :func:`subel
 the relative difference of the element-wise mass to the sum over the design elements at a design.
 
 ``C`` is built without ``W`` (at ``K = 10``, ``r = 0.05 m`` on the robot's 0.6 m link at 500 beams, ``W``
-holds about 1,700 nonzeros a row, 8.3 M a member, ``C`` a tenth of that): :func:`subelement_map` sums,
+would hold about 833 nonzeros a row, 4.2 M a member; ``C`` holds 403 k): :func:`subelement_map` sums,
 for each of the ``K`` positions in an element, the hat rows of those design elements, in
 O(n K x the design elements per radius) time and memory. ``K = 1`` is ``W`` itself.
 """
