@@ -238,6 +238,36 @@ def test_filtered_approximations_converge_where_the_design_space_ones_drift():
     assert plain["approximations"] == "design"
 
 
+def _ipopt_member(n):
+    """The filtered member's optimum by Ipopt (CasADi, exact Hessian): (f, x); the independent check at n >= 300,
+    where SLSQP's dense QPs take minutes."""
+    import casadi as ca
+    f, _gf, _g, _jg, x0, lo, up, W = filtered_member(n=n)
+    h, s = 0.6 / n, (np.arange(n) + 0.5) * 0.6 / n
+    c = np.vstack([(0.6 - s) ** 2, (0.6 - s) ** 4, np.maximum(0.0, 0.3 - np.abs(s - 0.2))])
+    c *= np.array([[0.35], [0.5], [0.3]]) / c.sum(axis=1, keepdims=True)
+    x = ca.SX.sym("x", n)
+    p = ca.mtimes(ca.DM(W), x)
+    solver = ca.nlpsol("member", "ipopt", {"x": x, "f": h * ca.sumsqr(p), "g": ca.mtimes(ca.DM(c), 1 / p**4) - 1},
+                       {"ipopt.tol": 1e-12, "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes"})
+    sol = solver(x0=x0, lbx=lo, ubx=up, ubg=0)
+    assert solver.stats()["success"]
+    return float(sol["f"]), np.asarray(sol["x"]).ravel()
+
+
+def test_filtered_approximations_converge_on_a_fine_mesh():
+    """300 elements (cond(W) = 2.3e3): the components of p that have converged see the x moves along W's near-null
+    modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept (Maximum_Iterations_Exceeded
+    at 60 iterations, KKT residual 8.5e-6 measured). With those components' asymptotes kept (mma_mapped.STILL) MMA
+    meets its KKT test (28 iterations measured) at Ipopt's optimum to 1e-6 relative (3e-7 measured at 200 elements;
+    the problem is flat along those modes: x differs from Ipopt's by 0.4 of its range, p by 3e-4)."""
+    f, gf, g, jg, x0, lo, up, W = filtered_member(n=300)
+    r = mma(f, gf, g, jg, x0, lo, up, 60, None, None, linear_map=W)
+    assert r["status"] == "Solve_Succeeded" and r["iterations"] <= 45, (r["status"], r["iterations"], r["kkt"])
+    f_ref, _ = _ipopt_member(300)
+    assert r["theta"] <= 1e-6 and r["f"] == pytest.approx(f_ref, rel=2e-6)
+
+
 def test_an_identity_map_is_the_design_space_method():
     """A filter of radius up to the spacing is W = I: the iterates are those without a map, bit for bit."""
     f, gf, g, jg, x0, lo, up, _ = filtered_member(n=10)

@@ -204,11 +204,15 @@ def subsolv(ap: Approximation, c, epsimin: float = 1e-9, max_newton: int = 200) 
 
 # -- the outer loop ------------------------------------------------------------------------------
 
-def _asymptotes(k, x, x1, x2, low, upp, span, o):
-    """Svanberg's asymptote update (module docstring); ``k`` counts the outer iterations from 0."""
+def _asymptotes(k, x, x1, x2, low, upp, span, o, still: float = 0.0):
+    """Svanberg's asymptote update (module docstring); ``k`` counts the outer iterations from 0. A variable
+    whose last two moves are not both above ``still`` of its range keeps its asymptotes' distance (factor 1:
+    :data:`casmbs.optim.mma_mapped.STILL`; 0, the design space's, is Svanberg's rule)."""
     if k < 2:
         return x - o["asyinit"] * span, x + o["asyinit"] * span
     sign = (x - x1) * (x1 - x2)
+    if still > 0:
+        sign = np.where(np.minimum(np.abs(x - x1), np.abs(x1 - x2)) > still * span, sign, 0.0)
     factor = np.where(sign > 0, o["asyincr"], np.where(sign < 0, o["asydecr"], 1.0))
     low = np.clip(x - factor * (x1 - low), x - 10 * span, x - 0.01 * span)
     upp = np.clip(x + factor * (upp - x1), x + 0.01 * span, x + 10 * span)
@@ -349,8 +353,9 @@ def _iterate(values, lmap, k, xs, asymptotes, box, vals, grads, c, o, out) -> tu
 def _mapped_box(lmap, k, x, x1, x2, low, upp, lbx, ubx, span, o) -> tuple:
     """The asymptotes in ``p = W x`` (updated from the p of the last iterates) and the move box in x
     (:mod:`casmbs.optim.mma_mapped`)."""
+    from .mma_mapped import STILL
     p = lmap(x)
-    low, upp = _asymptotes(k, p, lmap(x1), lmap(x2), low, upp, lmap.span, o)
+    low, upp = _asymptotes(k, p, lmap(x1), lmap(x2), low, upp, lmap.span, o, STILL)
     delta = np.minimum(o["move"] * span, lmap.step_bound(p, low, upp))
     return low, upp, np.maximum(lbx, x - delta), np.minimum(ubx, x + delta)
 

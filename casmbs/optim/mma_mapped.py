@@ -24,6 +24,15 @@ Newton step (``scipy.sparse.linalg.splu``) and applied to the ``1 + m`` right-ha
 ``m x m`` dual system. Memory O(nnz(W) + n m), no n x n dense matrix. This is MMA on the problem in the
 variables ``p`` whose bounds are the linear constraints ``lbx <= W^-1 p <= ubx``, kept exact in the
 subproblem; its KKT point is the same as in ``x``, and the stopping test stays in ``x``.
+
+Still components. Svanberg's update narrows a component's asymptotes by ``asydecr`` whenever its last two
+moves change sign. Near the optimum the ``x`` iterates still move along W's near-null modes (steps of 1e-3 of
+the range in ``x`` are steps of 1e-6 in ``p``), and the components of ``p`` that have converged see those moves
+as a sign noise: on the filtered member of 500 elements (tests/test_mma.py, cond(W) = 6.3e3) 5-12 % of them
+sat at the floor of 0.01 range from iteration 56 on, their approximations 50 times stiffer than at the start,
+and x crept (the same variables the same way, 1e-3 of the range per iteration; KKT residual 1.1e-5 after 100
+iterations). A component whose last two moves are not both above :data:`STILL` of its range keeps its
+asymptotes' distance (factor 1): the member meets its KKT test in 39 iterations (13 -> 14 at 50 elements).
 """
 from __future__ import annotations
 
@@ -32,6 +41,9 @@ import numpy as np
 from .mma_interior import interior_step
 
 _ALLOWED = 0.9                      # of the way from p_k to an asymptote (Svanberg's albefa = 0.1)
+#: a component of ``p`` whose last two moves are not both above this fraction of its range gives no sign to the
+#: asymptote update (its asymptotes keep their distance; module docstring, "Still components")
+STILL = 1e-3
 
 
 class LinearMap:
