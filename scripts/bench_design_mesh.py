@@ -4,7 +4,8 @@ For each design mesh (``design_elements`` per link, default 2, 10, 25, 50; outer
 wall ``wall_ratio d``) it solves Eq. (22) of problems/robot_2dof.py by the nested method with the
 hat filter of radius ``--radius`` (m, default 0.05) along each link (:mod:`casmbs.design.filters`),
 one ``casmbs solve`` per mesh in ``OUT/n<N>/`` (``--reuse`` keeps a finished ``result.json``; the solve's
-CPU seconds and peak RSS in ``OUT/n<N>/run.json``; meshes of at least ``--compile-from`` per link run with
+CPU seconds and peak RSS in ``OUT/n<N>/run.json``: ``peak_rss_mb`` that of the solve or of its largest
+descendant, the C compiler of a kernel library included (``wait4``), ``own_peak_rss_mb`` the solve's own; meshes of at least ``--compile-from`` per link run with
 ``CASMBS_COMPILE=1``). After each mesh a progress line and ``OUT/table.json`` (every finished row, written
 atomically: an interrupt keeps the finished meshes). At the end it prints the optimal mass, its change against the previous mesh, the physical (filtered) diameters
 at the roots and ends of the links, iterations, simulations, wall and CPU time, peak RSS, the driver and the
@@ -118,17 +119,50 @@ def command(n: int, args, folder: Path) -> list:
     return cmd
 
 
+#: seconds between two readings of the solve's own high-water mark (``VmHWM``)
+HWM_POLL_S = 0.5
+
+
+def high_water_mb(pid: int) -> float | None:
+    """The peak resident set (MB) of process ``pid`` itself so far (Linux ``/proc/<pid>/status`` ``VmHWM``), or
+    None (no such file or field: not Linux, or the process has exited)."""
+    try:
+        text = Path(f"/proc/{pid}/status").read_text()
+    except OSError:
+        return None
+    for line in text.splitlines():
+        if line.startswith("VmHWM:"):
+            return int(line.split()[1]) / 1024.0
+    return None
+
+
 def run_child(cmd: list, env: dict) -> dict:
-    """Run ``cmd`` to its end: its exit code, CPU seconds (user + system) and peak RSS (MB) by ``wait4``."""
+    """Run ``cmd`` to its end: its exit code, CPU seconds (user + system), ``peak_rss_mb`` by ``wait4`` (the
+    largest resident set of the solve and of its descendants: the C compiler of a kernel library is one) and
+    ``own_peak_rss_mb``, the solve's own (``VmHWM`` read every :data:`HWM_POLL_S` s; a peak in its last
+    reading's interval is missed; None off Linux)."""
+    import threading
     child = subprocess.Popen(cmd, env=env)
+    own, done = [], threading.Event()
+
+    def watch():
+        while not done.wait(HWM_POLL_S):
+            mb = high_water_mb(child.pid)
+            if mb is not None:
+                own.append(mb)
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
     try:
         _, status, usage = os.wait4(child.pid, 0)
     except KeyboardInterrupt:       # the child got the same SIGINT: let it write its result, then stop
         child.wait()
         raise
+    finally:
+        done.set()
+    watcher.join()
     child.returncode = os.waitstatus_to_exitcode(status)
     return {"exit_code": child.returncode, "cpu_s": usage.ru_utime + usage.ru_stime,
-            "peak_rss_mb": usage.ru_maxrss / 1024.0}
+            "peak_rss_mb": usage.ru_maxrss / 1024.0, "own_peak_rss_mb": max(own) if own else None}
 
 
 def solve(n: int, args, out: Path) -> dict:
@@ -164,7 +198,8 @@ def row(n: int, data: dict, args) -> dict:
     return {"n": n, "variables": int(d.size), "mass_kg": data["mass_kg"], "success": data["success"],
             "status": data["status"], "iterations": data["iterations"], "simulations": data["dynamic_simulations"],
             "wall_s": data["wall_time_s"], "cpu_s": data["run"].get("cpu_s"),
-            "peak_rss_mb": data["run"].get("peak_rss_mb"), "max_constraint_mm": data["max_constraint_mm"],
+            "peak_rss_mb": data["run"].get("peak_rss_mb"), "own_peak_rss_mb": data["run"].get("own_peak_rss_mb"),
+            "max_constraint_mm": data["max_constraint_mm"],
             "kkt": kkt.get("stationarity"), "driver": data.get("driver"),
             "start_from": data["run"].get("start_from"),
             "link1_mm": [dp[0] * 1e3, dp[n - 1] * 1e3], "link2_mm": [dp[n] * 1e3, dp[2 * n - 1] * 1e3],
@@ -176,18 +211,19 @@ def header(args) -> str:
             f"optimum against the design mesh (physical diameters, mm)\n"
             f"{'N/link':>6} {'n_d':>4} {'mass [kg]':>10} {'change':>9} {'link1 root..end':>16} "
             f"{'link2 root..end':>16} {'max c [mm]':>10} {'it':>4} {'sims':>5} {'wall [s]':>8} {'CPU [s]':>8} "
-            f"{'RSS [MB]':>8} {'driver':>6} {'KKT stat':>8}  status")
+            f"{'RSS [MB]':>8} {'own [MB]':>8} {'driver':>6} {'KKT stat':>8}  status")
 
 
 def line(r: dict, prev: float | None) -> str:
     change = "" if prev is None else f"{(r['mass_kg'] - prev) / prev * 100:+8.3f}%"
     cpu = "" if r["cpu_s"] is None else f"{r['cpu_s']:.1f}"
     rss = "" if r["peak_rss_mb"] is None else f"{r['peak_rss_mb']:.0f}"
+    own = "" if r.get("own_peak_rss_mb") is None else f"{r['own_peak_rss_mb']:.0f}"
     kkt = "" if r["kkt"] is None else f"{r['kkt']:.1e}"
     return (f"{r['n']:6d} {r['variables']:4d} {r['mass_kg']:10.5f} {change:>9} "
             f"{r['link1_mm'][0]:7.2f}..{r['link1_mm'][1]:6.2f} {r['link2_mm'][0]:7.2f}..{r['link2_mm'][1]:6.2f} "
             f"{r['max_constraint_mm']:10.4f} {r['iterations']:4d} {r['simulations']:5d} {r['wall_s']:8.1f} "
-            f"{cpu:>8} {rss:>8} {r['driver'] or '':>6} {kkt:>8}  {r['status']}{' (started from ' + r['start_from'] + ')' if r.get('start_from') else ''}")
+            f"{cpu:>8} {rss:>8} {own:>8} {r['driver'] or '':>6} {kkt:>8}  {r['status']}{' (started from ' + r['start_from'] + ')' if r.get('start_from') else ''}")
 
 
 def main() -> int:
