@@ -256,7 +256,7 @@ def _ipopt_member(n):
 
 
 def test_filtered_approximations_converge_on_a_fine_mesh():
-    """300 elements (cond(W) = 2.3e3): the components of p that have converged see the x moves along W's near-null
+    """300 elements (cond(W) = 4.3e4): the components of p that have converged see the x moves along W's near-null
     modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept (Maximum_Iterations_Exceeded
     at 60 iterations, KKT residual 8.5e-6 measured). With those components' asymptotes kept (mma_mapped.STILL) MMA
     meets its KKT test (28 iterations measured) at Ipopt's optimum to 1e-6 relative (3e-7 measured at 200 elements;
