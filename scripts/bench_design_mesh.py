@@ -62,6 +62,17 @@ casmbs/optim/mma_mapped.py, the default with a filter; ``--sizes 50 --solver-opt
 
 (the filter SQP from the former run's plateau iterate: 1.0822868 kg too, 31 iterations, 38 simulations, 462 s CPU,
 Solved_To_Acceptable_Level, stationarity 4.3e-5.)
+
+Measured (2026-12-25, load 6-9 on 2 cores, 27 % of a core; ``CASMBS_COMPILE=1 ... --sizes 500 --solver-option
+driver=mma --solver-option checkpoint=binomial --solver-option adjoint_memory_mb=300 --start-from
+OUT/n50/result.json``, interrupted after 5 iterations, MMA creeping by 1e-6 relative per iteration; then the same
+with ``--solver-option max_iter=1 --start-from`` its result, for the final KKT check)::
+
+   500 1000    1.08211             47.55.. 20.00   41.17.. 20.00     1.0000    5     6   3186.5    908.1     1901  interrupted
+   500 1000    1.08211             47.55.. 20.00   41.17.. 20.00     1.0000    1     2    786.7    611.6     3045     3045    mma  4.7e-03  Maximum_Iterations_Exceeded
+
+(1.0821064 and 1.0821059 kg, -0.0167 % from 50 per link; the 3045 MB is the solve's own, in the KKT check's
+second checkpointed adjoint; the optimizer stood at 1773 MB: docs/large-scale.md.)
 """
 from __future__ import annotations
 
