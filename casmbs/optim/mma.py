@@ -53,8 +53,9 @@ and the last step changed x by at most ``tol_x`` (relative to the range) and f b
 or at five halvings of a step towards the iterate. Whatever the status, ``x`` is the last accepted iterate.
 
 With ``linear_map=W`` (every function depends on x only through ``p = W x``: a design filter) and
-``approximations="filtered"`` (default) the approximations, the asymptotes and their update are in ``p``,
-the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number);
+``approximations="filtered"`` (default) the approximations, the asymptotes and their update are in ``p``
+(a component whose last two moves are not both above :data:`casmbs.optim.mma_mapped.STILL` of its range keeps
+its asymptotes' distance), the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number);
 ``approximations="design"`` ignores the map.
 """
 from __future__ import annotations
