@@ -99,3 +99,16 @@ def test_reduced_basis_as_a_sparse_dm_without_the_dense_conversion(instants):
     assert rc.N_sparse.sparsity() == ref.sparsity()
     assert np.array_equal(np.asarray(rc.N_sparse.nonzeros()), np.asarray(ref.nonzeros()))
     assert rc.N_sparse is rc.N_sparse
+
+
+def test_the_kkt_checks_checkpointed_constraint_takes_the_optimizers_schedule(robot):
+    """The KKT check's checkpointed constraint (every value, above its stored-seed budget) on the simulator of
+    an optimizer's checkpointed adjoint takes that adjoint's schedule (before: always a uniform one, whose
+    other unit lengths meant new sweeps: 12 MB of C and 3.05 GB at 500 elements per link)."""
+    pb = robot.build(**robot.SMALL, design_elements=2, wall_design=True, allowable=25e6)
+    opt = cka.CheckpointedConstraint(evaluator(pb, "eq22_stress", aggregation=KS), THREE)
+    ev = evaluator(pb, "eq22_stress")
+    assert ev.sim is opt.sim
+    assert kkt_gradients._checkpointed(ev).adjoint.options == THREE
+    cka._CONFIGURATIONS.pop(opt.sim)
+    assert kkt_gradients._checkpointed(ev).adjoint.options.schedule == "uniform"

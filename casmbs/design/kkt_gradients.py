@@ -89,9 +89,14 @@ def stored_seed_mb(ev) -> float:
 
 
 def _checkpointed(ev):
-    from .checkpointed_adjoint import CheckpointedConstraint
+    """The constraint along a checkpointed trajectory: the schedule of the last adjoint built on the same
+    simulator (the optimizer's: its compiled sweeps are reused) or, without one, uniform within
+    ``KKT_CHECKPOINT_MB`` (a new schedule's sweeps are new C: at 500 elements per link the check built and
+    compiled 12 MB and peaked at 3.05 GB against the optimizer's 1.8 GB)."""
+    from .checkpointed_adjoint import CheckpointedConstraint, configuration_on
     from .checkpointing import CheckpointOptions
-    return CheckpointedConstraint(ev, CheckpointOptions("uniform", memory_mb=KKT_CHECKPOINT_MB))
+    options = (configuration_on(ev.sim) or (CheckpointOptions("uniform", memory_mb=KKT_CHECKPOINT_MB),))[0]
+    return CheckpointedConstraint(ev, options)
 
 
 def constraint_gradients(problem, formulation, d, sim, form, rows_only: bool, ffr_basis: str,
@@ -116,7 +121,7 @@ def constraint_gradients(problem, formulation, d, sim, form, rows_only: bool, ff
         way = "discrete adjoint" if adjoint else "forward sensitivities"
         if adjoint and stored_seed_mb(ev) > KKT_STORED_SEEDS_MAX_MB:
             ev = _checkpointed(ev)
-            way = f"checkpointed discrete adjoint (uniform, {KKT_CHECKPOINT_MB:g} MB)"
+            way = f"checkpointed discrete adjoint ({ev.adjoint.options.schedule})"
         c, Jc = ev.values_and_jacobian(d, "discrete_adjoint" if adjoint else "forward")
         C, J = np.abs(c), Jc * np.sign(c)[:, None]          # |c| and its gradient, as sqrt(c^2) by AD
         gradients = f"exact ({way} along the simulation, casmbs.design.sensitivities)"
