@@ -57,6 +57,11 @@ def main(argv=None) -> int:
     ap.add_argument("--ks-rho", type=float, default=100.0)
     ap.add_argument("--constraint", choices=("log", "ratio"), default="log")
     ap.add_argument("--x-start", type=float, default=0.5)
+    ap.add_argument("--x-min", type=float, default=None,
+                    help="the void density (the lower bound of x_p; problem default 1e-3): a void's relative stiffness "
+                         "is E_min + x_min^penal")
+    ap.add_argument("--e-min", type=float, default=None,
+                    help="SIMP's relative void stiffness E_min (problem default 1e-6; enters the compiled kernels)")
     ap.add_argument("--mma-option", action="append", default=[], help="name=value of casmbs/optim/mma.py")
     ap.add_argument("--route", choices=("nested", "eqsl"), default="nested",
                     help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem "
@@ -85,6 +90,7 @@ def main(argv=None) -> int:
     mod = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
     over = dict(mod.SMALL) if args.small else {}
     over.update(nx=args.nx, ny=args.ny, r_min=args.r_min, density_map="outside", x_start=args.x_start)
+    over.update({k: v for k, v in (("x_min", args.x_min), ("E_min", args.e_min)) if v is not None})
     options = {"move": args.move}
     for item in args.mma_option:
         name, _, val = item.partition("=")
