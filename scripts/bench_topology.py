@@ -75,6 +75,9 @@ def main(argv=None) -> int:
                     help="draw the two runs' densities (their --out folders) one above the other to --out/compare.png")
     ap.add_argument("--final", choices=("auto", "on", "off"), default="auto",
                     help="threshold the result to 0/1 (auto: when its grey share is above 5 %%), re-simulated")
+    ap.add_argument("--no-kkt", action="store_true",
+                    help="EQSL: skip the KKT check of the dynamic problem (its adjoint's build peaks at 9.2 GB at "
+                         "100 x 20)")
     ap.add_argument("--no-careful", action="store_true", help="skip the careful stepper's re-simulation of the end design")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -135,7 +138,7 @@ def main(argv=None) -> int:
             from casmbs.design.topology_eqsl import eqsl_topology
             res = eqsl_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, options=options,
                                 max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle,
-                                cycle_move=args.cycle_move)
+                                cycle_move=args.cycle_move, kkt=not args.no_kkt)
             res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
                        betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
             print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}; status {res['status']}; "

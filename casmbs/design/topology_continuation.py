@@ -46,6 +46,15 @@ every stage (MMA's asymptotes start again from ``asyinit``, the approximations o
 ``beta`` are not reused). The last stage runs at ``beta_max`` for ``final_iter`` iterations.
 
 The grey share is the fraction of elements with ``0.1 < x_p < 0.9`` (:data:`GREY`).
+
+A design that does not simulate is never a number. The fast simulation (``Simulator.packed``: the chord
+stepper, then the Newton graph) returns NaN columns, without raising, from a step or static start that did
+not converge (near-void designs: a node held only by elements at ``x_min``). The measures at the instants
+(:meth:`TopologyNLP.measures`, the end design's and the reports') then come from the careful stepper
+(``Simulator.run(careful=True)``), which raises :class:`~casmbs.errors.StepConvergenceError` naming the step
+when it does not converge either. The optimizer's functions (``ratio``, ``g``, ``jac_g``) are NaN there, with a
+warning: the adjoint gradient runs along the fast trajectory, so a trial without one is rejected (MMA halves
+its step) rather than accepted with a value and no gradient.
 """
 from __future__ import annotations
 
@@ -57,8 +66,9 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ..errors import InputError
+from ..errors import InputError, StepConvergenceError
 from .aggregation import Aggregation
+from .responses import constraint_values
 from .sensitivities import evaluator
 from .topology import heaviside, heaviside_derivative
 
@@ -168,6 +178,7 @@ class TopologyNLP:
         self.plain = evaluator(self.problem, self.formulation)
         self.ev = evaluator(self.problem, self.formulation, Aggregation("ks", float(self.ks_rho)).validate())
         self.limit = self.ev.form.limit
+        self.careful_runs = 0               # careful simulations of measures() where the fast one gave NaN
         system = self.ev.sim.system
         d = ca.SX.sym("d", len(self.problem.design_names))
         self.m_solid = float(system.structural_mass(np.ones(d.shape[0])))
@@ -189,12 +200,42 @@ class TopologyNLP:
         return self.map.chain(x, np.asarray(self._mass(self.map.physical(x))[1]).ravel()) / self.m_solid
 
     def ratio(self, x) -> np.ndarray:
-        """``KS / limit`` (1,); NaN where the simulation failed."""
+        """``KS / limit`` (1,); NaN, logged, where the fast simulation does not converge (a trial the optimizer
+        rejects: its gradient would run along that simulation)."""
         try:
-            return self.ev.values(self.map.physical(x)) / self.limit
+            return self._finite(self.ev, self.map.physical(x)) / self.limit
         except RuntimeError as exc:
             log.warning("topology: simulation failed: %s", exc)
             return np.full(1, np.nan)
+
+    @staticmethod
+    def _finite(ev, d) -> np.ndarray:
+        """``ev.values(d)``, or StepConvergenceError when the fast simulation gave no finite value."""
+        c = ev.values(d)
+        if not np.all(np.isfinite(c)):
+            bad = np.nonzero(~np.isfinite(c))[0]
+            raise StepConvergenceError(
+                f"the fast simulation gave no finite measure at {bad.size} of {c.size} values (from value {bad[0]} "
+                f"on): a step or the static start did not converge, at a design with "
+                f"{int(np.sum(np.isclose(d, d.min())))} of {d.size} densities at its minimum {float(d.min()):.3g}")
+        return c
+
+    def measures(self, x_phys) -> np.ndarray:
+        """The formulation's measure at its instants (m) at the physical densities ``x_phys``: the fast
+        simulation's, or where that gives NaN the careful stepper's (module docstring); raises
+        StepConvergenceError when neither converges."""
+        d = np.asarray(x_phys, dtype=float)
+        try:
+            return self._finite(self.plain, d)
+        except RuntimeError as exc:
+            log.info("topology: %s; re-running the careful stepper", exc)
+        return self.careful_measures(d)
+
+    def careful_measures(self, x_phys) -> np.ndarray:
+        """The measure at the instants (m) from the careful stepper's simulation of ``x_phys``."""
+        self.careful_runs += 1
+        traj = self.ev.sim.run(np.asarray(x_phys, dtype=float), careful=True)
+        return np.asarray(constraint_values(self.problem, self.plain.form, traj)[1], dtype=float)
 
     def g(self, x) -> np.ndarray:
         """``ln(KS / limit)`` or ``KS / limit - 1`` (1,) (``constraint``)."""
@@ -208,7 +249,9 @@ class TopologyNLP:
         """The constraint's gradient (1, n); NaN where the adjoint failed (the driver then stops with
         ``Simulation_Failed`` and its last iterate, and the continuation returns it as data)."""
         try:
-            J = self.ev.jacobian(self.map.physical(x), "discrete_adjoint") / self.limit   # (1, n)
+            d = self.map.physical(x)
+            self._finite(self.ev, d)          # the adjoint runs along the fast trajectory: none, no gradient
+            J = self.ev.jacobian(d, "discrete_adjoint") / self.limit   # (1, n)
         except RuntimeError as exc:
             log.warning("topology: adjoint gradient failed: %s", exc)
             return np.full((1, np.size(x)), np.nan)
@@ -221,8 +264,9 @@ class TopologyNLP:
         return dict(self.ev.counts)
 
     def max_measure(self, x) -> float:
-        """The largest measure over the formulation's instants (m), no aggregation (one more simulation unless kept)."""
-        return float(np.max(self.plain.values(self.map.physical(x))))
+        """The largest measure over the formulation's instants (m), no aggregation (one more simulation unless
+        kept; :meth:`measures`)."""
+        return float(np.max(self.measures(self.map.physical(x))))
 
 
 def optimize_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,

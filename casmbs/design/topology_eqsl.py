@@ -207,6 +207,9 @@ def dynamic_kkt(nlp: TopologyNLP, x, lower, upper, tol: float = 1e-6) -> dict:
     by least squares; stationarity ``max_free |r| / |grad f|_inf``, complementarity ``lam |g|``. One adjoint."""
     gf, gv = nlp.grad_f(x), float(nlp.g(x)[0])
     J = nlp.jac_g(x)[0]
+    if not (np.isfinite(gv) and np.all(np.isfinite(J))):
+        return {"status": "no gradient: the fast simulation of the design did not converge (the adjoint runs along "
+                          "it)", "g": gv}
     lo, up = np.asarray(lower, float), np.asarray(upper, float)
     span = up - lo
     free = np.ones(x.size, bool)
@@ -220,13 +223,14 @@ def dynamic_kkt(nlp: TopologyNLP, x, lower, upper, tol: float = 1e-6) -> dict:
         free = ~on
     r = gf + lam * J
     scale = max(float(np.abs(gf).max()), 1e-300)
-    return {"stationarity": float(np.abs(r[free]).max(initial=0.0)) / scale, "complementarity": abs(lam * gv),
-            "lam": lam, "g": gv, "free": int(free.sum())}
+    return {"status": "done", "stationarity": float(np.abs(r[free]).max(initial=0.0)) / scale,
+            "complementarity": abs(lam * gv), "lam": lam, "g": gv, "free": int(free.sum())}
 
 
 def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continuation | None = None,
                   ks_rho: float = 100.0, options: dict | None = None, max_cycles: int = 10, epsilon: float = 0.01,
-                  static_iter: int = 30, x0=None, on_cycle=None, cycle_move: float | None = None) -> dict:
+                  static_iter: int = 30, x0=None, on_cycle=None, cycle_move: float | None = None,
+                  kkt: bool = True) -> dict:
     """The EQSL cycle of the module docstring. ``on_cycle(record)`` gets, per cycle, ``{"cycle", "beta",
     "mass", "dynamic_ratio" (KS/limit of the simulation), "static_ratio", "eq19", "static_iterations",
     "grey_share", "simulations"}``. Returns the design ``x``, ``x_phys``, ``mass``, ``max_measure`` (m, the
@@ -238,9 +242,12 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     if none) and ``time_s``. ``cycle_move``: None, or the largest change of any ``x`` in one cycle's static
     problem (bounds ``x_it -+ cycle_move``): the ESLs are those of the simulated design, a static optimum far
     from it need not stand (100 x 20, SMALL grid: cycle 0's static optimum at 0.199 kg, from 0.486, had no
-    static equilibrium in the nonlinear model)."""
+    static equilibrium in the nonlinear model). ``kkt`` False: no KKT check (``kkt`` is then ``{"status":
+    "skipped: ..."}``): its adjoint's build is the largest of the route (9.2 GB at 2,000 densities)."""
     cont = (continuation or Continuation()).validate()
     _check_cycle_arguments(max_cycles, cycle_move, epsilon)
+    if not isinstance(kkt, bool):
+        raise InputError(f"topology EQSL: kkt must be True or False, got {kkt!r}")
     t0 = time.perf_counter()
     nlp = TopologyNLP(problem, formulation, float(ks_rho))
     sim, model = nlp.ev.sim, problem.model
@@ -296,7 +303,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         x, g_prev = res["x"], g
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
     return _final(nlp, x, lower, upper, cycles, {"simulations": sims, "static_iterations": static_total,
-                                                  "status": status, "failed": failed, "t0": t0})
+                                                  "status": status, "failed": failed, "t0": t0, "kkt": kkt})
 
 
 def _check_cycle_arguments(max_cycles, cycle_move, epsilon) -> None:
@@ -320,18 +327,24 @@ def _pass_loads(kernels, q_dyn, q_ref, d, instants) -> tuple:
 
 def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     """The result of :func:`eqsl_topology` at ``x``: its re-simulation and KKT check (as data when they fail),
-    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0."""
+    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0, kkt (bool)."""
     sims, status, failed, t0 = run["simulations"], run["status"], run["failed"], run["t0"]
     static_total = run["static_iterations"]
     x_phys = nlp.map.physical(x)
-    before = nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"]
+
+    def dynamic_sims():
+        return nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] + nlp.careful_runs
+
+    before = dynamic_sims()
+    kkt = {"status": "skipped: not asked for (kkt=False)"}
     try:
         max_measure = nlp.max_measure(x)
-        kkt = dynamic_kkt(nlp, x, lower, upper)
+        if run["kkt"]:
+            kkt = dynamic_kkt(nlp, x, lower, upper)
     except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
         log.warning("topology EQSL: the re-simulation of the result failed: %s", exc)
         max_measure, kkt, status = float("nan"), None, "resimulation_failed"
-    sims += nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] - before
+    sims += dynamic_sims() - before
     feasible = [c for c in cycles if c["dynamic_max_mm"] <= 1e3 * nlp.limit * (1 + 1e-6)]
     best = min(feasible, key=lambda c: c["mass"]) if feasible else None
     return {"x": x, "x_phys": x_phys, "mass": nlp.mass(x), "max_measure": max_measure, "limit": nlp.limit,

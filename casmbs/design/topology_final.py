@@ -39,7 +39,8 @@ def threshold(x_phys, level: float, x_min: float) -> np.ndarray:
 
 
 def thresholded(nlp, x_phys, levels=LEVELS) -> dict:
-    """The first ``level`` whose 0/1 design meets ``nlp``'s limit (fast simulations; a level whose simulation
+    """The first ``level`` whose 0/1 design meets ``nlp``'s limit (fast simulations, the careful one where a fast
+    one gives NaN, :meth:`~casmbs.design.topology_continuation.TopologyNLP.measures`; a level whose simulation
     fails counts as infeasible): ``{"level", "x_phys", "mass", "max_measure", "feasible", "tried"}``
     (``tried``: per level ``{"level", "mass", "max_measure"}``); the last level's design if none is feasible."""
     tried, out, last = [], None, None
@@ -49,7 +50,7 @@ def thresholded(nlp, x_phys, levels=LEVELS) -> dict:
             c = last[1]                                   # no density between the two levels: the same design
         else:
             try:
-                c = float(np.max(nlp.plain.values(xb)))
+                c = float(np.max(nlp.measures(xb)))
             except RuntimeError as exc:
                 log.warning("topology threshold %g: simulation failed: %s", level, exc)
                 c = float("nan")
@@ -87,7 +88,7 @@ def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: boo
     if mode not in ("auto", "on", "off"):
         raise InputError(f"topology final design: mode must be 'auto', 'on' or 'off', got {mode!r}")
     x_phys = np.asarray(x_phys, dtype=float)
-    sims0 = nlp.plain.counts["simulations"]
+    sims0 = nlp.plain.counts["simulations"] + nlp.careful_runs
     grey = grey_share(x_phys)
     out = {"grey_share_before": grey, "thresholded": False}
     if mode == "on" or (mode == "auto" and grey > GREY_TARGET):
@@ -97,11 +98,11 @@ def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: boo
         max_measure = thr["max_measure"]
     else:
         try:
-            max_measure = float(np.max(nlp.plain.values(x_phys)))
+            max_measure = float(np.max(nlp.measures(x_phys)))
         except RuntimeError as exc:
             log.warning("topology: the re-simulation failed: %s", exc)
             max_measure = float("nan")
     out.update(x_phys=x_phys, mass=nlp.physical_mass(x_phys), grey_share=grey_share(x_phys), max_measure=max_measure,
                careful=careful_check(nlp, x_phys) if careful else None)
-    out["simulations"] = nlp.plain.counts["simulations"] - sims0 + int(careful)
+    out["simulations"] = nlp.plain.counts["simulations"] + nlp.careful_runs - sims0 + int(careful)
     return out
