@@ -19,10 +19,10 @@ import pytest
 from casmbs.design.problem import load_problem_module
 from casmbs.design.responses import constraint_values
 from casmbs.design.topology_continuation import TopologyNLP
-from casmbs.design.topology_eqsl import dynamic_kkt
+from casmbs.design.topology_eqsl import dynamic_kkt, eqsl_topology
 from casmbs.design.topology_final import thresholded
 from casmbs.dynamics.simulate import Simulator
-from casmbs.errors import StepConvergenceError
+from casmbs.errors import InputError, StepConvergenceError
 
 from conftest import ROOT
 
@@ -79,3 +79,18 @@ def test_measures_fall_back_to_the_careful_stepper_where_the_fast_one_gives_nan(
     assert np.isnan(nlp.ratio(xd)[0]) and np.all(np.isnan(nlp.jac_g(xd)))
     kkt = dynamic_kkt(nlp, xd, nlp.problem.lower, nlp.problem.upper)
     assert kkt["status"].startswith("no gradient")
+
+
+def test_the_eqsl_result_without_its_kkt_check_says_so(nlp):
+    from casmbs.design.topology_eqsl import _final
+    from casmbs.optim.mma import mma
+
+    with pytest.raises(InputError, match="kkt must be True or False, got 'no'"):
+        eqsl_topology(nlp.problem, "eq22", mma, kkt="no")
+    x = np.full(NX * NY, 0.7)
+    res = _final(nlp, x, nlp.problem.lower, nlp.problem.upper, [],
+                 {"simulations": 0, "static_iterations": 0, "status": "max_cycles", "failed": None, "t0": 0.0,
+                  "kkt": False})
+    assert res["kkt"]["status"].startswith("skipped") and res["status"] == "max_cycles"
+    assert res["max_measure"] == pytest.approx(float(np.max(nlp.measures(nlp.map.physical(x)))), rel=1e-12)
+    assert res["simulations"] == 1
