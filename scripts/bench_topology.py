@@ -57,6 +57,11 @@ def main(argv=None) -> int:
     ap.add_argument("--ks-rho", type=float, default=100.0)
     ap.add_argument("--constraint", choices=("log", "ratio"), default="log")
     ap.add_argument("--x-start", type=float, default=0.5)
+    ap.add_argument("--x-min", type=float, default=None,
+                    help="the void density (the lower bound of x_p; problem default 1e-3): a void's relative stiffness "
+                         "is E_min + x_min^penal")
+    ap.add_argument("--e-min", type=float, default=None,
+                    help="SIMP's relative void stiffness E_min (problem default 1e-6; enters the compiled kernels)")
     ap.add_argument("--mma-option", action="append", default=[], help="name=value of casmbs/optim/mma.py")
     ap.add_argument("--route", choices=("nested", "eqsl"), default="nested",
                     help="nested: MMA on the dynamic problem; eqsl: system-level ESLs, a static density problem "
@@ -70,6 +75,9 @@ def main(argv=None) -> int:
                     help="draw the two runs' densities (their --out folders) one above the other to --out/compare.png")
     ap.add_argument("--final", choices=("auto", "on", "off"), default="auto",
                     help="threshold the result to 0/1 (auto: when its grey share is above 5 %%), re-simulated")
+    ap.add_argument("--no-kkt", action="store_true",
+                    help="EQSL: skip the KKT check of the dynamic problem (its adjoint's build peaks at 9.2 GB at "
+                         "100 x 20)")
     ap.add_argument("--no-careful", action="store_true", help="skip the careful stepper's re-simulation of the end design")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -85,6 +93,7 @@ def main(argv=None) -> int:
     mod = load_problem_module(str(ROOT / "problems" / "robot_topology.py"))
     over = dict(mod.SMALL) if args.small else {}
     over.update(nx=args.nx, ny=args.ny, r_min=args.r_min, density_map="outside", x_start=args.x_start)
+    over.update({k: v for k, v in (("x_min", args.x_min), ("E_min", args.e_min)) if v is not None})
     options = {"move": args.move}
     for item in args.mma_option:
         name, _, val = item.partition("=")
@@ -129,7 +138,7 @@ def main(argv=None) -> int:
             from casmbs.design.topology_eqsl import eqsl_topology
             res = eqsl_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, options=options,
                                 max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle,
-                                cycle_move=args.cycle_move)
+                                cycle_move=args.cycle_move, kkt=not args.no_kkt)
             res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
                        betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
             print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}; status {res['status']}; "
