@@ -1,8 +1,9 @@
 """The end of a topology run (casmbs/design/topology_final.py) and the EQSL route's sparse saddle solves.
 
 The thresholding is checked on the SMALL robot link: each level's 0/1 design is re-simulated (its
-reported largest Eq. (22) deviation is that design's, not the grey one's), the levels go downwards
-and stop at the first feasible one, and a lower level keeps more material. The careful stepper's
+reported largest Eq. (22) deviation is that design's, not the grey one's), a lower level keeps more
+material; the linear descent stops at the first feasible level, the bisection (the default) finds the
+same level with fewer simulations. The careful stepper's
 re-simulation agrees with the fast one. The saddle solver against a dense solve at the condition of
 the robot's static load cases (stiffnesses 1e9 N/m, void elements at 1e-6 of that, unit constraint rows).
 """
@@ -15,7 +16,7 @@ import scipy.sparse as sp
 from casmbs.design.problem import load_problem_module
 from casmbs.design.topology_continuation import TopologyNLP, grey_share
 from casmbs.design.topology_eqsl import SaddleSolver, saddle
-from casmbs.design.topology_final import careful_check, final_design, threshold, thresholded
+from casmbs.design.topology_final import candidate_levels, careful_check, final_design, threshold, thresholded
 from casmbs.errors import InputError
 
 from conftest import ROOT
@@ -39,7 +40,7 @@ def test_threshold_is_zero_one_and_refuses_a_level_outside_the_grey_band():
 def test_thresholded_reports_the_zero_one_designs_own_simulation(nlp):
     # a grey design whose 0.5-threshold removes the load path's lower half: infeasible; lower levels add material
     x_p = np.clip(np.linspace(0.25, 0.95, nlp.problem.design0.size), nlp.x_min, 1.0)
-    out = thresholded(nlp, x_p, levels=(0.9, 0.6, 0.3))
+    out = thresholded(nlp, x_p, levels=(0.9, 0.6, 0.3), search="linear")
     tried = out["tried"]
     assert [t["level"] for t in tried] == [0.9, 0.6, 0.3][:len(tried)]
     masses = [t["mass"] for t in tried]
@@ -50,6 +51,45 @@ def test_thresholded_reports_the_zero_one_designs_own_simulation(nlp):
     infeasible = [t for t in tried[:-1]]
     assert all(t["max_measure"] > nlp.limit for t in infeasible)           # it stopped at the first feasible
     assert out["feasible"] == (out["max_measure"] <= nlp.limit * (1 + 1e-6))
+
+
+def tip_switch(nlp) -> np.ndarray:
+    """SMALL 8 x 2: the bottom row solid, the top row grey 0.48, 0.45, ..., 0.30 from the root, its tip element
+    at 0.22: a level above 0.22 leaves the top tip element void (measured 30 mm against the 1 mm limit), from
+    0.22 down every design meets the limit (0.75 mm)."""
+    nx = 8
+    assert nlp.problem.design0.size == 2 * nx
+    return np.r_[np.full(nx, 0.95), 0.48 - 0.03 * np.arange(nx - 1), 0.22]
+
+
+def test_bisection_finds_the_linear_descents_level_in_fewer_simulations(nlp):
+    x_p = tip_switch(nlp)
+    sims = lambda: nlp.plain.counts["simulations"] + nlp.careful_runs  # noqa: E731
+    s0 = sims()
+    out = final_design(nlp, x_p, mode="on", careful=False)              # the default: bisection, resolution 0.025
+    thr = out["thresholded"]
+    # 9 distinct 0/1 designs among the 15 levels 0.5, 0.475, ..., 0.15: ceil(log2(10)) = 4 simulations
+    assert thr["search"] == "bisect" and out["simulations"] == sims() - s0 == len(thr["tried"]) == 4
+    assert thr["feasible"] and thr["level"] == 0.2 and out["grey_share"] == 0.0
+    assert out["max_measure"] <= nlp.limit < min(t["max_measure"] for t in thr["tried"] if t["level"] > 0.2)
+    assert out["mass"] == pytest.approx(nlp.physical_mass(threshold(x_p, 0.2, nlp.x_min)), rel=1e-12)
+    lin = thresholded(nlp, x_p, search="linear")                        # the old descent: 0.5, 0.45, ..., 0.2
+    assert [t["level"] for t in lin["tried"]] == [0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2]
+    assert lin["level"] == thr["level"] and lin["max_measure"] == pytest.approx(thr["max_measure"], rel=1e-12)
+
+
+def test_bisection_keeps_the_lightest_feasible_design_and_checks_its_options(nlp):
+    x_p = tip_switch(nlp)
+    out = thresholded(nlp, x_p, levels=(0.5, 0.1), resolution=0.1)     # candidates 0.5, 0.4, 0.3, 0.2, 0.1
+    tried = {t["level"]: t for t in out["tried"]}
+    feasible = [lv for lv, t in tried.items() if t["max_measure"] <= nlp.limit]
+    assert out["level"] == max(feasible) == 0.2                         # highest feasible level: the lightest
+    assert all(tried[lv]["mass"] <= tried[0.2]["mass"] for lv in tried if lv > 0.2)
+    assert candidate_levels((0.5, 0.15), 0.1) == [0.5, 0.4, 0.3, 0.2, 0.15]
+    with pytest.raises(InputError, match="search must be one of"):
+        thresholded(nlp, x_p, search="golden")
+    with pytest.raises(InputError, match="resolution must be a number > 0, got 0"):
+        thresholded(nlp, x_p, resolution=0)
 
 
 def test_careful_resimulation_agrees_with_the_fast_one(nlp):

@@ -6,9 +6,27 @@ only where the projection has saturated; what stays in ``GREY`` is thresholded (
     x_b,e = 1      if x_p,e >= level
             x_min  otherwise
 
-with ``level`` tried from ``levels[0]`` (0.5, the projection's ``eta``) downwards: a lower level keeps
-more material and so a stiffer body, until the 0/1 design meets the limit (one fast simulation per level
-tried). This changes the design after the optimizer stopped: the thresholded design is a
+with ``level`` searched between ``levels[0]`` (0.5, the projection's ``eta``) and ``levels[-1]`` for the
+highest level whose 0/1 design meets the limit (the lightest one), one fast simulation per level tried.
+
+The search (``search="bisect"``, the default) is a bisection over the candidate levels ``levels[0],
+levels[0] - resolution, ..., levels[-1]`` (``resolution`` 0.025), those giving the same 0/1 design merged
+(no density between two levels: one design, one simulation at most). Its premise is feasibility monotone
+in the level:
+
+- the mass is: ``{e: x_p,e >= level}`` grows as the level falls, and an element at 1 is heavier than at
+  ``x_min``, so ``m(level)`` does not increase with the level (exact, no simulation needed);
+- the deviation is not guaranteed to be: a lower level adds stiffness (SIMP ``E_min + x^p``) but also
+  mass, so more inertia load, and an element added off the load path can raise the deviation. It is
+  monotone where the added elements are the grey edges of load-carrying members (the EQSL design at
+  100 x 20: 6.10, 3.56, 2.68, 1.73, 1.24, 1.09, 1.01, 0.97 mm at 0.5 ... 0.15, docs/topology.md).
+
+With ``n`` distinct designs the bisection tries ``ceil(log2(n + 1))`` of them (the linear descent up to
+``n``). Where the premise fails it still returns a tried design that meets the limit, the lightest one
+tried, but possibly not the lightest feasible candidate; ``search="linear"`` is the old descent
+(``levels`` tried in order down to the first feasible one).
+
+This changes the design after the optimizer stopped: the thresholded design is a
 different design, re-simulated and reported as such (its mass, its largest measure), not the
 optimizer's. Whatever design ends the run is re-simulated by the careful stepper (``Simulator.run(...,
 careful=True)``: Newton to convergence at every step, the independent check of the solve job).
@@ -38,30 +56,79 @@ def threshold(x_phys, level: float, x_min: float) -> np.ndarray:
     return np.where(np.asarray(x_phys, dtype=float) >= level, 1.0, float(x_min))
 
 
-def thresholded(nlp, x_phys, levels=LEVELS) -> dict:
-    """The first ``level`` whose 0/1 design meets ``nlp``'s limit (fast simulations, the careful one where a fast
-    one gives NaN, :meth:`~casmbs.design.topology_continuation.TopologyNLP.measures`; a level whose simulation
-    fails counts as infeasible): ``{"level", "x_phys", "mass", "max_measure", "feasible", "tried"}``
-    (``tried``: per level ``{"level", "mass", "max_measure"}``); the last level's design if none is feasible."""
-    tried, out, last = [], None, None
+#: the bisection's step between candidate levels (``thresholded``)
+RESOLUTION = 0.025
+SEARCHES = ("bisect", "linear")
+
+
+def candidate_levels(levels=LEVELS, resolution: float = RESOLUTION) -> list:
+    """``levels[0], levels[0] - resolution, ...`` down to ``levels[-1]`` (included), descending."""
+    if not (isinstance(resolution, (int, float)) and resolution > 0):
+        raise InputError(f"topology threshold: resolution must be a number > 0, got {resolution!r}")
+    high, low = float(levels[0]), float(levels[-1])
+    if low > high:
+        raise InputError(f"topology threshold: levels must descend, got {tuple(levels)!r}")
+    k = int(np.floor((high - low) / resolution + 1e-9))
+    out = [round(high - i * resolution, 12) for i in range(k + 1)]
+    return out if out[-1] <= low + 1e-12 else out + [low]
+
+
+def _distinct(x_phys, levels, x_min) -> list:
+    """``(level, 0/1 design)`` for each distinct design of ``levels`` (descending), the highest level of each."""
+    out = []
     for level in levels:
-        xb = threshold(x_phys, level, nlp.x_min)
-        if last is not None and np.array_equal(xb, last[0]):
-            c = last[1]                                   # no density between the two levels: the same design
-        else:
-            try:
-                c = float(np.max(nlp.measures(xb)))
-            except RuntimeError as exc:
-                log.warning("topology threshold %g: simulation failed: %s", level, exc)
-                c = float("nan")
-        last = (xb, c)
-        tried.append({"level": float(level), "mass": nlp.physical_mass(xb), "max_measure": c})
-        out = {"level": float(level), "x_phys": xb, "mass": tried[-1]["mass"], "max_measure": c,
-               "feasible": bool(c <= nlp.limit * (1 + 1e-6))}
-        if out["feasible"]:
-            break
-    out["tried"] = tried
+        xb = threshold(x_phys, level, x_min)
+        if not out or not np.array_equal(xb, out[-1][1]):
+            out.append((float(level), xb))
     return out
+
+
+def _simulate(nlp, xb, level) -> float:
+    """The largest measure (m) of ``xb``; NaN (infeasible) when its simulation fails."""
+    try:
+        return float(np.max(nlp.measures(xb)))
+    except RuntimeError as exc:
+        log.warning("topology threshold %g: simulation failed: %s", level, exc)
+        return float("nan")
+
+
+def thresholded(nlp, x_phys, levels=LEVELS, *, search: str = "bisect", resolution: float = RESOLUTION) -> dict:
+    """The highest ``level`` whose 0/1 design meets ``nlp``'s limit (module docstring: ``search`` ``"bisect"``
+    over :func:`candidate_levels`, or ``"linear"`` down ``levels`` to the first feasible one; fast simulations,
+    the careful one where a fast one gives NaN, :meth:`~casmbs.design.topology_continuation.TopologyNLP.measures`;
+    a level whose simulation fails counts as infeasible): ``{"level", "x_phys", "mass", "max_measure",
+    "feasible", "search", "tried"}`` (``tried``: per simulated level, in the order tried, ``{"level", "mass",
+    "max_measure"}``); the lightest feasible design tried, or the lowest level's design if none is feasible."""
+    if search not in SEARCHES:
+        raise InputError(f"topology threshold: search must be one of {SEARCHES}, got {search!r}")
+    for level in levels:
+        threshold(x_phys, level, nlp.x_min)                       # each level checked before any simulation
+    if search == "linear":                     # every level recorded; a repeated design is not re-simulated
+        designs = [(float(level), threshold(x_phys, level, nlp.x_min)) for level in levels]
+    else:
+        designs = _distinct(x_phys, candidate_levels(levels, resolution), nlp.x_min)
+    tried, results, seen = [], {}, {}
+
+    def feasible(i):
+        level, xb = designs[i]
+        key = xb.tobytes()
+        c = seen[key] if key in seen else _simulate(nlp, xb, level)
+        results[i] = seen[key] = c
+        tried.append({"level": level, "mass": nlp.physical_mass(xb), "max_measure": c})
+        return bool(c <= nlp.limit * (1 + 1e-6))
+
+    if search == "linear":
+        next((i for i in range(len(designs)) if feasible(i)), None)
+    else:
+        lo, hi = -1, len(designs)              # designs[lo] infeasible, designs[hi] feasible (hi = n: none)
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+    ok = [i for i, c in results.items() if c <= nlp.limit * (1 + 1e-6)]
+    best = max(ok) if ok else max(results)  # the highest feasible level: the lightest; else the most material
+    level, xb = designs[best]
+    return {"level": level, "x_phys": xb, "mass": nlp.physical_mass(xb), "max_measure": results[best],
+            "feasible": bool(ok), "search": search, "tried": tried}
 
 
 def careful_check(nlp, x_phys) -> dict:
@@ -79,12 +146,13 @@ def careful_check(nlp, x_phys) -> dict:
             "failed": None}
 
 
-def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: bool = True) -> dict:
+def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: bool = True, search: str = "bisect",
+                 resolution: float = RESOLUTION) -> dict:
     """The run's last word on ``x_phys``: thresholded (``mode`` ``"on"``; ``"auto"``: when its grey share is
     above :data:`GREY_TARGET`; ``"off"``: never), then re-simulated carefully. Returns ``{"thresholded"
     (False or :func:`thresholded`'s dict without the design), "x_phys", "mass", "grey_share", "max_measure"
     (the fast simulation's, m), "careful" (:func:`careful_check`, or None), "simulations" (dynamic ones,
-    the careful one included)}``."""
+    the careful one included)}``; ``levels``, ``search``, ``resolution``: :func:`thresholded`'s."""
     if mode not in ("auto", "on", "off"):
         raise InputError(f"topology final design: mode must be 'auto', 'on' or 'off', got {mode!r}")
     x_phys = np.asarray(x_phys, dtype=float)
@@ -92,7 +160,7 @@ def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: boo
     grey = grey_share(x_phys)
     out = {"grey_share_before": grey, "thresholded": False}
     if mode == "on" or (mode == "auto" and grey > GREY_TARGET):
-        thr = thresholded(nlp, x_phys, levels)
+        thr = thresholded(nlp, x_phys, levels, search=search, resolution=resolution)
         x_phys = thr.pop("x_phys")
         out["thresholded"] = thr
         max_measure = thr["max_measure"]
