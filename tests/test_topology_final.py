@@ -69,7 +69,8 @@ def test_bisection_finds_the_linear_descents_level_in_fewer_simulations(nlp):
     out = final_design(nlp, x_p, mode="on", careful=False)              # the default: bisection, resolution 0.025
     thr = out["thresholded"]
     # 9 distinct 0/1 designs among the 15 levels 0.5, 0.475, ..., 0.15: ceil(log2(10)) = 4 simulations
-    assert thr["search"] == "bisect" and out["simulations"] == sims() - s0 == len(thr["tried"]) == 4
+    assert out["simulations"] == sims() - s0 == len(thr["tried"]) == 4   # the linear descent: 6
+    assert thr["search"] == "bisect"
     assert thr["feasible"] and thr["level"] == 0.2 and out["grey_share"] == 0.0
     assert out["max_measure"] <= nlp.limit < min(t["max_measure"] for t in thr["tried"] if t["level"] > 0.2)
     assert out["mass"] == pytest.approx(nlp.physical_mass(threshold(x_p, 0.2, nlp.x_min)), rel=1e-12)
