@@ -17,13 +17,19 @@ in the level:
 - the mass is: ``{e: x_p,e >= level}`` grows as the level falls, and an element at 1 is heavier than at
   ``x_min``, so ``m(level)`` does not increase with the level (exact, no simulation needed);
 - the deviation is not guaranteed to be: a lower level adds stiffness (SIMP ``E_min + x^p``) but also
-  mass, so more inertia load, and an element added off the load path can raise the deviation. It is
-  monotone where the added elements are the grey edges of load-carrying members (the EQSL design at
-  100 x 20: 6.10, 3.56, 2.68, 1.73, 1.24, 1.09, 1.01, 0.97 mm at 0.5 ... 0.15, docs/topology.md).
+  mass, so more inertia load, and an element added off the load path can raise the deviation (SMALL
+  8 x 2, ``x_p`` evenly from 0.25 to 0.95: 0.782 mm at 0.5, 0.793 mm at 0.475). It is monotone where
+  the added elements are the grey edges of load-carrying members (the EQSL design at 100 x 20: 6.10,
+  3.56, 2.68, 1.73, 1.24, 1.09, 1.01, 0.97 mm at 0.5 ... 0.15, docs/topology.md).
 
-With ``n`` distinct designs the bisection tries ``ceil(log2(n + 1))`` of them (the linear descent up to
-``n``). Where the premise fails it still returns a tried design that meets the limit, the lightest one
-tried, but possibly not the lightest feasible candidate; ``search="linear"`` is the old descent
+The bracket is (index into the distinct designs, highest level first) ``lo`` infeasible, ``hi`` feasible,
+both virtual at the start (``-1`` and ``n``), neither end simulated beforehand; the middle design is
+simulated and replaces ``hi`` if it meets the limit, ``lo`` otherwise, until ``hi = lo + 1``. With ``n``
+distinct designs that is ``ceil(log2(n + 1))`` simulations whatever the answer (the linear descent: 1 when
+``levels[0]`` is feasible, up to ``n``). The result is the lightest tried design that meets the limit
+(under the premise the lightest candidate that does), or, when none does, the lowest level's (the most
+material, ``feasible`` False). Where the premise fails the result still meets the limit if a tried design
+does, but a lighter feasible candidate may have been skipped; ``search="linear"`` is the old descent
 (``levels`` tried in order down to the first feasible one).
 
 This changes the design after the optimizer stopped: the thresholded design is a
