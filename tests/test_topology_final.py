@@ -9,6 +9,9 @@ the robot's static load cases (stiffnesses 1e9 N/m, void elements at 1e-6 of tha
 """
 from __future__ import annotations
 
+import importlib.util
+import json
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -129,3 +132,24 @@ def test_saddle_solver_matches_a_dense_solve_at_the_static_cases_condition():
     assert np.abs(y[:n] - ref[:n]).max() < 1e-8 * np.abs(ref[:n]).max()
     yt = SaddleSolver(K, C).solve(rhs, trans="T")
     assert np.abs(yt - y).max() < 1e-8 * np.abs(y).max()                   # symmetric
+
+
+def test_end_design_script_rebuilds_the_run_and_reports_the_bisection(nlp, tmp_path, capsys):
+    spec = importlib.util.spec_from_file_location("topology_end_design", ROOT / "scripts" / "topology_end_design.py")
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+    run = tmp_path / "run"
+    run.mkdir()
+    over = {**MOD.SMALL, "density_map": "outside"}
+    (run / "result.json").write_text(json.dumps({"problem": "robot_topology", "overrides": over,
+                                                 "topology": {"ks_rho": 100.0}}))
+    np.savez(run / "density.npz", x_phys=tip_switch(nlp))
+    assert script.main([str(run), "--out", str(tmp_path / "out"), "--final", "on"]) == 0
+    doc = json.loads((tmp_path / "out" / "end_design.json").read_text())
+    fin = doc["final"]
+    assert fin["thresholded"]["level"] == 0.2 and fin["simulations"] == 5          # 4 levels and the careful one
+    assert fin["careful"]["max_measure"] == pytest.approx(fin["max_measure"], rel=1e-6)
+    assert "level 0.2:" in capsys.readouterr().out
+    np.savez(run / "density.npz", x=tip_switch(nlp))
+    with pytest.raises(SystemExit, match="has no x_phys"):
+        script.main([str(run), "--out", str(tmp_path / "out")])
