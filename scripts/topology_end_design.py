@@ -35,7 +35,7 @@ def load_run(folder: Path) -> tuple[dict, np.ndarray]:
     res = json.loads((folder / "result.json").read_text())
     with np.load(folder / "density.npz") as z:
         if "x_phys" not in z:
-            raise SystemExit(f"error: {folder / 'density.npz'} has no x_phys (the optimizer's physical densities)")
+            raise ValueError(f"{folder / 'density.npz'} has no x_phys (the optimizer's physical densities)")
         x_phys = np.array(z["x_phys"], dtype=float)
     return res, x_phys
 
@@ -55,7 +55,11 @@ def main(argv=None) -> int:
     from casmbs.design.topology_final import RESOLUTION, final_design
     from casmbs.errors import InputError
 
-    res, x_phys = load_run(args.run)
+    try:
+        res, x_phys = load_run(args.run)
+    except (OSError, ValueError, KeyError) as exc:
+        print(f"error: {args.run}: {exc}", file=sys.stderr)
+        return 2
     resolution = RESOLUTION if args.resolution is None else args.resolution
     over, ks_rho = res["overrides"], res["topology"]["ks_rho"]
     mod = load_problem_module(str(ROOT / "problems" / f"{res['problem']}.py"))

@@ -151,5 +151,5 @@ def test_end_design_script_rebuilds_the_run_and_reports_the_bisection(nlp, tmp_p
     assert fin["careful"]["max_measure"] == pytest.approx(fin["max_measure"], rel=1e-6)
     assert "level 0.2:" in capsys.readouterr().out
     np.savez(run / "density.npz", x=tip_switch(nlp))
-    with pytest.raises(SystemExit, match="has no x_phys"):
-        script.main([str(run), "--out", str(tmp_path / "out")])
+    assert script.main([str(run), "--out", str(tmp_path / "out")]) == 2
+    assert "has no x_phys" in capsys.readouterr().err
