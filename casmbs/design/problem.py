@@ -90,6 +90,19 @@ class MemberDesignMesh:
         rows, cols = np.array([index[v] for v in self.slots]), np.array([index[v] for v in self.variables])
         return rows[B.row], cols[B.col], B.data
 
+    def approximation_blocks(self, index: dict) -> tuple:
+        """(rows, cols, values) of the square map for MMA's approximations (:meth:`DesignProblem.filter_matrix`):
+        :meth:`blocks` at the slots and, at the other variables, their departure from the line through the
+        slots' values (:func:`casmbs.design.subelements.within_beam_rows`)."""
+        from .subelements import within_beam_rows
+        n, K = len(self.slots), len(self.variables) // len(self.slots)
+        idx = np.array([index[v] for v in self.variables])
+        N = within_beam_rows(n, K).tocoo()
+        others = np.flatnonzero(np.arange(n * K) % K)          # the member's positions but the slots'
+        r, c, v = self.blocks(index)
+        return (np.concatenate([r, idx[others[N.row]]]), np.concatenate([c, idx[N.col]]),
+                np.concatenate([v, N.data]))
+
 
 @dataclass(frozen=True)
 class Body:
@@ -168,15 +181,26 @@ class DesignProblem:
                 raise InputError(f"design variable {name!r}: bounds must satisfy 0 < lower < upper, got "
                                  f"[{a:g}, {b:g}] m")
         if self.filters:
-            self.model.design_map = self.filter_matrix()
+            self.model.design_map = self.section_map()
         self.model.check_bounds(self.lower, self.upper)
 
+    def section_map(self):
+        """The map the sections see (``Model.design_map``; n_design, n_design, ``scipy.sparse.csr_matrix``) of
+        :attr:`filters`: each :class:`MemberFilter`'s block at its variables; a :class:`MemberDesignMesh`'s rows
+        at its slots (the other variables of its mesh keep identity rows: no beam sees them but through the
+        slots); the identity elsewhere; None without filters (or with radius-0 :class:`MemberFilter` objects
+        only). A variable named by no filter or by two, or a size mismatch, is an InputError."""
+        return self._assemble_map(approximations=False)
+
     def filter_matrix(self):
-        """``W`` (n_design, n_design, ``scipy.sparse.csr_matrix``) of :attr:`filters`: each :class:`MemberFilter`'s
-        block at its variables; a :class:`MemberDesignMesh`'s rows at its slots (the other variables of its mesh
-        keep identity rows: no beam sees them but through the slots); the identity elsewhere; None without
-        filters (or with radius-0 :class:`MemberFilter` objects only). A variable named by no filter or by two,
-        or a size mismatch, is an InputError."""
+        """``W`` (n_design, n_design, ``scipy.sparse.csr_matrix``), square and invertible, through which every
+        function of the problem sees the design (MMA's filtered approximations, :mod:`casmbs.optim.mma_mapped`):
+        :meth:`section_map` but at a :class:`MemberDesignMesh`'s other variables, whose rows are their departure
+        from the line through the slots' values (:meth:`MemberDesignMesh.approximation_blocks`; with identity
+        rows there MMA's design was a comb of period K, :mod:`casmbs.design.subelements`). None without filters."""
+        return self._assemble_map(approximations=True)
+
+    def _assemble_map(self, approximations: bool):
         if not self.filters:
             return None
         index = {n: i for i, n in enumerate(self.design_names)}
@@ -194,7 +218,7 @@ class DesignProblem:
                 rows.append(idx[B.row]), cols.append(idx[B.col]), vals.append(B.data)
                 identity = identity and f.arc.radius == 0
             else:
-                r, c, v = f.blocks(index)
+                r, c, v = f.approximation_blocks(index) if approximations else f.blocks(index)
                 rows.append(r), cols.append(c), vals.append(v)
                 identity = False
         if identity:
@@ -216,6 +240,10 @@ class DesignProblem:
             stray = [v for v in f.slots if v not in f.variables]
             if stray:
                 raise InputError(f"design mesh of member {name!r}: slot {stray[0]!r} is not one of its variables")
+            K = len(f.variables) // max(len(f.slots), 1)
+            if len(f.slots) * K != len(f.variables) or tuple(f.slots) != tuple(f.variables[::K]):
+                raise InputError(f"design mesh of member {name!r}: the slots must be every K-th design variable "
+                                 f"from the first ({len(f.slots)} slots for {len(f.variables)} variables)")
         for v in f.variables:
             if v not in index:
                 raise InputError(f"filter of member {name!r}: unknown design variable {v!r}")

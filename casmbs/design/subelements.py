@@ -33,6 +33,21 @@ the relative difference of the element-wise mass to the sum over the design elem
 would hold about 833 nonzeros a row, 4.2 M a member; ``C`` holds 403 k): :func:`subelement_map` sums,
 for each of the ``K`` positions in an element, the hat rows of those design elements, in
 O(n K x the design elements per radius) time and memory. ``K = 1`` is ``W`` itself.
+
+MMA's filtered approximations (:mod:`casmbs.optim.mma_mapped`) need a square invertible map through which
+every function sees ``x``: the beams' rows ``C`` at the slots (``i = K e``) and, at the other design
+elements, :func:`within_beam_rows`, the departure of ``x`` from the line through the slots' values::
+
+    q_e = (C x)_e,    q_i = x_i - ((1 - theta_i) x_Ke + theta_i x_K(e+1)),  theta_i = (i - K e) / K
+
+No function depends on the ``q_i``, so their sensitivities are zero and each subproblem keeps them where they
+are (their approximations are symmetric about the iterate) but where the move box pushes them: from a
+start linear in each beam (a uniform one) the design stays near the piecewise-linear field through the
+slots, a design one would draw. Identity rows there instead (``q_i = x_i``) held the other design elements
+near the start while the slots moved: a comb of period ``K`` (the 20,000-variable run: the slots 44.0 mm
+on average, the others 40.1 mm). The fine filter ``W`` itself (``q = W x``: each of a beam's ``K`` values
+the same sensitivity, ``1/K`` of the beam's) moves a beam's filtered values alike, a staircase ``W x``
+whose ``x = W^-1 q`` rings (measured worse, below 20 ms of the test in tests/test_design_mesh_finer.py).
 """
 from __future__ import annotations
 
@@ -95,3 +110,24 @@ def subelement_mass_gap(d, t, n: int, K: int) -> float:
     fine = np.pi * t * (d - t)
     de, te = d.mean(axis=1), t.mean(axis=1)
     return float((np.sum(np.pi * te * (de - te)) - fine.mean(axis=1).sum()) / fine.mean(axis=1).sum())
+
+
+def within_beam_rows(n: int, K: int, shape: str = "linear"):
+    """The ``n (K - 1)`` rows (``scipy.sparse.csr_matrix``, (n (K - 1), n K)) that measure the design's departure,
+    at each design element but the slots (``i = K e``), from ``shape`` through the slots' values:
+    ``x_i - ((1 - theta) x_Ke + theta x_K(e+1))``, ``theta = (i - K e) / K``, for ``"linear"`` (the last beam,
+    with no slot after it, and every beam for ``"constant"``: ``x_i - x_Ke``). With the beams' rows ``C`` at
+    the slots they complete an invertible map whose other rows no function depends on (module docstring)."""
+    import scipy.sparse as sp
+    rows, cols, vals = [], [], []
+    r = 0
+    for e in range(n):
+        for j in range(1, K):
+            i, theta = K * e + j, (j / K if shape == "linear" and e < n - 1 else 0.0)
+            rows += [r, r]
+            cols += [i, K * e]
+            vals += [1.0, -(1.0 - theta)]
+            if theta:
+                rows.append(r), cols.append(K * (e + 1)), vals.append(-theta)
+            r += 1
+    return sp.csr_matrix((vals, (rows, cols)), shape=(n * (K - 1), n * K))
