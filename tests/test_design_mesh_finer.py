@@ -170,3 +170,103 @@ def test_compiled_and_checkpointed_gradients_of_three_design_elements_per_beam(f
     checkpointed = A.gradient(A.forward(d))[1]
     want = _gradients(fine, True, ("full",))[0]["full"]
     assert rel(compiled, want) <= 1e-9 and rel(checkpointed, want) <= 1e-9
+
+
+# --- MMA's filtered approximations at K > 1: the map of DesignProblem.filter_matrix (no comb of period K) ---
+
+def _member_functions(pb, K: int):
+    """A tube member's mass and two flexibility constraints plus a wall ratio per beam, functions of the beams'
+    values ``C x`` only (``x = d / design0``): (f, grad f, g, jac g). Stands in for the robot's simulation
+    (whose SMALL optimum sits on the box, where every map gives the same design) with an interior optimum."""
+    D, n = pb.design0, pb.design0.size
+    slots = np.arange(0, n, K)
+    Cs = sp.csr_matrix(pb.section_map()[slots] @ sp.diags(D))
+    nb, ne = slots.size // 2, slots.size // 4
+    s = (np.arange(ne) + 0.5) * 0.6 / ne
+    c = np.tile((0.6 - s) ** 2, 2) / np.sum((0.6 - s) ** 2)         # each link sums to 1
+    I0 = np.pi / 64 * (0.05**4 - 0.04**4)
+    link = np.kron(np.eye(2), np.ones(ne))
+
+    def split(x):
+        p = Cs @ x
+        return p[:nb], p[nb:]
+
+    def I(d, t):
+        return np.pi / 64 * (d**4 - (d - 2 * t) ** 4)
+
+    def f(x):
+        d, t = split(x)
+        return float(np.sum(t * (d - t)) / (0.005 * 0.045 * nb))
+
+    def gf(x):
+        d, t = split(x)
+        return Cs.T @ (np.concatenate([t, d - 2 * t]) / (0.005 * 0.045 * nb))
+
+    def g(x):
+        d, t = split(x)
+        return np.concatenate([link @ (c * I0 / I(d, t)) - 1, d / (15 * t) - 1])
+
+    def jg(x):
+        d, t = split(x)
+        w = -c * I0 / I(d, t) ** 2
+        dId, dIt = np.pi / 16 * (d**3 - (d - 2 * t) ** 3), np.pi / 8 * (d - 2 * t) ** 3
+        J = np.vstack([np.hstack([link * (w * dId), link * (w * dIt)]),
+                       np.hstack([np.diag(1 / (15 * t)), np.diag(-d / (15 * t**2))])])
+        return (Cs.T @ J.T).T
+
+    return f, gf, g, jg
+
+
+def _comb(x, K: int, span: float) -> float:
+    """The largest over the four members (the links' diameters, then walls) of |the slots' mean - the other
+    design elements' mean| / ``span`` (the bounds' range)."""
+    others = np.arange(x.size // 4) % K != 0
+    return max(abs(v[~others].mean() - v[others].mean()) / span for v in x.reshape(4, -1))
+
+
+def test_approximation_map_sees_the_beams_and_is_invertible(robot):
+    """filter_matrix(): the beams' rows (section_map) at the slots, at the other design elements their departure
+    from the line through the slots' values (subelements.within_beam_rows); invertible, and a function of the
+    beams' values has zero sensitivity (to round-off) in every component but the slots'."""
+    import scipy.sparse.linalg as sla
+
+    pb = robot.build(**robot.SMALL, **dict(KW, design_elements=6), design_per_element=3, filter_radius=0.15)
+    M, C = pb.filter_matrix(), pb.section_map()
+    n = M.shape[0]
+    slots = np.arange(n) % 3 == 0
+    assert abs(M[slots] - C[slots]).max() == 0.0
+    x = np.random.default_rng(3).uniform(0.5, 1.5, n)
+    want, ne = [], 6
+    for xm in x.reshape(4, -1):                          # the links' diameters, then walls: 6 beams of 3 each
+        for e in range(ne):
+            for j in (1, 2):
+                theta = j / 3 if e < ne - 1 else 0.0     # the last beam: the slot's value (no slot after it)
+                want.append(xm[3 * e + j] - ((1 - theta) * xm[3 * e] + (theta * xm[3 * e + 3] if theta else 0.0)))
+    np.testing.assert_allclose(np.asarray(M[~slots] @ x).ravel(), want, rtol=0, atol=1e-15)
+    g = C[slots].T @ np.random.default_rng(4).uniform(-1, 1, slots.sum())          # dh/dx of some h(C x)
+    gq = sla.splu(sp.csc_matrix(M.T)).solve(np.asarray(g).ravel())
+    assert np.max(np.abs(gq[~slots])) <= 1e-12 * np.max(np.abs(gq))                  # measured 1e-16
+
+
+def test_mma_through_either_map_reaches_the_same_optimum(robot):
+    """MMA (filtered approximations through filter_matrix, in the nested driver's scaled variables) on a member
+    seen through its beams' means (12 beams a link, K = 3, walls designed) reaches the optimum of the former
+    map (identity rows off the slots) to MMA's tolerance (8e-10 relative measured): the functions see x only
+    through the map. (The design off the slots is not determined by the problem; see subelements' docstring.)"""
+    import types
+
+    from casmbs.methods.nested_drivers import scaled_filter
+    from casmbs.optim.mma import mma
+
+    pb = robot.build(**robot.SMALL, **dict(KW, design_elements=12), design_per_element=3, filter_radius=0.15)
+    f, gf, g, jg = _member_functions(pb, 3)
+    n = pb.design0.size
+    model = types.SimpleNamespace(problem=pb, d_ref=pb.design0)
+    run = lambda W: mma(f, gf, g, jg, np.ones(n), np.full(n, 0.3), np.full(n, 3.0), 200,  # noqa: E731
+                        linear_map=W)
+    new = run(scaled_filter(model))
+    pb.filter_matrix = pb.section_map                                  # the former map
+    old = run(scaled_filter(model))
+    assert new["status"] == old["status"] == "Solve_Succeeded", (new["status"], old["status"])
+    assert new["approximations"] == "filtered" and new["kkt"] <= 1e-6
+    assert new["f"] == pytest.approx(old["f"], rel=1e-8)
