@@ -217,13 +217,6 @@ def _member_functions(pb, K: int):
     return f, gf, g, jg
 
 
-def _comb(x, K: int, span: float) -> float:
-    """The largest over the four members (the links' diameters, then walls) of |the slots' mean - the other
-    design elements' mean| / ``span`` (the bounds' range)."""
-    others = np.arange(x.size // 4) % K != 0
-    return max(abs(v[~others].mean() - v[others].mean()) / span for v in x.reshape(4, -1))
-
-
 def test_approximation_map_sees_the_beams_and_is_invertible(robot):
     """filter_matrix(): the beams' rows (section_map) at the slots, at the other design elements their departure
     from the line through the slots' values (subelements.within_beam_rows); invertible, and a function of the

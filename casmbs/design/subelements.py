@@ -40,14 +40,16 @@ elements, :func:`within_beam_rows`, the departure of ``x`` from the line through
 
     q_e = (C x)_e,    q_i = x_i - ((1 - theta_i) x_Ke + theta_i x_K(e+1)),  theta_i = (i - K e) / K
 
-No function depends on the ``q_i``, so their sensitivities are zero and each subproblem keeps them where they
-are (their approximations are symmetric about the iterate) but where the move box pushes them: from a
-start linear in each beam (a uniform one) the design stays near the piecewise-linear field through the
-slots, a design one would draw. Identity rows there instead (``q_i = x_i``) held the other design elements
-near the start while the slots moved: a comb of period ``K`` (the 20,000-variable run: the slots 44.0 mm
-on average, the others 40.1 mm). The fine filter ``W`` itself (``q = W x``: each of a beam's ``K`` values
-the same sensitivity, ``1/K`` of the beam's) moves a beam's filtered values alike, a staircase ``W x``
-whose ``x = W^-1 q`` rings (measured worse, below 20 ms of the test in tests/test_design_mesh_finer.py).
+No function depends on the ``q_i``: their sensitivities are zero (to round-off) and each subproblem keeps them
+where they are (their approximations are symmetric about the iterate) unless the move box in ``x`` pushes
+them. So from a start linear on each beam (a uniform one) the design is drawn towards the piecewise-linear
+field through the slots. With identity rows there instead (``q_i = x_i``, the former map) the same
+mechanism holds the other design elements near the start while the slots move: the comb of period ``K``
+of the 20,000-variable run (the slots 44.0 mm on average, the others 40.1 mm, after 15 iterations). It
+is not a cure: the problem does not determine the ``n (K - 1)`` directions off the slots, and where the
+move box or the bounds are active they move them (docs/large-scale.md, "20,000 variables"). The fine
+filter ``W`` itself as the map (``q = W x``: a beam's ``K`` values the same sensitivity) was tried and is
+worse: a staircase ``W x`` whose ``x = W^-1 q`` rings, and 75 MMA iterations instead of 14 on the SMALL robot.
 """
 from __future__ import annotations
 
