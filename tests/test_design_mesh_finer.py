@@ -174,16 +174,17 @@ def test_compiled_and_checkpointed_gradients_of_three_design_elements_per_beam(f
 
 # --- MMA's filtered approximations at K > 1: the map of DesignProblem.filter_matrix (no comb of period K) ---
 
-def _member_functions(pb, K: int):
+def _member_functions(pb, K: int, allowed: float = 1.0):
     """A tube member's mass and two flexibility constraints plus a wall ratio per beam, functions of the beams'
     values ``C x`` only (``x = d / design0``): (f, grad f, g, jac g). Stands in for the robot's simulation
-    (whose SMALL optimum sits on the box, where every map gives the same design) with an interior optimum."""
+    (whose SMALL optimum sits on the box, where every map gives the same design) with an interior optimum.
+    ``allowed``: each link's flexibility bound relative to the uniform 50 mm x 5 mm tube's."""
     D, n = pb.design0, pb.design0.size
     slots = np.arange(0, n, K)
     Cs = sp.csr_matrix(pb.section_map()[slots] @ sp.diags(D))
     nb, ne = slots.size // 2, slots.size // 4
     s = (np.arange(ne) + 0.5) * 0.6 / ne
-    c = np.tile((0.6 - s) ** 2, 2) / np.sum((0.6 - s) ** 2)         # each link sums to 1
+    c = np.tile((0.6 - s) ** 2, 2) / (allowed * np.sum((0.6 - s) ** 2))
     I0 = np.pi / 64 * (0.05**4 - 0.04**4)
     link = np.kron(np.eye(2), np.ones(ne))
 
@@ -263,3 +264,36 @@ def test_mma_through_either_map_reaches_the_same_optimum(robot):
     assert new["status"] == old["status"] == "Solve_Succeeded", (new["status"], old["status"])
     assert new["approximations"] == "filtered" and new["kkt"] <= 1e-6
     assert new["f"] == pytest.approx(old["f"], rel=1e-8)
+
+
+def _comb(x, K: int, span: float) -> float:
+    """The largest over the four members (the links' diameters, then walls) of |the slots' mean - the other
+    design elements' mean| / ``span`` (the bounds' range)."""
+    others = np.arange(x.size // 4) % K != 0
+    return max(abs(v[~others].mean() - v[others].mean()) / span for v in x.reshape(4, -1))
+
+
+def test_fifteen_mma_iterations_leave_no_comb_of_period_k(robot):
+    """The 20,000-variable run's situation (15 MMA iterations, move 0.1, the filter over about 8 beams) at K = 5
+    on 20 beams a link, walls designed, the member of :func:`_member_functions`: the slots' mean departs from the
+    other design elements' by at most 2.4 % of the range (measured 0.0235, diameters of link 1), against 7.9 % with
+    the former map (identity rows off the slots; measured 0.0789, walls of link 1), at a lower objective (1.2e-5
+    relative). At K = 10, 50 beams a link (the run's ratio; 40 s CPU a run, not a test): 0.0105 against 0.108."""
+    import types
+
+    from casmbs.methods.nested_drivers import scaled_filter
+    from casmbs.optim.mma import mma
+
+    pb = robot.build(**robot.SMALL, **dict(KW, design_elements=20), design_per_element=5, filter_radius=0.24)
+    f, gf, g, jg = _member_functions(pb, 5, allowed=0.7)
+    n = pb.design0.size
+    model = types.SimpleNamespace(problem=pb, d_ref=pb.design0)
+    run = lambda W: mma(f, gf, g, jg, np.ones(n), np.full(n, 0.3), np.full(n, 3.0), 15,  # noqa: E731
+                        {"move": 0.1}, linear_map=W)
+    new = run(scaled_filter(model))
+    pb.filter_matrix = pb.section_map                                  # the former map
+    old = run(scaled_filter(model))
+    assert _comb(new["x"], 5, 2.7) <= 0.03
+    assert _comb(old["x"], 5, 2.7) >= 0.06
+    assert new["f"] <= old["f"]
+
