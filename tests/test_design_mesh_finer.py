@@ -242,6 +242,16 @@ def test_approximation_map_sees_the_beams_and_is_invertible(robot):
     assert np.max(np.abs(gq[~slots])) <= 1e-12 * np.max(np.abs(gq))                  # measured 1e-16
 
 
+def test_slots_off_the_design_mesh_name_their_member(robot, fine):
+    import dataclasses
+
+    from casmbs.design.problem import MemberDesignMesh
+    f = fine.filters[0]
+    bad = MemberDesignMesh(f.variables, f.variables[1::3], f.matrix, f.name)
+    with pytest.raises(InputError, match=f"design mesh of member '{f.name}': the slots must be every K-th"):
+        dataclasses.replace(fine, filters=(bad,) + fine.filters[1:])
+
+
 def test_mma_through_either_map_reaches_the_same_optimum(robot):
     """MMA (filtered approximations through filter_matrix, in the nested driver's scaled variables) on a member
     seen through its beams' means (12 beams a link, K = 3, walls designed) reaches the optimum of the former

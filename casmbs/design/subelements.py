@@ -114,22 +114,19 @@ def subelement_mass_gap(d, t, n: int, K: int) -> float:
     return float((np.sum(np.pi * te * (de - te)) - fine.mean(axis=1).sum()) / fine.mean(axis=1).sum())
 
 
-def within_beam_rows(n: int, K: int, shape: str = "linear"):
-    """The ``n (K - 1)`` rows (``scipy.sparse.csr_matrix``, (n (K - 1), n K)) that measure the design's departure,
-    at each design element but the slots (``i = K e``), from ``shape`` through the slots' values:
-    ``x_i - ((1 - theta) x_Ke + theta x_K(e+1))``, ``theta = (i - K e) / K``, for ``"linear"`` (the last beam,
-    with no slot after it, and every beam for ``"constant"``: ``x_i - x_Ke``). With the beams' rows ``C`` at
-    the slots they complete an invertible map whose other rows no function depends on (module docstring)."""
+def within_beam_rows(n: int, K: int):
+    """The ``n (K - 1)`` rows (``scipy.sparse.csr_matrix``, (n (K - 1), n K)) of the design's departure, at each
+    design element but the slots (``i = K e``), from the line through the slots' values (module docstring):
+    ``x_i - ((1 - theta) x_Ke + theta x_K(e+1))``, ``theta = (i - K e) / K``; on the last beam, with no slot
+    after it, ``x_i - x_Ke``. With the beams' rows ``C`` at the slots they complete a square map of which no
+    function sees these rows."""
     import scipy.sparse as sp
-    rows, cols, vals = [], [], []
-    r = 0
-    for e in range(n):
-        for j in range(1, K):
-            i, theta = K * e + j, (j / K if shape == "linear" and e < n - 1 else 0.0)
-            rows += [r, r]
-            cols += [i, K * e]
-            vals += [1.0, -(1.0 - theta)]
-            if theta:
-                rows.append(r), cols.append(K * (e + 1)), vals.append(-theta)
-            r += 1
-    return sp.csr_matrix((vals, (rows, cols)), shape=(n * (K - 1), n * K))
+    e, j = np.divmod(np.flatnonzero(np.arange(n * K) % K), K)     # beam and position of each non-slot element
+    theta = np.where(e < n - 1, j / K, 0.0)
+    r = np.arange(e.size)
+    rows = np.concatenate([r, r, r])
+    cols = np.concatenate([K * e + j, K * e, np.minimum(K * (e + 1), n * K - 1)])
+    vals = np.concatenate([np.ones(e.size), theta - 1.0, -theta])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(e.size, n * K))
+    M.eliminate_zeros()                                  # the last beam's theta = 0 entries
+    return M
