@@ -33,6 +33,23 @@ the relative difference of the element-wise mass to the sum over the design elem
 would hold about 833 nonzeros a row, 4.2 M a member; ``C`` holds 403 k): :func:`subelement_map` sums,
 for each of the ``K`` positions in an element, the hat rows of those design elements, in
 O(n K x the design elements per radius) time and memory. ``K = 1`` is ``W`` itself.
+
+MMA's filtered approximations (:mod:`casmbs.optim.mma_mapped`) need a square invertible map through which
+every function sees ``x``: the beams' rows ``C`` at the slots (``i = K e``) and, at the other design
+elements, :func:`within_beam_rows`, the departure of ``x`` from the line through the slots' values::
+
+    q_e = (C x)_e,    q_i = x_i - ((1 - theta_i) x_Ke + theta_i x_K(e+1)),  theta_i = (i - K e) / K
+
+No function depends on the ``q_i``: their sensitivities are zero (to round-off) and each subproblem keeps them
+where they are (their approximations are symmetric about the iterate) unless the move box in ``x`` pushes
+them. So from a start linear on each beam (a uniform one) the design is drawn towards the piecewise-linear
+field through the slots. With identity rows there instead (``q_i = x_i``, the former map) the same
+mechanism holds the other design elements near the start while the slots move: the comb of period ``K``
+of the 20,000-variable run (the slots 44.0 mm on average, the others 40.1 mm, after 15 iterations). It
+is not a cure: the problem does not determine the ``n (K - 1)`` directions off the slots, and where the
+move box or the bounds are active they move them (docs/large-scale.md, "20,000 variables"). The fine
+filter ``W`` itself as the map (``q = W x``: a beam's ``K`` values the same sensitivity) was tried and is
+worse: a staircase ``W x`` whose ``x = W^-1 q`` rings, and 75 MMA iterations instead of 14 on the SMALL robot.
 """
 from __future__ import annotations
 
@@ -95,3 +112,21 @@ def subelement_mass_gap(d, t, n: int, K: int) -> float:
     fine = np.pi * t * (d - t)
     de, te = d.mean(axis=1), t.mean(axis=1)
     return float((np.sum(np.pi * te * (de - te)) - fine.mean(axis=1).sum()) / fine.mean(axis=1).sum())
+
+
+def within_beam_rows(n: int, K: int):
+    """The ``n (K - 1)`` rows (``scipy.sparse.csr_matrix``, (n (K - 1), n K)) of the design's departure, at each
+    design element but the slots (``i = K e``), from the line through the slots' values (module docstring):
+    ``x_i - ((1 - theta) x_Ke + theta x_K(e+1))``, ``theta = (i - K e) / K``; on the last beam, with no slot
+    after it, ``x_i - x_Ke``. With the beams' rows ``C`` at the slots they complete a square map of which no
+    function sees these rows."""
+    import scipy.sparse as sp
+    e, j = np.divmod(np.flatnonzero(np.arange(n * K) % K), K)     # beam and position of each non-slot element
+    theta = np.where(e < n - 1, j / K, 0.0)
+    r = np.arange(e.size)
+    rows = np.concatenate([r, r, r])
+    cols = np.concatenate([K * e + j, K * e, np.minimum(K * (e + 1), n * K - 1)])
+    vals = np.concatenate([np.ones(e.size), theta - 1.0, -theta])
+    M = sp.csr_matrix((vals, (rows, cols)), shape=(e.size, n * K))
+    M.eliminate_zeros()                                  # the last beam's theta = 0 entries
+    return M
