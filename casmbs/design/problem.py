@@ -21,6 +21,7 @@ from ..fem.model import Model
 from ..dynamics.rigid import solve_rigid
 from ..dynamics.simulate import uniform_grid
 from .filters import ArcFilter
+from .subelements import MemberDesignMesh  # noqa: F401  (re-exported: the problem files' name)
 from .formulation import ResolvedFormulation, resolve
 
 
@@ -69,39 +70,6 @@ class MemberFilter:
 
     variables: tuple
     arc: ArcFilter
-
-
-@dataclass(frozen=True)
-class MemberDesignMesh:
-    """A design mesh finer than the member's beams (:mod:`casmbs.design.subelements`): the design variables
-    ``variables`` (names, the member's design elements from its root) and, per beam element, the variable its
-    section is bound to (``slots``, one per row of ``matrix``); the sections see ``matrix @ x`` at the slots
-    (``matrix`` (len(slots), len(variables)), ``scipy.sparse``: the mean over each beam's design elements of
-    the filtered values), the other variables only through it."""
-
-    variables: tuple
-    slots: tuple
-    matrix: object
-    name: str = ""
-
-    def blocks(self, index: dict) -> tuple:
-        """(rows, cols, values) of this map in the problem's design vector (``index``: name -> position)."""
-        B = self.matrix.tocoo()
-        rows, cols = np.array([index[v] for v in self.slots]), np.array([index[v] for v in self.variables])
-        return rows[B.row], cols[B.col], B.data
-
-    def approximation_blocks(self, index: dict) -> tuple:
-        """(rows, cols, values) of the square map for MMA's approximations (:meth:`DesignProblem.filter_matrix`):
-        :meth:`blocks` at the slots and, at the other variables, their departure from the line through the
-        slots' values (:func:`casmbs.design.subelements.within_beam_rows`)."""
-        from .subelements import within_beam_rows
-        n, K = len(self.slots), len(self.variables) // len(self.slots)
-        idx = np.array([index[v] for v in self.variables])
-        N = within_beam_rows(n, K).tocoo()
-        others = np.flatnonzero(np.arange(n * K) % K)          # the member's positions but the slots'
-        r, c, v = self.blocks(index)
-        return (np.concatenate([r, idx[others[N.row]]]), np.concatenate([c, idx[N.col]]),
-                np.concatenate([v, N.data]))
 
 
 @dataclass(frozen=True)

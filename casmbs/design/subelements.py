@@ -53,6 +53,8 @@ worse: a staircase ``W x`` whose ``x = W^-1 q`` rings, and 75 MMA iterations ins
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from ..errors import InputError
@@ -130,3 +132,35 @@ def within_beam_rows(n: int, K: int):
     M = sp.csr_matrix((vals, (rows, cols)), shape=(e.size, n * K))
     M.eliminate_zeros()                                  # the last beam's theta = 0 entries
     return M
+
+
+@dataclass(frozen=True)
+class MemberDesignMesh:
+    """A design mesh finer than the member's beams (:mod:`casmbs.design.subelements`): the design variables
+    ``variables`` (names, the member's design elements from its root) and, per beam element, the variable its
+    section is bound to (``slots``, one per row of ``matrix``); the sections see ``matrix @ x`` at the slots
+    (``matrix`` (len(slots), len(variables)), ``scipy.sparse``: the mean over each beam's design elements of
+    the filtered values), the other variables only through it."""
+
+    variables: tuple
+    slots: tuple
+    matrix: object
+    name: str = ""
+
+    def blocks(self, index: dict) -> tuple:
+        """(rows, cols, values) of this map in the problem's design vector (``index``: name -> position)."""
+        B = self.matrix.tocoo()
+        rows, cols = np.array([index[v] for v in self.slots]), np.array([index[v] for v in self.variables])
+        return rows[B.row], cols[B.col], B.data
+
+    def approximation_blocks(self, index: dict) -> tuple:
+        """(rows, cols, values) of the square map for MMA's approximations (:meth:`DesignProblem.filter_matrix`):
+        :meth:`blocks` at the slots and, at the other variables, their departure from the line through the
+        slots' values (:func:`casmbs.design.subelements.within_beam_rows`)."""
+        n, K = len(self.slots), len(self.variables) // len(self.slots)
+        idx = np.array([index[v] for v in self.variables])
+        N = within_beam_rows(n, K).tocoo()
+        others = np.flatnonzero(np.arange(n * K) % K)          # the member's positions but the slots'
+        r, c, v = self.blocks(index)
+        return (np.concatenate([r, idx[others[N.row]]]), np.concatenate([c, idx[N.col]]),
+                np.concatenate([v, N.data]))
