@@ -191,5 +191,12 @@ class Recorder:
         self.entries.append(entry)
         self.hooks.record(entry)
         self.hooks.progress(f"{self.method} iter {entry['iteration']:3d}: mass {entry['mass_kg']:.5f} kg, "
-                            f"max constraint {entry['max_constraint_mm']:.5f} mm, "
+                            f"max constraint {self._measure_text(entry['max_constraint_mm'])}, "
                             f"simulations {entry['dynamic_simulations']}")
+
+    def _measure_text(self, value_mm: float) -> str:
+        """``1.00000 mm`` for a deflection; ``1.00000 (ratio)`` for a design-dependent measure, whose
+        ``max_constraint_mm`` holds 1e3 times the ratio (:func:`casmbs.results.constraint_unit`)."""
+        if getattr(self.model.ev.form, "uses_design", False):
+            return f"{value_mm * 1e-3:.5f} (ratio)"
+        return f"{value_mm:.5f} mm"
