@@ -62,9 +62,9 @@ from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
 from ..errors import InputError
-from . import adjoint_sweep, start_partials
-from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
-                                reduced_sensitivity_step_mx, sensitivity_step)
+from . import adjoint_loop, adjoint_sweep, start_partials
+from .sensitivity_steps import (COMPILE_MIN_STEPS, basis_term, choose, compiled, newmark_coefficients,
+                                reduced_sensitivity_step, reduced_sensitivity_step_mx, sensitivity_step)
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
 # seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
@@ -322,7 +322,10 @@ def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
     return f, adj_X[:, perm], J_d.T
 
 
-SWEEPS = ("auto", "compiled", "mapaccum")
+SWEEPS = ("auto", "compiled", "mapaccum", "loop")
+#: full coordinates: the loop sweep (:mod:`casmbs.design.adjoint_loop`) under ``sweep="auto"`` from this many
+#: unknowns ``n_dof + n_con`` of a compiled simulator (the mapaccum graph's build: 2.5 GB at 1,168, 9.2 GB at 4,308)
+LOOP_MIN_UNKNOWNS = start_partials.KERNEL_MIN
 
 
 def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sweep: str = "auto",
@@ -334,7 +337,8 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
     whole sweep one C function, direct solves or a transposed chord iteration by ``options``,
     :mod:`casmbs.design.adjoint_sweep`; compiled on a cache miss whatever the run's length; reduced
-    coordinates), ``mapaccum``
+    coordinates), ``loop`` (full coordinates: a loop over compiled step partials and a sparse LU,
+    :mod:`casmbs.design.adjoint_loop`; ``auto``'s choice there from :data:`LOOP_MIN_UNKNOWNS`), ``mapaccum``
     (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
     applies and a C compiler is found; runs shorter than ``COMPILE_MIN_STEPS`` steps only load it from
     the compile cache, :func:`casmbs.design.adjoint_sweep.sweep_function`). ``options``: the compiled
@@ -347,7 +351,16 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
-    if sweep != "mapaccum":
+    if sweep == "loop" and rc is not None:
+        raise InputError(f"adjoint sweep 'loop' for {functional.name()!r}: for full coordinates (nonlinear "
+                         f"constraints); these are reduced: use 'compiled' or 'mapaccum'")
+    if rc is None and sweep in ("auto", "loop"):
+        f = _loop_sweep(sim, functional, sweep == "loop")
+        if f is not None:
+            return f
+        if sweep == "loop":
+            raise InputError(f"adjoint sweep 'loop' for {functional.name()!r}: needs a C compiler")
+    if sweep not in ("mapaccum", "loop"):
         f = _compiled_sweep(sim, rc, functional, options, True if sweep == "compiled" else None)
         if f is not None:
             return f
@@ -391,6 +404,23 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
         lam0_full = lam0
     grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
+
+
+def _loop_sweep(sim, functional: ca.Function, forced: bool):
+    """``(X, d) -> (f, df/dd)`` by :mod:`casmbs.design.adjoint_loop` (full coordinates), or None where it does
+    not apply: no C compiler; under ``auto`` (not ``forced``) also an uncompiled simulator, fewer than
+    :data:`LOOP_MIN_UNKNOWNS` unknowns or a run shorter than ``COMPILE_MIN_STEPS`` (the mapaccum sweep)."""
+    s = sim.system
+    if not forced and (not getattr(sim, "compiled", False) or s.n_dof + s.n_con < LOOP_MIN_UNKNOWNS
+                       or len(sim.t) - 1 < COMPILE_MIN_STEPS):
+        return None
+    kernel = adjoint_loop.kernel(sim)
+    if kernel is None:
+        return None
+    d, lam = ca.MX.sym("d", s.n_design), ca.MX.sym("lam0", sim.layout.size, functional.size1_out(0))
+    start_T = ca.Function("ga_initial_sensitivity_T", [d, lam], [initial_sensitivity(sim)(d).T @ lam])
+    sweep = adjoint_loop.LoopSweep(sim, functional, kernel, start_T)
+    return adjoint_loop.SweepFunction(f"{functional.name()}_discrete_adjoint", sweep)
 
 
 def reduced_seeds(sim, rc, functional: ca.Function, n_seeds: int | None = None) -> ca.Function:

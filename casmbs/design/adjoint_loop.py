@@ -1,0 +1,251 @@
+r"""The full-coordinate discrete adjoint as a loop over steps: compiled step partials and a sparse LU.
+
+The sweep of :mod:`casmbs.design.adjoint` in full coordinates (nonlinear constraints: the continuum's rigid
+spiders), per step from ``lam_{n+1}`` (layout.size,) with the stored state ``x_{n+1}``::
+
+    R_z^T mu = X_z^T lam_{n+1},      nu = beta h^2 mu[:n_dof]
+    lam_n = G_n + X_x^T lam_{n+1} - V_x^T r_v^T nu - A_x^T r_acc^T nu
+    g    -= D^T r_d^T nu
+
+``R_z = [[beta h^2 (r_q + c_v r_v + c_a r_acc) + d(Phi_q^T mu)/dq, Phi_q^T], [Phi_q, 0]]`` (the step Jacobian
+in ``z = (q_{n+1}, mu_{n+1})``), ``X_z, X_x`` the Newmark maps ``x_{n+1} = X_z z_{n+1} + X_x x_n`` and ``V_x,
+A_x`` their velocity and acceleration rows (Eqs. 4-6), ``D`` the kernels' design map. One compiled kernel,
+``ga_adj_full_partials(x1, t1, h, p) -> (R_z, r_v, r_acc, r_d)`` (the element kernels mapped over the
+elements, C independent of the mesh), is called per step through ``ctypes`` into numpy buffers; ``R_z`` is
+factorized by SuperLU (``scipy.sparse.linalg.splu``) and solved transposed; the products are scipy's.
+
+Why not the ``mapaccum`` graph of :func:`casmbs.design.adjoint.adjoint_function`: its one step kernel holds a
+sparse QR of ``R_z`` (a fill-in that grows faster than the mesh: the kernel's library 25 MB at 4,257 dofs), and
+the unrolled graph of the run (``mapaccum`` over 1320 steps, its index lists and the VM's work vector of the
+whole run) took the build to 2.5 GB at 1,137 dofs and 9.2 GB at 4,257 (docs/topology.md). Here the memory is
+one step's partials and one factorization, whatever the run's length. The same equations and the same partials
+at the same roots: the gradients agree with the ``mapaccum`` sweep to round-off (tests/test_adjoint_loop.py).
+"""
+from __future__ import annotations
+
+import ctypes
+import logging
+
+import casadi as ca
+import numpy as np
+
+from .. import codegen
+from ..dynamics.step_kernels import residual_partials, rest_kernel
+
+log = logging.getLogger(__name__)
+
+KERNEL_NAME = "ga_adj_full_partials"
+#: SuperLU's column ordering of ``R_z`` (the pattern is structurally near-symmetric: the FE stiffness and the
+#: constraint rows beside their columns)
+PERMC_SPEC = "MMD_AT_PLUS_A"
+
+
+def partials_kernel(sim) -> ca.Function:
+    """``ga_adj_full_partials(x1, t1, h, p) -> (R_z, r_v, r_acc, r_p)`` (module docstring), sparse; ``p`` the
+    kernels' design input (``sim.kernel_design(d)``), ``r_p = dr/dp``."""
+    L, pa, s = sim.layout, sim.params, sim.system
+    n, m = s.n_dof, s.n_con
+    x1, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h")
+    p = ca.MX.sym("p", sim._nd_kernel)
+    X1 = L.unpack(x1)
+    r_w = residual_partials(s, True)(X1["q"], X1["v"], X1["acc"], t1, p)[1]
+    _, c_qmt, phi_qt = rest_kernel(s, True)[1](X1["q"], X1["v"], X1["acc"], X1["mu"], t1, p)
+    bh2 = pa.beta * h**2
+    cv, cacc = pa.gamma / (pa.beta * h), (1 - pa.alpha_m) / ((1 - pa.alpha_f) * pa.beta * h**2)
+    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
+    A = bh2 * (r_w[:, :n] + cv * r_v + cacc * r_acc) + c_qmt[:, :n]
+    R_z = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
+    return ca.Function(KERNEL_NAME, [x1, t1, h, p], [R_z, r_v, r_acc, r_w[:, 3 * n + 1:]],
+                       ["x1", "t1", "h", "p"], ["R_z", "r_v", "r_acc", "r_p"])
+
+
+def _pattern(spa, i: int) -> tuple:
+    """(n_row, n_col, colind, row) of output or input ``i`` from a generated ``<name>_sparsity_out`` (or
+    ``_in``), CasADi's compact form: ``[n_row, n_col, 1]`` for a dense one (a CSC array's column pointers start
+    at 0, so a 1 there can only be that flag), else ``[n_row, n_col, colind (n_col + 1), row (nnz)]``."""
+    p = spa(i)
+    nr, nc = int(p[0]), int(p[1])
+    if nc > 0 and int(p[2]) == 1:
+        return nr, nc, np.arange(0, nr * nc + 1, max(nr, 1), dtype=np.int64), np.tile(np.arange(nr, dtype=np.int64), nc)
+    colind = np.ctypeslib.as_array(p, shape=(3 + nc,))[2:].astype(np.int64)
+    row = np.ctypeslib.as_array(p, shape=(3 + nc + int(colind[-1]),))[3 + nc:].astype(np.int64)
+    return nr, nc, colind, row
+
+
+class CompiledKernel:
+    """A generated CasADi function called through ``ctypes`` on numpy buffers: dense inputs, outputs as their
+    nonzeros (CSC order of each output's pattern, :attr:`patterns`). ``__call__(*inputs) -> [nonzeros]``, the
+    buffers reused (copy what must be kept)."""
+
+    def __init__(self, library: str, name: str):
+        lib = ctypes.CDLL(library)
+        i64, dp = ctypes.c_longlong, ctypes.POINTER(ctypes.c_double)
+        self._lib, self._fn = lib, getattr(lib, name)
+        self._fn.restype = ctypes.c_int
+        for suffix in ("n_in", "n_out"):
+            getattr(lib, f"{name}_{suffix}").restype = i64
+        n_in, n_out = int(getattr(lib, f"{name}_n_in")()), int(getattr(lib, f"{name}_n_out")())
+        spi, spo = getattr(lib, f"{name}_sparsity_in"), getattr(lib, f"{name}_sparsity_out")
+        for f in (spi, spo):
+            f.restype, f.argtypes = ctypes.POINTER(i64), [i64]
+        self.in_sizes = [_pattern(spi, i)[3].size for i in range(n_in)]
+        self.patterns = [_pattern(spo, i) for i in range(n_out)]
+        sz = [i64() for _ in range(4)]
+        getattr(lib, f"{name}_work")(*[ctypes.byref(v) for v in sz])
+        sz_arg, sz_res, sz_iw, sz_w = (int(v.value) for v in sz)
+        self._iw = np.zeros(max(sz_iw, 1), dtype=np.int64)
+        self._w = np.zeros(max(sz_w, 1))
+        self._out = [np.zeros(max(pt[3].size, 1)) for pt in self.patterns]
+        self._arg = (dp * max(sz_arg, n_in))()
+        self._res = (dp * max(sz_res, n_out))(*[o.ctypes.data_as(dp) for o in self._out])
+        self._dp = dp
+        self._held = []
+
+    def __call__(self, *inputs):
+        held = [np.ascontiguousarray(np.ravel(a), dtype=float) for a in inputs]
+        for i, a in enumerate(held):
+            if a.size != self.in_sizes[i]:
+                raise ValueError(f"input {i}: {self.in_sizes[i]} numbers expected, got {a.size}")
+            self._arg[i] = a.ctypes.data_as(self._dp)
+        self._held = held
+        if self._fn(self._arg, self._res, self._iw.ctypes.data_as(ctypes.POINTER(ctypes.c_longlong)),
+                    self._w.ctypes.data_as(self._dp), 0):
+            raise RuntimeError("adjoint step partials: the compiled kernel failed")
+        return self._out
+
+    def matrix(self, i: int):
+        """Output ``i`` of the last call as ``scipy.sparse.csc_matrix`` (a copy)."""
+        from scipy.sparse import csc_matrix
+
+        nr, nc, colind, row = self.patterns[i]
+        return csc_matrix((self._out[i][:row.size].copy(), row, colind), shape=(nr, nc))
+
+
+def _csc(M: ca.DM):
+    """A DM as ``scipy.sparse.csc_matrix`` (its structural nonzeros)."""
+    from scipy.sparse import csc_matrix
+
+    sp = M.sparsity()
+    colind, row = sp.get_ccs()
+    return csc_matrix((np.array(M.nonzeros()), np.array(row, dtype=np.int64), np.array(colind, dtype=np.int64)),
+                      shape=M.shape)
+
+
+def kernel(sim, build: bool = True) -> CompiledKernel | None:
+    """The compiled :func:`partials_kernel` (disk cache of :mod:`casmbs.codegen`), or None without a C compiler."""
+    if codegen.env_compile_option() is False or codegen.compiler() is None:
+        return None
+    res = codegen.compile_functions([partials_kernel(sim)], build=build)
+    log.info("%s: %s (%.1f s)", KERNEL_NAME, "compiled" if res.compiled else res.message, res.time_s)
+    return CompiledKernel(res.library, KERNEL_NAME) if res.compiled else None
+
+
+def newmark_maps(sim, h: float) -> tuple:
+    """``(X_z, X_x, V_x, A_x)`` at the step ``h`` [s] as ``scipy.sparse`` (module docstring; the same maps as
+    the ``mapaccum`` sweep's, Eqs. 4-6)."""
+    from ..dynamics import genalpha
+
+    L, p, n = sim.layout, sim.params, sim.system.n_dof
+    zs, ws = ca.MX.sym("z", n + sim.system.n_con), ca.MX.sym("w", L.size)
+    W0 = L.unpack(ws)
+    v1, acc1, a1 = genalpha.newmark_update(p, zs[:n], W0["q"], W0["v"], W0["acc"], W0["a"], h)
+    xz = L.pack(zs[:n], v1, acc1, a1, zs[n:])
+    jac = ca.Function("ga_newmark_jac", [zs, ws], [ca.jacobian(xz, zs), ca.jacobian(xz, ws), ca.jacobian(v1, ws),
+                                                   ca.jacobian(acc1, ws)])
+    return tuple(_csc(M) for M in jac(0, 0))
+
+
+class LoopSweep:
+    """``__call__(X, d) -> (f (n_f,), df/dd (n_f, n_design))`` by the loop of the module docstring, ``X``
+    (layout.size, N + 1) the stored trajectory (numpy), ``d`` the design (SI). ``start_T(d, lam0) ->
+    (ds_0/dd)^T lam0`` (a CasADi function, :func:`casmbs.design.adjoint.initial_sensitivity`'s transpose).
+    ``stats`` after a call: steps, CPU s in the kernel, the LU and the rest."""
+
+    def __init__(self, sim, functional: ca.Function, step_kernel: CompiledKernel, start_T: ca.Function):
+        self.sim, self.kernel, self.start_T = sim, step_kernel, start_T
+        L, nd, Nst = sim.layout, sim.system.n_design, len(sim.t) - 1
+        X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
+        f = functional(X, d)
+        self.nf = functional.size1_out(0)
+        self.seeds = ca.Function(f"{functional.name()}_seeds", [X, d], [f, ca.jacobian(f, X), ca.jacobian(f, d)])
+        self._maps: dict = {}
+        self.stats: dict = {}
+
+    def _maps_at(self, h: float) -> tuple:
+        key = float(h)
+        if key not in self._maps:
+            if len(self._maps) >= 4:
+                self._maps.pop(next(iter(self._maps)))
+            self._maps[key] = newmark_maps(self.sim, key)
+        return self._maps[key]
+
+    def __call__(self, X, d):
+        import time
+        from scipy.sparse.linalg import splu
+
+        sim, K = self.sim, self.kernel
+        X, d = np.asarray(X, dtype=float), np.asarray(d, dtype=float).ravel()
+        n, nx = sim.system.n_dof, sim.layout.size
+        f, J_X, J_d = self.seeds(X, d)
+        G = _csc(ca.DM(J_X).T)                     # (layout.size (N + 1), n_f): step k's seeds in rows k nx ..
+        Nst = X.shape[1] - 1
+        t, p = np.asarray(sim.t, dtype=float), np.asarray(sim.kernel_design(d), dtype=float).ravel()
+        lam = G[Nst * nx:(Nst + 1) * nx, :].toarray()
+        gp = np.zeros((p.size, self.nf))
+        cpu = {"kernel": 0.0, "lu": 0.0, "rest": 0.0}
+        for k in range(Nst - 1, -1, -1):           # the step from x_k to x_{k+1}
+            h = t[k + 1] - t[k]
+            X_z, X_x, V_x, A_x = self._maps_at(h)
+            c0 = time.process_time()
+            K(X[:, k + 1], t[k + 1], h, p)
+            R_z, r_v, r_acc, r_p = (K.matrix(i) for i in range(4))
+            c1 = time.process_time()
+            mu = splu(R_z, permc_spec=PERMC_SPEC).solve(np.ascontiguousarray(X_z.T @ lam), trans="T")
+            c2 = time.process_time()
+            nu = sim.params.beta * h**2 * mu[:n, :]
+            lam = (X_x.T @ lam + G[k * nx:(k + 1) * nx, :].toarray()
+                   - V_x.T @ (r_v.T @ nu) - A_x.T @ (r_acc.T @ nu))
+            gp -= r_p.T @ nu
+            cpu["kernel"] += c1 - c0
+            cpu["lu"] += c2 - c1
+            cpu["rest"] += time.process_time() - c2
+        D = _csc(ca.DM(sim.design_map(d)))
+        start = np.asarray(self.start_T(d, lam))
+        grad = np.asarray(ca.DM(J_d)).T + D.T @ gp + start
+        self.stats = {"steps": Nst, **{f"{k}_cpu_s": v for k, v in cpu.items()}}
+        return np.asarray(f).ravel(), grad.T
+
+
+class SweepFunction(ca.Callback):
+    """The :class:`LoopSweep` as a CasADi function ``(X, d) -> (f, J)`` (the interface of
+    :func:`casmbs.design.adjoint.adjoint_function`'s other sweeps); keep a reference to it while it is used."""
+
+    def __init__(self, name: str, sweep: LoopSweep):
+        ca.Callback.__init__(self)
+        self.sweep = sweep
+        sim = sweep.sim
+        self._sp_in = [ca.Sparsity.dense(sim.layout.size, len(sim.t)), ca.Sparsity.dense(sim.system.n_design, 1)]
+        self._sp_out = [ca.Sparsity.dense(sweep.nf, 1), ca.Sparsity.dense(sweep.nf, sim.system.n_design)]
+        self.construct(name, {})
+
+    def get_n_in(self):
+        return 2
+
+    def get_n_out(self):
+        return 2
+
+    def get_name_in(self, i):
+        return ("X", "d")[i]
+
+    def get_name_out(self, i):
+        return ("f", "J")[i]
+
+    def get_sparsity_in(self, i):
+        return self._sp_in[i]
+
+    def get_sparsity_out(self, i):
+        return self._sp_out[i]
+
+    def eval(self, arg):
+        f, J = self.sweep(np.asarray(arg[0]), np.asarray(arg[1]))
+        return [ca.DM(f), ca.DM(J)]
