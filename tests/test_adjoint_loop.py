@@ -34,6 +34,12 @@ def topo():
     return TOPO.build(**{**TOPO.SMALL, "density_map": "outside"})
 
 
+@pytest.fixture(scope="module")
+def topo20():
+    """20 x 4 elements: 281 unknowns, above start_partials.KERNEL_MIN (the start's transposed solves)."""
+    return TOPO.build(**{**TOPO.SMALL, "nx": 20, "ny": 4, "density_map": "outside"})
+
+
 def _both(ev, d, coordinates="auto"):
     X = ev.trajectory(d)
     loop = adjoint.adjoint_function(ev.sim, ev.from_trajectory, coordinates, sweep="loop")
@@ -43,14 +49,47 @@ def _both(ev, d, coordinates="auto"):
     return np.asarray(a[1]), np.asarray(b[1]), loop
 
 
+def _design(pb, seed=1):
+    return np.clip(0.5 + 0.1 * np.random.default_rng(seed).standard_normal(pb.design0.size), pb.lower, pb.upper)
+
+
 @pytest.mark.parametrize("aggregation", [None, Aggregation("ks", 100.0)], ids=["instants", "ks"])
 def test_loop_sweep_equals_mapaccum_on_the_continuum_link(topo, aggregation):
     ev = ConstraintSensitivities(topo, "eq22", aggregation=aggregation)
-    d = np.clip(0.5 + 0.1 * np.random.default_rng(1).standard_normal(topo.design0.size), topo.lower, topo.upper)
+    d = _design(topo)
     J_loop, J_map, loop = _both(ev, d)
     assert J_loop.shape == (ev.n_instants, d.size)
     assert rel(J_loop, J_map) <= ROUND_OFF_REL
     assert loop.sweep.stats["steps"] == len(ev.sim.t) - 1
+
+
+def test_loop_sweep_with_the_transposed_start_against_central_differences(topo20):
+    """Above KERNEL_MIN unknowns the start's term is the transposed solves, the static multipliers by least
+    squares (start_partials.initial_sensitivity_transposed(static_multipliers=True)). Against five-point central
+    differences: measured 1.3e-6 relative (steps 1e-3 and 1e-4 alike), where the mapaccum sweep and the forward
+    recursion, which form ds_0/dd densely (adjoint.initial_sensitivity), miss by 4.0e-4 (they agree with each
+    other to 1.8e-11). The transposed chord iteration against a factorization at every step (``exact``): 9.7e-8
+    (LU solves of a step Jacobian of condition 1e10 and more), in a quarter of the factorizations."""
+    from casmbs.design import start_partials
+    assert topo20.model.n_dof > start_partials.KERNEL_MIN
+    ev = ConstraintSensitivities(topo20, "eq22", aggregation=Aggregation("ks", 100.0))
+    d = _design(topo20)
+    X = ev.trajectory(d)
+    loop = adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep="loop")
+    J = np.asarray(loop(X, d)[1])
+    chord = loop.sweep.stats
+    cols = [0, 40]
+
+    def values(x):
+        e = d.copy()
+        e[cols] = x
+        return ev.values(e)
+
+    assert rel(J[:, cols], central_differences(values, d[cols], 1e-3)) <= 1e-5
+    loop.sweep.exact = True
+    J_exact = np.asarray(loop(X, d)[1])
+    assert loop.sweep.stats["factorizations"] == len(ev.sim.t) - 1 > 2 * chord["factorizations"]
+    assert rel(J, J_exact) <= 1e-6
 
 
 def test_loop_sweep_against_central_differences(robot):

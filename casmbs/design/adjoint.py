@@ -417,8 +417,12 @@ def _loop_sweep(sim, functional: ca.Function, forced: bool):
     kernel = adjoint_loop.kernel(sim)
     if kernel is None:
         return None
-    d, lam = ca.MX.sym("d", s.n_design), ca.MX.sym("lam0", sim.layout.size, functional.size1_out(0))
-    start_T = ca.Function("ga_initial_sensitivity_T", [d, lam], [initial_sensitivity(sim)(d).T @ lam])
+    nf = functional.size1_out(0)
+    if start_partials.applies(sim):     # (ds_0/dd)^T lam_0 by transposed solves, ds_0/dd never formed
+        start_T = start_partials.initial_sensitivity_transposed(sim, nf, static_multipliers=True)
+    else:
+        d, x0, lam = ca.MX.sym("d", s.n_design), ca.MX.sym("x0", sim.layout.size), ca.MX.sym("lam0", sim.layout.size, nf)
+        start_T = ca.Function("ga_initial_sensitivity_T", [d, x0, lam], [initial_sensitivity(sim)(d).T @ lam])
     sweep = adjoint_loop.LoopSweep(sim, functional, kernel, start_T)
     return adjoint_loop.SweepFunction(f"{functional.name()}_discrete_adjoint", sweep)
 

@@ -11,8 +11,21 @@ spiders), per step from ``lam_{n+1}`` (layout.size,) with the stored state ``x_{
 in ``z = (q_{n+1}, mu_{n+1})``), ``X_z, X_x`` the Newmark maps ``x_{n+1} = X_z z_{n+1} + X_x x_n`` and ``V_x,
 A_x`` their velocity and acceleration rows (Eqs. 4-6), ``D`` the kernels' design map. One compiled kernel,
 ``ga_adj_full_partials(x1, t1, h, p) -> (R_z, r_v, r_acc, r_d)`` (the element kernels mapped over the
-elements, C independent of the mesh), is called per step through ``ctypes`` into numpy buffers; ``R_z`` is
-factorized by SuperLU (``scipy.sparse.linalg.splu``) and solved transposed; the products are scipy's.
+elements, C independent of the mesh), is called per step through ``ctypes`` into numpy buffers; the products
+are scipy's.
+
+The solve is a *transposed chord iteration* on a kept factorization, as the forward chord stepper keeps its
+Jacobian (:mod:`casmbs.dynamics.chord_stepper`; :mod:`casmbs.design.adjoint_sweep`'s ``exact = 0``): ``M`` the
+SuperLU factorization (``scipy.sparse.linalg.splu``) of ``R_z`` at an earlier step, ``b = X_z^T lam_{n+1}``::
+
+    mu_0 = M^{-T} b,   mu_{i+1} = mu_i + M^{-T} (b - R_z^T mu_i)      (R_z of this step, explicit: a product)
+
+until ``|M^{-T}(b - R_z^T mu_i)|_inf <= CHORD_TOL |mu_i|_inf`` (every column); a contraction slower than
+``CHORD_RATIO`` or ``CHORD_MAX_IT`` corrections without it factorize this step's ``R_z`` and solve directly. The
+reduced sweep does not use it (its products are reverse passes of the residual, 3-4 of them the cost of a
+Jacobian); here ``R_z`` is evaluated at every step anyway (its partials are the sweep's), so a correction is one
+sparse product and two triangular solves, against a factorization of the continuum's step Jacobian (6 ms at 1,168
+unknowns, SuperLU).
 
 Why not the ``mapaccum`` graph of :func:`casmbs.design.adjoint.adjoint_function`: its one step kernel holds a
 sparse QR of ``R_z`` (a fill-in that grows faster than the mesh: the kernel's library 25 MB at 4,257 dofs), and
@@ -38,6 +51,11 @@ KERNEL_NAME = "ga_adj_full_partials"
 #: SuperLU's column ordering of ``R_z`` (the pattern is structurally near-symmetric: the FE stiffness and the
 #: constraint rows beside their columns)
 PERMC_SPEC = "MMD_AT_PLUS_A"
+#: the transposed chord iteration (module docstring): acceptance (correction over iterate, inf-norms, every
+#: column), the slowest contraction kept, the corrections before a factorization
+CHORD_TOL = 1e-12
+CHORD_RATIO = 0.9
+CHORD_MAX_IT = 12
 
 
 def partials_kernel(sim) -> ca.Function:
@@ -157,12 +175,14 @@ def newmark_maps(sim, h: float) -> tuple:
 
 class LoopSweep:
     """``__call__(X, d) -> (f (n_f,), df/dd (n_f, n_design))`` by the loop of the module docstring, ``X``
-    (layout.size, N + 1) the stored trajectory (numpy), ``d`` the design (SI). ``start_T(d, lam0) ->
-    (ds_0/dd)^T lam0`` (a CasADi function, :func:`casmbs.design.adjoint.initial_sensitivity`'s transpose).
-    ``stats`` after a call: steps, CPU s in the kernel, the LU and the rest."""
+    (layout.size, N + 1) the stored trajectory (numpy), ``d`` the design (SI). ``start_T(d, x0, lam0) ->
+    (ds_0/dd)^T lam0`` (a CasADi function: :func:`casmbs.design.start_partials.initial_sensitivity_transposed`).
+    ``stats`` after a call: steps, factorizations, corrections, CPU s in the kernel, the solves and the rest.
+    ``exact``: factorize every step's ``R_z`` (no chord iteration)."""
 
-    def __init__(self, sim, functional: ca.Function, step_kernel: CompiledKernel, start_T: ca.Function):
-        self.sim, self.kernel, self.start_T = sim, step_kernel, start_T
+    def __init__(self, sim, functional: ca.Function, step_kernel: CompiledKernel, start_T: ca.Function,
+                 exact: bool = False):
+        self.sim, self.kernel, self.start_T, self.exact = sim, step_kernel, start_T, exact
         L, nd, Nst = sim.layout, sim.system.n_design, len(sim.t) - 1
         X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
         f = functional(X, d)
@@ -181,18 +201,20 @@ class LoopSweep:
 
     def __call__(self, X, d):
         import time
-        from scipy.sparse.linalg import splu
 
         sim, K = self.sim, self.kernel
+        c_seeds = time.process_time()
         X, d = np.asarray(X, dtype=float), np.asarray(d, dtype=float).ravel()
         n, nx = sim.system.n_dof, sim.layout.size
         f, J_X, J_d = self.seeds(X, d)
         G = _csc(ca.DM(J_X).T)                     # (layout.size (N + 1), n_f): step k's seeds in rows k nx ..
+        cpu_seeds = time.process_time() - c_seeds
         Nst = X.shape[1] - 1
         t, p = np.asarray(sim.t, dtype=float), np.asarray(sim.kernel_design(d), dtype=float).ravel()
         lam = G[Nst * nx:(Nst + 1) * nx, :].toarray()
         gp = np.zeros((p.size, self.nf))
-        cpu = {"kernel": 0.0, "lu": 0.0, "rest": 0.0}
+        cpu = {"kernel": 0.0, "solve": 0.0, "rest": 0.0}
+        self._lu, counts = None, {"factorizations": 0, "corrections": 0}
         for k in range(Nst - 1, -1, -1):           # the step from x_k to x_{k+1}
             h = t[k + 1] - t[k]
             X_z, X_x, V_x, A_x = self._maps_at(h)
@@ -200,20 +222,45 @@ class LoopSweep:
             K(X[:, k + 1], t[k + 1], h, p)
             R_z, r_v, r_acc, r_p = (K.matrix(i) for i in range(4))
             c1 = time.process_time()
-            mu = splu(R_z, permc_spec=PERMC_SPEC).solve(np.ascontiguousarray(X_z.T @ lam), trans="T")
+            mu = self._solve(R_z, np.ascontiguousarray(X_z.T @ lam), counts)
             c2 = time.process_time()
             nu = sim.params.beta * h**2 * mu[:n, :]
             lam = (X_x.T @ lam + G[k * nx:(k + 1) * nx, :].toarray()
                    - V_x.T @ (r_v.T @ nu) - A_x.T @ (r_acc.T @ nu))
             gp -= r_p.T @ nu
             cpu["kernel"] += c1 - c0
-            cpu["lu"] += c2 - c1
+            cpu["solve"] += c2 - c1
             cpu["rest"] += time.process_time() - c2
+        c_start = time.process_time()
         D = _csc(ca.DM(sim.design_map(d)))
-        start = np.asarray(self.start_T(d, lam))
+        start = np.asarray(self.start_T(d, X[:, 0], lam))
+        cpu.update(seeds=cpu_seeds, start=time.process_time() - c_start)
         grad = np.asarray(ca.DM(J_d)).T + D.T @ gp + start
-        self.stats = {"steps": Nst, **{f"{k}_cpu_s": v for k, v in cpu.items()}}
+        self.stats = {"steps": Nst, **counts, **{f"{k}_cpu_s": v for k, v in cpu.items()}}
         return np.asarray(f).ravel(), grad.T
+
+    def _solve(self, R_z, b, counts: dict):
+        """``R_z^{-T} b`` by the transposed chord iteration on the kept factorization, or a new one (module
+        docstring)."""
+        from scipy.sparse.linalg import splu
+
+        if self._lu is not None and not self.exact:
+            mu, prev = self._lu.solve(b, trans="T"), np.inf
+            for it in range(CHORD_MAX_IT):
+                dmu = self._lu.solve(np.ascontiguousarray(b - R_z.T @ mu), trans="T")
+                counts["corrections"] += 1
+                dn = float(np.max(np.max(np.abs(dmu), axis=0) / np.maximum(np.max(np.abs(mu), axis=0), 1e-300)))
+                if not np.isfinite(dn):
+                    break
+                mu = mu + dmu
+                if dn <= CHORD_TOL:
+                    return mu
+                if it > 0 and dn > CHORD_RATIO * prev:
+                    break
+                prev = dn
+        self._lu = splu(R_z, permc_spec=PERMC_SPEC)
+        counts["factorizations"] += 1
+        return self._lu.solve(b, trans="T")
 
 
 class SweepFunction(ca.Callback):

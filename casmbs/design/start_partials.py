@@ -92,7 +92,16 @@ def start_jacobians(sim) -> tuple:
     return static_jac, acc_jac
 
 
-def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
+def _static_multipliers(sim, q0, d):
+    """``lam_s`` (m,) of the static equilibrium at ``q_0`` by least squares (``initial_sensitivity_transposed``)."""
+    s = sim.system
+    n, t0 = s.n_dof, float(sim.t[0])
+    r = residual_partials(s)(q0, ca.MX.zeros(n), ca.MX.zeros(n), t0, d)[0]
+    Jq = _constraint_parts(sim)(q0, ca.MX.zeros(n), ca.MX.zeros(s.n_con), t0)[0]
+    return -ca.solve(ca.mtimes(Jq, Jq.T), ca.mtimes(Jq, r))
+
+
+def initial_sensitivity_transposed(sim, n_seeds: int, static_multipliers: bool = False) -> ca.Function:
     r"""``ga_initial_sensitivity_T(d, x0, lam0) -> (ds_0/dd)^T lam0`` (n_design, n_seeds), ``lam0``
     (layout.size, n_seeds) the adjoint of the start, ``q_0`` from the stored start ``x0`` (linear
     constraints, as :func:`casmbs.design.adjoint.initial_sensitivity` with ``from_state``). With
@@ -108,7 +117,12 @@ def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
     ``r_q S_q + Phi_q^T S_lam,s = -r_d`` and are left out, since formed they lose every digit (``u_1``
     scales as ``M^{-1}``, ``r_q`` as the stiffness: 1e4 x 1e8 on the robot). For a start other than
     ``static`` (``S_q = 0``) it is ``-F_d^T u``. The whole ``ds_0/dd`` (layout.size x n_design: 144 MB at
-    2,000 variables, and its dense solves) is never formed."""
+    2,000 variables, and its dense solves) is never formed.
+
+    ``static_multipliers``: nonlinear constraints (full coordinates), whose static multipliers ``lam_s`` enter
+    ``R_s,z`` through ``(Phi_q^T lam_s)_q``: they are the least-squares multipliers of the static residual at
+    the stored ``q_0`` (exact at the equilibrium), ``lam_s = -(Phi_q Phi_q^T)^{-1} Phi_q r(q_0, 0, 0, t_0, d)``;
+    without it they are zero (linear constraints, where they do not enter)."""
     s, L, p = sim.system, sim.layout, sim.params
     n, m, nd = s.n_dof, s.n_con, s.n_design
     t0, h0 = float(sim.t[0]), float(sim.t[1] - sim.t[0])
@@ -123,7 +137,8 @@ def initial_sensitivity_transposed(sim, n_seeds: int) -> ca.Function:
     if sim.start != "static":
         out = -ca.mtimes(Fd.T, u)
     else:
-        Rz, Rd = static_jac(ca.vertcat(q0, ca.MX.zeros(m)), d)
+        lam_s = _static_multipliers(sim, q0, d) if static_multipliers else ca.MX.zeros(m)
+        Rz, Rd = static_jac(ca.vertcat(q0, lam_s), d)
         u1, u2 = u[:n, :], u[n:, :]
         E, E_d = Fq[:n, :] - Rz[:n, :n], Fd[:n, :] - Rd[:n, :]
         rhs = ca.vertcat(lam[sl["q"], :] - ca.mtimes(E.T, u1) - ca.mtimes(Fq[n:, :].T, u2), ca.mtimes(Kn[n:, :n], u1))
