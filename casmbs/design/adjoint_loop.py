@@ -184,10 +184,16 @@ class LoopSweep:
                  exact: bool = False):
         self.sim, self.kernel, self.start_T, self.exact = sim, step_kernel, start_T, exact
         L, nd, Nst = sim.layout, sim.system.n_design, len(sim.t) - 1
-        X, d = ca.MX.sym("X", L.size, Nst + 1), ca.MX.sym("d", nd)
-        f = functional(X, d)
         self.nf = functional.size1_out(0)
-        self.seeds = ca.Function(f"{functional.name()}_seeds", [X, d], [f, ca.jacobian(f, X), ca.jacobian(f, d)])
+        # the functional on the entries of X it reads (an instant's measure reads a few rows of its column):
+        # the whole X through CasADi's conversion took longer than the seeds' evaluation
+        sp = functional.sparsity_jac(0, 0)
+        self.used = np.unique(np.array(sp.get_col(), dtype=np.int64))     # column-major entries of X
+        Xe, d = ca.MX.sym("Xe", self.used.size), ca.MX.sym("d", nd)
+        rows, cols = self.used % L.size, self.used // L.size
+        X = ca.MX(ca.Sparsity.triplet(L.size, Nst + 1, rows.tolist(), cols.tolist()), Xe)
+        f = functional(X, d)
+        self.seeds = ca.Function(f"{functional.name()}_seeds", [Xe, d], [f, ca.jacobian(f, Xe), ca.jacobian(f, d)])
         self._maps: dict = {}
         self.stats: dict = {}
 
@@ -199,15 +205,34 @@ class LoopSweep:
             self._maps[key] = newmark_maps(self.sim, key)
         return self._maps[key]
 
+    def _seeds(self, X, d) -> tuple:
+        """(f, G, f_d): ``G`` (layout.size (N + 1), n_f) sparse, step k's seeds in rows k layout.size ..; ``X``
+        the trajectory (numpy or DM)."""
+        from scipy.sparse import csc_matrix
+
+        L = self.sim.layout.size
+        if isinstance(X, ca.DM):
+            Xe = np.asarray(X.get_nz(False, ca.DM(self.used.tolist())) if self.used.size else np.zeros(0)).ravel()
+        else:
+            Xe = np.asarray(X).ravel(order="F")[self.used]
+        f, J_e, J_d = self.seeds(Xe, d)
+        J = _csc(ca.DM(J_e).T)                       # (used, n_f)
+        full = csc_matrix((J.data, self.used[J.indices], J.indptr), shape=(L * (self.sim.t.size), self.nf))
+        return f, full, J_d
+
+    @staticmethod
+    def _state(X, k: int) -> np.ndarray:
+        """State ``k`` (column) of the trajectory ``X`` (numpy or DM) as a contiguous array."""
+        return np.ascontiguousarray(np.asarray(X[:, k]).ravel(), dtype=float)
+
     def __call__(self, X, d):
         import time
 
         sim, K = self.sim, self.kernel
         c_seeds = time.process_time()
-        X, d = np.asarray(X, dtype=float), np.asarray(d, dtype=float).ravel()
+        d = np.asarray(d, dtype=float).ravel()
         n, nx = sim.system.n_dof, sim.layout.size
-        f, J_X, J_d = self.seeds(X, d)
-        G = _csc(ca.DM(J_X).T)                     # (layout.size (N + 1), n_f): step k's seeds in rows k nx ..
+        f, G, J_d = self._seeds(X, d)
         cpu_seeds = time.process_time() - c_seeds
         Nst = X.shape[1] - 1
         t, p = np.asarray(sim.t, dtype=float), np.asarray(sim.kernel_design(d), dtype=float).ravel()
@@ -219,7 +244,7 @@ class LoopSweep:
             h = t[k + 1] - t[k]
             X_z, X_x, V_x, A_x = self._maps_at(h)
             c0 = time.process_time()
-            K(X[:, k + 1], t[k + 1], h, p)
+            K(self._state(X, k + 1), t[k + 1], h, p)
             R_z, r_v, r_acc, r_p = (K.matrix(i) for i in range(4))
             c1 = time.process_time()
             mu = self._solve(R_z, np.ascontiguousarray(X_z.T @ lam), counts)
@@ -233,7 +258,7 @@ class LoopSweep:
             cpu["rest"] += time.process_time() - c2
         c_start = time.process_time()
         D = _csc(ca.DM(sim.design_map(d)))
-        start = np.asarray(self.start_T(d, X[:, 0], lam))
+        start = np.asarray(self.start_T(d, self._state(X, 0), lam))
         cpu.update(seeds=cpu_seeds, start=time.process_time() - c_start)
         grad = np.asarray(ca.DM(J_d)).T + D.T @ gp + start
         self.stats = {"steps": Nst, **counts, **{f"{k}_cpu_s": v for k, v in cpu.items()}}
@@ -294,5 +319,5 @@ class SweepFunction(ca.Callback):
         return self._sp_out[i]
 
     def eval(self, arg):
-        f, J = self.sweep(np.asarray(arg[0]), np.asarray(arg[1]))
+        f, J = self.sweep(arg[0], np.asarray(arg[1]))       # X stays a DM: its states are read column by column
         return [ca.DM(f), ca.DM(J)]
