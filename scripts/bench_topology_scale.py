@@ -8,6 +8,11 @@ included: the C compiler) and the peak RSS after each stage: the problem's build
 evaluator with its simulator (compiled step kernels), ``--repeat`` simulations, the adjoint
 gradient's build and ``--repeat`` gradients (each at a new design, so the simulation is included), and
 the gradient's cost in simulations of the same run. One core (OMP/OPENBLAS threads 1).
+
+``--sweep``: the adjoint's backward sweep (``casmbs.design.adjoint.adjoint_function``): ``auto`` (the loop over
+compiled step partials, ``casmbs/design/adjoint_loop.py``, for the continuum link), or ``mapaccum`` (the graph of
+one kernel per step it replaced; 9.2 GB to build at 100 x 20). The loop's counts (factorizations, corrections)
+and CPU split are printed with each gradient.
 """
 from __future__ import annotations
 
@@ -39,9 +44,12 @@ def main(argv=None) -> int:
     ap.add_argument("--small", action="store_true", help="the SMALL time grid (h 2 ms, up to 0.2 s)")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--ks-rho", type=float, default=100.0)
+    ap.add_argument("--sweep", choices=("auto", "loop", "mapaccum"), default="auto",
+                    help="the adjoint's backward sweep (default auto)")
     ap.add_argument("--out", type=Path, default=None, help="write the figures as JSON here")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
+    from casmbs.design import adjoint
     from casmbs.design.aggregation import Aggregation
     from casmbs.design.problem import load_problem_module
     from casmbs.design.sensitivities import evaluator
@@ -74,15 +82,19 @@ def main(argv=None) -> int:
         val = ev.values(designs[k])
         sims.append(stage(f"simulation {k + 1}", c0, t0, ks_over_limit=round(float(val[0]) / ev.form.limit, 6))["cpu_s"])
     c0, t0 = cpu(), time.perf_counter()
-    ev.function("discrete_adjoint")
-    stage("adjoint build", c0, t0)
+    grad_fn = (ev.function("discrete_adjoint") if args.sweep == "auto"
+               else adjoint.adjoint_function(ev.sim, ev.from_trajectory, sweep=args.sweep))
+    stage("adjoint build", c0, t0, sweep=type(grad_fn).__name__)
     grads = []
     for k in range(args.repeat):
         d = designs[args.repeat + k]
         c0, t0 = cpu(), time.perf_counter()
         ev.values(d)
-        J = ev.jacobian(d, "discrete_adjoint")
-        grads.append(stage(f"gradient {k + 1} (simulation incl.)", c0, t0, grad_norm=float(np.linalg.norm(J)))["cpu_s"])
+        J = np.asarray(grad_fn(ev.trajectory(d), d)[1])
+        stats = getattr(getattr(grad_fn, "sweep", None), "stats", {})
+        extra = {k: (round(v, 2) if isinstance(v, float) else v) for k, v in stats.items()}
+        grads.append(stage(f"gradient {k + 1} (simulation incl.)", c0, t0, grad_norm=float(np.linalg.norm(J)),
+                           **extra)["cpu_s"])
     ratio = min(grads) / min(sims)
     print(f"\n{args.nx} x {args.ny} = {n} densities, {problem.model.n_dof} dofs: one gradient (simulation included) = "
           f"{ratio:.2f} simulations (min CPU over {args.repeat})")
