@@ -63,8 +63,8 @@ from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
 from ..errors import InputError
 from . import adjoint_loop, adjoint_sweep, start_partials
-from .sensitivity_steps import (COMPILE_MIN_STEPS, basis_term, choose, compiled, newmark_coefficients,
-                                reduced_sensitivity_step, reduced_sensitivity_step_mx, sensitivity_step)
+from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
+                                reduced_sensitivity_step_mx, sensitivity_step)
 
 SX_MAX_SEEDS = 4        # more seeds: the MX kernel (the SX build took 15 s for 88 seeds on the SMALL robot)
 # seeds per backward sweep; more values: several sweeps of one sweep function (robot, 67 values: blocks
@@ -355,7 +355,7 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
         raise InputError(f"adjoint sweep 'loop' for {functional.name()!r}: for full coordinates (nonlinear "
                          f"constraints); these are reduced: use 'compiled' or 'mapaccum'")
     if rc is None and sweep in ("auto", "loop"):
-        f = _loop_sweep(sim, functional, sweep == "loop")
+        f = adjoint_loop.loop_function(sim, functional, sweep == "loop", initial_sensitivity, LOOP_MIN_UNKNOWNS)
         if f is not None:
             return f
         if sweep == "loop":
@@ -404,27 +404,6 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
         lam0_full = lam0
     grad = adj_d + ca.horzcat(*g_last) + initial_sensitivity(sim)(d).T @ lam0_full
     return ca.Function(f"{functional.name()}_discrete_adjoint", [X, d], [f, grad[:, :nf].T], ["X", "d"], ["f", "J"])
-
-
-def _loop_sweep(sim, functional: ca.Function, forced: bool):
-    """``(X, d) -> (f, df/dd)`` by :mod:`casmbs.design.adjoint_loop` (full coordinates), or None where it does
-    not apply: no C compiler; under ``auto`` (not ``forced``) also an uncompiled simulator, fewer than
-    :data:`LOOP_MIN_UNKNOWNS` unknowns or a run shorter than ``COMPILE_MIN_STEPS`` (the mapaccum sweep)."""
-    s = sim.system
-    if not forced and (not getattr(sim, "compiled", False) or s.n_dof + s.n_con < LOOP_MIN_UNKNOWNS
-                       or len(sim.t) - 1 < COMPILE_MIN_STEPS):
-        return None
-    kernel = adjoint_loop.kernel(sim)
-    if kernel is None:
-        return None
-    nf = functional.size1_out(0)
-    if start_partials.applies(sim):     # (ds_0/dd)^T lam_0 by transposed solves, ds_0/dd never formed
-        start_T = start_partials.initial_sensitivity_transposed(sim, nf, static_multipliers=True)
-    else:
-        d, x0, lam = ca.MX.sym("d", s.n_design), ca.MX.sym("x0", sim.layout.size), ca.MX.sym("lam0", sim.layout.size, nf)
-        start_T = ca.Function("ga_initial_sensitivity_T", [d, x0, lam], [initial_sensitivity(sim)(d).T @ lam])
-    sweep = adjoint_loop.LoopSweep(sim, functional, kernel, start_T)
-    return adjoint_loop.SweepFunction(f"{functional.name()}_discrete_adjoint", sweep)
 
 
 def reduced_seeds(sim, rc, functional: ca.Function, n_seeds: int | None = None) -> ca.Function:

@@ -44,6 +44,8 @@ import numpy as np
 
 from .. import codegen
 from ..dynamics.step_kernels import residual_partials, rest_kernel
+from . import start_partials
+from .sensitivity_steps import COMPILE_MIN_STEPS
 
 log = logging.getLogger(__name__)
 
@@ -156,6 +158,28 @@ def kernel(sim, build: bool = True) -> CompiledKernel | None:
     res = codegen.compile_functions([partials_kernel(sim)], build=build)
     log.info("%s: %s (%.1f s)", KERNEL_NAME, "compiled" if res.compiled else res.message, res.time_s)
     return CompiledKernel(res.library, KERNEL_NAME) if res.compiled else None
+
+
+def loop_function(sim, functional: ca.Function, forced: bool, initial_sensitivity, min_unknowns: int):
+    """``(X, d) -> (f, df/dd)`` by the loop (a :class:`SweepFunction`), or None where it does not apply: no C
+    compiler; unless ``forced`` also an uncompiled simulator, fewer than ``min_unknowns`` unknowns or a run
+    shorter than ``COMPILE_MIN_STEPS`` (the caller's mapaccum sweep then). The start's term by transposed solves
+    where :func:`casmbs.design.start_partials.applies`, else from ``initial_sensitivity(sim)(d)`` (dense)."""
+    s = sim.system
+    if not forced and (not getattr(sim, "compiled", False) or s.n_dof + s.n_con < min_unknowns
+                       or len(sim.t) - 1 < COMPILE_MIN_STEPS):
+        return None
+    step_kernel = kernel(sim)
+    if step_kernel is None:
+        return None
+    nf, nx = functional.size1_out(0), sim.layout.size
+    if start_partials.applies(sim):     # (ds_0/dd)^T lam_0 by transposed solves, ds_0/dd never formed
+        start_T = start_partials.initial_sensitivity_transposed(sim, nf, static_multipliers=True)
+    else:
+        d, x0, lam = ca.MX.sym("d", s.n_design), ca.MX.sym("x0", nx), ca.MX.sym("lam0", nx, nf)
+        start_T = ca.Function("ga_initial_sensitivity_T", [d, x0, lam], [initial_sensitivity(sim)(d).T @ lam])
+    sweep = LoopSweep(sim, functional, step_kernel, start_T)
+    return SweepFunction(f"{functional.name()}_discrete_adjoint", sweep)
 
 
 def newmark_maps(sim, h: float) -> tuple:
