@@ -62,7 +62,7 @@ from ..dynamics import genalpha
 from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
 from ..errors import InputError
-from . import adjoint_sweep, start_partials
+from . import adjoint_loop, adjoint_sweep, start_partials
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
                                 reduced_sensitivity_step_mx, sensitivity_step)
 
@@ -322,7 +322,10 @@ def _seeds(sim, functional: ca.Function, X, d, n_seeds: int | None = None):
     return f, adj_X[:, perm], J_d.T
 
 
-SWEEPS = ("auto", "compiled", "mapaccum")
+SWEEPS = ("auto", "compiled", "mapaccum", "loop")
+#: full coordinates: the loop sweep (:mod:`casmbs.design.adjoint_loop`) under ``sweep="auto"`` from this many
+#: unknowns ``n_dof + n_con`` of a compiled simulator (the mapaccum graph's build: 2.5 GB at 1,168, 9.2 GB at 4,308)
+LOOP_MIN_UNKNOWNS = start_partials.KERNEL_MIN
 
 
 def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sweep: str = "auto",
@@ -334,7 +337,8 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     as in :func:`casmbs.design.sensitivities.direct_sensitivity_function`. ``sweep``: ``compiled`` (the
     whole sweep one C function, direct solves or a transposed chord iteration by ``options``,
     :mod:`casmbs.design.adjoint_sweep`; compiled on a cache miss whatever the run's length; reduced
-    coordinates), ``mapaccum``
+    coordinates), ``loop`` (full coordinates: a loop over compiled step partials and a sparse LU,
+    :mod:`casmbs.design.adjoint_loop`; ``auto``'s choice there from :data:`LOOP_MIN_UNKNOWNS`), ``mapaccum``
     (one kernel call per step, blocks of :data:`SEED_BLOCK` seeds) or ``auto`` (compiled where it
     applies and a C compiler is found; runs shorter than ``COMPILE_MIN_STEPS`` steps only load it from
     the compile cache, :func:`casmbs.design.adjoint_sweep.sweep_function`). ``options``: the compiled
@@ -347,7 +351,16 @@ def adjoint_function(sim, functional: ca.Function, coordinates: str = "auto", sw
     rc = _coordinates(sim, coordinates)
     L, nd = sim.layout, sim.system.n_design
     nf = functional.size1_out(0)
-    if sweep != "mapaccum":
+    if sweep == "loop" and rc is not None:
+        raise InputError(f"adjoint sweep 'loop' for {functional.name()!r}: for full coordinates (nonlinear "
+                         f"constraints); these are reduced: use 'compiled' or 'mapaccum'")
+    if rc is None and sweep in ("auto", "loop"):
+        f = adjoint_loop.loop_function(sim, functional, sweep == "loop", initial_sensitivity, LOOP_MIN_UNKNOWNS)
+        if f is not None:
+            return f
+        if sweep == "loop":
+            raise InputError(f"adjoint sweep 'loop' for {functional.name()!r}: needs a C compiler")
+    if sweep not in ("mapaccum", "loop"):
         f = _compiled_sweep(sim, rc, functional, options, True if sweep == "compiled" else None)
         if f is not None:
             return f
