@@ -194,19 +194,45 @@ def test_ten_thousand_variables_in_small_memory_and_time():
     assert wall <= 20.0                              # measured 1.5 s on a loaded 2-core machine
 
 
-def test_kkt_residual_counts_a_bound_by_its_complementarity():
-    """x_1 sits 2.5e-6 of the range above its lower bound, pushed there by r_1 = 0.01 |grad f| (the interior
-    point leaves it at epsimin / r_1): on its bound; the same r on x_2 in the interior is a residual."""
-    lbx, ubx = np.zeros(3), np.ones(3)
-    gf = np.array([0.01, 1.0, -0.5])
-    J = np.array([[0.0, -1.0, 0.5]])
-    lam = np.array([1.0])                   # r = (0.01, 0, 0): x_2 and x_3 stationary
-    stat, comp, lam_x = kkt_residual(np.array([2.5e-6, 0.5, 0.5]), gf, np.array([0.0]), J, lam, lbx, ubx)
+def test_kkt_residual_takes_a_bound_only_within_its_tolerance_and_pushed_outwards():
+    """Every variable in the interior with r = 1e-7 |grad f|: a residual of 1e-7, not 0 (the former rule counted a
+    variable as on its bound when |r_j| dist_j <= tol_kkt |grad f|_inf span_j, so near the optimum every one of them
+    did and the stationarity read exactly 0); pushed outwards at 5e-7 of the range from its lower bound it is on it,
+    at 2.5e-6 too (its complementarity 2.5e-8 within tol_kkt), at 2e-3 (beyond mma.NEAR_BOUND) or pushed inwards
+    it is not."""
+    n = 50
+    lbx, ubx = np.zeros(n), np.ones(n)
+    gf, J, lam = np.ones(n), -np.ones((1, n)), np.array([1.0 - 1e-7])          # r = 1e-7 everywhere
+    for norm, expected in (("inf", 1e-7), ("l2", 1e-7)):
+        stat, comp, lam_x = kkt_residual(np.full(n, 0.5), gf, np.zeros(1), J, lam, lbx, ubx, norm=norm)
+        assert stat == pytest.approx(expected, rel=1e-6) and not np.any(lam_x)
+    gf, J, lam = np.array([0.01, 1.0, -0.5]), np.array([[0.0, -1.0, 0.5]]), np.array([1.0])   # r = (0.01, 0, 0)
+    stat, comp, lam_x = kkt_residual(np.array([5e-7, 0.5, 0.5]), gf, np.array([0.0]), J, lam, np.zeros(3), np.ones(3))
     assert stat == 0.0 and comp == 0.0 and lam_x[0] == pytest.approx(-0.01)
-    stat, _, lam_x = kkt_residual(np.array([0.5, 0.5, 0.5]), gf, np.array([0.0]), J, lam, lbx, ubx)
-    assert stat == pytest.approx(0.01) and lam_x[0] == 0.0
-    stat, _, _ = kkt_residual(np.array([1 - 2.5e-6, 0.5, 0.5]), gf, np.array([0.0]), J, lam, lbx, ubx)
-    assert stat == pytest.approx(0.01)      # near the upper bound, pushed down: not on a bound
+    stat, _, lam_x = kkt_residual(np.array([2.5e-6, 0.5, 0.5]), gf, np.array([0.0]), J, lam, np.zeros(3), np.ones(3))
+    assert stat == 0.0 and lam_x[0] == pytest.approx(-0.01)   # within NEAR_BOUND, |r_1| dist_1 = 2.5e-8 <= tol_kkt
+    for x1 in (2e-3, 0.5, 1 - 5e-7):               # off the bound, or on the upper bound but pushed down
+        stat, _, lam_x = kkt_residual(np.array([x1, 0.5, 0.5]), gf, np.array([0.0]), J, lam, np.zeros(3), np.ones(3))
+        assert stat == pytest.approx(0.01) and lam_x[0] == 0.0
+
+
+def test_subproblem_puts_its_bound_active_coordinates_on_the_box():
+    """A coordinate the subproblem's Lagrangian pushes onto its box bound is returned on it exactly (the interior
+    point alone leaves it epsimin / r_j inside: 2.5e-5 of the range at r_j = 4e-5, the robot's 2,000 variables);
+    a coordinate whose optimum is inside the box keeps the interior point's value."""
+    n = 40
+    x = np.full(n, 0.5)
+    span = np.ones(n)
+    low, upp = x - 0.5 * span, x + 0.5 * span
+    alfa, beta = np.full(n, 0.45), np.full(n, 0.55)
+    grads = np.vstack([np.full(n, 4e-5), np.zeros(n)])                     # f pushes every x_j down, onto alfa
+    grads[0, : n // 2] = 1e-9                                                # ... nearly nothing pushes these
+    grads[1, : n // 2] = 0.0
+    ap = Approximation(x, low, upp, alfa, beta, np.array([1.0, -1.0]), grads, np.full(2, 1e-5), span)
+    xs, y, z, lam = subsolv(ap, np.full(1, 1e3))
+    assert np.all(xs[n // 2:] == alfa[n // 2:])
+    assert np.all(xs[: n // 2] > alfa[: n // 2] + 1e-3)                      # their optimum is inside the box
+
 
 
 def filtered_member(n=50, length=0.6, radius=0.05):
@@ -234,7 +260,8 @@ def test_filtered_approximations_converge_where_the_design_space_ones_drift():
     assert ref.success and ref.nit > 100                  # 220 measured: ill-conditioned for SQP as well
     assert r["f"] == pytest.approx(ref.fun, rel=1e-7)     # 3e-8 measured
     plain = mma(f, gf, g, jg, x0, lo, up, 100, {"approximations": "design"}, None, linear_map=W)
-    assert plain["status"] == "Maximum_Iterations_Exceeded" and plain["kkt"] > 1e-3
+    # 5.7e-4 measured (5.8e-2 before the subproblem put its bound-active coordinates on the box, mma_interior.onto_box)
+    assert plain["status"] == "Maximum_Iterations_Exceeded" and plain["kkt"] > 1e-4
     assert plain["approximations"] == "design"
 
 
@@ -257,13 +284,16 @@ def _ipopt_member(n):
 
 def test_filtered_approximations_converge_on_a_fine_mesh():
     """300 elements (cond(W) = 4.3e4): the components of p that have converged see the x moves along W's near-null
-    modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept (Maximum_Iterations_Exceeded
-    at 60 iterations, KKT residual 8.5e-6 measured). With those components' asymptotes kept (mma_mapped.STILL) MMA
-    meets its KKT test (28 iterations measured) at Ipopt's optimum to 1e-6 relative (3e-7 measured at 200 elements;
-    the problem is flat along those modes: x differs from Ipopt's by 0.4 of its range, p by 3e-4)."""
+    modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept. With those components'
+    asymptotes kept (mma_mapped.STILL) MMA reaches Ipopt's optimum to 2e-6 relative in 60 iterations (the problem is
+    flat along those modes: x differs from Ipopt's by 0.4 of its range, p by 3e-4). Its KKT test is not met: 255 of
+    the 300 variables sit 1e-3 to 0.5 of their range from a bound they are pushed to (``|r_j| dist_j`` 3.7e-7 of
+    ``|grad f|_inf``: the filtered interior point's barrier), a stationarity of 3.6e-4 from iteration 20 to 200
+    (measured); the former test, which counted a variable anywhere as on its bound when ``|r_j| dist_j`` was within
+    tol_kkt, read 1e-9 there and Solve_Succeeded at 28."""
     f, gf, g, jg, x0, lo, up, W = filtered_member(n=300)
     r = mma(f, gf, g, jg, x0, lo, up, 60, None, None, linear_map=W)
-    assert r["status"] == "Solve_Succeeded" and r["iterations"] <= 45, (r["status"], r["iterations"], r["kkt"])
+    assert r["status"] == "Maximum_Iterations_Exceeded" and 1e-4 < r["kkt"] < 1e-3, (r["status"], r["kkt"])
     f_ref, _ = _ipopt_member(300)
     assert r["theta"] <= 1e-6 and r["f"] == pytest.approx(f_ref, rel=2e-6)
 

@@ -45,8 +45,10 @@ KKT residual of the original problem at the iterate, with the subproblem's multi
     kkt = max( max_free |r_j| / |grad f|_inf,  max_i lam_i |g_i| )     (kkt_norm = "inf", default)
     kkt = max( ||r_free||_2 / ||grad f||_2,    max_i lam_i |g_i| )     (kkt_norm = "l2")
 
-(a variable pushed by r towards a bound is on it within 1e-6 of the range or when
-``|r_j| dist_j <= tol_kkt |grad f|_inf (ubx_j - lbx_j)``, :func:`kkt_residual`)
+(a variable is on a bound when r pushes it outwards and it is within 1e-6 of its range from it, or within 1e-3
+with ``|r_j| dist_j <= tol_kkt |grad f|_inf (ubx_j - lbx_j)``, :func:`kkt_residual`; the design space's subproblem
+puts its bound-active coordinates on their bound, :func:`casmbs.optim.mma_interior.onto_box`, where the interior
+point alone leaves them ``epsimin / r_j`` inside)
 
 is at most ``tol_kkt``; ``Solved_To_Acceptable_Level`` when feasible, ``kkt <= acceptable_tol_kkt``
 and the last step changed x by at most ``tol_x`` (relative to the range) and f by at most ``tol_f``
@@ -65,7 +67,7 @@ import logging
 
 import numpy as np
 
-from .mma_interior import interior_step
+from .mma_interior import interior_step, onto_box
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +88,9 @@ LARGE_MOVE = 0.1
 MMA_WORD_OPTIONS = {"mma_variant": VARIANTS, "approximations": SPACES, "kkt_norm": NORMS}
 _ALBEFA, _RAA0_MMA, _RAA_MIN = 0.1, 1e-5, 1e-6
 _HALVINGS = 5                                # of a step whose trial does not simulate
+#: a variable pushed outwards within this fraction of its range from a bound is on it; within NEAR_BOUND when its
+#: bound multiplier's complementarity is within tol_kkt (:func:`kkt_residual`)
+ON_BOUND, NEAR_BOUND = 1e-6, 1e-3
 
 
 def check_options(options: dict, n: int | None = None) -> dict:
@@ -202,6 +207,9 @@ def subsolv(ap: Approximation, c, epsimin: float = 1e-9, max_newton: int = 200) 
             x, y, z, lam, xsi, eta, mu, zet, s = new
             norm, worst = np.linalg.norm(res), np.max(np.abs(res))
         epsi *= 0.1
+    ux, xl = upp - x, x - low
+    plam, qlam = p0 + P.T @ lam, q0 + Q.T @ lam
+    x = onto_box(x, plam / ux**2 - qlam / xl**2, 2 * (plam / ux**3 + qlam / xl**3), alfa, beta)
     return x, y, z, lam
 
 
@@ -225,19 +233,25 @@ def _asymptotes(k, x, x1, x2, low, upp, span, o, still: float = 0.0):
 def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6, norm: str = "inf") -> tuple:
     """(stationarity, complementarity, lam_x) of the original problem at ``x`` with multipliers ``lam``.
 
-    ``r = grad f + J^T lam``; a variable pushed by r towards a bound counts as on it when it is within
-    ``1e-6`` of the range from it or when its bound multiplier's complementarity is within ``tol``:
-    ``|r_j| dist_j <= tol |grad f|_inf (ubx_j - lbx_j)`` (the interior point subproblem leaves a variable
-    with a small multiplier ``epsimin / |r_j|`` from its bound); on a bound only the wrong sign of r is
-    a residual. ``lam_x`` follows CasADi's sign (``grad f + J^T lam + lam_x = 0``, negative at lower
-    bounds). Stationarity relative to ``|grad f|_inf`` (``norm="inf"``: the largest residual of one variable)
-    or ``||res||_2 / ||grad f||_2`` (``"l2"``: the measure of the final KKT check,
-    :mod:`casmbs.design.optimality`, which n variables creeping by a little each do not dominate);
-    complementarity ``max_i lam_i |g_i|``."""
+    ``r = grad f + J^T lam``; a variable is on a bound only when r pushes it outwards (``r_j > 0`` at a lower,
+    ``r_j < 0`` at an upper bound) *and* it is within :data:`ON_BOUND` of its range from it, or within
+    :data:`NEAR_BOUND` with its bound multiplier's complementarity within ``tol``:
+    ``|r_j| dist_j <= tol |grad f|_inf (ubx_j - lbx_j)`` (the filtered subproblem's interior point leaves a
+    bound-active variable ``epsimin / |r_j|`` from its bound; the design space's puts it on the bound,
+    :func:`casmbs.optim.mma_interior.onto_box`). Only then is ``r_j`` its bound multiplier; every other ``r_j``
+    is a residual, however small (without the distance, near the optimum every variable passed the
+    complementarity test and the stationarity read 0). ``lam_x`` follows CasADi's sign
+    (``grad f + J^T lam + lam_x = 0``, negative at lower bounds). Stationarity relative to ``|grad f|_inf``
+    (``norm="inf"``: the largest residual of one variable) or ``||res||_2 / ||grad f||_2`` (``"l2"``: the measure
+    of the final KKT check, :mod:`casmbs.design.optimality`, which n variables creeping by a little each do not
+    dominate); complementarity ``max_i lam_i |g_i|``."""
     r = gf + J.T @ lam
     span = ubx - lbx
     scale = max(float(np.max(np.abs(gf), initial=0.0)), 1e-300)
-    near = lambda dist: (dist <= 1e-6 * span) | (np.abs(r) * dist <= tol * scale * span)    # noqa: E731
+
+    def near(dist):
+        return (dist <= ON_BOUND * span) | ((dist <= NEAR_BOUND * span) & (np.abs(r) * dist <= tol * scale * span))
+
     at_lo, at_up = (r > 0) & near(x - lbx), (r < 0) & near(ubx - x)
     res = np.where(at_lo | at_up, 0.0, np.abs(r))
     lam_x = np.where(at_lo | at_up, -r, 0.0)

@@ -1,5 +1,6 @@
 """The damped primal-dual step shared by the MMA subproblem solvers (:func:`casmbs.optim.mma.subsolv`, the design
-space, and :func:`casmbs.optim.mma_mapped.subsolv_mapped`, the filtered design; Svanberg's subsolv)."""
+space, and :func:`casmbs.optim.mma_mapped.subsolv_mapped`, the filtered design; Svanberg's subsolv), and the
+bound-active coordinates of their solution put on the box (:func:`onto_box`)."""
 from __future__ import annotations
 
 import numpy as np
@@ -31,3 +32,21 @@ def interior_step(primal, dual, d_primal, alfa, beta, epsi, residual, norm, limi
             break
         step *= 0.5
     return new, res
+
+
+def onto_box(x, gx, hdiag, alfa, beta) -> np.ndarray:
+    r"""The interior point's solution ``x`` of the subproblem with its bound-active coordinates on their box bound.
+
+    The perturbed complementarity ``xsi_j (x_j - alfa_j) = epsi`` leaves a coordinate pushed onto ``alfa_j`` by the
+    Lagrangian's derivative ``gx_j = xsi_j - eta_j > 0`` at ``x_j - alfa_j = epsimin / gx_j`` from it, never on it:
+    with 2,000 variables (gradients of 1e-4 each) 2.5e-5 of the range, where it stays from one outer iteration to
+    the next, so a variable never reaches its bound and the KKT residual keeps its whole gradient. A coordinate
+    whose one-dimensional Newton step on the Lagrangian (derivative ``gx``, curvature ``hdiag`` at ``x``)::
+
+        x_j - gx_j / hdiag_j <= alfa_j     (or >= beta_j)
+
+    leaves the box is set on that bound (the limit epsi -> 0 of the interior point for a strictly active bound;
+    a coordinate within ``sqrt(epsi / hdiag_j)`` of the bound with a zero multiplier goes onto it too); the others
+    keep the interior point's value."""
+    target = x - gx / hdiag
+    return np.where(target <= alfa, alfa, np.where(target >= beta, beta, x))
