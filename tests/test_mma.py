@@ -284,18 +284,21 @@ def _ipopt_member(n):
 
 def test_filtered_approximations_converge_on_a_fine_mesh():
     """300 elements (cond(W) = 4.3e4): the components of p that have converged see the x moves along W's near-null
-    modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept. With those components'
-    asymptotes kept (mma_mapped.STILL) MMA reaches Ipopt's optimum to 2e-6 relative in 60 iterations (the problem is
-    flat along those modes: x differs from Ipopt's by 0.4 of its range, p by 3e-4). Its KKT test is not met: 255 of
-    the 300 variables sit 1e-3 to 0.5 of their range from a bound they are pushed to (``|r_j| dist_j`` 3.7e-7 of
-    ``|grad f|_inf``: the filtered interior point's barrier), a stationarity of 3.6e-4 from iteration 20 to 200
-    (measured); the former test, which counted a variable anywhere as on its bound when ``|r_j| dist_j`` was within
-    tol_kkt, read 1e-9 there and Solve_Succeeded at 28."""
+    modes as sign noise; with Svanberg's rule their asymptotes fell to the floor and x crept (Maximum_Iterations_Exceeded
+    at 60 iterations, KKT residual 8.5e-6 measured). With those components' asymptotes kept (mma_mapped.STILL) and
+    the filtered subproblem's barrier down to FILTERED_EPSIMIN = 1e-12, MMA meets its KKT test (28 iterations
+    measured) at Ipopt's optimum to 1e-6 relative (the problem is flat along those modes: x differs from Ipopt's by
+    0.4 of its range, p by 3e-4). At epsimin 1e-9, 255 of the 300 variables sit 1e-3 to 0.5 of their range from the
+    bound they are pushed to (``|r_j| dist_j`` 3.7e-7 of ``|grad f|_inf``, the barrier's), a stationarity of 3.6e-4
+    from iteration 20 to 200 (measured), which the former test, counting a variable anywhere as on its bound when
+    ``|r_j| dist_j`` was within tol_kkt, read as 1e-9 (Solve_Succeeded at 28)."""
     f, gf, g, jg, x0, lo, up, W = filtered_member(n=300)
     r = mma(f, gf, g, jg, x0, lo, up, 60, None, None, linear_map=W)
-    assert r["status"] == "Maximum_Iterations_Exceeded" and 1e-4 < r["kkt"] < 1e-3, (r["status"], r["kkt"])
+    assert r["status"] == "Solve_Succeeded" and r["iterations"] <= 45, (r["status"], r["iterations"], r["kkt"])
     f_ref, _ = _ipopt_member(300)
     assert r["theta"] <= 1e-6 and r["f"] == pytest.approx(f_ref, rel=2e-6)
+    parked = mma(f, gf, g, jg, x0, lo, up, 30, {"epsimin": 1e-9}, None, linear_map=W)
+    assert parked["status"] == "Maximum_Iterations_Exceeded" and parked["kkt"] > 1e-4
 
 
 def test_an_identity_map_is_the_design_space_method():

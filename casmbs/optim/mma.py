@@ -58,7 +58,8 @@ or at five halvings of a step towards the iterate. Whatever the status, ``x`` is
 With ``linear_map=W`` (every function depends on x only through ``p = W x``: a design filter) and
 ``approximations="filtered"`` (default) the approximations, the asymptotes and their update are in ``p``
 (a component whose last two moves are not both above :data:`casmbs.optim.mma_mapped.STILL` of its range keeps
-its asymptotes' distance), the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number);
+its asymptotes' distance), the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number;
+``epsimin`` :data:`casmbs.optim.mma_mapped.FILTERED_EPSIMIN` by default, the subproblem being coupled in x);
 ``approximations="design"`` ignores the map.
 """
 from __future__ import annotations
@@ -300,8 +301,10 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     counter = {"g": 0}
     lmap = None
     if linear_map is not None and o["approximations"] == "filtered" and not _is_identity(linear_map):
-        from .mma_mapped import LinearMap
+        from .mma_mapped import FILTERED_EPSIMIN, LinearMap
         lmap = LinearMap(linear_map, span)
+        if "epsimin" not in (options or {}):
+            o["epsimin"] = FILTERED_EPSIMIN
 
     def values(x):
         counter["g"] += 1

@@ -41,6 +41,12 @@ import numpy as np
 from .mma_interior import interior_step
 
 _ALLOWED = 0.9                      # of the way from p_k to an asymptote (Svanberg's albefa = 0.1)
+#: the filtered subproblem's last barrier parameter (default; ``epsimin`` wins): its solution is coupled in x, so
+#: its bound-active coordinates cannot be put on the box one by one (:func:`casmbs.optim.mma_interior.onto_box`,
+#: the design space's), and the interior point leaves them ``epsimin / |r_j|`` inside; at 1e-9 on the filtered member
+#: of 300 elements 255 of the 300 variables sat 1e-3 to 0.5 of their range from the bound they are pushed to (KKT
+#: residual 3.6e-4 from iteration 20 to 200), at 1e-12 it meets its KKT test in 28 iterations (module docstring)
+FILTERED_EPSIMIN = 1e-12
 #: a component of ``p`` whose last two moves are not both above this fraction of its range gives no sign to the
 #: asymptote update (its asymptotes keep their distance; module docstring, "Still components")
 STILL = 1e-3
