@@ -23,9 +23,11 @@ def line(r: dict) -> str:
     if "error" in r:
         return f"{r['design_elements']:>6}  {r['error']} (exit {r['exit_code']}, {r['cpu_s']:.1f} s CPU)"
     kkt = "-" if r["kkt_stationarity"] is None else f"{r['kkt_stationarity']:.2e}"
+    split = "/".join("-" if r.get(k) is None else f"{r[k]:.0f}" for k in ("simulation_time_s", "sensitivity_time_s"))
+    recomp = "-" if r.get("recomputation_ratio") is None else f"{r['recomputation_ratio']:.2f}"
     return (f"{r['design_elements']:>6} {r['variables']:>6} {r['mass_kg']:>10.6f} {str(r['feasible']):>8} "
             f"{r['iterations']:>5} {r['simulations']:>5} {r['cpu_s']:>8.1f} {r['wall_s']:>8.1f} "
-            f"{r['peak_rss_mb']:>8.0f} {kkt:>9}  {r['status']}")
+            f"{r['peak_rss_mb']:>8.0f} {kkt:>9} {split:>11} {recomp:>6}  {r['status']}")
 
 
 def main() -> int:
@@ -50,7 +52,7 @@ def main() -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"{'N':>6} {'n_d':>6} {'mass [kg]':>10} {'feasible':>8} {'it':>5} {'sims':>5} {'CPU [s]':>8} "
-          f"{'wall [s]':>8} {'RSS [MB]':>8} {'KKT':>9}  status")
+          f"{'wall [s]':>8} {'RSS [MB]':>8} {'KKT':>9} {'sim/grad s':>11} {'recomp':>6}  status")
     for r in summary["rows"]:
         print(line(r))
     print(f"total CPU {summary['total_cpu_s']:.1f} s, peak RSS {summary['peak_rss_mb']:.0f} MB; {args.out}/{SUMMARY}")

@@ -52,3 +52,19 @@ def test_two_levels_small(tmp_path):
     last = s["rows"][-1]
     assert last["feasible"] and last["kkt_checked"] == "aggregated" and last["kkt_stationarity"] < 1e-5
     assert last["mass_kg"] <= coarse["mass_kg"] * (1 + 1e-6)     # the finer mesh has the coarse design in it
+
+
+def test_a_level_row_reports_the_checkpointing_and_the_time_split():
+    """A level's row carries its result's recomputation ratio, schedule and the optimizer's simulation and gradient
+    seconds (the 2,000-variable case's targets: recomputation <= 3, where an iteration's time goes)."""
+    result = {"design_si": [0.05] * 4, "mass_kg": 0.5, "status": "Solve_Succeeded", "success": True, "iterations": 3,
+              "dynamic_simulations": 4, "feasibility": {"feasible": True}, "max_constraint": 0.99,
+              "kkt": {"stationarity": 2e-5, "checked_problem": {"constraint": "aggregated"}},
+              "simulation_time_s": 12.5, "sensitivity_time_s": 30.25,
+              "checkpoint": {"schedule": "binomial", "recomputation_ratio": 1.665, "process_peak_rss_mb": 1800.0}}
+    row = dl.level_row(2, result, {"exit_code": 0, "cpu_s": 1.0, "peak_rss_mb": 100.0, "wall_s": 2.0})
+    assert row["recomputation_ratio"] == 1.665 and row["checkpoint_schedule"] == "binomial"
+    assert row["simulation_time_s"] == 12.5 and row["sensitivity_time_s"] == 30.25
+    assert row["process_peak_rss_mb"] == 1800.0 and row["variables"] == 4 and row["kkt_stationarity"] == 2e-5
+    plain = dl.level_row(1, dict(result, checkpoint=None), {"exit_code": 0, "cpu_s": 1.0, "peak_rss_mb": 1.0, "wall_s": 1.0})
+    assert plain["recomputation_ratio"] is None and plain["checkpoint_schedule"] is None

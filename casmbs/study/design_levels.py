@@ -99,15 +99,21 @@ def run_child(cmd: list, env: dict) -> dict:
 
 
 def level_row(n: int, result: dict, run: dict) -> dict:
-    """The summary's row of one level from its ``result.json`` and its ``run`` record."""
+    """The summary's row of one level from its ``result.json`` and its ``run`` record: with the optimizer's
+    simulation and gradient seconds (wall, of the solve) and, when checkpointed, the forward steps of one adjoint
+    over the trajectory's (``recomputation_ratio``) and the solve process's own peak RSS at its last gradient."""
     kkt = result.get("kkt") or {}
     checked = (kkt.get("checked_problem") or {}).get("constraint")
+    ckpt = result.get("checkpoint") or {}
     return {"design_elements": n, "variables": len(result.get("design_si") or []), "mass_kg": result.get("mass_kg"),
             "status": result.get("status"), "success": result.get("success"), "iterations": result.get("iterations"),
             "simulations": result.get("dynamic_simulations"),
             "feasible": (result.get("feasibility") or {}).get("feasible"),
             "max_constraint": result.get("max_constraint"), "kkt_stationarity": kkt.get("stationarity"),
-            "kkt_checked": checked, "mma_kkt_residual": (result.get("mma") or {}).get("kkt_residual"), **run}
+            "kkt_checked": checked, "mma_kkt_residual": (result.get("mma") or {}).get("kkt_residual"),
+            "simulation_time_s": result.get("simulation_time_s"), "sensitivity_time_s": result.get("sensitivity_time_s"),
+            "recomputation_ratio": ckpt.get("recomputation_ratio"), "checkpoint_schedule": ckpt.get("schedule"),
+            "process_peak_rss_mb": ckpt.get("process_peak_rss_mb"), **run}
 
 
 def run_levels(problem_file: str, levels, formulation: str, out, sets=(), solver_options=(), per_level=None,
