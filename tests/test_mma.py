@@ -357,3 +357,19 @@ def test_a_singular_or_misshapen_map_names_itself():
         LinearMap(sp.csr_matrix(np.ones((3, 3))), np.ones(3))
     with pytest.raises(ValueError, match="must be 3 x 3"):
         LinearMap(sp.identity(4, format="csr"), np.ones(3))
+
+
+def test_the_design_space_stop_takes_no_complementarity_window():
+    """In the design space the subproblem puts its bound-active coordinates on the box, so MMA's own KKT measure
+    takes only those as on a bound: a wall 2.3 um above its 1 mm bound (5.7e-4 of its range) pushed down is a
+    residual there, as in the final KKT check (bound tolerance 1 um; the 2,000-variable robot's walls 2-30 um above
+    it, still moving, were 97 % of that check's residual while MMA's window counted them on the bound); the
+    filtered path keeps the window of tol_kkt."""
+    from casmbs.optim.mma import _kkt_recorded, check_options
+    lbx, ubx = np.zeros(3), np.ones(3)
+    gf, J, lam = np.array([0.01, 1.0, -0.5]), np.array([[0.0, -1.0, 0.5]]), np.array([1.0])    # r = (0.01, 0, 0)
+    x = np.array([5.7e-4, 0.5, 0.5])
+    o = check_options({})
+    design, _, _ = _kkt_recorded(x, gf, np.zeros(1), J, lam, lbx, ubx, o, [], False)
+    filtered, _, _ = _kkt_recorded(x, gf, np.zeros(1), J, lam, lbx, ubx, o, [], True)
+    assert design == pytest.approx(0.01) and filtered == 0.0

@@ -344,7 +344,7 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         gf, J = _gradients(grad_f, jac_g, x, m)
         if not np.all(np.isfinite(J)):
             continue                                   # stops at the top of the loop
-        stat, comp, lam_x = _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, out["kkt_history"])
+        stat, comp, lam_x = _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, out["kkt_history"], lmap is not None)
         theta = max(0.0, float(np.max(gx, initial=0.0)))
         kkt = max(stat, comp)
         out.update(lam_x=lam_x, kkt=kkt)
@@ -362,10 +362,15 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     return _finish(out, gx, counter, lbx, ubx)
 
 
-def _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, history: list) -> tuple:
-    """(stationarity in ``kkt_norm``, complementarity, bound multipliers); both norms appended to ``history``."""
-    stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], o["kkt_norm"])
-    other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], "l2" if o["kkt_norm"] == "inf" else "inf")[0]
+def _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, history: list, filtered: bool) -> tuple:
+    """(stationarity in ``kkt_norm``, complementarity, bound multipliers); both norms appended to ``history``. In
+    the design space a bound is only the one the subproblem's solution is on (:func:`kkt_residual` with ``tol`` 0:
+    a variable 2-40 um above its bound, still moving to it, is a residual, as in the final KKT check,
+    :mod:`casmbs.design.optimality`, whose bound tolerance is 1 um); the filtered path keeps the complementarity
+    window of ``tol_kkt``."""
+    tol = o["tol_kkt"] if filtered else 0.0
+    stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, tol, o["kkt_norm"])
+    other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, tol, "l2" if o["kkt_norm"] == "inf" else "inf")[0]
     history.append({"inf": stat if o["kkt_norm"] == "inf" else other,
                     "l2": stat if o["kkt_norm"] == "l2" else other, "complementarity": comp})
     return stat, comp, lam_x
