@@ -367,9 +367,9 @@ def test_the_design_space_stop_takes_no_complementarity_window():
     filtered path keeps the window of tol_kkt."""
     from casmbs.optim.mma import _kkt_recorded, check_options
     lbx, ubx = np.zeros(3), np.ones(3)
-    gf, J, lam = np.array([0.01, 1.0, -0.5]), np.array([[0.0, -1.0, 0.5]]), np.array([1.0])    # r = (0.01, 0, 0)
-    x = np.array([5.7e-4, 0.5, 0.5])
+    gf, J, lam = np.array([1e-3, 1.0, -0.5]), np.array([[0.0, -1.0, 0.5]]), np.array([1.0])    # r = (1e-3, 0, 0)
+    x = np.array([5.7e-4, 0.5, 0.5])                  # |r_1| dist_1 = 5.7e-7 <= tol_kkt |grad f|_inf span
     o = check_options({})
     design, _, _ = _kkt_recorded(x, gf, np.zeros(1), J, lam, lbx, ubx, o, [], False)
     filtered, _, _ = _kkt_recorded(x, gf, np.zeros(1), J, lam, lbx, ubx, o, [], True)
-    assert design == pytest.approx(0.01) and filtered == 0.0
+    assert design == pytest.approx(1e-3) and filtered == 0.0
