@@ -45,8 +45,10 @@ KKT residual of the original problem at the iterate, with the subproblem's multi
     kkt = max( max_free |r_j| / |grad f|_inf,  max_i lam_i |g_i| )     (kkt_norm = "inf", default)
     kkt = max( ||r_free||_2 / ||grad f||_2,    max_i lam_i |g_i| )     (kkt_norm = "l2")
 
-(a variable pushed by r towards a bound is on it within 1e-6 of the range or when
-``|r_j| dist_j <= tol_kkt |grad f|_inf (ubx_j - lbx_j)``, :func:`kkt_residual`)
+(a variable is on a bound when r pushes it outwards and it is within 1e-6 of its range from it, or within 1e-3
+with ``|r_j| dist_j <= tol_kkt |grad f|_inf (ubx_j - lbx_j)``, :func:`kkt_residual`; the design space's subproblem
+puts its bound-active coordinates on their bound, :func:`casmbs.optim.mma_interior.onto_box`, where the interior
+point alone leaves them ``epsimin / r_j`` inside)
 
 is at most ``tol_kkt``; ``Solved_To_Acceptable_Level`` when feasible, ``kkt <= acceptable_tol_kkt``
 and the last step changed x by at most ``tol_x`` (relative to the range) and f by at most ``tol_f``
@@ -56,7 +58,8 @@ or at five halvings of a step towards the iterate. Whatever the status, ``x`` is
 With ``linear_map=W`` (every function depends on x only through ``p = W x``: a design filter) and
 ``approximations="filtered"`` (default) the approximations, the asymptotes and their update are in ``p``
 (a component whose last two moves are not both above :data:`casmbs.optim.mma_mapped.STILL` of its range keeps
-its asymptotes' distance), the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number);
+its asymptotes' distance), the box and the stopping test in ``x`` (:mod:`casmbs.optim.mma_mapped`, why: W's condition number;
+``epsimin`` :data:`casmbs.optim.mma_mapped.FILTERED_EPSIMIN` by default, the subproblem being coupled in x);
 ``approximations="design"`` ignores the map.
 """
 from __future__ import annotations
@@ -65,7 +68,7 @@ import logging
 
 import numpy as np
 
-from .mma_interior import interior_step
+from .mma_interior import interior_step, onto_box
 
 log = logging.getLogger(__name__)
 
@@ -86,6 +89,9 @@ LARGE_MOVE = 0.1
 MMA_WORD_OPTIONS = {"mma_variant": VARIANTS, "approximations": SPACES, "kkt_norm": NORMS}
 _ALBEFA, _RAA0_MMA, _RAA_MIN = 0.1, 1e-5, 1e-6
 _HALVINGS = 5                                # of a step whose trial does not simulate
+#: a variable pushed outwards within this fraction of its range from a bound is on it; within NEAR_BOUND when its
+#: bound multiplier's complementarity is within tol_kkt (:func:`kkt_residual`)
+ON_BOUND, NEAR_BOUND = 1e-6, 1e-3
 
 
 def check_options(options: dict, n: int | None = None) -> dict:
@@ -202,6 +208,9 @@ def subsolv(ap: Approximation, c, epsimin: float = 1e-9, max_newton: int = 200) 
             x, y, z, lam, xsi, eta, mu, zet, s = new
             norm, worst = np.linalg.norm(res), np.max(np.abs(res))
         epsi *= 0.1
+    ux, xl = upp - x, x - low
+    plam, qlam = p0 + P.T @ lam, q0 + Q.T @ lam
+    x = onto_box(x, plam / ux**2 - qlam / xl**2, 2 * (plam / ux**3 + qlam / xl**3), alfa, beta)
     return x, y, z, lam
 
 
@@ -225,19 +234,25 @@ def _asymptotes(k, x, x1, x2, low, upp, span, o, still: float = 0.0):
 def kkt_residual(x, gf, gv, J, lam, lbx, ubx, tol: float = 1e-6, norm: str = "inf") -> tuple:
     """(stationarity, complementarity, lam_x) of the original problem at ``x`` with multipliers ``lam``.
 
-    ``r = grad f + J^T lam``; a variable pushed by r towards a bound counts as on it when it is within
-    ``1e-6`` of the range from it or when its bound multiplier's complementarity is within ``tol``:
-    ``|r_j| dist_j <= tol |grad f|_inf (ubx_j - lbx_j)`` (the interior point subproblem leaves a variable
-    with a small multiplier ``epsimin / |r_j|`` from its bound); on a bound only the wrong sign of r is
-    a residual. ``lam_x`` follows CasADi's sign (``grad f + J^T lam + lam_x = 0``, negative at lower
-    bounds). Stationarity relative to ``|grad f|_inf`` (``norm="inf"``: the largest residual of one variable)
-    or ``||res||_2 / ||grad f||_2`` (``"l2"``: the measure of the final KKT check,
-    :mod:`casmbs.design.optimality`, which n variables creeping by a little each do not dominate);
-    complementarity ``max_i lam_i |g_i|``."""
+    ``r = grad f + J^T lam``; a variable is on a bound only when r pushes it outwards (``r_j > 0`` at a lower,
+    ``r_j < 0`` at an upper bound) *and* it is within :data:`ON_BOUND` of its range from it, or within
+    :data:`NEAR_BOUND` with its bound multiplier's complementarity within ``tol``:
+    ``|r_j| dist_j <= tol |grad f|_inf (ubx_j - lbx_j)`` (the filtered subproblem's interior point leaves a
+    bound-active variable ``epsimin / |r_j|`` from its bound; the design space's puts it on the bound,
+    :func:`casmbs.optim.mma_interior.onto_box`). Only then is ``r_j`` its bound multiplier; every other ``r_j``
+    is a residual, however small (without the distance, near the optimum every variable passed the
+    complementarity test and the stationarity read 0). ``lam_x`` follows CasADi's sign
+    (``grad f + J^T lam + lam_x = 0``, negative at lower bounds). Stationarity relative to ``|grad f|_inf``
+    (``norm="inf"``: the largest residual of one variable) or ``||res||_2 / ||grad f||_2`` (``"l2"``: the measure
+    of the final KKT check, :mod:`casmbs.design.optimality`, which n variables creeping by a little each do not
+    dominate); complementarity ``max_i lam_i |g_i|``."""
     r = gf + J.T @ lam
     span = ubx - lbx
     scale = max(float(np.max(np.abs(gf), initial=0.0)), 1e-300)
-    near = lambda dist: (dist <= 1e-6 * span) | (np.abs(r) * dist <= tol * scale * span)    # noqa: E731
+
+    def near(dist):
+        return (dist <= ON_BOUND * span) | ((dist <= NEAR_BOUND * span) & (np.abs(r) * dist <= tol * scale * span))
+
     at_lo, at_up = (r > 0) & near(x - lbx), (r < 0) & near(ubx - x)
     res = np.where(at_lo | at_up, 0.0, np.abs(r))
     lam_x = np.where(at_lo | at_up, -r, 0.0)
@@ -286,8 +301,10 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     counter = {"g": 0}
     lmap = None
     if linear_map is not None and o["approximations"] == "filtered" and not _is_identity(linear_map):
-        from .mma_mapped import LinearMap
+        from .mma_mapped import FILTERED_EPSIMIN, LinearMap
         lmap = LinearMap(linear_map, span)
+        if "epsimin" not in (options or {}):
+            o["epsimin"] = FILTERED_EPSIMIN
 
     def values(x):
         counter["g"] += 1
@@ -327,7 +344,7 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
         gf, J = _gradients(grad_f, jac_g, x, m)
         if not np.all(np.isfinite(J)):
             continue                                   # stops at the top of the loop
-        stat, comp, lam_x = _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, out["kkt_history"])
+        stat, comp, lam_x = _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, out["kkt_history"], lmap is not None)
         theta = max(0.0, float(np.max(gx, initial=0.0)))
         kkt = max(stat, comp)
         out.update(lam_x=lam_x, kkt=kkt)
@@ -345,10 +362,15 @@ def mma(f, grad_f, g, jac_g, x0, lbx, ubx, max_iter: int = 100, options: dict | 
     return _finish(out, gx, counter, lbx, ubx)
 
 
-def _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, history: list) -> tuple:
-    """(stationarity in ``kkt_norm``, complementarity, bound multipliers); both norms appended to ``history``."""
-    stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], o["kkt_norm"])
-    other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, o["tol_kkt"], "l2" if o["kkt_norm"] == "inf" else "inf")[0]
+def _kkt_recorded(x, gf, gx, J, lam, lbx, ubx, o, history: list, filtered: bool) -> tuple:
+    """(stationarity in ``kkt_norm``, complementarity, bound multipliers); both norms appended to ``history``. In
+    the design space a bound is only the one the subproblem's solution is on (:func:`kkt_residual` with ``tol`` 0:
+    a variable 2-40 um above its bound, still moving to it, is a residual, as in the final KKT check,
+    :mod:`casmbs.design.optimality`, whose bound tolerance is 1 um); the filtered path keeps the complementarity
+    window of ``tol_kkt``."""
+    tol = o["tol_kkt"] if filtered else 0.0
+    stat, comp, lam_x = kkt_residual(x, gf, gx, J, lam, lbx, ubx, tol, o["kkt_norm"])
+    other = kkt_residual(x, gf, gx, J, lam, lbx, ubx, tol, "l2" if o["kkt_norm"] == "inf" else "inf")[0]
     history.append({"inf": stat if o["kkt_norm"] == "inf" else other,
                     "l2": stat if o["kkt_norm"] == "l2" else other, "complementarity": comp})
     return stat, comp, lam_x
