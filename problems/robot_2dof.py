@@ -366,6 +366,9 @@ def build(**overrides) -> DesignProblem:
         upper=np.array([p["d_max"]] * len(names_d) + [p["t_max"]] * len(names_t)),
         formulations=formulations, outputs=outputs, bodies=tuple(bodies), params=p,
         filters=_filters(p, names_d, names_t),
+        # K > 1: the same beams with one variable per beam section, no filter (the nested method's evaluation)
+        section_problem=(lambda: build(**{**overrides, "design_per_element": 1, "filter_radius": 0.0})) if K > 1
+        else None,
         eqsl_mapping={"dxA": ("x", (("link1", a1),)), "dyA": ("y", (("link1", a1),)),
                       "dxtip": ("x", (("link1", a1), ("link2", tipn))),
                       "dytip": ("y", (("link1", a1), ("link2", tipn)))},

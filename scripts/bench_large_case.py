@@ -101,6 +101,8 @@ def measure(n: int, args) -> dict:
     t0 = time.process_time()
     pb = mod.build(**kw, design_elements=n, wall_design=True, allowable=args.allowable,
                    filter_radius=args.filter_radius, design_per_element=args.design_per_element)
+    if args.design_per_element > 1:
+        return measure_sections(pb, time.process_time() - t0, args, emit)
     W = pb.model.design_map
     emit("build", s=time.process_time() - t0, n_design=len(pb.design0), beams=len(pb.model.beams),
          n_dof=pb.model.n_dof, filter_nnz=0 if W is None else int(W.nnz))
@@ -141,6 +143,92 @@ def measure(n: int, args) -> dict:
     emit("gradient", s=t_grad, simulations=t_grad / t_sim, with_simulation=1.0 + t_grad / t_sim,
          values=int(J.shape[0]), aggregates=np.asarray(c).ravel().tolist(), grad_norm=float(np.abs(J).max()))
     return {}
+
+
+def measure_sections(pb, build_s: float, args, emit) -> dict:
+    """A design mesh finer than the beams (``--design-per-element K > 1``) evaluated as the nested method does
+    (:class:`casmbs.methods.nested_model.SectionConstraint`): the section problem (the same beams, one variable
+    per section, no filter: the 2,000-variable case at 500 per link) simulated and differentiated at
+    ``p = C d``, the gradient chained once, ``J C``. Its own simulation and gradient at its own start are
+    measured in the same process, on the same simulator, beside the fine design's (``sim`` and ``gradient``
+    are the fine design's, the map and its transpose included; ``sections_sim`` and ``sections_gradient`` the
+    section problem's own)."""
+    from casmbs.design.aggregation import Aggregation
+    from casmbs.design.sensitivities import ConstraintSensitivities
+    from casmbs.dynamics.simulate import Simulator
+    from casmbs.fem.assembly import assemble
+
+    t0 = time.process_time()
+    space = pb.section_space()
+    coarse = space.problem
+    emit("build", s=build_s + time.process_time() - t0, n_design=len(pb.design0), beams=len(pb.model.beams),
+         n_dof=pb.model.n_dof, filter_nnz=int(space.matrix.nnz), sections=len(coarse.design0))
+    t0 = time.process_time()
+    system = assemble(coarse.model)
+    emit("assemble", s=time.process_time() - t0)
+    form = coarse.formulation(args.formulation)
+    compile_ = {"auto": None, "on": True, "off": False}[args.compile]
+    t0 = time.process_time()
+    sim = Simulator(system, coarse.time_grid(form.t_end), coarse.rho_inf, coarse.start, compile=compile_)
+    info = sim.compile_info
+    emit("simulator", s=time.process_time() - t0, build_s=sim.build_time_s, compile_s=sim.compile_time_s,
+         compiled=bool(sim.compiled), source_mb=(info.source_bytes or 0) / 1e6, message=info.message,
+         steps=len(sim.t) - 1)
+    d, dc = pb.design0, coarse.design0
+    ev = ConstraintSensitivities(coarse, args.formulation, sim, Aggregation("ks", 50.0, group=args.aggregate_over))
+    sim.packed(dc)                                # the first run (loads the library) apart
+    gradient = _section_gradient(ev, args)
+    t_sim, t_sim_c, t_grad, t_grad_c = [], [], [], []
+    for _ in range(args.repeat):                  # alternated, so that the load hits both alike
+        t0 = time.process_time()
+        sim.packed(space.sections(pb.check_design(d)))
+        t_sim.append(time.process_time() - t0)
+        t0 = time.process_time()
+        sim.packed(coarse.check_design(dc))
+        t_sim_c.append(time.process_time() - t0)
+        t0 = time.process_time()
+        c, Jp, summ = gradient(space.sections(pb.check_design(d)))
+        J = space.pull_back(Jp)
+        t_grad.append(time.process_time() - t0)
+        t0 = time.process_time()
+        cc, _, _ = gradient(coarse.check_design(dc))
+        t_grad_c.append(time.process_time() - t0)
+    emit("sections_sim", s=t_sim_c[-1], runs=t_sim_c)
+    emit("sections_gradient", s=t_grad_c[-1], runs=t_grad_c, simulations=[g / s for g, s in zip(t_grad_c, t_sim_c)],
+         aggregates=np.asarray(cc).ravel().tolist())
+    emit("sim", s=t_sim[-1], runs=t_sim)
+    ratios = [g / s for g, s in zip(t_grad, t_sim)]
+    emit("gradient", s=t_grad[-1], runs=t_grad, simulations=ratios[-1], with_simulation=ratios[-1],
+         ratios=ratios, values=int(J.shape[0]), n_design=int(J.shape[1]), aggregates=np.asarray(c).ravel().tolist(),
+         grad_norm=float(np.abs(J).max()), **summ)
+    return {}
+
+
+def _section_gradient(ev, args):
+    """``p -> (c, dc/dp, summary)``: the aggregated constraint's discrete adjoint along the stored trajectory
+    (its simulation included), or along a checkpointed one (``--checkpoint``); built here, once."""
+    if args.checkpoint == "off":
+        f = ev.function("discrete_adjoint")
+
+        def stored(p):
+            X = ev.sim.packed(p)
+            c, J = f(X, p)
+            return c, np.asarray(J), {}
+        stored(ev.problem.design0)
+        return stored
+    from casmbs.design import checkpointed_adjoint as cka, checkpointing as ck
+
+    opts = ck.CheckpointOptions(args.checkpoint, memory_mb=args.memory_mb, snapshots=args.snapshots)
+    A = cka.CheckpointedAdjoint(ev.sim, cka.stepwise_functional(ev), opts)
+
+    def checkpointed(p):
+        fwd = A.forward(p)
+        c, J = A.gradient(fwd)
+        summ = A.summary(fwd)
+        return c, np.asarray(J), {k: summ[k] for k in ("schedule", "snapshots", "unit_steps", "recomputation_ratio",
+                                                       "stored_bytes_peak", "stored_path_bytes")}
+    checkpointed(ev.problem.design0)
+    return checkpointed
 
 
 def measure_sources(pb, system, emit) -> dict:
@@ -201,7 +289,8 @@ def run_size(n: int, args) -> dict:
     cmd = [sys.executable, __file__, "--one", str(n), "--compile", args.compile, "--allowable", str(args.allowable),
            "--filter-radius", str(args.filter_radius), "--formulation", args.formulation,
            "--aggregate-over", args.aggregate_over, "--checkpoint", args.checkpoint,
-           "--design-per-element", str(args.design_per_element)] + (["--small"] if args.small else [])
+           "--design-per-element", str(args.design_per_element), "--repeat", str(args.repeat)] + \
+        (["--small"] if args.small else [])
     cmd += ["--sources"] if args.sources else []
     cmd += (["--memory-mb", str(args.memory_mb)] if args.memory_mb is not None else []) + \
         (["--snapshots", str(args.snapshots)] if args.snapshots is not None else [])
@@ -235,6 +324,9 @@ def main() -> int:
     ap.add_argument("--filter-radius", type=float, default=0.0, help="m")
     ap.add_argument("--design-per-element", type=int, default=1,
                     help="design elements per beam element (problems/robot_2dof.py design_per_element)")
+    ap.add_argument("--repeat", type=int, default=3,
+                    help="with --design-per-element > 1: simulations and gradients measured (alternated with the "
+                         "section problem's own)")
     ap.add_argument("--formulation", default="eq22_stress")
     ap.add_argument("--aggregate-over", default="member")
     ap.add_argument("--small", action="store_true")
@@ -275,7 +367,7 @@ def main() -> int:
         sim = r.get("simulator", {})
         g = r.get("gradient")
         grad = f"{g['simulations']:9.2f} {g['with_simulation']:8.2f}" if g else f"{'-':>9} {'-':>8}"
-        if g and "recomputation_ratio" in g:     # checkpointed: the schedule, and the gradient in forward runs
+        if g and "forward_s" in g:     # checkpointed: the schedule, and the gradient in forward runs
             grad += (f"  ({g['schedule']}, {g['snapshots']} snapshots of units of {g['unit_steps']} steps, "
                      f"recomputation {g['recomputation_ratio']:.2f}, kept {g['stored_bytes_peak'] / 1e6:.0f} MB; "
                      f"forward run {g['forward_s']:.1f} s, gradient = {g['s'] / g['forward_s']:.2f} forward runs)")
@@ -283,6 +375,16 @@ def main() -> int:
               f"{cell('assemble')} {cell('simulator', 14)} {sim.get('source_mb', 0):6.1f} "
               f"{str(sim.get('compiled', '-')):>8} | {cell('sim')} | {cell('gradient_build')} {grad}"
               f"{'  (stopped: timeout)' if r.get('timeout') else ''}")
+        if g and "ratios" in g:        # --design-per-element > 1: the runs, and the section problem's own
+            sc, gc = r["sections_sim"], r["sections_gradient"]
+            print(f"       {b['n_design']} variables through C ({b['filter_nnz']} nonzeros) on {b['sections']} "
+                  f"sections: sim {', '.join(f'{t:.2f}' for t in r['sim']['runs'])} s, gradient "
+                  f"{', '.join(f'{t:.2f}' for t in g['runs'])} s = {', '.join(f'{x:.2f}' for x in g['ratios'])} "
+                  f"simulations; the {b['sections']}-variable problem's own: sim "
+                  f"{', '.join(f'{t:.2f}' for t in sc['runs'])} s, gradient {', '.join(f'{t:.2f}' for t in gc['runs'])}"
+                  f" s = {', '.join(f'{x:.2f}' for x in gc['simulations'])} simulations"
+                  + (f"; {g['schedule']}, {g['snapshots']} snapshots of {g['unit_steps']} steps, recomputation "
+                     f"{g['recomputation_ratio']:.2f}" if "schedule" in g else ""))
     return 0
 
 

@@ -122,6 +122,11 @@ class DesignProblem:
     #: spatial model) on the model's own nodes, for a mechanism whose own joints have no rigid motion (the
     #: tilted spatial four-bar's RSUR twin); None: ``solve_rigid(model, t_grid)``. :meth:`rigid_motion` uses it
     rigid_reference: Callable | None = None
+    #: the section problem, optional, for a design mesh finer than the beams (:class:`MemberDesignMesh`):
+    #: ``section_problem() -> DesignProblem`` of the same beams with one variable per beam section and no
+    #: filter, so that every response is the section problem's at ``p = C d`` (:meth:`section_space`; the
+    #: nested method simulates and differentiates there, :mod:`casmbs.design.subelements`); None: the problem's own
+    section_problem: Callable | None = None
 
     def __post_init__(self) -> None:
         variables = list(self.model.design_variables.values())
@@ -167,6 +172,18 @@ class DesignProblem:
         from the line through the slots' values (:meth:`MemberDesignMesh.approximation_blocks`; with identity
         rows there MMA's design was a comb of period K, :mod:`casmbs.design.subelements`). None without filters."""
         return self._assemble_map(approximations=True)
+
+    def section_space(self):
+        """The :class:`~casmbs.design.subelements.SectionSpace` of :attr:`section_problem` (built once: its
+        problem and ``C``, the beams' sections ``p = C d``), or None without one."""
+        if self.section_problem is None:
+            return None
+        cached = getattr(self, "_section_space", None)
+        if cached is None:
+            from .subelements import section_space
+            cached = section_space(self, self.section_problem())
+            self._section_space = cached
+        return cached
 
     def _assemble_map(self, approximations: bool):
         if not self.filters:

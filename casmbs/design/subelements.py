@@ -50,6 +50,19 @@ is not a cure: the problem does not determine the ``n (K - 1)`` directions off t
 move box or the bounds are active they move them (docs/large-scale.md, "20,000 variables"). The fine
 filter ``W`` itself as the map (``q = W x``: a beam's ``K`` values the same sensitivity) was tried and is
 worse: a staircase ``W x`` whose ``x = W^-1 q`` rings, and 75 MMA iterations instead of 14 on the SMALL robot.
+
+The evaluation in the beams' own variables (:class:`SectionSpace`). The beams see ``x`` only through
+``p = C x`` (every beam its slot's row), so every response is ``F(x) = F_b(C x)`` with ``F_b`` the problem of
+the analysis mesh with one variable per beam section and no map (its *section problem*), and::
+
+    dF/dx = (dF_b/dp)(C x) C                    (rows: the constraint values; C sparse, applied once)
+
+The mass is of the beams' mean sections too (``m(x) = m_b(C x)``, above), so it chains the same way: it
+does not depend on the design elements' own sections but through the means. The nested method
+(:mod:`casmbs.methods.nested_model`) simulates and differentiates the section problem, whose system holds
+no map (its kernels and its stress measure the coarse problem's, compiled once for both), instead of a
+system whose stress measure, mass and static start hold ``C`` (175 design values per beam at K = 10,
+R = 0.01 m, evaluated in CasADi's virtual machine at every instant).
 """
 from __future__ import annotations
 
@@ -164,3 +177,67 @@ class MemberDesignMesh:
         r, c, v = self.blocks(index)
         return (np.concatenate([r, idx[others[N.row]]]), np.concatenate([c, idx[N.col]]),
                 np.concatenate([v, N.data]))
+
+
+@dataclass(frozen=True)
+class SectionSpace:
+    """The section problem ``problem`` (a DesignProblem of the same beams, one variable per beam section, no
+    design map; module docstring) and the map ``matrix`` (``scipy.sparse.csr_matrix``, (n_sections,
+    n_design)) from the design (SI, the fine problem's order) to its variables: ``p = C x``."""
+
+    problem: object
+    matrix: object
+
+    def sections(self, design) -> np.ndarray:
+        """``p = C x`` (m, the section problem's order) of a design ``x`` (m)."""
+        return np.asarray(self.matrix @ np.asarray(design, dtype=float)).ravel()
+
+    def pull_back(self, J) -> np.ndarray:
+        """``J C`` (k, n_design): derivatives in the sections ``J`` (k, n_sections) as derivatives in the design."""
+        J = np.atleast_2d(np.asarray(J, dtype=float))
+        return np.asarray(self.matrix.T @ J.T).T
+
+    def casadi_map(self):
+        """``C`` as a sparse ``casadi.DM`` (for a symbolic ``p = C x``)."""
+        import casadi as ca
+        M = self.matrix.tocsc()
+        return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
+
+
+def section_space(problem, sections) -> SectionSpace:
+    """The :class:`SectionSpace` of ``problem`` (a DesignProblem with a design mesh finer than its beams) and
+    its section problem ``sections``: the same beams in the same order, no filter, and every beam's section
+    parameter bound to a variable of ``sections`` where ``problem`` binds it to one of its slots (the same
+    constant elsewhere). ``C``'s row of section variable ``j`` is ``problem.section_map()``'s row of the slot it
+    stands for. A mismatch is an InputError naming the beam and the parameter."""
+    where = f"section problem of {problem.name!r}"
+    if sections.filters or getattr(sections.model, "design_map", None) is not None:
+        raise InputError(f"{where}: it must have no design filter (its variables are the beams' sections), "
+                         f"got {len(sections.filters)} filter(s)")
+    fine_beams, coarse_beams = list(problem.model.beams), list(sections.model.beams)
+    if [b.name for b in fine_beams] != [b.name for b in coarse_beams]:
+        raise InputError(f"{where}: its beams must be the problem's, in order ({len(coarse_beams)} beams against "
+                         f"{len(fine_beams)}, first {coarse_beams[0].name if coarse_beams else None!r} against "
+                         f"{fine_beams[0].name if fine_beams else None!r})")
+    fine_index = {n: i for i, n in enumerate(problem.design_names)}
+    coarse_index = {n: i for i, n in enumerate(sections.design_names)}
+    slot_of = {}
+    for bf, bc in zip(fine_beams, coarse_beams):
+        pf, pc = problem.model.beam_parameters(bf), sections.model.beam_parameters(bc)
+        for key in pf:
+            a, b = pf[key], pc.get(key)
+            if isinstance(a, str) != isinstance(b, str) or (not isinstance(a, str) and a != b):
+                raise InputError(f"{where}: beam {bf.name!r} parameter {key!r}: bound to {b!r} there, {a!r} here")
+            if isinstance(a, str):
+                j, i = coarse_index[b], fine_index[a]
+                if slot_of.setdefault(j, i) != i:
+                    raise InputError(f"{where}: variable {b!r} stands for two variables here, "
+                                     f"{problem.design_names[slot_of[j]]!r} and {a!r} (beam {bf.name!r})")
+    unbound = [n for n, j in coarse_index.items() if j not in slot_of]
+    if unbound:
+        raise InputError(f"{where}: variable {unbound[0]!r} sizes no beam ({len(unbound)} such)")
+    M = problem.section_map()
+    if M is None:
+        raise InputError(f"{where}: the problem has no design map, so it needs no section problem")
+    rows = np.array([slot_of[j] for j in range(len(coarse_index))])
+    return SectionSpace(sections, M.tocsr()[rows])

@@ -120,10 +120,11 @@ from ..results import OptimizationResult
 from ..optim.mma import MMA_OPTIONS
 from .options import check_ipopt_options
 from .sqp_options import SQP_DECLARED  # noqa: F401
-from ..design.sensitivities import evaluator, kkt_check
+from ..design.sensitivities import kkt_check
 from . import nested_ffr
 from .nested_drivers import ConstraintCallback, run_driver  # noqa: F401
-from .nested_model import Recorder, ScaledModel, design_in_units, no_converged_simulation  # noqa: F401
+from .nested_model import (Recorder, ScaledModel, constraint_evaluator, design_in_units,  # noqa: F401
+                           no_converged_simulation)
 from .nested_options import (AUTO_SQP_MAX_DESIGN, DECLARED, DECLARED_FD, DEFAULTS, DRIVERS, GRADIENTS,  # noqa: F401
                              IPOPT_DEFAULTS, OPTIONS, SQPMETHOD_DEFAULTS, choose_driver, choose_gradients,
                              parse_options)
@@ -146,7 +147,7 @@ def _solve(problem, formulation, design0, options, hooks, fd: bool) -> Optimizat
     elif own["checkpointing"].enabled:
         mode, why = "discrete_adjoint", f"checkpoint={own['checkpoint']}"
     else:
-        n_values = evaluator(problem, formulation, own["aggregation"]).n_instants
+        n_values = constraint_evaluator(problem, formulation, own["aggregation"]).n_instants
         mode, why = choose_gradients(own["gradients"], n_values, d0.size)
     model = ScaledModel(problem, formulation, mode, own["fd_step"], own["aggregation"], own["checkpointing"])
     if follow:
@@ -247,9 +248,19 @@ def _aggregated_kkt(model: ScaledModel, problem, formulation, agg, xs, driver_kk
     try:
         return aggregated_kkt_check(problem, resolve(problem, formulation), model.design(xs), agg,
                                     driver_active=active, driver_values=None if active is None else c.size,
-                                    values=(np.asarray(c, float), np.asarray(J, float), how), sim=model.ev.sim)
+                                    values=(np.asarray(c, float), np.asarray(J, float), how),
+                                    sim=_MassOf(model.objective))
     except Exception as exc:  # noqa: BLE001 - the check is reported, never fatal
         return {"error": f"{exc.__class__.__name__}: {exc}"}
+
+
+class _MassOf:
+    """What :func:`~casmbs.design.optimality.aggregated_kkt_check` reads of a simulator, ``system.objective``:
+    the model's mass of the design (through ``C`` with a section problem, :class:`ScaledModel`)."""
+
+    def __init__(self, objective):
+        self.system = self
+        self.objective = objective
 
 
 def _kkt(model: ScaledModel, problem, out) -> dict:

@@ -37,15 +37,16 @@ class ScaledModel:
     def __init__(self, problem, formulation: str, gradients: str, fd_step: float = 1e-6, aggregation=None,
                  checkpointing: CheckpointOptions | None = None):
         self.problem, self.gradients, self.fd_step = problem, gradients, fd_step
-        self.ev = evaluator(problem, formulation, aggregation)
-        if checkpointing is not None and checkpointing.enabled:
-            from ..design.checkpointed_adjoint import CheckpointedConstraint   # lazy: asked for by an option
-            self.ev = CheckpointedConstraint(self.ev, checkpointing)
+        self.space = problem.section_space()
+        self.ev = constraint_evaluator(problem, formulation, aggregation, checkpointing)
         self.limit = self.ev.form.limit
         self.d_ref = np.asarray(problem.upper, dtype=float)
         x = ca.SX.sym("x", self.d_ref.size)
-        fx = self.ev.sim.system.objective(x * ca.DM(self.d_ref))
-        self.m_ref = abs(float(self.ev.sim.system.objective(self.d_ref))) or 1.0
+        d = ca.SX.sym("d", self.d_ref.size)
+        #: the mass (kg) of a design (m): the section problem's at p = C d where there is one
+        self.objective = ca.Function("mass", [d], [self.ev.sim.system.objective(self._sections(d))])
+        fx = self.objective(x * ca.DM(self.d_ref))
+        self.m_ref = abs(float(self.objective(self.d_ref))) or 1.0
         self.f_expr = ca.Function("f_scaled", [x], [fx / self.m_ref])
         self.grad_f = ca.Function("grad_f_scaled", [x], [ca.gradient(fx, x) / self.m_ref])
         self._x, self._fx, self._hess_f = x, fx, None
@@ -63,8 +64,16 @@ class ScaledModel:
             self._hess_f = ca.Function("hess_f_scaled", [self._x], [ca.hessian(self._fx, self._x)[0] / self.m_ref])
         return self._hess_f
 
+    def _sections(self, d):
+        """What the simulator's system takes: ``p = C d`` (numbers or SX) with a section problem, else ``d``."""
+        if self.space is None:
+            return d
+        if isinstance(d, ca.SX):
+            return ca.mtimes(self.space.casadi_map(), d)
+        return self.space.sections(d)
+
     def mass(self, d) -> float:
-        return float(self.ev.sim.system.structural_mass(d))
+        return float(self.ev.sim.system.structural_mass(self._sections(np.asarray(d, dtype=float))))
 
     def design(self, x) -> np.ndarray:
         return np.asarray(x, dtype=float).ravel() * self.d_ref
@@ -142,6 +151,65 @@ class ScaledModel:
             cols.append((self._values(dj) - c0) / hj)
             self.fd_simulations += 1
         return np.column_stack(cols)
+
+
+def constraint_evaluator(problem, formulation, aggregation=None, checkpointing: CheckpointOptions | None = None):
+    """The nested method's constraint evaluator: :func:`~casmbs.design.sensitivities.evaluator` (checkpointed
+    where ``checkpointing`` is enabled) of ``problem``, or, with a section problem
+    (:meth:`~casmbs.design.problem.DesignProblem.section_space`), of that one, seen through
+    :class:`SectionConstraint`."""
+    space = problem.section_space()
+    ev = evaluator(problem if space is None else space.problem, formulation, aggregation)
+    if checkpointing is not None and checkpointing.enabled:
+        from ..design.checkpointed_adjoint import CheckpointedConstraint   # lazy: asked for by an option
+        ev = CheckpointedConstraint(ev, checkpointing)
+    return ev if space is None else SectionConstraint(ev, space, problem)
+
+
+class SectionConstraint:
+    r"""The constraint of a problem whose beams see the design ``d`` only through ``p = C d`` (a design mesh
+    finer than the beams, :class:`~casmbs.design.subelements.SectionSpace`), evaluated on its section problem::
+
+        c(d) = c_b(C d),        dc/dd = (dc_b/dp)(C d) C
+
+    ``base`` is the section problem's evaluator (a :class:`~casmbs.design.sensitivities.ConstraintSensitivities`
+    or its checkpointed form): one simulation and one sweep in the beams' sections, the map applied once
+    before (a sparse product) and its transpose once after. ``problem`` (the fine one) checks the designs and
+    names them in messages; ``sim`` is the section problem's simulator (its ``t``, its system's mass of ``p``)."""
+
+    def __init__(self, base, space, problem):
+        self.base, self.space, self.problem = base, space, problem
+        self.form, self.formulation, self.sim = base.form, base.formulation, base.sim
+        self.constraint, self.counts, self.times = base.constraint, base.counts, base.times
+
+    @property
+    def n_instants(self) -> int:
+        return self.base.n_instants
+
+    @property
+    def last_summary(self):
+        """The checkpointed gradient's summary (:class:`~casmbs.design.checkpointed_adjoint.CheckpointedConstraint`)."""
+        return getattr(self.base, "last_summary", None)
+
+    def sections(self, design) -> np.ndarray:
+        """``p = C d`` (m) of a design (m, checked: one positive value per variable)."""
+        return self.space.sections(self.problem.check_design(design))
+
+    def values(self, design) -> np.ndarray:
+        return self.base.values(self.sections(design))
+
+    def jacobian(self, design, mode: str = "forward") -> np.ndarray:
+        J = self.base.jacobian(self.sections(design), mode)
+        t0 = time.perf_counter()
+        out = self.space.pull_back(J)
+        self.times["sensitivity_s"] += time.perf_counter() - t0
+        return out
+
+    def values_and_jacobian(self, design, mode: str = "forward") -> tuple:
+        return self.values(design), self.jacobian(design, mode)
+
+    def trajectory(self, design):
+        return self.base.trajectory(self.sections(design))
 
 
 def design_in_units(problem, d) -> str:
