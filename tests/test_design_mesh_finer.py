@@ -9,6 +9,8 @@ round-off, and both equal central differences.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import casadi as ca
 import numpy as np
 import pytest
@@ -307,3 +309,74 @@ def test_fifteen_mma_iterations_leave_no_comb_of_period_k(robot):
     assert _comb(old["x"], 5, 2.7) >= 0.06
     assert new["f"] <= old["f"]
 
+
+
+# --- the evaluation on the section problem: p = C d simulated and differentiated there, J C chained once ---
+
+AGG = Aggregation("ks", 50.0, group="member")
+#: the section problem's adjoint against the fine system's: two systems (the map applied before the simulation
+#: against inside the stress measure and the static start) whose sweeps sum in another order; measured 1.8e-12
+#: relative for the discrete adjoint over the 100 steps, 2.6e-13 for the forward recursion
+ROUND_OFF_SECTIONS = 1e-11
+
+
+def test_section_space_is_the_slots_rows_of_the_section_map(robot, fine):
+    space = fine.section_space()
+    coarse = robot.build(**robot.SMALL, **KW)             # the same 6 beams, one variable per section
+    assert space.problem.design_names == coarse.design_names and not space.problem.filters
+    slots = np.arange(0, 36, 3)
+    assert abs(space.matrix - fine.section_map()[slots]).max() == 0.0
+    assert fine.section_space() is space                  # built once
+    assert robot.build(**robot.SMALL, **KW, filter_radius=0.25).section_space() is None   # K = 1: today's path
+
+
+def _nested_functions(pb, d):
+    """The nested method's constraint values and adjoint gradient, mass and its gradient at ``d`` (m)."""
+    from casmbs.methods.nested_model import ScaledModel
+
+    m = ScaledModel(pb, "eq22_stress", "discrete_adjoint", aggregation=AGG)
+    x = d / m.d_ref
+    return m.g(x), m.jac_g(x), float(m.f_expr(x)), np.asarray(m.grad_f(x)).ravel(), m
+
+
+def test_section_problem_gives_todays_values_and_gradients(fine):
+    """The nested method's functions through the section problem equal those of the fine problem's own system
+    (the map inside its stress measure, mass and static start) to round-off, and central differences."""
+    today = dataclasses.replace(fine, section_problem=None)
+    d = fine.design0 * np.linspace(0.9, 1.1, fine.design0.size)
+    g, J, f, gf, m = _nested_functions(fine, d)
+    g0, J0, f0, gf0, m0 = _nested_functions(today, d)
+    assert m.ev.sim.system.n_design == 12 and m0.ev.sim.system.n_design == 36
+    assert J.shape == J0.shape == (3, 36)
+    assert rel(g, g0) <= 1e-14                             # measured 0
+    assert rel(J, J0) <= ROUND_OFF_SECTIONS
+    assert f == pytest.approx(f0, rel=1e-15) and rel(gf, gf0) <= 1e-14     # measured 0 and 3e-16
+    v = np.random.default_rng(3).uniform(-1.0, 1.0, d.size)
+    fd = central_differences(lambda a: m.g(d / m.d_ref + (a[0] - 1.0) * v), np.array([1.0]), 1e-4)[:, 0]
+    np.testing.assert_allclose(J @ v, fd, rtol=REL_FD)
+
+
+def test_a_section_problem_of_other_beams_or_with_a_filter_is_refused(robot, fine):
+    other = dataclasses.replace(fine, section_problem=lambda: robot.build(**robot.SMALL, **dict(KW, design_elements=4)))
+    with pytest.raises(InputError, match="section problem of 'robot_2dof': its beams must be the problem's"):
+        other.section_space()
+    filtered = dataclasses.replace(fine, section_problem=lambda: robot.build(**robot.SMALL, **KW, filter_radius=0.25))
+    with pytest.raises(InputError, match="section problem of 'robot_2dof': it must have no design filter"):
+        filtered.section_space()
+
+
+def test_mma_on_the_section_problem_follows_todays_path(fine):
+    """Three MMA iterations of the nested method (KS per member, discrete adjoint): the same iterates through
+    the section problem as through the fine problem's own system, and its KKT check on the fine design."""
+    from casmbs.methods.nested import solve
+    from casmbs.report.solve_job import Hooks
+
+    opts = {"driver": "mma", "max_iter": 3, "aggregate": "ks", "ks_rho": 50, "aggregate_over": "member"}
+    new = solve(fine, "eq22_stress", fine.design0, dict(opts), Hooks())
+    old = solve(dataclasses.replace(fine, section_problem=None), "eq22_stress", fine.design0, dict(opts), Hooks())
+    assert len(new.history) == len(old.history) == 4
+    for a, b in zip(new.history, old.history):
+        assert a["mass_kg"] == pytest.approx(b["mass_kg"], rel=1e-10)       # measured
+        assert rel(a["design_si"], b["design_si"]) <= 1e-10
+    assert new.extra["kkt"]["mass_gradient_kg_per_m"] == pytest.approx(old.extra["kkt"]["mass_gradient_kg_per_m"],
+                                                                        rel=1e-12)
