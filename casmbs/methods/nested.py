@@ -245,8 +245,11 @@ def _aggregated_kkt(model: ScaledModel, problem, formulation, agg, xs, driver_kk
 
     active = (driver_kkt or {}).get("active_instants")
     how = f"exact ({model.gradients} of the aggregates, the optimizer's at the final design)"
+    # with a section problem its resolved formulation: the aggregates' names and sizes from its measure, not
+    # from the fine problem's (whose system would hold the map C; ScaledModel)
+    form = resolve(problem, formulation) if model.space is None else model.ev.form
     try:
-        return aggregated_kkt_check(problem, resolve(problem, formulation), model.design(xs), agg,
+        return aggregated_kkt_check(problem, form, model.design(xs), agg,
                                     driver_active=active, driver_values=None if active is None else c.size,
                                     values=(np.asarray(c, float), np.asarray(J, float), how),
                                     sim=_MassOf(model.objective))
