@@ -314,10 +314,12 @@ def test_fifteen_mma_iterations_leave_no_comb_of_period_k(robot):
 # --- the evaluation on the section problem: p = C d simulated and differentiated there, J C chained once ---
 
 AGG = Aggregation("ks", 50.0, group="member")
-#: the section problem's adjoint against the fine system's: two systems (the map applied before the simulation
-#: against inside the stress measure and the static start) whose sweeps sum in another order; measured 1.8e-12
-#: relative for the discrete adjoint over the 100 steps, 2.6e-13 for the forward recursion
-ROUND_OFF_SECTIONS = 1e-11
+#: the section problem against the fine system: two systems (the map applied before the simulation against
+#: inside the stress measure and the static start) whose Newton steps converge to their tolerance from other
+#: round-off (as in test_a_design_constant_on_each_beam_gives_the_coarse_problem) and whose sweeps sum in another
+#: order; measured 0 to 3.6e-13 relative for the values (compiled or not), 1.8e-12 for the discrete adjoint over
+#: the 100 steps, 2.6e-13 for the forward recursion
+ROUND_OFF_SECTIONS = 1e-10
 
 
 def test_section_space_is_the_slots_rows_of_the_section_map(robot, fine):
@@ -348,7 +350,7 @@ def test_section_problem_gives_todays_values_and_gradients(fine):
     g0, J0, f0, gf0, m0 = _nested_functions(today, d)
     assert m.ev.sim.system.n_design == 12 and m0.ev.sim.system.n_design == 36
     assert J.shape == J0.shape == (3, 36)
-    assert rel(g, g0) <= 1e-14                             # measured 0
+    assert rel(g, g0) <= ROUND_OFF_SECTIONS
     assert rel(J, J0) <= ROUND_OFF_SECTIONS
     assert f == pytest.approx(f0, rel=1e-15) and rel(gf, gf0) <= 1e-14     # measured 0 and 3e-16
     v = np.random.default_rng(3).uniform(-1.0, 1.0, d.size)
@@ -376,7 +378,10 @@ def test_mma_on_the_section_problem_follows_todays_path(fine):
     old = solve(dataclasses.replace(fine, section_problem=None), "eq22_stress", fine.design0, dict(opts), Hooks())
     assert len(new.history) == len(old.history) == 4
     for a, b in zip(new.history, old.history):
-        assert a["mass_kg"] == pytest.approx(b["mass_kg"], rel=1e-10)       # measured
-        assert rel(a["design_si"], b["design_si"]) <= 1e-10
-    assert new.extra["kkt"]["mass_gradient_kg_per_m"] == pytest.approx(old.extra["kkt"]["mass_gradient_kg_per_m"],
-                                                                        rel=1e-12)
+        assert a["mass_kg"] == pytest.approx(b["mass_kg"], rel=ROUND_OFF_SECTIONS)
+        assert rel(a["design_si"], b["design_si"]) <= ROUND_OFF_SECTIONS
+    x = ca.SX.sym("x", new.design.size)
+    objective = assemble(fine.model).objective           # the fine system's mass: the map inside
+    want = np.asarray(ca.Function("g", [x], [ca.gradient(objective(x), x)])(new.design)).ravel()
+    assert rel(new.extra["kkt"]["mass_gradient_kg_per_m"], want) <= 1e-14         # measured 3e-16
+    assert new.mass_kg == pytest.approx(float(objective(new.design)), rel=1e-15)
