@@ -208,8 +208,10 @@ def section_space(problem, sections) -> SectionSpace:
     """The :class:`SectionSpace` of ``problem`` (a DesignProblem with a design mesh finer than its beams) and
     its section problem ``sections``: the same beams in the same order, no filter, and every beam's section
     parameter bound to a variable of ``sections`` where ``problem`` binds it to one of its slots (the same
-    constant elsewhere). ``C``'s row of section variable ``j`` is ``problem.section_map()``'s row of the slot it
-    stands for. A mismatch is an InputError naming the beam and the parameter."""
+    constant elsewhere), the same nodes and dofs. ``C``'s row of section variable ``j`` is
+    ``problem.section_map()``'s row of the slot it stands for. A mismatch is an InputError naming the beam and
+    the parameter. The rest of the model (joints, drives, loads, masses) and the formulations must be the
+    problem's too: the problem file builds both from the same options (not compared here)."""
     where = f"section problem of {problem.name!r}"
     if sections.filters or getattr(sections.model, "design_map", None) is not None:
         raise InputError(f"{where}: it must have no design filter (its variables are the beams' sections), "
@@ -219,6 +221,9 @@ def section_space(problem, sections) -> SectionSpace:
         raise InputError(f"{where}: its beams must be the problem's, in order ({len(coarse_beams)} beams against "
                          f"{len(fine_beams)}, first {coarse_beams[0].name if coarse_beams else None!r} against "
                          f"{fine_beams[0].name if fine_beams else None!r})")
+    if list(sections.model.nodes) != list(problem.model.nodes) or sections.model.n_dof != problem.model.n_dof:
+        raise InputError(f"{where}: its nodes must be the problem's ({len(sections.model.nodes)} nodes, "
+                         f"{sections.model.n_dof} dofs against {len(problem.model.nodes)}, {problem.model.n_dof})")
     fine_index = {n: i for i, n in enumerate(problem.design_names)}
     coarse_index = {n: i for i, n in enumerate(sections.design_names)}
     slot_of = {}
