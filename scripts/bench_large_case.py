@@ -62,6 +62,16 @@ link (2026-12-25, ``--sizes 500 --small --sources`` with and without ``--filter-
 another time step; ``W`` 159,112 nonzeros, applied outside the kernels) the step kernels 10.77 MB, the sweep's
 ``ga_adj_rho_y`` 2.62 MB and ``ga_adj_vjp`` 12.45 MB either way (with ``W`` inside the kernels, before, 54 and 49 MB).
 
+``--design-per-element K`` (K > 1, a design mesh finer than the beams) measures the nested method's evaluation
+(:class:`casmbs.methods.nested_model.SectionConstraint`): the section problem (the same beams, one variable per
+section, no filter; at 500 per link the 2,000-variable case) simulated and differentiated at ``p = C d``, the
+gradient chained once, ``J C``; ``--repeat`` runs (default 3) of the fine design's simulation and gradient,
+alternated with the section problem's own at its start, in the same process on the same simulator. Measured
+(2026-12-25, load 6.5-8.4 on 2 cores, ``--sizes 500 --design-per-element 10 --filter-radius 0.01 --compile on
+--checkpoint binomial --memory-mb 200``): 20,000 variables, simulation 5.77, 7.44, 5.72 s, gradient 16.55, 17.11,
+17.90 s (2.87, 2.30, 3.13 simulations); the 2,000 sections' own 5.75, 6.72, 6.30 s and 16.67, 16.73, 17.26 s
+(2.90, 2.49, 2.74); peak 2.78 GB.
+
 ``--checkpoint binomial --snapshots 20`` (or ``--memory-mb M``) takes the gradient along a checkpointed
 trajectory (:mod:`casmbs.design.checkpointed_adjoint`) and reports the recomputation ratio and the bytes kept;
 ``grad+sim`` is the gradient's cost with its simulation, in simulations.
