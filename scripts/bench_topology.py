@@ -32,6 +32,17 @@ def cpu_s() -> float:
     return own.ru_utime + own.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+def rss_mb() -> float:
+    """The process's resident set now (MB; /proc/self/status VmRSS, NaN where there is none)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024
+    except OSError:
+        pass
+    return float("nan")
+
+
 def _number(text):
     try:
         return int(text)
@@ -112,7 +123,7 @@ def main(argv=None) -> int:
     def keep(rec):
         """Every record, with the CPU time so far, to ``--out/progress.json`` as it comes (a run stopped early
         keeps its history)."""
-        records.append({**rec, "cpu_s": cpu_s() - cpu0})
+        records.append({**rec, "cpu_s": cpu_s() - cpu0, "rss_mb": rss_mb()})
         if args.out is not None:
             args.out.mkdir(parents=True, exist_ok=True)
             (args.out / "progress.json").write_text(json.dumps(records, indent=1, default=float))
@@ -130,7 +141,8 @@ def main(argv=None) -> int:
               f"Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
               f"  static: {rec.get('static_iterations', '-')} iterations -> "
               f"{rec.get('static_mass', float('nan')):.5f} kg"
-              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}  CPU {records[-1]['cpu_s']:.0f} s",
+              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}  CPU {records[-1]['cpu_s']:.0f} s"
+              f"  RSS {records[-1]['rss_mb']:.0f} MB",
               flush=True)
 
     try:

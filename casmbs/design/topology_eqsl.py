@@ -196,6 +196,74 @@ class StaticTopology:
         return self.map.chain(x, grad_d / ks)[None, :]
 
 
+class EslScreen:
+    r"""The ESLs of one simulated design ``d_s`` as a static screen of other designs ``d`` (the end design's 0/1
+    candidates, :func:`casmbs.design.topology_final.thresholded` ``search="screened"``): per instant ``t_n``::
+
+        [K_n(d) C_n^T; C_n 0] [z_n; lam_n] = [g_eq(t_n) + dg_n(d); e_n],     c_n(d) = c(q_r(t_n) + z_n, t_n)
+        dg_n(d) = g_ext(q_n, v_n, t_n, d) - g_ext(q_n, v_n, t_n, d_s) - (M(q_n, d) - M(q_n, d_s)) acc_n
+
+    ``g_eq, e`` the ESLs of ``d_s``'s simulation (:func:`_pass_loads`), ``q_n, v_n, acc_n`` its state at ``t_n``.
+    ``dg_n`` (``mass_correction``) is the load that ``d``'s other mass adds at the simulated motion: gravity on it
+    and its d'Alembert force (a threshold adds 20 % of mass at 100 x 20, whose inertia the ESLs of ``d_s`` do not
+    carry); without it the screen is the plain EQSL static problem at fixed ESLs. At ``d = d_s`` ``c_n`` is the
+    simulated measure (the static reproduction, tests/test_topology_eqsl.py). One sparse LU per instant per
+    design, no dynamic simulation."""
+
+    def __init__(self, kernels: StaticKernels, system, instants, q_ref, traj_at: dict, d_s, g, e,
+                 mass_correction: bool = True):
+        self.k, self.system, self.t, self.q_ref = kernels, system, np.asarray(instants, float), q_ref
+        self.state, self.d_s = traj_at, np.asarray(d_s, dtype=float)
+        self.g_eq, self.e, self.mass_correction = g, e, bool(mass_correction)
+        self.C = [csc(kernels.phi_q(q_ref[:, n], self.t[n])) for n in range(self.t.size)]
+        self.evaluations = 0
+
+    def extra_load(self, d, n: int, mass_correction: bool | None = None) -> np.ndarray:
+        """``dg_n(d)`` (N; class docstring), zero without ``mass_correction`` (None: the screen's)."""
+        if not (self.mass_correction if mass_correction is None else mass_correction):
+            return np.zeros(self.q_ref.shape[0])
+        q, v, acc, t = self.state["q"][:, n], self.state["v"][:, n], self.state["acc"][:, n], self.t[n]
+        ext = self.system.external_force
+        dM = csc(self.system.mass_matrix(q, d)) - csc(self.system.mass_matrix(q, self.d_s))
+        return np.asarray(ext(q, v, t, d) - ext(q, v, t, self.d_s)).ravel() - dM @ acc
+
+    def measures(self, x_phys, mass_correction: bool | None = None) -> np.ndarray:
+        """The static measure (m) at every instant of the physical densities ``x_phys`` under the ESLs
+        (``mass_correction`` None: the screen's; True or False to compare)."""
+        d = np.asarray(x_phys, dtype=float)
+        n = self.q_ref.shape[0]
+        c = np.zeros(self.t.size)
+        for k, tk in enumerate(self.t):
+            z = SaddleSolver(csc(self.k.K(self.q_ref[:, k], d)), self.C[k]).solve(
+                np.concatenate([self.g_eq[:, k] + self.extra_load(d, k, mass_correction), self.e[:, k]]))[:n]
+            c[k] = float(self.k.c(self.q_ref[:, k] + z, tk)[0])
+        self.evaluations += 1
+        return c
+
+
+def esl_screen(problem, formulation: str, sim, x_phys, traj=None, mass_correction: bool = True) -> EslScreen:
+    """The :class:`EslScreen` of ``x_phys`` (physical densities): its ESLs from ``traj`` (its simulation by
+    ``sim``; simulated here, one dynamic simulation, when None)."""
+    kernels = StaticKernels(problem, formulation).build(sim.system, problem)
+    instants, idx = _instants(kernels, sim)
+    q_ref = rigid_configurations(problem.model, solve_rigid(problem.model, sim.t))[idx].T
+    d = np.asarray(x_phys, dtype=float)
+    traj = sim.run(d) if traj is None else traj
+    state = {name: np.asarray(getattr(traj, name))[idx].T for name in ("q", "v", "acc")}
+    g, e, _ = _pass_loads(kernels, state["q"], q_ref, d, instants)
+    return EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e, mass_correction)
+
+
+def _instants(kernels, sim) -> tuple:
+    """The formulation's instants (s) and their indices on the simulation grid (InputError if off it)."""
+    instants = np.asarray(kernels.form.instants, dtype=float)
+    idx = np.clip(np.searchsorted(sim.t, instants - 1e-9), 0, len(sim.t) - 1)
+    if np.any(np.abs(sim.t[idx] - instants) > 1e-9):
+        raise InputError(f"topology EQSL: instants {instants[np.abs(sim.t[idx] - instants) > 1e-9][:3]} s are not "
+                         f"on the simulation grid")
+    return instants, idx
+
+
 def eq19(g, g_prev) -> float:
     """``sum_n ||g_it - g_it-1|| / sum_n ||g_it-1||`` over the load cases (columns)."""
     return float(np.linalg.norm(g - g_prev, axis=0).sum() / np.linalg.norm(g_prev, axis=0).sum())
@@ -252,11 +320,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     nlp = TopologyNLP(problem, formulation, float(ks_rho))
     sim, model = nlp.ev.sim, problem.model
     kernels = StaticKernels(problem, formulation).build(sim.system, problem)
-    instants = np.asarray(kernels.form.instants, dtype=float)
-    idx = np.clip(np.searchsorted(sim.t, instants - 1e-9), 0, len(sim.t) - 1)
-    if np.any(np.abs(sim.t[idx] - instants) > 1e-9):
-        raise InputError(f"topology EQSL: instants {instants[np.abs(sim.t[idx] - instants) > 1e-9][:3]} s are not "
-                         f"on the simulation grid")
+    instants, idx = _instants(kernels, sim)
     q_ref = rigid_configurations(model, solve_rigid(model, sim.t))[idx].T
     lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
     x = np.clip(np.asarray(problem.design0 if x0 is None else x0, dtype=float), lower, upper)

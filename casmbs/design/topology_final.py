@@ -32,6 +32,21 @@ material, ``feasible`` False). Where the premise fails the result still meets th
 does, but a lighter feasible candidate may have been skipped; ``search="linear"`` is the old descent
 (``levels`` tried in order down to the first feasible one).
 
+``search="screened"`` (the default of the EQSL route, whose last dynamic simulation, the re-simulation of its
+result, gives ESLs as a cycle's does) applies the EQSL idea to the threshold: every distinct candidate is
+evaluated statically under those ESLs (:class:`casmbs.design.topology_eqsl.EslScreen`: a multi-load-case static
+solve per candidate, the load of the candidate's other mass at the simulated motion added, no dynamic
+simulation), and only the lightest candidate whose static response meets the limit (``screen_margin`` times it,
+default 1: the ESL method's own rule, a static design is accepted at the limit) is simulated: by the careful
+stepper, which is also the end design's careful re-simulation. If it fails the limit, the search goes up (more
+material) by the bisection above over the candidates below it, with fast simulations. The argument: at a
+simulated design the static response under its own ESLs is the simulated one (to round-off), and the
+candidates differ from that design only in its grey elements, so the ESLs stay the dynamic loads to first
+order where the candidate's mass is accounted for (measured, SMALL 8 x 2, the feasible candidates of a grey
+design: without the mass term the static deviation is 9-11 % below the simulated one, with it 0.4-0.6 %);
+whatever the screen says, the end design is the simulated one (the careful stepper's measure decides). Dynamic
+simulations: one when the screen's pick is feasible (against ``ceil(log2(n + 1))`` and the careful one).
+
 This changes the design after the optimizer stopped: the thresholded design is a
 different design, re-simulated and reported as such (its mass, its largest measure), not the
 optimizer's. Whatever design ends the run is re-simulated by the careful stepper (``Simulator.run(...,
@@ -64,7 +79,7 @@ def threshold(x_phys, level: float, x_min: float) -> np.ndarray:
 
 #: the bisection's step between candidate levels (``thresholded``)
 RESOLUTION = 0.025
-SEARCHES = ("bisect", "linear")
+SEARCHES = ("bisect", "linear", "screened")
 
 
 def candidate_levels(levels=LEVELS, resolution: float = RESOLUTION) -> list:
@@ -98,15 +113,20 @@ def _simulate(nlp, xb, level) -> float:
         return float("nan")
 
 
-def thresholded(nlp, x_phys, levels=LEVELS, *, search: str = "bisect", resolution: float = RESOLUTION) -> dict:
+def thresholded(nlp, x_phys, levels=LEVELS, *, search: str = "bisect", resolution: float = RESOLUTION,
+                screen=None, screen_margin: float = 1.0) -> dict:
     """The highest ``level`` whose 0/1 design meets ``nlp``'s limit (module docstring: ``search`` ``"bisect"``
-    over :func:`candidate_levels`, or ``"linear"`` down ``levels`` to the first feasible one; fast simulations,
-    the careful one where a fast one gives NaN, :meth:`~casmbs.design.topology_continuation.TopologyNLP.measures`;
-    a level whose simulation fails counts as infeasible): ``{"level", "x_phys", "mass", "max_measure",
-    "feasible", "search", "tried"}`` (``tried``: per simulated level, in the order tried, ``{"level", "mass",
-    "max_measure"}``); the lightest feasible design tried, or the lowest level's design if none is feasible."""
-    if search not in SEARCHES:
-        raise InputError(f"topology threshold: search must be one of {SEARCHES}, got {search!r}")
+    over :func:`candidate_levels`, ``"screened"`` over them with ``screen`` (an
+    :class:`~casmbs.design.topology_eqsl.EslScreen`, ``measures(x_phys)``), or ``"linear"`` down ``levels`` to the
+    first feasible one; fast simulations, the careful one where a fast one gives NaN,
+    :meth:`~casmbs.design.topology_continuation.TopologyNLP.measures`, and the screened pick's careful one; a
+    level whose simulation fails counts as infeasible): ``{"level", "x_phys", "mass", "max_measure", "feasible",
+    "search", "tried", "screened", "careful", "careful_simulations"}`` (``tried``: per simulated level, in the
+    order tried, ``{"level", "mass", "max_measure", "careful"}``; ``screened``: per candidate ``{"level", "mass",
+    "static_max_measure"}`` (m) or None; ``careful``: the careful check of the result when the screened pick is
+    it (:func:`careful_check`), else None); the lightest feasible design tried, or the lowest level's design if
+    none is feasible."""
+    _check_search(search, screen, screen_margin)
     for level in levels:
         threshold(x_phys, level, nlp.x_min)                       # each level checked before any simulation
     if search == "linear":                     # every level recorded; a repeated design is not re-simulated
@@ -115,26 +135,57 @@ def thresholded(nlp, x_phys, levels=LEVELS, *, search: str = "bisect", resolutio
         designs = _distinct(x_phys, candidate_levels(levels, resolution), nlp.x_min)
     tried, results, seen = [], {}, {}
 
+    def record(i, c, careful=False):
+        level, xb = designs[i]
+        results[i] = seen[xb.tobytes()] = c
+        tried.append({"level": level, "mass": nlp.physical_mass(xb), "max_measure": c, "careful": careful})
+        return bool(c <= nlp.limit * (1 + 1e-6))
+
     def feasible(i):
         level, xb = designs[i]
         key = xb.tobytes()
-        c = seen[key] if key in seen else _simulate(nlp, xb, level)
-        results[i] = seen[key] = c
-        tried.append({"level": level, "mass": nlp.physical_mass(xb), "max_measure": c})
-        return bool(c <= nlp.limit * (1 + 1e-6))
+        return record(i, seen[key] if key in seen else _simulate(nlp, xb, level))
 
+    lo, hi = -1, len(designs)                  # designs[lo] infeasible, designs[hi] feasible (hi = n: none)
+    screened, pick_check, pick = None, None, None
     if search == "linear":
         next((i for i in range(len(designs)) if feasible(i)), None)
-    else:
-        lo, hi = -1, len(designs)              # designs[lo] infeasible, designs[hi] feasible (hi = n: none)
-        while hi - lo > 1:
-            mid = (lo + hi) // 2
-            lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
+        lo = hi - 1
+    elif search == "screened":
+        screened, pick = _screen(nlp, designs, screen, screen_margin)
+        pick_check = careful_check(nlp, designs[pick][1])
+        # feasible: the end (the screen's word on the lighter ones); else the bisection over the heavier ones
+        lo, hi = (pick - 1, pick) if record(pick, pick_check["max_measure"], careful=True) else (pick, hi)
+    while hi - lo > 1:                         # the bisection (after a screened pick that failed: above it)
+        mid = (lo + hi) // 2
+        lo, hi = (lo, mid) if feasible(mid) else (mid, hi)
     ok = [i for i, c in results.items() if c <= nlp.limit * (1 + 1e-6)]
     best = max(ok) if ok else max(results)  # the highest feasible level: the lightest; else the most material
     level, xb = designs[best]
     return {"level": level, "x_phys": xb, "mass": nlp.physical_mass(xb), "max_measure": results[best],
-            "feasible": bool(ok), "search": search, "tried": tried}
+            "feasible": bool(ok), "search": search, "tried": tried, "screened": screened,
+            "careful": pick_check if best == pick else None, "careful_simulations": int(pick is not None)}
+
+
+def _check_search(search, screen, screen_margin) -> None:
+    if search not in SEARCHES:
+        raise InputError(f"topology threshold: search must be one of {SEARCHES}, got {search!r}")
+    if search == "screened" and screen is None:
+        raise InputError("topology threshold: search 'screened' needs the ESLs of a simulated design (screen, "
+                         "casmbs.design.topology_eqsl.esl_screen), got screen=None")
+    if isinstance(screen_margin, bool) or not (isinstance(screen_margin, (int, float)) and 0 < screen_margin <= 1):
+        raise InputError(f"topology threshold: screen_margin must be a number in (0, 1], got {screen_margin!r}")
+
+
+def _screen(nlp, designs, screen, margin) -> tuple:
+    """Each candidate's static largest measure under ``screen``'s ESLs and the pick: the lightest (first) whose
+    static measure is within ``margin`` times the limit, or the most material (last) when none is."""
+    rows = []
+    for level, xb in designs:
+        rows.append({"level": level, "mass": nlp.physical_mass(xb),
+                     "static_max_measure": float(np.max(screen.measures(xb)))})
+    ok = [i for i, r in enumerate(rows) if r["static_max_measure"] <= margin * nlp.limit]
+    return rows, (ok[0] if ok else len(rows) - 1)
 
 
 def careful_check(nlp, x_phys) -> dict:
@@ -153,30 +204,36 @@ def careful_check(nlp, x_phys) -> dict:
 
 
 def final_design(nlp, x_phys, *, mode: str = "auto", levels=LEVELS, careful: bool = True, search: str = "bisect",
-                 resolution: float = RESOLUTION) -> dict:
+                 resolution: float = RESOLUTION, screen=None, screen_margin: float = 1.0) -> dict:
     """The run's last word on ``x_phys``: thresholded (``mode`` ``"on"``; ``"auto"``: when its grey share is
     above :data:`GREY_TARGET`; ``"off"``: never), then re-simulated carefully. Returns ``{"thresholded"
     (False or :func:`thresholded`'s dict without the design), "x_phys", "mass", "grey_share", "max_measure"
     (the fast simulation's, m), "careful" (:func:`careful_check`, or None), "simulations" (dynamic ones,
-    the careful one included)}``; ``levels``, ``search``, ``resolution``: :func:`thresholded`'s."""
+    the careful one included)}``; ``levels``, ``search``, ``resolution``, ``screen``, ``screen_margin``:
+    :func:`thresholded`'s (the screened pick's careful simulation, when it is the end design, is its careful
+    re-simulation: not run twice)."""
     if mode not in ("auto", "on", "off"):
         raise InputError(f"topology final design: mode must be 'auto', 'on' or 'off', got {mode!r}")
+    _check_search(search, screen, screen_margin)
     x_phys = np.asarray(x_phys, dtype=float)
     sims0 = nlp.plain.counts["simulations"] + nlp.careful_runs
     grey = grey_share(x_phys)
     out = {"grey_share_before": grey, "thresholded": False}
     if mode == "on" or (mode == "auto" and grey > GREY_TARGET):
-        thr = thresholded(nlp, x_phys, levels, search=search, resolution=resolution)
-        x_phys = thr.pop("x_phys")
+        thr = thresholded(nlp, x_phys, levels, search=search, resolution=resolution, screen=screen,
+                          screen_margin=screen_margin)
+        x_phys, done, extra = thr.pop("x_phys"), thr.pop("careful"), thr["careful_simulations"]
         out["thresholded"] = thr
         max_measure = thr["max_measure"]
     else:
+        done, extra = None, 0
         try:
             max_measure = float(np.max(nlp.measures(x_phys)))
         except RuntimeError as exc:
             log.warning("topology: the re-simulation failed: %s", exc)
             max_measure = float("nan")
+    run_careful = careful and done is None
     out.update(x_phys=x_phys, mass=nlp.physical_mass(x_phys), grey_share=grey_share(x_phys), max_measure=max_measure,
-               careful=careful_check(nlp, x_phys) if careful else None)
-    out["simulations"] = nlp.plain.counts["simulations"] + nlp.careful_runs - sims0 + int(careful)
+               careful=careful_check(nlp, x_phys) if run_careful else (done if careful else None))
+    out["simulations"] = nlp.plain.counts["simulations"] + nlp.careful_runs - sims0 + extra + int(run_careful)
     return out
