@@ -89,6 +89,9 @@ def main(argv=None) -> int:
     ap.add_argument("--no-kkt", action="store_true",
                     help="EQSL: skip the KKT check of the dynamic problem (its adjoint's build peaks at 9.2 GB at "
                          "100 x 20)")
+    ap.add_argument("--final-search", choices=("bisect", "linear", "screened"), default=None,
+                    help="the threshold level's search (casmbs/design/topology_final.py; default: screened for the "
+                         "EQSL route, by the ESLs of its re-simulation, bisect for the nested one)")
     ap.add_argument("--no-careful", action="store_true", help="skip the careful stepper's re-simulation of the end design")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args(argv)
@@ -97,7 +100,7 @@ def main(argv=None) -> int:
         return _compare(args.compare, args.out or Path("."))
     from casmbs.design.problem import load_problem_module
     from casmbs.design.topology_continuation import Continuation, TopologyNLP, optimize_topology
-    from casmbs.design.topology_final import final_design
+    from casmbs.design.topology_final import GREY_TARGET, final_design
     from casmbs.errors import InputError
     from casmbs.optim.mma import mma
 
@@ -151,8 +154,8 @@ def main(argv=None) -> int:
             res = eqsl_topology(problem, "eq22", mma, continuation=cont, ks_rho=args.ks_rho, options=options,
                                 max_cycles=args.max_cycles, static_iter=args.static_iter, on_cycle=cycle,
                                 cycle_move=args.cycle_move, kkt=not args.no_kkt)
-            res.update(iterations=res["static_iterations"], gradients=1, stages=res["cycles"], history=[],
-                       betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
+            res.update(iterations=res["static_iterations"], gradients=res["dynamic_gradients"], stages=res["cycles"],
+                       history=[], betas=cont.betas(), grey_band=[0.1, 0.9], ks_rho=args.ks_rho)
             print(f"KKT of the dynamic problem at the EQSL design: {res['kkt']}; status {res['status']}; "
                   f"lightest feasible cycle design: {res['best_feasible_cycle']}")
         else:
@@ -165,8 +168,22 @@ def main(argv=None) -> int:
     res["cpu_s"] = cpu_s() - cpu0
     # the end design: thresholded if grey (--final), re-simulated carefully; on the run's simulator (cached)
     c_final = cpu_s()
-    fin = final_design(TopologyNLP(problem, "eq22", args.ks_rho), res["x_phys"], mode=args.final,
-                       careful=not args.no_careful)
+    search = args.final_search or ("screened" if args.route == "eqsl" else "bisect")
+    fin_nlp, screen, esl_sims = TopologyNLP(problem, "eq22", args.ks_rho), res.pop("screen", None), 0
+    try:
+        if search == "screened" and screen is None and (args.final == "on" or (
+                args.final == "auto" and res["grey_share"] > GREY_TARGET)):
+            from casmbs.design.topology_eqsl import esl_screen     # the ESLs of the result: one more simulation
+            screen, esl_sims = esl_screen(problem, "eq22", fin_nlp.ev.sim, res["x_phys"]), 1
+        fin = final_design(fin_nlp, res["x_phys"], mode=args.final, careful=not args.no_careful, search=search,
+                           screen=screen)
+    except InputError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except RuntimeError as exc:
+        print(f"error: the simulation of the result for its ESLs failed: {exc}", file=sys.stderr)
+        return 1
+    fin["simulations"] += esl_sims
     fin["cpu_s"] = cpu_s() - c_final
     res["final"] = fin
     n = problem.design0.size
@@ -174,12 +191,19 @@ def main(argv=None) -> int:
     lighter = 100 * (res["mass"] / TUBE_LINK2_KG - 1)
     print(f"mass {res['mass']:.5f} kg (tube link 2: {TUBE_LINK2_KG} kg, {lighter:+.1f} %)"
           f", max Eq. (22) deviation {1e3 * res['max_measure']:.4f} mm (limit {1e3 * res['limit']:g} mm)")
-    print(f"iterations {res['iterations']}, simulations {res['simulations']}, adjoint gradients {res['gradients']}, "
+    grads = (f"adjoint gradients {res['gradients']}" if args.route == "nested" else
+             f"dynamic adjoint gradients {res['gradients']} (the KKT check's), static multi-load-case gradients "
+             f"{res['static_gradients']}")
+    print(f"iterations {res['iterations']}, simulations {res['simulations']}, {grads}, "
           f"grey share (0.1 < x_p < 0.9) {100 * res['grey_share']:.2f} %, status {res['status']}, "
           f"build {t_build:.0f} s, optimization {res['time_s']:.0f} s wall, {res['cpu_s']:.0f} s CPU")
     thr = fin["thresholded"]
     if thr:
-        tried = ", ".join(f"{t['level']:g}: {1e3 * t['max_measure']:.4f} mm" for t in thr["tried"])
+        if thr.get("screened"):
+            print("screened statically (the ESLs of the last simulation): " + ", ".join(
+                f"{r['level']:g}: {1e3 * r['static_max_measure']:.4f} mm" for r in thr["screened"]))
+        tried = ", ".join(f"{t['level']:g}: {1e3 * t['max_measure']:.4f} mm{' careful' if t.get('careful') else ''}"
+                          for t in thr["tried"])
         print(f"thresholded at x_p >= {thr['level']:g} (a changed design; tried {tried}): {fin['mass']:.5f} kg, "
               f"grey {100 * fin['grey_share']:.2f} % (before {100 * fin['grey_share_before']:.2f} %), "
               f"max deviation {1e3 * fin['max_measure']:.4f} mm")
@@ -202,7 +226,7 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     out.mkdir(parents=True, exist_ok=True)
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
-    topo.update(route=args.route, kkt=res.get("kkt"), best_feasible_cycle=res.get("best_feasible_cycle"),
+    topo.update(route=args.route, kkt=res.get("kkt"), static_gradients=res.get("static_gradients"), best_feasible_cycle=res.get("best_feasible_cycle"),
                 cpu_s=res["cpu_s"], failed=None if res.get("failed") is None else
                 {k: v for k, v in res["failed"].items() if k != "x"})
     final = {k: v for k, v in res["final"].items() if k != "x_phys"}

@@ -18,7 +18,7 @@ import scipy.sparse as sp
 
 from casmbs.design.problem import load_problem_module
 from casmbs.design.topology_continuation import TopologyNLP, grey_share
-from casmbs.design.topology_eqsl import SaddleSolver, saddle
+from casmbs.design.topology_eqsl import SaddleSolver, esl_screen, saddle
 from casmbs.design.topology_final import candidate_levels, careful_check, final_design, threshold, thresholded
 from casmbs.errors import InputError
 
@@ -153,3 +153,59 @@ def test_end_design_script_rebuilds_the_run_and_reports_the_bisection(nlp, tmp_p
     np.savez(run / "density.npz", x=tip_switch(nlp))
     assert script.main([str(run), "--out", str(tmp_path / "out")]) == 2
     assert "has no x_phys" in capsys.readouterr().err
+
+
+def test_screened_search_simulates_only_the_pick_carefully_where_bisection_needs_five(nlp):
+    """The ESLs of the grey design's simulation screen the 9 distinct 0/1 candidates statically; the pick (the
+    bisection's level 0.2) is simulated once, by the careful stepper, which is also the end design's careful
+    re-simulation: 1 dynamic simulation against 4 levels and the careful one."""
+    x_p = tip_switch(nlp)
+    screen = esl_screen(nlp.problem, "eq22", nlp.ev.sim, x_p)
+    sims = lambda: nlp.plain.counts["simulations"] + nlp.careful_runs  # noqa: E731
+    s0 = sims()
+    out = final_design(nlp, x_p, mode="on", search="screened", screen=screen)
+    thr = out["thresholded"]
+    assert out["simulations"] == 1 and sims() == s0                    # the careful one only (bisection: 5)
+    assert thr["level"] == 0.2 and thr["feasible"] and [t["level"] for t in thr["tried"]] == [0.2]
+    assert len(thr["screened"]) == 9 and out["careful"]["stepper"] == "careful"
+    # the end design's re-simulation decides, and an independent fast simulation of it agrees
+    xb = threshold(x_p, 0.2, nlp.x_min)
+    assert out["careful"]["max_measure"] == out["max_measure"] <= nlp.limit
+    assert out["max_measure"] == pytest.approx(float(np.max(nlp.plain.values(xb))), rel=1e-6)
+    with pytest.raises(InputError, match="needs the ESLs"):
+        final_design(nlp, x_p, mode="on", search="screened")
+    with pytest.raises(InputError, match="screen_margin must be a number in"):
+        thresholded(nlp, x_p, search="screened", screen=screen, screen_margin=1.5)
+
+
+class _Optimist:
+    """A screen that calls every candidate feasible (static measure 0): its pick, the lightest, fails."""
+
+    def measures(self, x_phys):
+        return np.zeros(3)
+
+
+def test_a_screened_pick_that_fails_sends_the_search_up_by_bisection(nlp):
+    x_p = tip_switch(nlp)
+    out = final_design(nlp, x_p, mode="on", search="screened", screen=_Optimist())
+    thr = out["thresholded"]
+    assert thr["tried"][0]["level"] == 0.5 and thr["tried"][0]["careful"]
+    assert thr["tried"][0]["max_measure"] > nlp.limit                     # the pick fails dynamically
+    assert all(t["level"] < 0.5 for t in thr["tried"][1:])                 # then only heavier candidates
+    assert thr["level"] == 0.2 and out["max_measure"] <= nlp.limit
+    # the careful pick, the bisection over the 8 heavier designs (ceil(log2 9) = 4) and the careful re-simulation
+    assert out["simulations"] == 1 + len(thr["tried"][1:]) + 1 == 6
+    assert out["careful"]["max_measure"] == pytest.approx(out["max_measure"], rel=1e-6)
+
+
+def test_the_screens_mass_term_brings_the_static_deviation_to_the_simulated_one(nlp):
+    """At the simulated design the screen reproduces the simulation; at a heavier 0/1 candidate (level 0.2:
+    0.97 kg against 0.64) the ESLs alone miss its inertia and weight (measured 9 % below the simulated
+    deviation), with the mass term 0.4 %."""
+    x_p = tip_switch(nlp)
+    screen = esl_screen(nlp.problem, "eq22", nlp.ev.sim, x_p)
+    assert np.abs(screen.measures(x_p) - nlp.plain.values(x_p)).max() < 1e-9 * nlp.plain.values(x_p).max()
+    xb = threshold(x_p, 0.2, nlp.x_min)
+    dyn = float(np.max(nlp.plain.values(xb)))
+    with_mass, without = float(np.max(screen.measures(xb))), float(np.max(screen.measures(xb, mass_correction=False)))
+    assert abs(with_mass / dyn - 1) < 0.01 < 0.05 < abs(without / dyn - 1)

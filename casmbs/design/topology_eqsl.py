@@ -33,7 +33,10 @@ later ones (warm started). Stop (Eq. 19, the reading ``ratio_of_sums`` of the EQ
 or ``max_cycles``. The result is the last static design, re-simulated (one more dynamic
 simulation), with the KKT residual of the dynamic problem at it (the adjoint gradient of the
 dynamic constraint, the multiplier by least squares on the free variables,
-:func:`dynamic_kkt`). Dynamic simulations: one per cycle plus the re-simulation.
+:func:`dynamic_kkt`). Dynamic simulations: one per cycle plus the re-simulation. The re-simulation's ESLs
+are returned as an :class:`EslScreen` (``screen``), the static screen of the end design's 0/1 candidates
+(:func:`casmbs.design.topology_final.thresholded` ``search="screened"``): the last dynamic simulation is used as
+a cycle's would be, so the threshold search needs one careful simulation where the screen's pick holds.
 """
 from __future__ import annotations
 
@@ -46,8 +49,9 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..dynamics.rigid import solve_rigid
-from ..errors import InputError
+from ..errors import InputError, StepConvergenceError
 from .formulation import resolve
+from .responses import constraint_values
 from .topology_continuation import Continuation, TopologyNLP, continuation_loop, grey_share
 
 log = logging.getLogger(__name__)
@@ -311,7 +315,10 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     problem (bounds ``x_it -+ cycle_move``): the ESLs are those of the simulated design, a static optimum far
     from it need not stand (100 x 20, SMALL grid: cycle 0's static optimum at 0.199 kg, from 0.486, had no
     static equilibrium in the nonlinear model). ``kkt`` False: no KKT check (``kkt`` is then ``{"status":
-    "skipped: ..."}``): its adjoint's build is the largest of the route (9.2 GB at 2,000 densities)."""
+    "skipped: ..."}``): its adjoint's build is the largest of the route (9.2 GB at 2,000 densities). Also
+    ``screen`` (the re-simulation's ESLs, :class:`EslScreen`; None when it failed), ``static_gradients`` (the
+    static problems' multi-load-case adjoint gradients) and ``dynamic_gradients`` (the dynamic adjoint's: the
+    KKT check's, 0 without it)."""
     cont = (continuation or Continuation()).validate()
     _check_cycle_arguments(max_cycles, cycle_move, epsilon)
     if not isinstance(kkt, bool):
@@ -325,7 +332,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
     x = np.clip(np.asarray(problem.design0 if x0 is None else x0, dtype=float), lower, upper)
     nlp.map.beta, nlp.map.eta = cont.betas()[0], cont.eta
-    g_prev, cycles, status, sims, static_total = None, [], "max_cycles", 0, 0
+    g_prev, cycles, status, sims, static_total, static_gradients = None, [], "max_cycles", 0, 0, 0
     x_simulated, failed = None, None
     for it in range(max_cycles):
         d = nlp.map.physical(x)
@@ -361,13 +368,16 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         rec.update(static_iterations=res["iterations"], static_ratio=float(static.ratio(res["x"])[0]),
                    static_mass=res["mass"], static_status=res["status"])
         static_total += res["iterations"]
+        static_gradients += static.calls["sensitivity_evaluations"]
         cycles.append(rec)
         if on_cycle is not None:
             on_cycle(rec)
         x, g_prev = res["x"], g
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
     return _final(nlp, x, lower, upper, cycles, {"simulations": sims, "static_iterations": static_total,
-                                                  "status": status, "failed": failed, "t0": t0, "kkt": kkt})
+                                                  "status": status, "failed": failed, "t0": t0, "kkt": kkt,
+                                                  "static_gradients": static_gradients,
+                                                  "screen": (kernels, instants, idx, q_ref)})
 
 
 def _check_cycle_arguments(max_cycles, cycle_move, epsilon) -> None:
@@ -399,15 +409,18 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     def dynamic_sims():
         return nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] + nlp.careful_runs
 
-    before = dynamic_sims()
+    before, grads0 = dynamic_sims(), nlp.counts()["sensitivity_evaluations"]
     kkt = {"status": "skipped: not asked for (kkt=False)"}
+    screen = None
     try:
-        max_measure = nlp.max_measure(x)
+        max_measure, screen = _resimulation(nlp, x_phys, *run["screen"])
+        sims += 1
         if run["kkt"]:
             kkt = dynamic_kkt(nlp, x, lower, upper)
     except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
         log.warning("topology EQSL: the re-simulation of the result failed: %s", exc)
         max_measure, kkt, status = float("nan"), None, "resimulation_failed"
+        sims += screen is None
     sims += dynamic_sims() - before
     feasible = [c for c in cycles if c["dynamic_max_mm"] <= 1e3 * nlp.limit * (1 + 1e-6)]
     best = min(feasible, key=lambda c: c["mass"]) if feasible else None
@@ -415,4 +428,20 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
             "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
             "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
             "best_feasible_cycle": None if best is None else {k: best[k] for k in ("cycle", "mass", "dynamic_max_mm")},
-            "failed": failed, "time_s": time.perf_counter() - t0}
+            "failed": failed, "screen": screen, "static_gradients": run["static_gradients"],
+            "dynamic_gradients": nlp.counts()["sensitivity_evaluations"] - grads0, "time_s": time.perf_counter() - t0}
+
+
+def _resimulation(nlp, d, kernels, instants, idx, q_ref) -> tuple:
+    """The re-simulation of the result ``d`` (physical densities): its largest measure (m, the formulation's
+    values, as :meth:`TopologyNLP.measures`) and its ESLs as an :class:`EslScreen` (the end design's screen);
+    raises RuntimeError (StepConvergenceError) when it does not converge."""
+    sim = nlp.ev.sim
+    traj = sim.run(d)
+    vals = np.asarray(constraint_values(nlp.problem, nlp.plain.form, traj)[1], dtype=float)
+    if not np.all(np.isfinite(vals)):
+        raise StepConvergenceError(f"the re-simulation gave no finite measure at {int(np.sum(~np.isfinite(vals)))} "
+                                   f"of {vals.size} instants")
+    state = {name: np.asarray(getattr(traj, name))[idx].T for name in ("q", "v", "acc")}
+    g, e, _ = _pass_loads(kernels, state["q"], q_ref, d, instants)
+    return float(vals.max()), EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e)
