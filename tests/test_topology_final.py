@@ -187,14 +187,17 @@ class _Optimist:
 
 def test_a_screened_pick_that_fails_sends_the_search_up_by_bisection(nlp):
     x_p = tip_switch(nlp)
+    sims = lambda: nlp.plain.counts["simulations"] + nlp.careful_runs  # noqa: E731
+    s0 = sims()
     out = final_design(nlp, x_p, mode="on", search="screened", screen=_Optimist())
     thr = out["thresholded"]
     assert thr["tried"][0]["level"] == 0.5 and thr["tried"][0]["careful"]
     assert thr["tried"][0]["max_measure"] > nlp.limit                     # the pick fails dynamically
     assert all(t["level"] < 0.5 for t in thr["tried"][1:])                 # then only heavier candidates
     assert thr["level"] == 0.2 and out["max_measure"] <= nlp.limit
-    # the careful pick, the bisection over the 8 heavier designs (ceil(log2 9) = 4) and the careful re-simulation
-    assert out["simulations"] == 1 + len(thr["tried"][1:]) + 1 == 6
+    # the careful pick, the bisection over the 8 heavier designs (ceil(log2 9) = 4 levels; a design another test
+    # simulated is kept by the evaluator, not simulated again) and the careful re-simulation
+    assert len(thr["tried"]) == 1 + 4 and out["simulations"] == 1 + (sims() - s0) + 1 <= 6
     assert out["careful"]["max_measure"] == pytest.approx(out["max_measure"], rel=1e-6)
 
 

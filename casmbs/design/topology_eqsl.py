@@ -220,16 +220,25 @@ class EslScreen:
         self.state, self.d_s = traj_at, np.asarray(d_s, dtype=float)
         self.g_eq, self.e, self.mass_correction = g, e, bool(mass_correction)
         self.C = [csc(kernels.phi_q(q_ref[:, n], self.t[n])) for n in range(self.t.size)]
-        self.evaluations = 0
+        self.evaluations, self._own = 0, {}
 
     def extra_load(self, d, n: int, mass_correction: bool | None = None) -> np.ndarray:
         """``dg_n(d)`` (N; class docstring), zero without ``mass_correction`` (None: the screen's)."""
         if not (self.mass_correction if mass_correction is None else mass_correction):
             return np.zeros(self.q_ref.shape[0])
         q, v, acc, t = self.state["q"][:, n], self.state["v"][:, n], self.state["acc"][:, n], self.t[n]
-        ext = self.system.external_force
-        dM = csc(self.system.mass_matrix(q, d)) - csc(self.system.mass_matrix(q, self.d_s))
-        return np.asarray(ext(q, v, t, d) - ext(q, v, t, self.d_s)).ravel() - dM @ acc
+        return self._load(q, v, acc, t, d) - self._own_load(n)
+
+    def _load(self, q, v, acc, t, d) -> np.ndarray:
+        """``g_ext(q, v, t, d) - M(q, d) acc`` (N): the design-dependent part of the load at the motion."""
+        return np.asarray(self.system.external_force(q, v, t, d)).ravel() - csc(self.system.mass_matrix(q, d)) @ acc
+
+    def _own_load(self, n: int) -> np.ndarray:
+        """:meth:`_load` of ``d_s`` at instant ``n``, kept (one evaluation per instant)."""
+        if n not in self._own:
+            st = self.state
+            self._own[n] = self._load(st["q"][:, n], st["v"][:, n], st["acc"][:, n], self.t[n], self.d_s)
+        return self._own[n]
 
     def measures(self, x_phys, mass_correction: bool | None = None) -> np.ndarray:
         """The static measure (m) at every instant of the physical densities ``x_phys`` under the ESLs
