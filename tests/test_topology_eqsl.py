@@ -133,3 +133,25 @@ def test_cycle_move_keeps_the_static_design_near_the_simulated_one(small):
     assert np.abs(res["x"] - x0).max() > 0.01                                    # it did move
     with pytest.raises(InputError, match="cycle_move"):
         eqsl_topology(small, "eq22", mma, cycle_move=1.5)
+
+
+def test_route_and_screened_end_design_count_their_dynamic_simulations():
+    """SMALL, x_min 3e-2: the cycles' simulations, the re-simulation (whose ESLs screen the 0/1 candidates) and one
+    careful simulation of the end design (the bisection: 3 levels and the careful one). Measured: 3 cycles
+    (Eq. 19 at the third), 4 + 1 = 5 dynamic simulations against 4 + 4 = 8."""
+    from casmbs.design.topology_final import final_design
+
+    small = MOD.build(**{**MOD.SMALL, "density_map": "outside", "x_min": 0.03})
+    res = eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 4.0, 2.0, 4, 6), options={"move": 0.1},
+                        max_cycles=3, static_iter=4, kkt=False)
+    assert res["simulations"] == len(res["cycles"]) + 1                  # every cycle's and the re-simulation
+    assert res["dynamic_gradients"] == 0 and res["static_gradients"] >= res["static_iterations"] > 0
+    nlp = TopologyNLP(small, "eq22")
+    assert res["max_measure"] == pytest.approx(float(np.max(nlp.plain.values(res["x_phys"]))), rel=1e-9)
+    screen = res["screen"]                                   # the re-simulation's ESLs reproduce it statically
+    assert float(np.max(screen.measures(res["x_phys"]))) == pytest.approx(res["max_measure"], rel=1e-9)
+    fin = final_design(nlp, res["x_phys"], mode="on", search="screened", screen=screen)
+    assert fin["simulations"] == 1 and fin["careful"]["stepper"] == "careful"
+    assert fin["careful"]["max_measure"] <= nlp.limit and fin["grey_share"] == 0.0      # a feasible 0/1 design
+    old = final_design(nlp, res["x_phys"], mode="on", search="bisect")
+    assert old["simulations"] > fin["simulations"] and old["mass"] == pytest.approx(fin["mass"], rel=1e-12)
