@@ -170,6 +170,9 @@ def main(argv=None) -> int:
     c_final = cpu_s()
     search = args.final_search or ("screened" if args.route == "eqsl" else "bisect")
     fin_nlp, screen, esl_sims = TopologyNLP(problem, "eq22", args.ks_rho), res.pop("screen", None), 0
+    if search == "screened" and screen is None and res.get("status") == "resimulation_failed":
+        print("the result did not re-simulate: no ESLs to screen with; the end design's levels by bisection")
+        search = "bisect"
     try:
         if search == "screened" and screen is None and (args.final == "on" or (
                 args.final == "auto" and res["grey_share"] > GREY_TARGET)):
