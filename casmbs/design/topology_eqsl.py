@@ -142,6 +142,11 @@ class StaticTopology:
     def counts(self):
         return dict(self.calls)
 
+    def release(self) -> None:
+        """Drop the last point's factorizations (kept for its adjoint): 67 sparse LUs and saddle matrices at
+        100 x 20, which otherwise stay alive through the next cycle's simulation."""
+        self._last = None
+
     def mass(self, x):
         return self.dyn.mass(x)
 
@@ -358,6 +363,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         sims += 1
         x_simulated = x
         g, e, c_dyn = _pass_loads(kernels, np.asarray(traj.q)[idx].T, q_ref, d, instants)
+        del traj                                # the whole trajectory (q, v, acc: 135 MB at 100 x 20): only its instants kept
         change = None if g_prev is None else eq19(g, g_prev)
         rec = {"cycle": it, "beta": nlp.map.beta, "mass": nlp.mass(x), "dynamic_max_mm": 1e3 * float(c_dyn.max()),
                "eq19": change, "grey_share": grey_share(d), "simulations": sims}
@@ -378,6 +384,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
                    static_mass=res["mass"], static_status=res["status"])
         static_total += res["iterations"]
         static_gradients += static.calls["sensitivity_evaluations"]
+        static.release()
         cycles.append(rec)
         if on_cycle is not None:
             on_cycle(rec)
