@@ -8,7 +8,10 @@ densities; the filter and the projection are applied by casmbs/design/topology_c
 new beta compiles nothing), MMA (casmbs/optim/mma.py) restarted at every beta. Prints one line per
 iterate (stage, beta, mass, KS constraint, grey share, simulations) and the summary: mass (kg) beside
 the tube's 0.4963 kg, the largest Eq. (22) deviation over the instants (mm), iterations, dynamic
-simulations, adjoint gradients, the grey share (0.1 < x_p < 0.9) and the time; writes
+simulations, adjoint gradients (EQSL: the dynamic ones, the KKT check's, and the static problems' multi-load-case
+ones), the grey share (0.1 < x_p < 0.9), the end design (``--final``, its level search ``--final-search``: for the
+EQSL route by default screened by the ESLs of the route's re-simulation, one careful simulation of the pick) and the
+time; the EQSL cycles' lines carry the process's resident set (RSS); writes
 ``result.json`` (with a ``topology`` field), ``density.npz`` and ``density.png`` to ``--out``.
 """
 from __future__ import annotations
