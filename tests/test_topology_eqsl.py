@@ -147,7 +147,8 @@ def test_route_and_screened_end_design_count_their_dynamic_simulations():
     assert res["simulations"] == len(res["cycles"]) + 1                  # every cycle's and the re-simulation
     assert res["dynamic_gradients"] == 0 and res["static_gradients"] >= res["static_iterations"] > 0
     nlp = TopologyNLP(small, "eq22")
-    assert res["max_measure"] == pytest.approx(float(np.max(nlp.plain.values(res["x_phys"]))), rel=1e-9)
+    # the re-simulation is the evaluator's, kept: the end design of the same design simulates nothing more
+    assert final_design(nlp, res["x_phys"], mode="off", careful=False)["simulations"] == 0
     screen = res["screen"]                                   # the re-simulation's ESLs reproduce it statically
     assert float(np.max(screen.measures(res["x_phys"]))) == pytest.approx(res["max_measure"], rel=1e-9)
     fin = final_design(nlp, res["x_phys"], mode="on", search="screened", screen=screen)

@@ -49,9 +49,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..dynamics.rigid import solve_rigid
-from ..errors import InputError, StepConvergenceError
+from ..errors import InputError
 from .formulation import resolve
-from .responses import constraint_values
 from .topology_continuation import Continuation, TopologyNLP, continuation_loop, grey_share
 
 log = logging.getLogger(__name__)
@@ -430,13 +429,11 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     screen = None
     try:
         max_measure, screen = _resimulation(nlp, x_phys, *run["screen"])
-        sims += 1
         if run["kkt"]:
             kkt = dynamic_kkt(nlp, x, lower, upper)
     except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
         log.warning("topology EQSL: the re-simulation of the result failed: %s", exc)
         max_measure, kkt, status = float("nan"), None, "resimulation_failed"
-        sims += screen is None
     sims += dynamic_sims() - before
     feasible = [c for c in cycles if c["dynamic_max_mm"] <= 1e3 * nlp.limit * (1 + 1e-6)]
     best = min(feasible, key=lambda c: c["mass"]) if feasible else None
@@ -449,15 +446,16 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
 
 
 def _resimulation(nlp, d, kernels, instants, idx, q_ref) -> tuple:
-    """The re-simulation of the result ``d`` (physical densities): its largest measure (m, the formulation's
-    values, as :meth:`TopologyNLP.measures`) and its ESLs as an :class:`EslScreen` (the end design's screen);
-    raises RuntimeError (StepConvergenceError) when it does not converge."""
-    sim = nlp.ev.sim
-    traj = sim.run(d)
-    vals = np.asarray(constraint_values(nlp.problem, nlp.plain.form, traj)[1], dtype=float)
-    if not np.all(np.isfinite(vals)):
-        raise StepConvergenceError(f"the re-simulation gave no finite measure at {int(np.sum(~np.isfinite(vals)))} "
-                                   f"of {vals.size} instants")
-    state = {name: np.asarray(getattr(traj, name))[idx].T for name in ("q", "v", "acc")}
+    """The re-simulation of the result ``d`` (physical densities): its largest measure (m,
+    :meth:`TopologyNLP.measures`: the plain evaluator's, whose trajectory is kept, so that the end design of the
+    same design simulates nothing more) and its ESLs as an :class:`EslScreen` (the end design's screen; None when
+    the fast simulation gave NaN and the careful one decided); raises RuntimeError (StepConvergenceError) when
+    neither converges."""
+    max_measure = float(np.max(nlp.measures(d)))
+    X = np.asarray(nlp.plain.trajectory(d))                     # kept by the evaluator: no simulation
+    if not np.all(np.isfinite(X[:, idx])):
+        return max_measure, None
+    sim, sl = nlp.ev.sim, nlp.ev.sim.layout.slices()
+    state = {name: X[sl[name], :][:, idx] for name in ("q", "v", "acc")}
     g, e, _ = _pass_loads(kernels, state["q"], q_ref, d, instants)
-    return float(vals.max()), EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e)
+    return max_measure, EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e)
