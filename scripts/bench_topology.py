@@ -147,8 +147,8 @@ def main(argv=None) -> int:
               f"Eq. (19) {rec['eq19'] if rec['eq19'] is None else round(rec['eq19'], 5)}"
               f"  static: {rec.get('static_iterations', '-')} iterations -> "
               f"{rec.get('static_mass', float('nan')):.5f} kg"
-              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}  CPU {records[-1]['cpu_s']:.0f} s"
-              f"  RSS {records[-1]['rss_mb']:.0f} MB",
+              f"  grey {100 * rec['grey_share']:5.1f} %  dynamic sims {rec['simulations']}"
+              f"  CPU {records[-1]['cpu_s']:.0f} s  RSS {records[-1]['rss_mb']:.0f} MB",
               flush=True)
 
     try:
@@ -232,7 +232,8 @@ def _write(out: Path, problem, res: dict, over: dict, options: dict, args, t_bui
     out.mkdir(parents=True, exist_ok=True)
     topo = {k: res[k] for k in ("grey_share", "grey_band", "betas", "stages", "ks_rho", "iterations", "simulations",
                                 "gradients", "status", "time_s")}
-    topo.update(route=args.route, kkt=res.get("kkt"), static_gradients=res.get("static_gradients"), best_feasible_cycle=res.get("best_feasible_cycle"),
+    topo.update(route=args.route, kkt=res.get("kkt"), static_gradients=res.get("static_gradients"),
+                best_feasible_cycle=res.get("best_feasible_cycle"),
                 cpu_s=res["cpu_s"], failed=None if res.get("failed") is None else
                 {k: v for k, v in res["failed"].items() if k != "x"})
     final = {k: v for k, v in res["final"].items() if k != "x_phys"}

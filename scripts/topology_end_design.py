@@ -128,8 +128,8 @@ def _print(fin: dict, limit: float, c_build, t_build, c_end, t_end) -> None:
         print(f"careful re-simulation: max deviation {1e3 * car['max_measure']:.4f} mm at t = {car['t_max']:g} s"
               f"{'' if car['failed'] is None else ' FAILED: ' + car['failed']}")
     esl = f" (and {fin['esl_simulations']} for the ESLs of the optimizer's design)" if "esl_simulations" in fin else ""
-    print(f"dynamic simulations {fin['simulations']}{esl}; build {c_build:.0f} s CPU ({t_build:.0f} s wall), end design "
-          f"{c_end:.0f} s CPU ({t_end:.0f} s wall)")
+    print(f"dynamic simulations {fin['simulations']}{esl}; build {c_build:.0f} s CPU ({t_build:.0f} s wall), "
+          f"end design {c_end:.0f} s CPU ({t_end:.0f} s wall)")
 
 
 if __name__ == "__main__":

@@ -213,7 +213,7 @@ class EslScreen:
 
     ``g_eq, e`` the ESLs of ``d_s``'s simulation (:func:`_pass_loads`), ``q_n, v_n, acc_n`` its state at ``t_n``.
     ``dg_n`` (``mass_correction``) is the load that ``d``'s other mass adds at the simulated motion: gravity on it
-    and its d'Alembert force (a threshold adds 20 % of mass at 100 x 20, whose inertia the ESLs of ``d_s`` do not
+    and its d'Alembert force (a threshold adds 19 % of mass at 100 x 20, whose inertia the ESLs of ``d_s`` do not
     carry); without it the screen is the plain EQSL static problem at fixed ESLs. At ``d = d_s`` ``c_n`` is the
     simulated measure (the static reproduction, tests/test_topology_eqsl.py). One sparse LU per instant per
     design, no dynamic simulation."""
@@ -362,7 +362,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         sims += 1
         x_simulated = x
         g, e, c_dyn = _pass_loads(kernels, np.asarray(traj.q)[idx].T, q_ref, d, instants)
-        del traj                                # the whole trajectory (q, v, acc: 135 MB at 100 x 20): only its instants kept
+        del traj                # the whole trajectory (q, v, acc: 135 MB at 100 x 20): its instants are kept
         change = None if g_prev is None else eq19(g, g_prev)
         rec = {"cycle": it, "beta": nlp.map.beta, "mass": nlp.mass(x), "dynamic_max_mm": 1e3 * float(c_dyn.max()),
                "eq19": change, "grey_share": grey_share(d), "simulations": sims}
