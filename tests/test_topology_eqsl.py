@@ -156,3 +156,21 @@ def test_route_and_screened_end_design_count_their_dynamic_simulations():
     assert fin["careful"]["max_measure"] <= nlp.limit and fin["grey_share"] == 0.0      # a feasible 0/1 design
     old = final_design(nlp, res["x_phys"], mode="on", search="bisect")
     assert old["simulations"] > fin["simulations"] and old["mass"] == pytest.approx(fin["mass"], rel=1e-12)
+
+
+def test_a_cycles_static_factorizations_do_not_outlive_it(small):
+    """At the next cycle's simulation no static problem holds its factorizations (at 100 x 20 an LU and a saddle
+    matrix per instant, 67 of them: the RSS grew by a cycle's worth before)."""
+    import gc
+
+    from casmbs.design.topology_eqsl import StaticTopology
+
+    held = []
+
+    def on_cycle(rec):
+        gc.collect()
+        held.append(sum(o._last is not None for o in gc.get_objects() if isinstance(o, StaticTopology)))
+
+    eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 1.0, 2.0, 2, 2), options={"move": 0.1},
+                  max_cycles=3, static_iter=2, on_cycle=on_cycle, kkt=False, epsilon=1e-12)
+    assert len(held) == 3 and held == [0, 0, 0]
