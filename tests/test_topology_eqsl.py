@@ -166,10 +166,13 @@ def test_a_cycles_static_factorizations_do_not_outlive_it(small):
     from casmbs.design.topology_eqsl import StaticTopology
 
     held = []
+    gc.collect()
+    others = {id(o) for o in gc.get_objects() if isinstance(o, StaticTopology)}     # other tests' (fixtures)
 
     def on_cycle(rec):
         gc.collect()
-        held.append(sum(o._last is not None for o in gc.get_objects() if isinstance(o, StaticTopology)))
+        held.append(sum(o._last is not None for o in gc.get_objects()
+                        if isinstance(o, StaticTopology) and id(o) not in others))
 
     eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 1.0, 2.0, 2, 2), options={"move": 0.1},
                   max_cycles=3, static_iter=2, on_cycle=on_cycle, kkt=False, epsilon=1e-12)

@@ -416,7 +416,9 @@ def _pass_loads(kernels, q_dyn, q_ref, d, instants) -> tuple:
 
 def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     """The result of :func:`eqsl_topology` at ``x``: its re-simulation and KKT check (as data when they fail),
-    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0, kkt (bool)."""
+    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0, kkt (bool),
+    optionally static_gradients and screen (``(kernels, instants, idx, q_ref)``: the re-simulation's ESLs are
+    returned as ``screen``)."""
     sims, status, failed, t0 = run["simulations"], run["status"], run["failed"], run["t0"]
     static_total = run["static_iterations"]
     x_phys = nlp.map.physical(x)
@@ -428,7 +430,10 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     kkt = {"status": "skipped: not asked for (kkt=False)"}
     screen = None
     try:
-        max_measure, screen = _resimulation(nlp, x_phys, *run["screen"])
+        if run.get("screen") is None:
+            max_measure = nlp.max_measure(x)
+        else:
+            max_measure, screen = _resimulation(nlp, x_phys, *run["screen"])
         if run["kkt"]:
             kkt = dynamic_kkt(nlp, x, lower, upper)
     except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
@@ -441,7 +446,7 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
             "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
             "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
             "best_feasible_cycle": None if best is None else {k: best[k] for k in ("cycle", "mass", "dynamic_max_mm")},
-            "failed": failed, "screen": screen, "static_gradients": run["static_gradients"],
+            "failed": failed, "screen": screen, "static_gradients": run.get("static_gradients", 0),
             "dynamic_gradients": nlp.counts()["sensitivity_evaluations"] - grads0, "time_s": time.perf_counter() - t0}
 
 
