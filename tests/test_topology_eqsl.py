@@ -133,3 +133,47 @@ def test_cycle_move_keeps_the_static_design_near_the_simulated_one(small):
     assert np.abs(res["x"] - x0).max() > 0.01                                    # it did move
     with pytest.raises(InputError, match="cycle_move"):
         eqsl_topology(small, "eq22", mma, cycle_move=1.5)
+
+
+def test_route_and_screened_end_design_count_their_dynamic_simulations():
+    """SMALL, x_min 3e-2: the cycles' simulations, the re-simulation (whose ESLs screen the 0/1 candidates) and one
+    careful simulation of the end design (the bisection: 3 levels and the careful one). Measured: 3 cycles
+    (Eq. 19 at the third), 4 + 1 = 5 dynamic simulations against 4 + 4 = 8."""
+    from casmbs.design.topology_final import final_design
+
+    small = MOD.build(**{**MOD.SMALL, "density_map": "outside", "x_min": 0.03})
+    res = eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 4.0, 2.0, 4, 6), options={"move": 0.1},
+                        max_cycles=3, static_iter=4, kkt=False)
+    assert res["simulations"] == len(res["cycles"]) + 1                  # every cycle's and the re-simulation
+    assert res["dynamic_gradients"] == 0 and res["static_gradients"] >= res["static_iterations"] > 0
+    nlp = TopologyNLP(small, "eq22")
+    # the re-simulation is the evaluator's, kept: the end design of the same design simulates nothing more
+    assert final_design(nlp, res["x_phys"], mode="off", careful=False)["simulations"] == 0
+    screen = res["screen"]                                   # the re-simulation's ESLs reproduce it statically
+    assert float(np.max(screen.measures(res["x_phys"]))) == pytest.approx(res["max_measure"], rel=1e-9)
+    fin = final_design(nlp, res["x_phys"], mode="on", search="screened", screen=screen)
+    assert fin["simulations"] == 1 and fin["careful"]["stepper"] == "careful"
+    assert fin["careful"]["max_measure"] <= nlp.limit and fin["grey_share"] == 0.0      # a feasible 0/1 design
+    old = final_design(nlp, res["x_phys"], mode="on", search="bisect")
+    assert old["simulations"] > fin["simulations"] and old["mass"] == pytest.approx(fin["mass"], rel=1e-12)
+
+
+def test_a_cycles_static_factorizations_do_not_outlive_it(small):
+    """At the next cycle's simulation no static problem holds its factorizations (at 100 x 20 an LU and a saddle
+    matrix per instant, 67 of them: the RSS grew by a cycle's worth before)."""
+    import gc
+
+    from casmbs.design.topology_eqsl import StaticTopology
+
+    held = []
+    gc.collect()
+    others = {id(o) for o in gc.get_objects() if isinstance(o, StaticTopology)}     # other tests' (fixtures)
+
+    def on_cycle(rec):
+        gc.collect()
+        held.append(sum(o._last is not None for o in gc.get_objects()
+                        if isinstance(o, StaticTopology) and id(o) not in others))
+
+    eqsl_topology(small, "eq22", mma, continuation=Continuation(1.0, 1.0, 2.0, 2, 2), options={"move": 0.1},
+                  max_cycles=3, static_iter=2, on_cycle=on_cycle, kkt=False, epsilon=1e-12)
+    assert len(held) == 3 and held == [0, 0, 0]

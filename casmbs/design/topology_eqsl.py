@@ -33,7 +33,10 @@ later ones (warm started). Stop (Eq. 19, the reading ``ratio_of_sums`` of the EQ
 or ``max_cycles``. The result is the last static design, re-simulated (one more dynamic
 simulation), with the KKT residual of the dynamic problem at it (the adjoint gradient of the
 dynamic constraint, the multiplier by least squares on the free variables,
-:func:`dynamic_kkt`). Dynamic simulations: one per cycle plus the re-simulation.
+:func:`dynamic_kkt`). Dynamic simulations: one per cycle plus the re-simulation. The re-simulation's ESLs
+are returned as an :class:`EslScreen` (``screen``), the static screen of the end design's 0/1 candidates
+(:func:`casmbs.design.topology_final.thresholded` ``search="screened"``): the last dynamic simulation is used as
+a cycle's would be, so the threshold search needs one careful simulation where the screen's pick holds.
 """
 from __future__ import annotations
 
@@ -138,6 +141,11 @@ class StaticTopology:
     def counts(self):
         return dict(self.calls)
 
+    def release(self) -> None:
+        """Drop the last point's factorizations (kept for its adjoint): 67 sparse LUs and saddle matrices at
+        100 x 20, which otherwise stay alive through the next cycle's simulation."""
+        self._last = None
+
     def mass(self, x):
         return self.dyn.mass(x)
 
@@ -196,6 +204,83 @@ class StaticTopology:
         return self.map.chain(x, grad_d / ks)[None, :]
 
 
+class EslScreen:
+    r"""The ESLs of one simulated design ``d_s`` as a static screen of other designs ``d`` (the end design's 0/1
+    candidates, :func:`casmbs.design.topology_final.thresholded` ``search="screened"``): per instant ``t_n``::
+
+        [K_n(d) C_n^T; C_n 0] [z_n; lam_n] = [g_eq(t_n) + dg_n(d); e_n],     c_n(d) = c(q_r(t_n) + z_n, t_n)
+        dg_n(d) = g_ext(q_n, v_n, t_n, d) - g_ext(q_n, v_n, t_n, d_s) - (M(q_n, d) - M(q_n, d_s)) acc_n
+
+    ``g_eq, e`` the ESLs of ``d_s``'s simulation (:func:`_pass_loads`), ``q_n, v_n, acc_n`` its state at ``t_n``.
+    ``dg_n`` (``mass_correction``) is the load that ``d``'s other mass adds at the simulated motion: gravity on it
+    and its d'Alembert force (a threshold adds 19 % of mass at 100 x 20, whose inertia the ESLs of ``d_s`` do not
+    carry); without it the screen is the plain EQSL static problem at fixed ESLs. At ``d = d_s`` ``c_n`` is the
+    simulated measure (the static reproduction, tests/test_topology_eqsl.py). One sparse LU per instant per
+    design, no dynamic simulation."""
+
+    def __init__(self, kernels: StaticKernels, system, instants, q_ref, traj_at: dict, d_s, g, e,
+                 mass_correction: bool = True):
+        self.k, self.system, self.t, self.q_ref = kernels, system, np.asarray(instants, float), q_ref
+        self.state, self.d_s = traj_at, np.asarray(d_s, dtype=float)
+        self.g_eq, self.e, self.mass_correction = g, e, bool(mass_correction)
+        self.C = [csc(kernels.phi_q(q_ref[:, n], self.t[n])) for n in range(self.t.size)]
+        self.evaluations, self._own = 0, {}
+
+    def extra_load(self, d, n: int, mass_correction: bool | None = None) -> np.ndarray:
+        """``dg_n(d)`` (N; class docstring), zero without ``mass_correction`` (None: the screen's)."""
+        if not (self.mass_correction if mass_correction is None else mass_correction):
+            return np.zeros(self.q_ref.shape[0])
+        q, v, acc, t = self.state["q"][:, n], self.state["v"][:, n], self.state["acc"][:, n], self.t[n]
+        return self._load(q, v, acc, t, d) - self._own_load(n)
+
+    def _load(self, q, v, acc, t, d) -> np.ndarray:
+        """``g_ext(q, v, t, d) - M(q, d) acc`` (N): the design-dependent part of the load at the motion."""
+        return np.asarray(self.system.external_force(q, v, t, d)).ravel() - csc(self.system.mass_matrix(q, d)) @ acc
+
+    def _own_load(self, n: int) -> np.ndarray:
+        """:meth:`_load` of ``d_s`` at instant ``n``, kept (one evaluation per instant)."""
+        if n not in self._own:
+            st = self.state
+            self._own[n] = self._load(st["q"][:, n], st["v"][:, n], st["acc"][:, n], self.t[n], self.d_s)
+        return self._own[n]
+
+    def measures(self, x_phys, mass_correction: bool | None = None) -> np.ndarray:
+        """The static measure (m) at every instant of the physical densities ``x_phys`` under the ESLs
+        (``mass_correction`` None: the screen's; True or False to compare)."""
+        d = np.asarray(x_phys, dtype=float)
+        n = self.q_ref.shape[0]
+        c = np.zeros(self.t.size)
+        for k, tk in enumerate(self.t):
+            z = SaddleSolver(csc(self.k.K(self.q_ref[:, k], d)), self.C[k]).solve(
+                np.concatenate([self.g_eq[:, k] + self.extra_load(d, k, mass_correction), self.e[:, k]]))[:n]
+            c[k] = float(self.k.c(self.q_ref[:, k] + z, tk)[0])
+        self.evaluations += 1
+        return c
+
+
+def esl_screen(problem, formulation: str, sim, x_phys, traj=None, mass_correction: bool = True) -> EslScreen:
+    """The :class:`EslScreen` of ``x_phys`` (physical densities): its ESLs from ``traj`` (its simulation by
+    ``sim``; simulated here, one dynamic simulation, when None)."""
+    kernels = StaticKernels(problem, formulation).build(sim.system, problem)
+    instants, idx = _instants(kernels, sim)
+    q_ref = rigid_configurations(problem.model, solve_rigid(problem.model, sim.t))[idx].T
+    d = np.asarray(x_phys, dtype=float)
+    traj = sim.run(d) if traj is None else traj
+    state = {name: np.asarray(getattr(traj, name))[idx].T for name in ("q", "v", "acc")}
+    g, e, _ = _pass_loads(kernels, state["q"], q_ref, d, instants)
+    return EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e, mass_correction)
+
+
+def _instants(kernels, sim) -> tuple:
+    """The formulation's instants (s) and their indices on the simulation grid (InputError if off it)."""
+    instants = np.asarray(kernels.form.instants, dtype=float)
+    idx = np.clip(np.searchsorted(sim.t, instants - 1e-9), 0, len(sim.t) - 1)
+    if np.any(np.abs(sim.t[idx] - instants) > 1e-9):
+        raise InputError(f"topology EQSL: instants {instants[np.abs(sim.t[idx] - instants) > 1e-9][:3]} s are not "
+                         f"on the simulation grid")
+    return instants, idx
+
+
 def eq19(g, g_prev) -> float:
     """``sum_n ||g_it - g_it-1|| / sum_n ||g_it-1||`` over the load cases (columns)."""
     return float(np.linalg.norm(g - g_prev, axis=0).sum() / np.linalg.norm(g_prev, axis=0).sum())
@@ -243,7 +328,10 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     problem (bounds ``x_it -+ cycle_move``): the ESLs are those of the simulated design, a static optimum far
     from it need not stand (100 x 20, SMALL grid: cycle 0's static optimum at 0.199 kg, from 0.486, had no
     static equilibrium in the nonlinear model). ``kkt`` False: no KKT check (``kkt`` is then ``{"status":
-    "skipped: ..."}``): its adjoint's build is the largest of the route (9.2 GB at 2,000 densities)."""
+    "skipped: ..."}``): its adjoint's build is the largest of the route (9.2 GB at 2,000 densities). Also
+    ``screen`` (the re-simulation's ESLs, :class:`EslScreen`; None when it failed), ``static_gradients`` (the
+    static problems' multi-load-case adjoint gradients) and ``dynamic_gradients`` (the dynamic adjoint's: the
+    KKT check's, 0 without it)."""
     cont = (continuation or Continuation()).validate()
     _check_cycle_arguments(max_cycles, cycle_move, epsilon)
     if not isinstance(kkt, bool):
@@ -252,16 +340,12 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
     nlp = TopologyNLP(problem, formulation, float(ks_rho))
     sim, model = nlp.ev.sim, problem.model
     kernels = StaticKernels(problem, formulation).build(sim.system, problem)
-    instants = np.asarray(kernels.form.instants, dtype=float)
-    idx = np.clip(np.searchsorted(sim.t, instants - 1e-9), 0, len(sim.t) - 1)
-    if np.any(np.abs(sim.t[idx] - instants) > 1e-9):
-        raise InputError(f"topology EQSL: instants {instants[np.abs(sim.t[idx] - instants) > 1e-9][:3]} s are not "
-                         f"on the simulation grid")
+    instants, idx = _instants(kernels, sim)
     q_ref = rigid_configurations(model, solve_rigid(model, sim.t))[idx].T
     lower, upper = np.asarray(problem.lower, float), np.asarray(problem.upper, float)
     x = np.clip(np.asarray(problem.design0 if x0 is None else x0, dtype=float), lower, upper)
     nlp.map.beta, nlp.map.eta = cont.betas()[0], cont.eta
-    g_prev, cycles, status, sims, static_total = None, [], "max_cycles", 0, 0
+    g_prev, cycles, status, sims, static_total, static_gradients = None, [], "max_cycles", 0, 0, 0
     x_simulated, failed = None, None
     for it in range(max_cycles):
         d = nlp.map.physical(x)
@@ -278,6 +362,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         sims += 1
         x_simulated = x
         g, e, c_dyn = _pass_loads(kernels, np.asarray(traj.q)[idx].T, q_ref, d, instants)
+        del traj                # the whole trajectory (q, v, acc: 135 MB at 100 x 20): its instants are kept
         change = None if g_prev is None else eq19(g, g_prev)
         rec = {"cycle": it, "beta": nlp.map.beta, "mass": nlp.mass(x), "dynamic_max_mm": 1e3 * float(c_dyn.max()),
                "eq19": change, "grey_share": grey_share(d), "simulations": sims}
@@ -297,13 +382,17 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         rec.update(static_iterations=res["iterations"], static_ratio=float(static.ratio(res["x"])[0]),
                    static_mass=res["mass"], static_status=res["status"])
         static_total += res["iterations"]
+        static_gradients += static.calls["sensitivity_evaluations"]
+        static.release()
         cycles.append(rec)
         if on_cycle is not None:
             on_cycle(rec)
         x, g_prev = res["x"], g
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
     return _final(nlp, x, lower, upper, cycles, {"simulations": sims, "static_iterations": static_total,
-                                                  "status": status, "failed": failed, "t0": t0, "kkt": kkt})
+                                                  "status": status, "failed": failed, "t0": t0, "kkt": kkt,
+                                                  "static_gradients": static_gradients,
+                                                  "screen": (kernels, instants, idx, q_ref)})
 
 
 def _check_cycle_arguments(max_cycles, cycle_move, epsilon) -> None:
@@ -327,7 +416,9 @@ def _pass_loads(kernels, q_dyn, q_ref, d, instants) -> tuple:
 
 def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     """The result of :func:`eqsl_topology` at ``x``: its re-simulation and KKT check (as data when they fail),
-    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0, kkt (bool)."""
+    the lightest feasible cycle; ``run``: simulations, static_iterations, status, failed, t0, kkt (bool),
+    optionally static_gradients and screen (``(kernels, instants, idx, q_ref)``: the re-simulation's ESLs are
+    returned as ``screen``)."""
     sims, status, failed, t0 = run["simulations"], run["status"], run["failed"], run["t0"]
     static_total = run["static_iterations"]
     x_phys = nlp.map.physical(x)
@@ -335,10 +426,14 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
     def dynamic_sims():
         return nlp.plain.counts["simulations"] + nlp.ev.counts["simulations"] + nlp.careful_runs
 
-    before = dynamic_sims()
+    before, grads0 = dynamic_sims(), nlp.counts()["sensitivity_evaluations"]
     kkt = {"status": "skipped: not asked for (kkt=False)"}
+    screen = None
     try:
-        max_measure = nlp.max_measure(x)
+        if run.get("screen") is None:
+            max_measure = nlp.max_measure(x)
+        else:
+            max_measure, screen = _resimulation(nlp, x_phys, *run["screen"])
         if run["kkt"]:
             kkt = dynamic_kkt(nlp, x, lower, upper)
     except RuntimeError as exc:                 # the re-simulation did not converge: data, not an exception
@@ -351,4 +446,21 @@ def _final(nlp, x, lower, upper, cycles, run: dict) -> dict:
             "grey_share": grey_share(x_phys), "cycles": cycles, "simulations": sims,
             "static_iterations": static_total, "kkt": kkt, "status": status, "beta": nlp.map.beta,
             "best_feasible_cycle": None if best is None else {k: best[k] for k in ("cycle", "mass", "dynamic_max_mm")},
-            "failed": failed, "time_s": time.perf_counter() - t0}
+            "failed": failed, "screen": screen, "static_gradients": run.get("static_gradients", 0),
+            "dynamic_gradients": nlp.counts()["sensitivity_evaluations"] - grads0, "time_s": time.perf_counter() - t0}
+
+
+def _resimulation(nlp, d, kernels, instants, idx, q_ref) -> tuple:
+    """The re-simulation of the result ``d`` (physical densities): its largest measure (m,
+    :meth:`TopologyNLP.measures`: the plain evaluator's, whose trajectory is kept, so that the end design of the
+    same design simulates nothing more) and its ESLs as an :class:`EslScreen` (the end design's screen; None when
+    the fast simulation gave NaN and the careful one decided); raises RuntimeError (StepConvergenceError) when
+    neither converges."""
+    max_measure = float(np.max(nlp.measures(d)))
+    X = np.asarray(nlp.plain.trajectory(d))                     # kept by the evaluator: no simulation
+    if not np.all(np.isfinite(X[:, idx])):
+        return max_measure, None
+    sim, sl = nlp.ev.sim, nlp.ev.sim.layout.slices()
+    state = {name: X[sl[name], :][:, idx] for name in ("q", "v", "acc")}
+    g, e, _ = _pass_loads(kernels, state["q"], q_ref, d, instants)
+    return max_measure, EslScreen(kernels, sim.system, instants, q_ref, state, d, g, e)
