@@ -368,9 +368,7 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
                "eq19": change, "grey_share": grey_share(d), "simulations": sims}
         if change is not None and change < epsilon:
             status = "eq19"
-            cycles.append(rec)
-            if on_cycle is not None:
-                on_cycle(rec)
+            _emit(cycles, rec, on_cycle)
             break
         static = StaticTopology(nlp, kernels, instants, q_ref, g, e)
         stage = cont if it == 0 else Continuation(cont.beta_max, cont.beta_max, cont.factor, static_iter,
@@ -384,15 +382,20 @@ def eqsl_topology(problem, formulation: str, optimizer, *, continuation: Continu
         static_total += res["iterations"]
         static_gradients += static.calls["sensitivity_evaluations"]
         static.release()
-        cycles.append(rec)
-        if on_cycle is not None:
-            on_cycle(rec)
+        _emit(cycles, rec, on_cycle)
         x, g_prev = res["x"], g
     # the result: the last static design (or the design whose ESLs met Eq. 19), re-simulated
     return _final(nlp, x, lower, upper, cycles, {"simulations": sims, "static_iterations": static_total,
                                                   "status": status, "failed": failed, "t0": t0, "kkt": kkt,
                                                   "static_gradients": static_gradients,
                                                   "screen": (kernels, instants, idx, q_ref)})
+
+
+def _emit(cycles: list, rec: dict, on_cycle) -> None:
+    """Keep a cycle's record and send it to ``on_cycle`` (the progress of the route)."""
+    cycles.append(rec)
+    if on_cycle is not None:
+        on_cycle(rec)
 
 
 def _check_cycle_arguments(max_cycles, cycle_move, epsilon) -> None:
