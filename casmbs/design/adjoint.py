@@ -58,7 +58,7 @@ from __future__ import annotations
 import casadi as ca
 import numpy as np
 
-from ..dynamics import genalpha
+from ..dynamics import consistent_start, genalpha
 from ..dynamics.reduced import reduced_coordinates
 from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
 from ..errors import InputError
@@ -272,8 +272,11 @@ def initial_sensitivity(sim, from_state: bool = False) -> ca.Function:
         # solve leaves a residual |R_s,z dz + R_s,d| of 2e-10 against 2e-2, and d acc_0/dd, a cancellation
         # of stiffness-sized terms (F_q dq_0 + F_d), needs it. Refined at every size: CasADi's QR alone left
         # dq_0/dd 6e-9 relative in error on the robot (SMALL), and different at two roots one ulp apart (the
-        # compiled start's and the VM's: tests/test_adjoint.py)
-        q0, Sq = zs[:n], -start_partials.refined_solve(Rz, Rd)[:n, :]
+        # compiled start's and the VM's: tests/test_adjoint.py). Below the kernels' size by the QR refined
+        # (consistent_start.refined_solve): the sparse LU refined once missed dq_0/dd by 1.4e-4 relative on the
+        # continuum link's saddle-point static Jacobian (SMALL, tests/test_topology_robot.py), the QR 6e-8
+        refine = start_partials.refined_solve if large else consistent_start.refined_solve
+        q0, Sq = zs[:n], -refine(Rz, Rd)[:n, :]
     else:
         q0 = ca.DM(sim._rigid_start[0]) if sim.start == "rigid" else ca.DM(s.q_ref)
         Sq = ca.MX(n, nd)
