@@ -60,7 +60,7 @@ import numpy as np
 
 from ..dynamics import consistent_start, genalpha
 from ..dynamics.reduced import reduced_coordinates
-from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials, rest_kernel
+from ..dynamics.step_kernels import filter_transpose, filtered_design, residual_partials
 from ..errors import InputError
 from . import adjoint_loop, adjoint_sweep, start_partials
 from .sensitivity_steps import (basis_term, choose, compiled, newmark_coefficients, reduced_sensitivity_step,
@@ -197,19 +197,12 @@ def _adjoint_step_full_mx(sim, nf: int) -> ca.Function:
     parameters, ``R_par`` ((n + m) x (4 n + 2 + n_d), ``sim.step_jacobian``), is never assembled; ``x0``
     is not read."""
     L, p, s = sim.layout, sim.params, sim.system
-    n, m, nd = s.n_dof, s.n_con, s.n_design
+    n, nd = s.n_dof, s.n_design
     x0, x1 = ca.MX.sym("x0", L.size), ca.MX.sym("x1", L.size)
     d, t1, h = ca.MX.sym("d", nd), ca.MX.sym("t1"), ca.MX.sym("h")
     lam1, g1, G0 = ca.MX.sym("lam1", L.size, nf), ca.MX.sym("g1", nd, nf), ca.MX.sym("G0", L.size, nf)
-    X1 = L.unpack(x1)
-    dk = sim.kernel_design(d)
-    r_w = residual_partials(s, True)(X1["q"], X1["v"], X1["acc"], t1, dk)[1]
-    _, c_qmt, phi_qt = rest_kernel(s, True)[1](X1["q"], X1["v"], X1["acc"], X1["mu"], t1, dk)
+    R_z, r_v, r_acc, r_w = adjoint_loop.step_jacobian(sim, L.unpack(x1), t1, h, sim.kernel_design(d))
     bh2 = p.beta * h**2
-    cv, cacc = p.gamma / (p.beta * h), (1 - p.alpha_m) / ((1 - p.alpha_f) * p.beta * h**2)
-    r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
-    A = bh2 * (r_w[:, :n] + cv * r_v + cacc * r_acc) + c_qmt[:, :n]
-    R_z = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
     X_z, X_x, V_x, A_x = _newmark_jacobians(sim, h)
     nu = bh2 * ca.solve(R_z.T, X_z.T @ lam1)[:n, :]
     back = V_x.T @ (r_v.T @ nu) + A_x.T @ (r_acc.T @ nu)

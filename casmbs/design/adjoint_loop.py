@@ -63,11 +63,21 @@ CHORD_MAX_IT = 12
 def partials_kernel(sim) -> ca.Function:
     """``ga_adj_full_partials(x1, t1, h, p) -> (R_z, r_v, r_acc, r_p)`` (module docstring), sparse; ``p`` the
     kernels' design input (``sim.kernel_design(d)``), ``r_p = dr/dp``."""
-    L, pa, s = sim.layout, sim.params, sim.system
-    n, m = s.n_dof, s.n_con
+    L, n = sim.layout, sim.system.n_dof
     x1, t1, h = ca.MX.sym("x1", L.size), ca.MX.sym("t1"), ca.MX.sym("h")
     p = ca.MX.sym("p", sim._nd_kernel)
-    X1 = L.unpack(x1)
+    R_z, r_v, r_acc, r_w = step_jacobian(sim, L.unpack(x1), t1, h, p)
+    return ca.Function(KERNEL_NAME, [x1, t1, h, p], [R_z, r_v, r_acc, r_w[:, 3 * n + 1:]],
+                       ["x1", "t1", "h", "p"], ["R_z", "r_v", "r_acc", "r_p"])
+
+
+def step_jacobian(sim, X1: dict, t1, h, p) -> tuple:
+    """``(R_z, r_v, r_acc, r_w)`` (MX) of a step in full coordinates at the step's end state ``X1`` (the
+    layout's unpacked ``x1``), the kernels' design input ``p``:
+    ``R_z = [[beta h^2 (r_q + c_v r_v + c_a r_acc) + d(Phi_q^T mu)/dq, Phi_q^T], [Phi_q, 0]]`` and the
+    residual's partials ``r_w = [r_q, r_v, r_acc, r_t, r_p]``."""
+    pa, s = sim.params, sim.system
+    n, m = s.n_dof, s.n_con
     r_w = residual_partials(s, True)(X1["q"], X1["v"], X1["acc"], t1, p)[1]
     _, c_qmt, phi_qt = rest_kernel(s, True)[1](X1["q"], X1["v"], X1["acc"], X1["mu"], t1, p)
     bh2 = pa.beta * h**2
@@ -75,8 +85,7 @@ def partials_kernel(sim) -> ca.Function:
     r_v, r_acc = r_w[:, n:2 * n], r_w[:, 2 * n:3 * n]
     A = bh2 * (r_w[:, :n] + cv * r_v + cacc * r_acc) + c_qmt[:, :n]
     R_z = ca.blockcat([[A, c_qmt[:, n:n + m]], [phi_qt[:, :n], ca.MX(m, m)]])
-    return ca.Function(KERNEL_NAME, [x1, t1, h, p], [R_z, r_v, r_acc, r_w[:, 3 * n + 1:]],
-                       ["x1", "t1", "h", "p"], ["R_z", "r_v", "r_acc", "r_p"])
+    return R_z, r_v, r_acc, r_w
 
 
 def _pattern(spa, i: int) -> tuple:
